@@ -1,0 +1,1 @@
+"""MemoryTalker Studio: the desktop visual debugger (PySide6 + PyVista)."""

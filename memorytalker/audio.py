@@ -1,0 +1,188 @@
+"""Audio input: robust loading to 16 kHz mono float32, and the style encoder's log-mel.
+
+Everything here is numpy/scipy/soundfile; librosa is only a lazily imported fallback for
+formats libsndfile cannot read (e.g. some mp3 files), so it stays off the GUI start path.
+"""
+
+from __future__ import annotations
+
+import logging
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from memorytalker.errors import AudioError
+
+log = logging.getLogger(__name__)
+
+SAMPLE_RATE = 16000
+MAX_SECONDS = 600.0
+N_FFT = 400
+HOP = 160
+N_MELS = 80
+AUDIO_SUFFIXES = (".wav", ".flac", ".mp3", ".ogg", ".oga", ".aiff", ".aif")
+
+
+def n_frames_for(num_samples: int, fps: float = 30.0, sr: int = SAMPLE_RATE) -> int:
+    """Number of mesh frames for ``num_samples`` audio samples: ``max(1, round(N / sr * fps))``."""
+    return max(1, int(round(num_samples / sr * fps)))
+
+
+def _resample(wav: np.ndarray, sr: int, target: int) -> np.ndarray:
+    if sr == target:
+        return wav
+    from math import gcd
+
+    from scipy.signal import resample_poly
+
+    g = gcd(int(sr), int(target))
+    return resample_poly(wav, target // g, int(sr) // g).astype(np.float32)
+
+
+def validate_waveform(wav: np.ndarray, sr: int, *, max_seconds: float = MAX_SECONDS,
+                      name: str = "audio") -> np.ndarray:
+    """Check and convert in-memory audio to (N,) float32 mono at 16 kHz.
+
+    Args:
+        wav: (N,) mono or (N, C) channels-last samples, any float or int dtype.
+        sr: its sample rate in Hz.
+    Raises:
+        AudioError: empty, NaN/inf samples, bad sample rate, longer than ``max_seconds``.
+    """
+    arr = np.asarray(wav)
+    if arr.dtype.kind in "iu":  # integer PCM -> [-1, 1]
+        arr = arr.astype(np.float32) / float(np.iinfo(arr.dtype).max)
+    arr = arr.astype(np.float32, copy=False)
+    if arr.ndim == 2:
+        arr = arr.mean(axis=1) if arr.shape[1] <= 8 else arr.mean(axis=0)
+    elif arr.ndim != 1:
+        raise AudioError(f"{name}: expected mono or multi-channel audio, got shape {arr.shape}")
+    if not sr or sr <= 0:
+        raise AudioError(f"{name}: invalid sample rate {sr}")
+    if arr.size == 0:
+        raise AudioError(f"{name}: the file holds no audio samples (empty)")
+    bad = int(np.count_nonzero(~np.isfinite(arr)))
+    if bad:
+        raise AudioError(f"{name}: {bad} of {arr.size} samples are NaN or infinite")
+    seconds = arr.size / float(sr)
+    if seconds > max_seconds:
+        raise AudioError(
+            f"{name}: {seconds:.1f} s of audio is longer than the limit of {max_seconds:.0f} s; "
+            "split it into shorter clips")
+    out = _resample(arr, int(sr), SAMPLE_RATE)
+    peak = float(np.abs(out).max()) if out.size else 0.0
+    if peak > 1.0:  # float files may exceed full scale; keep the shape, avoid clipping
+        out = out / peak
+    return np.ascontiguousarray(out, dtype=np.float32)
+
+
+def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndarray:
+    """Read an audio file as (N,) float32 mono at 16 kHz.
+
+    Any sample rate is resampled, multi-channel audio is mixed down.
+
+    Raises:
+        AudioError: missing/unreadable file, not audio, empty, NaN/inf, too long.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise AudioError(f"{p}: no such file")
+    if p.is_dir():
+        raise AudioError(f"{p}: is a folder, not an audio file")
+    if p.stat().st_size == 0:
+        raise AudioError(f"{p}: the file is empty (0 bytes)")
+    import soundfile as sf
+
+    try:
+        info = sf.info(str(p))
+        if info.frames / max(info.samplerate, 1) > max_seconds:
+            raise AudioError(
+                f"{p}: {info.frames / info.samplerate:.1f} s of audio is longer than the limit of "
+                f"{max_seconds:.0f} s; split it into shorter clips")
+        data, sr = sf.read(str(p), dtype="float32", always_2d=True)
+    except AudioError:
+        raise
+    except Exception as err:  # libsndfile cannot read it: try librosa/audioread (mp3...)
+        data, sr = _load_with_librosa(p, err, max_seconds)
+    return validate_waveform(data, sr, max_seconds=max_seconds, name=str(p))
+
+
+def _load_with_librosa(p: Path, first_error: Exception, max_seconds: float):
+    try:
+        import warnings
+
+        import librosa
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data, sr = librosa.load(str(p), sr=None, mono=True, duration=max_seconds + 1.0)
+    except Exception:
+        raise AudioError(f"{p}: not a readable audio file ({first_error})") from first_error
+    return data, sr
+
+
+def sha256_of_audio(wav: np.ndarray) -> str:
+    """Hash of the decoded 16 kHz samples (stable across containers of the same audio)."""
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(wav, dtype=np.float32).tobytes()).hexdigest()
+
+
+@lru_cache(maxsize=4)
+def mel_filterbank(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_MELS,
+                   fmin: float = 0.0, fmax: float | None = None) -> np.ndarray:
+    """Slaney-style mel filterbank (n_mels, n_fft // 2 + 1) float32, area-normalised.
+
+    Same construction as ``librosa.filters.mel(htk=False, norm="slaney")``.
+    """
+    fmax = sr / 2.0 if fmax is None else fmax
+
+    def hz_to_mel(f):
+        f = np.asarray(f, dtype=np.float64)
+        f_sp = 200.0 / 3
+        mels = f / f_sp
+        min_log_hz = 1000.0
+        min_log_mel = min_log_hz / f_sp
+        logstep = np.log(6.4) / 27.0
+        return np.where(f >= min_log_hz, min_log_mel + np.log(np.maximum(f, 1e-10) / min_log_hz) / logstep, mels)
+
+    def mel_to_hz(m):
+        m = np.asarray(m, dtype=np.float64)
+        f_sp = 200.0 / 3
+        freqs = f_sp * m
+        min_log_hz = 1000.0
+        min_log_mel = min_log_hz / f_sp
+        logstep = np.log(6.4) / 27.0
+        return np.where(m >= min_log_mel, min_log_hz * np.exp(logstep * (m - min_log_mel)), freqs)
+
+    fft_freqs = np.linspace(0, sr / 2.0, n_fft // 2 + 1)
+    mel_f = mel_to_hz(np.linspace(hz_to_mel(fmin), hz_to_mel(fmax), n_mels + 2))
+    fdiff = np.diff(mel_f)
+    ramps = mel_f[:, None] - fft_freqs[None, :]
+    lower = -ramps[:-2] / fdiff[:-1, None]
+    upper = ramps[2:] / fdiff[1:, None]
+    weights = np.maximum(0, np.minimum(lower, upper))
+    enorm = 2.0 / (mel_f[2:n_mels + 2] - mel_f[:n_mels])
+    weights *= enorm[:, None]
+    out = weights.astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
+def log_mel(wav: np.ndarray) -> np.ndarray:
+    """Log-mel spectrogram for the style encoder: (F, 80) float32 in dB at 100 Hz.
+
+    16 kHz input, n_fft 400 (Hann), hop 160, centred frames, power spectrum,
+    80 slaney mels, ``10 * log10(max(p, 1e-10))``.
+    """
+    x = np.asarray(wav, dtype=np.float32)
+    pad = N_FFT // 2
+    x = np.pad(x, (pad, pad), mode="reflect" if x.size > pad else "constant")
+    n = 1 + (x.size - N_FFT) // HOP
+    idx = np.arange(N_FFT)[None, :] + HOP * np.arange(n)[:, None]
+    window = np.hanning(N_FFT + 1)[:-1].astype(np.float32)  # periodic Hann
+    spec = np.fft.rfft(x[idx] * window, axis=1)
+    power = (spec.real ** 2 + spec.imag ** 2).astype(np.float32)
+    mel = power @ mel_filterbank().T
+    return (10.0 * np.log10(np.maximum(mel, 1e-10))).astype(np.float32)

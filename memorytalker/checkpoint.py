@@ -1,0 +1,133 @@
+"""Checkpoints: one safetensors file (weights + template) with the JSON config in its header.
+
+Layout of ``NAME.safetensors``:
+  tensors   ``model.*`` (the MemoryTalker state dict), ``asset.template`` (V, 3) float32,
+            optionally ``asset.triangles`` (F, 3) int32
+  metadata  ``format`` = "memorytalker-checkpoint", ``format_version``, ``model_config``
+            (JSON), ``info`` (JSON: stage, training figures, slot labels provenance...)
+
+Nothing executes code on load: safetensors holds only tensors and strings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from memorytalker.config import ModelConfig, model_config_from_dict, to_dict
+from memorytalker.errors import CheckpointError, MemoryTalkerError
+
+log = logging.getLogger(__name__)
+
+FORMAT = "memorytalker-checkpoint"
+FORMAT_VERSION = 1
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint (weights not yet put into a module)."""
+
+    config: ModelConfig
+    state_dict: dict[str, Any]          # name -> torch.Tensor
+    template: np.ndarray                # (V, 3) float32
+    triangles: np.ndarray | None        # (F, 3) int32
+    info: dict = field(default_factory=dict)
+    path: Path | None = None
+    sha256: str | None = None
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_checkpoint(path: str | Path, model, template: np.ndarray,
+                    triangles: np.ndarray | None = None, info: dict | None = None) -> Path:
+    """Write ``model`` (a MemoryTalker) with its config and template; atomic replace."""
+    from safetensors.torch import save_file
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    tensors["asset.template"] = torch.as_tensor(np.asarray(template, dtype=np.float32))
+    if triangles is not None:
+        tensors["asset.triangles"] = torch.as_tensor(np.asarray(triangles, dtype=np.int32))
+    meta = {
+        "format": FORMAT,
+        "format_version": str(FORMAT_VERSION),
+        "model_config": json.dumps(to_dict(model.cfg)),
+        "info": json.dumps(info or {}),
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(tensors, str(tmp), metadata=meta)
+    tmp.replace(path)
+    return path
+
+
+def load_checkpoint(path: str | Path) -> Checkpoint:
+    """Read a checkpoint; raise CheckpointError naming what is wrong."""
+    from safetensors import safe_open
+
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except Exception as err:
+        raise CheckpointError(f"{path}: not a safetensors checkpoint ({err})") from err
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a MemoryTalker checkpoint (format={meta.get('format')!r})")
+    version = meta.get("format_version")
+    if version != str(FORMAT_VERSION):
+        raise CheckpointError(
+            f"{path}: checkpoint format version {version} is not supported (this build reads {FORMAT_VERSION})")
+    try:
+        cfg = model_config_from_dict(json.loads(meta["model_config"]), where=f"{path}: model_config")
+        info = json.loads(meta.get("info", "{}"))
+    except (KeyError, json.JSONDecodeError, MemoryTalkerError) as err:
+        raise CheckpointError(f"{path}: broken model config ({err})") from err
+    if "asset.template" not in tensors:
+        raise CheckpointError(f"{path}: the checkpoint has no neutral template (asset.template)")
+    template = tensors.pop("asset.template").numpy().astype(np.float32)
+    tri = tensors.pop("asset.triangles", None)
+    if template.shape != (cfg.n_vertices, 3):
+        raise CheckpointError(
+            f"{path}: template has shape {template.shape} but the model expects ({cfg.n_vertices}, 3)")
+    state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    return Checkpoint(cfg, state, template, None if tri is None else tri.numpy().astype(np.int32),
+                      info, path, sha256_file(path))
+
+
+def build_model(ckpt: Checkpoint):
+    """A MemoryTalker in eval mode with the checkpoint's weights; shape mismatches named."""
+    from memorytalker.model import MemoryTalker
+
+    model = MemoryTalker(ckpt.config)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(ckpt.state_dict))
+    unexpected = sorted(set(ckpt.state_dict) - set(expected))
+    wrong = [f"{k}: checkpoint {tuple(ckpt.state_dict[k].shape)} vs model {tuple(v.shape)}"
+             for k, v in expected.items() if k in ckpt.state_dict and ckpt.state_dict[k].shape != v.shape]
+    problems = []
+    if missing:
+        problems.append(f"missing weights {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+    if unexpected:
+        problems.append(f"unexpected weights {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}")
+    if wrong:
+        problems.append("shape mismatch " + "; ".join(wrong[:5]))
+    if problems:
+        raise CheckpointError(f"{ckpt.path}: checkpoint does not fit its config: " + "; ".join(problems))
+    model.load_state_dict(ckpt.state_dict)
+    return model.eval()

@@ -1,0 +1,130 @@
+"""Configuration dataclasses, serialised as JSON into every checkpoint.
+
+``ModelConfig`` fixes every shape of the network; ``TrainConfig`` the optimisation of one
+stage. Both round-trip through :func:`to_dict` / ``from_dict`` (unknown keys are an error so a
+typo in a config file does not pass silently).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from memorytalker.errors import MemoryTalkerError
+
+WHISPER_TINY_SHA256: str | None = None  # pinned by memorytalker.backbones.whisper
+
+
+@dataclass
+class BackboneConfig:
+    """Which content backbone makes the hidden states (T50, d) the content head reads."""
+
+    name: str = "whisper-tiny"       # "whisper-tiny" | "hubert"
+    path: str | None = None          # hubert: local dir; whisper: None = packaged model.bin
+    sha256: str | None = None        # expected hash of the weights file (checked at load)
+    hidden_dim: int = 384            # d
+    finetune: bool = False           # train the transformer (CNN front end always frozen)
+    layer: int | None = None         # hidden layer to return; None = last
+
+
+@dataclass
+class StyleEncoderConfig:
+    """AdaIN-VC-like speaker encoder on the log-mel spectrogram (sized for CPU by default)."""
+
+    n_mels: int = 80
+    bank_size: int = 8               # conv bank kernels 1..bank_size
+    bank_channels: int = 32
+    channels: int = 128              # residual conv blocks
+    n_conv_blocks: int = 6           # stride 2 on alternate blocks
+    n_dense_blocks: int = 6
+    embedding: int = 256             # Linear -> 256, then f_s = Linear(256 -> n)
+    dropout: float = 0.0
+
+
+@dataclass
+class ModelConfig:
+    """Every shape of the MemoryTalker network."""
+
+    n_vertices: int
+    n_slots: int = 32                # n (= content head vocabulary)
+    channels: int = 96               # c
+    kappa: float = 16.0              # address sharpness
+    heads: int = 4
+    layers: int = 1
+    ffn: int = 192
+    dropout: float = 0.1
+    fps: float = 30.0
+    period: int = 30                 # periodic positional encoding period (frames)
+    max_frames: int = 600            # PPE table length; longer clips wrap around (periodic)
+    frames_per_content: int = 1      # alignment mask: content frames per mesh frame (BIWI: 2)
+    teacher_forcing: bool = True     # stage-1 second decoder pass with E_m(gt)
+    head: str = "phone"              # "phone" (trained as phone recogniser) | "motion" (release)
+    no_memory: bool = False          # ablation: decoder on text features only
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    style: StyleEncoderConfig = field(default_factory=StyleEncoderConfig)
+    slot_labels: list[str] | None = None
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation of one stage (defaults sized for 2 CPU cores)."""
+
+    stage: int = 1
+    lr: float = 1e-3
+    epochs: int = 30
+    batch_size: int = 8
+    seed: int = 0
+    weight_mse: float = 1.0
+    weight_vel: float = 1.0
+    weight_mem: float = 0.01
+    weight_align: float = 0.01
+    weight_lip: float = 0.01
+    weight_style: float = 0.01
+    weight_phone: float = 1.0        # content-head phone cross-entropy (head="phone")
+    triplet_margin: float = 1.0
+    grad_clip: float = 1.0
+    checkpoint_every: int = 5        # epochs
+    num_threads: int = 2
+    max_train_utterances: int | None = None
+
+
+def to_dict(cfg: Any) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def _from_dict(cls, data: dict, where: str):
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(names)
+    if unknown:
+        raise MemoryTalkerError(f"{where}: unknown {cls.__name__} field(s) {sorted(unknown)}")
+    kwargs = {}
+    for key, value in data.items():
+        sub = {"backbone": BackboneConfig, "style": StyleEncoderConfig}.get(key)
+        if cls is ModelConfig and sub is not None and isinstance(value, dict):
+            value = _from_dict(sub, value, f"{where}.{key}")
+        kwargs[key] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as err:
+        raise MemoryTalkerError(f"{where}: {err}") from err
+
+
+def model_config_from_dict(data: dict, where: str = "model config") -> ModelConfig:
+    return _from_dict(ModelConfig, data, where)
+
+
+def train_config_from_dict(data: dict, where: str = "train config") -> TrainConfig:
+    return _from_dict(TrainConfig, data, where)
+
+
+def load_json(path: str | Path) -> dict:
+    p = Path(path)
+    try:
+        return json.loads(p.read_text())
+    except FileNotFoundError:
+        raise MemoryTalkerError(f"{p}: no such config file") from None
+    except json.JSONDecodeError as err:
+        raise MemoryTalkerError(f"{p}: not valid JSON ({err})") from err

@@ -1,0 +1,33 @@
+"""Exceptions whose message is shown to the user as it is (CLI stderr, GUI dialog).
+
+Every error raised for bad input derives from :class:`MemoryTalkerError`, so the CLI and the
+GUI catch one type and show ``str(err)``; anything else is a bug.
+"""
+
+
+class MemoryTalkerError(Exception):
+    """Base class: a problem with the user's input or environment, with a clear message."""
+
+
+class AudioError(MemoryTalkerError):
+    """Audio that cannot be read or used (not audio, empty, NaN, too long...)."""
+
+
+class CheckpointError(MemoryTalkerError):
+    """A checkpoint that cannot be read or does not fit (shapes, version, backbone)."""
+
+
+class TemplateError(MemoryTalkerError):
+    """A neutral template that cannot be read or does not fit the model's vertex count."""
+
+
+class BackboneError(MemoryTalkerError):
+    """A content backbone that cannot be loaded (missing package, wrong file, bad hash)."""
+
+
+class DatasetError(MemoryTalkerError):
+    """A dataset on disk that is incomplete or inconsistent."""
+
+
+class ExportError(MemoryTalkerError):
+    """An export that cannot be written (unwritable path, full disk, cancelled)."""

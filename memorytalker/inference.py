@@ -1,0 +1,240 @@
+"""Inference: audio -> an immutable per-clip result with every internal the debugger shows.
+
+The work is split in two so that overrides are cheap:
+
+* :meth:`Engine.encode` runs the backbone, the content head and the style encoder once per
+  clip and returns :class:`ClipFeatures` (cached by the session);
+* :meth:`Engine.decode` stylises the memory (with :class:`Overrides`) and runs the decoder:
+  every field of the :class:`InferenceResult` comes from that very pass.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+import numpy as np
+
+from memorytalker.audio import SAMPLE_RATE, log_mel, n_frames_for, validate_waveform
+from memorytalker.errors import CheckpointError, TemplateError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Overrides:
+    """User overrides applied at decode time."""
+
+    style_scale: float | None = None                    # replaces the predicted scalar
+    slot_weights: tuple[tuple[int, float], ...] = ()    # (slot, weight) replaces w_s[slot]
+    generic: bool = False                               # stage-1 memory, no stylisation
+
+    def with_slot(self, slot: int, weight: float | None) -> "Overrides":
+        """A copy with slot ``slot`` set to ``weight`` (None removes that override)."""
+        kept = tuple((s, w) for s, w in self.slot_weights if s != slot)
+        if weight is not None:
+            kept = tuple(sorted(kept + ((int(slot), float(weight)),)))
+        return Overrides(self.style_scale, kept, self.generic)
+
+    def to_dict(self) -> dict:
+        return {"style_scale": self.style_scale,
+                "slot_weights": {str(s): w for s, w in self.slot_weights},
+                "generic": self.generic}
+
+
+@dataclass(frozen=True)
+class ClipFeatures:
+    """The expensive, override-independent part of one clip (torch tensors, batch 1)."""
+
+    hidden: Any            # (T, d) backbone features at fps
+    mel: Any               # (F, 80) log-mel
+    content: Any           # ContentOutput with (1, T, ...) tensors
+    style: Any             # StyleOutput with (1, ...) tensors
+    n_frames: int
+    duration_s: float
+    timings: Mapping[str, float] = field(default_factory=dict)
+
+
+def _ro(a) -> np.ndarray:
+    arr = np.array(a, dtype=np.float32, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class InferenceResult:
+    """One clip's animation and internals; arrays are read-only numpy float32."""
+
+    vertices: np.ndarray               # (T, V, 3) metres
+    template: np.ndarray               # (V, 3)
+    fps: float
+    content_logits: np.ndarray         # (T, n)
+    key_address: np.ndarray            # (T, n)
+    style_features: np.ndarray         # (n,) f_s
+    predicted_style_weights: np.ndarray  # (n,) sigmoid(f_s) * predicted scale
+    style_weights: np.ndarray          # (n,) used (after overrides; ones if generic)
+    predicted_style_scale: float
+    style_scale: float
+    stylised_memory: np.ndarray        # (n, c)
+    generic_memory: np.ndarray         # (n, c)
+    retrieved: np.ndarray              # (T, c) fed to the decoder
+    generic_retrieved: np.ndarray      # (T, c) key_address @ generic memory
+    value_address: np.ndarray | None   # (T, n) when ground truth was given
+    overrides: Overrides
+    timings: Mapping[str, float]
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return self.n_frames / self.fps
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """(T, V, 3) displacement from the template."""
+        return self.vertices - self.template[None]
+
+
+class Engine:
+    """A loaded model + backbone + template, ready to animate audio."""
+
+    def __init__(self, model, checkpoint, backbone=None) -> None:
+        self.model = model
+        self.checkpoint = checkpoint
+        self.config = checkpoint.config
+        self.checkpoint_path: Path | None = checkpoint.path
+        self.checkpoint_sha256: str | None = checkpoint.sha256
+        self.template: np.ndarray = np.asarray(checkpoint.template, dtype=np.float32)
+        self.triangles: np.ndarray | None = checkpoint.triangles
+        n = self.config.n_slots
+        labels = self.config.slot_labels or []
+        self.slot_labels: list[str] = [labels[i] if i < len(labels) else f"slot {i}" for i in range(n)]
+        self._backbone = backbone
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path | None = None, *, backbone=None) -> "Engine":
+        """Load a checkpoint (None: the bundled default). Raises CheckpointError."""
+        from memorytalker.checkpoint import build_model, load_checkpoint
+        from memorytalker.paths import default_checkpoint
+
+        if path is None:
+            path = default_checkpoint()
+            if not Path(path).exists():
+                raise CheckpointError(
+                    f"the bundled default checkpoint {path} is missing; pass --checkpoint")
+        ckpt = load_checkpoint(path)
+        return cls(build_model(ckpt), ckpt, backbone)
+
+    # -- backbone --------------------------------------------------------------------------
+    @property
+    def backbone(self):
+        """The content backbone, loaded on first use and checked against the checkpoint."""
+        if self._backbone is None:
+            from memorytalker.backbones import load_backbone
+
+            self._backbone = load_backbone(self.config.backbone)
+        bb = self._backbone
+        if bb.hidden_dim != self.config.backbone.hidden_dim:
+            raise CheckpointError(
+                f"{self.checkpoint_path}: the model expects {self.config.backbone.hidden_dim}-d "
+                f"features from backbone {self.config.backbone.name!r}, but the loaded backbone "
+                f"{bb.name!r} gives {bb.hidden_dim}-d")
+        return bb
+
+    def describe(self) -> dict:
+        return {"checkpoint": str(self.checkpoint_path), "sha256": self.checkpoint_sha256,
+                "backbone": self.config.backbone.name, "n_slots": self.config.n_slots,
+                "n_vertices": self.config.n_vertices, "stage": self.checkpoint.info.get("stage")}
+
+    def set_template(self, template: np.ndarray, name: str = "template") -> None:
+        """Use another neutral face (V, 3); TemplateError if it does not fit the model."""
+        t = np.asarray(template, dtype=np.float32)
+        if t.shape != (self.config.n_vertices, 3):
+            raise TemplateError(
+                f"{name}: template has shape {t.shape}, but the model animates "
+                f"({self.config.n_vertices}, 3) vertices")
+        if not np.all(np.isfinite(t)):
+            raise TemplateError(f"{name}: template has NaN or infinite coordinates")
+        self.template = t
+
+    # -- inference -------------------------------------------------------------------------
+    def encode(self, wav: np.ndarray, sr: int = SAMPLE_RATE) -> ClipFeatures:
+        """Backbone + content head + style encoder for one clip (the cached part)."""
+        import torch
+
+        from memorytalker.backbones import to_frames
+
+        wav = validate_waveform(wav, sr)
+        n_frames = n_frames_for(wav.size, self.config.fps)
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            hidden50 = self.backbone.hidden_states(wav)
+            hidden = to_frames(hidden50, n_frames * self.config.frames_per_content)
+            t1 = time.perf_counter()
+            content = self.model.content(hidden.unsqueeze(0))
+            t2 = time.perf_counter()
+            mel = torch.from_numpy(log_mel(wav))
+            style = self.model.style(mel.unsqueeze(0))
+            t3 = time.perf_counter()
+        return ClipFeatures(hidden, mel, content, style, n_frames, wav.size / SAMPLE_RATE,
+                            MappingProxyType({"backbone": t1 - t0, "content": t2 - t1, "style": t3 - t2}))
+
+    def decode(self, clip: ClipFeatures, overrides: Overrides = Overrides(), *,
+               gt_vertices: np.ndarray | None = None) -> InferenceResult:
+        """Stylise + decode on cached features; every field comes from this one pass."""
+        import torch
+
+        model = self.model
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            predicted = model.style_weights(clip.style)[0]
+            pred_scale = float(clip.style.scale[0])
+            n = self.config.n_slots
+            if overrides.generic:
+                weights = torch.ones(n)
+                scale = 1.0
+            else:
+                scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
+                weights = model.style_weights(clip.style, scale)[0].clone()
+                for slot, w in overrides.slot_weights:
+                    if not 0 <= slot < n:
+                        raise ValueError(f"slot {slot} out of range 0..{n - 1}")
+                    weights[slot] = float(w)
+            memory = model.memory.memory
+            stylised = memory * weights[:, None]
+            out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))
+            key = clip.content.key_address[0]
+            template = torch.from_numpy(self.template)
+            vertices = template[None] + out.offsets[0]
+            value = None
+            if gt_vertices is not None:
+                gt = torch.as_tensor(np.asarray(gt_vertices, dtype=np.float32))
+                t = min(gt.shape[0], clip.n_frames)
+                motion = model.encode_motion((gt[:t] - template[None]).unsqueeze(0))
+                value = model.memory.value_address(motion)[0].numpy()
+        timings = dict(clip.timings)
+        timings["decode"] = time.perf_counter() - t0
+        return InferenceResult(
+            vertices=_ro(vertices), template=_ro(self.template), fps=float(self.config.fps),
+            content_logits=_ro(clip.content.logits[0]), key_address=_ro(key),
+            style_features=_ro(clip.style.features[0]), predicted_style_weights=_ro(predicted),
+            style_weights=_ro(weights), predicted_style_scale=pred_scale, style_scale=float(scale),
+            stylised_memory=_ro(stylised), generic_memory=_ro(memory), retrieved=_ro(out.retrieved[0]),
+            generic_retrieved=_ro(key @ memory), value_address=None if value is None else _ro(value),
+            overrides=overrides, timings=MappingProxyType(timings))
+
+    def infer(self, wav: np.ndarray, overrides: Overrides = Overrides(), sr: int = SAMPLE_RATE,
+              *, gt_vertices: np.ndarray | None = None) -> InferenceResult:
+        """encode + decode in one call."""
+        return self.decode(self.encode(wav, sr), overrides, gt_vertices=gt_vertices)
+
+    def infer_file(self, path: str | Path, overrides: Overrides = Overrides()) -> InferenceResult:
+        from memorytalker.audio import load_audio
+
+        return self.infer(load_audio(path), overrides)

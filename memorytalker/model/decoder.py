@@ -1,0 +1,66 @@
+"""Periodic positional encoding, the alignment mask and the one-pass transformer decoder."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+class PeriodicPositionalEncoding(nn.Module):
+    """Sinusoidal encoding that repeats every ``period`` frames (FaceFormer's PPE).
+
+    Because the code is periodic it is computed for any length on the fly: no table to
+    overflow, so long clips never crash (the release's 600-frame table did).
+    """
+
+    def __init__(self, channels: int, period: int) -> None:
+        super().__init__()
+        pos = torch.arange(period, dtype=torch.float32)[:, None]
+        div = torch.exp(torch.arange(0, channels, 2, dtype=torch.float32) * (-math.log(10000.0) / channels))
+        pe = torch.zeros(period, channels)
+        pe[:, 0::2] = torch.sin(pos * div)
+        pe[:, 1::2] = torch.cos(pos * div)[:, : channels // 2]
+        self.register_buffer("pe", pe, persistent=False)
+        self.period = period
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x (B, T, c) -> x + PPE[t mod period]."""
+        t = x.shape[1]
+        idx = torch.arange(t, device=x.device) % self.period
+        return x + self.pe[idx].unsqueeze(0)
+
+
+def alignment_mask(n_frames: int, n_content: int, frames_per_content: int = 1,
+                   device: torch.device | None = None) -> torch.Tensor:
+    """(T, S) bool mask, True = blocked: decoder frame t sees only its own content frame(s).
+
+    With ``frames_per_content = k`` frame t sees content frames k*t .. k*t+k-1 (BIWI at
+    25 fps over a 50 Hz stream uses k = 2).
+    """
+    t = torch.arange(n_frames, device=device)[:, None]
+    s = torch.arange(n_content, device=device)[None, :]
+    allowed = (s >= t * frames_per_content) & (s < (t + 1) * frames_per_content)
+    return ~allowed
+
+
+class MotionDecoder(nn.Module):
+    """Transformer decoder (no causal mask, one pass) + zero-initialised vertex head."""
+
+    def __init__(self, channels: int, heads: int, ffn: int, layers: int, dropout: float,
+                 n_vertices: int) -> None:
+        super().__init__()
+        layer = nn.TransformerDecoderLayer(channels, heads, ffn, dropout, batch_first=True)
+        self.decoder = nn.TransformerDecoder(layer, layers)
+        self.head = nn.Linear(channels, 3 * n_vertices)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+
+    def forward(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
+                padding_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V)."""
+        # No memory padding mask: the alignment mask already keeps every frame on its own
+        # content frame, and a fully blocked row would turn into NaN.
+        y = self.decoder(tgt, memory, memory_mask=memory_mask, tgt_key_padding_mask=padding_mask)
+        return self.head(y)

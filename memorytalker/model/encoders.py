@@ -1,0 +1,92 @@
+"""Motion encoder E_m (vertex offsets -> memory channels) and style encoder E_s (log-mel)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from memorytalker.config import StyleEncoderConfig
+
+
+class MotionEncoder(nn.Module):
+    """E_m: per-frame Linear(3V -> c) on (vertices - template), (B, T, V, 3) -> (B, T, c)."""
+
+    def __init__(self, n_vertices: int, channels: int) -> None:
+        super().__init__()
+        self.proj = nn.Linear(3 * n_vertices, channels)
+
+    def forward(self, offsets: torch.Tensor) -> torch.Tensor:
+        b, t = offsets.shape[:2]
+        return self.proj(offsets.reshape(b, t, -1))
+
+
+class _ConvBlock(nn.Module):
+    def __init__(self, channels: int, stride: int, dropout: float) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv1d(channels, channels, 3, padding=1)
+        self.conv2 = nn.Conv1d(channels, channels, 3, padding=1, stride=stride)
+        self.stride = stride
+        self.dropout = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.conv2(self.dropout(F.relu(self.conv1(F.relu(x)))))
+        if self.stride > 1:
+            x = F.avg_pool1d(x, self.stride, ceil_mode=True)
+        return x[..., : y.shape[-1]] + y
+
+
+class _DenseBlock(nn.Module):
+    def __init__(self, channels: int, dropout: float) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(channels, channels)
+        self.fc2 = nn.Linear(channels, channels)
+        self.dropout = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.fc2(self.dropout(F.relu(self.fc1(F.relu(x)))))
+
+
+class StyleEncoder(nn.Module):
+    """AdaIN-VC-like speaker encoder: log-mel (B, F, n_mels) -> style features f_s (B, n).
+
+    Conv bank (kernels 1..K) -> 1x1 conv -> residual conv blocks (stride 2 on alternate
+    blocks) -> masked global average pool -> residual dense blocks -> Linear -> embedding ->
+    Linear(embedding -> n).
+    """
+
+    def __init__(self, cfg: StyleEncoderConfig, n_slots: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.bank = nn.ModuleList(
+            nn.Conv1d(cfg.n_mels, cfg.bank_channels, k) for k in range(1, cfg.bank_size + 1))
+        self.mix = nn.Conv1d(cfg.n_mels + cfg.bank_size * cfg.bank_channels, cfg.channels, 1)
+        self.blocks = nn.ModuleList(
+            _ConvBlock(cfg.channels, 2 if i % 2 == 1 else 1, cfg.dropout)
+            for i in range(cfg.n_conv_blocks))
+        self.dense = nn.ModuleList(_DenseBlock(cfg.channels, cfg.dropout) for _ in range(cfg.n_dense_blocks))
+        self.embed = nn.Linear(cfg.channels, cfg.embedding)
+        self.to_slots = nn.Linear(cfg.embedding, n_slots)
+
+    def forward(self, mel: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
+        """mel (B, F, n_mels) in dB, lengths (B,) valid mel frames -> f_s (B, n)."""
+        x = mel.transpose(1, 2)  # (B, n_mels, F)
+        # Loudness is a style cue: normalise by a fixed dB offset, not per-utterance statistics.
+        x = (x + 40.0) / 40.0
+        feats = [x]
+        for k, conv in enumerate(self.bank, start=1):
+            left, right = (k - 1) // 2, k // 2
+            feats.append(F.relu(conv(F.pad(x, (left, right), mode="replicate"))))
+        h = self.mix(torch.cat(feats, dim=1))
+        for block in self.blocks:
+            h = block(h)
+        if lengths is None:
+            pooled = h.mean(dim=-1)
+        else:
+            scale = mel.shape[1] / h.shape[-1]
+            valid = torch.clamp(torch.ceil(lengths.float() / scale), min=1)
+            mask = torch.arange(h.shape[-1], device=h.device)[None, :] < valid[:, None]
+            pooled = (h * mask[:, None, :]).sum(-1) / valid[:, None]
+        for block in self.dense:
+            pooled = block(pooled)
+        return self.to_slots(F.relu(self.embed(pooled)))

@@ -1,0 +1,118 @@
+"""The MemoryTalker network, split so that each part can be cached or re-run on its own.
+
+    content(hidden)            -> ContentOutput  (logits, key address, text features)
+    style(mel)                 -> StyleOutput    (f_s, predicted scale)
+    style_weights(style, ...)  -> w_s (B, n) with overrides
+    decode(content, weights)   -> vertices offsets + retrieved features
+
+Training losses are computed in ``memorytalker.train`` from these parts; inference uses them
+through ``memorytalker.inference.Engine``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from memorytalker.config import ModelConfig
+from memorytalker.model.decoder import MotionDecoder, PeriodicPositionalEncoding, alignment_mask
+from memorytalker.model.encoders import MotionEncoder, StyleEncoder
+from memorytalker.model.memory import MotionMemory
+
+
+@dataclass
+class ContentOutput:
+    logits: torch.Tensor        # (B, T, n) content logits ("text representation")
+    key_address: torch.Tensor   # (B, T, n)
+    text_features: torch.Tensor  # (B, T, c) f_txt = Linear(n -> c)(logits)
+
+
+@dataclass
+class StyleOutput:
+    features: torch.Tensor      # (B, n) f_s
+    scale: torch.Tensor         # (B,) predicted scalar scale(f_s)
+
+
+@dataclass
+class DecodeOutput:
+    offsets: torch.Tensor       # (B, T, V, 3) metres, added to the template
+    retrieved: torch.Tensor     # (B, T, c) recalled memory features fed to the decoder
+
+
+class MemoryTalker(nn.Module):
+    """Content head + motion memory + motion/style encoders + decoder."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        n, c = cfg.n_slots, cfg.channels
+        self.content_head = nn.Linear(cfg.backbone.hidden_dim, n)
+        self.text_proj = nn.Linear(n, c)
+        self.memory = MotionMemory(n, c, cfg.kappa)
+        self.motion_encoder = MotionEncoder(cfg.n_vertices, c)
+        self.style_encoder = StyleEncoder(cfg.style, n)
+        self.scale_head = nn.Linear(n, 1, bias=False)
+        self.style_projection = nn.Sequential(nn.Linear(n, 64), nn.ReLU(), nn.Linear(64, 64))
+        self.fuse = nn.Linear(2 * c, c)
+        self.ppe = PeriodicPositionalEncoding(c, cfg.period)
+        self.decoder = MotionDecoder(c, cfg.heads, cfg.ffn, cfg.layers, cfg.dropout, cfg.n_vertices)
+
+    # -- content -------------------------------------------------------------------------
+    def content(self, hidden: torch.Tensor) -> ContentOutput:
+        """hidden (B, T, d) backbone features at the mesh fps -> ContentOutput."""
+        logits = self.content_head(hidden)
+        return ContentOutput(logits, self.memory.key_address(logits), self.text_proj(logits))
+
+    # -- style ---------------------------------------------------------------------------
+    def style(self, mel: torch.Tensor, lengths: torch.Tensor | None = None) -> StyleOutput:
+        """mel (B, F, 80) dB -> f_s (B, n) and the predicted scale (B,)."""
+        f_s = self.style_encoder(mel, lengths)
+        return StyleOutput(f_s, self.scale_head(f_s).squeeze(-1))
+
+    @staticmethod
+    def style_weights(style: StyleOutput, scale: torch.Tensor | float | None = None) -> torch.Tensor:
+        """w_s = sigmoid(f_s) * scale, (B, n); ``scale`` overrides the predicted scalar."""
+        s = style.scale if scale is None else torch.as_tensor(scale, dtype=style.features.dtype)
+        if s.dim() == 0:
+            s = s.expand(style.features.shape[0])
+        return torch.sigmoid(style.features) * s.unsqueeze(-1)
+
+    # -- decode --------------------------------------------------------------------------
+    def decode(self, content: ContentOutput, weights: torch.Tensor | None = None,
+               padding_mask: torch.Tensor | None = None,
+               recalled: torch.Tensor | None = None) -> DecodeOutput:
+        """Stylise the memory with ``weights`` (B, n) (None = generic stage-1 memory), recall
+        with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
+        teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
+        only by the memory and alignment losses."""
+        if recalled is None:
+            if self.cfg.no_memory:
+                recalled = torch.zeros_like(content.text_features)
+            else:
+                memory = self.memory.memory.detach()
+                if weights is not None:
+                    memory = MotionMemory.stylise(memory, weights)
+                recalled = MotionMemory.recall(content.key_address, memory)
+        fused = self.ppe(self.fuse(torch.cat([content.text_features, recalled], dim=-1)))
+        b, t = fused.shape[:2]
+        mask = alignment_mask(t, content.text_features.shape[1], self.cfg.frames_per_content,
+                              device=fused.device)
+        out = self.decoder(fused, content.text_features, mask, padding_mask)
+        return DecodeOutput(out.reshape(b, t, -1, 3), recalled)
+
+    def encode_motion(self, offsets: torch.Tensor) -> torch.Tensor:
+        """E_m: (B, T, V, 3) ground-truth offsets -> (B, T, c)."""
+        return self.motion_encoder(offsets)
+
+    def parameter_counts(self) -> dict[str, int]:
+        """Parameters per component (for the benchmark and the model card)."""
+        parts = {
+            "content_head": [self.content_head, self.text_proj],
+            "memory": [self.memory],
+            "motion_encoder": [self.motion_encoder],
+            "style_encoder": [self.style_encoder, self.scale_head, self.style_projection],
+            "decoder": [self.fuse, self.decoder],
+        }
+        return {k: sum(p.numel() for m in mods for p in m.parameters()) for k, mods in parts.items()}

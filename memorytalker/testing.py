@@ -1,0 +1,73 @@
+"""Tiny, randomly initialised but real models for tests and benchmarks (nothing downloaded).
+
+``tiny_checkpoint(dir)`` writes a tiny random HuBERT (transformers) to ``dir/hubert`` and a
+small MemoryTalker checkpoint on the bundled face asset (or a given template) to
+``dir/tiny.safetensors``, so tests run the real code path end to end in a second or two.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def tiny_hubert_dir(path: str | Path, hidden: int = 32) -> Path:
+    """Save a tiny random ``HubertModel`` (50 Hz, ``hidden``-d) to ``path``; returns it."""
+    import torch
+    from transformers import HubertConfig, HubertModel
+
+    path = Path(path)
+    if (path / "config.json").exists():
+        return path
+    torch.manual_seed(0)
+    cfg = HubertConfig(
+        hidden_size=hidden, num_hidden_layers=2, num_attention_heads=2, intermediate_size=2 * hidden,
+        conv_dim=(16, 16, 16, 16, 16, 16, 16), conv_stride=(5, 2, 2, 2, 2, 2, 2),
+        conv_kernel=(10, 3, 3, 3, 3, 2, 2), num_conv_pos_embeddings=16, num_conv_pos_embedding_groups=2,
+        vocab_size=8)
+    HubertModel(cfg).save_pretrained(str(path))
+    return path
+
+
+def tiny_model_config(n_vertices: int, hubert_dir: str | Path, hidden: int = 32, n_slots: int = 8,
+                      slot_labels: list[str] | None = None):
+    from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig
+
+    return ModelConfig(
+        n_vertices=n_vertices, n_slots=n_slots, channels=16, kappa=4.0, heads=2, ffn=32, dropout=0.0,
+        backbone=BackboneConfig(name="hubert", path=str(hubert_dir), hidden_dim=hidden),
+        style=StyleEncoderConfig(bank_size=2, bank_channels=4, channels=16, n_conv_blocks=2,
+                                 n_dense_blocks=1, embedding=16),
+        slot_labels=slot_labels or [f"s{i}" for i in range(n_slots)])
+
+
+def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
+                    triangles: np.ndarray | None = None, seed: int = 0,
+                    output_scale: float = 0.002) -> Path:
+    """Write a tiny random checkpoint whose output head is NOT zero (so the face moves).
+
+    Args:
+        template: (V, 3) neutral face; default: the bundled face asset's neutral.
+        output_scale: std of the random output-head weights (metres per unit feature).
+    """
+    import torch
+
+    from memorytalker.checkpoint import save_checkpoint
+    from memorytalker.model import MemoryTalker
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    if template is None:
+        from memorytalker.face import load_face_asset
+
+        asset = load_face_asset()
+        template, triangles = asset.neutral, asset.triangles
+    hub = tiny_hubert_dir(directory / "hubert")
+    torch.manual_seed(seed)
+    model = MemoryTalker(tiny_model_config(len(template), hub))
+    with torch.no_grad():
+        model.decoder.head.weight.normal_(0.0, output_scale)
+    path = directory / "tiny.safetensors"
+    save_checkpoint(path, model, template, triangles, info={"stage": 0, "note": "tiny random test model"})
+    return path
