@@ -52,6 +52,7 @@ class ModelConfig:
     n_slots: int = 32                # n (= content head vocabulary)
     channels: int = 96               # c
     kappa: float = 16.0              # address sharpness
+    key_kappa: float | None = None   # key-address sharpness; None = kappa
     heads: int = 4
     layers: int = 1
     ffn: int = 192

@@ -60,6 +60,8 @@ class ClipFeatures:
 
 
 def _ro(a) -> np.ndarray:
+    if hasattr(a, "detach"):
+        a = a.detach().cpu().numpy()
     arr = np.array(a, dtype=np.float32, copy=True)
     arr.setflags(write=False)
     return arr
@@ -164,30 +166,51 @@ class Engine:
         self.template = t
 
     # -- inference -------------------------------------------------------------------------
-    def encode(self, wav: np.ndarray, sr: int = SAMPLE_RATE) -> ClipFeatures:
-        """Backbone + content head + style encoder for one clip (the cached part)."""
+    def encode(self, wav: np.ndarray, sr: int = SAMPLE_RATE, *, n_frames: int | None = None) -> ClipFeatures:
+        """Backbone + content head + style encoder for one clip (the cached part).
+
+        ``n_frames`` forces the mesh frame count (e.g. a ground-truth sequence's length);
+        by default it follows the audio duration at the model's fps.
+        """
         import torch
 
         from memorytalker.backbones import to_frames
 
         wav = validate_waveform(wav, sr)
-        n_frames = n_frames_for(wav.size, self.config.fps)
+        if n_frames is None:
+            n_frames = n_frames_for(wav.size, self.config.fps)
         t0 = time.perf_counter()
         with torch.inference_mode():
             hidden50 = self.backbone.hidden_states(wav)
             hidden = to_frames(hidden50, n_frames * self.config.frames_per_content)
+        mel = torch.from_numpy(log_mel(wav))
+        return self.features_from(hidden, mel, wav.size / SAMPLE_RATE,
+                                  {"backbone": time.perf_counter() - t0})
+
+    def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None
+                      ) -> ClipFeatures:
+        """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80)."""
+        import torch
+
+        timings = dict(timings or {})
+        with torch.inference_mode():
             t1 = time.perf_counter()
-            content = self.model.content(hidden.unsqueeze(0))
+            content = self.model.content(hidden.float().unsqueeze(0))
             t2 = time.perf_counter()
-            mel = torch.from_numpy(log_mel(wav))
-            style = self.model.style(mel.unsqueeze(0))
+            style = self.model.style(mel.float().unsqueeze(0))
             t3 = time.perf_counter()
-        return ClipFeatures(hidden, mel, content, style, n_frames, wav.size / SAMPLE_RATE,
-                            MappingProxyType({"backbone": t1 - t0, "content": t2 - t1, "style": t3 - t2}))
+        timings.update({"content": t2 - t1, "style": t3 - t2})
+        n_frames = hidden.shape[0] // self.config.frames_per_content
+        return ClipFeatures(hidden, mel, content, style, n_frames, duration_s, MappingProxyType(timings))
 
     def decode(self, clip: ClipFeatures, overrides: Overrides = Overrides(), *,
+               template: np.ndarray | None = None,
                gt_vertices: np.ndarray | None = None) -> InferenceResult:
-        """Stylise + decode on cached features; every field comes from this one pass."""
+        """Stylise + decode on cached features; every field comes from this one pass.
+
+        ``template`` (V, 3) replaces the engine's neutral face for this call (e.g. a dataset
+        speaker's template); ``gt_vertices`` (T, V, 3) adds the value address.
+        """
         import torch
 
         model = self.model
@@ -210,7 +233,8 @@ class Engine:
             stylised = memory * weights[:, None]
             out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))
             key = clip.content.key_address[0]
-            template = torch.from_numpy(self.template)
+            neutral = self.template if template is None else np.asarray(template, dtype=np.float32)
+            template = torch.from_numpy(neutral)
             vertices = template[None] + out.offsets[0]
             value = None
             if gt_vertices is not None:
@@ -221,7 +245,7 @@ class Engine:
         timings = dict(clip.timings)
         timings["decode"] = time.perf_counter() - t0
         return InferenceResult(
-            vertices=_ro(vertices), template=_ro(self.template), fps=float(self.config.fps),
+            vertices=_ro(vertices), template=_ro(neutral), fps=float(self.config.fps),
             content_logits=_ro(clip.content.logits[0]), key_address=_ro(key),
             style_features=_ro(clip.style.features[0]), predicted_style_weights=_ro(predicted),
             style_weights=_ro(weights), predicted_style_scale=pred_scale, style_scale=float(scale),

@@ -71,3 +71,51 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
     path = directory / "tiny.safetensors"
     save_checkpoint(path, model, template, triangles, info={"stage": 0, "note": "tiny random test model"})
     return path
+
+
+VOCASET_TINY_SPLIT = {
+    "train": ("FaceTalk_170728_03272_TA", "FaceTalk_170904_00128_TA"),
+    "val": ("FaceTalk_170811_03275_TA",),
+    "test": ("FaceTalk_170809_00138_TA",),
+}
+
+
+def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: float = 1.0,
+                           seed: int = 0) -> Path:
+    """A tiny VOCASET-layout corpus (FaceFormer format, 60 fps source) with real audio.
+
+    Writes ``wav/``, ``vertices_npy/`` ((T60, 3V) float32), ``templates.pkl`` and
+    ``lips.npy`` (lip vertex indices) under ``root``. The motion follows the audio's
+    loudness envelope, so a model can learn something from it. Train subjects have
+    sentences 1-3, val/test subjects sentences 21-22.
+    """
+    import pickle
+
+    import soundfile as sf
+
+    root = Path(root)
+    (root / "wav").mkdir(parents=True, exist_ok=True)
+    (root / "vertices_npy").mkdir(exist_ok=True)
+    rng = np.random.default_rng(seed)
+    templates = {}
+    basis = rng.normal(0, 0.002, (n_vertices, 3)).astype(np.float32)
+    for split, subjects in VOCASET_TINY_SPLIT.items():
+        sentences = (1, 2, 3) if split == "train" else (21, 22)
+        for s_i, subj in enumerate(subjects):
+            templates[subj] = rng.normal(0, 0.05, (n_vertices, 3)).astype(np.float32)
+            gain = 0.5 + 0.5 * s_i
+            for sent in sentences:
+                sr = 16000
+                t = np.arange(int(seconds * sr)) / sr
+                env = 0.5 * (1 + np.sin(2 * np.pi * (1.5 + 0.3 * sent) * t))
+                wav = (gain * 0.3 * env * np.sin(2 * np.pi * (140 + 20 * sent) * t)).astype(np.float32)
+                name = f"{subj}_sentence{sent:02d}"
+                sf.write(root / "wav" / f"{name}.wav", wav, sr)
+                n60 = int(round(seconds * 60))
+                env60 = np.interp(np.arange(n60) / 60.0, t, env).astype(np.float32)
+                verts = templates[subj][None] + gain * env60[:, None, None] * basis[None]
+                np.save(root / "vertices_npy" / f"{name}.npy", verts.reshape(n60, -1))
+    with open(root / "templates.pkl", "wb") as f:
+        pickle.dump(templates, f)
+    np.save(root / "lips.npy", np.arange(min(6, n_vertices)))
+    return root

@@ -13,18 +13,20 @@ from torch import nn
 class MotionMemory(nn.Module):
     """The memory M (n, c) with its two read paths.
 
-    * key address (text side):   K = softmax(kappa * content_logits)
+    * key address (text side):   K = softmax(key_kappa * content_logits)  (key_kappa = kappa
+      unless set: a head trained as a phone recogniser already gives calibrated logits)
     * value address (motion side): V = softmax(kappa * cos(query, M)), query detached
     """
 
-    def __init__(self, n_slots: int, channels: int, kappa: float) -> None:
+    def __init__(self, n_slots: int, channels: int, kappa: float, key_kappa: float | None = None) -> None:
         super().__init__()
         self.kappa = float(kappa)
+        self.key_kappa = float(kappa if key_kappa is None else key_kappa)
         self.memory = nn.Parameter(torch.randn(n_slots, channels) * 0.5)
 
     def key_address(self, logits: torch.Tensor) -> torch.Tensor:
         """(B, T, n) content logits -> (B, T, n) key address."""
-        return torch.softmax(self.kappa * logits, dim=-1)
+        return torch.softmax(self.key_kappa * logits, dim=-1)
 
     def value_address(self, motion_features: torch.Tensor) -> torch.Tensor:
         """(B, T, c) motion-encoder features -> (B, T, n) value address (query detached)."""

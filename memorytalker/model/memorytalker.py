@@ -50,7 +50,7 @@ class MemoryTalker(nn.Module):
         n, c = cfg.n_slots, cfg.channels
         self.content_head = nn.Linear(cfg.backbone.hidden_dim, n)
         self.text_proj = nn.Linear(n, c)
-        self.memory = MotionMemory(n, c, cfg.kappa)
+        self.memory = MotionMemory(n, c, cfg.kappa, cfg.key_kappa)
         self.motion_encoder = MotionEncoder(cfg.n_vertices, c)
         self.style_encoder = StyleEncoder(cfg.style, n)
         self.scale_head = nn.Linear(n, 1, bias=False)

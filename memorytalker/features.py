@@ -1,0 +1,74 @@
+"""Frozen backbone features of a dataset, computed once and cached on disk.
+
+One safetensors file per (corpus, split, backbone): keys ``<id>/hidden`` (T*k, d) float16 at
+the mesh fps (k = frames per content frame) and ``<id>/mel`` (F, 80) float16. The cache is
+keyed by the backbone's description (name + sha256 + layer), so a different backbone never
+reads stale features.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def cache_key(backbone_info: dict, fps_factor: int) -> str:
+    blob = json.dumps({k: backbone_info.get(k) for k in ("name", "sha256", "layer", "hidden_dim", "mode")},
+                      sort_keys=True) + f"|k={fps_factor}|v2"
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def compute_features(seq, backbone, frames_per_content: int = 1):
+    """(hidden (T*k, d) float32 tensor, mel (F, 80) float32 tensor) for one Sequence."""
+    import torch
+
+    from memorytalker.audio import log_mel
+    from memorytalker.backbones import to_frames
+
+    wav = seq.load_audio()
+    with torch.inference_mode():
+        h50 = backbone.hidden_states(wav)
+        hidden = to_frames(h50, seq.n_frames * frames_per_content)
+    return hidden.float(), torch.from_numpy(log_mel(wav))
+
+
+def load_or_compute(dataset, backbone, cache_dir: str | Path, frames_per_content: int = 1,
+                    progress: bool = True) -> dict[str, tuple]:
+    """id -> (hidden, mel) float32 tensors for every sequence of ``dataset``, cached on disk."""
+    from safetensors.torch import load_file, save_file
+    from tqdm import tqdm
+
+    info = backbone.describe()
+    path = Path(cache_dir) / f"features-{dataset.split}-{info.get('name')}-{cache_key(info, frames_per_content)}.safetensors"
+    stored: dict = {}
+    if path.exists():
+        try:
+            stored = load_file(str(path))
+        except Exception as err:  # a broken cache is recomputed, never trusted
+            log.warning("feature cache %s unreadable (%s); recomputing", path, err)
+    out, fresh = {}, {}
+    todo = []
+    for i in range(len(dataset)):
+        sid = dataset.info(i).id
+        if f"{sid}/hidden" in stored:
+            out[sid] = (stored[f"{sid}/hidden"].float(), stored[f"{sid}/mel"].float())
+        else:
+            todo.append(i)
+    for i in tqdm(todo, desc=f"features {dataset.split}", disable=not progress or not todo):
+        seq = dataset[i]
+        hidden, mel = compute_features(seq, backbone, frames_per_content)
+        out[seq.id] = (hidden, mel)
+        fresh[f"{seq.id}/hidden"] = hidden.half().contiguous()
+        fresh[f"{seq.id}/mel"] = mel.half().contiguous()
+    if fresh:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        merged = {**stored, **fresh}
+        tmp = path.with_name(path.name + ".tmp")
+        save_file(merged, str(tmp))
+        tmp.replace(path)
+        log.info("cached %d clips' features in %s", len(fresh), path)
+    return out

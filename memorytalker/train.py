@@ -1,0 +1,663 @@
+"""Two-stage training: stage 1 (memorizing) and stage 2 (animating, style encoder only).
+
+    memorytalker train --stage 1 --config configs/default.json [--resume]
+    memorytalker train --stage 2 --config configs/default.json [--init STAGE1.safetensors]
+
+With ``head = "phone"`` stage 1 starts with step 0: the content head is trained as a
+frame-level phone recogniser on the corpus's exact phone labels (cross-entropy), so slot k
+stands for phone k; it is then frozen. With ``head = "motion"`` (the release's way) the head
+is trained only through the motion losses.
+
+Runs unchanged under ``torchrun --nproc_per_node N`` (DistributedDataParallel; gloo on CPU,
+NCCL on GPUs): each rank takes a strided share of every epoch's batches, rank 0 validates,
+logs and writes checkpoints.
+
+Output folder layout (``out/stage{1,2}/``): ``best.safetensors`` (best on validation, never on
+test), ``last.safetensors``, ``state.pt`` (optimizer/epoch for --resume; plain tensors, read
+with ``weights_only=True``), ``log.jsonl`` (one line per epoch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import random
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from memorytalker.config import (ModelConfig, TrainConfig, load_json, model_config_from_dict,
+                                 train_config_from_dict, to_dict)
+from memorytalker.errors import MemoryTalkerError
+
+log = logging.getLogger(__name__)
+
+
+# ----------------------------------------------------------------------------------------
+# run configuration
+@dataclass
+class RunConfig:
+    """One JSON file: {"data": {...}, "model": {...}, "stage1": {...}, "stage2": {...}, "out": ...}."""
+
+    data_root: str
+    data_kind: str
+    lip_indices: str | None
+    upper_face_indices: str | None
+    model: dict
+    stage1: TrainConfig
+    stage2: TrainConfig
+    head_epochs: int
+    head_lr: float
+    out: str
+    cache_dir: str | None
+
+
+def load_run_config(path: str | Path | None, overrides: dict | None = None) -> RunConfig:
+    raw = load_json(path) if path else {}
+    for k, v in (overrides or {}).items():  # dotted keys: "stage1.epochs": 3
+        node = raw
+        *parents, leaf = k.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = v
+    data = raw.get("data", {})
+    head = raw.get("phone_head", {})
+    return RunConfig(
+        data_root=data.get("root", "data/synth"), data_kind=data.get("kind", "auto"),
+        lip_indices=data.get("lip_indices"), upper_face_indices=data.get("upper_face_indices"),
+        model=raw.get("model", {}),
+        stage1=train_config_from_dict({"stage": 1, **raw.get("stage1", {})}, "stage1"),
+        stage2=train_config_from_dict({"stage": 2, **raw.get("stage2", {})}, "stage2"),
+        head_epochs=int(head.get("epochs", 20)), head_lr=float(head.get("lr", 3e-3)),
+        out=raw.get("out", "runs/default"), cache_dir=data.get("cache_dir"))
+
+
+# ----------------------------------------------------------------------------------------
+# distributed helpers
+@dataclass
+class Dist:
+    rank: int = 0
+    world: int = 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def barrier(self) -> None:
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()
+
+    def mean(self, value: float) -> float:
+        if self.world == 1:
+            return value
+        import torch
+        import torch.distributed as dist
+
+        t = torch.tensor([value], dtype=torch.float64)
+        dist.all_reduce(t)
+        return float(t.item()) / self.world
+
+
+def init_distributed() -> Dist:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return Dist()
+    import torch
+    import torch.distributed as dist
+
+    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    if not dist.is_initialized():
+        dist.init_process_group(backend)
+    if backend == "nccl":
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    return Dist(dist.get_rank(), dist.get_world_size())
+
+
+def device_for(dist_info: Dist):
+    import torch
+
+    if torch.cuda.is_available():
+        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    return torch.device("cpu")
+
+
+def seed_everything(seed: int) -> None:
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+# ----------------------------------------------------------------------------------------
+# data in memory
+@dataclass
+class Clip:
+    id: str
+    subject: str
+    hidden: Any          # (T*k, d) float32
+    mel: Any             # (F, 80) float32
+    offsets: Any         # (T, V, 3) float16 (gt - template)
+    template: Any        # (V, 3) float32
+    phones: Any | None   # (T,) int64
+    style: dict | None
+
+
+def load_clips(dataset, backbone, cache_dir: Path, frames_per_content: int, progress: bool) -> list[Clip]:
+    import torch
+
+    from memorytalker.features import load_or_compute
+
+    feats = load_or_compute(dataset, backbone, cache_dir, frames_per_content, progress)
+    clips = []
+    for i in range(len(dataset)):
+        seq = dataset[i]
+        hidden, mel = feats[seq.id]
+        offsets = torch.from_numpy(np.ascontiguousarray(seq.vertices - seq.template[None])).half()
+        phones = None if seq.phone_labels is None else torch.from_numpy(np.asarray(seq.phone_labels))
+        clips.append(Clip(seq.id, seq.subject, hidden, mel, offsets,
+                          torch.from_numpy(np.asarray(seq.template, dtype=np.float32)), phones, seq.style))
+    return clips
+
+
+@dataclass
+class Batch:
+    hidden: Any      # (B, T*k, d)
+    mel: Any         # (B, F, 80)
+    mel_lengths: Any  # (B,)
+    gt: Any          # (B, T, V, 3) absolute vertices
+    template: Any    # (B, V, 3)
+    mask: Any        # (B, T) bool
+    phones: Any      # (B, T) int64, -100 = ignore
+
+
+def collate(clips: list[Clip], k: int, device) -> Batch:
+    import torch
+
+    b = len(clips)
+    t = max(c.offsets.shape[0] for c in clips)
+    f = max(c.mel.shape[0] for c in clips)
+    v = clips[0].offsets.shape[1]
+    d = clips[0].hidden.shape[1]
+    hidden = torch.zeros(b, t * k, d)
+    mel = torch.full((b, f, clips[0].mel.shape[1]), -100.0)
+    gt = torch.zeros(b, t, v, 3)
+    mask = torch.zeros(b, t, dtype=torch.bool)
+    phones = torch.full((b, t), -100, dtype=torch.long)
+    template = torch.stack([c.template for c in clips])
+    for i, c in enumerate(clips):
+        n = c.offsets.shape[0]
+        hidden[i, : c.hidden.shape[0]] = c.hidden
+        mel[i, : c.mel.shape[0]] = c.mel
+        gt[i, :n] = c.offsets.float() + c.template[None]
+        gt[i, n:] = c.template[None]
+        mask[i, :n] = True
+        if c.phones is not None:
+            phones[i, :n] = c.phones[:n]
+    lengths = torch.tensor([c.mel.shape[0] for c in clips])
+    return Batch(hidden.to(device), mel.to(device), lengths.to(device), gt.to(device),
+                 template.to(device), mask.to(device), phones.to(device))
+
+
+def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffle: bool = True) -> list[list[int]]:
+    order = list(range(n))
+    if shuffle:
+        rng.shuffle(order)
+    chunks = [order[i:i + batch_size] for i in range(0, n, batch_size)]
+    # every rank gets the same number of steps (DDP needs matching collectives)
+    steps = len(chunks) // dist_info.world if dist_info.world > 1 else len(chunks)
+    return chunks[dist_info.rank::dist_info.world][:steps] if dist_info.world > 1 else chunks
+
+
+# ----------------------------------------------------------------------------------------
+# objectives as modules (so DistributedDataParallel wraps one forward)
+def _torch_modules():
+    import torch
+    from torch import nn
+
+    from memorytalker import losses
+
+    class PhoneHeadObjective(nn.Module):
+        """Step 0: frame cross-entropy of the content head on phone labels."""
+
+        def __init__(self, model):
+            super().__init__()
+            self.model = model
+
+        def forward(self, batch: Batch):
+            logits = self.model.content_head(batch.hidden)
+            k = self.model.cfg.frames_per_content
+            if k > 1:
+                logits = logits.reshape(logits.shape[0], -1, k, logits.shape[-1]).mean(2)
+            loss = torch.nn.functional.cross_entropy(logits.transpose(1, 2), batch.phones, ignore_index=-100)
+            valid = batch.phones != -100
+            acc = ((logits.argmax(-1) == batch.phones) & valid).sum().float() / valid.sum().clamp(min=1)
+            return loss, {"phone_ce": float(loss), "phone_acc": float(acc)}
+
+    class Stage1Objective(nn.Module):
+        def __init__(self, model, tc: TrainConfig):
+            super().__init__()
+            self.model = model
+            self.tc = tc
+
+        def forward(self, batch: Batch):
+            m = self.model
+            content = m.content(batch.hidden)
+            out = m.decode(content, None, padding_mask=~batch.mask)
+            pred = batch.template[:, None] + out.offsets
+            offsets_gt = batch.gt - batch.template[:, None]
+            weights = {"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
+                       "mem": self.tc.weight_mem, "align": self.tc.weight_align}
+            if m.cfg.no_memory:
+                total = self.tc.weight_mse * losses.mse_loss(pred, batch.gt, batch.mask) + \
+                    self.tc.weight_vel * losses.velocity_loss(pred, batch.gt, batch.mask)
+                return total, {"total": float(total)}
+            f_m = m.encode_motion(offsets_gt)
+            value = m.memory.value_address(f_m)
+            f_val = m.memory.recall(value, m.memory.memory)
+            teacher = None
+            if m.cfg.teacher_forcing:
+                teacher = batch.template[:, None] + m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
+            total, parts = losses.total_stage1_loss(
+                pred, batch.gt, motion_features=f_m, recalled_value=f_val, value_address=value,
+                key_logits=m.memory.key_kappa * content.logits, teacher_pred=teacher, mask=batch.mask,
+                weights=weights)
+            return total, parts
+
+    class Stage2Objective(nn.Module):
+        def __init__(self, model, tc: TrainConfig, lip_indices):
+            super().__init__()
+            self.model = model
+            self.tc = tc
+            self.register_buffer("lips", torch.as_tensor(np.asarray(lip_indices), dtype=torch.long))
+
+        def forward(self, batch: Batch, n_triplets: int):
+            m = self.model
+            style = m.style(batch.mel, batch.mel_lengths)
+            w = m.style_weights(style)
+            with torch.no_grad():
+                content = m.content(batch.hidden)
+            out = m.decode(content, w, padding_mask=~batch.mask)
+            pred = batch.template[:, None] + out.offsets
+            proj = m.style_projection(style.features)
+            a, p, n = proj[:n_triplets], proj[n_triplets:2 * n_triplets], proj[2 * n_triplets:3 * n_triplets]
+            total, parts = losses.total_stage2_loss(
+                pred, batch.gt, lip_indices=self.lips, style_triplet=(a, p, n),
+                margin=self.tc.triplet_margin, mask=batch.mask,
+                weights={"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
+                         "lip": self.tc.weight_lip, "style": self.tc.weight_style})
+            parts["scale"] = float(style.scale.detach().mean())
+            return total, parts
+
+    return PhoneHeadObjective, Stage1Objective, Stage2Objective
+
+
+# ----------------------------------------------------------------------------------------
+# evaluation used for model selection
+def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) -> dict[str, float]:
+    """Validation figures: vertex MSE (m^2) and LVE (m^2) of the stage's inference path."""
+    import torch
+
+    model.eval()
+    sq, lve, frames = 0.0, 0.0, 0
+    lips = torch.as_tensor(np.asarray(lip_indices), dtype=torch.long)
+    with torch.no_grad():
+        for c in clips:
+            b = collate([c], k, device)
+            content = model.content(b.hidden)
+            w = None
+            if stage == 2:
+                w = model.style_weights(model.style(b.mel, b.mel_lengths))
+            pred = b.template[:, None] + model.decode(content, w).offsets
+            err = ((pred - b.gt) ** 2).sum(-1)[0].cpu()  # (T, V)
+            sq += float(err.mean(1).sum())
+            lve += float(err[:, lips].max(1).values.sum())
+            frames += err.shape[0]
+    model.train()
+    return {"val_mse": sq / max(frames, 1) / 3.0, "val_lve": lve / max(frames, 1)}
+
+
+def phone_accuracy(model, clips: list[Clip], k: int, device) -> float:
+    """Frame accuracy of the content head's argmax against the phone labels."""
+    import torch
+
+    correct = total = 0
+    with torch.no_grad():
+        for c in clips:
+            if c.phones is None:
+                continue
+            logits = model.content_head(c.hidden.to(device)[None])
+            if k > 1:
+                logits = logits.reshape(1, -1, k, logits.shape[-1]).mean(2)
+            pred = logits.argmax(-1)[0, : c.phones.shape[0]].cpu()
+            correct += int((pred == c.phones[: pred.shape[0]]).sum())
+            total += int(pred.shape[0])
+    return correct / max(total, 1)
+
+
+# ----------------------------------------------------------------------------------------
+def _open_split(run: RunConfig, split: str):
+    from memorytalker.data.datasets import open_dataset
+
+    return open_dataset(run.data_root, split, run.data_kind, lip_indices=run.lip_indices,
+                        upper_face_indices=run.upper_face_indices)
+
+
+def _make_optimizer(params, tc: TrainConfig):
+    import torch
+
+    return torch.optim.Adam([p for p in params if p.requires_grad], lr=tc.lr)
+
+
+def _state_path(out: Path) -> Path:
+    return out / "state.pt"
+
+
+def _save_state(out: Path, optimizer, epoch: int, best: float, model) -> None:
+    import torch
+
+    tmp = _state_path(out).with_suffix(".tmp")
+    torch.save({"optimizer": optimizer.state_dict(), "epoch": epoch, "best": best,
+                "model": {k: v.detach().cpu() for k, v in model.state_dict().items()}}, tmp)
+    tmp.replace(_state_path(out))
+
+
+def _load_state(out: Path):
+    import torch
+
+    p = _state_path(out)
+    if not p.exists():
+        raise MemoryTalkerError(f"--resume: no training state at {p}")
+    return torch.load(p, map_location="cpu", weights_only=True)
+
+
+def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, resume: bool = False,
+                progress: bool = True) -> Path:
+    """Train one stage; returns the path of the best checkpoint (rank 0)."""
+    import torch
+    from tqdm import tqdm
+
+    from memorytalker.backbones import load_backbone
+    from memorytalker.checkpoint import build_model, load_checkpoint, save_checkpoint
+    from memorytalker.config import BackboneConfig
+    from memorytalker.data.phones import PHONES
+    from memorytalker.model import MemoryTalker
+
+    dist_info = init_distributed()
+    tc = run.stage1 if stage == 1 else run.stage2
+    torch.set_num_threads(max(1, tc.num_threads))
+    seed_everything(tc.seed + dist_info.rank)
+    device = device_for(dist_info)
+    out = Path(run.out) / f"stage{stage}"
+    if dist_info.main:
+        out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+
+    train_ds, val_ds = _open_split(run, "train"), _open_split(run, "val")
+    if tc.max_train_utterances:
+        keep = set(range(min(tc.max_train_utterances, len(train_ds))))
+        train_ds = _Subset(train_ds, sorted(keep))
+
+    # -- model ---------------------------------------------------------------------------
+    if stage == 1:
+        mcfg = dict(run.model)
+        bb_cfg = BackboneConfig(**mcfg.pop("backbone", {}))
+        backbone = load_backbone(bb_cfg)
+        first = train_ds[0]
+        head = mcfg.get("head", "phone")
+        if head == "phone":
+            if first.phone_labels is None:
+                raise MemoryTalkerError(
+                    f"{run.data_root}: head='phone' needs phone labels (the synthetic corpus has them); "
+                    "use model.head='motion' for VOCASET/BIWI")
+            mcfg.setdefault("n_slots", len(PHONES))
+            mcfg.setdefault("slot_labels", list(PHONES))
+        cfg = model_config_from_dict({**mcfg, "n_vertices": first.vertices.shape[1],
+                                      "backbone": to_dict(bb_cfg)}, "model")
+        model = MemoryTalker(cfg)
+        template, triangles = _asset_for(train_ds, first)
+    else:
+        if init is None:
+            init = Path(run.out) / "stage1" / "best.safetensors"
+        ckpt = load_checkpoint(init)
+        model = build_model(ckpt).train()
+        cfg = ckpt.config
+        backbone = load_backbone(cfg.backbone)
+        template, triangles = ckpt.template, ckpt.triangles
+    model.to(device)
+    k = cfg.frames_per_content
+    cache = Path(run.cache_dir) if run.cache_dir else Path(run.data_root) / "cache"
+    if dist_info.main:
+        train_clips = load_clips(train_ds, backbone, cache, k, progress)
+        val_clips = load_clips(val_ds, backbone, cache, k, progress)
+    dist_info.barrier()
+    if not dist_info.main:
+        train_clips = load_clips(train_ds, backbone, cache, k, False)
+        val_clips = load_clips(val_ds, backbone, cache, k, False)
+    lip_indices = train_ds.require_lip_indices()
+
+    PhoneHeadObjective, Stage1Objective, Stage2Objective = _torch_modules()
+    info: dict[str, Any] = {"stage": stage, "data": str(run.data_root), "seed": tc.seed,
+                            "train_config": to_dict(tc), "backbone": backbone.describe(),
+                            "world_size": dist_info.world}
+
+    # -- step 0: phone head (stage 1, head="phone") ----------------------------------------
+    if stage == 1 and cfg.head == "phone" and not resume:
+        t0 = time.perf_counter()
+        for p in model.parameters():
+            p.requires_grad_(False)
+        model.content_head.requires_grad_(True)
+        obj = _wrap(PhoneHeadObjective(model), dist_info)
+        opt = torch.optim.Adam(model.content_head.parameters(), lr=run.head_lr)
+        rng = random.Random(tc.seed)
+        bar = tqdm(range(run.head_epochs), desc="phone head", disable=not (progress and dist_info.main))
+        for epoch in bar:
+            for idx in batches(len(train_clips), max(tc.batch_size, 16), rng, dist_info):
+                loss, parts = obj(collate([train_clips[i] for i in idx], k, device))
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+            bar.set_postfix(ce=f"{parts['phone_ce']:.3f}", acc=f"{parts['phone_acc']:.3f}")
+        info["phone_head"] = {"epochs": run.head_epochs, "seconds": time.perf_counter() - t0,
+                              "train_frame_accuracy": phone_accuracy(model, train_clips, k, device),
+                              "val_frame_accuracy": phone_accuracy(model, val_clips, k, device)}
+        log.info("phone head: %s", info["phone_head"])
+
+    # -- trainable parameters --------------------------------------------------------------
+    for p in model.parameters():
+        p.requires_grad_(False)
+    if stage == 1:
+        trainable = [model.text_proj, model.memory, model.motion_encoder, model.fuse, model.decoder]
+        if cfg.head == "motion":
+            trainable.append(model.content_head)
+        objective = Stage1Objective(model, tc)
+    else:
+        trainable = [model.style_encoder, model.scale_head, model.style_projection]
+        if not resume:
+            _init_style_near_identity(model)
+        objective = Stage2Objective(model, tc, lip_indices)
+    for mod in trainable:
+        mod.requires_grad_(True)
+    objective = _wrap(objective, dist_info)
+    optimizer = _make_optimizer(model.parameters(), tc)
+    start_epoch, best = 0, math.inf
+    if resume:
+        state = _load_state(out)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        start_epoch, best = int(state["epoch"]) + 1, float(state["best"])
+        log.info("resuming stage %d at epoch %d (best %.3g)", stage, start_epoch, best)
+
+    from memorytalker.data.samplers import TripletSampler
+
+    sampler = TripletSampler(_ClipIndex(train_clips), seed=tc.seed, rank=dist_info.rank,
+                             world_size=dist_info.world) if stage == 2 else None
+    rng = random.Random(tc.seed + 1000 * start_epoch)
+    log_path = out / "log.jsonl"
+    bar = tqdm(range(start_epoch, tc.epochs), desc=f"stage {stage}", disable=not (progress and dist_info.main))
+    for epoch in bar:
+        t_epoch = time.perf_counter()
+        sums: dict[str, float] = {}
+        steps = 0
+        if stage == 1:
+            plan = [[train_clips[i] for i in idx] for idx in batches(len(train_clips), tc.batch_size, rng, dist_info)]
+        else:
+            triplets = list(sampler.epoch(epoch))
+            per = max(1, tc.batch_size // 3)
+            n_steps = len(triplets) // per
+            plan = []
+            for s in range(n_steps):
+                chunk = triplets[s * per:(s + 1) * per]
+                plan.append([train_clips[t[j]] for j in range(3) for t in chunk])
+        for group in plan:
+            batch = collate(group, k, device)
+            loss, parts = objective(batch) if stage == 1 else objective(batch, len(group) // 3)
+            optimizer.zero_grad()
+            loss.backward()
+            if tc.grad_clip:
+                torch.nn.utils.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], tc.grad_clip)
+            optimizer.step()
+            for kk, vv in parts.items():
+                sums[kk] = sums.get(kk, 0.0) + float(vv)
+            steps += 1
+        record = {"epoch": epoch, **{kk: dist_info.mean(vv / max(steps, 1)) for kk, vv in sums.items()},
+                  "seconds": time.perf_counter() - t_epoch}
+        if dist_info.main:
+            record.update(validate(model, val_clips, stage, k, device, lip_indices))
+            improved = record["val_mse"] < best
+            if improved:
+                best = record["val_mse"]
+            info_now = {**info, "epoch": epoch, "best_val_mse": best, "val": record,
+                        "train_seconds": time.perf_counter() - t_start}
+            if improved:
+                save_checkpoint(out / "best.safetensors", model, template, triangles, info_now)
+            if (epoch + 1) % tc.checkpoint_every == 0 or epoch + 1 == tc.epochs:
+                save_checkpoint(out / "last.safetensors", model, template, triangles, info_now)
+                _save_state(out, optimizer, epoch, best, model)
+            with open(log_path, "a") as f:
+                f.write(json.dumps(record) + "\n")
+            bar.set_postfix(loss=f"{record.get('total', 0):.2e}", val=f"{record['val_mse']:.2e}")
+            log.info("stage %d epoch %d: %s", stage, epoch, record)
+        dist_info.barrier()
+    if dist_info.main:
+        log.info("stage %d done in %.1f s; best val_mse %.3g -> %s", stage,
+                 time.perf_counter() - t_start, best, out / "best.safetensors")
+    return out / "best.safetensors"
+
+
+class _Subset:
+    """The first utterances of a dataset (for quick runs); same interface as the dataset."""
+
+    def __init__(self, ds, indices):
+        self.ds, self.indices, self.split = ds, list(indices), ds.split
+
+    def __len__(self):
+        return len(self.indices)
+
+    def __getitem__(self, i):
+        return self.ds[self.indices[i]]
+
+    def info(self, i):
+        return self.ds.info(self.indices[i])
+
+    def __getattr__(self, name):
+        return getattr(self.ds, name)
+
+
+class _ClipIndex:
+    """Adapter giving TripletSampler the speaker of each in-memory clip."""
+
+    def __init__(self, clips: list[Clip]):
+        self.clips = clips
+
+    def __len__(self):
+        return len(self.clips)
+
+    def subject_of(self, i: int) -> str:
+        return self.clips[i].subject
+
+    def indices_by_subject(self) -> dict[str, list[int]]:
+        out: dict[str, list[int]] = {}
+        for i, c in enumerate(self.clips):
+            out.setdefault(c.subject, []).append(i)
+        return out
+
+
+def _wrap(module, dist_info: Dist):
+    if dist_info.world <= 1:
+        return module
+    from torch.nn.parallel import DistributedDataParallel
+
+    return DistributedDataParallel(module, find_unused_parameters=True)
+
+
+def _init_style_near_identity(model) -> None:
+    """Start stage 2 at w_s ~= 1 (the stage-1 memory), so it learns deviations from there."""
+    import torch
+
+    n = model.cfg.n_slots
+    with torch.no_grad():
+        model.style_encoder.to_slots.weight.mul_(0.1)
+        model.style_encoder.to_slots.bias.fill_(2.0)
+        model.scale_head.weight.fill_(1.0 / (n * 2.0 * float(torch.sigmoid(torch.tensor(2.0)))))
+
+
+def _asset_for(dataset, first):
+    """Template + triangles to store in the checkpoint (the face asset's for the synthetic corpus)."""
+    tri = getattr(dataset, "triangles", None)
+    if tri is None and dataset.kind == "synthetic":
+        from memorytalker.face import load_face_asset
+
+        tri = load_face_asset().triangles
+    template = getattr(dataset, "default_template", None)
+    if template is None:
+        from memorytalker.face import load_face_asset
+
+        if dataset.kind == "synthetic":
+            template = load_face_asset().neutral
+        else:
+            template = first.template
+    return np.asarray(template, dtype=np.float32), tri
+
+
+# ----------------------------------------------------------------------------------------
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--stage", type=int, choices=(1, 2), required=True)
+    p.add_argument("--config", type=Path, help="run config JSON (see configs/default.json)")
+    p.add_argument("--resume", action="store_true", help="continue from out/stageN/state.pt")
+    p.add_argument("--init", type=Path, help="stage 2: the stage-1 checkpoint (default out/stage1/best)")
+    p.add_argument("--data", help="override data.root")
+    p.add_argument("--out", help="override the output folder")
+    p.add_argument("--epochs", type=int, help="override stageN.epochs")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                   help='override any config key, e.g. --set model.no_memory=true')
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run_train(args) -> int:
+    overrides: dict[str, Any] = {}
+    if args.data:
+        overrides["data.root"] = args.data
+    if args.out:
+        overrides["out"] = args.out
+    if args.epochs is not None:
+        overrides[f"stage{args.stage}.epochs"] = args.epochs
+    for item in args.set:
+        key, _, value = item.partition("=")
+        try:
+            overrides[key] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[key] = value
+    run = load_run_config(args.config, overrides)
+    best = train_stage(run, args.stage, init=args.init, resume=args.resume, progress=not args.no_progress)
+    if init_distributed().main:
+        print(best)
+    return 0

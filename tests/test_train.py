@@ -1,0 +1,105 @@
+"""Two-stage training end to end on a tiny VOCASET-layout corpus with a tiny random HuBERT."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from memorytalker.testing import tiny_faceformer_corpus, tiny_hubert_dir
+
+
+def _config(tmp_path: Path, corpus: Path, hub: Path, epochs: int = 3) -> Path:
+    cfg = {
+        "data": {"root": str(corpus), "kind": "vocaset", "lip_indices": str(corpus / "lips.npy"),
+                 "upper_face_indices": str(corpus / "lips.npy")},
+        "out": str(tmp_path / "run"),
+        "model": {"head": "motion", "n_slots": 8, "channels": 16, "heads": 2, "ffn": 32, "dropout": 0.0,
+                  "backbone": {"name": "hubert", "path": str(hub)},
+                  "style": {"bank_size": 2, "bank_channels": 4, "channels": 16, "n_conv_blocks": 2,
+                            "n_dense_blocks": 1, "embedding": 16}},
+        "stage1": {"epochs": epochs, "lr": 0.003, "batch_size": 2, "num_threads": 1},
+        "stage2": {"epochs": 2, "lr": 0.001, "batch_size": 3, "num_threads": 1},
+    }
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(cfg))
+    return path
+
+
+@pytest.fixture(scope="module")
+def tiny_setup(tmp_path_factory):
+    base = tmp_path_factory.mktemp("train")
+    return base, tiny_faceformer_corpus(base / "corpus"), tiny_hubert_dir(base / "hubert")
+
+
+def test_two_stages_train_and_evaluate(tiny_setup, tmp_path):
+    from memorytalker.checkpoint import load_checkpoint
+    from memorytalker.cli import main
+
+    _, corpus, hub = tiny_setup
+    cfg = _config(tmp_path, corpus, hub)
+    assert main(["train", "--stage", "1", "--config", str(cfg), "--no-progress"]) == 0
+    best1 = tmp_path / "run" / "stage1" / "best.safetensors"
+    log1 = [json.loads(line) for line in (tmp_path / "run" / "stage1" / "log.jsonl").read_text().splitlines()]
+    assert len(log1) == 3 and all(np.isfinite(r["val_mse"]) for r in log1)
+    ck1 = load_checkpoint(best1)
+    assert ck1.info["stage"] == 1 and ck1.config.n_vertices == 24
+    # the decoder learned to move the face: the output head is no longer zero
+    assert float(ck1.state_dict["decoder.head.weight"].abs().sum()) > 0
+
+    assert main(["train", "--stage", "2", "--config", str(cfg), "--no-progress"]) == 0
+    best2 = tmp_path / "run" / "stage2" / "best.safetensors"
+    ck2 = load_checkpoint(best2)
+    assert ck2.info["stage"] == 2
+    # stage 2 trains only the style encoder: everything from stage 1 is unchanged
+    for key in ("decoder.head.weight", "memory.memory", "motion_encoder.proj.weight"):
+        assert np.array_equal(ck1.state_dict[key].numpy(), ck2.state_dict[key].numpy()), key
+    assert not np.array_equal(ck1.state_dict["style_encoder.embed.weight"].numpy(),
+                              ck2.state_dict["style_encoder.embed.weight"].numpy())
+
+    out_json = tmp_path / "table.json"
+    assert main(["eval", "--checkpoint", str(best1), "--name", "stage 1", "--checkpoint", str(best2),
+                 "--name", "stage 2", "--data", str(corpus), "--kind", "vocaset", "--split", "test",
+                 "--lip-indices", str(corpus / "lips.npy"), "--upper-face-indices", str(corpus / "lips.npy"),
+                 "--json", str(out_json), "--no-progress"]) == 0
+    rows = json.loads(out_json.read_text())["rows"]
+    assert set(rows) == {"stage 1", "stage 2"}
+    assert rows["stage 1"]["mode"] == "generic" and rows["stage 2"]["mode"] == "stylised"
+    assert rows["stage 2"]["n_sequences"] == 2
+    assert rows["stage 1"]["lve"] > 0 and rows["stage 1"]["fve"] > 0
+
+
+def test_resume_continues_from_saved_epoch(tiny_setup, tmp_path):
+    from memorytalker.cli import main
+
+    _, corpus, hub = tiny_setup
+    cfg = _config(tmp_path, corpus, hub, epochs=2)
+    assert main(["train", "--stage", "1", "--config", str(cfg), "--no-progress",
+                 "--set", "stage1.checkpoint_every=1"]) == 0
+    assert main(["train", "--stage", "1", "--config", str(cfg), "--no-progress", "--resume",
+                 "--epochs", "3"]) == 0
+    epochs = [json.loads(line)["epoch"] for line in
+              (tmp_path / "run" / "stage1" / "log.jsonl").read_text().splitlines()]
+    assert epochs == [0, 1, 2]
+
+
+@pytest.mark.slow
+def test_torchrun_two_processes(tiny_setup, tmp_path):
+    """DistributedDataParallel with gloo: 2 processes train stage 1 on the tiny corpus."""
+    _, corpus, hub = tiny_setup
+    cfg = _config(tmp_path, corpus, hub, epochs=2)
+    torchrun = Path(sys.executable).with_name("torchrun")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", "29517",
+                           "-m", "memorytalker.cli", "train", "--stage", "1", "--config", str(cfg),
+                           "--no-progress"], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    best = tmp_path / "run" / "stage1" / "best.safetensors"
+    assert best.exists()
+    from memorytalker.checkpoint import load_checkpoint
+
+    assert load_checkpoint(best).info["world_size"] == 2
