@@ -59,9 +59,9 @@ def save_checkpoint(path: str | Path, model, template: np.ndarray,
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    tensors["asset.template"] = torch.as_tensor(np.asarray(template, dtype=np.float32))
+    tensors["asset.template"] = torch.tensor(np.asarray(template, dtype=np.float32))
     if triangles is not None:
-        tensors["asset.triangles"] = torch.as_tensor(np.asarray(triangles, dtype=np.int32))
+        tensors["asset.triangles"] = torch.tensor(np.asarray(triangles, dtype=np.int32))
     meta = {
         "format": FORMAT,
         "format_version": str(FORMAT_VERSION),

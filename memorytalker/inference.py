@@ -142,9 +142,10 @@ class Engine:
 
             self._backbone = load_backbone(self.config.backbone)
         bb = self._backbone
-        if bb.hidden_dim != self.config.backbone.hidden_dim:
+        expected = self.model.content_head.in_features
+        if bb.hidden_dim != expected:
             raise CheckpointError(
-                f"{self.checkpoint_path}: the model expects {self.config.backbone.hidden_dim}-d "
+                f"{self.checkpoint_path}: the model expects {expected}-d "
                 f"features from backbone {self.config.backbone.name!r}, but the loaded backbone "
                 f"{bb.name!r} gives {bb.hidden_dim}-d")
         return bb
@@ -233,6 +234,7 @@ class Engine:
             stylised = memory * weights[:, None]
             out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))
             key = clip.content.key_address[0]
+            generic_retrieved = key @ memory
             neutral = self.template if template is None else np.asarray(template, dtype=np.float32)
             template = torch.from_numpy(neutral)
             vertices = template[None] + out.offsets[0]
@@ -250,7 +252,7 @@ class Engine:
             style_features=_ro(clip.style.features[0]), predicted_style_weights=_ro(predicted),
             style_weights=_ro(weights), predicted_style_scale=pred_scale, style_scale=float(scale),
             stylised_memory=_ro(stylised), generic_memory=_ro(memory), retrieved=_ro(out.retrieved[0]),
-            generic_retrieved=_ro(key @ memory), value_address=None if value is None else _ro(value),
+            generic_retrieved=_ro(generic_retrieved), value_address=None if value is None else _ro(value),
             overrides=overrides, timings=MappingProxyType(timings))
 
     def infer(self, wav: np.ndarray, overrides: Overrides = Overrides(), sr: int = SAMPLE_RATE,

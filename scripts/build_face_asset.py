@@ -55,7 +55,7 @@ FACEUNITS = "anny/data/faceunits01/targets/faceunits/"
 TARGETS = "anny/data/mpfb2/targets/"
 
 DM_TO_M = 0.1
-N_BODY = 13380  # group `body` = vertices 0..13379
+LIP_RADIUS = 0.010  # m: lips = skin/cavity vertices this close to the mouth line
 
 PART_NAMES = ("skin", "mouth_cavity", "teeth", "tongue", "eyes")
 SKIN_LABELS = ("head", "eye_cavity.L", "eye_cavity.R")
@@ -104,6 +104,12 @@ class Source:
         if name.endswith(".gz"):
             data = gzip.decompress(data)
         return data.decode("utf-8")
+
+    def names(self, prefix: str) -> list[str]:
+        """Member names under a folder prefix, sorted."""
+        if self._zip is not None:
+            return sorted(n for n in self._zip.namelist() if n.startswith(prefix))
+        return sorted(str(p.relative_to(self.path)) for p in (self.path / prefix).glob("*"))
 
     def sha256(self) -> str:
         return hashlib.sha256(self.path.read_bytes()).hexdigest() if self._zip else ""
@@ -212,6 +218,24 @@ def lip_contact_pairs(
     return pairs_arr
 
 
+def preserve_lip_contact(ident: np.ndarray, jaw: np.ndarray, contact: np.ndarray) -> np.ndarray:
+    """Make identity deltas (K,V,3) keep the lips touching as at neutral.
+
+    Shape targets such as lip volume move the upper and lower lip contact vertices apart (or
+    into each other) vertically; that would break the bilabial seal of jawOpen+mouthClose on
+    that template. The vertical mismatch is removed with a smooth correction along the
+    jawOpen motion field (which is 1 on the lower lip and ~0 on the upper lip).
+    """
+    up, low = contact[:, 0], contact[:, 1]
+    wmap = np.linalg.norm(jaw, axis=1) / np.linalg.norm(jaw[low], axis=1).mean()
+    wmap = np.clip(wmap, 0.0, 1.0)
+    out = ident.copy()
+    for k in range(len(out)):
+        mismatch = float(np.mean(out[k, low, 1] - out[k, up, 1]))
+        out[k, :, 1] -= mismatch / float(np.mean(wmap[low] - wmap[up])) * wmap
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # build
 
@@ -277,13 +301,9 @@ def build(src: Source) -> dict[str, np.ndarray]:
     neutral = ((neutral_dm - origin_dm) * DM_TO_M).astype(np.float32)
 
     # ---- Face Units
-    names = sorted(
-        n[len(FACEUNITS) : -len(".target")]
-        for n in (src._zip.namelist() if src._zip else [
-            str(p.relative_to(src.path)) for p in (src.path / FACEUNITS).glob("*.target")
-        ])
-        if n.startswith(FACEUNITS) and n.endswith(".target")
-    )
+    names = [
+        n[len(FACEUNITS) : -len(".target")] for n in src.names(FACEUNITS) if n.endswith(".target")
+    ]
     if len(names) != 52:
         raise ValueError(f"expected 52 face units, found {len(names)}")
     cav, teeth, tongue, eyes = (PART_NAMES.index(p) for p in ("mouth_cavity", "teeth", "tongue", "eyes"))
@@ -314,19 +334,28 @@ def build(src: Source) -> dict[str, np.ndarray]:
     ident = identity_deltas(src, n_src)[:, src_ids] * DM_TO_M
     ident -= ident[:, skin_mask].mean(axis=1, keepdims=True)  # no rigid head translation
 
-    # ---- lip contact pairs, lips, upper face
+    # ---- lip contact pairs, lip-gap pairs, lips, upper face
     jaw = shapes[names.index("jawOpen")]
     contact = lip_contact_pairs(neutral.astype(np.float64), jaw, part)
-    mid = contact[np.abs(neutral[contact[:, 0], 0]) < 0.006]
-    if len(mid) == 0:
-        raise ValueError("no lip contact pairs near the midline")
-    contact_pts = 0.5 * (neutral[contact[:, 0]] + neutral[contact[:, 1]])
+    gap_pairs = contact[np.abs(neutral[contact[:, 0], 0]) < 0.0005]  # on the midline x = 0
+    if len(gap_pairs) == 0:
+        raise ValueError("no lip contact pairs on the midline")
+    ident = preserve_lip_contact(ident, jaw, gap_pairs)
+    # the inner lip edge: vertices shared by skin and mouth-cavity quads
+    skin_q = kq[kp == PART_NAMES.index("skin")]
+    cav_q = kq[kp == cav]
+    seam = remap[np.intersect1d(np.unique(skin_q), np.unique(cav_q))]
+    mouth_line = np.concatenate(
+        [neutral[seam], 0.5 * (neutral[contact[:, 0]] + neutral[contact[:, 1]])]
+    )
     dist_to_line = np.min(
-        np.linalg.norm(neutral[:, None, :] - contact_pts[None, :, :], axis=-1), axis=1
+        np.linalg.norm(neutral[:, None, :] - mouth_line[None, :, :], axis=-1), axis=1
     )
     in_face = np.isin(part, (PART_NAMES.index("skin"), cav))
-    mouth_y = float(contact_pts[:, 1].mean())
-    lips = np.where(in_face & (dist_to_line < 0.010) & (neutral[:, 2] > contact_pts[:, 2].min() - 0.008))[0]
+    lips = np.where(
+        in_face & (dist_to_line < LIP_RADIUS) & (neutral[:, 2] > neutral[seam, 2].min() - 0.004)
+    )[0]
+    mouth_y = float(mouth_line[:, 1].mean())
     eye_centre = neutral[part == eyes].mean(axis=0)
     upper = np.where(
         skin_mask
@@ -335,8 +364,13 @@ def build(src: Source) -> dict[str, np.ndarray]:
         & (neutral[:, 2] > eye_centre[2] - 0.030)
     )[0]
     upper = np.setdiff1d(upper, lips)
+    log.info(
+        "mouth line: %d seam vertices, %d contact pairs, x in [%.1f, %.1f] mm",
+        len(seam), len(contact), mouth_line[:, 0].min() * 1000, mouth_line[:, 0].max() * 1000,
+    )
 
     info = {
+        "lip_radius_m": LIP_RADIUS,
         "format": "memorytalker-face",
         "version": 1,
         "source": f"anny=={ANNY_VERSION} wheel: {BASE_OBJ}, {FACEUNITS}*.target, {TARGETS}",
@@ -358,12 +392,12 @@ def build(src: Source) -> dict[str, np.ndarray]:
         "part_names": np.asarray(PART_NAMES),
         "lip_indices": lips.astype(np.int64),
         "upper_face_indices": upper.astype(np.int64),
-        "lip_gap_pairs": mid.astype(np.int64),
+        "lip_gap_pairs": gap_pairs.astype(np.int64),
         "lip_contact_pairs": contact.astype(np.int64),
         "identity_deltas": ident.astype(np.float16),
         "identity_names": np.asarray([name for name, _ in IDENTITY_AXES]),
         "source_vertex_ids": src_ids.astype(np.int32),
-        "info_json": np.asarray(json.dumps(info, sort_keys=True)),
+        "info_json": np.asarray([json.dumps(info, sort_keys=True)]),
     }
 
 
@@ -382,6 +416,91 @@ def write_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
     path.write_bytes(buf.getvalue())
 
 
+# --------------------------------------------------------------------------------------------
+# contact sheet (visual check)
+
+SHEET_EXPRESSIONS: tuple[tuple[str, dict[str, float]], ...] = (
+    ("neutral", {}),
+    ("jawOpen", {"jawOpen": 1.0}),
+    ("jawOpen+mouthClose", {"jawOpen": 1.0, "mouthClose": 1.0}),
+    ("funnel", {"mouthFunnel": 1.0}),
+    ("pucker", {"mouthPucker": 1.0}),
+    ("smile", {"mouthSmileLeft": 1.0, "mouthSmileRight": 1.0}),
+    ("stretch", {"mouthStretchLeft": 1.0, "mouthStretchRight": 1.0}),
+    ("press", {"mouthPressLeft": 1.0, "mouthPressRight": 1.0}),
+)
+SHEET_IDENTITIES: tuple[tuple[str, dict[str, float]], ...] = (
+    ("base", {}),
+    ("A", {"gender": 1.0, "face_fat": -0.5, "nose_size": 0.8, "chin": 0.6, "age": 0.5}),
+    ("B", {"gender": -1.0, "lip_fullness": 1.0, "mouth_width": -0.6, "head_width": -0.5, "face_fat": 0.5}),
+)
+PART_RGB = {
+    "skin": (226, 184, 160),
+    "mouth_cavity": (120, 30, 40),
+    "teeth": (245, 245, 235),
+    "tongue": (200, 90, 100),
+    "eyes": (235, 235, 240),
+}
+
+
+def render_contact_sheet(asset_path: Path, out: Path, cell: int = 200) -> None:
+    """Mouth close-ups: columns SHEET_EXPRESSIONS, rows SHEET_IDENTITIES, saved as PNG."""
+    import os
+
+    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    import pyvista as pv
+    from PIL import Image
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from memorytalker.face import load_face_asset
+
+    pv.global_theme.multi_samples = 0
+    face = load_face_asset(asset_path)
+    tri_part = face.part_labels[face.triangles].max(axis=1)
+    rgb = np.asarray([PART_RGB[face.part_names[i]] for i in tri_part], dtype=np.uint8)
+    on_lips = np.isin(face.triangles, face.lip_indices).all(axis=1) & (tri_part == 0)
+    rgb[on_lips] = (205, 130, 125)  # lip_indices tinted, to check the vertex set by eye
+    faces = np.hstack([np.full((len(face.triangles), 1), 3), face.triangles]).astype(np.int64)
+    pairs = face.lip_gap_pairs
+    mouth = 0.5 * (face.neutral[pairs[:, 0]] + face.neutral[pairs[:, 1]]).mean(axis=0)
+    # rows: every identity from 3/4 front, plus the first identity in profile (protrusion)
+    views = [(iname, coeffs, "3/4") for iname, coeffs in SHEET_IDENTITIES]
+    views.insert(1, (SHEET_IDENTITIES[0][0], SHEET_IDENTITIES[0][1], "profile"))
+    rows, cols = len(views), len(SHEET_EXPRESSIONS)
+    pl = pv.Plotter(off_screen=True, shape=(rows, cols), window_size=(cols * cell, rows * cell), border=False)
+    fx, fy, fz = (float(x) for x in mouth)
+    for r, (iname, coeffs, view) in enumerate(views):
+        tpl = face.template(coeffs)
+        for c, (ename, ws) in enumerate(SHEET_EXPRESSIONS):
+            w = np.zeros(face.n_blendshapes, dtype=np.float32)
+            for k, v in ws.items():
+                w[face.blendshape_index(k)] = v
+            verts = face.blend(w, template=tpl)[0]
+            mesh = pv.PolyData(verts.astype(np.float64), faces.ravel())
+            mesh.cell_data["rgb"] = rgb
+            pl.subplot(r, c)
+            pl.set_background("white")
+            pl.add_mesh(mesh, scalars="rgb", rgb=True, smooth_shading=True, show_scalar_bar=False)
+            gap = face.lip_gap(verts)[0] * 1000
+            pl.add_text(
+                f"{iname} {view}: {ename}\nlip gap {gap:.1f} mm",
+                font_size=7, color="black", position="upper_left",
+            )
+            pl.camera.focal_point = (fx, fy - 0.014, fz - 0.012)
+            if view == "profile":
+                pl.camera.position = (fx + 0.27, fy - 0.004, fz - 0.012)
+            else:
+                pl.camera.position = (fx + 0.17, fy + 0.01, fz + 0.21)
+            pl.camera.up = (0.0, 1.0, 0.0)
+            pl.camera.view_angle = 26.0
+    pl.render()
+    img = pl.screenshot(return_img=True)
+    pl.close()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(img).quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(out, optimize=True)
+    log.info("wrote %s (%.0f KB)", out, out.stat().st_size / 1024)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
@@ -393,6 +512,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--out", type=Path, default=Path(__file__).resolve().parent.parent / "assets/face/head.npz"
     )
+    ap.add_argument("--contact-sheet", type=Path, default=None, help="also render this PNG")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if not args.wheel.exists():
@@ -415,6 +535,8 @@ def main(argv: list[str] | None = None) -> int:
         args.out.stat().st_size / 1024,
         digest,
     )
+    if args.contact_sheet is not None:
+        render_contact_sheet(args.out, args.contact_sheet)
     return 0
 
 

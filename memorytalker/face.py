@@ -1,0 +1,341 @@
+"""The open head asset: neutral mesh, 52 ARKit blendshapes, identity axes and vertex sets.
+
+The asset (``assets/face/head.npz``, built by ``scripts/build_face_asset.py`` from the CC0
+MakeHuman base mesh and "Face Units" in the anny wheel) is read with :func:`load_face_asset`.
+All coordinates are metres, Y up, +Z forward (the face looks along +Z), +X = the face's left.
+
+Typical use::
+
+    face = load_face_asset()
+    tpl = face.template({"gender": 0.6, "lip_fullness": -0.3})     # (V, 3)
+    verts = face.blend(weights, template=tpl)                        # (T, V, 3)
+    gap_m = face.lip_gap(verts)                                      # (T,) metres
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from memorytalker.errors import TemplateError
+from memorytalker.paths import default_face_asset
+
+log = logging.getLogger(__name__)
+
+_REQUIRED_KEYS = (
+    "neutral",
+    "triangles",
+    "blendshapes",
+    "blendshape_names",
+    "part_labels",
+    "part_names",
+    "lip_indices",
+    "upper_face_indices",
+    "identity_deltas",
+    "identity_names",
+    "lip_gap_pairs",
+)
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class FaceAsset:
+    """A head mesh with ARKit blendshapes; every array is read-only.
+
+    Attributes (V vertices, F triangles, K identity axes):
+        neutral: (V,3) float32, metres.
+        triangles: (F,3) int32 vertex indices.
+        blendshapes: (52,V,3) float32 deltas in metres (stored f16), ARKit order of
+            ``blendshape_names``.
+        blendshape_names: the 52 ARKit names (``jawOpen``, ``mouthClose``, ...).
+        part_labels: (V,) uint8 index into ``part_names``
+            (``skin, mouth_cavity, teeth, tongue, eyes``).
+        lip_indices: (L,) int64 lip vertices (LVE metric, lip loss).
+        upper_face_indices: (U,) int64 upper-face vertices (FDD metric); disjoint from lips.
+        identity_deltas: (K,V,3) float32 identity shape deltas in metres (coefficient 1).
+        identity_names: the K identity axis names (``gender``, ``age``, ...).
+        lip_gap_pairs: (P,2) int64 [upper-lip, lower-lip] vertex pairs on the midline.
+        path: the file it was read from; sha256: hex digest of that file's bytes.
+        info: build metadata (source, licence, axes...).
+    """
+
+    neutral: np.ndarray
+    triangles: np.ndarray
+    blendshapes: np.ndarray
+    blendshape_names: tuple[str, ...]
+    part_labels: np.ndarray
+    part_names: tuple[str, ...]
+    lip_indices: np.ndarray
+    upper_face_indices: np.ndarray
+    identity_deltas: np.ndarray
+    identity_names: tuple[str, ...]
+    lip_gap_pairs: np.ndarray
+    path: Path | None = None
+    sha256: str = ""
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    # ---------------------------------------------------------------- properties
+    @property
+    def n_vertices(self) -> int:
+        return int(self.neutral.shape[0])
+
+    @property
+    def n_blendshapes(self) -> int:
+        return len(self.blendshape_names)
+
+    def blendshape_index(self, name: str) -> int:
+        """Index of an ARKit name in ``blendshape_names`` (TemplateError if unknown)."""
+        try:
+            return self.blendshape_names.index(name)
+        except ValueError:
+            raise TemplateError(
+                f"unknown blendshape {name!r}; valid names: {', '.join(self.blendshape_names)}"
+            ) from None
+
+    def part_mask(self, part: str) -> np.ndarray:
+        """(V,) bool mask of the vertices of one part (``skin``, ``teeth``, ...)."""
+        if part not in self.part_names:
+            raise TemplateError(f"unknown part {part!r}; valid parts: {', '.join(self.part_names)}")
+        return self.part_labels == self.part_names.index(part)
+
+    # ---------------------------------------------------------------- shapes
+    def template(self, coeffs: Mapping[str, float] | None = None) -> np.ndarray:
+        """Neutral shape of a speaker: ``neutral + sum_k coeffs[k] * identity_deltas[k]``.
+
+        Args:
+            coeffs: identity axis name -> coefficient (about [-1, 1] is the designed range);
+                missing axes are 0.
+        Returns:
+            (V,3) float32 array in metres (a new, writable array).
+        Raises:
+            TemplateError: for an unknown axis name (the message lists the valid ones) or a
+                non-finite coefficient.
+        """
+        out = self.neutral.astype(np.float32, copy=True)
+        for name, value in (coeffs or {}).items():
+            if name not in self.identity_names:
+                raise TemplateError(
+                    f"unknown identity coefficient {name!r}; valid names: "
+                    f"{', '.join(self.identity_names)}"
+                )
+            v = float(value)
+            if not np.isfinite(v):
+                raise TemplateError(f"identity coefficient {name!r} is not finite: {value!r}")
+            out += np.float32(v) * self.identity_deltas[self.identity_names.index(name)]
+        return out
+
+    def clamp_weights(self, weights: np.ndarray) -> np.ndarray:
+        """ARKit weights (...,52) as float32 with ``mouthClose <= jawOpen`` (a copy).
+
+        mouthClose is a corrective for an open jaw: on its own it folds the lower lip over
+        the upper one, so it is limited to the jawOpen weight of the same frame.
+        """
+        w = np.array(weights, dtype=np.float32, copy=True)
+        if w.shape[-1:] != (self.n_blendshapes,):
+            raise TemplateError(
+                f"blendshape weights must have {self.n_blendshapes} values in the last axis, "
+                f"got shape {w.shape}"
+            )
+        jaw = self.blendshape_names.index("jawOpen")
+        close = self.blendshape_names.index("mouthClose")
+        w[..., close] = np.minimum(w[..., close], np.maximum(w[..., jaw], 0.0))
+        return w
+
+    def blend(self, weights: np.ndarray, template: np.ndarray | None = None) -> np.ndarray:
+        """Vertices for ARKit weights: ``template + clamp(weights) @ blendshapes``.
+
+        Args:
+            weights: (T,52) or (52,) ARKit weights (usually in [0,1]), order of
+                ``blendshape_names``; mouthClose is clamped to <= jawOpen per frame.
+            template: (V,3) neutral shape of the speaker in metres; default ``neutral``.
+        Returns:
+            (T,V,3) float32 vertices in metres (T = 1 for a (52,) input).
+        Raises:
+            TemplateError: wrong weight or template shape, non-finite values.
+        """
+        w = self.clamp_weights(np.atleast_2d(np.asarray(weights, dtype=np.float32)))
+        if w.ndim != 2:
+            raise TemplateError(f"blendshape weights must be (T, 52) or (52,), got {w.shape}")
+        if not np.all(np.isfinite(w)):
+            raise TemplateError("blendshape weights contain NaN or inf")
+        base = self.neutral if template is None else np.asarray(template, dtype=np.float32)
+        if base.shape != self.neutral.shape:
+            raise TemplateError(
+                f"template has shape {base.shape}, the face asset needs {self.neutral.shape}"
+            )
+        flat = self.blendshapes.reshape(self.n_blendshapes, -1)
+        out = (w @ flat).reshape(len(w), self.n_vertices, 3)
+        out += base[None]
+        return out.astype(np.float32, copy=False)
+
+    def lip_gap(self, vertices: np.ndarray) -> np.ndarray:
+        """Vertical lip opening on the midline, metres.
+
+        Mean over ``lip_gap_pairs`` of ``y[upper] - y[lower]``. About 1 mm with the lips
+        closed at rest (vertices of the two lips do not coincide), tens of mm with the jaw
+        open, negative when the lips press into / roll over each other.
+
+        Args:
+            vertices: (T,V,3) or (V,3) metres.
+        Returns:
+            (T,) float64 (T = 1 for a (V,3) input).
+        """
+        v = np.asarray(vertices)
+        if v.ndim == 2:
+            v = v[None]
+        if v.ndim != 3 or v.shape[1:] != (self.n_vertices, 3):
+            raise TemplateError(
+                f"vertices must be (T, {self.n_vertices}, 3) or ({self.n_vertices}, 3), "
+                f"got shape {v.shape}"
+            )
+        up, low = self.lip_gap_pairs[:, 0], self.lip_gap_pairs[:, 1]
+        return (v[:, up, 1].astype(np.float64) - v[:, low, 1].astype(np.float64)).mean(axis=1)
+
+
+def lip_gap(vertices: np.ndarray, face: FaceAsset | None = None) -> np.ndarray:
+    """Module-level :meth:`FaceAsset.lip_gap` (default face: the bundled asset)."""
+    return (face if face is not None else _default_face()).lip_gap(vertices)
+
+
+_DEFAULT: FaceAsset | None = None
+
+
+def _default_face() -> FaceAsset:
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = load_face_asset()
+    return _DEFAULT
+
+
+def load_face_asset(path: str | Path | None = None) -> FaceAsset:
+    """Read a head asset npz (default: ``memorytalker.paths.default_face_asset()``).
+
+    f16 deltas become float32; every array is read-only.
+
+    Raises:
+        TemplateError: missing/unreadable file, missing key or inconsistent shapes (the
+            message names the file and the key).
+    """
+    p = Path(path) if path is not None else default_face_asset()
+    if not p.is_file():
+        raise TemplateError(f"face asset not found: {p}")
+    raw = p.read_bytes()
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except Exception as exc:  # not a zip / corrupt member
+        raise TemplateError(f"face asset {p} cannot be read as npz: {exc}") from exc
+    for key in _REQUIRED_KEYS:
+        if key not in data:
+            raise TemplateError(f"face asset {p} lacks the key {key!r}")
+
+    def names(key: str) -> tuple[str, ...]:
+        return tuple(str(x) for x in data[key].reshape(-1))
+
+    neutral = data["neutral"].astype(np.float32)
+    n = neutral.shape[0] if neutral.ndim == 2 else -1
+    info: dict[str, Any] = {}
+    if "info_json" in data:
+        try:
+            info = json.loads(str(data["info_json"].reshape(-1)[0]))
+        except (ValueError, IndexError) as exc:
+            raise TemplateError(f"face asset {p}: key 'info_json' is not JSON: {exc}") from exc
+    face = FaceAsset(
+        neutral=_ro(neutral),
+        triangles=_ro(data["triangles"].astype(np.int32)),
+        blendshapes=_ro(data["blendshapes"].astype(np.float32)),
+        blendshape_names=names("blendshape_names"),
+        part_labels=_ro(data["part_labels"].astype(np.uint8)),
+        part_names=names("part_names"),
+        lip_indices=_ro(data["lip_indices"].astype(np.int64)),
+        upper_face_indices=_ro(data["upper_face_indices"].astype(np.int64)),
+        identity_deltas=_ro(data["identity_deltas"].astype(np.float32)),
+        identity_names=names("identity_names"),
+        lip_gap_pairs=_ro(data["lip_gap_pairs"].astype(np.int64).reshape(-1, 2)),
+        path=p,
+        sha256=hashlib.sha256(raw).hexdigest(),
+        info=info,
+    )
+    checks = {
+        "neutral": face.neutral.ndim == 2 and face.neutral.shape[1] == 3,
+        "triangles": face.triangles.ndim == 2
+        and face.triangles.shape[1] == 3
+        and (face.triangles.size == 0 or (face.triangles.min() >= 0 and face.triangles.max() < n)),
+        "blendshapes": face.blendshapes.shape == (len(face.blendshape_names), n, 3),
+        "blendshape_names": {"jawOpen", "mouthClose"} <= set(face.blendshape_names),
+        "part_labels": face.part_labels.shape == (n,),
+        "identity_deltas": face.identity_deltas.shape == (len(face.identity_names), n, 3),
+    }
+    for key in ("lip_indices", "upper_face_indices", "lip_gap_pairs"):
+        arr = getattr(face, key)
+        checks[key] = arr.size > 0 and arr.min() >= 0 and arr.max() < n
+    for key, ok in checks.items():
+        if not ok:
+            raise TemplateError(f"face asset {p}: key {key!r} has a wrong shape or content")
+    log.debug("loaded face asset %s: %d vertices, sha256 %s", p, n, face.sha256[:12])
+    return face
+
+
+def load_template_file(path: str | Path) -> np.ndarray:
+    """A user's neutral template, vertices only: .npy (V,3) or (3V,), .obj, or .ply.
+
+    Returns:
+        (V,3) float32, in the file's units (metres expected).
+    Raises:
+        TemplateError: missing file, unknown suffix, unreadable content, wrong shape, NaN.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise TemplateError(f"template file not found: {p}")
+    suffix = p.suffix.lower()
+    try:
+        if suffix == ".npy":
+            v = np.load(p, allow_pickle=False)
+        elif suffix == ".obj":
+            v = _read_obj_vertices(p)
+        elif suffix == ".ply":
+            import pyvista as pv  # lazy: heavy
+
+            v = np.asarray(pv.read(str(p)).points)
+        else:
+            raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj or .ply)")
+    except TemplateError:
+        raise
+    except Exception as exc:
+        raise TemplateError(f"template file {p} cannot be read: {exc}") from exc
+    v = np.asarray(v)
+    if v.ndim == 1 and v.size % 3 == 0:
+        v = v.reshape(-1, 3)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
+        raise TemplateError(f"template file {p}: expected (V, 3) vertices, got shape {v.shape}")
+    if not np.issubdtype(v.dtype, np.number):
+        raise TemplateError(f"template file {p}: vertices are not numbers (dtype {v.dtype})")
+    v = v.astype(np.float32)
+    if not np.all(np.isfinite(v)):
+        raise TemplateError(f"template file {p}: vertices contain NaN or inf")
+    return v
+
+
+def _read_obj_vertices(p: Path) -> np.ndarray:
+    rows: list[list[float]] = []
+    with p.open("r", encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            if line.startswith("v "):
+                parts = line.split()
+                if len(parts) < 4:
+                    raise TemplateError(f"template file {p}, line {lineno}: a vertex needs x y z")
+                rows.append([float(x) for x in parts[1:4]])
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)

@@ -1,0 +1,150 @@
+"""Engine + checkpoint: the trace comes from the very pass that made the vertices."""
+
+import numpy as np
+import pytest
+import soundfile as sf
+import torch
+
+from memorytalker.checkpoint import load_checkpoint, save_checkpoint
+from memorytalker.errors import CheckpointError, TemplateError
+from memorytalker.inference import Engine, Overrides
+from memorytalker.testing import tiny_checkpoint
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    return tiny_checkpoint(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.fixture(scope="module")
+def engine(ckpt):
+    return Engine.from_checkpoint(ckpt)
+
+
+@pytest.fixture(scope="module")
+def speech():
+    rng = np.random.default_rng(0)
+    t = np.arange(16000) / 16000
+    env = 0.5 * (1 + np.sin(2 * np.pi * 3 * t))
+    return (0.3 * env * np.sin(2 * np.pi * 180 * t) + 0.01 * rng.standard_normal(t.size)).astype(np.float32)
+
+
+def test_result_fields_and_trace_consistency(engine, speech):
+    r = engine.infer(speech)
+    n, c, v = engine.config.n_slots, engine.config.channels, engine.config.n_vertices
+    assert r.n_frames == 30 and r.fps == 30.0
+    assert r.vertices.shape == (30, v, 3) and r.key_address.shape == (30, n)
+    assert r.retrieved.shape == (30, c) and r.stylised_memory.shape == (n, c)
+    assert not r.vertices.flags.writeable
+    np.testing.assert_allclose(r.key_address.sum(1), 1, atol=1e-5)
+    # the trace is the pass's own: retrieved = K @ diag(w) M, w = sigmoid(f_s) * scale
+    np.testing.assert_allclose(r.stylised_memory, r.style_weights[:, None] * r.generic_memory, atol=1e-6)
+    np.testing.assert_allclose(r.retrieved, r.key_address @ r.stylised_memory, atol=1e-5)
+    sig = 1 / (1 + np.exp(-r.style_features))
+    np.testing.assert_allclose(r.style_weights, sig * r.predicted_style_scale, rtol=1e-5)
+    assert r.value_address is None
+
+
+def test_overrides_rerun_only_decode(engine, speech, monkeypatch):
+    clip = engine.encode(speech)
+    base = engine.decode(clip)
+    calls = []
+    monkeypatch.setattr(engine.backbone, "hidden_states", lambda *a: calls.append(1))
+    scaled = engine.decode(clip, Overrides(style_scale=base.predicted_style_scale * 4 + 1))
+    assert calls == []  # no backbone pass for an override
+    assert scaled.style_scale != base.style_scale
+    assert not np.allclose(scaled.vertices, base.vertices)
+    generic = engine.decode(clip, Overrides(generic=True))
+    assert np.all(generic.style_weights == 1) and generic.style_scale == 1.0
+    np.testing.assert_allclose(generic.retrieved, generic.generic_retrieved, atol=1e-6)
+    slot = engine.decode(clip, Overrides().with_slot(2, 5.0))
+    assert slot.style_weights[2] == 5.0
+    np.testing.assert_allclose(np.delete(slot.style_weights, 2), np.delete(base.style_weights, 2), rtol=1e-6)
+    with pytest.raises(ValueError, match="out of range"):
+        engine.decode(clip, Overrides(slot_weights=((99, 1.0),)))
+
+
+def test_value_address_with_ground_truth(engine, speech):
+    gt = np.repeat(engine.template[None], 30, axis=0) + 0.001
+    r = engine.infer(speech, gt_vertices=gt)
+    assert r.value_address.shape == (30, engine.config.n_slots)
+    np.testing.assert_allclose(r.value_address.sum(1), 1, atol=1e-5)
+
+
+def test_long_clip_runs(engine):
+    wav = (0.1 * np.sin(np.arange(16000 * 45) * 0.05)).astype(np.float32)  # 45 s > release's 21 s
+    r = engine.infer(wav)
+    assert r.n_frames == 1350 and np.all(np.isfinite(r.vertices))
+
+
+def test_template_checks(engine):
+    with pytest.raises(TemplateError, match=r"shape \(10, 3\)"):
+        engine.set_template(np.zeros((10, 3)))
+    bad = engine.template.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(TemplateError, match="NaN"):
+        engine.set_template(bad)
+
+
+def test_checkpoint_mismatches_are_named(ckpt, tmp_path):
+    from memorytalker.checkpoint import build_model
+
+    c = load_checkpoint(ckpt)
+    model = build_model(c)
+    # wrong vertex count between config and template
+    with pytest.raises(CheckpointError, match="template has shape"):
+        p = tmp_path / "t.safetensors"
+        save_checkpoint(p, model, np.zeros((7, 3), np.float32))
+        load_checkpoint(p)
+    # weights that do not fit the config
+    c.state_dict["memory.memory"] = torch.zeros(3, 3)
+    with pytest.raises(CheckpointError, match="memory.memory: checkpoint \\(3, 3\\)"):
+        build_model(c)
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00" * 64)
+    with pytest.raises(CheckpointError, match="not a safetensors checkpoint"):
+        load_checkpoint(junk)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.safetensors")
+
+
+def test_checkpoint_version_and_foreign_file(tmp_path):
+    from safetensors.torch import save_file
+
+    p = tmp_path / "foreign.safetensors"
+    save_file({"x": torch.zeros(1)}, str(p), metadata={"format": "something-else"})
+    with pytest.raises(CheckpointError, match="not a MemoryTalker checkpoint"):
+        load_checkpoint(p)
+    save_file({"x": torch.zeros(1)}, str(p), metadata={"format": "memorytalker-checkpoint",
+                                                         "format_version": "99"})
+    with pytest.raises(CheckpointError, match="version 99 is not supported"):
+        load_checkpoint(p)
+
+
+def test_backbone_mismatch_is_named(ckpt, tmp_path):
+    from memorytalker.backbones import load_backbone
+    from memorytalker.config import BackboneConfig
+    from memorytalker.testing import tiny_hubert_dir
+
+    other = load_backbone(BackboneConfig(name="hubert", path=str(tiny_hubert_dir(tmp_path / "h", hidden=64))))
+    engine = Engine.from_checkpoint(ckpt, backbone=other)
+    with pytest.raises(CheckpointError, match="expects 32-d features from backbone .*gives 64-d"):
+        engine.encode(np.zeros(1600, np.float32))
+
+
+def test_cli_infer_writes_every_trace_field(ckpt, tmp_path, speech):
+    from memorytalker.cli import main
+
+    wav = tmp_path / "a.wav"
+    sf.write(wav, speech, 16000)
+    out = tmp_path / "out.npz"
+    assert main(["infer", str(wav), "--checkpoint", str(ckpt), "--style-scale", "2.5", "-o", str(out)]) == 0
+    z = np.load(out)
+    for key in ("vertices", "template", "fps", "content_logits", "key_address", "style_features",
+                "style_weights", "style_scale", "stylised_memory", "retrieved"):
+        assert key in z.files, key
+    assert float(z["style_scale"]) == 2.5 and z["vertices"].shape[0] == 30
+    # bad input: a clear message and exit code 2, no traceback
+    bad = tmp_path / "bad.wav"
+    bad.write_text("nope")
+    assert main(["infer", str(bad), "--checkpoint", str(ckpt), "-o", str(tmp_path / "x.npz")]) == 2

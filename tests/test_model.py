@@ -1,0 +1,87 @@
+"""The network's parts on small hand-checked cases."""
+
+import math
+
+import pytest
+import torch
+
+from memorytalker.config import ModelConfig, StyleEncoderConfig, BackboneConfig
+from memorytalker.model import MemoryTalker
+from memorytalker.model.decoder import PeriodicPositionalEncoding, alignment_mask
+from memorytalker.model.memory import MotionMemory
+
+
+def _tiny_cfg(**kw):
+    return ModelConfig(n_vertices=5, n_slots=4, channels=8, heads=2, ffn=16, dropout=0.0,
+                       backbone=BackboneConfig(name="hubert", hidden_dim=6),
+                       style=StyleEncoderConfig(bank_size=2, bank_channels=2, channels=8, n_conv_blocks=2,
+                                                n_dense_blocks=1, embedding=8), **kw)
+
+
+def test_alignment_mask_one_and_two_content_frames():
+    m = alignment_mask(3, 3)
+    assert m.tolist() == [[False, True, True], [True, False, True], [True, True, False]]
+    m2 = alignment_mask(2, 4, frames_per_content=2)
+    assert m2.tolist() == [[False, False, True, True], [True, True, False, False]]
+
+
+def test_periodic_encoding_repeats_and_any_length_works():
+    ppe = PeriodicPositionalEncoding(8, period=3)
+    x = torch.zeros(1, 10000, 8)  # far longer than any table: must not crash
+    y = ppe(x)
+    assert torch.equal(y[0, 0], y[0, 3]) and torch.equal(y[0, 1], y[0, 9997])
+    assert not torch.equal(y[0, 0], y[0, 1])
+    assert y[0, 0, 1] == pytest.approx(1.0)  # cos(0)
+
+
+def test_key_and_value_addresses():
+    mem = MotionMemory(3, 2, kappa=2.0)
+    with torch.no_grad():
+        mem.memory.copy_(torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]))
+    key = mem.key_address(torch.tensor([[[0.0, math.log(2) / 2, 0.0]]]))
+    assert torch.allclose(key[0, 0], torch.tensor([0.25, 0.5, 0.25]))
+    # query along slot 0: cosines (1, 0, -1) -> softmax(2 * cos)
+    value = mem.value_address(torch.tensor([[[3.0, 0.0]]]))
+    e = torch.exp(torch.tensor([2.0, 0.0, -2.0]))
+    assert torch.allclose(value[0, 0], e / e.sum())
+    recalled = mem.recall(value, mem.memory)
+    assert torch.allclose(recalled[0, 0], (e / e.sum()) @ mem.memory)
+    styl = MotionMemory.stylise(mem.memory, torch.tensor([[2.0, 1.0, 0.0]]))
+    assert torch.allclose(styl[0], torch.tensor([[2.0, 0.0], [0.0, 1.0], [0.0, 0.0]]))
+
+
+def test_style_weights_formula_and_override():
+    model = MemoryTalker(_tiny_cfg()).eval()
+    style = model.style(torch.randn(2, 50, 80) * 10 - 40)
+    w = model.style_weights(style)
+    assert torch.allclose(w, torch.sigmoid(style.features) * style.scale[:, None])
+    w3 = model.style_weights(style, 3.0)
+    assert torch.allclose(w3, torch.sigmoid(style.features) * 3.0)
+
+
+def test_zero_initialised_head_outputs_template_and_memory_is_detached():
+    model = MemoryTalker(_tiny_cfg()).eval()
+    content = model.content(torch.randn(1, 7, 6))
+    out = model.decode(content, None)
+    assert out.offsets.shape == (1, 7, 5, 3) and torch.count_nonzero(out.offsets) == 0
+    model.train()
+    out = model.decode(model.content(torch.randn(1, 7, 6)), None)
+    (out.retrieved.sum() + out.offsets.sum()).backward()
+    assert model.memory.memory.grad is None  # decoding path never trains the memory
+
+
+def test_masked_style_pool_ignores_padding():
+    model = MemoryTalker(_tiny_cfg()).eval()
+    mel = torch.randn(1, 64, 80) * 10 - 40
+    padded = torch.cat([mel, torch.full((1, 64, 80), 55.0)], dim=1)
+    a = model.style(mel).features
+    b = model.style(padded, torch.tensor([64])).features
+    unmasked = model.style(padded).features
+    # only the conv receptive field at the boundary sees the padding
+    assert (a - b).abs().max() < 0.2 * (a - unmasked).abs().max()
+
+
+def test_no_memory_ablation_ignores_memory():
+    model = MemoryTalker(_tiny_cfg(no_memory=True)).eval()
+    content = model.content(torch.randn(1, 4, 6))
+    assert torch.count_nonzero(model.decode(content, None).retrieved) == 0
