@@ -59,10 +59,11 @@ class ClipFeatures:
     timings: Mapping[str, float] = field(default_factory=dict)
 
 
-def _ro(a) -> np.ndarray:
+def _ro(a, copy: bool = False) -> np.ndarray:
+    """A read-only float32 array; fresh tensors are wrapped without a copy."""
     if hasattr(a, "detach"):
         a = a.detach().cpu().numpy()
-    arr = np.array(a, dtype=np.float32, copy=True)
+    arr = np.array(a, dtype=np.float32, copy=True) if copy else np.asarray(a, dtype=np.float32)
     arr.setflags(write=False)
     return arr
 
@@ -247,11 +248,11 @@ class Engine:
         timings = dict(clip.timings)
         timings["decode"] = time.perf_counter() - t0
         return InferenceResult(
-            vertices=_ro(vertices), template=_ro(neutral), fps=float(self.config.fps),
-            content_logits=_ro(clip.content.logits[0]), key_address=_ro(key),
-            style_features=_ro(clip.style.features[0]), predicted_style_weights=_ro(predicted),
+            vertices=_ro(vertices), template=_ro(neutral, copy=True), fps=float(self.config.fps),
+            content_logits=_ro(clip.content.logits[0], copy=True), key_address=_ro(key, copy=True),
+            style_features=_ro(clip.style.features[0], copy=True), predicted_style_weights=_ro(predicted),
             style_weights=_ro(weights), predicted_style_scale=pred_scale, style_scale=float(scale),
-            stylised_memory=_ro(stylised), generic_memory=_ro(memory), retrieved=_ro(out.retrieved[0]),
+            stylised_memory=_ro(stylised), generic_memory=_ro(memory, copy=True), retrieved=_ro(out.retrieved[0]),
             generic_retrieved=_ro(generic_retrieved), value_address=None if value is None else _ro(value),
             overrides=overrides, timings=MappingProxyType(timings))
 

@@ -97,10 +97,46 @@ class MemoryTalker(nn.Module):
                 recalled = MotionMemory.recall(content.key_address, memory)
         fused = self.ppe(self.fuse(torch.cat([content.text_features, recalled], dim=-1)))
         b, t = fused.shape[:2]
-        mask = alignment_mask(t, content.text_features.shape[1], self.cfg.frames_per_content,
-                              device=fused.device)
-        out = self.decoder(fused, content.text_features, mask, padding_mask)
+        window = self.cfg.max_frames
+        if padding_mask is None and t > window:
+            out = self._decode_windows(fused, content.text_features, window)
+        else:
+            out = self._decode_span(fused, content.text_features, padding_mask)
         return DecodeOutput(out.reshape(b, t, -1, 3), recalled)
+
+    def _decode_span(self, fused, text, padding_mask=None):
+        mask = alignment_mask(fused.shape[1], text.shape[1], self.cfg.frames_per_content, device=fused.device)
+        return self.decoder(fused, text, mask, padding_mask)
+
+    def _decode_windows(self, fused, text, window: int):
+        """Long clips: overlapping windows (starts on multiples of the PPE period, so every
+        window sees the same positional code), linearly cross-faded. Self-attention cost
+        stays O(window^2) per window instead of O(T^2)."""
+        t = fused.shape[1]
+        k = self.cfg.frames_per_content
+        period = self.cfg.period
+        overlap = max(period, (window // 5) // period * period)
+        step = max(period, (window - overlap) // period * period)
+        out = None
+        norm = torch.zeros(t, device=fused.device)
+        start = 0
+        while True:
+            end = min(start + window, t)
+            y = self._decode_span(fused[:, start:end], text[:, start * k:end * k])
+            w = torch.ones(end - start, device=fused.device)
+            ramp = min(overlap, end - start)
+            if start > 0:
+                w[:ramp] = torch.linspace(0.0, 1.0, ramp + 2, device=fused.device)[1:-1]
+            if end < t:
+                w[-ramp:] = torch.minimum(w[-ramp:], torch.linspace(1.0, 0.0, ramp + 2, device=fused.device)[1:-1])
+            if out is None:
+                out = torch.zeros(fused.shape[0], t, y.shape[-1], device=fused.device, dtype=y.dtype)
+            out[:, start:end] += y * w[None, :, None]
+            norm[start:end] += w
+            if end == t:
+                break
+            start += step
+        return out / norm[None, :, None]
 
     def encode_motion(self, offsets: torch.Tensor) -> torch.Tensor:
         """E_m: (B, T, V, 3) ground-truth offsets -> (B, T, c)."""
