@@ -80,6 +80,7 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     per_speaker: dict[str, dict[str, list]] = {}
     seqs = [dataset[i] for i in range(len(dataset))]
     oracle_w: dict[str, np.ndarray] = {}
+    phone_hits = phone_total = 0
     if oracle:
         torch.set_grad_enabled(True)
         for subj, idx in dataset.indices_by_subject().items():
@@ -95,6 +96,10 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         res = engine.decode(clip, ov, template=seq.template)
         t = min(res.n_frames, seq.n_frames)
         acc.add(res.vertices[:t], seq.vertices[:t], seq.template, seq_id=seq.id)
+        if seq.phone_labels is not None and engine.config.head == "phone":
+            labels = np.asarray(seq.phone_labels)[:t]
+            phone_hits += int((res.content_logits[:t].argmax(1) == labels).sum())
+            phone_total += int(labels.size)
         rec = per_speaker.setdefault(seq.subject, {"scale": [], "weights": [], "amp_pred": [], "amp_gt": []})
         rec["scale"].append(res.style_scale)
         rec["weights"].append(res.style_weights)
@@ -118,6 +123,8 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         amp_p = [a for r in per_speaker.values() for a in r["amp_pred"]]
         amp_g = [a for r in per_speaker.values() for a in r["amp_gt"]]
         results["mouth_amplitude_r"] = pearson_r(amp_p, amp_g) if len(amp_p) > 2 else float("nan")
+    if phone_total:
+        results["phone_frame_accuracy"] = phone_hits / phone_total
     results["mode"] = "oracle" if oracle else ("generic" if generic else "stylised")
     results["checkpoint_sha256"] = engine.checkpoint_sha256
     results["n_sequences"] = len(seqs)
@@ -165,6 +172,8 @@ def run_eval(args) -> int:
                           for name, r in rows.items()}, dataset=kind)
     extra = ["", f"split: {args.split} ({len(dataset)} sequences, {len(dataset.subjects)} speakers)"]
     for name, r in rows.items():
+        if "phone_frame_accuracy" in r:
+            extra.append(f"{name}: content-head phone frame accuracy = {r['phone_frame_accuracy']:.3f}")
         if "mouth_amplitude_r" in r:
             extra.append(f"{name}: Pearson r (mouth-opening amplitude, pred vs GT, per utterance) = "
                          f"{r['mouth_amplitude_r']:.3f}; mode {r['mode']}")

@@ -240,7 +240,7 @@ def _torch_modules():
             loss = torch.nn.functional.cross_entropy(logits.transpose(1, 2), batch.phones, ignore_index=-100)
             valid = batch.phones != -100
             acc = ((logits.argmax(-1) == batch.phones) & valid).sum().float() / valid.sum().clamp(min=1)
-            return loss, {"phone_ce": float(loss), "phone_acc": float(acc)}
+            return loss, {"phone_ce": float(loss.detach()), "phone_acc": float(acc)}
 
     class Stage1Objective(nn.Module):
         def __init__(self, model, tc: TrainConfig):

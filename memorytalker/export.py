@@ -1,0 +1,948 @@
+"""Export an animation: mp4 (H.264 + AAC), PNG frames, FaceFormer ``.npy``, per-frame
+OBJ/PLY, internals ``.npz`` and a ``run.json`` sidecar; plus the ``memorytalker export`` CLI.
+
+Every writer goes through a temporary file (or folder) in the destination's own directory
+and ``os.replace``: a failed or cancelled export removes its partial output and leaves
+whatever was at the destination before untouched. Bad input, an unwritable destination, a
+full disk and a cancelled export raise :class:`~memorytalker.errors.ExportError` (a
+cancellation raises its subclass :class:`ExportCancelled`).
+
+Video: frames from :func:`memorytalker.render.render_frames` are piped as raw RGB into the
+ffmpeg binary bundled with imageio-ffmpeg (libx264, yuv420p, exact fps; its exit status and
+stderr are checked, which ``imageio_ffmpeg.write_frames`` does not do), then the audio is
+muxed in a second, copy-only pass (``-c:v copy -c:a aac``, padded with silence and cut with
+``-t`` at the video's duration: plain ``-shortest`` drops the last copied video frame).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import datetime as _dt
+import errno
+import hashlib
+import json
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from memorytalker.errors import ExportError, MemoryTalkerError
+from memorytalker.progress import Cancelled, NullProgress, Progress
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "ExportCancelled", "VIDEO_SUFFIXES", "export_video", "export_png_sequence",
+    "export_vertices_npy", "export_meshes", "write_obj", "write_ply", "export_internals_npz",
+    "write_run_json", "sha256_file", "git_revision", "add_export_arguments", "run_export",
+]
+
+VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
+AUDIO_RATE = 16000
+
+
+class ExportCancelled(ExportError):
+    """The user cancelled the export; the partial output was removed."""
+
+
+# --------------------------------------------------------------------------------------------
+# Files: hashing, temp-then-replace, error translation
+# --------------------------------------------------------------------------------------------
+
+
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file's bytes. Raises ExportError if it cannot be read."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(chunk), b""):
+                h.update(block)
+    except OSError as err:
+        raise ExportError(f"cannot read {path} to hash it: {err.strerror or err}") from err
+    return h.hexdigest()
+
+
+def _os_error(err: OSError, path: Path, what: str = "write") -> ExportError:
+    """A user-facing ExportError for an OSError while writing ``path``."""
+    if err.errno == errno.ENOSPC or "No space left" in str(err):
+        return ExportError(f"disk full while writing {path}: free some space and export again")
+    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return ExportError(f"cannot {what} {path}: permission denied (read-only location?)")
+    if err.errno == errno.ENOENT:
+        return ExportError(f"cannot {what} {path}: the folder {path.parent} does not exist")
+    if err.errno == errno.ENOTDIR:
+        return ExportError(f"cannot {what} {path}: {path.parent} is not a folder")
+    return ExportError(f"cannot {what} {path}: {err.strerror or err}")
+
+
+def _check_destination(path: str | os.PathLike, *, is_dir: bool = False) -> Path:
+    """Validate an output path before any work: its folder exists and is a folder."""
+    p = Path(path).expanduser()
+    if str(path) == "":
+        raise ExportError("no output path given")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.exists():
+        raise ExportError(f"cannot write {p}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        raise ExportError(f"cannot write {p}: {parent} is not a folder")
+    if is_dir:
+        if p.exists() and not p.is_dir():
+            raise ExportError(f"cannot write frames into {p}: it is a file, not a folder")
+    elif p.is_dir():
+        raise ExportError(f"cannot write {p}: it is a folder")
+    return p
+
+
+def _temp_sibling(dest: Path, tag: str, suffix: str | None = None) -> Path:
+    """A unique hidden temporary path beside ``dest`` (same filesystem: atomic replace)."""
+    sfx = dest.suffix if suffix is None else suffix
+    return dest.parent / f".{dest.stem}.{tag}-{uuid.uuid4().hex[:8]}{sfx}"
+
+
+def _remove(path: Path | None) -> None:
+    if path is None:
+        return
+    try:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    except OSError as err:  # pragma: no cover - best effort cleanup
+        log.warning("could not remove temporary %s: %s", path, err)
+
+
+@contextlib.contextmanager
+def _atomic_file(dest: Path) -> Iterator[Path]:
+    """Yield a temp path beside ``dest``; on success ``os.replace`` it onto ``dest``."""
+    dest = _check_destination(dest)
+    tmp = _temp_sibling(dest, "tmp")
+    try:
+        yield tmp
+        os.replace(tmp, dest)
+    except OSError as err:
+        _remove(tmp)
+        raise _os_error(err, dest) from err
+    except BaseException:
+        _remove(tmp)
+        raise
+
+
+def _probe_writable(directory: Path) -> None:
+    """Raise ExportError now (before rendering) if files cannot be created in ``directory``."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".memorytalker-probe-", dir=directory)
+    except OSError as err:
+        raise _os_error(err, directory / "<output>", "write into") from err
+    os.close(fd)
+    os.unlink(name)
+
+
+# --------------------------------------------------------------------------------------------
+# ffmpeg
+# --------------------------------------------------------------------------------------------
+
+
+def ffmpeg_exe() -> str:
+    """Path of the ffmpeg binary bundled with imageio-ffmpeg."""
+    try:
+        import imageio_ffmpeg
+    except ImportError as err:  # pragma: no cover - a declared dependency
+        raise ExportError("video export needs the imageio-ffmpeg package "
+                          "(pip install imageio-ffmpeg)") from err
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError as err:  # pragma: no cover
+        raise ExportError(f"no ffmpeg binary found: {err}") from err
+
+
+def _stderr_tail(fh, n: int = 6) -> str:
+    try:
+        fh.seek(0)
+        lines = fh.read().decode("utf-8", "replace").strip().splitlines()
+    except (OSError, ValueError):
+        return ""
+    return " | ".join(lines[-n:])
+
+
+class _FfmpegWriter:
+    """Raw RGB frames -> H.264 yuv420p file through a pipe into ffmpeg (exit code checked).
+
+    A writer thread feeds the pipe (bounded queue of ``queue_frames`` frames), so rendering
+    the next frame overlaps with ffmpeg draining the last one.
+    """
+
+    def __init__(self, path: Path, width: int, height: int, fps: float, *, crf: int = 20,
+                 preset: str = "veryfast", queue_frames: int = 6) -> None:
+        import queue
+        import threading
+
+        self.path = path
+        self.size = (int(width), int(height))
+        self._err = tempfile.TemporaryFile()
+        cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error",
+               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
+               "-framerate", _fps_arg(fps), "-i", "pipe:0", "-an",
+               "-c:v", "libx264", "-preset", preset, "-crf", str(int(crf)),
+               "-pix_fmt", "yuv420p", "-r", _fps_arg(fps), "-movflags", "+faststart",
+               "-f", "mp4", str(path)]
+        try:
+            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                          stderr=self._err)
+        except OSError as err:
+            self._err.close()
+            raise ExportError(f"cannot start ffmpeg ({cmd[0]}): {err}") from err
+        self.n_frames = 0
+        self._queue: "queue.Queue[np.ndarray | None]" = queue.Queue(maxsize=max(1, queue_frames))
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._pump, name="ffmpeg-writer", daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        stdin = self._proc.stdin
+        while True:
+            frame = self._queue.get()
+            if frame is None:
+                break
+            if self._error is not None:
+                continue  # drain after a failure
+            try:
+                stdin.write(memoryview(frame).cast("B"))
+            except (OSError, ValueError) as err:
+                self._error = err
+
+    def _raise_if_failed(self) -> None:
+        if self._error is not None:
+            err = self._error
+            if isinstance(err, OSError) and err.errno == errno.ENOSPC:
+                raise _os_error(err, self.path) from err
+            self._proc.wait()
+            raise self._failure() from err
+
+    def write(self, frame: np.ndarray) -> None:
+        """Queue one (H, W, 3) uint8 frame (the array must not be modified afterwards)."""
+        if frame.shape != (self.size[1], self.size[0], 3) or frame.dtype != np.uint8:
+            raise ExportError(f"frame {frame.shape} {frame.dtype} does not match the video "
+                              f"size {self.size[0]}x{self.size[1]} uint8")
+        self._raise_if_failed()
+        self._queue.put(np.ascontiguousarray(frame))
+        self.n_frames += 1
+
+    def _failure(self) -> ExportError:
+        tail = _stderr_tail(self._err)
+        if "No space left" in tail:
+            return ExportError(f"disk full while writing {self.path}: free some space")
+        return ExportError(f"ffmpeg failed while encoding {self.path}"
+                           + (f": {tail}" if tail else f" (exit {self._proc.returncode})"))
+
+    def _stop_thread(self) -> None:
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+
+    def close(self) -> None:
+        """Flush, finish the file; raises ExportError if writing or ffmpeg failed."""
+        try:
+            self._stop_thread()
+            self._raise_if_failed()
+            try:
+                self._proc.stdin.close()
+            except BrokenPipeError:
+                pass
+            rc = self._proc.wait()
+            if rc != 0:
+                raise self._failure()
+        finally:
+            self._err.close()
+
+    def abort(self) -> None:
+        """Stop the thread and kill ffmpeg (the caller removes the partial file)."""
+        with contextlib.suppress(Exception):
+            self._proc.kill()
+        self._error = self._error or ExportError("aborted")
+        with contextlib.suppress(Exception):
+            self._stop_thread()
+        with contextlib.suppress(Exception):
+            self._proc.stdin.close()
+        with contextlib.suppress(Exception):
+            self._proc.wait(timeout=10)
+        with contextlib.suppress(Exception):
+            self._err.close()
+
+
+def _fps_arg(fps: float) -> str:
+    """ffmpeg rate string: integral fps exactly ("30"), NTSC-like rates as fractions."""
+    f = float(fps)
+    if abs(f - round(f)) < 1e-9:
+        return str(int(round(f)))
+    for base in (24, 30, 60):
+        if abs(f - base * 1000 / 1001) < 1e-3:
+            return f"{base * 1000}/1001"
+    return repr(f)
+
+
+def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
+               audio: np.ndarray | None, duration_s: float) -> None:
+    """Copy ``video``'s stream and add AAC audio into ``out`` (padded/cut to the video)."""
+    cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-i", str(video)]
+    stdin_bytes = None
+    if audio_path is not None:
+        cmd += ["-i", str(audio_path)]
+    else:
+        assert audio is not None
+        cmd += ["-f", "f32le", "-ar", str(AUDIO_RATE), "-ac", "1", "-i", "pipe:0"]
+        stdin_bytes = np.ascontiguousarray(audio, dtype="<f4").tobytes()
+    cmd += ["-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "128k",
+            # pad with silence, cut at the video's length: measured with ffmpeg 9, plain
+            # `-shortest` with a copied video stream drops the last video frame
+            "-af", "apad", "-t", f"{duration_s:.6f}", "-movflags", "+faststart",
+            "-f", "mp4", str(out)]
+    try:
+        proc = subprocess.run(cmd, input=stdin_bytes, capture_output=True, timeout=600)
+    except OSError as err:
+        raise ExportError(f"cannot start ffmpeg to add the audio: {err}") from err
+    except subprocess.TimeoutExpired as err:
+        raise ExportError(f"ffmpeg timed out adding the audio to {out}") from err
+    if proc.returncode != 0:
+        tail = " | ".join(proc.stderr.decode("utf-8", "replace").strip().splitlines()[-6:])
+        if "No space left" in tail:
+            raise ExportError(f"disk full while writing {out}: free some space")
+        src = audio_path if audio_path is not None else "the audio"
+        raise ExportError(f"ffmpeg could not add {src} to the video: {tail}")
+
+
+# --------------------------------------------------------------------------------------------
+# Video and PNG
+# --------------------------------------------------------------------------------------------
+
+
+def _as_list(results: Any) -> list:
+    if isinstance(results, (list, tuple)):
+        return list(results)
+    return [results]
+
+
+def _even_down(x: int, what: str) -> int:
+    x = int(x)
+    if x < 16:
+        raise ExportError(f"{what} {x} too small (16 pixels at least)")
+    if x % 2:
+        log.warning("%s %d is odd; using %d (H.264 yuv420p needs even sizes)", what, x, x - 1)
+        x -= 1
+    return x
+
+
+def _common_fps(results: Sequence[Any]) -> float:
+    fps = float(results[0].fps)
+    if not np.isfinite(fps) or fps <= 0:
+        raise ExportError(f"invalid frame rate {fps}")
+    for i, r in enumerate(results[1:], start=2):
+        if abs(float(r.fps) - fps) > 1e-6:
+            raise ExportError(f"clip {i} runs at {r.fps} fps but clip 1 at {fps} fps: "
+                              "side-by-side clips must share one frame rate")
+    return fps
+
+
+def _check_audio(audio_path: str | os.PathLike | None, audio: np.ndarray | None,
+                 ) -> tuple[Path | None, np.ndarray | None]:
+    if audio_path is not None and audio is not None:
+        raise ExportError("give either audio_path or audio, not both")
+    if audio_path is not None:
+        p = Path(audio_path)
+        if not p.is_file():
+            raise ExportError(f"audio file {p} does not exist")
+        return p, None
+    if audio is not None:
+        a = np.asarray(audio, dtype=np.float32)
+        if a.ndim != 1 or a.size == 0:
+            raise ExportError(f"audio must be a non-empty (N,) 16 kHz waveform, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ExportError("audio contains NaN or infinite samples")
+        return None, a
+    return None, None
+
+
+def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarray, *,
+                 audio_path: str | os.PathLike | None = None, audio: np.ndarray | None = None,
+                 width: int = 720, height: int = 640, camera: str = "front",
+                 labels: Sequence[str] | None = None, internals_strip: bool = False,
+                 progress: Progress | None = None, crf: int = 20, preset: str = "veryfast",
+                 timings: dict[str, float] | None = None, **render_options: Any) -> Path:
+    """Render ``results`` (one InferenceResult or a list of 2-4 for side by side) to an mp4.
+
+    ``width`` x ``height``: pixels per pane (odd values are reduced to even). ``audio_path``
+    (any format ffmpeg reads) or ``audio`` ((N,) float32 at 16 kHz) becomes the AAC track;
+    with several clips the audio of the first is used. The video keeps ``frame_count``
+    frames at exactly ``results[0].fps``. ``render_options`` go to
+    :func:`memorytalker.render.render_frames` (shading, wireframe, scalars, clim, ...).
+    ``timings`` (optional dict) receives seconds for "setup" (plotter, scenes), "render",
+    "strip", "encode" (time blocked writing to or closing ffmpeg), "mux" and "total".
+
+    Raises ExportError (bad input, unwritable destination, full disk, ffmpeg failure) or
+    ExportCancelled; the destination is then left exactly as it was.
+    """
+    from memorytalker import render
+
+    t_start = time.perf_counter()
+    progress = progress or NullProgress()
+    results = _as_list(results)
+    dest = _check_destination(out_path)
+    if dest.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ExportError(f"video output {dest} must end in one of {', '.join(VIDEO_SUFFIXES)}")
+    tri = render.check_topology(results, triangles)
+    fps = _common_fps(results)
+    a_path, a_wave = _check_audio(audio_path, audio)
+    width, height = _even_down(width, "width"), _even_down(height, "height")
+    _probe_writable(dest.parent)
+    render.ensure_offscreen_rendering()
+
+    n_frames = render.frame_count(results)
+    tim = timings if timings is not None else {}
+    for key in ("setup", "render", "strip", "encode", "mux"):
+        tim[key] = 0.0
+    tmp_video = _temp_sibling(dest, "video", ".mp4")
+    tmp_out = _temp_sibling(dest, "mux")
+    writer: _FfmpegWriter | None = None
+    frames = None
+    ok = False
+    try:
+        progress.start(n_frames, "Rendering video")
+        frames = render.render_frames(results, tri, width, height, camera, labels,
+                                      internals_strip=internals_strip, progress=progress,
+                                      timings=tim, **render_options)
+        for frame in frames:
+            if writer is None:
+                writer = _FfmpegWriter(tmp_video, frame.shape[1], frame.shape[0], fps,
+                                       crf=crf, preset=preset)
+            t0 = time.perf_counter()
+            writer.write(frame)
+            tim["encode"] += time.perf_counter() - t0
+        frames.close()
+        progress.check()
+        t0 = time.perf_counter()
+        assert writer is not None
+        writer.close()
+        tim["encode"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if a_path is not None or a_wave is not None:
+            _mux_audio(tmp_video, tmp_out, audio_path=a_path, audio=a_wave,
+                       duration_s=n_frames / fps)
+            os.replace(tmp_out, dest)
+        else:
+            os.replace(tmp_video, dest)
+        tim["mux"] = time.perf_counter() - t0
+        ok = True
+    except Cancelled as err:
+        raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
+    except OSError as err:
+        raise _os_error(err, dest) from err
+    finally:
+        if frames is not None:
+            frames.close()
+        if not ok and writer is not None:
+            writer.abort()
+        _remove(tmp_video)
+        _remove(tmp_out)
+        progress.close()
+    tim["total"] = time.perf_counter() - t_start
+    log.info("wrote %s (%d frames at %s fps, %.1f s)", dest, n_frames, fps, tim["total"])
+    return dest
+
+
+_FRAME_DIGITS = 5
+
+
+def _frame_name(prefix: str, t: int, n: int, suffix: str) -> str:
+    return f"{prefix}{t:0{max(_FRAME_DIGITS, len(str(n - 1)))}d}{suffix}"
+
+
+@contextlib.contextmanager
+def _atomic_dir(dest: Path, prefix: str, suffix: str) -> Iterator[Path]:
+    """Yield a temp folder beside ``dest``; on success its files replace those in ``dest``.
+
+    A new ``dest`` is created by renaming the folder; an existing one gets each file by
+    ``os.replace`` and loses older ``prefix*suffix`` frames this export did not write.
+    """
+    dest = _check_destination(dest, is_dir=True)
+    _probe_writable(dest.parent)
+    tmp = _temp_sibling(dest, "frames", "")
+    try:
+        tmp.mkdir()
+        yield tmp
+        if not dest.exists():
+            os.replace(tmp, dest)
+        else:
+            written = set()
+            for f in sorted(tmp.iterdir()):
+                os.replace(f, dest / f.name)
+                written.add(f.name)
+            for old in dest.glob(f"{prefix}*{suffix}"):
+                stem = old.name[len(prefix):len(old.name) - len(suffix)]
+                if stem.isdigit() and old.name not in written:
+                    old.unlink()
+            tmp.rmdir()
+    except OSError as err:
+        _remove(tmp)
+        raise _os_error(err, dest) from err
+    except Cancelled as err:
+        _remove(tmp)
+        raise ExportCancelled(f"export to {dest} cancelled; nothing was written") from err
+    except BaseException:
+        _remove(tmp)
+        raise
+
+
+def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.ndarray, *,
+                        width: int = 720, height: int = 640, camera: str = "front",
+                        labels: Sequence[str] | None = None, internals_strip: bool = False,
+                        progress: Progress | None = None, prefix: str = "frame_",
+                        compress_level: int = 3, **render_options: Any) -> Path:
+    """Render to ``out_dir/frame_00000.png`` ... (RGB, one file per frame); returns the folder.
+
+    The folder may exist (its old ``frame_*.png`` are replaced) and its parent must exist.
+    """
+    from PIL import Image
+
+    from memorytalker import render
+
+    progress = progress or NullProgress()
+    results = _as_list(results)
+    dest = _check_destination(out_dir, is_dir=True)
+    tri = render.check_topology(results, triangles)
+    render.ensure_offscreen_rendering()
+    n = render.frame_count(results)
+    try:
+        with _atomic_dir(dest, prefix, ".png") as tmp:
+            progress.start(n, "Rendering frames")
+            frames = render.render_frames(results, tri, width, height, camera, labels,
+                                          internals_strip=internals_strip, progress=progress,
+                                          **render_options)
+            try:
+                for t, frame in enumerate(frames):
+                    Image.fromarray(frame).save(tmp / _frame_name(prefix, t, n, ".png"),
+                                                compress_level=compress_level)
+            finally:
+                frames.close()
+    finally:
+        progress.close()
+    return dest
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry and internals
+# --------------------------------------------------------------------------------------------
+
+
+def export_vertices_npy(result: Any, path: str | os.PathLike) -> Path:
+    """Write the vertices as FaceFormer's ``(T, 3V)`` float32 ``.npy`` (x, y, z per vertex)."""
+    verts = np.asarray(result.vertices, dtype=np.float32)
+    if verts.ndim != 3 or verts.shape[2] != 3:
+        raise ExportError(f"vertices must be (T, V, 3), got {verts.shape}")
+    flat = np.ascontiguousarray(verts.reshape(verts.shape[0], -1))
+    dest = Path(path)
+    with _atomic_file(dest) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, flat, allow_pickle=False)
+    return dest
+
+
+def _obj_faces(triangles: np.ndarray) -> str:
+    tri = np.asarray(triangles, dtype=np.int64) + 1
+    return ("f %d %d %d\n" * tri.shape[0]) % tuple(tri.ravel().tolist())
+
+
+def write_obj(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarray, *,
+              _faces_text: str | None = None, comment: str | None = None) -> None:
+    """Write one Wavefront OBJ (text; 6 decimals; 1-based faces) directly to ``path``."""
+    v = np.asarray(vertices, dtype=np.float64)
+    head = f"# {comment}\n" if comment else ""
+    body = ("v %.6f %.6f %.6f\n" * v.shape[0]) % tuple(v.ravel().tolist())
+    faces = _faces_text if _faces_text is not None else _obj_faces(triangles)
+    with open(path, "w", encoding="ascii", newline="\n") as fh:
+        fh.write(head)
+        fh.write(body)
+        fh.write(faces)
+
+
+_PLY_FACE = np.dtype([("n", "u1"), ("v", "<i4", (3,))])
+
+
+def _ply_faces(triangles: np.ndarray) -> bytes:
+    tri = np.asarray(triangles)
+    rec = np.empty(tri.shape[0], dtype=_PLY_FACE)
+    rec["n"] = 3
+    rec["v"] = tri
+    return rec.tobytes()
+
+
+def write_ply(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarray, *,
+              _faces_bytes: bytes | None = None, comment: str | None = None) -> None:
+    """Write one binary little-endian PLY (float32 x y z; uchar-count int32 faces)."""
+    v = np.ascontiguousarray(vertices, dtype="<f4")
+    n_f = np.asarray(triangles).shape[0]
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              + (f"comment {comment}\n" if comment else "")
+              + f"element vertex {v.shape[0]}\nproperty float x\nproperty float y\n"
+              f"property float z\nelement face {n_f}\n"
+              "property list uchar int vertex_indices\nend_header\n")
+    faces = _faces_bytes if _faces_bytes is not None else _ply_faces(triangles)
+    with open(path, "wb") as fh:
+        fh.write(header.encode("ascii"))
+        fh.write(v.tobytes())
+        fh.write(faces)
+
+
+def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
+                  triangles: np.ndarray | None = None, *, progress: Progress | None = None,
+                  prefix: str = "frame_") -> Path:
+    """One mesh file per frame, ``out_dir/frame_00000.obj`` (or ``.ply``); returns the folder."""
+    from memorytalker import render
+
+    fmt = fmt.lower().lstrip(".")
+    if fmt not in ("obj", "ply"):
+        raise ExportError(f"mesh format must be 'obj' or 'ply', got {fmt!r}")
+    if triangles is None:
+        raise ExportError("mesh export needs the triangles of the face mesh")
+    tri = render.check_topology([result], triangles)
+    verts = np.asarray(result.vertices, dtype=np.float32)
+    n = verts.shape[0]
+    progress = progress or NullProgress()
+    dest = _check_destination(out_dir, is_dir=True)
+    suffix = "." + fmt
+    try:
+        with _atomic_dir(dest, prefix, suffix) as tmp:
+            progress.start(n, f"Writing {fmt.upper()} frames")
+            if fmt == "obj":
+                faces_text = _obj_faces(tri)
+                for t in range(n):
+                    progress.check()
+                    write_obj(tmp / _frame_name(prefix, t, n, suffix), verts[t], tri,
+                              _faces_text=faces_text, comment=f"MemoryTalker frame {t}")
+                    progress.advance()
+            else:
+                faces_bytes = _ply_faces(tri)
+                for t in range(n):
+                    progress.check()
+                    write_ply(tmp / _frame_name(prefix, t, n, suffix), verts[t], tri,
+                              _faces_bytes=faces_bytes, comment=f"MemoryTalker frame {t}")
+                    progress.advance()
+    finally:
+        progress.close()
+    return dest
+
+
+_INTERNAL_ARRAYS = ("key_address", "content_logits", "style_features", "style_weights",
+                    "predicted_style_weights", "stylised_memory", "generic_memory",
+                    "retrieved", "generic_retrieved")
+
+
+def _overrides_dict(overrides: Any) -> Any:
+    if overrides is None:
+        return None
+    if hasattr(overrides, "to_dict"):
+        return overrides.to_dict()
+    if dataclasses.is_dataclass(overrides):
+        return dataclasses.asdict(overrides)
+    if isinstance(overrides, Mapping):
+        return dict(overrides)
+    raise ExportError(f"overrides must be an Overrides or a mapping, got {type(overrides)}")
+
+
+def export_internals_npz(result: Any, path: str | os.PathLike) -> Path:
+    """Write the model internals of one clip to an ``.npz`` (no pickles).
+
+    Arrays: key_address (T,n), content_logits (T,n), style_features (n,), style_weights (n,),
+    predicted_style_weights (n,), stylised_memory (n,c), generic_memory (n,c), retrieved
+    (T,c), generic_retrieved (T,c), value_address (T,n) if present; scalars style_scale,
+    predicted_style_scale, fps, n_frames; ``overrides`` as a JSON string.
+    """
+    data: dict[str, np.ndarray] = {}
+    for key in _INTERNAL_ARRAYS:
+        val = getattr(result, key, None)
+        if val is None:
+            raise ExportError(f"the result has no {key!r}: cannot export internals")
+        data[key] = np.asarray(val)
+    va = getattr(result, "value_address", None)
+    if va is not None:
+        data["value_address"] = np.asarray(va)
+    data["style_scale"] = np.float32(result.style_scale)
+    data["predicted_style_scale"] = np.float32(result.predicted_style_scale)
+    data["fps"] = np.float32(result.fps)
+    data["n_frames"] = np.int64(np.asarray(result.vertices).shape[0])
+    data["overrides"] = np.array(json.dumps(_overrides_dict(getattr(result, "overrides", None))))
+    dest = Path(path)
+    with _atomic_file(dest) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **data)
+    return dest
+
+
+def git_revision(directory: str | os.PathLike | None = None) -> str | None:
+    """``git rev-parse HEAD`` of the source tree (None when not a git checkout / no git)."""
+    cwd = Path(directory) if directory else Path(__file__).resolve().parent
+    try:
+        proc = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
+                              text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    rev = proc.stdout.strip()
+    if proc.returncode != 0 or len(rev) < 7:
+        return None
+    return rev
+
+
+def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
+                   audio_sha256: str | Sequence[str] | None, overrides: Any, fps: float,
+                   extra: Mapping[str, Any] | None = None) -> Path:
+    """Write the ``run.json`` sidecar that lets a figure be re-made.
+
+    Fields: format, memorytalker_version, git_revision (or null), created (UTC ISO 8601),
+    checkpoint_sha256, audio_sha256, overrides, fps, extra (free-form mapping).
+    """
+    from memorytalker import __version__
+
+    doc = {
+        "format": "memorytalker-run",
+        "format_version": 1,
+        "memorytalker_version": __version__,
+        "git_revision": git_revision(),
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "checkpoint_sha256": checkpoint_sha256,
+        "audio_sha256": (list(audio_sha256) if isinstance(audio_sha256, (list, tuple))
+                         else audio_sha256),
+        "overrides": _overrides_dict(overrides),
+        "fps": float(fps),
+        "extra": dict(extra or {}),
+    }
+    try:
+        text = json.dumps(doc, indent=2, sort_keys=False, default=_json_default)
+    except TypeError as err:
+        raise ExportError(f"run.json: a value cannot be written as JSON ({err})") from err
+    dest = Path(path)
+    with _atomic_file(dest) as tmp:
+        tmp.write_text(text + "\n", encoding="utf-8")
+    return dest
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if dataclasses.is_dataclass(obj):
+        return _overrides_dict(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+# --------------------------------------------------------------------------------------------
+# CLI: memorytalker export AUDIO -o OUT.mp4 ...
+# --------------------------------------------------------------------------------------------
+
+
+def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the ``export`` subcommand's arguments to ``parser``; returns it."""
+    from memorytalker.render import CAMERA_PRESETS
+
+    parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
+    parser.add_argument("-o", "--output", type=Path, default=None,
+                        help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
+                             ".npy FaceFormer vertices (T, 3V), .npz internals, or a folder "
+                             "(no suffix) for PNG frames")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="model checkpoint (.safetensors); default: the bundled one")
+    parser.add_argument("--style-scale", type=float, default=None,
+                        help="replace the predicted style scale")
+    parser.add_argument("--generic", action="store_true",
+                        help="generic (stage-1) motion memory, no stylisation")
+    parser.add_argument("--compare", type=Path, nargs="+", default=[], metavar="AUDIO2",
+                        help="more audio files rendered side by side (2-4 panes in all)")
+    parser.add_argument("--width", type=int, default=720, help="pane width in pixels")
+    parser.add_argument("--height", type=int, default=640, help="pane height in pixels")
+    parser.add_argument("--camera", default="front", choices=sorted(CAMERA_PRESETS),
+                        help="camera preset")
+    parser.add_argument("--labels", action="store_true", help="label each pane")
+    parser.add_argument("--internals", action="store_true",
+                        help="draw the key-address / style-weight strip under each pane")
+    parser.add_argument("--displacement", action="store_true",
+                        help="colour by per-vertex displacement (mm, fixed 0-5 mm scale)")
+    parser.add_argument("--flat", action="store_true", help="flat shading")
+    parser.add_argument("--png-dir", type=Path, default=None, help="also write PNG frames here")
+    parser.add_argument("--npy", type=Path, default=None,
+                        help="also write vertices (T, 3V) float32 .npy (first clip)")
+    parser.add_argument("--obj-dir", type=Path, default=None,
+                        help="also write per-frame OBJ meshes here (first clip)")
+    parser.add_argument("--ply-dir", type=Path, default=None,
+                        help="also write per-frame binary PLY meshes here (first clip)")
+    parser.add_argument("--npz", type=Path, default=None,
+                        help="also write the internals .npz (first clip)")
+    parser.add_argument("--run-json", type=Path, default=None,
+                        help="run.json sidecar path (default: beside the first output)")
+    return parser
+
+
+def _clip_label(audio: Path, overrides: Any) -> str:
+    parts = [audio.stem]
+    if getattr(overrides, "generic", False):
+        parts.append("generic")
+    elif getattr(overrides, "style_scale", None) is not None:
+        parts.append(f"style x{overrides.style_scale:g}")
+    return "  ".join(parts)
+
+
+def _face_asset_for(n_vertices: int) -> Any | None:
+    """The bundled face asset if it has ``n_vertices`` vertices (else None)."""
+    try:
+        from memorytalker.face import load_face_asset
+
+        asset = load_face_asset()
+    except (ImportError, MemoryTalkerError, OSError) as err:
+        log.debug("no face asset: %s", err)
+        return None
+    return asset if asset.neutral.shape[0] == n_vertices else None
+
+
+def _engine_triangles(engine: Any, n_vertices: int) -> np.ndarray | None:
+    tri = getattr(engine, "triangles", None)
+    if tri is not None:
+        return np.asarray(tri)
+    asset = _face_asset_for(n_vertices)  # the checkpoint has no triangles: the asset's
+    return None if asset is None else np.asarray(asset.triangles)
+
+
+def run_export(args: argparse.Namespace, engine_factory: Callable[[Path | None], Any], *,
+               progress_factory: Callable[[], Progress] | None = None) -> int:
+    """Run ``memorytalker export`` with parsed ``args``; returns the exit status (0).
+
+    ``engine_factory(checkpoint_path_or_None)`` returns an :class:`memorytalker.inference.
+    Engine`. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
+    """
+    from memorytalker.audio import load_audio
+    from memorytalker.inference import Overrides
+    from memorytalker.progress import TqdmProgress
+
+    make_progress = progress_factory or (lambda: TqdmProgress())
+    out: Path | None = args.output
+    extras = {"png_dir": args.png_dir, "npy": args.npy, "obj_dir": args.obj_dir,
+              "ply_dir": args.ply_dir, "npz": args.npz}
+    video_out = png_dir = None
+    if out is not None:
+        sfx = out.suffix.lower()
+        if sfx in VIDEO_SUFFIXES:
+            video_out = out
+        elif sfx == ".npy":
+            extras["npy"] = extras["npy"] or out
+        elif sfx == ".npz":
+            extras["npz"] = extras["npz"] or out
+        elif sfx == "":
+            png_dir = out
+        else:
+            raise ExportError(f"cannot tell the format of {out} from its suffix {sfx!r}: use "
+                              f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz or a folder")
+    if args.png_dir is not None:
+        if png_dir is not None and Path(png_dir) != Path(args.png_dir):
+            raise ExportError("give the PNG folder once (-o DIR or --png-dir DIR)")
+        png_dir = args.png_dir
+    if video_out is None and png_dir is None and not any(
+            v for k, v in extras.items() if k != "png_dir"):
+        raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/folder) or one "
+                          "of --png-dir/--npy/--obj-dir/--ply-dir/--npz")
+    audios = [Path(args.audio)] + [Path(a) for a in args.compare]
+    if len(audios) > 4:
+        raise ExportError(f"at most 4 clips side by side, got {len(audios)}")
+    # validate every destination before the (slow) inference
+    for p in (video_out, extras["npy"], extras["npz"], args.run_json):
+        if p is not None:
+            _check_destination(p)
+    for p in (png_dir, extras["obj_dir"], extras["ply_dir"]):
+        if p is not None:
+            _check_destination(p, is_dir=True)
+
+    if video_out is not None or png_dir is not None:
+        # probe off-screen GL (a subprocess, ~1 s) and import pyvista while the model runs
+        import threading
+
+        from memorytalker import render
+
+        def warm_up() -> None:
+            if render.offscreen_available():
+                import pyvista.plotting  # noqa: F401  (~1 s of imports, off the critical path)
+
+        threading.Thread(target=warm_up, name="gl-probe", daemon=True).start()
+    engine = engine_factory(args.checkpoint)
+    overrides = Overrides(style_scale=args.style_scale, generic=bool(args.generic))
+    waves = [load_audio(a) for a in audios]
+    results = []
+    for a, w in zip(audios, waves):
+        log.info("inferring %s", a)
+        results.append(engine.infer(w, overrides))
+    first = results[0]
+    n_v = int(np.asarray(first.vertices).shape[1])
+    triangles = _engine_triangles(engine, n_v)
+    labels = [_clip_label(a, overrides) for a in audios] if args.labels else None
+    render_opts: dict[str, Any] = dict(scalars=bool(args.displacement),
+                                       shading="flat" if args.flat else "smooth")
+    if args.camera == "mouth":  # frame the lips of the bundled face when it is this mesh
+        asset = _face_asset_for(n_v)
+        if asset is not None and len(asset.lip_indices):
+            render_opts["mouth_center"] = np.asarray(first.template)[asset.lip_indices].mean(0)
+    written: list[str] = []
+
+    def need_triangles(what: str) -> np.ndarray:
+        if triangles is None:
+            raise ExportError(f"{what} needs the mesh triangles, but the checkpoint has none "
+                              "and the bundled face asset does not match its vertex count")
+        return triangles
+
+    if video_out is not None:
+        export_video(results, video_out, need_triangles("video export"), audio=waves[0],
+                     width=args.width, height=args.height, camera=args.camera, labels=labels,
+                     internals_strip=bool(args.internals), progress=make_progress(),
+                     **render_opts)
+        written.append(str(video_out))
+    if png_dir is not None:
+        export_png_sequence(results, png_dir, need_triangles("PNG export"), width=args.width,
+                            height=args.height, camera=args.camera, labels=labels,
+                            internals_strip=bool(args.internals), progress=make_progress(),
+                            **render_opts)
+        written.append(str(png_dir))
+    if extras["npy"]:
+        written.append(str(export_vertices_npy(first, extras["npy"])))
+    if extras["npz"]:
+        written.append(str(export_internals_npz(first, extras["npz"])))
+    if extras["obj_dir"]:
+        written.append(str(export_meshes(first, extras["obj_dir"], "obj",
+                                         need_triangles("OBJ export"),
+                                         progress=make_progress())))
+    if extras["ply_dir"]:
+        written.append(str(export_meshes(first, extras["ply_dir"], "ply",
+                                         need_triangles("PLY export"),
+                                         progress=make_progress())))
+    run_json = args.run_json
+    if run_json is None:
+        base = Path(written[0])
+        run_json = base.with_name(base.name + ".run.json") if base.suffix == "" else \
+            base.with_suffix(".run.json")
+    audio_hashes = [sha256_file(a) for a in audios]
+    write_run_json(run_json, checkpoint_sha256=getattr(engine, "checkpoint_sha256", None),
+                   audio_sha256=audio_hashes[0] if len(audio_hashes) == 1 else audio_hashes,
+                   overrides=overrides, fps=float(first.fps),
+                   extra={"command": "export", "audio": [str(a) for a in audios],
+                          "checkpoint": (str(engine.checkpoint_path)
+                                         if getattr(engine, "checkpoint_path", None) else None),
+                          "outputs": written, "camera": args.camera, "width": args.width,
+                          "height": args.height, "labels": bool(args.labels),
+                          "internals": bool(args.internals),
+                          "displacement": bool(args.displacement),
+                          "n_frames": [int(r.n_frames) for r in results]})
+    log.info("exported %s (+ %s)", ", ".join(written), run_json)
+    return 0

@@ -1,0 +1,722 @@
+"""One render path for the GUI and for headless export (PyVista/VTK, imported lazily).
+
+* :class:`FaceScene` puts one animated face into a ``pyvista.Plotter`` (or renderer of a
+  multi-pane plotter). The GUI passes a pyvistaqt ``QtInteractor`` (a ``Plotter`` subclass);
+  export passes the off-screen plotter of :func:`make_offscreen_plotter`. Frames are updated
+  in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.
+* :data:`CAMERA_PRESETS` and :func:`camera_position` place the camera from the template's
+  bounds (head Y up, looking along +Z, metres), so the view never jitters with the jaw.
+* :func:`make_offscreen_plotter` picks EGL when there is no X display and refuses with an
+  :class:`~memorytalker.errors.ExportError` (instead of a segfault) when no off-screen GL
+  works: it first renders one tiny frame in a subprocess (:func:`ensure_offscreen_rendering`).
+* :func:`render_frames` yields (H, W, 3) uint8 frames for one clip or 2-4 clips side by
+  side (shared camera, shared frame clock), optionally with an internals strip per pane.
+  It always renders the VTK window before reading pixels (``Plotter.render()`` is a no-op
+  before ``show()`` and a screenshot alone does not re-render after the points change).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from memorytalker.errors import ExportError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pyvista as pv
+
+    from memorytalker.progress import Progress
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "CameraPreset", "CAMERA_PRESETS", "camera_position", "FaceScene", "vertex_normals",
+    "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
+    "check_topology", "frame_count", "render_frames", "InternalsStrip", "DEFAULT_COLOR",
+    "grab_frame", "apply_lighting", "LIGHTING_STYLES",
+]
+
+DEFAULT_COLOR = "#e0bfa8"      # skin-ish, lit by pyvista's light kit
+DEFAULT_BACKGROUND = "#f4f4f4"
+DISPLACEMENT_ARRAY = "displacement_mm"
+MAX_PANES = 4
+
+# --------------------------------------------------------------------------------------------
+# Camera presets
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CameraPreset:
+    """A view direction and framing, turned into a camera by :func:`camera_position`.
+
+    ``azimuth``: degrees about +Y from the front (0 = camera on +Z looking at the face,
+    90 = camera on +X). ``elevation``: degrees above the horizontal. ``fill``: fraction of
+    the view height the framed extent takes. ``extent``: framed extent as a fraction of the
+    head's size. ``focus_y``: focal point height as a fraction of the bounds (0 = bottom).
+    ``mouth``: focus on the mouth (``mouth_center`` if given, else a bounds estimate).
+    """
+
+    name: str
+    title: str
+    azimuth: float = 0.0
+    elevation: float = 0.0
+    fill: float = 0.85
+    extent: float = 1.0
+    focus_y: float = 0.5
+    mouth: bool = False
+
+
+CAMERA_PRESETS: dict[str, CameraPreset] = {
+    "front": CameraPreset("front", "Front"),
+    "three_quarter": CameraPreset("three_quarter", "Three-quarter", azimuth=35.0, elevation=8.0),
+    "side": CameraPreset("side", "Side", azimuth=90.0),
+    "mouth": CameraPreset("mouth", "Mouth close-up", elevation=3.0, fill=0.9, extent=0.5,
+                          mouth=True),
+}
+_PRESET_ALIASES = {"mouth_closeup": "mouth", "mouth-close-up": "mouth", "closeup": "mouth",
+                   "three-quarter": "three_quarter", "3/4": "three_quarter", "profile": "side"}
+
+
+def _preset(preset: str | CameraPreset) -> CameraPreset:
+    if isinstance(preset, CameraPreset):
+        return preset
+    key = _PRESET_ALIASES.get(str(preset), str(preset))
+    try:
+        return CAMERA_PRESETS[key]
+    except KeyError:
+        raise ExportError(f"unknown camera preset {preset!r}; choose one of "
+                          f"{', '.join(CAMERA_PRESETS)}") from None
+
+
+def camera_position(preset: str | CameraPreset, bounds: Sequence[float], *,
+                    aspect: float = 1.0, view_angle: float = 30.0,
+                    mouth_center: Sequence[float] | None = None,
+                    ) -> tuple[tuple[float, float, float], tuple[float, float, float],
+                               tuple[float, float, float]]:
+    """Camera ``(position, focal_point, view_up)`` in metres for a preset.
+
+    ``bounds`` = (xmin, xmax, ymin, ymax, zmin, zmax) of the neutral template; ``aspect`` =
+    pane width / height; ``view_angle`` = vertical field of view in degrees (VTK's 30).
+    """
+    p = _preset(preset)
+    b = np.asarray(bounds, dtype=np.float64).reshape(3, 2)
+    lo, hi = b[:, 0], b[:, 1]
+    size = np.maximum(hi - lo, 1e-6)
+    center = (lo + hi) / 2.0
+    if p.mouth:
+        if mouth_center is not None:
+            focal = np.asarray(mouth_center, dtype=np.float64).reshape(3)
+        else:  # mouth estimate: lower third of the head, on the front surface
+            focal = np.array([center[0], lo[1] + 0.25 * size[1], hi[2] - 0.1 * size[2]])
+    else:
+        focal = np.array([center[0], lo[1] + p.focus_y * size[1], center[2]])
+    az, el = np.radians(p.azimuth), np.radians(p.elevation)
+    direction = np.array([np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)])
+    # framed extent: height, or the visible width divided by the aspect if that is larger
+    visible_w = abs(np.cos(az)) * size[0] + abs(np.sin(az)) * size[2]
+    extent = p.extent * max(size[1], visible_w / max(aspect, 1e-6))
+    dist = (extent / 2.0) / (p.fill * np.tan(np.radians(view_angle) / 2.0))
+    if not p.mouth:  # the focal point is the head's centre: add the depth to its front
+        dist += (abs(np.cos(az)) * size[2] + abs(np.sin(az)) * size[0]) / 2.0
+    position = focal + dist * direction
+    return tuple(position.tolist()), tuple(focal.tolist()), (0.0, 1.0, 0.0)
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _incidence(triangles: np.ndarray, n_vertices: int):
+    """Sparse (V, F) vertex-face incidence matrix (scipy CSR), for vertex normals."""
+    from scipy import sparse
+
+    f = triangles.shape[0]
+    rows = triangles.reshape(-1)
+    cols = np.repeat(np.arange(f), 3)
+    data = np.ones(rows.shape[0], dtype=np.float32)
+    return sparse.csr_matrix((data, (rows, cols)), shape=(n_vertices, f))
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray, incidence=None) -> np.ndarray:
+    """Area-weighted unit vertex normals (V, 3) float32 of a triangle mesh (V, 3) / (F, 3)."""
+    v = np.asarray(vertices, dtype=np.float32)
+    tri = np.asarray(triangles)
+    e1 = v[tri[:, 1]] - v[tri[:, 0]]
+    e2 = v[tri[:, 2]] - v[tri[:, 0]]
+    fn = np.cross(e1, e2)
+    if incidence is None:
+        incidence = _incidence(tri, v.shape[0])
+    vn = np.asarray(incidence @ fn, dtype=np.float32)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    vn /= np.maximum(norm, 1e-20)
+    return vn
+
+
+def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.ndarray],
+                   ) -> np.ndarray:
+    """Check that all clips share one mesh topology; returns the (F, 3) int64 triangles.
+
+    ``triangles`` is one (F, 3) array, or one per result (they must then be equal). Raises
+    :class:`ExportError` naming the offending clip before anything is rendered.
+    """
+    if len(results) == 0:
+        raise ExportError("nothing to render: no inference results given")
+    if isinstance(triangles, (list, tuple)):
+        if len(triangles) != len(results):
+            raise ExportError(f"got {len(triangles)} triangle arrays for {len(results)} clips")
+        tris = [np.asarray(t) for t in triangles]
+        for i, t in enumerate(tris[1:], start=1):
+            if t.shape != tris[0].shape or not np.array_equal(t, tris[0]):
+                raise ExportError(f"clip {i + 1} has a different mesh topology (triangles "
+                                  f"{t.shape} vs {tris[0].shape}): cannot compare them")
+        tri = tris[0]
+    else:
+        tri = np.asarray(triangles)
+    if tri.ndim != 2 or tri.shape[1] != 3 or tri.shape[0] == 0:
+        raise ExportError(f"triangles must be an (F, 3) integer array, got shape {tri.shape}")
+    if not np.issubdtype(tri.dtype, np.integer):
+        raise ExportError(f"triangles must be integers, got {tri.dtype}")
+    n_v = None
+    for i, r in enumerate(results):
+        verts = np.asarray(r.vertices)
+        if verts.ndim != 3 or verts.shape[2] != 3 or verts.shape[0] == 0:
+            raise ExportError(f"clip {i + 1}: vertices must be (T, V, 3) with T >= 1, got "
+                              f"{verts.shape}")
+        if n_v is None:
+            n_v = verts.shape[1]
+        elif verts.shape[1] != n_v:
+            raise ExportError(f"clip {i + 1} has {verts.shape[1]} vertices but clip 1 has "
+                              f"{n_v}: side-by-side clips must share one mesh topology")
+    assert n_v is not None
+    if tri.min() < 0 or tri.max() >= n_v:
+        raise ExportError(f"triangles index vertices 0..{int(tri.max())} but the mesh has "
+                          f"{n_v} vertices")
+    return tri.astype(np.int64, copy=False)
+
+
+def frame_count(results: Sequence[Any]) -> int:
+    """Frames of a side-by-side render: the longest clip (shorter ones hold their last frame)."""
+    return max(int(np.asarray(r.vertices).shape[0]) for r in results)
+
+
+# --------------------------------------------------------------------------------------------
+# FaceScene
+# --------------------------------------------------------------------------------------------
+
+
+class FaceScene:
+    """One face mesh in a plotter (pane ``subplot``), updated in place frame by frame.
+
+    Parameters
+    ----------
+    plotter: a ``pyvista.Plotter`` (off-screen) or pyvistaqt ``QtInteractor``.
+    template: (V, 3) float neutral vertices, metres; fixes the camera and displacement origin.
+    triangles: (F, 3) int vertex indices.
+    subplot: (row, col) pane of a multi-pane plotter, or None for the current one.
+    shading: "smooth" (per-vertex normals recomputed each frame) or "flat".
+    wireframe: draw triangle edges only.
+    scalars: colour by per-vertex displacement magnitude |v - template| in millimetres with
+        the fixed colour limits ``clim`` (mm) and colour map ``cmap``.
+    label: text drawn in the pane's upper-left corner.
+    mouth_center: (3,) focal point of the "mouth" camera preset (e.g. the lip centroid).
+    """
+
+    def __init__(self, plotter: "pv.Plotter", template: np.ndarray, triangles: np.ndarray, *,
+                 subplot: tuple[int, int] | None = None, shading: str = "smooth",
+                 wireframe: bool = False, scalars: bool = False,
+                 clim: tuple[float, float] = (0.0, 5.0), cmap: str = "viridis",
+                 color: str = DEFAULT_COLOR, background: str | None = DEFAULT_BACKGROUND,
+                 label: str | None = None, label_color: str = "black", font_size: int = 11,
+                 mouth_center: Sequence[float] | None = None, camera: str = "front",
+                 show_scalar_bar: bool = False) -> None:
+        import pyvista as pv
+
+        if shading not in ("smooth", "flat"):
+            raise ExportError(f"shading must be 'smooth' or 'flat', got {shading!r}")
+        self.plotter = plotter
+        self.subplot = subplot
+        self.template = np.array(template, dtype=np.float32, copy=True)
+        if self.template.ndim != 2 or self.template.shape[1] != 3:
+            raise ExportError(f"template must be (V, 3), got {self.template.shape}")
+        self.triangles = np.asarray(triangles, dtype=np.int64)
+        n_v = self.template.shape[0]
+        if self.triangles.size and (self.triangles.min() < 0 or self.triangles.max() >= n_v):
+            raise ExportError(f"triangles index beyond the template's {n_v} vertices")
+        self.shading = shading
+        self.scalars_enabled = bool(scalars)
+        self.clim = (float(clim[0]), float(clim[1]))
+        self.mouth_center = None if mouth_center is None else np.asarray(mouth_center, float)
+        self._incidence = _incidence(self.triangles, n_v) if shading == "smooth" else None
+
+        faces = np.empty((self.triangles.shape[0], 4), dtype=np.int64)
+        faces[:, 0] = 3
+        faces[:, 1:] = self.triangles
+        mesh = pv.PolyData(self.template.copy(), faces.reshape(-1))
+        if self._incidence is not None:
+            mesh.point_data.set_array(vertex_normals(self.template, self.triangles,
+                                                     self._incidence), "Normals")
+            mesh.point_data.active_normals_name = "Normals"
+        if self.scalars_enabled:
+            mesh.point_data.set_array(np.zeros(n_v, dtype=np.float32), DISPLACEMENT_ARRAY)
+        self.mesh = mesh
+        self._select()
+        if background is not None:
+            plotter.set_background(background)
+        kwargs: dict[str, Any] = dict(
+            style="wireframe" if wireframe else "surface",
+            smooth_shading=False,  # we provide the normals ourselves (pyvista would copy)
+            reset_camera=False, ambient=0.15, diffuse=0.85, specular=0.15,
+            specular_power=15.0, name=f"face-{id(self)}",
+        )
+        if self.scalars_enabled:
+            kwargs.update(scalars=DISPLACEMENT_ARRAY, clim=self.clim, cmap=cmap,
+                          show_scalar_bar=show_scalar_bar,
+                          scalar_bar_args={"title": "displacement (mm)"})
+        else:
+            kwargs.update(color=color)
+        self.actor = plotter.add_mesh(mesh, **kwargs)
+        self.actor.prop.interpolation = "gouraud" if shading == "smooth" else "flat"
+        self.label_actor = None
+        if label:
+            self.label_actor = plotter.add_text(str(label), position="upper_left",
+                                                font_size=font_size, color=label_color)
+        self.bounds = tuple(float(x) for x in mesh.bounds)
+        self.set_camera(camera)
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _select(self) -> None:
+        if self.subplot is not None:
+            self.plotter.subplot(*self.subplot)
+
+    @property
+    def renderer(self):
+        """The VTK renderer of this scene's pane."""
+        if self.subplot is None:
+            return self.plotter.renderer
+        return self.plotter.renderers[self.plotter.renderers.loc_to_index(self.subplot)]
+
+    # -- updates ---------------------------------------------------------------------------
+    def set_vertices(self, vertices: np.ndarray, *, update_scalars: bool = True) -> None:
+        """Move the mesh to ``vertices`` (V, 3) metres, in place (no actor is re-added).
+
+        Recomputes vertex normals (smooth shading) and, with ``scalars``, the displacement
+        magnitude in mm. Then render: the GUI's ``QtInteractor.render()``, or
+        :func:`grab_frame` off screen (``Plotter.render()`` is a no-op before ``show()``).
+        """
+        v = np.asarray(vertices, dtype=np.float32)
+        if v.shape != self.template.shape:
+            raise ExportError(f"vertices {v.shape} do not match the scene's template "
+                              f"{self.template.shape}")
+        self.mesh.points[:] = v
+        if self._incidence is not None:
+            self.mesh.point_data["Normals"][:] = vertex_normals(v, self.triangles,
+                                                                self._incidence)
+        if self.scalars_enabled and update_scalars:
+            disp = np.linalg.norm(v - self.template, axis=1) * 1000.0
+            self.mesh.point_data[DISPLACEMENT_ARRAY][:] = disp
+        self.mesh.Modified()
+
+    def set_scalars(self, values: np.ndarray) -> None:
+        """Replace the per-vertex scalars (V,) (mm, shown with the fixed ``clim``)."""
+        if not self.scalars_enabled:
+            raise ExportError("this scene was built without scalars (scalars=True)")
+        vals = np.asarray(values, dtype=np.float32).reshape(-1)
+        if vals.shape[0] != self.template.shape[0]:
+            raise ExportError(f"{vals.shape[0]} scalars for {self.template.shape[0]} vertices")
+        self.mesh.point_data[DISPLACEMENT_ARRAY][:] = vals
+        self.mesh.Modified()
+
+    def set_label(self, text: str) -> None:
+        """Change the pane's label text."""
+        if self.label_actor is not None:
+            self.label_actor.SetText(2, str(text))  # 2 = upper left corner
+        else:
+            self._select()
+            self.label_actor = self.plotter.add_text(str(text), position="upper_left",
+                                                     font_size=11, color="black")
+
+    def set_camera(self, preset: str | CameraPreset = "front") -> None:
+        """Place this pane's camera by preset (see :data:`CAMERA_PRESETS`)."""
+        ren = self.renderer
+        w, h = ren.GetSize() if ren.GetSize()[1] > 0 else (1, 1)
+        aspect = (w / h) if h else 1.0
+        cam = ren.GetActiveCamera()
+        pos, focal, up = camera_position(preset, self.bounds, aspect=aspect,
+                                         view_angle=cam.GetViewAngle(),
+                                         mouth_center=self.mouth_center)
+        cam.SetFocalPoint(*focal)
+        cam.SetPosition(*pos)
+        cam.SetViewUp(*up)
+        ren.ResetCameraClippingRange()
+        ren.camera_set = True  # else pyvista resets the camera on the first render
+        self.camera = _preset(preset).name
+
+
+# --------------------------------------------------------------------------------------------
+# Off-screen plotter and its guard
+# --------------------------------------------------------------------------------------------
+
+_PROBE_CODE = r"""
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (registers the GL window classes)
+from vtkmodules.vtkFiltersSources import vtkSphereSource
+from vtkmodules.vtkRenderingCore import (vtkActor, vtkPolyDataMapper, vtkRenderer,
+                                         vtkRenderWindow, vtkWindowToImageFilter)
+src = vtkSphereSource()
+mapper = vtkPolyDataMapper(); mapper.SetInputConnection(src.GetOutputPort())
+actor = vtkActor(); actor.SetMapper(mapper)
+ren = vtkRenderer(); ren.AddActor(actor)
+win = vtkRenderWindow(); win.SetOffScreenRendering(1); win.SetSize(32, 24)
+win.SetMultiSamples(0); win.AddRenderer(ren)
+win.Render()
+grab = vtkWindowToImageFilter(); grab.SetInput(win); grab.Update()
+dims = grab.GetOutput().GetDimensions()
+assert dims[0] == 32 and dims[1] == 24, dims
+print("MT_RENDER_OK", win.GetClassName())
+win.Finalize()
+"""
+
+_probe_lock = threading.Lock()
+_probe_result: ExportError | bool | None = None  # True ok, an error, or None (not probed)
+
+_HINT = ("install the GL libraries (Debian: apt-get install libegl1 libgl1-mesa-dri libgl1 "
+         "libglx-mesa0) or run under an X server (xvfb-run)")
+
+
+def _configure_gl_env() -> None:
+    """Prefer EGL when there is no X display; must happen before the first render window."""
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+
+def ensure_offscreen_rendering(*, force: bool = False, timeout: float = 120.0) -> None:
+    """Probe off-screen rendering once per process, in a subprocess; raise if it fails.
+
+    A missing EGL/OSMesa/X makes VTK segfault rather than raise, so the first off-screen
+    frame is rendered by ``python -c ...``; if that process dies, :class:`ExportError` says
+    what to install. ``MEMORYTALKER_SKIP_RENDER_PROBE=1`` skips the probe.
+    """
+    global _probe_result
+    _configure_gl_env()
+    if os.environ.get("MEMORYTALKER_SKIP_RENDER_PROBE") == "1":
+        return
+    with _probe_lock:
+        if _probe_result is None or force:
+            _probe_result = _run_probe(timeout)
+        result = _probe_result
+    if isinstance(result, ExportError):
+        raise result
+
+
+def _run_probe(timeout: float) -> ExportError | bool:
+    try:
+        proc = subprocess.run([sys.executable, "-c", _PROBE_CODE], capture_output=True,
+                              text=True, timeout=timeout, env=dict(os.environ))
+    except subprocess.TimeoutExpired:
+        return ExportError(f"offscreen rendering unavailable: a one-frame test render did "
+                           f"not finish in {timeout:.0f} s; {_HINT}")
+    except OSError as err:
+        return ExportError(f"offscreen rendering unavailable: could not start the test "
+                           f"render ({err})")
+    if proc.returncode == 0 and "MT_RENDER_OK" in proc.stdout:
+        log.debug("offscreen probe ok: %s", proc.stdout.strip())
+        return True
+    how = (f"killed by signal {-proc.returncode}" if proc.returncode < 0
+           else f"exit status {proc.returncode}")
+    clean = re.sub(r"\x1b\[[0-9;]*m", "", proc.stderr or "")
+    tail = [ln.strip() for ln in clean.strip().splitlines()[-3:]]
+    detail = (": " + " | ".join(tail)) if tail else ""
+    window = os.environ.get("VTK_DEFAULT_OPENGL_WINDOW", "default")
+    hint = _HINT + ("; OSMesa needs libosmesa6" if "OSMesa" in window else "")
+    return ExportError(f"offscreen rendering unavailable (test render with {window} window "
+                       f"{how}{detail}); {hint}")
+
+
+def offscreen_available() -> bool:
+    """True when off-screen rendering works here (runs the probe once)."""
+    try:
+        ensure_offscreen_rendering()
+    except ExportError:
+        return False
+    return True
+
+
+LIGHTING_STYLES = ("studio", "light_kit", "headlight")
+
+
+def apply_lighting(plotter: "pv.Plotter", style: str = "studio") -> None:
+    """Light every pane of ``plotter``: the GUI calls this too, so both look the same.
+
+    "studio": a headlight plus a key light from the upper left (2 lights; ~2x cheaper than
+    "light_kit"'s 5 lights in software GL); "light_kit": pyvista's default; "headlight".
+    """
+    import pyvista as pv
+
+    if style not in LIGHTING_STYLES:
+        raise ExportError(f"lighting must be one of {', '.join(LIGHTING_STYLES)}, got {style!r}")
+    plotter.remove_all_lights()
+    if style == "light_kit":
+        plotter.enable_lightkit()
+        return
+    for ren in plotter.renderers:
+        ren.add_light(pv.Light(light_type="headlight",
+                               intensity=0.75 if style == "studio" else 1.0))
+        if style == "studio":
+            key = pv.Light(light_type="camera light", intensity=0.45)
+            key.position = (-1.0, 1.2, 1.0)  # camera coordinates: upper left, in front
+            key.focal_point = (0.0, 0.0, 0.0)
+            ren.add_light(key)
+
+
+def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1, 1), *,
+                           background: str = DEFAULT_BACKGROUND, probe: bool = True,
+                           lighting: str = "studio") -> "pv.Plotter":
+    """An off-screen ``pyvista.Plotter``; ``width`` x ``height`` pixels PER PANE.
+
+    The window is ``(width * cols, height * rows)``; anti-aliasing is off (it costs ~3x in
+    software GL); ``lighting`` as in :func:`apply_lighting`. Raises :class:`ExportError`
+    when off-screen rendering is unavailable.
+    """
+    if probe:
+        ensure_offscreen_rendering()
+    else:
+        _configure_gl_env()
+    import pyvista as pv
+
+    rows, cols = int(shape[0]), int(shape[1])
+    if rows < 1 or cols < 1 or rows * cols > MAX_PANES:
+        raise ExportError(f"layout {rows}x{cols} not supported (1 to {MAX_PANES} panes)")
+    theme = pv.themes.Theme()
+    theme.multi_samples = 0
+    theme.anti_aliasing = None
+    theme.background = background
+    plotter = pv.Plotter(off_screen=True, window_size=(int(width) * cols, int(height) * rows),
+                         shape=(rows, cols), border=False, theme=theme, lighting="none")
+    apply_lighting(plotter, lighting)
+    return plotter
+
+
+class _PixelReader:
+    """Render the window and read its RGB pixels; ~1 ms instead of ~8 ms for screenshot().
+
+    Always renders first: ``Plotter.render()`` is a no-op until ``show()`` was called and
+    ``screenshot()`` does not re-render after the points change, so we call the VTK render
+    window's ``Render()`` ourselves.
+    """
+
+    def __init__(self, plotter: "pv.Plotter") -> None:
+        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+
+        self.plotter = plotter
+        self._arr = vtkUnsignedCharArray()
+
+    def __call__(self) -> np.ndarray:
+        """(H, W, 3) uint8 view, top row first (valid until the next call)."""
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        rw = self.plotter.ren_win
+        rw.Render()
+        w, h = rw.GetSize()
+        rw.GetPixelData(0, 0, w - 1, h - 1, 0, self._arr, 0)  # back buffer, like screenshot
+        return vtk_to_numpy(self._arr).reshape(h, w, 3)[::-1]
+
+
+def grab_frame(plotter: "pv.Plotter") -> np.ndarray:
+    """Render ``plotter`` now and return its pixels (H, W, 3) uint8 (a new array)."""
+    return np.array(_PixelReader(plotter)(), copy=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Internals strip
+# --------------------------------------------------------------------------------------------
+
+_VIRIDIS_ANCHORS = np.array([[68, 1, 84], [72, 40, 120], [62, 74, 137], [49, 104, 142],
+                             [38, 130, 142], [31, 158, 137], [53, 183, 121], [109, 205, 89],
+                             [180, 222, 44], [253, 231, 37]], dtype=np.float64)
+
+
+def _lut(n: int = 256) -> np.ndarray:
+    """(n, 3) uint8 viridis-like colour table (interpolated anchors; no matplotlib)."""
+    x = np.linspace(0, len(_VIRIDIS_ANCHORS) - 1, n)
+    out = np.stack([np.interp(x, np.arange(len(_VIRIDIS_ANCHORS)), _VIRIDIS_ANCHORS[:, c])
+                    for c in range(3)], axis=1)
+    return out.round().astype(np.uint8)
+
+
+class InternalsStrip:
+    """A (S, W, 3) uint8 image per frame under a pane: key-address heatmap + style bars.
+
+    Left ~72%: the key address (T, n) (slots bottom-to-top) in a window of
+    ``window_s`` seconds centred on the current frame, with a red playhead. Right: bars of
+    the style weights actually used (n,), with a dark tick at the predicted weight.
+    Everything static is drawn once; a frame costs one fancy-index slice.
+    """
+
+    def __init__(self, result: Any, width: int, height: int, *, window_s: float = 4.0,
+                 background: tuple[int, int, int] = (250, 250, 250)) -> None:
+        self.width, self.height = int(width), int(height)
+        ka = np.asarray(result.key_address, dtype=np.float32)
+        if ka.ndim != 2 or ka.shape[0] == 0:
+            raise ExportError(f"key_address must be (T, n), got {ka.shape}")
+        t_len, n = ka.shape
+        fps = float(getattr(result, "fps", 30.0))
+        self.half = max(1, int(round(window_s * fps / 2)))
+        pad = 2  # pixel border
+        inner_h = max(1, self.height - 2 * pad)
+        self.heat_w = max(8, int(self.width * 0.72) - 2 * pad)
+        bars_x0 = pad + self.heat_w + 2 * pad
+        bars_w = max(4, self.width - bars_x0 - pad)
+        lut = _lut()
+        scale = float(ka.max()) or 1.0
+        idx = np.clip(ka / scale * 255.0, 0, 255).astype(np.uint8)        # (T, n)
+        rows = np.minimum((np.arange(inner_h)[::-1] * n) // inner_h, n - 1)  # slot per row
+        heat = lut[idx[:, rows]].transpose(1, 0, 2)                          # (inner_h, T, 3)
+        padded = np.empty((inner_h, t_len + 2 * self.half, 3), dtype=np.uint8)
+        padded[:] = np.asarray(background, dtype=np.uint8)
+        padded[:, self.half:self.half + t_len] = heat
+        self._heat = padded
+        self._t_len = t_len
+        win = 2 * self.half + 1
+        self._cols = (np.arange(self.heat_w) * win) // self.heat_w         # (heat_w,)
+        self._pad = pad
+        self._inner_h = inner_h
+        self._playhead = min(self.heat_w - 1, int(np.searchsorted(self._cols, self.half)))
+
+        base = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        base[:] = np.asarray(background, dtype=np.uint8)
+        w_used = np.asarray(getattr(result, "style_weights", np.ones(n)), dtype=np.float64)
+        w_pred = getattr(result, "predicted_style_weights", None)
+        top = max(1.0, float(np.max(w_used)) if w_used.size else 1.0)
+        if w_pred is not None and np.size(w_pred):
+            top = max(top, float(np.max(w_pred)))
+        nb = max(1, w_used.size)
+        x_edges = bars_x0 + (np.arange(nb + 1) * bars_w) // nb
+        for i in range(w_used.size):
+            x0, x1 = x_edges[i], max(x_edges[i] + 1, x_edges[i + 1] - (1 if nb < bars_w // 2 else 0))
+            hgt = int(round(np.clip(w_used[i] / top, 0, 1) * inner_h))
+            if hgt > 0:
+                base[pad + inner_h - hgt:pad + inner_h, x0:x1] = (70, 110, 200)
+            if w_pred is not None and i < np.size(w_pred):
+                yp = pad + inner_h - int(round(np.clip(float(w_pred[i]) / top, 0, 1) * inner_h))
+                yp = int(np.clip(yp, pad, pad + inner_h - 1))
+                base[yp, x0:x1] = (30, 30, 30)
+        base[pad + inner_h - 1, bars_x0:bars_x0 + bars_w] = (120, 120, 120)  # baseline
+        self._base = base
+
+    def frame(self, t: int) -> np.ndarray:
+        """The strip image (S, W, 3) uint8 at frame ``t`` (clamped to the clip)."""
+        t = int(np.clip(t, 0, self._t_len - 1))
+        img = self._base.copy()
+        p = self._pad
+        img[p:p + self._inner_h, p:p + self.heat_w] = self._heat[:, t + self._cols]
+        img[p:p + self._inner_h, p + self._playhead] = (220, 40, 40)
+        return img
+
+
+# --------------------------------------------------------------------------------------------
+# Frame iterator
+# --------------------------------------------------------------------------------------------
+
+
+def _even(x: int) -> int:
+    x = int(x)
+    return x if x % 2 == 0 else x + 1
+
+
+def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.ndarray],
+                  width: int = 720, height: int = 640, camera: str = "front",
+                  labels: Sequence[str] | None = None, *, shading: str = "smooth",
+                  wireframe: bool = False, scalars: bool = False,
+                  clim: tuple[float, float] = (0.0, 5.0), color: str = DEFAULT_COLOR,
+                  background: str = DEFAULT_BACKGROUND, internals_strip: bool = False,
+                  strip_height: int | None = None, mouth_center: Sequence[float] | None = None,
+                  lighting: str = "studio", progress: "Progress | None" = None,
+                  timings: dict[str, float] | None = None) -> Iterator[np.ndarray]:
+    """Yield frames (H, W, 3) uint8 of one clip, or 2-4 clips side by side.
+
+    ``results``: InferenceResult-like objects (``vertices`` (T, V, 3) m, ``template``,
+    ``fps``; ``key_address`` and ``style_weights`` for the strip). ``width`` x ``height`` is
+    one pane; frames are ``(height + strip, width * len(results))``. All panes share the
+    camera and the frame index; a shorter clip holds its last frame. The iterator renders
+    ``frame_count(results)`` frames; ``progress.check()`` is called before each (it may raise
+    :class:`~memorytalker.progress.Cancelled`). ``timings`` (optional dict) accumulates
+    seconds under "setup" (plotter and scenes, incl. pyvista's first import), "render" (VTK
+    render + pixel read; the first frame compiles the shaders) and "strip".
+    """
+    import time
+
+    results = list(results)
+    if len(results) > MAX_PANES:
+        raise ExportError(f"at most {MAX_PANES} clips side by side, got {len(results)}")
+    tri = check_topology(results, triangles)
+    if labels is not None and len(labels) not in (0, len(results)):
+        raise ExportError(f"{len(labels)} labels for {len(results)} clips")
+    width, height = int(width), int(height)
+    if width < 16 or height < 16:
+        raise ExportError(f"frame size {width}x{height} too small (16x16 at least)")
+    _preset(camera)  # validate before opening a window
+    k = len(results)
+    n_frames = frame_count(results)
+    strips: list[InternalsStrip] | None = None
+    s_h = 0
+    if internals_strip:
+        s_h = _even(strip_height if strip_height else max(48, height // 5))
+        strips = [InternalsStrip(r, width, s_h) for r in results]
+    verts = [np.asarray(r.vertices, dtype=np.float32) for r in results]
+    t_acc = timings if timings is not None else {}
+    t_acc.setdefault("render", 0.0)
+    t_acc.setdefault("strip", 0.0)
+    t_acc.setdefault("setup", 0.0)
+    t_setup = time.perf_counter()
+
+    if lighting not in LIGHTING_STYLES:
+        raise ExportError(f"lighting must be one of {', '.join(LIGHTING_STYLES)}, got "
+                          f"{lighting!r}")
+    plotter = make_offscreen_plotter(width, height, shape=(1, k), background=background,
+                                     lighting=lighting)
+    try:
+        scenes = []
+        for i, r in enumerate(results):
+            template = getattr(r, "template", None)  # camera + displacement origin
+            if template is None or np.shape(template) != verts[i].shape[1:]:
+                template = verts[i][0]
+            scenes.append(FaceScene(plotter, template, tri, subplot=(0, i), shading=shading,
+                                    wireframe=wireframe, scalars=scalars, clim=clim,
+                                    color=color, background=background,
+                                    label=(labels[i] if labels else None),
+                                    mouth_center=mouth_center, camera=camera))
+        if k > 1:
+            plotter.link_views()  # one shared camera
+            for sc in scenes:
+                sc.set_camera(camera)
+        grab = _PixelReader(plotter)
+        t_acc["setup"] += time.perf_counter() - t_setup
+        for t in range(n_frames):
+            if progress is not None:
+                progress.check()
+            t0 = time.perf_counter()
+            for i, sc in enumerate(scenes):
+                sc.set_vertices(verts[i][min(t, verts[i].shape[0] - 1)])
+            img = grab()
+            out = np.empty((img.shape[0] + s_h, img.shape[1], 3), dtype=np.uint8)
+            out[:img.shape[0]] = img
+            t1 = time.perf_counter()
+            t_acc["render"] += t1 - t0
+            if strips is not None:
+                for i, st in enumerate(strips):
+                    out[img.shape[0]:, i * width:(i + 1) * width] = st.frame(t)
+                t_acc["strip"] += time.perf_counter() - t1
+            yield out
+            if progress is not None:
+                progress.advance(1)
+    finally:
+        plotter.close()

@@ -1,0 +1,406 @@
+"""Export: mp4 read back with ffprobe/ffmpeg, file formats round trips, failures leave no trace."""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+import re
+import shutil
+import subprocess
+import threading
+import wave
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from memorytalker import export, render
+from memorytalker.errors import ExportError
+from memorytalker.inference import InferenceResult, Overrides
+from memorytalker.progress import CallbackProgress
+
+SR = 16000
+
+
+# -- helpers (small, self-contained) ----------------------------------------------------------
+
+def uv_sphere(nu: int = 20, nv: int = 12, r: float = 0.1):
+    th = np.linspace(0.0, np.pi, nv)
+    ph = np.linspace(0.0, 2 * np.pi, nu, endpoint=False)
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    v = np.stack([r * np.sin(t) * np.cos(p), r * np.cos(t), r * np.sin(t) * np.sin(p)], -1)
+    faces = []
+    for i in range(nv - 1):
+        for j in range(nu):
+            a, b = i * nu + j, i * nu + (j + 1) % nu
+            c, d = (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu
+            faces += [[a, b, c], [b, d, c]]
+    return v.reshape(-1, 3).astype(np.float32), np.asarray(faces, dtype=np.int32)
+
+
+def make_result(t: int = 15, fps: float = 30.0, n_slots: int = 6, seed: int = 0,
+                value_address: bool = False) -> tuple[InferenceResult, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    v, f = uv_sphere()
+    verts = np.repeat(v[None], t, axis=0)
+    verts[:, v[:, 2] > 0, 1] += np.linspace(0.0, 0.02, t)[:, None]
+    verts += rng.normal(scale=1e-4, size=verts.shape).astype(np.float32)
+    logits = rng.normal(size=(t, n_slots)).astype(np.float32)
+    ka = (np.exp(logits) / np.exp(logits).sum(1, keepdims=True)).astype(np.float32)
+    mem = rng.normal(size=(n_slots, 4)).astype(np.float32)
+    w = rng.uniform(0.2, 1.5, n_slots).astype(np.float32)
+    res = InferenceResult(
+        vertices=verts.astype(np.float32), template=v, fps=fps, content_logits=logits,
+        key_address=ka, style_features=rng.normal(size=n_slots).astype(np.float32),
+        predicted_style_weights=w * 0.9, style_weights=w, predicted_style_scale=0.9,
+        style_scale=1.0, stylised_memory=mem * w[:, None], generic_memory=mem,
+        retrieved=ka @ (mem * w[:, None]), generic_retrieved=ka @ mem,
+        value_address=ka[::-1].copy() if value_address else None,
+        overrides=Overrides(style_scale=1.0), timings={"decode": 0.01})
+    return res, f
+
+
+def tone(seconds: float = 0.5, hz: float = 440.0) -> np.ndarray:
+    n = int(round(seconds * SR))
+    return (0.3 * np.sin(2 * np.pi * hz * np.arange(n) / SR)).astype(np.float32)
+
+
+def write_wav(path: Path, wav: np.ndarray) -> Path:
+    pcm = (np.clip(wav, -1, 1) * 32767).astype("<i2")
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(SR)
+        w.writeframes(pcm.tobytes())
+    return path
+
+
+def probe(path: Path) -> dict:
+    """Streams of a media file: {"video": {...}, "audio": {...} or None}."""
+    if shutil.which("ffprobe"):
+        out = subprocess.run(
+            ["ffprobe", "-v", "error", "-count_frames", "-show_entries",
+             "stream=codec_type,codec_name,width,height,r_frame_rate,nb_read_frames,duration,"
+             "pix_fmt", "-of", "json", str(path)], capture_output=True, text=True, check=True)
+        streams = json.loads(out.stdout)["streams"]
+        info: dict = {"audio": None}
+        for s in streams:
+            if s["codec_type"] == "video":
+                num, den = s["r_frame_rate"].split("/")
+                info["video"] = {"codec": s["codec_name"], "width": s["width"],
+                                 "height": s["height"], "fps": int(num) / int(den),
+                                 "frames": int(s["nb_read_frames"]), "pix_fmt": s["pix_fmt"]}
+            elif s["codec_type"] == "audio":
+                info["audio"] = {"codec": s["codec_name"], "duration": float(s["duration"])}
+        return info
+    # fallback: the bundled ffmpeg decodes the file and reports what it saw
+    out = subprocess.run([export.ffmpeg_exe(), "-hide_banner", "-i", str(path), "-f", "null",
+                          "-"], capture_output=True, text=True)
+    err = out.stderr
+    v = re.search(r"Video: (\w+).*?(yuv\w+).*?(\d+)x(\d+).*?([\d.]+) fps", err)
+    frames = re.findall(r"frame=\s*(\d+)", err)
+    a = re.search(r"Audio: (\w+)", err)
+    times = re.findall(r"time=(\d+):(\d+):([\d.]+)", err)
+    h, m, s = times[-1]
+    return {"video": {"codec": v.group(1), "pix_fmt": v.group(2), "width": int(v.group(3)),
+                      "height": int(v.group(4)), "fps": float(v.group(5)),
+                      "frames": int(frames[-1])},
+            "audio": {"codec": a.group(1), "duration": int(h) * 3600 + int(m) * 60 + float(s)}
+            if a else None}
+
+
+def listing(d: Path) -> list[str]:
+    return sorted(p.name for p in d.iterdir())
+
+
+@pytest.fixture(scope="module")
+def gl():
+    try:
+        render.ensure_offscreen_rendering()
+    except ExportError as err:
+        pytest.skip(f"offscreen rendering unavailable here: {err}")
+
+
+# -- video -------------------------------------------------------------------------------------
+
+def test_mp4_with_audio_reads_back(gl, tmp_path):
+    res, f = make_result(t=15)
+    tim: dict = {}
+    out = export.export_video(res, tmp_path / "clip.mp4", f, audio=tone(0.5), width=96,
+                              height=80, timings=tim)
+    assert out == tmp_path / "clip.mp4" and listing(tmp_path) == ["clip.mp4"]
+    info = probe(out)
+    v = info["video"]
+    assert (v["codec"], v["pix_fmt"], v["width"], v["height"]) == ("h264", "yuv420p", 96, 80)
+    assert v["frames"] == 15 and abs(v["fps"] - 30.0) < 1e-6
+    assert info["audio"]["codec"] == "aac"
+    assert abs(info["audio"]["duration"] - 0.5) <= 2 / 30
+    assert set(tim) >= {"render", "encode", "mux", "total"} and tim["total"] > 0
+
+
+def test_odd_size_made_even_and_audio_file_and_side_by_side(gl, tmp_path):
+    a, f = make_result(t=12)
+    b, _ = make_result(t=7, seed=3)
+    wav = write_wav(tmp_path / "speech.wav", tone(12 / 30, 220.0))
+    out = export.export_video([a, b], tmp_path / "cmp.mp4", f, audio_path=wav, width=65,
+                              height=51, labels=["one", "two"], internals_strip=True)
+    v = probe(out)["video"]
+    assert v["width"] % 2 == 0 and v["height"] % 2 == 0
+    assert v["width"] == 2 * 64  # panes x pane width (65 -> 64)
+    assert v["height"] == 50 + render._even(max(48, 50 // 5))
+    assert v["frames"] == 12  # the longest clip sets the length
+    assert abs(probe(out)["audio"]["duration"] - 12 / 30) <= 2 / 30
+
+
+def test_video_without_audio(gl, tmp_path):
+    res, f = make_result(t=5)
+    info = probe(export.export_video(res, tmp_path / "silent.mp4", f, width=48, height=48))
+    assert info["video"]["frames"] == 5 and info["audio"] is None
+
+
+def test_fractional_fps_is_kept(gl, tmp_path):
+    res, f = make_result(t=6, fps=25.0)
+    info = probe(export.export_video(res, tmp_path / "pal.mp4", f, width=48, height=48))
+    assert abs(info["video"]["fps"] - 25.0) < 1e-6 and info["video"]["frames"] == 6
+    assert export._fps_arg(30000 / 1001) == "30000/1001"
+
+
+def test_bad_destinations_raise_and_leave_nothing(gl, tmp_path):
+    res, f = make_result(t=3)
+    with pytest.raises(ExportError, match="does not exist"):
+        export.export_video(res, tmp_path / "missing" / "x.mp4", f, width=32, height=32)
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    with pytest.raises(ExportError, match="not a folder"):
+        export.export_video(res, blocker / "x.mp4", f, width=32, height=32)
+    with pytest.raises(ExportError, match="must end in"):
+        export.export_video(res, tmp_path / "x.gif", f)
+    with pytest.raises(ExportError, match="is a folder"):
+        export.export_video(res, tmp_path, f)
+    with pytest.raises(ExportError, match="does not exist"):
+        export.export_vertices_npy(res, tmp_path / "nope" / "v.npy")
+    assert listing(tmp_path) == ["afile"]
+
+
+def test_topology_mismatch_raises_before_rendering(tmp_path, monkeypatch):
+    a, f = make_result(t=3)
+    v2, f2 = uv_sphere(nu=10, nv=6)
+    b = InferenceResult(**{**a.__dict__, "vertices": np.repeat(v2[None], 3, 0), "template": v2})
+
+    def no_render(*args, **kw):  # pragma: no cover - must not be reached
+        raise AssertionError("rendered before checking the topology")
+
+    monkeypatch.setattr(render, "make_offscreen_plotter", no_render)
+    with pytest.raises(ExportError, match="share one mesh topology"):
+        export.export_video([a, b], tmp_path / "x.mp4", f)
+    assert listing(tmp_path) == []
+
+
+def test_cancel_keeps_the_previous_file(gl, tmp_path):
+    res, f = make_result(t=15)
+    dest = tmp_path / "keep.mp4"
+    dest.write_bytes(b"previous export")
+    ev = threading.Event()
+
+    def cb(done, total, label):
+        if done >= 5:
+            ev.set()
+
+    with pytest.raises(export.ExportCancelled, match="cancelled"):
+        export.export_video(res, dest, f, audio=tone(0.5), width=48, height=48,
+                            progress=CallbackProgress(cb, ev))
+    assert dest.read_bytes() == b"previous export"
+    assert listing(tmp_path) == ["keep.mp4"]  # temp files removed
+
+
+def test_full_disk_is_a_clear_error(gl, tmp_path, monkeypatch):
+    res, f = make_result(t=8)
+    dest = tmp_path / "full.mp4"
+    dest.write_bytes(b"old")
+    real_write = export._FfmpegWriter.write
+
+    def write(self, frame):
+        if self.n_frames == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_write(self, frame)
+
+    monkeypatch.setattr(export._FfmpegWriter, "write", write)
+    with pytest.raises(ExportError, match="disk full"):
+        export.export_video(res, dest, f, width=48, height=48)
+    assert dest.read_bytes() == b"old" and listing(tmp_path) == ["full.mp4"]
+
+
+def test_png_sequence(gl, tmp_path):
+    res, f = make_result(t=4)
+    d = tmp_path / "frames"
+    d.mkdir()
+    (d / "frame_00009.png").write_bytes(b"stale")
+    (d / "notes.txt").write_text("mine")
+    export.export_png_sequence(res, d, f, width=40, height=30)
+    assert listing(d) == ["frame_00000.png", "frame_00001.png", "frame_00002.png",
+                          "frame_00003.png", "notes.txt"]
+    from PIL import Image
+
+    img = np.asarray(Image.open(d / "frame_00002.png"))
+    assert img.shape == (30, 40, 3)
+    assert listing(tmp_path) == ["frames"]
+
+
+# -- geometry and internals -------------------------------------------------------------------
+
+def test_npy_round_trip_is_exact(tmp_path):
+    res, _ = make_result(t=7)
+    p = export.export_vertices_npy(res, tmp_path / "v.npy")
+    arr = np.load(p)
+    assert arr.shape == (7, 3 * res.vertices.shape[1]) and arr.dtype == np.float32
+    assert np.array_equal(arr.reshape(7, -1, 3), res.vertices)
+    assert np.array_equal(arr[:, 3:6], res.vertices[:, 1])  # x, y, z per vertex
+
+
+def read_obj(path: Path):
+    vs, fs = [], []
+    for line in path.read_text().splitlines():
+        if line.startswith("v "):
+            vs.append([float(x) for x in line.split()[1:4]])
+        elif line.startswith("f "):
+            fs.append([int(x.split("/")[0]) - 1 for x in line.split()[1:4]])
+    return np.asarray(vs), np.asarray(fs)
+
+
+def read_ply(path: Path):
+    data = path.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii").splitlines()
+    assert header[1] == "format binary_little_endian 1.0"
+    nv = int(next(h for h in header if h.startswith("element vertex")).split()[-1])
+    nf = int(next(h for h in header if h.startswith("element face")).split()[-1])
+    verts = np.frombuffer(data, dtype="<f4", count=3 * nv, offset=end).reshape(nv, 3)
+    rec = np.frombuffer(data, dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,))]), count=nf,
+                        offset=end + 12 * nv)
+    assert np.all(rec["n"] == 3) and end + 12 * nv + 13 * nf == len(data)
+    return verts, rec["v"]
+
+
+def test_obj_and_ply_round_trips(tmp_path):
+    res, f = make_result(t=3)
+    d = export.export_meshes(res, tmp_path / "obj", "obj", f)
+    assert listing(d) == ["frame_00000.obj", "frame_00001.obj", "frame_00002.obj"]
+    for t in range(3):
+        v, faces = read_obj(d / f"frame_{t:05d}.obj")
+        np.testing.assert_allclose(v, res.vertices[t], atol=5e-7 + 1e-9)
+        assert np.array_equal(faces, f)
+    d = export.export_meshes(res, tmp_path / "ply", "ply", f)
+    for t in range(3):
+        v, faces = read_ply(d / f"frame_{t:05d}.ply")
+        assert np.array_equal(v, res.vertices[t]) and np.array_equal(faces, f)
+    with pytest.raises(ExportError, match="'obj' or 'ply'"):
+        export.export_meshes(res, tmp_path / "x", "stl", f)
+
+
+def test_internals_npz_keys(tmp_path):
+    res, _ = make_result(t=5, value_address=True)
+    p = export.export_internals_npz(res, tmp_path / "i.npz")
+    with np.load(p, allow_pickle=False) as z:
+        keys = set(z.files)
+        assert keys == {"key_address", "content_logits", "style_features", "style_weights",
+                        "predicted_style_weights", "stylised_memory", "generic_memory",
+                        "retrieved", "generic_retrieved", "value_address", "style_scale",
+                        "predicted_style_scale", "fps", "n_frames", "overrides"}
+        assert np.array_equal(z["key_address"], res.key_address)
+        assert np.array_equal(z["value_address"], res.value_address)
+        assert float(z["fps"]) == 30.0 and int(z["n_frames"]) == 5
+        assert json.loads(str(z["overrides"]))["style_scale"] == 1.0
+    res2, _ = make_result(t=5)
+    with np.load(export.export_internals_npz(res2, tmp_path / "j.npz")) as z:
+        assert "value_address" not in z.files
+
+
+def test_run_json_fields(tmp_path):
+    audio = write_wav(tmp_path / "a.wav", tone(0.1))
+    sha = export.sha256_file(audio)
+    import hashlib
+
+    assert sha == hashlib.sha256(audio.read_bytes()).hexdigest()
+    p = export.write_run_json(tmp_path / "run.json", checkpoint_sha256="ab" * 32,
+                              audio_sha256=sha, overrides=Overrides(style_scale=1.5),
+                              fps=30, extra={"camera": "front", "out": tmp_path / "x.mp4"})
+    doc = json.loads(p.read_text())
+    from memorytalker import __version__
+
+    assert doc["memorytalker_version"] == __version__
+    assert doc["checkpoint_sha256"] == "ab" * 32 and doc["audio_sha256"] == sha
+    assert doc["overrides"] == {"style_scale": 1.5, "slot_weights": {}, "generic": False}
+    assert doc["fps"] == 30.0 and doc["extra"]["camera"] == "front"
+    assert doc["extra"]["out"] == str(tmp_path / "x.mp4")
+    assert "git_revision" in doc and re.match(r"\d{4}-\d\d-\d\dT", doc["created"])
+    assert listing(tmp_path) == ["a.wav", "run.json"]
+
+
+def test_cli_arguments_parse():
+    parser = export.add_export_arguments(argparse.ArgumentParser())
+    args = parser.parse_args(["a.wav", "-o", "o.mp4", "--compare", "b.wav", "c.wav",
+                              "--style-scale", "1.5", "--camera", "side", "--labels",
+                              "--internals", "--npz", "i.npz"])
+    assert args.compare == [Path("b.wav"), Path("c.wav")] and args.style_scale == 1.5
+    assert args.camera == "side" and args.labels and args.internals and not args.generic
+    with pytest.raises(SystemExit):
+        parser.parse_args(["a.wav", "--camera", "top"])
+
+
+def test_cli_rejects_unknown_suffix_before_inference(tmp_path):
+    parser = export.add_export_arguments(argparse.ArgumentParser())
+    args = parser.parse_args([str(tmp_path / "a.wav"), "-o", str(tmp_path / "o.gif")])
+
+    def factory(ckpt):  # pragma: no cover - must not be reached
+        raise AssertionError("engine built before the output was checked")
+
+    with pytest.raises(ExportError, match="suffix"):
+        export.run_export(args, factory)
+
+
+def test_probe_fallback_parses_the_bundled_ffmpeg(gl, tmp_path, monkeypatch):
+    res, f = make_result(t=9)
+    out = export.export_video(res, tmp_path / "c.mp4", f, audio=tone(0.3), width=48,
+                              height=40)
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    info = probe(out)
+    assert info["video"]["frames"] == 9 and info["video"]["width"] == 48
+    assert info["audio"]["codec"] == "aac"
+
+
+@pytest.mark.slow
+def test_cli_end_to_end_with_a_tiny_real_model(gl, tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("transformers")
+    from memorytalker.inference import Engine
+    from memorytalker.testing import tiny_checkpoint
+
+    v, f = uv_sphere()
+    ckpt = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f)
+    wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0))
+    wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0))
+    parser = export.add_export_arguments(argparse.ArgumentParser())
+    args = parser.parse_args([str(wav), "-o", str(tmp_path / "out.mp4"), "--checkpoint",
+                              str(ckpt), "--compare", str(wav2), "--width", "64", "--height",
+                              "48", "--labels", "--internals", "--npy", str(tmp_path / "v.npy"),
+                              "--npz", str(tmp_path / "i.npz"), "--obj-dir",
+                              str(tmp_path / "obj")])
+    built = []
+
+    def factory(path):
+        engine = Engine.from_checkpoint(path)
+        built.append((path, engine))
+        return engine
+
+    assert export.run_export(args, factory) == 0
+    assert [p for p, _ in built] == [ckpt]
+    info = probe(tmp_path / "out.mp4")
+    assert info["video"]["frames"] == 12 and info["video"]["width"] == 128
+    assert info["audio"]["codec"] == "aac"
+    assert np.load(tmp_path / "v.npy").shape == (12, 3 * v.shape[0])
+    assert len(list((tmp_path / "obj").glob("frame_*.obj"))) == 12
+    doc = json.loads((tmp_path / "out.run.json").read_text())
+    assert doc["audio_sha256"] == [export.sha256_file(wav), export.sha256_file(wav2)]
+    assert doc["checkpoint_sha256"] == built[0][1].checkpoint_sha256 == export.sha256_file(ckpt)
+    assert doc["extra"]["n_frames"] == [12, 9]

@@ -1,0 +1,247 @@
+"""Offscreen render path: camera presets, topology checks, strip, and real frames (EGL/X)."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from memorytalker import render
+from memorytalker.errors import ExportError
+from memorytalker.inference import InferenceResult, Overrides
+from memorytalker.progress import CallbackProgress, Cancelled
+
+
+def uv_sphere(nu: int = 24, nv: int = 16, r: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """A closed-ish UV sphere: (V, 3) float32 metres, (F, 3) int32 outward-facing triangles."""
+    th = np.linspace(0.0, np.pi, nv)
+    ph = np.linspace(0.0, 2 * np.pi, nu, endpoint=False)
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    v = np.stack([r * np.sin(t) * np.cos(p), r * np.cos(t), r * np.sin(t) * np.sin(p)], -1)
+    faces = []
+    for i in range(nv - 1):
+        for j in range(nu):
+            a, b = i * nu + j, i * nu + (j + 1) % nu
+            c, d = (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu
+            faces += [[a, b, c], [b, d, c]]
+    return v.reshape(-1, 3).astype(np.float32), np.asarray(faces, dtype=np.int32)
+
+
+def make_result(verts: np.ndarray, template: np.ndarray, n_slots: int = 6, fps: float = 30.0,
+                seed: int = 0) -> InferenceResult:
+    """A real InferenceResult with random internals around given vertices (T, V, 3)."""
+    rng = np.random.default_rng(seed)
+    t = verts.shape[0]
+    logits = rng.normal(size=(t, n_slots)).astype(np.float32)
+    ka = np.exp(logits) / np.exp(logits).sum(1, keepdims=True)
+    mem = rng.normal(size=(n_slots, 4)).astype(np.float32)
+    w = rng.uniform(0.2, 1.5, n_slots).astype(np.float32)
+    return InferenceResult(
+        vertices=verts.astype(np.float32), template=template.astype(np.float32), fps=fps,
+        content_logits=logits, key_address=ka.astype(np.float32),
+        style_features=rng.normal(size=n_slots).astype(np.float32),
+        predicted_style_weights=w, style_weights=w, predicted_style_scale=1.0, style_scale=1.0,
+        stylised_memory=mem * w[:, None], generic_memory=mem, retrieved=ka @ (mem * w[:, None]),
+        generic_retrieved=ka @ mem, value_address=None, overrides=Overrides(), timings={})
+
+
+def moving_sphere(t: int = 6, amp: float = 0.03):
+    """A sphere whose front (z > 0) half moves up over ``t`` frames."""
+    v, f = uv_sphere()
+    verts = np.repeat(v[None], t, axis=0)
+    front = v[:, 2] > 0
+    verts[:, front, 1] += np.linspace(0.0, amp, t)[:, None]
+    return verts, v, f
+
+
+# -- no rendering needed -----------------------------------------------------------------------
+
+BOUNDS = (-0.08, 0.08, -0.12, 0.12, -0.1, 0.1)
+
+
+def test_camera_presets_directions_and_distances():
+    front = camera_pos = render.camera_position("front", BOUNDS)
+    pos, focal, up = camera_pos
+    d = np.subtract(pos, focal)
+    assert up == (0.0, 1.0, 0.0)
+    assert abs(d[0]) < 1e-9 and abs(d[1]) < 1e-9 and d[2] > 0.2  # on +Z, looking at the face
+    pos_s, focal_s, _ = render.camera_position("side", BOUNDS)
+    ds = np.subtract(pos_s, focal_s)
+    assert ds[0] > 0.2 and abs(ds[2]) < 1e-9
+    pos_q, focal_q, _ = render.camera_position("three_quarter", BOUNDS)
+    dq = np.subtract(pos_q, focal_q)
+    assert dq[0] > 0 and dq[2] > dq[0] and dq[1] > 0  # 35 deg azimuth, a little above
+    lips = (0.0, -0.066, 0.08)
+    pos_m, focal_m, _ = render.camera_position("mouth", BOUNDS, mouth_center=lips)
+    assert np.allclose(focal_m, lips)
+    assert np.linalg.norm(np.subtract(pos_m, focal_m)) < np.linalg.norm(d) / 1.5
+    # a wide pane does not need to move back for the height; a narrow one does
+    assert np.linalg.norm(np.subtract(render.camera_position("front", BOUNDS, aspect=0.3)[0],
+                                      front[1])) > np.linalg.norm(d)
+    with pytest.raises(ExportError, match="unknown camera preset"):
+        render.camera_position("top", BOUNDS)
+    assert set(render.CAMERA_PRESETS) == {"front", "three_quarter", "side", "mouth"}
+
+
+def test_vertex_normals_point_outward_on_a_sphere():
+    v, f = uv_sphere()
+    n = render.vertex_normals(v, f)
+    assert n.shape == v.shape and n.dtype == np.float32
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
+    radial = v / np.linalg.norm(v, axis=1, keepdims=True)
+    assert np.min(np.sum(n * radial, axis=1)) > 0.9
+
+
+def test_check_topology_rejects_mismatches():
+    verts, v, f = moving_sphere()
+    a = make_result(verts, v)
+    b = make_result(verts[:, :-5], v[:-5])
+    assert render.check_topology([a, a], f).shape == f.shape
+    with pytest.raises(ExportError, match="clip 2 has .* vertices"):
+        render.check_topology([a, b], f)
+    with pytest.raises(ExportError, match="different mesh topology"):
+        render.check_topology([a, a], [f, f[::-1]])
+    bad = f.copy()
+    bad[0, 0] = v.shape[0]
+    with pytest.raises(ExportError, match="triangles index"):
+        render.check_topology([a], bad)
+    with pytest.raises(ExportError, match="nothing to render"):
+        render.check_topology([], f)
+    assert render.frame_count([a, make_result(verts[:3], v)]) == verts.shape[0]
+
+
+def test_internals_strip_shows_the_key_address_and_a_playhead():
+    verts, v, f = moving_sphere(t=40)
+    r = make_result(verts, v, n_slots=5)
+    strip = render.InternalsStrip(r, 200, 48, window_s=1.0)
+    a, b = strip.frame(0), strip.frame(20)
+    assert a.shape == (48, 200, 3) and a.dtype == np.uint8
+    col = strip._pad + strip._playhead
+    assert np.all(a[10:30, col] == (220, 40, 40))  # playhead
+    assert not np.array_equal(a, b)  # the window moves with the frame
+    assert np.array_equal(strip.frame(10_000), strip.frame(39))  # clamped
+
+
+def test_probe_turns_a_gl_crash_into_an_export_error(monkeypatch):
+    # OSMesa without libosmesa6 segfaults in VTK: the subprocess probe must catch it
+    monkeypatch.setenv("VTK_DEFAULT_OPENGL_WINDOW", "vtkOSOpenGLRenderWindow")
+    result = render._run_probe(60.0)
+    if result is True:
+        pytest.skip("OSMesa is installed here, so this window type does not crash")
+    assert isinstance(result, ExportError)
+    msg = str(result)
+    assert "offscreen rendering unavailable" in msg and "apt-get install libegl1" in msg
+    assert "\x1b[" not in msg
+
+
+# -- real rendering ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def gl():
+    if not render.offscreen_available():
+        try:
+            render.ensure_offscreen_rendering()
+        except ExportError as err:
+            pytest.skip(f"offscreen rendering unavailable here: {err}")
+    return True
+
+
+def test_frames_follow_the_vertices(gl):
+    verts, v, f = moving_sphere(t=4)
+    verts = np.concatenate([verts, verts[-1:]])  # last frame repeated
+    frames = list(render.render_frames([make_result(verts, v)], f, 96, 80))
+    assert len(frames) == 5 and frames[0].shape == (80, 96, 3) and frames[0].dtype == np.uint8
+    # the render-before-screenshot pitfall: moved vertices must change the pixels
+    for t in range(1, 4):
+        assert np.abs(frames[t].astype(int) - frames[0]).sum() > 0, t
+    assert np.array_equal(frames[3], frames[4])  # same vertices -> same image
+    # the face is visible and lit: the centre is not background, shading varies
+    bg = frames[0][0, 0].astype(int)
+    centre = frames[0][30:50, 38:58].astype(int)
+    assert np.abs(centre - bg).sum(axis=2).mean() > 20
+    assert centre.std() > 1.0
+
+
+def test_camera_presets_give_different_images(gl):
+    verts, v, f = moving_sphere(t=1)
+    verts = verts.copy()
+    verts[0, :, 0] *= 1.3  # not rotationally symmetric
+    r = make_result(verts, v)
+    imgs = {c: next(iter(render.render_frames([r], f, 80, 64, c))) for c in render.CAMERA_PRESETS}
+    names = list(imgs)
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            assert not np.array_equal(imgs[names[i]], imgs[names[j]]), (names[i], names[j])
+
+
+def test_side_by_side_width_clock_and_strip(gl):
+    verts, v, f = moving_sphere(t=5)
+    long_r, short_r = make_result(verts, v), make_result(verts[:2], v, seed=1)
+    frames = list(render.render_frames([long_r, short_r], f, 64, 48, labels=["a", "b"],
+                                       internals_strip=True, strip_height=20))
+    assert len(frames) == 5
+    assert frames[0].shape == (48 + 20, 2 * 64, 3)
+    # the short clip holds its last frame: its pane stops changing after frame 1
+    right = [fr[:48, 64:] for fr in frames]
+    assert np.array_equal(right[1], right[4])
+    assert not np.array_equal(frames[1][:48, :64], frames[4][:48, :64])
+    with pytest.raises(ExportError, match="at most 4"):
+        next(iter(render.render_frames([long_r] * 5, f, 32, 32)))
+
+
+def test_displacement_scalars_colour_the_moving_part(gl):
+    verts, v, f = moving_sphere(t=2, amp=0.01)
+    frames = list(render.render_frames([make_result(verts, v)], f, 96, 96, scalars=True,
+                                       clim=(0.0, 10.0)))
+    # frame 0: no displacement -> the lowest colour of viridis (dark purple) over the face
+    c0 = frames[0][40:56, 40:56].reshape(-1, 3).astype(int)
+    assert np.median(c0[:, 2]) > np.median(c0[:, 1])  # blue > green: purple
+    assert not np.array_equal(frames[0], frames[1])
+
+
+def test_scene_updates_in_place_and_validates(gl):
+    verts, v, f = moving_sphere(t=2)
+    p = render.make_offscreen_plotter(64, 64)
+    try:
+        scene = render.FaceScene(p, v, f, scalars=True)
+        actors = len(p.renderer.actors)
+        vtk_points = scene.mesh.GetPoints()
+        mapper_input = scene.actor.mapper.GetInput()
+        scene.set_vertices(verts[1])
+        scene.set_scalars(np.ones(v.shape[0]))
+        assert len(p.renderer.actors) == actors  # nothing re-added
+        assert np.allclose(scene.mesh.points, verts[1])
+        assert scene.mesh.GetPoints() is vtk_points  # the same VTK points, updated
+        assert scene.actor.mapper.GetInput() is mapper_input
+        assert np.allclose(np.asarray(mapper_input.GetPoints().GetData()), verts[1])
+        img = render.grab_frame(p)
+        assert img.shape == (64, 64, 3)
+        assert np.array_equal(img, p.screenshot(return_img=True))  # same pixels, same way up
+        scene.set_vertices(verts[0])
+        assert not np.array_equal(render.grab_frame(p), img)  # re-rendered, not stale
+        with pytest.raises(ExportError, match="do not match"):
+            scene.set_vertices(verts[1][:-1])
+        with pytest.raises(ExportError, match="scalars for"):
+            scene.set_scalars(np.ones(3))
+    finally:
+        p.close()
+
+
+def test_render_frames_can_be_cancelled(gl):
+    verts, v, f = moving_sphere(t=6)
+    ev = threading.Event()
+    seen = []
+
+    def cb(done, total, label):
+        seen.append(done)
+        if done >= 2:
+            ev.set()
+
+    prog = CallbackProgress(cb, ev)
+    prog.start(6, "render")
+    with pytest.raises(Cancelled):
+        for _ in render.render_frames([make_result(verts, v)], f, 32, 32, progress=prog):
+            pass
+    assert max(seen) == 2
