@@ -145,7 +145,7 @@ class Clip:
     subject: str
     hidden: Any          # (T*k, d) float32
     mel: Any             # (F, 80) float32
-    offsets: Any         # (T, V, 3) float16 (gt - template)
+    offsets: Any         # (T, V, 3) float32 (gt - template)
     template: Any        # (V, 3) float32
     phones: Any | None   # (T,) int64
     style: dict | None
@@ -161,7 +161,7 @@ def load_clips(dataset, backbone, cache_dir: Path, frames_per_content: int, prog
     for i in range(len(dataset)):
         seq = dataset[i]
         hidden, mel = feats[seq.id]
-        offsets = torch.from_numpy(np.ascontiguousarray(seq.vertices - seq.template[None])).half()
+        offsets = torch.from_numpy(np.ascontiguousarray(seq.vertices - seq.template[None], dtype=np.float32))
         phones = None if seq.phone_labels is None else torch.from_numpy(np.asarray(seq.phone_labels))
         clips.append(Clip(seq.id, seq.subject, hidden, mel, offsets,
                           torch.from_numpy(np.asarray(seq.template, dtype=np.float32)), phones, seq.style))
@@ -173,8 +173,8 @@ class Batch:
     hidden: Any      # (B, T*k, d)
     mel: Any         # (B, F, 80)
     mel_lengths: Any  # (B,)
-    gt: Any          # (B, T, V, 3) absolute vertices
-    template: Any    # (B, V, 3)
+    offsets: Any     # (B, T, V, 3) ground-truth offsets from the template (losses live here:
+                     # template + a - (template + b) = a - b, without two big copies)
     mask: Any        # (B, T) bool
     phones: Any      # (B, T) int64, -100 = ignore
 
@@ -189,29 +189,35 @@ def collate(clips: list[Clip], k: int, device) -> Batch:
     d = clips[0].hidden.shape[1]
     hidden = torch.zeros(b, t * k, d)
     mel = torch.full((b, f, clips[0].mel.shape[1]), -100.0)
-    gt = torch.zeros(b, t, v, 3)
+    gt = torch.zeros(b, t, v, 3)  # padded frames stay at the template (zero offset)
     mask = torch.zeros(b, t, dtype=torch.bool)
     phones = torch.full((b, t), -100, dtype=torch.long)
-    template = torch.stack([c.template for c in clips])
     for i, c in enumerate(clips):
         n = c.offsets.shape[0]
         hidden[i, : c.hidden.shape[0]] = c.hidden
         mel[i, : c.mel.shape[0]] = c.mel
-        gt[i, :n] = c.offsets.float() + c.template[None]
-        gt[i, n:] = c.template[None]
+        gt[i, :n] = c.offsets
         mask[i, :n] = True
         if c.phones is not None:
             phones[i, :n] = c.phones[:n]
     lengths = torch.tensor([c.mel.shape[0] for c in clips])
     return Batch(hidden.to(device), mel.to(device), lengths.to(device), gt.to(device),
-                 template.to(device), mask.to(device), phones.to(device))
+                 mask.to(device), phones.to(device))
 
 
-def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffle: bool = True) -> list[list[int]]:
+def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffle: bool = True,
+            lengths: list[int] | None = None) -> list[list[int]]:
+    """Index batches for one epoch; with ``lengths`` clips of similar length are grouped
+    (less padding), and the batch order is shuffled."""
     order = list(range(n))
     if shuffle:
         rng.shuffle(order)
+    if lengths is not None:  # bucket: sort shuffled windows of 8 batches by length
+        span = batch_size * 8
+        order = [i for w in range(0, n, span) for i in sorted(order[w:w + span], key=lambda j: lengths[j])]
     chunks = [order[i:i + batch_size] for i in range(0, n, batch_size)]
+    if shuffle:
+        rng.shuffle(chunks)
     # every rank gets the same number of steps (DDP needs matching collectives)
     steps = len(chunks) // dist_info.world if dist_info.world > 1 else len(chunks)
     return chunks[dist_info.rank::dist_info.world][:steps] if dist_info.world > 1 else chunks
@@ -252,22 +258,21 @@ def _torch_modules():
             m = self.model
             content = m.content(batch.hidden)
             out = m.decode(content, None, padding_mask=~batch.mask)
-            pred = batch.template[:, None] + out.offsets
-            offsets_gt = batch.gt - batch.template[:, None]
+            pred, gt = out.offsets, batch.offsets
             weights = {"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
                        "mem": self.tc.weight_mem, "align": self.tc.weight_align}
             if m.cfg.no_memory:
-                total = self.tc.weight_mse * losses.mse_loss(pred, batch.gt, batch.mask) + \
-                    self.tc.weight_vel * losses.velocity_loss(pred, batch.gt, batch.mask)
+                total = self.tc.weight_mse * losses.mse_loss(pred, gt, batch.mask) + \
+                    self.tc.weight_vel * losses.velocity_loss(pred, gt, batch.mask)
                 return total, {"total": float(total)}
-            f_m = m.encode_motion(offsets_gt)
+            f_m = m.encode_motion(gt)
             value = m.memory.value_address(f_m)
             f_val = m.memory.recall(value, m.memory.memory)
             teacher = None
             if m.cfg.teacher_forcing:
-                teacher = batch.template[:, None] + m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
+                teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
             total, parts = losses.total_stage1_loss(
-                pred, batch.gt, motion_features=f_m, recalled_value=f_val, value_address=value,
+                pred, gt, motion_features=f_m, recalled_value=f_val, value_address=value,
                 key_logits=m.memory.key_kappa * content.logits, teacher_pred=teacher, mask=batch.mask,
                 weights=weights)
             return total, parts
@@ -285,12 +290,11 @@ def _torch_modules():
             w = m.style_weights(style)
             with torch.no_grad():
                 content = m.content(batch.hidden)
-            out = m.decode(content, w, padding_mask=~batch.mask)
-            pred = batch.template[:, None] + out.offsets
+            pred = m.decode(content, w, padding_mask=~batch.mask).offsets
             proj = m.style_projection(style.features)
             a, p, n = proj[:n_triplets], proj[n_triplets:2 * n_triplets], proj[2 * n_triplets:3 * n_triplets]
             total, parts = losses.total_stage2_loss(
-                pred, batch.gt, lip_indices=self.lips, style_triplet=(a, p, n),
+                pred, batch.offsets, lip_indices=self.lips, style_triplet=(a, p, n),
                 margin=self.tc.triplet_margin, mask=batch.mask,
                 weights={"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
                          "lip": self.tc.weight_lip, "style": self.tc.weight_style})
@@ -316,8 +320,8 @@ def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) 
             w = None
             if stage == 2:
                 w = model.style_weights(model.style(b.mel, b.mel_lengths))
-            pred = b.template[:, None] + model.decode(content, w).offsets
-            err = ((pred - b.gt) ** 2).sum(-1)[0].cpu()  # (T, V)
+            pred = model.decode(content, w).offsets
+            err = ((pred - b.offsets) ** 2).sum(-1)[0].cpu()  # (T, V)
             sq += float(err.mean(1).sum())
             lve += float(err[:, lips].max(1).values.sum())
             frames += err.shape[0]
@@ -501,6 +505,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     sampler = TripletSampler(_ClipIndex(train_clips), seed=tc.seed, rank=dist_info.rank,
                              world_size=dist_info.world) if stage == 2 else None
     rng = random.Random(tc.seed + 1000 * start_epoch)
+    lengths = [c.offsets.shape[0] for c in train_clips]
     log_path = out / "log.jsonl"
     bar = tqdm(range(start_epoch, tc.epochs), desc=f"stage {stage}", disable=not (progress and dist_info.main))
     for epoch in bar:
@@ -508,7 +513,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         sums: dict[str, float] = {}
         steps = 0
         if stage == 1:
-            plan = [[train_clips[i] for i in idx] for idx in batches(len(train_clips), tc.batch_size, rng, dist_info)]
+            plan = [[train_clips[i] for i in idx] for idx in batches(len(train_clips), tc.batch_size, rng, dist_info,
+                                                                      lengths=lengths)]
         else:
             triplets = list(sampler.epoch(epoch))
             per = max(1, tc.batch_size // 3)

@@ -1,0 +1,230 @@
+"""Common interface of the content backbones, chunked long-audio inference, resampling in time.
+
+A content backbone turns a 16 kHz mono waveform into hidden states at 50 Hz:
+
+    wav (N,) float32  --hidden_states-->  (T50, d) torch.float32
+
+Long audio is cut into overlapping chunks (each at most the backbone's window), every chunk
+is encoded on its own and the results are blended with a linear cross-fade over the
+overlaps, so there is no hard seam. :func:`to_frames` then resamples (T50, d) to the mesh
+frame rate by linear interpolation (differentiable).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
+
+import numpy as np
+
+from memorytalker.errors import AudioError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
+
+log = logging.getLogger(__name__)
+
+SAMPLE_RATE = 16000
+HIDDEN_RATE = 50.0
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 22) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while True:
+            b = f.read(chunk)
+            if not b:
+                break
+            h.update(b)
+    return h.hexdigest()
+
+
+def as_waveform(wav: Any) -> np.ndarray:
+    """Check and convert an input waveform to a contiguous (N,) float32 array.
+
+    Raises AudioError for a non-1-D, empty or non-finite input.
+    """
+    arr = np.asarray(wav.detach().cpu().numpy() if hasattr(wav, "detach") else wav)
+    if arr.ndim == 2 and 1 in arr.shape:
+        arr = arr.reshape(-1)
+    if arr.ndim != 1:
+        raise AudioError(f"backbone input must be a mono waveform (N,), got shape {arr.shape}")
+    if arr.size == 0:
+        raise AudioError("backbone input waveform has zero samples")
+    arr = np.ascontiguousarray(arr, dtype=np.float32)
+    if not np.isfinite(arr).all():
+        raise AudioError("backbone input waveform contains NaN or infinite samples")
+    return arr
+
+
+def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
+    """Resample hidden states in time by linear interpolation (differentiable).
+
+    ``hidden`` (T50, d) or (B, T50, d) -> (n_frames, d) or (B, n_frames, d). The first and
+    last output frames equal the first and last input frames (``align_corners=True``
+    semantics: output frame j sits at input position ``j * (T50 - 1) / (n_frames - 1)``);
+    with ``n_frames == 1`` the output is the first input frame; with ``T50 == 1`` the single
+    frame is repeated.
+    """
+    import torch
+
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    if hidden.ndim not in (2, 3):
+        raise ValueError(f"hidden must be (T, d) or (B, T, d), got shape {tuple(hidden.shape)}")
+    t_axis = hidden.ndim - 2
+    t_in = hidden.shape[t_axis]
+    if t_in < 1:
+        raise ValueError("hidden has no frames")
+    if t_in == n_frames:
+        return hidden
+    dtype = hidden.dtype if hidden.is_floating_point() else torch.float32
+    if n_frames == 1 or t_in == 1:
+        pos = torch.zeros(n_frames, dtype=torch.float64, device=hidden.device)
+    else:
+        pos = torch.arange(n_frames, dtype=torch.float64, device=hidden.device) * ((t_in - 1) / (n_frames - 1))
+    i0 = pos.floor().long().clamp_(0, t_in - 1)
+    i1 = (i0 + 1).clamp_(max=t_in - 1)
+    w = (pos - i0.to(torch.float64)).to(dtype).unsqueeze(-1)  # (n, 1)
+    a = hidden.index_select(t_axis, i0)
+    b = hidden.index_select(t_axis, i1)
+    return a + (b - a) * w
+
+
+def chunk_plan(total: int, max_len: int, overlap: int) -> list[tuple[int, int]]:
+    """Split ``total`` frames into overlapping windows ``[(start, end), ...]``.
+
+    Every window is at most ``max_len`` frames; neighbours overlap by at least ``overlap``
+    frames (when there is more than one window); windows are equal-sized up to rounding and
+    spread evenly, so a 60 s clip with 30 s windows gets three ~23 s windows instead of two
+    full ones plus a sliver. One window when ``total <= max_len``.
+    """
+    if total <= 0:
+        return []
+    if max_len <= 0:
+        raise ValueError("max_len must be positive")
+    if total <= max_len:
+        return [(0, total)]
+    overlap = int(min(max(overlap, 0), max_len // 2))
+    n = math.ceil((total - overlap) / (max_len - overlap))
+    length = min(max_len, math.ceil((total + (n - 1) * overlap) / n))
+    starts = np.round(np.linspace(0, total - length, n)).astype(int)
+    return [(int(s), int(s) + length) for s in starts]
+
+
+def crossfade_weights(plan: list[tuple[int, int]], index: int) -> np.ndarray:
+    """Blend weights (end-start,) of window ``index`` of ``plan``.
+
+    Inside an overlap with the previous/next window the weight ramps linearly from ~0 at the
+    window's edge to 1; elsewhere it is 1. Weights of all windows covering a frame are
+    normalised to sum 1 by :func:`run_chunked`.
+    """
+    start, end = plan[index]
+    w = np.ones(end - start, dtype=np.float64)
+    if index > 0:
+        prev_end = plan[index - 1][1]
+        ov = prev_end - start
+        if ov > 0:
+            w[:ov] = np.minimum(w[:ov], (np.arange(ov) + 0.5) / ov)
+    if index + 1 < len(plan):
+        next_start = plan[index + 1][0]
+        ov = end - next_start
+        if ov > 0:
+            w[end - start - ov :] = np.minimum(w[end - start - ov :], (np.arange(ov)[::-1] + 0.5) / ov)
+    return w
+
+
+def run_chunked(
+    total: int,
+    max_len: int,
+    overlap: int,
+    encode: Callable[[int, int], "torch.Tensor"],
+) -> "torch.Tensor":
+    """Encode ``total`` output frames window by window and cross-fade the overlaps.
+
+    ``encode(start, end)`` must return the (end - start, d) hidden states of output frames
+    ``start..end-1`` computed from that window's input alone. Returns (total, d).
+    """
+    import torch
+
+    plan = chunk_plan(total, max_len, overlap)
+    if len(plan) == 1:
+        return encode(0, total)
+    out: torch.Tensor | None = None
+    norm = torch.zeros(total, 1, dtype=torch.float64)
+    for i, (s, e) in enumerate(plan):
+        h = encode(s, e)
+        if h.shape[0] != e - s:
+            raise RuntimeError(f"chunk encoder returned {h.shape[0]} frames for window [{s}, {e})")
+        w = torch.from_numpy(crossfade_weights(plan, i)).unsqueeze(1)
+        if out is None:
+            out = torch.zeros(total, h.shape[1], dtype=h.dtype, device=h.device)
+        out[s:e] += h * w.to(h.dtype).to(h.device)
+        norm[s:e] += w
+    assert out is not None
+    return out / norm.to(out.dtype).to(out.device)
+
+
+class ContentBackbone(ABC):
+    """A content encoder: 16 kHz waveform -> (T50, d) hidden states at ``rate`` Hz.
+
+    Attributes: ``name`` ("whisper-tiny" | "hubert"), ``hidden_dim`` (d), ``rate`` (50.0),
+    ``sha256`` (hash of the weights file), ``module`` (the torch ``nn.Module``),
+    ``finetune`` (whether ``hidden_states`` keeps the graph), ``layer`` (hidden layer
+    returned; None = last).
+    """
+
+    name: str
+    hidden_dim: int
+    rate: float = HIDDEN_RATE
+    sha256: str | None = None
+    finetune: bool = False
+    layer: int | None = None
+    module: Any
+
+    @abstractmethod
+    def _hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+        """(N,) float32 checked waveform -> (T50, d); runs with or without grad."""
+
+    def hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+        """Hidden states (T50, d) float32 of a (N,) float32 16 kHz waveform of any length.
+
+        Frozen backbones run under ``torch.inference_mode()`` (the result cannot be used in
+        autograd); with ``finetune`` the graph is kept for training.
+        """
+        import torch
+
+        arr = as_waveform(wav)
+        if self.finetune:
+            return self._hidden_states(arr)
+        with torch.inference_mode():
+            return self._hidden_states(arr)
+
+    def num_frames(self, num_samples: int) -> int:
+        """T50 for a waveform of ``num_samples`` samples."""
+        return max(1, int(num_samples) // 320)
+
+    def num_parameters(self) -> int:
+        """Parameters of ``module`` (all of them, trainable or not)."""
+        return int(sum(p.numel() for p in self.module.parameters()))
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able summary for checkpoints and the status bar."""
+        return {
+            "name": self.name,
+            "sha256": self.sha256,
+            "hidden_dim": int(self.hidden_dim),
+            "params": self.num_parameters(),
+            "rate": float(self.rate),
+            "layer": self.layer,
+            "finetune": bool(self.finetune),
+        }
+
+    def __repr__(self) -> str:
+        d = self.describe()
+        return f"{type(self).__name__}(name={d['name']!r}, d={d['hidden_dim']}, params={d['params']})"
