@@ -37,7 +37,6 @@ from __future__ import annotations
 import importlib.util
 import logging
 import math
-from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -84,42 +83,15 @@ def packaged_model_path() -> Path:
 
 
 # ----------------------------------------------------------------------------- front end
-def _hz_to_mel(f: np.ndarray) -> np.ndarray:
-    """Slaney mel scale: linear below 1 kHz (200/3 Hz per mel), logarithmic above."""
-    f = np.asarray(f, dtype=np.float64)
-    f_sp, min_log_hz = 200.0 / 3.0, 1000.0
-    min_log_mel = min_log_hz / f_sp
-    logstep = math.log(6.4) / 27.0
-    lin = f / f_sp
-    return np.where(f >= min_log_hz, min_log_mel + np.log(np.maximum(f, 1e-10) / min_log_hz) / logstep, lin)
-
-
-def _mel_to_hz(m: np.ndarray) -> np.ndarray:
-    m = np.asarray(m, dtype=np.float64)
-    f_sp, min_log_hz = 200.0 / 3.0, 1000.0
-    min_log_mel = min_log_hz / f_sp
-    logstep = math.log(6.4) / 27.0
-    return np.where(m >= min_log_mel, min_log_hz * np.exp(logstep * (m - min_log_mel)), f_sp * m)
-
-
-@lru_cache(maxsize=2)
 def mel_filters(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_MELS) -> np.ndarray:
-    """Slaney-normalised triangular mel filterbank (n_mels, n_fft // 2 + 1) float32, 0..sr/2.
+    """Slaney-normalised mel filterbank (n_mels, n_fft // 2 + 1), read-only and cached.
 
-    Equals ``librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels)`` (htk=False,
-    norm="slaney"). Read-only, cached.
+    Whisper's own filters equal ``librosa.filters.mel(sr, n_fft, n_mels)``; the project's
+    :func:`memorytalker.audio.mel_filterbank` builds exactly that.
     """
-    fft_freqs = np.linspace(0.0, sr / 2.0, n_fft // 2 + 1)
-    edges = _mel_to_hz(np.linspace(_hz_to_mel(0.0), _hz_to_mel(sr / 2.0), n_mels + 2))  # (n_mels+2,)
-    widths = np.diff(edges)
-    ramps = edges[:, None] - fft_freqs[None, :]
-    rising = -ramps[:-2] / widths[:-1, None]
-    falling = ramps[2:] / widths[1:, None]
-    w = np.maximum(0.0, np.minimum(rising, falling))
-    w *= (2.0 / (edges[2:] - edges[:-2]))[:, None]
-    out = w.astype(np.float32)
-    out.setflags(write=False)
-    return out
+    from memorytalker.audio import mel_filterbank
+
+    return mel_filterbank(sr, n_fft, n_mels)
 
 
 def whisper_log_mel(wav: "torch.Tensor | np.ndarray", *, pad_to: int | None = None) -> "torch.Tensor":
