@@ -271,10 +271,15 @@ def _torch_modules():
             teacher = None
             if m.cfg.teacher_forcing:
                 teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
+            if m.cfg.head == "phone":
+                # The phone head is fixed (slot k = phone k): align the memory to it instead,
+                # KL(K.detach() || V), so that slot k comes to hold the motion of phone k.
+                align = dict(key_address=value, value_address=content.key_address)
+            else:  # the release: text keys learn to point where the motion points
+                align = dict(value_address=value, key_logits=m.memory.key_kappa * content.logits)
             total, parts = losses.total_stage1_loss(
-                pred, gt, motion_features=f_m, recalled_value=f_val, value_address=value,
-                key_logits=m.memory.key_kappa * content.logits, teacher_pred=teacher, mask=batch.mask,
-                weights=weights)
+                pred, gt, motion_features=f_m, recalled_value=f_val, teacher_pred=teacher,
+                mask=batch.mask, weights=weights, **align)
             return total, parts
 
     class Stage2Objective(nn.Module):
@@ -345,6 +350,37 @@ def phone_accuracy(model, clips: list[Clip], k: int, device) -> float:
             correct += int((pred == c.phones[: pred.shape[0]]).sum())
             total += int(pred.shape[0])
     return correct / max(total, 1)
+
+
+def label_slots(model, clips: list[Clip], k: int, device, top: int = 2) -> list[str] | None:
+    """Name each slot by the phones that activate it most on data (motion-trained heads).
+
+    For every slot, the mean key address over the frames of each phone; the ``top`` phones
+    with the highest mean name the slot ("AA/AE"). None when the clips carry no phones.
+    """
+    import torch
+
+    from memorytalker.data.phones import PHONES
+
+    n = model.cfg.n_slots
+    sums = torch.zeros(len(PHONES), n)
+    counts = torch.zeros(len(PHONES))
+    with torch.no_grad():
+        for c in clips:
+            if c.phones is None:
+                return None
+            key = model.content(c.hidden.to(device)[None]).key_address[0].cpu()
+            if k > 1:
+                key = key.reshape(-1, k, n).mean(1)
+            t = min(key.shape[0], c.phones.shape[0])
+            sums.index_add_(0, c.phones[:t], key[:t])
+            counts += torch.bincount(c.phones[:t], minlength=len(PHONES)).float()
+    mean = sums / counts.clamp(min=1)[:, None]
+    labels = []
+    for slot in range(n):
+        best = torch.argsort(mean[:, slot], descending=True)[:top].tolist()
+        labels.append("/".join(PHONES[i] for i in best if counts[i] > 0) or f"slot {slot}")
+    return labels
 
 
 # ----------------------------------------------------------------------------------------
@@ -543,6 +579,10 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
                 best = record["val_mse"]
             info_now = {**info, "epoch": epoch, "best_val_mse": best, "val": record,
                         "train_seconds": time.perf_counter() - t_start}
+            if improved and stage == 1 and cfg.head == "motion":
+                labels = label_slots(model, val_clips, k, device)
+                if labels:
+                    cfg.slot_labels = labels
             if improved:
                 save_checkpoint(out / "best.safetensors", model, template, triangles, info_now)
             if (epoch + 1) % tc.checkpoint_every == 0 or epoch + 1 == tc.epochs:

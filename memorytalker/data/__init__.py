@@ -1,0 +1,1 @@
+"""Data: phone inventory, speech synthesis, the synthetic corpus and dataset loaders."""
