@@ -1,4 +1,4 @@
-"""``memorytalker`` command line: infer, export, train, eval, data synth.
+"""memorytalker: speech-driven 3D facial animation (infer, export, train, eval, data synth).
 
 Every subcommand catches :class:`MemoryTalkerError` and prints its message (exit code 2);
 anything else is a bug and shows a traceback.
@@ -95,42 +95,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_optional(sub) -> None:
-    """Subcommands whose modules register themselves (export, train, eval, data)."""
-    try:
-        from memorytalker import export as _export
+    """Subcommands whose arguments live beside their implementation (export, train, eval, data)."""
+    from memorytalker import evaluate, export, train
+    from memorytalker.data import synth
 
-        p = sub.add_parser("export", help="render a clip (or a comparison) to mp4 and files")
-        _export.add_export_arguments(p)
-        p.set_defaults(func=lambda a: _export.run_export(a, lambda ck: load_engine(
-            argparse.Namespace(checkpoint=ck, template=getattr(a, "template", None)))))
-    except ImportError:
-        pass
-    try:
-        from memorytalker import train as _train
+    p = sub.add_parser("export", help="render a clip (or a comparison) to mp4 and files")
+    export.add_export_arguments(p)
+    p.set_defaults(func=lambda a: export.run_export(a, lambda ck: load_engine(
+        argparse.Namespace(checkpoint=ck, template=getattr(a, "template", None)))))
 
-        p = sub.add_parser("train", help="train stage 1 (memorizing) or 2 (animating)")
-        _train.add_train_arguments(p)
-        p.set_defaults(func=_train.run_train)
-    except ImportError:
-        pass
-    try:
-        from memorytalker import evaluate as _eval
+    p = sub.add_parser("train", help="train stage 1 (memorizing) or 2 (animating)")
+    train.add_train_arguments(p)
+    p.set_defaults(func=train.run_train)
 
-        p = sub.add_parser("eval", help="evaluate a checkpoint on a dataset split (paper metrics)")
-        _eval.add_eval_arguments(p)
-        p.set_defaults(func=_eval.run_eval)
-    except ImportError:
-        pass
-    try:
-        from memorytalker.data import synth as _synth
+    p = sub.add_parser("eval", help="evaluate checkpoints on a dataset split (paper metrics)")
+    evaluate.add_eval_arguments(p)
+    p.set_defaults(func=evaluate.run_eval)
 
-        p = sub.add_parser("data", help="datasets")
-        dsub = p.add_subparsers(dest="data_command", required=True)
-        s = dsub.add_parser("synth", help="generate the synthetic multi-speaker corpus")
-        _synth.add_synth_arguments(s)
-        s.set_defaults(func=_synth.run_synth)
-    except ImportError:
-        pass
+    p = sub.add_parser("data", help="datasets")
+    dsub = p.add_subparsers(dest="data_command", required=True)
+    s = dsub.add_parser("synth", help="generate the synthetic multi-speaker corpus")
+    synth.add_synth_arguments(s)
+    s.set_defaults(func=synth.run_synth)
 
 
 def main(argv: list[str] | None = None) -> int:
