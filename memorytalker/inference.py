@@ -234,7 +234,7 @@ class Engine:
             memory = model.memory.memory
             stylised = memory * weights[:, None]
             out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))
-            key = clip.content.key_address[0]
+            key = clip.content.at_mesh_rate(self.config.frames_per_content).key_address[0]
             generic_retrieved = key @ memory
             neutral = self.template if template is None else np.asarray(template, dtype=np.float32)
             template = torch.from_numpy(neutral)
@@ -249,7 +249,7 @@ class Engine:
         timings["decode"] = time.perf_counter() - t0
         return InferenceResult(
             vertices=_ro(vertices), template=_ro(neutral, copy=True), fps=float(self.config.fps),
-            content_logits=_ro(clip.content.logits[0], copy=True), key_address=_ro(key, copy=True),
+            content_logits=_ro(clip.content.at_mesh_rate(self.config.frames_per_content).logits[0], copy=True), key_address=_ro(key, copy=True),
             style_features=_ro(clip.style.features[0], copy=True), predicted_style_weights=_ro(predicted),
             style_weights=_ro(weights), predicted_style_scale=pred_scale, style_scale=float(scale),
             stylised_memory=_ro(stylised), generic_memory=_ro(memory, copy=True), retrieved=_ro(out.retrieved[0]),

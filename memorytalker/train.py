@@ -271,12 +271,13 @@ def _torch_modules():
             teacher = None
             if m.cfg.teacher_forcing:
                 teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
+            frames = content.at_mesh_rate(m.cfg.frames_per_content)
             if m.cfg.head == "phone":
                 # The phone head is fixed (slot k = phone k): align the memory to it instead,
                 # KL(K.detach() || V), so that slot k comes to hold the motion of phone k.
-                align = dict(key_address=value, value_address=content.key_address)
+                align = dict(key_address=value, value_address=frames.key_address)
             else:  # the release: text keys learn to point where the motion points
-                align = dict(value_address=value, key_logits=m.memory.key_kappa * content.logits)
+                align = dict(value_address=value, key_logits=m.memory.key_kappa * frames.logits)
             total, parts = losses.total_stage1_loss(
                 pred, gt, motion_features=f_m, recalled_value=f_val, teacher_pred=teacher,
                 mask=batch.mask, weights=weights, **align)
@@ -463,6 +464,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         cfg = model_config_from_dict({**mcfg, "n_vertices": first.vertices.shape[1],
                                       "backbone": to_dict(bb_cfg)}, "model")
         model = MemoryTalker(cfg)
+        _init_style_near_identity(model)  # a stage-1 checkpoint then decodes with w_s ~= 1
         template, triangles = _asset_for(train_ds, first)
     else:
         if init is None:

@@ -102,3 +102,14 @@ def test_long_clips_decode_in_windows_that_match_one_pass_inside():
     # same scale and strongly correlated with the full-attention pass
     corr = torch.corrcoef(torch.stack([windowed.flatten(), whole.flatten()]))[0, 1]
     assert corr > 0.9
+
+
+def test_two_content_frames_per_mesh_frame_decode_at_mesh_rate():
+    """BIWI-style: 25 fps mesh over a 50 Hz content stream -> T mesh frames, not 2T."""
+    model = MemoryTalker(_tiny_cfg(frames_per_content=2)).eval()
+    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
+    content = model.content(torch.randn(1, 14, 6))
+    out = model.decode(content, None)
+    assert out.offsets.shape == (1, 7, 5, 3) and out.retrieved.shape == (1, 7, 8)
+    pooled = content.at_mesh_rate(2)
+    assert torch.allclose(pooled.key_address[0, 3], content.key_address[0, 6:8].mean(0))

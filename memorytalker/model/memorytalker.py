@@ -24,9 +24,20 @@ from memorytalker.model.memory import MotionMemory
 
 @dataclass
 class ContentOutput:
-    logits: torch.Tensor        # (B, T, n) content logits ("text representation")
-    key_address: torch.Tensor   # (B, T, n)
-    text_features: torch.Tensor  # (B, T, c) f_txt = Linear(n -> c)(logits)
+    logits: torch.Tensor        # (B, T*k, n) content logits ("text representation")
+    key_address: torch.Tensor   # (B, T*k, n)
+    text_features: torch.Tensor  # (B, T*k, c) f_txt = Linear(n -> c)(logits)
+
+    def at_mesh_rate(self, k: int) -> "ContentOutput":
+        """Average each group of ``k`` content frames into one mesh frame, (B, T, ...)."""
+        if k == 1:
+            return self
+
+        def pool(x: torch.Tensor) -> torch.Tensor:
+            b, tk, d = x.shape
+            return x.reshape(b, tk // k, k, d).mean(2)
+
+        return ContentOutput(pool(self.logits), pool(self.key_address), pool(self.text_features))
 
 
 @dataclass
@@ -87,15 +98,16 @@ class MemoryTalker(nn.Module):
         with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
         teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
         only by the memory and alignment losses."""
+        frames = content.at_mesh_rate(self.cfg.frames_per_content)  # decoder queries at T
         if recalled is None:
             if self.cfg.no_memory:
-                recalled = torch.zeros_like(content.text_features)
+                recalled = torch.zeros_like(frames.text_features)
             else:
                 memory = self.memory.memory.detach()
                 if weights is not None:
                     memory = MotionMemory.stylise(memory, weights)
-                recalled = MotionMemory.recall(content.key_address, memory)
-        fused = self.ppe(self.fuse(torch.cat([content.text_features, recalled], dim=-1)))
+                recalled = MotionMemory.recall(frames.key_address, memory)
+        fused = self.ppe(self.fuse(torch.cat([frames.text_features, recalled], dim=-1)))
         b, t = fused.shape[:2]
         window = self.cfg.max_frames
         if padding_mask is None and t > window:

@@ -1,0 +1,417 @@
+"""Memory-slot inspector, Qt-free: what does memory slot ``k`` mean?
+
+Everything here reads an :class:`~memorytalker.inference.InferenceResult` (and, for the
+"slot alone" mesh, the engine's own network modules); the GUI only draws the answers.
+
+Terms (shapes per clip; ``T`` mesh frames, ``n`` slots, ``c`` channels, ``V`` vertices):
+
+* activation of slot ``k``: the key address ``K[:, k]`` (T,), how strongly each frame reads
+  that slot (the key address rows sum to 1);
+* top frames: the frames whose arg-max slot is ``k``; top segments: their contiguous runs as
+  half-open ``[start, end)`` frame ranges (seconds: ``start / fps`` .. ``end / fps``);
+* phones of a slot: the phones under its top frames (from a synthetic-corpus
+  ``Sequence.phone_labels`` or an utterance's ``[(phone, start_s, end_s)]``);
+* style weight: ``w_s[k]`` as predicted from the clip's audio and as used (after overrides);
+* slot-alone mesh: what the decoder makes when every frame reads slot ``k`` only, see
+  :func:`slot_alone_mesh`.
+
+Slot labels come from :attr:`Engine.slot_labels`: with the default ``"phone"`` content head
+slot ``k`` stands for phone ``PHONES[k]``; with a motion-trained head the labels are the
+phones that most activate the slot (stored in the checkpoint config).
+
+A slot out of range raises :class:`SlotError` (a ``ValueError`` and a ``MemoryTalkerError``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from memorytalker.errors import MemoryTalkerError
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "SlotError",
+    "SlotMotion",
+    "SlotSummary",
+    "frame_key_address",
+    "top_slots",
+    "slot_activation",
+    "top_slot_frames",
+    "segments_from_mask",
+    "top_slot_segments",
+    "phones_for_slot",
+    "slot_style_weights",
+    "slot_alone_mesh",
+    "slot_summary",
+]
+
+
+class SlotError(MemoryTalkerError, ValueError):
+    """A slot index that the model does not have, or inputs that do not fit each other."""
+
+
+def _ro(a: Any, dtype=np.float32) -> np.ndarray:
+    arr = np.array(a, dtype=dtype, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_slot(slot: int, n_slots: int) -> int:
+    if isinstance(slot, bool) or not isinstance(slot, (int, np.integer)):
+        raise SlotError(f"slot must be an integer index, got {slot!r}")
+    if not 0 <= int(slot) < n_slots:
+        raise SlotError(f"slot {slot} out of range: the model has slots 0..{n_slots - 1}")
+    return int(slot)
+
+
+# --------------------------------------------------------------------------------------------
+# activations
+
+
+def frame_key_address(result) -> np.ndarray:
+    """The key address per *mesh* frame, (T, n) float32.
+
+    Normally ``result.key_address`` itself. When the content stream is ``k`` times denser
+    than the mesh (``frames_per_content = k``, BIWI), rows ``k*t .. k*t+k-1`` are averaged so
+    frame ``t`` gets one distribution.
+    """
+    key = np.asarray(result.key_address, dtype=np.float32)
+    t = int(result.n_frames)
+    rows = key.shape[0]
+    if rows == t or t <= 0:
+        return key
+    if rows % t == 0:
+        return key.reshape(t, rows // t, key.shape[1]).mean(axis=1)
+    raise SlotError(f"key address has {rows} rows, which does not divide into {t} mesh frames")
+
+
+def top_slots(result) -> np.ndarray:
+    """(T,) int64 arg-max slot of the key address at every mesh frame (first on ties)."""
+    return np.argmax(frame_key_address(result), axis=1).astype(np.int64)
+
+
+def slot_activation(result, slot: int) -> np.ndarray:
+    """(T,) float32 key address of ``slot`` over mesh frames (in [0, 1]; read-only)."""
+    key = frame_key_address(result)
+    slot = _check_slot(slot, key.shape[1])
+    return _ro(key[:, slot])
+
+
+def top_slot_frames(result, slot: int) -> np.ndarray:
+    """(F,) int64 sorted frame indices whose arg-max slot is ``slot`` (F may be 0)."""
+    key = frame_key_address(result)
+    slot = _check_slot(slot, key.shape[1])
+    return np.flatnonzero(np.argmax(key, axis=1) == slot).astype(np.int64)
+
+
+def segments_from_mask(mask: Iterable[bool]) -> list[tuple[int, int]]:
+    """Contiguous runs of True as half-open ``(start, end)`` index pairs.
+
+    >>> segments_from_mask([0, 1, 1, 0, 1])
+    [(1, 3), (4, 5)]
+    """
+    m = np.asarray(list(mask) if not isinstance(mask, np.ndarray) else mask, dtype=bool).reshape(-1)
+    if m.size == 0:
+        return []
+    d = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1)
+    return [(int(s), int(e)) for s, e in zip(starts, ends)]
+
+
+def top_slot_segments(result, slot: int) -> list[tuple[int, int]]:
+    """Runs of frames where ``slot`` is the arg-max slot: ``[(start_frame, end_frame)]``,
+    half-open (``end_frame`` is the first frame after the run), in time order."""
+    key = frame_key_address(result)
+    slot = _check_slot(slot, key.shape[1])
+    return segments_from_mask(np.argmax(key, axis=1) == slot)
+
+
+# --------------------------------------------------------------------------------------------
+# phones
+
+
+def _frame_phones(phones: Any, n_frames: int, fps: float) -> np.ndarray:
+    """(T,) int64 phone index per frame from intervals or per-frame labels."""
+    from memorytalker.data.phones import frame_phone_labels
+
+    if isinstance(phones, np.ndarray) and phones.ndim == 1 and np.issubdtype(phones.dtype, np.integer):
+        labels = phones.astype(np.int64)
+        if labels.size < n_frames:  # shorter label track: the tail is unknown -> silence
+            labels = np.concatenate([labels, np.zeros(n_frames - labels.size, dtype=np.int64)])
+        return labels[:n_frames]
+    return frame_phone_labels([(p, float(s), float(e)) for p, s, e in phones], n_frames, fps)
+
+
+def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
+    """Phone -> number of top frames of ``slot`` labelled with that phone.
+
+    Args:
+        result: an InferenceResult (its ``key_address`` and ``fps``).
+        slot: slot index.
+        phones: ``[(phone, start_s, end_s)]`` in inventory phones (a synthesized
+            ``Utterance.phones``, ``SequenceInfo.phones``) or a (T,) int array of phone
+            indices per frame (``Sequence.phone_labels``); ``None`` -> ``{}``. Frames past
+            the end of a label track count as ``"sil"``.
+
+    Returns:
+        ``{phone: count}`` ordered by count (descending), then phone inventory order; the
+        counts sum to ``len(top_slot_frames(result, slot))``.
+    """
+    from memorytalker.data.phones import PHONES
+
+    frames = top_slot_frames(result, slot)
+    if phones is None:
+        return {}
+    labels = _frame_phones(phones, int(result.n_frames), float(result.fps))
+    counts = np.bincount(labels[frames], minlength=len(PHONES)) if frames.size else np.zeros(len(PHONES), int)
+    order = sorted((i for i in range(counts.size) if counts[i] > 0), key=lambda i: (-counts[i], i))
+    return {(PHONES[i] if i < len(PHONES) else f"#{i}"): int(counts[i]) for i in order}
+
+
+# --------------------------------------------------------------------------------------------
+# style weights
+
+
+def slot_style_weights(results: Mapping[str, Any], slot: int) -> dict[str, tuple[float, float]]:
+    """``{clip name: (predicted w_s[slot], used w_s[slot])}`` across loaded clips.
+
+    "Predicted" is ``sigmoid(f_s[slot]) * predicted scale`` from that clip's audio; "used" is
+    what the decoder got (after overrides; 1.0 with the generic memory).
+    """
+    out: dict[str, tuple[float, float]] = {}
+    for name, r in results.items():
+        n = int(np.asarray(r.style_weights).shape[0])
+        s = _check_slot(slot, n)
+        out[str(name)] = (float(r.predicted_style_weights[s]), float(r.style_weights[s]))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# the mesh of one slot alone
+
+
+@dataclass(frozen=True)
+class SlotMotion:
+    """What the decoder makes from one memory slot alone (arrays read-only float32).
+
+    ``vertices`` (V, 3) m: the mean over the decoded frames (a representative frame);
+    ``offsets`` (V, 3) m: ``vertices - baseline``; ``displacement_mm`` (V,) mm: per-vertex
+    ``|offsets|`` for a heat map; ``max_mm``: its maximum; ``frames`` (N, V, 3) m: every decoded
+    frame (they differ only through the periodic positional code with ``text="neutral"``);
+    ``retrieved`` (c,): the memory feature every frame read (``w * M[slot]``); ``weight``: the
+    style weight of the slot that was used; ``text``/``baseline``: the options used.
+    """
+
+    slot: int
+    label: str
+    weight: float
+    vertices: np.ndarray
+    offsets: np.ndarray
+    displacement_mm: np.ndarray
+    max_mm: float
+    frames: np.ndarray
+    retrieved: np.ndarray
+    text: str
+    baseline: str
+
+
+def _slot_weights(engine, clip, overrides):
+    """(n,) torch weights as Engine.decode computes them, or None for the generic memory."""
+    import torch
+
+    model = engine.model
+    n = engine.config.n_slots
+    if overrides is None:
+        return model.style_weights(clip.style)[0].clone()
+    if overrides.generic:
+        return None
+    scale = None if overrides.style_scale is None else float(overrides.style_scale)
+    w = model.style_weights(clip.style, scale)[0].clone()
+    for s, v in overrides.slot_weights:
+        w[_check_slot(s, n)] = float(v)
+    return w.to(torch.float32)
+
+
+def _neutral_logits(clip, slot: int, n_slots: int):
+    """(n,) logits vector of a typical frame where ``slot`` wins.
+
+    ``slot`` gets the clip's mean top logit, every other slot the clip's mean non-top logit,
+    so the text features have the clip's scale but carry only the identity of ``slot``.
+    """
+    import torch
+
+    logits = clip.content.logits[0].float()          # (S, n)
+    top = logits.max(dim=-1).values                  # (S,)
+    hi = float(top.mean())
+    lo = float(((logits.sum(dim=-1) - top) / max(1, n_slots - 1)).mean()) if n_slots > 1 else hi
+    if hi <= lo:  # degenerate (e.g. constant logits): keep a visible margin
+        hi = lo + 1.0
+    row = torch.full((n_slots,), lo)
+    row[slot] = hi
+    return row
+
+
+def _decode_slot(engine, logits, key, weights):
+    """Run the model's own text projection + recall + fuse + PPE + decoder; (N, V, 3) offsets
+    and the recalled features (N, c). ``logits``/``key`` are (1, S, n)."""
+    from memorytalker.model.memorytalker import ContentOutput
+
+    model = engine.model
+    content = ContentOutput(logits, key, model.text_proj(logits))
+    out = model.decode(content, None if weights is None else weights.unsqueeze(0))
+    return out.offsets[0], out.retrieved[0]
+
+
+def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
+                    n_frames: int | None = None, overrides=None, text: str = "neutral",
+                    baseline: str = "template", template: np.ndarray | None = None) -> SlotMotion:
+    """The mesh that the decoder makes from memory slot ``slot`` alone.
+
+    The key address is replaced by a one-hot on ``slot`` at every frame, so the recalled
+    feature is the stylised memory row ``w[slot] * M[slot]`` (generic ``M[slot]`` with
+    ``overrides.generic``); everything then runs through the model's own ``text_proj``,
+    ``fuse``, ``ppe`` and ``decoder`` (``MemoryTalker.decode``), nothing is re-implemented.
+
+    The decoder also reads the text features ``f_txt = text_proj(logits)``. Choice made here:
+
+    * ``text="neutral"`` (default): every frame gets the logits of a typical frame where
+      ``slot`` wins (the clip's mean top logit on ``slot``, its mean other logit elsewhere,
+      see :func:`_neutral_logits`). The result depends on the slot (and the clip's style
+      weight and logit scale) only, not on what is said in the clip. ``n_frames`` defaults to
+      one positional-encoding period (``config.period``, 30): frames then differ only by the
+      periodic code and their mean is the representative frame.
+    * ``text="clip"``: the clip's own text features frame by frame (``n_frames`` defaults to
+      the clip's length): "this clip, but the memory always recalls ``slot``".
+
+    Args:
+        engine: an :class:`~memorytalker.inference.Engine`.
+        clip: the clip's :class:`~memorytalker.inference.ClipFeatures` (style and logits).
+        slot: slot index.
+        weight: the style weight of ``slot``; None: as :meth:`Engine.decode` would use it
+            with ``overrides`` (the clip's predicted ``w_s[slot]`` when ``overrides`` is None).
+        n_frames: frames to decode (>= 1).
+        overrides: :class:`~memorytalker.inference.Overrides` of the current view, or None.
+        baseline: ``"template"``: offsets from the neutral face; ``"no_memory"``: offsets from
+            the same decode with the slot's weight 0 (the recalled feature zeroed), i.e. only
+            what the memory row adds on top of the text features.
+        template: (V, 3) neutral face; default ``engine.template``.
+
+    Returns:
+        :class:`SlotMotion` (metres; ``displacement_mm`` in millimetres).
+    """
+    import torch
+
+    cfg = engine.config
+    n = int(cfg.n_slots)
+    slot = _check_slot(slot, n)
+    if text not in ("neutral", "clip"):
+        raise SlotError(f"text must be 'neutral' or 'clip', got {text!r}")
+    if baseline not in ("template", "no_memory"):
+        raise SlotError(f"baseline must be 'template' or 'no_memory', got {baseline!r}")
+    k = int(getattr(cfg, "frames_per_content", 1) or 1)
+    clip_rows = int(clip.content.logits.shape[1])
+    if n_frames is None:
+        n_frames = int(cfg.period) if text == "neutral" else clip_rows // k
+    n_frames = int(n_frames)
+    if n_frames < 1:
+        raise SlotError(f"n_frames must be >= 1, got {n_frames}")
+    if text == "clip" and n_frames * k > clip_rows:
+        raise SlotError(f"n_frames={n_frames} exceeds the clip's {clip_rows // k} frames")
+    neutral = engine.template if template is None else np.asarray(template, dtype=np.float32)
+    if neutral.shape != (cfg.n_vertices, 3):
+        from memorytalker.errors import TemplateError
+
+        raise TemplateError(f"template has shape {neutral.shape}, the model animates ({cfg.n_vertices}, 3)")
+
+    with torch.inference_mode():
+        weights = _slot_weights(engine, clip, overrides)
+        if weight is not None:
+            if weights is None:  # generic memory: ones, then this slot's weight
+                weights = torch.ones(n)
+            weights[slot] = float(weight)
+        used = 1.0 if weights is None else float(weights[slot])
+        rows = n_frames * k
+        if text == "neutral":
+            logits = _neutral_logits(clip, slot, n).expand(1, rows, n).contiguous()
+        else:
+            logits = clip.content.logits[:, :rows].float()
+        key = torch.zeros(1, rows, n)
+        key[..., slot] = 1.0
+        offsets, recalled = _decode_slot(engine, logits, key, weights)
+        if baseline == "no_memory":
+            w0 = torch.ones(n) if weights is None else weights.clone()
+            w0[slot] = 0.0
+            base, _ = _decode_slot(engine, logits, key, w0)
+        else:
+            base = torch.zeros_like(offsets)
+        frames = torch.from_numpy(neutral)[None] + offsets          # (N, V, 3)
+        mean_frame = frames.mean(dim=0)
+        rel = (offsets - base).mean(dim=0)
+        retrieved = recalled.mean(dim=0)
+    disp = np.linalg.norm(rel.numpy().astype(np.float64), axis=-1) * 1000.0
+    if not np.all(np.isfinite(disp)):
+        log.warning("slot %d: the decoder produced non-finite offsets", slot)
+    labels = list(getattr(engine, "slot_labels", []) or [])
+    return SlotMotion(
+        slot=slot, label=labels[slot] if slot < len(labels) else f"slot {slot}", weight=used,
+        vertices=_ro(mean_frame.numpy()), offsets=_ro(rel.numpy()), displacement_mm=_ro(disp),
+        max_mm=float(disp.max()) if disp.size else 0.0, frames=_ro(frames.numpy()),
+        retrieved=_ro(retrieved.numpy()), text=text, baseline=baseline)
+
+
+# --------------------------------------------------------------------------------------------
+# bundle
+
+
+@dataclass(frozen=True)
+class SlotSummary:
+    """Everything the inspector shows about one slot of one clip.
+
+    ``activation`` (T,) key address; ``top_frames`` (F,) int64; ``segments`` half-open frame
+    runs; ``phones`` {phone: top-frame count} (empty without phone labels);
+    ``predicted_weight``/``used_weight`` ``w_s[slot]``; ``alone`` the slot-alone mesh;
+    ``mean_activation`` mean of ``activation``; ``top_fraction`` F / T; ``fps`` of the clip.
+    """
+
+    slot: int
+    label: str
+    activation: np.ndarray
+    mean_activation: float
+    top_frames: np.ndarray
+    top_fraction: float
+    segments: list[tuple[int, int]]
+    phones: dict[str, int]
+    predicted_weight: float
+    used_weight: float
+    alone: SlotMotion
+    fps: float
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def segments_s(self) -> list[tuple[float, float]]:
+        """The segments in seconds, ``(start_frame / fps, end_frame / fps)``."""
+        return [(s / self.fps, e / self.fps) for s, e in self.segments]
+
+
+def slot_summary(engine, clip, result, slot: int, phones: Any = None, **alone_kwargs) -> SlotSummary:
+    """Bundle label, activation, top frames/segments, phones, style weights and the
+    slot-alone mesh (``alone_kwargs`` go to :func:`slot_alone_mesh`; its ``overrides``
+    default to ``result.overrides`` so the mesh matches the current view)."""
+    act = slot_activation(result, slot)
+    frames = top_slot_frames(result, slot)
+    alone_kwargs.setdefault("overrides", result.overrides)
+    alone = slot_alone_mesh(engine, clip, slot, **alone_kwargs)
+    t = max(1, int(act.shape[0]))
+    return SlotSummary(
+        slot=int(slot), label=alone.label, activation=act,
+        mean_activation=float(act.mean()) if act.size else 0.0, top_frames=frames,
+        top_fraction=float(frames.size / t), segments=top_slot_segments(result, slot),
+        phones=phones_for_slot(result, slot, phones),
+        predicted_weight=float(result.predicted_style_weights[slot]),
+        used_weight=float(result.style_weights[slot]), alone=alone, fps=float(result.fps))

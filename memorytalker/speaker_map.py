@@ -1,0 +1,322 @@
+"""Speaker map: do per-utterance style features cluster by speaker?
+
+The paper's finding is that after stage 2 the style features ``f_s`` of utterances cluster by
+speaker. This module collects, per clip, ``f_s`` (n,) and the mean recalled memory feature
+(c,) (stylised memory, the decoder's input), projects both to 2-D with a small numpy PCA and
+scores the clustering with the silhouette coefficient, so the claim can be measured rather
+than eyeballed.
+
+Collection is slow (one backbone pass per clip) and is meant to run off the GUI thread:
+:func:`collect_clip_features` takes ``progress(done, total)`` and ``cancelled() -> bool``
+callbacks and raises :class:`memorytalker.progress.Cancelled` between clips when asked to stop.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from memorytalker.errors import MemoryTalkerError
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "SpeakerMapError",
+    "ClipPoint",
+    "SpeakerMap",
+    "speaker_from_filename",
+    "collect_clip_features",
+    "pca_2d",
+    "silhouette",
+    "build_speaker_map",
+]
+
+_SENTENCE = re.compile(r"^(?P<subject>.+?)_sentence\d+$", re.IGNORECASE)
+
+
+class SpeakerMapError(MemoryTalkerError, ValueError):
+    """Inputs of the speaker map that do not fit (no clips, mismatched labels...)."""
+
+
+@dataclass(frozen=True)
+class ClipPoint:
+    """One utterance in the map.
+
+    ``style_features`` (n,) f_s; ``retrieved_mean`` (c,) mean over frames of the recalled
+    (stylised) memory feature; ``style_scale`` the predicted scalar scale; ``path`` the wav
+    (None for in-memory audio); ``n_frames`` the clip's mesh frames.
+    """
+
+    name: str
+    speaker: str
+    style_features: np.ndarray
+    retrieved_mean: np.ndarray
+    style_scale: float
+    n_frames: int
+    path: Path | None = None
+
+
+def speaker_from_filename(name: str | Path) -> str:
+    """VOCASET / synthetic-corpus rule: ``<subject>_sentenceNN[.wav]`` -> ``<subject>``.
+
+    Other names: the part before the last ``_`` (``spk3_take2`` -> ``spk3``), else the whole
+    stem (each such file is its own speaker).
+    """
+    stem = Path(str(name)).stem
+    m = _SENTENCE.match(stem)
+    if m:
+        return m.group("subject")
+    if "_" in stem.strip("_"):
+        return stem.rsplit("_", 1)[0]
+    return stem
+
+
+def _items_from(sources: Any, speakers: Any) -> list[tuple[str, str, Any, Path | None]]:
+    """Normalise the accepted inputs to ``[(name, speaker, wav_or_path, path|None)]``."""
+    items: list[tuple[str, Any, Path | None]] = []
+    dataset_subjects: list[str] | None = None
+    if isinstance(sources, (str, Path)):
+        root = Path(sources)
+        if not root.is_dir():
+            raise SpeakerMapError(f"{root}: not a folder of .wav files")
+        wavs = sorted(p for p in root.iterdir() if p.suffix.lower() == ".wav")
+        if not wavs:
+            raise SpeakerMapError(f"{root}: contains no .wav files")
+        items = [(p.stem, p, p) for p in wavs]
+    elif hasattr(sources, "infos") and hasattr(sources, "item_subjects"):  # TalkingFaceDataset
+        items = [(info.id, Path(info.wav_path), Path(info.wav_path)) for info in sources.infos]
+        dataset_subjects = [info.subject for info in sources.infos]
+    else:
+        for i, s in enumerate(sources):
+            if isinstance(s, (str, Path)):
+                items.append((Path(s).stem, Path(s), Path(s)))
+            elif hasattr(s, "wav_path") and hasattr(s, "subject"):  # Sequence / SequenceInfo
+                items.append((str(s.id), Path(s.wav_path), Path(s.wav_path)))
+                dataset_subjects = (dataset_subjects or []) + [str(s.subject)]
+            else:
+                items.append((f"clip{i:03d}", np.asarray(s, dtype=np.float32), None))
+        if dataset_subjects is not None and len(dataset_subjects) != len(items):
+            dataset_subjects = None
+    if not items:
+        raise SpeakerMapError("no clips given for the speaker map")
+
+    if speakers is None:
+        if dataset_subjects is not None:
+            labels = dataset_subjects
+        else:
+            labels = [speaker_from_filename(name) for name, _, _ in items]
+    elif callable(speakers):
+        labels = [str(speakers(name)) for name, _, _ in items]
+    elif isinstance(speakers, Mapping):
+        missing = [name for name, _, _ in items if name not in speakers]
+        if missing:
+            raise SpeakerMapError(f"no speaker given for clip(s) {missing[:5]}")
+        labels = [str(speakers[name]) for name, _, _ in items]
+    else:
+        labels = [str(s) for s in speakers]
+        if len(labels) != len(items):
+            raise SpeakerMapError(f"{len(labels)} speaker labels for {len(items)} clips")
+    return [(name, spk, src, path) for (name, src, path), spk in zip(items, labels)]
+
+
+def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
+                          overrides=None,
+                          progress: Callable[[int, int], None] | None = None,
+                          cancelled: Callable[[], bool] | None = None) -> list[ClipPoint]:
+    """Encode + decode every clip and keep its style and recalled features.
+
+    Args:
+        engine: an :class:`~memorytalker.inference.Engine`.
+        paths_or_waves: a folder of ``.wav`` files; a dataset split (``open_dataset(...)``,
+            speakers = its subjects, vertices are not loaded); or a sequence of wav paths,
+            ``Sequence``/``SequenceInfo`` items or (N,) float32 16 kHz waveforms.
+        speakers: None (dataset subjects, else :func:`speaker_from_filename`), a callable
+            ``name -> speaker``, a mapping ``{name: speaker}`` or a list aligned with the clips.
+        overrides: decode overrides (default none: the predicted style, stage-2 memory).
+        progress: called ``progress(done, total)`` after each clip (and once with 0 first).
+        cancelled: polled before each clip; when it returns True,
+            :class:`memorytalker.progress.Cancelled` is raised.
+
+    Returns:
+        One :class:`ClipPoint` per clip, in input order. Audio errors propagate as
+        :class:`~memorytalker.errors.AudioError` naming the file.
+    """
+    from memorytalker.audio import load_audio
+    from memorytalker.inference import Overrides
+    from memorytalker.progress import Cancelled
+
+    items = _items_from(paths_or_waves, speakers)
+    ov = Overrides() if overrides is None else overrides
+    total = len(items)
+    if progress is not None:
+        progress(0, total)
+    points: list[ClipPoint] = []
+    for i, (name, spk, src, path) in enumerate(items):
+        if cancelled is not None and cancelled():
+            raise Cancelled(f"speaker map cancelled after {i} of {total} clips")
+        wav = load_audio(src) if isinstance(src, Path) else src
+        clip = engine.encode(wav)
+        r = engine.decode(clip, ov)
+        points.append(ClipPoint(
+            name=name, speaker=spk,
+            style_features=np.array(r.style_features, dtype=np.float32),
+            retrieved_mean=np.asarray(r.retrieved, dtype=np.float32).mean(axis=0),
+            style_scale=float(r.predicted_style_scale), n_frames=int(r.n_frames), path=path))
+        if progress is not None:
+            progress(i + 1, total)
+    log.info("speaker map: %d clips of %d speakers", len(points), len({p.speaker for p in points}))
+    return points
+
+
+# --------------------------------------------------------------------------------------------
+# numpy analysis
+
+
+def pca_2d(X: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Principal-component projection to 2-D (numpy SVD).
+
+    Centres the rows, takes the SVD ``Xc = U S V^T`` and projects onto the first two right
+    singular vectors. Sign convention (deterministic): each component is flipped so that its
+    loading of largest absolute value is positive.
+
+    Args:
+        X: (N, D) features, N >= 1.
+
+    Returns:
+        ``(Y, ratio)``: Y (N, 2) float64 coordinates (a missing component, D < 2 or N < 3, is
+        a zero column) and ratio (2,) the explained-variance ratio of the two components
+        (``S_i^2 / sum S^2``; zeros when all rows are equal), in decreasing order.
+    """
+    A = np.asarray(X, dtype=np.float64)
+    if A.ndim != 2 or A.shape[0] == 0 or A.shape[1] == 0:
+        raise SpeakerMapError(f"pca_2d: expected a non-empty (N, D) array, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise SpeakerMapError("pca_2d: features contain NaN or inf")
+    Xc = A - A.mean(axis=0, keepdims=True)
+    Y = np.zeros((A.shape[0], 2))
+    ratio = np.zeros(2)
+    _, s, vt = np.linalg.svd(Xc, full_matrices=False)
+    total = float(np.sum(s * s))
+    if total <= 0.0:
+        return Y, ratio
+    k = min(2, vt.shape[0])
+    comps = vt[:k].copy()
+    for i in range(k):
+        j = int(np.argmax(np.abs(comps[i])))
+        if comps[i, j] < 0:
+            comps[i] = -comps[i]
+    Y[:, :k] = Xc @ comps.T
+    ratio[:k] = (s[:k] ** 2) / total
+    return Y, ratio
+
+
+def silhouette(X: Any, labels: Sequence[Any]) -> float:
+    """Mean silhouette coefficient of ``labels`` on points ``X`` (N, D), Euclidean, in [-1, 1].
+
+    For point i: ``a`` = mean distance to the other members of its cluster, ``b`` = the
+    smallest mean distance to the members of another cluster, ``s = (b - a) / max(a, b)``
+    (0 for a point alone in its cluster, and 0 when a = b = 0). Near 1: tight separated
+    clusters; near 0: no structure; negative: points sit closer to another cluster.
+    Returns NaN when there are fewer than 2 clusters or as many clusters as points.
+    """
+    A = np.asarray(X, dtype=np.float64)
+    if A.ndim == 1:
+        A = A[:, None]
+    lab = np.asarray([str(x) for x in labels])
+    if A.ndim != 2 or A.shape[0] != lab.shape[0]:
+        raise SpeakerMapError(f"silhouette: {lab.shape[0]} labels for points of shape {A.shape}")
+    uniq, inv = np.unique(lab, return_inverse=True)
+    n = A.shape[0]
+    if len(uniq) < 2 or len(uniq) >= n:
+        return float("nan")
+    sq = np.sum(A * A, axis=1)
+    d = np.sqrt(np.maximum(sq[:, None] + sq[None, :] - 2.0 * A @ A.T, 0.0))
+    np.fill_diagonal(d, 0.0)
+    onehot = np.zeros((n, len(uniq)))
+    onehot[np.arange(n), inv] = 1.0
+    sizes = onehot.sum(axis=0)                       # (K,)
+    sums = d @ onehot                                # (N, K) total distance to each cluster
+    own = sizes[inv] - 1.0
+    a = np.where(own > 0, sums[np.arange(n), inv] / np.maximum(own, 1.0), 0.0)
+    mean_other = sums / sizes[None, :]
+    mean_other[np.arange(n), inv] = np.inf
+    b = mean_other.min(axis=1)
+    denom = np.maximum(a, b)
+    s = np.where((own > 0) & (denom > 0), (b - a) / np.where(denom > 0, denom, 1.0), 0.0)
+    return float(np.mean(s))
+
+
+@dataclass(frozen=True)
+class SpeakerMap:
+    """2-D maps of the clips' style features and mean recalled features.
+
+    ``points`` the clips; ``labels`` (N,) speaker per clip; ``names`` (N,);
+    ``style_xy``/``retrieved_xy`` (N, 2) PCA coordinates; ``style_ratio``/``retrieved_ratio``
+    (2,) explained-variance ratios; ``speakers`` the distinct speakers, sorted.
+    """
+
+    points: tuple[ClipPoint, ...]
+    labels: tuple[str, ...]
+    names: tuple[str, ...]
+    style_xy: np.ndarray
+    retrieved_xy: np.ndarray
+    style_ratio: np.ndarray
+    retrieved_ratio: np.ndarray
+
+    @property
+    def speakers(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.labels)))
+
+    def features(self, which: str = "style") -> np.ndarray:
+        """(N, n) style features or (N, c) mean recalled features."""
+        if which == "style":
+            return np.stack([p.style_features for p in self.points])
+        if which == "retrieved":
+            return np.stack([p.retrieved_mean for p in self.points])
+        raise SpeakerMapError(f"which must be 'style' or 'retrieved', got {which!r}")
+
+    def silhouette(self, labels: Sequence[Any] | None = None, *, which: str = "style",
+                   projected: bool = False) -> float:
+        """Silhouette of ``labels`` (default: the speakers) on the full features
+        (``projected=False``) or on the 2-D map; NaN if undefined (see :func:`silhouette`)."""
+        labels = self.labels if labels is None else labels
+        if projected:
+            if which not in ("style", "retrieved"):
+                raise SpeakerMapError(f"which must be 'style' or 'retrieved', got {which!r}")
+            X = self.style_xy if which == "style" else self.retrieved_xy
+        else:
+            X = self.features(which)
+        return silhouette(X, labels)
+
+    def summary(self) -> dict[str, float]:
+        """Scores for a report: silhouettes (full / 2-D) and explained variance, both spaces."""
+        return {
+            "n_clips": float(len(self.points)), "n_speakers": float(len(self.speakers)),
+            "style_silhouette": self.silhouette(which="style"),
+            "style_silhouette_2d": self.silhouette(which="style", projected=True),
+            "retrieved_silhouette": self.silhouette(which="retrieved"),
+            "retrieved_silhouette_2d": self.silhouette(which="retrieved", projected=True),
+            "style_ratio_pc1": float(self.style_ratio[0]), "style_ratio_pc2": float(self.style_ratio[1]),
+            "retrieved_ratio_pc1": float(self.retrieved_ratio[0]),
+            "retrieved_ratio_pc2": float(self.retrieved_ratio[1]),
+        }
+
+
+def build_speaker_map(points: Sequence[ClipPoint]) -> SpeakerMap:
+    """Project collected clips to the two 2-D maps (pure numpy, fast)."""
+    pts = tuple(points)
+    if not pts:
+        raise SpeakerMapError("speaker map: no clips")
+    style_xy, style_ratio = pca_2d(np.stack([p.style_features for p in pts]))
+    ret_xy, ret_ratio = pca_2d(np.stack([p.retrieved_mean for p in pts]))
+    for a in (style_xy, ret_xy, style_ratio, ret_ratio):
+        a.setflags(write=False)
+    return SpeakerMap(points=pts, labels=tuple(p.speaker for p in pts), names=tuple(p.name for p in pts),
+                      style_xy=style_xy, retrieved_xy=ret_xy, style_ratio=style_ratio,
+                      retrieved_ratio=ret_ratio)

@@ -1,0 +1,190 @@
+"""Memory-slot inspector (memorytalker.inspect) on a tiny real model and hand-made addresses."""
+
+from __future__ import annotations
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from memorytalker import inspect as ins
+from memorytalker.inference import Engine, Overrides
+
+
+@pytest.fixture(scope="module")
+def engine(tmp_path_factory):
+    import torch
+
+    torch.set_num_threads(1)
+    from memorytalker.testing import tiny_checkpoint
+
+    return Engine.from_checkpoint(tiny_checkpoint(tmp_path_factory.mktemp("tiny")))
+
+
+@pytest.fixture(scope="module")
+def clip(engine):
+    sr = 16000
+    t = np.arange(int(0.7 * sr)) / sr
+    wav = (0.3 * np.sin(2 * np.pi * 220 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 3 * t))).astype(np.float32)
+    return engine.encode(wav)
+
+
+@pytest.fixture(scope="module")
+def result(engine, clip):
+    return engine.decode(clip)
+
+
+def hand_result(top: list[int], n: int = 3, fps: float = 30.0, rows_per_frame: int = 1):
+    """A result-like object whose key address has arg-max ``top[t]`` at frame t."""
+    key = np.full((len(top), n), 0.1, dtype=np.float32)
+    key[np.arange(len(top)), top] = 0.8
+    key = np.repeat(key, rows_per_frame, axis=0)
+    return SimpleNamespace(key_address=key, n_frames=len(top), fps=fps)
+
+
+# -- activations ------------------------------------------------------------------------------
+
+
+def test_activation_is_key_address_column(result):
+    n = result.key_address.shape[1]
+    for slot in range(n):
+        act = ins.slot_activation(result, slot)
+        assert act.shape == (result.n_frames,)
+        np.testing.assert_array_equal(act, result.key_address[:, slot])
+        assert not act.flags.writeable
+
+
+def test_top_frames_partition_the_clip(result):
+    n = result.key_address.shape[1]
+    top = np.argmax(result.key_address, axis=1)
+    seen = []
+    for slot in range(n):
+        frames = ins.top_slot_frames(result, slot)
+        assert np.all(top[frames] == slot)
+        # each frame's key value for its top slot is the row maximum
+        assert np.allclose(result.key_address[frames, slot], result.key_address[frames].max(axis=1))
+        segs = ins.top_slot_segments(result, slot)
+        assert sum(e - s for s, e in segs) == frames.size
+        seen.extend(frames.tolist())
+    assert sorted(seen) == list(range(result.n_frames))
+    np.testing.assert_array_equal(ins.top_slots(result), top)
+
+
+def test_segments_hand_made():
+    r = hand_result([0, 0, 1, 1, 1, 0, 2, 2])
+    assert ins.top_slot_segments(r, 0) == [(0, 2), (5, 6)]
+    assert ins.top_slot_segments(r, 1) == [(2, 5)]
+    assert ins.top_slot_segments(r, 2) == [(6, 8)]
+    np.testing.assert_array_equal(ins.top_slot_frames(r, 0), [0, 1, 5])
+    assert ins.segments_from_mask([]) == []
+    assert ins.segments_from_mask([1, 1, 1]) == [(0, 3)]
+    assert ins.segments_from_mask([0, 1, 0, 1]) == [(1, 2), (3, 4)]
+
+
+def test_dense_content_rows_are_averaged_per_frame():
+    r = hand_result([2, 0, 1], rows_per_frame=2)
+    assert ins.frame_key_address(r).shape == (3, 3)
+    assert ins.top_slot_segments(r, 0) == [(1, 2)]
+    np.testing.assert_allclose(ins.slot_activation(r, 2), [0.8, 0.1, 0.1])
+
+
+def test_bad_slot_raises(result):
+    n = result.key_address.shape[1]
+    with pytest.raises(ins.SlotError, match="out of range"):
+        ins.slot_activation(result, n)
+    with pytest.raises(ValueError):
+        ins.top_slot_frames(result, -1)
+
+
+# -- phones -----------------------------------------------------------------------------------
+
+
+def test_phones_for_slot_from_intervals_and_labels():
+    from memorytalker.data.phones import PHONE_INDEX
+
+    r = hand_result([0, 0, 1, 1, 1, 0, 2, 2])      # 30 fps: frame k centre (k + .5)/30
+    phones = [("aa", 0.0, 2 / 30), ("m", 2 / 30, 4 / 30), ("p", 4 / 30, 6 / 30), ("sil", 6 / 30, 1.0)]
+    assert ins.phones_for_slot(r, 1, phones) == {"m": 2, "p": 1}
+    assert ins.phones_for_slot(r, 0, phones) == {"aa": 2, "p": 1}
+    assert ins.phones_for_slot(r, 2, phones) == {"sil": 2}
+    assert ins.phones_for_slot(r, 1, None) == {}
+    labels = np.array([PHONE_INDEX[p] for p in ["aa", "aa", "m", "m", "p", "p", "sil", "sil"]], dtype=np.int64)
+    assert ins.phones_for_slot(r, 1, labels) == {"m": 2, "p": 1}
+    # a short label track: the missing tail counts as silence
+    assert ins.phones_for_slot(r, 2, labels[:6]) == {"sil": 2}
+
+
+# -- style weights ----------------------------------------------------------------------------
+
+
+def test_slot_style_weights(engine, clip, result):
+    other = engine.decode(clip, Overrides().with_slot(3, 0.5))
+    generic = engine.decode(clip, Overrides(generic=True))
+    w = ins.slot_style_weights({"a": result, "b": other, "g": generic}, 3)
+    pred = float(result.predicted_style_weights[3])
+    assert w["a"] == pytest.approx((pred, pred))
+    assert w["b"] == pytest.approx((pred, 0.5))
+    assert w["g"] == pytest.approx((pred, 1.0))
+
+
+# -- slot alone -------------------------------------------------------------------------------
+
+
+def test_slot_alone_mesh_shapes_and_differs(engine, clip, result):
+    a = ins.slot_alone_mesh(engine, clip, 1)
+    b = ins.slot_alone_mesh(engine, clip, 2)
+    v = engine.config.n_vertices
+    assert a.vertices.shape == (v, 3) and a.offsets.shape == (v, 3) and a.displacement_mm.shape == (v,)
+    assert a.frames.shape == (engine.config.period, v, 3)
+    assert np.all(np.isfinite(a.displacement_mm)) and a.max_mm > 0
+    assert a.max_mm == pytest.approx(float(a.displacement_mm.max()))
+    np.testing.assert_allclose(a.displacement_mm, np.linalg.norm(a.offsets, axis=1) * 1000, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a.vertices, engine.template + a.offsets, atol=1e-6)
+    assert np.abs(a.vertices - b.vertices).max() > 1e-6
+    assert a.label == engine.slot_labels[1]
+    # default weight: the clip's predicted w_s[slot]; recalled feature = w * M[slot]
+    assert a.weight == pytest.approx(float(result.predicted_style_weights[1]), rel=1e-5)
+    np.testing.assert_allclose(a.retrieved, a.weight * result.generic_memory[1], rtol=1e-5, atol=1e-6)
+
+
+def test_slot_alone_weight_and_baselines(engine, clip):
+    # weight 0 relative to the no-memory decode: nothing is added
+    z = ins.slot_alone_mesh(engine, clip, 0, weight=0.0, baseline="no_memory")
+    assert z.max_mm == pytest.approx(0.0, abs=1e-9)
+    # a non-zero weight adds motion on top of the text features
+    m = ins.slot_alone_mesh(engine, clip, 0, weight=2.0, baseline="no_memory")
+    assert m.max_mm > 0 and m.weight == 2.0
+    g = ins.slot_alone_mesh(engine, clip, 0, overrides=Overrides(generic=True))
+    assert g.weight == 1.0
+    c = ins.slot_alone_mesh(engine, clip, 0, text="clip")
+    assert c.frames.shape[0] == clip.n_frames and np.all(np.isfinite(c.displacement_mm))
+    with pytest.raises(ins.SlotError):
+        ins.slot_alone_mesh(engine, clip, 0, text="other")
+    with pytest.raises(ins.SlotError):
+        ins.slot_alone_mesh(engine, clip, 0, n_frames=0)
+
+
+def test_slot_summary_bundles(engine, clip, result):
+    slot = int(np.argmax(result.key_address, axis=1)[0])
+    phones = [("aa", 0.0, 0.3), ("m", 0.3, 1.0)]
+    s = ins.slot_summary(engine, clip, result, slot, phones=phones)
+    np.testing.assert_array_equal(s.activation, result.key_address[:, slot])
+    np.testing.assert_array_equal(s.top_frames, ins.top_slot_frames(result, slot))
+    assert sum(s.phones.values()) == s.top_frames.size >= 1
+    assert s.segments[0][0] == 0
+    assert s.segments_s()[0][0] == 0.0
+    assert s.top_fraction == pytest.approx(s.top_frames.size / result.n_frames)
+    assert s.used_weight == pytest.approx(float(result.style_weights[slot]))
+    assert s.alone.slot == slot and s.label == engine.slot_labels[slot]
+    # overrides of the result reach the alone-mesh
+    r2 = engine.decode(clip, Overrides().with_slot(slot, 0.25))
+    assert ins.slot_summary(engine, clip, r2, slot).alone.weight == pytest.approx(0.25)
+
+
+def test_result_is_frozen_dataclass(result):
+    # slot functions accept replaced results (e.g. an edited key address)
+    key = np.zeros_like(result.key_address)
+    key[:, 2] = 1.0
+    r = dataclasses.replace(result, key_address=key)
+    assert ins.top_slot_segments(r, 2) == [(0, result.n_frames)]
