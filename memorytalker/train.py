@@ -530,6 +530,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         mod.requires_grad_(True)
     objective = _wrap(objective, dist_info)
     optimizer = _make_optimizer(model.parameters(), tc)
+    # cosine decay to 5% of the learning rate over the stage's epochs (set per epoch)
+    lr_at = lambda e: tc.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * e / max(tc.epochs, 1))))  # noqa: E731
     start_epoch, best = 0, math.inf
     if resume:
         state = _load_state(out)
@@ -548,6 +550,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     bar = tqdm(range(start_epoch, tc.epochs), desc=f"stage {stage}", disable=not (progress and dist_info.main))
     for epoch in bar:
         t_epoch = time.perf_counter()
+        for group in optimizer.param_groups:
+            group["lr"] = lr_at(epoch)
         sums: dict[str, float] = {}
         steps = 0
         if stage == 1:

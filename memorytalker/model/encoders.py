@@ -10,11 +10,15 @@ from memorytalker.config import StyleEncoderConfig
 
 
 class MotionEncoder(nn.Module):
-    """E_m: per-frame Linear(3V -> c) on (vertices - template), (B, T, V, 3) -> (B, T, c)."""
+    """E_m: per-frame Linear(3V -> c) on (vertices - template), (B, T, V, 3) -> (B, T, c).
+
+    No bias: E_m(a * x) = a * E_m(x), so a memory row scaled by a style weight looks to the
+    decoder like proportionally larger (or smaller) motion, which is what stylisation means.
+    """
 
     def __init__(self, n_vertices: int, channels: int) -> None:
         super().__init__()
-        self.proj = nn.Linear(3 * n_vertices, channels)
+        self.proj = nn.Linear(3 * n_vertices, channels, bias=False)
 
     def forward(self, offsets: torch.Tensor) -> torch.Tensor:
         b, t = offsets.shape[:2]
