@@ -1,0 +1,149 @@
+"""``memorytalker-studio [AUDIO] [--checkpoint CKPT] [--template FILE]``: the visual debugger.
+
+With no arguments it opens the bundled default checkpoint and sample clip; when those are
+missing it starts empty with a status-bar message. ``--screenshot PNG`` (for docs and CI)
+grabs the whole window once the clip is shown (after ``--play-frames N`` played frames) and
+exits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+log = logging.getLogger("app")
+report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not the log dock
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="memorytalker-studio", description=__doc__.splitlines()[0])
+    p.add_argument("audio", nargs="?", type=Path, help="audio clip (wav/flac/mp3/ogg); default: the sample")
+    p.add_argument("--checkpoint", type=Path, help="checkpoint (.safetensors); default: the bundled one")
+    p.add_argument("--template", type=Path, help="neutral template (.npy (V,3), .obj, .ply)")
+    p.add_argument("--camera", help="camera preset: front, three_quarter, side, mouth")
+    p.add_argument("--screenshot", type=Path, metavar="PNG",
+                   help="save a window screenshot once the clip is shown, then exit")
+    p.add_argument("--play-frames", type=int, default=0, metavar="N",
+                   help="with --screenshot: play N frames first")
+    p.add_argument("--timeout", type=float, default=300.0,
+                   help="with --screenshot: give up after this many seconds")
+    p.add_argument("--size", default=None, metavar="WxH", help="window size, e.g. 1600x1000")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    from memorytalker import __version__
+
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for h in logging.getLogger().handlers:   # the log dock lowers some loggers to INFO:
+        h.setLevel(level)                    # the terminal keeps the -v level
+    t_launch = time.perf_counter()
+    import pyvista as pv
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QApplication
+
+    from memorytalker.paths import default_checkpoint, sample_audio
+
+    from app.window import MainWindow
+
+    pv.global_theme.multi_samples = 0
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app.setApplicationName("MemoryTalker Studio")
+    app.setOrganizationName("MemoryTalker")
+    win = MainWindow()
+    win.dialogs_enabled = args.screenshot is None
+    if args.size:
+        w, h = (int(x) for x in args.size.lower().split("x"))
+        win.resize(w, h)
+    if args.camera:
+        try:
+            win.set_camera(args.camera)
+        except ValueError as err:
+            log.warning("%s", err)
+    win.show()
+    s = win.session
+
+    ckpt = args.checkpoint or default_checkpoint()
+    audio = args.audio or (sample_audio() if args.audio is None else None)
+    missing = []
+    if args.checkpoint is not None or Path(ckpt).exists():
+        s.open_checkpoint(ckpt)
+    else:
+        missing.append(f"no bundled checkpoint at {ckpt}: use File > Open Checkpoint")
+    if audio is not None and (args.audio is not None or Path(audio).exists()):
+        s.open_audio(audio)
+    elif args.audio is None:
+        missing.append(f"no sample clip at {audio}: use File > Open Audio")
+    if missing:
+        msg = "; ".join(missing)
+        log.warning(msg)
+        win.statusBar().showMessage(msg, 20000)
+    if args.template is not None:
+        def _template_once(_engine, _done=[]):  # noqa: B006 - one-shot flag
+            if not _done:
+                _done.append(True)
+                s.open_template(args.template)
+        s.subscribe("engine", _template_once)
+
+    if args.screenshot is not None:
+        _schedule_screenshot(app, win, args, t_launch)
+    rc = app.exec()
+    return int(rc)
+
+
+def _schedule_screenshot(app, win, args, t_launch: float) -> None:
+    from PySide6.QtCore import QTimer
+
+    s = win.session
+    state = {"phase": "wait", "start_frame": 0, "t0": time.perf_counter()}
+
+    def poll() -> None:
+        now = time.perf_counter()
+        if now - state["t0"] > args.timeout:
+            log.error("screenshot: timed out after %.0f s (errors: %s)", args.timeout, win.errors)
+            win.grab().save(str(args.screenshot))
+            app.exit(3)
+            return
+        if state["phase"] == "wait":
+            busy = win.runner is not None and not win.runner.idle
+            if s.result is not None and not busy:
+                report.warning("first frame %.2f s after launch", (win._first_frame_t or now) - t_launch)
+                if args.play_frames > 0:
+                    state["phase"] = "play"
+                    s.play()
+                else:
+                    state["phase"] = "grab"
+            elif not busy and s.engine is None and win.errors:
+                state["phase"] = "grab"
+            elif not busy and (s.engine is None or s.audio is None) and now - state["t0"] > 3:
+                state["phase"] = "grab"
+        elif state["phase"] == "play":
+            if s.frame >= args.play_frames or not s.playing:
+                s.pause()
+                state["phase"] = "grab"
+        elif state["phase"] == "grab":
+            state["phase"] = "done"
+            app.processEvents()
+            win.view.plotter.render()
+            args.screenshot.parent.mkdir(parents=True, exist_ok=True)
+            win.grab().save(str(args.screenshot))
+            report.warning("saved %s (%.0f fps while playing)", args.screenshot, win.measured_fps)
+            win.close()
+            app.exit(0)
+
+    timer = QTimer(win)
+    timer.timeout.connect(poll)
+    timer.start(100)
+    win._screenshot_timer = timer
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""A Qt thread-pool runner for :class:`memorytalker.session.Session`.
+
+Jobs run in ``QThreadPool`` worker threads; their ``on_done``/``on_error`` callbacks are
+delivered on the GUI thread through a queued signal, so the session and every widget are only
+touched from the GUI thread (rendering included).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, Callable
+
+from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal, Slot
+
+log = logging.getLogger(__name__)
+
+
+class _Bridge(QObject):
+    """Lives in the GUI thread; a signal emitted from a worker runs the callable here."""
+
+    call = Signal(object)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.call.connect(self._run)
+
+    @Slot(object)
+    def _run(self, fn: Callable[[], None]) -> None:
+        fn()
+
+
+class _Job(QRunnable):
+    def __init__(self, fn, on_done, on_error, bridge: _Bridge, runner: "QtRunner") -> None:
+        super().__init__()
+        self.fn, self.on_done, self.on_error = fn, on_done, on_error
+        self.bridge, self.runner = bridge, runner
+        self.setAutoDelete(True)
+
+    def run(self) -> None:  # worker thread
+        try:
+            value = self.fn()
+        except BaseException as err:  # noqa: BLE001 - handed to the session
+            on_error = self.on_error
+            self.bridge.call.emit(lambda e=err: self.runner._finish(on_error, e))
+            return
+        on_done = self.on_done
+        self.bridge.call.emit(lambda: self.runner._finish(on_done, value))
+
+
+class QtRunner:
+    """Session runner on a private ``QThreadPool`` (``max_threads`` workers, default 2)."""
+
+    def __init__(self, max_threads: int = 2) -> None:
+        self.pool = QThreadPool()
+        self.pool.setMaxThreadCount(max_threads)
+        self._bridge = _Bridge()
+        self.pending = 0   # jobs submitted whose callbacks have not run yet
+
+    def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
+               on_error: Callable[[BaseException], None], label: str = "") -> None:
+        self.pending += 1
+        self.pool.start(_Job(fn, on_done, on_error, self._bridge, self))
+
+    def _finish(self, callback: Callable[[Any], None], value: Any) -> None:
+        self.pending -= 1
+        callback(value)
+
+    @property
+    def idle(self) -> bool:
+        """True when no job is running or waiting for its callback."""
+        return self.pending == 0
+
+    def shutdown(self, timeout_ms: int = 5000) -> None:
+        """Wait for running jobs (their callbacks are dropped once the bridge is gone)."""
+        self.pool.waitForDone(timeout_ms)

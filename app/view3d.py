@@ -1,0 +1,272 @@
+"""The 3D view: a pyvistaqt ``QtInteractor`` showing the animated head of a :class:`Session`.
+
+:class:`FaceView` is a reusable widget: it observes one session (its ``result`` and ``frame``
+events) and draws through :class:`memorytalker.render.FaceScene`, the same render path the
+headless export uses. Each frame only the mesh points (and normals / displacement scalars)
+are rewritten in place and the view re-rendered on the GUI thread; no actor is re-created.
+Several FaceViews may observe several sessions that share one clock (comparison panes).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from typing import Any
+
+import numpy as np
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QVBoxLayout, QWidget
+
+log = logging.getLogger(__name__)
+
+CAMERA_TITLES = {"front": "Front", "three_quarter": "Three-quarter", "side": "Side",
+                 "mouth": "Mouth close-up"}
+
+
+def _camera_presets() -> dict[str, str]:
+    try:
+        from memorytalker.render import CAMERA_PRESETS
+
+        return {k: p.title for k, p in CAMERA_PRESETS.items()}
+    except ImportError:  # pragma: no cover
+        return dict(CAMERA_TITLES)
+
+
+class FaceView(QWidget):
+    """3D view of ``session``'s current result at its playhead.
+
+    Args:
+        session: the :class:`memorytalker.session.Session` to observe.
+        camera: initial camera preset name (``memorytalker.render.CAMERA_PRESETS``).
+        label: optional text in the upper-left corner of the view.
+        lighting: "headlight" (one light at the camera: about 1.5-2x faster in software GL)
+            or "light kit" (pyvista's five-light kit, as the headless export uses).
+    Attributes:
+        plotter: the pyvistaqt ``QtInteractor`` (a pyvista ``Plotter``).
+        scene: the current ``FaceScene`` (None until a result exists).
+        frames_rendered: count of frame renders (benchmarks, tests).
+    """
+
+    def __init__(self, session: Any, parent: QWidget | None = None, *, camera: str = "front",
+                 label: str | None = None, lighting: str = "headlight") -> None:
+        super().__init__(parent)
+        from pyvistaqt import QtInteractor
+
+        self.session = session
+        self.camera = camera if camera in _camera_presets() else "front"
+        self.label = label
+        self.wireframe = False
+        self.flat = False
+        self.displacement = False
+        self.clim = (0.0, 5.0)
+        self.scene = None
+        self._template: np.ndarray | None = None
+        self._triangles: np.ndarray | None = None
+        self.frames_rendered = 0
+        self.last_render_s = 0.0
+        self._camera_applied_size: tuple[int, int] | None = None
+
+        self._shown: tuple[Any, int] | None = None   # (result, frame) now on screen
+        if os.environ.get("MEMORYTALKER_NATIVE_VIEW", "1") != "0":
+            # own native window: the rest of the main window is then flushed by the raster
+            # engine instead of being GL-composited with the view every frame (software GL)
+            self.setAttribute(Qt.WidgetAttribute.WA_NativeWindow)
+        self.setMinimumSize(320, 240)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        self.plotter = QtInteractor(self, multi_samples=0, auto_update=False, lighting="none")
+        self.lighting = ""
+        self.set_lighting(lighting)
+        self.plotter.setAcceptDrops(False)   # file drops go to the main window
+        self.plotter.set_background("#f4f4f4")
+        layout.addWidget(self.plotter.interactor)
+        self._unsubscribe = [session.subscribe("result", self._on_result),
+                             session.subscribe("frame", self._on_frame)]
+        if session.result is not None:
+            self._on_result(session.result)
+        else:
+            self._show_neutral_face()
+
+    def _show_neutral_face(self) -> None:
+        """Before any result: the bundled face at rest, so the view is never blank."""
+        try:
+            from memorytalker.face import load_face_asset
+
+            asset = load_face_asset()
+        except Exception as err:  # noqa: BLE001 - no asset: an empty view is fine
+            log.debug("no face asset for the empty view: %s", err)
+            return
+        self._template = np.asarray(asset.neutral, dtype=np.float32)
+        self._triangles = np.asarray(asset.triangles)
+        self._build_scene(reset_camera=True)
+        self.plotter.render()
+
+    # -- session events ------------------------------------------------------------------
+    def _on_result(self, result) -> None:
+        template = np.asarray(result.template, dtype=np.float32)
+        engine = self.session.engine
+        tri = getattr(engine, "triangles", None) if engine is not None else None
+        tri = None if tri is None else np.asarray(tri)
+        same = (self.scene is not None and self._template is not None
+                and template.shape == self._template.shape and np.array_equal(template, self._template)
+                and ((tri is None and self._triangles is None)
+                     or (tri is not None and self._triangles is not None
+                         and tri.shape == self._triangles.shape)))
+        if not same:
+            self._shown = None
+            self._template, self._triangles = template, tri
+            self._build_scene(reset_camera=True)
+        self._on_frame(self.session.frame)
+
+    def _on_frame(self, frame: int) -> None:
+        result = self.session.result
+        if result is None or self.scene is None:
+            return
+        frame = min(max(0, int(frame)), result.n_frames - 1)
+        if self._shown is not None and self._shown[0] is result and self._shown[1] == frame:
+            return                       # already on screen (result + frame events coalesce)
+        self._shown = (result, frame)
+        t0 = time.perf_counter()
+        self.scene.set_vertices(result.vertices[frame])
+        self.plotter.render()
+        self.frames_rendered += 1
+        self.last_render_s = time.perf_counter() - t0
+
+    # -- scene -----------------------------------------------------------------------------
+    def _build_scene(self, reset_camera: bool) -> None:
+        cam = None if reset_camera or self.scene is None else self.plotter.camera_position
+        if self.scene is not None:
+            self.plotter.remove_actor(self.scene.actor, render=False)
+            self.scene = None
+        if self._template is None:
+            return
+        if self._triangles is None or len(self._triangles) == 0:
+            self.scene = _PointScene(self.plotter, self._template)
+        else:
+            from memorytalker.render import FaceScene
+
+            mouth = None
+            try:
+                from memorytalker.face import load_face_asset
+
+                asset = load_face_asset()
+                if asset.neutral.shape == self._template.shape:
+                    mouth = self._template[np.asarray(asset.lip_indices)].mean(axis=0)
+            except Exception:  # noqa: BLE001 - no asset: the preset estimates the mouth
+                mouth = None
+            self.scene = FaceScene(self.plotter, self._template, self._triangles,
+                                   shading="flat" if self.flat else "smooth",
+                                   wireframe=self.wireframe, scalars=self.displacement,
+                                   clim=self.clim, mouth_center=mouth, camera=self.camera,
+                                   background=None, label=self.label,
+                                   show_scalar_bar=self.displacement)
+        if cam is not None:
+            self.plotter.camera_position = cam
+        else:
+            self._apply_camera()
+
+    def _apply_camera(self) -> None:
+        if self.scene is None:
+            return
+        self.scene.set_camera(self.camera)
+        self._camera_applied_size = (self.plotter.width(), self.plotter.height())
+
+    def resizeEvent(self, event) -> None:  # noqa: N802
+        super().resizeEvent(event)
+        size = (self.plotter.width(), self.plotter.height())
+        if self.scene is not None and size != self._camera_applied_size:
+            self._apply_camera()   # keep the preset framed for the new aspect
+
+    # -- commands --------------------------------------------------------------------------
+    def set_camera(self, preset: str) -> None:
+        """Use a camera preset: front, three_quarter, side, mouth."""
+        if preset not in _camera_presets():
+            raise ValueError(f"unknown camera preset {preset!r}")
+        self.camera = preset
+        self._apply_camera()
+        self.plotter.render()
+
+    def set_lighting(self, lighting: str) -> None:
+        """"headlight" (fast) or "light kit" (the export's five lights)."""
+        import pyvista as pv
+
+        if lighting not in ("headlight", "light kit"):
+            raise ValueError(f"unknown lighting {lighting!r}")
+        if lighting == self.lighting:
+            return
+        self.plotter.remove_all_lights()
+        if lighting == "headlight":
+            self.plotter.add_light(pv.Light(light_type="headlight"))
+        else:
+            self.plotter.enable_lightkit()
+        self.lighting = lighting
+        self.plotter.render()
+
+    def set_wireframe(self, on: bool) -> None:
+        self.wireframe = bool(on)
+        if self.scene is not None:
+            self.scene.actor.prop.style = "wireframe" if on else "surface"
+            self.plotter.render()
+
+    def set_flat_shading(self, on: bool) -> None:
+        self.flat = bool(on)
+        self._rebuild()
+
+    def set_displacement(self, on: bool) -> None:
+        """Colour the head by per-vertex displacement |v - template| (mm)."""
+        self.displacement = bool(on)
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        self._shown = None
+        if self._template is not None:
+            self._build_scene(reset_camera=False)
+            self._on_frame(self.session.frame)
+
+    def points(self) -> np.ndarray:
+        """A copy of the mesh points now shown (V, 3) metres (tests, benchmarks)."""
+        if self.scene is None:
+            return np.zeros((0, 3), np.float32)
+        return np.array(self.scene.mesh.points, copy=True)
+
+    def screenshot(self, path: str) -> None:
+        """Save the 3D view (re-rendered first) as a PNG."""
+        self.plotter.render()
+        self.plotter.screenshot(str(path))
+
+    def close_view(self) -> None:
+        for unsub in self._unsubscribe:
+            unsub()
+        self._unsubscribe = []
+        try:
+            self.plotter.close()
+        except Exception:  # noqa: BLE001
+            log.debug("closing the plotter failed", exc_info=True)
+
+
+class _PointScene:
+    """Fallback for checkpoints without triangles: the vertices as points."""
+
+    def __init__(self, plotter, template: np.ndarray) -> None:
+        import pyvista as pv
+
+        self.plotter = plotter
+        self.template = np.array(template, dtype=np.float32)
+        self.mesh = pv.PolyData(self.template.copy())
+        self.actor = plotter.add_mesh(self.mesh, color="#b07050", point_size=3,
+                                      style="points", reset_camera=False)
+        self.bounds = tuple(float(x) for x in self.mesh.bounds)
+
+    def set_vertices(self, v: np.ndarray) -> None:
+        self.mesh.points[:] = v
+        self.mesh.Modified()
+
+    def set_camera(self, preset: str) -> None:
+        from memorytalker.render import camera_position
+
+        ren = self.plotter.renderer
+        w, h = ren.GetSize()
+        pos, focal, up = camera_position(preset, self.bounds, aspect=(w / h) if h else 1.0)
+        self.plotter.camera_position = [pos, focal, up]
+        ren.ResetCameraClippingRange()

@@ -1,0 +1,538 @@
+"""The main window of MemoryTalker Studio: 3D view + transport in the centre, dockable panels.
+
+All commands are registered in an :class:`~app.actions.ActionRegistry` (menus, shortcuts and
+tests use the same QActions). The window observes a :class:`memorytalker.session.Session`;
+errors become dialogs (nothing loaded before is lost), warnings the status bar. Layout,
+last folders, loop, camera preset and a few view options persist in ``QSettings``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
+from PySide6.QtGui import QActionGroup, QKeySequence
+from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, QLabel,
+                               QMainWindow, QMessageBox, QTableWidget, QTableWidgetItem,
+                               QToolBar, QVBoxLayout, QWidget)
+
+from app.actions import ActionRegistry
+from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
+                        WaveformPanel)
+from app.view3d import FaceView, _camera_presets
+
+log = logging.getLogger(__name__)
+
+AUDIO_FILTER = "Audio (*.wav *.flac *.mp3 *.ogg *.oga *.aif *.aiff);;All files (*)"
+CKPT_FILTER = "Checkpoints (*.safetensors);;All files (*)"
+TEMPLATE_FILTER = "Templates (*.npy *.obj *.ply);;All files (*)"
+AUDIO_SUFFIXES = {".wav", ".flac", ".mp3", ".ogg", ".oga", ".aif", ".aiff"}
+TEMPLATE_SUFFIXES = {".npy", ".obj", ".ply"}
+MAX_RECENT = 8
+TICK_MS = 8     # the playback timer; frames change at the clip's fps, renders only then
+
+
+def default_settings() -> QSettings:
+    """The user's settings file (INI, per user)."""
+    return QSettings(QSettings.Format.IniFormat, QSettings.Scope.UserScope, "MemoryTalker", "Studio")
+
+
+def _export_available() -> bool:
+    try:
+        from memorytalker.export import export_video  # noqa: F401
+    except Exception:  # noqa: BLE001 - the export module is optional for the viewer
+        return False
+    return True
+
+
+class _SpaceFilter(QObject):
+    """Space always toggles playback, even when a spin box or button has focus."""
+
+    def __init__(self, window: "MainWindow") -> None:
+        super().__init__(window)
+        self.window = window
+
+    def eventFilter(self, obj, ev) -> bool:  # noqa: N802
+        if ev.type() in (QEvent.Type.ShortcutOverride, QEvent.Type.KeyPress):
+            if ev.key() == Qt.Key.Key_Space and ev.modifiers() == Qt.KeyboardModifier.NoModifier:
+                w = obj if isinstance(obj, QWidget) else None
+                if w is not None and w.window() is self.window:
+                    if ev.type() == QEvent.Type.KeyPress and not ev.isAutoRepeat():
+                        self.window.actions["transport.play"].trigger()
+                    ev.accept()
+                    return True
+        return False
+
+
+class MainWindow(QMainWindow):
+    """The studio window.
+
+    Args:
+        session: the Session to show; default a new one with a Qt thread-pool runner and
+            the audio-device clock (silent timer without a device).
+        settings: where to persist layout and options (tests pass a temporary file).
+    """
+
+    def __init__(self, session: Any = None, settings: QSettings | None = None) -> None:
+        super().__init__()
+        from memorytalker.session import Session, make_clock
+
+        from app.runner import QtRunner
+
+        self.setWindowTitle("MemoryTalker Studio")
+        self.setAcceptDrops(True)
+        self.setDockOptions(QMainWindow.DockOption.AllowTabbedDocks
+                            | QMainWindow.DockOption.AnimatedDocks)
+        self.settings = settings if settings is not None else default_settings()
+        if session is None:
+            self.runner = QtRunner()
+            clock, note = make_clock()
+            session = Session(self.runner, clock)
+            session.clock_status = note
+        else:
+            self.runner = getattr(session, "runner", None)
+        self.session = session
+        self.actions = ActionRegistry(self)
+        self.errors: list[str] = []            # every error shown (tests, log)
+        self.dialogs_enabled = True            # False: errors only logged (scripted screenshots)
+        self._fps_frames = 0
+        self._fps_t0 = time.perf_counter()
+        self.measured_fps = 0.0
+        self._first_frame_t: float | None = None
+
+        self._build_actions()
+        self.view = FaceView(session, self, camera=self._setting("view/camera", "front", str),
+                             lighting="light kit" if self._setting("view/lightkit", False, bool)
+                             else "headlight")
+        self.transport = TransportBar(session, self.actions, self)
+        self.setCentralWidget(self.view)
+        bar = QToolBar("Transport", self)
+        bar.setObjectName("toolbar.transport")
+        bar.setMovable(False)
+        bar.setFloatable(False)
+        bar.addWidget(self.transport)
+        self.addToolBar(Qt.ToolBarArea.BottomToolBarArea, bar)
+        self.transport_bar = bar
+
+        self.waveform = WaveformPanel(session, self)
+        self.keys = KeyAddressPanel(session, self)
+        self.style_panel = StylePanel(session, self.actions, self)
+        self.retrieved = RetrievedPanel(session, self)
+        self.log_panel = LogPanel(self)
+        self.docks: dict[str, QDockWidget] = {}
+        self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
+        self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
+        self._add_dock("style", "Style", self.style_panel, Qt.DockWidgetArea.RightDockWidgetArea)
+        self._add_dock("retrieved", "Retrieved memory", self.retrieved, Qt.DockWidgetArea.RightDockWidgetArea)
+        self._add_dock("log", "Log", self.log_panel, Qt.DockWidgetArea.BottomDockWidgetArea)
+        self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
+        self.docks["retrieved"].raise_()
+        self._build_menus()
+
+        self.log_panel.handler._signal.warning.connect(
+            lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
+        self.status_label = QLabel("", self)
+        self.fps_label = QLabel("", self)
+        self.statusBar().addPermanentWidget(self.status_label)
+        self.statusBar().addPermanentWidget(self.fps_label)
+
+        self.timer = QTimer(self)
+        self.timer.setTimerType(Qt.TimerType.PreciseTimer)
+        self.timer.setInterval(TICK_MS)
+        self.timer.timeout.connect(self._tick)
+        self._space = _SpaceFilter(self)
+        QApplication.instance().installEventFilter(self._space)
+
+        for ev, fn in (("error", self._on_error), ("status", self._on_status),
+                       ("playing", self._on_playing), ("engine", lambda e: self._refresh_status()),
+                       ("result", lambda r: self._refresh_status()), ("loop", self._on_loop),
+                       ("busy", self._on_busy), ("frame", self._on_frame),
+                       ("audio", lambda p: self._refresh_status()),
+                       ("overrides", lambda o: self._refresh_status())):
+            session.subscribe(ev, fn)
+        self._restore_settings()
+        self._refresh_status()
+        if session.clock_status:
+            self.statusBar().showMessage(session.clock_status, 10000)
+            log.warning(session.clock_status)
+
+    # -- construction ----------------------------------------------------------------------
+    def _add_dock(self, name: str, title: str, widget: QWidget, area) -> None:
+        dock = QDockWidget(title, self)
+        dock.setObjectName(f"dock.{name}")
+        dock.setWidget(widget)
+        self.addDockWidget(area, dock)
+        self.docks[name] = dock
+
+    def _build_actions(self) -> None:
+        a, s = self.actions, self.session
+        a.add("file.open_audio", "Open &Audio...", self.open_audio_dialog, keys="Ctrl+O")
+        a.add("file.open_checkpoint", "Open &Checkpoint...", self.open_checkpoint_dialog,
+              keys="Ctrl+Shift+O")
+        a.add("file.open_template", "Open &Template...", self.open_template_dialog, keys="Ctrl+T")
+        a.add("file.export", "&Export Video...", self.export_dialog, keys="Ctrl+E",
+              enabled=_export_available(),
+              tip="render the clip to mp4 (off the GUI thread)")
+        a.add("file.screenshot", "Save 3D &Screenshot", self.save_screenshot, keys="P")
+        a.add("file.window_screenshot", "Save &Window Screenshot", lambda: self.save_screenshot(window=True),
+              keys="Ctrl+Shift+P")
+        a.add("file.quit", "&Quit", self.close, keys="Ctrl+Q")
+        a.add("transport.play", "Play/Pause", s.toggle_play, keys="Space")
+        a.add("transport.stop", "Stop", s.stop)
+        a.add("transport.back", "Step Back", lambda: s.step(-1), keys=("Left", ","))
+        a.add("transport.forward", "Step Forward", lambda: s.step(1), keys=("Right", "."))
+        a.add("transport.back10", "Back 10 Frames", lambda: s.step(-10), keys="Shift+Left")
+        a.add("transport.forward10", "Forward 10 Frames", lambda: s.step(10), keys="Shift+Right")
+        a.add("transport.home", "First Frame", s.home, keys="Home")
+        a.add("transport.end", "Last Frame", s.end, keys="End")
+        a.add("transport.loop", "Loop", s.set_loop, keys="L", checkable=True)
+        a.add("transport.every_frame", "Play Every Frame", s.set_every_frame, keys="E",
+              checkable=True, tip="show every frame (silent, may run slower than real time) "
+              "instead of dropping frames to stay in real time")
+        a.add("transport.loop_in", "Set Loop In", lambda: s.set_loop_in(), keys="[")
+        a.add("transport.loop_out", "Set Loop Out", lambda: s.set_loop_out(), keys="]")
+        a.add("style.generic", "Generic Memory", s.set_generic, keys="G", checkable=True,
+              tip="stage-1 generic memory, no stylisation")
+        a.add("style.reset", "Reset Overrides", s.reset_overrides, keys="R")
+        group = QActionGroup(self)
+        for i, (preset, title) in enumerate(_camera_presets().items(), start=1):
+            act = a.add(f"view.camera.{preset}", f"Camera: {title}",
+                        lambda p=preset: self.set_camera(p), keys=str(i), checkable=False)
+            act.setCheckable(True)
+            group.addAction(act)
+        a.add("view.wireframe", "Wireframe", lambda on: self.view.set_wireframe(on), keys="W",
+              checkable=True)
+        a.add("view.flat", "Flat Shading", lambda on: self.view.set_flat_shading(on), checkable=True)
+        a.add("view.displacement", "Colour by Displacement", self.set_displacement, keys="D",
+              checkable=True, tip="per-vertex |v - template| in mm")
+        a.add("view.lightkit", "Studio Lighting (5 lights, slower)",
+              lambda on: self.view.set_lighting("light kit" if on else "headlight"), checkable=True,
+              tip="the export's light kit; the default headlight renders faster in software GL")
+        a.add("view.mel", "Mel Spectrogram", lambda on: self.waveform.set_mel(on), keys="M",
+              checkable=True)
+        a.add("help.shortcuts", "Keyboard Shortcuts", self.show_shortcuts, keys=("?", "F1"))
+        for aid, text in (("transport.home", "|\u25c0"), ("transport.back", "\u25c0 1"),
+                          ("transport.play", "\u25b6"), ("transport.stop", "\u25a0"),
+                          ("transport.forward", "1 \u25b6"), ("transport.end", "\u25b6|"),
+                          ("transport.loop", "loop"), ("transport.every_frame", "every frame")):
+            act = a[aid]
+            act.setIconText(text)
+            keys = ", ".join(k.toString(QKeySequence.SequenceFormat.NativeText) for k in act.shortcuts())
+            act.setToolTip(f"{act.text()} ({keys})" if keys else act.text())
+
+    def _build_menus(self) -> None:
+        a = self.actions
+        mb = self.menuBar()
+        m = mb.addMenu("&File")
+        for aid in ("file.open_audio", "file.open_checkpoint", "file.open_template"):
+            m.addAction(a[aid])
+        self.recent_menu = m.addMenu("Open &Recent")
+        m.addSeparator()
+        for aid in ("file.export", "file.screenshot", "file.window_screenshot"):
+            m.addAction(a[aid])
+        m.addSeparator()
+        m.addAction(a["file.quit"])
+        m = mb.addMenu("&Playback")
+        for aid in ("transport.play", "transport.stop", "transport.back", "transport.forward",
+                    "transport.back10", "transport.forward10", "transport.home", "transport.end"):
+            m.addAction(a[aid])
+        m.addSeparator()
+        for aid in ("transport.loop", "transport.loop_in", "transport.loop_out",
+                    "transport.every_frame"):
+            m.addAction(a[aid])
+        m = mb.addMenu("&Style")
+        m.addAction(a["style.generic"])
+        m.addAction(a["style.reset"])
+        m = mb.addMenu("&View")
+        for aid in a:
+            if aid.startswith("view.camera."):
+                m.addAction(a[aid])
+        m.addSeparator()
+        for aid in ("view.wireframe", "view.flat", "view.displacement", "view.lightkit", "view.mel"):
+            m.addAction(a[aid])
+        m.addSeparator()
+        panels = m.addMenu("Panels")
+        for dock in self.docks.values():
+            panels.addAction(dock.toggleViewAction())
+        m = mb.addMenu("&Help")
+        m.addAction(a["help.shortcuts"])
+        self._rebuild_recent()
+
+    # -- settings --------------------------------------------------------------------------
+    def _setting(self, key: str, default: Any, typ: type = str) -> Any:
+        try:
+            v = self.settings.value(key, default, type=typ)
+        except (TypeError, ValueError):
+            return default
+        return default if v is None else v
+
+    def _restore_settings(self) -> None:
+        geo = self.settings.value("window/geometry")
+        if geo is not None:
+            self.restoreGeometry(geo)
+        else:
+            self.resize(1600, 1000)
+        # dock sizes are applied once the window has its real size (after show): restoring
+        # them into the not yet shown window squeezes the 3D view
+        self._pending_state = self.settings.value("window/state")
+        self._default_layout_pending = True
+
+        loop = bool(self._setting("transport/loop", False, bool))
+        self.actions["transport.loop"].setChecked(loop)
+        self.session.set_loop(loop)
+        cam = self._setting("view/camera", "front", str)
+        if f"view.camera.{cam}" in self.actions:
+            self.actions[f"view.camera.{cam}"].setChecked(True)
+        if self._setting("view/mel", False, bool):
+            self.actions["view.mel"].setChecked(True)
+        if self._setting("view/displacement", False, bool):
+            self.actions["view.displacement"].setChecked(True)
+        if self.view.lighting == "light kit":
+            self.actions["view.lightkit"].setChecked(True)
+        if self._setting("transport/every_frame", False, bool):
+            self.actions["transport.every_frame"].setChecked(True)
+        off = float(self._setting("transport/av_offset_ms", 0.0, float))
+        if off:
+            self.session.set_av_offset(off)
+
+    def _apply_default_layout(self) -> None:
+        """Dock sizes for a first start (needs the real window size, so after show)."""
+        w, h = self.width(), self.height()
+        right = int(min(640, 0.4 * w))
+        bottom = int(min(290, 0.3 * h))
+        self.resizeDocks([self.docks["style"]], [right], Qt.Orientation.Horizontal)
+        self.resizeDocks([self.docks["style"], self.docks["retrieved"]],
+                         [int(0.4 * (h - bottom)), int(0.6 * (h - bottom))], Qt.Orientation.Vertical)
+        self.resizeDocks([self.docks["waveform"], self.docks["keys"]],
+                         [int(0.42 * w), int(0.58 * w)], Qt.Orientation.Horizontal)
+        self.resizeDocks([self.docks["waveform"]], [bottom], Qt.Orientation.Vertical)
+
+    def showEvent(self, ev) -> None:  # noqa: N802
+        super().showEvent(ev)
+        if self._default_layout_pending:
+            self._default_layout_pending = False
+            self._apply_layout()
+            QTimer.singleShot(0, self._apply_layout)   # again at the final size
+
+    def _apply_layout(self) -> None:
+        state = self._pending_state
+        if state is None or not self.restoreState(state):
+            self._apply_default_layout()
+
+    def save_settings(self) -> None:
+        s = self.settings
+        s.setValue("window/geometry", self.saveGeometry())
+        s.setValue("window/state", self.saveState())
+        s.setValue("transport/loop", bool(self.session.loop))
+        s.setValue("transport/av_offset_ms", float(self.session.av_offset_ms))
+        s.setValue("transport/every_frame", bool(self.session.every_frame))
+        s.setValue("view/camera", self.view.camera)
+        s.setValue("view/mel", self.actions["view.mel"].isChecked())
+        s.setValue("view/displacement", self.actions["view.displacement"].isChecked())
+        s.setValue("view/lightkit", self.view.lighting == "light kit")
+        s.sync()
+
+    def _last_dir(self, kind: str) -> str:
+        return str(self._setting(f"folders/{kind}", str(Path.home()), str))
+
+    def _remember(self, kind: str, path: Path) -> None:
+        self.settings.setValue(f"folders/{kind}", str(Path(path).resolve().parent))
+        recent = [p for p in self._recent() if p != str(Path(path).resolve())]
+        recent.insert(0, str(Path(path).resolve()))
+        self.settings.setValue("recent", recent[:MAX_RECENT])
+        self._rebuild_recent()
+
+    def _recent(self) -> list[str]:
+        v = self.settings.value("recent", [])
+        if isinstance(v, str):
+            v = [v]
+        return [str(x) for x in (v or [])]
+
+    def _rebuild_recent(self) -> None:
+        self.recent_menu.clear()
+        items = self._recent()
+        for p in items:
+            act = self.recent_menu.addAction(p)
+            act.triggered.connect(lambda _c=False, p=p: self.open_path(p))
+        self.recent_menu.setEnabled(bool(items))
+
+    # -- opening files ---------------------------------------------------------------------
+    def open_path(self, path: str | Path) -> None:
+        """Open a file by its kind: audio, checkpoint (.safetensors) or template."""
+        p = Path(path)
+        suffix = p.suffix.lower()
+        if suffix == ".safetensors":
+            self._remember("checkpoint", p)
+            self.session.open_checkpoint(p)
+        elif suffix in TEMPLATE_SUFFIXES:
+            self._remember("template", p)
+            self.session.open_template(p)
+        else:
+            if suffix in AUDIO_SUFFIXES:
+                self._remember("audio", p)
+            self.session.open_audio(p)
+
+    def open_audio_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open audio", self._last_dir("audio"), AUDIO_FILTER)
+        if path:
+            self._remember("audio", Path(path))
+            self.session.open_audio(path)
+
+    def open_checkpoint_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open checkpoint", self._last_dir("checkpoint"),
+                                              CKPT_FILTER)
+        if path:
+            self._remember("checkpoint", Path(path))
+            self.session.open_checkpoint(path)
+
+    def open_template_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open template", self._last_dir("template"),
+                                              TEMPLATE_FILTER)
+        if path:
+            self._remember("template", Path(path))
+            self.session.open_template(path)
+
+    def dragEnterEvent(self, ev) -> None:  # noqa: N802
+        if ev.mimeData().hasUrls() and any(u.isLocalFile() for u in ev.mimeData().urls()):
+            ev.acceptProposedAction()
+
+    def dropEvent(self, ev) -> None:  # noqa: N802
+        for url in ev.mimeData().urls():
+            if url.isLocalFile():
+                self.open_path(url.toLocalFile())
+        ev.acceptProposedAction()
+
+    # -- view commands ---------------------------------------------------------------------
+    def set_camera(self, preset: str) -> None:
+        self.view.set_camera(preset)
+        self.actions[f"view.camera.{preset}"].setChecked(True)
+        self.settings.setValue("view/camera", preset)
+
+    def set_displacement(self, on: bool) -> None:
+        self.view.set_displacement(on)
+
+    def save_screenshot(self, path: str | Path | None = None, window: bool = False) -> Path:
+        """P: the 3D view as PNG (``window``: the whole window) into the screenshot folder."""
+        if path is None:
+            folder = Path(self._setting("folders/screenshot", str(Path.cwd()), str))
+            stem = Path(self.session.audio_path).stem if self.session.audio_path else "studio"
+            path = folder / f"{stem}_f{self.session.frame:04d}{'_window' if window else ''}.png"
+        path = Path(path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            if window:
+                ok = self.grab().save(str(path))
+                if not ok:
+                    raise OSError("could not write the image")
+            else:
+                self.view.screenshot(str(path))
+        except OSError as err:
+            self._on_error(f"{path}: cannot save the screenshot ({err})")
+            return path
+        self.statusBar().showMessage(f"saved {path}", 6000)
+        log.info("screenshot %s", path)
+        return path
+
+    def export_dialog(self) -> None:
+        from app.export_dialog import ExportDialog
+
+        if self.session.result is None:
+            self._on_error("nothing to export: open a checkpoint and an audio clip first")
+            return
+        dlg = ExportDialog(self.session, self, folder=self._last_dir("export"),
+                           camera=self.view.camera)
+        dlg.exec()
+        if dlg.output_path is not None:
+            self.settings.setValue("folders/export", str(Path(dlg.output_path).parent))
+
+    def show_shortcuts(self) -> None:
+        dlg = QDialog(self)
+        dlg.setWindowTitle("Keyboard shortcuts")
+        rows = [r for r in self.actions.shortcut_table() if r[2]]
+        table = QTableWidget(len(rows), 2, dlg)
+        table.setHorizontalHeaderLabels(["command", "keys"])
+        for i, (_id, title, keys) in enumerate(rows):
+            table.setItem(i, 0, QTableWidgetItem(title))
+            table.setItem(i, 1, QTableWidgetItem(keys))
+        table.resizeColumnsToContents()
+        table.verticalHeader().setVisible(False)
+        lay = QVBoxLayout(dlg)
+        lay.addWidget(table)
+        dlg.resize(420, 560)
+        self._shortcut_dialog = dlg
+        dlg.show()
+
+    # -- session events --------------------------------------------------------------------
+    def _tick(self) -> None:
+        self.session.tick()
+
+    def _on_frame(self, frame: int) -> None:
+        if self._first_frame_t is None and self.session.result is not None:
+            self._first_frame_t = time.perf_counter()
+        if self.session.playing:
+            self._fps_frames += 1
+            now = time.perf_counter()
+            if now - self._fps_t0 >= 1.0:
+                self.measured_fps = self._fps_frames / (now - self._fps_t0)
+                self.fps_label.setText(f"{self.measured_fps:.0f} fps")
+                self._fps_frames, self._fps_t0 = 0, now
+
+    def _on_playing(self, playing: bool) -> None:
+        self.actions["transport.play"].setIconText("\u275a\u275a" if playing else "\u25b6")
+        if playing:
+            self._fps_frames, self._fps_t0 = 0, time.perf_counter()
+            self.timer.start()
+        else:
+            self.timer.stop()
+            self.fps_label.setText("")
+
+    def _on_loop(self, state) -> None:
+        loop = bool(state[0])
+        act = self.actions["transport.loop"]
+        if act.isChecked() != loop:
+            act.blockSignals(True)
+            act.setChecked(loop)
+            act.blockSignals(False)
+
+    def _on_busy(self, state) -> None:
+        busy, label = state
+        if busy and label:
+            self.statusBar().showMessage(label + "...")
+        elif not busy:
+            self.statusBar().clearMessage()
+            self._refresh_status()
+
+    def _on_status(self, msg: str) -> None:
+        self.statusBar().showMessage(str(msg), 8000)
+
+    def _on_error(self, msg: str) -> None:
+        self.errors.append(str(msg))
+        self.statusBar().showMessage(f"error: {msg}", 10000)
+        if self.dialogs_enabled:
+            QMessageBox.critical(self, "MemoryTalker Studio", str(msg))
+        else:
+            log.error("%s", msg)
+
+    def _refresh_status(self) -> None:
+        ov = self.session.overrides
+        g = self.actions["style.generic"]
+        if g.isChecked() != ov.generic:
+            g.blockSignals(True)
+            g.setChecked(ov.generic)
+            g.blockSignals(False)
+        self.status_label.setText(self.session.status_text())
+
+    # -- shutdown --------------------------------------------------------------------------
+    def closeEvent(self, ev) -> None:  # noqa: N802
+        self.timer.stop()
+        self.save_settings()
+        self.session.close()
+        QApplication.instance().removeEventFilter(self._space)
+        self.log_panel.detach()
+        self.view.close_view()
+        if self.runner is not None and hasattr(self.runner, "shutdown"):
+            self.runner.shutdown(2000)
+        super().closeEvent(ev)

@@ -1,0 +1,111 @@
+"""pytest-qt fixtures for the studio under Xvfb (pytest-xvfb starts the X server).
+
+Everything here is marked ``gui`` (deselect with ``-m "not gui"``). Settings go to a
+temporary INI file, never the user's.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["QT_QPA_PLATFORM"] = "xcb"          # before Qt is imported: the 3D view needs X
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+SR = 16000
+
+
+def pytest_collection_modifyitems(config, items):
+    no_x = None if os.environ.get("DISPLAY") else pytest.mark.skip(
+        reason="no X server: install xvfb (pytest-xvfb starts it) to run the GUI tests")
+    for item in items:
+        if "tests/gui" in str(item.fspath).replace(os.sep, "/"):
+            item.add_marker(pytest.mark.gui)
+            if no_x is not None:
+                item.add_marker(no_x)
+
+
+@pytest.fixture(scope="session")
+def gui_assets(tmp_path_factory):
+    """A tiny real checkpoint, a short speech (espeak-ng) or tone clip, broken inputs."""
+    import soundfile as sf
+
+    from memorytalker.testing import tiny_checkpoint
+
+    d = tmp_path_factory.mktemp("studio")
+    ckpt = tiny_checkpoint(d / "model", output_scale=0.0003)   # small, smooth motion: cheap renders
+    clip = d / "clip.wav"
+    espeak = shutil.which("espeak-ng")
+    ok = False
+    if espeak:
+        ok = subprocess.run([espeak, "-w", str(clip), "-s", "170", "Hello, the studio plays this."],
+                            capture_output=True).returncode == 0
+    if not ok:
+        t = np.arange(int(2.0 * SR)) / SR
+        wav = 0.3 * np.sin(2 * np.pi * 180 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 4 * t))
+        sf.write(str(clip), wav.astype(np.float32), SR)
+    empty = d / "empty.wav"
+    empty.write_bytes(b"")
+    text = d / "notes.wav"
+    text.write_text("definitely not audio\n" * 50)
+    bad_tpl = d / "small_template.npy"
+    np.save(bad_tpl, np.zeros((12, 3), np.float32))
+    return {"ckpt": ckpt, "clip": clip, "empty": empty, "text": text, "bad_tpl": bad_tpl, "dir": d}
+
+
+@pytest.fixture
+def settings(tmp_path):
+    from PySide6.QtCore import QSettings
+
+    QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope, str(tmp_path / "user"))
+    return QSettings(str(tmp_path / "studio.ini"), QSettings.Format.IniFormat)
+
+
+@pytest.fixture
+def errors(monkeypatch):
+    """Replaces the error dialog: records messages instead of blocking."""
+    shown: list[str] = []
+    from PySide6.QtWidgets import QMessageBox
+
+    def critical(parent, title, text, *a, **k):
+        shown.append(text)
+        return QMessageBox.StandardButton.Ok
+
+    monkeypatch.setattr("app.window.QMessageBox.critical", critical)
+    return shown
+
+
+def wait_idle(qtbot, win, timeout=30000):
+    """Wait until no session job runs and no override decode is pending."""
+    qtbot.waitUntil(lambda: win.runner.idle and not win.session.decode_pending, timeout=timeout)
+
+
+@pytest.fixture
+def window(qtbot, gui_assets, settings, errors):
+    """The studio window on the tiny model + clip, loaded through the Qt thread-pool runner."""
+    import pyvista as pv
+
+    from memorytalker.session import Session, TimerClock
+
+    from app.runner import QtRunner
+    from app.window import MainWindow
+
+    pv.global_theme.multi_samples = 0
+    runner = QtRunner()
+    session = Session(runner, TimerClock())
+    win = MainWindow(session, settings=settings)
+    win.runner = runner
+    qtbot.addWidget(win)
+    win.resize(1400, 900)
+    win.show()
+    qtbot.waitExposed(win)
+    session.open_checkpoint(gui_assets["ckpt"])
+    session.open_audio(gui_assets["clip"])
+    qtbot.waitUntil(lambda: session.result is not None, timeout=60000)
+    wait_idle(qtbot, win)
+    yield win
+    win.close()

@@ -1,0 +1,387 @@
+"""The Qt-free session model: commands, events, errors keep state, overrides decode only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from memorytalker.audio import n_frames_for
+from memorytalker.session import EVENTS, Clock, Session, SyncRunner, ThreadRunner, TimerClock
+
+SR = 16000
+
+
+def _tone_wav(path, seconds=1.0, sr=SR):
+    import soundfile as sf
+
+    t = np.arange(int(seconds * sr)) / sr
+    wav = 0.3 * np.sin(2 * np.pi * 220 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 3 * t))
+    sf.write(str(path), wav.astype(np.float32), sr)
+    return path
+
+
+class FakeTime:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class ManualRunner:
+    """Queues jobs; ``run_next()`` runs the oldest one (to test stale-result handling)."""
+
+    def __init__(self) -> None:
+        self.jobs = []
+
+    def submit(self, fn, on_done, on_error, label=""):
+        self.jobs.append((fn, on_done, on_error, label))
+
+    def run(self, index=0):
+        fn, on_done, on_error, _ = self.jobs.pop(index)
+        SyncRunner().submit(fn, on_done, on_error)
+
+    def run_all(self):
+        while self.jobs:
+            self.run()
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory):
+    from memorytalker.testing import tiny_checkpoint
+
+    d = tmp_path_factory.mktemp("session")
+    ckpt = tiny_checkpoint(d / "model")
+    a = _tone_wav(d / "a.wav", 1.0)
+    b = _tone_wav(d / "b.wav", 0.5)
+    empty = d / "empty.wav"
+    empty.write_bytes(b"")
+    text = d / "text.wav"
+    text.write_text("this is not audio\n" * 20)
+    bad_ckpt = d / "bad.safetensors"
+    bad_ckpt.write_text("not a checkpoint")
+    bad_tpl = d / "bad_template.npy"
+    np.save(bad_tpl, np.zeros((10, 3), np.float32))
+    return {"ckpt": ckpt, "a": a, "b": b, "empty": empty, "text": text, "bad_ckpt": bad_ckpt,
+            "bad_tpl": bad_tpl, "dir": d}
+
+
+def _recorder(session):
+    log = []
+    for ev in EVENTS:
+        session.subscribe(ev, lambda arg, ev=ev: log.append((ev, arg)))
+    return log
+
+
+@pytest.fixture(scope="module")
+def engine(assets):
+    from memorytalker.inference import Engine
+
+    return Engine.from_checkpoint(assets["ckpt"])
+
+
+@pytest.fixture
+def loaded(assets, engine):
+    engine.set_template(engine.checkpoint.template)
+    clock = TimerClock(FakeTime())
+    s = Session(SyncRunner(), clock, engine=engine)
+    s.open_audio(assets["a"])
+    assert s.last_error is None
+    return s, clock._now
+
+
+def test_open_emits_events_and_result_shapes(assets):
+    s = Session(SyncRunner(), TimerClock())
+    log = _recorder(s)
+    s.open_checkpoint(assets["ckpt"])
+    s.open_audio(assets["a"])
+    names = [e for e, _ in log]
+    assert names.index("engine") < names.index("audio") < names.index("result")
+    assert "error" not in names
+    r = s.result
+    assert r.n_frames == n_frames_for(SR, 30.0) == 30
+    assert r.vertices.shape == (30, s.engine.config.n_vertices, 3)
+    assert s.features.n_frames == 30 and s.frame == 0
+    assert "no model" not in s.status_text() and "tiny.safetensors" in s.status_text()
+    with pytest.raises(ValueError):
+        s.subscribe("no-such-event", print)
+
+
+def test_audio_without_engine_then_checkpoint(assets):
+    s = Session(SyncRunner(), TimerClock())
+    s.open_audio(assets["a"])
+    assert s.audio is not None and s.result is None
+    s.open_checkpoint(assets["ckpt"])     # re-encodes the clip with the new engine
+    assert s.result is not None and s.result.n_frames == 30
+
+
+def test_overrides_decode_only(loaded):
+    s, _ = loaded
+    calls = {"encode": 0, "decode": 0}
+    enc, dec = s.engine.encode, s.engine.decode
+
+    def count_encode(*a, **k):
+        calls["encode"] += 1
+        return enc(*a, **k)
+
+    def count_decode(*a, **k):
+        calls["decode"] += 1
+        return dec(*a, **k)
+
+    s.engine.encode, s.engine.decode = count_encode, count_decode
+    base = s.result
+    s.set_style_scale(2.0)
+    assert s.result.style_scale == pytest.approx(2.0)
+    assert s.result.overrides.style_scale == 2.0
+    assert not np.allclose(s.result.vertices, base.vertices)
+    s.set_slot_weight(3, 0.25)
+    assert s.result.style_weights[3] == pytest.approx(0.25)
+    assert s.result.overrides.slot_weights == ((3, 0.25),)
+    s.set_slot_weight(3, None)
+    assert s.result.overrides.slot_weights == ()
+    s.set_generic(True)
+    assert s.result.overrides.generic and np.allclose(s.result.style_weights, 1.0)
+    s.reset_overrides()
+    assert s.result.overrides == base.overrides
+    np.testing.assert_allclose(s.result.vertices, base.vertices, atol=1e-6)
+    assert calls == {"encode": 0, "decode": 5}
+    s.set_style_scale(None)               # unchanged overrides: no decode at all
+    assert calls["decode"] == 5
+
+
+def test_failed_opens_keep_everything(loaded, assets):
+    s, _ = loaded
+    log = _recorder(s)
+    engine, audio, result, path = s.engine, s.audio, s.result, s.audio_path
+    template = s.engine.template.copy()
+    s.seek(7)
+    for bad in (assets["empty"], assets["text"], assets["dir"] / "missing.wav"):
+        s.open_audio(bad)
+        assert s.last_error and str(bad.name) in s.last_error
+    s.open_checkpoint(assets["bad_ckpt"])
+    s.open_template(assets["bad_tpl"])
+    errors = [a for e, a in log if e == "error"]
+    assert len(errors) == 5
+    assert "empty" in errors[0] and "(10, 3)" in errors[4]
+    assert s.engine is engine and s.audio is audio and s.result is result
+    assert s.audio_path == path and s.frame == 7 and s.template_path is None
+    np.testing.assert_array_equal(s.engine.template, template)
+    # still fully working afterwards
+    s.set_style_scale(1.5)
+    assert s.result.style_scale == pytest.approx(1.5)
+
+
+def test_template_changes_vertices(loaded, assets):
+    s, _ = loaded
+    tpl = s.engine.template + np.float32(0.01)
+    p = assets["dir"] / "shifted.npy"
+    np.save(p, tpl)
+    before = s.result.vertices.copy()
+    s.open_template(p)
+    assert s.template_path == p and s.last_error is None
+    np.testing.assert_allclose(s.result.vertices, before + 0.01, atol=1e-5)
+
+
+def test_transport_with_fake_clock(loaded):
+    s, now = loaded
+    log = _recorder(s)
+    s.play()
+    assert s.playing
+    now.t += 0.5
+    assert s.tick() == 15
+    s.pause()
+    now.t += 1.0
+    assert s.tick() == 15 and not s.playing
+    s.step(1)
+    assert s.frame == 16
+    s.step(-20)
+    assert s.frame == 0
+    s.step(100)
+    assert s.frame == 29
+    s.seek_time(0.5)
+    assert s.frame == 15
+    s.home()
+    assert s.frame == 0
+    s.end()
+    assert s.frame == 29
+    s.toggle_play()          # at the end: restarts from 0
+    assert s.playing and s.frame == 0
+    now.t += 5.0
+    s.tick()                 # past the end without loop: stops at the last frame
+    assert not s.playing and s.frame == 29
+    s.stop()
+    assert s.frame == 0
+    frames = [a for e, a in log if e == "frame"]
+    assert frames[:2] == [15, 16]
+    assert ("playing", True) in log and ("playing", False) in log
+
+
+def test_loop_speed_and_offset(loaded):
+    s, now = loaded
+    s.set_loop(True)
+    s.seek(10)
+    s.set_loop_in()
+    s.seek(19)
+    s.set_loop_out()
+    assert s.loop_range == (10, 19)
+    s.seek(25)
+    s.play()                 # outside the loop: starts at loop in
+    assert s.frame == 10
+    now.t += 0.2
+    assert s.tick() == 16
+    now.t += 0.2             # frame 22 > 19: wraps to 10
+    assert s.tick() == 10
+    now.t += 0.1
+    assert s.tick() == 13
+    s.pause()
+    s.set_loop(False)
+    s.set_speed(0.5)         # silent stepping at half speed
+    s.seek(0)
+    s.play()
+    now.t += 0.4
+    assert s.tick() == 6
+    s.pause()
+    s.set_speed(1.0)
+    s.set_av_offset(100.0)   # the face lags the audio by 100 ms = 3 frames
+    s.seek(0)
+    s.play()
+    now.t += 0.5
+    assert s.tick() == 15
+    s.pause()
+    with pytest.raises(ValueError):
+        s.set_speed(0)
+
+
+def test_every_frame_mode_never_skips(loaded):
+    s, now = loaded
+    modes = []
+    s.subscribe("mode", modes.append)
+    s.set_every_frame(True)
+    s.play()
+    for expected in (1, 2, 3):
+        now.t += 1.0          # the renderer fell far behind: still one frame per tick
+        assert s.tick() == expected
+    now.t += 0.01             # not yet time for the next frame
+    assert s.tick() == 3
+    now.t += 1 / 30
+    assert s.tick() == 4
+    s.pause()
+    s.set_every_frame(False)
+    assert modes == [True, False]
+
+
+def test_override_requests_coalesce(assets):
+    runner = ManualRunner()
+    s = Session(runner, TimerClock())
+    s.open_checkpoint(assets["ckpt"])
+    runner.run_all()
+    s.open_audio(assets["a"])
+    runner.run_all()
+    results = []
+    s.subscribe("result", results.append)
+    s.set_style_scale(1.0)
+    s.set_style_scale(2.0)
+    s.set_style_scale(3.0)
+    assert len(runner.jobs) == 1 and s.decode_pending      # one decode in flight
+    runner.run()             # the 1.0 decode finishes: stale (3.0 wanted), dropped; 3.0 starts
+    assert results == [] and len(runner.jobs) == 1
+    runner.run()
+    assert [r.style_scale for r in results] == [pytest.approx(3.0)]
+    assert not s.decode_pending and s.result.overrides.style_scale == 3.0
+
+
+def test_stale_audio_load_is_dropped(assets):
+    runner = ManualRunner()
+    s = Session(runner, TimerClock())
+    s.open_checkpoint(assets["ckpt"])
+    runner.run_all()
+    s.open_audio(assets["a"])
+    s.open_audio(assets["b"])
+    runner.run(1)            # b (0.5 s) finishes first
+    runner.run(0)            # then the older a: dropped
+    assert s.audio_path == assets["b"] and s.result.n_frames == 15
+
+
+def test_audio_device_failure_falls_back_to_silent(loaded):
+    class BrokenAudio(Clock):
+        name = "broken device"
+        audible = True
+
+        def start(self, wav, sr, at_s, speed=1.0):
+            raise OSError("device vanished")
+
+        def stop(self):
+            pass
+
+        def position(self):
+            return 0.0
+
+    s, _ = loaded
+    fresh = Session(SyncRunner(), BrokenAudio())
+    statuses = []
+    fresh.subscribe("status", statuses.append)
+    fresh.engine, fresh.audio, fresh.features, fresh.result = s.engine, s.audio, s.features, s.result
+    fresh.play()
+    assert fresh.playing and not fresh.clock.audible
+    assert any("silent" in m for m in statuses)
+    fresh.close()
+
+
+def test_thread_runner_delivers(assets):
+    import threading
+
+    delivered = []
+    done = threading.Event()
+
+    def deliver(fn):
+        fn()
+        done.set()
+
+    r = ThreadRunner(deliver)
+    r.submit(lambda: 41 + 1, delivered.append, delivered.append)
+    assert done.wait(5)
+    assert delivered == [42]
+
+
+def test_listener_exception_does_not_break_session(loaded):
+    s, _ = loaded
+
+    def boom(_):
+        raise RuntimeError("broken view")
+
+    s.subscribe("frame", boom)
+    seen = []
+    s.subscribe("frame", seen.append)
+    s.step(2)
+    assert s.frame == 2 and seen == [2]
+
+
+def test_audio_clock_runs_on_alsa_null_device(tmp_path):
+    """The sounddevice path (stream + callback) on an ALSA null sink, in a subprocess so the
+    PortAudio configuration does not leak; the null sink is not paced, so the clock must
+    fall back to the wall clock instead of racing ahead."""
+    import os
+    import subprocess
+    import sys
+
+    if not os.path.exists("/usr/share/alsa/alsa.conf"):
+        pytest.skip("no ALSA configuration on this machine")
+    conf = tmp_path / "asound.conf"
+    conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
+    code = (
+        "import time, numpy as np\n"
+        "from memorytalker.session import AudioClock\n"
+        "try:\n    c = AudioClock()\nexcept Exception as e:\n    print('SKIP', e); raise SystemExit(0)\n"
+        "c.start(np.zeros(16000, np.float32), 16000, 0.25)\n"
+        "t0 = time.monotonic(); time.sleep(0.3); p = c.position(); el = time.monotonic() - t0\n"
+        "c.stop(); q = c.position()\n"
+        "print('POS', p, el, q)\n")
+    env = dict(os.environ, ALSA_CONFIG_PATH=str(conf))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    if out.stdout.startswith("SKIP"):
+        pytest.skip(out.stdout.strip())
+    _, p, el, q = out.stdout.split()
+    assert 0.25 + float(el) - 0.15 <= float(p) <= 0.25 + float(el) + 0.15
+    assert float(q) >= float(p) - 1e-6     # stopped: holds its position
