@@ -22,6 +22,7 @@ N_FFT = 400
 HOP = 160
 N_MELS = 80
 AUDIO_SUFFIXES = (".wav", ".flac", ".mp3", ".ogg", ".oga", ".aiff", ".aif")
+_FALLBACK_SUFFIXES = (".mp3", ".m4a", ".aac", ".mp4", ".wma", ".opus", ".webm")
 
 
 def n_frames_for(num_samples: int, fps: float = 30.0, sr: int = SAMPLE_RATE) -> int:
@@ -103,7 +104,11 @@ def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndar
         data, sr = sf.read(str(p), dtype="float32", always_2d=True)
     except AudioError:
         raise
-    except Exception as err:  # libsndfile cannot read it: try librosa/audioread (mp3...)
+    except Exception as err:
+        # libsndfile reads wav/flac/ogg/mp3 itself; only containers it does not know go to
+        # librosa/audioread (slow to import), so a broken .wav fails at once.
+        if p.suffix.lower() not in _FALLBACK_SUFFIXES:
+            raise AudioError(f"{p}: not a readable audio file ({err})") from err
         data, sr = _load_with_librosa(p, err, max_seconds)
     return validate_waveform(data, sr, max_seconds=max_seconds, name=str(p))
 
