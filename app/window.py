@@ -213,6 +213,12 @@ class MainWindow(QMainWindow):
               tip="the export's light kit; the default headlight renders faster in software GL")
         a.add("view.mel", "Mel Spectrogram", lambda on: self.waveform.set_mel(on), keys="M",
               checkable=True)
+        a.add("tools.compare", "&Compare...", lambda: self._open_tool("app.compare"), keys="Ctrl+K",
+              tip="2-4 panes side by side on this clip's clock (other clip, style, checkpoint, ground truth)")
+        a.add("tools.inspector", "Slot &Inspector", lambda: self._open_tool("app.inspector"), keys="I",
+              tip="what one memory slot means: activation, phones, style weight, the mesh it makes alone")
+        a.add("tools.speaker_map", "Speaker &Map...", lambda: self._open_tool("app.speaker_map_view"),
+              keys="Ctrl+Shift+M", tip="2-D map of style features per utterance, coloured by speaker")
         a.add("help.shortcuts", "Keyboard Shortcuts", self.show_shortcuts, keys=("?", "F1"))
         for aid, text in (("transport.home", "|\u25c0"), ("transport.back", "\u25c0 1"),
                           ("transport.play", "\u25b6"), ("transport.stop", "\u25a0"),
@@ -257,6 +263,9 @@ class MainWindow(QMainWindow):
         panels = m.addMenu("Panels")
         for dock in self.docks.values():
             panels.addAction(dock.toggleViewAction())
+        m = mb.addMenu("&Tools")
+        for aid in ("tools.compare", "tools.inspector", "tools.speaker_map"):
+            m.addAction(a[aid])
         m = mb.addMenu("&Help")
         m.addAction(a["help.shortcuts"])
         self._rebuild_recent()
@@ -525,8 +534,17 @@ class MainWindow(QMainWindow):
             g.blockSignals(False)
         self.status_label.setText(self.session.status_text())
 
+    def _open_tool(self, module: str) -> Any:
+        """Compare / slot inspector / speaker map: ``show_for(window)`` of that app module."""
+        import importlib
+
+        return importlib.import_module(module).show_for(self)
+
     # -- shutdown --------------------------------------------------------------------------
     def closeEvent(self, ev) -> None:  # noqa: N802
+        for tool in ("compare_window", "inspector", "speaker_map"):
+            if getattr(self, tool, None) is not None:
+                getattr(self, tool).shutdown()
         self.timer.stop()
         self.save_settings()
         self.session.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import torch
 from torch import nn
@@ -37,8 +38,15 @@ def alignment_mask(n_frames: int, n_content: int, frames_per_content: int = 1,
     """(T, S) bool mask, True = blocked: decoder frame t sees only its own content frame(s).
 
     With ``frames_per_content = k`` frame t sees content frames k*t .. k*t+k-1 (BIWI at
-    25 fps over a 50 Hz stream uses k = 2).
+    25 fps over a 50 Hz stream uses k = 2). Cached per shape: an override re-decodes the
+    same clip many times.
     """
+    return _alignment_mask(int(n_frames), int(n_content), int(frames_per_content),
+                           torch.device("cpu") if device is None else torch.device(device))
+
+
+@lru_cache(maxsize=8)
+def _alignment_mask(n_frames: int, n_content: int, frames_per_content: int, device: torch.device) -> torch.Tensor:
     t = torch.arange(n_frames, device=device)[:, None]
     s = torch.arange(n_content, device=device)[None, :]
     allowed = (s >= t * frames_per_content) & (s < (t + 1) * frames_per_content)
