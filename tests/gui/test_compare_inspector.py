@@ -1,0 +1,297 @@
+"""Comparison view, memory-slot inspector and speaker map on the tiny model (pytest-qt, Xvfb)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+SR = 16000
+
+
+def _tone(path, seconds: float, f0: float, seed: int = 0) -> None:
+    """A voiced-ish test clip: an amplitude-modulated harmonic tone plus a little noise."""
+    import soundfile as sf
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * SR)) / SR
+    wav = sum(np.sin(2 * np.pi * f0 * h * t) / h for h in (1, 2, 3))
+    wav = 0.25 * wav * (0.55 + 0.45 * np.sin(2 * np.pi * 3.0 * t)) + 0.01 * rng.standard_normal(t.size)
+    sf.write(str(path), wav.astype(np.float32), SR)
+
+
+@pytest.fixture(scope="module")
+def clips(tmp_path_factory):
+    d = tmp_path_factory.mktemp("compare")
+    a, b = d / "A_sentence01.wav", d / "B_sentence01.wav"
+    _tone(a, 1.5, 140.0, 1)
+    _tone(b, 1.0, 230.0, 2)
+    return {"a": a, "b": b, "dir": d}
+
+
+@pytest.fixture
+def main(qtbot, gui_assets, clips, settings):
+    """A main Session on the tiny model with clip A, through the Qt thread-pool runner."""
+    import pyvista as pv
+
+    from memorytalker.session import Session, TimerClock
+
+    from app.runner import QtRunner
+
+    pv.global_theme.multi_samples = 0
+    runner = QtRunner()
+    s = Session(runner, TimerClock())
+    s.open_checkpoint(gui_assets["ckpt"])
+    qtbot.waitUntil(lambda: s.engine is not None and runner.idle, timeout=60000)
+    s.open_audio(clips["a"])
+    qtbot.waitUntil(lambda: s.result is not None and runner.idle, timeout=60000)
+    yield s
+    runner.shutdown(5000)
+    s.close()
+
+
+@pytest.fixture
+def dialogs(monkeypatch):
+    shown: list[str] = []
+    from PySide6.QtWidgets import QMessageBox
+
+    def critical(parent, title, text, *a, **k):
+        shown.append(text)
+        return QMessageBox.StandardButton.Ok
+
+    for mod in ("app.compare", "app.speaker_map_view"):
+        monkeypatch.setattr(f"{mod}.QMessageBox.critical", critical)
+    return shown
+
+
+def _compare(qtbot, main):
+    from app.compare import CompareWindow
+
+    cw = CompareWindow(main)
+    qtbot.addWidget(cw)
+    cw.resize(1000, 640)
+    cw.show()
+    qtbot.waitExposed(cw)
+    return cw
+
+
+def test_two_clips_share_one_clock(qtbot, main, clips, dialogs):
+    cw = _compare(qtbot, main)
+    try:
+        cw.add_audio(clips["b"])
+        qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+        a, b = cw.panes
+        assert a.result is main.result and a.kind == "main"
+        assert b.n_frames == 30 and a.n_frames == 45          # 1.0 s and 1.5 s at 30 fps
+        # one camera object for both panes
+        assert cw.widgets[1].view.plotter.renderer.camera is cw.widgets[0].view.plotter.renderer.camera
+        before = [w.view.points() for w in cw.widgets]
+        main.seek(20)
+        assert cw.pane_frames() == [20, 20]
+        after = [w.view.points() for w in cw.widgets]
+        for i, (p0, p1) in enumerate(zip(before, after)):
+            assert not np.allclose(p0, p1), f"pane {i} did not move"
+            np.testing.assert_allclose(p1, cw.panes[i].result.vertices[20], atol=1e-6)
+        # past the end of the shorter clip it holds its last frame
+        main.seek(40)
+        assert cw.pane_frames() == [40, 29]
+        np.testing.assert_allclose(cw.widgets[1].view.points(), b.result.vertices[29], atol=1e-6)
+        assert "(held)" in cw.widgets[1].readout.text()
+        # the style overlay holds both panes' weights; selecting a pane rebinds the internals
+        assert set(cw.overlay.values) == {a.name, b.name}
+        cw.select_pane(1)
+        assert cw._internals is not None and cw._internals.session is b
+        assert set(cw.results()) == {a.name, b.name}
+        assert dialogs == []
+    finally:
+        cw.shutdown()
+
+
+def test_topology_mismatch_shows_dialog_and_changes_nothing(qtbot, main, clips, dialogs, tmp_path):
+    from memorytalker.testing import tiny_checkpoint
+
+    from app.compare import GroundTruthClip
+
+    small = np.random.default_rng(0).normal(size=(12, 3)).astype(np.float32) * 0.05
+    tri = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6]], np.int32)
+    other = tiny_checkpoint(tmp_path / "small", template=small, triangles=tri)
+    cw = _compare(qtbot, main)
+    try:
+        cw.add_checkpoint(other)
+        qtbot.waitUntil(lambda: cw.idle, timeout=60000)
+        assert len(dialogs) == 1 and "vertices" in dialogs[0]
+        assert len(cw.panes) == 1
+        # a ground-truth array with another vertex count is refused the same way
+        gt = GroundTruthClip(np.zeros((5, 12, 3), np.float32), small, 30.0)
+        assert cw.add_source("bad gt", gt, kind="ground_truth") is False
+        assert len(dialogs) == 2 and len(cw.panes) == 1
+        main.seek(7)                                       # still works
+        assert cw.pane_frames() == [7]
+        np.testing.assert_allclose(cw.widgets[0].view.points(), main.result.vertices[7], atol=1e-6)
+    finally:
+        cw.shutdown()
+
+
+def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
+    """A prediction pane coloured by error against a ground-truth pane; live LVE/FVE."""
+    from memorytalker.compare import live_errors
+
+    from app.compare import ErrorTrack, GroundTruthClip
+
+    r = main.result
+    rng = np.random.default_rng(3)
+    gt_v = (np.asarray(r.vertices) + rng.normal(scale=0.001, size=r.vertices.shape)).astype(np.float32)
+    lips = np.arange(0, 50)
+    track = ErrorTrack.compute(r.vertices, gt_v, lips)
+    for t in (0, 9, r.n_frames - 1):
+        ref = live_errors(r.vertices, gt_v, lips, upto_frame=t)
+        assert track.lve[t] == pytest.approx(ref["lve"], rel=1e-6)
+        assert track.fve[t] == pytest.approx(ref["fve"], rel=1e-6)
+    cw = _compare(qtbot, main)
+    try:
+        assert cw.add_source("pred", r, errors=track, kind="prediction")
+        assert cw.add_source("gt", GroundTruthClip(gt_v, r.template, r.fps), kind="ground_truth")
+        main.seek(9)
+        pv = cw.widgets[1].view
+        scalars = np.asarray(pv.scene.mesh.point_data["displacement_mm"])
+        np.testing.assert_allclose(scalars, track.per_vertex_mm[9], rtol=1e-5, atol=1e-4)
+        assert "LVE" in cw.widgets[1].readout.text()
+        np.testing.assert_allclose(cw.widgets[2].view.points(), gt_v[9], atol=1e-6)
+        cw.select_pane(2)                                  # ground truth: no internals, no crash
+        assert cw._internals is None
+    finally:
+        cw.shutdown()
+
+
+def test_inspector_slot(qtbot, main, clips, dialogs):
+    from app.inspector import SlotInspector
+
+    cw = _compare(qtbot, main)
+    insp = SlotInspector(main, results_provider=cw.results)
+    qtbot.addWidget(insp)
+    insp.resize(900, 600)
+    insp.show()
+    qtbot.waitExposed(insp)
+    try:
+        cw.add_audio(clips["b"])
+        qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+        r = main.result
+        slot = int(np.argmax(np.asarray(r.key_address).sum(axis=0)))   # a slot that is used
+        with qtbot.waitSignal(insp.aloneReady, timeout=60000):
+            insp.show_slot(slot)
+        x, y = insp.curve.getData()
+        np.testing.assert_allclose(y, np.asarray(r.key_address)[:, slot], atol=1e-7)
+        assert len(x) == r.n_frames
+        m = insp.alone
+        assert m is not None and m.slot == slot
+        assert m.vertices.shape == r.template.shape and m.vertices.size > 0
+        assert np.all(np.isfinite(m.displacement_mm)) and np.isfinite(m.max_mm) and m.max_mm > 0
+        assert str(slot) in insp.alone_label.text() and "mm" in insp.alone_label.text()
+        assert len(insp.weights) == 2                      # main + the comparison pane
+        # cached: asking again shows it at once, no job
+        insp.show_slot((slot + 1) % r.key_address.shape[1])
+        qtbot.waitUntil(lambda: insp.idle, timeout=60000)
+        insp.show_slot(slot)
+        assert insp.alone is m and insp.idle
+        main.seek(12)
+        assert insp.playhead.value() == 12
+        # phone timings (as a synthesized utterance has them): counts over the top frames
+        insp.set_phones([("m", 0.0, 0.5), ("aa", 0.5, 2.0)])
+        assert "phones under the" in insp.text.toPlainText()
+        import re
+
+        frames = np.flatnonzero(np.argmax(np.asarray(r.key_address), axis=1) == slot)
+        m_line = re.search(r"^\s+m\s+(\d+)", insp.text.toPlainText(), re.M)
+        n_m = int((frames < 15).sum())                     # frames 0..14 lie in [0, 0.5) s
+        assert (int(m_line.group(1)) if m_line else 0) == n_m
+    finally:
+        insp.shutdown()
+        cw.shutdown()
+
+
+def test_speaker_map_on_four_clips(qtbot, main, tmp_path, dialogs):
+    from app.speaker_map_view import SpeakerMapWindow
+
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    for i, name in enumerate(("A_sentence01", "A_sentence02", "B_sentence01", "B_sentence02")):
+        _tone(folder / f"{name}.wav", 0.6, 120.0 if name[0] == "A" else 260.0, seed=i)
+    w = SpeakerMapWindow(main)
+    qtbot.addWidget(w)
+    w.show()
+    with qtbot.waitSignal(w.finished, timeout=60000) as sig:
+        assert w.compute(folder)
+    assert sig.args[0] is not None
+    assert w.map.speakers == ("A", "B")
+    assert w.n_points("style") == 4 and w.n_points("retrieved") == 4
+    assert "silhouette" in w.plots["style"].titleLabel.text
+    assert w.progress_dialog is None and dialogs == []
+
+
+def test_window_actions_open_the_tools(qtbot, window, clips):
+    """Tools menu actions (registry ids, default keys that clash with nothing)."""
+    from collections import Counter
+
+    a = window.actions
+    keys = Counter(k for _id, _t, ks in a.shortcut_table() for k in ks.split(", ") if k)
+    assert not [k for k, n in keys.items() if n > 1], keys
+    for aid, key in (("tools.compare", "Ctrl+K"), ("tools.inspector", "I"),
+                     ("tools.speaker_map", "Ctrl+Shift+M")):
+        assert key in a.spec(aid).keys
+    a.trigger("tools.compare")
+    cw = window.compare_window
+    assert cw.isVisible() and len(cw.panes) == 1 and cw.panes[0].result is window.session.result
+    a.trigger("tools.inspector")
+    insp = window.inspector
+    assert "inspector" in window.docks
+    qtbot.waitUntil(lambda: insp.idle, timeout=60000)
+    window.style_panel.slot_combo.setCurrentIndex(3)      # any panel can pick the slot
+    assert insp.slot == 3
+    qtbot.waitUntil(lambda: insp.idle and insp.alone is not None and insp.alone.slot == 3,
+                    timeout=60000)
+    cw.add_audio(clips["b"])
+    qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    assert len(insp.weights) == 2                          # the comparison pane joined
+    a.trigger("tools.speaker_map")
+    assert window.speaker_map.isVisible()
+    window.session.seek(5)
+    assert cw.pane_frames() == [5, 5]
+
+
+def test_dataset_sequence_prediction_vs_ground_truth(qtbot, main, tmp_path, dialogs):
+    from memorytalker.testing import tiny_faceformer_corpus
+
+    root = tiny_faceformer_corpus(tmp_path / "voca", n_vertices=main.engine.config.n_vertices)
+    cw = _compare(qtbot, main)
+    try:
+        cw.add_dataset_sequence(root, "test", "FaceTalk_170809_00138_TA_sentence21", kind="vocaset")
+        qtbot.waitUntil(lambda: cw.idle, timeout=60000)
+        assert dialogs == []
+        kinds = [p.kind for p in cw.panes]
+        assert kinds == ["main", "prediction", "ground_truth"]
+        pred, gt = cw.panes[1], cw.panes[2]
+        assert pred.n_frames == gt.n_frames == 30            # 1 s at 60 fps -> 30 fps
+        main.seek(10)
+        err = np.linalg.norm(pred.result.vertices[10] - gt.result.vertices[10], axis=-1) * 1000
+        np.testing.assert_allclose(pred.errors.at(10)[0], err, rtol=1e-4, atol=1e-3)
+        assert "LVE" in cw.widgets[1].readout.text()
+    finally:
+        cw.shutdown()
+
+
+def test_export_comparison(qtbot, main, clips, dialogs, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    cw = _compare(qtbot, main)
+    try:
+        cw.add_audio(clips["b"])
+        qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+        dlg = cw.export_dialog()
+        dlg.path_edit.setText(str(tmp_path / "cmp.mp4"))
+        dlg.width_spin.setValue(96)
+        dlg.height_spin.setValue(96)
+        dlg.start()
+        qtbot.waitUntil(lambda: not dlg.running, timeout=60000)
+        qtbot.waitUntil(lambda: dlg.output_path is not None or dlg.error is not None, timeout=5000)
+        assert dlg.error is None, dlg.error
+        assert (tmp_path / "cmp.mp4").stat().st_size > 1000
+    finally:
+        cw.shutdown()
