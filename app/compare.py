@@ -24,24 +24,26 @@ changes. "Export comparison" renders the panes side by side with
 from __future__ import annotations
 
 import logging
-import os
-import threading
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QObject, Qt, Signal
+from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBox,
                                QFileDialog, QFormLayout, QFrame, QHBoxLayout,
                                QInputDialog, QLabel, QLineEdit, QMenu, QMessageBox,
-                               QProgressBar, QPushButton, QRadioButton, QSpinBox, QSplitter,
+                               QPushButton, QRadioButton, QSplitter,
                                QToolButton, QVBoxLayout, QWidget)
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
+from app.panels import unsubscribe_all
 from memorytalker.errors import MemoryTalkerError
+
+if TYPE_CHECKING:
+    from app.export_dialog import ExportDialog
 
 log = logging.getLogger(__name__)
 
@@ -328,9 +330,7 @@ class _PaneWidget(QFrame):
         self.readout.setText(text)
 
     def close_pane(self) -> None:
-        for u in self._unsub:
-            u()
-        self._unsub = []
+        unsubscribe_all(self._unsub)
         self.view.close_view()
 
 
@@ -373,148 +373,6 @@ class StyleOverlay(pg.PlotWidget):
             top = max(top, float(w.max(initial=0.0)))
         self.plot.setXRange(-0.6, max(1, n) - 0.4, padding=0)
         self.plot.setYRange(0, top * 1.35, padding=0)   # head room for the legend
-
-
-class _ExportSignals(QObject):
-    progress = Signal(int, int, str)
-    finished = Signal(object, str)
-
-
-class CompareExportDialog(QDialog):
-    """Output path, size, camera; renders the panes side by side off the GUI thread."""
-
-    def __init__(self, window: "CompareWindow", folder: str = ".") -> None:
-        super().__init__(window)
-        self.setWindowTitle("Export comparison")
-        self.window_ = window
-        self.output_path: Path | None = None
-        self.error: str | None = None
-        self._thread: threading.Thread | None = None
-        self._progress = None
-        self._signals = _ExportSignals()
-        self._signals.progress.connect(self._on_progress)
-        self._signals.finished.connect(self._on_finished)
-        form = QFormLayout()
-        row = QHBoxLayout()
-        self.path_edit = QLineEdit(str(Path(folder) / "comparison.mp4"), self)
-        browse = QPushButton("...", self)
-        browse.clicked.connect(self._browse)
-        row.addWidget(self.path_edit, 1)
-        row.addWidget(browse)
-        form.addRow("output", row)
-        self.width_spin = QSpinBox(self)
-        self.width_spin.setRange(64, 1920)
-        self.width_spin.setSingleStep(2)
-        self.width_spin.setValue(480)
-        self.height_spin = QSpinBox(self)
-        self.height_spin.setRange(64, 1080)
-        self.height_spin.setSingleStep(2)
-        self.height_spin.setValue(480)
-        size = QHBoxLayout()
-        size.addWidget(self.width_spin)
-        size.addWidget(QLabel("x"))
-        size.addWidget(self.height_spin)
-        form.addRow("pane size (px)", size)
-        self.camera_combo = QComboBox(self)
-        from memorytalker.render import CAMERA_PRESETS
-
-        for name, preset in CAMERA_PRESETS.items():
-            self.camera_combo.addItem(preset.title, name)
-        self.camera_combo.setCurrentIndex(max(0, self.camera_combo.findData(window.camera)))
-        form.addRow("camera", self.camera_combo)
-        self.bar = QProgressBar(self)
-        self.bar.setRange(0, 1)
-        self.status = QLabel("", self)
-        buttons = QDialogButtonBox(self)
-        self.export_btn = buttons.addButton("Export", QDialogButtonBox.ButtonRole.AcceptRole)
-        self.cancel_btn = buttons.addButton(QDialogButtonBox.StandardButton.Cancel)
-        self.export_btn.clicked.connect(self.start)
-        self.cancel_btn.clicked.connect(self.cancel)
-        lay = QVBoxLayout(self)
-        lay.addLayout(form)
-        lay.addWidget(self.bar)
-        lay.addWidget(self.status)
-        lay.addWidget(buttons)
-
-    def _browse(self) -> None:
-        path, _ = QFileDialog.getSaveFileName(self, "Export comparison", self.path_edit.text(),
-                                              "Video (*.mp4 *.mov *.mkv)")
-        if path:
-            self.path_edit.setText(path)
-
-    @property
-    def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    def start(self) -> None:
-        """Start ``export_video`` on the panes' results in a worker thread."""
-        if self.running:
-            return
-        from memorytalker.progress import CallbackProgress
-
-        w = self.window_
-        results, labels = w.export_items()
-        tri = w.triangles()
-        main = w.session
-        out = Path(self.path_edit.text()).expanduser()
-        opts = dict(width=self.width_spin.value(), height=self.height_spin.value(),
-                    camera=self.camera_combo.currentData(), labels=labels)
-        audio_path = w.panes[0].audio_path if w.panes else None
-        wav = getattr(main, "audio", None)
-        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-        self._progress = CallbackProgress(self._signals.progress.emit, min_interval=0.1)
-        progress, signals = self._progress, self._signals
-
-        def work() -> None:
-            from memorytalker import export
-
-            try:
-                if tri is None:
-                    raise MemoryTalkerError("the checkpoint has no mesh triangles to render")
-                path = export.export_video(results, out, np.asarray(tri), audio=wav,
-                                           progress=progress, **opts)
-                signals.finished.emit(path, f"wrote {path}")
-            except MemoryTalkerError as err:
-                signals.finished.emit(None, str(err))
-            except Exception as err:  # noqa: BLE001 - shown, never crashes the app
-                log.exception("comparison export failed")
-                signals.finished.emit(None, f"export failed: {type(err).__name__}: {err}")
-
-        log.info("exporting %d panes (%s) to %s, audio of %s", len(results), ", ".join(labels),
-                 out, audio_path)
-        self.export_btn.setEnabled(False)
-        self.status.setText("rendering...")
-        self._thread = threading.Thread(target=work, name="compare-export", daemon=True)
-        self._thread.start()
-
-    def cancel(self) -> None:
-        if self.running and self._progress is not None:
-            self._progress.cancel()
-            self.status.setText("cancelling...")
-        else:
-            self.reject()
-
-    def _on_progress(self, done: int, total: int, label: str) -> None:
-        self.bar.setRange(0, max(1, total))
-        self.bar.setValue(done)
-        self.status.setText(f"{label}: {done}/{total}")
-
-    def _on_finished(self, path, message: str) -> None:
-        self.export_btn.setEnabled(True)
-        self.status.setText(message)
-        if path is not None:
-            self.output_path = Path(path)
-            log.info("%s", message)
-            self.accept()
-        else:
-            self.error = message
-            log.warning("comparison export: %s", message)
-
-    def reject(self) -> None:
-        if self.running and self._progress is not None:
-            self._progress.cancel()
-            self._thread.join(10.0)
-        super().reject()
 
 
 class _DatasetPicker(QDialog):
@@ -719,9 +577,9 @@ class CompareWindow(QWidget):
         tri = getattr(eng, "triangles", None)
         return None if tri is None else np.asarray(tri)
 
-    def export_items(self) -> tuple[list[Any], list[str]]:
-        """(results, labels) for :func:`memorytalker.export.export_video`, pane order."""
-        return [p.result for p in self.panes], [p.name for p in self.panes]
+    def export_items(self) -> list[tuple[str, Any]]:
+        """``[(pane name, result), ...]`` in pane order (the comparison export's items)."""
+        return [(p.name, p.result) for p in self.panes]
 
     def _free(self, needed: int = 1) -> bool:
         if len(self.panes) + needed > MAX_PANES:
@@ -901,11 +759,17 @@ class CompareWindow(QWidget):
             self.add_dataset_sequence(dlg.root_edit.text(), dlg.split_combo.currentText(),
                                       dlg.seq_combo.currentText(), dataset=dlg.dataset)
 
-    def export_dialog(self) -> CompareExportDialog | None:
+    def export_dialog(self) -> ExportDialog | None:
+        """Open the (non-modal) export dialog for the panes side by side, pane order."""
+        from app.export_dialog import ExportDialog
+
         if len(self.panes) < 1:
             self._error("nothing to export")
             return None
-        dlg = CompareExportDialog(self, folder=self._last_dir)
+        dlg = ExportDialog(self.session, self, items=self.export_items, folder=self._last_dir,
+                           file_name="comparison.mp4", camera=self.camera, pane_size=(480, 480),
+                           side_by_side=True, triangles=self.triangles,
+                           title="Export comparison")
         dlg.show()
         self._export = dlg
         return dlg
@@ -1053,9 +917,7 @@ class CompareWindow(QWidget):
         if self._closed:
             return
         self._closed = True
-        for u in self._unsub:
-            u()
-        self._unsub = []
+        unsubscribe_all(self._unsub)
         if self._internals is not None:
             self._internals.detach()
         for w in self.widgets:

@@ -1,11 +1,12 @@
-"""Export dialog: render the session's current result to an mp4 off the GUI thread.
+"""Export dialog: render one clip, or several side by side, to an mp4 off the GUI thread.
 
-The dialog snapshots the current :class:`~memorytalker.inference.InferenceResult` (with the
-overrides in effect), the audio and the camera, then runs
-:func:`memorytalker.export.export_video` in a worker thread with a
-:class:`~memorytalker.progress.CallbackProgress`; the progress bar follows it and Cancel sets
-its cancel event (the export then removes its partial output). A ``run.json`` sidecar is
-written next to the video so the figure can be re-made.
+:class:`ExportDialog` serves both the main window's "Export Video" (Ctrl+E; the session's
+current result, with the overrides in effect) and the comparison window's "Export comparison"
+(the panes side by side). It takes the items to render as ``(name, InferenceResult)`` pairs,
+read when the export starts, and runs :func:`memorytalker.export.export_video` in a worker
+thread with a :class:`~memorytalker.progress.CallbackProgress`; the progress bar follows it
+and Cancel sets its cancel event (the export then removes its partial output). A single-clip
+export also writes a ``run.json`` sidecar next to the video so the figure can be re-made.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import logging
 import os
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Sequence, Union
 
 import numpy as np
 from PySide6.QtCore import QObject, Signal
@@ -26,6 +27,11 @@ from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
 
+ExportItem = tuple[str, Any]
+"""``(name, result)``: the pane label and an InferenceResult (or any result with
+``vertices`` (T, V, 3) m, ``template`` (V, 3) m and ``fps``)."""
+ExportItems = Union[Sequence[ExportItem], Callable[[], Sequence[ExportItem]]]
+
 
 class _Signals(QObject):
     progress = Signal(int, int, str)
@@ -33,13 +39,43 @@ class _Signals(QObject):
 
 
 class ExportDialog(QDialog):
-    """Options + progress + cancel for one video export of ``session``'s current result."""
+    """Options + progress + cancel for one video export.
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *, folder: str = ".",
-                 camera: str = "front") -> None:
+    Args:
+        session: the main Session: its ``audio`` ((N,) float32, 16 kHz) becomes the sound
+            track, its ``engine`` gives the mesh triangles (unless ``triangles`` is given) and
+            the checkpoint named in the ``run.json`` sidecar.
+        parent: the parent widget (its status bar, if any, shows the result).
+        items: the clips to render, ``[(name, result), ...]`` in pane order, or a callable
+            returning them when the export starts. ``None``: the session's current result,
+            named after its audio file.
+        folder: the default output folder.
+        file_name: the default output file name (``<audio stem>.mp4`` if ``None``).
+        camera: the initial camera preset name (see ``memorytalker.render.CAMERA_PRESETS``).
+        pane_size: the initial ``(width, height)`` of a pane in pixels.
+        side_by_side: several panes with their names drawn above them (size limited to
+            1920 x 1080 per pane, no internals options, no sidecar); ``None``: true when
+            ``items`` is a list of more than one item.
+        triangles: a callable returning the (F, 3) triangles to render with (default: the
+            session engine's).
+        title: the window title.
+    """
+
+    def __init__(self, session: Any, parent: QWidget | None = None, *,
+                 items: ExportItems | None = None, folder: str = ".",
+                 file_name: str | None = None, camera: str = "front",
+                 pane_size: tuple[int, int] = (720, 640), side_by_side: bool | None = None,
+                 triangles: Callable[[], np.ndarray | None] | None = None,
+                 title: str = "Export video") -> None:
         super().__init__(parent)
-        self.setWindowTitle("Export video")
+        self.setWindowTitle(title)
         self.session = session
+        self.items = items
+        self.side_by_side = (side_by_side if side_by_side is not None
+                             else not callable(items) and items is not None and len(items) > 1)
+        self._triangles = triangles
+        self._title = title
+        self._tag = "comparison export" if self.side_by_side else "export"
         self.output_path: Path | None = None
         self.error: str | None = None
         self._thread: threading.Thread | None = None
@@ -48,40 +84,39 @@ class ExportDialog(QDialog):
         self._signals.progress.connect(self._on_progress)
         self._signals.finished.connect(self._on_finished)
 
-        stem = Path(session.audio_path).stem if session.audio_path else "clip"
+        if file_name is None:
+            audio_path = getattr(session, "audio_path", None)
+            file_name = f"{Path(audio_path).stem if audio_path else 'clip'}.mp4"
+        max_w, max_h = (1920, 1080) if self.side_by_side else (3840, 2160)
         form = QFormLayout()
         row = QHBoxLayout()
-        self.path_edit = QLineEdit(str(Path(folder) / f"{stem}.mp4"), self)
+        self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
         browse = QPushButton("...", self)
         browse.clicked.connect(self._browse)
         row.addWidget(self.path_edit, 1)
         row.addWidget(browse)
         form.addRow("output", row)
-        self.width_spin = QSpinBox(self)
-        self.width_spin.setRange(64, 3840)
-        self.width_spin.setSingleStep(2)
-        self.width_spin.setValue(720)
-        self.height_spin = QSpinBox(self)
-        self.height_spin.setRange(64, 2160)
-        self.height_spin.setSingleStep(2)
-        self.height_spin.setValue(640)
+        self.width_spin = self._size_spin(max_w, pane_size[0])
+        self.height_spin = self._size_spin(max_h, pane_size[1])
         size = QHBoxLayout()
         size.addWidget(self.width_spin)
         size.addWidget(QLabel("x"))
         size.addWidget(self.height_spin)
-        form.addRow("size (px)", size)
+        form.addRow("pane size (px)" if self.side_by_side else "size (px)", size)
         self.camera_combo = QComboBox(self)
         from memorytalker.render import CAMERA_PRESETS
 
         for name, preset in CAMERA_PRESETS.items():
             self.camera_combo.addItem(preset.title, name)
-        i = self.camera_combo.findData(camera)
-        self.camera_combo.setCurrentIndex(max(0, i))
+        self.camera_combo.setCurrentIndex(max(0, self.camera_combo.findData(camera)))
         form.addRow("camera", self.camera_combo)
-        self.strip_box = QCheckBox("key address + style strip under the face", self)
-        form.addRow("internals", self.strip_box)
-        self.disp_box = QCheckBox("colour by displacement", self)
-        form.addRow("", self.disp_box)
+        self.strip_box: QCheckBox | None = None
+        self.disp_box: QCheckBox | None = None
+        if not self.side_by_side:
+            self.strip_box = QCheckBox("key address + style strip under the face", self)
+            form.addRow("internals", self.strip_box)
+            self.disp_box = QCheckBox("colour by displacement", self)
+            form.addRow("", self.disp_box)
         self.bar = QProgressBar(self)
         self.bar.setRange(0, 1)
         self.bar.setValue(0)
@@ -97,8 +132,15 @@ class ExportDialog(QDialog):
         lay.addWidget(self.status)
         lay.addWidget(self.buttons)
 
+    def _size_spin(self, maximum: int, value: int) -> QSpinBox:
+        spin = QSpinBox(self)
+        spin.setRange(64, maximum)
+        spin.setSingleStep(2)
+        spin.setValue(value)
+        return spin
+
     def _browse(self) -> None:
-        path, _ = QFileDialog.getSaveFileName(self, "Export video", self.path_edit.text(),
+        path, _ = QFileDialog.getSaveFileName(self, self._title, self.path_edit.text(),
                                               "Video (*.mp4 *.mov *.mkv)")
         if path:
             self.path_edit.setText(path)
@@ -107,6 +149,31 @@ class ExportDialog(QDialog):
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    def _current_items(self) -> list[ExportItem]:
+        if self.items is None:
+            s = self.session
+            stem = Path(s.audio_path).stem if s.audio_path else "clip"
+            return [] if s.result is None else [(stem, s.result)]
+        return list(self.items() if callable(self.items) else self.items)
+
+    def _options(self, first: Any) -> dict[str, Any]:
+        """Keyword options for ``export_video`` from the widgets; ``first``: the first result."""
+        opts: dict[str, Any] = dict(width=self.width_spin.value(), height=self.height_spin.value(),
+                                    camera=self.camera_combo.currentData())
+        if self.side_by_side:
+            return opts
+        opts.update(internals_strip=self.strip_box.isChecked(), scalars=self.disp_box.isChecked())
+        if opts["camera"] == "mouth":
+            try:
+                from memorytalker.face import load_face_asset
+
+                asset = load_face_asset()
+                if asset.neutral.shape == first.template.shape:
+                    opts["mouth_center"] = np.asarray(first.template)[asset.lip_indices].mean(0)
+            except Exception:  # noqa: BLE001
+                pass
+        return opts
+
     def start(self) -> None:
         """Start the export in a worker thread (no-op while one runs)."""
         if self.running:
@@ -114,31 +181,29 @@ class ExportDialog(QDialog):
         from memorytalker.progress import CallbackProgress
 
         s = self.session
-        result, wav, engine = s.result, s.audio, s.engine
-        if result is None or engine is None:
+        engine = getattr(s, "engine", None)
+        items = self._current_items()
+        if not items or (self._triangles is None and engine is None):
             self.status.setText("nothing to export")
             return
+        names = [name for name, _ in items]
+        results = [result for _, result in items]
+        if self._triangles is not None:
+            tri = self._triangles()
+        else:
+            tri = getattr(engine, "triangles", None)
         out = Path(self.path_edit.text()).expanduser()
-        tri = getattr(engine, "triangles", None)
-        opts: dict[str, Any] = dict(width=self.width_spin.value(), height=self.height_spin.value(),
-                                    camera=self.camera_combo.currentData(),
-                                    internals_strip=self.strip_box.isChecked(),
-                                    scalars=self.disp_box.isChecked())
-        if opts["camera"] == "mouth":
-            try:
-                from memorytalker.face import load_face_asset
-
-                asset = load_face_asset()
-                if asset.neutral.shape == result.template.shape:
-                    opts["mouth_center"] = np.asarray(result.template)[asset.lip_indices].mean(0)
-            except Exception:  # noqa: BLE001
-                pass
+        opts = self._options(results[0])
+        if self.side_by_side:
+            opts["labels"] = names
+        payload: Any = results if self.side_by_side else results[0]
+        wav = getattr(s, "audio", None)
+        audio_path = getattr(s, "audio_path", None)
+        run_json = not self.side_by_side
         # no X render window off the GUI thread: the export renders through EGL
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
         self._progress = CallbackProgress(self._signals.progress.emit, min_interval=0.1)
-        progress = self._progress
-        signals = self._signals
-        audio_path = s.audio_path
+        progress, signals, tag = self._progress, self._signals, self._tag
 
         def work() -> None:
             from memorytalker import export
@@ -146,28 +211,33 @@ class ExportDialog(QDialog):
             try:
                 if tri is None:
                     raise MemoryTalkerError("the checkpoint has no mesh triangles to render")
-                path = export.export_video(result, out, np.asarray(tri), audio=wav,
+                path = export.export_video(payload, out, np.asarray(tri), audio=wav,
                                            progress=progress, **opts)
-                sidecar = path.with_suffix(".run.json")
-                from memorytalker.audio import sha256_of_audio
+                if run_json:
+                    from memorytalker.audio import sha256_of_audio
 
-                export.write_run_json(
-                    sidecar, checkpoint_sha256=engine.checkpoint_sha256,
-                    audio_sha256=sha256_of_audio(wav) if wav is not None else None,
-                    overrides=result.overrides, fps=result.fps,
-                    extra={"command": "studio export", "audio": str(audio_path),
-                           "checkpoint": str(engine.checkpoint_path), "outputs": [str(path)],
-                           **{k: v for k, v in opts.items() if k != "mouth_center"}})
+                    first = results[0]
+                    export.write_run_json(
+                        path.with_suffix(".run.json"), checkpoint_sha256=engine.checkpoint_sha256,
+                        audio_sha256=sha256_of_audio(wav) if wav is not None else None,
+                        overrides=first.overrides, fps=first.fps,
+                        extra={"command": "studio export", "audio": str(audio_path),
+                               "checkpoint": str(engine.checkpoint_path), "outputs": [str(path)],
+                               **{k: v for k, v in opts.items() if k != "mouth_center"}})
                 signals.finished.emit(path, f"wrote {path}")
             except MemoryTalkerError as err:
                 signals.finished.emit(None, str(err))
             except Exception as err:  # noqa: BLE001 - shown, never crashes the app
-                log.exception("export failed")
+                log.exception("%s failed", tag)
                 signals.finished.emit(None, f"export failed: {type(err).__name__}: {err}")
 
+        log.info("exporting %d clip(s) (%s) to %s, audio of %s", len(results), ", ".join(names),
+                 out, audio_path)
         self.export_btn.setEnabled(False)
         self.status.setText("rendering...")
-        self._thread = threading.Thread(target=work, name="studio-export", daemon=True)
+        self._thread = threading.Thread(
+            target=work, name="compare-export" if self.side_by_side else "studio-export",
+            daemon=True)
         self._thread.start()
 
     def cancel(self) -> None:
@@ -195,7 +265,7 @@ class ExportDialog(QDialog):
             self.accept()
         else:
             self.error = message
-            log.warning("export: %s", message)
+            log.warning("%s: %s", self._tag, message)
 
     def reject(self) -> None:
         if self.running and self._progress is not None:

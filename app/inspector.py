@@ -32,6 +32,7 @@ from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QPlainTextEdit, Q
                                QVBoxLayout, QWidget)
 
 import app.panels  # noqa: F401,E402  (pyqtgraph colours: white background, black text)
+from app.panels import unsubscribe_all  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -407,9 +408,7 @@ class SlotInspector(QWidget):
         if self._closed:
             return
         self._closed = True
-        for u in self._unsub:
-            u()
-        self._unsub = []
+        unsubscribe_all(self._unsub)
         try:
             self.plotter.close()
         except Exception:  # noqa: BLE001

@@ -96,9 +96,50 @@ class _Panel(QWidget):
         self._unsub.append(self.session.subscribe(event, fn))
 
     def detach(self) -> None:
-        for u in self._unsub:
-            u()
-        self._unsub = []
+        unsubscribe_all(self._unsub)
+
+
+def unsubscribe_all(unsubs: list[Callable[[], None]]) -> None:
+    """Call every unsubscribe function in ``unsubs`` (in order) and empty the list in place."""
+    for u in unsubs:
+        u()
+    unsubs.clear()
+
+
+class _HeatmapPanel(_Panel):
+    """Base of the panels that show the session result as (rows x frames) heatmaps with a
+    playhead: creates ``self.glw``; a subclass adds ``self.heat`` (:class:`_Heatmap`),
+    implements ``_on_result(result)`` and ``_show_frame(result, frame)``, and then calls
+    :meth:`_follow_session`."""
+
+    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
+        super().__init__(session, parent)
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(2, 2, 2, 2)
+        self.glw = pg.GraphicsLayoutWidget(self)
+        lay.addWidget(self.glw)
+
+    def _follow_session(self) -> None:
+        """Subscribe to "result" and "frame"; show the current result if there is one."""
+        self.on("result", self._on_result)
+        self.on("frame", self._on_frame)
+        if self.session.result is not None:
+            self._on_result(self.session.result)
+
+    def _on_result(self, result: Any) -> None:
+        raise NotImplementedError
+
+    def _on_frame(self, frame: int) -> None:
+        r = self.session.result
+        if r is None:
+            return
+        frame = min(frame, r.n_frames - 1)   # a shorter result holds its last frame
+        self.heat.move(frame)
+        self._show_frame(r, frame)
+
+    def _show_frame(self, result: Any, frame: int) -> None:
+        """Update the per-frame views for ``frame`` (already clamped, heatmap moved)."""
+        raise NotImplementedError
 
 
 def _click_to_seek(plot: pg.PlotItem, seek: Callable[[float], None]) -> None:
@@ -360,16 +401,12 @@ class _Heatmap:
 # --------------------------------------------------------------------------------------------
 # Key addresses
 # --------------------------------------------------------------------------------------------
-class KeyAddressPanel(_Panel):
+class KeyAddressPanel(_HeatmapPanel):
     """Key address (slots x frames) heatmap with the playhead, and the current frame's
     key-address vector as bars aligned with the heatmap rows."""
 
     def __init__(self, session: Any, parent: QWidget | None = None) -> None:
         super().__init__(session, parent)
-        lay = QVBoxLayout(self)
-        lay.setContentsMargins(2, 2, 2, 2)
-        self.glw = pg.GraphicsLayoutWidget(self)
-        lay.addWidget(self.glw)
         self.heat = _Heatmap(self.glw, session, "key address  softmax(kappa * logits)  (slot x frame)")
         self.heat.plot.setLabel("bottom", "frame")
         self.bars_plot = self.glw.addPlot(row=0, col=1, title="this frame")
@@ -385,10 +422,7 @@ class KeyAddressPanel(_Panel):
         self.bars = Bars("#3b6ea5", horizontal=True)
         self.bars_plot.addItem(self.bars)
         self._labels: list[str] | None = None
-        self.on("result", self._on_result)
-        self.on("frame", self._on_frame)
-        if session.result is not None:
-            self._on_result(session.result)
+        self._follow_session()
 
     def _on_result(self, result) -> None:
         ka = np.asarray(result.key_address)            # (T, n)
@@ -401,12 +435,7 @@ class KeyAddressPanel(_Panel):
         self.bars_plot.setXRange(0, max(1e-6, float(ka.max())), padding=0.02)
         self._on_frame(self.session.frame)
 
-    def _on_frame(self, frame: int) -> None:
-        r = self.session.result
-        if r is None:
-            return
-        frame = min(frame, r.n_frames - 1)
-        self.heat.move(frame)
+    def _show_frame(self, r: Any, frame: int) -> None:
         self.bars.set(r.key_address[frame])
 
 
@@ -586,16 +615,12 @@ class StylePanel(_Panel):
 # --------------------------------------------------------------------------------------------
 # Retrieved memory features
 # --------------------------------------------------------------------------------------------
-class RetrievedPanel(_Panel):
+class RetrievedPanel(_HeatmapPanel):
     """Retrieved memory features over time (channels x frames), the stylised minus generic
     retrieval, and the current frame's vectors."""
 
     def __init__(self, session: Any, parent: QWidget | None = None) -> None:
         super().__init__(session, parent)
-        lay = QVBoxLayout(self)
-        lay.setContentsMargins(2, 2, 2, 2)
-        self.glw = pg.GraphicsLayoutWidget(self)
-        lay.addWidget(self.glw)
         self.heat = _Heatmap(self.glw, session, "retrieved  (channel x frame)", row=0)
         self.diff = _Heatmap(self.glw, session, "stylised - generic retrieval", DIFF_CMAP, row=1)
         self.diff.plot.setXLink(self.heat.plot)
@@ -608,10 +633,7 @@ class RetrievedPanel(_Panel):
         self.generic_curve = self.vec_plot.plot(pen=pg.mkPen("#999999", width=1), stepMode="center")
         self.curve = self.vec_plot.plot(pen=pg.mkPen("#3b6ea5", width=1.5), stepMode="center")
         self._edges = np.zeros(1)
-        self.on("result", self._on_result)
-        self.on("frame", self._on_frame)
-        if session.result is not None:
-            self._on_result(session.result)
+        self._follow_session()
 
     def _on_result(self, r) -> None:
         ret = np.asarray(r.retrieved)            # (T, c)
@@ -627,12 +649,7 @@ class RetrievedPanel(_Panel):
         self.vec_plot.setYRange(min(0.0, -lim), lim, padding=0.05)
         self._on_frame(self.session.frame)
 
-    def _on_frame(self, frame: int) -> None:
-        r = self.session.result
-        if r is None:
-            return
-        frame = min(frame, r.n_frames - 1)
-        self.heat.move(frame)
+    def _show_frame(self, r: Any, frame: int) -> None:
         self.diff.move(frame)
         self.curve.setData(self._edges, r.retrieved[frame])
         self.generic_curve.setData(self._edges, r.generic_retrieved[frame])
