@@ -116,7 +116,7 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
             "style_weights_mean": np.mean(rec["weights"], axis=0).round(4).tolist(),
             "mouth_amplitude_pred_mm": 1e3 * float(np.mean(rec["amp_pred"])) if rec["amp_pred"] else None,
             "mouth_amplitude_gt_mm": 1e3 * float(np.mean(rec["amp_gt"])) if rec["amp_gt"] else None,
-            "true_style": true_style.get("style") if isinstance(true_style, dict) else None,
+            "true_style": dict(true_style["style"]) if "style" in true_style else None,
         }
     results["speakers"] = speakers
     if lip_gap_pairs is not None:
@@ -177,6 +177,15 @@ def run_eval(args) -> int:
         if "mouth_amplitude_r" in r:
             extra.append(f"{name}: Pearson r (mouth-opening amplitude, pred vs GT, per utterance) = "
                          f"{r['mouth_amplitude_r']:.3f}; mode {r['mode']}")
+    for name, r in rows.items():
+        extra.append(f"{name}: style per speaker (true amplitude style -> predicted scale, mean w_s, "
+                     "mouth-opening amplitude pred/GT):")
+        for subj, sp in r["speakers"].items():
+            true = (sp.get("true_style") or {}).get("amplitude")
+            amp = ("" if sp["mouth_amplitude_pred_mm"] is None else
+                   f", {sp['mouth_amplitude_pred_mm']:.1f}/{sp['mouth_amplitude_gt_mm']:.1f} mm")
+            extra.append(f"    {subj}: {'-' if true is None else f'{true:.2f}'} -> scale "
+                         f"{sp['style_scale_mean']:.2f}, mean w {np.mean(sp['style_weights_mean']):.2f}{amp}")
     text = table + "\n" + "\n".join(extra)
     print(text)
     if args.markdown:

@@ -21,3 +21,4 @@ $MT eval --data data/synth --split test --no-progress \
   --oracle --markdown runs/table.md --json runs/table.json
 mkdir -p assets/checkpoints
 cp runs/default/stage2/best.safetensors assets/checkpoints/default.safetensors
+.venv/bin/python scripts/model_card.py runs/table.md > assets/checkpoints/MODEL_CARD.md
