@@ -23,13 +23,13 @@ from app.actions import ActionRegistry
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
 from app.view3d import FaceView, _camera_presets
+from memorytalker.audio import AUDIO_SUFFIXES
 
 log = logging.getLogger(__name__)
 
 AUDIO_FILTER = "Audio (*.wav *.flac *.mp3 *.ogg *.oga *.aif *.aiff);;All files (*)"
 CKPT_FILTER = "Checkpoints (*.safetensors);;All files (*)"
 TEMPLATE_FILTER = "Templates (*.npy *.obj *.ply);;All files (*)"
-AUDIO_SUFFIXES = {".wav", ".flac", ".mp3", ".ogg", ".oga", ".aif", ".aiff"}
 TEMPLATE_SUFFIXES = {".npy", ".obj", ".ply"}
 MAX_RECENT = 8
 TICK_MS = 8     # the playback timer; frames change at the clip's fps, renders only then

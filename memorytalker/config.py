@@ -15,7 +15,6 @@ from typing import Any
 
 from memorytalker.errors import MemoryTalkerError
 
-WHISPER_TINY_SHA256: str | None = None  # pinned by memorytalker.backbones.whisper
 
 
 @dataclass
@@ -64,6 +63,8 @@ class ModelConfig:
     teacher_forcing: bool = True     # stage-1 second decoder pass with E_m(gt)
     head: str = "phone"              # "phone" (trained as phone recogniser) | "motion" (release)
     no_memory: bool = False          # ablation: decoder on text features only
+    text_dropout: float = 0.0        # stage-1 training: drop f_txt from the decoder for this
+                                     # share of clips, so that motion must come from the memory
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     style: StyleEncoderConfig = field(default_factory=StyleEncoderConfig)
     slot_labels: list[str] | None = None

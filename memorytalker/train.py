@@ -257,7 +257,10 @@ def _torch_modules():
         def forward(self, batch: Batch):
             m = self.model
             content = m.content(batch.hidden)
-            out = m.decode(content, None, padding_mask=~batch.mask)
+            keep = None
+            if m.cfg.text_dropout > 0:
+                keep = (torch.rand(batch.hidden.shape[0], device=batch.hidden.device) >= m.cfg.text_dropout).float()
+            out = m.decode(content, None, padding_mask=~batch.mask, text_keep=keep)
             pred, gt = out.offsets, batch.offsets
             weights = {"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
                        "mem": self.tc.weight_mem, "align": self.tc.weight_align}

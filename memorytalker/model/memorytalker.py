@@ -93,7 +93,8 @@ class MemoryTalker(nn.Module):
     # -- decode --------------------------------------------------------------------------
     def decode(self, content: ContentOutput, weights: torch.Tensor | None = None,
                padding_mask: torch.Tensor | None = None,
-               recalled: torch.Tensor | None = None) -> DecodeOutput:
+               recalled: torch.Tensor | None = None,
+               text_keep: torch.Tensor | None = None) -> DecodeOutput:
         """Stylise the memory with ``weights`` (B, n) (None = generic stage-1 memory), recall
         with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
         teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
@@ -107,13 +108,17 @@ class MemoryTalker(nn.Module):
                 if weights is not None:
                     memory = MotionMemory.stylise(memory, weights)
                 recalled = MotionMemory.recall(frames.key_address, memory)
-        fused = self.ppe(self.fuse(torch.cat([frames.text_features, recalled], dim=-1)))
+        text, text_full = frames.text_features, content.text_features
+        if text_keep is not None:  # (B,) 0/1: training-time text dropout (config.text_dropout)
+            text = text * text_keep[:, None, None]
+            text_full = text_full * text_keep[:, None, None]
+        fused = self.ppe(self.fuse(torch.cat([text, recalled], dim=-1)))
         b, t = fused.shape[:2]
         window = self.cfg.max_frames
         if padding_mask is None and t > window:
-            out = self._decode_windows(fused, content.text_features, window)
+            out = self._decode_windows(fused, text_full, window)
         else:
-            out = self._decode_span(fused, content.text_features, padding_mask)
+            out = self._decode_span(fused, text_full, padding_mask)
         return DecodeOutput(out.reshape(b, t, -1, 3), recalled)
 
     def _decode_span(self, fused, text, padding_mask=None):
