@@ -119,3 +119,18 @@ def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: floa
         pickle.dump(templates, f)
     np.save(root / "lips.npy", np.arange(min(6, n_vertices)))
     return root
+
+
+def uv_sphere(nu: int = 24, nv: int = 16, r: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """A small UV sphere for render/export tests: (V, 3) float32 metres, (F, 3) int32 triangles."""
+    th = np.linspace(0.0, np.pi, nv)
+    ph = np.linspace(0.0, 2 * np.pi, nu, endpoint=False)
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    v = np.stack([r * np.sin(t) * np.cos(p), r * np.cos(t), r * np.sin(t) * np.sin(p)], -1)
+    faces = []
+    for i in range(nv - 1):
+        for j in range(nu):
+            a, b = i * nu + j, i * nu + (j + 1) % nu
+            c, d = (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu
+            faces += [[a, b, c], [b, d, c]]
+    return v.reshape(-1, 3).astype(np.float32), np.asarray(faces, dtype=np.int32)

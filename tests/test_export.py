@@ -13,6 +13,7 @@ import wave
 from pathlib import Path
 
 import numpy as np
+from memorytalker.testing import uv_sphere as _uv_sphere
 import pytest
 
 from memorytalker import export, render
@@ -26,17 +27,7 @@ SR = 16000
 # -- helpers (small, self-contained) ----------------------------------------------------------
 
 def uv_sphere(nu: int = 20, nv: int = 12, r: float = 0.1):
-    th = np.linspace(0.0, np.pi, nv)
-    ph = np.linspace(0.0, 2 * np.pi, nu, endpoint=False)
-    t, p = np.meshgrid(th, ph, indexing="ij")
-    v = np.stack([r * np.sin(t) * np.cos(p), r * np.cos(t), r * np.sin(t) * np.sin(p)], -1)
-    faces = []
-    for i in range(nv - 1):
-        for j in range(nu):
-            a, b = i * nu + j, i * nu + (j + 1) % nu
-            c, d = (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu
-            faces += [[a, b, c], [b, d, c]]
-    return v.reshape(-1, 3).astype(np.float32), np.asarray(faces, dtype=np.int32)
+    return _uv_sphere(nu, nv, r)
 
 
 def make_result(t: int = 15, fps: float = 30.0, n_slots: int = 6, seed: int = 0,

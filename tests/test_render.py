@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from memorytalker.testing import uv_sphere
 import pytest
 
 from memorytalker import render
@@ -13,19 +14,6 @@ from memorytalker.inference import InferenceResult, Overrides
 from memorytalker.progress import CallbackProgress, Cancelled
 
 
-def uv_sphere(nu: int = 24, nv: int = 16, r: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """A closed-ish UV sphere: (V, 3) float32 metres, (F, 3) int32 outward-facing triangles."""
-    th = np.linspace(0.0, np.pi, nv)
-    ph = np.linspace(0.0, 2 * np.pi, nu, endpoint=False)
-    t, p = np.meshgrid(th, ph, indexing="ij")
-    v = np.stack([r * np.sin(t) * np.cos(p), r * np.cos(t), r * np.sin(t) * np.sin(p)], -1)
-    faces = []
-    for i in range(nv - 1):
-        for j in range(nu):
-            a, b = i * nu + j, i * nu + (j + 1) % nu
-            c, d = (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu
-            faces += [[a, b, c], [b, d, c]]
-    return v.reshape(-1, 3).astype(np.float32), np.asarray(faces, dtype=np.int32)
 
 
 def make_result(verts: np.ndarray, template: np.ndarray, n_slots: int = 6, fps: float = 30.0,
