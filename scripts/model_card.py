@@ -1,6 +1,8 @@
 """Write the default checkpoint's model card around the table `memorytalker eval` printed.
 
     .venv/bin/python scripts/model_card.py runs/table.md > assets/checkpoints/MODEL_CARD.md
+
+The findings section (targets, what was tried) is hand-written in model_card_findings.md.
 """
 
 from __future__ import annotations
@@ -67,6 +69,9 @@ style weights fitted to that speaker's ground truth (a ceiling for stylising the
 {json.dumps(cfg, indent=1)}
 ```
 """)
+    findings = Path(__file__).with_name("model_card_findings.md")
+    if findings.exists():  # hand-written analysis of the measured figures
+        print(findings.read_text().rstrip())
 
 
 if __name__ == "__main__":
