@@ -24,7 +24,6 @@ changes. "Export comparison" renders the panes side by side with
 from __future__ import annotations
 
 import logging
-from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
@@ -41,6 +40,7 @@ from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBo
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.panels import unsubscribe_all
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.events import Observable
 
 if TYPE_CHECKING:
     from app.export_dialog import ExportDialog
@@ -107,7 +107,7 @@ class ErrorTrack:
         return self.per_vertex_mm[i], float(self.lve[i]), float(self.fve[i])
 
 
-class PaneModel:
+class PaneModel(Observable):
     """What one pane shows; observed like a Session by FaceView and the panels.
 
     ``frame`` is the main session's frame clamped to this pane's length (it holds its last
@@ -123,10 +123,13 @@ class PaneModel:
         features: the ClipFeatures the result was decoded from (for re-decoding).
     """
 
+    EVENT_NAMES = PANE_EVENTS
+
     def __init__(self, main: Any, name: str, result: Any, engine: Any, *, kind: str,
                  errors: ErrorTrack | None = None, features: Any = None,
                  overrides: Any = None, audio_path: Path | None = None,
                  audio: np.ndarray | None = None) -> None:
+        super().__init__()
         self.main = main
         self.name = name
         self.kind = kind
@@ -138,23 +141,7 @@ class PaneModel:
         self.audio_path = audio_path
         self.audio = audio
         self.frame = 0
-        self._listeners: dict[str, list[Callable[[Any], None]]] = defaultdict(list)
         self.sync(getattr(main, "frame", 0), emit=False)
-
-    # -- observer --------------------------------------------------------------------------
-    def subscribe(self, event: str, callback: Callable[[Any], None]) -> Callable[[], None]:
-        if event not in PANE_EVENTS:
-            raise ValueError(f"unknown pane event {event!r}")
-        self._listeners[event].append(callback)
-        return lambda: (self._listeners[event].remove(callback)
-                        if callback in self._listeners[event] else None)
-
-    def emit(self, event: str, arg: Any = None) -> None:
-        for cb in list(self._listeners.get(event, ())):
-            try:
-                cb(arg)
-            except Exception:  # noqa: BLE001 - one broken view must not break the others
-                log.exception("pane listener for %r failed", event)
 
     # -- session-like surface --------------------------------------------------------------
     @property

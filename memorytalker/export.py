@@ -620,20 +620,16 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
     try:
         with _atomic_dir(dest, prefix, suffix) as tmp:
             progress.start(n, f"Writing {fmt.upper()} frames")
+            # the face block is the same for every frame: format it once
             if fmt == "obj":
-                faces_text = _obj_faces(tri)
-                for t in range(n):
-                    progress.check()
-                    write_obj(tmp / _frame_name(prefix, t, n, suffix), verts[t], tri,
-                              _faces_text=faces_text, comment=f"MemoryTalker frame {t}")
-                    progress.advance()
+                write, faces = write_obj, {"_faces_text": _obj_faces(tri)}
             else:
-                faces_bytes = _ply_faces(tri)
-                for t in range(n):
-                    progress.check()
-                    write_ply(tmp / _frame_name(prefix, t, n, suffix), verts[t], tri,
-                              _faces_bytes=faces_bytes, comment=f"MemoryTalker frame {t}")
-                    progress.advance()
+                write, faces = write_ply, {"_faces_bytes": _ply_faces(tri)}
+            for t in range(n):
+                progress.check()
+                write(tmp / _frame_name(prefix, t, n, suffix), verts[t], tri, **faces,
+                      comment=f"MemoryTalker frame {t}")
+                progress.advance()
     finally:
         progress.close()
     return dest

@@ -46,13 +46,13 @@ import math
 import threading
 import time
 import traceback
-from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from memorytalker.events import Observable
 from memorytalker.errors import MemoryTalkerError, TemplateError
 
 log = logging.getLogger(__name__)
@@ -282,7 +282,7 @@ def load_template(path: str | Path) -> np.ndarray:
 
 
 # -- the session ---------------------------------------------------------------------------------
-class Session:
+class Session(Observable):
     """The state and commands of one debugging session (see the module docstring).
 
     Args:
@@ -291,12 +291,14 @@ class Session:
         engine: an already loaded Engine (optional).
     """
 
+    EVENT_NAMES = EVENTS
+
     def __init__(self, runner: Runner | None = None, clock: Clock | None = None,
                  engine: Any = None) -> None:
+        super().__init__()
         from memorytalker.inference import Overrides
 
         self.runner: Runner = runner or SyncRunner()
-        self._listeners: dict[str, list[Callable[..., None]]] = defaultdict(list)
         self.engine = engine
         self.audio: np.ndarray | None = None          # (N,) float32 at 16 kHz
         self.audio_path: Path | None = None
@@ -327,21 +329,6 @@ class Session:
         self._decode_wanted: tuple | None = None
         self._busy = 0
         self.timings: dict[str, float] = {}
-
-    # -- observer ----------------------------------------------------------------------------
-    def subscribe(self, event: str, callback: Callable[..., None]) -> Callable[[], None]:
-        """Call ``callback(arg)`` on ``event``; returns a function that unsubscribes."""
-        if event not in EVENTS:
-            raise ValueError(f"unknown session event {event!r}; one of {', '.join(EVENTS)}")
-        self._listeners[event].append(callback)
-        return lambda: self._listeners[event].remove(callback) if callback in self._listeners[event] else None
-
-    def emit(self, event: str, arg: Any = None) -> None:
-        for cb in list(self._listeners.get(event, ())):
-            try:
-                cb(arg)
-            except Exception:  # noqa: BLE001 - one broken view must not break the session
-                log.exception("session listener for %r failed", event)
 
     # -- derived -----------------------------------------------------------------------------
     @property
