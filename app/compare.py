@@ -1,8 +1,8 @@
 """Side-by-side comparison: 2-4 panes on ONE clock with linked cameras.
 
-The main :class:`memorytalker.session.Session` owns the clock: its ``frame`` event moves
+The main :class:`memorytalker.studio.session.Session` owns the clock: its ``frame`` event moves
 every pane to the same frame index (a shorter source holds its last frame, see
-:func:`memorytalker.compare.frame_of`). Pane 0 always shows the main session's current
+:func:`memorytalker.studio.compare.frame_of`). Pane 0 always shows the main session's current
 result (it follows override changes); the other panes come from
 
 * another audio clip (encoded + decoded with the main engine off the GUI thread),
@@ -18,7 +18,7 @@ one VTK camera object; an interaction in one pane re-renders the others.
 
 Meshes that do not match the main pane's topology are refused with a dialog and nothing
 changes. "Export comparison" renders the panes side by side with
-:func:`memorytalker.export.export_video` in a worker thread (progress + cancel).
+:func:`memorytalker.media.export.export_video` in a worker thread (progress + cancel).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBo
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.panels import unsubscribe_all
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.events import Observable
+from memorytalker.utils.events import Observable
 
 if TYPE_CHECKING:
     from app.export_dialog import ExportDialog
@@ -78,7 +78,7 @@ class ErrorTrack:
 
     ``per_vertex_mm`` (T, V) float32 ``1000 * ||pred[t, v] - gt[t, v]||`` over the common
     prefix ``T = min(T_pred, T_gt)``; ``lve`` / ``fve`` (T,) running LVE / FVE in m^2 over
-    frames ``0..t`` (the same definitions as :func:`memorytalker.compare.live_errors`;
+    frames ``0..t`` (the same definitions as :func:`memorytalker.studio.compare.live_errors`;
     ``lve`` is NaN without lip indices).
     """
 
@@ -201,7 +201,7 @@ def _lip_indices_for(n_vertices: int, dataset: Any = None) -> np.ndarray | None:
         except Exception:  # noqa: BLE001 - no lip set: LVE is n/a
             pass
     try:
-        from memorytalker.face import load_face_asset
+        from memorytalker.media.face import load_face_asset
 
         asset = load_face_asset()
         if asset.neutral.shape[0] == n_vertices:
@@ -514,7 +514,7 @@ class CompareWindow(QWidget):
         return f"main: {Path(p).name}" if p else "main"
 
     def _overrides(self, **kw) -> Any:
-        from memorytalker.inference import Overrides
+        from memorytalker.model.inference import Overrides
 
         return Overrides(**kw)
 
@@ -579,7 +579,7 @@ class CompareWindow(QWidget):
 
     def _check_topology(self, name: str, engine: Any, result: Any) -> None:
         """TemplateError (shown as a dialog, nothing changed) if the mesh differs."""
-        from memorytalker.compare import check_same_topology
+        from memorytalker.studio.compare import check_same_topology
 
         ref = self.panes[0]
         check_same_topology({ref.name: _topology(ref.engine, ref.result),
@@ -617,7 +617,7 @@ class CompareWindow(QWidget):
     def add_audio(self, path: str | Path, overrides: Any = None) -> None:
         """Another clip (speaker A vs B) with the main engine; encode+decode off the GUI
         thread. ``overrides`` default: none (the clip's own predicted style)."""
-        from memorytalker.audio import load_audio
+        from memorytalker.media.audio import load_audio
 
         if not self._free():
             return
@@ -657,7 +657,7 @@ class CompareWindow(QWidget):
 
     def add_checkpoint(self, path: str | Path) -> None:
         """The main clip through another checkpoint (loaded + encoded off the GUI thread)."""
-        from memorytalker.inference import Engine
+        from memorytalker.model.inference import Engine
 
         if not self._free():
             return
@@ -684,7 +684,7 @@ class CompareWindow(QWidget):
                              kind: str = "auto", dataset: Any = None) -> None:
         """Prediction (error colour map, live LVE/FVE) + ground-truth panes of one dataset
         sequence (FaceFormer layout or synthetic corpus), computed off the GUI thread."""
-        from memorytalker.compare import ground_truth_result
+        from memorytalker.studio.compare import ground_truth_result
         from memorytalker.data.datasets import open_dataset
 
         if not self._free(2):

@@ -3,8 +3,8 @@
 :class:`ExportDialog` serves both the main window's "Export Video" (Ctrl+E; the session's
 current result, with the overrides in effect) and the comparison window's "Export comparison"
 (the panes side by side). It takes the items to render as ``(name, InferenceResult)`` pairs,
-read when the export starts, and runs :func:`memorytalker.export.export_video` in a worker
-thread with a :class:`~memorytalker.progress.CallbackProgress`; the progress bar follows it
+read when the export starts, and runs :func:`memorytalker.media.export.export_video` in a worker
+thread with a :class:`~memorytalker.utils.progress.CallbackProgress`; the progress bar follows it
 and Cancel sets its cancel event (the export then removes its partial output). A single-clip
 export also writes a ``run.json`` sidecar next to the video so the figure can be re-made.
 """
@@ -51,7 +51,7 @@ class ExportDialog(QDialog):
             named after its audio file.
         folder: the default output folder.
         file_name: the default output file name (``<audio stem>.mp4`` if ``None``).
-        camera: the initial camera preset name (see ``memorytalker.render.CAMERA_PRESETS``).
+        camera: the initial camera preset name (see ``memorytalker.media.render.CAMERA_PRESETS``).
         pane_size: the initial ``(width, height)`` of a pane in pixels.
         side_by_side: several panes with their names drawn above them (size limited to
             1920 x 1080 per pane, no internals options, no sidecar); ``None``: true when
@@ -104,7 +104,7 @@ class ExportDialog(QDialog):
         size.addWidget(self.height_spin)
         form.addRow("pane size (px)" if self.side_by_side else "size (px)", size)
         self.camera_combo = QComboBox(self)
-        from memorytalker.render import CAMERA_PRESETS
+        from memorytalker.media.render import CAMERA_PRESETS
 
         for name, preset in CAMERA_PRESETS.items():
             self.camera_combo.addItem(preset.title, name)
@@ -165,7 +165,7 @@ class ExportDialog(QDialog):
         opts.update(internals_strip=self.strip_box.isChecked(), scalars=self.disp_box.isChecked())
         if opts["camera"] == "mouth":
             try:
-                from memorytalker.face import load_face_asset
+                from memorytalker.media.face import load_face_asset
 
                 asset = load_face_asset()
                 if asset.neutral.shape == first.template.shape:
@@ -178,7 +178,7 @@ class ExportDialog(QDialog):
         """Start the export in a worker thread (no-op while one runs)."""
         if self.running:
             return
-        from memorytalker.progress import CallbackProgress
+        from memorytalker.utils.progress import CallbackProgress
 
         s = self.session
         engine = getattr(s, "engine", None)
@@ -206,7 +206,7 @@ class ExportDialog(QDialog):
         progress, signals, tag = self._progress, self._signals, self._tag
 
         def work() -> None:
-            from memorytalker import export
+            from memorytalker.media import export
 
             try:
                 if tri is None:
@@ -214,7 +214,7 @@ class ExportDialog(QDialog):
                 path = export.export_video(payload, out, np.asarray(tri), audio=wav,
                                            progress=progress, **opts)
                 if run_json:
-                    from memorytalker.audio import sha256_of_audio
+                    from memorytalker.media.audio import sha256_of_audio
 
                     first = results[0]
                     export.write_run_json(

@@ -11,11 +11,11 @@ box, or call :meth:`SlotInspector.show_slot` from any panel):
 * its style weight ``w_s[k]`` (predicted / used) across the loaded clips: the main clip plus
   whatever ``results_provider`` returns (the comparison panes);
 * what it moves: the mesh the decoder makes from that slot alone
-  (:func:`memorytalker.inspect.slot_alone_mesh`, computed off the GUI thread and cached per
+  (:func:`memorytalker.studio.inspection.slot_alone_mesh`, computed off the GUI thread and cached per
   slot, clip and overrides), in a small 3D view coloured by displacement (mm), with the
   maximum displacement read out.
 
-All analysis lives in :mod:`memorytalker.inspect`; this module only draws it.
+All analysis lives in :mod:`memorytalker.studio.inspection`; this module only draws it.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ class SlotInspector(QWidget):
         aloneReady(int): the slot-alone mesh of that slot is on screen.
     Attributes:
         slot: the inspected slot; activation: (T,) what the curve shows; alone: the
-        current :class:`memorytalker.inspect.SlotMotion` (None while computing).
+        current :class:`memorytalker.studio.inspection.SlotMotion` (None while computing).
     """
 
     slotChanged = Signal(int)
@@ -243,7 +243,7 @@ class SlotInspector(QWidget):
     # -- drawing ---------------------------------------------------------------------------
     def refresh(self) -> None:
         """Redraw everything for the current slot and result; request the alone mesh."""
-        from memorytalker import inspect
+        from memorytalker.studio import inspection as inspect
 
         r = self.session.result
         if r is None or self._closed:
@@ -277,7 +277,7 @@ class SlotInspector(QWidget):
         self._request_alone(slot)
 
     def _draw_weights(self, slot: int) -> None:
-        from memorytalker import inspect
+        from memorytalker.studio import inspection as inspect
 
         ap = self.session.audio_path
         main_name = f"main: {Path(ap).name}" if ap else "main"
@@ -307,7 +307,7 @@ class SlotInspector(QWidget):
         self.weights = weights
 
     def _write_text(self, r: Any, slot: int, segs: list[tuple[int, int]]) -> None:
-        from memorytalker import inspect
+        from memorytalker.studio import inspection as inspect
 
         fps = float(r.fps)
         lines = []
@@ -336,7 +336,7 @@ class SlotInspector(QWidget):
         return (int(slot), id(s.engine), id(s.features), s.result.overrides)
 
     def _request_alone(self, slot: int) -> None:
-        from memorytalker.inspect import slot_alone_mesh
+        from memorytalker.studio.inspection import slot_alone_mesh
 
         key = self._alone_key(slot)
         self._wanted = key
@@ -372,7 +372,7 @@ class SlotInspector(QWidget):
                            done, failed, "slot alone")
 
     def _show_alone(self, motion: Any) -> None:
-        from memorytalker.render import FaceScene
+        from memorytalker.media.render import FaceScene
 
         self.alone = motion
         engine = self.session.engine

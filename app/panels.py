@@ -1,6 +1,6 @@
 """The dockable panels of the studio: transport, waveform, key addresses, style, retrieval, log.
 
-Each panel observes the :class:`memorytalker.session.Session` and calls its command methods.
+Each panel observes the :class:`memorytalker.studio.session.Session` and calls its command methods.
 Static content (heatmaps, the waveform, style bars) is set once per result; per frame a
 panel only moves playhead lines and rewrites one small path or curve, so playback stays cheap
 (no BarGraphItem is rebuilt per frame: bars are one ``QGraphicsPathItem`` path).
@@ -187,7 +187,7 @@ class TransportBar(_Panel):
         row.addWidget(QLabel("speed", self))
         self.speed = QComboBox(self)
         self.speed.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        from memorytalker.session import SPEEDS
+        from memorytalker.studio.session import SPEEDS
 
         for s in SPEEDS:
             self.speed.addItem(f"{s:g}x" + ("" if s == 1.0 else " (silent)"), s)
@@ -329,7 +329,7 @@ class WaveformPanel(_Panel):
         if wav is None:
             return
         if self._mel_cache is None or self._mel_cache[0] != id(wav):
-            from memorytalker.audio import log_mel
+            from memorytalker.media.audio import log_mel
 
             m = log_mel(wav)                       # (F, 80) dB at 100 Hz
             self._mel_cache = (id(wav), m)
@@ -342,7 +342,7 @@ class WaveformPanel(_Panel):
         self.plot.setYRange(-1.0, 1.0, padding=0)
 
     def set_mel(self, on: bool) -> None:
-        """Show the log-mel spectrogram (memorytalker.audio.log_mel) instead of the waveform."""
+        """Show the log-mel spectrogram (memorytalker.media.audio.log_mel) instead of the waveform."""
         if self.mel_box.isChecked() != on:
             self.mel_box.setChecked(on)
             return

@@ -1,4 +1,4 @@
-"""A Qt thread-pool runner for :class:`memorytalker.session.Session`.
+"""A Qt thread-pool runner for :class:`memorytalker.studio.session.Session`.
 
 Jobs run in ``QThreadPool`` worker threads; their ``on_done``/``on_error`` callbacks are
 delivered on the GUI thread through a queued signal, so the session and every widget are only

@@ -1,9 +1,9 @@
 """Speaker map: do per-utterance style features cluster by speaker?
 
 Pick a folder of clips (speaker from the file name, ``A_sentence01.wav`` -> ``A``) or a
-dataset root + split; :func:`memorytalker.speaker_map.collect_clip_features` then runs
+dataset root + split; :func:`memorytalker.studio.speaker_map.collect_clip_features` then runs
 every clip through the main session's engine OFF the GUI thread (progress dialog with
-cancel), :func:`memorytalker.speaker_map.build_speaker_map` projects the style features
+cancel), :func:`memorytalker.studio.speaker_map.build_speaker_map` projects the style features
 ``f_s`` (n,) and the mean recalled memory features (c,) to 2-D (PCA), and two scatter plots
 show them coloured by speaker with a legend and the silhouette score of each projection
 (full-dimensional and 2-D).
@@ -44,7 +44,7 @@ class SpeakerMapWindow(QWidget):
         parent: parent widget (the main window).
         runner: where the collection runs (default ``session.runner``).
     Signals:
-        finished(object): the new :class:`~memorytalker.speaker_map.SpeakerMap`, or None
+        finished(object): the new :class:`~memorytalker.studio.speaker_map.SpeakerMap`, or None
             when the job was cancelled or failed.
     Attributes:
         map: the last SpeakerMap (None before); scatter: {"style"|"retrieved": [items]}.
@@ -127,8 +127,8 @@ class SpeakerMapWindow(QWidget):
     def compute(self, source: str | Path, split: str | None = None, *, kind: str = "auto") -> bool:
         """Collect + project ``source`` (a folder of wavs; with ``split``: a dataset root)
         off the GUI thread; returns False (after a dialog) when it cannot start."""
-        from memorytalker.progress import Cancelled
-        from memorytalker.speaker_map import build_speaker_map, collect_clip_features
+        from memorytalker.utils.progress import Cancelled
+        from memorytalker.studio.speaker_map import build_speaker_map, collect_clip_features
 
         if self.running:
             return False

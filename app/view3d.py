@@ -1,7 +1,7 @@
 """The 3D view: a pyvistaqt ``QtInteractor`` showing the animated head of a :class:`Session`.
 
 :class:`FaceView` is a reusable widget: it observes one session (its ``result`` and ``frame``
-events) and draws through :class:`memorytalker.render.FaceScene`, the same render path the
+events) and draws through :class:`memorytalker.media.render.FaceScene`, the same render path the
 headless export uses. Each frame only the mesh points (and normals / displacement scalars)
 are rewritten in place and the view re-rendered on the GUI thread; no actor is re-created.
 Several FaceViews may observe several sessions that share one clock (comparison panes).
@@ -26,7 +26,7 @@ CAMERA_TITLES = {"front": "Front", "three_quarter": "Three-quarter", "side": "Si
 
 def _camera_presets() -> dict[str, str]:
     try:
-        from memorytalker.render import CAMERA_PRESETS
+        from memorytalker.media.render import CAMERA_PRESETS
 
         return {k: p.title for k, p in CAMERA_PRESETS.items()}
     except ImportError:  # pragma: no cover
@@ -37,8 +37,8 @@ class FaceView(QWidget):
     """3D view of ``session``'s current result at its playhead.
 
     Args:
-        session: the :class:`memorytalker.session.Session` to observe.
-        camera: initial camera preset name (``memorytalker.render.CAMERA_PRESETS``).
+        session: the :class:`memorytalker.studio.session.Session` to observe.
+        camera: initial camera preset name (``memorytalker.media.render.CAMERA_PRESETS``).
         label: optional text in the upper-left corner of the view.
         lighting: "headlight" (one light at the camera: about 1.5-2x faster in software GL)
             or "light kit" (pyvista's five-light kit, as the headless export uses).
@@ -91,7 +91,7 @@ class FaceView(QWidget):
     def _show_neutral_face(self) -> None:
         """Before any result: the bundled face at rest, so the view is never blank."""
         try:
-            from memorytalker.face import load_face_asset
+            from memorytalker.media.face import load_face_asset
 
             asset = load_face_asset()
         except Exception as err:  # noqa: BLE001 - no asset: an empty view is fine
@@ -144,11 +144,11 @@ class FaceView(QWidget):
         if self._triangles is None or len(self._triangles) == 0:
             self.scene = _PointScene(self.plotter, self._template)
         else:
-            from memorytalker.render import FaceScene
+            from memorytalker.media.render import FaceScene
 
             mouth = None
             try:
-                from memorytalker.face import load_face_asset
+                from memorytalker.media.face import load_face_asset
 
                 asset = load_face_asset()
                 if asset.neutral.shape == self._template.shape:
@@ -263,7 +263,7 @@ class _PointScene:
         self.mesh.Modified()
 
     def set_camera(self, preset: str) -> None:
-        from memorytalker.render import camera_position
+        from memorytalker.media.render import camera_position
 
         ren = self.plotter.renderer
         w, h = ren.GetSize()

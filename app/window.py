@@ -1,7 +1,7 @@
 """The main window of MemoryTalker Studio: 3D view + transport in the centre, dockable panels.
 
 All commands are registered in an :class:`~app.actions.ActionRegistry` (menus, shortcuts and
-tests use the same QActions). The window observes a :class:`memorytalker.session.Session`;
+tests use the same QActions). The window observes a :class:`memorytalker.studio.session.Session`;
 errors become dialogs (nothing loaded before is lost), warnings the status bar. Layout,
 last folders, loop, camera preset and a few view options persist in ``QSettings``.
 """
@@ -23,7 +23,7 @@ from app.actions import ActionRegistry
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
 from app.view3d import FaceView, _camera_presets
-from memorytalker.audio import AUDIO_SUFFIXES
+from memorytalker.media.audio import AUDIO_SUFFIXES
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +42,7 @@ def default_settings() -> QSettings:
 
 def _export_available() -> bool:
     try:
-        from memorytalker.export import export_video  # noqa: F401
+        from memorytalker.media.export import export_video  # noqa: F401
     except Exception:  # noqa: BLE001 - the export module is optional for the viewer
         return False
     return True
@@ -78,7 +78,7 @@ class MainWindow(QMainWindow):
 
     def __init__(self, session: Any = None, settings: QSettings | None = None) -> None:
         super().__init__()
-        from memorytalker.session import Session, make_clock
+        from memorytalker.studio.session import Session, make_clock
 
         from app.runner import QtRunner
 

@@ -50,8 +50,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    from memorytalker import export, render
-    from memorytalker.face import load_face_asset
+    from memorytalker.media import export
+
+    from memorytalker.media import render
+    from memorytalker.media.face import load_face_asset
 
     asset = load_face_asset()
     n = int(round(args.seconds * args.fps))

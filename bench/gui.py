@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     from PySide6.QtWidgets import QApplication
 
     from memorytalker.paths import default_checkpoint, sample_audio
-    from memorytalker.session import Session, TimerClock
+    from memorytalker.studio.session import Session, TimerClock
 
     from app.runner import QtRunner
     from app.window import MainWindow

@@ -42,7 +42,7 @@ def peak_rss_mb() -> float:
 
 
 def make_engine(checkpoint: str | None):
-    from memorytalker.inference import Engine
+    from memorytalker.model.inference import Engine
     from memorytalker.paths import default_checkpoint
 
     path = checkpoint or (default_checkpoint() if default_checkpoint().exists() else None)
@@ -50,11 +50,11 @@ def make_engine(checkpoint: str | None):
         return Engine.from_checkpoint(path), str(path)
     import tempfile
 
-    from memorytalker.checkpoint import save_checkpoint
+    from memorytalker.model.checkpoint import save_checkpoint
     from memorytalker.config import model_config_from_dict
     from memorytalker.config import load_json
     from memorytalker.data.phones import PHONES
-    from memorytalker.face import load_face_asset
+    from memorytalker.media.face import load_face_asset
     from memorytalker.model import MemoryTalker
 
     asset = load_face_asset()
@@ -75,7 +75,7 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from memorytalker.inference import Overrides
+    from memorytalker.model.inference import Overrides
 
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ log = logging.getLogger("memorytalker")
 
 
 def _overrides_from_args(args):
-    from memorytalker.inference import Overrides
+    from memorytalker.model.inference import Overrides
 
     slots = tuple(sorted((int(s), float(w)) for s, w in (item.split("=") for item in args.slot or [])))
     return Overrides(style_scale=args.style_scale, slot_weights=slots, generic=args.generic)
@@ -34,11 +34,11 @@ def add_override_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_engine(args):
     """The Engine named by ``--checkpoint`` (bundled default otherwise), with ``--template``."""
-    from memorytalker.inference import Engine
+    from memorytalker.model.inference import Engine
 
     engine = Engine.from_checkpoint(args.checkpoint)
     if getattr(args, "template", None):
-        from memorytalker.face import load_template_file
+        from memorytalker.media.face import load_template_file
 
         engine.set_template(load_template_file(args.template), name=str(args.template))
     return engine
@@ -47,7 +47,7 @@ def load_engine(args):
 def cmd_infer(args) -> int:
     import numpy as np
 
-    from memorytalker.audio import load_audio
+    from memorytalker.media.audio import load_audio
 
     engine = load_engine(args)
     result = engine.infer(load_audio(args.audio), _overrides_from_args(args))
@@ -96,7 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_optional(sub) -> None:
     """Subcommands whose arguments live beside their implementation (export, train, eval, data)."""
-    from memorytalker import evaluate, export, train
+    from memorytalker.evaluation import evaluate
+    from memorytalker.media import export
+    from memorytalker.training import train
     from memorytalker.data import synth
 
     p = sub.add_parser("export", help="render a clip (or a comparison) to mp4 and files")

@@ -53,13 +53,13 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
     """
     import torch
 
-    from memorytalker.checkpoint import save_checkpoint
+    from memorytalker.model.checkpoint import save_checkpoint
     from memorytalker.model import MemoryTalker
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     if template is None:
-        from memorytalker.face import load_face_asset
+        from memorytalker.media.face import load_face_asset
 
         asset = load_face_asset()
         template, triangles = asset.neutral, asset.triangles

@@ -452,7 +452,7 @@ def render_contact_sheet(asset_path: Path, out: Path, cell: int = 200) -> None:
     from PIL import Image
 
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    from memorytalker.face import load_face_asset
+    from memorytalker.media.face import load_face_asset
 
     pv.global_theme.multi_samples = 0
     face = load_face_asset(asset_path)

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> None:
-    from memorytalker.checkpoint import load_checkpoint
+    from memorytalker.model.checkpoint import load_checkpoint
     from memorytalker.config import to_dict
 
     root = Path(__file__).resolve().parents[1]

@@ -38,8 +38,8 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     from memorytalker.data.speech import VoiceSpec, synthesize
-    from memorytalker.face import load_face_asset
-    from memorytalker.inference import Engine
+    from memorytalker.media.face import load_face_asset
+    from memorytalker.model.inference import Engine
 
     engine = Engine.from_checkpoint(args.checkpoint)
     face = load_face_asset()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from memorytalker.audio import SAMPLE_RATE, load_audio, log_mel, mel_filterbank, n_frames_for, validate_waveform
+from memorytalker.media.audio import SAMPLE_RATE, load_audio, log_mel, mel_filterbank, n_frames_for, validate_waveform
 from memorytalker.errors import AudioError
 
 

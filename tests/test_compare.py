@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from memorytalker import compare as cmp
+from memorytalker.studio import compare as cmp
 from memorytalker.errors import DatasetError, TemplateError
-from memorytalker.metrics import MetricInputError
+from memorytalker.evaluation.metrics import MetricInputError
 
 
 def seq_of(t, v=4, start=0.0):
@@ -103,7 +103,7 @@ def engine(tmp_path_factory, corpus):
     import torch
 
     torch.set_num_threads(1)
-    from memorytalker.inference import Engine
+    from memorytalker.model.inference import Engine
     from memorytalker.testing import tiny_checkpoint
 
     tpl = corpus.templates[corpus.subjects[0]]

@@ -311,7 +311,7 @@ def test_lip_and_upper_face_indices(tmp_path, voca):
 
 
 def _face_asset():
-    face = pytest.importorskip("memorytalker.face")
+    face = pytest.importorskip("memorytalker.media.face")
     from memorytalker.paths import default_face_asset
 
     if not default_face_asset().is_file():

@@ -16,10 +16,12 @@ import numpy as np
 from memorytalker.testing import uv_sphere as _uv_sphere
 import pytest
 
-from memorytalker import export, render
+from memorytalker.media import export
+
+from memorytalker.media import render
 from memorytalker.errors import ExportError
-from memorytalker.inference import InferenceResult, Overrides
-from memorytalker.progress import CallbackProgress
+from memorytalker.model.inference import InferenceResult, Overrides
+from memorytalker.utils.progress import CallbackProgress
 
 SR = 16000
 
@@ -364,7 +366,7 @@ def test_probe_fallback_parses_the_bundled_ffmpeg(gl, tmp_path, monkeypatch):
 def test_cli_end_to_end_with_a_tiny_real_model(gl, tmp_path):
     pytest.importorskip("torch")
     pytest.importorskip("transformers")
-    from memorytalker.inference import Engine
+    from memorytalker.model.inference import Engine
     from memorytalker.testing import tiny_checkpoint
 
     v, f = uv_sphere()

@@ -1,4 +1,4 @@
-"""The committed head asset (assets/face/head.npz) and memorytalker.face."""
+"""The committed head asset (assets/face/head.npz) and memorytalker.media.face."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from memorytalker.errors import TemplateError
-from memorytalker.face import FaceAsset, lip_gap, load_face_asset, load_template_file
+from memorytalker.media.face import FaceAsset, lip_gap, load_face_asset, load_template_file
 from memorytalker.paths import default_face_asset
 
 MM = 1e-3

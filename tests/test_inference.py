@@ -5,9 +5,9 @@ import pytest
 import soundfile as sf
 import torch
 
-from memorytalker.checkpoint import load_checkpoint, save_checkpoint
+from memorytalker.model.checkpoint import load_checkpoint, save_checkpoint
 from memorytalker.errors import CheckpointError, TemplateError
-from memorytalker.inference import Engine, Overrides
+from memorytalker.model.inference import Engine, Overrides
 from memorytalker.testing import tiny_checkpoint
 
 
@@ -87,7 +87,7 @@ def test_template_checks(engine):
 
 
 def test_checkpoint_mismatches_are_named(ckpt, tmp_path):
-    from memorytalker.checkpoint import build_model
+    from memorytalker.model.checkpoint import build_model
 
     c = load_checkpoint(ckpt)
     model = build_model(c)

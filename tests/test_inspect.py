@@ -1,4 +1,4 @@
-"""Memory-slot inspector (memorytalker.inspect) on a tiny real model and hand-made addresses."""
+"""Memory-slot inspector (memorytalker.studio.inspection) on a tiny real model and hand-made addresses."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from memorytalker import inspect as ins
-from memorytalker.inference import Engine, Overrides
+from memorytalker.studio import inspection as ins
+from memorytalker.model.inference import Engine, Overrides
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from memorytalker import losses as L
+from memorytalker.training import losses as L
 
 LN2 = 0.6931471805599453
 LN4_3 = 0.28768207245178085  # ln(4/3)

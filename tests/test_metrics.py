@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from memorytalker import metrics as M
+from memorytalker.evaluation import metrics as M
 from memorytalker.errors import MemoryTalkerError
 
 SQRT2 = 1.4142135623730951

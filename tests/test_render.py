@@ -8,10 +8,10 @@ import numpy as np
 from memorytalker.testing import uv_sphere
 import pytest
 
-from memorytalker import render
+from memorytalker.media import render
 from memorytalker.errors import ExportError
-from memorytalker.inference import InferenceResult, Overrides
-from memorytalker.progress import CallbackProgress, Cancelled
+from memorytalker.model.inference import InferenceResult, Overrides
+from memorytalker.utils.progress import CallbackProgress, Cancelled
 
 
 

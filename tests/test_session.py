@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from memorytalker.audio import n_frames_for
-from memorytalker.session import EVENTS, Clock, Session, SyncRunner, ThreadRunner, TimerClock
+from memorytalker.media.audio import n_frames_for
+from memorytalker.studio.session import EVENTS, Clock, Session, SyncRunner, ThreadRunner, TimerClock
 
 SR = 16000
 
@@ -75,7 +75,7 @@ def _recorder(session):
 
 @pytest.fixture(scope="module")
 def engine(assets):
-    from memorytalker.inference import Engine
+    from memorytalker.model.inference import Engine
 
     return Engine.from_checkpoint(assets["ckpt"])
 
@@ -370,7 +370,7 @@ def test_audio_clock_runs_on_alsa_null_device(tmp_path):
     conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
     code = (
         "import time, numpy as np\n"
-        "from memorytalker.session import AudioClock\n"
+        "from memorytalker.studio.session import AudioClock\n"
         "try:\n    c = AudioClock()\nexcept Exception as e:\n    print('SKIP', e); raise SystemExit(0)\n"
         "c.start(np.zeros(16000, np.float32), 16000, 0.25)\n"
         "t0 = time.monotonic(); time.sleep(0.3); p = c.position(); el = time.monotonic() - t0\n"

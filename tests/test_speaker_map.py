@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from memorytalker import speaker_map as sm
+from memorytalker.studio import speaker_map as sm
 
 
 # -- pure numpy -------------------------------------------------------------------------------
@@ -96,7 +96,7 @@ def engine(tmp_path_factory):
     import torch
 
     torch.set_num_threads(1)
-    from memorytalker.inference import Engine
+    from memorytalker.model.inference import Engine
     from memorytalker.testing import tiny_checkpoint
 
     return Engine.from_checkpoint(tiny_checkpoint(tmp_path_factory.mktemp("tiny")))
@@ -130,7 +130,7 @@ def test_collect_from_folder(engine, wav_folder):
         assert p.style_features.shape == (n,) and p.retrieved_mean.shape == (c,)
         assert np.all(np.isfinite(p.style_features)) and p.n_frames == 15
     # the point equals what the engine gives for that file
-    from memorytalker.audio import load_audio
+    from memorytalker.media.audio import load_audio
 
     r = engine.infer(load_audio(wav_folder / "B_sentence02.wav"))
     np.testing.assert_allclose(pts[3].style_features, r.style_features, rtol=1e-5, atol=1e-6)
@@ -147,7 +147,7 @@ def test_collect_from_folder(engine, wav_folder):
 
 
 def test_collect_waves_labels_and_cancel(engine):
-    from memorytalker.progress import Cancelled
+    from memorytalker.utils.progress import Cancelled
 
     waves = [tone(150), tone(300), tone(160)]
     pts = sm.collect_clip_features(engine, waves, ["p", "q", "p"])

@@ -16,7 +16,7 @@ from memorytalker.data.phones import PHONES, frame_phone_labels
 from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.data.visemes import ARKIT_NAMES, SpeakingStyle, arkit_weights, seal_mask
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.face import load_face_asset, default_face_asset
+from memorytalker.media.face import load_face_asset, default_face_asset
 
 pytestmark = [
     pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("flite") is None,

@@ -37,7 +37,7 @@ def tiny_setup(tmp_path_factory):
 
 
 def test_two_stages_train_and_evaluate(tiny_setup, tmp_path):
-    from memorytalker.checkpoint import load_checkpoint
+    from memorytalker.model.checkpoint import load_checkpoint
     from memorytalker.cli import main
 
     _, corpus, hub = tiny_setup
@@ -100,6 +100,6 @@ def test_torchrun_two_processes(tiny_setup, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     best = tmp_path / "run" / "stage1" / "best.safetensors"
     assert best.exists()
-    from memorytalker.checkpoint import load_checkpoint
+    from memorytalker.model.checkpoint import load_checkpoint
 
     assert load_checkpoint(best).info["world_size"] == 2

@@ -87,9 +87,9 @@ def mel_filters(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_MELS)
     """Slaney-normalised mel filterbank (n_mels, n_fft // 2 + 1), read-only and cached.
 
     Whisper's own filters equal ``librosa.filters.mel(sr, n_fft, n_mels)``; the project's
-    :func:`memorytalker.audio.mel_filterbank` builds exactly that.
+    :func:`memorytalker.media.audio.mel_filterbank` builds exactly that.
     """
-    from memorytalker.audio import mel_filterbank
+    from memorytalker.media.audio import mel_filterbank
 
     return mel_filterbank(sr, n_fft, n_mels)
 

@@ -169,8 +169,8 @@ class Sequence:
         return self.vertices - self.template[None]
 
     def load_audio(self) -> np.ndarray:
-        """(N,) float32 mono at 16 kHz via :func:`memorytalker.audio.load_audio` (AudioError)."""
-        from memorytalker.audio import load_audio
+        """(N,) float32 mono at 16 kHz via :func:`memorytalker.media.audio.load_audio` (AudioError)."""
+        from memorytalker.media.audio import load_audio
 
         return load_audio(self.wav_path)
 
@@ -615,7 +615,7 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
         raise DatasetError(f"{meta_path} field 'speakers' is not a mapping")
 
     # face asset + hash check
-    from memorytalker import face as face_mod
+    from memorytalker.media import face as face_mod
     from memorytalker.paths import default_face_asset
 
     if face_asset is None or isinstance(face_asset, (str, Path)):

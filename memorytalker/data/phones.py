@@ -25,7 +25,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ..errors import MemoryTalkerError
+from memorytalker.errors import MemoryTalkerError
 
 PHONES: tuple[str, ...] = (
     "sil",

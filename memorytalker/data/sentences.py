@@ -9,7 +9,7 @@ spoken by training speakers, 21-40 by validation and test speakers.
 
 from __future__ import annotations
 
-from ..errors import MemoryTalkerError
+from memorytalker.errors import MemoryTalkerError
 
 SENTENCES: tuple[str, ...] = (
     "Bob bought a big blue balloon for his mother.",                  # 1

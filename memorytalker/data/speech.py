@@ -35,7 +35,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..errors import MemoryTalkerError
+from memorytalker.errors import MemoryTalkerError
 from .phones import map_phones
 
 log = logging.getLogger(__name__)

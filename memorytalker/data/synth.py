@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import MemoryTalkerError
+from memorytalker.errors import MemoryTalkerError
 from .phones import PHONES
 from .sentences import EVAL_SENTENCES, SENTENCES, TRAIN_SENTENCES
 from .speech import VoiceSpec, synthesize
@@ -182,7 +182,7 @@ _FACE = None
 def _face(path: str | None):
     global _FACE
     if _FACE is None:
-        from ..face import load_face_asset
+        from memorytalker.media.face import load_face_asset
 
         _FACE = load_face_asset(path)
     return _FACE
@@ -288,7 +288,7 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = 12, seed: int 
             1-40, val/test 21-40, intersected with this).
         face_path: face asset npz (default: the bundled ``assets/face/head.npz``).
     """
-    from ..face import load_face_asset
+    from memorytalker.media.face import load_face_asset
 
     t0 = time.perf_counter()
     out = Path(out_dir)

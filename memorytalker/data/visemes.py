@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from ..errors import MemoryTalkerError
+from memorytalker.errors import MemoryTalkerError
 from .phones import BILABIALS, PHONES, frame_times
 
 ARKIT_NAMES: tuple[str, ...] = (

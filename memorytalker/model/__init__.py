@@ -1,5 +1,16 @@
-"""The MemoryTalker network: motion memory, encoders, decoder (torch)."""
+"""The MemoryTalker network (torch modules), its checkpoints and the inference engine.
 
-from memorytalker.model.memorytalker import ContentOutput, MemoryTalker, StyleOutput
+``memorytalker.model.memorytalker`` holds the ``nn.Module``; ``checkpoint`` reads and writes
+safetensors checkpoints; ``inference`` turns audio into an :class:`InferenceResult`. The torch
+modules are imported lazily so that importing the engine's data types stays cheap.
+"""
 
 __all__ = ["MemoryTalker", "ContentOutput", "StyleOutput"]
+
+
+def __getattr__(name):
+    if name in __all__:
+        from memorytalker.model import memorytalker as _m
+
+        return getattr(_m, name)
+    raise AttributeError(f"module 'memorytalker.model' has no attribute {name!r}")

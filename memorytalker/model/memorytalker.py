@@ -5,8 +5,8 @@
     style_weights(style, ...)  -> w_s (B, n) with overrides
     decode(content, weights)   -> vertices offsets + retrieved features
 
-Training losses are computed in ``memorytalker.train`` from these parts; inference uses them
-through ``memorytalker.inference.Engine``.
+Training losses are computed in ``memorytalker.training.train`` from these parts; inference uses them
+through ``memorytalker.model.inference.Engine``.
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ def main(qtbot, gui_assets, clips, settings):
     """A main Session on the tiny model with clip A, through the Qt thread-pool runner."""
     import pyvista as pv
 
-    from memorytalker.session import Session, TimerClock
+    from memorytalker.studio.session import Session, TimerClock
 
     from app.runner import QtRunner
 
@@ -133,7 +133,7 @@ def test_topology_mismatch_shows_dialog_and_changes_nothing(qtbot, main, clips, 
 
 def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
     """A prediction pane coloured by error against a ground-truth pane; live LVE/FVE."""
-    from memorytalker.compare import live_errors
+    from memorytalker.studio.compare import live_errors
 
     from app.compare import ErrorTrack, GroundTruthClip
 

@@ -171,7 +171,7 @@ def test_settings_persist(window, qtbot, settings):
     window.actions["transport.loop"].setChecked(True)
     window.close()
     from app.window import MainWindow
-    from memorytalker.session import Session, SyncRunner, TimerClock
+    from memorytalker.studio.session import Session, SyncRunner, TimerClock
 
     again = MainWindow(Session(SyncRunner(), TimerClock()), settings=settings)
     qtbot.addWidget(again)
@@ -182,7 +182,7 @@ def test_settings_persist(window, qtbot, settings):
 
 def test_export_dialog_writes_video(window, qtbot, tmp_path):
     if not window.actions["file.export"].isEnabled():
-        pytest.skip("memorytalker.export not available")
+        pytest.skip("memorytalker.media.export not available")
     from app.export_dialog import ExportDialog
 
     dlg = ExportDialog(window.session, window, folder=str(tmp_path))

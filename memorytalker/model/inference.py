@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from memorytalker.audio import SAMPLE_RATE, log_mel, n_frames_for, validate_waveform
+from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for, validate_waveform
 from memorytalker.errors import CheckpointError, TemplateError
 
 log = logging.getLogger(__name__)
@@ -123,7 +123,7 @@ class Engine:
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, *, backbone=None) -> "Engine":
         """Load a checkpoint (None: the bundled default). Raises CheckpointError."""
-        from memorytalker.checkpoint import build_model, load_checkpoint
+        from memorytalker.model.checkpoint import build_model, load_checkpoint
         from memorytalker.paths import default_checkpoint
 
         if path is None:
@@ -262,6 +262,6 @@ class Engine:
         return self.decode(self.encode(wav, sr), overrides, gt_vertices=gt_vertices)
 
     def infer_file(self, path: str | Path, overrides: Overrides = Overrides()) -> InferenceResult:
-        from memorytalker.audio import load_audio
+        from memorytalker.media.audio import load_audio
 
         return self.infer(load_audio(path), overrides)

@@ -154,7 +154,7 @@ class Clip:
 def load_clips(dataset, backbone, cache_dir: Path, frames_per_content: int, progress: bool) -> list[Clip]:
     import torch
 
-    from memorytalker.features import load_or_compute
+    from memorytalker.training.features import load_or_compute
 
     feats = load_or_compute(dataset, backbone, cache_dir, frames_per_content, progress)
     clips = []
@@ -229,7 +229,7 @@ def _torch_modules():
     import torch
     from torch import nn
 
-    from memorytalker import losses
+    from memorytalker.training import losses
 
     class PhoneHeadObjective(nn.Module):
         """Step 0: frame cross-entropy of the content head on phone labels."""
@@ -430,7 +430,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     from tqdm import tqdm
 
     from memorytalker.backbones import load_backbone
-    from memorytalker.checkpoint import build_model, load_checkpoint, save_checkpoint
+    from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
     from memorytalker.config import BackboneConfig
     from memorytalker.data.phones import PHONES
     from memorytalker.model import MemoryTalker
@@ -669,12 +669,12 @@ def _asset_for(dataset, first):
     """Template + triangles to store in the checkpoint (the face asset's for the synthetic corpus)."""
     tri = getattr(dataset, "triangles", None)
     if tri is None and dataset.kind == "synthetic":
-        from memorytalker.face import load_face_asset
+        from memorytalker.media.face import load_face_asset
 
         tri = load_face_asset().triangles
     template = getattr(dataset, "default_template", None)
     if template is None:
-        from memorytalker.face import load_face_asset
+        from memorytalker.media.face import load_face_asset
 
         if dataset.kind == "synthetic":
             template = load_face_asset().neutral

@@ -33,7 +33,7 @@ from memorytalker.errors import ExportError
 if TYPE_CHECKING:  # pragma: no cover
     import pyvista as pv
 
-    from memorytalker.progress import Progress
+    from memorytalker.utils.progress import Progress
 
 log = logging.getLogger(__name__)
 
@@ -648,7 +648,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     one pane; frames are ``(height + strip, width * len(results))``. All panes share the
     camera and the frame index; a shorter clip holds its last frame. The iterator renders
     ``frame_count(results)`` frames; ``progress.check()`` is called before each (it may raise
-    :class:`~memorytalker.progress.Cancelled`). ``timings`` (optional dict) accumulates
+    :class:`~memorytalker.utils.progress.Cancelled`). ``timings`` (optional dict) accumulates
     seconds under "setup" (plotter and scenes, incl. pyvista's first import), "render" (VTK
     render + pixel read; the first frame compiles the shaders) and "strip".
     """

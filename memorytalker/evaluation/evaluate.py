@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 
 def _clips_for(engine, dataset, cache_dir: Path, progress: bool):
     """ClipFeatures per sequence (backbone features read from / written to the cache)."""
-    from memorytalker.features import load_or_compute
+    from memorytalker.training.features import load_or_compute
 
     feats = load_or_compute(dataset, engine.backbone, cache_dir, engine.config.frames_per_content, progress)
     return {sid: engine.features_from(h, m, m.shape[0] / 100.0) for sid, (h, m) in feats.items()}
@@ -62,9 +62,9 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     """Metrics of one checkpoint on one split, plus per-speaker style figures."""
     import torch
 
-    from memorytalker.face import load_face_asset
-    from memorytalker.inference import Overrides
-    from memorytalker.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r
+    from memorytalker.media.face import load_face_asset
+    from memorytalker.model.inference import Overrides
+    from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r
 
     stage = engine.checkpoint.info.get("stage")
     if generic is None:
@@ -149,8 +149,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_eval(args) -> int:
     from memorytalker.data.datasets import open_dataset
-    from memorytalker.inference import Engine
-    from memorytalker.metrics import METRIC_INFO, format_table
+    from memorytalker.model.inference import Engine
+    from memorytalker.evaluation.metrics import METRIC_INFO, format_table
 
     names = args.name or []
     if len(names) > len(args.checkpoint):

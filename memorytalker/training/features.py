@@ -26,7 +26,7 @@ def compute_features(seq, backbone, frames_per_content: int = 1):
     """(hidden (T*k, d) float32 tensor, mel (F, 80) float32 tensor) for one Sequence."""
     import torch
 
-    from memorytalker.audio import log_mel
+    from memorytalker.media.audio import log_mel
     from memorytalker.backbones import to_frames
 
     wav = seq.load_audio()

@@ -1,7 +1,7 @@
 """Side-by-side comparison of 2-4 sources on one clock (Qt-free).
 
 A *source* is anything with vertices ``(T, V, 3)`` in metres at the model's fps: an
-:class:`~memorytalker.inference.InferenceResult`, a :class:`ComparisonSource` (a prediction,
+:class:`~memorytalker.model.inference.InferenceResult`, a :class:`ComparisonSource` (a prediction,
 or a dataset sequence's ground truth) or a plain array. All panes share one playhead.
 
 Length policy (:func:`align_lengths`): the common clock runs for the *longest* source; a
@@ -135,7 +135,7 @@ def per_vertex_error_mm(pred: Any, gt: Any) -> np.ndarray:
 
     For the error colour map: ``1000 * ||pred[v] - gt[v]||``.
     """
-    from memorytalker.metrics import MetricInputError
+    from memorytalker.evaluation.metrics import MetricInputError
 
     p = np.asarray(pred, dtype=np.float64)
     g = np.asarray(gt, dtype=np.float64)
@@ -147,7 +147,7 @@ def per_vertex_error_mm(pred: Any, gt: Any) -> np.ndarray:
 
 def live_errors(pred: Any, gt: Any, lip_indices: Any, upto_frame: int | None = None) -> dict[str, float]:
     """Running LVE and FVE over frames ``0 .. upto_frame`` (inclusive), via
-    :mod:`memorytalker.metrics`.
+    :mod:`memorytalker.evaluation.metrics`.
 
     Args:
         pred, gt: (T, V, 3) metres; lengths may differ by a few frames (a prediction from the
@@ -158,7 +158,7 @@ def live_errors(pred: Any, gt: Any, lip_indices: Any, upto_frame: int | None = N
     Returns:
         ``{"lve": m^2, "fve": m^2, "frames": number of frames used}``.
     """
-    from memorytalker.metrics import MetricInputError, fve, lve
+    from memorytalker.evaluation.metrics import MetricInputError, fve, lve
 
     p = vertices_of(pred)
     g = vertices_of(gt)
@@ -222,7 +222,7 @@ def ground_truth_result(sequence: Any, engine: Any, overrides: Any = None, *,
     Raises TemplateError when the sequence's mesh does not fit the model, DatasetError when
     its fps differs from the model's.
     """
-    from memorytalker.inference import Overrides
+    from memorytalker.model.inference import Overrides
 
     verts = np.asarray(sequence.vertices, dtype=np.float32)
     n_model = int(engine.config.n_vertices)

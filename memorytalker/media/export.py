@@ -7,7 +7,7 @@ whatever was at the destination before untouched. Bad input, an unwritable desti
 full disk and a cancelled export raise :class:`~memorytalker.errors.ExportError` (a
 cancellation raises its subclass :class:`ExportCancelled`).
 
-Video: frames from :func:`memorytalker.render.render_frames` are piped as raw RGB into the
+Video: frames from :func:`memorytalker.media.render.render_frames` are piped as raw RGB into the
 ffmpeg binary bundled with imageio-ffmpeg (libx264, yuv420p, exact fps; its exit status and
 stderr are checked, which ``imageio_ffmpeg.write_frames`` does not do), then the audio is
 muxed in a second, copy-only pass (``-c:v copy -c:a aac``, padded with silence and cut with
@@ -36,7 +36,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 import numpy as np
 
 from memorytalker.errors import ExportError, MemoryTalkerError
-from memorytalker.progress import Cancelled, NullProgress, Progress
+from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 
 log = logging.getLogger(__name__)
 
@@ -382,14 +382,14 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
     (any format ffmpeg reads) or ``audio`` ((N,) float32 at 16 kHz) becomes the AAC track;
     with several clips the audio of the first is used. The video keeps ``frame_count``
     frames at exactly ``results[0].fps``. ``render_options`` go to
-    :func:`memorytalker.render.render_frames` (shading, wireframe, scalars, clim, ...).
+    :func:`memorytalker.media.render.render_frames` (shading, wireframe, scalars, clim, ...).
     ``timings`` (optional dict) receives seconds for "setup" (plotter, scenes), "render",
     "strip", "encode" (time blocked writing to or closing ffmpeg), "mux" and "total".
 
     Raises ExportError (bad input, unwritable destination, full disk, ffmpeg failure) or
     ExportCancelled; the destination is then left exactly as it was.
     """
-    from memorytalker import render
+    from memorytalker.media import render
 
     t_start = time.perf_counter()
     progress = progress or NullProgress()
@@ -511,7 +511,7 @@ def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.
     """
     from PIL import Image
 
-    from memorytalker import render
+    from memorytalker.media import render
 
     progress = progress or NullProgress()
     results = _as_list(results)
@@ -604,7 +604,7 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
                   triangles: np.ndarray | None = None, *, progress: Progress | None = None,
                   prefix: str = "frame_") -> Path:
     """One mesh file per frame, ``out_dir/frame_00000.obj`` (or ``.ply``); returns the folder."""
-    from memorytalker import render
+    from memorytalker.media import render
 
     fmt = fmt.lower().lstrip(".")
     if fmt not in ("obj", "ply"):
@@ -747,7 +747,7 @@ def _json_default(obj: Any) -> Any:
 
 def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the ``export`` subcommand's arguments to ``parser``; returns it."""
-    from memorytalker.render import CAMERA_PRESETS
+    from memorytalker.media.render import CAMERA_PRESETS
 
     parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
     parser.add_argument("-o", "--output", type=Path, default=None,
@@ -798,7 +798,7 @@ def _clip_label(audio: Path, overrides: Any) -> str:
 def _face_asset_for(n_vertices: int) -> Any | None:
     """The bundled face asset if it has ``n_vertices`` vertices (else None)."""
     try:
-        from memorytalker.face import load_face_asset
+        from memorytalker.media.face import load_face_asset
 
         asset = load_face_asset()
     except (ImportError, MemoryTalkerError, OSError) as err:
@@ -819,12 +819,12 @@ def run_export(args: argparse.Namespace, engine_factory: Callable[[Path | None],
                progress_factory: Callable[[], Progress] | None = None) -> int:
     """Run ``memorytalker export`` with parsed ``args``; returns the exit status (0).
 
-    ``engine_factory(checkpoint_path_or_None)`` returns an :class:`memorytalker.inference.
+    ``engine_factory(checkpoint_path_or_None)`` returns an :class:`memorytalker.model.inference.
     Engine`. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
     """
-    from memorytalker.audio import load_audio
-    from memorytalker.inference import Overrides
-    from memorytalker.progress import TqdmProgress
+    from memorytalker.media.audio import load_audio
+    from memorytalker.model.inference import Overrides
+    from memorytalker.utils.progress import TqdmProgress
 
     make_progress = progress_factory or (lambda: TqdmProgress())
     out: Path | None = args.output
@@ -867,7 +867,7 @@ def run_export(args: argparse.Namespace, engine_factory: Callable[[Path | None],
         # probe off-screen GL (a subprocess, ~1 s) and import pyvista while the model runs
         import threading
 
-        from memorytalker import render
+        from memorytalker.media import render
 
         def warm_up() -> None:
             if render.offscreen_available():

@@ -8,7 +8,7 @@ than eyeballed.
 
 Collection is slow (one backbone pass per clip) and is meant to run off the GUI thread:
 :func:`collect_clip_features` takes ``progress(done, total)`` and ``cancelled() -> bool``
-callbacks and raises :class:`memorytalker.progress.Cancelled` between clips when asked to stop.
+callbacks and raises :class:`memorytalker.utils.progress.Cancelled` between clips when asked to stop.
 """
 
 from __future__ import annotations
@@ -132,7 +132,7 @@ def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
     """Encode + decode every clip and keep its style and recalled features.
 
     Args:
-        engine: an :class:`~memorytalker.inference.Engine`.
+        engine: an :class:`~memorytalker.model.inference.Engine`.
         paths_or_waves: a folder of ``.wav`` files; a dataset split (``open_dataset(...)``,
             speakers = its subjects, vertices are not loaded); or a sequence of wav paths,
             ``Sequence``/``SequenceInfo`` items or (N,) float32 16 kHz waveforms.
@@ -141,15 +141,15 @@ def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
         overrides: decode overrides (default none: the predicted style, stage-2 memory).
         progress: called ``progress(done, total)`` after each clip (and once with 0 first).
         cancelled: polled before each clip; when it returns True,
-            :class:`memorytalker.progress.Cancelled` is raised.
+            :class:`memorytalker.utils.progress.Cancelled` is raised.
 
     Returns:
         One :class:`ClipPoint` per clip, in input order. Audio errors propagate as
         :class:`~memorytalker.errors.AudioError` naming the file.
     """
-    from memorytalker.audio import load_audio
-    from memorytalker.inference import Overrides
-    from memorytalker.progress import Cancelled
+    from memorytalker.media.audio import load_audio
+    from memorytalker.model.inference import Overrides
+    from memorytalker.utils.progress import Cancelled
 
     items = _items_from(paths_or_waves, speakers)
     ov = Overrides() if overrides is None else overrides

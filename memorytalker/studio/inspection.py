@@ -1,6 +1,6 @@
 """Memory-slot inspector, Qt-free: what does memory slot ``k`` mean?
 
-Everything here reads an :class:`~memorytalker.inference.InferenceResult` (and, for the
+Everything here reads an :class:`~memorytalker.model.inference.InferenceResult` (and, for the
 "slot alone" mesh, the engine's own network modules); the GUI only draws the answers.
 
 Terms (shapes per clip; ``T`` mesh frames, ``n`` slots, ``c`` channels, ``V`` vertices):
@@ -291,13 +291,13 @@ def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
       the clip's length): "this clip, but the memory always recalls ``slot``".
 
     Args:
-        engine: an :class:`~memorytalker.inference.Engine`.
-        clip: the clip's :class:`~memorytalker.inference.ClipFeatures` (style and logits).
+        engine: an :class:`~memorytalker.model.inference.Engine`.
+        clip: the clip's :class:`~memorytalker.model.inference.ClipFeatures` (style and logits).
         slot: slot index.
         weight: the style weight of ``slot``; None: as :meth:`Engine.decode` would use it
             with ``overrides`` (the clip's predicted ``w_s[slot]`` when ``overrides`` is None).
         n_frames: frames to decode (>= 1).
-        overrides: :class:`~memorytalker.inference.Overrides` of the current view, or None.
+        overrides: :class:`~memorytalker.model.inference.Overrides` of the current view, or None.
         baseline: ``"template"``: offsets from the neutral face; ``"no_memory"``: offsets from
             the same decode with the slot's weight 0 (the recalled feature zeroed), i.e. only
             what the memory row adds on top of the text features.

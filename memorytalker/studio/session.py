@@ -1,9 +1,9 @@
 """The Qt-free session model of MemoryTalker Studio.
 
-A :class:`Session` holds everything the debugger shows: the :class:`~memorytalker.inference.Engine`,
+A :class:`Session` holds everything the debugger shows: the :class:`~memorytalker.model.inference.Engine`,
 the audio clip (``wav`` (N,) float32 at 16 kHz), the cached
-:class:`~memorytalker.inference.ClipFeatures`, the :class:`~memorytalker.inference.Overrides`, the
-current :class:`~memorytalker.inference.InferenceResult`, and the transport state (playhead frame,
+:class:`~memorytalker.model.inference.ClipFeatures`, the :class:`~memorytalker.model.inference.Overrides`, the
+current :class:`~memorytalker.model.inference.InferenceResult`, and the transport state (playhead frame,
 playing, loop and loop range, silent-stepping speed, A/V offset). Every user command is one method
 of it; widgets observe it through :meth:`Session.subscribe`.
 
@@ -52,7 +52,7 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from memorytalker.events import Observable
+from memorytalker.utils.events import Observable
 from memorytalker.errors import MemoryTalkerError, TemplateError
 
 log = logging.getLogger(__name__)
@@ -261,7 +261,7 @@ def make_clock() -> tuple[Clock, str | None]:
 
 # -- templates -----------------------------------------------------------------------------------
 def load_template(path: str | Path) -> np.ndarray:
-    """Read a neutral template (V, 3) float32 from .npy/.obj/.ply (via ``memorytalker.face``).
+    """Read a neutral template (V, 3) float32 from .npy/.obj/.ply (via ``memorytalker.media.face``).
 
     Raises TemplateError for missing or unreadable files.
     """
@@ -269,7 +269,7 @@ def load_template(path: str | Path) -> np.ndarray:
     if not p.exists():
         raise TemplateError(f"{p}: no such file")
     try:
-        from memorytalker.face import load_template_file
+        from memorytalker.media.face import load_template_file
     except ImportError:  # pragma: no cover - face.py is part of the core
         load_template_file = None
     if load_template_file is not None:
@@ -296,7 +296,7 @@ class Session(Observable):
     def __init__(self, runner: Runner | None = None, clock: Clock | None = None,
                  engine: Any = None) -> None:
         super().__init__()
-        from memorytalker.inference import Overrides
+        from memorytalker.model.inference import Overrides
 
         self.runner: Runner = runner or SyncRunner()
         self.engine = engine
@@ -398,7 +398,7 @@ class Session(Observable):
     def open_checkpoint(self, path: str | Path | None) -> None:
         """Load a checkpoint (None: the bundled default) and its backbone; re-run the current
         clip with it. On failure emits ``error`` and keeps the previous engine."""
-        from memorytalker.inference import Engine
+        from memorytalker.model.inference import Engine
 
         wav = self.audio
         overrides = self.overrides
@@ -445,7 +445,7 @@ class Session(Observable):
         """Load an audio file (any rate/format load_audio reads), encode and decode it.
 
         On failure emits ``error`` and keeps the previous clip and result."""
-        from memorytalker.audio import load_audio
+        from memorytalker.media.audio import load_audio
 
         path = Path(path)
         engine = self.engine
@@ -524,7 +524,7 @@ class Session(Observable):
 
     def load_wav(self, wav: np.ndarray, name: str = "audio", sr: int = 16000) -> None:
         """Use in-memory audio (validated like a file) as the clip."""
-        from memorytalker.audio import validate_waveform
+        from memorytalker.media.audio import validate_waveform
 
         try:
             wav = validate_waveform(wav, sr, name=name)
@@ -609,7 +609,7 @@ class Session(Observable):
         self.set_overrides(replace(self.overrides, generic=bool(generic)))
 
     def reset_overrides(self) -> None:
-        from memorytalker.inference import Overrides
+        from memorytalker.model.inference import Overrides
 
         self.set_overrides(Overrides())
 

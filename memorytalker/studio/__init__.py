@@ -1,0 +1,1 @@
+"""Qt-free models behind MemoryTalker Studio: session, comparison, slot inspection, speaker map."""
