@@ -7,7 +7,8 @@ SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 APT_PACKAGES="python3-venv xvfb xauth libgl1 libglx-mesa0 libgl1-mesa-dri libegl1 libxkbcommon0 \
  libxkbcommon-x11-0 libxcb-cursor0 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 libxcb-render-util0 \
  libxcb-render0 libxcb-shape0 libxcb-util1 libxcb-xkb1 libglib2.0-0 libfontconfig1 fonts-dejavu-core \
- libdbus-1-3 libportaudio2 libsndfile1 espeak-ng flite ffmpeg"
+ libdbus-1-3 libportaudio2 libsndfile1 espeak-ng flite ffmpeg \
+ festival festvox-kallpc16k festvox-kdlpc16k festvox-us-slt-hts"
 missing=""
 for p in $APT_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then

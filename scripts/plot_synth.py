@@ -46,6 +46,10 @@ def plot_lip_opening(corpus: Path, out: Path, speakers: list[str], sentence: int
 
     meta, templates = load(corpus)
     face = load_face_asset()
+    if not speakers:  # the lowest, middle and highest style amplitude among those who say it
+        who = sorted({u["speaker"] for u in meta["utterances"] if u["sentence"] == sentence},
+                     key=lambda k: meta["speakers"][k]["style"]["amplitude"])
+        speakers = [who[0], who[len(who) // 2], who[-1]] if len(who) >= 3 else who
     fig, axes = plt.subplots(len(speakers), 1, figsize=(10, 2.3 * len(speakers)), sharex=True,
                              sharey=True)
     for ax, spk in zip(axes, speakers):
@@ -159,12 +163,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--corpus", type=Path, default=Path("/tmp/synth_default"))
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent.parent / "docs")
     ap.add_argument("--sentence", type=int, default=1)
-    ap.add_argument("--speakers", default="S08,S01,S07", help="three speakers, low..high amplitude")
-    ap.add_argument("--strip", default="S01_sentence01", help="utterance of the frame strip")
+    ap.add_argument("--speakers", default="", help="speakers (default: three who say --sentence, "
+                    "lowest / middle / highest style amplitude)")
+    ap.add_argument("--strip", default="S001_sentence01", help="utterance of the frame strip")
     ap.add_argument("--strip-word", default="0:0.45", help="time range 'a:b' in seconds")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    plot_lip_opening(args.corpus, args.out / "synth_lip_opening.png", args.speakers.split(","),
+    plot_lip_opening(args.corpus, args.out / "synth_lip_opening.png",
+                     [x for x in args.speakers.split(",") if x],
                      args.sentence)
     a, b = (float(x) for x in args.strip_word.split(":"))
     render_strip(args.corpus, args.out / "synth_frames.png", args.strip, a, b)

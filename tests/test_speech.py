@@ -12,8 +12,9 @@ from memorytalker.data import speech as S
 from memorytalker.data.sentences import SENTENCES, sentence
 from memorytalker.errors import MemoryTalkerError
 
-pytestmark = pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("flite") is None,
-                                reason="needs the Debian packages espeak-ng and flite")
+pytestmark = pytest.mark.skipif(
+    shutil.which("espeak-ng") is None or shutil.which("flite") is None or shutil.which("festival") is None,
+    reason="needs the Debian packages espeak-ng, flite and festival (+ festvox voices)")
 
 
 def _check_timings(utt: S.Utterance, tol: float = 1e-6) -> None:
@@ -30,10 +31,12 @@ def _check_timings(utt: S.Utterance, tol: float = 1e-6) -> None:
 
 
 def test_espeak_symbols_of_all_sentences_are_mapped():
-    """Every symbol espeak emits for the 40 sentences (US and British voices) is in the map."""
+    """Every symbol espeak emits for the 80 sentences (all eight accents) is in the map."""
+    from memorytalker.data.voices import ESPEAK_ACCENTS
+
     eng = S._Espeak.get()
     seen: set[str] = set()
-    for voice in ("en-us", "en"):
+    for voice in ESPEAK_ACCENTS:
         for text in SENTENCES:
             _, raw = eng.synth(text, voice, 50, 175)
             seen |= {sym for sym, _, _ in raw}
@@ -42,14 +45,78 @@ def test_espeak_symbols_of_all_sentences_are_mapped():
     assert {"p", "b", "m", "u:", "A:"} <= seen
 
 
-def test_flite_symbols_are_mapped():
+def test_flite_and_festival_symbols_are_mapped():
     seen: set[str] = set()
-    for n in range(1, 41, 4):              # 10 sentences, one voice: ~1 s
-        _, raw = S._synth_flite(sentence(n), S.VoiceSpec("flite", "rms"))
+    for n in range(1, 81, 8):              # 10 sentences, one voice: ~1 s
+        _, _, raw = S._synth_flite(sentence(n), S.VoiceSpec("flite", "rms"), 1.0)
         seen |= {sym for sym, _, _ in raw}
     for sym in seen:
         P.map_symbol(sym, "flite")         # raises if unmapped
     assert "pau" in seen and "b" in seen
+    for voice in ("kal_diphone", "cmu_us_slt_arctic_hts"):  # one process each, ~1 s
+        made = S._synth_festival_many([sentence(n) for n in range(1, 81, 4)],
+                                      S.VoiceSpec("festival", voice), 1.0)
+        fest = {sym for _, _, raw in made for sym, _, _ in raw}
+        for sym in fest:
+            P.map_symbol(sym, "festival")
+        assert {"pau", "m", "b", "p", "aa"} <= fest
+
+
+@pytest.mark.parametrize("voice", ["kal_diphone", "ked_diphone", "cmu_us_slt_arctic_hts"])
+def test_festival_phone_starts_match_energy_onsets(voice):
+    """Festival's Segment times: after each pause the next phone starts where the energy
+    rises (within 40 ms); one process serves several texts; 16 kHz out."""
+    texts = ["Oh no. Ruth ran away. Mabel saw me.", "Please pass me the warm apple pie."]
+    utts = S.synthesize_many(texts, S.VoiceSpec("festival", voice))
+    assert [u.text for u in utts] == texts
+    assert utts[1].duration_s > 1.5 and utts[0].duration_s > 2.0
+    checked = 0
+    for utt in utts:
+        _check_timings(utt)
+        assert utt.sample_rate == 16000
+        assert utt.phones[0][1] == 0.0 and utt.phones[-1][2] == pytest.approx(utt.duration_s)
+        for (p, s, e), nxt in zip(utt.phones[:-1], utt.phones[1:]):
+            if p == "sil" and nxt[0] not in ("sil", "p", "t", "k", "b", "d", "g"):
+                onset = _onset_after(utt.wav, s, nxt[1] + 0.03)
+                assert abs(onset - nxt[1]) < 0.04, (voice, nxt, onset)
+                checked += 1
+    assert checked >= 2
+
+
+def _median_f0(wav: np.ndarray, sr: int = 16000) -> float:
+    import librosa
+
+    f0 = librosa.yin(wav.astype(np.float64), fmin=60, fmax=400, sr=sr, frame_length=1024)
+    return float(np.median(f0))
+
+
+def test_formant_tilt_and_8khz_voice():
+    text = sentence(2)
+    base = S.synthesize(text, S.VoiceSpec("espeak", "en-us+m3"))
+    big = S.synthesize(text, S.VoiceSpec("espeak", "en-us+m3", formant=0.85))
+    small = S.synthesize(text, S.VoiceSpec("espeak", "en-us+m3", formant=1.18))
+    for u in (big, small):
+        _check_timings(u)
+        assert u.duration_s == pytest.approx(base.duration_s, rel=0.1)   # duration as asked
+    f0 = [_median_f0(u.wav) for u in (big, base, small)]
+    assert f0[1] / f0[0] == pytest.approx(1 / 0.85, rel=0.1)            # f0 (and formants) x r
+    assert f0[2] / f0[1] == pytest.approx(1.18, rel=0.1)
+    # effort tilt: more high- than low-frequency energy, same active level
+    bright = S.synthesize(text, S.VoiceSpec("espeak", "en-us+m3", effort_tilt=3.0))
+    dull = S.synthesize(text, S.VoiceSpec("espeak", "en-us+m3", effort_tilt=-3.0))
+
+    def hf_lf_db(w):
+        spec = np.abs(np.fft.rfft(w)) ** 2
+        f = np.fft.rfftfreq(len(w), 1 / 16000)
+        return 10 * np.log10(spec[(f > 3000) & (f < 6000)].sum() / spec[(f > 100) & (f < 400)].sum())
+
+    # gain(f) = tilt * clip(log2(f / 1 kHz), -2, 2) / 2: about +1.8 and -1.9 octaves (x tilt / 2)
+    # in the two bands, for tilt +3 and -3: 2 * 3 * 3.7 / 2 = 11.1 dB
+    assert hf_lf_db(bright.wav) - hf_lf_db(dull.wav) == pytest.approx(11.1, abs=1.5)
+    assert S.active_rms(bright.wav) == pytest.approx(S.active_rms(dull.wav), rel=0.05)
+    kal = S.synthesize(text, S.VoiceSpec("flite", "kal"))    # the voice writes 8 kHz
+    _check_timings(kal)
+    assert kal.sample_rate == 16000 and kal.duration_s > 1.5
 
 
 def _frame_rms(wav: np.ndarray, sr: int = 16000) -> tuple[np.ndarray, int, int]:
@@ -127,13 +194,19 @@ def test_errors(monkeypatch):
     with pytest.raises(MemoryTalkerError, match="no voice"):
         S.synthesize("hello", S.VoiceSpec("espeak", "xx-nonexistent"))
     with pytest.raises(MemoryTalkerError, match="not supported"):
-        S.synthesize("hello", S.VoiceSpec("flite", "kal16"))
+        S.synthesize("hello", S.VoiceSpec("flite", "kal32"))
+    with pytest.raises(MemoryTalkerError, match="not supported"):
+        S.synthesize("hello", S.VoiceSpec("festival", "rab_diphone"))
     with pytest.raises(MemoryTalkerError, match="empty"):
         S.synthesize("  ", S.VoiceSpec())
     with pytest.raises(MemoryTalkerError, match="engine"):
-        S.VoiceSpec("festival", "x")
+        S.VoiceSpec("mbrola", "us1")
     with pytest.raises(MemoryTalkerError, match="pitch"):
         S.VoiceSpec(pitch=120)
+    with pytest.raises(MemoryTalkerError, match="formant"):
+        S.VoiceSpec(formant=2.0)
+    with pytest.raises(MemoryTalkerError, match="effort_tilt"):
+        S.VoiceSpec(effort_tilt=40)
     monkeypatch.setattr(S._Espeak, "_instance", None)
     monkeypatch.setattr(S.ctypes, "CDLL", lambda name: (_ for _ in ()).throw(OSError(name)))
     with pytest.raises(MemoryTalkerError, match="apt-get install espeak-ng"):
@@ -141,3 +214,5 @@ def test_errors(monkeypatch):
     monkeypatch.setattr(S.shutil, "which", lambda name: None)
     with pytest.raises(MemoryTalkerError, match="apt-get install flite"):
         S.synthesize("hello", S.VoiceSpec("flite", "rms"))
+    with pytest.raises(MemoryTalkerError, match="apt-get install festival"):
+        S.synthesize("hello", S.VoiceSpec("festival", "kal_diphone"))

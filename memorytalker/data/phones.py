@@ -10,7 +10,8 @@ Two separate maps lead into it (mixing them mis-maps, e.g. espeak ``"a"`` is /ae
 
 - :data:`ESPEAK_MAP`: espeak-ng English phoneme mnemonics (voices ``en``, ``en-us`` and their
   ``+variants``) -> inventory phones;
-- :data:`ARPABET_MAP`: ARPAbet as printed by flite (``pau``, ``ax``, ...) -> inventory phones.
+- :data:`ARPABET_MAP`: ARPAbet as printed by flite and Festival (``pau``, ``ax``, ...) ->
+  inventory phones.
 
 A map value is a tuple of inventory phones: one phone, several phones (an r-coloured or
 syllabic espeak vowel such as ``"@L"`` = /ah l/ splits its duration equally), or the empty
@@ -65,7 +66,7 @@ ESPEAK_MAP: dict[str, tuple[str, ...]] = {
     ";": (),
     # plosives, affricates
     "p": _m("p"), "b": _m("b"), "t": _m("t"), "d": _m("d"), "k": _m("k"), "g": _m("g"),
-    "t#": _m("d"), "d#": _m("d"), "t2": _m("t"), "d2": _m("d"), "?": _m("t"),
+    "t#": _m("d"), "d#": _m("d"), "t2": _m("t"), "d2": _m("d"), "?": _m("t"), "t[": _m("t"),
     "tS": _m("ch"), "dZ": _m("jh"),
     # fricatives
     "f": _m("f"), "v": _m("v"), "T": _m("th"), "D": _m("dh"), "s": _m("s"), "z": _m("z"),
@@ -73,7 +74,7 @@ ESPEAK_MAP: dict[str, tuple[str, ...]] = {
     # nasals, approximants
     "m": _m("m"), "n": _m("n"), "N": _m("ng"), "n-": _m("ah", "n"), "m-": _m("ah", "m"),
     "l": _m("l"), "l/": _m("l"), "l/2": _m("l"), "L": _m("l"), "r": _m("r"), "r-": _m("r"),
-    "w": _m("w"), "j": _m("y"), "W": _m("w"),
+    "w": _m("w"), "j": _m("y"), "W": _m("w"), "w#": _m("w"),
     # schwas
     "@": _m("ah"), "@2": _m("ah"), "@5": _m("ah"), "@-": _m("ah"), "a#": _m("ah"),
     "@L": _m("ah", "l"), "@r": _m("er"), "3": _m("er"), "3:": _m("er"), "3:r": _m("er"),
@@ -84,15 +85,17 @@ ESPEAK_MAP: dict[str, tuple[str, ...]] = {
     "i": _m("iy"), "i:": _m("iy"), "I": _m("ih"), "I2": _m("ih"), "I#": _m("ih"),
     "u:": _m("uw"), "U": _m("uh"), "u": _m("uw"),
     # diphthongs
-    "eI": _m("ey"), "aI": _m("ay"), "aU": _m("aw"), "OI": _m("oy"), "oU": _m("ow"),
+    "eI": _m("ey"), "aI": _m("ay"), "aI2": _m("ay"), "aU": _m("aw"), "OI": _m("oy"), "oU": _m("ow"),
     "o": _m("ow"), "o:": _m("ow"), "@U": _m("ow"), "oU#": _m("ow"),
     # r-coloured / centring vowels
     "A@": _m("aa", "r"), "A@r": _m("aa", "r"), "e@": _m("eh", "r"), "i@": _m("ih", "r"),
     "i@3": _m("ih", "r"), "o@": _m("ao", "r"), "O@": _m("ao", "r"), "0@": _m("ao", "r"),
-    "U@": _m("uh", "r"), "aI@": _m("ay", "er"), "aU@": _m("aw", "er"), "aI3": _m("ay", "er"),
+    "U@": _m("uh", "r"), "VR": _m("ah", "r"), "aI@": _m("ay", "er"), "aU@": _m("aw", "er"), "aI3": _m("ay", "er"),
     "aU3": _m("aw", "er"), "I@": _m("ih", "r"),
 }
-"""espeak-ng English phoneme mnemonics (as in ``espeak-ng -x`` and phoneme events)."""
+"""espeak-ng English phoneme mnemonics (as in ``espeak-ng -x`` and phoneme events) of every
+accent in :data:`memorytalker.data.voices.ESPEAK_ACCENTS` (Scottish ``aI2 VR w#``, Caribbean
+dental ``t[``)."""
 
 _STRESS = re.compile(r"[0-2]$")
 
@@ -104,10 +107,10 @@ def map_symbol(symbol: str, engine: str) -> tuple[str, ...]:
     """
     if engine == "espeak":
         table, key = ESPEAK_MAP, symbol
-    elif engine in ("flite", "arpabet"):
+    elif engine in ("flite", "festival", "arpabet"):
         table, key = ARPABET_MAP, _STRESS.sub("", symbol.lower())
     else:
-        raise MemoryTalkerError(f"unknown speech engine {engine!r} (espeak or flite)")
+        raise MemoryTalkerError(f"unknown speech engine {engine!r} (espeak, flite or festival)")
     try:
         return table[key]
     except KeyError:
@@ -142,6 +145,32 @@ def map_phones(raw: Sequence[tuple[str, float, float]], engine: str
                 continue
             out.append([p, s, e])
     return [(p, s, e) for p, s, e in out if e > s]
+
+
+def fill_silence(phones: Sequence[tuple[str, float, float]], duration_s: float
+                 ) -> list[tuple[str, float, float]]:
+    """``phones`` covering ``0 .. duration_s`` without holes: gaps (before the first phone,
+    between phones, after the last) become ``sil``, merged with neighbouring ``sil``."""
+    out: list[list] = []
+
+    def add(p: str, s: float, e: float) -> None:
+        if e <= s:
+            return
+        if out and p == "sil" and out[-1][0] == "sil" and s <= out[-1][2] + 1e-9:
+            out[-1][2] = max(out[-1][2], e)
+        else:
+            out.append([p, s, e])
+
+    t = 0.0
+    for p, s, e in phones:
+        s, e = float(s), float(e)
+        if s > t + 1e-9:
+            add("sil", t, s)
+        add(p, max(s, t) if out else s, e)
+        t = max(t, e)
+    if duration_s > t + 1e-9:
+        add("sil", t, float(duration_s))
+    return [(p, s, e) for p, s, e in out]
 
 
 def phone_index(phone: str | int) -> int:

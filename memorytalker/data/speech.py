@@ -1,22 +1,35 @@
-"""Speech synthesis with phone timings: espeak-ng (ctypes, exact) and flite (subprocess).
+"""Speech synthesis with phone timings: espeak-ng (ctypes, exact), flite and Festival.
 
 - **espeak**: ``libespeak-ng.so.1`` through ctypes in synchronous mode with phoneme events.
   Each ``espeakEVENT_PHONEME`` carries the sample index (22,050 Hz) where the phone starts,
-  exact to the sample; audio is resampled to 16 kHz with ``resample_poly(320, 441)``, so
-  the times in seconds stay exact. Debian package ``espeak-ng``. The library runs in a
+  exact to the sample. Voices are an accent with an optional variant (``"en-gb-x-rp+Annie"``,
+  see :mod:`memorytalker.data.voices`). Debian package ``espeak-ng``. The library runs in a
   small helper process that forks a pristine copy per utterance, so the output depends on
   the request only (the library itself carries random state from call to call).
-- **flite**: ``flite -voice V -t TEXT -o WAV -psdur`` writes 16 kHz audio and prints
-  ARPAbet phones with end times (1-4 ms drift). Debian package ``flite``. Speed is
-  flite's ``duration_stretch``; pitch is ``int_f0_target_mean`` for ``slt``/``awb``; the
-  ``rms`` voice ignores f0 features, so its pitch is shifted by honest resampling (the
-  voice is synthesised ``r`` times slower, then played ``r`` times faster: f0 and formants
-  times ``r``, duration as asked) and its phone times are scaled by the same factor.
+- **flite**: ``flite -voice V -t TEXT -o WAV -psdur`` writes audio (``kal``: 8 kHz, the
+  others 16 kHz) and prints ARPAbet phones with end times (1-4 ms drift; the diphone voices
+  ``kal``/``kal16`` cut the final pause short, so the last phone ends with the audio).
+  Debian package ``flite``. Speed is flite's ``duration_stretch``; pitch is
+  ``int_f0_target_mean`` where the voice has f0 targets.
+- **festival**: ``festival --batch`` with a Scheme script that synthesises every text of a
+  request and saves each wave and its ``Segment`` relation (phone end times from the
+  synthesiser itself: diphone voices ``kal_diphone``/``ked_diphone`` from Debian
+  ``festvox-kallpc16k``/``festvox-kdlpc16k``, the statistical ``cmu_us_slt_arctic_hts`` from
+  ``festvox-us-slt-hts``). One process serves many texts (:func:`synthesize_many`). Speed is
+  ``Duration_Stretch`` (HTS: the engine's ``-r`` rate); pitch is ``int_lr_params``'s target
+  mean for the diphone voices.
 
-Loudness (``VoiceSpec.amplitude``) is the same for both engines: every utterance is scaled
-so that its active-speech RMS level is ``REF_DBFS + 20*log10(amplitude/100)`` dBFS (active =
-20 ms frames within 35 dB of the loudest one). This makes the knob a calibrated, audible
-loudness independent of the voice.
+Knobs shared by every engine (:class:`VoiceSpec`):
+
+- ``pitch`` where the engine has no f0 control (flite ``rms``, Festival HTS) and ``formant``
+  always are realised by honest resampling: the voice is synthesised ``r`` times slower and
+  played ``r`` times faster, so f0 and formants move by ``r`` and the duration is as asked;
+  phone times scale by the same factor. ``formant`` is thus a vocal-tract size factor.
+- ``effort_tilt``: spectral tilt in dB, ``gain(f) = tilt * clip(log2(f / 1 kHz), -2, 2) / 2``
+  (louder, pressed voices are brighter), applied in the frequency domain.
+- ``amplitude`` (loudness): every utterance is scaled so that its active-speech RMS level is
+  ``REF_DBFS + 20*log10(amplitude/100)`` dBFS (active = 20 ms frames within 35 dB of the
+  loudest one). This makes the knob a calibrated, audible loudness independent of the voice.
 """
 
 from __future__ import annotations
@@ -30,13 +43,14 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
-from .phones import map_phones
+from .phones import fill_silence, map_phones
 
 log = logging.getLogger(__name__)
 
@@ -44,22 +58,32 @@ SAMPLE_RATE = 16000
 ESPEAK_RATE = 22050
 REF_DBFS = -27.0
 """Active-speech RMS level in dBFS at ``amplitude == 100``."""
-FLITE_VOICES: dict[str, float | None] = {"slt": 170.0, "awb": 127.0, "rms": None}
-"""flite voices with their median f0 in Hz (None: the voice ignores f0 targets)."""
+FLITE_VOICES: dict[str, float | None] = {"slt": 170.0, "awb": 127.0, "rms": None,
+                                         "kal": 105.0, "kal16": 105.0}
+"""flite voices with their f0 target mean in Hz (None: the voice ignores f0 targets)."""
+FESTIVAL_VOICES: dict[str, tuple[float, float] | None] = {
+    "kal_diphone": (105.0, 14.0), "ked_diphone": (105.0, 15.0), "cmu_us_slt_arctic_hts": None}
+"""Festival voices with their ``int_lr_params`` target f0 (mean, std) in Hz (None: HTS, no
+f0 targets). Debian packages festvox-kallpc16k, festvox-kdlpc16k, festvox-us-slt-hts."""
+ENGINES = ("espeak", "flite", "festival")
 DEFAULT_SPEED = 175.0
+FORMANT_RANGE = (0.8, 1.25)
 
 
 @dataclass(frozen=True)
 class VoiceSpec:
     """One synthetic voice.
 
-    engine: ``"espeak"`` or ``"flite"``.
-    voice: espeak voice name with optional variant (``"en-us+m3"``, ``"en+f2"``) or flite
-        voice (``"slt"``, ``"rms"``, ``"awb"``).
-    pitch: 0..100, 50 = the voice's own pitch. espeak: its base-pitch parameter; flite:
-        f0 factor ``2 ** ((pitch - 50) / 100)`` (x0.71 .. x1.41).
-    speed: words per minute, 175 = normal (espeak rate; flite ``duration_stretch = 175/speed``).
+    engine: ``"espeak"``, ``"flite"`` or ``"festival"``.
+    voice: espeak accent with optional variant (``"en-us+m3"``, ``"en-gb-x-rp+Annie"``), flite
+        voice (:data:`FLITE_VOICES`) or Festival voice (:data:`FESTIVAL_VOICES`).
+    pitch: 0..100, 50 = the voice's own pitch. espeak: its base-pitch parameter; flite and
+        Festival: f0 factor ``2 ** ((pitch - 50) / 100)`` (x0.71 .. x1.41).
+    speed: words per minute, 175 = normal (espeak rate; flite ``duration_stretch`` and
+        Festival ``Duration_Stretch`` = 175/speed).
     amplitude: loudness, 100 = ``REF_DBFS`` active RMS; +6 dB per doubling.
+    formant: vocal-tract size factor (formants and f0 times ``formant``), 1 = the voice's own.
+    effort_tilt: spectral tilt in dB (see the module docstring), 0 = none.
     """
 
     engine: str = "espeak"
@@ -67,16 +91,28 @@ class VoiceSpec:
     pitch: float = 50.0
     speed: float = DEFAULT_SPEED
     amplitude: float = 100.0
+    formant: float = 1.0
+    effort_tilt: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.engine not in ("espeak", "flite"):
-            raise MemoryTalkerError(f"VoiceSpec.engine must be 'espeak' or 'flite', not {self.engine!r}")
+        if self.engine not in ENGINES:
+            raise MemoryTalkerError(f"VoiceSpec.engine must be one of {ENGINES}, not {self.engine!r}")
         if not 0.0 <= self.pitch <= 100.0:
             raise MemoryTalkerError(f"VoiceSpec.pitch must be in 0..100, not {self.pitch}")
         if not 80.0 <= self.speed <= 450.0:
             raise MemoryTalkerError(f"VoiceSpec.speed must be in 80..450 words/min, not {self.speed}")
         if not 1.0 <= self.amplitude <= 400.0:
             raise MemoryTalkerError(f"VoiceSpec.amplitude must be in 1..400, not {self.amplitude}")
+        if not FORMANT_RANGE[0] <= self.formant <= FORMANT_RANGE[1]:
+            raise MemoryTalkerError(f"VoiceSpec.formant must be in {FORMANT_RANGE[0]}..{FORMANT_RANGE[1]}, "
+                                    f"not {self.formant}")
+        if not -12.0 <= self.effort_tilt <= 12.0:
+            raise MemoryTalkerError(f"VoiceSpec.effort_tilt must be in -12..12 dB, not {self.effort_tilt}")
+
+    @property
+    def pitch_factor(self) -> float:
+        """f0 factor of the pitch knob for engines that take f0 in Hz: ``2 ** ((pitch-50)/100)``."""
+        return 2.0 ** ((self.pitch - 50.0) / 100.0)
 
 
 @dataclass(frozen=True)
@@ -85,7 +121,8 @@ class Utterance:
 
     wav: (N,) float32 at 16 kHz in [-1, 1].
     raw_phones: ``[(engine_symbol, start_s, end_s)]`` as the engine reported them.
-    phones: ``[(inventory_phone, start_s, end_s)]`` (see :mod:`memorytalker.data.phones`).
+    phones: ``[(inventory_phone, start_s, end_s)]`` (see :mod:`memorytalker.data.phones`),
+        covering ``0 .. duration`` without holes (``sil`` where the engine reported nothing).
     """
 
     wav: np.ndarray
@@ -247,43 +284,40 @@ class _Espeak:
         return wav, raw
 
 
-def _synth_espeak(text: str, spec: VoiceSpec) -> tuple[np.ndarray, list[tuple[str, float, float]]]:
-    from scipy.signal import resample_poly
-
-    wav22, raw = _Espeak.get().synth(text, spec.voice, spec.pitch, spec.speed)
-    wav = resample_poly(wav22.astype(np.float64) / 32768.0, 320, 441)
-    return wav, raw
+def _synth_espeak(text: str, spec: VoiceSpec, stretch: float
+                  ) -> tuple[np.ndarray, int, list[tuple[str, float, float]]]:
+    wav22, raw = _Espeak.get().synth(text, spec.voice, spec.pitch,
+                                     float(np.clip(spec.speed / stretch, 80.0, 450.0)))
+    return wav22.astype(np.float64) / 32768.0, ESPEAK_RATE, raw
 
 
 # ----------------------------------------------------------------------------- flite
 _PSDUR = re.compile(r"([A-Za-z_#0-9]+):([0-9]*\.?[0-9]+)")
 
 
-def _flite_binary() -> str:
-    exe = shutil.which("flite")
+def _binary(name: str, package: str) -> str:
+    exe = shutil.which(name)
     if exe is None:
-        raise MemoryTalkerError("flite is not installed: install the Debian package flite "
-                                "(apt-get install flite)")
+        raise MemoryTalkerError(f"{name} is not installed: install the Debian package {package} "
+                                f"(apt-get install {package})")
     return exe
 
 
-def _synth_flite(text: str, spec: VoiceSpec) -> tuple[np.ndarray, list[tuple[str, float, float]]]:
-    import soundfile as sf
-    from scipy.signal import resample_poly
+def _check_voice(table: dict, engine: str, voice: str) -> None:
+    if voice not in table:
+        raise MemoryTalkerError(f"{engine} voice {voice!r} is not supported; use one of {sorted(table)}")
 
-    if spec.voice not in FLITE_VOICES:
-        raise MemoryTalkerError(f"flite voice {spec.voice!r} is not supported; use one of "
-                                f"{sorted(FLITE_VOICES)}")
-    factor = 2.0 ** ((spec.pitch - 50.0) / 100.0)
-    stretch = DEFAULT_SPEED / spec.speed
+
+def _synth_flite(text: str, spec: VoiceSpec, stretch: float
+                 ) -> tuple[np.ndarray, int, list[tuple[str, float, float]]]:
+    import soundfile as sf
+
+    _check_voice(FLITE_VOICES, "flite", spec.voice)
     f0 = FLITE_VOICES[spec.voice]
-    resample = f0 is None and abs(factor - 1.0) > 1e-6
-    if resample:
-        frac = Fraction(factor).limit_denominator(100)   # play frac times faster
-        stretch *= float(frac)
-    cmd = [_flite_binary(), "-voice", spec.voice, "--setf", f"duration_stretch={stretch:.6f}"]
+    cmd = [_binary("flite", "flite"), "-voice", spec.voice,
+           "--setf", f"duration_stretch={DEFAULT_SPEED / spec.speed * stretch:.6f}"]
     if f0 is not None:
-        cmd += ["--setf", f"int_f0_target_mean={f0 * factor:.3f}"]
+        cmd += ["--setf", f"int_f0_target_mean={f0 * spec.pitch_factor:.3f}"]
     with tempfile.TemporaryDirectory(prefix="mt_flite_") as tmp:
         out = os.path.join(tmp, "a.wav")
         proc = subprocess.run(cmd + ["-psdur", "-t", text, "-o", out],
@@ -291,24 +325,71 @@ def _synth_flite(text: str, spec: VoiceSpec) -> tuple[np.ndarray, list[tuple[str
         if proc.returncode != 0 or not os.path.exists(out):
             raise MemoryTalkerError(f"flite failed on {text!r}: {proc.stderr.strip()[:300]}")
         wav, sr = sf.read(out, dtype="float64")
-    if sr != SAMPLE_RATE:
-        raise MemoryTalkerError(f"flite voice {spec.voice!r} wrote {sr} Hz audio, expected 16 kHz")
     raw: list[tuple[str, float, float]] = []
     prev = 0.0
     for sym, end in _PSDUR.findall(proc.stdout):
         end = float(end)
         raw.append((sym, prev, end))
         prev = end
-    time_scale = 1.0
-    if resample:
-        wav = resample_poly(wav, frac.denominator, frac.numerator)
-        time_scale = frac.denominator / frac.numerator
-    dur = len(wav) / SAMPLE_RATE
-    raw = [(s, min(a * time_scale, dur), min(b * time_scale, dur)) for s, a, b in raw]
-    if raw:  # flite's last end time drifts a few ms from the wav length: let it end there
-        raw[-1] = (raw[-1][0], raw[-1][1], dur)
-    raw = [r for r in raw if r[2] > r[1]]
-    return wav, raw
+    return wav, int(sr), raw
+
+
+# ----------------------------------------------------------------------------- festival
+def _scheme_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _synth_festival_many(texts: Sequence[str], spec: VoiceSpec, stretch: float
+                         ) -> list[tuple[np.ndarray, int, list[tuple[str, float, float]]]]:
+    """One ``festival --batch`` process for all ``texts``; (wav, sr, raw phones) each."""
+    import soundfile as sf
+
+    _check_voice(FESTIVAL_VOICES, "festival", spec.voice)
+    exe = _binary("festival", "festival")
+    f0 = FESTIVAL_VOICES[spec.voice]
+    lines = [f"(voice_{spec.voice})"]
+    rate = DEFAULT_SPEED / spec.speed * stretch
+    if f0 is None:  # HTS: the engine's own speed rate; segments are re-timed from its output
+        lines.append(f"(set! hts_engine_params (append hts_engine_params (list '(\"-r\" {1.0 / rate:.6f}))))")
+    else:
+        mean, std = f0[0] * spec.pitch_factor, f0[1] * spec.pitch_factor
+        lines.append(f"(Parameter.set 'Duration_Stretch {rate:.6f})")
+        lines.append(f"(set! int_lr_params '((target_f0_mean {mean:.3f}) (target_f0_std {std:.3f}) "
+                     "(model_f0_mean 170) (model_f0_std 34)))")
+    with tempfile.TemporaryDirectory(prefix="mt_festival_") as tmp:
+        for i, text in enumerate(texts):  # (Utterance Text X) takes X unevaluated: a literal
+            lines.append(f"(set! mt_utt (utt.synth (Utterance Text {_scheme_string(text)})))")
+            lines.append(f"(utt.save.wave mt_utt {_scheme_string(os.path.join(tmp, f'{i}.wav'))} 'riff)")
+            lines.append(f"(utt.save.segs mt_utt {_scheme_string(os.path.join(tmp, f'{i}.segs'))})")
+        script = os.path.join(tmp, "say.scm")
+        with open(script, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(lines) + "\n")
+        proc = subprocess.run([exe, "--batch", script], capture_output=True, text=True,
+                              timeout=60 + 30 * len(texts))
+        out = []
+        for i, text in enumerate(texts):
+            wav_path, seg_path = os.path.join(tmp, f"{i}.wav"), os.path.join(tmp, f"{i}.segs")
+            if proc.returncode != 0 or not (os.path.exists(wav_path) and os.path.exists(seg_path)):
+                raise MemoryTalkerError(f"festival voice {spec.voice!r} failed on {text!r}: "
+                                        f"{(proc.stderr or proc.stdout).strip()[-300:]}")
+            wav, sr = sf.read(wav_path, dtype="float64")
+            out.append((wav, int(sr), _read_segs(seg_path)))
+    return out
+
+
+def _read_segs(path: str) -> list[tuple[str, float, float]]:
+    """Phones ``[(symbol, start_s, end_s)]`` from a Festival xlabel file (``end 100 name``)."""
+    raw: list[tuple[str, float, float]] = []
+    prev = 0.0
+    with open(path, encoding="utf-8") as fh:
+        body = fh.read().split("#", 1)[-1]
+    for line in body.splitlines():
+        parts = line.split()
+        if len(parts) >= 3:
+            end = float(parts[0])
+            raw.append((parts[2], prev, end))
+            prev = end
+    return raw
 
 
 # ----------------------------------------------------------------------------- common
@@ -331,20 +412,33 @@ def level_dbfs(amplitude: float) -> float:
     return REF_DBFS + 20.0 * np.log10(amplitude / 100.0)
 
 
-def synthesize(text: str, voice: VoiceSpec = VoiceSpec()) -> Utterance:
-    """Speak ``text`` with ``voice``; 16 kHz float32 audio with raw and inventory phone times.
+def apply_tilt(wav: np.ndarray, tilt_db: float, sr: int = SAMPLE_RATE) -> np.ndarray:
+    """Spectral tilt: ``gain_dB(f) = tilt_db * clip(log2(f / 1000), -2, 2) / 2``, (N,) float64."""
+    if not tilt_db:
+        return np.asarray(wav, np.float64)
+    spec = np.fft.rfft(np.asarray(wav, np.float64))
+    f = np.fft.rfftfreq(len(wav), 1.0 / sr)
+    octaves = np.clip(np.log2(np.maximum(f, 1.0) / 1000.0), -2.0, 2.0)
+    return np.fft.irfft(spec * 10.0 ** (tilt_db * octaves / 2.0 / 20.0), n=len(wav))
 
-    Raises ``MemoryTalkerError`` if the engine is missing (naming its Debian package), the
-    voice is unknown, the text is empty or the engine produced no audio.
-    """
-    if not text or not text.strip():
-        raise MemoryTalkerError("synthesize: empty text")
-    if voice.engine == "espeak":
-        wav, raw = _synth_espeak(text, voice)
-    else:
-        wav, raw = _synth_flite(text, voice)
+
+def _finish(text: str, voice: VoiceSpec, wav: np.ndarray, sr: int,
+            raw: list[tuple[str, float, float]], speedup: Fraction) -> Utterance:
+    """Engine output -> 16 kHz, played ``speedup`` times faster, tilted, loudness-normalised."""
+    from scipy.signal import resample_poly
+
+    ratio = Fraction(SAMPLE_RATE, int(sr)) / speedup       # output samples per input sample
+    if ratio != 1:
+        wav = resample_poly(np.asarray(wav, np.float64), ratio.numerator, ratio.denominator)
+    time_scale = 1.0 / float(speedup)
+    dur = len(wav) / SAMPLE_RATE
+    raw = [(sym, min(a * time_scale, dur), min(b * time_scale, dur)) for sym, a, b in raw]
+    if raw and voice.engine != "espeak":  # last end time drifts a few ms (or more) from the wav
+        raw[-1] = (raw[-1][0], raw[-1][1], dur)
+    raw = [r for r in raw if r[2] > r[1]]
     if len(wav) == 0 or not raw:
         raise MemoryTalkerError(f"{voice.engine} produced no audio for {text!r}")
+    wav = apply_tilt(wav, voice.effort_tilt)
     rms = active_rms(wav)
     if rms > 0:
         wav = wav * (10.0 ** (level_dbfs(voice.amplitude) / 20.0) / rms)
@@ -352,6 +446,42 @@ def synthesize(text: str, voice: VoiceSpec = VoiceSpec()) -> Utterance:
     if peak > 1.0:
         log.warning("amplitude %.0f clips %s (peak %.2f); clipping", voice.amplitude, voice, peak)
         wav = np.clip(wav, -1.0, 1.0)
-    phones = map_phones(raw, voice.engine)
+    phones = fill_silence(map_phones(raw, voice.engine), len(wav) / SAMPLE_RATE)
     return Utterance(wav=wav.astype(np.float32), raw_phones=raw, phones=phones, text=text,
                      voice=voice)
+
+
+def _speedup(voice: VoiceSpec) -> Fraction:
+    """How many times faster than synthesised the audio is played (pitch/formant by resampling)."""
+    factor = voice.formant
+    no_f0 = (voice.engine == "flite" and FLITE_VOICES.get(voice.voice, 0.0) is None) or \
+        (voice.engine == "festival" and FESTIVAL_VOICES.get(voice.voice, 0.0) is None)
+    if no_f0:
+        factor *= voice.pitch_factor
+    return Fraction(factor).limit_denominator(100)
+
+
+def synthesize_many(texts: Sequence[str], voice: VoiceSpec = VoiceSpec()) -> list[Utterance]:
+    """Speak each of ``texts`` with ``voice`` (one Festival process for all of them).
+
+    Returns 16 kHz float32 audio with raw and inventory phone times per text. Raises
+    ``MemoryTalkerError`` if the engine is missing (naming its Debian package), the voice is
+    unknown, a text is empty or the engine produced no audio.
+    """
+    texts = list(texts)
+    for text in texts:
+        if not text or not text.strip():
+            raise MemoryTalkerError("synthesize: empty text")
+    speedup = _speedup(voice)
+    stretch = float(speedup)
+    if voice.engine == "festival":
+        made = _synth_festival_many(texts, voice, stretch) if texts else []
+    else:
+        fn = _synth_espeak if voice.engine == "espeak" else _synth_flite
+        made = [fn(text, voice, stretch) for text in texts]
+    return [_finish(text, voice, wav, sr, raw, speedup) for text, (wav, sr, raw) in zip(texts, made)]
+
+
+def synthesize(text: str, voice: VoiceSpec = VoiceSpec()) -> Utterance:
+    """Speak ``text`` with ``voice``: :func:`synthesize_many` for one text."""
+    return synthesize_many([text], voice)[0]

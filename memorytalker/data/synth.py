@@ -4,44 +4,60 @@
 disk"): ``wav/``, ``arkit/``, ``templates.pkl``, ``metadata.json`` and, with
 ``faceformer=True``, ``vertices_npy/``.
 
-Speakers (12 by default, like VOCASET: 8 train speak sentences 1-40, 2 val and 2 test speak
-sentences 21-40). Each speaker is a voice (espeak-ng variant or flite voice) with pitch,
-speed and loudness knobs, an identity template, and a hidden **speaking style** that is
-audible in the speech, so that an audio-only style encoder can infer it for unseen speakers:
+**Speakers** (105 by default: 93 train, 6 val, 6 test; :func:`memorytalker.data.voices.split_counts`).
+Each speaker is a voice of :mod:`memorytalker.data.voices` (espeak-ng variants on eight
+accents, flite, Festival) with pitch, speed, loudness and vocal-tract knobs, an identity
+template, and a hidden **speaking style**. Val and test speakers use voice families no
+training speaker uses. **Sentences**: each training speaker says ``per_speaker`` (9) of
+sentences 1-60 (a rotating window, so every sentence is said by many speakers), val and test
+speakers say all of 61-80, which no training speaker says (:mod:`memorytalker.data.sentences`).
 
-- ``amplitude`` (mouth-opening scale, 0.6..1.4) rises monotonically with loudness: linear in
-  dB of the amplitude knob between ``AMP_LO`` (55 -> 0.6) and ``AMP_HI`` (175 -> 1.4); the
-  loudness knob sets the active-speech RMS level of the wav (see
-  :mod:`memorytalker.data.speech`), so it is heard directly.
-- ``protrusion`` (-1 spread .. +1 protruded) falls with the voice's measured median f0:
-  ``clip(-1.2 * log2(f0 / 140 Hz), -1, 1)`` (low voices round more).
-- ``smoothness`` (coarticulation width, 0.6..1.4) rises with the measured speaking rate
+**Hidden style** (:class:`~memorytalker.data.visemes.SpeakingStyle`), audible so that an
+audio-only style encoder can infer it for unseen speakers, plus a part that is not:
+
+- ``amplitude`` (mouth-opening scale, 0.6..1.4) rises with **loudness**: linear in dB of the
+  loudness knob between ``AMP_LO`` (55 -> 0.6) and ``AMP_HI`` (175 -> 1.4). The knob sets the
+  active-speech RMS level of the wav *and* its vocal-effort spectral tilt (-2 dB quiet ..
+  +2 dB loud, :func:`effort_tilt`), so it stays audible when the recording level changes.
+- ``protrusion`` (-1 spread .. +1 protruded) falls with the voice's **pitch** (measured median
+  f0): ``clip(-1.2 * log2(f0 / 140 Hz), -1, 1)`` (low voices round more).
+- ``smoothness`` (coarticulation width, 0.6..1.4) rises with the measured speaking **rate**
   (non-silent phones per second): ``clip(0.7 + 0.6 * (rate - 9.5) / 6.5, 0.6, 1.4)``;
   ``lead_s = 0.01 + 0.03 * (smoothness - 1) + N(0, 0.004)`` s (fast talkers anticipate).
-- Non-audible random part: ``asymmetry`` ~ U(-0.12, 0.12), ``rest_jaw`` ~ U(0, 0.05).
+- Not audible (random): ``asymmetry`` ~ U(-0.12, 0.12), ``rest_jaw`` ~ U(0, 0.05).
 
-f0 (librosa YIN) and rate are measured on calibration sentences 1-3 spoken by the speaker,
-whatever sentences the corpus holds. Test speakers use voices and knob values that no
-training speaker uses; ``HELD_OUT_VOICES`` (flite ``awb``, espeak ``en-us+m2``) appear in no
-corpus at all and stay available as never-seen voices.
+f0 (librosa YIN) and rate are measured on calibration sentences 1-3 spoken by the speaker
+(clean), whatever sentences the corpus holds; ``metadata.json`` records the knobs, the
+measurements and the style.
 
-Everything is deterministic for a seed: the speaker RNG is seeded with
-``(seed, 7, speaker_number)`` and each utterance's RNG with ``(seed, speaker_number,
-sentence)``, so the number of worker processes does not change any output.
+**Recording realism** (training utterances only; :mod:`memorytalker.data.realism`): leading
+and trailing silence of 0.05-1.2 / 0.05-0.8 s (with a breath in half of the long leads), then
+with probability ``P_RECORDING`` a room / noise / microphone / level / codec chain. The
+ground truth keeps the mouth closed in all added time (it is ``sil``); what was applied is in
+each utterance's ``recording`` record. Val and test stay clean.
+
+**Deterministic**: speaker ``k``'s RNG is seeded with ``(seed, 7, k)``, each utterance's with
+``(seed, 2, k, sentence)``; the number of worker processes does not change any byte.
+
+**Safe regeneration**: the corpus is built in a hidden sibling folder and swapped in at the
+end; Ctrl-C or SIGTERM leave the old corpus as it was and no temporary folder.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
 import os
 import pickle
 import shutil
+import signal
+import threading
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,19 +66,34 @@ import numpy as np
 from memorytalker.errors import MemoryTalkerError
 from .phones import PHONES
 from .sentences import EVAL_SENTENCES, SENTENCES, TRAIN_SENTENCES
-from .speech import VoiceSpec, synthesize
+from .speech import VoiceSpec, synthesize_many
 from .visemes import STYLE_PARAMETERS, SpeakingStyle, arkit_weights
+from .voices import speaker_voices, split_counts
 
 log = logging.getLogger(__name__)
 
 FORMAT = "memorytalker-synth"
-VERSION = 1
+VERSION = 2
 FPS = 30
 SAMPLE_RATE = 16000
+DEFAULT_SPEAKERS = 105
+SENTENCES_PER_TRAIN_SPEAKER = 9
 AMP_LO, AMP_HI = 55.0, 175.0
 CALIBRATION_SENTENCES = (1, 2, 3)
-HELD_OUT_VOICES: tuple[tuple[str, str], ...] = (("flite", "awb"), ("espeak", "en-us+m2"))
-"""Voices kept out of every generated corpus (never-seen voices for later checks)."""
+P_RECORDING = 0.8
+"""Share of training utterances passed through the recording chain (all get silences)."""
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {"speakers": DEFAULT_SPEAKERS, "sentences": None},
+    "smoke": {"speakers": 4, "sentences": "1-3,61-62"},
+}
+"""``data synth --preset``: ``smoke`` is the smallest corpus both training stages run on
+(2 train speakers x 3 sentences, 1 val and 1 test speaker x 2 sentences; see
+``scripts/smoke_train.sh``)."""
+
+STYLE_AUDIBLE = {"amplitude": "loudness (active level and effort tilt)", "protrusion": "pitch",
+                 "smoothness": "speaking rate", "lead_s": "speaking rate (plus noise)"}
+STYLE_INAUDIBLE = ("asymmetry", "rest_jaw")
 
 
 @dataclass(frozen=True)
@@ -73,66 +104,47 @@ class SpeakerSpec:
     split: str
     voice: VoiceSpec
     number: int
+    sentences: tuple[int, ...]
 
 
-# voice, pitch, speed (wpm), amplitude
-_BASE_TRAIN = (
-    (VoiceSpec("espeak", "en-us+m3", 40, 165, 100)),
-    (VoiceSpec("espeak", "en-us+f2", 60, 185, 135)),
-    (VoiceSpec("espeak", "en+m1", 45, 150, 70)),
-    (VoiceSpec("espeak", "en-us+f4", 70, 205, 115)),
-    (VoiceSpec("flite", "rms", 45, 170, 85)),
-    (VoiceSpec("flite", "slt", 55, 145, 160)),
-    (VoiceSpec("espeak", "en+m5", 35, 215, 175)),
-    (VoiceSpec("espeak", "en-us+f1", 50, 160, 55)),
-)
-_BASE_VAL = (
-    VoiceSpec("espeak", "en-us+m7", 48, 175, 125),
-    VoiceSpec("espeak", "en+f3", 62, 155, 80),
-)
-_BASE_TEST = (
-    VoiceSpec("espeak", "en-us+m6", 38, 195, 150),
-    VoiceSpec("espeak", "en+f5", 64, 140, 65),
-)
-_EXTRA_VOICES = (
-    ("espeak", "en-us+m1"), ("espeak", "en+f2"), ("espeak", "en-us+m4"), ("espeak", "en+m3"),
-    ("espeak", "en-us+f3"), ("espeak", "en+m8"), ("espeak", "en-us+m5"), ("espeak", "en+f1"),
-    ("espeak", "en+m4"), ("espeak", "en-us+f5"), ("espeak", "en+m6"), ("espeak", "en+m7"),
-    ("espeak", "en-us+m8"), ("espeak", "en+f4"), ("flite", "rms"), ("flite", "slt"),
-)
+def _sentence_plan(split: str, index: int, wanted: set[int], per_speaker: int) -> tuple[int, ...]:
+    if split != "train":
+        return tuple(s for s in EVAL_SENTENCES if s in wanted)
+    pool = [s for s in TRAIN_SENTENCES if s in wanted]
+    if not pool:
+        return ()
+    k = min(per_speaker, len(pool))
+    return tuple(sorted(pool[(index * k + j) % len(pool)] for j in range(k)))
 
 
-def split_counts(n_speakers: int) -> tuple[int, int, int]:
-    """(train, val, test) speaker counts: 8/2/2 for 12, extra speakers go to train."""
-    n = int(n_speakers)
-    if n < 1:
-        raise MemoryTalkerError(f"--speakers must be at least 1, not {n}")
-    if n >= 6:
-        return n - 4, 2, 2
-    if n >= 3:
-        return n - 2, 1, 1
-    return (1, 0, 1) if n == 2 else (1, 0, 0)
+def speaker_specs(n_speakers: int = DEFAULT_SPEAKERS, seed: int = 0,
+                  sentences: Sequence[int] | None = None,
+                  per_speaker: int = SENTENCES_PER_TRAIN_SPEAKER) -> list[SpeakerSpec]:
+    """The speakers of a corpus: ``S001``.. in the order train, val, test."""
+    wanted = set(range(1, len(SENTENCES) + 1)) if sentences is None else {int(s) for s in sentences}
+    out = []
+    index = {"train": 0, "val": 0, "test": 0}
+    for i, (split, voice) in enumerate(speaker_voices(n_speakers, seed)):
+        out.append(SpeakerSpec(f"S{i + 1:03d}", split, voice, i + 1,
+                               _sentence_plan(split, index[split], wanted, per_speaker)))
+        index[split] += 1
+    return out
 
 
-def speaker_specs(n_speakers: int = 12, seed: int = 0) -> list[SpeakerSpec]:
-    """The speakers of a corpus: ``S01``.. in the order train, val, test."""
-    n_tr, n_va, n_te = split_counts(n_speakers)
-    voices = list(_BASE_TRAIN[:n_tr])
-    rng = np.random.default_rng([int(seed), 99])
-    for k in range(n_tr - len(_BASE_TRAIN)):
-        engine, name = _EXTRA_VOICES[k % len(_EXTRA_VOICES)]
-        voices.append(VoiceSpec(engine, name, float(rng.integers(30, 71)),
-                                float(rng.integers(140, 216)), float(rng.integers(55, 176))))
-    splits = ["train"] * n_tr + ["val"] * n_va + ["test"] * n_te
-    voices += list(_BASE_VAL[:n_va]) + list(_BASE_TEST[:n_te])
-    return [SpeakerSpec(f"S{i + 1:02d}", sp, v, i + 1)
-            for i, (sp, v) in enumerate(zip(splits, voices))]
+def amplitude_position(amplitude_knob: float) -> float:
+    """Where a loudness knob lies between ``AMP_LO`` and ``AMP_HI``, in dB, clipped to 0..1."""
+    x = 20 * math.log10(amplitude_knob / AMP_LO) / (20 * math.log10(AMP_HI / AMP_LO))
+    return float(np.clip(x, 0.0, 1.0))
 
 
 def amplitude_style(amplitude_knob: float) -> float:
     """Mouth-opening style amplitude (0.6..1.4) for a loudness knob: linear in dB."""
-    x = 20 * math.log10(amplitude_knob / AMP_LO) / (20 * math.log10(AMP_HI / AMP_LO))
-    return 0.6 + 0.8 * float(np.clip(x, 0.0, 1.0))
+    return 0.6 + 0.8 * amplitude_position(amplitude_knob)
+
+
+def effort_tilt(amplitude_knob: float) -> float:
+    """Vocal-effort spectral tilt (dB, -2 quiet .. +2 loud) that goes with a loudness knob."""
+    return round(-2.0 + 4.0 * amplitude_position(amplitude_knob), 4)
 
 
 def style_from_measurements(amplitude_knob: float, f0_hz: float, phone_rate: float,
@@ -149,108 +161,153 @@ def style_from_measurements(amplitude_knob: float, f0_hz: float, phone_rate: flo
     )
 
 
-def identity_coeffs(spec: SpeakerSpec, names: Sequence[str], rng: np.random.Generator
-                    ) -> dict[str, float]:
-    """Random identity coefficients in [-0.8, 0.8]; ``gender`` follows the voice."""
+def identity_coeffs(names: Sequence[str], f0_hz: float, rng: np.random.Generator) -> dict[str, float]:
+    """Random identity coefficients in [-0.8, 0.8]; ``gender`` follows the voice's f0."""
     out = {n: round(float(rng.uniform(-0.8, 0.8)), 4) for n in names}
     if "gender" in out:
-        female = "+f" in spec.voice.voice or spec.voice.voice == "slt"
-        out["gender"] = round((-1 if female else 1) * float(rng.uniform(0.3, 0.9)), 4)
+        out["gender"] = round((-1 if f0_hz > 165.0 else 1) * float(rng.uniform(0.3, 0.9)), 4)
     return out
 
 
 # ----------------------------------------------------------------------------- workers
-def _calibrate(voice: VoiceSpec) -> tuple[float, float]:
-    """(median f0 in Hz, non-silent phones per second) over the calibration sentences."""
+def _measure(utts) -> tuple[float, float]:
+    """(median f0 in Hz, non-silent phones per second) of clean utterances."""
     import librosa
 
-    wavs, n_ph, dur = [], 0, 0.0
-    for s in CALIBRATION_SENTENCES:
-        u = synthesize(SENTENCES[s - 1], voice)
-        wavs.append(u.wav)
+    n_ph, dur = 0, 0.0
+    for u in utts:
         speech = [p for p in u.phones if p[0] != "sil"]
         n_ph += len(speech)
         dur += sum(e - b for _, b, e in speech)
-    f0 = librosa.yin(np.concatenate(wavs).astype(np.float64), fmin=60, fmax=400,
+    f0 = librosa.yin(np.concatenate([u.wav for u in utts]).astype(np.float64), fmin=60, fmax=400,
                      sr=SAMPLE_RATE, frame_length=1024)
     return float(np.median(f0)), n_ph / max(dur, 1e-6)
 
 
-_FACE = None
+_FACE: dict[str | None, Any] = {}
 
 
 def _face(path: str | None):
-    global _FACE
-    if _FACE is None:
+    if path not in _FACE:
         from memorytalker.media.face import load_face_asset
 
-        _FACE = load_face_asset(path)
-    return _FACE
+        _FACE[path] = load_face_asset(path)
+    return _FACE[path]
 
 
 @dataclass(frozen=True)
 class _Job:
     out_dir: str
     seed: int
-    speaker: str
-    number: int
-    sentence: int
-    voice: VoiceSpec
-    style: dict
-    blendshape_names: tuple[str, ...]
-    template: np.ndarray | None       # only with faceformer
+    spec: SpeakerSpec
+    faceformer: bool
     face_path: str | None
 
 
-def _run_job(job: _Job) -> dict[str, Any]:
+def _run_speaker(job: _Job) -> tuple[dict[str, Any], np.ndarray, list[dict[str, Any]]]:
+    """Calibrate one speaker, derive its style and write its utterances.
+
+    Returns (speaker record, template (V,3) float32, utterance records)."""
     import soundfile as sf
 
-    text = SENTENCES[job.sentence - 1]
-    utt = synthesize(text, job.voice)
-    n_samples = len(utt.wav)
-    n_frames = max(1, int(round(n_samples / SAMPLE_RATE * FPS)))
-    rng = np.random.default_rng([job.seed, job.number, job.sentence])
-    w = arkit_weights(utt.phones, n_frames, FPS, SpeakingStyle.from_dict(job.style),
-                      job.blendshape_names, rng=rng)
-    uid = f"{job.speaker}_sentence{job.sentence:02d}"
-    out = Path(job.out_dir)
-    sf.write(out / "wav" / f"{uid}.wav", utt.wav, SAMPLE_RATE, subtype="PCM_16")
-    np.save(out / "arkit" / f"{uid}.npy", w)
-    if job.template is not None:
-        verts = _face(job.face_path).blend(w, job.template)
-        np.save(out / "vertices_npy" / f"{uid}.npy", verts.reshape(n_frames, -1).astype(np.float32))
-    return {
-        "id": uid, "speaker": job.speaker, "sentence": job.sentence, "text": text,
-        "n_frames": n_frames, "n_samples": n_samples,
-        "phones": [[p, round(s, 6), round(e, 6)] for p, s, e in utt.phones],
-        "raw_phones": [[p, round(s, 6), round(e, 6)] for p, s, e in utt.raw_phones],
+    from .realism import pad_silence, record
+
+    spec, seed = job.spec, job.seed
+    face = _face(job.face_path)
+    voice = replace(spec.voice, effort_tilt=effort_tilt(spec.voice.amplitude))
+    nums = list(CALIBRATION_SENTENCES) + [s for s in spec.sentences if s not in CALIBRATION_SENTENCES]
+    made = dict(zip(nums, synthesize_many([SENTENCES[s - 1] for s in nums], voice)))
+    f0, rate = _measure([made[s] for s in CALIBRATION_SENTENCES])
+    rng = np.random.default_rng([seed, 7, spec.number])
+    style = style_from_measurements(voice.amplitude, f0, rate, rng)
+    ident = identity_coeffs(face.identity_names, f0, rng)
+    template = face.template(ident).astype(np.float32)
+    speaker = {
+        "split": spec.split, "engine": voice.engine, "voice": voice.voice,
+        "family": _family(voice), "pitch": voice.pitch, "speed": voice.speed,
+        "amplitude": voice.amplitude, "formant": voice.formant, "effort_tilt": voice.effort_tilt,
+        "identity": ident, "style": style.to_dict(),
+        "measured": {"f0_hz": round(f0, 3), "phone_rate_hz": round(rate, 4)},
+        "sentences": list(spec.sentences),
     }
+    out = Path(job.out_dir)
+    utts = []
+    for s in spec.sentences:
+        utt = made[s]
+        urng = np.random.default_rng([seed, 2, spec.number, s])
+        wav, phones, rec = utt.wav, list(utt.phones), {}
+        if spec.split == "train":
+            wav, phones, rec = pad_silence(wav, phones, urng)
+            if urng.uniform() < P_RECORDING:
+                wav, chain = record(wav, urng)
+                rec.update(chain)
+        n_samples = len(wav)
+        n_frames = max(1, int(round(n_samples / SAMPLE_RATE * FPS)))
+        w = arkit_weights(phones, n_frames, FPS, style, face.blendshape_names, rng=urng)
+        uid = f"{spec.name}_sentence{s:02d}"
+        sf.write(out / "wav" / f"{uid}.wav", np.asarray(wav, np.float32), SAMPLE_RATE, subtype="PCM_16")
+        np.save(out / "arkit" / f"{uid}.npy", w)
+        if job.faceformer:
+            verts = face.blend(w, template)
+            np.save(out / "vertices_npy" / f"{uid}.npy", verts.reshape(n_frames, -1).astype(np.float32))
+        shift = rec.get("lead_silence_s", 0.0)
+        utts.append({
+            "id": uid, "speaker": spec.name, "sentence": s, "text": utt.text,
+            "n_frames": n_frames, "n_samples": n_samples,
+            "phones": [[p, round(a, 6), round(b, 6)] for p, a, b in phones],
+            "raw_phones": [[p, round(a + shift, 6), round(b + shift, 6)] for p, a, b in utt.raw_phones],
+            "recording": rec,
+        })
+    return speaker, template, utts
+
+
+def _family(voice: VoiceSpec) -> str:
+    from .voices import Voice
+
+    return Voice(voice.engine, voice.voice).family
 
 
 # ----------------------------------------------------------------------------- corpus
-def _prepare_dir(out: Path, faceformer: bool) -> None:
+def _is_corpus(folder: Path) -> bool:
+    try:
+        return json.loads((folder / "metadata.json").read_text()).get("format") == FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _check_target(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise MemoryTalkerError(f"output {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        meta = out / "metadata.json"
-        try:
-            is_corpus = json.loads(meta.read_text()).get("format") == FORMAT
-        except (OSError, ValueError, AttributeError):
-            is_corpus = False
-        if not is_corpus:
-            raise MemoryTalkerError(f"output folder {out} is not empty and holds no synthetic "
-                                    f"corpus: choose an empty or new folder")
-        for sub in ("wav", "arkit", "vertices_npy"):
-            shutil.rmtree(out / sub, ignore_errors=True)
-        meta.unlink()
-    for sub in ("wav", "arkit") + (("vertices_npy",) if faceformer else ()):
-        (out / sub).mkdir(parents=True, exist_ok=True)
+    if out.is_dir() and any(out.iterdir()) and not _is_corpus(out):
+        raise MemoryTalkerError(f"output folder {out} is not empty and holds no synthetic "
+                                f"corpus: choose an empty or new folder")
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt (like Ctrl-C) while the corpus is being built."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):  # noqa: ARG001
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
 
 
 def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
     from tqdm import tqdm
 
-    bar = tqdm(total=len(items), desc=desc, unit="utt", disable=not progress, leave=False)
+    bar = tqdm(total=len(items), desc=desc, unit="speaker", disable=not progress, leave=False)
     try:
         if workers <= 1 or len(items) <= 1:
             out = []
@@ -261,9 +318,9 @@ def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
-        with ctx.Pool(min(workers, len(items))) as pool:
+        with ctx.Pool(min(workers, len(items)), initializer=_worker_init) as pool:
             out = []
-            for res in pool.imap(fn, items, chunksize=4):
+            for res in pool.imap(fn, items, chunksize=1):
                 out.append(res)
                 bar.update()
             return out
@@ -271,71 +328,117 @@ def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
         bar.close()
 
 
-def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = 12, seed: int = 0,
+def _swap_in(built: Path, out: Path) -> None:
+    """Replace ``out`` by ``built`` with two renames (signals blocked meanwhile)."""
+    old = None
+    blocked = {signal.SIGINT, signal.SIGTERM}
+    prev = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    try:
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            out.rename(old)
+        built.rename(out)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, prev)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def split_summary(utterances: Sequence[dict], speakers: dict[str, dict]) -> dict[str, int]:
+    """Utterances per split."""
+    counts = {"train": 0, "val": 0, "test": 0}
+    for u in utterances:
+        counts[speakers[u["speaker"]]["split"]] += 1
+    return counts
+
+
+def corpus_warnings(counts: dict[str, int], speakers: dict[str, dict]) -> list[str]:
+    """What a corpus lacks for training and evaluation (empty splits, a single train speaker)."""
+    msgs = []
+    empty = [s for s in ("train", "val", "test") if counts[s] == 0]
+    if empty:
+        msgs.append(f"split(s) {', '.join(empty)} came out empty: training needs train and val "
+                    f"utterances and evaluation needs test ones (val/test speakers say sentences "
+                    f"{EVAL_SENTENCES[0]}-{EVAL_SENTENCES[-1]}, train speakers "
+                    f"{TRAIN_SENTENCES[0]}-{TRAIN_SENTENCES[-1]}; at least 4 speakers are needed). "
+                    f"The smallest working corpus: --preset smoke (--speakers 4 --sentences 1-3,61-62)")
+    n_train = sum(1 for sp in speakers.values() if sp["split"] == "train" and sp["sentences"])
+    if counts["train"] and n_train < 2:
+        msgs.append("only one training speaker has utterances: stage 2 (the style triplet loss) "
+                    "needs at least 2")
+    return msgs
+
+
+def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKERS, seed: int = 0,
                     faceformer: bool = False, workers: int = 2, progress: bool = True,
                     sentences: Sequence[int] | None = None,
-                    face_path: str | os.PathLike | None = None) -> Path:
+                    face_path: str | os.PathLike | None = None,
+                    per_speaker: int = SENTENCES_PER_TRAIN_SPEAKER) -> Path:
     """Write the synthetic corpus to ``out_dir`` and return its path.
 
     Args:
-        out_dir: new or empty folder (an earlier corpus there is replaced).
-        n_speakers: speakers ``S01``..; 12 gives the 8/2/2 split, more go to train.
-        seed: fixes every random choice (styles' random part, identities, jitter).
+        out_dir: new or empty folder, or an earlier corpus (replaced only once the new one is
+            complete; interrupted, the old one stays as it was).
+        n_speakers: speakers ``S001``..; see :func:`memorytalker.data.voices.split_counts`.
+        seed: fixes every random choice (knobs, styles' random part, identities, realism).
         faceformer: also write ``vertices_npy/<id>.npy`` (T, 3V) float32 (FaceFormer layout).
         workers: processes (the result does not depend on it).
-        progress: show tqdm bars.
-        sentences: restrict to these sentence numbers (default: all; train speakers speak
-            1-40, val/test 21-40, intersected with this).
+        progress: show a tqdm bar.
+        sentences: restrict to these sentence numbers (default: all).
         face_path: face asset npz (default: the bundled ``assets/face/head.npz``).
+        per_speaker: sentences per training speaker (a rotating window over 1-60).
     """
     from memorytalker.media.face import load_face_asset
 
     t0 = time.perf_counter()
     out = Path(out_dir)
     face = load_face_asset(face_path)
-    names = tuple(face.blendshape_names)
-    specs = speaker_specs(n_speakers, seed)
-    wanted = set(range(1, len(SENTENCES) + 1)) if sentences is None else {int(s) for s in sentences}
-    bad = sorted(s for s in wanted if not 1 <= s <= len(SENTENCES))
-    if bad:
-        raise MemoryTalkerError(f"sentence numbers {bad} are out of range 1..{len(SENTENCES)}")
-    _prepare_dir(out, faceformer)
-
-    calib = _pool_map(_calibrate, [s.voice for s in specs], workers, progress, "calibrate")
-    speakers: dict[str, dict[str, Any]] = {}
-    templates: dict[str, np.ndarray] = {}
-    jobs: list[_Job] = []
-    for spec, (f0, rate) in zip(specs, calib):
-        rng = np.random.default_rng([int(seed), 7, spec.number])
-        style = style_from_measurements(spec.voice.amplitude, f0, rate, rng)
-        ident = identity_coeffs(spec, face.identity_names, rng)
-        templates[spec.name] = face.template(ident).astype(np.float32)
-        speakers[spec.name] = {
-            "split": spec.split, "engine": spec.voice.engine, "voice": spec.voice.voice,
-            "pitch": spec.voice.pitch, "speed": spec.voice.speed,
-            "amplitude": spec.voice.amplitude, "identity": ident, "style": style.to_dict(),
-            "measured": {"f0_hz": round(f0, 3), "phone_rate_hz": round(rate, 4)},
-        }
-        nums = TRAIN_SENTENCES if spec.split == "train" else EVAL_SENTENCES
-        for s in nums:
-            if s in wanted:
-                jobs.append(_Job(str(out), int(seed), spec.name, spec.number, s, spec.voice,
-                                 style.to_dict(), names,
-                                 templates[spec.name] if faceformer else None,
-                                 None if face_path is None else str(face_path)))
-    utts = _pool_map(_run_job, jobs, workers, progress, "synthesise")
-    with open(out / "templates.pkl", "wb") as fh:
-        pickle.dump(templates, fh, protocol=2)
-    meta = {
-        "format": FORMAT, "version": VERSION, "fps": FPS, "sample_rate": SAMPLE_RATE,
-        "seed": int(seed), "face_asset_sha256": face.sha256, "blendshape_names": list(names),
-        "phone_inventory": list(PHONES), "style_parameters": list(STYLE_PARAMETERS),
-        "held_out_voices": [list(v) for v in HELD_OUT_VOICES],
-        "speakers": speakers, "utterances": utts,
-    }
-    tmp = out / "metadata.json.tmp"
-    tmp.write_text(json.dumps(meta, indent=1))
-    tmp.replace(out / "metadata.json")
+    if sentences is not None:
+        bad = sorted(int(s) for s in sentences if not 1 <= int(s) <= len(SENTENCES))
+        if bad:
+            raise MemoryTalkerError(f"sentence numbers {bad} are out of range 1..{len(SENTENCES)}")
+    if per_speaker < 1:
+        raise MemoryTalkerError(f"sentences per training speaker must be at least 1, not {per_speaker}")
+    specs = speaker_specs(n_speakers, seed, sentences, per_speaker)
+    _check_target(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        build = out.parent / f".{out.name}.building-{os.getpid()}-{time.time_ns() % 10 ** 9}"
+        for sub in ("wav", "arkit") + (("vertices_npy",) if faceformer else ()):
+            (build / sub).mkdir(parents=True)
+    except OSError as err:
+        raise MemoryTalkerError(f"cannot create the corpus next to {out}: {err.strerror or err}") from err
+    swapped = False
+    try:
+        with _sigterm_as_interrupt():
+            jobs = [_Job(str(build), int(seed), spec, faceformer,
+                         None if face_path is None else str(face_path)) for spec in specs]
+            done = _pool_map(_run_speaker, jobs, workers, progress, "speakers")
+            speakers = {spec.name: rec for spec, (rec, _, _) in zip(specs, done)}
+            templates = {spec.name: tpl for spec, (_, tpl, _) in zip(specs, done)}
+            utts = [u for _, _, us in done for u in us]
+            with open(build / "templates.pkl", "wb") as fh:
+                pickler = pickle.Pickler(fh, protocol=2)
+                pickler.fast = True  # no memo: the bytes do not depend on object identity
+                pickler.dump(templates)
+            counts = split_summary(utts, speakers)
+            meta = {
+                "format": FORMAT, "version": VERSION, "fps": FPS, "sample_rate": SAMPLE_RATE,
+                "seed": int(seed), "face_asset_sha256": face.sha256,
+                "blendshape_names": list(face.blendshape_names), "phone_inventory": list(PHONES),
+                "style_parameters": list(STYLE_PARAMETERS),
+                "style_audible": STYLE_AUDIBLE, "style_inaudible": list(STYLE_INAUDIBLE),
+                "sentence_pools": {"train": list(TRAIN_SENTENCES), "eval": list(EVAL_SENTENCES)},
+                "split_utterances": counts, "speakers": speakers, "utterances": utts,
+            }
+            (build / "metadata.json").write_text(json.dumps(meta, indent=1))
+            _swap_in(build, out)
+            swapped = True
+    finally:
+        if not swapped:
+            shutil.rmtree(build, ignore_errors=True)
+    for msg in corpus_warnings(counts, speakers):
+        log.warning("%s: %s", out, msg)
     log.info("wrote %d utterances of %d speakers to %s in %.1f s", len(utts), len(specs), out,
              time.perf_counter() - t0)
     return out
@@ -344,15 +447,22 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = 12, seed: int 
 # ----------------------------------------------------------------------------- CLI
 def add_synth_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``memorytalker data synth``."""
-    parser.add_argument("--out", required=True, help="output folder (new or empty)")
-    parser.add_argument("--speakers", type=int, default=12, help="number of speakers (default 12)")
+    parser.add_argument("--out", required=True, help="output folder (new, empty or an earlier corpus)")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                        help="'smoke': the smallest corpus both training stages run on (4 speakers); "
+                             "explicit --speakers/--sentences win")
+    parser.add_argument("--speakers", type=int, default=None,
+                        help=f"number of speakers (default {DEFAULT_SPEAKERS})")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--faceformer", action="store_true",
                         help="also write vertices_npy/ (T, 3V) float32, FaceFormer layout")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--sentences", type=str, default=None,
-                        help="restrict to sentence numbers, e.g. '1-5,21'")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+                        help="restrict to sentence numbers, e.g. '1-5,61' (train speakers say "
+                             "1-60, val/test 61-80)")
+    parser.add_argument("--per-speaker", type=int, default=SENTENCES_PER_TRAIN_SPEAKER,
+                        help=f"sentences per training speaker (default {SENTENCES_PER_TRAIN_SPEAKER})")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _parse_ranges(text: str) -> list[int]:
@@ -365,19 +475,25 @@ def _parse_ranges(text: str) -> list[int]:
             elif part.strip():
                 out.append(int(part))
     except ValueError:
-        raise MemoryTalkerError(f"--sentences {text!r}: expected numbers like '1-5,21'") from None
+        raise MemoryTalkerError(f"--sentences {text!r}: expected numbers like '1-5,61'") from None
     return out
 
 
 def run_synth(args: argparse.Namespace) -> int:
     """Run ``memorytalker data synth`` with parsed ``args``; returns the exit code."""
     t0 = time.perf_counter()
-    out = generate_corpus(args.out, n_speakers=args.speakers, seed=args.seed,
+    preset = PRESETS[getattr(args, "preset", None) or "default"]
+    speakers = args.speakers if args.speakers is not None else preset["speakers"]
+    text = args.sentences if args.sentences is not None else preset["sentences"]
+    out = generate_corpus(args.out, n_speakers=speakers, seed=args.seed,
                           faceformer=args.faceformer, workers=args.workers,
                           progress=not getattr(args, "no_progress", False),
-                          sentences=_parse_ranges(args.sentences) if args.sentences else None)
+                          sentences=_parse_ranges(text) if text else None,
+                          per_speaker=getattr(args, "per_speaker", SENTENCES_PER_TRAIN_SPEAKER))
     meta = json.loads((out / "metadata.json").read_text())
+    counts = meta["split_utterances"]
     print(f"wrote {len(meta['utterances'])} utterances of {len(meta['speakers'])} speakers "
+          f"(train {counts['train']}, val {counts['val']}, test {counts['test']}) "
           f"to {out} in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -8,11 +8,16 @@ Pipeline of :func:`arkit_weights` (times in seconds, frame ``k`` sampled at its 
    (:data:`VISEME_TARGETS`, with the per-phone tweaks of :data:`PHONE_TWEAKS`), styled by
    the speaker (:class:`SpeakingStyle`) and jittered a little per segment by an optional RNG.
 2. Cohen-Massaro coarticulation: each segment has a dominance function
-   ``D_i(t) = alpha_i * exp(-theta_i / smoothness * max(0, |t - c_i| - h_i))`` around its
-   centre ``c_i`` with a plateau of half-width ``h_i`` (20 % of the segment; silence: all of
-   it but its last/first 50 ms); the weights are ``sum_i D_i T_i / sum_i D_i``.
+   ``D_i(t) = alpha_i * exp(-theta_i / smoothness * d_i(t))`` where ``d_i`` is the distance
+   from ``t`` to the segment's plateau: its central 40 % for a phone; for silence all of it
+   but the ``SIL_MARGIN_S`` (60 ms) next to speech (a silence at the start or end of the clip
+   reaches the clip's edge: nothing to coarticulate with there). The weights are
+   ``sum_i D_i T_i / sum_i D_i``. A pause dominates strongly and decays fast (``alpha = 8``
+   scaled down for gaps shorter than 200 ms, ``theta = 40``), so the mouth is closed in every
+   pause longer than about 150 ms and opens only in the last ~60 ms before speech.
 3. Bilabial seal: a separate closure channel ``c(t)`` in [0, 1] is 1 over the core of every
-   /p b m/ (its central 70 %, at least one frame wide) with raised-cosine ramps of
+   /p b m/ (its central 70 %, at least one frame wide, reaching into an adjacent pause:
+   :func:`seal_cores`) with raised-cosine ramps of
    ``40 ms * smoothness``. Then ``mouthClose = c * jawOpen`` (equal weights seal the lips on
    the face asset), the lip-parting shapes (funnel, lower-down, upper-up, shrug-upper) are
    scaled by ``1 - c`` and ``mouthPress`` rises by ``0.3 c``: the lip gap is ~0 at the
@@ -106,7 +111,7 @@ PHONE_TWEAKS: dict[str, dict[str, float]] = {
 """Per-phone replacements of viseme target entries (single-viseme phones only)."""
 
 DOMINANCE: dict[str, tuple[float, float]] = {
-    "sil": (0.5, 10.0), "PP": (3.0, 30.0), "FF": (2.5, 25.0), "TH": (1.2, 25.0),
+    "sil": (8.0, 40.0), "PP": (3.0, 30.0), "FF": (2.5, 25.0), "TH": (1.2, 25.0),
     "DD": (0.6, 25.0), "KK": (0.5, 25.0), "CH": (1.5, 22.0), "SS": (1.0, 25.0),
     "RR": (1.0, 20.0), "WW": (2.0, 20.0), "YY": (0.8, 25.0), "HH": (0.2, 20.0),
     "AA": (1.0, 15.0), "EH": (1.0, 15.0), "IY": (1.0, 15.0), "OH": (1.2, 15.0),
@@ -120,6 +125,7 @@ ROUND_CHANNELS = ("mouthFunnel", "mouthPucker")
 SPREAD_CHANNELS = ("mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft", "mouthStretchRight")
 PARTING_CHANNELS = ("mouthFunnel", "mouthLowerDownLeft", "mouthLowerDownRight",
                     "mouthUpperUpLeft", "mouthUpperUpRight", "mouthShrugUpper")
+SIL_MARGIN_S = 0.06
 SEAL_PRESS = 0.3
 SEAL_RAMP_S = 0.04
 DIPHTHONG_SPLIT = 0.55
@@ -223,8 +229,9 @@ def arkit_weights(phones: Sequence[tuple[str, float, float]], n_frames: int, fps
     targets = np.zeros((len(segs), len(names)))
     alpha = np.zeros(len(segs))
     theta = np.zeros(len(segs))
-    centre = np.zeros(len(segs))
-    half = np.zeros(len(segs))
+    lo = np.zeros(len(segs))
+    hi = np.zeros(len(segs))
+    first, last = segs[0][2], segs[-1][3]
     for i, (vis, phone, s, e) in enumerate(segs):
         tgt = dict(VISEME_TARGETS[vis])
         if len(PHONE_VISEMES[phone]) == 1:
@@ -236,10 +243,14 @@ def arkit_weights(phones: Sequence[tuple[str, float, float]], n_frames: int, fps
         targets[i, round_i] *= 1.0 + 0.5 * style.protrusion
         targets[i, spread_i] *= 1.0 - 0.5 * style.protrusion
         alpha[i], theta[i] = DOMINANCE[vis]
-        centre[i] = 0.5 * (s + e)
-        dur = e - s
-        half[i] = max(0.0, 0.5 * dur - 0.05) if vis == "sil" else 0.2 * dur
-    dist = np.maximum(0.0, np.abs(t[:, None] - centre[None]) - half[None])     # (T, S)
+        if vis == "sil":  # a short gap between words barely counts, a pause fully
+            alpha[i] *= float(np.clip((e - s - 0.04) / 0.16, 0.05, 1.0))
+            a = s if s <= first else s + SIL_MARGIN_S
+            b = e if e >= last else e - SIL_MARGIN_S
+            lo[i], hi[i] = (a, b) if a <= b else (0.5 * (s + e),) * 2
+        else:
+            lo[i], hi[i] = s + 0.3 * (e - s), e - 0.3 * (e - s)
+    dist = np.maximum(0.0, np.maximum(lo[None] - t[:, None], t[:, None] - hi[None]))  # (T, S)
     dom = alpha[None] * np.exp(-(theta[None] / smooth) * dist)
     eps = 1e-9
     w = (dom @ targets) / (dom.sum(axis=1, keepdims=True) + eps)
@@ -247,12 +258,8 @@ def arkit_weights(phones: Sequence[tuple[str, float, float]], n_frames: int, fps
     # bilabial seal
     closure = np.zeros(n_frames)
     ramp = SEAL_RAMP_S * smooth
-    min_half = 0.5 / fps + 0.002
-    for vis, phone, s, e in segs:
-        if phone not in BILABIALS:
-            continue
-        c, core = 0.5 * (s + e), max(0.35 * (e - s), min_half)
-        d = np.abs(t - c) - core
+    for c0, c1 in seal_cores(phones, fps):
+        d = np.maximum(c0 - t, t - c1)
         val = np.where(d <= 0, 1.0, np.where(d < ramp, 0.5 * (1 + np.cos(np.pi * d / ramp)), 0.0))
         closure = np.maximum(closure, val)
     jaw, close = ix["jawOpen"], ix["mouthClose"]
@@ -270,14 +277,34 @@ def arkit_weights(phones: Sequence[tuple[str, float, float]], n_frames: int, fps
     return np.clip(w, 0.0, 1.0).astype(np.float32)
 
 
+def seal_cores(phones: Sequence[tuple[str, float, float]], fps: float = 30.0
+               ) -> list[tuple[float, float]]:
+    """``[(start_s, end_s)]`` where the lips are fully sealed: the central 70 % of every
+    /p b m/ (at least one frame wide), reaching ``SIL_MARGIN_S`` into a pause before or
+    after it (lips closed at rest stay closed into an utterance-initial /b/ and after a
+    final /m/)."""
+    out = []
+    min_half = 0.5 / fps + 0.002
+    items = [(p, float(s), float(e)) for p, s, e in phones if float(e) > float(s)]
+    for k, (phone, s, e) in enumerate(items):
+        if phone not in BILABIALS:
+            continue
+        c, core = 0.5 * (s + e), max(0.35 * (e - s), min_half)
+        c0, c1 = c - core, c + core
+        if k > 0 and items[k - 1][0] == "sil":
+            c0 = min(c0, max(items[k - 1][1], items[k - 1][2] - SIL_MARGIN_S))
+        if k + 1 < len(items) and items[k + 1][0] == "sil":
+            c1 = max(c1, min(items[k + 1][2], items[k + 1][1] + SIL_MARGIN_S))
+        out.append((c0, c1))
+    return out
+
+
 def seal_mask(phones: Sequence[tuple[str, float, float]], n_frames: int, fps: float = 30.0,
               lead_s: float = 0.0) -> np.ndarray:
-    """(T,) bool: frames whose sample time lies in the central 70 % of a /p b m/ (or within
-    half a frame of its centre), i.e. where :func:`arkit_weights` fully seals the lips."""
+    """(T,) bool: frames whose sample time lies in a :func:`seal_cores` interval, i.e. where
+    :func:`arkit_weights` fully seals the lips."""
     t = frame_times(int(n_frames), fps) + lead_s
     m = np.zeros(int(n_frames), dtype=bool)
-    for phone, s, e in phones:
-        if phone in BILABIALS:
-            c, core = 0.5 * (s + e), max(0.35 * (e - s), 0.5 / fps + 0.002)
-            m |= np.abs(t - c) <= core
+    for c0, c1 in seal_cores(phones, fps):
+        m |= (t >= c0) & (t <= c1)
     return m

@@ -223,6 +223,14 @@ def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffl
     return chunks[dist_info.rank::dist_info.world][:steps] if dist_info.world > 1 else chunks
 
 
+def _index_tensor(indices):
+    """(K,) int64 tensor of vertex indices, copied: the face asset's arrays are read-only and
+    ``torch.as_tensor`` on them warns "The given NumPy array is not writable" (every run)."""
+    import torch
+
+    return torch.tensor(np.array(indices, dtype=np.int64))
+
+
 # ----------------------------------------------------------------------------------------
 # objectives as modules (so DistributedDataParallel wraps one forward)
 def _torch_modules():
@@ -291,7 +299,7 @@ def _torch_modules():
             super().__init__()
             self.model = model
             self.tc = tc
-            self.register_buffer("lips", torch.as_tensor(np.asarray(lip_indices), dtype=torch.long))
+            self.register_buffer("lips", _index_tensor(lip_indices))
 
         def forward(self, batch: Batch, n_triplets: int):
             m = self.model
@@ -321,7 +329,7 @@ def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) 
 
     model.eval()
     sq, lve, frames = 0.0, 0.0, 0
-    lips = torch.as_tensor(np.asarray(lip_indices), dtype=torch.long)
+    lips = _index_tensor(lip_indices)
     with torch.no_grad():
         for c in clips:
             b = collate([c], k, device)
@@ -438,6 +446,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     dist_info = init_distributed()
     tc = run.stage1 if stage == 1 else run.stage2
     torch.set_num_threads(max(1, tc.num_threads))
+    # vertex losses in metres make tiny gradients and Adam moments: denormal floats are
+    # ~100x slower on CPUs, so flush them to zero (a negligible change at float32 precision)
+    torch.set_flush_denormal(True)
     seed_everything(tc.seed + dist_info.rank)
     device = device_for(dist_info)
     out = Path(run.out) / f"stage{stage}"
