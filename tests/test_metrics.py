@@ -60,13 +60,13 @@ def test_fve_hand():
 
 
 def fdd_case():
-    """3 frames x 2 vertices, template v0=(1,0,0), v1=0.
+    """3 frames x 2 vertices, template v0=(1,0,0), v1=0 (CodeTalker's squared motion norms).
 
-    GT:   v0 x = 1, 0, 3  -> motion norms 0, 1, 2 -> std sqrt(2/3) = 0.8164966
-          v1 y = 1, 1, 1  -> norms 1, 1, 1       -> std 0
+    GT:   v0 x = 1, 0, 3  -> squared motion norms 0, 1, 4 -> std sqrt(26)/3 = 1.6996732
+          v1 y = 1, 1, 1  -> 1, 1, 1                      -> std 0
     pred: v0 = template   -> std 0
-          v1 y = 0, -2, 0 -> norms 0, 2, 0       -> std sqrt(8/9) = 0.9428090
-    S_gt = 0.4082483, S_pred = 0.4714045, FDD = S_gt - S_pred = -0.0631562
+          v1 y = 0, -2, 0 -> 0, 4, 0                      -> std sqrt(32)/3 = 1.8856181
+    S_gt = 0.8498366, S_pred = 0.9428090, FDD = S_gt - S_pred = -0.0929724
     """
     tpl = np.array([[1.0, 0, 0], [0, 0, 0]])
     gt = np.zeros((3, 2, 3))
@@ -78,16 +78,18 @@ def fdd_case():
     return pred, gt, tpl
 
 
-FDD_EXPECTED = (math.sqrt(2 / 3) - math.sqrt(8 / 9)) / 2
+FDD_EXPECTED = (math.sqrt(26) - math.sqrt(32)) / 6
 
 
 def test_fdd_hand_signed_and_abs():
     pred, gt, tpl = fdd_case()
-    assert FDD_EXPECTED == approx(-0.0631562, rel=1e-6)
+    assert FDD_EXPECTED == approx(-0.0929724, rel=1e-6)
     assert M.fdd(pred, gt, tpl, [0, 1]) == approx(FDD_EXPECTED)
     assert M.fdd(pred, gt, tpl, [0, 1], absolute=True) == approx(-FDD_EXPECTED)
-    # upper face = vertex 0 only: sqrt(2/3) - 0
-    assert M.fdd(pred, gt, tpl, [0]) == approx(math.sqrt(2 / 3))
+    # upper face = vertex 0 only: sqrt(26)/3 - 0
+    assert M.fdd(pred, gt, tpl, [0]) == approx(math.sqrt(26) / 3)
+    # units m^2: scaling every motion by 10 scales FDD by 100
+    assert M.fdd(tpl + 10 * (pred - tpl), tpl + 10 * (gt - tpl), tpl, [0, 1]) == approx(100 * FDD_EXPECTED)
     with pytest.raises(ValueError, match="template"):
         M.fdd(pred, gt, tpl[:1], [0])
 
@@ -198,7 +200,7 @@ def test_accumulator_corpus_level_over_all_frames():
 def test_accumulator_fdd_mean_over_sequences_and_amplitude_r():
     pred, gt, tpl = fdd_case()
     acc = M.MetricAccumulator(lip_indices=[0], upper_face_indices=[0, 1], compute_ldtw=False)
-    acc.add(pred, gt, tpl)  # FDD -0.0631562
+    acc.add(pred, gt, tpl)  # FDD -0.0929724
     acc.add(gt, gt, tpl)  # FDD 0
     res = acc.results()
     assert res["fdd"] == approx(FDD_EXPECTED / 2)
@@ -229,7 +231,7 @@ def test_format_table_units_and_scales():
     lines = table.splitlines()
     assert len(lines) == 3
     assert "LVE (×1e-5 m²)" in lines[0]
-    assert "FDD (×1e-7 m)" in lines[0]
+    assert "FDD (×1e-7 m²)" in lines[0]
     assert "LDTW (mm)" in lines[0]
     assert lines[1].startswith("|---|")
     # 3e-5 / 1e-5 = 3.000; 2e-7 / 1e-7 = 2.000; 1.5 mm; r unscaled; count as an integer
@@ -237,9 +239,20 @@ def test_format_table_units_and_scales():
     rows = {"no memory": {"lve": 5e-5}, "+ stage 2": {"lve": 2.5e-5, "fve": 1e-5}}
     t2 = M.format_table(rows, dataset="vocaset").splitlines()
     assert t2[2] == "| no memory | 5.000 | - |"
-    assert t2[3] == "| + stage 2 | 2.500 | 1.000 |"
+    assert t2[3] == "| + stage 2 | 2.500 | 10.000 |"  # VOCASET FVE is printed x1e-6
+    assert "FVE (×1e-6 m²)" in t2[0]
     biwi = M.format_table({"lve": 4.9e-4}, dataset="biwi")
     assert "LVE (×1e-4 mm²)" in biwi and "| 4.900 |" in biwi
     with pytest.raises(ValueError, match="unknown dataset"):
         M.format_table(res, dataset="nope")
     assert M.SCALES["synthetic"]["lve"] == 1e-5 and M.SCALES["biwi"]["fdd"] == 1e-5
+
+
+def test_eval_help_names_the_definitions(capsys):
+    from memorytalker.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "squared motion norm" in text and "x1e-6" in text
+    assert "LDTW" in text and "this project's definitions" in text

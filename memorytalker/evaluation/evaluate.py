@@ -131,7 +131,18 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     return results
 
 
+METRICS_HELP = (
+    "Metrics: LVE = mean over frames of the largest squared lip-vertex error; FVE = mean squared "
+    "error over all vertices (VOCASET tables print it x1e-6); FDD = CodeTalker's upper-face "
+    "dynamics deviation: per upper-face vertex the temporal std of the squared motion norm "
+    "||v_t - template||^2, mean over vertices, GT minus prediction, averaged over sequences "
+    "(squared units; VOCASET x1e-7). Lip max L2 (mean over frames of the largest lip-vertex L2 "
+    "error) and LDTW (DTW between the lip trajectories, divided by the warping-path length) are "
+    "this project's definitions: the paper names them but gives no formula or code.")
+
+
 def add_eval_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = METRICS_HELP
     p.add_argument("--checkpoint", type=Path, action="append", required=True,
                    help="checkpoint(s); one table row each")
     p.add_argument("--name", action="append", help="row name for each --checkpoint")

@@ -14,11 +14,15 @@ Metrics
 - mean lip error: mean L2 error over lip vertices and frames (m).
 - FVE (face vertex error): per frame, the mean over all vertices of the squared L2 error;
   mean over frames (m^2).
-- FDD (upper-face dynamics deviation): per upper-face vertex, the temporal std of the motion
-  norm ``||v_t - template||``; mean over vertices; GT minus prediction (m). Corpus level:
-  mean over sequences.
+- FDD (upper-face dynamics deviation, as CodeTalker's ``main/cal_metric.py`` computes it): per
+  upper-face vertex, the temporal std of the *squared* motion norm ``||v_t - template||^2``;
+  mean over vertices; GT minus prediction (m^2). Corpus level: mean over sequences. VOCASET
+  papers print it x1e-7.
 - LDTW (lip dynamic time warping): DTW between predicted and GT lip trajectories normalised
   by the warping-path length (m); see :func:`ldtw`. Corpus level: mean over sequences.
+
+Lip max L2 and LDTW are this project's definitions: the paper names them but gives no formula
+or code (see :func:`lip_max_l2` and :func:`ldtw`).
 - mouth-opening amplitude per utterance (m) and its Pearson r between prediction and GT
   across test utterances (the style-correlation target).
 """
@@ -114,9 +118,9 @@ def _lip_sq_err(fn: str, pred: Any, gt: Any, lip_indices: Any) -> np.ndarray:
 
 
 def _motion_std(v: np.ndarray, template: np.ndarray, idx: np.ndarray) -> float:
-    """Mean over ``idx`` vertices of the temporal std (ddof 0) of ``||v_t - template||``."""
-    norms = np.linalg.norm(v[:, idx] - template[None, idx], axis=-1)  # (T, U)
-    return float(np.mean(np.std(norms, axis=0)))
+    """Mean over ``idx`` vertices of the temporal std (ddof 0) of ``||v_t - template||^2``."""
+    d = v[:, idx] - template[None, idx]
+    return float(np.mean(np.std(np.sum(d * d, axis=-1), axis=0)))  # (T, U) -> std over T
 
 
 # --------------------------------------------------------------------------------------------
@@ -139,6 +143,7 @@ def lip_max_l2(pred: Any, gt: Any, lip_indices: Any) -> float:
     """Mean over frames of the largest lip-vertex L2 error, m.
 
     ``mean_t max_l ||pred[t, l] - gt[t, l]||`` (the sqrt of the LVE term, before the mean).
+    This project's definition: the paper reports a lip-max L2 without defining it.
     """
     sq = _lip_sq_err("lip_max_l2", pred, gt, lip_indices)
     return float(np.mean(np.sqrt(np.max(sq, axis=1))))
@@ -157,12 +162,13 @@ def fve(pred: Any, gt: Any) -> float:
 
 
 def fdd(pred: Any, gt: Any, template: Any, upper_face_indices: Any, *, absolute: bool = False) -> float:
-    """Upper-face dynamics deviation of one sequence, m.
+    """Upper-face dynamics deviation of one sequence, m^2 (CodeTalker's ``cal_metric.py``).
 
-    For each upper-face vertex ``u`` the motion norm ``m_t(u) = ||x[t, u] - template[u]||``
-    over frames, its temporal standard deviation ``s(u) = std_t m_t(u)`` (population std,
-    ddof 0), then ``S = mean_u s(u)``. The result is ``S_gt - S_pred`` (signed, as in the
-    papers: positive when the prediction is too static). With ``absolute=True`` it is
+    For each upper-face vertex ``u`` the squared motion norm
+    ``m_t(u) = ||x[t, u] - template[u]||^2`` over frames, its temporal standard deviation
+    ``s(u) = std_t m_t(u)`` (population std, ddof 0, as ``np.std``), then ``S = mean_u s(u)``.
+    The result is ``S_gt - S_pred`` (signed, as in the papers: positive when the prediction
+    is too static). With ``absolute=True`` it is
     ``|S_gt - S_pred|``, the variant some papers report; note the accumulator averages the
     per-sequence values, so the mean of absolute values differs from the absolute mean.
 
@@ -441,11 +447,11 @@ class MetricAccumulator:
 
 #: Display factors: a table shows ``value / scale``. Keyed by dataset then metric. Values are in
 #: the dataset's own units: metres for VOCASET and the synthetic corpus; BIWI as distributed
-#: (the papers label its LVE mm^2 and its FDD mm). ``ldtw`` and the L2 errors are this
-#: project's choice (shown in mm for metre data); the paper's scales are LVE x1e-5 (VOCASET) /
-#: x1e-4 (BIWI) and FDD x1e-7 (VOCASET) / x1e-5 (BIWI).
+#: (the papers label its LVE mm^2). ``ldtw`` and the L2 errors are this project's choice
+#: (shown in mm for metre data); the paper's scales are LVE x1e-5 (VOCASET) / x1e-4 (BIWI),
+#: FVE x1e-6 (VOCASET) and FDD x1e-7 (VOCASET) / x1e-5 (BIWI), FDD in squared units.
 SCALES: dict[str, dict[str, float]] = {
-    "vocaset": {"lve": 1e-5, "fve": 1e-5, "fdd": 1e-7, "lip_max_l2": 1e-3, "mean_lip_error": 1e-3, "ldtw": 1e-3},
+    "vocaset": {"lve": 1e-5, "fve": 1e-6, "fdd": 1e-7, "lip_max_l2": 1e-3, "mean_lip_error": 1e-3, "ldtw": 1e-3},
     "biwi": {"lve": 1e-4, "fve": 1e-4, "fdd": 1e-5, "lip_max_l2": 1.0, "mean_lip_error": 1.0, "ldtw": 1.0},
 }
 SCALES["synthetic"] = dict(SCALES["vocaset"])
@@ -457,7 +463,7 @@ METRIC_INFO: dict[str, tuple[str, str, str]] = {
     "lip_max_l2": ("Lip max L2", "len", "↓"),
     "mean_lip_error": ("Mean lip err", "len", "↓"),
     "fve": ("FVE", "sq", "↓"),
-    "fdd": ("FDD", "len", ""),  # signed GT - pred: closer to 0 is better
+    "fdd": ("FDD", "sq", ""),  # signed GT - pred (squared motion norms): closer to 0 is better
     "ldtw": ("LDTW", "len", "↓"),
     "mouth_amplitude_r": ("Amplitude r", "none", "↑"),
     "n_sequences": ("Sequences", "count", ""),
