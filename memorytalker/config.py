@@ -25,8 +25,12 @@ class BackboneConfig:
     path: str | None = None          # hubert: local dir; whisper: None = packaged model.bin
     sha256: str | None = None        # expected hash of the weights file (checked at load)
     hidden_dim: int = 384            # d
-    finetune: bool = False           # train the transformer (CNN front end always frozen)
+    finetune: bool = False           # train the transformer (CNN front end always frozen);
+                                     # needs the HuBERT inside the model (variant "release")
     layer: int | None = None         # hidden layer to return; None = last
+    hubert: dict | None = None       # variant "release": the transformers HubertConfig (as a
+                                     # dict) of the HuBERT that lives inside the model; filled
+                                     # from ``path`` (or the imported weights) when built
 
 
 @dataclass
@@ -41,6 +45,33 @@ class StyleEncoderConfig:
     n_dense_blocks: int = 6
     embedding: int = 256             # Linear -> 256, then f_s = Linear(256 -> n)
     dropout: float = 0.0
+    kernel: int = 3                  # residual conv blocks' kernel (the release: 5)
+    projection: int = 64             # style_projection width (triplet loss only; release: n)
+
+
+#: Model variants. "compact" (this project's default: any content backbone read as cached
+#: features, phone or motion head, the compact style encoder on a slaney log-mel) and "release"
+#: (what the authors' release code computes, operation by operation: transformers' HuBERT
+#: inside the model with the release's order of operations, its CTC lm_head as the content
+#: head, the AdaIN-VC speaker encoder on the release's HTK mel of the normalised waveform).
+#: Checkpoints written before the field existed are "compact".
+VARIANTS = ("compact", "release")
+
+#: Timing per dataset kind: mesh fps, PPE period (frames) and content frames per mesh frame.
+DATASET_TIMING: dict[str, dict[str, float | int]] = {
+    "vocaset": {"fps": 30.0, "period": 30, "frames_per_content": 1},
+    "biwi": {"fps": 25.0, "period": 25, "frames_per_content": 2},
+    "synthetic": {"fps": 30.0, "period": 30, "frames_per_content": 1},
+}
+
+
+def timing_for(kind: str) -> dict[str, float | int]:
+    """``{"fps", "period", "frames_per_content"}`` of a dataset kind; MemoryTalkerError if unknown."""
+    try:
+        return dict(DATASET_TIMING[kind])
+    except KeyError:
+        raise MemoryTalkerError(
+            f"data.kind {kind!r} has no known frame rate; use one of {', '.join(DATASET_TIMING)}") from None
 
 
 @dataclass
@@ -48,6 +79,7 @@ class ModelConfig:
     """Every shape of the MemoryTalker network."""
 
     n_vertices: int
+    variant: str = "compact"         # see VARIANTS
     n_slots: int = 32                # n (= content head vocabulary)
     channels: int = 96               # c
     kappa: float = 16.0              # address sharpness
@@ -65,9 +97,21 @@ class ModelConfig:
     no_memory: bool = False          # ablation: decoder on text features only
     text_dropout: float = 0.0        # stage-1 training: drop f_txt from the decoder for this
                                      # share of clips, so that motion must come from the memory
+    ppe_dropout: float = 0.0         # dropout after adding the PPE (the release: 0.1)
+    motion_bias: bool = False        # E_m with a bias (the release's); see encoders.MotionEncoder
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     style: StyleEncoderConfig = field(default_factory=StyleEncoderConfig)
     slot_labels: list[str] | None = None
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise MemoryTalkerError(f"model.variant {self.variant!r} is not one of {', '.join(VARIANTS)}")
+        if self.variant == "release" and self.backbone.name != "hubert":
+            raise MemoryTalkerError(
+                f"model.variant 'release' runs HuBERT inside the model: backbone.name must be 'hubert', "
+                f"not {self.backbone.name!r}")
+        if self.frames_per_content not in (1, 2) and self.variant == "release":
+            raise MemoryTalkerError("model.variant 'release' knows frames_per_content 1 (VOCASET) and 2 (BIWI)")
 
 
 @dataclass

@@ -45,18 +45,39 @@ def parse_sequence_name(stem: str) -> tuple[str, int]:
     return m.group("subject"), int(m.group("num"))
 
 
+#: The only globals a dataset pickle may name: numpy arrays, dtypes and scalars, and plain
+#: containers. Anything else (a class, a function to call) is refused before it runs.
+_SAFE_PICKLE_GLOBALS = frozenset({
+    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
+    ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy", "array"), ("collections", "OrderedDict"),
+    ("builtins", "bytearray"),
+})
+
+
+class _ArrayUnpickler(pickle.Unpickler):
+    """An unpickler that builds numpy arrays and containers and nothing else."""
+
+    def find_class(self, module: str, name: str):
+        if (module, name) in _SAFE_PICKLE_GLOBALS:
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"refused {module}.{name}: only numpy arrays and plain containers are read")
+
+
 def read_pickle_latin1(path: Path, what: str) -> Any:
     """Unpickle ``path`` with ``encoding="latin-1"`` (Python-2 pickles of numpy arrays).
 
-    Pickle can run code: only open dataset files you trust. Raises :class:`DatasetError`
-    naming ``path`` when it is missing or unreadable.
+    A restricted unpickler: only numpy arrays, dtypes, scalars and plain containers are built,
+    so a pickle that would run code is refused without running it. Raises
+    :class:`DatasetError` naming ``path`` when it is missing, unreadable or refused.
     """
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{what} not found: {path}")
     try:
         with path.open("rb") as f:
-            return pickle.load(f, encoding="latin-1")
+            return _ArrayUnpickler(f, encoding="latin-1").load()
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
         raise DatasetError(f"cannot read {what} {path}: {type(exc).__name__}: {exc}") from exc
 

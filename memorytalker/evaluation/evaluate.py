@@ -29,7 +29,7 @@ def _clips_for(engine, dataset, cache_dir: Path, progress: bool):
     """ClipFeatures per sequence (backbone features read from / written to the cache)."""
     from memorytalker.training.features import load_or_compute
 
-    feats = load_or_compute(dataset, engine.backbone, cache_dir, engine.config.frames_per_content, progress)
+    feats = load_or_compute(dataset, engine.backbone, cache_dir, engine.config, progress)
     return {sid: engine.features_from(h, m, m.shape[0] / 100.0) for sid, (h, m) in feats.items()}
 
 

@@ -191,3 +191,57 @@ def log_mel(wav: np.ndarray) -> np.ndarray:
     power = (spec.real ** 2 + spec.imag ** 2).astype(np.float32)
     mel = power @ mel_filterbank().T
     return (10.0 * np.log10(np.maximum(mel, 1e-10))).astype(np.float32)
+
+
+def normalise_waveform(wav: np.ndarray) -> np.ndarray:
+    """Zero mean, unit variance over the whole clip, (N,) float32 -> (N,) float32.
+
+    ``(x - mean(x)) / sqrt(var(x) + 1e-7)`` with the population variance, in float32 numpy
+    arithmetic: exactly what transformers' ``Wav2Vec2FeatureExtractor(do_normalize=True)``
+    computes and what the release feeds both its HuBERT and its style encoder.
+    """
+    x = np.asarray(wav, dtype=np.float32)
+    return ((x - x.mean()) / np.sqrt(x.var() + 1e-7)).astype(np.float32, copy=False)
+
+
+@lru_cache(maxsize=2)
+def htk_mel_filterbank(n_mels: int = N_MELS, sr: int = SAMPLE_RATE, n_fft: int = N_FFT):
+    """HTK-scale triangular mel filterbank without normalisation, torch (n_fft//2+1, n_mels) float32.
+
+    torchaudio's ``melscale_fbanks(mel_scale="htk", norm=None)`` for 0 Hz .. sr/2, computed
+    with the same float32 torch operations (so the release's mel is matched bit for bit).
+    """
+    import math
+
+    import torch
+
+    all_freqs = torch.linspace(0, sr // 2, n_fft // 2 + 1)
+    m_max = 2595.0 * math.log10(1.0 + (sr // 2) / 700.0)
+    f_pts = 700.0 * (10.0 ** (torch.linspace(0.0, m_max, n_mels + 2) / 2595.0) - 1.0)
+    f_diff = f_pts[1:] - f_pts[:-1]
+    slopes = f_pts.unsqueeze(0) - all_freqs.unsqueeze(1)
+    down = (-1.0 * slopes[:, :-2]) / f_diff[:-1]
+    up = slopes[:, 2:] / f_diff[1:]
+    return torch.max(torch.zeros(1), torch.min(down, up))
+
+
+def release_log_mel(wav):
+    """The release's style-encoder input: (B, N) or (N,) waveform -> (B, F, 80) or (F, 80) dB.
+
+    torchaudio ``MelSpectrogram(16000, n_fft=400, win_length=400, hop_length=160, n_mels=80,
+    power=2, mel_scale="htk", norm=None, center=True, pad_mode="reflect")`` (periodic Hann)
+    then ``AmplitudeToDB("power", top_db=None)`` = ``10 * log10(max(P, 1e-10))``; no further
+    normalisation. F = 1 + N // 160 frames at 100 Hz. Feed it the *normalised* waveform
+    (:func:`normalise_waveform`), as the release does. Torch in, torch out (float32).
+    """
+    import torch
+
+    x = torch.as_tensor(wav, dtype=torch.float32)
+    single = x.dim() == 1
+    if single:
+        x = x[None]
+    spec = torch.stft(x, N_FFT, HOP, N_FFT, window=torch.hann_window(N_FFT, device=x.device), center=True,
+                      pad_mode="reflect", normalized=False, onesided=True, return_complex=True).abs().pow(2.0)
+    mel = torch.matmul(spec.transpose(-1, -2), htk_mel_filterbank().to(x.device))  # (B, F, 80)
+    db = 10.0 * torch.log10(torch.clamp(mel, min=1e-10))
+    return db[0] if single else db

@@ -290,19 +290,36 @@ def load_face_asset(path: str | Path | None = None) -> FaceAsset:
 
 
 def load_template_file(path: str | Path) -> np.ndarray:
-    """A user's neutral template, vertices only: .npy (V,3) or (3V,), .obj, or .ply.
+    """A user's neutral template, vertices only: .npy (V,3) or (3V,), .obj, .ply, or a
+    FaceFormer ``templates.pkl`` as ``templates.pkl:SUBJECT`` (``templates.pkl`` alone when it
+    holds one subject; read with the restricted unpickler of ``memorytalker.data.faceformer``).
 
     Returns:
         (V,3) float32, in the file's units (metres expected).
     Raises:
-        TemplateError: missing file, unknown suffix, unreadable content, wrong shape, NaN.
+        TemplateError: missing file, unknown suffix or subject, unreadable content, wrong shape, NaN.
     """
-    p = Path(path)
+    spec = str(path)
+    subject = None
+    if ".pkl:" in spec:
+        spec, subject = spec.rsplit(":", 1)
+    p = Path(spec)
     if not p.is_file():
         raise TemplateError(f"template file not found: {p}")
     suffix = p.suffix.lower()
     try:
-        if suffix == ".npy":
+        if suffix == ".pkl":
+            from memorytalker.data.faceformer import read_templates
+
+            templates = read_templates(p)
+            if subject is None and len(templates) == 1:
+                subject = next(iter(templates))
+            if subject not in templates:
+                raise TemplateError(
+                    f"template file {p}: " + (f"no subject {subject!r}" if subject else "name a subject as FILE.pkl:SUBJECT")
+                    + f"; it holds {', '.join(sorted(templates)[:10])}{' ...' if len(templates) > 10 else ''}")
+            v = templates[subject]
+        elif suffix == ".npy":
             v = np.load(p, allow_pickle=False)
         elif suffix == ".obj":
             v = _read_obj_vertices(p)
@@ -311,7 +328,7 @@ def load_template_file(path: str | Path) -> np.ndarray:
 
             v = np.asarray(pv.read(str(p)).points)
         else:
-            raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj or .ply)")
+            raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj, .ply or .pkl:SUBJECT)")
     except TemplateError:
         raise
     except Exception as exc:

@@ -13,10 +13,11 @@ class PeriodicPositionalEncoding(nn.Module):
     """Sinusoidal encoding that repeats every ``period`` frames (FaceFormer's PPE).
 
     Because the code is periodic it is computed for any length on the fly: no table to
-    overflow, so long clips never crash (the release's 600-frame table did).
+    overflow, so long clips never crash (the release's table of ``period * (600 // period + 1)``
+    rows does beyond it).
     """
 
-    def __init__(self, channels: int, period: int) -> None:
+    def __init__(self, channels: int, period: int, dropout: float = 0.0) -> None:
         super().__init__()
         pos = torch.arange(period, dtype=torch.float32)[:, None]
         div = torch.exp(torch.arange(0, channels, 2, dtype=torch.float32) * (-math.log(10000.0) / channels))
@@ -25,12 +26,18 @@ class PeriodicPositionalEncoding(nn.Module):
         pe[:, 1::2] = torch.cos(pos * div)[:, : channels // 2]
         self.register_buffer("pe", pe, persistent=False)
         self.period = period
+        self.dropout = nn.Dropout(dropout) if dropout > 0 else None  # the release: 0.1
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, T, c) -> x + PPE[t mod period]."""
+        """x (B, T, c) -> x + PPE[t mod period] (then dropout, in training, when configured)."""
         t = x.shape[1]
         idx = torch.arange(t, device=x.device) % self.period
-        return x + self.pe[idx].unsqueeze(0)
+        y = x + self.pe[idx].unsqueeze(0)
+        return y if self.dropout is None else self.dropout(y)
+
+    def table(self, rows: int) -> torch.Tensor:
+        """The code of frames 0..rows-1, (rows, c): the release stores this as ``PPE.pe``."""
+        return self.pe[torch.arange(rows) % self.period]
 
 
 def alignment_mask(n_frames: int, n_content: int, frames_per_content: int = 1,

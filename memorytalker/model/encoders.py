@@ -12,13 +12,14 @@ from memorytalker.config import StyleEncoderConfig
 class MotionEncoder(nn.Module):
     """E_m: per-frame Linear(3V -> c) on (vertices - template), (B, T, V, 3) -> (B, T, c).
 
-    No bias: E_m(a * x) = a * E_m(x), so a memory row scaled by a style weight looks to the
-    decoder like proportionally larger (or smaller) motion, which is what stylisation means.
+    No bias by default: E_m(a * x) = a * E_m(x), so a memory row scaled by a style weight looks
+    to the decoder like proportionally larger (or smaller) motion, which is what stylisation
+    means. The release's E_m has a bias (``bias=True``).
     """
 
-    def __init__(self, n_vertices: int, channels: int) -> None:
+    def __init__(self, n_vertices: int, channels: int, bias: bool = False) -> None:
         super().__init__()
-        self.proj = nn.Linear(3 * n_vertices, channels, bias=False)
+        self.proj = nn.Linear(3 * n_vertices, channels, bias=bias)
 
     def forward(self, offsets: torch.Tensor) -> torch.Tensor:
         b, t = offsets.shape[:2]
@@ -94,3 +95,60 @@ class StyleEncoder(nn.Module):
         for block in self.dense:
             pooled = block(pooled)
         return self.to_slots(F.relu(self.embed(pooled)))
+
+
+def _same_pad(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """AdaIN-VC's "same" convolution: reflect-pad (k//2, k//2) (odd k) or (k//2, k//2 - 1) (even k)."""
+    k = conv.kernel_size[0]
+    return conv(F.pad(x, (k // 2, k // 2 - 1) if k % 2 == 0 else (k // 2, k // 2), mode="reflect"))
+
+
+class SpeakerEncoder(nn.Module):
+    """The release's style encoder: AdaIN-VC's speaker encoder + ``to_style_emb``, (B, F, n_mels) dB -> f_s (B, n).
+
+    Conv bank (kernels 1..K, ReLU; outputs concatenated *before* the input) -> 1x1 conv + ReLU
+    -> conv blocks ``y = ReLU(conv2(ReLU(conv1(out))))``, ``conv2`` striding 2 on alternate
+    blocks, ``out = y + avg_pool(out)`` -> global average over time -> dense blocks
+    ``out = out + ReLU(L2(ReLU(L1(out))))`` -> ``output_layer`` (-> embedding) ->
+    ``to_slots`` (the release's ``to_style_emb``). Every convolution is reflect-padded
+    "same" (:func:`_same_pad`); no input normalisation (the release feeds its dB mel as is).
+    Parameter names follow the release's ``style_encoder.audio_encoder.*``.
+    """
+
+    def __init__(self, cfg: StyleEncoderConfig, n_slots: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        h, k = cfg.channels, cfg.kernel
+        self.conv_bank = nn.ModuleList(
+            nn.Conv1d(cfg.n_mels, cfg.bank_channels, i) for i in range(1, cfg.bank_size + 1))
+        self.in_conv_layer = nn.Conv1d(cfg.n_mels + cfg.bank_size * cfg.bank_channels, h, 1)
+        self.strides = [2 if i % 2 == 1 else 1 for i in range(cfg.n_conv_blocks)]
+        self.first_conv_layers = nn.ModuleList(nn.Conv1d(h, h, k) for _ in self.strides)
+        self.second_conv_layers = nn.ModuleList(nn.Conv1d(h, h, k, stride=s) for s in self.strides)
+        self.first_dense_layers = nn.ModuleList(nn.Linear(h, h) for _ in range(cfg.n_dense_blocks))
+        self.second_dense_layers = nn.ModuleList(nn.Linear(h, h) for _ in range(cfg.n_dense_blocks))
+        self.output_layer = nn.Linear(h, cfg.embedding)
+        self.to_slots = nn.Linear(cfg.embedding, n_slots)
+        self.dropout = nn.Dropout(cfg.dropout)
+
+    def forward(self, mel: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
+        """mel (B, F, n_mels) dB, lengths (B,) valid mel frames (None: all) -> f_s (B, n)."""
+        x = mel.transpose(1, 2)  # (B, n_mels, F)
+        out = torch.cat([F.relu(_same_pad(x, conv)) for conv in self.conv_bank] + [x], dim=1)
+        out = F.relu(_same_pad(out, self.in_conv_layer))
+        for conv1, conv2, stride in zip(self.first_conv_layers, self.second_conv_layers, self.strides):
+            y = self.dropout(F.relu(_same_pad(out, conv1)))
+            y = self.dropout(F.relu(_same_pad(y, conv2)))
+            if stride > 1:
+                out = F.avg_pool1d(out, stride, ceil_mode=True)
+            out = y + out
+        if lengths is None:
+            pooled = out.mean(dim=-1)
+        else:  # padded batches: average over each item's own frames
+            scale = mel.shape[1] / out.shape[-1]
+            valid = torch.clamp(torch.ceil(lengths.float() / scale), min=1)
+            mask = torch.arange(out.shape[-1], device=out.device)[None, :] < valid[:, None]
+            pooled = (out * mask[:, None, :]).sum(-1) / valid[:, None]
+        for fc1, fc2 in zip(self.first_dense_layers, self.second_dense_layers):
+            pooled = pooled + self.dropout(F.relu(fc2(self.dropout(F.relu(fc1(pooled))))))
+        return self.to_slots(self.output_layer(pooled))

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for, validate_waveform
+from memorytalker.media.audio import SAMPLE_RATE, validate_waveform
 from memorytalker.errors import CheckpointError, TemplateError
 
 log = logging.getLogger(__name__)
@@ -137,13 +137,21 @@ class Engine:
     # -- backbone --------------------------------------------------------------------------
     @property
     def backbone(self):
-        """The content backbone, loaded on first use and checked against the checkpoint."""
-        if self._backbone is None:
-            from memorytalker.backbones import load_backbone
+        """The content backbone, loaded on first use and checked against the checkpoint.
 
-            self._backbone = load_backbone(self.config.backbone)
+        Release variant: the model's own HuBERT CNN (:class:`~memorytalker.model.speech.HubertFrontEnd`).
+        """
+        if self._backbone is None:
+            if self.model.hubert is not None:
+                from memorytalker.model.speech import HubertFrontEnd
+
+                self._backbone = HubertFrontEnd(self.model.hubert)
+            else:
+                from memorytalker.backbones import load_backbone
+
+                self._backbone = load_backbone(self.config.backbone)
         bb = self._backbone
-        expected = self.model.content_head.in_features
+        expected = self.model.input_dim
         if bb.hidden_dim != expected:
             raise CheckpointError(
                 f"{self.checkpoint_path}: the model expects {expected}-d "
@@ -172,21 +180,14 @@ class Engine:
         """Backbone + content head + style encoder for one clip (the cached part).
 
         ``n_frames`` forces the mesh frame count (e.g. a ground-truth sequence's length);
-        by default it follows the audio duration at the model's fps.
+        by default it follows the variant's rule (``memorytalker.model.frontend``).
         """
-        import torch
-
-        from memorytalker.backbones import to_frames
+        from memorytalker.model.frontend import clip_inputs
 
         wav = validate_waveform(wav, sr)
-        if n_frames is None:
-            n_frames = n_frames_for(wav.size, self.config.fps)
         t0 = time.perf_counter()
-        with torch.inference_mode():
-            hidden50 = self.backbone.hidden_states(wav)
-            hidden = to_frames(hidden50, n_frames * self.config.frames_per_content)
-        mel = torch.from_numpy(log_mel(wav))
-        return self.features_from(hidden, mel, wav.size / SAMPLE_RATE,
+        inputs = clip_inputs(self.config, self.backbone, wav, n_frames)
+        return self.features_from(inputs.hidden, inputs.mel, wav.size / SAMPLE_RATE,
                                   {"backbone": time.perf_counter() - t0})
 
     def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None
@@ -234,7 +235,8 @@ class Engine:
             memory = model.memory.memory
             stylised = memory * weights[:, None]
             out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))
-            key = clip.content.at_mesh_rate(self.config.frames_per_content).key_address[0]
+            frames = model.mesh_rate(clip.content)
+            key = frames.key_address[0]
             generic_retrieved = key @ memory
             neutral = self.template if template is None else np.asarray(template, dtype=np.float32)
             template = torch.from_numpy(neutral)
@@ -249,7 +251,7 @@ class Engine:
         timings["decode"] = time.perf_counter() - t0
         return InferenceResult(
             vertices=_ro(vertices), template=_ro(neutral, copy=True), fps=float(self.config.fps),
-            content_logits=_ro(clip.content.at_mesh_rate(self.config.frames_per_content).logits[0], copy=True), key_address=_ro(key, copy=True),
+            content_logits=_ro(frames.logits[0], copy=True), key_address=_ro(key, copy=True),
             style_features=_ro(clip.style.features[0], copy=True), predicted_style_weights=_ro(predicted),
             style_weights=_ro(weights), predicted_style_scale=pred_scale, style_scale=float(scale),
             stylised_memory=_ro(stylised), generic_memory=_ro(memory, copy=True), retrieved=_ro(out.retrieved[0]),

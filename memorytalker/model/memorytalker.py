@@ -1,9 +1,18 @@
 """The MemoryTalker network, split so that each part can be cached or re-run on its own.
 
     content(hidden)            -> ContentOutput  (logits, key address, text features)
+    mesh_rate(content)         -> ContentOutput  at the mesh frame rate (BIWI: 2 -> 1)
     style(mel)                 -> StyleOutput    (f_s, predicted scale)
     style_weights(style, ...)  -> w_s (B, n) with overrides
     decode(content, weights)   -> vertices offsets + retrieved features
+
+``cfg.variant`` picks the parts that differ between this project's compact model and the
+authors' release (``memorytalker.config.VARIANTS``): with "release" the HuBERT runs inside the
+model (``self.hubert``, transformers' ``HubertModel``; ``content`` then reads its frame-ruled
+CNN features, see ``memorytalker.model.speech``), the content head is the release's CTC
+``lm_head`` (with its dropout), BIWI's 50 Hz content is linearly interpolated to the mesh
+rate instead of averaged, and the style encoder is the release's AdaIN-VC speaker encoder.
+Everything else is the same code for both, the remaining differences are config values.
 
 Training losses are computed in ``memorytalker.training.train`` from these parts; inference uses them
 through ``memorytalker.model.inference.Engine``.
@@ -18,7 +27,7 @@ from torch import nn
 
 from memorytalker.config import ModelConfig
 from memorytalker.model.decoder import MotionDecoder, PeriodicPositionalEncoding, alignment_mask
-from memorytalker.model.encoders import MotionEncoder, StyleEncoder
+from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder
 from memorytalker.model.memory import MotionMemory
 
 
@@ -59,22 +68,79 @@ class MemoryTalker(nn.Module):
         super().__init__()
         self.cfg = cfg
         n, c = cfg.n_slots, cfg.channels
-        self.content_head = nn.Linear(cfg.backbone.hidden_dim, n)
+        release = cfg.variant == "release"
+        self.hubert = None
+        self.content_dropout = None
+        if release:
+            from memorytalker.model.speech import build_hubert
+
+            if not cfg.backbone.hubert:
+                from memorytalker.errors import CheckpointError
+
+                raise CheckpointError("model.variant 'release' needs backbone.hubert (the HuBERT config)")
+            self.hubert = build_hubert(cfg.backbone.hubert)
+            self.content_dropout = nn.Dropout(self.hubert.config.final_dropout)
+        self.content_head = nn.Linear(self.hubert.config.hidden_size if release else cfg.backbone.hidden_dim, n)
         self.text_proj = nn.Linear(n, c)
         self.memory = MotionMemory(n, c, cfg.kappa, cfg.key_kappa)
-        self.motion_encoder = MotionEncoder(cfg.n_vertices, c)
-        self.style_encoder = StyleEncoder(cfg.style, n)
+        self.motion_encoder = MotionEncoder(cfg.n_vertices, c, bias=cfg.motion_bias)
+        self.style_encoder = (SpeakerEncoder if release else StyleEncoder)(cfg.style, n)
         self.scale_head = nn.Linear(n, 1, bias=False)
-        self.style_projection = nn.Sequential(nn.Linear(n, 64), nn.ReLU(), nn.Linear(64, 64))
+        p = cfg.style.projection
+        self.style_projection = nn.Sequential(nn.Linear(n, p), nn.ReLU(), nn.Linear(p, p))
         self.fuse = nn.Linear(2 * c, c)
-        self.ppe = PeriodicPositionalEncoding(c, cfg.period)
+        self.ppe = PeriodicPositionalEncoding(c, cfg.period, cfg.ppe_dropout)
         self.decoder = MotionDecoder(c, cfg.heads, cfg.ffn, cfg.layers, cfg.dropout, cfg.n_vertices)
+        if release:  # the release's initialisation (only matters when training from scratch)
+            nn.init.xavier_normal_(self.memory.memory)
+            nn.init.xavier_uniform_(self.motion_encoder.proj.weight)
+
+    @property
+    def input_dim(self) -> int:
+        """Width of the features ``content`` reads: the backbone's hidden size, or for the
+        release variant the HuBERT CNN's channels."""
+        if self.hubert is not None:
+            return int(self.hubert.config.conv_dim[-1])
+        return int(self.content_head.in_features)
 
     # -- content -------------------------------------------------------------------------
-    def content(self, hidden: torch.Tensor) -> ContentOutput:
-        """hidden (B, T, d) backbone features at the mesh fps -> ContentOutput."""
+    def content(self, hidden: torch.Tensor, padding_mask: torch.Tensor | None = None) -> ContentOutput:
+        """hidden (B, T*k, d) backbone features at k x the mesh fps -> ContentOutput (B, T*k, ...).
+
+        Release variant: ``hidden`` are HuBERT CNN features after the release's frame rule
+        (B, T*k, C); the HuBERT transformer and the CTC head run here (so that fine-tuning
+        trains them). ``padding_mask`` (B, T*k) True = padding, for HuBERT's attention.
+        """
+        if self.hubert is not None:
+            from memorytalker.model.speech import WINDOW_SECONDS, transformer
+
+            rate = self.cfg.fps * self.cfg.frames_per_content
+            hidden = transformer(self.hubert, hidden, padding_mask, window=int(WINDOW_SECONDS * rate))
+            hidden = self.content_dropout(hidden)
         logits = self.content_head(hidden)
         return ContentOutput(logits, self.memory.key_address(logits), self.text_proj(logits))
+
+    def mesh_rate(self, content: ContentOutput) -> ContentOutput:
+        """The content at the mesh frame rate, (B, T, ...) from (B, T*k, ...).
+
+        k = 1: ``content`` itself. Compact variant: each group of k frames averaged. Release
+        variant: logits and text features linearly interpolated (align_corners=True) to T
+        frames, the key address recomputed from the interpolated logits (the release's BIWI
+        path).
+        """
+        k = self.cfg.frames_per_content
+        if k == 1:
+            return content
+        if self.hubert is None:
+            return content.at_mesh_rate(k)
+        t = content.logits.shape[1] // k
+
+        def interp(x: torch.Tensor) -> torch.Tensor:
+            return torch.nn.functional.interpolate(x.transpose(1, 2), size=t, mode="linear",
+                                                   align_corners=True).transpose(1, 2)
+
+        logits = interp(content.logits)
+        return ContentOutput(logits, self.memory.key_address(logits), interp(content.text_features))
 
     # -- style ---------------------------------------------------------------------------
     def style(self, mel: torch.Tensor, lengths: torch.Tensor | None = None) -> StyleOutput:
@@ -99,7 +165,7 @@ class MemoryTalker(nn.Module):
         with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
         teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
         only by the memory and alignment losses."""
-        frames = content.at_mesh_rate(self.cfg.frames_per_content)  # decoder queries at T
+        frames = self.mesh_rate(content)  # decoder queries at T
         if recalled is None:
             if self.cfg.no_memory:
                 recalled = torch.zeros_like(frames.text_features)
@@ -162,6 +228,7 @@ class MemoryTalker(nn.Module):
     def parameter_counts(self) -> dict[str, int]:
         """Parameters per component (for the benchmark and the model card)."""
         parts = {
+            **({"hubert": [self.hubert]} if self.hubert is not None else {}),
             "content_head": [self.content_head, self.text_proj],
             "memory": [self.memory],
             "motion_encoder": [self.motion_encoder],

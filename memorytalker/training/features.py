@@ -1,9 +1,9 @@
 """Frozen backbone features of a dataset, computed once and cached on disk.
 
-One safetensors file per (corpus, split, backbone): keys ``<id>/hidden`` (T*k, d) float16 at
-the mesh fps (k = frames per content frame) and ``<id>/mel`` (F, 80) float16. The cache is
-keyed by the backbone's description (name + sha256 + layer), so a different backbone never
-reads stale features.
+One safetensors file per (corpus, split, backbone): keys ``<id>/hidden`` (T*k, d) at the mesh
+fps (k = frames per content frame) and ``<id>/mel`` (F, 80), float16 (compact variant) or
+float32 (release variant). The cache is keyed by the backbone's description (name + sha256 +
+layer + mode), so a different backbone never reads stale features.
 """
 
 from __future__ import annotations
@@ -22,28 +22,29 @@ def cache_key(backbone_info: dict, fps_factor: int) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def compute_features(seq, backbone, frames_per_content: int = 1):
-    """(hidden (T*k, d) float32 tensor, mel (F, 80) float32 tensor) for one Sequence."""
-    import torch
+def compute_features(seq, backbone, cfg):
+    """(hidden (T*k, d) float32 tensor, mel (F, 80) float32 tensor) for one Sequence, with the
+    inputs of model config ``cfg`` (``memorytalker.model.frontend.clip_inputs``)."""
+    from memorytalker.model.frontend import clip_inputs
 
-    from memorytalker.media.audio import log_mel
-    from memorytalker.backbones import to_frames
-
-    wav = seq.load_audio()
-    with torch.inference_mode():
-        h50 = backbone.hidden_states(wav)
-        hidden = to_frames(h50, seq.n_frames * frames_per_content)
-    return hidden.float(), torch.from_numpy(log_mel(wav))
+    inputs = clip_inputs(cfg, backbone, seq.load_audio(), seq.n_frames)
+    return inputs.hidden.float(), inputs.mel.float()
 
 
-def load_or_compute(dataset, backbone, cache_dir: str | Path, frames_per_content: int = 1,
-                    progress: bool = True) -> dict[str, tuple]:
-    """id -> (hidden, mel) float32 tensors for every sequence of ``dataset``, cached on disk."""
+def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: bool = True) -> dict[str, tuple]:
+    """id -> (hidden, mel) float32 tensors for every sequence of ``dataset``, cached on disk.
+
+    ``cfg`` is the model config (its variant and ``frames_per_content`` decide the inputs).
+    The release variant's cache holds float32 (its frozen HuBERT CNN features feed a
+    transformer that is trained), the compact one's float16.
+    """
     from safetensors.torch import load_file, save_file
     from tqdm import tqdm
 
     info = backbone.describe()
-    path = Path(cache_dir) / f"features-{dataset.split}-{info.get('name')}-{cache_key(info, frames_per_content)}.safetensors"
+    k = cfg.frames_per_content
+    store = (lambda t: t.contiguous()) if cfg.variant == "release" else (lambda t: t.half().contiguous())
+    path = Path(cache_dir) / f"features-{dataset.split}-{info.get('name')}-{cache_key(info, k)}.safetensors"
     stored: dict = {}
     if path.exists():
         try:
@@ -60,10 +61,10 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, frames_per_content
             todo.append(i)
     for i in tqdm(todo, desc=f"features {dataset.split}", disable=not progress or not todo):
         seq = dataset[i]
-        hidden, mel = compute_features(seq, backbone, frames_per_content)
+        hidden, mel = compute_features(seq, backbone, cfg)
         out[seq.id] = (hidden, mel)
-        fresh[f"{seq.id}/hidden"] = hidden.half().contiguous()
-        fresh[f"{seq.id}/mel"] = mel.half().contiguous()
+        fresh[f"{seq.id}/hidden"] = store(hidden)
+        fresh[f"{seq.id}/mel"] = store(mel)
     if fresh:
         path.parent.mkdir(parents=True, exist_ok=True)
         merged = {**stored, **fresh}

@@ -151,12 +151,12 @@ class Clip:
     style: dict | None
 
 
-def load_clips(dataset, backbone, cache_dir: Path, frames_per_content: int, progress: bool) -> list[Clip]:
+def load_clips(dataset, backbone, cache_dir: Path, cfg: ModelConfig, progress: bool) -> list[Clip]:
     import torch
 
     from memorytalker.training.features import load_or_compute
 
-    feats = load_or_compute(dataset, backbone, cache_dir, frames_per_content, progress)
+    feats = load_or_compute(dataset, backbone, cache_dir, cfg, progress)
     clips = []
     for i in range(len(dataset)):
         seq = dataset[i]
@@ -481,12 +481,12 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     k = cfg.frames_per_content
     cache = Path(run.cache_dir) if run.cache_dir else Path(run.data_root) / "cache"
     if dist_info.main:
-        train_clips = load_clips(train_ds, backbone, cache, k, progress)
-        val_clips = load_clips(val_ds, backbone, cache, k, progress)
+        train_clips = load_clips(train_ds, backbone, cache, cfg, progress)
+        val_clips = load_clips(val_ds, backbone, cache, cfg, progress)
     dist_info.barrier()
     if not dist_info.main:
-        train_clips = load_clips(train_ds, backbone, cache, k, False)
-        val_clips = load_clips(val_ds, backbone, cache, k, False)
+        train_clips = load_clips(train_ds, backbone, cache, cfg, False)
+        val_clips = load_clips(val_ds, backbone, cache, cfg, False)
     lip_indices = train_ds.require_lip_indices()
 
     PhoneHeadObjective, Stage1Objective, Stage2Objective = _torch_modules()

@@ -1,0 +1,67 @@
+"""What the model reads from a clip: content features at the mesh rate and the style encoder's mel.
+
+One function per variant's rules, used by the inference engine and by the training feature
+cache, so that training and inference always see the same inputs:
+
+* compact: backbone hidden states (T50, d) resampled to ``T * k`` frames
+  (:func:`memorytalker.backbones.to_frames`), ``T = round(N / 16000 * fps)``; the slaney
+  log-mel of the waveform as it is (:func:`memorytalker.media.audio.log_mel`).
+* release: the waveform normalised over the whole clip
+  (:func:`memorytalker.media.audio.normalise_waveform`); the model's own HuBERT CNN features
+  (T50, C) under the release's frame rule (:func:`memorytalker.model.speech.frame_rule`),
+  ``T = int(T50 / 50 * fps)``; the release's HTK log-mel of the *normalised* waveform
+  (:func:`memorytalker.media.audio.release_log_mel`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from memorytalker.errors import AudioError
+
+
+@dataclass(frozen=True)
+class ClipInputs:
+    hidden: Any        # (T*k, d) torch float32: content features at k x the mesh fps
+    mel: Any           # (F, 80) torch float32 dB at 100 Hz: the style encoder's input
+    n_frames: int      # T mesh frames
+
+
+def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None) -> ClipInputs:
+    """Content features and mel of one checked 16 kHz waveform (N,) float32 for model ``cfg``.
+
+    ``n_frames`` forces the mesh frame count (a ground-truth sequence's length); by default
+    it follows the variant's rule. Runs the backbone under ``torch.inference_mode``.
+    Raises AudioError for a clip too short to give one frame.
+    """
+    import torch
+
+    k = cfg.frames_per_content
+    if cfg.variant == "release":
+        from memorytalker.media.audio import normalise_waveform, release_log_mel
+        from memorytalker.model.speech import frame_rule, release_frame_count
+
+        x = normalise_waveform(wav)
+        with torch.inference_mode():
+            cnn = backbone.hidden_states(x)
+        if n_frames is None:
+            n_frames = release_frame_count(cnn.shape[0], cfg.fps)
+        if n_frames < 1:
+            raise AudioError(f"audio of {wav.size / 16000:.3f} s gives no mesh frame at {cfg.fps:g} fps "
+                             "under the release's frame rule")
+        with torch.inference_mode():
+            hidden = frame_rule(cnn[None], n_frames, k)[0]
+            mel = release_log_mel(torch.from_numpy(x))
+        return ClipInputs(hidden, mel, int(n_frames))
+
+    from memorytalker.backbones import to_frames
+    from memorytalker.media.audio import log_mel, n_frames_for
+
+    if n_frames is None:
+        n_frames = n_frames_for(wav.size, cfg.fps)
+    with torch.inference_mode():
+        hidden = to_frames(backbone.hidden_states(wav), n_frames * k)
+    return ClipInputs(hidden, torch.from_numpy(log_mel(wav)), int(n_frames))

@@ -1,0 +1,403 @@
+"""Import a checkpoint written by the authors' release training scripts as a project checkpoint.
+
+    memorytalker import-release CKPT.pth -o OUT.safetensors --dataset vocaset|biwi \\
+        --template T.npy|templates.pkl:SUBJECT [--stage auto|1|2] [--hubert-config CONFIG.json]
+
+The release saves ``torch.save(model.state_dict(), path)``: a bare state dict, no dataset
+mode, no HuBERT config, no template. :func:`import_release` reads it with
+``torch.load(weights_only=True)`` (a pickle that would run code is refused; nothing runs),
+unwraps the usual wrappers, maps every key onto the release variant of
+:class:`~memorytalker.model.memorytalker.MemoryTalker` (``RENAMES``; ``PPE.pe`` is checked
+against the periodic code this build computes and not stored), infers the sizes from the
+tensor shapes (HuBERT's too, unless a config is given), detects stage 1 vs 2 from the keys,
+and writes an ordinary checkpoint (:func:`memorytalker.model.checkpoint.save_checkpoint`).
+Anything that does not fit is a :class:`~memorytalker.errors.CheckpointError` naming the
+missing / unexpected keys and the shapes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from memorytalker.errors import CheckpointError, MemoryTalkerError
+
+log = logging.getLogger(__name__)
+
+#: release key prefix -> project key prefix (first match wins).
+RENAMES: tuple[tuple[str, str], ...] = (
+    ("E_aud.hubert.", "hubert."),
+    ("E_aud.lm_head.", "content_head."),
+    ("txt_proj.", "text_proj."),
+    ("E_m.", "motion_encoder.proj."),
+    ("D_m.", "decoder.decoder."),
+    ("fusion_layer.", "fuse."),
+    ("output_proj.", "decoder.head."),
+    ("memory_net.M_m", "memory.memory"),
+    ("style_encoder.audio_encoder.", "style_encoder."),
+    ("style_encoder.to_style_emb.", "style_encoder.to_slots."),
+    ("style_encoder.to_scale.", "scale_head."),
+    ("style_encoder.style_mlp.", "style_projection."),
+)
+#: release keys consumed by checks, not stored (the PPE table is recomputed, periodically).
+CHECKED_ONLY = ("PPE.pe",)
+#: torch < 2.1 weight-norm names -> the parametrization names transformers uses now.
+_OLD_WEIGHT_NORM = {".weight_g": ".parametrizations.weight.original0",
+                    ".weight_v": ".parametrizations.weight.original1"}
+#: names of the release's compiled (older) stage-2 code.
+OLD_LAYOUT_MARKERS = ("a2t_model", "motion2txt_map", "vertice_map_r")
+#: what the release's training scripts fix in code (not in the checkpoint).
+RELEASE_DECODER_HEADS = 4
+RELEASE_KAPPA = 16.0
+RELEASE_DATASETS = ("vocaset", "biwi")
+
+_HUB = "E_aud.hubert."
+
+
+@dataclass(frozen=True)
+class ImportReport:
+    """What an import found (printed by the CLI, stored in the checkpoint's info)."""
+
+    path: Path
+    stage: int
+    dataset: str
+    n_vertices: int
+    hubert: str          # "inferred from shapes" | the config file given
+    n_tensors: int
+    n_values: int
+
+
+def _fmt_keys(keys, limit: int = 8) -> str:
+    keys = sorted(keys)
+    more = f" ... (+{len(keys) - limit} more)" if len(keys) > limit else ""
+    return ", ".join(keys[:limit]) + more
+
+
+def read_release_state_dict(path: str | Path) -> dict[str, Any]:
+    """The state dict of a release ``.pth`` (bare, or in a ``state_dict`` / ``model`` /
+    ``model_state_dict`` wrapper, DataParallel's ``module.`` prefix removed), on the CPU."""
+    import pickle
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such file")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        detail = str(err).split("WeightsUnpickler error:", 1)[-1].strip().split("\n")[0].strip()
+        m = re.search(r"Unsupported global: GLOBAL (\S+)", detail)
+        if m:
+            raise CheckpointError(
+                f"{path}: refused: it refers to {m.group(1)}, which is neither a tensor nor a plain "
+                "container, and loading it could run code (nothing was run)") from None
+        raise CheckpointError(f"{path}: not a readable torch checkpoint ({detail[:200]})") from None
+    except Exception as err:  # noqa: BLE001 - zip/format errors of every kind
+        raise CheckpointError(f"{path}: not a readable torch checkpoint ({type(err).__name__}: {err})") from None
+    for _ in range(3):
+        if isinstance(obj, Mapping) and not any(isinstance(v, torch.Tensor) for v in obj.values()):
+            inner = next((obj[k] for k in ("state_dict", "model", "model_state_dict", "net")
+                          if isinstance(obj.get(k), Mapping)), None)
+            if inner is None:
+                break
+            obj = inner
+    if not isinstance(obj, Mapping) or not obj:
+        raise CheckpointError(f"{path}: holds a {type(obj).__name__}, not a state dict of tensors")
+    state = {}
+    for k, v in obj.items():
+        if not isinstance(v, torch.Tensor):
+            raise CheckpointError(f"{path}: entry {k!r} is a {type(v).__name__}, not a tensor")
+        state[k[len("module."):] if k.startswith("module.") else k] = v
+    return state
+
+
+def _count(state: Mapping[str, Any], pattern: str) -> int:
+    rx = re.compile(pattern)
+    idx = {int(m.group(1)) for k in state if (m := rx.match(k))}
+    if idx != set(range(len(idx))):
+        raise CheckpointError(f"layer indices of {pattern!r} are not 0..{len(idx) - 1}: {sorted(idx)}")
+    return len(idx)
+
+
+def infer_hubert_config(state: Mapping[str, Any]) -> dict:
+    """A transformers HubertConfig dict for the ``E_aud.hubert.*`` tensors of ``state``.
+
+    Read from the shapes: CNN channels and kernels, conv bias, GroupNorm (first layer only:
+    hubert-base) or LayerNorm (every layer: the large models, which also use the stable
+    pre-LN encoder), hidden size, FFN size, layers, positional-conv kernel and groups, CTC
+    vocabulary, whether the SpecAugment embedding exists. Fixed by convention: 64-wide
+    attention heads (hubert-base 768 -> 12, large 1024 -> 16) and the 50 Hz strides
+    (5,2,2,2,2,2,2) for the 7-layer CNN; anything else needs ``--hubert-config``.
+    Dropouts and SpecAugment probabilities are transformers' defaults (hubert-base's).
+    """
+    from transformers import HubertConfig
+
+    def shape(key: str) -> tuple[int, ...]:
+        if key not in state:
+            raise CheckpointError(f"cannot infer the HuBERT size: key {key} is missing")
+        return tuple(state[key].shape)
+
+    n_conv = _count(state, re.escape(_HUB) + r"feature_extractor\.conv_layers\.(\d+)\.conv\.weight$")
+    convs = [shape(f"{_HUB}feature_extractor.conv_layers.{i}.conv.weight") for i in range(n_conv)]
+    kernels = [c[2] for c in convs]
+    if n_conv != 7 or kernels != [10, 3, 3, 3, 3, 2, 2]:
+        raise CheckpointError(
+            f"cannot infer the CNN strides of a {n_conv}-layer CNN with kernels {kernels} "
+            "(only HuBERT's 50 Hz CNN, kernels 10,3,3,3,3,2,2, is known): pass --hubert-config")
+    norms = [f"{_HUB}feature_extractor.conv_layers.{i}.layer_norm.weight" in state for i in range(n_conv)]
+    if norms == [True] + [False] * (n_conv - 1):
+        norm = "group"
+    elif all(norms):
+        norm = "layer"
+    else:
+        raise CheckpointError(f"CNN normalisation layers on layers {[i for i, x in enumerate(norms) if x]}: "
+                              "neither HuBERT's group nor its layer layout; pass --hubert-config")
+    hidden, conv_out = shape(f"{_HUB}feature_projection.projection.weight")
+    if conv_out != convs[-1][0]:
+        raise CheckpointError(f"feature projection reads {conv_out} channels but the CNN gives {convs[-1][0]}")
+    if hidden % 64:
+        raise CheckpointError(
+            f"cannot infer the number of attention heads of a {hidden}-wide HuBERT (not a multiple of "
+            "64, the width of hubert-base's and -large's heads): pass --hubert-config")
+    layers = _count(state, re.escape(_HUB) + r"encoder\.layers\.(\d+)\.attention\.q_proj\.weight$")
+    ffn = shape(f"{_HUB}encoder.layers.0.feed_forward.intermediate_dense.weight")[0]
+    pos_v = _HUB + "encoder.pos_conv_embed.conv.parametrizations.weight.original1"
+    pos = shape(pos_v)
+    vocab = shape("E_aud.lm_head.weight")[0]
+    cfg = HubertConfig(
+        hidden_size=hidden, num_hidden_layers=layers, num_attention_heads=hidden // 64, intermediate_size=ffn,
+        conv_dim=[c[0] for c in convs], conv_kernel=kernels, conv_stride=[5, 2, 2, 2, 2, 2, 2],
+        conv_bias=f"{_HUB}feature_extractor.conv_layers.0.conv.bias" in state,
+        feat_extract_norm=norm, do_stable_layer_norm=norm == "layer",
+        feat_proj_layer_norm=f"{_HUB}feature_projection.layer_norm.weight" in state,
+        num_conv_pos_embeddings=pos[2], num_conv_pos_embedding_groups=hidden // pos[1],
+        vocab_size=vocab)
+    if f"{_HUB}masked_spec_embed" not in state:
+        cfg.mask_time_prob = 0.0
+    return cfg.to_dict()
+
+
+def _rename(key: str) -> str | None:
+    for old, new in _OLD_WEIGHT_NORM.items():
+        if key.startswith(_HUB + "encoder.pos_conv_embed.conv") and key.endswith(old):
+            key = key[: -len(old)] + new
+    for old, new in RENAMES:
+        if key.startswith(old):
+            return new + key[len(old):]
+    return None
+
+
+def _period_of(pe, channels: int, expected: int, path: Path) -> int:
+    """Check ``PPE.pe`` (1, rows, c) against this build's periodic code; returns the period."""
+    import torch
+
+    from memorytalker.model.decoder import PeriodicPositionalEncoding
+
+    table = pe.reshape(-1, pe.shape[-1]).float()
+    if table.shape[1] != channels:
+        raise CheckpointError(f"{path}: PPE.pe has {table.shape[1]} channels, the decoder {channels}")
+    code = PeriodicPositionalEncoding(channels, expected).table(table.shape[0])
+    err = float((table - code).abs().max())
+    if err > 1e-5:
+        for period in range(1, table.shape[0]):  # name the period the table has, if any
+            if torch.allclose(table, PeriodicPositionalEncoding(channels, period).table(table.shape[0]), atol=1e-5):
+                raise CheckpointError(
+                    f"{path}: PPE.pe has period {period}, but this dataset uses {expected} "
+                    f"(a checkpoint of the other dataset? check --dataset)")
+        raise CheckpointError(f"{path}: PPE.pe is not the periodic sinusoidal code (max deviation {err:.3g})")
+    return expected
+
+
+def _identity_style(model) -> None:
+    """Style weights exactly 1 for every clip: a stage-1 release model has no style encoder.
+
+    f_s = 32 for every slot (weights 0, bias 32: sigmoid(32) is 1.0 in float32) and
+    scale = sum_j f_s / (32 n) = 1, so the stylised memory is the memory itself.
+    """
+    import torch
+
+    n = model.cfg.n_slots
+    with torch.no_grad():
+        model.style_encoder.to_slots.weight.zero_()
+        model.style_encoder.to_slots.bias.fill_(32.0)
+        model.scale_head.weight.fill_(1.0 / (32.0 * n))
+
+
+def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = "auto",
+                  hubert_config: dict | None = None, path: Path | None = None):
+    """(MemoryTalker of variant "release" holding the weights, stage, n_vertices) from a state dict."""
+    import torch
+
+    from memorytalker.config import (BackboneConfig, ModelConfig, StyleEncoderConfig,
+                                     timing_for)
+    from memorytalker.model import MemoryTalker
+    from memorytalker.model.speech import clean_hubert_config
+
+    path = Path(path or "checkpoint")
+    if dataset not in RELEASE_DATASETS:
+        raise MemoryTalkerError(f"--dataset must be one of {', '.join(RELEASE_DATASETS)}, got {dataset!r}")
+    old = sorted(k for k in state if any(m in k for m in OLD_LAYOUT_MARKERS))
+    if old:
+        raise CheckpointError(
+            f"{path}: this checkpoint uses the older naming of the release's compiled stage-2 code "
+            f"({_fmt_keys(old, 3)}): that layout is not supported; use a checkpoint written by the "
+            "public source (models/MemoryTalker_1stage.py / _2stage.py, commit d51faf3)")
+    if not any(k.startswith(_HUB) for k in state):
+        raise CheckpointError(f"{path}: no E_aud.hubert.* keys: not a MemoryTalker release checkpoint "
+                              f"(keys: {_fmt_keys(state, 5)})")
+    has_style = any(k.startswith("style_encoder.") for k in state)
+    found = 2 if has_style else 1
+    if stage not in ("auto", 1, 2, "1", "2"):
+        raise MemoryTalkerError(f"--stage must be auto, 1 or 2, got {stage!r}")
+    want = found if stage == "auto" else int(stage)
+    if want != found:
+        what = ("has style_encoder.* keys (a stage-2 model)" if has_style
+                else "has no style_encoder.* keys (a stage-1 model)")
+        raise CheckpointError(f"{path}: --stage {want} given, but the checkpoint {what}")
+
+    def shape(key: str) -> tuple[int, ...]:
+        if key not in state:
+            raise CheckpointError(f"{path}: missing key {key}")
+        return tuple(state[key].shape)
+
+    out_dim, channels = shape("output_proj.weight")
+    if out_dim % 3:
+        raise CheckpointError(f"{path}: output_proj.weight has {out_dim} rows, not 3 x vertices")
+    n_slots = shape("memory_net.M_m")[0]
+    hub = clean_hubert_config(hubert_config if hubert_config is not None else infer_hubert_config(state))
+    timing = timing_for(dataset)
+    style = StyleEncoderConfig(projection=n_slots)
+    if has_style:
+        a = "style_encoder.audio_encoder."
+        bank = _count(state, re.escape(a) + r"conv_bank\.(\d+)\.weight$")
+        c_bank, n_mels, _ = shape(a + "conv_bank.0.weight")
+        style = StyleEncoderConfig(
+            n_mels=n_mels, bank_size=bank, bank_channels=c_bank, channels=shape(a + "in_conv_layer.weight")[0],
+            n_conv_blocks=_count(state, re.escape(a) + r"first_conv_layers\.(\d+)\.weight$"),
+            n_dense_blocks=_count(state, re.escape(a) + r"first_dense_layers\.(\d+)\.weight$"),
+            embedding=shape(a + "output_layer.weight")[0], kernel=shape(a + "first_conv_layers.0.weight")[2],
+            projection=shape("style_encoder.style_mlp.0.weight")[0])
+    else:  # the release's SpeakerEncoder sizes (weights made an exact identity below)
+        style = StyleEncoderConfig(bank_channels=128, channels=128, kernel=5, embedding=256, projection=n_slots)
+    cfg = ModelConfig(
+        n_vertices=out_dim // 3, variant="release", n_slots=n_slots, channels=channels,
+        kappa=RELEASE_KAPPA, key_kappa=None, heads=RELEASE_DECODER_HEADS,
+        layers=_count(state, r"D_m\.layers\.(\d+)\.linear1\.weight$"), ffn=shape("D_m.layers.0.linear1.weight")[0],
+        dropout=0.1, fps=float(timing["fps"]), period=int(timing["period"]),
+        frames_per_content=int(timing["frames_per_content"]), teacher_forcing=True, head="motion",
+        ppe_dropout=0.1, motion_bias="E_m.bias" in state,
+        backbone=BackboneConfig(name="hubert", hidden_dim=int(hub["hidden_size"]), hubert=hub),
+        style=style)
+    try:
+        model = MemoryTalker(cfg)
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: the HuBERT config does not build ({err})") from None
+    shape("PPE.pe")
+    _period_of(state["PPE.pe"], channels, cfg.period, path)
+
+    mapped: dict[str, Any] = {}
+    unknown = []
+    for k, v in state.items():
+        if k in CHECKED_ONLY:
+            continue
+        new = _rename(k)
+        if new is None:
+            unknown.append(k)
+        else:
+            mapped[new] = v
+    expected = model.state_dict()
+    if not has_style:
+        for k in expected:
+            if k.startswith(("style_encoder.", "scale_head.", "style_projection.")):
+                mapped[k] = expected[k]
+    back = {new: k for k in state if (new := _rename(k)) is not None}
+    missing = sorted(k for k in expected if k not in mapped)
+    unexpected = sorted(unknown + [back[k] for k in mapped if k not in expected])
+    wrong = [f"{back.get(k, k)}: checkpoint {tuple(mapped[k].shape)} vs model {tuple(v.shape)}"
+             for k, v in expected.items() if k in mapped and tuple(mapped[k].shape) != tuple(v.shape)]
+    problems = []
+    if missing:
+        problems.append("missing " + _fmt_keys(_release_names(missing)))
+    if unexpected:
+        problems.append("unexpected " + _fmt_keys(unexpected))
+    if wrong:
+        problems.append("shape mismatch " + "; ".join(wrong[:6]))
+    if problems:
+        raise CheckpointError(f"{path}: does not fit a release {dataset} stage-{found} model: " + "; ".join(problems))
+    with torch.no_grad():
+        model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True)
+    if not has_style:
+        _identity_style(model)
+    return model.eval(), found
+
+
+def _release_names(keys: list[str]) -> list[str]:
+    """Project keys -> the release's names (for messages about missing keys)."""
+    out = []
+    for k in keys:
+        for old, new in RENAMES:
+            if k.startswith(new):
+                k = old + k[len(new):]
+                break
+        out.append(k)
+    return out
+
+
+def import_release(src: str | Path, out: str | Path, *, dataset: str, template: np.ndarray,
+                   triangles: np.ndarray | None = None, stage: str | int = "auto",
+                   hubert_config: str | Path | dict | None = None, template_name: str = "template") -> ImportReport:
+    """Convert the release checkpoint ``src`` into the project checkpoint ``out``.
+
+    Args:
+        template: (V, 3) float32 neutral face of the subject (metres), V must match the model.
+        triangles: optional (F, 3) int32 faces for rendering.
+        hubert_config: a transformers HubertConfig (dict or JSON file); None: inferred.
+    Returns:
+        an :class:`ImportReport`. ``out`` is written atomically; nothing is written on error.
+    """
+    from memorytalker.model.checkpoint import save_checkpoint, sha256_file
+
+    src = Path(src)
+    hub_cfg, hub_label = None, "inferred from shapes"
+    if isinstance(hubert_config, (str, Path)):
+        p = Path(hubert_config)
+        try:
+            hub_cfg = json.loads(p.read_text())
+        except FileNotFoundError:
+            raise CheckpointError(f"--hubert-config {p}: no such file") from None
+        except (OSError, ValueError) as err:
+            raise CheckpointError(f"--hubert-config {p}: not a JSON HuBERT config ({err})") from None
+        if not isinstance(hub_cfg, dict) or hub_cfg.get("model_type", "hubert") != "hubert":
+            raise CheckpointError(f"--hubert-config {p}: not a HuBERT config (model_type must be 'hubert')")
+        hub_label = str(p)
+    elif isinstance(hubert_config, dict):
+        hub_cfg, hub_label = hubert_config, "given"
+    state = read_release_state_dict(src)
+    model, stage_found = release_model(state, dataset, stage=stage, hubert_config=hub_cfg, path=src)
+    tpl = np.asarray(template, dtype=np.float32)
+    if tpl.shape != (model.cfg.n_vertices, 3):
+        from memorytalker.errors import TemplateError
+
+        raise TemplateError(f"{template_name}: template has shape {tpl.shape}, but the checkpoint animates "
+                            f"({model.cfg.n_vertices}, 3) vertices")
+    if not np.all(np.isfinite(tpl)):
+        from memorytalker.errors import TemplateError
+
+        raise TemplateError(f"{template_name}: template has NaN or infinite coordinates")
+    report = ImportReport(Path(out), stage_found, dataset, model.cfg.n_vertices, hub_label, len(state),
+                          int(sum(v.numel() for v in state.values())))
+    info = {"stage": stage_found, "note": "imported from the authors' release code",
+            "source": {"format": "memorytalker-release", "file": src.name, "sha256": sha256_file(src),
+                       "dataset": dataset, "hubert_config": hub_label, "template": template_name,
+                       "tensors": report.n_tensors, "values": report.n_values,
+                       "style": "release style encoder" if stage_found == 2 else
+                                "none in the release (stage 1): identity style weights (w_s = 1)"}}
+    save_checkpoint(out, model, tpl, triangles, info)
+    return report

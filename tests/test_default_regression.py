@@ -1,0 +1,30 @@
+"""The bundled default checkpoint keeps giving the output it gave before the release variant.
+
+``tests/data/default_regression.npz`` was written from the code as it was before the model
+gained ``variant`` (commit 86910c4): ``Engine.from_checkpoint(None).infer(sample.wav[:32000])``
+with 2 threads; ``vertices`` holds every 50th vertex. The compact variant must reproduce it
+to float32 round-off (the tolerances are ~4x what 1 vs 2 threads moves), so any change to the
+default's arithmetic shows up here.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from memorytalker.media.audio import load_audio
+from memorytalker.model.inference import Engine
+from memorytalker.paths import sample_audio
+
+REF = Path(__file__).parent / "data" / "default_regression.npz"
+
+
+def test_default_checkpoint_output_unchanged():
+    ref = np.load(REF)
+    engine = Engine.from_checkpoint(None)
+    assert engine.config.variant == "compact"
+    r = engine.infer(load_audio(sample_audio())[:32000])
+    np.testing.assert_allclose(r.vertices[:, ref["vertex_index"]], ref["vertices"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(r.content_logits, ref["content_logits"], rtol=0, atol=5e-5)
+    np.testing.assert_allclose(r.key_address, ref["key_address"], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(r.style_weights, ref["style_weights"], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(r.retrieved, ref["retrieved"], rtol=0, atol=3e-5)
