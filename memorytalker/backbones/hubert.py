@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +25,7 @@ import numpy as np
 
 from memorytalker.backbones.base import SAMPLE_RATE, ContentBackbone, run_chunked, sha256_file
 from memorytalker.errors import BackboneError
+from memorytalker.media.audio import normalise_waveform
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
@@ -59,6 +59,48 @@ def _weights_sha256(folder: Path) -> str:
     raise BackboneError(
         f"{folder}: no HuBERT weights found (expected one of {', '.join(WEIGHT_FILES + INDEX_FILES)})"
     )
+
+
+def cnn_receptive_field(kernels, strides) -> int:
+    """Samples one frame of a (kernels, strides) conv stack sees (400 for HuBERT's 50 Hz CNN)."""
+    return 1 + sum((int(k) - 1) * int(np.prod([int(s) for s in strides[:i]])) for i, k in enumerate(kernels))
+
+
+def cnn_frames(kernels, strides, num_samples: int) -> int:
+    """Output frames of the conv stack for ``num_samples`` samples: ``n -> (n - k) // s + 1`` per layer."""
+    n = int(num_samples)
+    for k, s in zip(kernels, strides):
+        n = (n - int(k)) // int(s) + 1
+    return n
+
+
+def group_norm_stats(conv: Any, norm: Any, x: "torch.Tensor", block: int) -> tuple["torch.Tensor", "torch.Tensor"]:
+    """Whole-clip mean and variance (C,) of ``norm`` (a GroupNorm) over the output of ``conv``
+    (the CNN's first layer) on the waveform ``x`` (N,), in float64.
+
+    The conv runs ``block`` output frames at a time (its output frames are exact for blocks
+    aligned to its stride), so memory stays bounded for 10-minute clips.
+    """
+    import torch
+
+    k, st = conv.kernel_size[0], conv.stride[0]
+    n_out = (x.shape[0] - k) // st + 1
+    c = conv.out_channels
+    s1 = torch.zeros(c, dtype=torch.float64)
+    s2 = torch.zeros(c, dtype=torch.float64)
+    for a in range(0, n_out, block):
+        b = min(a + block, n_out)
+        y = conv(x[None, None, a * st : (b - 1) * st + k])[0].to(torch.float64)  # (C, b - a)
+        s1 += y.sum(dim=1)
+        s2 += (y * y).sum(dim=1)
+    g = norm.num_groups
+    s1 = s1.view(g, -1).sum(dim=1)
+    s2 = s2.view(g, -1).sum(dim=1)
+    count = n_out * (c // g)
+    mean = s1 / count
+    var = (s2 / count - mean * mean).clamp_(min=0.0)
+    rep = c // g
+    return mean.repeat_interleave(rep).float(), var.repeat_interleave(rep).float()
 
 
 def _fixed_group_norm(norm: Any, mean: "torch.Tensor", var: "torch.Tensor") -> Any:
@@ -148,7 +190,7 @@ class HubertBackbone(ContentBackbone):
         strides = [int(s) for s in config.conv_stride]
         self.kernels, self.strides = kernels, strides
         self.stride = int(np.prod(strides))
-        self.receptive = 1 + sum((k - 1) * int(np.prod(strides[:i])) for i, k in enumerate(kernels))
+        self.receptive = cnn_receptive_field(kernels, strides)
         self.rate = SAMPLE_RATE / self.stride
         if abs(self.rate - 50.0) > 1e-6:
             log.warning("HuBERT at %s runs at %.2f Hz, not 50 Hz", folder, self.rate)
@@ -181,14 +223,11 @@ class HubertBackbone(ContentBackbone):
     # ------------------------------------------------------------------ helpers
     def num_frames(self, num_samples: int) -> int:
         """Frames the CNN makes from ``num_samples`` samples (input padded to its receptive field)."""
-        n = max(int(num_samples), self.receptive)
-        for k, s in zip(self.kernels, self.strides):
-            n = (n - k) // s + 1
-        return n
+        return cnn_frames(self.kernels, self.strides, max(int(num_samples), self.receptive))
 
     def _prepare(self, wav: np.ndarray) -> np.ndarray:
         if self.do_normalize:
-            wav = (wav - wav.mean()) / math.sqrt(float(wav.var()) + 1e-7)
+            wav = normalise_waveform(wav)
         if wav.shape[0] < self.receptive:
             wav = np.pad(wav, (0, self.receptive - wav.shape[0]))
         return wav.astype(np.float32, copy=False)
@@ -201,34 +240,6 @@ class HubertBackbone(ContentBackbone):
         if logits:
             h = self.module.lm_head(self.module.dropout(h))
         return h
-
-    def _group_norm_stats(self, x: "torch.Tensor", norm: Any) -> tuple["torch.Tensor", "torch.Tensor"]:
-        """Whole-clip mean and variance (C,) of the first conv layer's GroupNorm input.
-
-        The first conv is computed block by block (its output frames are exact for blocks
-        aligned to its stride), so memory stays bounded for 10-minute clips.
-        """
-        torch = self._torch
-        conv = self.encoder.feature_extractor.conv_layers[0].conv
-        k, st = self.kernels[0], self.strides[0]
-        n_out = (x.shape[0] - k) // st + 1
-        block = 32_000  # conv0 frames per block (10 s of 16 kHz audio with stride 5)
-        c = conv.out_channels
-        s1 = torch.zeros(c, dtype=torch.float64)
-        s2 = torch.zeros(c, dtype=torch.float64)
-        for a in range(0, n_out, block):
-            b = min(a + block, n_out)
-            y = conv(x[None, None, a * st : (b - 1) * st + k])[0].to(torch.float64)  # (C, b - a)
-            s1 += y.sum(dim=1)
-            s2 += (y * y).sum(dim=1)
-        g = norm.num_groups
-        s1 = s1.view(g, -1).sum(dim=1)
-        s2 = s2.view(g, -1).sum(dim=1)
-        count = n_out * (c // g)
-        mean = s1 / count
-        var = (s2 / count - mean * mean).clamp_(min=0.0)
-        rep = c // g
-        return mean.repeat_interleave(rep).float(), var.repeat_interleave(rep).float()
 
     def _chunked(self, wav: np.ndarray, *, logits: bool) -> "torch.Tensor":
         torch = self._torch
@@ -252,7 +263,7 @@ class HubertBackbone(ContentBackbone):
         # HuBERT-base style: the first conv's GroupNorm normalises over the whole input in
         # time; give every window the whole clip's statistics so its CNN features equal the
         # single pass's exactly (only the transformer's context then differs).
-        mean, var = self._group_norm_stats(x, norm)
+        mean, var = group_norm_stats(layer0.conv, norm, x, block=32_000)  # 10 s of audio per block
         layer0.layer_norm = _fixed_group_norm(norm, mean, var)
         try:
             return run_chunked(total, self.chunk_frames, self.overlap_frames, encode)
@@ -276,26 +287,6 @@ class HubertBackbone(ContentBackbone):
             return self._chunked(arr, logits=True)
         with torch.inference_mode():
             return self._chunked(arr, logits=True)
-
-    def forward_train(self, wav_batch: "torch.Tensor", attention_mask: "torch.Tensor | None" = None) -> "torch.Tensor":
-        """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).
-
-        Items are zero-padded to N by the caller; ``attention_mask`` (B, N) is passed on only
-        for configs with ``feat_extract_norm == "layer"`` (transformers' advice for HuBERT).
-        The caller sets ``module.train()``/``eval()``; the CNN stays frozen either way.
-        """
-        torch = self._torch
-        x = torch.as_tensor(wav_batch, dtype=torch.float32)
-        if self.do_normalize:
-            x = (x - x.mean(dim=-1, keepdim=True)) / torch.sqrt(x.var(dim=-1, keepdim=True, unbiased=False) + 1e-7)
-        if x.shape[-1] < self.receptive:
-            x = torch.nn.functional.pad(x, (0, self.receptive - x.shape[-1]))
-        kwargs: dict[str, Any] = {}
-        if attention_mask is not None and getattr(self.encoder.config, "feat_extract_norm", "group") == "layer":
-            kwargs["attention_mask"] = attention_mask
-        want_all = self.layer is not None
-        out = self.encoder(x, output_hidden_states=want_all, return_dict=True, **kwargs)
-        return out.hidden_states[self.layer] if want_all else out.last_hidden_state
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()

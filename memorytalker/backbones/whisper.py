@@ -325,16 +325,6 @@ class WhisperTinyBackbone(ContentBackbone):
 
         return run_chunked(total, self.chunk_frames, self.overlap_frames, encode)
 
-    def forward_train(self, wav_batch: "torch.Tensor") -> "torch.Tensor":
-        """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).
-
-        Every item is zero-padded to the same N by the caller; N <= 30 s (no chunking).
-        """
-        mel = whisper_log_mel(wav_batch)
-        if (mel.shape[-1] + 1) // 2 > self.module.n_ctx:
-            raise ValueError("forward_train takes clips of at most 30 s; crop the batch")
-        return self._encode_mel(mel)
-
     def describe(self) -> dict[str, Any]:
         d = super().describe()
         d.update(

@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from memorytalker.backbones.base import ContentBackbone, run_chunked
+from memorytalker.backbones.hubert import cnn_frames, cnn_receptive_field, group_norm_stats
 from memorytalker.errors import AudioError
 
 #: Keys of a HubertConfig dict that say nothing about the network (dropped when stored).
@@ -54,16 +55,12 @@ def build_hubert(cfg: dict):
 
 def receptive_field(hubert) -> int:
     """Samples one CNN frame sees (400 for HuBERT's 50 Hz CNN)."""
-    strides = [int(s) for s in hubert.config.conv_stride]
-    return 1 + sum((int(k) - 1) * int(np.prod(strides[:i])) for i, k in enumerate(hubert.config.conv_kernel))
+    return cnn_receptive_field(hubert.config.conv_kernel, hubert.config.conv_stride)
 
 
 def conv_frames(hubert, num_samples: int) -> int:
     """T50: CNN output frames for ``num_samples`` samples (``n -> (n - k) // s + 1`` per layer)."""
-    n = int(num_samples)
-    for k, s in zip(hubert.config.conv_kernel, hubert.config.conv_stride):
-        n = (n - int(k)) // int(s) + 1
-    return n
+    return cnn_frames(hubert.config.conv_kernel, hubert.config.conv_stride, num_samples)
 
 
 def release_frame_count(t50: int, fps: float) -> int:
@@ -96,26 +93,6 @@ def frame_rule(cnn: torch.Tensor, n_frames: int, frames_per_content: int) -> tor
     return cnn[:, :want]
 
 
-def _group_norm_stats(conv: torch.nn.Conv1d, norm: torch.nn.GroupNorm, x: torch.Tensor, block: int):
-    """Whole-clip per-channel mean and variance of the first conv layer's output, (C,) each."""
-    k, st = conv.kernel_size[0], conv.stride[0]
-    n_out = (x.shape[-1] - k) // st + 1
-    s1 = torch.zeros(conv.out_channels, dtype=torch.float64)
-    s2 = torch.zeros(conv.out_channels, dtype=torch.float64)
-    for a in range(0, n_out, block):
-        b = min(a + block, n_out)
-        y = conv(x[None, None, a * st:(b - 1) * st + k])[0].double()
-        s1 += y.sum(1)
-        s2 += (y * y).sum(1)
-    g = norm.num_groups
-    s1, s2 = s1.view(g, -1).sum(1), s2.view(g, -1).sum(1)
-    count = n_out * (conv.out_channels // g)
-    mean = s1 / count
-    var = (s2 / count - mean * mean).clamp_(min=0.0)
-    rep = conv.out_channels // g
-    return mean.repeat_interleave(rep).float(), var.repeat_interleave(rep).float()
-
-
 def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES) -> torch.Tensor:
     """(N,) waveform (already normalised) -> (T50, C) CNN features of the whole clip.
 
@@ -135,7 +112,7 @@ def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES
     norm = getattr(layer0, "layer_norm", None)
     fixed = None
     if isinstance(norm, torch.nn.GroupNorm):
-        mean, var = _group_norm_stats(layer0.conv, norm, wav, block_frames * stride // layer0.conv.stride[0])
+        mean, var = group_norm_stats(layer0.conv, norm, wav, block_frames * stride // layer0.conv.stride[0])
         scale = (var + norm.eps).rsqrt()
         fixed = (mean.view(1, -1, 1), scale.view(1, -1, 1))
     out = []
