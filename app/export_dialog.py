@@ -23,6 +23,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDialog, QDialogButtonBox, 
                                QFormLayout, QHBoxLayout, QLabel, QLineEdit, QProgressBar,
                                QPushButton, QSpinBox, QVBoxLayout, QWidget)
 
+from app.file_types import VIDEO_FILTER
 from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
@@ -141,7 +142,7 @@ class ExportDialog(QDialog):
 
     def _browse(self) -> None:
         path, _ = QFileDialog.getSaveFileName(self, self._title, self.path_edit.text(),
-                                              "Video (*.mp4 *.mov *.mkv)")
+                                              VIDEO_FILTER)
         if path:
             self.path_edit.setText(path)
 
@@ -156,22 +157,13 @@ class ExportDialog(QDialog):
             return [] if s.result is None else [(stem, s.result)]
         return list(self.items() if callable(self.items) else self.items)
 
-    def _options(self, first: Any) -> dict[str, Any]:
-        """Keyword options for ``export_video`` from the widgets; ``first``: the first result."""
+    def _options(self) -> dict[str, Any]:
+        """Keyword options for ``export_video`` from the widgets."""
         opts: dict[str, Any] = dict(width=self.width_spin.value(), height=self.height_spin.value(),
                                     camera=self.camera_combo.currentData())
         if self.side_by_side:
             return opts
         opts.update(internals_strip=self.strip_box.isChecked(), scalars=self.disp_box.isChecked())
-        if opts["camera"] == "mouth":
-            try:
-                from memorytalker.media.face import load_face_asset
-
-                asset = load_face_asset()
-                if asset.neutral.shape == first.template.shape:
-                    opts["mouth_center"] = np.asarray(first.template)[asset.lip_indices].mean(0)
-            except Exception:  # noqa: BLE001
-                pass
         return opts
 
     def start(self) -> None:
@@ -193,12 +185,13 @@ class ExportDialog(QDialog):
         else:
             tri = getattr(engine, "triangles", None)
         out = Path(self.path_edit.text()).expanduser()
-        opts = self._options(results[0])
+        opts = self._options()
         if self.side_by_side:
             opts["labels"] = names
         payload: Any = results if self.side_by_side else results[0]
         wav = getattr(s, "audio", None)
         audio_path = getattr(s, "audio_path", None)
+        template_path = getattr(s, "template_path", None)
         run_json = not self.side_by_side
         # no X render window off the GUI thread: the export renders through EGL
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
@@ -214,16 +207,11 @@ class ExportDialog(QDialog):
                 path = export.export_video(payload, out, np.asarray(tri), audio=wav,
                                            progress=progress, **opts)
                 if run_json:
-                    from memorytalker.media.audio import sha256_of_audio
-
                     first = results[0]
-                    export.write_run_json(
-                        path.with_suffix(".run.json"), checkpoint_sha256=engine.checkpoint_sha256,
-                        audio_sha256=sha256_of_audio(wav) if wav is not None else None,
-                        overrides=first.overrides, fps=first.fps,
-                        extra={"command": "studio export", "audio": str(audio_path),
-                               "checkpoint": str(engine.checkpoint_path), "outputs": [str(path)],
-                               **{k: v for k, v in opts.items() if k != "mouth_center"}})
+                    export.write_run_json(path.with_suffix(".run.json"), **export.run_record(
+                        engine=engine, audio_paths=[audio_path], overrides=first.overrides,
+                        fps=first.fps, command="studio export", outputs=[path],
+                        template_path=template_path, **opts))
                 signals.finished.emit(path, f"wrote {path}")
             except MemoryTalkerError as err:
                 signals.finished.emit(None, str(err))

@@ -20,7 +20,6 @@ All analysis lives in :mod:`memorytalker.studio.inspection`; this module only dr
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 from typing import Any, Callable
@@ -33,37 +32,12 @@ from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QPlainTextEdit, Q
 
 import app.panels  # noqa: F401,E402  (pyqtgraph colours: white background, black text)
 from app.panels import unsubscribe_all  # noqa: E402
+from memorytalker.studio.inspection import phones_for_audio
 
 log = logging.getLogger(__name__)
 
 PLAYHEAD_PEN = pg.mkPen("#d62728", width=2)
 MAX_SEGMENTS_DRAWN = 200
-
-
-def phones_for_audio(path: str | Path | None) -> list[tuple[str, float, float]] | None:
-    """Phone timings ``[(phone, start_s, end_s)]`` of a synthetic-corpus utterance.
-
-    A clip ``DIR/wav/<id>.wav`` of a corpus written by ``memorytalker data synth`` has its
-    phones in ``DIR/metadata.json``; anything else gives None.
-    """
-    if path is None:
-        return None
-    p = Path(path)
-    meta = p.parent.parent / "metadata.json"
-    if p.parent.name != "wav" or not meta.is_file():
-        return None
-    try:
-        data = json.loads(meta.read_text())
-    except (OSError, ValueError) as err:
-        log.debug("no phones from %s: %s", meta, err)
-        return None
-    for utt in data.get("utterances", []):
-        if utt.get("id") == p.stem and utt.get("phones"):
-            try:
-                return [(str(a), float(b), float(c)) for a, b, c in utt["phones"]]
-            except (TypeError, ValueError):
-                return None
-    return None
 
 
 class SlotInspector(QWidget):
@@ -156,8 +130,10 @@ class SlotInspector(QWidget):
         rl.addWidget(QLabel("what this slot moves (decoder, this slot alone):", right))
         from pyvistaqt import QtInteractor
 
-        self.plotter = QtInteractor(right, multi_samples=0, auto_update=False)
-        self.plotter.set_background("#f4f4f4")
+        from memorytalker.media.render import setup_scene
+
+        self.plotter = QtInteractor(right, multi_samples=0, auto_update=False, lighting="none")
+        setup_scene(self.plotter)
         self.plotter.setMinimumSize(280, 260)
         rl.addWidget(self.plotter.interactor, 1)
         self.alone_label = QLabel("", right)
@@ -333,7 +309,7 @@ class SlotInspector(QWidget):
         s = self.session
         if s.engine is None or s.features is None or s.result is None:
             return None
-        return (int(slot), id(s.engine), id(s.features), s.result.overrides)
+        return (int(slot), id(s.engine), id(s.features), s.result.overrides, id(s.template))
 
     def _request_alone(self, slot: int) -> None:
         from memorytalker.studio.inspection import slot_alone_mesh
@@ -347,6 +323,7 @@ class SlotInspector(QWidget):
             return
         s = self.session
         engine, feats, overrides = s.engine, s.features, s.result.overrides
+        template = s.result.template             # the neutral face the session decodes onto
         self.alone = None
         self.alone_label.setText(f"computing slot {slot} alone...")
         self.pending += 1
@@ -368,7 +345,8 @@ class SlotInspector(QWidget):
             log.warning("slot-alone mesh of slot %d failed: %s", slot, err)
             self.alone_label.setText(f"slot {slot} alone: failed ({err})")
 
-        self.runner.submit(lambda: slot_alone_mesh(engine, feats, slot, overrides=overrides),
+        self.runner.submit(lambda: slot_alone_mesh(engine, feats, slot, overrides=overrides,
+                                                   template=template),
                            done, failed, "slot alone")
 
     def _show_alone(self, motion: Any) -> None:
@@ -377,14 +355,14 @@ class SlotInspector(QWidget):
         self.alone = motion
         engine = self.session.engine
         tri = getattr(engine, "triangles", None)
-        template = np.asarray(engine.template, dtype=np.float32)
+        template = np.asarray(self.session.result.template, dtype=np.float32)
         vmax = float(max(1e-3, motion.max_mm))
         if tri is not None:
             key = (id(engine), template.shape, float(template.sum()))
             if self._scene is None or self._scene_key != key:
                 self.plotter.clear()
                 self._scene = FaceScene(self.plotter, template, np.asarray(tri), scalars=True,
-                                        clim=(0.0, vmax), cmap="YlOrRd", background=None,
+                                        clim=(0.0, vmax), cmap="YlOrRd",
                                         camera="front", show_scalar_bar=False)
                 self.plotter.add_scalar_bar("displacement (mm)", mapper=self._scene.actor.mapper,
                                             n_labels=3, fmt="%.2f", vertical=False, color="black",

@@ -1,4 +1,6 @@
-"""``memorytalker-studio [AUDIO] [--checkpoint CKPT] [--template FILE]``: the visual debugger.
+"""``memorytalker-studio [AUDIO] [--checkpoint CKPT] [--template FILE] [--style-scale X]
+[--slot K=W] [--generic]``: the visual debugger (the decode options mean what they mean for
+``memorytalker infer``/``export``: :mod:`memorytalker.model.decode_options`).
 
 With no arguments it opens the bundled default checkpoint and sample clip; when those are
 missing it starts empty with a status-bar message. ``--screenshot PNG`` (for docs and CI)
@@ -20,10 +22,11 @@ report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not t
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from memorytalker.model.decode_options import add_decode_arguments
+
     p = argparse.ArgumentParser(prog="memorytalker-studio", description=__doc__.splitlines()[0])
     p.add_argument("audio", nargs="?", type=Path, help="audio clip (wav/flac/mp3/ogg); default: the sample")
-    p.add_argument("--checkpoint", type=Path, help="checkpoint (.safetensors); default: the bundled one")
-    p.add_argument("--template", type=Path, help="neutral template (.npy (V,3), .obj, .ply)")
+    add_decode_arguments(p)
     p.add_argument("--camera", help="camera preset: front, three_quarter, side, mouth")
     p.add_argument("--screenshot", type=Path, metavar="PNG",
                    help="save a window screenshot once the clip is shown, then exit")
@@ -40,7 +43,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from memorytalker.errors import MemoryTalkerError
+    from memorytalker.model.decode_options import decode_options
+
     args = build_parser().parse_args(argv)
+    try:
+        options = decode_options(args)
+    except MemoryTalkerError as err:
+        print(f"memorytalker-studio: error: {err}", file=sys.stderr)
+        return 2
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     for h in logging.getLogger().handlers:   # the log dock lowers some loggers to INFO:
@@ -70,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             log.warning("%s", err)
     win.show()
     s = win.session
+    s.set_overrides(options.overrides)
 
     ckpt = args.checkpoint or default_checkpoint()
     audio = args.audio or (sample_audio() if args.audio is None else None)

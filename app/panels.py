@@ -187,7 +187,7 @@ class TransportBar(_Panel):
         row.addWidget(QLabel("speed", self))
         self.speed = QComboBox(self)
         self.speed.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        from memorytalker.studio.session import SPEEDS
+        from memorytalker.studio.transport import SPEEDS
 
         for s in SPEEDS:
             self.speed.addItem(f"{s:g}x" + ("" if s == 1.0 else " (silent)"), s)

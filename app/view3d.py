@@ -1,10 +1,13 @@
 """The 3D view: a pyvistaqt ``QtInteractor`` showing the animated head of a :class:`Session`.
 
 :class:`FaceView` is a reusable widget: it observes one session (its ``result`` and ``frame``
-events) and draws through :class:`memorytalker.media.render.FaceScene`, the same render path the
-headless export uses. Each frame only the mesh points (and normals / displacement scalars)
-are rewritten in place and the view re-rendered on the GUI thread; no actor is re-created.
-Several FaceViews may observe several sessions that share one clock (comparison panes).
+events) and draws through :func:`memorytalker.media.render.setup_scene` and
+:class:`memorytalker.media.render.FaceScene`, the scene setup the headless export uses (same
+lights, material, camera and mouth centre: ``tests/gui/test_render_parity.py`` compares the
+pixels). Each frame only the mesh points (and normals / scalars) are rewritten in place and
+the view re-rendered on the GUI thread; no actor is re-created. Several FaceViews may observe
+several sessions that share one clock (comparison panes); a subclass colours the mesh by its
+own per-vertex values through the public hook :meth:`FaceView.frame_scalars`.
 """
 
 from __future__ import annotations
@@ -18,20 +21,10 @@ import numpy as np
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
+from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
+                                       LIGHTING_STYLES, setup_scene)
+
 log = logging.getLogger(__name__)
-
-CAMERA_TITLES = {"front": "Front", "three_quarter": "Three-quarter", "side": "Side",
-                 "mouth": "Mouth close-up"}
-
-
-def _camera_presets() -> dict[str, str]:
-    try:
-        from memorytalker.media.render import CAMERA_PRESETS
-
-        return {k: p.title for k, p in CAMERA_PRESETS.items()}
-    except ImportError:  # pragma: no cover
-        return dict(CAMERA_TITLES)
-
 
 class FaceView(QWidget):
     """3D view of ``session``'s current result at its playhead.
@@ -40,8 +33,12 @@ class FaceView(QWidget):
         session: the :class:`memorytalker.studio.session.Session` to observe.
         camera: initial camera preset name (``memorytalker.media.render.CAMERA_PRESETS``).
         label: optional text in the upper-left corner of the view.
-        lighting: "headlight" (one light at the camera: about 1.5-2x faster in software GL)
-            or "light kit" (pyvista's five-light kit, as the headless export uses).
+        lighting: one of ``memorytalker.media.render.LIGHTING_STYLES``; default the export's
+            ("studio": a headlight and a key light).
+        scalars: colour the mesh by per-vertex values from the start (default: displacement
+            |v - template| in mm; a subclass supplies others with :meth:`frame_scalars`).
+        clim: colour limits of the scalars; scalar_title, scalar_bar_args: the colour bar's
+            title and pyvista options.
     Attributes:
         plotter: the pyvistaqt ``QtInteractor`` (a pyvista ``Plotter``).
         scene: the current ``FaceScene`` (None until a result exists).
@@ -49,17 +46,22 @@ class FaceView(QWidget):
     """
 
     def __init__(self, session: Any, parent: QWidget | None = None, *, camera: str = "front",
-                 label: str | None = None, lighting: str = "headlight") -> None:
+                 label: str | None = None, lighting: str = DEFAULT_LIGHTING,
+                 scalars: bool = False, clim: tuple[float, float] = (0.0, 5.0),
+                 scalar_title: str = "displacement (mm)",
+                 scalar_bar_args: dict[str, Any] | None = None) -> None:
         super().__init__(parent)
         from pyvistaqt import QtInteractor
 
         self.session = session
-        self.camera = camera if camera in _camera_presets() else "front"
+        self.camera = camera if camera in CAMERA_PRESETS else "front"
         self.label = label
         self.wireframe = False
         self.flat = False
-        self.displacement = False
-        self.clim = (0.0, 5.0)
+        self.displacement = bool(scalars)
+        self.clim = clim
+        self.scalar_title = scalar_title
+        self.scalar_bar_args = scalar_bar_args
         self.scene = None
         self._template: np.ndarray | None = None
         self._triangles: np.ndarray | None = None
@@ -79,7 +81,6 @@ class FaceView(QWidget):
         self.lighting = ""
         self.set_lighting(lighting)
         self.plotter.setAcceptDrops(False)   # file drops go to the main window
-        self.plotter.set_background("#f4f4f4")
         layout.addWidget(self.plotter.interactor)
         self._unsubscribe = [session.subscribe("result", self._on_result),
                              session.subscribe("frame", self._on_frame)]
@@ -128,10 +129,18 @@ class FaceView(QWidget):
             return                       # already on screen (result + frame events coalesce)
         self._shown = (result, frame)
         t0 = time.perf_counter()
-        self.scene.set_vertices(result.vertices[frame])
+        values = self.frame_scalars(frame) if self.scene.scalars_enabled else None
+        self.scene.set_vertices(result.vertices[frame], update_scalars=values is None)
+        if values is not None:
+            self.scene.set_scalars(values)
         self.plotter.render()
         self.frames_rendered += 1
         self.last_render_s = time.perf_counter() - t0
+
+    def frame_scalars(self, frame: int) -> np.ndarray | None:
+        """Per-vertex values (V,) to colour ``frame`` by (with ``clim``), or None for the
+        displacement |v - template| in mm. The hook for subclasses (comparison error maps)."""
+        return None
 
     # -- scene -----------------------------------------------------------------------------
     def _build_scene(self, reset_camera: bool) -> None:
@@ -146,21 +155,13 @@ class FaceView(QWidget):
         else:
             from memorytalker.media.render import FaceScene
 
-            mouth = None
-            try:
-                from memorytalker.media.face import load_face_asset
-
-                asset = load_face_asset()
-                if asset.neutral.shape == self._template.shape:
-                    mouth = self._template[np.asarray(asset.lip_indices)].mean(axis=0)
-            except Exception:  # noqa: BLE001 - no asset: the preset estimates the mouth
-                mouth = None
             self.scene = FaceScene(self.plotter, self._template, self._triangles,
                                    shading="flat" if self.flat else "smooth",
                                    wireframe=self.wireframe, scalars=self.displacement,
-                                   clim=self.clim, mouth_center=mouth, camera=self.camera,
-                                   background=None, label=self.label,
-                                   show_scalar_bar=self.displacement)
+                                   clim=self.clim, camera=self.camera, label=self.label,
+                                   show_scalar_bar=self.displacement,
+                                   scalar_title=self.scalar_title,
+                                   scalar_bar_args=self.scalar_bar_args)
         if cam is not None:
             self.plotter.camera_position = cam
         else:
@@ -181,25 +182,20 @@ class FaceView(QWidget):
     # -- commands --------------------------------------------------------------------------
     def set_camera(self, preset: str) -> None:
         """Use a camera preset: front, three_quarter, side, mouth."""
-        if preset not in _camera_presets():
+        if preset not in CAMERA_PRESETS:
             raise ValueError(f"unknown camera preset {preset!r}")
         self.camera = preset
         self._apply_camera()
         self.plotter.render()
 
     def set_lighting(self, lighting: str) -> None:
-        """"headlight" (fast) or "light kit" (the export's five lights)."""
-        import pyvista as pv
-
-        if lighting not in ("headlight", "light kit"):
-            raise ValueError(f"unknown lighting {lighting!r}")
+        """One of ``LIGHTING_STYLES``: "studio" (the export's), "light_kit" (five lights,
+        slower in software GL) or "headlight"."""
+        if lighting not in LIGHTING_STYLES:
+            raise ValueError(f"unknown lighting {lighting!r}; one of {', '.join(LIGHTING_STYLES)}")
         if lighting == self.lighting:
             return
-        self.plotter.remove_all_lights()
-        if lighting == "headlight":
-            self.plotter.add_light(pv.Light(light_type="headlight"))
-        else:
-            self.plotter.enable_lightkit()
+        setup_scene(self.plotter, lighting=lighting, background=DEFAULT_BACKGROUND)
         self.lighting = lighting
         self.plotter.render()
 

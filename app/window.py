@@ -22,15 +22,15 @@ from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, 
 from app.actions import ActionRegistry
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
-from app.view3d import FaceView, _camera_presets
+from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
+from app.view3d import FaceView
 from memorytalker.media.audio import AUDIO_SUFFIXES
+from memorytalker.media.face import TEMPLATE_SUFFIXES
+from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_LIGHTING
+from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
 
 log = logging.getLogger(__name__)
 
-AUDIO_FILTER = "Audio (*.wav *.flac *.mp3 *.ogg *.oga *.aif *.aiff);;All files (*)"
-CKPT_FILTER = "Checkpoints (*.safetensors);;All files (*)"
-TEMPLATE_FILTER = "Templates (*.npy *.obj *.ply);;All files (*)"
-TEMPLATE_SUFFIXES = {".npy", ".obj", ".ply"}
 MAX_RECENT = 8
 TICK_MS = 8     # the playback timer; frames change at the clip's fps, renders only then
 
@@ -38,14 +38,6 @@ TICK_MS = 8     # the playback timer; frames change at the clip's fps, renders o
 def default_settings() -> QSettings:
     """The user's settings file (INI, per user)."""
     return QSettings(QSettings.Format.IniFormat, QSettings.Scope.UserScope, "MemoryTalker", "Studio")
-
-
-def _export_available() -> bool:
-    try:
-        from memorytalker.media.export import export_video  # noqa: F401
-    except Exception:  # noqa: BLE001 - the export module is optional for the viewer
-        return False
-    return True
 
 
 class _SpaceFilter(QObject):
@@ -78,7 +70,8 @@ class MainWindow(QMainWindow):
 
     def __init__(self, session: Any = None, settings: QSettings | None = None) -> None:
         super().__init__()
-        from memorytalker.studio.session import Session, make_clock
+        from memorytalker.studio.clock import make_clock
+        from memorytalker.studio.session import Session
 
         from app.runner import QtRunner
 
@@ -105,8 +98,8 @@ class MainWindow(QMainWindow):
 
         self._build_actions()
         self.view = FaceView(session, self, camera=self._setting("view/camera", "front", str),
-                             lighting="light kit" if self._setting("view/lightkit", False, bool)
-                             else "headlight")
+                             lighting="light_kit" if self._setting("view/lightkit", False, bool)
+                             else DEFAULT_LIGHTING)
         self.transport = TransportBar(session, self.actions, self)
         self.setCentralWidget(self.view)
         bar = QToolBar("Transport", self)
@@ -174,7 +167,6 @@ class MainWindow(QMainWindow):
               keys="Ctrl+Shift+O")
         a.add("file.open_template", "Open &Template...", self.open_template_dialog, keys="Ctrl+T")
         a.add("file.export", "&Export Video...", self.export_dialog, keys="Ctrl+E",
-              enabled=_export_available(),
               tip="render the clip to mp4 (off the GUI thread)")
         a.add("file.screenshot", "Save 3D &Screenshot", self.save_screenshot, keys="P")
         a.add("file.window_screenshot", "Save &Window Screenshot", lambda: self.save_screenshot(window=True),
@@ -198,7 +190,7 @@ class MainWindow(QMainWindow):
               tip="stage-1 generic memory, no stylisation")
         a.add("style.reset", "Reset Overrides", s.reset_overrides, keys="R")
         group = QActionGroup(self)
-        for i, (preset, title) in enumerate(_camera_presets().items(), start=1):
+        for i, (preset, title) in enumerate(((k, p.title) for k, p in CAMERA_PRESETS.items()), start=1):
             act = a.add(f"view.camera.{preset}", f"Camera: {title}",
                         lambda p=preset: self.set_camera(p), keys=str(i), checkable=False)
             act.setCheckable(True)
@@ -208,9 +200,10 @@ class MainWindow(QMainWindow):
         a.add("view.flat", "Flat Shading", lambda on: self.view.set_flat_shading(on), checkable=True)
         a.add("view.displacement", "Colour by Displacement", self.set_displacement, keys="D",
               checkable=True, tip="per-vertex |v - template| in mm")
-        a.add("view.lightkit", "Studio Lighting (5 lights, slower)",
-              lambda on: self.view.set_lighting("light kit" if on else "headlight"), checkable=True,
-              tip="the export's light kit; the default headlight renders faster in software GL")
+        a.add("view.lightkit", "Light Kit (5 lights, slower)",
+              lambda on: self.view.set_lighting("light_kit" if on else DEFAULT_LIGHTING),
+              checkable=True, tip="pyvista's five-light kit; the default is the export's "
+              "two-light studio setup, faster in software GL")
         a.add("view.mel", "Mel Spectrogram", lambda on: self.waveform.set_mel(on), keys="M",
               checkable=True)
         a.add("tools.compare", "&Compare...", lambda: self._open_tool("app.compare"), keys="Ctrl+K",
@@ -299,7 +292,7 @@ class MainWindow(QMainWindow):
             self.actions["view.mel"].setChecked(True)
         if self._setting("view/displacement", False, bool):
             self.actions["view.displacement"].setChecked(True)
-        if self.view.lighting == "light kit":
+        if self.view.lighting == "light_kit":
             self.actions["view.lightkit"].setChecked(True)
         if self._setting("transport/every_frame", False, bool):
             self.actions["transport.every_frame"].setChecked(True)
@@ -341,7 +334,7 @@ class MainWindow(QMainWindow):
         s.setValue("view/camera", self.view.camera)
         s.setValue("view/mel", self.actions["view.mel"].isChecked())
         s.setValue("view/displacement", self.actions["view.displacement"].isChecked())
-        s.setValue("view/lightkit", self.view.lighting == "light kit")
+        s.setValue("view/lightkit", self.view.lighting == "light_kit")
         s.sync()
 
     def _last_dir(self, kind: str) -> str:
@@ -373,7 +366,7 @@ class MainWindow(QMainWindow):
         """Open a file by its kind: audio, checkpoint (.safetensors) or template."""
         p = Path(path)
         suffix = p.suffix.lower()
-        if suffix == ".safetensors":
+        if suffix == CHECKPOINT_SUFFIX:
             self._remember("checkpoint", p)
             self.session.open_checkpoint(p)
         elif suffix in TEMPLATE_SUFFIXES:
@@ -392,7 +385,7 @@ class MainWindow(QMainWindow):
 
     def open_checkpoint_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open checkpoint", self._last_dir("checkpoint"),
-                                              CKPT_FILTER)
+                                              CHECKPOINT_FILTER)
         if path:
             self._remember("checkpoint", Path(path))
             self.session.open_checkpoint(path)

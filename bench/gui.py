@@ -56,7 +56,8 @@ def main(argv=None) -> int:
     from PySide6.QtWidgets import QApplication
 
     from memorytalker.paths import default_checkpoint, sample_audio
-    from memorytalker.studio.session import Session, TimerClock
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.session import Session
 
     from app.runner import QtRunner
     from app.window import MainWindow

@@ -1,7 +1,10 @@
 """memorytalker: speech-driven 3D facial animation (infer, export, train, eval, data synth).
 
-Every subcommand catches :class:`MemoryTalkerError` and prints its message (exit code 2);
-anything else is a bug and shows a traceback.
+Thin: each subcommand's arguments and implementation live beside the code they drive
+(``--checkpoint --template --style-scale --slot --generic`` in
+:mod:`memorytalker.model.decode_options` for every command that decodes). Every subcommand
+catches :class:`MemoryTalkerError` and prints its message (exit code 2); anything else is a
+bug and shows a traceback.
 """
 
 from __future__ import annotations
@@ -17,61 +20,17 @@ from memorytalker.errors import MemoryTalkerError
 log = logging.getLogger("memorytalker")
 
 
-def _overrides_from_args(args):
-    from memorytalker.model.inference import Overrides
-
-    slots = tuple(sorted((int(s), float(w)) for s, w in (item.split("=") for item in args.slot or [])))
-    return Overrides(style_scale=args.style_scale, slot_weights=slots, generic=args.generic)
-
-
-def add_override_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", type=Path, help="checkpoint (.safetensors); default: the bundled one")
-    p.add_argument("--template", type=Path, help="neutral template (.npy (V,3), .obj or .ply)")
-    p.add_argument("--style-scale", type=float, help="override the predicted style scale")
-    p.add_argument("--slot", action="append", metavar="K=W", help="override the style weight of slot K")
-    p.add_argument("--generic", action="store_true", help="generic (stage-1) memory, no stylisation")
-
-
-def load_engine(args):
-    """The Engine named by ``--checkpoint`` (bundled default otherwise), with ``--template``."""
-    from memorytalker.model.inference import Engine
-
-    engine = Engine.from_checkpoint(args.checkpoint)
-    if getattr(args, "template", None):
-        from memorytalker.media.face import load_template_file
-
-        engine.set_template(load_template_file(args.template), name=str(args.template))
-    return engine
-
-
 def cmd_infer(args) -> int:
-    import numpy as np
-
+    """``memorytalker infer AUDIO -o OUT.npz``: vertices, template and every internal."""
     from memorytalker.media.audio import load_audio
+    from memorytalker.media.export import export_internals_npz
+    from memorytalker.model.decode_options import decode_options
 
-    engine = load_engine(args)
-    result = engine.infer(load_audio(args.audio), _overrides_from_args(args))
-    out = Path(args.output)
-    fields = {
-        "vertices": result.vertices, "template": result.template, "fps": np.float32(result.fps),
-        "content_logits": result.content_logits, "key_address": result.key_address,
-        "style_features": result.style_features, "style_weights": result.style_weights,
-        "predicted_style_weights": result.predicted_style_weights,
-        "style_scale": np.float32(result.style_scale),
-        "predicted_style_scale": np.float32(result.predicted_style_scale),
-        "stylised_memory": result.stylised_memory, "generic_memory": result.generic_memory,
-        "retrieved": result.retrieved, "generic_retrieved": result.generic_retrieved,
-        "slot_labels": np.array(engine.slot_labels),
-    }
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp.npz")
-        np.savez(tmp, **fields)
-        tmp.replace(out)
-    except OSError as err:
-        from memorytalker.errors import ExportError
-
-        raise ExportError(f"{out}: cannot write ({err.strerror or err})") from err
+    options = decode_options(args)
+    engine = options.load_engine()
+    result = engine.infer(load_audio(args.audio), options.overrides,
+                          template=options.load_template(engine))
+    out = export_internals_npz(result, args.output, vertices=True, slot_labels=engine.slot_labels)
     t = result.timings
     log.info("%s: %d frames (%.2f s) -> %s  [backbone %.3f s, decode %.3f s]", args.audio,
              result.n_frames, result.duration_s, out, t.get("backbone", 0), t.get("decode", 0))
@@ -79,6 +38,12 @@ def cmd_infer(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from memorytalker.data import synth
+    from memorytalker.evaluation import evaluate
+    from memorytalker.media import export
+    from memorytalker.model.decode_options import add_decode_arguments
+    from memorytalker.training import train
+
     parser = argparse.ArgumentParser(prog="memorytalker", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"memorytalker {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="-v info, -vv debug")
@@ -87,24 +52,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("infer", help="animate an audio clip; write vertices and internals (.npz)")
     p.add_argument("audio", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True, help="output .npz")
-    add_override_arguments(p)
+    add_decode_arguments(p)
     p.set_defaults(func=cmd_infer)
-
-    _add_optional(sub)
-    return parser
-
-
-def _add_optional(sub) -> None:
-    """Subcommands whose arguments live beside their implementation (export, train, eval, data)."""
-    from memorytalker.evaluation import evaluate
-    from memorytalker.media import export
-    from memorytalker.training import train
-    from memorytalker.data import synth
 
     p = sub.add_parser("export", help="render a clip (or a comparison) to mp4 and files")
     export.add_export_arguments(p)
-    p.set_defaults(func=lambda a: export.run_export(a, lambda ck: load_engine(
-        argparse.Namespace(checkpoint=ck, template=getattr(a, "template", None)))))
+    p.set_defaults(func=export.run_export)
 
     p = sub.add_parser("train", help="train stage 1 (memorizing) or 2 (animating)")
     train.add_train_arguments(p)
@@ -119,6 +72,7 @@ def _add_optional(sub) -> None:
     s = dsub.add_parser("synth", help="generate the synthetic multi-speaker corpus")
     synth.add_synth_arguments(s)
     s.set_defaults(func=synth.run_synth)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -31,3 +31,7 @@ class DatasetError(MemoryTalkerError):
 
 class ExportError(MemoryTalkerError):
     """An export that cannot be written (unwritable path, full disk, cancelled)."""
+
+
+class SlotError(MemoryTalkerError, ValueError):
+    """A memory slot index that the model does not have, or inputs that do not fit each other."""

@@ -177,7 +177,7 @@ def test_encoder_matches_ctranslate2(bb):
 
 
 def test_sha256_pinned_and_mismatch():
-    from memorytalker.backbones.base import sha256_file
+    from memorytalker.utils.files import sha256_file
 
     assert sha256_file(packaged_model_path()) == WHISPER_TINY_SHA256
     with pytest.raises(BackboneError) as err:

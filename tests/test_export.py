@@ -21,6 +21,7 @@ from memorytalker.media import export
 from memorytalker.media import render
 from memorytalker.errors import ExportError
 from memorytalker.model.inference import InferenceResult, Overrides
+from memorytalker.utils.files import sha256_file
 from memorytalker.utils.progress import CallbackProgress
 
 SR = 16000
@@ -311,7 +312,7 @@ def test_internals_npz_keys(tmp_path):
 
 def test_run_json_fields(tmp_path):
     audio = write_wav(tmp_path / "a.wav", tone(0.1))
-    sha = export.sha256_file(audio)
+    sha = sha256_file(audio)
     import hashlib
 
     assert sha == hashlib.sha256(audio.read_bytes()).hexdigest()
@@ -394,6 +395,6 @@ def test_cli_end_to_end_with_a_tiny_real_model(gl, tmp_path):
     assert np.load(tmp_path / "v.npy").shape == (12, 3 * v.shape[0])
     assert len(list((tmp_path / "obj").glob("frame_*.obj"))) == 12
     doc = json.loads((tmp_path / "out.run.json").read_text())
-    assert doc["audio_sha256"] == [export.sha256_file(wav), export.sha256_file(wav2)]
-    assert doc["checkpoint_sha256"] == built[0][1].checkpoint_sha256 == export.sha256_file(ckpt)
+    assert doc["audio_sha256"] == [sha256_file(wav), sha256_file(wav2)]
+    assert doc["checkpoint_sha256"] == built[0][1].checkpoint_sha256 == sha256_file(ckpt)
     assert doc["extra"]["n_frames"] == [12, 9]

@@ -79,11 +79,11 @@ def test_long_clip_runs(engine):
 
 def test_template_checks(engine):
     with pytest.raises(TemplateError, match=r"shape \(10, 3\)"):
-        engine.set_template(np.zeros((10, 3)))
+        engine.check_template(np.zeros((10, 3)))
     bad = engine.template.copy()
     bad[0, 0] = np.nan
     with pytest.raises(TemplateError, match="NaN"):
-        engine.set_template(bad)
+        engine.check_template(bad)
 
 
 def test_checkpoint_mismatches_are_named(ckpt, tmp_path):
@@ -148,3 +148,69 @@ def test_cli_infer_writes_every_trace_field(ckpt, tmp_path, speech):
     bad = tmp_path / "bad.wav"
     bad.write_text("nope")
     assert main(["infer", str(bad), "--checkpoint", str(ckpt), "-o", str(tmp_path / "x.npz")]) == 2
+
+
+def test_style_weight_rule_is_the_engines(engine, speech):
+    """One rule: Engine.style_weights gives what decode uses, generic = ones at scale 1."""
+    clip = engine.encode(speech)
+    w, scale = engine.style_weights(clip, Overrides(style_scale=2.0, slot_weights=((1, 0.25),)))
+    r = engine.decode(clip, Overrides(style_scale=2.0, slot_weights=((1, 0.25),)))
+    np.testing.assert_allclose(r.style_weights, w.numpy(), rtol=1e-6)
+    assert scale == r.style_scale == 2.0 and float(w[1]) == 0.25
+    w_pred, s_pred = engine.style_weights(clip)
+    np.testing.assert_allclose(w_pred.numpy(), r.predicted_style_weights, rtol=1e-6)
+    assert s_pred == pytest.approx(r.predicted_style_scale)
+    w_gen, s_gen = engine.style_weights(clip, Overrides(generic=True))
+    assert s_gen == 1.0 and np.all(w_gen.numpy() == 1.0)
+    np.testing.assert_array_equal(engine.decode(clip, Overrides(generic=True)).style_weights, w_gen.numpy())
+    from memorytalker.errors import SlotError
+
+    with pytest.raises(SlotError, match="out of range"):
+        engine.style_weights(clip, Overrides(slot_weights=((engine.config.n_slots, 1.0),)))
+
+
+def _cli_npz(tmp_path, name, *extra):
+    from memorytalker.cli import main
+
+    out = tmp_path / f"{name}.npz"
+    return main(list(extra) + ["-o", str(out)]), out
+
+
+@pytest.mark.parametrize("command", ["infer", "export"])
+def test_decode_arguments_mean_the_same_for_infer_and_export(ckpt, engine, tmp_path, speech, command):
+    """--template and --slot are applied by every command that decodes; one npz layout."""
+    wav = tmp_path / "a.wav"
+    sf.write(wav, speech, 16000)
+    tpl = tmp_path / "shifted.npy"
+    np.save(tpl, engine.template + np.float32(0.02))
+    rc, out = _cli_npz(tmp_path, command, command, str(wav), "--checkpoint", str(ckpt),
+                       "--template", str(tpl), "--slot", "2=0.5", "--slot", "0=1.5")
+    assert rc == 0
+    from memorytalker.media.audio import load_audio
+
+    ref = engine.infer(load_audio(wav), Overrides(slot_weights=((0, 1.5), (2, 0.5))),
+                       template=engine.template + np.float32(0.02))
+    with np.load(out, allow_pickle=False) as z:
+        assert list(z["slot_labels"]) == engine.slot_labels
+        assert float(z["style_weights"][2]) == 0.5 and float(z["style_weights"][0]) == 1.5
+        np.testing.assert_allclose(z["style_weights"], ref.style_weights, rtol=1e-6)
+        if command == "infer":   # infer also holds the animation
+            np.testing.assert_allclose(z["template"], engine.template + 0.02, atol=1e-7)
+            np.testing.assert_allclose(z["vertices"], ref.vertices, atol=1e-6)
+    np.testing.assert_array_equal(engine.template, engine.checkpoint.template)  # never mutated
+
+
+@pytest.mark.parametrize("command", ["infer", "export"])
+@pytest.mark.parametrize("bad", [["--slot", "x=1"], ["--slot", "3"], ["--slot", "1=nan"],
+                                 ["--slot", "999=1"], ["--style-scale", "inf"],
+                                 ["--template", "missing.npy"]])
+def test_bad_decode_arguments_exit_2_and_write_nothing(ckpt, tmp_path, speech, command, bad, capsys):
+    wav = tmp_path / "a.wav"
+    sf.write(wav, speech, 16000)
+    if bad[0] == "--template":
+        bad = ["--template", str(tmp_path / bad[1])]
+    rc, out = _cli_npz(tmp_path, command, command, str(wav), "--checkpoint", str(ckpt), *bad)
+    err = capsys.readouterr().err
+    assert rc == 2 and not out.exists() and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("memorytalker: error:")   # one line (after
+    assert list(tmp_path.iterdir()) == [wav]                                   # transformers' bar)

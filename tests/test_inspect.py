@@ -188,3 +188,18 @@ def test_result_is_frozen_dataclass(result):
     key[:, 2] = 1.0
     r = dataclasses.replace(result, key_address=key)
     assert ins.top_slot_segments(r, 2) == [(0, result.n_frames)]
+
+
+def test_phones_for_audio_reads_the_corpus(tmp_path):
+    """The inspector's phone timings come from the corpus reader, not a second parser."""
+    from test_datasets import _face_asset, make_synthetic
+
+    asset, asset_path = _face_asset()
+    made = make_synthetic(tmp_path / "synth", asset, asset_path)
+    utt = made["meta"]["utterances"][0]
+    phones = ins.phones_for_audio(tmp_path / "synth" / "wav" / f"{utt['id']}.wav")
+    assert phones == [(p, float(s), float(e)) for p, s, e in utt["phones"]]
+    assert ins.phones_for_audio(tmp_path / "synth" / "wav" / "nobody_sentence01.wav") is None
+    assert ins.phones_for_audio(tmp_path / "elsewhere.wav") is None and ins.phones_for_audio(None) is None
+    (tmp_path / "synth" / "metadata.json").write_text("{broken")
+    assert ins.phones_for_audio(tmp_path / "synth" / "wav" / f"{utt['id']}.wav") is None

@@ -96,7 +96,9 @@ def test_check_topology_rejects_mismatches():
         render.check_topology([a], bad)
     with pytest.raises(ExportError, match="nothing to render"):
         render.check_topology([], f)
-    assert render.frame_count([a, make_result(verts[:3], v)]) == verts.shape[0]
+    from memorytalker.utils.timeline import common_length
+
+    assert common_length(np.shape(r.vertices)[0] for r in [a, make_result(verts[:3], v)]) == verts.shape[0]
 
 
 def test_internals_strip_shows_the_key_address_and_a_playhead():

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from memorytalker.media.audio import n_frames_for
-from memorytalker.studio.session import EVENTS, Clock, Session, SyncRunner, ThreadRunner, TimerClock
+from memorytalker.studio.clock import Clock, TimerClock
+from memorytalker.studio.jobs import SyncRunner, ThreadRunner
+from memorytalker.studio.session import EVENTS, Session
 
 SR = 16000
 
@@ -82,7 +84,6 @@ def engine(assets):
 
 @pytest.fixture
 def loaded(assets, engine):
-    engine.set_template(engine.checkpoint.template)
     clock = TimerClock(FakeTime())
     s = Session(SyncRunner(), clock, engine=engine)
     s.open_audio(assets["a"])
@@ -177,9 +178,15 @@ def test_template_changes_vertices(loaded, assets):
     p = assets["dir"] / "shifted.npy"
     np.save(p, tpl)
     before = s.result.vertices.copy()
+    engine_template = s.engine.template.copy()
     s.open_template(p)
     assert s.template_path == p and s.last_error is None
     np.testing.assert_allclose(s.result.vertices, before + 0.01, atol=1e-5)
+    # the session keeps the template and passes it to every decode; the engine is unchanged
+    np.testing.assert_array_equal(s.engine.template, engine_template)
+    np.testing.assert_allclose(s.template, tpl)
+    s.set_style_scale(1.5)
+    np.testing.assert_allclose(s.result.template, tpl)
 
 
 def test_transport_with_fake_clock(loaded):
@@ -370,7 +377,7 @@ def test_audio_clock_runs_on_alsa_null_device(tmp_path):
     conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
     code = (
         "import time, numpy as np\n"
-        "from memorytalker.studio.session import AudioClock\n"
+        "from memorytalker.studio.clock import AudioClock\n"
         "try:\n    c = AudioClock()\nexcept Exception as e:\n    print('SKIP', e); raise SystemExit(0)\n"
         "c.start(np.zeros(16000, np.float32), 16000, 0.25)\n"
         "t0 = time.monotonic(); time.sleep(0.3); p = c.position(); el = time.monotonic() - t0\n"

@@ -103,3 +103,19 @@ def test_torchrun_two_processes(tiny_setup, tmp_path):
     from memorytalker.model.checkpoint import load_checkpoint
 
     assert load_checkpoint(best).info["world_size"] == 2
+
+
+@pytest.mark.parametrize("key", ["epochz", "data.rooot", "phone_head.epoch"])
+def test_run_config_refuses_unknown_keys(tmp_path, key):
+    """A typo in the run config is an error naming the key, not a silently ignored setting."""
+    from memorytalker.errors import MemoryTalkerError
+    from memorytalker.training.train import load_run_config
+
+    cfg = tmp_path / "run.json"
+    cfg.write_text(json.dumps({"data": {"root": "x"}, "phone_head": {"epochs": 1}}))
+    assert load_run_config(cfg).data_root == "x"
+    with pytest.raises(MemoryTalkerError, match=key.split(".")[-1]):
+        load_run_config(cfg, {key: 3})
+    assert subprocess.run([sys.executable, "-m", "memorytalker.cli", "train", "--stage", "1",
+                           "--config", str(cfg), "--set", f"{key}=3"],
+                          capture_output=True, text=True).returncode == 2

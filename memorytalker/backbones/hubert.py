@@ -24,7 +24,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from memorytalker.backbones.base import SAMPLE_RATE, ContentBackbone, run_chunked, sha256_file
+from memorytalker.backbones.base import ContentBackbone, run_chunked
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.files import sha256_file
 from memorytalker.errors import BackboneError
 
 if TYPE_CHECKING:  # pragma: no cover

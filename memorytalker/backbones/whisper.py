@@ -42,7 +42,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from memorytalker.backbones.base import SAMPLE_RATE, ContentBackbone, run_chunked, sha256_file
+from memorytalker.backbones.base import ContentBackbone, run_chunked
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.files import sha256_file
 from memorytalker.backbones.ct2_reader import CT2Model, read_ct2_model
 from memorytalker.errors import BackboneError
 

@@ -49,9 +49,9 @@ from memorytalker.data.faceformer import (
     parse_sequence_name,
     read_npy_header,
     read_templates,
-    sha256_file,
 )
 from memorytalker.errors import DatasetError
+from memorytalker.utils.files import sha256_file
 
 log = logging.getLogger(__name__)
 

@@ -13,7 +13,6 @@ an item is accessed.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import pickle
 import re
@@ -206,12 +205,3 @@ def load_vertex_indices(spec: Any, role: str, n_vertices: int | None = None) -> 
                                f"separated by spaces, commas or newlines ({exc})") from exc
         return _indices_from_array(np.asarray(values), str(path), n_vertices)
     return _indices_from_array(spec, f"the given {role} indices", n_vertices)
-
-
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()

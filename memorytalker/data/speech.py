@@ -36,11 +36,11 @@ from fractions import Fraction
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.media.audio import SAMPLE_RATE
 from .phones import map_phones
 
 log = logging.getLogger(__name__)
 
-SAMPLE_RATE = 16000
 ESPEAK_RATE = 22050
 REF_DBFS = -27.0
 """Active-speech RMS level in dBFS at ``amplitude == 100``."""

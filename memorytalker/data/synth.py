@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.media.audio import SAMPLE_RATE
 from .phones import PHONES
 from .sentences import EVAL_SENTENCES, SENTENCES, TRAIN_SENTENCES
 from .speech import VoiceSpec, synthesize
@@ -58,7 +59,6 @@ log = logging.getLogger(__name__)
 FORMAT = "memorytalker-synth"
 VERSION = 1
 FPS = 30
-SAMPLE_RATE = 16000
 AMP_LO, AMP_HI = 55.0, 175.0
 CALIBRATION_SENTENCES = (1, 2, 3)
 HELD_OUT_VOICES: tuple[tuple[str, str], ...] = (("flite", "awb"), ("espeak", "en-us+m2"))
@@ -248,15 +248,16 @@ def _prepare_dir(out: Path, faceformer: bool) -> None:
 
 
 def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
-    from tqdm import tqdm
+    from memorytalker.utils.progress import terminal_progress
 
-    bar = tqdm(total=len(items), desc=desc, unit="utt", disable=not progress, leave=False)
+    bar = terminal_progress(progress, unit="utt", leave=False)
+    bar.start(len(items), desc)
     try:
         if workers <= 1 or len(items) <= 1:
             out = []
             for it in items:
                 out.append(fn(it))
-                bar.update()
+                bar.advance()
             return out
         import multiprocessing as mp
 
@@ -265,7 +266,7 @@ def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
             out = []
             for res in pool.imap(fn, items, chunksize=4):
                 out.append(res)
-                bar.update()
+                bar.advance()
             return out
     finally:
         bar.close()
@@ -283,7 +284,7 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = 12, seed: int 
         seed: fixes every random choice (styles' random part, identities, jitter).
         faceformer: also write ``vertices_npy/<id>.npy`` (T, 3V) float32 (FaceFormer layout).
         workers: processes (the result does not depend on it).
-        progress: show tqdm bars.
+        progress: show progress bars in the terminal.
         sentences: restrict to these sentence numbers (default: all; train speakers speak
             1-40, val/test 21-40, intersected with this).
         face_path: face asset npz (default: the bundled ``assets/face/head.npz``).

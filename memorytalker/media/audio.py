@@ -127,13 +127,6 @@ def _load_with_librosa(p: Path, first_error: Exception, max_seconds: float):
     return data, sr
 
 
-def sha256_of_audio(wav: np.ndarray) -> str:
-    """Hash of the decoded 16 kHz samples (stable across containers of the same audio)."""
-    import hashlib
-
-    return hashlib.sha256(np.ascontiguousarray(wav, dtype=np.float32).tobytes()).hexdigest()
-
-
 @lru_cache(maxsize=4)
 def mel_filterbank(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_MELS,
                    fmin: float = 0.0, fmax: float | None = None) -> np.ndarray:

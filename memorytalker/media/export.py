@@ -21,7 +21,6 @@ import contextlib
 import dataclasses
 import datetime as _dt
 import errno
-import hashlib
 import json
 import logging
 import os
@@ -35,7 +34,10 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from memorytalker.errors import ExportError, MemoryTalkerError
+from memorytalker.errors import ExportError
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils import timeline
+from memorytalker.utils.files import sha256_file
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 
 log = logging.getLogger(__name__)
@@ -43,11 +45,10 @@ log = logging.getLogger(__name__)
 __all__ = [
     "ExportCancelled", "VIDEO_SUFFIXES", "export_video", "export_png_sequence",
     "export_vertices_npy", "export_meshes", "write_obj", "write_ply", "export_internals_npz",
-    "write_run_json", "sha256_file", "git_revision", "add_export_arguments", "run_export",
+    "write_run_json", "run_record", "git_revision", "add_export_arguments", "run_export",
 ]
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
-AUDIO_RATE = 16000
 
 
 class ExportCancelled(ExportError):
@@ -55,20 +56,8 @@ class ExportCancelled(ExportError):
 
 
 # --------------------------------------------------------------------------------------------
-# Files: hashing, temp-then-replace, error translation
+# Files: temp-then-replace, error translation
 # --------------------------------------------------------------------------------------------
-
-
-def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    """Hex SHA-256 of a file's bytes. Raises ExportError if it cannot be read."""
-    h = hashlib.sha256()
-    try:
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(chunk), b""):
-                h.update(block)
-    except OSError as err:
-        raise ExportError(f"cannot read {path} to hash it: {err.strerror or err}") from err
-    return h.hexdigest()
 
 
 def _os_error(err: OSError, path: Path, what: str = "write") -> ExportError:
@@ -298,7 +287,7 @@ def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
         cmd += ["-i", str(audio_path)]
     else:
         assert audio is not None
-        cmd += ["-f", "f32le", "-ar", str(AUDIO_RATE), "-ac", "1", "-i", "pipe:0"]
+        cmd += ["-f", "f32le", "-ar", str(SAMPLE_RATE), "-ac", "1", "-i", "pipe:0"]
         stdin_bytes = np.ascontiguousarray(audio, dtype="<f4").tobytes()
     cmd += ["-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "128k",
             # pad with silence, cut at the video's length: measured with ffmpeg 9, plain
@@ -338,6 +327,10 @@ def _even_down(x: int, what: str) -> int:
         log.warning("%s %d is odd; using %d (H.264 yuv420p needs even sizes)", what, x, x - 1)
         x -= 1
     return x
+
+
+def _frame_count(results: Sequence[Any]) -> int:
+    return timeline.common_length(np.shape(r.vertices)[0] for r in results)
 
 
 def _common_fps(results: Sequence[Any]) -> float:
@@ -380,8 +373,8 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
 
     ``width`` x ``height``: pixels per pane (odd values are reduced to even). ``audio_path``
     (any format ffmpeg reads) or ``audio`` ((N,) float32 at 16 kHz) becomes the AAC track;
-    with several clips the audio of the first is used. The video keeps ``frame_count``
-    frames at exactly ``results[0].fps``. ``render_options`` go to
+    with several clips the audio of the first is used. The video keeps the longest clip's
+    frames (:mod:`memorytalker.utils.timeline`) at exactly ``results[0].fps``. ``render_options`` go to
     :func:`memorytalker.media.render.render_frames` (shading, wireframe, scalars, clim, ...).
     ``timings`` (optional dict) receives seconds for "setup" (plotter, scenes), "render",
     "strip", "encode" (time blocked writing to or closing ffmpeg), "mux" and "total".
@@ -404,7 +397,7 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
     _probe_writable(dest.parent)
     render.ensure_offscreen_rendering()
 
-    n_frames = render.frame_count(results)
+    n_frames = _frame_count(results)
     tim = timings if timings is not None else {}
     for key in ("setup", "render", "strip", "encode", "mux"):
         tim[key] = 0.0
@@ -518,7 +511,7 @@ def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.
     dest = _check_destination(out_dir, is_dir=True)
     tri = render.check_topology(results, triangles)
     render.ensure_offscreen_rendering()
-    n = render.frame_count(results)
+    n = _frame_count(results)
     try:
         with _atomic_dir(dest, prefix, ".png") as tmp:
             progress.start(n, "Rendering frames")
@@ -652,15 +645,23 @@ def _overrides_dict(overrides: Any) -> Any:
     raise ExportError(f"overrides must be an Overrides or a mapping, got {type(overrides)}")
 
 
-def export_internals_npz(result: Any, path: str | os.PathLike) -> Path:
-    """Write the model internals of one clip to an ``.npz`` (no pickles).
+def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool = False,
+                         slot_labels: Sequence[str] | None = None) -> Path:
+    """Write the model internals of one clip to an ``.npz`` (no pickles): the one npz layout
+    of ``memorytalker infer`` and ``memorytalker export --npz``.
 
     Arrays: key_address (T,n), content_logits (T,n), style_features (n,), style_weights (n,),
     predicted_style_weights (n,), stylised_memory (n,c), generic_memory (n,c), retrieved
     (T,c), generic_retrieved (T,c), value_address (T,n) if present; scalars style_scale,
-    predicted_style_scale, fps, n_frames; ``overrides`` as a JSON string.
+    predicted_style_scale, fps, n_frames; ``overrides`` as a JSON string. With ``vertices``
+    also vertices (T,V,3) and template (V,3) in metres; with ``slot_labels`` slot_labels (n,) str.
     """
     data: dict[str, np.ndarray] = {}
+    if vertices:
+        data["vertices"] = np.asarray(result.vertices, dtype=np.float32)
+        data["template"] = np.asarray(result.template, dtype=np.float32)
+    if slot_labels is not None:
+        data["slot_labels"] = np.array([str(s) for s in slot_labels])
     for key in _INTERNAL_ARRAYS:
         val = getattr(result, key, None)
         if val is None:
@@ -693,6 +694,30 @@ def git_revision(directory: str | os.PathLike | None = None) -> str | None:
     if proc.returncode != 0 or len(rev) < 7:
         return None
     return rev
+
+
+def run_record(*, engine: Any, audio_paths: Sequence[str | os.PathLike | None], overrides: Any,
+               fps: float, command: str, outputs: Sequence[str | os.PathLike],
+               template_path: str | os.PathLike | None = None, **extra: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`write_run_json` for one run: the one provenance builder
+    of the CLI and the studio.
+
+    ``audio_sha256`` is the SHA-256 of each audio *file's bytes* (what ``sha256sum`` prints),
+    None for audio that has no file (in-memory samples); one clip gives a string, several a
+    list (as ``extra["audio"]``). ``extra`` also gets the command, the checkpoint and template
+    paths, the outputs and every keyword of ``extra``.
+    """
+    paths = [None if p is None else Path(p) for p in audio_paths]
+    hashes = [sha256_file(p) if p is not None and p.is_file() else None for p in paths]
+    names = [None if p is None else str(p) for p in paths]
+    ckpt = getattr(engine, "checkpoint_path", None)
+    return {"checkpoint_sha256": getattr(engine, "checkpoint_sha256", None),
+            "audio_sha256": hashes[0] if len(hashes) == 1 else hashes,
+            "overrides": overrides, "fps": float(fps),
+            "extra": {"command": command, "audio": names[0] if len(names) == 1 else names,
+                      "checkpoint": None if ckpt is None else str(ckpt),
+                      "template": None if template_path is None else str(template_path),
+                      "outputs": [str(o) for o in outputs], **extra}}
 
 
 def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
@@ -748,18 +773,14 @@ def _json_default(obj: Any) -> Any:
 def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the ``export`` subcommand's arguments to ``parser``; returns it."""
     from memorytalker.media.render import CAMERA_PRESETS
+    from memorytalker.model.decode_options import add_decode_arguments
 
     parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
                              ".npy FaceFormer vertices (T, 3V), .npz internals, or a folder "
                              "(no suffix) for PNG frames")
-    parser.add_argument("--checkpoint", type=Path, default=None,
-                        help="model checkpoint (.safetensors); default: the bundled one")
-    parser.add_argument("--style-scale", type=float, default=None,
-                        help="replace the predicted style scale")
-    parser.add_argument("--generic", action="store_true",
-                        help="generic (stage-1) motion memory, no stylisation")
+    add_decode_arguments(parser)
     parser.add_argument("--compare", type=Path, nargs="+", default=[], metavar="AUDIO2",
                         help="more audio files rendered side by side (2-4 panes in all)")
     parser.add_argument("--width", type=int, default=720, help="pane width in pixels")
@@ -795,35 +816,27 @@ def _clip_label(audio: Path, overrides: Any) -> str:
     return "  ".join(parts)
 
 
-def _face_asset_for(n_vertices: int) -> Any | None:
-    """The bundled face asset if it has ``n_vertices`` vertices (else None)."""
-    try:
-        from memorytalker.media.face import load_face_asset
-
-        asset = load_face_asset()
-    except (ImportError, MemoryTalkerError, OSError) as err:
-        log.debug("no face asset: %s", err)
-        return None
-    return asset if asset.neutral.shape[0] == n_vertices else None
-
-
 def _engine_triangles(engine: Any, n_vertices: int) -> np.ndarray | None:
+    from memorytalker.media.face import bundled_face_for
+
     tri = getattr(engine, "triangles", None)
     if tri is not None:
         return np.asarray(tri)
-    asset = _face_asset_for(n_vertices)  # the checkpoint has no triangles: the asset's
+    asset = bundled_face_for(n_vertices)  # the checkpoint has no triangles: the asset's
     return None if asset is None else np.asarray(asset.triangles)
 
 
-def run_export(args: argparse.Namespace, engine_factory: Callable[[Path | None], Any], *,
+def run_export(args: argparse.Namespace,
+               engine_factory: Callable[[Path | None], Any] | None = None, *,
                progress_factory: Callable[[], Progress] | None = None) -> int:
     """Run ``memorytalker export`` with parsed ``args``; returns the exit status (0).
 
     ``engine_factory(checkpoint_path_or_None)`` returns an :class:`memorytalker.model.inference.
-    Engine`. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
+    Engine` (default ``Engine.from_checkpoint``); ``--template`` and the overrides apply to
+    every clip. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
     """
     from memorytalker.media.audio import load_audio
-    from memorytalker.model.inference import Overrides
+    from memorytalker.model.decode_options import decode_options
     from memorytalker.utils.progress import TqdmProgress
 
     make_progress = progress_factory or (lambda: TqdmProgress())
@@ -874,23 +887,21 @@ def run_export(args: argparse.Namespace, engine_factory: Callable[[Path | None],
                 import pyvista.plotting  # noqa: F401  (~1 s of imports, off the critical path)
 
         threading.Thread(target=warm_up, name="gl-probe", daemon=True).start()
-    engine = engine_factory(args.checkpoint)
-    overrides = Overrides(style_scale=args.style_scale, generic=bool(args.generic))
+    options = decode_options(args)
+    overrides = options.overrides
+    engine = (engine_factory or (lambda ck: options.load_engine()))(options.checkpoint)
+    template = options.load_template(engine)
     waves = [load_audio(a) for a in audios]
     results = []
     for a, w in zip(audios, waves):
         log.info("inferring %s", a)
-        results.append(engine.infer(w, overrides))
+        results.append(engine.infer(w, overrides, template=template))
     first = results[0]
     n_v = int(np.asarray(first.vertices).shape[1])
     triangles = _engine_triangles(engine, n_v)
     labels = [_clip_label(a, overrides) for a in audios] if args.labels else None
     render_opts: dict[str, Any] = dict(scalars=bool(args.displacement),
                                        shading="flat" if args.flat else "smooth")
-    if args.camera == "mouth":  # frame the lips of the bundled face when it is this mesh
-        asset = _face_asset_for(n_v)
-        if asset is not None and len(asset.lip_indices):
-            render_opts["mouth_center"] = np.asarray(first.template)[asset.lip_indices].mean(0)
     written: list[str] = []
 
     def need_triangles(what: str) -> np.ndarray:
@@ -914,7 +925,8 @@ def run_export(args: argparse.Namespace, engine_factory: Callable[[Path | None],
     if extras["npy"]:
         written.append(str(export_vertices_npy(first, extras["npy"])))
     if extras["npz"]:
-        written.append(str(export_internals_npz(first, extras["npz"])))
+        written.append(str(export_internals_npz(first, extras["npz"],
+                                                slot_labels=getattr(engine, "slot_labels", None))))
     if extras["obj_dir"]:
         written.append(str(export_meshes(first, extras["obj_dir"], "obj",
                                          need_triangles("OBJ export"),
@@ -928,17 +940,11 @@ def run_export(args: argparse.Namespace, engine_factory: Callable[[Path | None],
         base = Path(written[0])
         run_json = base.with_name(base.name + ".run.json") if base.suffix == "" else \
             base.with_suffix(".run.json")
-    audio_hashes = [sha256_file(a) for a in audios]
-    write_run_json(run_json, checkpoint_sha256=getattr(engine, "checkpoint_sha256", None),
-                   audio_sha256=audio_hashes[0] if len(audio_hashes) == 1 else audio_hashes,
-                   overrides=overrides, fps=float(first.fps),
-                   extra={"command": "export", "audio": [str(a) for a in audios],
-                          "checkpoint": (str(engine.checkpoint_path)
-                                         if getattr(engine, "checkpoint_path", None) else None),
-                          "outputs": written, "camera": args.camera, "width": args.width,
-                          "height": args.height, "labels": bool(args.labels),
-                          "internals": bool(args.internals),
-                          "displacement": bool(args.displacement),
-                          "n_frames": [int(r.n_frames) for r in results]})
+    write_run_json(run_json, **run_record(
+        engine=engine, audio_paths=audios, overrides=overrides, fps=float(first.fps),
+        command="export", outputs=written, template_path=options.template, camera=args.camera,
+        width=args.width, height=args.height, labels=bool(args.labels),
+        internals=bool(args.internals), displacement=bool(args.displacement),
+        n_frames=[int(r.n_frames) for r in results]))
     log.info("exported %s (+ %s)", ", ".join(written), run_json)
     return 0

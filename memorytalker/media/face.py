@@ -220,6 +220,27 @@ def _default_face() -> FaceAsset:
     return _DEFAULT
 
 
+def bundled_face_for(n_vertices: int) -> FaceAsset | None:
+    """The bundled face asset when it has ``n_vertices`` vertices, else None (another mesh,
+    or no asset installed): where its triangles and lip set apply to a model's output."""
+    try:
+        face = _default_face()
+    except TemplateError as err:
+        log.debug("no bundled face asset: %s", err)
+        return None
+    return face if face.neutral.shape[0] == int(n_vertices) else None
+
+
+def mouth_center(template: np.ndarray) -> np.ndarray | None:
+    """(3,) lip centroid of ``template`` (V, 3) metres for the "mouth" camera, or None when the
+    bundled asset's lip set does not apply to this mesh (the camera then estimates the mouth)."""
+    t = np.asarray(template)
+    face = bundled_face_for(t.shape[0]) if t.ndim == 2 and t.shape[1:] == (3,) else None
+    if face is None or not len(face.lip_indices):
+        return None
+    return t[face.lip_indices].astype(np.float64).mean(axis=0)
+
+
 def load_face_asset(path: str | Path | None = None) -> FaceAsset:
     """Read a head asset npz (default: ``memorytalker.paths.default_face_asset()``).
 
@@ -287,6 +308,9 @@ def load_face_asset(path: str | Path | None = None) -> FaceAsset:
             raise TemplateError(f"face asset {p}: key {key!r} has a wrong shape or content")
     log.debug("loaded face asset %s: %d vertices, sha256 %s", p, n, face.sha256[:12])
     return face
+
+
+TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply")
 
 
 def load_template_file(path: str | Path) -> np.ndarray:

@@ -1,9 +1,11 @@
 """One render path for the GUI and for headless export (PyVista/VTK, imported lazily).
 
-* :class:`FaceScene` puts one animated face into a ``pyvista.Plotter`` (or renderer of a
-  multi-pane plotter). The GUI passes a pyvistaqt ``QtInteractor`` (a ``Plotter`` subclass);
-  export passes the off-screen plotter of :func:`make_offscreen_plotter`. Frames are updated
-  in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.
+* :func:`setup_scene` (background and lights) and :class:`FaceScene` (one animated face, its
+  material and camera, the mouth centre of the "mouth" preset) are the one scene setup of the
+  GUI view and the export: the GUI passes a pyvistaqt ``QtInteractor`` (a ``Plotter``
+  subclass), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame looks
+  the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
+  updated in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.
 * :data:`CAMERA_PRESETS` and :func:`camera_position` place the camera from the template's
   bounds (head Y up, looking along +Z, metres), so the view never jitters with the jaw.
 * :func:`make_offscreen_plotter` picks EGL when there is no X display and refuses with an
@@ -29,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from memorytalker.errors import ExportError
+from memorytalker.utils import timeline
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyvista as pv
@@ -40,8 +43,8 @@ log = logging.getLogger(__name__)
 __all__ = [
     "CameraPreset", "CAMERA_PRESETS", "camera_position", "FaceScene", "vertex_normals",
     "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
-    "check_topology", "frame_count", "render_frames", "InternalsStrip", "DEFAULT_COLOR",
-    "grab_frame", "apply_lighting", "LIGHTING_STYLES",
+    "check_topology", "render_frames", "InternalsStrip", "DEFAULT_COLOR", "DEFAULT_BACKGROUND",
+    "grab_frame", "apply_lighting", "setup_scene", "LIGHTING_STYLES", "DEFAULT_LIGHTING",
 ]
 
 DEFAULT_COLOR = "#e0bfa8"      # skin-ish, lit by pyvista's light kit
@@ -204,11 +207,6 @@ def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.n
     return tri.astype(np.int64, copy=False)
 
 
-def frame_count(results: Sequence[Any]) -> int:
-    """Frames of a side-by-side render: the longest clip (shorter ones hold their last frame)."""
-    return max(int(np.asarray(r.vertices).shape[0]) for r in results)
-
-
 # --------------------------------------------------------------------------------------------
 # FaceScene
 # --------------------------------------------------------------------------------------------
@@ -226,19 +224,23 @@ class FaceScene:
     shading: "smooth" (per-vertex normals recomputed each frame) or "flat".
     wireframe: draw triangle edges only.
     scalars: colour by per-vertex displacement magnitude |v - template| in millimetres with
-        the fixed colour limits ``clim`` (mm) and colour map ``cmap``.
+        the fixed colour limits ``clim`` (mm) and colour map ``cmap`` (or by other per-vertex
+        values through :meth:`set_scalars`); ``scalar_title`` names them in the colour bar
+        (``scalar_bar_args``: more pyvista scalar-bar options, e.g. its position).
     label: text drawn in the pane's upper-left corner.
-    mouth_center: (3,) focal point of the "mouth" camera preset (e.g. the lip centroid).
+    mouth_center: (3,) focal point of the "mouth" camera preset; default the lip centroid of
+        the template when the bundled face's lip set applies (:func:`memorytalker.media.face.
+        mouth_center`), else an estimate from the bounds.
     """
 
     def __init__(self, plotter: "pv.Plotter", template: np.ndarray, triangles: np.ndarray, *,
                  subplot: tuple[int, int] | None = None, shading: str = "smooth",
                  wireframe: bool = False, scalars: bool = False,
                  clim: tuple[float, float] = (0.0, 5.0), cmap: str = "viridis",
-                 color: str = DEFAULT_COLOR, background: str | None = DEFAULT_BACKGROUND,
-                 label: str | None = None, label_color: str = "black", font_size: int = 11,
+                 color: str = DEFAULT_COLOR, label: str | None = None, label_color: str = "black", font_size: int = 11,
                  mouth_center: Sequence[float] | None = None, camera: str = "front",
-                 show_scalar_bar: bool = False) -> None:
+                 show_scalar_bar: bool = False, scalar_title: str = "displacement (mm)",
+                 scalar_bar_args: Mapping[str, Any] | None = None) -> None:
         import pyvista as pv
 
         if shading not in ("smooth", "flat"):
@@ -255,6 +257,10 @@ class FaceScene:
         self.shading = shading
         self.scalars_enabled = bool(scalars)
         self.clim = (float(clim[0]), float(clim[1]))
+        if mouth_center is None:
+            from memorytalker.media.face import mouth_center as lip_centroid
+
+            mouth_center = lip_centroid(self.template)
         self.mouth_center = None if mouth_center is None else np.asarray(mouth_center, float)
         self._incidence = _incidence(self.triangles, n_v) if shading == "smooth" else None
 
@@ -270,8 +276,6 @@ class FaceScene:
             mesh.point_data.set_array(np.zeros(n_v, dtype=np.float32), DISPLACEMENT_ARRAY)
         self.mesh = mesh
         self._select()
-        if background is not None:
-            plotter.set_background(background)
         kwargs: dict[str, Any] = dict(
             style="wireframe" if wireframe else "surface",
             smooth_shading=False,  # we provide the normals ourselves (pyvista would copy)
@@ -281,7 +285,7 @@ class FaceScene:
         if self.scalars_enabled:
             kwargs.update(scalars=DISPLACEMENT_ARRAY, clim=self.clim, cmap=cmap,
                           show_scalar_bar=show_scalar_bar,
-                          scalar_bar_args={"title": "displacement (mm)"})
+                          scalar_bar_args={"title": scalar_title, **(scalar_bar_args or {})})
         else:
             kwargs.update(color=color)
         self.actor = plotter.add_mesh(mesh, **kwargs)
@@ -451,10 +455,19 @@ def offscreen_available() -> bool:
 
 
 LIGHTING_STYLES = ("studio", "light_kit", "headlight")
+DEFAULT_LIGHTING = "studio"
 
 
-def apply_lighting(plotter: "pv.Plotter", style: str = "studio") -> None:
-    """Light every pane of ``plotter``: the GUI calls this too, so both look the same.
+def setup_scene(plotter: "pv.Plotter", *, lighting: str = DEFAULT_LIGHTING,
+                background: str = DEFAULT_BACKGROUND) -> None:
+    """Background and lights of every pane of ``plotter``: the one scene setup of the GUI's
+    3D view and of the off-screen export."""
+    plotter.set_background(background)
+    apply_lighting(plotter, lighting)
+
+
+def apply_lighting(plotter: "pv.Plotter", style: str = DEFAULT_LIGHTING) -> None:
+    """Light every pane of ``plotter`` (see :func:`setup_scene`).
 
     "studio": a headlight plus a key light from the upper left (2 lights; ~2x cheaper than
     "light_kit"'s 5 lights in software GL); "light_kit": pyvista's default; "headlight".
@@ -479,12 +492,12 @@ def apply_lighting(plotter: "pv.Plotter", style: str = "studio") -> None:
 
 def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1, 1), *,
                            background: str = DEFAULT_BACKGROUND, probe: bool = True,
-                           lighting: str = "studio") -> "pv.Plotter":
+                           lighting: str = DEFAULT_LIGHTING) -> "pv.Plotter":
     """An off-screen ``pyvista.Plotter``; ``width`` x ``height`` pixels PER PANE.
 
     The window is ``(width * cols, height * rows)``; anti-aliasing is off (it costs ~3x in
-    software GL); ``lighting`` as in :func:`apply_lighting`. Raises :class:`ExportError`
-    when off-screen rendering is unavailable.
+    software GL); background and ``lighting`` as in :func:`setup_scene`. Raises
+    :class:`ExportError` when off-screen rendering is unavailable.
     """
     if probe:
         ensure_offscreen_rendering()
@@ -501,7 +514,7 @@ def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1,
     theme.background = background
     plotter = pv.Plotter(off_screen=True, window_size=(int(width) * cols, int(height) * rows),
                          shape=(rows, cols), border=False, theme=theme, lighting="none")
-    apply_lighting(plotter, lighting)
+    setup_scene(plotter, lighting=lighting, background=background)
     return plotter
 
 
@@ -639,15 +652,15 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                   clim: tuple[float, float] = (0.0, 5.0), color: str = DEFAULT_COLOR,
                   background: str = DEFAULT_BACKGROUND, internals_strip: bool = False,
                   strip_height: int | None = None, mouth_center: Sequence[float] | None = None,
-                  lighting: str = "studio", progress: "Progress | None" = None,
+                  lighting: str = DEFAULT_LIGHTING, progress: "Progress | None" = None,
                   timings: dict[str, float] | None = None) -> Iterator[np.ndarray]:
     """Yield frames (H, W, 3) uint8 of one clip, or 2-4 clips side by side.
 
     ``results``: InferenceResult-like objects (``vertices`` (T, V, 3) m, ``template``,
     ``fps``; ``key_address`` and ``style_weights`` for the strip). ``width`` x ``height`` is
     one pane; frames are ``(height + strip, width * len(results))``. All panes share the
-    camera and the frame index; a shorter clip holds its last frame. The iterator renders
-    ``frame_count(results)`` frames; ``progress.check()`` is called before each (it may raise
+    camera and the frame clock of :mod:`memorytalker.utils.timeline`: the iterator renders
+    the longest clip's frames and a shorter clip holds its last frame; ``progress.check()`` is called before each (it may raise
     :class:`~memorytalker.utils.progress.Cancelled`). ``timings`` (optional dict) accumulates
     seconds under "setup" (plotter and scenes, incl. pyvista's first import), "render" (VTK
     render + pixel read; the first frame compiles the shaders) and "strip".
@@ -665,7 +678,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
         raise ExportError(f"frame size {width}x{height} too small (16x16 at least)")
     _preset(camera)  # validate before opening a window
     k = len(results)
-    n_frames = frame_count(results)
+    n_frames = timeline.common_length(np.shape(r.vertices)[0] for r in results)
     strips: list[InternalsStrip] | None = None
     s_h = 0
     if internals_strip:
@@ -691,8 +704,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                 template = verts[i][0]
             scenes.append(FaceScene(plotter, template, tri, subplot=(0, i), shading=shading,
                                     wireframe=wireframe, scalars=scalars, clim=clim,
-                                    color=color, background=background,
-                                    label=(labels[i] if labels else None),
+                                    color=color, label=(labels[i] if labels else None),
                                     mouth_center=mouth_center, camera=camera))
         if k > 1:
             plotter.link_views()  # one shared camera
@@ -705,7 +717,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                 progress.check()
             t0 = time.perf_counter()
             for i, sc in enumerate(scenes):
-                sc.set_vertices(verts[i][min(t, verts[i].shape[0] - 1)])
+                sc.set_vertices(verts[i][timeline.held_frame(t, verts[i].shape[0])])
             img = grab()
             out = np.empty((img.shape[0] + s_h, img.shape[1], 3), dtype=np.uint8)
             out[:img.shape[0]] = img

@@ -11,7 +11,6 @@ Nothing executes code on load: safetensors holds only tensors and strings.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 from dataclasses import dataclass, field
@@ -22,6 +21,9 @@ import numpy as np
 
 from memorytalker.config import ModelConfig, model_config_from_dict, to_dict
 from memorytalker.errors import CheckpointError, MemoryTalkerError
+from memorytalker.utils.files import sha256_file
+
+CHECKPOINT_SUFFIX = ".safetensors"
 
 log = logging.getLogger(__name__)
 
@@ -40,14 +42,6 @@ class Checkpoint:
     info: dict = field(default_factory=dict)
     path: Path | None = None
     sha256: str | None = None
-
-
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def save_checkpoint(path: str | Path, model, template: np.ndarray,

@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for, validate_waveform
-from memorytalker.errors import CheckpointError, TemplateError
+from memorytalker.errors import CheckpointError, SlotError, TemplateError
 
 log = logging.getLogger(__name__)
 
@@ -156,8 +156,11 @@ class Engine:
                 "backbone": self.config.backbone.name, "n_slots": self.config.n_slots,
                 "n_vertices": self.config.n_vertices, "stage": self.checkpoint.info.get("stage")}
 
-    def set_template(self, template: np.ndarray, name: str = "template") -> None:
-        """Use another neutral face (V, 3); TemplateError if it does not fit the model."""
+    def check_template(self, template: np.ndarray, name: str = "template") -> np.ndarray:
+        """``template`` as (V, 3) float32 if it fits the model; TemplateError otherwise.
+
+        The engine never changes its own template (several panes decode on one engine):
+        pass another neutral face to :meth:`decode` / :meth:`infer` as ``template``."""
         t = np.asarray(template, dtype=np.float32)
         if t.shape != (self.config.n_vertices, 3):
             raise TemplateError(
@@ -165,7 +168,32 @@ class Engine:
                 f"({self.config.n_vertices}, 3) vertices")
         if not np.all(np.isfinite(t)):
             raise TemplateError(f"{name}: template has NaN or infinite coordinates")
-        self.template = t
+        return t
+
+    def style_weights(self, clip: ClipFeatures, overrides: Overrides | None = None):
+        """The style-weight rule: ``(weights, scale)`` that :meth:`decode` uses.
+
+        ``weights`` (n,) float32 torch tensor, ``scale`` float. With ``overrides.generic``: ones
+        and 1.0 (the decoder then reads the unstylised memory); else ``w_s = sigmoid(f_s) *
+        scale`` with ``scale`` = ``overrides.style_scale`` or the predicted scale, and each
+        ``overrides.slot_weights`` entry replacing one slot. None means no overrides.
+        Raises SlotError for a slot the model does not have.
+        """
+        import torch
+
+        overrides = Overrides() if overrides is None else overrides
+        n = self.config.n_slots
+        with torch.inference_mode():
+            if overrides.generic:
+                return torch.ones(n), 1.0
+            pred_scale = float(clip.style.scale[0])
+            scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
+            weights = self.model.style_weights(clip.style, scale)[0].clone().float()
+            for slot, w in overrides.slot_weights:
+                if not 0 <= int(slot) < n:
+                    raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
+                weights[int(slot)] = float(w)
+        return weights, float(scale)
 
     # -- inference -------------------------------------------------------------------------
     def encode(self, wav: np.ndarray, sr: int = SAMPLE_RATE, *, n_frames: int | None = None) -> ClipFeatures:
@@ -220,23 +248,13 @@ class Engine:
         with torch.inference_mode():
             predicted = model.style_weights(clip.style)[0]
             pred_scale = float(clip.style.scale[0])
-            n = self.config.n_slots
-            if overrides.generic:
-                weights = torch.ones(n)
-                scale = 1.0
-            else:
-                scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
-                weights = model.style_weights(clip.style, scale)[0].clone()
-                for slot, w in overrides.slot_weights:
-                    if not 0 <= slot < n:
-                        raise ValueError(f"slot {slot} out of range 0..{n - 1}")
-                    weights[slot] = float(w)
+            weights, scale = self.style_weights(clip, overrides)
             memory = model.memory.memory
             stylised = memory * weights[:, None]
             out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))
             key = clip.content.at_mesh_rate(self.config.frames_per_content).key_address[0]
             generic_retrieved = key @ memory
-            neutral = self.template if template is None else np.asarray(template, dtype=np.float32)
+            neutral = self.template if template is None else self.check_template(template)
             template = torch.from_numpy(neutral)
             vertices = template[None] + out.offsets[0]
             value = None
@@ -257,11 +275,8 @@ class Engine:
             overrides=overrides, timings=MappingProxyType(timings))
 
     def infer(self, wav: np.ndarray, overrides: Overrides = Overrides(), sr: int = SAMPLE_RATE,
-              *, gt_vertices: np.ndarray | None = None) -> InferenceResult:
-        """encode + decode in one call."""
-        return self.decode(self.encode(wav, sr), overrides, gt_vertices=gt_vertices)
-
-    def infer_file(self, path: str | Path, overrides: Overrides = Overrides()) -> InferenceResult:
-        from memorytalker.media.audio import load_audio
-
-        return self.infer(load_audio(path), overrides)
+              *, template: np.ndarray | None = None,
+              gt_vertices: np.ndarray | None = None) -> InferenceResult:
+        """encode + decode in one call (``template`` as in :meth:`decode`)."""
+        return self.decode(self.encode(wav, sr), overrides, template=template,
+                           gt_vertices=gt_vertices)

@@ -1,13 +1,18 @@
-"""Side-by-side comparison of 2-4 sources on one clock (Qt-free).
+"""The comparison model (Qt-free): 2-4 panes on the main session's clock.
 
 A *source* is anything with vertices ``(T, V, 3)`` in metres at the model's fps: an
-:class:`~memorytalker.model.inference.InferenceResult`, a :class:`ComparisonSource` (a prediction,
-or a dataset sequence's ground truth) or a plain array. All panes share one playhead.
+:class:`~memorytalker.model.inference.InferenceResult`, a :class:`GroundTruthClip`, a
+:class:`ComparisonSource` (a prediction, or a dataset sequence's ground truth) or a plain
+array. :class:`Comparison` holds the panes (:class:`ComparisonPane`, observed like a session
+by the 3D views and the internals panels), computes new ones off the GUI thread, refuses a mesh
+of another topology and re-decodes same-clip panes when the main clip changes; the comparison
+window only draws it, and its export renders ``Comparison.export_items()`` side by side.
 
-Length policy (:func:`align_lengths`): the common clock runs for the *longest* source; a
-shorter source holds its last frame after it ends (:func:`frame_of` clamps the index), so no
-pane ever goes blank and no source is cut short. Error metrics between two sources of
-different length use their common prefix only (:func:`live_errors`).
+Length policy (:mod:`memorytalker.utils.timeline`, shared with the side-by-side export): the
+common clock runs for the *longest* source; a shorter source holds its last frame after it
+ends (:func:`frame_of`), so no pane ever goes blank and no source is cut short. Error metrics
+between two sources of different length use their common prefix only (:class:`ErrorTrack`,
+:func:`live_errors`).
 """
 
 from __future__ import annotations
@@ -20,13 +25,20 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.errors import DatasetError, TemplateError
+from memorytalker.errors import DatasetError, MemoryTalkerError, TemplateError
+from memorytalker.utils import timeline
+from memorytalker.utils.events import Observable
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "MAX_SOURCES",
     "ComparisonSource",
+    "GroundTruthClip",
+    "ErrorTrack",
+    "ComparisonPane",
+    "Comparison",
+    "lip_indices_for",
     "vertices_of",
     "align_lengths",
     "frame_of",
@@ -112,7 +124,7 @@ def align_lengths(results: Any) -> int:
     lengths = [vertices_of(s).shape[0] for _, s in items]
     if len(set(lengths)) > 1:
         log.debug("comparison lengths differ: %s", dict(zip((n for n, _ in items), lengths)))
-    return int(max(lengths))
+    return timeline.common_length(lengths)
 
 
 def frame_of(result: Any, frame: int) -> np.ndarray:
@@ -121,13 +133,13 @@ def frame_of(result: Any, frame: int) -> np.ndarray:
     The index is clamped to ``[0, T-1]``: past its end a source holds its last frame.
     """
     v = vertices_of(result)
-    return v[int(np.clip(int(frame), 0, v.shape[0] - 1))]
+    return v[timeline.held_frame(frame, v.shape[0])]
 
 
 def frame_at_time(time_s: float, fps: float, n_frames: int) -> int:
     """Shared-clock frame at ``time_s`` seconds: ``floor(time_s * fps)`` clamped to
     ``[0, n_frames - 1]`` (frame k covers ``[k/fps, (k+1)/fps)``)."""
-    return int(np.clip(int(np.floor(float(time_s) * float(fps) + 1e-9)), 0, max(0, int(n_frames) - 1)))
+    return timeline.frame_at_time(time_s, fps, n_frames)
 
 
 def per_vertex_error_mm(pred: Any, gt: Any) -> np.ndarray:
@@ -167,6 +179,69 @@ def live_errors(pred: Any, gt: Any, lip_indices: Any, upto_frame: int | None = N
     t = min(p.shape[0], g.shape[0])
     end = t if upto_frame is None else int(np.clip(int(upto_frame), 0, t - 1)) + 1
     return {"lve": lve(p[:end], g[:end], lip_indices), "fve": fve(p[:end], g[:end]), "frames": float(end)}
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruthClip:
+    """A ground-truth sequence shown like a result: ``vertices`` (T, V, 3) m,
+    ``template`` (V, 3) m, ``fps``. Has no internals (no key address)."""
+
+    vertices: np.ndarray
+    template: np.ndarray
+    fps: float
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.vertices.shape[0])
+
+
+@dataclass
+class ErrorTrack:
+    """Per-frame error of a prediction against its ground truth, precomputed once.
+
+    ``per_vertex_mm`` (T, V) float32 ``1000 * ||pred[t, v] - gt[t, v]||`` over the common
+    prefix ``T = min(T_pred, T_gt)``; ``lve`` / ``fve`` (T,) running LVE / FVE in m^2 over
+    frames ``0..t`` (the definitions of :func:`live_errors`, i.e. of
+    :mod:`memorytalker.evaluation.metrics`; ``lve`` is NaN without lip indices).
+    """
+
+    per_vertex_mm: np.ndarray
+    lve: np.ndarray
+    fve: np.ndarray
+
+    @classmethod
+    def compute(cls, pred: np.ndarray, gt: np.ndarray, lip_indices: Any | None) -> "ErrorTrack":
+        p = np.asarray(pred, dtype=np.float64)
+        g = np.asarray(gt, dtype=np.float64)
+        t = min(p.shape[0], g.shape[0])
+        d = p[:t] - g[:t]
+        sq = np.sum(d * d, axis=-1)                       # (T, V) m^2
+        frames = np.arange(1, t + 1, dtype=np.float64)
+        fve = np.cumsum(sq.mean(axis=1)) / frames
+        if lip_indices is not None and len(lip_indices):
+            lve = np.cumsum(sq[:, np.asarray(lip_indices, dtype=np.int64)].max(axis=1)) / frames
+        else:
+            lve = np.full(t, np.nan)
+        return cls(np.sqrt(sq).astype(np.float32) * 1000.0, lve, fve)
+
+    def at(self, frame: int) -> tuple[np.ndarray, float, float]:
+        """(per-vertex mm (V,), running LVE, running FVE) at ``frame`` (clamped)."""
+        i = timeline.held_frame(frame, self.per_vertex_mm.shape[0])
+        return self.per_vertex_mm[i], float(self.lve[i]), float(self.fve[i])
+
+
+def lip_indices_for(n_vertices: int, dataset: Any = None) -> np.ndarray | None:
+    """Lip vertex indices for the LVE of a mesh of ``n_vertices``: the dataset's lip set,
+    else the bundled face's when it is this mesh, else None (LVE is then n/a)."""
+    if dataset is not None:
+        try:
+            return np.asarray(dataset.require_lip_indices())
+        except MemoryTalkerError as err:
+            log.debug("no lip set in the dataset: %s", err)
+    from memorytalker.media.face import bundled_face_for
+
+    face = bundled_face_for(n_vertices)
+    return None if face is None else np.asarray(face.lip_indices)
 
 
 def _topology_of(item: Any) -> tuple[int, np.ndarray | None]:
@@ -241,3 +316,395 @@ def ground_truth_result(sequence: Any, engine: Any, overrides: Any = None, *,
     gt.setflags(write=False)
     return ComparisonSource(name=name or str(sequence.id), result=result, gt_vertices=gt,
                             audio_path=Path(sequence.wav_path), triangles=getattr(engine, "triangles", None))
+
+
+# --------------------------------------------------------------------------------------------
+# the panes and the comparison
+# --------------------------------------------------------------------------------------------
+PANE_EVENTS = ("engine", "result", "frame")
+PANE_KINDS = ("main", "audio", "overrides", "checkpoint", "prediction", "ground_truth")
+
+
+class ComparisonPane(Observable):
+    """What one pane shows; observed like a Session (``result``, ``frame``, ``engine``) by
+    the 3D view and the internals panels.
+
+    ``frame`` is the main session's frame held to this pane's length (past its end it holds
+    its last frame). ``seek`` forwards to the main session: there is one clock.
+
+    Args:
+        main: the main Session (the clock).
+        name: pane title.
+        result: an InferenceResult or a :class:`GroundTruthClip`.
+        engine: the engine that made it (its ``triangles``/``slot_labels`` are used).
+        kind: one of :data:`PANE_KINDS`.
+        errors: an :class:`ErrorTrack` for a prediction pane with ground truth.
+        features: the ClipFeatures the result was decoded from (for re-decoding).
+        overrides: the overrides the pane was asked for (same-clip panes keep them).
+    """
+
+    EVENT_NAMES = PANE_EVENTS
+
+    def __init__(self, main: Any, name: str, result: Any, engine: Any, *, kind: str,
+                 errors: ErrorTrack | None = None, features: Any = None,
+                 overrides: Any = None, audio_path: Path | None = None,
+                 audio: np.ndarray | None = None) -> None:
+        super().__init__()
+        if kind not in PANE_KINDS:
+            raise ValueError(f"unknown pane kind {kind!r}; one of {', '.join(PANE_KINDS)}")
+        self.main = main
+        self.name = name
+        self.kind = kind
+        self.result = result
+        self.engine = engine
+        self.errors = errors
+        self.features = features
+        self.spec_overrides = overrides
+        self.audio_path = audio_path
+        self.audio = audio
+        self.frame = 0
+        self.sync(getattr(main, "frame", 0), emit=False)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.result.n_frames) if self.result is not None else 0
+
+    @property
+    def fps(self) -> float:
+        return float(getattr(self.result, "fps", 30.0))
+
+    @property
+    def overrides(self) -> Any:
+        return getattr(self.result, "overrides", None)
+
+    @property
+    def decode_pending(self) -> bool:
+        return False
+
+    @property
+    def loop_range(self) -> tuple[int, int]:
+        return 0, max(0, self.n_frames - 1)
+
+    @property
+    def has_internals(self) -> bool:
+        return hasattr(self.result, "key_address")
+
+    @property
+    def held(self) -> bool:
+        """The main playhead is past this pane's end: it holds its last frame."""
+        return int(getattr(self.main, "frame", 0)) > self.frame
+
+    def seek(self, frame: int) -> None:
+        """One clock: seeking a pane seeks the main session."""
+        self.main.seek(int(frame))
+
+    def sync(self, main_frame: int, emit: bool = True) -> int:
+        """Follow the main playhead; returns this pane's (held) frame."""
+        self.frame = timeline.held_frame(main_frame, self.n_frames)
+        if emit:
+            self.emit("frame", self.frame)
+        return self.frame
+
+    def set_result(self, result: Any, engine: Any = None) -> None:
+        if engine is not None and engine is not self.engine:
+            self.engine = engine
+            self.emit("engine", engine)
+        self.result = result
+        self.sync(getattr(self.main, "frame", 0), emit=False)
+        self.emit("result", result)
+
+
+def _topology(engine: Any, result: Any) -> tuple[int, np.ndarray | None]:
+    tri = getattr(engine, "triangles", None) if engine is not None else None
+    return int(np.asarray(result.vertices).shape[1]), None if tri is None else np.asarray(tri)
+
+
+def describe_overrides(ov: Any) -> str:
+    """A short pane title for overrides: "generic memory", "scale 1.50, 2 slot overrides"."""
+    if getattr(ov, "generic", False):
+        return "generic memory"
+    parts = []
+    if getattr(ov, "style_scale", None) is not None:
+        parts.append(f"scale {ov.style_scale:.2f}")
+    if getattr(ov, "slot_weights", ()):
+        parts.append(f"{len(ov.slot_weights)} slot overrides")
+    return ", ".join(parts) or "predicted style"
+
+
+class Comparison(Observable):
+    """The panes of a comparison on the clock of the ``main`` session (Qt-free).
+
+    Pane 0 always shows the main session's current result (it follows override changes and
+    new clips); the others come from :meth:`add_audio` (another clip, main engine),
+    :meth:`add_overrides` (the main clip with other overrides; follows the main clip),
+    :meth:`add_checkpoint` (the main clip through another checkpoint),
+    :meth:`add_dataset_sequence` (a prediction with its :class:`ErrorTrack` beside its ground
+    truth) or :meth:`add_source` (an already computed result). Jobs run on ``runner``
+    (default the session's); a mesh of another topology, a full view or a failed job emits
+    ``error`` and changes nothing.
+
+    Events: ``added`` (the new :class:`ComparisonPane`), ``removed`` (its former index),
+    ``changed`` (None: a pane's result or name changed), ``busy`` (the label of the job that
+    started, "" when one ended), ``error`` (the user-facing message).
+    """
+
+    EVENT_NAMES = ("added", "removed", "changed", "busy", "error")
+
+    def __init__(self, main: Any, runner: Any = None) -> None:
+        super().__init__()
+        self.main = main
+        self.runner = runner if runner is not None else main.runner
+        self.panes: list[ComparisonPane] = []
+        self.pending = 0                    # jobs not finished yet
+        self.closed = False
+        self._unsub = [main.subscribe("frame", self._on_main_frame),
+                       main.subscribe("result", self._on_main_result)]
+        if main.result is not None:
+            self._on_main_result(main.result)
+
+    # -- queries ---------------------------------------------------------------------------
+    @property
+    def idle(self) -> bool:
+        return self.pending == 0
+
+    def frames(self) -> list[int]:
+        """The frame index each pane shows now."""
+        return [p.frame for p in self.panes]
+
+    def results(self) -> dict[str, Any]:
+        """``{pane name: InferenceResult}`` of the panes that have internals."""
+        return {p.name: p.result for p in self.panes if p.has_internals}
+
+    def export_items(self) -> list[tuple[str, Any]]:
+        """``[(pane name, result), ...]`` in pane order: what the export renders side by side."""
+        return [(p.name, p.result) for p in self.panes]
+
+    def triangles(self) -> np.ndarray | None:
+        """(F, 3) triangles of the compared mesh (the main pane's engine), or None."""
+        eng = self.panes[0].engine if self.panes else self.main.engine
+        tri = getattr(eng, "triangles", None)
+        return None if tri is None else np.asarray(tri)
+
+    # -- adding and removing ---------------------------------------------------------------
+    def add_source(self, name: str, result: Any, engine: Any = None, *, kind: str = "audio",
+                   errors: ErrorTrack | None = None, features: Any = None, overrides: Any = None,
+                   audio_path: Path | None = None, audio: np.ndarray | None = None) -> bool:
+        """Add a pane for an already computed ``result`` (InferenceResult or
+        :class:`GroundTruthClip`). Returns False (after ``error``) when the mesh topology
+        differs from the main pane's or the view is full; nothing changes then."""
+        if not self._free():
+            return False
+        engine = engine if engine is not None else self.main.engine
+        ref = self.panes[0]
+        try:
+            check_same_topology({ref.name: _topology(ref.engine, ref.result),
+                                 name: _topology(engine, result)})
+        except TemplateError as err:
+            self._error(str(err))
+            return False
+        self._add(ComparisonPane(self.main, self._unique(name), result, engine, kind=kind,
+                                 errors=errors, features=features, overrides=overrides,
+                                 audio_path=audio_path, audio=audio))
+        return True
+
+    def add_audio(self, path: str | Path, overrides: Any = None) -> None:
+        """Another clip (speaker A vs B) with the main engine and template; encode + decode
+        in the runner. ``overrides`` default: none (the clip's own predicted style)."""
+        from memorytalker.media.audio import load_audio
+        from memorytalker.model.inference import Overrides
+
+        if not self._free():
+            return
+        path = Path(path)
+        engine, template = self.main.engine, self.main.template
+        ov = overrides if overrides is not None else Overrides()
+
+        def job():
+            wav = load_audio(path)
+            feats = engine.encode(wav)
+            return wav, feats, engine.decode(feats, ov, template=template)
+
+        def done(value) -> None:
+            wav, feats, result = value
+            self.add_source(path.name, result, engine, kind="audio", features=feats,
+                            overrides=ov, audio_path=path, audio=wav)
+
+        self._submit(f"encoding {path.name}", job, done)
+
+    def add_overrides(self, overrides: Any, name: str | None = None) -> None:
+        """The main clip decoded with other ``overrides`` (decode only, in the runner);
+        follows the main clip when it changes."""
+        if not self._free():
+            return
+        s = self.main
+        engine, feats, template = s.engine, s.features, s.template
+        if engine is None or feats is None:
+            self._error("open a checkpoint and an audio clip in the main window first")
+            return
+        name = name or describe_overrides(overrides)
+
+        def done(result) -> None:
+            self.add_source(name, result, engine, kind="overrides", features=feats,
+                            overrides=overrides, audio_path=s.audio_path, audio=s.audio)
+
+        self._submit(f"decoding {name}", lambda: engine.decode(feats, overrides, template=template),
+                     done)
+
+    def add_checkpoint(self, path: str | Path) -> None:
+        """The main clip through another checkpoint (loaded + encoded in the runner)."""
+        from memorytalker.model.inference import Engine, Overrides
+
+        if not self._free():
+            return
+        path = Path(path)
+        wav = self.main.audio
+        if wav is None:
+            self._error("open an audio clip in the main window first")
+            return
+        ov = Overrides()
+
+        def job():
+            engine = Engine.from_checkpoint(path)
+            feats = engine.encode(wav)
+            return engine, feats, engine.decode(feats, ov)
+
+        def done(value) -> None:
+            engine, feats, result = value
+            self.add_source(path.stem, result, engine, kind="checkpoint", features=feats,
+                            overrides=ov, audio_path=self.main.audio_path, audio=wav)
+
+        self._submit(f"loading {path.name}", job, done)
+
+    def add_dataset_sequence(self, root: str | Path, split: str, sequence_id: str, *,
+                             kind: str = "auto", dataset: Any = None) -> None:
+        """Prediction (with its :class:`ErrorTrack`: per-vertex error, running LVE/FVE) and
+        ground-truth panes of one dataset sequence (FaceFormer layout or synthetic corpus),
+        computed in the runner."""
+        from memorytalker.data.datasets import open_dataset
+
+        if not self._free(2):
+            return
+        engine = self.main.engine
+
+        def job():
+            ds = dataset if dataset is not None else open_dataset(root, split, kind)
+            seq = ds[ds.index_of(sequence_id)]
+            src = ground_truth_result(seq, engine)
+            track = ErrorTrack.compute(src.result.vertices, src.gt_vertices,
+                                       lip_indices_for(src.n_vertices, ds))
+            gt = GroundTruthClip(src.gt_vertices, np.asarray(seq.template, np.float32), float(seq.fps))
+            return src, track, gt
+
+        def done(value) -> None:
+            src, track, gt = value
+            if not self._free(2):
+                return
+            if self.add_source(f"{src.name} prediction", src.result, engine, kind="prediction",
+                               errors=track, audio_path=src.audio_path):
+                self.add_source(f"{src.name} ground truth", gt, engine, kind="ground_truth",
+                                audio_path=src.audio_path)
+
+        self._submit(f"predicting {sequence_id}", job, done)
+
+    def remove(self, index: int) -> None:
+        """Remove pane ``index`` (the main pane 0 stays)."""
+        if index <= 0 or index >= len(self.panes):
+            return
+        self.panes.pop(index)
+        self.emit("removed", index)
+
+    def close(self) -> None:
+        """Stop following the main session; results of jobs still running are dropped."""
+        self.closed = True
+        for u in self._unsub:
+            u()
+        self._unsub = []
+
+    # -- internals -------------------------------------------------------------------------
+    def _main_name(self) -> str:
+        p = self.main.audio_path
+        return f"main: {Path(p).name}" if p else "main"
+
+    def _unique(self, name: str) -> str:
+        names = {p.name for p in self.panes}
+        out, i = name, 2
+        while out in names:
+            out, i = f"{name} ({i})", i + 1
+        return out
+
+    def _free(self, needed: int = 1) -> bool:
+        if len(self.panes) + needed > MAX_SOURCES:
+            self._error(f"the comparison shows at most {MAX_SOURCES} panes; remove one first")
+            return False
+        if not self.panes:
+            self._error("open a checkpoint and an audio clip in the main window first")
+            return False
+        return True
+
+    def _add(self, pane: ComparisonPane) -> None:
+        self.panes.append(pane)
+        self.emit("added", pane)
+
+    def _error(self, msg: str) -> None:
+        log.warning("compare: %s", msg)
+        self.emit("error", str(msg))
+
+    def _submit(self, label: str, job: Any, done: Any) -> None:
+        self.pending += 1
+        self.emit("busy", label)
+
+        def ok(value) -> None:
+            self.pending -= 1
+            if self.closed:
+                return
+            self.emit("busy", "")
+            try:
+                done(value)
+            except MemoryTalkerError as err:
+                self._error(str(err))
+
+        def failed(err) -> None:
+            self.pending -= 1
+            if self.closed:
+                return
+            self.emit("busy", "")
+            if isinstance(err, MemoryTalkerError):
+                self._error(str(err))
+            else:
+                log.error("compare job %s failed", label, exc_info=err)
+                self._error(f"{label} failed with an internal error: {type(err).__name__}: {err}")
+
+        self.runner.submit(job, ok, failed, label)
+
+    def _on_main_frame(self, frame: int) -> None:
+        for p in self.panes:
+            p.sync(frame)
+
+    def _on_main_result(self, result) -> None:
+        s = self.main
+        if not self.panes:
+            self._add(ComparisonPane(s, self._main_name(), result, s.engine, kind="main",
+                                     features=s.features, audio_path=s.audio_path, audio=s.audio))
+            return
+        main = self.panes[0]
+        new_clip = s.features is not main.features
+        main.features, main.audio_path, main.audio = s.features, s.audio_path, s.audio
+        main.set_result(result, s.engine)
+        main.name = self._main_name()
+        if new_clip and s.engine is not None and s.features is not None:
+            for p in self.panes[1:]:        # same-clip panes follow the main clip
+                if p.kind == "overrides":
+                    self._redecode(p, s.engine, s.features, s.template)
+        self.emit("changed")
+
+    def _redecode(self, pane: ComparisonPane, engine: Any, feats: Any, template: Any) -> None:
+        ov = pane.spec_overrides
+
+        def done(result) -> None:
+            if pane in self.panes:
+                pane.features = feats
+                pane.set_result(result, engine)
+                self.emit("changed")
+
+        self._submit(f"decoding {pane.name}", lambda: engine.decode(feats, ov, template=template),
+                     done)

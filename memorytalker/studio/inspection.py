@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.errors import MemoryTalkerError
+from memorytalker.errors import SlotError
 
 log = logging.getLogger(__name__)
 
@@ -46,14 +46,11 @@ __all__ = [
     "segments_from_mask",
     "top_slot_segments",
     "phones_for_slot",
+    "phones_for_audio",
     "slot_style_weights",
     "slot_alone_mesh",
     "slot_summary",
 ]
-
-
-class SlotError(MemoryTalkerError, ValueError):
-    """A slot index that the model does not have, or inputs that do not fit each other."""
 
 
 def _ro(a: Any, dtype=np.float32) -> np.ndarray:
@@ -175,6 +172,35 @@ def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
     return {(PHONES[i] if i < len(PHONES) else f"#{i}"): int(counts[i]) for i in order}
 
 
+def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
+    """Phone timings ``[(phone, start_s, end_s)]`` of a synthetic-corpus utterance, else None.
+
+    A clip ``DIR/wav/<id>.wav`` of a corpus written by ``memorytalker data synth`` has its
+    phones in the corpus (read by :func:`memorytalker.data.datasets.open_dataset`); any other
+    clip, or a corpus that cannot be read, gives None.
+    """
+    from pathlib import Path
+
+    from memorytalker.data.datasets import open_dataset
+    from memorytalker.errors import MemoryTalkerError
+
+    if path is None:
+        return None
+    p = Path(path)
+    root = p.parent.parent
+    if p.parent.name != "wav" or not (root / "metadata.json").is_file():
+        return None
+    try:
+        ds = open_dataset(root, "all", kind="synthetic", check_audio=False)
+    except MemoryTalkerError as err:
+        log.debug("no phones for %s: %s", p, err)
+        return None
+    for info in ds.infos:
+        if info.id == p.stem and info.phones:
+            return [(str(a), float(b), float(c)) for a, b, c in info.phones]
+    return None
+
+
 # --------------------------------------------------------------------------------------------
 # style weights
 
@@ -220,23 +246,6 @@ class SlotMotion:
     retrieved: np.ndarray
     text: str
     baseline: str
-
-
-def _slot_weights(engine, clip, overrides):
-    """(n,) torch weights as Engine.decode computes them, or None for the generic memory."""
-    import torch
-
-    model = engine.model
-    n = engine.config.n_slots
-    if overrides is None:
-        return model.style_weights(clip.style)[0].clone()
-    if overrides.generic:
-        return None
-    scale = None if overrides.style_scale is None else float(overrides.style_scale)
-    w = model.style_weights(clip.style, scale)[0].clone()
-    for s, v in overrides.slot_weights:
-        w[_check_slot(s, n)] = float(v)
-    return w.to(torch.float32)
 
 
 def _neutral_logits(clip, slot: int, n_slots: int):
@@ -324,18 +333,15 @@ def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
         raise SlotError(f"n_frames must be >= 1, got {n_frames}")
     if text == "clip" and n_frames * k > clip_rows:
         raise SlotError(f"n_frames={n_frames} exceeds the clip's {clip_rows // k} frames")
-    neutral = engine.template if template is None else np.asarray(template, dtype=np.float32)
-    if neutral.shape != (cfg.n_vertices, 3):
-        from memorytalker.errors import TemplateError
-
-        raise TemplateError(f"template has shape {neutral.shape}, the model animates ({cfg.n_vertices}, 3)")
+    neutral = engine.template if template is None else engine.check_template(template)
 
     with torch.inference_mode():
-        weights = _slot_weights(engine, clip, overrides)
-        if weight is not None:
-            if weights is None:  # generic memory: ones, then this slot's weight
-                weights = torch.ones(n)
+        weights, _ = engine.style_weights(clip, overrides)   # the rule Engine.decode uses
+        weights = weights.clone()
+        if weight is not None:           # generic memory: ones, then this slot's weight
             weights[slot] = float(weight)
+        elif overrides is not None and overrides.generic:
+            weights = None               # the decoder reads the unstylised memory
         used = 1.0 if weights is None else float(weights[slot])
         rows = n_frames * k
         if text == "neutral":
@@ -351,7 +357,7 @@ def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
             base, _ = _decode_slot(engine, logits, key, w0)
         else:
             base = torch.zeros_like(offsets)
-        frames = torch.from_numpy(neutral)[None] + offsets          # (N, V, 3)
+        frames = torch.tensor(neutral)[None] + offsets              # (N, V, 3)
         mean_frame = frames.mean(dim=0)
         rel = (offsets - base).mean(dim=0)
         retrieved = recalled.mean(dim=0)

@@ -40,7 +40,8 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, frames_per_content
                     progress: bool = True) -> dict[str, tuple]:
     """id -> (hidden, mel) float32 tensors for every sequence of ``dataset``, cached on disk."""
     from safetensors.torch import load_file, save_file
-    from tqdm import tqdm
+
+    from memorytalker.utils.progress import terminal_progress
 
     info = backbone.describe()
     path = Path(cache_dir) / f"features-{dataset.split}-{info.get('name')}-{cache_key(info, frames_per_content)}.safetensors"
@@ -58,12 +59,15 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, frames_per_content
             out[sid] = (stored[f"{sid}/hidden"].float(), stored[f"{sid}/mel"].float())
         else:
             todo.append(i)
-    for i in tqdm(todo, desc=f"features {dataset.split}", disable=not progress or not todo):
-        seq = dataset[i]
-        hidden, mel = compute_features(seq, backbone, frames_per_content)
-        out[seq.id] = (hidden, mel)
-        fresh[f"{seq.id}/hidden"] = hidden.half().contiguous()
-        fresh[f"{seq.id}/mel"] = mel.half().contiguous()
+    with terminal_progress(progress and bool(todo), unit="clip") as bar:
+        bar.start(len(todo), f"features {dataset.split}")
+        for i in todo:
+            seq = dataset[i]
+            hidden, mel = compute_features(seq, backbone, frames_per_content)
+            out[seq.id] = (hidden, mel)
+            fresh[f"{seq.id}/hidden"] = hidden.half().contiguous()
+            fresh[f"{seq.id}/mel"] = mel.half().contiguous()
+            bar.advance()
     if fresh:
         path.parent.mkdir(parents=True, exist_ok=True)
         merged = {**stored, **fresh}

@@ -58,7 +58,26 @@ class RunConfig:
     cache_dir: str | None
 
 
+_RUN_KEYS = {"": {"data", "out", "model", "phone_head", "stage1", "stage2"},
+             "data": {"root", "kind", "lip_indices", "upper_face_indices", "cache_dir"},
+             "phone_head": {"epochs", "lr"}}
+
+
+def _check_keys(section: Any, where: str, known: set[str]) -> dict:
+    """``section`` as a dict; MemoryTalkerError for a non-object or an unknown key (a typo)."""
+    if not isinstance(section, dict):
+        raise MemoryTalkerError(f"{where}: expected a JSON object, got {type(section).__name__}")
+    unknown = sorted(set(section) - known)
+    if unknown:
+        raise MemoryTalkerError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    return section
+
+
 def load_run_config(path: str | Path | None, overrides: dict | None = None) -> RunConfig:
+    """The run configuration from a JSON file plus dotted ``overrides`` ({"stage1.epochs": 3}).
+
+    Unknown keys are an error (as in :mod:`memorytalker.config`): a typo never passes silently.
+    """
     raw = load_json(path) if path else {}
     for k, v in (overrides or {}).items():  # dotted keys: "stage1.epochs": 3
         node = raw
@@ -66,8 +85,10 @@ def load_run_config(path: str | Path | None, overrides: dict | None = None) -> R
         for p in parents:
             node = node.setdefault(p, {})
         node[leaf] = v
-    data = raw.get("data", {})
-    head = raw.get("phone_head", {})
+    where = str(path) if path else "run config"
+    _check_keys(raw, where, _RUN_KEYS[""])
+    data = _check_keys(raw.get("data", {}), f"{where}: data", _RUN_KEYS["data"])
+    head = _check_keys(raw.get("phone_head", {}), f"{where}: phone_head", _RUN_KEYS["phone_head"])
     return RunConfig(
         data_root=data.get("root", "data/synth"), data_kind=data.get("kind", "auto"),
         lip_indices=data.get("lip_indices"), upper_face_indices=data.get("upper_face_indices"),
@@ -224,96 +245,6 @@ def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffl
 
 
 # ----------------------------------------------------------------------------------------
-# objectives as modules (so DistributedDataParallel wraps one forward)
-def _torch_modules():
-    import torch
-    from torch import nn
-
-    from memorytalker.training import losses
-
-    class PhoneHeadObjective(nn.Module):
-        """Step 0: frame cross-entropy of the content head on phone labels."""
-
-        def __init__(self, model):
-            super().__init__()
-            self.model = model
-
-        def forward(self, batch: Batch):
-            logits = self.model.content_head(batch.hidden)
-            k = self.model.cfg.frames_per_content
-            if k > 1:
-                logits = logits.reshape(logits.shape[0], -1, k, logits.shape[-1]).mean(2)
-            loss = torch.nn.functional.cross_entropy(logits.transpose(1, 2), batch.phones, ignore_index=-100)
-            valid = batch.phones != -100
-            acc = ((logits.argmax(-1) == batch.phones) & valid).sum().float() / valid.sum().clamp(min=1)
-            return loss, {"phone_ce": float(loss.detach()), "phone_acc": float(acc)}
-
-    class Stage1Objective(nn.Module):
-        def __init__(self, model, tc: TrainConfig):
-            super().__init__()
-            self.model = model
-            self.tc = tc
-
-        def forward(self, batch: Batch):
-            m = self.model
-            content = m.content(batch.hidden)
-            keep = None
-            if m.cfg.text_dropout > 0:
-                keep = (torch.rand(batch.hidden.shape[0], device=batch.hidden.device) >= m.cfg.text_dropout).float()
-            out = m.decode(content, None, padding_mask=~batch.mask, text_keep=keep)
-            pred, gt = out.offsets, batch.offsets
-            weights = {"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
-                       "mem": self.tc.weight_mem, "align": self.tc.weight_align}
-            if m.cfg.no_memory:
-                total = self.tc.weight_mse * losses.mse_loss(pred, gt, batch.mask) + \
-                    self.tc.weight_vel * losses.velocity_loss(pred, gt, batch.mask)
-                return total, {"total": float(total)}
-            f_m = m.encode_motion(gt)
-            value = m.memory.value_address(f_m)
-            f_val = m.memory.recall(value, m.memory.memory)
-            teacher = None
-            if m.cfg.teacher_forcing:
-                teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
-            frames = content.at_mesh_rate(m.cfg.frames_per_content)
-            if m.cfg.head == "phone":
-                # The phone head is fixed (slot k = phone k): align the memory to it instead,
-                # KL(K.detach() || V), so that slot k comes to hold the motion of phone k.
-                align = dict(key_address=value, value_address=frames.key_address)
-            else:  # the release: text keys learn to point where the motion points
-                align = dict(value_address=value, key_logits=m.memory.key_kappa * frames.logits)
-            total, parts = losses.total_stage1_loss(
-                pred, gt, motion_features=f_m, recalled_value=f_val, teacher_pred=teacher,
-                mask=batch.mask, weights=weights, **align)
-            return total, parts
-
-    class Stage2Objective(nn.Module):
-        def __init__(self, model, tc: TrainConfig, lip_indices):
-            super().__init__()
-            self.model = model
-            self.tc = tc
-            self.register_buffer("lips", torch.as_tensor(np.asarray(lip_indices), dtype=torch.long))
-
-        def forward(self, batch: Batch, n_triplets: int):
-            m = self.model
-            style = m.style(batch.mel, batch.mel_lengths)
-            w = m.style_weights(style)
-            with torch.no_grad():
-                content = m.content(batch.hidden)
-            pred = m.decode(content, w, padding_mask=~batch.mask).offsets
-            proj = m.style_projection(style.features)
-            a, p, n = proj[:n_triplets], proj[n_triplets:2 * n_triplets], proj[2 * n_triplets:3 * n_triplets]
-            total, parts = losses.total_stage2_loss(
-                pred, batch.offsets, lip_indices=self.lips, style_triplet=(a, p, n),
-                margin=self.tc.triplet_margin, mask=batch.mask,
-                weights={"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
-                         "lip": self.tc.weight_lip, "style": self.tc.weight_style})
-            parts["scale"] = float(style.scale.detach().mean())
-            return total, parts
-
-    return PhoneHeadObjective, Stage1Objective, Stage2Objective
-
-
-# ----------------------------------------------------------------------------------------
 # evaluation used for model selection
 def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) -> dict[str, float]:
     """Validation figures: vertex MSE (m^2) and LVE (m^2) of the stage's inference path."""
@@ -427,9 +358,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
                 progress: bool = True) -> Path:
     """Train one stage; returns the path of the best checkpoint (rank 0)."""
     import torch
-    from tqdm import tqdm
 
     from memorytalker.backbones import load_backbone
+    from memorytalker.utils.progress import terminal_progress
     from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
     from memorytalker.config import BackboneConfig
     from memorytalker.data.phones import PHONES
@@ -489,7 +420,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         val_clips = load_clips(val_ds, backbone, cache, k, False)
     lip_indices = train_ds.require_lip_indices()
 
-    PhoneHeadObjective, Stage1Objective, Stage2Objective = _torch_modules()
+    from memorytalker.training.objectives import PhoneHeadObjective, Stage1Objective, Stage2Objective
+
     info: dict[str, Any] = {"stage": stage, "data": str(run.data_root), "seed": tc.seed,
                             "train_config": to_dict(tc), "backbone": backbone.describe(),
                             "world_size": dist_info.world}
@@ -503,14 +435,16 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         obj = _wrap(PhoneHeadObjective(model), dist_info)
         opt = torch.optim.Adam(model.content_head.parameters(), lr=run.head_lr)
         rng = random.Random(tc.seed)
-        bar = tqdm(range(run.head_epochs), desc="phone head", disable=not (progress and dist_info.main))
-        for epoch in bar:
-            for idx in batches(len(train_clips), max(tc.batch_size, 16), rng, dist_info):
-                loss, parts = obj(collate([train_clips[i] for i in idx], k, device))
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-            bar.set_postfix(ce=f"{parts['phone_ce']:.3f}", acc=f"{parts['phone_acc']:.3f}")
+        with terminal_progress(progress and dist_info.main, unit="epoch") as bar:
+            bar.start(run.head_epochs, "phone head")
+            for epoch in range(run.head_epochs):
+                for idx in batches(len(train_clips), max(tc.batch_size, 16), rng, dist_info):
+                    loss, parts = obj(collate([train_clips[i] for i in idx], k, device))
+                    opt.zero_grad()
+                    loss.backward()
+                    opt.step()
+                bar.advance()
+                bar.note(f"ce={parts['phone_ce']:.3f}, acc={parts['phone_acc']:.3f}")
         info["phone_head"] = {"epochs": run.head_epochs, "seconds": time.perf_counter() - t0,
                               "train_frame_accuracy": phone_accuracy(model, train_clips, k, device),
                               "val_frame_accuracy": phone_accuracy(model, val_clips, k, device)}
@@ -550,8 +484,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     rng = random.Random(tc.seed + 1000 * start_epoch)
     lengths = [c.offsets.shape[0] for c in train_clips]
     log_path = out / "log.jsonl"
-    bar = tqdm(range(start_epoch, tc.epochs), desc=f"stage {stage}", disable=not (progress and dist_info.main))
-    for epoch in bar:
+    bar = terminal_progress(progress and dist_info.main, unit="epoch")
+    bar.start(tc.epochs - start_epoch, f"stage {stage}")
+    for epoch in range(start_epoch, tc.epochs):
         t_epoch = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = lr_at(epoch)
@@ -599,9 +534,11 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
                 _save_state(out, optimizer, epoch, best, model)
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
-            bar.set_postfix(loss=f"{record.get('total', 0):.2e}", val=f"{record['val_mse']:.2e}")
+            bar.note(f"loss={record.get('total', 0):.2e}, val={record['val_mse']:.2e}")
             log.info("stage %d epoch %d: %s", stage, epoch, record)
         dist_info.barrier()
+        bar.advance()
+    bar.close()
     if dist_info.main:
         log.info("stage %d done in %.1f s; best val_mse %.3g -> %s", stage,
                  time.perf_counter() - t_start, best, out / "best.safetensors")

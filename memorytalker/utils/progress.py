@@ -15,7 +15,8 @@ import threading
 import time
 from typing import Callable
 
-__all__ = ["Cancelled", "Progress", "NullProgress", "TqdmProgress", "CallbackProgress"]
+__all__ = ["Cancelled", "Progress", "NullProgress", "TqdmProgress", "CallbackProgress",
+           "terminal_progress"]
 
 
 class Cancelled(Exception):
@@ -43,6 +44,9 @@ class Progress:
     def advance(self, n: int = 1) -> None:
         """Mark ``n`` more units done."""
         self.done += int(n)
+
+    def note(self, text: str) -> None:
+        """A short status of the current stage (e.g. the last loss), shown beside the bar."""
 
     def close(self) -> None:
         """End reporting (closes a tqdm bar); safe to call twice."""
@@ -99,6 +103,10 @@ class TqdmProgress(Progress):
         if self._bar is not None:
             self._bar.update(int(n))
 
+    def note(self, text: str) -> None:
+        if self._bar is not None:
+            self._bar.set_postfix_str(str(text))
+
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
@@ -107,6 +115,11 @@ class TqdmProgress(Progress):
     @property
     def cancelled(self) -> bool:
         return self._cancel is not None and self._cancel.is_set()
+
+
+def terminal_progress(enabled: bool = True, *, unit: str = "frame", leave: bool = True) -> Progress:
+    """A :class:`TqdmProgress` when ``enabled`` (command-line jobs), else a :class:`NullProgress`."""
+    return TqdmProgress(unit=unit, leave=leave) if enabled else NullProgress()
 
 
 class CallbackProgress(Progress):

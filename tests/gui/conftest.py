@@ -89,7 +89,8 @@ def window(qtbot, gui_assets, settings, errors):
     """The studio window on the tiny model + clip, loaded through the Qt thread-pool runner."""
     import pyvista as pv
 
-    from memorytalker.studio.session import Session, TimerClock
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.session import Session
 
     from app.runner import QtRunner
     from app.window import MainWindow

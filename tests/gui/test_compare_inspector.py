@@ -33,7 +33,8 @@ def main(qtbot, gui_assets, clips, settings):
     """A main Session on the tiny model with clip A, through the Qt thread-pool runner."""
     import pyvista as pv
 
-    from memorytalker.studio.session import Session, TimerClock
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.session import Session
 
     from app.runner import QtRunner
 
@@ -109,7 +110,7 @@ def test_two_clips_share_one_clock(qtbot, main, clips, dialogs):
 def test_topology_mismatch_shows_dialog_and_changes_nothing(qtbot, main, clips, dialogs, tmp_path):
     from memorytalker.testing import tiny_checkpoint
 
-    from app.compare import GroundTruthClip
+    from memorytalker.studio.compare import GroundTruthClip
 
     small = np.random.default_rng(0).normal(size=(12, 3)).astype(np.float32) * 0.05
     tri = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6]], np.int32)
@@ -135,7 +136,7 @@ def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
     """A prediction pane coloured by error against a ground-truth pane; live LVE/FVE."""
     from memorytalker.studio.compare import live_errors
 
-    from app.compare import ErrorTrack, GroundTruthClip
+    from memorytalker.studio.compare import ErrorTrack, GroundTruthClip
 
     r = main.result
     rng = np.random.default_rng(3)

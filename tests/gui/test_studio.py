@@ -146,10 +146,10 @@ def test_view_options_and_panels(window, qtbot, tmp_path):
     window.actions.trigger("view.wireframe")
     assert window.view.scene.actor.prop.style.lower().startswith("wire")
     window.actions.trigger("view.lightkit")
-    assert window.view.lighting == "light kit"
+    assert window.view.lighting == "light_kit"
     assert window.view.plotter.renderer.GetLights().GetNumberOfItems() >= 3
     window.actions.trigger("view.lightkit")
-    assert window.view.lighting == "headlight"
+    assert window.view.lighting == "studio"     # the export's lights (the one scene setup)
     window.actions.trigger("view.mel")
     assert window.waveform.mel.isVisible() and window.waveform.mel.image.shape[0] == 80
     shot = window.save_screenshot(tmp_path / "view.png")
@@ -171,7 +171,9 @@ def test_settings_persist(window, qtbot, settings):
     window.actions["transport.loop"].setChecked(True)
     window.close()
     from app.window import MainWindow
-    from memorytalker.studio.session import Session, SyncRunner, TimerClock
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.jobs import SyncRunner
+    from memorytalker.studio.session import Session
 
     again = MainWindow(Session(SyncRunner(), TimerClock()), settings=settings)
     qtbot.addWidget(again)

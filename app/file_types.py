@@ -1,0 +1,21 @@
+"""File-dialog filters of the studio, built from the core's suffix lists (one place each)."""
+
+from __future__ import annotations
+
+from memorytalker.media.audio import AUDIO_SUFFIXES
+from memorytalker.media.export import VIDEO_SUFFIXES
+from memorytalker.media.face import TEMPLATE_SUFFIXES
+from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
+
+__all__ = ["AUDIO_FILTER", "CHECKPOINT_FILTER", "TEMPLATE_FILTER", "VIDEO_FILTER"]
+
+
+def _filter(title: str, suffixes: tuple[str, ...], *, any_file: bool = True) -> str:
+    pattern = " ".join(f"*{s}" for s in suffixes)
+    return f"{title} ({pattern})" + (";;All files (*)" if any_file else "")
+
+
+AUDIO_FILTER = _filter("Audio", AUDIO_SUFFIXES)
+CHECKPOINT_FILTER = _filter("Checkpoints", (CHECKPOINT_SUFFIX,))
+TEMPLATE_FILTER = _filter("Templates", TEMPLATE_SUFFIXES)
+VIDEO_FILTER = _filter("Video", VIDEO_SUFFIXES, any_file=False)

@@ -1,0 +1,90 @@
+"""The options of every command that decodes audio (``memorytalker infer``, ``memorytalker
+export``, ``memorytalker-studio``): which checkpoint, which neutral template, which overrides.
+
+One argparse group (:func:`add_decode_arguments`) and one reader of it (:func:`decode_options`),
+so ``--checkpoint --template --style-scale --slot K=W --generic`` mean the same everywhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from memorytalker.errors import MemoryTalkerError
+from memorytalker.model.inference import Overrides
+
+__all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "parse_slot_weights"]
+
+
+@dataclass(frozen=True)
+class DecodeOptions:
+    """``checkpoint`` (None: the bundled default), ``template`` path (None: the checkpoint's)
+    and the :class:`~memorytalker.model.inference.Overrides` to decode with."""
+
+    checkpoint: Path | None = None
+    template: Path | None = None
+    overrides: Overrides = field(default_factory=Overrides)
+
+    def load_engine(self) -> Any:
+        """The :class:`~memorytalker.model.inference.Engine` of ``checkpoint`` (CheckpointError)."""
+        from memorytalker.model.inference import Engine
+
+        return Engine.from_checkpoint(self.checkpoint)
+
+    def load_template(self, engine: Any) -> np.ndarray | None:
+        """The ``--template`` file checked against ``engine`` ((V, 3) float32), or None.
+
+        Raises TemplateError (unreadable file, wrong vertex count, NaN)."""
+        if self.template is None:
+            return None
+        from memorytalker.media.face import load_template_file
+
+        return engine.check_template(load_template_file(self.template), name=str(self.template))
+
+
+def add_decode_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add ``--checkpoint --template --style-scale --slot K=W --generic`` to ``parser``."""
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="model checkpoint (.safetensors); default: the bundled one")
+    parser.add_argument("--template", type=Path, default=None,
+                        help="neutral template (.npy (V,3), .obj or .ply); default: the checkpoint's")
+    parser.add_argument("--style-scale", type=float, default=None,
+                        help="replace the predicted style scale")
+    parser.add_argument("--slot", action="append", default=[], metavar="K=W",
+                        help="replace the style weight of memory slot K by W (repeatable)")
+    parser.add_argument("--generic", action="store_true",
+                        help="generic (stage-1) motion memory, no stylisation")
+    return parser
+
+
+def parse_slot_weights(items: list[str] | tuple[str, ...]) -> tuple[tuple[int, float], ...]:
+    """``["3=0.5", "7=2"]`` -> ``((3, 0.5), (7, 2.0))`` sorted by slot; the last of a slot wins.
+
+    Raises MemoryTalkerError naming the item that is not ``K=W`` with an integer K >= 0 and
+    a finite W."""
+    weights: dict[int, float] = {}
+    for item in items:
+        k, sep, w = str(item).partition("=")
+        try:
+            slot, weight = int(k), float(w)
+        except ValueError:
+            slot, weight = -1, float("nan")
+        if not sep or slot < 0 or not np.isfinite(weight):
+            raise MemoryTalkerError(f"--slot {item!r}: expected K=W with a slot index K >= 0 "
+                                    f"and a finite weight W, e.g. --slot 3=0.5")
+        weights[slot] = weight
+    return tuple(sorted(weights.items()))
+
+
+def decode_options(args: argparse.Namespace) -> DecodeOptions:
+    """The :class:`DecodeOptions` of parsed arguments (see :func:`add_decode_arguments`)."""
+    scale = getattr(args, "style_scale", None)
+    if scale is not None and not np.isfinite(scale):
+        raise MemoryTalkerError(f"--style-scale {scale}: expected a finite number")
+    overrides = Overrides(style_scale=scale, slot_weights=parse_slot_weights(getattr(args, "slot", []) or []),
+                          generic=bool(getattr(args, "generic", False)))
+    return DecodeOptions(getattr(args, "checkpoint", None), getattr(args, "template", None), overrides)

@@ -1,0 +1,121 @@
+"""Where the studio's heavy work runs, and which result counts (Qt-free).
+
+A *runner* runs ``fn()`` somewhere and calls ``on_done(value)`` / ``on_error(exc)`` on the
+thread that owns the session: :class:`SyncRunner` at once (tests, scripts, benchmarks),
+:class:`ThreadRunner` in daemon threads, the GUI's ``app.runner.QtRunner`` on a thread pool
+with the callbacks delivered on the GUI thread.
+
+A :class:`LatestJob` is one kind of job (open a clip, decode with the overrides, ...) on a
+runner where the latest request wins: the callbacks of a job that was superseded (or
+dropped) never run, so a slow old job cannot overwrite a newer result. With ``coalesce=True``
+at most one job runs; requests made meanwhile collapse into the latest, started when the
+running one ends (a slider drag decodes its first and its last value, not every step).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, Callable, Protocol
+
+__all__ = ["Runner", "SyncRunner", "ThreadRunner", "LatestJob"]
+
+
+class Runner(Protocol):
+    """Runs ``fn()`` somewhere and calls ``on_done(value)`` or ``on_error(exc)`` on the
+    thread that owns the session (the GUI thread)."""
+
+    def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
+               on_error: Callable[[BaseException], None], label: str = "") -> None: ...
+
+
+class SyncRunner:
+    """Runs the job immediately in the caller's thread (tests, scripts, benchmarks)."""
+
+    def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
+               on_error: Callable[[BaseException], None], label: str = "") -> None:
+        try:
+            value = fn()
+        except BaseException as err:  # noqa: BLE001 - routed to the session's error handler
+            on_error(err)
+            return
+        on_done(value)
+
+
+class ThreadRunner:
+    """Runs jobs in daemon threads and hands the callbacks to ``deliver`` (default: call them
+    in the worker thread). A GUI toolkit passes its "call on the main thread" as ``deliver``."""
+
+    def __init__(self, deliver: Callable[[Callable[[], None]], None] | None = None) -> None:
+        self._deliver = deliver or (lambda f: f())
+
+    def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
+               on_error: Callable[[BaseException], None], label: str = "") -> None:
+        def work() -> None:
+            try:
+                value = fn()
+            except BaseException as err:  # noqa: BLE001
+                self._deliver(lambda e=err: on_error(e))
+                return
+            self._deliver(lambda: on_done(value))
+
+        threading.Thread(target=work, name=f"session-{label or 'job'}", daemon=True).start()
+
+
+class _Request:
+    __slots__ = ("fn", "on_done", "on_error", "on_settled", "label")
+
+    def __init__(self, fn, on_done, on_error, on_settled, label) -> None:
+        self.fn, self.on_done, self.on_error = fn, on_done, on_error
+        self.on_settled, self.label = on_settled, label
+
+
+class LatestJob:
+    """One kind of job on ``runner`` where the latest request wins (see the module docstring).
+
+    ``submit(fn, on_done, on_error, label=..., on_settled=...)``: ``on_done(value)`` or
+    ``on_error(exc)`` run only for the latest request; ``on_settled()`` runs for every request
+    that was started, when it ends (busy counters). :meth:`drop` makes every request made so
+    far stale (a new clip replaces the one they were for).
+    """
+
+    def __init__(self, runner: Runner, *, coalesce: bool = False) -> None:
+        self.runner = runner
+        self.coalesce = bool(coalesce)
+        self._latest: _Request | None = None
+        self._running = 0
+        self._queued: _Request | None = None
+
+    @property
+    def busy(self) -> bool:
+        """A job of this kind runs or waits to run."""
+        return self._running > 0 or self._queued is not None
+
+    def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
+               on_error: Callable[[BaseException], None], *, label: str = "",
+               on_settled: Callable[[], None] | None = None) -> None:
+        req = _Request(fn, on_done, on_error, on_settled, label)
+        self._latest = req
+        if self.coalesce and self._running:
+            self._queued = req          # replaces an older queued request, never started
+            return
+        self._start(req)
+
+    def drop(self) -> None:
+        """Results of the requests made so far are not wanted any more."""
+        self._latest = None
+        self._queued = None
+
+    def _start(self, req: _Request) -> None:
+        self._running += 1
+        self.runner.submit(req.fn, lambda value: self._finish(req, req.on_done, value),
+                           lambda err: self._finish(req, req.on_error, err), req.label)
+
+    def _finish(self, req: _Request, callback: Callable[[Any], None], arg: Any) -> None:
+        self._running -= 1
+        if req.on_settled is not None:
+            req.on_settled()
+        queued, self._queued = self._queued, None
+        if req is self._latest:
+            callback(arg)
+        if queued is not None:
+            self._start(queued)

@@ -1,0 +1,38 @@
+"""One clock for clips of frames (numpy only): which frame shows at a time, and the length
+policy of clips shown side by side.
+
+Frame ``k`` of a clip at ``fps`` covers ``[k / fps, (k + 1) / fps)``. Clips of different
+length on one clock run for the *longest*; a shorter clip holds its last frame after it ends,
+so no pane goes blank and nothing is cut short. The session, the comparison model and the
+side-by-side renderer all use these three functions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+__all__ = ["frame_at_time", "common_length", "held_frame"]
+
+_EPS = 1e-6   # a time computed as k / fps lands on frame k, not k - 1
+
+
+def frame_at_time(time_s: float, fps: float, n_frames: int | None = None) -> int:
+    """The frame shown at ``time_s`` seconds: ``floor(time_s * fps)``, clamped to
+    ``[0, n_frames - 1]`` when ``n_frames`` is given (unclamped, possibly negative, otherwise)."""
+    frame = int(math.floor(float(time_s) * float(fps) + _EPS))
+    return frame if n_frames is None else held_frame(frame, n_frames)
+
+
+def common_length(lengths: Iterable[int]) -> int:
+    """Frames of clips on one clock: the longest clip's (ValueError when there is none)."""
+    lengths = [int(n) for n in lengths]
+    if not lengths:
+        raise ValueError("no clips on the clock")
+    return max(1, max(lengths))
+
+
+def held_frame(frame: int, n_frames: int) -> int:
+    """The frame a clip of ``n_frames`` shows at clock frame ``frame``: clamped to
+    ``[0, n_frames - 1]`` (past its end it holds its last frame)."""
+    return min(max(0, int(frame)), max(0, int(n_frames) - 1))
