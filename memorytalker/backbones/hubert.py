@@ -23,7 +23,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from memorytalker.backbones.base import SAMPLE_RATE, ContentBackbone, run_chunked, sha256_file
+from memorytalker.backbones.base import ContentBackbone, run_chunked
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.files import sha256_file
 from memorytalker.errors import BackboneError
 from memorytalker.media.audio import normalise_waveform
 
@@ -287,6 +289,26 @@ class HubertBackbone(ContentBackbone):
             return self._chunked(arr, logits=True)
         with torch.inference_mode():
             return self._chunked(arr, logits=True)
+
+    def forward_train(self, wav_batch: "torch.Tensor", attention_mask: "torch.Tensor | None" = None) -> "torch.Tensor":
+        """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).
+
+        Items are zero-padded to N by the caller; ``attention_mask`` (B, N) is passed on only
+        for configs with ``feat_extract_norm == "layer"`` (transformers' advice for HuBERT).
+        The caller sets ``module.train()``/``eval()``; the CNN stays frozen either way.
+        """
+        torch = self._torch
+        x = torch.as_tensor(wav_batch, dtype=torch.float32)
+        if self.do_normalize:
+            x = (x - x.mean(dim=-1, keepdim=True)) / torch.sqrt(x.var(dim=-1, keepdim=True, unbiased=False) + 1e-7)
+        if x.shape[-1] < self.receptive:
+            x = torch.nn.functional.pad(x, (0, self.receptive - x.shape[-1]))
+        kwargs: dict[str, Any] = {}
+        if attention_mask is not None and getattr(self.encoder.config, "feat_extract_norm", "group") == "layer":
+            kwargs["attention_mask"] = attention_mask
+        want_all = self.layer is not None
+        out = self.encoder(x, output_hidden_states=want_all, return_dict=True, **kwargs)
+        return out.hidden_states[self.layer] if want_all else out.last_hidden_state
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()

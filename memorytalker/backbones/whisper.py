@@ -42,7 +42,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from memorytalker.backbones.base import SAMPLE_RATE, ContentBackbone, run_chunked, sha256_file
+from memorytalker.backbones.base import ContentBackbone, run_chunked
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.files import sha256_file
 from memorytalker.backbones.ct2_reader import CT2Model, read_ct2_model
 from memorytalker.errors import BackboneError
 
@@ -324,6 +326,16 @@ class WhisperTinyBackbone(ContentBackbone):
             return self._encode_mel(mel[None, :, 2 * s : 2 * e], clip_max)[0]
 
         return run_chunked(total, self.chunk_frames, self.overlap_frames, encode)
+
+    def forward_train(self, wav_batch: "torch.Tensor") -> "torch.Tensor":
+        """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).
+
+        Every item is zero-padded to the same N by the caller; N <= 30 s (no chunking).
+        """
+        mel = whisper_log_mel(wav_batch)
+        if (mel.shape[-1] + 1) // 2 > self.module.n_ctx:
+            raise ValueError("forward_train takes clips of at most 30 s; crop the batch")
+        return self._encode_mel(mel)
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()

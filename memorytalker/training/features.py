@@ -39,7 +39,8 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
     transformer that is trained), the compact one's float16.
     """
     from safetensors.torch import load_file, save_file
-    from tqdm import tqdm
+
+    from memorytalker.utils.progress import terminal_progress
 
     info = backbone.describe()
     k = cfg.frames_per_content
@@ -59,12 +60,15 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
             out[sid] = (stored[f"{sid}/hidden"].float(), stored[f"{sid}/mel"].float())
         else:
             todo.append(i)
-    for i in tqdm(todo, desc=f"features {dataset.split}", disable=not progress or not todo):
-        seq = dataset[i]
-        hidden, mel = compute_features(seq, backbone, cfg)
-        out[seq.id] = (hidden, mel)
-        fresh[f"{seq.id}/hidden"] = store(hidden)
-        fresh[f"{seq.id}/mel"] = store(mel)
+    with terminal_progress(progress and bool(todo), unit="clip") as bar:
+        bar.start(len(todo), f"features {dataset.split}")
+        for i in todo:
+            seq = dataset[i]
+            hidden, mel = compute_features(seq, backbone, cfg)
+            out[seq.id] = (hidden, mel)
+            fresh[f"{seq.id}/hidden"] = store(hidden)
+            fresh[f"{seq.id}/mel"] = store(mel)
+            bar.advance()
     if fresh:
         path.parent.mkdir(parents=True, exist_ok=True)
         merged = {**stored, **fresh}
