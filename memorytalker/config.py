@@ -74,6 +74,22 @@ def timing_for(kind: str) -> dict[str, float | int]:
             f"data.kind {kind!r} has no known frame rate; use one of {', '.join(DATASET_TIMING)}") from None
 
 
+def with_dataset_timing(model: dict, kind: str, where: str = "model") -> dict:
+    """``model`` (a config dict) with fps, period and frames_per_content from the dataset kind.
+
+    A value the config sets itself must agree with the kind: a BIWI run cannot silently use
+    VOCASET's period (MemoryTalkerError naming the field).
+    """
+    out = dict(model)
+    for key, value in timing_for(kind).items():
+        if key in out and float(out[key]) != float(value):
+            raise MemoryTalkerError(
+                f"{where}.{key} = {out[key]} contradicts data.kind {kind!r} ({key} {value:g}); "
+                "leave it out: it follows from the dataset")
+        out[key] = value
+    return out
+
+
 @dataclass
 class ModelConfig:
     """Every shape of the MemoryTalker network."""
@@ -131,10 +147,21 @@ class TrainConfig:
     weight_style: float = 0.01
     weight_phone: float = 1.0        # content-head phone cross-entropy (head="phone")
     triplet_margin: float = 1.0
-    grad_clip: float = 1.0
+    grad_clip: float = 1.0           # 0 = none (the release)
     checkpoint_every: int = 5        # epochs
     num_threads: int = 2
     max_train_utterances: int | None = None
+    lr_schedule: str = "cosine"      # "cosine" (to 5 % over the epochs) | "constant" (the release)
+    align: str = "auto"              # L_align: "auto" (this project's, see training.objectives) |
+                                     # "release" (KL(K_txt.detach() || V_m), summed over frames)
+    select: str = "best"             # checkpoint a stage hands on: "best" on validation | "last" (the release)
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("lr_schedule", ("cosine", "constant")), ("align", ("auto", "release")),
+                              ("select", ("best", "last"))):
+            if getattr(self, name) not in allowed:
+                raise MemoryTalkerError(f"stage{self.stage}.{name} {getattr(self, name)!r} is not one of "
+                                        f"{', '.join(allowed)}")
 
 
 def to_dict(cfg: Any) -> dict:

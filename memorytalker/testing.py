@@ -80,14 +80,19 @@ VOCASET_TINY_SPLIT = {
 }
 
 
-def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: float = 1.0,
-                           seed: int = 0) -> Path:
-    """A tiny VOCASET-layout corpus (FaceFormer format, 60 fps source) with real audio.
+BIWI_TINY_SPLIT = {"train": ("F2", "M3"), "val": ("F2", "M3"), "test": ("F2",)}
+BIWI_TINY_SENTENCES = {"train": (1, 2, 3), "val": (33,), "test": (37, 38)}
 
-    Writes ``wav/``, ``vertices_npy/`` ((T60, 3V) float32), ``templates.pkl`` and
-    ``lips.npy`` (lip vertex indices) under ``root``. The motion follows the audio's
-    loudness envelope, so a model can learn something from it. Train subjects have
-    sentences 1-3, val/test subjects sentences 21-22.
+
+def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: float = 1.0,
+                           seed: int = 0, kind: str = "vocaset") -> Path:
+    """A tiny VOCASET- or BIWI-layout corpus (FaceFormer format) with real audio.
+
+    Writes ``wav/``, ``vertices_npy/`` ((T, 3V) float32 at 60 fps for VOCASET, 25 fps for
+    BIWI), ``templates.pkl`` and ``lips.npy`` (lip vertex indices) under ``root``. The motion
+    follows the audio's loudness envelope, so a model can learn something from it. VOCASET:
+    train subjects have sentences 1-3, val/test subjects sentences 21-22; BIWI (``F2_e01``
+    names): train sentences 1-3, val 33, test 37-38 of the same subjects.
     """
     import pickle
 
@@ -99,22 +104,25 @@ def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: floa
     rng = np.random.default_rng(seed)
     templates = {}
     basis = rng.normal(0, 0.002, (n_vertices, 3)).astype(np.float32)
-    for split, subjects in VOCASET_TINY_SPLIT.items():
-        sentences = (1, 2, 3) if split == "train" else (21, 22)
+    biwi = kind == "biwi"
+    src_fps = 25 if biwi else 60
+    for split, subjects in (BIWI_TINY_SPLIT if biwi else VOCASET_TINY_SPLIT).items():
+        sentences = BIWI_TINY_SENTENCES[split] if biwi else ((1, 2, 3) if split == "train" else (21, 22))
         for s_i, subj in enumerate(subjects):
-            templates[subj] = rng.normal(0, 0.05, (n_vertices, 3)).astype(np.float32)
+            if subj not in templates:
+                templates[subj] = rng.normal(0, 0.05, (n_vertices, 3)).astype(np.float32)
             gain = 0.5 + 0.5 * s_i
             for sent in sentences:
                 sr = 16000
                 t = np.arange(int(seconds * sr)) / sr
                 env = 0.5 * (1 + np.sin(2 * np.pi * (1.5 + 0.3 * sent) * t))
                 wav = (gain * 0.3 * env * np.sin(2 * np.pi * (140 + 20 * sent) * t)).astype(np.float32)
-                name = f"{subj}_sentence{sent:02d}"
+                name = f"{subj}_e{sent:02d}" if biwi else f"{subj}_sentence{sent:02d}"
                 sf.write(root / "wav" / f"{name}.wav", wav, sr)
-                n60 = int(round(seconds * 60))
-                env60 = np.interp(np.arange(n60) / 60.0, t, env).astype(np.float32)
-                verts = templates[subj][None] + gain * env60[:, None, None] * basis[None]
-                np.save(root / "vertices_npy" / f"{name}.npy", verts.reshape(n60, -1))
+                n_src = int(round(seconds * src_fps))
+                env_src = np.interp(np.arange(n_src) / src_fps, t, env).astype(np.float32)
+                verts = templates[subj][None] + gain * env_src[:, None, None] * basis[None]
+                np.save(root / "vertices_npy" / f"{name}.npy", verts.reshape(n_src, -1))
     with open(root / "templates.pkl", "wb") as f:
         pickle.dump(templates, f)
     np.save(root / "lips.npy", np.arange(min(6, n_vertices)))

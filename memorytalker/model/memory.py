@@ -28,11 +28,15 @@ class MotionMemory(nn.Module):
         """(B, T, n) content logits -> (B, T, n) key address."""
         return torch.softmax(self.key_kappa * logits, dim=-1)
 
-    def value_address(self, motion_features: torch.Tensor) -> torch.Tensor:
-        """(B, T, c) motion-encoder features -> (B, T, n) value address (query detached)."""
+    def value_scores(self, motion_features: torch.Tensor) -> torch.Tensor:
+        """(B, T, c) motion-encoder features -> (B, T, n) ``kappa * cos(query, M)`` (query detached)."""
         query = F.normalize(motion_features.detach(), dim=-1)
         keys = F.normalize(self.memory, dim=-1)
-        return torch.softmax(self.kappa * query @ keys.t(), dim=-1)
+        return self.kappa * query @ keys.t()
+
+    def value_address(self, motion_features: torch.Tensor) -> torch.Tensor:
+        """(B, T, c) motion-encoder features -> (B, T, n) value address softmax(value_scores)."""
+        return torch.softmax(self.value_scores(motion_features), dim=-1)
 
     @staticmethod
     def recall(address: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:

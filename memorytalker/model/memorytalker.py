@@ -221,6 +221,23 @@ class MemoryTalker(nn.Module):
             start += step
         return out / norm[None, :, None]
 
+    def set_identity_style(self) -> None:
+        """Style weights exactly 1 for every clip: the generic memory, as a release stage-1 model
+        (which has no style encoder) computes it. f_s = 32 for every slot (``to_slots`` weights 0,
+        bias 32; sigmoid(32) is 1.0 in float32) and scale = sum_j f_s / (32 n) = 1."""
+        n = self.cfg.n_slots
+        with torch.no_grad():
+            self.style_encoder.to_slots.weight.zero_()
+            self.style_encoder.to_slots.bias.fill_(32.0)
+            self.scale_head.weight.fill_(1.0 / (32.0 * n))
+
+    def reset_style(self) -> None:
+        """Fresh PyTorch-default initialisation of the style encoder, scale head and projection."""
+        for part in (self.style_encoder, self.scale_head, self.style_projection):
+            for module in part.modules():
+                if hasattr(module, "reset_parameters"):
+                    module.reset_parameters()
+
     def encode_motion(self, offsets: torch.Tensor) -> torch.Tensor:
         """E_m: (B, T, V, 3) ground-truth offsets -> (B, T, c)."""
         return self.motion_encoder(offsets)

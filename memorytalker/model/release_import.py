@@ -215,21 +215,6 @@ def _period_of(pe, channels: int, expected: int, path: Path) -> int:
     return expected
 
 
-def _identity_style(model) -> None:
-    """Style weights exactly 1 for every clip: a stage-1 release model has no style encoder.
-
-    f_s = 32 for every slot (weights 0, bias 32: sigmoid(32) is 1.0 in float32) and
-    scale = sum_j f_s / (32 n) = 1, so the stylised memory is the memory itself.
-    """
-    import torch
-
-    n = model.cfg.n_slots
-    with torch.no_grad():
-        model.style_encoder.to_slots.weight.zero_()
-        model.style_encoder.to_slots.bias.fill_(32.0)
-        model.scale_head.weight.fill_(1.0 / (32.0 * n))
-
-
 def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = "auto",
                   hubert_config: dict | None = None, path: Path | None = None):
     """(MemoryTalker of variant "release" holding the weights, stage, n_vertices) from a state dict."""
@@ -334,7 +319,7 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     with torch.no_grad():
         model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True)
     if not has_style:
-        _identity_style(model)
+        model.set_identity_style()
     return model.eval(), found
 
 

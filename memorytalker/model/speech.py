@@ -145,7 +145,8 @@ def transformer(hubert, feats: torch.Tensor, padding_mask: torch.Tensor | None =
     """
     attention = None if padding_mask is None else (~padding_mask).long()
     hidden = hubert.feature_projection(feats)
-    hidden = hubert._mask_hidden_states(hidden, attention_mask=attention)
+    if hidden.shape[1] >= hubert.config.mask_time_length:  # transformers refuses shorter clips
+        hidden = hubert._mask_hidden_states(hidden, attention_mask=attention)
     th = hidden.shape[1]
     if window is None or th <= window or hubert.training or padding_mask is not None or hidden.shape[0] != 1:
         return hubert.encoder(hidden, attention_mask=attention).last_hidden_state

@@ -15,8 +15,9 @@ Losses (model.md, "Stage 1" / "Stage 2")
 - :func:`velocity_loss` L_vel   MSE of first temporal differences.
 - :func:`lip_loss`      L_lip   MSE on the lip vertices only (stage 2).
 - :func:`memory_loss`   L_mem   MSE(f_m.detach(), f_val): writes motion into the memory.
-- :func:`alignment_loss` L_align KL(V_m.detach() || K_txt): text keys learn to point where the
-  motion points.
+- :func:`alignment_loss` L_align KL(target.detach() || trained) between the text key address
+  and the motion value address (the objective picks the direction; the release: K_txt is the
+  target and the memory learns).
 - :func:`style_triplet_loss` L_style triplet margin loss with L2 distance (stage 2).
 - :func:`total_stage1_loss`, :func:`total_stage2_loss`: weighted sums for training loops,
   returning ``(total, {name: float})`` for logging.
@@ -220,17 +221,17 @@ def alignment_loss(
     *,
     key_logits: torch.Tensor | None = None,
     eps: float = 1e-8,
+    reduction: str = "mean",
 ) -> torch.Tensor:
-    """L_align: KL divergence from the (detached) motion value address to the text key address.
+    """L_align: KL divergence ``KL(target.detach() || trained)`` between two slot addresses.
 
     Per frame ``KL(v || k) = sum_s v_s * (log v_s - log k_s)`` over the ``n`` slots, with
-    ``v = value_address.detach()`` (V_m, where the motion points) and ``k`` the text key
-    address K_txt; the result is averaged over the valid frames. Only the key side receives
-    gradients: the text keys learn to point where the motion points.
-
-    Notation: model.md writes "L_align = KL(K_txt || V_m) (K_txt detached)", which contradicts
-    its own "text keys learn" and the release's intent; this implementation follows the intent
-    (target = detached V_m, trained = K_txt), i.e. ``torch.nn.functional.kl_div(log k, v)``.
+    ``v = value_address.detach()`` the target and ``k`` (``key_address`` / ``key_logits``) the
+    side that receives gradients; averaged over the valid frames (or see ``reduction``). The
+    argument names are historical: which address is the target is the caller's choice
+    (:mod:`memorytalker.training.objectives`). The release computes
+    ``KL(K_txt.detach() || V_m)``: the text key address is the target and the memory learns
+    (pass ``value_address=K_txt``, ``key_logits=kappa * cos``).
 
     Numerics: ``0 * log 0`` is taken as 0 on the value side (``xlogy``). On the key side give
     either ``key_address`` (probabilities; ``log`` is taken of ``clamp(k, eps)``) or, for exact
@@ -244,6 +245,10 @@ def alignment_loss(
         mask: optional ``(B, T)`` / ``(T,)`` bool.
         key_logits: same shape, ``kappa * logits``; alternative to ``key_address``.
         eps: clamp for ``log(key_address)``.
+        reduction: ``"mean"`` over the valid frames (this project's default), or
+            ``"batchmean"``: summed over the valid frames of each clip, mean over the batch
+            (``torch.nn.functional.kl_div(..., reduction="batchmean")`` on (B, T, n), as the
+            release computes its L_align; with batch 1 the sum over all frames).
 
     Returns:
         Scalar tensor (nats), >= 0, 0 iff the addresses agree on every valid frame.
@@ -261,6 +266,13 @@ def alignment_loss(
         log_k = torch.log(key.clamp(min=eps))
     v = value_address.detach()
     per_frame = (torch.special.xlogy(v, v) - v * log_k).sum(dim=-1)
+    if reduction == "batchmean":
+        if m is not None:
+            per_frame = per_frame * m.to(per_frame.dtype)
+        batch = per_frame.shape[0] if per_frame.dim() == 2 else 1
+        return per_frame.sum() / batch
+    if reduction != "mean":
+        raise ValueError(f"alignment_loss: reduction must be 'mean' or 'batchmean', got {reduction!r}")
     return _masked_frame_mean(per_frame, m)
 
 
@@ -331,6 +343,7 @@ def total_stage1_loss(
     teacher_pred: torch.Tensor | None = None,
     mask: torch.Tensor | None = None,
     weights: Mapping[str, float] | None = None,
+    align_reduction: str = "mean",
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Stage-1 objective: ``w_mse L_mse + w_vel L_vel + w_mem L_mem + w_align L_align``.
 
@@ -347,6 +360,7 @@ def total_stage1_loss(
         teacher_pred: optional vertices of the teacher-forced pass, shape of ``pred``.
         mask: optional ``(B, T)`` / ``(T,)`` bool.
         weights: optional ``{"mse", "vel", "mem", "align"}`` subset.
+        align_reduction: :func:`alignment_loss`'s ``reduction``.
 
     Returns:
         ``(total, parts)``: the scalar tensor to back-propagate and a dict of floats with keys
@@ -358,7 +372,8 @@ def total_stage1_loss(
         "mse": mse_loss(pred, gt, mask),
         "vel": velocity_loss(pred, gt, mask),
         "mem": memory_loss(motion_features, recalled_value, mask),
-        "align": alignment_loss(key_address, value_address, mask, key_logits=key_logits),
+        "align": alignment_loss(key_address, value_address, mask, key_logits=key_logits,
+                                reduction=align_reduction),
     }
     if teacher_pred is not None:
         parts_t["mse_tf"] = mse_loss(teacher_pred, gt, mask)

@@ -22,6 +22,13 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["PhoneHeadObjective", "Stage1Objective", "Stage2Objective"]
 
 
+def content_padding(batch: Batch, k: int) -> torch.Tensor | None:
+    """(B, T*k) True = padded content frame, or None for a batch without padding."""
+    if bool(batch.mask.all()):
+        return None
+    return (~batch.mask).repeat_interleave(k, dim=1)
+
+
 class PhoneHeadObjective(nn.Module):
     """Step 0: frame cross-entropy of the content head on phone labels."""
 
@@ -48,7 +55,7 @@ class Stage1Objective(nn.Module):
 
     def forward(self, batch: Batch):
         m = self.model
-        content = m.content(batch.hidden)
+        content = m.content(batch.hidden, content_padding(batch, m.cfg.frames_per_content))
         keep = None
         if m.cfg.text_dropout > 0:
             keep = (torch.rand(batch.hidden.shape[0], device=batch.hidden.device) >= m.cfg.text_dropout).float()
@@ -61,21 +68,28 @@ class Stage1Objective(nn.Module):
                 self.tc.weight_vel * losses.velocity_loss(pred, gt, batch.mask)
             return total, {"total": float(total)}
         f_m = m.encode_motion(gt)
-        value = m.memory.value_address(f_m)
+        scores = m.memory.value_scores(f_m)
+        value = torch.softmax(scores, dim=-1)
         f_val = m.memory.recall(value, m.memory.memory)
         teacher = None
         if m.cfg.teacher_forcing:
             teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
         frames = m.mesh_rate(content)
-        if m.cfg.head == "phone":
+        reduction = "mean"
+        if self.tc.align == "release":
+            # The release: KL(K_txt.detach() || V_m) with kl_div's "batchmean" (summed over
+            # frames and slots, mean over the batch): only the memory learns from it.
+            align = dict(value_address=frames.key_address, key_logits=scores)
+            reduction = "batchmean"
+        elif m.cfg.head == "phone":
             # The phone head is fixed (slot k = phone k): align the memory to it instead,
             # KL(K.detach() || V), so that slot k comes to hold the motion of phone k.
             align = dict(key_address=value, value_address=frames.key_address)
-        else:  # the release: text keys learn to point where the motion points
+        else:  # this project's motion head: text keys learn to point where the motion points
             align = dict(value_address=value, key_logits=m.memory.key_kappa * frames.logits)
         total, parts = losses.total_stage1_loss(
             pred, gt, motion_features=f_m, recalled_value=f_val, teacher_pred=teacher,
-            mask=batch.mask, weights=weights, **align)
+            mask=batch.mask, weights=weights, align_reduction=reduction, **align)
         return total, parts
 
 
@@ -91,7 +105,7 @@ class Stage2Objective(nn.Module):
         style = m.style(batch.mel, batch.mel_lengths)
         w = m.style_weights(style)
         with torch.no_grad():
-            content = m.content(batch.hidden)
+            content = m.content(batch.hidden, content_padding(batch, m.cfg.frames_per_content))
         pred = m.decode(content, w, padding_mask=~batch.mask).offsets
         proj = m.style_projection(style.features)
         a, p, n = proj[:n_triplets], proj[n_triplets:2 * n_triplets], proj[2 * n_triplets:3 * n_triplets]

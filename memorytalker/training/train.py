@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 
 from memorytalker.config import (ModelConfig, TrainConfig, load_json, model_config_from_dict,
-                                 train_config_from_dict, to_dict)
+                                 train_config_from_dict, to_dict, with_dataset_timing)
+from memorytalker.utils.device import add_device_argument, resolve_device
 from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
@@ -127,27 +128,29 @@ class Dist:
         return float(t.item()) / self.world
 
 
-def init_distributed() -> Dist:
+def init_distributed(device: str | None = None) -> Dist:
+    """Join the ``torchrun`` process group (NCCL when training on GPUs, gloo on CPU)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return Dist()
-    import torch
     import torch.distributed as dist
 
-    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    backend = "nccl" if resolve_device(device).type == "cuda" else "gloo"
     if not dist.is_initialized():
         dist.init_process_group(backend)
-    if backend == "nccl":
-        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     return Dist(dist.get_rank(), dist.get_world_size())
 
 
-def device_for(dist_info: Dist):
+def device_for(dist_info: Dist, device: str | None = None):
+    """This rank's device: ``cuda:LOCAL_RANK`` for ``--device cuda`` (or none given and a GPU
+    present), else the CPU."""
     import torch
 
-    if torch.cuda.is_available():
-        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-    return torch.device("cpu")
+    dev = resolve_device(device)
+    if dev.type == "cuda":
+        dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(dev)
+    return dev
 
 
 def seed_everything(seed: int) -> None:
@@ -304,9 +307,7 @@ def label_slots(model, clips: list[Clip], k: int, device, top: int = 2) -> list[
         for c in clips:
             if c.phones is None:
                 return None
-            key = model.content(c.hidden.to(device)[None]).key_address[0].cpu()
-            if k > 1:
-                key = key.reshape(-1, k, n).mean(1)
+            key = model.mesh_rate(model.content(c.hidden.to(device)[None])).key_address[0].cpu()
             t = min(key.shape[0], c.phones.shape[0])
             sums.index_add_(0, c.phones[:t], key[:t])
             counts += torch.bincount(c.phones[:t], minlength=len(PHONES)).float()
@@ -355,8 +356,12 @@ def _load_state(out: Path):
 
 
 def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, resume: bool = False,
-                progress: bool = True) -> Path:
-    """Train one stage; returns the path of the best checkpoint (rank 0)."""
+                progress: bool = True, device: str | None = None) -> Path:
+    """Train one stage; returns the path of the checkpoint it hands on (``stageN.select``:
+    best on validation, or the last epoch's as the release uses), on rank 0.
+
+    ``device``: "cpu" | "cuda" | None (a GPU when there is one).
+    """
     import torch
 
     from memorytalker.backbones import load_backbone
@@ -366,11 +371,11 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     from memorytalker.data.phones import PHONES
     from memorytalker.model import MemoryTalker
 
-    dist_info = init_distributed()
+    dist_info = init_distributed(device)
     tc = run.stage1 if stage == 1 else run.stage2
     torch.set_num_threads(max(1, tc.num_threads))
     seed_everything(tc.seed + dist_info.rank)
-    device = device_for(dist_info)
+    device = device_for(dist_info, device)
     out = Path(run.out) / f"stage{stage}"
     if dist_info.main:
         out.mkdir(parents=True, exist_ok=True)
@@ -383,9 +388,20 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
 
     # -- model ---------------------------------------------------------------------------
     if stage == 1:
-        mcfg = dict(run.model)
+        mcfg = with_dataset_timing(run.model, train_ds.kind)
         bb_cfg = BackboneConfig(**mcfg.pop("backbone", {}))
+        release = mcfg.get("variant", "compact") == "release"
+        if bb_cfg.finetune and not release:
+            raise MemoryTalkerError(
+                "model.backbone.finetune needs the HuBERT inside the model (model.variant = 'release'); "
+                "the compact variant reads the backbone's cached features")
         backbone = load_backbone(bb_cfg)
+        if release:  # the HuBERT becomes part of the model; its config goes into the checkpoint
+            from memorytalker.model.speech import clean_hubert_config
+
+            if bb_cfg.name != "hubert":
+                raise MemoryTalkerError("model.variant 'release' needs backbone.name = 'hubert'")
+            bb_cfg.hubert = clean_hubert_config(backbone.encoder.config.to_dict())
         first = train_ds[0]
         head = mcfg.get("head", "phone")
         if head == "phone":
@@ -398,17 +414,21 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         cfg = model_config_from_dict({**mcfg, "n_vertices": first.vertices.shape[1],
                                       "backbone": to_dict(bb_cfg)}, "model")
         model = MemoryTalker(cfg)
-        _init_style_near_identity(model)  # a stage-1 checkpoint then decodes with w_s ~= 1
+        if release:
+            _load_pretrained_hubert(model, backbone)
+            backbone = _model_frontend(model)
+            model.set_identity_style()  # the release's stage 1 has no style: w_s = 1 exactly
+        else:
+            _init_style_near_identity(model)  # a stage-1 checkpoint then decodes with w_s ~= 1
         template, triangles = _asset_for(train_ds, first)
     else:
         if init is None:
-            init = Path(run.out) / "stage1" / "best.safetensors"
+            init = Path(run.out) / "stage1" / f"{run.stage1.select}.safetensors"
         ckpt = load_checkpoint(init)
         model = build_model(ckpt).train()
         cfg = ckpt.config
-        backbone = load_backbone(cfg.backbone)
+        backbone = _model_frontend(model) if model.hubert is not None else load_backbone(cfg.backbone)
         template, triangles = ckpt.template, ckpt.triangles
-    model.to(device)
     k = cfg.frames_per_content
     cache = Path(run.cache_dir) if run.cache_dir else Path(run.data_root) / "cache"
     if dist_info.main:
@@ -418,6 +438,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     if not dist_info.main:
         train_clips = load_clips(train_ds, backbone, cache, cfg, False)
         val_clips = load_clips(val_ds, backbone, cache, cfg, False)
+    model.to(device)  # after the features: the release variant's come from the model's own CNN
     lip_indices = train_ds.require_lip_indices()
 
     from memorytalker.training.objectives import PhoneHeadObjective, Stage1Objective, Stage2Objective
@@ -457,18 +478,27 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         trainable = [model.text_proj, model.memory, model.motion_encoder, model.fuse, model.decoder]
         if cfg.head == "motion":
             trainable.append(model.content_head)
+        if model.hubert is not None and cfg.backbone.finetune:
+            trainable.append(model.hubert)  # the transformer; the CNN is frozen below
         objective = Stage1Objective(model, tc)
     else:
         trainable = [model.style_encoder, model.scale_head, model.style_projection]
         if not resume:
-            _init_style_near_identity(model)
+            if cfg.variant == "release":
+                model.reset_style()  # the release trains its style encoder from scratch
+            else:
+                _init_style_near_identity(model)
         objective = Stage2Objective(model, tc, lip_indices)
     for mod in trainable:
         mod.requires_grad_(True)
+    if model.hubert is not None:
+        model.hubert.feature_extractor.requires_grad_(False)
     objective = _wrap(objective, dist_info)
     optimizer = _make_optimizer(model.parameters(), tc)
-    # cosine decay to 5% of the learning rate over the stage's epochs (set per epoch)
-    lr_at = lambda e: tc.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * e / max(tc.epochs, 1))))  # noqa: E731
+    if tc.lr_schedule == "constant":  # the release: Adam at one learning rate throughout
+        lr_at = lambda e: tc.lr  # noqa: E731
+    else:  # cosine decay to 5% of the learning rate over the stage's epochs (set per epoch)
+        lr_at = lambda e: tc.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * e / max(tc.epochs, 1))))  # noqa: E731
     start_epoch, best = 0, math.inf
     if resume:
         state = _load_state(out)
@@ -539,10 +569,11 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         dist_info.barrier()
         bar.advance()
     bar.close()
+    chosen = out / f"{tc.select}.safetensors"
     if dist_info.main:
-        log.info("stage %d done in %.1f s; best val_mse %.3g -> %s", stage,
-                 time.perf_counter() - t_start, best, out / "best.safetensors")
-    return out / "best.safetensors"
+        log.info("stage %d done in %.1f s; best val_mse %.3g; hands on %s", stage,
+                 time.perf_counter() - t_start, best, chosen)
+    return chosen
 
 
 class _Subset:
@@ -602,6 +633,25 @@ def _init_style_near_identity(model) -> None:
         model.scale_head.weight.fill_(1.0 / (n * 2.0 * float(torch.sigmoid(torch.tensor(2.0)))))
 
 
+def _load_pretrained_hubert(model, backbone) -> None:
+    """Copy the pretrained HuBERT (a loaded HubertBackbone) into a release-variant model; its
+    CTC head too when it has one of the model's slot count (``hubert-base-ls960`` has none:
+    the head then starts random, as in the release)."""
+    import torch
+
+    model.hubert.load_state_dict(backbone.encoder.state_dict())
+    head = getattr(backbone.module, "lm_head", None)
+    if head is not None and tuple(head.weight.shape) == tuple(model.content_head.weight.shape):
+        with torch.no_grad():
+            model.content_head.load_state_dict(head.state_dict())
+
+
+def _model_frontend(model):
+    from memorytalker.model.speech import HubertFrontEnd
+
+    return HubertFrontEnd(model.hubert)
+
+
 def _asset_for(dataset, first):
     """Template + triangles to store in the checkpoint (the face asset's for the synthetic corpus)."""
     tri = getattr(dataset, "triangles", None)
@@ -625,13 +675,14 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stage", type=int, choices=(1, 2), required=True)
     p.add_argument("--config", type=Path, help="run config JSON (see configs/default.json)")
     p.add_argument("--resume", action="store_true", help="continue from out/stageN/state.pt")
-    p.add_argument("--init", type=Path, help="stage 2: the stage-1 checkpoint (default out/stage1/best)")
+    p.add_argument("--init", type=Path, help="stage 2: the stage-1 checkpoint (default out/stage1/<stage1.select>)")
     p.add_argument("--data", help="override data.root")
     p.add_argument("--out", help="override the output folder")
     p.add_argument("--epochs", type=int, help="override stageN.epochs")
     p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
                    help='override any config key, e.g. --set model.no_memory=true')
     p.add_argument("--no-progress", action="store_true")
+    add_device_argument(p)
 
 
 def run_train(args) -> int:
@@ -649,7 +700,9 @@ def run_train(args) -> int:
         except json.JSONDecodeError:
             overrides[key] = value
     run = load_run_config(args.config, overrides)
-    best = train_stage(run, args.stage, init=args.init, resume=args.resume, progress=not args.no_progress)
-    if init_distributed().main:
+    resolve_device(args.device)  # a clear error before any data is read
+    best = train_stage(run, args.stage, init=args.init, resume=args.resume, progress=not args.no_progress,
+                       device=args.device)
+    if init_distributed(args.device).main:
         print(best)
     return 0
