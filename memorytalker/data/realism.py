@@ -29,7 +29,8 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from .phones import fill_silence
-from .speech import SAMPLE_RATE, active_rms
+from memorytalker.media.audio import SAMPLE_RATE
+from .speech import active_rms
 
 NOISE_KINDS = ("white", "pink", "brown", "hum", "babble")
 CODECS: dict[str, tuple[list[str], str, int]] = {

@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.media.audio import SAMPLE_RATE
 from .phones import PHONES
 from .sentences import EVAL_SENTENCES, SENTENCES, TRAIN_SENTENCES
 from .speech import VoiceSpec, synthesize_many
@@ -75,7 +76,6 @@ log = logging.getLogger(__name__)
 FORMAT = "memorytalker-synth"
 VERSION = 2
 FPS = 30
-SAMPLE_RATE = 16000
 DEFAULT_SPEAKERS = 105
 SENTENCES_PER_TRAIN_SPEAKER = 9
 AMP_LO, AMP_HI = 55.0, 175.0
@@ -305,15 +305,16 @@ def _worker_init() -> None:
 
 
 def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
-    from tqdm import tqdm
+    from memorytalker.utils.progress import terminal_progress
 
-    bar = tqdm(total=len(items), desc=desc, unit="speaker", disable=not progress, leave=False)
+    bar = terminal_progress(progress, unit="speaker", leave=False)
+    bar.start(len(items), desc)
     try:
         if workers <= 1 or len(items) <= 1:
             out = []
             for it in items:
                 out.append(fn(it))
-                bar.update()
+                bar.advance()
             return out
         import multiprocessing as mp
 
@@ -322,7 +323,7 @@ def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
             out = []
             for res in pool.imap(fn, items, chunksize=1):
                 out.append(res)
-                bar.update()
+                bar.advance()
             return out
     finally:
         bar.close()
@@ -383,7 +384,7 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
         seed: fixes every random choice (knobs, styles' random part, identities, realism).
         faceformer: also write ``vertices_npy/<id>.npy`` (T, 3V) float32 (FaceFormer layout).
         workers: processes (the result does not depend on it).
-        progress: show a tqdm bar.
+        progress: show progress in the terminal.
         sentences: restrict to these sentence numbers (default: all).
         face_path: face asset npz (default: the bundled ``assets/face/head.npz``).
         per_speaker: sentences per training speaker (a rotating window over 1-60).

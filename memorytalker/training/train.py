@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 
 from memorytalker.config import (ModelConfig, TrainConfig, load_json, model_config_from_dict,
-                                 train_config_from_dict, to_dict)
+                                 train_config_from_dict, to_dict, with_dataset_timing)
+from memorytalker.utils.device import add_device_argument, resolve_device
 from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
@@ -58,7 +59,26 @@ class RunConfig:
     cache_dir: str | None
 
 
+_RUN_KEYS = {"": {"data", "out", "model", "phone_head", "stage1", "stage2"},
+             "data": {"root", "kind", "lip_indices", "upper_face_indices", "cache_dir"},
+             "phone_head": {"epochs", "lr"}}
+
+
+def _check_keys(section: Any, where: str, known: set[str]) -> dict:
+    """``section`` as a dict; MemoryTalkerError for a non-object or an unknown key (a typo)."""
+    if not isinstance(section, dict):
+        raise MemoryTalkerError(f"{where}: expected a JSON object, got {type(section).__name__}")
+    unknown = sorted(set(section) - known)
+    if unknown:
+        raise MemoryTalkerError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    return section
+
+
 def load_run_config(path: str | Path | None, overrides: dict | None = None) -> RunConfig:
+    """The run configuration from a JSON file plus dotted ``overrides`` ({"stage1.epochs": 3}).
+
+    Unknown keys are an error (as in :mod:`memorytalker.config`): a typo never passes silently.
+    """
     raw = load_json(path) if path else {}
     for k, v in (overrides or {}).items():  # dotted keys: "stage1.epochs": 3
         node = raw
@@ -66,8 +86,10 @@ def load_run_config(path: str | Path | None, overrides: dict | None = None) -> R
         for p in parents:
             node = node.setdefault(p, {})
         node[leaf] = v
-    data = raw.get("data", {})
-    head = raw.get("phone_head", {})
+    where = str(path) if path else "run config"
+    _check_keys(raw, where, _RUN_KEYS[""])
+    data = _check_keys(raw.get("data", {}), f"{where}: data", _RUN_KEYS["data"])
+    head = _check_keys(raw.get("phone_head", {}), f"{where}: phone_head", _RUN_KEYS["phone_head"])
     return RunConfig(
         data_root=data.get("root", "data/synth"), data_kind=data.get("kind", "auto"),
         lip_indices=data.get("lip_indices"), upper_face_indices=data.get("upper_face_indices"),
@@ -106,27 +128,29 @@ class Dist:
         return float(t.item()) / self.world
 
 
-def init_distributed() -> Dist:
+def init_distributed(device: str | None = None) -> Dist:
+    """Join the ``torchrun`` process group (NCCL when training on GPUs, gloo on CPU)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return Dist()
-    import torch
     import torch.distributed as dist
 
-    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    backend = "nccl" if resolve_device(device).type == "cuda" else "gloo"
     if not dist.is_initialized():
         dist.init_process_group(backend)
-    if backend == "nccl":
-        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     return Dist(dist.get_rank(), dist.get_world_size())
 
 
-def device_for(dist_info: Dist):
+def device_for(dist_info: Dist, device: str | None = None):
+    """This rank's device: ``cuda:LOCAL_RANK`` for ``--device cuda`` (or none given and a GPU
+    present), else the CPU."""
     import torch
 
-    if torch.cuda.is_available():
-        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-    return torch.device("cpu")
+    dev = resolve_device(device)
+    if dev.type == "cuda":
+        dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(dev)
+    return dev
 
 
 def seed_everything(seed: int) -> None:
@@ -151,12 +175,12 @@ class Clip:
     style: dict | None
 
 
-def load_clips(dataset, backbone, cache_dir: Path, frames_per_content: int, progress: bool) -> list[Clip]:
+def load_clips(dataset, backbone, cache_dir: Path, cfg: ModelConfig, progress: bool) -> list[Clip]:
     import torch
 
     from memorytalker.training.features import load_or_compute
 
-    feats = load_or_compute(dataset, backbone, cache_dir, frames_per_content, progress)
+    feats = load_or_compute(dataset, backbone, cache_dir, cfg, progress)
     clips = []
     for i in range(len(dataset)):
         seq = dataset[i]
@@ -223,113 +247,17 @@ def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffl
     return chunks[dist_info.rank::dist_info.world][:steps] if dist_info.world > 1 else chunks
 
 
-def _index_tensor(indices):
-    """(K,) int64 tensor of vertex indices, copied: the face asset's arrays are read-only and
-    ``torch.as_tensor`` on them warns "The given NumPy array is not writable" (every run)."""
-    import torch
-
-    return torch.tensor(np.array(indices, dtype=np.int64))
-
-
-# ----------------------------------------------------------------------------------------
-# objectives as modules (so DistributedDataParallel wraps one forward)
-def _torch_modules():
-    import torch
-    from torch import nn
-
-    from memorytalker.training import losses
-
-    class PhoneHeadObjective(nn.Module):
-        """Step 0: frame cross-entropy of the content head on phone labels."""
-
-        def __init__(self, model):
-            super().__init__()
-            self.model = model
-
-        def forward(self, batch: Batch):
-            logits = self.model.content_head(batch.hidden)
-            k = self.model.cfg.frames_per_content
-            if k > 1:
-                logits = logits.reshape(logits.shape[0], -1, k, logits.shape[-1]).mean(2)
-            loss = torch.nn.functional.cross_entropy(logits.transpose(1, 2), batch.phones, ignore_index=-100)
-            valid = batch.phones != -100
-            acc = ((logits.argmax(-1) == batch.phones) & valid).sum().float() / valid.sum().clamp(min=1)
-            return loss, {"phone_ce": float(loss.detach()), "phone_acc": float(acc)}
-
-    class Stage1Objective(nn.Module):
-        def __init__(self, model, tc: TrainConfig):
-            super().__init__()
-            self.model = model
-            self.tc = tc
-
-        def forward(self, batch: Batch):
-            m = self.model
-            content = m.content(batch.hidden)
-            keep = None
-            if m.cfg.text_dropout > 0:
-                keep = (torch.rand(batch.hidden.shape[0], device=batch.hidden.device) >= m.cfg.text_dropout).float()
-            out = m.decode(content, None, padding_mask=~batch.mask, text_keep=keep)
-            pred, gt = out.offsets, batch.offsets
-            weights = {"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
-                       "mem": self.tc.weight_mem, "align": self.tc.weight_align}
-            if m.cfg.no_memory:
-                total = self.tc.weight_mse * losses.mse_loss(pred, gt, batch.mask) + \
-                    self.tc.weight_vel * losses.velocity_loss(pred, gt, batch.mask)
-                return total, {"total": float(total)}
-            f_m = m.encode_motion(gt)
-            value = m.memory.value_address(f_m)
-            f_val = m.memory.recall(value, m.memory.memory)
-            teacher = None
-            if m.cfg.teacher_forcing:
-                teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
-            frames = content.at_mesh_rate(m.cfg.frames_per_content)
-            if m.cfg.head == "phone":
-                # The phone head is fixed (slot k = phone k): align the memory to it instead,
-                # KL(K.detach() || V), so that slot k comes to hold the motion of phone k.
-                align = dict(key_address=value, value_address=frames.key_address)
-            else:  # the release: text keys learn to point where the motion points
-                align = dict(value_address=value, key_logits=m.memory.key_kappa * frames.logits)
-            total, parts = losses.total_stage1_loss(
-                pred, gt, motion_features=f_m, recalled_value=f_val, teacher_pred=teacher,
-                mask=batch.mask, weights=weights, **align)
-            return total, parts
-
-    class Stage2Objective(nn.Module):
-        def __init__(self, model, tc: TrainConfig, lip_indices):
-            super().__init__()
-            self.model = model
-            self.tc = tc
-            self.register_buffer("lips", _index_tensor(lip_indices))
-
-        def forward(self, batch: Batch, n_triplets: int):
-            m = self.model
-            style = m.style(batch.mel, batch.mel_lengths)
-            w = m.style_weights(style)
-            with torch.no_grad():
-                content = m.content(batch.hidden)
-            pred = m.decode(content, w, padding_mask=~batch.mask).offsets
-            proj = m.style_projection(style.features)
-            a, p, n = proj[:n_triplets], proj[n_triplets:2 * n_triplets], proj[2 * n_triplets:3 * n_triplets]
-            total, parts = losses.total_stage2_loss(
-                pred, batch.offsets, lip_indices=self.lips, style_triplet=(a, p, n),
-                margin=self.tc.triplet_margin, mask=batch.mask,
-                weights={"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
-                         "lip": self.tc.weight_lip, "style": self.tc.weight_style})
-            parts["scale"] = float(style.scale.detach().mean())
-            return total, parts
-
-    return PhoneHeadObjective, Stage1Objective, Stage2Objective
-
-
 # ----------------------------------------------------------------------------------------
 # evaluation used for model selection
 def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) -> dict[str, float]:
     """Validation figures: vertex MSE (m^2) and LVE (m^2) of the stage's inference path."""
     import torch
 
+    from memorytalker.training.objectives import index_tensor
+
     model.eval()
     sq, lve, frames = 0.0, 0.0, 0
-    lips = _index_tensor(lip_indices)
+    lips = index_tensor(lip_indices)
     with torch.no_grad():
         for c in clips:
             b = collate([c], k, device)
@@ -381,9 +309,7 @@ def label_slots(model, clips: list[Clip], k: int, device, top: int = 2) -> list[
         for c in clips:
             if c.phones is None:
                 return None
-            key = model.content(c.hidden.to(device)[None]).key_address[0].cpu()
-            if k > 1:
-                key = key.reshape(-1, k, n).mean(1)
+            key = model.mesh_rate(model.content(c.hidden.to(device)[None])).key_address[0].cpu()
             t = min(key.shape[0], c.phones.shape[0])
             sums.index_add_(0, c.phones[:t], key[:t])
             counts += torch.bincount(c.phones[:t], minlength=len(PHONES)).float()
@@ -432,25 +358,29 @@ def _load_state(out: Path):
 
 
 def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, resume: bool = False,
-                progress: bool = True) -> Path:
-    """Train one stage; returns the path of the best checkpoint (rank 0)."""
+                progress: bool = True, device: str | None = None) -> Path:
+    """Train one stage; returns the path of the checkpoint it hands on (``stageN.select``:
+    best on validation, or the last epoch's as the release uses), on rank 0.
+
+    ``device``: "cpu" | "cuda" | None (a GPU when there is one).
+    """
     import torch
-    from tqdm import tqdm
 
     from memorytalker.backbones import load_backbone
+    from memorytalker.utils.progress import terminal_progress
     from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
     from memorytalker.config import BackboneConfig
     from memorytalker.data.phones import PHONES
     from memorytalker.model import MemoryTalker
 
-    dist_info = init_distributed()
+    dist_info = init_distributed(device)
     tc = run.stage1 if stage == 1 else run.stage2
     torch.set_num_threads(max(1, tc.num_threads))
     # vertex losses in metres make tiny gradients and Adam moments: denormal floats are
     # ~100x slower on CPUs, so flush them to zero (a negligible change at float32 precision)
     torch.set_flush_denormal(True)
     seed_everything(tc.seed + dist_info.rank)
-    device = device_for(dist_info)
+    device = device_for(dist_info, device)
     out = Path(run.out) / f"stage{stage}"
     if dist_info.main:
         out.mkdir(parents=True, exist_ok=True)
@@ -463,9 +393,20 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
 
     # -- model ---------------------------------------------------------------------------
     if stage == 1:
-        mcfg = dict(run.model)
+        mcfg = with_dataset_timing(run.model, train_ds.kind)
         bb_cfg = BackboneConfig(**mcfg.pop("backbone", {}))
+        release = mcfg.get("variant", "compact") == "release"
+        if bb_cfg.finetune and not release:
+            raise MemoryTalkerError(
+                "model.backbone.finetune needs the HuBERT inside the model (model.variant = 'release'); "
+                "the compact variant reads the backbone's cached features")
         backbone = load_backbone(bb_cfg)
+        if release:  # the HuBERT becomes part of the model; its config goes into the checkpoint
+            from memorytalker.model.speech import clean_hubert_config
+
+            if bb_cfg.name != "hubert":
+                raise MemoryTalkerError("model.variant 'release' needs backbone.name = 'hubert'")
+            bb_cfg.hubert = clean_hubert_config(backbone.encoder.config.to_dict())
         first = train_ds[0]
         head = mcfg.get("head", "phone")
         if head == "phone":
@@ -478,29 +419,35 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         cfg = model_config_from_dict({**mcfg, "n_vertices": first.vertices.shape[1],
                                       "backbone": to_dict(bb_cfg)}, "model")
         model = MemoryTalker(cfg)
-        _init_style_near_identity(model)  # a stage-1 checkpoint then decodes with w_s ~= 1
+        if release:
+            _load_pretrained_hubert(model, backbone)
+            backbone = _model_frontend(model)
+            model.set_identity_style()  # the release's stage 1 has no style: w_s = 1 exactly
+        else:
+            _init_style_near_identity(model)  # a stage-1 checkpoint then decodes with w_s ~= 1
         template, triangles = _asset_for(train_ds, first)
     else:
         if init is None:
-            init = Path(run.out) / "stage1" / "best.safetensors"
+            init = Path(run.out) / "stage1" / f"{run.stage1.select}.safetensors"
         ckpt = load_checkpoint(init)
         model = build_model(ckpt).train()
         cfg = ckpt.config
-        backbone = load_backbone(cfg.backbone)
+        backbone = _model_frontend(model) if model.hubert is not None else load_backbone(cfg.backbone)
         template, triangles = ckpt.template, ckpt.triangles
-    model.to(device)
     k = cfg.frames_per_content
     cache = Path(run.cache_dir) if run.cache_dir else Path(run.data_root) / "cache"
     if dist_info.main:
-        train_clips = load_clips(train_ds, backbone, cache, k, progress)
-        val_clips = load_clips(val_ds, backbone, cache, k, progress)
+        train_clips = load_clips(train_ds, backbone, cache, cfg, progress)
+        val_clips = load_clips(val_ds, backbone, cache, cfg, progress)
     dist_info.barrier()
     if not dist_info.main:
-        train_clips = load_clips(train_ds, backbone, cache, k, False)
-        val_clips = load_clips(val_ds, backbone, cache, k, False)
+        train_clips = load_clips(train_ds, backbone, cache, cfg, False)
+        val_clips = load_clips(val_ds, backbone, cache, cfg, False)
+    model.to(device)  # after the features: the release variant's come from the model's own CNN
     lip_indices = train_ds.require_lip_indices()
 
-    PhoneHeadObjective, Stage1Objective, Stage2Objective = _torch_modules()
+    from memorytalker.training.objectives import PhoneHeadObjective, Stage1Objective, Stage2Objective
+
     info: dict[str, Any] = {"stage": stage, "data": str(run.data_root), "seed": tc.seed,
                             "train_config": to_dict(tc), "backbone": backbone.describe(),
                             "world_size": dist_info.world}
@@ -514,14 +461,16 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         obj = _wrap(PhoneHeadObjective(model), dist_info)
         opt = torch.optim.Adam(model.content_head.parameters(), lr=run.head_lr)
         rng = random.Random(tc.seed)
-        bar = tqdm(range(run.head_epochs), desc="phone head", disable=not (progress and dist_info.main))
-        for epoch in bar:
-            for idx in batches(len(train_clips), max(tc.batch_size, 16), rng, dist_info):
-                loss, parts = obj(collate([train_clips[i] for i in idx], k, device))
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-            bar.set_postfix(ce=f"{parts['phone_ce']:.3f}", acc=f"{parts['phone_acc']:.3f}")
+        with terminal_progress(progress and dist_info.main, unit="epoch") as bar:
+            bar.start(run.head_epochs, "phone head")
+            for epoch in range(run.head_epochs):
+                for idx in batches(len(train_clips), max(tc.batch_size, 16), rng, dist_info):
+                    loss, parts = obj(collate([train_clips[i] for i in idx], k, device))
+                    opt.zero_grad()
+                    loss.backward()
+                    opt.step()
+                bar.advance()
+                bar.note(f"ce={parts['phone_ce']:.3f}, acc={parts['phone_acc']:.3f}")
         info["phone_head"] = {"epochs": run.head_epochs, "seconds": time.perf_counter() - t0,
                               "train_frame_accuracy": phone_accuracy(model, train_clips, k, device),
                               "val_frame_accuracy": phone_accuracy(model, val_clips, k, device)}
@@ -534,18 +483,27 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         trainable = [model.text_proj, model.memory, model.motion_encoder, model.fuse, model.decoder]
         if cfg.head == "motion":
             trainable.append(model.content_head)
+        if model.hubert is not None and cfg.backbone.finetune:
+            trainable.append(model.hubert)  # the transformer; the CNN is frozen below
         objective = Stage1Objective(model, tc)
     else:
         trainable = [model.style_encoder, model.scale_head, model.style_projection]
         if not resume:
-            _init_style_near_identity(model)
+            if cfg.variant == "release":
+                model.reset_style()  # the release trains its style encoder from scratch
+            else:
+                _init_style_near_identity(model)
         objective = Stage2Objective(model, tc, lip_indices)
     for mod in trainable:
         mod.requires_grad_(True)
+    if model.hubert is not None:
+        model.hubert.feature_extractor.requires_grad_(False)
     objective = _wrap(objective, dist_info)
     optimizer = _make_optimizer(model.parameters(), tc)
-    # cosine decay to 5% of the learning rate over the stage's epochs (set per epoch)
-    lr_at = lambda e: tc.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * e / max(tc.epochs, 1))))  # noqa: E731
+    if tc.lr_schedule == "constant":  # the release: Adam at one learning rate throughout
+        lr_at = lambda e: tc.lr  # noqa: E731
+    else:  # cosine decay to 5% of the learning rate over the stage's epochs (set per epoch)
+        lr_at = lambda e: tc.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * e / max(tc.epochs, 1))))  # noqa: E731
     start_epoch, best = 0, math.inf
     if resume:
         state = _load_state(out)
@@ -561,8 +519,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     rng = random.Random(tc.seed + 1000 * start_epoch)
     lengths = [c.offsets.shape[0] for c in train_clips]
     log_path = out / "log.jsonl"
-    bar = tqdm(range(start_epoch, tc.epochs), desc=f"stage {stage}", disable=not (progress and dist_info.main))
-    for epoch in bar:
+    bar = terminal_progress(progress and dist_info.main, unit="epoch")
+    bar.start(tc.epochs - start_epoch, f"stage {stage}")
+    for epoch in range(start_epoch, tc.epochs):
         t_epoch = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = lr_at(epoch)
@@ -610,13 +569,16 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
                 _save_state(out, optimizer, epoch, best, model)
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
-            bar.set_postfix(loss=f"{record.get('total', 0):.2e}", val=f"{record['val_mse']:.2e}")
+            bar.note(f"loss={record.get('total', 0):.2e}, val={record['val_mse']:.2e}")
             log.info("stage %d epoch %d: %s", stage, epoch, record)
         dist_info.barrier()
+        bar.advance()
+    bar.close()
+    chosen = out / f"{tc.select}.safetensors"
     if dist_info.main:
-        log.info("stage %d done in %.1f s; best val_mse %.3g -> %s", stage,
-                 time.perf_counter() - t_start, best, out / "best.safetensors")
-    return out / "best.safetensors"
+        log.info("stage %d done in %.1f s; best val_mse %.3g; hands on %s", stage,
+                 time.perf_counter() - t_start, best, chosen)
+    return chosen
 
 
 class _Subset:
@@ -676,6 +638,25 @@ def _init_style_near_identity(model) -> None:
         model.scale_head.weight.fill_(1.0 / (n * 2.0 * float(torch.sigmoid(torch.tensor(2.0)))))
 
 
+def _load_pretrained_hubert(model, backbone) -> None:
+    """Copy the pretrained HuBERT (a loaded HubertBackbone) into a release-variant model; its
+    CTC head too when it has one of the model's slot count (``hubert-base-ls960`` has none:
+    the head then starts random, as in the release)."""
+    import torch
+
+    model.hubert.load_state_dict(backbone.encoder.state_dict())
+    head = getattr(backbone.module, "lm_head", None)
+    if head is not None and tuple(head.weight.shape) == tuple(model.content_head.weight.shape):
+        with torch.no_grad():
+            model.content_head.load_state_dict(head.state_dict())
+
+
+def _model_frontend(model):
+    from memorytalker.model.speech import HubertFrontEnd
+
+    return HubertFrontEnd(model.hubert)
+
+
 def _asset_for(dataset, first):
     """Template + triangles to store in the checkpoint (the face asset's for the synthetic corpus)."""
     tri = getattr(dataset, "triangles", None)
@@ -699,13 +680,14 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stage", type=int, choices=(1, 2), required=True)
     p.add_argument("--config", type=Path, help="run config JSON (see configs/default.json)")
     p.add_argument("--resume", action="store_true", help="continue from out/stageN/state.pt")
-    p.add_argument("--init", type=Path, help="stage 2: the stage-1 checkpoint (default out/stage1/best)")
+    p.add_argument("--init", type=Path, help="stage 2: the stage-1 checkpoint (default out/stage1/<stage1.select>)")
     p.add_argument("--data", help="override data.root")
     p.add_argument("--out", help="override the output folder")
     p.add_argument("--epochs", type=int, help="override stageN.epochs")
     p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
                    help='override any config key, e.g. --set model.no_memory=true')
     p.add_argument("--no-progress", action="store_true")
+    add_device_argument(p)
 
 
 def run_train(args) -> int:
@@ -723,7 +705,9 @@ def run_train(args) -> int:
         except json.JSONDecodeError:
             overrides[key] = value
     run = load_run_config(args.config, overrides)
-    best = train_stage(run, args.stage, init=args.init, resume=args.resume, progress=not args.no_progress)
-    if init_distributed().main:
+    resolve_device(args.device)  # a clear error before any data is read
+    best = train_stage(run, args.stage, init=args.init, resume=args.resume, progress=not args.no_progress,
+                       device=args.device)
+    if init_distributed(args.device).main:
         print(best)
     return 0
