@@ -391,3 +391,28 @@ def test_synthetic_missing_arkit(tmp_path):
     with pytest.raises(DatasetError, match="S01_sentence02.npy"):
         open_dataset(root, "train")
     assert len(open_dataset(root, "val")) == 1
+
+
+class _RunsCode:
+    def __reduce__(self):
+        import os
+
+        return (os.getcwd, ())
+
+
+@pytest.mark.parametrize("protocol", [2, 4, 5])
+def test_templates_pickles_are_read_without_running_code(tmp_path, protocol):
+    """numpy arrays in any pickle protocol (the synthetic corpus writes protocol 2, VOCASET's
+    file is a Python-2 pickle) are read; anything that names a callable is refused."""
+    import pickle
+
+    from memorytalker.data.faceformer import read_templates
+
+    tpl = {"A": np.arange(12, dtype=np.float32).reshape(4, 3), "B": np.ones((4, 3), np.float64)}
+    path = tmp_path / "templates.pkl"
+    path.write_bytes(pickle.dumps(tpl, protocol=protocol))
+    got = read_templates(path)
+    assert set(got) == {"A", "B"} and np.array_equal(got["A"], tpl["A"])
+    path.write_bytes(pickle.dumps({"A": _RunsCode()}, protocol=protocol))
+    with pytest.raises(DatasetError, match="refused posix.getcwd"):
+        read_templates(path)

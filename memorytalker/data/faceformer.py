@@ -51,7 +51,7 @@ _SAFE_PICKLE_GLOBALS = frozenset({
     ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
     ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
     ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy", "array"), ("collections", "OrderedDict"),
-    ("builtins", "bytearray"),
+    ("builtins", "bytearray"), ("_codecs", "encode"),  # protocol-2 pickles carry array bytes as text
 })
 
 

@@ -323,6 +323,22 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     return model.eval(), found
 
 
+def release_state_dict(model) -> dict[str, Any]:
+    """The state dict of a release-variant model under the release's names (the inverse of
+    the import, ``PPE.pe`` included), as ``torch.save(model.state_dict())`` of the release
+    would hold it. Used by the benchmark to make a full-size release checkpoint."""
+    from collections import OrderedDict
+
+    if model.cfg.variant != "release":
+        raise MemoryTalkerError("release_state_dict: the model is not of variant 'release'")
+    rows = model.cfg.period * (600 // model.cfg.period + 1)
+    out = OrderedDict()
+    for k, v in zip(_release_names(list(model.state_dict())), model.state_dict().values()):
+        out[k] = v.detach().clone()
+    out["PPE.pe"] = model.ppe.table(rows)[None].clone()
+    return out
+
+
 def _release_names(keys: list[str]) -> list[str]:
     """Project keys -> the release's names (for messages about missing keys)."""
     out = []
