@@ -19,6 +19,8 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGraphicsPa
                                QGridLayout, QHBoxLayout, QLabel, QPlainTextEdit, QPushButton,
                                QSlider, QSpinBox, QToolButton, QVBoxLayout, QWidget)
 
+from memorytalker.media.audio import SAMPLE_RATE
+
 log = logging.getLogger(__name__)
 
 pg.setConfigOptions(antialias=False, imageAxisOrder="row-major", background="w", foreground="k")
@@ -307,12 +309,12 @@ class WaveformPanel(_Panel):
             self.curve.setData([], [])
             self.mel.clear()
             return
-        dur = wav.size / 16000.0
+        dur = wav.size / SAMPLE_RATE
         bins = min(4000, wav.size)
         edges = np.linspace(0, wav.size, bins + 1).astype(np.int64)
         lo = np.minimum.reduceat(wav, edges[:-1])
         hi = np.maximum.reduceat(wav, edges[:-1])
-        t = (edges[:-1] + edges[1:]) / 2.0 / 16000.0
+        t = (edges[:-1] + edges[1:]) / 2.0 / SAMPLE_RATE
         x = np.repeat(t, 2)
         y = np.stack([lo, hi], axis=1).reshape(-1)
         self.curve.setData(x, y)
@@ -337,7 +339,7 @@ class WaveformPanel(_Panel):
         img = m.T                                   # (80, F): rows = mel bands (y)
         top = float(img.max())
         self.mel.setImage(img, levels=(top - 80.0, top))
-        dur = wav.size / 16000.0
+        dur = wav.size / SAMPLE_RATE
         self.mel.setRect(0.0, -1.0, dur, 2.0)
         self.plot.setYRange(-1.0, 1.0, padding=0)
 

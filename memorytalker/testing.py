@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from memorytalker.media.audio import SAMPLE_RATE
+
 
 def tiny_hubert_dir(path: str | Path, hidden: int = 32) -> Path:
     """Save a tiny random ``HubertModel`` (50 Hz, ``hidden``-d) to ``path``; returns it."""
@@ -105,7 +107,7 @@ def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: floa
             templates[subj] = rng.normal(0, 0.05, (n_vertices, 3)).astype(np.float32)
             gain = 0.5 + 0.5 * s_i
             for sent in sentences:
-                sr = 16000
+                sr = SAMPLE_RATE
                 t = np.arange(int(seconds * sr)) / sr
                 env = 0.5 * (1 + np.sin(2 * np.pi * (1.5 + 0.3 * sent) * t))
                 wav = (gain * 0.3 * env * np.sin(2 * np.pi * (140 + 20 * sent) * t)).astype(np.float32)

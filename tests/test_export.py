@@ -331,6 +331,24 @@ def test_run_json_fields(tmp_path):
     assert listing(tmp_path) == ["a.wav", "run.json"]
 
 
+def test_run_record_is_the_one_provenance(tmp_path):
+    """audio_sha256 is the file's sha256 for every caller; in-memory audio has none."""
+    from types import SimpleNamespace
+
+    audio = write_wav(tmp_path / "a.wav", tone(0.1))
+    engine = SimpleNamespace(checkpoint_sha256="cd" * 32, checkpoint_path=tmp_path / "m.safetensors")
+    rec = export.run_record(engine=engine, audio_paths=[audio], overrides=Overrides(), fps=30,
+                            command="studio export", outputs=[tmp_path / "x.mp4"], camera="front")
+    assert rec["audio_sha256"] == sha256_file(audio) and rec["checkpoint_sha256"] == "cd" * 32
+    assert rec["extra"]["audio"] == str(audio) and rec["extra"]["camera"] == "front"
+    assert rec["extra"]["outputs"] == [str(tmp_path / "x.mp4")] and rec["extra"]["template"] is None
+    two = export.run_record(engine=engine, audio_paths=[audio, Path("in-memory")], overrides=None,
+                            fps=30, command="export", outputs=[])
+    assert two["audio_sha256"] == [sha256_file(audio), None]
+    doc = json.loads(export.write_run_json(tmp_path / "r.json", **two).read_text())
+    assert doc["audio_sha256"] == [sha256_file(audio), None] and doc["extra"]["command"] == "export"
+
+
 def test_cli_arguments_parse():
     parser = export.add_export_arguments(argparse.ArgumentParser())
     args = parser.parse_args(["a.wav", "-o", "o.mp4", "--compare", "b.wav", "c.wav",

@@ -392,3 +392,74 @@ def test_audio_clock_runs_on_alsa_null_device(tmp_path):
     _, p, el, q = out.stdout.split()
     assert 0.25 + float(el) - 0.15 <= float(p) <= 0.25 + float(el) + 0.15
     assert float(q) >= float(p) - 1e-6     # stopped: holds its position
+
+
+def test_latest_job_wins_and_coalesces():
+    """The one "latest job wins" helper behind every kind of session job."""
+    from memorytalker.studio.jobs import LatestJob
+
+    runner = ManualRunner()
+    got, settled = [], []
+    job = LatestJob(runner)
+    for v in (1, 2):
+        job.submit(lambda v=v: v, got.append, got.append, on_settled=lambda: settled.append(1))
+    assert job.busy and len(runner.jobs) == 2
+    runner.run(1)                                  # the latest finishes first: applied
+    runner.run(0)                                  # the older one: dropped, but settled
+    assert got == [2] and len(settled) == 2 and not job.busy
+    job.submit(lambda: 3, got.append, got.append)
+    job.drop()                                     # e.g. a new clip: its result is unwanted
+    runner.run_all()
+    assert got == [2]
+
+    co = LatestJob(runner, coalesce=True)
+    out = []
+    for v in (10, 11, 12):
+        co.submit(lambda v=v: v, out.append, out.append)
+    assert len(runner.jobs) == 1 and co.busy      # one in flight, 11 replaced by 12
+    runner.run()                                   # 10 finishes: stale, 12 starts
+    assert out == [] and len(runner.jobs) == 1
+    runner.run()
+    assert out == [12] and not co.busy
+    co.submit(lambda: 1 / 0, out.append, lambda e: out.append(type(e).__name__))
+    runner.run()
+    assert out == [12, "ZeroDivisionError"]
+
+
+def test_comparison_model_without_qt(loaded, assets):
+    """The comparison model is Qt-free: panes follow the main clock and the main clip."""
+    from memorytalker.model.inference import Overrides
+    from memorytalker.studio.compare import Comparison, GroundTruthClip
+
+    s, _ = loaded
+    cmp = Comparison(s)
+    events = []
+    for ev in Comparison.EVENT_NAMES:
+        cmp.subscribe(ev, lambda arg, ev=ev: events.append((ev, arg)))
+    assert [p.kind for p in cmp.panes] == ["main"] and cmp.panes[0].result is s.result
+    cmp.add_audio(assets["b"])                     # 0.5 s: 15 frames
+    cmp.add_overrides(Overrides(style_scale=2.0))
+    assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides"] and cmp.idle
+    s.seek(20)
+    assert cmp.frames() == [20, 14, 20] and cmp.panes[1].held and not cmp.panes[2].held
+    assert cmp.panes[2].result.style_scale == pytest.approx(2.0)
+    assert [n for n, _ in cmp.export_items()] == [p.name for p in cmp.panes]
+    # a mesh of another topology is refused with an error; nothing changes
+    small = GroundTruthClip(np.zeros((5, 12, 3), np.float32), np.zeros((12, 3), np.float32), 30.0)
+    assert cmp.add_source("small", small, kind="ground_truth") is False
+    assert len(cmp.panes) == 3 and events[-1][0] == "error" and "vertices" in events[-1][1]
+    cmp.add_audio(assets["a"])
+    assert len(cmp.panes) == 4
+    cmp.add_audio(assets["a"])                     # full: at most four panes
+    assert len(cmp.panes) == 4 and "at most 4" in events[-1][1]
+    # a new main clip: the main pane follows, the same-clip pane is re-decoded on it
+    s.open_audio(assets["b"])
+    assert cmp.panes[0].result is s.result and cmp.panes[2].features is s.features
+    assert cmp.panes[2].n_frames == s.n_frames == 15
+    cmp.remove(0)                                  # the main pane stays
+    cmp.remove(3)
+    assert len(cmp.panes) == 3 and ("removed", 3) in events
+    cmp.close()
+    before = cmp.frames()
+    s.seek(before[0] + 2)
+    assert s.frame == before[0] + 2 and cmp.frames() == before   # no longer follows

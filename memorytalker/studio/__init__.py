@@ -1,1 +1,2 @@
-"""Qt-free models behind MemoryTalker Studio: session, comparison, slot inspection, speaker map."""
+"""Qt-free models behind MemoryTalker Studio: jobs (runners, latest-job-wins), clock,
+transport, session, comparison, slot inspection, speaker map."""

@@ -196,6 +196,15 @@ def test_export_dialog_writes_video(window, qtbot, tmp_path):
     assert dlg.error is None, dlg.error
     assert dlg.output_path is not None and dlg.output_path.stat().st_size > 1000
     assert dlg.output_path.with_suffix(".run.json").exists()
+    # one provenance: audio_sha256 is the audio file's sha256, as `memorytalker export` writes it
+    import json
+
+    from memorytalker.utils.files import sha256_file
+
+    doc = json.loads(dlg.output_path.with_suffix(".run.json").read_text())
+    assert doc["audio_sha256"] == sha256_file(window.session.audio_path)
+    assert doc["checkpoint_sha256"] == window.session.engine.checkpoint_sha256
+    assert doc["extra"]["command"] == "studio export" and doc["extra"]["outputs"] == [str(dlg.output_path)]
 
 
 def test_broken_checkpoint_keeps_engine_and_recent_menu(window, qtbot, gui_assets, errors):
