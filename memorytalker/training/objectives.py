@@ -66,7 +66,7 @@ class Stage1Objective(nn.Module):
         teacher = None
         if m.cfg.teacher_forcing:
             teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
-        frames = content.at_mesh_rate(m.cfg.frames_per_content)
+        frames = m.mesh_rate(content)
         if m.cfg.head == "phone":
             # The phone head is fixed (slot k = phone k): align the memory to it instead,
             # KL(K.detach() || V), so that slot k comes to hold the motion of phone k.
