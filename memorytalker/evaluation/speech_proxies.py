@@ -1,0 +1,194 @@
+"""Lip figures that judge a prediction on phone-aligned speech without ground-truth motion.
+
+For real recordings there is no ground-truth mesh, only the audio and a phone alignment, so
+the default model is judged by four figures of its lip gap (:meth:`FaceAsset.lip_gap`, mm,
+30 fps) against the phones (:func:`lip_figures`, targets in :data:`TARGETS`):
+
+1. **bilabial closure**: for every /m b p/, the tightest frame (the smallest gap over the
+   frames whose centre lies in the phone, or the frame nearest its centre): each should be
+   <= 2.5 mm (a seal is ~1 mm on the bundled face);
+2. **open vowels**: for every open vowel (/aa ae ao aw ay/; /ah/ is left out because
+   aligners give schwa the same label), the widest frame; their mean should be >= 8 mm;
+3. **leading silence**: the widest frame of the silence before the first phone, up to
+   ``LEAD_GUARD_S`` (100 ms) before it (natural anticipation): <= 2.5 mm;
+4. **envelope following**: Pearson r between the lip gap and the speech envelope (RMS in
+   dB over 50 ms windows centred on the frames, floored 50 dB below the loudest), over all
+   frames: the mouth should open when the speech is loud.
+
+:func:`read_alignment` reads Praat TextGrid (the phone tier), label files (``start end
+phone`` per line, seconds; HTK ``.lab`` in 100 ns units) and JSON (``[[phone, start, end],
+...]`` or ``{"phones": ...}``); ARPAbet (with stress digits) and this project's inventory are
+understood, silence labels (``""``, ``sil``, ``sp``, ``spn``, ``<eps>``, ``+noise+``, ...)
+become ``sil``. ``scripts/real_speech_proxies.py`` runs a checkpoint on a wav, aligns a
+transcript with pocketsphinx when no alignment file is given, and prints the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from memorytalker.data.phones import BILABIALS, PHONES, fill_silence, frame_times, map_symbol
+from memorytalker.errors import MemoryTalkerError
+
+OPEN_VOWELS = frozenset({"aa", "ae", "ao", "aw", "ay"})
+LEAD_GUARD_S = 0.1
+TARGETS: dict[str, tuple[str, float]] = {
+    "bilabial_worst_mm": ("<=", 2.5),
+    "open_vowel_mean_mm": (">=", 8.0),
+    "leading_silence_max_mm": ("<=", 2.5),
+}
+"""Targets (issue 10, "real human speech"): every bilabial's tightest frame, the mean of the
+open vowels' widest frames, the leading silence. The envelope correlation has no threshold."""
+
+_SILENCE = re.compile(r"^(|sil|sp|spn|pau|<eps>|<sil>|<s>|</s>|\+.*\+|\[.*\]|#|_|h#|ns|noise|lg|br)$",
+                      re.IGNORECASE)
+
+
+class AlignmentError(MemoryTalkerError):
+    """An alignment file that cannot be read or names phones outside the inventory."""
+
+
+def normalise_phone(label: str) -> str:
+    """An aligner's phone label -> an inventory phone (silences -> ``sil``)."""
+    lab = label.strip()
+    if _SILENCE.match(lab):
+        return "sil"
+    low = re.sub(r"[0-2]$", "", lab.lower())
+    if low in PHONES:
+        return low
+    try:
+        mapped = map_symbol(lab, "arpabet")
+    except MemoryTalkerError:
+        raise AlignmentError(f"phone label {label!r} is neither ARPAbet nor an inventory phone "
+                             f"({', '.join(PHONES)})") from None
+    return mapped[0] if mapped else "sil"
+
+
+def _read_textgrid(text: str) -> list[tuple[str, float, float]]:
+    tiers = re.split(r"\n\s*item\s*\[\d+\]\s*:", text)
+    if len(tiers) < 2:
+        raise AlignmentError("no tier found (expected a long-format Praat TextGrid)")
+    best = None
+    for tier in tiers[1:]:
+        name = re.search(r'name\s*=\s*"([^"]*)"', tier)
+        ivs = re.findall(r'xmin\s*=\s*([-\d.eE+]+)\s*xmax\s*=\s*([-\d.eE+]+)\s*text\s*=\s*"((?:[^"]|"")*)"', tier)
+        if not ivs:
+            continue
+        entry = [(t.replace('""', '"'), float(a), float(b)) for a, b, t in ivs]
+        if name and re.search(r"phone", name.group(1), re.IGNORECASE):
+            return entry
+        best = best or entry
+    if best is None:
+        raise AlignmentError("the TextGrid has no interval tier")
+    return best  # no tier called "phones": the first interval tier
+
+
+def read_alignment(path: str | Path) -> list[tuple[str, float, float]]:
+    """Inventory phones ``[(phone, start_s, end_s)]`` of an alignment file (see the module
+    docstring for the formats). Raises :class:`AlignmentError` naming the file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig", errors="strict")
+    except FileNotFoundError:
+        raise AlignmentError(f"{p}: no such alignment file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise AlignmentError(f"{p}: cannot read the alignment ({err})") from None
+    try:
+        if p.suffix.lower() == ".textgrid" or text.lstrip().startswith('File type = "ooTextFile"'):
+            raw = _read_textgrid(text)
+        elif p.suffix.lower() == ".json":
+            data = json.loads(text)
+            items = data.get("phones") if isinstance(data, dict) else data
+            raw = [(str(a), float(b), float(c)) for a, b, c in items]
+        else:
+            rows = [line.split() for line in text.splitlines() if line.strip() and not line.startswith("#")]
+            vals = [(float(r[0]), float(r[1]), r[2] if len(r) > 2 else "") for r in rows]
+            htk = p.suffix.lower() == ".lab" and vals and max(b for _, b, _ in vals) > 1e4
+            scale = 1e-7 if htk else 1.0
+            raw = [(lab, a * scale, b * scale) for a, b, lab in vals]
+        phones = [(normalise_phone(lab), s, e) for lab, s, e in raw if e > s]
+    except AlignmentError as err:
+        raise AlignmentError(f"{p}: {err}") from None
+    except (ValueError, TypeError, IndexError, AttributeError) as err:
+        raise AlignmentError(f"{p}: not a TextGrid, label or JSON alignment ({err})") from None
+    if not any(ph != "sil" for ph, _, _ in phones):
+        raise AlignmentError(f"{p}: the alignment holds no phone")
+    return phones
+
+
+def envelope_db(wav: np.ndarray, n_frames: int, fps: float = 30.0, sr: int = 16000,
+                window_s: float = 0.05, floor_db: float = 50.0) -> np.ndarray:
+    """(T,) speech envelope: RMS in dB of ``window_s`` windows centred on the frame centres,
+    floored ``floor_db`` below the loudest frame."""
+    x = np.asarray(wav, np.float64)
+    half = int(round(window_s * sr / 2))
+    centres = np.round(frame_times(n_frames, fps) * sr).astype(int)
+    out = np.empty(n_frames)
+    for k, c in enumerate(centres):
+        seg = x[max(0, c - half): c + half]
+        out[k] = 10 * math.log10(float(np.mean(seg ** 2)) + 1e-12) if seg.size else -120.0
+    return np.maximum(out, out.max() - floor_db)
+
+
+def _frames_in(t: np.ndarray, s: float, e: float) -> np.ndarray:
+    idx = np.flatnonzero((t >= s) & (t < e))
+    if idx.size == 0:
+        idx = np.array([int(np.clip(np.argmin(np.abs(t - 0.5 * (s + e))), 0, len(t) - 1))])
+    return idx
+
+
+def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], wav: np.ndarray,
+                fps: float = 30.0, sr: int = 16000) -> dict[str, Any]:
+    """The four figures of the module docstring for one clip.
+
+    Args:
+        gap_mm: (T,) lip gap of the prediction in mm at ``fps``.
+        phones: inventory phones ``[(phone, start_s, end_s)]`` (holes are silence).
+        wav: (N,) the clip's audio at ``sr`` (for the envelope).
+    Returns:
+        ``bilabial_mm`` (tightest frame of each /m b p/), ``bilabial_worst_mm``,
+        ``bilabial_mean_mm``, ``bilabials_ok`` (share <= 2.5 mm), ``open_vowel_mm`` (widest
+        frame of each open vowel), ``open_vowel_mean_mm``, ``leading_silence_max_mm``
+        (None without 100 ms of leading silence), ``leading_silence_mean_mm``,
+        ``envelope_r``, ``n_frames``.
+    """
+    gap = np.asarray(gap_mm, np.float64).reshape(-1)
+    n = len(gap)
+    if n < 2 or not np.all(np.isfinite(gap)):
+        raise MemoryTalkerError("lip_figures: need at least 2 finite lip-gap frames")
+    t = frame_times(n, fps)
+    ph = fill_silence(phones, n / fps)
+    bil = [float(gap[_frames_in(t, s, e)].min()) for p, s, e in ph if p in BILABIALS]
+    opn = [float(gap[_frames_in(t, s, e)].max()) for p, s, e in ph if p in OPEN_VOWELS]
+    first = next((s for p, s, _ in ph if p != "sil"), None)
+    lead = gap[t < first - LEAD_GUARD_S] if first is not None else gap[:0]
+    env = envelope_db(wav, n, fps, sr)
+    r = float(np.corrcoef(gap, env)[0, 1]) if np.std(gap) > 0 and np.std(env) > 0 else float("nan")
+    return {
+        "bilabial_mm": [round(b, 3) for b in bil],
+        "bilabial_worst_mm": max(bil) if bil else None,
+        "bilabial_mean_mm": float(np.mean(bil)) if bil else None,
+        "bilabials_ok": float(np.mean(np.array(bil) <= TARGETS["bilabial_worst_mm"][1])) if bil else None,
+        "open_vowel_mm": [round(o, 3) for o in opn],
+        "open_vowel_mean_mm": float(np.mean(opn)) if opn else None,
+        "leading_silence_max_mm": float(lead.max()) if lead.size else None,
+        "leading_silence_mean_mm": float(lead.mean()) if lead.size else None,
+        "envelope_r": r,
+        "n_frames": n,
+    }
+
+
+def meets(figures: dict[str, Any]) -> dict[str, bool | None]:
+    """Per target of :data:`TARGETS`: met (True/False) or not measurable (None)."""
+    out: dict[str, bool | None] = {}
+    for key, (op, limit) in TARGETS.items():
+        v = figures.get(key)
+        out[key] = None if v is None else (v <= limit if op == "<=" else v >= limit)
+    return out

@@ -1,0 +1,240 @@
+"""The real-speech lip figures of a checkpoint, for any wav + phone alignment (or transcript).
+
+    .venv/bin/python scripts/real_speech_proxies.py CLIP.wav --align CLIP.TextGrid
+    .venv/bin/python scripts/real_speech_proxies.py CLIP.wav --text "what was said" [--save-alignment A.TextGrid]
+    .venv/bin/python scripts/real_speech_proxies.py --proxy-set [--data data/synth] [--markdown T.md]
+
+Runs the checkpoint (``--checkpoint``, default the bundled one) on the audio and reports the
+four figures of :mod:`memorytalker.evaluation.speech_proxies`: every bilabial's tightest lip
+gap (target <= 2.5 mm each), the open vowels' mean widest gap (>= 8 mm), the leading silence
+(<= 2.5 mm) and the correlation of lip opening with the speech envelope.
+
+Alignment: ``--align`` reads a TextGrid / label / JSON file; ``--text`` aligns the transcript
+to the audio with **pocketsphinx** (``pip install pocketsphinx==5.1.1``: its US English model
+ships in the wheel; forced alignment of words, then phones, 10 ms resolution). pocketsphinx is
+a tool of this script only, not a run-time dependency of the package.
+
+``--proxy-set``: no real recordings can be had here, so the stand-ins are (1) the corpus's
+held-out test voices (families no training speaker uses) saying test sentences, each passed
+through the recording-realism chain of :mod:`memorytalker.data.realism` (0.6-1.2 s leading
+silence with a breath, room, noise, band limits, level, codecs; fixed seeds), and (2) the
+three Festival voices (diphone and statistical, closest to human speech here) saying the
+same sentences, clean and with realism. Phones are the synthesiser's exact ones; with
+``--forced-align`` they come from pocketsphinx instead, as they would for a real recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from memorytalker.errors import MemoryTalkerError  # noqa: E402
+
+SENTENCES_PER_VOICE = 4
+FESTIVAL = ("kal_diphone", "ked_diphone", "cmu_us_slt_arctic_hts")
+
+
+# ------------------------------------------------------------------------------ alignment
+def forced_align(wav: np.ndarray, text: str, sr: int = 16000) -> list[tuple[str, float, float]]:
+    """Inventory phones of ``text`` aligned to ``wav`` (16 kHz) by pocketsphinx."""
+    try:
+        import pocketsphinx
+    except ImportError:
+        raise MemoryTalkerError("--text needs pocketsphinx: pip install pocketsphinx==5.1.1") from None
+    from memorytalker.evaluation.speech_proxies import normalise_phone
+
+    words = re.sub(r"[^a-z' ]+", " ", text.lower().replace("-", " ")).split()
+    if not words:
+        raise MemoryTalkerError("the transcript has no words")
+    dec = pocketsphinx.Decoder(samprate=sr, loglevel="FATAL")
+    unknown = [w for w in words if dec.lookup_word(w) is None]
+    if unknown:
+        raise MemoryTalkerError(f"words not in pocketsphinx's dictionary: {', '.join(sorted(set(unknown)))}")
+    pcm = (np.clip(wav, -1.0, 1.0) * 32767).astype("<i2").tobytes()
+    try:
+        dec.set_align_text(" ".join(words))
+        for second_pass in (False, True):
+            if second_pass:
+                dec.set_alignment()
+            dec.start_utt()
+            dec.process_raw(pcm, full_utt=True)
+            dec.end_utt()
+        al = dec.get_alignment()
+    except RuntimeError as err:
+        raise MemoryTalkerError(f"pocketsphinx could not align the transcript: {err}") from None
+    if al is None:
+        raise MemoryTalkerError("pocketsphinx found no alignment of the transcript")
+    return [(normalise_phone(p.name), p.start / 100.0, (p.start + p.duration) / 100.0) for p in al.phones()]
+
+
+def write_textgrid(path: Path, phones, duration: float) -> None:
+    """A long-format Praat TextGrid with one tier ``phones``."""
+    lines = ['File type = "ooTextFile"', 'Object class = "TextGrid"', "", "xmin = 0",
+             f"xmax = {duration:.6f}", "tiers? <exists>", "size = 1", "item []:", "    item [1]:",
+             '        class = "IntervalTier"', '        name = "phones"', "        xmin = 0",
+             f"        xmax = {duration:.6f}", f"        intervals: size = {len(phones)}"]
+    for i, (p, s, e) in enumerate(phones, 1):
+        lines += [f"        intervals [{i}]:", f"            xmin = {s:.6f}", f"            xmax = {e:.6f}",
+                  f'            text = "{p}"']
+    path.write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ figures
+def clip_figures(engine, face, wav: np.ndarray, phones) -> tuple[dict, np.ndarray]:
+    from memorytalker.evaluation.speech_proxies import lip_figures
+
+    res = engine.infer(wav)
+    gap = 1e3 * face.lip_gap(res.vertices)
+    return lip_figures(gap, phones, wav, res.fps), gap
+
+
+def summarise(figs: list[dict]) -> dict:
+    """Corpus-level figures of several clips: worst / share of bilabials, mean of open vowels,
+    worst leading silence, mean envelope r."""
+    bil = [b for f in figs for b in f["bilabial_mm"]]
+    opn = [o for f in figs for o in f["open_vowel_mm"]]
+    lead = [f["leading_silence_max_mm"] for f in figs if f["leading_silence_max_mm"] is not None]
+    return {
+        "clips": len(figs), "bilabials": len(bil),
+        "bilabial_worst_mm": max(bil) if bil else None,
+        "bilabial_mean_mm": float(np.mean(bil)) if bil else None,
+        "bilabials_ok": float(np.mean(np.array(bil) <= 2.5)) if bil else None,
+        "open_vowels": len(opn), "open_vowel_mean_mm": float(np.mean(opn)) if opn else None,
+        "leading_silence_max_mm": max(lead) if lead else None,
+        "leading_silence_mean_mm": float(np.mean(lead)) if lead else None,
+        "envelope_r": float(np.nanmean([f["envelope_r"] for f in figs])),
+    }
+
+
+def table(rows: dict[str, dict]) -> str:
+    from memorytalker.evaluation.speech_proxies import meets
+
+    def cell(v, ok=None):
+        if v is None:
+            return "-"
+        mark = "" if ok is None else (" ✓" if ok else " ✗")
+        return f"{v:.2f}{mark}"
+
+    out = ["| clips | bilabial tightest: worst / mean mm (<= 2.5), share ok | open vowels mean mm (>= 8) "
+           "| leading silence max mm (<= 2.5) | envelope r |", "|---|---|---:|---:|---:|"]
+    for name, s in rows.items():
+        ok = meets(s)
+        out.append(f"| {name} ({s['clips']} clips, {s['bilabials']} bilabials) | "
+                   f"{cell(s['bilabial_worst_mm'], ok['bilabial_worst_mm'])} / {cell(s['bilabial_mean_mm'])}, "
+                   f"{100 * (s['bilabials_ok'] or 0):.0f}% | {cell(s['open_vowel_mean_mm'], ok['open_vowel_mean_mm'])} | "
+                   f"{cell(s['leading_silence_max_mm'], ok['leading_silence_max_mm'])} | {s['envelope_r']:.2f} |")
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------------------ proxy set
+def proxy_clips(data: Path, seed: int = 0):
+    """(group, name, wav, exact phones, text) of the proxy set (see the module docstring)."""
+    from memorytalker.data.realism import pad_silence, record
+    from memorytalker.data.sentences import EVAL_SENTENCES, sentence
+    from memorytalker.data.speech import VoiceSpec, synthesize_many
+    from memorytalker.data.synth import effort_tilt
+
+    meta = json.loads((data / "metadata.json").read_text())
+    nums = EVAL_SENTENCES[:: len(EVAL_SENTENCES) // SENTENCES_PER_VOICE][:SENTENCES_PER_VOICE]
+    texts = [sentence(n) for n in nums]
+    voices = []
+    for name, sp in sorted(meta["speakers"].items()):
+        if sp["split"] == "test":
+            voices.append(("held-out voices + realism", f"{name} {sp['engine']} {sp['voice']}",
+                           VoiceSpec(sp["engine"], sp["voice"], sp["pitch"], sp["speed"], sp["amplitude"],
+                                     sp["formant"], effort_tilt(sp["amplitude"])), True))
+    for v in FESTIVAL:
+        voices.append(("Festival voices, clean", v, VoiceSpec("festival", v), False))
+        voices.append(("Festival voices + realism", v, VoiceSpec("festival", v), True))
+    for k, (group, label, spec, realism) in enumerate(voices):
+        for j, (n, utt) in enumerate(zip(nums, synthesize_many(texts, spec))):
+            wav, phones = utt.wav, list(utt.phones)
+            if realism:
+                rng = np.random.default_rng([seed, 31, k, j])
+                wav, phones, _ = pad_silence(wav, phones, rng, lead=(0.6, 1.2), p_breath=1.0)
+                wav, _ = record(wav, rng)
+            yield group, f"{label} s{n}", np.asarray(wav, np.float32), phones, utt.text
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("audio", nargs="?", type=Path, help="a wav (any rate; mixed to mono, 16 kHz)")
+    ap.add_argument("--align", type=Path, help="phone alignment: TextGrid, label file or JSON")
+    ap.add_argument("--text", help="transcript to align with pocketsphinx (instead of --align)")
+    ap.add_argument("--save-alignment", type=Path, help="write the pocketsphinx alignment as a TextGrid")
+    ap.add_argument("--proxy-set", action="store_true", help="the held-out-voice and Festival proxies")
+    ap.add_argument("--data", type=Path, default=Path("data/synth"), help="corpus for --proxy-set")
+    ap.add_argument("--forced-align", action="store_true", help="--proxy-set: phones from pocketsphinx")
+    ap.add_argument("--checkpoint", type=Path, help="checkpoint (default: the bundled one)")
+    ap.add_argument("--json", type=Path, help="write every figure as JSON")
+    ap.add_argument("--markdown", type=Path, help="write the table as Markdown")
+    args = ap.parse_args(argv)
+    try:
+        return _run(args)
+    except MemoryTalkerError as err:
+        print(f"real_speech_proxies: error: {err}", file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
+    from memorytalker.evaluation.speech_proxies import meets, read_alignment
+    from memorytalker.media.audio import load_audio
+    from memorytalker.media.face import load_face_asset
+    from memorytalker.model.inference import Engine
+
+    if args.proxy_set == (args.audio is not None):
+        raise MemoryTalkerError("give an audio file or --proxy-set")
+    if args.audio is not None and (args.align is None) == (args.text is None):
+        raise MemoryTalkerError("give exactly one of --align and --text")
+    for out in (args.json, args.markdown, args.save_alignment):
+        if out is not None and not out.parent.is_dir():
+            raise MemoryTalkerError(f"{out}: the folder {out.parent} does not exist")
+    face = load_face_asset()
+    engine = Engine.from_checkpoint(args.checkpoint)
+    if engine.config.n_vertices != face.n_vertices:
+        raise MemoryTalkerError("the lip gap needs a checkpoint on the bundled face "
+                                f"({face.n_vertices} vertices), not {engine.config.n_vertices}")
+    results: dict = {}
+    if args.audio is not None:
+        wav = load_audio(args.audio)
+        if args.align is not None:
+            phones = read_alignment(args.align)
+        else:
+            phones = forced_align(wav, args.text)
+            if args.save_alignment:
+                write_textgrid(args.save_alignment, phones, len(wav) / 16000)
+        fig, _ = clip_figures(engine, face, wav, phones)
+        results[str(args.audio)] = fig
+        rows = {args.audio.name: summarise([fig])}
+        print(f"bilabials (tightest frame, mm): {fig['bilabial_mm']}")
+        print(f"open vowels (widest frame, mm): {fig['open_vowel_mm']}")
+    else:
+        groups: dict[str, list] = {}
+        for group, name, wav, phones, text in proxy_clips(args.data):
+            if args.forced_align:
+                phones = forced_align(wav, text)
+            fig, _ = clip_figures(engine, face, wav, phones)
+            groups.setdefault(group, []).append(fig)
+            results[name] = {"group": group, **fig}
+        rows = {g: summarise(f) for g, f in groups.items()}
+    text = table(rows)
+    print(text)
+    for name, s in rows.items():
+        missed = [k for k, ok in meets(s).items() if ok is False]
+        print(f"{name}: {'all targets met' if not missed else 'missed: ' + ', '.join(missed)}")
+    if args.markdown:
+        args.markdown.write_text(text + "\n")
+    if args.json:
+        args.json.write_text(json.dumps({"summary": rows, "clips": results}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
