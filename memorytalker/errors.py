@@ -31,3 +31,7 @@ class DatasetError(MemoryTalkerError):
 
 class ExportError(MemoryTalkerError):
     """An export that cannot be written (unwritable path, full disk, cancelled)."""
+
+
+class AudioInputError(MemoryTalkerError):
+    """No usable live audio input (no PortAudio, no input device, a device that failed)."""

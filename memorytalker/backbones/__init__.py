@@ -15,12 +15,12 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from memorytalker.backbones.base import ContentBackbone, chunk_plan, run_chunked, to_frames
+from memorytalker.backbones.base import ContentBackbone, chunk_plan, resample_at, run_chunked, to_frames
 from memorytalker.errors import BackboneError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["BACKBONES", "ContentBackbone", "load_backbone", "to_frames", "chunk_plan", "run_chunked"]
+__all__ = ["BACKBONES", "ContentBackbone", "load_backbone", "to_frames", "resample_at", "chunk_plan", "run_chunked"]
 
 BACKBONES = ("whisper-tiny", "hubert")
 

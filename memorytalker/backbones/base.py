@@ -77,20 +77,35 @@ def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     if hidden.ndim not in (2, 3):
         raise ValueError(f"hidden must be (T, d) or (B, T, d), got shape {tuple(hidden.shape)}")
-    t_axis = hidden.ndim - 2
-    t_in = hidden.shape[t_axis]
+    t_in = hidden.shape[hidden.ndim - 2]
     if t_in < 1:
         raise ValueError("hidden has no frames")
     if t_in == n_frames:
         return hidden
-    dtype = hidden.dtype if hidden.is_floating_point() else torch.float32
     if n_frames == 1 or t_in == 1:
         pos = torch.zeros(n_frames, dtype=torch.float64, device=hidden.device)
     else:
         pos = torch.arange(n_frames, dtype=torch.float64, device=hidden.device) * ((t_in - 1) / (n_frames - 1))
+    return resample_at(hidden, pos)
+
+
+def resample_at(hidden: "torch.Tensor", positions: "torch.Tensor | np.ndarray") -> "torch.Tensor":
+    """Hidden states at fractional frame ``positions`` (m,) by linear interpolation.
+
+    ``hidden`` (T, d) or (B, T, d) -> (m, d) or (B, m, d); positions outside [0, T - 1]
+    take the edge frame. Differentiable in ``hidden``. :func:`to_frames` is this with the
+    positions of an ``align_corners`` resampling; the live stream uses the natural time
+    base (mesh frame j at ``j * rate / fps``).
+    """
+    import torch
+
+    t_axis = hidden.ndim - 2
+    t_in = hidden.shape[t_axis]
+    pos = torch.as_tensor(positions, dtype=torch.float64, device=hidden.device).clamp(0.0, t_in - 1)
+    dtype = hidden.dtype if hidden.is_floating_point() else torch.float32
     i0 = pos.floor().long().clamp_(0, t_in - 1)
     i1 = (i0 + 1).clamp_(max=t_in - 1)
-    w = (pos - i0.to(torch.float64)).to(dtype).unsqueeze(-1)  # (n, 1)
+    w = (pos - i0.to(torch.float64)).to(dtype).unsqueeze(-1)  # (m, 1)
     a = hidden.index_select(t_axis, i0)
     b = hidden.index_select(t_axis, i1)
     return a + (b - a) * w
@@ -204,6 +219,21 @@ class ContentBackbone(ABC):
             return self._hidden_states(arr)
         with torch.inference_mode():
             return self._hidden_states(arr)
+
+    def stream_window(self, wav: np.ndarray, state: dict) -> "torch.Tensor":
+        """Hidden states (T50, d) of one look-back window of a live stream.
+
+        ``wav`` (N,) float32 16 kHz is the window's audio, starting on a multiple of
+        ``16000 / rate`` samples of the stream, so its frame i is stream frame
+        ``start / (16000 / rate) + i``. ``state`` is one dict per stream, kept between calls,
+        for statistics a backbone normalises with over the whole clip offline (whisper's
+        log-mel ceiling). The default encodes the window as a clip of its own. Always
+        without grad.
+        """
+        import torch
+
+        with torch.inference_mode():
+            return self._hidden_states(as_waveform(wav))
 
     def num_frames(self, num_samples: int) -> int:
         """T50 for a waveform of ``num_samples`` samples."""

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from memorytalker.backbones.base import SAMPLE_RATE, ContentBackbone, run_chunked, sha256_file
+from memorytalker.backbones.base import SAMPLE_RATE, ContentBackbone, as_waveform, run_chunked, sha256_file
 from memorytalker.backbones.ct2_reader import CT2Model, read_ct2_model
 from memorytalker.errors import BackboneError
 
@@ -61,6 +61,9 @@ HOP = 160
 N_MELS = 80
 WINDOW_FRAMES = 1500  # encoder positions = 30 s at 50 Hz
 MEL_WINDOW = 2 * WINDOW_FRAMES
+#: Least log-mel ceiling of a live stream (log10 power): about the loudest mel value of
+#: quiet synthetic speech (``assets/audio/sample_quiet.wav``: -0.01; the loud sample: 0.59).
+STREAM_CEILING = 0.0
 
 
 def packaged_model_path() -> Path:
@@ -94,13 +97,16 @@ def mel_filters(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_MELS)
     return mel_filterbank(sr, n_fft, n_mels)
 
 
-def whisper_log_mel(wav: "torch.Tensor | np.ndarray", *, pad_to: int | None = None) -> "torch.Tensor":
+def whisper_log_mel(wav: "torch.Tensor | np.ndarray", *, pad_to: int | None = None,
+                    ceiling: float | None = None) -> "torch.Tensor":
     """Whisper's normalised log-mel features.
 
     ``wav`` (N,) or (B, N) float32 16 kHz -> (80, F) or (B, 80, F) float32 with
     ``F = N // 160`` (the centred STFT's last frame is dropped, as Whisper does). With
     ``pad_to`` (samples) the audio is zero-padded to that length first (Whisper pads to
-    480000 = 30 s). Values: ``(max(log10 p, max_all - 8) + 4) / 4`` per item.
+    480000 = 30 s). Values: ``(max(log10 p, top - 8) + 4) / 4`` per item, where ``top`` is
+    the item's largest log10 mel power, or ``ceiling`` if that is larger (a live stream
+    passes the largest value heard so far); the output's maximum is ``(top + 4) / 4``.
     """
     import torch
 
@@ -118,8 +124,10 @@ def whisper_log_mel(wav: "torch.Tensor | np.ndarray", *, pad_to: int | None = No
     filt = torch.from_numpy(np.array(mel_filters())).to(x.device)
     mel = filt @ power  # (B, 80, F)
     logm = torch.clamp(mel, min=1e-10).log10()
-    floor = logm.amax(dim=(-2, -1), keepdim=True) - 8.0
-    logm = torch.maximum(logm, floor)
+    top = logm.amax(dim=(-2, -1), keepdim=True)
+    if ceiling is not None:
+        top = torch.clamp(top, min=float(ceiling))
+    logm = torch.maximum(logm, top - 8.0)
     out = (logm + 4.0) / 4.0
     return out[0] if squeeze else out
 
@@ -324,6 +332,23 @@ class WhisperTinyBackbone(ContentBackbone):
             return self._encode_mel(mel[None, :, 2 * s : 2 * e], clip_max)[0]
 
         return run_chunked(total, self.chunk_frames, self.overlap_frames, encode)
+
+    def stream_window(self, wav: np.ndarray, state: dict) -> "torch.Tensor":
+        """One window of a live stream (see :meth:`ContentBackbone.stream_window`).
+
+        Offline, the log-mel floor is ``max - 8`` over the whole clip; live it is the
+        largest log10 mel power heard so far (``state["ceiling"]``, at least
+        :data:`STREAM_CEILING`), so a pause does not lower it and a stream that starts in
+        digital silence is floored like a clip that has speech later. The window is encoded on its own positions 0.. (no chunking: it is short).
+        """
+        torch = self._torch
+        wav = as_waveform(wav)
+        if wav.shape[0] < 2 * HOP:
+            wav = np.pad(wav, (0, 2 * HOP - wav.shape[0]))
+        with torch.inference_mode():
+            mel = whisper_log_mel(torch.from_numpy(wav), ceiling=state.get("ceiling", STREAM_CEILING))
+            state["ceiling"] = float(mel.amax()) * 4.0 - 4.0
+            return self._encode_mel(mel[None])[0]
 
     def forward_train(self, wav_batch: "torch.Tensor") -> "torch.Tensor":
         """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).

@@ -26,10 +26,10 @@ class PeriodicPositionalEncoding(nn.Module):
         self.register_buffer("pe", pe, persistent=False)
         self.period = period
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, T, c) -> x + PPE[t mod period]."""
+    def forward(self, x: torch.Tensor, first_frame: int = 0) -> torch.Tensor:
+        """x (B, T, c) -> x + PPE[t mod period], t = first_frame .. first_frame + T - 1."""
         t = x.shape[1]
-        idx = torch.arange(t, device=x.device) % self.period
+        idx = (torch.arange(t, device=x.device) + int(first_frame)) % self.period
         return x + self.pe[idx].unsqueeze(0)
 
 
@@ -66,9 +66,13 @@ class MotionDecoder(nn.Module):
         nn.init.zeros_(self.head.bias)
 
     def forward(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
-                padding_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V)."""
+                padding_mask: torch.Tensor | None = None, rows: slice | None = None) -> torch.Tensor:
+        """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V).
+
+        ``rows`` keeps only those frames of the output (B, len(rows), 3V): a live stream
+        attends over its whole window but needs the vertices of the newest frame only.
+        """
         # No memory padding mask: the alignment mask already keeps every frame on its own
         # content frame, and a fully blocked row would turn into NaN.
         y = self.decoder(tgt, memory, memory_mask=memory_mask, tgt_key_padding_mask=padding_mask)
-        return self.head(y)
+        return self.head(y if rows is None else y[:, rows])

@@ -104,6 +104,29 @@ class InferenceResult:
         return self.vertices - self.template[None]
 
 
+def style_weights_with(model, style, overrides: Overrides):
+    """The style weights a decode uses, from a StyleOutput (batch 1) and the overrides.
+
+    Returns ``(predicted (n,), used (n,), predicted_scale, used_scale)`` (torch, floats):
+    ``predicted = sigmoid(f_s) * scale(f_s)``; ``used`` applies the style-scale and per-slot
+    overrides, or is all ones for the generic memory. ValueError for a slot out of range.
+    """
+    import torch
+
+    predicted = model.style_weights(style)[0]
+    pred_scale = float(style.scale[0])
+    n = predicted.shape[0]
+    if overrides.generic:
+        return predicted, torch.ones(n), pred_scale, 1.0
+    scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
+    weights = model.style_weights(style, scale)[0].clone()
+    for slot, w in overrides.slot_weights:
+        if not 0 <= slot < n:
+            raise ValueError(f"slot {slot} out of range 0..{n - 1}")
+        weights[slot] = float(w)
+    return predicted, weights, pred_scale, scale
+
+
 class Engine:
     """A loaded model + backbone + template, ready to animate audio."""
 
@@ -218,19 +241,7 @@ class Engine:
         model = self.model
         t0 = time.perf_counter()
         with torch.inference_mode():
-            predicted = model.style_weights(clip.style)[0]
-            pred_scale = float(clip.style.scale[0])
-            n = self.config.n_slots
-            if overrides.generic:
-                weights = torch.ones(n)
-                scale = 1.0
-            else:
-                scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
-                weights = model.style_weights(clip.style, scale)[0].clone()
-                for slot, w in overrides.slot_weights:
-                    if not 0 <= slot < n:
-                        raise ValueError(f"slot {slot} out of range 0..{n - 1}")
-                    weights[slot] = float(w)
+            predicted, weights, pred_scale, scale = style_weights_with(model, clip.style, overrides)
             memory = model.memory.memory
             stylised = memory * weights[:, None]
             out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))

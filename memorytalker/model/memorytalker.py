@@ -94,11 +94,17 @@ class MemoryTalker(nn.Module):
     def decode(self, content: ContentOutput, weights: torch.Tensor | None = None,
                padding_mask: torch.Tensor | None = None,
                recalled: torch.Tensor | None = None,
-               text_keep: torch.Tensor | None = None) -> DecodeOutput:
+               text_keep: torch.Tensor | None = None,
+               first_frame: int = 0, rows: slice | None = None) -> DecodeOutput:
         """Stylise the memory with ``weights`` (B, n) (None = generic stage-1 memory), recall
         with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
         teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
-        only by the memory and alignment losses."""
+        only by the memory and alignment losses.
+
+        A live stream decodes a window of a longer clip: ``first_frame`` is the clip frame
+        of its first row (for the periodic positional code) and ``rows`` the frames whose
+        offsets it needs (``offsets`` is then (B, len(rows), V, 3); ``retrieved`` stays
+        (B, T, c))."""
         frames = content.at_mesh_rate(self.cfg.frames_per_content)  # decoder queries at T
         if recalled is None:
             if self.cfg.no_memory:
@@ -112,18 +118,19 @@ class MemoryTalker(nn.Module):
         if text_keep is not None:  # (B,) 0/1: training-time text dropout (config.text_dropout)
             text = text * text_keep[:, None, None]
             text_full = text_full * text_keep[:, None, None]
-        fused = self.ppe(self.fuse(torch.cat([text, recalled], dim=-1)))
-        b, t = fused.shape[:2]
+        fused = self.ppe(self.fuse(torch.cat([text, recalled], dim=-1)), first_frame)
+        b = fused.shape[0]
         window = self.cfg.max_frames
-        if padding_mask is None and t > window:
+        if padding_mask is None and fused.shape[1] > window:
             out = self._decode_windows(fused, text_full, window)
+            out = out if rows is None else out[:, rows]
         else:
-            out = self._decode_span(fused, text_full, padding_mask)
-        return DecodeOutput(out.reshape(b, t, -1, 3), recalled)
+            out = self._decode_span(fused, text_full, padding_mask, rows)
+        return DecodeOutput(out.reshape(b, out.shape[1], -1, 3), recalled)
 
-    def _decode_span(self, fused, text, padding_mask=None):
+    def _decode_span(self, fused, text, padding_mask=None, rows=None):
         mask = alignment_mask(fused.shape[1], text.shape[1], self.cfg.frames_per_content, device=fused.device)
-        return self.decoder(fused, text, mask, padding_mask)
+        return self.decoder(fused, text, mask, padding_mask, rows)
 
     def _decode_windows(self, fused, text, window: int):
         """Long clips: overlapping windows (starts on multiples of the PPE period, so every
