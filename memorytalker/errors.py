@@ -33,5 +33,9 @@ class ExportError(MemoryTalkerError):
     """An export that cannot be written (unwritable path, full disk, cancelled)."""
 
 
+class SlotError(MemoryTalkerError, ValueError):
+    """A memory slot index that the model does not have, or inputs that do not fit each other."""
+
+
 class AudioInputError(MemoryTalkerError):
     """No usable live audio input (no PortAudio, no input device, a device that failed)."""

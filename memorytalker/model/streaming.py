@@ -45,8 +45,9 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from memorytalker.errors import AudioError, MemoryTalkerError
-from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for
-from memorytalker.model.inference import InferenceResult, Overrides, _ro, style_weights_with
+from memorytalker.media.audio import SAMPLE_RATE, n_frames_for
+from memorytalker.model.frontend import require_compact, stream_window_hidden, style_mel
+from memorytalker.model.inference import InferenceResult, Overrides, _ro
 
 log = logging.getLogger(__name__)
 
@@ -131,10 +132,12 @@ class StreamingEngine:
     """
 
     def __init__(self, engine, config: StreamConfig | None = None,
-                 overrides: Overrides | None = None) -> None:
+                 overrides: Overrides | None = None, *, template: np.ndarray | None = None) -> None:
         import torch
 
+        require_compact(engine.config, "live streaming")
         self.engine = engine
+        self.template = engine.template if template is None else engine.check_template(template)
         self.config = config or StreamConfig()
         self.overrides = overrides or Overrides()
         self._torch = torch
@@ -228,10 +231,9 @@ class StreamingEngine:
 
     # -- one frame --------------------------------------------------------------------------
     def _estimate_style(self, end: int):
-        torch = self._torch
         start = max(0, end - self._style_len)
         wav = self._audio(start, end) if end > start else np.zeros(self.hop, np.float32)
-        mel = torch.from_numpy(log_mel(wav))
+        mel = style_mel(self.engine.config, wav)
         return self.engine.model.style(mel.float().unsqueeze(0))
 
     def _step(self, g: int, end: int) -> LiveFrame:
@@ -244,7 +246,8 @@ class StreamingEngine:
         with torch.inference_mode():
             start = max(end - self._lookback, -self._preroll)
             start -= start % self.hop
-            hidden50 = self._backbone.stream_window(self._audio(start, end), self._bb_state)
+            hidden50 = stream_window_hidden(self.engine.config, self._backbone, self._audio(start, end),
+                                            self._bb_state)
             t1 = time.perf_counter()
             # decoder window [first, g + lookahead]: frames before the cache (the preroll, at
             # the start) and g.. from this backbone window, the cached past frames between
@@ -274,12 +277,14 @@ class StreamingEngine:
                 style = self._style
             t2 = time.perf_counter()
             content = model.content(hidden.float().unsqueeze(0))
-            predicted, weights, pred_scale, scale = style_weights_with(model, style, overrides)
+            predicted = model.style_weights(style)[0]
+            pred_scale = float(style.scale[0])
+            weights, scale = self.engine.style_weights(style, overrides)
             out = model.decode(content, None if overrides.generic else weights.unsqueeze(0),
                                first_frame=first, rows=slice(row, row + 1))
-            frame_content = content.at_mesh_rate(k)
+            frame_content = model.mesh_rate(content)
             key = frame_content.key_address[0, row]
-            template = torch.from_numpy(np.asarray(self.engine.template, dtype=np.float32))
+            template = torch.from_numpy(np.asarray(self.template, dtype=np.float32))
             vertices = template + out.offsets[0, 0]
             generic = key @ model.memory.memory
             # keep frame g's content features as they are now (it is shown with them)
@@ -314,8 +319,8 @@ def stream_wav(engine, wav: np.ndarray, config: StreamConfig | None = None, *,
     return frames + stream.flush()
 
 
-def result_from_frames(frames: Iterable[LiveFrame], engine, *, timings: Mapping[str, float] | None = None
-                       ) -> InferenceResult:
+def result_from_frames(frames: Iterable[LiveFrame], engine, *, template: np.ndarray | None = None,
+                       timings: Mapping[str, float] | None = None) -> InferenceResult:
     """An InferenceResult of a streamed take, so it replays, compares and exports like a clip.
 
     Per-frame arrays are stacked; the per-clip style fields are those of the last frame (the
@@ -334,7 +339,8 @@ def result_from_frames(frames: Iterable[LiveFrame], engine, *, timings: Mapping[
         return _ro(np.stack([getattr(f, name) for f in frames]))
 
     return InferenceResult(
-        vertices=stack("vertices"), template=_ro(engine.template, copy=True), fps=float(engine.config.fps),
+        vertices=stack("vertices"), template=_ro(engine.template if template is None else template, copy=True),
+        fps=float(engine.config.fps),
         content_logits=stack("content_logits"), key_address=stack("key_address"),
         style_features=_ro(last.style_features, copy=True),
         predicted_style_weights=_ro(last.predicted_style_weights, copy=True),

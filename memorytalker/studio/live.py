@@ -90,9 +90,9 @@ class LiveTake:
     def n_frames(self) -> int:
         return len(self.frames)
 
-    def result(self, engine):
+    def result(self, engine, template: np.ndarray | None = None):
         """The take as an InferenceResult (what was shown, frame by frame)."""
-        return result_from_frames(self.frames, engine)
+        return result_from_frames(self.frames, engine, template=template)
 
 
 class LiveRun:
