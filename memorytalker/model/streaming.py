@@ -169,6 +169,7 @@ class StreamingEngine:
         self._style = None
         self._style_frame = -10**9
         self._finished = False
+        self._last_frame = 10**12       # known at flush: the clip's last frame
 
     def pin_style(self, style) -> None:
         """Use this StyleOutput (batch 1) instead of re-estimating (None: estimate again)."""
@@ -210,6 +211,7 @@ class StreamingEngine:
         out = []
         if self.n_samples > 0:
             total = n_frames_for(self.n_samples, self.fps)
+            self._last_frame = total - 1
             while self.next_frame < total:
                 end = min(self._window_end(self.next_frame), self.n_samples)
                 out.append(self._step(self.next_frame, end))
@@ -255,7 +257,7 @@ class StreamingEngine:
             c_lo = max(lo, self._cache_lo) if self._cache else g
             n_cached = g - c_lo
             pre_lo = min(c_lo, max(lo, math.ceil(start / SAMPLE_RATE * self.fps - 1e-9)))
-            hi = g + c.lookahead_frames
+            hi = min(g + c.lookahead_frames, self._last_frame)
             cf = np.concatenate([np.arange(pre_lo * k, c_lo * k), np.arange(g * k, (hi + 1) * k)])
             pos = (cf / (self.fps * k) * SAMPLE_RATE - start) / self.hop
             fresh = resample_at(hidden50, pos)                  # (m, d)

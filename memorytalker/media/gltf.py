@@ -1,0 +1,306 @@
+"""glTF 2.0 binary (``.glb``) export: the head mesh, morph targets and a weights animation.
+
+:func:`export_glb` writes one clip as a single mesh node whose morph targets reproduce the
+animation (glTF blends ``POSITION + sum_k weight_k * target_k``, linearly):
+
+* **ARKit basis** (the bundled head, or any mesh with its topology): the 52 ARKit deltas as
+  targets, named in ARKit order, animated by the curves
+  :class:`~memorytalker.media.arkit.ArkitSolver` solves (bounded least squares, weights in
+  [0, 1]); the fit error is the solver's.
+* **per-clip basis** (any other mesh): a PCA of the clip's offsets (uncentred, so weight 0 is
+  the template): the fewest components whose reconstruction error stays under ``tol_mm``
+  (at most ``max_targets``); the error is stated (:class:`GlbReport`).
+
+The animation has one keyframe per mesh frame (``t = i / fps``, LINEAR), the audio goes
+beside it as a wav of the same name (``OUT.wav``). The layout follows the glTF 2.0 spec: a
+12-byte header, a JSON chunk padded with spaces and a BIN chunk padded with zeros to 4
+bytes, every bufferView 4-byte aligned, ``min``/``max`` on every POSITION accessor and on
+the animation's input, vertex normals of the template, target names in
+``mesh.extras.targetNames`` (the de facto convention Blender and three.js read).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from memorytalker.errors import ExportError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["GlbReport", "MorphBasis", "export_glb", "pca_basis", "arkit_basis", "vertex_normals",
+           "GLB_MAGIC"]
+
+GLB_MAGIC = 0x46546C67          # b"glTF"
+_JSON_CHUNK = 0x4E4F534A        # b"JSON"
+_BIN_CHUNK = 0x004E4942         # b"BIN\0"
+_FLOAT, _USHORT, _UINT = 5126, 5123, 5125
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+
+
+@dataclass(frozen=True)
+class MorphBasis:
+    """Morph targets and their per-frame weights for one clip.
+
+    targets (K, V, 3) float32 metres; weights (T, K) float32; names (K,); kind "arkit" or
+    "pca"; error_mm {"mean", "max"} of ``template + weights @ targets`` against the clip's
+    vertices (per vertex, all frames; ``lip_mean``/``lip_max`` too when lips are known).
+    """
+
+    targets: np.ndarray
+    weights: np.ndarray
+    names: tuple[str, ...]
+    kind: str
+    error_mm: Mapping[str, float]
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    def reconstruct(self, template: np.ndarray) -> np.ndarray:
+        """(T, V, 3) float32: what a glTF viewer shows."""
+        k, v = self.targets.shape[:2]
+        flat = self.weights.astype(np.float64) @ self.targets.reshape(k, -1).astype(np.float64)
+        return (np.asarray(template, np.float64)[None] + flat.reshape(-1, v, 3)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class GlbReport:
+    """What :func:`export_glb` wrote: paths, basis kind, target and keyframe counts, error."""
+
+    path: Path
+    audio_path: Path | None
+    kind: str
+    n_targets: int
+    n_keyframes: int
+    fps: float
+    error_mm: Mapping[str, float]
+    bytes: int
+
+    def summary(self) -> str:
+        e = self.error_mm
+        lips = f", lips mean {e['lip_mean']:.3f} / max {e['lip_max']:.3f} mm" if "lip_mean" in e else ""
+        return (f"{self.path.name}: {self.n_targets} {self.kind} morph targets, {self.n_keyframes} "
+                f"keyframes at {self.fps:g} fps; reconstruction error mean {e['mean']:.3f} / max "
+                f"{e['max']:.3f} mm{lips}")
+
+
+def _errors(recon: np.ndarray, vertices: np.ndarray, lips: np.ndarray | None) -> dict[str, float]:
+    err = np.linalg.norm(recon.astype(np.float64) - vertices, axis=-1) * 1000.0
+    out = {"mean": float(err.mean()), "max": float(err.max())}
+    if lips is not None and len(lips):
+        out.update(lip_mean=float(err[:, lips].mean()), lip_max=float(err[:, lips].max()))
+    return out
+
+
+def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness: float = 0.0,
+                fps: float = 30.0) -> tuple[MorphBasis, Any]:
+    """The 52 ARKit deltas of ``face`` with the solved curves; returns (basis, ArkitFit)."""
+    from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
+
+    solver = ArkitSolver(face, smoothness=smoothness)
+    fit = solver.fit(vertices, template, fps)
+    basis = MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", {})
+    err = _errors(basis.reconstruct(template), np.asarray(vertices, np.float64), solver.lip_indices)
+    return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", err), fit
+
+
+def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5,
+              max_targets: int = 64, max_fit_frames: int = 3000,
+              lip_indices: np.ndarray | None = None) -> MorphBasis:
+    """A compact per-clip basis: principal directions of the offsets (no centring).
+
+    Picks the fewest components (1..``max_targets``) whose largest per-vertex reconstruction
+    error over the clip is at most ``tol_mm``; the directions come from at most
+    ``max_fit_frames`` evenly spaced frames, the weights project every frame.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    tpl = np.asarray(template, dtype=np.float64)
+    t, n_v = v.shape[:2]
+    x = (v - tpl[None]).reshape(t, -1)
+    rows = x if t <= max_fit_frames else x[np.linspace(0, t - 1, max_fit_frames).round().astype(int)]
+    _, s, vt = np.linalg.svd(rows, full_matrices=False)
+    limit = int(max(1, min(max_targets, (s > s[0] * 1e-7).sum() if s.size and s[0] > 0 else 1)))
+    coeffs_all = x @ vt[:limit].T                      # (T, limit)
+    chosen = limit
+    for k in range(1, limit + 1):
+        recon = coeffs_all[:, :k] @ vt[:k]
+        worst = np.sqrt(((recon - x).reshape(t, n_v, 3) ** 2).sum(-1)).max() * 1000.0
+        if worst <= tol_mm:
+            chosen = k
+            break
+    targets = vt[:chosen].reshape(chosen, n_v, 3).astype(np.float32)
+    weights = coeffs_all[:, :chosen].astype(np.float32)
+    basis = MorphBasis(targets, weights, tuple(f"pca{i:02d}" for i in range(chosen)), "pca", {})
+    err = _errors(basis.reconstruct(tpl), v, lip_indices)
+    return MorphBasis(targets, weights, basis.names, "pca", err,
+                      {"tol_mm": float(tol_mm), "max_targets": int(max_targets)})
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(V, 3) float32 unit area-weighted vertex normals (zero-area vertices get +Z)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(triangles, dtype=np.int64)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = np.zeros_like(v)
+    for i in range(3):
+        np.add.at(out, f[:, i], n)
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    out = np.where(length > 1e-20, out / np.maximum(length, 1e-20), np.array([0.0, 0.0, 1.0]))
+    return out.astype(np.float32)
+
+
+class _Bin:
+    """The BIN chunk under construction: every view starts on a 4-byte boundary."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self.size = 0
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
+
+    def view(self, data: bytes, target: int | None = None) -> int:
+        pad = (-self.size) % 4
+        if pad:
+            self.parts.append(b"\0" * pad)
+            self.size += pad
+        view = {"buffer": 0, "byteOffset": self.size, "byteLength": len(data)}
+        if target is not None:
+            view["target"] = target
+        self.parts.append(data)
+        self.size += len(data)
+        self.views.append(view)
+        return len(self.views) - 1
+
+    def accessor(self, array: np.ndarray, kind: str, component: int, *, target: int | None = None,
+                 bounds: bool = False) -> int:
+        arr = np.ascontiguousarray(array)
+        acc = {"bufferView": self.view(arr.tobytes(), target), "componentType": component,
+               "count": int(arr.shape[0]), "type": kind}
+        if bounds:
+            a = arr.reshape(arr.shape[0], -1)
+            acc["min"] = [float(x) for x in a.min(axis=0)]
+            acc["max"] = [float(x) for x in a.max(axis=0)]
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+    def data(self) -> bytes:
+        blob = b"".join(self.parts)
+        return blob + b"\0" * ((-len(blob)) % 4)
+
+
+def _document(template: np.ndarray, triangles: np.ndarray, basis: MorphBasis, fps: float,
+              name: str, extras: Mapping[str, Any]) -> tuple[dict, bytes]:
+    b = _Bin()
+    tpl = np.asarray(template, dtype=np.float32)
+    tri = np.asarray(triangles)
+    n_v = tpl.shape[0]
+    index_type, index_dtype = (_USHORT, np.uint16) if n_v <= 65535 else (_UINT, np.uint32)
+    pos = b.accessor(tpl, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True)
+    nrm = b.accessor(vertex_normals(tpl, tri), "VEC3", _FLOAT, target=_ARRAY_BUFFER)
+    idx = b.accessor(tri.astype(index_dtype).reshape(-1), "SCALAR", index_type,
+                     target=_ELEMENT_ARRAY_BUFFER, bounds=True)
+    targets = [{"POSITION": b.accessor(t, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True)}
+               for t in basis.targets.astype(np.float32)]
+    n_t = basis.weights.shape[0]
+    times = (np.arange(n_t, dtype=np.float64) / fps).astype(np.float32)
+    t_in = b.accessor(times, "SCALAR", _FLOAT, bounds=True)
+    t_out = b.accessor(basis.weights.astype(np.float32).reshape(-1), "SCALAR", _FLOAT)
+    doc = {
+        "asset": {"version": "2.0", "generator": "MemoryTalker Studio"},
+        "scene": 0,
+        "scenes": [{"name": name, "nodes": [0]}],
+        "nodes": [{"name": name, "mesh": 0}],
+        "meshes": [{
+            "name": name,
+            "primitives": [{"attributes": {"POSITION": pos, "NORMAL": nrm}, "indices": idx,
+                            "mode": 4, "targets": targets}],
+            "weights": [0.0] * len(targets),
+            "extras": {"targetNames": list(basis.names)},
+        }],
+        "animations": [{
+            "name": f"{name} ({basis.kind})",
+            "samplers": [{"input": t_in, "output": t_out, "interpolation": "LINEAR"}],
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+        }],
+        "buffers": [{"byteLength": 0}],
+        "bufferViews": b.views,
+        "accessors": b.accessors,
+        "extras": dict(extras),
+    }
+    blob = b.data()
+    doc["buffers"][0]["byteLength"] = len(blob)
+    return doc, blob
+
+
+def _glb_bytes(doc: dict, blob: bytes) -> bytes:
+    js = json.dumps(doc, separators=(",", ":")).encode("utf-8")
+    js += b" " * ((-len(js)) % 4)
+    total = 12 + 8 + len(js) + 8 + len(blob)
+    return b"".join([struct.pack("<III", GLB_MAGIC, 2, total),
+                     struct.pack("<II", len(js), _JSON_CHUNK), js,
+                     struct.pack("<II", len(blob), _BIN_CHUNK), blob])
+
+
+def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.ndarray | None = None,
+               basis: str = "auto", smoothness: float = 0.0, tol_mm: float = 0.5,
+               max_targets: int = 64, extras: Mapping[str, Any] | None = None) -> GlbReport:
+    """Write ``result`` (an InferenceResult: vertices (T, V, 3), template, fps) as ``path``.
+
+    Args:
+        triangles: (F, 3) faces of the mesh.
+        audio: (N,) float32 16 kHz: written beside as ``path`` with the suffix ``.wav``.
+        basis: "arkit" (needs a mesh with the bundled ARKit basis), "pca", or "auto" (ARKit
+            when the mesh has it, else PCA).
+        smoothness: ARKit solver smoothness; tol_mm / max_targets: the PCA basis.
+        extras: JSON-able provenance stored in the document's ``extras``.
+    Raises ExportError (bad path, no basis, non-finite vertices); nothing is left behind.
+    """
+    import soundfile as sf
+
+    from memorytalker.media.arkit import arkit_face_for
+    from memorytalker.media.export import _atomic_file, _check_destination
+
+    dest = _check_destination(path)
+    if dest.suffix.lower() != ".glb":
+        raise ExportError(f"{dest}: a glTF binary must end in .glb")
+    vertices = np.asarray(result.vertices, dtype=np.float32)
+    template = np.asarray(result.template, dtype=np.float32)
+    tri = np.asarray(triangles)
+    if vertices.ndim != 3 or vertices.shape[1:] != template.shape or vertices.shape[0] < 1:
+        raise ExportError(f"cannot export vertices of shape {vertices.shape} on a template {template.shape}")
+    if not np.isfinite(vertices).all():
+        raise ExportError("the animation has NaN or infinite vertices: nothing was written")
+    if tri.ndim != 2 or tri.shape[1] != 3 or tri.size == 0 or tri.min() < 0 or tri.max() >= template.shape[0]:
+        raise ExportError(f"triangles of shape {tri.shape} do not index the {template.shape[0]} vertices")
+    face = arkit_face_for(template.shape[0])
+    if basis not in ("auto", "arkit", "pca"):
+        raise ExportError(f"unknown morph basis {basis!r}: choose auto, arkit or pca")
+    if basis == "arkit" and face is None:
+        raise ExportError(f"the mesh ({template.shape[0]} vertices) has no ARKit basis; use the PCA basis")
+    fps = float(result.fps)
+    if basis == "pca" or (basis == "auto" and face is None):
+        lips = face.lip_indices if face is not None else None
+        morph = pca_basis(vertices, template, tol_mm=tol_mm, max_targets=max_targets, lip_indices=lips)
+    else:
+        morph, _ = arkit_basis(vertices, template, face, smoothness=smoothness, fps=fps)
+    doc, blob = _document(template, tri, morph, fps, dest.stem,
+                          {"memorytalker": {**dict(extras or {}), "basis": morph.kind,
+                                            "error_mm": dict(morph.error_mm), "fps": fps}})
+    data = _glb_bytes(doc, blob)
+    wav_path = dest.with_suffix(".wav") if audio is not None else None
+    if wav_path is not None:
+        wav = np.asarray(audio, dtype=np.float32).reshape(-1)
+        if wav.size == 0 or not np.isfinite(wav).all():
+            raise ExportError("the sidecar audio is empty or not finite: nothing was written")
+    with _atomic_file(dest) as tmp:
+        tmp.write_bytes(data)
+        if wav_path is not None:
+            with _atomic_file(wav_path) as wtmp:
+                sf.write(str(wtmp), np.clip(wav, -1.0, 1.0), 16000, subtype="PCM_16", format="WAV")
+    log.info("wrote %s (%d bytes, %d %s targets)", dest, len(data), len(morph.names), morph.kind)
+    return GlbReport(dest, wav_path, morph.kind, len(morph.names), int(vertices.shape[0]), fps,
+                     dict(morph.error_mm), len(data))
