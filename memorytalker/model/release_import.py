@@ -215,21 +215,6 @@ def _period_of(pe, channels: int, expected: int, path: Path) -> int:
     return expected
 
 
-def _identity_style(model) -> None:
-    """Style weights exactly 1 for every clip: a stage-1 release model has no style encoder.
-
-    f_s = 32 for every slot (weights 0, bias 32: sigmoid(32) is 1.0 in float32) and
-    scale = sum_j f_s / (32 n) = 1, so the stylised memory is the memory itself.
-    """
-    import torch
-
-    n = model.cfg.n_slots
-    with torch.no_grad():
-        model.style_encoder.to_slots.weight.zero_()
-        model.style_encoder.to_slots.bias.fill_(32.0)
-        model.scale_head.weight.fill_(1.0 / (32.0 * n))
-
-
 def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = "auto",
                   hubert_config: dict | None = None, path: Path | None = None):
     """(MemoryTalker of variant "release" holding the weights, stage, n_vertices) from a state dict."""
@@ -334,8 +319,24 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     with torch.no_grad():
         model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True)
     if not has_style:
-        _identity_style(model)
+        model.set_identity_style()
     return model.eval(), found
+
+
+def release_state_dict(model) -> dict[str, Any]:
+    """The state dict of a release-variant model under the release's names (the inverse of
+    the import, ``PPE.pe`` included), as ``torch.save(model.state_dict())`` of the release
+    would hold it. Used by the benchmark to make a full-size release checkpoint."""
+    from collections import OrderedDict
+
+    if model.cfg.variant != "release":
+        raise MemoryTalkerError("release_state_dict: the model is not of variant 'release'")
+    rows = model.cfg.period * (600 // model.cfg.period + 1)
+    out = OrderedDict()
+    for k, v in zip(_release_names(list(model.state_dict())), model.state_dict().values()):
+        out[k] = v.detach().clone()
+    out["PPE.pe"] = model.ppe.table(rows)[None].clone()
+    return out
 
 
 def _release_names(keys: list[str]) -> list[str]:
