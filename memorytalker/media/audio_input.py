@@ -41,8 +41,9 @@ log = logging.getLogger(__name__)
 __all__ = ["AudioBlock", "AudioSource", "InputDevice", "FileSource", "MicrophoneSource",
            "input_devices", "BLOCK"]
 
-#: Default block: one mesh frame at 30 fps (533 samples = 33.3 ms).
-BLOCK = SAMPLE_RATE // 30
+#: Default block: 20 ms (320 samples), one backbone frame: a live stream's windows end on
+#: multiples of it, so a frame is computed the moment the block it waited for arrives.
+BLOCK = 320
 
 
 @dataclass(frozen=True)

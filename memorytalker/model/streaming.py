@@ -307,7 +307,7 @@ class StreamingEngine:
 
 
 def stream_wav(engine, wav: np.ndarray, config: StreamConfig | None = None, *,
-               block: int = 533, overrides: Overrides | None = None, style=None
+               block: int = 320, overrides: Overrides | None = None, style=None
                ) -> list[LiveFrame]:
     """Feed a whole (N,) 16 kHz waveform through a StreamingEngine in blocks of ``block``
     samples (as fast as possible) and flush: the frames a live stream of it would show.

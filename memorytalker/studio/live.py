@@ -107,13 +107,15 @@ class LiveRun:
         on_end(reason): called once when the run ends (``None``: the source finished or
             :meth:`stop`; a message: the device or the stream failed).
         history: frames kept for the panels (:attr:`history`).
+        threads: torch threads of the worker (None: torch's default); on 2 cores, 1 leaves
+            the other core to the renderer.
     """
 
     def __init__(self, engine, source, config: StreamConfig | None = None,
                  overrides: Overrides | None = None, *,
                  on_frame: Callable[[LiveFrame], None] | None = None,
                  on_end: Callable[[str | None], None] | None = None,
-                 history: int = 300) -> None:
+                 history: int = 300, threads: int | None = None) -> None:
         self.engine = engine
         self.source = source
         self.stream = StreamingEngine(engine, config, overrides)
@@ -134,6 +136,7 @@ class LiveRun:
         self._rec_first = 0             # stream frame of the take's frame 0
         self._ready_at: dict[int, float] = {}
         self.error: str | None = None
+        self.threads = threads
 
     # -- control ----------------------------------------------------------------------------
     @property
@@ -227,6 +230,10 @@ class LiveRun:
     # -- worker -----------------------------------------------------------------------------
     def _work(self) -> None:
         reason = None
+        if self.threads:
+            import torch
+
+            torch.set_num_threads(int(self.threads))      # this thread's pool only
         try:
             while not self._stop.is_set():
                 block = self.source.read(timeout=0.1)

@@ -1,0 +1,182 @@
+"""glTF 2.0 export, read back with a real glTF reader (pygltflib) and checked against the spec."""
+
+from __future__ import annotations
+
+import json
+import struct
+from types import SimpleNamespace
+
+import numpy as np
+import pygltflib
+import pytest
+import soundfile as sf
+
+from memorytalker.errors import ExportError
+from memorytalker.media.arkit import ARKIT_NAMES
+from memorytalker.media.face import load_face_asset
+from memorytalker.media.gltf import GLB_MAGIC, export_glb
+from memorytalker.testing import uv_sphere
+
+_DTYPES = {5126: np.float32, 5125: np.uint32, 5123: np.uint16}
+_WIDTH = {"SCALAR": 1, "VEC3": 3}
+
+
+@pytest.fixture(scope="module")
+def face():
+    return load_face_asset()
+
+
+def read_accessor(gltf, blob, index):
+    acc = gltf.accessors[index]
+    view = gltf.bufferViews[acc.bufferView]
+    n = acc.count * _WIDTH[acc.type]
+    return np.frombuffer(blob, _DTYPES[acc.componentType], n,
+                         view.byteOffset + (acc.byteOffset or 0)).reshape(acc.count, -1)
+
+
+def check_spec(path):
+    """Container and accessor rules of the glTF 2.0 spec; returns (GLTF2, BIN blob)."""
+    raw = path.read_bytes()
+    magic, version, length = struct.unpack_from("<III", raw, 0)
+    assert (magic, version, length) == (GLB_MAGIC, 2, len(raw))
+    json_len, json_type = struct.unpack_from("<II", raw, 12)
+    assert json_type == 0x4E4F534A and json_len % 4 == 0
+    bin_len, bin_type = struct.unpack_from("<II", raw, 20 + json_len)
+    assert bin_type == 0x004E4942 and bin_len % 4 == 0 and 28 + json_len + bin_len == len(raw)
+    json.loads(raw[20:20 + json_len])                         # valid JSON, space padded
+    gltf = pygltflib.GLTF2().load(str(path))
+    blob = gltf.binary_blob()
+    assert gltf.asset.version == "2.0" and gltf.buffers[0].byteLength == bin_len == len(blob)
+    for view in gltf.bufferViews:
+        assert view.byteOffset % 4 == 0 and view.byteOffset + view.byteLength <= len(blob)
+    prim = gltf.meshes[0].primitives[0]
+    bounded = [prim.attributes.POSITION] + [t["POSITION"] for t in prim.targets] \
+        + [s.input for s in gltf.animations[0].samplers]
+    for i in bounded:                                           # min/max are required there
+        acc = gltf.accessors[i]
+        data = read_accessor(gltf, blob, i)
+        assert acc.min is not None and acc.max is not None
+        np.testing.assert_allclose(acc.min, data.min(axis=0), rtol=0, atol=0)
+        np.testing.assert_allclose(acc.max, data.max(axis=0), rtol=0, atol=0)
+    for acc in gltf.accessors:
+        view = gltf.bufferViews[acc.bufferView]
+        size = np.dtype(_DTYPES[acc.componentType]).itemsize * _WIDTH[acc.type]
+        assert acc.count * size <= view.byteLength
+    return gltf, blob
+
+
+def animated_vertices(gltf, blob):
+    """What a viewer shows at every keyframe: POSITION + weights @ targets."""
+    prim = gltf.meshes[0].primitives[0]
+    base = read_accessor(gltf, blob, prim.attributes.POSITION)
+    targets = np.stack([read_accessor(gltf, blob, t["POSITION"]) for t in prim.targets])
+    sampler = gltf.animations[0].samplers[0]
+    times = read_accessor(gltf, blob, sampler.input)[:, 0]
+    weights = read_accessor(gltf, blob, sampler.output).reshape(len(times), len(prim.targets))
+    verts = base[None] + np.einsum("tk,kvc->tvc", weights.astype(np.float64), targets.astype(np.float64))
+    return times, weights, verts
+
+
+def test_arkit_glb(tmp_path, face):
+    rng = np.random.default_rng(0)
+    w = np.clip(rng.uniform(-0.5, 1.0, (24, 52)), 0, 1) * 0.8
+    tpl = face.template({"gender": -0.4})
+    result = SimpleNamespace(vertices=face.blend(w, tpl), template=tpl, fps=30.0)
+    audio = 0.1 * np.sin(np.arange(12800) / 10.0).astype(np.float32)
+    report = export_glb(result, tmp_path / "clip.glb", face.triangles, audio=audio)
+    assert report.kind == "arkit" and report.n_targets == 52 and report.n_keyframes == 24
+    assert report.error_mm["max"] < 1e-3 and report.bytes == (tmp_path / "clip.glb").stat().st_size
+
+    gltf, blob = check_spec(tmp_path / "clip.glb")
+    mesh = gltf.meshes[0]
+    assert mesh.extras["targetNames"] == list(ARKIT_NAMES) and len(mesh.weights) == 52
+    prim = mesh.primitives[0]
+    np.testing.assert_array_equal(read_accessor(gltf, blob, prim.indices).reshape(-1, 3), face.triangles)
+    normals = read_accessor(gltf, blob, prim.attributes.NORMAL)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+    channel = gltf.animations[0].channels[0]
+    assert channel.target.path == "weights" and channel.target.node == 0 and gltf.nodes[0].mesh == 0
+    assert gltf.animations[0].samplers[0].interpolation == "LINEAR"
+    times, weights, verts = animated_vertices(gltf, blob)
+    np.testing.assert_allclose(times, np.arange(24) / 30.0, atol=1e-6)
+    assert weights.min() >= 0 and weights.max() <= 1
+    np.testing.assert_allclose(verts, result.vertices, atol=2e-6)
+    wav, sr = sf.read(tmp_path / "clip.wav", dtype="float32")
+    assert sr == 16000 and wav.shape == audio.shape and np.abs(wav - audio).max() < 1e-4
+
+
+def test_pca_glb_for_another_mesh(tmp_path):
+    v, tri = uv_sphere()
+    t = np.arange(50)[:, None, None] / 25.0
+    motion = 0.01 * np.sin(2 * np.pi * t) * v[None] + 0.004 * np.cos(5 * t) * np.roll(v, 3, axis=0)[None]
+    result = SimpleNamespace(vertices=(v[None] + motion).astype(np.float32), template=v, fps=25.0)
+    report = export_glb(result, tmp_path / "s.glb", tri, tol_mm=0.05)
+    assert report.kind == "pca" and 1 <= report.n_targets <= 4 and report.n_keyframes == 50
+    assert report.error_mm["max"] <= 0.05 and report.audio_path is None
+    gltf, blob = check_spec(tmp_path / "s.glb")
+    times, _, verts = animated_vertices(gltf, blob)
+    np.testing.assert_allclose(times, np.arange(50) / 25.0, atol=1e-6)
+    err_mm = np.linalg.norm(verts - result.vertices, axis=-1).max() * 1000
+    assert err_mm <= 0.05 + 1e-3 and err_mm == pytest.approx(report.error_mm["max"], abs=1e-3)
+    # a coarser tolerance needs fewer targets
+    coarse = export_glb(result, tmp_path / "c.glb", tri, tol_mm=5.0)
+    assert coarse.n_targets <= report.n_targets and coarse.error_mm["max"] <= 5.0
+
+
+def test_pca_basis_on_the_head_when_asked(tmp_path, face):
+    w = np.zeros((30, 52), np.float32)
+    w[:, face.blendshape_index("jawOpen")] = np.linspace(0, 1, 30)
+    result = SimpleNamespace(vertices=face.blend(w, face.neutral), template=face.neutral, fps=30.0)
+    report = export_glb(result, tmp_path / "p.glb", face.triangles, basis="pca")
+    assert report.kind == "pca" and report.n_targets == 1 and report.error_mm["lip_max"] < 1e-3
+
+
+def test_bad_exports_leave_nothing(tmp_path, face):
+    v, tri = uv_sphere()
+    ok = SimpleNamespace(vertices=np.stack([v, v * 1.01]), template=v, fps=30.0)
+    with pytest.raises(ExportError, match=".glb"):
+        export_glb(ok, tmp_path / "x.gltf", tri)
+    with pytest.raises(ExportError, match="does not exist"):
+        export_glb(ok, tmp_path / "missing" / "x.glb", tri)
+    with pytest.raises(ExportError, match="no ARKit basis"):
+        export_glb(ok, tmp_path / "x.glb", tri, basis="arkit")
+    bad = SimpleNamespace(vertices=np.stack([v, v * np.nan]), template=v, fps=30.0)
+    with pytest.raises(ExportError, match="NaN"):
+        export_glb(bad, tmp_path / "x.glb", tri)
+    with pytest.raises(ExportError, match="triangles"):
+        export_glb(ok, tmp_path / "x.glb", tri + 10_000)
+    with pytest.raises(ExportError, match="audio"):
+        export_glb(ok, tmp_path / "x.glb", tri, audio=np.array([np.nan], np.float32))
+    assert list(tmp_path.iterdir()) == []
+    keep = tmp_path / "keep.glb"
+    keep.write_bytes(b"precious")
+    with pytest.raises(ExportError):
+        export_glb(bad, keep, tri)
+    assert keep.read_bytes() == b"precious"
+
+
+def test_vtk_gltf_reader_plays_the_animation(tmp_path, face):
+    """A second, independent glTF implementation (VTK's reader) applies the morph targets
+    and the weights animation to the same vertices."""
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    w = np.zeros((30, 52), np.float32)
+    w[:, face.blendshape_index("jawOpen")] = np.linspace(0, 1, 30)
+    w[:, face.blendshape_index("mouthSmileLeft")] = np.linspace(0.5, 0, 30)
+    result = SimpleNamespace(vertices=face.blend(w, face.neutral), template=face.neutral, fps=30.0)
+    export_glb(result, tmp_path / "jaw.glb", face.triangles)
+    reader = vtk.vtkGLTFReader()
+    reader.SetFileName(str(tmp_path / "jaw.glb"))
+    reader.ApplyDeformationsToGeometryOn()
+    reader.UpdateInformation()
+    assert reader.GetNumberOfAnimations() == 1
+    reader.EnableAnimation(0)
+    reader.SetFrameRate(30)
+    reader.UpdateInformation()
+    for frame in (0, 11, 29):
+        reader.UpdateTimeStep(frame / 30.0)
+        it = reader.GetOutput().NewIterator()
+        it.InitTraversal()
+        points = vtk_to_numpy(it.GetCurrentDataObject().GetPoints().GetData())
+        np.testing.assert_allclose(points, result.vertices[frame], atol=1e-6)

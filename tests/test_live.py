@@ -1,0 +1,186 @@
+"""Live input sources (file-fed, microphone) and the Qt-free live run (worker, stats, takes)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from memorytalker.errors import AudioError, AudioInputError
+from memorytalker.media.audio import n_frames_for
+from memorytalker.media.audio_input import BLOCK, FileSource, MicrophoneSource, input_devices
+from memorytalker.model.inference import Engine, Overrides
+from memorytalker.model.streaming import stream_wav
+from memorytalker.studio.live import LiveRun
+from memorytalker.testing import tiny_checkpoint
+
+
+@pytest.fixture(scope="module")
+def engine(tmp_path_factory):
+    return Engine.from_checkpoint(tiny_checkpoint(tmp_path_factory.mktemp("tiny")))
+
+
+@pytest.fixture(scope="module")
+def speech():
+    rng = np.random.default_rng(4)
+    t = np.arange(24000) / 16000
+    return (0.3 * np.sin(2 * np.pi * 160 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 2 * t))
+            + 0.01 * rng.standard_normal(t.size)).astype(np.float32)
+
+
+class FakeClock:
+    def __init__(self):
+        self.now = 100.0
+        self.slept = []
+
+    def __call__(self):
+        return self.now
+
+    def sleep(self, s):
+        self.slept.append(s)
+        self.now += s
+
+
+def test_file_source_paced_like_a_microphone(tmp_path, speech):
+    path = tmp_path / "a.wav"
+    sf.write(path, speech, 16000)
+    clock = FakeClock()
+    src = FileSource(path, block=800, realtime=True, clock=clock, sleep=clock.sleep)
+    src.start()
+    first = src.read()
+    assert first.start == 0 and first.samples.shape == (800,)
+    assert clock.now == pytest.approx(100.05) and first.t_end == pytest.approx(100.05)
+    assert src.read(timeout=0.01) is None and not src.finished     # not due yet
+    blocks = [first]
+    while (b := src.read()) is not None:
+        blocks.append(b)
+    assert src.finished and sum(b.samples.size for b in blocks) == speech.size
+    assert [b.start for b in blocks] == list(range(0, speech.size, 800))
+    assert blocks[-1].t_end == pytest.approx(100.0 + speech.size / 16000)
+    np.testing.assert_allclose(np.concatenate([b.samples for b in blocks]), speech, atol=1e-4)
+
+
+def test_file_source_fast_and_looping(speech):
+    fast = FileSource(speech, realtime=False)
+    with fast:
+        n = 0
+        while fast.read() is not None:
+            n += 1
+    assert n == -(-speech.size // BLOCK)
+    loop = FileSource(speech[:1000], block=300, realtime=False, loop=True)
+    loop.start()
+    got = np.concatenate([loop.read().samples for _ in range(10)])
+    np.testing.assert_array_equal(got[:1000], got[1000:2000])
+    assert not loop.finished
+    loop.stop()
+    assert loop.finished and loop.read() is None
+
+
+def test_file_source_errors(tmp_path):
+    with pytest.raises(AudioError, match="no such file"):
+        FileSource(tmp_path / "missing.wav")
+    with pytest.raises(AudioError, match="NaN"):
+        FileSource(np.array([0.0, np.nan], np.float32))
+    with pytest.raises(AudioInputError, match="block"):
+        FileSource(np.zeros(100, np.float32), block=0)
+
+
+def test_no_input_device_is_a_clear_error():
+    if input_devices():
+        pytest.skip("this machine has an audio input device")
+    with pytest.raises(AudioInputError, match="no audio input device"):
+        MicrophoneSource()
+    with pytest.raises(AudioInputError, match="no audio input device"):
+        MicrophoneSource(device=3)
+
+
+def test_microphone_on_alsa_null_device(tmp_path):
+    """The sounddevice capture path (InputStream + callback + blocks) on an ALSA null
+    source, in a subprocess so the PortAudio configuration does not leak. The null device
+    delivers silence (and is not paced in real time: no timing is checked)."""
+    if not os.path.exists("/usr/share/alsa/alsa.conf"):
+        pytest.skip("no ALSA configuration on this machine")
+    conf = tmp_path / "asound.conf"
+    conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
+    code = (
+        "from memorytalker.media.audio_input import MicrophoneSource, input_devices\n"
+        "from memorytalker.errors import AudioInputError\n"
+        "try:\n    mic = MicrophoneSource(block=320)\n"
+        "except AudioInputError as e:\n    print('SKIP', e); raise SystemExit(0)\n"
+        "mic.start()\nblocks = [mic.read(timeout=2.0) for _ in range(5)]\nmic.stop()\n"
+        "ok = [b for b in blocks if b is not None]\n"
+        "print('BLOCKS', len(ok), {b.samples.shape[0] for b in ok}, [b.start for b in ok][:3], "
+        "mic.finished, len(input_devices()))\n")
+    env = dict(os.environ, ALSA_CONFIG_PATH=str(conf))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    if out.stdout.startswith("SKIP"):
+        pytest.skip(out.stdout.strip())
+    assert out.stdout.startswith("BLOCKS 5 {320} [0, 320, 640] True"), out.stdout
+
+
+def test_live_run_streams_a_file(engine, speech):
+    got, ended = [], []
+    done = threading.Event()
+
+    def end(reason):
+        ended.append(reason)
+        done.set()
+
+    run = LiveRun(engine, FileSource(speech, realtime=False), on_frame=got.append, on_end=end,
+                  history=20, threads=1)
+    run.start()
+    assert done.wait(60)
+    assert ended == [None] and not run.running
+    assert [f.index for f in got] == list(range(n_frames_for(speech.size)))
+    np.testing.assert_allclose(np.stack([f.vertices for f in got]),          # 1 vs 2 threads
+                               np.stack([f.vertices for f in stream_wav(engine, speech)]), atol=1e-6)
+    assert len(run.history) == 20 and run.history[-1] is got[-1]
+    s = run.stats.summary()
+    assert s["frames"] == len(got) and s["compute_s"]["p50"] > 0
+    assert all(lat >= 0 for lat in run.stats.latency)
+
+
+def test_live_run_paced_latency_and_take(engine, speech):
+    run = LiveRun(engine, FileSource(speech, realtime=True), overrides=Overrides(style_scale=1.3), threads=1)
+    started = threading.Event()
+    run.on_frame = lambda f: started.set() if f.index >= 10 else None
+    run.start()
+    assert started.wait(30)
+    run.start_recording()
+    assert run.recording
+    run.set_overrides(Overrides(style_scale=0.5))
+    assert run.wait(60)
+    take = run.stop_recording()
+    assert take.n_frames >= 10 and take.wav.size == round(take.n_frames * 16000 / 30)
+    assert [f.index for f in take.frames] == list(range(take.n_frames))
+    # the take's audio is the stream's audio from its first frame on
+    first = int(round((run.stats.frames - take.n_frames) * 16000 / 30))
+    np.testing.assert_array_equal(take.wav[:1000], speech[first:first + 1000])
+    assert take.frames[-1].style_scale == 0.5
+    r = take.result(engine)
+    assert r.n_frames == take.n_frames
+    # paced: no frame can be ready before its look-ahead audio was captured
+    lat = np.asarray(run.stats.latency)
+    assert lat.size == run.stats.frames and lat.min() >= run.stream.latency_s - 0.025
+    run.mark_shown(run.stats.frames - 1)
+    assert len(run.stats.shown) == 1
+
+
+def test_live_run_reports_a_failing_source(engine):
+    class Broken(FileSource):
+        def read(self, timeout=None):
+            raise AudioInputError("the microphone was unplugged")
+
+    ended = []
+    run = LiveRun(engine, Broken(np.zeros(1000, np.float32)), on_end=ended.append)
+    run.start()
+    assert run.wait(10)
+    assert ended == ["the microphone was unplugged"] and run.error == ended[0]
+    with pytest.raises(Exception, match="not recording"):
+        run.stop_recording()
