@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.errors import AudioError
+from memorytalker.errors import AudioError, MemoryTalkerError
 
 
 @dataclass(frozen=True)
@@ -65,3 +65,27 @@ def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None) -> 
     with torch.inference_mode():
         hidden = to_frames(backbone.hidden_states(wav), n_frames * k)
     return ClipInputs(hidden, torch.from_numpy(log_mel(wav)), int(n_frames))
+
+
+def require_compact(cfg, what: str) -> None:
+    """MemoryTalkerError unless ``cfg`` is a compact-variant model."""
+    if cfg.variant == "release":
+        raise MemoryTalkerError(f"{what} needs a compact-variant checkpoint; this one is the "
+                                "release variant (its waveform is normalised over the whole clip)")
+
+
+def stream_window_hidden(cfg, backbone, wav: np.ndarray, state: dict):
+    """Backbone states (T50, d) of one look-back window of a live stream (compact variant:
+    :meth:`ContentBackbone.stream_window`; ``state`` is one dict per stream)."""
+    require_compact(cfg, "live streaming")
+    return backbone.stream_window(wav, state)
+
+
+def style_mel(cfg, wav: np.ndarray):
+    """The style encoder's input (F, 80) torch float32 for a stretch of a live stream."""
+    import torch
+
+    from memorytalker.media.audio import log_mel
+
+    require_compact(cfg, "live streaming")
+    return torch.from_numpy(log_mel(wav))
