@@ -28,10 +28,13 @@ from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBo
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER
-from app.panels import unsubscribe_all
+from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title,
+                        slot_name, unsubscribe_all)
+from app.layout import fit_tool_window
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.media.render import CAMERA_PRESETS
+from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS
+from memorytalker.utils.timeline import frame_text
 from memorytalker.model.inference import Overrides
 from memorytalker.studio.compare import Comparison, ComparisonPane
 
@@ -40,7 +43,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-PANE_COLORS = ("#3b6ea5", "#d62728", "#2ca02c", "#9467bd")
 ERROR_BAR = dict(n_labels=3, fmt="%.1f", vertical=False, position_x=0.2, position_y=0.03,
                  width=0.6, height=0.07, color="black")
 
@@ -89,13 +91,15 @@ class _PaneWidget(QFrame):
         lay.addLayout(head)
         self.readout = QLabel("", self)
         self.readout.setStyleSheet("font-family: monospace; font-size: 11px;")
+        self.readout.setToolTip("frame index / frame count; the pane's predicted and used "
+                                "style scale and its mean style weight over the slots")
         lay.addWidget(self.readout)
         self.view = PaneView(model, self, camera=owner.camera)
         lay.addWidget(self.view, 1)
         self.set_color(PANE_COLORS[index % len(PANE_COLORS)])
         self._unsub = [model.subscribe("frame", lambda f: self.update_readout()),
-                       model.subscribe("result", lambda r: self.update_readout())]
-        self.update_readout()
+                       model.subscribe("result", lambda r: self._on_result())]
+        self._on_result()
 
     def set_color(self, color: str) -> None:
         self.color = color
@@ -105,11 +109,21 @@ class _PaneWidget(QFrame):
         self.radio.setChecked(on)
         self.setStyleSheet(f"QFrame#pane {{ border: 2px solid {self.color if on else '#cccccc'}; }}")
 
+    def _on_result(self) -> None:
+        """The pane's style numbers (they change with its result, not per frame)."""
+        r = self.model.result
+        if hasattr(r, "style_weights"):
+            w = np.asarray(r.style_weights, dtype=np.float64)
+            self.style_text = (f"   scale pred {r.predicted_style_scale:.2f} used "
+                               f"{r.style_scale:.2f}   mean w_s {float(w.mean()):.2f}")
+        else:
+            self.style_text = ""
+        self.update_readout()
+
     def update_readout(self) -> None:
         m = self.model
-        n = m.n_frames
         held = " (held)" if m.held else ""
-        text = f"frame {m.frame:4d}/{max(0, n - 1)}{held}"
+        text = f"{frame_text(m.frame, m.n_frames)}{held}{self.style_text}"
         if m.errors is not None:
             err, lve_v, fve_v = m.errors.at(m.frame)
             text += (f"   err mean {float(err.mean()):.2f} max {float(err.max()):.2f} mm"
@@ -123,45 +137,109 @@ class _PaneWidget(QFrame):
         self.view.close_view()
 
 
-class StyleOverlay(pg.PlotWidget):
-    """Grouped bars: the used style weight of every slot for each pane (one colour each)."""
+class StyleOverlay(QWidget):
+    """Grouped bars: the used style weight of every slot for each pane (one colour each),
+    slots named by their labels (the phones they stand for); or, with ``difference`` on,
+    each other pane's weights minus the first pane's. Hover for the values.
+
+    Signals:
+        readout(str): the hover read-out line.
+    Attributes:
+        values: {pane name: (n,) weights}; shown: {pane name: (n,) bars drawn}.
+    """
+
+    readout = Signal(str)
 
     def __init__(self, parent: QWidget | None = None) -> None:
-        super().__init__(parent, background="w")
-        self.plot = self.getPlotItem()
-        self.plot.setMenuEnabled(False)
-        self.plot.hideButtons()
-        self.plot.setMouseEnabled(x=False, y=False)
-        self.plot.setTitle("style weights w_s per slot, one colour per pane")
+        super().__init__(parent)
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(0)
+        row = QHBoxLayout()
+        self.weights_btn = QRadioButton("weights", self)
+        self.diff_btn = QRadioButton("difference to the first pane", self)
+        self.weights_btn.setChecked(True)
+        self.diff_btn.toggled.connect(lambda _on: self._draw())
+        row.addWidget(self.weights_btn)
+        row.addWidget(self.diff_btn)
+        row.addStretch(1)
+        lay.addLayout(row)
+        self.widget = pg.PlotWidget(self, background="w")
+        self.widget.setMinimumHeight(MIN_PLOT_HEIGHT + 20)
+        self.plot = _plain_plot(self.widget.getPlotItem())
+        self.plot.showAxis("top")
         self.plot.setLabel("bottom", "slot")
         self.legend = self.plot.addLegend(offset=(-5, 5), colCount=2, brush=pg.mkBrush(255, 255, 255, 200),
                                           labelTextColor="k")
+        lay.addWidget(self.widget, 1)
+        self.readout_label = QLabel(" ", self)
+        self.readout_label.setStyleSheet("color: #444; font-size: 11px;")
+        lay.addWidget(self.readout_label)
+        self.readout.connect(lambda t: self.readout_label.setText(t or " "))
+        hover(self.plot, self._hover, self.readout.emit)
         self.items: list[pg.BarGraphItem] = []
         self.values: dict[str, np.ndarray] = {}
+        self.shown: dict[str, np.ndarray] = {}
+        self._panes: list[tuple[str, np.ndarray, str]] = []
+        self.labels: list[str] = []
 
-    def set_panes(self, panes: list[ComparisonPane], colors: list[str]) -> None:
+    @property
+    def difference(self) -> bool:
+        return self.diff_btn.isChecked()
+
+    def set_difference(self, on: bool) -> None:
+        (self.diff_btn if on else self.weights_btn).setChecked(True)
+
+    def set_panes(self, panes: list[ComparisonPane], colors: list[str],
+                  labels: list[str] | None = None) -> None:
+        self._panes = [(p.name, np.asarray(p.result.style_weights, dtype=np.float64), c)
+                       for p, c in zip(panes, colors) if hasattr(p.result, "style_weights")]
+        self.values = {name: w for name, w, _c in self._panes}
+        n = max((w.size for _n, w, _c in self._panes), default=0)
+        self.labels = list(labels) if labels is not None and len(labels) == n else [str(i) for i in range(n)]
+        label_every_slot(self.plot.getAxis("bottom"), self.plot.getAxis("top"), self.labels)
+        self._draw()
+
+    def _draw(self) -> None:
         for it in self.items:
             self.plot.removeItem(it)
         self.items = []
         self.legend.clear()
-        self.values = {}
-        shown = [(p, c) for p, c in zip(panes, colors) if hasattr(p.result, "style_weights")]
-        k = max(1, len(shown))
+        self.shown = {}
+        panes = self._panes
+        base = panes[0][1] if panes else None
+        if self.difference:
+            set_title(self.plot, "Style weights of each pane minus the first pane's",
+                      "w_s(pane) \u2212 w_s(pane 1)")
+            panes = [(n, w - base if w.shape == base.shape else np.zeros_like(w), c)
+                     for n, w, c in panes[1:]]
+        else:
+            set_title(self.plot, "Style weights per slot, one colour per pane", "w_s")
+        k = max(1, len(panes))
         width = 0.8 / k
-        top = 1e-3
-        n = 0
-        for j, (p, c) in enumerate(shown):
-            w = np.asarray(p.result.style_weights, dtype=np.float64)
+        lo, hi, n = 0.0, 1e-3, 0
+        for j, (name, w, c) in enumerate(panes):
             n = max(n, w.size)
-            self.values[p.name] = w
+            self.shown[name] = w
             x = np.arange(w.size) - 0.4 + width * (j + 0.5)
             item = pg.BarGraphItem(x=x, height=w, width=width * 0.95, brush=c, pen=None)
             self.plot.addItem(item)
-            self.legend.addItem(item, p.name)
+            self.legend.addItem(item, name)
             self.items.append(item)
-            top = max(top, float(w.max(initial=0.0)))
+            hi = max(hi, float(w.max(initial=0.0)))
+            lo = min(lo, float(w.min(initial=0.0)))
+        self.plot.setLabel("left", "difference" if self.difference else "weight")
         self.plot.setXRange(-0.6, max(1, n) - 0.4, padding=0)
-        self.plot.setYRange(0, top * 1.35, padding=0)   # head room for the legend
+        span = max(hi - lo, 1e-3)
+        self.plot.setYRange(lo - 0.05 * span, hi + 0.35 * span, padding=0)   # legend room
+
+    def _hover(self, x: float, _y: float) -> str | None:
+        slot = int(round(x))
+        if not self._panes or not 0 <= slot < len(self.labels):
+            return None
+        parts = [f"{name} {w[slot]:+.3f}" if self.difference else f"{name} {w[slot]:.3f}"
+                 for name, w in self.shown.items() if slot < w.size]
+        return f"slot {slot_name(self.labels, slot)}:  " + "   ".join(parts)
 
 
 class _DatasetPicker(QDialog):
@@ -279,6 +357,10 @@ class CompareWindow(QWidget):
         bar.addStretch(1)
         self.status = QLabel("", self)
         bar.addWidget(self.status)
+        from app.help import help_button, install_help
+
+        bar.addWidget(help_button("compare", self))
+        install_help(self, "compare")
         lay.addLayout(bar)
 
         self.splitter = QSplitter(Qt.Orientation.Vertical, self)
@@ -310,6 +392,7 @@ class CompareWindow(QWidget):
             self.model.subscribe("error", self._error)]
         for pane in self.model.panes:
             self._on_added(pane)
+        self._sized = False
         self.resize(1500, 900)
 
     # -- the model's commands and state (one place: memorytalker.studio.compare) -------------
@@ -383,6 +466,21 @@ class CompareWindow(QWidget):
             self.add_dataset_sequence(dlg.root_edit.text(), dlg.split_combo.currentText(),
                                       dlg.seq_combo.currentText(), dataset=dlg.dataset)
 
+    def audio_choices(self) -> list[tuple[str, Any, Any]]:
+        """The sound tracks an export can use: ``(label, path, samples)`` per pane with audio."""
+        out = []
+        for i, p in enumerate(self.panes, start=1):
+            if p.audio is not None or (p.audio_path is not None and Path(p.audio_path).is_file()):
+                out.append((f"pane {i}: {p.name}", p.audio_path, p.audio))
+        return out
+
+    def export_folder(self) -> str:
+        """Where exports go by default: the main window's last export folder, else home."""
+        owner = self.parent()
+        if owner is not None and hasattr(owner, "_last_dir"):
+            return owner._last_dir("export")
+        return str(Path.home())
+
     def export_dialog(self) -> ExportDialog | None:
         """Open the (non-modal) export dialog for the panes side by side, pane order."""
         from app.export_dialog import ExportDialog
@@ -390,13 +488,20 @@ class CompareWindow(QWidget):
         if len(self.panes) < 1:
             self._error("nothing to export")
             return None
-        dlg = ExportDialog(self.session, self, items=self.model.export_items, folder=self._last_dir,
-                           file_name="comparison.mp4", camera=self.camera, pane_size=(480, 480),
-                           side_by_side=True, triangles=self.model.triangles,
+        dlg = ExportDialog(self.session, self, items=self.model.export_items,
+                           folder=self.export_folder(), file_name="comparison.mp4",
+                           camera=self.camera, pane_size=(480, 480), side_by_side=True,
+                           triangles=self.model.triangles, audio_choices=self.audio_choices(),
                            title="Export comparison")
+        dlg.accepted.connect(lambda: self._remember_export(dlg))
         dlg.show()
         self._export = dlg
         return dlg
+
+    def _remember_export(self, dlg: Any) -> None:
+        owner = self.parent()
+        if dlg.output_path is not None and owner is not None and hasattr(owner, "settings"):
+            owner.settings.setValue("folders/export", str(Path(dlg.output_path).parent))
 
     # -- pane widgets ----------------------------------------------------------------------
     def _on_added(self, model: ComparisonPane) -> None:
@@ -470,14 +575,23 @@ class CompareWindow(QWidget):
             self._internals = None
         model = self.panes[self.selected]
         if model.has_internals:
-            self._internals = KeyAddressPanel(model, self.internals_host)
+            self._internals = KeyAddressPanel(model, self.internals_host, own_readout=True,
+                                              on_slot=self._inspect_slot)
             self.internals_lay.addWidget(self._internals, 1)
             self.internals_title.setText(f"internals of {model.name}")
         else:
             self.internals_title.setText(f"{model.name}: ground truth has no internals")
 
     def _refresh_overlay(self) -> None:
-        self.overlay.set_panes(self.panes, [w.color for w in self.widgets])
+        engine = getattr(self.session, "engine", None)
+        self.overlay.set_panes(self.panes, [w.color for w in self.widgets],
+                               list(getattr(engine, "slot_labels", []) or []))
+
+    def _inspect_slot(self, slot: int) -> None:
+        """A click on a key-address row: open that slot in the main window's inspector."""
+        owner = self.parent()
+        if owner is not None and hasattr(owner, "inspect_slot"):
+            owner.inspect_slot(slot)
 
     def set_camera(self, preset: str) -> None:
         """Camera preset for all panes (one shared camera)."""
@@ -490,6 +604,13 @@ class CompareWindow(QWidget):
         for w in self.widgets:
             w.view.plotter.renderer.ResetCameraClippingRange()
             w.view.plotter.render()
+
+    def showEvent(self, ev) -> None:  # noqa: N802
+        super().showEvent(ev)
+        if not self._sized:        # the faces get most of the height, the plots the rest
+            self._sized = True
+            h = max(1, self.splitter.height())
+            self.splitter.setSizes([int(0.55 * h), h - int(0.55 * h)])
 
     # -- shutdown --------------------------------------------------------------------------
     def closeEvent(self, ev) -> None:  # noqa: N802
@@ -517,6 +638,7 @@ def show_for(window: Any) -> CompareWindow:
         view = getattr(window, "view", None)
         cw = CompareWindow(window.session, window, runner=getattr(window, "runner", None)
                            or window.session.runner, camera=getattr(view, "camera", "front"))
+        fit_tool_window(cw, window, (1500, 900))
         window.compare_window = cw
         insp = getattr(window, "inspector", None)
         if insp is not None:

@@ -1,29 +1,37 @@
-"""Export dialog: render one clip, or several side by side, to an mp4 off the GUI thread.
+"""Export dialog: write the clip as the studio shows it, in every format the CLI writes.
 
-:class:`ExportDialog` serves both the main window's "Export Video" (Ctrl+E; the session's
-current result, with the overrides in effect) and the comparison window's "Export comparison"
-(the panes side by side). It takes the items to render as ``(name, InferenceResult)`` pairs,
-read when the export starts, and runs :func:`memorytalker.media.export.export_video` in a worker
-thread with a :class:`~memorytalker.utils.progress.CallbackProgress`; the progress bar follows it
-and Cancel sets its cancel event (the export then removes its partial output). A single-clip
-export also writes a ``run.json`` sidecar next to the video so the figure can be re-made.
+:class:`ExportDialog` serves both the main window's "Export" (Ctrl+E; the session's current
+result, with the overrides and template in effect) and the comparison window's "Export
+comparison" (the panes side by side). Its options form one
+:class:`memorytalker.media.export.ExportPlan` (mp4 with sound, PNG frames, FaceFormer .npy,
+per-frame OBJ/PLY, internals .npz, and always a run.json sidecar), written by
+:func:`memorytalker.media.export.write_exports`, the writer of ``memorytalker export``, in
+a worker thread with a :class:`~memorytalker.utils.progress.CallbackProgress`; the progress
+bar follows it and Cancel sets its cancel event (an output being written is then removed).
+
+A single-clip export shows the equivalent command (:func:`memorytalker.media.export.
+export_command`): run in a terminal it writes the same files. A comparison export takes its
+sound track from the pane chosen in "audio", can label the panes and draw a labelled
+internals strip (axes, slot names, pane colours) under each. On success the written paths
+are listed in a message (and the status bar).
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import shlex
 import threading
 from pathlib import Path
 from typing import Any, Callable, Sequence, Union
 
 import numpy as np
 from PySide6.QtCore import QObject, Signal
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDialog, QDialogButtonBox, QFileDialog,
-                               QFormLayout, QHBoxLayout, QLabel, QLineEdit, QProgressBar,
+from PySide6.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialog, QDialogButtonBox,
+                               QFileDialog, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout,
+                               QLabel, QLineEdit, QMessageBox, QPlainTextEdit, QProgressBar,
                                QPushButton, QSpinBox, QVBoxLayout, QWidget)
 
-from app.file_types import VIDEO_FILTER
 from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
@@ -32,34 +40,54 @@ ExportItem = tuple[str, Any]
 """``(name, result)``: the pane label and an InferenceResult (or any result with
 ``vertices`` (T, V, 3) m, ``template`` (V, 3) m and ``fps``)."""
 ExportItems = Union[Sequence[ExportItem], Callable[[], Sequence[ExportItem]]]
+AudioChoice = tuple[str, Any, Any]
+"""``(label, path or None, (N,) float32 16 kHz samples or None)``: a sound track to use."""
+
+# (plan field, what it writes, how the path is made from the folder and the name)
+FORMATS: tuple[tuple[str, str, str], ...] = (
+    ("video", "video with sound (.mp4, H.264 + AAC)", "{stem}.mp4"),
+    ("png_dir", "PNG frames (a folder, one image per frame)", "{stem}_png"),
+    ("npy", "FaceFormer vertices (.npy, T x 3V float32)", "{stem}.npy"),
+    ("obj_dir", "OBJ meshes (a folder, one per frame)", "{stem}_obj"),
+    ("ply_dir", "PLY meshes (a folder, one per frame)", "{stem}_ply"),
+    ("npz", "internals (.npz: key address, style weights, memory, ...)", "{stem}.npz"),
+)
+RENDERED = ("video", "png_dir")
+COMPARISON_FORMATS = RENDERED
 
 
 class _Signals(QObject):
     progress = Signal(int, int, str)
-    finished = Signal(object, str)   # (path or None, message)
+    finished = Signal(object, str)   # (written paths or None, message)
 
 
 class ExportDialog(QDialog):
-    """Options + progress + cancel for one video export.
+    """Options + command + progress + cancel for one export.
 
     Args:
         session: the main Session: its ``audio`` ((N,) float32, 16 kHz) becomes the sound
-            track, its ``engine`` gives the mesh triangles (unless ``triangles`` is given) and
-            the checkpoint named in the ``run.json`` sidecar.
+            track, its ``engine`` gives the mesh triangles and the checkpoint named in the
+            ``run.json`` sidecar and the command, its ``template_path`` the template.
         parent: the parent widget (its status bar, if any, shows the result).
         items: the clips to render, ``[(name, result), ...]`` in pane order, or a callable
             returning them when the export starts. ``None``: the session's current result,
             named after its audio file.
         folder: the default output folder.
-        file_name: the default output file name (``<audio stem>.mp4`` if ``None``).
+        file_name: the default video file name (``<audio stem>.mp4`` if ``None``); the other
+            outputs take its stem.
         camera: the initial camera preset name (see ``memorytalker.media.render.CAMERA_PRESETS``).
         pane_size: the initial ``(width, height)`` of a pane in pixels.
         side_by_side: several panes with their names drawn above them (size limited to
-            1920 x 1080 per pane, no internals options, no sidecar); ``None``: true when
-            ``items`` is a list of more than one item.
+            1920 x 1080 per pane; video or PNG frames); ``None``: true when ``items`` is a
+            list of more than one item.
         triangles: a callable returning the (F, 3) triangles to render with (default: the
             session engine's).
+        audio_choices: the sound tracks a comparison can use, ``[(label, path, samples)]``
+            (the first is the default; a "no sound" choice is added).
         title: the window title.
+    Attributes:
+        output_path: the first written file (None before); written: every written path;
+        error: the last error message (None: none).
     """
 
     def __init__(self, session: Any, parent: QWidget | None = None, *,
@@ -67,8 +95,11 @@ class ExportDialog(QDialog):
                  file_name: str | None = None, camera: str = "front",
                  pane_size: tuple[int, int] = (720, 640), side_by_side: bool | None = None,
                  triangles: Callable[[], np.ndarray | None] | None = None,
-                 title: str = "Export video") -> None:
+                 audio_choices: Sequence[AudioChoice] | None = None,
+                 title: str = "Export") -> None:
         super().__init__(parent)
+        from app.help import help_button
+
         self.setWindowTitle(title)
         self.session = session
         self.items = items
@@ -78,6 +109,7 @@ class ExportDialog(QDialog):
         self._title = title
         self._tag = "comparison export" if self.side_by_side else "export"
         self.output_path: Path | None = None
+        self.written: list[Path] = []
         self.error: str | None = None
         self._thread: threading.Thread | None = None
         self._progress = None
@@ -89,49 +121,119 @@ class ExportDialog(QDialog):
             audio_path = getattr(session, "audio_path", None)
             file_name = f"{Path(audio_path).stem if audio_path else 'clip'}.mp4"
         max_w, max_h = (1920, 1080) if self.side_by_side else (3840, 2160)
+        lay = QVBoxLayout(self)
         form = QFormLayout()
         row = QHBoxLayout()
         self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
+        self.path_edit.setToolTip("the video's path; the other outputs go beside it with its name")
         browse = QPushButton("...", self)
         browse.clicked.connect(self._browse)
         row.addWidget(self.path_edit, 1)
         row.addWidget(browse)
+        row.addWidget(help_button("export", self))
         form.addRow("output", row)
+        lay.addLayout(form)
+
+        box = QGroupBox("write", self)
+        grid = QGridLayout(box)
+        self.format_boxes: dict[str, QCheckBox] = {}
+        self.format_paths: dict[str, QLabel] = {}
+        kinds = COMPARISON_FORMATS if self.side_by_side else tuple(k for k, _t, _p in FORMATS)
+        for i, (key, text, _pattern) in enumerate(f for f in FORMATS if f[0] in kinds):
+            cb = QCheckBox(text, box)
+            cb.setChecked(key == "video")
+            cb.toggled.connect(lambda _on: self._update())
+            grid.addWidget(cb, i, 0)
+            path = QLabel("", box)
+            path.setStyleSheet("color: #555;")
+            grid.addWidget(path, i, 1)
+            self.format_boxes[key] = cb
+            self.format_paths[key] = path
+        n = len(self.format_boxes)
+        run_box = QCheckBox("run.json sidecar (always: checkpoint and audio hashes, overrides, "
+                            "fps, version)", box)
+        run_box.setChecked(True)
+        run_box.setEnabled(False)
+        grid.addWidget(run_box, n, 0)
+        self.run_json_label = QLabel("", box)
+        self.run_json_label.setStyleSheet("color: #555;")
+        grid.addWidget(self.run_json_label, n, 1)
+        lay.addWidget(box)
+
+        render = QGroupBox("frames (video and PNG)", self)
+        rform = QFormLayout(render)
         self.width_spin = self._size_spin(max_w, pane_size[0])
         self.height_spin = self._size_spin(max_h, pane_size[1])
         size = QHBoxLayout()
         size.addWidget(self.width_spin)
         size.addWidget(QLabel("x"))
         size.addWidget(self.height_spin)
-        form.addRow("pane size (px)" if self.side_by_side else "size (px)", size)
+        size.addStretch(1)
+        rform.addRow("pane size (px)" if self.side_by_side else "size (px)", size)
         self.camera_combo = QComboBox(self)
         from memorytalker.media.render import CAMERA_PRESETS
 
         for name, preset in CAMERA_PRESETS.items():
             self.camera_combo.addItem(preset.title, name)
         self.camera_combo.setCurrentIndex(max(0, self.camera_combo.findData(camera)))
-        form.addRow("camera", self.camera_combo)
-        self.strip_box: QCheckBox | None = None
-        self.disp_box: QCheckBox | None = None
+        rform.addRow("camera", self.camera_combo)
+        self.strip_box = QCheckBox("labelled internals strip under each pane (key address "
+                                   "with slot names and time axis, style weights, pane colour)"
+                                   if self.side_by_side else
+                                   "labelled internals strip under the face (key address, "
+                                   "style weights)", self)
+        rform.addRow("internals", self.strip_box)
+        self.labels_box = QCheckBox("name each pane" if self.side_by_side else "name the clip", self)
+        self.labels_box.setChecked(self.side_by_side)
+        rform.addRow("labels", self.labels_box)
+        self.disp_box = QCheckBox("colour by displacement (0-5 mm)", self)
+        rform.addRow("", self.disp_box)
+        self.audio_combo: QComboBox | None = None
+        if self.side_by_side:
+            self.audio_combo = QComboBox(self)
+            for label, path, wav in list(audio_choices or []):
+                self.audio_combo.addItem(label, (path, wav))
+            self.audio_combo.addItem("no sound", (None, None))
+            self.audio_combo.setToolTip("the sound track of the video: the audio of one pane")
+            rform.addRow("audio", self.audio_combo)
+        self.render_box = render
+        lay.addWidget(render)
+
+        self.command_edit: QPlainTextEdit | None = None
         if not self.side_by_side:
-            self.strip_box = QCheckBox("key address + style strip under the face", self)
-            form.addRow("internals", self.strip_box)
-            self.disp_box = QCheckBox("colour by displacement", self)
-            form.addRow("", self.disp_box)
+            cbox = QGroupBox("the same export from a terminal", self)
+            cl = QVBoxLayout(cbox)
+            self.command_edit = QPlainTextEdit(cbox)
+            self.command_edit.setReadOnly(True)
+            self.command_edit.setMaximumHeight(76)
+            self.command_edit.setStyleSheet("font-family: monospace; font-size: 11px;")
+            cl.addWidget(self.command_edit)
+            copy = QPushButton("Copy command", cbox)
+            copy.clicked.connect(lambda: QApplication.clipboard().setText(self.command_text()))
+            cl.addWidget(copy)
+            lay.addWidget(cbox)
+
         self.bar = QProgressBar(self)
         self.bar.setRange(0, 1)
         self.bar.setValue(0)
         self.status = QLabel("", self)
+        self.status.setWordWrap(True)
         self.buttons = QDialogButtonBox(self)
         self.export_btn = self.buttons.addButton("Export", QDialogButtonBox.ButtonRole.AcceptRole)
         self.cancel_btn = self.buttons.addButton(QDialogButtonBox.StandardButton.Cancel)
         self.export_btn.clicked.connect(self.start)
         self.cancel_btn.clicked.connect(self.cancel)
-        lay = QVBoxLayout(self)
-        lay.addLayout(form)
         lay.addWidget(self.bar)
         lay.addWidget(self.status)
         lay.addWidget(self.buttons)
+        for w in (self.path_edit,):
+            w.textChanged.connect(lambda _t: self._update())
+        for w in (self.width_spin, self.height_spin):
+            w.valueChanged.connect(lambda _v: self._update())
+        self.camera_combo.currentIndexChanged.connect(lambda _i: self._update())
+        for cb in (self.strip_box, self.labels_box, self.disp_box):
+            cb.toggled.connect(lambda _on: self._update())
+        self._update()
 
     def _size_spin(self, maximum: int, value: int) -> QSpinBox:
         spin = QSpinBox(self)
@@ -141,11 +243,75 @@ class ExportDialog(QDialog):
         return spin
 
     def _browse(self) -> None:
+        from app.file_types import VIDEO_FILTER
+
         path, _ = QFileDialog.getSaveFileName(self, self._title, self.path_edit.text(),
                                               VIDEO_FILTER)
         if path:
             self.path_edit.setText(path)
 
+    # -- the plan --------------------------------------------------------------------------
+    def set_formats(self, *keys: str) -> None:
+        """Tick exactly the formats ``keys`` (plan fields: video, png_dir, npy, obj_dir,
+        ply_dir, npz)."""
+        unknown = set(keys) - set(self.format_boxes)
+        if unknown:
+            raise ValueError(f"unknown export formats {sorted(unknown)}; one of {list(self.format_boxes)}")
+        for key, cb in self.format_boxes.items():
+            cb.setChecked(key in keys)
+
+    def _base(self) -> tuple[Path, str]:
+        p = Path(self.path_edit.text()).expanduser()
+        return p.parent, p.stem or "clip"
+
+    def plan(self) -> Any:
+        """The :class:`~memorytalker.media.export.ExportPlan` of the dialog's options."""
+        from memorytalker.media.export import ExportPlan
+
+        folder, stem = self._base()
+        paths: dict[str, Path] = {}
+        for key, _text, pattern in FORMATS:
+            cb = self.format_boxes.get(key)
+            if cb is not None and cb.isChecked():
+                paths[key] = Path(self.path_edit.text()).expanduser() if key == "video" \
+                    else folder / pattern.format(stem=stem)
+        return ExportPlan(**paths, run_json=folder / f"{stem}.run.json",
+                          width=self.width_spin.value(), height=self.height_spin.value(),
+                          camera=self.camera_combo.currentData(), labels=self.labels_box.isChecked(),
+                          internals=self.strip_box.isChecked(), displacement=self.disp_box.isChecked())
+
+    def command(self) -> list[str] | None:
+        """The ``memorytalker export`` argv that writes the same files (None: a comparison,
+        or audio that is not a file)."""
+        from memorytalker.media.export import export_command
+        from memorytalker.model.decode_options import DecodeOptions
+
+        s = self.session
+        audio = getattr(s, "audio_path", None)
+        result = getattr(s, "result", None)
+        if self.side_by_side or audio is None or not Path(audio).is_file() or result is None:
+            return None
+        engine = getattr(s, "engine", None)
+        options = DecodeOptions(getattr(engine, "checkpoint_path", None),
+                                getattr(s, "template_path", None), result.overrides)
+        return export_command(self.plan(), audio, options)
+
+    def command_text(self) -> str:
+        cmd = self.command()
+        return shlex.join(cmd) if cmd else ""
+
+    def _update(self) -> None:
+        plan = self.plan()
+        for key, label in self.format_paths.items():
+            p = getattr(plan, key)
+            label.setText("" if p is None else str(p) + ("/" if key.endswith("_dir") else ""))
+        self.run_json_label.setText(str(plan.run_json))
+        self.render_box.setEnabled(plan.renders)
+        if self.command_edit is not None:
+            text = self.command_text()
+            self.command_edit.setPlainText(text or "(no command: the audio is not a file)")
+
+    # -- running ---------------------------------------------------------------------------
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
@@ -157,14 +323,12 @@ class ExportDialog(QDialog):
             return [] if s.result is None else [(stem, s.result)]
         return list(self.items() if callable(self.items) else self.items)
 
-    def _options(self) -> dict[str, Any]:
-        """Keyword options for ``export_video`` from the widgets."""
-        opts: dict[str, Any] = dict(width=self.width_spin.value(), height=self.height_spin.value(),
-                                    camera=self.camera_combo.currentData())
-        if self.side_by_side:
-            return opts
-        opts.update(internals_strip=self.strip_box.isChecked(), scalars=self.disp_box.isChecked())
-        return opts
+    def _sound(self) -> tuple[Any, Any]:
+        """(audio path, (N,) samples) of the sound track."""
+        if self.audio_combo is not None:
+            return self.audio_combo.currentData()
+        s = self.session
+        return getattr(s, "audio_path", None), getattr(s, "audio", None)
 
     def start(self) -> None:
         """Start the export in a worker thread (no-op while one runs)."""
@@ -180,19 +344,19 @@ class ExportDialog(QDialog):
             return
         names = [name for name, _ in items]
         results = [result for _, result in items]
-        if self._triangles is not None:
-            tri = self._triangles()
-        else:
-            tri = getattr(engine, "triangles", None)
-        out = Path(self.path_edit.text()).expanduser()
-        opts = self._options()
-        if self.side_by_side:
-            opts["labels"] = names
-        payload: Any = results if self.side_by_side else results[0]
-        wav = getattr(s, "audio", None)
-        audio_path = getattr(s, "audio_path", None)
+        tri = self._triangles() if self._triangles is not None else getattr(engine, "triangles", None)
+        plan = self.plan()
+        audio_path, wav = self._sound()
         template_path = getattr(s, "template_path", None)
-        run_json = not self.side_by_side
+        if self.side_by_side:
+            audio_paths = [audio_path]
+            overrides = None
+            extra = {"panes": [{"name": n, "overrides": getattr(r, "overrides", None)}
+                               for n, r in items], "sound": audio_path and str(audio_path)}
+        else:
+            audio_paths = [audio_path]
+            overrides = results[0].overrides
+            extra = {"equivalent_command": self.command_text() or None}
         # no X render window off the GUI thread: the export renders through EGL
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
         self._progress = CallbackProgress(self._signals.progress.emit, min_interval=0.1)
@@ -201,35 +365,37 @@ class ExportDialog(QDialog):
         def work() -> None:
             from memorytalker.media import export
 
+            nonlocal wav
             try:
-                if tri is None:
+                if wav is None and audio_path is not None and plan.renders:
+                    from memorytalker.media.audio import load_audio
+
+                    wav = load_audio(audio_path)          # a pane known by its file only
+                if tri is None and plan.renders:
                     raise MemoryTalkerError("the checkpoint has no mesh triangles to render")
-                path = export.export_video(payload, out, np.asarray(tri), audio=wav,
-                                           progress=progress, **opts)
-                if run_json:
-                    first = results[0]
-                    export.write_run_json(path.with_suffix(".run.json"), **export.run_record(
-                        engine=engine, audio_paths=[audio_path], overrides=first.overrides,
-                        fps=first.fps, command="studio export", outputs=[path],
-                        template_path=template_path, **opts))
-                signals.finished.emit(path, f"wrote {path}")
+                written = export.write_exports(
+                    plan, results, engine=engine, audio_paths=audio_paths, audio=wav,
+                    overrides=overrides, template_path=template_path, labels=names,
+                    command="studio export", progress_factory=lambda: progress,
+                    triangles=None if tri is None else np.asarray(tri), **extra)
+                signals.finished.emit(written, "wrote " + ", ".join(str(w) for w in written))
             except MemoryTalkerError as err:
                 signals.finished.emit(None, str(err))
             except Exception as err:  # noqa: BLE001 - shown, never crashes the app
                 log.exception("%s failed", tag)
                 signals.finished.emit(None, f"export failed: {type(err).__name__}: {err}")
 
-        log.info("exporting %d clip(s) (%s) to %s, audio of %s", len(results), ", ".join(names),
-                 out, audio_path)
+        log.info("exporting %d clip(s) (%s) to %s, sound of %s", len(results), ", ".join(names),
+                 plan.run_json.parent, audio_path)
         self.export_btn.setEnabled(False)
-        self.status.setText("rendering...")
+        self.status.setText("exporting...")
         self._thread = threading.Thread(
             target=work, name="compare-export" if self.side_by_side else "studio-export",
             daemon=True)
         self._thread.start()
 
     def cancel(self) -> None:
-        """Cancel a running export (its partial output is removed), or close the dialog."""
+        """Cancel a running export (the output being written is removed), or close the dialog."""
         if self.running and self._progress is not None:
             self._progress.cancel()
             self.status.setText("cancelling...")
@@ -241,19 +407,31 @@ class ExportDialog(QDialog):
         self.bar.setValue(done)
         self.status.setText(f"{label}: {done}/{total}")
 
-    def _on_finished(self, path, message: str) -> None:
+    def _on_finished(self, written, message: str) -> None:
         self.export_btn.setEnabled(True)
         self.status.setText(message)
-        if path is not None:
-            self.output_path = Path(path)
+        if written is not None:
+            self.written = [Path(p) for p in written]
+            self.output_path = self.written[0]
             log.info("%s", message)
             parent = self.parent()
             if parent is not None and hasattr(parent, "statusBar"):
                 parent.statusBar().showMessage(message, 10000)
+            self._tell(written)
             self.accept()
         else:
             self.error = message
             log.warning("%s: %s", self._tag, message)
+
+    def _tell(self, written: Sequence[Path]) -> None:
+        """A (non-blocking) message listing the written paths."""
+        owner = self.parent() if self.parent() is not None else None
+        box = QMessageBox(QMessageBox.Icon.Information, self._title,
+                          "Export finished. Written:\n" + "\n".join(str(p) for p in written),
+                          QMessageBox.StandardButton.Ok, owner)
+        box.setModal(False)
+        box.show()
+        self.message_box = box
 
     def reject(self) -> None:
         if self.running and self._progress is not None:

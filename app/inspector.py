@@ -1,19 +1,23 @@
 """Memory-slot inspector: what does memory slot ``k`` mean?
 
-For the main session's current clip the inspector shows, for one slot (pick it in the slot
-box, or call :meth:`SlotInspector.show_slot` from any panel):
+For the main session's current clip the inspector shows, for one slot (the session's
+selected slot: pick it here, in the Style panel, or click a key-address row or a style
+bar; :meth:`SlotInspector.show_slot` from code):
 
 * its activation over time, the key address ``K[:, k]`` (T,), with the playhead and the
-  runs where it is the top slot shaded (click to seek);
+  runs where it is the top slot shaded (click to seek; hover for frame, time and value);
 * the frames and phones where it is the top slot: phone counts from the clip's phone
-  timings when the audio is a synthetic-corpus / dataset utterance (or phones given with
-  :meth:`SlotInspector.set_phones`), else the list of top-slot time segments;
+  timings when the audio is a synthetic-corpus / dataset utterance or has a
+  ``CLIP.phones.json`` sidecar (or phones given with :meth:`SlotInspector.set_phones`),
+  and the list of top-slot time segments;
 * its style weight ``w_s[k]`` (predicted / used) across the loaded clips: the main clip plus
   whatever ``results_provider`` returns (the comparison panes);
 * what it moves: the mesh the decoder makes from that slot alone
-  (:func:`memorytalker.studio.inspection.slot_alone_mesh`, computed off the GUI thread and cached per
-  slot, clip and overrides), in a small 3D view coloured by displacement (mm), with the
-  maximum displacement read out.
+  (:func:`memorytalker.studio.inspection.slot_alone_mesh`, computed off the GUI thread and
+  cached per slot, clip and overrides), in a small 3D view (front, side or three-quarter)
+  coloured by displacement (mm; per slot or one fixed scale for every slot), with arrows for
+  the motion direction, the neutral face's outline, and the face regions it moves most
+  named (:func:`memorytalker.studio.inspection.region_motion`).
 
 All analysis lives in :mod:`memorytalker.studio.inspection`; this module only draws it.
 """
@@ -27,24 +31,29 @@ from typing import Any, Callable
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QPlainTextEdit, QSplitter,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout, QLabel,
+                               QPlainTextEdit, QSplitter, QVBoxLayout, QWidget)
 
 import app.panels  # noqa: F401,E402  (pyqtgraph colours: white background, black text)
-from app.panels import unsubscribe_all  # noqa: E402
+from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name,  # noqa: E402
+                        unsubscribe_all)
 from memorytalker.studio.inspection import phones_for_audio
+from memorytalker.utils.timeline import frame_text
 
 log = logging.getLogger(__name__)
 
 PLAYHEAD_PEN = pg.mkPen("#d62728", width=2)
 MAX_SEGMENTS_DRAWN = 200
+DEFAULT_FIXED_MM = 10.0
+ARROW_MM = 25.0     # the longest arrow is drawn this long (mm), whatever the slot moves
+VIEWS = (("front", "front"), ("side", "side"), ("three_quarter", "three-quarter"))
 
 
 class SlotInspector(QWidget):
     """The inspector widget (a dock or a tool window).
 
     Args:
-        session: the main Session (result, features, engine, frame).
+        session: the main Session (result, features, engine, frame, selected slot).
         parent: parent widget.
         runner: where the slot-alone decode runs (default ``session.runner``).
         results_provider: ``() -> {clip name: InferenceResult}`` of other loaded clips
@@ -52,23 +61,30 @@ class SlotInspector(QWidget):
     Signals:
         slotChanged(int): the inspected slot changed.
         aloneReady(int): the slot-alone mesh of that slot is on screen.
+        readout(str): the hover read-out line.
     Attributes:
         slot: the inspected slot; activation: (T,) what the curve shows; alone: the
-        current :class:`memorytalker.studio.inspection.SlotMotion` (None while computing).
+        current :class:`memorytalker.studio.inspection.SlotMotion` (None while computing);
+        regions: ``[(region, max_mm, mean_mm)]`` it moves most; clim: the colour range (mm).
     """
 
     slotChanged = Signal(int)
     aloneReady = Signal(int)
+    readout = Signal(str)
 
     def __init__(self, session: Any, parent: QWidget | None = None, *, runner: Any = None,
                  results_provider: Callable[[], dict[str, Any]] | None = None) -> None:
         super().__init__(parent)
+        from app.help import help_button, install_help
+
         self.session = session
         self.runner = runner if runner is not None else session.runner
         self.results_provider = results_provider
-        self.slot = 0
+        self.slot = int(getattr(session, "slot", 0))
         self.activation = np.zeros(0, np.float32)
         self.alone = None
+        self.regions: list[tuple[str, float, float]] = []
+        self.clim = (0.0, 1.0)
         self.phones: Any = None
         self._phones_given = False
         self._cache: dict[tuple, Any] = {}
@@ -78,63 +94,107 @@ class SlotInspector(QWidget):
         self._scene_key: tuple | None = None
         self._closed = False
         self._regions: list[pg.LinearRegionItem] = []
+        self.weights: dict[str, tuple[float, float]] = {}
 
         lay = QVBoxLayout(self)
-        lay.setContentsMargins(4, 4, 4, 4)
+        lay.setContentsMargins(4, 2, 4, 2)
+        lay.setSpacing(2)
         top = QHBoxLayout()
         top.addWidget(QLabel("slot", self))
         self.slot_combo = QComboBox(self)
         self.slot_combo.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        self.slot_combo.setToolTip("the selected slot (the Style panel shows the same one)")
         self.slot_combo.currentIndexChanged.connect(self._combo_changed)
         top.addWidget(self.slot_combo)
         self.summary = QLabel("", self)
+        self.summary.setWordWrap(True)
         top.addWidget(self.summary, 1)
+        top.addWidget(help_button("inspector", self))
         lay.addLayout(top)
 
         split = QSplitter(Qt.Orientation.Horizontal, self)
+        split.setChildrenCollapsible(False)
         left = QWidget(split)
         ll = QVBoxLayout(left)
         ll.setContentsMargins(0, 0, 0, 0)
         self.glw = pg.GraphicsLayoutWidget(left)
-        self.act_plot = self.glw.addPlot(row=0, col=0, title="activation  K[:, k]  (key address)")
-        self.act_plot.setMenuEnabled(False)
-        self.act_plot.hideButtons()
-        self.act_plot.setMouseEnabled(x=False, y=False)
+        self.glw.setMinimumHeight(2 * MIN_PLOT_HEIGHT)
+        self.glw.setMinimumWidth(200)
+        self.act_plot = _plain_plot(self.glw.addPlot(row=0, col=0))
         self.act_plot.setLabel("bottom", "frame")
+        self.act_plot.setLabel("left", "K")
         self.curve = self.act_plot.plot(pen=pg.mkPen("#3b6ea5", width=1.5))
         self.playhead = pg.InfiniteLine(0, angle=90, pen=PLAYHEAD_PEN, movable=False)
         self.playhead.setZValue(10)
         self.act_plot.addItem(self.playhead)
         self.act_plot.scene().sigMouseClicked.connect(self._clicked)
-        self.w_plot = self.glw.addPlot(row=1, col=0, title="style weight w_s[k] per loaded clip: "
-                                       "predicted (grey) / used (blue)")
-        self.w_plot.setMenuEnabled(False)
-        self.w_plot.hideButtons()
-        self.w_plot.setMouseEnabled(x=False, y=False)
+        self.w_plot = _plain_plot(self.glw.addPlot(row=1, col=0))
+        self.w_plot.setLabel("left", "w_s")
         self.pred_bars = pg.BarGraphItem(x=[], height=[], width=0.8, brush="#c8c8c8", pen="#888888")
         self.used_bars = pg.BarGraphItem(x=[], height=[], width=0.45, brush="#3b6ea5", pen=None)
         self.w_plot.addItem(self.pred_bars)
         self.w_plot.addItem(self.used_bars)
         self.glw.ci.layout.setRowStretchFactor(0, 3)
         self.glw.ci.layout.setRowStretchFactor(1, 2)
+        hover(self.act_plot, self._hover_activation, self.readout.emit)
+        hover(self.w_plot, self._hover_weight, self.readout.emit)
         ll.addWidget(self.glw, 3)
         self.text = QPlainTextEdit(left)
         self.text.setReadOnly(True)
         self.text.setMaximumBlockCount(400)
+        self.text.setMinimumHeight(60)
         self.text.setStyleSheet("font-family: monospace; font-size: 11px;")
         ll.addWidget(self.text, 1)
 
         right = QWidget(split)
         rl = QVBoxLayout(right)
         rl.setContentsMargins(0, 0, 0, 0)
-        rl.addWidget(QLabel("what this slot moves (decoder, this slot alone):", right))
+        rl.setSpacing(1)
+        rl.addWidget(QLabel("<b>What this slot moves</b> (the decoder, this slot alone)", right))
+        opts = QHBoxLayout()
+        self.view_combo = QComboBox(right)
+        self.view_combo.setMaximumWidth(120)
+        for key, title in VIEWS:
+            self.view_combo.addItem(title, key)
+        self.view_combo.setToolTip("camera of this view (side: see the jaw and lips move)")
+        self.view_combo.currentIndexChanged.connect(lambda i: self.set_view(self.view_combo.itemData(i)))
+        opts.addWidget(self.view_combo)
+        self.arrows_box = QCheckBox("arrows", right)
+        self.arrows_box.setChecked(True)
+        self.arrows_box.setToolTip(f"which way the vertices move (the longest arrow drawn "
+                                   f"{ARROW_MM:g} mm long)")
+        self.arrows_box.toggled.connect(lambda _on: self._redraw_alone())
+        opts.addWidget(self.arrows_box)
+        self.outline_box = QCheckBox("outline", right)
+        self.outline_box.setChecked(True)
+        self.outline_box.setToolTip("the neutral face's outline (grey), for reference")
+        self.outline_box.toggled.connect(lambda _on: self._redraw_alone())
+        opts.addWidget(self.outline_box)
+        opts.addStretch(1)
+        rl.addLayout(opts)
+        scale = QHBoxLayout()
+        self.fixed_box = QCheckBox("fixed scale, 0 to", right)
+        self.fixed_box.setToolTip("one colour scale for every slot, so slots compare; "
+                                  "off: each slot's own maximum")
+        self.fixed_box.toggled.connect(lambda _on: self._redraw_alone())
+        scale.addWidget(self.fixed_box)
+        self.fixed_spin = QDoubleSpinBox(right)
+        self.fixed_spin.setRange(0.1, 100.0)
+        self.fixed_spin.setDecimals(1)
+        self.fixed_spin.setValue(DEFAULT_FIXED_MM)
+        self.fixed_spin.setSuffix(" mm")
+        self.fixed_spin.setKeyboardTracking(False)
+        self.fixed_spin.valueChanged.connect(lambda _v: self.fixed_box.isChecked() and self._redraw_alone())
+        scale.addWidget(self.fixed_spin)
+        scale.addStretch(1)
+        rl.addLayout(scale)
         from pyvistaqt import QtInteractor
 
         from memorytalker.media.render import setup_scene
 
         self.plotter = QtInteractor(right, multi_samples=0, auto_update=False, lighting="none")
         setup_scene(self.plotter)
-        self.plotter.setMinimumSize(280, 260)
+        self.plotter.setMinimumSize(200, 170)
         rl.addWidget(self.plotter.interactor, 1)
         self.alone_label = QLabel("", right)
         self.alone_label.setWordWrap(True)
@@ -142,11 +202,14 @@ class SlotInspector(QWidget):
         split.setStretchFactor(0, 3)
         split.setStretchFactor(1, 2)
         lay.addWidget(split, 1)
+        install_help(self, "inspector")
 
         self._unsub = [session.subscribe("result", lambda r: self.refresh()),
                        session.subscribe("frame", self._on_frame),
                        session.subscribe("engine", lambda e: self._on_engine()),
                        session.subscribe("audio", lambda p: self._on_audio())]
+        if "slot" in getattr(session, "EVENT_NAMES", ()):
+            self._unsub.append(session.subscribe("slot", self.show_slot))
         self._on_engine()
         self._on_audio()
         self.refresh()
@@ -160,7 +223,7 @@ class SlotInspector(QWidget):
             return
         if self.slot_combo.currentIndex() != slot:
             self.slot_combo.setCurrentIndex(slot)   # -> _combo_changed -> refresh
-        else:
+        elif self.slot != slot:
             self.slot = slot
             self.refresh()
 
@@ -174,6 +237,16 @@ class SlotInspector(QWidget):
     def set_results_provider(self, fn: Callable[[], dict[str, Any]] | None) -> None:
         self.results_provider = fn
         self.refresh()
+
+    def set_view(self, preset: str) -> None:
+        """Camera of the slot-alone view: "front", "side" or "three_quarter"."""
+        i = self.view_combo.findData(preset)
+        if i >= 0 and self.view_combo.currentIndex() != i:
+            self.view_combo.setCurrentIndex(i)       # -> set_view again
+            return
+        if self._scene is not None:
+            self._scene.set_camera(preset)
+            self.plotter.render()
 
     @property
     def idle(self) -> bool:
@@ -203,6 +276,8 @@ class SlotInspector(QWidget):
         if i < 0:
             return
         self.slot = int(i)
+        if hasattr(self.session, "select_slot"):
+            self.session.select_slot(self.slot)     # the Style panel follows
         self.slotChanged.emit(self.slot)
         self.refresh()
 
@@ -216,6 +291,26 @@ class SlotInspector(QWidget):
     def _on_frame(self, frame: int) -> None:
         self.playhead.setValue(float(frame))
 
+    def _labels(self) -> list[str]:
+        e = self.session.engine
+        return list(getattr(e, "slot_labels", []) or [])
+
+    def _hover_activation(self, x: float, _y: float) -> str | None:
+        f = int(round(x))
+        if not 0 <= f < self.activation.size:
+            return None
+        r = self.session.result
+        return (f"slot {slot_name(self._labels(), self.slot)}   {frame_text(f, self.activation.size)}"
+                f" ({f / float(r.fps):.3f} s)   K = {self.activation[f]:.3f}")
+
+    def _hover_weight(self, x: float, _y: float) -> str | None:
+        names = list(self.weights)
+        i = int(round(x))
+        if not 0 <= i < len(names):
+            return None
+        pred, used = self.weights[names[i]]
+        return f"{names[i]}   w_s[{self.slot}] predicted {pred:.3f}   used {used:.3f}"
+
     # -- drawing ---------------------------------------------------------------------------
     def refresh(self) -> None:
         """Redraw everything for the current slot and result; request the alone mesh."""
@@ -226,13 +321,14 @@ class SlotInspector(QWidget):
             return
         n = int(np.asarray(r.key_address).shape[1])
         slot = min(self.slot, n - 1)
-        label = self.slot_combo.itemText(slot) if self.slot_combo.count() > slot else str(slot)
+        name = slot_name(self._labels(), slot)
         act = inspect.slot_activation(r, slot)
         self.activation = act
         self.curve.setData(np.arange(act.size, dtype=np.float64), act.astype(np.float64))
         self.act_plot.setXRange(0, max(1, act.size - 1), padding=0.01)
         self.act_plot.setYRange(0, max(1e-3, float(act.max())) * 1.05, padding=0)
-        self.act_plot.setTitle(f"activation of slot {label}  K[:, {slot}]")
+        set_title(self.act_plot, f"When slot {name} is read", f"K[:, {slot}]")
+        set_title(self.w_plot, "Its style weight per loaded clip", f"w_s[{slot}]")
         self.playhead.setValue(float(self.session.frame))
         for reg in self._regions:
             self.act_plot.removeItem(reg)
@@ -246,8 +342,8 @@ class SlotInspector(QWidget):
             self._regions.append(reg)
         frames = inspect.top_slot_frames(r, slot)
         t = max(1, int(act.size))
-        self.summary.setText(f"mean activation {float(act.mean()):.3f}   top slot in "
-                             f"{frames.size} of {t} frames ({100.0 * frames.size / t:.0f}%)")
+        self.summary.setText(f"mean activation {float(act.mean()):.3f};  top slot in "
+                             f"{frames.size} of {t} frames ({100.0 * frames.size / t:.0f}%, shaded)")
         self._draw_weights(slot)
         self._write_text(r, slot, segs)
         self._request_alone(slot)
@@ -290,10 +386,15 @@ class SlotInspector(QWidget):
         if self.phones is not None:
             counts = inspect.phones_for_slot(r, slot, self.phones)
             total = sum(counts.values())
-            lines.append(f"phones under the {total} top frames (from the clip's phone timings):")
+            lines.append(f"phones it fires on (the phones under the {total} top frames, "
+                         "from the clip's phone timings):")
             lines += [f"  {ph:>5s} {c:4d}  ({100.0 * c / max(1, total):.0f}%)"
                       for ph, c in list(counts.items())[:20]]
-            lines.append("")
+        else:
+            lines.append("phones it fires on: this clip has no phone timings (open a "
+                         "synthetic-corpus clip, or put CLIP.phones.json with [phone, start_s, "
+                         "end_s] rows beside the audio file)")
+        lines.append("")
         lines.append(f"top-slot segments ({len(segs)}), seconds [start, end):")
         for s, e in segs[:100]:
             span = f"frame {s}" if e - s == 1 else f"frames {s}-{e - 1}"
@@ -349,35 +450,65 @@ class SlotInspector(QWidget):
                                                    template=template),
                            done, failed, "slot alone")
 
+    def _redraw_alone(self) -> None:
+        if self.alone is not None:
+            self._show_alone(self.alone)
+
     def _show_alone(self, motion: Any) -> None:
         from memorytalker.media.render import FaceScene
+        from memorytalker.studio.inspection import motion_arrows, region_motion
 
         self.alone = motion
         engine = self.session.engine
         tri = getattr(engine, "triangles", None)
         template = np.asarray(self.session.result.template, dtype=np.float32)
-        vmax = float(max(1e-3, motion.max_mm))
+        vmax = float(self.fixed_spin.value()) if self.fixed_box.isChecked() \
+            else float(max(1e-3, motion.max_mm))
+        self.clim = (0.0, vmax)
         if tri is not None:
             key = (id(engine), template.shape, float(template.sum()))
+            view = self.view_combo.currentData()
             if self._scene is None or self._scene_key != key:
+                import pyvista as pv
+
                 self.plotter.clear()
                 self._scene = FaceScene(self.plotter, template, np.asarray(tri), scalars=True,
                                         clim=(0.0, vmax), cmap="YlOrRd",
-                                        camera="front", show_scalar_bar=False)
+                                        camera=view, show_scalar_bar=False)
                 self.plotter.add_scalar_bar("displacement (mm)", mapper=self._scene.actor.mapper,
-                                            n_labels=3, fmt="%.2f", vertical=False, color="black",
+                                            n_labels=3, fmt="%.1f", vertical=False, color="black",
                                             position_x=0.15, position_y=0.03, width=0.7, height=0.08)
+                faces = np.hstack([np.full((len(tri), 1), 3), np.asarray(tri)]).ravel()
+                self._neutral = pv.PolyData(template.astype(np.float64), faces)
+                self._outline = self.plotter.add_silhouette(self._neutral, color="#303030",
+                                                            line_width=1.5)
                 self._scene_key = key
+            self._outline.SetVisibility(self.outline_box.isChecked())
             self._scene.set_vertices(motion.vertices, update_scalars=False)
             self._scene.set_scalars(motion.displacement_mm)
             self._scene.actor.mapper.scalar_range = (0.0, vmax)
+            self.plotter.remove_actor("slot-arrows", render=False)
+            idx, off = motion_arrows(motion)
+            if self.arrows_box.isChecked() and idx.size:
+                longest = float(np.linalg.norm(off, axis=1).max())
+                factor = (ARROW_MM / 1000.0) / max(longest, 1e-9)
+                self.plotter.add_arrows(template[idx].astype(np.float64), off.astype(np.float64),
+                                        mag=factor, color="#1f4e99", name="slot-arrows",
+                                        reset_camera=False)
             self.plotter.render()
+        self.regions = region_motion(motion, template)
         finite = bool(np.all(np.isfinite(motion.displacement_mm)))
-        top = int(np.argmax(motion.displacement_mm)) if motion.displacement_mm.size else -1
+        where = ", then ".join(f"the {n} ({mx:.1f} mm)" for n, mx, _m in self.regions[1:])
+        if self.regions:
+            n0, mx0, mean0 = self.regions[0]
+            moves = (f"moves the {n0} most (up to {mx0:.2f} mm, mean {mean0:.2f} mm)"
+                     + (f", then {where}" if where else ""))
+        else:
+            moves = "moves nothing visibly (< 0.05 mm)"
         self.alone_label.setText(
-            f"slot {motion.slot} '{motion.label}' alone (w = {motion.weight:.3f}):  max "
-            f"displacement {motion.max_mm:.3f} mm at vertex {top}, mean "
-            f"{float(np.mean(motion.displacement_mm)):.3f} mm" + ("" if finite else "  (non-finite!)"))
+            f"slot {slot_name(self._labels(), motion.slot)} alone (w = {motion.weight:.3f}) "
+            f"{moves}; face mean {float(np.mean(motion.displacement_mm)):.2f} mm. Colour 0-"
+            f"{vmax:.1f} mm" + ("" if finite else "  (non-finite!)"))
         self.aloneReady.emit(int(motion.slot))
 
     # -- shutdown --------------------------------------------------------------------------
@@ -400,11 +531,10 @@ class SlotInspector(QWidget):
 def show_for(window: Any) -> SlotInspector:
     """Show (creating on first use) the inspector dock of a studio ``MainWindow``.
 
-    Kept as ``window.inspector`` in ``window.docks["inspector"]``; picking a slot in the
-    Style panel (combo box or a click on a bar) inspects it; the comparison window's panes
+    Kept as ``window.inspector`` in ``window.docks["inspector"]``, placed by
+    ``window.place_tool_dock`` (split in the right column when it has room, else tabbed);
+    it shows the session's selected slot (the Style panel's); the comparison window's panes
     join the style-weight chart."""
-    from PySide6.QtWidgets import QDockWidget
-
     insp = getattr(window, "inspector", None)
     if insp is None or insp._closed:
         def others() -> dict[str, Any]:
@@ -414,18 +544,17 @@ def show_for(window: Any) -> SlotInspector:
         insp = SlotInspector(window.session, window, runner=getattr(window, "runner", None)
                              or window.session.runner, results_provider=others)
         window.inspector = insp
-        dock = QDockWidget("Slot inspector", window)
-        dock.setObjectName("dock.inspector")
-        dock.setWidget(insp)
-        window.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
-        if hasattr(window, "docks"):
-            window.docks["inspector"] = dock
-        style = getattr(window, "style_panel", None)
-        if style is not None and hasattr(style, "slot_combo"):
-            style.slot_combo.currentIndexChanged.connect(
-                lambda i: i >= 0 and not insp._closed and insp.show_slot(i))
-            if style.slot_combo.currentIndex() >= 0:
-                insp.show_slot(style.slot_combo.currentIndex())
+        if hasattr(window, "_add_dock"):
+            dock = window._add_dock("inspector", "Slot inspector", insp, help_key="inspector")
+            window.place_tool_dock(dock)
+        else:
+            from PySide6.QtWidgets import QDockWidget
+
+            dock = QDockWidget("Slot inspector", window)
+            dock.setObjectName("dock.inspector")
+            dock.setWidget(insp)
+            window.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
+        insp.show_slot(getattr(window.session, "slot", 0))
         cw = getattr(window, "compare_window", None)
         if cw is not None:
             cw.panesChanged.connect(insp.refresh)

@@ -4,6 +4,13 @@ Each panel observes the :class:`memorytalker.studio.session.Session` and calls i
 Static content (heatmaps, the waveform, style bars) is set once per result; per frame a
 panel only moves playhead lines and rewrites one small path or curve, so playback stays cheap
 (no BarGraphItem is rebuilt per frame: bars are one ``QGraphicsPathItem`` path).
+
+Every plot names its axes, titles say in words what it shows (the formula second), heatmaps
+have colour bars with their units, and hovering a plot emits a read-out line (slot name,
+frame, time, value) through the panel's ``readout`` signal (the main window shows it in the
+dock's title bar; a panel elsewhere shows it in its own line with ``own_readout=True``).
+Each panel has a help text (:mod:`app.help`). Plots keep a readable minimum height
+(:data:`MIN_PLOT_HEIGHT`).
 """
 
 from __future__ import annotations
@@ -13,21 +20,34 @@ from typing import Any, Callable
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QObject, Qt, Signal
-from PySide6.QtGui import QBrush, QColor, QFont, QPainterPath, QPen
+from PySide6.QtCore import QObject, QPointF, QRectF, Qt, Signal
+from PySide6.QtGui import QBrush, QColor, QFont, QPainter, QPainterPath, QPen, QPolygonF
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGraphicsPathItem,
                                QGridLayout, QHBoxLayout, QLabel, QPlainTextEdit, QPushButton,
-                               QSlider, QSpinBox, QToolButton, QVBoxLayout, QWidget)
+                               QSizePolicy, QSlider, QSpinBox, QStyle, QStyleOptionSlider,
+                               QToolButton, QVBoxLayout, QWidget)
 
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.timeline import frame_text
 
 log = logging.getLogger(__name__)
 
 pg.setConfigOptions(antialias=False, imageAxisOrder="row-major", background="w", foreground="k")
 
 PLAYHEAD_PEN = pg.mkPen("#d62728", width=2)
+SELECTED_PEN = pg.mkPen("#ff7f0e", width=1, style=Qt.PenStyle.DashLine)
 HEAT_CMAP = "viridis"
 DIFF_CMAP = "CET-D1"
+MIN_VIEW_HEIGHT = 60
+"""Pixels: the smallest data area (view box) of any plot that stays readable."""
+PLOT_CHROME = 56
+"""Pixels a plot adds around its data area: the title line and the bottom axis (ticks and name)."""
+MIN_PLOT_HEIGHT = MIN_VIEW_HEIGHT + PLOT_CHROME
+"""The smallest height of a whole plot; panels ask for it, and the layout tabs docks rather
+than squeeze one below it (tests/gui/test_layout.py checks every plot at three sizes)."""
+SLOT_LABEL_PX = 11
+"""Vertical pixels one slot name needs (7 pt)."""
+TITLE_SIZE = "9pt"
 
 
 def _cmap(name: str) -> pg.ColorMap:
@@ -35,6 +55,67 @@ def _cmap(name: str) -> pg.ColorMap:
         return pg.colormap.get(name)
     except Exception:  # noqa: BLE001 - older pyqtgraph: fall back to a built-in gradient
         return pg.ColorMap([0.0, 1.0], [(0, 0, 0), (255, 255, 255)])
+
+
+def title_html(words: str, formula: str = "") -> str:
+    """A plot title: what it shows in words (bold), then the formula (grey)."""
+    f = f" &nbsp;<span style='color:#666'>{formula}</span>" if formula else ""
+    return f"<b>{words}</b>{f}"
+
+
+def set_title(plot: pg.PlotItem, words: str, formula: str = "") -> None:
+    """Title ``plot`` with ``words`` first and ``formula`` after them; when the plot is too
+    narrow for both the formula moves to the title's tooltip (and the words are elided
+    last), so a title is never clipped mid-word."""
+    plot._mt_title = (words, formula)
+    if not getattr(plot, "_mt_hooked", False):
+        plot._mt_hooked = True
+        plot._mt_html = None
+        _no_min_width(plot.titleLabel)
+        plot.getViewBox().sigResized.connect(lambda *_a: _fit_title(plot))
+    _fit_title(plot)
+
+
+def _no_min_width(label: pg.LabelItem) -> None:
+    """Let a title label be narrower than its text (pyqtgraph makes its text width the
+    plot's minimum, which widens the plot beyond its view and clips it); the text is fitted
+    to the plot by :func:`_fit_title` instead."""
+
+    def update_min() -> None:
+        h = label.itemRect().height()
+        label.setMinimumWidth(0)
+        label.setMinimumHeight(h)
+        label._sizeHint = {Qt.SizeHint.MinimumSize: (0, h), Qt.SizeHint.PreferredSize: (0, h),
+                           Qt.SizeHint.MaximumSize: (-1, -1), Qt.SizeHint.MinimumDescent: (0, 0)}
+        label.updateGeometry()
+
+    label.updateMin = update_min
+    update_min()
+
+
+def _title_metrics():
+    from PySide6.QtGui import QFontMetrics
+
+    f = QFont()
+    f.setPointSize(int(TITLE_SIZE.rstrip("pt")))
+    f.setBold(True)
+    return QFontMetrics(f)
+
+
+def _fit_title(plot: pg.PlotItem) -> None:
+    words, formula = plot._mt_title
+    fm = _title_metrics()
+    room = max(40, int(plot.getViewBox().width()) + 24)   # the title row spans the view box
+    if not formula or fm.horizontalAdvance(f"{words}   {formula}") <= room:
+        html = title_html(words, formula)
+    elif fm.horizontalAdvance(words) <= room:
+        html = title_html(words)
+    else:
+        html = title_html(fm.elidedText(words, Qt.TextElideMode.ElideRight, room))
+    if html != plot._mt_html:
+        plot._mt_html = html
+        plot.setTitle(html, size=TITLE_SIZE)
+        plot.titleLabel.setToolTip(f"{words}   {formula}" if formula else words)
 
 
 def bar_path(values: np.ndarray, *, width: float = 0.8, horizontal: bool = False,
@@ -75,30 +156,69 @@ class Bars(QGraphicsPathItem):
                               offset=self.offset))
 
 
-def _slot_ticks(labels: list[str], max_labels: int = 16) -> list[tuple[float, str]]:
-    step = max(1, int(np.ceil(len(labels) / max_labels)))
-    return [(float(i), labels[i]) for i in range(0, len(labels), step)]
-
-
 def _small_font() -> QFont:
     f = QFont()
     f.setPointSize(7)
     return f
 
 
+def slot_name(labels: list[str] | None, slot: int) -> str:
+    """``"12 'm'"``: a slot's index and its label (the phone it stands for)."""
+    if labels and 0 <= slot < len(labels) and labels[slot] != f"slot {slot}":
+        return f"{slot} '{labels[slot]}'"
+    return str(slot)
+
+
+def label_every_slot(first: pg.AxisItem, second: pg.AxisItem, labels: list[str]) -> None:
+    """Name every slot row (or column) on two facing axes: even slots on ``first``, odd
+    ones on ``second``, so 40 names fit where 20 would (each name has two rows of room)."""
+    first.setTicks([[(float(i), labels[i]) for i in range(0, len(labels), 2)]])
+    second.setTicks([[(float(i), labels[i]) for i in range(1, len(labels), 2)]])
+    for ax in (first, second):
+        ax.setStyle(tickFont=_small_font(), tickLength=3)
+
+
+def _plain_plot(plot: pg.PlotItem) -> pg.PlotItem:
+    plot.setMenuEnabled(False)
+    plot.hideButtons()
+    plot.setMouseEnabled(x=False, y=False)
+    plot.getAxis("left").setStyle(tickFont=_small_font())
+    plot.getAxis("bottom").setStyle(tickFont=_small_font())
+    return plot
+
+
 class _Panel(QWidget):
-    """Base: subscribes to session events and unsubscribes on :meth:`detach`."""
+    """Base: subscribes to session events and unsubscribes on :meth:`detach`.
+
+    Signals:
+        readout(str): the hover read-out line ("" when the mouse leaves a plot).
+    """
+
+    readout = Signal(str)
 
     def __init__(self, session: Any, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.session = session
         self._unsub: list[Callable[[], None]] = []
+        self.readout_label: QLabel | None = None
 
     def on(self, event: str, fn: Callable[[Any], None]) -> None:
         self._unsub.append(self.session.subscribe(event, fn))
 
     def detach(self) -> None:
         unsubscribe_all(self._unsub)
+
+    def _own_readout(self, layout: QVBoxLayout) -> None:
+        """Show the read-out in a line of this panel (outside a dock with a title bar)."""
+        self.readout_label = QLabel(" ", self)
+        self.readout_label.setStyleSheet("color: #444; font-size: 11px;")
+        layout.addWidget(self.readout_label)
+        self.readout.connect(lambda t: self.readout_label.setText(t or " "))
+
+    def slot_labels(self, n: int) -> list[str]:
+        e = getattr(self.session, "engine", None)
+        labels = list(getattr(e, "slot_labels", []) or [])
+        return labels if len(labels) == n else [str(i) for i in range(n)]
 
 
 def unsubscribe_all(unsubs: list[Callable[[], None]]) -> None:
@@ -108,18 +228,63 @@ def unsubscribe_all(unsubs: list[Callable[[], None]]) -> None:
     unsubs.clear()
 
 
+def hover(plot: pg.PlotItem, text: Callable[[float, float], str | None],
+          sink: Callable[[str], None]) -> None:
+    """While the mouse is over ``plot``'s data area call ``sink(text(x, y))`` (data units);
+    ``sink("")`` when it leaves."""
+    vb = plot.getViewBox()
+    inside = [False]
+
+    def moved(pos) -> None:
+        if vb.sceneBoundingRect().contains(pos):
+            p = vb.mapSceneToView(pos)
+            msg = text(float(p.x()), float(p.y()))
+            inside[0] = bool(msg)
+            sink(msg or "")
+        elif inside[0]:
+            inside[0] = False
+            sink("")
+
+    plot.scene().sigMouseMoved.connect(moved)
+
+
+def on_click(plot: pg.PlotItem, fn: Callable[[float, float], None]) -> None:
+    """Left click in ``plot``'s view box calls ``fn(x, y)`` (x, y in the plot's data units)."""
+
+    def clicked(ev) -> None:
+        if ev.button() != Qt.MouseButton.LeftButton:
+            return
+        vb = plot.getViewBox()
+        if not vb.sceneBoundingRect().contains(ev.scenePos()):
+            return
+        p = vb.mapSceneToView(ev.scenePos())
+        fn(float(p.x()), float(p.y()))
+        ev.accept()
+
+    plot.scene().sigMouseClicked.connect(clicked)
+
+
+def _click_to_seek(plot: pg.PlotItem, seek: Callable[[float], None]) -> None:
+    """Left click in ``plot``'s view box calls ``seek(x)`` (x in the plot's data units)."""
+    on_click(plot, lambda x, _y: seek(x))
+
+
 class _HeatmapPanel(_Panel):
     """Base of the panels that show the session result as (rows x frames) heatmaps with a
     playhead: creates ``self.glw``; a subclass adds ``self.heat`` (:class:`_Heatmap`),
     implements ``_on_result(result)`` and ``_show_frame(result, frame)``, and then calls
     :meth:`_follow_session`."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
+    def __init__(self, session: Any, parent: QWidget | None = None, *,
+                 own_readout: bool = False) -> None:
         super().__init__(session, parent)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(2, 2, 2, 2)
+        lay.setSpacing(0)
         self.glw = pg.GraphicsLayoutWidget(self)
-        lay.addWidget(self.glw)
+        lay.addWidget(self.glw, 1)
+        if own_readout:
+            self._own_readout(lay)
 
     def _follow_session(self) -> None:
         """Subscribe to "result" and "frame"; show the current result if there is one."""
@@ -143,20 +308,8 @@ class _HeatmapPanel(_Panel):
         """Update the per-frame views for ``frame`` (already clamped, heatmap moved)."""
         raise NotImplementedError
 
-
-def _click_to_seek(plot: pg.PlotItem, seek: Callable[[float], None]) -> None:
-    """Left click in ``plot``'s view box calls ``seek(x)`` (x in the plot's data units)."""
-
-    def clicked(ev) -> None:
-        if ev.button() != Qt.MouseButton.LeftButton:
-            return
-        vb = plot.getViewBox()
-        if not vb.sceneBoundingRect().contains(ev.scenePos()):
-            return
-        seek(float(vb.mapSceneToView(ev.scenePos()).x()))
-        ev.accept()
-
-    plot.scene().sigMouseClicked.connect(clicked)
+    def _time(self, frame: int) -> str:
+        return f"{frame_text(frame, self.session.n_frames)} ({frame / self.session.fps:.3f} s)"
 
 
 # --------------------------------------------------------------------------------------------
@@ -183,8 +336,10 @@ class TransportBar(_Panel):
         self.slider.valueChanged.connect(self._slider_moved)
         row.addWidget(self.slider, 1)
         self.readout = QLabel("--", self)
-        self.readout.setMinimumWidth(230)
+        self.readout.setMinimumWidth(250)
         self.readout.setFont(QFont("DejaVu Sans Mono", 9))
+        self.readout.setToolTip("time / clip length, frame index / frame count "
+                                "(frames are numbered from 0)")
         row.addWidget(self.readout)
         row.addWidget(QLabel("speed", self))
         self.speed = QComboBox(self)
@@ -205,6 +360,10 @@ class TransportBar(_Panel):
         self.offset.setToolTip("positive: the face lags the audio")
         self.offset.valueChanged.connect(lambda v: session.set_av_offset(v))
         row.addWidget(self.offset)
+        from app.help import help_button, install_help
+
+        row.addWidget(help_button("transport", self))
+        install_help(self, "transport")
         self.on("result", lambda r: self._on_result())
         self.on("frame", self._on_frame)
         self.on("speed", self._on_speed)
@@ -243,8 +402,7 @@ class TransportBar(_Panel):
         if n == 0:
             self.readout.setText("no clip")
             return
-        self.readout.setText(f"{frame / s.fps:7.3f} / {n / s.fps:.2f} s   "
-                             f"frame {frame:>4d} / {n - 1}")
+        self.readout.setText(f"{frame / s.fps:7.3f} / {n / s.fps:.2f} s   {frame_text(frame, n)}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -259,25 +417,29 @@ class WaveformPanel(_Panel):
         lay = QVBoxLayout(self)
         lay.setContentsMargins(2, 2, 2, 2)
         top = QHBoxLayout()
-        self.mel_box = QCheckBox("mel spectrogram", self)
+        self.mel_box = QCheckBox("mel spectrogram (the style encoder's input)", self)
         self.mel_box.setFocusPolicy(Qt.FocusPolicy.NoFocus)
         self.mel_box.toggled.connect(self.set_mel)
         top.addWidget(self.mel_box)
         top.addStretch(1)
         lay.addLayout(top)
         self.widget = pg.PlotWidget(self)
-        self.plot = self.widget.getPlotItem()
-        self.plot.setMenuEnabled(False)
-        self.plot.setMouseEnabled(x=False, y=False)
-        self.plot.hideButtons()
+        self.widget.setMinimumHeight(MIN_PLOT_HEIGHT)
+        self.plot = _plain_plot(self.widget.getPlotItem())
         self.plot.setLabel("bottom", "time", units="s")
-        self.plot.showAxis("left", False)
+        self.plot.setLabel("left", "amplitude")
+        self.plot.getAxis("left").enableAutoSIPrefix(False)
         self.curve = pg.PlotDataItem(pen=pg.mkPen("#3b6ea5"))
         self.plot.addItem(self.curve)
         self.mel = pg.ImageItem()
-        self.mel.setColorMap(_cmap("magma") if self._has("magma") else _cmap(HEAT_CMAP))
+        mel_cmap = _cmap("magma") if self._has("magma") else _cmap(HEAT_CMAP)
+        self.mel.setColorMap(mel_cmap)
         self.mel.setVisible(False)
         self.plot.addItem(self.mel)
+        self.mel_bar = pg.ColorBarItem(values=(-80.0, 0.0), colorMap=mel_cmap,
+                                       label="power (dB)", interactive=False, width=10)
+        self.mel_bar.setImageItem(self.mel, insert_in=self.plot)
+        self.mel_bar.setVisible(False)
         self.region = pg.LinearRegionItem(movable=False, brush=pg.mkBrush(255, 200, 0, 50))
         self.region.setVisible(False)
         self.region.setZValue(5)
@@ -288,7 +450,9 @@ class WaveformPanel(_Panel):
         self.plot.addItem(self.playhead)
         lay.addWidget(self.widget, 1)
         _click_to_seek(self.plot, lambda x: session.seek_time(max(0.0, x)))
+        hover(self.plot, self._hover_text, self.readout.emit)
         self._mel_cache: tuple[int, np.ndarray] | None = None
+        self._ylim = (-1.0, 1.0)
         self.on("audio", lambda p: self._on_audio())
         self.on("frame", self._on_frame)
         self.on("loop", self._on_loop)
@@ -301,6 +465,21 @@ class WaveformPanel(_Panel):
             return True
         except Exception:  # noqa: BLE001
             return False
+
+    def _hover_text(self, x: float, y: float) -> str | None:
+        wav = self.session.audio
+        if wav is None or not 0 <= x < wav.size / SAMPLE_RATE:
+            return None
+        fps = self.session.fps
+        text = f"{x:.3f} s   {frame_text(int(x * fps), self.session.n_frames)}"
+        if self.mel_box.isChecked() and self._mel_cache is not None:
+            m = self._mel_cache[1]
+            col = min(m.shape[0] - 1, int(x * 100.0))
+            band = int(np.clip((y + 1.0) / 2.0 * m.shape[1], 0, m.shape[1] - 1))
+            return text + f"   mel band {band} of {m.shape[1]}: {m[col, band]:.1f} dB"
+        i = min(wav.size - 1, int(x * SAMPLE_RATE))
+        lo, hi = max(0, i - 80), min(wav.size, i + 80)
+        return text + f"   amplitude {float(np.abs(wav[lo:hi]).max()):.3f} (peak of 10 ms)"
 
     def _on_audio(self) -> None:
         wav = self.session.audio
@@ -339,6 +518,7 @@ class WaveformPanel(_Panel):
         img = m.T                                   # (80, F): rows = mel bands (y)
         top = float(img.max())
         self.mel.setImage(img, levels=(top - 80.0, top))
+        self.mel_bar.setLevels((top - 80.0, top))
         dur = wav.size / SAMPLE_RATE
         self.mel.setRect(0.0, -1.0, dur, 2.0)
         self.plot.setYRange(-1.0, 1.0, padding=0)
@@ -349,7 +529,10 @@ class WaveformPanel(_Panel):
             self.mel_box.setChecked(on)
             return
         self.mel.setVisible(on)
+        self.mel_bar.setVisible(on)
         self.curve.setVisible(not on)
+        self.plot.setLabel("left", "mel band (low to high)" if on else "amplitude")
+        self.plot.getAxis("left").setStyle(showValues=not on)
         self.playhead.setPen(pg.mkPen("#00e5ff", width=2) if on else PLAYHEAD_PEN)  # visible on magma
         if on:
             self._show_mel()
@@ -370,31 +553,43 @@ class WaveformPanel(_Panel):
 # Heatmap helper
 # --------------------------------------------------------------------------------------------
 class _Heatmap:
-    """An ImageItem (rows x frames) in a PlotItem with a playhead line and click-to-seek."""
+    """An ImageItem (rows x frames) in a PlotItem with a playhead line, a colour bar with
+    its unit, named axes and click-to-seek."""
 
-    def __init__(self, layout: pg.GraphicsLayoutWidget, session: Any, title: str,
-                 cmap: str = HEAT_CMAP, row: int = 0, col: int = 0) -> None:
-        self.plot = layout.addPlot(row=row, col=col, title=title)
-        self.plot.setMenuEnabled(False)
-        self.plot.hideButtons()
-        self.plot.setMouseEnabled(x=False, y=False)
+    def __init__(self, layout: pg.GraphicsLayoutWidget, session: Any, title: tuple[str, str],
+                 cmap: str = HEAT_CMAP, row: int = 0, col: int = 0, *, units: str = "",
+                 rows_name: str = "slot") -> None:
+        self.plot = _plain_plot(layout.addPlot(row=row, col=col))
+        set_title(self.plot, *title)
+        self.plot.setLabel("left", rows_name)
+        self.plot.setLabel("bottom", "frame")
         self.image = pg.ImageItem()
         self.image.setColorMap(_cmap(cmap))
         self.plot.addItem(self.image)
+        self.bar = pg.ColorBarItem(values=(0.0, 1.0), colorMap=_cmap(cmap), label=units,
+                                   interactive=False, width=10)
+        self.bar.setImageItem(self.image, insert_in=self.plot)
         self.playhead = pg.InfiniteLine(0, angle=90, pen=PLAYHEAD_PEN, movable=False)
         self.playhead.setZValue(10)
         self.plot.addItem(self.playhead)
-        self.plot.getAxis("left").setStyle(tickFont=_small_font())
-        self.plot.getAxis("bottom").setStyle(tickFont=_small_font())
+        self.data = np.zeros((0, 0), np.float32)
         _click_to_seek(self.plot, lambda x: session.seek(int(np.floor(max(0.0, x)))))
 
     def set(self, data: np.ndarray, levels: tuple[float, float]) -> None:
         """``data`` (rows, T): rows bottom-to-top, one column per frame."""
         rows, t = data.shape
-        self.image.setImage(np.ascontiguousarray(data, dtype=np.float32), levels=levels)
+        self.data = np.ascontiguousarray(data, dtype=np.float32)
+        self.image.setImage(self.data, levels=levels)
+        self.bar.setLevels(levels)
         self.image.setRect(0.0, -0.5, float(t), float(rows))
         self.plot.setXRange(0, t, padding=0)
         self.plot.setYRange(-0.5, rows - 0.5, padding=0)
+
+    def cell(self, x: float, y: float) -> tuple[int, int] | None:
+        """(row, frame) under data point (x, y), or None outside the image."""
+        rows, t = self.data.shape
+        r, f = int(round(y)), int(np.floor(x))
+        return (r, f) if 0 <= r < rows and 0 <= f < t else None
 
     def move(self, frame: int) -> None:
         self.playhead.setValue(frame + 0.5)
@@ -405,35 +600,87 @@ class _Heatmap:
 # --------------------------------------------------------------------------------------------
 class KeyAddressPanel(_HeatmapPanel):
     """Key address (slots x frames) heatmap with the playhead, and the current frame's
-    key-address vector as bars aligned with the heatmap rows."""
+    key-address vector as bars aligned with the heatmap rows; every slot row is named.
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
-        super().__init__(session, parent)
-        self.heat = _Heatmap(self.glw, session, "key address  softmax(kappa * logits)  (slot x frame)")
-        self.heat.plot.setLabel("bottom", "frame")
-        self.bars_plot = self.glw.addPlot(row=0, col=1, title="this frame")
-        self.bars_plot.setMenuEnabled(False)
-        self.bars_plot.hideButtons()
-        self.bars_plot.setMouseEnabled(x=False, y=False)
+    Args:
+        on_slot: called with a slot index when a heatmap cell or a bar is clicked (the main
+            window opens that slot in the inspector); None: clicks only seek.
+        own_readout: show the hover read-out in a line under the plots.
+    """
+
+    def __init__(self, session: Any, parent: QWidget | None = None, *,
+                 on_slot: Callable[[int], None] | None = None, own_readout: bool = False) -> None:
+        super().__init__(session, parent, own_readout=own_readout)
+        self.on_slot = on_slot
+        self.heat = _Heatmap(self.glw, session, (
+            "Key address: which memory slot each frame reads", "K = softmax(\u03ba \u00b7 logits)"),
+            units="weight (column sums to 1)")
+        self.heat.plot.showAxis("right")
+        self.bars_plot = _plain_plot(self.glw.addPlot(row=0, col=1))
+        set_title(self.bars_plot, "this frame", "K[t, :]")
+        self.bars_plot.setLabel("bottom", "weight")
         self.bars_plot.setYLink(self.heat.plot)
         self.bars_plot.getAxis("left").setStyle(showValues=False)
-        self.bars_plot.getAxis("bottom").setStyle(tickFont=_small_font())
         self.bars_plot.setXRange(0, 1, padding=0.02)
         self.glw.ci.layout.setColumnStretchFactor(0, 5)
         self.glw.ci.layout.setColumnStretchFactor(1, 1)
         self.bars = Bars("#3b6ea5", horizontal=True)
         self.bars_plot.addItem(self.bars)
+        self.sel_lines = [pg.InfiniteLine(0, angle=0, pen=SELECTED_PEN) for _ in range(2)]
+        self.heat.plot.addItem(self.sel_lines[0])
+        self.bars_plot.addItem(self.sel_lines[1])
+        self.glw.setMinimumHeight(2 * MIN_PLOT_HEIGHT)
         self._labels: list[str] | None = None
+        on_click(self.heat.plot, self._heat_clicked)
+        on_click(self.bars_plot, lambda x, y: self._slot_clicked(int(round(y))))
+        hover(self.heat.plot, self._hover_heat, self.readout.emit)
+        hover(self.bars_plot, lambda x, y: self._hover_bar(int(round(y))), self.readout.emit)
+        from app.help import install_help
+
+        install_help(self, "keys")
+        if hasattr(session, "select_slot"):
+            self.on("slot", self._show_selected)
         self._follow_session()
+        self._show_selected(getattr(session, "slot", 0))
+
+    def _show_selected(self, slot: int) -> None:
+        for line in self.sel_lines:
+            line.setValue(float(slot))
+
+    def _heat_clicked(self, x: float, y: float) -> None:
+        cell = self.heat.cell(x, y)
+        if cell is not None:
+            self._slot_clicked(cell[0])
+
+    def _slot_clicked(self, slot: int) -> None:
+        if self.on_slot is not None and self._labels and 0 <= slot < len(self._labels):
+            self.on_slot(slot)
+
+    def _hover_heat(self, x: float, y: float) -> str | None:
+        cell = self.heat.cell(x, y)
+        if cell is None:
+            return None
+        slot, frame = cell
+        return (f"slot {slot_name(self._labels, slot)}   {self._time(frame)}   "
+                f"K = {self.heat.data[slot, frame]:.3f}")
+
+    def _hover_bar(self, slot: int) -> str | None:
+        r = self.session.result
+        if r is None or not 0 <= slot < r.key_address.shape[1]:
+            return None
+        f = min(self.session.frame, r.n_frames - 1)
+        return f"slot {slot_name(self._labels, slot)}   {self._time(f)}   K = {r.key_address[f, slot]:.3f}"
 
     def _on_result(self, result) -> None:
         ka = np.asarray(result.key_address)            # (T, n)
         self.heat.set(ka.T, levels=(0.0, max(1e-6, float(ka.max()))))
-        labels = list(self.session.engine.slot_labels) if self.session.engine is not None \
-            else [str(i) for i in range(ka.shape[1])]
+        labels = self.slot_labels(ka.shape[1])
         if labels != self._labels:
             self._labels = labels
-            self.heat.plot.getAxis("left").setTicks([_slot_ticks(labels, 24)])
+            label_every_slot(self.heat.plot.getAxis("left"), self.heat.plot.getAxis("right"), labels)
+            # every name readable: two rows per name on each side
+            need = SLOT_LABEL_PX * ((len(labels) + 1) // 2) + PLOT_CHROME + 8
+            self.glw.setMinimumHeight(max(2 * MIN_PLOT_HEIGHT, need))
         self.bars_plot.setXRange(0, max(1e-6, float(ka.max())), padding=0.02)
         self._on_frame(self.session.frame)
 
@@ -444,95 +691,178 @@ class KeyAddressPanel(_HeatmapPanel):
 # --------------------------------------------------------------------------------------------
 # Style
 # --------------------------------------------------------------------------------------------
-SCALE_MAX = 3.0
-SCALE_STEPS = 300
+SCALE_MAX = 5.0
+SCALE_STEP = 0.01
+SCALE_STEPS = int(round(SCALE_MAX / SCALE_STEP))
+
+
+class MarkedSlider(QSlider):
+    """A horizontal slider with labelled marks under its groove (``set_marks``)."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(Qt.Orientation.Horizontal, parent)
+        self.marks: list[tuple[int, str, str]] = []
+        self.setMinimumHeight(40)
+
+    def set_marks(self, marks: list[tuple[int, str, str]]) -> None:
+        """``[(slider value, label, colour)]``."""
+        self.marks = list(marks)
+        self.update()
+
+    def mark_x(self, value: int) -> float:
+        """The x pixel of slider ``value`` (the handle's centre there)."""
+        opt = QStyleOptionSlider()
+        self.initStyleOption(opt)
+        groove = self.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt,
+                                             QStyle.SubControl.SC_SliderGroove, self)
+        handle = self.style().subControlRect(QStyle.ComplexControl.CC_Slider, opt,
+                                             QStyle.SubControl.SC_SliderHandle, self)
+        span = groove.width() - handle.width()
+        return groove.x() + handle.width() / 2.0 + QStyle.sliderPositionFromValue(
+            self.minimum(), self.maximum(), int(value), max(1, span))
+
+    def paintEvent(self, ev) -> None:  # noqa: N802
+        super().paintEvent(ev)
+        if not self.marks:
+            return
+        p = QPainter(self)
+        f = p.font()
+        f.setPointSize(7)
+        p.setFont(f)
+        h = self.height()
+        for value, label, color in self.marks:
+            x = self.mark_x(value)
+            p.setPen(QPen(QColor(color)))
+            p.setBrush(QBrush(QColor(color)))
+            p.drawPolygon(QPolygonF([QPointF(x, h - 17), QPointF(x - 4, h - 11), QPointF(x + 4, h - 11)]))
+            p.drawText(QRectF(x - 40, h - 11, 80, 11), Qt.AlignmentFlag.AlignHCenter, label)
+        p.end()
 
 
 class StylePanel(_Panel):
-    """Predicted and used style weights per slot, the style scale and its override slider,
-    single-slot overrides (click a bar or pick a slot), the generic-memory toggle, reset.
+    """Predicted and used style weights per slot, the style scale (slider, numeric entry,
+    marks at the prediction and 1.0), the lip opening at this frame with the overrides and
+    as predicted, single-slot overrides (click a bar or pick a slot), the generic-memory
+    toggle, the difference colouring, reset.
 
     Every change calls a Session command, which re-runs only ``Engine.decode`` off the GUI
-    thread; playback continues."""
+    thread; playback continues.
 
-    def __init__(self, session: Any, actions: Any, parent: QWidget | None = None) -> None:
+    Args:
+        on_slot: called with the slot of a clicked bar (the main window opens the inspector).
+    """
+
+    def __init__(self, session: Any, actions: Any, parent: QWidget | None = None, *,
+                 on_slot: Callable[[int], None] | None = None) -> None:
         super().__init__(session, parent)
+        self.on_slot = on_slot
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 2, 4, 2)
         self.widget = pg.PlotWidget(self)
-        self.plot = self.widget.getPlotItem()
-        self.plot.setMenuEnabled(False)
-        self.plot.hideButtons()
-        self.plot.setMouseEnabled(x=False, y=False)
-        self.plot.setTitle("style weights per slot: predicted (grey) / used (blue)")
-        self.plot.getAxis("bottom").setStyle(tickFont=_small_font())
-        self.plot.getAxis("left").setStyle(tickFont=_small_font())
+        self.widget.setMinimumHeight(MIN_PLOT_HEIGHT + 20)
+        self.plot = _plain_plot(self.widget.getPlotItem())
+        set_title(self.plot, "Style weights: how strongly each slot moves the face",
+                  "w_s = sigmoid(f_s) \u00b7 scale")
+        self.plot.setLabel("left", "weight")
+        self.plot.showAxis("top")
+        self.plot.getAxis("top").setLabel("")
         self.pred_bars = Bars("#c8c8c8", width=0.9, outline="#888888")
         self.used_bars = Bars("#3b6ea5", width=0.5)
         self.plot.addItem(self.pred_bars)
         self.plot.addItem(self.used_bars)
-        self.sel_line = pg.InfiniteLine(0, angle=90, pen=pg.mkPen("#ff7f0e", width=1,
-                                                                  style=Qt.PenStyle.DashLine))
+        self.sel_line = pg.InfiniteLine(0, angle=90, pen=SELECTED_PEN)
         self.plot.addItem(self.sel_line)
-        _click_to_seek(self.plot, self._bar_clicked)
+        on_click(self.plot, lambda x, y: self._bar_clicked(x))
+        hover(self.plot, lambda x, y: self._hover_bar(int(round(x))), self.readout.emit)
         lay.addWidget(self.widget, 1)
 
         grid = QGridLayout()
         grid.setContentsMargins(0, 0, 0, 0)
+        grid.setVerticalSpacing(2)
         self.scale_label = QLabel("predicted scale: -", self)
-        grid.addWidget(self.scale_label, 0, 0, 1, 4)
+        self.scale_label.setWordWrap(True)
+        grid.addWidget(self.scale_label, 0, 0, 1, 5)
         grid.addWidget(QLabel("style scale", self), 1, 0)
-        self.scale_slider = QSlider(Qt.Orientation.Horizontal, self)
+        self.scale_slider = MarkedSlider(self)
         self.scale_max = SCALE_MAX
         self.scale_slider.setRange(0, SCALE_STEPS)
         self.scale_slider.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        self.scale_slider.setToolTip("override the predicted style scale")
+        self.scale_slider.setToolTip(f"override the predicted style scale (0-{SCALE_MAX:g} in "
+                                     f"steps of {SCALE_STEP:g}; type larger values in the box)")
         self.scale_slider.valueChanged.connect(self._slider_changed)
         grid.addWidget(self.scale_slider, 1, 1, 1, 2)
-        self.scale_value = QLabel("-", self)
-        self.scale_value.setMinimumWidth(70)
+        self.scale_value = QDoubleSpinBox(self)
+        self.scale_value.setMaximumWidth(80)
+        self.scale_value.setRange(0.0, 20.0)
+        self.scale_value.setDecimals(2)
+        self.scale_value.setSingleStep(0.05)
+        self.scale_value.setKeyboardTracking(False)
+        self.scale_value.setToolTip("the style scale; type a value (e.g. 1.00) and press Enter")
+        self.scale_value.valueChanged.connect(self._value_entered)
         grid.addWidget(self.scale_value, 1, 3)
-        self.predicted_btn = QPushButton("use predicted", self)
+        self.predicted_btn = QPushButton("predicted", self)
+        self.predicted_btn.setToolTip("use the predicted style scale again")
         self.predicted_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
         self.predicted_btn.clicked.connect(lambda: session.set_style_scale(None))
         grid.addWidget(self.predicted_btn, 1, 4)
+        grid.addWidget(QLabel("lip opening", self), 2, 0)
+        self.lip_label = QLabel("-", self)
+        self.lip_label.setWordWrap(True)
+        self.lip_label.setToolTip("upper to lower lip on the midline at this frame (mm): with "
+                                  "your overrides, and as the model predicts for this clip")
+        grid.addWidget(self.lip_label, 2, 1, 1, 4)
 
-        grid.addWidget(QLabel("slot", self), 2, 0)
+        grid.addWidget(QLabel("slot", self), 3, 0)
         self.slot_combo = QComboBox(self)
         self.slot_combo.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        self.slot_combo.setToolTip("the selected slot (the slot inspector shows the same one)")
         self.slot_combo.currentIndexChanged.connect(self._slot_selected)
-        grid.addWidget(self.slot_combo, 2, 1)
+        grid.addWidget(self.slot_combo, 3, 1)
         self.slot_weight = QDoubleSpinBox(self)
+        self.slot_weight.setMaximumWidth(80)
         self.slot_weight.setRange(0.0, 10.0)
         self.slot_weight.setDecimals(3)
         self.slot_weight.setSingleStep(0.05)
         self.slot_weight.setKeyboardTracking(False)
         self.slot_weight.setToolTip("override this slot's style weight")
         self.slot_weight.valueChanged.connect(self._weight_changed)
-        grid.addWidget(self.slot_weight, 2, 2)
-        self.clear_slot_btn = QPushButton("clear slot", self)
+        grid.addWidget(self.slot_weight, 3, 2)
+        self.clear_slot_btn = QPushButton("clear", self)
+        self.clear_slot_btn.setToolTip("remove this slot's override")
         self.clear_slot_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
         self.clear_slot_btn.clicked.connect(
             lambda: session.set_slot_weight(self.slot_combo.currentIndex(), None))
-        grid.addWidget(self.clear_slot_btn, 2, 3)
-        self.generic_btn = QToolButton(self)
-        self.generic_btn.setDefaultAction(actions["style.generic"])
-        self.generic_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        grid.addWidget(self.generic_btn, 3, 0, 1, 2)
-        self.reset_btn = QToolButton(self)
-        self.reset_btn.setDefaultAction(actions["style.reset"])
-        self.reset_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        grid.addWidget(self.reset_btn, 3, 2)
+        grid.addWidget(self.clear_slot_btn, 3, 3)
+        buttons = QHBoxLayout()
+        for aid in ("style.generic", "style.reset", "view.difference"):
+            if aid in actions:
+                b = QToolButton(self)
+                b.setDefaultAction(actions[aid])
+                b.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+                buttons.addWidget(b)
+        self.generic_btn = buttons.itemAt(0).widget()
+        self.reset_btn = buttons.itemAt(1).widget()
         self.pending_label = QLabel("", self)
-        grid.addWidget(self.pending_label, 3, 3, 1, 2)
+        buttons.addWidget(self.pending_label, 1)
+        grid.addLayout(buttons, 4, 0, 1, 5)
         lay.addLayout(grid)
+        from app.help import install_help
+
+        install_help(self, "style")
         self._labels: list[str] | None = None
+        self._gap: np.ndarray | None = None          # (T,) mm lip opening of the result
+        self._gap_ref: np.ndarray | None = None      # (T,) mm of the prediction
         self.on("result", self._on_result)
+        self.on("reference", self._on_reference)
+        self.on("frame", lambda f: self._show_lip(f))
         self.on("overrides", lambda ov: self._on_overrides())
         self.on("engine", lambda e: self._on_engine())
+        self.on("slot", self._show_slot)
         self._on_engine()
         if session.result is not None:
             self._on_result(session.result)
+            if session.reference is not None:
+                self._on_reference(session.reference)
 
     # -- helpers ---------------------------------------------------------------------------
     def _on_engine(self) -> None:
@@ -545,15 +875,36 @@ class StylePanel(_Panel):
         self.slot_combo.clear()
         for i, name in enumerate(labels):
             self.slot_combo.addItem(f"{i}: {name}")
+        self.slot_combo.setCurrentIndex(min(self.session.slot, len(labels) - 1))
         self.slot_combo.blockSignals(False)
-        self.plot.getAxis("bottom").setTicks([_slot_ticks(labels, 12)])
+        label_every_slot(self.plot.getAxis("bottom"), self.plot.getAxis("top"), labels)
+
+    def _hover_bar(self, slot: int) -> str | None:
+        r = self.session.result
+        if r is None or not 0 <= slot < r.style_weights.size:
+            return None
+        return (f"slot {slot_name(self._labels, slot)}   predicted w_s = "
+                f"{r.predicted_style_weights[slot]:.3f}   used {r.style_weights[slot]:.3f}")
 
     def _bar_clicked(self, x: float) -> None:
         n = self.slot_combo.count()
         if n:
-            self.slot_combo.setCurrentIndex(int(np.clip(round(x), 0, n - 1)))
+            slot = int(np.clip(round(x), 0, n - 1))
+            self.session.select_slot(slot)
+            if self.on_slot is not None:
+                self.on_slot(slot)
 
     def _slot_selected(self, i: int) -> None:
+        if i >= 0:
+            self.session.select_slot(i)
+        self._show_slot(i)
+
+    def _show_slot(self, i: int) -> None:
+        """Show slot ``i`` as selected (the session's selection changed)."""
+        if 0 <= i < self.slot_combo.count() and self.slot_combo.currentIndex() != i:
+            self.slot_combo.blockSignals(True)
+            self.slot_combo.setCurrentIndex(i)
+            self.slot_combo.blockSignals(False)
         self.sel_line.setValue(i)
         r = self.session.result
         if r is not None and 0 <= i < r.style_weights.size:
@@ -568,23 +919,67 @@ class StylePanel(_Panel):
 
     def slider_scale(self) -> float:
         """The style scale the slider's position stands for."""
-        return self.scale_slider.value() * self.scale_max / SCALE_STEPS
+        return self.scale_slider.value() * SCALE_STEP
 
     def _slider_changed(self, v: int) -> None:
-        scale = v * self.scale_max / SCALE_STEPS
-        self.scale_value.setText(f"{scale:.2f}")
+        scale = round(v * SCALE_STEP, 2)
+        self._set_value_quiet(scale)
+        self.session.set_style_scale(scale)
+        self._update_pending()
+
+    def _value_entered(self, scale: float) -> None:
+        scale = round(float(scale), 2)
+        self.scale_slider.blockSignals(True)
+        self.scale_slider.setValue(int(round(min(scale, SCALE_MAX) / SCALE_STEP)))
+        self.scale_slider.blockSignals(False)
         self.session.set_style_scale(scale)
         self._update_pending()
 
     def set_slider_scale(self, scale: float) -> None:
         """Move the slider to ``scale`` as if the user dragged it (emits set_style_scale)."""
-        self.scale_slider.setValue(int(round(scale / self.scale_max * SCALE_STEPS)))
+        self.scale_slider.setValue(int(round(scale / SCALE_STEP)))
+
+    def set_scale_value(self, scale: float) -> None:
+        """Type ``scale`` into the numeric box as the user would (emits set_style_scale)."""
+        self.scale_value.setValue(float(scale))
+
+    def _set_value_quiet(self, scale: float) -> None:
+        self.scale_value.blockSignals(True)
+        self.scale_value.setValue(float(scale))
+        self.scale_value.blockSignals(False)
 
     def _update_pending(self) -> None:
         self.pending_label.setText("decoding..." if self.session.decode_pending else "")
 
     def _on_overrides(self) -> None:
         self._update_pending()
+
+    @staticmethod
+    def _lip_gap_mm(result) -> np.ndarray | None:
+        from memorytalker.media.face import bundled_face_for
+
+        face = bundled_face_for(int(np.shape(result.vertices)[1]))
+        if face is None or not len(face.lip_gap_pairs):
+            return None
+        return face.lip_gap(result.vertices) * 1000.0
+
+    def _on_reference(self, ref) -> None:
+        self._gap_ref = self._lip_gap_mm(ref)
+        self._show_lip(self.session.frame)
+
+    def _show_lip(self, frame: int) -> None:
+        if self._gap is None:
+            self.lip_label.setText("n/a: the bundled head's lip pairs do not fit this mesh"
+                                   if self.session.result is not None else "-")
+            return
+        f = min(int(frame), self._gap.size - 1)
+        text = f"{self._gap[f]:.2f} mm at this frame"
+        ref = self._gap_ref
+        if ref is not None and ref.size == self._gap.size and self.session.reference is not self.session.result:
+            text += f"   predicted {ref[f]:.2f} mm ({self._gap[f] - ref[f]:+.2f})"
+        elif ref is not None and self.session.reference is self.session.result:
+            text += "   (= predicted)"
+        self.lip_label.setText(text)
 
     def _on_result(self, r) -> None:
         self.pred_bars.set(r.predicted_style_weights)
@@ -596,21 +991,28 @@ class StylePanel(_Panel):
             top = 1e-3
         n = r.style_weights.size
         self.plot.setXRange(-0.6, n - 0.4, padding=0)
-        self.plot.setYRange(bottom * 1.08, top * 1.08, padding=0)
+        self.plot.setYRange(bottom * 1.08, top * 1.3, padding=0)   # head room for the legend
         ov = r.overrides
         src = "generic memory (weights = 1)" if ov.generic else (
             "overridden" if ov.style_scale is not None else "predicted")
         self.scale_label.setText(
-            f"predicted scale {r.predicted_style_scale:.3f}   used {r.style_scale:.3f} ({src})"
-            + (f"   slot overrides: {len(ov.slot_weights)}" if ov.slot_weights else ""))
-        if ov.style_scale is None:   # range: 0 .. max(3, 2x the prediction); fixed while dragging
-            self.scale_max = max(SCALE_MAX, 2.0 * abs(r.predicted_style_scale))
+            "<span style='color:#999'>\u25a0</span> predicted "
+            "<span style='color:#3b6ea5'>\u25a0</span> used &nbsp; "
+            f"predicted scale {r.predicted_style_scale:.3f}, used {r.style_scale:.3f} ({src})"
+            + (f", slot overrides: {len(ov.slot_weights)}" if ov.slot_weights else ""))
+        pred = float(r.predicted_style_scale)
+        self.scale_slider.set_marks([(int(round(min(max(pred, 0.0), SCALE_MAX) / SCALE_STEP)),
+                                      f"pred {pred:.2f}", "#555555"),
+                                     (int(round(1.0 / SCALE_STEP)), "1.0", "#d62728")])
         self.scale_slider.blockSignals(True)
-        self.scale_slider.setValue(int(round(min(max(r.style_scale, 0.0), self.scale_max)
-                                             / self.scale_max * SCALE_STEPS)))
+        self.scale_slider.setValue(int(round(min(max(r.style_scale, 0.0), SCALE_MAX) / SCALE_STEP)))
         self.scale_slider.blockSignals(False)
-        self.scale_value.setText(f"{r.style_scale:.2f}")
-        self._slot_selected(self.slot_combo.currentIndex())
+        self._set_value_quiet(round(float(r.style_scale), 2))
+        self._gap = self._lip_gap_mm(r)
+        if ov == type(ov)():
+            self._gap_ref = self._gap
+        self._show_lip(self.session.frame)
+        self._show_slot(self.slot_combo.currentIndex())
         self._update_pending()
 
 
@@ -623,19 +1025,46 @@ class RetrievedPanel(_HeatmapPanel):
 
     def __init__(self, session: Any, parent: QWidget | None = None) -> None:
         super().__init__(session, parent)
-        self.heat = _Heatmap(self.glw, session, "retrieved  (channel x frame)", row=0)
-        self.diff = _Heatmap(self.glw, session, "stylised - generic retrieval", DIFF_CMAP, row=1)
+        self.heat = _Heatmap(self.glw, session, (
+            "Retrieved memory: what the decoder reads", "K \u00b7 diag(w_s) \u00b7 M"),
+            row=0, units="feature value", rows_name="channel")
+        self.heat.plot.setLabel("bottom", "")          # the frame axis is named once, below
+        self.diff = _Heatmap(self.glw, session, (
+            "What the style changes: stylised minus generic", "K\u00b7diag(w_s)\u00b7M \u2212 K\u00b7M"),
+            DIFF_CMAP, row=1, units="difference", rows_name="channel")
         self.diff.plot.setXLink(self.heat.plot)
-        self.vec_plot = self.glw.addPlot(row=2, col=0, title="this frame: stylised (blue), generic (grey)")
-        self.vec_plot.setMenuEnabled(False)
-        self.vec_plot.hideButtons()
-        self.vec_plot.setMouseEnabled(x=False, y=False)
-        self.vec_plot.getAxis("left").setStyle(tickFont=_small_font())
-        self.vec_plot.getAxis("bottom").setStyle(tickFont=_small_font())
+        self.vec_plot = _plain_plot(self.glw.addPlot(row=2, col=0))
+        set_title(self.vec_plot, "this frame", "stylised (blue), generic (grey)")
+        self.vec_plot.setLabel("bottom", "channel")
+        self.vec_plot.setLabel("left", "value")
         self.generic_curve = self.vec_plot.plot(pen=pg.mkPen("#999999", width=1), stepMode="center")
         self.curve = self.vec_plot.plot(pen=pg.mkPen("#3b6ea5", width=1.5), stepMode="center")
         self._edges = np.zeros(1)
+        self.glw.setMinimumHeight(3 * MIN_PLOT_HEIGHT)
+        for h in (self.heat, self.diff):
+            hover(h.plot, lambda x, y, h=h: self._hover_heat(h, x, y), self.readout.emit)
+        hover(self.vec_plot, self._hover_vec, self.readout.emit)
+        from app.help import install_help
+
+        install_help(self, "retrieved")
         self._follow_session()
+
+    def _hover_heat(self, heat: _Heatmap, x: float, y: float) -> str | None:
+        cell = heat.cell(x, y)
+        if cell is None:
+            return None
+        ch, frame = cell
+        what = "retrieved" if heat is self.heat else "stylised - generic"
+        return f"channel {ch}   {self._time(frame)}   {what} = {heat.data[ch, frame]:+.4f}"
+
+    def _hover_vec(self, x: float, y: float) -> str | None:
+        r = self.session.result
+        ch = int(round(x))
+        if r is None or not 0 <= ch < r.retrieved.shape[1]:
+            return None
+        f = min(self.session.frame, r.n_frames - 1)
+        return (f"channel {ch}   {self._time(f)}   stylised {r.retrieved[f, ch]:+.4f}   "
+                f"generic {r.generic_retrieved[f, ch]:+.4f}")
 
     def _on_result(self, r) -> None:
         ret = np.asarray(r.retrieved)            # (T, c)

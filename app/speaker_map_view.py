@@ -83,11 +83,16 @@ class SpeakerMapWindow(QWidget):
         bar.addStretch(1)
         self.status = QLabel("choose a folder of clips (SPEAKER_sentenceNN.wav) or a dataset", self)
         bar.addWidget(self.status)
+        from app.help import help_button, install_help
+
+        bar.addWidget(help_button("speaker_map", self))
+        install_help(self, "speaker_map")
         lay.addLayout(bar)
         self.glw = pg.GraphicsLayoutWidget(self)
         self.plots = {"style": self.glw.addPlot(row=0, col=0), "retrieved": self.glw.addPlot(row=0, col=1)}
         self.legends = {}
-        for key, title in (("style", "style features f_s"), ("retrieved", "mean retrieved memory")):
+        for key, title in (("style", "Style features f_s of each clip (PCA)"),
+                           ("retrieved", "Mean retrieved memory of each clip (PCA)")):
             p = self.plots[key]
             p.setMenuEnabled(False)
             p.setTitle(title)
@@ -232,7 +237,8 @@ class SpeakerMapWindow(QWidget):
                 self.scatter[key].append(item)
             sil = summary[f"{key}_silhouette"]
             sil2 = summary[f"{key}_silhouette_2d"]
-            title = "style features f_s" if key == "style" else "mean retrieved memory"
+            title = ("Style features f_s of each clip" if key == "style"
+                     else "Mean retrieved memory of each clip")
             plot.setTitle(f"{title}<br><span style='font-size:9pt'>PCA {100 * ratio[0]:.0f}% + "
                           f"{100 * ratio[1]:.0f}% of the variance; silhouette {_fmt(sil)} (full) / "
                           f"{_fmt(sil2)} (2-D)</span>")
@@ -266,6 +272,9 @@ def show_for(window: Any) -> SpeakerMapWindow:
     if w is None:
         w = SpeakerMapWindow(window.session, window, runner=getattr(window, "runner", None)
                              or window.session.runner)
+        from app.layout import fit_tool_window
+
+        fit_tool_window(w, window, (1100, 600))
         window.speaker_map = w
     w.show()
     w.raise_()

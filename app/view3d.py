@@ -59,6 +59,8 @@ class FaceView(QWidget):
         self.wireframe = False
         self.flat = False
         self.displacement = bool(scalars)
+        self.difference = False          # colour by |v - predicted| (the session's reference)
+        self._diff_clim = (0.0, 1.0)
         self.clim = clim
         self.scalar_title = scalar_title
         self.scalar_bar_args = scalar_bar_args
@@ -84,6 +86,8 @@ class FaceView(QWidget):
         layout.addWidget(self.plotter.interactor)
         self._unsubscribe = [session.subscribe("result", self._on_result),
                              session.subscribe("frame", self._on_frame)]
+        if "reference" in getattr(session, "EVENT_NAMES", ()):
+            self._unsubscribe.append(session.subscribe("reference", self._on_reference))
         if session.result is not None:
             self._on_result(session.result)
         else:
@@ -118,6 +122,9 @@ class FaceView(QWidget):
             self._shown = None
             self._template, self._triangles = template, tri
             self._build_scene(reset_camera=True)
+        elif self.difference:
+            self._shown = None
+            self._build_scene(reset_camera=False)   # the colour scale follows the new result
         self._on_frame(self.session.frame)
 
     def _on_frame(self, frame: int) -> None:
@@ -139,8 +146,28 @@ class FaceView(QWidget):
 
     def frame_scalars(self, frame: int) -> np.ndarray | None:
         """Per-vertex values (V,) to colour ``frame`` by (with ``clim``), or None for the
-        displacement |v - template| in mm. The hook for subclasses (comparison error maps)."""
-        return None
+        displacement |v - template| in mm. The hook for subclasses (comparison error maps).
+        In difference mode: |v - v_predicted| in mm against the session's ``reference``."""
+        if not self.difference:
+            return None
+        r, ref = self.session.result, getattr(self.session, "reference", None)
+        if r is None or ref is None or ref.vertices.shape != r.vertices.shape:
+            return np.zeros(r.vertices.shape[1] if r is not None else 0, np.float32)
+        return np.linalg.norm(r.vertices[frame] - ref.vertices[frame], axis=1) * 1000.0
+
+    def difference_range_mm(self) -> float:
+        """The top of the difference colour scale (mm): the 99.5th percentile of
+        |v - v_predicted| over the clip (at most 300 frames sampled), at least 0.05 mm."""
+        r, ref = self.session.result, getattr(self.session, "reference", None)
+        if r is None or ref is None or ref.vertices.shape != r.vertices.shape:
+            return 1.0
+        step = max(1, r.n_frames // 300)
+        d = np.linalg.norm(r.vertices[::step] - ref.vertices[::step], axis=-1) * 1000.0
+        return float(max(0.05, np.percentile(d, 99.5)))
+
+    def _on_reference(self, _ref) -> None:
+        if self.difference:
+            self._rebuild()
 
     # -- scene -----------------------------------------------------------------------------
     def _build_scene(self, reset_camera: bool) -> None:
@@ -155,12 +182,15 @@ class FaceView(QWidget):
         else:
             from memorytalker.media.render import FaceScene
 
+            scalars = self.displacement or self.difference
+            clim, title = self.clim, self.scalar_title
+            if self.difference:
+                clim, title = (0.0, self.difference_range_mm()), "|override - predicted| (mm)"
             self.scene = FaceScene(self.plotter, self._template, self._triangles,
                                    shading="flat" if self.flat else "smooth",
-                                   wireframe=self.wireframe, scalars=self.displacement,
-                                   clim=self.clim, camera=self.camera, label=self.label,
-                                   show_scalar_bar=self.displacement,
-                                   scalar_title=self.scalar_title,
+                                   wireframe=self.wireframe, scalars=scalars,
+                                   clim=clim, camera=self.camera, label=self.label,
+                                   show_scalar_bar=scalars, scalar_title=title,
                                    scalar_bar_args=self.scalar_bar_args)
         if cam is not None:
             self.plotter.camera_position = cam
@@ -212,6 +242,16 @@ class FaceView(QWidget):
     def set_displacement(self, on: bool) -> None:
         """Colour the head by per-vertex displacement |v - template| (mm)."""
         self.displacement = bool(on)
+        if on:
+            self.difference = False
+        self._rebuild()
+
+    def set_difference(self, on: bool) -> None:
+        """Colour the head by |v - v_predicted| (mm): how far the current overrides move each
+        vertex from the model's own prediction for the clip (scale: its 99.5th percentile)."""
+        self.difference = bool(on)
+        if on:
+            self.displacement = False
         self._rebuild()
 
     def _rebuild(self) -> None:

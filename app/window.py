@@ -17,9 +17,11 @@ from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QActionGroup, QKeySequence
 from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, QLabel,
                                QMainWindow, QMessageBox, QTableWidget, QTableWidgetItem,
-                               QToolBar, QVBoxLayout, QWidget)
+                               QToolBar, QVBoxLayout, QWhatsThis, QWidget)
 
 from app.actions import ActionRegistry
+from app.help import DockTitleBar, PanelGuide, install_help
+from app.layout import apply_default_layout, place_tool_dock
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
@@ -79,6 +81,9 @@ class MainWindow(QMainWindow):
         self.setAcceptDrops(True)
         self.setDockOptions(QMainWindow.DockOption.AllowTabbedDocks
                             | QMainWindow.DockOption.AnimatedDocks)
+        # the right column runs the full height: room for Style and its tab group
+        self.setCorner(Qt.Corner.BottomRightCorner, Qt.DockWidgetArea.RightDockWidgetArea)
+        self.setCorner(Qt.Corner.TopRightCorner, Qt.DockWidgetArea.RightDockWidgetArea)
         self.settings = settings if settings is not None else default_settings()
         if session is None:
             self.runner = QtRunner()
@@ -101,6 +106,7 @@ class MainWindow(QMainWindow):
                              lighting="light_kit" if self._setting("view/lightkit", False, bool)
                              else DEFAULT_LIGHTING)
         self.transport = TransportBar(session, self.actions, self)
+        install_help(self.view, "view")
         self.setCentralWidget(self.view)
         bar = QToolBar("Transport", self)
         bar.setObjectName("toolbar.transport")
@@ -111,16 +117,18 @@ class MainWindow(QMainWindow):
         self.transport_bar = bar
 
         self.waveform = WaveformPanel(session, self)
-        self.keys = KeyAddressPanel(session, self)
-        self.style_panel = StylePanel(session, self.actions, self)
+        self.keys = KeyAddressPanel(session, self, on_slot=self.inspect_slot)
+        self.style_panel = StylePanel(session, self.actions, self, on_slot=self.inspect_slot)
         self.retrieved = RetrievedPanel(session, self)
         self.log_panel = LogPanel(self)
+        install_help(self.waveform, "waveform")
+        install_help(self.log_panel, "log")
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("style", "Style", self.style_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("retrieved", "Retrieved memory", self.retrieved, Qt.DockWidgetArea.RightDockWidgetArea)
-        self._add_dock("log", "Log", self.log_panel, Qt.DockWidgetArea.BottomDockWidgetArea)
+        self._add_dock("log", "Log", self.log_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
         self.docks["retrieved"].raise_()
         self._build_menus()
@@ -153,12 +161,33 @@ class MainWindow(QMainWindow):
             log.warning(session.clock_status)
 
     # -- construction ----------------------------------------------------------------------
-    def _add_dock(self, name: str, title: str, widget: QWidget, area) -> None:
+    def _add_dock(self, name: str, title: str, widget: QWidget, area=None, *,
+                  help_key: str | None = None) -> QDockWidget:
+        """Wrap ``widget`` in dock ``name`` with a title bar ("?" help, hover read-out);
+        ``area`` None: the caller places it (:func:`app.layout.place_tool_dock`)."""
         dock = QDockWidget(title, self)
         dock.setObjectName(f"dock.{name}")
         dock.setWidget(widget)
-        self.addDockWidget(area, dock)
+        bar = DockTitleBar(dock, help_key or name)
+        dock.setTitleBarWidget(bar)
+        if hasattr(widget, "readout"):
+            widget.readout.connect(bar.set_readout)
+        if area is not None:
+            self.addDockWidget(area, dock)
         self.docks[name] = dock
+        if getattr(self, "panels_menu", None) is not None:     # a tool dock, added later
+            self.panels_menu.addAction(dock.toggleViewAction())
+        return dock
+
+    def inspect_slot(self, slot: int) -> None:
+        """Select memory slot ``slot`` and open it in the slot inspector (clicks on a
+        key-address row or a style bar)."""
+        self.session.select_slot(int(slot))
+        self._open_tool("app.inspector")
+
+    def place_tool_dock(self, dock: QDockWidget) -> str:
+        """Dock a tool in the right column, split or tabbed as room allows."""
+        return place_tool_dock(self, dock)
 
     def _build_actions(self) -> None:
         a, s = self.actions, self.session
@@ -166,8 +195,9 @@ class MainWindow(QMainWindow):
         a.add("file.open_checkpoint", "Open &Checkpoint...", self.open_checkpoint_dialog,
               keys="Ctrl+Shift+O")
         a.add("file.open_template", "Open &Template...", self.open_template_dialog, keys="Ctrl+T")
-        a.add("file.export", "&Export Video...", self.export_dialog, keys="Ctrl+E",
-              tip="render the clip to mp4 (off the GUI thread)")
+        a.add("file.export", "&Export...", self.export_dialog, keys="Ctrl+E",
+              tip="write the clip as shown: mp4, PNG frames, FaceFormer .npy, OBJ/PLY, "
+              "internals .npz, run.json (off the GUI thread)")
         a.add("file.screenshot", "Save 3D &Screenshot", self.save_screenshot, keys="P")
         a.add("file.window_screenshot", "Save &Window Screenshot", lambda: self.save_screenshot(window=True),
               keys="Ctrl+Shift+P")
@@ -200,6 +230,12 @@ class MainWindow(QMainWindow):
         a.add("view.flat", "Flat Shading", lambda on: self.view.set_flat_shading(on), checkable=True)
         a.add("view.displacement", "Colour by Displacement", self.set_displacement, keys="D",
               checkable=True, tip="per-vertex |v - template| in mm")
+        a.add("view.difference", "Colour by Difference to Predicted", self.set_difference,
+              keys="F", checkable=True, tip="per-vertex |v - v_predicted| in mm: what the "
+              "style overrides change")
+        a["view.difference"].setIconText("difference on face")
+        a.add("view.reset_layout", "Reset Layout", self.reset_layout,
+              tip="put every panel back where it starts, sized for this window")
         a.add("view.lightkit", "Light Kit (5 lights, slower)",
               lambda on: self.view.set_lighting("light_kit" if on else DEFAULT_LIGHTING),
               checkable=True, tip="pyvista's five-light kit; the default is the export's "
@@ -213,6 +249,12 @@ class MainWindow(QMainWindow):
         a.add("tools.speaker_map", "Speaker &Map...", lambda: self._open_tool("app.speaker_map_view"),
               keys="Ctrl+Shift+M", tip="2-D map of style features per utterance, coloured by speaker")
         a.add("help.shortcuts", "Keyboard Shortcuts", self.show_shortcuts, keys=("?", "F1"))
+        a.add("help.guide", "Panel &Guide", self.show_guide,
+              tip="what every panel shows: the quantity in the model, its shape, how to read it")
+        a.add("help.whats_this", "What's &This?", QWhatsThis.enterWhatsThisMode, keys="Shift+F1",
+              tip="then click a panel to see what it shows")
+        a.add("help.checkpoint", "&Checkpoint Info", self.show_checkpoint_info, keys="Ctrl+Shift+I",
+              tip="variant, stage, epochs, validation LVE, training data of the loaded model")
         for aid, text in (("transport.home", "|\u25c0"), ("transport.back", "\u25c0 1"),
                           ("transport.play", "\u25b6"), ("transport.stop", "\u25a0"),
                           ("transport.forward", "1 \u25b6"), ("transport.end", "\u25b6|"),
@@ -250,17 +292,21 @@ class MainWindow(QMainWindow):
             if aid.startswith("view.camera."):
                 m.addAction(a[aid])
         m.addSeparator()
-        for aid in ("view.wireframe", "view.flat", "view.displacement", "view.lightkit", "view.mel"):
+        for aid in ("view.wireframe", "view.flat", "view.displacement", "view.difference",
+                    "view.lightkit", "view.mel"):
             m.addAction(a[aid])
         m.addSeparator()
         panels = m.addMenu("Panels")
         for dock in self.docks.values():
             panels.addAction(dock.toggleViewAction())
+        self.panels_menu = panels
+        m.addAction(a["view.reset_layout"])
         m = mb.addMenu("&Tools")
         for aid in ("tools.compare", "tools.inspector", "tools.speaker_map"):
             m.addAction(a[aid])
         m = mb.addMenu("&Help")
-        m.addAction(a["help.shortcuts"])
+        for aid in ("help.guide", "help.whats_this", "help.checkpoint", "help.shortcuts"):
+            m.addAction(a[aid])
         self._rebuild_recent()
 
     # -- settings --------------------------------------------------------------------------
@@ -302,15 +348,27 @@ class MainWindow(QMainWindow):
 
     def _apply_default_layout(self) -> None:
         """Dock sizes for a first start (needs the real window size, so after show)."""
-        w, h = self.width(), self.height()
-        right = int(min(640, 0.4 * w))
-        bottom = int(min(290, 0.3 * h))
-        self.resizeDocks([self.docks["style"]], [right], Qt.Orientation.Horizontal)
-        self.resizeDocks([self.docks["style"], self.docks["retrieved"]],
-                         [int(0.4 * (h - bottom)), int(0.6 * (h - bottom))], Qt.Orientation.Vertical)
-        self.resizeDocks([self.docks["waveform"], self.docks["keys"]],
-                         [int(0.42 * w), int(0.58 * w)], Qt.Orientation.Horizontal)
-        self.resizeDocks([self.docks["waveform"]], [bottom], Qt.Orientation.Vertical)
+        apply_default_layout(self)
+
+    def reset_layout(self) -> None:
+        """View > Reset Layout: every dock back in its place, sized for this window."""
+        areas = {"waveform": Qt.DockWidgetArea.BottomDockWidgetArea,
+                 "keys": Qt.DockWidgetArea.BottomDockWidgetArea}
+        for name in ("waveform", "keys", "style", "retrieved", "log"):
+            dock = self.docks[name]
+            dock.setFloating(False)
+            self.addDockWidget(areas.get(name, Qt.DockWidgetArea.RightDockWidgetArea), dock)
+            dock.show()
+        self.splitDockWidget(self.docks["waveform"], self.docks["keys"], Qt.Orientation.Horizontal)
+        self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
+        extra = [d for n, d in self.docks.items() if n not in ("waveform", "keys", "style",
+                                                                "retrieved", "log")]
+        for dock in extra:
+            dock.setFloating(False)
+            if dock.isVisible():
+                self.tabifyDockWidget(self.docks["retrieved"], dock)
+        self.docks["retrieved"].raise_()
+        apply_default_layout(self)
 
     def showEvent(self, ev) -> None:  # noqa: N802
         super().showEvent(ev)
@@ -414,7 +472,22 @@ class MainWindow(QMainWindow):
         self.settings.setValue("view/camera", preset)
 
     def set_displacement(self, on: bool) -> None:
+        if on:
+            self._uncheck("view.difference")
         self.view.set_displacement(on)
+
+    def set_difference(self, on: bool) -> None:
+        """F: colour the face by its distance to the model's prediction (mm)."""
+        if on:
+            self._uncheck("view.displacement")
+        self.view.set_difference(on)
+
+    def _uncheck(self, aid: str) -> None:
+        act = self.actions[aid]
+        if act.isChecked():
+            act.blockSignals(True)
+            act.setChecked(False)
+            act.blockSignals(False)
 
     def save_screenshot(self, path: str | Path | None = None, window: bool = False) -> Path:
         """P: the 3D view as PNG (``window``: the whole window) into the screenshot folder."""
@@ -449,6 +522,23 @@ class MainWindow(QMainWindow):
         dlg.exec()
         if dlg.output_path is not None:
             self.settings.setValue("folders/export", str(Path(dlg.output_path).parent))
+
+    def show_guide(self) -> None:
+        """Help > Panel Guide: every panel's help text."""
+        dlg = PanelGuide(self)
+        self._guide_dialog = dlg
+        dlg.show()
+
+    def show_checkpoint_info(self) -> None:
+        """Help > Checkpoint Info: the loaded checkpoint's facts and this clip's motion check."""
+        from app.checkpoint_info import CheckpointInfoDialog
+
+        if self.session.engine is None:
+            self._on_error("no checkpoint loaded: use File > Open Checkpoint")
+            return
+        dlg = CheckpointInfoDialog(self.session, self)
+        self._checkpoint_dialog = dlg
+        dlg.show()
 
     def show_shortcuts(self) -> None:
         dlg = QDialog(self)

@@ -25,12 +25,16 @@ def cmd_infer(args) -> int:
     from memorytalker.media.audio import load_audio
     from memorytalker.media.export import export_internals_npz
     from memorytalker.model.decode_options import decode_options
+    from memorytalker.model.inference import implausible_motion
 
     options = decode_options(args)
     engine = options.load_engine()
     result = engine.infer(load_audio(args.audio), options.overrides,
                           template=options.load_template(engine))
     out = export_internals_npz(result, args.output, vertices=True, slot_labels=engine.slot_labels)
+    warning = implausible_motion(result)
+    if warning:
+        log.warning("%s: %s", args.audio, warning)
     t = result.timings
     log.info("%s: %d frames (%.2f s) -> %s  [backbone %.3f s, decode %.3f s]", args.audio,
              result.n_frames, result.duration_s, out, t.get("backbone", 0), t.get("decode", 0))

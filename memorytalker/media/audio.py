@@ -7,6 +7,7 @@ formats libsndfile cannot read (e.g. some mp3 files), so it stays off the GUI st
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -111,6 +112,49 @@ def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndar
             raise AudioError(f"{p}: not a readable audio file ({err})") from err
         data, sr = _load_with_librosa(p, err, max_seconds)
     return validate_waveform(data, sr, max_seconds=max_seconds, name=str(p))
+
+
+@dataclass(frozen=True)
+class AudioFileInfo:
+    """What an audio file holds before :func:`load_audio` converts it: ``sample_rate`` (Hz),
+    ``channels``, ``seconds``, ``format`` (libsndfile's name, e.g. "WAV") and ``subtype``
+    (e.g. "PCM_16"); 0 / "" where the file does not say."""
+
+    sample_rate: int
+    channels: int
+    seconds: float
+    format: str = ""
+    subtype: str = ""
+
+    def describe(self) -> str:
+        """``"48 kHz stereo -> 16 kHz mono"``: the file's own format and what the model hears."""
+        return f"{_rate_text(self.sample_rate)} {_channels_text(self.channels)} -> " \
+               f"{_rate_text(SAMPLE_RATE)} mono"
+
+
+def _rate_text(rate: int) -> str:
+    if rate <= 0:
+        return "? kHz"
+    return f"{rate / 1000.0:.3f}".rstrip("0").rstrip(".") + " kHz"
+
+
+def _channels_text(n: int) -> str:
+    return {1: "mono", 2: "stereo"}.get(int(n), f"{int(n)} channels" if n > 0 else "? channels")
+
+
+def audio_file_info(path: str | Path) -> AudioFileInfo | None:
+    """The file's own sample rate, channels and length (libsndfile header), or None when
+    libsndfile cannot read the header (formats :func:`load_audio` hands to librosa)."""
+    import soundfile as sf
+
+    try:
+        info = sf.info(str(path))
+    except Exception as err:  # noqa: BLE001 - not a libsndfile format / not audio
+        log.debug("no header info for %s: %s", path, err)
+        return None
+    rate = int(info.samplerate)
+    return AudioFileInfo(rate, int(info.channels), float(info.frames) / max(rate, 1),
+                         str(info.format or ""), str(info.subtype or ""))
 
 
 def _load_with_librosa(p: Path, first_error: Exception, max_seconds: float):

@@ -46,6 +46,7 @@ __all__ = [
     "ExportCancelled", "VIDEO_SUFFIXES", "export_video", "export_png_sequence",
     "export_vertices_npy", "export_meshes", "write_obj", "write_ply", "export_internals_npz",
     "write_run_json", "run_record", "git_revision", "add_export_arguments", "run_export",
+    "ExportPlan", "export_command", "write_exports", "clip_label",
 ]
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
@@ -807,8 +808,135 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     return parser
 
 
-def _clip_label(audio: Path, overrides: Any) -> str:
-    parts = [audio.stem]
+@dataclasses.dataclass(frozen=True)
+class ExportPlan:
+    """What one export writes and how it renders: the ``memorytalker export`` options
+    (besides the audio and the decode options) as one value, shared by the CLI and the
+    studio's export dialog, which shows :func:`export_command` of it.
+
+    ``video`` (.mp4/.mov/.mkv), ``npy`` (FaceFormer (T, 3V) vertices), ``npz`` (internals)
+    and ``run_json`` are files; ``png_dir``/``obj_dir``/``ply_dir`` folders of one file per
+    frame. ``run_json`` None: beside the first output. ``width`` x ``height``: pixels per pane.
+    """
+
+    video: Path | None = None
+    png_dir: Path | None = None
+    npy: Path | None = None
+    obj_dir: Path | None = None
+    ply_dir: Path | None = None
+    npz: Path | None = None
+    run_json: Path | None = None
+    width: int = 720
+    height: int = 640
+    camera: str = "front"
+    labels: bool = False
+    internals: bool = False
+    displacement: bool = False
+    flat: bool = False
+
+    FILES = ("video", "npy", "npz", "run_json")
+    FOLDERS = ("png_dir", "obj_dir", "ply_dir")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "ExportPlan":
+        """The plan of parsed ``export`` arguments (``-o`` picks its format by suffix)."""
+        out: Path | None = args.output
+        kw: dict[str, Any] = {k: getattr(args, k) for k in ("png_dir", "npy", "obj_dir",
+                                                             "ply_dir", "npz", "run_json")}
+        if out is not None:
+            sfx = out.suffix.lower()
+            if sfx in VIDEO_SUFFIXES:
+                kw["video"] = out
+            elif sfx == ".npy":
+                kw["npy"] = kw["npy"] or out
+            elif sfx == ".npz":
+                kw["npz"] = kw["npz"] or out
+            elif sfx == "":
+                if kw["png_dir"] is not None and Path(kw["png_dir"]) != Path(out):
+                    raise ExportError("give the PNG folder once (-o DIR or --png-dir DIR)")
+                kw["png_dir"] = out
+            else:
+                raise ExportError(f"cannot tell the format of {out} from its suffix {sfx!r}: use "
+                                  f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz or a folder")
+        return cls(**kw, width=int(args.width), height=int(args.height), camera=args.camera,
+                   labels=bool(args.labels), internals=bool(args.internals),
+                   displacement=bool(args.displacement), flat=bool(args.flat))
+
+    @property
+    def renders(self) -> bool:
+        """True when the plan draws frames (video or PNG)."""
+        return self.video is not None or self.png_dir is not None
+
+    def check(self) -> None:
+        """Raise ExportError before any work: nothing to write, or an output whose folder
+        is missing (or that is a file where a folder is wanted, and vice versa)."""
+        if not any(getattr(self, k) is not None for k in self.FILES[:-1] + self.FOLDERS):
+            raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/folder) or one "
+                              "of --png-dir/--npy/--obj-dir/--ply-dir/--npz")
+        if self.video is not None and self.video.suffix.lower() not in VIDEO_SUFFIXES:
+            raise ExportError(f"video output {self.video} must end in one of "
+                              f"{', '.join(VIDEO_SUFFIXES)}")
+        for k in self.FILES:
+            if getattr(self, k) is not None:
+                _check_destination(getattr(self, k))
+        for k in self.FOLDERS:
+            if getattr(self, k) is not None:
+                _check_destination(getattr(self, k), is_dir=True)
+
+    def render_options(self) -> dict[str, Any]:
+        """Keyword options of :func:`export_video` / :func:`export_png_sequence`."""
+        return dict(width=self.width, height=self.height, camera=self.camera,
+                    internals_strip=self.internals, scalars=self.displacement,
+                    shading="flat" if self.flat else "smooth")
+
+    def run_json_path(self, written: Sequence[str | os.PathLike]) -> Path:
+        if self.run_json is not None:
+            return Path(self.run_json)
+        base = Path(written[0])
+        return base.with_name(base.name + ".run.json") if base.suffix == "" else \
+            base.with_suffix(".run.json")
+
+
+_PLAN_FLAGS = (("png_dir", "--png-dir"), ("npy", "--npy"), ("obj_dir", "--obj-dir"),
+               ("ply_dir", "--ply-dir"), ("npz", "--npz"), ("run_json", "--run-json"))
+
+
+def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
+                   compare: Sequence[str | os.PathLike] = ()) -> list[str]:
+    """The ``memorytalker export`` command line (argv, first item ``memorytalker``) that
+    writes what ``plan`` writes for ``audio`` (+ ``compare`` clips side by side) with the
+    :class:`~memorytalker.model.decode_options.DecodeOptions` ``options`` (checkpoint,
+    template, overrides). ``shlex.join`` it to show it; parsing it back gives the same plan."""
+    cmd = ["memorytalker", "export", str(audio)]
+    if plan.video is not None:
+        cmd += ["-o", str(plan.video)]
+    for key, flag in _PLAN_FLAGS:
+        if getattr(plan, key) is not None:
+            cmd += [flag, str(getattr(plan, key))]
+    if compare:
+        cmd += ["--compare", *[str(c) for c in compare]]
+    if options.checkpoint is not None:
+        cmd += ["--checkpoint", str(options.checkpoint)]
+    if options.template is not None:
+        cmd += ["--template", str(options.template)]
+    ov = options.overrides
+    if ov.style_scale is not None:
+        cmd += ["--style-scale", repr(float(ov.style_scale))]
+    for slot, weight in ov.slot_weights:
+        cmd += ["--slot", f"{int(slot)}={float(weight)!r}"]
+    if ov.generic:
+        cmd.append("--generic")
+    if plan.renders:
+        cmd += ["--width", str(plan.width), "--height", str(plan.height), "--camera", plan.camera]
+        cmd += [flag for flag, on in (("--labels", plan.labels), ("--internals", plan.internals),
+                                      ("--displacement", plan.displacement), ("--flat", plan.flat))
+                if on]
+    return cmd
+
+
+def clip_label(audio: str | os.PathLike, overrides: Any) -> str:
+    """The label of a clip's pane: the audio's stem, plus "generic" or "style xS"."""
+    parts = [Path(audio).stem]
     if getattr(overrides, "generic", False):
         parts.append("generic")
     elif getattr(overrides, "style_scale", None) is not None:
@@ -826,6 +954,61 @@ def _engine_triangles(engine: Any, n_vertices: int) -> np.ndarray | None:
     return None if asset is None else np.asarray(asset.triangles)
 
 
+def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
+                  audio_paths: Sequence[str | os.PathLike | None], audio: np.ndarray | None,
+                  overrides: Any, template_path: str | os.PathLike | None = None,
+                  labels: Sequence[str] | None = None, command: str = "export",
+                  progress_factory: Callable[[], Progress] | None = None,
+                  triangles: np.ndarray | None = None, **extra: Any) -> list[Path]:
+    """Write everything ``plan`` asks for from already decoded ``results`` (1-4 clips; files
+    other than video/PNG take the first): the one writer of ``memorytalker export`` and the
+    studio's export dialogs. ``audio`` ((N,) float32 16 kHz) is the sound track; ``labels``
+    the pane labels (when ``plan.labels``); ``triangles`` (F, 3) default to the engine's (or
+    the bundled face's). Returns the written paths, the run.json last (its ``extra`` gets
+    ``command``, the plan's render options and ``extra``)."""
+    make_progress = progress_factory or NullProgress
+    plan.check()
+    first = results[0]
+    n_v = int(np.asarray(first.vertices).shape[1])
+    if triangles is None:
+        triangles = _engine_triangles(engine, n_v)
+    opts = plan.render_options()
+    if plan.internals:
+        opts["slot_labels"] = getattr(engine, "slot_labels", None)
+    shown = list(labels) if plan.labels and labels else None
+    written: list[Path] = []
+
+    def need_triangles(what: str) -> np.ndarray:
+        if triangles is None:
+            raise ExportError(f"{what} needs the mesh triangles, but the checkpoint has none "
+                              "and the bundled face asset does not match its vertex count")
+        return triangles
+
+    if plan.video is not None:
+        written.append(export_video(list(results), plan.video, need_triangles("video export"),
+                                    audio=audio, labels=shown, progress=make_progress(), **opts))
+    if plan.png_dir is not None:
+        written.append(export_png_sequence(list(results), plan.png_dir, need_triangles("PNG export"),
+                                           labels=shown, progress=make_progress(), **opts))
+    if plan.npy is not None:
+        written.append(export_vertices_npy(first, plan.npy))
+    if plan.npz is not None:
+        written.append(export_internals_npz(first, plan.npz,
+                                            slot_labels=getattr(engine, "slot_labels", None)))
+    for folder, fmt in ((plan.obj_dir, "obj"), (plan.ply_dir, "ply")):
+        if folder is not None:
+            written.append(export_meshes(first, folder, fmt, need_triangles(f"{fmt.upper()} export"),
+                                         progress=make_progress()))
+    run_json = plan.run_json_path(written)
+    written.append(write_run_json(run_json, **run_record(
+        engine=engine, audio_paths=list(audio_paths), overrides=overrides, fps=float(first.fps),
+        command=command, outputs=written, template_path=template_path, camera=plan.camera,
+        width=plan.width, height=plan.height, labels=plan.labels, internals=plan.internals,
+        displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **extra)))
+    log.info("exported %s", ", ".join(str(w) for w in written))
+    return written
+
+
 def run_export(args: argparse.Namespace,
                engine_factory: Callable[[Path | None], Any] | None = None, *,
                progress_factory: Callable[[], Progress] | None = None) -> int:
@@ -837,46 +1020,15 @@ def run_export(args: argparse.Namespace,
     """
     from memorytalker.media.audio import load_audio
     from memorytalker.model.decode_options import decode_options
+    from memorytalker.model.inference import implausible_motion
     from memorytalker.utils.progress import TqdmProgress
 
-    make_progress = progress_factory or (lambda: TqdmProgress())
-    out: Path | None = args.output
-    extras = {"png_dir": args.png_dir, "npy": args.npy, "obj_dir": args.obj_dir,
-              "ply_dir": args.ply_dir, "npz": args.npz}
-    video_out = png_dir = None
-    if out is not None:
-        sfx = out.suffix.lower()
-        if sfx in VIDEO_SUFFIXES:
-            video_out = out
-        elif sfx == ".npy":
-            extras["npy"] = extras["npy"] or out
-        elif sfx == ".npz":
-            extras["npz"] = extras["npz"] or out
-        elif sfx == "":
-            png_dir = out
-        else:
-            raise ExportError(f"cannot tell the format of {out} from its suffix {sfx!r}: use "
-                              f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz or a folder")
-    if args.png_dir is not None:
-        if png_dir is not None and Path(png_dir) != Path(args.png_dir):
-            raise ExportError("give the PNG folder once (-o DIR or --png-dir DIR)")
-        png_dir = args.png_dir
-    if video_out is None and png_dir is None and not any(
-            v for k, v in extras.items() if k != "png_dir"):
-        raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/folder) or one "
-                          "of --png-dir/--npy/--obj-dir/--ply-dir/--npz")
+    plan = ExportPlan.from_args(args)
     audios = [Path(args.audio)] + [Path(a) for a in args.compare]
     if len(audios) > 4:
         raise ExportError(f"at most 4 clips side by side, got {len(audios)}")
-    # validate every destination before the (slow) inference
-    for p in (video_out, extras["npy"], extras["npz"], args.run_json):
-        if p is not None:
-            _check_destination(p)
-    for p in (png_dir, extras["obj_dir"], extras["ply_dir"]):
-        if p is not None:
-            _check_destination(p, is_dir=True)
-
-    if video_out is not None or png_dir is not None:
+    plan.check()                      # every destination before the (slow) inference
+    if plan.renders:
         # probe off-screen GL (a subprocess, ~1 s) and import pyvista while the model runs
         import threading
 
@@ -888,63 +1040,18 @@ def run_export(args: argparse.Namespace,
 
         threading.Thread(target=warm_up, name="gl-probe", daemon=True).start()
     options = decode_options(args)
-    overrides = options.overrides
     engine = (engine_factory or (lambda ck: options.load_engine()))(options.checkpoint)
     template = options.load_template(engine)
     waves = [load_audio(a) for a in audios]
     results = []
     for a, w in zip(audios, waves):
         log.info("inferring %s", a)
-        results.append(engine.infer(w, overrides, template=template))
-    first = results[0]
-    n_v = int(np.asarray(first.vertices).shape[1])
-    triangles = _engine_triangles(engine, n_v)
-    labels = [_clip_label(a, overrides) for a in audios] if args.labels else None
-    render_opts: dict[str, Any] = dict(scalars=bool(args.displacement),
-                                       shading="flat" if args.flat else "smooth")
-    written: list[str] = []
-
-    def need_triangles(what: str) -> np.ndarray:
-        if triangles is None:
-            raise ExportError(f"{what} needs the mesh triangles, but the checkpoint has none "
-                              "and the bundled face asset does not match its vertex count")
-        return triangles
-
-    if video_out is not None:
-        export_video(results, video_out, need_triangles("video export"), audio=waves[0],
-                     width=args.width, height=args.height, camera=args.camera, labels=labels,
-                     internals_strip=bool(args.internals), progress=make_progress(),
-                     **render_opts)
-        written.append(str(video_out))
-    if png_dir is not None:
-        export_png_sequence(results, png_dir, need_triangles("PNG export"), width=args.width,
-                            height=args.height, camera=args.camera, labels=labels,
-                            internals_strip=bool(args.internals), progress=make_progress(),
-                            **render_opts)
-        written.append(str(png_dir))
-    if extras["npy"]:
-        written.append(str(export_vertices_npy(first, extras["npy"])))
-    if extras["npz"]:
-        written.append(str(export_internals_npz(first, extras["npz"],
-                                                slot_labels=getattr(engine, "slot_labels", None))))
-    if extras["obj_dir"]:
-        written.append(str(export_meshes(first, extras["obj_dir"], "obj",
-                                         need_triangles("OBJ export"),
-                                         progress=make_progress())))
-    if extras["ply_dir"]:
-        written.append(str(export_meshes(first, extras["ply_dir"], "ply",
-                                         need_triangles("PLY export"),
-                                         progress=make_progress())))
-    run_json = args.run_json
-    if run_json is None:
-        base = Path(written[0])
-        run_json = base.with_name(base.name + ".run.json") if base.suffix == "" else \
-            base.with_suffix(".run.json")
-    write_run_json(run_json, **run_record(
-        engine=engine, audio_paths=audios, overrides=overrides, fps=float(first.fps),
-        command="export", outputs=written, template_path=options.template, camera=args.camera,
-        width=args.width, height=args.height, labels=bool(args.labels),
-        internals=bool(args.internals), displacement=bool(args.displacement),
-        n_frames=[int(r.n_frames) for r in results]))
-    log.info("exported %s (+ %s)", ", ".join(written), run_json)
+        results.append(engine.infer(w, options.overrides, template=template))
+        warning = implausible_motion(results[-1])
+        if warning:
+            log.warning("%s: %s", a, warning)
+    write_exports(plan, results, engine=engine, audio_paths=audios, audio=waves[0],
+                  overrides=options.overrides, template_path=options.template,
+                  labels=[clip_label(a, options.overrides) for a in audios], command="export",
+                  progress_factory=progress_factory or (lambda: TqdmProgress()))
     return 0

@@ -241,6 +241,77 @@ def mouth_center(template: np.ndarray) -> np.ndarray | None:
     return t[face.lip_indices].astype(np.float64).mean(axis=0)
 
 
+@dataclass(frozen=True, eq=False)
+class FaceRegions:
+    """Named face regions of a mesh: ``labels`` (V,) int16 index into ``names``."""
+
+    labels: np.ndarray
+    names: tuple[str, ...]
+
+    def name_of(self, vertex: int) -> str:
+        return self.names[int(self.labels[int(vertex)])]
+
+
+REGION_NAMES = ("upper lip", "lower lip", "mouth corners", "inside the mouth", "teeth",
+                "tongue", "eyes", "chin", "jaw", "cheeks", "nose", "eyelids and brows",
+                "forehead", "neck", "sides and back of the head")
+
+
+def face_regions(template: np.ndarray) -> FaceRegions:
+    """Name the region of every vertex of ``template`` (V, 3) metres (Y up, +Z forward): lips
+    (upper, lower, corners), inside the mouth, teeth, tongue, eyes, chin, jaw, cheeks, nose,
+    eyelids and brows, forehead, neck, sides and back of the head.
+
+    With the bundled face's vertex count its parts and lip set are used; any other mesh is
+    split by position only (mouth a fifth of the way up the head, eyes half way), which
+    is coarse but names the same regions."""
+    t = np.asarray(template, dtype=np.float64)
+    if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] == 0:
+        raise TemplateError(f"template must be (V, 3), got {t.shape}")
+    idx = {n: i for i, n in enumerate(REGION_NAMES)}
+    lo, hi = t.min(axis=0), t.max(axis=0)
+    size = np.maximum(hi - lo, 1e-9)
+    h = size[1]
+    cx = 0.5 * (lo[0] + hi[0])
+    x, y, z = t[:, 0] - cx, t[:, 1], t[:, 2]
+    face = bundled_face_for(t.shape[0])
+    lips = np.zeros(t.shape[0], bool)
+    if face is not None and len(face.lip_indices):
+        lips[face.lip_indices] = True
+        mouth = t[face.lip_indices].mean(axis=0)
+        lip_half = float(np.abs(x[lips]).max())
+        eye_mask = face.part_labels == face.part_names.index("eyes") if "eyes" in face.part_names else None
+        eye_y = float(y[eye_mask].mean()) if eye_mask is not None and eye_mask.any() else lo[1] + 0.5 * h
+    else:
+        mouth = np.array([cx, lo[1] + 0.22 * h, hi[2]])
+        lip_half = 0.14 * size[0]
+        eye_y = lo[1] + 0.5 * h
+        lips = (np.abs(x) < lip_half) & (np.abs(y - mouth[1]) < 0.045 * h) & (z > lo[2] + 0.85 * size[2])
+    my = float(mouth[1])
+    front = z > lo[2] + 0.55 * size[2]
+    labels = np.full(t.shape[0], idx["sides and back of the head"], np.int16)
+    rules = [  # later rules win
+        (front & (y >= eye_y + 0.12 * h), "forehead"),
+        (front & (y >= eye_y - 0.07 * h) & (y < eye_y + 0.12 * h), "eyelids and brows"),
+        (front & (y >= my - 0.05 * h) & (y < eye_y - 0.07 * h), "cheeks"),
+        (front & (np.abs(x) < 0.12 * size[0]) & (y >= my + 0.06 * h) & (y < eye_y - 0.02 * h), "nose"),
+        (front & (y < my + 0.04 * h) & (np.abs(x) >= 1.05 * lip_half), "jaw"),
+        (front & (y < my - 0.04 * h) & (np.abs(x) < 1.05 * lip_half), "chin"),
+        ((y < my - 0.2 * h) & ~front, "neck"),
+        (lips & (y >= my), "upper lip"),
+        (lips & (y < my), "lower lip"),
+        (lips & (np.abs(x) > 0.75 * lip_half), "mouth corners"),
+    ]
+    for mask, name in rules:
+        labels[mask] = idx[name]
+    if face is not None:
+        parts = {"mouth_cavity": "inside the mouth", "teeth": "teeth", "tongue": "tongue", "eyes": "eyes"}
+        for part, name in parts.items():
+            if part in face.part_names:
+                labels[face.part_labels == face.part_names.index(part)] = idx[name]
+    return FaceRegions(_ro(labels), REGION_NAMES)
+
+
 def load_face_asset(path: str | Path | None = None) -> FaceAsset:
     """Read a head asset npz (default: ``memorytalker.paths.default_face_asset()``).
 

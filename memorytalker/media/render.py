@@ -45,12 +45,15 @@ __all__ = [
     "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
     "check_topology", "render_frames", "InternalsStrip", "DEFAULT_COLOR", "DEFAULT_BACKGROUND",
     "grab_frame", "apply_lighting", "setup_scene", "LIGHTING_STYLES", "DEFAULT_LIGHTING",
+    "PANE_COLORS",
 ]
 
 DEFAULT_COLOR = "#e0bfa8"      # skin-ish, lit by pyvista's light kit
 DEFAULT_BACKGROUND = "#f4f4f4"
 DISPLACEMENT_ARRAY = "displacement_mm"
 MAX_PANES = 4
+PANE_COLORS = ("#3b6ea5", "#d62728", "#2ca02c", "#9467bd")
+"""The colour of comparison pane 1..4: its frame in the studio, its band in the strip."""
 
 # --------------------------------------------------------------------------------------------
 # Camera presets
@@ -565,6 +568,24 @@ def _lut(n: int = 256) -> np.ndarray:
     return out.round().astype(np.uint8)
 
 
+STRIP_LABEL_MIN = (200, 72)
+"""(width, height) in pixels from which an internals strip has room for its labels."""
+
+
+def _hex_rgb(color: str) -> tuple[int, int, int]:
+    c = color.lstrip("#")
+    return int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16)
+
+
+def _strip_font(size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, OSError):  # Pillow without FreeType: the bitmap font
+        return ImageFont.load_default()
+
+
 class InternalsStrip:
     """A (S, W, 3) uint8 image per frame under a pane: key-address heatmap + style bars.
 
@@ -572,21 +593,32 @@ class InternalsStrip:
     ``window_s`` seconds centred on the current frame, with a red playhead. Right: bars of
     the style weights actually used (n,), with a dark tick at the predicted weight.
     Everything static is drawn once; a frame costs one fancy-index slice.
+
+    ``labelled`` (when the strip is at least :data:`STRIP_LABEL_MIN`): a band in the pane's
+    ``color`` on top, titles, slot names (``slot_labels``, as many as fit) on the left, the
+    window's time axis (seconds from the current frame) and the current time under it.
     """
 
     def __init__(self, result: Any, width: int, height: int, *, window_s: float = 4.0,
-                 background: tuple[int, int, int] = (250, 250, 250)) -> None:
+                 background: tuple[int, int, int] = (250, 250, 250), labelled: bool = False,
+                 slot_labels: Sequence[str] | None = None, color: str = PANE_COLORS[0]) -> None:
         self.width, self.height = int(width), int(height)
         ka = np.asarray(result.key_address, dtype=np.float32)
         if ka.ndim != 2 or ka.shape[0] == 0:
             raise ExportError(f"key_address must be (T, n), got {ka.shape}")
         t_len, n = ka.shape
         fps = float(getattr(result, "fps", 30.0))
+        self.fps = fps
         self.half = max(1, int(round(window_s * fps / 2)))
+        self.labelled = bool(labelled) and self.width >= STRIP_LABEL_MIN[0] \
+            and self.height >= STRIP_LABEL_MIN[1]
         pad = 2  # pixel border
-        inner_h = max(1, self.height - 2 * pad)
-        self.heat_w = max(8, int(self.width * 0.72) - 2 * pad)
-        bars_x0 = pad + self.heat_w + 2 * pad
+        # labelled: colour band + title row on top, slot names left, time axis below
+        top, left, bottom = (19, 34, 12) if self.labelled else (0, 0, 0)
+        self._top, self._left = top, left
+        inner_h = max(1, self.height - 2 * pad - top - bottom)
+        self.heat_w = max(8, int(self.width * 0.72) - 2 * pad - left)
+        bars_x0 = pad + left + self.heat_w + 2 * pad
         bars_w = max(4, self.width - bars_x0 - pad)
         lut = _lut()
         scale = float(ka.max()) or 1.0
@@ -603,35 +635,74 @@ class InternalsStrip:
         self._pad = pad
         self._inner_h = inner_h
         self._playhead = min(self.heat_w - 1, int(np.searchsorted(self._cols, self.half)))
+        self._x0, self._y0 = pad + left, pad + top               # heat area origin
 
         base = np.empty((self.height, self.width, 3), dtype=np.uint8)
         base[:] = np.asarray(background, dtype=np.uint8)
         w_used = np.asarray(getattr(result, "style_weights", np.ones(n)), dtype=np.float64)
         w_pred = getattr(result, "predicted_style_weights", None)
-        top = max(1.0, float(np.max(w_used)) if w_used.size else 1.0)
+        top_w = max(1.0, float(np.max(w_used)) if w_used.size else 1.0)
         if w_pred is not None and np.size(w_pred):
-            top = max(top, float(np.max(w_pred)))
+            top_w = max(top_w, float(np.max(w_pred)))
+        y_end = self._y0 + inner_h
         nb = max(1, w_used.size)
         x_edges = bars_x0 + (np.arange(nb + 1) * bars_w) // nb
         for i in range(w_used.size):
             x0, x1 = x_edges[i], max(x_edges[i] + 1, x_edges[i + 1] - (1 if nb < bars_w // 2 else 0))
-            hgt = int(round(np.clip(w_used[i] / top, 0, 1) * inner_h))
+            hgt = int(round(np.clip(w_used[i] / top_w, 0, 1) * inner_h))
             if hgt > 0:
-                base[pad + inner_h - hgt:pad + inner_h, x0:x1] = (70, 110, 200)
+                base[y_end - hgt:y_end, x0:x1] = (70, 110, 200)
             if w_pred is not None and i < np.size(w_pred):
-                yp = pad + inner_h - int(round(np.clip(float(w_pred[i]) / top, 0, 1) * inner_h))
-                yp = int(np.clip(yp, pad, pad + inner_h - 1))
+                yp = y_end - int(round(np.clip(float(w_pred[i]) / top_w, 0, 1) * inner_h))
+                yp = int(np.clip(yp, self._y0, y_end - 1))
                 base[yp, x0:x1] = (30, 30, 30)
-        base[pad + inner_h - 1, bars_x0:bars_x0 + bars_w] = (120, 120, 120)  # baseline
+        base[y_end - 1, bars_x0:bars_x0 + bars_w] = (120, 120, 120)  # baseline
+        if self.labelled:
+            base = self._draw_labels(base, n, slot_labels, color, bars_x0, bars_w, top_w)
         self._base = base
+
+    def _draw_labels(self, base: np.ndarray, n: int, slot_labels: Sequence[str] | None,
+                     color: str, bars_x0: int, bars_w: int, top_w: float) -> np.ndarray:
+        """The static labels: colour band, titles, slot names, time-axis ends."""
+        from PIL import Image, ImageDraw
+
+        img = Image.fromarray(base)
+        d = ImageDraw.Draw(img)
+        font = _strip_font(10)
+        rgb = _hex_rgb(color)
+        d.rectangle([0, 0, self.width - 1, 3], fill=rgb)
+        d.text((self._x0, 5), "key address: slot read per frame", fill=(20, 20, 20), font=font)
+        d.text((bars_x0, 5), f"style weight (0-{top_w:.1f})", fill=(20, 20, 20), font=font)
+        names = list(slot_labels) if slot_labels is not None and len(slot_labels) == n \
+            else [str(i) for i in range(n)]
+        step = max(1, int(np.ceil(11.0 / max(1e-9, self._inner_h / n))))   # 11 px per label
+        for k in range(0, n, step):
+            yc = self._y0 + self._inner_h - (k + 0.5) * self._inner_h / n
+            d.text((self._x0 - 3, yc), names[k][:6], fill=(40, 40, 40), font=font, anchor="rm")
+        yb = self._y0 + self._inner_h + 1
+        half_s = self.half / self.fps
+        d.text((self._x0, yb), f"-{half_s:.0f} s", fill=(60, 60, 60), font=font, anchor="lt")
+        d.text((self._x0 + self.heat_w - 1, yb), f"+{half_s:.0f} s", fill=(60, 60, 60),
+               font=font, anchor="rt")
+        d.text((bars_x0, yb), "bar: used  line: predicted", fill=(60, 60, 60), font=font)
+        self._font = font
+        return np.asarray(img).copy()
 
     def frame(self, t: int) -> np.ndarray:
         """The strip image (S, W, 3) uint8 at frame ``t`` (clamped to the clip)."""
         t = int(np.clip(t, 0, self._t_len - 1))
         img = self._base.copy()
-        p = self._pad
-        img[p:p + self._inner_h, p:p + self.heat_w] = self._heat[:, t + self._cols]
-        img[p:p + self._inner_h, p + self._playhead] = (220, 40, 40)
+        x0, y0 = self._x0, self._y0
+        img[y0:y0 + self._inner_h, x0:x0 + self.heat_w] = self._heat[:, t + self._cols]
+        img[y0:y0 + self._inner_h, x0 + self._playhead] = (220, 40, 40)
+        if self.labelled:   # the current time under the playhead
+            from PIL import Image, ImageDraw
+
+            y = y0 + self._inner_h + 1
+            band = Image.fromarray(img[y:, x0:x0 + self.heat_w])
+            ImageDraw.Draw(band).text((self._playhead, 0), f"{t / self.fps:.2f} s",
+                                      fill=(200, 30, 30), font=self._font, anchor="mt")
+            img[y:, x0:x0 + self.heat_w] = np.asarray(band)
         return img
 
 
@@ -651,7 +722,10 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                   wireframe: bool = False, scalars: bool = False,
                   clim: tuple[float, float] = (0.0, 5.0), color: str = DEFAULT_COLOR,
                   background: str = DEFAULT_BACKGROUND, internals_strip: bool = False,
-                  strip_height: int | None = None, mouth_center: Sequence[float] | None = None,
+                  strip_height: int | None = None, strip_labels: bool = True,
+                  slot_labels: Sequence[str] | None = None,
+                  pane_colors: Sequence[str] = PANE_COLORS,
+                  mouth_center: Sequence[float] | None = None,
                   lighting: str = DEFAULT_LIGHTING, progress: "Progress | None" = None,
                   timings: dict[str, float] | None = None) -> Iterator[np.ndarray]:
     """Yield frames (H, W, 3) uint8 of one clip, or 2-4 clips side by side.
@@ -664,6 +738,8 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     :class:`~memorytalker.utils.progress.Cancelled`). ``timings`` (optional dict) accumulates
     seconds under "setup" (plotter and scenes, incl. pyvista's first import), "render" (VTK
     render + pixel read; the first frame compiles the shaders) and "strip".
+    ``strip_labels``: label the strip (titles, ``slot_labels``, time axis, a band in the
+    pane's colour from ``pane_colors``) when it has room (see :class:`InternalsStrip`).
     """
     import time
 
@@ -682,8 +758,11 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     strips: list[InternalsStrip] | None = None
     s_h = 0
     if internals_strip:
-        s_h = _even(strip_height if strip_height else max(48, height // 5))
-        strips = [InternalsStrip(r, width, s_h) for r in results]
+        default_h = max(96, height // 4) if strip_labels else max(48, height // 5)
+        s_h = _even(strip_height if strip_height else default_h)
+        strips = [InternalsStrip(r, width, s_h, labelled=strip_labels, slot_labels=slot_labels,
+                                 color=pane_colors[i % len(pane_colors)])
+                  for i, r in enumerate(results)]
     verts = [np.asarray(r.vertices, dtype=np.float32) for r in results]
     t_acc = timings if timings is not None else {}
     t_acc.setdefault("render", 0.0)

@@ -125,3 +125,44 @@ def build_model(ckpt: Checkpoint):
         raise CheckpointError(f"{ckpt.path}: checkpoint does not fit its config: " + "; ".join(problems))
     model.load_state_dict(ckpt.state_dict)
     return model.eval()
+
+
+def checkpoint_facts(ckpt: Checkpoint) -> list[tuple[str, str]]:
+    """``[(fact, value)]`` rows about a checkpoint for people (the studio's checkpoint info
+    dialog): file, variant, shapes, stage, epochs, validation LVE, training data. Facts the
+    checkpoint does not record read "not recorded"."""
+    cfg, info = ckpt.config, dict(ckpt.info or {})
+    missing = "not recorded"
+    val = info.get("val") if isinstance(info.get("val"), dict) else {}
+    tc = info.get("train_config") if isinstance(info.get("train_config"), dict) else {}
+    stage = info.get("stage")
+    stage_text = {1: "1 (memorizing: motion memory + decoder)",
+                  2: "2 (animating: style encoder)"}.get(stage, missing if stage is None else str(stage))
+    epoch, epochs = info.get("epoch"), tc.get("epochs")
+    if epoch is not None:
+        epoch_text = f"saved after epoch {int(epoch) + 1}" + (f" of {int(epochs)}" if epochs else "")
+    else:
+        epoch_text = missing
+    lve = val.get("val_lve")
+    mse = val.get("val_mse", info.get("best_val_mse"))
+    bb = cfg.backbone
+    rows = [
+        ("file", str(ckpt.path) if ckpt.path else missing),
+        ("sha256", ckpt.sha256 or missing),
+        ("variant", f"{cfg.variant} (content head: {cfg.head})"),
+        ("content backbone", f"{bb.name}" + (" (fine-tuned)" if getattr(bb, "finetune", False) else "")),
+        ("memory", f"{cfg.n_slots} slots x {cfg.channels} channels"),
+        ("mesh", f"{cfg.n_vertices} vertices" + ("" if ckpt.triangles is None
+                                                   else f", {len(ckpt.triangles)} triangles")),
+        ("frame rate", f"{cfg.fps:g} fps"),
+        ("stage", stage_text),
+        ("epochs", epoch_text),
+        ("validation LVE", missing if lve is None else f"{float(lve):.3e} m^2 (max lip error^2, mean over frames)"),
+        ("validation vertex MSE", missing if mse is None else f"{float(mse):.3e} m^2"),
+        ("training data", str(info["data"]) if info.get("data") else missing),
+        ("training time", missing if info.get("train_seconds") is None
+         else f"{float(info['train_seconds']) / 60.0:.1f} min on {int(info.get('world_size', 1))} process(es)"),
+    ]
+    if info.get("note"):
+        rows.append(("note", str(info["note"])))
+    return rows

@@ -104,6 +104,39 @@ class InferenceResult:
         return self.vertices - self.template[None]
 
 
+PLAUSIBLE_MOTION_MM = 50.0
+"""No vertex of a talking face moves further than this from its neutral position (mm): a
+wide-open jaw moves the chin ~25-35 mm; more means an untrained or mismatched model."""
+
+
+def max_displacement_mm(vertices: np.ndarray, template: np.ndarray, *,
+                        max_frames: int = 2000) -> float:
+    """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m from ``template``
+    (V, 3) m, over at most ``max_frames`` evenly spaced frames (cheap on long clips);
+    ``inf`` when a coordinate is not finite."""
+    v = np.asarray(vertices)
+    if v.ndim != 3 or v.shape[0] == 0:
+        return 0.0
+    step = max(1, int(np.ceil(v.shape[0] / max(1, int(max_frames)))))
+    d = np.linalg.norm(v[::step].astype(np.float32) - np.asarray(template, np.float32)[None], axis=-1)
+    top = float(d.max()) * 1000.0 if d.size else 0.0
+    return top if np.isfinite(top) else float("inf")
+
+
+def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM) -> str | None:
+    """A one-line warning when ``result`` moves some vertex more than ``limit_mm`` from its
+    template (or produces non-finite vertices), else None. The studio shows it in the status
+    bar and the checkpoint info; ``infer`` and ``export`` log it."""
+    top = max_displacement_mm(result.vertices, result.template)
+    if top <= limit_mm:
+        return None
+    if not np.isfinite(top):
+        return "the model produced non-finite vertices on this clip: the checkpoint is broken"
+    return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a talking "
+            f"face stays under {limit_mm:.0f} mm); the checkpoint is probably undertrained or "
+            f"does not fit this mesh")
+
+
 class Engine:
     """A loaded model + backbone + template, ready to animate audio."""
 
@@ -159,10 +192,12 @@ class Engine:
                 f"{bb.name!r} gives {bb.hidden_dim}-d")
         return bb
 
-    def describe(self) -> dict:
-        return {"checkpoint": str(self.checkpoint_path), "sha256": self.checkpoint_sha256,
-                "backbone": self.config.backbone.name, "n_slots": self.config.n_slots,
-                "n_vertices": self.config.n_vertices, "stage": self.checkpoint.info.get("stage")}
+    def describe(self) -> list[tuple[str, str]]:
+        """``[(fact, value)]`` about the loaded checkpoint (variant, stage, epochs, validation
+        LVE, training data, ...): :func:`memorytalker.model.checkpoint.checkpoint_facts`."""
+        from memorytalker.model.checkpoint import checkpoint_facts
+
+        return checkpoint_facts(self.checkpoint)
 
     def check_template(self, template: np.ndarray, name: str = "template") -> np.ndarray:
         """``template`` as (V, 3) float32 if it fits the model; TemplateError otherwise.

@@ -47,6 +47,9 @@ __all__ = [
     "top_slot_segments",
     "phones_for_slot",
     "phones_for_audio",
+    "read_phones_sidecar",
+    "region_motion",
+    "motion_arrows",
     "slot_style_weights",
     "slot_alone_mesh",
     "slot_summary",
@@ -172,12 +175,45 @@ def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
     return {(PHONES[i] if i < len(PHONES) else f"#{i}"): int(counts[i]) for i in order}
 
 
-def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
-    """Phone timings ``[(phone, start_s, end_s)]`` of a synthetic-corpus utterance, else None.
+PHONES_SIDECAR_SUFFIX = ".phones.json"
 
-    A clip ``DIR/wav/<id>.wav`` of a corpus written by ``memorytalker data synth`` has its
-    phones in the corpus (read by :func:`memorytalker.data.datasets.open_dataset`); any other
-    clip, or a corpus that cannot be read, gives None.
+
+def read_phones_sidecar(path: Any) -> list[tuple[str, float, float]]:
+    """Phone timings from a ``CLIP.phones.json`` sidecar: a JSON list of
+    ``[phone, start_s, end_s]`` (or ``{"phones": [...]}``); phones of the inventory
+    (:data:`memorytalker.data.phones.PHONES`). Raises MemoryTalkerError naming the problem."""
+    import json
+    from pathlib import Path
+
+    from memorytalker.data.phones import PHONES
+    from memorytalker.errors import MemoryTalkerError
+
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as err:
+        raise MemoryTalkerError(f"{p}: not a readable phone-timing file ({err})") from err
+    rows = doc.get("phones") if isinstance(doc, dict) else doc
+    out = []
+    for i, row in enumerate(rows if isinstance(rows, list) else [None]):
+        try:
+            ph, a, b = row
+            a, b = float(a), float(b)
+        except (TypeError, ValueError):
+            raise MemoryTalkerError(f"{p}: entry {i} is not [phone, start_s, end_s]") from None
+        if str(ph) not in PHONES or not (np.isfinite(a) and np.isfinite(b) and 0 <= a <= b):
+            raise MemoryTalkerError(f"{p}: entry {i} {row!r}: unknown phone or bad times")
+        out.append((str(ph), a, b))
+    return out
+
+
+def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
+    """Phone timings ``[(phone, start_s, end_s)]`` of a clip, else None.
+
+    From a ``CLIP.phones.json`` sidecar beside the clip (:func:`read_phones_sidecar`), or,
+    for a clip ``DIR/wav/<id>.wav`` of a corpus written by ``memorytalker data synth``, from
+    the corpus (read by :func:`memorytalker.data.datasets.open_dataset`); any other clip, or
+    a file that cannot be read, gives None (logged).
     """
     from pathlib import Path
 
@@ -187,6 +223,13 @@ def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
     if path is None:
         return None
     p = Path(path)
+    sidecar = p.with_name(p.stem + PHONES_SIDECAR_SUFFIX)
+    if sidecar.is_file():
+        try:
+            return read_phones_sidecar(sidecar)
+        except MemoryTalkerError as err:
+            log.warning("%s", err)
+            return None
     root = p.parent.parent
     if p.parent.name != "wav" or not (root / "metadata.json").is_file():
         return None
@@ -370,6 +413,41 @@ def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
         vertices=_ro(mean_frame.numpy()), offsets=_ro(rel.numpy()), displacement_mm=_ro(disp),
         max_mm=float(disp.max()) if disp.size else 0.0, frames=_ro(frames.numpy()),
         retrieved=_ro(retrieved.numpy()), text=text, baseline=baseline)
+
+
+def region_motion(motion: SlotMotion, template: np.ndarray, *, top: int = 4,
+                  min_mm: float = 0.05) -> list[tuple[str, float, float]]:
+    """Where a slot moves the face, in words: ``[(region, max_mm, mean_mm)]`` of the
+    ``top`` face regions (:func:`memorytalker.media.face.face_regions`) with the largest
+    displacement in ``motion`` (regions under ``min_mm`` left out), largest first."""
+    from memorytalker.media.face import face_regions
+
+    regions = face_regions(template)
+    disp = np.asarray(motion.displacement_mm, dtype=np.float64)
+    rows = []
+    for i, name in enumerate(regions.names):
+        m = regions.labels == i
+        if m.any():
+            d = disp[m]
+            if float(d.max()) >= min_mm:
+                rows.append((name, float(d.max()), float(d.mean())))
+    rows.sort(key=lambda r: -r[1])
+    return rows[:top]
+
+
+def motion_arrows(motion: SlotMotion, *, count: int = 60, min_fraction: float = 0.25
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Which way a slot moves the face: ``(vertex indices (K,), offsets (K, 3) m)`` of up to
+    ``count`` vertices spread over the part that moves at least ``min_fraction`` of the
+    maximum (every ``step``-th of them by displacement, so arrows do not pile up)."""
+    disp = np.asarray(motion.displacement_mm)
+    if disp.size == 0 or float(disp.max()) <= 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3), np.float32)
+    moving = np.flatnonzero(disp >= min_fraction * float(disp.max()))
+    moving = moving[np.argsort(-disp[moving])]
+    step = max(1, int(np.ceil(moving.size / max(1, count))))
+    idx = moving[::step][:count]
+    return idx.astype(np.int64), np.asarray(motion.offsets, np.float32)[idx]
 
 
 # --------------------------------------------------------------------------------------------

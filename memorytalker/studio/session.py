@@ -25,6 +25,10 @@ transport's (``frame``, ``playing``, ``loop``, ``speed``, ``offset``, ``mode``, 
 ``audio``     the audio path
 ``result``    the new InferenceResult
 ``overrides`` the new Overrides
+``reference`` the result of the same clip and template with no overrides (what the model
+              predicts), for "override vs predicted" views; the current result itself when
+              there are no overrides
+``slot``      the selected memory slot (int): the Style panel and the slot inspector show it
 ``busy``      (busy: bool, label: str)
 ``error``     the user-facing message (str); nothing loaded before is lost
 ============  ===========================================================================
@@ -52,7 +56,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Session", "EVENTS"]
 
-EVENTS = ("engine", "template", "audio", "result", "overrides", "busy", "error") + TRANSPORT_EVENTS
+EVENTS = ("engine", "template", "audio", "result", "overrides", "reference", "slot", "busy",
+          "error") + TRANSPORT_EVENTS
 
 
 class Session(Transport):
@@ -73,11 +78,16 @@ class Session(Transport):
         self.engine = engine
         self.audio: np.ndarray | None = None          # (N,) float32 at 16 kHz
         self.audio_path: Path | None = None
+        self.audio_info = None                        # AudioFileInfo of the file (None: unknown)
         self.template: np.ndarray | None = None       # (V, 3) decoded onto; None: the engine's
         self.template_path: Path | None = None
         self.features = None                          # ClipFeatures of the current clip
         self.overrides = Overrides()
         self.result = None                            # InferenceResult
+        self.reference = None                         # the same clip with no overrides
+        self._reference_key: tuple | None = None      # (features, template) it was decoded from
+        self.slot = 0                                 # the selected memory slot
+        self.motion_warning: str | None = None        # implausible_motion() of the result
         self.last_error: str | None = None
         self.timings: dict[str, float] = {}
         self._busy = 0
@@ -86,6 +96,7 @@ class Session(Transport):
         self._encode_job = LatestJob(self.runner)
         self._template_job = LatestJob(self.runner)
         self._decode_job = LatestJob(self.runner, coalesce=True)
+        self._reference_job = LatestJob(self.runner)
 
     # -- derived -----------------------------------------------------------------------------
     @property
@@ -116,8 +127,9 @@ class Session(Transport):
             parts.append(f"{name} ({e.config.backbone.name}, {e.config.n_slots} slots, "
                          f"{e.config.n_vertices} vertices)")
         if self.audio is not None:
+            fmt = f", {self.audio_info.describe()}" if self.audio_info is not None else ""
             parts.append(f"{self.audio_path.name if self.audio_path else 'audio'} "
-                         f"{self.audio.size / SAMPLE_RATE:.2f} s")
+                         f"{self.audio.size / SAMPLE_RATE:.2f} s{fmt}")
         t = dict(self.timings)
         if t:
             parts.append("  ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()))
@@ -188,23 +200,25 @@ class Session(Transport):
         """Load an audio file (any rate/format load_audio reads), encode and decode it.
 
         On failure emits ``error`` and keeps the previous clip and result."""
-        from memorytalker.media.audio import load_audio
+        from memorytalker.media.audio import audio_file_info, load_audio
 
         path = Path(path)
         engine, template, overrides = self.engine, self.template, self.overrides
 
         def job():
             wav = load_audio(path)
+            info = audio_file_info(path)
             feats = result = None
             if engine is not None:
                 feats = engine.encode(wav)
                 result = engine.decode(feats, overrides, template=template)
-            return wav, feats, result
+            return wav, info, feats, result
 
         def done(value) -> None:
-            wav, feats, result = value
+            wav, info, feats, result = value
             self._encode_job.drop()            # supersedes any pending re-encode
             self.stop()
+            self.audio_info = info
             if engine is not self.engine or template is not self.template:
                 # the checkpoint or template changed meanwhile: redo with them
                 self.audio, self.audio_path = wav, path
@@ -263,7 +277,7 @@ class Session(Transport):
             self._fail(err, name)
             return
         self.stop()
-        self.audio, self.audio_path = wav, Path(name)
+        self.audio, self.audio_path, self.audio_info = wav, Path(name), None
         self.emit("audio", self.audio_path)
         self._reencode()
 
@@ -303,10 +317,59 @@ class Session(Transport):
     def _set_result(self, result, keep_frame: bool = True) -> None:
         self.result = result
         self.timings = {k: float(v) for k, v in result.timings.items()}
+        self._check_motion(result)
         self.emit("result", result)
+        self._update_reference(result)
         self.emit("loop", (self.loop, *self.loop_range))
         frame = min(self.frame, result.n_frames - 1) if keep_frame else 0
         self._set_frame(frame, force=True)
+
+    def _check_motion(self, result) -> None:
+        """Warn once per clip and checkpoint when the model's motion is implausible."""
+        from memorytalker.model.inference import implausible_motion
+
+        msg = implausible_motion(result)
+        if msg is not None and msg != self.motion_warning:
+            log.warning("%s", msg)
+        self.motion_warning = msg
+
+    def _update_reference(self, result) -> None:
+        """Keep :attr:`reference` (this clip and template, no overrides) in step with ``result``."""
+        if result.overrides == Overrides():
+            self._reference_job.drop()
+            self._set_reference(result, (self.features, self.template))
+            return
+        key = (self.features, self.template)
+        if self.reference is not None and self._reference_key is not None \
+                and all(a is b for a, b in zip(self._reference_key, key)):
+            return                                   # still the prediction of this clip
+        engine, feats, template = self.engine, self.features, self.template
+        if engine is None or feats is None:
+            return
+
+        def done(ref_result) -> None:
+            if feats is self.features and template is self.template and engine is self.engine:
+                self._set_reference(ref_result, (feats, template))
+
+        self._reference_job.submit(lambda: engine.decode(feats, Overrides(), template=template),
+                                   done, lambda err: self._fail(err, "decoding the prediction"),
+                                   label="reference")
+
+    def _set_reference(self, result, key) -> None:
+        self._reference_key = key
+        self.reference = result
+        self.emit("reference", result)
+
+    def select_slot(self, slot: int) -> None:
+        """Select memory slot ``slot`` (the Style panel and the slot inspector follow)."""
+        n = self.engine.config.n_slots if self.engine is not None else None
+        slot = int(slot)
+        if n is not None and not 0 <= slot < n:
+            self._fail(MemoryTalkerError(f"slot {slot} is out of range 0..{n - 1}"), "selecting a slot")
+            return
+        if slot != self.slot:
+            self.slot = slot
+            self.emit("slot", slot)
 
     # -- decoding with the overrides ---------------------------------------------------------
     def set_overrides(self, overrides) -> None:
@@ -347,7 +410,9 @@ class Session(Transport):
             self.timings = {k: float(v) for k, v in result.timings.items()}
             self.timings["override"] = time.perf_counter() - t0
             self.result = result
+            self._check_motion(result)
             self.emit("result", result)
+            self._update_reference(result)
             self._set_frame(min(self.frame, result.n_frames - 1), force=True)
 
         self._decode_job.submit(lambda: engine.decode(feats, overrides, template=template), done,

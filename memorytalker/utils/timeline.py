@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-__all__ = ["frame_at_time", "common_length", "held_frame"]
+__all__ = ["frame_at_time", "common_length", "held_frame", "frame_text"]
 
 _EPS = 1e-6   # a time computed as k / fps lands on frame k, not k - 1
 
@@ -36,3 +36,11 @@ def held_frame(frame: int, n_frames: int) -> int:
     """The frame a clip of ``n_frames`` shows at clock frame ``frame``: clamped to
     ``[0, n_frames - 1]`` (past its end it holds its last frame)."""
     return min(max(0, int(frame)), max(0, int(n_frames) - 1))
+
+
+def frame_text(frame: int, n_frames: int) -> str:
+    """The one way the studio writes a frame position: ``"frame 40 / 165"``.
+
+    ``frame`` is the 0-based index (``0 .. n_frames - 1``) and the number after the slash is
+    always the clip's frame *count*, so the transport, the panes and the inspector agree."""
+    return f"frame {int(frame)} / {int(n_frames)}"
