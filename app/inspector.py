@@ -49,6 +49,10 @@ ARROW_MM = 25.0     # the longest arrow is drawn this long (mm), whatever the sl
 VIEWS = (("front", "front"), ("side", "side"), ("three_quarter", "three-quarter"))
 
 
+def _short(name: str, n: int = 14) -> str:
+    return name if len(name) <= n else name[:n - 1] + "\u2026"
+
+
 class SlotInspector(QWidget):
     """The inspector widget (a dock or a tool window).
 
@@ -134,8 +138,8 @@ class SlotInspector(QWidget):
         self.used_bars = pg.BarGraphItem(x=[], height=[], width=0.45, brush="#3b6ea5", pen=None)
         self.w_plot.addItem(self.pred_bars)
         self.w_plot.addItem(self.used_bars)
-        self.glw.ci.layout.setRowStretchFactor(0, 3)
-        self.glw.ci.layout.setRowStretchFactor(1, 2)
+        self.glw.ci.layout.setRowStretchFactor(0, 1)
+        self.glw.ci.layout.setRowStretchFactor(1, 1)
         hover(self.act_plot, self._hover_activation, self.readout.emit)
         hover(self.w_plot, self._hover_weight, self.readout.emit)
         ll.addWidget(self.glw, 3)
@@ -372,7 +376,7 @@ class SlotInspector(QWidget):
         used = np.array([weights[k][1] for k in names])
         self.pred_bars.setOpts(x=x, height=pred, width=0.8)
         self.used_bars.setOpts(x=x, height=used, width=0.45)
-        self.w_plot.getAxis("bottom").setTicks([[(float(i), n[:24]) for i, n in enumerate(names)]])
+        self.w_plot.getAxis("bottom").setTicks([[(float(i), _short(n)) for i, n in enumerate(names)]])
         top = float(max(1e-3, pred.max(initial=0.0), used.max(initial=0.0)))
         self.w_plot.setXRange(-0.6, len(names) - 0.4, padding=0)
         self.w_plot.setYRange(0, top * 1.1, padding=0)

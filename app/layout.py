@@ -91,7 +91,7 @@ def place_tool_dock(win: QMainWindow, dock: QDockWidget, *, tab_with: str = "ret
     groups = [g for g in _groups(win, area) if dock not in g]
     have = column_height(win)
     need = sum(_group_height(g) for g in groups) + min_height(dock) + 6 * (len(groups) + 1)
-    log.debug("tool dock %s: the right column needs %d of %d px", dock.objectName(), need, have)
+    log.info("tool dock %s: the right column needs %d of %d px", dock.objectName(), need, have)
     anchor = win.docks.get(tab_with)
     if anchor is not None and anchor.isVisible() and not anchor.isFloating() and need > have:
         win.tabifyDockWidget(anchor, dock)

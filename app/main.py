@@ -24,7 +24,14 @@ report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not t
 def build_parser() -> argparse.ArgumentParser:
     from memorytalker.model.decode_options import add_decode_arguments
 
-    p = argparse.ArgumentParser(prog="memorytalker-studio", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="memorytalker-studio",
+        description="MemoryTalker Studio, the visual debugger: plays the animated face in sync "
+                    "with the audio and shows what happens inside the model. With no arguments "
+                    "it opens the bundled default checkpoint and sample clip. The decode options "
+                    "mean what they mean for memorytalker infer and export.",
+        epilog="Help > Panel Guide in the app explains every panel; Ctrl+E exports what you "
+               "see and shows the equivalent memorytalker export command.")
     p.add_argument("audio", nargs="?", type=Path, help="audio clip (wav/flac/mp3/ogg); default: the sample")
     add_decode_arguments(p)
     p.add_argument("--camera", help="camera preset: front, three_quarter, side, mouth")

@@ -40,8 +40,9 @@ HEAT_CMAP = "viridis"
 DIFF_CMAP = "CET-D1"
 MIN_VIEW_HEIGHT = 60
 """Pixels: the smallest data area (view box) of any plot that stays readable."""
-PLOT_CHROME = 56
-"""Pixels a plot adds around its data area: the title line and the bottom axis (ticks and name)."""
+PLOT_CHROME = 64
+"""Pixels a plot adds around its data area: the title line, the bottom axis (ticks and
+name) and the layout's spacing."""
 MIN_PLOT_HEIGHT = MIN_VIEW_HEIGHT + PLOT_CHROME
 """The smallest height of a whole plot; panels ask for it, and the layout tabs docks rather
 than squeeze one below it (tests/gui/test_layout.py checks every plot at three sizes)."""
@@ -81,6 +82,8 @@ def _no_min_width(label: pg.LabelItem) -> None:
     plot's minimum, which widens the plot beyond its view and clips it); the text is fitted
     to the plot by :func:`_fit_title` instead."""
 
+    label.item.document().setDocumentMargin(1)     # 8 px less chrome per plot
+
     def update_min() -> None:
         h = label.itemRect().height()
         label.setMinimumWidth(0)
@@ -115,6 +118,8 @@ def _fit_title(plot: pg.PlotItem) -> None:
     if html != plot._mt_html:
         plot._mt_html = html
         plot.setTitle(html, size=TITLE_SIZE)
+        # pyqtgraph gives the title row a fixed 30 px; the text needs less
+        plot.layout.setRowFixedHeight(0, max(14.0, plot.titleLabel.itemRect().height()))
         plot.titleLabel.setToolTip(f"{words}   {formula}" if formula else words)
 
 
@@ -182,8 +187,10 @@ def _plain_plot(plot: pg.PlotItem) -> pg.PlotItem:
     plot.setMenuEnabled(False)
     plot.hideButtons()
     plot.setMouseEnabled(x=False, y=False)
-    plot.getAxis("left").setStyle(tickFont=_small_font())
-    plot.getAxis("bottom").setStyle(tickFont=_small_font())
+    for name in ("left", "bottom", "right", "top"):
+        ax = plot.getAxis(name)
+        ax.setStyle(tickFont=_small_font())
+        ax.enableAutoSIPrefix(False)       # values as they are, not "(x0.001)"
     return plot
 
 
@@ -428,7 +435,6 @@ class WaveformPanel(_Panel):
         self.plot = _plain_plot(self.widget.getPlotItem())
         self.plot.setLabel("bottom", "time", units="s")
         self.plot.setLabel("left", "amplitude")
-        self.plot.getAxis("left").enableAutoSIPrefix(False)
         self.curve = pg.PlotDataItem(pen=pg.mkPen("#3b6ea5"))
         self.plot.addItem(self.curve)
         self.mel = pg.ImageItem()
@@ -735,7 +741,8 @@ class MarkedSlider(QSlider):
             p.setPen(QPen(QColor(color)))
             p.setBrush(QBrush(QColor(color)))
             p.drawPolygon(QPolygonF([QPointF(x, h - 17), QPointF(x - 4, h - 11), QPointF(x + 4, h - 11)]))
-            p.drawText(QRectF(x - 40, h - 11, 80, 11), Qt.AlignmentFlag.AlignHCenter, label)
+            left = min(max(0.0, x - 40), self.width() - 80.0)     # keep the label inside
+            p.drawText(QRectF(left, h - 11, 80, 11), Qt.AlignmentFlag.AlignHCenter, label)
         p.end()
 
 
@@ -759,7 +766,7 @@ class StylePanel(_Panel):
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 2, 4, 2)
         self.widget = pg.PlotWidget(self)
-        self.widget.setMinimumHeight(MIN_PLOT_HEIGHT + 20)
+        self.widget.setMinimumHeight(MIN_PLOT_HEIGHT + 6)    # + the top axis of slot names
         self.plot = _plain_plot(self.widget.getPlotItem())
         set_title(self.plot, "Style weights: how strongly each slot moves the face",
                   "w_s = sigmoid(f_s) \u00b7 scale")
@@ -1028,7 +1035,7 @@ class RetrievedPanel(_HeatmapPanel):
         self.heat = _Heatmap(self.glw, session, (
             "Retrieved memory: what the decoder reads", "K \u00b7 diag(w_s) \u00b7 M"),
             row=0, units="feature value", rows_name="channel")
-        self.heat.plot.setLabel("bottom", "")          # the frame axis is named once, below
+        self.heat.plot.hideAxis("bottom")              # the frame axis is shown once, below
         self.diff = _Heatmap(self.glw, session, (
             "What the style changes: stylised minus generic", "K\u00b7diag(w_s)\u00b7M \u2212 K\u00b7M"),
             DIFF_CMAP, row=1, units="difference", rows_name="channel")
@@ -1041,6 +1048,8 @@ class RetrievedPanel(_HeatmapPanel):
         self.curve = self.vec_plot.plot(pen=pg.mkPen("#3b6ea5", width=1.5), stepMode="center")
         self._edges = np.zeros(1)
         self.glw.setMinimumHeight(3 * MIN_PLOT_HEIGHT)
+        for row in range(3):
+            self.glw.ci.layout.setRowStretchFactor(row, 1)
         for h in (self.heat, self.diff):
             hover(h.plot, lambda x, y, h=h: self._hover_heat(h, x, y), self.readout.emit)
         hover(self.vec_plot, self._hover_vec, self.readout.emit)

@@ -98,6 +98,8 @@ class SpeakerMapWindow(QWidget):
             p.setTitle(title)
             p.setLabel("bottom", "PC 1")
             p.setLabel("left", "PC 2")
+            for ax in ("bottom", "left"):
+                p.getAxis(ax).enableAutoSIPrefix(False)
             p.showGrid(x=True, y=True, alpha=0.2)
             self.legends[key] = p.addLegend(offset=(5, 5))
         self.glw.ci.layout.setColumnStretchFactor(0, 1)
@@ -198,8 +200,9 @@ class SpeakerMapWindow(QWidget):
         dlg = self.progress_dialog
         if dlg is not None and self.running:
             dlg.setMaximum(max(1, total))
-            dlg.setValue(done)
             dlg.setLabelText(f"Encoding clip {min(done + 1, total)} of {total}...")
+            dlg.setValue(done)   # last: a modal dialog's setValue runs the event loop, which
+            #                      may finish the job and delete the dialog
         self.status.setText(f"{done}/{total} clips")
 
     def _finish_job(self) -> None:

@@ -628,6 +628,8 @@ class MainWindow(QMainWindow):
         for tool in ("compare_window", "inspector", "speaker_map"):
             if getattr(self, tool, None) is not None:
                 getattr(self, tool).shutdown()
+                if tool != "inspector":
+                    getattr(self, tool).close()   # a tool window must not paint closed views
         self.timer.stop()
         self.save_settings()
         self.session.close()

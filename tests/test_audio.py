@@ -109,3 +109,19 @@ def test_log_mel_shape_and_tone_band():
     band = int(np.argmax(fb[:, int(1000 / 40)]))
     assert abs(int(np.argmax(mel[50])) - band) <= 1
     assert log_mel(np.zeros(1600, np.float32)).max() == pytest.approx(-100.0)
+
+
+def test_audio_file_info_names_the_files_own_format(tmp_path):
+    from memorytalker.media.audio import audio_file_info, load_audio
+
+    path = tmp_path / "st48.wav"
+    sf.write(path, _tone(48000, seconds=0.25, channels=2), 48000, subtype="PCM_24")
+    info = audio_file_info(path)
+    assert (info.sample_rate, info.channels, info.subtype) == (48000, 2, "PCM_24")
+    assert info.seconds == pytest.approx(0.25)
+    assert info.describe() == "48 kHz stereo -> 16 kHz mono"
+    assert load_audio(path).ndim == 1                      # what the model hears: mono 16 kHz
+    sf.write(tmp_path / "m.wav", _tone(22050), 22050)
+    assert audio_file_info(tmp_path / "m.wav").describe() == "22.05 kHz mono -> 16 kHz mono"
+    (tmp_path / "junk.wav").write_text("not audio")
+    assert audio_file_info(tmp_path / "junk.wav") is None

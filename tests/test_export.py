@@ -416,3 +416,54 @@ def test_cli_end_to_end_with_a_tiny_real_model(gl, tmp_path):
     assert doc["audio_sha256"] == [sha256_file(wav), sha256_file(wav2)]
     assert doc["checkpoint_sha256"] == built[0][1].checkpoint_sha256 == sha256_file(ckpt)
     assert doc["extra"]["n_frames"] == [12, 9]
+
+
+def test_export_command_parses_back_to_the_same_plan(tmp_path):
+    """What the studio's export dialog shows is a command that means the same export."""
+    import shlex
+
+    from memorytalker.model.decode_options import DecodeOptions, decode_options
+
+    plan = export.ExportPlan(video=tmp_path / "a b.mp4", png_dir=tmp_path / "png", npy=tmp_path / "v.npy",
+                             obj_dir=tmp_path / "obj", ply_dir=tmp_path / "ply", npz=tmp_path / "i.npz",
+                             run_json=tmp_path / "r.json", width=320, height=240, camera="side",
+                             labels=True, internals=True, displacement=True)
+    options = DecodeOptions(tmp_path / "m.safetensors", tmp_path / "t.obj",
+                            Overrides(style_scale=1.0 / 3.0, slot_weights=((3, 0.1), (12, 2.5)),
+                                      generic=False))
+    cmd = export.export_command(plan, tmp_path / "clip.wav", options)
+    assert cmd[:3] == ["memorytalker", "export", str(tmp_path / "clip.wav")]
+    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+        shlex.split(shlex.join(cmd))[2:])                    # through the shell's quoting
+    assert export.ExportPlan.from_args(args) == plan
+    assert decode_options(args) == options                  # 1/3 survives exactly
+    # only what renders gets the frame options; generic is a flag
+    bare = export.ExportPlan(npy=tmp_path / "v.npy")
+    cmd = export.export_command(bare, "c.wav", DecodeOptions(overrides=Overrides(generic=True)))
+    assert cmd == ["memorytalker", "export", "c.wav", "--npy", str(tmp_path / "v.npy"), "--generic"]
+    with pytest.raises(ExportError, match="nothing to export"):
+        export.ExportPlan().check()
+    with pytest.raises(ExportError, match="does not exist"):
+        export.ExportPlan(npy=tmp_path / "missing" / "v.npy").check()
+
+
+def test_write_exports_is_the_one_writer(tmp_path):
+    from types import SimpleNamespace
+
+    res, f = make_result(t=6)
+    engine = SimpleNamespace(triangles=f, slot_labels=[f"s{i}" for i in range(6)],
+                             checkpoint_path=None, checkpoint_sha256="ab" * 32)
+    audio = write_wav(tmp_path / "a.wav", tone(0.2))
+    plan = export.ExportPlan(npy=tmp_path / "v.npy", npz=tmp_path / "i.npz", ply_dir=tmp_path / "ply")
+    written = export.write_exports(plan, [res], engine=engine, audio_paths=[audio], audio=None,
+                                   overrides=res.overrides, command="studio export",
+                                   equivalent_command="memorytalker export ...")
+    assert written == [tmp_path / "v.npy", tmp_path / "i.npz", tmp_path / "ply",
+                       tmp_path / "v.run.json"]
+    np.testing.assert_array_equal(np.load(tmp_path / "v.npy"), res.vertices.reshape(6, -1))
+    assert list(np.load(tmp_path / "i.npz")["slot_labels"]) == engine.slot_labels
+    doc = json.loads((tmp_path / "v.run.json").read_text())
+    assert doc["extra"]["command"] == "studio export"
+    assert doc["extra"]["equivalent_command"] == "memorytalker export ..."
+    assert doc["extra"]["outputs"] == [str(p) for p in written[:-1]]
+    assert doc["overrides"]["style_scale"] == 1.0 and doc["audio_sha256"] == sha256_file(audio)

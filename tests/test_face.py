@@ -249,3 +249,29 @@ def test_build_is_deterministic(tmp_path) -> None:
     out = tmp_path / "head.npz"
     assert mod.main(["--wheel", str(ANNY_WHEEL), "--out", str(out)]) == 0
     assert out.read_bytes() == default_face_asset().read_bytes()
+
+
+def test_face_regions_name_every_vertex(face: FaceAsset) -> None:
+    from memorytalker.media.face import REGION_NAMES, face_regions
+
+    r = face_regions(face.neutral)
+    assert r.labels.shape == (face.n_vertices,) and r.names == REGION_NAMES
+    names = np.asarray(r.names)[r.labels]
+    # the asset's own parts and lips keep their names
+    assert set(names[face.part_mask("teeth")]) == {"teeth"}
+    assert set(names[face.lip_indices]) <= {"upper lip", "lower lip", "mouth corners"}
+    up, low = face.lip_gap_pairs[0]
+    assert r.name_of(up) == "upper lip" and r.name_of(low) == "lower lip"
+    # geometry: the chin is below the mouth, the forehead above the eyes, near the midline
+    mouth_y = face.neutral[face.lip_indices, 1].mean()
+    chin = face.neutral[names == "chin"]
+    assert len(chin) > 20 and np.all(chin[:, 1] < mouth_y)
+    assert np.all(face.neutral[names == "forehead", 1] > face.neutral[face.part_mask("eyes"), 1].max())
+    for region in ("nose", "cheeks", "jaw", "eyelids and brows"):
+        assert (names == region).sum() > 20, region
+    # another mesh: position only, same names
+    other = face_regions(face.neutral[::3] * 1.1)
+    assert set(np.asarray(other.names)[other.labels]) <= set(REGION_NAMES)
+    assert (np.asarray(other.names)[other.labels] == "upper lip").any()
+    with pytest.raises(TemplateError):
+        face_regions(np.zeros((4, 2)))

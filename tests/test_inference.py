@@ -214,3 +214,44 @@ def test_bad_decode_arguments_exit_2_and_write_nothing(ckpt, tmp_path, speech, c
     assert rc == 2 and not out.exists() and "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith("memorytalker: error:")   # one line (after
     assert list(tmp_path.iterdir()) == [wav]                                   # transformers' bar)
+
+
+def test_implausible_motion_is_named(engine, speech):
+    from dataclasses import replace
+
+    from memorytalker.model.inference import (PLAUSIBLE_MOTION_MM, implausible_motion,
+                                              max_displacement_mm)
+
+    r = engine.infer(speech)
+    top = max_displacement_mm(r.vertices, r.template)
+    expected = float(np.linalg.norm(r.vertices - r.template[None], axis=-1).max()) * 1000
+    assert top == pytest.approx(expected, rel=1e-5)
+    assert (implausible_motion(r) is None) == (top <= PLAUSIBLE_MOTION_MM)
+    far = np.repeat(r.template[None], 5, axis=0)
+    far[3, 10, 1] += 0.121                                  # one vertex 121 mm off
+    msg = implausible_motion(replace(r, vertices=far))
+    assert implausible_motion(replace(r, vertices=far[:3])) is None   # still: plausible
+    assert msg is not None and "121 mm" in msg and "50 mm" in msg
+    far[4, 0, 0] = np.nan
+    assert "non-finite" in implausible_motion(replace(r, vertices=far))
+    # long clips: a strided subset of frames, still the largest of those
+    assert max_displacement_mm(far[:3], r.template, max_frames=2) >= 0
+
+
+def test_checkpoint_facts_for_people(engine, ckpt):
+    facts = dict(engine.describe())
+    assert facts["file"] == str(ckpt) and facts["sha256"] == engine.checkpoint_sha256
+    assert facts["variant"].startswith(engine.config.variant)
+    assert facts["memory"] == f"{engine.config.n_slots} slots x {engine.config.channels} channels"
+    assert facts["validation LVE"] == "not recorded"        # the tiny model was never trained
+    from memorytalker.model.checkpoint import checkpoint_facts
+
+    ck = engine.checkpoint
+    trained = type(ck)(ck.config, {}, ck.template, ck.triangles,
+                       {"stage": 2, "epoch": 3, "train_config": {"epochs": 10}, "data": "data/synth",
+                        "val": {"val_lve": 1.466e-05, "val_mse": 2.66e-07}, "train_seconds": 280.0},
+                       ck.path, ck.sha256)
+    f = dict(checkpoint_facts(trained))
+    assert f["stage"].startswith("2 (animating") and f["epochs"] == "saved after epoch 4 of 10"
+    assert f["validation LVE"].startswith("1.466e-05 m^2") and f["training data"] == "data/synth"
+    assert f["training time"].startswith("4.7 min")

@@ -203,3 +203,42 @@ def test_phones_for_audio_reads_the_corpus(tmp_path):
     assert ins.phones_for_audio(tmp_path / "elsewhere.wav") is None and ins.phones_for_audio(None) is None
     (tmp_path / "synth" / "metadata.json").write_text("{broken")
     assert ins.phones_for_audio(tmp_path / "synth" / "wav" / f"{utt['id']}.wav") is None
+
+
+def test_phones_sidecar_beside_any_clip(tmp_path):
+    import json
+
+    from memorytalker.errors import MemoryTalkerError
+
+    clip = tmp_path / "take3.wav"
+    rows = [["sil", 0.0, 0.1], ["m", 0.1, 0.25], ["aa", 0.25, 0.5]]
+    (tmp_path / "take3.phones.json").write_text(json.dumps(rows))
+    assert ins.phones_for_audio(clip) == [(p, s, e) for p, s, e in rows]
+    (tmp_path / "take3.phones.json").write_text(json.dumps({"phones": rows[:1]}))
+    assert ins.phones_for_audio(clip) == [("sil", 0.0, 0.1)]
+    for bad, why in (([["zz", 0, 1]], "unknown phone"), ([["m", 1, 0]], "bad times"),
+                     ([["m", 0]], r"not \[phone"), ("{", "not a readable")):
+        (tmp_path / "take3.phones.json").write_text(bad if isinstance(bad, str) else json.dumps(bad))
+        with pytest.raises(MemoryTalkerError, match=why):
+            ins.read_phones_sidecar(tmp_path / "take3.phones.json")
+        assert ins.phones_for_audio(clip) is None          # logged, no crash
+
+
+def test_region_motion_and_arrows_name_what_a_slot_moves(engine, clip):
+    from memorytalker.media.face import face_regions
+
+    m = ins.slot_alone_mesh(engine, clip, 3)
+    rows = ins.region_motion(m, engine.template, top=20, min_mm=0.0)
+    regions = face_regions(engine.template)
+    names = np.asarray(regions.names)[regions.labels]
+    for name, mx, mean in rows:
+        d = m.displacement_mm[names == name]
+        assert mx == pytest.approx(float(d.max()), rel=1e-6) and mean == pytest.approx(float(d.mean()), rel=1e-5)
+    assert [r[1] for r in rows] == sorted((r[1] for r in rows), reverse=True)
+    assert rows[0][1] == pytest.approx(m.max_mm, rel=1e-6)  # the top region holds the maximum
+    assert len(ins.region_motion(m, engine.template, top=2)) <= 2
+    idx, off = ins.motion_arrows(m, count=25)
+    assert 0 < idx.size <= 25 and off.shape == (idx.size, 3)
+    np.testing.assert_allclose(off, m.offsets[idx])
+    assert m.displacement_mm[idx].min() >= 0.25 * m.max_mm - 1e-6
+    assert int(np.argmax(m.displacement_mm)) in idx          # the largest motion has an arrow

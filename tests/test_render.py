@@ -235,3 +235,23 @@ def test_render_frames_can_be_cancelled(gl):
         for _ in render.render_frames([make_result(verts, v)], f, 32, 32, progress=prog):
             pass
     assert max(seen) == 2
+
+
+def test_labelled_strip_names_slots_time_and_pane_colour():
+    verts, v, f = moving_sphere(t=60)
+    r = make_result(verts, v, n_slots=8)
+    names = [f"p{i}" for i in range(8)]
+    plain = render.InternalsStrip(r, 300, 100)
+    strip = render.InternalsStrip(r, 300, 100, labelled=True, slot_labels=names, color="#d62728")
+    assert strip.labelled and not plain.labelled
+    a, b = strip.frame(5), strip.frame(45)
+    assert a.shape == plain.frame(5).shape == (100, 300, 3)
+    assert np.all(a[0:4, :] == (214, 39, 40))               # the pane's colour band
+    assert strip._x0 > plain._x0 and strip._y0 > plain._y0  # room for the slot names and titles
+    left = a[strip._y0:strip._y0 + strip._inner_h, :strip._x0 - 2]
+    assert (left < 128).any()                               # slot names drawn in the margin
+    below = slice(strip._y0 + strip._inner_h + 1, 100)
+    assert not np.array_equal(a[below], b[below])           # the current time under the playhead
+    assert np.array_equal(strip.frame(10_000), strip.frame(59))
+    tiny = render.InternalsStrip(r, 120, 40, labelled=True)  # no room: unlabelled
+    assert not tiny.labelled and np.array_equal(tiny.frame(3), render.InternalsStrip(r, 120, 40).frame(3))

@@ -463,3 +463,76 @@ def test_comparison_model_without_qt(loaded, assets):
     before = cmp.frames()
     s.seek(before[0] + 2)
     assert s.frame == before[0] + 2 and cmp.frames() == before   # no longer follows
+
+
+def test_reference_is_the_prediction_decoded_once_per_clip(loaded, assets, engine):
+    from memorytalker.model.inference import Overrides
+
+    s, _ = loaded
+    log = _recorder(s)
+    first = s.result
+    assert s.reference is first                            # no overrides: the result itself
+    calls = []
+    dec = engine.decode
+
+    def counting(feats, overrides=Overrides(), **kw):
+        calls.append(overrides)
+        return dec(feats, overrides, **kw)
+
+    engine.decode = counting
+    try:
+        s.set_style_scale(0.5)
+        s.set_style_scale(2.0)
+        assert s.reference is first                        # kept: same clip and template
+        assert calls == [Overrides(style_scale=0.5), Overrides(style_scale=2.0)]
+        s.open_audio(assets["b"])                          # a new clip with the overrides on
+        assert s.result.overrides.style_scale == 2.0
+        ref = s.reference
+        assert ref is not s.result and ref.overrides == Overrides()
+        assert calls[-1] == Overrides()                    # its prediction decoded once
+        np.testing.assert_allclose(ref.vertices, dec(s.features, Overrides()).vertices, atol=1e-6)
+        s.set_slot_weight(1, 0.2)
+        assert s.reference is ref and calls.count(Overrides()) == 1
+        s.reset_overrides()
+        assert s.reference is s.result
+    finally:
+        del engine.decode
+    assert ("reference", ref) in log
+
+
+def test_selected_slot_and_the_files_own_format(loaded, tmp_path):
+    import soundfile as sf
+
+    s, _ = loaded
+    log = _recorder(s)
+    s.select_slot(3)
+    s.select_slot(3)                                       # no change, no event
+    assert s.slot == 3 and [a for e, a in log if e == "slot"] == [3]
+    s.select_slot(99)
+    assert s.slot == 3 and "out of range" in s.last_error
+    st = tmp_path / "st.wav"
+    t = np.arange(int(0.5 * 48000)) / 48000
+    sf.write(st, np.stack([np.sin(2 * np.pi * 200 * t)] * 2, axis=1).astype(np.float32) * 0.3, 48000)
+    s.open_audio(st)
+    assert s.audio_info.sample_rate == 48000 and s.audio_info.channels == 2
+    assert "st.wav 0.50 s, 48 kHz stereo -> 16 kHz mono" in s.status_text()
+    s.load_wav(np.zeros(1600, np.float32), "in memory")
+    assert s.audio_info is None and "in memory 0.10 s" in s.status_text()
+
+
+def test_implausible_motion_warns_once(assets, tmp_path, caplog):
+    import logging
+
+    from memorytalker.model.inference import Engine
+    from memorytalker.testing import tiny_checkpoint
+
+    wild = Engine.from_checkpoint(tiny_checkpoint(tmp_path / "wild", output_scale=0.5))
+    s = Session(SyncRunner(), TimerClock(), engine=wild)
+    with caplog.at_level(logging.WARNING, logger="memorytalker.studio.session"):
+        s.open_audio(assets["a"])
+        s.set_style_scale(1.5)
+    assert s.motion_warning is not None and "implausible motion" in s.motion_warning
+    assert sum("implausible motion" in r.getMessage() for r in caplog.records) == 1
+    calm = Session(SyncRunner(), TimerClock(), engine=Engine.from_checkpoint(assets["ckpt"]))
+    calm.open_audio(assets["a"])
+    assert calm.motion_warning is None

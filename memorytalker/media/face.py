@@ -288,6 +288,8 @@ def face_regions(template: np.ndarray) -> FaceRegions:
         eye_y = lo[1] + 0.5 * h
         lips = (np.abs(x) < lip_half) & (np.abs(y - mouth[1]) < 0.045 * h) & (z > lo[2] + 0.85 * size[2])
     my = float(mouth[1])
+    if face is not None and len(face.lip_gap_pairs):      # where the lips meet on the midline
+        my = float(t[face.lip_gap_pairs.ravel(), 1].mean())
     front = z > lo[2] + 0.55 * size[2]
     labels = np.full(t.shape[0], idx["sides and back of the head"], np.int16)
     rules = [  # later rules win
@@ -298,17 +300,20 @@ def face_regions(template: np.ndarray) -> FaceRegions:
         (front & (y < my + 0.04 * h) & (np.abs(x) >= 1.05 * lip_half), "jaw"),
         (front & (y < my - 0.04 * h) & (np.abs(x) < 1.05 * lip_half), "chin"),
         ((y < my - 0.2 * h) & ~front, "neck"),
-        (lips & (y >= my), "upper lip"),
-        (lips & (y < my), "lower lip"),
-        (lips & (np.abs(x) > 0.75 * lip_half), "mouth corners"),
     ]
+
+    def part(name: str) -> np.ndarray:
+        if face is None or name not in face.part_names:
+            return np.zeros(t.shape[0], bool)
+        return face.part_labels == face.part_names.index(name)
+
+    rules += [(part("mouth_cavity"), "inside the mouth"),      # the lip set wins over it
+              (lips & (y >= my), "upper lip"),
+              (lips & (y < my), "lower lip"),
+              (lips & (np.abs(x) > 0.75 * lip_half), "mouth corners"),
+              (part("teeth"), "teeth"), (part("tongue"), "tongue"), (part("eyes"), "eyes")]
     for mask, name in rules:
         labels[mask] = idx[name]
-    if face is not None:
-        parts = {"mouth_cavity": "inside the mouth", "teeth": "teeth", "tongue": "tongue", "eyes": "eyes"}
-        for part, name in parts.items():
-            if part in face.part_names:
-                labels[face.part_labels == face.part_names.index(part)] = idx[name]
     return FaceRegions(_ro(labels), REGION_NAMES)
 
 

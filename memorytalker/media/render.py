@@ -758,8 +758,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     strips: list[InternalsStrip] | None = None
     s_h = 0
     if internals_strip:
-        default_h = max(96, height // 4) if strip_labels else max(48, height // 5)
-        s_h = _even(strip_height if strip_height else default_h)
+        s_h = _even(strip_height if strip_height else max(48, height // 5))
         strips = [InternalsStrip(r, width, s_h, labelled=strip_labels, slot_labels=slot_labels,
                                  color=pane_colors[i % len(pane_colors)])
                   for i, r in enumerate(results)]

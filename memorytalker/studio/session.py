@@ -88,6 +88,7 @@ class Session(Transport):
         self._reference_key: tuple | None = None      # (features, template) it was decoded from
         self.slot = 0                                 # the selected memory slot
         self.motion_warning: str | None = None        # implausible_motion() of the result
+        self._motion_key: tuple = (None, None)        # (engine, features) it was checked on
         self.last_error: str | None = None
         self.timings: dict[str, float] = {}
         self._busy = 0
@@ -329,9 +330,11 @@ class Session(Transport):
         from memorytalker.model.inference import implausible_motion
 
         msg = implausible_motion(result)
-        if msg is not None and msg != self.motion_warning:
+        key = (self.engine, self.features)
+        same = all(a is b for a, b in zip(key, self._motion_key))
+        if msg is not None and (self.motion_warning is None or not same):
             log.warning("%s", msg)
-        self.motion_warning = msg
+        self.motion_warning, self._motion_key = msg, key
 
     def _update_reference(self, result) -> None:
         """Keep :attr:`reference` (this clip and template, no overrides) in step with ``result``."""

@@ -1,0 +1,143 @@
+"""The layout never collapses: at 1280x800, 1600x1000 and 1920x1080, with every tool open,
+the window keeps its size, every plot keeps a readable data area, nothing is clipped, and
+a screenshot of every panel is written (to $MEMORYTALKER_SCREENSHOTS when set, else the
+test's temporary folder) to be looked at."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.gui
+
+SIZES = [(1280, 800), (1600, 1000), (1920, 1080)]
+
+
+def _tone(path, seconds, f0, seed):
+    import soundfile as sf
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * 16000)) / 16000
+    wav = 0.25 * np.sin(2 * np.pi * f0 * t) * (0.55 + 0.45 * np.sin(2 * np.pi * 3 * t))
+    sf.write(str(path), (wav + 0.01 * rng.standard_normal(t.size)).astype(np.float32), 16000)
+    return path
+
+
+def plots_of(widget):
+    """(name, PlotItem, GraphicsView) of every visible pyqtgraph plot inside ``widget``."""
+    import pyqtgraph as pg
+
+    out = []
+    for view in widget.findChildren(pg.GraphicsView):
+        if not view.isVisible() or view.viewport().visibleRegion().isEmpty():  # hidden, a tab behind
+            continue
+        for item in view.scene().items():
+            if isinstance(item, pg.PlotItem) and not isinstance(item, pg.ColorBarItem) \
+                    and item.isVisible():
+                title = getattr(item, "_mt_title", (item.titleLabel.text,))[0]
+                out.append((title or type(view).__name__, item, view))
+    return out
+
+
+def check_readable(widget, where: str) -> int:
+    """Every plot's data area at least MIN_VIEW_HEIGHT x 60 px, every plot layout inside its
+    view (nothing clipped); returns the number of plots checked."""
+    from app.panels import MIN_VIEW_HEIGHT
+
+    found = plots_of(widget)
+    for name, plot, view in found:
+        vb = plot.getViewBox()
+        assert vb.height() >= MIN_VIEW_HEIGHT, f"{where}: {name!r} data area {vb.height():.0f} px tall"
+        assert vb.width() >= 60, f"{where}: {name!r} data area {vb.width():.0f} px wide"
+        central = view.centralWidget if hasattr(view, "centralWidget") else None
+        if central is not None:
+            g = central.geometry()
+            assert g.width() <= view.viewport().width() + 1 and g.height() <= view.viewport().height() + 1, \
+                f"{where}: {name!r} clipped ({g.width():.0f}x{g.height():.0f} in " \
+                f"{view.viewport().width()}x{view.viewport().height()})"
+    return len(found)
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory):
+    d = os.environ.get("MEMORYTALKER_SCREENSHOTS")
+    path = Path(d) if d else tmp_path_factory.mktemp("screenshots")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+@pytest.mark.parametrize("size", SIZES, ids=[f"{w}x{h}" for w, h in SIZES])
+def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, errors, shots,
+                                                   tmp_path, size):
+    import pyvista as pv
+    from PySide6.QtWidgets import QApplication
+
+    from app.runner import QtRunner
+    from app.window import MainWindow
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.session import Session
+
+    pv.global_theme.multi_samples = 0
+    runner = QtRunner()
+    s = Session(runner, TimerClock())
+    win = MainWindow(s, settings=settings)
+    win.runner = runner
+    qtbot.addWidget(win)
+    win.resize(*size)
+    win.show()
+    qtbot.waitExposed(win)
+    s.open_checkpoint(gui_assets["ckpt"])
+    s.open_audio(gui_assets["clip"])
+    qtbot.waitUntil(lambda: s.result is not None and runner.idle, timeout=60000)
+    w, h = size
+    tag = f"{w}x{h}"
+    try:
+        s.seek(min(20, s.n_frames - 1))
+        win.actions.trigger("tools.inspector")
+        qtbot.waitUntil(lambda: win.inspector.idle and win.inspector.alone is not None, timeout=60000)
+        win.actions.trigger("tools.compare")
+        cw = win.compare_window
+        cw.add_audio(_tone(tmp_path / "B_sentence01.wav", 1.2, 230.0, 2))
+        qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+        win.actions.trigger("tools.speaker_map")
+        sm = win.speaker_map
+        clips = tmp_path / "clips"
+        clips.mkdir()
+        for i, name in enumerate(("A_sentence01", "A_sentence02", "B_sentence01", "B_sentence02")):
+            _tone(clips / f"{name}.wav", 0.6, 120.0 if name[0] == "A" else 260.0, i)
+        with qtbot.waitSignal(sm.finished, timeout=60000):
+            sm.compute(clips)
+        qtbot.wait(300)
+
+        # the window keeps its size: no panel's minimum pushes it past the screen
+        assert (win.width(), win.height()) == size
+        assert win.view.width() >= 320 and win.view.height() >= 240
+        # the tools fit the main window
+        for tool in (cw, sm):
+            assert tool.width() <= w and tool.height() <= h
+        # every dock, each tab raised in turn: readable plots, a screenshot
+        groups = [["waveform"], ["keys"], ["style"], ["retrieved", "log", "inspector"]]
+        assert {d for g in groups for d in g} == set(win.docks)
+        for name in groups[-1]:
+            win.docks[name].raise_()
+            qtbot.wait(150)
+            QApplication.processEvents()
+            win.view.plotter.render()
+            for dock_name, dock in win.docks.items():
+                if not dock.visibleRegion().isEmpty():
+                    assert dock.height() >= 60, (tag, dock_name)
+            n = check_readable(win, f"{tag} main window, {name} tab")
+            assert n >= 8 + (2 if name == "inspector" else 3 if name == "retrieved" else 0)
+            win.grab().save(str(shots / f"main_{tag}_{name}.png"))
+        assert check_readable(cw, f"{tag} compare") >= 3
+        cw.grab().save(str(shots / f"compare_{tag}.png"))
+        assert check_readable(sm, f"{tag} speaker map") == 2
+        sm.grab().save(str(shots / f"speaker_map_{tag}.png"))
+        for png in shots.glob(f"*_{tag}*.png"):
+            assert png.stat().st_size > 10_000
+    finally:
+        win.close()
+        runner.shutdown(5000)
