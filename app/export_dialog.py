@@ -182,6 +182,8 @@ class ExportDialog(QDialog):
                                    if self.side_by_side else
                                    "labelled internals strip under the face (key address, "
                                    "style weights)", self)
+        self.strip_box.setToolTip("a fifth of the pane's height (48 px at least); labels need "
+                                  "72 px, i.e. panes 360 px tall or more")
         rform.addRow("internals", self.strip_box)
         self.labels_box = QCheckBox("name each pane" if self.side_by_side else "name the clip", self)
         self.labels_box.setChecked(self.side_by_side)

@@ -21,8 +21,9 @@ __all__ = ["PANEL_HELP", "help_html", "help_button", "install_help", "DockTitleB
 # V mesh vertices. Plain HTML (Qt's rich-text subset).
 PANEL_HELP: dict[str, tuple[str, str]] = {
     "view": ("3D view", """
-<p>The animated face: the decoder's per-vertex offsets added to the neutral template
-(<i>V</i> vertices, metres; 4,706 for the bundled head), one mesh per frame at 30 fps.</p>
+<p>The animated face: the decoder's per-vertex offsets added to the neutral template, shape
+(<i>T</i> frames &times; <i>V</i> vertices &times; 3) in metres (4,706 vertices for the
+bundled head), one mesh per frame at 30 fps.</p>
 <p><b>Colour by displacement</b> (D): |v &minus; template| per vertex in mm, 0&ndash;5 mm.
 <b>Colour by difference to predicted</b> (F): |v &minus; v<sub>predicted</sub>| in mm, the
 distance between this mesh (with your style overrides) and the model's own prediction for
@@ -35,10 +36,10 @@ frames.</p><p>Space play/pause, Left/Right one frame, Shift+arrows 10, Home/End,
 [ ] loop in/out, E every frame (no frame dropped, silent). Speed other than 1x is silent.
 A/V offset: positive delays the face against the sound.</p>"""),
     "waveform": ("Waveform", """
-<p>The clip's audio as the model hears it: 16 kHz mono (the file's own format is in the
-status bar). <b>Waveform</b>: the min/max envelope, amplitude in full scale (&plusmn;1).
-<b>Mel spectrogram</b> (M): the style encoder's input, log-mel power, 80 mel bands &times;
-100 frames per second, in dB (the colour bar).</p>
+<p>The clip's audio as the model hears it: shape (<i>N</i>,) samples, 16 kHz mono (the
+file's own format is in the status bar). <b>Waveform</b>: the min/max envelope, amplitude in
+full scale (&plusmn;1). <b>Mel spectrogram</b> (M): the style encoder's input, log-mel power,
+shape (<i>F</i> frames at 100 per second &times; 80 mel bands), in dB (the colour bar).</p>
 <p>The red line is the playhead: click or drag to seek. Yellow: the loop range.</p>"""),
     "keys": ("Key addresses", """
 <p><b>Key address</b> <i>K</i> = softmax(&kappa; &middot; content logits): which memory slot
@@ -51,7 +52,7 @@ time and value; click a cell to go to that frame and open that slot in the slot 
 The orange line marks the selected slot.</p>"""),
     "style": ("Style", """
 <p><b>Style weights</b> w<sub>s</sub> = sigmoid(f<sub>s</sub>) &times; scale(f<sub>s</sub>):
-one weight per memory slot (<i>n</i>,), predicted by the style encoder from this clip's mel
+one weight per memory slot, shape (<i>n</i>,), predicted by the style encoder from this clip's mel
 spectrogram. The decoder reads memory row <i>k</i> multiplied by w<sub>s</sub>[k], so a
 larger weight plays that slot's motion more strongly. Grey: predicted; blue: used (after
 your overrides). Click a bar to select that slot and open it in the inspector.</p>
@@ -73,8 +74,8 @@ unit); the colour bars give the range.</p>"""),
     "log": ("Log", """<p>Messages of the studio and the model (warnings also appear in the
 status bar). Run with -v for more detail in the terminal.</p>"""),
     "inspector": ("Slot inspector", """
-<p>What memory slot <i>k</i> means. <b>Activation</b>: its key address <i>K</i>[:, k] over the
-frames (0&ndash;1), shaded where <i>k</i> is the top slot; click to seek.
+<p>What memory slot <i>k</i> means. <b>Activation</b>: its key address <i>K</i>[:, k], shape
+(<i>T</i>,), over the frames (0&ndash;1), shaded where <i>k</i> is the top slot; click to seek.
 <b>Style weight</b>: w<sub>s</sub>[k] predicted (grey) and used (blue) for every loaded clip
 (the comparison panes join in). <b>Phones</b>: the phones under its top frames, from the
 clip's phone timings (a synthetic-corpus clip, or a CLIP.phones.json sidecar of

@@ -137,6 +137,10 @@ class MainWindow(QMainWindow):
             lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
         self.status_label = QLabel("", self)
         self.fps_label = QLabel("", self)
+        self.motion_label = QLabel("", self)      # the implausible-motion warning stays shown
+        self.motion_label.setStyleSheet("color: #b00000; font-weight: bold;")
+        self.motion_label.setVisible(False)
+        self.statusBar().addPermanentWidget(self.motion_label)
         self.statusBar().addPermanentWidget(self.status_label)
         self.statusBar().addPermanentWidget(self.fps_label)
 
@@ -616,6 +620,10 @@ class MainWindow(QMainWindow):
             g.setChecked(ov.generic)
             g.blockSignals(False)
         self.status_label.setText(self.session.status_text())
+        warning = getattr(self.session, "motion_warning", None)
+        self.motion_label.setText(warning.split(";")[0] if warning else "")
+        self.motion_label.setToolTip(warning or "")
+        self.motion_label.setVisible(bool(warning))
 
     def _open_tool(self, module: str) -> Any:
         """Compare / slot inspector / speaker map: ``show_for(window)`` of that app module."""

@@ -1,0 +1,165 @@
+"""Export from the GUI like from the CLI: every format with the current overrides and
+template, the command the dialog shows writes the same files, and the comparison export
+takes the sound of the pane chosen, a labelled strip, and says where it wrote."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.gui
+
+
+def _obj_vertices(path: Path) -> np.ndarray:
+    return np.array([[float(x) for x in ln.split()[1:4]] for ln in path.read_text().splitlines()
+                     if ln.startswith("v ")], dtype=np.float64)
+
+
+def _decode_audio(mp4: Path) -> np.ndarray:
+    from memorytalker.media.export import ffmpeg_exe
+
+    out = subprocess.run([ffmpeg_exe(), "-v", "error", "-i", str(mp4), "-f", "f32le", "-ac", "1",
+                          "-ar", "16000", "pipe:1"], capture_output=True, check=True)
+    return np.frombuffer(out.stdout, dtype="<f4")
+
+
+def _first_frame(mp4: Path, width: int, height: int) -> np.ndarray:
+    from memorytalker.media.export import ffmpeg_exe
+
+    out = subprocess.run([ffmpeg_exe(), "-v", "error", "-i", str(mp4), "-frames:v", "1", "-f",
+                          "rawvideo", "-pix_fmt", "rgb24", "pipe:1"], capture_output=True, check=True)
+    return np.frombuffer(out.stdout, np.uint8).reshape(height, width, 3)
+
+
+@pytest.fixture
+def overridden(window, qtbot, gui_assets, tmp_path):
+    """The window with a style scale, a slot override and another template."""
+    from conftest import wait_idle
+
+    s = window.session
+    tpl = tmp_path / "template.npy"
+    np.save(tpl, (s.engine.template * np.float32(1.02)).astype(np.float32))
+    s.open_template(tpl)
+    wait_idle(qtbot, window)
+    window.style_panel.set_scale_value(0.75)
+    wait_idle(qtbot, window)
+    s.set_slot_weight(2, 0.3)
+    wait_idle(qtbot, window)
+    assert s.result.overrides.style_scale == 0.75 and s.result.overrides.slot_weights == ((2, 0.3),)
+    return window
+
+
+def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tmp_path):
+    from app.export_dialog import ExportDialog
+
+    s = overridden.session
+    dlg = ExportDialog(s, overridden, folder=str(tmp_path / "out"), file_name="take.mp4")
+    (tmp_path / "out").mkdir()
+    qtbot.addWidget(dlg)
+    assert set(dlg.format_boxes) == {"video", "png_dir", "npy", "obj_dir", "ply_dir", "npz"}
+    dlg.set_formats("video", "png_dir", "npy", "obj_dir", "ply_dir", "npz")
+    dlg.width_spin.setValue(96)
+    dlg.height_spin.setValue(80)
+    dlg.start()
+    qtbot.waitUntil(lambda: not dlg.running, timeout=180000)
+    assert dlg.error is None, dlg.error
+    out, n = tmp_path / "out", s.result.n_frames
+    assert [p.name for p in dlg.written] == ["take.mp4", "take_png", "take.npy", "take.npz",
+                                             "take_obj", "take_ply", "take.run.json"]
+    assert len(list((out / "take_png").glob("frame_*.png"))) == n
+    np.testing.assert_array_equal(np.load(out / "take.npy"), s.result.vertices.reshape(n, -1))
+    z = np.load(out / "take.npz")
+    assert float(z["style_scale"]) == 0.75 and z["style_weights"][2] == pytest.approx(0.3)
+    assert len(list((out / "take_obj").glob("*.obj"))) == n == len(list((out / "take_ply").glob("*.ply")))
+    np.testing.assert_allclose(_obj_vertices(out / "take_obj" / "frame_00003.obj"),
+                               s.result.vertices[3], atol=1e-6)
+    doc = json.loads((out / "take.run.json").read_text())
+    assert doc["overrides"]["style_scale"] == 0.75 and doc["overrides"]["slot_weights"] == {"2": 0.3}
+    assert doc["extra"]["template"] == str(s.template_path)
+    assert doc["extra"]["equivalent_command"] == dlg.command_text()
+    assert dlg.message_box.isVisible() and str(out / "take.npy") in dlg.message_box.text()
+    dlg.message_box.close()
+
+
+def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
+    from app.export_dialog import ExportDialog
+    from memorytalker.cli import main as cli
+
+    s = overridden.session
+    gui, cmd_dir = tmp_path / "gui", tmp_path / "cli"
+    gui.mkdir()
+    cmd_dir.mkdir()
+    dlg = ExportDialog(s, overridden, folder=str(gui), file_name="take.mp4")
+    qtbot.addWidget(dlg)
+    dlg.set_formats("npy", "npz", "obj_dir")
+    shown = dlg.command_edit.toPlainText()
+    assert shown == dlg.command_text() and shown.startswith("memorytalker export ")
+    for part in ("--style-scale 0.75", "--slot 2=0.3", f"--template {s.template_path}",
+                 f"--checkpoint {s.engine.checkpoint_path}", f"--npy {gui / 'take.npy'}"):
+        assert part in shown, part
+    dlg.start()
+    qtbot.waitUntil(lambda: not dlg.running, timeout=60000)
+    assert dlg.error is None, dlg.error
+    dlg.message_box.close()
+    # the same command, writing into another folder
+    argv = [a.replace(str(gui), str(cmd_dir)) for a in shlex.split(shown)]
+    assert cli(argv[1:]) == 0
+    np.testing.assert_allclose(np.load(cmd_dir / "take.npy"), np.load(gui / "take.npy"), atol=2e-6)
+    a, b = np.load(gui / "take.npz"), np.load(cmd_dir / "take.npz")
+    for key in ("style_weights", "key_address", "retrieved"):
+        np.testing.assert_allclose(b[key], a[key], atol=2e-5, err_msg=key)
+    np.testing.assert_allclose(_obj_vertices(cmd_dir / "take_obj" / "frame_00005.obj"),
+                               _obj_vertices(gui / "take_obj" / "frame_00005.obj"), atol=2e-6)
+    doc = json.loads((cmd_dir / "take.run.json").read_text())
+    assert doc["overrides"] == json.loads((gui / "take.run.json").read_text())["overrides"]
+
+
+def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_path):
+    import soundfile as sf
+
+    from memorytalker.media.render import PANE_COLORS
+
+    t = np.arange(int(1.2 * 16000)) / 16000
+    other = (0.3 * np.sin(2 * np.pi * 660 * t)).astype(np.float32)
+    sf.write(tmp_path / "B_sentence01.wav", other, 16000)
+    window.settings.setValue("folders/export", str(tmp_path))
+    window.actions.trigger("tools.compare")
+    cw = window.compare_window
+    cw.add_audio(tmp_path / "B_sentence01.wav")
+    qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    dlg = cw.export_dialog()
+    assert Path(dlg.path_edit.text()).parent == tmp_path          # not the audio folder
+    assert [dlg.audio_combo.itemText(i) for i in range(dlg.audio_combo.count())] == [
+        f"pane 1: {cw.panes[0].name}", f"pane 2: {cw.panes[1].name}", "no sound"]
+    assert dlg.command_edit is None and set(dlg.format_boxes) == {"video", "png_dir"}
+    dlg.audio_combo.setCurrentIndex(1)                             # the second pane's sound
+    dlg.strip_box.setChecked(True)
+    dlg.width_spin.setValue(240)
+    dlg.height_spin.setValue(400)                                  # a strip of 80 px: labelled
+    dlg.start()
+    qtbot.waitUntil(lambda: not dlg.running, timeout=180000)
+    assert dlg.error is None, dlg.error
+    mp4 = tmp_path / "comparison.mp4"
+    assert dlg.written == [mp4, tmp_path / "comparison.run.json"]
+    assert str(mp4) in dlg.message_box.text()
+    dlg.message_box.close()
+    sound = _decode_audio(mp4)
+    main = window.session.audio
+    n = min(sound.size, other.size, main.size) - 2000
+    c_other = abs(np.corrcoef(sound[1000:n], other[1000:n])[0, 1])
+    c_main = abs(np.corrcoef(sound[1000:n], main[1000:n])[0, 1])
+    assert c_other > 0.8 > c_main                                  # pane 2's track, not pane 1's
+    strip_h = max(48, 400 // 5)
+    frame = _first_frame(mp4, 2 * 240, 400 + strip_h)
+    for i in range(2):                                             # each strip: its pane colour band
+        band = frame[400 + 1:400 + 3, i * 240 + 20:i * 240 + 220].reshape(-1, 3).mean(axis=0)
+        rgb = np.array([int(PANE_COLORS[i][k:k + 2], 16) for k in (1, 3, 5)])
+        assert np.abs(band - rgb).max() < 40, (i, band, rgb)
+    doc = json.loads((tmp_path / "comparison.run.json").read_text())
+    assert doc["extra"]["sound"] == str(tmp_path / "B_sentence01.wav")
+    assert [p["name"] for p in doc["extra"]["panes"]] == [p.name for p in cw.panes]
