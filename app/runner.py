@@ -61,6 +61,10 @@ class QtRunner:
         self.pending += 1
         self.pool.start(_Job(fn, on_done, on_error, self._bridge, self))
 
+    def post(self, callback: Callable[[], None]) -> None:
+        """Run ``callback`` on the GUI thread (from any thread)."""
+        self._bridge.call.emit(callback)
+
     def _finish(self, callback: Callable[[Any], None], value: Any) -> None:
         self.pending -= 1
         callback(value)

@@ -30,7 +30,8 @@ def cmd_infer(args) -> int:
     engine = options.load_engine()
     result = engine.infer(load_audio(args.audio), options.overrides,
                           template=options.load_template(engine))
-    out = export_internals_npz(result, args.output, vertices=True, slot_labels=engine.slot_labels)
+    out = export_internals_npz(result, args.output, vertices=True, slot_labels=engine.slot_labels,
+                               float16=args.float16)
     t = result.timings
     log.info("%s: %d frames (%.2f s) -> %s  [backbone %.3f s, decode %.3f s]", args.audio,
              result.n_frames, result.duration_s, out, t.get("backbone", 0), t.get("decode", 0))
@@ -52,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("infer", help="animate an audio clip; write vertices and internals (.npz)")
     p.add_argument("audio", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True, help="output .npz")
+    p.add_argument("--float16", action="store_true",
+                   help="store 'offsets' (vertices - template) as float16 instead of float32 "
+                        "'vertices': half the file, error <= ~0.008 mm")
     add_decode_arguments(p)
     p.set_defaults(func=cmd_infer)
 

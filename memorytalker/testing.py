@@ -144,3 +144,27 @@ def uv_sphere(nu: int = 24, nv: int = 16, r: float = 0.1) -> tuple[np.ndarray, n
             c, d = (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu
             faces += [[a, b, c], [b, d, c]]
     return v.reshape(-1, 3).astype(np.float32), np.asarray(faces, dtype=np.int32)
+
+
+class ManualRunner:
+    """A session runner that queues jobs; ``run(i)`` runs the i-th queued one (tests of which
+    result wins when jobs finish out of order)."""
+
+    def __init__(self) -> None:
+        self.jobs: list = []
+
+    def submit(self, fn, on_done, on_error, label=""):
+        self.jobs.append((fn, on_done, on_error, label))
+
+    def post(self, callback):
+        callback()
+
+    def run(self, index: int = 0) -> None:
+        from memorytalker.studio.jobs import SyncRunner
+
+        fn, on_done, on_error, _ = self.jobs.pop(index)
+        SyncRunner().submit(fn, on_done, on_error)
+
+    def run_all(self) -> None:
+        while self.jobs:
+            self.run()

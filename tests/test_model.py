@@ -95,13 +95,46 @@ def test_long_clips_decode_in_windows_that_match_one_pass_inside():
     content = model.content(torch.randn(1, 400, 6))
     with torch.no_grad():
         windowed = model.decode(content, None).offsets
-        whole = model._decode_span(model.ppe(model.fuse(torch.cat(
-            [content.text_features, model.decode(content, None).retrieved], -1))), content.text_features)
+        inputs = model.decoder_inputs(content, None)
+        whole = model.decoder(inputs.fused, inputs.text, alignment_mask(400, 400, 1))
     whole = whole.reshape(windowed.shape)
     assert windowed.shape == (1, 400, 5, 3) and torch.isfinite(windowed).all()
     # same scale and strongly correlated with the full-attention pass
     corr = torch.corrcoef(torch.stack([windowed.flatten(), whole.flatten()]))[0, 1]
     assert corr > 0.9
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_a_part_of_a_long_clip_decodes_bit_for_bit_like_the_whole(k):
+    """decoder_states of any frame range (any windows, cached or not) equals that range of the
+    whole clip's states exactly; blending the states before the per-frame head is the old
+    blend of the head outputs up to float32 round-off."""
+    from memorytalker.model.decoder import window_plan, window_weights
+
+    cfg = _tiny_cfg(max_frames=90, period=30, frames_per_content=k)
+    model = MemoryTalker(cfg).eval()
+    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
+    content = model.content(torch.randn(1, 400 * k, 6))
+    with torch.no_grad():
+        inputs = model.decoder_inputs(content, None)
+        whole = model.decoder_states(inputs)
+        cache: dict = {}
+        for a, b in ((0, 1), (59, 61), (60, 150), (133, 134), (300, 400), (0, 400), (399, 400)):
+            part = model.decoder_states(inputs, frames=(a, b), cache=cache)
+            assert torch.equal(part, whole[:, a:b]), (a, b)
+        assert torch.equal(model.decoder_states(inputs, frames=(200, 260)), whole[:, 200:260])
+        plan, overlap = window_plan(400, 90, 30)
+        assert len(cache) == len(plan) and plan[-1][1] == 400
+        # the previous rule: cross-fade the head outputs of the windows
+        old = torch.zeros(1, 400, 15)
+        norm = torch.zeros(400)
+        for i, (s, e) in enumerate(plan):
+            w = window_weights(plan, i, overlap, 400)
+            old[:, s:e] += model.decoder.head(cache[i]) * w[None, :, None]
+            norm[s:e] += w
+        old = old / norm[None, :, None]
+        new = model.decode(content, None).offsets.reshape(1, 400, 15)
+    assert torch.allclose(new, old, rtol=1e-5, atol=1e-6)
 
 
 def test_two_content_frames_per_mesh_frame_decode_at_mesh_rate():

@@ -9,6 +9,7 @@ from memorytalker.media.audio import n_frames_for
 from memorytalker.studio.clock import Clock, TimerClock
 from memorytalker.studio.jobs import SyncRunner, ThreadRunner
 from memorytalker.studio.session import EVENTS, Session
+from memorytalker.testing import ManualRunner
 
 SR = 16000
 
@@ -28,24 +29,6 @@ class FakeTime:
 
     def __call__(self) -> float:
         return self.t
-
-
-class ManualRunner:
-    """Queues jobs; ``run_next()`` runs the oldest one (to test stale-result handling)."""
-
-    def __init__(self) -> None:
-        self.jobs = []
-
-    def submit(self, fn, on_done, on_error, label=""):
-        self.jobs.append((fn, on_done, on_error, label))
-
-    def run(self, index=0):
-        fn, on_done, on_error, _ = self.jobs.pop(index)
-        SyncRunner().submit(fn, on_done, on_error)
-
-    def run_all(self):
-        while self.jobs:
-            self.run()
 
 
 @pytest.fixture(scope="module")

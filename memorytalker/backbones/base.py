@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 import numpy as np
 
@@ -47,7 +47,8 @@ def as_waveform(wav: Any) -> np.ndarray:
     return arr
 
 
-def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
+def to_frames(hidden: "torch.Tensor", n_frames: int, *, t_in: int | None = None,
+              limit: int | None = None) -> "torch.Tensor":
     """Resample hidden states in time by linear interpolation (differentiable).
 
     ``hidden`` (T50, d) or (B, T50, d) -> (n_frames, d) or (B, n_frames, d). The first and
@@ -55,6 +56,10 @@ def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
     semantics: output frame j sits at input position ``j * (T50 - 1) / (n_frames - 1)``);
     with ``n_frames == 1`` the output is the first input frame; with ``T50 == 1`` the single
     frame is repeated.
+
+    A clip still being encoded: ``hidden`` holds the first rows of ``t_in`` (the whole clip's
+    T50) and ``limit`` output frames are wanted (:func:`frames_ready` says how many it allows);
+    they are the same numbers as frames ``0..limit-1`` of the whole clip's resampling.
     """
     import torch
 
@@ -63,22 +68,40 @@ def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
     if hidden.ndim not in (2, 3):
         raise ValueError(f"hidden must be (T, d) or (B, T, d), got shape {tuple(hidden.shape)}")
     t_axis = hidden.ndim - 2
-    t_in = hidden.shape[t_axis]
+    t_in = hidden.shape[t_axis] if t_in is None else int(t_in)
     if t_in < 1:
         raise ValueError("hidden has no frames")
     if t_in == n_frames:
-        return hidden
+        return hidden if limit is None else hidden.narrow(t_axis, 0, int(limit))
     dtype = hidden.dtype if hidden.is_floating_point() else torch.float32
-    if n_frames == 1 or t_in == 1:
-        pos = torch.zeros(n_frames, dtype=torch.float64, device=hidden.device)
-    else:
-        pos = torch.arange(n_frames, dtype=torch.float64, device=hidden.device) * ((t_in - 1) / (n_frames - 1))
+    pos = _positions(n_frames, t_in, hidden.device)
+    if limit is not None:
+        pos = pos[:int(limit)]
     i0 = pos.floor().long().clamp_(0, t_in - 1)
     i1 = (i0 + 1).clamp_(max=t_in - 1)
     w = (pos - i0.to(torch.float64)).to(dtype).unsqueeze(-1)  # (n, 1)
     a = hidden.index_select(t_axis, i0)
     b = hidden.index_select(t_axis, i1)
     return a + (b - a) * w
+
+
+def _positions(n_frames: int, t_in: int, device=None) -> "torch.Tensor":
+    """Input position (float64) of each of ``n_frames`` output frames of :func:`to_frames`."""
+    import torch
+
+    if n_frames == 1 or t_in == 1:
+        return torch.zeros(n_frames, dtype=torch.float64, device=device)
+    return torch.arange(n_frames, dtype=torch.float64, device=device) * ((t_in - 1) / (n_frames - 1))
+
+
+def frames_ready(ready: int, t_in: int, n_frames: int) -> int:
+    """How many leading output frames of :func:`to_frames` (``t_in`` -> ``n_frames``) read only
+    the first ``ready`` input rows."""
+    if ready >= t_in:
+        return int(n_frames)
+    pos = _positions(int(n_frames), int(t_in))
+    needed = (pos.floor().long() + 1).clamp_(max=t_in - 1)
+    return int((needed < ready).sum())
 
 
 def chunk_plan(total: int, max_len: int, overlap: int) -> list[tuple[int, int]]:
@@ -135,13 +158,31 @@ def run_chunked(
     ``encode(start, end)`` must return the (end - start, d) hidden states of output frames
     ``start..end-1`` computed from that window's input alone. Returns (total, d).
     """
+    out = None
+    for _, out in run_chunked_progressive(total, max_len, overlap, encode):
+        pass
+    return out
+
+
+def run_chunked_progressive(
+    total: int,
+    max_len: int,
+    overlap: int,
+    encode: Callable[[int, int], "torch.Tensor"],
+) -> Iterator[tuple[int, "torch.Tensor"]]:
+    """:func:`run_chunked` one window at a time: yields ``(ready, hidden)`` after each window,
+    ``hidden`` (ready, d) the first ``ready`` frames, final (no later window reaches them);
+    the last yield is ``(total, run_chunked(...))``. ``encode`` runs between the yields."""
     import torch
 
     plan = chunk_plan(total, max_len, overlap)
     if len(plan) == 1:
-        return encode(0, total)
+        yield total, encode(0, total)
+        return
     out: torch.Tensor | None = None
+    final: torch.Tensor | None = None
     norm = torch.zeros(total, 1, dtype=torch.float64)
+    ready = 0
     for i, (s, e) in enumerate(plan):
         h = encode(s, e)
         if h.shape[0] != e - s:
@@ -149,10 +190,13 @@ def run_chunked(
         w = torch.from_numpy(crossfade_weights(plan, i)).unsqueeze(1)
         if out is None:
             out = torch.zeros(total, h.shape[1], dtype=h.dtype, device=h.device)
+            final = torch.empty_like(out)
         out[s:e] += h * w.to(h.dtype).to(h.device)
         norm[s:e] += w
-    assert out is not None
-    return out / norm.to(out.dtype).to(out.device)
+        upto = plan[i + 1][0] if i + 1 < len(plan) else total
+        final[ready:upto] = out[ready:upto] / norm[ready:upto].to(out.dtype).to(out.device)
+        ready = upto
+        yield ready, final[:ready]
 
 
 class ContentBackbone(ABC):
@@ -189,6 +233,14 @@ class ContentBackbone(ABC):
             return self._hidden_states(arr)
         with torch.inference_mode():
             return self._hidden_states(arr)
+
+    def hidden_states_progressive(self, wav: np.ndarray) -> Iterator[tuple[int, int, "torch.Tensor"]]:
+        """:meth:`hidden_states` in steps, for a long clip's first frames early: yields
+        ``(ready, total, hidden)`` with ``hidden`` (ready, d) the first rows of the whole
+        clip's (total, d) hidden states, final; the last yield is the whole of
+        :meth:`hidden_states`. Default: one step (a backbone that cannot do better)."""
+        h = self.hidden_states(wav)
+        yield int(h.shape[0]), int(h.shape[0]), h
 
     def num_frames(self, num_samples: int) -> int:
         """T50 for a waveform of ``num_samples`` samples."""

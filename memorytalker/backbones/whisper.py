@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from memorytalker.backbones.base import ContentBackbone, run_chunked
+from memorytalker.backbones.base import ContentBackbone, as_waveform, run_chunked, run_chunked_progressive
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.files import sha256_file
 from memorytalker.backbones.ct2_reader import CT2Model, read_ct2_model
@@ -315,6 +315,12 @@ class WhisperTinyBackbone(ContentBackbone):
         return self.module(mel, self.layer)[:, :t_out]
 
     def _hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+        total, encode = self._windows(wav)
+        return run_chunked(total, self.chunk_frames, self.overlap_frames, encode)
+
+    def _windows(self, wav: np.ndarray):
+        """(T50, encode(start, end)) of a clip: the whole clip's log-mel (one clamp) is made
+        here, windows are encoded by ``encode``."""
         torch = self._torch
         if wav.shape[0] < 2 * HOP:
             wav = np.pad(wav, (0, 2 * HOP - wav.shape[0]))
@@ -325,7 +331,24 @@ class WhisperTinyBackbone(ContentBackbone):
         def encode(s: int, e: int) -> torch.Tensor:
             return self._encode_mel(mel[None, :, 2 * s : 2 * e], clip_max)[0]
 
-        return run_chunked(total, self.chunk_frames, self.overlap_frames, encode)
+        return total, encode
+
+    def hidden_states_progressive(self, wav: np.ndarray):
+        """Window by window (30 s each): the first ~25 s are final after one window."""
+        torch = self._torch
+        if self.finetune:
+            yield from super().hidden_states_progressive(wav)
+            return
+        with torch.inference_mode():
+            total, encode = self._windows(as_waveform(wav))
+
+        def encode_frozen(s: int, e: int) -> torch.Tensor:
+            with torch.inference_mode():
+                return encode(s, e)
+
+        for ready, hidden in run_chunked_progressive(total, self.chunk_frames, self.overlap_frames,
+                                                     encode_frozen):
+            yield ready, total, hidden
 
     def forward_train(self, wav_batch: "torch.Tensor") -> "torch.Tensor":
         """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).

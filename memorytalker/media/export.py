@@ -29,6 +29,7 @@ import subprocess
 import tempfile
 import time
 import uuid
+import zipfile
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -36,6 +37,7 @@ import numpy as np
 
 from memorytalker.errors import ExportError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
 from memorytalker.utils.files import sha256_file
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
@@ -330,7 +332,7 @@ def _even_down(x: int, what: str) -> int:
 
 
 def _frame_count(results: Sequence[Any]) -> int:
-    return timeline.common_length(np.shape(r.vertices)[0] for r in results)
+    return timeline.common_length(vertex_frames(r).shape[0] for r in results)
 
 
 def _common_fps(results: Sequence[Any]) -> float:
@@ -534,16 +536,34 @@ def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.
 # --------------------------------------------------------------------------------------------
 
 
+def _write_npy_blocks(fh, shape: tuple[int, ...], dtype: Any, blocks: Iterator[np.ndarray]) -> None:
+    """Write one ``.npy`` of ``shape``/``dtype`` to the open binary ``fh`` from C-ordered
+    ``blocks`` along the first axis (a long clip never exists as one array)."""
+    dtype = np.dtype(dtype)
+    header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
+              "shape": tuple(int(x) for x in shape)}
+    np.lib.format.write_array_header_1_0(fh, header)
+    rows = 0
+    for block in blocks:
+        block = np.ascontiguousarray(block, dtype=dtype)
+        rows += block.shape[0]
+        fh.write(block.tobytes())
+    if rows != shape[0]:
+        raise ExportError(f"wrote {rows} of {shape[0]} frames")
+
+
 def export_vertices_npy(result: Any, path: str | os.PathLike) -> Path:
-    """Write the vertices as FaceFormer's ``(T, 3V)`` float32 ``.npy`` (x, y, z per vertex)."""
-    verts = np.asarray(result.vertices, dtype=np.float32)
-    if verts.ndim != 3 or verts.shape[2] != 3:
+    """Write the vertices as FaceFormer's ``(T, 3V)`` float32 ``.npy`` (x, y, z per vertex),
+    chunk by chunk."""
+    verts = vertex_frames(result)
+    if len(verts.shape) != 3 or verts.shape[2] != 3:
         raise ExportError(f"vertices must be (T, V, 3), got {verts.shape}")
-    flat = np.ascontiguousarray(verts.reshape(verts.shape[0], -1))
+    t, v = int(verts.shape[0]), int(verts.shape[1])
     dest = Path(path)
     with _atomic_file(dest) as tmp:
         with open(tmp, "wb") as fh:
-            np.save(fh, flat, allow_pickle=False)
+            _write_npy_blocks(fh, (t, 3 * v), np.float32,
+                              (b.reshape(b.shape[0], -1) for b in iter_vertex_chunks(result)))
     return dest
 
 
@@ -605,8 +625,8 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
     if triangles is None:
         raise ExportError("mesh export needs the triangles of the face mesh")
     tri = render.check_topology([result], triangles)
-    verts = np.asarray(result.vertices, dtype=np.float32)
-    n = verts.shape[0]
+    verts = vertex_frames(result)
+    n = int(verts.shape[0])
     progress = progress or NullProgress()
     dest = _check_destination(out_dir, is_dir=True)
     suffix = "." + fmt
@@ -646,7 +666,7 @@ def _overrides_dict(overrides: Any) -> Any:
 
 
 def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool = False,
-                         slot_labels: Sequence[str] | None = None) -> Path:
+                         slot_labels: Sequence[str] | None = None, float16: bool = False) -> Path:
     """Write the model internals of one clip to an ``.npz`` (no pickles): the one npz layout
     of ``memorytalker infer`` and ``memorytalker export --npz``.
 
@@ -654,11 +674,14 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     predicted_style_weights (n,), stylised_memory (n,c), generic_memory (n,c), retrieved
     (T,c), generic_retrieved (T,c), value_address (T,n) if present; scalars style_scale,
     predicted_style_scale, fps, n_frames; ``overrides`` as a JSON string. With ``vertices``
-    also vertices (T,V,3) and template (V,3) in metres; with ``slot_labels`` slot_labels (n,) str.
+    also vertices (T,V,3) float32 and template (V,3) in metres, written chunk by chunk; with
+    ``float16`` instead of vertices ``offsets`` (T,V,3) float16 = vertices - template (half
+    the size; error <= half a float16 step, ~0.008 mm for offsets under 32 mm); with
+    ``slot_labels`` slot_labels (n,) str.
     """
     data: dict[str, np.ndarray] = {}
+    frames = vertex_frames(result) if vertices else None
     if vertices:
-        data["vertices"] = np.asarray(result.vertices, dtype=np.float32)
         data["template"] = np.asarray(result.template, dtype=np.float32)
     if slot_labels is not None:
         data["slot_labels"] = np.array([str(s) for s in slot_labels])
@@ -673,12 +696,21 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     data["style_scale"] = np.float32(result.style_scale)
     data["predicted_style_scale"] = np.float32(result.predicted_style_scale)
     data["fps"] = np.float32(result.fps)
-    data["n_frames"] = np.int64(np.asarray(result.vertices).shape[0])
+    data["n_frames"] = np.int64(vertex_frames(result).shape[0])
     data["overrides"] = np.array(json.dumps(_overrides_dict(getattr(result, "overrides", None))))
     dest = Path(path)
     with _atomic_file(dest) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **data)
+        # np.savez_compressed's layout (one deflated .npy per key), with the (T, V, 3) array
+        # streamed chunk by chunk into its member
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+            for key, val in data.items():
+                with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(val), allow_pickle=False)
+            if frames is not None:
+                name, dtype = ("offsets", np.float16) if float16 else ("vertices", np.float32)
+                blocks = iter_vertex_chunks(result, offsets=float16)
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                    _write_npy_blocks(fh, tuple(frames.shape), dtype, blocks)
     return dest
 
 
@@ -897,7 +929,7 @@ def run_export(args: argparse.Namespace,
         log.info("inferring %s", a)
         results.append(engine.infer(w, overrides, template=template))
     first = results[0]
-    n_v = int(np.asarray(first.vertices).shape[1])
+    n_v = int(vertex_frames(first).shape[1])
     triangles = _engine_triangles(engine, n_v)
     labels = [_clip_label(a, overrides) for a in audios] if args.labels else None
     render_opts: dict[str, Any] = dict(scalars=bool(args.displacement),

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from memorytalker.errors import ExportError
+from memorytalker.model.vertex_track import vertex_frames
 from memorytalker.utils import timeline
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -191,8 +192,8 @@ def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.n
         raise ExportError(f"triangles must be integers, got {tri.dtype}")
     n_v = None
     for i, r in enumerate(results):
-        verts = np.asarray(r.vertices)
-        if verts.ndim != 3 or verts.shape[2] != 3 or verts.shape[0] == 0:
+        verts = vertex_frames(r)
+        if len(verts.shape) != 3 or verts.shape[2] != 3 or verts.shape[0] == 0:
             raise ExportError(f"clip {i + 1}: vertices must be (T, V, 3) with T >= 1, got "
                               f"{verts.shape}")
         if n_v is None:
@@ -678,13 +679,13 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
         raise ExportError(f"frame size {width}x{height} too small (16x16 at least)")
     _preset(camera)  # validate before opening a window
     k = len(results)
-    n_frames = timeline.common_length(np.shape(r.vertices)[0] for r in results)
+    verts = [vertex_frames(r) for r in results]      # frame by frame: never the whole clip
+    n_frames = timeline.common_length(v.shape[0] for v in verts)
     strips: list[InternalsStrip] | None = None
     s_h = 0
     if internals_strip:
         s_h = _even(strip_height if strip_height else max(48, height // 5))
         strips = [InternalsStrip(r, width, s_h) for r in results]
-    verts = [np.asarray(r.vertices, dtype=np.float32) for r in results]
     t_acc = timings if timings is not None else {}
     t_acc.setdefault("render", 0.0)
     t_acc.setdefault("strip", 0.0)
@@ -700,7 +701,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
         scenes = []
         for i, r in enumerate(results):
             template = getattr(r, "template", None)  # camera + displacement origin
-            if template is None or np.shape(template) != verts[i].shape[1:]:
+            if template is None or np.shape(template) != tuple(verts[i].shape[1:]):
                 template = verts[i][0]
             scenes.append(FaceScene(plotter, template, tri, subplot=(0, i), shading=shading,
                                     wireframe=wireframe, scalars=scalars, clim=clim,
@@ -717,7 +718,8 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                 progress.check()
             t0 = time.perf_counter()
             for i, sc in enumerate(scenes):
-                sc.set_vertices(verts[i][timeline.held_frame(t, verts[i].shape[0])])
+                sc.set_vertices(np.asarray(verts[i][timeline.held_frame(t, verts[i].shape[0])],
+                                           dtype=np.float32))
             img = grab()
             out = np.empty((img.shape[0] + s_h, img.shape[1], 3), dtype=np.uint8)
             out[:img.shape[0]] = img

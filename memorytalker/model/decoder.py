@@ -1,4 +1,5 @@
-"""Periodic positional encoding, the alignment mask and the one-pass transformer decoder."""
+"""Periodic positional encoding, the alignment mask, the one-pass transformer decoder and the
+window plan of long clips (:func:`window_plan`, :func:`window_weights`)."""
 
 from __future__ import annotations
 
@@ -60,8 +61,49 @@ def _alignment_mask(n_frames: int, n_content: int, frames_per_content: int, devi
     return ~allowed
 
 
+def window_plan(n_frames: int, window: int, period: int) -> tuple[list[tuple[int, int]], int]:
+    """Decoder windows ``[(start, end), ...]`` of a clip of ``n_frames`` and their overlap.
+
+    One window when ``n_frames <= window``. Longer clips: windows of ``window`` frames whose
+    starts are multiples of the PPE ``period`` (every window sees the same positional code),
+    ``step`` apart, overlapping by ``overlap = max(period, window // 5 rounded down to the
+    period)`` frames; the last one ends at the clip's end. A frame lies in at most two windows.
+    """
+    t = int(n_frames)
+    if t <= window:
+        return [(0, t)], 0
+    overlap = max(period, (window // 5) // period * period)
+    step = max(period, (window - overlap) // period * period)
+    plan, start = [], 0
+    while True:
+        end = min(start + window, t)
+        plan.append((start, end))
+        if end == t:
+            return plan, overlap
+        start += step
+
+
+def window_weights(plan: list[tuple[int, int]], index: int, overlap: int, n_frames: int,
+                   device: torch.device | None = None) -> torch.Tensor:
+    """Cross-fade weights (end - start,) of window ``index`` of ``plan``: linear ramps over
+    ``overlap`` frames at the ends it shares with a neighbour, 1 elsewhere. The decoder
+    divides by the summed weights of the windows covering a frame."""
+    start, end = plan[index]
+    w = torch.ones(end - start, device=device)
+    ramp = min(overlap, end - start)
+    if start > 0:
+        w[:ramp] = torch.linspace(0.0, 1.0, ramp + 2, device=device)[1:-1]
+    if end < n_frames:
+        w[-ramp:] = torch.minimum(w[-ramp:], torch.linspace(1.0, 0.0, ramp + 2, device=device)[1:-1])
+    return w
+
+
 class MotionDecoder(nn.Module):
-    """Transformer decoder (no causal mask, one pass) + zero-initialised vertex head."""
+    """Transformer decoder (no causal mask, one pass) + zero-initialised vertex head.
+
+    ``states`` (B, T, c) -> ``head`` -> (B, T, 3V): the head is per frame, so a long clip's
+    windows are cross-faded on the c-dim states and the head runs only for the frames wanted.
+    """
 
     def __init__(self, channels: int, heads: int, ffn: int, layers: int, dropout: float,
                  n_vertices: int) -> None:
@@ -75,7 +117,11 @@ class MotionDecoder(nn.Module):
     def forward(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
                 padding_mask: torch.Tensor | None = None) -> torch.Tensor:
         """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V)."""
+        return self.head(self.states(tgt, memory, memory_mask, padding_mask))
+
+    def states(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
+               padding_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """The transformer part: (B, T, c) decoder states before the vertex head."""
         # No memory padding mask: the alignment mask already keeps every frame on its own
         # content frame, and a fully blocked row would turn into NaN.
-        y = self.decoder(tgt, memory, memory_mask=memory_mask, tgt_key_padding_mask=padding_mask)
-        return self.head(y)
+        return self.decoder(tgt, memory, memory_mask=memory_mask, tgt_key_padding_mask=padding_mask)

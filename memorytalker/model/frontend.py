@@ -16,7 +16,7 @@ cache, so that training and inference always see the same inputs:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -28,6 +28,8 @@ class ClipInputs:
     hidden: Any        # (T*k, d) torch float32: content features at k x the mesh fps
     mel: Any           # (F, 80) torch float32 dB at 100 Hz: the style encoder's input
     n_frames: int      # T mesh frames
+    total_frames: int | None = None   # the whole clip's T, when these are its first frames
+    mel_complete: bool = True         # False: ``mel`` is that of the first frames' audio
 
 
 def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None) -> ClipInputs:
@@ -65,3 +67,43 @@ def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None) -> 
     with torch.inference_mode():
         hidden = to_frames(backbone.hidden_states(wav), n_frames * k)
     return ClipInputs(hidden, torch.from_numpy(log_mel(wav)), int(n_frames))
+
+
+def clip_inputs_progressive(cfg, backbone, wav: np.ndarray, n_frames: int | None = None,
+                            ) -> Iterator[ClipInputs]:
+    """:func:`clip_inputs` in steps, so that a long clip's first frames are there early.
+
+    Yields the inputs of the first frames of the clip (``total_frames`` = the whole clip's T,
+    ``hidden`` exactly the first rows of the whole clip's), growing one backbone window at a
+    time; the first step's ``mel`` is that of the audio so far (``mel_complete`` False, a
+    preview of the style), later ones the whole clip's. The last yield is :func:`clip_inputs`
+    itself. The release variant (and a backbone that encodes in one step) yields only that.
+    """
+    import torch
+
+    if cfg.variant == "release" or n_frames is not None:
+        yield clip_inputs(cfg, backbone, wav, n_frames)
+        return
+    from memorytalker.backbones.base import frames_ready, to_frames
+    from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for
+
+    k = cfg.frames_per_content
+    n = n_frames_for(wav.size, cfg.fps)
+    mel = None
+    for ready, total, hidden in backbone.hidden_states_progressive(wav):
+        if ready >= total:
+            with torch.inference_mode():
+                full = to_frames(hidden, n * k)
+            yield ClipInputs(full, torch.from_numpy(log_mel(wav)) if mel is None else mel, int(n))
+            return
+        m = frames_ready(ready, total, n * k) // k
+        if m < 1:
+            continue
+        with torch.inference_mode():
+            part = to_frames(hidden, n * k, t_in=total, limit=m * k)
+        if mel is None:
+            samples = min(wav.size, int(round(m / cfg.fps * SAMPLE_RATE)))
+            yield ClipInputs(part, torch.from_numpy(log_mel(wav[:samples])), m, n, mel_complete=False)
+            mel = torch.from_numpy(log_mel(wav))
+        else:
+            yield ClipInputs(part, mel, m, n)

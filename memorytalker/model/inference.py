@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
@@ -48,7 +48,11 @@ class Overrides:
 
 @dataclass(frozen=True)
 class ClipFeatures:
-    """The expensive, override-independent part of one clip (torch tensors, batch 1)."""
+    """The expensive, override-independent part of one clip (torch tensors, batch 1).
+
+    From :meth:`Engine.encode_progressive` also the first frames of a clip still being
+    encoded: ``n_frames`` < ``total_frames``; ``style_preview`` True while the style comes
+    from the audio so far rather than the whole clip."""
 
     hidden: Any            # (T, d) backbone features at fps
     mel: Any               # (F, 80) log-mel
@@ -57,6 +61,13 @@ class ClipFeatures:
     n_frames: int
     duration_s: float
     timings: Mapping[str, float] = field(default_factory=dict)
+    total_frames: int | None = None     # the whole clip's frames (None: these are all of them)
+    style_preview: bool = False
+
+    @property
+    def complete(self) -> bool:
+        """True when these are the features of the whole clip."""
+        return self.total_frames is None or self.total_frames == self.n_frames
 
 
 def _ro(a, copy: bool = False) -> np.ndarray:
@@ -70,9 +81,13 @@ def _ro(a, copy: bool = False) -> np.ndarray:
 
 @dataclass(frozen=True)
 class InferenceResult:
-    """One clip's animation and internals; arrays are read-only numpy float32."""
+    """One clip's animation and internals; arrays are read-only numpy float32.
 
-    vertices: np.ndarray               # (T, V, 3) metres
+    ``vertices`` is a :class:`~memorytalker.model.vertex_track.VertexTrack`: index it by frame
+    (``vertices[t]`` (V, 3), ``vertices[a:b]``), stream it (``vertices.iter_chunks()``), or
+    ``np.asarray`` it when the whole (T, V, 3) array is really needed (T * V * 12 bytes)."""
+
+    vertices: Any                      # (T, V, 3) float32 metres: a VertexTrack (array-like)
     template: np.ndarray               # (V, 3)
     fps: float
     content_logits: np.ndarray         # (T, n)
@@ -100,8 +115,8 @@ class InferenceResult:
 
     @property
     def offsets(self) -> np.ndarray:
-        """(T, V, 3) displacement from the template."""
-        return self.vertices - self.template[None]
+        """(T, V, 3) displacement from the template (the whole array)."""
+        return np.asarray(self.vertices) - self.template[None]
 
 
 class Engine:
@@ -218,9 +233,11 @@ class Engine:
         return self.features_from(inputs.hidden, inputs.mel, wav.size / SAMPLE_RATE,
                                   {"backbone": time.perf_counter() - t0})
 
-    def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None
-                      ) -> ClipFeatures:
-        """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80)."""
+    def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None,
+                      *, style=None, total_frames: int | None = None,
+                      style_preview: bool = False) -> ClipFeatures:
+        """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80); ``style``
+        (a StyleOutput of this mel) skips the style encoder."""
         import torch
 
         timings = dict(timings or {})
@@ -228,21 +245,59 @@ class Engine:
             t1 = time.perf_counter()
             content = self.model.content(hidden.float().unsqueeze(0))
             t2 = time.perf_counter()
-            style = self.model.style(mel.float().unsqueeze(0))
+            if style is None:
+                style = self.model.style(mel.float().unsqueeze(0))
             t3 = time.perf_counter()
         timings.update({"content": t2 - t1, "style": t3 - t2})
         n_frames = hidden.shape[0] // self.config.frames_per_content
-        return ClipFeatures(hidden, mel, content, style, n_frames, duration_s, MappingProxyType(timings))
+        return ClipFeatures(hidden, mel, content, style, n_frames, duration_s, MappingProxyType(timings),
+                            total_frames, style_preview)
+
+    def encode_progressive(self, wav: np.ndarray, sr: int = SAMPLE_RATE, *,
+                           n_frames: int | None = None) -> Iterator[ClipFeatures]:
+        """:meth:`encode` in steps: first the ClipFeatures of the clip's first ~25 s (one
+        backbone window; the style from those seconds, ``style_preview``), then of ever more
+        frames with the whole clip's style, last exactly ``encode(wav)``'s. Every step's
+        content features are those of the whole clip's first frames. Variants or backbones
+        that cannot split the work yield only the last one."""
+        from memorytalker.model.frontend import clip_inputs_progressive
+
+        wav = validate_waveform(wav, sr)
+        duration = wav.size / SAMPLE_RATE
+        t0 = time.perf_counter()
+        style = None
+        for inputs in clip_inputs_progressive(self.config, self.backbone, wav, n_frames):
+            timings = {"backbone": time.perf_counter() - t0}
+            if inputs.total_frames is None:
+                yield self.features_from(inputs.hidden, inputs.mel, duration, timings, style=style)
+                return
+            preview = not inputs.mel_complete
+            feats = self.features_from(inputs.hidden, inputs.mel, inputs.n_frames / self.config.fps,
+                                       timings, style=None if preview else style,
+                                       total_frames=inputs.total_frames, style_preview=preview)
+            if not preview:
+                style = feats.style
+            yield feats
 
     def decode(self, clip: ClipFeatures, overrides: Overrides = Overrides(), *,
                template: np.ndarray | None = None,
-               gt_vertices: np.ndarray | None = None) -> InferenceResult:
+               gt_vertices: np.ndarray | None = None, at_frame: int | None = 0,
+               storage: str = "float32") -> InferenceResult:
         """Stylise + decode on cached features; every field comes from this one pass.
 
         ``template`` (V, 3) replaces the engine's neutral face for this call (e.g. a dataset
         speaker's template); ``gt_vertices`` (T, V, 3) adds the value address.
+
+        The per-frame parts (style weights, recall, key address, retrieved features) are
+        computed here; the vertices are a :class:`~memorytalker.model.vertex_track.VertexTrack`
+        whose chunks run the transformer windows and the vertex head when first read. The
+        chunk of ``at_frame`` (None: none) is computed now, in this thread, so that a worker
+        hands over a result whose playhead frame is ready. ``storage`` "float16" keeps cached
+        chunks as float16 offsets (half the memory, see ``vertex_track``).
         """
         import torch
+
+        from memorytalker.model.vertex_track import VertexTrack
 
         model = self.model
         t0 = time.perf_counter()
@@ -252,28 +307,39 @@ class Engine:
             weights, scale = self.style_weights(clip, overrides)
             memory = model.memory.memory
             stylised = memory * weights[:, None]
-            out = model.decode(clip.content, None if overrides.generic else weights.unsqueeze(0))
+            inputs = model.decoder_inputs(clip.content, None if overrides.generic else weights.unsqueeze(0))
             frames = model.mesh_rate(clip.content)
             key = frames.key_address[0]
             generic_retrieved = key @ memory
             neutral = self.template if template is None else self.check_template(template)
-            template = torch.from_numpy(neutral)
-            vertices = template[None] + out.offsets[0]
             value = None
             if gt_vertices is not None:
+                tpl = torch.tensor(neutral)
                 gt = torch.as_tensor(np.asarray(gt_vertices, dtype=np.float32))
                 t = min(gt.shape[0], clip.n_frames)
-                motion = model.encode_motion((gt[:t] - template[None]).unsqueeze(0))
+                motion = model.encode_motion((gt[:t] - tpl[None]).unsqueeze(0))
                 value = model.memory.value_address(motion)[0].numpy()
+        states: dict = {}
+
+        def offsets(a: int, b: int) -> np.ndarray:
+            with torch.inference_mode():
+                y = model.decoder.head(model.decoder_states(inputs, frames=(a, b), cache=states))
+            return y[0].reshape(b - a, -1, 3).numpy()
+
+        n_frames = int(key.shape[0])
+        vertices = VertexTrack(neutral, n_frames, offsets, fps=float(self.config.fps), storage=storage)
+        if at_frame is not None:
+            vertices.prefetch(at_frame, ahead=0)
         timings = dict(clip.timings)
         timings["decode"] = time.perf_counter() - t0
         return InferenceResult(
-            vertices=_ro(vertices), template=_ro(neutral, copy=True), fps=float(self.config.fps),
+            vertices=vertices, template=vertices.template, fps=float(self.config.fps),
             content_logits=_ro(frames.logits[0], copy=True), key_address=_ro(key, copy=True),
             style_features=_ro(clip.style.features[0], copy=True), predicted_style_weights=_ro(predicted),
             style_weights=_ro(weights), predicted_style_scale=pred_scale, style_scale=float(scale),
-            stylised_memory=_ro(stylised), generic_memory=_ro(memory, copy=True), retrieved=_ro(out.retrieved[0]),
-            generic_retrieved=_ro(generic_retrieved), value_address=None if value is None else _ro(value),
+            stylised_memory=_ro(stylised), generic_memory=_ro(memory, copy=True),
+            retrieved=_ro(inputs.recalled[0]), generic_retrieved=_ro(generic_retrieved),
+            value_address=None if value is None else _ro(value),
             overrides=overrides, timings=MappingProxyType(timings))
 
     def infer(self, wav: np.ndarray, overrides: Overrides = Overrides(), sr: int = SAMPLE_RATE,

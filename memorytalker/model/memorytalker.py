@@ -5,6 +5,7 @@
     style(mel)                 -> StyleOutput    (f_s, predicted scale)
     style_weights(style, ...)  -> w_s (B, n) with overrides
     decode(content, weights)   -> vertices offsets + retrieved features
+        = decoder_inputs (per frame) -> decoder_states (windows of long clips) -> decoder.head
 
 ``cfg.variant`` picks the parts that differ between this project's compact model and the
 authors' release (``memorytalker.config.VARIANTS``): with "release" the HuBERT runs inside the
@@ -26,7 +27,8 @@ import torch
 from torch import nn
 
 from memorytalker.config import ModelConfig
-from memorytalker.model.decoder import MotionDecoder, PeriodicPositionalEncoding, alignment_mask
+from memorytalker.model.decoder import (MotionDecoder, PeriodicPositionalEncoding, alignment_mask,
+                                        window_plan, window_weights)
 from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder
 from memorytalker.model.memory import MotionMemory
 
@@ -53,6 +55,13 @@ class ContentOutput:
 class StyleOutput:
     features: torch.Tensor      # (B, n) f_s
     scale: torch.Tensor         # (B,) predicted scalar scale(f_s)
+
+
+@dataclass
+class DecoderInputs:
+    fused: torch.Tensor         # (B, T, c) text + recalled memory, fused, with the PPE: the queries
+    text: torch.Tensor          # (B, T*k, c) text features: what the cross-attention reads
+    recalled: torch.Tensor      # (B, T, c) recalled memory features
 
 
 @dataclass
@@ -165,6 +174,16 @@ class MemoryTalker(nn.Module):
         with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
         teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
         only by the memory and alignment losses."""
+        inputs = self.decoder_inputs(content, weights, recalled, text_keep)
+        b, t = inputs.fused.shape[:2]
+        out = self.decoder.head(self.decoder_states(inputs, padding_mask))
+        return DecodeOutput(out.reshape(b, t, -1, 3), inputs.recalled)
+
+    def decoder_inputs(self, content: ContentOutput, weights: torch.Tensor | None = None,
+                       recalled: torch.Tensor | None = None,
+                       text_keep: torch.Tensor | None = None) -> "DecoderInputs":
+        """Everything before the transformer (per frame, cheap): stylise + recall, fuse with
+        the text features, add the PPE. See :meth:`decode` for the arguments."""
         frames = self.mesh_rate(content)  # decoder queries at T
         if recalled is None:
             if self.cfg.no_memory:
@@ -179,46 +198,51 @@ class MemoryTalker(nn.Module):
             text = text * text_keep[:, None, None]
             text_full = text_full * text_keep[:, None, None]
         fused = self.ppe(self.fuse(torch.cat([text, recalled], dim=-1)))
-        b, t = fused.shape[:2]
-        window = self.cfg.max_frames
-        if padding_mask is None and t > window:
-            out = self._decode_windows(fused, text_full, window)
-        else:
-            out = self._decode_span(fused, text_full, padding_mask)
-        return DecodeOutput(out.reshape(b, t, -1, 3), recalled)
+        return DecoderInputs(fused, text_full, recalled)
 
-    def _decode_span(self, fused, text, padding_mask=None):
-        mask = alignment_mask(fused.shape[1], text.shape[1], self.cfg.frames_per_content, device=fused.device)
-        return self.decoder(fused, text, mask, padding_mask)
+    def decoder_states(self, inputs: "DecoderInputs", padding_mask: torch.Tensor | None = None,
+                       frames: tuple[int, int] | None = None,
+                       cache: dict | None = None) -> torch.Tensor:
+        """Decoder states (B, b - a, c) of frames ``frames = (a, b)`` (default: all T).
 
-    def _decode_windows(self, fused, text, window: int):
-        """Long clips: overlapping windows (starts on multiples of the PPE period, so every
-        window sees the same positional code), linearly cross-faded. Self-attention cost
-        stays O(window^2) per window instead of O(T^2)."""
+        Up to ``cfg.max_frames`` frames (or with a padding mask) the clip is one pass. Longer
+        clips run in overlapping windows (:func:`~memorytalker.model.decoder.window_plan`:
+        starts on multiples of the PPE period, so every window sees the same positional code)
+        whose states are linearly cross-faded; self-attention costs O(window^2) per window
+        instead of O(T^2). Only the windows overlapping ``frames`` run, and every frame is
+        blended with the same arithmetic whatever ``frames`` is, so a part is bit for bit the
+        same as that part of the whole. ``cache`` (a dict) keeps window states between calls.
+        """
+        fused, text = inputs.fused, inputs.text
         t = fused.shape[1]
+        a, b = (0, t) if frames is None else (int(frames[0]), int(frames[1]))
+        if not 0 <= a < b <= t:
+            raise ValueError(f"frames {frames} outside the clip's {t} frames")
         k = self.cfg.frames_per_content
-        period = self.cfg.period
-        overlap = max(period, (window // 5) // period * period)
-        step = max(period, (window - overlap) // period * period)
-        out = None
-        norm = torch.zeros(t, device=fused.device)
-        start = 0
-        while True:
-            end = min(start + window, t)
-            y = self._decode_span(fused[:, start:end], text[:, start * k:end * k])
-            w = torch.ones(end - start, device=fused.device)
-            ramp = min(overlap, end - start)
-            if start > 0:
-                w[:ramp] = torch.linspace(0.0, 1.0, ramp + 2, device=fused.device)[1:-1]
-            if end < t:
-                w[-ramp:] = torch.minimum(w[-ramp:], torch.linspace(1.0, 0.0, ramp + 2, device=fused.device)[1:-1])
+        plan, overlap = window_plan(t, self.cfg.max_frames, self.cfg.period)
+        if padding_mask is not None:
+            plan = [(0, t)]
+        out = norm = None
+        for i, (s, e) in enumerate(plan):
+            if e <= a or s >= b:
+                continue
+            y = None if cache is None else cache.get(i)
+            if y is None:
+                span = slice(s * k, e * k)
+                mask = alignment_mask(e - s, (e - s) * k, k, device=fused.device)
+                pad = None if padding_mask is None else padding_mask[:, s:e]
+                y = self.decoder.states(fused[:, s:e], text[:, span], mask, pad)
+                if cache is not None:
+                    cache[i] = y
+            if len(plan) == 1:
+                return y if (a, b) == (0, t) else y[:, a:b]
             if out is None:
-                out = torch.zeros(fused.shape[0], t, y.shape[-1], device=fused.device, dtype=y.dtype)
-            out[:, start:end] += y * w[None, :, None]
-            norm[start:end] += w
-            if end == t:
-                break
-            start += step
+                out = torch.zeros(fused.shape[0], b - a, y.shape[-1], device=fused.device, dtype=y.dtype)
+                norm = torch.zeros(b - a, device=fused.device)
+            w = window_weights(plan, i, overlap, t, device=fused.device)
+            lo, hi = max(s, a), min(e, b)
+            out[:, lo - a:hi - a] += y[:, lo - s:hi - s] * w[lo - s:hi - s, None]
+            norm[lo - a:hi - a] += w[lo - s:hi - s]
         return out / norm[None, :, None]
 
     def set_identity_style(self) -> None:

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import DatasetError, MemoryTalkerError, TemplateError
+from memorytalker.model.vertex_track import vertex_frames
 from memorytalker.utils import timeline
 from memorytalker.utils.events import Observable
 
@@ -74,9 +75,9 @@ class ComparisonSource:
             raise ValueError(f"comparison source {self.name!r} has neither a result nor ground truth")
 
     @property
-    def vertices(self) -> np.ndarray:
-        """(T, V, 3) metres shown in the pane."""
-        return np.asarray(self.result.vertices if self.result is not None else self.gt_vertices)
+    def vertices(self) -> Any:
+        """(T, V, 3) metres shown in the pane (array-like, see :func:`vertices_of`)."""
+        return vertices_of(self.result if self.result is not None else self.gt_vertices)
 
     @property
     def n_frames(self) -> int:
@@ -94,11 +95,12 @@ class ComparisonSource:
                                 self.audio_path, self.triangles)
 
 
-def vertices_of(source: Any) -> np.ndarray:
-    """(T, V, 3) vertices of a source (InferenceResult, ComparisonSource, Sequence or array)."""
-    v = getattr(source, "vertices", source)
-    a = np.asarray(v)
-    if a.ndim != 3 or a.shape[-1] != 3 or a.shape[0] == 0:
+def vertices_of(source: Any) -> Any:
+    """(T, V, 3) vertices of a source (InferenceResult, ComparisonSource, Sequence or array):
+    a numpy array, or a result's lazy :class:`~memorytalker.model.vertex_track.VertexTrack`
+    (index it by frame; ``np.asarray`` makes the whole array)."""
+    a = vertex_frames(source)
+    if len(a.shape) != 3 or a.shape[-1] != 3 or a.shape[0] == 0:
         raise TemplateError(f"a comparison source needs vertices of shape (T, V, 3) with T >= 1, got {a.shape}")
     return a
 
@@ -416,7 +418,7 @@ class ComparisonPane(Observable):
 
 def _topology(engine: Any, result: Any) -> tuple[int, np.ndarray | None]:
     tri = getattr(engine, "triangles", None) if engine is not None else None
-    return int(np.asarray(result.vertices).shape[1]), None if tri is None else np.asarray(tri)
+    return int(vertices_of(result).shape[1]), None if tri is None else np.asarray(tri)
 
 
 def describe_overrides(ov: Any) -> str:

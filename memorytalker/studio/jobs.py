@@ -10,6 +10,11 @@ runner where the latest request wins: the callbacks of a job that was superseded
 dropped) never run, so a slow old job cannot overwrite a newer result. With ``coalesce=True``
 at most one job runs; requests made meanwhile collapse into the latest, started when the
 running one ends (a slider drag decodes its first and its last value, not every step).
+
+A job may also report partial results while it runs (a long clip's first frames): submitted
+with ``on_progress``, its function is called as ``fn(report)``; ``report(value)`` hands
+``value`` to ``on_progress`` on the session's thread (through the runner's ``post``) and
+returns False once the request is superseded, so the job can stop early.
 """
 
 from __future__ import annotations
@@ -22,10 +27,12 @@ __all__ = ["Runner", "SyncRunner", "ThreadRunner", "LatestJob"]
 
 class Runner(Protocol):
     """Runs ``fn()`` somewhere and calls ``on_done(value)`` or ``on_error(exc)`` on the
-    thread that owns the session (the GUI thread)."""
+    thread that owns the session (the GUI thread); ``post(callback)`` runs a callback there."""
 
     def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
                on_error: Callable[[BaseException], None], label: str = "") -> None: ...
+
+    def post(self, callback: Callable[[], None]) -> None: ...
 
 
 class SyncRunner:
@@ -39,6 +46,9 @@ class SyncRunner:
             on_error(err)
             return
         on_done(value)
+
+    def post(self, callback: Callable[[], None]) -> None:
+        callback()
 
 
 class ThreadRunner:
@@ -60,13 +70,16 @@ class ThreadRunner:
 
         threading.Thread(target=work, name=f"session-{label or 'job'}", daemon=True).start()
 
+    def post(self, callback: Callable[[], None]) -> None:
+        self._deliver(callback)
+
 
 class _Request:
-    __slots__ = ("fn", "on_done", "on_error", "on_settled", "label")
+    __slots__ = ("fn", "on_done", "on_error", "on_settled", "label", "on_progress")
 
-    def __init__(self, fn, on_done, on_error, on_settled, label) -> None:
+    def __init__(self, fn, on_done, on_error, on_settled, label, on_progress=None) -> None:
         self.fn, self.on_done, self.on_error = fn, on_done, on_error
-        self.on_settled, self.label = on_settled, label
+        self.on_settled, self.label, self.on_progress = on_settled, label, on_progress
 
 
 class LatestJob:
@@ -90,10 +103,11 @@ class LatestJob:
         """A job of this kind runs or waits to run."""
         return self._running > 0 or self._queued is not None
 
-    def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
+    def submit(self, fn: Callable[..., Any], on_done: Callable[[Any], None],
                on_error: Callable[[BaseException], None], *, label: str = "",
-               on_settled: Callable[[], None] | None = None) -> None:
-        req = _Request(fn, on_done, on_error, on_settled, label)
+               on_settled: Callable[[], None] | None = None,
+               on_progress: Callable[[Any], None] | None = None) -> None:
+        req = _Request(fn, on_done, on_error, on_settled, label, on_progress)
         self._latest = req
         if self.coalesce and self._running:
             self._queued = req          # replaces an older queued request, never started
@@ -107,7 +121,16 @@ class LatestJob:
 
     def _start(self, req: _Request) -> None:
         self._running += 1
-        self.runner.submit(req.fn, lambda value: self._finish(req, req.on_done, value),
+        fn = req.fn
+        if req.on_progress is not None:
+            def report(value: Any) -> bool:
+                if req is not self._latest:   # a racy read is fine: the post re-checks
+                    return False
+                self.runner.post(lambda: req is self._latest and req.on_progress(value))
+                return True
+
+            fn = lambda: req.fn(report)  # noqa: E731
+        self.runner.submit(fn, lambda value: self._finish(req, req.on_done, value),
                            lambda err: self._finish(req, req.on_error, err), req.label)
 
     def _finish(self, req: _Request, callback: Callable[[Any], None], arg: Any) -> None:

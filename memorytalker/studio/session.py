@@ -86,6 +86,7 @@ class Session(Transport):
         self._encode_job = LatestJob(self.runner)
         self._template_job = LatestJob(self.runner)
         self._decode_job = LatestJob(self.runner, coalesce=True)
+        self._prefetch_job = LatestJob(self.runner, coalesce=True)
 
     # -- derived -----------------------------------------------------------------------------
     @property
@@ -104,6 +105,32 @@ class Session(Transport):
     def decode_pending(self) -> bool:
         """True while an override decode is running or queued."""
         return self._decode_job.busy
+
+    @property
+    def encode_pending(self) -> bool:
+        """True while a clip (or checkpoint) is still being loaded or encoded; with a long
+        clip ``result`` then holds its first frames (``features.total_frames`` in all)."""
+        return self._audio_job.busy or self._encode_job.busy or self._checkpoint_job.busy
+
+    # -- the frames near the playhead ----------------------------------------------------------
+    def _set_frame(self, frame: int, force: bool = False) -> None:
+        super()._set_frame(frame, force)
+        self._prefetch()
+
+    def _prefetch(self) -> None:
+        """Keep the vertices at and ahead of the playhead computed, in a worker: a result's
+        vertices are made chunk by chunk when first read (``model.vertex_track``), and the
+        3D view should not have to wait for them."""
+        track = getattr(self.result, "vertices", None)
+        if not hasattr(track, "prefetch"):
+            return
+        frame = self.frame
+        ahead = min(frame + track.chunk_frames // 2, track.n_frames - 1)
+        if track.is_cached(frame) and track.is_cached(ahead):
+            return
+        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=1), lambda n: None,
+                                  lambda err: self._fail(err, "computing the frames"),
+                                  label="prefetch")
 
     def status_text(self) -> str:
         """One line for the status bar: model, backbone, timings."""
@@ -125,12 +152,30 @@ class Session(Transport):
         return " | ".join(parts)
 
     # -- jobs, busy and errors ---------------------------------------------------------------
-    def _submit(self, job: LatestJob, label: str, fn: Callable[[], Any],
-                done: Callable[[Any], None], what: str) -> None:
-        """Run ``fn`` as the latest job of its kind; ``busy`` while it runs, ``error`` on failure."""
+    def _submit(self, job: LatestJob, label: str, fn: Callable[..., Any],
+                done: Callable[[Any], None], what: str, *, progressive: bool = False) -> None:
+        """Run ``fn`` as the latest job of its kind; ``busy`` while it runs, ``error`` on failure.
+
+        ``progressive``: ``fn(report)`` may report partial values (a long clip's first frames)
+        before it returns; each goes to ``done`` like the final one."""
         self._set_busy(+1, label)
         job.submit(fn, done, lambda err: self._fail(err, what), label=label,
-                   on_settled=lambda: self._set_busy(-1))
+                   on_settled=lambda: self._set_busy(-1), on_progress=done if progressive else None)
+
+    @staticmethod
+    def _encode_steps(engine, wav, template, overrides, report: Callable[[Any], bool],
+                      at_frame: int = 0):
+        """Worker side of every clip load: ``Engine.encode_progressive`` + ``decode`` of each
+        step (the chunk of ``at_frame`` computed). Reports ``(feats, result)`` of the first
+        frames while the rest encodes; returns the whole clip's, or None when superseded."""
+        for feats in engine.encode_progressive(wav):
+            result = engine.decode(feats, overrides, template=template,
+                                   at_frame=min(int(at_frame), feats.n_frames - 1))
+            if feats.complete:
+                return feats, result
+            if not report((feats, result)):
+                return None
+        return None
 
     def _set_busy(self, delta: int, label: str = "") -> None:
         self._busy = max(0, self._busy + delta)
@@ -153,36 +198,40 @@ class Session(Transport):
         and keeps the previous engine."""
         from memorytalker.model.inference import Engine
 
-        wav, overrides = self.audio, self.overrides
+        wav, overrides, frame = self.audio, self.overrides, self.frame
 
-        def job():
+        def job(report):
             engine = Engine.from_checkpoint(path)
             _ = engine.backbone          # load + check the backbone now, not at first play
-            feats = result = None
-            if wav is not None:
-                feats = engine.encode(wav)
-                result = engine.decode(feats, overrides)
-            return engine, feats, result
+            if wav is None:
+                return engine, None, None
+            steps = self._encode_steps(engine, wav, None, overrides,
+                                       lambda step: report((engine,) + step), frame)
+            return None if steps is None else (engine,) + steps
 
         def done(value) -> None:
             engine, feats, result = value
-            self.pause()
-            self.engine = engine
-            self.template, self.template_path = None, None
-            self._decode_job.drop()
-            self.features = None
-            self.emit("engine", engine)
-            self.emit("template", None)
+            first = engine is not self.engine      # later steps of a long clip: same engine
+            if first:
+                self.pause()
+                self.engine = engine
+                self.template, self.template_path = None, None
+                self._decode_job.drop()
+                self.features = None
+                self.emit("engine", engine)
+                self.emit("template", None)
             if self.audio is not None:
                 if result is not None and wav is self.audio:
                     self._encode_job.drop()    # supersedes any pending re-encode
                     self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=True)
-                else:                          # the clip changed while loading
+                elif first:                    # the clip changed while loading
+                    self._checkpoint_job.drop()
                     self._reencode()
-            self.emit("status", f"loaded {engine.checkpoint_path}")
+            if first:
+                self.emit("status", f"loaded {engine.checkpoint_path}")
 
         self._submit(self._checkpoint_job, f"loading checkpoint {path or 'default'}", job, done,
-                     "opening the checkpoint")
+                     "opening the checkpoint", progressive=True)
 
     def open_audio(self, path: str | Path) -> None:
         """Load an audio file (any rate/format load_audio reads), encode and decode it.
@@ -193,20 +242,25 @@ class Session(Transport):
         path = Path(path)
         engine, template, overrides = self.engine, self.template, self.overrides
 
-        def job():
+        def job(report):
             wav = load_audio(path)
-            feats = result = None
-            if engine is not None:
-                feats = engine.encode(wav)
-                result = engine.decode(feats, overrides, template=template)
-            return wav, feats, result
+            if engine is None:
+                return wav, None, None
+            steps = self._encode_steps(engine, wav, template, overrides,
+                                       lambda step: report((wav,) + step))
+            return None if steps is None else (wav,) + steps
 
         def done(value) -> None:
             wav, feats, result = value
+            if wav is self.audio:              # a later step of this clip's encoding
+                if engine is self.engine and template is self.template:
+                    self._apply_clip(wav, path, feats, result, keep_frame=True, template=template)
+                return
             self._encode_job.drop()            # supersedes any pending re-encode
             self.stop()
             if engine is not self.engine or template is not self.template:
                 # the checkpoint or template changed meanwhile: redo with them
+                self._audio_job.drop()
                 self.audio, self.audio_path = wav, path
                 self.features, self.result = None, None
                 self.loop_in, self.loop_out = 0, None
@@ -217,7 +271,8 @@ class Session(Transport):
             if engine is None:
                 self.emit("status", "audio loaded; open a checkpoint to animate it")
 
-        self._submit(self._audio_job, f"loading {path.name}", job, done, f"opening {path.name}")
+        self._submit(self._audio_job, f"loading {path.name}", job, done, f"opening {path.name}",
+                     progressive=True)
 
     def open_template(self, path: str | Path) -> None:
         """Decode onto another neutral template (.npy/.obj/.ply) from now on; re-decodes the
@@ -229,11 +284,12 @@ class Session(Transport):
         if engine is None:
             self._fail(TemplateError(f"{path}: open a checkpoint before a template"), "opening the template")
             return
-        feats, overrides = self.features, self.overrides
+        feats, overrides, frame = self.features, self.overrides, self.frame
 
         def job():
             tpl = engine.check_template(load_template_file(path), name=str(path))
-            return tpl, (engine.decode(feats, overrides, template=tpl) if feats is not None else None)
+            return tpl, (engine.decode(feats, overrides, template=tpl, at_frame=min(frame, feats.n_frames - 1))
+                         if feats is not None else None)
 
         def done(value) -> None:
             tpl, result = value
@@ -272,18 +328,19 @@ class Session(Transport):
         if engine is None or wav is None:
             return
 
-        def job():
-            feats = engine.encode(wav)
-            return feats, engine.decode(feats, overrides, template=template)
+        first = [True]
 
         def done(value) -> None:
             if engine is not self.engine:
                 return
             feats, result = value
-            self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=False,
+            self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=not first[0],
                              template=template)
+            first[0] = False
 
-        self._submit(self._encode_job, "encoding", job, done, "encoding the audio")
+        self._submit(self._encode_job, "encoding",
+                     lambda report: self._encode_steps(engine, wav, template, overrides, report),
+                     done, "encoding the audio", progressive=True)
 
     def _apply_clip(self, wav, path, feats, result, keep_frame: bool, template=None) -> None:
         """Make ``feats``/``result`` (decoded onto ``template``) the current clip."""
@@ -350,6 +407,8 @@ class Session(Transport):
             self.emit("result", result)
             self._set_frame(min(self.frame, result.n_frames - 1), force=True)
 
-        self._decode_job.submit(lambda: engine.decode(feats, overrides, template=template), done,
+        frame = min(self.frame, feats.n_frames - 1)
+        self._decode_job.submit(lambda: engine.decode(feats, overrides, template=template, at_frame=frame),
+                                done,
                                 lambda err: self._fail(err, "decoding with the overrides"),
                                 label="decode")
