@@ -29,10 +29,11 @@ class PeriodicPositionalEncoding(nn.Module):
         self.period = period
         self.dropout = nn.Dropout(dropout) if dropout > 0 else None  # the release: 0.1
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, T, c) -> x + PPE[t mod period] (then dropout, in training, when configured)."""
+    def forward(self, x: torch.Tensor, first_frame: int = 0) -> torch.Tensor:
+        """x (B, T, c) -> x + PPE[t mod period], t = first_frame .. first_frame + T - 1 (then
+        dropout, in training, when configured)."""
         t = x.shape[1]
-        idx = torch.arange(t, device=x.device) % self.period
+        idx = (torch.arange(t, device=x.device) + int(first_frame)) % self.period
         y = x + self.pe[idx].unsqueeze(0)
         return y if self.dropout is None else self.dropout(y)
 
@@ -115,9 +116,14 @@ class MotionDecoder(nn.Module):
         nn.init.zeros_(self.head.bias)
 
     def forward(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
-                padding_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V)."""
-        return self.head(self.states(tgt, memory, memory_mask, padding_mask))
+                padding_mask: torch.Tensor | None = None, rows: slice | None = None) -> torch.Tensor:
+        """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V).
+
+        ``rows`` keeps only those frames of the output (B, len(rows), 3V): a live stream
+        attends over its whole window but needs the vertices of the newest frame only.
+        """
+        y = self.states(tgt, memory, memory_mask, padding_mask)
+        return self.head(y if rows is None else y[:, rows])
 
     def states(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
                padding_mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -169,19 +169,27 @@ class MemoryTalker(nn.Module):
     def decode(self, content: ContentOutput, weights: torch.Tensor | None = None,
                padding_mask: torch.Tensor | None = None,
                recalled: torch.Tensor | None = None,
-               text_keep: torch.Tensor | None = None) -> DecodeOutput:
+               text_keep: torch.Tensor | None = None,
+               first_frame: int = 0, rows: slice | None = None) -> DecodeOutput:
         """Stylise the memory with ``weights`` (B, n) (None = generic stage-1 memory), recall
         with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
         teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
-        only by the memory and alignment losses."""
-        inputs = self.decoder_inputs(content, weights, recalled, text_keep)
-        b, t = inputs.fused.shape[:2]
-        out = self.decoder.head(self.decoder_states(inputs, padding_mask))
-        return DecodeOutput(out.reshape(b, t, -1, 3), inputs.recalled)
+        only by the memory and alignment losses.
+
+        A live stream decodes a window of a longer clip: ``first_frame`` is the clip frame
+        of its first row (for the periodic positional code) and ``rows`` the frames whose
+        offsets it needs (``offsets`` is then (B, len(rows), V, 3); ``retrieved`` stays
+        (B, T, c))."""
+        inputs = self.decoder_inputs(content, weights, recalled, text_keep, first_frame)
+        b = inputs.fused.shape[0]
+        states = self.decoder_states(inputs, padding_mask)
+        out = self.decoder.head(states if rows is None else states[:, rows])
+        return DecodeOutput(out.reshape(b, out.shape[1], -1, 3), inputs.recalled)
 
     def decoder_inputs(self, content: ContentOutput, weights: torch.Tensor | None = None,
                        recalled: torch.Tensor | None = None,
-                       text_keep: torch.Tensor | None = None) -> "DecoderInputs":
+                       text_keep: torch.Tensor | None = None,
+                       first_frame: int = 0) -> "DecoderInputs":
         """Everything before the transformer (per frame, cheap): stylise + recall, fuse with
         the text features, add the PPE. See :meth:`decode` for the arguments."""
         frames = self.mesh_rate(content)  # decoder queries at T
@@ -197,7 +205,7 @@ class MemoryTalker(nn.Module):
         if text_keep is not None:  # (B,) 0/1: training-time text dropout (config.text_dropout)
             text = text * text_keep[:, None, None]
             text_full = text_full * text_keep[:, None, None]
-        fused = self.ppe(self.fuse(torch.cat([text, recalled], dim=-1)))
+        fused = self.ppe(self.fuse(torch.cat([text, recalled], dim=-1)), first_frame)
         return DecoderInputs(fused, text_full, recalled)
 
     def decoder_states(self, inputs: "DecoderInputs", padding_mask: torch.Tensor | None = None,
