@@ -1,6 +1,7 @@
 """Inference benchmark: backbone / model / override times, real-time factor, peak RSS.
 
     .venv/bin/python bench/inference.py [--checkpoint CKPT] [--lengths 1 10 60 600] [--threads 2]
+    .venv/bin/python bench/inference.py --release [--checkpoint OUT.safetensors] [--precision float32 bfloat16]
 
 Uses the bundled default checkpoint (whisper-tiny backbone) when present, else a randomly
 initialised model of the default architecture on the bundled face (same cost). Audio is
@@ -8,6 +9,15 @@ speech-like noise (amplitude-modulated harmonics). Each length runs three passes
 warm-up; the median is printed. Peak RSS is read from the kernel (VmHWM) after each length,
 so it is monotone over the run. Targets: RTF <= 0.03 for 10 s, 60 s and 10 min clips;
 override re-run <= 50 ms for 10 s.
+
+``--release``: an imported full-size release model (hubert-base, 5,023 vertices = 15,069-d
+output, stage 2). Without ``--checkpoint`` one is made from random weights in a child process
+(a release-named state dict written with ``torch.save`` and converted by ``import_release``,
+so the loading process's peak RSS is the engine's alone). Each ``--precision`` runs in its own
+process (so each peak RSS is its own) and reports its largest vertex deviation from the
+float32 result in mm. Reference (issue 9): the release code takes 0.55-0.85 s for 10 s on
+this machine type with a peak RSS of 1.17 GB; the target is >= 2x faster (<= 0.275 s) with
+outputs within 0.1 mm of float32.
 """
 
 from __future__ import annotations
@@ -66,13 +76,132 @@ def make_engine(checkpoint: str | None):
     return Engine.from_checkpoint(tmp), "random init (default architecture)"
 
 
+RELEASE_SECONDS_10S = (0.55, 0.85)   # the release code, 10 s clip, this machine type (issue 9)
+RELEASE_PEAK_RSS_GB = 1.17
+
+
+def make_release_checkpoint(out: Path, n_vertices: int = 5023, seed: int = 0) -> Path:
+    """A full-size random release model (hubert-base, stage 2) as the release saves it, imported."""
+    import torch
+    from transformers import HubertConfig
+
+    from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig
+    from memorytalker.model import MemoryTalker
+    from memorytalker.model.release_import import import_release, release_state_dict
+    from memorytalker.model.speech import clean_hubert_config
+
+    hub = clean_hubert_config(HubertConfig(vocab_size=32).to_dict())  # transformers' defaults = hubert-base
+    cfg = ModelConfig(n_vertices=n_vertices, variant="release", n_slots=32, channels=96, key_kappa=None,
+                      head="motion", ppe_dropout=0.1, motion_bias=True,
+                      backbone=BackboneConfig(name="hubert", hidden_dim=768, hubert=hub),
+                      style=StyleEncoderConfig(bank_channels=128, channels=128, kernel=5, embedding=256,
+                                               projection=32))
+    torch.manual_seed(seed)
+    model = MemoryTalker(cfg)
+    with torch.no_grad():  # as the reference harness: un-zero the output head, un-saturate sigmoid(f_s)
+        model.decoder.head.weight.normal_(0.0, 1e-3)
+        model.style_encoder.to_slots.weight.mul_(0.01)
+    pth = out.with_suffix(".pth")
+    torch.save(release_state_dict(model), pth)
+    template = (np.random.default_rng(seed).standard_normal((n_vertices, 3)) * 0.05).astype(np.float32)
+    import_release(pth, out, dataset="vocaset", template=template)
+    pth.unlink()
+    return out
+
+
+def release_run(checkpoint: str, precision: str, seconds: list[float], threads: int, repeats: int,
+                save: str | None) -> None:
+    """One precision in this process: timings, override, peak RSS; vertices of 10 s saved."""
+    import torch
+
+    from memorytalker.model.inference import Engine, Overrides
+
+    torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    engine = Engine.from_checkpoint(checkpoint, precision=precision)
+    load = time.perf_counter() - t0
+    engine.infer(speechlike(2.0))  # warm-up
+    for s in seconds:
+        wav = speechlike(s)
+        tots, ovs, parts = [], [], []
+        for r in range(repeats if s <= 60 else 1):
+            t = time.perf_counter()
+            clip = engine.encode(wav)
+            res = engine.decode(clip)
+            tots.append(time.perf_counter() - t)
+            parts.append(res.timings)
+            t = time.perf_counter()
+            engine.decode(clip, Overrides(style_scale=1.7 + r))
+            ovs.append(time.perf_counter() - t)
+        med = statistics.median
+        i = tots.index(med(tots)) if len(tots) % 2 else 0
+        p = parts[i]
+        print(f"| {precision} | {s:g} s | {load:.2f} | {p['backbone']:.3f} | {p['content']:.3f} | {p['style']:.3f} | "
+              f"{p['decode']:.3f} | {med(tots):.3f} (min {min(tots):.3f}) | {med(tots) / s:.4f} | {med(ovs):.3f} | "
+              f"{peak_rss_mb():.0f} |", flush=True)
+        if save and s == 10:
+            np.save(save, res.vertices)
+
+
+def release_main(args) -> None:
+    import subprocess
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp())
+    ckpt = args.checkpoint
+    if not ckpt:
+        ckpt = str(tmp / "release_random.safetensors")
+        t = time.perf_counter()
+        subprocess.run([sys.executable, __file__, "--make-release", ckpt], check=True)
+        print(f"checkpoint: random full-size release model (hubert-base, 5,023 vertices, stage 2), "
+              f"made and imported in {time.perf_counter() - t:.1f} s")
+    else:
+        print(f"checkpoint: {ckpt}")
+    print(f"threads: {args.threads}; audio: speech-like, {', '.join(f'{s:g} s' for s in args.lengths)}")
+    print()
+    print("| precision | audio | load s | CNN s | transformer+head s | style s | decode s | total s | RTF | override s | peak RSS MB |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    outs = {}
+    for prec in args.precision:
+        outs[prec] = tmp / f"{prec}.npy"
+        subprocess.run([sys.executable, __file__, "--release-run", ckpt, "--precision", prec, "--threads",
+                        str(args.threads), "--repeats", str(args.repeats), "--save", str(outs[prec]),
+                        "--lengths", *map(str, args.lengths)], check=True)
+    ref = outs.get("float32")
+    if ref and ref.exists():
+        base = np.load(ref)
+        for prec, path in outs.items():
+            if prec != "float32" and path.exists():
+                dev = 1e3 * float(np.abs(np.load(path) - base).max())
+                print(f"\n{prec} vs float32, 10 s clip: largest vertex deviation {dev:.4f} mm (target <= 0.1 mm)")
+    lo, hi = RELEASE_SECONDS_10S
+    print(f"release code, same weights and clip (issue 9): {lo}-{hi} s for 10 s, peak RSS {RELEASE_PEAK_RSS_GB} GB; "
+          f"target <= {lo / 2:.3f} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint")
-    ap.add_argument("--lengths", type=float, nargs="+", default=[1, 10, 60, 600])
+    ap.add_argument("--lengths", type=float, nargs="+", default=None)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--release", action="store_true", help="benchmark an imported full-size release model")
+    ap.add_argument("--precision", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"])
+    ap.add_argument("--make-release", help=argparse.SUPPRESS)
+    ap.add_argument("--release-run", help=argparse.SUPPRESS)
+    ap.add_argument("--save", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.make_release:
+        make_release_checkpoint(Path(args.make_release))
+        return
+    if args.release_run:
+        release_run(args.release_run, args.precision[0], args.lengths, args.threads, args.repeats, args.save)
+        return
+    if args.release:
+        args.lengths = args.lengths or [10, 60]
+        release_main(args)
+        return
+    args.lengths = args.lengths or [1, 10, 60, 600]
     import torch
 
     from memorytalker.model.inference import Overrides

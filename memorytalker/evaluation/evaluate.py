@@ -50,11 +50,11 @@ def fit_oracle_weights(engine, clips: list, gts: list, templates: list, steps: i
                 content = type(c.content)(c.content.logits.clone(), c.content.key_address.clone(),
                                           c.content.text_features.clone())
             out = model.decode(content, w[None])
-            pred = torch.from_numpy(tpl)[None] + out.offsets[0]
-            loss = loss + ((pred - torch.from_numpy(gt)) ** 2).mean()
+            pred = torch.from_numpy(tpl).to(engine.device)[None] + out.offsets[0]
+            loss = loss + ((pred - torch.from_numpy(gt).to(engine.device)) ** 2).mean()
         (loss / len(clips)).backward()
         opt.step()
-    return w.detach().numpy()
+    return w.detach().cpu().numpy()
 
 
 def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle: bool = False,
@@ -142,6 +142,8 @@ METRICS_HELP = (
 
 
 def add_eval_arguments(p: argparse.ArgumentParser) -> None:
+    from memorytalker.utils.device import add_device_argument
+
     p.epilog = METRICS_HELP
     p.add_argument("--checkpoint", type=Path, action="append", required=True,
                    help="checkpoint(s); one table row each")
@@ -156,6 +158,7 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", type=Path, help="write the results as JSON")
     p.add_argument("--markdown", type=Path, help="write the table as Markdown")
     p.add_argument("--no-progress", action="store_true")
+    add_device_argument(p, "cpu")
 
 
 def run_eval(args) -> int:
@@ -171,7 +174,7 @@ def run_eval(args) -> int:
     rows: dict[str, dict] = {}
     engine = None
     for i, ckpt in enumerate(args.checkpoint):
-        engine = Engine.from_checkpoint(ckpt)
+        engine = Engine.from_checkpoint(ckpt, device=args.device)
         name = names[i] if i < len(names) else ckpt.stem
         rows[name] = evaluate_checkpoint(engine, dataset, generic=True if args.generic else None,
                                          progress=not args.no_progress)

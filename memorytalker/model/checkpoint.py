@@ -105,10 +105,18 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
 
 
 def build_model(ckpt: Checkpoint):
-    """A MemoryTalker in eval mode with the checkpoint's weights; shape mismatches named."""
+    """A MemoryTalker in eval mode with the checkpoint's weights; shape mismatches named.
+
+    The module is built on the meta device and takes the checkpoint's tensors as its
+    parameters (``load_state_dict(assign=True)``): no random initialisation to throw away and
+    no second copy of the weights (a hubert-base release model: ~2 s and ~380 MB saved).
+    """
+    import torch
+
     from memorytalker.model import MemoryTalker
 
-    model = MemoryTalker(ckpt.config)
+    with torch.device("meta"):
+        model = MemoryTalker(ckpt.config)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(ckpt.state_dict))
     unexpected = sorted(set(ckpt.state_dict) - set(expected))
@@ -123,5 +131,8 @@ def build_model(ckpt: Checkpoint):
         problems.append("shape mismatch " + "; ".join(wrong[:5]))
     if problems:
         raise CheckpointError(f"{ckpt.path}: checkpoint does not fit its config: " + "; ".join(problems))
-    model.load_state_dict(ckpt.state_dict)
+    model.load_state_dict(ckpt.state_dict, assign=True)
+    left = [name for name, t in [*model.named_parameters(), *model.named_buffers()] if t.is_meta]
+    if left:  # a tensor that neither the checkpoint nor the constructor's CPU buffers provide
+        raise CheckpointError(f"{ckpt.path}: the checkpoint does not provide {left[:5]}")
     return model.eval()

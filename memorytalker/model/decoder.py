@@ -19,9 +19,10 @@ class PeriodicPositionalEncoding(nn.Module):
 
     def __init__(self, channels: int, period: int, dropout: float = 0.0) -> None:
         super().__init__()
-        pos = torch.arange(period, dtype=torch.float32)[:, None]
-        div = torch.exp(torch.arange(0, channels, 2, dtype=torch.float32) * (-math.log(10000.0) / channels))
-        pe = torch.zeros(period, channels)
+        cpu = torch.device("cpu")  # computed, never loaded: real values even when the module is built on "meta"
+        pos = torch.arange(period, dtype=torch.float32, device=cpu)[:, None]
+        div = torch.exp(torch.arange(0, channels, 2, dtype=torch.float32, device=cpu) * (-math.log(10000.0) / channels))
+        pe = torch.zeros(period, channels, device=cpu)
         pe[:, 0::2] = torch.sin(pos * div)
         pe[:, 1::2] = torch.cos(pos * div)[:, : channels // 2]
         self.register_buffer("pe", pe, persistent=False)

@@ -30,11 +30,14 @@ class ClipInputs:
     n_frames: int      # T mesh frames
 
 
-def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None) -> ClipInputs:
+def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None,
+                precision: str = "float32") -> ClipInputs:
     """Content features and mel of one checked 16 kHz waveform (N,) float32 for model ``cfg``.
 
     ``n_frames`` forces the mesh frame count (a ground-truth sequence's length); by default
-    it follows the variant's rule. Runs the backbone under ``torch.inference_mode``.
+    it follows the variant's rule. Runs the backbone under ``torch.inference_mode``;
+    ``precision="bfloat16"`` runs the release variant's HuBERT CNN under bfloat16 autocast
+    (the mel and the returned features stay float32).
     Raises AudioError for a clip too short to give one frame.
     """
     import torch
@@ -45,8 +48,8 @@ def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None) -> 
         from memorytalker.model.speech import frame_rule, release_frame_count
 
         x = normalise_waveform(wav)
-        with torch.inference_mode():
-            cnn = backbone.hidden_states(x)
+        with torch.inference_mode(), autocast(backbone_device(backbone), precision):
+            cnn = backbone.hidden_states(x).float()
         if n_frames is None:
             n_frames = release_frame_count(cnn.shape[0], cfg.fps)
         if n_frames < 1:
@@ -65,3 +68,26 @@ def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None) -> 
     with torch.inference_mode():
         hidden = to_frames(backbone.hidden_states(wav), n_frames * k)
     return ClipInputs(hidden, torch.from_numpy(log_mel(wav)), int(n_frames))
+
+
+def backbone_device(backbone) -> str:
+    """"cpu" or "cuda": where a backbone's module runs."""
+    try:
+        return next(backbone.module.parameters()).device.type
+    except (AttributeError, StopIteration):
+        return "cpu"
+
+
+def autocast(device_type: str, precision: str):
+    """``torch.autocast`` to bfloat16 for ``precision="bfloat16"``, else a no-op context."""
+    import contextlib
+
+    import torch
+
+    if precision == "float32":
+        return contextlib.nullcontext()
+    if precision != "bfloat16":
+        from memorytalker.errors import MemoryTalkerError
+
+        raise MemoryTalkerError(f"precision {precision!r}: choose float32 or bfloat16")
+    return torch.autocast(device_type, dtype=torch.bfloat16)

@@ -107,8 +107,14 @@ class InferenceResult:
 class Engine:
     """A loaded model + backbone + template, ready to animate audio."""
 
-    def __init__(self, model, checkpoint, backbone=None) -> None:
-        self.model = model
+    def __init__(self, model, checkpoint, backbone=None, device=None, precision: str = "float32") -> None:
+        from memorytalker.model.frontend import autocast
+        from memorytalker.utils.device import resolve_device
+
+        self.device = resolve_device("cpu" if device is None else device)
+        autocast(self.device.type, precision)  # checks the name
+        self.precision = precision
+        self.model = model.to(self.device)
         self.checkpoint = checkpoint
         self.config = checkpoint.config
         self.checkpoint_path: Path | None = checkpoint.path
@@ -121,8 +127,15 @@ class Engine:
         self._backbone = backbone
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path | None = None, *, backbone=None) -> "Engine":
-        """Load a checkpoint (None: the bundled default). Raises CheckpointError."""
+    def from_checkpoint(cls, path: str | Path | None = None, *, backbone=None, device: str | None = None,
+                        precision: str = "float32") -> "Engine":
+        """Load a checkpoint (None: the bundled default) onto ``device`` ("cpu", the default, or
+        "cuda"; an external content backbone stays on the CPU and its features are moved).
+
+        ``precision="bfloat16"`` runs the content path (the release variant's HuBERT: CNN and
+        transformer) under bfloat16 autocast, fast on CPUs with AMX; style encoder, decoder and
+        every returned array stay float32. ``bench/inference.py`` measures its deviation.
+        Raises CheckpointError (MemoryTalkerError for an unusable device or precision)."""
         from memorytalker.model.checkpoint import build_model, load_checkpoint
         from memorytalker.paths import default_checkpoint
 
@@ -132,7 +145,7 @@ class Engine:
                 raise CheckpointError(
                     f"the bundled default checkpoint {path} is missing; pass --checkpoint")
         ckpt = load_checkpoint(path)
-        return cls(build_model(ckpt), ckpt, backbone)
+        return cls(build_model(ckpt), ckpt, backbone, device, precision)
 
     # -- backbone --------------------------------------------------------------------------
     @property
@@ -193,7 +206,7 @@ class Engine:
         n = self.config.n_slots
         with torch.inference_mode():
             if overrides.generic:
-                return torch.ones(n), 1.0
+                return torch.ones(n, device=self.device), 1.0
             pred_scale = float(clip.style.scale[0])
             scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
             weights = self.model.style_weights(clip.style, scale)[0].clone().float()
@@ -214,7 +227,7 @@ class Engine:
 
         wav = validate_waveform(wav, sr)
         t0 = time.perf_counter()
-        inputs = clip_inputs(self.config, self.backbone, wav, n_frames)
+        inputs = clip_inputs(self.config, self.backbone, wav, n_frames, self.precision)
         return self.features_from(inputs.hidden, inputs.mel, wav.size / SAMPLE_RATE,
                                   {"backbone": time.perf_counter() - t0})
 
@@ -223,12 +236,17 @@ class Engine:
         """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80)."""
         import torch
 
+        from memorytalker.model.frontend import autocast
+
         timings = dict(timings or {})
         with torch.inference_mode():
             t1 = time.perf_counter()
-            content = self.model.content(hidden.float().unsqueeze(0))
+            with autocast(self.device.type, self.precision):
+                content = self.model.content(hidden.float().unsqueeze(0).to(self.device))
+            content = type(content)(*(x.float() for x in (content.logits, content.key_address,
+                                                          content.text_features)))
             t2 = time.perf_counter()
-            style = self.model.style(mel.float().unsqueeze(0))
+            style = self.model.style(mel.float().unsqueeze(0).to(self.device))
             t3 = time.perf_counter()
         timings.update({"content": t2 - t1, "style": t3 - t2})
         n_frames = hidden.shape[0] // self.config.frames_per_content
@@ -257,14 +275,14 @@ class Engine:
             key = frames.key_address[0]
             generic_retrieved = key @ memory
             neutral = self.template if template is None else self.check_template(template)
-            template = torch.from_numpy(neutral)
+            template = torch.from_numpy(neutral).to(self.device)
             vertices = template[None] + out.offsets[0]
             value = None
             if gt_vertices is not None:
-                gt = torch.as_tensor(np.asarray(gt_vertices, dtype=np.float32))
+                gt = torch.as_tensor(np.asarray(gt_vertices, dtype=np.float32), device=self.device)
                 t = min(gt.shape[0], clip.n_frames)
                 motion = model.encode_motion((gt[:t] - template[None]).unsqueeze(0))
-                value = model.memory.value_address(motion)[0].numpy()
+                value = model.memory.value_address(motion)[0]
         timings = dict(clip.timings)
         timings["decode"] = time.perf_counter() - t0
         return InferenceResult(

@@ -117,6 +117,9 @@ class MemoryTalker(nn.Module):
             rate = self.cfg.fps * self.cfg.frames_per_content
             hidden = transformer(self.hubert, hidden, padding_mask, window=int(WINDOW_SECONDS * rate))
             hidden = self.content_dropout(hidden)
+            with torch.autocast(hidden.device.type, enabled=False):  # keys in float32 (softmax(16 x))
+                logits = self.content_head(hidden.float())
+                return ContentOutput(logits, self.memory.key_address(logits), self.text_proj(logits))
         logits = self.content_head(hidden)
         return ContentOutput(logits, self.memory.key_address(logits), self.text_proj(logits))
 

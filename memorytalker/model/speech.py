@@ -180,7 +180,8 @@ class HubertFrontEnd(ContentBackbone):
         if wav.shape[0] < self.min_samples:
             raise AudioError(f"audio of {wav.shape[0]} samples is shorter than the "
                              f"{self.min_samples} samples HuBERT's CNN needs for one frame")
-        return cnn_features(self.hubert, torch.from_numpy(wav))
+        device = self.hubert.feature_projection.projection.weight.device
+        return cnn_features(self.hubert, torch.from_numpy(wav).to(device))
 
     def num_frames(self, num_samples: int) -> int:
         return conv_frames(self.hubert, num_samples)
