@@ -19,7 +19,13 @@ from memorytalker.training import losses
 if TYPE_CHECKING:  # pragma: no cover
     from memorytalker.training.train import Batch
 
-__all__ = ["PhoneHeadObjective", "Stage1Objective", "Stage2Objective"]
+__all__ = ["PhoneHeadObjective", "Stage1Objective", "Stage2Objective", "index_tensor"]
+
+
+def index_tensor(indices) -> torch.Tensor:
+    """(K,) int64 tensor of vertex indices, copied: the face asset's arrays are read-only and
+    ``torch.as_tensor`` on them warns "The given NumPy array is not writable" (every run)."""
+    return torch.tensor(np.array(indices, dtype=np.int64))
 
 
 def content_padding(batch: Batch, k: int) -> torch.Tensor | None:
@@ -98,7 +104,7 @@ class Stage2Objective(nn.Module):
         super().__init__()
         self.model = model
         self.tc = tc
-        self.register_buffer("lips", torch.as_tensor(np.asarray(lip_indices), dtype=torch.long))
+        self.register_buffer("lips", index_tensor(lip_indices))
 
     def forward(self, batch: Batch, n_triplets: int):
         m = self.model

@@ -253,9 +253,11 @@ def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) 
     """Validation figures: vertex MSE (m^2) and LVE (m^2) of the stage's inference path."""
     import torch
 
+    from memorytalker.training.objectives import index_tensor
+
     model.eval()
     sq, lve, frames = 0.0, 0.0, 0
-    lips = torch.as_tensor(np.asarray(lip_indices), dtype=torch.long)
+    lips = index_tensor(lip_indices)
     with torch.no_grad():
         for c in clips:
             b = collate([c], k, device)
@@ -374,6 +376,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     dist_info = init_distributed(device)
     tc = run.stage1 if stage == 1 else run.stage2
     torch.set_num_threads(max(1, tc.num_threads))
+    # vertex losses in metres make tiny gradients and Adam moments: denormal floats are
+    # ~100x slower on CPUs, so flush them to zero (a negligible change at float32 precision)
+    torch.set_flush_denormal(True)
     seed_everything(tc.seed + dist_info.rank)
     device = device_for(dist_info, device)
     out = Path(run.out) / f"stage{stage}"
