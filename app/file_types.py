@@ -6,6 +6,7 @@ from memorytalker.media.audio import AUDIO_SUFFIXES
 from memorytalker.media.export import VIDEO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
+from memorytalker.model.release_import import RELEASE_SUFFIX
 
 __all__ = ["AUDIO_FILTER", "CHECKPOINT_FILTER", "TEMPLATE_FILTER", "VIDEO_FILTER"]
 
@@ -16,6 +17,6 @@ def _filter(title: str, suffixes: tuple[str, ...], *, any_file: bool = True) -> 
 
 
 AUDIO_FILTER = _filter("Audio", AUDIO_SUFFIXES)
-CHECKPOINT_FILTER = _filter("Checkpoints", (CHECKPOINT_SUFFIX,))
+CHECKPOINT_FILTER = _filter("Checkpoints (project, or the release code's .pth)", (CHECKPOINT_SUFFIX, RELEASE_SUFFIX))
 TEMPLATE_FILTER = _filter("Templates", TEMPLATE_SUFFIXES)
 VIDEO_FILTER = _filter("Video", VIDEO_SUFFIXES, any_file=False)

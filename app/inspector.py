@@ -7,7 +7,10 @@ box, or call :meth:`SlotInspector.show_slot` from any panel):
   runs where it is the top slot shaded (click to seek);
 * the frames and phones where it is the top slot: phone counts from the clip's phone
   timings when the audio is a synthetic-corpus / dataset utterance (or phones given with
-  :meth:`SlotInspector.set_phones`), else the list of top-slot time segments;
+  :meth:`SlotInspector.set_phones`); else, for a model whose slots are not phones (a
+  motion-trained head, a release model), the phones the bundled phone recogniser hears
+  in the same clip (:func:`memorytalker.studio.inspection.recognised_phones`, in a worker);
+  and the list of top-slot time segments;
 * its style weight ``w_s[k]`` (predicted / used) across the loaded clips: the main clip plus
   whatever ``results_provider`` returns (the comparison panes);
 * what it moves: the mesh the decoder makes from that slot alone
@@ -71,6 +74,8 @@ class SlotInspector(QWidget):
         self.alone = None
         self.phones: Any = None
         self._phones_given = False
+        self._recognised: dict[tuple, np.ndarray] = {}     # (audio id, T, fps) -> (T,) labels
+        self._recognised_pending: set[tuple] = set()
         self._cache: dict[tuple, Any] = {}
         self._wanted: tuple | None = None
         self.pending = 0
@@ -278,19 +283,53 @@ class SlotInspector(QWidget):
         self.used_bars.setOpts(x=x, height=used, width=0.45)
         self.w_plot.getAxis("bottom").setTicks([[(float(i), n[:24]) for i, n in enumerate(names)]])
         top = float(max(1e-3, pred.max(initial=0.0), used.max(initial=0.0)))
+        bottom = float(min(0.0, pred.min(initial=0.0), used.min(initial=0.0)))  # release weights can be < 0
         self.w_plot.setXRange(-0.6, len(names) - 0.4, padding=0)
-        self.w_plot.setYRange(0, top * 1.1, padding=0)
+        self.w_plot.setYRange(bottom * 1.1, top * 1.1, padding=0)
         self.weights = weights
+
+    def _clip_phones(self, r: Any) -> tuple[Any, str]:
+        """The phone track for ``r`` and where it comes from: the clip's timings, or the bundled
+        recogniser's phones (computed once per clip in the worker; None until they arrive)."""
+        if self.phones is not None:
+            return self.phones, "from the clip's phone timings"
+        s = self.session
+        if s.engine is None or s.engine.config.head == "phone" or s.audio is None:
+            return None, ""
+        key = (id(s.audio), int(r.n_frames), float(r.fps))
+        if key in self._recognised:
+            return self._recognised[key], ("recognised in this clip by the bundled phone recogniser "
+                                           "(the default checkpoint's content head), not ground truth")
+        if key not in self._recognised_pending:
+            self._recognised_pending.add(key)
+            self.pending += 1
+            from memorytalker.studio.inspection import recognised_phones
+
+            wav = s.audio
+
+            def done(labels) -> None:
+                self.pending -= 1
+                self._recognised[key] = labels
+                if not self._closed:
+                    self.refresh()
+
+            def failed(err) -> None:
+                self.pending -= 1
+                log.warning("phone recogniser failed: %s", err)
+
+            self.runner.submit(lambda: recognised_phones(wav, key[1], key[2]), done, failed, "phones")
+        return None, ""
 
     def _write_text(self, r: Any, slot: int, segs: list[tuple[int, int]]) -> None:
         from memorytalker.studio import inspection as inspect
 
         fps = float(r.fps)
         lines = []
-        if self.phones is not None:
-            counts = inspect.phones_for_slot(r, slot, self.phones)
+        phones, source = self._clip_phones(r)
+        if phones is not None:
+            counts = inspect.phones_for_slot(r, slot, phones)
             total = sum(counts.values())
-            lines.append(f"phones under the {total} top frames (from the clip's phone timings):")
+            lines.append(f"phones under the {total} top frames: what slot {slot} fires on ({source}):")
             lines += [f"  {ph:>5s} {c:4d}  ({100.0 * c / max(1, total):.0f}%)"
                       for ph, c in list(counts.items())[:20]]
             lines.append("")

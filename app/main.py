@@ -1,6 +1,8 @@
 """``memorytalker-studio [AUDIO] [--checkpoint CKPT] [--template FILE] [--style-scale X]
-[--slot K=W] [--generic]``: the visual debugger (the decode options mean what they mean for
-``memorytalker infer``/``export``: :mod:`memorytalker.model.decode_options`).
+[--slot K=W] [--generic] [--device cpu|cuda]``: the visual debugger (the decode options mean
+what they mean for ``memorytalker infer``/``export``: :mod:`memorytalker.model.decode_options`).
+``--checkpoint X.pth`` (a checkpoint of the authors' release code) asks for its dataset and
+template (``--template`` pre-fills it), then converts it in a worker.
 
 With no arguments it opens the bundled default checkpoint and sample clip; when those are
 missing it starts empty with a status-bar message. ``--screenshot PNG`` (for docs and CI)
@@ -82,11 +84,15 @@ def main(argv: list[str] | None = None) -> int:
     win.show()
     s = win.session
     s.set_overrides(options.overrides)
+    s.device = options.device
 
     ckpt = args.checkpoint or default_checkpoint()
     audio = args.audio or (sample_audio() if args.audio is None else None)
     missing = []
-    if args.checkpoint is not None or Path(ckpt).exists():
+    if args.checkpoint is not None and Path(ckpt).suffix.lower() == ".pth":
+        win.open_release_checkpoint(ckpt, template=args.template)   # asks for dataset and template
+        args.template = None
+    elif args.checkpoint is not None or Path(ckpt).exists():
         s.open_checkpoint(ckpt)
     else:
         missing.append(f"no bundled checkpoint at {ckpt}: use File > Open Checkpoint")

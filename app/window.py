@@ -28,6 +28,7 @@ from memorytalker.media.audio import AUDIO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_LIGHTING
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
+from memorytalker.model.release_import import RELEASE_SUFFIX
 
 log = logging.getLogger(__name__)
 
@@ -363,12 +364,16 @@ class MainWindow(QMainWindow):
 
     # -- opening files ---------------------------------------------------------------------
     def open_path(self, path: str | Path) -> None:
-        """Open a file by its kind: audio, checkpoint (.safetensors) or template."""
+        """Open a file by its kind: audio, checkpoint (.safetensors), release checkpoint (.pth,
+        asks for its dataset and template) or template."""
         p = Path(path)
         suffix = p.suffix.lower()
         if suffix == CHECKPOINT_SUFFIX:
             self._remember("checkpoint", p)
             self.session.open_checkpoint(p)
+        elif suffix == RELEASE_SUFFIX:
+            self._remember("checkpoint", p)
+            self.open_release_checkpoint(p)
         elif suffix in TEMPLATE_SUFFIXES:
             self._remember("template", p)
             self.session.open_template(p)
@@ -387,8 +392,19 @@ class MainWindow(QMainWindow):
         path, _ = QFileDialog.getOpenFileName(self, "Open checkpoint", self._last_dir("checkpoint"),
                                               CHECKPOINT_FILTER)
         if path:
-            self._remember("checkpoint", Path(path))
-            self.session.open_checkpoint(path)
+            self.open_path(path)
+
+    def open_release_checkpoint(self, path: str | Path, template: str | Path | None = None) -> bool:
+        """Ask for the dataset and template of a release ``.pth`` (:class:`ImportReleaseDialog`),
+        then convert and open it in the worker. Returns False when the dialog was cancelled."""
+        from app.import_dialog import ImportReleaseDialog
+
+        dlg = ImportReleaseDialog(path, self, template=template, start_dir=self._last_dir("template"))
+        self.import_dialog = dlg                 # tests drive it
+        if self.dialogs_enabled and dlg.exec() != QDialog.DialogCode.Accepted:
+            return False
+        self.session.import_release(path, **dlg.values())
+        return True
 
     def open_template_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open template", self._last_dir("template"),

@@ -1,4 +1,4 @@
-"""memorytalker: speech-driven 3D facial animation (infer, export, train, eval, data synth).
+"""memorytalker: speech-driven 3D facial animation (infer, export, import-release, train, eval, data synth).
 
 Thin: each subcommand's arguments and implementation live beside the code they drive
 (``--checkpoint --template --style-scale --slot --generic`` in
@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     from memorytalker.data import synth
     from memorytalker.evaluation import evaluate
     from memorytalker.media import export
+    from memorytalker.model import release_import
     from memorytalker.model.decode_options import add_decode_arguments
     from memorytalker.training import train
 
@@ -58,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="render a clip (or a comparison) to mp4 and files")
     export.add_export_arguments(p)
     p.set_defaults(func=export.run_export)
+
+    p = sub.add_parser("import-release", help="convert a checkpoint of the authors' release code (.pth)")
+    release_import.add_import_arguments(p)
+    p.set_defaults(func=release_import.run_import)
 
     p = sub.add_parser("train", help="train stage 1 (memorizing) or 2 (animating)")
     train.add_train_arguments(p)

@@ -1,4 +1,6 @@
-"""Where the bundled assets live (``assets/`` beside the package, or ``$MEMORYTALKER_ASSETS``)."""
+"""Where the bundled assets live (``assets/`` beside the package, or ``$MEMORYTALKER_ASSETS``),
+and the user cache (``$MEMORYTALKER_CACHE``, else ``$XDG_CACHE_HOME/memorytalker``, else
+``~/.cache/memorytalker``)."""
 
 from __future__ import annotations
 
@@ -24,3 +26,17 @@ def default_checkpoint() -> Path:
 
 def sample_audio() -> Path:
     return assets_dir() / "audio" / "sample.wav"
+
+
+def cache_dir() -> Path:
+    """The user cache folder (not created here)."""
+    env = os.environ.get("MEMORYTALKER_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "memorytalker"
+
+
+def imported_checkpoint(stem: str, key: str) -> Path:
+    """Where a converted release checkpoint (``import_release_cached``) is kept."""
+    return cache_dir() / "imported" / f"{stem}-{key[:16]}.safetensors"

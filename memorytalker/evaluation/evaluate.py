@@ -166,6 +166,9 @@ def run_eval(args) -> int:
     from memorytalker.model.inference import Engine
     from memorytalker.evaluation.metrics import METRIC_INFO, format_table
 
+    from memorytalker.utils.device import resolve_device
+
+    resolve_device(args.device)  # a clear error before the dataset is read
     names = args.name or []
     if len(names) > len(args.checkpoint):
         raise MemoryTalkerError("more --name than --checkpoint arguments")

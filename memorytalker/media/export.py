@@ -886,7 +886,10 @@ def run_export(args: argparse.Namespace,
             if render.offscreen_available():
                 import pyvista.plotting  # noqa: F401  (~1 s of imports, off the critical path)
 
-        threading.Thread(target=warm_up, name="gl-probe", daemon=True).start()
+        warm = threading.Thread(target=warm_up, name="gl-probe", daemon=True)
+        warm.start()
+    else:
+        warm = None
     options = decode_options(args)
     overrides = options.overrides
     engine = (engine_factory or (lambda ck: options.load_engine()))(options.checkpoint)
@@ -896,6 +899,8 @@ def run_export(args: argparse.Namespace,
     for a, w in zip(audios, waves):
         log.info("inferring %s", a)
         results.append(engine.infer(w, overrides, template=template))
+    if warm is not None:  # a fast model finishes first: rendering must not see a half-imported pyvista
+        warm.join()
     first = results[0]
     n_v = int(np.asarray(first.vertices).shape[1])
     triangles = _engine_triangles(engine, n_v)

@@ -310,7 +310,7 @@ def load_face_asset(path: str | Path | None = None) -> FaceAsset:
     return face
 
 
-TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply")
+TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply", ".pkl")
 
 
 def load_template_file(path: str | Path) -> np.ndarray:
@@ -323,7 +323,20 @@ def load_template_file(path: str | Path) -> np.ndarray:
     Raises:
         TemplateError: missing file, unknown suffix or subject, unreadable content, wrong shape, NaN.
     """
+    return load_template_mesh(path)[0]
+
+
+def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`load_template_file` plus the mesh's triangles when the file has faces.
+
+    Returns:
+        ``(vertices (V, 3) float32, triangles (F, 3) int32 or None)``: .obj / .ply faces
+        (polygons fanned into triangles); .npy and .pkl carry none.
+    Raises:
+        TemplateError: as :func:`load_template_file`, and for faces naming missing vertices.
+    """
     spec = str(path)
+    faces = None
     subject = None
     if ".pkl:" in spec:
         spec, subject = spec.rsplit(":", 1)
@@ -346,11 +359,15 @@ def load_template_file(path: str | Path) -> np.ndarray:
         elif suffix == ".npy":
             v = np.load(p, allow_pickle=False)
         elif suffix == ".obj":
-            v = _read_obj_vertices(p)
+            v, faces = _read_obj(p)
         elif suffix == ".ply":
             import pyvista as pv  # lazy: heavy
 
-            v = np.asarray(pv.read(str(p)).points)
+            mesh = pv.read(str(p))
+            v = np.asarray(mesh.points)
+            if getattr(mesh, "n_faces_strict", getattr(mesh, "n_cells", 0)):
+                tri = mesh.triangulate()
+                faces = np.asarray(tri.faces).reshape(-1, 4)[:, 1:] if tri.faces.size else None
         else:
             raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj, .ply or .pkl:SUBJECT)")
     except TemplateError:
@@ -367,11 +384,21 @@ def load_template_file(path: str | Path) -> np.ndarray:
     v = v.astype(np.float32)
     if not np.all(np.isfinite(v)):
         raise TemplateError(f"template file {p}: vertices contain NaN or inf")
-    return v
+    if faces is not None:
+        faces = np.asarray(faces, dtype=np.int64)
+        if faces.size == 0:
+            faces = None
+        elif faces.min() < 0 or faces.max() >= v.shape[0]:
+            raise TemplateError(f"template file {p}: faces name vertices outside 0..{v.shape[0] - 1}")
+        else:
+            faces = faces.astype(np.int32)
+    return v, faces
 
 
-def _read_obj_vertices(p: Path) -> np.ndarray:
+def _read_obj(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vertices (V, 3) and fan-triangulated faces (F, 3) (or None) of an OBJ file."""
     rows: list[list[float]] = []
+    tris: list[list[int]] = []
     with p.open("r", encoding="utf-8", errors="replace") as fh:
         for lineno, line in enumerate(fh, start=1):
             if line.startswith("v "):
@@ -379,4 +406,10 @@ def _read_obj_vertices(p: Path) -> np.ndarray:
                 if len(parts) < 4:
                     raise TemplateError(f"template file {p}, line {lineno}: a vertex needs x y z")
                 rows.append([float(x) for x in parts[1:4]])
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+            elif line.startswith("f "):
+                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                idx = [i - 1 if i > 0 else len(rows) + i for i in idx]  # 1-based or relative
+                if len(idx) < 3:
+                    raise TemplateError(f"template file {p}, line {lineno}: a face needs 3 vertices")
+                tris += [[idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1)]
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3), (np.asarray(tris) if tris else None)

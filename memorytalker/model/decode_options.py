@@ -2,7 +2,7 @@
 export``, ``memorytalker-studio``): which checkpoint, which neutral template, which overrides.
 
 One argparse group (:func:`add_decode_arguments`) and one reader of it (:func:`decode_options`),
-so ``--checkpoint --template --style-scale --slot K=W --generic`` mean the same everywhere.
+so ``--checkpoint --template --style-scale --slot K=W --generic --device`` mean the same everywhere.
 """
 
 from __future__ import annotations
@@ -28,12 +28,14 @@ class DecodeOptions:
     checkpoint: Path | None = None
     template: Path | None = None
     overrides: Overrides = field(default_factory=Overrides)
+    device: str | None = None        # "cpu" (None) | "cuda"
 
     def load_engine(self) -> Any:
-        """The :class:`~memorytalker.model.inference.Engine` of ``checkpoint`` (CheckpointError)."""
+        """The :class:`~memorytalker.model.inference.Engine` of ``checkpoint`` on ``device``
+        (CheckpointError; MemoryTalkerError for an unusable device)."""
         from memorytalker.model.inference import Engine
 
-        return Engine.from_checkpoint(self.checkpoint)
+        return Engine.from_checkpoint(self.checkpoint, device=self.device)
 
     def load_template(self, engine: Any) -> np.ndarray | None:
         """The ``--template`` file checked against ``engine`` ((V, 3) float32), or None.
@@ -47,17 +49,21 @@ class DecodeOptions:
 
 
 def add_decode_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add ``--checkpoint --template --style-scale --slot K=W --generic`` to ``parser``."""
+    """Add ``--checkpoint --template --style-scale --slot K=W --generic --device`` to ``parser``."""
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="model checkpoint (.safetensors); default: the bundled one")
     parser.add_argument("--template", type=Path, default=None,
-                        help="neutral template (.npy (V,3), .obj or .ply); default: the checkpoint's")
+                        help="neutral template (.npy (V,3), .obj, .ply or templates.pkl:SUBJECT); "
+                             "default: the checkpoint's")
     parser.add_argument("--style-scale", type=float, default=None,
                         help="replace the predicted style scale")
     parser.add_argument("--slot", action="append", default=[], metavar="K=W",
                         help="replace the style weight of memory slot K by W (repeatable)")
     parser.add_argument("--generic", action="store_true",
                         help="generic (stage-1) motion memory, no stylisation")
+    from memorytalker.utils.device import add_device_argument
+
+    add_device_argument(parser, "cpu")
     return parser
 
 
@@ -87,4 +93,9 @@ def decode_options(args: argparse.Namespace) -> DecodeOptions:
         raise MemoryTalkerError(f"--style-scale {scale}: expected a finite number")
     overrides = Overrides(style_scale=scale, slot_weights=parse_slot_weights(getattr(args, "slot", []) or []),
                           generic=bool(getattr(args, "generic", False)))
-    return DecodeOptions(getattr(args, "checkpoint", None), getattr(args, "template", None), overrides)
+    device = getattr(args, "device", None)
+    if device is not None:
+        from memorytalker.utils.device import resolve_device
+
+        resolve_device(device)  # a clear error before anything loads
+    return DecodeOptions(getattr(args, "checkpoint", None), getattr(args, "template", None), overrides, device)

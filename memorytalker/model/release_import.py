@@ -56,6 +56,7 @@ OLD_LAYOUT_MARKERS = ("a2t_model", "motion2txt_map", "vertice_map_r")
 RELEASE_DECODER_HEADS = 4
 RELEASE_KAPPA = 16.0
 RELEASE_DATASETS = ("vocaset", "biwi")
+RELEASE_SUFFIX = ".pth"       # what the release's training scripts write
 
 _HUB = "E_aud.hubert."
 
@@ -402,3 +403,95 @@ def import_release(src: str | Path, out: str | Path, *, dataset: str, template: 
                                 "none in the release (stage 1): identity style weights (w_s = 1)"}}
     save_checkpoint(out, model, tpl, triangles, info)
     return report
+
+
+def import_release_cached(src: str | Path, *, dataset: str, template: str | Path, stage: str | int = "auto",
+                          hubert_config: str | Path | None = None) -> Path:
+    """:func:`import_release` into the user cache (:func:`memorytalker.paths.imported_checkpoint`),
+    keyed by the bytes of ``src``, the dataset, the template file's vertices and faces, the
+    stage and the HuBERT config; an earlier conversion with the same key is reused.
+    ``template`` is a template file spec (``T.npy``, ``templates.pkl:SUBJECT``, ``.obj``/``.ply``).
+    Returns the checkpoint path."""
+    import hashlib
+
+    from memorytalker.media.face import load_template_mesh
+    from memorytalker.model.checkpoint import sha256_file
+    from memorytalker.paths import imported_checkpoint
+
+    src = Path(src)
+    if not src.is_file():
+        raise CheckpointError(f"{src}: no such file")
+    vertices, triangles = load_template_mesh(template)
+    h = hashlib.sha256()
+    h.update(sha256_file(src).encode())
+    h.update(f"|{dataset}|{stage}|".encode())
+    h.update(vertices.tobytes())
+    if triangles is not None:
+        h.update(triangles.tobytes())
+    if hubert_config is not None:
+        h.update(Path(hubert_config).read_bytes() if Path(hubert_config).is_file() else str(hubert_config).encode())
+    out = imported_checkpoint(src.stem, h.hexdigest())
+    if out.is_file():
+        log.info("%s: using the earlier conversion %s", src, out)
+        return out
+    import_release(src, out, dataset=dataset, template=vertices, triangles=triangles, stage=stage,
+                   hubert_config=hubert_config, template_name=str(template))
+    return out
+
+
+def guess_dataset(src: str | Path) -> str | None:
+    """"vocaset" / "biwi" from the rows of ``PPE.pe`` (630 / 625), None when it cannot tell.
+
+    Memory-maps the file (``weights_only``), so only that buffer is read."""
+    import torch
+
+    from memorytalker.config import timing_for
+
+    try:
+        state = torch.load(src, map_location="cpu", weights_only=True, mmap=True)
+    except Exception:  # noqa: BLE001 - an unreadable file: the import will say why
+        return None
+    if isinstance(state, Mapping) and "PPE.pe" not in state:
+        state = next((state[k] for k in ("state_dict", "model", "model_state_dict") if isinstance(state.get(k), Mapping)), state)
+    pe = state.get("PPE.pe") if isinstance(state, Mapping) else None
+    if pe is None:
+        return None
+    rows = int(pe.reshape(-1, pe.shape[-1]).shape[0])
+    for dataset in RELEASE_DATASETS:
+        period = int(timing_for(dataset)["period"])
+        if rows == period * (600 // period + 1):
+            return dataset
+    return None
+
+
+def add_import_arguments(p) -> None:
+    """``memorytalker import-release`` arguments (see the module docstring)."""
+    from pathlib import Path as _P
+
+    p.add_argument("checkpoint", type=_P, help="a .pth the release's training scripts saved (state dict)")
+    p.add_argument("-o", "--output", type=_P, required=True, help="the project checkpoint to write (.safetensors)")
+    p.add_argument("--dataset", required=True, choices=RELEASE_DATASETS,
+                   help="the dataset mode it was trained in (frame rule, fps, PPE period)")
+    p.add_argument("--template", required=True, metavar="T.npy|templates.pkl:SUBJECT",
+                   help="the subject's neutral face (.npy (V,3), templates.pkl:SUBJECT, or .obj/.ply, "
+                        "whose faces are kept for rendering)")
+    p.add_argument("--stage", default="auto", choices=("auto", "1", "2"),
+                   help="stage-1 (memorizing) or stage-2 (with style encoder) model; auto: from the keys")
+    p.add_argument("--hubert-config", type=_P, metavar="CONFIG.json",
+                   help="the HuBERT's transformers config; default: inferred from the tensor shapes")
+
+
+def run_import(args) -> int:
+    from memorytalker.media.face import load_template_mesh
+
+    vertices, triangles = load_template_mesh(args.template)
+    if not str(args.output).endswith(".safetensors"):
+        raise MemoryTalkerError(f"-o {args.output}: the output must be a .safetensors checkpoint")
+    rep = import_release(args.checkpoint, args.output, dataset=args.dataset, template=vertices,
+                         triangles=triangles, stage=args.stage, hubert_config=args.hubert_config,
+                         template_name=str(args.template))
+    print(f"{args.checkpoint}: release stage-{rep.stage} {rep.dataset} model, {rep.n_vertices} vertices, "
+          f"{rep.n_tensors} tensors ({rep.n_values:,} values), HuBERT {rep.hubert}"
+          f"{'' if triangles is not None else '; no faces in the template (mesh renders need an .obj/.ply template)'}"
+          f" -> {rep.path}")
+    return 0

@@ -564,7 +564,7 @@ class Comparison(Observable):
         ov = Overrides()
 
         def job():
-            engine = Engine.from_checkpoint(path)
+            engine = Engine.from_checkpoint(path, device=getattr(self.main, "device", None))
             feats = engine.encode(wav)
             return engine, feats, engine.decode(feats, ov)
 

@@ -10,14 +10,16 @@ Terms (shapes per clip; ``T`` mesh frames, ``n`` slots, ``c`` channels, ``V`` ve
 * top frames: the frames whose arg-max slot is ``k``; top segments: their contiguous runs as
   half-open ``[start, end)`` frame ranges (seconds: ``start / fps`` .. ``end / fps``);
 * phones of a slot: the phones under its top frames (from a synthetic-corpus
-  ``Sequence.phone_labels`` or an utterance's ``[(phone, start_s, end_s)]``);
+  ``Sequence.phone_labels`` or an utterance's ``[(phone, start_s, end_s)]``, or, for any
+  clip, the phones the bundled phone recogniser hears in it: :func:`recognised_phones`);
 * style weight: ``w_s[k]`` as predicted from the clip's audio and as used (after overrides);
 * slot-alone mesh: what the decoder makes when every frame reads slot ``k`` only, see
   :func:`slot_alone_mesh`.
 
 Slot labels come from :attr:`Engine.slot_labels`: with the default ``"phone"`` content head
 slot ``k`` stands for phone ``PHONES[k]``; with a motion-trained head the labels are the
-phones that most activate the slot (stored in the checkpoint config).
+phones that most activate the slot (stored in the checkpoint config); a release model's slots
+have no phone meaning and are labelled by index ("slot 3").
 
 A slot out of range raises :class:`SlotError` (a ``ValueError`` and a ``MemoryTalkerError``).
 """
@@ -27,6 +29,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -47,6 +50,8 @@ __all__ = [
     "top_slot_segments",
     "phones_for_slot",
     "phones_for_audio",
+    "phone_recogniser",
+    "recognised_phones",
     "slot_style_weights",
     "slot_alone_mesh",
     "slot_summary",
@@ -170,6 +175,37 @@ def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
     counts = np.bincount(labels[frames], minlength=len(PHONES)) if frames.size else np.zeros(len(PHONES), int)
     order = sorted((i for i in range(counts.size) if counts[i] > 0), key=lambda i: (-counts[i], i))
     return {(PHONES[i] if i < len(PHONES) else f"#{i}"): int(counts[i]) for i in order}
+
+
+@lru_cache(maxsize=1)
+def phone_recogniser():
+    """The bundled default checkpoint's Engine, whose content head is a frame-level phone
+    recogniser (slot k = phone k of :data:`memorytalker.data.phones.PHONES`). CheckpointError
+    when the bundled checkpoint is missing or its head is not a phone head."""
+    from memorytalker.data.phones import PHONES
+    from memorytalker.errors import CheckpointError
+    from memorytalker.model.inference import Engine
+
+    engine = Engine.from_checkpoint(None)
+    if engine.config.head != "phone" or list(engine.config.slot_labels or []) != list(PHONES):
+        raise CheckpointError("the bundled checkpoint's content head is not the phone recogniser")
+    return engine
+
+
+def recognised_phones(wav: np.ndarray, n_frames: int, fps: float, recogniser: Any = None) -> np.ndarray:
+    """(T,) int64 phone index per mesh frame of a clip, recognised by the bundled phone
+    recogniser (:func:`phone_recogniser`: the default checkpoint's content head, arg-max per
+    frame) on the same audio. Frame ``t`` takes the recogniser's frame under its centre
+    ``(t + 0.5) / fps``, so models at another frame rate (BIWI's 25 fps) line up in time.
+
+    These are recognised phones, not ground truth; they let :func:`phones_for_slot` say which
+    phones a slot fires on for models whose slots have no phone meaning (the release's).
+    """
+    engine = recogniser if recogniser is not None else phone_recogniser()
+    clip = engine.encode(np.asarray(wav, dtype=np.float32))
+    labels = clip.content.logits[0].argmax(-1).cpu().numpy().astype(np.int64)
+    idx = np.floor((np.arange(int(n_frames)) + 0.5) / float(fps) * float(engine.config.fps)).astype(np.int64)
+    return labels[np.clip(idx, 0, labels.size - 1)]
 
 
 def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:

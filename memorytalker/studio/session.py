@@ -79,6 +79,7 @@ class Session(Transport):
         self.overrides = Overrides()
         self.result = None                            # InferenceResult
         self.last_error: str | None = None
+        self.device: str | None = None                 # where engines load: "cpu" (None) | "cuda"
         self.timings: dict[str, float] = {}
         self._busy = 0
         self._checkpoint_job = LatestJob(self.runner)
@@ -153,10 +154,32 @@ class Session(Transport):
         and keeps the previous engine."""
         from memorytalker.model.inference import Engine
 
+        self._open_engine(lambda: Engine.from_checkpoint(path, device=self.device),
+                          f"loading checkpoint {path or 'default'}")
+
+    def import_release(self, path: str | Path, *, dataset: str, template: str | Path,
+                       stage: str = "auto", hubert_config: str | Path | None = None) -> None:
+        """Open a checkpoint of the authors' release code (``.pth``): converted in the worker by
+        :func:`memorytalker.model.release_import.import_release` into the import cache
+        (:func:`memorytalker.paths.imported_checkpoint`, reused when the same file, dataset,
+        template and options come again), then opened like any checkpoint. Errors (a
+        misfitting file, template or dataset) are emitted as ``error``; nothing changes."""
+        from memorytalker.model.inference import Engine
+        from memorytalker.model.release_import import import_release_cached
+
+        def make():
+            out = import_release_cached(path, dataset=dataset, template=template, stage=stage,
+                                        hubert_config=hubert_config)
+            return Engine.from_checkpoint(out, device=self.device)
+
+        self._open_engine(make, f"importing release checkpoint {Path(path).name}")
+
+    def _open_engine(self, make, what: str) -> None:
+        """Run ``make() -> Engine`` in the worker, then swap it in (see :meth:`open_checkpoint`)."""
         wav, overrides = self.audio, self.overrides
 
         def job():
-            engine = Engine.from_checkpoint(path)
+            engine = make()
             _ = engine.backbone          # load + check the backbone now, not at first play
             feats = result = None
             if wav is not None:
@@ -181,8 +204,7 @@ class Session(Transport):
                     self._reencode()
             self.emit("status", f"loaded {engine.checkpoint_path}")
 
-        self._submit(self._checkpoint_job, f"loading checkpoint {path or 'default'}", job, done,
-                     "opening the checkpoint")
+        self._submit(self._checkpoint_job, what, job, done, "opening the checkpoint")
 
     def open_audio(self, path: str | Path) -> None:
         """Load an audio file (any rate/format load_audio reads), encode and decode it.

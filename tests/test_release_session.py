@@ -1,0 +1,57 @@
+"""Studio core for release models: .pth opened through the session (converted once, cached),
+and the phones each slot fires on from the bundled phone recogniser."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from memorytalker.media.audio import load_audio
+
+DATA = Path(__file__).parent / "data" / "release_tiny"
+
+
+def test_session_imports_a_release_pth_once(tmp_path, monkeypatch):
+    from memorytalker.studio.session import Session
+
+    monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
+    s = Session()
+    errors = []
+    s.subscribe("error", errors.append)
+    s.open_audio(DATA / "clip_2s.wav")
+    s.import_release(DATA / "vocaset" / "state_dict.pth", dataset="biwi", template=DATA / "template.npy",
+                     hubert_config=DATA / "hubert_config.json")
+    assert errors and "PPE.pe has period 30" in errors[-1] and s.engine is None  # nothing changed
+    s.import_release(DATA / "vocaset" / "state_dict.pth", dataset="vocaset",
+                     template=f"{DATA / 'templates.pkl'}:SUBJ", hubert_config=DATA / "hubert_config.json")
+    assert s.engine is not None and s.engine.config.variant == "release"
+    assert s.result is not None and s.result.n_frames == 59
+    ref = np.load(DATA / "vocaset" / "ref_2s.npz")
+    np.testing.assert_allclose(s.result.vertices.reshape(59, -1), ref["vertices"], atol=5e-6)
+    cached = list((tmp_path / "cache" / "imported").glob("*.safetensors"))
+    assert len(cached) == 1
+    stamp = cached[0].stat().st_mtime_ns
+    s.import_release(DATA / "vocaset" / "state_dict.pth", dataset="vocaset",
+                     template=f"{DATA / 'templates.pkl'}:SUBJ", hubert_config=DATA / "hubert_config.json")
+    assert cached[0].stat().st_mtime_ns == stamp  # reused, not converted again
+
+
+def test_recognised_phones_line_up_in_time():
+    from memorytalker.data.phones import PHONES
+    from memorytalker.paths import sample_audio
+    from memorytalker.studio.inspection import phone_recogniser, phones_for_slot, recognised_phones
+
+    wav = load_audio(sample_audio())[:48000]
+    rec = phone_recogniser()
+    own = rec.infer(wav)
+    labels30 = recognised_phones(wav, own.n_frames, 30.0)
+    # at the recogniser's own rate the labels are its arg-max phones
+    np.testing.assert_array_equal(labels30, own.content_logits.argmax(1))
+    assert len({PHONES[i] for i in labels30}) > 5            # speech: many different phones
+    labels25 = recognised_phones(wav, 75, 25.0)              # BIWI rate: frame t at (t + 0.5) / 25 s
+    idx = np.floor((np.arange(75) + 0.5) / 25.0 * 30.0).astype(int)
+    np.testing.assert_array_equal(labels25, labels30[idx])
+    counts = phones_for_slot(own, int(own.key_address[10].argmax()), labels30)
+    assert sum(counts.values()) > 0 and set(counts) <= set(PHONES)
