@@ -191,8 +191,10 @@ class Engine:
             raise TemplateError(f"{name}: template has NaN or infinite coordinates")
         return t
 
-    def style_weights(self, clip: ClipFeatures, overrides: Overrides | None = None):
+    def style_weights(self, clip, overrides: Overrides | None = None):
         """The style-weight rule: ``(weights, scale)`` that :meth:`decode` uses.
+
+        ``clip``: ClipFeatures, or the StyleOutput (batch 1) itself (a live stream's).
 
         ``weights`` (n,) float32 torch tensor, ``scale`` float. With ``overrides.generic``: ones
         and 1.0 (the decoder then reads the unstylised memory); else ``w_s = sigmoid(f_s) *
@@ -203,13 +205,14 @@ class Engine:
         import torch
 
         overrides = Overrides() if overrides is None else overrides
+        style = getattr(clip, "style", clip)
         n = self.config.n_slots
         with torch.inference_mode():
             if overrides.generic:
                 return torch.ones(n, device=self.device), 1.0
-            pred_scale = float(clip.style.scale[0])
+            pred_scale = float(style.scale[0])
             scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
-            weights = self.model.style_weights(clip.style, scale)[0].clone().float()
+            weights = self.model.style_weights(style, scale)[0].clone().float()
             for slot, w in overrides.slot_weights:
                 if not 0 <= int(slot) < n:
                     raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
