@@ -44,7 +44,8 @@ class CheckpointInfoDialog(QDialog):
             top = max_displacement_mm(r.vertices, r.template)
             verdict = session.motion_warning or (
                 f"plausible: under the {PLAUSIBLE_MOTION_MM:.0f} mm a talking face stays within")
-            self.motion = f"this clip: vertices move up to {top:.1f} mm from the neutral face; {verdict}"
+            self.motion = (f"this clip (its first 300 frames): vertices move up to {top:.1f} mm "
+                           f"from the neutral face; {verdict}")
         self.motion_label = QLabel(self.motion, self)
         self.motion_label.setWordWrap(True)
         if session.motion_warning:

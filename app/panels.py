@@ -857,8 +857,6 @@ class StylePanel(_Panel):
 
         install_help(self, "style")
         self._labels: list[str] | None = None
-        self._gap: np.ndarray | None = None          # (T,) mm lip opening of the result
-        self._gap_ref: np.ndarray | None = None      # (T,) mm of the prediction
         self.on("result", self._on_result)
         self.on("reference", self._on_reference)
         self.on("frame", lambda f: self._show_lip(f))
@@ -961,31 +959,31 @@ class StylePanel(_Panel):
     def _on_overrides(self) -> None:
         self._update_pending()
 
-    @staticmethod
-    def _lip_gap_mm(result) -> np.ndarray | None:
-        from memorytalker.media.face import bundled_face_for
-
-        face = bundled_face_for(int(np.shape(result.vertices)[1]))
-        if face is None or not len(face.lip_gap_pairs):
-            return None
-        return face.lip_gap(result.vertices) * 1000.0
-
     def _on_reference(self, ref) -> None:
-        self._gap_ref = self._lip_gap_mm(ref)
         self._show_lip(self.session.frame)
 
     def _show_lip(self, frame: int) -> None:
-        if self._gap is None:
-            self.lip_label.setText("n/a: the bundled head's lip pairs do not fit this mesh"
-                                   if self.session.result is not None else "-")
+        """The lip opening at ``frame`` (mm), with the overrides and as predicted: one frame
+        of each result (:meth:`memorytalker.media.face.FaceAsset.lip_gap`), so long clips
+        stay cheap."""
+        from memorytalker.media.face import bundled_face_for
+
+        r, ref = self.session.result, self.session.reference
+        if r is None:
+            self.lip_label.setText("-")
             return
-        f = min(int(frame), self._gap.size - 1)
-        text = f"{self._gap[f]:.2f} mm at this frame"
-        ref = self._gap_ref
-        if ref is not None and ref.size == self._gap.size and self.session.reference is not self.session.result:
-            text += f"   predicted {ref[f]:.2f} mm ({self._gap[f] - ref[f]:+.2f})"
-        elif ref is not None and self.session.reference is self.session.result:
+        face = bundled_face_for(int(r.vertices.shape[1]))
+        if face is None or not len(face.lip_gap_pairs):
+            self.lip_label.setText("n/a: the bundled head's lip pairs do not fit this mesh")
+            return
+        f = min(int(frame), r.n_frames - 1)
+        now = float(face.lip_gap(r.vertices[f])[0]) * 1000.0
+        text = f"{now:.2f} mm at this frame"
+        if ref is r:
             text += "   (= predicted)"
+        elif ref is not None and ref.n_frames == r.n_frames:
+            pred = float(face.lip_gap(ref.vertices[f])[0]) * 1000.0
+            text += f"   predicted {pred:.2f} mm ({now - pred:+.2f})"
         self.lip_label.setText(text)
 
     def _on_result(self, r) -> None:
@@ -1015,9 +1013,6 @@ class StylePanel(_Panel):
         self.scale_slider.setValue(int(round(min(max(r.style_scale, 0.0), SCALE_MAX) / SCALE_STEP)))
         self.scale_slider.blockSignals(False)
         self._set_value_quiet(round(float(r.style_scale), 2))
-        self._gap = self._lip_gap_mm(r)
-        if ov == type(ov)():
-            self._gap_ref = self._gap
         self._show_lip(self.session.frame)
         self._show_slot(self.slot_combo.currentIndex())
         self._update_pending()

@@ -157,12 +157,15 @@ class FaceView(QWidget):
 
     def difference_range_mm(self) -> float:
         """The top of the difference colour scale (mm): the 99.5th percentile of
-        |v - v_predicted| over the clip (at most 300 frames sampled), at least 0.05 mm."""
+        |v - v_predicted| over the 10 s around the playhead (frames a long clip has computed
+        for the view anyway), at least 0.05 mm."""
         r, ref = self.session.result, getattr(self.session, "reference", None)
         if r is None or ref is None or ref.vertices.shape != r.vertices.shape:
             return 1.0
-        step = max(1, r.n_frames // 300)
-        d = np.linalg.norm(r.vertices[::step] - ref.vertices[::step], axis=-1) * 1000.0
+        half = int(5 * r.fps)
+        a = max(0, min(int(self.session.frame), r.n_frames - 1) - half)
+        b = min(r.n_frames, a + 2 * half)
+        d = np.linalg.norm(np.asarray(r.vertices[a:b]) - np.asarray(ref.vertices[a:b]), axis=-1) * 1000.0
         return float(max(0.05, np.percentile(d, 99.5)))
 
     def _on_reference(self, _ref) -> None:

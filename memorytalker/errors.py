@@ -35,3 +35,7 @@ class ExportError(MemoryTalkerError):
 
 class SlotError(MemoryTalkerError, ValueError):
     """A memory slot index that the model does not have, or inputs that do not fit each other."""
+
+
+class AudioInputError(MemoryTalkerError):
+    """No usable live audio input (no PortAudio, no input device, a device that failed)."""

@@ -234,8 +234,9 @@ def test_implausible_motion_is_named(engine, speech):
     assert msg is not None and "121 mm" in msg and "50 mm" in msg
     far[4, 0, 0] = np.nan
     assert "non-finite" in implausible_motion(replace(r, vertices=far))
-    # long clips: a strided subset of frames, still the largest of those
-    assert max_displacement_mm(far[:3], r.template, max_frames=2) >= 0
+    # long clips: only the first frames are looked at
+    assert max_displacement_mm(far, r.template, max_frames=3) == 0.0
+    assert max_displacement_mm(far[:0], r.template) == 0.0
 
 
 def test_checkpoint_facts_for_people(engine, ckpt):
