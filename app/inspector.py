@@ -429,8 +429,7 @@ class SlotInspector(QWidget):
         if phones is not None:
             counts = inspect.phones_for_slot(r, slot, phones)
             total = sum(counts.values())
-            lines.append(f"phones it fires on (the phones under the {total} top frames, "
-                         f"{source}):")
+            lines.append(f"phones under the {total} top frames: what slot {slot} fires on ({source}):")
             lines += [f"  {ph:>5s} {c:4d}  ({100.0 * c / max(1, total):.0f}%)"
                       for ph, c in list(counts.items())[:20]]
         elif self.session.engine is not None and self.session.engine.config.head == "phone":

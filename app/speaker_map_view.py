@@ -183,7 +183,9 @@ class SpeakerMapWindow(QWidget):
         self.status.setText(f"collecting {src.name}...")
         dlg = QProgressDialog(f"Encoding the clips of {src.name}...", "Cancel", 0, 0, self)
         dlg.setWindowTitle("Speaker map")
-        dlg.setWindowModality(Qt.WindowModality.WindowModal)
+        # not modal: a modal dialog's setValue runs a nested event loop, in which the job's
+        # end deletes the dialog under the running setValue (a crash, seen under Xvfb)
+        dlg.setWindowModality(Qt.WindowModality.NonModal)
         dlg.setMinimumDuration(0)
         dlg.canceled.connect(self.cancel)
         dlg.show()
@@ -201,8 +203,7 @@ class SpeakerMapWindow(QWidget):
         if dlg is not None and self.running:
             dlg.setMaximum(max(1, total))
             dlg.setLabelText(f"Encoding clip {min(done + 1, total)} of {total}...")
-            dlg.setValue(done)   # last: a modal dialog's setValue runs the event loop, which
-            #                      may finish the job and delete the dialog
+            dlg.setValue(done)
         self.status.setText(f"{done}/{total} clips")
 
     def _finish_job(self) -> None:

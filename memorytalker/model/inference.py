@@ -127,11 +127,15 @@ wide-open jaw moves the chin ~25-35 mm; more means an untrained or mismatched mo
 def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300) -> float:
     """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
     :class:`~memorytalker.model.vertex_track.VertexTrack`) from ``template`` (V, 3) m, over
-    its first ``max_frames`` frames (one chunk of a lazy track: cheap on long clips);
-    ``inf`` when a coordinate is not finite."""
+    its first ``max_frames`` frames, and of a lazy track within its first chunk (the one the
+    studio shows first anyway, so long clips stay cheap); ``inf`` when a coordinate is not
+    finite."""
     if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
         return 0.0
-    v = np.asarray(vertices[: max(1, int(max_frames))], dtype=np.float32)
+    n = max(1, int(max_frames))
+    if hasattr(vertices, "chunk_bounds"):
+        n = min(n, int(vertices.chunk_bounds(0)[1]))
+    v = np.asarray(vertices[:n], dtype=np.float32)
     d = np.linalg.norm(v - np.asarray(template, np.float32)[None], axis=-1)
     top = float(d.max()) * 1000.0 if d.size else 0.0
     return top if np.isfinite(top) else float("inf")

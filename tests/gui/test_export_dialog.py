@@ -66,7 +66,7 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     dlg.width_spin.setValue(96)
     dlg.height_spin.setValue(80)
     dlg.start()
-    qtbot.waitUntil(lambda: not dlg.running, timeout=180000)
+    qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=180000)
     assert dlg.error is None, dlg.error
     out, n = tmp_path / "out", s.result.n_frames
     assert [p.name for p in dlg.written] == ["take.mp4", "take_png", "take.npy", "take.npz",
@@ -103,7 +103,7 @@ def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
                  f"--checkpoint {s.engine.checkpoint_path}", f"--npy {gui / 'take.npy'}"):
         assert part in shown, part
     dlg.start()
-    qtbot.waitUntil(lambda: not dlg.running, timeout=60000)
+    qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=60000)
     assert dlg.error is None, dlg.error
     dlg.message_box.close()
     # the same command, writing into another folder
@@ -142,7 +142,7 @@ def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_pat
     dlg.width_spin.setValue(240)
     dlg.height_spin.setValue(400)                                  # a strip of 80 px: labelled
     dlg.start()
-    qtbot.waitUntil(lambda: not dlg.running, timeout=180000)
+    qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=180000)
     assert dlg.error is None, dlg.error
     mp4 = tmp_path / "comparison.mp4"
     assert dlg.written == [mp4, tmp_path / "comparison.run.json"]
