@@ -798,14 +798,8 @@ class StylePanel(_Panel):
                                      f"steps of {SCALE_STEP:g}; type larger values in the box)")
         self.scale_slider.valueChanged.connect(self._slider_changed)
         grid.addWidget(self.scale_slider, 1, 1, 1, 2)
-        self.scale_value = QDoubleSpinBox(self)
-        self.scale_value.setMaximumWidth(80)
-        self.scale_value.setRange(0.0, 20.0)
-        self.scale_value.setDecimals(2)
-        self.scale_value.setSingleStep(0.05)
-        self.scale_value.setKeyboardTracking(False)
-        self.scale_value.setToolTip("the style scale; type a value (e.g. 1.00) and press Enter")
-        self.scale_value.valueChanged.connect(self._value_entered)
+        self.scale_value = self._entry(20.0, 2, "the style scale; type a value (e.g. 1.00) "
+                                       "and press Enter", self._value_entered)
         grid.addWidget(self.scale_value, 1, 3)
         self.predicted_btn = QPushButton("predicted", self)
         self.predicted_btn.setToolTip("use the predicted style scale again")
@@ -825,14 +819,8 @@ class StylePanel(_Panel):
         self.slot_combo.setToolTip("the selected slot (the slot inspector shows the same one)")
         self.slot_combo.currentIndexChanged.connect(self._slot_selected)
         grid.addWidget(self.slot_combo, 3, 1)
-        self.slot_weight = QDoubleSpinBox(self)
-        self.slot_weight.setMaximumWidth(80)
-        self.slot_weight.setRange(0.0, 10.0)
-        self.slot_weight.setDecimals(3)
-        self.slot_weight.setSingleStep(0.05)
-        self.slot_weight.setKeyboardTracking(False)
-        self.slot_weight.setToolTip("override this slot's style weight")
-        self.slot_weight.valueChanged.connect(self._weight_changed)
+        self.slot_weight = self._entry(10.0, 3, "override this slot's style weight",
+                                       self._weight_changed)
         grid.addWidget(self.slot_weight, 3, 2)
         self.clear_slot_btn = QPushButton("clear", self)
         self.clear_slot_btn.setToolTip("remove this slot's override")
@@ -870,6 +858,19 @@ class StylePanel(_Panel):
                 self._on_reference(session.reference)
 
     # -- helpers ---------------------------------------------------------------------------
+    def _entry(self, maximum: float, decimals: int, tip: str,
+               changed: Callable[[float], None]) -> QDoubleSpinBox:
+        """A numeric entry 0..``maximum`` that acts on Enter (not on every key)."""
+        spin = QDoubleSpinBox(self)
+        spin.setMaximumWidth(80)
+        spin.setRange(0.0, maximum)
+        spin.setDecimals(decimals)
+        spin.setSingleStep(0.05)
+        spin.setKeyboardTracking(False)
+        spin.setToolTip(tip)
+        spin.valueChanged.connect(changed)
+        return spin
+
     def _on_engine(self) -> None:
         e = self.session.engine
         labels = list(e.slot_labels) if e is not None else []

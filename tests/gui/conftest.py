@@ -84,9 +84,9 @@ def wait_idle(qtbot, win, timeout=30000):
     qtbot.waitUntil(lambda: win.runner.idle and not win.session.decode_pending, timeout=timeout)
 
 
-@pytest.fixture
-def window(qtbot, gui_assets, settings, errors):
-    """The studio window on the tiny model + clip, loaded through the Qt thread-pool runner."""
+def open_window(qtbot, gui_assets, settings, size=(1400, 900)):
+    """The studio window at ``size`` on the tiny model + clip, loaded through the Qt
+    thread-pool runner (the caller closes it)."""
     import pyvista as pv
 
     from memorytalker.studio.clock import TimerClock
@@ -101,12 +101,19 @@ def window(qtbot, gui_assets, settings, errors):
     win = MainWindow(session, settings=settings)
     win.runner = runner
     qtbot.addWidget(win)
-    win.resize(1400, 900)
+    win.resize(*size)
     win.show()
     qtbot.waitExposed(win)
     session.open_checkpoint(gui_assets["ckpt"])
     session.open_audio(gui_assets["clip"])
     qtbot.waitUntil(lambda: session.result is not None, timeout=60000)
     wait_idle(qtbot, win)
+    return win
+
+
+@pytest.fixture
+def window(qtbot, gui_assets, settings, errors):
+    """The studio window on the tiny model + clip, loaded through the Qt thread-pool runner."""
+    win = open_window(qtbot, gui_assets, settings)
     yield win
     win.close()

@@ -72,26 +72,12 @@ def shots(tmp_path_factory):
 @pytest.mark.parametrize("size", SIZES, ids=[f"{w}x{h}" for w, h in SIZES])
 def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, errors, shots,
                                                    tmp_path, size):
-    import pyvista as pv
     from PySide6.QtWidgets import QApplication
 
-    from app.runner import QtRunner
-    from app.window import MainWindow
-    from memorytalker.studio.clock import TimerClock
-    from memorytalker.studio.session import Session
+    from conftest import open_window
 
-    pv.global_theme.multi_samples = 0
-    runner = QtRunner()
-    s = Session(runner, TimerClock())
-    win = MainWindow(s, settings=settings)
-    win.runner = runner
-    qtbot.addWidget(win)
-    win.resize(*size)
-    win.show()
-    qtbot.waitExposed(win)
-    s.open_checkpoint(gui_assets["ckpt"])
-    s.open_audio(gui_assets["clip"])
-    qtbot.waitUntil(lambda: s.result is not None and runner.idle, timeout=60000)
+    win = open_window(qtbot, gui_assets, settings, size)
+    s, runner = win.session, win.runner
     w, h = size
     tag = f"{w}x{h}"
     try:
@@ -140,4 +126,3 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
             assert png.stat().st_size > 10_000
     finally:
         win.close()
-        runner.shutdown(5000)
