@@ -85,3 +85,42 @@ def test_release_mel_matches_its_definition():
     assert fb.shape == (201, 80) and float(fb.max()) <= 1.0 and float(fb.max()) > 0.9
     mel = release_log_mel(torch.zeros(1600))
     assert mel.shape == (11, 80) and torch.all(mel == -100.0)  # 10 log10(1e-10)
+
+
+def test_cnn_as_gemms_is_the_same_cnn(hubert):
+    """The reduced-precision CNN path (time-major GEMMs) computes the same function: exact to
+    float32 round-off in float32, bfloat16 rounding in bfloat16; also in blocks."""
+    wav = torch.from_numpy(np.random.default_rng(1).standard_normal(16000 * 2).astype(np.float32))
+    with torch.inference_mode():
+        ref = hubert.feature_extractor(wav[None]).transpose(1, 2)[0]
+        f32 = speech.cnn_gemm(hubert, wav, dtype=torch.float32)
+        blocks = speech.cnn_gemm(hubert, wav, block_frames=30, dtype=torch.float32)
+        bf16 = speech.cnn_gemm(hubert, wav, dtype=torch.bfloat16)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            auto = speech.cnn_features(hubert, wav)
+    scale = float(ref.abs().max())
+    assert float((f32 - ref).abs().max()) < 1e-5 * scale
+    assert float((blocks - ref).abs().max()) < 1e-4 * scale
+    err = float((bf16 - ref).abs().max())
+    assert 1e-5 * scale < err < 3e-2 * scale  # bfloat16 rounding, not float32
+    assert torch.equal(auto, bf16) and auto.dtype == torch.float32
+
+
+def test_bfloat16_engine_stays_close_to_float32(tmp_path):
+    from memorytalker.model.inference import Engine
+    from memorytalker.model.release_import import import_release
+
+    out = tmp_path / "r.safetensors"
+    import_release(DATA / "vocaset" / "state_dict.pth", out, dataset="vocaset",
+                   template=np.load(DATA / "template.npy"), hubert_config=DATA / "hubert_config.json")
+    wav = (0.1 * np.random.default_rng(4).standard_normal(32000)).astype(np.float32)
+    a = Engine.from_checkpoint(out).infer(wav)
+    b = Engine.from_checkpoint(out, precision="bfloat16").infer(wav)
+    assert b.vertices.dtype == np.float32 and b.key_address.dtype == np.float32
+    dev = float(np.abs(a.vertices - b.vertices).max())
+    # an approximation (opt-in; bench/inference.py --release reports it on the full-size
+    # model): on this tiny random model ~12 % of the largest offset
+    assert 0 < dev < 0.25 * float(np.abs(a.offsets).max())
+    np.testing.assert_allclose(b.key_address.sum(1), 1.0, atol=1e-5)
+    with pytest.raises(MemoryTalkerError, match="precision 'float16'"):
+        Engine.from_checkpoint(out, precision="float16")

@@ -104,6 +104,8 @@ def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES
     """
     fe = hubert.feature_extractor
     total = conv_frames(hubert, wav.shape[-1])
+    if torch.is_autocast_enabled(wav.device.type) and _gemm_ok(fe):
+        return cnn_gemm(hubert, wav, block_frames, torch.get_autocast_dtype(wav.device.type))
     if total <= block_frames:
         return fe(wav[None]).transpose(1, 2)[0]
     stride = int(np.prod(hubert.config.conv_stride))
@@ -130,6 +132,63 @@ def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES
         for layer in fe.conv_layers[1:]:
             h = layer(h)
         out.append(h.transpose(1, 2)[0])
+    return torch.cat(out, 0)
+
+
+def _gemm_ok(fe) -> bool:
+    """The GEMM form knows HuBERT's layouts: per-channel GroupNorm on layer 0, or LayerNorm."""
+    norm = getattr(fe.conv_layers[0], "layer_norm", None)
+    return norm is None or isinstance(norm, torch.nn.LayerNorm) or (
+        isinstance(norm, torch.nn.GroupNorm) and norm.num_groups == norm.num_channels)
+
+
+def cnn_gemm(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES,
+             dtype: torch.dtype = torch.bfloat16) -> torch.Tensor:
+    """The CNN as time-major matrix products in ``dtype``, (N,) -> (T50, C) float32; what
+    :func:`cnn_features` runs under ``torch.autocast`` (reduced precision).
+
+    Each conv layer is ``unfold`` (L, C*k) @ weight (C*k, O): one large GEMM that AMX/tensor
+    cores run in bfloat16 (oneDNN's bf16 convolutions of these shapes are ~1.5x faster than
+    float32, the GEMMs ~4x). Numbers differ from the float32 path by bfloat16 rounding only;
+    the first layer's GroupNorm statistics are the whole clip's (float32), as in one pass.
+    """
+    fe = hubert.feature_extractor
+    stride = int(np.prod(hubert.config.conv_stride))
+    receptive = receptive_field(hubert)
+    total = conv_frames(hubert, wav.shape[-1])
+    layer0 = fe.conv_layers[0]
+    norm0 = getattr(layer0, "layer_norm", None)
+    stats = None
+    if isinstance(norm0, torch.nn.GroupNorm) and total > block_frames:  # one block: its own statistics
+        mean, var = group_norm_stats(layer0.conv, norm0, wav.float(), block_frames * stride // layer0.conv.stride[0])
+        stats = (mean, (var + norm0.eps).rsqrt())
+    out = []
+    for a in range(0, total, block_frames):
+        b = min(a + block_frames, total)
+        # one block: every sample (the first GroupNorm's statistics include the samples past
+        # the last whole frame, as in one call of the feature encoder)
+        end = wav.shape[0] if total <= block_frames else (b - 1) * stride + receptive
+        h = wav[a * stride:end, None].to(dtype)  # (n, 1) time-major
+        for layer in fe.conv_layers:
+            conv = layer.conv
+            k, st = conv.kernel_size[0], conv.stride[0]
+            n_out = (h.shape[0] - k) // st + 1
+            cols = h.unfold(0, k, st).reshape(n_out, -1)                 # (L, C*k), channel-major
+            w = conv.weight.reshape(conv.out_channels, -1).to(dtype)
+            h = F.linear(cols, w, None if conv.bias is None else conv.bias.to(dtype))  # (L, O)
+            norm = getattr(layer, "layer_norm", None)
+            if isinstance(norm, torch.nn.GroupNorm):                      # per channel over time
+                hf = h.float()
+                if stats is None:  # row sums (fast on the time-major layout), float32
+                    mean = hf.mean(0)
+                    inv = ((hf * hf).mean(0) - mean * mean).clamp_(min=0.0).add_(norm.eps).rsqrt_()
+                else:
+                    mean, inv = stats
+                h = torch.addcmul(norm.bias - mean * inv * norm.weight, hf, inv * norm.weight).to(dtype)
+            elif norm is not None:                                        # LayerNorm over channels
+                h = norm(h)
+            h = layer.activation(h)
+        out.append(h.float())
     return torch.cat(out, 0)
 
 
