@@ -140,7 +140,7 @@ def release_run(checkpoint: str, precision: str, seconds: list[float], threads: 
               f"{p['decode']:.3f} | {med(tots):.3f} (min {min(tots):.3f}) | {med(tots) / s:.4f} | {med(ovs):.3f} | "
               f"{peak_rss_mb():.0f} |", flush=True)
         if save and s == 10:
-            np.save(save, res.vertices)
+            np.save(save, np.asarray(res.vertices))
 
 
 def release_main(args) -> None:

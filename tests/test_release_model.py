@@ -117,10 +117,10 @@ def test_bfloat16_engine_stays_close_to_float32(tmp_path):
     a = Engine.from_checkpoint(out).infer(wav)
     b = Engine.from_checkpoint(out, precision="bfloat16").infer(wav)
     assert b.vertices.dtype == np.float32 and b.key_address.dtype == np.float32
-    dev = float(np.abs(a.vertices - b.vertices).max())
+    dev = float(np.abs(np.asarray(a.vertices) - np.asarray(b.vertices)).max())
     # an approximation (opt-in; bench/inference.py --release reports it on the full-size
     # model): on this tiny random model ~12 % of the largest offset
-    assert 0 < dev < 0.25 * float(np.abs(a.offsets).max())
+    assert 0 < dev < 0.25 * float(np.abs(np.asarray(a.offsets)).max())
     np.testing.assert_allclose(b.key_address.sum(1), 1.0, atol=1e-5)
     with pytest.raises(MemoryTalkerError, match="precision 'float16'"):
         Engine.from_checkpoint(out, precision="float16")

@@ -82,7 +82,7 @@ def run_with_intermediates(engine, model_input: np.ndarray) -> dict[str, np.ndar
     out.update(
         txt_logits=clip.content.logits[0].numpy(), f_txt=clip.content.text_features[0].numpy(),
         mel=clip.mel.numpy().T, K_txt=res.key_address, f_m_key=res.retrieved,
-        vertices=res.vertices.reshape(res.n_frames, -1))
+        vertices=np.asarray(res.vertices).reshape(res.n_frames, -1))
     if stage == 2:
         out.update(f_s=res.style_features, style_scale=np.array([res.predicted_style_scale], np.float32),
                    w_s=res.predicted_style_weights, M_m_tilde=res.stylised_memory)
