@@ -1,12 +1,16 @@
-"""Export dialog: render one clip, or several side by side, to an mp4 off the GUI thread.
+"""Export dialog: one clip (video, ARKit curves, glTF) or several side by side, off the GUI thread.
 
-:class:`ExportDialog` serves both the main window's "Export Video" (Ctrl+E; the session's
-current result, with the overrides in effect) and the comparison window's "Export comparison"
-(the panes side by side). It takes the items to render as ``(name, InferenceResult)`` pairs,
-read when the export starts, and runs :func:`memorytalker.media.export.export_video` in a worker
-thread with a :class:`~memorytalker.utils.progress.CallbackProgress`; the progress bar follows it
-and Cancel sets its cancel event (the export then removes its partial output). A single-clip
-export also writes a ``run.json`` sidecar next to the video so the figure can be re-made.
+:class:`ExportDialog` serves both the main window's "Export" (Ctrl+E; the session's current
+result, with the overrides in effect) and the comparison window's "Export comparison" (the
+panes side by side). It takes the items to render as ``(name, InferenceResult)`` pairs, read
+when the export starts, and runs the export in a worker thread: a video through
+:func:`memorytalker.media.export.export_video` with a
+:class:`~memorytalker.utils.progress.CallbackProgress` (the progress bar follows it and Cancel
+sets its cancel event; the export then removes its partial output); for one clip also the
+ARKit curves (:func:`memorytalker.media.arkit.export_arkit`: Live Link Face CSV or JSON) or a
+glTF binary (:func:`memorytalker.media.gltf.export_glb`, audio as a wav beside it), the same
+functions ``memorytalker export --arkit / -o OUT.glb`` calls. A single-clip export also writes
+a ``run.json`` sidecar (with the fit errors) so the figure can be re-made.
 """
 
 from __future__ import annotations
@@ -19,9 +23,9 @@ from typing import Any, Callable, Sequence, Union
 
 import numpy as np
 from PySide6.QtCore import QObject, Signal
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDialog, QDialogButtonBox, QFileDialog,
-                               QFormLayout, QHBoxLayout, QLabel, QLineEdit, QProgressBar,
-                               QPushButton, QSpinBox, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDialog, QDialogButtonBox, QDoubleSpinBox,
+                               QFileDialog, QFormLayout, QHBoxLayout, QLabel, QLineEdit,
+                               QProgressBar, QPushButton, QSpinBox, QVBoxLayout, QWidget)
 
 from app.file_types import VIDEO_FILTER
 from memorytalker.errors import MemoryTalkerError
@@ -32,6 +36,12 @@ ExportItem = tuple[str, Any]
 """``(name, result)``: the pane label and an InferenceResult (or any result with
 ``vertices`` (T, V, 3) m, ``template`` (V, 3) m and ``fps``)."""
 ExportItems = Union[Sequence[ExportItem], Callable[[], Sequence[ExportItem]]]
+
+#: Single-clip formats: (key, title, suffix).
+FORMATS = (("video", "Video (mp4, with sound)", ".mp4"),
+           ("arkit_csv", "ARKit curves: Live Link Face CSV", ".csv"),
+           ("arkit_json", "ARKit curves: JSON with the fit error", ".json"),
+           ("glb", "glTF 2.0 binary (.glb + .wav)", ".glb"))
 
 
 class _Signals(QObject):
@@ -90,6 +100,13 @@ class ExportDialog(QDialog):
             file_name = f"{Path(audio_path).stem if audio_path else 'clip'}.mp4"
         max_w, max_h = (1920, 1080) if self.side_by_side else (3840, 2160)
         form = QFormLayout()
+        self.format_combo: QComboBox | None = None
+        if not self.side_by_side:
+            self.format_combo = QComboBox(self)
+            for key, title, _ in FORMATS:
+                self.format_combo.addItem(title, key)
+            self.format_combo.currentIndexChanged.connect(self._format_changed)
+            form.addRow("format", self.format_combo)
         row = QHBoxLayout()
         self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
         browse = QPushButton("...", self)
@@ -118,6 +135,18 @@ class ExportDialog(QDialog):
             form.addRow("internals", self.strip_box)
             self.disp_box = QCheckBox("colour by displacement", self)
             form.addRow("", self.disp_box)
+            self.smooth_spin = QDoubleSpinBox(self)
+            self.smooth_spin.setRange(0.0, 10.0)
+            self.smooth_spin.setDecimals(3)
+            self.smooth_spin.setSingleStep(0.01)
+            self.smooth_spin.setToolTip("temporal smoothness of the ARKit solve (0: each frame exact)")
+            form.addRow("ARKit smoothness", self.smooth_spin)
+            self.basis_combo = QComboBox(self)
+            for key, title in (("auto", "ARKit shapes when the mesh has them, else PCA"),
+                               ("arkit", "the 52 ARKit shapes"), ("pca", "a per-clip PCA basis")):
+                self.basis_combo.addItem(title, key)
+            form.addRow("glTF morph targets", self.basis_combo)
+            self._format_changed()
         self.bar = QProgressBar(self)
         self.bar.setRange(0, 1)
         self.bar.setValue(0)
@@ -133,6 +162,25 @@ class ExportDialog(QDialog):
         lay.addWidget(self.status)
         lay.addWidget(self.buttons)
 
+    @property
+    def format(self) -> str:
+        """The chosen format key (``FORMATS``); a side-by-side export is always video."""
+        return "video" if self.format_combo is None else str(self.format_combo.currentData())
+
+    def set_format(self, key: str) -> None:
+        self.format_combo.setCurrentIndex(self.format_combo.findData(key))
+
+    def _format_changed(self, _index: int = 0) -> None:
+        fmt = self.format
+        suffix = {k: sfx for k, _, sfx in FORMATS}[fmt]
+        path = Path(self.path_edit.text())
+        self.path_edit.setText(str(path.with_suffix(suffix)))
+        video = fmt == "video"
+        for w in (self.width_spin, self.height_spin, self.camera_combo, self.strip_box, self.disp_box):
+            w.setEnabled(video)
+        self.smooth_spin.setEnabled(fmt != "video")
+        self.basis_combo.setEnabled(fmt == "glb")
+
     def _size_spin(self, maximum: int, value: int) -> QSpinBox:
         spin = QSpinBox(self)
         spin.setRange(64, maximum)
@@ -142,7 +190,9 @@ class ExportDialog(QDialog):
 
     def _browse(self) -> None:
         path, _ = QFileDialog.getSaveFileName(self, self._title, self.path_edit.text(),
-                                              VIDEO_FILTER)
+                                              {"video": VIDEO_FILTER, "arkit_csv": "CSV (*.csv)",
+                                               "arkit_json": "JSON (*.json)",
+                                               "glb": "glTF binary (*.glb)"}[self.format])
         if path:
             self.path_edit.setText(path)
 
@@ -185,9 +235,12 @@ class ExportDialog(QDialog):
         else:
             tri = getattr(engine, "triangles", None)
         out = Path(self.path_edit.text()).expanduser()
-        opts = self._options()
+        fmt = self.format
+        opts = self._options() if fmt == "video" else {}
         if self.side_by_side:
             opts["labels"] = names
+        smoothness = 0.0 if self.side_by_side else float(self.smooth_spin.value())
+        basis = "auto" if self.side_by_side else str(self.basis_combo.currentData())
         payload: Any = results if self.side_by_side else results[0]
         wav = getattr(s, "audio", None)
         audio_path = getattr(s, "audio_path", None)
@@ -202,17 +255,33 @@ class ExportDialog(QDialog):
             from memorytalker.media import export
 
             try:
-                if tri is None:
+                note = ""
+                if fmt in ("arkit_csv", "arkit_json"):
+                    from memorytalker.media.arkit import export_arkit
+
+                    fit = export_arkit(payload, out, smoothness=smoothness)
+                    path, note = out, fit.summary()
+                    opts.update(arkit=fit.report())
+                elif tri is None:
                     raise MemoryTalkerError("the checkpoint has no mesh triangles to render")
-                path = export.export_video(payload, out, np.asarray(tri), audio=wav,
-                                           progress=progress, **opts)
+                elif fmt == "glb":
+                    from memorytalker.media.gltf import export_glb
+
+                    report = export_glb(payload, out, np.asarray(tri), audio=wav, basis=basis,
+                                        smoothness=smoothness)
+                    path, note = report.path, report.summary()
+                    opts.update(glb={"basis": report.kind, "targets": report.n_targets,
+                                     "error_mm": dict(report.error_mm)})
+                else:
+                    path = export.export_video(payload, out, np.asarray(tri), audio=wav,
+                                               progress=progress, **opts)
                 if run_json:
                     first = results[0]
                     export.write_run_json(path.with_suffix(".run.json"), **export.run_record(
                         engine=engine, audio_paths=[audio_path], overrides=first.overrides,
                         fps=first.fps, command="studio export", outputs=[path],
                         template_path=template_path, **opts))
-                signals.finished.emit(path, f"wrote {path}")
+                signals.finished.emit(path, f"wrote {path}" + (f" ({note})" if note else ""))
             except MemoryTalkerError as err:
                 signals.finished.emit(None, str(err))
             except Exception as err:  # noqa: BLE001 - shown, never crashes the app

@@ -1,6 +1,8 @@
 """``memorytalker-studio [AUDIO] [--checkpoint CKPT] [--template FILE] [--style-scale X]
-[--slot K=W] [--generic]``: the visual debugger (the decode options mean what they mean for
-``memorytalker infer``/``export``: :mod:`memorytalker.model.decode_options`).
+[--slot K=W] [--generic] [--live [--input-device N] | --live-file WAV]``: the visual debugger
+(the decode options mean what they mean for ``memorytalker infer``/``export``:
+:mod:`memorytalker.model.decode_options`). ``--live`` starts in live mode on an audio input
+(with none, the studio says so and keeps running), ``--live-file`` on a wav streamed like one.
 
 With no arguments it opens the bundled default checkpoint and sample clip; when those are
 missing it starts empty with a status-bar message. ``--screenshot PNG`` (for docs and CI)
@@ -35,6 +37,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=300.0,
                    help="with --screenshot: give up after this many seconds")
     p.add_argument("--size", default=None, metavar="WxH", help="window size, e.g. 1600x1000")
+    p.add_argument("--live", action="store_true",
+                   help="start in live mode on the default audio input (see --input-device)")
+    p.add_argument("--input-device", type=int, default=None, metavar="N",
+                   help="with --live: the PortAudio input device index")
+    p.add_argument("--live-file", type=Path, default=None, metavar="WAV",
+                   help="start in live mode on this audio file, streamed like a microphone")
     p.add_argument("-v", "--verbose", action="count", default=0)
     from memorytalker import __version__
 
@@ -84,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     s.set_overrides(options.overrides)
 
     ckpt = args.checkpoint or default_checkpoint()
-    audio = args.audio or (sample_audio() if args.audio is None else None)
+    live = args.live or args.live_file is not None
+    audio = args.audio or (sample_audio() if args.audio is None and not live else None)
     missing = []
     if args.checkpoint is not None or Path(ckpt).exists():
         s.open_checkpoint(ckpt)
@@ -92,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         missing.append(f"no bundled checkpoint at {ckpt}: use File > Open Checkpoint")
     if audio is not None and (args.audio is not None or Path(audio).exists()):
         s.open_audio(audio)
-    elif args.audio is None:
+    elif args.audio is None and not live:
         missing.append(f"no sample clip at {audio}: use File > Open Audio")
     if missing:
         msg = "; ".join(missing)
@@ -105,6 +114,15 @@ def main(argv: list[str] | None = None) -> int:
                 s.open_template(args.template)
         s.subscribe("engine", _template_once)
 
+    if live:
+        def _live_once(_engine, _done=[]):  # noqa: B006 - one-shot flag
+            if not _done:
+                _done.append(True)
+                if args.live_file is not None:
+                    win.live.start_file(args.live_file)
+                else:
+                    win.live.start_microphone(args.input_device)
+        s.subscribe("engine", _live_once)
     if args.screenshot is not None:
         _schedule_screenshot(app, win, args, t_launch)
     rc = app.exec()
@@ -123,6 +141,12 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             log.error("screenshot: timed out after %.0f s (errors: %s)", args.timeout, win.errors)
             win.grab().save(str(args.screenshot))
             app.exit(3)
+            return
+        live_run = win.live.run
+        if state["phase"] == "wait" and (live_run is not None or state.get("live")):
+            state["live"] = True   # live mode: grab once N frames (default 60) were shown
+            if live_run is None or len(live_run.stats.shown) >= max(args.play_frames, 60):
+                state["phase"] = "grab"
             return
         if state["phase"] == "wait":
             busy = win.runner is not None and not win.runner.idle

@@ -70,6 +70,7 @@ class FaceView(QWidget):
         self._camera_applied_size: tuple[int, int] | None = None
 
         self._shown: tuple[Any, int] | None = None   # (result, frame) now on screen
+        self.live = False     # True: live mode draws (show_vertices); frame events do not
         if os.environ.get("MEMORYTALKER_NATIVE_VIEW", "1") != "0":
             # own native window: the rest of the main window is then flushed by the raster
             # engine instead of being GL-composited with the view every frame (software GL)
@@ -122,7 +123,7 @@ class FaceView(QWidget):
 
     def _on_frame(self, frame: int) -> None:
         result = self.session.result
-        if result is None or self.scene is None:
+        if result is None or self.scene is None or self.live:
             return
         frame = min(max(0, int(frame)), result.n_frames - 1)
         if self._shown is not None and self._shown[0] is result and self._shown[1] == frame:
@@ -133,6 +134,23 @@ class FaceView(QWidget):
         self.scene.set_vertices(result.vertices[frame], update_scalars=values is None)
         if values is not None:
             self.scene.set_scalars(values)
+        self.plotter.render()
+        self.frames_rendered += 1
+        self.last_render_s = time.perf_counter() - t0
+
+    def redraw(self) -> None:
+        """Draw the session's result at its playhead again (e.g. after live mode)."""
+        self._shown = None
+        self._on_frame(self.session.frame)
+
+    def show_vertices(self, vertices: np.ndarray) -> None:
+        """Draw (V, 3) vertices now, outside the session's playhead (a live stream's newest
+        frame; with :attr:`live` set the session's frame events then leave the view alone)."""
+        if self.scene is None:
+            return
+        t0 = time.perf_counter()
+        self._shown = None
+        self.scene.set_vertices(vertices)
         self.plotter.render()
         self.frames_rendered += 1
         self.last_render_s = time.perf_counter() - t0

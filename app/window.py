@@ -20,6 +20,8 @@ from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, 
                                QToolBar, QVBoxLayout, QWidget)
 
 from app.actions import ActionRegistry
+from app.arkit_dock import ArkitPanel
+from app.live import LiveController
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
@@ -115,20 +117,25 @@ class MainWindow(QMainWindow):
         self.style_panel = StylePanel(session, self.actions, self)
         self.retrieved = RetrievedPanel(session, self)
         self.log_panel = LogPanel(self)
+        self.arkit_panel = ArkitPanel(session, self)
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("style", "Style", self.style_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("retrieved", "Retrieved memory", self.retrieved, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("log", "Log", self.log_panel, Qt.DockWidgetArea.BottomDockWidgetArea)
+        self._add_dock("arkit", "ARKit curves", self.arkit_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
+        self.tabifyDockWidget(self.docks["retrieved"], self.docks["arkit"])
         self.docks["retrieved"].raise_()
+        self.live = LiveController(self)
         self._build_menus()
 
         self.log_panel.handler._signal.warning.connect(
             lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
         self.status_label = QLabel("", self)
         self.fps_label = QLabel("", self)
+        self.statusBar().addPermanentWidget(self.live.label)
         self.statusBar().addPermanentWidget(self.status_label)
         self.statusBar().addPermanentWidget(self.fps_label)
 
@@ -166,8 +173,8 @@ class MainWindow(QMainWindow):
         a.add("file.open_checkpoint", "Open &Checkpoint...", self.open_checkpoint_dialog,
               keys="Ctrl+Shift+O")
         a.add("file.open_template", "Open &Template...", self.open_template_dialog, keys="Ctrl+T")
-        a.add("file.export", "&Export Video...", self.export_dialog, keys="Ctrl+E",
-              tip="render the clip to mp4 (off the GUI thread)")
+        a.add("file.export", "&Export...", self.export_dialog, keys="Ctrl+E",
+              tip="export the clip: mp4 video, ARKit curves (Live Link Face CSV, JSON) or glTF .glb")
         a.add("file.screenshot", "Save 3D &Screenshot", self.save_screenshot, keys="P")
         a.add("file.window_screenshot", "Save &Window Screenshot", lambda: self.save_screenshot(window=True),
               keys="Ctrl+Shift+P")
@@ -229,6 +236,10 @@ class MainWindow(QMainWindow):
         for aid in ("file.open_audio", "file.open_checkpoint", "file.open_template"):
             m.addAction(a[aid])
         self.recent_menu = m.addMenu("Open &Recent")
+        m.addSeparator()
+        m.addSeparator()
+        for aid in self.live.menu_actions():
+            m.addAction(a[aid])
         m.addSeparator()
         for aid in ("file.export", "file.screenshot", "file.window_screenshot"):
             m.addAction(a[aid])
@@ -539,6 +550,8 @@ class MainWindow(QMainWindow):
             if getattr(self, tool, None) is not None:
                 getattr(self, tool).shutdown()
         self.timer.stop()
+        self.live.shutdown()
+        self.arkit_panel.detach()
         self.save_settings()
         self.session.close()
         QApplication.instance().removeEventFilter(self._space)

@@ -36,11 +36,12 @@ def fmt(d: dict, scale: float = 1000.0, unit: str = "ms") -> str:
 
 
 def run_core(engine, wav, args):
-    from memorytalker.media.audio_input import FileSource
-    from memorytalker.model.streaming import StreamConfig
-    from memorytalker.studio.live import LiveRun
+    from dataclasses import replace
 
-    cfg = StreamConfig(lookahead_frames=args.lookahead)
+    from memorytalker.media.audio_input import FileSource
+    from memorytalker.studio.live import LIVE_CONFIG, LiveRun
+
+    cfg = replace(LIVE_CONFIG, lookahead_frames=args.lookahead)
     run = LiveRun(engine, FileSource(wav, block=args.block, realtime=True), cfg, threads=args.threads)
     frames = []
     run.on_frame = frames.append
@@ -51,26 +52,39 @@ def run_core(engine, wav, args):
 
 
 def run_gui(args):
-    """The studio window in live mode on a file-fed source; returns its LiveRun."""
+    """The studio window in live mode on a file-fed source; returns its LiveRun and frames."""
+    import pyvista as pv
     from PySide6.QtWidgets import QApplication
 
     from app.window import MainWindow
 
-    app = QApplication.instance() or QApplication(sys.argv)
+    pv.global_theme.multi_samples = 0
+    app = QApplication.instance() or QApplication(sys.argv[:1])
     win = MainWindow()
+    win.dialogs_enabled = False
     win.resize(1600, 1000)
     win.show()
-    app.processEvents()
-    win.start_live_file(args.audio, threads=args.threads, lookahead=args.lookahead)
-    run = win.live_view.run
+    win.session.open_checkpoint(args.checkpoint)
     t_end = time.monotonic() + 120
-    while run is not None and run.running and time.monotonic() < t_end:
+    while win.session.engine is None and time.monotonic() < t_end:
+        app.processEvents()
+        time.sleep(0.005)
+    from dataclasses import replace
+
+    from memorytalker.studio.live import LIVE_CONFIG
+
+    win.live.start_file(args.audio, threads=args.threads,
+                        config=replace(LIVE_CONFIG, lookahead_frames=args.lookahead))
+    run = win.live.run
+    frames = []
+    run_frames = win.live.mode.subscribe("frame", frames.append)
+    while win.live.run is not None and time.monotonic() < t_end:
         app.processEvents()
         time.sleep(0.001)
-    app.processEvents()
-    frames = list(run.history)
+    run_frames()
+    fps = win.view.frames_rendered
     win.close()
-    return run, frames
+    return run, frames, fps
 
 
 def main() -> None:
@@ -111,9 +125,10 @@ def main() -> None:
               f"(p95 = {s['compute_s']['p95'] * 1000 / 33.3:.0%} of a frame period)")
         print(f"  deviation from offline  : max {d.max():.2f} mm, lip mean {d[:, lips].mean():.3f} mm")
     if args.gui:
-        run, frames = run_gui(args)
+        run, frames, rendered = run_gui(args)
         s = run.stats.summary()
-        print(f"\nstudio window (live mode): {s['frames']} frames, {len(run.stats.shown)} shown")
+        print(f"\nstudio window (live mode, every panel visible): {s['frames']} frames made, "
+              f"{len(run.stats.shown)} shown ({len(frames)} newest-frame updates, {rendered} renders)")
         print(f"  audio-in -> frame ready : {fmt(s['latency_s'])}")
         print(f"  audio-in -> on screen   : {fmt(s['shown_s'])}")
         print(f"  compute per 33 ms chunk : {fmt(s['compute_s'])}")

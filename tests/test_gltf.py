@@ -180,3 +180,84 @@ def test_vtk_gltf_reader_plays_the_animation(tmp_path, face):
         it.InitTraversal()
         points = vtk_to_numpy(it.GetCurrentDataObject().GetPoints().GetData())
         np.testing.assert_allclose(points, result.vertices[frame], atol=1e-6)
+
+
+# -- the export command ---------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    from memorytalker.testing import tiny_checkpoint
+
+    return tiny_checkpoint(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    path = tmp_path_factory.mktemp("clip") / "speech.wav"
+    t = np.arange(16000) / 16000
+    sf.write(path, (0.3 * np.sin(2 * np.pi * 170 * t) * (0.5 + 0.5 * np.sin(6 * np.pi * t))).astype(np.float32), 16000)
+    return path
+
+
+def test_cli_export_glb_and_arkit_csv(tmp_path, tiny_ckpt, clip, caplog):
+    import csv
+    import logging
+
+    from memorytalker.cli import main
+
+    out = tmp_path / "take.glb"
+    with caplog.at_level(logging.INFO):
+        rc = main(["export", str(clip), "--checkpoint", str(tiny_ckpt), "-o", str(out),
+                   "--arkit", str(tmp_path / "take.csv"), "--style-scale", "1.5"])
+    assert rc == 0
+    assert "lip error mean" in caplog.text and "arkit morph targets" in caplog.text   # fit errors printed
+    gltf, blob = check_spec(out)
+    assert len(gltf.meshes[0].primitives[0].targets) == 52
+    times, weights, _ = animated_vertices(gltf, blob)
+    assert len(times) == 30                                         # 1 s at 30 fps
+    rows = list(csv.reader(open(tmp_path / "take.csv", newline="")))
+    assert len(rows) == 31
+    np.testing.assert_allclose(np.array([[float(x) for x in r[2:54]] for r in rows[1:]]), weights, atol=1e-5)
+    assert (tmp_path / "take.wav").exists()
+    doc = json.loads((tmp_path / "take.run.json").read_text())
+    assert doc["overrides"]["style_scale"] == 1.5
+    assert doc["extra"]["arkit"]["lip_error_mm"]["max"] >= 0 and doc["extra"]["glb"]["targets"] == 52
+
+
+def test_cli_export_arkit_json_and_pca_glb(tmp_path, tiny_ckpt, clip):
+    from memorytalker.cli import main
+
+    assert main(["export", str(clip), "--checkpoint", str(tiny_ckpt), "--arkit", str(tmp_path / "c.json"),
+                 "--glb", str(tmp_path / "p.glb"), "--glb-basis", "pca", "--arkit-smoothness", "0.01"]) == 0
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert doc["n_frames"] == 30 and doc["fit"]["smoothness"] == 0.01
+    gltf, _ = check_spec(tmp_path / "p.glb")
+    assert gltf.meshes[0].extras["targetNames"][0] == "pca00"
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--arkit", "x.txt"], ".csv (Live Link Face) or .json"),
+    (["--glb", "x.gltf"], "must end in .glb"),
+    (["--arkit", "missing/x.csv"], "does not exist"),
+    (["-o", "x.glb", "--arkit-smoothness", "-1"], "--arkit-smoothness"),
+])
+def test_cli_export_bad_arguments(tmp_path, tiny_ckpt, clip, capsys, monkeypatch, extra, message):
+    from memorytalker.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["export", str(clip), "--checkpoint", str(tiny_ckpt), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []                 # checked before the inference
+
+
+def test_cli_export_arkit_needs_the_basis(tmp_path, clip):
+    from memorytalker.cli import main
+    from memorytalker.testing import tiny_checkpoint
+
+    v, tri = uv_sphere()
+    ckpt = tiny_checkpoint(tmp_path / "sphere", template=v, triangles=tri)
+    rc = main(["export", str(clip), "--checkpoint", str(ckpt), "--arkit", str(tmp_path / "a.csv")])
+    assert rc == 2 and not (tmp_path / "a.csv").exists()
+    assert main(["export", str(clip), "--checkpoint", str(ckpt), "-o", str(tmp_path / "s.glb")]) == 0
+    gltf, _ = check_spec(tmp_path / "s.glb")
+    assert gltf.meshes[0].extras["targetNames"][0] == "pca00"

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from memorytalker.errors import AudioError, AudioInputError
 from memorytalker.media.audio import n_frames_for
 from memorytalker.media.audio_input import BLOCK, FileSource, MicrophoneSource, input_devices
 from memorytalker.model.inference import Engine, Overrides
-from memorytalker.model.streaming import stream_wav
+from memorytalker.model.streaming import StreamConfig, stream_wav
 from memorytalker.studio.live import LiveRun
 from memorytalker.testing import tiny_checkpoint
 
@@ -132,8 +133,8 @@ def test_live_run_streams_a_file(engine, speech):
         ended.append(reason)
         done.set()
 
-    run = LiveRun(engine, FileSource(speech, realtime=False), on_frame=got.append, on_end=end,
-                  history=20, threads=1)
+    run = LiveRun(engine, FileSource(speech, realtime=False), StreamConfig(), on_frame=got.append,
+                  on_end=end, history=20, threads=1)
     run.start()
     assert done.wait(60)
     assert ended == [None] and not run.running
@@ -144,6 +145,20 @@ def test_live_run_streams_a_file(engine, speech):
     s = run.stats.summary()
     assert s["frames"] == len(got) and s["compute_s"]["p50"] > 0
     assert all(lat >= 0 for lat in run.stats.latency)
+
+
+def test_live_run_catches_up_when_behind(engine, speech):
+    """A source that delivers faster than real time (here: at once) is a stream that fell
+    behind: the live config makes several frames per backbone pass instead of drifting."""
+    got = []
+    run = LiveRun(engine, FileSource(speech, realtime=False), on_frame=got.append, threads=1)
+    assert run.config.catch_up_frames > 1
+    run.start()
+    assert run.wait(60)
+    assert [f.index for f in got] == list(range(n_frames_for(speech.size)))
+    assert max(f.timings["frames"] for f in got) > 1
+    passes = len({id(f.timings) for f in got})
+    assert passes < 0.5 * len(got)
 
 
 def test_live_run_paced_latency_and_take(engine, speech):
@@ -184,3 +199,60 @@ def test_live_run_reports_a_failing_source(engine):
     assert ended == ["the microphone was unplugged"] and run.error == ended[0]
     with pytest.raises(Exception, match="not recording"):
         run.stop_recording()
+
+
+def test_live_mode_drives_the_session(engine, speech):
+    """LiveMode over a Session (Qt-free): the session shows the stream's last seconds, the
+    overrides reach the stream, a take becomes the clip, the end of the source ends it."""
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.live import LiveMode
+    from memorytalker.studio.session import Session
+
+    s = Session(clock=TimerClock(), engine=engine)
+    events = []
+    s.subscribe("error", events.append)
+    mode = LiveMode(s, window_s=1.0, panel_interval_s=0.0)
+    seen = []
+    mode.subscribe("frame", seen.append)
+    assert mode.start(FileSource(speech, realtime=True, loop=True), StreamConfig(), threads=1)
+    deadline = time.monotonic() + 60
+    while (not seen or seen[-1].index < 40) and time.monotonic() < deadline:
+        mode.poll()
+        time.sleep(0.005)
+    assert s.audio_path.name == "live" and s.features is None
+    assert 2 <= s.result.n_frames <= 30 and s.frame == s.result.n_frames - 1
+    assert s.audio.size == round(s.result.n_frames * 16000 / 30)
+    s.set_style_scale(0.7)
+    mode.start_recording()
+    while len(mode.run._rec_frames) < 15 and time.monotonic() < deadline:
+        mode.poll()
+        time.sleep(0.005)
+    assert mode.run.history[-1].style_scale == 0.7
+    take = mode.stop_recording()
+    assert not mode.running and take.n_frames >= 15
+    assert s.audio_path.name == "live take 1" and s.result.n_frames == take.n_frames
+    assert s.features is not None                   # SyncRunner: encoded at once
+    s.set_generic(True)
+    assert s.result.overrides.generic               # the take decodes offline now
+    # a source that ends, ends live mode
+    ended = []
+    mode.subscribe("ended", ended.append)
+    assert mode.start(FileSource(speech[:8000], realtime=False), StreamConfig(), threads=1)
+    while mode.running and time.monotonic() < deadline:
+        mode.poll()
+        time.sleep(0.005)
+    assert ended == [None] and not mode.running and not events
+    mode.close()
+
+
+def test_live_mode_without_a_model_or_device():
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.live import LiveMode
+    from memorytalker.studio.session import Session
+
+    s = Session(clock=TimerClock())
+    errors = []
+    s.subscribe("error", errors.append)
+    mode = LiveMode(s)
+    assert not mode.start(FileSource(np.zeros(1000, np.float32)))
+    assert errors and "checkpoint" in errors[-1] and not mode.running

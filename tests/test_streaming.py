@@ -156,6 +156,10 @@ def test_default_model_close_to_offline(default):
     assert live.shape == ref.vertices.shape
     d = np.linalg.norm(live - ref.vertices, axis=-1)
     assert d.max() < 0.010 and d[:, face.lip_indices].mean() < 0.0013
+    # a stream that fell behind makes up to 8 frames per pass (each with more look-ahead)
+    behind = stack(stream_wav(default, wav, StreamConfig(catch_up_frames=8), block=4267))
+    db = np.linalg.norm(behind - ref.vertices, axis=-1)
+    assert db.max() < 0.010 and db[:, face.lip_indices].mean() < 0.0013
     clip, nat = natural_offline(default, wav)
     same_style = stack(stream_wav(default, wav, style=clip.style))
     dn = np.linalg.norm(same_style - nat.vertices, axis=-1)

@@ -40,7 +40,8 @@ from memorytalker.errors import ExportError, TemplateError
 log = logging.getLogger(__name__)
 
 __all__ = ["ARKIT_NAMES", "LIVE_LINK_COLUMNS", "ArkitSolver", "ArkitFit", "arkit_face_for",
-           "write_live_link_csv", "write_arkit_json", "read_live_link_csv", "timecode"]
+           "export_arkit", "write_live_link_csv", "write_arkit_json", "read_live_link_csv",
+           "timecode", "ARKIT_SUFFIXES"]
 
 #: The 52 ARKit blendshapes in ARKit's / Live Link Face's order (camelCase, as in ARKit).
 ARKIT_NAMES: tuple[str, ...] = (
@@ -64,6 +65,8 @@ LIVE_LINK_COLUMNS: tuple[str, ...] = (("Timecode", "BlendShapeCount")
                                       + tuple(n[0].upper() + n[1:] for n in ARKIT_NAMES) + ROTATIONS)
 #: ``BlendShapeCount`` as Live Link Face writes it (52 curves + 9 rotations).
 LIVE_LINK_COUNT = len(ARKIT_NAMES) + len(ROTATIONS)
+#: Output suffixes of :func:`export_arkit`: Live Link Face CSV, JSON.
+ARKIT_SUFFIXES = (".csv", ".json")
 
 
 def arkit_face_for(n_vertices: int):
@@ -293,3 +296,34 @@ def write_arkit_json(path: str | Path, fit: ArkitFit, *, extra: Mapping[str, Any
     with _atomic_file(dest) as tmp:
         tmp.write_text(json.dumps(doc))
     return dest
+
+
+def export_arkit(result, path: str | Path, *, smoothness: float = 0.0,
+                 extra: Mapping[str, Any] | None = None) -> ArkitFit:
+    """Solve the ARKit curves of ``result`` (an InferenceResult: vertices (T, V, 3), template,
+    fps) and write them to ``path``: ``.csv`` Live Link Face, ``.json`` with the fit report.
+
+    Raises ExportError for another suffix, a mesh without the ARKit basis, or bad vertices;
+    the destination is checked before the (seconds-long) solve.
+    """
+    from memorytalker.media.export import _check_destination
+
+    dest = _check_destination(path)
+    sfx = dest.suffix.lower()
+    if sfx not in ARKIT_SUFFIXES:
+        raise ExportError(f"{dest}: ARKit curves are written as .csv (Live Link Face) or .json")
+    template = np.asarray(result.template)
+    face = arkit_face_for(template.shape[0])
+    if face is None:
+        raise ExportError(f"the mesh has {template.shape[0]} vertices and no ARKit basis (only "
+                          "meshes with the bundled head's topology do): export a .glb instead")
+    try:
+        fit = ArkitSolver(face, smoothness=smoothness).fit(result.vertices, template, float(result.fps))
+    except (TemplateError, ValueError) as err:
+        raise ExportError(f"cannot solve ARKit curves: {err}") from err
+    if sfx == ".csv":
+        write_live_link_csv(dest, fit.weights, fit.fps)
+    else:
+        write_arkit_json(dest, fit, extra=extra)
+    log.info("%s -> %s", fit.summary(), dest)
+    return fit

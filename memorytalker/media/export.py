@@ -778,8 +778,9 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
-                             ".npy FaceFormer vertices (T, 3V), .npz internals, or a folder "
-                             "(no suffix) for PNG frames")
+                             ".npy FaceFormer vertices (T, 3V), .npz internals, .glb glTF 2.0 "
+                             "(morph targets + animation, audio as .wav beside it), or a "
+                             "folder (no suffix) for PNG frames")
     add_decode_arguments(parser)
     parser.add_argument("--compare", type=Path, nargs="+", default=[], metavar="AUDIO2",
                         help="more audio files rendered side by side (2-4 panes in all)")
@@ -802,6 +803,17 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
                         help="also write per-frame binary PLY meshes here (first clip)")
     parser.add_argument("--npz", type=Path, default=None,
                         help="also write the internals .npz (first clip)")
+    parser.add_argument("--arkit", type=Path, default=None, metavar="OUT.csv",
+                        help="also write the 52 ARKit blendshape curves (first clip; meshes "
+                             "with the bundled head's ARKit basis): .csv in Live Link Face's "
+                             "layout, or .json with the fit error")
+    parser.add_argument("--arkit-smoothness", type=float, default=0.0, metavar="S",
+                        help="temporal smoothness of the ARKit solve (0: each frame exact)")
+    parser.add_argument("--glb", type=Path, default=None,
+                        help="also write a glTF 2.0 .glb (first clip)")
+    parser.add_argument("--glb-basis", default="auto", choices=("auto", "arkit", "pca"),
+                        help="morph targets of the .glb: the 52 ARKit shapes (auto: when the "
+                             "mesh has them) or a per-clip PCA basis")
     parser.add_argument("--run-json", type=Path, default=None,
                         help="run.json sidecar path (default: beside the first output)")
     return parser
@@ -842,7 +854,7 @@ def run_export(args: argparse.Namespace,
     make_progress = progress_factory or (lambda: TqdmProgress())
     out: Path | None = args.output
     extras = {"png_dir": args.png_dir, "npy": args.npy, "obj_dir": args.obj_dir,
-              "ply_dir": args.ply_dir, "npz": args.npz}
+              "ply_dir": args.ply_dir, "npz": args.npz, "glb": args.glb, "arkit": args.arkit}
     video_out = png_dir = None
     if out is not None:
         sfx = out.suffix.lower()
@@ -852,26 +864,34 @@ def run_export(args: argparse.Namespace,
             extras["npy"] = extras["npy"] or out
         elif sfx == ".npz":
             extras["npz"] = extras["npz"] or out
+        elif sfx == ".glb":
+            extras["glb"] = extras["glb"] or out
         elif sfx == "":
             png_dir = out
         else:
             raise ExportError(f"cannot tell the format of {out} from its suffix {sfx!r}: use "
-                              f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz or a folder")
+                              f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz, .glb or a folder")
     if args.png_dir is not None:
         if png_dir is not None and Path(png_dir) != Path(args.png_dir):
             raise ExportError("give the PNG folder once (-o DIR or --png-dir DIR)")
         png_dir = args.png_dir
     if video_out is None and png_dir is None and not any(
             v for k, v in extras.items() if k != "png_dir"):
-        raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/folder) or one "
-                          "of --png-dir/--npy/--obj-dir/--ply-dir/--npz")
+        raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/.glb/folder) or one "
+                          "of --png-dir/--npy/--obj-dir/--ply-dir/--npz/--glb/--arkit")
     audios = [Path(args.audio)] + [Path(a) for a in args.compare]
     if len(audios) > 4:
         raise ExportError(f"at most 4 clips side by side, got {len(audios)}")
     # validate every destination before the (slow) inference
-    for p in (video_out, extras["npy"], extras["npz"], args.run_json):
+    for p in (video_out, extras["npy"], extras["npz"], extras["glb"], extras["arkit"], args.run_json):
         if p is not None:
             _check_destination(p)
+    if extras["glb"] is not None and Path(extras["glb"]).suffix.lower() != ".glb":
+        raise ExportError(f"{extras['glb']}: a glTF binary must end in .glb")
+    if extras["arkit"] is not None and Path(extras["arkit"]).suffix.lower() not in (".csv", ".json"):
+        raise ExportError(f"{extras['arkit']}: ARKit curves are written as .csv (Live Link Face) or .json")
+    if not (np.isfinite(args.arkit_smoothness) and args.arkit_smoothness >= 0):
+        raise ExportError(f"--arkit-smoothness must be a number >= 0, got {args.arkit_smoothness}")
     for p in (png_dir, extras["obj_dir"], extras["ply_dir"]):
         if p is not None:
             _check_destination(p, is_dir=True)
@@ -935,6 +955,25 @@ def run_export(args: argparse.Namespace,
         written.append(str(export_meshes(first, extras["ply_dir"], "ply",
                                          need_triangles("PLY export"),
                                          progress=make_progress())))
+    fits: dict[str, Any] = {}
+    fit = None
+    if extras["arkit"]:
+        from memorytalker.media.arkit import export_arkit
+
+        fit = export_arkit(first, extras["arkit"], smoothness=args.arkit_smoothness)
+        fits["arkit"] = {"path": str(extras["arkit"]), **fit.report()}
+        written.append(str(extras["arkit"]))
+    if extras["glb"]:
+        from memorytalker.media.gltf import export_glb
+
+        report = export_glb(first, extras["glb"], need_triangles("glTF export"), audio=waves[0],
+                            basis=args.glb_basis, smoothness=args.arkit_smoothness, fit=fit,
+                            extras={"audio": str(audios[0]), "checkpoint_sha256":
+                                    getattr(engine, "checkpoint_sha256", None)})
+        fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
+                       "targets": report.n_targets, "keyframes": report.n_keyframes,
+                       "error_mm": dict(report.error_mm)}
+        written.append(str(report.path))
     run_json = args.run_json
     if run_json is None:
         base = Path(written[0])
@@ -945,6 +984,6 @@ def run_export(args: argparse.Namespace,
         command="export", outputs=written, template_path=options.template, camera=args.camera,
         width=args.width, height=args.height, labels=bool(args.labels),
         internals=bool(args.internals), displacement=bool(args.displacement),
-        n_frames=[int(r.n_frames) for r in results]))
+        n_frames=[int(r.n_frames) for r in results], **fits))
     log.info("exported %s (+ %s)", ", ".join(written), run_json)
     return 0

@@ -97,12 +97,14 @@ def _errors(recon: np.ndarray, vertices: np.ndarray, lips: np.ndarray | None) ->
 
 
 def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness: float = 0.0,
-                fps: float = 30.0) -> tuple[MorphBasis, Any]:
-    """The 52 ARKit deltas of ``face`` with the solved curves; returns (basis, ArkitFit)."""
+                fps: float = 30.0, fit=None) -> tuple[MorphBasis, Any]:
+    """The 52 ARKit deltas of ``face`` with the solved curves (or those of ``fit``, an ArkitFit
+    of these vertices); returns (basis, ArkitFit)."""
     from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
 
     solver = ArkitSolver(face, smoothness=smoothness)
-    fit = solver.fit(vertices, template, fps)
+    if fit is None or fit.weights.shape[0] != len(vertices):
+        fit = solver.fit(vertices, template, fps)
     basis = MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", {})
     err = _errors(basis.reconstruct(template), np.asarray(vertices, np.float64), solver.lip_indices)
     return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", err), fit
@@ -247,7 +249,7 @@ def _glb_bytes(doc: dict, blob: bytes) -> bytes:
 
 def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.ndarray | None = None,
                basis: str = "auto", smoothness: float = 0.0, tol_mm: float = 0.5,
-               max_targets: int = 64, extras: Mapping[str, Any] | None = None) -> GlbReport:
+               max_targets: int = 64, fit=None, extras: Mapping[str, Any] | None = None) -> GlbReport:
     """Write ``result`` (an InferenceResult: vertices (T, V, 3), template, fps) as ``path``.
 
     Args:
@@ -256,6 +258,7 @@ def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.nda
         basis: "arkit" (needs a mesh with the bundled ARKit basis), "pca", or "auto" (ARKit
             when the mesh has it, else PCA).
         smoothness: ARKit solver smoothness; tol_mm / max_targets: the PCA basis.
+        fit: an ArkitFit of these vertices already solved (e.g. for a CSV export beside).
         extras: JSON-able provenance stored in the document's ``extras``.
     Raises ExportError (bad path, no basis, non-finite vertices); nothing is left behind.
     """
@@ -286,7 +289,7 @@ def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.nda
         lips = face.lip_indices if face is not None else None
         morph = pca_basis(vertices, template, tol_mm=tol_mm, max_targets=max_targets, lip_indices=lips)
     else:
-        morph, _ = arkit_basis(vertices, template, face, smoothness=smoothness, fps=fps)
+        morph, _ = arkit_basis(vertices, template, face, smoothness=smoothness, fps=fps, fit=fit)
     doc, blob = _document(template, tri, morph, fps, dest.stem,
                           {"memorytalker": {**dict(extras or {}), "basis": morph.kind,
                                             "error_mm": dict(morph.error_mm), "fps": fps}})
@@ -301,6 +304,7 @@ def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.nda
         if wav_path is not None:
             with _atomic_file(wav_path) as wtmp:
                 sf.write(str(wtmp), np.clip(wav, -1.0, 1.0), 16000, subtype="PCM_16", format="WAV")
-    log.info("wrote %s (%d bytes, %d %s targets)", dest, len(data), len(morph.names), morph.kind)
-    return GlbReport(dest, wav_path, morph.kind, len(morph.names), int(vertices.shape[0]), fps,
-                     dict(morph.error_mm), len(data))
+    report = GlbReport(dest, wav_path, morph.kind, len(morph.names), int(vertices.shape[0]), fps,
+                       dict(morph.error_mm), len(data))
+    log.info("%s (%d bytes)", report.summary(), len(data))
+    return report

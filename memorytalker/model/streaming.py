@@ -16,7 +16,8 @@ decoder's self-attention spans every frame. A live stream cannot wait for the en
   last ``style_window_s`` seconds (or pinned with :meth:`StreamingEngine.pin_style`).
 
 Every window is fixed by the frame index and the config, never by how the audio was cut
-into chunks, so a stream's frames do not depend on the chunk size. Audio before the first
+into chunks, so a stream's frames do not depend on the chunk size (unless
+``catch_up_frames`` > 1 lets a stream that fell behind make several frames from one window). Audio before the first
 sample is ``preroll_s`` of silence, so the first frames are not at the start of a
 backbone window (offline, frame 0 sits at position 0 of the backbone, where the default
 model opens the mouth: the start-of-clip artefact).
@@ -66,6 +67,9 @@ class StreamConfig:
     style_window_s: audio the style encoder pools over; style_every: frames between
         re-estimates.
     preroll_s: silence before the stream's first sample.
+    catch_up_frames: at most this many frames that are ready at once (a stream that fell
+        behind) are made from one backbone window, the newest one; 1: every frame from its
+        own window, so the frames do not depend on how the audio arrived.
     """
 
     lookback_s: float = 1.5
@@ -75,6 +79,7 @@ class StreamConfig:
     style_window_s: float = 4.0
     style_every: int = 10
     preroll_s: float = 0.5
+    catch_up_frames: int = 1
 
     def __post_init__(self) -> None:
         checks = {
@@ -85,6 +90,7 @@ class StreamConfig:
             "style_window_s": 0.2 <= self.style_window_s <= 60.0,
             "style_every": self.style_every >= 1,
             "preroll_s": 0.0 <= self.preroll_s <= 10.0,
+            "catch_up_frames": 1 <= self.catch_up_frames <= 60,
         }
         for name, ok in checks.items():
             if not ok:
@@ -102,7 +108,8 @@ class LiveFrame:
     vertices (V, 3) metres; content_logits, key_address (n,); retrieved,
     generic_retrieved (c,); style_weights (n,) used, predicted_style_weights (n,),
     style_features (n,) f_s of the current style estimate; audio_end: stream samples the
-    frame waited for; compute_s: seconds spent making it (backbone + decoder + style).
+    frame waited for; compute_s: seconds spent making it (backbone + decoder + style; a
+    pass that made several frames shares its time among them).
     """
 
     index: int
@@ -199,9 +206,13 @@ class StreamingEngine:
             raise AudioError("live audio contains NaN or infinite samples")
         self._buf = np.concatenate([self._buf, x])
         self.n_samples += x.size
-        out = []
+        out: list[LiveFrame] = []
         while self._window_end(self.next_frame) <= self.n_samples:
-            out.append(self._step(self.next_frame, self._window_end(self.next_frame)))
+            g1 = self.next_frame + 1                 # frames ready now: catch up in one pass
+            while g1 - self.next_frame < self.config.catch_up_frames and \
+                    self._window_end(g1) <= self.n_samples:
+                g1 += 1
+            out += self._steps(self.next_frame, g1, self._window_end(g1 - 1))
         self._trim()
         return out
 
@@ -214,7 +225,7 @@ class StreamingEngine:
             self._last_frame = total - 1
             while self.next_frame < total:
                 end = min(self._window_end(self.next_frame), self.n_samples)
-                out.append(self._step(self.next_frame, end))
+                out += self._steps(self.next_frame, self.next_frame + 1, end)
         self._finished = True
         return out
 
@@ -238,27 +249,30 @@ class StreamingEngine:
         mel = style_mel(self.engine.config, wav)
         return self.engine.model.style(mel.float().unsqueeze(0))
 
-    def _step(self, g: int, end: int) -> LiveFrame:
+    def _steps(self, g0: int, g1: int, end: int) -> list[LiveFrame]:
+        """Frames g0 .. g1 - 1 from one backbone window ending at stream sample ``end``."""
         torch = self._torch
         from memorytalker.backbones import resample_at
 
         t0 = time.perf_counter()
         model, c, k = self.engine.model, self.config, self.k
         overrides = self.overrides
+        n = g1 - g0
         with torch.inference_mode():
             start = max(end - self._lookback, -self._preroll)
             start -= start % self.hop
             hidden50 = stream_window_hidden(self.engine.config, self._backbone, self._audio(start, end),
                                             self._bb_state)
             t1 = time.perf_counter()
-            # decoder window [first, g + lookahead]: frames before the cache (the preroll, at
-            # the start) and g.. from this backbone window, the cached past frames between
-            lo = g - c.decoder_frames
-            c_lo = max(lo, self._cache_lo) if self._cache else g
-            n_cached = g - c_lo
+            # decoder window [first, g1 - 1 + lookahead]: frames before the cache (the
+            # preroll, at the start) and g0.. from this backbone window, the cached past
+            # frames between
+            lo = g0 - c.decoder_frames
+            c_lo = max(lo, self._cache_lo) if self._cache else g0
+            n_cached = g0 - c_lo
             pre_lo = min(c_lo, max(lo, math.ceil(start / SAMPLE_RATE * self.fps - 1e-9)))
-            hi = min(g + c.lookahead_frames, self._last_frame)
-            cf = np.concatenate([np.arange(pre_lo * k, c_lo * k), np.arange(g * k, (hi + 1) * k)])
+            hi = min(g1 - 1 + c.lookahead_frames, self._last_frame)
+            cf = np.concatenate([np.arange(pre_lo * k, c_lo * k), np.arange(g0 * k, (hi + 1) * k)])
             pos = (cf / (self.fps * k) * SAMPLE_RATE - start) / self.hop
             fresh = resample_at(hidden50, pos)                  # (m, d)
             n_pre = (c_lo - pre_lo) * k
@@ -268,12 +282,12 @@ class StreamingEngine:
             parts.append(fresh[n_pre:])
             hidden = torch.cat(parts, 0)
             first = pre_lo
-            row = g - first
+            r0 = g0 - first
             if self._pinned is not None:
                 style = self._pinned
-            elif self._style is None or g - self._style_frame >= c.style_every:
+            elif self._style is None or g0 - self._style_frame >= c.style_every:
                 self._style = self._estimate_style(max(0, end))
-                self._style_frame = g
+                self._style_frame = g0
                 style = self._style
             else:
                 style = self._style
@@ -283,27 +297,31 @@ class StreamingEngine:
             pred_scale = float(style.scale[0])
             weights, scale = self.engine.style_weights(style, overrides)
             out = model.decode(content, None if overrides.generic else weights.unsqueeze(0),
-                               first_frame=first, rows=slice(row, row + 1))
+                               first_frame=first, rows=slice(r0, r0 + n))
             frame_content = model.mesh_rate(content)
-            key = frame_content.key_address[0, row]
+            keys = frame_content.key_address[0, r0:r0 + n]
             template = torch.from_numpy(np.asarray(self.template, dtype=np.float32))
-            vertices = template + out.offsets[0, 0]
-            generic = key @ model.memory.memory
-            # keep frame g's content features as they are now (it is shown with them)
-            self._cache.append(fresh[n_pre:n_pre + k].clone())
-            if len(self._cache) > c.decoder_frames:
-                del self._cache[0]
-            self._cache_lo = g + 1 - len(self._cache)
+            vertices = template[None] + out.offsets[0]
+            generic = keys @ model.memory.memory
+            # keep the new frames' content features as they are now (they are shown with them)
+            for j in range(n):
+                self._cache.append(fresh[n_pre + j * k:n_pre + (j + 1) * k].clone())
+            del self._cache[:max(0, len(self._cache) - c.decoder_frames)]
+            self._cache_lo = g1 - len(self._cache)
             t3 = time.perf_counter()
-        self.next_frame = g + 1
-        return LiveFrame(
-            index=g, vertices=_ro(vertices), content_logits=_ro(frame_content.logits[0, row], copy=True),
-            key_address=_ro(key, copy=True), retrieved=_ro(out.retrieved[0, row], copy=True),
-            generic_retrieved=_ro(generic), style_features=_ro(style.features[0], copy=True),
-            predicted_style_weights=_ro(predicted, copy=True), style_weights=_ro(weights, copy=True),
-            predicted_style_scale=pred_scale, style_scale=float(scale), overrides=overrides,
-            audio_end=int(end), compute_s=t3 - t0,
-            timings={"backbone": t1 - t0, "style": t2 - t1, "decode": t3 - t2})
+        self.next_frame = g1
+        shared = dict(style_features=_ro(style.features[0], copy=True),
+                      predicted_style_weights=_ro(predicted, copy=True),
+                      style_weights=_ro(weights, copy=True), predicted_style_scale=pred_scale,
+                      style_scale=float(scale), overrides=overrides, audio_end=int(end),
+                      compute_s=(t3 - t0) / n,
+                      timings={"backbone": t1 - t0, "style": t2 - t1, "decode": t3 - t2, "frames": n})
+        return [LiveFrame(index=g0 + j, vertices=_ro(vertices[j]),
+                          content_logits=_ro(frame_content.logits[0, r0 + j], copy=True),
+                          key_address=_ro(keys[j], copy=True),
+                          retrieved=_ro(out.retrieved[0, r0 + j], copy=True),
+                          generic_retrieved=_ro(generic[j], copy=True), **shared)
+                for j in range(n)]
 
 
 def stream_wav(engine, wav: np.ndarray, config: StreamConfig | None = None, *,
@@ -350,4 +368,4 @@ def result_from_frames(frames: Iterable[LiveFrame], engine, *, template: np.ndar
         style_scale=float(last.style_scale), stylised_memory=_ro(memory * weights[:, None]),
         generic_memory=_ro(memory, copy=True), retrieved=stack("retrieved"),
         generic_retrieved=stack("generic_retrieved"), value_address=None, overrides=last.overrides,
-        timings=MappingProxyType(dict(timings or {"live": float(sum(f.compute_s for f in frames))})))
+        timings=MappingProxyType(dict(timings or {"live compute": float(np.median([f.compute_s for f in frames]))})))

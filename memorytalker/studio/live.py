@@ -31,12 +31,19 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.events import Observable
 from memorytalker.model.inference import Overrides
 from memorytalker.model.streaming import LiveFrame, StreamConfig, StreamingEngine, result_from_frames
 
 log = logging.getLogger(__name__)
 
-__all__ = ["LiveRun", "LiveStats", "LiveTake", "percentiles"]
+__all__ = ["LiveMode", "LiveRun", "LiveStats", "LiveTake", "LIVE_CONFIG", "percentiles"]
+
+#: The live run's windows: the defaults, and a stream that fell behind (compute slower than
+#: real time for a while) catches up with up to 8 frames per backbone pass.
+LIVE_CONFIG = StreamConfig(catch_up_frames=8)
+#: At most this many waiting blocks (20 ms each) go into one push.
+MAX_BLOCKS_PER_PUSH = 25
 
 
 def percentiles(values, qs=(50, 95, 100)) -> dict[str, float]:
@@ -115,10 +122,11 @@ class LiveRun:
                  overrides: Overrides | None = None, *,
                  on_frame: Callable[[LiveFrame], None] | None = None,
                  on_end: Callable[[str | None], None] | None = None,
-                 history: int = 300, threads: int | None = None) -> None:
+                 history: int = 300, threads: int | None = None,
+                 template: np.ndarray | None = None) -> None:
         self.engine = engine
         self.source = source
-        self.stream = StreamingEngine(engine, config, overrides)
+        self.stream = StreamingEngine(engine, config or LIVE_CONFIG, overrides, template=template)
         self.config = self.stream.config
         self.fps = self.stream.fps
         self.on_frame = on_frame
@@ -126,7 +134,8 @@ class LiveRun:
         self.history: deque[LiveFrame] = deque(maxlen=max(1, int(history)))
         self.stats = LiveStats()
         self._blocks: deque = deque(maxlen=4096)   # (start, end, t_end) of recent blocks
-        self._recent: deque = deque(maxlen=64)     # (start, samples) of the last blocks
+        self._recent: deque = deque()              # (start, samples): the last history's audio
+        self._keep_samples = int(round((self.history.maxlen + 8) * SAMPLE_RATE / self.fps))
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -210,6 +219,18 @@ class LiveRun:
         frames = [replace(f, index=f.index - self._rec_first) for f in frames]
         return LiveTake(wav, frames, self.fps, self.config)
 
+    def recent_audio(self, start: int, end: int) -> np.ndarray:
+        """Stream samples [start, end) of the last ``history`` frames' span (zeros where
+        none came in or they are no longer kept)."""
+        out = np.zeros(max(0, end - start), np.float32)
+        with self._lock:
+            blocks = list(self._recent)
+        for s0, b in blocks:
+            a, z = max(start, s0), min(end, s0 + b.size)
+            if a < z:
+                out[a - start:z - start] = b[a - s0:z - s0]
+        return out
+
     # -- viewer feedback --------------------------------------------------------------------
     def capture_time(self, sample: int) -> float | None:
         """``time.monotonic()`` at which stream sample ``sample`` was captured (None if
@@ -244,12 +265,13 @@ class LiveRun:
                             self._emit(self.stream.flush())
                         break
                     continue
+                blocks = [block]     # take every block already waiting (a stream behind)
+                while len(blocks) < MAX_BLOCKS_PER_PUSH and (more := self.source.read(timeout=0)) is not None:
+                    blocks.append(more)
                 with self._lock:
-                    self._blocks.append((block.start, block.end, block.t_end))
-                    self._recent.append((block.start, block.samples))
-                    if self._rec_audio is not None:
-                        self._rec_audio.append(block.samples[max(0, self._rec_start - block.start):])
-                self._emit(self.stream.push(block.samples))
+                    for b in blocks:
+                        self._take_in(b)
+                self._emit(self.stream.push(np.concatenate([b.samples for b in blocks])))
         except MemoryTalkerError as err:
             reason = str(err)
         except Exception as err:  # noqa: BLE001 - a bug or device failure: end the run, say why
@@ -260,6 +282,15 @@ class LiveRun:
             self.source.stop()
             if self.on_end is not None:
                 self.on_end(reason)
+
+    def _take_in(self, block) -> None:
+        """Book a block (under the lock): its capture time, the recent audio, a recording."""
+        self._blocks.append((block.start, block.end, block.t_end))
+        self._recent.append((block.start, block.samples))
+        while self._recent and self._recent[0][0] + self._recent[0][1].size < block.end - self._keep_samples:
+            self._recent.popleft()
+        if self._rec_audio is not None:
+            self._rec_audio.append(block.samples[max(0, self._rec_start - block.start):])
 
     def _emit(self, frames: list[LiveFrame]) -> None:
         for f in frames:
@@ -272,3 +303,155 @@ class LiveRun:
                     self._rec_frames.append(f)
             if self.on_frame is not None:
                 self.on_frame(f)
+
+
+class LiveMode(Observable):
+    """Live mode of a :class:`~memorytalker.studio.session.Session` (Qt-free).
+
+    :meth:`start` runs a :class:`LiveRun` on the session's engine, template and overrides;
+    the session's override commands reach the stream (``overrides`` events). :meth:`poll`
+    (the GUI's timer, or a test loop, on the session's thread) takes the frames the worker
+    made, emits ``frame`` with the newest and, at most every ``panel_interval_s``, shows the
+    last ``window_s`` seconds in the session (:meth:`Session.show_window`), so every internals
+    panel (waveform, key addresses, style, retrieved memory) scrolls with the stream.
+    :meth:`stop_recording` opens the take as the session's clip (:meth:`Session.open_take`)
+    and ends live mode: it then replays, compares and exports like any clip.
+
+    Events: ``running`` (bool), ``frame`` (the newest LiveFrame), ``recording`` (bool),
+    ``take`` (the LiveTake), ``ended`` (None, or why the stream stopped).
+    """
+
+    EVENT_NAMES = ("running", "frame", "recording", "take", "ended")
+
+    def __init__(self, session, *, window_s: float = 5.0, panel_interval_s: float = 0.25) -> None:
+        super().__init__()
+        self.session = session
+        self.window_frames = max(2, int(round(window_s * session.fps)))
+        self.panel_interval_s = float(panel_interval_s)
+        self.run: LiveRun | None = None
+        self.takes = 0
+        self._new: deque = deque()
+        self._ended: deque = deque()
+        self._last_panels = 0.0
+        self._shown_index = -1
+        self._unsub = session.subscribe("overrides", self._on_overrides)
+
+    @property
+    def running(self) -> bool:
+        return self.run is not None
+
+    @property
+    def recording(self) -> bool:
+        return self.run is not None and self.run.recording
+
+    def start(self, source, config: StreamConfig | None = None, *, threads: int | None = 1) -> bool:
+        """Start streaming from ``source`` (an AudioSource); False (and the session's
+        ``error`` event) if there is no model or the source cannot start."""
+        s = self.session
+        if self.run is not None:
+            self.stop()
+        if s.engine is None:
+            s.report(MemoryTalkerError("open a checkpoint before starting live mode"), "live mode")
+            return False
+        try:
+            run = LiveRun(s.engine, source, config, s.overrides, on_frame=self._new.append,
+                          on_end=self._ended.append, history=self.window_frames + 30,
+                          threads=threads, template=s.template)
+            run.start()
+        except MemoryTalkerError as err:
+            source.stop()
+            s.report(err, "starting live mode")
+            return False
+        s.pause()
+        self.run = run
+        self._new.clear()
+        self._ended.clear()
+        self._shown_index = -1
+        self.emit("running", True)
+        s.emit("status", f"live: {getattr(source, 'name', 'audio input')} "
+                         f"(latency {run.stream.latency_s * 1000:.0f} ms + compute)")
+        return True
+
+    def stop(self) -> None:
+        """End the stream (the session keeps its last window; a recording is dropped)."""
+        run, self.run = self.run, None
+        if run is None:
+            return
+        run.stop()
+        if run.recording:
+            self.emit("recording", False)
+        self.emit("running", False)
+
+    def close(self) -> None:
+        self.stop()
+        self._unsub()
+
+    def start_recording(self) -> None:
+        if self.run is None or self.run.recording:
+            return
+        self.run.start_recording()
+        self.emit("recording", True)
+
+    def stop_recording(self) -> LiveTake | None:
+        """End the recording: the take becomes the session's clip and live mode stops."""
+        run = self.run
+        if run is None or not run.recording:
+            return None
+        try:
+            take = run.stop_recording()
+        except MemoryTalkerError as err:
+            self.emit("recording", False)
+            self.session.report(err, "recording")
+            return None
+        self.emit("recording", False)
+        self.stop()
+        self.takes += 1
+        name = f"live take {self.takes}"
+        self.session.open_take(take.wav, take.result(self.session.engine, self.session.template), name)
+        self.emit("take", take)
+        return take
+
+    def toggle_recording(self) -> None:
+        self.stop_recording() if self.recording else self.start_recording()
+
+    def poll(self, now: float | None = None) -> int:
+        """Take the worker's new frames (see the class docstring); returns how many came."""
+        run = self.run
+        n = 0
+        newest = None
+        while self._new:
+            newest = self._new.popleft()
+            n += 1
+        if newest is not None:
+            self.emit("frame", newest)
+        if run is not None:
+            now = time.monotonic() if now is None else now
+            if newest is not None and now - self._last_panels >= self.panel_interval_s:
+                self._last_panels = now
+                self._show_window(run)
+        while self._ended:
+            reason = self._ended.popleft()
+            if run is not None and run is self.run:
+                if run.recording:       # the source ended during a take: keep what was recorded
+                    self.stop_recording()
+                else:
+                    self.stop()
+                if reason:
+                    self.session.report(MemoryTalkerError(reason), "live mode")
+                self.emit("ended", reason)
+        return n
+
+    def _show_window(self, run: LiveRun) -> None:
+        frames = list(run.history)[-self.window_frames:]
+        if not frames or frames[-1].index == self._shown_index:
+            return
+        self._shown_index = frames[-1].index
+        first = frames[0].index
+        a = int(round(first * SAMPLE_RATE / run.fps))
+        b = int(round((frames[-1].index + 1) * SAMPLE_RATE / run.fps))
+        result = result_from_frames(frames, self.session.engine, template=self.session.template)
+        self.session.show_window(run.recent_audio(a, b), result, "live")
+
+    def _on_overrides(self, overrides) -> None:
+        if self.run is not None:
+            self.run.set_overrides(overrides)

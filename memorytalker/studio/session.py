@@ -136,6 +136,10 @@ class Session(Transport):
         self._busy = max(0, self._busy + delta)
         self.emit("busy", (self._busy > 0, label))
 
+    def report(self, err: BaseException, what: str) -> None:
+        """Emit ``error`` for a failure of ``what`` outside the session's own jobs (live mode)."""
+        self._fail(err, what)
+
     def _fail(self, err: BaseException, what: str) -> None:
         if isinstance(err, MemoryTalkerError):
             msg = str(err)
@@ -266,6 +270,38 @@ class Session(Transport):
         self.audio, self.audio_path = wav, Path(name)
         self.emit("audio", self.audio_path)
         self._reencode()
+
+    def show_window(self, wav: np.ndarray, result, name: str = "live") -> None:
+        """Show a clip made elsewhere, e.g. the last seconds of a live stream (``wav`` (N,)
+        float32 16 kHz and its ``result``), with the playhead on its last frame. There are no
+        cached features: override decodes do nothing (a live stream applies them itself)."""
+        self.pause()
+        self._decode_job.drop()
+        self.features = None
+        self.audio, self.audio_path = wav, Path(name)
+        self.loop_in, self.loop_out = 0, None
+        self.emit("audio", self.audio_path)
+        self.result = result
+        self.timings = {k: float(v) for k, v in result.timings.items()}
+        self.emit("result", result)
+        self._set_frame(result.n_frames - 1, force=True)
+
+    def open_take(self, wav: np.ndarray, result, name: str = "live take") -> None:
+        """Make a recorded take the current clip: its audio and the frames that were shown.
+        Its features are encoded in the background, so overrides (which then decode the take
+        offline), comparisons and the slot inspector work on it as on any clip."""
+        self.stop()
+        self._apply_clip(wav, Path(name), None, result, keep_frame=False)
+        engine = self.engine
+        if engine is None:
+            return
+
+        def done(feats) -> None:
+            if engine is self.engine and self.audio is wav:
+                self.features = feats
+
+        self._submit(self._encode_job, f"encoding {name}", lambda: engine.encode(wav), done,
+                     f"encoding {name}")
 
     def _reencode(self) -> None:
         engine, wav, template, overrides = self.engine, self.audio, self.template, self.overrides
