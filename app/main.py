@@ -1,8 +1,10 @@
 """``memorytalker-studio [AUDIO] [--checkpoint CKPT] [--template FILE] [--style-scale X]
-[--slot K=W] [--generic] [--live [--input-device N] | --live-file WAV]``: the visual debugger
-(the decode options mean what they mean for ``memorytalker infer``/``export``:
-:mod:`memorytalker.model.decode_options`). ``--live`` starts in live mode on an audio input
-(with none, the studio says so and keeps running), ``--live-file`` on a wav streamed like one.
+[--slot K=W] [--generic] [--device cpu|cuda] [--live [--input-device N] | --live-file WAV]``:
+the visual debugger (the decode options mean what they mean for ``memorytalker infer``/``export``:
+:mod:`memorytalker.model.decode_options`). ``--checkpoint X.pth`` (a checkpoint of the authors'
+release code) asks for its dataset and template (``--template`` pre-fills it), then converts it
+in a worker. ``--live`` starts in live mode on an audio input (with none, the studio says so and
+keeps running), ``--live-file`` on a wav streamed like one.
 
 With no arguments it opens the bundled default checkpoint and sample clip; when those are
 missing it starts empty with a status-bar message. ``--screenshot PNG`` (for docs and CI)
@@ -90,12 +92,16 @@ def main(argv: list[str] | None = None) -> int:
     win.show()
     s = win.session
     s.set_overrides(options.overrides)
+    s.device = options.device
 
     ckpt = args.checkpoint or default_checkpoint()
     live = args.live or args.live_file is not None
     audio = args.audio or (sample_audio() if args.audio is None and not live else None)
     missing = []
-    if args.checkpoint is not None or Path(ckpt).exists():
+    if args.checkpoint is not None and Path(ckpt).suffix.lower() == ".pth":
+        win.open_release_checkpoint(ckpt, template=args.template)   # asks for dataset and template
+        args.template = None
+    elif args.checkpoint is not None or Path(ckpt).exists():
         s.open_checkpoint(ckpt)
     else:
         missing.append(f"no bundled checkpoint at {ckpt}: use File > Open Checkpoint")

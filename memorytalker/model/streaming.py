@@ -145,6 +145,8 @@ class StreamingEngine:
         require_compact(engine.config, "live streaming")
         self.engine = engine
         self.template = engine.template if template is None else engine.check_template(template)
+        self._template = torch.from_numpy(np.asarray(self.template, dtype=np.float32)).to(
+            getattr(engine, "device", "cpu"))
         self.config = config or StreamConfig()
         self.overrides = overrides or Overrides()
         self._torch = torch
@@ -246,8 +248,7 @@ class StreamingEngine:
     def _estimate_style(self, end: int):
         start = max(0, end - self._style_len)
         wav = self._audio(start, end) if end > start else np.zeros(self.hop, np.float32)
-        mel = style_mel(self.engine.config, wav)
-        return self.engine.model.style(mel.float().unsqueeze(0))
+        return self.engine.style_of(style_mel(self.engine.config, wav))
 
     def _steps(self, g0: int, g1: int, end: int) -> list[LiveFrame]:
         """Frames g0 .. g1 - 1 from one backbone window ending at stream sample ``end``."""
@@ -292,7 +293,7 @@ class StreamingEngine:
             else:
                 style = self._style
             t2 = time.perf_counter()
-            content = model.content(hidden.float().unsqueeze(0))
+            content = self.engine.content_of(hidden)
             predicted = model.style_weights(style)[0]
             pred_scale = float(style.scale[0])
             weights, scale = self.engine.style_weights(style, overrides)
@@ -300,8 +301,7 @@ class StreamingEngine:
                                first_frame=first, rows=slice(r0, r0 + n))
             frame_content = model.mesh_rate(content)
             keys = frame_content.key_address[0, r0:r0 + n]
-            template = torch.from_numpy(np.asarray(self.template, dtype=np.float32))
-            vertices = template[None] + out.offsets[0]
+            vertices = self._template[None] + out.offsets[0]
             generic = keys @ model.memory.memory
             # keep the new frames' content features as they are now (they are shown with them)
             for j in range(n):
