@@ -144,3 +144,16 @@ def uv_sphere(nu: int = 24, nv: int = 16, r: float = 0.1) -> tuple[np.ndarray, n
             c, d = (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu
             faces += [[a, b, c], [b, d, c]]
     return v.reshape(-1, 3).astype(np.float32), np.asarray(faces, dtype=np.int32)
+
+
+def alsa_null_env(directory: str | Path) -> dict | None:
+    """Environment for a subprocess whose ALSA default device is the null device (PortAudio
+    then opens streams without a sound card; they are not paced in real time), or None when
+    this machine has no ALSA configuration."""
+    import os
+
+    if not os.path.exists("/usr/share/alsa/alsa.conf"):
+        return None
+    conf = Path(directory) / "asound.conf"
+    conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
+    return dict(os.environ, ALSA_CONFIG_PATH=str(conf))

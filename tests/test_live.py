@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import threading
@@ -18,7 +17,7 @@ from memorytalker.media.audio_input import BLOCK, FileSource, MicrophoneSource, 
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.model.streaming import StreamConfig, stream_wav
 from memorytalker.studio.live import LiveRun
-from memorytalker.testing import tiny_checkpoint
+from memorytalker.testing import alsa_null_env, tiny_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -104,10 +103,9 @@ def test_microphone_on_alsa_null_device(tmp_path):
     """The sounddevice capture path (InputStream + callback + blocks) on an ALSA null
     source, in a subprocess so the PortAudio configuration does not leak. The null device
     delivers silence (and is not paced in real time: no timing is checked)."""
-    if not os.path.exists("/usr/share/alsa/alsa.conf"):
+    env = alsa_null_env(tmp_path)
+    if env is None:
         pytest.skip("no ALSA configuration on this machine")
-    conf = tmp_path / "asound.conf"
-    conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
     code = (
         "from memorytalker.media.audio_input import MicrophoneSource, input_devices\n"
         "from memorytalker.errors import AudioInputError\n"
@@ -117,7 +115,6 @@ def test_microphone_on_alsa_null_device(tmp_path):
         "ok = [b for b in blocks if b is not None]\n"
         "print('BLOCKS', len(ok), {b.samples.shape[0] for b in ok}, [b.start for b in ok][:3], "
         "mic.finished, len(input_devices()))\n")
-    env = dict(os.environ, ALSA_CONFIG_PATH=str(conf))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     if out.stdout.startswith("SKIP"):

@@ -367,14 +367,14 @@ def test_audio_clock_runs_on_alsa_null_device(tmp_path):
     """The sounddevice path (stream + callback) on an ALSA null sink, in a subprocess so the
     PortAudio configuration does not leak; the null sink is not paced, so the clock must
     fall back to the wall clock instead of racing ahead."""
-    import os
     import subprocess
     import sys
 
-    if not os.path.exists("/usr/share/alsa/alsa.conf"):
+    from memorytalker.testing import alsa_null_env
+
+    env = alsa_null_env(tmp_path)
+    if env is None:
         pytest.skip("no ALSA configuration on this machine")
-    conf = tmp_path / "asound.conf"
-    conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
     code = (
         "import time, numpy as np\n"
         "from memorytalker.studio.clock import AudioClock\n"
@@ -383,7 +383,6 @@ def test_audio_clock_runs_on_alsa_null_device(tmp_path):
         "t0 = time.monotonic(); time.sleep(0.3); p = c.position(); el = time.monotonic() - t0\n"
         "c.stop(); q = c.position()\n"
         "print('POS', p, el, q)\n")
-    env = dict(os.environ, ALSA_CONFIG_PATH=str(conf))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0, out.stderr
