@@ -113,13 +113,15 @@ def test_microphone_on_alsa_null_device(tmp_path):
         "except AudioInputError as e:\n    print('SKIP', e); raise SystemExit(0)\n"
         "mic.start()\nblocks = [mic.read(timeout=2.0) for _ in range(5)]\nmic.stop()\n"
         "ok = [b for b in blocks if b is not None]\n"
-        "print('BLOCKS', len(ok), {b.samples.shape[0] for b in ok}, [b.start for b in ok][:3], "
+        "steps = {b.start - a.start for a, b in zip(ok, ok[1:])}\n"
+        "print('BLOCKS', len(ok), {b.samples.shape[0] for b in ok}, steps, ok[0].start % 320, "
         "mic.finished, len(input_devices()))\n")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     if out.stdout.startswith("SKIP"):
         pytest.skip(out.stdout.strip())
-    assert out.stdout.startswith("BLOCKS 5 {320} [0, 320, 640] True"), out.stdout
+    # the unpaced null device fills the queue: the oldest blocks may have been dropped
+    assert out.stdout.startswith("BLOCKS 5 {320} {320} 0 True"), out.stdout
 
 
 def test_live_run_streams_a_file(engine, speech):
