@@ -238,7 +238,6 @@ class MainWindow(QMainWindow):
             m.addAction(a[aid])
         self.recent_menu = m.addMenu("Open &Recent")
         m.addSeparator()
-        m.addSeparator()
         for aid in self.live.menu_actions():
             m.addAction(a[aid])
         m.addSeparator()

@@ -145,8 +145,8 @@ class StreamingEngine:
         require_compact(engine.config, "live streaming")
         self.engine = engine
         self.template = engine.template if template is None else engine.check_template(template)
-        self._template = torch.from_numpy(np.asarray(self.template, dtype=np.float32)).to(
-            getattr(engine, "device", "cpu"))
+        self._template = torch.tensor(np.asarray(self.template, dtype=np.float32),
+                                      device=getattr(engine, "device", "cpu"))
         self.config = config or StreamConfig()
         self.overrides = overrides or Overrides()
         self._torch = torch
