@@ -4,7 +4,8 @@
 result, with the overrides and template in effect) and the comparison window's "Export
 comparison" (the panes side by side). Its options form one
 :class:`memorytalker.media.export.ExportPlan` (mp4 with sound, PNG frames, FaceFormer .npy,
-per-frame OBJ/PLY, internals .npz, and always a run.json sidecar), written by
+per-frame OBJ/PLY, internals .npz, ARKit curves as Live Link Face CSV or JSON, glTF 2.0 .glb
+with a .wav beside it, and always a run.json sidecar), written by
 :func:`memorytalker.media.export.write_exports`, the writer of ``memorytalker export``, in
 a worker thread with a :class:`~memorytalker.utils.progress.CallbackProgress`; the progress
 bar follows it and Cancel sets its cancel event (an output being written is then removed).
@@ -28,7 +29,7 @@ from typing import Any, Callable, Sequence, Union
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 from PySide6.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialog, QDialogButtonBox,
-                               QFileDialog, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout,
+                               QDoubleSpinBox, QFileDialog, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout,
                                QLabel, QLineEdit, QMessageBox, QPlainTextEdit, QProgressBar,
                                QPushButton, QSpinBox, QVBoxLayout, QWidget)
 
@@ -43,17 +44,26 @@ ExportItems = Union[Sequence[ExportItem], Callable[[], Sequence[ExportItem]]]
 AudioChoice = tuple[str, Any, Any]
 """``(label, path or None, (N,) float32 16 kHz samples or None)``: a sound track to use."""
 
-# (plan field, what it writes, how the path is made from the folder and the name)
-FORMATS: tuple[tuple[str, str, str], ...] = (
-    ("video", "video with sound (.mp4, H.264 + AAC)", "{stem}.mp4"),
-    ("png_dir", "PNG frames (a folder, one image per frame)", "{stem}_png"),
-    ("npy", "FaceFormer vertices (.npy, T x 3V float32)", "{stem}.npy"),
-    ("obj_dir", "OBJ meshes (a folder, one per frame)", "{stem}_obj"),
-    ("ply_dir", "PLY meshes (a folder, one per frame)", "{stem}_ply"),
-    ("npz", "internals (.npz: key address, style weights, memory, ...)", "{stem}.npz"),
+# (key, plan field, what it writes, how the path is made from the folder and the name)
+FORMATS: tuple[tuple[str, str, str, str], ...] = (
+    ("video", "video", "video with sound (.mp4, H.264 + AAC)", "{stem}.mp4"),
+    ("png_dir", "png_dir", "PNG frames (a folder, one image per frame)", "{stem}_png"),
+    ("npy", "npy", "FaceFormer vertices (.npy, T x 3V float32)", "{stem}.npy"),
+    ("obj_dir", "obj_dir", "OBJ meshes (a folder, one per frame)", "{stem}_obj"),
+    ("ply_dir", "ply_dir", "PLY meshes (a folder, one per frame)", "{stem}_ply"),
+    ("npz", "npz", "internals (.npz: key address, style weights, memory, ...)", "{stem}.npz"),
+    ("arkit_csv", "arkit", "ARKit curves: Live Link Face CSV (52 blendshape weights)", "{stem}.csv"),
+    ("arkit_json", "arkit", "ARKit curves: JSON with the fit error", "{stem}.json"),
+    ("glb", "glb", "glTF 2.0 binary (.glb morph targets + animation, .wav beside it)", "{stem}.glb"),
 )
-RENDERED = ("video", "png_dir")
-COMPARISON_FORMATS = RENDERED
+COMPARISON_FORMATS = ("video", "png_dir")
+_ONE_OF = ("arkit_csv", "arkit_json")     # one ARKit file per export
+
+#: Single-clip formats: (key, title, suffix).
+FORMATS = (("video", "Video (mp4, with sound)", ".mp4"),
+           ("arkit_csv", "ARKit curves: Live Link Face CSV", ".csv"),
+           ("arkit_json", "ARKit curves: JSON with the fit error", ".json"),
+           ("glb", "glTF 2.0 binary (.glb + .wav)", ".glb"))
 
 
 class _Signals(QObject):
@@ -112,6 +122,7 @@ class ExportDialog(QDialog):
         self.written: list[Path] = []
         self.error: str | None = None
         self._thread: threading.Thread | None = None
+        self._busy = False
         self._progress = None
         self._signals = _Signals()
         self._signals.progress.connect(self._on_progress)
@@ -123,6 +134,13 @@ class ExportDialog(QDialog):
         max_w, max_h = (1920, 1080) if self.side_by_side else (3840, 2160)
         lay = QVBoxLayout(self)
         form = QFormLayout()
+        self.format_combo: QComboBox | None = None
+        if not self.side_by_side:
+            self.format_combo = QComboBox(self)
+            for key, title, _ in FORMATS:
+                self.format_combo.addItem(title, key)
+            self.format_combo.currentIndexChanged.connect(self._format_changed)
+            form.addRow("format", self.format_combo)
         row = QHBoxLayout()
         self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
         self.path_edit.setToolTip("the video's path; the other outputs go beside it with its name")
@@ -138,11 +156,11 @@ class ExportDialog(QDialog):
         grid = QGridLayout(box)
         self.format_boxes: dict[str, QCheckBox] = {}
         self.format_paths: dict[str, QLabel] = {}
-        kinds = COMPARISON_FORMATS if self.side_by_side else tuple(k for k, _t, _p in FORMATS)
-        for i, (key, text, _pattern) in enumerate(f for f in FORMATS if f[0] in kinds):
+        kinds = COMPARISON_FORMATS if self.side_by_side else tuple(f[0] for f in FORMATS)
+        for i, (key, _field, text, _pattern) in enumerate(f for f in FORMATS if f[0] in kinds):
             cb = QCheckBox(text, box)
             cb.setChecked(key == "video")
-            cb.toggled.connect(lambda _on: self._update())
+            cb.toggled.connect(lambda on, key=key: self._format_toggled(key, on))
             grid.addWidget(cb, i, 0)
             path = QLabel("", box)
             path.setStyleSheet("color: #555;")
@@ -200,6 +218,21 @@ class ExportDialog(QDialog):
             rform.addRow("audio", self.audio_combo)
         self.render_box = render
         lay.addWidget(render)
+        self.fit_box = QGroupBox("ARKit curves and glTF", self)
+        fform = QFormLayout(self.fit_box)
+        self.smooth_spin = QDoubleSpinBox(self)
+        self.smooth_spin.setRange(0.0, 10.0)
+        self.smooth_spin.setDecimals(3)
+        self.smooth_spin.setSingleStep(0.01)
+        self.smooth_spin.setToolTip("temporal smoothness of the ARKit solve (0: each frame exact)")
+        fform.addRow("ARKit smoothness", self.smooth_spin)
+        self.basis_combo = QComboBox(self)
+        for key, text in (("auto", "ARKit shapes when the mesh has them, else PCA"),
+                          ("arkit", "the 52 ARKit shapes"), ("pca", "a per-clip PCA basis")):
+            self.basis_combo.addItem(text, key)
+        fform.addRow("glTF morph targets", self.basis_combo)
+        self.fit_box.setVisible(not self.side_by_side)
+        lay.addWidget(self.fit_box)
 
         self.command_edit: QPlainTextEdit | None = None
         if not self.side_by_side:
@@ -233,9 +266,30 @@ class ExportDialog(QDialog):
         for w in (self.width_spin, self.height_spin):
             w.valueChanged.connect(lambda _v: self._update())
         self.camera_combo.currentIndexChanged.connect(lambda _i: self._update())
+        self.smooth_spin.valueChanged.connect(lambda _v: self._update())
+        self.basis_combo.currentIndexChanged.connect(lambda _i: self._update())
         for cb in (self.strip_box, self.labels_box, self.disp_box):
             cb.toggled.connect(lambda _on: self._update())
         self._update()
+
+    @property
+    def format(self) -> str:
+        """The chosen format key (``FORMATS``); a side-by-side export is always video."""
+        return "video" if self.format_combo is None else str(self.format_combo.currentData())
+
+    def set_format(self, key: str) -> None:
+        self.format_combo.setCurrentIndex(self.format_combo.findData(key))
+
+    def _format_changed(self, _index: int = 0) -> None:
+        fmt = self.format
+        suffix = {k: sfx for k, _, sfx in FORMATS}[fmt]
+        path = Path(self.path_edit.text())
+        self.path_edit.setText(str(path.with_suffix(suffix)))
+        video = fmt == "video"
+        for w in (self.width_spin, self.height_spin, self.camera_combo, self.strip_box, self.disp_box):
+            w.setEnabled(video)
+        self.smooth_spin.setEnabled(fmt != "video")
+        self.basis_combo.setEnabled(fmt == "glb")
 
     def _size_spin(self, maximum: int, value: int) -> QSpinBox:
         spin = QSpinBox(self)
@@ -248,19 +302,33 @@ class ExportDialog(QDialog):
         from app.file_types import VIDEO_FILTER
 
         path, _ = QFileDialog.getSaveFileName(self, self._title, self.path_edit.text(),
-                                              VIDEO_FILTER)
+                                              {"video": VIDEO_FILTER, "arkit_csv": "CSV (*.csv)",
+                                               "arkit_json": "JSON (*.json)",
+                                               "glb": "glTF binary (*.glb)"}[self.format])
         if path:
             self.path_edit.setText(path)
 
     # -- the plan --------------------------------------------------------------------------
-    def set_formats(self, *keys: str) -> None:
-        """Tick exactly the formats ``keys`` (plan fields: video, png_dir, npy, obj_dir,
-        ply_dir, npz)."""
+    def set_format(self, *keys: str) -> None:
+        """Tick exactly the formats ``keys`` (``FORMATS`` keys: video, png_dir, npy, obj_dir,
+        ply_dir, npz, arkit_csv, arkit_json, glb)."""
         unknown = set(keys) - set(self.format_boxes)
         if unknown:
             raise ValueError(f"unknown export formats {sorted(unknown)}; one of {list(self.format_boxes)}")
         for key, cb in self.format_boxes.items():
             cb.setChecked(key in keys)
+
+    def _format_toggled(self, key: str, on: bool) -> None:
+        if on and key in _ONE_OF:                  # CSV or JSON: the plan has one ARKit file
+            for other in _ONE_OF:
+                if other != key and other in self.format_boxes:
+                    self.format_boxes[other].setChecked(False)
+        first = next((pattern for k, _f, _t, pattern in FORMATS
+                      if k in self.format_boxes and self.format_boxes[k].isChecked()), None)
+        if first is not None and "." in first:     # the output box shows the first file
+            folder, stem = self._base()
+            self.path_edit.setText(str(folder / first.format(stem=stem)))
+        self._update()
 
     def _base(self) -> tuple[Path, str]:
         p = Path(self.path_edit.text()).expanduser()
@@ -272,15 +340,16 @@ class ExportDialog(QDialog):
 
         folder, stem = self._base()
         paths: dict[str, Path] = {}
-        for key, _text, pattern in FORMATS:
+        for key, field, _text, pattern in FORMATS:
             cb = self.format_boxes.get(key)
             if cb is not None and cb.isChecked():
-                paths[key] = Path(self.path_edit.text()).expanduser() if key == "video" \
-                    else folder / pattern.format(stem=stem)
+                paths[field] = folder / pattern.format(stem=stem)
         return ExportPlan(**paths, run_json=folder / f"{stem}.run.json",
                           width=self.width_spin.value(), height=self.height_spin.value(),
                           camera=self.camera_combo.currentData(), labels=self.labels_box.isChecked(),
-                          internals=self.strip_box.isChecked(), displacement=self.disp_box.isChecked())
+                          internals=self.strip_box.isChecked(), displacement=self.disp_box.isChecked(),
+                          arkit_smoothness=float(self.smooth_spin.value()),
+                          glb_basis=str(self.basis_combo.currentData()))
 
     def command(self) -> list[str] | None:
         """The ``memorytalker export`` argv that writes the same files (None: a comparison,
@@ -304,11 +373,13 @@ class ExportDialog(QDialog):
 
     def _update(self) -> None:
         plan = self.plan()
+        fields = {k: f for k, f, _t, _p in FORMATS}
         for key, label in self.format_paths.items():
-            p = getattr(plan, key)
+            p = getattr(plan, fields[key]) if self.format_boxes[key].isChecked() else None
             label.setText("" if p is None else str(p) + ("/" if key.endswith("_dir") else ""))
         self.run_json_label.setText(str(plan.run_json))
         self.render_box.setEnabled(plan.renders)
+        self.fit_box.setEnabled(plan.arkit is not None or plan.glb is not None)
         if self.command_edit is not None:
             text = self.command_text()
             self.command_edit.setPlainText(text or "(no command: the audio is not a file)")
@@ -316,7 +387,8 @@ class ExportDialog(QDialog):
     # -- running ---------------------------------------------------------------------------
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        """True from :meth:`start` until its result has been shown (``written``/``error``)."""
+        return self._busy
 
     def _current_items(self) -> list[ExportItem]:
         if self.items is None:
@@ -391,6 +463,7 @@ class ExportDialog(QDialog):
                  plan.run_json.parent, audio_path)
         self.export_btn.setEnabled(False)
         self.status.setText("exporting...")
+        self._busy = True
         self._thread = threading.Thread(
             target=work, name="compare-export" if self.side_by_side else "studio-export",
             daemon=True)
@@ -398,7 +471,7 @@ class ExportDialog(QDialog):
 
     def cancel(self) -> None:
         """Cancel a running export (the output being written is removed), or close the dialog."""
-        if self.running and self._progress is not None:
+        if self._thread is not None and self._thread.is_alive() and self._progress is not None:
             self._progress.cancel()
             self.status.setText("cancelling...")
         else:
@@ -410,6 +483,7 @@ class ExportDialog(QDialog):
         self.status.setText(f"{label}: {done}/{total}")
 
     def _on_finished(self, written, message: str) -> None:
+        self._busy = False
         self.export_btn.setEnabled(True)
         self.status.setText(message)
         if written is not None:
@@ -436,7 +510,7 @@ class ExportDialog(QDialog):
         self.message_box = box
 
     def reject(self) -> None:
-        if self.running and self._progress is not None:
+        if self._thread is not None and self._thread.is_alive() and self._progress is not None:
             self._progress.cancel()
             self._thread.join(10.0)
         super().reject()

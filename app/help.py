@@ -71,6 +71,12 @@ retrieved = <i>K</i> &middot; diag(w<sub>s</sub>) &middot; <i>M</i>, shape <i>T<
 (<i>K</i>&middot;<i>M</i> with every weight 1): what the style weights change. Bottom: this
 frame's vectors, blue stylised, grey generic. Values are model feature units (no physical
 unit); the colour bars give the range.</p>"""),
+    "arkit": ("ARKit curves", """
+<p>The clip as the 52 ARKit blendshape weights a game engine or Live Link Face reads: each
+frame's mesh solved for the weights (shape <i>T</i> frames &times; 52, each 0&ndash;1) on the
+bundled head's ARKit basis (off the GUI thread). Drawn: the curves that move most over the
+clip, named, against the frame, with the playhead; the title gives the fit error over the lip
+vertices. A mesh without the ARKit basis has no curves.</p>"""),
     "log": ("Log", """<p>Messages of the studio and the model (warnings also appear in the
 status bar). Run with -v for more detail in the terminal.</p>"""),
     "inspector": ("Slot inspector", """

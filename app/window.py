@@ -22,6 +22,8 @@ from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, 
 from app.actions import ActionRegistry
 from app.help import DockTitleBar, PanelGuide, install_help
 from app.layout import apply_default_layout, place_tool_dock
+from app.arkit_dock import ArkitPanel
+from app.live import LiveController
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
@@ -124,20 +126,25 @@ class MainWindow(QMainWindow):
         self.log_panel = LogPanel(self)
         install_help(self.waveform, "waveform")
         install_help(self.log_panel, "log")
+        self.arkit_panel = ArkitPanel(session, self)
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("style", "Style", self.style_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("retrieved", "Retrieved memory", self.retrieved, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("log", "Log", self.log_panel, Qt.DockWidgetArea.RightDockWidgetArea)
+        self._add_dock("arkit", "ARKit curves", self.arkit_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
+        self.tabifyDockWidget(self.docks["retrieved"], self.docks["arkit"])
         self.docks["retrieved"].raise_()
+        self.live = LiveController(self)
         self._build_menus()
 
         self.log_panel.handler._signal.warning.connect(
             lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
         self.status_label = QLabel("", self)
         self.fps_label = QLabel("", self)
+        self.statusBar().addPermanentWidget(self.live.label)
         self.motion_label = QLabel("", self)      # the implausible-motion warning stays shown
         self.motion_label.setStyleSheet("color: #b00000; font-weight: bold;")
         self.motion_label.setVisible(False)
@@ -202,7 +209,7 @@ class MainWindow(QMainWindow):
         a.add("file.open_template", "Open &Template...", self.open_template_dialog, keys="Ctrl+T")
         a.add("file.export", "&Export...", self.export_dialog, keys="Ctrl+E",
               tip="write the clip as shown: mp4, PNG frames, FaceFormer .npy, OBJ/PLY, "
-              "internals .npz, run.json (off the GUI thread)")
+              "internals .npz, ARKit curves (Live Link Face CSV, JSON), glTF .glb, run.json")
         a.add("file.screenshot", "Save 3D &Screenshot", self.save_screenshot, keys="P")
         a.add("file.window_screenshot", "Save &Window Screenshot", lambda: self.save_screenshot(window=True),
               keys="Ctrl+Shift+P")
@@ -276,6 +283,9 @@ class MainWindow(QMainWindow):
         for aid in ("file.open_audio", "file.open_checkpoint", "file.open_template"):
             m.addAction(a[aid])
         self.recent_menu = m.addMenu("Open &Recent")
+        m.addSeparator()
+        for aid in self.live.menu_actions():
+            m.addAction(a[aid])
         m.addSeparator()
         for aid in ("file.export", "file.screenshot", "file.window_screenshot"):
             m.addAction(a[aid])
@@ -655,6 +665,8 @@ class MainWindow(QMainWindow):
                 if tool != "inspector":
                     getattr(self, tool).close()   # a tool window must not paint closed views
         self.timer.stop()
+        self.live.shutdown()
+        self.arkit_panel.detach()
         self.save_settings()
         self.session.close()
         QApplication.instance().removeEventFilter(self._space)

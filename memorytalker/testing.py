@@ -168,3 +168,16 @@ class ManualRunner:
     def run_all(self) -> None:
         while self.jobs:
             self.run()
+
+
+def alsa_null_env(directory: str | Path) -> dict | None:
+    """Environment for a subprocess whose ALSA default device is the null device (PortAudio
+    then opens streams without a sound card; they are not paced in real time), or None when
+    this machine has no ALSA configuration."""
+    import os
+
+    if not os.path.exists("/usr/share/alsa/alsa.conf"):
+        return None
+    conf = Path(directory) / "asound.conf"
+    conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
+    return dict(os.environ, ALSA_CONFIG_PATH=str(conf))

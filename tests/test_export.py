@@ -426,8 +426,10 @@ def test_export_command_parses_back_to_the_same_plan(tmp_path):
 
     plan = export.ExportPlan(video=tmp_path / "a b.mp4", png_dir=tmp_path / "png", npy=tmp_path / "v.npy",
                              obj_dir=tmp_path / "obj", ply_dir=tmp_path / "ply", npz=tmp_path / "i.npz",
+                             arkit=tmp_path / "c.csv", glb=tmp_path / "g.glb",
                              run_json=tmp_path / "r.json", width=320, height=240, camera="side",
-                             labels=True, internals=True, displacement=True)
+                             labels=True, internals=True, displacement=True,
+                             arkit_smoothness=0.1, glb_basis="pca")
     options = DecodeOptions(tmp_path / "m.safetensors", tmp_path / "t.obj",
                             Overrides(style_scale=1.0 / 3.0, slot_weights=((3, 0.1), (12, 2.5)),
                                       generic=False))

@@ -811,8 +811,9 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
     parser.add_argument("-o", "--output", type=Path, default=None,
                         help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
-                             ".npy FaceFormer vertices (T, 3V), .npz internals, or a folder "
-                             "(no suffix) for PNG frames")
+                             ".npy FaceFormer vertices (T, 3V), .npz internals, .glb glTF 2.0 "
+                             "(morph targets + animation, audio as .wav beside it), or a "
+                             "folder (no suffix) for PNG frames")
     add_decode_arguments(parser)
     parser.add_argument("--compare", type=Path, nargs="+", default=[], metavar="AUDIO2",
                         help="more audio files rendered side by side (2-4 panes in all)")
@@ -835,6 +836,17 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
                         help="also write per-frame binary PLY meshes here (first clip)")
     parser.add_argument("--npz", type=Path, default=None,
                         help="also write the internals .npz (first clip)")
+    parser.add_argument("--arkit", type=Path, default=None, metavar="OUT.csv",
+                        help="also write the 52 ARKit blendshape curves (first clip; meshes "
+                             "with the bundled head's ARKit basis): .csv in Live Link Face's "
+                             "layout, or .json with the fit error")
+    parser.add_argument("--arkit-smoothness", type=float, default=0.0, metavar="S",
+                        help="temporal smoothness of the ARKit solve (0: each frame exact)")
+    parser.add_argument("--glb", type=Path, default=None,
+                        help="also write a glTF 2.0 .glb (first clip)")
+    parser.add_argument("--glb-basis", default="auto", choices=("auto", "arkit", "pca"),
+                        help="morph targets of the .glb: the 52 ARKit shapes (auto: when the "
+                             "mesh has them) or a per-clip PCA basis")
     parser.add_argument("--run-json", type=Path, default=None,
                         help="run.json sidecar path (default: beside the first output)")
     return parser
@@ -846,9 +858,13 @@ class ExportPlan:
     (besides the audio and the decode options) as one value, shared by the CLI and the
     studio's export dialog, which shows :func:`export_command` of it.
 
-    ``video`` (.mp4/.mov/.mkv), ``npy`` (FaceFormer (T, 3V) vertices), ``npz`` (internals)
-    and ``run_json`` are files; ``png_dir``/``obj_dir``/``ply_dir`` folders of one file per
-    frame. ``run_json`` None: beside the first output. ``width`` x ``height``: pixels per pane.
+    ``video`` (.mp4/.mov/.mkv), ``npy`` (FaceFormer (T, 3V) vertices), ``npz`` (internals),
+    ``arkit`` (52 ARKit curves: .csv in Live Link Face's layout or .json with the fit error),
+    ``glb`` (glTF 2.0, audio as a .wav beside it) and ``run_json`` are files;
+    ``png_dir``/``obj_dir``/``ply_dir`` folders of one file per frame. ``run_json`` None:
+    beside the first output. ``width`` x ``height``: pixels per pane. ``arkit_smoothness``:
+    the ARKit solve's temporal smoothness (ARKit and glTF); ``glb_basis``: the glTF morph
+    targets ("auto", "arkit" or "pca").
     """
 
     video: Path | None = None
@@ -857,6 +873,8 @@ class ExportPlan:
     obj_dir: Path | None = None
     ply_dir: Path | None = None
     npz: Path | None = None
+    arkit: Path | None = None
+    glb: Path | None = None
     run_json: Path | None = None
     width: int = 720
     height: int = 640
@@ -865,16 +883,18 @@ class ExportPlan:
     internals: bool = False
     displacement: bool = False
     flat: bool = False
+    arkit_smoothness: float = 0.0
+    glb_basis: str = "auto"
 
-    FILES = ("video", "npy", "npz", "run_json")
+    FILES = ("video", "npy", "npz", "arkit", "glb", "run_json")
     FOLDERS = ("png_dir", "obj_dir", "ply_dir")
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "ExportPlan":
         """The plan of parsed ``export`` arguments (``-o`` picks its format by suffix)."""
         out: Path | None = args.output
-        kw: dict[str, Any] = {k: getattr(args, k) for k in ("png_dir", "npy", "obj_dir",
-                                                             "ply_dir", "npz", "run_json")}
+        kw: dict[str, Any] = {k: getattr(args, k) for k in ("png_dir", "npy", "obj_dir", "ply_dir",
+                                                             "npz", "arkit", "glb", "run_json")}
         if out is not None:
             sfx = out.suffix.lower()
             if sfx in VIDEO_SUFFIXES:
@@ -883,16 +903,19 @@ class ExportPlan:
                 kw["npy"] = kw["npy"] or out
             elif sfx == ".npz":
                 kw["npz"] = kw["npz"] or out
+            elif sfx == ".glb":
+                kw["glb"] = kw["glb"] or out
             elif sfx == "":
                 if kw["png_dir"] is not None and Path(kw["png_dir"]) != Path(out):
                     raise ExportError("give the PNG folder once (-o DIR or --png-dir DIR)")
                 kw["png_dir"] = out
             else:
                 raise ExportError(f"cannot tell the format of {out} from its suffix {sfx!r}: use "
-                                  f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz or a folder")
+                                  f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz, .glb or a folder")
         return cls(**kw, width=int(args.width), height=int(args.height), camera=args.camera,
                    labels=bool(args.labels), internals=bool(args.internals),
-                   displacement=bool(args.displacement), flat=bool(args.flat))
+                   displacement=bool(args.displacement), flat=bool(args.flat),
+                   arkit_smoothness=float(args.arkit_smoothness), glb_basis=str(args.glb_basis))
 
     @property
     def renders(self) -> bool:
@@ -903,11 +926,19 @@ class ExportPlan:
         """Raise ExportError before any work: nothing to write, or an output whose folder
         is missing (or that is a file where a folder is wanted, and vice versa)."""
         if not any(getattr(self, k) is not None for k in self.FILES[:-1] + self.FOLDERS):
-            raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/folder) or one "
-                              "of --png-dir/--npy/--obj-dir/--ply-dir/--npz")
+            raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/.glb/folder) or one "
+                              "of --png-dir/--npy/--obj-dir/--ply-dir/--npz/--glb/--arkit")
         if self.video is not None and self.video.suffix.lower() not in VIDEO_SUFFIXES:
             raise ExportError(f"video output {self.video} must end in one of "
                               f"{', '.join(VIDEO_SUFFIXES)}")
+        if self.glb is not None and Path(self.glb).suffix.lower() != ".glb":
+            raise ExportError(f"{self.glb}: a glTF binary must end in .glb")
+        if self.arkit is not None and Path(self.arkit).suffix.lower() not in (".csv", ".json"):
+            raise ExportError(f"{self.arkit}: ARKit curves are written as .csv (Live Link Face) or .json")
+        if not (np.isfinite(self.arkit_smoothness) and self.arkit_smoothness >= 0):
+            raise ExportError(f"--arkit-smoothness must be a number >= 0, got {self.arkit_smoothness}")
+        if self.glb_basis not in ("auto", "arkit", "pca"):
+            raise ExportError(f"--glb-basis must be auto, arkit or pca, got {self.glb_basis!r}")
         for k in self.FILES:
             if getattr(self, k) is not None:
                 _check_destination(getattr(self, k))
@@ -930,7 +961,8 @@ class ExportPlan:
 
 
 _PLAN_FLAGS = (("png_dir", "--png-dir"), ("npy", "--npy"), ("obj_dir", "--obj-dir"),
-               ("ply_dir", "--ply-dir"), ("npz", "--npz"), ("run_json", "--run-json"))
+               ("ply_dir", "--ply-dir"), ("npz", "--npz"), ("arkit", "--arkit"), ("glb", "--glb"),
+               ("run_json", "--run-json"))
 
 
 def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
@@ -958,6 +990,10 @@ def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
         cmd += ["--slot", f"{int(slot)}={float(weight)!r}"]
     if ov.generic:
         cmd.append("--generic")
+    if (plan.arkit is not None or plan.glb is not None) and plan.arkit_smoothness:
+        cmd += ["--arkit-smoothness", repr(float(plan.arkit_smoothness))]
+    if plan.glb is not None and plan.glb_basis != "auto":
+        cmd += ["--glb-basis", plan.glb_basis]
     if plan.renders:
         cmd += ["--width", str(plan.width), "--height", str(plan.height), "--camera", plan.camera]
         cmd += [flag for flag, on in (("--labels", plan.labels), ("--internals", plan.internals),
@@ -1031,12 +1067,33 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
         if folder is not None:
             written.append(export_meshes(first, folder, fmt, need_triangles(f"{fmt.upper()} export"),
                                          progress=make_progress()))
+    fits: dict[str, Any] = {}
+    fit = None
+    if plan.arkit is not None:
+        from memorytalker.media.arkit import export_arkit
+
+        fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness)
+        fits["arkit"] = {"path": str(plan.arkit), **fit.report()}
+        written.append(Path(plan.arkit))
+    if plan.glb is not None:
+        from memorytalker.media.gltf import export_glb
+
+        first_audio = audio_paths[0] if audio_paths else None
+        report = export_glb(first, plan.glb, need_triangles("glTF export"), audio=audio,
+                            basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
+                            extras={"audio": None if first_audio is None else str(first_audio),
+                                    "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
+        fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
+                       "targets": report.n_targets, "keyframes": report.n_keyframes,
+                       "error_mm": dict(report.error_mm)}
+        written.append(Path(report.path))
     run_json = plan.run_json_path(written)
     written.append(write_run_json(run_json, **run_record(
         engine=engine, audio_paths=list(audio_paths), overrides=overrides, fps=float(first.fps),
         command=command, outputs=written, template_path=template_path, camera=plan.camera,
         width=plan.width, height=plan.height, labels=plan.labels, internals=plan.internals,
-        displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **extra)))
+        displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **fits,
+        **extra)))
     log.info("exported %s", ", ".join(str(w) for w in written))
     return written
 

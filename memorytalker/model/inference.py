@@ -287,26 +287,38 @@ class Engine:
         return self.features_from(inputs.hidden, inputs.mel, wav.size / SAMPLE_RATE,
                                   {"backbone": time.perf_counter() - t0})
 
+    def content_of(self, hidden):
+        """ContentOutput (batch 1, float32, on the engine's device) of content features
+        (T*k, d), run at the engine's precision."""
+        import torch
+
+        from memorytalker.model.frontend import autocast
+
+        with torch.inference_mode():
+            with autocast(self.device.type, self.precision):
+                content = self.model.content(hidden.float().unsqueeze(0).to(self.device))
+            return type(content)(*(x.float() for x in (content.logits, content.key_address,
+                                                       content.text_features)))
+
+    def style_of(self, mel):
+        """StyleOutput (batch 1) of a log-mel (F, 80)."""
+        import torch
+
+        with torch.inference_mode():
+            return self.model.style(mel.float().unsqueeze(0).to(self.device))
+
     def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None,
                       *, style=None, total_frames: int | None = None,
                       style_preview: bool = False) -> ClipFeatures:
         """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80); ``style``
         (a StyleOutput of this mel) skips the style encoder."""
-        import torch
-
-        from memorytalker.model.frontend import autocast
-
         timings = dict(timings or {})
-        with torch.inference_mode():
-            t1 = time.perf_counter()
-            with autocast(self.device.type, self.precision):
-                content = self.model.content(hidden.float().unsqueeze(0).to(self.device))
-            content = type(content)(*(x.float() for x in (content.logits, content.key_address,
-                                                          content.text_features)))
-            t2 = time.perf_counter()
-            if style is None:
-                style = self.model.style(mel.float().unsqueeze(0).to(self.device))
-            t3 = time.perf_counter()
+        t1 = time.perf_counter()
+        content = self.content_of(hidden)
+        t2 = time.perf_counter()
+        if style is None:
+            style = self.style_of(mel)
+        t3 = time.perf_counter()
         timings.update({"content": t2 - t1, "style": t3 - t2})
         n_frames = hidden.shape[0] // self.config.frames_per_content
         return ClipFeatures(hidden, mel, content, style, n_frames, duration_s, MappingProxyType(timings),

@@ -61,8 +61,9 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     dlg = ExportDialog(s, overridden, folder=str(tmp_path / "out"), file_name="take.mp4")
     (tmp_path / "out").mkdir()
     qtbot.addWidget(dlg)
-    assert set(dlg.format_boxes) == {"video", "png_dir", "npy", "obj_dir", "ply_dir", "npz"}
-    dlg.set_formats("video", "png_dir", "npy", "obj_dir", "ply_dir", "npz")
+    assert set(dlg.format_boxes) == {"video", "png_dir", "npy", "obj_dir", "ply_dir", "npz",
+                                     "arkit_csv", "arkit_json", "glb"}
+    dlg.set_format("video", "png_dir", "npy", "obj_dir", "ply_dir", "npz", "arkit_json", "glb")
     dlg.width_spin.setValue(96)
     dlg.height_spin.setValue(80)
     dlg.start()
@@ -70,7 +71,9 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     assert dlg.error is None, dlg.error
     out, n = tmp_path / "out", s.result.n_frames
     assert [p.name for p in dlg.written] == ["take.mp4", "take_png", "take.npy", "take.npz",
-                                             "take_obj", "take_ply", "take.run.json"]
+                                             "take_obj", "take_ply", "take.json", "take.glb",
+                                             "take.run.json"]
+    assert (out / "take.wav").exists()                             # the .glb's sound beside it
     assert len(list((out / "take_png").glob("frame_*.png"))) == n
     np.testing.assert_array_equal(np.load(out / "take.npy"), s.result.vertices.reshape(n, -1))
     z = np.load(out / "take.npz")
@@ -79,6 +82,7 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     np.testing.assert_allclose(_obj_vertices(out / "take_obj" / "frame_00003.obj"),
                                s.result.vertices[3], atol=1e-6)
     doc = json.loads((out / "take.run.json").read_text())
+    assert doc["extra"]["glb"]["targets"] > 0 and doc["extra"]["arkit"]["path"] == str(out / "take.json")
     assert doc["overrides"]["style_scale"] == 0.75 and doc["overrides"]["slot_weights"] == {"2": 0.3}
     assert doc["extra"]["template"] == str(s.template_path)
     assert doc["extra"]["equivalent_command"] == dlg.command_text()
@@ -96,11 +100,13 @@ def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
     cmd_dir.mkdir()
     dlg = ExportDialog(s, overridden, folder=str(gui), file_name="take.mp4")
     qtbot.addWidget(dlg)
-    dlg.set_formats("npy", "npz", "obj_dir")
+    dlg.set_format("npy", "npz", "obj_dir", "arkit_csv")
+    dlg.smooth_spin.setValue(0.25)
     shown = dlg.command_edit.toPlainText()
     assert shown == dlg.command_text() and shown.startswith("memorytalker export ")
     for part in ("--style-scale 0.75", "--slot 2=0.3", f"--template {s.template_path}",
-                 f"--checkpoint {s.engine.checkpoint_path}", f"--npy {gui / 'take.npy'}"):
+                 f"--checkpoint {s.engine.checkpoint_path}", f"--npy {gui / 'take.npy'}",
+                 f"--arkit {gui / 'take.csv'}", "--arkit-smoothness 0.25"):
         assert part in shown, part
     dlg.start()
     qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=60000)
@@ -115,6 +121,7 @@ def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
         np.testing.assert_allclose(b[key], a[key], atol=2e-5, err_msg=key)
     np.testing.assert_allclose(_obj_vertices(cmd_dir / "take_obj" / "frame_00005.obj"),
                                _obj_vertices(gui / "take_obj" / "frame_00005.obj"), atol=2e-6)
+    assert (cmd_dir / "take.csv").read_text().splitlines()[0] == (gui / "take.csv").read_text().splitlines()[0]
     doc = json.loads((cmd_dir / "take.run.json").read_text())
     assert doc["overrides"] == json.loads((gui / "take.run.json").read_text())["overrides"]
 

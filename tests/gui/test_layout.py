@@ -105,7 +105,7 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
         for tool in (cw, sm):
             assert tool.width() <= w and tool.height() <= h
         # every dock, each tab raised in turn: readable plots, a screenshot
-        groups = [["waveform"], ["keys"], ["style"], ["retrieved", "log", "inspector"]]
+        groups = [["waveform"], ["keys"], ["style"], ["retrieved", "log", "arkit", "inspector"]]
         assert {d for g in groups for d in g} == set(win.docks)
         for name in groups[-1]:
             win.docks[name].raise_()
@@ -116,7 +116,7 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
                 if not dock.visibleRegion().isEmpty():
                     assert dock.height() >= 60, (tag, dock_name)
             n = check_readable(win, f"{tag} main window, {name} tab")
-            assert n >= 8 + (2 if name == "inspector" else 3 if name == "retrieved" else 0)
+            assert n >= 8 + {"inspector": 2, "retrieved": 3, "arkit": 1}.get(name, 0)
             win.grab().save(str(shots / f"main_{tag}_{name}.png"))
         assert check_readable(cw, f"{tag} compare") >= 3
         cw.grab().save(str(shots / f"compare_{tag}.png"))
