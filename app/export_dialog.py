@@ -59,13 +59,6 @@ FORMATS: tuple[tuple[str, str, str, str], ...] = (
 COMPARISON_FORMATS = ("video", "png_dir")
 _ONE_OF = ("arkit_csv", "arkit_json")     # one ARKit file per export
 
-#: Single-clip formats: (key, title, suffix).
-FORMATS = (("video", "Video (mp4, with sound)", ".mp4"),
-           ("arkit_csv", "ARKit curves: Live Link Face CSV", ".csv"),
-           ("arkit_json", "ARKit curves: JSON with the fit error", ".json"),
-           ("glb", "glTF 2.0 binary (.glb + .wav)", ".glb"))
-
-
 class _Signals(QObject):
     progress = Signal(int, int, str)
     finished = Signal(object, str)   # (written paths or None, message)
@@ -134,16 +127,10 @@ class ExportDialog(QDialog):
         max_w, max_h = (1920, 1080) if self.side_by_side else (3840, 2160)
         lay = QVBoxLayout(self)
         form = QFormLayout()
-        self.format_combo: QComboBox | None = None
-        if not self.side_by_side:
-            self.format_combo = QComboBox(self)
-            for key, title, _ in FORMATS:
-                self.format_combo.addItem(title, key)
-            self.format_combo.currentIndexChanged.connect(self._format_changed)
-            form.addRow("format", self.format_combo)
         row = QHBoxLayout()
         self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
-        self.path_edit.setToolTip("the video's path; the other outputs go beside it with its name")
+        self.path_edit.setToolTip("the folder and name of the outputs (each with its own suffix "
+                                  "or folder name, listed below)")
         browse = QPushButton("...", self)
         browse.clicked.connect(self._browse)
         row.addWidget(self.path_edit, 1)
@@ -272,25 +259,6 @@ class ExportDialog(QDialog):
             cb.toggled.connect(lambda _on: self._update())
         self._update()
 
-    @property
-    def format(self) -> str:
-        """The chosen format key (``FORMATS``); a side-by-side export is always video."""
-        return "video" if self.format_combo is None else str(self.format_combo.currentData())
-
-    def set_format(self, key: str) -> None:
-        self.format_combo.setCurrentIndex(self.format_combo.findData(key))
-
-    def _format_changed(self, _index: int = 0) -> None:
-        fmt = self.format
-        suffix = {k: sfx for k, _, sfx in FORMATS}[fmt]
-        path = Path(self.path_edit.text())
-        self.path_edit.setText(str(path.with_suffix(suffix)))
-        video = fmt == "video"
-        for w in (self.width_spin, self.height_spin, self.camera_combo, self.strip_box, self.disp_box):
-            w.setEnabled(video)
-        self.smooth_spin.setEnabled(fmt != "video")
-        self.basis_combo.setEnabled(fmt == "glb")
-
     def _size_spin(self, maximum: int, value: int) -> QSpinBox:
         spin = QSpinBox(self)
         spin.setRange(64, maximum)
@@ -299,12 +267,8 @@ class ExportDialog(QDialog):
         return spin
 
     def _browse(self) -> None:
-        from app.file_types import VIDEO_FILTER
-
         path, _ = QFileDialog.getSaveFileName(self, self._title, self.path_edit.text(),
-                                              {"video": VIDEO_FILTER, "arkit_csv": "CSV (*.csv)",
-                                               "arkit_json": "JSON (*.json)",
-                                               "glb": "glTF binary (*.glb)"}[self.format])
+                                              "All files (*)")
         if path:
             self.path_edit.setText(path)
 

@@ -370,7 +370,8 @@ class Session(Transport):
         self.pause()
         self._decode_job.drop()
         self.features = None
-        self.audio, self.audio_path = wav, Path(name)
+        self.audio, self.audio_path, self.audio_info = wav, Path(name), None
+        self.reference, self._reference_key = None, None    # no prediction apart from it
         self.loop_in, self.loop_out = 0, None
         self.emit("audio", self.audio_path)
         self.result = result
