@@ -18,7 +18,7 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
-from app.panels import PLAYHEAD_PEN, _click_to_seek, _Panel, _small_font
+from app.panels import PLAYHEAD_PEN, _click_to_seek, _Panel, _small_font, set_title
 from memorytalker.studio.jobs import LatestJob
 
 log = logging.getLogger(__name__)
@@ -130,8 +130,8 @@ class ArkitPanel(_Panel):
             self.legend.addItem(curve, ARKIT_NAMES[i])
         self.plot.setXRange(0, max(1, fit.n_frames - 1), padding=0.01)
         e = fit.lip_error_mm
-        self.plot.setTitle(f"ARKit curves: top {len(self.top)} of 52 by range  |  lip fit error "
-                           f"mean {e['mean']:.2f} / max {e['max']:.2f} mm")
+        set_title(self.plot, f"ARKit curves, lip fit error mean {e['mean']:.2f} / max "
+                             f"{e['max']:.2f} mm", f"the {len(self.top)} of 52 that move most")
         self.note.setText("")
         self._on_frame(self.session.frame)
 

@@ -109,6 +109,9 @@ def _fit_title(plot: pg.PlotItem) -> None:
     words, formula = plot._mt_title
     fm = _title_metrics()
     room = max(40, int(plot.getViewBox().width()) + 24)   # the title row spans the view box
+    views = plot.scene().views() if plot.scene() is not None else []
+    if not views or not views[0].isVisible() or views[0].viewport().visibleRegion().isEmpty():
+        room = 1 << 20        # not laid out yet (a tab behind): the whole title until it is
     if not formula or fm.horizontalAdvance(f"{words}   {formula}") <= room:
         html = title_html(words, formula)
     elif fm.horizontalAdvance(words) <= room:

@@ -127,6 +127,7 @@ class MainWindow(QMainWindow):
         install_help(self.waveform, "waveform")
         install_help(self.log_panel, "log")
         self.arkit_panel = ArkitPanel(session, self)
+        install_help(self.arkit_panel, "arkit")
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
