@@ -3,9 +3,10 @@
 For a mesh with the bundled head's ARKit basis the panel solves the 52 curves
 (:class:`memorytalker.media.arkit.ArkitSolver`, off the GUI thread, latest result wins) and
 draws the ``TOP`` curves that move most over the clip, named, against the frame, with the
-playhead; a click seeks. The title gives the fit error over the lip vertices. A live stream's
-window is solved at most every ``LIVE_INTERVAL_S`` (the solve shares the two cores with the
-stream); for any other mesh the panel says that there is no ARKit basis.
+playhead; a click seeks. The title gives the fit error over the lip vertices. In live mode
+only the stream's frames not solved before are solved, at most ``LIVE_MAX_NEW`` once a
+second (the solve shares the two cores with the stream); a tabbed-away dock does not solve.
+For any other mesh the panel says that there is no ARKit basis.
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ from memorytalker.studio.jobs import LatestJob
 log = logging.getLogger(__name__)
 
 TOP = 8
-LIVE_INTERVAL_S = 1.0
+LIVE_INTERVAL_S = 1.0      # live: at most one solve a second,
+LIVE_MAX_NEW = 40          # of at most this many new frames (the newest)
+LIVE_KEEP = 600            # solved live frames kept
 COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
 
@@ -56,14 +59,16 @@ class ArkitPanel(_Panel):
         lay.addWidget(self.widget, 1)
         self.fit = None            # ArkitFit of the result shown
         self.top: list[int] = []
-        self._solver = None
-        self._solver_n: int | None = None
+        self._factory = None
+        self._factory_n: int | None = None
         self._built = None          # (factory, ArkitSolver), made in the first job
         self._job = LatestJob(session.runner, coalesce=True)
         self._shown_result = None
         self._pending = None
+        self.shown = True          # the window tells it when its dock is tabbed away (set_shown)
         self._last_live = 0.0
-        self.live = False          # set by live mode: solve its windows at most once a second
+        self.live = None           # the LiveMode while live: solve its new frames only
+        self._live_cache: dict[int, tuple] = {}     # stream frame -> (weights, lip mean, lip max)
         self.on("result", self._on_result)
         self.on("frame", self._on_frame)
         if session.result is not None:
@@ -77,58 +82,107 @@ class ArkitPanel(_Panel):
         face = arkit_face_for(n_vertices)
         if face is None:
             return None
-        if self._solver_n != n_vertices:
-            self._solver = lambda: ArkitSolver(face)
-            self._solver_n = n_vertices
-        return self._solver
+        if self._factory_n != n_vertices:
+            self._factory = lambda: ArkitSolver(face)
+            self._factory_n = n_vertices
+        return self._factory
 
-    def showEvent(self, ev) -> None:  # noqa: N802
-        super().showEvent(ev)
+    def set_shown(self, shown: bool) -> None:
+        """The dock became visible (or was tabbed away): solve the current result now."""
+        self.shown = bool(shown)
         r = self.session.result
-        if r is not None and r is not self._shown_result and r is not self._pending:
-            self._on_result(r)       # solved when it was hidden? no: it waited for this
+        if self.shown and r is not None and r is not self._shown_result and r is not self._pending:
+            self._on_result(r)
+
+    def set_live(self, mode) -> None:
+        """Live mode on (``mode``: the LiveMode whose windows the session shows) or off."""
+        self.live = mode
+        self._live_cache.clear()
+        self._last_live = 0.0
+
+    def _solver(self, factory):
+        """The ArkitSolver of ``factory`` (built once, in a job thread)."""
+        if not isinstance(self._built, tuple) or self._built[0] is not factory:
+            self._built = (factory, factory())
+        return self._built[1]
 
     def _on_result(self, result) -> None:
-        if not self.isVisible():     # a tabbed-away dock does not solve (it shares 2 cores)
+        if not self.shown:           # a tabbed-away dock does not solve (it shares 2 cores)
             return
         self._pending = result
-        solver = self._solver_for(int(np.asarray(result.template).shape[0]))
-        if solver is None:
+        factory = self._solver_for(int(np.asarray(result.template).shape[0]))
+        if factory is None:
             self.fit = None
             self.note.setText("this mesh has no ARKit basis (only the bundled head's topology has one)")
             for c in self.curves:
                 c.setData([], [])
             return
-        now = time.monotonic()
-        if self.live and (self._job.busy or now - self._last_live < LIVE_INTERVAL_S):
-            return                   # live windows: at most one solve a second
-        self._last_live = now
+        if self.live is not None:
+            self._on_live_window(result, factory)
+            return
         if self.fit is None:
             self.note.setText("solving the ARKit curves...")
+        self._job.submit(lambda: self._solver(factory).fit(result.vertices, result.template, float(result.fps)),
+                         lambda fit: self._show(result, fit),
+                         lambda err: self.note.setText(f"ARKit solve failed: {err}"), label="arkit")
 
-        def done(fit) -> None:
-            self._show(result, fit)
+    # -- live windows: only the frames not solved before, at most once a second -------------
+    def _on_live_window(self, result, factory) -> None:
+        stream_index = np.arange(result.n_frames) + int(self.live.window_start)
+        self._draw_live(result, stream_index)
+        now = time.monotonic()
+        if self._job.busy or now - self._last_live < LIVE_INTERVAL_S:
+            return
+        todo = [i for i, g in enumerate(stream_index) if int(g) not in self._live_cache][-LIVE_MAX_NEW:]
+        if not todo:
+            return
+        self._last_live = now
+        verts = np.asarray(result.vertices)[todo]
+        tpl = np.asarray(result.template)
 
         def job():
-            if not isinstance(self._built, tuple) or self._built[0] is not solver:
-                self._built = (solver, solver())
-            return self._built[1].fit(result.vertices, result.template, float(result.fps))
+            solver = self._solver(factory)
+            w = solver.solve(verts - tpl[None])
+            err = np.linalg.norm(solver.blend(w, tpl) - verts, axis=-1)[:, solver.lip_indices] * 1000.0
+            return [(int(stream_index[i]), w[k], float(err[k].mean()), float(err[k].max()))
+                    for k, i in enumerate(todo)]
+
+        def done(rows) -> None:
+            for g, w, mean, mx in rows:
+                self._live_cache[g] = (w, mean, mx)
+            for g in sorted(self._live_cache)[:-LIVE_KEEP]:
+                del self._live_cache[g]
+            self._draw_live(result, stream_index)
 
         self._job.submit(job, done, lambda err: self.note.setText(f"ARKit solve failed: {err}"),
-                         label="arkit")
+                         label="arkit live")
 
-    def _show(self, result, fit) -> None:
+    def _draw_live(self, result, stream_index: np.ndarray) -> None:
+        from memorytalker.media.arkit import ArkitFit
+
+        rows = [(i, self._live_cache[int(g)]) for i, g in enumerate(stream_index) if int(g) in self._live_cache]
+        if not rows:
+            self.note.setText("solving the ARKit curves...")
+            return
+        x = np.array([i for i, _ in rows], dtype=np.float64)
+        w = np.stack([r[0] for _, r in rows])
+        lip = {"mean": float(np.mean([r[1] for _, r in rows])), "max": float(max(r[2] for _, r in rows))}
+        fit = ArkitFit(w, float(result.fps), 0.0, lip, lip)
+        self._show(result, fit, x=x, span=result.n_frames)
+
+    def _show(self, result, fit, *, x: np.ndarray | None = None, span: int | None = None) -> None:
+        """Draw ``fit``'s top-moving curves at frames ``x`` (default 0..T-1) of ``result``."""
         from memorytalker.media.arkit import ARKIT_NAMES
 
         self.fit = fit
         self._shown_result = result
         self.top = fit.top_moving(TOP)
-        x = np.arange(fit.n_frames)
+        x = np.arange(fit.n_frames) if x is None else x
         self.legend.clear()
         for curve, i in zip(self.curves, self.top):
             curve.setData(x, fit.weights[:, i])
             self.legend.addItem(curve, ARKIT_NAMES[i])
-        self.plot.setXRange(0, max(1, fit.n_frames - 1), padding=0.01)
+        self.plot.setXRange(0, max(1, (span or fit.n_frames) - 1), padding=0.01)
         e = fit.lip_error_mm
         self.plot.setTitle(f"ARKit curves: top {len(self.top)} of 52 by range  |  lip fit error "
                            f"mean {e['mean']:.2f} / max {e['max']:.2f} mm")

@@ -152,7 +152,7 @@ class LiveController(QObject):
     def _on_running(self, running: bool) -> None:
         a = self.window.actions
         self.window.view.live = bool(running)
-        self.window.arkit_panel.live = bool(running)
+        self.window.arkit_panel.set_live(self.mode if running else None)
         a["live.stop"].setEnabled(running)
         a["live.record"].setEnabled(running)
         a["live.file"].setEnabled(not running)

@@ -129,6 +129,7 @@ class MainWindow(QMainWindow):
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["arkit"])
         self.docks["retrieved"].raise_()
+        self.docks["arkit"].visibilityChanged.connect(self.arkit_panel.set_shown)
         self.live = LiveController(self)
         self._build_menus()
 

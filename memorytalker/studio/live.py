@@ -334,6 +334,7 @@ class LiveMode(Observable):
         self._ended: deque = deque()
         self._last_panels = 0.0
         self._shown_index = -1
+        self.window_start = 0            # stream frame of row 0 of the window the session shows
         self._unsub = session.subscribe("overrides", self._on_overrides)
 
     @property
@@ -446,7 +447,7 @@ class LiveMode(Observable):
         if not frames or frames[-1].index == self._shown_index:
             return
         self._shown_index = frames[-1].index
-        first = frames[0].index
+        first = self.window_start = frames[0].index
         a = int(round(first * SAMPLE_RATE / run.fps))
         b = int(round((frames[-1].index + 1) * SAMPLE_RATE / run.fps))
         result = result_from_frames(frames, self.session.engine, template=self.session.template)

@@ -103,6 +103,14 @@ def test_stop_live_keeps_the_window(window, qtbot, gui_assets):
 
 def test_arkit_dock_shows_curves_and_playhead(window, qtbot):
     panel = window.arkit_panel
+    window.docks["retrieved"].raise_()
+    qtbot.waitUntil(lambda: not panel.shown, timeout=5000)
+    panel.fit = None
+    window.session.set_style_scale(1.7)          # a new result while tabbed away: not solved
+    qtbot.waitUntil(lambda: window.session.result.style_scale == pytest.approx(1.7), timeout=30000)
+    qtbot.wait(200)
+    assert panel.fit is None
+    window.docks["arkit"].raise_()               # shown: it solves the current result
     qtbot.waitUntil(lambda: panel.fit is not None, timeout=60000)
     s = window.session
     assert panel.fit.n_frames == s.n_frames and len(panel.top) == 8
@@ -129,3 +137,19 @@ def test_export_dialog_arkit_csv(window, qtbot, tmp_path):
     assert rows[0][:2] == ["Timecode", "BlendShapeCount"] and len(rows) == window.session.n_frames + 1
     doc = json.loads(dlg.output_path.with_suffix(".run.json").read_text())
     assert doc["extra"]["arkit"]["lip_error_mm"]["max"] >= 0
+
+
+def test_arkit_dock_follows_the_stream(window, qtbot, gui_assets):
+    window.docks["arkit"].raise_()
+    panel = window.arkit_panel
+    qtbot.waitUntil(lambda: panel.fit is not None, timeout=60000)      # the clip's curves
+    _live(window, qtbot, gui_assets, loop=True)
+    assert panel.live is window.live.mode
+    # the live windows' new frames are solved (not the whole window again each time)
+    qtbot.waitUntil(lambda: len(panel._live_cache) >= 20, timeout=60000)
+    qtbot.waitUntil(lambda: panel.fit is not None and panel.fit.n_frames >= 20
+                    and panel._shown_result is window.session.result, timeout=60000)
+    start = window.live.mode.window_start
+    assert all(g >= start - 1000 for g in panel._live_cache)
+    window.live.stop()
+    assert panel.live is None and not panel._live_cache
