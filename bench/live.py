@@ -78,13 +78,23 @@ def run_gui(args):
     run = win.live.run
     frames = []
     run_frames = win.live.mode.subscribe("frame", frames.append)
+    view = win.view
+    show = view.show_vertices
+    render = {"wall": [], "cpu": []}
+
+    def timed_show(v):     # the GUI thread's cost of putting a frame on screen
+        t, c = time.perf_counter(), time.thread_time()
+        show(v)
+        render["wall"].append(time.perf_counter() - t)
+        render["cpu"].append(time.thread_time() - c)
+
+    view.show_vertices = timed_show
     while win.live.run is not None and time.monotonic() < t_end:
         app.processEvents()
         time.sleep(0.001)
     run_frames()
-    fps = win.view.frames_rendered
     win.close()
-    return run, frames, fps
+    return run, frames, render
 
 
 def main() -> None:
@@ -102,6 +112,7 @@ def main() -> None:
     from memorytalker.media.face import load_face_asset
     from memorytalker.model.inference import Engine
     from memorytalker.paths import sample_audio
+    from memorytalker.studio.live import percentiles
 
     args.audio = args.audio or str(sample_audio())
     wav = load_audio(args.audio)
@@ -123,12 +134,16 @@ def main() -> None:
         print(f"  audio-in -> frame ready : {fmt(s['latency_s'])}")
         print(f"  compute per 33 ms chunk : {fmt(s['compute_s'])}   "
               f"(p95 = {s['compute_s']['p95'] * 1000 / 33.3:.0%} of a frame period)")
+        cpu = percentiles([f.timings["cpu"] for f in frames])
+        print(f"  CPU time per chunk      : {fmt(cpu)}   (the worker thread's own CPU seconds)")
         print(f"  deviation from offline  : max {d.max():.2f} mm, lip mean {d[:, lips].mean():.3f} mm")
     if args.gui:
-        run, frames, rendered = run_gui(args)
+        run, frames, render = run_gui(args)
         s = run.stats.summary()
         print(f"\nstudio window (live mode, every panel visible): {s['frames']} frames made, "
-              f"{len(run.stats.shown)} shown ({len(frames)} newest-frame updates, {rendered} renders)")
+              f"{len(run.stats.shown)} shown")
+        print(f"  mesh update + render    : {fmt(percentiles(render['wall']))}  "
+              f"(CPU {fmt(percentiles(render['cpu']))})")
         print(f"  audio-in -> frame ready : {fmt(s['latency_s'])}")
         print(f"  audio-in -> on screen   : {fmt(s['shown_s'])}")
         print(f"  compute per 33 ms chunk : {fmt(s['compute_s'])}")

@@ -109,7 +109,9 @@ class LiveFrame:
     generic_retrieved (c,); style_weights (n,) used, predicted_style_weights (n,),
     style_features (n,) f_s of the current style estimate; audio_end: stream samples the
     frame waited for; compute_s: seconds spent making it (backbone + decoder + style; a
-    pass that made several frames shares its time among them).
+    pass that made several frames shares its time among them); timings: the pass's
+    backbone / style / decode seconds, its frame count and ``cpu``, the CPU seconds of this
+    thread per frame (what the work costs, whatever else the machine runs).
     """
 
     index: int
@@ -256,6 +258,7 @@ class StreamingEngine:
         from memorytalker.backbones import resample_at
 
         t0 = time.perf_counter()
+        cpu0 = time.thread_time()
         model, c, k = self.engine.model, self.config, self.k
         overrides = self.overrides
         n = g1 - g0
@@ -315,7 +318,8 @@ class StreamingEngine:
                       style_weights=_ro(weights, copy=True), predicted_style_scale=pred_scale,
                       style_scale=float(scale), overrides=overrides, audio_end=int(end),
                       compute_s=(t3 - t0) / n,
-                      timings={"backbone": t1 - t0, "style": t2 - t1, "decode": t3 - t2, "frames": n})
+                      timings={"backbone": t1 - t0, "style": t2 - t1, "decode": t3 - t2, "frames": n,
+                               "cpu": (time.thread_time() - cpu0) / n})
         return [LiveFrame(index=g0 + j, vertices=_ro(vertices[j]),
                           content_logits=_ro(frame_content.logits[0, r0 + j], copy=True),
                           key_address=_ro(keys[j], copy=True),
