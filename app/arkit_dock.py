@@ -1,11 +1,12 @@
 """ARKit dock: the solved blendshape curves of the session's result, with the playhead.
 
 For a mesh with the bundled head's ARKit basis the panel solves the 52 curves
-(:class:`memorytalker.media.arkit.ArkitSolver`, off the GUI thread, latest result wins) and
+(:class:`memorytalker.media.arkit.ArkitSolver`, its fast ADMM path: weights to ~1e-3; the
+exports solve exactly), off the GUI thread (latest result wins), and
 draws the ``TOP`` curves that move most over the clip, named, against the frame, with the
 playhead; a click seeks. The title gives the fit error over the lip vertices. In live mode
-only the stream's frames not solved before are solved, at most ``LIVE_MAX_NEW`` once a
-second (the solve shares the two cores with the stream); a tabbed-away dock does not solve.
+only the stream's frames not solved before are solved, at most ``LIVE_MAX_NEW`` (the
+newest) once a second (the solve shares the two cores with the stream); a tabbed-away dock does not solve.
 For any other mesh the panel says that there is no ARKit basis.
 """
 
@@ -26,7 +27,7 @@ log = logging.getLogger(__name__)
 
 TOP = 8
 LIVE_INTERVAL_S = 1.0      # live: at most one solve a second,
-LIVE_MAX_NEW = 40          # of at most this many new frames (the newest)
+LIVE_MAX_NEW = 60          # of at most this many new frames (2 s at 30 fps: no gaps)
 LIVE_KEEP = 600            # solved live frames kept
 COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
@@ -122,7 +123,8 @@ class ArkitPanel(_Panel):
             return
         if self.fit is None:
             self.note.setText("solving the ARKit curves...")
-        self._job.submit(lambda: self._solver(factory).fit(result.vertices, result.template, float(result.fps)),
+        self._job.submit(lambda: self._solver(factory).fit(result.vertices, result.template,
+                                                           float(result.fps), fast=True),
                          lambda fit: self._show(result, fit),
                          lambda err: self.note.setText(f"ARKit solve failed: {err}"), label="arkit")
 
@@ -142,7 +144,7 @@ class ArkitPanel(_Panel):
 
         def job():
             solver = self._solver(factory)
-            w = solver.solve(verts - tpl[None])
+            w = solver.solve(verts - tpl[None], fast=True)
             err = np.linalg.norm(solver.blend(w, tpl) - verts, axis=-1)[:, solver.lip_indices] * 1000.0
             return [(int(stream_index[i]), w[k], float(err[k].mean()), float(err[k].max()))
                     for k, i in enumerate(todo)]
@@ -158,31 +160,30 @@ class ArkitPanel(_Panel):
                          label="arkit live")
 
     def _draw_live(self, result, stream_index: np.ndarray) -> None:
-        from memorytalker.media.arkit import ArkitFit
+        from memorytalker.media.arkit import ARKIT_NAMES, ArkitFit
 
-        rows = [(i, self._live_cache[int(g)]) for i, g in enumerate(stream_index) if int(g) in self._live_cache]
-        if not rows:
+        rows = [self._live_cache.get(int(g)) for g in stream_index]
+        solved = [r for r in rows if r is not None]
+        if not solved:
             self.note.setText("solving the ARKit curves...")
             return
-        x = np.array([i for i, _ in rows], dtype=np.float64)
-        w = np.stack([r[0] for _, r in rows])
-        lip = {"mean": float(np.mean([r[1] for _, r in rows])), "max": float(max(r[2] for _, r in rows))}
-        fit = ArkitFit(w, float(result.fps), 0.0, lip, lip)
-        self._show(result, fit, x=x, span=result.n_frames)
+        # frames not solved yet are gaps (NaN), so no line is drawn across them
+        w = np.stack([np.full(len(ARKIT_NAMES), np.nan, np.float32) if r is None else r[0] for r in rows])
+        lip = {"mean": float(np.mean([r[1] for r in solved])), "max": float(max(r[2] for r in solved))}
+        self._show(result, ArkitFit(w, float(result.fps), 0.0, lip, lip))
 
-    def _show(self, result, fit, *, x: np.ndarray | None = None, span: int | None = None) -> None:
-        """Draw ``fit``'s top-moving curves at frames ``x`` (default 0..T-1) of ``result``."""
+    def _show(self, result, fit) -> None:
+        """Draw ``fit``'s top-moving curves against the frames of ``result``."""
         from memorytalker.media.arkit import ARKIT_NAMES
 
         self.fit = fit
         self._shown_result = result
         self.top = fit.top_moving(TOP)
-        x = np.arange(fit.n_frames) if x is None else x
-        self.legend.clear()
-        for curve, i in zip(self.curves, self.top):
-            curve.setData(x, fit.weights[:, i])
-            self.legend.addItem(curve, ARKIT_NAMES[i])
-        self.plot.setXRange(0, max(1, (span or fit.n_frames) - 1), padding=0.01)
+        x = np.arange(fit.n_frames)
+        for (_, label), curve, i in zip(self.legend.items, self.curves, self.top):
+            curve.setData(x, fit.weights[:, i], connect="finite")
+            label.setText(ARKIT_NAMES[i])          # the legend rows stay; their names change
+        self.plot.setXRange(0, max(1, fit.n_frames - 1), padding=0.01)
         e = fit.lip_error_mm
         self.plot.setTitle(f"ARKit curves: top {len(self.top)} of 52 by range  |  lip fit error "
                            f"mean {e['mean']:.2f} / max {e['max']:.2f} mm")

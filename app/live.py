@@ -15,6 +15,7 @@ real time (what tests, screenshots and ``bench/live.py --gui`` use).
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ class LiveController(QObject):
         self.timer.setInterval(POLL_MS)
         self.timer.timeout.connect(self.poll)
         self.label = QLabel("", window)
+        self._label_t = 0.0
         self.devices = input_devices()
         a = window.actions
         a.add("live.microphone", "Live &Microphone", self.start_microphone, keys="Ctrl+L",
@@ -143,7 +145,9 @@ class LiveController(QObject):
         if run is not None:
             run.mark_shown(frame.index)
             s = run.stats
-            if s.frames % 15 == 0 and s.shown:
+            now = time.monotonic()
+            if now - self._label_t >= 0.5 and s.shown:
+                self._label_t = now
                 lat = sorted(s.shown)[len(s.shown) // 2] * 1000
                 self.label.setText(f"live {frame.index / run.fps:5.1f} s | audio -> screen "
                                    f"{lat:.0f} ms (median) | compute {frame.compute_s * 1000:.0f} ms"

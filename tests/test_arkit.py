@@ -96,6 +96,17 @@ def test_smoothness_trades_fit_for_smooth_curves(face):
         ArkitSolver(face, smoothness=-1)
 
 
+def test_fast_solve_is_close_to_the_exact_one(face, solver):
+    rng = np.random.default_rng(5)
+    w = np.clip(rng.uniform(-0.4, 1.2, (30, 52)), 0, 1).astype(np.float32)
+    v = face.blend(w, face.neutral) + rng.normal(0, 0.0003, (30, face.n_vertices, 3)).astype(np.float32)
+    exact = solver.fit(v, face.neutral)
+    fast = solver.fit(v, face.neutral, fast=True)
+    assert np.abs(fast.weights - exact.weights).max() < 0.02
+    assert 0 <= fast.weights.min() and fast.weights.max() <= 1
+    assert fast.lip_error_mm["mean"] <= exact.lip_error_mm["mean"] * 1.05 + 1e-3
+
+
 def test_bad_vertices_are_refused(face, solver):
     with pytest.raises(TemplateError, match="shape"):
         solver.solve(np.zeros((3, 10, 3)))

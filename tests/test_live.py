@@ -231,6 +231,15 @@ def test_live_mode_drives_the_session(engine, speech):
     assert not mode.running and take.n_frames >= 15
     assert s.audio_path.name == "live take 1" and s.result.n_frames == take.n_frames
     assert s.features is not None                   # SyncRunner: encoded at once
+    # compared like any clip: the take as shown live beside its offline decode
+    from memorytalker.studio.compare import Comparison
+
+    comparison = Comparison(s)
+    comparison.add_overrides(s.overrides, name="offline")
+    assert [p.name for p in comparison.panes][1:] == ["offline"]
+    live_v, off_v = comparison.panes[0].result.vertices, comparison.panes[1].result.vertices
+    assert live_v.shape == off_v.shape and 0 < np.abs(live_v - off_v).max() < 0.1
+    comparison.close()
     s.set_generic(True)
     assert s.result.overrides.generic               # the take decodes offline now
     # a source that ends, ends live mode

@@ -115,7 +115,7 @@ class ArkitFit:
 
     def top_moving(self, k: int = 8) -> list[int]:
         """Indices of the ``k`` curves with the largest range over the clip, largest first."""
-        span = self.weights.max(axis=0) - self.weights.min(axis=0)
+        span = np.nanmax(self.weights, axis=0) - np.nanmin(self.weights, axis=0)   # NaN: unsolved
         return [int(i) for i in np.argsort(-span, kind="stable")[:k]]
 
 
@@ -150,8 +150,11 @@ class ArkitSolver:
         self.lip_indices = np.asarray(face.lip_indices, dtype=np.int64)
 
     # -- solving --------------------------------------------------------------------------------
-    def solve(self, offsets: np.ndarray) -> np.ndarray:
-        """(T, V, 3) displacements from the template (metres) -> (T, 52) float32 weights in [0, 1]."""
+    def solve(self, offsets: np.ndarray, *, fast: bool = False) -> np.ndarray:
+        """(T, V, 3) displacements from the template (metres) -> (T, 52) float32 weights in [0, 1].
+
+        ``fast``: ADMM for every frame at once to a weight tolerance of ~1e-3 (about 20x
+        faster than the exact per-frame BVLS; for views, not for exports)."""
         from scipy.linalg import solve_triangular
         from scipy.optimize import lsq_linear
 
@@ -163,6 +166,8 @@ class ArkitSolver:
             raise TemplateError("vertex offsets contain NaN or inf")
         t = d.shape[0]
         rhs = d.reshape(t, -1) @ self._b.T                            # (T, 52) = B d
+        if fast:
+            return self._solve_smooth(rhs, np.zeros_like(rhs), tol=1e-6).astype(np.float32)
         c = solve_triangular(self._r, rhs.T, trans="T", lower=False).T   # R^-T B d
         out = np.empty((t, self._r.shape[0]), np.float64)
         for i in range(t):
@@ -183,7 +188,7 @@ class ArkitSolver:
         from scipy.fft import dct, idct
 
         t, m = rhs.shape
-        lam = self.smoothness * self._g
+        lam = self.smoothness * self._g if t > 1 else 0.0
         eig, vec = self._eig
         lap = 4.0 * np.sin(np.pi * np.arange(t) / (2.0 * t)) ** 2                 # (T,)
         rho = float(np.sqrt(max(eig.min(), 1e-12) * eig.max())) + lam
@@ -208,13 +213,15 @@ class ArkitSolver:
         flat = w @ self.basis.reshape(self.basis.shape[0], -1)
         return (np.asarray(template, dtype=np.float32)[None] + flat.reshape(len(w), -1, 3)).astype(np.float32)
 
-    def fit(self, vertices: np.ndarray, template: np.ndarray, fps: float = 30.0) -> ArkitFit:
-        """Solve the curves of (T, V, 3) vertices around ``template`` (V, 3); with the errors."""
+    def fit(self, vertices: np.ndarray, template: np.ndarray, fps: float = 30.0, *,
+            fast: bool = False) -> ArkitFit:
+        """Solve the curves of (T, V, 3) vertices around ``template`` (V, 3); with the errors
+        (``fast``: see :meth:`solve`)."""
         v = np.asarray(vertices, dtype=np.float32)
         tpl = np.asarray(template, dtype=np.float32)
         if tpl.shape != v.shape[1:]:
             raise TemplateError(f"template has shape {tpl.shape}, the vertices {v.shape[1:]}")
-        weights = self.solve(v - tpl[None])
+        weights = self.solve(v - tpl[None], fast=fast)
         err = np.linalg.norm(self.blend(weights, tpl) - v, axis=-1) * 1000.0     # (T, V) mm
         lip = err[:, self.lip_indices]
 
