@@ -29,6 +29,14 @@ frames (13 ms) later than that; for the default model, which moves up to 9 mm pe
 this alone gives a few mm of deviation from offline at fast lip motion
 (``tests/test_streaming.py`` and ``bench/live.py`` state both figures).
 
+Look-ahead against deviation (default checkpoint, vertices vs ``Engine.infer``, max / lip
+mean in mm, ``sample.wav`` | ``sample_quiet.wav``; the wait is what a frame waits for after
+its own instant): 0 frames + 20 ms (waits 20 ms): 7.9 / 1.31 | 9.4 / 1.44; 1 + 20 ms
+(60 ms, the default): 8.1 / 1.07 | 9.1 / 1.23; 2 + 20 ms (100 ms): 7.9 / 0.93 | 9.5 / 1.11;
+3 + 20 ms (120 ms): 8.0 / 0.82 | 8.4 / 1.02; 6 + 20 ms (220 ms): 6.3 / 0.66 | 7.7 / 0.80.
+The look-back (1 to 3 s) and the decoder window (30 to 150 frames) move the lip mean by
+under 0.1 mm: the backbone's missing future is what costs.
+
 Memory is bounded: ``lookback_s`` and ``style_window_s`` of audio, ``decoder_frames``
 frames of content features; compute per frame is one backbone pass over the look-back
 window and one decoder pass over the decoder window.
