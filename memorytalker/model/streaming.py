@@ -35,7 +35,7 @@ its own instant): 0 frames + 20 ms (waits 20 ms): 7.9 / 1.31 | 9.4 / 1.44; 1 + 2
 (60 ms, the default): 8.1 / 1.07 | 9.1 / 1.23; 2 + 20 ms (100 ms): 7.9 / 0.93 | 9.5 / 1.11;
 3 + 20 ms (120 ms): 8.0 / 0.82 | 8.4 / 1.02; 6 + 20 ms (220 ms): 6.3 / 0.66 | 7.7 / 0.80.
 The look-back (1 to 3 s) and the decoder window (30 to 150 frames) move the lip mean by
-under 0.1 mm: the backbone's missing future is what costs.
+about 0.1 mm or less: the backbone's missing future is what costs.
 
 Memory is bounded: ``lookback_s`` and ``style_window_s`` of audio, ``decoder_frames``
 frames of content features; compute per frame is one backbone pass over the look-back
