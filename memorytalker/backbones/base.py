@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 import numpy as np
 
@@ -47,7 +47,8 @@ def as_waveform(wav: Any) -> np.ndarray:
     return arr
 
 
-def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
+def to_frames(hidden: "torch.Tensor", n_frames: int, *, t_in: int | None = None,
+              limit: int | None = None) -> "torch.Tensor":
     """Resample hidden states in time by linear interpolation (differentiable).
 
     ``hidden`` (T50, d) or (B, T50, d) -> (n_frames, d) or (B, n_frames, d). The first and
@@ -55,6 +56,10 @@ def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
     semantics: output frame j sits at input position ``j * (T50 - 1) / (n_frames - 1)``);
     with ``n_frames == 1`` the output is the first input frame; with ``T50 == 1`` the single
     frame is repeated.
+
+    A clip still being encoded: ``hidden`` holds the first rows of ``t_in`` (the whole clip's
+    T50) and ``limit`` output frames are wanted (:func:`frames_ready` says how many it allows);
+    they are the same numbers as frames ``0..limit-1`` of the whole clip's resampling.
     """
     import torch
 
@@ -62,16 +67,13 @@ def to_frames(hidden: "torch.Tensor", n_frames: int) -> "torch.Tensor":
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     if hidden.ndim not in (2, 3):
         raise ValueError(f"hidden must be (T, d) or (B, T, d), got shape {tuple(hidden.shape)}")
-    t_in = hidden.shape[hidden.ndim - 2]
+    t_in = hidden.shape[hidden.ndim - 2] if t_in is None else int(t_in)
     if t_in < 1:
         raise ValueError("hidden has no frames")
     if t_in == n_frames:
-        return hidden
-    if n_frames == 1 or t_in == 1:
-        pos = torch.zeros(n_frames, dtype=torch.float64, device=hidden.device)
-    else:
-        pos = torch.arange(n_frames, dtype=torch.float64, device=hidden.device) * ((t_in - 1) / (n_frames - 1))
-    return resample_at(hidden, pos)
+        return hidden if limit is None else hidden.narrow(hidden.ndim - 2, 0, int(limit))
+    pos = _positions(n_frames, t_in, hidden.device)
+    return resample_at(hidden, pos if limit is None else pos[:int(limit)])
 
 
 def resample_at(hidden: "torch.Tensor", positions: "torch.Tensor | np.ndarray") -> "torch.Tensor":
@@ -94,6 +96,25 @@ def resample_at(hidden: "torch.Tensor", positions: "torch.Tensor | np.ndarray") 
     a = hidden.index_select(t_axis, i0)
     b = hidden.index_select(t_axis, i1)
     return a + (b - a) * w
+
+
+def _positions(n_frames: int, t_in: int, device=None) -> "torch.Tensor":
+    """Input position (float64) of each of ``n_frames`` output frames of :func:`to_frames`."""
+    import torch
+
+    if n_frames == 1 or t_in == 1:
+        return torch.zeros(n_frames, dtype=torch.float64, device=device)
+    return torch.arange(n_frames, dtype=torch.float64, device=device) * ((t_in - 1) / (n_frames - 1))
+
+
+def frames_ready(ready: int, t_in: int, n_frames: int) -> int:
+    """How many leading output frames of :func:`to_frames` (``t_in`` -> ``n_frames``) read only
+    the first ``ready`` input rows."""
+    if ready >= t_in:
+        return int(n_frames)
+    pos = _positions(int(n_frames), int(t_in))
+    needed = (pos.floor().long() + 1).clamp_(max=t_in - 1)
+    return int((needed < ready).sum())
 
 
 def chunk_plan(total: int, max_len: int, overlap: int) -> list[tuple[int, int]]:
@@ -150,13 +171,31 @@ def run_chunked(
     ``encode(start, end)`` must return the (end - start, d) hidden states of output frames
     ``start..end-1`` computed from that window's input alone. Returns (total, d).
     """
+    out = None
+    for _, out in run_chunked_progressive(total, max_len, overlap, encode):
+        pass
+    return out
+
+
+def run_chunked_progressive(
+    total: int,
+    max_len: int,
+    overlap: int,
+    encode: Callable[[int, int], "torch.Tensor"],
+) -> Iterator[tuple[int, "torch.Tensor"]]:
+    """:func:`run_chunked` one window at a time: yields ``(ready, hidden)`` after each window,
+    ``hidden`` (ready, d) the first ``ready`` frames, final (no later window reaches them);
+    the last yield is ``(total, run_chunked(...))``. ``encode`` runs between the yields."""
     import torch
 
     plan = chunk_plan(total, max_len, overlap)
     if len(plan) == 1:
-        return encode(0, total)
+        yield total, encode(0, total)
+        return
     out: torch.Tensor | None = None
+    final: torch.Tensor | None = None
     norm = torch.zeros(total, 1, dtype=torch.float64)
+    ready = 0
     for i, (s, e) in enumerate(plan):
         h = encode(s, e)
         if h.shape[0] != e - s:
@@ -164,10 +203,13 @@ def run_chunked(
         w = torch.from_numpy(crossfade_weights(plan, i)).unsqueeze(1)
         if out is None:
             out = torch.zeros(total, h.shape[1], dtype=h.dtype, device=h.device)
+            final = torch.empty_like(out)
         out[s:e] += h * w.to(h.dtype).to(h.device)
         norm[s:e] += w
-    assert out is not None
-    return out / norm.to(out.dtype).to(out.device)
+        upto = plan[i + 1][0] if i + 1 < len(plan) else total
+        final[ready:upto] = out[ready:upto] / norm[ready:upto].to(out.dtype).to(out.device)
+        ready = upto
+        yield ready, final[:ready]
 
 
 class ContentBackbone(ABC):
@@ -204,6 +246,14 @@ class ContentBackbone(ABC):
             return self._hidden_states(arr)
         with torch.inference_mode():
             return self._hidden_states(arr)
+
+    def hidden_states_progressive(self, wav: np.ndarray) -> Iterator[tuple[int, int, "torch.Tensor"]]:
+        """:meth:`hidden_states` in steps, for a long clip's first frames early: yields
+        ``(ready, total, hidden)`` with ``hidden`` (ready, d) the first rows of the whole
+        clip's (total, d) hidden states, final; the last yield is the whole of
+        :meth:`hidden_states`. Default: one step (a backbone that cannot do better)."""
+        h = self.hidden_states(wav)
+        yield int(h.shape[0]), int(h.shape[0]), h
 
     def stream_window(self, wav: np.ndarray, state: dict) -> "torch.Tensor":
         """Hidden states (T50, d) of one look-back window of a live stream.

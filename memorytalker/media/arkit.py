@@ -40,7 +40,8 @@ from memorytalker.errors import ExportError, TemplateError
 log = logging.getLogger(__name__)
 
 __all__ = ["ARKIT_NAMES", "LIVE_LINK_COLUMNS", "ArkitSolver", "ArkitFit", "arkit_face_for",
-           "write_live_link_csv", "write_arkit_json", "read_live_link_csv", "timecode"]
+           "export_arkit", "write_live_link_csv", "write_arkit_json", "read_live_link_csv",
+           "timecode", "ARKIT_SUFFIXES"]
 
 #: The 52 ARKit blendshapes in ARKit's / Live Link Face's order (camelCase, as in ARKit).
 ARKIT_NAMES: tuple[str, ...] = (
@@ -64,6 +65,8 @@ LIVE_LINK_COLUMNS: tuple[str, ...] = (("Timecode", "BlendShapeCount")
                                       + tuple(n[0].upper() + n[1:] for n in ARKIT_NAMES) + ROTATIONS)
 #: ``BlendShapeCount`` as Live Link Face writes it (52 curves + 9 rotations).
 LIVE_LINK_COUNT = len(ARKIT_NAMES) + len(ROTATIONS)
+#: Output suffixes of :func:`export_arkit`: Live Link Face CSV, JSON.
+ARKIT_SUFFIXES = (".csv", ".json")
 
 
 def arkit_face_for(n_vertices: int):
@@ -112,7 +115,7 @@ class ArkitFit:
 
     def top_moving(self, k: int = 8) -> list[int]:
         """Indices of the ``k`` curves with the largest range over the clip, largest first."""
-        span = self.weights.max(axis=0) - self.weights.min(axis=0)
+        span = np.nanmax(self.weights, axis=0) - np.nanmin(self.weights, axis=0)   # NaN: unsolved
         return [int(i) for i in np.argsort(-span, kind="stable")[:k]]
 
 
@@ -147,8 +150,11 @@ class ArkitSolver:
         self.lip_indices = np.asarray(face.lip_indices, dtype=np.int64)
 
     # -- solving --------------------------------------------------------------------------------
-    def solve(self, offsets: np.ndarray) -> np.ndarray:
-        """(T, V, 3) displacements from the template (metres) -> (T, 52) float32 weights in [0, 1]."""
+    def solve(self, offsets: np.ndarray, *, fast: bool = False) -> np.ndarray:
+        """(T, V, 3) displacements from the template (metres) -> (T, 52) float32 weights in [0, 1].
+
+        ``fast``: ADMM for every frame at once to a weight tolerance of ~1e-3 (about 20x
+        faster than the exact per-frame BVLS; for views, not for exports)."""
         from scipy.linalg import solve_triangular
         from scipy.optimize import lsq_linear
 
@@ -160,6 +166,8 @@ class ArkitSolver:
             raise TemplateError("vertex offsets contain NaN or inf")
         t = d.shape[0]
         rhs = d.reshape(t, -1) @ self._b.T                            # (T, 52) = B d
+        if fast:
+            return self._solve_smooth(rhs, np.zeros_like(rhs), tol=1e-6).astype(np.float32)
         c = solve_triangular(self._r, rhs.T, trans="T", lower=False).T   # R^-T B d
         out = np.empty((t, self._r.shape[0]), np.float64)
         for i in range(t):
@@ -180,7 +188,7 @@ class ArkitSolver:
         from scipy.fft import dct, idct
 
         t, m = rhs.shape
-        lam = self.smoothness * self._g
+        lam = self.smoothness * self._g if t > 1 else 0.0
         eig, vec = self._eig
         lap = 4.0 * np.sin(np.pi * np.arange(t) / (2.0 * t)) ** 2                 # (T,)
         rho = float(np.sqrt(max(eig.min(), 1e-12) * eig.max())) + lam
@@ -205,13 +213,15 @@ class ArkitSolver:
         flat = w @ self.basis.reshape(self.basis.shape[0], -1)
         return (np.asarray(template, dtype=np.float32)[None] + flat.reshape(len(w), -1, 3)).astype(np.float32)
 
-    def fit(self, vertices: np.ndarray, template: np.ndarray, fps: float = 30.0) -> ArkitFit:
-        """Solve the curves of (T, V, 3) vertices around ``template`` (V, 3); with the errors."""
+    def fit(self, vertices: np.ndarray, template: np.ndarray, fps: float = 30.0, *,
+            fast: bool = False) -> ArkitFit:
+        """Solve the curves of (T, V, 3) vertices around ``template`` (V, 3); with the errors
+        (``fast``: see :meth:`solve`)."""
         v = np.asarray(vertices, dtype=np.float32)
         tpl = np.asarray(template, dtype=np.float32)
         if tpl.shape != v.shape[1:]:
             raise TemplateError(f"template has shape {tpl.shape}, the vertices {v.shape[1:]}")
-        weights = self.solve(v - tpl[None])
+        weights = self.solve(v - tpl[None], fast=fast)
         err = np.linalg.norm(self.blend(weights, tpl) - v, axis=-1) * 1000.0     # (T, V) mm
         lip = err[:, self.lip_indices]
 
@@ -293,3 +303,34 @@ def write_arkit_json(path: str | Path, fit: ArkitFit, *, extra: Mapping[str, Any
     with _atomic_file(dest) as tmp:
         tmp.write_text(json.dumps(doc))
     return dest
+
+
+def export_arkit(result, path: str | Path, *, smoothness: float = 0.0,
+                 extra: Mapping[str, Any] | None = None) -> ArkitFit:
+    """Solve the ARKit curves of ``result`` (an InferenceResult: vertices (T, V, 3), template,
+    fps) and write them to ``path``: ``.csv`` Live Link Face, ``.json`` with the fit report.
+
+    Raises ExportError for another suffix, a mesh without the ARKit basis, or bad vertices;
+    the destination is checked before the (seconds-long) solve.
+    """
+    from memorytalker.media.export import _check_destination
+
+    dest = _check_destination(path)
+    sfx = dest.suffix.lower()
+    if sfx not in ARKIT_SUFFIXES:
+        raise ExportError(f"{dest}: ARKit curves are written as .csv (Live Link Face) or .json")
+    template = np.asarray(result.template)
+    face = arkit_face_for(template.shape[0])
+    if face is None:
+        raise ExportError(f"the mesh has {template.shape[0]} vertices and no ARKit basis (only "
+                          "meshes with the bundled head's topology do): export a .glb instead")
+    try:
+        fit = ArkitSolver(face, smoothness=smoothness).fit(result.vertices, template, float(result.fps))
+    except (TemplateError, ValueError) as err:
+        raise ExportError(f"cannot solve ARKit curves: {err}") from err
+    if sfx == ".csv":
+        write_live_link_csv(dest, fit.weights, fit.fps)
+    else:
+        write_arkit_json(dest, fit, extra=extra)
+    log.info("%s -> %s", fit.summary(), dest)
+    return fit

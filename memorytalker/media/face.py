@@ -241,6 +241,82 @@ def mouth_center(template: np.ndarray) -> np.ndarray | None:
     return t[face.lip_indices].astype(np.float64).mean(axis=0)
 
 
+@dataclass(frozen=True, eq=False)
+class FaceRegions:
+    """Named face regions of a mesh: ``labels`` (V,) int16 index into ``names``."""
+
+    labels: np.ndarray
+    names: tuple[str, ...]
+
+    def name_of(self, vertex: int) -> str:
+        return self.names[int(self.labels[int(vertex)])]
+
+
+REGION_NAMES = ("upper lip", "lower lip", "mouth corners", "inside the mouth", "teeth",
+                "tongue", "eyes", "chin", "jaw", "cheeks", "nose", "eyelids and brows",
+                "forehead", "neck", "sides and back of the head")
+
+
+def face_regions(template: np.ndarray) -> FaceRegions:
+    """Name the region of every vertex of ``template`` (V, 3) metres (Y up, +Z forward): lips
+    (upper, lower, corners), inside the mouth, teeth, tongue, eyes, chin, jaw, cheeks, nose,
+    eyelids and brows, forehead, neck, sides and back of the head.
+
+    With the bundled face's vertex count its parts and lip set are used; any other mesh is
+    split by position only (mouth a fifth of the way up the head, eyes half way), which
+    is coarse but names the same regions."""
+    t = np.asarray(template, dtype=np.float64)
+    if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] == 0:
+        raise TemplateError(f"template must be (V, 3), got {t.shape}")
+    idx = {n: i for i, n in enumerate(REGION_NAMES)}
+    lo, hi = t.min(axis=0), t.max(axis=0)
+    size = np.maximum(hi - lo, 1e-9)
+    h = size[1]
+    cx = 0.5 * (lo[0] + hi[0])
+    x, y, z = t[:, 0] - cx, t[:, 1], t[:, 2]
+    face = bundled_face_for(t.shape[0])
+    lips = np.zeros(t.shape[0], bool)
+    if face is not None and len(face.lip_indices):
+        lips[face.lip_indices] = True
+        mouth = t[face.lip_indices].mean(axis=0)
+        lip_half = float(np.abs(x[lips]).max())
+        eye_mask = face.part_labels == face.part_names.index("eyes") if "eyes" in face.part_names else None
+        eye_y = float(y[eye_mask].mean()) if eye_mask is not None and eye_mask.any() else lo[1] + 0.5 * h
+    else:
+        mouth = np.array([cx, lo[1] + 0.22 * h, hi[2]])
+        lip_half = 0.14 * size[0]
+        eye_y = lo[1] + 0.5 * h
+        lips = (np.abs(x) < lip_half) & (np.abs(y - mouth[1]) < 0.045 * h) & (z > lo[2] + 0.85 * size[2])
+    my = float(mouth[1])
+    if face is not None and len(face.lip_gap_pairs):      # where the lips meet on the midline
+        my = float(t[face.lip_gap_pairs.ravel(), 1].mean())
+    front = z > lo[2] + 0.55 * size[2]
+    labels = np.full(t.shape[0], idx["sides and back of the head"], np.int16)
+    rules = [  # later rules win
+        (front & (y >= eye_y + 0.12 * h), "forehead"),
+        (front & (y >= eye_y - 0.07 * h) & (y < eye_y + 0.12 * h), "eyelids and brows"),
+        (front & (y >= my - 0.05 * h) & (y < eye_y - 0.07 * h), "cheeks"),
+        (front & (np.abs(x) < 0.12 * size[0]) & (y >= my + 0.06 * h) & (y < eye_y - 0.02 * h), "nose"),
+        (front & (y < my + 0.04 * h) & (np.abs(x) >= 1.05 * lip_half), "jaw"),
+        (front & (y < my - 0.04 * h) & (np.abs(x) < 1.05 * lip_half), "chin"),
+        ((y < my - 0.2 * h) & ~front, "neck"),
+    ]
+
+    def part(name: str) -> np.ndarray:
+        if face is None or name not in face.part_names:
+            return np.zeros(t.shape[0], bool)
+        return face.part_labels == face.part_names.index(name)
+
+    rules += [(part("mouth_cavity"), "inside the mouth"),      # the lip set wins over it
+              (lips & (y >= my), "upper lip"),
+              (lips & (y < my), "lower lip"),
+              (lips & (np.abs(x) > 0.75 * lip_half), "mouth corners"),
+              (part("teeth"), "teeth"), (part("tongue"), "tongue"), (part("eyes"), "eyes")]
+    for mask, name in rules:
+        labels[mask] = idx[name]
+    return FaceRegions(_ro(labels), REGION_NAMES)
+
+
 def load_face_asset(path: str | Path | None = None) -> FaceAsset:
     """Read a head asset npz (default: ``memorytalker.paths.default_face_asset()``).
 
@@ -310,7 +386,7 @@ def load_face_asset(path: str | Path | None = None) -> FaceAsset:
     return face
 
 
-TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply")
+TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply", ".pkl")
 
 
 def load_template_file(path: str | Path) -> np.ndarray:
@@ -323,7 +399,20 @@ def load_template_file(path: str | Path) -> np.ndarray:
     Raises:
         TemplateError: missing file, unknown suffix or subject, unreadable content, wrong shape, NaN.
     """
+    return load_template_mesh(path)[0]
+
+
+def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`load_template_file` plus the mesh's triangles when the file has faces.
+
+    Returns:
+        ``(vertices (V, 3) float32, triangles (F, 3) int32 or None)``: .obj / .ply faces
+        (polygons fanned into triangles); .npy and .pkl carry none.
+    Raises:
+        TemplateError: as :func:`load_template_file`, and for faces naming missing vertices.
+    """
     spec = str(path)
+    faces = None
     subject = None
     if ".pkl:" in spec:
         spec, subject = spec.rsplit(":", 1)
@@ -346,11 +435,15 @@ def load_template_file(path: str | Path) -> np.ndarray:
         elif suffix == ".npy":
             v = np.load(p, allow_pickle=False)
         elif suffix == ".obj":
-            v = _read_obj_vertices(p)
+            v, faces = _read_obj(p)
         elif suffix == ".ply":
             import pyvista as pv  # lazy: heavy
 
-            v = np.asarray(pv.read(str(p)).points)
+            mesh = pv.read(str(p))
+            v = np.asarray(mesh.points)
+            if getattr(mesh, "n_faces_strict", getattr(mesh, "n_cells", 0)):
+                tri = mesh.triangulate()
+                faces = np.asarray(tri.faces).reshape(-1, 4)[:, 1:] if tri.faces.size else None
         else:
             raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj, .ply or .pkl:SUBJECT)")
     except TemplateError:
@@ -367,11 +460,21 @@ def load_template_file(path: str | Path) -> np.ndarray:
     v = v.astype(np.float32)
     if not np.all(np.isfinite(v)):
         raise TemplateError(f"template file {p}: vertices contain NaN or inf")
-    return v
+    if faces is not None:
+        faces = np.asarray(faces, dtype=np.int64)
+        if faces.size == 0:
+            faces = None
+        elif faces.min() < 0 or faces.max() >= v.shape[0]:
+            raise TemplateError(f"template file {p}: faces name vertices outside 0..{v.shape[0] - 1}")
+        else:
+            faces = faces.astype(np.int32)
+    return v, faces
 
 
-def _read_obj_vertices(p: Path) -> np.ndarray:
+def _read_obj(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vertices (V, 3) and fan-triangulated faces (F, 3) (or None) of an OBJ file."""
     rows: list[list[float]] = []
+    tris: list[list[int]] = []
     with p.open("r", encoding="utf-8", errors="replace") as fh:
         for lineno, line in enumerate(fh, start=1):
             if line.startswith("v "):
@@ -379,4 +482,10 @@ def _read_obj_vertices(p: Path) -> np.ndarray:
                 if len(parts) < 4:
                     raise TemplateError(f"template file {p}, line {lineno}: a vertex needs x y z")
                 rows.append([float(x) for x in parts[1:4]])
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+            elif line.startswith("f "):
+                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                idx = [i - 1 if i > 0 else len(rows) + i for i in idx]  # 1-based or relative
+                if len(idx) < 3:
+                    raise TemplateError(f"template file {p}, line {lineno}: a face needs 3 vertices")
+                tris += [[idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1)]
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3), (np.asarray(tris) if tris else None)

@@ -25,6 +25,10 @@ transport's (``frame``, ``playing``, ``loop``, ``speed``, ``offset``, ``mode``, 
 ``audio``     the audio path
 ``result``    the new InferenceResult
 ``overrides`` the new Overrides
+``reference`` the result of the same clip and template with no overrides (what the model
+              predicts), for "override vs predicted" views; the current result itself when
+              there are no overrides
+``slot``      the selected memory slot (int): the Style panel and the slot inspector show it
 ``busy``      (busy: bool, label: str)
 ``error``     the user-facing message (str); nothing loaded before is lost
 ============  ===========================================================================
@@ -52,7 +56,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Session", "EVENTS"]
 
-EVENTS = ("engine", "template", "audio", "result", "overrides", "busy", "error") + TRANSPORT_EVENTS
+EVENTS = ("engine", "template", "audio", "result", "overrides", "reference", "slot", "busy",
+          "error") + TRANSPORT_EVENTS
 
 
 class Session(Transport):
@@ -73,12 +78,19 @@ class Session(Transport):
         self.engine = engine
         self.audio: np.ndarray | None = None          # (N,) float32 at 16 kHz
         self.audio_path: Path | None = None
+        self.audio_info = None                        # AudioFileInfo of the file (None: unknown)
         self.template: np.ndarray | None = None       # (V, 3) decoded onto; None: the engine's
         self.template_path: Path | None = None
         self.features = None                          # ClipFeatures of the current clip
         self.overrides = Overrides()
         self.result = None                            # InferenceResult
+        self.reference = None                         # the same clip with no overrides
+        self._reference_key: tuple | None = None      # (features, template) it was decoded from
+        self.slot = 0                                 # the selected memory slot
+        self.motion_warning: str | None = None        # implausible_motion() of the result
+        self._motion_key: tuple = (None, None)        # (engine, features) it was checked on
         self.last_error: str | None = None
+        self.device: str | None = None                 # where engines load: "cpu" (None) | "cuda"
         self.timings: dict[str, float] = {}
         self._busy = 0
         self._checkpoint_job = LatestJob(self.runner)
@@ -86,6 +98,8 @@ class Session(Transport):
         self._encode_job = LatestJob(self.runner)
         self._template_job = LatestJob(self.runner)
         self._decode_job = LatestJob(self.runner, coalesce=True)
+        self._reference_job = LatestJob(self.runner)
+        self._prefetch_job = LatestJob(self.runner, coalesce=True)
 
     # -- derived -----------------------------------------------------------------------------
     @property
@@ -105,6 +119,32 @@ class Session(Transport):
         """True while an override decode is running or queued."""
         return self._decode_job.busy
 
+    @property
+    def encode_pending(self) -> bool:
+        """True while a clip (or checkpoint) is still being loaded or encoded; with a long
+        clip ``result`` then holds its first frames (``features.total_frames`` in all)."""
+        return self._audio_job.busy or self._encode_job.busy or self._checkpoint_job.busy
+
+    # -- the frames near the playhead ----------------------------------------------------------
+    def _set_frame(self, frame: int, force: bool = False) -> None:
+        super()._set_frame(frame, force)
+        self._prefetch()
+
+    def _prefetch(self) -> None:
+        """Keep the vertices at and ahead of the playhead computed, in a worker: a result's
+        vertices are made chunk by chunk when first read (``model.vertex_track``), and the
+        3D view should not have to wait for them."""
+        track = getattr(self.result, "vertices", None)
+        if not hasattr(track, "prefetch"):
+            return
+        frame = self.frame
+        ahead = min(frame + track.chunk_frames // 2, track.n_frames - 1)
+        if track.is_cached(frame) and track.is_cached(ahead):
+            return
+        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=1), lambda n: None,
+                                  lambda err: self._fail(err, "computing the frames"),
+                                  label="prefetch")
+
     def status_text(self) -> str:
         """One line for the status bar: model, backbone, timings."""
         parts = []
@@ -116,8 +156,9 @@ class Session(Transport):
             parts.append(f"{name} ({e.config.backbone.name}, {e.config.n_slots} slots, "
                          f"{e.config.n_vertices} vertices)")
         if self.audio is not None:
+            fmt = f", {self.audio_info.describe()}" if self.audio_info is not None else ""
             parts.append(f"{self.audio_path.name if self.audio_path else 'audio'} "
-                         f"{self.audio.size / SAMPLE_RATE:.2f} s")
+                         f"{self.audio.size / SAMPLE_RATE:.2f} s{fmt}")
         t = dict(self.timings)
         if t:
             parts.append("  ".join(f"{k} {v * 1000:.0f} ms" for k, v in t.items()))
@@ -125,16 +166,38 @@ class Session(Transport):
         return " | ".join(parts)
 
     # -- jobs, busy and errors ---------------------------------------------------------------
-    def _submit(self, job: LatestJob, label: str, fn: Callable[[], Any],
-                done: Callable[[Any], None], what: str) -> None:
-        """Run ``fn`` as the latest job of its kind; ``busy`` while it runs, ``error`` on failure."""
+    def _submit(self, job: LatestJob, label: str, fn: Callable[..., Any],
+                done: Callable[[Any], None], what: str, *, progressive: bool = False) -> None:
+        """Run ``fn`` as the latest job of its kind; ``busy`` while it runs, ``error`` on failure.
+
+        ``progressive``: ``fn(report)`` may report partial values (a long clip's first frames)
+        before it returns; each goes to ``done`` like the final one."""
         self._set_busy(+1, label)
         job.submit(fn, done, lambda err: self._fail(err, what), label=label,
-                   on_settled=lambda: self._set_busy(-1))
+                   on_settled=lambda: self._set_busy(-1), on_progress=done if progressive else None)
+
+    @staticmethod
+    def _encode_steps(engine, wav, template, overrides, report: Callable[[Any], bool],
+                      at_frame: int = 0):
+        """Worker side of every clip load: ``Engine.encode_progressive`` + ``decode`` of each
+        step (the chunk of ``at_frame`` computed). Reports ``(feats, result)`` of the first
+        frames while the rest encodes; returns the whole clip's, or None when superseded."""
+        for feats in engine.encode_progressive(wav):
+            result = engine.decode(feats, overrides, template=template,
+                                   at_frame=min(int(at_frame), feats.n_frames - 1))
+            if feats.complete:
+                return feats, result
+            if not report((feats, result)):
+                return None
+        return None
 
     def _set_busy(self, delta: int, label: str = "") -> None:
         self._busy = max(0, self._busy + delta)
         self.emit("busy", (self._busy > 0, label))
+
+    def report(self, err: BaseException, what: str) -> None:
+        """Emit ``error`` for a failure of ``what`` outside the session's own jobs (live mode)."""
+        self._fail(err, what)
 
     def _fail(self, err: BaseException, what: str) -> None:
         if isinstance(err, MemoryTalkerError):
@@ -153,60 +216,91 @@ class Session(Transport):
         and keeps the previous engine."""
         from memorytalker.model.inference import Engine
 
-        wav, overrides = self.audio, self.overrides
+        self._open_engine(lambda: Engine.from_checkpoint(path, device=self.device),
+                          f"loading checkpoint {path or 'default'}")
 
-        def job():
-            engine = Engine.from_checkpoint(path)
+    def import_release(self, path: str | Path, *, dataset: str, template: str | Path,
+                       stage: str = "auto", hubert_config: str | Path | None = None) -> None:
+        """Open a checkpoint of the authors' release code (``.pth``): converted in the worker by
+        :func:`memorytalker.model.release_import.import_release` into the import cache
+        (:func:`memorytalker.paths.imported_checkpoint`, reused when the same file, dataset,
+        template and options come again), then opened like any checkpoint. Errors (a
+        misfitting file, template or dataset) are emitted as ``error``; nothing changes."""
+        from memorytalker.model.inference import Engine
+        from memorytalker.model.release_import import import_release_cached
+
+        def make():
+            out = import_release_cached(path, dataset=dataset, template=template, stage=stage,
+                                        hubert_config=hubert_config)
+            return Engine.from_checkpoint(out, device=self.device)
+
+        self._open_engine(make, f"importing release checkpoint {Path(path).name}")
+
+    def _open_engine(self, make, what: str) -> None:
+        """Run ``make() -> Engine`` in the worker, then swap it in (see :meth:`open_checkpoint`)."""
+        wav, overrides, frame = self.audio, self.overrides, self.frame
+
+        def job(report):
+            engine = make()
             _ = engine.backbone          # load + check the backbone now, not at first play
-            feats = result = None
-            if wav is not None:
-                feats = engine.encode(wav)
-                result = engine.decode(feats, overrides)
-            return engine, feats, result
+            if wav is None:
+                return engine, None, None
+            steps = self._encode_steps(engine, wav, None, overrides,
+                                       lambda step: report((engine,) + step), frame)
+            return None if steps is None else (engine,) + steps
 
         def done(value) -> None:
             engine, feats, result = value
-            self.pause()
-            self.engine = engine
-            self.template, self.template_path = None, None
-            self._decode_job.drop()
-            self.features = None
-            self.emit("engine", engine)
-            self.emit("template", None)
+            first = engine is not self.engine      # later steps of a long clip: same engine
+            if first:
+                self.pause()
+                self.engine = engine
+                self.template, self.template_path = None, None
+                self._decode_job.drop()
+                self.features = None
+                self.emit("engine", engine)
+                self.emit("template", None)
             if self.audio is not None:
                 if result is not None and wav is self.audio:
                     self._encode_job.drop()    # supersedes any pending re-encode
                     self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=True)
-                else:                          # the clip changed while loading
+                elif first:                    # the clip changed while loading
+                    self._checkpoint_job.drop()
                     self._reencode()
-            self.emit("status", f"loaded {engine.checkpoint_path}")
+            if first:
+                self.emit("status", f"loaded {engine.checkpoint_path}")
 
-        self._submit(self._checkpoint_job, f"loading checkpoint {path or 'default'}", job, done,
-                     "opening the checkpoint")
+        self._submit(self._checkpoint_job, what, job, done, "opening the checkpoint", progressive=True)
 
     def open_audio(self, path: str | Path) -> None:
         """Load an audio file (any rate/format load_audio reads), encode and decode it.
 
         On failure emits ``error`` and keeps the previous clip and result."""
-        from memorytalker.media.audio import load_audio
+        from memorytalker.media.audio import audio_file_info, load_audio
 
         path = Path(path)
         engine, template, overrides = self.engine, self.template, self.overrides
 
-        def job():
+        def job(report):
             wav = load_audio(path)
-            feats = result = None
-            if engine is not None:
-                feats = engine.encode(wav)
-                result = engine.decode(feats, overrides, template=template)
-            return wav, feats, result
+            if engine is None:
+                return wav, None, None
+            steps = self._encode_steps(engine, wav, template, overrides,
+                                       lambda step: report((wav,) + step))
+            return None if steps is None else (wav,) + steps
 
         def done(value) -> None:
             wav, feats, result = value
+            if wav is self.audio:              # a later step of this clip's encoding
+                if engine is self.engine and template is self.template:
+                    self._apply_clip(wav, path, feats, result, keep_frame=True, template=template)
+                return
             self._encode_job.drop()            # supersedes any pending re-encode
             self.stop()
+            self.audio_info = audio_file_info(path)   # the file's own format (a header read)
             if engine is not self.engine or template is not self.template:
                 # the checkpoint or template changed meanwhile: redo with them
+                self._audio_job.drop()
                 self.audio, self.audio_path = wav, path
                 self.features, self.result = None, None
                 self.loop_in, self.loop_out = 0, None
@@ -217,7 +311,8 @@ class Session(Transport):
             if engine is None:
                 self.emit("status", "audio loaded; open a checkpoint to animate it")
 
-        self._submit(self._audio_job, f"loading {path.name}", job, done, f"opening {path.name}")
+        self._submit(self._audio_job, f"loading {path.name}", job, done, f"opening {path.name}",
+                     progressive=True)
 
     def open_template(self, path: str | Path) -> None:
         """Decode onto another neutral template (.npy/.obj/.ply) from now on; re-decodes the
@@ -229,11 +324,12 @@ class Session(Transport):
         if engine is None:
             self._fail(TemplateError(f"{path}: open a checkpoint before a template"), "opening the template")
             return
-        feats, overrides = self.features, self.overrides
+        feats, overrides, frame = self.features, self.overrides, self.frame
 
         def job():
             tpl = engine.check_template(load_template_file(path), name=str(path))
-            return tpl, (engine.decode(feats, overrides, template=tpl) if feats is not None else None)
+            return tpl, (engine.decode(feats, overrides, template=tpl, at_frame=min(frame, feats.n_frames - 1))
+                         if feats is not None else None)
 
         def done(value) -> None:
             tpl, result = value
@@ -263,27 +359,61 @@ class Session(Transport):
             self._fail(err, name)
             return
         self.stop()
-        self.audio, self.audio_path = wav, Path(name)
+        self.audio, self.audio_path, self.audio_info = wav, Path(name), None
         self.emit("audio", self.audio_path)
         self._reencode()
+
+    def show_window(self, wav: np.ndarray, result, name: str = "live") -> None:
+        """Show a clip made elsewhere, e.g. the last seconds of a live stream (``wav`` (N,)
+        float32 16 kHz and its ``result``), with the playhead on its last frame. There are no
+        cached features: override decodes do nothing (a live stream applies them itself)."""
+        self.pause()
+        self._decode_job.drop()
+        self.features = None
+        self.audio, self.audio_path, self.audio_info = wav, Path(name), None
+        self.reference, self._reference_key = None, None    # no prediction apart from it
+        self.loop_in, self.loop_out = 0, None
+        self.emit("audio", self.audio_path)
+        self.result = result
+        self.timings = {k: float(v) for k, v in result.timings.items()}
+        self.emit("result", result)
+        self._set_frame(result.n_frames - 1, force=True)
+
+    def open_take(self, wav: np.ndarray, result, name: str = "live take") -> None:
+        """Make a recorded take the current clip: its audio and the frames that were shown.
+        Its features are encoded in the background, so overrides (which then decode the take
+        offline), comparisons and the slot inspector work on it as on any clip."""
+        self.stop()
+        self._apply_clip(wav, Path(name), None, result, keep_frame=False)
+        engine = self.engine
+        if engine is None:
+            return
+
+        def done(feats) -> None:
+            if engine is self.engine and self.audio is wav:
+                self.features = feats
+
+        self._submit(self._encode_job, f"encoding {name}", lambda: engine.encode(wav), done,
+                     f"encoding {name}")
 
     def _reencode(self) -> None:
         engine, wav, template, overrides = self.engine, self.audio, self.template, self.overrides
         if engine is None or wav is None:
             return
 
-        def job():
-            feats = engine.encode(wav)
-            return feats, engine.decode(feats, overrides, template=template)
+        first = [True]
 
         def done(value) -> None:
             if engine is not self.engine:
                 return
             feats, result = value
-            self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=False,
+            self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=not first[0],
                              template=template)
+            first[0] = False
 
-        self._submit(self._encode_job, "encoding", job, done, "encoding the audio")
+        self._submit(self._encode_job, "encoding",
+                     lambda report: self._encode_steps(engine, wav, template, overrides, report),
+                     done, "encoding the audio", progressive=True)
 
     def _apply_clip(self, wav, path, feats, result, keep_frame: bool, template=None) -> None:
         """Make ``feats``/``result`` (decoded onto ``template``) the current clip."""
@@ -303,10 +433,61 @@ class Session(Transport):
     def _set_result(self, result, keep_frame: bool = True) -> None:
         self.result = result
         self.timings = {k: float(v) for k, v in result.timings.items()}
+        self._check_motion(result)
         self.emit("result", result)
+        self._update_reference(result)
         self.emit("loop", (self.loop, *self.loop_range))
         frame = min(self.frame, result.n_frames - 1) if keep_frame else 0
         self._set_frame(frame, force=True)
+
+    def _check_motion(self, result) -> None:
+        """Warn once per clip and checkpoint when the model's motion is implausible."""
+        from memorytalker.model.inference import implausible_motion
+
+        msg = implausible_motion(result)
+        key = (self.engine, self.features)
+        same = all(a is b for a, b in zip(key, self._motion_key))
+        if msg is not None and (self.motion_warning is None or not same):
+            log.warning("%s", msg)
+        self.motion_warning, self._motion_key = msg, key
+
+    def _update_reference(self, result) -> None:
+        """Keep :attr:`reference` (this clip and template, no overrides) in step with ``result``."""
+        if result.overrides == Overrides():
+            self._reference_job.drop()
+            self._set_reference(result, (self.features, self.template))
+            return
+        key = (self.features, self.template)
+        if self.reference is not None and self._reference_key is not None \
+                and all(a is b for a, b in zip(self._reference_key, key)):
+            return                                   # still the prediction of this clip
+        engine, feats, template = self.engine, self.features, self.template
+        if engine is None or feats is None:
+            return
+
+        def done(ref_result) -> None:
+            if feats is self.features and template is self.template and engine is self.engine:
+                self._set_reference(ref_result, (feats, template))
+
+        self._reference_job.submit(lambda: engine.decode(feats, Overrides(), template=template),
+                                   done, lambda err: self._fail(err, "decoding the prediction"),
+                                   label="reference")
+
+    def _set_reference(self, result, key) -> None:
+        self._reference_key = key
+        self.reference = result
+        self.emit("reference", result)
+
+    def select_slot(self, slot: int) -> None:
+        """Select memory slot ``slot`` (the Style panel and the slot inspector follow)."""
+        n = self.engine.config.n_slots if self.engine is not None else None
+        slot = int(slot)
+        if n is not None and not 0 <= slot < n:
+            self._fail(MemoryTalkerError(f"slot {slot} is out of range 0..{n - 1}"), "selecting a slot")
+            return
+        if slot != self.slot:
+            self.slot = slot
+            self.emit("slot", slot)
 
     # -- decoding with the overrides ---------------------------------------------------------
     def set_overrides(self, overrides) -> None:
@@ -347,9 +528,13 @@ class Session(Transport):
             self.timings = {k: float(v) for k, v in result.timings.items()}
             self.timings["override"] = time.perf_counter() - t0
             self.result = result
+            self._check_motion(result)
             self.emit("result", result)
+            self._update_reference(result)
             self._set_frame(min(self.frame, result.n_frames - 1), force=True)
 
-        self._decode_job.submit(lambda: engine.decode(feats, overrides, template=template), done,
+        frame = min(self.frame, feats.n_frames - 1)
+        self._decode_job.submit(lambda: engine.decode(feats, overrides, template=template, at_frame=frame),
+                                done,
                                 lambda err: self._fail(err, "decoding with the overrides"),
                                 label="decode")
