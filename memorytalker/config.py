@@ -47,6 +47,8 @@ class StyleEncoderConfig:
     dropout: float = 0.0
     kernel: int = 3                  # residual conv blocks' kernel (the release: 5)
     projection: int = 64             # style_projection width (triplet loss only; release: n)
+    statistics: bool = False         # compact: loudness-normalised mel + explicit level, effort tilt
+                                     # and phone rate added to f_s (see model.encoders.StyleEncoder)
 
 
 #: Model variants. "compact" (this project's default: any content backbone read as cached
@@ -155,10 +157,16 @@ class TrainConfig:
     align: str = "auto"              # L_align: "auto" (this project's, see training.objectives) |
                                      # "release" (KL(K_txt.detach() || V_m), summed over frames)
     select: str = "best"             # checkpoint a stage hands on: "best" on validation | "last" (the release)
+    loss_unit: str = "m"             # vertex terms in "m" (m^2, the paper's) | "mm" (mm^2: 1e6 x, on the
+                                     # scale of the memory / alignment / style terms)
+    weight_closure: float = 0.0      # lips kept together where the ground truth's are (see
+                                     # training.motion_space: bilabial seals and closed pauses)
+    scale_augment: float = 0.0       # stage 1: scale memory recall and target by exp(U(-x, x)) per
+                                     # clip, so the memory's scale controls the amplitude (0 = off)
 
     def __post_init__(self) -> None:
         for name, allowed in (("lr_schedule", ("cosine", "constant")), ("align", ("auto", "release")),
-                              ("select", ("best", "last"))):
+                              ("select", ("best", "last")), ("loss_unit", ("m", "mm"))):
             if getattr(self, name) not in allowed:
                 raise MemoryTalkerError(f"stage{self.stage}.{name} {getattr(self, name)!r} is not one of "
                                         f"{', '.join(allowed)}")

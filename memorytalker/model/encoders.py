@@ -52,12 +52,66 @@ class _DenseBlock(nn.Module):
         return x + self.fc2(self.dropout(F.relu(self.fc1(F.relu(x)))))
 
 
+ACTIVE_DB = 35.0
+"""Active speech: mel frames within this many dB of the clip's loudest frame."""
+LEVEL_REF_DB = -35.0
+"""Typical active level of the log-mel (dB): the normalised input keeps the usual value range."""
+N_STATISTICS = 3
+TYPICAL_RATE = 13.0
+"""Phones per second assumed when no content is given (a live stream's style window)."""
+
+
+def mel_statistics(mel: torch.Tensor, lengths: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(level, tilt) of each clip's active speech, dB, (B,) each, from the log-mel (B, F, n_mels).
+
+    Frame energy ``e_t = 10 log10(mean_bins 10^(mel/10))``; active frames are the valid ones
+    within ``ACTIVE_DB`` of the loudest. ``level`` is the mean active ``e_t`` (the recording
+    level, which the corpus ties to loudness); ``tilt`` the mean active difference between the
+    upper (bins >= 5/8 of the range, ~2.5-8 kHz) and the lower (bins 1/16..5/16, ~0.2-1 kHz)
+    bands (brighter = more vocal effort; it survives a change of recording level).
+    """
+    with torch.no_grad():
+        b, f, n = mel.shape
+        valid = torch.ones(b, f, dtype=torch.bool, device=mel.device)
+        if lengths is not None:
+            valid = torch.arange(f, device=mel.device)[None] < lengths[:, None]
+        energy = 10.0 * torch.log10(torch.mean(10.0 ** (mel / 10.0), dim=-1) + 1e-12)  # (B, F)
+        peak = torch.where(valid, energy, torch.full_like(energy, -1e9)).amax(1, keepdim=True)
+        active = valid & (energy >= peak - ACTIVE_DB)
+        count = active.sum(1).clamp(min=1)
+        level = (energy * active).sum(1) / count
+        hi = mel[..., (5 * n) // 8:].mean(-1)
+        lo = mel[..., n // 16:(5 * n) // 16].mean(-1)
+        tilt = ((hi - lo) * active).sum(1) / count
+    return level, tilt
+
+
+def phone_rate(logits: torch.Tensor, mask: torch.Tensor | None = None, fps: float = 30.0) -> torch.Tensor:
+    """Phones per second of speech, (B,), from content logits (B, T, n) of a phone head (slot 0
+    = silence): argmax segments that are not silence, per second of non-silent frames."""
+    with torch.no_grad():
+        lab = logits.argmax(-1)
+        valid = torch.ones_like(lab, dtype=torch.bool) if mask is None else mask.bool()
+        speech = valid & (lab != 0)
+        starts = speech.clone()
+        starts[:, 1:] &= (lab[:, 1:] != lab[:, :-1]) | ~speech[:, :-1]
+        frames = speech.sum(1).clamp(min=1).float()
+        return starts.sum(1).float() / (frames / fps)
+
+
 class StyleEncoder(nn.Module):
     """AdaIN-VC-like speaker encoder: log-mel (B, F, n_mels) -> style features f_s (B, n).
 
     Conv bank (kernels 1..K) -> 1x1 conv -> residual conv blocks (stride 2 on alternate
     blocks) -> masked global average pool -> residual dense blocks -> Linear -> embedding ->
     Linear(embedding -> n).
+
+    With ``cfg.statistics`` the network sees the mel with the clip's active level removed
+    (spectral shape, whatever the recording gain) and three explicit statistics enter f_s
+    through a linear map (zero-initialised): the level and effort tilt of
+    :func:`mel_statistics` and the phone rate of :func:`phone_rate` (``TYPICAL_RATE`` when
+    not given), so
+    loudness and rate reach the style weights directly and robustly across microphones.
     """
 
     def __init__(self, cfg: StyleEncoderConfig, n_slots: int) -> None:
@@ -72,11 +126,31 @@ class StyleEncoder(nn.Module):
         self.dense = nn.ModuleList(_DenseBlock(cfg.channels, cfg.dropout) for _ in range(cfg.n_dense_blocks))
         self.embed = nn.Linear(cfg.channels, cfg.embedding)
         self.to_slots = nn.Linear(cfg.embedding, n_slots)
+        if cfg.statistics:
+            self.stats = nn.Linear(N_STATISTICS, n_slots)
+            nn.init.zeros_(self.stats.weight)
+            nn.init.zeros_(self.stats.bias)
 
-    def forward(self, mel: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
-        """mel (B, F, n_mels) in dB, lengths (B,) valid mel frames -> f_s (B, n)."""
+    def statistics(self, mel: torch.Tensor, lengths: torch.Tensor | None = None,
+                   rate: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 3) normalised statistics: (level + 35) / 10, tilt / 10, rate / 10."""
+        level, tilt = mel_statistics(mel, lengths)
+        rate = torch.full_like(level, TYPICAL_RATE) if rate is None else rate.to(level.dtype)
+        return torch.stack([(level - LEVEL_REF_DB) / 10.0, tilt / 10.0, rate / 10.0], dim=-1)
+
+    def forward(self, mel: torch.Tensor, lengths: torch.Tensor | None = None,
+                rate: torch.Tensor | None = None) -> torch.Tensor:
+        """mel (B, F, n_mels) in dB, lengths (B,) valid mel frames, rate (B,) phones/s (used
+        with ``cfg.statistics``) -> f_s (B, n)."""
+        stats = None
+        if self.cfg.statistics:
+            stats = self.statistics(mel, lengths, rate)
+            level = stats[:, 0] * 10.0 + LEVEL_REF_DB
+            # floored 55 dB under the level: silence looks the same whatever the gain
+            mel = torch.clamp(mel - (level - LEVEL_REF_DB)[:, None, None], min=LEVEL_REF_DB - 55.0)
         x = mel.transpose(1, 2)  # (B, n_mels, F)
-        # Loudness is a style cue: normalise by a fixed dB offset, not per-utterance statistics.
+        # A fixed dB offset, not per-utterance statistics: without cfg.statistics the absolute
+        # level (loudness, a style cue) stays in the input.
         x = (x + 40.0) / 40.0
         feats = [x]
         for k, conv in enumerate(self.bank, start=1):
@@ -94,7 +168,8 @@ class StyleEncoder(nn.Module):
             pooled = (h * mask[:, None, :]).sum(-1) / valid[:, None]
         for block in self.dense:
             pooled = block(pooled)
-        return self.to_slots(F.relu(self.embed(pooled)))
+        f_s = self.to_slots(F.relu(self.embed(pooled)))
+        return f_s if stats is None else f_s + self.stats(stats)
 
 
 def _same_pad(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:

@@ -300,12 +300,13 @@ class Engine:
             return type(content)(*(x.float() for x in (content.logits, content.key_address,
                                                        content.text_features)))
 
-    def style_of(self, mel):
-        """StyleOutput (batch 1) of a log-mel (F, 80)."""
+    def style_of(self, mel, content=None):
+        """StyleOutput (batch 1) of a log-mel (F, 80); ``content`` (this clip's ContentOutput)
+        gives a statistics style encoder the clip's phone rate (else a typical rate)."""
         import torch
 
         with torch.inference_mode():
-            return self.model.style(mel.float().unsqueeze(0).to(self.device))
+            return self.model.style(mel.float().unsqueeze(0).to(self.device), content=content)
 
     def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None,
                       *, style=None, total_frames: int | None = None,
@@ -317,7 +318,7 @@ class Engine:
         content = self.content_of(hidden)
         t2 = time.perf_counter()
         if style is None:
-            style = self.style_of(mel)
+            style = self.style_of(mel, content)
         t3 = time.perf_counter()
         timings.update({"content": t2 - t1, "style": t3 - t2})
         n_frames = hidden.shape[0] // self.config.frames_per_content

@@ -66,8 +66,9 @@ class DecoderInputs:
 
 @dataclass
 class DecodeOutput:
-    offsets: torch.Tensor       # (B, T, V, 3) metres, added to the template
+    offsets: torch.Tensor | None  # (B, T, V, 3) metres, added to the template (None: head=False)
     retrieved: torch.Tensor     # (B, T, c) recalled memory features fed to the decoder
+    features: torch.Tensor | None = None  # (B, T, c) what the linear vertex head reads (head=False)
 
 
 class MemoryTalker(nn.Module):
@@ -155,9 +156,18 @@ class MemoryTalker(nn.Module):
         return ContentOutput(logits, self.memory.key_address(logits), interp(content.text_features))
 
     # -- style ---------------------------------------------------------------------------
-    def style(self, mel: torch.Tensor, lengths: torch.Tensor | None = None) -> StyleOutput:
-        """mel (B, F, 80) dB -> f_s (B, n) and the predicted scale (B,)."""
-        f_s = self.style_encoder(mel, lengths)
+    def style(self, mel: torch.Tensor, lengths: torch.Tensor | None = None,
+              content: ContentOutput | None = None, frame_mask: torch.Tensor | None = None) -> StyleOutput:
+        """mel (B, F, 80) dB -> f_s (B, n) and the predicted scale (B,). With
+        ``cfg.style.statistics`` the clip's ``content`` (and its (B, T) valid-frame mask)
+        gives the style encoder the phone rate."""
+        if getattr(self.cfg.style, "statistics", False) and self.cfg.variant != "release":
+            from memorytalker.model.encoders import phone_rate
+
+            rate = None if content is None else phone_rate(self.mesh_rate(content).logits, frame_mask, self.cfg.fps)
+            f_s = self.style_encoder(mel, lengths, rate)
+        else:
+            f_s = self.style_encoder(mel, lengths)
         return StyleOutput(f_s, self.scale_head(f_s).squeeze(-1))
 
     @staticmethod
@@ -173,7 +183,7 @@ class MemoryTalker(nn.Module):
                padding_mask: torch.Tensor | None = None,
                recalled: torch.Tensor | None = None,
                text_keep: torch.Tensor | None = None,
-               first_frame: int = 0, rows: slice | None = None) -> DecodeOutput:
+               first_frame: int = 0, rows: slice | None = None, head: bool = True) -> DecodeOutput:
         """Stylise the memory with ``weights`` (B, n) (None = generic stage-1 memory), recall
         with the key address and decode. ``recalled`` (B, T, c) replaces the recall (the
         teacher-forced branch passes E_m(gt) here). The memory is detached: it is trained
@@ -182,11 +192,16 @@ class MemoryTalker(nn.Module):
         A live stream decodes a window of a longer clip: ``first_frame`` is the clip frame
         of its first row (for the periodic positional code) and ``rows`` the frames whose
         offsets it needs (``offsets`` is then (B, len(rows), V, 3); ``retrieved`` stays
-        (B, T, c))."""
+        (B, T, c)). ``head=False`` stops before the linear vertex head and returns its input
+        features (training evaluates the head's losses in a motion basis without building
+        (B, T, V, 3) tensors: ``memorytalker.training.motion_space``)."""
         inputs = self.decoder_inputs(content, weights, recalled, text_keep, first_frame)
         b = inputs.fused.shape[0]
         states = self.decoder_states(inputs, padding_mask)
-        out = self.decoder.head(states if rows is None else states[:, rows])
+        states = states if rows is None else states[:, rows]
+        if not head:
+            return DecodeOutput(None, inputs.recalled, states)
+        out = self.decoder.head(states)
         return DecodeOutput(out.reshape(b, out.shape[1], -1, 3), inputs.recalled)
 
     def decoder_inputs(self, content: ContentOutput, weights: torch.Tensor | None = None,
