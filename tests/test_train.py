@@ -119,3 +119,66 @@ def test_run_config_refuses_unknown_keys(tmp_path, key):
     assert subprocess.run([sys.executable, "-m", "memorytalker.cli", "train", "--stage", "1",
                            "--config", str(cfg), "--set", f"{key}=3"],
                           capture_output=True, text=True).returncode == 2
+
+
+@pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("festival") is None,
+                    reason="needs espeak-ng and festival")
+def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(tmp_path):
+    """The default's path on the smallest working corpus: basis vertex terms in mm, closure,
+    scale augmentation, text dropout, style statistics; eval's intervals, order, silhouette,
+    LVE ratios and the style-scale sweep."""
+    from memorytalker.cli import main
+    from memorytalker.data.synth import PRESETS, _parse_ranges, generate_corpus
+
+    corpus = generate_corpus(tmp_path / "smoke", n_speakers=PRESETS["smoke"]["speakers"], workers=1,
+                             progress=False, sentences=_parse_ranges(PRESETS["smoke"]["sentences"]))
+    cfg = {
+        "data": {"root": str(corpus), "kind": "synthetic"}, "out": str(tmp_path / "run"),
+        "model": {"head": "phone", "key_kappa": 1.0, "channels": 16, "heads": 2, "ffn": 32,
+                  "text_dropout": 0.5, "backbone": {"name": "whisper-tiny", "layer": 3},
+                  "style": {"bank_size": 2, "bank_channels": 4, "channels": 16, "n_conv_blocks": 2,
+                            "n_dense_blocks": 1, "embedding": 16, "statistics": True}},
+        "phone_head": {"epochs": 2},
+        "stage1": {"epochs": 2, "batch_size": 3, "num_threads": 1, "loss_unit": "mm",
+                   "weight_closure": 0.5, "scale_augment": 0.4},
+        "stage2": {"epochs": 1, "batch_size": 3, "num_threads": 1, "loss_unit": "mm",
+                   "weight_lip": 0.5, "weight_closure": 0.5},
+    }
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(cfg))
+    for stage in ("1", "2"):
+        assert main(["train", "--stage", stage, "--config", str(path), "--no-progress"]) == 0
+    log1 = [json.loads(x) for x in (tmp_path / "run" / "stage1" / "log.jsonl").read_text().splitlines()]
+    share = log1[-1]["grad_share"]
+    assert {"mse", "vel", "closure", "mem", "align", "mse_tf", "vel_tf"} <= set(share)
+    assert sum(share.values()) == pytest.approx(1.0, abs=1e-4) and all(0 <= v <= 1 for v in share.values())
+    assert all(np.isfinite(r["val_mse"]) and np.isfinite(r["closure"]) for r in log1)
+    log2 = [json.loads(x) for x in (tmp_path / "run" / "stage2" / "log.jsonl").read_text().splitlines()]
+    assert {"mse", "lip", "closure", "style"} <= set(log2[-1]["grad_share"])
+    out = tmp_path / "table.json"
+    run = tmp_path / "run"
+    assert main(["eval", "--data", str(corpus), "--split", "test", "--no-progress",
+                 "--checkpoint", str(run / "stage1" / "best.safetensors"), "--name", "s1",
+                 "--checkpoint", str(run / "stage2" / "best.safetensors"), "--name", "s2",
+                 "--oracle", "--sweep", "0,1,3", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    rows = res["rows"]
+    for row in rows.values():
+        lo, hi = row["lve_ci"]
+        assert lo <= row["lve"] <= hi
+    # one test speaker: no silhouette (undefined); the train split's speakers give one,
+    # for stylised rows only
+    assert all("style_silhouette" not in r for r in rows.values())
+    assert set(res["lve_ratios"]) == {"s2 / s1", "oracle style (ceiling) / s2"}
+    sweep = res["sweep"]
+    assert sweep["scales"] == [0.0, 1.0, 3.0] and len(sweep["amplitude_mm"]) == 3
+    assert isinstance(sweep["spans"], bool) and len(sweep["speaker_gt_mm"]) == 1
+    train_out = tmp_path / "train_table.json"
+    assert main(["eval", "--data", str(corpus), "--split", "train", "--no-progress",
+                 "--checkpoint", str(run / "stage1" / "best.safetensors"), "--name", "s1",
+                 "--checkpoint", str(run / "stage2" / "best.safetensors"), "--name", "s2",
+                 "--json", str(train_out)]) == 0
+    train_rows = json.loads(train_out.read_text())["rows"]
+    assert -1.0 <= train_rows["s2"]["style_silhouette"] <= 1.0 and "style_silhouette" not in train_rows["s1"]
+    assert main(["eval", "--data", str(corpus), "--checkpoint", str(run / "stage2" / "best.safetensors"),
+                 "--sweep", "0,x"]) == 2

@@ -76,6 +76,7 @@ def test_finetune_gradient_reaches_the_transformer_not_the_cnn(setup):
     from memorytalker.config import TrainConfig
     from memorytalker.model import MemoryTalker
     from memorytalker.model.speech import clean_hubert_config, frame_rule
+    from memorytalker.training.motion_space import MotionSpace
     from memorytalker.training.objectives import Stage1Objective
     from memorytalker.training.train import Clip, collate
 
@@ -93,8 +94,9 @@ def test_finetune_gradient_reaches_the_transformer_not_the_cnn(setup):
     wav = torch.randn(1, 16000)
     with torch.no_grad():
         cnn = frame_rule(model.hubert.feature_extractor(wav).transpose(1, 2), 30, 1)[0]
-    clip = Clip("a", "s", cnn, torch.randn(101, 80), torch.randn(30, 6, 3) * 1e-3, torch.zeros(6, 3), None, None)
-    loss, parts = Stage1Objective(model, TrainConfig(align="release"))(collate([clip], 1, "cpu"))
+    clip = Clip("a", "s", cnn, torch.randn(101, 80), torch.randn(30, 6, 3) * 1e-3, None, None, None)
+    space = MotionSpace(6, [0, 1])  # dense vertex terms in m^2, as the release computes them
+    loss, parts = Stage1Objective(model, TrainConfig(align="release"), space)(collate([clip], 1, "cpu"))
     loss.backward()
     g = model.hubert.encoder.layers[0].attention.q_proj.weight.grad
     assert g is not None and float(g.abs().sum()) > 0

@@ -286,9 +286,7 @@ class TalkingFaceDataset:
         if self.kind == "synthetic":
             vertices = self._load_synthetic(info, template)
             phone_labels = self._phone_labels(info)
-            speaker = self.metadata["speakers"][info.subject] if self.metadata else {}
-            style = speaker.get("style")
-            style = MappingProxyType(dict(style)) if isinstance(style, Mapping) else None
+            style = self.style_of(int(i))
         else:
             vertices = self._load_faceformer(info, template)
             phone_labels, style = None, None
@@ -381,7 +379,41 @@ class TalkingFaceDataset:
             raise DatasetError(f"{path} contains NaN/inf vertex coordinates")
         return verts
 
-    def _load_synthetic(self, info: SequenceInfo, template: np.ndarray) -> np.ndarray:
+    @property
+    def motion_basis(self) -> np.ndarray | None:
+        """(K, V, 3) float32 basis of every ground-truth motion (synthetic: the face asset's
+        blendshapes, so ``vertices = template + motion_coefficients(i) @ basis``), or None."""
+        if self.kind != "synthetic" or self._asset is None:
+            return None
+        return self._asset.blendshapes
+
+    @property
+    def lip_gap_pairs(self) -> np.ndarray | None:
+        """(P, 2) (upper, lower) lip vertex pairs of the face's lip gap (synthetic), or None."""
+        if self.kind != "synthetic" or self._asset is None:
+            return None
+        return self._asset.lip_gap_pairs
+
+    def motion_coefficients(self, i: int) -> np.ndarray:
+        """(T, K) float32 coefficients of item ``i`` in :attr:`motion_basis` (the clamped ARKit
+        weights), read without building vertices; DatasetError if the dataset has no basis."""
+        if self.motion_basis is None:
+            raise DatasetError(f"the {self.kind} dataset at {self.root} has no motion basis")
+        info = self.infos[int(i)]
+        return self._asset.clamp_weights(self._read_weights(info))
+
+    def phone_labels(self, i: int) -> np.ndarray | None:
+        """(T,) int64 phone index per frame of item ``i`` (synthetic corpus), else None."""
+        return self._phone_labels(self.infos[int(i)])
+
+    def style_of(self, i: int) -> Mapping[str, float] | None:
+        """The true style parameters of item ``i``'s speaker (synthetic corpus), else None."""
+        if self.kind != "synthetic" or not self.metadata:
+            return None
+        style = self.metadata["speakers"][self.infos[int(i)].subject].get("style")
+        return MappingProxyType(dict(style)) if isinstance(style, Mapping) else None
+
+    def _read_weights(self, info: SequenceInfo) -> np.ndarray:
         path = info.data_path
         try:
             weights = np.load(path, allow_pickle=False)
@@ -394,7 +426,10 @@ class TalkingFaceDataset:
         weights = np.asarray(weights, dtype=np.float32)
         if not np.all(np.isfinite(weights)):
             raise DatasetError(f"{path} contains NaN/inf weights")
-        verts = self._asset.blend(weights, template)
+        return weights
+
+    def _load_synthetic(self, info: SequenceInfo, template: np.ndarray) -> np.ndarray:
+        verts = self._asset.blend(self._read_weights(info), template)
         return np.ascontiguousarray(verts, dtype=np.float32)
 
     def _phone_labels(self, info: SequenceInfo) -> np.ndarray | None:

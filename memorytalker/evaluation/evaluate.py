@@ -5,7 +5,11 @@
         --checkpoint C --name "+ stage 2" --oracle --data DIR --split test --json table.json
 
 A stage-1 (or no-memory) checkpoint is evaluated with the generic memory, a stage-2 one with
-its predicted style. ``--oracle`` adds a ceiling row for the last checkpoint: per test speaker
+its predicted style. Every row gets bootstrap 95 % intervals (utterances resampled) of LVE
+and of the per-utterance mouth-opening amplitude r, the per-speaker amplitude order and, for
+stylised rows, the speaker silhouette of the style features; consecutive rows get a paired
+bootstrap interval of their LVE ratio; ``--sweep`` overrides the last checkpoint's style scale
+(0 -> 3) and compares the resulting mouth-opening amplitudes with the speakers' true range. ``--oracle`` adds a ceiling row for the last checkpoint: per test speaker
 the style weights are fitted to that speaker's ground truth (the best that stylising the
 memory can do; it is given the true style, by the data, not by the audio).
 """
@@ -33,26 +37,53 @@ def _clips_for(engine, dataset, cache_dir: Path, progress: bool):
     return {sid: engine.features_from(h, m, m.shape[0] / 100.0) for sid, (h, m) in feats.items()}
 
 
-def fit_oracle_weights(engine, clips: list, gts: list, templates: list, steps: int = 60,
+def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 60,
                        lr: float = 0.05) -> np.ndarray:
-    """Per-speaker oracle: style weights (n,) minimising vertex MSE on that speaker's GT."""
+    """Per-speaker oracle: style weights (n,) minimising the vertex MSE on that speaker's GT.
+
+    ``targets`` per clip: (T, K) motion-basis coefficients when ``space`` has a basis (the
+    synthetic corpus: the loss needs no (T, V, 3) tensors), else (T, V, 3) offsets from the
+    template; ``space`` a :class:`memorytalker.training.motion_space.MotionSpace`. All the
+    speaker's clips go through the decoder as one padded batch per Adam step.
+    """
     import torch
 
+    from memorytalker.training.train import Batch
+
     model = engine.model
+    head = model.decoder.head
     start = torch.stack([model.style_weights(c.style)[0] for c in clips]).mean(0)
     w = torch.nn.Parameter(start.clone())
     opt = torch.optim.Adam([w], lr=lr)
+    lens = [min(c.n_frames, len(t)) for c, t in zip(clips, targets)]
+    t_max, b = max(lens), len(clips)
+
+    def pad(x: torch.Tensor, t: int) -> torch.Tensor:  # (1, T', d) -> (t, d)
+        out = torch.zeros(t, x.shape[-1], dtype=x.dtype)
+        n = min(t, x.shape[1])
+        out[:n] = x[0, :n]
+        return out
+
+    k = model.cfg.frames_per_content
+    parts = [torch.stack([pad(getattr(c.content, f), t_max * k) for c in clips])
+             for f in ("logits", "key_address", "text_features")]
+    dev = engine.device
+    content = type(clips[0].content)(*(x.to(dev) for x in parts))
+    mask = torch.zeros(b, t_max, dtype=torch.bool)
+    shape = np.asarray(targets[0]).shape[1:]
+    tgt = torch.zeros((b, t_max) + shape)
+    for i, (t, target) in enumerate(zip(lens, targets)):
+        mask[i, :t] = True
+        tgt[i, :t] = torch.as_tensor(np.asarray(target[:t], dtype=np.float32))
+    basis = space.basis is not None
+    mask, tgt = mask.to(dev), tgt.to(dev)
+    batch = Batch(None, None, None, None if basis else tgt, mask, None, tgt if basis else None)
+    with torch.no_grad():
+        grams = space.grams(head) if basis else None
     for _ in range(steps):
         opt.zero_grad()
-        loss = 0.0
-        for c, gt, tpl in zip(clips, gts, templates):
-            with torch.no_grad():
-                content = type(c.content)(c.content.logits.clone(), c.content.key_address.clone(),
-                                          c.content.text_features.clone())
-            out = model.decode(content, w[None])
-            pred = torch.from_numpy(tpl).to(engine.device)[None] + out.offsets[0]
-            loss = loss + ((pred - torch.from_numpy(gt).to(engine.device)) ** 2).mean()
-        (loss / len(clips)).backward()
+        y = model.decode(content, w[None].expand(b, -1), padding_mask=~mask, head=False).features
+        space.terms(head, y, batch, grams=grams, want=("mse",))["mse"].backward()
         opt.step()
     return w.detach().cpu().numpy()
 
@@ -80,13 +111,18 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     per_speaker: dict[str, dict[str, list]] = {}
     seqs = [dataset[i] for i in range(len(dataset))]
     oracle_w: dict[str, np.ndarray] = {}
+    style_features: list[np.ndarray] = []
     phone_hits = phone_total = 0
     if oracle:
+        from memorytalker.training.motion_space import MotionSpace
+
+        space = MotionSpace(engine.config.n_vertices, dataset.require_lip_indices(),
+                            basis=dataset.motion_basis, unit="mm")
         torch.set_grad_enabled(True)
         for subj, idx in dataset.indices_by_subject().items():
-            oracle_w[subj] = fit_oracle_weights(engine, [clips[seqs[i].id] for i in idx],
-                                                [seqs[i].vertices for i in idx],
-                                                [seqs[i].template for i in idx])
+            targets = [dataset.motion_coefficients(i) if space.basis is not None
+                       else seqs[i].vertices - seqs[i].template[None] for i in idx]
+            oracle_w[subj] = fit_oracle_weights(engine, [clips[seqs[i].id] for i in idx], targets, space)
         torch.set_grad_enabled(False)
     for seq in seqs:
         clip = clips[seq.id]
@@ -103,6 +139,7 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         rec = per_speaker.setdefault(seq.subject, {"scale": [], "weights": [], "amp_pred": [], "amp_gt": []})
         rec["scale"].append(res.style_scale)
         rec["weights"].append(res.style_weights)
+        style_features.append(np.asarray(res.style_features, dtype=np.float64))
         if lip_gap_pairs is not None:
             rec["amp_pred"].append(mouth_opening_amplitude(res.vertices[:t], lip_gap_pairs))
             rec["amp_gt"].append(mouth_opening_amplitude(seq.vertices[:t], lip_gap_pairs))
@@ -125,10 +162,112 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         results["mouth_amplitude_r"] = pearson_r(amp_p, amp_g) if len(amp_p) > 2 else float("nan")
     if phone_total:
         results["phone_frame_accuracy"] = phone_hits / phone_total
+    results["per_sequence"] = [{k: r[k] for k in ("id", "n_frames", "lve", "amp_pred", "amp_gt") if k in r}
+                               for r in acc.per_sequence]
+    for r, seq in zip(results["per_sequence"], seqs):
+        r["speaker"] = seq.subject
+    results.update(_intervals(results["per_sequence"]))
+    if lip_gap_pairs is not None and len(speakers) >= 2:
+        results.update(_speaker_order(speakers))
+    if not generic and len(speakers) >= 2:
+        from memorytalker.studio.speaker_map import silhouette
+
+        results["style_silhouette"] = silhouette(np.stack(style_features), [q.subject for q in seqs])
     results["mode"] = "oracle" if oracle else ("generic" if generic else "stylised")
     results["checkpoint_sha256"] = engine.checkpoint_sha256
     results["n_sequences"] = len(seqs)
     return results
+
+
+BOOTSTRAP = 2000
+"""Resamples of the bootstrap 95 % intervals (utterances drawn with replacement, seed 0)."""
+
+
+def _resamples(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, n, size=(BOOTSTRAP, n))
+
+
+def _lve_of(seqs: list[dict], idx: np.ndarray) -> np.ndarray:
+    """Corpus LVE (frame-weighted) of each resample row of ``idx``."""
+    lve = np.array([r["lve"] for r in seqs])
+    n = np.array([r["n_frames"] for r in seqs], dtype=np.float64)
+    return (lve[idx] * n[idx]).sum(1) / n[idx].sum(1)
+
+
+def _intervals(seqs: list[dict]) -> dict[str, Any]:
+    """Bootstrap 95 % intervals of LVE and of the per-utterance amplitude r."""
+    idx = _resamples(len(seqs))
+    out: dict[str, Any] = {"lve_ci": np.percentile(_lve_of(seqs, idx), [2.5, 97.5]).tolist()}
+    if seqs and "amp_pred" in seqs[0] and len(seqs) > 2:
+        p = np.array([r["amp_pred"] for r in seqs])
+        g = np.array([r["amp_gt"] for r in seqs])
+        pi, gi = p[idx], g[idx]
+        pc, gc = pi - pi.mean(1, keepdims=True), gi - gi.mean(1, keepdims=True)
+        den = np.sqrt((pc ** 2).sum(1) * (gc ** 2).sum(1))
+        r = np.where(den > 0, (pc * gc).sum(1) / np.where(den > 0, den, 1.0), np.nan)
+        out["mouth_amplitude_r_ci"] = np.nanpercentile(r, [2.5, 97.5]).tolist()
+    return out
+
+
+def paired_lve_ratio(a: list[dict], b: list[dict]) -> dict[str, Any]:
+    """LVE(a) / LVE(b) on the same sequences, with a paired bootstrap 95 % interval."""
+    ids = [r["id"] for r in a]
+    if ids != [r["id"] for r in b]:
+        raise MemoryTalkerError("paired_lve_ratio: the two rows hold different sequences")
+    idx = _resamples(len(a), seed=1)
+    ratio = _lve_of(a, idx) / _lve_of(b, idx)
+    full = np.arange(len(a))[None]
+    return {"ratio": float((_lve_of(a, full) / _lve_of(b, full))[0]),
+            "ci": np.percentile(ratio, [2.5, 97.5]).tolist()}
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    r = np.empty(len(x))
+    r[np.argsort(x, kind="stable")] = np.arange(len(x))
+    return r
+
+
+def _speaker_order(speakers: dict[str, dict]) -> dict[str, Any]:
+    """Do the speakers' predicted mouth-opening amplitudes come in the order of the true ones?
+    Spearman rank correlation of the per-speaker means and whether the orders are equal."""
+    names = [s for s, v in speakers.items() if v["mouth_amplitude_gt_mm"] is not None]
+    pred = np.array([speakers[s]["mouth_amplitude_pred_mm"] for s in names])
+    gt = np.array([speakers[s]["mouth_amplitude_gt_mm"] for s in names])
+    rp, rg = _ranks(pred), _ranks(gt)
+    rho = float(np.corrcoef(rp, rg)[0, 1]) if np.std(rp) > 0 and np.std(rg) > 0 else float("nan")
+    return {"speaker_order_spearman": rho, "speaker_order_ok": bool(np.array_equal(rp, rg)),
+            "speaker_order": [names[i] for i in np.argsort(gt)]}
+
+
+def style_scale_sweep(engine, dataset, scales, cache_dir: Path | None = None,
+                      progress: bool = True) -> dict[str, Any]:
+    """Mean mouth-opening amplitude (mm) of the split with the style scale overridden to each
+    of ``scales``, against the range of the speakers' true (ground-truth) amplitudes: the sweep
+    *spans* that range when its lowest value is at most the quietest speaker's and its highest
+    at least the loudest speaker's."""
+    import torch
+
+    from memorytalker.evaluation.metrics import mouth_opening_amplitude
+    from memorytalker.model.inference import Overrides
+
+    pairs = dataset.lip_gap_pairs
+    if pairs is None:
+        raise MemoryTalkerError("the style-scale sweep needs lip-gap pairs (the synthetic corpus)")
+    with torch.no_grad():
+        clips = _clips_for(engine, dataset, cache_dir or Path(dataset.root) / "cache", progress)
+        seqs = [dataset[i] for i in range(len(dataset))]
+        gt: dict[str, list[float]] = {}
+        for seq in seqs:
+            gt.setdefault(seq.subject, []).append(mouth_opening_amplitude(seq.vertices, pairs))
+        amp = []
+        for s in scales:
+            vals = [mouth_opening_amplitude(engine.decode(clips[q.id], Overrides(style_scale=float(s)),
+                                                          template=q.template).vertices, pairs) for q in seqs]
+            amp.append(1e3 * float(np.mean(vals)))
+    spk = {k: 1e3 * float(np.mean(v)) for k, v in gt.items()}
+    lo, hi = min(spk.values()), max(spk.values())
+    return {"scales": [float(s) for s in scales], "amplitude_mm": amp, "speaker_gt_mm": spk,
+            "gt_range_mm": [lo, hi], "spans": bool(min(amp) <= lo and max(amp) >= hi)}
 
 
 METRICS_HELP = (
@@ -155,6 +294,9 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--upper-face-indices", help="upper-face vertex indices")
     p.add_argument("--oracle", action="store_true", help="add the oracle-style row for the last checkpoint")
     p.add_argument("--generic", action="store_true", help="evaluate every checkpoint with the generic memory")
+    p.add_argument("--sweep", default=None, metavar="S1,S2,...",
+                   help="style-scale sweep of the last checkpoint, e.g. 0,0.5,1,1.5,2,2.5,3: mean "
+                        "mouth-opening amplitude per scale against the speakers' true range")
     p.add_argument("--json", type=Path, help="write the results as JSON")
     p.add_argument("--markdown", type=Path, help="write the table as Markdown")
     p.add_argument("--no-progress", action="store_true")
@@ -172,6 +314,14 @@ def run_eval(args) -> int:
     names = args.name or []
     if len(names) > len(args.checkpoint):
         raise MemoryTalkerError("more --name than --checkpoint arguments")
+    scales = None
+    if getattr(args, "sweep", None):
+        try:
+            scales = [float(x) for x in args.sweep.split(",") if x.strip()]
+        except ValueError:
+            raise MemoryTalkerError(f"--sweep {args.sweep!r}: expected numbers like 0,0.5,1,2,3") from None
+        if not scales or not all(np.isfinite(scales)) or min(scales) < 0:
+            raise MemoryTalkerError(f"--sweep {args.sweep!r}: expected finite scales >= 0")
     dataset = open_dataset(args.data, args.split, args.kind, lip_indices=args.lip_indices,
                            upper_face_indices=args.upper_face_indices)
     rows: dict[str, dict] = {}
@@ -184,6 +334,9 @@ def run_eval(args) -> int:
     if args.oracle and engine is not None:
         rows["oracle style (ceiling)"] = evaluate_checkpoint(engine, dataset, oracle=True,
                                                              progress=not args.no_progress)
+    sweep = None
+    if scales is not None and engine is not None:
+        sweep = style_scale_sweep(engine, dataset, scales, progress=not args.no_progress)
     kind = "synthetic" if dataset.kind == "synthetic" else dataset.kind
     table = format_table({name: {k: v for k, v in r.items() if k in METRIC_INFO}
                           for name, r in rows.items()}, dataset=kind)
@@ -192,8 +345,29 @@ def run_eval(args) -> int:
         if "phone_frame_accuracy" in r:
             extra.append(f"{name}: content-head phone frame accuracy = {r['phone_frame_accuracy']:.3f}")
         if "mouth_amplitude_r" in r:
+            ci = r.get("mouth_amplitude_r_ci")
             extra.append(f"{name}: Pearson r (mouth-opening amplitude, pred vs GT, per utterance) = "
-                         f"{r['mouth_amplitude_r']:.3f}; mode {r['mode']}")
+                         f"{r['mouth_amplitude_r']:.3f}" + (f" [95% CI {ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+                         + f"; mode {r['mode']}")
+        extra.append(f"{name}: LVE {r['lve'] * 1e5:.3f} [95% CI {r['lve_ci'][0] * 1e5:.3f}, "
+                     f"{r['lve_ci'][1] * 1e5:.3f}] x1e-5 m^2")
+        if "speaker_order_spearman" in r:
+            extra.append(f"{name}: per-speaker amplitude order {'right' if r['speaker_order_ok'] else 'WRONG'} "
+                         f"(Spearman {r['speaker_order_spearman']:.2f})")
+        if "style_silhouette" in r:
+            extra.append(f"{name}: speaker silhouette of the style features f_s = {r['style_silhouette']:.3f}")
+    names_list = list(rows)
+    ratios = {}
+    for prev, cur in zip(names_list[:-1], names_list[1:]):
+        ratios[f"{cur} / {prev}"] = paired_lve_ratio(rows[cur]["per_sequence"], rows[prev]["per_sequence"])
+    for key, v in ratios.items():
+        extra.append(f"LVE ratio {key} = {v['ratio']:.3f} [95% CI {v['ci'][0]:.3f}, {v['ci'][1]:.3f}] "
+                     "(paired bootstrap over utterances)")
+    if sweep is not None:
+        pts = ", ".join(f"{s:g}: {a:.1f}" for s, a in zip(sweep["scales"], sweep["amplitude_mm"]))
+        extra.append(f"style-scale sweep (scale: mean mouth-opening amplitude mm) {pts}; the speakers' "
+                     f"true amplitudes span {sweep['gt_range_mm'][0]:.1f}-{sweep['gt_range_mm'][1]:.1f} mm: "
+                     f"{'spanned' if sweep['spans'] else 'NOT spanned'}")
     for name, r in rows.items():
         extra.append(f"{name}: style per speaker (true amplitude style -> predicted scale, mean w_s, "
                      "mouth-opening amplitude pred/GT):")
@@ -208,6 +382,6 @@ def run_eval(args) -> int:
     if args.markdown:
         args.markdown.write_text(text + "\n")
     if args.json:
-        args.json.write_text(json.dumps({"split": args.split, "data": str(args.data), "rows": rows},
-                                        indent=2, default=float))
+        args.json.write_text(json.dumps({"split": args.split, "data": str(args.data), "rows": rows,
+                                         "lve_ratios": ratios, "sweep": sweep}, indent=2, default=float))
     return 0

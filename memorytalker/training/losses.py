@@ -19,8 +19,11 @@ Losses (model.md, "Stage 1" / "Stage 2")
   and the motion value address (the objective picks the direction; the release: K_txt is the
   target and the memory learns).
 - :func:`style_triplet_loss` L_style triplet margin loss with L2 distance (stage 2).
-- :func:`total_stage1_loss`, :func:`total_stage2_loss`: weighted sums for training loops,
-  returning ``(total, {name: float})`` for logging.
+- :func:`weighted_total`: the weighted sum of any terms (the training objectives build their
+  vertex terms with :mod:`memorytalker.training.motion_space`).
+- :func:`total_stage1_loss`, :func:`total_stage2_loss`: the two stages' objectives on dense
+  vertex tensors (the reference the training objectives are tested against), returning
+  ``(total, {name: float})`` for logging.
 
 All reductions are means: a loss is invariant to the batch size and clip length.
 """
@@ -45,6 +48,8 @@ __all__ = [
     "style_triplet_loss",
     "total_stage1_loss",
     "total_stage2_loss",
+    "weighted_total",
+    "masked_frame_mean",
 ]
 
 #: Default stage-1 weights: L_mse + L_vel + 0.01 (L_mem + L_align).
@@ -96,7 +101,7 @@ def _frame_mask(name: str, mask: torch.Tensor | None, frame_shape: torch.Size) -
     return mask.to(torch.bool)
 
 
-def _masked_frame_mean(per_frame: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+def masked_frame_mean(per_frame: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """Mean of ``per_frame`` (frame-shaped) over the frames where ``mask`` is True."""
     if mask is None:
         return per_frame.mean()
@@ -124,7 +129,7 @@ def mse_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor | None = N
     _check_same_shape("mse_loss", pred, gt)
     m = _frame_mask("mse_loss", mask, pred.shape[:-2])
     per_frame = ((pred - gt) ** 2).mean(dim=(-2, -1))
-    return _masked_frame_mean(per_frame, m)
+    return masked_frame_mean(per_frame, m)
 
 
 def velocity_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -152,7 +157,7 @@ def velocity_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor | Non
     per_diff = ((dp - dg) ** 2).mean(dim=(-2, -1))
     if m is not None:
         m = m.narrow(-1, 1, m.shape[-1] - 1) & m.narrow(-1, 0, m.shape[-1] - 1)
-    return _masked_frame_mean(per_diff, m)
+    return masked_frame_mean(per_diff, m)
 
 
 def lip_loss(
@@ -211,7 +216,7 @@ def memory_loss(
     _check_same_shape("memory_loss", recalled_value, motion_features)
     m = _frame_mask("memory_loss", mask, recalled_value.shape[:-1])
     per_frame = ((recalled_value - motion_features.detach()) ** 2).mean(dim=-1)
-    return _masked_frame_mean(per_frame, m)
+    return masked_frame_mean(per_frame, m)
 
 
 def alignment_loss(
@@ -273,7 +278,7 @@ def alignment_loss(
         return per_frame.sum() / batch
     if reduction != "mean":
         raise ValueError(f"alignment_loss: reduction must be 'mean' or 'batchmean', got {reduction!r}")
-    return _masked_frame_mean(per_frame, m)
+    return masked_frame_mean(per_frame, m)
 
 
 # --------------------------------------------------------------------------------------------
@@ -331,6 +336,26 @@ def _merge_weights(defaults: Mapping[str, float], weights: Mapping[str, float] |
     return merged
 
 
+def weighted_total(terms: Mapping[str, torch.Tensor], weights: Mapping[str, float]
+                   ) -> tuple[torch.Tensor, dict[str, float]]:
+    """``sum_k w[k] * terms[k]``, the one place where loss terms are weighted.
+
+    A term ``name_tf`` (the teacher-forced pass's) takes the weight of ``name``; a term with
+    weight 0 still shows in the parts. Returns ``(total, parts)``: the tensor to back-propagate
+    and the unweighted terms plus ``total`` as floats.
+    """
+    total = None
+    for name, value in terms.items():
+        w = float(weights[name[:-3] if name.endswith("_tf") else name])
+        if w:
+            total = w * value if total is None else total + w * value
+    if total is None:
+        total = sum(v * 0.0 for v in terms.values())
+    parts = {k: float(v.detach()) for k, v in terms.items()}
+    parts["total"] = float(total.detach())
+    return total, parts
+
+
 def total_stage1_loss(
     pred: torch.Tensor,
     gt: torch.Tensor,
@@ -378,15 +403,7 @@ def total_stage1_loss(
     if teacher_pred is not None:
         parts_t["mse_tf"] = mse_loss(teacher_pred, gt, mask)
         parts_t["vel_tf"] = velocity_loss(teacher_pred, gt, mask)
-    total = (
-        w["mse"] * (parts_t["mse"] + parts_t.get("mse_tf", 0.0))
-        + w["vel"] * (parts_t["vel"] + parts_t.get("vel_tf", 0.0))
-        + w["mem"] * parts_t["mem"]
-        + w["align"] * parts_t["align"]
-    )
-    parts = {k: float(v.detach()) for k, v in parts_t.items()}
-    parts["total"] = float(total.detach())
-    return total, parts
+    return weighted_total(parts_t, w)
 
 
 def total_stage2_loss(
@@ -426,9 +443,4 @@ def total_stage2_loss(
         if len(style_triplet) != 3:
             raise ValueError("total_stage2_loss: style_triplet must be (anchor, positive, negative)")
         parts_t["style"] = style_triplet_loss(*style_triplet, margin=margin)
-    total = w["mse"] * parts_t["mse"] + w["vel"] * parts_t["vel"] + w["lip"] * parts_t["lip"]
-    if "style" in parts_t:
-        total = total + w["style"] * parts_t["style"]
-    parts = {k: float(v.detach()) for k, v in parts_t.items()}
-    parts["total"] = float(total.detach())
-    return total, parts
+    return weighted_total(parts_t, w)

@@ -2,30 +2,26 @@
 forward: step 0 (phone head), stage 1 (memorizing) and stage 2 (animating).
 
 Each ``forward(batch)`` takes a :class:`memorytalker.training.train.Batch` and returns
-``(loss, {name: float})``.
+``(loss, {name: float})``. Vertex terms come from a
+:class:`~memorytalker.training.motion_space.MotionSpace` (dense, or in the corpus's motion
+basis), weighted by :func:`memorytalker.training.losses.weighted_total`.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import numpy as np
 import torch
 from torch import nn
 
 from memorytalker.config import TrainConfig
 from memorytalker.training import losses
+from memorytalker.training.motion_space import MotionSpace
 
 if TYPE_CHECKING:  # pragma: no cover
     from memorytalker.training.train import Batch
 
-__all__ = ["PhoneHeadObjective", "Stage1Objective", "Stage2Objective", "index_tensor"]
-
-
-def index_tensor(indices) -> torch.Tensor:
-    """(K,) int64 tensor of vertex indices, copied: the face asset's arrays are read-only and
-    ``torch.as_tensor`` on them warns "The given NumPy array is not writable" (every run)."""
-    return torch.tensor(np.array(indices, dtype=np.int64))
+__all__ = ["PhoneHeadObjective", "Stage1Objective", "Stage2Objective"]
 
 
 def content_padding(batch: Batch, k: int) -> torch.Tensor | None:
@@ -53,72 +49,105 @@ class PhoneHeadObjective(nn.Module):
         return loss, {"phone_ce": float(loss.detach()), "phone_acc": float(acc)}
 
 
+def _weights(tc: TrainConfig) -> dict[str, float]:
+    return {"mse": tc.weight_mse, "vel": tc.weight_vel, "mem": tc.weight_mem, "align": tc.weight_align,
+            "lip": tc.weight_lip, "style": tc.weight_style, "closure": tc.weight_closure}
+
+
 class Stage1Objective(nn.Module):
-    def __init__(self, model, tc: TrainConfig):
+    """Stage 1: the decoder's vertex terms on the memory path (and the teacher-forced path),
+    L_mem and L_align; with ``scale_augment`` each clip's memory recall and target are scaled
+    by one factor ``exp(U(-x, x))``, so the decoder learns that the memory's scale is the
+    motion's amplitude (what stage 2's style weights act through). ``last_terms`` keeps the
+    weighted terms of the latest forward (for the gradient shares in the training log)."""
+
+    def __init__(self, model, tc: TrainConfig, space: MotionSpace):
         super().__init__()
         self.model = model
         self.tc = tc
+        self.space = space
+        self.last_terms: dict[str, torch.Tensor] = {}
 
     def forward(self, batch: Batch):
-        m = self.model
+        m, tc, space = self.model, self.tc, self.space
+        head = m.decoder.head
         content = m.content(batch.hidden, content_padding(batch, m.cfg.frames_per_content))
+        b = batch.mask.shape[0]
         keep = None
         if m.cfg.text_dropout > 0:
-            keep = (torch.rand(batch.hidden.shape[0], device=batch.hidden.device) >= m.cfg.text_dropout).float()
-        out = m.decode(content, None, padding_mask=~batch.mask, text_keep=keep)
-        pred, gt = out.offsets, batch.offsets
-        weights = {"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
-                   "mem": self.tc.weight_mem, "align": self.tc.weight_align}
+            keep = (torch.rand(b, device=batch.mask.device) >= m.cfg.text_dropout).float()
+        scale = None
+        if tc.scale_augment > 0 and not m.cfg.no_memory:
+            scale = torch.exp((2 * torch.rand(b, device=batch.mask.device) - 1) * tc.scale_augment)
+        slot_w = None if scale is None else scale[:, None].expand(b, m.cfg.n_slots)
+        out = m.decode(content, slot_w, padding_mask=~batch.mask, text_keep=keep, head=False)
+        grams = space.grams(head) if getattr(batch, "coeffs", None) is not None else None
+        want = ("mse", "vel", "closure") if tc.weight_closure else ("mse", "vel")
+        terms = space.terms(head, out.features, batch, scale, grams, want)
         if m.cfg.no_memory:
-            total = self.tc.weight_mse * losses.mse_loss(pred, gt, batch.mask) + \
-                self.tc.weight_vel * losses.velocity_loss(pred, gt, batch.mask)
-            return total, {"total": float(total)}
-        f_m = m.encode_motion(gt)
+            return self._total(terms)
+        coeffs = getattr(batch, "coeffs", None)
+        f_m = (space.motion_features(m.motion_encoder.proj, coeffs) if coeffs is not None
+               else m.encode_motion(batch.offsets))
         scores = m.memory.value_scores(f_m)
         value = torch.softmax(scores, dim=-1)
-        f_val = m.memory.recall(value, m.memory.memory)
-        teacher = None
+        terms["mem"] = losses.memory_loss(f_m, m.memory.recall(value, m.memory.memory), batch.mask)
         if m.cfg.teacher_forcing:
-            teacher = m.decode(content, padding_mask=~batch.mask, recalled=f_m).offsets
+            f_tf = f_m
+            if scale is not None:  # E_m of the scaled target (exact also with a bias)
+                f_tf = (space.motion_features(m.motion_encoder.proj, coeffs * scale[:, None, None])
+                        if coeffs is not None else m.encode_motion(batch.offsets * scale[:, None, None, None]))
+            tf = m.decode(content, padding_mask=~batch.mask, recalled=f_tf, head=False)
+            tf_terms = space.terms(head, tf.features, batch, scale, grams, ("mse", "vel"))
+            terms["mse_tf"], terms["vel_tf"] = tf_terms["mse"], tf_terms["vel"]
         frames = m.mesh_rate(content)
         reduction = "mean"
-        if self.tc.align == "release":
+        if tc.align == "release":
             # The release: KL(K_txt.detach() || V_m) with kl_div's "batchmean" (summed over
             # frames and slots, mean over the batch): only the memory learns from it.
-            align = dict(value_address=frames.key_address, key_logits=scores)
+            align = dict(key_address=None, value_address=frames.key_address, key_logits=scores)
             reduction = "batchmean"
         elif m.cfg.head == "phone":
             # The phone head is fixed (slot k = phone k): align the memory to it instead,
             # KL(K.detach() || V), so that slot k comes to hold the motion of phone k.
             align = dict(key_address=value, value_address=frames.key_address)
         else:  # this project's motion head: text keys learn to point where the motion points
-            align = dict(value_address=value, key_logits=m.memory.key_kappa * frames.logits)
-        total, parts = losses.total_stage1_loss(
-            pred, gt, motion_features=f_m, recalled_value=f_val, teacher_pred=teacher,
-            mask=batch.mask, weights=weights, align_reduction=reduction, **align)
-        return total, parts
+            align = dict(key_address=None, value_address=value, key_logits=m.memory.key_kappa * frames.logits)
+        terms["align"] = losses.alignment_loss(mask=batch.mask, reduction=reduction, **align)
+        return self._total(terms)
+
+    def _total(self, terms: dict[str, torch.Tensor]):
+        weights = _weights(self.tc)
+        self.last_terms = {k: weights[k[:-3] if k.endswith("_tf") else k] * v for k, v in terms.items()}
+        return losses.weighted_total(terms, weights)
 
 
 class Stage2Objective(nn.Module):
-    def __init__(self, model, tc: TrainConfig, lip_indices):
+    """Stage 2: only the style encoder trains; vertex terms of the stylised decode plus the
+    triplet style loss. ``last_terms`` as in :class:`Stage1Objective`."""
+
+    def __init__(self, model, tc: TrainConfig, space: MotionSpace):
         super().__init__()
         self.model = model
         self.tc = tc
-        self.register_buffer("lips", index_tensor(lip_indices))
+        self.space = space
+        self.last_terms: dict[str, torch.Tensor] = {}
 
     def forward(self, batch: Batch, n_triplets: int):
-        m = self.model
-        style = m.style(batch.mel, batch.mel_lengths)
-        w = m.style_weights(style)
+        m, tc = self.model, self.tc
         with torch.no_grad():
             content = m.content(batch.hidden, content_padding(batch, m.cfg.frames_per_content))
-        pred = m.decode(content, w, padding_mask=~batch.mask).offsets
+        style = m.style(batch.mel, batch.mel_lengths, content, batch.mask)
+        w = m.style_weights(style)
+        out = m.decode(content, w, padding_mask=~batch.mask, head=False)
+        want = ("mse", "vel", "lip", "closure") if tc.weight_closure else ("mse", "vel", "lip")
+        terms = self.space.terms(m.decoder.head, out.features, batch, want=want)
         proj = m.style_projection(style.features)
         a, p, n = proj[:n_triplets], proj[n_triplets:2 * n_triplets], proj[2 * n_triplets:3 * n_triplets]
-        total, parts = losses.total_stage2_loss(
-            pred, batch.offsets, lip_indices=self.lips, style_triplet=(a, p, n),
-            margin=self.tc.triplet_margin, mask=batch.mask,
-            weights={"mse": self.tc.weight_mse, "vel": self.tc.weight_vel,
-                     "lip": self.tc.weight_lip, "style": self.tc.weight_style})
+        if n_triplets:
+            terms["style"] = losses.style_triplet_loss(a, p, n, margin=tc.triplet_margin)
+        weights = _weights(tc)
+        self.last_terms = {k: weights[k] * v for k, v in terms.items()}
+        total, parts = losses.weighted_total(terms, weights)
         parts["scale"] = float(style.scale.detach().mean())
         return total, parts

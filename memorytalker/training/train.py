@@ -169,26 +169,39 @@ class Clip:
     subject: str
     hidden: Any          # (T*k, d) float32
     mel: Any             # (F, 80) float32
-    offsets: Any         # (T, V, 3) float32 (gt - template)
-    template: Any        # (V, 3) float32
+    offsets: Any | None  # (T, V, 3) float32 (gt - template); None when ``coeffs`` hold the motion
+    coeffs: Any | None   # (T, K) float32 coefficients in the dataset's motion basis, or None
     phones: Any | None   # (T,) int64
     style: dict | None
 
+    @property
+    def n_frames(self) -> int:
+        return int((self.coeffs if self.coeffs is not None else self.offsets).shape[0])
+
 
 def load_clips(dataset, backbone, cache_dir: Path, cfg: ModelConfig, progress: bool) -> list[Clip]:
+    """Every sequence with its cached features; the motion as basis coefficients when the
+    dataset has a motion basis (the synthetic corpus: (T, 52) instead of (T, V, 3) per clip)."""
     import torch
 
     from memorytalker.training.features import load_or_compute
 
     feats = load_or_compute(dataset, backbone, cache_dir, cfg, progress)
+    basis = getattr(dataset, "motion_basis", None) is not None
     clips = []
     for i in range(len(dataset)):
-        seq = dataset[i]
-        hidden, mel = feats[seq.id]
-        offsets = torch.from_numpy(np.ascontiguousarray(seq.vertices - seq.template[None], dtype=np.float32))
-        phones = None if seq.phone_labels is None else torch.from_numpy(np.asarray(seq.phone_labels))
-        clips.append(Clip(seq.id, seq.subject, hidden, mel, offsets,
-                          torch.from_numpy(np.asarray(seq.template, dtype=np.float32)), phones, seq.style))
+        info = dataset.info(i)
+        hidden, mel = feats[info.id]
+        if basis:
+            coeffs = torch.from_numpy(dataset.motion_coefficients(i))
+            phone_labels, style = dataset.phone_labels(i), dataset.style_of(i)
+            offsets = None
+        else:
+            seq = dataset[i]
+            offsets = torch.from_numpy(np.ascontiguousarray(seq.vertices - seq.template[None], dtype=np.float32))
+            coeffs, phone_labels, style = None, seq.phone_labels, seq.style
+        phones = None if phone_labels is None else torch.from_numpy(np.array(phone_labels))
+        clips.append(Clip(info.id, info.subject, hidden, mel, offsets, coeffs, phones, style))
     return clips
 
 
@@ -198,35 +211,41 @@ class Batch:
     mel: Any         # (B, F, 80)
     mel_lengths: Any  # (B,)
     offsets: Any     # (B, T, V, 3) ground-truth offsets from the template (losses live here:
-                     # template + a - (template + b) = a - b, without two big copies)
+                     # template + a - (template + b) = a - b, without two big copies); None
+                     # when ``coeffs`` hold the motion
     mask: Any        # (B, T) bool
     phones: Any      # (B, T) int64, -100 = ignore
+    coeffs: Any = None  # (B, T, K) motion-basis coefficients (padded frames 0 = the template)
 
 
 def collate(clips: list[Clip], k: int, device) -> Batch:
     import torch
 
     b = len(clips)
-    t = max(c.offsets.shape[0] for c in clips)
+    t = max(c.n_frames for c in clips)
     f = max(c.mel.shape[0] for c in clips)
-    v = clips[0].offsets.shape[1]
     d = clips[0].hidden.shape[1]
     hidden = torch.zeros(b, t * k, d)
     mel = torch.full((b, f, clips[0].mel.shape[1]), -100.0)
-    gt = torch.zeros(b, t, v, 3)  # padded frames stay at the template (zero offset)
+    basis = clips[0].coeffs is not None
+    if basis:
+        gt = torch.zeros(b, t, clips[0].coeffs.shape[1])
+    else:
+        gt = torch.zeros(b, t, clips[0].offsets.shape[1], 3)  # padded frames stay at the template
     mask = torch.zeros(b, t, dtype=torch.bool)
     phones = torch.full((b, t), -100, dtype=torch.long)
     for i, c in enumerate(clips):
-        n = c.offsets.shape[0]
+        n = c.n_frames
         hidden[i, : c.hidden.shape[0]] = c.hidden
         mel[i, : c.mel.shape[0]] = c.mel
-        gt[i, :n] = c.offsets
+        gt[i, :n] = c.coeffs if basis else c.offsets
         mask[i, :n] = True
         if c.phones is not None:
             phones[i, :n] = c.phones[:n]
     lengths = torch.tensor([c.mel.shape[0] for c in clips])
-    return Batch(hidden.to(device), mel.to(device), lengths.to(device), gt.to(device),
-                 mask.to(device), phones.to(device))
+    gt = gt.to(device)
+    return Batch(hidden.to(device), mel.to(device), lengths.to(device), None if basis else gt,
+                 mask.to(device), phones.to(device), gt if basis else None)
 
 
 def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffle: bool = True,
@@ -249,29 +268,41 @@ def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffl
 
 # ----------------------------------------------------------------------------------------
 # evaluation used for model selection
-def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) -> dict[str, float]:
+def validate(model, clips: list[Clip], stage: int, k: int, device, space) -> dict[str, float]:
     """Validation figures: vertex MSE (m^2) and LVE (m^2) of the stage's inference path."""
     import torch
 
-    from memorytalker.training.objectives import index_tensor
-
     model.eval()
     sq, lve, frames = 0.0, 0.0, 0
-    lips = index_tensor(lip_indices)
     with torch.no_grad():
         for c in clips:
             b = collate([c], k, device)
             content = model.content(b.hidden)
             w = None
             if stage == 2:
-                w = model.style_weights(model.style(b.mel, b.mel_lengths))
-            pred = model.decode(content, w).offsets
-            err = ((pred - b.offsets) ** 2).sum(-1)[0].cpu()  # (T, V)
-            sq += float(err.mean(1).sum())
-            lve += float(err[:, lips].max(1).values.sum())
-            frames += err.shape[0]
+                w = model.style_weights(model.style(b.mel, b.mel_lengths, content))
+            y = model.decode(content, w, head=False).features
+            per_frame, lips = space.errors(model.decoder.head, y, b)
+            sq += float(per_frame.sum())
+            lve += float(lips.max(1).values.sum())
+            frames += int(per_frame.shape[0])
     model.train()
-    return {"val_mse": sq / max(frames, 1) / 3.0, "val_lve": lve / max(frames, 1)}
+    return {"val_mse": sq / max(frames, 1) / space.n_coords, "val_lve": lve / max(frames, 1)}
+
+
+def gradient_shares(terms: dict, params: list) -> dict[str, float]:
+    """Each weighted loss term's share of the gradient: ``||grad term|| / sum_k ||grad term_k||``
+    over the trainable parameters (the graph is kept for the step's own backward)."""
+    import torch
+
+    norms = {}
+    for name, value in terms.items():
+        if not value.requires_grad:
+            continue
+        grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
+        norms[name] = float(torch.sqrt(sum((g.double() ** 2).sum() for g in grads if g is not None)))
+    total = sum(norms.values()) or 1.0
+    return {name: round(v / total, 6) for name, v in norms.items()}
 
 
 def phone_accuracy(model, clips: list[Clip], k: int, device) -> float:
@@ -444,7 +475,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         train_clips = load_clips(train_ds, backbone, cache, cfg, False)
         val_clips = load_clips(val_ds, backbone, cache, cfg, False)
     model.to(device)  # after the features: the release variant's come from the model's own CNN
-    lip_indices = train_ds.require_lip_indices()
+    space = _motion_space(train_ds, cfg, tc, device)
 
     from memorytalker.training.objectives import PhoneHeadObjective, Stage1Objective, Stage2Objective
 
@@ -485,7 +516,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
             trainable.append(model.content_head)
         if model.hubert is not None and cfg.backbone.finetune:
             trainable.append(model.hubert)  # the transformer; the CNN is frozen below
-        objective = Stage1Objective(model, tc)
+        objective = Stage1Objective(model, tc, space)
     else:
         trainable = [model.style_encoder, model.scale_head, model.style_projection]
         if not resume:
@@ -493,7 +524,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
                 model.reset_style()  # the release trains its style encoder from scratch
             else:
                 _init_style_near_identity(model)
-        objective = Stage2Objective(model, tc, lip_indices)
+        objective = Stage2Objective(model, tc, space)
     for mod in trainable:
         mod.requires_grad_(True)
     if model.hubert is not None:
@@ -517,7 +548,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     sampler = TripletSampler(_ClipIndex(train_clips), seed=tc.seed, rank=dist_info.rank,
                              world_size=dist_info.world) if stage == 2 else None
     rng = random.Random(tc.seed + 1000 * start_epoch)
-    lengths = [c.offsets.shape[0] for c in train_clips]
+    lengths = [c.n_frames for c in train_clips]
     log_path = out / "log.jsonl"
     bar = terminal_progress(progress and dist_info.main, unit="epoch")
     bar.start(tc.epochs - start_epoch, f"stage {stage}")
@@ -541,6 +572,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         for group in plan:
             batch = collate(group, k, device)
             loss, parts = objective(batch) if stage == 1 else objective(batch, len(group) // 3)
+            if steps == 0 and dist_info.main:  # once per epoch: each term's share of the gradient
+                terms = getattr(objective, "module", objective).last_terms
+                shares = gradient_shares(terms, [p for p in model.parameters() if p.requires_grad])
             optimizer.zero_grad()
             loss.backward()
             if tc.grad_clip:
@@ -551,8 +585,10 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
             steps += 1
         record = {"epoch": epoch, **{kk: dist_info.mean(vv / max(steps, 1)) for kk, vv in sums.items()},
                   "seconds": time.perf_counter() - t_epoch}
+        if dist_info.main and steps:
+            record["grad_share"] = shares
         if dist_info.main:
-            record.update(validate(model, val_clips, stage, k, device, lip_indices))
+            record.update(validate(model, val_clips, stage, k, device, space))
             improved = record["val_mse"] < best
             if improved:
                 best = record["val_mse"]
@@ -581,6 +617,19 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     return chosen
 
 
+def _motion_space(dataset, cfg: ModelConfig, tc: TrainConfig, device):
+    """The vertex terms' space: the synthetic corpus's blendshape basis (exact, no (B, T, V, 3)
+    tensors) and its face's lip-gap pairs, or dense for VOCASET/BIWI."""
+    from memorytalker.training.motion_space import MotionSpace
+
+    gap_pairs = dataset.lip_gap_pairs
+    if tc.weight_closure and gap_pairs is None:
+        raise MemoryTalkerError(f"stage{tc.stage}.weight_closure needs the lip-gap vertex pairs of the "
+                                f"bundled face (the synthetic corpus), not a {dataset.kind} dataset")
+    return MotionSpace(cfg.n_vertices, dataset.require_lip_indices(), basis=dataset.motion_basis,
+                       gap_pairs=gap_pairs, unit=tc.loss_unit, device=device)
+
+
 class _Subset:
     """The first utterances of a dataset (for quick runs); same interface as the dataset."""
 
@@ -595,6 +644,15 @@ class _Subset:
 
     def info(self, i):
         return self.ds.info(self.indices[i])
+
+    def motion_coefficients(self, i):
+        return self.ds.motion_coefficients(self.indices[i])
+
+    def phone_labels(self, i):
+        return self.ds.phone_labels(self.indices[i])
+
+    def style_of(self, i):
+        return self.ds.style_of(self.indices[i])
 
     def __getattr__(self, name):
         return getattr(self.ds, name)
