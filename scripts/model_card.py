@@ -30,6 +30,9 @@ def main() -> None:
     secs = {k: sum(r["seconds"] for r in v) for k, v in logs.items()}
     cfg = to_dict(ck.config)
     cfg.pop("slot_labels", None)
+    corpus, n_test, test_sent = _corpus(root / "data" / "synth" / "metadata.json")
+    proxies = _optional(root / "runs" / "proxies.md")
+    timing = _timing(root / "runs" / "timing.json")
     print(f"""# Model card: `default.safetensors`
 
 MemoryTalker trained by this project on its synthetic multi-speaker corpus.
@@ -43,15 +46,14 @@ MemoryTalker trained by this project on its synthetic multi-speaker corpus.
   corpus's exact phone labels, {head.get('epochs')} epochs, {head.get('seconds', 0):.0f} s): slot k stands for phone k of
   `memorytalker.data.phones.PHONES` ({ck.config.n_slots} slots). Frame accuracy: train
   {head.get('train_frame_accuracy', float('nan')):.3f}, val {head.get('val_frame_accuracy', float('nan')):.3f}; on the unseen test speakers see the table notes below.
-- **Data**: `memorytalker data synth --out data/synth --seed 0` (12 speakers: 8 train with
-  sentences 1-40, 2 val and 2 test with sentences 21-40; test voices and knob values unseen;
-  flite awb and espeak en-us+m2 appear nowhere). Face: the bundled CC0 head (4,706 vertices).
+- **Data**: `memorytalker data synth --out data/synth --seed 0` ({corpus}). Face: the bundled
+  CC0 head (4,706 vertices).
 - **Training** (2 CPU cores, shared with other jobs while it ran): stage 1 {len(logs[1])} epochs,
   {secs[1] / 60:.1f} min of epochs; stage 2 {len(logs[2])} epochs, {secs[2] / 60:.1f} min; best epoch on validation (never
   test): stage 1 {min(logs[1], key=lambda r: r['val_mse'])['epoch']}, stage 2 {min(logs[2], key=lambda r: r['val_mse'])['epoch']}.
   Config: `configs/default.json`.
 
-## Evaluation (synthetic test split: 2 unseen speakers x 20 sentences)
+## Evaluation (synthetic test split: {n_test} unseen speakers x {test_sent} sentences)
 
 Exactly what `memorytalker eval` printed (`bash scripts/train_default.sh` reproduces it):
 
@@ -63,6 +65,19 @@ through the motion losses; *+ stage 1 (phone head)* = the memorizing stage with 
 memory; *+ stage 2* = the default (audio-guided stylisation); *oracle* = per test speaker,
 style weights fitted to that speaker's ground truth (a ceiling for stylising the memory).
 
+## Real-speech proxies
+
+What `scripts/real_speech_proxies.py --proxy-set` printed for this checkpoint (the lip
+figures the default is judged by on real recordings, here on held-out voices with the
+recording realism and on Festival's voices; targets: tightest bilabial frame <= 2.5 mm,
+open vowels >= 8 mm, leading silence <= 2.5 mm, lip opening following the envelope):
+
+{proxies}
+
+## Reproduction time
+
+{timing}
+
 ## Model config
 
 ```json
@@ -72,6 +87,43 @@ style weights fitted to that speaker's ground truth (a ceiling for stylising the
     findings = Path(__file__).with_name("model_card_findings.md")
     if findings.exists():  # hand-written analysis of the measured figures
         print(findings.read_text().rstrip())
+
+
+def _corpus(path: Path) -> tuple[str, int, int]:
+    """A one-line description of the corpus, its number of test speakers and the sentences
+    each test speaker says."""
+    meta = json.loads(path.read_text())
+    speakers = meta["speakers"]
+    by_split: dict[str, list] = {}
+    for spk in speakers.values():
+        by_split.setdefault(spk["split"], []).append(spk)
+    voices = {split: {(v["engine"], v["voice"]) for v in spk} for split, spk in by_split.items()}
+    train_voices = voices.get("train", set())
+    held = sorted(f"{e} {v}" for e, v in voices.get("test", set()) if (e, v) not in train_voices)
+    pools = meta["sentence_pools"]
+    n_test = len(by_split.get("test", []))
+    test_sent = meta["split_utterances"].get("test", 0) // max(n_test, 1)
+    text = (f"{len(speakers)} speakers from {len({(v['engine'], v['voice']) for v in speakers.values()})} voices: "
+            f"{len(by_split.get('train', []))} train saying sentences {pools['train'][0]}-{pools['train'][-1]}, "
+            f"{len(by_split.get('val', []))} val and {n_test} test saying {pools['eval'][0]}-{pools['eval'][-1]}; "
+            f"{meta['split_utterances'].get('train', 0)} training utterances; test voices held out "
+            f"(never in training): {', '.join(held)}")
+    return text, n_test, test_sent
+
+
+def _optional(path: Path) -> str:
+    return path.read_text().rstrip() if path.exists() else "(not run)"
+
+
+def _timing(path: Path) -> str:
+    if not path.exists():
+        return "(not timed)"
+    t = json.loads(path.read_text())
+    steps = ", ".join(f"{k} {v['wall_s'] / 60:.1f}" for k, v in t["steps"].items())
+    return (f"`bash scripts/train_default.sh`: {t['total_wall_s'] / 60:.1f} min wall clock on {t['cpus']} "
+            f"cores (per step, min: {steps}); load average at the start "
+            f"{' '.join(t['load_average_start'])}, at the end {' '.join(t['load_average_end'])} (the "
+            f"cores were shared with other jobs).")
 
 
 if __name__ == "__main__":
