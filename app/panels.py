@@ -2,8 +2,12 @@
 
 Each panel observes the :class:`memorytalker.studio.session.Session` and calls its command methods.
 Static content (heatmaps, the waveform, style bars) is set once per result; per frame a
-panel only moves playhead lines and rewrites one small path or curve, so playback stays cheap
-(no BarGraphItem is rebuilt per frame: bars are one ``QGraphicsPathItem`` path).
+panel only moves playhead lines (:class:`app.time_axis.Playhead`, one C++ call) and rewrites
+one small path, so playback stays cheap (no BarGraphItem is rebuilt per frame: bars are one
+``QGraphicsPathItem`` path); a panel that is not visible (a tab behind another) skips the
+per-frame work and catches up when shown. The time panels (waveform, key addresses,
+retrieved) show a window of the clip that a :class:`app.time_axis.TimeNavigator` keeps on the
+playhead; the mouse wheel zooms them, a drag pans them.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ log = logging.getLogger(__name__)
 pg.setConfigOptions(antialias=False, imageAxisOrder="row-major", background="w", foreground="k")
 
 PLAYHEAD_PEN = pg.mkPen("#d62728", width=2)
+ENVELOPE_BINS_PER_S = 400
+MAX_HEAT_COLUMNS = 1500      # frames a heatmap draws at once (more are decimated)
 HEAT_CMAP = "viridis"
 DIFF_CMAP = "CET-D1"
 
@@ -75,6 +81,25 @@ class Bars(QGraphicsPathItem):
                               offset=self.offset))
 
 
+class Steps(QGraphicsPathItem):
+    """Cheap step curve for a pyqtgraph plot: value ``k`` drawn flat over ``k +- 0.5``;
+    ``set(values)`` rewrites one path (a PlotDataItem re-derives its display data in Python)."""
+
+    def __init__(self, color: str, width: float = 1.0) -> None:
+        super().__init__()
+        pen = QPen(QColor(color))
+        pen.setWidthF(width)
+        pen.setCosmetic(True)
+        self.setPen(pen)
+        self.values = np.zeros(0)
+
+    def set(self, values: np.ndarray) -> None:
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        self.values = v
+        edges = np.arange(v.size + 1, dtype=np.float64) - 0.5
+        self.setPath(pg.arrayToQPath(np.repeat(edges, 2)[1:-1], np.repeat(v, 2)))
+
+
 def _slot_ticks(labels: list[str], max_labels: int = 16) -> list[tuple[float, str]]:
     step = max(1, int(np.ceil(len(labels) / max_labels)))
     return [(float(i), labels[i]) for i in range(0, len(labels), step)]
@@ -114,19 +139,42 @@ class _HeatmapPanel(_Panel):
     implements ``_on_result(result)`` and ``_show_frame(result, frame)``, and then calls
     :meth:`_follow_session`."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
+    def __init__(self, session: Any, parent: QWidget | None = None, *,
+                 navigator: Any = None) -> None:
+        from app.time_axis import TimeNavigator
+
         super().__init__(session, parent)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(2, 2, 2, 2)
         self.glw = pg.GraphicsLayoutWidget(self)
         lay.addWidget(self.glw)
+        self.navigator = navigator if navigator is not None else TimeNavigator(session, self)
+        self._stale = False
 
     def _follow_session(self) -> None:
-        """Subscribe to "result" and "frame"; show the current result if there is one."""
+        """Subscribe to "result" and "frame"; show the current result if there is one; put
+        the heatmaps on the navigator's time range."""
         self.on("result", self._on_result)
         self.on("frame", self._on_frame)
         if self.session.result is not None:
             self._on_result(self.session.result)
+        for heat in self.heatmaps():
+            self.navigator.add_plot(heat.plot)        # frames: fps units per second
+        self.navigator.changed.connect(self._on_range)
+        self._on_range(*self.navigator.visible())
+
+    def _on_range(self, lo_s: float, hi_s: float) -> None:
+        fps = self.session.fps
+        for heat in self.heatmaps():
+            heat.show(int(np.floor(lo_s * fps)) - 1, int(np.ceil(hi_s * fps)) + 1)
+
+    def heatmaps(self) -> list["_Heatmap"]:
+        return [self.heat]
+
+    def detach(self) -> None:
+        super().detach()
+        if self.navigator.parent() is self:
+            self.navigator.detach()
 
     def _on_result(self, result: Any) -> None:
         raise NotImplementedError
@@ -135,9 +183,19 @@ class _HeatmapPanel(_Panel):
         r = self.session.result
         if r is None:
             return
+        if not self.isVisible():       # a tab behind another: catch up when shown
+            self._stale = True
+            return
         frame = min(frame, r.n_frames - 1)   # a shorter result holds its last frame
-        self.heat.move(frame)
+        for heat in self.heatmaps():
+            heat.move(frame)
         self._show_frame(r, frame)
+
+    def showEvent(self, ev) -> None:  # noqa: N802
+        super().showEvent(ev)
+        if self._stale:
+            self._stale = False
+            self._on_frame(self.session.frame)
 
     def _show_frame(self, result: Any, frame: int) -> None:
         """Update the per-frame views for ``frame`` (already clamped, heatmap moved)."""
@@ -252,9 +310,14 @@ class TransportBar(_Panel):
 # --------------------------------------------------------------------------------------------
 class WaveformPanel(_Panel):
     """The clip's waveform (min/max envelope) or log-mel spectrogram, with the playhead and
-    the loop range; click or drag the playhead to seek."""
+    the loop range, over the :class:`~app.time_axis.OverviewStrip` of the whole clip; click
+    to seek; wheel to zoom, drag to pan (with a ``navigator``; "follow" pages with the
+    playhead)."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
+    def __init__(self, session: Any, parent: QWidget | None = None, *,
+                 navigator: Any = None) -> None:
+        from app.time_axis import OverviewStrip, Playhead, TimeNavigator
+
         super().__init__(session, parent)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(2, 2, 2, 2)
@@ -263,16 +326,32 @@ class WaveformPanel(_Panel):
         self.mel_box.setFocusPolicy(Qt.FocusPolicy.NoFocus)
         self.mel_box.toggled.connect(self.set_mel)
         top.addWidget(self.mel_box)
+        self.navigator = navigator if navigator is not None else TimeNavigator(session, self)
+        self.follow_box = QCheckBox("follow", self)
+        self.follow_box.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        self.follow_box.setChecked(True)
+        self.follow_box.setToolTip("the time panels page with the playhead; a zoom or pan "
+                                   "(wheel, drag) stops that until playback starts")
+        self.follow_box.toggled.connect(self.navigator.set_follow)
+        self.navigator.changed.connect(lambda lo, hi: self._sync_follow())
+        top.addWidget(self.follow_box)
+        self.all_btn = QPushButton("whole clip", self)
+        self.all_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        self.all_btn.clicked.connect(self.navigator.show_all)
+        top.addWidget(self.all_btn)
         top.addStretch(1)
         lay.addLayout(top)
+        self.overview = OverviewStrip(session, self.navigator, self)
+        lay.addWidget(self.overview)
         self.widget = pg.PlotWidget(self)
         self.plot = self.widget.getPlotItem()
         self.plot.setMenuEnabled(False)
-        self.plot.setMouseEnabled(x=False, y=False)
         self.plot.hideButtons()
         self.plot.setLabel("bottom", "time", units="s")
         self.plot.showAxis("left", False)
         self.curve = pg.PlotDataItem(pen=pg.mkPen("#3b6ea5"))
+        self.curve.setClipToView(True)
+        self.curve.setDownsampling(auto=True, method="peak")
         self.plot.addItem(self.curve)
         self.mel = pg.ImageItem()
         self.mel.setColorMap(_cmap("magma") if self._has("magma") else _cmap(HEAT_CMAP))
@@ -282,10 +361,8 @@ class WaveformPanel(_Panel):
         self.region.setVisible(False)
         self.region.setZValue(5)
         self.plot.addItem(self.region)
-        self.playhead = pg.InfiniteLine(0.0, angle=90, pen=PLAYHEAD_PEN, movable=True)
-        self.playhead.setZValue(10)
-        self.playhead.sigDragged.connect(lambda line: session.seek_time(max(0.0, line.value())))
-        self.plot.addItem(self.playhead)
+        self.playhead = Playhead()
+        self.plot.addItem(self.playhead, ignoreBounds=True)
         lay.addWidget(self.widget, 1)
         _click_to_seek(self.plot, lambda x: session.seek_time(max(0.0, x)))
         self._mel_cache: tuple[int, np.ndarray] | None = None
@@ -293,6 +370,19 @@ class WaveformPanel(_Panel):
         self.on("frame", self._on_frame)
         self.on("loop", self._on_loop)
         self._on_audio()
+        self.navigator.add_plot(self.plot, 1.0)
+
+    def _sync_follow(self) -> None:
+        if self.follow_box.isChecked() != self.navigator.follow:
+            self.follow_box.blockSignals(True)
+            self.follow_box.setChecked(self.navigator.follow)
+            self.follow_box.blockSignals(False)
+
+    def detach(self) -> None:
+        super().detach()
+        self.overview.detach()
+        if self.navigator.parent() is self:
+            self.navigator.detach()
 
     @staticmethod
     def _has(name: str) -> bool:
@@ -310,7 +400,9 @@ class WaveformPanel(_Panel):
             self.mel.clear()
             return
         dur = wav.size / SAMPLE_RATE
-        bins = min(4000, wav.size)
+        # min/max envelope fine enough for a zoomed-in window (400 bins per second); the
+        # curve draws only the visible part, peak-downsampled to the plot's width
+        bins = int(min(wav.size, max(4000, dur * ENVELOPE_BINS_PER_S)))
         edges = np.linspace(0, wav.size, bins + 1).astype(np.int64)
         lo = np.minimum.reduceat(wav, edges[:-1])
         hi = np.maximum.reduceat(wav, edges[:-1])
@@ -318,9 +410,9 @@ class WaveformPanel(_Panel):
         x = np.repeat(t, 2)
         y = np.stack([lo, hi], axis=1).reshape(-1)
         self.curve.setData(x, y)
-        self.plot.setXRange(0, dur, padding=0.01)
         peak = float(max(1e-3, np.abs(wav).max()))
         self._ylim = (-peak * 1.05, peak * 1.05)
+        self.playhead.set_span(-peak * 2, peak * 2)
         if self.mel_box.isChecked():
             self._show_mel()
         else:
@@ -331,9 +423,14 @@ class WaveformPanel(_Panel):
         if wav is None:
             return
         if self._mel_cache is None or self._mel_cache[0] != id(wav):
-            from memorytalker.media.audio import log_mel
+            feats, engine = self.session.features, self.session.engine
+            if (feats is not None and feats.complete and engine is not None
+                    and engine.config.variant == "compact"):
+                m = feats.mel.numpy()              # the style encoder's input: this log_mel(wav)
+            else:
+                from memorytalker.media.audio import log_mel
 
-            m = log_mel(wav)                       # (F, 80) dB at 100 Hz
+                m = log_mel(wav)                   # (F, 80) dB at 100 Hz
             self._mel_cache = (id(wav), m)
         m = self._mel_cache[1]
         img = m.T                                   # (80, F): rows = mel bands (y)
@@ -342,6 +439,7 @@ class WaveformPanel(_Panel):
         dur = wav.size / SAMPLE_RATE
         self.mel.setRect(0.0, -1.0, dur, 2.0)
         self.plot.setYRange(-1.0, 1.0, padding=0)
+        self.playhead.set_span(-2.0, 2.0)
 
     def set_mel(self, on: bool) -> None:
         """Show the log-mel spectrogram (memorytalker.media.audio.log_mel) instead of the waveform."""
@@ -355,6 +453,7 @@ class WaveformPanel(_Panel):
             self._show_mel()
         elif self.session.audio is not None:
             self.plot.setYRange(*self._ylim, padding=0)
+            self.playhead.set_span(self._ylim[0] * 2, self._ylim[1] * 2)
 
     def _on_frame(self, frame: int) -> None:
         self.playhead.setValue(frame / self.session.fps)
@@ -374,6 +473,8 @@ class _Heatmap:
 
     def __init__(self, layout: pg.GraphicsLayoutWidget, session: Any, title: str,
                  cmap: str = HEAT_CMAP, row: int = 0, col: int = 0) -> None:
+        from app.time_axis import Playhead
+
         self.plot = layout.addPlot(row=row, col=col, title=title)
         self.plot.setMenuEnabled(False)
         self.plot.hideButtons()
@@ -381,20 +482,39 @@ class _Heatmap:
         self.image = pg.ImageItem()
         self.image.setColorMap(_cmap(cmap))
         self.plot.addItem(self.image)
-        self.playhead = pg.InfiniteLine(0, angle=90, pen=PLAYHEAD_PEN, movable=False)
-        self.playhead.setZValue(10)
-        self.plot.addItem(self.playhead)
+        self.playhead = Playhead()
+        self.plot.addItem(self.playhead, ignoreBounds=True)
+        self.data: np.ndarray | None = None
+        self.levels = (0.0, 1.0)
+        self._range: tuple[int, int] | None = None
         self.plot.getAxis("left").setStyle(tickFont=_small_font())
         self.plot.getAxis("bottom").setStyle(tickFont=_small_font())
         _click_to_seek(self.plot, lambda x: session.seek(int(np.floor(max(0.0, x)))))
 
     def set(self, data: np.ndarray, levels: tuple[float, float]) -> None:
         """``data`` (rows, T): rows bottom-to-top, one column per frame."""
-        rows, t = data.shape
-        self.image.setImage(np.ascontiguousarray(data, dtype=np.float32), levels=levels)
-        self.image.setRect(0.0, -0.5, float(t), float(rows))
-        self.plot.setXRange(0, t, padding=0)
-        self.plot.setYRange(-0.5, rows - 0.5, padding=0)
+        self.data = np.asarray(data, dtype=np.float32)
+        self.levels = levels
+        rows = self.data.shape[0]
+        self._draw()
+        self.plot.setYRange(-0.5, rows - 0.5, padding=0)     # x: the navigator's time range
+        self.playhead.set_span(-0.5, rows - 0.5)
+
+    def show(self, lo: int, hi: int) -> None:
+        """Draw frames ``lo..hi`` (the visible range, in frames): only they become an image,
+        at most :data:`MAX_HEAT_COLUMNS` columns (a long clip's whole is decimated)."""
+        self._range = (int(lo), int(hi))
+        if self.data is not None:
+            self._draw()
+
+    def _draw(self) -> None:
+        rows, t = self.data.shape
+        lo, hi = (0, t) if self._range is None else self._range
+        lo, hi = max(0, min(lo, t - 1)), max(1, min(max(hi, lo + 1), t))
+        step = max(1, -(-(hi - lo) // MAX_HEAT_COLUMNS))
+        cols = np.ascontiguousarray(self.data[:, lo:hi:step])
+        self.image.setImage(cols, levels=self.levels)
+        self.image.setRect(float(lo), -0.5, float(cols.shape[1] * step), float(rows))
 
     def move(self, frame: int) -> None:
         self.playhead.setValue(frame + 0.5)
@@ -407,8 +527,8 @@ class KeyAddressPanel(_HeatmapPanel):
     """Key address (slots x frames) heatmap with the playhead, and the current frame's
     key-address vector as bars aligned with the heatmap rows."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
-        super().__init__(session, parent)
+    def __init__(self, session: Any, parent: QWidget | None = None, *, navigator: Any = None) -> None:
+        super().__init__(session, parent, navigator=navigator)
         self.heat = _Heatmap(self.glw, session, "key address  softmax(kappa * logits)  (slot x frame)")
         self.heat.plot.setLabel("bottom", "frame")
         self.bars_plot = self.glw.addPlot(row=0, col=1, title="this frame")
@@ -428,7 +548,9 @@ class KeyAddressPanel(_HeatmapPanel):
 
     def _on_result(self, result) -> None:
         ka = np.asarray(result.key_address)            # (T, n)
-        self.heat.set(ka.T, levels=(0.0, max(1e-6, float(ka.max()))))
+        shown = self.heat.data
+        if shown is None or shown.shape != ka.T.shape or not np.array_equal(shown, ka.T):
+            self.heat.set(ka.T, levels=(0.0, max(1e-6, float(ka.max()))))   # overrides keep it
         labels = list(self.session.engine.slot_labels) if self.session.engine is not None \
             else [str(i) for i in range(ka.shape[1])]
         if labels != self._labels:
@@ -621,40 +743,43 @@ class RetrievedPanel(_HeatmapPanel):
     """Retrieved memory features over time (channels x frames), the stylised minus generic
     retrieval, and the current frame's vectors."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
-        super().__init__(session, parent)
+    def __init__(self, session: Any, parent: QWidget | None = None, *, navigator: Any = None) -> None:
+        super().__init__(session, parent, navigator=navigator)
         self.heat = _Heatmap(self.glw, session, "retrieved  (channel x frame)", row=0)
         self.diff = _Heatmap(self.glw, session, "stylised - generic retrieval", DIFF_CMAP, row=1)
-        self.diff.plot.setXLink(self.heat.plot)
         self.vec_plot = self.glw.addPlot(row=2, col=0, title="this frame: stylised (blue), generic (grey)")
         self.vec_plot.setMenuEnabled(False)
         self.vec_plot.hideButtons()
         self.vec_plot.setMouseEnabled(x=False, y=False)
         self.vec_plot.getAxis("left").setStyle(tickFont=_small_font())
         self.vec_plot.getAxis("bottom").setStyle(tickFont=_small_font())
-        self.generic_curve = self.vec_plot.plot(pen=pg.mkPen("#999999", width=1), stepMode="center")
-        self.curve = self.vec_plot.plot(pen=pg.mkPen("#3b6ea5", width=1.5), stepMode="center")
-        self._edges = np.zeros(1)
+        self.generic_curve = Steps("#999999", 1.0)
+        self.curve = Steps("#3b6ea5", 1.5)
+        self.vec_plot.addItem(self.generic_curve)
+        self.vec_plot.addItem(self.curve)
         self._follow_session()
+
+    def heatmaps(self) -> list["_Heatmap"]:
+        return [self.heat, self.diff]
 
     def _on_result(self, r) -> None:
         ret = np.asarray(r.retrieved)            # (T, c)
         gen = np.asarray(r.generic_retrieved)
-        lim = float(max(np.abs(ret).max(), np.abs(gen).max(), 1e-6))
-        rl = float(max(np.abs(ret).max(), 1e-6))     # own range: detail even when tiny
-        self.heat.set(ret.T, levels=(-rl, rl) if ret.min() < 0 else (0.0, rl))
+        # magnitudes by min/max reductions (no |x| temporaries: a 10-minute clip is 1.7 M values)
+        r_lo, r_hi = float(ret.min()), float(ret.max())
+        rl = max(-r_lo, r_hi, 1e-6)                  # own range: detail even when tiny
+        lim = max(rl, -float(gen.min()), float(gen.max()))
+        self.heat.set(ret.T, levels=(-rl, rl) if r_lo < 0 else (0.0, rl))
         d = ret - gen
-        dl = float(max(np.abs(d).max(), 1e-6))
+        dl = max(-float(d.min()), float(d.max()), 1e-6)
         self.diff.set(d.T, levels=(-dl, dl))
-        self._edges = np.arange(ret.shape[1] + 1, dtype=np.float64) - 0.5
         self.vec_plot.setXRange(-0.5, ret.shape[1] - 0.5, padding=0)
         self.vec_plot.setYRange(min(0.0, -lim), lim, padding=0.05)
         self._on_frame(self.session.frame)
 
     def _show_frame(self, r: Any, frame: int) -> None:
-        self.diff.move(frame)
-        self.curve.setData(self._edges, r.retrieved[frame])
-        self.generic_curve.setData(self._edges, r.generic_retrieved[frame])
+        self.curve.set(r.retrieved[frame])
+        self.generic_curve.set(r.generic_retrieved[frame])
 
 
 # --------------------------------------------------------------------------------------------

@@ -2,7 +2,8 @@
 
 Jobs run in ``QThreadPool`` worker threads; their ``on_done``/``on_error`` callbacks are
 delivered on the GUI thread through a queued signal, so the session and every widget are only
-touched from the GUI thread (rendering included).
+touched from the GUI thread (rendering included). The workers and the GUI thread run torch with
+:data:`memorytalker.utils.device.STUDIO_TORCH_THREADS` intra-op threads.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import logging
 from typing import Any, Callable
 
 from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal, Slot
+
+from memorytalker.utils.device import STUDIO_TORCH_THREADS, limit_torch_threads
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +41,7 @@ class _Job(QRunnable):
 
     def run(self) -> None:  # worker thread
         try:
+            limit_torch_threads(self.runner.torch_threads)
             value = self.fn()
         except BaseException as err:  # noqa: BLE001 - handed to the session
             on_error = self.on_error
@@ -48,9 +52,13 @@ class _Job(QRunnable):
 
 
 class QtRunner:
-    """Session runner on a private ``QThreadPool`` (``max_threads`` workers, default 2)."""
+    """Session runner on a private ``QThreadPool`` (``max_threads`` workers, default 2);
+    ``torch_threads``: intra-op threads of torch in the workers and in the GUI thread that
+    makes the runner (see :data:`~memorytalker.utils.device.STUDIO_TORCH_THREADS`)."""
 
-    def __init__(self, max_threads: int = 2) -> None:
+    def __init__(self, max_threads: int = 2, torch_threads: int = STUDIO_TORCH_THREADS) -> None:
+        self.torch_threads = int(torch_threads)
+        limit_torch_threads(self.torch_threads)       # the GUI thread computes frames too
         self.pool = QThreadPool()
         self.pool.setMaxThreadCount(max_threads)
         self._bridge = _Bridge()

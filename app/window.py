@@ -112,9 +112,10 @@ class MainWindow(QMainWindow):
         self.transport_bar = bar
 
         self.waveform = WaveformPanel(session, self)
-        self.keys = KeyAddressPanel(session, self)
+        self.time_navigator = self.waveform.navigator     # one time range for the time panels
+        self.keys = KeyAddressPanel(session, self, navigator=self.time_navigator)
         self.style_panel = StylePanel(session, self.actions, self)
-        self.retrieved = RetrievedPanel(session, self)
+        self.retrieved = RetrievedPanel(session, self, navigator=self.time_navigator)
         self.log_panel = LogPanel(self)
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)

@@ -109,3 +109,17 @@ def test_log_mel_shape_and_tone_band():
     band = int(np.argmax(fb[:, int(1000 / 40)]))
     assert abs(int(np.argmax(mel[50])) - band) <= 1
     assert log_mel(np.zeros(1600, np.float32)).max() == pytest.approx(-100.0)
+
+
+def test_log_mel_of_a_long_clip_runs_in_blocks_with_the_same_numbers(monkeypatch):
+    """Blocks keep the temporaries small; short clips are one block (unchanged), longer ones
+    equal a one-block pass to float32 round-off."""
+    from memorytalker.media import audio
+
+    rng = np.random.default_rng(3)
+    wav = (0.1 * rng.standard_normal(SAMPLE_RATE * 3)).astype(np.float32)
+    whole = log_mel(wav)
+    monkeypatch.setattr(audio, "LOG_MEL_BLOCK", 97)
+    blocked = log_mel(wav)
+    assert blocked.shape == whole.shape == (301, 80)
+    assert np.abs(blocked - whole).max() < 1e-4

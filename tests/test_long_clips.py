@@ -114,6 +114,6 @@ def test_prefetch_computes_the_chunks_ahead_of_the_playhead(engine, speech, tmp_
     s.load_wav(speech, "clip")
     track = s.result.vertices
     assert track.chunk_frames == 30 and track.is_cached(0)
-    s.seek(100)                     # the chunk of frame 100 and the next one, in the runner
-    assert track.is_cached(100) and track.is_cached(120)
-    assert not track.is_cached(200)
+    s.seek(100)                     # the chunk of frame 100 and the next three, in the runner
+    assert track.is_cached(100) and track.is_cached(120) and track.is_cached(200)
+    assert not track.is_cached(240)

@@ -96,7 +96,7 @@ def test_long_clips_decode_in_windows_that_match_one_pass_inside():
     with torch.no_grad():
         windowed = model.decode(content, None).offsets
         inputs = model.decoder_inputs(content, None)
-        whole = model.decoder(inputs.fused, inputs.text, alignment_mask(400, 400, 1))
+        whole = model.decoder(model.queries(inputs, 0, 400), inputs.text, alignment_mask(400, 400, 1))
     whole = whole.reshape(windowed.shape)
     assert windowed.shape == (1, 400, 5, 3) and torch.isfinite(windowed).all()
     # same scale and strongly correlated with the full-attention pass

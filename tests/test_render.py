@@ -235,3 +235,15 @@ def test_render_frames_can_be_cancelled(gl):
         for _ in render.render_frames([make_result(verts, v)], f, 32, 32, progress=prog):
             pass
     assert max(seen) == 2
+
+
+def test_follow_window_pages_with_the_playhead():
+    from memorytalker.utils.timeline import follow_window
+
+    assert follow_window(0, 10, 5, 60) == (0, 10)              # inside: unchanged
+    assert follow_window(0, 10, 9.5, 60) == (8.5, 18.5)        # past the margin: next page
+    assert follow_window(20, 30, 3, 60) == (2.0, 12.0)         # jumped back
+    assert follow_window(0, 10, 0.2, 60) == (0, 10)            # the start is not a margin
+    assert follow_window(40, 50, 59.9, 60) == (50, 60)         # clamped to the end
+    assert follow_window(50, 60, 59.9, 60) == (50, 60)
+    assert follow_window(0, 10, 3, 6) == (0, 6)                # a short clip: all of it

@@ -168,6 +168,9 @@ def mel_filterbank(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_ME
     return out
 
 
+LOG_MEL_BLOCK = 8192     # frames per block of log_mel (82 s)
+
+
 def log_mel(wav: np.ndarray) -> np.ndarray:
     """Log-mel spectrogram for the style encoder: (F, 80) float32 in dB at 100 Hz.
 
@@ -178,12 +181,18 @@ def log_mel(wav: np.ndarray) -> np.ndarray:
     pad = N_FFT // 2
     x = np.pad(x, (pad, pad), mode="reflect" if x.size > pad else "constant")
     n = 1 + (x.size - N_FFT) // HOP
-    idx = np.arange(N_FFT)[None, :] + HOP * np.arange(n)[:, None]
     window = np.hanning(N_FFT + 1)[:-1].astype(np.float32)  # periodic Hann
-    spec = np.fft.rfft(x[idx] * window, axis=1)
-    power = (spec.real ** 2 + spec.imag ** 2).astype(np.float32)
-    mel = power @ mel_filterbank().T
-    return (10.0 * np.log10(np.maximum(mel, 1e-10))).astype(np.float32)
+    fbank = mel_filterbank().T
+    out = np.empty((n, fbank.shape[1]), dtype=np.float32)
+    # blocks of LOG_MEL_BLOCK frames: a 10-minute clip's frames would be ~0.7 GB of temporaries
+    # at once; longer clips differ from a one-block pass by float32 round-off (< 1e-5 dB)
+    for a in range(0, n, LOG_MEL_BLOCK):
+        b = min(n, a + LOG_MEL_BLOCK)
+        idx = np.arange(N_FFT)[None, :] + HOP * np.arange(a, b)[:, None]
+        spec = np.fft.rfft(x[idx] * window, axis=1)
+        power = (spec.real ** 2 + spec.imag ** 2).astype(np.float32)
+        out[a:b] = 10.0 * np.log10(np.maximum(power @ fbank, 1e-10))
+    return out
 
 
 def normalise_waveform(wav: np.ndarray) -> np.ndarray:

@@ -59,9 +59,12 @@ class StyleOutput:
 
 @dataclass
 class DecoderInputs:
-    fused: torch.Tensor         # (B, T, c) text + recalled memory, fused, with the PPE: the queries
+    """What the decoder reads, per frame; :meth:`MemoryTalker.queries` fuses a span of it."""
+
+    frame_text: torch.Tensor    # (B, T, c) text features at the mesh rate (fused with the recall)
     text: torch.Tensor          # (B, T*k, c) text features: what the cross-attention reads
     recalled: torch.Tensor      # (B, T, c) recalled memory features
+    first_frame: int = 0        # clip frame of row 0 (the PPE's count)
 
 
 @dataclass
@@ -184,7 +187,7 @@ class MemoryTalker(nn.Module):
         offsets it needs (``offsets`` is then (B, len(rows), V, 3); ``retrieved`` stays
         (B, T, c))."""
         inputs = self.decoder_inputs(content, weights, recalled, text_keep, first_frame)
-        b = inputs.fused.shape[0]
+        b = inputs.recalled.shape[0]
         states = self.decoder_states(inputs, padding_mask)
         out = self.decoder.head(states if rows is None else states[:, rows])
         return DecodeOutput(out.reshape(b, out.shape[1], -1, 3), inputs.recalled)
@@ -193,8 +196,9 @@ class MemoryTalker(nn.Module):
                        recalled: torch.Tensor | None = None,
                        text_keep: torch.Tensor | None = None,
                        first_frame: int = 0) -> "DecoderInputs":
-        """Everything before the transformer (per frame, cheap): stylise + recall, fuse with
-        the text features, add the PPE. See :meth:`decode` for the arguments."""
+        """Everything before the transformer (per frame, cheap): stylise + recall; the fusion
+        with the text features and the PPE run per decoder window (:meth:`queries`). See
+        :meth:`decode` for the arguments."""
         frames = self.mesh_rate(content)  # decoder queries at T
         if recalled is None:
             if self.cfg.no_memory:
@@ -208,8 +212,13 @@ class MemoryTalker(nn.Module):
         if text_keep is not None:  # (B,) 0/1: training-time text dropout (config.text_dropout)
             text = text * text_keep[:, None, None]
             text_full = text_full * text_keep[:, None, None]
-        fused = self.ppe(self.fuse(torch.cat([text, recalled], dim=-1)), first_frame)
-        return DecoderInputs(fused, text_full, recalled)
+        return DecoderInputs(text, text_full, recalled, int(first_frame))
+
+    def queries(self, inputs: "DecoderInputs", start: int, end: int) -> torch.Tensor:
+        """The decoder's queries (B, end - start, c) of frames ``start..end-1``: text + recalled
+        memory, fused, plus the PPE of their clip frames."""
+        x = torch.cat([inputs.frame_text[:, start:end], inputs.recalled[:, start:end]], dim=-1)
+        return self.ppe(self.fuse(x), inputs.first_frame + start)
 
     def decoder_states(self, inputs: "DecoderInputs", padding_mask: torch.Tensor | None = None,
                        frames: tuple[int, int] | None = None,
@@ -220,12 +229,14 @@ class MemoryTalker(nn.Module):
         clips run in overlapping windows (:func:`~memorytalker.model.decoder.window_plan`:
         starts on multiples of the PPE period, so every window sees the same positional code)
         whose states are linearly cross-faded; self-attention costs O(window^2) per window
-        instead of O(T^2). Only the windows overlapping ``frames`` run, and every frame is
-        blended with the same arithmetic whatever ``frames`` is, so a part is bit for bit the
-        same as that part of the whole. ``cache`` (a dict) keeps window states between calls.
+        instead of O(T^2). Only the windows overlapping ``frames`` run (their queries too), and
+        every frame is blended with the same arithmetic whatever ``frames`` is, so a part is bit
+        for bit the same as that part of the whole. ``cache`` (a dict) keeps window states
+        between calls.
         """
-        fused, text = inputs.fused, inputs.text
-        t = fused.shape[1]
+        text = inputs.text
+        t = inputs.recalled.shape[1]
+        device = text.device
         a, b = (0, t) if frames is None else (int(frames[0]), int(frames[1]))
         if not 0 <= a < b <= t:
             raise ValueError(f"frames {frames} outside the clip's {t} frames")
@@ -240,17 +251,17 @@ class MemoryTalker(nn.Module):
             y = None if cache is None else cache.get(i)
             if y is None:
                 span = slice(s * k, e * k)
-                mask = alignment_mask(e - s, (e - s) * k, k, device=fused.device)
+                mask = alignment_mask(e - s, (e - s) * k, k, device=device)
                 pad = None if padding_mask is None else padding_mask[:, s:e]
-                y = self.decoder.states(fused[:, s:e], text[:, span], mask, pad)
+                y = self.decoder.states(self.queries(inputs, s, e), text[:, span], mask, pad)
                 if cache is not None:
                     cache[i] = y
             if len(plan) == 1:
                 return y if (a, b) == (0, t) else y[:, a:b]
             if out is None:
-                out = torch.zeros(fused.shape[0], b - a, y.shape[-1], device=fused.device, dtype=y.dtype)
-                norm = torch.zeros(b - a, device=fused.device)
-            w = window_weights(plan, i, overlap, t, device=fused.device)
+                out = torch.zeros(y.shape[0], b - a, y.shape[-1], device=device, dtype=y.dtype)
+                norm = torch.zeros(b - a, device=device)
+            w = window_weights(plan, i, overlap, t, device=device)
             lo, hi = max(s, a), min(e, b)
             out[:, lo - a:hi - a] += y[:, lo - s:hi - s] * w[lo - s:hi - s, None]
             norm[lo - a:hi - a] += w[lo - s:hi - s]

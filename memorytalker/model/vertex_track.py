@@ -26,10 +26,12 @@ import numpy as np
 __all__ = ["VertexTrack", "CHUNK_SECONDS", "CACHE_BYTES", "float16_error_mm", "chunk_cache",
            "vertex_frames", "iter_vertex_chunks"]
 
-#: Frames per chunk, in seconds of clip (300 frames at 30 fps: 17 MB of float32 offsets).
-CHUNK_SECONDS = 10.0
-#: Budget of the cache shared by every track in the process (bytes of stored offsets).
-CACHE_BYTES = 256 * 1024 * 1024
+#: Frames per chunk, in seconds of clip (60 frames at 30 fps: 3.4 MB of float32 offsets for
+#: the 4,706-vertex face; a seek to a frame not cached costs one chunk).
+CHUNK_SECONDS = 2.0
+#: Budget of the cache shared by every track in the process (bytes of stored offsets:
+#: ~75 s of the bundled face in float32).
+CACHE_BYTES = 128 * 1024 * 1024
 
 _READONLY = np.zeros(0, np.float32)
 _READONLY.setflags(write=False)

@@ -52,6 +52,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Session", "EVENTS"]
 
+PREFETCH_CHUNKS = 3      # chunks computed ahead of the playhead (6 s at 2 s per chunk)
+
 EVENTS = ("engine", "template", "audio", "result", "overrides", "busy", "error") + TRANSPORT_EVENTS
 
 
@@ -126,10 +128,10 @@ class Session(Transport):
         if not hasattr(track, "prefetch"):
             return
         frame = self.frame
-        ahead = min(frame + track.chunk_frames // 2, track.n_frames - 1)
+        ahead = min(frame + track.chunk_frames, track.n_frames - 1)
         if track.is_cached(frame) and track.is_cached(ahead):
             return
-        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=1), lambda n: None,
+        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=PREFETCH_CHUNKS), lambda n: None,
                                   lambda err: self._fail(err, "computing the frames"),
                                   label="prefetch")
 

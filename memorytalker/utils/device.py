@@ -28,3 +28,21 @@ def resolve_device(name: str | None = None):
 
 def add_device_argument(p: argparse.ArgumentParser, default_help: str = "a GPU when there is one") -> None:
     p.add_argument("--device", choices=DEVICES, help=f"compute device (default: {default_help})")
+
+
+#: Intra-op threads of torch in the studio's worker threads and GUI thread. The studio runs
+#: jobs side by side (decode, prefetch, encode) next to the GUI's rendering; torch's own
+#: OpenMP threads on top of that oversubscribe a small machine, and on cores shared with other
+#: work their spin-waits make each op wait for a descheduled thread (measured on 2 shared
+#: cores: a 10-minute clip's decode at the playhead 0.92 s with 2 threads, 0.08 s with 1; a
+#: 70 s encode 14.8 s vs 3.5 s).
+STUDIO_TORCH_THREADS = 1
+
+
+def limit_torch_threads(n: int = STUDIO_TORCH_THREADS) -> None:
+    """Run torch ops issued from the calling thread with ``n`` intra-op threads (an OpenMP
+    setting of that thread only; other threads keep theirs)."""
+    import torch
+
+    if torch.get_num_threads() != int(n):
+        torch.set_num_threads(int(n))

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-__all__ = ["frame_at_time", "common_length", "held_frame"]
+__all__ = ["frame_at_time", "common_length", "held_frame", "follow_window"]
 
 _EPS = 1e-6   # a time computed as k / fps lands on frame k, not k - 1
 
@@ -36,3 +36,23 @@ def held_frame(frame: int, n_frames: int) -> int:
     """The frame a clip of ``n_frames`` shows at clock frame ``frame``: clamped to
     ``[0, n_frames - 1]`` (past its end it holds its last frame)."""
     return min(max(0, int(frame)), max(0, int(n_frames) - 1))
+
+
+def follow_window(lo: float, hi: float, t: float, duration: float, margin: float = 0.1
+                  ) -> tuple[float, float]:
+    """The visible time range ``(lo, hi)`` of a time panel that follows a playhead at ``t``.
+
+    Unchanged while ``t`` is inside the range, ``margin`` (a fraction of its width) away from
+    both ends; otherwise the range turns a page: same width, ``t`` at ``margin`` from the
+    left. Kept inside ``[0, duration]``; a range as wide as the clip shows all of it. Paging
+    (rather than scrolling every frame) keeps the panels' content still between pages.
+    """
+    width = max(0.0, float(hi) - float(lo))
+    duration = max(0.0, float(duration))
+    if width >= duration or width <= 0.0:
+        return 0.0, duration
+    t = min(max(float(t), 0.0), duration)
+    if lo + margin * width <= t <= hi - margin * width:
+        return float(lo), float(hi)
+    start = min(max(t - margin * width, 0.0), duration - width)
+    return start, start + width

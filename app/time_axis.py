@@ -1,0 +1,310 @@
+"""Time navigation of the studio's time panels: one visible time range that follows the
+playhead, zooms and pans with the mouse, and an overview strip of the whole clip.
+
+:class:`TimeNavigator` holds the range (seconds) of a window's time panels (the waveform in
+seconds, the key-address and retrieved heatmaps in frames: each plot is registered with its
+units per second) and keeps them in step. It follows the playhead a page at a time
+(:func:`memorytalker.utils.timeline.follow_window`: the content stays still between pages,
+so a frame only moves the playhead lines). The mouse wheel zooms about the cursor, a drag
+pans; doing either stops the following until playback starts again or :meth:`set_follow`
+(the "follow" box) turns it back on. :class:`OverviewStrip` draws the whole clip's envelope
+with the visible range (drag it to pan) and the playhead (click to seek there).
+:class:`Playhead` is the cheap vertical line all of them move per frame (a plain
+``QGraphicsLineItem``: moving it is one C++ call, where pyqtgraph's ``InfiniteLine``
+recomputes its bounds in Python).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QObject, QPointF, Qt, Signal
+from PySide6.QtGui import QPen
+from PySide6.QtWidgets import QGraphicsLineItem
+
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.timeline import follow_window
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SPAN_S = 10.0     # what a time panel shows: 10 s, the playhead a page at a time
+MIN_SPAN_S = 0.25
+PLAYHEAD_COLOR = "#d62728"
+
+
+class Playhead(QGraphicsLineItem):
+    """A vertical line at ``value()`` (data x) over the y extent set by :meth:`set_span`.
+
+    Add it with ``plot.addItem(line, ignoreBounds=True)``; :meth:`setValue` moves it (one
+    C++ ``setPos``); ``setPen`` as for any graphics item (cosmetic widths in pixels)."""
+
+    def __init__(self, color: str = PLAYHEAD_COLOR, width: float = 2.0, z: float = 10.0) -> None:
+        super().__init__()
+        self.setPen(pg.mkPen(color, width=width))
+        self.setZValue(z)
+        self._x = 0.0
+        self.set_span(-1.0, 1.0)
+
+    def setPen(self, pen) -> None:  # noqa: N802 - Qt name
+        pen = QPen(pen)
+        pen.setCosmetic(True)
+        super().setPen(pen)
+
+    def set_span(self, y0: float, y1: float) -> None:
+        self.setLine(0.0, float(y0), 0.0, float(y1))
+
+    def setValue(self, x: float) -> None:  # noqa: N802 - the InfiniteLine name
+        x = float(x)
+        if x != self._x:
+            self._x = x
+            self.setPos(QPointF(x, 0.0))
+
+    def value(self) -> float:
+        return self._x
+
+
+class TimeNavigator(QObject):
+    """The visible time range of a window's time panels (see the module docstring).
+
+    Args:
+        session: the Session (or a comparison pane) whose playhead they follow; its
+            ``audio`` / ``n_frames`` / ``fps`` give the clip's duration.
+        span_s: the width of the range a new clip starts with.
+    Signals:
+        changed(float, float): the range (seconds) changed.
+    Attributes:
+        follow: whether the range pages with the playhead.
+    """
+
+    changed = Signal(float, float)
+
+    def __init__(self, session: Any, parent: QObject | None = None, *,
+                 span_s: float = DEFAULT_SPAN_S) -> None:
+        super().__init__(parent)
+        self.session = session
+        self.span = float(span_s)
+        self.follow = True
+        self.lo, self.hi = 0.0, self.span
+        self._plots: list[tuple[pg.PlotItem, float]] = []    # (plot, units per second)
+        self._applying = False
+        self._unsub = [session.subscribe("frame", self._on_frame),
+                       session.subscribe("result", lambda r: self._on_clip())]
+        for ev in ("audio", "playing"):
+            if ev in getattr(session, "EVENT_NAMES", ()):
+                self._unsub.append(session.subscribe(ev, getattr(self, f"_on_{ev}")))
+
+    # -- registration ----------------------------------------------------------------------
+    def add_plot(self, plot: pg.PlotItem, units_per_second: float | None = None) -> None:
+        """Keep ``plot``'s x range on the shared range; its x axis counts
+        ``units_per_second`` per second (1: seconds; None: the clip's fps, i.e. frames)."""
+        vb = plot.getViewBox()
+        plot.setMouseEnabled(x=True, y=False)
+        vb.setMouseMode(pg.ViewBox.PanMode)
+        entry = [plot, units_per_second]
+        self._plots.append(entry)   # type: ignore[arg-type]
+        vb.sigRangeChangedManually.connect(lambda *_a, e=entry: self._manual(e))
+        self._apply_limits()
+        self._apply()
+
+    def detach(self) -> None:
+        for u in self._unsub:
+            u()
+        self._unsub = []
+
+    # -- the range -------------------------------------------------------------------------
+    @property
+    def duration(self) -> float:
+        """Seconds of the clip: its audio, else its frames."""
+        s = self.session
+        wav = getattr(s, "audio", None)
+        if wav is not None:
+            return wav.size / SAMPLE_RATE
+        n = int(getattr(s, "n_frames", 0) or 0)
+        return n / float(getattr(s, "fps", 30.0) or 30.0)
+
+    def visible(self) -> tuple[float, float]:
+        """The range now shown, seconds."""
+        return self.lo, self.hi
+
+    def set_range(self, lo: float, hi: float, *, manual: bool = False) -> None:
+        """Show ``lo..hi`` seconds (clamped to the clip); ``manual`` stops following."""
+        dur = max(self.duration, MIN_SPAN_S)
+        width = min(max(float(hi) - float(lo), MIN_SPAN_S), dur)
+        lo = min(max(float(lo), 0.0), dur - width)
+        if manual:
+            self.follow = False
+            self.span = width
+        if (lo, lo + width) != (self.lo, self.hi):
+            self.lo, self.hi = lo, lo + width
+            self._apply()
+            self.changed.emit(self.lo, self.hi)
+
+    def zoom(self, factor: float, center_s: float | None = None) -> None:
+        """Zoom by ``factor`` (> 1: show less) about ``center_s`` (default the playhead)."""
+        c = self._playhead_s() if center_s is None else float(center_s)
+        w = (self.hi - self.lo) / float(factor)
+        a = (c - self.lo) / max(self.hi - self.lo, 1e-9)
+        self.set_range(c - a * w, c - a * w + w, manual=True)
+
+    def show_all(self) -> None:
+        self.set_range(0.0, self.duration, manual=True)
+
+    def set_follow(self, on: bool) -> None:
+        """Page with the playhead (again), keeping the current width."""
+        self.follow = bool(on)
+        if self.follow:
+            self._follow_playhead()
+
+    # -- internals ---------------------------------------------------------------------------
+    def _playhead_s(self) -> float:
+        s = self.session
+        return int(getattr(s, "frame", 0)) / float(getattr(s, "fps", 30.0) or 30.0)
+
+    def _scale(self, units: float | None) -> float:
+        return float(units) if units is not None else float(getattr(self.session, "fps", 30.0) or 30.0)
+
+    def _apply(self) -> None:
+        self._applying = True
+        try:
+            for plot, units in self._plots:
+                k = self._scale(units)
+                plot.getViewBox().setXRange(self.lo * k, self.hi * k, padding=0)
+        finally:
+            self._applying = False
+
+    def _apply_limits(self) -> None:
+        dur = max(self.duration, MIN_SPAN_S)
+        for plot, units in self._plots:
+            k = self._scale(units)
+            plot.getViewBox().setLimits(xMin=0.0, xMax=dur * k, minXRange=MIN_SPAN_S * k,
+                                        maxXRange=dur * k)
+
+    def _manual(self, entry) -> None:
+        if self._applying:
+            return
+        plot, units = entry
+        k = self._scale(units)
+        lo, hi = plot.getViewBox().viewRange()[0]
+        self.set_range(lo / k, hi / k, manual=True)
+
+    def _follow_playhead(self) -> None:
+        lo, hi = follow_window(self.lo, self.lo + self.span, self._playhead_s(), self.duration)
+        self.set_range(lo, hi)
+
+    def _on_frame(self, frame: int) -> None:
+        if self.follow:
+            self._follow_playhead()
+
+    def _on_clip(self) -> None:
+        self._apply_limits()
+        if self.follow:
+            self._follow_playhead()
+        else:
+            self.set_range(self.lo, self.hi)
+        self._apply()
+
+    def _on_audio(self, _path) -> None:
+        self.follow = True
+        self.lo, self.hi = -1.0, -1.0           # a new clip: start from its beginning
+        self._apply_limits()
+        self.set_range(0.0, self.span)
+        self._follow_playhead()
+
+    def _on_playing(self, playing: bool) -> None:
+        if playing and not self.follow:
+            self.set_follow(True)
+
+
+class OverviewStrip(pg.PlotWidget):
+    """The whole clip's waveform envelope, the range the time panels show (drag it to pan)
+    and the playhead (click to seek there)."""
+
+    HEIGHT = 46
+
+    def __init__(self, session: Any, navigator: TimeNavigator, parent=None) -> None:
+        super().__init__(parent)
+        self.session = session
+        self.navigator = navigator
+        self.setFixedHeight(self.HEIGHT)
+        self.plot = self.getPlotItem()
+        self.plot.setMenuEnabled(False)
+        self.plot.hideButtons()
+        self.plot.setMouseEnabled(x=False, y=False)
+        self.plot.hideAxis("left")
+        self.plot.hideAxis("bottom")
+        self.plot.getViewBox().setDefaultPadding(0.0)
+        self.setToolTip("the whole clip: the shaded range is what the time panels show (drag it); "
+                        "click to seek")
+        self.curve = pg.PlotCurveItem(pen=pg.mkPen("#7f9cbf"))
+        self.plot.addItem(self.curve)
+        self.region = pg.LinearRegionItem(movable=True, brush=pg.mkBrush(59, 110, 165, 50),
+                                          pen=pg.mkPen("#3b6ea5"))
+        for line in self.region.lines:        # the range is panned whole; zoom is the wheel's
+            line.setMovable(False)
+        self.region.setZValue(5)
+        self.plot.addItem(self.region, ignoreBounds=True)
+        self.region.sigRegionChanged.connect(self._region_dragged)
+        self.playhead = Playhead()
+        self.plot.addItem(self.playhead, ignoreBounds=True)
+        self._setting = False
+        self.plot.scene().sigMouseClicked.connect(self._clicked)
+        self._unsub = [session.subscribe("frame", self._on_frame)]
+        if "audio" in getattr(session, "EVENT_NAMES", ()):
+            self._unsub.append(session.subscribe("audio", lambda p: self._on_audio()))
+        navigator.changed.connect(self._on_range)
+        self._on_audio()
+
+    def detach(self) -> None:
+        for u in self._unsub:
+            u()
+        self._unsub = []
+
+    def _on_audio(self) -> None:
+        wav = getattr(self.session, "audio", None)
+        if wav is None or wav.size == 0:
+            self.curve.setData([], [])
+            return
+        bins = int(min(1200, wav.size))
+        edges = np.linspace(0, wav.size, bins + 1).astype(np.int64)
+        peak = np.maximum(np.abs(np.maximum.reduceat(wav, edges[:-1])),
+                          np.abs(np.minimum.reduceat(wav, edges[:-1])))
+        t = (edges[:-1] + edges[1:]) / 2.0 / SAMPLE_RATE
+        x = np.repeat(t, 2)
+        y = np.stack([-peak, peak], axis=1).reshape(-1)
+        self.curve.setData(x, y, connect="pairs")
+        top = float(max(1e-3, peak.max()))
+        dur = wav.size / SAMPLE_RATE
+        self.plot.setXRange(0.0, dur, padding=0)
+        self.plot.setYRange(-top, top, padding=0.05)
+        self.playhead.set_span(-top * 1.1, top * 1.1)
+        self._on_range(*self.navigator.visible())
+        self._on_frame(getattr(self.session, "frame", 0))
+
+    def _on_range(self, lo: float, hi: float) -> None:
+        self._setting = True
+        try:
+            self.region.setRegion((lo, hi))
+        finally:
+            self._setting = False
+
+    def _region_dragged(self) -> None:
+        if self._setting:
+            return
+        lo, hi = self.region.getRegion()
+        self.navigator.set_range(lo, hi, manual=True)
+
+    def _on_frame(self, frame: int) -> None:
+        self.playhead.setValue(int(frame) / float(getattr(self.session, "fps", 30.0) or 30.0))
+
+    def _clicked(self, ev) -> None:
+        if ev.button() != Qt.MouseButton.LeftButton or ev.isAccepted():
+            return
+        vb = self.plot.getViewBox()
+        if not vb.sceneBoundingRect().contains(ev.scenePos()):
+            return
+        t = float(vb.mapSceneToView(ev.scenePos()).x())
+        self.session.seek_time(max(0.0, t))
+        ev.accept()
