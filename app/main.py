@@ -1,8 +1,10 @@
 """``memorytalker-studio [AUDIO] [--checkpoint CKPT] [--template FILE] [--style-scale X]
-[--slot K=W] [--generic] [--device cpu|cuda]``: the visual debugger (the decode options mean
-what they mean for ``memorytalker infer``/``export``: :mod:`memorytalker.model.decode_options`).
-``--checkpoint X.pth`` (a checkpoint of the authors' release code) asks for its dataset and
-template (``--template`` pre-fills it), then converts it in a worker.
+[--slot K=W] [--generic] [--device cpu|cuda] [--live [--input-device N] | --live-file WAV]``:
+the visual debugger (the decode options mean what they mean for ``memorytalker infer``/``export``:
+:mod:`memorytalker.model.decode_options`). ``--checkpoint X.pth`` (a checkpoint of the authors'
+release code) asks for its dataset and template (``--template`` pre-fills it), then converts it
+in a worker. ``--live`` starts in live mode on an audio input (with none, the studio says so and
+keeps running), ``--live-file`` on a wav streamed like one.
 
 With no arguments it opens the bundled default checkpoint and sample clip; when those are
 missing it starts empty with a status-bar message. ``--screenshot PNG`` (for docs and CI)
@@ -26,7 +28,14 @@ report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not t
 def build_parser() -> argparse.ArgumentParser:
     from memorytalker.model.decode_options import add_decode_arguments
 
-    p = argparse.ArgumentParser(prog="memorytalker-studio", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="memorytalker-studio",
+        description="MemoryTalker Studio, the visual debugger: plays the animated face in sync "
+                    "with the audio and shows what happens inside the model. With no arguments "
+                    "it opens the bundled default checkpoint and sample clip. The decode options "
+                    "mean what they mean for memorytalker infer and export.",
+        epilog="Help > Panel Guide in the app explains every panel; Ctrl+E exports what you "
+               "see and shows the equivalent memorytalker export command.")
     p.add_argument("audio", nargs="?", type=Path, help="audio clip (wav/flac/mp3/ogg); default: the sample")
     add_decode_arguments(p)
     p.add_argument("--camera", help="camera preset: front, three_quarter, side, mouth")
@@ -37,6 +46,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=300.0,
                    help="with --screenshot: give up after this many seconds")
     p.add_argument("--size", default=None, metavar="WxH", help="window size, e.g. 1600x1000")
+    p.add_argument("--live", action="store_true",
+                   help="start in live mode on the default audio input (see --input-device)")
+    p.add_argument("--input-device", type=int, default=None, metavar="N",
+                   help="with --live: the PortAudio input device index")
+    p.add_argument("--live-file", type=Path, default=None, metavar="WAV",
+                   help="start in live mode on this audio file, streamed like a microphone")
     p.add_argument("-v", "--verbose", action="count", default=0)
     from memorytalker import __version__
 
@@ -87,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     s.device = options.device
 
     ckpt = args.checkpoint or default_checkpoint()
-    audio = args.audio or (sample_audio() if args.audio is None else None)
+    live = args.live or args.live_file is not None
+    audio = args.audio or (sample_audio() if args.audio is None and not live else None)
     missing = []
     if args.checkpoint is not None and Path(ckpt).suffix.lower() == ".pth":
         win.open_release_checkpoint(ckpt, template=args.template)   # asks for dataset and template
@@ -98,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         missing.append(f"no bundled checkpoint at {ckpt}: use File > Open Checkpoint")
     if audio is not None and (args.audio is not None or Path(audio).exists()):
         s.open_audio(audio)
-    elif args.audio is None:
+    elif args.audio is None and not live:
         missing.append(f"no sample clip at {audio}: use File > Open Audio")
     if missing:
         msg = "; ".join(missing)
@@ -111,6 +127,15 @@ def main(argv: list[str] | None = None) -> int:
                 s.open_template(args.template)
         s.subscribe("engine", _template_once)
 
+    if live:
+        def _live_once(_engine, _done=[]):  # noqa: B006 - one-shot flag
+            if not _done:
+                _done.append(True)
+                if args.live_file is not None:
+                    win.live.start_file(args.live_file)
+                else:
+                    win.live.start_microphone(args.input_device)
+        s.subscribe("engine", _live_once)
     if args.screenshot is not None:
         _schedule_screenshot(app, win, args, t_launch)
     rc = app.exec()
@@ -129,6 +154,12 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             log.error("screenshot: timed out after %.0f s (errors: %s)", args.timeout, win.errors)
             win.grab().save(str(args.screenshot))
             app.exit(3)
+            return
+        live_run = win.live.run
+        if state["phase"] == "wait" and (live_run is not None or state.get("live")):
+            state["live"] = True   # live mode: grab once N frames (default 60) were shown
+            if live_run is None or len(live_run.stats.shown) >= max(args.play_frames, 60):
+                state["phase"] = "grab"
             return
         if state["phase"] == "wait":
             busy = win.runner is not None and not win.runner.idle

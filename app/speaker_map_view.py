@@ -83,16 +83,23 @@ class SpeakerMapWindow(QWidget):
         bar.addStretch(1)
         self.status = QLabel("choose a folder of clips (SPEAKER_sentenceNN.wav) or a dataset", self)
         bar.addWidget(self.status)
+        from app.help import help_button, install_help
+
+        bar.addWidget(help_button("speaker_map", self))
+        install_help(self, "speaker_map")
         lay.addLayout(bar)
         self.glw = pg.GraphicsLayoutWidget(self)
         self.plots = {"style": self.glw.addPlot(row=0, col=0), "retrieved": self.glw.addPlot(row=0, col=1)}
         self.legends = {}
-        for key, title in (("style", "style features f_s"), ("retrieved", "mean retrieved memory")):
+        for key, title in (("style", "Style features f_s of each clip (PCA)"),
+                           ("retrieved", "Mean retrieved memory of each clip (PCA)")):
             p = self.plots[key]
             p.setMenuEnabled(False)
             p.setTitle(title)
             p.setLabel("bottom", "PC 1")
             p.setLabel("left", "PC 2")
+            for ax in ("bottom", "left"):
+                p.getAxis(ax).enableAutoSIPrefix(False)
             p.showGrid(x=True, y=True, alpha=0.2)
             self.legends[key] = p.addLegend(offset=(5, 5))
         self.glw.ci.layout.setColumnStretchFactor(0, 1)
@@ -176,7 +183,9 @@ class SpeakerMapWindow(QWidget):
         self.status.setText(f"collecting {src.name}...")
         dlg = QProgressDialog(f"Encoding the clips of {src.name}...", "Cancel", 0, 0, self)
         dlg.setWindowTitle("Speaker map")
-        dlg.setWindowModality(Qt.WindowModality.WindowModal)
+        # not modal: a modal dialog's setValue runs a nested event loop, in which the job's
+        # end deletes the dialog under the running setValue (a crash, seen under Xvfb)
+        dlg.setWindowModality(Qt.WindowModality.NonModal)
         dlg.setMinimumDuration(0)
         dlg.canceled.connect(self.cancel)
         dlg.show()
@@ -193,8 +202,8 @@ class SpeakerMapWindow(QWidget):
         dlg = self.progress_dialog
         if dlg is not None and self.running:
             dlg.setMaximum(max(1, total))
-            dlg.setValue(done)
             dlg.setLabelText(f"Encoding clip {min(done + 1, total)} of {total}...")
+            dlg.setValue(done)
         self.status.setText(f"{done}/{total} clips")
 
     def _finish_job(self) -> None:
@@ -232,7 +241,8 @@ class SpeakerMapWindow(QWidget):
                 self.scatter[key].append(item)
             sil = summary[f"{key}_silhouette"]
             sil2 = summary[f"{key}_silhouette_2d"]
-            title = "style features f_s" if key == "style" else "mean retrieved memory"
+            title = ("Style features f_s of each clip" if key == "style"
+                     else "Mean retrieved memory of each clip")
             plot.setTitle(f"{title}<br><span style='font-size:9pt'>PCA {100 * ratio[0]:.0f}% + "
                           f"{100 * ratio[1]:.0f}% of the variance; silhouette {_fmt(sil)} (full) / "
                           f"{_fmt(sil2)} (2-D)</span>")
@@ -266,6 +276,9 @@ def show_for(window: Any) -> SpeakerMapWindow:
     if w is None:
         w = SpeakerMapWindow(window.session, window, runner=getattr(window, "runner", None)
                              or window.session.runner)
+        from app.layout import fit_tool_window
+
+        fit_tool_window(w, window, (1100, 600))
         window.speaker_map = w
     w.show()
     w.raise_()

@@ -222,7 +222,7 @@ class OverviewStrip(pg.PlotWidget):
     """The whole clip's waveform envelope, the range the time panels show (drag it to pan)
     and the playhead (click to seek there)."""
 
-    HEIGHT = 46
+    HEIGHT = 64     # a data area of 60 px: readable like every plot (tests/gui/test_layout.py)
 
     def __init__(self, session: Any, navigator: TimeNavigator, parent=None) -> None:
         super().__init__(parent)

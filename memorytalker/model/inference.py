@@ -119,6 +119,46 @@ class InferenceResult:
         return np.asarray(self.vertices) - self.template[None]
 
 
+PLAUSIBLE_MOTION_MM = 50.0
+"""No vertex of a talking face moves further than this from its neutral position (mm): a
+wide-open jaw moves the chin ~25-35 mm; more means an untrained or mismatched model."""
+
+
+def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300,
+                        at_frame: int = 0) -> float:
+    """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
+    :class:`~memorytalker.model.vertex_track.VertexTrack`) from ``template`` (V, 3) m, over
+    its first ``max_frames`` frames, and of a lazy track within the chunk of ``at_frame``
+    (the one the studio decoded first anyway, so long clips stay cheap); ``inf`` when a
+    coordinate is not finite."""
+    if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
+        return 0.0
+    a, n = 0, max(1, int(max_frames))
+    if hasattr(vertices, "chunk_bounds"):
+        a, b = vertices.chunk_bounds(vertices.chunk_of(at_frame))
+        n = min(n, b - a)
+    v = np.asarray(vertices[a:a + n], dtype=np.float32)
+    d = np.linalg.norm(v - np.asarray(template, np.float32)[None], axis=-1)
+    top = float(d.max()) * 1000.0 if d.size else 0.0
+    return top if np.isfinite(top) else float("inf")
+
+
+def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM, *,
+                       at_frame: int = 0) -> str | None:
+    """A one-line warning when ``result`` moves some vertex more than ``limit_mm`` from its
+    template (or produces non-finite vertices), else None (checked where
+    :func:`max_displacement_mm` looks, around ``at_frame``). The studio shows it in the status
+    bar and the checkpoint info; ``infer`` and ``export`` log it."""
+    top = max_displacement_mm(result.vertices, result.template, at_frame=at_frame)
+    if top <= limit_mm:
+        return None
+    if not np.isfinite(top):
+        return "the model produced non-finite vertices on this clip: the checkpoint is broken"
+    return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a talking "
+            f"face stays under {limit_mm:.0f} mm); the checkpoint is probably undertrained or "
+            f"does not fit this mesh")
+
+
 class Engine:
     """A loaded model + backbone + template, ready to animate audio."""
 
@@ -187,10 +227,12 @@ class Engine:
                 f"{bb.name!r} gives {bb.hidden_dim}-d")
         return bb
 
-    def describe(self) -> dict:
-        return {"checkpoint": str(self.checkpoint_path), "sha256": self.checkpoint_sha256,
-                "backbone": self.config.backbone.name, "n_slots": self.config.n_slots,
-                "n_vertices": self.config.n_vertices, "stage": self.checkpoint.info.get("stage")}
+    def describe(self) -> list[tuple[str, str]]:
+        """``[(fact, value)]`` about the loaded checkpoint (variant, stage, epochs, validation
+        LVE, training data, ...): :func:`memorytalker.model.checkpoint.checkpoint_facts`."""
+        from memorytalker.model.checkpoint import checkpoint_facts
+
+        return checkpoint_facts(self.checkpoint)
 
     def check_template(self, template: np.ndarray, name: str = "template") -> np.ndarray:
         """``template`` as (V, 3) float32 if it fits the model; TemplateError otherwise.
@@ -249,26 +291,38 @@ class Engine:
         return self.features_from(inputs.hidden, inputs.mel, wav.size / SAMPLE_RATE,
                                   {"backbone": time.perf_counter() - t0})
 
+    def content_of(self, hidden):
+        """ContentOutput (batch 1, float32, on the engine's device) of content features
+        (T*k, d), run at the engine's precision."""
+        import torch
+
+        from memorytalker.model.frontend import autocast
+
+        with torch.inference_mode():
+            with autocast(self.device.type, self.precision):
+                content = self.model.content(hidden.float().unsqueeze(0).to(self.device))
+            return type(content)(*(x.float() for x in (content.logits, content.key_address,
+                                                       content.text_features)))
+
+    def style_of(self, mel):
+        """StyleOutput (batch 1) of a log-mel (F, 80)."""
+        import torch
+
+        with torch.inference_mode():
+            return self.model.style(mel.float().unsqueeze(0).to(self.device))
+
     def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None,
                       *, style=None, total_frames: int | None = None,
                       style_preview: bool = False) -> ClipFeatures:
         """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80); ``style``
         (a StyleOutput of this mel) skips the style encoder."""
-        import torch
-
-        from memorytalker.model.frontend import autocast
-
         timings = dict(timings or {})
-        with torch.inference_mode():
-            t1 = time.perf_counter()
-            with autocast(self.device.type, self.precision):
-                content = self.model.content(hidden.float().unsqueeze(0).to(self.device))
-            content = type(content)(*(x.float() for x in (content.logits, content.key_address,
-                                                          content.text_features)))
-            t2 = time.perf_counter()
-            if style is None:
-                style = self.model.style(mel.float().unsqueeze(0).to(self.device))
-            t3 = time.perf_counter()
+        t1 = time.perf_counter()
+        content = self.content_of(hidden)
+        t2 = time.perf_counter()
+        if style is None:
+            style = self.style_of(mel)
+        t3 = time.perf_counter()
         timings.update({"content": t2 - t1, "style": t3 - t2})
         n_frames = hidden.shape[0] // self.config.frames_per_content
         return ClipFeatures(hidden, mel, content, style, n_frames, duration_s, MappingProxyType(timings),

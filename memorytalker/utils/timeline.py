@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-__all__ = ["frame_at_time", "common_length", "held_frame", "follow_window"]
+__all__ = ["frame_at_time", "common_length", "held_frame", "follow_window", "frame_text"]
 
 _EPS = 1e-6   # a time computed as k / fps lands on frame k, not k - 1
 
@@ -56,3 +56,11 @@ def follow_window(lo: float, hi: float, t: float, duration: float, margin: float
         return float(lo), float(hi)
     start = min(max(t - margin * width, 0.0), duration - width)
     return start, start + width
+
+
+def frame_text(frame: int, n_frames: int) -> str:
+    """The one way the studio writes a frame position: ``"frame 40 / 165"``.
+
+    ``frame`` is the 0-based index (``0 .. n_frames - 1``) and the number after the slash is
+    always the clip's frame *count*, so the transport, the panes and the inspector agree."""
+    return f"frame {int(frame)} / {int(n_frames)}"
