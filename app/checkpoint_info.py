@@ -21,7 +21,8 @@ class CheckpointInfoDialog(QDialog):
     """
 
     def __init__(self, session: Any, parent: Any = None) -> None:
-        from memorytalker.model.inference import PLAUSIBLE_MOTION_MM, max_displacement_mm
+        from memorytalker.model.inference import (PLAUSIBLE_MOTION_MM, PLAUSIBLE_SKULL_MM,
+                                                  max_displacement_mm)
 
         super().__init__(parent)
         self.setWindowTitle("Checkpoint info")
@@ -43,7 +44,8 @@ class CheckpointInfoDialog(QDialog):
         else:
             top = max_displacement_mm(r.vertices, r.template)
             verdict = session.motion_warning or (
-                f"plausible: under the {PLAUSIBLE_MOTION_MM:.0f} mm a talking face stays within")
+                f"plausible: under {PLAUSIBLE_MOTION_MM:.0f} mm, and the forehead and the back "
+                f"of the head within {PLAUSIBLE_SKULL_MM:.0f} mm")
             self.motion = (f"this clip (its first 300 frames): vertices move up to {top:.1f} mm "
                            f"from the neutral face; {verdict}")
         self.motion_label = QLabel(self.motion, self)

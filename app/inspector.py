@@ -72,7 +72,8 @@ class SlotInspector(QWidget):
     Attributes:
         slot: the inspected slot; activation: (T,) what the curve shows; alone: the
         current :class:`memorytalker.studio.inspection.SlotMotion` (None while computing);
-        regions: ``[(region, max_mm, mean_mm)]`` it moves most; clim: the colour range (mm).
+        regions: ``[(region, max_mm, mean_mm)]`` it moves most; clim: the colour range (mm);
+        arrows_actor: the motion arrows (None when off).
     """
 
     slotChanged = Signal(int)
@@ -101,6 +102,8 @@ class SlotInspector(QWidget):
         self.pending = 0
         self._scene = None
         self._scene_key: tuple | None = None
+        self._overlay = None              # the VTK layer the arrows are drawn in
+        self.arrows_actor = None
         self._closed = False
         self._regions: list[pg.LinearRegionItem] = []
         self.weights: dict[str, tuple[float, float]] = {}
@@ -304,6 +307,16 @@ class SlotInspector(QWidget):
         e = self.session.engine
         return list(getattr(e, "slot_labels", []) or [])
 
+    def _phone_label(self, slot: int) -> str | None:
+        """The phone slot ``slot`` stands for (a phone content head with phone labels), or None."""
+        from memorytalker.data.phones import PHONES
+
+        e = self.session.engine
+        labels = self._labels()
+        if e is None or e.config.head != "phone" or slot >= len(labels) or labels[slot] not in PHONES:
+            return None
+        return labels[slot]
+
     def _hover_activation(self, x: float, _y: float) -> str | None:
         f = int(round(x))
         if not 0 <= f < self.activation.size:
@@ -432,14 +445,17 @@ class SlotInspector(QWidget):
             lines.append(f"phones under the {total} top frames: what slot {slot} fires on ({source}):")
             lines += [f"  {ph:>5s} {c:4d}  ({100.0 * c / max(1, total):.0f}%)"
                       for ph, c in list(counts.items())[:20]]
-        elif self.session.engine is not None and self.session.engine.config.head == "phone":
-            labels = self._labels()
-            phone = labels[slot] if slot < len(labels) else str(slot)
+        elif self._phone_label(slot) is not None:
+            phone = self._phone_label(slot)
             lines.append(f"phones it fires on: with this phone content head slot {slot} stands "
                          f"for the phone '{phone}' (its label); the clip has no phone timings "
                          "to check it against (a "
                          "synthetic-corpus clip, or CLIP.phones.json with [phone, start_s, end_s] "
                          "rows beside the audio file, gives them)")
+        elif self.session.engine is not None and self.session.engine.config.head == "phone":
+            lines.append("phones it fires on: this clip has no phone timings (a synthetic-"
+                         "corpus clip, or CLIP.phones.json with [phone, start_s, end_s] rows "
+                         "beside the audio file, gives them)")
         else:
             lines.append("phones it fires on: being recognised in this clip...")
         lines.append("")
@@ -535,14 +551,7 @@ class SlotInspector(QWidget):
             self._scene.set_vertices(motion.vertices, update_scalars=False)
             self._scene.set_scalars(motion.displacement_mm)
             self._scene.actor.mapper.scalar_range = (0.0, vmax)
-            self.plotter.remove_actor("slot-arrows", render=False)
-            idx, off = motion_arrows(motion)
-            if self.arrows_box.isChecked() and idx.size:
-                longest = float(np.linalg.norm(off, axis=1).max())
-                factor = (ARROW_MM / 1000.0) / max(longest, 1e-9)
-                self.plotter.add_arrows(template[idx].astype(np.float64), off.astype(np.float64),
-                                        mag=factor, color="#1f4e99", name="slot-arrows",
-                                        reset_camera=False)
+            self._draw_arrows(motion, template)
             self.plotter.render()
         self.regions = region_motion(motion, template)
         finite = bool(np.all(np.isfinite(motion.displacement_mm)))
@@ -558,6 +567,37 @@ class SlotInspector(QWidget):
             f"{moves}; face mean {float(np.mean(motion.displacement_mm)):.2f} mm. Colour 0-"
             f"{vmax:.1f} mm" + ("" if finite else "  (non-finite!)"))
         self.aloneReady.emit(int(motion.slot))
+
+    def _draw_arrows(self, motion: Any, template: np.ndarray) -> None:
+        """Arrows from the neutral vertices along the slot's offsets, the longest ``ARROW_MM``
+        long, in an overlay layer over the face (a jaw moves down and back, into the head:
+        arrows under the surface would be hidden)."""
+        import pyvista as pv
+        from vtkmodules.vtkRenderingCore import vtkRenderer
+
+        from memorytalker.studio.inspection import motion_arrows
+
+        if self._overlay is None:
+            self._overlay = vtkRenderer()
+            self._overlay.SetLayer(1)
+            self._overlay.InteractiveOff()
+            rw = self.plotter.ren_win
+            rw.SetNumberOfLayers(2)
+            rw.AddRenderer(self._overlay)
+        self._overlay.SetActiveCamera(self.plotter.renderer.GetActiveCamera())
+        if self.arrows_actor is not None:
+            self._overlay.RemoveActor(self.arrows_actor)
+            self.arrows_actor = None
+        idx, off = motion_arrows(motion)
+        if not self.arrows_box.isChecked() or idx.size == 0:
+            return
+        longest = float(np.linalg.norm(off, axis=1).max())
+        pts = pv.PolyData(np.asarray(template, np.float64)[idx])
+        pts["offset"] = off.astype(np.float64) * ((ARROW_MM / 1000.0) / max(longest, 1e-9))
+        arrows = pts.glyph(orient="offset", scale="offset", factor=1.0, geom=pv.Arrow())
+        self.arrows_actor = pv.Actor(mapper=pv.DataSetMapper(arrows))
+        self.arrows_actor.prop.color = "#1f4e99"
+        self._overlay.AddActor(self.arrows_actor)
 
     # -- shutdown --------------------------------------------------------------------------
     def shutdown(self) -> None:

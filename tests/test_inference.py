@@ -226,12 +226,24 @@ def test_implausible_motion_is_named(engine, speech):
     top = max_displacement_mm(r.vertices, r.template)
     expected = float(np.linalg.norm(r.vertices - r.template[None], axis=-1).max()) * 1000
     assert top == pytest.approx(expected, rel=1e-5)
-    assert (implausible_motion(r) is None) == (top <= PLAUSIBLE_MOTION_MM)
+    # the random tiny model moves its whole head: the skull rule names it
+    assert top <= PLAUSIBLE_MOTION_MM and "forehead" in implausible_motion(r)
     far = np.repeat(r.template[None], 5, axis=0)
     far[3, 10, 1] += 0.121                                  # one vertex 121 mm off
     msg = implausible_motion(replace(r, vertices=far))
     assert implausible_motion(replace(r, vertices=far[:3])) is None   # still: plausible
     assert msg is not None and "121 mm" in msg and "50 mm" in msg
+    from memorytalker.media.face import face_regions
+
+    regions = face_regions(r.template)
+    forehead = int(np.flatnonzero(regions.labels == regions.names.index("forehead"))[0])
+    chin = int(np.flatnonzero(regions.labels == regions.names.index("chin"))[0])
+    head = np.repeat(r.template[None], 4, axis=0)
+    head[2, chin, 1] -= 0.030                               # a wide-open jaw: fine
+    assert implausible_motion(replace(r, vertices=head)) is None
+    head[1, forehead, 2] += 0.020                           # the forehead 20 mm off: not
+    msg = implausible_motion(replace(r, vertices=head))
+    assert msg is not None and "forehead" in msg and "20 mm" in msg and "10 mm" in msg
     far[4, 0, 0] = np.nan
     assert "non-finite" in implausible_motion(replace(r, vertices=far))
     # long clips: only the first frames are looked at

@@ -515,6 +515,7 @@ def test_implausible_motion_warns_once(assets, tmp_path, caplog):
         s.set_style_scale(1.5)
     assert s.motion_warning is not None and "implausible motion" in s.motion_warning
     assert sum("implausible motion" in r.getMessage() for r in caplog.records) == 1
-    calm = Session(SyncRunner(), TimerClock(), engine=Engine.from_checkpoint(assets["ckpt"]))
+    calm = Session(SyncRunner(), TimerClock(),
+                   engine=Engine.from_checkpoint(tiny_checkpoint(tmp_path / "calm", output_scale=0.0003)))
     calm.open_audio(assets["a"])
     assert calm.motion_warning is None

@@ -122,37 +122,63 @@ class InferenceResult:
 PLAUSIBLE_MOTION_MM = 50.0
 """No vertex of a talking face moves further than this from its neutral position (mm): a
 wide-open jaw moves the chin ~25-35 mm; more means an untrained or mismatched model."""
+PLAUSIBLE_SKULL_MM = 10.0
+"""The forehead and the sides and back of the head stay within this (mm) of their neutral
+position while talking (the default model: 1.3 mm on the sample clip; a one-minute smoke
+model: 32 mm, the whole head deformed)."""
 
 
-def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300) -> float:
-    """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
-    :class:`~memorytalker.model.vertex_track.VertexTrack`) from ``template`` (V, 3) m, over
-    its first ``max_frames`` frames, and of a lazy track within its first chunk (the one the
-    studio shows first anyway, so long clips stay cheap); ``inf`` when a coordinate is not
-    finite."""
-    if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
-        return 0.0
+def _first_frames(vertices: Any, max_frames: int) -> np.ndarray:
+    """(N, V, 3) float32: the first ``max_frames`` frames, within the first chunk of a lazy
+    :class:`~memorytalker.model.vertex_track.VertexTrack` (the one shown first anyway)."""
     n = max(1, int(max_frames))
     if hasattr(vertices, "chunk_bounds"):
         n = min(n, int(vertices.chunk_bounds(0)[1]))
-    v = np.asarray(vertices[:n], dtype=np.float32)
-    d = np.linalg.norm(v - np.asarray(template, np.float32)[None], axis=-1)
+    return np.asarray(vertices[:n], dtype=np.float32)
+
+
+def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300,
+                        where: np.ndarray | None = None) -> float:
+    """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
+    vertex track) from ``template`` (V, 3) m over its first ``max_frames`` frames (of a lazy
+    track: within its first chunk, so long clips stay cheap); only the vertices ``where``
+    ((V,) bool) when given; ``inf`` when a coordinate is not finite."""
+    if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
+        return 0.0
+    v = _first_frames(vertices, max_frames)
+    t = np.asarray(template, np.float32)
+    if where is not None:
+        v, t = v[:, where], t[where]
+    d = np.linalg.norm(v - t[None], axis=-1)
     top = float(d.max()) * 1000.0 if d.size else 0.0
     return top if np.isfinite(top) else float("inf")
 
 
-def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM) -> str | None:
+def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
+                       skull_limit_mm: float = PLAUSIBLE_SKULL_MM) -> str | None:
     """A one-line warning when ``result`` moves some vertex more than ``limit_mm`` from its
-    template (or produces non-finite vertices), else None. The studio shows it in the status
-    bar and the checkpoint info; ``infer`` and ``export`` log it."""
+    template, moves the forehead or the sides and back of the head more than
+    ``skull_limit_mm`` (:func:`memorytalker.media.face.face_regions`), or produces
+    non-finite vertices; else None. The studio shows it in the status bar and the checkpoint
+    info; ``infer`` and ``export`` log it."""
+    from memorytalker.media.face import face_regions
+
     top = max_displacement_mm(result.vertices, result.template)
-    if top <= limit_mm:
-        return None
     if not np.isfinite(top):
         return "the model produced non-finite vertices on this clip: the checkpoint is broken"
-    return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a talking "
-            f"face stays under {limit_mm:.0f} mm); the checkpoint is probably undertrained or "
-            f"does not fit this mesh")
+    if top > limit_mm:
+        return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a "
+                f"talking face stays under {limit_mm:.0f} mm); the checkpoint is probably "
+                f"undertrained or does not fit this mesh")
+    regions = face_regions(result.template)
+    skull = np.isin(regions.labels, [regions.names.index(n) for n in
+                                     ("forehead", "sides and back of the head")])
+    moved = max_displacement_mm(result.vertices, result.template, where=skull) if skull.any() else 0.0
+    if moved > skull_limit_mm:
+        return (f"implausible motion: the forehead and the back of the head move {moved:.0f} mm "
+                f"(a talking face keeps them within {skull_limit_mm:.0f} mm); the checkpoint is "
+                f"probably undertrained or does not fit this mesh")
+    return None
 
 
 class Engine:

@@ -214,9 +214,10 @@ def test_inspector_shows_what_a_slot_moves(window, qtbot):
     insp.fixed_box.setChecked(True)                            # one scale for every slot
     assert insp.clim == (0.0, 7.5)
     assert insp._scene.actor.mapper.scalar_range == (0.0, 7.5)
-    assert insp.plotter.actors.get("slot-arrows") is not None  # motion direction
+    arrows = insp.arrows_actor                                 # motion direction, drawn on top
+    assert arrows is not None and insp._overlay.HasViewProp(arrows)
     insp.arrows_box.setChecked(False)
-    assert insp.plotter.actors.get("slot-arrows") is None
+    assert insp.arrows_actor is None and not insp._overlay.HasViewProp(arrows)
     assert insp._outline.GetVisibility()                       # the neutral outline
     insp.set_view("side")
     assert insp._scene.camera == "side"
