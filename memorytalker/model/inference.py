@@ -122,41 +122,67 @@ class InferenceResult:
 PLAUSIBLE_MOTION_MM = 50.0
 """No vertex of a talking face moves further than this from its neutral position (mm): a
 wide-open jaw moves the chin ~25-35 mm; more means an untrained or mismatched model."""
+PLAUSIBLE_SKULL_MM = 10.0
+"""The forehead and the sides and back of the head stay within this (mm) of their neutral
+position while talking (the default model: 1.3 mm on the sample clip; a one-minute smoke
+model: 32 mm, the whole head deformed)."""
+
+
+def _frames_near(vertices: Any, max_frames: int, at_frame: int = 0) -> np.ndarray:
+    """(N, V, 3) float32: the first ``max_frames`` frames; of a lazy
+    :class:`~memorytalker.model.vertex_track.VertexTrack`, those within the chunk of
+    ``at_frame`` (the one the studio decoded first anyway, so long clips stay cheap)."""
+    a, n = 0, max(1, int(max_frames))
+    if hasattr(vertices, "chunk_bounds"):
+        a, b = vertices.chunk_bounds(vertices.chunk_of(int(at_frame)))
+        n = min(n, b - a)
+    return np.asarray(vertices[a:a + n], dtype=np.float32)
 
 
 def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300,
-                        at_frame: int = 0) -> float:
+                        where: np.ndarray | None = None, at_frame: int = 0) -> float:
     """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
-    :class:`~memorytalker.model.vertex_track.VertexTrack`) from ``template`` (V, 3) m, over
-    its first ``max_frames`` frames, and of a lazy track within the chunk of ``at_frame``
-    (the one the studio decoded first anyway, so long clips stay cheap); ``inf`` when a
-    coordinate is not finite."""
+    vertex track) from ``template`` (V, 3) m over its first ``max_frames`` frames (of a lazy
+    track: within the chunk of ``at_frame``, so long clips stay cheap); only the vertices
+    ``where`` ((V,) bool) when given; ``inf`` when a coordinate is not finite."""
     if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
         return 0.0
-    a, n = 0, max(1, int(max_frames))
-    if hasattr(vertices, "chunk_bounds"):
-        a, b = vertices.chunk_bounds(vertices.chunk_of(at_frame))
-        n = min(n, b - a)
-    v = np.asarray(vertices[a:a + n], dtype=np.float32)
-    d = np.linalg.norm(v - np.asarray(template, np.float32)[None], axis=-1)
+    v = _frames_near(vertices, max_frames, at_frame)
+    t = np.asarray(template, np.float32)
+    if where is not None:
+        v, t = v[:, where], t[where]
+    d = np.linalg.norm(v - t[None], axis=-1)
     top = float(d.max()) * 1000.0 if d.size else 0.0
     return top if np.isfinite(top) else float("inf")
 
 
-def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM, *,
-                       at_frame: int = 0) -> str | None:
+def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
+                       skull_limit_mm: float = PLAUSIBLE_SKULL_MM, *, at_frame: int = 0) -> str | None:
     """A one-line warning when ``result`` moves some vertex more than ``limit_mm`` from its
-    template (or produces non-finite vertices), else None (checked where
-    :func:`max_displacement_mm` looks, around ``at_frame``). The studio shows it in the status
-    bar and the checkpoint info; ``infer`` and ``export`` log it."""
+    template, moves the forehead or the sides and back of the head more than
+    ``skull_limit_mm`` (:func:`memorytalker.media.face.face_regions`), or produces
+    non-finite vertices; else None (checked where :func:`max_displacement_mm` looks, around
+    ``at_frame``). The studio shows it in the status bar and the checkpoint info; ``infer``
+    and ``export`` log it."""
+    from memorytalker.media.face import face_regions
+
     top = max_displacement_mm(result.vertices, result.template, at_frame=at_frame)
-    if top <= limit_mm:
-        return None
     if not np.isfinite(top):
         return "the model produced non-finite vertices on this clip: the checkpoint is broken"
-    return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a talking "
-            f"face stays under {limit_mm:.0f} mm); the checkpoint is probably undertrained or "
-            f"does not fit this mesh")
+    if top > limit_mm:
+        return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a "
+                f"talking face stays under {limit_mm:.0f} mm); the checkpoint is probably "
+                f"undertrained or does not fit this mesh")
+    regions = face_regions(result.template)
+    skull = np.isin(regions.labels, [regions.names.index(n) for n in
+                                     ("forehead", "sides and back of the head")])
+    moved = (max_displacement_mm(result.vertices, result.template, where=skull, at_frame=at_frame)
+             if skull.any() else 0.0)
+    if moved > skull_limit_mm:
+        return (f"implausible motion: the forehead and the back of the head move {moved:.0f} mm "
+                f"(a talking face keeps them within {skull_limit_mm:.0f} mm); the checkpoint is "
+                f"probably undertrained or does not fit this mesh")
+    return None
 
 
 class Engine:
