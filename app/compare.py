@@ -33,6 +33,7 @@ from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.render import CAMERA_PRESETS
 from memorytalker.model.inference import Overrides
+from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.compare import Comparison, ComparisonPane
 
 if TYPE_CHECKING:
@@ -330,8 +331,8 @@ class CompareWindow(QWidget):
     def add_overrides(self, overrides: Any, name: str | None = None) -> None:
         self.model.add_overrides(overrides, name)
 
-    def add_checkpoint(self, path: str | Path) -> None:
-        self.model.add_checkpoint(path)
+    def add_checkpoint(self, path: str | Path, release: dict | None = None) -> None:
+        self.model.add_checkpoint(path, release)
 
     def add_dataset_sequence(self, root: str | Path, split: str, sequence_id: str, *,
                              kind: str = "auto", dataset: Any = None) -> None:
@@ -372,9 +373,17 @@ class CompareWindow(QWidget):
 
     def _add_checkpoint_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Compare with checkpoint", self._last_dir, CHECKPOINT_FILTER)
-        if path:
-            self._last_dir = str(Path(path).parent)
-            self.add_checkpoint(path)
+        if not path:
+            return
+        self._last_dir = str(Path(path).parent)
+        if Path(path).suffix.lower() == RELEASE_SUFFIX:  # a release .pth: ask for dataset and template
+            from app.import_dialog import ImportReleaseDialog
+
+            dlg = ImportReleaseDialog(path, self, start_dir=self._last_dir)
+            if dlg.exec() == dlg.DialogCode.Accepted:
+                self.add_checkpoint(path, dlg.values())
+            return
+        self.add_checkpoint(path)
 
     def _add_dataset_dialog(self) -> None:
         dlg = _DatasetPicker(self, self._last_dir)

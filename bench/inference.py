@@ -123,12 +123,14 @@ def release_run(checkpoint: str, precision: str, seconds: list[float], threads: 
     engine.infer(speechlike(2.0))  # warm-up
     for s in seconds:
         wav = speechlike(s)
-        tots, ovs, parts = [], [], []
+        tots, cpus, ovs, parts = [], [], [], []
         for r in range(repeats if s <= 60 else 1):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             clip = engine.encode(wav)
             res = engine.decode(clip)
+            np.asarray(res.vertices)  # every frame's vertices computed
             tots.append(time.perf_counter() - t)
+            cpus.append(time.process_time() - c)
             parts.append(res.timings)
             t = time.perf_counter()
             engine.decode(clip, Overrides(style_scale=1.7 + r))
@@ -137,17 +139,22 @@ def release_run(checkpoint: str, precision: str, seconds: list[float], threads: 
         i = tots.index(med(tots)) if len(tots) % 2 else 0
         p = parts[i]
         print(f"| {precision} | {s:g} s | {load:.2f} | {p['backbone']:.3f} | {p['content']:.3f} | {p['style']:.3f} | "
-              f"{p['decode']:.3f} | {med(tots):.3f} (min {min(tots):.3f}) | {med(tots) / s:.4f} | {med(ovs):.3f} | "
-              f"{peak_rss_mb():.0f} |", flush=True)
+              f"{p['decode']:.3f} | {med(tots):.3f} (min {min(tots):.3f}) | {min(cpus):.3f} | {med(tots) / s:.4f} | "
+              f"{med(ovs):.3f} | {peak_rss_mb():.0f} |", flush=True)
         if save and s == 10:
-            np.save(save, np.asarray(res.vertices))
+            np.save(save, np.asarray(res.vertices) - res.template[None])  # offsets (T, V, 3)
 
 
 def release_main(args) -> None:
-    import subprocess
     import tempfile
 
-    tmp = Path(tempfile.mkdtemp())
+    with tempfile.TemporaryDirectory() as tmp:
+        _release_main(args, Path(tmp))
+
+
+def _release_main(args, tmp: Path) -> None:
+    import subprocess
+
     ckpt = args.checkpoint
     if not ckpt:
         ckpt = str(tmp / "release_random.safetensors")
@@ -159,8 +166,8 @@ def release_main(args) -> None:
         print(f"checkpoint: {ckpt}")
     print(f"threads: {args.threads}; audio: speech-like, {', '.join(f'{s:g} s' for s in args.lengths)}")
     print()
-    print("| precision | audio | load s | CNN s | transformer+head s | style s | decode s | total s | RTF | override s | peak RSS MB |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| precision | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF | override s | peak RSS MB |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     outs = {}
     for prec in args.precision:
         outs[prec] = tmp / f"{prec}.npy"
@@ -170,10 +177,14 @@ def release_main(args) -> None:
     ref = outs.get("float32")
     if ref and ref.exists():
         base = np.load(ref)
-        for prec, path in outs.items():
+        for prec, path in outs.items():  # offsets: their difference is the vertices' difference
             if prec != "float32" and path.exists():
-                dev = 1e3 * float(np.abs(np.load(path) - base).max())
-                print(f"\n{prec} vs float32, 10 s clip: largest vertex deviation {dev:.4f} mm (target <= 0.1 mm)")
+                d = 1e3 * np.linalg.norm(np.load(path) - base, axis=-1)  # (T, V) mm
+                print(f"\n{prec} vs float32, 10 s clip: vertex deviation max {d.max():.4f} mm, 99.9th percentile "
+                      f"{np.percentile(d, 99.9):.4f} mm, mean {d.mean():.4f} mm (target: max <= 0.1 mm); the float32 "
+                      f"offsets reach {1e3 * float(np.linalg.norm(base, axis=-1).max()):.1f} mm")
+    print("(CPU s: the process's CPU time for the pass, all threads; on a machine shared with other jobs it\n"
+          " stays near the unloaded cost while the wall time does not)")
     lo, hi = RELEASE_SECONDS_10S
     print(f"release code, same weights and clip (issue 9): {lo}-{hi} s for 10 s, peak RSS {RELEASE_PEAK_RSS_GB} GB; "
           f"target <= {lo / 2:.3f} s")

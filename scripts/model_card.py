@@ -1,8 +1,13 @@
 """Write the default checkpoint's model card around the table `memorytalker eval` printed.
 
     .venv/bin/python scripts/model_card.py runs/table.md > assets/checkpoints/MODEL_CARD.md
+    .venv/bin/python scripts/model_card.py runs/table.md --table-note NOTE.md   # a re-evaluation
 
-The findings section (targets, what was tried) is hand-written in model_card_findings.md.
+The training figures come from ``runs/default/stage{1,2}/log.jsonl`` of the run that made the
+bundled default; a stage whose log is missing (the table re-evaluated without retraining the
+default) is described from the bundled checkpoint's own record, and ``--table-note`` says how
+the table was made. The findings section (targets, what was tried) is hand-written in
+model_card_findings.md.
 """
 
 from __future__ import annotations
@@ -18,16 +23,31 @@ def main() -> None:
     from memorytalker.model.checkpoint import load_checkpoint
     from memorytalker.config import to_dict
 
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("table", type=Path)
+    ap.add_argument("--table-note", type=Path, help="Markdown printed under the table (how it was made)")
+    args = ap.parse_args()
     root = Path(__file__).resolve().parents[1]
-    table = Path(sys.argv[1]).read_text().rstrip()
+    table = args.table.read_text().rstrip()
+    if args.table_note:
+        table += "\n\n" + args.table_note.read_text().rstrip()
     ck = load_checkpoint(root / "assets" / "checkpoints" / "default.safetensors")
     s1 = load_checkpoint(root / "runs" / "default" / "stage1" / "best.safetensors")
     head = s1.info.get("phone_head", {})
-    logs = {}
+    training = []
     for stage in (1, 2):
-        lines = (root / "runs" / "default" / f"stage{stage}" / "log.jsonl").read_text().splitlines()
-        logs[stage] = [json.loads(x) for x in lines]
-    secs = {k: sum(r["seconds"] for r in v) for k, v in logs.items()}
+        log = root / "runs" / "default" / f"stage{stage}" / "log.jsonl"
+        if log.exists():
+            recs = [json.loads(x) for x in log.read_text().splitlines()]
+            best = min(recs, key=lambda r: r["val_mse"])["epoch"]
+            training.append(f"stage {stage} {len(recs)} epochs, {sum(r['seconds'] for r in recs) / 60:.1f} min "
+                            f"of epochs, best epoch {best}")
+        else:  # the bundled checkpoint's own record of its training
+            info = ck.info if ck.info.get("stage") == stage else s1.info
+            training.append(f"stage {stage} {info['train_config']['epochs']} epochs, best epoch {info['epoch']} "
+                            f"({info['train_seconds'] / 60:.1f} min into the run)")
     cfg = to_dict(ck.config)
     cfg.pop("slot_labels", None)
     print(f"""# Model card: `default.safetensors`
@@ -46,10 +66,8 @@ MemoryTalker trained by this project on its synthetic multi-speaker corpus.
 - **Data**: `memorytalker data synth --out data/synth --seed 0` (12 speakers: 8 train with
   sentences 1-40, 2 val and 2 test with sentences 21-40; test voices and knob values unseen;
   flite awb and espeak en-us+m2 appear nowhere). Face: the bundled CC0 head (4,706 vertices).
-- **Training** (2 CPU cores, shared with other jobs while it ran): stage 1 {len(logs[1])} epochs,
-  {secs[1] / 60:.1f} min of epochs; stage 2 {len(logs[2])} epochs, {secs[2] / 60:.1f} min; best epoch on validation (never
-  test): stage 1 {min(logs[1], key=lambda r: r['val_mse'])['epoch']}, stage 2 {min(logs[2], key=lambda r: r['val_mse'])['epoch']}.
-  Config: `configs/default.json`.
+- **Training** (2 CPU cores, shared with other jobs while it ran; best epoch on validation,
+  never test): {'; '.join(training)}. Config: `configs/default.json`.
 
 ## Evaluation (synthetic test split: 2 unseen speakers x 20 sentences)
 

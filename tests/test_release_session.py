@@ -55,3 +55,22 @@ def test_recognised_phones_line_up_in_time():
     np.testing.assert_array_equal(labels25, labels30[idx])
     counts = phones_for_slot(own, int(own.key_address[10].argmax()), labels30)
     assert sum(counts.values()) > 0 and set(counts) <= set(PHONES)
+
+
+def test_comparison_pane_of_a_release_pth(tmp_path, monkeypatch):
+    """The comparison opens a release .pth beside the main clip (converted like the session's)."""
+    from memorytalker.studio.compare import Comparison
+    from memorytalker.studio.session import Session
+
+    monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
+    opts = {"dataset": "vocaset", "template": DATA / "template.npy", "hubert_config": DATA / "hubert_config.json"}
+    s = Session()
+    s.open_audio(DATA / "clip_2s.wav")
+    s.import_release(DATA / "vocaset" / "state_dict.pth", **opts)  # stage 2 in the main window
+    cmp = Comparison(s)
+    cmp.add_checkpoint(DATA / "vocaset_stage1" / "state_dict.pth", opts)  # its stage 1 beside it
+    pane = cmp.panes[-1]
+    assert pane.engine.config.variant == "release" and pane.engine.checkpoint.info["stage"] == 1
+    assert pane.result.n_frames == s.result.n_frames == 59
+    ref = np.load(DATA / "vocaset_stage1" / "ref_2s.npz")
+    np.testing.assert_allclose(np.asarray(pane.result.vertices).reshape(59, -1), ref["vertices"], atol=5e-6)

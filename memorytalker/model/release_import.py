@@ -218,7 +218,8 @@ def _period_of(pe, channels: int, expected: int, path: Path) -> int:
 
 def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = "auto",
                   hubert_config: dict | None = None, path: Path | None = None):
-    """(MemoryTalker of variant "release" holding the weights, stage, n_vertices) from a state dict."""
+    """``(model, stage)``: a MemoryTalker of variant "release" holding the weights of a release
+    state dict (built on the meta device and assigned the tensors: no random initialisation)."""
     import torch
 
     from memorytalker.config import (BackboneConfig, ModelConfig, StyleEncoderConfig,
@@ -259,7 +260,6 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     n_slots = shape("memory_net.M_m")[0]
     hub = clean_hubert_config(hubert_config if hubert_config is not None else infer_hubert_config(state))
     timing = timing_for(dataset)
-    style = StyleEncoderConfig(projection=n_slots)
     if has_style:
         a = "style_encoder.audio_encoder."
         bank = _count(state, re.escape(a) + r"conv_bank\.(\d+)\.weight$")
@@ -282,7 +282,8 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
         backbone=BackboneConfig(name="hubert", hidden_dim=int(hub["hidden_size"]), hubert=hub),
         style=style)
     try:
-        model = MemoryTalker(cfg)
+        with torch.device("meta"):
+            model = MemoryTalker(cfg)
     except (TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: the HuBERT config does not build ({err})") from None
     shape("PPE.pe")
@@ -299,10 +300,10 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
         else:
             mapped[new] = v
     expected = model.state_dict()
-    if not has_style:
-        for k in expected:
+    if not has_style:  # no style encoder in a stage-1 release model: zeros, then the identity below
+        for k, v in expected.items():
             if k.startswith(("style_encoder.", "scale_head.", "style_projection.")):
-                mapped[k] = expected[k]
+                mapped[k] = torch.zeros(v.shape, dtype=v.dtype)
     back = {new: k for k in state if (new := _rename(k)) is not None}
     missing = sorted(k for k in expected if k not in mapped)
     unexpected = sorted(unknown + [back[k] for k in mapped if k not in expected])
@@ -318,7 +319,7 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     if problems:
         raise CheckpointError(f"{path}: does not fit a release {dataset} stage-{found} model: " + "; ".join(problems))
     with torch.no_grad():
-        model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True)
+        model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True, assign=True)
     if not has_style:
         model.set_identity_style()
     return model.eval(), found

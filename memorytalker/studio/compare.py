@@ -552,9 +552,14 @@ class Comparison(Observable):
         self._submit(f"decoding {name}", lambda: engine.decode(feats, overrides, template=template),
                      done)
 
-    def add_checkpoint(self, path: str | Path) -> None:
-        """The main clip through another checkpoint (loaded + encoded in the runner)."""
+    def add_checkpoint(self, path: str | Path, release: dict | None = None) -> None:
+        """The main clip through another checkpoint (loaded + encoded in the runner).
+
+        ``release``: ``path`` is a release ``.pth``, converted first with these keyword
+        arguments of :func:`memorytalker.model.release_import.import_release_cached`
+        (dataset, template, stage, hubert_config), as ``Session.import_release`` does."""
         from memorytalker.model.inference import Engine, Overrides
+        from memorytalker.model.release_import import import_release_cached
 
         if not self._free():
             return
@@ -566,7 +571,8 @@ class Comparison(Observable):
         ov = Overrides()
 
         def job():
-            engine = Engine.from_checkpoint(path, device=getattr(self.main, "device", None))
+            ckpt = path if release is None else import_release_cached(path, **release)
+            engine = Engine.from_checkpoint(ckpt, device=getattr(self.main, "device", None))
             feats = engine.encode(wav)
             return engine, feats, engine.decode(feats, ov)
 
