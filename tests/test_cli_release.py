@@ -80,3 +80,18 @@ def test_device_cuda_without_gpu_is_a_clear_error(tmp_path, capsys):
         assert main(argv) == 2, argv
         assert "--device cuda: no CUDA GPU" in capsys.readouterr().err
     assert not (tmp_path / "o.npz").exists() and not (tmp_path / "o.mp4").exists()
+
+
+def test_eval_opens_an_imported_release_checkpoint(tmp_path):
+    from memorytalker.testing import tiny_faceformer_corpus
+
+    out = tmp_path / "voca.safetensors"
+    assert main(["import-release", str(PTH), "-o", str(out), "--dataset", "vocaset", "--template",
+                 str(DATA / "template.npy"), "--hubert-config", str(HUB)]) == 0
+    corpus = tiny_faceformer_corpus(tmp_path / "corpus", n_vertices=100)
+    table = tmp_path / "t.json"
+    assert main(["eval", "--checkpoint", str(out), "--name", "release", "--data", str(corpus), "--kind", "vocaset",
+                 "--split", "test", "--lip-indices", str(corpus / "lips.npy"), "--upper-face-indices",
+                 str(corpus / "lips.npy"), "--json", str(table), "--no-progress", "--device", "cpu"]) == 0
+    row = json.loads(table.read_text())["rows"]["release"]
+    assert row["n_sequences"] == 2 and row["mode"] == "stylised" and row["lve"] > 0 and "fdd" in row
