@@ -29,6 +29,14 @@ frames (13 ms) later than that; for the default model, which moves up to 9 mm pe
 this alone gives a few mm of deviation from offline at fast lip motion
 (``tests/test_streaming.py`` and ``bench/live.py`` state both figures).
 
+Look-ahead against deviation (default checkpoint, vertices vs ``Engine.infer``, max / lip
+mean in mm, ``sample.wav`` | ``sample_quiet.wav``; the wait is what a frame waits for after
+its own instant): 0 frames + 20 ms (waits 20 ms): 7.9 / 1.31 | 9.4 / 1.44; 1 + 20 ms
+(60 ms, the default): 8.1 / 1.07 | 9.1 / 1.23; 2 + 20 ms (100 ms): 7.9 / 0.93 | 9.5 / 1.11;
+3 + 20 ms (120 ms): 8.0 / 0.82 | 8.4 / 1.02; 6 + 20 ms (220 ms): 6.3 / 0.66 | 7.7 / 0.80.
+The look-back (1 to 3 s) and the decoder window (30 to 150 frames) move the lip mean by
+about 0.1 mm or less: the backbone's missing future is what costs.
+
 Memory is bounded: ``lookback_s`` and ``style_window_s`` of audio, ``decoder_frames``
 frames of content features; compute per frame is one backbone pass over the look-back
 window and one decoder pass over the decoder window.
@@ -109,7 +117,9 @@ class LiveFrame:
     generic_retrieved (c,); style_weights (n,) used, predicted_style_weights (n,),
     style_features (n,) f_s of the current style estimate; audio_end: stream samples the
     frame waited for; compute_s: seconds spent making it (backbone + decoder + style; a
-    pass that made several frames shares its time among them).
+    pass that made several frames shares its time among them); timings: the pass's
+    backbone / style / decode seconds, its frame count and ``cpu``, the CPU seconds of this
+    thread per frame (what the work costs, whatever else the machine runs).
     """
 
     index: int
@@ -256,6 +266,7 @@ class StreamingEngine:
         from memorytalker.backbones import resample_at
 
         t0 = time.perf_counter()
+        cpu0 = time.thread_time()
         model, c, k = self.engine.model, self.config, self.k
         overrides = self.overrides
         n = g1 - g0
@@ -315,7 +326,8 @@ class StreamingEngine:
                       style_weights=_ro(weights, copy=True), predicted_style_scale=pred_scale,
                       style_scale=float(scale), overrides=overrides, audio_end=int(end),
                       compute_s=(t3 - t0) / n,
-                      timings={"backbone": t1 - t0, "style": t2 - t1, "decode": t3 - t2, "frames": n})
+                      timings={"backbone": t1 - t0, "style": t2 - t1, "decode": t3 - t2, "frames": n,
+                               "cpu": (time.thread_time() - cpu0) / n})
         return [LiveFrame(index=g0 + j, vertices=_ro(vertices[j]),
                           content_logits=_ro(frame_content.logits[0, r0 + j], copy=True),
                           key_address=_ro(keys[j], copy=True),
