@@ -16,7 +16,6 @@ recomputes its bounds in Python).
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
 import numpy as np
@@ -27,8 +26,6 @@ from PySide6.QtWidgets import QGraphicsLineItem
 
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.timeline import follow_window
-
-log = logging.getLogger(__name__)
 
 DEFAULT_SPAN_S = 10.0     # what a time panel shows: 10 s, the playhead a page at a time
 MIN_SPAN_S = 0.25
