@@ -242,7 +242,9 @@ def test_follow_window_pages_with_the_playhead():
 
     assert follow_window(0, 10, 5, 60) == (0, 10)              # inside: unchanged
     assert follow_window(0, 10, 9.5, 60) == (8.5, 18.5)        # past the margin: next page
-    assert follow_window(20, 30, 3, 60) == (2.0, 12.0)         # jumped back
+    assert follow_window(20, 30, 3, 60) == (0, 10)             # jumped back: centred, clamped
+    assert follow_window(0, 10, 30, 60) == (25, 35)            # a seek: the playhead centred
+    assert follow_window(20, 30, 20.5, 60) == (11.5, 21.5)     # stepping back: previous page
     assert follow_window(0, 10, 0.2, 60) == (0, 10)            # the start is not a margin
     assert follow_window(40, 50, 59.9, 60) == (50, 60)         # clamped to the end
     assert follow_window(50, 60, 59.9, 60) == (50, 60)

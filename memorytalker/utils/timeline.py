@@ -43,9 +43,11 @@ def follow_window(lo: float, hi: float, t: float, duration: float, margin: float
     """The visible time range ``(lo, hi)`` of a time panel that follows a playhead at ``t``.
 
     Unchanged while ``t`` is inside the range, ``margin`` (a fraction of its width) away from
-    both ends; otherwise the range turns a page: same width, ``t`` at ``margin`` from the
-    left. Kept inside ``[0, duration]``; a range as wide as the clip shows all of it. Paging
-    (rather than scrolling every frame) keeps the panels' content still between pages.
+    both ends. Near an end (playing or stepping on) the range turns a page: same width, ``t``
+    at ``margin`` from the end it came in by (the left going forward, the right going back).
+    A jump outside the range (a seek) centres ``t`` (e.g. +-5 s of a 10 s range). Kept inside
+    ``[0, duration]``; a range as wide as the clip shows all of it. Paging (rather than
+    scrolling every frame) keeps the panels' content still between pages.
     """
     width = max(0.0, float(hi) - float(lo))
     duration = max(0.0, float(duration))
@@ -54,7 +56,13 @@ def follow_window(lo: float, hi: float, t: float, duration: float, margin: float
     t = min(max(float(t), 0.0), duration)
     if lo + margin * width <= t <= hi - margin * width:
         return float(lo), float(hi)
-    start = min(max(t - margin * width, 0.0), duration - width)
+    if t < lo or t > hi:
+        start = t - width / 2.0                     # a jump: the playhead in the middle
+    elif t > hi - margin * width:
+        start = t - margin * width                  # forward: the next page
+    else:
+        start = t - (1.0 - margin) * width          # back: the previous page
+    start = min(max(start, 0.0), duration - width)
     return start, start + width
 
 

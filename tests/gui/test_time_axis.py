@@ -47,8 +47,11 @@ def test_time_panels_show_a_window_that_pages_with_the_playhead(long_window, qtb
     assert nav.visible() == (0.0, 10.0)              # inside the page: nothing moves
     s.seek(int(35 * fps))
     lo, hi = nav.visible()
-    assert hi - lo == pytest.approx(10.0) and lo < 35.0 < hi and 35.0 - lo == pytest.approx(1.0)
-    assert _x_range(w.keys.heat.plot) == pytest.approx([lo * fps, hi * fps])
+    assert hi - lo == pytest.approx(10.0) and lo < 35.0 < hi and 35.0 - lo == pytest.approx(5.0)
+    assert _x_range(w.keys.heat.plot) == pytest.approx([lo * fps, hi * fps])    # a seek: centred
+    s.seek(int(39.5 * fps))                          # playing on past the margin: the next page
+    lo, hi = nav.visible()
+    assert 39.5 - lo == pytest.approx(1.0) and hi - lo == pytest.approx(10.0)
     # the heatmaps hold only the visible frames as an image
     img = w.keys.heat.image.image
     assert img.shape[1] <= 10 * fps + 4 and w.keys.heat.data.shape[1] == 2100
