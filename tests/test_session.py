@@ -505,7 +505,7 @@ def test_selected_slot_and_the_files_own_format(loaded, tmp_path):
 def test_implausible_motion_warns_once(assets, tmp_path, caplog):
     import logging
 
-    from memorytalker.model.inference import Engine
+    from memorytalker.model.inference import Engine, implausible_motion
     from memorytalker.testing import tiny_checkpoint
 
     wild = Engine.from_checkpoint(tiny_checkpoint(tmp_path / "wild", output_scale=0.5))
@@ -515,6 +515,9 @@ def test_implausible_motion_warns_once(assets, tmp_path, caplog):
         s.set_style_scale(1.5)
     assert s.motion_warning is not None and "implausible motion" in s.motion_warning
     assert sum("implausible motion" in r.getMessage() for r in caplog.records) == 1
+    # the decode worker checked the new result (the overrides') around the playhead
+    assert s.result.overrides.style_scale == 1.5
+    assert s.motion_warning == implausible_motion(s.result, at_frame=s.frame)
     calm = Session(SyncRunner(), TimerClock(),
                    engine=Engine.from_checkpoint(tiny_checkpoint(tmp_path / "calm", output_scale=0.0003)))
     calm.open_audio(assets["a"])

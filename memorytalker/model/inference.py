@@ -139,6 +139,18 @@ def _frames_near(vertices: Any, max_frames: int, at_frame: int = 0) -> np.ndarra
     return np.asarray(vertices[a:a + n], dtype=np.float32)
 
 
+def _displacements_mm(vertices: Any, template: np.ndarray, max_frames: int, at_frame: int) -> np.ndarray:
+    """(N, V) float32: per-vertex distance (mm) from ``template`` of the frames
+    :func:`_frames_near` picks."""
+    v = _frames_near(vertices, max_frames, at_frame)
+    return np.linalg.norm(v - np.asarray(template, np.float32)[None], axis=-1) * 1000.0
+
+
+def _top_mm(d: np.ndarray) -> float:
+    top = float(d.max()) if d.size else 0.0
+    return top if np.isfinite(top) else float("inf")
+
+
 def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300,
                         where: np.ndarray | None = None, at_frame: int = 0) -> float:
     """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
@@ -147,13 +159,8 @@ def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int 
     ``where`` ((V,) bool) when given; ``inf`` when a coordinate is not finite."""
     if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
         return 0.0
-    v = _frames_near(vertices, max_frames, at_frame)
-    t = np.asarray(template, np.float32)
-    if where is not None:
-        v, t = v[:, where], t[where]
-    d = np.linalg.norm(v - t[None], axis=-1)
-    top = float(d.max()) * 1000.0 if d.size else 0.0
-    return top if np.isfinite(top) else float("inf")
+    d = _displacements_mm(vertices, template, max_frames, at_frame)
+    return _top_mm(d if where is None else d[:, where])
 
 
 def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
@@ -162,11 +169,15 @@ def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
     template, moves the forehead or the sides and back of the head more than
     ``skull_limit_mm`` (:func:`memorytalker.media.face.face_regions`), or produces
     non-finite vertices; else None (checked where :func:`max_displacement_mm` looks, around
-    ``at_frame``). The studio shows it in the status bar and the checkpoint info; ``infer``
-    and ``export`` log it."""
+    ``at_frame``: the distances are computed once for both limits). The studio shows it in
+    the status bar and the checkpoint info; ``infer`` and ``export`` log it."""
     from memorytalker.media.face import face_regions
 
-    top = max_displacement_mm(result.vertices, result.template, at_frame=at_frame)
+    vertices = result.vertices
+    if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
+        return None
+    d = _displacements_mm(vertices, result.template, 300, at_frame)
+    top = _top_mm(d)
     if not np.isfinite(top):
         return "the model produced non-finite vertices on this clip: the checkpoint is broken"
     if top > limit_mm:
@@ -176,8 +187,7 @@ def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
     regions = face_regions(result.template)
     skull = np.isin(regions.labels, [regions.names.index(n) for n in
                                      ("forehead", "sides and back of the head")])
-    moved = (max_displacement_mm(result.vertices, result.template, where=skull, at_frame=at_frame)
-             if skull.any() else 0.0)
+    moved = _top_mm(d[:, skull]) if skull.any() else 0.0
     if moved > skull_limit_mm:
         return (f"implausible motion: the forehead and the back of the head move {moved:.0f} mm "
                 f"(a talking face keeps them within {skull_limit_mm:.0f} mm); the checkpoint is "

@@ -47,7 +47,7 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError, TemplateError
 from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.model.inference import Overrides
+from memorytalker.model.inference import Overrides, implausible_motion
 from memorytalker.studio.clock import Clock
 from memorytalker.studio.jobs import LatestJob, Runner, SyncRunner
 from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
@@ -442,11 +442,12 @@ class Session(Transport):
         frame = min(self.frame, result.n_frames - 1) if keep_frame else 0
         self._set_frame(frame, force=True)
 
-    def _check_motion(self, result) -> None:
-        """Warn once per clip and checkpoint when the model's motion is implausible."""
-        from memorytalker.model.inference import implausible_motion
-
-        msg = implausible_motion(result, at_frame=min(self.frame, result.n_frames - 1))
+    def _check_motion(self, result, msg: str | None | bool = False) -> None:
+        """Warn once per clip and checkpoint when the model's motion is implausible (``msg``:
+        :func:`~memorytalker.model.inference.implausible_motion` of ``result`` when a worker
+        has computed it already; False: compute it here)."""
+        if msg is False:
+            msg = implausible_motion(result, at_frame=min(self.frame, result.n_frames - 1))
         key = (self.engine, self.features)
         same = all(a is b for a, b in zip(key, self._motion_key))
         if msg is not None and (self.motion_warning is None or not same):
@@ -526,17 +527,21 @@ class Session(Transport):
         engine, feats, overrides, template = self.engine, self.features, self.overrides, self.template
         t0 = time.perf_counter()
 
-        def done(result) -> None:
+        def decode():   # worker: the playhead's chunk and the motion check there
+            result = engine.decode(feats, overrides, template=template, at_frame=frame)
+            return result, implausible_motion(result, at_frame=frame)
+
+        def done(decoded) -> None:
+            result, motion = decoded
             self.timings = {k: float(v) for k, v in result.timings.items()}
             self.timings["override"] = time.perf_counter() - t0
             self.result = result
-            self._check_motion(result)
+            self._check_motion(result, motion)
             self.emit("result", result)
             self._update_reference(result)
             self._set_frame(min(self.frame, result.n_frames - 1), force=True)
 
         frame = min(self.frame, feats.n_frames - 1)
-        self._decode_job.submit(lambda: engine.decode(feats, overrides, template=template, at_frame=frame),
-                                done,
+        self._decode_job.submit(decode, done,
                                 lambda err: self._fail(err, "decoding with the overrides"),
                                 label="decode")
