@@ -51,15 +51,15 @@ class PaneView(FaceView):
     through :meth:`FaceView.frame_scalars`."""
 
     def __init__(self, pane: ComparisonPane, parent: QWidget | None = None, **kw) -> None:
-        self.errors = pane.errors
-        if self.errors is not None:
-            top = max(1.0, float(np.percentile(self.errors.per_vertex_mm, 99)))
+        if pane.errors is not None:
+            top = max(1.0, float(np.percentile(pane.errors.per_vertex_mm, 99)))
             kw.update(scalars=True, clim=(0.0, top), scalar_title="error (mm)",
                       scalar_bar_args=ERROR_BAR)
         super().__init__(pane, parent, **kw)
 
     def frame_scalars(self, frame: int) -> np.ndarray | None:
-        return None if self.errors is None else self.errors.at(frame)[0]
+        errors = self.session.errors          # the pane's: re-computed for a new main model
+        return None if errors is None else errors.at(frame)[0]
 
 
 class _PaneWidget(QFrame):
@@ -110,6 +110,8 @@ class _PaneWidget(QFrame):
         n = m.n_frames
         held = " (held)" if m.held else ""
         text = f"frame {m.frame:4d}/{max(0, n - 1)}{held}"
+        if m.stale:
+            text += "   updating for the main window's new clip/model..."
         if m.errors is not None:
             err, lve_v, fve_v = m.errors.at(m.frame)
             text += (f"   err mean {float(err.mean()):.2f} max {float(err.max()):.2f} mm"
@@ -211,7 +213,11 @@ class _DatasetPicker(QDialog):
         self.dataset = ds
         self.seq_combo.clear()
         self.seq_combo.addItems([info.id for info in ds.infos])
-        self.note.setText(f"{len(ds)} sequences, {ds.n_vertices} vertices, {ds.fps:g} fps")
+        note = f"{len(ds)} sequences, {ds.n_vertices} vertices, {ds.fps:g} fps"
+        if ds.skipped:
+            note += (f"\nskipped {len(ds.skipped)}: " + "; ".join(ds.skipped[:3])
+                     + (" ..." if len(ds.skipped) > 3 else ""))
+        self.note.setText(note)
 
 
 # --------------------------------------------------------------------------------------------
@@ -236,6 +242,7 @@ class CompareWindow(QWidget):
 
     paneSelected = Signal(int)
     panesChanged = Signal()
+    studio_keys = True          # Space and the transport keys drive the main clock here too
 
     def __init__(self, session: Any, parent: QWidget | None = None, *, runner: Any = None,
                  camera: str = "front") -> None:
@@ -246,7 +253,9 @@ class CompareWindow(QWidget):
         self.widgets: list[_PaneWidget] = []
         self.selected = 0
         self.errors: list[str] = []
+        self.notices: list[str] = []
         self._closed = False
+        self.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)   # closed windows are freed
         self._last_dir = str(Path.cwd())
         self._internals = None
 
@@ -306,8 +315,9 @@ class CompareWindow(QWidget):
             self.model.subscribe("added", self._on_added),
             self.model.subscribe("removed", self._on_removed),
             self.model.subscribe("changed", lambda _: self._on_changed()),
-            self.model.subscribe("busy", lambda label: self.status.setText(f"{label}..." if label else "")),
-            self.model.subscribe("error", self._error)]
+            self.model.subscribe("busy", self._on_busy),
+            self.model.subscribe("error", self._error),
+            self.model.subscribe("notice", self._notice)]
         for pane in self.model.panes:
             self._on_added(pane)
         self.resize(1500, 900)
@@ -355,6 +365,19 @@ class CompareWindow(QWidget):
         self.status.setText(f"error: {msg}")
         QMessageBox.critical(self, "Compare", str(msg))
 
+    def _on_busy(self, label: str) -> None:
+        # when jobs end, the last notice (what changed after the main window's new clip or
+        # model) stays on screen
+        self.status.setText(f"{label}..." if label else (self.notices[-1] if self.notices else ""))
+
+    def _notice(self, msg: str) -> None:
+        """What changed when the main window opened another clip or checkpoint."""
+        self.notices.append(str(msg))
+        self.status.setText(str(msg))
+        self.status.setToolTip(str(msg))
+        for w in self.widgets:
+            w.update_readout()
+
     # -- dialogs ---------------------------------------------------------------------------
     def _add_audio_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Compare with audio", self._last_dir, AUDIO_FILTER)
@@ -393,7 +416,8 @@ class CompareWindow(QWidget):
         dlg = ExportDialog(self.session, self, items=self.model.export_items, folder=self._last_dir,
                            file_name="comparison.mp4", camera=self.camera, pane_size=(480, 480),
                            side_by_side=True, triangles=self.model.triangles,
-                           title="Export comparison")
+                           title="Export comparison",
+                           pending=lambda: not self.model.idle or any(p.stale for p in self.panes))
         dlg.show()
         self._export = dlg
         return dlg
@@ -407,9 +431,8 @@ class CompareWindow(QWidget):
         w.radio.toggled.connect(lambda on, m=model: on and self.select_pane(self.panes.index(m)))
         w.remove_btn.clicked.connect(lambda _c=False, m=model: self.remove_pane(self.panes.index(m)))
         self.grid.addWidget(w, 1)
-        if i > 0:   # one camera object for all panes
+        if i > 0:   # one camera object for all panes (an orbited camera stays as it is)
             w.view.plotter.renderer.camera = self.widgets[0].view.plotter.renderer.camera
-            w.view.set_camera(self.camera)
         self._observe_interaction(w)
         if i == 0 or self.selected >= len(self.panes):
             self.select_pane(0)
@@ -428,7 +451,9 @@ class CompareWindow(QWidget):
         w.deleteLater()
         for j, o in enumerate(self.widgets):
             o.set_color(PANE_COLORS[j % len(PANE_COLORS)])
-        self.select_pane(min(self.selected if self.selected != index else 0, len(self.panes) - 1))
+        # the same pane stays selected: one to the left moves it down by one
+        selected = 0 if self.selected == index else self.selected - (index < self.selected)
+        self.select_pane(min(selected, len(self.panes) - 1))
         self._refresh_overlay()
         self.panesChanged.emit()
 
@@ -518,6 +543,9 @@ def show_for(window: Any) -> CompareWindow:
         cw = CompareWindow(window.session, window, runner=getattr(window, "runner", None)
                            or window.session.runner, camera=getattr(view, "camera", "front"))
         window.compare_window = cw
+        actions = getattr(window, "actions", None)
+        if actions is not None:      # Space, arrows, Home/End... work in this window too
+            cw.addActions([actions[a] for a in actions if a.startswith("transport.")])
         insp = getattr(window, "inspector", None)
         if insp is not None:
             cw.panesChanged.connect(insp.refresh)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence, Union
 
 import numpy as np
-from PySide6.QtCore import QObject, Signal
+from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDialog, QDialogButtonBox, QFileDialog,
                                QFormLayout, QHBoxLayout, QLabel, QLineEdit, QProgressBar,
                                QPushButton, QSpinBox, QVBoxLayout, QWidget)
@@ -60,6 +60,8 @@ class ExportDialog(QDialog):
         triangles: a callable returning the (F, 3) triangles to render with (default: the
             session engine's).
         title: the window title.
+        pending: a callable, True while ``items`` are being recomputed (comparison panes
+            following a new clip): the export waits, as it does for the session's decode.
     """
 
     def __init__(self, session: Any, parent: QWidget | None = None, *,
@@ -67,7 +69,7 @@ class ExportDialog(QDialog):
                  file_name: str | None = None, camera: str = "front",
                  pane_size: tuple[int, int] = (720, 640), side_by_side: bool | None = None,
                  triangles: Callable[[], np.ndarray | None] | None = None,
-                 title: str = "Export video") -> None:
+                 title: str = "Export video", pending: Callable[[], bool] | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle(title)
         self.session = session
@@ -81,6 +83,8 @@ class ExportDialog(QDialog):
         self.error: str | None = None
         self._thread: threading.Thread | None = None
         self._progress = None
+        self._waiting = False                 # start() waits for a pending decode
+        self.pending = pending
         self._signals = _Signals()
         self._signals.progress.connect(self._on_progress)
         self._signals.finished.connect(self._on_finished)
@@ -150,6 +154,17 @@ class ExportDialog(QDialog):
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    @property
+    def target(self) -> str:
+        """The output path as typed."""
+        return self.path_edit.text()
+
+    def cancel_and_wait(self, timeout_s: float = 30.0) -> None:
+        """Cancel a running export and wait until it has removed its partial output."""
+        if self.running and self._progress is not None:
+            self._progress.cancel()
+            self._thread.join(timeout_s)
+
     def _current_items(self) -> list[ExportItem]:
         if self.items is None:
             s = self.session
@@ -167,12 +182,26 @@ class ExportDialog(QDialog):
         return opts
 
     def start(self) -> None:
-        """Start the export in a worker thread (no-op while one runs)."""
-        if self.running:
+        """Start the export in a worker thread (no-op while one runs). The output path is
+        checked first; while the session still decodes a style change (or comparison panes
+        are being updated) the export waits for it, so it renders what the user set."""
+        if self.running or self._waiting:
             return
+        from memorytalker.utils.files import check_output_path
         from memorytalker.utils.progress import CallbackProgress
 
         s = self.session
+        try:
+            check_output_path(self.path_edit.text())
+        except MemoryTalkerError as err:
+            self._refuse(str(err))
+            return
+        if self._pending():
+            self._waiting = True
+            self.export_btn.setEnabled(False)
+            self.status.setText("waiting for the pending decode to finish...")
+            QTimer.singleShot(50, self._start_when_ready)
+            return
         engine = getattr(s, "engine", None)
         items = self._current_items()
         if not items or (self._triangles is None and engine is None):
@@ -228,8 +257,34 @@ class ExportDialog(QDialog):
             daemon=True)
         self._thread.start()
 
+    def _pending(self) -> bool:
+        """A decode (or, for a comparison, a pane update) that the export must wait for."""
+        if getattr(self.session, "decode_pending", False):
+            return True
+        return bool(self.pending and self.pending())
+
+    def _start_when_ready(self) -> None:
+        if not self._waiting:
+            return                          # cancelled meanwhile
+        if self._pending():
+            QTimer.singleShot(50, self._start_when_ready)
+            return
+        self._waiting = False
+        self.export_btn.setEnabled(True)
+        self.start()
+
+    def _refuse(self, message: str) -> None:
+        self.error = message
+        self.status.setText(f"error: {message}")
+        log.warning("%s: %s", self._tag, message)
+
     def cancel(self) -> None:
         """Cancel a running export (its partial output is removed), or close the dialog."""
+        if self._waiting:
+            self._waiting = False
+            self.export_btn.setEnabled(True)
+            self.status.setText("cancelled")
+            return
         if self.running and self._progress is not None:
             self._progress.cancel()
             self.status.setText("cancelling...")
@@ -242,6 +297,8 @@ class ExportDialog(QDialog):
         self.status.setText(f"{label}: {done}/{total}")
 
     def _on_finished(self, path, message: str) -> None:
+        if self._thread is not None:     # the worker's last statement emitted this: done
+            self._thread.join(5.0)
         self.export_btn.setEnabled(True)
         self.status.setText(message)
         if path is not None:
@@ -256,7 +313,6 @@ class ExportDialog(QDialog):
             log.warning("%s: %s", self._tag, message)
 
     def reject(self) -> None:
-        if self.running and self._progress is not None:
-            self._progress.cancel()
-            self._thread.join(10.0)
+        self._waiting = False
+        self.cancel_and_wait()
         super().reject()

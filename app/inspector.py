@@ -143,6 +143,7 @@ class SlotInspector(QWidget):
         split.setStretchFactor(1, 2)
         lay.addWidget(split, 1)
 
+        self._dirty = True
         self._unsub = [session.subscribe("result", lambda r: self.refresh()),
                        session.subscribe("frame", self._on_frame),
                        session.subscribe("engine", lambda e: self._on_engine()),
@@ -224,6 +225,10 @@ class SlotInspector(QWidget):
         r = self.session.result
         if r is None or self._closed:
             return
+        if not self.isVisible():           # a hidden inspector computes nothing ...
+            self._dirty = True
+            return
+        self._dirty = False
         n = int(np.asarray(r.key_address).shape[1])
         slot = min(self.slot, n - 1)
         label = self.slot_combo.itemText(slot) if self.slot_combo.count() > slot else str(slot)
@@ -392,6 +397,11 @@ class SlotInspector(QWidget):
         except Exception:  # noqa: BLE001
             log.debug("closing the inspector plotter failed", exc_info=True)
 
+    def showEvent(self, ev) -> None:  # noqa: N802
+        super().showEvent(ev)
+        if self._dirty:                    # ... until it is shown again
+            self.refresh()
+
     def closeEvent(self, ev) -> None:  # noqa: N802
         self.shutdown()
         super().closeEvent(ev)
@@ -427,7 +437,7 @@ def show_for(window: Any) -> SlotInspector:
             if style.slot_combo.currentIndex() >= 0:
                 insp.show_slot(style.slot_combo.currentIndex())
         cw = getattr(window, "compare_window", None)
-        if cw is not None:
+        if cw is not None and not cw._closed:
             cw.panesChanged.connect(insp.refresh)
     dock = window.docks.get("inspector") if hasattr(window, "docks") else insp.parentWidget()
     if dock is not None:

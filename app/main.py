@@ -5,7 +5,9 @@
 With no arguments it opens the bundled default checkpoint and sample clip; when those are
 missing it starts empty with a status-bar message. ``--screenshot PNG`` (for docs and CI)
 grabs the whole window once the clip is shown (after ``--play-frames N`` played frames) and
-exits.
+exits: with status 0, or 2 (each error on stderr) when loading failed. Ctrl+C in the terminal
+and SIGTERM quit cleanly (running exports are cancelled, their partial files removed; exit
+status 128 + the signal number).
 """
 
 from __future__ import annotations
@@ -21,6 +23,19 @@ log = logging.getLogger("app")
 report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not the log dock
 
 
+def window_size(text: str) -> tuple[int, int]:
+    """argparse ``type=`` for ``--size WxH`` (e.g. ``1600x1000``, 200..16384 pixels each)."""
+    w, sep, h = str(text).lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = None
+    if not sep or size is None or not all(200 <= v <= 16384 for v in size):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a window size WxH of 200..16384 "
+                                         "pixels each, e.g. 1600x1000")
+    return size
+
+
 def build_parser() -> argparse.ArgumentParser:
     from memorytalker.model.decode_options import add_decode_arguments
 
@@ -34,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --screenshot: play N frames first")
     p.add_argument("--timeout", type=float, default=300.0,
                    help="with --screenshot: give up after this many seconds")
-    p.add_argument("--size", default=None, metavar="WxH", help="window size, e.g. 1600x1000")
+    p.add_argument("--size", type=window_size, default=None, metavar="WxH",
+                   help="window size, e.g. 1600x1000")
     p.add_argument("-v", "--verbose", action="count", default=0)
     from memorytalker import __version__
 
@@ -62,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     from PySide6.QtWidgets import QApplication
 
     from memorytalker.paths import default_checkpoint, sample_audio
+    from memorytalker.utils.signals import on_signals
 
     from app.window import MainWindow
 
@@ -72,8 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     win = MainWindow()
     win.dialogs_enabled = args.screenshot is None
     if args.size:
-        w, h = (int(x) for x in args.size.lower().split("x"))
-        win.resize(w, h)
+        win.resize(*args.size)
     if args.camera:
         try:
             win.set_camera(args.camera)
@@ -105,10 +121,19 @@ def main(argv: list[str] | None = None) -> int:
                 s.open_template(args.template)
         s.subscribe("engine", _template_once)
 
+    # Ctrl+C in the terminal and SIGTERM quit cleanly (exports cancelled, partial files
+    # removed); a timer hands control to Python now and then so that its handlers run
+    restore = on_signals(lambda signum: QTimer.singleShot(0, lambda: win.request_quit(signum)))
+    wake = QTimer(win)
+    wake.timeout.connect(lambda: None)
+    wake.start(200)
     if args.screenshot is not None:
         _schedule_screenshot(app, win, args, t_launch)
-    rc = app.exec()
-    return int(rc)
+    try:
+        rc = app.exec()
+    finally:
+        restore()
+    return int(win.exit_status if win.exit_status is not None else rc)
 
 
 def _schedule_screenshot(app, win, args, t_launch: float) -> None:
@@ -149,7 +174,9 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             win.grab().save(str(args.screenshot))
             report.warning("saved %s (%.0f fps while playing)", args.screenshot, win.measured_fps)
             win.close()
-            app.exit(0)
+            for err in win.errors:       # loading failed: say so, and not with status 0
+                print(f"memorytalker-studio: error: {err}", file=sys.stderr)
+            app.exit(2 if win.errors else 0)
 
     timer = QTimer(win)
     timer.timeout.connect(poll)

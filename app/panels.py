@@ -189,7 +189,7 @@ class TransportBar(_Panel):
         row.addWidget(QLabel("speed", self))
         self.speed = QComboBox(self)
         self.speed.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        from memorytalker.studio.transport import SPEEDS
+        from memorytalker.studio.transport import AV_OFFSET_LIMIT_MS, SPEEDS
 
         for s in SPEEDS:
             self.speed.addItem(f"{s:g}x" + ("" if s == 1.0 else " (silent)"), s)
@@ -199,7 +199,7 @@ class TransportBar(_Panel):
         row.addWidget(self.speed)
         row.addWidget(QLabel("A/V offset", self))
         self.offset = QSpinBox(self)
-        self.offset.setRange(-500, 500)
+        self.offset.setRange(-int(AV_OFFSET_LIMIT_MS), int(AV_OFFSET_LIMIT_MS))
         self.offset.setSingleStep(10)
         self.offset.setSuffix(" ms")
         self.offset.setToolTip("positive: the face lags the audio")
@@ -554,12 +554,22 @@ class StylePanel(_Panel):
             self.slot_combo.setCurrentIndex(int(np.clip(round(x), 0, n - 1)))
 
     def _slot_selected(self, i: int) -> None:
+        """Show slot ``i``'s weight: the override the user asked for when there is one (a
+        decode may still be running: the shown result is older), else the result's."""
         self.sel_line.setValue(i)
+        asked = dict(self.session.overrides.slot_weights)
         r = self.session.result
-        if r is not None and 0 <= i < r.style_weights.size:
+        value = asked.get(i)
+        if value is None and r is not None and 0 <= i < r.style_weights.size:
+            value = float(r.style_weights[i])
+        if value is not None:
             self.slot_weight.blockSignals(True)
-            self.slot_weight.setValue(float(r.style_weights[i]))
+            self.slot_weight.setValue(value)
             self.slot_weight.blockSignals(False)
+        generic = self.session.overrides.generic
+        self.slot_weight.setEnabled(not generic)
+        self.slot_weight.setToolTip("slot overrides do not apply to the generic memory" if generic
+                                    else "override this slot's style weight")
 
     def _weight_changed(self, w: float) -> None:
         i = self.slot_combo.currentIndex()
@@ -584,6 +594,7 @@ class StylePanel(_Panel):
         self.pending_label.setText("decoding..." if self.session.decode_pending else "")
 
     def _on_overrides(self) -> None:
+        self._slot_selected(self.slot_combo.currentIndex())
         self._update_pending()
 
     def _on_result(self, r) -> None:
@@ -602,7 +613,9 @@ class StylePanel(_Panel):
             "overridden" if ov.style_scale is not None else "predicted")
         self.scale_label.setText(
             f"predicted scale {r.predicted_style_scale:.3f}   used {r.style_scale:.3f} ({src})"
-            + (f"   slot overrides: {len(ov.slot_weights)}" if ov.slot_weights else ""))
+            + (f"   slot overrides: {len(ov.slot_weights)}"
+               + (" (ignored with the generic memory)" if ov.generic else "")
+               if ov.slot_weights else ""))
         if ov.style_scale is None:   # range: 0 .. max(3, 2x the prediction); fixed while dragging
             self.scale_max = max(SCALE_MAX, 2.0 * abs(r.predicted_style_scale))
         self.scale_slider.blockSignals(True)

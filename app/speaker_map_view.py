@@ -59,6 +59,7 @@ class SpeakerMapWindow(QWidget):
         self.runner = runner if runner is not None else session.runner
         self.map = None
         self.errors: list[str] = []
+        self.skipped: list[str] = []        # clips the last map left out, with the reason
         self.running = False
         self.dialogs_enabled = True
         self._cancel = threading.Event()
@@ -141,15 +142,18 @@ class SpeakerMapWindow(QWidget):
         cancel = self._cancel
         emit = self._signals.progress.emit
 
+        skipped: list[str] = []
+
         def job():
             data: Any = src
             if split is not None:
                 from memorytalker.data.datasets import open_dataset
 
                 data = open_dataset(src, split, kind, check_audio=False)
+                skipped.extend(data.skipped)
             try:
-                points = collect_clip_features(engine, data, progress=emit,
-                                               cancelled=cancel.is_set)
+                points = collect_clip_features(engine, data, progress=emit, cancelled=cancel.is_set,
+                                               on_skip=lambda n, m: skipped.append(m))
             except Cancelled:
                 return None
             return build_speaker_map(points)
@@ -160,7 +164,12 @@ class SpeakerMapWindow(QWidget):
                 self.status.setText("cancelled")
                 self.finished.emit(None)
                 return
+            self.skipped = list(skipped)
             self.show_map(smap)
+            if skipped:      # shown, not hidden: the map is of the clips that could be used
+                self.scores.setText(self.scores.text() + f"\nSkipped {len(skipped)} clip(s): "
+                                    + "; ".join(skipped[:3]) + (" ..." if len(skipped) > 3 else ""))
+                log.warning("speaker map: skipped %d clip(s): %s", len(skipped), "; ".join(skipped))
             self.finished.emit(smap)
 
         def failed(err) -> None:

@@ -68,6 +68,7 @@ class FaceView(QWidget):
         self.frames_rendered = 0
         self.last_render_s = 0.0
         self._camera_applied_size: tuple[int, int] | None = None
+        self._camera_applied_pose: tuple | None = None    # the preset's pose as applied
 
         self._shown: tuple[Any, int] | None = None   # (result, frame) now on screen
         if os.environ.get("MEMORYTALKER_NATIVE_VIEW", "1") != "0":
@@ -172,12 +173,21 @@ class FaceView(QWidget):
             return
         self.scene.set_camera(self.camera)
         self._camera_applied_size = (self.plotter.width(), self.plotter.height())
+        self._camera_applied_pose = self._camera_pose()
+
+    def _camera_pose(self) -> tuple:
+        cam = self.plotter.renderer.GetActiveCamera()
+        return tuple(np.round(np.concatenate([cam.GetPosition(), cam.GetFocalPoint(),
+                                              cam.GetViewUp()]), 9))
 
     def resizeEvent(self, event) -> None:  # noqa: N802
         super().resizeEvent(event)
         size = (self.plotter.width(), self.plotter.height())
         if self.scene is not None and size != self._camera_applied_size:
-            self._apply_camera()   # keep the preset framed for the new aspect
+            if self._camera_pose() == self._camera_applied_pose:
+                self._apply_camera()   # keep the preset framed for the new aspect ...
+            else:                      # ... unless the user orbited it: that view stays
+                self._camera_applied_size = size
 
     # -- commands --------------------------------------------------------------------------
     def set_camera(self, preset: str) -> None:

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import shiboken6
 from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QActionGroup, QKeySequence
 from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, QLabel,
@@ -23,8 +24,9 @@ from app.actions import ActionRegistry
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
+from app.settings import folder_setting, read_setting
 from app.view3d import FaceView
-from memorytalker.media.audio import AUDIO_SUFFIXES
+from memorytalker.media.audio import AUDIO_SUFFIXES, FALLBACK_AUDIO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_LIGHTING
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
@@ -41,7 +43,8 @@ def default_settings() -> QSettings:
 
 
 class _SpaceFilter(QObject):
-    """Space always toggles playback, even when a spin box or button has focus."""
+    """Space always toggles playback, even when a spin box or button has focus (in the main
+    window and in tool windows that follow its clock: ``studio_keys = True``)."""
 
     def __init__(self, window: "MainWindow") -> None:
         super().__init__(window)
@@ -51,7 +54,8 @@ class _SpaceFilter(QObject):
         if ev.type() in (QEvent.Type.ShortcutOverride, QEvent.Type.KeyPress):
             if ev.key() == Qt.Key.Key_Space and ev.modifiers() == Qt.KeyboardModifier.NoModifier:
                 w = obj if isinstance(obj, QWidget) else None
-                if w is not None and w.window() is self.window:
+                if w is not None and (w.window() is self.window
+                                      or getattr(w.window(), "studio_keys", False)):
                     if ev.type() == QEvent.Type.KeyPress and not ev.isAutoRepeat():
                         self.window.actions["transport.play"].trigger()
                     ev.accept()
@@ -90,6 +94,7 @@ class MainWindow(QMainWindow):
         self.session = session
         self.actions = ActionRegistry(self)
         self.errors: list[str] = []            # every error shown (tests, log)
+        self.exit_status: int | None = None    # set by request_quit (128 + signal number)
         self.dialogs_enabled = True            # False: errors only logged (scripted screenshots)
         self._fps_frames = 0
         self._fps_t0 = time.perf_counter()
@@ -97,8 +102,8 @@ class MainWindow(QMainWindow):
         self._first_frame_t: float | None = None
 
         self._build_actions()
-        self.view = FaceView(session, self, camera=self._setting("view/camera", "front", str),
-                             lighting="light_kit" if self._setting("view/lightkit", False, bool)
+        self.view = FaceView(session, self, camera=self._setting("view/camera"),
+                             lighting="light_kit" if self._setting("view/lightkit")
                              else DEFAULT_LIGHTING)
         self.transport = TransportBar(session, self.actions, self)
         self.setCentralWidget(self.view)
@@ -264,39 +269,34 @@ class MainWindow(QMainWindow):
         self._rebuild_recent()
 
     # -- settings --------------------------------------------------------------------------
-    def _setting(self, key: str, default: Any, typ: type = str) -> Any:
-        try:
-            v = self.settings.value(key, default, type=typ)
-        except (TypeError, ValueError):
-            return default
-        return default if v is None else v
+    def _setting(self, key: str, default: Any = None) -> Any:
+        """A persisted setting, checked (:mod:`app.settings`: a bad value -> default + log)."""
+        return read_setting(self.settings, key, default)
 
     def _restore_settings(self) -> None:
-        geo = self.settings.value("window/geometry")
-        if geo is not None:
-            self.restoreGeometry(geo)
-        else:
+        geo = self._setting("window/geometry")
+        if geo is None or not self.restoreGeometry(geo):
+            if geo is not None:
+                log.warning("settings: window/geometry cannot be restored; using the default size")
             self.resize(1600, 1000)
         # dock sizes are applied once the window has its real size (after show): restoring
         # them into the not yet shown window squeezes the 3D view
-        self._pending_state = self.settings.value("window/state")
+        self._pending_state = self._setting("window/state")
         self._default_layout_pending = True
 
-        loop = bool(self._setting("transport/loop", False, bool))
+        loop = self._setting("transport/loop")
         self.actions["transport.loop"].setChecked(loop)
         self.session.set_loop(loop)
-        cam = self._setting("view/camera", "front", str)
-        if f"view.camera.{cam}" in self.actions:
-            self.actions[f"view.camera.{cam}"].setChecked(True)
-        if self._setting("view/mel", False, bool):
+        self.actions[f"view.camera.{self._setting('view/camera')}"].setChecked(True)
+        if self._setting("view/mel"):
             self.actions["view.mel"].setChecked(True)
-        if self._setting("view/displacement", False, bool):
+        if self._setting("view/displacement"):
             self.actions["view.displacement"].setChecked(True)
         if self.view.lighting == "light_kit":
             self.actions["view.lightkit"].setChecked(True)
-        if self._setting("transport/every_frame", False, bool):
+        if self._setting("transport/every_frame"):
             self.actions["transport.every_frame"].setChecked(True)
-        off = float(self._setting("transport/av_offset_ms", 0.0, float))
+        off = self._setting("transport/av_offset_ms")
         if off:
             self.session.set_av_offset(off)
 
@@ -322,6 +322,10 @@ class MainWindow(QMainWindow):
     def _apply_layout(self) -> None:
         state = self._pending_state
         if state is None or not self.restoreState(state):
+            if state is not None:
+                log.warning("settings: window/state is not a layout of this version; "
+                            "using the default layout")
+                self._pending_state = None
             self._apply_default_layout()
 
     def save_settings(self) -> None:
@@ -338,7 +342,7 @@ class MainWindow(QMainWindow):
         s.sync()
 
     def _last_dir(self, kind: str) -> str:
-        return str(self._setting(f"folders/{kind}", str(Path.home()), str))
+        return folder_setting(self.settings, kind)
 
     def _remember(self, kind: str, path: Path) -> None:
         self.settings.setValue(f"folders/{kind}", str(Path(path).resolve().parent))
@@ -348,10 +352,7 @@ class MainWindow(QMainWindow):
         self._rebuild_recent()
 
     def _recent(self) -> list[str]:
-        v = self.settings.value("recent", [])
-        if isinstance(v, str):
-            v = [v]
-        return [str(x) for x in (v or [])]
+        return self._setting("recent")
 
     def _rebuild_recent(self) -> None:
         self.recent_menu.clear()
@@ -402,10 +403,33 @@ class MainWindow(QMainWindow):
             ev.acceptProposedAction()
 
     def dropEvent(self, ev) -> None:  # noqa: N802
-        for url in ev.mimeData().urls():
-            if url.isLocalFile():
-                self.open_path(url.toLocalFile())
+        self.open_paths([u.toLocalFile() for u in ev.mimeData().urls() if u.isLocalFile()])
         ev.acceptProposedAction()
+
+    def open_paths(self, paths: list[str | Path]) -> None:
+        """Open several files at once (a drop): at most one checkpoint, template and audio
+        clip, in that order. A file of no known kind is refused by name (it never replaces
+        the good ones), extra files of a kind are named in the status bar."""
+        kinds: dict[str, list[Path]] = {"checkpoint": [], "template": [], "audio": []}
+        unknown = []
+        for p in map(Path, paths):
+            suffix = p.suffix.lower()
+            kind = ("checkpoint" if suffix == CHECKPOINT_SUFFIX else "template"
+                    if suffix in TEMPLATE_SUFFIXES else "audio" if suffix in AUDIO_SUFFIXES
+                    or suffix in FALLBACK_AUDIO_SUFFIXES else None)
+            (kinds[kind] if kind else unknown).append(p)
+        ignored = [p.name for group in kinds.values() for p in group[1:]]
+        for group in kinds.values():
+            if group:
+                self.open_path(group[0])
+        if unknown:
+            self._on_error(f"cannot open {', '.join(p.name for p in unknown)}: not an audio file "
+                           f"({', '.join(AUDIO_SUFFIXES)}), checkpoint ({CHECKPOINT_SUFFIX}) or "
+                           f"template ({', '.join(TEMPLATE_SUFFIXES)})")
+        if ignored:
+            self.statusBar().showMessage(f"one file of each kind at a time: ignored "
+                                         f"{', '.join(ignored)}", 10000)
+            log.warning("drop: ignored %s (one file of each kind at a time)", ", ".join(ignored))
 
     # -- view commands ---------------------------------------------------------------------
     def set_camera(self, preset: str) -> None:
@@ -419,7 +443,7 @@ class MainWindow(QMainWindow):
     def save_screenshot(self, path: str | Path | None = None, window: bool = False) -> Path:
         """P: the 3D view as PNG (``window``: the whole window) into the screenshot folder."""
         if path is None:
-            folder = Path(self._setting("folders/screenshot", str(Path.cwd()), str))
+            folder = Path(self._setting("folders/screenshot", str(Path.cwd())))
             stem = Path(self.session.audio_path).stem if self.session.audio_path else "studio"
             path = folder / f"{stem}_f{self.session.frame:04d}{'_window' if window else ''}.png"
         path = Path(path)
@@ -534,10 +558,46 @@ class MainWindow(QMainWindow):
         return importlib.import_module(module).show_for(self)
 
     # -- shutdown --------------------------------------------------------------------------
+    def running_exports(self) -> list:
+        """The export dialogs (main window's and comparison's) whose export is still running."""
+        from app.export_dialog import ExportDialog
+
+        return [d for d in self.findChildren(ExportDialog) if d.running]
+
+    def request_quit(self, signum: int | None = None) -> None:
+        """Quit without asking (SIGTERM, Ctrl+C in the terminal): running exports are
+        cancelled and their partial output removed, settings are saved; the process exits
+        with 128 + the signal number."""
+        from memorytalker.utils.signals import signal_name
+
+        self._quitting = True
+        self.exit_status = 128 + int(signum) if signum else 0
+        log.warning("%s: quitting", signal_name(signum) if signum else "quit requested")
+        self.close()
+        app = QApplication.instance()
+        if app is not None:
+            app.exit(self.exit_status)
+
     def closeEvent(self, ev) -> None:  # noqa: N802
+        exports = self.running_exports()
+        if exports and self.dialogs_enabled and not getattr(self, "_quitting", False):
+            answer = QMessageBox.question(
+                self, "MemoryTalker Studio",
+                f"{len(exports)} export(s) still running: {', '.join(d.target for d in exports)}.\n"
+                "Cancel them and quit? (the partial files are removed)",
+                QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+                QMessageBox.StandardButton.No)
+            if answer != QMessageBox.StandardButton.Yes:
+                ev.ignore()
+                return
+        self.hide()                          # gone at once; the waits below are not a freeze
+        for dlg in exports:
+            dlg.cancel_and_wait()
         for tool in ("compare_window", "inspector", "speaker_map"):
-            if getattr(self, tool, None) is not None:
-                getattr(self, tool).shutdown()
+            w = getattr(self, tool, None)
+            if w is not None and shiboken6.isValid(w):   # a closed compare window is deleted
+                w.shutdown()
+                w.close()
         self.timer.stop()
         self.save_settings()
         self.session.close()

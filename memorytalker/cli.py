@@ -4,7 +4,8 @@ Thin: each subcommand's arguments and implementation live beside the code they d
 (``--checkpoint --template --style-scale --slot --generic`` in
 :mod:`memorytalker.model.decode_options` for every command that decodes). Every subcommand
 catches :class:`MemoryTalkerError` and prints its message (exit code 2); anything else is a
-bug and shows a traceback.
+bug and shows a traceback. Ctrl-C, SIGTERM and SIGHUP interrupt cleanly
+(:mod:`memorytalker.utils.signals`: partial output removed, exit 128 + signal number).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 
 from memorytalker import __version__
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.utils.signals import exit_status, signals_as_exceptions
 
 log = logging.getLogger("memorytalker")
 
@@ -25,7 +27,9 @@ def cmd_infer(args) -> int:
     from memorytalker.media.audio import load_audio
     from memorytalker.media.export import export_internals_npz
     from memorytalker.model.decode_options import decode_options
+    from memorytalker.utils.files import check_output_path
 
+    check_output_path(args.output)        # before any work: a bad path fails at once
     options = decode_options(args)
     engine = options.load_engine()
     result = engine.infer(load_audio(args.audio), options.overrides,
@@ -43,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     from memorytalker.media import export
     from memorytalker.model.decode_options import add_decode_arguments
     from memorytalker.training import train
+    from memorytalker.utils.files import output_path_arg
 
     parser = argparse.ArgumentParser(prog="memorytalker", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"memorytalker {__version__}")
@@ -51,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("infer", help="animate an audio clip; write vertices and internals (.npz)")
     p.add_argument("audio", type=Path)
-    p.add_argument("-o", "--output", type=Path, required=True, help="output .npz")
+    p.add_argument("-o", "--output", type=output_path_arg, required=True, help="output .npz")
     add_decode_arguments(p)
     p.set_defaults(func=cmd_infer)
 
@@ -80,13 +85,14 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose + 1, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:
-        return int(args.func(args) or 0)
+        with signals_as_exceptions():     # SIGTERM/SIGHUP clean up like Ctrl-C
+            return int(args.func(args) or 0)
     except MemoryTalkerError as err:
         print(f"memorytalker: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("memorytalker: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:
+        print(f"memorytalker: {err or 'interrupted'}; partial output was removed", file=sys.stderr)
+        return exit_status(err)
 
 
 if __name__ == "__main__":

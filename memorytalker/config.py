@@ -1,14 +1,18 @@
 """Configuration dataclasses, serialised as JSON into every checkpoint.
 
 ``ModelConfig`` fixes every shape of the network; ``TrainConfig`` the optimisation of one
-stage. Both round-trip through :func:`to_dict` / ``from_dict`` (unknown keys are an error so a
-typo in a config file does not pass silently).
+stage. Both round-trip through :func:`to_dict` / ``from_dict``, which validate everything
+before anything is built: unknown keys (a typo), values of the wrong JSON type and numbers out
+of range are a :class:`~memorytalker.errors.MemoryTalkerError` naming the key.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +36,9 @@ class BackboneConfig:
                                      # dict) of the HuBERT that lives inside the model; filled
                                      # from ``path`` (or the imported weights) when built
 
+    def __post_init__(self) -> None:
+        _check_ranges(self, "model.backbone", {"hidden_dim": ">=1", "layer": ">=0"})
+
 
 @dataclass
 class StyleEncoderConfig:
@@ -47,6 +54,12 @@ class StyleEncoderConfig:
     dropout: float = 0.0
     kernel: int = 3                  # residual conv blocks' kernel (the release: 5)
     projection: int = 64             # style_projection width (triplet loss only; release: n)
+
+    def __post_init__(self) -> None:
+        _check_ranges(self, "model.style", {
+            "n_mels": ">=1", "bank_size": ">=1", "bank_channels": ">=1", "channels": ">=1",
+            "n_conv_blocks": ">=1", "n_dense_blocks": ">=0", "embedding": ">=1",
+            "dropout": "[0,1)", "kernel": ">=1", "projection": ">=1"})
 
 
 #: Model variants. "compact" (this project's default: any content backbone read as cached
@@ -128,6 +141,16 @@ class ModelConfig:
                 f"not {self.backbone.name!r}")
         if self.frames_per_content not in (1, 2) and self.variant == "release":
             raise MemoryTalkerError("model.variant 'release' knows frames_per_content 1 (VOCASET) and 2 (BIWI)")
+        _check_ranges(self, "model", {
+            "n_vertices": ">=1", "n_slots": ">=1", "channels": ">=1", "kappa": ">0",
+            "key_kappa": ">0", "heads": ">=1", "layers": ">=1", "ffn": ">=1", "dropout": "[0,1)",
+            "fps": ">0", "period": ">=1", "max_frames": ">=1", "frames_per_content": ">=1",
+            "text_dropout": "[0,1)", "ppe_dropout": "[0,1)"})
+        if self.channels % self.heads:
+            raise MemoryTalkerError(f"model.channels = {self.channels} must be a multiple of "
+                                    f"model.heads = {self.heads}")
+        if self.head not in ("phone", "motion"):
+            raise MemoryTalkerError(f"model.head {self.head!r} is not one of phone, motion")
 
 
 @dataclass
@@ -157,6 +180,14 @@ class TrainConfig:
     select: str = "best"             # checkpoint a stage hands on: "best" on validation | "last" (the release)
 
     def __post_init__(self) -> None:
+        if self.stage not in (1, 2):
+            raise MemoryTalkerError(f"stage {self.stage!r} is not 1 or 2")
+        _check_ranges(self, f"stage{self.stage}", {
+            "lr": ">0", "epochs": ">=1", "batch_size": ">=1", "weight_mse": ">=0",
+            "weight_vel": ">=0", "weight_mem": ">=0", "weight_align": ">=0", "weight_lip": ">=0",
+            "weight_style": ">=0", "weight_phone": ">=0", "triplet_margin": ">=0",
+            "grad_clip": ">=0", "checkpoint_every": ">=1", "num_threads": ">=1",
+            "max_train_utterances": ">=1"})
         for name, allowed in (("lr_schedule", ("cosine", "constant")), ("align", ("auto", "release")),
                               ("select", ("best", "last"))):
             if getattr(self, name) not in allowed:
@@ -168,28 +199,106 @@ def to_dict(cfg: Any) -> dict:
     return dataclasses.asdict(cfg)
 
 
-def _from_dict(cls, data: dict, where: str):
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = set(data) - set(names)
+_RULES = {">=1": (lambda v: v >= 1, ">= 1"), ">=0": (lambda v: v >= 0, ">= 0"),
+          ">0": (lambda v: v > 0, "> 0"), "[0,1)": (lambda v: 0 <= v < 1, "in [0, 1)")}
+
+
+def _check_ranges(cfg: Any, where: str, rules: dict[str, str]) -> None:
+    """MemoryTalkerError naming ``where.key`` for a number outside its rule (None passes:
+    an optional field left unset); NaN and infinity never pass."""
+    for key, rule in rules.items():
+        value = getattr(cfg, key)
+        if value is None:
+            continue
+        ok, text = _RULES[rule]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or not ok(value):
+            raise MemoryTalkerError(f"{where}.{key} = {value!r}: must be {text}")
+
+
+def _type_name(tp: Any) -> str:
+    if tp is type(None):
+        return "null"
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if typing.get_origin(tp) is list:
+        item = typing.get_args(tp)[0]
+        return "a list of " + {int: "integers", float: "numbers", str: "strings"}.get(item, str(item))
+    return {int: "an integer", float: "a number", str: "a string", bool: "true/false",
+            dict: "a JSON object"}.get(tp, getattr(tp, "__name__", str(tp)))
+
+
+def _type_ok(value: Any, tp: Any) -> bool:
+    """Does a JSON value fit the field type ``tp`` (int, float, str, bool, dict, X | None,
+    list[X])? A bool is not a number here, an integer is a valid float."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return any(_type_ok(value, a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return value is None
+    if typing.get_origin(tp) is list:
+        return isinstance(value, list) and all(_type_ok(v, typing.get_args(tp)[0]) for v in value)
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(tp, type):
+        return isinstance(value, tp)
+    return True
+
+
+def check_type(value: Any, tp: Any, where: str) -> Any:
+    """``value`` if it fits the type ``tp`` (see :func:`_type_ok`), else MemoryTalkerError
+    "``where`` = value: expected ..."."""
+    if not _type_ok(value, tp):
+        raise MemoryTalkerError(f"{where} = {json.dumps(value, default=str)}: expected {_type_name(tp)}")
+    return value
+
+
+_NESTED = {"backbone": "BackboneConfig", "style": "StyleEncoderConfig"}
+
+
+def _from_dict(cls, data: Any, where: str):
+    """``cls(**data)`` after checking that ``data`` is a JSON object whose keys are fields of
+    ``cls`` with values of the field's type (nested configs too); every problem is a
+    MemoryTalkerError naming ``where.key``."""
+    if not isinstance(data, dict):
+        raise MemoryTalkerError(f"{where}: expected a JSON object, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
     if unknown:
-        raise MemoryTalkerError(f"{where}: unknown {cls.__name__} field(s) {sorted(unknown)}")
+        raise MemoryTalkerError(f"{where}: unknown {cls.__name__} field(s) {sorted(map(str, unknown))}; "
+                                f"known: {sorted(names)}")
+    hints = typing.get_type_hints(cls)
     kwargs = {}
     for key, value in data.items():
-        sub = {"backbone": BackboneConfig, "style": StyleEncoderConfig}.get(key)
-        if cls is ModelConfig and sub is not None and isinstance(value, dict):
-            value = _from_dict(sub, value, f"{where}.{key}")
+        if cls is ModelConfig and key in _NESTED:
+            if isinstance(value, (BackboneConfig, StyleEncoderConfig)):
+                kwargs[key] = value
+                continue
+            value = _from_dict(globals()[_NESTED[key]], value, f"{where}.{key}")
+        else:
+            check_type(value, hints[key], f"{where}.{key}")
         kwargs[key] = value
     try:
         return cls(**kwargs)
     except TypeError as err:
         raise MemoryTalkerError(f"{where}: {err}") from err
+    except MemoryTalkerError as err:     # a range check: name the file the value came from
+        source = where.rpartition(": ")[0]
+        raise MemoryTalkerError(f"{source}: {err}" if source else str(err)) from err
 
 
-def model_config_from_dict(data: dict, where: str = "model config") -> ModelConfig:
+def backbone_config_from_dict(data: Any, where: str = "backbone config") -> BackboneConfig:
+    return _from_dict(BackboneConfig, data, where)
+
+
+def model_config_from_dict(data: Any, where: str = "model config") -> ModelConfig:
     return _from_dict(ModelConfig, data, where)
 
 
-def train_config_from_dict(data: dict, where: str = "train config") -> TrainConfig:
+def train_config_from_dict(data: Any, where: str = "train config") -> TrainConfig:
     return _from_dict(TrainConfig, data, where)
 
 

@@ -30,8 +30,17 @@ class DatasetError(MemoryTalkerError):
 
 
 class ExportError(MemoryTalkerError):
-    """An export that cannot be written (unwritable path, full disk, cancelled)."""
+    """An output that cannot be written (unwritable path, full disk, cancelled): exports,
+    ``infer``'s npz, ``eval --json``, a training run's folder."""
 
 
 class SlotError(MemoryTalkerError, ValueError):
     """A memory slot index that the model does not have, or inputs that do not fit each other."""
+
+
+class OverrideError(MemoryTalkerError, ValueError):
+    """A style override that is not a finite number in range (style scale, slot weight)."""
+
+
+class InferenceError(MemoryTalkerError):
+    """The model produced unusable output (NaN or infinite vertices) for these inputs."""

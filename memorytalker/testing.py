@@ -46,12 +46,14 @@ def tiny_model_config(n_vertices: int, hubert_dir: str | Path, hidden: int = 32,
 
 def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
                     triangles: np.ndarray | None = None, seed: int = 0,
-                    output_scale: float = 0.002) -> Path:
-    """Write a tiny random checkpoint whose output head is NOT zero (so the face moves).
+                    output_scale: float = 0.002, n_slots: int = 8, name: str = "tiny") -> Path:
+    """Write a tiny random checkpoint ``directory/NAME.safetensors`` whose output head is NOT
+    zero (so the face moves); the tiny HuBERT goes to ``directory/hubert`` (shared).
 
     Args:
         template: (V, 3) neutral face; default: the bundled face asset's neutral.
         output_scale: std of the random output-head weights (metres per unit feature).
+        n_slots: memory slots (checkpoints of other slot counts: overrides across models).
     """
     import torch
 
@@ -67,12 +69,44 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
         template, triangles = asset.neutral, asset.triangles
     hub = tiny_hubert_dir(directory / "hubert")
     torch.manual_seed(seed)
-    model = MemoryTalker(tiny_model_config(len(template), hub))
+    model = MemoryTalker(tiny_model_config(len(template), hub, n_slots=n_slots))
     with torch.no_grad():
         model.decoder.head.weight.normal_(0.0, output_scale)
-    path = directory / "tiny.safetensors"
+    path = directory / f"{name}.safetensors"
     save_checkpoint(path, model, template, triangles, info={"stage": 0, "note": "tiny random test model"})
     return path
+
+
+class ManualRunner:
+    """A session runner that queues jobs until a test runs them (``run(i)``: the i-th oldest;
+    ``run_all()``), to test which result wins when jobs finish in another order."""
+
+    def __init__(self) -> None:
+        self.jobs: list = []
+
+    def submit(self, fn, on_done, on_error, label: str = "") -> None:
+        self.jobs.append((fn, on_done, on_error, label))
+
+    def run(self, index: int = 0) -> None:
+        from memorytalker.studio.jobs import SyncRunner
+
+        fn, on_done, on_error, _ = self.jobs.pop(index)
+        SyncRunner().submit(fn, on_done, on_error)
+
+    def run_all(self) -> None:
+        while self.jobs:
+            self.run()
+
+
+class FakeTime:
+    """A clock for :class:`~memorytalker.studio.clock.TimerClock` that moves only when a test
+    adds to ``t`` (seconds)."""
+
+    def __init__(self, t: float = 100.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
 
 
 VOCASET_TINY_SPLIT = {

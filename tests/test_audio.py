@@ -82,10 +82,11 @@ def test_too_long_rejected_without_decoding(tmp_path):
 
 
 def test_validate_int_pcm_and_hot_float():
-    x = validate_waveform(np.array([0, 16384, -32767], np.int16), 16000)
-    np.testing.assert_allclose(x, [0, 0.5, -1.0], atol=1e-4)
-    y = validate_waveform(np.array([0.0, 2.0, -4.0], np.float32), 16000)
-    np.testing.assert_allclose(y, [0, 0.5, -1.0])
+    n = 600                                   # x 3 samples: 0.11 s, above the minimum length
+    x = validate_waveform(np.tile(np.array([0, 16384, -32767], np.int16), n), 16000)
+    np.testing.assert_allclose(x, np.tile([0, 0.5, -1.0], n), atol=1e-4)
+    y = validate_waveform(np.tile(np.array([0.0, 2.0, -4.0], np.float32), n), 16000)
+    np.testing.assert_allclose(y, np.tile([0, 0.5, -1.0], n))
 
 
 def test_n_frames_for():

@@ -393,6 +393,20 @@ def test_synthetic_missing_arkit(tmp_path):
     assert len(open_dataset(root, "val")) == 1
 
 
+def test_synthetic_missing_wav_is_skipped_and_reported(tmp_path, caplog):
+    """One lost clip does not make the corpus unusable (compare picker, speaker map)."""
+    asset, asset_path = _face_asset()
+    root = tmp_path / "synth"
+    make_synthetic(root, asset, asset_path)
+    (root / "wav" / "S01_sentence02.wav").unlink()
+    with caplog.at_level(logging.WARNING):
+        ds = open_dataset(root, "train")
+    assert [i.id for i in ds.infos] == ["S01_sentence01", "S02_sentence01", "S02_sentence02"]
+    assert ds.skipped == ("S01_sentence02.wav: audio missing",)
+    assert "S01_sentence02.wav" in caplog.text
+    assert open_dataset(root, "val").skipped == ()
+
+
 class _RunsCode:
     def __reduce__(self):
         import os

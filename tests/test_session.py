@@ -9,6 +9,7 @@ from memorytalker.media.audio import n_frames_for
 from memorytalker.studio.clock import Clock, TimerClock
 from memorytalker.studio.jobs import SyncRunner, ThreadRunner
 from memorytalker.studio.session import EVENTS, Session
+from memorytalker.testing import FakeTime, ManualRunner
 
 SR = 16000
 
@@ -20,32 +21,6 @@ def _tone_wav(path, seconds=1.0, sr=SR):
     wav = 0.3 * np.sin(2 * np.pi * 220 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 3 * t))
     sf.write(str(path), wav.astype(np.float32), sr)
     return path
-
-
-class FakeTime:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class ManualRunner:
-    """Queues jobs; ``run_next()`` runs the oldest one (to test stale-result handling)."""
-
-    def __init__(self) -> None:
-        self.jobs = []
-
-    def submit(self, fn, on_done, on_error, label=""):
-        self.jobs.append((fn, on_done, on_error, label))
-
-    def run(self, index=0):
-        fn, on_done, on_error, _ = self.jobs.pop(index)
-        SyncRunner().submit(fn, on_done, on_error)
-
-    def run_all(self):
-        while self.jobs:
-            self.run()
 
 
 @pytest.fixture(scope="module")
@@ -290,10 +265,11 @@ def test_override_requests_coalesce(assets):
     s.set_style_scale(2.0)
     s.set_style_scale(3.0)
     assert len(runner.jobs) == 1 and s.decode_pending      # one decode in flight
-    runner.run()             # the 1.0 decode finishes: stale (3.0 wanted), dropped; 3.0 starts
-    assert results == [] and len(runner.jobs) == 1
+    runner.run()             # the 1.0 decode finishes: shown (the newest finished), 3.0 starts
+    assert [r.style_scale for r in results] == [pytest.approx(1.0)] and len(runner.jobs) == 1
+    assert s.decode_pending
     runner.run()
-    assert [r.style_scale for r in results] == [pytest.approx(3.0)]
+    assert [r.style_scale for r in results] == [pytest.approx(1.0), pytest.approx(3.0)]
     assert not s.decode_pending and s.result.overrides.style_scale == 3.0
 
 
@@ -417,13 +393,22 @@ def test_latest_job_wins_and_coalesces():
     for v in (10, 11, 12):
         co.submit(lambda v=v: v, out.append, out.append)
     assert len(runner.jobs) == 1 and co.busy      # one in flight, 11 replaced by 12
-    runner.run()                                   # 10 finishes: stale, 12 starts
-    assert out == [] and len(runner.jobs) == 1
+    runner.run()                                   # 10 finishes: shown meanwhile, 12 starts
+    assert out == [10] and len(runner.jobs) == 1
     runner.run()
-    assert out == [12] and not co.busy
+    assert out == [10, 12] and not co.busy
     co.submit(lambda: 1 / 0, out.append, lambda e: out.append(type(e).__name__))
     runner.run()
-    assert out == [12, "ZeroDivisionError"]
+    assert out == [10, 12, "ZeroDivisionError"]
+    co.submit(lambda: 20, out.append, out.append)
+    co.submit(lambda: 21, out.append, out.append)
+    co.drop()                                      # a new clip: neither result is wanted
+    runner.run_all()
+    assert out == [10, 12, "ZeroDivisionError"] and not co.busy
+    co.submit(lambda: 1 / 0, out.append, lambda e: out.append("error"))
+    co.submit(lambda: 31, out.append, out.append)
+    runner.run_all()                               # a superseded job's error is not shown
+    assert out[-1:] == [31] and "error" not in out
 
 
 def test_comparison_model_without_qt(loaded, assets):

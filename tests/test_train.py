@@ -87,6 +87,15 @@ def test_resume_continues_from_saved_epoch(tiny_setup, tmp_path):
     assert epochs == [0, 1, 2]
 
 
+def _free_port() -> int:
+    """A TCP port nobody listens on now (the OS picks it): parallel suites never collide."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
 @pytest.mark.slow
 def test_torchrun_two_processes(tiny_setup, tmp_path):
     """DistributedDataParallel with gloo: 2 processes train stage 1 on the tiny corpus."""
@@ -94,7 +103,7 @@ def test_torchrun_two_processes(tiny_setup, tmp_path):
     cfg = _config(tmp_path, corpus, hub, epochs=2)
     torchrun = Path(sys.executable).with_name("torchrun")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", "29517",
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", str(_free_port()),
                            "-m", "memorytalker.cli", "train", "--stage", "1", "--config", str(cfg),
                            "--no-progress"], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]

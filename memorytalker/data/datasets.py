@@ -237,8 +237,11 @@ class TalkingFaceDataset:
     ((K,) int64 or ``None``), ``triangles`` ((F,3) int32 or ``None``), ``metadata`` (the
     synthetic corpus's metadata.json or ``None``), ``infos`` (tuple of :class:`SequenceInfo`).
     Works as a ``torch.utils.data.Dataset`` (``len`` + ``[]``); a collate function is the
-    consumer's business.
+    consumer's business. ``skipped``: one line per listed clip left out (its audio is
+    missing), also logged as a warning.
     """
+
+    skipped: tuple[str, ...] = ()
 
     def __init__(self, *, kind: str, root: Path, split: str, fps: float, source_fps: float,
                  infos: Iterable[SequenceInfo], templates: Mapping[str, np.ndarray],
@@ -579,6 +582,8 @@ def _open_faceformer(root: Path, split: str, kind: str, *, lip_indices: Any,
                             infos=infos, templates={s: templates[s] for s in
                                                     {i.subject for i in infos}},
                             lip_indices=lips, upper_face_indices=upper)
+    ds.skipped = tuple(f"{Path(p).name}: no vertex file" for p in orphan_wavs) + tuple(
+        f"{Path(p).name}: audio missing" for p in orphan_npys)
     _warn_alignment(ds)
     return ds
 
@@ -656,6 +661,7 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
         allow_subj = frozenset([subjects] if isinstance(subjects, str) else subjects)
 
     infos: list[SequenceInfo] = []
+    missing_audio: list[str] = []
     for k, utt in enumerate(meta["utterances"]):
         try:
             uid, spk, sentence = str(utt["id"]), str(utt["speaker"]), int(utt["sentence"])
@@ -677,8 +683,9 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
                                f"vertices, the face asset has {n_vertices}")
         wav = root / "wav" / f"{uid}.wav"
         arkit = root / "arkit" / f"{uid}.npy"
-        if not wav.is_file():
-            raise DatasetError(f"audio of {uid} listed in {meta_path} is missing: {wav}")
+        if not wav.is_file():     # one lost clip does not make the corpus unusable
+            missing_audio.append(str(wav))
+            continue
         if not arkit.is_file():
             raise DatasetError(f"ARKit weights of {uid} listed in {meta_path} are missing: "
                                f"{arkit}")
@@ -700,6 +707,7 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
         infos.append(SequenceInfo(id=uid, subject=spk, sentence=sentence, wav_path=wav,
                                   data_path=arkit, n_frames=n_frames, audio_samples=samples,
                                   audio_sr=sr, phones=phones_t, text=utt.get("text")))
+    _warn_list(f"utterances of {meta_path} whose audio is missing", missing_audio)
     if not infos:
         raise DatasetError(f"no utterances for split {split!r} in {meta_path}"
                            + (f" (speakers {sorted(allow_subj)})" if allow_subj is not None else ""))
@@ -715,6 +723,7 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
                             lip_indices=lips, upper_face_indices=upper,
                             triangles=np.asarray(asset.triangles), metadata=meta,
                             face_asset=asset)
+    ds.skipped = tuple(f"{Path(w).name}: audio missing" for w in missing_audio)
     _warn_alignment(ds)
     return ds
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.utils.files import atomic_output, check_output_path, output_path_arg
 
 log = logging.getLogger(__name__)
 
@@ -153,8 +154,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--upper-face-indices", help="upper-face vertex indices")
     p.add_argument("--oracle", action="store_true", help="add the oracle-style row for the last checkpoint")
     p.add_argument("--generic", action="store_true", help="evaluate every checkpoint with the generic memory")
-    p.add_argument("--json", type=Path, help="write the results as JSON")
-    p.add_argument("--markdown", type=Path, help="write the table as Markdown")
+    p.add_argument("--json", type=output_path_arg, help="write the results as JSON")
+    p.add_argument("--markdown", type=output_path_arg, help="write the table as Markdown")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -166,6 +167,12 @@ def run_eval(args) -> int:
     names = args.name or []
     if len(names) > len(args.checkpoint):
         raise MemoryTalkerError("more --name than --checkpoint arguments")
+    for out in (args.json, args.markdown):   # before the (long) evaluation, not after it
+        if out is not None:
+            check_output_path(out)
+    if args.json is not None and args.markdown is not None and \
+            args.json.expanduser().resolve() == args.markdown.expanduser().resolve():
+        raise MemoryTalkerError(f"--json and --markdown both name {args.json}")
     dataset = open_dataset(args.data, args.split, args.kind, lip_indices=args.lip_indices,
                            upper_face_indices=args.upper_face_indices)
     rows: dict[str, dict] = {}
@@ -200,8 +207,10 @@ def run_eval(args) -> int:
     text = table + "\n" + "\n".join(extra)
     print(text)
     if args.markdown:
-        args.markdown.write_text(text + "\n")
+        with atomic_output(args.markdown) as tmp:
+            tmp.write_text(text + "\n")
     if args.json:
-        args.json.write_text(json.dumps({"split": args.split, "data": str(args.data), "rows": rows},
-                                        indent=2, default=float))
+        with atomic_output(args.json) as tmp:
+            tmp.write_text(json.dumps({"split": args.split, "data": str(args.data), "rows": rows},
+                                      indent=2, default=float))
     return 0

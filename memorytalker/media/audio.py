@@ -17,12 +17,19 @@ from memorytalker.errors import AudioError
 log = logging.getLogger(__name__)
 
 SAMPLE_RATE = 16000
+#: Shortest clip accepted: 100 ms (3 mesh frames at 30 fps; shorter clips carry no speech).
+MIN_SECONDS = 0.1
 MAX_SECONDS = 600.0
+#: Sample rates accepted (Hz): telephone speech (8 kHz) up to studio rates (384 kHz). A file
+#: claiming, say, 1 Hz is broken, not slow speech.
+MIN_SAMPLE_RATE = 8000
+MAX_SAMPLE_RATE = 384000
 N_FFT = 400
 HOP = 160
 N_MELS = 80
 AUDIO_SUFFIXES = (".wav", ".flac", ".mp3", ".ogg", ".oga", ".aiff", ".aif")
-_FALLBACK_SUFFIXES = (".mp3", ".m4a", ".aac", ".mp4", ".wma", ".opus", ".webm")
+#: Containers libsndfile may not read, tried through librosa/audioread.
+FALLBACK_AUDIO_SUFFIXES = (".mp3", ".m4a", ".aac", ".mp4", ".wma", ".opus", ".webm")
 
 
 def n_frames_for(num_samples: int, fps: float = 30.0, sr: int = SAMPLE_RATE) -> int:
@@ -42,78 +49,168 @@ def _resample(wav: np.ndarray, sr: int, target: int) -> np.ndarray:
 
 
 def validate_waveform(wav: np.ndarray, sr: int, *, max_seconds: float = MAX_SECONDS,
-                      name: str = "audio") -> np.ndarray:
+                      name: str = "audio", channels: int | None = None) -> np.ndarray:
     """Check and convert in-memory audio to (N,) float32 mono at 16 kHz.
 
     Args:
-        wav: (N,) mono or (N, C) channels-last samples, any float or int dtype.
-        sr: its sample rate in Hz.
+        wav: (N,) mono or (N, C) channels-last samples, any float or int dtype. The channel
+            axis is always the last one (never guessed from the shape); ``channels``, when
+            known (a file's header), must match it.
+        sr: its sample rate in Hz, ``MIN_SAMPLE_RATE`` .. ``MAX_SAMPLE_RATE``.
     Raises:
-        AudioError: empty, NaN/inf samples, bad sample rate, longer than ``max_seconds``.
+        AudioError: empty, NaN/inf samples, a sample rate out of range, shorter than
+            ``MIN_SECONDS`` or longer than ``max_seconds``.
     """
     arr = np.asarray(wav)
     if arr.dtype.kind in "iu":  # integer PCM -> [-1, 1]
         arr = arr.astype(np.float32) / float(np.iinfo(arr.dtype).max)
+    elif arr.dtype.kind != "f":
+        raise AudioError(f"{name}: samples must be numbers, got dtype {arr.dtype}")
     arr = arr.astype(np.float32, copy=False)
     if arr.ndim == 2:
-        arr = arr.mean(axis=1) if arr.shape[1] <= 8 else arr.mean(axis=0)
+        if channels is not None and arr.shape[1] != channels:
+            raise AudioError(f"{name}: {arr.shape[1]} channels read, the header says {channels}")
+        arr = arr.mean(axis=1)               # (N, C) channels-last: mix the channels down
     elif arr.ndim != 1:
-        raise AudioError(f"{name}: expected mono or multi-channel audio, got shape {arr.shape}")
-    if not sr or sr <= 0:
-        raise AudioError(f"{name}: invalid sample rate {sr}")
-    if arr.size == 0:
-        raise AudioError(f"{name}: the file holds no audio samples (empty)")
+        raise AudioError(f"{name}: expected mono (N,) or multi-channel (N, C) audio, got shape {arr.shape}")
+    try:
+        rate = float(sr)
+    except (TypeError, ValueError):
+        rate = float("nan")
+    if not (np.isfinite(rate) and rate == int(rate) and MIN_SAMPLE_RATE <= rate <= MAX_SAMPLE_RATE):
+        raise AudioError(f"{name}: sample rate {sr} Hz is not usable: speech audio needs "
+                         f"{MIN_SAMPLE_RATE}..{MAX_SAMPLE_RATE} Hz")
+    _check_duration(arr.size, rate, name, max_seconds)
     bad = int(np.count_nonzero(~np.isfinite(arr)))
     if bad:
         raise AudioError(f"{name}: {bad} of {arr.size} samples are NaN or infinite")
-    seconds = arr.size / float(sr)
-    if seconds > max_seconds:
-        raise AudioError(
-            f"{name}: {seconds:.1f} s of audio is longer than the limit of {max_seconds:.0f} s; "
-            "split it into shorter clips")
-    out = _resample(arr, int(sr), SAMPLE_RATE)
+    out = _resample(arr, int(rate), SAMPLE_RATE)
     peak = float(np.abs(out).max()) if out.size else 0.0
     if peak > 1.0:  # float files may exceed full scale; keep the shape, avoid clipping
         out = out / peak
     return np.ascontiguousarray(out, dtype=np.float32)
 
 
-def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndarray:
-    """Read an audio file as (N,) float32 mono at 16 kHz.
+def _check_duration(n_samples: int, sr: float, name: str, max_seconds: float) -> None:
+    if n_samples <= 0:
+        raise AudioError(f"{name}: the file holds no audio samples (empty)")
+    seconds = n_samples / sr
+    if seconds < MIN_SECONDS:
+        raise AudioError(f"{name}: {seconds * 1000:.1f} ms of audio ({n_samples} samples) is shorter "
+                         f"than the minimum of {MIN_SECONDS * 1000:.0f} ms")
+    if seconds > max_seconds:
+        raise AudioError(
+            f"{name}: {seconds:.1f} s of audio is longer than the limit of {max_seconds:.0f} s; "
+            "split it into shorter clips")
 
-    Any sample rate is resampled, multi-channel audio is mixed down.
 
-    Raises:
-        AudioError: missing/unreadable file, not audio, empty, NaN/inf, too long.
+def _wav_declared_frames(path: Path) -> int | None:
+    """Sample frames a RIFF/WAVE header declares for its ``data`` chunk (None: not a plain
+    WAV, or a streamed one whose header holds no size)."""
+    import struct
+
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(12)
+            if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"WAVE":
+                return None
+            block_align = None
+            while True:
+                chunk = fh.read(8)
+                if len(chunk) < 8:
+                    return None
+                cid, size = chunk[:4], struct.unpack("<I", chunk[4:])[0]
+                if cid == b"fmt ":
+                    fmt = fh.read(size)
+                    if len(fmt) >= 14:
+                        block_align = struct.unpack("<H", fmt[12:14])[0]
+                    fh.seek(size % 2, 1)
+                elif cid == b"data":
+                    if not block_align or size in (0, 0xFFFFFFFF):
+                        return None
+                    return size // block_align
+                else:
+                    fh.seek(size + size % 2, 1)
+    except OSError:
+        return None
+
+
+def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
+    """The cheap checks of an audio file, from its header only (milliseconds): it exists, is a
+    non-empty regular file that libsndfile can open, with a usable sample rate and duration.
+
+    Returns libsndfile's ``soundfile.info`` (``channels``, ``samplerate``, ``frames``), or None
+    for a container only the librosa fallback reads (m4a, ...: checked when it is read).
+    Raises AudioError. :func:`load_audio` runs it first; the studio runs it before it starts
+    a job, so a broken file is refused at once.
     """
     p = Path(path)
     if not p.exists():
         raise AudioError(f"{p}: no such file")
     if p.is_dir():
         raise AudioError(f"{p}: is a folder, not an audio file")
+    if not p.is_file():
+        raise AudioError(f"{p}: not a regular file (a device or a pipe?)")
     if p.stat().st_size == 0:
         raise AudioError(f"{p}: the file is empty (0 bytes)")
     import soundfile as sf
 
     try:
         info = sf.info(str(p))
-        if info.frames / max(info.samplerate, 1) > max_seconds:
-            raise AudioError(
-                f"{p}: {info.frames / info.samplerate:.1f} s of audio is longer than the limit of "
-                f"{max_seconds:.0f} s; split it into shorter clips")
-        data, sr = sf.read(str(p), dtype="float32", always_2d=True)
-    except AudioError:
-        raise
     except Exception as err:
         # libsndfile reads wav/flac/ogg/mp3 itself; only containers it does not know go to
         # librosa/audioread (slow to import), so a broken .wav fails at once.
-        if p.suffix.lower() not in _FALLBACK_SUFFIXES:
-            raise AudioError(f"{p}: not a readable audio file ({err})") from err
-        data, sr = _load_with_librosa(p, err, max_seconds)
-    return validate_waveform(data, sr, max_seconds=max_seconds, name=str(p))
+        if p.suffix.lower() not in FALLBACK_AUDIO_SUFFIXES:
+            raise AudioError(f"{p}: not a readable audio file ({_sndfile_reason(err)})") from err
+        return None
+    if not MIN_SAMPLE_RATE <= info.samplerate <= MAX_SAMPLE_RATE:
+        raise AudioError(f"{p}: sample rate {info.samplerate} Hz is not usable: speech audio "
+                         f"needs {MIN_SAMPLE_RATE}..{MAX_SAMPLE_RATE} Hz")
+    _check_duration(info.frames, info.samplerate, str(p), max_seconds)
+    return info
 
 
-def _load_with_librosa(p: Path, first_error: Exception, max_seconds: float):
+def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndarray:
+    """Read an audio file as (N,) float32 mono at 16 kHz.
+
+    Any sample rate from ``MIN_SAMPLE_RATE`` to ``MAX_SAMPLE_RATE`` is resampled; the channels
+    (as many as the file's header says, laid out by libsndfile as (N, C)) are mixed down.
+    A WAV file holding fewer samples than its header declares (cut off) is read as far as it
+    goes, with a warning.
+
+    Raises:
+        AudioError: missing/unreadable file, not audio, empty, NaN/inf, a sample rate out of
+            range, shorter than ``MIN_SECONDS``, longer than ``max_seconds``.
+    """
+    p = Path(path)
+    info = probe_audio(p, max_seconds=max_seconds)
+    if info is None:
+        data, sr = _load_with_librosa(p, max_seconds)
+        channels = None                     # librosa mixes down itself: (N,)
+    else:
+        import soundfile as sf
+
+        try:
+            data, sr = sf.read(str(p), dtype="float32", always_2d=True)   # (N, C), C from the header
+        except Exception as err:
+            raise AudioError(f"{p}: not a readable audio file ({_sndfile_reason(err)})") from err
+        channels = int(info.channels)
+    declared = _wav_declared_frames(p) if p.suffix.lower() == ".wav" else None
+    if declared is not None and declared > data.shape[0]:
+        log.warning("%s: the header declares %.2f s of audio but the file holds %.2f s "
+                    "(cut off?); using what is there", p, declared / sr, data.shape[0] / sr)
+    return validate_waveform(data, sr, max_seconds=max_seconds, name=str(p), channels=channels)
+
+
+def _sndfile_reason(err: Exception) -> str:
+    """libsndfile's message without its misleading guesses ("possibly a pipe?")."""
+    text = str(err)
+    if "File does not exist or is not a regular file" in text or "Format not recognised" in text:
+        return "unknown or corrupt format"
+    return text.split(": ", 1)[-1] if text.startswith("Error opening") else text
+
+
+def _load_with_librosa(p: Path, max_seconds: float):
     try:
         import warnings
 
@@ -122,8 +219,8 @@ def _load_with_librosa(p: Path, first_error: Exception, max_seconds: float):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             data, sr = librosa.load(str(p), sr=None, mono=True, duration=max_seconds + 1.0)
-    except Exception:
-        raise AudioError(f"{p}: not a readable audio file ({first_error})") from first_error
+    except Exception as err:
+        raise AudioError(f"{p}: not a readable audio file (unknown or corrupt format)") from err
     return data, sr
 
 

@@ -2,10 +2,12 @@
 OBJ/PLY, internals ``.npz`` and a ``run.json`` sidecar; plus the ``memorytalker export`` CLI.
 
 Every writer goes through a temporary file (or folder) in the destination's own directory
-and ``os.replace``: a failed or cancelled export removes its partial output and leaves
-whatever was at the destination before untouched. Bad input, an unwritable destination, a
-full disk and a cancelled export raise :class:`~memorytalker.errors.ExportError` (a
-cancellation raises its subclass :class:`ExportCancelled`).
+and ``os.replace`` (:mod:`memorytalker.utils.files`): a failed, cancelled or interrupted
+(Ctrl-C, SIGTERM) export removes its partial output and leaves whatever was at the
+destination before untouched; every destination is checked before the work starts, and one
+export at a time may write a destination. Bad input, an unwritable destination, a full disk
+and a cancelled export raise :class:`~memorytalker.errors.ExportError` (a cancellation raises
+its subclass :class:`ExportCancelled`).
 
 Video: frames from :func:`memorytalker.media.render.render_frames` are piped as raw RGB into the
 ffmpeg binary bundled with imageio-ffmpeg (libx264, yuv420p, exact fps; its exit status and
@@ -24,11 +26,9 @@ import errno
 import json
 import logging
 import os
-import shutil
 import subprocess
 import tempfile
 import time
-import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -37,7 +37,9 @@ import numpy as np
 from memorytalker.errors import ExportError
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils import timeline
-from memorytalker.utils.files import sha256_file
+from memorytalker.utils.files import (atomic_output, check_output_path, claim_output,
+                                      output_error, output_path_arg, remove_path, sha256_file,
+                                      temp_sibling)
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 
 log = logging.getLogger(__name__)
@@ -53,86 +55,6 @@ VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
 
 class ExportCancelled(ExportError):
     """The user cancelled the export; the partial output was removed."""
-
-
-# --------------------------------------------------------------------------------------------
-# Files: temp-then-replace, error translation
-# --------------------------------------------------------------------------------------------
-
-
-def _os_error(err: OSError, path: Path, what: str = "write") -> ExportError:
-    """A user-facing ExportError for an OSError while writing ``path``."""
-    if err.errno == errno.ENOSPC or "No space left" in str(err):
-        return ExportError(f"disk full while writing {path}: free some space and export again")
-    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-        return ExportError(f"cannot {what} {path}: permission denied (read-only location?)")
-    if err.errno == errno.ENOENT:
-        return ExportError(f"cannot {what} {path}: the folder {path.parent} does not exist")
-    if err.errno == errno.ENOTDIR:
-        return ExportError(f"cannot {what} {path}: {path.parent} is not a folder")
-    return ExportError(f"cannot {what} {path}: {err.strerror or err}")
-
-
-def _check_destination(path: str | os.PathLike, *, is_dir: bool = False) -> Path:
-    """Validate an output path before any work: its folder exists and is a folder."""
-    p = Path(path).expanduser()
-    if str(path) == "":
-        raise ExportError("no output path given")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.exists():
-        raise ExportError(f"cannot write {p}: the folder {parent} does not exist")
-    if not parent.is_dir():
-        raise ExportError(f"cannot write {p}: {parent} is not a folder")
-    if is_dir:
-        if p.exists() and not p.is_dir():
-            raise ExportError(f"cannot write frames into {p}: it is a file, not a folder")
-    elif p.is_dir():
-        raise ExportError(f"cannot write {p}: it is a folder")
-    return p
-
-
-def _temp_sibling(dest: Path, tag: str, suffix: str | None = None) -> Path:
-    """A unique hidden temporary path beside ``dest`` (same filesystem: atomic replace)."""
-    sfx = dest.suffix if suffix is None else suffix
-    return dest.parent / f".{dest.stem}.{tag}-{uuid.uuid4().hex[:8]}{sfx}"
-
-
-def _remove(path: Path | None) -> None:
-    if path is None:
-        return
-    try:
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path, ignore_errors=True)
-        else:
-            path.unlink(missing_ok=True)
-    except OSError as err:  # pragma: no cover - best effort cleanup
-        log.warning("could not remove temporary %s: %s", path, err)
-
-
-@contextlib.contextmanager
-def _atomic_file(dest: Path) -> Iterator[Path]:
-    """Yield a temp path beside ``dest``; on success ``os.replace`` it onto ``dest``."""
-    dest = _check_destination(dest)
-    tmp = _temp_sibling(dest, "tmp")
-    try:
-        yield tmp
-        os.replace(tmp, dest)
-    except OSError as err:
-        _remove(tmp)
-        raise _os_error(err, dest) from err
-    except BaseException:
-        _remove(tmp)
-        raise
-
-
-def _probe_writable(directory: Path) -> None:
-    """Raise ExportError now (before rendering) if files cannot be created in ``directory``."""
-    try:
-        fd, name = tempfile.mkstemp(prefix=".memorytalker-probe-", dir=directory)
-    except OSError as err:
-        raise _os_error(err, directory / "<output>", "write into") from err
-    os.close(fd)
-    os.unlink(name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -170,11 +92,11 @@ class _FfmpegWriter:
     """
 
     def __init__(self, path: Path, width: int, height: int, fps: float, *, crf: int = 20,
-                 preset: str = "veryfast", queue_frames: int = 6) -> None:
+                 preset: str = "veryfast", queue_frames: int = 6, dest: Path | None = None) -> None:
         import queue
         import threading
 
-        self.path = path
+        self.path = dest or path      # the user's destination, for messages (``path``: the temp)
         self.size = (int(width), int(height))
         self._err = tempfile.TemporaryFile()
         cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error",
@@ -212,7 +134,7 @@ class _FfmpegWriter:
         if self._error is not None:
             err = self._error
             if isinstance(err, OSError) and err.errno == errno.ENOSPC:
-                raise _os_error(err, self.path) from err
+                raise output_error(err, self.path) from err
             self._proc.wait()
             raise self._failure() from err
 
@@ -279,8 +201,10 @@ def _fps_arg(fps: float) -> str:
 
 
 def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
-               audio: np.ndarray | None, duration_s: float) -> None:
-    """Copy ``video``'s stream and add AAC audio into ``out`` (padded/cut to the video)."""
+               audio: np.ndarray | None, duration_s: float, dest: Path | None = None) -> None:
+    """Copy ``video``'s stream and add AAC audio into ``out`` (padded/cut to the video);
+    messages name ``dest`` (the user's destination) rather than the temporary ``out``."""
+    shown = dest or out
     cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-i", str(video)]
     stdin_bytes = None
     if audio_path is not None:
@@ -299,11 +223,11 @@ def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
     except OSError as err:
         raise ExportError(f"cannot start ffmpeg to add the audio: {err}") from err
     except subprocess.TimeoutExpired as err:
-        raise ExportError(f"ffmpeg timed out adding the audio to {out}") from err
+        raise ExportError(f"ffmpeg timed out adding the audio to {shown}") from err
     if proc.returncode != 0:
         tail = " | ".join(proc.stderr.decode("utf-8", "replace").strip().splitlines()[-6:])
         if "No space left" in tail:
-            raise ExportError(f"disk full while writing {out}: free some space")
+            raise ExportError(f"disk full while writing {shown}: free some space")
         src = audio_path if audio_path is not None else "the audio"
         raise ExportError(f"ffmpeg could not add {src} to the video: {tail}")
 
@@ -387,64 +311,64 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
     t_start = time.perf_counter()
     progress = progress or NullProgress()
     results = _as_list(results)
-    dest = _check_destination(out_path)
+    dest = check_output_path(out_path)
     if dest.suffix.lower() not in VIDEO_SUFFIXES:
         raise ExportError(f"video output {dest} must end in one of {', '.join(VIDEO_SUFFIXES)}")
     tri = render.check_topology(results, triangles)
     fps = _common_fps(results)
     a_path, a_wave = _check_audio(audio_path, audio)
     width, height = _even_down(width, "width"), _even_down(height, "height")
-    _probe_writable(dest.parent)
     render.ensure_offscreen_rendering()
 
     n_frames = _frame_count(results)
     tim = timings if timings is not None else {}
     for key in ("setup", "render", "strip", "encode", "mux"):
         tim[key] = 0.0
-    tmp_video = _temp_sibling(dest, "video", ".mp4")
-    tmp_out = _temp_sibling(dest, "mux")
+    tmp_video = temp_sibling(dest, "video", ".mp4")
+    tmp_out = temp_sibling(dest, "mux")
     writer: _FfmpegWriter | None = None
     frames = None
     ok = False
-    try:
-        progress.start(n_frames, "Rendering video")
-        frames = render.render_frames(results, tri, width, height, camera, labels,
-                                      internals_strip=internals_strip, progress=progress,
-                                      timings=tim, **render_options)
-        for frame in frames:
-            if writer is None:
-                writer = _FfmpegWriter(tmp_video, frame.shape[1], frame.shape[0], fps,
-                                       crf=crf, preset=preset)
-            t0 = time.perf_counter()
-            writer.write(frame)
-            tim["encode"] += time.perf_counter() - t0
-        frames.close()
-        progress.check()
-        t0 = time.perf_counter()
-        assert writer is not None
-        writer.close()
-        tim["encode"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        if a_path is not None or a_wave is not None:
-            _mux_audio(tmp_video, tmp_out, audio_path=a_path, audio=a_wave,
-                       duration_s=n_frames / fps)
-            os.replace(tmp_out, dest)
-        else:
-            os.replace(tmp_video, dest)
-        tim["mux"] = time.perf_counter() - t0
-        ok = True
-    except Cancelled as err:
-        raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
-    except OSError as err:
-        raise _os_error(err, dest) from err
-    finally:
-        if frames is not None:
+    with claim_output(dest):             # one export per destination at a time
+        try:
+            progress.start(n_frames, "Rendering video")
+            frames = render.render_frames(results, tri, width, height, camera, labels,
+                                          internals_strip=internals_strip, progress=progress,
+                                          timings=tim, **render_options)
+            for frame in frames:
+                if writer is None:
+                    writer = _FfmpegWriter(tmp_video, frame.shape[1], frame.shape[0], fps,
+                                           crf=crf, preset=preset, dest=dest)
+                t0 = time.perf_counter()
+                writer.write(frame)
+                tim["encode"] += time.perf_counter() - t0
             frames.close()
-        if not ok and writer is not None:
-            writer.abort()
-        _remove(tmp_video)
-        _remove(tmp_out)
-        progress.close()
+            progress.check()
+            t0 = time.perf_counter()
+            assert writer is not None
+            writer.close()
+            tim["encode"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            if a_path is not None or a_wave is not None:
+                _mux_audio(tmp_video, tmp_out, audio_path=a_path, audio=a_wave,
+                           duration_s=n_frames / fps, dest=dest)
+                os.replace(tmp_out, dest)
+            else:
+                os.replace(tmp_video, dest)
+            tim["mux"] = time.perf_counter() - t0
+            ok = True
+        except Cancelled as err:
+            raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
+        except OSError as err:
+            raise output_error(err, dest) from err
+        finally:
+            if frames is not None:
+                frames.close()
+            if not ok and writer is not None:
+                writer.abort()
+            remove_path(tmp_video)
+            remove_path(tmp_out)
+            progress.close()
     tim["total"] = time.perf_counter() - t_start
     log.info("wrote %s (%d frames at %s fps, %.1f s)", dest, n_frames, fps, tim["total"])
     return dest
@@ -464,9 +388,12 @@ def _atomic_dir(dest: Path, prefix: str, suffix: str) -> Iterator[Path]:
     A new ``dest`` is created by renaming the folder; an existing one gets each file by
     ``os.replace`` and loses older ``prefix*suffix`` frames this export did not write.
     """
-    dest = _check_destination(dest, is_dir=True)
-    _probe_writable(dest.parent)
-    tmp = _temp_sibling(dest, "frames", "")
+    dest = check_output_path(dest, is_dir=True)
+    with claim_output(dest):
+        yield from _replace_dir(dest, temp_sibling(dest, "frames", ""), prefix, suffix)
+
+
+def _replace_dir(dest: Path, tmp: Path, prefix: str, suffix: str) -> Iterator[Path]:
     try:
         tmp.mkdir()
         yield tmp
@@ -483,13 +410,13 @@ def _atomic_dir(dest: Path, prefix: str, suffix: str) -> Iterator[Path]:
                     old.unlink()
             tmp.rmdir()
     except OSError as err:
-        _remove(tmp)
-        raise _os_error(err, dest) from err
+        remove_path(tmp)
+        raise output_error(err, dest) from err
     except Cancelled as err:
-        _remove(tmp)
+        remove_path(tmp)
         raise ExportCancelled(f"export to {dest} cancelled; nothing was written") from err
     except BaseException:
-        _remove(tmp)
+        remove_path(tmp)
         raise
 
 
@@ -508,7 +435,7 @@ def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.
 
     progress = progress or NullProgress()
     results = _as_list(results)
-    dest = _check_destination(out_dir, is_dir=True)
+    dest = check_output_path(out_dir, is_dir=True)
     tri = render.check_topology(results, triangles)
     render.ensure_offscreen_rendering()
     n = _frame_count(results)
@@ -541,7 +468,7 @@ def export_vertices_npy(result: Any, path: str | os.PathLike) -> Path:
         raise ExportError(f"vertices must be (T, V, 3), got {verts.shape}")
     flat = np.ascontiguousarray(verts.reshape(verts.shape[0], -1))
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         with open(tmp, "wb") as fh:
             np.save(fh, flat, allow_pickle=False)
     return dest
@@ -608,7 +535,7 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
     verts = np.asarray(result.vertices, dtype=np.float32)
     n = verts.shape[0]
     progress = progress or NullProgress()
-    dest = _check_destination(out_dir, is_dir=True)
+    dest = check_output_path(out_dir, is_dir=True)
     suffix = "." + fmt
     try:
         with _atomic_dir(dest, prefix, suffix) as tmp:
@@ -676,7 +603,7 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     data["n_frames"] = np.int64(np.asarray(result.vertices).shape[0])
     data["overrides"] = np.array(json.dumps(_overrides_dict(getattr(result, "overrides", None))))
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, **data)
     return dest
@@ -748,7 +675,7 @@ def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
     except TypeError as err:
         raise ExportError(f"run.json: a value cannot be written as JSON ({err})") from err
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
     return dest
 
@@ -776,7 +703,7 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     from memorytalker.model.decode_options import add_decode_arguments
 
     parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
-    parser.add_argument("-o", "--output", type=Path, default=None,
+    parser.add_argument("-o", "--output", type=output_path_arg, default=None,
                         help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
                              ".npy FaceFormer vertices (T, 3V), .npz internals, or a folder "
                              "(no suffix) for PNG frames")
@@ -793,16 +720,16 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("--displacement", action="store_true",
                         help="colour by per-vertex displacement (mm, fixed 0-5 mm scale)")
     parser.add_argument("--flat", action="store_true", help="flat shading")
-    parser.add_argument("--png-dir", type=Path, default=None, help="also write PNG frames here")
-    parser.add_argument("--npy", type=Path, default=None,
+    parser.add_argument("--png-dir", type=output_path_arg, default=None, help="also write PNG frames here")
+    parser.add_argument("--npy", type=output_path_arg, default=None,
                         help="also write vertices (T, 3V) float32 .npy (first clip)")
-    parser.add_argument("--obj-dir", type=Path, default=None,
+    parser.add_argument("--obj-dir", type=output_path_arg, default=None,
                         help="also write per-frame OBJ meshes here (first clip)")
-    parser.add_argument("--ply-dir", type=Path, default=None,
+    parser.add_argument("--ply-dir", type=output_path_arg, default=None,
                         help="also write per-frame binary PLY meshes here (first clip)")
-    parser.add_argument("--npz", type=Path, default=None,
+    parser.add_argument("--npz", type=output_path_arg, default=None,
                         help="also write the internals .npz (first clip)")
-    parser.add_argument("--run-json", type=Path, default=None,
+    parser.add_argument("--run-json", type=output_path_arg, default=None,
                         help="run.json sidecar path (default: beside the first output)")
     return parser
 
@@ -832,8 +759,9 @@ def run_export(args: argparse.Namespace,
     """Run ``memorytalker export`` with parsed ``args``; returns the exit status (0).
 
     ``engine_factory(checkpoint_path_or_None)`` returns an :class:`memorytalker.model.inference.
-    Engine` (default ``Engine.from_checkpoint``); ``--template`` and the overrides apply to
-    every clip. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
+    Engine` (default ``Engine.from_checkpoint``, checked against the overrides); ``--template``
+    and the overrides apply to every clip; every output path is checked before the model runs.
+    Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
     """
     from memorytalker.media.audio import load_audio
     from memorytalker.model.decode_options import decode_options
@@ -848,10 +776,12 @@ def run_export(args: argparse.Namespace,
         sfx = out.suffix.lower()
         if sfx in VIDEO_SUFFIXES:
             video_out = out
-        elif sfx == ".npy":
-            extras["npy"] = extras["npy"] or out
-        elif sfx == ".npz":
-            extras["npz"] = extras["npz"] or out
+        elif sfx in (".npy", ".npz"):
+            key = sfx[1:]
+            if extras[key] is not None and Path(extras[key]) != out:
+                raise ExportError(f"two {sfx} outputs: -o {out} and --{key} {extras[key]}; "
+                                  f"give the {sfx} file once")
+            extras[key] = out
         elif sfx == "":
             png_dir = out
         else:
@@ -869,12 +799,16 @@ def run_export(args: argparse.Namespace,
     if len(audios) > 4:
         raise ExportError(f"at most 4 clips side by side, got {len(audios)}")
     # validate every destination before the (slow) inference
-    for p in (video_out, extras["npy"], extras["npz"], args.run_json):
-        if p is not None:
-            _check_destination(p)
-    for p in (png_dir, extras["obj_dir"], extras["ply_dir"]):
-        if p is not None:
-            _check_destination(p, is_dir=True)
+    outputs = [(p, False) for p in (video_out, extras["npy"], extras["npz"], args.run_json)
+               if p is not None] + [(p, True) for p in (png_dir, extras["obj_dir"], extras["ply_dir"])
+                                    if p is not None]
+    files: set[Path] = set()
+    for p, is_dir in outputs:   # frame folders may be shared (frame_*.png, .obj, .ply)
+        check_output_path(p, is_dir=is_dir)
+        key = Path(p).expanduser().resolve()
+        if not is_dir and key in files:
+            raise ExportError(f"{p} is given for two outputs; each file needs its own path")
+        files.add(key)
 
     if video_out is not None or png_dir is not None:
         # probe off-screen GL (a subprocess, ~1 s) and import pyvista while the model runs
@@ -886,10 +820,17 @@ def run_export(args: argparse.Namespace,
             if render.offscreen_available():
                 import pyvista.plotting  # noqa: F401  (~1 s of imports, off the critical path)
 
-        threading.Thread(target=warm_up, name="gl-probe", daemon=True).start()
+        warm = threading.Thread(target=warm_up, name="gl-probe", daemon=True)
+        warm.start()
+    else:
+        warm = None
     options = decode_options(args)
     overrides = options.overrides
-    engine = (engine_factory or (lambda ck: options.load_engine()))(options.checkpoint)
+    if engine_factory is None:
+        engine = options.load_engine()
+    else:
+        engine = engine_factory(options.checkpoint)
+        engine.check_overrides(overrides)
     template = options.load_template(engine)
     waves = [load_audio(a) for a in audios]
     results = []
@@ -910,6 +851,8 @@ def run_export(args: argparse.Namespace,
                               "and the bundled face asset does not match its vertex count")
         return triangles
 
+    if warm is not None:   # rendering imports pyvista.plotting too: not while it is half done
+        warm.join()
     if video_out is not None:
         export_video(results, video_out, need_triangles("video export"), audio=waves[0],
                      width=args.width, height=args.height, camera=args.camera, labels=labels,

@@ -328,6 +328,8 @@ def load_template_file(path: str | Path) -> np.ndarray:
     if ".pkl:" in spec:
         spec, subject = spec.rsplit(":", 1)
     p = Path(spec)
+    if p.is_dir():
+        raise TemplateError(f"template file {p}: is a folder, not a template file")
     if not p.is_file():
         raise TemplateError(f"template file not found: {p}")
     suffix = p.suffix.lower()
@@ -348,9 +350,7 @@ def load_template_file(path: str | Path) -> np.ndarray:
         elif suffix == ".obj":
             v = _read_obj_vertices(p)
         elif suffix == ".ply":
-            import pyvista as pv  # lazy: heavy
-
-            v = np.asarray(pv.read(str(p)).points)
+            v = _read_ply_vertices(p)
         else:
             raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj, .ply or .pkl:SUBJECT)")
     except TemplateError:
@@ -380,3 +380,72 @@ def _read_obj_vertices(p: Path) -> np.ndarray:
                     raise TemplateError(f"template file {p}, line {lineno}: a vertex needs x y z")
                 rows.append([float(x) for x in parts[1:4]])
     return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+
+
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
+              "int16": "i2", "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4",
+              "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
+              "float64": "f8"}
+
+
+def _read_ply_vertices(p: Path) -> np.ndarray:
+    """(V, 3) x, y, z of a PLY file's ``vertex`` element (ascii or binary, either byte order).
+
+    Read here rather than through VTK: a broken file gets one clear TemplateError instead of
+    VTK's console noise. Elements before ``vertex`` must have fixed-size rows in binary files.
+    """
+    with p.open("rb") as fh:
+        if fh.readline().strip() != b"ply":
+            raise TemplateError(f"template file {p}: not a PLY file (no 'ply' magic line)")
+        fmt, elements = None, []          # elements: [name, count, [(type, name) | list]]
+        while True:
+            line = fh.readline()
+            if not line:
+                raise TemplateError(f"template file {p}: PLY header has no end_header line")
+            words = line.decode("ascii", "replace").split()
+            if not words or words[0] in ("comment", "obj_info"):
+                continue
+            if words[0] == "end_header":
+                break
+            if words[0] == "format" and len(words) >= 2:
+                fmt = words[1]
+            elif words[0] == "element" and len(words) == 3:
+                elements.append([words[1], int(words[2]), []])
+            elif words[0] == "property" and elements:
+                elements[-1][2].append("list" if words[1] == "list" else (_PLY_TYPES.get(words[1]), words[-1]))
+        if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+            raise TemplateError(f"template file {p}: unknown PLY format {fmt!r}")
+        end = "<" if fmt == "binary_little_endian" else ">"
+        for name, count, props in elements:
+            fixed = all(pr != "list" and pr[0] is not None for pr in props)
+            if name == "vertex":
+                names = [pr[1] for pr in props if pr != "list"]
+                if not fixed or not {"x", "y", "z"} <= set(names):
+                    raise TemplateError(f"template file {p}: the PLY vertex element needs x, y, z "
+                                        "number properties")
+                if fmt == "ascii":
+                    rows = [fh.readline().split() for _ in range(count)]
+                    try:
+                        table = np.asarray(rows, dtype=np.float64)
+                    except ValueError as err:
+                        raise TemplateError(f"template file {p}: bad PLY vertex rows ({err})") from err
+                    if table.shape != (count, len(props)):
+                        raise TemplateError(f"template file {p}: the PLY header declares {count} "
+                                            f"vertices of {len(props)} values; the file holds fewer")
+                    return table[:, [names.index(c) for c in "xyz"]]
+                dtype = np.dtype([(pr[1], end + pr[0]) for pr in props])
+                raw = fh.read(dtype.itemsize * count)
+                if len(raw) < dtype.itemsize * count:
+                    raise TemplateError(f"template file {p}: the PLY header declares {count} "
+                                        f"vertices; the file is cut off after {len(raw) // dtype.itemsize}")
+                table = np.frombuffer(raw, dtype=dtype)
+                return np.stack([table[c].astype(np.float64) for c in "xyz"], axis=1)
+            if fmt == "ascii":
+                for _ in range(count):
+                    fh.readline()
+            elif fixed:
+                fh.seek(count * np.dtype([(f"p{i}", end + pr[0]) for i, pr in enumerate(props)]).itemsize, 1)
+            else:
+                raise TemplateError(f"template file {p}: PLY element {name!r} with lists comes before "
+                                    "the vertices; cannot read it")
+    raise TemplateError(f"template file {p}: the PLY file has no vertex element")

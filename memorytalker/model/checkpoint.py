@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,7 @@ import numpy as np
 
 from memorytalker.config import ModelConfig, model_config_from_dict, to_dict
 from memorytalker.errors import CheckpointError, MemoryTalkerError
-from memorytalker.utils.files import sha256_file
+from memorytalker.utils.files import atomic_output, sha256_file
 
 CHECKPOINT_SUFFIX = ".safetensors"
 
@@ -62,9 +63,8 @@ def save_checkpoint(path: str | Path, model, template: np.ndarray,
         "model_config": json.dumps(to_dict(model.cfg)),
         "info": json.dumps(info or {}),
     }
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata=meta)
-    tmp.replace(path)
+    with atomic_output(path) as tmp:
+        save_file(tensors, str(tmp), metadata=meta)
     return path
 
 
@@ -75,6 +75,10 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     path = Path(path)
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint file")
+    if path.is_dir():
+        raise CheckpointError(f"{path}: is a folder; give the checkpoint's .safetensors file")
+    if not os.access(path, os.R_OK):
+        raise CheckpointError(f"{path}: cannot read the checkpoint (permission denied)")
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
@@ -88,10 +92,18 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(
             f"{path}: checkpoint format version {version} is not supported (this build reads {FORMAT_VERSION})")
     try:
-        cfg = model_config_from_dict(json.loads(meta["model_config"]), where=f"{path}: model_config")
-        info = json.loads(meta.get("info", "{}"))
-    except (KeyError, json.JSONDecodeError, MemoryTalkerError) as err:
+        cfg = model_config_from_dict(json.loads(meta["model_config"]), where="model_config")
+    except KeyError:
+        raise CheckpointError(f"{path}: the checkpoint has no model_config metadata") from None
+    except (json.JSONDecodeError, MemoryTalkerError) as err:
         raise CheckpointError(f"{path}: broken model config ({err})") from err
+    try:
+        info = json.loads(meta.get("info", "{}"))
+    except json.JSONDecodeError as err:
+        raise CheckpointError(f"{path}: broken info metadata ({err})") from err
+    if not isinstance(info, dict):
+        raise CheckpointError(f"{path}: broken info metadata (a JSON {type(info).__name__}, "
+                              "expected an object)")
     if "asset.template" not in tensors:
         raise CheckpointError(f"{path}: the checkpoint has no neutral template (asset.template)")
     template = tensors.pop("asset.template").numpy().astype(np.float32)
@@ -99,8 +111,16 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     if template.shape != (cfg.n_vertices, 3):
         raise CheckpointError(
             f"{path}: template has shape {template.shape} but the model expects ({cfg.n_vertices}, 3)")
+    if not np.all(np.isfinite(template)):
+        raise CheckpointError(f"{path}: the neutral template (asset.template) has "
+                              f"{int(np.count_nonzero(~np.isfinite(template)))} NaN/inf coordinates")
+    if tri is not None:
+        tri = tri.numpy()
+        if tri.ndim != 2 or tri.shape[1] != 3 or (tri.size and (tri.min() < 0 or tri.max() >= cfg.n_vertices)):
+            raise CheckpointError(f"{path}: asset.triangles {tuple(tri.shape)} are not (F, 3) "
+                                  f"indices into {cfg.n_vertices} vertices")
     state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-    return Checkpoint(cfg, state, template, None if tri is None else tri.numpy().astype(np.int32),
+    return Checkpoint(cfg, state, template, None if tri is None else tri.astype(np.int32),
                       info, path, sha256_file(path))
 
 
@@ -123,5 +143,10 @@ def build_model(ckpt: Checkpoint):
         problems.append("shape mismatch " + "; ".join(wrong[:5]))
     if problems:
         raise CheckpointError(f"{ckpt.path}: checkpoint does not fit its config: " + "; ".join(problems))
+    broken = [f"{k} ({int((~v.isfinite()).sum())} of {v.numel()})" for k, v in ckpt.state_dict.items()
+              if v.is_floating_point() and not bool(v.isfinite().all())]
+    if broken:
+        raise CheckpointError(f"{ckpt.path}: NaN/inf weights in {', '.join(broken[:3])}"
+                              f"{' ...' if len(broken) > 3 else ''}: the checkpoint is broken")
     model.load_state_dict(ckpt.state_dict)
     return model.eval()

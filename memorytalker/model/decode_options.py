@@ -30,10 +30,13 @@ class DecodeOptions:
     overrides: Overrides = field(default_factory=Overrides)
 
     def load_engine(self) -> Any:
-        """The :class:`~memorytalker.model.inference.Engine` of ``checkpoint`` (CheckpointError)."""
+        """The :class:`~memorytalker.model.inference.Engine` of ``checkpoint`` (CheckpointError),
+        checked against the overrides (SlotError for a slot it does not have)."""
         from memorytalker.model.inference import Engine
 
-        return Engine.from_checkpoint(self.checkpoint)
+        engine = Engine.from_checkpoint(self.checkpoint)
+        engine.check_overrides(self.overrides)
+        return engine
 
     def load_template(self, engine: Any) -> np.ndarray | None:
         """The ``--template`` file checked against ``engine`` ((V, 3) float32), or None.
@@ -64,27 +67,25 @@ def add_decode_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
 def parse_slot_weights(items: list[str] | tuple[str, ...]) -> tuple[tuple[int, float], ...]:
     """``["3=0.5", "7=2"]`` -> ``((3, 0.5), (7, 2.0))`` sorted by slot; the last of a slot wins.
 
-    Raises MemoryTalkerError naming the item that is not ``K=W`` with an integer K >= 0 and
-    a finite W."""
+    Raises MemoryTalkerError naming the item that is not ``K=W`` with an integer K and a
+    number W (the values themselves are checked by :class:`Overrides`)."""
     weights: dict[int, float] = {}
     for item in items:
         k, sep, w = str(item).partition("=")
         try:
             slot, weight = int(k), float(w)
         except ValueError:
-            slot, weight = -1, float("nan")
-        if not sep or slot < 0 or not np.isfinite(weight):
-            raise MemoryTalkerError(f"--slot {item!r}: expected K=W with a slot index K >= 0 "
-                                    f"and a finite weight W, e.g. --slot 3=0.5")
+            sep = ""
+        if not sep:
+            raise MemoryTalkerError(f"--slot {item!r}: expected K=W with a slot index K and a "
+                                    f"weight W, e.g. --slot 3=0.5")
         weights[slot] = weight
     return tuple(sorted(weights.items()))
 
 
 def decode_options(args: argparse.Namespace) -> DecodeOptions:
     """The :class:`DecodeOptions` of parsed arguments (see :func:`add_decode_arguments`)."""
-    scale = getattr(args, "style_scale", None)
-    if scale is not None and not np.isfinite(scale):
-        raise MemoryTalkerError(f"--style-scale {scale}: expected a finite number")
-    overrides = Overrides(style_scale=scale, slot_weights=parse_slot_weights(getattr(args, "slot", []) or []),
+    overrides = Overrides(style_scale=getattr(args, "style_scale", None),       # OverrideError
+                          slot_weights=parse_slot_weights(getattr(args, "slot", []) or []),
                           generic=bool(getattr(args, "generic", False)))
     return DecodeOptions(getattr(args, "checkpoint", None), getattr(args, "template", None), overrides)

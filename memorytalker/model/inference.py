@@ -20,24 +20,68 @@ from typing import Any, Mapping
 import numpy as np
 
 from memorytalker.media.audio import SAMPLE_RATE, validate_waveform
-from memorytalker.errors import CheckpointError, SlotError, TemplateError
+from memorytalker.errors import (CheckpointError, InferenceError, OverrideError, SlotError,
+                                 TemplateError)
 
 log = logging.getLogger(__name__)
 
 
+#: Largest magnitude of an overridden style scale or slot weight (the predicted weights are
+#: about 0..3); beyond it the decoder's output is meaningless.
+OVERRIDE_LIMIT = 100.0
+
+
+def _override_value(value: object, what: str) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = float("nan")
+    if isinstance(value, bool) or not (np.isfinite(v) and abs(v) <= OVERRIDE_LIMIT):
+        raise OverrideError(f"{what} {value!r}: must be a finite number in "
+                            f"[-{OVERRIDE_LIMIT:g}, {OVERRIDE_LIMIT:g}]")
+    return v
+
+
 @dataclass(frozen=True)
 class Overrides:
-    """User overrides applied at decode time."""
+    """User overrides applied at decode time. Validated on construction (OverrideError for a
+    non-finite or out-of-range value, a negative slot, a duplicated slot): no NaN ever
+    reaches the decoder. Slot indices above the model's count are refused at decode time
+    (SlotError) or dropped by :meth:`fitted` when a checkpoint with fewer slots is opened."""
 
     style_scale: float | None = None                    # replaces the predicted scalar
     slot_weights: tuple[tuple[int, float], ...] = ()    # (slot, weight) replaces w_s[slot]
     generic: bool = False                               # stage-1 memory, no stylisation
 
+    def __post_init__(self) -> None:
+        if self.style_scale is not None:
+            object.__setattr__(self, "style_scale", _override_value(self.style_scale, "style scale"))
+        pairs = []
+        for item in self.slot_weights:
+            try:
+                slot, weight = item
+            except (TypeError, ValueError):
+                raise OverrideError(f"slot override {item!r}: expected a (slot, weight) pair") from None
+            if isinstance(slot, bool) or not isinstance(slot, (int, np.integer)) or slot < 0:
+                raise OverrideError(f"slot override {item!r}: the slot must be an index >= 0")
+            pairs.append((int(slot), _override_value(weight, f"slot {slot} weight")))
+        if len({s for s, _ in pairs}) != len(pairs):
+            raise OverrideError(f"slot overrides {pairs}: a slot is given twice")
+        object.__setattr__(self, "slot_weights", tuple(sorted(pairs)))
+        object.__setattr__(self, "generic", bool(self.generic))
+
+    def fitted(self, n_slots: int) -> tuple["Overrides", tuple[int, ...]]:
+        """``(overrides, dropped)``: these overrides without the slot overrides a model of
+        ``n_slots`` slots does not have, and the slots that were dropped."""
+        kept = tuple((s, w) for s, w in self.slot_weights if s < n_slots)
+        dropped = tuple(s for s, _ in self.slot_weights if s >= n_slots)
+        return (self if not dropped else Overrides(self.style_scale, kept, self.generic)), dropped
+
     def with_slot(self, slot: int, weight: float | None) -> "Overrides":
         """A copy with slot ``slot`` set to ``weight`` (None removes that override)."""
         kept = tuple((s, w) for s, w in self.slot_weights if s != slot)
         if weight is not None:
-            kept = tuple(sorted(kept + ((int(slot), float(weight)),)))
+            kept = kept + ((slot, weight),)       # checked (and sorted) by __post_init__
         return Overrides(self.style_scale, kept, self.generic)
 
     def to_dict(self) -> dict:
@@ -178,6 +222,15 @@ class Engine:
             raise TemplateError(f"{name}: template has NaN or infinite coordinates")
         return t
 
+    def check_overrides(self, overrides: Overrides) -> Overrides:
+        """``overrides`` if every overridden slot exists in this model; SlotError otherwise
+        (call it before the expensive encode: a bad ``--slot`` fails at once)."""
+        n = self.config.n_slots
+        for slot, _ in overrides.slot_weights:
+            if not 0 <= int(slot) < n:
+                raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
+        return overrides
+
     def style_weights(self, clip: ClipFeatures, overrides: Overrides | None = None):
         """The style-weight rule: ``(weights, scale)`` that :meth:`decode` uses.
 
@@ -197,9 +250,7 @@ class Engine:
             pred_scale = float(clip.style.scale[0])
             scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
             weights = self.model.style_weights(clip.style, scale)[0].clone().float()
-            for slot, w in overrides.slot_weights:
-                if not 0 <= int(slot) < n:
-                    raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
+            for slot, w in self.check_overrides(overrides).slot_weights:
                 weights[int(slot)] = float(w)
         return weights, float(scale)
 
@@ -259,6 +310,12 @@ class Engine:
             neutral = self.template if template is None else self.check_template(template)
             template = torch.from_numpy(neutral)
             vertices = template[None] + out.offsets[0]
+            if not bool(torch.isfinite(vertices.sum())):   # a sum: no (T, V, 3) bool copy
+                bad = int((~torch.isfinite(vertices)).sum())
+                raise InferenceError(
+                    f"the model produced {bad} NaN/inf vertex coordinates for this clip"
+                    + (f" with the overrides {overrides.to_dict()}" if overrides != Overrides() else "")
+                    + "; nothing was written")
             value = None
             if gt_vertices is not None:
                 gt = torch.as_tensor(np.asarray(gt_vertices, dtype=np.float32))

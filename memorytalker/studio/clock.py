@@ -24,7 +24,8 @@ __all__ = ["Clock", "TimerClock", "AudioClock", "make_clock"]
 
 class Clock:
     """Playback time source. ``start(wav, sr, at_s, speed)`` begins at ``at_s`` seconds of the
-    clip; ``position()`` is the current clip time in seconds; ``stop()`` halts it."""
+    clip (negative: that long before the clip's start, silent until then); ``position()`` is
+    the current clip time in seconds; ``stop()`` halts it."""
 
     name = "clock"
     audible = False
@@ -104,10 +105,13 @@ class AudioClock(Clock):
 
     def _callback(self, outdata, frames, time_info, status) -> None:  # audio thread
         wav = self._wav
-        start = self._next
-        chunk = wav[start:start + frames] if wav is not None else np.zeros(0, np.float32)
-        outdata[:len(chunk), 0] = chunk
-        outdata[len(chunk):, 0] = 0.0
+        start = self._next                 # negative: silence until the clip's sample 0
+        lead = min(frames, max(0, -start))
+        lo = max(0, start)
+        chunk = wav[lo:lo + frames - lead] if wav is not None else np.zeros(0, np.float32)
+        outdata[:lead, 0] = 0.0
+        outdata[lead:lead + len(chunk), 0] = chunk
+        outdata[lead + len(chunk):, 0] = 0.0
         self._next = start + frames
         dac = float(getattr(time_info, "outputBufferDacTime", 0.0) or 0.0)
         with self._lock:
@@ -119,7 +123,7 @@ class AudioClock(Clock):
         self._wav = np.ascontiguousarray(wav if wav is not None else np.zeros(1, np.float32),
                                          dtype=np.float32)
         self._sr = int(sr)
-        self._next = max(0, int(round(at_s * sr)))
+        self._next = int(round(at_s * sr))      # < 0: starts with silence (a negative A/V offset)
         self._at = float(at_s)
         self._mark = (self._next, 0.0)
         self._fallback_t0 = time.monotonic()
@@ -147,7 +151,7 @@ class AudioClock(Clock):
         wall = self._at + (time.monotonic() - self._fallback_t0)
         if dac <= 0.0 or now <= 0.0:  # host API gives no timing: estimate from the wall clock
             return wall
-        dev = max(0.0, sample / self._sr + max(0.0, now - dac))
+        dev = sample / self._sr + max(0.0, now - dac)    # < 0 in a leading silence
         if abs(dev - wall) > self.MAX_DRIFT_S:  # a device that is not paced in real time
             if not self._warned:
                 self._warned = True

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import DatasetError, MemoryTalkerError, TemplateError
+from memorytalker.model.inference import Overrides
 from memorytalker.utils import timeline
 from memorytalker.utils.events import Observable
 
@@ -297,8 +298,6 @@ def ground_truth_result(sequence: Any, engine: Any, overrides: Any = None, *,
     Raises TemplateError when the sequence's mesh does not fit the model, DatasetError when
     its fps differs from the model's.
     """
-    from memorytalker.model.inference import Overrides
-
     verts = np.asarray(sequence.vertices, dtype=np.float32)
     n_model = int(engine.config.n_vertices)
     if verts.ndim != 3 or verts.shape[1:] != (n_model, 3):
@@ -348,7 +347,7 @@ class ComparisonPane(Observable):
     def __init__(self, main: Any, name: str, result: Any, engine: Any, *, kind: str,
                  errors: ErrorTrack | None = None, features: Any = None,
                  overrides: Any = None, audio_path: Path | None = None,
-                 audio: np.ndarray | None = None) -> None:
+                 audio: np.ndarray | None = None, sequence: Any = None) -> None:
         super().__init__()
         if kind not in PANE_KINDS:
             raise ValueError(f"unknown pane kind {kind!r}; one of {', '.join(PANE_KINDS)}")
@@ -362,6 +361,9 @@ class ComparisonPane(Observable):
         self.spec_overrides = overrides
         self.audio_path = audio_path
         self.audio = audio
+        self.sequence = sequence            # prediction panes: the dataset Sequence
+        self.stale = False                  # being recomputed for a new main clip/checkpoint
+        self.job: object | None = None      # the latest recompute request
         self.frame = 0
         self.sync(getattr(main, "frame", 0), emit=False)
 
@@ -410,8 +412,23 @@ class ComparisonPane(Observable):
             self.engine = engine
             self.emit("engine", engine)
         self.result = result
+        self.stale = False
         self.sync(getattr(self.main, "frame", 0), emit=False)
         self.emit("result", result)
+
+
+def _encode_decode(engine: Any, wav: np.ndarray, overrides: Any, template: Any) -> tuple[Any, Any]:
+    """``(result, features)`` of a clip through ``engine`` (a pane's job)."""
+    feats = engine.encode(wav)
+    return engine.decode(feats, overrides, template=template), feats
+
+
+def _predict_sequence(seq: Any, engine: Any, dataset: Any) -> tuple[ComparisonSource, ErrorTrack]:
+    """A dataset sequence's prediction (with its ground truth) and its error track."""
+    src = ground_truth_result(seq, engine)
+    track = ErrorTrack.compute(src.result.vertices, src.gt_vertices,
+                               lip_indices_for(src.n_vertices, dataset))
+    return src, track
 
 
 def _topology(engine: Any, result: Any) -> tuple[int, np.ndarray | None]:
@@ -445,10 +462,12 @@ class Comparison(Observable):
 
     Events: ``added`` (the new :class:`ComparisonPane`), ``removed`` (its former index),
     ``changed`` (None: a pane's result or name changed), ``busy`` (the label of the job that
-    started, "" when one ended), ``error`` (the user-facing message).
+    started, "" when one ended), ``error`` (the user-facing message), ``notice`` (what changed
+    when the main window opened another clip or checkpoint: panes removed or re-run, slot
+    overrides dropped).
     """
 
-    EVENT_NAMES = ("added", "removed", "changed", "busy", "error")
+    EVENT_NAMES = ("added", "removed", "changed", "busy", "error", "notice")
 
     def __init__(self, main: Any, runner: Any = None) -> None:
         super().__init__()
@@ -488,7 +507,8 @@ class Comparison(Observable):
     # -- adding and removing ---------------------------------------------------------------
     def add_source(self, name: str, result: Any, engine: Any = None, *, kind: str = "audio",
                    errors: ErrorTrack | None = None, features: Any = None, overrides: Any = None,
-                   audio_path: Path | None = None, audio: np.ndarray | None = None) -> bool:
+                   audio_path: Path | None = None, audio: np.ndarray | None = None,
+                   sequence: Any = None) -> bool:
         """Add a pane for an already computed ``result`` (InferenceResult or
         :class:`GroundTruthClip`). Returns False (after ``error``) when the mesh topology
         differs from the main pane's or the view is full; nothing changes then."""
@@ -504,14 +524,13 @@ class Comparison(Observable):
             return False
         self._add(ComparisonPane(self.main, self._unique(name), result, engine, kind=kind,
                                  errors=errors, features=features, overrides=overrides,
-                                 audio_path=audio_path, audio=audio))
+                                 audio_path=audio_path, audio=audio, sequence=sequence))
         return True
 
     def add_audio(self, path: str | Path, overrides: Any = None) -> None:
         """Another clip (speaker A vs B) with the main engine and template; encode + decode
         in the runner. ``overrides`` default: none (the clip's own predicted style)."""
         from memorytalker.media.audio import load_audio
-        from memorytalker.model.inference import Overrides
 
         if not self._free():
             return
@@ -541,6 +560,11 @@ class Comparison(Observable):
         if engine is None or feats is None:
             self._error("open a checkpoint and an audio clip in the main window first")
             return
+        try:
+            engine.check_overrides(overrides)
+        except MemoryTalkerError as err:
+            self._error(str(err))
+            return
         name = name or describe_overrides(overrides)
 
         def done(result) -> None:
@@ -552,7 +576,7 @@ class Comparison(Observable):
 
     def add_checkpoint(self, path: str | Path) -> None:
         """The main clip through another checkpoint (loaded + encoded in the runner)."""
-        from memorytalker.model.inference import Engine, Overrides
+        from memorytalker.model.inference import Engine
 
         if not self._free():
             return
@@ -589,18 +613,16 @@ class Comparison(Observable):
         def job():
             ds = dataset if dataset is not None else open_dataset(root, split, kind)
             seq = ds[ds.index_of(sequence_id)]
-            src = ground_truth_result(seq, engine)
-            track = ErrorTrack.compute(src.result.vertices, src.gt_vertices,
-                                       lip_indices_for(src.n_vertices, ds))
+            src, track = _predict_sequence(seq, engine, ds)
             gt = GroundTruthClip(src.gt_vertices, np.asarray(seq.template, np.float32), float(seq.fps))
-            return src, track, gt
+            return src, track, gt, (seq, ds)
 
         def done(value) -> None:
-            src, track, gt = value
+            src, track, gt, seq = value
             if not self._free(2):
                 return
             if self.add_source(f"{src.name} prediction", src.result, engine, kind="prediction",
-                               errors=track, audio_path=src.audio_path):
+                               errors=track, audio_path=src.audio_path, sequence=seq):
                 self.add_source(f"{src.name} ground truth", gt, engine, kind="ground_truth",
                                 audio_path=src.audio_path)
 
@@ -649,9 +671,12 @@ class Comparison(Observable):
         log.warning("compare: %s", msg)
         self.emit("error", str(msg))
 
-    def _submit(self, label: str, job: Any, done: Any) -> None:
+    def _submit(self, label: str, job: Any, done: Any, on_error: Any = None) -> None:
+        """Run ``job`` in the runner, then ``done(value)``; a failure becomes ``error`` (or
+        ``on_error(message)`` when given)."""
         self.pending += 1
         self.emit("busy", label)
+        report = on_error or self._error
 
         def ok(value) -> None:
             self.pending -= 1
@@ -661,7 +686,7 @@ class Comparison(Observable):
             try:
                 done(value)
             except MemoryTalkerError as err:
-                self._error(str(err))
+                report(str(err))
 
         def failed(err) -> None:
             self.pending -= 1
@@ -669,10 +694,10 @@ class Comparison(Observable):
                 return
             self.emit("busy", "")
             if isinstance(err, MemoryTalkerError):
-                self._error(str(err))
+                report(str(err))
             else:
                 log.error("compare job %s failed", label, exc_info=err)
-                self._error(f"{label} failed with an internal error: {type(err).__name__}: {err}")
+                report(f"{label} failed with an internal error: {type(err).__name__}: {err}")
 
         self.runner.submit(job, ok, failed, label)
 
@@ -688,23 +713,84 @@ class Comparison(Observable):
             return
         main = self.panes[0]
         new_clip = s.features is not main.features
+        new_engine = s.engine is not main.engine
         main.features, main.audio_path, main.audio = s.features, s.audio_path, s.audio
         main.set_result(result, s.engine)
         main.name = self._main_name()
-        if new_clip and s.engine is not None and s.features is not None:
-            for p in self.panes[1:]:        # same-clip panes follow the main clip
-                if p.kind == "overrides":
-                    self._redecode(p, s.engine, s.features, s.template)
+        if (new_clip or new_engine) and s.engine is not None and s.features is not None:
+            self._follow_main(new_clip, new_engine)
         self.emit("changed")
 
-    def _redecode(self, pane: ComparisonPane, engine: Any, feats: Any, template: Any) -> None:
-        ov = pane.spec_overrides
+    def _follow_main(self, new_clip: bool, new_engine: bool) -> None:
+        """The main window opened another clip or checkpoint: no pane keeps showing what no
+        longer fits. Panes of the main model follow it: same-clip panes are re-decoded on the
+        new clip (slot overrides the model lacks dropped), other-clip and prediction panes
+        re-run through a new model; other-checkpoint panes run the new clip. Panes that
+        cannot follow and show another mesh than the main pane (another checkpoint, ground
+        truth) are removed. Until its job ends a pane is ``stale``; a ``notice`` says what
+        changed."""
+        s, main = self.main, self.panes[0]
+        n_slots = s.engine.config.n_slots
+        removed, notes = [], []
+        for i in range(len(self.panes) - 1, 0, -1):
+            p = self.panes[i]
+            if p.kind in ("checkpoint", "ground_truth"):
+                try:
+                    check_same_topology({main.name: _topology(main.engine, main.result),
+                                         p.name: _topology(p.engine, p.result)})
+                except TemplateError:
+                    removed.append(f"{p.name!r} ({p.result.vertices.shape[1]} vertices)")
+                    self.remove(i)
+        if removed:
+            notes.append(f"removed {', '.join(reversed(removed))}: the main model animates "
+                         f"{main.result.vertices.shape[1]} vertices")
+        for p in self.panes[1:]:
+            ov, dropped = (p.spec_overrides or Overrides()).fitted(n_slots)
+            if dropped and p.kind in ("overrides", "audio"):
+                notes.append(f"{p.name!r}: slot override(s) {', '.join(map(str, dropped))} dropped "
+                             f"(the model has {n_slots} slots)")
+                p.spec_overrides = ov
+            if p.kind == "overrides":
+                self._recompute(p, s.engine, lambda e=s.engine, f=s.features, o=ov, t=s.template:
+                                (e.decode(f, o, template=t), f))
+            elif p.kind == "audio" and new_engine and p.audio is not None:
+                self._recompute(p, s.engine, lambda e=s.engine, w=p.audio, o=ov, t=s.template:
+                                _encode_decode(e, w, o, t))
+            elif p.kind == "checkpoint" and new_clip and s.audio is not None:
+                self._recompute(p, p.engine, lambda e=p.engine, w=s.audio, o=p.spec_overrides:
+                                _encode_decode(e, w, o, None), audio=(s.audio_path, s.audio))
+            elif p.kind == "prediction" and new_engine and p.sequence is not None:
+                seq, ds = p.sequence
+                self._recompute(p, s.engine, lambda e=s.engine, q=seq, d=ds: _predict_sequence(q, e, d))
+        if notes:
+            msg = "; ".join(notes)
+            log.warning("compare: %s", msg)
+            self.emit("notice", msg)
 
-        def done(result) -> None:
-            if pane in self.panes:
-                pane.features = feats
-                pane.set_result(result, engine)
-                self.emit("changed")
+    def _recompute(self, pane: ComparisonPane, engine: Any, job: Any, audio: Any = None) -> None:
+        """Run ``job()`` -> ``(result, features)`` (a prediction: ``(source, error track)``)
+        in the runner and show it in ``pane``; the pane is ``stale`` meanwhile. A pane whose
+        job fails (e.g. a dataset of another mesh) is removed, with the reason as ``notice``."""
+        pane.stale = True
+        token = pane.job = object()          # a later request for this pane wins
 
-        self._submit(f"decoding {pane.name}", lambda: engine.decode(feats, ov, template=template),
-                     done)
+        def failed(msg: str) -> None:
+            if pane in self.panes and pane.job is token:
+                self.remove(self.panes.index(pane))
+                self.emit("notice", f"removed {pane.name!r}: {msg}")
+
+        def done(value) -> None:
+            if pane not in self.panes or pane.job is not token:
+                return
+            first, second = value
+            if isinstance(first, ComparisonSource):       # a prediction and its error track
+                pane.errors = second
+                result = first.result
+            else:
+                result, pane.features = first, second
+            if audio is not None:
+                pane.audio_path, pane.audio = audio
+            pane.set_result(result, engine)
+            self.emit("changed")
+
+        self._submit(f"updating {pane.name}", job, done, failed)

@@ -9,7 +9,10 @@ A :class:`LatestJob` is one kind of job (open a clip, decode with the overrides,
 runner where the latest request wins: the callbacks of a job that was superseded (or
 dropped) never run, so a slow old job cannot overwrite a newer result. With ``coalesce=True``
 at most one job runs; requests made meanwhile collapse into the latest, started when the
-running one ends (a slider drag decodes its first and its last value, not every step).
+running one ends (a slider drag decodes a value whenever the previous decode is done, not
+every step). As coalesced jobs run one after the other, a finished one is always newer than
+anything shown before: its result is delivered even when a newer request waits (a drag on a
+long clip shows the latest finished decode, not nothing until the release); its error is not.
 """
 
 from __future__ import annotations
@@ -62,20 +65,21 @@ class ThreadRunner:
 
 
 class _Request:
-    __slots__ = ("fn", "on_done", "on_error", "on_settled", "label")
+    __slots__ = ("fn", "on_done", "on_error", "on_settled", "label", "epoch")
 
-    def __init__(self, fn, on_done, on_error, on_settled, label) -> None:
+    def __init__(self, fn, on_done, on_error, on_settled, label, epoch) -> None:
         self.fn, self.on_done, self.on_error = fn, on_done, on_error
-        self.on_settled, self.label = on_settled, label
+        self.on_settled, self.label, self.epoch = on_settled, label, epoch
 
 
 class LatestJob:
     """One kind of job on ``runner`` where the latest request wins (see the module docstring).
 
     ``submit(fn, on_done, on_error, label=..., on_settled=...)``: ``on_done(value)`` or
-    ``on_error(exc)`` run only for the latest request; ``on_settled()`` runs for every request
-    that was started, when it ends (busy counters). :meth:`drop` makes every request made so
-    far stale (a new clip replaces the one they were for).
+    ``on_error(exc)`` run only for the latest request (with ``coalesce``, ``on_done`` also for
+    a superseded one that finished: see the module docstring); ``on_settled()`` runs for every
+    request that was started, when it ends (busy counters). :meth:`drop` makes every request
+    made so far stale (a new clip replaces the one they were for).
     """
 
     def __init__(self, runner: Runner, *, coalesce: bool = False) -> None:
@@ -84,6 +88,7 @@ class LatestJob:
         self._latest: _Request | None = None
         self._running = 0
         self._queued: _Request | None = None
+        self._epoch = 0                 # bumped by drop(): older requests are stale
 
     @property
     def busy(self) -> bool:
@@ -93,7 +98,7 @@ class LatestJob:
     def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
                on_error: Callable[[BaseException], None], *, label: str = "",
                on_settled: Callable[[], None] | None = None) -> None:
-        req = _Request(fn, on_done, on_error, on_settled, label)
+        req = _Request(fn, on_done, on_error, on_settled, label, self._epoch)
         self._latest = req
         if self.coalesce and self._running:
             self._queued = req          # replaces an older queued request, never started
@@ -104,6 +109,7 @@ class LatestJob:
         """Results of the requests made so far are not wanted any more."""
         self._latest = None
         self._queued = None
+        self._epoch += 1
 
     def _start(self, req: _Request) -> None:
         self._running += 1
@@ -115,7 +121,8 @@ class LatestJob:
         if req.on_settled is not None:
             req.on_settled()
         queued, self._queued = self._queued, None
-        if req is self._latest:
+        if req is self._latest or (self.coalesce and callback is req.on_done
+                                   and req.epoch == self._epoch):
             callback(arg)
         if queued is not None:
             self._start(queued)

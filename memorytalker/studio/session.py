@@ -149,37 +149,57 @@ class Session(Transport):
     # -- clip loading ------------------------------------------------------------------------
     def open_checkpoint(self, path: str | Path | None) -> None:
         """Load a checkpoint (None: the bundled default) and its backbone; re-run the current
-        clip with it (the template goes back to the checkpoint's). On failure emits ``error``
-        and keeps the previous engine."""
+        clip with it. A custom template stays when it fits the new model's vertex count (else
+        the checkpoint's is used); slot overrides the new model does not have are dropped.
+        Both say so in a ``status`` message. On failure emits ``error`` and keeps the previous
+        engine."""
         from memorytalker.model.inference import Engine
 
         wav, overrides = self.audio, self.overrides
+        template, template_path = self.template, self.template_path
 
         def job():
             engine = Engine.from_checkpoint(path)
             _ = engine.backbone          # load + check the backbone now, not at first play
+            tpl = template
+            if tpl is not None and tpl.shape != (engine.config.n_vertices, 3):
+                tpl = None
             feats = result = None
             if wav is not None:
                 feats = engine.encode(wav)
-                result = engine.decode(feats, overrides)
-            return engine, feats, result
+                result = engine.decode(feats, overrides.fitted(engine.config.n_slots)[0], template=tpl)
+            return engine, feats, result, tpl
 
         def done(value) -> None:
-            engine, feats, result = value
+            engine, feats, result, tpl = value
             self.pause()
             self.engine = engine
-            self.template, self.template_path = None, None
+            notes = []
+            if template is not None and tpl is None:
+                notes.append(f"the template {Path(template_path).name if template_path else ''} has "
+                             f"{len(template)} vertices, this model {engine.config.n_vertices}: "
+                             "using the checkpoint's template")
+            self.template, self.template_path = (tpl, template_path) if tpl is not None else (None, None)
+            before = self.overrides                # (the user may have changed them meanwhile)
+            self.overrides, dropped = before.fitted(engine.config.n_slots)
+            if dropped:
+                notes.append(f"slot override(s) {', '.join(map(str, dropped))} dropped: this model "
+                             f"has slots 0..{engine.config.n_slots - 1}")
+                self.emit("overrides", self.overrides)
             self._decode_job.drop()
             self.features = None
             self.emit("engine", engine)
-            self.emit("template", None)
+            self.emit("template", self.template_path)
             if self.audio is not None:
                 if result is not None and wav is self.audio:
                     self._encode_job.drop()    # supersedes any pending re-encode
-                    self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=True)
+                    self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=True,
+                                     template=tpl)
                 else:                          # the clip changed while loading
                     self._reencode()
-            self.emit("status", f"loaded {engine.checkpoint_path}")
+            self.emit("status", "; ".join([f"loaded {engine.checkpoint_path}"] + notes))
+            for note in notes:
+                log.warning("%s", note)
 
         self._submit(self._checkpoint_job, f"loading checkpoint {path or 'default'}", job, done,
                      "opening the checkpoint")
@@ -188,9 +208,14 @@ class Session(Transport):
         """Load an audio file (any rate/format load_audio reads), encode and decode it.
 
         On failure emits ``error`` and keeps the previous clip and result."""
-        from memorytalker.media.audio import load_audio
+        from memorytalker.media.audio import load_audio, probe_audio
 
         path = Path(path)
+        try:            # the header checks (ms) first: a broken file never replaces a pending one
+            probe_audio(path)
+        except MemoryTalkerError as err:
+            self._fail(err, f"opening {path.name}")
+            return
         engine, template, overrides = self.engine, self.template, self.overrides
 
         def job():
@@ -318,16 +343,26 @@ class Session(Transport):
         self._request_decode()
 
     def set_style_scale(self, scale: float | None) -> None:
-        """Override the predicted style scale (None: use the prediction)."""
-        self.set_overrides(replace(self.overrides, style_scale=None if scale is None else float(scale)))
+        """Override the predicted style scale (None: use the prediction). A value that is not
+        a finite number in range emits ``error`` and changes nothing."""
+        try:
+            overrides = replace(self.overrides, style_scale=scale)
+        except MemoryTalkerError as err:
+            self._fail(err, "setting the style scale")
+            return
+        self.set_overrides(overrides)
 
     def set_slot_weight(self, slot: int, weight: float | None) -> None:
-        """Override the style weight of one slot (None: remove that override)."""
-        n = self.engine.config.n_slots if self.engine is not None else None
-        if n is not None and not 0 <= int(slot) < n:
-            self._fail(MemoryTalkerError(f"slot {slot} is out of range 0..{n - 1}"), "setting a slot weight")
+        """Override the style weight of one slot (None: remove that override). A slot the model
+        does not have, or a weight that is not a finite number in range, emits ``error``."""
+        try:
+            overrides = self.overrides.with_slot(slot, weight)
+            if self.engine is not None:
+                self.engine.check_overrides(overrides)
+        except MemoryTalkerError as err:
+            self._fail(err, "setting a slot weight")
             return
-        self.set_overrides(self.overrides.with_slot(int(slot), weight))
+        self.set_overrides(overrides)
 
     def set_generic(self, generic: bool) -> None:
         """Use the generic (stage-1) memory without stylisation, or go back."""

@@ -128,7 +128,8 @@ def _items_from(sources: Any, speakers: Any) -> list[tuple[str, str, Any, Path |
 def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
                           overrides=None,
                           progress: Callable[[int, int], None] | None = None,
-                          cancelled: Callable[[], bool] | None = None) -> list[ClipPoint]:
+                          cancelled: Callable[[], bool] | None = None,
+                          on_skip: Callable[[str, str], None] | None = None) -> list[ClipPoint]:
     """Encode + decode every clip and keep its style and recalled features.
 
     Args:
@@ -143,9 +144,13 @@ def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
         cancelled: polled before each clip; when it returns True,
             :class:`memorytalker.utils.progress.Cancelled` is raised.
 
+        on_skip: called ``on_skip(name, message)`` for a clip that cannot be used (its audio
+            is missing or broken); the clip is left out and the others are still collected.
+            Default: a log warning.
+
     Returns:
-        One :class:`ClipPoint` per clip, in input order. Audio errors propagate as
-        :class:`~memorytalker.errors.AudioError` naming the file.
+        One :class:`ClipPoint` per usable clip, in input order. SpeakerMapError when no clip
+        is usable.
     """
     from memorytalker.media.audio import load_audio
     from memorytalker.model.inference import Overrides
@@ -160,9 +165,14 @@ def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
     for i, (name, spk, src, path) in enumerate(items):
         if cancelled is not None and cancelled():
             raise Cancelled(f"speaker map cancelled after {i} of {total} clips")
-        wav = load_audio(src) if isinstance(src, Path) else src
-        clip = engine.encode(wav)
-        r = engine.decode(clip, ov)
+        try:
+            wav = load_audio(src) if isinstance(src, Path) else src
+            r = engine.decode(engine.encode(wav), ov)
+        except MemoryTalkerError as err:     # one bad clip does not spoil the map
+            (on_skip or (lambda n, m: log.warning("speaker map: skipped %s: %s", n, m)))(name, str(err))
+            if progress is not None:
+                progress(i + 1, total)
+            continue
         points.append(ClipPoint(
             name=name, speaker=spk,
             style_features=np.array(r.style_features, dtype=np.float32),
@@ -170,6 +180,8 @@ def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
             style_scale=float(r.predicted_style_scale), n_frames=int(r.n_frames), path=path))
         if progress is not None:
             progress(i + 1, total)
+    if not points and items:
+        raise SpeakerMapError(f"none of the {total} clips could be used (see the log)")
     log.info("speaker map: %d clips of %d speakers", len(points), len({p.speaker for p in points}))
     return points
 

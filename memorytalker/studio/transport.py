@@ -33,11 +33,24 @@ from memorytalker.utils.timeline import frame_at_time, held_frame
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Transport", "TRANSPORT_EVENTS", "SPEEDS"]
+__all__ = ["Transport", "TRANSPORT_EVENTS", "SPEEDS", "AV_OFFSET_LIMIT_MS"]
 
 TRANSPORT_EVENTS = ("frame", "playing", "loop", "speed", "offset", "mode", "status")
 
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0)
+
+#: The A/V offset range (ms) of :meth:`Transport.set_av_offset` (and of the studio's box).
+AV_OFFSET_LIMIT_MS = 500.0
+
+
+def _finite(value: object, what: str) -> bool:
+    try:
+        ok = bool(np.isfinite(float(value)))  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        log.warning("%s %r ignored: not a finite number", what, value)
+    return ok
 
 
 class Transport(Observable):
@@ -121,7 +134,8 @@ class Transport(Observable):
         self.clock = clock
 
     def _frame_time(self, frame: int) -> float:
-        """Clip time (s) at which ``frame`` is shown, including the A/V offset."""
+        """Clip time (s) at which ``frame`` is shown, including the A/V offset (negative before
+        the audio starts: a clock started there plays silence until 0)."""
         return frame / self.fps + self.av_offset_ms / 1000.0
 
     def play(self) -> None:
@@ -135,7 +149,7 @@ class Transport(Observable):
         elif not self.loop and frame >= self.n_frames - 1:
             frame = 0
         self._set_frame(frame)
-        self._start_clock(max(0.0, self._frame_time(frame)))
+        self._start_clock(self._frame_time(frame))
         self.playing = True
         self.emit("playing", True)
 
@@ -160,14 +174,19 @@ class Transport(Observable):
         self._set_frame(self.frame + int(n))
 
     def seek(self, frame: int) -> None:
-        """Move the playhead to ``frame``; playback continues from there if playing."""
-        self._set_frame(frame)
+        """Move the playhead to ``frame``; playback continues from there if playing. A frame
+        that is not a finite number is ignored (with a log line)."""
+        if not _finite(frame, "seek to frame"):
+            return
+        self._set_frame(int(frame))
         if self.playing:
-            self._start_clock(max(0.0, self._frame_time(self.frame)))
+            self._start_clock(self._frame_time(self.frame))
 
     def seek_time(self, seconds: float) -> None:
-        """Move the playhead to the frame shown at ``seconds`` of clip time."""
-        self.seek(frame_at_time(seconds, self.fps))
+        """Move the playhead to the frame shown at ``seconds`` of clip time (a non-finite
+        time is ignored)."""
+        if _finite(seconds, "seek to time"):
+            self.seek(frame_at_time(seconds, self.fps))
 
     def home(self) -> None:
         self.seek(0)
@@ -180,16 +199,22 @@ class Transport(Observable):
         self.emit("loop", (self.loop, *self.loop_range))
 
     def set_loop_in(self, frame: int | None = None) -> None:
-        """Loop start at ``frame`` (default: the playhead); the end moves after it if needed."""
+        """Loop start at ``frame`` (default: the playhead). After the loop end, the end moves
+        to the clip's end (and a status message says so)."""
         self.loop_in = self.frame if frame is None else int(frame)
         if self.loop_out is not None and self.loop_out < self.loop_in:
             self.loop_out = None
+            self.emit("status", f"loop in {self.loop_in} is after the loop out: loop out moved "
+                                "to the last frame")
         self.emit("loop", (self.loop, *self.loop_range))
 
     def set_loop_out(self, frame: int | None = None) -> None:
-        """Loop end (inclusive) at ``frame`` (default: the playhead)."""
+        """Loop end (inclusive) at ``frame`` (default: the playhead). Before the loop start,
+        the start moves to the first frame (and a status message says so)."""
         self.loop_out = self.frame if frame is None else int(frame)
         if self.loop_out < self.loop_in:
+            self.emit("status", f"loop out {self.loop_out} is before the loop in {self.loop_in}: "
+                                "loop in moved to the first frame")
             self.loop_in = 0
         self.emit("loop", (self.loop, *self.loop_range))
 
@@ -223,8 +248,20 @@ class Transport(Observable):
             self.play()
 
     def set_av_offset(self, ms: float) -> None:
-        """A/V offset in ms: positive shows each frame later relative to the audio."""
-        self.av_offset_ms = float(ms)
+        """A/V offset in ms: positive shows each frame later relative to the audio. Clamped to
+        +-``AV_OFFSET_LIMIT_MS``; a value that is not a finite number is refused (the offset
+        stays, a status message says why)."""
+        try:
+            value = float(ms)
+        except (TypeError, ValueError):
+            value = float("nan")
+        if not np.isfinite(value):
+            self.emit("status", f"A/V offset {ms!r} ms is not a number; kept {self.av_offset_ms:g} ms")
+            return
+        clamped = float(np.clip(value, -AV_OFFSET_LIMIT_MS, AV_OFFSET_LIMIT_MS))
+        if clamped != value:
+            self.emit("status", f"A/V offset {value:g} ms is out of range; using {clamped:g} ms")
+        self.av_offset_ms = clamped
         self.emit("offset", self.av_offset_ms)
 
     def tick(self) -> int:
@@ -234,13 +271,13 @@ class Transport(Observable):
         frame = frame_at_time(self.clock.position() - self.av_offset_ms / 1000.0, self.fps)
         if self.every_frame and frame > self.frame + 1:   # never skip: one frame per tick,
             frame = self.frame + 1                        # and the clock restarts from it
-            self._start_clock(max(0.0, self._frame_time(frame)))
+            self._start_clock(self._frame_time(frame))
         lo, hi = self.loop_range
         end = hi if self.loop else self.n_frames - 1
         if frame > end:
             if self.loop:
                 self._set_frame(lo)
-                self._start_clock(max(0.0, self._frame_time(lo)))
+                self._start_clock(self._frame_time(lo))
                 return self.frame
             self._set_frame(self.n_frames - 1)
             self.pause()

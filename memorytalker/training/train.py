@@ -32,9 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.config import (ModelConfig, TrainConfig, load_json, model_config_from_dict,
-                                 train_config_from_dict, to_dict, with_dataset_timing)
+from memorytalker.config import (ModelConfig, TrainConfig, backbone_config_from_dict, check_type,
+                                 load_json, model_config_from_dict, train_config_from_dict, to_dict,
+                                 with_dataset_timing)
 from memorytalker.utils.device import add_device_argument, resolve_device
+from memorytalker.utils.files import check_output_path, removing_new_empty_dirs
 from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
@@ -64,11 +66,12 @@ _RUN_KEYS = {"": {"data", "out", "model", "phone_head", "stage1", "stage2"},
              "phone_head": {"epochs", "lr"}}
 
 
-def _check_keys(section: Any, where: str, known: set[str]) -> dict:
-    """``section`` as a dict; MemoryTalkerError for a non-object or an unknown key (a typo)."""
+def _check_keys(section: Any, where: str, known: set[str] | None = None) -> dict:
+    """``section`` as a dict; MemoryTalkerError for a non-object or an unknown key (a typo;
+    ``known`` None: any key)."""
     if not isinstance(section, dict):
         raise MemoryTalkerError(f"{where}: expected a JSON object, got {type(section).__name__}")
-    unknown = sorted(set(section) - known)
+    unknown = sorted(set(section) - known) if known is not None else []
     if unknown:
         raise MemoryTalkerError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
     return section
@@ -77,27 +80,51 @@ def _check_keys(section: Any, where: str, known: set[str]) -> dict:
 def load_run_config(path: str | Path | None, overrides: dict | None = None) -> RunConfig:
     """The run configuration from a JSON file plus dotted ``overrides`` ({"stage1.epochs": 3}).
 
-    Unknown keys are an error (as in :mod:`memorytalker.config`): a typo never passes silently.
+    Everything is validated here, before any data is read: unknown keys (a typo), values of
+    the wrong type and numbers out of range are a MemoryTalkerError naming the file and the
+    key, for the model section too (checked as a ModelConfig; its vertex count comes from the
+    data later).
     """
     raw = load_json(path) if path else {}
+    where = str(path) if path else "run config"
+    _check_keys(raw, where, _RUN_KEYS[""])
     for k, v in (overrides or {}).items():  # dotted keys: "stage1.epochs": 3
         node = raw
         *parents, leaf = k.split(".")
-        for p in parents:
+        for i, p in enumerate(parents):
             node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise MemoryTalkerError(f"{where}: {'.'.join(parents[:i + 1])} is not a JSON object; "
+                                        f"cannot set {k}")
         node[leaf] = v
-    where = str(path) if path else "run config"
     _check_keys(raw, where, _RUN_KEYS[""])
     data = _check_keys(raw.get("data", {}), f"{where}: data", _RUN_KEYS["data"])
     head = _check_keys(raw.get("phone_head", {}), f"{where}: phone_head", _RUN_KEYS["phone_head"])
+    for key, tp in (("root", str), ("kind", str), ("lip_indices", str | None),
+                    ("upper_face_indices", str | None), ("cache_dir", str | None)):
+        if key in data:
+            check_type(data[key], tp, f"{where}: data.{key}")
+    kinds = ("auto", "synthetic", "vocaset", "biwi")
+    if data.get("kind", "auto") not in kinds:
+        raise MemoryTalkerError(f"{where}: data.kind {data['kind']!r} is not one of {', '.join(kinds)}")
+    out = check_type(raw.get("out", "runs/default"), str, f"{where}: out")
+    if not out.strip():
+        raise MemoryTalkerError(f"{where}: out is empty; name the run's output folder")
+    head_epochs = check_type(head.get("epochs", 20), int, f"{where}: phone_head.epochs")
+    head_lr = check_type(head.get("lr", 3e-3), float, f"{where}: phone_head.lr")
+    if head_epochs < 0 or not (math.isfinite(head_lr) and head_lr > 0):
+        raise MemoryTalkerError(f"{where}: phone_head needs epochs >= 0 and lr > 0 "
+                                f"(got {head_epochs}, {head_lr})")
+    model = _check_keys(raw.get("model", {}), f"{where}: model")
+    model_config_from_dict({"n_vertices": 1, **model}, f"{where}: model")  # V comes from the data
+    stages = {n: train_config_from_dict({"stage": n, **_check_keys(raw.get(f"stage{n}", {}),
+                                                                   f"{where}: stage{n}")},
+                                        f"{where}: stage{n}") for n in (1, 2)}
     return RunConfig(
         data_root=data.get("root", "data/synth"), data_kind=data.get("kind", "auto"),
         lip_indices=data.get("lip_indices"), upper_face_indices=data.get("upper_face_indices"),
-        model=raw.get("model", {}),
-        stage1=train_config_from_dict({"stage": 1, **raw.get("stage1", {})}, "stage1"),
-        stage2=train_config_from_dict({"stage": 2, **raw.get("stage2", {})}, "stage2"),
-        head_epochs=int(head.get("epochs", 20)), head_lr=float(head.get("lr", 3e-3)),
-        out=raw.get("out", "runs/default"), cache_dir=data.get("cache_dir"))
+        model=model, stage1=stages[1], stage2=stages[2], head_epochs=head_epochs,
+        head_lr=float(head_lr), out=out, cache_dir=data.get("cache_dir"))
 
 
 # ----------------------------------------------------------------------------------------
@@ -367,7 +394,6 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     from memorytalker.backbones import load_backbone
     from memorytalker.utils.progress import terminal_progress
     from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
-    from memorytalker.config import BackboneConfig
     from memorytalker.data.phones import PHONES
     from memorytalker.model import MemoryTalker
 
@@ -389,7 +415,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     # -- model ---------------------------------------------------------------------------
     if stage == 1:
         mcfg = with_dataset_timing(run.model, train_ds.kind)
-        bb_cfg = BackboneConfig(**mcfg.pop("backbone", {}))
+        bb_cfg = backbone_config_from_dict(mcfg.pop("backbone", {}), "model.backbone")
         release = mcfg.get("variant", "compact") == "release"
         if bb_cfg.finetune and not release:
             raise MemoryTalkerError(
@@ -701,8 +727,13 @@ def run_train(args) -> int:
             overrides[key] = value
     run = load_run_config(args.config, overrides)
     resolve_device(args.device)  # a clear error before any data is read
-    best = train_stage(run, args.stage, init=args.init, resume=args.resume, progress=not args.no_progress,
-                       device=args.device)
+    out = check_output_path(Path(run.out) / f"stage{args.stage}", is_dir=True, create=True)
+    with removing_new_empty_dirs(out):   # a failed run leaves no empty stageN/
+        best = train_stage(run, args.stage, init=args.init, resume=args.resume,
+                           progress=not args.no_progress, device=args.device)
+    if init_distributed(args.device).main and not Path(best).is_file():
+        raise MemoryTalkerError(f"stage {args.stage} ended without writing {best}: no epoch had a "
+                                "finite validation loss (check the data and the learning rate)")
     if init_distributed(args.device).main:
         print(best)
     return 0

@@ -1,0 +1,495 @@
+"""The studio fault suite (issue 12, items 16-23 and the smaller list): the real window under
+Xvfb (pytest-qt) on tiny real models, and the real ``memorytalker-studio`` binary for the
+cases that live outside one process (garbage settings on launch, ``--size abc``,
+``--screenshot`` after a failed load, SIGTERM / Ctrl+C in the terminal)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+from PySide6.QtCore import QSettings, Qt
+from PySide6.QtWidgets import QApplication, QMessageBox
+
+pytestmark = pytest.mark.gui
+SR = 16000
+
+
+def _tone(path, seconds, f0=180.0):
+    t = np.arange(int(seconds * SR)) / SR
+    wav = 0.3 * np.sin(2 * np.pi * f0 * t) * (0.6 + 0.4 * np.sin(2 * np.pi * 3 * t))
+    sf.write(str(path), wav.astype(np.float32), SR)
+    return path
+
+
+@pytest.fixture(scope="module")
+def more(tmp_path_factory):
+    """A 4-slot checkpoint of the same mesh, an 8-slot one of another mesh (a sphere), clips."""
+    from memorytalker.media.face import load_face_asset
+    from memorytalker.testing import tiny_checkpoint, uv_sphere
+
+    d = tmp_path_factory.mktemp("faults_gui")
+    face = load_face_asset()
+    sv, sfaces = uv_sphere()
+    tpl = d / "custom_template.npy"
+    np.save(tpl, face.neutral + np.float32(0.001))
+    (d / "readme.txt").write_text("not a clip\n")
+    return {"four": tiny_checkpoint(d, face.neutral, face.triangles, seed=2, n_slots=4,
+                                    name="four_slots", output_scale=0.0003),
+            "sphere": tiny_checkpoint(d, sv, sfaces, seed=2, name="sphere", output_scale=0.0003),
+            "b": _tone(d / "b.wav", 0.7, 240.0), "long": _tone(d / "long.wav", 40.0),
+            "tpl": tpl, "readme": d / "readme.txt", "dir": d}
+
+
+@pytest.fixture(autouse=True)
+def no_blocking_question(monkeypatch):
+    """A question dialog left open would block the suite: answer it (tests that check the
+    question patch it themselves)."""
+    monkeypatch.setattr("app.window.QMessageBox.question",
+                        lambda *a, **k: QMessageBox.StandardButton.Yes)
+
+
+def _compare(window, qtbot):
+    from app.compare import show_for
+
+    cw = show_for(window)
+    qtbot.waitExposed(cw)
+    return cw
+
+
+# --------------------------------------------------------------------------------------------
+# 16, 17: every persisted setting is checked; garbage falls back to the default with a log line
+# --------------------------------------------------------------------------------------------
+GARBAGE = {
+    "window/geometry": "garbage", "window/state": "garbage", "transport/loop": "maybe",
+    "transport/every_frame": "[1, 2]", "transport/av_offset_ms": "nan", "view/camera": "fisheye",
+    "view/mel": "sometimes", "view/displacement": "2", "view/lightkit": "", "recent": "not a path",
+    "folders/audio": "/no/such/folder",
+}
+
+
+def _garbage_ini(path: Path, values: dict[str, str]) -> Path:
+    sections: dict[str, list[str]] = {}
+    for key, value in values.items():
+        group, _, name = key.rpartition("/")
+        sections.setdefault(group or "General", []).append(f"{name}={value}")
+    path.write_text("".join(f"[{g}]\n" + "\n".join(lines) + "\n\n" for g, lines in sections.items()))
+    return path
+
+
+@pytest.mark.parametrize("key", sorted(GARBAGE))
+def test_garbage_setting_falls_back_with_a_log_line(qtbot, tmp_path, key, caplog):
+    from app.settings import SETTINGS
+    from app.window import MainWindow
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.jobs import SyncRunner
+    from memorytalker.studio.session import Session
+
+    ini = _garbage_ini(tmp_path / "studio.ini", {key: GARBAGE[key]})
+    settings = QSettings(str(ini), QSettings.Format.IniFormat)
+    win = MainWindow(Session(SyncRunner(), TimerClock()), settings=settings)
+    qtbot.addWidget(win)
+    win.show()                                 # restoreState runs in showEvent: no crash
+    qtbot.waitExposed(win)
+    qtbot.wait(50)
+    s = win.session
+    assert np.isfinite(s.av_offset_ms) and win.transport.offset.value() == s.av_offset_ms == 0.0
+    assert win.view.camera == "front" and s.loop is False and s.every_frame is False
+    assert win._last_dir("audio") == str(Path.home()) and win._recent() == []
+    assert any(key in r.getMessage() for r in caplog.records if r.levelname == "WARNING"), \
+        [r.getMessage() for r in caplog.records]
+    default = SETTINGS.get(key, (None,))[0]
+    if key in ("transport/loop", "view/mel", "view/displacement"):
+        assert win._setting(key) is default is False
+    win.close()                                # writes valid values back
+    again = QSettings(str(ini), QSettings.Format.IniFormat)
+    assert again.value("transport/av_offset_ms") in (0.0, "0", "0.0")
+    assert again.value("view/camera") == "front"
+
+
+def test_huge_av_offset_in_the_settings_file(qtbot, tmp_path):
+    from app.window import MainWindow
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.jobs import SyncRunner
+    from memorytalker.studio.session import Session
+
+    ini = _garbage_ini(tmp_path / "s.ini", {"transport/av_offset_ms": "1e9"})
+    win = MainWindow(Session(SyncRunner(), TimerClock()),
+                     settings=QSettings(str(ini), QSettings.Format.IniFormat))
+    qtbot.addWidget(win)
+    assert win.session.av_offset_ms == 0.0 == win.transport.offset.value()   # box == playback
+    win.transport.offset.setValue(-500)
+    assert win.session.av_offset_ms == -500.0
+    win.close()
+
+
+def _studio(args, env_extra=None, **kw):
+    env = {**os.environ, "QT_QPA_PLATFORM": "xcb", **(env_extra or {})}
+    return subprocess.Popen([sys.executable, "-m", "app.main", *map(str, args)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+@pytest.mark.slow
+def test_real_binary_starts_with_a_garbage_settings_file(gui_assets, tmp_path):
+    """``[window] state=garbage`` crashed the studio on every launch (segfault)."""
+    cfg = tmp_path / "xdg"
+    (cfg / "MemoryTalker").mkdir(parents=True)
+    _garbage_ini(cfg / "MemoryTalker" / "Studio.ini", GARBAGE)
+    shot = tmp_path / "shot.png"
+    proc = _studio([gui_assets["clip"], "--checkpoint", gui_assets["ckpt"], "--screenshot", shot,
+                    "--size", "900x700"], {"XDG_CONFIG_HOME": str(cfg)})
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err[-3000:]
+    assert shot.stat().st_size > 10000 and "Traceback" not in err
+    assert "window/state" in err and "window/geometry" in err      # the log lines
+    saved = (cfg / "MemoryTalker" / "Studio.ini").read_text()
+    assert "nan" not in saved.lower() and "fisheye" not in saved
+
+
+@pytest.mark.slow
+def test_real_binary_bad_size_and_failed_screenshot(gui_assets, tmp_path):
+    proc = _studio(["--size", "abc"])
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in err
+    assert "argument --size: 'abc' is not a window size WxH" in err
+    shot = tmp_path / "s.png"
+    proc = _studio([gui_assets["text"], "--checkpoint", gui_assets["ckpt"], "--screenshot", shot],
+                   {"XDG_CONFIG_HOME": str(tmp_path / "xdg")})
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 2, err[-3000:]
+    assert "memorytalker-studio: error:" in err and "notes.wav" in err and "Traceback" not in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl-c"])
+def test_real_binary_quits_cleanly_on_a_signal(gui_assets, more, tmp_path, sig):
+    """Ctrl+C in the terminal never quit the studio; SIGTERM now closes it cleanly too."""
+    proc = _studio([more["long"], "--checkpoint", gui_assets["ckpt"], "--screenshot",
+                    tmp_path / "never.png", "--play-frames", "100000", "--size", "800x600"],
+                   {"XDG_CONFIG_HOME": str(tmp_path / "xdg")})
+    t0 = time.monotonic()
+    lines = []
+    while time.monotonic() - t0 < 240:             # the clip is shown and plays
+        line = proc.stderr.readline()
+        lines.append(line)
+        if "first frame" in line or not line:
+            break
+    assert any("first frame" in ln for ln in lines), "".join(lines)[-3000:]
+    time.sleep(1.0)
+    proc.send_signal(sig)
+    t1 = time.monotonic()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig, err[-3000:]
+    assert time.monotonic() - t1 < 20
+    assert "Traceback" not in err and f"{signal.Signals(sig).name}: quitting" in err
+    assert (tmp_path / "xdg" / "MemoryTalker" / "Studio.ini").exists()      # settings saved
+
+
+# --------------------------------------------------------------------------------------------
+# 18: closing during exports
+# --------------------------------------------------------------------------------------------
+def _start_comparison_export(window, qtbot, more, out: Path):
+    cw = _compare(window, qtbot)
+    cw.add_audio(more["long"])                       # 40 s: the export runs for a while
+    qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    dlg = cw.export_dialog()
+    dlg.path_edit.setText(str(out))
+    dlg.width_spin.setValue(320)
+    dlg.height_spin.setValue(320)
+    dlg.start()
+    qtbot.waitUntil(lambda: dlg.running and bool(list(out.parent.glob(f".{out.stem}.video-*.mp4"))),
+                    timeout=60000)
+    return cw, dlg
+
+
+def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, monkeypatch):
+    tmp_path = tmp_path / "exports"
+    tmp_path.mkdir()
+    out = tmp_path / "cmp.mp4"
+    out.write_bytes(b"the user's older comparison")
+    asked = []
+    answer = [QMessageBox.StandardButton.No]
+    monkeypatch.setattr("app.window.QMessageBox.question",
+                        lambda *a, **k: asked.append(a[2]) or answer[0])
+    _, dlg = _start_comparison_export(window, qtbot, more, out)
+    window.close()                                  # Ctrl+Q: asked, "No" keeps everything
+    assert asked and "cmp.mp4" in asked[0] and window.isVisible() and dlg.running
+    answer[0] = QMessageBox.StandardButton.Yes
+    window.close()                                  # "Yes": cancelled cleanly, then closed
+    assert not window.isVisible() and not dlg.running
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cmp.mp4"]
+    assert out.read_bytes() == b"the user's older comparison"
+
+
+def test_sigterm_during_an_export_cancels_it_cleanly(window, qtbot, more, tmp_path, monkeypatch):
+    exits = []
+    monkeypatch.setattr(QApplication, "exit", staticmethod(lambda code=0: exits.append(code)))
+    monkeypatch.setattr("app.window.QMessageBox.question",
+                        lambda *a, **k: pytest.fail("a signal must not ask"))
+    tmp_path = tmp_path / "exports"
+    tmp_path.mkdir()
+    out = tmp_path / "cmp.mp4"
+    _, dlg = _start_comparison_export(window, qtbot, more, out)
+    window.request_quit(signal.SIGTERM)
+    assert exits == [143] and not window.isVisible() and not dlg.running
+    assert list(tmp_path.iterdir()) == []           # no hidden .cmp.video-*.mp4 left
+
+
+# --------------------------------------------------------------------------------------------
+# 19 and "overrides across checkpoints": nothing stale, nothing silently lost
+# --------------------------------------------------------------------------------------------
+def test_compare_panes_follow_the_main_window(window, qtbot, gui_assets, more, errors):
+    s = window.session
+    cw = _compare(window, qtbot)
+    cw.add_audio(more["b"])
+    cw.add_overrides(__import__("memorytalker.model.inference", fromlist=["Overrides"]).Overrides(
+        style_scale=2.0, slot_weights=((6, 3.0),)))
+    cw.add_checkpoint(more["four"])
+    qtbot.waitUntil(lambda: len(cw.panes) == 4 and cw.idle, timeout=60000)
+    s.open_audio(more["b"])                          # another clip in the main window
+    qtbot.waitUntil(lambda: s.audio_path == more["b"] and cw.idle and window.runner.idle,
+                    timeout=60000)
+    assert [p.n_frames for p in cw.panes] == [21, 21, 21, 21]
+    assert cw.panes[3].audio_path == more["b"]
+    s.open_checkpoint(more["sphere"])               # another mesh: 96 vs 4706 vertices
+    qtbot.waitUntil(lambda: s.engine.config.n_vertices != 4706 and cw.idle and window.runner.idle
+                    and not any(p.stale for p in cw.panes), timeout=60000)
+    n_v = s.engine.config.n_vertices
+    assert sorted(p.kind for p in cw.panes) == ["audio", "main", "overrides"]
+    assert {p.result.vertices.shape[1] for p in cw.panes} == {n_v}
+    assert "removed 'four_slots'" in cw.status.text() and cw.notices
+    assert {w.view.points().shape[0] for w in cw.widgets} == {n_v}
+    assert errors == []
+
+
+def test_slot_overrides_dropped_when_a_checkpoint_lacks_them(window, qtbot, more, errors):
+    s = window.session
+    window.style_panel.slot_combo.setCurrentIndex(6)
+    window.style_panel.slot_weight.setValue(2.5)
+    qtbot.waitUntil(lambda: s.result.overrides.slot_weights == ((6, 2.5),) and not s.decode_pending,
+                    timeout=20000)
+    s.open_checkpoint(more["four"])                # "an override on slot 30 blocks opening"
+    qtbot.waitUntil(lambda: s.engine.config.n_slots == 4 and window.runner.idle, timeout=60000)
+    assert errors == [] and s.overrides.slot_weights == () and s.result is not None
+    assert "slot override(s) 6 dropped" in window.statusBar().currentMessage()
+    assert window.style_panel.slot_combo.count() == 4
+
+
+def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path, errors):
+    s = window.session
+    window.open_path(more["tpl"])
+    qtbot.waitUntil(lambda: s.template_path == more["tpl"] and window.runner.idle, timeout=30000)
+    s.open_checkpoint(more["four"])
+    qtbot.waitUntil(lambda: s.engine.config.n_slots == 4 and window.runner.idle, timeout=60000)
+    assert s.template_path == more["tpl"] and errors == []
+    np.testing.assert_allclose(s.result.template, np.load(more["tpl"]), atol=1e-6)
+    from app.export_dialog import ExportDialog                 # run.json names the template
+
+    dlg = ExportDialog(s, window, folder=str(tmp_path))
+    qtbot.addWidget(dlg)
+    dlg.width_spin.setValue(96)
+    dlg.height_spin.setValue(96)
+    dlg.start()
+    qtbot.waitUntil(lambda: dlg.output_path is not None or dlg.error is not None, timeout=90000)
+    assert dlg.error is None, dlg.error
+    doc = json.loads(dlg.output_path.with_suffix(".run.json").read_text())
+    assert doc["extra"]["template"] == str(more["tpl"])
+
+
+# --------------------------------------------------------------------------------------------
+# 20, 21, 22: the style box, good + broken files, dragging on a long clip
+# --------------------------------------------------------------------------------------------
+def test_slot_box_shows_the_requested_weight_during_a_decode(window, qtbot):
+    s = window.session
+    panel = window.style_panel
+    panel.slot_combo.setCurrentIndex(2)
+    panel.slot_weight.setValue(3.0)
+    assert s.decode_pending or s.result.overrides.slot_weights == ((2, 3.0),)
+    panel._slot_selected(2)                          # a redraw with the older result shown
+    assert panel.slot_weight.value() == pytest.approx(3.0)
+    panel.slot_weight.stepUp()                       # one click: 3.05, never 2.825
+    qtbot.waitUntil(lambda: not s.decode_pending, timeout=20000)
+    assert s.overrides.slot_weights == ((2, pytest.approx(3.05)),)
+    window.actions.trigger("style.generic")          # slot overrides do not apply: say so
+    qtbot.waitUntil(lambda: s.result.overrides.generic and not s.decode_pending, timeout=20000)
+    assert "ignored with the generic memory" in panel.scale_label.text()
+    assert not panel.slot_weight.isEnabled()
+
+
+def test_dropping_a_good_and_a_broken_file(window, qtbot, more, gui_assets, errors, tmp_path):
+    from PySide6.QtCore import QMimeData, QPointF, QUrl
+    from PySide6.QtGui import QDropEvent
+
+    s = window.session
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(more["b"])), QUrl.fromLocalFile(str(more["readme"]))])
+    window.dropEvent(QDropEvent(QPointF(5, 5), Qt.DropAction.CopyAction, mime,
+                                Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier))
+    qtbot.waitUntil(lambda: s.audio_path == more["b"] and window.runner.idle, timeout=30000)
+    assert len(errors) == 1 and "readme.txt" in errors[0] and s.n_frames == 21
+    # a good file, then at once a broken one (menu, recent list): the good one is kept
+    window.open_path(gui_assets["clip"])
+    window.open_path(gui_assets["text"])
+    qtbot.waitUntil(lambda: s.audio_path == gui_assets["clip"] and window.runner.idle, timeout=30000)
+    assert len(errors) == 2 and "notes.wav" in errors[1]
+
+
+def test_dragging_the_style_slider_on_a_long_clip_shows_decodes(window, qtbot, more):
+    s = window.session
+    s.open_audio(more["long"])
+    qtbot.waitUntil(lambda: s.audio_path == more["long"] and window.runner.idle, timeout=120000)
+    shown = []
+    s.subscribe("result", lambda r: shown.append(r.style_scale))
+    for i in range(40):                              # a drag: a new value every 15 ms
+        window.style_panel.set_slider_scale(0.5 + i * 0.05)
+        qtbot.wait(15)
+    final = window.style_panel.slider_scale()
+    qtbot.waitUntil(lambda: not s.decode_pending, timeout=60000)
+    assert shown[-1] == pytest.approx(final)
+    assert len(shown) >= 2, "only the release was shown: intermediate decodes were dropped"
+    np.testing.assert_allclose(window.view.points(), s.result.vertices[s.frame], atol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------
+# 23 and the smaller list
+# --------------------------------------------------------------------------------------------
+def test_removing_a_pane_left_of_the_selection_keeps_it(window, qtbot, more):
+    cw = _compare(window, qtbot)
+    cw.add_audio(more["b"])
+    qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    cw.add_audio(window.session.audio_path)
+    qtbot.waitUntil(lambda: len(cw.panes) == 3 and cw.idle, timeout=60000)
+    cw.select_pane(2)
+    chosen = cw.panes[2]
+    cw.remove_pane(1)
+    assert cw.panes[cw.selected] is chosen and cw.widgets[cw.selected].radio.isChecked()
+
+
+def test_adding_a_pane_keeps_an_orbited_camera_and_keys_work(window, qtbot, more):
+    s = window.session
+    cw = _compare(window, qtbot)
+    cam = cw.widgets[0].view.plotter.renderer.GetActiveCamera()
+    cam.Azimuth(35.0)
+    cam.Elevation(10.0)
+    before = cam.GetPosition()
+    cw.add_audio(more["b"])
+    qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    assert np.allclose(cw.widgets[1].view.plotter.renderer.GetActiveCamera().GetPosition(), before)
+    cw.activateWindow()
+    qtbot.waitUntil(lambda: QApplication.activeWindow() is cw, timeout=5000)
+    s.seek(3)
+    qtbot.keyClick(cw, Qt.Key.Key_Right)
+    assert s.frame == 4
+    qtbot.keyClick(cw, Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier)
+    assert s.frame == 0
+    qtbot.keyClick(cw.widgets[0].radio, Qt.Key.Key_Space)
+    assert s.playing
+    qtbot.keyClick(cw, Qt.Key.Key_Space)
+    assert not s.playing
+
+
+def test_closed_compare_windows_are_freed(window, qtbot):
+    import gc
+
+    import shiboken6
+
+    from app.compare import CompareWindow
+
+    made = []
+    for _ in range(7):
+        cw = _compare(window, qtbot)
+        made.append(cw)
+        cw.close()
+        qtbot.wait(20)
+    from PySide6.QtCore import QEvent
+
+    QApplication.sendPostedEvents(None, int(QEvent.Type.DeferredDelete.value))
+    qtbot.wait(50)
+    gc.collect()
+    alive = [w for w in made if shiboken6.isValid(w)]
+    assert alive == [] and window.findChildren(CompareWindow) == []
+
+
+def test_loop_out_before_loop_in_says_so(window, qtbot):
+    s = window.session
+    s.seek(20)
+    window.actions.trigger("transport.loop_in")
+    s.seek(5)
+    window.actions.trigger("transport.loop_out")
+    assert s.loop_range == (0, 5)
+    assert "loop in moved to the first frame" in window.statusBar().currentMessage()
+
+
+def test_hidden_inspector_computes_nothing(window, qtbot):
+    a = window.actions
+    a.trigger("tools.inspector")
+    insp = window.inspector
+    qtbot.waitUntil(lambda: insp.idle, timeout=60000)
+    dock = window.docks["inspector"]
+    dock.hide()
+    qtbot.waitUntil(lambda: not insp.isVisible(), timeout=5000)
+    before = insp.activation
+    window.style_panel.set_slider_scale(2.2)
+    qtbot.waitUntil(lambda: not window.session.decode_pending, timeout=20000)
+    assert insp.activation is before and insp._dirty
+    dock.show()
+    qtbot.waitUntil(lambda: insp.isVisible() and not insp._dirty, timeout=5000)
+    assert insp.activation is not before
+
+
+def test_closing_during_a_long_encode_hides_at_once(window, qtbot, more, monkeypatch):
+    s = window.session
+    seen = []
+    shutdown = window.runner.shutdown
+    monkeypatch.setattr(window.runner, "shutdown", lambda ms=5000: (seen.append(window.isVisible()),
+                                                                    shutdown(ms)))
+    s.open_audio(more["long"])
+    qtbot.waitUntil(lambda: not window.runner.idle, timeout=5000)
+    window.close()
+    assert seen == [False]                           # hidden before any wait: no frozen window
+
+
+def test_export_dialog_empty_path_pending_decode_and_same_file(window, qtbot, tmp_path):
+    from app.export_dialog import ExportDialog
+
+    s = window.session
+    empty = ExportDialog(s, window, folder=str(tmp_path))
+    qtbot.addWidget(empty)
+    empty.path_edit.setText("")
+    empty.start()
+    assert not empty.running and empty.error == "no output path given"
+    # started while a style change decodes: it waits, then renders the new style
+    window.style_panel.set_slider_scale(2.7)
+    dlg = ExportDialog(s, window, folder=str(tmp_path), file_name="a.mp4")
+    qtbot.addWidget(dlg)
+    dlg.width_spin.setValue(96)
+    dlg.height_spin.setValue(96)
+    dlg.start()
+    if s.decode_pending:
+        assert "waiting for the pending decode" in dlg.status.text()
+    qtbot.waitUntil(lambda: dlg.output_path is not None or dlg.error is not None, timeout=90000)
+    assert dlg.error is None, dlg.error
+    doc = json.loads(dlg.output_path.with_suffix(".run.json").read_text())
+    assert doc["overrides"]["style_scale"] == pytest.approx(window.style_panel.slider_scale())
+    # two exports to one file at once: the second is refused, the first succeeds
+    one = ExportDialog(s, window, folder=str(tmp_path), file_name="same.mp4")
+    two = ExportDialog(s, window, folder=str(tmp_path), file_name="same.mp4")
+    for d in (one, two):
+        qtbot.addWidget(d)
+        d.width_spin.setValue(320)
+        d.height_spin.setValue(320)
+    one.start()
+    qtbot.waitUntil(lambda: bool(list(tmp_path.glob(".same.video-*.mp4"))), timeout=60000)
+    two.start()
+    qtbot.waitUntil(lambda: two.error is not None or two.output_path is not None, timeout=60000)
+    assert two.error is not None and "being written by another export" in two.error
+    qtbot.waitUntil(lambda: one.output_path is not None or one.error is not None, timeout=90000)
+    assert one.error is None and (tmp_path / "same.mp4").stat().st_size > 1000

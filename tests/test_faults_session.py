@@ -1,0 +1,203 @@
+"""Studio fault cases on the Qt-free models (issue 12): the session and the comparison keep a
+consistent state and say what they did for every bad value and every change of clip or
+checkpoint. The same cases through the real window are in ``tests/gui/test_faults_gui.py``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from memorytalker.errors import OverrideError
+from memorytalker.model.inference import Overrides
+from memorytalker.studio.clock import TimerClock
+from memorytalker.studio.compare import Comparison
+from memorytalker.studio.jobs import SyncRunner
+from memorytalker.studio.session import Session
+from memorytalker.studio.transport import AV_OFFSET_LIMIT_MS
+from memorytalker.testing import FakeTime, ManualRunner, tiny_checkpoint, uv_sphere
+
+SR = 16000
+
+
+def _wav(path, seconds):
+    t = np.arange(int(seconds * SR)) / SR
+    sf.write(str(path), (0.3 * np.sin(2 * np.pi * 200 * t)).astype(np.float32), SR)
+    return path
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory):
+    from memorytalker.media.face import load_face_asset
+
+    d = tmp_path_factory.mktemp("session_faults")
+    face = load_face_asset()
+    sphere_v, sphere_f = uv_sphere()
+    return {"ckpt": tiny_checkpoint(d),                                  # 4706 vertices, 8 slots
+            "four_slots": tiny_checkpoint(d, face.neutral, face.triangles, seed=1, n_slots=4,
+                                          name="four", output_scale=0.001),
+            "sphere": tiny_checkpoint(d, sphere_v, sphere_f, seed=1, name="sphere"),  # another mesh
+            "a": _wav(d / "a.wav", 1.0), "b": _wav(d / "b.wav", 0.5),
+            "text": (d / "t.wav", (d / "t.wav").write_text("no audio\n" * 30))[0],
+            "tpl": (d / "tpl.npy", np.save(d / "tpl.npy", face.neutral + np.float32(0.002)))[0]}
+
+
+@pytest.fixture
+def session(assets):
+    s = Session(SyncRunner(), TimerClock())
+    events = []
+    for ev in ("error", "status", "overrides", "template"):
+        s.subscribe(ev, lambda arg, ev=ev: events.append((ev, arg)))
+    s.open_checkpoint(assets["ckpt"])
+    s.open_audio(assets["a"])
+    assert s.result is not None
+    s.events = events
+    return s
+
+
+def _last(events, kind):
+    return [a for e, a in events if e == kind][-1]
+
+
+def test_bad_style_values_are_refused_and_change_nothing(session):
+    s = session
+    before = s.result
+    for bad in (float("nan"), float("inf"), 1e30, "abc"):
+        s.set_style_scale(bad)
+        assert "style scale" in _last(s.events, "error") and s.overrides == Overrides()
+    for slot, w in ((3, float("nan")), (2, -1e9), (30, 1.0), (-1, 1.0)):
+        s.set_slot_weight(slot, w)
+        assert ("slot" in _last(s.events, "error")) and s.overrides == Overrides()
+    assert s.result is before and np.all(np.isfinite(s.result.vertices))
+    with pytest.raises(OverrideError):
+        Overrides(slot_weights=((1, 0.5), (1, 0.7)))
+
+
+def test_av_offset_nan_and_huge(session):
+    s = session
+    s.set_av_offset(float("nan"))
+    assert s.av_offset_ms == 0.0 and "not a number" in _last(s.events, "status")
+    s.set_av_offset(1e9)
+    assert s.av_offset_ms == AV_OFFSET_LIMIT_MS and "out of range" in _last(s.events, "status")
+    s.set_av_offset("garbage")
+    assert s.av_offset_ms == AV_OFFSET_LIMIT_MS
+    s.play()
+    for _ in range(5):
+        s.tick()                # never raises
+    s.pause()
+
+
+def test_seek_to_nan_is_ignored(session):
+    s = session
+    s.seek(7)
+    for bad in (float("nan"), float("inf"), None):
+        s.seek_time(bad)
+        s.seek(bad)
+    assert s.frame == 7
+
+
+def test_negative_av_offset_starts_at_frame_zero(assets):
+    """-500 ms: the face leads; playback from frame 0 shows frame 0 first (it skipped 15)."""
+    now = FakeTime(50.0)
+    s = Session(SyncRunner(), TimerClock(now))
+    s.open_checkpoint(assets["ckpt"])
+    s.open_audio(assets["a"])
+    s.set_av_offset(-500)
+    s.seek(0)
+    s.play()
+    assert s.tick() == 0
+    now.t += 1 / 30 + 1e-4
+    assert s.tick() == 1
+    now.t += 0.5
+    assert s.tick() == 16
+    s.pause()
+
+
+def test_loop_out_before_in_says_so(session):
+    s = session
+    s.set_loop_in(20)
+    s.set_loop_out(5)
+    assert s.loop_range == (0, 5) and "loop in moved to the first frame" in _last(s.events, "status")
+    s.set_loop_in(10)
+    assert "loop out moved to the last frame" in _last(s.events, "status")
+
+
+def test_slot_overrides_the_new_checkpoint_lacks_are_dropped(session, assets):
+    s = session
+    s.set_slot_weight(6, 2.0)
+    s.set_slot_weight(1, 0.5)
+    s.set_style_scale(1.5)
+    s.open_checkpoint(assets["four_slots"])
+    assert s.engine.config.n_slots == 4 and s.last_error is None
+    assert s.overrides == Overrides(1.5, ((1, 0.5),))
+    assert s.result.overrides == s.overrides and s.result.style_weights[1] == pytest.approx(0.5)
+    assert "slot override(s) 6 dropped" in _last(s.events, "status")
+
+
+def test_custom_template_survives_a_checkpoint_of_the_same_mesh(session, assets):
+    s = session
+    s.open_template(assets["tpl"])
+    tpl = s.template
+    s.open_checkpoint(assets["four_slots"])
+    assert s.template is tpl and s.template_path == assets["tpl"]
+    np.testing.assert_allclose(s.result.template, tpl)
+    s.open_checkpoint(assets["sphere"])        # another vertex count: back to the checkpoint's
+    assert s.template is None and s.result.vertices.shape[1] == s.engine.config.n_vertices
+    assert "using the checkpoint's template" in _last(s.events, "status")
+
+
+def test_broken_file_does_not_replace_a_pending_good_one(assets):
+    runner = ManualRunner()
+    s = Session(runner, TimerClock())
+    errors = []
+    s.subscribe("error", errors.append)
+    s.open_checkpoint(assets["ckpt"])
+    runner.run_all()
+    s.open_audio(assets["b"])              # good, still loading ...
+    s.open_audio(assets["text"])           # ... then a broken one: refused at once
+    assert len(errors) == 1 and "t.wav" in errors[0]
+    runner.run_all()
+    assert s.audio_path == assets["b"] and s.result is not None and s.n_frames == 15
+
+
+def test_comparison_follows_a_new_checkpoint(session, assets):
+    s = session
+    cmp = Comparison(s)
+    notices = []
+    cmp.subscribe("notice", notices.append)
+    cmp.add_audio(assets["b"])
+    cmp.add_overrides(Overrides(slot_weights=((6, 3.0),)))
+    cmp.add_checkpoint(assets["four_slots"])
+    assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides", "checkpoint"]
+    # another clip in the main window: the same-clip pane and the checkpoint pane follow it
+    s.open_audio(assets["b"])
+    assert cmp.panes[2].features is s.features and cmp.panes[2].n_frames == 15
+    assert cmp.panes[3].n_frames == 15 and cmp.panes[3].audio_path == assets["b"]
+    # another checkpoint (fewer slots): slot 6 dropped with a notice, the other clip re-run
+    old_audio = cmp.panes[1].result
+    s.open_checkpoint(assets["four_slots"])
+    assert cmp.panes[2].result.overrides == Overrides() and "slot override(s) 6 dropped" in notices[-1]
+    assert cmp.panes[1].engine is s.engine and cmp.panes[1].result is not old_audio
+    assert not any(p.stale for p in cmp.panes)
+    # another mesh: every pane of the old mesh goes, with a notice naming them
+    s.open_checkpoint(assets["sphere"])
+    assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides"]
+    assert "removed 'four'" in notices[-1] and "4706 vertices" in notices[-1]
+    n_v = s.engine.config.n_vertices
+    assert {p.result.vertices.shape[1] for p in cmp.panes} == {n_v}
+    for _, result in cmp.export_items():     # the export renders one mesh
+        assert result.vertices.shape[1] == n_v
+    cmp.close()
+
+
+def test_speaker_map_skips_a_bad_clip_and_reports_it(session, assets, tmp_path):
+    from memorytalker.studio.speaker_map import build_speaker_map, collect_clip_features
+
+    clips = [_wav(tmp_path / f"{spk}_sentence0{n}.wav", 0.4 + 0.1 * n)
+             for spk in ("A", "B") for n in (1, 2)]
+    broken = tmp_path / "B_sentence03.wav"
+    broken.write_text("not audio")
+    skipped = []
+    points = collect_clip_features(session.engine, tmp_path, on_skip=lambda n, m: skipped.append(m))
+    assert len(points) == len(clips) and len(skipped) == 1 and "B_sentence03.wav" in skipped[0]
+    assert build_speaker_map(points).speakers == ("A", "B")
