@@ -21,6 +21,8 @@ from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, 
                                QToolBar, QVBoxLayout, QWidget)
 
 from app.actions import ActionRegistry
+from app.arkit_dock import ArkitPanel
+from app.live import LiveController
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
@@ -30,6 +32,7 @@ from memorytalker.media.audio import AUDIO_SUFFIXES, FALLBACK_AUDIO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_LIGHTING
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
+from memorytalker.model.release_import import RELEASE_SUFFIX
 
 log = logging.getLogger(__name__)
 
@@ -120,20 +123,25 @@ class MainWindow(QMainWindow):
         self.style_panel = StylePanel(session, self.actions, self)
         self.retrieved = RetrievedPanel(session, self)
         self.log_panel = LogPanel(self)
+        self.arkit_panel = ArkitPanel(session, self)
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("style", "Style", self.style_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("retrieved", "Retrieved memory", self.retrieved, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("log", "Log", self.log_panel, Qt.DockWidgetArea.BottomDockWidgetArea)
+        self._add_dock("arkit", "ARKit curves", self.arkit_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
+        self.tabifyDockWidget(self.docks["retrieved"], self.docks["arkit"])
         self.docks["retrieved"].raise_()
+        self.live = LiveController(self)
         self._build_menus()
 
         self.log_panel.handler._signal.warning.connect(
             lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
         self.status_label = QLabel("", self)
         self.fps_label = QLabel("", self)
+        self.statusBar().addPermanentWidget(self.live.label)
         self.statusBar().addPermanentWidget(self.status_label)
         self.statusBar().addPermanentWidget(self.fps_label)
 
@@ -171,8 +179,8 @@ class MainWindow(QMainWindow):
         a.add("file.open_checkpoint", "Open &Checkpoint...", self.open_checkpoint_dialog,
               keys="Ctrl+Shift+O")
         a.add("file.open_template", "Open &Template...", self.open_template_dialog, keys="Ctrl+T")
-        a.add("file.export", "&Export Video...", self.export_dialog, keys="Ctrl+E",
-              tip="render the clip to mp4 (off the GUI thread)")
+        a.add("file.export", "&Export...", self.export_dialog, keys="Ctrl+E",
+              tip="export the clip: mp4 video, ARKit curves (Live Link Face CSV, JSON) or glTF .glb")
         a.add("file.screenshot", "Save 3D &Screenshot", self.save_screenshot, keys="P")
         a.add("file.window_screenshot", "Save &Window Screenshot", lambda: self.save_screenshot(window=True),
               keys="Ctrl+Shift+P")
@@ -234,6 +242,9 @@ class MainWindow(QMainWindow):
         for aid in ("file.open_audio", "file.open_checkpoint", "file.open_template"):
             m.addAction(a[aid])
         self.recent_menu = m.addMenu("Open &Recent")
+        m.addSeparator()
+        for aid in self.live.menu_actions():
+            m.addAction(a[aid])
         m.addSeparator()
         for aid in ("file.export", "file.screenshot", "file.window_screenshot"):
             m.addAction(a[aid])
@@ -364,12 +375,16 @@ class MainWindow(QMainWindow):
 
     # -- opening files ---------------------------------------------------------------------
     def open_path(self, path: str | Path) -> None:
-        """Open a file by its kind: audio, checkpoint (.safetensors) or template."""
+        """Open a file by its kind: audio, checkpoint (.safetensors), release checkpoint (.pth,
+        asks for its dataset and template) or template."""
         p = Path(path)
         suffix = p.suffix.lower()
         if suffix == CHECKPOINT_SUFFIX:
             self._remember("checkpoint", p)
             self.session.open_checkpoint(p)
+        elif suffix == RELEASE_SUFFIX:
+            self._remember("checkpoint", p)
+            self.open_release_checkpoint(p)
         elif suffix in TEMPLATE_SUFFIXES:
             self._remember("template", p)
             self.session.open_template(p)
@@ -388,8 +403,19 @@ class MainWindow(QMainWindow):
         path, _ = QFileDialog.getOpenFileName(self, "Open checkpoint", self._last_dir("checkpoint"),
                                               CHECKPOINT_FILTER)
         if path:
-            self._remember("checkpoint", Path(path))
-            self.session.open_checkpoint(path)
+            self.open_path(path)
+
+    def open_release_checkpoint(self, path: str | Path, template: str | Path | None = None) -> bool:
+        """Ask for the dataset and template of a release ``.pth`` (:class:`ImportReleaseDialog`),
+        then convert and open it in the worker. Returns False when the dialog was cancelled."""
+        from app.import_dialog import ImportReleaseDialog
+
+        dlg = ImportReleaseDialog(path, self, template=template, start_dir=self._last_dir("template"))
+        self.import_dialog = dlg                 # tests drive it
+        if self.dialogs_enabled and dlg.exec() != QDialog.DialogCode.Accepted:
+            return False
+        self.session.import_release(path, **dlg.values())
+        return True
 
     def open_template_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open template", self._last_dir("template"),
@@ -599,6 +625,8 @@ class MainWindow(QMainWindow):
                 w.shutdown()
                 w.close()
         self.timer.stop()
+        self.live.shutdown()
+        self.arkit_panel.detach()
         self.save_settings()
         self.session.close()
         QApplication.instance().removeEventFilter(self._space)

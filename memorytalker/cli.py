@@ -1,4 +1,4 @@
-"""memorytalker: speech-driven 3D facial animation (infer, export, train, eval, data synth).
+"""memorytalker: speech-driven 3D facial animation (infer, export, import-release, train, eval, data synth).
 
 Thin: each subcommand's arguments and implementation live beside the code they drive
 (``--checkpoint --template --style-scale --slot --generic`` in
@@ -34,7 +34,8 @@ def cmd_infer(args) -> int:
     engine = options.load_engine()
     result = engine.infer(load_audio(args.audio), options.overrides,
                           template=options.load_template(engine))
-    out = export_internals_npz(result, args.output, vertices=True, slot_labels=engine.slot_labels)
+    out = export_internals_npz(result, args.output, vertices=True, slot_labels=engine.slot_labels,
+                               float16=args.float16)
     t = result.timings
     log.info("%s: %d frames (%.2f s) -> %s  [backbone %.3f s, decode %.3f s]", args.audio,
              result.n_frames, result.duration_s, out, t.get("backbone", 0), t.get("decode", 0))
@@ -45,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     from memorytalker.data import synth
     from memorytalker.evaluation import evaluate
     from memorytalker.media import export
+    from memorytalker.model import release_import
     from memorytalker.model.decode_options import add_decode_arguments
     from memorytalker.training import train
     from memorytalker.utils.files import output_path_arg
@@ -57,12 +59,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("infer", help="animate an audio clip; write vertices and internals (.npz)")
     p.add_argument("audio", type=Path)
     p.add_argument("-o", "--output", type=output_path_arg, required=True, help="output .npz")
+    p.add_argument("--float16", action="store_true",
+                   help="store 'offsets' (vertices - template) as float16 instead of float32 "
+                        "'vertices': half the file, error <= ~0.008 mm")
     add_decode_arguments(p)
     p.set_defaults(func=cmd_infer)
 
     p = sub.add_parser("export", help="render a clip (or a comparison) to mp4 and files")
     export.add_export_arguments(p)
     p.set_defaults(func=export.run_export)
+
+    p = sub.add_parser("import-release", help="convert a checkpoint of the authors' release code (.pth)")
+    release_import.add_import_arguments(p)
+    p.set_defaults(func=release_import.run_import)
 
     p = sub.add_parser("train", help="train stage 1 (memorizing) or 2 (animating)")
     train.add_train_arguments(p)

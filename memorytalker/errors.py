@@ -44,3 +44,7 @@ class OverrideError(MemoryTalkerError, ValueError):
 
 class InferenceError(MemoryTalkerError):
     """The model produced unusable output (NaN or infinite vertices) for these inputs."""
+
+
+class AudioInputError(MemoryTalkerError):
+    """No usable live audio input (no PortAudio, no input device, a device that failed)."""

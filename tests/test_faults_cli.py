@@ -192,6 +192,10 @@ def fx(tmp_path_factory):
     with open(evil / "templates.pkl", "wb") as fh:
         pickle.dump({"FaceTalk_170809_00138_TA": _Evil(f["marker"])}, fh)
     f.update(corpus=corpus, evil_corpus=evil)
+    # --- release checkpoints (import-release)
+    torch.save({"PPE.pe": torch.zeros(3), "x": _Evil(f["marker"])}, d / "evil.pth")
+    (d / "text.pth").write_text("not a torch file")
+    f["release_tpl"] = Path(__file__).parent / "data" / "release_tiny" / "template.npy"
     # --- run configs (train)
     configs = {
         "typo_top": {"modle": {}}, "list": [1, 2], "batch0": {"stage1": {"batch_size": 0}},
@@ -431,6 +435,30 @@ OUTPUT_FAULTS = [
     ("eval-bad-checkpoint", ["eval", "--checkpoint", "{in}/text.safetensors", "--data", "{corpus}"], r"not a safetensors checkpoint"),
 ]
 
+def _release(pth, *extra, out="{out}/r.safetensors"):
+    return ["import-release", pth, "-o", out, "--dataset", "vocaset", "--template", "{release_tpl}", *extra]
+
+
+RELEASE_AND_NEW_EXPORT_FAULTS = [
+    ("release-missing", _release("{in}/none.pth"), r"none\.pth: no such file"),
+    ("release-text", _release("{in}/text.pth"), r"text\.pth: not a readable torch checkpoint"),
+    ("release-evil-pickle", _release("{in}/evil.pth"), r"evil\.pth: refused: it refers to .*nothing was run"),
+    ("release-out-suffix", _release("{in}/text.pth", out="{out}/r.pt"), r"must be a \.safetensors checkpoint"),
+    ("release-out-missing-folder", _release("{in}/text.pth", out="{out}/nodir/r.safetensors"), r"nodir does not exist"),
+    ("release-out-empty", _release("{in}/text.pth", out=""), r"argument -o/--output: no output path given"),
+    ("release-template-missing", ["import-release", "{in}/text.pth", "-o", "{out}/r.safetensors", "--dataset",
+                                  "vocaset", "--template", "{in}/none.npy"], r"template file not found"),
+    ("export-glb-suffix", _export("--glb", "{out}/x.obj"), r"a glTF binary must end in \.glb"),
+    ("export-arkit-suffix", _export("--arkit", "{out}/x.txt"), r"ARKit curves are written as \.csv"),
+    ("export-arkit-smoothness-negative", _export("--arkit", "{out}/a.csv", "--arkit-smoothness=-1"),
+     r"--arkit-smoothness must be a number >= 0, got -1"),
+    ("export-arkit-smoothness-nan", _export("--arkit", "{out}/a.csv", "--arkit-smoothness", "nan"),
+     r"--arkit-smoothness must be a number >= 0, got nan"),
+    ("export-glb-missing-folder", _export("--glb", "{out}/nodir/x.glb"), r"nodir does not exist"),
+    ("export-two-glb", _export("-o", "{out}/a.glb", "--glb", "{out}/b.glb"), r"two \.glb outputs"),
+    ("export-arkit-is-folder", _export("--arkit", "{out}/dir.mp4"), r"ARKit curves are written as \.csv"),
+]
+
 CONFIG_FAULTS = [
     ("cfg-missing", ["train", "--stage", "1", "--config", "{in}/none.json", "--out", "{out}/run"], r"none\.json: no such config file"),
     ("cfg-syntax", _train("syntax"), r"cfg_syntax\.json: not valid JSON"),
@@ -482,7 +510,8 @@ CONFIG_FAULTS = [
                           "--set", "data.lip_indices=\"{corpus}/lips.npy\""], r"none\.safetensors: no such checkpoint file"),
 ]
 
-ALL_FAULTS = AUDIO_FAULTS + CHECKPOINT_FAULTS + TEMPLATE_FAULTS + OVERRIDE_FAULTS + OUTPUT_FAULTS + CONFIG_FAULTS
+ALL_FAULTS = (AUDIO_FAULTS + CHECKPOINT_FAULTS + TEMPLATE_FAULTS + OVERRIDE_FAULTS + OUTPUT_FAULTS
+              + RELEASE_AND_NEW_EXPORT_FAULTS + CONFIG_FAULTS)
 
 
 @pytest.mark.parametrize("argv,pattern", [pytest.param(a, p, id=i) for i, a, p in ALL_FAULTS])
@@ -498,7 +527,7 @@ def test_fault_gives_one_clear_line_and_loses_nothing(fx, tmp_path, argv, patter
 def test_case_count():
     """The suite covers every fault the issue names and more (the note quotes this count)."""
     ids = [i for i, _, _ in ALL_FAULTS]
-    assert len(ids) == len(set(ids)) and len(ids) >= 140
+    assert len(ids) == len(set(ids)) and len(ids) >= 185
 
 
 # --------------------------------------------------------------------------------------------

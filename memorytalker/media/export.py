@@ -29,6 +29,7 @@ import os
 import subprocess
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -36,6 +37,7 @@ import numpy as np
 
 from memorytalker.errors import ExportError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
 from memorytalker.utils.files import (atomic_output, check_output_path, claim_output,
                                       output_error, output_path_arg, remove_path, sha256_file,
@@ -254,7 +256,7 @@ def _even_down(x: int, what: str) -> int:
 
 
 def _frame_count(results: Sequence[Any]) -> int:
-    return timeline.common_length(np.shape(r.vertices)[0] for r in results)
+    return timeline.common_length(vertex_frames(r).shape[0] for r in results)
 
 
 def _common_fps(results: Sequence[Any]) -> float:
@@ -461,16 +463,34 @@ def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.
 # --------------------------------------------------------------------------------------------
 
 
+def _write_npy_blocks(fh, shape: tuple[int, ...], dtype: Any, blocks: Iterator[np.ndarray]) -> None:
+    """Write one ``.npy`` of ``shape``/``dtype`` to the open binary ``fh`` from C-ordered
+    ``blocks`` along the first axis (a long clip never exists as one array)."""
+    dtype = np.dtype(dtype)
+    header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
+              "shape": tuple(int(x) for x in shape)}
+    np.lib.format.write_array_header_1_0(fh, header)
+    rows = 0
+    for block in blocks:
+        block = np.ascontiguousarray(block, dtype=dtype)
+        rows += block.shape[0]
+        fh.write(block.tobytes())
+    if rows != shape[0]:
+        raise ExportError(f"wrote {rows} of {shape[0]} frames")
+
+
 def export_vertices_npy(result: Any, path: str | os.PathLike) -> Path:
-    """Write the vertices as FaceFormer's ``(T, 3V)`` float32 ``.npy`` (x, y, z per vertex)."""
-    verts = np.asarray(result.vertices, dtype=np.float32)
-    if verts.ndim != 3 or verts.shape[2] != 3:
+    """Write the vertices as FaceFormer's ``(T, 3V)`` float32 ``.npy`` (x, y, z per vertex),
+    chunk by chunk."""
+    verts = vertex_frames(result)
+    if len(verts.shape) != 3 or verts.shape[2] != 3:
         raise ExportError(f"vertices must be (T, V, 3), got {verts.shape}")
-    flat = np.ascontiguousarray(verts.reshape(verts.shape[0], -1))
+    t, v = int(verts.shape[0]), int(verts.shape[1])
     dest = Path(path)
     with atomic_output(dest) as tmp:
         with open(tmp, "wb") as fh:
-            np.save(fh, flat, allow_pickle=False)
+            _write_npy_blocks(fh, (t, 3 * v), np.float32,
+                              (b.reshape(b.shape[0], -1) for b in iter_vertex_chunks(result)))
     return dest
 
 
@@ -532,8 +552,8 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
     if triangles is None:
         raise ExportError("mesh export needs the triangles of the face mesh")
     tri = render.check_topology([result], triangles)
-    verts = np.asarray(result.vertices, dtype=np.float32)
-    n = verts.shape[0]
+    verts = vertex_frames(result)
+    n = int(verts.shape[0])
     progress = progress or NullProgress()
     dest = check_output_path(out_dir, is_dir=True)
     suffix = "." + fmt
@@ -573,7 +593,7 @@ def _overrides_dict(overrides: Any) -> Any:
 
 
 def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool = False,
-                         slot_labels: Sequence[str] | None = None) -> Path:
+                         slot_labels: Sequence[str] | None = None, float16: bool = False) -> Path:
     """Write the model internals of one clip to an ``.npz`` (no pickles): the one npz layout
     of ``memorytalker infer`` and ``memorytalker export --npz``.
 
@@ -581,11 +601,14 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     predicted_style_weights (n,), stylised_memory (n,c), generic_memory (n,c), retrieved
     (T,c), generic_retrieved (T,c), value_address (T,n) if present; scalars style_scale,
     predicted_style_scale, fps, n_frames; ``overrides`` as a JSON string. With ``vertices``
-    also vertices (T,V,3) and template (V,3) in metres; with ``slot_labels`` slot_labels (n,) str.
+    also vertices (T,V,3) float32 and template (V,3) in metres, written chunk by chunk; with
+    ``float16`` instead of vertices ``offsets`` (T,V,3) float16 = vertices - template (half
+    the size; error <= half a float16 step, ~0.008 mm for offsets under 32 mm); with
+    ``slot_labels`` slot_labels (n,) str.
     """
     data: dict[str, np.ndarray] = {}
+    frames = vertex_frames(result) if vertices else None
     if vertices:
-        data["vertices"] = np.asarray(result.vertices, dtype=np.float32)
         data["template"] = np.asarray(result.template, dtype=np.float32)
     if slot_labels is not None:
         data["slot_labels"] = np.array([str(s) for s in slot_labels])
@@ -600,12 +623,21 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     data["style_scale"] = np.float32(result.style_scale)
     data["predicted_style_scale"] = np.float32(result.predicted_style_scale)
     data["fps"] = np.float32(result.fps)
-    data["n_frames"] = np.int64(np.asarray(result.vertices).shape[0])
+    data["n_frames"] = np.int64(vertex_frames(result).shape[0])
     data["overrides"] = np.array(json.dumps(_overrides_dict(getattr(result, "overrides", None))))
     dest = Path(path)
     with atomic_output(dest) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **data)
+        # np.savez_compressed's layout (one deflated .npy per key), with the (T, V, 3) array
+        # streamed chunk by chunk into its member
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+            for key, val in data.items():
+                with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(val), allow_pickle=False)
+            if frames is not None:
+                name, dtype = ("offsets", np.float16) if float16 else ("vertices", np.float32)
+                blocks = iter_vertex_chunks(result, offsets=float16)
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                    _write_npy_blocks(fh, tuple(frames.shape), dtype, blocks)
     return dest
 
 
@@ -705,8 +737,9 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
     parser.add_argument("-o", "--output", type=output_path_arg, default=None,
                         help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
-                             ".npy FaceFormer vertices (T, 3V), .npz internals, or a folder "
-                             "(no suffix) for PNG frames")
+                             ".npy FaceFormer vertices (T, 3V), .npz internals, .glb glTF 2.0 "
+                             "(morph targets + animation, audio as .wav beside it), or a "
+                             "folder (no suffix) for PNG frames")
     add_decode_arguments(parser)
     parser.add_argument("--compare", type=Path, nargs="+", default=[], metavar="AUDIO2",
                         help="more audio files rendered side by side (2-4 panes in all)")
@@ -729,6 +762,17 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
                         help="also write per-frame binary PLY meshes here (first clip)")
     parser.add_argument("--npz", type=output_path_arg, default=None,
                         help="also write the internals .npz (first clip)")
+    parser.add_argument("--arkit", type=output_path_arg, default=None, metavar="OUT.csv",
+                        help="also write the 52 ARKit blendshape curves (first clip; meshes "
+                             "with the bundled head's ARKit basis): .csv in Live Link Face's "
+                             "layout, or .json with the fit error")
+    parser.add_argument("--arkit-smoothness", type=float, default=0.0, metavar="S",
+                        help="temporal smoothness of the ARKit solve (0: each frame exact)")
+    parser.add_argument("--glb", type=output_path_arg, default=None,
+                        help="also write a glTF 2.0 .glb (first clip)")
+    parser.add_argument("--glb-basis", default="auto", choices=("auto", "arkit", "pca"),
+                        help="morph targets of the .glb: the 52 ARKit shapes (auto: when the "
+                             "mesh has them) or a per-clip PCA basis")
     parser.add_argument("--run-json", type=output_path_arg, default=None,
                         help="run.json sidecar path (default: beside the first output)")
     return parser
@@ -770,13 +814,13 @@ def run_export(args: argparse.Namespace,
     make_progress = progress_factory or (lambda: TqdmProgress())
     out: Path | None = args.output
     extras = {"png_dir": args.png_dir, "npy": args.npy, "obj_dir": args.obj_dir,
-              "ply_dir": args.ply_dir, "npz": args.npz}
+              "ply_dir": args.ply_dir, "npz": args.npz, "glb": args.glb, "arkit": args.arkit}
     video_out = png_dir = None
     if out is not None:
         sfx = out.suffix.lower()
         if sfx in VIDEO_SUFFIXES:
             video_out = out
-        elif sfx in (".npy", ".npz"):
+        elif sfx in (".npy", ".npz", ".glb"):
             key = sfx[1:]
             if extras[key] is not None and Path(extras[key]) != out:
                 raise ExportError(f"two {sfx} outputs: -o {out} and --{key} {extras[key]}; "
@@ -786,22 +830,28 @@ def run_export(args: argparse.Namespace,
             png_dir = out
         else:
             raise ExportError(f"cannot tell the format of {out} from its suffix {sfx!r}: use "
-                              f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz or a folder")
+                              f"{', '.join(VIDEO_SUFFIXES)}, .npy, .npz, .glb or a folder")
     if args.png_dir is not None:
         if png_dir is not None and Path(png_dir) != Path(args.png_dir):
             raise ExportError("give the PNG folder once (-o DIR or --png-dir DIR)")
         png_dir = args.png_dir
     if video_out is None and png_dir is None and not any(
             v for k, v in extras.items() if k != "png_dir"):
-        raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/folder) or one "
-                          "of --png-dir/--npy/--obj-dir/--ply-dir/--npz")
+        raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/.glb/folder) or one "
+                          "of --png-dir/--npy/--obj-dir/--ply-dir/--npz/--glb/--arkit")
     audios = [Path(args.audio)] + [Path(a) for a in args.compare]
     if len(audios) > 4:
         raise ExportError(f"at most 4 clips side by side, got {len(audios)}")
     # validate every destination before the (slow) inference
-    outputs = [(p, False) for p in (video_out, extras["npy"], extras["npz"], args.run_json)
-               if p is not None] + [(p, True) for p in (png_dir, extras["obj_dir"], extras["ply_dir"])
-                                    if p is not None]
+    if extras["glb"] is not None and Path(extras["glb"]).suffix.lower() != ".glb":
+        raise ExportError(f"{extras['glb']}: a glTF binary must end in .glb")
+    if extras["arkit"] is not None and Path(extras["arkit"]).suffix.lower() not in (".csv", ".json"):
+        raise ExportError(f"{extras['arkit']}: ARKit curves are written as .csv (Live Link Face) or .json")
+    if not (np.isfinite(args.arkit_smoothness) and args.arkit_smoothness >= 0):
+        raise ExportError(f"--arkit-smoothness must be a number >= 0, got {args.arkit_smoothness}")
+    outputs = [(p, False) for p in (video_out, extras["npy"], extras["npz"], extras["glb"],
+                                    extras["arkit"], args.run_json) if p is not None] + [
+        (p, True) for p in (png_dir, extras["obj_dir"], extras["ply_dir"]) if p is not None]
     files: set[Path] = set()
     for p, is_dir in outputs:   # frame folders may be shared (frame_*.png, .obj, .ply)
         check_output_path(p, is_dir=is_dir)
@@ -837,8 +887,10 @@ def run_export(args: argparse.Namespace,
     for a, w in zip(audios, waves):
         log.info("inferring %s", a)
         results.append(engine.infer(w, overrides, template=template))
+    if warm is not None:  # a fast model finishes first: rendering must not see a half-imported pyvista
+        warm.join()
     first = results[0]
-    n_v = int(np.asarray(first.vertices).shape[1])
+    n_v = int(vertex_frames(first).shape[1])
     triangles = _engine_triangles(engine, n_v)
     labels = [_clip_label(a, overrides) for a in audios] if args.labels else None
     render_opts: dict[str, Any] = dict(scalars=bool(args.displacement),
@@ -878,6 +930,25 @@ def run_export(args: argparse.Namespace,
         written.append(str(export_meshes(first, extras["ply_dir"], "ply",
                                          need_triangles("PLY export"),
                                          progress=make_progress())))
+    fits: dict[str, Any] = {}
+    fit = None
+    if extras["arkit"]:
+        from memorytalker.media.arkit import export_arkit
+
+        fit = export_arkit(first, extras["arkit"], smoothness=args.arkit_smoothness)
+        fits["arkit"] = {"path": str(extras["arkit"]), **fit.report()}
+        written.append(str(extras["arkit"]))
+    if extras["glb"]:
+        from memorytalker.media.gltf import export_glb
+
+        report = export_glb(first, extras["glb"], need_triangles("glTF export"), audio=waves[0],
+                            basis=args.glb_basis, smoothness=args.arkit_smoothness, fit=fit,
+                            extras={"audio": str(audios[0]), "checkpoint_sha256":
+                                    getattr(engine, "checkpoint_sha256", None)})
+        fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
+                       "targets": report.n_targets, "keyframes": report.n_keyframes,
+                       "error_mm": dict(report.error_mm)}
+        written.append(str(report.path))
     run_json = args.run_json
     if run_json is None:
         base = Path(written[0])
@@ -888,6 +959,6 @@ def run_export(args: argparse.Namespace,
         command="export", outputs=written, template_path=options.template, camera=args.camera,
         width=args.width, height=args.height, labels=bool(args.labels),
         internals=bool(args.internals), displacement=bool(args.displacement),
-        n_frames=[int(r.n_frames) for r in results]))
+        n_frames=[int(r.n_frames) for r in results], **fits))
     log.info("exported %s (+ %s)", ", ".join(written), run_json)
     return 0

@@ -310,7 +310,7 @@ def load_face_asset(path: str | Path | None = None) -> FaceAsset:
     return face
 
 
-TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply")
+TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply", ".pkl")
 
 
 def load_template_file(path: str | Path) -> np.ndarray:
@@ -323,7 +323,20 @@ def load_template_file(path: str | Path) -> np.ndarray:
     Raises:
         TemplateError: missing file, unknown suffix or subject, unreadable content, wrong shape, NaN.
     """
+    return load_template_mesh(path)[0]
+
+
+def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`load_template_file` plus the mesh's triangles when the file has faces.
+
+    Returns:
+        ``(vertices (V, 3) float32, triangles (F, 3) int32 or None)``: .obj / .ply faces
+        (polygons fanned into triangles); .npy and .pkl carry none.
+    Raises:
+        TemplateError: as :func:`load_template_file`, and for faces naming missing vertices.
+    """
     spec = str(path)
+    faces = None
     subject = None
     if ".pkl:" in spec:
         spec, subject = spec.rsplit(":", 1)
@@ -348,9 +361,9 @@ def load_template_file(path: str | Path) -> np.ndarray:
         elif suffix == ".npy":
             v = np.load(p, allow_pickle=False)
         elif suffix == ".obj":
-            v = _read_obj_vertices(p)
+            v, faces = _read_obj(p)
         elif suffix == ".ply":
-            v = _read_ply_vertices(p)
+            v, faces = _read_ply(p)
         else:
             raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj, .ply or .pkl:SUBJECT)")
     except TemplateError:
@@ -367,11 +380,21 @@ def load_template_file(path: str | Path) -> np.ndarray:
     v = v.astype(np.float32)
     if not np.all(np.isfinite(v)):
         raise TemplateError(f"template file {p}: vertices contain NaN or inf")
-    return v
+    if faces is not None:
+        faces = np.asarray(faces, dtype=np.int64)
+        if faces.size == 0:
+            faces = None
+        elif faces.min() < 0 or faces.max() >= v.shape[0]:
+            raise TemplateError(f"template file {p}: faces name vertices outside 0..{v.shape[0] - 1}")
+        else:
+            faces = faces.astype(np.int32)
+    return v, faces
 
 
-def _read_obj_vertices(p: Path) -> np.ndarray:
+def _read_obj(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vertices (V, 3) and fan-triangulated faces (F, 3) (or None) of an OBJ file."""
     rows: list[list[float]] = []
+    tris: list[list[int]] = []
     with p.open("r", encoding="utf-8", errors="replace") as fh:
         for lineno, line in enumerate(fh, start=1):
             if line.startswith("v "):
@@ -379,7 +402,13 @@ def _read_obj_vertices(p: Path) -> np.ndarray:
                 if len(parts) < 4:
                     raise TemplateError(f"template file {p}, line {lineno}: a vertex needs x y z")
                 rows.append([float(x) for x in parts[1:4]])
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+            elif line.startswith("f "):
+                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                idx = [i - 1 if i > 0 else len(rows) + i for i in idx]  # 1-based or relative
+                if len(idx) < 3:
+                    raise TemplateError(f"template file {p}, line {lineno}: a face needs 3 vertices")
+                tris += [[idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1)]
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3), (np.asarray(tris) if tris else None)
 
 
 _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
@@ -388,20 +417,24 @@ _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
               "float64": "f8"}
 
 
-def _read_ply_vertices(p: Path) -> np.ndarray:
-    """(V, 3) x, y, z of a PLY file's ``vertex`` element (ascii or binary, either byte order).
+def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vertices (V, 3) (``x, y, z`` of the ``vertex`` element) and fan-triangulated faces
+    (F, 3) (the ``face`` element's index list, or None) of an ascii or binary PLY file.
 
     Read here rather than through VTK: a broken file gets one clear TemplateError instead of
-    VTK's console noise. Elements before ``vertex`` must have fixed-size rows in binary files.
+    VTK's console noise. Elements before the vertices must have fixed-size rows (binary).
     """
+    def bad(why: str) -> TemplateError:
+        return TemplateError(f"template file {p}: {why}")
+
     with p.open("rb") as fh:
         if fh.readline().strip() != b"ply":
-            raise TemplateError(f"template file {p}: not a PLY file (no 'ply' magic line)")
-        fmt, elements = None, []          # elements: [name, count, [(type, name) | list]]
+            raise bad("not a PLY file (no 'ply' magic line)")
+        fmt, elements = None, []          # [name, count, [(dtype, name) | ("list", n, item, name)]]
         while True:
             line = fh.readline()
             if not line:
-                raise TemplateError(f"template file {p}: PLY header has no end_header line")
+                raise bad("the PLY header has no end_header line")
             words = line.decode("ascii", "replace").split()
             if not words or words[0] in ("comment", "obj_info"):
                 continue
@@ -411,41 +444,79 @@ def _read_ply_vertices(p: Path) -> np.ndarray:
                 fmt = words[1]
             elif words[0] == "element" and len(words) == 3:
                 elements.append([words[1], int(words[2]), []])
-            elif words[0] == "property" and elements:
-                elements[-1][2].append("list" if words[1] == "list" else (_PLY_TYPES.get(words[1]), words[-1]))
+            elif words[0] == "property" and elements and len(words) >= 3:
+                if words[1] == "list" and len(words) == 5:
+                    elements[-1][2].append(("list", _PLY_TYPES.get(words[2]), _PLY_TYPES.get(words[3]), words[4]))
+                else:
+                    elements[-1][2].append((_PLY_TYPES.get(words[1]), words[-1]))
         if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-            raise TemplateError(f"template file {p}: unknown PLY format {fmt!r}")
+            raise bad(f"unknown PLY format {fmt!r}")
         end = "<" if fmt == "binary_little_endian" else ">"
+        vertices = faces = None
         for name, count, props in elements:
-            fixed = all(pr != "list" and pr[0] is not None for pr in props)
+            fixed = all(len(pr) == 2 and pr[0] is not None for pr in props)
             if name == "vertex":
-                names = [pr[1] for pr in props if pr != "list"]
+                names = [pr[1] for pr in props]
                 if not fixed or not {"x", "y", "z"} <= set(names):
-                    raise TemplateError(f"template file {p}: the PLY vertex element needs x, y, z "
-                                        "number properties")
+                    raise bad("the PLY vertex element needs x, y, z number properties")
+                cols = [names.index(c) for c in "xyz"]
                 if fmt == "ascii":
-                    rows = [fh.readline().split() for _ in range(count)]
                     try:
-                        table = np.asarray(rows, dtype=np.float64)
+                        table = np.asarray([fh.readline().split() for _ in range(count)], dtype=np.float64)
                     except ValueError as err:
-                        raise TemplateError(f"template file {p}: bad PLY vertex rows ({err})") from err
+                        raise bad(f"bad PLY vertex rows ({err})") from err
                     if table.shape != (count, len(props)):
-                        raise TemplateError(f"template file {p}: the PLY header declares {count} "
-                                            f"vertices of {len(props)} values; the file holds fewer")
-                    return table[:, [names.index(c) for c in "xyz"]]
-                dtype = np.dtype([(pr[1], end + pr[0]) for pr in props])
-                raw = fh.read(dtype.itemsize * count)
-                if len(raw) < dtype.itemsize * count:
-                    raise TemplateError(f"template file {p}: the PLY header declares {count} "
-                                        f"vertices; the file is cut off after {len(raw) // dtype.itemsize}")
-                table = np.frombuffer(raw, dtype=dtype)
-                return np.stack([table[c].astype(np.float64) for c in "xyz"], axis=1)
-            if fmt == "ascii":
+                        raise bad(f"the PLY header declares {count} vertices of {len(props)} values; "
+                                  "the file holds fewer")
+                    vertices = table[:, cols]
+                else:
+                    dtype = np.dtype([(pr[1], end + pr[0]) for pr in props])
+                    raw = fh.read(dtype.itemsize * count)
+                    if len(raw) < dtype.itemsize * count:
+                        raise bad(f"the PLY header declares {count} vertices; the file is cut off "
+                                  f"after {len(raw) // dtype.itemsize}")
+                    table = np.frombuffer(raw, dtype=dtype)
+                    vertices = np.stack([table[c].astype(np.float64) for c in "xyz"], axis=1)
+            elif name == "face" and len(props) == 1 and props[0][0] == "list" and vertices is not None:
+                faces = _read_ply_faces(fh, count, props[0], fmt, end, bad)
+            elif vertices is not None:
+                break                     # the rest (edges, materials...) is not needed
+            elif fmt == "ascii":
                 for _ in range(count):
                     fh.readline()
             elif fixed:
                 fh.seek(count * np.dtype([(f"p{i}", end + pr[0]) for i, pr in enumerate(props)]).itemsize, 1)
             else:
-                raise TemplateError(f"template file {p}: PLY element {name!r} with lists comes before "
-                                    "the vertices; cannot read it")
-    raise TemplateError(f"template file {p}: the PLY file has no vertex element")
+                raise bad(f"PLY element {name!r} with lists comes before the vertices; cannot read it")
+    if vertices is None:
+        raise bad("the PLY file has no vertex element")
+    return vertices, faces
+
+
+def _read_ply_faces(fh, count: int, prop: tuple, fmt: str, end: str, bad) -> np.ndarray:
+    """(F, 3) fan-triangulated faces of a PLY ``face`` element's index list."""
+    _, n_type, i_type, _ = prop
+    if n_type is None or i_type is None:
+        raise bad("the PLY face list has an unknown number type")
+    polys: list[list[int]] = []
+    if fmt == "ascii":
+        for _ in range(count):
+            row = fh.readline().split()
+            try:
+                idx = [int(x) for x in row[1:1 + int(row[0])]]
+            except (ValueError, IndexError) as err:
+                raise bad(f"bad PLY face row {row!r} ({err})") from err
+            polys.append(idx)
+    else:
+        n_size, i_dtype = np.dtype(n_type).itemsize, np.dtype(end + i_type)
+        for _ in range(count):
+            head = fh.read(n_size)
+            if len(head) < n_size:
+                raise bad(f"the PLY header declares {count} faces; the file is cut off after {len(polys)}")
+            k = int(np.frombuffer(head, dtype=end + n_type)[0])
+            body = fh.read(k * i_dtype.itemsize)
+            if len(body) < k * i_dtype.itemsize:
+                raise bad(f"the PLY header declares {count} faces; the file is cut off after {len(polys)}")
+            polys.append(np.frombuffer(body, dtype=i_dtype).tolist())
+    tris = [[q[0], q[j], q[j + 1]] for q in polys if len(q) >= 3 for j in range(1, len(q) - 1)]
+    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)

@@ -1,4 +1,5 @@
-"""Periodic positional encoding, the alignment mask and the one-pass transformer decoder."""
+"""Periodic positional encoding, the alignment mask, the one-pass transformer decoder and the
+window plan of long clips (:func:`window_plan`, :func:`window_weights`)."""
 
 from __future__ import annotations
 
@@ -19,19 +20,21 @@ class PeriodicPositionalEncoding(nn.Module):
 
     def __init__(self, channels: int, period: int, dropout: float = 0.0) -> None:
         super().__init__()
-        pos = torch.arange(period, dtype=torch.float32)[:, None]
-        div = torch.exp(torch.arange(0, channels, 2, dtype=torch.float32) * (-math.log(10000.0) / channels))
-        pe = torch.zeros(period, channels)
+        cpu = torch.device("cpu")  # computed, never loaded: real values even when the module is built on "meta"
+        pos = torch.arange(period, dtype=torch.float32, device=cpu)[:, None]
+        div = torch.exp(torch.arange(0, channels, 2, dtype=torch.float32, device=cpu) * (-math.log(10000.0) / channels))
+        pe = torch.zeros(period, channels, device=cpu)
         pe[:, 0::2] = torch.sin(pos * div)
         pe[:, 1::2] = torch.cos(pos * div)[:, : channels // 2]
         self.register_buffer("pe", pe, persistent=False)
         self.period = period
         self.dropout = nn.Dropout(dropout) if dropout > 0 else None  # the release: 0.1
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, T, c) -> x + PPE[t mod period] (then dropout, in training, when configured)."""
+    def forward(self, x: torch.Tensor, first_frame: int = 0) -> torch.Tensor:
+        """x (B, T, c) -> x + PPE[t mod period], t = first_frame .. first_frame + T - 1 (then
+        dropout, in training, when configured)."""
         t = x.shape[1]
-        idx = torch.arange(t, device=x.device) % self.period
+        idx = (torch.arange(t, device=x.device) + int(first_frame)) % self.period
         y = x + self.pe[idx].unsqueeze(0)
         return y if self.dropout is None else self.dropout(y)
 
@@ -60,8 +63,49 @@ def _alignment_mask(n_frames: int, n_content: int, frames_per_content: int, devi
     return ~allowed
 
 
+def window_plan(n_frames: int, window: int, period: int) -> tuple[list[tuple[int, int]], int]:
+    """Decoder windows ``[(start, end), ...]`` of a clip of ``n_frames`` and their overlap.
+
+    One window when ``n_frames <= window``. Longer clips: windows of ``window`` frames whose
+    starts are multiples of the PPE ``period`` (every window sees the same positional code),
+    ``step`` apart, overlapping by ``overlap = max(period, window // 5 rounded down to the
+    period)`` frames; the last one ends at the clip's end. A frame lies in at most two windows.
+    """
+    t = int(n_frames)
+    if t <= window:
+        return [(0, t)], 0
+    overlap = max(period, (window // 5) // period * period)
+    step = max(period, (window - overlap) // period * period)
+    plan, start = [], 0
+    while True:
+        end = min(start + window, t)
+        plan.append((start, end))
+        if end == t:
+            return plan, overlap
+        start += step
+
+
+def window_weights(plan: list[tuple[int, int]], index: int, overlap: int, n_frames: int,
+                   device: torch.device | None = None) -> torch.Tensor:
+    """Cross-fade weights (end - start,) of window ``index`` of ``plan``: linear ramps over
+    ``overlap`` frames at the ends it shares with a neighbour, 1 elsewhere. The decoder
+    divides by the summed weights of the windows covering a frame."""
+    start, end = plan[index]
+    w = torch.ones(end - start, device=device)
+    ramp = min(overlap, end - start)
+    if start > 0:
+        w[:ramp] = torch.linspace(0.0, 1.0, ramp + 2, device=device)[1:-1]
+    if end < n_frames:
+        w[-ramp:] = torch.minimum(w[-ramp:], torch.linspace(1.0, 0.0, ramp + 2, device=device)[1:-1])
+    return w
+
+
 class MotionDecoder(nn.Module):
-    """Transformer decoder (no causal mask, one pass) + zero-initialised vertex head."""
+    """Transformer decoder (no causal mask, one pass) + zero-initialised vertex head.
+
+    ``states`` (B, T, c) -> ``head`` -> (B, T, 3V): the head is per frame, so a long clip's
+    windows are cross-faded on the c-dim states and the head runs only for the frames wanted.
+    """
 
     def __init__(self, channels: int, heads: int, ffn: int, layers: int, dropout: float,
                  n_vertices: int) -> None:
@@ -73,9 +117,18 @@ class MotionDecoder(nn.Module):
         nn.init.zeros_(self.head.bias)
 
     def forward(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
-                padding_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V)."""
+                padding_mask: torch.Tensor | None = None, rows: slice | None = None) -> torch.Tensor:
+        """tgt (B, T, c), memory (B, S, c), mask (T, S), padding (B, T) True=pad -> (B, T, 3V).
+
+        ``rows`` keeps only those frames of the output (B, len(rows), 3V): a live stream
+        attends over its whole window but needs the vertices of the newest frame only.
+        """
+        y = self.states(tgt, memory, memory_mask, padding_mask)
+        return self.head(y if rows is None else y[:, rows])
+
+    def states(self, tgt: torch.Tensor, memory: torch.Tensor, memory_mask: torch.Tensor,
+               padding_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """The transformer part: (B, T, c) decoder states before the vertex head."""
         # No memory padding mask: the alignment mask already keeps every frame on its own
         # content frame, and a fully blocked row would turn into NaN.
-        y = self.decoder(tgt, memory, memory_mask=memory_mask, tgt_key_padding_mask=padding_mask)
-        return self.head(y)
+        return self.decoder(tgt, memory, memory_mask=memory_mask, tgt_key_padding_mask=padding_mask)

@@ -36,7 +36,7 @@ from memorytalker.config import (ModelConfig, TrainConfig, backbone_config_from_
                                  load_json, model_config_from_dict, train_config_from_dict, to_dict,
                                  with_dataset_timing)
 from memorytalker.utils.device import add_device_argument, resolve_device
-from memorytalker.utils.files import check_output_path, removing_new_empty_dirs
+from memorytalker.utils.files import atomic_output, check_output_path, removing_new_empty_dirs
 from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
@@ -280,9 +280,11 @@ def validate(model, clips: list[Clip], stage: int, k: int, device, lip_indices) 
     """Validation figures: vertex MSE (m^2) and LVE (m^2) of the stage's inference path."""
     import torch
 
+    from memorytalker.training.objectives import index_tensor
+
     model.eval()
     sq, lve, frames = 0.0, 0.0, 0
-    lips = torch.as_tensor(np.asarray(lip_indices), dtype=torch.long)
+    lips = index_tensor(lip_indices)
     with torch.no_grad():
         for c in clips:
             b = collate([c], k, device)
@@ -367,10 +369,9 @@ def _state_path(out: Path) -> Path:
 def _save_state(out: Path, optimizer, epoch: int, best: float, model) -> None:
     import torch
 
-    tmp = _state_path(out).with_suffix(".tmp")
-    torch.save({"optimizer": optimizer.state_dict(), "epoch": epoch, "best": best,
-                "model": {k: v.detach().cpu() for k, v in model.state_dict().items()}}, tmp)
-    tmp.replace(_state_path(out))
+    with atomic_output(_state_path(out)) as tmp:
+        torch.save({"optimizer": optimizer.state_dict(), "epoch": epoch, "best": best,
+                    "model": {k: v.detach().cpu() for k, v in model.state_dict().items()}}, tmp)
 
 
 def _load_state(out: Path):
@@ -379,7 +380,11 @@ def _load_state(out: Path):
     p = _state_path(out)
     if not p.exists():
         raise MemoryTalkerError(f"--resume: no training state at {p}")
-    return torch.load(p, map_location="cpu", weights_only=True)
+    try:
+        return torch.load(p, map_location="cpu", weights_only=True)   # tensors only: no code runs
+    except Exception as err:  # noqa: BLE001 - a cut-off or foreign file
+        raise MemoryTalkerError(f"--resume: {p} is not a readable training state "
+                                f"({type(err).__name__}); start without --resume") from None
 
 
 def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, resume: bool = False,
@@ -400,6 +405,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     dist_info = init_distributed(device)
     tc = run.stage1 if stage == 1 else run.stage2
     torch.set_num_threads(max(1, tc.num_threads))
+    # vertex losses in metres make tiny gradients and Adam moments: denormal floats are
+    # ~100x slower on CPUs, so flush them to zero (a negligible change at float32 precision)
+    torch.set_flush_denormal(True)
     seed_everything(tc.seed + dist_info.rank)
     device = device_for(dist_info, device)
     out = Path(run.out) / f"stage{stage}"
