@@ -618,11 +618,15 @@ class StylePanel(_Panel):
                if ov.slot_weights else ""))
         if ov.style_scale is None:   # range: 0 .. max(3, 2x the prediction); fixed while dragging
             self.scale_max = max(SCALE_MAX, 2.0 * abs(r.predicted_style_scale))
+        # the slider shows the scale asked for: a decode shown while a newer one runs (a drag)
+        # must not pull it back
+        asked = self.session.overrides.style_scale
+        shown = r.style_scale if asked is None or self.session.overrides.generic else asked
         self.scale_slider.blockSignals(True)
-        self.scale_slider.setValue(int(round(min(max(r.style_scale, 0.0), self.scale_max)
+        self.scale_slider.setValue(int(round(min(max(shown, 0.0), self.scale_max)
                                              / self.scale_max * SCALE_STEPS)))
         self.scale_slider.blockSignals(False)
-        self.scale_value.setText(f"{r.style_scale:.2f}")
+        self.scale_value.setText(f"{shown:.2f}")
         self._slot_selected(self.slot_combo.currentIndex())
         self._update_pending()
 

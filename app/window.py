@@ -98,6 +98,7 @@ class MainWindow(QMainWindow):
         self.actions = ActionRegistry(self)
         self.errors: list[str] = []            # every error shown (tests, log)
         self.exit_status: int | None = None    # set by request_quit (128 + signal number)
+        self._quitting = False                 # request_quit: close without asking
         self.dialogs_enabled = True            # False: errors only logged (scripted screenshots)
         self._fps_frames = 0
         self._fps_t0 = time.perf_counter()
@@ -606,7 +607,7 @@ class MainWindow(QMainWindow):
 
     def closeEvent(self, ev) -> None:  # noqa: N802
         exports = self.running_exports()
-        if exports and self.dialogs_enabled and not getattr(self, "_quitting", False):
+        if exports and self.dialogs_enabled and not self._quitting:
             answer = QMessageBox.question(
                 self, "MemoryTalker Studio",
                 f"{len(exports)} export(s) still running: {', '.join(d.target for d in exports)}.\n"

@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"memorytalker: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as err:
-        print(f"memorytalker: {err or 'interrupted'}; partial output was removed", file=sys.stderr)
+        print(f"memorytalker: {str(err) or 'interrupted'}; partial output was removed", file=sys.stderr)
         return exit_status(err)
 
 

@@ -49,7 +49,8 @@ def _resample(wav: np.ndarray, sr: int, target: int) -> np.ndarray:
 
 
 def validate_waveform(wav: np.ndarray, sr: int, *, max_seconds: float = MAX_SECONDS,
-                      name: str = "audio", channels: int | None = None) -> np.ndarray:
+                      name: str = "audio", channels: int | None = None,
+                      min_seconds: float = MIN_SECONDS) -> np.ndarray:
     """Check and convert in-memory audio to (N,) float32 mono at 16 kHz.
 
     Args:
@@ -57,6 +58,8 @@ def validate_waveform(wav: np.ndarray, sr: int, *, max_seconds: float = MAX_SECO
             axis is always the last one (never guessed from the shape); ``channels``, when
             known (a file's header), must match it.
         sr: its sample rate in Hz, ``MIN_SAMPLE_RATE`` .. ``MAX_SAMPLE_RATE``.
+        min_seconds: the shortest accepted (a clip to animate: ``MIN_SECONDS``; audio that is
+            streamed block by block, e.g. live mode, may pass 0).
     Raises:
         AudioError: empty, NaN/inf samples, a sample rate out of range, shorter than
             ``MIN_SECONDS`` or longer than ``max_seconds``.
@@ -80,7 +83,7 @@ def validate_waveform(wav: np.ndarray, sr: int, *, max_seconds: float = MAX_SECO
     if not (np.isfinite(rate) and rate == int(rate) and MIN_SAMPLE_RATE <= rate <= MAX_SAMPLE_RATE):
         raise AudioError(f"{name}: sample rate {sr} Hz is not usable: speech audio needs "
                          f"{MIN_SAMPLE_RATE}..{MAX_SAMPLE_RATE} Hz")
-    _check_duration(arr.size, rate, name, max_seconds)
+    _check_duration(arr.size, rate, name, max_seconds, min_seconds)
     bad = int(np.count_nonzero(~np.isfinite(arr)))
     if bad:
         raise AudioError(f"{name}: {bad} of {arr.size} samples are NaN or infinite")
@@ -91,13 +94,14 @@ def validate_waveform(wav: np.ndarray, sr: int, *, max_seconds: float = MAX_SECO
     return np.ascontiguousarray(out, dtype=np.float32)
 
 
-def _check_duration(n_samples: int, sr: float, name: str, max_seconds: float) -> None:
+def _check_duration(n_samples: int, sr: float, name: str, max_seconds: float,
+                    min_seconds: float = MIN_SECONDS) -> None:
     if n_samples <= 0:
         raise AudioError(f"{name}: the file holds no audio samples (empty)")
     seconds = n_samples / sr
-    if seconds < MIN_SECONDS:
+    if seconds < min_seconds:
         raise AudioError(f"{name}: {seconds * 1000:.1f} ms of audio ({n_samples} samples) is shorter "
-                         f"than the minimum of {MIN_SECONDS * 1000:.0f} ms")
+                         f"than the minimum of {min_seconds * 1000:.0f} ms")
     if seconds > max_seconds:
         raise AudioError(
             f"{name}: {seconds:.1f} s of audio is longer than the limit of {max_seconds:.0f} s; "

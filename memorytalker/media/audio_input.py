@@ -158,7 +158,7 @@ class FileSource(AudioSource):
             self.name = f"file {self.path.name}"
         else:
             self.path = None
-            self.wav = validate_waveform(audio, sr, name="live audio")
+            self.wav = validate_waveform(audio, sr, name="live audio", min_seconds=0.0)  # streamed
             self.name = "audio array"
         if int(block) < 1:
             raise AudioInputError(f"block size must be at least 1 sample, got {block}")

@@ -351,9 +351,10 @@ def test_dragging_the_style_slider_on_a_long_clip_shows_decodes(window, qtbot, m
     for i in range(40):                              # a drag: a new value every 15 ms
         window.style_panel.set_slider_scale(0.5 + i * 0.05)
         qtbot.wait(15)
-    final = window.style_panel.slider_scale()
+    final = s.overrides.style_scale
+    assert window.style_panel.slider_scale() == pytest.approx(final)   # never pulled back
     qtbot.waitUntil(lambda: not s.decode_pending, timeout=60000)
-    assert shown[-1] == pytest.approx(final)
+    assert shown[-1] == pytest.approx(final) == pytest.approx(2.45)
     assert len(shown) >= 2, "only the release was shown: intermediate decodes were dropped"
     np.testing.assert_allclose(window.view.points(), s.result.vertices[s.frame], atol=1e-6)
 
