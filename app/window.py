@@ -376,22 +376,36 @@ class MainWindow(QMainWindow):
         self.recent_menu.setEnabled(bool(items))
 
     # -- opening files ---------------------------------------------------------------------
+    @staticmethod
+    def file_kind(path: str | Path) -> str | None:
+        """"checkpoint", "release" (.pth), "template", "audio" or None, by the suffix."""
+        suffix = Path(path).suffix.lower()
+        if suffix == CHECKPOINT_SUFFIX:
+            return "checkpoint"
+        if suffix == RELEASE_SUFFIX:
+            return "release"
+        if suffix in TEMPLATE_SUFFIXES:
+            return "template"
+        if suffix in AUDIO_SUFFIXES or suffix in FALLBACK_AUDIO_SUFFIXES:
+            return "audio"
+        return None
+
     def open_path(self, path: str | Path) -> None:
         """Open a file by its kind: audio, checkpoint (.safetensors), release checkpoint (.pth,
-        asks for its dataset and template) or template."""
+        asks for its dataset and template) or template; anything else is tried as audio."""
         p = Path(path)
-        suffix = p.suffix.lower()
-        if suffix == CHECKPOINT_SUFFIX:
+        kind = self.file_kind(p)
+        if kind == "checkpoint":
             self._remember("checkpoint", p)
             self.session.open_checkpoint(p)
-        elif suffix == RELEASE_SUFFIX:
+        elif kind == "release":
             self._remember("checkpoint", p)
             self.open_release_checkpoint(p)
-        elif suffix in TEMPLATE_SUFFIXES:
+        elif kind == "template":
             self._remember("template", p)
             self.session.open_template(p)
         else:
-            if suffix in AUDIO_SUFFIXES:
+            if kind == "audio":
                 self._remember("audio", p)
             self.session.open_audio(p)
 
@@ -435,16 +449,14 @@ class MainWindow(QMainWindow):
         ev.acceptProposedAction()
 
     def open_paths(self, paths: list[str | Path]) -> None:
-        """Open several files at once (a drop): at most one checkpoint, template and audio
-        clip, in that order. A file of no known kind is refused by name (it never replaces
+        """Open several files at once (a drop): at most one checkpoint (or release .pth),
+        template and audio clip, in that order. A file of no known kind is refused by name (it never replaces
         the good ones), extra files of a kind are named in the status bar."""
-        kinds: dict[str, list[Path]] = {"checkpoint": [], "template": [], "audio": []}
+        kinds: dict[str, list[Path]] = {"model": [], "template": [], "audio": []}
         unknown = []
         for p in map(Path, paths):
-            suffix = p.suffix.lower()
-            kind = ("checkpoint" if suffix == CHECKPOINT_SUFFIX else "template"
-                    if suffix in TEMPLATE_SUFFIXES else "audio" if suffix in AUDIO_SUFFIXES
-                    or suffix in FALLBACK_AUDIO_SUFFIXES else None)
+            kind = self.file_kind(p)
+            kind = "model" if kind in ("checkpoint", "release") else kind
             (kinds[kind] if kind else unknown).append(p)
         ignored = [p.name for group in kinds.values() for p in group[1:]]
         for group in kinds.values():

@@ -33,8 +33,8 @@ from memorytalker.errors import ExportError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["sha256_file", "check_output_path", "atomic_output", "claim_output", "temp_sibling", "remove_path",
-           "output_error", "output_path_arg", "removing_new_empty_dirs"]
+__all__ = ["sha256_file", "check_output_path", "atomic_output", "claim_output", "temp_sibling",
+           "remove_path", "output_error", "output_path_arg", "removing_new_empty_dirs"]
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
