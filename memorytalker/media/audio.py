@@ -7,6 +7,7 @@ formats libsndfile cannot read (e.g. some mp3 files), so it stays off the GUI st
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -143,8 +144,8 @@ def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
     """The cheap checks of an audio file, from its header only (milliseconds): it exists, is a
     non-empty regular file that libsndfile can open, with a usable sample rate and duration.
 
-    Returns libsndfile's ``soundfile.info`` (``channels``, ``samplerate``, ``frames``), or None
-    for a container only the librosa fallback reads (m4a, ...: checked when it is read).
+    Returns the file's :class:`AudioFileInfo` (its own rate, channels, length), or None for a
+    container only the librosa fallback reads (m4a, ...: checked when it is read).
     Raises AudioError. :func:`load_audio` runs it first; the studio runs it before it starts
     a job, so a broken file is refused at once.
     """
@@ -160,18 +161,66 @@ def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
     import soundfile as sf
 
     try:
-        info = sf.info(str(p))
+        info = _file_info(sf.info(str(p)))
     except Exception as err:
         # libsndfile reads wav/flac/ogg/mp3 itself; only containers it does not know go to
         # librosa/audioread (slow to import), so a broken .wav fails at once.
         if p.suffix.lower() not in FALLBACK_AUDIO_SUFFIXES:
             raise AudioError(f"{p}: not a readable audio file ({_sndfile_reason(err)})") from err
         return None
-    if not MIN_SAMPLE_RATE <= info.samplerate <= MAX_SAMPLE_RATE:
-        raise AudioError(f"{p}: sample rate {info.samplerate} Hz is not usable: speech audio "
+    if not MIN_SAMPLE_RATE <= info.sample_rate <= MAX_SAMPLE_RATE:
+        raise AudioError(f"{p}: sample rate {info.sample_rate} Hz is not usable: speech audio "
                          f"needs {MIN_SAMPLE_RATE}..{MAX_SAMPLE_RATE} Hz")
-    _check_duration(info.frames, info.samplerate, str(p), max_seconds)
+    _check_duration(info.frames, info.sample_rate, str(p), max_seconds)
     return info
+
+
+@dataclass(frozen=True)
+class AudioFileInfo:
+    """What an audio file holds before :func:`load_audio` converts it: ``sample_rate`` (Hz),
+    ``channels``, ``seconds``, ``format`` (libsndfile's name, e.g. "WAV") and ``subtype``
+    (e.g. "PCM_16"); 0 / "" where the file does not say."""
+
+    sample_rate: int
+    channels: int
+    seconds: float
+    format: str = ""
+    subtype: str = ""
+    frames: int = 0                  # samples per channel
+
+    def describe(self) -> str:
+        """``"48 kHz stereo -> 16 kHz mono"``: the file's own format and what the model hears."""
+        return f"{_rate_text(self.sample_rate)} {_channels_text(self.channels)} -> " \
+               f"{_rate_text(SAMPLE_RATE)} mono"
+
+
+def _rate_text(rate: int) -> str:
+    if rate <= 0:
+        return "? kHz"
+    return f"{rate / 1000.0:.3f}".rstrip("0").rstrip(".") + " kHz"
+
+
+def _channels_text(n: int) -> str:
+    return {1: "mono", 2: "stereo"}.get(int(n), f"{int(n)} channels" if n > 0 else "? channels")
+
+
+def audio_file_info(path: str | Path) -> AudioFileInfo | None:
+    """The file's own sample rate, channels and length (libsndfile header), or None when
+    libsndfile cannot read the header (formats :func:`load_audio` hands to librosa)."""
+    import soundfile as sf
+
+    try:
+        return _file_info(sf.info(str(path)))
+    except Exception as err:  # noqa: BLE001 - not a libsndfile format / not audio
+        log.debug("no header info for %s: %s", path, err)
+        return None
+
+
+def _file_info(info) -> AudioFileInfo:
+    """:class:`AudioFileInfo` of a ``soundfile.info`` result."""
+    rate = int(info.samplerate)
+    return AudioFileInfo(rate, int(info.channels), float(info.frames) / max(rate, 1),
+                         str(info.format or ""), str(info.subtype or ""), int(info.frames))
 
 
 def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndarray:
@@ -198,7 +247,7 @@ def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndar
             data, sr = sf.read(str(p), dtype="float32", always_2d=True)   # (N, C), C from the header
         except Exception as err:
             raise AudioError(f"{p}: not a readable audio file ({_sndfile_reason(err)})") from err
-        channels = int(info.channels)
+        channels = info.channels
     declared = _wav_declared_frames(p) if p.suffix.lower() == ".wav" else None
     if declared is not None and declared > data.shape[0]:
         log.warning("%s: the header declares %.2f s of audio but the file holds %.2f s "
