@@ -126,9 +126,11 @@ class MainWindow(QMainWindow):
         self.transport_bar = bar
 
         self.waveform = WaveformPanel(session, self)
-        self.keys = KeyAddressPanel(session, self, on_slot=self.inspect_slot)
+        self.time_navigator = self.waveform.navigator     # one time range for the time panels
+        self.keys = KeyAddressPanel(session, self, on_slot=self.inspect_slot,
+                                    navigator=self.time_navigator)
         self.style_panel = StylePanel(session, self.actions, self, on_slot=self.inspect_slot)
-        self.retrieved = RetrievedPanel(session, self)
+        self.retrieved = RetrievedPanel(session, self, navigator=self.time_navigator)
         self.log_panel = LogPanel(self)
         install_help(self.waveform, "waveform")
         install_help(self.log_panel, "log")

@@ -112,6 +112,20 @@ def test_log_mel_shape_and_tone_band():
     assert log_mel(np.zeros(1600, np.float32)).max() == pytest.approx(-100.0)
 
 
+def test_log_mel_of_a_long_clip_runs_in_blocks_with_the_same_numbers(monkeypatch):
+    """Blocks keep the temporaries small; short clips are one block (unchanged), longer ones
+    equal a one-block pass to float32 round-off."""
+    from memorytalker.media import audio
+
+    rng = np.random.default_rng(3)
+    wav = (0.1 * rng.standard_normal(SAMPLE_RATE * 3)).astype(np.float32)
+    whole = log_mel(wav)
+    monkeypatch.setattr(audio, "LOG_MEL_BLOCK", 97)
+    blocked = log_mel(wav)
+    assert blocked.shape == whole.shape == (301, 80)
+    assert np.abs(blocked - whole).max() < 1e-4
+
+
 def test_audio_file_info_names_the_files_own_format(tmp_path):
     from memorytalker.media.audio import audio_file_info, load_audio
 

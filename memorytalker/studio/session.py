@@ -56,6 +56,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Session", "EVENTS"]
 
+PREFETCH_CHUNKS = 3      # chunks computed ahead of the playhead (6 s at 2 s per chunk)
+
 EVENTS = ("engine", "template", "audio", "result", "overrides", "reference", "slot", "busy",
           "error") + TRANSPORT_EVENTS
 
@@ -138,10 +140,10 @@ class Session(Transport):
         if not hasattr(track, "prefetch"):
             return
         frame = self.frame
-        ahead = min(frame + track.chunk_frames // 2, track.n_frames - 1)
+        ahead = min(frame + track.chunk_frames, track.n_frames - 1)
         if track.is_cached(frame) and track.is_cached(ahead):
             return
-        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=1), lambda n: None,
+        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=PREFETCH_CHUNKS), lambda n: None,
                                   lambda err: self._fail(err, "computing the frames"),
                                   label="prefetch")
 
@@ -470,7 +472,7 @@ class Session(Transport):
         """Warn once per clip and checkpoint when the model's motion is implausible."""
         from memorytalker.model.inference import implausible_motion
 
-        msg = implausible_motion(result)
+        msg = implausible_motion(result, at_frame=min(self.frame, result.n_frames - 1))
         key = (self.engine, self.features)
         same = all(a is b for a, b in zip(key, self._motion_key))
         if msg is not None and (self.motion_warning is None or not same):
