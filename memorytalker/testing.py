@@ -144,6 +144,22 @@ def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: floa
     return root
 
 
+def tone(seconds: float, sr: int = SAMPLE_RATE, f0: float = 190.0, channels: int = 1) -> np.ndarray:
+    """A voiced-like test signal: an ``f0`` Hz sine with a 3 Hz syllable envelope, peak 0.3;
+    (N,) float32 at ``sr`` Hz, or (N, C) with the extra channels at half amplitude."""
+    t = np.arange(int(round(seconds * sr))) / sr
+    x = (0.3 * np.sin(2 * np.pi * f0 * t) * (0.6 + 0.4 * np.sin(2 * np.pi * 3 * t))).astype(np.float32)
+    return x if channels == 1 else np.stack([x] + [0.5 * x] * (channels - 1), axis=1)
+
+
+def write_tone(path: str | Path, seconds: float, f0: float = 190.0, sr: int = SAMPLE_RATE) -> Path:
+    """Write :func:`tone` as a float WAV file at ``sr`` Hz; returns the path."""
+    import soundfile as sf
+
+    sf.write(str(path), tone(seconds, sr, f0), sr)
+    return Path(path)
+
+
 def uv_sphere(nu: int = 24, nv: int = 16, r: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """A small UV sphere for render/export tests: (V, 3) float32 metres, (F, 3) int32 triangles."""
     th = np.linspace(0.0, np.pi, nv)

@@ -30,15 +30,10 @@ import soundfile as sf
 
 from memorytalker import cli
 from memorytalker.media.audio import MIN_SECONDS, SAMPLE_RATE
+from memorytalker.testing import tone
 
 SR = SAMPLE_RATE
 PRECIOUS = b"the user's own file: must survive every failure\n"
-
-
-def _tone(seconds: float, sr: int = SR, channels: int = 1) -> np.ndarray:
-    t = np.arange(int(round(seconds * sr))) / sr
-    x = (0.3 * np.sin(2 * np.pi * 190 * t) * (0.6 + 0.4 * np.sin(2 * np.pi * 3 * t))).astype(np.float32)
-    return x if channels == 1 else np.stack([x] + [0.5 * x] * (channels - 1), axis=1)
 
 
 class _Evil:
@@ -67,7 +62,7 @@ def fx(tmp_path_factory):
     d = tmp_path_factory.mktemp("faults_in")
     ckpt = tiny_checkpoint(d / "model", output_scale=0.0005)
     f = {"in": d, "ckpt": ckpt, "marker": d / "PWNED"}
-    sf.write(d / "good.wav", _tone(0.6), SR)
+    sf.write(d / "good.wav", tone(0.6), SR)
     # --- audio
     (d / "empty.wav").write_bytes(b"")
     (d / "text.wav").write_text("definitely not audio\n" * 40)
@@ -75,16 +70,16 @@ def fx(tmp_path_factory):
     (d / "folder.wav").mkdir()
     sf.write(d / "zero_frames.wav", np.zeros(0, np.float32), SR)
     sf.write(d / "one_sample.wav", np.full(1, 0.1, np.float32), SR)
-    sf.write(d / "10ms.wav", _tone(0.01), SR)
-    sf.write(d / "1hz.wav", _tone(100, sr=1), 1)
-    sf.write(d / "4khz.wav", _tone(1.0, sr=4000), 4000)
+    sf.write(d / "10ms.wav", tone(0.01), SR)
+    sf.write(d / "1hz.wav", tone(100, sr=1), 1)
+    sf.write(d / "4khz.wav", tone(1.0, sr=4000), 4000)
     sf.write(d / "nan.wav", np.where(np.arange(8000) == 100, np.nan, 0.1).astype(np.float32), SR,
              subtype="FLOAT")
     sf.write(d / "inf.wav", np.where(np.arange(8000) == 7, np.inf, 0.1).astype(np.float32), SR,
              subtype="FLOAT")
     sf.write(d / "long.wav", np.zeros(601 * 8000, np.int16), 8000, subtype="PCM_U8")
-    sf.write(d / "500khz.wav", _tone(0.2, sr=500000), 500000)
-    nan2 = _tone(0.5, channels=2)
+    sf.write(d / "500khz.wav", tone(0.2, sr=500000), 500000)
+    nan2 = tone(0.5, channels=2)
     nan2[10, 1] = np.nan
     sf.write(d / "nan_channel2.wav", nan2, SR, subtype="FLOAT")
     (d / "text.flac").write_text("not flac\n" * 30)
@@ -94,15 +89,15 @@ def fx(tmp_path_factory):
     (d / "dangling.wav").symlink_to(d / "nowhere.wav")
     os.mkfifo(d / "fifo.wav")
     # --- valid variants
-    sf.write(d / "ch16.wav", _tone(5.5, channels=16), SR)         # > 8 channels: not channels-first
-    sf.write(d / "ch6.wav", _tone(1.0, sr=48000, channels=6), 48000)
-    sf.write(d / "pcm24.wav", _tone(1.0, sr=44100), 44100, subtype="PCM_24")
-    sf.write(d / "8khz.wav", _tone(1.0, sr=8000), 8000)
-    sf.write(d / "96khz.flac", _tone(1.0, sr=96000), 96000)
-    sf.write(d / "clip.ogg", _tone(1.0), SR, format="OGG", subtype="VORBIS")
-    sf.write(d / "clip.mp3", _tone(1.0, sr=44100), 44100, format="MP3")
-    sf.write(d / "float_hot.wav", 4.0 * _tone(1.0), SR, subtype="FLOAT")
-    sf.write(d / "min_length.wav", _tone(MIN_SECONDS), SR)
+    sf.write(d / "ch16.wav", tone(5.5, channels=16), SR)         # > 8 channels: not channels-first
+    sf.write(d / "ch6.wav", tone(1.0, sr=48000, channels=6), 48000)
+    sf.write(d / "pcm24.wav", tone(1.0, sr=44100), 44100, subtype="PCM_24")
+    sf.write(d / "8khz.wav", tone(1.0, sr=8000), 8000)
+    sf.write(d / "96khz.flac", tone(1.0, sr=96000), 96000)
+    sf.write(d / "clip.ogg", tone(1.0), SR, format="OGG", subtype="VORBIS")
+    sf.write(d / "clip.mp3", tone(1.0, sr=44100), 44100, format="MP3")
+    sf.write(d / "float_hot.wav", 4.0 * tone(1.0), SR, subtype="FLOAT")
+    sf.write(d / "min_length.wav", tone(MIN_SECONDS), SR)
     raw = (d / "good.wav").read_bytes()
     (d / "truncated.wav").write_bytes(raw[: 44 + (len(raw) - 44) // 2])   # header says 0.6 s
     # --- checkpoints
@@ -610,6 +605,16 @@ def test_export_writes_the_npy_named_by_o(fx, tmp_path):
     assert json.loads((tmp_path / "a.run.json").read_text())["extra"]["outputs"] == [str(tmp_path / "a.npy")]
 
 
+def test_run_json_records_a_custom_template(fx, tmp_path):
+    """The sidecar names the template the export used (the issue: it omitted a custom one)."""
+    tpl = fx["in"] / "tpl_good.npy"
+    rc, _, err = run_cli(["export", str(fx["in"] / "good.wav"), "--checkpoint", str(fx["ckpt"]),
+                          "--npz", str(tmp_path / "t.npz"), "--template", str(tpl)])
+    assert rc == 0, err
+    doc = json.loads((tmp_path / "t.run.json").read_text())
+    assert doc["extra"]["template"] == str(tpl)
+
+
 def test_eval_json_fault_is_found_before_the_evaluation(fx, tmp_path):
     """The output path is checked first: the (missing) dataset is never even opened."""
     rc, _, err = run_cli(["eval", "--checkpoint", str(fx["ckpt"]), "--data", str(tmp_path / "nodata"),
@@ -649,7 +654,7 @@ def _signal_when(proc, folder: Path, pattern: str, sig: int, timeout: float = 24
 @pytest.fixture(scope="module")
 def long_wav(fx):
     path = fx["in"] / "long_speech.wav"
-    sf.write(path, _tone(90.0), SR)      # 90 s: a 150 MB npz takes seconds to write
+    sf.write(path, tone(90.0), SR)      # 90 s: a 150 MB npz takes seconds to write
     return path
 
 
@@ -674,7 +679,7 @@ def test_signal_mid_export_removes_the_hidden_video(fx, tmp_path, sig):
     if not render.offscreen_available():
         pytest.skip("no off-screen OpenGL (EGL) on this machine: video export cannot run")
     out = _out_folder(tmp_path)
-    sf.write(tmp_path / "clip.wav", _tone(8.0), SR)
+    sf.write(tmp_path / "clip.wav", tone(8.0), SR)
     before = snapshot(out)
     proc = _start(["export", str(tmp_path / "clip.wav"), "-o", str(out / "o.mp4"), "--checkpoint",
                    str(fx["ckpt"]), "--width", "320", "--height", "288"], tmp_path)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import soundfile as sf
 
 from memorytalker.errors import OverrideError
 from memorytalker.model.inference import Overrides
@@ -15,15 +14,7 @@ from memorytalker.studio.compare import Comparison
 from memorytalker.studio.jobs import SyncRunner
 from memorytalker.studio.session import Session
 from memorytalker.studio.transport import AV_OFFSET_LIMIT_MS
-from memorytalker.testing import FakeTime, ManualRunner, tiny_checkpoint, uv_sphere
-
-SR = 16000
-
-
-def _wav(path, seconds):
-    t = np.arange(int(seconds * SR)) / SR
-    sf.write(str(path), (0.3 * np.sin(2 * np.pi * 200 * t)).astype(np.float32), SR)
-    return path
+from memorytalker.testing import FakeTime, ManualRunner, tiny_checkpoint, uv_sphere, write_tone
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +28,7 @@ def assets(tmp_path_factory):
             "four_slots": tiny_checkpoint(d, face.neutral, face.triangles, seed=1, n_slots=4,
                                           name="four", output_scale=0.001),
             "sphere": tiny_checkpoint(d, sphere_v, sphere_f, seed=1, name="sphere"),  # another mesh
-            "a": _wav(d / "a.wav", 1.0), "b": _wav(d / "b.wav", 0.5),
+            "a": write_tone(d / "a.wav", 1.0), "b": write_tone(d / "b.wav", 0.5),
             "text": (d / "t.wav", (d / "t.wav").write_text("no audio\n" * 30))[0],
             "tpl": (d / "tpl.npy", np.save(d / "tpl.npy", face.neutral + np.float32(0.002)))[0]}
 
@@ -193,7 +184,7 @@ def test_comparison_follows_a_new_checkpoint(session, assets):
 def test_speaker_map_skips_a_bad_clip_and_reports_it(session, assets, tmp_path):
     from memorytalker.studio.speaker_map import build_speaker_map, collect_clip_features
 
-    clips = [_wav(tmp_path / f"{spk}_sentence0{n}.wav", 0.4 + 0.1 * n)
+    clips = [write_tone(tmp_path / f"{spk}_sentence0{n}.wav", 0.4 + 0.1 * n)
              for spk in ("A", "B") for n in (1, 2)]
     broken = tmp_path / "B_sentence03.wav"
     broken.write_text("not audio")

@@ -15,26 +15,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import soundfile as sf
 from PySide6.QtCore import QSettings, Qt
 from PySide6.QtWidgets import QApplication, QMessageBox
 
 pytestmark = pytest.mark.gui
-SR = 16000
-
-
-def _tone(path, seconds, f0=180.0):
-    t = np.arange(int(seconds * SR)) / SR
-    wav = 0.3 * np.sin(2 * np.pi * f0 * t) * (0.6 + 0.4 * np.sin(2 * np.pi * 3 * t))
-    sf.write(str(path), wav.astype(np.float32), SR)
-    return path
 
 
 @pytest.fixture(scope="module")
 def more(tmp_path_factory):
     """A 4-slot checkpoint of the same mesh, an 8-slot one of another mesh (a sphere), clips."""
     from memorytalker.media.face import load_face_asset
-    from memorytalker.testing import tiny_checkpoint, uv_sphere
+    from memorytalker.testing import tiny_checkpoint, uv_sphere, write_tone
 
     d = tmp_path_factory.mktemp("faults_gui")
     face = load_face_asset()
@@ -45,7 +36,7 @@ def more(tmp_path_factory):
     return {"four": tiny_checkpoint(d, face.neutral, face.triangles, seed=2, n_slots=4,
                                     name="four_slots", output_scale=0.0003),
             "sphere": tiny_checkpoint(d, sv, sfaces, seed=2, name="sphere", output_scale=0.0003),
-            "b": _tone(d / "b.wav", 0.7, 240.0), "long": _tone(d / "long.wav", 40.0),
+            "b": write_tone(d / "b.wav", 0.7, 240.0), "long": write_tone(d / "long.wav", 40.0),
             "tpl": tpl, "readme": d / "readme.txt", "dir": d}
 
 
