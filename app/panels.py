@@ -865,14 +865,33 @@ class MarkedSlider(QSlider):
         f.setPointSize(7)
         p.setFont(f)
         h = self.height()
-        for value, label, color in self.marks:
-            x = self.mark_x(value)
+        xs = [self.mark_x(value) for value, _, _ in self.marks]
+        widths = [p.fontMetrics().horizontalAdvance(label) + 2.0 for _, label, _ in self.marks]
+        lefts = spread_labels(xs, widths, float(self.width()))
+        for x, left, w, (_, label, color) in zip(xs, lefts, widths, self.marks):
             p.setPen(QPen(QColor(color)))
             p.setBrush(QBrush(QColor(color)))
             p.drawPolygon(QPolygonF([QPointF(x, h - 17), QPointF(x - 4, h - 11), QPointF(x + 4, h - 11)]))
-            left = min(max(0.0, x - 40), self.width() - 80.0)     # keep the label inside
-            p.drawText(QRectF(left, h - 11, 80, 11), Qt.AlignmentFlag.AlignHCenter, label)
+            p.drawText(QRectF(left, h - 11, w, 11), Qt.AlignmentFlag.AlignHCenter, label)
         p.end()
+
+
+def spread_labels(centres: list[float], widths: list[float], total: float,
+                  gap: float = 4.0) -> list[float]:
+    """Left edges (px) for labels of ``widths`` centred under ``centres`` (px) in a strip
+    ``total`` px wide: each as near its centre as possible, none overlapping (``gap`` px
+    apart) and all inside the strip (as far as they fit). Returned in the input order."""
+    order = sorted(range(len(centres)), key=lambda i: centres[i])
+    lefts = [0.0] * len(centres)
+    edge = 0.0
+    for i in order:                               # left to right: push right past the previous
+        lefts[i] = max(centres[i] - widths[i] / 2.0, edge)
+        edge = lefts[i] + widths[i] + gap
+    edge = total
+    for i in reversed(order):                     # right to left: pull back inside the strip
+        lefts[i] = max(0.0, min(lefts[i], edge - widths[i]))
+        edge = lefts[i] - gap
+    return lefts
 
 
 class StylePanel(_Panel):

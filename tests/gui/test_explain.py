@@ -291,3 +291,17 @@ def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_pat
     _click(cw._internals.heat.plot, 3.5, 2)
     assert window.inspector.slot == 2 and window.session.slot == 2
     wait_idle(qtbot, window)
+
+
+def test_slider_mark_labels_never_overlap():
+    from app.panels import spread_labels
+
+    # the prediction 0.09 and the 1.0 mark 8 px apart: side by side, not on top of each other
+    lefts = spread_labels([30.0, 38.0], [40.0, 20.0], 200.0)
+    assert lefts[0] + 40.0 + 4.0 <= lefts[1]
+    assert abs((lefts[0] + 20.0) - 30.0) < 1e-9               # the first one stays centred
+    # input order kept; crowded at the right edge: pulled back inside the strip
+    lefts = spread_labels([195.0, 190.0], [30.0, 30.0], 200.0)
+    assert lefts[0] + 30.0 <= 200.0 and lefts[1] + 30.0 + 4.0 <= lefts[0]
+    # far apart: each centred under its mark
+    assert spread_labels([50.0, 150.0], [20.0, 20.0], 200.0) == [40.0, 140.0]
