@@ -258,12 +258,12 @@ def _check_weights(weights: np.ndarray) -> np.ndarray:
 
 def write_live_link_csv(path: str | Path, weights: np.ndarray, fps: float) -> Path:
     """Write (T, 52) curves (ARKit order) as a Live Link Face CSV; atomic (no partial file)."""
-    from memorytalker.media.export import _atomic_file
+    from memorytalker.utils.files import atomic_output
 
     w = _check_weights(weights)
     zeros = ["0"] * len(ROTATIONS)
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         with open(tmp, "w", newline="") as fh:
             out = csv.writer(fh)
             out.writerow(LIVE_LINK_COLUMNS)
@@ -293,14 +293,14 @@ def write_arkit_json(path: str | Path, fit: ArkitFit, *, extra: Mapping[str, Any
     ``{"format": "memorytalker-arkit", "version": 1, "fps", "names" [52], "n_frames",
     "weights" [[52] x T], "fit" {...}, ...extra}``.
     """
-    from memorytalker.media.export import _atomic_file
+    from memorytalker.utils.files import atomic_output
 
     w = _check_weights(fit.weights)
     doc = {"format": "memorytalker-arkit", "version": 1, "fps": fit.fps, "names": list(fit.names),
            "n_frames": int(w.shape[0]), "weights": np.round(w, 6).tolist(), "fit": fit.report()}
     doc.update(extra or {})
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         tmp.write_text(json.dumps(doc))
     return dest
 
@@ -313,9 +313,9 @@ def export_arkit(result, path: str | Path, *, smoothness: float = 0.0,
     Raises ExportError for another suffix, a mesh without the ARKit basis, or bad vertices;
     the destination is checked before the (seconds-long) solve.
     """
-    from memorytalker.media.export import _check_destination
+    from memorytalker.utils.files import check_output_path
 
-    dest = _check_destination(path)
+    dest = check_output_path(path)
     sfx = dest.suffix.lower()
     if sfx not in ARKIT_SUFFIXES:
         raise ExportError(f"{dest}: ARKit curves are written as .csv (Live Link Face) or .json")

@@ -2,10 +2,12 @@
 OBJ/PLY, internals ``.npz`` and a ``run.json`` sidecar; plus the ``memorytalker export`` CLI.
 
 Every writer goes through a temporary file (or folder) in the destination's own directory
-and ``os.replace``: a failed or cancelled export removes its partial output and leaves
-whatever was at the destination before untouched. Bad input, an unwritable destination, a
-full disk and a cancelled export raise :class:`~memorytalker.errors.ExportError` (a
-cancellation raises its subclass :class:`ExportCancelled`).
+and ``os.replace`` (:mod:`memorytalker.utils.files`): a failed, cancelled or interrupted
+(Ctrl-C, SIGTERM) export removes its partial output and leaves whatever was at the
+destination before untouched; every destination is checked before the work starts, and one
+export at a time may write a destination. Bad input, an unwritable destination, a full disk
+and a cancelled export raise :class:`~memorytalker.errors.ExportError` (a cancellation raises
+its subclass :class:`ExportCancelled`).
 
 Video: frames from :func:`memorytalker.media.render.render_frames` are piped as raw RGB into the
 ffmpeg binary bundled with imageio-ffmpeg (libx264, yuv420p, exact fps; its exit status and
@@ -24,11 +26,9 @@ import errno
 import json
 import logging
 import os
-import shutil
 import subprocess
 import tempfile
 import time
-import uuid
 import zipfile
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
@@ -39,7 +39,9 @@ from memorytalker.errors import ExportError
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
-from memorytalker.utils.files import sha256_file
+from memorytalker.utils.files import (atomic_output, check_output_path, claim_output,
+                                      output_error, output_path_arg, remove_path, sha256_file,
+                                      temp_sibling)
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 
 log = logging.getLogger(__name__)
@@ -56,86 +58,6 @@ VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
 
 class ExportCancelled(ExportError):
     """The user cancelled the export; the partial output was removed."""
-
-
-# --------------------------------------------------------------------------------------------
-# Files: temp-then-replace, error translation
-# --------------------------------------------------------------------------------------------
-
-
-def _os_error(err: OSError, path: Path, what: str = "write") -> ExportError:
-    """A user-facing ExportError for an OSError while writing ``path``."""
-    if err.errno == errno.ENOSPC or "No space left" in str(err):
-        return ExportError(f"disk full while writing {path}: free some space and export again")
-    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-        return ExportError(f"cannot {what} {path}: permission denied (read-only location?)")
-    if err.errno == errno.ENOENT:
-        return ExportError(f"cannot {what} {path}: the folder {path.parent} does not exist")
-    if err.errno == errno.ENOTDIR:
-        return ExportError(f"cannot {what} {path}: {path.parent} is not a folder")
-    return ExportError(f"cannot {what} {path}: {err.strerror or err}")
-
-
-def _check_destination(path: str | os.PathLike, *, is_dir: bool = False) -> Path:
-    """Validate an output path before any work: its folder exists and is a folder."""
-    p = Path(path).expanduser()
-    if str(path) == "":
-        raise ExportError("no output path given")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.exists():
-        raise ExportError(f"cannot write {p}: the folder {parent} does not exist")
-    if not parent.is_dir():
-        raise ExportError(f"cannot write {p}: {parent} is not a folder")
-    if is_dir:
-        if p.exists() and not p.is_dir():
-            raise ExportError(f"cannot write frames into {p}: it is a file, not a folder")
-    elif p.is_dir():
-        raise ExportError(f"cannot write {p}: it is a folder")
-    return p
-
-
-def _temp_sibling(dest: Path, tag: str, suffix: str | None = None) -> Path:
-    """A unique hidden temporary path beside ``dest`` (same filesystem: atomic replace)."""
-    sfx = dest.suffix if suffix is None else suffix
-    return dest.parent / f".{dest.stem}.{tag}-{uuid.uuid4().hex[:8]}{sfx}"
-
-
-def _remove(path: Path | None) -> None:
-    if path is None:
-        return
-    try:
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path, ignore_errors=True)
-        else:
-            path.unlink(missing_ok=True)
-    except OSError as err:  # pragma: no cover - best effort cleanup
-        log.warning("could not remove temporary %s: %s", path, err)
-
-
-@contextlib.contextmanager
-def _atomic_file(dest: Path) -> Iterator[Path]:
-    """Yield a temp path beside ``dest``; on success ``os.replace`` it onto ``dest``."""
-    dest = _check_destination(dest)
-    tmp = _temp_sibling(dest, "tmp")
-    try:
-        yield tmp
-        os.replace(tmp, dest)
-    except OSError as err:
-        _remove(tmp)
-        raise _os_error(err, dest) from err
-    except BaseException:
-        _remove(tmp)
-        raise
-
-
-def _probe_writable(directory: Path) -> None:
-    """Raise ExportError now (before rendering) if files cannot be created in ``directory``."""
-    try:
-        fd, name = tempfile.mkstemp(prefix=".memorytalker-probe-", dir=directory)
-    except OSError as err:
-        raise _os_error(err, directory / "<output>", "write into") from err
-    os.close(fd)
-    os.unlink(name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -173,11 +95,11 @@ class _FfmpegWriter:
     """
 
     def __init__(self, path: Path, width: int, height: int, fps: float, *, crf: int = 20,
-                 preset: str = "veryfast", queue_frames: int = 6) -> None:
+                 preset: str = "veryfast", queue_frames: int = 6, dest: Path | None = None) -> None:
         import queue
         import threading
 
-        self.path = path
+        self.path = dest or path      # the user's destination, for messages (``path``: the temp)
         self.size = (int(width), int(height))
         self._err = tempfile.TemporaryFile()
         cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error",
@@ -215,7 +137,7 @@ class _FfmpegWriter:
         if self._error is not None:
             err = self._error
             if isinstance(err, OSError) and err.errno == errno.ENOSPC:
-                raise _os_error(err, self.path) from err
+                raise output_error(err, self.path) from err
             self._proc.wait()
             raise self._failure() from err
 
@@ -282,8 +204,10 @@ def _fps_arg(fps: float) -> str:
 
 
 def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
-               audio: np.ndarray | None, duration_s: float) -> None:
-    """Copy ``video``'s stream and add AAC audio into ``out`` (padded/cut to the video)."""
+               audio: np.ndarray | None, duration_s: float, dest: Path | None = None) -> None:
+    """Copy ``video``'s stream and add AAC audio into ``out`` (padded/cut to the video);
+    messages name ``dest`` (the user's destination) rather than the temporary ``out``."""
+    shown = dest or out
     cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-i", str(video)]
     stdin_bytes = None
     if audio_path is not None:
@@ -302,11 +226,11 @@ def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
     except OSError as err:
         raise ExportError(f"cannot start ffmpeg to add the audio: {err}") from err
     except subprocess.TimeoutExpired as err:
-        raise ExportError(f"ffmpeg timed out adding the audio to {out}") from err
+        raise ExportError(f"ffmpeg timed out adding the audio to {shown}") from err
     if proc.returncode != 0:
         tail = " | ".join(proc.stderr.decode("utf-8", "replace").strip().splitlines()[-6:])
         if "No space left" in tail:
-            raise ExportError(f"disk full while writing {out}: free some space")
+            raise ExportError(f"disk full while writing {shown}: free some space")
         src = audio_path if audio_path is not None else "the audio"
         raise ExportError(f"ffmpeg could not add {src} to the video: {tail}")
 
@@ -390,64 +314,64 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
     t_start = time.perf_counter()
     progress = progress or NullProgress()
     results = _as_list(results)
-    dest = _check_destination(out_path)
+    dest = check_output_path(out_path)
     if dest.suffix.lower() not in VIDEO_SUFFIXES:
         raise ExportError(f"video output {dest} must end in one of {', '.join(VIDEO_SUFFIXES)}")
     tri = render.check_topology(results, triangles)
     fps = _common_fps(results)
     a_path, a_wave = _check_audio(audio_path, audio)
     width, height = _even_down(width, "width"), _even_down(height, "height")
-    _probe_writable(dest.parent)
     render.ensure_offscreen_rendering()
 
     n_frames = _frame_count(results)
     tim = timings if timings is not None else {}
     for key in ("setup", "render", "strip", "encode", "mux"):
         tim[key] = 0.0
-    tmp_video = _temp_sibling(dest, "video", ".mp4")
-    tmp_out = _temp_sibling(dest, "mux")
+    tmp_video = temp_sibling(dest, "video", ".mp4")
+    tmp_out = temp_sibling(dest, "mux")
     writer: _FfmpegWriter | None = None
     frames = None
     ok = False
-    try:
-        progress.start(n_frames, "Rendering video")
-        frames = render.render_frames(results, tri, width, height, camera, labels,
-                                      internals_strip=internals_strip, progress=progress,
-                                      timings=tim, **render_options)
-        for frame in frames:
-            if writer is None:
-                writer = _FfmpegWriter(tmp_video, frame.shape[1], frame.shape[0], fps,
-                                       crf=crf, preset=preset)
-            t0 = time.perf_counter()
-            writer.write(frame)
-            tim["encode"] += time.perf_counter() - t0
-        frames.close()
-        progress.check()
-        t0 = time.perf_counter()
-        assert writer is not None
-        writer.close()
-        tim["encode"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        if a_path is not None or a_wave is not None:
-            _mux_audio(tmp_video, tmp_out, audio_path=a_path, audio=a_wave,
-                       duration_s=n_frames / fps)
-            os.replace(tmp_out, dest)
-        else:
-            os.replace(tmp_video, dest)
-        tim["mux"] = time.perf_counter() - t0
-        ok = True
-    except Cancelled as err:
-        raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
-    except OSError as err:
-        raise _os_error(err, dest) from err
-    finally:
-        if frames is not None:
+    with claim_output(dest):             # one export per destination at a time
+        try:
+            progress.start(n_frames, "Rendering video")
+            frames = render.render_frames(results, tri, width, height, camera, labels,
+                                          internals_strip=internals_strip, progress=progress,
+                                          timings=tim, **render_options)
+            for frame in frames:
+                if writer is None:
+                    writer = _FfmpegWriter(tmp_video, frame.shape[1], frame.shape[0], fps,
+                                           crf=crf, preset=preset, dest=dest)
+                t0 = time.perf_counter()
+                writer.write(frame)
+                tim["encode"] += time.perf_counter() - t0
             frames.close()
-        if not ok and writer is not None:
-            writer.abort()
-        _remove(tmp_video)
-        _remove(tmp_out)
-        progress.close()
+            progress.check()
+            t0 = time.perf_counter()
+            assert writer is not None
+            writer.close()
+            tim["encode"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            if a_path is not None or a_wave is not None:
+                _mux_audio(tmp_video, tmp_out, audio_path=a_path, audio=a_wave,
+                           duration_s=n_frames / fps, dest=dest)
+                os.replace(tmp_out, dest)
+            else:
+                os.replace(tmp_video, dest)
+            tim["mux"] = time.perf_counter() - t0
+            ok = True
+        except Cancelled as err:
+            raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
+        except OSError as err:
+            raise output_error(err, dest) from err
+        finally:
+            if frames is not None:
+                frames.close()
+            if not ok and writer is not None:
+                writer.abort()
+            remove_path(tmp_video)
+            remove_path(tmp_out)
+            progress.close()
     tim["total"] = time.perf_counter() - t_start
     log.info("wrote %s (%d frames at %s fps, %.1f s)", dest, n_frames, fps, tim["total"])
     return dest
@@ -467,9 +391,12 @@ def _atomic_dir(dest: Path, prefix: str, suffix: str) -> Iterator[Path]:
     A new ``dest`` is created by renaming the folder; an existing one gets each file by
     ``os.replace`` and loses older ``prefix*suffix`` frames this export did not write.
     """
-    dest = _check_destination(dest, is_dir=True)
-    _probe_writable(dest.parent)
-    tmp = _temp_sibling(dest, "frames", "")
+    dest = check_output_path(dest, is_dir=True)
+    with claim_output(dest):
+        yield from _replace_dir(dest, temp_sibling(dest, "frames", ""), prefix, suffix)
+
+
+def _replace_dir(dest: Path, tmp: Path, prefix: str, suffix: str) -> Iterator[Path]:
     try:
         tmp.mkdir()
         yield tmp
@@ -486,13 +413,13 @@ def _atomic_dir(dest: Path, prefix: str, suffix: str) -> Iterator[Path]:
                     old.unlink()
             tmp.rmdir()
     except OSError as err:
-        _remove(tmp)
-        raise _os_error(err, dest) from err
+        remove_path(tmp)
+        raise output_error(err, dest) from err
     except Cancelled as err:
-        _remove(tmp)
+        remove_path(tmp)
         raise ExportCancelled(f"export to {dest} cancelled; nothing was written") from err
     except BaseException:
-        _remove(tmp)
+        remove_path(tmp)
         raise
 
 
@@ -511,7 +438,7 @@ def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.
 
     progress = progress or NullProgress()
     results = _as_list(results)
-    dest = _check_destination(out_dir, is_dir=True)
+    dest = check_output_path(out_dir, is_dir=True)
     tri = render.check_topology(results, triangles)
     render.ensure_offscreen_rendering()
     n = _frame_count(results)
@@ -561,7 +488,7 @@ def export_vertices_npy(result: Any, path: str | os.PathLike) -> Path:
         raise ExportError(f"vertices must be (T, V, 3), got {verts.shape}")
     t, v = int(verts.shape[0]), int(verts.shape[1])
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         with open(tmp, "wb") as fh:
             _write_npy_blocks(fh, (t, 3 * v), np.float32,
                               (b.reshape(b.shape[0], -1) for b in iter_vertex_chunks(result)))
@@ -629,7 +556,7 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
     verts = vertex_frames(result)
     n = int(verts.shape[0])
     progress = progress or NullProgress()
-    dest = _check_destination(out_dir, is_dir=True)
+    dest = check_output_path(out_dir, is_dir=True)
     suffix = "." + fmt
     try:
         with _atomic_dir(dest, prefix, suffix) as tmp:
@@ -700,7 +627,7 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     data["n_frames"] = np.int64(vertex_frames(result).shape[0])
     data["overrides"] = np.array(json.dumps(_overrides_dict(getattr(result, "overrides", None))))
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         # np.savez_compressed's layout (one deflated .npy per key), with the (T, V, 3) array
         # streamed chunk by chunk into its member
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
@@ -781,7 +708,7 @@ def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
     except TypeError as err:
         raise ExportError(f"run.json: a value cannot be written as JSON ({err})") from err
     dest = Path(path)
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
     return dest
 
@@ -809,7 +736,7 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     from memorytalker.model.decode_options import add_decode_arguments
 
     parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
-    parser.add_argument("-o", "--output", type=Path, default=None,
+    parser.add_argument("-o", "--output", type=output_path_arg, default=None,
                         help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
                              ".npy FaceFormer vertices (T, 3V), .npz internals, .glb glTF 2.0 "
                              "(morph targets + animation, audio as .wav beside it), or a "
@@ -827,27 +754,27 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("--displacement", action="store_true",
                         help="colour by per-vertex displacement (mm, fixed 0-5 mm scale)")
     parser.add_argument("--flat", action="store_true", help="flat shading")
-    parser.add_argument("--png-dir", type=Path, default=None, help="also write PNG frames here")
-    parser.add_argument("--npy", type=Path, default=None,
+    parser.add_argument("--png-dir", type=output_path_arg, default=None, help="also write PNG frames here")
+    parser.add_argument("--npy", type=output_path_arg, default=None,
                         help="also write vertices (T, 3V) float32 .npy (first clip)")
-    parser.add_argument("--obj-dir", type=Path, default=None,
+    parser.add_argument("--obj-dir", type=output_path_arg, default=None,
                         help="also write per-frame OBJ meshes here (first clip)")
-    parser.add_argument("--ply-dir", type=Path, default=None,
+    parser.add_argument("--ply-dir", type=output_path_arg, default=None,
                         help="also write per-frame binary PLY meshes here (first clip)")
-    parser.add_argument("--npz", type=Path, default=None,
+    parser.add_argument("--npz", type=output_path_arg, default=None,
                         help="also write the internals .npz (first clip)")
-    parser.add_argument("--arkit", type=Path, default=None, metavar="OUT.csv",
+    parser.add_argument("--arkit", type=output_path_arg, default=None, metavar="OUT.csv",
                         help="also write the 52 ARKit blendshape curves (first clip; meshes "
                              "with the bundled head's ARKit basis): .csv in Live Link Face's "
                              "layout, or .json with the fit error")
     parser.add_argument("--arkit-smoothness", type=float, default=0.0, metavar="S",
                         help="temporal smoothness of the ARKit solve (0: each frame exact)")
-    parser.add_argument("--glb", type=Path, default=None,
+    parser.add_argument("--glb", type=output_path_arg, default=None,
                         help="also write a glTF 2.0 .glb (first clip)")
     parser.add_argument("--glb-basis", default="auto", choices=("auto", "arkit", "pca"),
                         help="morph targets of the .glb: the 52 ARKit shapes (auto: when the "
                              "mesh has them) or a per-clip PCA basis")
-    parser.add_argument("--run-json", type=Path, default=None,
+    parser.add_argument("--run-json", type=output_path_arg, default=None,
                         help="run.json sidecar path (default: beside the first output)")
     return parser
 
@@ -899,12 +826,12 @@ class ExportPlan:
             sfx = out.suffix.lower()
             if sfx in VIDEO_SUFFIXES:
                 kw["video"] = out
-            elif sfx == ".npy":
-                kw["npy"] = kw["npy"] or out
-            elif sfx == ".npz":
-                kw["npz"] = kw["npz"] or out
-            elif sfx == ".glb":
-                kw["glb"] = kw["glb"] or out
+            elif sfx in (".npy", ".npz", ".glb"):
+                key = sfx[1:]
+                if kw[key] is not None and Path(kw[key]) != out:
+                    raise ExportError(f"two {sfx} outputs: -o {out} and --{key} {kw[key]}; "
+                                      f"give the {sfx} file once")
+                kw[key] = out
             elif sfx == "":
                 if kw["png_dir"] is not None and Path(kw["png_dir"]) != Path(out):
                     raise ExportError("give the PNG folder once (-o DIR or --png-dir DIR)")
@@ -923,8 +850,9 @@ class ExportPlan:
         return self.video is not None or self.png_dir is not None
 
     def check(self) -> None:
-        """Raise ExportError before any work: nothing to write, or an output whose folder
-        is missing (or that is a file where a folder is wanted, and vice versa)."""
+        """Raise ExportError before any work: nothing to write, an output whose folder is
+        missing or takes no file (or that is a file where a folder is wanted, and vice
+        versa), one file given for two outputs."""
         if not any(getattr(self, k) is not None for k in self.FILES[:-1] + self.FOLDERS):
             raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/.glb/folder) or one "
                               "of --png-dir/--npy/--obj-dir/--ply-dir/--npz/--glb/--arkit")
@@ -939,12 +867,17 @@ class ExportPlan:
             raise ExportError(f"--arkit-smoothness must be a number >= 0, got {self.arkit_smoothness}")
         if self.glb_basis not in ("auto", "arkit", "pca"):
             raise ExportError(f"--glb-basis must be auto, arkit or pca, got {self.glb_basis!r}")
-        for k in self.FILES:
-            if getattr(self, k) is not None:
-                _check_destination(getattr(self, k))
-        for k in self.FOLDERS:
-            if getattr(self, k) is not None:
-                _check_destination(getattr(self, k), is_dir=True)
+        files: set[Path] = set()
+        for k in self.FILES + self.FOLDERS:   # frame folders may be shared (.png, .obj, .ply)
+            p = getattr(self, k)
+            if p is None:
+                continue
+            is_dir = k in self.FOLDERS
+            check_output_path(p, is_dir=is_dir)
+            key = Path(p).expanduser().resolve()
+            if not is_dir and key in files:
+                raise ExportError(f"{p} is given for two outputs; each file needs its own path")
+            files.add(key)
 
     def render_options(self) -> dict[str, Any]:
         """Keyword options of :func:`export_video` / :func:`export_png_sequence`."""
@@ -1104,8 +1037,9 @@ def run_export(args: argparse.Namespace,
     """Run ``memorytalker export`` with parsed ``args``; returns the exit status (0).
 
     ``engine_factory(checkpoint_path_or_None)`` returns an :class:`memorytalker.model.inference.
-    Engine` (default ``Engine.from_checkpoint``); ``--template`` and the overrides apply to
-    every clip. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
+    Engine` (default ``Engine.from_checkpoint``, checked against the overrides); ``--template``
+    and the overrides apply to every clip; every output path is checked before the model runs.
+    Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
     """
     from memorytalker.media.audio import load_audio
     from memorytalker.model.decode_options import decode_options
@@ -1132,7 +1066,11 @@ def run_export(args: argparse.Namespace,
     else:
         warm = None
     options = decode_options(args)
-    engine = (engine_factory or (lambda ck: options.load_engine()))(options.checkpoint)
+    if engine_factory is None:
+        engine = options.load_engine()
+    else:
+        engine = engine_factory(options.checkpoint)
+        engine.check_overrides(options.overrides)
     template = options.load_template(engine)
     waves = [load_audio(a) for a in audios]
     results = []

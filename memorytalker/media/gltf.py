@@ -265,9 +265,9 @@ def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.nda
     import soundfile as sf
 
     from memorytalker.media.arkit import arkit_face_for
-    from memorytalker.media.export import _atomic_file, _check_destination
+    from memorytalker.utils.files import atomic_output, check_output_path
 
-    dest = _check_destination(path)
+    dest = check_output_path(path)
     if dest.suffix.lower() != ".glb":
         raise ExportError(f"{dest}: a glTF binary must end in .glb")
     vertices = np.asarray(result.vertices, dtype=np.float32)
@@ -299,10 +299,10 @@ def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.nda
         wav = np.asarray(audio, dtype=np.float32).reshape(-1)
         if wav.size == 0 or not np.isfinite(wav).all():
             raise ExportError("the sidecar audio is empty or not finite: nothing was written")
-    with _atomic_file(dest) as tmp:
+    with atomic_output(dest) as tmp:
         tmp.write_bytes(data)
         if wav_path is not None:
-            with _atomic_file(wav_path) as wtmp:
+            with atomic_output(wav_path) as wtmp:
                 sf.write(str(wtmp), np.clip(wav, -1.0, 1.0), 16000, subtype="PCM_16", format="WAV")
     report = GlbReport(dest, wav_path, morph.kind, len(morph.names), int(vertices.shape[0]), fps,
                        dict(morph.error_mm), len(data))

@@ -93,12 +93,17 @@ def read_release_state_dict(path: str | Path) -> dict[str, Any]:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
-        detail = str(err).split("WeightsUnpickler error:", 1)[-1].strip().split("\n")[0].strip()
-        m = re.search(r"Unsupported global: GLOBAL (\S+)", detail)
+        # torch words it "Unsupported global: GLOBAL x.y" or "unsupported GLOBAL x.y whose
+        # module x is blocked", after advice to load the file unsafely: never passed on
+        text = str(err)
+        m = re.search(r"(?i)unsupported (?:global: )?GLOBAL (\S+)", text)
         if m:
             raise CheckpointError(
                 f"{path}: refused: it refers to {m.group(1)}, which is neither a tensor nor a plain "
                 "container, and loading it could run code (nothing was run)") from None
+        detail = text.split("WeightsUnpickler error:", 1)[-1].strip().split("\n")[0].strip()
+        if "weights_only" in detail:
+            detail = "it holds objects other than tensors; nothing was run"
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({detail[:200]})") from None
     except Exception as err:  # noqa: BLE001 - zip/format errors of every kind
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({type(err).__name__}: {err})") from None
@@ -469,8 +474,11 @@ def add_import_arguments(p) -> None:
     """``memorytalker import-release`` arguments (see the module docstring)."""
     from pathlib import Path as _P
 
+    from memorytalker.utils.files import output_path_arg
+
     p.add_argument("checkpoint", type=_P, help="a .pth the release's training scripts saved (state dict)")
-    p.add_argument("-o", "--output", type=_P, required=True, help="the project checkpoint to write (.safetensors)")
+    p.add_argument("-o", "--output", type=output_path_arg, required=True,
+                   help="the project checkpoint to write (.safetensors)")
     p.add_argument("--dataset", required=True, choices=RELEASE_DATASETS,
                    help="the dataset mode it was trained in (frame rule, fps, PPE period)")
     p.add_argument("--template", required=True, metavar="T.npy|templates.pkl:SUBJECT",
@@ -484,10 +492,12 @@ def add_import_arguments(p) -> None:
 
 def run_import(args) -> int:
     from memorytalker.media.face import load_template_mesh
+    from memorytalker.utils.files import check_output_path
 
-    vertices, triangles = load_template_mesh(args.template)
     if not str(args.output).endswith(".safetensors"):
         raise MemoryTalkerError(f"-o {args.output}: the output must be a .safetensors checkpoint")
+    check_output_path(args.output)       # before the conversion: a bad path fails at once
+    vertices, triangles = load_template_mesh(args.template)
     rep = import_release(args.checkpoint, args.output, dataset=args.dataset, template=vertices,
                          triangles=triangles, stage=args.stage, hubert_config=args.hubert_config,
                          template_name=str(args.template))
