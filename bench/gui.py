@@ -25,6 +25,7 @@ T_START = time.perf_counter()
 import argparse  # noqa: E402
 import glob  # noqa: E402
 import os  # noqa: E402
+import shutil  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -233,6 +234,7 @@ def main(argv=None) -> int:
     print(f"peak RSS of the studio process: {_peak_rss_mb():.0f} MB; load average now "
           f"{os.getloadavg()[0]:.1f}")
     win.close()
+    shutil.rmtree(tmp, ignore_errors=True)      # the clips written for the benchmark
     return 0
 
 

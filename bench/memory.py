@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -72,14 +73,18 @@ def main(argv=None) -> int:
     h = np.load(tmp / "f16.npz")
     err = 0.0
     largest = 0.0
-    v32 = a["vertices"]
+    v32, off = a["vertices"], h["offsets"]     # each NpzFile member is read once
+    tpl16, tpl32 = h["template"][None], a["template"][None]
     for s in range(0, v32.shape[0], 600):   # frame blocks: the comparison itself stays small
         ref = v32[s:s + 600]
-        back = h["template"][None] + h["offsets"][s:s + 600].astype(np.float32)
+        back = tpl16 + off[s:s + 600].astype(np.float32)
         err = max(err, float(np.abs(back - ref).max()))
-        largest = max(largest, float(np.abs(ref - a["template"][None]).max()))
+        largest = max(largest, float(np.abs(ref - tpl32).max()))
     print(f"float16 offsets: max |error| {err * 1000:.4f} mm over {v32.shape[0]} frames "
           f"(largest offset {largest * 1000:.2f} mm)")
+    a.close()
+    h.close()
+    shutil.rmtree(tmp, ignore_errors=True)      # the clip and the outputs (~1 GB)
     return 0
 
 
