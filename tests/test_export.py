@@ -469,3 +469,24 @@ def test_write_exports_is_the_one_writer(tmp_path):
     assert doc["extra"]["equivalent_command"] == "memorytalker export ..."
     assert doc["extra"]["outputs"] == [str(p) for p in written[:-1]]
     assert doc["overrides"]["style_scale"] == 1.0 and doc["audio_sha256"] == sha256_file(audio)
+
+
+def test_internals_npz_interrupted_inside_a_member_close_raises_the_interruption(tmp_path, monkeypatch):
+    """A signal landing inside zipfile's own close of a member (seen under load): the
+    interruption comes out (not zipfile's 'open writing handle' ValueError), no file is left."""
+    import zipfile
+
+    res, _ = make_result(t=12)
+    real_close, calls = zipfile._ZipWriteFile.close, []
+
+    def close(self):
+        calls.append(1)
+        if len(calls) == 3:                  # the third member: as a signal would, at entry
+            raise KeyboardInterrupt
+        return real_close(self)
+
+    monkeypatch.setattr(zipfile._ZipWriteFile, "close", close)
+    with pytest.raises(KeyboardInterrupt):
+        export.export_internals_npz(res, tmp_path / "i.npz", vertices=True)
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []

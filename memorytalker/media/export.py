@@ -593,6 +593,24 @@ def _overrides_dict(overrides: Any) -> Any:
     raise ExportError(f"overrides must be an Overrides or a mapping, got {type(overrides)}")
 
 
+@contextlib.contextmanager
+def _npz_zip(path: Path) -> Iterator[zipfile.ZipFile]:
+    """A ZipFile for ``np.savez_compressed``'s layout (deflated members, zip64). An error
+    inside (a termination signal wherever it lands, even inside zipfile's own close of a
+    member) is re-raised as it is, the unfinished file left to the caller to remove; without
+    this zipfile's "open writing handle" ValueError would replace it (a traceback and exit
+    status 1 instead of a clean interruption)."""
+    zf = zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
+    try:
+        yield zf
+    except BaseException:
+        zf._writing = False          # a member's close was cut short: no more is written to it
+        with contextlib.suppress(Exception):
+            zf.close()
+        raise
+    zf.close()
+
+
 def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool = False,
                          slot_labels: Sequence[str] | None = None, float16: bool = False) -> Path:
     """Write the model internals of one clip to an ``.npz`` (no pickles): the one npz layout
@@ -630,7 +648,7 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     with atomic_output(dest) as tmp:
         # np.savez_compressed's layout (one deflated .npy per key), with the (T, V, 3) array
         # streamed chunk by chunk into its member
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+        with _npz_zip(tmp) as zf:
             for key, val in data.items():
                 with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
                     np.lib.format.write_array(fh, np.asanyarray(val), allow_pickle=False)
