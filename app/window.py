@@ -88,9 +88,7 @@ class MainWindow(QMainWindow):
         self.setAcceptDrops(True)
         self.setDockOptions(QMainWindow.DockOption.AllowTabbedDocks
                             | QMainWindow.DockOption.AnimatedDocks)
-        # the right column runs the full height: room for Style and its tab group
-        self.setCorner(Qt.Corner.BottomRightCorner, Qt.DockWidgetArea.RightDockWidgetArea)
-        self.setCorner(Qt.Corner.TopRightCorner, Qt.DockWidgetArea.RightDockWidgetArea)
+        self._set_corners()
         self.settings = settings if settings is not None else default_settings()
         if session is None:
             self.runner = QtRunner()
@@ -370,8 +368,15 @@ class MainWindow(QMainWindow):
         """Dock sizes for a first start (needs the real window size, so after show)."""
         apply_default_layout(self)
 
+    def _set_corners(self) -> None:
+        """The right column runs the full height: room for Style and its tab group (a saved
+        layout carries its own corners, so a reset sets them again)."""
+        self.setCorner(Qt.Corner.BottomRightCorner, Qt.DockWidgetArea.RightDockWidgetArea)
+        self.setCorner(Qt.Corner.TopRightCorner, Qt.DockWidgetArea.RightDockWidgetArea)
+
     def reset_layout(self) -> None:
         """View > Reset Layout: every dock back in its place, sized for this window."""
+        self._set_corners()
         areas = {"waveform": Qt.DockWidgetArea.BottomDockWidgetArea,
                  "keys": Qt.DockWidgetArea.BottomDockWidgetArea}
         for name in ("waveform", "keys", "style", "retrieved", "log"):
@@ -399,12 +404,26 @@ class MainWindow(QMainWindow):
 
     def _apply_layout(self) -> None:
         state = self._pending_state
-        if state is None or not self.restoreState(state):
-            if state is not None:
-                log.warning("settings: window/state is not a layout of this version; "
-                            "using the default layout")
-                self._pending_state = None
-            self._apply_default_layout()
+        size = self.size()
+        if state is not None and self.restoreState(state):
+            need = self.minimumSizeHint()
+            if need.width() <= size.width() and need.height() <= size.height():
+                return
+            # a layout saved in a larger window (or before a dock was added) whose docks
+            # stack past this window: it would grow the window beyond the screen
+            log.warning("settings: the saved layout needs %dx%d px, more than this %dx%d "
+                        "window; using the default layout", need.width(), need.height(),
+                        size.width(), size.height())
+            self._pending_state = None
+            self.reset_layout()
+            self.layout().activate()
+            self.resize(size)
+            return
+        if state is not None:
+            log.warning("settings: window/state is not a layout of this version; "
+                        "using the default layout")
+            self._pending_state = None
+        self._apply_default_layout()
 
     def save_settings(self) -> None:
         s = self.settings

@@ -126,3 +126,37 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
             assert png.stat().st_size > 10_000
     finally:
         win.close()
+
+
+def test_a_saved_layout_too_tall_for_the_window_falls_back_to_the_default(qtbot, gui_assets,
+                                                                            settings, errors):
+    """A layout saved in a big window, or by a version whose bottom docks owned the
+    bottom-right corner, with the log and ARKit docks stacked in the right column: reopened
+    at 1280x800 it would need ~1070 px and grow the window past a laptop's screen. The
+    studio keeps the window's size and lays the docks out as on a first start."""
+    from PySide6.QtCore import Qt
+
+    from conftest import open_window
+
+    win = open_window(qtbot, gui_assets, settings, (1600, 1050))
+    try:
+        win.setCorner(Qt.Corner.BottomRightCorner, Qt.DockWidgetArea.BottomDockWidgetArea)
+        for name in ("log", "arkit"):
+            win.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, win.docks[name])
+            win.docks[name].show()
+        qtbot.wait(100)
+        assert win.minimumSizeHint().height() > 800        # this layout cannot fit 1280x800
+        win.save_settings()
+    finally:
+        win.close()
+
+    win = open_window(qtbot, gui_assets, settings, (1280, 800))
+    try:
+        qtbot.wait(300)
+        assert (win.width(), win.height()) == (1280, 800)
+        assert win.corner(Qt.Corner.BottomRightCorner) == Qt.DockWidgetArea.RightDockWidgetArea
+        assert set(win.tabifiedDockWidgets(win.docks["retrieved"])) >= {win.docks["log"],
+                                                                         win.docks["arkit"]}
+        assert check_readable(win, "1280x800 after a too-tall saved layout") >= 8
+    finally:
+        win.close()
