@@ -355,7 +355,7 @@ class SlotInspector(QWidget):
         self.act_plot.setXRange(0, max(1, act.size - 1), padding=0.01)
         self.act_plot.setYRange(0, max(1e-3, float(act.max())) * 1.05, padding=0)
         set_title(self.act_plot, f"When slot {name} is read", f"K[:, {slot}]")
-        set_title(self.w_plot, "Its style weight per loaded clip", f"w_s[{slot}]")
+        set_title(self.w_plot, "Its weight in each clip", f"w_s[{slot}]")
         self.playhead.setValue(float(self.session.frame))
         for reg in self._regions:
             self.act_plot.removeItem(reg)
@@ -544,9 +544,12 @@ class SlotInspector(QWidget):
                 self._scene = FaceScene(self.plotter, template, np.asarray(tri), scalars=True,
                                         clim=(0.0, vmax), cmap="YlOrRd",
                                         camera=view, show_scalar_bar=False)
-                self.plotter.add_scalar_bar("displacement (mm)", mapper=self._scene.actor.mapper,
-                                            n_labels=3, fmt="%.1f", vertical=False, color="black",
-                                            position_x=0.15, position_y=0.03, width=0.7, height=0.08)
+                # upright at the right edge: under the face it covered the chin and the
+                # mouth, where most slots move
+                self.plotter.add_scalar_bar("mm", mapper=self._scene.actor.mapper,
+                                            n_labels=3, fmt="%.1f", vertical=True, color="black",
+                                            position_x=0.84, position_y=0.1, width=0.1,
+                                            height=0.75, title_font_size=14, label_font_size=12)
                 faces = np.hstack([np.full((len(tri), 1), 3), np.asarray(tri)]).ravel()
                 self._neutral = pv.PolyData(template.astype(np.float64), faces)
                 self._outline = self.plotter.add_silhouette(self._neutral, color="#303030",

@@ -755,6 +755,8 @@ class KeyAddressPanel(_HeatmapPanel):
         self.bars_plot.setYLink(self.heat.plot)
         self.bars_plot.getAxis("left").setStyle(showValues=False)
         self.bars_plot.setXRange(0, 1, padding=0.02)
+        # three ticks: the column is often ~50 px wide, where automatic ticks overprint
+        self.bars_plot.getAxis("bottom").setTicks([[(0.0, "0"), (0.5, "0.5"), (1.0, "1")], []])
         self.glw.ci.layout.setColumnStretchFactor(0, 5)
         self.glw.ci.layout.setColumnStretchFactor(1, 1)
         self.bars = Bars("#3b6ea5", horizontal=True)

@@ -47,6 +47,30 @@ def default_settings() -> QSettings:
     return QSettings(QSettings.Format.IniFormat, QSettings.Scope.UserScope, "MemoryTalker", "Studio")
 
 
+class _ElidedLabel(QLabel):
+    """A one-line label that ends in "..." where the window is too narrow for its text
+    (the status bar's facts: they clipped mid-word at 1280 px); the whole text is its
+    tooltip."""
+
+    def minimumSizeHint(self):  # noqa: N802
+        hint = super().minimumSizeHint()
+        hint.setWidth(min(hint.width(), 120))
+        return hint
+
+    def setText(self, text: str) -> None:  # noqa: N802
+        super().setText(text)
+        self.setToolTip(text)
+
+    def paintEvent(self, ev) -> None:  # noqa: N802
+        from PySide6.QtGui import QPainter
+
+        painter = QPainter(self)
+        fm = self.fontMetrics()
+        text = fm.elidedText(self.text(), Qt.TextElideMode.ElideRight, self.width())
+        painter.drawText(self.rect(), int(Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter),
+                         text)
+
+
 class _SpaceFilter(QObject):
     """Space always toggles playback, even when a spin box or button has focus (in the main
     window and in tool windows that follow its clock: ``studio_keys = True``)."""
@@ -150,7 +174,7 @@ class MainWindow(QMainWindow):
 
         self.log_panel.handler._signal.warning.connect(
             lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
-        self.status_label = QLabel("", self)
+        self.status_label = _ElidedLabel("", self)
         self.fps_label = QLabel("", self)
         self.statusBar().addPermanentWidget(self.live.label)
         self.motion_label = QLabel("", self)      # the implausible-motion warning stays shown
@@ -339,10 +363,13 @@ class MainWindow(QMainWindow):
 
     def _restore_settings(self) -> None:
         geo = self._setting("window/geometry")
+        self._saved_size = None          # the size the saved layout was made for
         if geo is None or not self.restoreGeometry(geo):
             if geo is not None:
                 log.warning("settings: window/geometry cannot be restored; using the default size")
             self.resize(1600, 1000)
+        else:
+            self._saved_size = self.size()
         # dock sizes are applied once the window has its real size (after show): restoring
         # them into the not yet shown window squeezes the 3D view
         self._pending_state = self._setting("window/state")
@@ -408,6 +435,10 @@ class MainWindow(QMainWindow):
         if state is not None and self.restoreState(state):
             need = self.minimumSizeHint()
             if need.width() <= size.width() and need.height() <= size.height():
+                if size != self._saved_size:
+                    # the docks keep their saved pixel sizes: in a window of another size
+                    # (--size, another screen) that starves some panel; size them afresh
+                    apply_default_layout(self)
                 return
             # a layout saved in a larger window (or before a dock was added) whose docks
             # stack past this window: it would grow the window beyond the screen
@@ -707,8 +738,10 @@ class MainWindow(QMainWindow):
             g.blockSignals(False)
         self.status_label.setText(self.session.status_text())
         warning = getattr(self.session, "motion_warning", None)
-        self.motion_label.setText(warning.split(";")[0] if warning else "")
-        self.motion_label.setToolTip(warning or "")
+        # its first clause, less the bracket (the whole line is the tooltip and in Help >
+        # Checkpoint Info): the full line pushed the status bar's own text off the window
+        self.motion_label.setText(warning.split(";")[0].split(" (")[0] if warning else "")
+        self.motion_label.setToolTip((warning + "  (Help > Checkpoint Info)") if warning else "")
         self.motion_label.setVisible(bool(warning))
 
     def _open_tool(self, module: str) -> Any:

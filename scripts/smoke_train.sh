@@ -10,3 +10,5 @@ MT=.venv/bin/memorytalker
 $MT data synth --preset smoke --out data/smoke --no-progress
 $MT train --stage 1 --config configs/smoke.json --no-progress
 $MT train --stage 2 --config configs/smoke.json --no-progress
+echo "open it: .venv/bin/memorytalker-studio --checkpoint runs/smoke/stage2/best.safetensors" \
+     "(Help > Checkpoint Info has its facts; so small a model moves the head implausibly)"

@@ -187,6 +187,7 @@ def test_inspector_slot(qtbot, main, clips, dialogs):
         assert m.vertices.shape == r.template.shape and m.vertices.size > 0
         assert np.all(np.isfinite(m.displacement_mm)) and np.isfinite(m.max_mm) and m.max_mm > 0
         assert str(slot) in insp.alone_label.text() and "mm" in insp.alone_label.text()
+        _colour_bar_clear_of_the_mouth(qtbot, insp, r.template)
         assert len(insp.weights) == 2                      # main + the comparison pane
         # cached: asking again shows it at once, no job
         insp.show_slot((slot + 1) % r.key_address.shape[1])
@@ -207,6 +208,42 @@ def test_inspector_slot(qtbot, main, clips, dialogs):
     finally:
         insp.shutdown()
         cw.shutdown()
+
+
+def _colour_bar_clear_of_the_mouth(qtbot, insp, template) -> None:
+    """At its docked size (1600x1000 window) the inspector's colour bar, labels and title
+    cover none of the lips, mouth corners, chin and jaw (it sat over the chin, where most
+    slots move): the pixels the bar changes vs the projected mouth vertices."""
+    import vtk
+
+    from memorytalker.media.face import face_regions
+
+    insp.resize(532, 600)
+    qtbot.wait(200)
+    insp.plotter.render()
+    (bar,) = insp.plotter.scalar_bars.values()
+    with_bar = insp.plotter.screenshot(return_img=True)
+    bar.SetVisibility(False)
+    insp.plotter.render()
+    without = insp.plotter.screenshot(return_img=True)
+    bar.SetVisibility(True)
+    insp.plotter.render()
+    covered = np.any(with_bar != without, axis=2)               # (H, W), row 0 at the top
+    assert covered.sum() > 500                                  # the bar is drawn
+
+    regions = face_regions(template)
+    mouth = np.isin(regions.labels, [regions.names.index(n) for n in
+                                     ("upper lip", "lower lip", "mouth corners", "chin", "jaw")])
+    ren = insp.plotter.renderer
+    coord = vtk.vtkCoordinate()
+    coord.SetCoordinateSystemToWorld()
+    h, w = covered.shape
+    under = 0
+    for p in np.asarray(template, dtype=np.float64)[mouth]:
+        coord.SetValue(*p)
+        x, y = coord.GetComputedDisplayValue(ren)
+        under += bool(0 <= x < w and 0 <= y < h and covered[h - 1 - y, x])
+    assert mouth.sum() > 0 and under == 0, f"{under} mouth/chin vertices under the colour bar"
 
 
 def test_speaker_map_on_four_clips(qtbot, main, tmp_path, dialogs):

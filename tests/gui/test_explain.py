@@ -245,6 +245,9 @@ def test_checkpoint_info_and_implausible_motion(window, qtbot, tmp_path, gui_ass
     qtbot.waitUntil(lambda: window.session.motion_warning is not None, timeout=30000)
     assert "implausible motion" in window.motion_label.text()      # stays in the status bar
     assert window.motion_label.isVisible()
+    # short (the whole line is its tooltip): the status bar keeps room for its own facts
+    assert "(" not in window.motion_label.text() and ";" not in window.motion_label.text()
+    assert window.session.motion_warning in window.motion_label.toolTip()
     window.actions.trigger("help.checkpoint")
     assert "implausible motion" in window._checkpoint_dialog.motion
     window._checkpoint_dialog.close()
@@ -260,6 +263,14 @@ def test_status_bar_names_the_files_own_format(window, qtbot, tmp_path):
     window.open_path(path)
     qtbot.waitUntil(lambda: window.session.audio_path == path and window.runner.idle, timeout=30000)
     assert "studio48.wav 1.00 s, 48 kHz stereo -> 16 kHz mono" in window.status_label.text()
+    # a narrow window shortens the facts with "..." (the tooltip has them all) instead of
+    # clipping them mid-word or growing the window
+    assert window.status_label.toolTip() == window.status_label.text()
+    full = window.status_label.sizeHint().width()
+    window.resize(800, window.height())
+    qtbot.waitUntil(lambda: window.width() <= max(800, window.minimumSizeHint().width()))
+    assert window.status_label.width() < full
+    assert window.status_label.geometry().right() <= window.statusBar().width()
 
 
 def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_path):

@@ -42,13 +42,40 @@ def plots_of(widget):
     return out
 
 
+def overprinted_ticks(plot) -> list[str]:
+    """The tick labels of ``plot``'s visible axes that overlap a neighbour (e.g. "0.20.40.6"
+    on a 50 px wide axis), as pyqtgraph lays them out."""
+    from PySide6.QtGui import QImage, QPainter
+
+    out = []
+    image = QImage(8, 8, QImage.Format.Format_ARGB32)
+    painter = QPainter(image)
+    try:
+        for side in ("bottom", "top", "left", "right"):
+            axis = plot.getAxis(side)
+            if not axis.isVisible() or not axis.style.get("showValues", True):
+                continue
+            specs = axis.generateDrawSpecs(painter)
+            texts = [] if specs is None else [(r, t) for r, _flags, t in specs[2]]
+            for i, (r, t) in enumerate(texts):
+                for r2, t2 in texts[i + 1:]:
+                    if r.intersects(r2):
+                        out.append(f"{side}: {t!r} on {t2!r}")
+    finally:
+        painter.end()
+    return out
+
+
 def check_readable(widget, where: str) -> int:
     """Every plot's data area at least MIN_VIEW_HEIGHT x 60 px, every plot layout inside its
-    view (nothing clipped); returns the number of plots checked."""
+    view (nothing clipped), no tick label printed over another; returns the number of plots
+    checked."""
     from app.panels import MIN_VIEW_HEIGHT
 
     found = plots_of(widget)
     for name, plot, view in found:
+        bad = overprinted_ticks(plot)
+        assert not bad, f"{where}: {name!r} tick labels overprint: {bad}"
         vb = plot.getViewBox()
         assert vb.height() >= MIN_VIEW_HEIGHT, f"{where}: {name!r} data area {vb.height():.0f} px tall"
         assert vb.width() >= 60, f"{where}: {name!r} data area {vb.width():.0f} px wide"
@@ -158,5 +185,49 @@ def test_a_saved_layout_too_tall_for_the_window_falls_back_to_the_default(qtbot,
         assert set(win.tabifiedDockWidgets(win.docks["retrieved"])) >= {win.docks["log"],
                                                                          win.docks["arkit"]}
         assert check_readable(win, "1280x800 after a too-tall saved layout") >= 8
+    finally:
+        win.close()
+
+
+def test_a_layout_saved_at_another_size_is_sized_afresh(qtbot, gui_assets, settings, errors):
+    """Docks keep their saved pixel sizes: a layout saved at 1280x800 and reopened at
+    1600x1000 (``--size``) gave the waveform 640 px and the key addresses 280. The studio
+    keeps the saved arrangement but sizes the docks for the new window."""
+    from PySide6.QtCore import Qt
+
+    from conftest import open_window
+
+    win = open_window(qtbot, gui_assets, settings, (1280, 800))
+    try:
+        d = win.docks
+        win.resizeDocks([d["waveform"], d["keys"]], [700, 200], Qt.Orientation.Horizontal)
+        qtbot.wait(100)
+        assert d["waveform"].width() > 2 * d["keys"].width()
+        win.save_settings()
+    finally:
+        win.close()
+    win = open_window(qtbot, gui_assets, settings, (1600, 1000))
+    try:
+        qtbot.wait(300)
+        d = win.docks
+        assert (win.width(), win.height()) == (1600, 1000)
+        assert d["keys"].width() > d["waveform"].width()         # the default: keys 62 %
+        assert check_readable(win, "1600x1000 after a layout saved at 1280x800") >= 8
+    finally:
+        win.close()
+
+    win = open_window(qtbot, gui_assets, settings, (1600, 1000))   # saved at this size: kept
+    try:
+        d = win.docks
+        win.resizeDocks([d["waveform"], d["keys"]], [900, 300], Qt.Orientation.Horizontal)
+        qtbot.wait(100)
+        wave = d["waveform"].width()
+        win.save_settings()
+    finally:
+        win.close()
+    win = open_window(qtbot, gui_assets, settings, (1600, 1000))
+    try:
+        qtbot.wait(300)
+        assert abs(win.docks["waveform"].width() - wave) <= 8
     finally:
         win.close()
