@@ -28,9 +28,13 @@ def cmd_infer(args) -> int:
     from memorytalker.media.export import export_internals_npz
     from memorytalker.model.decode_options import decode_options
     from memorytalker.model.inference import implausible_motion
+    from memorytalker.errors import ExportError
     from memorytalker.utils.files import check_output_path
 
     check_output_path(args.output)        # before any work: a bad path fails at once
+    if args.output.suffix.lower() != ".npz":
+        raise ExportError(f"{args.output}: infer writes a .npz archive; name the output OUT.npz "
+                          "(memorytalker export writes the other formats)")
     options = decode_options(args)
     engine = options.load_engine()
     result = engine.infer(load_audio(args.audio), options.overrides,

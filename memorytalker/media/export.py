@@ -246,10 +246,23 @@ def _as_list(results: Any) -> list:
     return [results]
 
 
-def _even_down(x: int, what: str) -> int:
+#: Pixels per pane side (``--width``/``--height``): 4 panes of 4096 make a 16384-pixel frame,
+#: libx264's largest.
+MIN_PANE_PIXELS, MAX_PANE_PIXELS = 16, 4096
+
+
+def _check_pane_side(x: int, what: str) -> int:
+    """``x`` as an int; ExportError unless ``MIN_PANE_PIXELS <= x <= MAX_PANE_PIXELS``."""
     x = int(x)
-    if x < 16:
-        raise ExportError(f"{what} {x} too small (16 pixels at least)")
+    if x < MIN_PANE_PIXELS:
+        raise ExportError(f"{what} {x} too small ({MIN_PANE_PIXELS} pixels at least)")
+    if x > MAX_PANE_PIXELS:
+        raise ExportError(f"{what} {x} too large ({MAX_PANE_PIXELS} pixels per pane at most)")
+    return x
+
+
+def _even_down(x: int, what: str) -> int:
+    x = _check_pane_side(x, what)
     if x % 2:
         log.warning("%s %d is odd; using %d (H.264 yuv420p needs even sizes)", what, x, x - 1)
         x -= 1
@@ -852,7 +865,7 @@ class ExportPlan:
     def check(self) -> None:
         """Raise ExportError before any work: nothing to write, an output whose folder is
         missing or takes no file (or that is a file where a folder is wanted, and vice
-        versa), one file given for two outputs."""
+        versa), one file given for two outputs, a pane size out of range."""
         if not any(getattr(self, k) is not None for k in self.FILES[:-1] + self.FOLDERS):
             raise ExportError("nothing to export: give -o OUT.mp4 (or .npy/.npz/.glb/folder) or one "
                               "of --png-dir/--npy/--obj-dir/--ply-dir/--npz/--glb/--arkit")
@@ -865,6 +878,9 @@ class ExportPlan:
             raise ExportError(f"{self.arkit}: ARKit curves are written as .csv (Live Link Face) or .json")
         if not (np.isfinite(self.arkit_smoothness) and self.arkit_smoothness >= 0):
             raise ExportError(f"--arkit-smoothness must be a number >= 0, got {self.arkit_smoothness}")
+        if self.renders:
+            _check_pane_side(self.width, "width")
+            _check_pane_side(self.height, "height")
         if self.glb_basis not in ("auto", "arkit", "pca"):
             raise ExportError(f"--glb-basis must be auto, arkit or pca, got {self.glb_basis!r}")
         files: set[Path] = set()
