@@ -21,7 +21,8 @@ class CheckpointInfoDialog(QDialog):
     """
 
     def __init__(self, session: Any, parent: Any = None) -> None:
-        from memorytalker.model.inference import PLAUSIBLE_MOTION_MM, max_displacement_mm
+        from memorytalker.model.inference import (PLAUSIBLE_MOTION_MM, PLAUSIBLE_SKULL_MM,
+                                                  max_displacement_mm)
 
         super().__init__(parent)
         self.setWindowTitle("Checkpoint info")
@@ -41,11 +42,13 @@ class CheckpointInfoDialog(QDialog):
         if r is None:
             self.motion = "no clip decoded yet: open an audio clip to check the motion"
         else:
-            top = max_displacement_mm(r.vertices, r.template)
+            frame = min(session.frame, r.n_frames - 1)
+            top = max_displacement_mm(r.vertices, r.template, at_frame=frame)
             verdict = session.motion_warning or (
-                f"plausible: under the {PLAUSIBLE_MOTION_MM:.0f} mm a talking face stays within")
-            self.motion = (f"this clip (its first 300 frames): vertices move up to {top:.1f} mm "
-                           f"from the neutral face; {verdict}")
+                f"plausible: under {PLAUSIBLE_MOTION_MM:.0f} mm, and the forehead and the back "
+                f"of the head within {PLAUSIBLE_SKULL_MM:.0f} mm")
+            self.motion = (f"this clip (the frames around the playhead): vertices move up to "
+                           f"{top:.1f} mm from the neutral face; {verdict}")
         self.motion_label = QLabel(self.motion, self)
         self.motion_label.setWordWrap(True)
         if session.motion_warning:

@@ -82,10 +82,11 @@ def test_too_long_rejected_without_decoding(tmp_path):
 
 
 def test_validate_int_pcm_and_hot_float():
-    x = validate_waveform(np.array([0, 16384, -32767], np.int16), 16000)
-    np.testing.assert_allclose(x, [0, 0.5, -1.0], atol=1e-4)
-    y = validate_waveform(np.array([0.0, 2.0, -4.0], np.float32), 16000)
-    np.testing.assert_allclose(y, [0, 0.5, -1.0])
+    n = 600                                   # x 3 samples: 0.11 s, above the minimum length
+    x = validate_waveform(np.tile(np.array([0, 16384, -32767], np.int16), n), 16000)
+    np.testing.assert_allclose(x, np.tile([0, 0.5, -1.0], n), atol=1e-4)
+    y = validate_waveform(np.tile(np.array([0.0, 2.0, -4.0], np.float32), n), 16000)
+    np.testing.assert_allclose(y, np.tile([0, 0.5, -1.0], n))
 
 
 def test_n_frames_for():
@@ -109,6 +110,20 @@ def test_log_mel_shape_and_tone_band():
     band = int(np.argmax(fb[:, int(1000 / 40)]))
     assert abs(int(np.argmax(mel[50])) - band) <= 1
     assert log_mel(np.zeros(1600, np.float32)).max() == pytest.approx(-100.0)
+
+
+def test_log_mel_of_a_long_clip_runs_in_blocks_with_the_same_numbers(monkeypatch):
+    """Blocks keep the temporaries small; short clips are one block (unchanged), longer ones
+    equal a one-block pass to float32 round-off."""
+    from memorytalker.media import audio
+
+    rng = np.random.default_rng(3)
+    wav = (0.1 * rng.standard_normal(SAMPLE_RATE * 3)).astype(np.float32)
+    whole = log_mel(wav)
+    monkeypatch.setattr(audio, "LOG_MEL_BLOCK", 97)
+    blocked = log_mel(wav)
+    assert blocked.shape == whole.shape == (301, 80)
+    assert np.abs(blocked - whole).max() < 1e-4
 
 
 def test_audio_file_info_names_the_files_own_format(tmp_path):

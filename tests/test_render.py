@@ -237,6 +237,20 @@ def test_render_frames_can_be_cancelled(gl):
     assert max(seen) == 2
 
 
+def test_follow_window_pages_with_the_playhead():
+    from memorytalker.utils.timeline import follow_window
+
+    assert follow_window(0, 10, 5, 60) == (0, 10)              # inside: unchanged
+    assert follow_window(0, 10, 9.5, 60) == (8.5, 18.5)        # past the margin: next page
+    assert follow_window(20, 30, 3, 60) == (0, 10)             # jumped back: centred, clamped
+    assert follow_window(0, 10, 30, 60) == (25, 35)            # a seek: the playhead centred
+    assert follow_window(20, 30, 20.5, 60) == (11.5, 21.5)     # stepping back: previous page
+    assert follow_window(0, 10, 0.2, 60) == (0, 10)            # the start is not a margin
+    assert follow_window(40, 50, 59.9, 60) == (50, 60)         # clamped to the end
+    assert follow_window(50, 60, 59.9, 60) == (50, 60)
+    assert follow_window(0, 10, 3, 6) == (0, 6)                # a short clip: all of it
+
+
 def test_labelled_strip_names_slots_time_and_pane_colour():
     verts, v, f = moving_sphere(t=60)
     r = make_result(verts, v, n_slots=8)

@@ -417,6 +417,8 @@ def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]
     if ".pkl:" in spec:
         spec, subject = spec.rsplit(":", 1)
     p = Path(spec)
+    if p.is_dir():
+        raise TemplateError(f"template file {p}: is a folder, not a template file")
     if not p.is_file():
         raise TemplateError(f"template file not found: {p}")
     suffix = p.suffix.lower()
@@ -437,13 +439,7 @@ def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]
         elif suffix == ".obj":
             v, faces = _read_obj(p)
         elif suffix == ".ply":
-            import pyvista as pv  # lazy: heavy
-
-            mesh = pv.read(str(p))
-            v = np.asarray(mesh.points)
-            if getattr(mesh, "n_faces_strict", getattr(mesh, "n_cells", 0)):
-                tri = mesh.triangulate()
-                faces = np.asarray(tri.faces).reshape(-1, 4)[:, 1:] if tri.faces.size else None
+            v, faces = _read_ply(p)
         else:
             raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj, .ply or .pkl:SUBJECT)")
     except TemplateError:
@@ -489,3 +485,114 @@ def _read_obj(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
                     raise TemplateError(f"template file {p}, line {lineno}: a face needs 3 vertices")
                 tris += [[idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1)]
     return np.asarray(rows, dtype=np.float64).reshape(-1, 3), (np.asarray(tris) if tris else None)
+
+
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
+              "int16": "i2", "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4",
+              "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
+              "float64": "f8"}
+
+
+def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vertices (V, 3) (``x, y, z`` of the ``vertex`` element) and fan-triangulated faces
+    (F, 3) (the ``face`` element's index list, or None) of an ascii or binary PLY file.
+
+    Read here rather than through VTK: a broken file gets one clear TemplateError instead of
+    VTK's console noise. Elements before the vertices must have fixed-size rows (binary).
+    """
+    def bad(why: str) -> TemplateError:
+        return TemplateError(f"template file {p}: {why}")
+
+    with p.open("rb") as fh:
+        if fh.readline().strip() != b"ply":
+            raise bad("not a PLY file (no 'ply' magic line)")
+        fmt, elements = None, []          # [name, count, [(dtype, name) | ("list", n, item, name)]]
+        while True:
+            line = fh.readline()
+            if not line:
+                raise bad("the PLY header has no end_header line")
+            words = line.decode("ascii", "replace").split()
+            if not words or words[0] in ("comment", "obj_info"):
+                continue
+            if words[0] == "end_header":
+                break
+            if words[0] == "format" and len(words) >= 2:
+                fmt = words[1]
+            elif words[0] == "element" and len(words) == 3:
+                elements.append([words[1], int(words[2]), []])
+            elif words[0] == "property" and elements and len(words) >= 3:
+                if words[1] == "list" and len(words) == 5:
+                    elements[-1][2].append(("list", _PLY_TYPES.get(words[2]), _PLY_TYPES.get(words[3]), words[4]))
+                else:
+                    elements[-1][2].append((_PLY_TYPES.get(words[1]), words[-1]))
+        if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+            raise bad(f"unknown PLY format {fmt!r}")
+        end = "<" if fmt == "binary_little_endian" else ">"
+        vertices = faces = None
+        for name, count, props in elements:
+            fixed = all(len(pr) == 2 and pr[0] is not None for pr in props)
+            if name == "vertex":
+                names = [pr[1] for pr in props]
+                if not fixed or not {"x", "y", "z"} <= set(names):
+                    raise bad("the PLY vertex element needs x, y, z number properties")
+                cols = [names.index(c) for c in "xyz"]
+                if fmt == "ascii":
+                    try:
+                        table = np.asarray([fh.readline().split() for _ in range(count)], dtype=np.float64)
+                    except ValueError as err:
+                        raise bad(f"bad PLY vertex rows ({err})") from err
+                    if table.shape != (count, len(props)):
+                        raise bad(f"the PLY header declares {count} vertices of {len(props)} values; "
+                                  "the file holds fewer")
+                    vertices = table[:, cols]
+                else:
+                    dtype = np.dtype([(pr[1], end + pr[0]) for pr in props])
+                    raw = fh.read(dtype.itemsize * count)
+                    if len(raw) < dtype.itemsize * count:
+                        raise bad(f"the PLY header declares {count} vertices; the file is cut off "
+                                  f"after {len(raw) // dtype.itemsize}")
+                    table = np.frombuffer(raw, dtype=dtype)
+                    vertices = np.stack([table[c].astype(np.float64) for c in "xyz"], axis=1)
+            elif name == "face" and len(props) == 1 and props[0][0] == "list" and vertices is not None:
+                faces = _read_ply_faces(fh, count, props[0], fmt, end, bad)
+            elif vertices is not None:
+                break                     # the rest (edges, materials...) is not needed
+            elif fmt == "ascii":
+                for _ in range(count):
+                    fh.readline()
+            elif fixed:
+                fh.seek(count * np.dtype([(f"p{i}", end + pr[0]) for i, pr in enumerate(props)]).itemsize, 1)
+            else:
+                raise bad(f"PLY element {name!r} with lists comes before the vertices; cannot read it")
+    if vertices is None:
+        raise bad("the PLY file has no vertex element")
+    return vertices, faces
+
+
+def _read_ply_faces(fh, count: int, prop: tuple, fmt: str, end: str, bad) -> np.ndarray:
+    """(F, 3) fan-triangulated faces of a PLY ``face`` element's index list."""
+    _, n_type, i_type, _ = prop
+    if n_type is None or i_type is None:
+        raise bad("the PLY face list has an unknown number type")
+    polys: list[list[int]] = []
+    if fmt == "ascii":
+        for _ in range(count):
+            row = fh.readline().split()
+            try:
+                idx = [int(x) for x in row[1:1 + int(row[0])]]
+            except (ValueError, IndexError) as err:
+                raise bad(f"bad PLY face row {row!r} ({err})") from err
+            polys.append(idx)
+    else:
+        n_size, i_dtype = np.dtype(n_type).itemsize, np.dtype(end + i_type)
+        for _ in range(count):
+            head = fh.read(n_size)
+            if len(head) < n_size:
+                raise bad(f"the PLY header declares {count} faces; the file is cut off after {len(polys)}")
+            k = int(np.frombuffer(head, dtype=end + n_type)[0])
+            body = fh.read(k * i_dtype.itemsize)
+            if len(body) < k * i_dtype.itemsize:
+                raise bad(f"the PLY header declares {count} faces; the file is cut off after {len(polys)}")
+            polys.append(np.frombuffer(body, dtype=i_dtype).tolist())
+    tris = [[q[0], q[j], q[j + 1]] for q in polys if len(q) >= 3 for j in range(1, len(q) - 1)]
+    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)

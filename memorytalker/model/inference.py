@@ -20,24 +20,68 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from memorytalker.media.audio import SAMPLE_RATE, validate_waveform
-from memorytalker.errors import CheckpointError, SlotError, TemplateError
+from memorytalker.errors import (CheckpointError, InferenceError, OverrideError, SlotError,
+                                 TemplateError)
 
 log = logging.getLogger(__name__)
 
 
+#: Largest magnitude of an overridden style scale or slot weight (the predicted weights are
+#: about 0..3); beyond it the decoder's output is meaningless.
+OVERRIDE_LIMIT = 100.0
+
+
+def _override_value(value: object, what: str) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = float("nan")
+    if isinstance(value, bool) or not (np.isfinite(v) and abs(v) <= OVERRIDE_LIMIT):
+        raise OverrideError(f"{what} {value!r}: must be a finite number in "
+                            f"[-{OVERRIDE_LIMIT:g}, {OVERRIDE_LIMIT:g}]")
+    return v
+
+
 @dataclass(frozen=True)
 class Overrides:
-    """User overrides applied at decode time."""
+    """User overrides applied at decode time. Validated on construction (OverrideError for a
+    non-finite or out-of-range value, a negative slot, a duplicated slot): no NaN ever
+    reaches the decoder. Slot indices above the model's count are refused at decode time
+    (SlotError) or dropped by :meth:`fitted` when a checkpoint with fewer slots is opened."""
 
     style_scale: float | None = None                    # replaces the predicted scalar
     slot_weights: tuple[tuple[int, float], ...] = ()    # (slot, weight) replaces w_s[slot]
     generic: bool = False                               # stage-1 memory, no stylisation
 
+    def __post_init__(self) -> None:
+        if self.style_scale is not None:
+            object.__setattr__(self, "style_scale", _override_value(self.style_scale, "style scale"))
+        pairs = []
+        for item in self.slot_weights:
+            try:
+                slot, weight = item
+            except (TypeError, ValueError):
+                raise OverrideError(f"slot override {item!r}: expected a (slot, weight) pair") from None
+            if isinstance(slot, bool) or not isinstance(slot, (int, np.integer)) or slot < 0:
+                raise OverrideError(f"slot override {item!r}: the slot must be an index >= 0")
+            pairs.append((int(slot), _override_value(weight, f"slot {slot} weight")))
+        if len({s for s, _ in pairs}) != len(pairs):
+            raise OverrideError(f"slot overrides {pairs}: a slot is given twice")
+        object.__setattr__(self, "slot_weights", tuple(sorted(pairs)))
+        object.__setattr__(self, "generic", bool(self.generic))
+
+    def fitted(self, n_slots: int) -> tuple["Overrides", tuple[int, ...]]:
+        """``(overrides, dropped)``: these overrides without the slot overrides a model of
+        ``n_slots`` slots does not have, and the slots that were dropped."""
+        kept = tuple((s, w) for s, w in self.slot_weights if s < n_slots)
+        dropped = tuple(s for s, _ in self.slot_weights if s >= n_slots)
+        return (self if not dropped else Overrides(self.style_scale, kept, self.generic)), dropped
+
     def with_slot(self, slot: int, weight: float | None) -> "Overrides":
         """A copy with slot ``slot`` set to ``weight`` (None removes that override)."""
         kept = tuple((s, w) for s, w in self.slot_weights if s != slot)
         if weight is not None:
-            kept = tuple(sorted(kept + ((int(slot), float(weight)),)))
+            kept = kept + ((slot, weight),)       # checked (and sorted) by __post_init__
         return Overrides(self.style_scale, kept, self.generic)
 
     def to_dict(self) -> dict:
@@ -122,37 +166,77 @@ class InferenceResult:
 PLAUSIBLE_MOTION_MM = 50.0
 """No vertex of a talking face moves further than this from its neutral position (mm): a
 wide-open jaw moves the chin ~25-35 mm; more means an untrained or mismatched model."""
+PLAUSIBLE_SKULL_MM = 10.0
+"""The forehead and the sides and back of the head stay within this (mm) of their neutral
+position while talking (the default model: 1.3 mm on the sample clip; a one-minute smoke
+model: 32 mm, the whole head deformed)."""
 
 
-def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300) -> float:
-    """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
-    :class:`~memorytalker.model.vertex_track.VertexTrack`) from ``template`` (V, 3) m, over
-    its first ``max_frames`` frames, and of a lazy track within its first chunk (the one the
-    studio shows first anyway, so long clips stay cheap); ``inf`` when a coordinate is not
-    finite."""
-    if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
-        return 0.0
-    n = max(1, int(max_frames))
+def _frames_near(vertices: Any, max_frames: int, at_frame: int = 0) -> np.ndarray:
+    """(N, V, 3) float32: the first ``max_frames`` frames; of a lazy
+    :class:`~memorytalker.model.vertex_track.VertexTrack`, those within the chunk of
+    ``at_frame`` (the one the studio decoded first anyway, so long clips stay cheap)."""
+    a, n = 0, max(1, int(max_frames))
     if hasattr(vertices, "chunk_bounds"):
-        n = min(n, int(vertices.chunk_bounds(0)[1]))
-    v = np.asarray(vertices[:n], dtype=np.float32)
-    d = np.linalg.norm(v - np.asarray(template, np.float32)[None], axis=-1)
-    top = float(d.max()) * 1000.0 if d.size else 0.0
+        a, b = vertices.chunk_bounds(vertices.chunk_of(int(at_frame)))
+        n = min(n, b - a)
+    return np.asarray(vertices[a:a + n], dtype=np.float32)
+
+
+def _displacements_mm(vertices: Any, template: np.ndarray, max_frames: int, at_frame: int) -> np.ndarray:
+    """(N, V) float32: per-vertex distance (mm) from ``template`` of the frames
+    :func:`_frames_near` picks."""
+    v = _frames_near(vertices, max_frames, at_frame)
+    return np.linalg.norm(v - np.asarray(template, np.float32)[None], axis=-1) * 1000.0
+
+
+def _top_mm(d: np.ndarray) -> float:
+    top = float(d.max()) if d.size else 0.0
     return top if np.isfinite(top) else float("inf")
 
 
-def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM) -> str | None:
+def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int = 300,
+                        where: np.ndarray | None = None, at_frame: int = 0) -> float:
+    """The largest per-vertex distance (mm) of ``vertices`` (T, V, 3) m (an array or a lazy
+    vertex track) from ``template`` (V, 3) m over its first ``max_frames`` frames (of a lazy
+    track: within the chunk of ``at_frame``, so long clips stay cheap); only the vertices
+    ``where`` ((V,) bool) when given; ``inf`` when a coordinate is not finite."""
+    if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
+        return 0.0
+    d = _displacements_mm(vertices, template, max_frames, at_frame)
+    return _top_mm(d if where is None else d[:, where])
+
+
+def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
+                       skull_limit_mm: float = PLAUSIBLE_SKULL_MM, *, at_frame: int = 0) -> str | None:
     """A one-line warning when ``result`` moves some vertex more than ``limit_mm`` from its
-    template (or produces non-finite vertices), else None. The studio shows it in the status
-    bar and the checkpoint info; ``infer`` and ``export`` log it."""
-    top = max_displacement_mm(result.vertices, result.template)
-    if top <= limit_mm:
+    template, moves the forehead or the sides and back of the head more than
+    ``skull_limit_mm`` (:func:`memorytalker.media.face.face_regions`), or produces
+    non-finite vertices; else None (checked where :func:`max_displacement_mm` looks, around
+    ``at_frame``: the distances are computed once for both limits). The studio shows it in
+    the status bar and the checkpoint info; ``infer`` and ``export`` log it."""
+    from memorytalker.media.face import face_regions
+
+    vertices = result.vertices
+    if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
         return None
+    d = _displacements_mm(vertices, result.template, 300, at_frame)
+    top = _top_mm(d)
     if not np.isfinite(top):
         return "the model produced non-finite vertices on this clip: the checkpoint is broken"
-    return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a talking "
-            f"face stays under {limit_mm:.0f} mm); the checkpoint is probably undertrained or "
-            f"does not fit this mesh")
+    if top > limit_mm:
+        return (f"implausible motion: a vertex moves {top:.0f} mm from the neutral face (a "
+                f"talking face stays under {limit_mm:.0f} mm); the checkpoint is probably "
+                f"undertrained or does not fit this mesh")
+    regions = face_regions(result.template)
+    skull = np.isin(regions.labels, [regions.names.index(n) for n in
+                                     ("forehead", "sides and back of the head")])
+    moved = _top_mm(d[:, skull]) if skull.any() else 0.0
+    if moved > skull_limit_mm:
+        return (f"implausible motion: the forehead and the back of the head move {moved:.0f} mm "
+                f"(a talking face keeps them within {skull_limit_mm:.0f} mm); the checkpoint is "
+                f"probably undertrained or does not fit this mesh")
+    return None
 
 
 class Engine:
@@ -244,6 +328,15 @@ class Engine:
             raise TemplateError(f"{name}: template has NaN or infinite coordinates")
         return t
 
+    def check_overrides(self, overrides: Overrides) -> Overrides:
+        """``overrides`` if every overridden slot exists in this model; SlotError otherwise
+        (call it before the expensive encode: a bad ``--slot`` fails at once)."""
+        n = self.config.n_slots
+        for slot, _ in overrides.slot_weights:
+            if not 0 <= int(slot) < n:
+                raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
+        return overrides
+
     def style_weights(self, clip, overrides: Overrides | None = None):
         """The style-weight rule: ``(weights, scale)`` that :meth:`decode` uses.
 
@@ -266,9 +359,7 @@ class Engine:
             pred_scale = float(style.scale[0])
             scale = pred_scale if overrides.style_scale is None else float(overrides.style_scale)
             weights = self.model.style_weights(style, scale)[0].clone().float()
-            for slot, w in overrides.slot_weights:
-                if not 0 <= int(slot) < n:
-                    raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
+            for slot, w in self.check_overrides(overrides).slot_weights:
                 weights[int(slot)] = float(w)
         return weights, float(scale)
 
@@ -396,7 +487,13 @@ class Engine:
         def offsets(a: int, b: int) -> np.ndarray:
             with torch.inference_mode():
                 y = model.decoder.head(model.decoder_states(inputs, frames=(a, b), cache=states))
-            return y[0].reshape(b - a, -1, 3).cpu().numpy()
+            y = y[0].reshape(b - a, -1, 3).cpu().numpy()
+            if not np.isfinite(y.sum()):              # a sum: no (n, V, 3) bool copy
+                raise InferenceError(
+                    f"the model produced {int((~np.isfinite(y)).sum())} NaN/inf vertex coordinates "
+                    f"in frames {a}..{b - 1}"
+                    + (f" with the overrides {overrides.to_dict()}" if overrides != Overrides() else ""))
+            return y
 
         n_frames = int(key.shape[0])
         vertices = VertexTrack(neutral, n_frames, offsets, fps=float(self.config.fps), storage=storage)

@@ -93,12 +93,17 @@ def read_release_state_dict(path: str | Path) -> dict[str, Any]:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
-        detail = str(err).split("WeightsUnpickler error:", 1)[-1].strip().split("\n")[0].strip()
-        m = re.search(r"Unsupported global: GLOBAL (\S+)", detail)
+        # torch words it "Unsupported global: GLOBAL x.y" or "unsupported GLOBAL x.y whose
+        # module x is blocked", after advice to load the file unsafely: never passed on
+        text = str(err)
+        m = re.search(r"(?i)unsupported (?:global: )?GLOBAL (\S+)", text)
         if m:
             raise CheckpointError(
                 f"{path}: refused: it refers to {m.group(1)}, which is neither a tensor nor a plain "
                 "container, and loading it could run code (nothing was run)") from None
+        detail = text.split("WeightsUnpickler error:", 1)[-1].strip().split("\n")[0].strip()
+        if "weights_only" in detail:
+            detail = "it holds objects other than tensors; nothing was run"
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({detail[:200]})") from None
     except Exception as err:  # noqa: BLE001 - zip/format errors of every kind
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({type(err).__name__}: {err})") from None
@@ -218,7 +223,8 @@ def _period_of(pe, channels: int, expected: int, path: Path) -> int:
 
 def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = "auto",
                   hubert_config: dict | None = None, path: Path | None = None):
-    """(MemoryTalker of variant "release" holding the weights, stage, n_vertices) from a state dict."""
+    """``(model, stage)``: a MemoryTalker of variant "release" holding the weights of a release
+    state dict (built on the meta device and assigned the tensors: no random initialisation)."""
     import torch
 
     from memorytalker.config import (BackboneConfig, ModelConfig, StyleEncoderConfig,
@@ -259,7 +265,6 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     n_slots = shape("memory_net.M_m")[0]
     hub = clean_hubert_config(hubert_config if hubert_config is not None else infer_hubert_config(state))
     timing = timing_for(dataset)
-    style = StyleEncoderConfig(projection=n_slots)
     if has_style:
         a = "style_encoder.audio_encoder."
         bank = _count(state, re.escape(a) + r"conv_bank\.(\d+)\.weight$")
@@ -282,7 +287,8 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
         backbone=BackboneConfig(name="hubert", hidden_dim=int(hub["hidden_size"]), hubert=hub),
         style=style)
     try:
-        model = MemoryTalker(cfg)
+        with torch.device("meta"):
+            model = MemoryTalker(cfg)
     except (TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: the HuBERT config does not build ({err})") from None
     shape("PPE.pe")
@@ -299,10 +305,10 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
         else:
             mapped[new] = v
     expected = model.state_dict()
-    if not has_style:
-        for k in expected:
+    if not has_style:  # no style encoder in a stage-1 release model: zeros, then the identity below
+        for k, v in expected.items():
             if k.startswith(("style_encoder.", "scale_head.", "style_projection.")):
-                mapped[k] = expected[k]
+                mapped[k] = torch.zeros(v.shape, dtype=v.dtype)
     back = {new: k for k in state if (new := _rename(k)) is not None}
     missing = sorted(k for k in expected if k not in mapped)
     unexpected = sorted(unknown + [back[k] for k in mapped if k not in expected])
@@ -318,7 +324,7 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     if problems:
         raise CheckpointError(f"{path}: does not fit a release {dataset} stage-{found} model: " + "; ".join(problems))
     with torch.no_grad():
-        model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True)
+        model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True, assign=True)
     if not has_style:
         model.set_identity_style()
     return model.eval(), found
@@ -468,8 +474,11 @@ def add_import_arguments(p) -> None:
     """``memorytalker import-release`` arguments (see the module docstring)."""
     from pathlib import Path as _P
 
+    from memorytalker.utils.files import output_path_arg
+
     p.add_argument("checkpoint", type=_P, help="a .pth the release's training scripts saved (state dict)")
-    p.add_argument("-o", "--output", type=_P, required=True, help="the project checkpoint to write (.safetensors)")
+    p.add_argument("-o", "--output", type=output_path_arg, required=True,
+                   help="the project checkpoint to write (.safetensors)")
     p.add_argument("--dataset", required=True, choices=RELEASE_DATASETS,
                    help="the dataset mode it was trained in (frame rule, fps, PPE period)")
     p.add_argument("--template", required=True, metavar="T.npy|templates.pkl:SUBJECT",
@@ -483,10 +492,12 @@ def add_import_arguments(p) -> None:
 
 def run_import(args) -> int:
     from memorytalker.media.face import load_template_mesh
+    from memorytalker.utils.files import check_output_path
 
-    vertices, triangles = load_template_mesh(args.template)
     if not str(args.output).endswith(".safetensors"):
         raise MemoryTalkerError(f"-o {args.output}: the output must be a .safetensors checkpoint")
+    check_output_path(args.output)       # before the conversion: a bad path fails at once
+    vertices, triangles = load_template_mesh(args.template)
     rep = import_release(args.checkpoint, args.output, dataset=args.dataset, template=vertices,
                          triangles=triangles, stage=args.stage, hubert_config=args.hubert_config,
                          template_name=str(args.template))

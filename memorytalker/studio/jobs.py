@@ -9,7 +9,10 @@ A :class:`LatestJob` is one kind of job (open a clip, decode with the overrides,
 runner where the latest request wins: the callbacks of a job that was superseded (or
 dropped) never run, so a slow old job cannot overwrite a newer result. With ``coalesce=True``
 at most one job runs; requests made meanwhile collapse into the latest, started when the
-running one ends (a slider drag decodes its first and its last value, not every step).
+running one ends (a slider drag decodes a value whenever the previous decode is done, not
+every step). As coalesced jobs run one after the other, a finished one is always newer than
+anything shown before: its result is delivered even when a newer request waits (a drag on a
+long clip shows the latest finished decode, not nothing until the release); its error is not.
 
 A job may also report partial results while it runs (a long clip's first frames): submitted
 with ``on_progress``, its function is called as ``fn(report)``; ``report(value)`` hands
@@ -75,20 +78,22 @@ class ThreadRunner:
 
 
 class _Request:
-    __slots__ = ("fn", "on_done", "on_error", "on_settled", "label", "on_progress")
+    __slots__ = ("fn", "on_done", "on_error", "on_settled", "label", "epoch", "on_progress")
 
-    def __init__(self, fn, on_done, on_error, on_settled, label, on_progress=None) -> None:
+    def __init__(self, fn, on_done, on_error, on_settled, label, epoch, on_progress=None) -> None:
         self.fn, self.on_done, self.on_error = fn, on_done, on_error
-        self.on_settled, self.label, self.on_progress = on_settled, label, on_progress
+        self.on_settled, self.label, self.epoch = on_settled, label, epoch
+        self.on_progress = on_progress
 
 
 class LatestJob:
     """One kind of job on ``runner`` where the latest request wins (see the module docstring).
 
     ``submit(fn, on_done, on_error, label=..., on_settled=...)``: ``on_done(value)`` or
-    ``on_error(exc)`` run only for the latest request; ``on_settled()`` runs for every request
-    that was started, when it ends (busy counters). :meth:`drop` makes every request made so
-    far stale (a new clip replaces the one they were for).
+    ``on_error(exc)`` run only for the latest request (with ``coalesce``, ``on_done`` also for
+    a superseded one that finished: see the module docstring); ``on_settled()`` runs for every
+    request that was started, when it ends (busy counters). :meth:`drop` makes every request
+    made so far stale (a new clip replaces the one they were for).
     """
 
     def __init__(self, runner: Runner, *, coalesce: bool = False) -> None:
@@ -97,6 +102,7 @@ class LatestJob:
         self._latest: _Request | None = None
         self._running = 0
         self._queued: _Request | None = None
+        self._epoch = 0                 # bumped by drop(): older requests are stale
 
     @property
     def busy(self) -> bool:
@@ -107,7 +113,7 @@ class LatestJob:
                on_error: Callable[[BaseException], None], *, label: str = "",
                on_settled: Callable[[], None] | None = None,
                on_progress: Callable[[Any], None] | None = None) -> None:
-        req = _Request(fn, on_done, on_error, on_settled, label, on_progress)
+        req = _Request(fn, on_done, on_error, on_settled, label, self._epoch, on_progress)
         self._latest = req
         if self.coalesce and self._running:
             self._queued = req          # replaces an older queued request, never started
@@ -118,6 +124,7 @@ class LatestJob:
         """Results of the requests made so far are not wanted any more."""
         self._latest = None
         self._queued = None
+        self._epoch += 1
 
     def _start(self, req: _Request) -> None:
         self._running += 1
@@ -138,7 +145,8 @@ class LatestJob:
         if req.on_settled is not None:
             req.on_settled()
         queued, self._queued = self._queued, None
-        if req is self._latest:
+        if req is self._latest or (self.coalesce and callback is req.on_done
+                                   and req.epoch == self._epoch):
             callback(arg)
         if queued is not None:
             self._start(queued)

@@ -47,7 +47,7 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError, TemplateError
 from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.model.inference import Overrides
+from memorytalker.model.inference import Overrides, implausible_motion
 from memorytalker.studio.clock import Clock
 from memorytalker.studio.jobs import LatestJob, Runner, SyncRunner
 from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
@@ -55,6 +55,8 @@ from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
 log = logging.getLogger(__name__)
 
 __all__ = ["Session", "EVENTS"]
+
+PREFETCH_CHUNKS = 3      # chunks computed ahead of the playhead (6 s at 2 s per chunk)
 
 EVENTS = ("engine", "template", "audio", "result", "overrides", "reference", "slot", "busy",
           "error") + TRANSPORT_EVENTS
@@ -138,10 +140,10 @@ class Session(Transport):
         if not hasattr(track, "prefetch"):
             return
         frame = self.frame
-        ahead = min(frame + track.chunk_frames // 2, track.n_frames - 1)
+        ahead = min(frame + track.chunk_frames, track.n_frames - 1)
         if track.is_cached(frame) and track.is_cached(ahead):
             return
-        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=1), lambda n: None,
+        self._prefetch_job.submit(lambda: track.prefetch(frame, ahead=PREFETCH_CHUNKS), lambda n: None,
                                   lambda err: self._fail(err, "computing the frames"),
                                   label="prefetch")
 
@@ -212,8 +214,10 @@ class Session(Transport):
     # -- clip loading ------------------------------------------------------------------------
     def open_checkpoint(self, path: str | Path | None) -> None:
         """Load a checkpoint (None: the bundled default) and its backbone; re-run the current
-        clip with it (the template goes back to the checkpoint's). On failure emits ``error``
-        and keeps the previous engine."""
+        clip with it. A custom template stays when it fits the new model's vertex count (else
+        the checkpoint's is used); slot overrides the new model does not have are dropped.
+        Both say so in a ``status`` message. On failure emits ``error`` and keeps the previous
+        engine."""
         from memorytalker.model.inference import Engine
 
         self._open_engine(lambda: Engine.from_checkpoint(path, device=self.device),
@@ -239,36 +243,55 @@ class Session(Transport):
     def _open_engine(self, make, what: str) -> None:
         """Run ``make() -> Engine`` in the worker, then swap it in (see :meth:`open_checkpoint`)."""
         wav, overrides, frame = self.audio, self.overrides, self.frame
+        template, template_path = self.template, self.template_path
 
         def job(report):
             engine = make()
             _ = engine.backbone          # load + check the backbone now, not at first play
+            tpl = template               # a custom template stays when the mesh fits
+            if tpl is not None and tpl.shape != (engine.config.n_vertices, 3):
+                tpl = None
             if wav is None:
-                return engine, None, None
-            steps = self._encode_steps(engine, wav, None, overrides,
-                                       lambda step: report((engine,) + step), frame)
-            return None if steps is None else (engine,) + steps
+                return engine, None, None, tpl
+            fitted = overrides.fitted(engine.config.n_slots)[0]
+            steps = self._encode_steps(engine, wav, tpl, fitted,
+                                       lambda step: report((engine,) + step + (tpl,)), frame)
+            return None if steps is None else (engine,) + steps + (tpl,)
 
         def done(value) -> None:
-            engine, feats, result = value
+            engine, feats, result, tpl = value
             first = engine is not self.engine      # later steps of a long clip: same engine
+            notes = []
             if first:
                 self.pause()
                 self.engine = engine
-                self.template, self.template_path = None, None
+                if template is not None and tpl is None:
+                    notes.append(f"the template {Path(template_path).name if template_path else ''} "
+                                 f"has {len(template)} vertices, this model "
+                                 f"{engine.config.n_vertices}: using the checkpoint's template")
+                self.template, self.template_path = (tpl, template_path) if tpl is not None else (None, None)
+                before = self.overrides            # (the user may have changed them meanwhile)
+                self.overrides, dropped = before.fitted(engine.config.n_slots)
+                if dropped:
+                    notes.append(f"slot override(s) {', '.join(map(str, dropped))} dropped: this "
+                                 f"model has slots 0..{engine.config.n_slots - 1}")
+                    self.emit("overrides", self.overrides)
                 self._decode_job.drop()
                 self.features = None
                 self.emit("engine", engine)
-                self.emit("template", None)
+                self.emit("template", self.template_path)
             if self.audio is not None:
                 if result is not None and wav is self.audio:
                     self._encode_job.drop()    # supersedes any pending re-encode
-                    self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=True)
+                    self._apply_clip(self.audio, self.audio_path, feats, result, keep_frame=True,
+                                     template=tpl)
                 elif first:                    # the clip changed while loading
                     self._checkpoint_job.drop()
                     self._reencode()
             if first:
-                self.emit("status", f"loaded {engine.checkpoint_path}")
+                self.emit("status", "; ".join([f"loaded {engine.checkpoint_path}"] + notes))
+                for note in notes:
+                    log.warning("%s", note)
 
         self._submit(self._checkpoint_job, what, job, done, "opening the checkpoint", progressive=True)
 
@@ -276,9 +299,14 @@ class Session(Transport):
         """Load an audio file (any rate/format load_audio reads), encode and decode it.
 
         On failure emits ``error`` and keeps the previous clip and result."""
-        from memorytalker.media.audio import audio_file_info, load_audio
+        from memorytalker.media.audio import load_audio, probe_audio
 
         path = Path(path)
+        try:            # the header checks (ms) first: a broken file never replaces a pending one
+            info = probe_audio(path)          # the file's own format (None: read by librosa)
+        except MemoryTalkerError as err:
+            self._fail(err, f"opening {path.name}")
+            return
         engine, template, overrides = self.engine, self.template, self.overrides
 
         def job(report):
@@ -297,7 +325,7 @@ class Session(Transport):
                 return
             self._encode_job.drop()            # supersedes any pending re-encode
             self.stop()
-            self.audio_info = audio_file_info(path)   # the file's own format (a header read)
+            self.audio_info = info
             if engine is not self.engine or template is not self.template:
                 # the checkpoint or template changed meanwhile: redo with them
                 self._audio_job.drop()
@@ -440,11 +468,12 @@ class Session(Transport):
         frame = min(self.frame, result.n_frames - 1) if keep_frame else 0
         self._set_frame(frame, force=True)
 
-    def _check_motion(self, result) -> None:
-        """Warn once per clip and checkpoint when the model's motion is implausible."""
-        from memorytalker.model.inference import implausible_motion
-
-        msg = implausible_motion(result)
+    def _check_motion(self, result, msg: str | None | bool = False) -> None:
+        """Warn once per clip and checkpoint when the model's motion is implausible (``msg``:
+        :func:`~memorytalker.model.inference.implausible_motion` of ``result`` when a worker
+        has computed it already; False: compute it here)."""
+        if msg is False:
+            msg = implausible_motion(result, at_frame=min(self.frame, result.n_frames - 1))
         key = (self.engine, self.features)
         same = all(a is b for a, b in zip(key, self._motion_key))
         if msg is not None and (self.motion_warning is None or not same):
@@ -499,16 +528,26 @@ class Session(Transport):
         self._request_decode()
 
     def set_style_scale(self, scale: float | None) -> None:
-        """Override the predicted style scale (None: use the prediction)."""
-        self.set_overrides(replace(self.overrides, style_scale=None if scale is None else float(scale)))
+        """Override the predicted style scale (None: use the prediction). A value that is not
+        a finite number in range emits ``error`` and changes nothing."""
+        try:
+            overrides = replace(self.overrides, style_scale=scale)
+        except MemoryTalkerError as err:
+            self._fail(err, "setting the style scale")
+            return
+        self.set_overrides(overrides)
 
     def set_slot_weight(self, slot: int, weight: float | None) -> None:
-        """Override the style weight of one slot (None: remove that override)."""
-        n = self.engine.config.n_slots if self.engine is not None else None
-        if n is not None and not 0 <= int(slot) < n:
-            self._fail(MemoryTalkerError(f"slot {slot} is out of range 0..{n - 1}"), "setting a slot weight")
+        """Override the style weight of one slot (None: remove that override). A slot the model
+        does not have, or a weight that is not a finite number in range, emits ``error``."""
+        try:
+            overrides = self.overrides.with_slot(slot, weight)
+            if self.engine is not None:
+                self.engine.check_overrides(overrides)
+        except MemoryTalkerError as err:
+            self._fail(err, "setting a slot weight")
             return
-        self.set_overrides(self.overrides.with_slot(int(slot), weight))
+        self.set_overrides(overrides)
 
     def set_generic(self, generic: bool) -> None:
         """Use the generic (stage-1) memory without stylisation, or go back."""
@@ -524,17 +563,21 @@ class Session(Transport):
         engine, feats, overrides, template = self.engine, self.features, self.overrides, self.template
         t0 = time.perf_counter()
 
-        def done(result) -> None:
+        def decode():   # worker: the playhead's chunk and the motion check there
+            result = engine.decode(feats, overrides, template=template, at_frame=frame)
+            return result, implausible_motion(result, at_frame=frame)
+
+        def done(decoded) -> None:
+            result, motion = decoded
             self.timings = {k: float(v) for k, v in result.timings.items()}
             self.timings["override"] = time.perf_counter() - t0
             self.result = result
-            self._check_motion(result)
+            self._check_motion(result, motion)
             self.emit("result", result)
             self._update_reference(result)
             self._set_frame(min(self.frame, result.n_frames - 1), force=True)
 
         frame = min(self.frame, feats.n_frames - 1)
-        self._decode_job.submit(lambda: engine.decode(feats, overrides, template=template, at_frame=frame),
-                                done,
+        self._decode_job.submit(decode, done,
                                 lambda err: self._fail(err, "decoding with the overrides"),
                                 label="decode")

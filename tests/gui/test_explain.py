@@ -214,9 +214,10 @@ def test_inspector_shows_what_a_slot_moves(window, qtbot):
     insp.fixed_box.setChecked(True)                            # one scale for every slot
     assert insp.clim == (0.0, 7.5)
     assert insp._scene.actor.mapper.scalar_range == (0.0, 7.5)
-    assert insp.plotter.actors.get("slot-arrows") is not None  # motion direction
+    arrows = insp.arrows_actor                                 # motion direction, drawn on top
+    assert arrows is not None and insp._overlay.HasViewProp(arrows)
     insp.arrows_box.setChecked(False)
-    assert insp.plotter.actors.get("slot-arrows") is None
+    assert insp.arrows_actor is None and not insp._overlay.HasViewProp(arrows)
     assert insp._outline.GetVisibility()                       # the neutral outline
     insp.set_view("side")
     assert insp._scene.camera == "side"
@@ -244,6 +245,9 @@ def test_checkpoint_info_and_implausible_motion(window, qtbot, tmp_path, gui_ass
     qtbot.waitUntil(lambda: window.session.motion_warning is not None, timeout=30000)
     assert "implausible motion" in window.motion_label.text()      # stays in the status bar
     assert window.motion_label.isVisible()
+    # short (the whole line is its tooltip): the status bar keeps room for its own facts
+    assert "(" not in window.motion_label.text() and ";" not in window.motion_label.text()
+    assert window.session.motion_warning in window.motion_label.toolTip()
     window.actions.trigger("help.checkpoint")
     assert "implausible motion" in window._checkpoint_dialog.motion
     window._checkpoint_dialog.close()
@@ -259,6 +263,14 @@ def test_status_bar_names_the_files_own_format(window, qtbot, tmp_path):
     window.open_path(path)
     qtbot.waitUntil(lambda: window.session.audio_path == path and window.runner.idle, timeout=30000)
     assert "studio48.wav 1.00 s, 48 kHz stereo -> 16 kHz mono" in window.status_label.text()
+    # a narrow window shortens the facts with "..." (the tooltip has them all) instead of
+    # clipping them mid-word or growing the window
+    assert window.status_label.toolTip() == window.status_label.text()
+    full = window.status_label.sizeHint().width()
+    window.resize(800, window.height())
+    qtbot.waitUntil(lambda: window.width() <= max(800, window.minimumSizeHint().width()))
+    assert window.status_label.width() < full
+    assert window.status_label.geometry().right() <= window.statusBar().width()
 
 
 def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_path):
@@ -290,3 +302,17 @@ def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_pat
     _click(cw._internals.heat.plot, 3.5, 2)
     assert window.inspector.slot == 2 and window.session.slot == 2
     wait_idle(qtbot, window)
+
+
+def test_slider_mark_labels_never_overlap():
+    from app.panels import spread_labels
+
+    # the prediction 0.09 and the 1.0 mark 8 px apart: side by side, not on top of each other
+    lefts = spread_labels([30.0, 38.0], [40.0, 20.0], 200.0)
+    assert lefts[0] + 40.0 + 4.0 <= lefts[1]
+    assert abs((lefts[0] + 20.0) - 30.0) < 1e-9               # the first one stays centred
+    # input order kept; crowded at the right edge: pulled back inside the strip
+    lefts = spread_labels([195.0, 190.0], [30.0, 30.0], 200.0)
+    assert lefts[0] + 30.0 <= 200.0 and lefts[1] + 30.0 + 4.0 <= lefts[0]
+    # far apart: each centred under its mark
+    assert spread_labels([50.0, 150.0], [20.0, 20.0], 200.0) == [40.0, 140.0]
