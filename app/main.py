@@ -42,6 +42,7 @@ def window_size(text: str) -> tuple[int, int]:
 
 def build_parser() -> argparse.ArgumentParser:
     from memorytalker.model.decode_options import add_decode_arguments
+    from memorytalker.utils.files import output_path_arg
 
     p = argparse.ArgumentParser(
         prog="memorytalker-studio",
@@ -54,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("audio", nargs="?", type=Path, help="audio clip (wav/flac/mp3/ogg); default: the sample")
     add_decode_arguments(p)
     p.add_argument("--camera", help="camera preset: front, three_quarter, side, mouth")
-    p.add_argument("--screenshot", type=Path, metavar="PNG",
+    p.add_argument("--screenshot", type=output_path_arg, metavar="PNG",
                    help="save a window screenshot once the clip is shown, then exit")
     p.add_argument("--play-frames", type=int, default=0, metavar="N",
                    help="with --screenshot: play N frames first")
@@ -78,10 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from memorytalker.errors import MemoryTalkerError
     from memorytalker.model.decode_options import decode_options
+    from memorytalker.utils.files import check_output_path
 
     args = build_parser().parse_args(argv)
     try:
         options = decode_options(args)
+        if args.screenshot is not None:    # before the window opens: a bad path fails at once
+            check_output_path(args.screenshot, create=True)
     except MemoryTalkerError as err:
         print(f"memorytalker-studio: error: {err}", file=sys.stderr)
         return 2
@@ -208,11 +212,18 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             state["phase"] = "done"
             app.processEvents()
             win.view.plotter.render()
-            args.screenshot.parent.mkdir(parents=True, exist_ok=True)
-            win.grab().save(str(args.screenshot))
-            report.warning("saved %s (%.0f fps while playing)", args.screenshot, win.measured_fps)
+            try:
+                args.screenshot.parent.mkdir(parents=True, exist_ok=True)
+                saved = win.grab().save(str(args.screenshot))
+            except OSError:
+                saved = False
+            if saved:
+                report.warning("saved %s (%.0f fps while playing)", args.screenshot, win.measured_fps)
+            else:
+                win.errors.append(f"{args.screenshot}: cannot save the screenshot (is the "
+                                  "folder writable and the suffix an image format such as .png?)")
             win.close()
-            for err in win.errors:       # loading failed: say so, and not with status 0
+            for err in win.errors:       # loading or saving failed: say so, not with status 0
                 print(f"memorytalker-studio: error: {err}", file=sys.stderr)
             app.exit(2 if win.errors else 0)
 

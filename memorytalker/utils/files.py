@@ -96,6 +96,8 @@ def check_output_path(path: str | os.PathLike, *, is_dir: bool = False, probe: b
             near = near.parent
         if not near.is_dir():
             raise ExportError(f"cannot write into {p}: {near} is a file, not a folder")
+        if not is_dir and p.is_dir():
+            raise ExportError(f"cannot write {p}: it is a folder")
         if probe:
             _probe_writable(near, p)
         return p

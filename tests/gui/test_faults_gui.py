@@ -160,6 +160,26 @@ def test_real_binary_bad_size_and_failed_screenshot(gui_assets, tmp_path):
 
 
 @pytest.mark.slow
+def test_real_binary_screenshot_path_checked_first_and_saving_checked(gui_assets, tmp_path):
+    """``--screenshot /proc/x.png`` said "saved" and exited 0; bad paths now fail before the
+    window opens, and an image that cannot be saved (``.xyz``) fails with status 2."""
+    env = {"XDG_CONFIG_HOME": str(tmp_path / "xdg")}
+    for shot, message in ((Path("/proc/x.png"), "files cannot be created in /proc"),
+                          (tmp_path, "it is a folder"),
+                          (gui_assets["clip"] / "x.png", "is a file, not a folder")):
+        proc = _studio([gui_assets["clip"], "--checkpoint", gui_assets["ckpt"], "--screenshot", shot], env)
+        _, err = proc.communicate(timeout=120)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 2 and len(lines) == 1 and message in lines[0], err[-2000:]
+    shot = tmp_path / "shot.xyz"
+    proc = _studio([gui_assets["clip"], "--checkpoint", gui_assets["ckpt"], "--screenshot", shot,
+                    "--size", "800x600"], env)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 2 and "Traceback" not in err, err[-3000:]
+    assert f"error: {shot}: cannot save the screenshot" in err and not shot.exists()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl-c"])
 def test_real_binary_quits_cleanly_on_a_signal(gui_assets, more, tmp_path, sig):
     """Ctrl+C in the terminal never quit the studio; SIGTERM now closes it cleanly too."""
