@@ -34,6 +34,7 @@ from PySide6.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialog, QDia
                                QPushButton, QSpinBox, QVBoxLayout, QWidget)
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.utils.files import check_not_an_input
 
 log = logging.getLogger(__name__)
 
@@ -398,7 +399,11 @@ class ExportDialog(QDialog):
         try:
             if not self.path_edit.text().strip():
                 raise MemoryTalkerError("no output path given")
-            self.plan().check()         # every destination, before the export waits or starts
+            plan = self.plan()
+            plan.check()                # every destination, before the export waits or starts
+            check_not_an_input([getattr(plan, k) for k in plan.FILES],
+                               {"the sound track": [self._sound()[0]],
+                                "the template": [getattr(self.session, "template_path", None)]})
         except MemoryTalkerError as err:
             self._refuse(str(err))
             return

@@ -29,13 +29,16 @@ def cmd_infer(args) -> int:
     from memorytalker.model.decode_options import decode_options
     from memorytalker.model.inference import implausible_motion
     from memorytalker.errors import ExportError
-    from memorytalker.utils.files import check_output_path
+    from memorytalker.utils.files import check_not_an_input, check_output_path
 
     check_output_path(args.output)        # before any work: a bad path fails at once
     if args.output.suffix.lower() != ".npz":
         raise ExportError(f"{args.output}: infer writes a .npz archive; name the output OUT.npz "
                           "(memorytalker export writes the other formats)")
     options = decode_options(args)
+    check_not_an_input([args.output], {"the audio": [args.audio],
+                                       "the checkpoint": [options.checkpoint],
+                                       "the template": [options.template]})
     engine = options.load_engine()
     result = engine.infer(load_audio(args.audio), options.overrides,
                           template=options.load_template(engine))

@@ -419,6 +419,13 @@ OUTPUT_FAULTS = [
     ("export-png-dir-is-file", _export("--png-dir", "{out}/o.npz"), r"it is a file, not a folder"),
     ("export-ply-dir-missing-parent", _export("--ply-dir", "{out}/nodir/frames"), r"nodir does not exist"),
     ("export-two-png-folders", _export("-o", "{out}/frames", "--png-dir", "{out}/other"), r"give the PNG folder once"),
+    ("export-npz-over-the-audio", _export("--npz", "{in}/good.wav"), r"cannot write .*good\.wav: it is an audio clip of this command"),
+    ("export-run-json-over-the-checkpoint", _export("--npy", "{out}/o.npy", "--run-json", "{ckpt}"),
+     r"tiny\.safetensors: it is the checkpoint of this command"),
+    ("export-npy-over-the-template", _export("--npy", "{in}/tpl_good.npy", "--template", "{in}/tpl_good.npy"),
+     r"tpl_good\.npy: it is the template of this command"),
+    ("eval-json-over-the-checkpoint", ["eval", "--checkpoint", "{ckpt}", "--data", "{corpus}", "--json", "{ckpt}"],
+     r"tiny\.safetensors: it is a checkpoint of this command"),
     ("export-npy-below-file", _export("--npy", "{out}/o.npz/x.npy"), r"o\.npz is not a folder"),
     ("eval-json-is-markdown", ["eval", "--checkpoint", "{ckpt}", "--data", "{corpus}", "--json", "{out}/r.txt",
                                "--markdown", "{out}/r.txt"], r"--json and --markdown both name"),
@@ -616,6 +623,16 @@ def test_run_json_records_a_custom_template(fx, tmp_path):
     assert rc == 0, err
     doc = json.loads((tmp_path / "t.run.json").read_text())
     assert doc["extra"]["template"] == str(tpl)
+
+
+def test_an_output_naming_an_input_leaves_the_input_intact(fx, tmp_path):
+    """``--npz CLIP.wav`` would have replaced the user's recording by an archive."""
+    clip = tmp_path / "take1.wav"
+    clip.write_bytes((fx["in"] / "good.wav").read_bytes())
+    before = clip.read_bytes()
+    rc, _, err = run_cli(["export", str(clip), "--checkpoint", str(fx["ckpt"]), "--npz", str(clip)])
+    assert_clean_error(rc, err, r"take1\.wav: it is an audio clip of this command")
+    assert clip.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["take1.wav"]
 
 
 def test_eval_json_fault_is_found_before_the_evaluation(fx, tmp_path):

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.utils.files import atomic_output, check_output_path, output_path_arg
+from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
+                                      output_path_arg)
 
 log = logging.getLogger(__name__)
 
@@ -176,6 +177,7 @@ def run_eval(args) -> int:
     for out in (args.json, args.markdown):   # before the (long) evaluation, not after it
         if out is not None:
             check_output_path(out)
+    check_not_an_input([args.json, args.markdown], {"a checkpoint": args.checkpoint})
     if args.json is not None and args.markdown is not None and \
             args.json.expanduser().resolve() == args.markdown.expanduser().resolve():
         raise MemoryTalkerError(f"--json and --markdown both name {args.json}")

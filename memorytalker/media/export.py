@@ -39,9 +39,9 @@ from memorytalker.errors import ExportError
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
-from memorytalker.utils.files import (atomic_output, check_output_path, claim_output,
-                                      output_error, output_path_arg, remove_path, sha256_file,
-                                      temp_sibling)
+from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
+                                      claim_output, output_error, output_path_arg, remove_path,
+                                      sha256_file, temp_sibling)
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 
 log = logging.getLogger(__name__)
@@ -1067,6 +1067,9 @@ def run_export(args: argparse.Namespace,
     if len(audios) > 4:
         raise ExportError(f"at most 4 clips side by side, got {len(audios)}")
     plan.check()                      # every destination before the (slow) inference
+    check_not_an_input([getattr(plan, k) for k in plan.FILES],
+                       {"an audio clip": audios, "the checkpoint": [args.checkpoint],
+                        "the template": [args.template]})
     if plan.renders:
         # probe off-screen GL (a subprocess, ~1 s) and import pyvista while the model runs
         import threading

@@ -5,7 +5,8 @@ Writing output (:func:`check_output_path`, :func:`atomic_output`):
 * the destination is checked *before* any work starts (``memorytalker infer``, ``export``,
   ``eval --json``, ``train --out``, the studio's export): a missing or non-folder parent, a
   destination of the wrong kind (a folder where a file goes) or a folder where no file can be
-  created is an :class:`~memorytalker.errors.ExportError` naming the path, at once;
+  created is an :class:`~memorytalker.errors.ExportError` naming the path, at once; so is an
+  output that names one of the command's own inputs (:func:`check_not_an_input`);
 * every file is written to a unique hidden temporary sibling (``.NAME.tmp-1a2b3c4d.SUFFIX``,
   same folder, so the final ``os.replace`` is atomic and never touches another file of the
   user's) and replaced onto the destination only when complete; on *every* other exit
@@ -27,14 +28,15 @@ import tempfile
 import threading
 import uuid
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator, Mapping
 
 from memorytalker.errors import ExportError
 
 log = logging.getLogger(__name__)
 
 __all__ = ["sha256_file", "check_output_path", "atomic_output", "claim_output", "temp_sibling",
-           "remove_path", "output_error", "output_path_arg", "removing_new_empty_dirs"]
+           "remove_path", "output_error", "output_path_arg", "removing_new_empty_dirs",
+           "check_not_an_input"]
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -114,6 +116,25 @@ def check_output_path(path: str | os.PathLike, *, is_dir: bool = False, probe: b
     if probe:
         _probe_writable(parent, p)   # the temporary sibling is made there
     return p
+
+
+def check_not_an_input(outputs: Iterable[str | os.PathLike | None],
+                       inputs: Mapping[str, Iterable[str | os.PathLike | None]]) -> None:
+    """Raise ExportError when an output path names one of the command's input files
+    (``inputs``: what each is, e.g. ``{"the audio": [clip], "the checkpoint": [ckpt]}``):
+    writing it would destroy the input. Missing paths and None are ignored; a
+    ``templates.pkl:SUBJECT`` input counts as its file."""
+    def key(p: str | os.PathLike) -> Path | None:
+        q = Path(str(p).split(".pkl:", 1)[0] + ".pkl") if ".pkl:" in str(p) else Path(p)
+        q = q.expanduser()
+        return q.resolve() if q.is_file() else None
+
+    taken = {key(p): what for what, paths in inputs.items() for p in paths if p is not None}
+    taken.pop(None, None)
+    for out in outputs:
+        if out is not None and key(out) in taken:
+            raise ExportError(f"cannot write {out}: it is {taken[key(out)]} of this command; "
+                              "give another output path (nothing was written)")
 
 
 def output_path_arg(text: str) -> Path:

@@ -315,6 +315,28 @@ def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path,
     assert doc["extra"]["template"] == str(more["tpl"])
 
 
+def test_export_dialog_refuses_to_overwrite_the_template(window, qtbot, tmp_path, errors):
+    """An output named like the open template (``take.npy`` beside ``take.npy``) is refused:
+    the export would have replaced the user's template by the animation."""
+    from app.export_dialog import ExportDialog
+
+    s = window.session
+    tmp_path = tmp_path / "takes"
+    tmp_path.mkdir()
+    tpl = tmp_path / "take.npy"
+    np.save(tpl, np.asarray(s.engine.template, np.float32) + np.float32(0.001))
+    before = tpl.read_bytes()
+    window.open_path(tpl)
+    qtbot.waitUntil(lambda: s.template_path == tpl and window.runner.idle, timeout=30000)
+    dlg = ExportDialog(s, window, folder=str(tmp_path), file_name="take.mp4")
+    qtbot.addWidget(dlg)
+    for key, box in dlg.format_boxes.items():
+        box.setChecked(key == "npy")
+    dlg.start()
+    assert not dlg.running and "take.npy: it is the template of this command" in dlg.error
+    assert tpl.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["take.npy"]
+
+
 # --------------------------------------------------------------------------------------------
 # 20, 21, 22: the style box, good + broken files, dragging on a long clip
 # --------------------------------------------------------------------------------------------
