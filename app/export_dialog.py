@@ -31,7 +31,7 @@ from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialog, QDialogButtonBox,
                                QDoubleSpinBox, QFileDialog, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout,
                                QLabel, QLineEdit, QMessageBox, QPlainTextEdit, QProgressBar,
-                               QPushButton, QSpinBox, QVBoxLayout, QWidget)
+                               QPushButton, QScrollArea, QSpinBox, QVBoxLayout, QWidget)
 
 from memorytalker.errors import MemoryTalkerError
 
@@ -129,7 +129,15 @@ class ExportDialog(QDialog):
             audio_path = getattr(session, "audio_path", None)
             file_name = f"{Path(audio_path).stem if audio_path else 'clip'}.mp4"
         max_w, max_h = (1920, 1080) if self.side_by_side else (3840, 2160)
-        lay = QVBoxLayout(self)
+        # the options scroll when the screen is shorter than the dialog (about 830 px tall
+        # with every format: more than a 1280x800 laptop); progress and buttons stay shown
+        outer = QVBoxLayout(self)
+        self.body = QWidget(self)
+        lay = QVBoxLayout(self.body)
+        lay.setContentsMargins(0, 0, 0, 0)
+        self.scroll = QScrollArea(self)
+        self.scroll.setWidgetResizable(True)
+        self.scroll.setFrameShape(QScrollArea.Shape.NoFrame)
         form = QFormLayout()
         row = QHBoxLayout()
         self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
@@ -249,9 +257,11 @@ class ExportDialog(QDialog):
         self.cancel_btn = self.buttons.addButton(QDialogButtonBox.StandardButton.Cancel)
         self.export_btn.clicked.connect(self.start)
         self.cancel_btn.clicked.connect(self.cancel)
-        lay.addWidget(self.bar)
-        lay.addWidget(self.status)
-        lay.addWidget(self.buttons)
+        self.scroll.setWidget(self.body)
+        outer.addWidget(self.scroll, 1)
+        outer.addWidget(self.bar)
+        outer.addWidget(self.status)
+        outer.addWidget(self.buttons)
         for w in (self.path_edit,):
             w.textChanged.connect(lambda _t: self._update())
         for w in (self.width_spin, self.height_spin):
@@ -262,6 +272,34 @@ class ExportDialog(QDialog):
         for cb in (self.strip_box, self.labels_box, self.disp_box):
             cb.toggled.connect(lambda _on: self._update())
         self._update()
+
+    def showEvent(self, ev) -> None:  # noqa: N802
+        super().showEvent(ev)
+        self.fit_screen()
+
+    def fit_screen(self) -> None:
+        """All options shown where the screen has room, else as tall as the screen's free
+        area (the options then scroll)."""
+        bar = self.scroll.verticalScrollBar().sizeHint().width()
+        m = self.layout().contentsMargins()
+        rest = sum(w.sizeHint().height() + self.layout().spacing()
+                   for w in (self.bar, self.status, self.buttons) if not w.isHidden())
+        want_w = self.body.sizeHint().width() + bar + m.left() + m.right()
+        want_h = self.body.sizeHint().height() + rest + m.top() + m.bottom()
+        screen = self.screen()
+        if screen is None:
+            self.resize(want_w, want_h)
+            return
+        free = screen.availableGeometry()
+        want_w = min(want_w, free.width())
+        want_h = min(want_h, free.height() - 40)           # the title bar
+        self.resize(want_w, want_h)
+        # centred on the window that opened it, inside the screen
+        owner = self.parentWidget()
+        centre = owner.frameGeometry().center() if owner is not None else free.center()
+        x = min(max(centre.x() - want_w // 2, free.left()), free.right() + 1 - want_w)
+        y = min(max(centre.y() - want_h // 2, free.top()), free.bottom() + 1 - want_h - 40)
+        self.move(x, max(free.top(), y))
 
     def _size_spin(self, maximum: int, value: int) -> QSpinBox:
         spin = QSpinBox(self)

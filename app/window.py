@@ -671,6 +671,7 @@ class MainWindow(QMainWindow):
             table.setItem(i, 0, QTableWidgetItem(title))
             table.setItem(i, 1, QTableWidgetItem(keys))
         table.resizeColumnsToContents()
+        table.horizontalHeader().setStretchLastSection(True)     # no empty third of the table
         table.verticalHeader().setVisible(False)
         lay = QVBoxLayout(dlg)
         lay.addWidget(table)

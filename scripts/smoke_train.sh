@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A one-minute smoke run of the whole training path (2 CPU cores): the smallest corpus both
+# A short smoke run of the whole training path (2-3 minutes on 2 CPU cores): the smallest corpus both
 # stages run on (4 speakers: 2 train x 3 sentences, 1 val, 1 test), stage 1 (phone head +
 # memorizing) and stage 2 (style encoder), a few epochs each. Checks that everything works,
 # not a model to use.

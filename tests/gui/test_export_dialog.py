@@ -170,3 +170,34 @@ def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_pat
     doc = json.loads((tmp_path / "comparison.run.json").read_text())
     assert doc["extra"]["sound"] == str(tmp_path / "B_sentence01.wav")
     assert [p["name"] for p in doc["extra"]["panes"]] == [p.name for p in cw.panes]
+
+
+def test_dialog_fits_a_laptop_screen(window, qtbot, monkeypatch):
+    """With every format listed the dialog is about 830 px tall: on a 1280x800 screen it
+    opens no taller than the screen with its options scrolling and Export in view; on this
+    1920x1080 screen it shows every option."""
+    from PySide6.QtCore import QRect
+
+    from app.export_dialog import ExportDialog
+
+    dlg = ExportDialog(window.session, window, folder=".", file_name="take.mp4")
+    qtbot.addWidget(dlg)
+    dlg.show()
+    qtbot.waitExposed(dlg)
+    qtbot.wait(100)
+    assert dlg.scroll.verticalScrollBar().maximum() == 0          # nothing hidden here
+    assert dlg.height() > 760
+
+    class Laptop:
+        def availableGeometry(self):
+            return QRect(0, 0, 1280, 800)
+
+    monkeypatch.setattr(dlg, "screen", lambda: Laptop())
+    dlg.fit_screen()
+    qtbot.wait(100)
+    assert dlg.height() <= 760 and 0 <= dlg.y() and dlg.y() + dlg.height() + 40 <= 800
+    assert dlg.x() >= 0 and dlg.x() + dlg.width() <= 1280
+    assert dlg.scroll.verticalScrollBar().maximum() > 0           # the options scroll
+    bottom = dlg.export_btn.mapTo(dlg, dlg.export_btn.rect().bottomLeft()).y()
+    assert dlg.export_btn.isVisible() and bottom <= dlg.height()
+    dlg.close()

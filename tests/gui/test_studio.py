@@ -160,6 +160,8 @@ def test_view_options_and_panels(window, qtbot, tmp_path):
     window.actions.trigger("help.shortcuts")
     table = window._shortcut_dialog.findChild(__import__("PySide6.QtWidgets").QtWidgets.QTableWidget)
     assert table.rowCount() > 15
+    qtbot.wait(50)
+    assert table.columnWidth(0) + table.columnWidth(1) >= table.viewport().width() - 2  # filled
     window._shortcut_dialog.close()
     ids = set(window.actions)
     assert {"transport.play", "transport.loop_in", "file.screenshot", "file.export"} <= ids
