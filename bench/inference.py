@@ -15,9 +15,13 @@ output, stage 2). Without ``--checkpoint`` one is made from random weights in a 
 (a release-named state dict written with ``torch.save`` and converted by ``import_release``,
 so the loading process's peak RSS is the engine's alone). Each ``--precision`` runs in its own
 process (so each peak RSS is its own) and reports its largest vertex deviation from the
-float32 result in mm. Reference (issue 9): the release code takes 0.55-0.85 s for 10 s on
-this machine type with a peak RSS of 1.17 GB; the target is >= 2x faster (<= 0.275 s) with
-outputs within 0.1 mm of float32.
+float32 result in mm. The same run times a baseline, in its own process with the same threads
+and clips: the release's forward as the release code computes it (``bench/release_baseline.py``:
+plain transformers ``HubertModel`` + the release's ops, float32, eager, on the checkpoint's
+weights exported under the release's names), and prints ours / baseline for wall and CPU time
+(the ratio holds under load, where wall times do not). Context (issue 9): the release code
+took 0.55-0.85 s for 10 s on an idle machine of this type, peak RSS 1.17 GB; the target is
+>= 2x faster than the release with outputs within 0.1 mm of float32.
 """
 
 from __future__ import annotations
@@ -109,6 +113,74 @@ def make_release_checkpoint(out: Path, n_vertices: int = 5023, seed: int = 0) ->
     return out
 
 
+def export_release_files(checkpoint: str, folder: Path) -> None:
+    """What the baseline reads: the checkpoint's weights under the release's names
+    (``state_dict.pth``, as the release saves them), its HuBERT config and template."""
+    import json
+
+    import torch
+
+    from memorytalker.model.checkpoint import build_model, load_checkpoint
+    from memorytalker.model.release_import import release_state_dict
+
+    ckpt = load_checkpoint(checkpoint)
+    if ckpt.config.variant != "release" or ckpt.config.frames_per_content != 1:
+        sys.exit(f"{checkpoint}: the baseline is the release's VOCASET model; this checkpoint is not one")
+    folder.mkdir(parents=True, exist_ok=True)
+    torch.save(release_state_dict(build_model(ckpt)), folder / "state_dict.pth")
+    (folder / "hubert_config.json").write_text(json.dumps(ckpt.config.backbone.hubert))
+    np.save(folder / "template.npy", np.asarray(ckpt.template, np.float32))
+
+
+def baseline_run(folder: str, seconds: list[float], threads: int, repeats: int, save: str | None) -> None:
+    """The release's forward (bench/release_baseline.py) in this process: one row per length."""
+    import json
+
+    import torch
+
+    from release_baseline import ReleaseForward
+
+    torch.set_num_threads(threads)
+    d = Path(folder)
+    t0 = time.perf_counter()
+    model = ReleaseForward(torch.load(d / "state_dict.pth", weights_only=True),
+                           json.loads((d / "hubert_config.json").read_text()), np.load(d / "template.npy"))
+    load = time.perf_counter() - t0
+    model(speechlike(2.0))  # warm-up
+    for s in seconds:
+        if int(s * 50) / 50 * 30 > model.max_frames:
+            print(f"| release code (baseline) | {s:g} s | the release cannot run it: its PPE table ends at "
+                  f"{model.max_frames} frames ({model.max_frames / 30:.0f} s) |", flush=True)
+            continue
+        wav = speechlike(s)
+        tots, cpus, parts = [], [], []
+        for _ in range(repeats if s <= 60 else 1):
+            t, c = time.perf_counter(), time.process_time()
+            vertices, p = model(wav)
+            tots.append(time.perf_counter() - t)
+            cpus.append(time.process_time() - c)
+            parts.append(p)
+        print_row("release code (baseline)", s, load, tots, cpus, parts, None)
+        if save and s == 10:
+            np.save(save, vertices - model.template.numpy().reshape(1, -1, 3))
+
+
+def print_row(name: str, s: float, load: float, tots: list[float], cpus: list[float], parts: list[dict],
+              ovs: list[float] | None) -> None:
+    """One row of the --release table (median pass; its stage times)."""
+    med = statistics.median
+    i = tots.index(med(tots)) if len(tots) % 2 else 0
+    p = parts[i]
+    print(f"| {name} | {s:g} s | {load:.2f} | {p['backbone']:.3f} | {p['content']:.3f} | {p['style']:.3f} | "
+          f"{p['decode']:.3f} | {med(tots):.3f} (min {min(tots):.3f}) | {min(cpus):.3f} | {med(tots) / s:.4f} | "
+          f"{'-' if ovs is None else f'{med(ovs):.3f}'} | {peak_rss_mb():.0f} |", flush=True)
+    TIMES_OUT.append({"name": name, "seconds": s, "wall": med(tots), "cpu": min(cpus)})
+
+
+#: rows printed by this process (a child writes them to --times for the parent's ratios)
+TIMES_OUT: list[dict] = []
+
+
 def release_run(checkpoint: str, precision: str, seconds: list[float], threads: int, repeats: int,
                 save: str | None) -> None:
     """One precision in this process: timings, override, peak RSS; vertices of 10 s saved."""
@@ -131,16 +203,12 @@ def release_run(checkpoint: str, precision: str, seconds: list[float], threads: 
             np.asarray(res.vertices)  # every frame's vertices computed
             tots.append(time.perf_counter() - t)
             cpus.append(time.process_time() - c)
-            parts.append(res.timings)
+            stages = {k: res.timings[k] for k in ("backbone", "content", "style")}
+            parts.append({**stages, "decode": tots[-1] - sum(stages.values())})  # all frames' vertices
             t = time.perf_counter()
             engine.decode(clip, Overrides(style_scale=1.7 + r))
             ovs.append(time.perf_counter() - t)
-        med = statistics.median
-        i = tots.index(med(tots)) if len(tots) % 2 else 0
-        p = parts[i]
-        print(f"| {precision} | {s:g} s | {load:.2f} | {p['backbone']:.3f} | {p['content']:.3f} | {p['style']:.3f} | "
-              f"{p['decode']:.3f} | {med(tots):.3f} (min {min(tots):.3f}) | {min(cpus):.3f} | {med(tots) / s:.4f} | "
-              f"{med(ovs):.3f} | {peak_rss_mb():.0f} |", flush=True)
+        print_row(precision, s, load, tots, cpus, parts, ovs)
         if save and s == 10:
             np.save(save, np.asarray(res.vertices) - res.template[None])  # offsets (T, V, 3)
 
@@ -165,29 +233,43 @@ def _release_main(args, tmp: Path) -> None:
     else:
         print(f"checkpoint: {ckpt}")
     print(f"threads: {args.threads}; audio: speech-like, {', '.join(f'{s:g} s' for s in args.lengths)}")
+    files = tmp / "release_files"
+    subprocess.run([sys.executable, __file__, "--export-release", ckpt, "--save", str(files)], check=True)
     print()
-    print("| precision | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF | override s | peak RSS MB |")
+    print("| run | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF | override s | peak RSS MB |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    outs = {}
+    common = ["--threads", str(args.threads), "--repeats", str(args.repeats), "--lengths", *map(str, args.lengths)]
+    outs, times = {}, {}
+    for run in ["baseline", *args.precision]:
+        outs[run], times[run] = tmp / f"{run}.npy", tmp / f"{run}.json"
+        what = ["--baseline-run", str(files)] if run == "baseline" else ["--release-run", ckpt, "--precision", run]
+        subprocess.run([sys.executable, __file__, *what, *common, "--save", str(outs[run]),
+                        "--times", str(times[run])], check=True)
+    import json
+
+    rows = {run: {r["seconds"]: r for r in json.loads(path.read_text())} for run, path in times.items()}
+    print("\nours / release code (same run, same threads and clips; < 1 is faster; target <= 0.5):")
     for prec in args.precision:
-        outs[prec] = tmp / f"{prec}.npy"
-        subprocess.run([sys.executable, __file__, "--release-run", ckpt, "--precision", prec, "--threads",
-                        str(args.threads), "--repeats", str(args.repeats), "--save", str(outs[prec]),
-                        "--lengths", *map(str, args.lengths)], check=True)
+        print("  " + prec + ": " + ", ".join(
+            f"{s:g} s wall {r['wall'] / rows['baseline'][s]['wall']:.2f} CPU {r['cpu'] / rows['baseline'][s]['cpu']:.2f}"
+            for s, r in rows[prec].items() if s in rows["baseline"]))
+    base = np.load(outs["baseline"])
     ref = outs.get("float32")
-    if ref and ref.exists():
-        base = np.load(ref)
-        for prec, path in outs.items():  # offsets: their difference is the vertices' difference
-            if prec != "float32" and path.exists():
-                d = 1e3 * np.linalg.norm(np.load(path) - base, axis=-1)  # (T, V) mm
-                print(f"\n{prec} vs float32, 10 s clip: vertex deviation max {d.max():.4f} mm, 99.9th percentile "
-                      f"{np.percentile(d, 99.9):.4f} mm, mean {d.mean():.4f} mm (target: max <= 0.1 mm); the float32 "
-                      f"offsets reach {1e3 * float(np.linalg.norm(base, axis=-1).max()):.1f} mm")
-    print("(CPU s: the process's CPU time for the pass, all threads; on a machine shared with other jobs it\n"
-          " stays near the unloaded cost while the wall time does not)")
+    for prec, path in outs.items():  # offsets: their difference is the vertices' difference
+        if prec == "baseline" or not path.exists():
+            continue
+        d = 1e3 * np.linalg.norm(np.load(path) - base, axis=-1)  # (T, V) mm
+        print(f"\n{prec} vs the release code, 10 s clip: vertex deviation max {d.max():.4f} mm, mean {d.mean():.4f} mm")
+        if prec != "float32" and ref and ref.exists():
+            d = 1e3 * np.linalg.norm(np.load(path) - np.load(ref), axis=-1)
+            print(f"{prec} vs float32, 10 s clip: vertex deviation max {d.max():.4f} mm, 99.9th percentile "
+                  f"{np.percentile(d, 99.9):.4f} mm, mean {d.mean():.4f} mm (target: max <= 0.1 mm)")
+    print(f"(the float32 offsets reach {1e3 * float(np.linalg.norm(base, axis=-1).max()):.1f} mm; CPU s: the "
+          "process's CPU time for the pass, all threads; on a machine shared\n with other jobs it stays nearer "
+          "the unloaded cost than the wall time does)")
     lo, hi = RELEASE_SECONDS_10S
-    print(f"release code, same weights and clip (issue 9): {lo}-{hi} s for 10 s, peak RSS {RELEASE_PEAK_RSS_GB} GB; "
-          f"target <= {lo / 2:.3f} s")
+    print(f"context (issue 9): the release code took {lo}-{hi} s for 10 s on an idle machine of this type, "
+          f"peak RSS {RELEASE_PEAK_RSS_GB} GB")
 
 
 def main() -> None:
@@ -201,12 +283,25 @@ def main() -> None:
     ap.add_argument("--make-release", help=argparse.SUPPRESS)
     ap.add_argument("--release-run", help=argparse.SUPPRESS)
     ap.add_argument("--save", help=argparse.SUPPRESS)
+    ap.add_argument("--export-release", help=argparse.SUPPRESS)
+    ap.add_argument("--baseline-run", help=argparse.SUPPRESS)
+    ap.add_argument("--times", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.make_release:
         make_release_checkpoint(Path(args.make_release))
         return
-    if args.release_run:
-        release_run(args.release_run, args.precision[0], args.lengths, args.threads, args.repeats, args.save)
+    if args.export_release:
+        export_release_files(args.export_release, Path(args.save))
+        return
+    if args.release_run or args.baseline_run:
+        if args.release_run:
+            release_run(args.release_run, args.precision[0], args.lengths, args.threads, args.repeats, args.save)
+        else:
+            baseline_run(args.baseline_run, args.lengths, args.threads, args.repeats, args.save)
+        if args.times:
+            import json
+
+            Path(args.times).write_text(json.dumps(TIMES_OUT))
         return
     if args.release:
         args.lengths = args.lengths or [10, 60]

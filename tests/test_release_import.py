@@ -204,3 +204,45 @@ def test_hubert_size_is_inferred_from_the_shapes():
     state.pop("E_aud.hubert.feature_extractor.conv_layers.3.conv.weight")
     with pytest.raises(CheckpointError, match="layer indices"):
         infer_hubert_config(state)
+
+
+def test_release_state_dict_gives_back_the_release_names_and_tensors(tmp_path):
+    from memorytalker.model.checkpoint import build_model, load_checkpoint
+    from memorytalker.model.release_import import release_state_dict
+
+    sd = torch.load(DATA / "vocaset" / "state_dict.pth", weights_only=True)
+    out = tmp_path / "v.safetensors"
+    import_release(DATA / "vocaset" / "state_dict.pth", out, dataset="vocaset",
+                   template=np.load(DATA / "template.npy"), hubert_config=HUBERT_CONFIG)
+    back = release_state_dict(build_model(load_checkpoint(out)))
+    assert set(back) == set(sd)  # e.g. style_encoder.to_style_emb.*, not audio_encoder.to_slots.*
+    for k, v in sd.items():
+        assert torch.equal(back[k], v) or (k == "PPE.pe" and torch.allclose(back[k], v, atol=1e-6)), k
+
+
+def test_bench_baseline_is_the_release_forward(tmp_path):
+    """bench/release_baseline.py (the speed benchmark's same-run baseline) computes the release's
+    vertices, and the engine's float32 pass agrees with it."""
+    import sys
+
+    from memorytalker.media.audio import load_audio
+    from memorytalker.model.inference import Engine
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from release_baseline import ReleaseForward
+
+    sd = torch.load(DATA / "vocaset" / "state_dict.pth", weights_only=True)
+    ref = np.load(DATA / "vocaset" / "ref_2s.npz")
+    baseline = ReleaseForward(sd, json.loads(HUBERT_CONFIG.read_text()), ref["template"])
+    wav = load_audio(DATA / "clip_2s.wav")
+    vertices, stages = baseline(wav)
+    r = ref["vertices"]
+    assert vertices.shape == (r.shape[0], r.shape[1] // 3, 3)
+    assert np.abs(vertices.reshape(r.shape) - r).max() <= 1e-6 + 1e-5 * np.abs(r).max()
+    assert set(stages) == {"backbone", "content", "style", "decode"}
+
+    out = tmp_path / "v.safetensors"
+    import_release(DATA / "vocaset" / "state_dict.pth", out, dataset="vocaset",
+                   template=ref["template"].reshape(-1, 3), hubert_config=HUBERT_CONFIG)
+    ours = np.asarray(Engine.from_checkpoint(out).infer(wav).vertices)
+    assert np.abs(ours - vertices).max() <= 1e-6 + 1e-5 * np.abs(r).max()

@@ -124,3 +124,38 @@ def test_bfloat16_engine_stays_close_to_float32(tmp_path):
     np.testing.assert_allclose(b.key_address.sum(1), 1.0, atol=1e-5)
     with pytest.raises(MemoryTalkerError, match="precision 'float16'"):
         Engine.from_checkpoint(out, precision="float16")
+
+
+def test_small_op_stages_run_with_one_thread_and_restore_the_count(tmp_path):
+    """The style encoder, decoder and vertex head run with SMALL_OP_THREADS intra-op threads
+    (OpenMP fork/join on shared cores made them 20x slower with 2); the count is restored."""
+    from memorytalker.model.inference import Engine
+    from memorytalker.model.release_import import import_release
+    from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
+
+    out = tmp_path / "r.safetensors"
+    import_release(DATA / "vocaset" / "state_dict.pth", out, dataset="vocaset",
+                   template=np.load(DATA / "template.npy"), hubert_config=DATA / "hubert_config.json")
+    engine = Engine.from_checkpoint(out)
+    seen: dict[str, int] = {}
+
+    def record(name):
+        return lambda *_: seen.__setitem__(name, torch.get_num_threads())
+
+    engine.model.style_encoder.register_forward_hook(record("style"))
+    engine.model.decoder.head.register_forward_hook(record("head"))
+    engine.model.hubert.encoder.register_forward_hook(record("hubert"))
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        res = engine.infer((0.1 * np.random.default_rng(0).standard_normal(32000)).astype(np.float32))
+        np.asarray(res.vertices)
+        assert seen == {"style": SMALL_OP_THREADS, "head": SMALL_OP_THREADS, "hubert": 2}
+        assert torch.get_num_threads() == 2
+        with torch_threads(1):
+            assert torch.get_num_threads() == 1
+            with torch_threads(4):  # never raises the count
+                assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -215,7 +215,9 @@ class Engine:
 
         ``precision="bfloat16"`` runs the content path (the release variant's HuBERT: CNN and
         transformer) under bfloat16 autocast, fast on CPUs with AMX; style encoder, decoder and
-        every returned array stay float32. ``bench/inference.py`` measures its deviation.
+        every returned array stay float32. ``bench/inference.py --release`` measures its
+        deviation (0.29 mm max on a random full-size release model, above the 0.1 mm target:
+        float32 is the default).
         Raises CheckpointError (MemoryTalkerError for an unusable device or precision)."""
         from memorytalker.model.checkpoint import build_model, load_checkpoint
         from memorytalker.paths import default_checkpoint
@@ -331,10 +333,12 @@ class Engine:
                                                        content.text_features)))
 
     def style_of(self, mel):
-        """StyleOutput (batch 1) of a log-mel (F, 80)."""
+        """StyleOutput (batch 1) of a log-mel (F, 80) (small ops: one intra-op thread)."""
         import torch
 
-        with torch.inference_mode():
+        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
+
+        with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
             return self.model.style(mel.float().unsqueeze(0).to(self.device))
 
     def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None,
@@ -394,15 +398,17 @@ class Engine:
         whose chunks run the transformer windows and the vertex head when first read. The
         chunk of ``at_frame`` (None: none) is computed now, in this thread, so that a worker
         hands over a result whose playhead frame is ready. ``storage`` "float16" keeps cached
-        chunks as float16 offsets (half the memory, see ``vertex_track``).
+        chunks as float16 offsets (half the memory, see ``vertex_track``). Its small ops (and
+        the chunks') run with one intra-op thread (``SMALL_OP_THREADS``).
         """
         import torch
 
         from memorytalker.model.vertex_track import VertexTrack
+        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
 
         model = self.model
         t0 = time.perf_counter()
-        with torch.inference_mode():
+        with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
             predicted = model.style_weights(clip.style)[0]
             pred_scale = float(clip.style.scale[0])
             weights, scale = self.style_weights(clip, overrides)
@@ -423,7 +429,7 @@ class Engine:
         states: dict = {}
 
         def offsets(a: int, b: int) -> np.ndarray:
-            with torch.inference_mode():
+            with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
                 y = model.decoder.head(model.decoder_states(inputs, frames=(a, b), cache=states))
             return y[0].reshape(b - a, -1, 3).cpu().numpy()
 

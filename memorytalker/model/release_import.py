@@ -344,8 +344,9 @@ def release_state_dict(model) -> dict[str, Any]:
 def _release_names(keys: list[str]) -> list[str]:
     """Project keys -> the release's names (for messages about missing keys)."""
     out = []
+    longest_first = sorted(RENAMES, key=lambda r: -len(r[1]))  # "style_encoder.to_slots." before "style_encoder."
     for k in keys:
-        for old, new in RENAMES:
+        for old, new in longest_first:
             if k.startswith(new):
                 k = old + k[len(new):]
                 break

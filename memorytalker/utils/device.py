@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 
 from memorytalker.errors import MemoryTalkerError
 
@@ -37,6 +38,30 @@ def add_device_argument(p: argparse.ArgumentParser, default_help: str = "a GPU w
 #: cores: a 10-minute clip's decode at the playhead 0.92 s with 2 threads, 0.08 s with 1; a
 #: 70 s encode 14.8 s vs 3.5 s).
 STUDIO_TORCH_THREADS = 1
+
+
+#: Intra-op threads of the engine's small-op stages (style encoder, decoder, vertex head): their
+#: ops take 0.1-10 ms, where OpenMP's fork/join costs more than a second thread gives, and on
+#: shared cores each op waits for a descheduled thread (measured on 2 cores at load 7, the
+#: release model's style encoder of a 10 s clip: 2.2 s wall with 2 threads, 0.07 s with 1).
+SMALL_OP_THREADS = 1
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run the block with at most ``n`` intra-op torch threads (the calling thread's setting),
+    restoring the previous count after it."""
+    import torch
+
+    before = torch.get_num_threads()
+    if before <= n:
+        yield
+        return
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def limit_torch_threads(n: int = STUDIO_TORCH_THREADS) -> None:
