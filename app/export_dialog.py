@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence, Union
 
 import numpy as np
-from PySide6.QtCore import QObject, Signal
+from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialog, QDialogButtonBox,
                                QDoubleSpinBox, QFileDialog, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout,
                                QLabel, QLineEdit, QMessageBox, QPlainTextEdit, QProgressBar,
@@ -88,6 +88,8 @@ class ExportDialog(QDialog):
         audio_choices: the sound tracks a comparison can use, ``[(label, path, samples)]``
             (the first is the default; a "no sound" choice is added).
         title: the window title.
+        pending: a callable, True while ``items`` are being recomputed (comparison panes
+            following a new clip): the export waits, as it does for the session's decode.
     Attributes:
         output_path: the first written file (None before); written: every written path;
         error: the last error message (None: none).
@@ -99,7 +101,7 @@ class ExportDialog(QDialog):
                  pane_size: tuple[int, int] = (720, 640), side_by_side: bool | None = None,
                  triangles: Callable[[], np.ndarray | None] | None = None,
                  audio_choices: Sequence[AudioChoice] | None = None,
-                 title: str = "Export") -> None:
+                 title: str = "Export", pending: Callable[[], bool] | None = None) -> None:
         super().__init__(parent)
         from app.help import help_button
 
@@ -117,6 +119,8 @@ class ExportDialog(QDialog):
         self._thread: threading.Thread | None = None
         self._busy = False
         self._progress = None
+        self._waiting = False                 # start() waits for a pending decode
+        self.pending = pending
         self._signals = _Signals()
         self._signals.progress.connect(self._on_progress)
         self._signals.finished.connect(self._on_finished)
@@ -354,6 +358,20 @@ class ExportDialog(QDialog):
         """True from :meth:`start` until its result has been shown (``written``/``error``)."""
         return self._busy
 
+    @property
+    def target(self) -> str:
+        """The output path as typed."""
+        return self.path_edit.text()
+
+    def cancel_and_wait(self, timeout_s: float = 30.0) -> None:
+        """Cancel a running export and wait until it has removed its partial output; the
+        dialog is then no longer :attr:`running` (its queued result may still arrive)."""
+        if self._thread is not None and self._thread.is_alive() and self._progress is not None:
+            self._progress.cancel()
+            self._thread.join(timeout_s)
+        if self._thread is not None and not self._thread.is_alive():
+            self._busy = False
+
     def _current_items(self) -> list[ExportItem]:
         if self.items is None:
             s = self.session
@@ -369,12 +387,27 @@ class ExportDialog(QDialog):
         return getattr(s, "audio_path", None), getattr(s, "audio", None)
 
     def start(self) -> None:
-        """Start the export in a worker thread (no-op while one runs)."""
-        if self.running:
+        """Start the export in a worker thread (no-op while one runs). The output path is
+        checked first; while the session still decodes a style change (or comparison panes
+        are being updated) the export waits for it, so it renders what the user set."""
+        if self.running or self._waiting:
             return
         from memorytalker.utils.progress import CallbackProgress
 
         s = self.session
+        try:
+            if not self.path_edit.text().strip():
+                raise MemoryTalkerError("no output path given")
+            self.plan().check()         # every destination, before the export waits or starts
+        except MemoryTalkerError as err:
+            self._refuse(str(err))
+            return
+        if self._pending():
+            self._waiting = True
+            self.export_btn.setEnabled(False)
+            self.status.setText("waiting for the pending decode to finish...")
+            QTimer.singleShot(50, self._start_when_ready)
+            return
         engine = getattr(s, "engine", None)
         items = self._current_items()
         if not items or (self._triangles is None and engine is None):
@@ -433,8 +466,34 @@ class ExportDialog(QDialog):
             daemon=True)
         self._thread.start()
 
+    def _pending(self) -> bool:
+        """A decode (or, for a comparison, a pane update) that the export must wait for."""
+        if getattr(self.session, "decode_pending", False):
+            return True
+        return bool(self.pending and self.pending())
+
+    def _start_when_ready(self) -> None:
+        if not self._waiting:
+            return                          # cancelled meanwhile
+        if self._pending():
+            QTimer.singleShot(50, self._start_when_ready)
+            return
+        self._waiting = False
+        self.export_btn.setEnabled(True)
+        self.start()
+
+    def _refuse(self, message: str) -> None:
+        self.error = message
+        self.status.setText(f"error: {message}")
+        log.warning("%s: %s", self._tag, message)
+
     def cancel(self) -> None:
         """Cancel a running export (the output being written is removed), or close the dialog."""
+        if self._waiting:
+            self._waiting = False
+            self.export_btn.setEnabled(True)
+            self.status.setText("cancelled")
+            return
         if self._thread is not None and self._thread.is_alive() and self._progress is not None:
             self._progress.cancel()
             self.status.setText("cancelling...")
@@ -474,7 +533,6 @@ class ExportDialog(QDialog):
         self.message_box = box
 
     def reject(self) -> None:
-        if self._thread is not None and self._thread.is_alive() and self._progress is not None:
-            self._progress.cancel()
-            self._thread.join(10.0)
+        self._waiting = False
+        self.cancel_and_wait()
         super().reject()

@@ -412,7 +412,7 @@ class TransportBar(_Panel):
         row.addWidget(QLabel("speed", self))
         self.speed = QComboBox(self)
         self.speed.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        from memorytalker.studio.transport import SPEEDS
+        from memorytalker.studio.transport import AV_OFFSET_LIMIT_MS, SPEEDS
 
         for s in SPEEDS:
             self.speed.addItem(f"{s:g}x" + ("" if s == 1.0 else " (silent)"), s)
@@ -422,7 +422,7 @@ class TransportBar(_Panel):
         row.addWidget(self.speed)
         row.addWidget(QLabel("A/V offset", self))
         self.offset = QSpinBox(self)
-        self.offset.setRange(-500, 500)
+        self.offset.setRange(-int(AV_OFFSET_LIMIT_MS), int(AV_OFFSET_LIMIT_MS))
         self.offset.setSingleStep(10)
         self.offset.setSuffix(" ms")
         self.offset.setToolTip("positive: the face lags the audio")
@@ -865,14 +865,33 @@ class MarkedSlider(QSlider):
         f.setPointSize(7)
         p.setFont(f)
         h = self.height()
-        for value, label, color in self.marks:
-            x = self.mark_x(value)
+        xs = [self.mark_x(value) for value, _, _ in self.marks]
+        widths = [p.fontMetrics().horizontalAdvance(label) + 2.0 for _, label, _ in self.marks]
+        lefts = spread_labels(xs, widths, float(self.width()))
+        for x, left, w, (_, label, color) in zip(xs, lefts, widths, self.marks):
             p.setPen(QPen(QColor(color)))
             p.setBrush(QBrush(QColor(color)))
             p.drawPolygon(QPolygonF([QPointF(x, h - 17), QPointF(x - 4, h - 11), QPointF(x + 4, h - 11)]))
-            left = min(max(0.0, x - 40), self.width() - 80.0)     # keep the label inside
-            p.drawText(QRectF(left, h - 11, 80, 11), Qt.AlignmentFlag.AlignHCenter, label)
+            p.drawText(QRectF(left, h - 11, w, 11), Qt.AlignmentFlag.AlignHCenter, label)
         p.end()
+
+
+def spread_labels(centres: list[float], widths: list[float], total: float,
+                  gap: float = 4.0) -> list[float]:
+    """Left edges (px) for labels of ``widths`` centred under ``centres`` (px) in a strip
+    ``total`` px wide: each as near its centre as possible, none overlapping (``gap`` px
+    apart) and all inside the strip (as far as they fit). Returned in the input order."""
+    order = sorted(range(len(centres)), key=lambda i: centres[i])
+    lefts = [0.0] * len(centres)
+    edge = 0.0
+    for i in order:                               # left to right: push right past the previous
+        lefts[i] = max(centres[i] - widths[i] / 2.0, edge)
+        edge = lefts[i] + widths[i] + gap
+    edge = total
+    for i in reversed(order):                     # right to left: pull back inside the strip
+        lefts[i] = max(0.0, min(lefts[i], edge - widths[i]))
+        edge = lefts[i] - gap
+    return lefts
 
 
 class StylePanel(_Panel):
@@ -1041,11 +1060,19 @@ class StylePanel(_Panel):
             self.slot_combo.setCurrentIndex(i)
             self.slot_combo.blockSignals(False)
         self.sel_line.setValue(i)
+        asked = dict(self.session.overrides.slot_weights)
         r = self.session.result
-        if r is not None and 0 <= i < r.style_weights.size:
+        value = asked.get(i)
+        if value is None and r is not None and 0 <= i < r.style_weights.size:
+            value = float(r.style_weights[i])
+        if value is not None:
             self.slot_weight.blockSignals(True)
-            self.slot_weight.setValue(float(r.style_weights[i]))
+            self.slot_weight.setValue(value)
             self.slot_weight.blockSignals(False)
+        generic = self.session.overrides.generic
+        self.slot_weight.setEnabled(not generic)
+        self.slot_weight.setToolTip("slot overrides do not apply to the generic memory" if generic
+                                    else "override this slot's style weight")
 
     def _weight_changed(self, w: float) -> None:
         i = self.slot_combo.currentIndex()
@@ -1087,6 +1114,7 @@ class StylePanel(_Panel):
         self.pending_label.setText("decoding..." if self.session.decode_pending else "")
 
     def _on_overrides(self) -> None:
+        self._show_slot(self.slot_combo.currentIndex())
         self._update_pending()
 
     def _on_reference(self, ref) -> None:
@@ -1134,15 +1162,21 @@ class StylePanel(_Panel):
             "<span style='color:#999'>\u25a0</span> predicted "
             "<span style='color:#3b6ea5'>\u25a0</span> used &nbsp; "
             f"predicted scale {r.predicted_style_scale:.3f}, used {r.style_scale:.3f} ({src})"
-            + (f", slot overrides: {len(ov.slot_weights)}" if ov.slot_weights else ""))
+            + (f", slot overrides: {len(ov.slot_weights)}"
+               + (" (ignored with the generic memory)" if ov.generic else "")
+               if ov.slot_weights else ""))
         pred = float(r.predicted_style_scale)
         self.scale_slider.set_marks([(int(round(min(max(pred, 0.0), SCALE_MAX) / SCALE_STEP)),
                                       f"pred {pred:.2f}", "#555555"),
                                      (int(round(1.0 / SCALE_STEP)), "1.0", "#d62728")])
+        # the slider shows the scale asked for: a decode shown while a newer one runs (a drag)
+        # must not pull it back
+        asked = self.session.overrides.style_scale
+        shown = r.style_scale if asked is None or self.session.overrides.generic else asked
         self.scale_slider.blockSignals(True)
-        self.scale_slider.setValue(int(round(min(max(r.style_scale, 0.0), SCALE_MAX) / SCALE_STEP)))
+        self.scale_slider.setValue(int(round(min(max(shown, 0.0), SCALE_MAX) / SCALE_STEP)))
         self.scale_slider.blockSignals(False)
-        self._set_value_quiet(round(float(r.style_scale), 2))
+        self._set_value_quiet(round(float(shown), 2))
         self._show_lip(self.session.frame)
         self._show_slot(self.slot_combo.currentIndex())
         self._update_pending()

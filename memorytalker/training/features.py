@@ -72,8 +72,9 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
     if fresh:
         path.parent.mkdir(parents=True, exist_ok=True)
         merged = {**stored, **fresh}
-        tmp = path.with_name(path.name + ".tmp")
-        save_file(merged, str(tmp))
-        tmp.replace(path)
+        from memorytalker.utils.files import atomic_output
+
+        with atomic_output(path) as tmp:     # unique temp name, removed on every exit
+            save_file(merged, str(tmp))
         log.info("cached %d clips' features in %s", len(fresh), path)
     return out
