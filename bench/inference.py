@@ -15,11 +15,13 @@ output, stage 2). Without ``--checkpoint`` one is made from random weights in a 
 (a release-named state dict written with ``torch.save`` and converted by ``import_release``,
 so the loading process's peak RSS is the engine's alone). Each ``--precision`` runs in its own
 process (so each peak RSS is its own) and reports its largest vertex deviation from the
-float32 result in mm. The same run times a baseline, in its own process with the same threads
-and clips: the release's forward as the release code computes it (``bench/release_baseline.py``:
-plain transformers ``HubertModel`` + the release's ops, float32, eager, on the checkpoint's
-weights exported under the release's names), and prints ours / baseline for wall and CPU time
-(the ratio holds under load, where wall times do not). Context (issue 9): the release code
+float32 result in mm. The same run times a baseline with the same threads and clips: the
+release's forward as the release code computes it (``bench/release_baseline.py``: plain
+transformers ``HubertModel`` + the release's ops, float32, eager, on the checkpoint's weights
+exported under the release's names), in its own process (its row, peak RSS, and vertices:
+their deviation from ours is printed), then once more in one process with each precision,
+passes alternated, for the ratios ours / baseline of wall and CPU time (they hold under a
+drifting load, where wall times do not). Context (issue 9): the release code
 took 0.55-0.85 s for 10 s on an idle machine of this type, peak RSS 1.17 GB; the target is
 >= 2x faster than the release with outputs within 0.1 mm of float32.
 """
@@ -165,6 +167,40 @@ def baseline_run(folder: str, seconds: list[float], threads: int, repeats: int, 
             np.save(save, vertices - model.template.numpy().reshape(1, -1, 3))
 
 
+def paired_run(folder: str, checkpoint: str, precision: str, seconds: float, threads: int, pairs: int) -> dict:
+    """Baseline and engine in one process, passes alternated (B, O, B, O, ...) on one clip: the
+    per-pair ratios ours / baseline see the same load, however it drifts."""
+    import json
+
+    import torch
+
+    from memorytalker.model.inference import Engine
+    from release_baseline import ReleaseForward
+
+    torch.set_num_threads(threads)
+    d = Path(folder)
+    base = ReleaseForward(torch.load(d / "state_dict.pth", weights_only=True),
+                          json.loads((d / "hubert_config.json").read_text()), np.load(d / "template.npy"))
+    engine = Engine.from_checkpoint(checkpoint, precision=precision)
+    wav = speechlike(seconds)
+
+    def ours():
+        np.asarray(engine.decode(engine.encode(wav)).vertices)
+
+    base(speechlike(2.0))
+    ours()
+    walls, cpus = [], []
+    for _ in range(pairs):
+        pair = []
+        for f in (lambda: base(wav), ours):
+            t, c = time.perf_counter(), time.process_time()
+            f()
+            pair.append((time.perf_counter() - t, time.process_time() - c))
+        walls.append(pair[1][0] / pair[0][0])
+        cpus.append(pair[1][1] / pair[0][1])
+    return {"wall": statistics.median(walls), "cpu": statistics.median(cpus), "walls": walls, "cpus": cpus}
+
+
 def print_row(name: str, s: float, load: float, tots: list[float], cpus: list[float], parts: list[dict],
               ovs: list[float] | None) -> None:
     """One row of the --release table (median pass; its stage times)."""
@@ -174,11 +210,6 @@ def print_row(name: str, s: float, load: float, tots: list[float], cpus: list[fl
     print(f"| {name} | {s:g} s | {load:.2f} | {p['backbone']:.3f} | {p['content']:.3f} | {p['style']:.3f} | "
           f"{p['decode']:.3f} | {med(tots):.3f} (min {min(tots):.3f}) | {min(cpus):.3f} | {med(tots) / s:.4f} | "
           f"{'-' if ovs is None else f'{med(ovs):.3f}'} | {peak_rss_mb():.0f} |", flush=True)
-    TIMES_OUT.append({"name": name, "seconds": s, "wall": med(tots), "cpu": min(cpus)})
-
-
-#: rows printed by this process (a child writes them to --times for the parent's ratios)
-TIMES_OUT: list[dict] = []
 
 
 def release_run(checkpoint: str, precision: str, seconds: list[float], threads: int, repeats: int,
@@ -239,20 +270,22 @@ def _release_main(args, tmp: Path) -> None:
     print("| run | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF | override s | peak RSS MB |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     common = ["--threads", str(args.threads), "--repeats", str(args.repeats), "--lengths", *map(str, args.lengths)]
-    outs, times = {}, {}
+    outs = {}
     for run in ["baseline", *args.precision]:
-        outs[run], times[run] = tmp / f"{run}.npy", tmp / f"{run}.json"
+        outs[run] = tmp / f"{run}.npy"
         what = ["--baseline-run", str(files)] if run == "baseline" else ["--release-run", ckpt, "--precision", run]
-        subprocess.run([sys.executable, __file__, *what, *common, "--save", str(outs[run]),
-                        "--times", str(times[run])], check=True)
+        subprocess.run([sys.executable, __file__, *what, *common, "--save", str(outs[run])], check=True)
     import json
 
-    rows = {run: {r["seconds"]: r for r in json.loads(path.read_text())} for run, path in times.items()}
-    print("\nours / release code (same run, same threads and clips; < 1 is faster; target <= 0.5):")
+    print(f"\nours / release code, 10 s clip, in one process with passes alternated (baseline, ours) x "
+          f"{args.repeats}: median of the per-pair ratios (< 1 is faster; target <= 0.5)")
     for prec in args.precision:
-        print("  " + prec + ": " + ", ".join(
-            f"{s:g} s wall {r['wall'] / rows['baseline'][s]['wall']:.2f} CPU {r['cpu'] / rows['baseline'][s]['cpu']:.2f}"
-            for s, r in rows[prec].items() if s in rows["baseline"]))
+        paired = tmp / f"paired_{prec}.json"
+        subprocess.run([sys.executable, __file__, "--paired-run", str(files), "--checkpoint", ckpt, "--precision", prec,
+                        "--threads", str(args.threads), "--repeats", str(args.repeats), "--times", str(paired)], check=True)
+        r = json.loads(paired.read_text())
+        print(f"  {prec}: wall {r['wall']:.2f} (pairs {', '.join(f'{x:.2f}' for x in r['walls'])}), "
+              f"CPU {r['cpu']:.2f} (pairs {', '.join(f'{x:.2f}' for x in r['cpus'])})", flush=True)
     base = np.load(outs["baseline"])
     ref = outs.get("float32")
     for prec, path in outs.items():  # offsets: their difference is the vertices' difference
@@ -285,6 +318,7 @@ def main() -> None:
     ap.add_argument("--save", help=argparse.SUPPRESS)
     ap.add_argument("--export-release", help=argparse.SUPPRESS)
     ap.add_argument("--baseline-run", help=argparse.SUPPRESS)
+    ap.add_argument("--paired-run", help=argparse.SUPPRESS)
     ap.add_argument("--times", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.make_release:
@@ -293,15 +327,17 @@ def main() -> None:
     if args.export_release:
         export_release_files(args.export_release, Path(args.save))
         return
-    if args.release_run or args.baseline_run:
-        if args.release_run:
-            release_run(args.release_run, args.precision[0], args.lengths, args.threads, args.repeats, args.save)
-        else:
-            baseline_run(args.baseline_run, args.lengths, args.threads, args.repeats, args.save)
-        if args.times:
-            import json
+    if args.release_run:
+        release_run(args.release_run, args.precision[0], args.lengths, args.threads, args.repeats, args.save)
+        return
+    if args.baseline_run:
+        baseline_run(args.baseline_run, args.lengths, args.threads, args.repeats, args.save)
+        return
+    if args.paired_run:
+        import json
 
-            Path(args.times).write_text(json.dumps(TIMES_OUT))
+        r = paired_run(args.paired_run, args.checkpoint, args.precision[0], 10.0, args.threads, args.repeats)
+        Path(args.times).write_text(json.dumps(r))
         return
     if args.release:
         args.lengths = args.lengths or [10, 60]
