@@ -160,6 +160,26 @@ def test_real_binary_bad_size_and_failed_screenshot(gui_assets, tmp_path):
 
 
 @pytest.mark.slow
+def test_real_binary_screenshot_path_checked_first_and_saving_checked(gui_assets, tmp_path):
+    """``--screenshot /proc/x.png`` said "saved" and exited 0; bad paths now fail before the
+    window opens, and an image that cannot be saved (``.xyz``) fails with status 2."""
+    env = {"XDG_CONFIG_HOME": str(tmp_path / "xdg")}
+    for shot, message in ((Path("/proc/x.png"), "files cannot be created in /proc"),
+                          (tmp_path, "it is a folder"),
+                          (gui_assets["clip"] / "x.png", "is a file, not a folder")):
+        proc = _studio([gui_assets["clip"], "--checkpoint", gui_assets["ckpt"], "--screenshot", shot], env)
+        _, err = proc.communicate(timeout=120)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 2 and len(lines) == 1 and message in lines[0], err[-2000:]
+    shot = tmp_path / "shot.xyz"
+    proc = _studio([gui_assets["clip"], "--checkpoint", gui_assets["ckpt"], "--screenshot", shot,
+                    "--size", "800x600"], env)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 2 and "Traceback" not in err, err[-3000:]
+    assert f"error: {shot}: cannot save the screenshot" in err and not shot.exists()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "ctrl-c"])
 def test_real_binary_quits_cleanly_on_a_signal(gui_assets, more, tmp_path, sig):
     """Ctrl+C in the terminal never quit the studio; SIGTERM now closes it cleanly too."""
@@ -293,6 +313,28 @@ def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path,
     assert dlg.error is None, dlg.error
     doc = json.loads(dlg.output_path.with_suffix(".run.json").read_text())
     assert doc["extra"]["template"] == str(more["tpl"])
+
+
+def test_export_dialog_refuses_to_overwrite_the_template(window, qtbot, tmp_path, errors):
+    """An output named like the open template (``take.npy`` beside ``take.npy``) is refused:
+    the export would have replaced the user's template by the animation."""
+    from app.export_dialog import ExportDialog
+
+    s = window.session
+    tmp_path = tmp_path / "takes"
+    tmp_path.mkdir()
+    tpl = tmp_path / "take.npy"
+    np.save(tpl, np.asarray(s.engine.template, np.float32) + np.float32(0.001))
+    before = tpl.read_bytes()
+    window.open_path(tpl)
+    qtbot.waitUntil(lambda: s.template_path == tpl and window.runner.idle, timeout=30000)
+    dlg = ExportDialog(s, window, folder=str(tmp_path), file_name="take.mp4")
+    qtbot.addWidget(dlg)
+    for key, box in dlg.format_boxes.items():
+        box.setChecked(key == "npy")
+    dlg.start()
+    assert not dlg.running and "take.npy: it is the template of this command" in dlg.error
+    assert tpl.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["take.npy"]
 
 
 # --------------------------------------------------------------------------------------------
