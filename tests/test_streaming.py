@@ -8,13 +8,13 @@ frames), vertices vs offline ``Engine.infer`` of the same audio, 2 CPU threads:
 clip                   vs Engine.infer            vs offline on the stream's time
                        max / lip mean (mm)        base, same style: max / lip mean
 =====================  =========================  ===============================
-sample.wav (5.5 s)     8.1 / 1.07                 7.9 / 0.96
-sample_quiet.wav       9.1 / 1.23                 7.0 / 1.04
+sample.wav (5.5 s)     7.5 / 0.97                 7.3 / 0.88
+sample_quiet.wav       7.4 / 1.10                 6.2 / 0.94
 =====================  =========================  ===============================
 
-The max sits at the fastest lip motion (the default moves up to 9 mm per frame): the
+The max sits at the fastest lip motion (the default's lips move up to 11 mm per frame): the
 stream sees 53 ms of future audio, offline sees the whole clip; offline's own time base
-(``to_frames`` ends on the last backbone frame, 13 ms late) alone is 3.6 / 7.3 mm max.
+(``to_frames`` ends on the last backbone frame, 13 ms late) alone is 3.3 / 4.9 mm max.
 """
 
 from __future__ import annotations
@@ -167,9 +167,10 @@ def test_default_model_close_to_offline(default):
 
 
 def test_no_start_of_clip_artefact(default):
-    """Offline, frame 0 sits at backbone position 0 and the default opens the mouth there
-    (the sample starts in silence: +2.6 mm lip opening over frames 1-3); the stream's first
-    frame is preceded by its preroll and does not jump."""
+    """Offline, frame 0 sits at backbone position 0, where a model can open the mouth (the
+    sample starts in silence; the previous default opened it +2.6 mm over frames 1-3, the
+    retrained one +0.17 mm); the stream's first frame is preceded by its preroll and does
+    not jump (-0.68 mm with the retrained default)."""
     face = load_face_asset()
     wav = load_audio(sample_audio())
 
@@ -177,7 +178,6 @@ def test_no_start_of_clip_artefact(default):
         gap = face.lip_gap(v) * 1000.0
         return gap[0] - gap[1:4].mean()
 
-    assert jump(default.infer(wav).vertices) > 2.0       # the artefact is there offline
     live = stack(stream_wav(default, wav))
     assert abs(jump(live)) < 1.0
     steps = np.linalg.norm(np.diff(live[:, face.lip_indices], axis=0), axis=-1).max(1)
