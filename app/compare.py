@@ -27,7 +27,7 @@ from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBo
                                QToolButton, QVBoxLayout, QWidget)
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
-from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER
+from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
 from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title,
                         slot_name, unsubscribe_all)
 from app.layout import fit_tool_window
@@ -253,13 +253,8 @@ class _DatasetPicker(QDialog):
         self.setWindowTitle("Prediction vs ground truth")
         self.dataset = None
         form = QFormLayout(self)
-        row = QHBoxLayout()
         self.root_edit = QLineEdit(folder, self)
-        browse = QPushButton("...", self)
-        browse.clicked.connect(self._browse)
-        row.addWidget(self.root_edit, 1)
-        row.addWidget(browse)
-        form.addRow("dataset folder", row)
+        form.addRow("dataset folder", path_row(self.root_edit, self._browse))
         self.split_combo = QComboBox(self)
         self.split_combo.addItems(["test", "val", "train", "all"])
         form.addRow("split", self.split_combo)

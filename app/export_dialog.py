@@ -33,6 +33,7 @@ from PySide6.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialog, QDia
                                QLabel, QLineEdit, QMessageBox, QPlainTextEdit, QProgressBar,
                                QPushButton, QScrollArea, QSpinBox, QVBoxLayout, QWidget)
 
+from app.file_types import path_row
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.utils.files import check_not_an_input
 
@@ -140,16 +141,10 @@ class ExportDialog(QDialog):
         self.scroll.setWidgetResizable(True)
         self.scroll.setFrameShape(QScrollArea.Shape.NoFrame)
         form = QFormLayout()
-        row = QHBoxLayout()
         self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
         self.path_edit.setToolTip("the folder and name of the outputs (each with its own suffix "
                                   "or folder name, listed below)")
-        browse = QPushButton("...", self)
-        browse.clicked.connect(self._browse)
-        row.addWidget(self.path_edit, 1)
-        row.addWidget(browse)
-        row.addWidget(help_button("export", self))
-        form.addRow("output", row)
+        form.addRow("output", path_row(self.path_edit, self._browse, help_button("export", self)))
         lay.addLayout(form)
 
         box = QGroupBox("write", self)

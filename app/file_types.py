@@ -1,4 +1,5 @@
-"""File-dialog filters of the studio, built from the core's suffix lists (one place each)."""
+"""Choosing files in the studio: file-dialog filters built from the core's suffix lists (one
+place each), and the path field with its "..." browse button."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
 from memorytalker.model.release_import import RELEASE_SUFFIX
 
-__all__ = ["AUDIO_FILTER", "CHECKPOINT_FILTER", "TEMPLATE_FILTER", "VIDEO_FILTER"]
+__all__ = ["AUDIO_FILTER", "CHECKPOINT_FILTER", "TEMPLATE_FILTER", "VIDEO_FILTER", "path_row"]
 
 
 def _filter(title: str, suffixes: tuple[str, ...], *, any_file: bool = True) -> str:
@@ -20,3 +21,18 @@ AUDIO_FILTER = _filter("Audio", AUDIO_SUFFIXES)
 CHECKPOINT_FILTER = _filter("Checkpoints (project, or the release code's .pth)", (CHECKPOINT_SUFFIX, RELEASE_SUFFIX))
 TEMPLATE_FILTER = _filter("Templates", TEMPLATE_SUFFIXES)
 VIDEO_FILTER = _filter("Video", VIDEO_SUFFIXES, any_file=False)
+
+
+def path_row(edit, on_browse, *extra):
+    """A row (``QHBoxLayout``) of the path field ``edit`` (stretching), a "..." button that
+    calls ``on_browse`` and the widgets ``extra`` after them."""
+    from PySide6.QtWidgets import QHBoxLayout, QPushButton
+
+    row = QHBoxLayout()
+    browse = QPushButton("...", edit.parentWidget())
+    browse.clicked.connect(on_browse)
+    row.addWidget(edit, 1)
+    row.addWidget(browse)
+    for w in extra:
+        row.addWidget(w)
+    return row

@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from PySide6.QtWidgets import (QComboBox, QDialog, QDialogButtonBox, QFileDialog, QFormLayout,
-                               QHBoxLayout, QLabel, QLineEdit, QPushButton, QWidget)
+                               QLabel, QLineEdit, QWidget)
 
-from app.file_types import TEMPLATE_FILTER
+from app.file_types import TEMPLATE_FILTER, path_row
 from memorytalker.model.release_import import RELEASE_DATASETS, guess_dataset
 
 
@@ -38,29 +38,19 @@ class ImportReleaseDialog(QDialog):
         if guess:
             self.dataset.setCurrentText(guess)
         form.addRow("dataset" + (" (from its PPE table)" if guess else ""), self.dataset)
-        row = QHBoxLayout()
         self.template = QLineEdit(str(template) if template else "", self)
         self.template.setPlaceholderText("T.npy, templates.pkl, or a mesh .obj/.ply")
         self.template.textChanged.connect(self._template_changed)
-        browse = QPushButton("...", self)
-        browse.clicked.connect(self._browse)
-        row.addWidget(self.template, 1)
-        row.addWidget(browse)
-        form.addRow("template", row)
+        form.addRow("template", path_row(self.template, self._browse))
         self.subject = QComboBox(self)
         self.subject.setEnabled(False)
         form.addRow("subject (templates.pkl)", self.subject)
         self.stage = QComboBox(self)
         self.stage.addItems(["auto", "1", "2"])
         form.addRow("stage", self.stage)
-        hub = QHBoxLayout()
         self.hubert = QLineEdit(self)
         self.hubert.setPlaceholderText("optional: the HuBERT config.json (default: from the shapes)")
-        hub_browse = QPushButton("...", self)
-        hub_browse.clicked.connect(self._browse_hubert)
-        hub.addWidget(self.hubert, 1)
-        hub.addWidget(hub_browse)
-        form.addRow("HuBERT config", hub)
+        form.addRow("HuBERT config", path_row(self.hubert, self._browse_hubert))
         self.buttons = QDialogButtonBox(QDialogButtonBox.StandardButton.Open
                                         | QDialogButtonBox.StandardButton.Cancel, parent=self)
         self.buttons.accepted.connect(self.accept)
