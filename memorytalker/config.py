@@ -130,6 +130,13 @@ class ModelConfig:
                                      # share of clips, so that motion must come from the memory
     ppe_dropout: float = 0.0         # dropout after adding the PPE (the release: 0.1)
     motion_bias: bool = False        # E_m with a bias (the release's); see encoders.MotionEncoder
+    memory_skip: bool = False        # compact only: the vertex head also reads the recalled
+                                     # (stylised) memory itself (projected, added to the states),
+                                     # past the decoder's LayerNorms, so that part of the offsets
+                                     # is linear in w_s (MemoryTalker.head_input)
+    scale_gain: str = "linear"       # scale(f_s): "linear" (the paper's Linear(n -> 1)) | "log"
+                                     # (exp of a log-gain bounded to +-log 4: centred on 1, cannot
+                                     # run away; MemoryTalker.scale_of)
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     style: StyleEncoderConfig = field(default_factory=StyleEncoderConfig)
     slot_labels: list[str] | None = None
@@ -153,6 +160,11 @@ class ModelConfig:
                                     f"model.heads = {self.heads}")
         if self.head not in ("phone", "motion"):
             raise MemoryTalkerError(f"model.head {self.head!r} is not one of phone, motion")
+        if self.scale_gain not in ("linear", "log"):
+            raise MemoryTalkerError(f"model.scale_gain {self.scale_gain!r} is not one of linear, log")
+        if self.variant == "release" and (self.memory_skip or self.scale_gain != "linear"):
+            raise MemoryTalkerError("model.memory_skip and model.scale_gain 'log' are compact-variant "
+                                    "options; the release variant keeps the authors' decoder and scale")
 
 
 @dataclass

@@ -46,7 +46,8 @@ def tiny_model_config(n_vertices: int, hubert_dir: str | Path, hidden: int = 32,
 
 def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
                     triangles: np.ndarray | None = None, seed: int = 0,
-                    output_scale: float = 0.002, n_slots: int = 8, name: str = "tiny") -> Path:
+                    output_scale: float = 0.002, n_slots: int = 8, name: str = "tiny",
+                    model_options: dict | None = None) -> Path:
     """Write a tiny random checkpoint ``directory/NAME.safetensors`` whose output head is NOT
     zero (so the face moves); the tiny HuBERT goes to ``directory/hubert`` (shared).
 
@@ -54,7 +55,10 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
         template: (V, 3) neutral face; default: the bundled face asset's neutral.
         output_scale: std of the random output-head weights (metres per unit feature).
         n_slots: memory slots (checkpoints of other slot counts: overrides across models).
+        model_options: other ``ModelConfig`` fields (e.g. ``{"memory_skip": True}``).
     """
+    import dataclasses
+
     import torch
 
     from memorytalker.model.checkpoint import save_checkpoint
@@ -69,7 +73,8 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
         template, triangles = asset.neutral, asset.triangles
     hub = tiny_hubert_dir(directory / "hubert")
     torch.manual_seed(seed)
-    model = MemoryTalker(tiny_model_config(len(template), hub, n_slots=n_slots))
+    cfg = dataclasses.replace(tiny_model_config(len(template), hub, n_slots=n_slots), **(model_options or {}))
+    model = MemoryTalker(cfg)
     with torch.no_grad():
         model.decoder.head.weight.normal_(0.0, output_scale)
     path = directory / f"{name}.safetensors"

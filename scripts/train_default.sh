@@ -25,7 +25,8 @@ step stage1 $MT train --stage 1 --config configs/default.json --no-progress
 step stage2 $MT train --stage 2 --config configs/default.json --no-progress
 # ablation rows, trained by the same code (stage 1 only)
 step no_memory $MT train --stage 1 --config configs/default.json --out runs/no_memory \
-  --set model.no_memory=true --set model.text_dropout=0.0 --set stage1.scale_augment=0.0 --no-progress
+  --set model.no_memory=true --set model.memory_skip=false --set model.text_dropout=0.0 --set stage1.scale_augment=0.0 \
+  --no-progress
 # the release's way of training the keys: a 32-slot head trained by the motion losses, and
 # L_align as the release computes it (KL(K_txt.detach() || V_m), summed over frames)
 step motion_head_release $MT train --stage 1 --config configs/default.json --out runs/motion_head_release \

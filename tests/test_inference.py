@@ -268,3 +268,18 @@ def test_checkpoint_facts_for_people(engine, ckpt):
     assert f["stage"].startswith("2 (animating") and f["epochs"] == "saved after epoch 4 of 10"
     assert f["validation LVE"].startswith("1.466e-05 m^2") and f["training data"] == "data/synth"
     assert f["training time"].startswith("4.7 min")
+
+
+def test_memory_skip_checkpoint_decodes_like_the_model(tmp_path, speech):
+    """The engine's windowed offsets go through the same head input as MemoryTalker.decode."""
+    ck = tiny_checkpoint(tmp_path, model_options={"memory_skip": True, "scale_gain": "log"})
+    engine = Engine.from_checkpoint(ck)
+    assert engine.config.memory_skip and engine.config.scale_gain == "log"
+    clip = engine.encode(speech)
+    r = engine.decode(clip)
+    with torch.inference_mode():
+        w = engine.model.style_weights(clip.style)
+        want = engine.model.decode(clip.content, w).offsets[0].numpy() + r.template[None]
+    np.testing.assert_allclose(np.asarray(r.vertices), want, atol=1e-6)
+    with torch.inference_mode():
+        assert r.predicted_style_scale == pytest.approx(float(engine.model.scale_of(clip.style.features)[0]))

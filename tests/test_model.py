@@ -146,3 +146,83 @@ def test_two_content_frames_per_mesh_frame_decode_at_mesh_rate():
     assert out.offsets.shape == (1, 7, 5, 3) and out.retrieved.shape == (1, 7, 8)
     pooled = content.at_mesh_rate(2)
     assert torch.allclose(pooled.key_address[0, 3], content.key_address[0, 6:8].mean(0))
+
+
+def test_memory_skip_makes_the_offsets_linear_in_the_style_weights():
+    """model.memory_skip: the head reads states + P recalled. That part is exactly linear in
+    w_s, so the head's output moves by head(P recalled) when w_s doubles, on top of what the
+    (post-LN) states do. Without the flag the head reads the states alone: old checkpoints."""
+    c = 8
+    content_in = torch.randn(1, 9, 6)
+    torch.manual_seed(0)
+    plain = MemoryTalker(_tiny_cfg()).eval()
+    assert plain.memory_skip is None and "memory_skip.weight" not in plain.state_dict()
+    torch.manual_seed(0)
+    model = MemoryTalker(_tiny_cfg(memory_skip=True)).eval()
+    assert model.decoder.head.in_features == c and model.memory_skip.weight.shape == (c, c)
+    with torch.no_grad():
+        torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
+        content = model.content(content_in)
+        w = torch.rand(1, 4) + 0.5
+        outs = {}
+        for f in (1.0, 2.0):
+            inputs = model.decoder_inputs(content, w * f)
+            states = model.decoder_states(inputs)
+            feats = model.decode(content, w * f, head=False)
+            skip = feats.features - states
+            assert torch.allclose(skip, model.memory_skip(feats.retrieved), atol=1e-6)
+            outs[f] = skip
+        assert torch.count_nonzero(outs[1.0]) > 0
+        assert torch.allclose(outs[2.0], 2 * outs[1.0], atol=1e-6)
+        feats_plain = plain.decode(plain.content(content_in), w, head=False)
+        states_plain = plain.decoder_states(plain.decoder_inputs(plain.content(content_in), w))
+    assert torch.equal(feats_plain.features, states_plain)
+
+
+def test_memory_skip_long_clip_parts_decode_like_the_whole():
+    cfg = _tiny_cfg(max_frames=90, period=30, memory_skip=True)
+    model = MemoryTalker(cfg).eval()
+    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
+    content = model.content(torch.randn(1, 300, 6))
+    with torch.no_grad():
+        whole = model.decode(content, None).offsets
+        inputs = model.decoder_inputs(content, None)
+        for a, b in ((0, 1), (59, 61), (150, 300)):
+            part = model.decoder.head(model.head_input(model.decoder_states(inputs, frames=(a, b)),
+                                                       inputs, slice(a, b)))
+            assert torch.allclose(part.reshape(1, b - a, 5, 3), whole[:, a:b], atol=1e-6)
+        rows = model.decode(content, None, rows=slice(280, 300)).offsets
+    assert torch.equal(rows, whole[:, 280:300])
+
+
+def test_scale_gain_log_is_centred_on_one_and_bounded():
+    f_s = torch.randn(3, 4)
+    lin = MemoryTalker(_tiny_cfg())
+    assert torch.equal(lin.scale_of(f_s), lin.scale_head(f_s).squeeze(-1))  # the paper's
+    model = MemoryTalker(_tiny_cfg(scale_gain="log"))
+    with torch.no_grad():
+        model.scale_head.weight.zero_()
+        assert torch.equal(model.scale_of(f_s), torch.ones(3))
+        model.scale_head.weight.fill_(100.0)
+        big = model.scale_of(torch.full((1, 4), 10.0))
+        small = model.scale_of(torch.full((1, 4), -10.0))
+        model.scale_head.weight.fill_(0.1)
+        mid = model.scale_of(torch.full((1, 4), 1.0))
+    assert float(big) == pytest.approx(4.0) and float(small) == pytest.approx(0.25)
+    assert 1.0 < float(mid) < math.exp(0.4)  # exp(B tanh(0.4 / B)) just under exp(0.4)
+    style = model.style(torch.randn(2, 50, 80) * 10 - 40)
+    assert torch.allclose(model.style_weights(style), torch.sigmoid(style.features) * style.scale[:, None])
+    model.set_identity_style()
+    assert torch.allclose(model.style_weights(model.style(torch.randn(1, 50, 80))), torch.ones(1, 4))
+
+
+def test_new_decoder_options_are_checked():
+    from memorytalker.errors import MemoryTalkerError
+
+    with pytest.raises(MemoryTalkerError, match="scale_gain 'exp'"):
+        _tiny_cfg(scale_gain="exp")
+    with pytest.raises(MemoryTalkerError, match="compact-variant"):
+        ModelConfig(n_vertices=5, variant="release", memory_skip=True,
+                    backbone=BackboneConfig(name="hubert", hidden_dim=6))
+    old = ModelConfig(n_vertices=5)  # a config without the keys (old checkpoints): the old model
+    assert old.memory_skip is False and old.scale_gain == "linear"

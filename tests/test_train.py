@@ -134,8 +134,8 @@ def test_run_config_refuses_unknown_keys(tmp_path, key):
                     reason="needs espeak-ng and festival")
 def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(tmp_path):
     """The default's path on the smallest working corpus: basis vertex terms in mm, closure,
-    scale augmentation, text dropout, style statistics; eval's intervals, order, silhouette,
-    LVE ratios and the style-scale sweep."""
+    scale augmentation, text dropout, the memory skip and log scale gain, style statistics;
+    eval's intervals, order, silhouette, LVE ratios and the style-scale sweep."""
     from memorytalker.cli import main
     from memorytalker.data.synth import PRESETS, _parse_ranges, generate_corpus
 
@@ -144,7 +144,8 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     cfg = {
         "data": {"root": str(corpus), "kind": "synthetic"}, "out": str(tmp_path / "run"),
         "model": {"head": "phone", "key_kappa": 1.0, "channels": 16, "heads": 2, "ffn": 32,
-                  "text_dropout": 0.5, "backbone": {"name": "whisper-tiny", "layer": 3},
+                  "text_dropout": 0.5, "memory_skip": True, "scale_gain": "log",
+                  "backbone": {"name": "whisper-tiny", "layer": 3},
                   "style": {"bank_size": 2, "bank_channels": 4, "channels": 16, "n_conv_blocks": 2,
                             "n_dense_blocks": 1, "embedding": 16, "statistics": True}},
         "phone_head": {"epochs": 2},
@@ -157,6 +158,11 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     path.write_text(json.dumps(cfg))
     for stage in ("1", "2"):
         assert main(["train", "--stage", stage, "--config", str(path), "--no-progress"]) == 0
+    from memorytalker.model.checkpoint import load_checkpoint
+
+    ck2 = load_checkpoint(tmp_path / "run" / "stage2" / "best.safetensors")
+    assert ck2.config.memory_skip and ck2.config.scale_gain == "log"
+    assert tuple(ck2.state_dict["memory_skip.weight"].shape) == (16, 16)
     log1 = [json.loads(x) for x in (tmp_path / "run" / "stage1" / "log.jsonl").read_text().splitlines()]
     share = log1[-1]["grad_share"]
     assert {"mse", "vel", "closure", "mem", "align", "mse_tf", "vel_tf"} <= set(share)

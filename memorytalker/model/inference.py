@@ -493,7 +493,8 @@ class Engine:
 
         def offsets(a: int, b: int) -> np.ndarray:
             with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
-                y = model.decoder.head(model.decoder_states(inputs, frames=(a, b), cache=states))
+                y = model.decoder.head(model.head_input(model.decoder_states(inputs, frames=(a, b), cache=states),
+                                                        inputs, slice(a, b)))
             y = y[0].reshape(b - a, -1, 3).cpu().numpy()
             if not np.isfinite(y.sum()):              # a sum: no (n, V, 3) bool copy
                 raise InferenceError(

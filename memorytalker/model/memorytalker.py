@@ -21,6 +21,7 @@ through ``memorytalker.model.inference.Engine``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -31,6 +32,9 @@ from memorytalker.model.decoder import (MotionDecoder, PeriodicPositionalEncodin
                                         window_plan, window_weights)
 from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder
 from memorytalker.model.memory import MotionMemory
+
+
+LOG_GAIN_BOUND = math.log(4.0)  # scale_gain "log": the predicted scale stays within [1/4, 4]
 
 
 @dataclass
@@ -104,6 +108,8 @@ class MemoryTalker(nn.Module):
         self.fuse = nn.Linear(2 * c, c)
         self.ppe = PeriodicPositionalEncoding(c, cfg.period, cfg.ppe_dropout)
         self.decoder = MotionDecoder(c, cfg.heads, cfg.ffn, cfg.layers, cfg.dropout, cfg.n_vertices)
+        # cfg.memory_skip: the recalled memory, projected, added to the states the head reads
+        self.memory_skip = nn.Linear(c, c, bias=False) if cfg.memory_skip else None
         if release:  # the release's initialisation (only matters when training from scratch)
             nn.init.xavier_normal_(self.memory.memory)
             nn.init.xavier_uniform_(self.motion_encoder.proj.weight)
@@ -171,7 +177,16 @@ class MemoryTalker(nn.Module):
             f_s = self.style_encoder(mel, lengths, rate)
         else:
             f_s = self.style_encoder(mel, lengths)
-        return StyleOutput(f_s, self.scale_head(f_s).squeeze(-1))
+        return StyleOutput(f_s, self.scale_of(f_s))
+
+    def scale_of(self, f_s: torch.Tensor) -> torch.Tensor:
+        """The predicted scalar scale (B,) of style features f_s (B, n): ``scale_head(f_s)``
+        (``cfg.scale_gain`` "linear", the paper's), or "log": ``exp(B tanh(scale_head(f_s) / B))``
+        with B = log 4, a gain centred on 1 (scale_head 0 -> 1) and kept within [1/4, 4]."""
+        h = self.scale_head(f_s).squeeze(-1)
+        if self.cfg.scale_gain == "log":
+            return torch.exp(LOG_GAIN_BOUND * torch.tanh(h / LOG_GAIN_BOUND))
+        return h
 
     @staticmethod
     def style_weights(style: StyleOutput, scale: torch.Tensor | float | None = None) -> torch.Tensor:
@@ -199,13 +214,26 @@ class MemoryTalker(nn.Module):
         features (training evaluates the head's losses in a motion basis without building
         (B, T, V, 3) tensors: ``memorytalker.training.motion_space``)."""
         inputs = self.decoder_inputs(content, weights, recalled, text_keep, first_frame)
-        b = inputs.recalled.shape[0]
+        b, t = inputs.recalled.shape[:2]
         states = self.decoder_states(inputs, padding_mask)
-        states = states if rows is None else states[:, rows]
+        span = slice(0, t) if rows is None else rows
+        states = self.head_input(states if rows is None else states[:, rows], inputs, span)
         if not head:
             return DecodeOutput(None, inputs.recalled, states)
         out = self.decoder.head(states)
         return DecodeOutput(out.reshape(b, out.shape[1], -1, 3), inputs.recalled)
+
+    def head_input(self, states: torch.Tensor, inputs: "DecoderInputs", frames: slice) -> torch.Tensor:
+        """What the linear vertex head reads for the decoder ``states`` (B, F, c) of the clip
+        frames ``frames`` (a slice of F frames), (B, F, c): the states themselves, or with
+        ``cfg.memory_skip`` states + P recalled (P = ``memory_skip``, Linear(c -> c)): the
+        recalled (stylised) memory of those frames past the decoder's LayerNorms, so that
+        this part of the offsets is linear in the style weights. (The head's output lives in
+        the face's few motion dimensions, so one Linear(c -> 3V) serves both parts: no second
+        5 MB head.)"""
+        if self.memory_skip is None:
+            return states
+        return states + self.memory_skip(inputs.recalled[:, frames])
 
     def decoder_inputs(self, content: ContentOutput, weights: torch.Tensor | None = None,
                        recalled: torch.Tensor | None = None,
@@ -285,12 +313,13 @@ class MemoryTalker(nn.Module):
     def set_identity_style(self) -> None:
         """Style weights exactly 1 for every clip: the generic memory, as a release stage-1 model
         (which has no style encoder) computes it. f_s = 32 for every slot (``to_slots`` weights 0,
-        bias 32; sigmoid(32) is 1.0 in float32) and scale = sum_j f_s / (32 n) = 1."""
+        bias 32; sigmoid(32) is 1.0 in float32) and scale = sum_j f_s / (32 n) = 1 (scale_gain "log":
+        scale_head 0, exp(0) = 1)."""
         n = self.cfg.n_slots
         with torch.no_grad():
             self.style_encoder.to_slots.weight.zero_()
             self.style_encoder.to_slots.bias.fill_(32.0)
-            self.scale_head.weight.fill_(1.0 / (32.0 * n))
+            self.scale_head.weight.fill_(0.0 if self.cfg.scale_gain == "log" else 1.0 / (32.0 * n))
 
     def reset_style(self) -> None:
         """Fresh PyTorch-default initialisation of the style encoder, scale head and projection."""
@@ -311,6 +340,6 @@ class MemoryTalker(nn.Module):
             "memory": [self.memory],
             "motion_encoder": [self.motion_encoder],
             "style_encoder": [self.style_encoder, self.scale_head, self.style_projection],
-            "decoder": [self.fuse, self.decoder],
+            "decoder": [self.fuse, self.decoder] + ([self.memory_skip] if self.memory_skip is not None else []),
         }
         return {k: sum(p.numel() for m in mods for p in m.parameters()) for k, mods in parts.items()}

@@ -541,6 +541,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         p.requires_grad_(False)
     if stage == 1:
         trainable = [model.text_proj, model.memory, model.motion_encoder, model.fuse, model.decoder]
+        if model.memory_skip is not None:
+            trainable.append(model.memory_skip)
         if cfg.head == "motion":
             trainable.append(model.content_head)
         if model.hubert is not None and cfg.backbone.finetune:
@@ -722,7 +724,11 @@ def _init_style_near_identity(model) -> None:
     with torch.no_grad():
         model.style_encoder.to_slots.weight.mul_(0.1)
         model.style_encoder.to_slots.bias.fill_(2.0)
-        model.scale_head.weight.fill_(1.0 / (n * 2.0 * float(torch.sigmoid(torch.tensor(2.0)))))
+        s2 = float(torch.sigmoid(torch.tensor(2.0)))  # w = sigmoid(2) * scale: scale ~ 1 / sigmoid(2)
+        if model.cfg.scale_gain == "log":  # scale = exp(~scale_head(f_s)), f_s ~ 2 per slot
+            model.scale_head.weight.fill_(math.log(1.0 / s2) / (n * 2.0))
+        else:
+            model.scale_head.weight.fill_(1.0 / (n * 2.0 * s2))
 
 
 def _load_pretrained_hubert(model, backbone) -> None:
