@@ -3,7 +3,8 @@
 ``tests/data/default_regression.npz`` holds ``Engine.from_checkpoint(None).infer(sample.wav[:32000])``
 with 2 threads (``vertices``: every 50th vertex). It was first written from the code as it was
 before the model gained ``variant`` (commit 86910c4) and rewritten, the same way and with the
-same vertex indices, when the retrained default was bundled (checkpoint sha256 ea51bc3b...).
+same vertex indices, whenever a retrained default was bundled (checkpoint sha256 ea51bc3b...,
+then bdd1d2f1... with ``model.memory_skip``).
 The compact variant must reproduce it to float32 round-off (the tolerances are ~4x what 1 vs 2
 threads moves), so any change to the default's arithmetic shows up here.
 """

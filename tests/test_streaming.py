@@ -8,13 +8,15 @@ frames), vertices vs offline ``Engine.infer`` of the same audio, 2 CPU threads:
 clip                   vs Engine.infer            vs offline on the stream's time
                        max / lip mean (mm)        base, same style: max / lip mean
 =====================  =========================  ===============================
-sample.wav (5.5 s)     7.5 / 0.97                 7.3 / 0.88
-sample_quiet.wav       7.4 / 1.10                 6.2 / 0.94
+sample.wav (5.5 s)     13.0 / 1.02                11.2 / 0.89
+sample_quiet.wav       7.3 / 1.02                 6.0 / 0.83
 =====================  =========================  ===============================
 
-The max sits at the fastest lip motion (the default's lips move up to 11 mm per frame): the
-stream sees 53 ms of future audio, offline sees the whole clip; offline's own time base
-(``to_frames`` ends on the last backbone frame, 13 ms late) alone is 3.3 / 4.9 mm max.
+The max sits at the fastest lip motion (the default's lips move up to 13 mm per frame on
+sample.wav; the previous default's 11 mm gave 7.5 / 7.3 mm max): the stream sees 53 ms of
+future audio, offline sees the whole clip; offline's own time base (``to_frames`` ends on
+the last backbone frame, 13 ms late) alone is 5.8 / 6.3 mm max. A stream that fell behind
+(8 frames per pass): 9.0 / 0.70 mm.
 """
 
 from __future__ import annotations
@@ -155,22 +157,22 @@ def test_default_model_close_to_offline(default):
     live = stack(stream_wav(default, wav))
     assert live.shape == ref.vertices.shape
     d = np.linalg.norm(live - ref.vertices, axis=-1)
-    assert d.max() < 0.010 and d[:, face.lip_indices].mean() < 0.0013
+    assert d.max() < 0.015 and d[:, face.lip_indices].mean() < 0.0013
     # a stream that fell behind makes up to 8 frames per pass (each with more look-ahead)
     behind = stack(stream_wav(default, wav, StreamConfig(catch_up_frames=8), block=4267))
     db = np.linalg.norm(behind - ref.vertices, axis=-1)
-    assert db.max() < 0.010 and db[:, face.lip_indices].mean() < 0.0013
+    assert db.max() < 0.011 and db[:, face.lip_indices].mean() < 0.0013
     clip, nat = natural_offline(default, wav)
     same_style = stack(stream_wav(default, wav, style=clip.style))
     dn = np.linalg.norm(same_style - nat.vertices, axis=-1)
-    assert dn.max() < 0.009 and dn[:, face.lip_indices].mean() < 0.0011
+    assert dn.max() < 0.013 and dn[:, face.lip_indices].mean() < 0.0011
 
 
 def test_no_start_of_clip_artefact(default):
     """Offline, frame 0 sits at backbone position 0, where a model can open the mouth (the
-    sample starts in silence; the previous default opened it +2.6 mm over frames 1-3, the
-    retrained one +0.17 mm); the stream's first frame is preceded by its preroll and does
-    not jump (-0.68 mm with the retrained default)."""
+    sample starts in silence; an early default opened it +2.6 mm over frames 1-3, the
+    current one +0.19 mm); the stream's first frame is preceded by its preroll and does
+    not jump (-0.41 mm with the current default)."""
     face = load_face_asset()
     wav = load_audio(sample_audio())
 
