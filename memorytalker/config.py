@@ -318,3 +318,37 @@ def load_json(path: str | Path) -> dict:
         raise MemoryTalkerError(f"{p}: no such config file") from None
     except json.JSONDecodeError as err:
         raise MemoryTalkerError(f"{p}: not valid JSON ({err})") from err
+
+
+def parse_assignments(items: typing.Iterable[str], option: str, example: str, *,
+                      what: str = "key", key: typing.Callable[[str], Any] = str,
+                      value: typing.Callable[[str], Any] = str,
+                      given: typing.Mapping[Any, str] | None = None) -> dict[Any, Any]:
+    """The ``KEY=VALUE`` items of a repeatable command-line option (``--slot 3=0.5``,
+    ``--set stage1.lr=1e-3``) as ``{key(KEY): value(VALUE)}`` in the order given: the one
+    parser of such options.
+
+    ``key`` / ``value`` convert the two halves (a ``ValueError`` from either, a missing
+    ``=`` or an empty key is a MemoryTalkerError naming the item and showing ``example``).
+    A key given twice (after conversion: ``--slot 3=1 --slot 03=2``) is refused, as is a
+    key already set by another option (``given``: ``{key: "--epochs 5"}``): the last one
+    would otherwise win without a word. ``what`` names a key in the messages ("slot").
+    """
+    out: dict[Any, Any] = {}
+    first: dict[Any, str] = {}
+    for item in items:
+        text = str(item)
+        k, sep, v = text.partition("=")
+        try:
+            if not sep or not k.strip():
+                raise ValueError(text)
+            parsed_key, parsed_value = key(k), value(v)
+        except ValueError:
+            raise MemoryTalkerError(f"{option} {text!r}: expected {example}") from None
+        earlier = first.get(parsed_key) or (given or {}).get(parsed_key)
+        if earlier is not None:
+            raise MemoryTalkerError(f"{option} {text!r}: {what} {k} is already given ({earlier}); "
+                                    f"give each {what} once")
+        first[parsed_key] = f"{option} {text}"
+        out[parsed_key] = parsed_value
+    return out

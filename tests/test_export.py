@@ -473,20 +473,48 @@ def test_write_exports_is_the_one_writer(tmp_path):
 
 def test_internals_npz_interrupted_inside_a_member_close_raises_the_interruption(tmp_path, monkeypatch):
     """A signal landing inside zipfile's own close of a member (seen under load): the
-    interruption comes out (not zipfile's 'open writing handle' ValueError), no file is left."""
+    interruption comes out (not zipfile's 'open writing handle' ValueError), no file is left.
+    A real SIGTERM, raised at the entry of the third member's close, under the CLI's handlers."""
+    import signal
     import zipfile
+
+    from memorytalker.utils.signals import Terminated, signals_as_exceptions
 
     res, _ = make_result(t=12)
     real_close, calls = zipfile._ZipWriteFile.close, []
 
     def close(self):
         calls.append(1)
-        if len(calls) == 3:                  # the third member: as a signal would, at entry
-            raise KeyboardInterrupt
+        if len(calls) == 3:                  # the third member: a signal at entry
+            signal.raise_signal(signal.SIGTERM)
         return real_close(self)
 
     monkeypatch.setattr(zipfile._ZipWriteFile, "close", close)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt) as caught, signals_as_exceptions():
         export.export_internals_npz(res, tmp_path / "i.npz", vertices=True)
+    assert isinstance(caught.value, Terminated) and caught.value.signum == signal.SIGTERM
+    assert len(calls) == 3                   # held back until that close was done, then raised
     monkeypatch.undo()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_signals_deferred_holds_a_signal_until_the_step_is_done():
+    """A SIGTERM inside ``signals_deferred`` waits for the step's end, then comes out as the
+    CLI's interruption; without a signal nothing is raised; the handlers come back."""
+    import signal
+
+    from memorytalker.utils.signals import Terminated, signals_as_exceptions, signals_deferred
+
+    before = signal.getsignal(signal.SIGTERM)
+    done = []
+    with signals_as_exceptions():
+        with pytest.raises(Terminated) as caught:
+            with signals_deferred():
+                signal.raise_signal(signal.SIGTERM)
+                signal.raise_signal(signal.SIGTERM)   # twice: raised once
+                done.append("the step ran to its end")
+        with signals_deferred():
+            done.append("no signal")
+    assert caught.value.signum == signal.SIGTERM
+    assert done == ["the step ran to its end", "no signal"]
+    assert signal.getsignal(signal.SIGTERM) is before

@@ -387,6 +387,12 @@ OVERRIDE_FAULTS = [
     ("slot-hex-weight", _infer("{in}/good.wav", "--slot", "3=0x10"), r"--slot '3=0x10': expected K=W"),
     ("slot-huge-index", _infer("{in}/good.wav", "--slot", "100000000000=1"), r"slot 100000000000 out of range"),
     ("slot-second-bad", _infer("{in}/good.wav", "--slot", "1=0.5", "--slot", "2=nan"), r"slot 2 weight nan"),
+    ("slot-twice", _infer("{in}/good.wav", "--slot", "3=1", "--slot", "3=2"),
+     r"--slot '3=2': slot 3 is already given \(--slot 3=1\); give each slot once"),
+    ("slot-twice-spelled-otherwise", _infer("{in}/good.wav", "--slot", "3=1", "--slot", "03=1"),
+     r"--slot '03=1': slot 03 is already given \(--slot 3=1\)"),
+    ("export-slot-twice", _export("-o", "{out}/o.mp4", "--slot", "1=0.5", "--slot", "2=1", "--slot", "1=2"),
+     r"--slot '1=2': slot 1 is already given \(--slot 1=0\.5\)"),
 ]
 
 OUTPUT_FAULTS = [
@@ -509,6 +515,12 @@ CONFIG_FAULTS = [
     ("cli-set-batch0", _train("epochs0", "--epochs", "2", "--set", "stage1.batch_size=0"), r"stage1\.batch_size = 0"),
     ("cli-set-typo", _train("epochs0", "--epochs", "2", "--set", "model.backbone.nmae=1"), r"unknown BackboneConfig field"),
     ("cli-set-below-value", _train("epochs0", "--epochs", "2", "--set", "out.x=1"), r"out is not a JSON object; cannot set out\.x"),
+    ("cli-set-twice", _train("epochs0", "--set", "stage1.lr=1e-3", "--set", "stage1.lr=1e-2"),
+     r"--set 'stage1\.lr=1e-2': key stage1\.lr is already given \(--set stage1\.lr=1e-3\)"),
+    ("cli-set-and-epochs", _train("epochs0", "--epochs", "2", "--set", "stage1.epochs=5"),
+     r"--set 'stage1\.epochs=5': key stage1\.epochs is already given \(--epochs 2\)"),
+    ("cli-set-and-out", _train("epochs0", "--set", "out={out}/other"), r"key out is already given \(--out "),
+    ("cli-set-no-equals", _train("epochs0", "--set", "stage1.lr"), r"--set 'stage1\.lr': expected KEY=JSON"),
     ("cli-missing-data", ["train", "--stage", "1", "--data", "{in}/nodata", "--out", "{out}/run", "--no-progress"], r"dataset folder not found"),
     ("cli-init-missing", ["train", "--stage", "2", "--data", "{corpus}", "--out", "{out}/run", "--init",
                           "{in}/none.safetensors", "--no-progress", "--set", "model.head=\"motion\"",

@@ -268,3 +268,21 @@ def test_checkpoint_facts_for_people(engine, ckpt):
     assert f["stage"].startswith("2 (animating") and f["epochs"] == "saved after epoch 4 of 10"
     assert f["validation LVE"].startswith("1.466e-05 m^2") and f["training data"] == "data/synth"
     assert f["training time"].startswith("4.7 min")
+
+
+def test_a_slot_given_twice_is_refused_by_every_command(capsys):
+    """``--slot 3=1 --slot 3=2`` used to decode with 3=2 without a word: the one parser of
+    slot overrides (infer, export, the studio) refuses it, naming the slot and both items."""
+    from app.main import main as studio_main
+    from memorytalker.errors import MemoryTalkerError
+    from memorytalker.model.decode_options import parse_slot_weights
+
+    assert parse_slot_weights(["7=2", "3=0.5"]) == ((3, 0.5), (7, 2.0))
+    for items, again in ((["3=1", "3=2"], "'3=2'"), (["3=1", "4=1", " 3=1"], "' 3=1'")):
+        with pytest.raises(MemoryTalkerError, match=f"--slot {again}: slot .*3 is already given "
+                                                    r"\(--slot 3=1\); give each slot once"):
+            parse_slot_weights(items)
+    assert studio_main(["--slot", "3=1", "--slot", "3=2", "--screenshot", "x.png"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("memorytalker-studio: error: --slot '3=2': slot 3 is already given (--slot 3=1); "
+                   "give each slot once")

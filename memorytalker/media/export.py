@@ -43,6 +43,7 @@ from memorytalker.utils.files import (atomic_output, check_not_an_input, check_o
                                       claim_output, output_error, output_path_arg, remove_path,
                                       sha256_file, temp_sibling)
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
+from memorytalker.utils.signals import signals_deferred
 
 log = logging.getLogger(__name__)
 
@@ -607,21 +608,22 @@ def _overrides_dict(overrides: Any) -> Any:
 
 
 @contextlib.contextmanager
-def _npz_zip(path: Path) -> Iterator[zipfile.ZipFile]:
-    """A ZipFile for ``np.savez_compressed``'s layout (deflated members, zip64). An error
-    inside (a termination signal wherever it lands, even inside zipfile's own close of a
-    member) is re-raised as it is, the unfinished file left to the caller to remove; without
-    this zipfile's "open writing handle" ValueError would replace it (a traceback and exit
-    status 1 instead of a clean interruption)."""
-    zf = zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
+def _npz_member(zf: zipfile.ZipFile, name: str) -> Iterator[Any]:
+    """A writable member ``name`` of ``zf`` (zip64, so any size fits). Its close (which
+    zipfile needs finished before the archive can close) runs with the termination signals
+    held back (:func:`~memorytalker.utils.signals.signals_deferred`): a signal landing there
+    comes out right after it, as the interruption, instead of zipfile's "open writing
+    handle" ValueError (a traceback, exit status 1) when the archive closes. The open is
+    held back too, so that an opened member is always closed."""
+    fh = None
     try:
-        yield zf
-    except BaseException:
-        zf._writing = False          # a member's close was cut short: no more is written to it
-        with contextlib.suppress(Exception):
-            zf.close()
-        raise
-    zf.close()
+        with signals_deferred():         # opened means closed, wherever a signal lands
+            fh = zf.open(name, "w", force_zip64=True)
+        yield fh
+    finally:
+        if fh is not None:
+            with signals_deferred():
+                fh.close()
 
 
 def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool = False,
@@ -661,14 +663,14 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     with atomic_output(dest) as tmp:
         # np.savez_compressed's layout (one deflated .npy per key), with the (T, V, 3) array
         # streamed chunk by chunk into its member
-        with _npz_zip(tmp) as zf:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
             for key, val in data.items():
-                with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
+                with _npz_member(zf, f"{key}.npy") as fh:
                     np.lib.format.write_array(fh, np.asanyarray(val), allow_pickle=False)
             if frames is not None:
                 name, dtype = ("offsets", np.float16) if float16 else ("vertices", np.float32)
                 blocks = iter_vertex_chunks(result, offsets=float16)
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                with _npz_member(zf, f"{name}.npy") as fh:
                     _write_npy_blocks(fh, tuple(frames.shape), dtype, blocks)
     return dest
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.errors import MemoryTalkerError
+from memorytalker.config import parse_assignments
 from memorytalker.model.inference import Overrides
 
 __all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "parse_slot_weights"]
@@ -71,21 +71,13 @@ def add_decode_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
 
 
 def parse_slot_weights(items: list[str] | tuple[str, ...]) -> tuple[tuple[int, float], ...]:
-    """``["3=0.5", "7=2"]`` -> ``((3, 0.5), (7, 2.0))`` sorted by slot; the last of a slot wins.
+    """``["3=0.5", "7=2"]`` -> ``((3, 0.5), (7, 2.0))`` sorted by slot.
 
     Raises MemoryTalkerError naming the item that is not ``K=W`` with an integer K and a
-    number W (the values themselves are checked by :class:`Overrides`)."""
-    weights: dict[int, float] = {}
-    for item in items:
-        k, sep, w = str(item).partition("=")
-        try:
-            slot, weight = int(k), float(w)
-        except ValueError:
-            sep = ""
-        if not sep:
-            raise MemoryTalkerError(f"--slot {item!r}: expected K=W with a slot index K and a "
-                                    f"weight W, e.g. --slot 3=0.5")
-        weights[slot] = weight
+    number W, or that gives a slot a second time (``--slot 3=1 --slot 3=2``); the values
+    themselves are checked by :class:`Overrides`."""
+    weights = parse_assignments(items, "--slot", "K=W with a slot index K and a weight W, e.g. --slot 3=0.5",
+                                what="slot", key=int, value=float)
     return tuple(sorted(weights.items()))
 
 

@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from memorytalker.config import (ModelConfig, TrainConfig, backbone_config_from_dict, check_type,
-                                 load_json, model_config_from_dict, train_config_from_dict, to_dict,
-                                 with_dataset_timing)
+                                 load_json, model_config_from_dict, parse_assignments,
+                                 train_config_from_dict, to_dict, with_dataset_timing)
 from memorytalker.utils.device import add_device_argument, resolve_device
 from memorytalker.utils.files import atomic_output, check_output_path, removing_new_empty_dirs
 from memorytalker.errors import MemoryTalkerError
@@ -777,20 +777,26 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     add_device_argument(p)
 
 
+def _json_or_text(text: str) -> Any:
+    """A ``--set`` value: JSON when it parses (``3``, ``true``, ``"x"``), else the text itself."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
 def run_train(args) -> int:
-    overrides: dict[str, Any] = {}
+    options: dict[str, tuple[str, Any]] = {}     # config key: (the option that sets it, value)
     if args.data:
-        overrides["data.root"] = args.data
+        options["data.root"] = (f"--data {args.data}", args.data)
     if args.out:
-        overrides["out"] = args.out
+        options["out"] = (f"--out {args.out}", args.out)
     if args.epochs is not None:
-        overrides[f"stage{args.stage}.epochs"] = args.epochs
-    for item in args.set:
-        key, _, value = item.partition("=")
-        try:
-            overrides[key] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[key] = value
+        options[f"stage{args.stage}.epochs"] = (f"--epochs {args.epochs}", args.epochs)
+    overrides = {k: v for k, (_, v) in options.items()}
+    overrides.update(parse_assignments(args.set, "--set", "KEY=JSON, e.g. --set model.no_memory=true",
+                                       key=str.strip, value=_json_or_text,
+                                       given={k: opt for k, (opt, _) in options.items()}))
     run = load_run_config(args.config, overrides)
     resolve_device(args.device)  # a clear error before any data is read
     out = check_output_path(Path(run.out) / f"stage{args.stage}", is_dir=True, create=True)

@@ -12,6 +12,9 @@ not one ``finally`` block runs and temporary output stays behind. Two entry poin
   cleanup itself cannot be cut short.
 * :func:`on_signals` (the studio's event loop): calls ``callback(signum)`` instead, e.g. to
   close the window cleanly; the GUI wakes the interpreter so that the handler runs.
+
+:func:`signals_deferred` holds the signals back for a step that must not be cut in half
+(closing a member of a zip archive) and delivers them when it is done.
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ from typing import Callable, Iterator
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Terminated", "TERMINATION_SIGNALS", "signals_as_exceptions", "on_signals",
-           "exit_status", "signal_name"]
+__all__ = ["Terminated", "TERMINATION_SIGNALS", "signals_as_exceptions", "signals_deferred",
+           "on_signals", "exit_status", "signal_name"]
 
 #: The signals that end a run cleanly: Ctrl-C, ``kill``, a closed terminal.
 TERMINATION_SIGNALS: tuple[int, ...] = tuple(
@@ -97,3 +100,30 @@ def signals_as_exceptions(signums: tuple[int, ...] = TERMINATION_SIGNALS) -> Ite
         yield
     finally:
         restore()
+
+
+@contextlib.contextmanager
+def signals_deferred(signums: tuple[int, ...] = TERMINATION_SIGNALS) -> Iterator[None]:
+    """While inside, ``signums`` are held back; on exit each one that came is raised again
+    (:func:`signal.raise_signal`, once per signal, in order) to the handler that was in place:
+    :class:`Terminated` under :func:`signals_as_exceptions`, ``KeyboardInterrupt`` for a plain
+    Ctrl-C, the default action (the process ends) where nothing handles it.
+
+    For a short step that leaves its object unusable when an exception cuts it in half, such
+    as zipfile's close of an archive member (the archive could then not be closed). Python
+    runs signal handlers in the main thread only, whichever thread the kernel delivered the
+    signal to, so this swaps the Python-level handlers (blocking with ``pthread_sigmask`` in
+    one thread would not keep a handler from running); in another thread, where no handler
+    can interrupt, it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    restore = on_signals(held.append, signums)
+    try:
+        yield
+    finally:
+        restore()
+        for signum in dict.fromkeys(held):
+            log.debug("%s came during a deferred step: raised now", signal_name(signum))
+            signal.raise_signal(signum)
