@@ -200,11 +200,10 @@ class SlotInspector(QWidget):
         scale.addWidget(self.fixed_spin)
         scale.addStretch(1)
         rl.addLayout(scale)
-        from pyvistaqt import QtInteractor
-
+        from app.vtk_widget import RasterPlotter
         from memorytalker.media.render import setup_scene
 
-        self.plotter = QtInteractor(right, multi_samples=0, auto_update=False, lighting="none")
+        self.plotter = RasterPlotter(right, multi_samples=0, lighting="none")
         setup_scene(self.plotter)
         self.plotter.setMinimumSize(200, 170)
         rl.addWidget(self.plotter.interactor, 1)

@@ -1,4 +1,5 @@
-"""The 3D view: a pyvistaqt ``QtInteractor`` showing the animated head of a :class:`Session`.
+"""The 3D view: the animated head of a :class:`Session` in a
+:class:`app.vtk_widget.RasterPlotter` (VTK renders off screen, the widget paints the frame).
 
 :class:`FaceView` is a reusable widget: it observes one session (its ``result`` and ``frame``
 events) and draws through :func:`memorytalker.media.render.setup_scene` and
@@ -13,12 +14,10 @@ own per-vertex values through the public hook :meth:`FaceView.frame_scalars`.
 from __future__ import annotations
 
 import logging
-import os
 import time
 from typing import Any
 
 import numpy as np
-from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
@@ -40,7 +39,7 @@ class FaceView(QWidget):
         clim: colour limits of the scalars; scalar_title, scalar_bar_args: the colour bar's
             title and pyvista options.
     Attributes:
-        plotter: the pyvistaqt ``QtInteractor`` (a pyvista ``Plotter``).
+        plotter: the :class:`app.vtk_widget.RasterPlotter` (a pyvista ``BasePlotter``).
         scene: the current ``FaceScene`` (None until a result exists).
         frames_rendered: count of frame renders (benchmarks, tests).
     """
@@ -51,7 +50,7 @@ class FaceView(QWidget):
                  scalar_title: str = "displacement (mm)",
                  scalar_bar_args: dict[str, Any] | None = None) -> None:
         super().__init__(parent)
-        from pyvistaqt import QtInteractor
+        from app.vtk_widget import RasterPlotter
 
         self.session = session
         self.camera = camera if camera in CAMERA_PRESETS else "front"
@@ -74,17 +73,12 @@ class FaceView(QWidget):
 
         self._shown: tuple[Any, int] | None = None   # (result, frame) now on screen
         self.live = False     # True: live mode draws (show_vertices); frame events do not
-        if os.environ.get("MEMORYTALKER_NATIVE_VIEW", "1") != "0":
-            # own native window: the rest of the main window is then flushed by the raster
-            # engine instead of being GL-composited with the view every frame (software GL)
-            self.setAttribute(Qt.WidgetAttribute.WA_NativeWindow)
         self.setMinimumSize(320, 240)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
-        self.plotter = QtInteractor(self, multi_samples=0, auto_update=False, lighting="none")
+        self.plotter = RasterPlotter(self, multi_samples=0, lighting="none")
         self.lighting = ""
         self.set_lighting(lighting)
-        self.plotter.setAcceptDrops(False)   # file drops go to the main window
         layout.addWidget(self.plotter.interactor)
         self._unsubscribe = [session.subscribe("result", self._on_result),
                              session.subscribe("frame", self._on_frame)]

@@ -2,8 +2,8 @@
 
 * :func:`setup_scene` (background and lights) and :class:`FaceScene` (one animated face, its
   material and camera, the mouth centre of the "mouth" preset) are the one scene setup of the
-  GUI view and the export: the GUI passes a pyvistaqt ``QtInteractor`` (a ``Plotter``
-  subclass), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame looks
+  GUI view and the export: the GUI passes its ``app.vtk_widget.RasterPlotter`` (a pyvista
+  ``BasePlotter`` rendering off screen), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame looks
   the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
   updated in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.
 * :data:`CAMERA_PRESETS` and :func:`camera_position` place the camera from the template's
@@ -221,7 +221,7 @@ class FaceScene:
 
     Parameters
     ----------
-    plotter: a ``pyvista.Plotter`` (off-screen) or pyvistaqt ``QtInteractor``.
+    plotter: a ``pyvista.Plotter`` (off-screen) or the studio's ``RasterPlotter``.
     template: (V, 3) float neutral vertices, metres; fixes the camera and displacement origin.
     triangles: (F, 3) int vertex indices.
     subplot: (row, col) pane of a multi-pane plotter, or None for the current one.

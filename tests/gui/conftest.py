@@ -79,6 +79,21 @@ def errors(monkeypatch):
     return shown
 
 
+@pytest.fixture
+def sync_session(gui_assets):
+    """A Session on the tiny model + clip, computed synchronously (no window)."""
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.jobs import SyncRunner
+    from memorytalker.studio.session import Session
+
+    s = Session(SyncRunner(), TimerClock())
+    s.open_checkpoint(gui_assets["ckpt"])
+    s.open_audio(gui_assets["clip"])
+    assert s.result is not None and s.last_error is None
+    yield s
+    s.close()
+
+
 def wait_idle(qtbot, win, timeout=30000):
     """Wait until no session job runs and no override decode is pending."""
     qtbot.waitUntil(lambda: win.runner.idle and not win.session.decode_pending, timeout=timeout)

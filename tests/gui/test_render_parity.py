@@ -2,7 +2,7 @@
 
 One scene setup (``memorytalker.media.render.setup_scene`` + ``FaceScene``: lights, material,
 camera, mouth centre) serves both paths; here the same frame of a real (tiny) model's result is
-rendered through the GUI's pyvistaqt view under Xvfb and through ``render_frames`` off screen,
+rendered through the GUI's 3D view (``app.vtk_widget.RasterPlotter``) under Xvfb and through ``render_frames`` off screen,
 and the pixels are compared. A negative control (other lights) shows the comparison can fail.
 """
 
@@ -17,18 +17,9 @@ FRAME = 12
 
 
 @pytest.fixture
-def session(gui_assets):
-    from memorytalker.studio.clock import TimerClock
-    from memorytalker.studio.jobs import SyncRunner
-    from memorytalker.studio.session import Session
-
-    s = Session(SyncRunner(), TimerClock())
-    s.open_checkpoint(gui_assets["ckpt"])
-    s.open_audio(gui_assets["clip"])
-    assert s.result is not None and s.last_error is None
-    s.seek(FRAME)
-    yield s
-    s.close()
+def session(sync_session):
+    sync_session.seek(FRAME)
+    return sync_session
 
 
 def _offscreen(result, triangles, size, camera, **kw) -> np.ndarray:

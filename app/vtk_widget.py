@@ -1,0 +1,254 @@
+"""A pyvista plotter in a plain Qt widget: VTK renders off screen in its own GL context, the
+widget paints the frame with Qt's raster engine.
+
+Why not pyvistaqt's ``QtInteractor``: it is a ``QOpenGLWidget``, so VTK renders into an FBO,
+Qt copies it into its own texture and then composites the WHOLE top-level window with OpenGL;
+in software GL (Mesa llvmpipe, this project's CI and servers) that cost as much as the render
+itself. A native-window VTK view (``vtkmodules.qt.QVTKRenderWindowInteractor`` on ``QWidget``)
+drops the compositing but VTK then blits its render framebuffer to a display framebuffer and
+that to the X window's back buffer before the swap: ~5 ms CPU per 1018x558 frame in llvmpipe
+(measured, ``bench/gui.py``). Here VTK renders to its off-screen framebuffer (exactly as the
+headless export does), the pixels are read once (``GetRGBACharPixelData``, ~1 ms) and painted
+by the widget; Qt flushes them with the rest of the window (raster backing store, MIT-SHM).
+
+:class:`RasterPlotter` keeps the pyvista ``Plotter`` API (``add_mesh``, ``renderer``,
+``camera_position``, ``screenshot``, ``iren``, ...), so the one scene setup of
+:mod:`memorytalker.media.render` (``setup_scene``, ``FaceScene``) drives it as it drives the
+export. ``render()`` renders synchronously on the GUI thread and schedules a repaint; renders
+that VTK starts itself (mouse interaction) are shown the same way. Mouse and wheel events go
+to VTK's trackball camera (orbit: left button; pan: middle or Shift+left; zoom: right button
+or the wheel); VTK's own keys (``q``, ``e``, ``w``, ...) are not installed, so the studio's
+shortcuts stay the only keys. File drops are not accepted here: they reach the main window.
+``QWidget.grab()`` of a window includes the view (it is an ordinary painted widget).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import functools
+import logging
+from typing import Any
+
+import numpy as np
+import pyvista
+from pyvista.plotting import BasePlotter
+from pyvista.plotting.render_window_interactor import RenderWindowInteractor
+from PySide6.QtCore import QSize, Qt, QTimer
+from PySide6.QtGui import QColor, QImage, QPainter
+from PySide6.QtWidgets import QSizePolicy, QWidget
+
+log = logging.getLogger(__name__)
+
+__all__ = ["RasterPlotter"]
+
+
+@contextlib.contextmanager
+def _no_base_plotter_init():
+    """PySide continues the cooperative ``__init__`` chain past ``QWidget`` into
+    ``BasePlotter.__init__`` with no arguments; skip that call (pyvistaqt does the same)."""
+    init = BasePlotter.__init__
+    BasePlotter.__init__ = lambda *a, **k: None
+    try:
+        yield
+    finally:
+        BasePlotter.__init__ = init
+
+
+@functools.cache
+def _egl_available() -> bool:
+    try:
+        ctypes.CDLL("libEGL.so.1")
+    except OSError:
+        return False
+    return True
+
+
+def _offscreen_window():
+    """A new off-screen VTK render window: EGL (no X connection of its own, so nothing is
+    left open on the X server and llvmpipe renders without X round trips), else the
+    platform's default window (GLX under X) rendering off screen."""
+    from vtkmodules.vtkRenderingCore import vtkRenderWindow
+
+    if _egl_available():
+        from vtkmodules.vtkRenderingOpenGL2 import vtkEGLRenderWindow
+
+        rw = vtkEGLRenderWindow()
+    else:
+        rw = vtkRenderWindow()
+    rw.SetOffScreenRendering(1)
+    return rw
+
+
+_BUTTONS = {Qt.MouseButton.LeftButton: ("LeftButtonPressEvent", "LeftButtonReleaseEvent"),
+            Qt.MouseButton.RightButton: ("RightButtonPressEvent", "RightButtonReleaseEvent"),
+            Qt.MouseButton.MiddleButton: ("MiddleButtonPressEvent", "MiddleButtonReleaseEvent")}
+
+
+class RasterPlotter(QWidget, BasePlotter):
+    """A pyvista ``BasePlotter`` drawn by a plain (raster-painted) Qt widget.
+
+    Args:
+        parent: the Qt parent widget.
+        multi_samples: MSAA samples (0: off; anti-aliasing costs ~3x in software GL).
+        **kwargs: ``pyvista.BasePlotter`` options (``lighting``, ``shape``, ...).
+    Attributes:
+        interactor: the widget itself (for layouts; pyvistaqt's name).
+        iren: pyvista's ``RenderWindowInteractor`` (observers: ``InteractionEvent``, ...).
+        frame_image: the last rendered frame, (H, W, 4) uint8 RGBA, top row first.
+    """
+
+    def __init__(self, parent: QWidget | None = None, *, multi_samples: int = 0,
+                 **kwargs: Any) -> None:
+        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+        from vtkmodules.vtkRenderingUI import vtkGenericRenderWindowInteractor
+
+        self._closed = True            # until BasePlotter.__init__ has run
+        with _no_base_plotter_init():
+            QWidget.__init__(self, parent)
+        BasePlotter.__init__(self, **kwargs)
+        self.interactor = self
+        rw = _offscreen_window()
+        rw.SetMultiSamples(int(multi_samples))
+        rw.SetSize(max(1, self.width()), max(1, self.height()))
+        if BasePlotter.render_window.fset is not None:     # pyvista >= 0.50
+            self.render_window = rw
+        else:
+            self.ren_win = rw
+        for renderer in self.renderers:
+            rw.AddRenderer(renderer)
+        self.background_color = pyvista.global_theme.background
+        self._iren = vtkGenericRenderWindowInteractor()
+        self._iren.SetRenderWindow(rw)
+        self.iren = RenderWindowInteractor(self, interactor=self._iren)
+        self.iren.interactor.RemoveObservers("MouseMoveEvent")   # pyvista's hover observer
+        self.iren.initialize()
+        self.enable_trackball_style()
+        self._timer = QTimer(self)
+        self._timer.timeout.connect(self._iren.TimerEvent)
+        self._iren.AddObserver("CreateTimerEvent", lambda *_a: self._timer.start(10))
+        self._iren.AddObserver("DestroyTimerEvent", lambda *_a: self._timer.stop())
+        self._pixels = vtkUnsignedCharArray()
+        self.frame_image: np.ndarray | None = None
+        self._qimage: QImage | None = None
+        rw.AddObserver("EndEvent", self._on_rendered)     # every render: ours and VTK's
+        self.setAttribute(Qt.WidgetAttribute.WA_OpaquePaintEvent)
+        self.setMouseTracking(False)
+        self.setFocusPolicy(Qt.FocusPolicy.WheelFocus)
+        self.setSizePolicy(QSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding))
+        self.setAcceptDrops(False)     # file drops go to the main window
+        self._first_time = False       # BasePlotter: render() may draw now
+
+    # -- rendering -------------------------------------------------------------------------
+    def render(self) -> None:
+        """Render now (GUI thread) and repaint the widget with the new frame."""
+        if self._closed:
+            return
+        BasePlotter.render(self)
+
+    def _on_rendered(self, *_args) -> None:
+        """After any render of the VTK window: read its pixels once and schedule a paint."""
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        rw = self.render_window
+        if rw is None or self._closed:
+            return
+        w, h = rw.GetSize()
+        if w < 1 or h < 1:
+            return
+        rw.GetRGBACharPixelData(0, 0, w - 1, h - 1, 0, self._pixels, 0)   # back buffer
+        rgba = vtk_to_numpy(self._pixels).reshape(h, w, 4)[::-1]     # top row first
+        if self.frame_image is None or self.frame_image.shape != rgba.shape:
+            self.frame_image = np.empty_like(rgba)      # one buffer per size, not per frame
+            self._qimage = QImage(self.frame_image.data, w, h, 4 * w,
+                                  QImage.Format.Format_RGBX8888)       # alpha ignored
+            self._qimage.setDevicePixelRatio(self.devicePixelRatioF())
+        np.copyto(self.frame_image, rgba)
+        self.update()
+
+    def paintEvent(self, ev) -> None:  # noqa: N802
+        rw = self.render_window
+        if not self._closed and rw is not None and (
+                self.frame_image is None or self.frame_image.shape[1::-1] != tuple(rw.GetSize())):
+            BasePlotter.render(self)      # first paint, or a resize since the last frame
+        painter = QPainter(self)
+        if self._qimage is not None:
+            painter.drawImage(0, 0, self._qimage)
+        else:
+            painter.fillRect(self.rect(), QColor(*[int(255 * c) for c in self.background_color]))
+        painter.end()
+
+    def resizeEvent(self, ev) -> None:  # noqa: N802
+        super().resizeEvent(ev)
+        if self._closed:
+            return
+        dpr = self.devicePixelRatioF()
+        w, h = max(1, round(self.width() * dpr)), max(1, round(self.height() * dpr))
+        self.render_window.SetSize(w, h)
+        self._iren.SetSize(w, h)
+        self._iren.ConfigureEvent()
+        self.update()                     # paintEvent renders at the new size
+
+    def sizeHint(self) -> QSize:
+        return QSize(400, 400)
+
+    def _check_has_ren_win(self) -> None:
+        if self.render_window is not None:
+            self.render_window.MakeCurrent()
+        BasePlotter._check_has_ren_win(self)
+
+    # -- mouse -> VTK's trackball camera ------------------------------------------------------
+    def _event_info(self, ev, repeat: int = 0) -> None:
+        dpr = self.devicePixelRatioF()
+        pos = ev.position() if hasattr(ev, "position") else ev.posF()
+        mods = ev.modifiers()
+        self._iren.SetEventInformation(
+            int(round(pos.x() * dpr)), int(round((self.height() - pos.y() - 1) * dpr)),
+            int(bool(mods & Qt.KeyboardModifier.ControlModifier)),
+            int(bool(mods & Qt.KeyboardModifier.ShiftModifier)), "\0", repeat, None)
+
+    def mousePressEvent(self, ev) -> None:  # noqa: N802
+        names = _BUTTONS.get(ev.button())
+        if names is None or self._closed:
+            return
+        self._event_info(ev, repeat=int(ev.type() == ev.Type.MouseButtonDblClick))
+        getattr(self._iren, names[0])()
+        ev.accept()
+
+    def mouseReleaseEvent(self, ev) -> None:  # noqa: N802
+        names = _BUTTONS.get(ev.button())
+        if names is None or self._closed:
+            return
+        self._event_info(ev)
+        getattr(self._iren, names[1])()
+        ev.accept()
+
+    def mouseMoveEvent(self, ev) -> None:  # noqa: N802
+        if self._closed:
+            return
+        self._event_info(ev)
+        self._iren.MouseMoveEvent()
+        ev.accept()
+
+    def wheelEvent(self, ev) -> None:  # noqa: N802
+        if self._closed:
+            return
+        self._event_info(ev)
+        delta = ev.angleDelta().y()
+        if delta > 0:
+            self._iren.MouseWheelForwardEvent()
+        elif delta < 0:
+            self._iren.MouseWheelBackwardEvent()
+        ev.accept()
+
+    # -- shutdown ----------------------------------------------------------------------------
+    def closeEvent(self, ev) -> None:  # noqa: N802
+        self.close()
+        ev.accept()
+
+    def close(self) -> None:  # noqa: D401 - pyvista's close, not QWidget.close
+        """Release the VTK window and its GL context (idempotent)."""
+        if getattr(self, "_closed", True):
+            return
+        self._timer.stop()
+        BasePlotter.close(self)

@@ -1,0 +1,140 @@
+"""The studio's 3D view (``app.vtk_widget.RasterPlotter`` in ``app.view3d.FaceView``): VTK renders
+off screen and the widget paints the frame. Mouse orbit and zoom reach VTK's camera, a resize
+re-renders at the new size, a window grab contains the face, file drops are left to the main
+window, and closing a view leaves VTK silent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QPoint, QPointF, Qt
+from PySide6.QtGui import QMouseEvent, QWheelEvent
+from PySide6.QtWidgets import QApplication
+
+BACKGROUND = np.array([0xF4, 0xF4, 0xF4])
+
+
+@pytest.fixture
+def session(sync_session):
+    return sync_session
+
+
+@pytest.fixture
+def vtk_messages():
+    """Everything VTK prints (warnings, errors) while the test runs."""
+    from vtkmodules.vtkCommonCore import vtkOutputWindow, vtkStringOutputWindow
+
+    previous = vtkOutputWindow.GetInstance()
+    out = vtkStringOutputWindow()
+    vtkOutputWindow.SetInstance(out)
+    try:
+        yield out
+    finally:
+        vtkOutputWindow.SetInstance(previous)
+
+
+@pytest.fixture
+def view(qtbot, session):
+    import pyvista as pv
+
+    from app.view3d import FaceView
+
+    pv.global_theme.multi_samples = 0
+    v = FaceView(session, camera="front")
+    qtbot.addWidget(v)
+    v.resize(420, 360)
+    v.show()
+    qtbot.waitExposed(v)
+    qtbot.waitUntil(lambda: v.plotter.frame_image is not None and
+                    v.plotter.frame_image.shape[:2] == (v.plotter.height(), v.plotter.width()))
+    yield v
+    v.close_view()
+
+
+def _face_fraction(img: np.ndarray) -> float:
+    return float(np.any(np.abs(img[..., :3].astype(int) - BACKGROUND) > 12, axis=-1).mean())
+
+
+def _send_drag(widget, start: QPointF, end: QPointF, button=Qt.MouseButton.LeftButton) -> None:
+    def ev(kind, pos, buttons):
+        return QMouseEvent(kind, pos, widget.mapToGlobal(pos), button, buttons,
+                           Qt.KeyboardModifier.NoModifier)
+
+    QApplication.sendEvent(widget, ev(QMouseEvent.Type.MouseButtonPress, start, button))
+    for k in range(1, 9):
+        p = start + (end - start) * (k / 8)
+        QApplication.sendEvent(widget, ev(QMouseEvent.Type.MouseMove, p, button))
+    QApplication.sendEvent(widget, ev(QMouseEvent.Type.MouseButtonRelease, end,
+                                      Qt.MouseButton.NoButton))
+
+
+def test_view_paints_the_rendered_face_and_a_window_grab_contains_it(view, qtbot):
+    img = view.plotter.frame_image
+    assert img.shape[:2] == (view.plotter.height(), view.plotter.width())
+    assert _face_fraction(img) > 0.1
+    grabbed = view.grab().toImage().convertToFormat(view.grab().toImage().Format.Format_RGB888)
+    w, h = grabbed.width(), grabbed.height()
+    arr = np.frombuffer(grabbed.constBits(), np.uint8).reshape(h, grabbed.bytesPerLine())[:, :3 * w]
+    arr = arr.reshape(h, w, 3)
+    pos = view.plotter.mapTo(view, QPoint(0, 0))
+    part = arr[pos.y():pos.y() + img.shape[0], pos.x():pos.x() + img.shape[1]]
+    assert np.abs(part.astype(int) - img[..., :3].astype(int)).mean() < 1.0
+    # the frame follows the playhead: another frame, other pixels
+    before = img.copy()
+    view.session.seek(view.session.n_frames - 1)
+    assert not np.array_equal(view.plotter.frame_image, before) or \
+        np.allclose(view.session.result.vertices[0], view.session.result.vertices[-1])
+
+
+def test_mouse_drag_orbits_and_wheel_zooms(view, qtbot):
+    cam = view.plotter.renderer.GetActiveCamera()
+    pos0, focal = np.array(cam.GetPosition()), np.array(cam.GetFocalPoint())
+    img0 = view.plotter.frame_image.copy()
+    c = QPointF(view.plotter.width() / 2, view.plotter.height() / 2)
+    _send_drag(view.plotter, c, c + QPointF(80, 0))
+    pos1 = np.array(cam.GetPosition())
+    assert np.linalg.norm(pos1 - pos0) > 1e-3, "a left drag orbits the camera"
+    assert np.linalg.norm(pos1 - focal) == pytest.approx(np.linalg.norm(pos0 - focal), rel=1e-3)
+    assert not np.array_equal(view.plotter.frame_image, img0), "the orbit was rendered and shown"
+    d0 = np.linalg.norm(np.array(cam.GetPosition()) - focal)
+    for _ in range(2):
+        QApplication.sendEvent(view.plotter, QWheelEvent(
+            c, QPointF(view.plotter.mapToGlobal(c.toPoint())), QPoint(0, 0), QPoint(0, 120),
+            Qt.MouseButton.NoButton, Qt.KeyboardModifier.NoModifier, Qt.ScrollPhase.NoScrollPhase,
+            False))
+    assert np.linalg.norm(np.array(cam.GetPosition()) - focal) < 0.95 * d0, "the wheel zooms in"
+    # an orbited view keeps its pose when a frame is drawn
+    pose = np.array(cam.GetPosition())
+    view.session.seek(3)
+    np.testing.assert_allclose(cam.GetPosition(), pose)
+
+
+def test_resize_renders_at_the_new_size(view, qtbot):
+    view.resize(300, 500)
+    qtbot.waitUntil(lambda: view.plotter.frame_image.shape[:2] == (view.plotter.height(),
+                                                                   view.plotter.width()))
+    assert tuple(view.plotter.ren_win.GetSize()) == (view.plotter.width(), view.plotter.height())
+    assert _face_fraction(view.plotter.frame_image) > 0.05
+
+
+def test_file_drops_are_left_to_the_main_window(window):
+    assert not window.view.plotter.acceptDrops()
+    assert window.acceptDrops()
+
+
+def test_closing_views_leaves_vtk_silent(qtbot, session, vtk_messages):
+    from app.view3d import FaceView
+
+    views = [FaceView(session, camera=c) for c in ("front", "side")]
+    for v in views:
+        qtbot.addWidget(v)
+        v.resize(240, 200)
+        v.show()
+    qtbot.waitUntil(lambda: all(v.plotter.frame_image is not None for v in views))
+    session.seek(5)
+    for v in views:
+        v.close_view()
+        v.close()
+    session.seek(6)                  # a frame event after close draws nothing, says nothing
+    QApplication.processEvents()
+    assert vtk_messages.GetOutput() == ""
