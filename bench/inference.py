@@ -57,15 +57,15 @@ def peak_rss_mb() -> float:
     return float("nan")
 
 
-def make_engine(checkpoint: str | None):
+def make_engine(checkpoint: str | None, tmp: Path):
+    """The engine to time and what it is: ``checkpoint``, else the bundled default, else a
+    random model of the default architecture saved in the folder ``tmp``."""
     from memorytalker.model.inference import Engine
     from memorytalker.paths import default_checkpoint
 
     path = checkpoint or (default_checkpoint() if default_checkpoint().exists() else None)
     if path:
         return Engine.from_checkpoint(path), str(path)
-    import tempfile
-
     from memorytalker.model.checkpoint import save_checkpoint
     from memorytalker.config import model_config_from_dict
     from memorytalker.config import load_json
@@ -77,9 +77,9 @@ def make_engine(checkpoint: str | None):
     mcfg = load_json(Path(__file__).resolve().parents[1] / "configs" / "default.json")["model"]
     cfg = model_config_from_dict({**mcfg, "n_vertices": asset.n_vertices, "n_slots": len(PHONES),
                                   "slot_labels": list(PHONES)})
-    tmp = Path(tempfile.mkdtemp()) / "random.safetensors"
-    save_checkpoint(tmp, MemoryTalker(cfg), asset.neutral, asset.triangles, {"stage": 0})
-    return Engine.from_checkpoint(tmp), "random init (default architecture)"
+    path = tmp / "random.safetensors"
+    save_checkpoint(path, MemoryTalker(cfg), asset.neutral, asset.triangles, {"stage": 0})
+    return Engine.from_checkpoint(path), "random init (default architecture)"
 
 
 RELEASE_SECONDS_10S = (0.55, 0.85)   # the release code, 10 s clip, this machine type (issue 9)
@@ -244,14 +244,7 @@ def release_run(checkpoint: str, precision: str, seconds: list[float], threads: 
             np.save(save, np.asarray(res.vertices) - res.template[None])  # offsets (T, V, 3)
 
 
-def release_main(args) -> None:
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        _release_main(args, Path(tmp))
-
-
-def _release_main(args, tmp: Path) -> None:
+def release_main(args, tmp: Path) -> None:
     import subprocess
 
     ckpt = args.checkpoint
@@ -305,7 +298,7 @@ def _release_main(args, tmp: Path) -> None:
           f"peak RSS {RELEASE_PEAK_RSS_GB} GB")
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint")
     ap.add_argument("--lengths", type=float, nargs="+", default=None)
@@ -320,28 +313,59 @@ def main() -> None:
     ap.add_argument("--baseline-run", help=argparse.SUPPRESS)
     ap.add_argument("--paired-run", help=argparse.SUPPRESS)
     ap.add_argument("--times", help=argparse.SUPPRESS)
-    args = ap.parse_args()
+    return ap.parse_args()
+
+
+def main() -> None:
+    """Run the benchmark with SIGTERM and SIGHUP raised like Ctrl-C
+    (:func:`memorytalker.utils.signals.signals_as_exceptions`): on every exit the child
+    process that runs is killed (by ``subprocess.run``) and the temporary folder (the
+    ``--release`` checkpoint and outputs, about 400 MB) is removed; an interruption exits
+    with 128 + the signal number. The child processes (hidden options) write only into the
+    parent's folder."""
+    import tempfile
+
+    from memorytalker.utils.signals import exit_status, signals_as_exceptions
+
+    args = parse_args()
+    try:
+        with signals_as_exceptions():
+            if not child_run(args):
+                with tempfile.TemporaryDirectory(prefix="mt-bench-") as tmp:
+                    run(args, Path(tmp))
+    except KeyboardInterrupt as err:
+        print(f"bench/inference.py: {str(err) or 'interrupted'}; temporary files removed", file=sys.stderr)
+        sys.exit(exit_status(err))
+
+
+def child_run(args: argparse.Namespace) -> bool:
+    """Run the step of a child process (the hidden options); False: this is the parent."""
     if args.make_release:
         make_release_checkpoint(Path(args.make_release))
-        return
+        return True
     if args.export_release:
         export_release_files(args.export_release, Path(args.save))
-        return
+        return True
     if args.release_run:
         release_run(args.release_run, args.precision[0], args.lengths, args.threads, args.repeats, args.save)
-        return
+        return True
     if args.baseline_run:
         baseline_run(args.baseline_run, args.lengths, args.threads, args.repeats, args.save)
-        return
+        return True
     if args.paired_run:
         import json
 
         r = paired_run(args.paired_run, args.checkpoint, args.precision[0], 10.0, args.threads, args.repeats)
         Path(args.times).write_text(json.dumps(r))
-        return
+        return True
+    return False
+
+
+def run(args: argparse.Namespace, tmp: Path) -> None:
+    """The benchmark, its temporaries in the folder ``tmp``."""
     if args.release:
         args.lengths = args.lengths or [10, 60]
-        release_main(args)
+        release_main(args, tmp)
         return
     args.lengths = args.lengths or [1, 10, 60, 600]
     import torch
@@ -350,7 +374,7 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    engine, source = make_engine(args.checkpoint)
+    engine, source = make_engine(args.checkpoint, tmp)
     bb = engine.backbone
     print(f"checkpoint: {source}")
     print(f"backbone: {bb.name}  params {bb.num_parameters():,}  (load {time.perf_counter() - t0:.2f} s)")

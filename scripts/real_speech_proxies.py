@@ -9,7 +9,8 @@ four figures of :mod:`memorytalker.evaluation.speech_proxies`: every bilabial's 
 gap (target <= 2.5 mm each), the open vowels' mean widest gap (>= 8 mm), the leading silence
 (<= 2.5 mm) and the correlation of lip opening with the speech envelope.
 
-Alignment: ``--align`` reads a TextGrid / label / JSON file; ``--text`` aligns the transcript
+Alignment: ``--align`` reads a TextGrid / label / JSON file (default: the clip's
+``CLIP.phones.json`` sidecar when there is one, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
 to the audio with **pocketsphinx** (``pip install pocketsphinx==5.1.1``: its US English model
 ships in the wheel; forced alignment of words, then phones, 10 ms resolution). pocketsphinx is
 a tool of this script only, not a run-time dependency of the package.
@@ -166,7 +167,8 @@ def proxy_clips(data: Path, seed: int = 0):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("audio", nargs="?", type=Path, help="a wav (any rate; mixed to mono, 16 kHz)")
-    ap.add_argument("--align", type=Path, help="phone alignment: TextGrid, label file or JSON")
+    ap.add_argument("--align", type=Path, help="phone alignment: TextGrid, label file or JSON "
+                                               "(default: CLIP.phones.json beside the clip)")
     ap.add_argument("--text", help="transcript to align with pocketsphinx (instead of --align)")
     ap.add_argument("--save-alignment", type=Path, help="write the pocketsphinx alignment as a TextGrid")
     ap.add_argument("--proxy-set", action="store_true", help="the held-out-voice and Festival proxies")
@@ -191,8 +193,15 @@ def _run(args) -> int:
 
     if args.proxy_set == (args.audio is not None):
         raise MemoryTalkerError("give an audio file or --proxy-set")
+    if args.audio is not None and args.align is None and args.text is None:
+        from memorytalker.studio.inspection import PHONES_SIDECAR_SUFFIX
+
+        sidecar = args.audio.with_name(args.audio.stem + PHONES_SIDECAR_SUFFIX)
+        if sidecar.is_file():            # e.g. the bundled assets/audio/sample.wav
+            args.align = sidecar
     if args.audio is not None and (args.align is None) == (args.text is None):
-        raise MemoryTalkerError("give exactly one of --align and --text")
+        raise MemoryTalkerError("give exactly one of --align and --text (or put CLIP.phones.json "
+                                "beside the clip)")
     for out in (args.json, args.markdown, args.save_alignment):
         if out is not None and not out.parent.is_dir():
             raise MemoryTalkerError(f"{out}: the folder {out.parent} does not exist")

@@ -333,3 +333,33 @@ def test_export_comparison(qtbot, main, clips, dialogs, tmp_path):
         assert (tmp_path / "cmp.mp4").stat().st_size > 1000
     finally:
         cw.shutdown()
+
+
+def test_inspector_shows_the_bundled_samples_phones(qtbot, main, dialogs):
+    """The bundled sample.wav has a phones.json sidecar: opened in the studio, the slot
+    inspector takes its phones (not the recogniser's, which the phone-head model does not
+    get at all) and counts them under the slot's top frames."""
+    from app.inspector import SlotInspector
+    from memorytalker.paths import sample_audio
+    from memorytalker.studio.inspection import read_phones_sidecar
+
+    main.open_audio(sample_audio())
+    qtbot.waitUntil(lambda: main.result is not None and main.audio_path == sample_audio()
+                    and main.runner.idle, timeout=60000)
+    insp = SlotInspector(main)
+    qtbot.addWidget(insp)
+    insp.resize(900, 600)
+    insp.show()
+    qtbot.waitExposed(insp)
+    try:
+        assert insp.phones == read_phones_sidecar(sample_audio().with_name("sample.phones.json"))
+        r = main.result
+        phones, source = insp._clip_phones(r)
+        assert phones is insp.phones and source == "from the clip's phone timings"
+        slot = int(np.argmax(np.asarray(r.key_address).sum(axis=0)))
+        insp.show_slot(slot)
+        qtbot.waitUntil(lambda: insp.idle, timeout=60000)
+        text = insp.text.toPlainText()
+        assert "phones under the" in text and "from the clip's phone timings" in text
+    finally:
+        insp.shutdown()
