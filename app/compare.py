@@ -519,7 +519,7 @@ class CompareWindow(QWidget):
                            folder=self.export_folder(), file_name="comparison.mp4",
                            camera=self.camera, pane_size=(480, 480), side_by_side=True,
                            triangles=self.model.triangles, audio_choices=self.audio_choices(),
-                           title="Export comparison",
+                           title="Export comparison", comparison=self.model,
                            pending=lambda: not self.model.idle or any(p.stale for p in self.panes))
         dlg.accepted.connect(lambda: self._remember_export(dlg))
         dlg.show()

@@ -10,18 +10,20 @@ with a .wav beside it, and always a run.json sidecar), written by
 a worker thread with a :class:`~memorytalker.utils.progress.CallbackProgress`; the progress
 bar follows it and Cancel sets its cancel event (an output being written is then removed).
 
-A single-clip export shows the equivalent command (:func:`memorytalker.media.export.
-export_command`): run in a terminal it writes the same files. A comparison export takes its
-sound track from the pane chosen in "audio", can label the panes and draw a labelled
-internals strip (axes, slot names, pane colours) under each. On success the written paths
-are listed in a message (and the status bar).
+The dialog shows the equivalent command (:func:`memorytalker.media.export.export_command`):
+run in a terminal it writes the same files. A comparison export takes its sound track from
+the pane chosen in "audio", can label the panes and draw a labelled internals strip (axes,
+slot names, pane colours) under each; its command gives every pane with its own audio,
+checkpoint, template and overrides (``--pane``, from ``Comparison.export_panes``) and its
+run.json records every pane (``Comparison.pane_records``). On success the written paths are
+listed in a message (and the status bar).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
-import shlex
 import threading
 from pathlib import Path
 from typing import Any, Callable, Sequence, Union
@@ -92,6 +94,8 @@ class ExportDialog(QDialog):
         title: the window title.
         pending: a callable, True while ``items`` are being recomputed (comparison panes
             following a new clip): the export waits, as it does for the session's decode.
+        comparison: the :class:`memorytalker.studio.compare.Comparison` a side-by-side
+            export shows (its panes' command and run.json records).
     Attributes:
         output_path: the first written file (None before); written: every written path;
         error: the last error message (None: none).
@@ -103,7 +107,8 @@ class ExportDialog(QDialog):
                  pane_size: tuple[int, int] = (720, 640), side_by_side: bool | None = None,
                  triangles: Callable[[], np.ndarray | None] | None = None,
                  audio_choices: Sequence[AudioChoice] | None = None,
-                 title: str = "Export", pending: Callable[[], bool] | None = None) -> None:
+                 title: str = "Export", pending: Callable[[], bool] | None = None,
+                 comparison: Any = None) -> None:
         super().__init__(parent)
         from app.help import help_button
 
@@ -123,6 +128,8 @@ class ExportDialog(QDialog):
         self._progress = None
         self._waiting = False                 # start() waits for a pending decode
         self.pending = pending
+        self.comparison = comparison
+        self._no_command = "the audio is not a file"
         self._signals = _Signals()
         self._signals.progress.connect(self._on_progress)
         self._signals.finished.connect(self._on_finished)
@@ -229,19 +236,17 @@ class ExportDialog(QDialog):
         self.fit_box.setVisible(not self.side_by_side)
         lay.addWidget(self.fit_box)
 
-        self.command_edit: QPlainTextEdit | None = None
-        if not self.side_by_side:
-            cbox = QGroupBox("the same export from a terminal", self)
-            cl = QVBoxLayout(cbox)
-            self.command_edit = QPlainTextEdit(cbox)
-            self.command_edit.setReadOnly(True)
-            self.command_edit.setMaximumHeight(76)
-            self.command_edit.setStyleSheet("font-family: monospace; font-size: 11px;")
-            cl.addWidget(self.command_edit)
-            copy = QPushButton("Copy command", cbox)
-            copy.clicked.connect(lambda: QApplication.clipboard().setText(self.command_text()))
-            cl.addWidget(copy)
-            lay.addWidget(cbox)
+        cbox = QGroupBox("the same export from a terminal", self)
+        cl = QVBoxLayout(cbox)
+        self.command_edit = QPlainTextEdit(cbox)
+        self.command_edit.setReadOnly(True)
+        self.command_edit.setMaximumHeight(100 if self.side_by_side else 76)
+        self.command_edit.setStyleSheet("font-family: monospace; font-size: 11px;")
+        cl.addWidget(self.command_edit)
+        copy = QPushButton("Copy command", cbox)
+        copy.clicked.connect(lambda: QApplication.clipboard().setText(self.command_text()))
+        cl.addWidget(copy)
+        lay.addWidget(cbox)
 
         self.bar = QProgressBar(self)
         self.bar.setRange(0, 1)
@@ -267,6 +272,8 @@ class ExportDialog(QDialog):
         self.basis_combo.currentIndexChanged.connect(lambda _i: self._update())
         for cb in (self.strip_box, self.labels_box, self.disp_box):
             cb.toggled.connect(lambda _on: self._update())
+        if self.audio_combo is not None:
+            self.audio_combo.currentIndexChanged.connect(lambda _i: self._update())
         self._update()
 
     def showEvent(self, ev) -> None:  # noqa: N802
@@ -354,24 +361,55 @@ class ExportDialog(QDialog):
                           glb_basis=str(self.basis_combo.currentData()))
 
     def command(self) -> list[str] | None:
-        """The ``memorytalker export`` argv that writes the same files (None: a comparison,
-        or audio that is not a file)."""
+        """The ``memorytalker export`` argv that writes the same files (None: audio that is
+        not a file, or a comparison pane the command cannot make; :attr:`_no_command` says
+        which)."""
         from memorytalker.media.export import export_command
         from memorytalker.model.decode_options import DecodeOptions
 
+        if self.side_by_side:
+            return self._comparison_command()
         s = self.session
         audio = getattr(s, "audio_path", None)
         result = getattr(s, "result", None)
-        if self.side_by_side or audio is None or not Path(audio).is_file() or result is None:
+        self._no_command = "the audio is not a file"
+        if audio is None or not Path(audio).is_file() or result is None:
             return None
         engine = getattr(s, "engine", None)
         options = DecodeOptions(getattr(engine, "checkpoint_path", None),
                                 getattr(s, "template_path", None), result.overrides)
         return export_command(self.plan(), audio, options)
 
+    def _comparison_command(self) -> list[str] | None:
+        """The command of a side-by-side export: the first pane as the command's audio and
+        options, the others as ``--pane`` (names only when the panes are labelled), the
+        chosen sound track as ``--sound K``."""
+        from memorytalker.media.export import export_command
+
+        if self.comparison is None:
+            self._no_command = "no comparison"
+            return None
+        panes, why = self.comparison.export_panes()
+        if not panes:
+            self._no_command = why or "no panes"
+            return None
+        plan = self.plan()
+        if not plan.labels:
+            panes = [dataclasses.replace(p, name=None) for p in panes]
+        path, _wav = self._sound()
+        sound = 0
+        if path is not None:
+            key = Path(path).resolve()
+            sound = next((i for i, p in enumerate(panes, start=1) if Path(p.audio).resolve() == key), 0)
+        first = panes[0]
+        return export_command(plan, first.audio, first.options, panes=panes[1:], sound=sound,
+                              name=first.name)
+
     def command_text(self) -> str:
+        from memorytalker.media.export import shell_join
+
         cmd = self.command()
-        return shlex.join(cmd) if cmd else ""
+        return shell_join(cmd) if cmd else ""
 
     def _update(self) -> None:
         plan = self.plan()
@@ -382,9 +420,8 @@ class ExportDialog(QDialog):
         self.run_json_label.setText(str(plan.run_json))
         self.render_box.setEnabled(plan.renders)
         self.fit_box.setEnabled(plan.arkit is not None or plan.glb is not None)
-        if self.command_edit is not None:
-            text = self.command_text()
-            self.command_edit.setPlainText(text or "(no command: the audio is not a file)")
+        text = self.command_text()
+        self.command_edit.setPlainText(text or f"(no command: {self._no_command})")
 
     # -- running ---------------------------------------------------------------------------
     @property
@@ -458,10 +495,11 @@ class ExportDialog(QDialog):
         audio_path, wav = self._sound()
         template_path = getattr(s, "template_path", None)
         if self.side_by_side:
-            audio_paths = [audio_path]
-            overrides = None
-            extra = {"panes": [{"name": n, "overrides": getattr(r, "overrides", None)}
-                               for n, r in items], "sound": audio_path and str(audio_path)}
+            records = self.comparison.pane_records() if self.comparison is not None else None
+            audio_paths = [rec["audio"] for rec in records] if records else [audio_path]
+            overrides = getattr(results[0], "overrides", None)
+            extra = {"panes": records, "sound": audio_path and str(audio_path),
+                     "equivalent_command": self.command_text() or None}
         else:
             audio_paths = [audio_path]
             overrides = results[0].overrides

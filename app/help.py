@@ -100,7 +100,9 @@ frame, predicted and used style scale and mean style weight.</p>
 <p>Below: the key addresses of the selected pane, and the style weights of every pane (one
 colour per pane, slots named by their phones) or their difference to the first pane.</p>
 <p>Export comparison renders the panes side by side, optionally with a labelled internals
-strip per pane, with the sound of the pane you choose.</p>"""),
+strip per pane, with the sound of the pane you choose; it shows the memorytalker export
+command (one --pane per pane) that writes the same video, and its run.json records every
+pane's audio, checkpoint (with their sha256), template and overrides.</p>"""),
     "speaker_map": ("Speaker map", """
 <p>Do per-utterance style features cluster by speaker? Each point is one clip: its style
 features f<sub>s</sub> (<i>n</i>,) (left) and its mean retrieved memory (<i>c</i>,) (right),

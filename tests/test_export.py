@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import errno
 import json
 import re
@@ -518,3 +519,91 @@ def test_signals_deferred_holds_a_signal_until_the_step_is_done():
     assert caught.value.signum == signal.SIGTERM
     assert done == ["the step ran to its end", "no signal"]
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_comparison_command_parses_back_to_every_pane(tmp_path):
+    """A side-by-side export of panes with their own checkpoint, template, overrides and name
+    gives one command; its argument parser reads back the plan, the first pane's options,
+    every --pane and the sound track."""
+    import shlex
+
+    from memorytalker.model.decode_options import DecodeOptions, decode_options
+
+    plan = export.ExportPlan(video=tmp_path / "cmp.mp4", run_json=tmp_path / "cmp.run.json",
+                             width=240, height=200, labels=True, internals=True)
+    first = export.Pane(tmp_path / "a.wav", DecodeOptions(tmp_path / "m.safetensors", tmp_path / "t.obj",
+                                                          Overrides(style_scale=1.0 / 3.0)), "main: a.wav")
+    panes = [export.Pane(tmp_path / "b c.wav", DecodeOptions(tmp_path / "other model.safetensors", None,
+                                                             Overrides(slot_weights=((3, 0.1), (7, 2.5)))),
+                         "it's \"B\""),
+             export.Pane(tmp_path / "a.wav", DecodeOptions(None, None, Overrides(generic=True)), None)]
+    cmd = export.export_command(plan, first.audio, first.options, panes=panes, sound=2, name=first.name)
+    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+        shlex.split(shlex.join(cmd))[2:])
+    assert export.ExportPlan.from_args(args) == plan
+    assert decode_options(args) == first.options and args.name == first.name
+    assert [export.parse_pane(s) for s in args.pane] == panes and args.sound == 2
+    assert [p.label for p in panes] == ["it's \"B\"", "a  generic"]
+    # a lone clip keeps the short command
+    assert "--pane" not in export.export_command(plan, first.audio, first.options)
+    # shown: one line the shell reads back, quotes inside a pane in double quotes
+    assert shlex.split(export.shell_join(cmd)) == cmd
+    named = export.export_command(plan, first.audio, first.options,
+                                  panes=[dataclasses.replace(panes[1], name="scale 1.50")])
+    line = export.shell_join(named)
+    assert shlex.split(line) == named and "'\"'\"'" not in line and "--name 'scale 1.50'\"" in line
+    for tricky in (["a b", "it's", 'say "x"', "$HOME's", "`x`'s", "back\\slash's", "", "plain"],):
+        assert shlex.split(export.shell_join(tricky)) == tricky
+
+
+@pytest.mark.parametrize("spec,message", [
+    ("", r"--pane '': the following arguments are required: audio"),
+    ("b.wav --slot 3=1 --slot 3=2", r"--pane 'b.wav --slot 3=1 --slot 3=2': --slot '3=2': slot 3 is already given"),
+    ("b.wav --bogus", r"--pane 'b.wav --bogus': unrecognized arguments: --bogus"),
+    ("b.wav --device cuda", r"unrecognized arguments: --device cuda"),
+    ("'b.wav", r"--pane \"'b.wav\": No closing quotation"),
+    ("b.wav --style-scale nan", r"style scale nan: must be a finite number"),
+])
+def test_a_bad_pane_is_one_clear_error(spec, message):
+    with pytest.raises(ExportError, match=message):
+        export.parse_pane(spec)
+
+
+@pytest.mark.slow
+def test_cli_panes_with_their_own_checkpoints_and_overrides(gl, tmp_path):
+    """``--pane`` decodes each pane with its own checkpoint and overrides; run.json records
+    every pane (audio and checkpoint sha256, overrides) and the chosen sound track."""
+    pytest.importorskip("torch")
+    from memorytalker.model.inference import Engine
+    from memorytalker.testing import tiny_checkpoint
+
+    v, f = uv_sphere()
+    ck1 = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f, name="one")
+    ck2 = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f, seed=1, name="two")
+    wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0))
+    wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0))
+    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+        [str(wav), "--png-dir", str(tmp_path / "png"), "--checkpoint", str(ck1), "--width", "48",
+         "--height", "48", "--pane", f"{wav2} --checkpoint {ck2} --slot 1=0.5 --name two",
+         "--pane", f"{wav} --checkpoint {ck1} --generic", "--sound", "2"])
+    built = []
+
+    def factory(path):
+        built.append(path)
+        return Engine.from_checkpoint(path)
+
+    assert export.run_export(args, factory) == 0
+    assert built == [ck1, ck2]                                   # one engine per checkpoint
+    assert len(list((tmp_path / "png").glob("*.png"))) == 12     # the longest pane
+    doc = json.loads((tmp_path / "png.run.json").read_text())
+    panes = doc["extra"]["panes"]
+    assert [p["checkpoint_sha256"] for p in panes] == [sha256_file(ck1), sha256_file(ck2), sha256_file(ck1)]
+    assert [p["audio_sha256"] for p in panes] == [sha256_file(wav), sha256_file(wav2), sha256_file(wav)]
+    assert [p["name"] for p in panes] == ["speech", "two", "speech  generic"]
+    assert panes[1]["overrides"]["slot_weights"] == {"1": 0.5} and panes[2]["overrides"]["generic"]
+    assert doc["extra"]["sound"] == str(wav2) and doc["checkpoint_sha256"] == sha256_file(ck1)
+    bad = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+        [str(wav), "--png-dir", str(tmp_path / "png2"), "--pane", str(wav2), "--sound", "3"])
+    with pytest.raises(ExportError, match=r"--sound 3: give a pane from 1 to 2 \(0: no sound\)"):
+        export.run_export(bad, factory)
+    assert not (tmp_path / "png2").exists()

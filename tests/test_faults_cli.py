@@ -468,6 +468,20 @@ RELEASE_AND_NEW_EXPORT_FAULTS = [
     ("export-glb-missing-folder", _export("--glb", "{out}/nodir/x.glb"), r"nodir does not exist"),
     ("export-two-glb", _export("-o", "{out}/a.glb", "--glb", "{out}/b.glb"), r"two \.glb outputs"),
     ("export-arkit-is-folder", _export("--arkit", "{out}/dir.mp4"), r"ARKit curves are written as \.csv"),
+    ("export-pane-slot-twice", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --slot 3=1 --slot 3=2"),
+     r"--pane '.*good\.wav --slot 3=1 --slot 3=2': --slot '3=2': slot 3 is already given"),
+    ("export-pane-unknown-option", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --nope"),
+     r"--pane '.*good\.wav --nope': unrecognized arguments: --nope"),
+    ("export-pane-empty", _export("-o", "{out}/o.mp4", "--pane", ""), r"--pane '': the following arguments are required: audio"),
+    ("export-pane-missing-audio", _export("-o", "{out}/o.mp4", "--pane", "{in}/missing.wav"), r"missing\.wav: no such file"),
+    ("export-pane-bad-checkpoint", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --checkpoint {in}/text.safetensors"),
+     r"text\.safetensors: not a safetensors checkpoint"),
+    ("export-pane-bad-slot", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --slot 40=1"), r"slot 40 out of range"),
+    ("export-five-panes", _export("-o", "{out}/o.mp4", "--compare", "{in}/good.wav", "{in}/good.wav", "{in}/good.wav",
+                                  "--pane", "{in}/good.wav"), r"at most 4 clips side by side, got 5"),
+    ("export-sound-out-of-range", _export("-o", "{out}/o.mp4", "--sound", "2"), r"--sound 2: give a pane from 1 to 1 \(0: no sound\)"),
+    ("export-pane-over-the-audio", _export("--npz", "{in}/ch6.wav", "--pane", "{in}/ch6.wav"),
+     r"ch6\.wav: it is an audio clip of this command"),
 ]
 
 CONFIG_FAULTS = [

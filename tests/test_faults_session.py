@@ -192,3 +192,30 @@ def test_speaker_map_skips_a_bad_clip_and_reports_it(session, assets, tmp_path):
     points = collect_clip_features(session.engine, tmp_path, on_skip=lambda n, m: skipped.append(m))
     assert len(points) == len(clips) and len(skipped) == 1 and "B_sentence03.wav" in skipped[0]
     assert build_speaker_map(points).speakers == ("A", "B")
+
+
+def test_comparison_panes_without_a_command_say_why(session, assets):
+    """Every pane of the main model, another clip or another checkpoint has its command pane
+    (audio file, checkpoint, overrides); a ground-truth pane or a pane whose audio is no file
+    has none, and the reason names it; run.json records every pane all the same."""
+    from memorytalker.studio.compare import GroundTruthClip
+
+    s = session
+    cmp = Comparison(s)
+    cmp.add_overrides(Overrides(slot_weights=((6, 3.0),)))
+    cmp.add_checkpoint(assets["four_slots"])
+    panes, why = cmp.export_panes()
+    assert why is None and [p.audio for p in panes] == [s.audio_path] * 3
+    assert [p.options.checkpoint for p in panes] == [s.engine.checkpoint_path] * 2 + [assets["four_slots"]]
+    assert panes[1].options.overrides == Overrides(slot_weights=((6, 3.0),))
+    r = s.result
+    cmp.add_source("capture", GroundTruthClip(np.asarray(r.vertices), r.template, r.fps), kind="ground_truth",
+                   audio_path=s.audio_path)
+    assert cmp.export_panes() == ([], "pane 4 (capture) shows a dataset sequence's ground truth, "
+                                      "which memorytalker export does not make")
+    records = cmp.pane_records()
+    assert [x["kind"] for x in records] == ["main", "overrides", "checkpoint", "ground_truth"]
+    assert records[3]["checkpoint_sha256"] is None and records[2]["checkpoint"] == str(assets["four_slots"])
+    cmp.remove(3)
+    cmp.panes[1].audio_path = None                 # e.g. a live take never saved
+    assert cmp.export_panes()[1] == f"pane 2 ({cmp.panes[1].name}) has no audio file"

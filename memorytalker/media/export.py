@@ -26,6 +26,7 @@ import errno
 import json
 import logging
 import os
+import shlex
 import subprocess
 import tempfile
 import time
@@ -51,7 +52,8 @@ __all__ = [
     "ExportCancelled", "VIDEO_SUFFIXES", "export_video", "export_png_sequence",
     "export_vertices_npy", "export_meshes", "write_obj", "write_ply", "export_internals_npz",
     "write_run_json", "run_record", "git_revision", "add_export_arguments", "run_export",
-    "ExportPlan", "export_command", "write_exports", "clip_label",
+    "ExportPlan", "export_command", "write_exports", "clip_label", "Pane", "parse_pane",
+    "pane_record", "shell_join",
 ]
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
@@ -700,9 +702,8 @@ def run_record(*, engine: Any, audio_paths: Sequence[str | os.PathLike | None], 
     list (as ``extra["audio"]``). ``extra`` also gets the command, the checkpoint and template
     paths, the outputs and every keyword of ``extra``.
     """
-    paths = [None if p is None else Path(p) for p in audio_paths]
-    hashes = [sha256_file(p) if p is not None and p.is_file() else None for p in paths]
-    names = [None if p is None else str(p) for p in paths]
+    hashes = [_audio_sha256(p) for p in audio_paths]
+    names = [None if p is None else str(p) for p in audio_paths]
     ckpt = getattr(engine, "checkpoint_path", None)
     return {"checkpoint_sha256": getattr(engine, "checkpoint_sha256", None),
             "audio_sha256": hashes[0] if len(hashes) == 1 else hashes,
@@ -711,6 +712,28 @@ def run_record(*, engine: Any, audio_paths: Sequence[str | os.PathLike | None], 
                       "checkpoint": None if ckpt is None else str(ckpt),
                       "template": None if template_path is None else str(template_path),
                       "outputs": [str(o) for o in outputs], **extra}}
+
+
+def _audio_sha256(path: str | os.PathLike | None) -> str | None:
+    """SHA-256 of an audio file's bytes; None for audio that has no file."""
+    return sha256_file(path) if path is not None and Path(path).is_file() else None
+
+
+def pane_record(*, name: str, kind: str, engine: Any, audio_path: str | os.PathLike | None,
+                overrides: Any, template_path: str | os.PathLike | None = None) -> dict[str, Any]:
+    """What ``run.json`` says of one pane of a side-by-side export (``extra["panes"]``; the
+    CLI and the studio's comparison export both build it here, beside :func:`run_record`):
+    name, kind, audio path and ``audio_sha256`` (of the file's bytes, None without a file),
+    the checkpoint path and ``checkpoint_sha256`` of the ``engine`` that made it (None for
+    ground truth), the template path and the overrides."""
+    ckpt = getattr(engine, "checkpoint_path", None)
+    return {"name": str(name), "kind": str(kind),
+            "audio": None if audio_path is None else str(audio_path),
+            "audio_sha256": _audio_sha256(audio_path),
+            "checkpoint": None if ckpt is None else str(ckpt),
+            "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None),
+            "template": None if template_path is None else str(template_path),
+            "overrides": _overrides_dict(overrides)}
 
 
 def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
@@ -776,7 +799,19 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
                              "folder (no suffix) for PNG frames")
     add_decode_arguments(parser)
     parser.add_argument("--compare", type=Path, nargs="+", default=[], metavar="AUDIO2",
-                        help="more audio files rendered side by side (2-4 panes in all)")
+                        help="more audio files rendered side by side (2-4 panes in all), "
+                             "decoded with the same options as the first")
+    parser.add_argument("--pane", action="append", default=[], metavar="'AUDIO [OPTIONS]'",
+                        help="one more pane side by side with its own decode options, quoted "
+                             "as one argument: 'AUDIO [--checkpoint C] [--template T] "
+                             "[--style-scale S] [--slot K=W ...] [--generic] [--name LABEL]' "
+                             "(repeatable; after the --compare panes)")
+    parser.add_argument("--name", default=None, metavar="LABEL",
+                        help="the first pane's label (with --labels; default: the audio's "
+                             "name and style)")
+    parser.add_argument("--sound", type=int, default=1, metavar="K",
+                        help="the pane whose audio is the video's sound track (1: the first; "
+                             "0: no sound)")
     parser.add_argument("--width", type=int, default=720, help="pane width in pixels")
     parser.add_argument("--height", type=int, default=640, help="pane height in pixels")
     parser.add_argument("--camera", default="front", choices=sorted(CAMERA_PRESETS),
@@ -934,12 +969,67 @@ _PLAN_FLAGS = (("png_dir", "--png-dir"), ("npy", "--npy"), ("obj_dir", "--obj-di
                ("run_json", "--run-json"))
 
 
+@dataclasses.dataclass(frozen=True)
+class Pane:
+    """One pane of a side-by-side export as the command line gives it: ``audio`` (a file)
+    decoded with ``options`` (:class:`~memorytalker.model.decode_options.DecodeOptions`:
+    checkpoint, template, overrides), labelled ``name`` (None: :func:`clip_label`)."""
+
+    audio: Path
+    options: Any
+    name: str | None = None
+
+    def argv(self) -> list[str]:
+        """``AUDIO [decode options] [--name LABEL]``: what ``--pane`` takes (quoted as one)."""
+        from memorytalker.model.decode_options import decode_argv
+
+        return [str(self.audio), *decode_argv(self.options)] + (["--name", self.name] if self.name else [])
+
+    @property
+    def label(self) -> str:
+        return self.name if self.name else clip_label(self.audio, self.options.overrides)
+
+
+class _PaneArgumentParser(argparse.ArgumentParser):
+    """The parser of one ``--pane`` value: an error is an ExportError, not an exit."""
+
+    def error(self, message: str):  # noqa: D102 - argparse's documented hook
+        raise ExportError(message)
+
+
+def parse_pane(spec: str) -> Pane:
+    """The :class:`Pane` of one ``--pane 'AUDIO [OPTIONS]'`` value (shell quoting inside;
+    the options of :func:`~memorytalker.model.decode_options.add_decode_arguments` without
+    ``--device``, and ``--name``). Raises a MemoryTalkerError naming the value and the problem
+    (no audio, an unknown option, a bad or repeated slot override)."""
+    from memorytalker.errors import MemoryTalkerError
+    from memorytalker.model.decode_options import add_decode_arguments, decode_options
+
+    parser = _PaneArgumentParser(prog="--pane", add_help=False)
+    parser.add_argument("audio", type=Path)
+    add_decode_arguments(parser, device=False)
+    parser.add_argument("--name", default=None)
+    try:
+        args = parser.parse_args(shlex.split(spec))
+        return Pane(args.audio, decode_options(args), args.name)
+    except ValueError as err:                  # shlex: an unclosed quote
+        raise ExportError(f"--pane {spec!r}: {err}") from None
+    except MemoryTalkerError as err:
+        raise ExportError(f"--pane {spec!r}: {err}") from None
+
+
 def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
-                   compare: Sequence[str | os.PathLike] = ()) -> list[str]:
+                   compare: Sequence[str | os.PathLike] = (), *, panes: Sequence[Pane] = (),
+                   sound: int = 1, name: str | None = None) -> list[str]:
     """The ``memorytalker export`` command line (argv, first item ``memorytalker``) that
-    writes what ``plan`` writes for ``audio`` (+ ``compare`` clips side by side) with the
+    writes what ``plan`` writes for ``audio`` (+ ``compare`` clips side by side, decoded the
+    same way, then ``panes`` with their own options) with the
     :class:`~memorytalker.model.decode_options.DecodeOptions` ``options`` (checkpoint,
-    template, overrides). ``shlex.join`` it to show it; parsing it back gives the same plan."""
+    template, overrides); ``sound``: the pane (1-based, 0: none) whose audio is the sound
+    track; ``name``: the first pane's label. :func:`shell_join` it to show it; parsing it
+    back gives the same plan, options and panes."""
+    from memorytalker.model.decode_options import decode_argv
+
     cmd = ["memorytalker", "export", str(audio)]
     if plan.video is not None:
         cmd += ["-o", str(plan.video)]
@@ -948,17 +1038,13 @@ def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
             cmd += [flag, str(getattr(plan, key))]
     if compare:
         cmd += ["--compare", *[str(c) for c in compare]]
-    if options.checkpoint is not None:
-        cmd += ["--checkpoint", str(options.checkpoint)]
-    if options.template is not None:
-        cmd += ["--template", str(options.template)]
-    ov = options.overrides
-    if ov.style_scale is not None:
-        cmd += ["--style-scale", repr(float(ov.style_scale))]
-    for slot, weight in ov.slot_weights:
-        cmd += ["--slot", f"{int(slot)}={float(weight)!r}"]
-    if ov.generic:
-        cmd.append("--generic")
+    cmd += decode_argv(options)
+    if name:
+        cmd += ["--name", str(name)]
+    for pane in panes:
+        cmd += ["--pane", shlex.join(pane.argv())]
+    if sound != 1:
+        cmd += ["--sound", str(int(sound))]
     if (plan.arkit is not None or plan.glb is not None) and plan.arkit_smoothness:
         cmd += ["--arkit-smoothness", repr(float(plan.arkit_smoothness))]
     if plan.glb is not None and plan.glb_basis != "auto":
@@ -969,6 +1055,20 @@ def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
                                       ("--displacement", plan.displacement), ("--flat", plan.flat))
                 if on]
     return cmd
+
+
+def shell_join(argv: Sequence[str]) -> str:
+    """``argv`` as one shell command line (what ``shlex.split`` reads back): like
+    ``shlex.join``, but an argument holding single quotes and nothing else the shell expands
+    in double quotes (a ``--pane`` with a quoted ``--name``) is written in double quotes,
+    which reads better than ``'"'"'``."""
+    out = []
+    for a in map(str, argv):
+        quoted = shlex.quote(a)
+        if quoted != a and "'" in a and not any(c in a for c in '"\\$`!'):
+            quoted = f'"{a}"'
+        out.append(quoted)
+    return " ".join(out)
 
 
 def clip_label(audio: str | os.PathLike, overrides: Any) -> str:
@@ -996,13 +1096,15 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                   overrides: Any, template_path: str | os.PathLike | None = None,
                   labels: Sequence[str] | None = None, command: str = "export",
                   progress_factory: Callable[[], Progress] | None = None,
-                  triangles: np.ndarray | None = None, **extra: Any) -> list[Path]:
+                  triangles: np.ndarray | None = None,
+                  panes: Sequence[Mapping[str, Any]] | None = None, **extra: Any) -> list[Path]:
     """Write everything ``plan`` asks for from already decoded ``results`` (1-4 clips; files
     other than video/PNG take the first): the one writer of ``memorytalker export`` and the
     studio's export dialogs. ``audio`` ((N,) float32 16 kHz) is the sound track; ``labels``
     the pane labels (when ``plan.labels``); ``triangles`` (F, 3) default to the engine's (or
-    the bundled face's). Returns the written paths, the run.json last (its ``extra`` gets
-    ``command``, the plan's render options and ``extra``)."""
+    the bundled face's); ``panes``: a :func:`pane_record` per clip of a side-by-side export.
+    Returns the written paths, the run.json last (its ``extra`` gets ``command``, the plan's
+    render options, ``panes`` and ``extra``)."""
     make_progress = progress_factory or NullProgress
     plan.check()
     first = results[0]
@@ -1062,7 +1164,7 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
         command=command, outputs=written, template_path=template_path, camera=plan.camera,
         width=plan.width, height=plan.height, labels=plan.labels, internals=plan.internals,
         displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **fits,
-        **extra)))
+        **({"panes": [dict(p) for p in panes]} if panes else {}), **extra)))
     log.info("exported %s", ", ".join(str(w) for w in written))
     return written
 
@@ -1073,9 +1175,10 @@ def run_export(args: argparse.Namespace,
     """Run ``memorytalker export`` with parsed ``args``; returns the exit status (0).
 
     ``engine_factory(checkpoint_path_or_None)`` returns an :class:`memorytalker.model.inference.
-    Engine` (default ``Engine.from_checkpoint``, checked against the overrides); ``--template``
-    and the overrides apply to every clip; every output path is checked before the model runs.
-    Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
+    Engine` (default ``Engine.from_checkpoint``, checked against the overrides; one per
+    checkpoint); the command's ``--template`` and overrides apply to its audio and the
+    ``--compare`` clips, each ``--pane`` has its own; every output path is checked before the
+    model runs. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
     """
     from memorytalker.media.audio import load_audio
     from memorytalker.model.decode_options import decode_options
@@ -1083,13 +1186,18 @@ def run_export(args: argparse.Namespace,
     from memorytalker.utils.progress import TqdmProgress
 
     plan = ExportPlan.from_args(args)
-    audios = [Path(args.audio)] + [Path(a) for a in args.compare]
-    if len(audios) > 4:
-        raise ExportError(f"at most 4 clips side by side, got {len(audios)}")
+    options = decode_options(args)
+    panes = ([Pane(Path(args.audio), options, args.name)] + [Pane(Path(a), options) for a in args.compare]
+             + [parse_pane(spec) for spec in args.pane])
+    if len(panes) > 4:
+        raise ExportError(f"at most 4 clips side by side, got {len(panes)}")
+    if not 0 <= args.sound <= len(panes):
+        raise ExportError(f"--sound {args.sound}: give a pane from 1 to {len(panes)} (0: no sound)")
     plan.check()                      # every destination before the (slow) inference
     check_not_an_input([getattr(plan, k) for k in plan.FILES],
-                       {"an audio clip": audios, "the checkpoint": [args.checkpoint],
-                        "the template": [args.template]})
+                       {"an audio clip": [p.audio for p in panes],
+                        "the checkpoint": [p.options.checkpoint for p in panes],
+                        "the template": [p.options.template for p in panes]})
     if plan.renders:
         # probe off-screen GL (a subprocess, ~1 s) and import pyvista while the model runs
         import threading
@@ -1104,25 +1212,43 @@ def run_export(args: argparse.Namespace,
         warm.start()
     else:
         warm = None
-    options = decode_options(args)
-    if engine_factory is None:
-        engine = options.load_engine()
-    else:
-        engine = engine_factory(options.checkpoint)
-        engine.check_overrides(options.overrides)
-    template = options.load_template(engine)
-    waves = [load_audio(a) for a in audios]
+    engines: dict[str | None, Any] = {}
+
+    def engine_for(pane: Pane) -> Any:
+        ckpt = pane.options.checkpoint
+        key = None if ckpt is None else str(ckpt)
+        if key not in engines:
+            engines[key] = pane.options.load_engine() if engine_factory is None else engine_factory(ckpt)
+        engine = engines[key]
+        engine.check_overrides(pane.options.overrides)
+        return engine
+
+    used = [engine_for(p) for p in panes]
+    for i, (pane, engine) in enumerate(zip(panes, used)):
+        n, first = int(engine.config.n_vertices), int(used[0].config.n_vertices)
+        if n != first:
+            raise ExportError(f"pane {i + 1} ({pane.audio}, checkpoint {pane.options.checkpoint}) animates "
+                              f"{n} vertices, pane 1 {first}: side by side needs one face mesh")
+    templates = [p.options.load_template(e) for p, e in zip(panes, used)]
+    waves: dict[Path, np.ndarray] = {}
     results = []
-    for a, w in zip(audios, waves):
-        log.info("inferring %s", a)
-        results.append(engine.infer(w, options.overrides, template=template))
+    for pane, engine, template in zip(panes, used, templates):
+        if pane.audio not in waves:
+            waves[pane.audio] = load_audio(pane.audio)
+        log.info("inferring %s", pane.audio)
+        results.append(engine.infer(waves[pane.audio], pane.options.overrides, template=template))
         warning = implausible_motion(results[-1])
         if warning:
-            log.warning("%s: %s", a, warning)
+            log.warning("%s: %s", pane.audio, warning)
     if warm is not None:  # a fast model finishes first: rendering must not see a half-imported pyvista
         warm.join()
-    write_exports(plan, results, engine=engine, audio_paths=audios, audio=waves[0],
-                  overrides=options.overrides, template_path=options.template,
-                  labels=[clip_label(a, options.overrides) for a in audios], command="export",
-                  progress_factory=progress_factory or (lambda: TqdmProgress()))
+    sound = panes[args.sound - 1] if args.sound else None
+    records = [pane_record(name=p.label, kind="decoded", engine=e, audio_path=p.audio,
+                           overrides=p.options.overrides, template_path=p.options.template)
+               for p, e in zip(panes, used)] if len(panes) > 1 else None
+    write_exports(plan, results, engine=used[0], audio_paths=[p.audio for p in panes],
+                  audio=None if sound is None else waves[sound.audio], overrides=options.overrides,
+                  template_path=options.template, labels=[p.label for p in panes], command="export",
+                  progress_factory=progress_factory or (lambda: TqdmProgress()), panes=records,
+                  sound=None if sound is None else str(sound.audio))
     return 0

@@ -17,7 +17,7 @@ import numpy as np
 from memorytalker.config import parse_assignments
 from memorytalker.model.inference import Overrides
 
-__all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "parse_slot_weights"]
+__all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "decode_argv", "parse_slot_weights"]
 
 
 @dataclass(frozen=True)
@@ -51,8 +51,9 @@ class DecodeOptions:
         return engine.check_template(load_template_file(self.template), name=str(self.template))
 
 
-def add_decode_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add ``--checkpoint --template --style-scale --slot K=W --generic --device`` to ``parser``."""
+def add_decode_arguments(parser: argparse.ArgumentParser, device: bool = True) -> argparse.ArgumentParser:
+    """Add ``--checkpoint --template --style-scale --slot K=W --generic`` (and, with
+    ``device``, ``--device``) to ``parser``."""
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="model checkpoint (.safetensors); default: the bundled one")
     parser.add_argument("--template", type=Path, default=None,
@@ -64,10 +65,30 @@ def add_decode_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
                         help="replace the style weight of memory slot K by W (repeatable)")
     parser.add_argument("--generic", action="store_true",
                         help="generic (stage-1) motion memory, no stylisation")
-    from memorytalker.utils.device import add_device_argument
+    if device:
+        from memorytalker.utils.device import add_device_argument
 
-    add_device_argument(parser, "cpu")
+        add_device_argument(parser, "cpu")
     return parser
+
+
+def decode_argv(options: DecodeOptions) -> list[str]:
+    """The arguments that :func:`decode_options` reads back as ``options`` (the device
+    aside): ``--checkpoint C --template T --style-scale S --slot K=W ... --generic``, each
+    only when set; numbers as ``repr`` so that they survive exactly (1/3 stays 1/3)."""
+    argv: list[str] = []
+    if options.checkpoint is not None:
+        argv += ["--checkpoint", str(options.checkpoint)]
+    if options.template is not None:
+        argv += ["--template", str(options.template)]
+    ov = options.overrides
+    if ov.style_scale is not None:
+        argv += ["--style-scale", repr(float(ov.style_scale))]
+    for slot, weight in ov.slot_weights:
+        argv += ["--slot", f"{int(slot)}={float(weight)!r}"]
+    if ov.generic:
+        argv.append("--generic")
+    return argv
 
 
 def parse_slot_weights(items: list[str] | tuple[str, ...]) -> tuple[tuple[int, float], ...]:

@@ -500,6 +500,43 @@ class Comparison(Observable):
         """``[(pane name, result), ...]`` in pane order: what the export renders side by side."""
         return [(p.name, p.result) for p in self.panes]
 
+    def _template_path(self, pane: ComparisonPane) -> Any:
+        """The template file a pane was decoded on: the main session's for the panes of the
+        main model (main, another clip, other overrides), the checkpoint's own (None) for
+        another checkpoint; a dataset pane's comes from its dataset (None here)."""
+        return getattr(self.main, "template_path", None) if pane.kind in ("main", "audio", "overrides") else None
+
+    def export_panes(self) -> tuple[list[Any], str | None]:
+        """The panes as :class:`~memorytalker.media.export.Pane` (audio file, checkpoint,
+        template, overrides, name) for the equivalent ``memorytalker export`` command, and
+        None; or ``([], why there is none)``: a pane of a dataset sequence (prediction or
+        ground truth, which the command cannot make) or a pane whose audio is not a file."""
+        from memorytalker.media.export import Pane
+        from memorytalker.model.decode_options import DecodeOptions
+
+        out = []
+        for i, p in enumerate(self.panes, start=1):
+            if p.kind in ("prediction", "ground_truth"):
+                return [], (f"pane {i} ({p.name}) shows a dataset sequence's "
+                            f"{'ground truth' if p.kind == 'ground_truth' else 'prediction'}, "
+                            "which memorytalker export does not make")
+            if p.audio_path is None or not Path(p.audio_path).is_file():
+                return [], f"pane {i} ({p.name}) has no audio file"
+            options = DecodeOptions(getattr(p.engine, "checkpoint_path", None), self._template_path(p),
+                                    getattr(p.result, "overrides", None) or Overrides())
+            out.append(Pane(Path(p.audio_path), options, p.name))
+        return out, None
+
+    def pane_records(self) -> list[dict]:
+        """What ``run.json`` records of every pane
+        (:func:`memorytalker.media.export.pane_record`: audio and checkpoint with their
+        sha256, template, overrides; a ground-truth pane has no checkpoint)."""
+        from memorytalker.media.export import pane_record
+
+        return [pane_record(name=p.name, kind=p.kind, engine=None if p.kind == "ground_truth" else p.engine,
+                            audio_path=p.audio_path, overrides=getattr(p.result, "overrides", None),
+                            template_path=self._template_path(p)) for p in self.panes]
+
     def triangles(self) -> np.ndarray | None:
         """(F, 3) triangles of the compared mesh (the main pane's engine), or None."""
         eng = self.panes[0].engine if self.panes else self.main.engine

@@ -143,7 +143,7 @@ def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_pat
     assert Path(dlg.path_edit.text()).parent == tmp_path          # not the audio folder
     assert [dlg.audio_combo.itemText(i) for i in range(dlg.audio_combo.count())] == [
         f"pane 1: {cw.panes[0].name}", f"pane 2: {cw.panes[1].name}", "no sound"]
-    assert dlg.command_edit is None and set(dlg.format_boxes) == {"video", "png_dir"}
+    assert set(dlg.format_boxes) == {"video", "png_dir"}
     dlg.audio_combo.setCurrentIndex(1)                             # the second pane's sound
     dlg.strip_box.setChecked(True)
     dlg.width_spin.setValue(240)
@@ -201,3 +201,77 @@ def test_dialog_fits_a_laptop_screen(window, qtbot, monkeypatch):
     bottom = dlg.export_btn.mapTo(dlg, dlg.export_btn.rect().bottomLeft()).y()
     assert dlg.export_btn.isVisible() and bottom <= dlg.height()
     dlg.close()
+
+
+def test_comparison_export_shows_its_command_and_records_every_pane(overridden, qtbot, gui_assets, tmp_path):
+    """The comparison's export dialog shows the ``memorytalker export`` command of every pane
+    (the main clip with its template and overrides, another clip, other overrides, another
+    checkpoint: ``--pane``, the chosen sound as ``--sound``); the export's argument parser
+    reads it back, and the run.json records every pane (audio and checkpoint sha256 from the
+    one provenance builder, overrides)."""
+    import argparse
+
+    import soundfile as sf
+
+    from memorytalker.media import export
+    from memorytalker.model.decode_options import DecodeOptions, decode_options
+    from memorytalker.model.inference import Overrides
+    from memorytalker.testing import tiny_checkpoint
+    from memorytalker.utils.files import sha256_file
+
+    s = overridden.session
+    other = tmp_path / "B speaker.wav"
+    sf.write(other, (0.3 * np.sin(2 * np.pi * 300 * np.arange(16000) / 16000)).astype(np.float32), 16000)
+    ck2 = tiny_checkpoint(tmp_path / "second", seed=3, output_scale=0.0003, name="second")
+    overridden.settings.setValue("folders/export", str(tmp_path))
+    overridden.actions.trigger("tools.compare")
+    cw = overridden.compare_window
+    cw.add_audio(other)
+    qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    cw.model.add_overrides(Overrides(style_scale=2.0, slot_weights=((1, 0.5),)))
+    qtbot.waitUntil(lambda: len(cw.panes) == 3 and cw.idle, timeout=60000)
+    cw.model.add_checkpoint(ck2)
+    qtbot.waitUntil(lambda: len(cw.panes) == 4 and cw.idle, timeout=60000)
+    dlg = cw.export_dialog()
+    qtbot.waitExposed(dlg)
+    dlg.width_spin.setValue(64)
+    dlg.height_spin.setValue(64)
+    dlg.audio_combo.setCurrentIndex(1)                             # the second pane's sound
+    shown = dlg.command_edit.toPlainText()
+    assert shown == dlg.command_text() and shown.startswith("memorytalker export ")
+    assert shown.count("--pane ") == 3 and "--sound 2" in shown
+    # the command's own parser reads back the plan and every pane
+    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(shlex.split(shown)[2:])
+    assert export.ExportPlan.from_args(args) == dlg.plan()
+    main = cw.panes[0]
+    assert Path(args.audio) == Path(s.audio_path) and args.name == main.name and args.sound == 2
+    assert decode_options(args) == DecodeOptions(s.engine.checkpoint_path, s.template_path,
+                                                 s.result.overrides)
+    got = [export.parse_pane(spec) for spec in args.pane]
+    assert [(p.audio, p.name) for p in got] == [(Path(other), cw.panes[1].name),
+                                                (Path(s.audio_path), cw.panes[2].name),
+                                                (Path(s.audio_path), cw.panes[3].name)]
+    assert got[0].options == DecodeOptions(s.engine.checkpoint_path, s.template_path, Overrides())
+    assert got[1].options == DecodeOptions(s.engine.checkpoint_path, s.template_path,
+                                           Overrides(style_scale=2.0, slot_weights=((1, 0.5),)))
+    assert got[2].options == DecodeOptions(ck2, None, Overrides())
+    dlg.audio_combo.setCurrentIndex(dlg.audio_combo.count() - 1)   # no sound
+    assert "--sound 0" in dlg.command_edit.toPlainText()
+    dlg.audio_combo.setCurrentIndex(1)
+    dlg.start()
+    qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=180000)
+    assert dlg.error is None, dlg.error
+    dlg.message_box.close()
+    doc = json.loads((tmp_path / "comparison.run.json").read_text())
+    panes = doc["extra"]["panes"]
+    assert [p["name"] for p in panes] == [p.name for p in cw.panes]
+    assert [p["kind"] for p in panes] == ["main", "audio", "overrides", "checkpoint"]
+    ck1 = sha256_file(gui_assets["ckpt"])
+    assert [p["checkpoint_sha256"] for p in panes] == [ck1, ck1, ck1, sha256_file(ck2)]
+    assert [p["audio_sha256"] for p in panes] == [sha256_file(s.audio_path), sha256_file(other),
+                                                  sha256_file(s.audio_path), sha256_file(s.audio_path)]
+    assert doc["audio_sha256"] == [p["audio_sha256"] for p in panes]
+    assert panes[0]["overrides"] == s.result.overrides.to_dict()
+    assert panes[2]["overrides"]["slot_weights"] == {"1": 0.5}
+    assert [p["template"] for p in panes] == [str(s.template_path)] * 3 + [None]
+    assert doc["extra"]["equivalent_command"] == shown and doc["extra"]["sound"] == str(other)
