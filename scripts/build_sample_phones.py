@@ -40,9 +40,9 @@ PCM16_STEP = 1.0 / 32768
 
 
 def sidecar_path(wav_path: Path) -> Path:
-    from memorytalker.studio.inspection import PHONES_SIDECAR_SUFFIX
+    from memorytalker.data.alignment import SIDECAR_SUFFIXES
 
-    return wav_path.with_name(wav_path.stem + PHONES_SIDECAR_SUFFIX)
+    return wav_path.with_name(wav_path.stem + SIDECAR_SUFFIXES[0])
 
 
 def sample_alignment(wav_path: Path, voice: VoiceSpec) -> dict:

@@ -9,8 +9,8 @@ four figures of :mod:`memorytalker.evaluation.speech_proxies`: every bilabial's 
 gap (target <= 2.5 mm each), the open vowels' mean widest gap (>= 8 mm), the leading silence
 (<= 2.5 mm) and the correlation of lip opening with the speech envelope.
 
-Alignment: ``--align`` reads a TextGrid / label / JSON file (default: the clip's
-``CLIP.phones.json`` sidecar when there is one, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
+Alignment: ``--align`` reads a TextGrid / label / JSON file (default: an alignment
+beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
 to the audio with **pocketsphinx** (``pip install pocketsphinx==5.1.1``: its US English model
 ships in the wheel; forced alignment of words, then phones, 10 ms resolution). pocketsphinx is
 a tool of this script only, not a run-time dependency of the package.
@@ -49,7 +49,7 @@ def forced_align(wav: np.ndarray, text: str, sr: int = 16000) -> list[tuple[str,
         import pocketsphinx
     except ImportError:
         raise MemoryTalkerError("--text needs pocketsphinx: pip install pocketsphinx==5.1.1") from None
-    from memorytalker.evaluation.speech_proxies import normalise_phone
+    from memorytalker.data.alignment import normalise_phone
 
     words = re.sub(r"[^a-z' ]+", " ", text.lower().replace("-", " ")).split()
     if not words:
@@ -186,7 +186,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    from memorytalker.evaluation.speech_proxies import meets, read_alignment
+    from memorytalker.data.alignment import read_alignment
+    from memorytalker.evaluation.speech_proxies import meets
     from memorytalker.media.audio import load_audio
     from memorytalker.media.face import load_face_asset
     from memorytalker.model.inference import Engine
@@ -194,14 +195,12 @@ def _run(args) -> int:
     if args.proxy_set == (args.audio is not None):
         raise MemoryTalkerError("give an audio file or --proxy-set")
     if args.audio is not None and args.align is None and args.text is None:
-        from memorytalker.studio.inspection import PHONES_SIDECAR_SUFFIX
+        from memorytalker.data.alignment import alignment_beside
 
-        sidecar = args.audio.with_name(args.audio.stem + PHONES_SIDECAR_SUFFIX)
-        if sidecar.is_file():            # e.g. the bundled assets/audio/sample.wav
-            args.align = sidecar
+        args.align = alignment_beside(args.audio)   # e.g. the bundled assets/audio/sample.wav
     if args.audio is not None and (args.align is None) == (args.text is None):
         raise MemoryTalkerError("give exactly one of --align and --text (or put CLIP.phones.json "
-                                "beside the clip)")
+                                "or CLIP.TextGrid beside the clip)")
     for out in (args.json, args.markdown, args.save_alignment):
         if out is not None and not out.parent.is_dir():
             raise MemoryTalkerError(f"{out}: the folder {out.parent} does not exist")

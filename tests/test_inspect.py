@@ -208,6 +208,7 @@ def test_phones_for_audio_reads_the_corpus(tmp_path):
 def test_phones_sidecar_beside_any_clip(tmp_path):
     import json
 
+    from memorytalker.data.alignment import read_alignment
     from memorytalker.errors import MemoryTalkerError
 
     clip = tmp_path / "take3.wav"
@@ -220,8 +221,46 @@ def test_phones_sidecar_beside_any_clip(tmp_path):
                      ([["m", 0]], r"not \[phone"), ("{", "not a readable")):
         (tmp_path / "take3.phones.json").write_text(bad if isinstance(bad, str) else json.dumps(bad))
         with pytest.raises(MemoryTalkerError, match=why):
-            ins.read_phones_sidecar(tmp_path / "take3.phones.json")
+            read_alignment(tmp_path / "take3.phones.json", require_phone=False)
         assert ins.phones_for_audio(clip) is None          # logged, no crash
+
+
+def test_an_aligners_textgrid_beside_the_clip_gives_its_phones(tmp_path):
+    """Montreal Forced Aligner / Praat write CLIP.TextGrid beside CLIP.wav: the studio reads its
+    phone tier (ARPAbet mapped to the inventory); a CLIP.phones.json beside it comes first."""
+    import json
+
+    clip = tmp_path / "take4.wav"
+    assert ins.phones_for_audio(clip) is None
+    (tmp_path / "take4.TextGrid").write_text('''File type = "ooTextFile"
+Object class = "TextGrid"
+xmin = 0
+xmax = 0.7
+tiers? <exists>
+size = 1
+item []:
+    item [1]:
+        class = "IntervalTier"
+        name = "phones"
+        xmin = 0
+        xmax = 0.7
+        intervals: size = 3
+        intervals [1]:
+            xmin = 0
+            xmax = 0.2
+            text = ""
+        intervals [2]:
+            xmin = 0.2
+            xmax = 0.45
+            text = "M"
+        intervals [3]:
+            xmin = 0.45
+            xmax = 0.7
+            text = "AA1"
+''')
+    assert ins.phones_for_audio(clip) == [("sil", 0.0, 0.2), ("m", 0.2, 0.45), ("aa", 0.45, 0.7)]
+    (tmp_path / "take4.phones.json").write_text(json.dumps([["b", 0.0, 0.7]]))
+    assert ins.phones_for_audio(clip) == [("b", 0.0, 0.7)]
 
 
 def test_region_motion_and_arrows_name_what_a_slot_moves(engine, clip):

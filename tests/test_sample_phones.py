@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from memorytalker.data.alignment import read_alignment
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.paths import assets_dir, sample_audio
 from memorytalker.studio import inspection as ins
@@ -33,7 +34,7 @@ def test_the_samples_have_phone_timings_the_studio_reads(clip):
 
     wav = assets_dir() / "audio" / clip
     phones = ins.phones_for_audio(wav)
-    assert phones is not None and phones == ins.read_phones_sidecar(wav.with_name(wav.stem + ".phones.json"))
+    assert phones is not None and phones == read_alignment(wav.with_name(wav.stem + ".phones.json"))
     duration = sf.info(str(wav)).frames / 16000
     assert phones[0][0] == "sil" and phones[-1][0] == "sil" and phones[0][1] == 0.0
     assert phones[-1][2] == pytest.approx(duration, abs=1e-5)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from memorytalker.data import alignment as AL
 from memorytalker.data.phones import frame_phone_labels
 from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.data.visemes import SpeakingStyle, arkit_weights
@@ -78,24 +79,24 @@ item []:
 def test_read_alignment_formats(tmp_path):
     want = [("sil", 0.0, 0.3), ("m", 0.3, 0.45), ("aa", 0.45, 0.7), ("b", 0.7, 1.0)]
     (tmp_path / "a.TextGrid").write_text(MFA_TEXTGRID)
-    assert SP.read_alignment(tmp_path / "a.TextGrid") == want        # the phones tier, not words
+    assert AL.read_alignment(tmp_path / "a.TextGrid") == want        # the phones tier, not words
     (tmp_path / "a.txt").write_text("0 0.3 sil\n0.3 0.45 m\n0.45 0.7 AA1\n0.7 1.0 B\n")
-    assert SP.read_alignment(tmp_path / "a.txt") == want
+    assert AL.read_alignment(tmp_path / "a.txt") == want
     (tmp_path / "a.lab").write_text("0 3000000 sp\n3000000 4500000 m\n4500000 7000000 aa\n7000000 10000000 b\n")
-    got = SP.read_alignment(tmp_path / "a.lab")                       # HTK: 100 ns units
+    got = AL.read_alignment(tmp_path / "a.lab")                       # HTK: 100 ns units
     assert [p for p, _, _ in got] == [p for p, _, _ in want]
     assert np.allclose([s for _, s, _ in got], [s for _, s, _ in want])
     (tmp_path / "a.json").write_text(json.dumps({"phones": [list(w) for w in want]}))
-    assert SP.read_alignment(tmp_path / "a.json") == want
+    assert AL.read_alignment(tmp_path / "a.json") == want
     for name, body, match in [("x.txt", "0 0.3 sil\n0.3 0.5 qq\n", "neither ARPAbet"),
                               ("y.TextGrid", "File type = \"ooTextFile\"\n", "no tier"),
                               ("z.json", "{broken", "not a TextGrid"),
                               ("s.txt", "0 1 sil\n", "holds no phone")]:
         (tmp_path / name).write_text(body)
-        with pytest.raises(SP.AlignmentError, match=match):
-            SP.read_alignment(tmp_path / name)
-    with pytest.raises(SP.AlignmentError, match="no such alignment file"):
-        SP.read_alignment(tmp_path / "missing.TextGrid")
+        with pytest.raises(AL.AlignmentError, match=match):
+            AL.read_alignment(tmp_path / name)
+    with pytest.raises(AL.AlignmentError, match="no such alignment file"):
+        AL.read_alignment(tmp_path / "missing.TextGrid")
 
 
 @needs_speech
@@ -150,7 +151,7 @@ def test_pocketsphinx_alignment_and_the_script(tmp_path):
     from memorytalker.media.audio import load_audio
 
     again = mod.forced_align(load_audio(wav), text)             # what the script aligned
-    assert SP.read_alignment(grid) == [(p, pytest.approx(s, abs=1e-5), pytest.approx(e, abs=1e-5))
+    assert AL.read_alignment(grid) == [(p, pytest.approx(s, abs=1e-5), pytest.approx(e, abs=1e-5))
                                        for p, s, e in again]
     assert mod.main([str(wav), "--align", str(grid), "--checkpoint", str(ckpt)]) == 0
     # bad input: one clear line, exit 2

@@ -15,26 +15,20 @@ the default model is judged by four figures of its lip gap (:meth:`FaceAsset.lip
    dB over 50 ms windows centred on the frames, floored 50 dB below the loudest), over all
    frames: the mouth should open when the speech is loud.
 
-:func:`read_alignment` reads Praat TextGrid (the phone tier), label files (``start end
-phone`` per line, seconds; HTK ``.lab`` in 100 ns units) and JSON (``[[phone, start, end],
-...]`` or ``{"phones": ...}``); ARPAbet (with stress digits) and this project's inventory are
-understood, silence labels (``""``, ``sil``, ``sp``, ``spn``, ``<eps>``, ``+noise+``, ...)
-become ``sil``. ``scripts/real_speech_proxies.py`` runs a checkpoint on a wav, aligns a
+Alignment files are read by :func:`memorytalker.data.alignment.read_alignment` (TextGrid,
+label, JSON). ``scripts/real_speech_proxies.py`` runs a checkpoint on a wav, aligns a
 transcript with pocketsphinx when no alignment file is given, and prints the figures.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import re
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from memorytalker.data.phones import BILABIALS, PHONES, fill_silence, frame_times, map_symbol
+from memorytalker.data.phones import BILABIALS, fill_silence, frame_times
 from memorytalker.errors import MemoryTalkerError
 
 OPEN_VOWELS = frozenset({"aa", "ae", "ao", "aw", "ay"})
@@ -46,82 +40,6 @@ TARGETS: dict[str, tuple[str, float]] = {
 }
 """Targets (issue 10, "real human speech"): every bilabial's tightest frame, the mean of the
 open vowels' widest frames, the leading silence. The envelope correlation has no threshold."""
-
-_SILENCE = re.compile(r"^(|sil|sp|spn|pau|<eps>|<sil>|<s>|</s>|\+.*\+|\[.*\]|#|_|h#|ns|noise|lg|br)$",
-                      re.IGNORECASE)
-
-
-class AlignmentError(MemoryTalkerError):
-    """An alignment file that cannot be read or names phones outside the inventory."""
-
-
-def normalise_phone(label: str) -> str:
-    """An aligner's phone label -> an inventory phone (silences -> ``sil``)."""
-    lab = label.strip()
-    if _SILENCE.match(lab):
-        return "sil"
-    low = re.sub(r"[0-2]$", "", lab.lower())
-    if low in PHONES:
-        return low
-    try:
-        mapped = map_symbol(lab, "arpabet")
-    except MemoryTalkerError:
-        raise AlignmentError(f"phone label {label!r} is neither ARPAbet nor an inventory phone "
-                             f"({', '.join(PHONES)})") from None
-    return mapped[0] if mapped else "sil"
-
-
-def _read_textgrid(text: str) -> list[tuple[str, float, float]]:
-    tiers = re.split(r"\n\s*item\s*\[\d+\]\s*:", text)
-    if len(tiers) < 2:
-        raise AlignmentError("no tier found (expected a long-format Praat TextGrid)")
-    best = None
-    for tier in tiers[1:]:
-        name = re.search(r'name\s*=\s*"([^"]*)"', tier)
-        ivs = re.findall(r'xmin\s*=\s*([-\d.eE+]+)\s*xmax\s*=\s*([-\d.eE+]+)\s*text\s*=\s*"((?:[^"]|"")*)"', tier)
-        if not ivs:
-            continue
-        entry = [(t.replace('""', '"'), float(a), float(b)) for a, b, t in ivs]
-        if name and re.search(r"phone", name.group(1), re.IGNORECASE):
-            return entry
-        best = best or entry
-    if best is None:
-        raise AlignmentError("the TextGrid has no interval tier")
-    return best  # no tier called "phones": the first interval tier
-
-
-def read_alignment(path: str | Path) -> list[tuple[str, float, float]]:
-    """Inventory phones ``[(phone, start_s, end_s)]`` of an alignment file (see the module
-    docstring for the formats). Raises :class:`AlignmentError` naming the file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig", errors="strict")
-    except FileNotFoundError:
-        raise AlignmentError(f"{p}: no such alignment file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise AlignmentError(f"{p}: cannot read the alignment ({err})") from None
-    try:
-        if p.suffix.lower() == ".textgrid" or text.lstrip().startswith('File type = "ooTextFile"'):
-            raw = _read_textgrid(text)
-        elif p.suffix.lower() == ".json":
-            data = json.loads(text)
-            items = data.get("phones") if isinstance(data, dict) else data
-            raw = [(str(a), float(b), float(c)) for a, b, c in items]
-        else:
-            rows = [line.split() for line in text.splitlines() if line.strip() and not line.startswith("#")]
-            vals = [(float(r[0]), float(r[1]), r[2] if len(r) > 2 else "") for r in rows]
-            htk = p.suffix.lower() == ".lab" and vals and max(b for _, b, _ in vals) > 1e4
-            scale = 1e-7 if htk else 1.0
-            raw = [(lab, a * scale, b * scale) for a, b, lab in vals]
-        phones = [(normalise_phone(lab), s, e) for lab, s, e in raw if e > s]
-    except AlignmentError as err:
-        raise AlignmentError(f"{p}: {err}") from None
-    except (ValueError, TypeError, IndexError, AttributeError) as err:
-        raise AlignmentError(f"{p}: not a TextGrid, label or JSON alignment ({err})") from None
-    if not any(ph != "sil" for ph, _, _ in phones):
-        raise AlignmentError(f"{p}: the alignment holds no phone")
-    return phones
-
 
 def envelope_db(wav: np.ndarray, n_frames: int, fps: float = 30.0, sr: int = 16000,
                 window_s: float = 0.05, floor_db: float = 50.0) -> np.ndarray:

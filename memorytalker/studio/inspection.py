@@ -50,7 +50,6 @@ __all__ = [
     "top_slot_segments",
     "phones_for_slot",
     "phones_for_audio",
-    "read_phones_sidecar",
     "region_motion",
     "motion_arrows",
     "phone_recogniser",
@@ -211,58 +210,27 @@ def recognised_phones(wav: np.ndarray, n_frames: int, fps: float, recogniser: An
     return labels[np.clip(idx, 0, labels.size - 1)]
 
 
-PHONES_SIDECAR_SUFFIX = ".phones.json"
-
-
-def read_phones_sidecar(path: Any) -> list[tuple[str, float, float]]:
-    """Phone timings from a ``CLIP.phones.json`` sidecar: a JSON list of
-    ``[phone, start_s, end_s]`` (or ``{"phones": [...]}``); phones of the inventory
-    (:data:`memorytalker.data.phones.PHONES`). Raises MemoryTalkerError naming the problem."""
-    import json
-    from pathlib import Path
-
-    from memorytalker.data.phones import PHONES
-    from memorytalker.errors import MemoryTalkerError
-
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:
-        raise MemoryTalkerError(f"{p}: not a readable phone-timing file ({err})") from err
-    rows = doc.get("phones") if isinstance(doc, dict) else doc
-    out = []
-    for i, row in enumerate(rows if isinstance(rows, list) else [None]):
-        try:
-            ph, a, b = row
-            a, b = float(a), float(b)
-        except (TypeError, ValueError):
-            raise MemoryTalkerError(f"{p}: entry {i} is not [phone, start_s, end_s]") from None
-        if str(ph) not in PHONES or not (np.isfinite(a) and np.isfinite(b) and 0 <= a <= b):
-            raise MemoryTalkerError(f"{p}: entry {i} {row!r}: unknown phone or bad times")
-        out.append((str(ph), a, b))
-    return out
-
-
 def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
     """Phone timings ``[(phone, start_s, end_s)]`` of a clip, else None.
 
-    From a ``CLIP.phones.json`` sidecar beside the clip (:func:`read_phones_sidecar`), or,
+    From an alignment file beside the clip (:func:`memorytalker.data.alignment.alignment_beside`), or,
     for a clip ``DIR/wav/<id>.wav`` of a corpus written by ``memorytalker data synth``, from
     the corpus (read by :func:`memorytalker.data.datasets.open_dataset`); any other clip, or
     a file that cannot be read, gives None (logged).
     """
     from pathlib import Path
 
+    from memorytalker.data.alignment import alignment_beside, read_alignment
     from memorytalker.data.datasets import open_dataset
     from memorytalker.errors import MemoryTalkerError
 
     if path is None:
         return None
     p = Path(path)
-    sidecar = p.with_name(p.stem + PHONES_SIDECAR_SUFFIX)
-    if sidecar.is_file():
+    sidecar = alignment_beside(p)
+    if sidecar is not None:
         try:
-            return read_phones_sidecar(sidecar)
+            return read_alignment(sidecar, require_phone=False)
         except MemoryTalkerError as err:
             log.warning("%s", err)
             return None

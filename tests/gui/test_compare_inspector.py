@@ -341,7 +341,7 @@ def test_inspector_shows_the_bundled_samples_phones(qtbot, main, dialogs):
     get at all) and counts them under the slot's top frames."""
     from app.inspector import SlotInspector
     from memorytalker.paths import sample_audio
-    from memorytalker.studio.inspection import read_phones_sidecar
+    from memorytalker.data.alignment import read_alignment
 
     main.open_audio(sample_audio())
     qtbot.waitUntil(lambda: main.result is not None and main.audio_path == sample_audio()
@@ -352,7 +352,7 @@ def test_inspector_shows_the_bundled_samples_phones(qtbot, main, dialogs):
     insp.show()
     qtbot.waitExposed(insp)
     try:
-        assert insp.phones == read_phones_sidecar(sample_audio().with_name("sample.phones.json"))
+        assert insp.phones == read_alignment(sample_audio().with_name("sample.phones.json"))
         r = main.result
         phones, source = insp._clip_phones(r)
         assert phones is insp.phones and source == "from the clip's phone timings"
