@@ -8,7 +8,8 @@ units per second) and keeps them in step. It follows the playhead a page at a ti
 so a frame only moves the playhead lines). The mouse wheel zooms about the cursor, a drag
 pans; doing either stops the following until playback starts again or :meth:`set_follow`
 (the "follow" box) turns it back on. :class:`OverviewStrip` draws the whole clip's envelope
-with the visible range (drag it to pan) and the playhead (click to seek there).
+over a clock-time axis, with the visible range (drag it to pan) and the playhead (click to
+seek there).
 :class:`Playhead` is the cheap vertical line all of them move per frame (a plain
 ``QGraphicsLineItem``: moving it is one C++ call, where pyqtgraph's ``InfiniteLine``
 recomputes its bounds in Python).
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QObject, QPointF, Qt, Signal
-from PySide6.QtGui import QPen
+from PySide6.QtGui import QFont, QPen
 from PySide6.QtWidgets import QGraphicsLineItem
 
 from memorytalker.media.audio import SAMPLE_RATE
@@ -215,11 +216,34 @@ class TimeNavigator(QObject):
             self.set_follow(True)
 
 
-class OverviewStrip(pg.PlotWidget):
-    """The whole clip's waveform envelope, the range the time panels show (drag it to pan)
-    and the playhead (click to seek there)."""
+def clock_text(seconds: float, step: float, minutes: bool) -> str:
+    """A time tick: "1:30" / "1:30.5" (``minutes``, for clips of a minute or more) or "12 s" /
+    "2.5 s"; decimals as fine as the tick ``step`` (seconds) needs."""
+    decimals = 0 if step >= 1 else (1 if step >= 0.1 else 2)
+    if not minutes:
+        return f"{seconds:.{decimals}f} s"
+    m, s = divmod(round(seconds, decimals), 60.0)
+    width = 2 if decimals == 0 else 3 + decimals
+    return f"{int(m)}:{s:0{width}.{decimals}f}"
 
-    HEIGHT = 64     # a data area of 60 px: readable like every plot (tests/gui/test_layout.py)
+
+class ClockAxis(pg.AxisItem):
+    """A time axis in seconds labelled as clock times (:func:`clock_text`)."""
+
+    def __init__(self, orientation: str = "bottom", **kw) -> None:
+        super().__init__(orientation, **kw)
+        self.minutes = False
+
+    def tickStrings(self, values, scale, spacing):  # noqa: N802 - pyqtgraph's name
+        return [clock_text(v * scale, spacing * scale, self.minutes) for v in values]
+
+
+class OverviewStrip(pg.PlotWidget):
+    """The whole clip's waveform envelope over a time axis ("0:00 1:00 2:00 ..."), the range
+    the time panels show (drag it to pan) and the playhead (click to seek there)."""
+
+    AXIS_HEIGHT = 18
+    HEIGHT = 64 + AXIS_HEIGHT   # a data area of 60 px: readable like every plot (tests/gui/test_layout.py)
 
     def __init__(self, session: Any, navigator: TimeNavigator, parent=None) -> None:
         super().__init__(parent)
@@ -231,7 +255,13 @@ class OverviewStrip(pg.PlotWidget):
         self.plot.hideButtons()
         self.plot.setMouseEnabled(x=False, y=False)
         self.plot.hideAxis("left")
-        self.plot.hideAxis("bottom")
+        self.axis = ClockAxis("bottom")
+        self.plot.setAxisItems({"bottom": self.axis})
+        font = QFont()
+        font.setPointSize(7)
+        self.axis.setStyle(tickFont=font, tickLength=-4, tickTextOffset=2)
+        self.axis.setHeight(self.AXIS_HEIGHT)
+        self.plot.showAxis("bottom")
         self.plot.getViewBox().setDefaultPadding(0.0)
         self.setToolTip("the whole clip: the shaded range is what the time panels show (drag it); "
                         "click to seek")
@@ -274,6 +304,7 @@ class OverviewStrip(pg.PlotWidget):
         self.curve.setData(x, y, connect="pairs")
         top = float(max(1e-3, peak.max()))
         dur = wav.size / SAMPLE_RATE
+        self.axis.minutes = dur >= 60.0
         self.plot.setXRange(0.0, dur, padding=0)
         self.plot.setYRange(-top, top, padding=0.05)
         self.playhead.set_span(-top * 1.1, top * 1.1)

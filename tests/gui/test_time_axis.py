@@ -61,6 +61,13 @@ def test_time_panels_show_a_window_that_pages_with_the_playhead(long_window, qtb
     ov = w.waveform.overview
     assert ov.region.getRegion() == pytest.approx(nav.visible())
     assert ov.playhead.value() == pytest.approx((s.n_frames - 1) / fps)
+    # ... over a time axis labelled in clock time, from the start to the end of the clip
+    assert ov.plot.getAxis("bottom") is ov.axis and ov.axis.isVisible() and ov.axis.minutes
+    width = ov.plot.getViewBox().width()
+    texts = [t for spacing, values in ov.axis.tickValues(0.0, 70.0, width)
+             for t in ov.axis.tickStrings(values, 1.0, spacing)]
+    assert "0:00" in texts and any(t.startswith("1:") for t in texts), texts
+    assert all(":" in t for t in texts)
 
 
 def test_wheel_zooms_drag_pans_and_follow_comes_back_on_play(long_window, qtbot):
@@ -112,3 +119,14 @@ def test_overview_click_seeks_and_region_drag_pans(long_window, qtbot):
     assert nav.visible()[0] < 50.0 < nav.visible()[1]
     ov.region.setRegion((20.0, 30.0))                 # as a drag of the region does
     assert nav.visible() == pytest.approx((20.0, 30.0)) and not nav.follow
+
+
+def test_clock_text():
+    from app.time_axis import clock_text
+
+    assert clock_text(90.0, 10.0, True) == "1:30"
+    assert clock_text(0.0, 30.0, True) == "0:00"
+    assert clock_text(90.5, 0.5, True) == "1:30.5"
+    assert clock_text(599.96, 0.05, True) == "9:59.96"
+    assert clock_text(12.0, 2.0, False) == "12 s"
+    assert clock_text(2.5, 0.5, False) == "2.5 s"
