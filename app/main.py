@@ -94,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     for h in logging.getLogger().handlers:   # the log dock lowers some loggers to INFO:
         h.setLevel(level)                    # the terminal keeps the -v level
     t_launch = time.perf_counter()
+    from memorytalker.utils.heap import return_large_frees_to_os
+
+    return_large_frees_to_os()        # a long clip's transient buffers leave the process
     import pyvista as pv
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication

@@ -18,7 +18,8 @@ import time
 from typing import Any
 
 import numpy as np
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtCore import QPoint, QRect, QTimer
+from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
 
 from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
                                        LIGHTING_STYLES, setup_scene)
@@ -42,6 +43,7 @@ class FaceView(QWidget):
         plotter: the :class:`app.vtk_widget.RasterPlotter` (a pyvista ``BasePlotter``).
         scene: the current ``FaceScene`` (None until a result exists).
         frames_rendered: count of frame renders (benchmarks, tests).
+        frames_skipped: frames not rendered because a tool window covered the view.
     """
 
     def __init__(self, session: Any, parent: QWidget | None = None, *, camera: str = "front",
@@ -67,6 +69,9 @@ class FaceView(QWidget):
         self._template: np.ndarray | None = None
         self._triangles: np.ndarray | None = None
         self.frames_rendered = 0
+        self.frames_skipped = 0          # frames not drawn: a tool window covered the view
+        self._uncover_check = QTimer(self, interval=200)
+        self._uncover_check.timeout.connect(self._draw_if_uncovered)
         self.last_render_s = 0.0
         self._camera_applied_size: tuple[int, int] | None = None
         self._camera_applied_pose: tuple | None = None    # the preset's pose as applied
@@ -130,6 +135,11 @@ class FaceView(QWidget):
         frame = min(max(0, int(frame)), result.n_frames - 1)
         if self._shown is not None and self._shown[0] is result and self._shown[1] == frame:
             return                       # already on screen (result + frame events coalesce)
+        if self._covered():
+            self._shown = None           # drawn when the covering tool window moves away
+            self.frames_skipped += 1
+            self._uncover_check.start()
+            return
         self._shown = (result, frame)
         t0 = time.perf_counter()
         values = self.frame_scalars(frame) if self.scene.scalars_enabled else None
@@ -139,6 +149,27 @@ class FaceView(QWidget):
         self.plotter.render()
         self.frames_rendered += 1
         self.last_render_s = time.perf_counter() - t0
+
+    # -- hidden behind a tool window --------------------------------------------------------
+    def _covered(self) -> bool:
+        """True when one of this window's own tool windows (the comparison, the speaker map:
+        top-level children, which a window manager keeps above their parent) covers the whole
+        view, so nothing of a new frame would be seen. The view then skips its renders and,
+        checking 5 times a second, draws the current frame once it shows again."""
+        me = self.window()
+        if me is self:
+            return False
+        rect = QRect(self.mapToGlobal(QPoint(0, 0)), self.size())
+        return any(w is not me and w.isVisible() and not w.isMinimized()
+                   and w.parentWidget() is not None and w.parentWidget().window() is me
+                   and w.frameGeometry().contains(rect) for w in QApplication.topLevelWidgets())
+
+    def _draw_if_uncovered(self) -> None:
+        if self._shown is not None or self.scene is None or self.live or not self._unsubscribe:
+            self._uncover_check.stop()
+        elif not self._covered():
+            self._uncover_check.stop()
+            self._on_frame(self.session.frame)
 
     def redraw(self) -> None:
         """Draw the session's result at its playhead again (e.g. after live mode)."""
@@ -300,6 +331,7 @@ class FaceView(QWidget):
         for unsub in self._unsubscribe:
             unsub()
         self._unsubscribe = []
+        self._uncover_check.stop()
         try:
             self.plotter.close()
         except Exception:  # noqa: BLE001

@@ -101,6 +101,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     cases = {c.strip() for c in args.cases.split(",") if c.strip()}
 
+    from memorytalker.utils.heap import return_large_frees_to_os
+
+    return_large_frees_to_os()            # as the studio does at launch (app.main)
     import numpy as np
     import pyvista as pv
     import soundfile as sf
@@ -288,8 +291,12 @@ def compare_case(app, session, win, spin, settle, args, every_frame_stepping) ->
     print(f"compare, real time, 4 panes: {min(fps):.1f} fps in the slowest pane "
           f"(mean {statistics.mean(fps):.1f}; clip is {session.fps:.0f} fps); "
           f"{c.per_frame(max(1.0, frames))}")
+    main_drawn, main_skipped = win.view.frames_rendered, win.view.frames_skipped
     every_frame_stepping(min(session.n_frames, 90), "compare window (4 panes) + main window",
-                         views + [win.view])
+                         views)
+    print(f"  the main window's 3D view behind it: {win.view.frames_rendered - main_drawn} "
+          f"frames drawn, {win.view.frames_skipped - main_skipped} skipped (covered by the "
+          f"compare window)")
     cw.close()
     settle()
 

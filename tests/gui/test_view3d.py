@@ -138,3 +138,32 @@ def test_closing_views_leaves_vtk_silent(qtbot, session, vtk_messages):
     session.seek(6)                  # a frame event after close draws nothing, says nothing
     QApplication.processEvents()
     assert vtk_messages.GetOutput() == ""
+
+
+def test_a_view_covered_by_a_tool_window_skips_frames_and_catches_up(window, qtbot):
+    from PySide6.QtWidgets import QWidget
+
+    s, view = window.session, window.view
+    tool = QWidget(window, Qt.WindowType.Window)      # a top-level tool window of the studio
+    qtbot.addWidget(tool)
+    top_left = view.mapToGlobal(QPoint(0, 0))
+    tool.setGeometry(top_left.x() - 10, top_left.y() - 10, view.width() + 20, view.height() + 20)
+    tool.show()
+    qtbot.waitExposed(tool)
+    assert tool.frameGeometry().contains(view.rect().translated(top_left))
+    drawn, skipped = view.frames_rendered, view.frames_skipped
+    for f in range(1, 6):
+        s.seek(f)
+    assert view.frames_rendered == drawn and view.frames_skipped == skipped + 5
+    tool.move(top_left.x() + view.width() // 2, top_left.y())    # half the view shows again
+    qtbot.waitUntil(lambda: view.frames_rendered == drawn + 1)
+    np.testing.assert_allclose(view.points(), s.result.vertices[5], atol=1e-6)
+    s.seek(6)                                                    # not covered: drawn at once
+    assert view.frames_rendered == drawn + 2
+    np.testing.assert_allclose(view.points(), s.result.vertices[6], atol=1e-6)
+    tool.setGeometry(view.rect().translated(top_left).adjusted(-5, -5, 5, 5))
+    s.seek(7)
+    assert view.frames_rendered == drawn + 2
+    tool.close()                                                 # closing it draws the frame
+    qtbot.waitUntil(lambda: view.frames_rendered == drawn + 3)
+    np.testing.assert_allclose(view.points(), s.result.vertices[7], atol=1e-6)
