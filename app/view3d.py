@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QPoint, QRect, QTimer
-from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
                                        LIGHTING_STYLES, setup_scene)
@@ -157,12 +157,12 @@ class FaceView(QWidget):
         view, so nothing of a new frame would be seen. The view then skips its renders and,
         checking 5 times a second, draws the current frame once it shows again."""
         me = self.window()
-        if me is self:
+        if me is self or me.isActiveWindow():      # the active window is not under its tools
             return False
         rect = QRect(self.mapToGlobal(QPoint(0, 0)), self.size())
-        return any(w is not me and w.isVisible() and not w.isMinimized()
-                   and w.parentWidget() is not None and w.parentWidget().window() is me
-                   and w.frameGeometry().contains(rect) for w in QApplication.topLevelWidgets())
+        return any(isinstance(w, QWidget) and w.isWindow() and w.isVisible()
+                   and not w.isMinimized() and w.frameGeometry().contains(rect)
+                   for w in me.children())
 
     def _draw_if_uncovered(self) -> None:
         if self._shown is not None or self.scene is None or self.live or not self._unsubscribe:

@@ -149,7 +149,9 @@ def test_a_view_covered_by_a_tool_window_skips_frames_and_catches_up(window, qtb
     top_left = view.mapToGlobal(QPoint(0, 0))
     tool.setGeometry(top_left.x() - 10, top_left.y() - 10, view.width() + 20, view.height() + 20)
     tool.show()
+    tool.activateWindow()                             # a new tool window takes the focus
     qtbot.waitExposed(tool)
+    qtbot.waitUntil(lambda: tool.isActiveWindow() and not window.isActiveWindow())
     assert tool.frameGeometry().contains(view.rect().translated(top_left))
     drawn, skipped = view.frames_rendered, view.frames_skipped
     for f in range(1, 6):
