@@ -1,4 +1,5 @@
-"""The 3D view: a pyvistaqt ``QtInteractor`` showing the animated head of a :class:`Session`.
+"""The 3D view: the animated head of a :class:`Session` in a
+:class:`app.vtk_widget.RasterPlotter` (VTK renders off screen, the widget paints the frame).
 
 :class:`FaceView` is a reusable widget: it observes one session (its ``result`` and ``frame``
 events) and draws through :func:`memorytalker.media.render.setup_scene` and
@@ -13,12 +14,11 @@ own per-vertex values through the public hook :meth:`FaceView.frame_scalars`.
 from __future__ import annotations
 
 import logging
-import os
 import time
 from typing import Any
 
 import numpy as np
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QPoint, QRect, QTimer
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
@@ -40,9 +40,10 @@ class FaceView(QWidget):
         clim: colour limits of the scalars; scalar_title, scalar_bar_args: the colour bar's
             title and pyvista options.
     Attributes:
-        plotter: the pyvistaqt ``QtInteractor`` (a pyvista ``Plotter``).
+        plotter: the :class:`app.vtk_widget.RasterPlotter` (a pyvista ``BasePlotter``).
         scene: the current ``FaceScene`` (None until a result exists).
         frames_rendered: count of frame renders (benchmarks, tests).
+        frames_skipped: frames not rendered because a tool window covered the view.
     """
 
     def __init__(self, session: Any, parent: QWidget | None = None, *, camera: str = "front",
@@ -51,7 +52,7 @@ class FaceView(QWidget):
                  scalar_title: str = "displacement (mm)",
                  scalar_bar_args: dict[str, Any] | None = None) -> None:
         super().__init__(parent)
-        from pyvistaqt import QtInteractor
+        from app.vtk_widget import RasterPlotter
 
         self.session = session
         self.camera = camera if camera in CAMERA_PRESETS else "front"
@@ -68,23 +69,21 @@ class FaceView(QWidget):
         self._template: np.ndarray | None = None
         self._triangles: np.ndarray | None = None
         self.frames_rendered = 0
+        self.frames_skipped = 0          # frames not drawn: a tool window covered the view
+        self._uncover_check = QTimer(self, interval=200)
+        self._uncover_check.timeout.connect(self._draw_if_uncovered)
         self.last_render_s = 0.0
         self._camera_applied_size: tuple[int, int] | None = None
         self._camera_applied_pose: tuple | None = None    # the preset's pose as applied
 
         self._shown: tuple[Any, int] | None = None   # (result, frame) now on screen
         self.live = False     # True: live mode draws (show_vertices); frame events do not
-        if os.environ.get("MEMORYTALKER_NATIVE_VIEW", "1") != "0":
-            # own native window: the rest of the main window is then flushed by the raster
-            # engine instead of being GL-composited with the view every frame (software GL)
-            self.setAttribute(Qt.WidgetAttribute.WA_NativeWindow)
         self.setMinimumSize(320, 240)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
-        self.plotter = QtInteractor(self, multi_samples=0, auto_update=False, lighting="none")
+        self.plotter = RasterPlotter(self, multi_samples=0, lighting="none")
         self.lighting = ""
         self.set_lighting(lighting)
-        self.plotter.setAcceptDrops(False)   # file drops go to the main window
         layout.addWidget(self.plotter.interactor)
         self._unsubscribe = [session.subscribe("result", self._on_result),
                              session.subscribe("frame", self._on_frame)]
@@ -136,6 +135,11 @@ class FaceView(QWidget):
         frame = min(max(0, int(frame)), result.n_frames - 1)
         if self._shown is not None and self._shown[0] is result and self._shown[1] == frame:
             return                       # already on screen (result + frame events coalesce)
+        if self._covered():
+            self._shown = None           # drawn when the covering tool window moves away
+            self.frames_skipped += 1
+            self._uncover_check.start()
+            return
         self._shown = (result, frame)
         t0 = time.perf_counter()
         values = self.frame_scalars(frame) if self.scene.scalars_enabled else None
@@ -145,6 +149,27 @@ class FaceView(QWidget):
         self.plotter.render()
         self.frames_rendered += 1
         self.last_render_s = time.perf_counter() - t0
+
+    # -- hidden behind a tool window --------------------------------------------------------
+    def _covered(self) -> bool:
+        """True when one of this window's own tool windows (the comparison, the speaker map:
+        top-level children, which a window manager keeps above their parent) covers the whole
+        view, so nothing of a new frame would be seen. The view then skips its renders and,
+        checking 5 times a second, draws the current frame once it shows again."""
+        me = self.window()
+        if me is self or me.isActiveWindow():      # the active window is not under its tools
+            return False
+        rect = QRect(self.mapToGlobal(QPoint(0, 0)), self.size())
+        return any(isinstance(w, QWidget) and w.isWindow() and w.isVisible()
+                   and not w.isMinimized() and w.frameGeometry().contains(rect)
+                   for w in me.children())
+
+    def _draw_if_uncovered(self) -> None:
+        if self._shown is not None or self.scene is None or self.live or not self._unsubscribe:
+            self._uncover_check.stop()
+        elif not self._covered():
+            self._uncover_check.stop()
+            self._on_frame(self.session.frame)
 
     def redraw(self) -> None:
         """Draw the session's result at its playhead again (e.g. after live mode)."""
@@ -306,6 +331,7 @@ class FaceView(QWidget):
         for unsub in self._unsubscribe:
             unsub()
         self._unsubscribe = []
+        self._uncover_check.stop()
         try:
             self.plotter.close()
         except Exception:  # noqa: BLE001

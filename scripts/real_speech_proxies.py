@@ -9,7 +9,8 @@ four figures of :mod:`memorytalker.evaluation.speech_proxies`: every bilabial's 
 gap (target <= 2.5 mm each), the open vowels' mean widest gap (>= 8 mm), the leading silence
 (<= 2.5 mm) and the correlation of lip opening with the speech envelope.
 
-Alignment: ``--align`` reads a TextGrid / label / JSON file; ``--text`` aligns the transcript
+Alignment: ``--align`` reads a TextGrid / label / JSON file (default: an alignment
+beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
 to the audio with **pocketsphinx** (``pip install pocketsphinx==5.1.1``: its US English model
 ships in the wheel; forced alignment of words, then phones, 10 ms resolution). pocketsphinx is
 a tool of this script only, not a run-time dependency of the package.
@@ -48,7 +49,7 @@ def forced_align(wav: np.ndarray, text: str, sr: int = 16000) -> list[tuple[str,
         import pocketsphinx
     except ImportError:
         raise MemoryTalkerError("--text needs pocketsphinx: pip install pocketsphinx==5.1.1") from None
-    from memorytalker.evaluation.speech_proxies import normalise_phone
+    from memorytalker.data.alignment import normalise_phone
 
     words = re.sub(r"[^a-z' ]+", " ", text.lower().replace("-", " ")).split()
     if not words:
@@ -166,7 +167,8 @@ def proxy_clips(data: Path, seed: int = 0):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("audio", nargs="?", type=Path, help="a wav (any rate; mixed to mono, 16 kHz)")
-    ap.add_argument("--align", type=Path, help="phone alignment: TextGrid, label file or JSON")
+    ap.add_argument("--align", type=Path, help="phone alignment: TextGrid, label file or JSON "
+                                               "(default: CLIP.phones.json beside the clip)")
     ap.add_argument("--text", help="transcript to align with pocketsphinx (instead of --align)")
     ap.add_argument("--save-alignment", type=Path, help="write the pocketsphinx alignment as a TextGrid")
     ap.add_argument("--proxy-set", action="store_true", help="the held-out-voice and Festival proxies")
@@ -184,15 +186,21 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    from memorytalker.evaluation.speech_proxies import meets, read_alignment
+    from memorytalker.data.alignment import read_alignment
+    from memorytalker.evaluation.speech_proxies import meets
     from memorytalker.media.audio import load_audio
     from memorytalker.media.face import load_face_asset
     from memorytalker.model.inference import Engine
 
     if args.proxy_set == (args.audio is not None):
         raise MemoryTalkerError("give an audio file or --proxy-set")
+    if args.audio is not None and args.align is None and args.text is None:
+        from memorytalker.data.alignment import alignment_beside
+
+        args.align = alignment_beside(args.audio)   # e.g. the bundled assets/audio/sample.wav
     if args.audio is not None and (args.align is None) == (args.text is None):
-        raise MemoryTalkerError("give exactly one of --align and --text")
+        raise MemoryTalkerError("give exactly one of --align and --text (or put CLIP.phones.json "
+                                "or CLIP.TextGrid beside the clip)")
     for out in (args.json, args.markdown, args.save_alignment):
         if out is not None and not out.parent.is_dir():
             raise MemoryTalkerError(f"{out}: the folder {out.parent} does not exist")
