@@ -5,7 +5,7 @@
     style(mel)                 -> StyleOutput    (f_s, predicted scale)
     style_weights(style, ...)  -> w_s (B, n) with overrides
     decode(content, weights)   -> vertices offsets + retrieved features
-        = decoder_inputs (per frame) -> decoder_states (windows of long clips) -> decoder.head
+        = decoder_inputs (per frame) -> decoder_states (windows of long clips) -> head_input -> decoder.head
 
 ``cfg.variant`` picks the parts that differ between this project's compact model and the
 authors' release (``memorytalker.config.VARIANTS``): with "release" the HuBERT runs inside the
