@@ -301,3 +301,24 @@ def test_memory_skip_checkpoint_decodes_like_the_model(tmp_path, speech):
     np.testing.assert_allclose(np.asarray(r.vertices), want, atol=1e-6)
     with torch.inference_mode():
         assert r.predicted_style_scale == pytest.approx(float(engine.model.scale_of(clip.style.features)[0]))
+
+
+def test_a_checkpoint_written_before_the_decoder_options_decodes_as_before(tmp_path, ckpt, engine, speech):
+    """Checkpoints from before model.memory_skip / model.scale_gain have neither key in their
+    config: they load as the plain head and the linear scale, vertex for vertex."""
+    import json as _json
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    with safe_open(str(ckpt), "pt") as fh:
+        meta = dict(fh.metadata())
+        tensors = {k: fh.get_tensor(k) for k in fh.keys()}
+    cfg = _json.loads(meta["model_config"])
+    assert cfg.pop("memory_skip") is False and cfg.pop("scale_gain") == "linear"
+    meta["model_config"] = _json.dumps(cfg)
+    old = tmp_path / "old.safetensors"
+    save_file(tensors, str(old), metadata=meta)
+    before = Engine.from_checkpoint(old)
+    assert before.model.memory_skip is None and before.config.scale_gain == "linear"
+    np.testing.assert_array_equal(np.asarray(before.infer(speech).vertices), np.asarray(engine.infer(speech).vertices))
