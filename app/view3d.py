@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QPoint, QRect, QTimer
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
 
 from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
                                        LIGHTING_STYLES, setup_scene)
@@ -152,20 +152,21 @@ class FaceView(QWidget):
 
     # -- hidden behind a tool window --------------------------------------------------------
     def _covered(self) -> bool:
-        """True when one of this window's own tool windows (the comparison, the speaker map:
-        top-level children, which a window manager keeps above their parent) covers the whole
-        view, so nothing of a new frame would be seen. The view then skips its renders and,
-        checking 5 times a second, draws the current frame once it shows again."""
+        """True when the active window is one of this window's own tool windows (the
+        comparison, the speaker map: top-level children, which a window manager keeps above
+        their parent) and covers the whole view, so nothing of a new frame would be seen. The
+        view then skips its renders and, checking 5 times a second, draws the current frame
+        once it shows again (the tool window moved, closed, or this window became active)."""
         me = self.window()
-        if me is self or me.isActiveWindow():      # the active window is not under its tools
+        tool = QApplication.activeWindow()
+        if me is self or tool is None or tool is me or tool.parentWidget() is None \
+                or tool.parentWidget().window() is not me:
             return False
-        rect = QRect(self.mapToGlobal(QPoint(0, 0)), self.size())
-        return any(isinstance(w, QWidget) and w.isWindow() and w.isVisible()
-                   and not w.isMinimized() and w.frameGeometry().contains(rect)
-                   for w in me.children())
+        return tool.frameGeometry().contains(QRect(self.mapToGlobal(QPoint(0, 0)), self.size()))
 
     def _draw_if_uncovered(self) -> None:
-        if self._shown is not None or self.scene is None or self.live or not self._unsubscribe:
+        if self._shown is not None or self.scene is None or self.live or not self._unsubscribe \
+                or not self.isVisible():
             self._uncover_check.stop()
         elif not self._covered():
             self._uncover_check.stop()
