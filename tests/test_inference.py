@@ -286,3 +286,18 @@ def test_a_slot_given_twice_is_refused_by_every_command(capsys):
     err = capsys.readouterr().err.strip()
     assert err == ("memorytalker-studio: error: --slot '3=2': slot 3 is already given (--slot 3=1); "
                    "give each slot once")
+
+
+def test_memory_skip_checkpoint_decodes_like_the_model(tmp_path, speech):
+    """The engine's windowed offsets go through the same head input as MemoryTalker.decode."""
+    ck = tiny_checkpoint(tmp_path, model_options={"memory_skip": True, "scale_gain": "log"})
+    engine = Engine.from_checkpoint(ck)
+    assert engine.config.memory_skip and engine.config.scale_gain == "log"
+    clip = engine.encode(speech)
+    r = engine.decode(clip)
+    with torch.inference_mode():
+        w = engine.model.style_weights(clip.style)
+        want = engine.model.decode(clip.content, w).offsets[0].numpy() + r.template[None]
+    np.testing.assert_allclose(np.asarray(r.vertices), want, atol=1e-6)
+    with torch.inference_mode():
+        assert r.predicted_style_scale == pytest.approx(float(engine.model.scale_of(clip.style.features)[0]))
