@@ -71,7 +71,7 @@ class ArkitPanel(_Panel):
         self.live = None           # the LiveMode while live: solve its new frames only
         self._live_cache: dict[int, tuple] = {}     # stream frame -> (weights, lip mean, lip max)
         self.on("result", self._on_result)
-        self.on("frame", self._on_frame)
+        self.on_frame(self._on_frame, when_hidden=True)   # mostly a tab behind another
         if session.result is not None:
             self._on_result(session.result)
 

@@ -40,6 +40,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout
 import app.panels  # noqa: F401,E402  (pyqtgraph colours: white background, black text)
 from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name,  # noqa: E402
                         unsubscribe_all)
+from app.covered import gate_frames  # noqa: E402
 from memorytalker.studio.inspection import phones_for_audio
 from memorytalker.utils.timeline import frame_text
 
@@ -217,7 +218,7 @@ class SlotInspector(QWidget):
 
         self._dirty = True
         self._unsub = [session.subscribe("result", lambda r: self.refresh()),
-                       session.subscribe("frame", self._on_frame),
+                       session.subscribe("frame", gate_frames(self, session, self._on_frame)),
                        session.subscribe("engine", lambda e: self._on_engine()),
                        session.subscribe("audio", lambda p: self._on_audio())]
         if "slot" in getattr(session, "EVENT_NAMES", ()):

@@ -241,6 +241,13 @@ class _Panel(QWidget):
     def on(self, event: str, fn: Callable[[Any], None]) -> None:
         self._unsub.append(self.session.subscribe(event, fn))
 
+    def on_frame(self, show: Callable[[int], None], *, when_hidden: bool = False) -> None:
+        """Call ``show(frame)`` on the session's frame events, skipped while this panel cannot
+        be seen and caught up after (:func:`app.covered.gate_frames`)."""
+        from app.covered import gate_frames
+
+        self.on("frame", gate_frames(self, self.session, show, when_hidden=when_hidden))
+
     def detach(self) -> None:
         unsubscribe_all(self._unsub)
 
@@ -324,13 +331,12 @@ class _HeatmapPanel(_Panel):
         if own_readout:
             self._own_readout(lay)
         self.navigator = navigator if navigator is not None else TimeNavigator(session, self)
-        self._stale = False
 
     def _follow_session(self) -> None:
         """Subscribe to "result" and "frame"; show the current result if there is one; put
         the heatmaps on the navigator's time range."""
         self.on("result", self._on_result)
-        self.on("frame", self._on_frame)
+        self.on_frame(self._on_frame, when_hidden=True)   # a tab behind another: caught up when shown
         if self.session.result is not None:
             self._on_result(self.session.result)
         for heat in self.heatmaps():
@@ -358,19 +364,10 @@ class _HeatmapPanel(_Panel):
         r = self.session.result
         if r is None:
             return
-        if not self.isVisible():       # a tab behind another: catch up when shown
-            self._stale = True
-            return
         frame = min(frame, r.n_frames - 1)   # a shorter result holds its last frame
         for heat in self.heatmaps():
             heat.move(frame)
         self._show_frame(r, frame)
-
-    def showEvent(self, ev) -> None:  # noqa: N802
-        super().showEvent(ev)
-        if self._stale:
-            self._stale = False
-            self._on_frame(self.session.frame)
 
     def _show_frame(self, result: Any, frame: int) -> None:
         """Update the per-frame views for ``frame`` (already clamped, heatmap moved)."""
@@ -433,7 +430,7 @@ class TransportBar(_Panel):
         row.addWidget(help_button("transport", self))
         install_help(self, "transport")
         self.on("result", lambda r: self._on_result())
-        self.on("frame", self._on_frame)
+        self.on_frame(self._on_frame)
         self.on("speed", self._on_speed)
         self.on("offset", lambda ms: self._set_quiet(self.offset, int(round(ms))))
         self._on_result()
@@ -545,7 +542,7 @@ class WaveformPanel(_Panel):
         self._mel_cache: tuple[int, np.ndarray] | None = None
         self._ylim = (-1.0, 1.0)
         self.on("audio", lambda p: self._on_audio())
-        self.on("frame", self._on_frame)
+        self.on_frame(self._on_frame)
         self.on("loop", self._on_loop)
         self._on_audio()
         self.navigator.add_plot(self.plot, 1.0)
@@ -997,7 +994,7 @@ class StylePanel(_Panel):
         self._labels: list[str] | None = None
         self.on("result", self._on_result)
         self.on("reference", self._on_reference)
-        self.on("frame", lambda f: self._show_lip(f))
+        self.on_frame(self._show_lip)
         self.on("overrides", lambda ov: self._on_overrides())
         self.on("engine", lambda e: self._on_engine())
         self.on("slot", self._show_slot)

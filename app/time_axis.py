@@ -25,6 +25,7 @@ from PySide6.QtCore import QObject, QPointF, Qt, Signal
 from PySide6.QtGui import QFont, QPen
 from PySide6.QtWidgets import QGraphicsLineItem
 
+from app.covered import gate_frames
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.timeline import follow_window
 
@@ -278,7 +279,7 @@ class OverviewStrip(pg.PlotWidget):
         self.plot.addItem(self.playhead, ignoreBounds=True)
         self._setting = False
         self.plot.scene().sigMouseClicked.connect(self._clicked)
-        self._unsub = [session.subscribe("frame", self._on_frame)]
+        self._unsub = [session.subscribe("frame", gate_frames(self, session, self._on_frame))]
         if "audio" in getattr(session, "EVENT_NAMES", ()):
             self._unsub.append(session.subscribe("audio", lambda p: self._on_audio()))
         navigator.changed.connect(self._on_range)

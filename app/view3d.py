@@ -18,8 +18,7 @@ import time
 from typing import Any
 
 import numpy as np
-from PySide6.QtCore import QPoint, QRect, QTimer
-from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
                                        LIGHTING_STYLES, setup_scene)
@@ -69,9 +68,9 @@ class FaceView(QWidget):
         self._template: np.ndarray | None = None
         self._triangles: np.ndarray | None = None
         self.frames_rendered = 0
-        self.frames_skipped = 0          # frames not drawn: a tool window covered the view
-        self._uncover_check = QTimer(self, interval=200)
-        self._uncover_check.timeout.connect(self._draw_if_uncovered)
+        from app.covered import FrameGate
+
+        self._gate = FrameGate(self, self._catch_up)   # skips renders while a tool window covers it
         self.last_render_s = 0.0
         self._camera_applied_size: tuple[int, int] | None = None
         self._camera_applied_pose: tuple | None = None    # the preset's pose as applied
@@ -135,10 +134,8 @@ class FaceView(QWidget):
         frame = min(max(0, int(frame)), result.n_frames - 1)
         if self._shown is not None and self._shown[0] is result and self._shown[1] == frame:
             return                       # already on screen (result + frame events coalesce)
-        if self._covered():
+        if self._gate.skip():
             self._shown = None           # drawn when the covering tool window moves away
-            self.frames_skipped += 1
-            self._uncover_check.start()
             return
         self._shown = (result, frame)
         t0 = time.perf_counter()
@@ -151,25 +148,13 @@ class FaceView(QWidget):
         self.last_render_s = time.perf_counter() - t0
 
     # -- hidden behind a tool window --------------------------------------------------------
-    def _covered(self) -> bool:
-        """True when the active window is one of this window's own tool windows (the
-        comparison, the speaker map: top-level children, which a window manager keeps above
-        their parent) and covers the whole view, so nothing of a new frame would be seen. The
-        view then skips its renders and, checking 5 times a second, draws the current frame
-        once it shows again (the tool window moved, closed, or this window became active)."""
-        me = self.window()
-        tool = QApplication.activeWindow()
-        if me is self or tool is None or tool is me or tool.parentWidget() is None \
-                or tool.parentWidget().window() is not me:
-            return False
-        return tool.frameGeometry().contains(QRect(self.mapToGlobal(QPoint(0, 0)), self.size()))
+    @property
+    def frames_skipped(self) -> int:
+        """Frames not rendered because a tool window covered the view (:mod:`app.covered`)."""
+        return self._gate.skipped
 
-    def _draw_if_uncovered(self) -> None:
-        if self._shown is not None or self.scene is None or self.live or not self._unsubscribe \
-                or not self.isVisible():
-            self._uncover_check.stop()
-        elif not self._covered():
-            self._uncover_check.stop()
+    def _catch_up(self) -> None:
+        if self._unsubscribe and not self.live:
             self._on_frame(self.session.frame)
 
     def redraw(self) -> None:
@@ -332,7 +317,7 @@ class FaceView(QWidget):
         for unsub in self._unsubscribe:
             unsub()
         self._unsubscribe = []
-        self._uncover_check.stop()
+        self._gate.cancel()
         try:
             self.plotter.close()
         except Exception:  # noqa: BLE001

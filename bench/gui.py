@@ -95,6 +95,9 @@ def main(argv=None) -> int:
     p.add_argument("--only-3d", action="store_true", help="hide every panel (3D view + transport only)")
     p.add_argument("--cases", default="main,compare,long",
                    help="comma-separated: main (one window), compare (4 panes), long (10-min clip)")
+    p.add_argument("--compare-size", default="1500x900",
+                   help="the compare window's size (WxH, over the main window's top-left corner); "
+                        "the main window's size covers all of it")
     p.add_argument("--long-seconds", type=float, default=600.0, help="length of the long clip")
     p.add_argument("--screenshots", type=Path, default=None,
                    help="save window screenshots of the long clip (playhead in the middle) here")
@@ -269,14 +272,15 @@ def compare_case(app, session, win, spin, settle, args, every_frame_stepping) ->
     from app.compare import show_for
 
     cw = show_for(win)
-    cw.resize(1500, 900)
+    cw.resize(*(int(x) for x in args.compare_size.split("x")))
+    cw.move(win.pos())
     for ov, name in ((Overrides(generic=True), "generic"), (Overrides(style_scale=0.5), "x0.5"),
                      (Overrides(style_scale=2.0), "x2")):
         cw.add_overrides(ov, name)
     spin(lambda: len(cw.panes) == 4 and cw.idle)
     settle(60)
     views = [w.view for w in cw.widgets]
-    print(f"compare window: {len(views)} panes of "
+    print(f"compare window {cw.width()}x{cw.height()}: {len(views)} panes of "
           f"{views[0].plotter.width()}x{views[0].plotter.height()} px, main window open behind it")
     session.set_loop(True)
     session.seek(0)
@@ -292,11 +296,20 @@ def compare_case(app, session, win, spin, settle, args, every_frame_stepping) ->
           f"(mean {statistics.mean(fps):.1f}; clip is {session.fps:.0f} fps); "
           f"{c.per_frame(max(1.0, frames))}")
     main_drawn, main_skipped = win.view.frames_rendered, win.view.frames_skipped
-    every_frame_stepping(min(session.n_frames, 90), "compare window (4 panes) + main window",
-                         views)
+    panels = {"transport": win.transport, "waveform": win.waveform,
+              "overview": win.waveform.overview, "key addresses": win.keys,
+              "style": win.style_panel, "retrieved": win.retrieved, "arkit": win.arkit_panel}
+    panels = {k: p for k, p in panels.items() if hasattr(p, "frame_gate")}   # (older trees)
+    panel_skipped = {k: p.frame_gate.skipped for k, p in panels.items()}
+    n = min(session.n_frames, 90)
+    every_frame_stepping(n, "compare window (4 panes) + main window", views)
     print(f"  the main window's 3D view behind it: {win.view.frames_rendered - main_drawn} "
           f"frames drawn, {win.view.frames_skipped - main_skipped} skipped (covered by the "
           f"compare window)")
+    if panels:
+        print(f"  the main window's panels, frame updates skipped of {n}: " + ", ".join(
+            f"{k} {p.frame_gate.skipped - panel_skipped[k]}" for k, p in panels.items())
+            + " (skipped: covered by the compare window or tabbed away)")
     cw.close()
     settle()
 
