@@ -196,6 +196,9 @@ class TrainConfig:
                                      # scale of the memory / alignment / style terms)
     weight_closure: float = 0.0      # lips kept together where the ground truth's are (see
                                      # training.motion_space: bilabial seals and closed pauses)
+    weight_gap: float = 0.0          # squared lip-gap error, prediction vs ground truth, over all
+                                     # frames (two-sided: defends opening as well as closure)
+    gap_sealed_weight: float = 1.0   # frame weight of the sealed frames in that term (others: 1)
     scale_augment: float = 0.0       # stage 1: scale memory recall and target by exp(U(-x, x)) per
                                      # clip, so the memory's scale controls the amplitude (0 = off)
 
@@ -206,6 +209,7 @@ class TrainConfig:
             "lr": ">0", "epochs": ">=1", "batch_size": ">=1", "weight_mse": ">=0",
             "weight_vel": ">=0", "weight_mem": ">=0", "weight_align": ">=0", "weight_lip": ">=0",
             "weight_style": ">=0", "weight_phone": ">=0", "triplet_margin": ">=0",
+            "weight_closure": ">=0", "weight_gap": ">=0", "gap_sealed_weight": ">0",
             "grad_clip": ">=0", "checkpoint_every": ">=1", "num_threads": ">=1",
             "max_train_utterances": ">=1"})
         for name, allowed in (("lr_schedule", ("cosine", "constant")), ("align", ("auto", "release")),

@@ -135,8 +135,10 @@ def table(rows: dict[str, dict]) -> str:
 
 
 # ------------------------------------------------------------------------------ proxy set
-def proxy_clips(data: Path, seed: int = 0):
-    """(group, name, wav, exact phones, text) of the proxy set (see the module docstring)."""
+def proxy_clips(data: Path, seed: int = 0, split: str = "test"):
+    """(group, name, wav, exact phones, text) of the proxy set (see the module docstring);
+    ``split`` "val": the validation voices instead of the held-out test voices (for screening
+    training changes without looking at test)."""
     from memorytalker.data.realism import pad_silence, record
     from memorytalker.data.sentences import EVAL_SENTENCES, sentence
     from memorytalker.data.speech import VoiceSpec, synthesize_many
@@ -147,8 +149,9 @@ def proxy_clips(data: Path, seed: int = 0):
     texts = [sentence(n) for n in nums]
     voices = []
     for name, sp in sorted(meta["speakers"].items()):
-        if sp["split"] == "test":
-            voices.append(("held-out voices + realism", f"{name} {sp['engine']} {sp['voice']}",
+        if sp["split"] == split:
+            group = "held-out voices + realism" if split == "test" else f"{split} voices + realism"
+            voices.append((group, f"{name} {sp['engine']} {sp['voice']}",
                            VoiceSpec(sp["engine"], sp["voice"], sp["pitch"], sp["speed"], sp["amplitude"],
                                      sp["formant"], effort_tilt(sp["amplitude"])), True))
     for v in FESTIVAL:
@@ -174,6 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--proxy-set", action="store_true", help="the held-out-voice and Festival proxies")
     ap.add_argument("--data", type=Path, default=Path("data/synth"), help="corpus for --proxy-set")
     ap.add_argument("--forced-align", action="store_true", help="--proxy-set: phones from pocketsphinx")
+    ap.add_argument("--split", choices=("test", "val"), default="test",
+                    help="--proxy-set: the corpus voices to use (val: for screening, test: the report)")
     ap.add_argument("--checkpoint", type=Path, help="checkpoint (default: the bundled one)")
     ap.add_argument("--json", type=Path, help="write every figure as JSON")
     ap.add_argument("--markdown", type=Path, help="write the table as Markdown")
@@ -225,7 +230,7 @@ def _run(args) -> int:
         print(f"open vowels (widest frame, mm): {fig['open_vowel_mm']}")
     else:
         groups: dict[str, list] = {}
-        for group, name, wav, phones, text in proxy_clips(args.data):
+        for group, name, wav, phones, text in proxy_clips(args.data, split=args.split):
             if args.forced_align:
                 phones = forced_align(wav, text)
             fig, _ = clip_figures(engine, face, wav, phones)

@@ -42,14 +42,14 @@ def _batches(coeffs, offsets, mask):
 @pytest.mark.parametrize("unit", ["m", "mm"])
 def test_basis_terms_equal_dense_terms_and_gradients(unit):
     basis, coeffs, offsets, mask, head, y, pairs, lips = _setup()
-    space = MotionSpace(V, lips, basis=basis.numpy(), gap_pairs=pairs, unit=unit)
+    space = MotionSpace(V, lips, basis=basis.numpy(), gap_pairs=pairs, unit=unit, sealed_weight=4.0)
     b_basis, b_dense = _batches(coeffs, offsets, mask)
     scale = torch.tensor([1.0, 0.7, 1.3])
-    # the closure term needs sealed frames: make a few ground-truth frames closed
+    # the closure and gap terms need sealed frames: random coefficients close a few
     for sc in (None, scale):
         tb = space.terms(head, y, b_basis, sc)
         td = space.terms(head, y, b_dense, sc)
-        assert set(tb) == set(td) == {"mse", "vel", "lip", "closure"}
+        assert set(tb) == set(td) == {"mse", "vel", "lip", "closure", "gap"}
         for k in tb:
             assert float(tb[k].detach()) == pytest.approx(float(td[k].detach()), rel=2e-4, abs=1e-12), k
         gb = torch.autograd.grad(sum(tb.values()), [y, head.weight, head.bias])
@@ -84,6 +84,39 @@ def test_closure_counts_only_sealed_frames_and_opening():
     want = (torch.relu(pred_gap - gt_gap)[sealed] ** 2).mean() * 1e6
     got = space.terms(head, y, _batches(coeffs, offsets, mask)[0], want=("closure",))["closure"]
     assert float(got.detach()) == pytest.approx(float(want.detach()), rel=1e-3)
+
+
+def test_gap_is_two_sided_over_all_frames_with_sealed_frames_weighted():
+    basis, coeffs, offsets, mask, head, y, pairs, lips = _setup(1)
+    gap = torch.zeros(3 * V)
+    for u, low in pairs:
+        gap[3 * u + 1] += 1 / 3
+        gap[3 * low + 1] -= 1 / 3
+    gt_gap = offsets.reshape(B, T, -1) @ gap
+    pred_gap = head(y).reshape(B, T, -1) @ gap
+    sealed = mask & (gt_gap <= 0.5e-3)
+    open_ = mask & ~sealed
+    assert 0 < int(sealed.sum()) < int(mask.sum())
+    # the prediction's gap on both sides of the ground truth's, so a one-sided term would differ
+    diff = pred_gap - gt_gap
+    assert bool((diff[mask] > 0).any()) and bool((diff[mask] < 0).any())
+    sq = diff ** 2
+    for sw in (1.0, 5.0):
+        space = MotionSpace(V, lips, basis=basis.numpy(), gap_pairs=pairs, unit="mm", sealed_weight=sw)
+        want = 1e6 * (sq[open_].sum() + sw * sq[sealed].sum()) / (int(open_.sum()) + sw * int(sealed.sum()))
+        for batch in _batches(coeffs, offsets, mask):
+            got = space.terms(head, y, batch, want=("gap",))
+            assert set(got) == {"gap"}
+            assert float(got["gap"].detach()) == pytest.approx(float(want.detach()), rel=1e-3)
+    # a prediction equal to the ground truth has no gap error; padded frames never count
+    exact = MotionSpace(V, lips, basis=basis.numpy(), gap_pairs=pairs, unit="mm")
+    pad = offsets.clone()
+    pad[~mask] = 1.0     # garbage in padded frames
+    assert float(exact._gap_terms(gt_gap, gt_gap, mask, ("gap",))["gap"]) == 0.0
+    noisy = pad.reshape(B, T, -1) @ gap
+    assert float(exact._gap_terms(noisy, gt_gap, mask, ("gap",))["gap"]) == 0.0
+    with pytest.raises(ValueError, match="sealed_weight"):
+        MotionSpace(V, lips, gap_pairs=pairs, sealed_weight=0.0)
 
 
 def test_stage1_objective_matches_the_reference_total():

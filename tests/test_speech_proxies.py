@@ -159,3 +159,18 @@ def test_pocketsphinx_alignment_and_the_script(tmp_path):
     assert mod.main([str(wav), "--text", "zzqx blorp", "--checkpoint", str(ckpt)]) == 2
     assert mod.main([str(wav), "--text", text, "--json", str(tmp_path / "no" / "f.json")]) == 2
     assert mod.main([]) == 2
+
+
+@pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="needs espeak-ng")
+def test_proxy_set_takes_the_voices_of_the_split_it_is_given(tmp_path):
+    """--split val screens on the validation voices, the default (test) on the held-out ones."""
+    mod = _script()
+    voice = {"engine": "espeak", "pitch": 50, "speed": 175, "amplitude": 100, "formant": 1.0}
+    meta = {"speakers": {"S001": {"split": "val", "voice": "en-us+m3", **voice},
+                         "S002": {"split": "test", "voice": "en-gb-x-rp", **voice}}}
+    (tmp_path / "metadata.json").write_text(json.dumps(meta))
+    for split, group, speaker in (("val", "val voices + realism", "S001"),
+                                  ("test", "held-out voices + realism", "S002")):
+        g, name, wav, phones, _ = next(iter(mod.proxy_clips(tmp_path, split=split)))
+        assert (g, name.split()[0]) == (group, speaker)
+        assert wav.dtype == np.float32 and len(wav) > 16000 and phones

@@ -133,7 +133,7 @@ def test_run_config_refuses_unknown_keys(tmp_path, key):
 @pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("festival") is None,
                     reason="needs espeak-ng and festival")
 def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(tmp_path):
-    """The default's path on the smallest working corpus: basis vertex terms in mm, closure,
+    """The default's path on the smallest working corpus: basis vertex terms in mm, closure and gap,
     scale augmentation, text dropout, the memory skip and log scale gain, style statistics;
     eval's intervals, order, silhouette, LVE ratios and the style-scale sweep."""
     from memorytalker.cli import main
@@ -152,7 +152,7 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
         "stage1": {"epochs": 2, "batch_size": 3, "num_threads": 1, "loss_unit": "mm",
                    "weight_closure": 0.5, "scale_augment": 0.4},
         "stage2": {"epochs": 1, "batch_size": 3, "num_threads": 1, "loss_unit": "mm",
-                   "weight_lip": 0.5, "weight_closure": 0.5},
+                   "weight_lip": 0.5, "weight_closure": 0.5, "weight_gap": 0.5, "gap_sealed_weight": 3.0},
     }
     path = tmp_path / "config.json"
     path.write_text(json.dumps(cfg))
@@ -169,7 +169,7 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     assert sum(share.values()) == pytest.approx(1.0, abs=1e-4) and all(0 <= v <= 1 for v in share.values())
     assert all(np.isfinite(r["val_mse"]) and np.isfinite(r["closure"]) for r in log1)
     log2 = [json.loads(x) for x in (tmp_path / "run" / "stage2" / "log.jsonl").read_text().splitlines()]
-    assert {"mse", "lip", "closure", "style"} <= set(log2[-1]["grad_share"])
+    assert {"mse", "lip", "closure", "gap", "style"} <= set(log2[-1]["grad_share"])
     out = tmp_path / "table.json"
     run = tmp_path / "run"
     assert main(["eval", "--data", str(corpus), "--split", "test", "--no-progress",

@@ -11,7 +11,7 @@ so a training step needs three small Gram matrices instead of (B, T, V, 3) tenso
 10x less arithmetic and memory than the dense losses, with the same value and gradients (float
 rounding aside; ``tests/test_motion_space.py`` checks both paths agree). Velocity terms use
 frame differences (the bias column drops out), the lip term the lip columns of ``A`` and ``D``,
-the closure term the lip-gap direction ``a`` (3V,): ``gap(offsets) = offsets . a``.
+the closure and gap terms the lip-gap direction ``a`` (3V,): ``gap(offsets) = offsets . a``.
 
 :class:`MotionSpace` gives every vertex term of both stages in one unit (``"m"``: m^2 as the
 paper, ``"mm"``: mm^2, 1e6 x larger, which puts them on the scale of the memory, alignment
@@ -21,7 +21,10 @@ and style terms):
 - ``lip``: mean squared error on the lip vertices;
 - ``closure``: at frames where the ground truth's lips are together (their gap is at most
   ``SEALED_MM`` above the template's: bilabial seals and closed pauses), the squared amount
-  by which the prediction's lips are further apart than the ground truth's (one-sided).
+  by which the prediction's lips are further apart than the ground truth's (one-sided);
+- ``gap``: over all frames, the squared error of the lip gap, prediction vs ground truth
+  (two-sided: opening is defended as well as closure), a weighted frame mean in which sealed
+  frames weigh ``sealed_weight`` and the others 1.
 """
 
 from __future__ import annotations
@@ -59,13 +62,18 @@ class MotionSpace:
         gap_pairs: (P, 2) (upper, lower) lip vertex pairs of :meth:`FaceAsset.lip_gap` (y axis);
             None: no closure term.
         unit: "m" or "mm" (see the module docstring).
+        sealed_weight: frame weight of the sealed frames in the ``gap`` term (the others: 1).
     """
 
     def __init__(self, n_vertices: int, lip_indices, basis: np.ndarray | None = None,
-                 gap_pairs: np.ndarray | None = None, unit: str = "m", device=None) -> None:
+                 gap_pairs: np.ndarray | None = None, unit: str = "m", device=None,
+                 sealed_weight: float = 1.0) -> None:
         if unit not in UNITS:
             raise ValueError(f"unit must be one of {sorted(UNITS)}, not {unit!r}")
+        if not sealed_weight > 0:
+            raise ValueError(f"sealed_weight must be > 0, not {sealed_weight!r}")
         self.scale = UNITS[unit]
+        self.sealed_weight = float(sealed_weight)
         self.n_coords = 3 * int(n_vertices)
         lips = np.asarray(lip_indices, dtype=np.int64)
         self.lip_vertices = torch.tensor(lips, device=device)
@@ -114,7 +122,7 @@ class MotionSpace:
 
     # ---------------------------------------------------------------------------- terms
     def terms(self, head: nn.Linear, y: torch.Tensor, batch, scale: torch.Tensor | None = None,
-              grams: Grams | None = None, want: tuple[str, ...] = ("mse", "vel", "lip", "closure")
+              grams: Grams | None = None, want: tuple[str, ...] = ("mse", "vel", "lip", "closure", "gap")
               ) -> dict[str, torch.Tensor]:
         """The vertex terms (scalar tensors, in this space's unit) of decoder features ``y``
         (B, T, c) against the batch's ground truth, optionally scaled per clip by ``scale``
@@ -139,15 +147,24 @@ class MotionSpace:
         if "lip" in want:
             sq = self._quad(yh, w, g.aa_lip, g.ad_lip, self.dd_lip).clamp(min=0.0)
             out["lip"] = self.scale * losses.masked_frame_mean(sq, mask) / len(self.lip_cols)
-        if "closure" in want and self.gap is not None:
-            out["closure"] = self._closure(yh @ g.a_gap, w @ self.d_gap, mask)
+        if self.gap is not None and ("closure" in want or "gap" in want):
+            out.update(self._gap_terms(yh @ g.a_gap, w @ self.d_gap, mask, want))
         return out
 
-    def _closure(self, gap_pred: torch.Tensor, gap_gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Gap terms are offsets . a (m, relative to the template's own gap)."""
+    def _gap_terms(self, gap_pred: torch.Tensor, gap_gt: torch.Tensor, mask: torch.Tensor,
+                   want: tuple[str, ...]) -> dict[str, torch.Tensor]:
+        """The ``closure`` and ``gap`` terms (those in ``want``) of the lip gaps ``gap_pred``,
+        ``gap_gt`` (B, T): offsets . a, m, relative to the template's own gap."""
         sealed = mask & (gap_gt <= SEALED_MM * 1e-3)
-        excess = torch.relu(gap_pred - gap_gt)
-        return self.scale * losses.masked_frame_mean(excess ** 2, sealed)
+        out: dict[str, torch.Tensor] = {}
+        if "closure" in want:
+            excess = torch.relu(gap_pred - gap_gt)
+            out["closure"] = self.scale * losses.masked_frame_mean(excess ** 2, sealed)
+        if "gap" in want:
+            weight = mask.to(gap_pred.dtype) + (self.sealed_weight - 1.0) * sealed.to(gap_pred.dtype)
+            sq = (gap_pred - gap_gt) ** 2
+            out["gap"] = self.scale * (sq * weight).sum() / weight.sum().clamp(min=1.0)
+        return out
 
     def _dense_terms(self, head, y, batch, scale, want) -> dict[str, torch.Tensor]:
         b, t = y.shape[:2]
@@ -160,9 +177,9 @@ class MotionSpace:
             out["vel"] = self.scale * losses.velocity_loss(pred, gt, batch.mask)
         if "lip" in want:
             out["lip"] = self.scale * losses.lip_loss(pred, gt, self.lip_vertices, batch.mask)
-        if "closure" in want and self.gap is not None:
-            out["closure"] = self._closure(pred.reshape(b, t, -1) @ self.gap,
-                                           gt.reshape(b, t, -1) @ self.gap, batch.mask)
+        if self.gap is not None and ("closure" in want or "gap" in want):
+            out.update(self._gap_terms(pred.reshape(b, t, -1) @ self.gap, gt.reshape(b, t, -1) @ self.gap,
+                                       batch.mask, want))
         return out
 
     # ---------------------------------------------------------------------------- validation

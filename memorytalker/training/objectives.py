@@ -51,7 +51,13 @@ class PhoneHeadObjective(nn.Module):
 
 def _weights(tc: TrainConfig) -> dict[str, float]:
     return {"mse": tc.weight_mse, "vel": tc.weight_vel, "mem": tc.weight_mem, "align": tc.weight_align,
-            "lip": tc.weight_lip, "style": tc.weight_style, "closure": tc.weight_closure}
+            "lip": tc.weight_lip, "style": tc.weight_style, "closure": tc.weight_closure,
+            "gap": tc.weight_gap}
+
+
+def _lip_gap_terms(tc: TrainConfig) -> tuple[str, ...]:
+    """The lip-gap terms a stage computes: those with a weight."""
+    return tuple(k for k, w in (("closure", tc.weight_closure), ("gap", tc.weight_gap)) if w)
 
 
 class Stage1Objective(nn.Module):
@@ -82,7 +88,7 @@ class Stage1Objective(nn.Module):
         slot_w = None if scale is None else scale[:, None].expand(b, m.cfg.n_slots)
         out = m.decode(content, slot_w, padding_mask=~batch.mask, text_keep=keep, head=False)
         grams = space.grams(head) if getattr(batch, "coeffs", None) is not None else None
-        want = ("mse", "vel", "closure") if tc.weight_closure else ("mse", "vel")
+        want = ("mse", "vel") + _lip_gap_terms(tc)
         terms = space.terms(head, out.features, batch, scale, grams, want)
         if m.cfg.no_memory:
             return self._total(terms)
@@ -140,7 +146,7 @@ class Stage2Objective(nn.Module):
         style = m.style(batch.mel, batch.mel_lengths, content, batch.mask)
         w = m.style_weights(style)
         out = m.decode(content, w, padding_mask=~batch.mask, head=False)
-        want = ("mse", "vel", "lip", "closure") if tc.weight_closure else ("mse", "vel", "lip")
+        want = ("mse", "vel", "lip") + _lip_gap_terms(tc)
         terms = self.space.terms(m.decoder.head, out.features, batch, want=want)
         proj = m.style_projection(style.features)
         a, p, n = proj[:n_triplets], proj[n_triplets:2 * n_triplets], proj[2 * n_triplets:3 * n_triplets]

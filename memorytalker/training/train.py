@@ -654,11 +654,13 @@ def _motion_space(dataset, cfg: ModelConfig, tc: TrainConfig, device):
     from memorytalker.training.motion_space import MotionSpace
 
     gap_pairs = dataset.lip_gap_pairs
-    if tc.weight_closure and gap_pairs is None:
-        raise MemoryTalkerError(f"stage{tc.stage}.weight_closure needs the lip-gap vertex pairs of the "
-                                f"bundled face (the synthetic corpus), not a {dataset.kind} dataset")
+    for key in ("weight_closure", "weight_gap"):
+        if getattr(tc, key) and gap_pairs is None:
+            raise MemoryTalkerError(f"stage{tc.stage}.{key} needs the lip-gap vertex pairs of the "
+                                    f"bundled face (the synthetic corpus), not a {dataset.kind} dataset")
     return MotionSpace(cfg.n_vertices, dataset.require_lip_indices(), basis=dataset.motion_basis,
-                       gap_pairs=gap_pairs, unit=tc.loss_unit, device=device)
+                       gap_pairs=gap_pairs, unit=tc.loss_unit, device=device,
+                       sealed_weight=tc.gap_sealed_weight)
 
 
 class _Subset:
