@@ -4,7 +4,7 @@
 with 2 threads (``vertices``: every 50th vertex). It was first written from the code as it was
 before the model gained ``variant`` (commit 86910c4) and rewritten, the same way and with the
 same vertex indices, whenever a retrained default was bundled (checkpoint sha256 ea51bc3b...,
-then bdd1d2f1... with ``model.memory_skip``).
+then bdd1d2f1... with ``model.memory_skip``, then 3a7bff67... with the stage-2 lip-gap term).
 The compact variant must reproduce it to float32 round-off (the tolerances are ~4x what 1 vs 2
 threads moves), so any change to the default's arithmetic shows up here.
 """

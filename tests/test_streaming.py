@@ -8,15 +8,15 @@ frames), vertices vs offline ``Engine.infer`` of the same audio, 2 CPU threads:
 clip                   vs Engine.infer            vs offline on the stream's time
                        max / lip mean (mm)        base, same style: max / lip mean
 =====================  =========================  ===============================
-sample.wav (5.5 s)     13.0 / 1.02                11.2 / 0.89
-sample_quiet.wav       7.3 / 1.02                 6.0 / 0.83
+sample.wav (5.5 s)     11.0 / 0.95                8.4 / 0.84
+sample_quiet.wav       7.2 / 0.98                 5.5 / 0.79
 =====================  =========================  ===============================
 
 The max sits at the fastest lip motion (the default's lips move up to 13 mm per frame on
-sample.wav; the previous default's 11 mm gave 7.5 / 7.3 mm max): the stream sees 53 ms of
+sample.wav; an earlier default's 11 mm gave 7.5 / 7.3 mm max): the stream sees 53 ms of
 future audio, offline sees the whole clip; offline's own time base (``to_frames`` ends on
-the last backbone frame, 13 ms late) alone is 5.8 / 6.3 mm max. A stream that fell behind
-(8 frames per pass): 9.0 / 0.70 mm.
+the last backbone frame, 13 ms late) alone is 6.2 / 6.0 mm max. A stream that fell behind
+(8 frames per pass): 8.2 / 0.67 mm.
 """
 
 from __future__ import annotations
@@ -172,7 +172,7 @@ def test_no_start_of_clip_artefact(default):
     """Offline, frame 0 sits at backbone position 0, where a model can open the mouth (the
     sample starts in silence; an early default opened it +2.6 mm over frames 1-3, the
     current one +0.19 mm); the stream's first frame is preceded by its preroll and does
-    not jump (-0.41 mm with the current default)."""
+    not jump (-0.43 mm with the current default)."""
     face = load_face_asset()
     wav = load_audio(sample_audio())
 
