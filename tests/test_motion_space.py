@@ -70,16 +70,22 @@ def test_basis_terms_equal_dense_terms_and_gradients(unit):
     torch.testing.assert_close(lip_b, err[:, lips], rtol=1e-3, atol=1e-12)
 
 
-def test_closure_counts_only_sealed_frames_and_opening():
-    basis, coeffs, offsets, mask, head, y, pairs, lips = _setup(1)
-    space = MotionSpace(V, lips, basis=basis.numpy(), gap_pairs=pairs, unit="mm")
+def _gaps(offsets, mask, head, y, pairs):
+    """The lip-gap direction (3V,) written out from the pairs, the ground truth's and the
+    prediction's gaps (B, T) and the sealed frames (gap at most 0.5 mm)."""
     gap = torch.zeros(3 * V)
     for u, low in pairs:
         gap[3 * u + 1] += 1 / 3
         gap[3 * low + 1] -= 1 / 3
     gt_gap = offsets.reshape(B, T, -1) @ gap
     pred_gap = head(y).reshape(B, T, -1) @ gap
-    sealed = mask & (gt_gap <= 0.5e-3)
+    return gap, gt_gap, pred_gap, mask & (gt_gap <= 0.5e-3)
+
+
+def test_closure_counts_only_sealed_frames_and_opening():
+    basis, coeffs, offsets, mask, head, y, pairs, lips = _setup(1)
+    space = MotionSpace(V, lips, basis=basis.numpy(), gap_pairs=pairs, unit="mm")
+    _, gt_gap, pred_gap, sealed = _gaps(offsets, mask, head, y, pairs)
     assert 0 < int(sealed.sum()) < int(mask.sum())
     want = (torch.relu(pred_gap - gt_gap)[sealed] ** 2).mean() * 1e6
     got = space.terms(head, y, _batches(coeffs, offsets, mask)[0], want=("closure",))["closure"]
@@ -88,13 +94,7 @@ def test_closure_counts_only_sealed_frames_and_opening():
 
 def test_gap_is_two_sided_over_all_frames_with_sealed_frames_weighted():
     basis, coeffs, offsets, mask, head, y, pairs, lips = _setup(1)
-    gap = torch.zeros(3 * V)
-    for u, low in pairs:
-        gap[3 * u + 1] += 1 / 3
-        gap[3 * low + 1] -= 1 / 3
-    gt_gap = offsets.reshape(B, T, -1) @ gap
-    pred_gap = head(y).reshape(B, T, -1) @ gap
-    sealed = mask & (gt_gap <= 0.5e-3)
+    gap, gt_gap, pred_gap, sealed = _gaps(offsets, mask, head, y, pairs)
     open_ = mask & ~sealed
     assert 0 < int(sealed.sum()) < int(mask.sum())
     # the prediction's gap on both sides of the ground truth's, so a one-sided term would differ
