@@ -215,3 +215,19 @@ def alsa_null_env(directory: str | Path) -> dict | None:
     conf = Path(directory) / "asound.conf"
     conf.write_text("</usr/share/alsa/alsa.conf>\npcm.!default { type null }\n")
     return dict(os.environ, ALSA_CONFIG_PATH=str(conf))
+
+
+def textgrid_text(tiers: dict[str, list[tuple[float, float, str]]]) -> str:
+    """A Praat TextGrid in the long text format that Montreal Forced Aligner writes: one
+    IntervalTier per ``tiers`` entry (name -> [(start s, end s, label), ...], in order)."""
+    xmax = max(end for intervals in tiers.values() for _, end, _ in intervals)
+    lines = ['File type = "ooTextFile"', 'Object class = "TextGrid"', "", "xmin = 0",
+             f"xmax = {xmax:g}", "tiers? <exists>", f"size = {len(tiers)}", "item []:"]
+    for i, (name, intervals) in enumerate(tiers.items(), 1):
+        lines += [f"    item [{i}]:", '        class = "IntervalTier"', f'        name = "{name}"',
+                  "        xmin = 0", f"        xmax = {xmax:g}",
+                  f"        intervals: size = {len(intervals)}"]
+        for k, (a, b, label) in enumerate(intervals, 1):
+            lines += [f"        intervals [{k}]:", f"            xmin = {a:g}",
+                      f"            xmax = {b:g}", f'            text = "{label}"']
+    return "\n".join(lines) + "\n"

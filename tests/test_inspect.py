@@ -10,6 +10,7 @@ import pytest
 
 from memorytalker.studio import inspection as ins
 from memorytalker.model.inference import Engine, Overrides
+from memorytalker.testing import textgrid_text
 
 
 @pytest.fixture(scope="module")
@@ -232,32 +233,8 @@ def test_an_aligners_textgrid_beside_the_clip_gives_its_phones(tmp_path):
 
     clip = tmp_path / "take4.wav"
     assert ins.phones_for_audio(clip) is None
-    (tmp_path / "take4.TextGrid").write_text('''File type = "ooTextFile"
-Object class = "TextGrid"
-xmin = 0
-xmax = 0.7
-tiers? <exists>
-size = 1
-item []:
-    item [1]:
-        class = "IntervalTier"
-        name = "phones"
-        xmin = 0
-        xmax = 0.7
-        intervals: size = 3
-        intervals [1]:
-            xmin = 0
-            xmax = 0.2
-            text = ""
-        intervals [2]:
-            xmin = 0.2
-            xmax = 0.45
-            text = "M"
-        intervals [3]:
-            xmin = 0.45
-            xmax = 0.7
-            text = "AA1"
-''')
+    (tmp_path / "take4.TextGrid").write_text(textgrid_text(
+        {"phones": [(0.0, 0.2, ""), (0.2, 0.45, "M"), (0.45, 0.7, "AA1")]}))
     assert ins.phones_for_audio(clip) == [("sil", 0.0, 0.2), ("m", 0.2, 0.45), ("aa", 0.45, 0.7)]
     (tmp_path / "take4.phones.json").write_text(json.dumps([["b", 0.0, 0.7]]))
     assert ins.phones_for_audio(clip) == [("b", 0.0, 0.7)]

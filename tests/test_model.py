@@ -18,6 +18,14 @@ def _tiny_cfg(**kw):
                                                 n_dense_blocks=1, embedding=8), **kw)
 
 
+def _model_and_content(n_content: int, **kw):
+    """A tiny model in eval mode with a non-trivial vertex head, and its content features of
+    ``n_content`` random backbone frames."""
+    model = MemoryTalker(_tiny_cfg(**kw)).eval()
+    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
+    return model, model.content(torch.randn(1, n_content, 6))
+
+
 def test_alignment_mask_one_and_two_content_frames():
     m = alignment_mask(3, 3)
     assert m.tolist() == [[False, True, True], [True, False, True], [True, True, False]]
@@ -89,10 +97,7 @@ def test_no_memory_ablation_ignores_memory():
 
 def test_long_clips_decode_in_windows_that_match_one_pass_inside():
     """Windowed decoding of a long clip agrees with a single pass (the attention is local)."""
-    cfg = _tiny_cfg(max_frames=90, period=30)
-    model = MemoryTalker(cfg).eval()
-    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
-    content = model.content(torch.randn(1, 400, 6))
+    model, content = _model_and_content(400, max_frames=90, period=30)
     with torch.no_grad():
         windowed = model.decode(content, None).offsets
         inputs = model.decoder_inputs(content, None)
@@ -111,10 +116,7 @@ def test_a_part_of_a_long_clip_decodes_bit_for_bit_like_the_whole(k):
     blend of the head outputs up to float32 round-off."""
     from memorytalker.model.decoder import window_plan, window_weights
 
-    cfg = _tiny_cfg(max_frames=90, period=30, frames_per_content=k)
-    model = MemoryTalker(cfg).eval()
-    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
-    content = model.content(torch.randn(1, 400 * k, 6))
+    model, content = _model_and_content(400 * k, max_frames=90, period=30, frames_per_content=k)
     with torch.no_grad():
         inputs = model.decoder_inputs(content, None)
         whole = model.decoder_states(inputs)
@@ -139,9 +141,7 @@ def test_a_part_of_a_long_clip_decodes_bit_for_bit_like_the_whole(k):
 
 def test_two_content_frames_per_mesh_frame_decode_at_mesh_rate():
     """BIWI-style: 25 fps mesh over a 50 Hz content stream -> T mesh frames, not 2T."""
-    model = MemoryTalker(_tiny_cfg(frames_per_content=2)).eval()
-    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
-    content = model.content(torch.randn(1, 14, 6))
+    model, content = _model_and_content(14, frames_per_content=2)
     out = model.decode(content, None)
     assert out.offsets.shape == (1, 7, 5, 3) and out.retrieved.shape == (1, 7, 8)
     pooled = content.at_mesh_rate(2)
@@ -180,10 +180,7 @@ def test_memory_skip_makes_the_offsets_linear_in_the_style_weights():
 
 
 def test_memory_skip_long_clip_parts_decode_like_the_whole():
-    cfg = _tiny_cfg(max_frames=90, period=30, memory_skip=True)
-    model = MemoryTalker(cfg).eval()
-    torch.nn.init.normal_(model.decoder.head.weight, std=0.1)
-    content = model.content(torch.randn(1, 300, 6))
+    model, content = _model_and_content(300, max_frames=90, period=30, memory_skip=True)
     with torch.no_grad():
         whole = model.decode(content, None).offsets
         inputs = model.decoder_inputs(content, None)

@@ -17,6 +17,7 @@ from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.data.visemes import SpeakingStyle, arkit_weights
 from memorytalker.evaluation import speech_proxies as SP
 from memorytalker.media.face import load_face_asset
+from memorytalker.testing import textgrid_text
 
 ROOT = Path(__file__).resolve().parents[1]
 needs_speech = pytest.mark.skipif(shutil.which("festival") is None, reason="needs festival")
@@ -29,51 +30,9 @@ def _script():
     return mod
 
 
-MFA_TEXTGRID = '''File type = "ooTextFile"
-Object class = "TextGrid"
-
-xmin = 0
-xmax = 1.0
-tiers? <exists>
-size = 2
-item []:
-    item [1]:
-        class = "IntervalTier"
-        name = "words"
-        xmin = 0
-        xmax = 1.0
-        intervals: size = 2
-        intervals [1]:
-            xmin = 0
-            xmax = 0.3
-            text = ""
-        intervals [2]:
-            xmin = 0.3
-            xmax = 1.0
-            text = "mob"
-    item [2]:
-        class = "IntervalTier"
-        name = "phones"
-        xmin = 0
-        xmax = 1.0
-        intervals: size = 4
-        intervals [1]:
-            xmin = 0
-            xmax = 0.3
-            text = ""
-        intervals [2]:
-            xmin = 0.3
-            xmax = 0.45
-            text = "M"
-        intervals [3]:
-            xmin = 0.45
-            xmax = 0.7
-            text = "AA1"
-        intervals [4]:
-            xmin = 0.7
-            xmax = 1.0
-            text = "B"
-'''
+MFA_TEXTGRID = textgrid_text({
+    "words": [(0.0, 0.3, ""), (0.3, 1.0, "mob")],
+    "phones": [(0.0, 0.3, ""), (0.3, 0.45, "M"), (0.45, 0.7, "AA1"), (0.7, 1.0, "B")]})
 
 
 def test_read_alignment_formats(tmp_path):
