@@ -31,6 +31,7 @@ from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
 from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title,
                         slot_name, unsubscribe_all)
 from app.layout import fit_tool_window
+from app.readout import FrameReadout
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS
@@ -90,7 +91,7 @@ class _PaneWidget(QFrame):
         self.remove_btn.setVisible(model.kind != "main")
         head.addWidget(self.remove_btn)
         lay.addLayout(head)
-        self.readout = QLabel("", self)
+        self.readout = FrameReadout("frame 0000 / 0000   err mean 0.00 max 0.00 mm", self, lines=2)
         self.readout.setStyleSheet("font-family: monospace; font-size: 11px;")
         self.readout.setToolTip("frame index / frame count; the pane's predicted and used "
                                 "style scale and its mean style weight over the slots")

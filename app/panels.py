@@ -35,6 +35,8 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGraphicsPa
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.timeline import frame_text
 
+from app.readout import FrameReadout
+
 log = logging.getLogger(__name__)
 
 pg.setConfigOptions(antialias=False, imageAxisOrder="row-major", background="w", foreground="k")
@@ -400,8 +402,8 @@ class TransportBar(_Panel):
         self.slider.setRange(0, 0)
         self.slider.valueChanged.connect(self._slider_moved)
         row.addWidget(self.slider, 1)
-        self.readout = QLabel("--", self)
-        self.readout.setMinimumWidth(250)
+        self.readout = FrameReadout(" 000.000 / 000.00 s   frame 00000 / 00000 ", self)
+        self.readout.setText("--")
         self.readout.setFont(QFont("DejaVu Sans Mono", 9))
         self.readout.setToolTip("time / clip length, frame index / frame count "
                                 "(frames are numbered from 0)")
@@ -954,8 +956,8 @@ class StylePanel(_Panel):
         self.predicted_btn.clicked.connect(lambda: session.set_style_scale(None))
         grid.addWidget(self.predicted_btn, 1, 4)
         grid.addWidget(QLabel("lip opening", self), 2, 0)
-        self.lip_label = QLabel("-", self)
-        self.lip_label.setWordWrap(True)
+        self.lip_label = FrameReadout("00.00 mm at this frame   predicted 00.00 mm (+00.00)", self)
+        self.lip_label.setText("-")
         self.lip_label.setToolTip("upper to lower lip on the midline at this frame (mm): with "
                                   "your overrides, and as the model predicts for this clip")
         grid.addWidget(self.lip_label, 2, 1, 1, 4)

@@ -11,6 +11,14 @@ that to the X window's back buffer before the swap: ~5 ms CPU per 1018x558 frame
 headless export does), the pixels are read once (``GetRGBACharPixelData``, ~1 ms) and painted
 by the widget; Qt flushes them with the rest of the window (raster backing store, MIT-SHM).
 
+Render early, read late: the window does not swap buffers (an off-screen window has nothing to
+show; VTK's swap ends with ``glFinish``, which made every ``Render()`` wait for the rasteriser).
+After a render the GL commands are flushed, so llvmpipe's threads rasterise the frame while the
+GUI thread goes on (the time panels' updates, Qt's scene processing, the other comparison panes'
+renders); the pixels are read when the widget paints (or :attr:`frame_image` is asked for), by
+which time the frame is mostly done. The image is the same as with a swap (the readback is of
+the same back buffer); only the waiting moves.
+
 :class:`RasterPlotter` keeps the pyvista ``Plotter`` API (``add_mesh``, ``renderer``,
 ``camera_position``, ``screenshot``, ``iren``, ...), so the one scene setup of
 :mod:`memorytalker.media.render` (``setup_scene``, ``FaceScene``) drives it as it drives the
@@ -28,7 +36,7 @@ import contextlib
 import ctypes
 import functools
 import logging
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pyvista
@@ -56,6 +64,18 @@ def _no_base_plotter_init():
 
 
 @functools.cache
+def _gl_flush() -> Callable[[], None]:
+    """``glFlush`` of the calling thread's current GL context (GLVND's libOpenGL, else
+    libGL), or a no-op when neither library loads (the readback then does all the waiting)."""
+    for name in ("libOpenGL.so.0", "libGL.so.1"):
+        try:
+            return ctypes.CDLL(name).glFlush
+        except (OSError, AttributeError):
+            continue
+    return lambda: None
+
+
+@functools.cache
 def _egl_available() -> bool:
     try:
         ctypes.CDLL("libEGL.so.1")
@@ -77,6 +97,7 @@ def _offscreen_window():
     else:
         rw = vtkRenderWindow()
     rw.SetOffScreenRendering(1)
+    rw.SetSwapBuffers(0)      # no swap, no glFinish: the readback waits (module docstring)
     return rw
 
 
@@ -95,7 +116,8 @@ class RasterPlotter(QWidget, BasePlotter):
     Attributes:
         interactor: the widget itself (for layouts; pyvistaqt's name).
         iren: pyvista's ``RenderWindowInteractor`` (observers: ``InteractionEvent``, ...).
-        frame_image: the last rendered frame, (H, W, 4) uint8 RGBA, top row first.
+        frame_image: the last rendered frame, (H, W, 4) uint8 RGBA, top row first (read
+            from the render window when first asked for after a render).
     """
 
     def __init__(self, parent: QWidget | None = None, *, multi_samples: int = 0,
@@ -129,7 +151,8 @@ class RasterPlotter(QWidget, BasePlotter):
         self._iren.AddObserver("CreateTimerEvent", lambda *_a: self._timer.start(10))
         self._iren.AddObserver("DestroyTimerEvent", lambda *_a: self._timer.stop())
         self._pixels = vtkUnsignedCharArray()
-        self.frame_image: np.ndarray | None = None
+        self._frame_image: np.ndarray | None = None
+        self._unread = False           # a render whose pixels are not read yet
         self._qimage: QImage | None = None
         rw.AddObserver("EndEvent", self._on_rendered)     # every render: ours and VTK's
         self.setAttribute(Qt.WidgetAttribute.WA_OpaquePaintEvent)
@@ -147,30 +170,72 @@ class RasterPlotter(QWidget, BasePlotter):
         BasePlotter.render(self)
 
     def _on_rendered(self, *_args) -> None:
-        """After any render of the VTK window: read its pixels once and schedule a paint."""
+        """After any render of the VTK window (ours and VTK's): start rasterising it now and
+        schedule a paint, which reads the pixels."""
+        if self.render_window is None or self._closed:
+            return
+        _gl_flush()()
+        self._unread = True
+        self.update()
+
+    @property
+    def frame_image(self) -> np.ndarray | None:
+        """The last rendered frame (H, W, 4) uint8 RGBA, top row first, or None before any."""
+        self._read_pixels()
+        return self._frame_image
+
+    def _read_pixels(self) -> None:
+        """Read the last render's pixels into :attr:`frame_image` (once per render; waits for
+        the rasteriser to finish it)."""
         from vtkmodules.util.numpy_support import vtk_to_numpy
 
         rw = self.render_window
-        if rw is None or self._closed:
+        if not self._unread or rw is None or self._closed:
             return
+        self._unread = False
         w, h = rw.GetSize()
         if w < 1 or h < 1:
             return
+        rw.MakeCurrent()               # another view may have rendered since
         rw.GetRGBACharPixelData(0, 0, w - 1, h - 1, 0, self._pixels, 0)   # back buffer
         rgba = vtk_to_numpy(self._pixels).reshape(h, w, 4)[::-1]     # top row first
-        if self.frame_image is None or self.frame_image.shape != rgba.shape:
-            self.frame_image = np.empty_like(rgba)      # one buffer per size, not per frame
-            self._qimage = QImage(self.frame_image.data, w, h, 4 * w,
+        if self._frame_image is None or self._frame_image.shape != rgba.shape:
+            self._frame_image = np.empty_like(rgba)      # one buffer per size, not per frame
+            self._qimage = QImage(self._frame_image.data, w, h, 4 * w,
                                   QImage.Format.Format_RGBX8888)       # alpha ignored
             self._qimage.setDevicePixelRatio(self.devicePixelRatioF())
-        np.copyto(self.frame_image, rgba)
-        self.update()
+        np.copyto(self._frame_image, rgba)
+
+    @property
+    def image(self):
+        """The window's image as pyvista's ``image`` / ``screenshot`` give it, read from the
+        back buffer: this window does not swap, so pyvista's front-buffer read would be stale."""
+        from pyvista.plotting.utilities.regression import run_image_filter
+        from vtkmodules.vtkRenderingCore import vtkWindowToImageFilter
+
+        rw = self.render_window
+        if rw is None:
+            return BasePlotter.image.fget(self)
+        self._check_rendered()
+        self._check_has_ren_win()
+        f = vtkWindowToImageFilter()
+        f.SetInput(rw)
+        f.SetScale(self.image_scale)
+        f.FixBoundaryOn()
+        f.ShouldRerenderOff()
+        f.ReadFrontBufferOff()
+        if self.image_transparent_background:
+            f.SetInputBufferTypeToRGBA()
+        else:
+            f.SetInputBufferTypeToRGB()
+        return run_image_filter(f)
 
     def paintEvent(self, ev) -> None:  # noqa: N802
         rw = self.render_window
         if not self._closed and rw is not None and (
                 self.frame_image is None or self.frame_image.shape[1::-1] != tuple(rw.GetSize())):
             BasePlotter.render(self)      # first paint, or a resize since the last frame
+        self._read_pixels()
         painter = QPainter(self)
         if self._qimage is not None:
             painter.drawImage(0, 0, self._qimage)
@@ -184,6 +249,8 @@ class RasterPlotter(QWidget, BasePlotter):
             return
         dpr = self.devicePixelRatioF()
         w, h = max(1, round(self.width() * dpr)), max(1, round(self.height() * dpr))
+        if (w, h) != tuple(self.render_window.GetSize()):
+            self._unread = False          # that render's pixels went with the old size
         self.render_window.SetSize(w, h)
         self._iren.SetSize(w, h)
         self._iren.ConfigureEvent()

@@ -213,7 +213,8 @@ def main(argv=None) -> int:
             session.seek((f * 7) % session.n_frames)
             per.append(time.perf_counter() - t1)
         print(f"  per-frame session+panel update (without Qt repaint): {statistics.median(per) * 1000:.1f} ms "
-              f"(3D render alone {win.view.last_render_s * 1000:.1f} ms)")
+              f"(the 3D view's render call {win.view.last_render_s * 1000:.1f} ms; llvmpipe "
+              f"rasterises it while the panels update, its pixels are read at paint)")
 
         # 3. style slider -> updated mesh, on a 10 s clip
         session.open_audio(ten)

@@ -169,3 +169,22 @@ def test_a_view_covered_by_a_tool_window_skips_frames_and_catches_up(window, qtb
     tool.close()                                                 # closing it draws the frame
     qtbot.waitUntil(lambda: view.frames_rendered == drawn + 3)
     np.testing.assert_allclose(view.points(), s.result.vertices[7], atol=1e-6)
+
+
+def test_renders_are_read_late_and_every_reader_sees_the_last_one(view, qtbot):
+    """The window does not swap (no glFinish per render): two renders before a paint show the
+    second, and pyvista's image / screenshot read the same back buffer as the widget paints."""
+    r = view.session.result
+    view.session.seek(0)
+    first = view.plotter.frame_image.copy()
+    view.scene.set_vertices(r.vertices[r.n_frames // 2])
+    view.plotter.render()
+    view.scene.set_vertices(r.vertices[-1])
+    view.plotter.render()                 # no paint in between
+    img = view.plotter.frame_image
+    shot = np.asarray(view.plotter.image)
+    assert shot.shape == img.shape[:2] + (3,)
+    assert np.array_equal(shot, img[..., :3]), "screenshot = the frame the widget paints"
+    view.scene.set_vertices(r.vertices[0])
+    view.plotter.render()
+    assert np.array_equal(view.plotter.frame_image, first), "the same vertices, the same pixels"
