@@ -269,3 +269,35 @@ def test_labelled_strip_names_slots_time_and_pane_colour():
     assert np.array_equal(strip.frame(10_000), strip.frame(59))
     tiny = render.InternalsStrip(r, 120, 40, labelled=True)  # no room: unlabelled
     assert not tiny.labelled and np.array_equal(tiny.frame(3), render.InternalsStrip(r, 120, 40).frame(3))
+
+
+@pytest.mark.parametrize("lighting", render.LIGHTING_STYLES)
+def test_per_vertex_lighting_matches_vtks_own_per_pixel_lighting(gl, lighting):
+    """FaceScene lights the face per vertex (render.vertex_lighting); the image stays within
+    a grey level or two of VTK's shader lighting the same mesh per pixel, camera moves
+    included (the colours follow the camera, not only the points)."""
+    from memorytalker.media.face import load_face_asset
+
+    asset = load_face_asset()
+    v = np.asarray(asset.neutral, np.float32)
+    tri = np.asarray(asset.triangles)
+    p = render.make_offscreen_plotter(320, 240, lighting=lighting)
+    try:
+        scene = render.FaceScene(p, v, tri, camera="three_quarter")
+        assert not scene.actor.GetProperty().GetLighting()
+        vtk_lit = render.make_offscreen_plotter(320, 240, lighting=lighting)
+        ref = render.FaceScene(vtk_lit, v, tri, camera="three_quarter", shading="flat")
+        ref.actor.prop.interpolation = "phong"                 # VTK lights every pixel
+        ref.actor.mapper.SetInputData(scene.mesh)              # the same mesh and normals
+        for preset in ("three_quarter", "front"):
+            scene.set_camera(preset)
+            ref.set_camera(preset)
+            ours, theirs = render.grab_frame(p), render.grab_frame(vtk_lit)
+            face = (theirs != theirs[0, 0]).any(axis=2)
+            assert face.mean() > 0.1
+            diff = np.abs(ours.astype(int) - theirs.astype(int))[face]
+            assert diff.mean() < 2.5, (preset, diff.mean())
+            assert np.percentile(diff, 90) <= 6
+        vtk_lit.close()
+    finally:
+        p.close()

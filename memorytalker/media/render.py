@@ -6,6 +6,12 @@
   ``BasePlotter`` rendering off screen), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame looks
   the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
   updated in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.
+  With smooth shading the face is lit per vertex (:func:`vertex_lighting`: VTK's own lighting
+  terms, evaluated at the vertices before each render that needs it) and VTK only interpolates
+  the colours: its per-pixel shader was ~30% of a frame's CPU in software GL. The image stays
+  within ~1 grey level (mean over the face) of VTK's per-pixel lighting
+  (``tests/test_render.py``); colour-mapped scalars blend between vertices instead of being
+  looked up per pixel, so a sharp colour step in the map is a little softer.
 * :data:`CAMERA_PRESETS` and :func:`camera_position` place the camera from the template's
   bounds (head Y up, looking along +Z, metres), so the view never jitters with the jaw.
 * :func:`make_offscreen_plotter` picks EGL when there is no X display and refuses with an
@@ -43,7 +49,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CameraPreset", "CAMERA_PRESETS", "camera_position", "FaceScene", "vertex_normals",
-    "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
+    "vertex_lighting", "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
     "check_topology", "render_frames", "InternalsStrip", "DEFAULT_COLOR", "DEFAULT_BACKGROUND",
     "grab_frame", "apply_lighting", "setup_scene", "LIGHTING_STYLES", "DEFAULT_LIGHTING",
     "PANE_COLORS",
@@ -52,6 +58,7 @@ __all__ = [
 DEFAULT_COLOR = "#e0bfa8"      # skin-ish, lit by pyvista's light kit
 DEFAULT_BACKGROUND = "#f4f4f4"
 DISPLACEMENT_ARRAY = "displacement_mm"
+LIT_ARRAY = "lit_rgb"          # per-vertex lit colours (FaceScene, smooth shading)
 MAX_PANES = 4
 PANE_COLORS = ("#3b6ea5", "#d62728", "#2ca02c", "#9467bd")
 """The colour of comparison pane 1..4: its frame in the studio, its band in the strip."""
@@ -176,6 +183,63 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray, incidence=None) 
     norm = np.sqrt(np.einsum("ij,ij->i", vn, vn))[:, None]
     vn /= np.maximum(norm, 1e-20)
     return vn
+
+
+def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, prop: Any,
+                    base_rgb: np.ndarray | None = None) -> np.ndarray:
+    """Colours (V, 3) uint8 of a lit mesh, VTK's own lighting formula evaluated per vertex.
+
+    The terms of VTK's OpenGL2 fragment shader for directional lights: ambient, diffuse
+    ``max(0, n.-l)`` and specular ``pow(max(0, reflect(l, n).e), power)`` for every light that
+    is on (headlight, camera or scene light; colour x intensity), with the property's
+    ambient / diffuse / specular weights and colours, and two-sided lighting (a normal facing
+    away from the eye is flipped) when the renderer has it. ``base_rgb`` (V, 3) in 0..1
+    replaces the ambient and diffuse colours (colour-mapped scalars, as VTK does).
+
+    Args:
+        vertices: (V, 3) world coordinates (metres).
+        normals: (V, 3) unit vertex normals, world coordinates.
+        renderer: the ``vtkRenderer`` (its active camera and lights).
+        prop: the actor's ``vtkProperty``.
+    """
+    m = renderer.GetActiveCamera().GetViewTransformMatrix()
+    view = np.array([[m.GetElement(i, j) for j in range(4)] for i in range(4)], np.float32)
+    rot = view[:3, :3]
+    n = np.asarray(normals, np.float32) @ rot.T                     # view coordinates
+    e = np.asarray(vertices, np.float32) @ -rot.T - view[:3, 3]    # towards the eye
+    e /= np.maximum(np.sqrt(np.einsum("ij,ij->i", e, e)), 1e-12)[:, None]
+    ne = np.einsum("ij,ij->i", n, e)
+    sign = np.where(ne < 0, -1.0, 1.0).astype(np.float32) if renderer.GetTwoSidedLighting() \
+        else np.ones_like(ne)
+    ne *= sign                                  # the normal used: n * sign
+    diffuse = np.zeros((n.shape[0], 3), np.float32)
+    specular = np.zeros((n.shape[0], 3), np.float32)
+    power = prop.GetSpecularPower()
+    lights = renderer.GetLights()
+    lights.InitTraversal()
+    on = [lt for lt in (lights.GetNextItem() for _ in range(lights.GetNumberOfItems()))
+          if lt.GetSwitch()]
+    headlight_only = len(on) == 1 and on[0].LightTypeIsHeadlight()
+    for light in on:
+        colour = np.asarray(light.GetDiffuseColor(), np.float32) * light.GetIntensity()
+        d = np.asarray(light.GetFocalPoint(), np.float32) - np.asarray(light.GetPosition(), np.float32)
+        if light.LightTypeIsHeadlight():
+            d = np.array([0.0, 0.0, -1.0], np.float32)
+        elif light.LightTypeIsSceneLight():
+            d = rot @ d
+        d = d / max(float(np.linalg.norm(d)), 1e-12)     # camera lights: already in view space
+        nd = (n @ d) * sign
+        df = np.maximum(0.0, -nd)
+        diffuse += df[:, None] * colour
+        # reflect(d, n) . e; VTK's shader for a lone headlight takes the eye along the light
+        re = df if headlight_only else (e @ d) - 2.0 * nd * ne
+        sf = np.where(df > 0, np.power(np.maximum(0.0, re), power), 0.0).astype(np.float32)
+        specular += sf[:, None] * colour
+    base_a = np.asarray(prop.GetAmbientColor(), np.float32) if base_rgb is None else base_rgb
+    base_d = np.asarray(prop.GetDiffuseColor(), np.float32) if base_rgb is None else base_rgb
+    rgb = (prop.GetAmbient() * base_a + prop.GetDiffuse() * diffuse * base_d
+           + prop.GetSpecular() * specular * np.asarray(prop.GetSpecularColor(), np.float32))
+    return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
 def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.ndarray],
@@ -303,12 +367,71 @@ class FaceScene:
             kwargs.update(color=color)
         self.actor = plotter.add_mesh(mesh, **kwargs)
         self.actor.prop.interpolation = "gouraud" if shading == "smooth" else "flat"
+        self._lit_key: tuple | None = None
+        self._version = 0                  # bumped by every change of points or scalars
+        if self._incidence is not None:
+            self._light_per_vertex()
         self.label_actor = None
         if label:
             self.label_actor = plotter.add_text(str(label), position="upper_left",
                                                 font_size=font_size, color=label_color)
         self.bounds = tuple(float(x) for x in mesh.bounds)
         self.set_camera(camera)
+
+    # -- lighting --------------------------------------------------------------------------
+    def _light_per_vertex(self) -> None:
+        """Smooth shading: light the mesh per vertex (:func:`vertex_lighting`, Gouraud) and let
+        VTK interpolate the colours. VTK's OpenGL2 shader lights every pixel; in software GL that
+        was ~30% of the render's CPU (``bench/gui.py``). The colours are recomputed before a
+        render when the points, the scalars, the camera, the lights or the material changed;
+        the scalar bar keeps the mapper's lookup table."""
+        n_v = self.template.shape[0]
+        self.mesh.point_data.set_array(np.zeros((n_v, 3), np.uint8), LIT_ARRAY)
+        mapper = self.actor.GetMapper()
+        mapper.SetScalarModeToUsePointFieldData()
+        mapper.SelectColorArray(LIT_ARRAY)
+        mapper.SetColorModeToDirectScalars()
+        mapper.ScalarVisibilityOn()
+        from vtkmodules.vtkRenderingCore import vtkProperty
+
+        prop = self.actor.GetProperty()
+        self.material = vtkProperty()              # the face's material, lit by us
+        self.material.DeepCopy(prop)
+        prop.LightingOff()                         # VTK then draws (ambient + diffuse) x colour:
+        prop.SetAmbient(1.0)                       # the lit colours exactly
+        prop.SetDiffuse(0.0)
+        prop.SetSpecular(0.0)
+        ren = self.renderer
+        self._observer = ren.AddObserver("StartEvent", self._before_render)
+
+    def _before_render(self, renderer, _event=None) -> None:
+        if not renderer.HasViewProp(self.actor):        # the scene was replaced or removed
+            renderer.RemoveObserver(self._observer)
+            return
+        m = renderer.GetActiveCamera().GetViewTransformMatrix()
+        lights = renderer.GetLights()
+        lights.InitTraversal()
+        light_state = tuple(lights.GetNextItem().GetMTime() for _ in range(lights.GetNumberOfItems()))
+        lut = self.actor.GetMapper().GetLookupTable()
+        key = (self._version, tuple(m.GetElement(i, j) for i in range(3) for j in range(4)),
+               light_state, self.actor.GetProperty().GetMTime(),
+               lut.GetMTime() if self.scalars_enabled else 0, renderer.GetTwoSidedLighting())
+        if key == self._lit_key:
+            return
+        base = None
+        if self.scalars_enabled:
+            lo, hi = self.actor.GetMapper().GetScalarRange()
+            lut.SetRange(lo, hi)
+            from vtkmodules.util.numpy_support import vtk_to_numpy
+
+            rgba = lut.MapScalars(self.mesh.GetPointData().GetArray(DISPLACEMENT_ARRAY), 1, -1)
+            base = vtk_to_numpy(rgba)[:, :3].astype(np.float32) / 255.0
+            key = key[:4] + (lut.GetMTime(),) + key[5:]
+        lit = vertex_lighting(self.mesh.points, self.mesh.point_data["Normals"], renderer,
+                              self.material, base)
+        self.mesh.point_data[LIT_ARRAY][:] = lit
+        self.mesh.Modified()
+        self._lit_key = key
 
     # -- helpers ---------------------------------------------------------------------------
     def _select(self) -> None:
@@ -341,6 +464,7 @@ class FaceScene:
         if self.scalars_enabled and update_scalars:
             disp = np.linalg.norm(v - self.template, axis=1) * 1000.0
             self.mesh.point_data[DISPLACEMENT_ARRAY][:] = disp
+        self._version += 1
         self.mesh.Modified()
 
     def set_scalars(self, values: np.ndarray) -> None:
@@ -351,6 +475,7 @@ class FaceScene:
         if vals.shape[0] != self.template.shape[0]:
             raise ExportError(f"{vals.shape[0]} scalars for {self.template.shape[0]} vertices")
         self.mesh.point_data[DISPLACEMENT_ARRAY][:] = vals
+        self._version += 1
         self.mesh.Modified()
 
     def set_label(self, text: str) -> None:
