@@ -602,6 +602,10 @@ def setup_scene(plotter: "pv.Plotter", *, lighting: str = DEFAULT_LIGHTING,
     3D view and of the off-screen export."""
     plotter.set_background(background)
     apply_lighting(plotter, lighting)
+    for ren in plotter.renderers:
+        # no frustum culling: the face is always in view, and the culler recomputed the moving
+        # mesh's bounds before every render (~5% of a pane's GUI-thread time)
+        ren.GetCullers().RemoveAllItems()
 
 
 def apply_lighting(plotter: "pv.Plotter", style: str = DEFAULT_LIGHTING) -> None:
