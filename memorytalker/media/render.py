@@ -200,7 +200,8 @@ def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, pr
         vertices: (V, 3) world coordinates (metres).
         normals: (V, 3) unit vertex normals, world coordinates.
         renderer: the ``vtkRenderer`` (its active camera and lights).
-        prop: the actor's ``vtkProperty``.
+        prop: the material, a ``vtkProperty`` (ambient, diffuse, specular, their colours).
+        base_rgb: optional (V, 3) float colours in 0..1.
     """
     m = renderer.GetActiveCamera().GetViewTransformMatrix()
     view = np.array([[m.GetElement(i, j) for j in range(4)] for i in range(4)], np.float32)
@@ -298,7 +299,8 @@ class FaceScene:
     template: (V, 3) float neutral vertices, metres; fixes the camera and displacement origin.
     triangles: (F, 3) int vertex indices.
     subplot: (row, col) pane of a multi-pane plotter, or None for the current one.
-    shading: "smooth" (per-vertex normals recomputed each frame) or "flat".
+    shading: "smooth" (per-vertex normals recomputed each frame, the face lit per vertex:
+        :func:`vertex_lighting`) or "flat" (VTK's own lighting).
     wireframe: draw triangle edges only.
     scalars: colour by per-vertex displacement magnitude |v - template| in millimetres with
         the fixed colour limits ``clim`` (mm) and colour map ``cmap`` (or by other per-vertex
@@ -384,7 +386,8 @@ class FaceScene:
         VTK interpolate the colours. VTK's OpenGL2 shader lights every pixel; in software GL that
         was ~30% of the render's CPU (``bench/gui.py``). The colours are recomputed before a
         render when the points, the scalars, the camera, the lights or the material changed;
-        the scalar bar keeps the mapper's lookup table."""
+        the scalar bar keeps the mapper's lookup table. ``self.material`` holds the face's
+        material (the actor's own property then only passes the colours through)."""
         n_v = self.template.shape[0]
         self.mesh.point_data.set_array(np.zeros((n_v, 3), np.uint8), LIT_ARRAY)
         mapper = self.actor.GetMapper()
@@ -408,11 +411,14 @@ class FaceScene:
         if not renderer.HasViewProp(self.actor):        # the scene was replaced or removed
             renderer.RemoveObserver(self._observer)
             return
+        mapper = self.actor.GetMapper()
+        lut = mapper.GetLookupTable()
+        if self.scalars_enabled:
+            lut.SetRange(*mapper.GetScalarRange())       # as VTK maps the scalars itself
         m = renderer.GetActiveCamera().GetViewTransformMatrix()
         lights = renderer.GetLights()
         lights.InitTraversal()
         light_state = tuple(lights.GetNextItem().GetMTime() for _ in range(lights.GetNumberOfItems()))
-        lut = self.actor.GetMapper().GetLookupTable()
         key = (self._version, tuple(m.GetElement(i, j) for i in range(3) for j in range(4)),
                light_state, self.actor.GetProperty().GetMTime(),
                lut.GetMTime() if self.scalars_enabled else 0, renderer.GetTwoSidedLighting())
@@ -420,13 +426,10 @@ class FaceScene:
             return
         base = None
         if self.scalars_enabled:
-            lo, hi = self.actor.GetMapper().GetScalarRange()
-            lut.SetRange(lo, hi)
             from vtkmodules.util.numpy_support import vtk_to_numpy
 
             rgba = lut.MapScalars(self.mesh.GetPointData().GetArray(DISPLACEMENT_ARRAY), 1, -1)
             base = vtk_to_numpy(rgba)[:, :3].astype(np.float32) / 255.0
-            key = key[:4] + (lut.GetMTime(),) + key[5:]
         lit = vertex_lighting(self.mesh.points, self.mesh.point_data["Normals"], renderer,
                               self.material, base)
         self.mesh.point_data[LIT_ARRAY][:] = lit
