@@ -116,8 +116,9 @@ class _PaneWidget(QFrame):
         r = self.model.result
         if hasattr(r, "style_weights"):
             w = np.asarray(r.style_weights, dtype=np.float64)
-            self.style_text = (f"   scale pred {r.predicted_style_scale:.2f} used "
-                               f"{r.style_scale:.2f}   mean w_s {float(w.mean()):.2f}")
+            nb = "\u00a0"      # no-break spaces: a narrow pane wraps between the groups
+            self.style_text = (f"   scale{nb}pred{nb}{r.predicted_style_scale:.2f} used{nb}"
+                               f"{r.style_scale:.2f}   mean{nb}w_s{nb}{float(w.mean()):.2f}")
         else:
             self.style_text = ""
         self.update_readout()
@@ -130,8 +131,9 @@ class _PaneWidget(QFrame):
             text += "   updating for the main window's new clip/model..."
         if m.errors is not None:
             err, lve_v, fve_v = m.errors.at(m.frame)
-            text += (f"   err mean {float(err.mean()):.2f} max {float(err.max()):.2f} mm"
-                     f"   LVE {lve_v:.3g} m\u00b2  FVE {fve_v:.3g} m\u00b2")
+            nb = "\u00a0"
+            text += (f"   err{nb}mean{nb}{float(err.mean()):.2f} max{nb}{float(err.max()):.2f}{nb}mm"
+                     f"   LVE{nb}{lve_v:.3g}{nb}m\u00b2  FVE{nb}{fve_v:.3g}{nb}m\u00b2")
         elif m.kind == "ground_truth":
             text += "   ground truth"
         self.readout.setText(text)

@@ -286,7 +286,7 @@ def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_pat
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
     for w in cw.widgets:
         r = w.model.result
-        text = w.readout.text()
+        text = w.readout.text().replace("\u00a0", " ")     # no-break spaces keep groups whole
         assert f"scale pred {r.predicted_style_scale:.2f} used {r.style_scale:.2f}" in text
         assert f"mean w_s {float(np.mean(r.style_weights)):.2f}" in text
         assert f"/ {r.n_frames}" in text
