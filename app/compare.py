@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+NBSP = "\u00a0"   # inside a read-out's "label value" groups: a narrow pane wraps between groups
 ERROR_BAR = dict(n_labels=3, fmt="%.1f", vertical=False, position_x=0.2, position_y=0.03,
                  width=0.6, height=0.07, color="black")
 
@@ -116,7 +117,7 @@ class _PaneWidget(QFrame):
         r = self.model.result
         if hasattr(r, "style_weights"):
             w = np.asarray(r.style_weights, dtype=np.float64)
-            nb = "\u00a0"      # no-break spaces: a narrow pane wraps between the groups
+            nb = NBSP
             self.style_text = (f"   scale{nb}pred{nb}{r.predicted_style_scale:.2f} used{nb}"
                                f"{r.style_scale:.2f}   mean{nb}w_s{nb}{float(w.mean()):.2f}")
         else:
@@ -131,7 +132,7 @@ class _PaneWidget(QFrame):
             text += "   updating for the main window's new clip/model..."
         if m.errors is not None:
             err, lve_v, fve_v = m.errors.at(m.frame)
-            nb = "\u00a0"
+            nb = NBSP
             text += (f"   err{nb}mean{nb}{float(err.mean()):.2f} max{nb}{float(err.max()):.2f}{nb}mm"
                      f"   LVE{nb}{lve_v:.3g}{nb}m\u00b2  FVE{nb}{fve_v:.3g}{nb}m\u00b2")
         elif m.kind == "ground_truth":
