@@ -46,6 +46,8 @@ from PySide6.QtCore import QSize, Qt, QTimer
 from PySide6.QtGui import QColor, QImage, QPainter
 from PySide6.QtWidgets import QSizePolicy, QWidget
 
+from memorytalker.media.render import raise_observer_error
+
 log = logging.getLogger(__name__)
 
 __all__ = ["RasterPlotter"]
@@ -168,6 +170,7 @@ class RasterPlotter(QWidget, BasePlotter):
         if self._closed:
             return
         BasePlotter.render(self)
+        raise_observer_error()      # what a scene's observer raised inside the render
 
     def _on_rendered(self, *_args) -> None:
         """After any render of the VTK window (ours and VTK's): start rasterising it now and

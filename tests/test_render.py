@@ -301,3 +301,37 @@ def test_per_vertex_lighting_matches_vtks_own_per_pixel_lighting(gl, lighting):
         vtk_lit.close()
     finally:
         p.close()
+
+
+def test_an_interrupt_while_lighting_reaches_the_caller_of_render(gl, tmp_path):
+    """A Ctrl-C (KeyboardInterrupt) that lands in the lighting observer, inside VTK's
+    Render(), reaches the Python code that rendered, so export cleanup runs; VTK itself would
+    end the process with status 1 ("Caught a Ctrl-C within python"). In a subprocess: that
+    exit would take the test runner with it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np\n"
+        "from memorytalker.media import render\n"
+        "from memorytalker.testing import uv_sphere\n"
+        "v, f = uv_sphere(12, 16)\n"
+        "p = render.make_offscreen_plotter(64, 64, probe=False)\n"
+        "scene = render.FaceScene(p, v, f)\n"
+        "render.grab_frame(p)\n"
+        "def interrupted(*a, **k):\n"
+        "    raise KeyboardInterrupt('interrupted by SIGINT')\n"
+        "lighting, render.vertex_lighting = render.vertex_lighting, interrupted\n"
+        "scene.set_vertices(v * 1.01)\n"
+        "try:\n"
+        "    render.grab_frame(p)\n"
+        "except KeyboardInterrupt as err:\n"
+        "    print('caught:', err)\n"
+        "render.vertex_lighting = lighting\n"
+        "render.grab_frame(p)\n"          # nothing left pending: the next frame renders
+        "print('next frame ok')\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "caught: interrupted by SIGINT" in proc.stdout
+    assert "next frame ok" in proc.stdout

@@ -49,7 +49,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CameraPreset", "CAMERA_PRESETS", "camera_position", "FaceScene", "vertex_normals",
-    "vertex_lighting", "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
+    "vertex_lighting", "raise_observer_error", "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
     "check_topology", "render_frames", "InternalsStrip", "DEFAULT_COLOR", "DEFAULT_BACKGROUND",
     "grab_frame", "apply_lighting", "setup_scene", "LIGHTING_STYLES", "DEFAULT_LIGHTING",
     "PANE_COLORS",
@@ -183,6 +183,23 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray, incidence=None) 
     norm = np.sqrt(np.einsum("ij,ij->i", vn, vn))[:, None]
     vn /= np.maximum(norm, 1e-20)
     return vn
+
+
+_observer_errors = threading.local()
+
+
+def raise_observer_error() -> None:
+    """Raise what one of this module's VTK observers raised during the last ``Render()`` of
+    this thread. VTK does not pass an exception out of a Python observer: a
+    ``KeyboardInterrupt`` there (Ctrl-C, or a SIGTERM as
+    :class:`memorytalker.utils.signals.Terminated`) ends the process at once with status 1,
+    before any cleanup, and other errors are printed and dropped. So the observers keep it and
+    whoever called ``Render()`` raises it afterwards (:class:`_PixelReader`, the studio's
+    ``RasterPlotter.render``)."""
+    err = getattr(_observer_errors, "error", None)
+    if err is not None:
+        _observer_errors.error = None
+        raise err
 
 
 def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, prop: Any,
@@ -408,6 +425,14 @@ class FaceScene:
         self._observer = ren.AddObserver("StartEvent", self._before_render)
 
     def _before_render(self, renderer, _event=None) -> None:
+        """The renderer's StartEvent: nothing may escape into VTK (:func:`raise_observer_error`)."""
+        try:
+            self._relight(renderer)
+        except BaseException as err:  # noqa: BLE001 - raised by the caller of Render()
+            if getattr(_observer_errors, "error", None) is None:
+                _observer_errors.error = err
+
+    def _relight(self, renderer) -> None:
         if not renderer.HasViewProp(self.actor):        # the scene was replaced or removed
             renderer.RemoveObserver(self._observer)
             return
@@ -683,6 +708,7 @@ class _PixelReader:
 
         rw = self.plotter.ren_win
         rw.Render()
+        raise_observer_error()
         w, h = rw.GetSize()
         rw.GetPixelData(0, 0, w - 1, h - 1, 0, self._arr, 0)  # back buffer, like screenshot
         return vtk_to_numpy(self._arr).reshape(h, w, 3)[::-1]
