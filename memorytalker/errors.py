@@ -48,3 +48,7 @@ class InferenceError(MemoryTalkerError):
 
 class AudioInputError(MemoryTalkerError):
     """No usable live audio input (no PortAudio, no input device, a device that failed)."""
+
+
+class WorkerError(MemoryTalkerError):
+    """A worker process died (a signal, the OOM killer) before it finished its item."""

@@ -231,3 +231,27 @@ def textgrid_text(tiers: dict[str, list[tuple[float, float, str]]]) -> str:
             lines += [f"        intervals [{k}]:", f"            xmin = {a:g}",
                       f"            xmax = {b:g}", f'            text = "{label}"']
     return "\n".join(lines) + "\n"
+
+
+def worker_task(item: tuple[str, float]) -> str:
+    """A process-pool task for the tests of :mod:`memorytalker.utils.processes` (workers import
+    it by name). ``(what, seconds)``: sleep, then ``"ok"`` returns the name of the worker
+    process, ``"raise"`` raises ValueError, a signal name (``"SIGSEGV"``, ``"SIGKILL"``) makes
+    the worker kill itself with that signal, ``"exit"`` leaves with status 3."""
+    import multiprocessing
+    import os
+    import signal
+    import time
+
+    what, seconds = item
+    time.sleep(seconds)
+    if what == "raise":
+        raise ValueError("bad item")
+    if what == "exit":
+        os._exit(3)
+    if what.startswith("SIG"):
+        if what == "SIGSEGV":
+            signal.signal(signal.SIGSEGV, signal.SIG_DFL)    # no faulthandler report
+        os.kill(os.getpid(), getattr(signal, what))
+        time.sleep(60)
+    return multiprocessing.current_process().name

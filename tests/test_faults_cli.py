@@ -598,10 +598,7 @@ def test_m4a_works_through_the_fallback(fx, tmp_path):
     subprocess.run([ffmpeg_exe(), "-loglevel", "error", "-i", str(fx["in"] / "pcm24.wav"), "-c:a", "aac",
                     str(m4a)], check=True)
     rc, _, err = run_cli(_infer(str(m4a), out=str(tmp_path / "o.npz"), ckpt=str(fx["ckpt"])))
-    if shutil.which("ffmpeg") is None:   # audioread needs the ffmpeg program for .m4a
-        assert_clean_error(rc, err, r"clip\.m4a: not a readable audio file")
-        return
-    assert rc == 0, err
+    assert rc == 0, err                  # decoded by the bundled ffmpeg (no system ffmpeg needed)
     with np.load(tmp_path / "o.npz") as z:
         assert abs(z["vertices"].shape[0] - 30) <= 2
 

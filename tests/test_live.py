@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import threading
@@ -102,26 +103,35 @@ def test_no_input_device_is_a_clear_error():
 def test_microphone_on_alsa_null_device(tmp_path):
     """The sounddevice capture path (InputStream + callback + blocks) on an ALSA null
     source, in a subprocess so the PortAudio configuration does not leak. The null device
-    delivers silence (and is not paced in real time: no timing is checked)."""
+    delivers silence and is not paced in real time, and a real-time device delivers a large
+    burst whenever the process was descheduled: so no timing is checked, only what the source
+    promises: blocks of 320 samples in order, numbered by their first sample, and every gap
+    between two blocks read accounted for by blocks the full queue dropped."""
     env = alsa_null_env(tmp_path)
     if env is None:
         pytest.skip("no ALSA configuration on this machine")
     code = (
+        "import json\n"
         "from memorytalker.media.audio_input import MicrophoneSource, input_devices\n"
         "from memorytalker.errors import AudioInputError\n"
         "try:\n    mic = MicrophoneSource(block=320)\n"
         "except AudioInputError as e:\n    print('SKIP', e); raise SystemExit(0)\n"
         "mic.start()\nblocks = [mic.read(timeout=2.0) for _ in range(5)]\nmic.stop()\n"
         "ok = [b for b in blocks if b is not None]\n"
-        "steps = {b.start - a.start for a, b in zip(ok, ok[1:])}\n"
-        "print('BLOCKS', len(ok), {b.samples.shape[0] for b in ok}, steps, ok[0].start % 320, "
-        "mic.finished, len(input_devices()))\n")
+        "print(json.dumps({'sizes': [b.samples.shape[0] for b in ok], 'starts': [b.start for b in ok],"
+        " 'dropped': mic.dropped, 'finished': mic.finished, 'devices': len(input_devices())}))\n")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     if out.stdout.startswith("SKIP"):
         pytest.skip(out.stdout.strip())
-    # the unpaced null device fills the queue: the oldest blocks may have been dropped
-    assert out.stdout.startswith("BLOCKS 5 {320} {320} 0 True"), out.stdout
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(got["sizes"]) == 5 and set(got["sizes"]) == {320}, got
+    starts = got["starts"]
+    assert all(s % 320 == 0 for s in starts), got
+    steps = [b - a for a, b in zip(starts, starts[1:])]
+    assert all(st >= 320 for st in steps), got              # in order, none read twice
+    assert sum(st // 320 - 1 for st in steps) <= got["dropped"], got   # gaps = dropped blocks
+    assert got["finished"] and got["devices"] >= 1, got
 
 
 def test_live_run_streams_a_file(engine, speech):

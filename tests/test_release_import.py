@@ -27,9 +27,9 @@ HUBERT_CONFIG = DATA / "hubert_config.json"
 
 
 def _release_tree(tmp: Path) -> Path:
-    """tests/data/release_tiny with biwi/state_dict.pth rebuilt (tensor-identical to the original)."""
-    from memorytalker.model.decoder import PeriodicPositionalEncoding
-
+    """tests/data/release_tiny with biwi/state_dict.pth rebuilt: the VOCASET file's tensors
+    with the release's own BIWI ``PPE.pe`` table (``biwi/PPE.pe.npy``), checked tensor by
+    tensor against the original file's sha256 (stored bytes on both sides, so exact)."""
     root = tmp / "release_tiny"
     root.mkdir()
     for item in DATA.iterdir():
@@ -38,12 +38,22 @@ def _release_tree(tmp: Path) -> Path:
     (root / "biwi").mkdir()
     (root / "biwi" / "ref_2s.npz").symlink_to(DATA / "biwi" / "ref_2s.npz")
     sd = torch.load(DATA / "vocaset" / "state_dict.pth", weights_only=True)
-    sd["PPE.pe"] = PeriodicPositionalEncoding(sd["PPE.pe"].shape[-1], 25).table(625)[None].clone()
+    sd["PPE.pe"] = torch.from_numpy(np.load(DATA / "biwi" / "PPE.pe.npy"))
     want = json.loads((DATA / "biwi" / "tensors_sha256.json").read_text())["tensors"]
     got = {k: hashlib.sha256(v.contiguous().numpy().tobytes()).hexdigest() for k, v in sd.items()}
     assert list(got) == list(want) and got == want  # exactly the original file's tensors
     torch.save(sd, root / "biwi" / "state_dict.pth")
     return root
+
+
+def test_periodic_positional_encoding_matches_the_release_table():
+    """The project's PPE table against the release's stored one (period 25, BIWI): equal up
+    to the last bits of sin/cos, which differ between CPUs' vector code paths."""
+    from memorytalker.model.decoder import PeriodicPositionalEncoding
+
+    stored = np.load(DATA / "biwi" / "PPE.pe.npy")
+    ours = PeriodicPositionalEncoding(stored.shape[-1], 25).table(stored.shape[1])[None].numpy()
+    np.testing.assert_allclose(ours, stored, rtol=0, atol=1e-6)
 
 
 @pytest.fixture(scope="module")

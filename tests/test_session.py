@@ -356,16 +356,18 @@ def test_audio_clock_runs_on_alsa_null_device(tmp_path):
         "from memorytalker.studio.clock import AudioClock\n"
         "try:\n    c = AudioClock()\nexcept Exception as e:\n    print('SKIP', e); raise SystemExit(0)\n"
         "c.start(np.zeros(16000, np.float32), 16000, 0.25)\n"
-        "t0 = time.monotonic(); time.sleep(0.3); p = c.position(); el = time.monotonic() - t0\n"
+        "t0 = time.monotonic(); time.sleep(0.3)\n"
+        "a = time.monotonic() - t0; p = c.position(); b = time.monotonic() - t0\n"
         "c.stop(); q = c.position()\n"
-        "print('POS', p, el, q)\n")
+        "print('POS', p, a, b, q)\n")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0, out.stderr
     if out.stdout.startswith("SKIP"):
         pytest.skip(out.stdout.strip())
-    _, p, el, q = out.stdout.split()
-    assert 0.25 + float(el) - 0.15 <= float(p) <= 0.25 + float(el) + 0.15
+    # the wall-clock time around the reading brackets it (however long the machine stalled)
+    _, p, a, b, q = out.stdout.split()
+    assert 0.25 + float(a) - 0.15 <= float(p) <= 0.25 + float(b) + 0.15
     assert float(q) >= float(p) - 1e-6     # stopped: holds its position
 
 

@@ -84,10 +84,9 @@ def test_festival_phone_starts_match_energy_onsets(voice):
 
 
 def _median_f0(wav: np.ndarray, sr: int = 16000) -> float:
-    import librosa
+    from memorytalker.media.pitch import yin
 
-    f0 = librosa.yin(wav.astype(np.float64), fmin=60, fmax=400, sr=sr, frame_length=1024)
-    return float(np.median(f0))
+    return float(np.median(yin(wav, fmin=60, fmax=400, sr=sr, frame_length=1024)))
 
 
 def test_formant_tilt_and_8khz_voice():

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pickle
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ import soundfile as sf
 
 from memorytalker.data import synth
 from memorytalker.data.phones import PHONES, frame_phone_labels
+from memorytalker.data.sentences import sentence
 from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.data.visemes import ARKIT_NAMES, SpeakingStyle, arkit_weights, seal_mask
 from memorytalker.errors import MemoryTalkerError
@@ -317,3 +320,112 @@ def test_smoke_preset_is_the_smallest_working_corpus():
     assert len({s.name for s in specs if s.split == "train"}) == 2     # stage 2 needs two
     run = load_run_config(Path(__file__).resolve().parents[1] / "configs" / "smoke.json")
     assert run.data_root == "data/smoke" and run.stage1.epochs <= 3 and run.stage2.epochs <= 2
+
+
+def _children(pid: int) -> list[int]:
+    """The pids whose parent is ``pid`` (from /proc)."""
+    kids = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(d))
+    return kids
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_a_killed_worker_ends_data_synth_within_seconds(tmp_path):
+    """A synthesis worker that dies (here SIGKILL, as the OOM killer does; a segfault is the
+    same to the parent) ends `data synth` at once: exit 2, one line naming the speaker and the
+    signal, no temporary folder (multiprocessing.Pool waited for ever instead)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "corpus"
+    proc = subprocess.Popen([sys.executable, "-m", "memorytalker.cli", "data", "synth", "--out", str(out),
+                             "--speakers", "12", "--workers", "2", "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not list(tmp_path.glob(".corpus.building-*/wav/*.wav")):
+            time.sleep(0.1)
+        # pool workers run multiprocessing's spawn_main (the resource tracker is a child too)
+        pool = [k for k in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
+        assert pool, "no worker process found"
+        os.kill(pool[0], signal.SIGKILL)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = err.decode()
+    assert proc.returncode == 2, text
+    assert took < 15
+    assert "Traceback" not in text and "was killed by SIGKILL" in text and "speaker S0" in text, text
+    assert len(text.strip().splitlines()) == 1, text
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_stale_build_folders_of_killed_runs_are_removed(tmp_path, caplog):
+    """`.OUT.building-PID-*` of a run that was SIGKILLed (its process is gone) is removed by the
+    next run, with a warning; one of a live process (a run writing now) is kept."""
+    import subprocess
+
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / f".c.building-{dead.pid}-0123abcd"
+    (stale / "wav").mkdir(parents=True)
+    live = tmp_path / f".c.building-{os.getppid()}-0123abcd"
+    live.mkdir()
+    with caplog.at_level("WARNING"):
+        synth.generate_corpus(tmp_path / "c", n_speakers=1, workers=1, progress=False, sentences=[1])
+    assert not stale.exists() and live.exists()
+    assert f"left by an earlier run that was killed (process {dead.pid})" in caplog.text
+    assert sorted(p.name for p in tmp_path.iterdir()) == [live.name, "c"]
+
+
+def test_synthesis_needs_no_jit_compiler(tmp_path):
+    """The corpus's pitch measure is numpy YIN: `data synth` never imports numba, so a numba
+    cache that concurrent compiles corrupted (librosa's, inside the environment) cannot crash
+    it, and its workers compile nothing at the same time."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom memorytalker.data import synth\n"
+            f"synth.generate_corpus({str(tmp_path / 'c')!r}, n_speakers=1, workers=1, progress=False, sentences=[1])\n"
+            "print('numba' in sys.modules, 'librosa' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-2:] == ["False", "False"]
+
+
+@pytest.mark.slow
+def test_numpy_yin_agrees_with_librosa(tmp_path):
+    """memorytalker.media.pitch.yin is librosa.yin's algorithm (f0 of a voice within 0.01 Hz);
+    librosa runs in a subprocess with its own numba cache folder."""
+    import subprocess
+    import sys
+
+    from memorytalker.media.pitch import yin
+
+    utt = synthesize(sentence(1), VoiceSpec("espeak", "en-us+f3"))
+    np.save(tmp_path / "wav.npy", utt.wav.astype(np.float64))
+    code = ("import numpy as np, librosa, sys\n"
+            f"y = np.load({str(tmp_path / 'wav.npy')!r})\n"
+            "np.save(sys.argv[1], librosa.yin(y, fmin=60, fmax=400, sr=16000, frame_length=1024))\n")
+    ref_path = tmp_path / "ref.npy"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = subprocess.run([sys.executable, "-c", code, str(ref_path)], capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    ref = np.load(ref_path)
+    ours = yin(utt.wav, fmin=60, fmax=400, sr=16000, frame_length=1024)
+    assert ours.shape == ref.shape
+    np.testing.assert_allclose(ours, ref, rtol=1e-5, atol=0.01)
+    assert 150 < np.median(ours) < 350          # a female espeak voice

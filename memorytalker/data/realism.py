@@ -142,7 +142,7 @@ def noise(kind: str, n: int, rng: np.random.Generator, sr: int = SAMPLE_RATE) ->
 def codec_roundtrip(wav: np.ndarray, codec: str, sr: int = SAMPLE_RATE) -> np.ndarray:
     """Encode ``wav`` with ``codec`` (:data:`CODECS`) through ffmpeg and decode it back to
     ``sr``; the result is realigned to the input (codec delay removed) and has its length."""
-    from memorytalker.media.export import ffmpeg_exe
+    from memorytalker.media.ffmpeg import ffmpeg_exe
 
     args, fmt, rate = CODECS[codec]
     pcm = (np.clip(wav, -1.0, 1.0) * 32767.0).astype("<i2").tobytes()

@@ -26,7 +26,7 @@ audio-only style encoder can infer it for unseen speakers, plus a part that is n
   ``lead_s = 0.01 + 0.03 * (smoothness - 1) + N(0, 0.004)`` s (fast talkers anticipate).
 - Not audible (random): ``asymmetry`` ~ U(-0.12, 0.12), ``rest_jaw`` ~ U(0, 0.05).
 
-f0 (librosa YIN) and rate are measured on calibration sentences 1-3 spoken by the speaker
+f0 (YIN, :mod:`memorytalker.media.pitch`) and rate are measured on calibration sentences 1-3 spoken by the speaker
 (clean), whatever sentences the corpus holds; ``metadata.json`` records the knobs, the
 measurements and the style.
 
@@ -172,15 +172,14 @@ def identity_coeffs(names: Sequence[str], f0_hz: float, rng: np.random.Generator
 # ----------------------------------------------------------------------------- workers
 def _measure(utts) -> tuple[float, float]:
     """(median f0 in Hz, non-silent phones per second) of clean utterances."""
-    import librosa
+    from memorytalker.media.pitch import yin
 
     n_ph, dur = 0, 0.0
     for u in utts:
         speech = [p for p in u.phones if p[0] != "sil"]
         n_ph += len(speech)
         dur += sum(e - b for _, b, e in speech)
-    f0 = librosa.yin(np.concatenate([u.wav for u in utts]).astype(np.float64), fmin=60, fmax=400,
-                     sr=SAMPLE_RATE, frame_length=1024)
+    f0 = yin(np.concatenate([u.wav for u in utts]), fmin=60, fmax=400, sr=SAMPLE_RATE, frame_length=1024)
     return float(np.median(f0)), n_ph / max(dur, 1e-6)
 
 
@@ -300,31 +299,17 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
-
-
-def _pool_map(fn, items: list, workers: int, progress: bool, desc: str) -> list:
+def _pool_map(fn, items: list, workers: int, progress: bool, desc: str,
+              describe=repr) -> list:
+    """``[fn(it) for it in items]`` in ``workers`` processes, with a progress bar; a worker
+    that dies ends it at once (:func:`memorytalker.utils.processes.process_map`)."""
+    from memorytalker.utils.processes import process_map
     from memorytalker.utils.progress import terminal_progress
 
     bar = terminal_progress(progress, unit="speaker", leave=False)
     bar.start(len(items), desc)
     try:
-        if workers <= 1 or len(items) <= 1:
-            out = []
-            for it in items:
-                out.append(fn(it))
-                bar.advance()
-            return out
-        import multiprocessing as mp
-
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(min(workers, len(items)), initializer=_worker_init) as pool:
-            out = []
-            for res in pool.imap(fn, items, chunksize=1):
-                out.append(res)
-                bar.advance()
-            return out
+        return process_map(fn, items, workers, describe=describe, on_result=lambda i, r: bar.advance())
     finally:
         bar.close()
 
@@ -390,6 +375,7 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
         per_speaker: sentences per training speaker (a rotating window over 1-60).
     """
     from memorytalker.media.face import load_face_asset
+    from memorytalker.utils.files import remove_stale_siblings, temp_sibling
 
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -404,7 +390,8 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
     _check_target(out)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        build = out.parent / f".{out.name}.building-{os.getpid()}-{time.time_ns() % 10 ** 9}"
+        remove_stale_siblings(out, "building")
+        build = temp_sibling(out, "building", "")
         for sub in ("wav", "arkit") + (("vertices_npy",) if faceformer else ()):
             (build / sub).mkdir(parents=True)
     except OSError as err:
@@ -414,7 +401,8 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
         with _sigterm_as_interrupt():
             jobs = [_Job(str(build), int(seed), spec, faceformer,
                          None if face_path is None else str(face_path)) for spec in specs]
-            done = _pool_map(_run_speaker, jobs, workers, progress, "speakers")
+            done = _pool_map(_run_speaker, jobs, workers, progress, "speakers",
+                             describe=lambda job: f"speaker {job.spec.name}")
             speakers = {spec.name: rec for spec, (rec, _, _) in zip(specs, done)}
             templates = {spec.name: tpl for spec, (_, tpl, _) in zip(specs, done)}
             utts = [u for _, _, us in done for u in us]

@@ -1,7 +1,9 @@
 """Audio input: robust loading to 16 kHz mono float32, and the style encoder's log-mel.
 
-Everything here is numpy/scipy/soundfile; librosa is only a lazily imported fallback for
-formats libsndfile cannot read (e.g. some mp3 files), so it stays off the GUI start path.
+Everything here is numpy/scipy/soundfile; containers libsndfile cannot read (m4a, aac, ...)
+are decoded by the bundled ffmpeg (:mod:`memorytalker.media.ffmpeg`). No JIT compiler is
+involved (librosa's numba kernels compile for ~30 s on first use and keep an on-disk cache
+that concurrent processes can corrupt).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ N_FFT = 400
 HOP = 160
 N_MELS = 80
 AUDIO_SUFFIXES = (".wav", ".flac", ".mp3", ".ogg", ".oga", ".aiff", ".aif")
-#: Containers libsndfile may not read, tried through librosa/audioread.
+#: Containers libsndfile may not read, decoded through ffmpeg.
 FALLBACK_AUDIO_SUFFIXES = (".mp3", ".m4a", ".aac", ".mp4", ".wma", ".opus", ".webm")
 
 
@@ -145,7 +147,7 @@ def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
     non-empty regular file that libsndfile can open, with a usable sample rate and duration.
 
     Returns the file's :class:`AudioFileInfo` (its own rate, channels, length), or None for a
-    container only the librosa fallback reads (m4a, ...: checked when it is read).
+    container only ffmpeg reads (m4a, ...: checked when it is read).
     Raises AudioError. :func:`load_audio` runs it first; the studio runs it before it starts
     a job, so a broken file is refused at once.
     """
@@ -164,7 +166,7 @@ def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
         info = _file_info(sf.info(str(p)))
     except Exception as err:
         # libsndfile reads wav/flac/ogg/mp3 itself; only containers it does not know go to
-        # librosa/audioread (slow to import), so a broken .wav fails at once.
+        # ffmpeg, so a broken .wav fails at once.
         if p.suffix.lower() not in FALLBACK_AUDIO_SUFFIXES:
             raise AudioError(f"{p}: not a readable audio file ({_sndfile_reason(err)})") from err
         return None
@@ -206,7 +208,7 @@ def _channels_text(n: int) -> str:
 
 def audio_file_info(path: str | Path) -> AudioFileInfo | None:
     """The file's own sample rate, channels and length (libsndfile header), or None when
-    libsndfile cannot read the header (formats :func:`load_audio` hands to librosa)."""
+    libsndfile cannot read the header (formats :func:`load_audio` hands to ffmpeg)."""
     import soundfile as sf
 
     try:
@@ -238,8 +240,10 @@ def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndar
     p = Path(path)
     info = probe_audio(p, max_seconds=max_seconds)
     if info is None:
-        data, sr = _load_with_librosa(p, max_seconds)
-        channels = None                     # librosa mixes down itself: (N,)
+        from memorytalker.media.ffmpeg import decode_audio
+
+        data, sr = decode_audio(p, max_seconds)
+        channels = data.shape[1]
     else:
         import soundfile as sf
 
@@ -261,20 +265,6 @@ def _sndfile_reason(err: Exception) -> str:
     if "File does not exist or is not a regular file" in text or "Format not recognised" in text:
         return "unknown or corrupt format"
     return text.split(": ", 1)[-1] if text.startswith("Error opening") else text
-
-
-def _load_with_librosa(p: Path, max_seconds: float):
-    try:
-        import warnings
-
-        import librosa
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            data, sr = librosa.load(str(p), sr=None, mono=True, duration=max_seconds + 1.0)
-    except Exception as err:
-        raise AudioError(f"{p}: not a readable audio file (unknown or corrupt format)") from err
-    return data, sr
 
 
 @lru_cache(maxsize=4)

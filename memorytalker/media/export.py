@@ -38,6 +38,7 @@ import numpy as np
 
 from memorytalker.errors import ExportError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.media.ffmpeg import ffmpeg_exe
 from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
 from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
@@ -66,19 +67,6 @@ class ExportCancelled(ExportError):
 # --------------------------------------------------------------------------------------------
 # ffmpeg
 # --------------------------------------------------------------------------------------------
-
-
-def ffmpeg_exe() -> str:
-    """Path of the ffmpeg binary bundled with imageio-ffmpeg."""
-    try:
-        import imageio_ffmpeg
-    except ImportError as err:  # pragma: no cover - a declared dependency
-        raise ExportError("video export needs the imageio-ffmpeg package "
-                          "(pip install imageio-ffmpeg)") from err
-    try:
-        return imageio_ffmpeg.get_ffmpeg_exe()
-    except RuntimeError as err:  # pragma: no cover
-        raise ExportError(f"no ffmpeg binary found: {err}") from err
 
 
 def _stderr_tail(fh, n: int = 6) -> str:

@@ -36,7 +36,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["sha256_file", "check_output_path", "atomic_output", "claim_output", "temp_sibling",
            "remove_path", "output_error", "output_path_arg", "removing_new_empty_dirs",
-           "check_not_an_input"]
+           "check_not_an_input", "remove_stale_siblings"]
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -145,9 +145,48 @@ def output_path_arg(text: str) -> Path:
 
 
 def temp_sibling(dest: Path, tag: str = "tmp", suffix: str | None = None) -> Path:
-    """A unique hidden temporary path beside ``dest`` (same filesystem: atomic replace)."""
+    """A unique hidden temporary path beside ``dest`` (same filesystem: atomic replace):
+    ``.STEM.TAG-PID-1a2b3c4d.SUFFIX`` (a folder, ``suffix=""``: ``.NAME.TAG-PID-1a2b3c4d``).
+    The writer's pid in the name lets a later run find what a killed run left
+    (:func:`remove_stale_siblings`)."""
     sfx = dest.suffix if suffix is None else suffix
-    return dest.parent / f".{dest.stem}.{tag}-{uuid.uuid4().hex[:8]}{sfx}"
+    stem = dest.name if sfx == "" else dest.stem
+    return dest.parent / f".{stem}.{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}{sfx}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:          # someone else's process: alive
+        return True
+    return True
+
+
+def remove_stale_siblings(dest: str | os.PathLike, tag: str) -> list[Path]:
+    """Remove the temporaries beside ``dest`` that a killed run left (the files and folders
+    of :func:`temp_sibling` with this ``tag``) whose process no longer exists; return them.
+    A live process's temporaries (another run writing the same output now) are kept."""
+    d = Path(dest)
+    prefixes = {f".{d.stem}.{tag}-", f".{d.name}.{tag}-"}
+    removed = []
+    try:
+        entries = list(d.parent.iterdir())
+    except OSError:
+        return removed
+    for q in entries:
+        prefix = next((x for x in prefixes if q.name.startswith(x)), None)
+        if prefix is None:
+            continue
+        pid_text = q.name[len(prefix):].split("-", 1)[0]
+        if not pid_text.isdigit() or int(pid_text) == os.getpid() or _pid_alive(int(pid_text)):
+            continue
+        remove_path(q)
+        if not q.exists():
+            log.warning("removed %s, left by an earlier run that was killed (process %s)", q, pid_text)
+            removed.append(q)
+    return removed
 
 
 def remove_path(path: Path | None) -> None:

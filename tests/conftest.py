@@ -1,0 +1,24 @@
+"""Fixtures and settings shared by the whole suite.
+
+numba's on-disk cache: librosa (a test-only reference here: mel filters, YIN) compiles numba
+kernels into ``site-packages/librosa/**/__pycache__`` by default, a cache that processes
+compiling at the same time can corrupt so that every later call segfaults. The suite points
+numba at a folder of its own, made fresh for each run, before anything imports numba; the
+project itself never uses numba.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+
+_NUMBA_DIR = None
+if "NUMBA_CACHE_DIR" not in os.environ:
+    _NUMBA_DIR = tempfile.mkdtemp(prefix="memorytalker-tests-numba-")
+    os.environ["NUMBA_CACHE_DIR"] = _NUMBA_DIR
+
+
+def pytest_unconfigure(config):
+    if _NUMBA_DIR is not None:
+        shutil.rmtree(_NUMBA_DIR, ignore_errors=True)
