@@ -42,8 +42,9 @@ from memorytalker.media.ffmpeg import ffmpeg_exe
 from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
 from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
-                                      claim_output, output_error, output_path_arg, remove_path,
-                                      sha256_file, temp_sibling)
+                                      claim_output, commit_output, output_error, output_path_arg,
+                                      output_set, remove_path, remove_stale_siblings, sha256_file,
+                                      temp_sibling)
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 from memorytalker.utils.signals import signals_deferred
 
@@ -331,13 +332,13 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
     tim = timings if timings is not None else {}
     for key in ("setup", "render", "strip", "encode", "mux"):
         tim[key] = 0.0
+    remove_stale_siblings(dest, "video")   # left by a killed export of this destination
     tmp_video = temp_sibling(dest, "video", ".mp4")
-    tmp_out = temp_sibling(dest, "mux")
     writer: _FfmpegWriter | None = None
     frames = None
     ok = False
-    with claim_output(dest):             # one export per destination at a time
-        try:
+    try:
+        with atomic_output(dest) as tmp_out:  # one export per destination at a time
             progress.start(n_frames, "Rendering video")
             frames = render.render_frames(results, tri, width, height, camera, labels,
                                           internals_strip=internals_strip, progress=progress,
@@ -359,23 +360,19 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
             if a_path is not None or a_wave is not None:
                 _mux_audio(tmp_video, tmp_out, audio_path=a_path, audio=a_wave,
                            duration_s=n_frames / fps, dest=dest)
-                os.replace(tmp_out, dest)
             else:
-                os.replace(tmp_video, dest)
+                os.replace(tmp_video, tmp_out)
             tim["mux"] = time.perf_counter() - t0
             ok = True
-        except Cancelled as err:
-            raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
-        except OSError as err:
-            raise output_error(err, dest) from err
-        finally:
-            if frames is not None:
-                frames.close()
-            if not ok and writer is not None:
-                writer.abort()
-            remove_path(tmp_video)
-            remove_path(tmp_out)
-            progress.close()
+    except Cancelled as err:
+        raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
+    finally:
+        if frames is not None:
+            frames.close()
+        if not ok and writer is not None:
+            writer.abort()
+        remove_path(tmp_video)
+        progress.close()
     tim["total"] = time.perf_counter() - t_start
     log.info("wrote %s (%d frames at %s fps, %.1f s)", dest, n_frames, fps, tim["total"])
     return dest
@@ -397,6 +394,7 @@ def _atomic_dir(dest: Path, prefix: str, suffix: str) -> Iterator[Path]:
     """
     dest = check_output_path(dest, is_dir=True)
     with claim_output(dest):
+        remove_stale_siblings(dest, "frames")    # left by a killed export of this folder
         yield from _replace_dir(dest, temp_sibling(dest, "frames", ""), prefix, suffix)
 
 
@@ -404,18 +402,6 @@ def _replace_dir(dest: Path, tmp: Path, prefix: str, suffix: str) -> Iterator[Pa
     try:
         tmp.mkdir()
         yield tmp
-        if not dest.exists():
-            os.replace(tmp, dest)
-        else:
-            written = set()
-            for f in sorted(tmp.iterdir()):
-                os.replace(f, dest / f.name)
-                written.add(f.name)
-            for old in dest.glob(f"{prefix}*{suffix}"):
-                stem = old.name[len(prefix):len(old.name) - len(suffix)]
-                if stem.isdigit() and old.name not in written:
-                    old.unlink()
-            tmp.rmdir()
     except OSError as err:
         remove_path(tmp)
         raise output_error(err, dest) from err
@@ -425,6 +411,24 @@ def _replace_dir(dest: Path, tmp: Path, prefix: str, suffix: str) -> Iterator[Pa
     except BaseException:
         remove_path(tmp)
         raise
+    commit_output(dest, lambda: _move_frames(tmp, dest, prefix, suffix), lambda: remove_path(tmp))
+
+
+def _move_frames(tmp: Path, dest: Path, prefix: str, suffix: str) -> None:
+    """Put the frames of ``tmp`` in ``dest``: rename the folder when ``dest`` is new, else
+    replace file by file and remove the older ``prefix<digits>suffix`` frames not written."""
+    if not dest.exists():
+        os.replace(tmp, dest)
+        return
+    written = set()
+    for f in sorted(tmp.iterdir()):
+        os.replace(f, dest / f.name)
+        written.add(f.name)
+    for old in dest.glob(f"{prefix}*{suffix}"):
+        stem = old.name[len(prefix):len(old.name) - len(suffix)]
+        if stem.isdigit() and old.name not in written:
+            old.unlink()
+    tmp.rmdir()
 
 
 def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.ndarray, *,
@@ -871,6 +875,8 @@ class ExportPlan:
 
     FILES = ("video", "npy", "npz", "arkit", "glb", "run_json")
     FOLDERS = ("png_dir", "obj_dir", "ply_dir")
+    #: the order :func:`write_exports` writes them (the run.json goes beside the first)
+    WRITE_ORDER = ("video", "png_dir", "npy", "npz", "obj_dir", "ply_dir", "arkit", "glb")
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "ExportPlan":
@@ -937,6 +943,35 @@ class ExportPlan:
             if not is_dir and key in files:
                 raise ExportError(f"{p} is given for two outputs; each file needs its own path")
             files.add(key)
+        if self.run_json is None:          # the sidecar beside the first output
+            first = next(getattr(self, k) for k in self.WRITE_ORDER if getattr(self, k) is not None)
+            try:
+                check_output_path(self.run_json_path([first]))
+            except ExportError as err:
+                raise ExportError(f"{err} (the run.json beside {first}; give --run-json)") from None
+
+    def check_mesh(self, n_vertices: int, triangles: np.ndarray | None) -> None:
+        """Raise ExportError before anything is written when a mesh of ``n_vertices`` (with
+        ``triangles`` (F, 3), or None) cannot give one of the outputs: frames, meshes and
+        glTF need the triangles, ARKit curves (and a glTF of the ARKit basis) the bundled
+        head's ARKit basis."""
+        from memorytalker.media.arkit import arkit_face_for
+
+        needs = [flag for key, flag in (("video", "video"), ("png_dir", "PNG frames"),
+                                        ("obj_dir", "OBJ meshes"), ("ply_dir", "PLY meshes"),
+                                        ("glb", "glTF")) if getattr(self, key) is not None]
+        if needs and triangles is None:
+            raise ExportError(f"{', '.join(needs)} need(s) the mesh triangles, but the checkpoint "
+                              "has none and the bundled face asset does not match its "
+                              f"{n_vertices} vertices; nothing was written")
+        arkit = arkit_face_for(n_vertices) is not None
+        if self.arkit is not None and not arkit:
+            raise ExportError(f"{self.arkit}: the mesh has {n_vertices} vertices and no ARKit basis "
+                              "(only meshes with the bundled head's topology do): export a .glb "
+                              "instead; nothing was written")
+        if self.glb is not None and self.glb_basis == "arkit" and not arkit:
+            raise ExportError(f"{self.glb}: the mesh ({n_vertices} vertices) has no ARKit basis; "
+                              "use --glb-basis pca (or auto); nothing was written")
 
     def render_options(self) -> dict[str, Any]:
         """Keyword options of :func:`export_video` / :func:`export_png_sequence`."""
@@ -1099,60 +1134,54 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     n_v = int(vertex_frames(first).shape[1])
     if triangles is None:
         triangles = _engine_triangles(engine, n_v)
+    plan.check_mesh(n_v, triangles)          # every output feasible before any is written
     opts = plan.render_options()
     if plan.internals:
         opts["slot_labels"] = getattr(engine, "slot_labels", None)
     shown = list(labels) if plan.labels and labels else None
     written: list[Path] = []
+    with output_set():                       # all the outputs, or (an error) none
+        if plan.video is not None:
+            written.append(export_video(list(results), plan.video, triangles, audio=audio,
+                                        labels=shown, progress=make_progress(), **opts))
+        if plan.png_dir is not None:
+            written.append(export_png_sequence(list(results), plan.png_dir, triangles,
+                                               labels=shown, progress=make_progress(), **opts))
+        if plan.npy is not None:
+            written.append(export_vertices_npy(first, plan.npy))
+        if plan.npz is not None:
+            written.append(export_internals_npz(first, plan.npz,
+                                                slot_labels=getattr(engine, "slot_labels", None)))
+        for folder, fmt in ((plan.obj_dir, "obj"), (plan.ply_dir, "ply")):
+            if folder is not None:
+                written.append(export_meshes(first, folder, fmt, triangles, progress=make_progress()))
+        fits: dict[str, Any] = {}
+        fit = None
+        if plan.arkit is not None:
+            from memorytalker.media.arkit import export_arkit
 
-    def need_triangles(what: str) -> np.ndarray:
-        if triangles is None:
-            raise ExportError(f"{what} needs the mesh triangles, but the checkpoint has none "
-                              "and the bundled face asset does not match its vertex count")
-        return triangles
+            fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness)
+            fits["arkit"] = {"path": str(plan.arkit), **fit.report()}
+            written.append(Path(plan.arkit))
+        if plan.glb is not None:
+            from memorytalker.media.gltf import export_glb
 
-    if plan.video is not None:
-        written.append(export_video(list(results), plan.video, need_triangles("video export"),
-                                    audio=audio, labels=shown, progress=make_progress(), **opts))
-    if plan.png_dir is not None:
-        written.append(export_png_sequence(list(results), plan.png_dir, need_triangles("PNG export"),
-                                           labels=shown, progress=make_progress(), **opts))
-    if plan.npy is not None:
-        written.append(export_vertices_npy(first, plan.npy))
-    if plan.npz is not None:
-        written.append(export_internals_npz(first, plan.npz,
-                                            slot_labels=getattr(engine, "slot_labels", None)))
-    for folder, fmt in ((plan.obj_dir, "obj"), (plan.ply_dir, "ply")):
-        if folder is not None:
-            written.append(export_meshes(first, folder, fmt, need_triangles(f"{fmt.upper()} export"),
-                                         progress=make_progress()))
-    fits: dict[str, Any] = {}
-    fit = None
-    if plan.arkit is not None:
-        from memorytalker.media.arkit import export_arkit
-
-        fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness)
-        fits["arkit"] = {"path": str(plan.arkit), **fit.report()}
-        written.append(Path(plan.arkit))
-    if plan.glb is not None:
-        from memorytalker.media.gltf import export_glb
-
-        first_audio = audio_paths[0] if audio_paths else None
-        report = export_glb(first, plan.glb, need_triangles("glTF export"), audio=audio,
-                            basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
-                            extras={"audio": None if first_audio is None else str(first_audio),
-                                    "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
-        fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
-                       "targets": report.n_targets, "keyframes": report.n_keyframes,
-                       "error_mm": dict(report.error_mm)}
-        written.append(Path(report.path))
-    run_json = plan.run_json_path(written)
-    written.append(write_run_json(run_json, **run_record(
-        engine=engine, audio_paths=list(audio_paths), overrides=overrides, fps=float(first.fps),
-        command=command, outputs=written, template_path=template_path, camera=plan.camera,
-        width=plan.width, height=plan.height, labels=plan.labels, internals=plan.internals,
-        displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **fits,
-        **({"panes": [dict(p) for p in panes]} if panes else {}), **extra)))
+            first_audio = audio_paths[0] if audio_paths else None
+            report = export_glb(first, plan.glb, triangles, audio=audio,
+                                basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
+                                extras={"audio": None if first_audio is None else str(first_audio),
+                                        "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
+            fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
+                           "targets": report.n_targets, "keyframes": report.n_keyframes,
+                           "error_mm": dict(report.error_mm)}
+            written.append(Path(report.path))
+        run_json = plan.run_json_path(written)
+        written.append(write_run_json(run_json, **run_record(
+            engine=engine, audio_paths=list(audio_paths), overrides=overrides, fps=float(first.fps),
+            command=command, outputs=written, template_path=template_path, camera=plan.camera,
+            width=plan.width, height=plan.height, labels=plan.labels, internals=plan.internals,
+            displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **fits,
+            **({"panes": [dict(p) for p in panes]} if panes else {}), **extra)))
     log.info("exported %s", ", ".join(str(w) for w in written))
     return written
 
@@ -1217,6 +1246,8 @@ def run_export(args: argparse.Namespace,
         if n != first:
             raise ExportError(f"pane {i + 1} ({pane.audio}, checkpoint {pane.options.checkpoint}) animates "
                               f"{n} vertices, pane 1 {first}: side by side needs one face mesh")
+    n_v = int(used[0].config.n_vertices)
+    plan.check_mesh(n_v, _engine_triangles(used[0], n_v))   # before the (slow) inference
     templates = [p.options.load_template(e) for p, e in zip(panes, used)]
     waves: dict[Path, np.ndarray] = {}
     results = []
