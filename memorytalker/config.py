@@ -327,7 +327,11 @@ def train_config_from_dict(data: Any, where: str = "train config") -> TrainConfi
 
 
 def load_json(path: str | Path) -> dict:
-    p = Path(path)
+    from memorytalker.utils.files import check_input_file
+
+    p = check_input_file(path, MemoryTalkerError, "config")
+    if p.is_dir():
+        raise MemoryTalkerError(f"{p}: is a folder; give the config's .json file")
     try:
         return json.loads(p.read_text())
     except FileNotFoundError:

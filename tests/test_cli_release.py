@@ -58,7 +58,7 @@ def test_import_errors_exit_2_with_one_line(tmp_path, capsys):
         (["--dataset", "biwi", "--template", tpl, "--hubert-config", str(HUB)], "PPE.pe has period 30"),
         (["--dataset", "vocaset", "--template", f"{DATA / 'templates.pkl'}:NOBODY", "--hubert-config", str(HUB)],
          "no subject 'NOBODY'"),
-        (["--dataset", "vocaset", "--template", tpl, "--stage", "1", "--hubert-config", str(HUB)], "--stage 1 given"),
+        (["--dataset", "vocaset", "--template", tpl, "--stage", "1", "--hubert-config", str(HUB)], "stage 1 given"),
     ]
     for extra, msg in cases:
         assert main(["import-release", str(PTH), "-o", str(out), *extra]) == 2

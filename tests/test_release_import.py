@@ -180,15 +180,15 @@ def test_errors_name_the_problem_and_write_nothing(tmp_path):
                   variant("shape", lambda d: d.__setitem__("txt_proj.weight", torch.zeros(96, 31))))
     _expect_error(tmp_path, "older naming.*a2t_model.*not supported",
                   variant("old", lambda d: d.__setitem__("a2t_model.lm_head.weight", torch.zeros(32, 96))))
-    _expect_error(tmp_path, "--stage 2 given.*no style_encoder", stage1, stage="2")
-    _expect_error(tmp_path, "--stage 1 given.*stage-2", DATA / "vocaset" / "state_dict.pth", stage="1")
+    _expect_error(tmp_path, "stage 2 given.*no style_encoder", stage1, stage="2")
+    _expect_error(tmp_path, "stage 1 given.*stage-2", DATA / "vocaset" / "state_dict.pth", stage="1")
     _expect_error(tmp_path, "PPE.pe has period 30, but this dataset uses 25", stage1, dataset="biwi")
     _expect_error(tmp_path, r"template has shape \(99, 3\)", stage1, template=np.zeros((99, 3), np.float32))
-    _expect_error(tmp_path, "attention heads of a 96-wide HuBERT.*--hubert-config", stage1, hubert_config=None)
+    _expect_error(tmp_path, "attention heads of a 96-wide HuBERT.*give its HuBERT config", stage1, hubert_config=None)
     _expect_error(tmp_path, "not a readable torch checkpoint", DATA / "template.npy")
     _expect_error(tmp_path, "no such file", tmp_path / "missing.pth")
     (tmp_path / "bad.json").write_text("{")
-    _expect_error(tmp_path, "hubert-config.*not a JSON", stage1, hubert_config=tmp_path / "bad.json")
+    _expect_error(tmp_path, "HuBERT config.*not a JSON", stage1, hubert_config=tmp_path / "bad.json")
     # an existing output survives a failed import
     keep = tmp_path / "out.safetensors"
     keep.write_bytes(b"old")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from memorytalker.data.phones import PHONES, map_symbol
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.utils.files import check_input_file
 
 __all__ = ["AlignmentError", "normalise_phone", "read_alignment", "SIDECAR_SUFFIXES",
            "alignment_beside"]
@@ -85,7 +86,7 @@ def read_alignment(path: str | Path, *, require_phone: bool = True) -> list[tupl
     docstring for the formats); zero-length intervals are dropped. Raises
     :class:`AlignmentError` naming the file and the entry: unreadable, an unknown label, times
     that are not finite or not ``0 <= start <= end``, or (``require_phone``) only silence."""
-    p = Path(path)
+    p = check_input_file(path, AlignmentError, "alignment")
     try:
         text = p.read_text(encoding="utf-8-sig", errors="strict")
     except FileNotFoundError:

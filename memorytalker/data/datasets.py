@@ -51,7 +51,7 @@ from memorytalker.data.faceformer import (
     read_templates,
 )
 from memorytalker.errors import DatasetError
-from memorytalker.utils.files import sha256_file
+from memorytalker.utils.files import check_input_file, sha256_file
 
 log = logging.getLogger(__name__)
 
@@ -636,7 +636,7 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
                     source_fps: float | None, subjects: Iterable[str] | None,
                     sentences: Iterable[int] | None, check_audio: bool,
                     face_asset: Any) -> TalkingFaceDataset:
-    meta_path = root / "metadata.json"
+    meta_path = check_input_file(root / "metadata.json", DatasetError, "metadata")
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:

@@ -23,6 +23,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from memorytalker.errors import DatasetError
+from memorytalker.utils.files import check_input_file
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +72,7 @@ def read_pickle_latin1(path: Path, what: str) -> Any:
     so a pickle that would run code is refused without running it. Raises
     :class:`DatasetError` naming ``path`` when it is missing, unreadable or refused.
     """
-    path = Path(path)
+    path = check_input_file(path, DatasetError, what)
     if not path.is_file():
         raise DatasetError(f"{what} not found: {path}")
     try:
@@ -129,7 +130,7 @@ def read_npy_header(path: Path) -> NpyHeader:
     Raises :class:`DatasetError` naming the file for a missing, non-npy, object-dtype or
     truncated file.
     """
-    path = Path(path)
+    path = check_input_file(path, DatasetError, "vertex file")
     try:
         size = path.stat().st_size
         with path.open("rb") as f:
@@ -194,7 +195,7 @@ def load_vertex_indices(spec: Any, role: str, n_vertices: int | None = None) -> 
     if spec is None:
         return None
     if isinstance(spec, (str, Path)):
-        path = Path(spec)
+        path = check_input_file(spec, DatasetError, f"{role} index file")
         if not path.is_file():
             raise DatasetError(f"{role} index file not found: {path}")
         suffix = path.suffix.lower()

@@ -27,6 +27,7 @@ import numpy as np
 
 from memorytalker.errors import TemplateError
 from memorytalker.paths import default_face_asset
+from memorytalker.utils.files import check_input_file
 
 log = logging.getLogger(__name__)
 
@@ -326,7 +327,7 @@ def load_face_asset(path: str | Path | None = None) -> FaceAsset:
         TemplateError: missing/unreadable file, missing key or inconsistent shapes (the
             message names the file and the key).
     """
-    p = Path(path) if path is not None else default_face_asset()
+    p = check_input_file(path if path is not None else default_face_asset(), TemplateError, "face asset")
     if not p.is_file():
         raise TemplateError(f"face asset not found: {p}")
     raw = p.read_bytes()
@@ -416,7 +417,7 @@ def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]
     subject = None
     if ".pkl:" in spec:
         spec, subject = spec.rsplit(":", 1)
-    p = Path(spec)
+    p = check_input_file(spec, TemplateError, "template")
     if p.is_dir():
         raise TemplateError(f"template file {p}: is a folder, not a template file")
     if not p.is_file():

@@ -22,7 +22,7 @@ import numpy as np
 
 from memorytalker.config import ModelConfig, model_config_from_dict, to_dict
 from memorytalker.errors import CheckpointError, MemoryTalkerError
-from memorytalker.utils.files import atomic_output, sha256_file
+from memorytalker.utils.files import atomic_output, check_input_file, sha256_file
 
 CHECKPOINT_SUFFIX = ".safetensors"
 
@@ -72,7 +72,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     """Read a checkpoint; raise CheckpointError naming what is wrong."""
     from safetensors import safe_open
 
-    path = Path(path)
+    path = check_input_file(path, CheckpointError, "checkpoint")   # a FIFO would block for ever
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint file")
     if path.is_dir():
@@ -124,6 +124,42 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
                       info, path, sha256_file(path))
 
 
+def checked_weights(state: dict[str, Any], expected: dict[str, Any], path: Any,
+                    names: dict[str, str] | None = None) -> dict[str, Any]:
+    """``state`` (name -> tensor) in the dtypes of ``expected`` (the model's own state dict,
+    meta tensors will do): float16, bfloat16 and float64 weights are converted to the model's
+    float32 (one log line names how many); integer or boolean tensors where the model has
+    floating-point weights, and NaN/inf weights, are a CheckpointError naming them (``names``:
+    how to call each key in messages, e.g. the release's names). Keys ``expected`` lacks are
+    passed on as they are."""
+    import torch
+
+    names = names or {}
+    out, converted, wrong, broken = {}, {}, [], []
+    for k, v in state.items():
+        want = getattr(expected.get(k), "dtype", None)
+        shown = names.get(k, k)
+        if want is not None and want.is_floating_point and v.dtype != want:
+            if not (v.is_floating_point() or v.is_complex()) or v.is_complex():
+                wrong.append(f"{shown} ({str(v.dtype).replace('torch.', '')})")
+                continue
+            converted.setdefault(str(v.dtype).replace("torch.", ""), []).append(shown)
+            v = v.to(want)
+        if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            broken.append(f"{shown} ({int((~v.isfinite()).sum())} of {v.numel()})")
+        out[k] = v
+    if wrong:
+        raise CheckpointError(f"{path}: integer weights where the model has real numbers: "
+                              f"{', '.join(wrong[:3])}{' ...' if len(wrong) > 3 else ''} "
+                              f"({len(wrong)} tensors): not a checkpoint of this model")
+    if broken:
+        raise CheckpointError(f"{path}: NaN/inf weights in {', '.join(broken[:3])}"
+                              f"{' ...' if len(broken) > 3 else ''}: the checkpoint is broken")
+    for dtype, keys in converted.items():
+        log.info("%s: %d %s weight tensors converted to float32 (e.g. %s)", path, len(keys), dtype, keys[0])
+    return out
+
+
 def build_model(ckpt: Checkpoint):
     """A MemoryTalker in eval mode with the checkpoint's weights; shape mismatches named.
 
@@ -151,12 +187,8 @@ def build_model(ckpt: Checkpoint):
         problems.append("shape mismatch " + "; ".join(wrong[:5]))
     if problems:
         raise CheckpointError(f"{ckpt.path}: checkpoint does not fit its config: " + "; ".join(problems))
-    broken = [f"{k} ({int((~v.isfinite()).sum())} of {v.numel()})" for k, v in ckpt.state_dict.items()
-              if v.is_floating_point() and not bool(v.isfinite().all())]
-    if broken:
-        raise CheckpointError(f"{ckpt.path}: NaN/inf weights in {', '.join(broken[:3])}"
-                              f"{' ...' if len(broken) > 3 else ''}: the checkpoint is broken")
-    model.load_state_dict(ckpt.state_dict, assign=True)
+    state = checked_weights(ckpt.state_dict, expected, ckpt.path)
+    model.load_state_dict(state, assign=True)
     left = [name for name, t in [*model.named_parameters(), *model.named_buffers()] if t.is_meta]
     if left:  # a tensor that neither the checkpoint nor the constructor's CPU buffers provide
         raise CheckpointError(f"{ckpt.path}: the checkpoint does not provide {left[:5]}")

@@ -280,7 +280,7 @@ class Engine:
             path = default_checkpoint()
             if not Path(path).exists():
                 raise CheckpointError(
-                    f"the bundled default checkpoint {path} is missing; pass --checkpoint")
+                    f"the bundled default checkpoint {path} is missing; give a checkpoint")
         ckpt = load_checkpoint(path)
         return cls(build_model(ckpt), ckpt, backbone, device, precision)
 

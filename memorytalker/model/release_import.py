@@ -27,6 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from memorytalker.errors import CheckpointError, MemoryTalkerError
+from memorytalker.utils.files import check_input_file, special_file_kind
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +88,7 @@ def read_release_state_dict(path: str | Path) -> dict[str, Any]:
 
     import torch
 
-    path = Path(path)
+    path = check_input_file(path, CheckpointError, "release checkpoint")
     if not path.is_file():
         raise CheckpointError(f"{path}: no such file")
     try:
@@ -156,7 +157,7 @@ def infer_hubert_config(state: Mapping[str, Any]) -> dict:
     if n_conv != 7 or kernels != [10, 3, 3, 3, 3, 2, 2]:
         raise CheckpointError(
             f"cannot infer the CNN strides of a {n_conv}-layer CNN with kernels {kernels} "
-            "(only HuBERT's 50 Hz CNN, kernels 10,3,3,3,3,2,2, is known): pass --hubert-config")
+            "(only HuBERT's 50 Hz CNN, kernels 10,3,3,3,3,2,2, is known): give its HuBERT config (config.json)")
     norms = [f"{_HUB}feature_extractor.conv_layers.{i}.layer_norm.weight" in state for i in range(n_conv)]
     if norms == [True] + [False] * (n_conv - 1):
         norm = "group"
@@ -164,14 +165,14 @@ def infer_hubert_config(state: Mapping[str, Any]) -> dict:
         norm = "layer"
     else:
         raise CheckpointError(f"CNN normalisation layers on layers {[i for i, x in enumerate(norms) if x]}: "
-                              "neither HuBERT's group nor its layer layout; pass --hubert-config")
+                              "neither HuBERT's group nor its layer layout; give its HuBERT config (config.json)")
     hidden, conv_out = shape(f"{_HUB}feature_projection.projection.weight")
     if conv_out != convs[-1][0]:
         raise CheckpointError(f"feature projection reads {conv_out} channels but the CNN gives {convs[-1][0]}")
     if hidden % 64:
         raise CheckpointError(
             f"cannot infer the number of attention heads of a {hidden}-wide HuBERT (not a multiple of "
-            "64, the width of hubert-base's and -large's heads): pass --hubert-config")
+            "64, the width of hubert-base's and -large's heads): give its HuBERT config (config.json)")
     layers = _count(state, re.escape(_HUB) + r"encoder\.layers\.(\d+)\.attention\.q_proj\.weight$")
     ffn = shape(f"{_HUB}encoder.layers.0.feed_forward.intermediate_dense.weight")[0]
     pos_v = _HUB + "encoder.pos_conv_embed.conv.parametrizations.weight.original1"
@@ -216,7 +217,7 @@ def _period_of(pe, channels: int, expected: int, path: Path) -> int:
             if torch.allclose(table, PeriodicPositionalEncoding(channels, period).table(table.shape[0]), atol=1e-5):
                 raise CheckpointError(
                     f"{path}: PPE.pe has period {period}, but this dataset uses {expected} "
-                    f"(a checkpoint of the other dataset? check --dataset)")
+                    f"(a checkpoint of the other dataset? check the dataset it was trained on)")
         raise CheckpointError(f"{path}: PPE.pe is not the periodic sinusoidal code (max deviation {err:.3g})")
     return expected
 
@@ -234,7 +235,7 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
 
     path = Path(path or "checkpoint")
     if dataset not in RELEASE_DATASETS:
-        raise MemoryTalkerError(f"--dataset must be one of {', '.join(RELEASE_DATASETS)}, got {dataset!r}")
+        raise MemoryTalkerError(f"the dataset must be one of {', '.join(RELEASE_DATASETS)}, got {dataset!r}")
     old = sorted(k for k in state if any(m in k for m in OLD_LAYOUT_MARKERS))
     if old:
         raise CheckpointError(
@@ -247,12 +248,12 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     has_style = any(k.startswith("style_encoder.") for k in state)
     found = 2 if has_style else 1
     if stage not in ("auto", 1, 2, "1", "2"):
-        raise MemoryTalkerError(f"--stage must be auto, 1 or 2, got {stage!r}")
+        raise MemoryTalkerError(f"the stage must be auto, 1 or 2, got {stage!r}")
     want = found if stage == "auto" else int(stage)
     if want != found:
         what = ("has style_encoder.* keys (a stage-2 model)" if has_style
                 else "has no style_encoder.* keys (a stage-1 model)")
-        raise CheckpointError(f"{path}: --stage {want} given, but the checkpoint {what}")
+        raise CheckpointError(f"{path}: stage {want} given, but the checkpoint {what}")
 
     def shape(key: str) -> tuple[int, ...]:
         if key not in state:
@@ -289,8 +290,9 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     try:
         with torch.device("meta"):
             model = MemoryTalker(cfg)
-    except (TypeError, ValueError) as err:
-        raise CheckpointError(f"{path}: the HuBERT config does not build ({err})") from None
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as err:
+        raise CheckpointError(f"{path}: the HuBERT config does not build "
+                              f"({type(err).__name__}: {' '.join(str(err).split())[:200]})") from None
     shape("PPE.pe")
     _period_of(state["PPE.pe"], channels, cfg.period, path)
 
@@ -323,8 +325,11 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
         problems.append("shape mismatch " + "; ".join(wrong[:6]))
     if problems:
         raise CheckpointError(f"{path}: does not fit a release {dataset} stage-{found} model: " + "; ".join(problems))
+    from memorytalker.model.checkpoint import checked_weights
+
+    mapped = checked_weights(mapped, expected, path, names=back)   # NaN, integer weights refused
     with torch.no_grad():
-        model.load_state_dict({k: v.float() for k, v in mapped.items()}, strict=True, assign=True)
+        model.load_state_dict(mapped, strict=True, assign=True)
     if not has_style:
         model.set_identity_style()
     return model.eval(), found
@@ -359,6 +364,29 @@ def _release_names(keys: list[str]) -> list[str]:
     return out
 
 
+def _checked_hubert_config(cfg: dict, name: str) -> dict:
+    """``cfg`` completed with transformers' defaults (``HubertConfig(**cfg).to_dict()``);
+    CheckpointError naming ``name`` for a value of the wrong type or out of range."""
+    from transformers import HubertConfig
+
+    try:
+        full = HubertConfig(**cfg).to_dict()
+        for key in ("hidden_size", "num_hidden_layers", "num_attention_heads", "intermediate_size",
+                    "num_conv_pos_embeddings", "num_conv_pos_embedding_groups", "vocab_size"):
+            value = full.get(key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{key} = {value!r}: expected an integer >= 1")
+        convs = [list(full.get(k) or []) for k in ("conv_dim", "conv_kernel", "conv_stride")]
+        if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 1 for c in convs for x in c) \
+                or len({len(c) for c in convs}) != 1 or not convs[0]:
+            raise ValueError("conv_dim, conv_kernel and conv_stride must be lists of integers >= 1 "
+                             "of one length")
+    except Exception as err:  # noqa: BLE001 - transformers raises TypeError/ValueError/KeyError...
+        raise CheckpointError(f"HuBERT config {name}: not a usable HuBERT config "
+                              f"({type(err).__name__}: {' '.join(str(err).split())[:200]})") from None
+    return full
+
+
 def import_release(src: str | Path, out: str | Path, *, dataset: str, template: np.ndarray,
                    triangles: np.ndarray | None = None, stage: str | int = "auto",
                    hubert_config: str | Path | dict | None = None, template_name: str = "template") -> ImportReport:
@@ -376,18 +404,22 @@ def import_release(src: str | Path, out: str | Path, *, dataset: str, template: 
     src = Path(src)
     hub_cfg, hub_label = None, "inferred from shapes"
     if isinstance(hubert_config, (str, Path)):
-        p = Path(hubert_config)
+        p = check_input_file(hubert_config, CheckpointError, "HuBERT config")
+        if p.is_dir():
+            raise CheckpointError(f"HuBERT config {p}: is a folder; give its config.json")
         try:
             hub_cfg = json.loads(p.read_text())
         except FileNotFoundError:
-            raise CheckpointError(f"--hubert-config {p}: no such file") from None
+            raise CheckpointError(f"HuBERT config {p}: no such file") from None
         except (OSError, ValueError) as err:
-            raise CheckpointError(f"--hubert-config {p}: not a JSON HuBERT config ({err})") from None
+            raise CheckpointError(f"HuBERT config {p}: not a JSON HuBERT config ({err})") from None
         if not isinstance(hub_cfg, dict) or hub_cfg.get("model_type", "hubert") != "hubert":
-            raise CheckpointError(f"--hubert-config {p}: not a HuBERT config (model_type must be 'hubert')")
+            raise CheckpointError(f"HuBERT config {p}: not a HuBERT config (model_type must be 'hubert')")
         hub_label = str(p)
     elif isinstance(hubert_config, dict):
         hub_cfg, hub_label = hubert_config, "given"
+    if hub_cfg is not None:
+        hub_cfg = _checked_hubert_config(hub_cfg, hub_label)
     state = read_release_state_dict(src)
     model, stage_found = release_model(state, dataset, stage=stage, hubert_config=hub_cfg, path=src)
     tpl = np.asarray(template, dtype=np.float32)
@@ -425,7 +457,7 @@ def import_release_cached(src: str | Path, *, dataset: str, template: str | Path
     from memorytalker.model.checkpoint import sha256_file
     from memorytalker.paths import imported_checkpoint
 
-    src = Path(src)
+    src = check_input_file(src, CheckpointError, "release checkpoint")
     if not src.is_file():
         raise CheckpointError(f"{src}: no such file")
     vertices, triangles = load_template_mesh(template)
@@ -454,6 +486,8 @@ def guess_dataset(src: str | Path) -> str | None:
 
     from memorytalker.config import timing_for
 
+    if special_file_kind(src) is not None:
+        return None
     try:
         state = torch.load(src, map_location="cpu", weights_only=True, mmap=True)
     except Exception:  # noqa: BLE001 - an unreadable file: the import will say why
