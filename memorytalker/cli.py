@@ -101,17 +101,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    level = logging.WARNING - 10 * min(args.verbose + 1, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    started = False
     try:
-        with signals_as_exceptions():     # SIGTERM/SIGHUP clean up like Ctrl-C
+        with signals_as_exceptions():     # from the first moment: Ctrl-C during the imports too
+            args = build_parser().parse_args(argv)
+            level = logging.WARNING - 10 * min(args.verbose + 1, 2)
+            logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+            started = True
             return int(args.func(args) or 0)
     except MemoryTalkerError as err:
         print(f"memorytalker: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as err:
-        print(f"memorytalker: {str(err) or 'interrupted'}; partial output was removed", file=sys.stderr)
+        what = "partial output was removed" if started else "before it started; nothing was written"
+        print(f"memorytalker: {str(err) or 'interrupted'}; {what}", file=sys.stderr)
         return exit_status(err)
 
 

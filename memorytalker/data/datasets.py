@@ -646,7 +646,14 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
     for key in ("fps", "speakers", "utterances"):
         if key not in meta:
             raise DatasetError(f"{meta_path} has no field {key!r}")
-    fps = float(meta["fps"])
+    fps = meta["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise DatasetError(f"{meta_path}: 'fps' = {json.dumps(fps)}: expected a frame rate, a "
+                           "number > 0 (the synthetic corpus: 30)")
+    fps = float(fps)
+    if not isinstance(meta["utterances"], list):
+        raise DatasetError(f"{meta_path}: 'utterances' is a {type(meta['utterances']).__name__}, "
+                           "expected a list")
     if source_fps is not None and abs(float(source_fps) - fps) > 1e-6:
         raise DatasetError(f"source_fps={source_fps:g} given, but the synthetic corpus "
                            f"{root} is at {fps:g} fps ({meta_path} 'fps')")

@@ -379,6 +379,8 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
 
     t0 = time.perf_counter()
     out = Path(out_dir)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2 ** 63:
+        raise MemoryTalkerError(f"--seed {seed}: the seed must be a whole number from 0 to 2^63-1")
     face = load_face_asset(face_path)
     if sentences is not None:
         bad = sorted(int(s) for s in sentences if not 1 <= int(s) <= len(SENTENCES))
@@ -460,6 +462,9 @@ def _parse_ranges(text: str) -> list[int]:
         for part in text.split(","):
             if "-" in part:
                 a, b = part.split("-")
+                if int(a) > int(b):
+                    raise MemoryTalkerError(f"--sentences {text!r}: the range {part.strip()} runs "
+                                            f"backwards (write {int(b)}-{int(a)})")
                 out += list(range(int(a), int(b) + 1))
             elif part.strip():
                 out.append(int(part))

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.training.features import default_cache_dir
 from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
                                       output_path_arg)
 
@@ -99,6 +100,11 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     from memorytalker.model.inference import Overrides
     from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r
 
+    n_model, n_data = int(engine.config.n_vertices), int(dataset.n_vertices)
+    if n_model != n_data:                # before the (slow) features
+        raise MemoryTalkerError(f"{engine.checkpoint_path}: the model animates {n_model} vertices, but "
+                                f"the {dataset.kind} dataset at {dataset.root} has {n_data}: evaluate "
+                                "a checkpoint of this dataset's mesh")
     stage = engine.checkpoint.info.get("stage")
     if generic is None:
         generic = stage != 2
@@ -107,7 +113,7 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         lip_gap_pairs = load_face_asset().lip_gap_pairs
     acc = MetricAccumulator(dataset.require_lip_indices(), dataset.upper_face_indices,
                             lip_gap_pairs=lip_gap_pairs)
-    cache_dir = cache_dir or Path(dataset.root) / "cache"
+    cache_dir = cache_dir or default_cache_dir(dataset.root)
     torch.set_grad_enabled(False)
     clips = _clips_for(engine, dataset, cache_dir, progress)
     per_speaker: dict[str, dict[str, list]] = {}
@@ -256,7 +262,7 @@ def style_scale_sweep(engine, dataset, scales, cache_dir: Path | None = None,
     if pairs is None:
         raise MemoryTalkerError("the style-scale sweep needs lip-gap pairs (the synthetic corpus)")
     with torch.no_grad():
-        clips = _clips_for(engine, dataset, cache_dir or Path(dataset.root) / "cache", progress)
+        clips = _clips_for(engine, dataset, cache_dir or default_cache_dir(dataset.root), progress)
         seqs = [dataset[i] for i in range(len(dataset))]
         gt: dict[str, list[float]] = {}
         for seq in seqs:
@@ -392,7 +398,46 @@ def run_eval(args) -> int:
         with atomic_output(args.markdown) as tmp:
             tmp.write_text(text + "\n")
     if args.json:
+        doc, nulls = json_nulls({"split": args.split, "data": str(args.data), "rows": rows,
+                                 "lve_ratios": ratios, "sweep": sweep})
+        for where, why in nulls.items():
+            log.warning("%s is not a number on this split, written as null: %s", where, why)
         with atomic_output(args.json) as tmp:
-            tmp.write_text(json.dumps({"split": args.split, "data": str(args.data), "rows": rows,
-                                       "lve_ratios": ratios, "sweep": sweep}, indent=2, default=float))
+            tmp.write_text(json.dumps({**doc, "nulls": nulls}, indent=2, allow_nan=False))
     return 0
+
+
+#: Why a figure can be undefined (NaN) on a split (``eval --json`` writes null and this reason).
+NULL_REASONS = {
+    "mouth_amplitude_r": "the Pearson r of the mouth-opening amplitudes needs 3 or more utterances "
+                         "whose amplitudes vary",
+    "mouth_amplitude_r_ci": "the Pearson r of the mouth-opening amplitudes needs 3 or more "
+                            "utterances whose amplitudes vary",
+    "speaker_order_spearman": "the speakers' amplitude order needs 2 or more speakers whose "
+                              "amplitudes differ",
+    "style_silhouette": "the speaker silhouette needs 2 or more speakers with 2 or more "
+                        "utterances each",
+}
+
+
+def json_nulls(obj: Any, where: str = "") -> tuple[Any, dict[str, str]]:
+    """``(obj, nulls)``: ``obj`` with every NaN or infinite number replaced by None (strict
+    JSON has no NaN), numpy values as plain Python, and ``{"rows/NAME/key": why}`` for each
+    one replaced (the reason from :data:`NULL_REASONS`, else a general one)."""
+    nulls: dict[str, str] = {}
+
+    def walk(x: Any, path: str, key: str) -> Any:
+        if isinstance(x, dict):
+            return {k: walk(v, f"{path}/{k}" if path else str(k), str(k)) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [walk(v, f"{path}[{i}]", key) for i, v in enumerate(x)]
+        if isinstance(x, np.ndarray):
+            return walk(x.tolist(), path, key)
+        if isinstance(x, np.generic):
+            x = x.item()
+        if isinstance(x, float) and not np.isfinite(x):
+            nulls[path] = NULL_REASONS.get(key, f"{x} (not defined on this split)")
+            return None
+        return x
+
+    return walk(obj, where, ""), nulls

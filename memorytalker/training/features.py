@@ -3,7 +3,9 @@
 One safetensors file per (corpus, split, backbone): keys ``<id>/hidden`` (T*k, d) at the mesh
 fps (k = frames per content frame) and ``<id>/mel`` (F, 80), float16 (compact variant) or
 float32 (release variant). The cache is keyed by the backbone's description (name + sha256 +
-layer + mode), so a different backbone never reads stale features.
+layer + mode) and by the split's audio files (names, sizes, modification times), so a
+different backbone or a regenerated corpus never reads stale features. By default it lives in
+the user cache (:func:`default_cache_dir`), never inside the dataset: a read-only dataset works.
 """
 
 from __future__ import annotations
@@ -11,9 +13,32 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 from pathlib import Path
 
 log = logging.getLogger(__name__)
+
+
+def default_cache_dir(data_root: str | Path) -> Path:
+    """The feature cache of the dataset at ``data_root`` when the run names none:
+    ``memorytalker.paths.cache_dir()/features/NAME-HASH`` (HASH of its absolute path)."""
+    from memorytalker.paths import cache_dir
+
+    root = Path(data_root).expanduser().resolve()
+    return cache_dir() / "features" / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:12]}"
+
+
+def _audio_stamp(dataset) -> str:
+    """A digest of the split's audio files (id, size, modification time): new audio, a new key."""
+    h = hashlib.sha256()
+    for i in range(len(dataset)):
+        info = dataset.info(i)
+        try:
+            st = os.stat(info.wav_path)
+            h.update(f"{info.id}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+        except (OSError, TypeError, AttributeError):
+            h.update(f"{info.id}|?\n".encode())
+    return h.hexdigest()[:12]
 
 
 def cache_key(backbone_info: dict, fps_factor: int) -> str:
@@ -45,7 +70,8 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
     info = backbone.describe()
     k = cfg.frames_per_content
     store = (lambda t: t.contiguous()) if cfg.variant == "release" else (lambda t: t.half().contiguous())
-    path = Path(cache_dir) / f"features-{dataset.split}-{info.get('name')}-{cache_key(info, k)}.safetensors"
+    prefix = f"features-{dataset.split}-{info.get('name')}-{cache_key(info, k)}-"
+    path = Path(cache_dir) / f"{prefix}{_audio_stamp(dataset)}.safetensors"
     stored: dict = {}
     if path.exists():
         try:
@@ -70,11 +96,20 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
             fresh[f"{seq.id}/mel"] = store(mel)
             bar.advance()
     if fresh:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        merged = {**stored, **fresh}
+        from memorytalker.errors import MemoryTalkerError
         from memorytalker.utils.files import atomic_output
 
-        with atomic_output(path) as tmp:     # unique temp name, removed on every exit
-            save_file(merged, str(tmp))
-        log.info("cached %d clips' features in %s", len(fresh), path)
+        merged = {**stored, **fresh}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_output(path) as tmp:     # unique temp name, removed on every exit
+                save_file(merged, str(tmp))
+        except (OSError, MemoryTalkerError) as err:   # a cache: the run goes on without it
+            log.warning("could not cache the features in %s (%s); they are computed again next "
+                        "time", path.parent, getattr(err, "strerror", None) or err)
+            return out
+        for old in path.parent.glob(f"{prefix}*.safetensors"):   # of older audio: stale
+            if old != path:
+                old.unlink(missing_ok=True)
+        log.info("cached %d clips' features in %s", len(fresh) // 2, path)
     return out

@@ -490,12 +490,19 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         if init is None:
             init = Path(run.out) / "stage1" / f"{run.stage1.select}.safetensors"
         ckpt = load_checkpoint(init)
+        if ckpt.config.n_vertices != train_ds.n_vertices:   # before the (slow) features
+            raise MemoryTalkerError(
+                f"{init}: the checkpoint animates {ckpt.config.n_vertices} vertices, but the "
+                f"{train_ds.kind} dataset at {run.data_root} has {train_ds.n_vertices}: stage 2 "
+                "starts from a stage-1 checkpoint of the same mesh")
         model = build_model(ckpt).train()
         cfg = ckpt.config
         backbone = _model_frontend(model) if model.hubert is not None else load_backbone(cfg.backbone)
         template, triangles = ckpt.template, ckpt.triangles
     k = cfg.frames_per_content
-    cache = Path(run.cache_dir) if run.cache_dir else Path(run.data_root) / "cache"
+    from memorytalker.training.features import default_cache_dir
+
+    cache = Path(run.cache_dir) if run.cache_dir else default_cache_dir(run.data_root)
     if dist_info.main:
         train_clips = load_clips(train_ds, backbone, cache, cfg, progress)
         val_clips = load_clips(val_ds, backbone, cache, cfg, progress)
