@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 MT=.venv/bin/memorytalker
 $MT data synth --preset smoke --out data/smoke --no-progress
-$MT train --stage 1 --config configs/smoke.json --no-progress
-$MT train --stage 2 --config configs/smoke.json --no-progress
+$MT train --stage 1 --config configs/smoke.json --no-progress --overwrite
+$MT train --stage 2 --config configs/smoke.json --no-progress --overwrite
 echo "open it: .venv/bin/memorytalker-studio --checkpoint runs/smoke/stage2/best.safetensors" \
      "(Help > Checkpoint Info has its facts; so small a model moves the head implausibly)"

@@ -3,7 +3,7 @@
 # corpus, both stages, the ablation rows, the eval table (intervals, oracle, sweep), the
 # real-speech proxies and the model card.
 #   bash scripts/train_default.sh            # about 45 min on a quiet 2-core machine
-# Writes data/synth (corpus, feature cache), runs/ (checkpoints, logs, runs/table.{md,json},
+# Writes data/synth (the corpus; the feature cache goes to ~/.cache/memorytalker/features), runs/ (checkpoints, logs, runs/table.{md,json},
 # runs/proxies.{md,json}, runs/timing.json); copies the default to
 # assets/checkpoints/default.safetensors and rewrites assets/checkpoints/MODEL_CARD.md.
 set -euo pipefail

@@ -592,6 +592,8 @@ _INTERNAL_ARRAYS = ("key_address", "content_logits", "style_features", "style_we
 def _overrides_dict(overrides: Any) -> Any:
     if overrides is None:
         return None
+    if hasattr(overrides, "applied"):      # recorded: what the decode applied
+        overrides = overrides.applied()
     if hasattr(overrides, "to_dict"):
         return overrides.to_dict()
     if dataclasses.is_dataclass(overrides):

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.config import parse_assignments
+from memorytalker.errors import OverrideError
 from memorytalker.model.inference import Overrides
 
 __all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "decode_argv", "parse_slot_weights"]
@@ -81,7 +82,7 @@ def decode_argv(options: DecodeOptions) -> list[str]:
         argv += ["--checkpoint", str(options.checkpoint)]
     if options.template is not None:
         argv += ["--template", str(options.template)]
-    ov = options.overrides
+    ov = options.overrides.applied()       # --generic alone: the style overrides do not apply
     if ov.style_scale is not None:
         argv += ["--style-scale", repr(float(ov.style_scale))]
     for slot, weight in ov.slot_weights:
@@ -103,7 +104,17 @@ def parse_slot_weights(items: list[str] | tuple[str, ...]) -> tuple[tuple[int, f
 
 
 def decode_options(args: argparse.Namespace) -> DecodeOptions:
-    """The :class:`DecodeOptions` of parsed arguments (see :func:`add_decode_arguments`)."""
+    """The :class:`DecodeOptions` of parsed arguments (see :func:`add_decode_arguments`).
+
+    ``--generic`` with ``--style-scale`` or ``--slot`` is an OverrideError: the unstylised
+    memory has no style to scale or slots to weight, and the output would silently be the
+    same as without them."""
+    if getattr(args, "generic", False) and (getattr(args, "style_scale", None) is not None
+                                            or getattr(args, "slot", None)):
+        given = " and ".join(x for x, on in (("--style-scale", getattr(args, "style_scale", None) is not None),
+                                             ("--slot", bool(getattr(args, "slot", None)))) if on)
+        raise OverrideError(f"--generic decodes with the unstylised (stage-1) memory, which {given} "
+                            f"cannot change: give --generic or {given}, not both")
     overrides = Overrides(style_scale=getattr(args, "style_scale", None),       # OverrideError
                           slot_weights=parse_slot_weights(getattr(args, "slot", []) or []),
                           generic=bool(getattr(args, "generic", False)))

@@ -84,6 +84,11 @@ class Overrides:
             kept = kept + ((slot, weight),)       # checked (and sorted) by __post_init__
         return Overrides(self.style_scale, kept, self.generic)
 
+    def applied(self) -> "Overrides":
+        """The overrides a decode applies: with ``generic`` only that (the unstylised memory
+        has no style scale or slot weights to replace); what outputs record."""
+        return Overrides(generic=True) if self.generic else self
+
     def to_dict(self) -> dict:
         return {"style_scale": self.style_scale,
                 "slot_weights": {str(s): w for s, w in self.slot_weights},

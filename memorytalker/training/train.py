@@ -13,8 +13,11 @@ NCCL on GPUs): each rank takes a strided share of every epoch's batches, rank 0 
 logs and writes checkpoints.
 
 Output folder layout (``out/stage{1,2}/``): ``best.safetensors`` (best on validation, never on
-test), ``last.safetensors``, ``state.pt`` (optimizer/epoch for --resume; plain tensors, read
-with ``weights_only=True``), ``log.jsonl`` (one line per epoch).
+test), ``last.safetensors``, ``state.pt`` (written after every epoch: weights, optimizer,
+epoch, best loss and random states for --resume; plain tensors, read with
+``weights_only=True``), ``log.jsonl`` (one line per epoch). A stage folder that holds an
+earlier run is continued with ``--resume`` or started again with ``--overwrite``, never
+silently replaced; interrupted (Ctrl-C, SIGTERM), the finished epochs stay, resumable.
 """
 
 from __future__ import annotations
@@ -397,12 +400,63 @@ def _state_path(out: Path) -> Path:
     return out / "state.pt"
 
 
-def _save_state(out: Path, optimizer, epoch: int, best: float, model) -> None:
+#: What a stage's folder holds once an epoch has finished (an earlier run: --resume or --overwrite).
+RUN_FILES = ("best.safetensors", "last.safetensors", "state.pt", "log.jsonl")
+
+
+def _save_state(out: Path, optimizer, epoch: int, best: float, model, batch_rng: random.Random) -> None:
+    """``state.pt`` after ``epoch``: what ``--resume`` continues from exactly (the weights, the
+    optimizer, the best validation loss, and the random states: Python's, numpy's, torch's
+    and the batch order's). Plain tensors and tuples: read with ``weights_only=True``."""
     import torch
 
+    name, keys, pos, has_gauss, gauss = np.random.get_state()
+    rng = {"python": random.getstate(), "batches": batch_rng.getstate(), "torch": torch.get_rng_state(),
+           "numpy": (str(name), torch.from_numpy(np.asarray(keys, dtype=np.int64)), int(pos),
+                     int(has_gauss), float(gauss))}
     with atomic_output(_state_path(out)) as tmp:
-        torch.save({"optimizer": optimizer.state_dict(), "epoch": epoch, "best": best,
+        torch.save({"optimizer": optimizer.state_dict(), "epoch": epoch, "best": best, "rng": rng,
                     "model": {k: v.detach().cpu() for k, v in model.state_dict().items()}}, tmp)
+
+
+def _restore_rng(state: dict, batch_rng: random.Random) -> None:
+    """The random states of a ``state.pt`` (one written before they were kept: left as they are)."""
+    import torch
+
+    rng = state.get("rng")
+    if not isinstance(rng, dict):
+        log.warning("the training state has no random states (an older state.pt): the resumed "
+                    "run's batch order and dropout differ from an uninterrupted one")
+        return
+    random.setstate(rng["python"])
+    batch_rng.setstate(rng["batches"])
+    torch.set_rng_state(rng["torch"])
+    name, keys, pos, has_gauss, gauss = rng["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
+
+
+def _trim_log(path: Path, start_epoch: int) -> None:
+    """Drop the lines of epochs >= ``start_epoch`` (logged, then interrupted before the state
+    was saved) from ``log.jsonl``: the resumed run logs them again."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines()
+    keep = [ln for ln in lines if ln.strip() and json.loads(ln).get("epoch", -1) < start_epoch]
+    if len(keep) != len(lines):
+        with atomic_output(path) as tmp:
+            tmp.write_text("".join(ln + "\n" for ln in keep))
+
+
+def check_run_folder(out: Path, *, resume: bool, overwrite: bool) -> None:
+    """Before any work: a stage folder holding an earlier run is continued (``resume``) or
+    started again (``overwrite``), never silently replaced; MemoryTalkerError otherwise."""
+    if resume and overwrite:
+        raise MemoryTalkerError("--resume continues the run in the folder, --overwrite starts it "
+                                "again: give one of them")
+    earlier = [n for n in RUN_FILES if (out / n).exists()]
+    if earlier and not (resume or overwrite):
+        raise MemoryTalkerError(f"{out} holds an earlier run ({', '.join(earlier)}): continue it "
+                                "with --resume, start it again with --overwrite, or give another --out")
 
 
 def _load_state(out: Path):
@@ -419,11 +473,13 @@ def _load_state(out: Path):
 
 
 def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, resume: bool = False,
-                progress: bool = True, device: str | None = None) -> Path:
+                progress: bool = True, device: str | None = None, overwrite: bool = False) -> Path:
     """Train one stage; returns the path of the checkpoint it hands on (``stageN.select``:
     best on validation, or the last epoch's as the release uses), on rank 0.
 
-    ``device``: "cpu" | "cuda" | None (a GPU when there is one).
+    ``device``: "cpu" | "cuda" | None (a GPU when there is one). ``resume``: continue from
+    ``state.pt`` (written after every epoch); ``overwrite``: remove an earlier run's files
+    (:data:`RUN_FILES`) once the data and the model are ready, before the first epoch.
     """
     import torch
 
@@ -574,20 +630,30 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     else:  # cosine decay to 5% of the learning rate over the stage's epochs (set per epoch)
         lr_at = lambda e: tc.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * e / max(tc.epochs, 1))))  # noqa: E731
     start_epoch, best = 0, math.inf
+    state = None
     if resume:
         state = _load_state(out)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         start_epoch, best = int(state["epoch"]) + 1, float(state["best"])
         log.info("resuming stage %d at epoch %d (best %.3g)", stage, start_epoch, best)
+    elif overwrite and dist_info.main:
+        for name in RUN_FILES:
+            if (out / name).exists():
+                log.info("--overwrite: removing the earlier run's %s", out / name)
+                (out / name).unlink()
 
     from memorytalker.data.samplers import TripletSampler
 
     sampler = TripletSampler(_ClipIndex(train_clips), seed=tc.seed, rank=dist_info.rank,
                              world_size=dist_info.world) if stage == 2 else None
     rng = random.Random(tc.seed + 1000 * start_epoch)
-    lengths = [c.n_frames for c in train_clips]
     log_path = out / "log.jsonl"
+    if state is not None:
+        _restore_rng(state, rng)
+        if dist_info.main:
+            _trim_log(log_path, start_epoch)
+    lengths = [c.n_frames for c in train_clips]
     bar = terminal_progress(progress and dist_info.main, unit="epoch")
     bar.start(tc.epochs - start_epoch, f"stage {stage}")
     for epoch in range(start_epoch, tc.epochs):
@@ -640,9 +706,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
                 save_checkpoint(out / "best.safetensors", model, template, triangles, info_now)
             if (epoch + 1) % tc.checkpoint_every == 0 or epoch + 1 == tc.epochs:
                 save_checkpoint(out / "last.safetensors", model, template, triangles, info_now)
-                _save_state(out, optimizer, epoch, best, model)
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
+            _save_state(out, optimizer, epoch, best, model, rng)   # every epoch: resumable
             bar.note(f"loss={record.get('total', 0):.2e}, val={record['val_mse']:.2e}")
             log.info("stage %d epoch %d: %s", stage, epoch, record)
         dist_info.barrier()
@@ -782,6 +848,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stage", type=int, choices=(1, 2), required=True)
     p.add_argument("--config", type=Path, help="run config JSON (see configs/default.json)")
     p.add_argument("--resume", action="store_true", help="continue from out/stageN/state.pt")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start again in a stage folder that holds an earlier run (its checkpoints, "
+                        "state and log are removed when training begins)")
     p.add_argument("--init", type=Path, help="stage 2: the stage-1 checkpoint (default out/stage1/<stage1.select>)")
     p.add_argument("--data", help="override data.root")
     p.add_argument("--out", help="override the output folder")
@@ -815,9 +884,18 @@ def run_train(args) -> int:
     run = load_run_config(args.config, overrides)
     resolve_device(args.device)  # a clear error before any data is read
     out = check_output_path(Path(run.out) / f"stage{args.stage}", is_dir=True, create=True)
+    check_run_folder(out, resume=args.resume, overwrite=args.overwrite)
     with removing_new_empty_dirs(out):   # a failed run leaves no empty stageN/
-        best = train_stage(run, args.stage, init=args.init, resume=args.resume,
-                           progress=not args.no_progress, device=args.device)
+        try:
+            best = train_stage(run, args.stage, init=args.init, resume=args.resume,
+                               progress=not args.no_progress, device=args.device,
+                               overwrite=args.overwrite)
+        except KeyboardInterrupt:
+            kept = [n for n in RUN_FILES if (out / n).exists()]
+            if kept and init_distributed(args.device).main:
+                log.warning("%s keeps the finished epochs (%s): continue with --resume", out,
+                            ", ".join(kept))
+            raise
     if init_distributed(args.device).main and not Path(best).is_file():
         raise MemoryTalkerError(f"stage {args.stage} ended without writing {best}: no epoch had a "
                                 "finite validation loss (check the data and the learning rate)")
