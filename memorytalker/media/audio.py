@@ -9,6 +9,7 @@ that concurrent processes can corrupt).
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -114,10 +115,31 @@ def _check_duration(n_samples: int, sr: float, name: str, max_seconds: float,
 def _wav_declared_frames(path: Path) -> int | None:
     """Sample frames a RIFF/WAVE header declares for its ``data`` chunk (None: not a plain
     WAV, or a streamed one whose header holds no size)."""
+    layout = _wav_layout(path)
+    return None if layout is None else layout[0]
+
+
+def _wav_layout(path: Path) -> tuple[int, int] | None:
+    """``(declared, room)``: the sample frames a RIFF/WAVE header declares for its ``data``
+    chunk, and the frames the bytes from there to the end of the file would hold when they are
+    not further chunks (a header that claims less than the file holds); ``room == declared``
+    for a consistent file. None: not a plain WAV, or a streamed one whose header holds no size."""
     import struct
+
+    def chunks_to_end(fh, pos: int, end: int) -> bool:
+        """True when the bytes from ``pos`` to ``end`` are well-formed RIFF chunks."""
+        while pos + 8 <= end:
+            fh.seek(pos)
+            head = fh.read(8)
+            cid, size = head[:4], struct.unpack("<I", head[4:])[0]
+            if not all(32 <= c < 127 for c in cid) or pos + 8 + size > end + 1:
+                return False
+            pos += 8 + size + size % 2
+        return end - pos <= 1
 
     try:
         with path.open("rb") as fh:
+            end = os.fstat(fh.fileno()).st_size
             head = fh.read(12)
             if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"WAVE":
                 return None
@@ -135,10 +157,15 @@ def _wav_declared_frames(path: Path) -> int | None:
                 elif cid == b"data":
                     if not block_align or size in (0, 0xFFFFFFFF):
                         return None
-                    return size // block_align
+                    start = fh.tell()
+                    declared = size // block_align
+                    after = start + size + size % 2
+                    if end > after + 1 and not chunks_to_end(fh, after, end):
+                        return declared, (end - start) // block_align
+                    return declared, declared
                 else:
                     fh.seek(size + size % 2, 1)
-    except OSError:
+    except (OSError, struct.error):
         return None
 
 
@@ -252,10 +279,14 @@ def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndar
         except Exception as err:
             raise AudioError(f"{p}: not a readable audio file ({_sndfile_reason(err)})") from err
         channels = info.channels
-    declared = _wav_declared_frames(p) if p.suffix.lower() == ".wav" else None
-    if declared is not None and declared > data.shape[0]:
+    layout = _wav_layout(p) if p.suffix.lower() == ".wav" else None
+    if layout is not None and layout[0] > data.shape[0]:
         log.warning("%s: the header declares %.2f s of audio but the file holds %.2f s "
-                    "(cut off?); using what is there", p, declared / sr, data.shape[0] / sr)
+                    "(cut off?); using what is there", p, layout[0] / sr, data.shape[0] / sr)
+    elif layout is not None and layout[1] > layout[0]:
+        log.warning("%s: the header declares %.2f s of audio but the file is long enough for "
+                    "%.2f s (a wrong header?); using the %.2f s it declares", p, layout[0] / sr,
+                    layout[1] / sr, layout[0] / sr)
     return validate_waveform(data, sr, max_seconds=max_seconds, name=str(p), channels=channels)
 
 
