@@ -97,20 +97,30 @@ def main(argv: list[str] | None = None) -> int:
     from memorytalker.utils.heap import return_large_frees_to_os
 
     return_large_frees_to_os()        # a long clip's transient buffers leave the process
-    import pyvista as pv
-    from PySide6.QtCore import QTimer
-    from PySide6.QtWidgets import QApplication
+    from memorytalker.utils.signals import exit_status, on_signals, signals_as_exceptions
 
-    from memorytalker.paths import default_checkpoint, sample_audio
-    from memorytalker.utils.signals import on_signals
+    try:
+        with signals_as_exceptions():     # Ctrl+C / SIGTERM before the window exists: quit now
+            import pyvista as pv
+            from PySide6.QtCore import QTimer
+            from PySide6.QtWidgets import QApplication
 
-    from app.window import MainWindow
+            from memorytalker.paths import default_checkpoint, sample_audio
 
-    pv.global_theme.multi_samples = 0
-    app = QApplication.instance() or QApplication(sys.argv[:1])
-    app.setApplicationName("MemoryTalker Studio")
-    app.setOrganizationName("MemoryTalker")
-    win = MainWindow()
+            from app.window import MainWindow
+
+            pv.global_theme.multi_samples = 0
+            app = QApplication.instance() or QApplication(sys.argv[:1])
+            app.setApplicationName("MemoryTalker Studio")
+            app.setOrganizationName("MemoryTalker")
+            win = MainWindow()
+    except KeyboardInterrupt as err:
+        print(f"memorytalker-studio: {str(err) or 'interrupted'}: quitting", file=sys.stderr)
+        return exit_status(err)
+    # from here Ctrl+C in the terminal and SIGTERM quit through the window (exports cancelled,
+    # partial files removed, settings saved); a timer hands control to Python now and then so
+    # that the handlers run
+    restore = on_signals(lambda signum: QTimer.singleShot(0, lambda: win.request_quit(signum)))
     win.dialogs_enabled = args.screenshot is None
     if args.size:
         win.resize(*args.size)
@@ -160,9 +170,6 @@ def main(argv: list[str] | None = None) -> int:
                     win.live.start_microphone(args.input_device)
         s.subscribe("engine", _live_once)
 
-    # Ctrl+C in the terminal and SIGTERM quit cleanly (exports cancelled, partial files
-    # removed); a timer hands control to Python now and then so that its handlers run
-    restore = on_signals(lambda signum: QTimer.singleShot(0, lambda: win.request_quit(signum)))
     wake = QTimer(win)
     wake.timeout.connect(lambda: None)
     wake.start(200)
@@ -172,7 +179,18 @@ def main(argv: list[str] | None = None) -> int:
         rc = app.exec()
     finally:
         restore()
-    return int(win.exit_status if win.exit_status is not None else rc)
+    status = int(win.exit_status if win.exit_status is not None else rc)
+    runner = getattr(win, "runner", None)
+    if runner is not None and getattr(runner, "running", False):
+        # a worker is still inside torch (a checkpoint load, a long encode): tearing the
+        # interpreter down under it ends in torch's "INTERNAL ASSERT FAILED" and Qt's "Signal
+        # source has been deleted". Everything is saved and closed: end the process here.
+        log.info("a background job was still running at quit: not waiting for it")
+        logging.shutdown()
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        os._exit(status)
+    return status
 
 
 def _schedule_screenshot(app, win, args, t_launch: float) -> None:

@@ -45,10 +45,18 @@ class _Job(QRunnable):
             value = self.fn()
         except BaseException as err:  # noqa: BLE001 - handed to the session
             on_error = self.on_error
-            self.bridge.call.emit(lambda e=err: self.runner._finish(on_error, e))
+            self._deliver(lambda e=err: self.runner._finish(on_error, e))
             return
         on_done = self.on_done
-        self.bridge.call.emit(lambda: self.runner._finish(on_done, value))
+        self._deliver(lambda: self.runner._finish(on_done, value))
+
+    def _deliver(self, fn: Callable[[], None]) -> None:
+        if self.runner.closed:           # the studio is closing: nobody left to tell
+            return
+        try:
+            self.bridge.call.emit(fn)
+        except RuntimeError:             # the bridge went with the window ("source deleted")
+            log.debug("a job finished after the studio closed; its result is dropped")
 
 
 class QtRunner:
@@ -63,6 +71,7 @@ class QtRunner:
         self.pool.setMaxThreadCount(max_threads)
         self._bridge = _Bridge()
         self.pending = 0   # jobs submitted whose callbacks have not run yet
+        self.closed = False  # shut down: finished jobs deliver nothing
 
     def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
                on_error: Callable[[BaseException], None], label: str = "") -> None:
@@ -70,8 +79,13 @@ class QtRunner:
         self.pool.start(_Job(fn, on_done, on_error, self._bridge, self))
 
     def post(self, callback: Callable[[], None]) -> None:
-        """Run ``callback`` on the GUI thread (from any thread)."""
-        self._bridge.call.emit(callback)
+        """Run ``callback`` on the GUI thread (from any thread; nothing once shut down)."""
+        if self.closed:
+            return
+        try:
+            self._bridge.call.emit(callback)
+        except RuntimeError:
+            log.debug("a job reported after the studio closed; dropped")
 
     def _finish(self, callback: Callable[[Any], None], value: Any) -> None:
         self.pending -= 1
@@ -82,6 +96,14 @@ class QtRunner:
         """True when no job is running or waiting for its callback."""
         return self.pending == 0
 
-    def shutdown(self, timeout_ms: int = 5000) -> None:
-        """Wait for running jobs (their callbacks are dropped once the bridge is gone)."""
-        self.pool.waitForDone(timeout_ms)
+    def shutdown(self, timeout_ms: int = 5000) -> bool:
+        """Deliver no more callbacks and wait up to ``timeout_ms`` for the running jobs;
+        True when none runs any more (a backbone load or a long encode cannot be stopped
+        from outside: the studio then ends the process without waiting for it)."""
+        self.closed = True
+        return bool(self.pool.waitForDone(timeout_ms))
+
+    @property
+    def running(self) -> bool:
+        """True while a worker still runs a job."""
+        return self.pool.activeThreadCount() > 0

@@ -325,7 +325,10 @@ class FaceView(QWidget):
 
 
 class _PointScene:
-    """Fallback for checkpoints without triangles: the vertices as points."""
+    """Fallback for checkpoints without triangles: the vertices as points, in one colour
+    (the face scene's interface: :attr:`scalars_enabled` False, :meth:`set_scalars` ignored)."""
+
+    scalars_enabled = False
 
     def __init__(self, plotter, template: np.ndarray) -> None:
         import pyvista as pv
@@ -337,9 +340,12 @@ class _PointScene:
                                       style="points", reset_camera=False)
         self.bounds = tuple(float(x) for x in self.mesh.bounds)
 
-    def set_vertices(self, v: np.ndarray) -> None:
+    def set_vertices(self, v: np.ndarray, update_scalars: bool = True) -> None:
         self.mesh.points[:] = v
         self.mesh.Modified()
+
+    def set_scalars(self, values: np.ndarray) -> None:
+        """Points have no colour scale: nothing to do."""
 
     def set_camera(self, preset: str) -> None:
         from memorytalker.media.render import camera_position

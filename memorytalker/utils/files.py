@@ -199,7 +199,7 @@ def check_output_path(path: str | os.PathLike, *, is_dir: bool = False, probe: b
     p = _output_target(given)        # a symbolic link: its target is written
     _refuse_special(p, given)
     if create:                       # folders on the way will be made: check the nearest one
-        near = p
+        near = p if is_dir else (p.parent if str(p.parent) else Path("."))
         while not near.exists() and near != near.parent:
             near = near.parent
         if not near.is_dir():
