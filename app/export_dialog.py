@@ -127,6 +127,7 @@ class ExportDialog(QDialog):
         self._busy = False
         self._progress = None
         self._waiting = False                 # start() waits for a pending decode
+        self._confirmed: set[Path] = set()    # existing outputs the user agreed to replace
         self.pending = pending
         self.comparison = comparison
         self._no_command = "the audio is not a file"
@@ -148,10 +149,19 @@ class ExportDialog(QDialog):
         self.scroll.setWidgetResizable(True)
         self.scroll.setFrameShape(QScrollArea.Shape.NoFrame)
         form = QFormLayout()
-        self.path_edit = QLineEdit(str(Path(folder) / file_name), self)
+        # relative names are written in the dialog's folder (the last export's), never in
+        # whatever folder the studio was started from
+        self.folder = Path(folder).expanduser().resolve()
+        self._stem = Path(file_name).stem or "clip"
+        self.path_edit = QLineEdit(str(self.folder / file_name), self)
         self.path_edit.setToolTip("the folder and name of the outputs (each with its own suffix "
-                                  "or folder name, listed below)")
+                                  "or folder name, listed below); a folder: the outputs go in it, "
+                                  f"named after the clip; a relative name: in {self.folder}")
         form.addRow("output", path_row(self.path_edit, self._browse, help_button("export", self)))
+        self.folder_label = QLabel("", self)
+        self.folder_label.setStyleSheet("color: #555;")
+        self.folder_label.setWordWrap(True)
+        form.addRow("", self.folder_label)
         lay.addLayout(form)
 
         box = QGroupBox("write", self)
@@ -340,8 +350,40 @@ class ExportDialog(QDialog):
         self._update()
 
     def _base(self) -> tuple[Path, str]:
-        p = Path(self.path_edit.text()).expanduser()
-        return p.parent, p.stem or "clip"
+        """``(folder, stem)`` of the outputs: a relative name is taken in :attr:`folder`; an
+        existing folder (or a name ending in /) gets the outputs inside it, named after the
+        clip."""
+        text = self.path_edit.text().strip()
+        p = Path(text).expanduser()
+        if not p.is_absolute():
+            p = self.folder / p
+        if text.endswith(("/", os.sep)) or p.is_dir():
+            return p, self._stem
+        return p.parent, p.stem or self._stem
+
+    def existing_outputs(self, plan: Any) -> list[Path]:
+        """The outputs of ``plan`` already on disk: files it would replace and frame folders
+        holding frames it would replace."""
+        found = []
+        for key in plan.FILES:
+            p = getattr(plan, key)
+            if p is not None and Path(p).is_file():
+                found.append(Path(p))
+        for key in plan.FOLDERS:
+            p = getattr(plan, key)
+            if p is not None and Path(p).is_dir() and any(Path(p).glob("frame_*")):
+                found.append(Path(p))
+        return found
+
+    def confirm_replace(self, paths: Sequence[Path]) -> bool:
+        """Ask before replacing existing outputs; True to go on."""
+        shown = "\n".join(str(p) + ("/ (its frames)" if p.is_dir() else "") for p in paths[:8])
+        more = f"\n... and {len(paths) - 8} more" if len(paths) > 8 else ""
+        answer = QMessageBox.question(
+            self, self._title, f"These outputs exist already and would be replaced:\n{shown}{more}\n\n"
+            "Replace them?", QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.No)
+        return answer == QMessageBox.StandardButton.Yes
 
     def plan(self) -> Any:
         """The :class:`~memorytalker.media.export.ExportPlan` of the dialog's options."""
@@ -418,6 +460,10 @@ class ExportDialog(QDialog):
             p = getattr(plan, fields[key]) if self.format_boxes[key].isChecked() else None
             label.setText("" if p is None else str(p) + ("/" if key.endswith("_dir") else ""))
         self.run_json_label.setText(str(plan.run_json))
+        typed = Path(self.path_edit.text().strip()).expanduser()
+        self.folder_label.setText(f"written in {plan.run_json.parent}"
+                                  + ("" if typed.is_absolute() or not self.path_edit.text().strip()
+                                     else " (a relative name is taken in the export folder)"))
         self.render_box.setEnabled(plan.renders)
         self.fit_box.setEnabled(plan.arkit is not None or plan.glb is not None)
         text = self.command_text()
@@ -477,6 +523,12 @@ class ExportDialog(QDialog):
         except MemoryTalkerError as err:
             self._refuse(str(err))
             return
+        existing = self.existing_outputs(plan)
+        if set(existing) - self._confirmed:       # asked once (the start after a pending decode)
+            if not self.confirm_replace(existing):
+                self.status.setText("not exported: the existing files were kept")
+                return
+            self._confirmed = set(existing)
         if self._pending():
             self._waiting = True
             self.export_btn.setEnabled(False)
@@ -583,6 +635,7 @@ class ExportDialog(QDialog):
 
     def _on_finished(self, written, message: str) -> None:
         self._busy = False
+        self._confirmed = set()
         self.export_btn.setEnabled(True)
         self.status.setText(message)
         if written is not None:

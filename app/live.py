@@ -173,8 +173,11 @@ class LiveController(QObject):
         self._set_checked("live.record", on)
 
     def _on_take(self, take) -> None:
+        saved = f"saved as {take.path} and " if take.path is not None else "(not saved) "
+        lost = f" ({take.missing / take.fps:.1f} s at its end were never computed)" if take.missing else ""
         self.window.statusBar().showMessage(
-            f"take of {take.n_frames / take.fps:.1f} s opened as a clip: play, compare or export it", 10000)
+            f"take of {take.n_frames / take.fps:.1f} s {saved}opened as a clip{lost}: play, compare "
+            "or export it (the log has the command that decodes it offline)", 15000)
 
     def _set_checked(self, aid: str, on: bool) -> None:
         act = self.window.actions[aid]

@@ -233,10 +233,17 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             state["phase"] = "done"
             app.processEvents()
             win.view.plotter.render()
+            from memorytalker.errors import MemoryTalkerError
+            from memorytalker.utils.files import atomic_output
+
+            image = win.grab()
             try:
                 args.screenshot.parent.mkdir(parents=True, exist_ok=True)
-                saved = win.grab().save(str(args.screenshot))
-            except OSError:
+                with atomic_output(args.screenshot) as tmp:   # an existing file: replaced whole
+                    if not image.save(str(tmp), args.screenshot.suffix.lstrip(".") or None):
+                        raise OSError("not saved")
+                saved = True
+            except (OSError, MemoryTalkerError):
                 saved = False
             if saved:
                 report.warning("saved %s (%.0f fps while playing)", args.screenshot, win.measured_fps)

@@ -947,8 +947,8 @@ class StylePanel(_Panel):
                                      f"steps of {SCALE_STEP:g}; type larger values in the box)")
         self.scale_slider.valueChanged.connect(self._slider_changed)
         grid.addWidget(self.scale_slider, 1, 1, 1, 2)
-        self.scale_value = self._entry(20.0, 2, "the style scale; type a value (e.g. 1.00) "
-                                       "and press Enter", self._value_entered)
+        self.scale_value = self._entry(2, "the style scale; type a value (e.g. 1.00) and "
+                                       "press Enter", self._value_entered)
         grid.addWidget(self.scale_value, 1, 3)
         self.predicted_btn = QPushButton("predicted", self)
         self.predicted_btn.setToolTip("use the predicted style scale again")
@@ -968,7 +968,7 @@ class StylePanel(_Panel):
         self.slot_combo.setToolTip("the selected slot (the slot inspector shows the same one)")
         self.slot_combo.currentIndexChanged.connect(self._slot_selected)
         grid.addWidget(self.slot_combo, 3, 1)
-        self.slot_weight = self._entry(10.0, 3, "override this slot's style weight",
+        self.slot_weight = self._entry(3, "override this slot's style weight",
                                        self._weight_changed)
         grid.addWidget(self.slot_weight, 3, 2)
         self.clear_slot_btn = QPushButton("clear", self)
@@ -1007,12 +1007,15 @@ class StylePanel(_Panel):
                 self._on_reference(session.reference)
 
     # -- helpers ---------------------------------------------------------------------------
-    def _entry(self, maximum: float, decimals: int, tip: str,
-               changed: Callable[[float], None]) -> QDoubleSpinBox:
-        """A numeric entry 0..``maximum`` that acts on Enter (not on every key)."""
+    def _entry(self, decimals: int, tip: str, changed: Callable[[float], None]) -> QDoubleSpinBox:
+        """A numeric entry over the overrides' whole range (``-OVERRIDE_LIMIT`` ..
+        ``OVERRIDE_LIMIT``: a release model's scale can be negative) that acts on Enter (not
+        on every key)."""
+        from memorytalker.model.inference import OVERRIDE_LIMIT
+
         spin = QDoubleSpinBox(self)
         spin.setMaximumWidth(80)
-        spin.setRange(0.0, maximum)
+        spin.setRange(-OVERRIDE_LIMIT, OVERRIDE_LIMIT)
         spin.setDecimals(decimals)
         spin.setSingleStep(0.05)
         spin.setKeyboardTracking(False)

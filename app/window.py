@@ -127,6 +127,7 @@ class MainWindow(QMainWindow):
         self.exit_status: int | None = None    # set by request_quit (128 + signal number)
         self._quitting = False                 # request_quit: close without asking
         self.dialogs_enabled = True            # False: errors only logged (scripted screenshots)
+        self._busy_message = ""                # the status-bar text of the running job
         self._fps_frames = 0
         self._fps_t0 = time.perf_counter()
         self.measured_fps = 0.0
@@ -200,6 +201,10 @@ class MainWindow(QMainWindow):
             session.subscribe(ev, fn)
         self._restore_settings()
         self._refresh_status()
+        problem = self.settings_problem()
+        if problem:
+            log.warning("%s", problem)
+            self.statusBar().showMessage(f"warning: {problem}", 20000)
         if session.clock_status:
             self.statusBar().showMessage(session.clock_status, 10000)
             log.warning(session.clock_status)
@@ -468,6 +473,19 @@ class MainWindow(QMainWindow):
         s.setValue("view/displacement", self.actions["view.displacement"].isChecked())
         s.setValue("view/lightkit", self.view.lighting == "light_kit")
         s.sync()
+        if s.status() != QSettings.Status.NoError or not s.isWritable():
+            log.warning("%s", self.settings_problem())
+
+    def settings_problem(self) -> str | None:
+        """Why the settings cannot be saved (a read-only file or folder, a folder where the
+        file goes), or None when they can."""
+        s = self.settings
+        if s.isWritable() and s.status() == QSettings.Status.NoError:
+            return None
+        where = s.fileName()
+        why = "a folder is in its place" if Path(where).is_dir() else "it is read-only"
+        return (f"settings cannot be saved to {where} ({why}): the window layout, folders and "
+                "options set now are lost when the studio closes")
 
     def _last_dir(self, kind: str) -> str:
         return folder_setting(self.settings, kind)
@@ -568,8 +586,11 @@ class MainWindow(QMainWindow):
         template and audio clip, in that order. A file of no known kind is refused by name (it never replaces
         the good ones), extra files of a kind are named in the status bar."""
         kinds: dict[str, list[Path]] = {"model": [], "template": [], "audio": []}
-        unknown = []
+        unknown, folders = [], []
         for p in map(Path, paths):
+            if p.is_dir():
+                folders.append(p)
+                continue
             kind = self.file_kind(p)
             kind = "model" if kind in ("checkpoint", "release") else kind
             (kinds[kind] if kind else unknown).append(p)
@@ -577,6 +598,10 @@ class MainWindow(QMainWindow):
         for group in kinds.values():
             if group:
                 self.open_path(group[0])
+        if folders:
+            self._on_error(f"cannot open {', '.join(p.name for p in folders)}: "
+                           f"{'it is a folder' if len(folders) == 1 else 'they are folders'}; "
+                           "open the files in it (an audio clip, a checkpoint or a template)")
         if unknown:
             self._on_error(f"cannot open {', '.join(p.name for p in unknown)}: not an audio file "
                            f"({', '.join(AUDIO_SUFFIXES)}), checkpoint ({CHECKPOINT_SUFFIX}) or "
@@ -712,11 +737,19 @@ class MainWindow(QMainWindow):
             act.blockSignals(False)
 
     def _on_busy(self, state) -> None:
+        """The job's label ("opening the checkpoint...") while the status bar has nothing
+        else to say; a message shown meanwhile ("ignored 3 files", "take opened as a clip")
+        is neither covered by it nor cleared when the job ends."""
         busy, label = state
+        bar = self.statusBar()
         if busy and label:
-            self.statusBar().showMessage(label + "...")
+            if not bar.currentMessage() or bar.currentMessage() == self._busy_message:
+                self._busy_message = label + "..."
+                bar.showMessage(self._busy_message)
         elif not busy:
-            self.statusBar().clearMessage()
+            if self._busy_message and bar.currentMessage() == self._busy_message:
+                bar.clearMessage()
+            self._busy_message = ""
             self._refresh_status()
 
     def _on_status(self, msg: str) -> None:

@@ -1,6 +1,7 @@
 """Where the bundled assets live (``assets/`` beside the package, or ``$MEMORYTALKER_ASSETS``),
-and the user cache (``$MEMORYTALKER_CACHE``, else ``$XDG_CACHE_HOME/memorytalker``, else
-``~/.cache/memorytalker``)."""
+the user cache (``$MEMORYTALKER_CACHE``, else ``$XDG_CACHE_HOME/memorytalker``, else
+``~/.cache/memorytalker``) and the user data (recorded takes: ``$MEMORYTALKER_DATA``, else
+``$XDG_DATA_HOME/memorytalker``, else ``~/.local/share/memorytalker``)."""
 
 from __future__ import annotations
 
@@ -35,6 +36,22 @@ def cache_dir() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "memorytalker"
+
+
+def data_dir() -> Path:
+    """The user data folder (``$MEMORYTALKER_DATA``, else ``$XDG_DATA_HOME/memorytalker``,
+    else ``~/.local/share/memorytalker``; not created here): what the studio makes and the
+    user keeps, such as recorded takes."""
+    env = os.environ.get("MEMORYTALKER_DATA")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "memorytalker"
+
+
+def takes_dir() -> Path:
+    """Where *Record Take* saves its takes (WAV)."""
+    return data_dir() / "takes"
 
 
 def imported_checkpoint(stem: str, key: str) -> Path:

@@ -5,7 +5,7 @@ kernels into ``site-packages/librosa/**/__pycache__`` by default, a cache that p
 compiling at the same time can corrupt so that every later call segfaults. The suite points
 numba at a folder of its own, made fresh for each run, before anything imports numba; the
 project itself never uses numba. The user cache (``MEMORYTALKER_CACHE``: feature caches,
-imported checkpoints) is a fresh folder too.
+imported checkpoints) and data (``MEMORYTALKER_DATA``: recorded takes) are a fresh folder too.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 # the user cache (feature caches, imported checkpoints): a fresh folder, never the user's own
 _CACHE_DIR = tempfile.mkdtemp(prefix="memorytalker-tests-cache-")
 os.environ["MEMORYTALKER_CACHE"] = _CACHE_DIR
-
+os.environ["MEMORYTALKER_DATA"] = os.path.join(_CACHE_DIR, "data")   # recorded takes
 
 def pytest_unconfigure(config):
     if _NUMBA_DIR is not None:

@@ -239,7 +239,10 @@ def test_live_mode_drives_the_session(engine, speech):
     assert mode.run.history[-1].style_scale == 0.7
     take = mode.stop_recording()
     assert not mode.running and take.n_frames >= 15
-    assert s.audio_path.name == "live take 1" and s.result.n_frames == take.n_frames
+    assert s.audio_path == take.path and s.result.n_frames == take.n_frames and take.missing == 0
+    saved, sr = sf.read(str(take.path), dtype="float32")   # on disk: the take's audio
+    assert sr == 16000 and saved.shape == take.wav.shape
+    np.testing.assert_allclose(saved, np.clip(take.wav, -1, 1), atol=1 / 32767 + 1e-6)
     assert s.features is not None                   # SyncRunner: encoded at once
     # compared like any clip: the take as shown live beside its offline decode
     from memorytalker.studio.compare import Comparison

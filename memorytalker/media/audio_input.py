@@ -127,6 +127,12 @@ class AudioSource(ABC):
         """True when no more blocks will come (end of file, stopped, device failed)."""
         return not self._running
 
+    @property
+    def captured(self) -> int | None:
+        """Stream samples captured so far, read or still waiting to be read (a reader that
+        fell behind has not seen them all); None when the source cannot tell."""
+        return None
+
     def __enter__(self) -> "AudioSource":
         self.start()
         return self
@@ -135,8 +141,14 @@ class AudioSource(ABC):
         self.stop()
 
 
+#: The longest file *Live from File* streams (s): a stream has no 10-minute limit of an offline
+#: clip (:data:`memorytalker.media.audio.MAX_SECONDS`); an hour at 16 kHz is 230 MB in memory.
+LIVE_FILE_MAX_SECONDS = 3600.0
+
+
 class FileSource(AudioSource):
-    """Blocks of a wav file (any format :func:`load_audio` reads) or a (N,) array.
+    """Blocks of a wav file (any format :func:`load_audio` reads, up to
+    :data:`LIVE_FILE_MAX_SECONDS`) or a (N,) array.
 
     Args:
         audio: path, or (N,) samples at ``sr`` Hz.
@@ -154,7 +166,7 @@ class FileSource(AudioSource):
         super().__init__()
         if isinstance(audio, (str, Path)):
             self.path: Path | None = Path(audio)
-            self.wav = load_audio(audio)
+            self.wav = load_audio(audio, max_seconds=LIVE_FILE_MAX_SECONDS)
             self.name = f"file {self.path.name}"
         else:
             self.path = None
@@ -173,6 +185,15 @@ class FileSource(AudioSource):
         self._next = 0
         self._t0 = self._clock()
         self._running = True
+
+    @property
+    def captured(self) -> int:
+        """Real time: the samples due by now (a microphone would have captured them); else
+        the samples read."""
+        if not self.realtime:
+            return self._next
+        due = max(self._next, int((self._clock() - self._t0) * SAMPLE_RATE))
+        return due if self.loop else min(due, int(self.wav.shape[0]))
 
     def read(self, timeout: float | None = None) -> AudioBlock | None:
         if not self._running:
@@ -287,6 +308,10 @@ class MicrophoneSource(AudioSource):
                     pass
         if status and getattr(status, "input_overflow", False):
             self.dropped += 1
+
+    @property
+    def captured(self) -> int:
+        return self._n
 
     def read(self, timeout: float | None = None) -> AudioBlock | None:
         if not self._running and self._queue.empty():

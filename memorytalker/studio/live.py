@@ -25,6 +25,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -86,12 +87,16 @@ class LiveStats:
 @dataclass
 class LiveTake:
     """A recorded stretch of a live run: ``wav`` (N,) float32 16 kHz and its ``frames``
-    (indices from 0, frame i at ``i / fps`` s of ``wav``)."""
+    (indices from 0, frame i at ``i / fps`` s of ``wav``); ``path``: the WAV file it was
+    saved as (None: not saved); ``missing``: frames the stream had not computed when the
+    take ended (0 for a whole take)."""
 
     wav: np.ndarray
     frames: list[LiveFrame]
     fps: float
     config: StreamConfig
+    path: Path | None = None
+    missing: int = 0
 
     @property
     def n_frames(self) -> int:
@@ -143,6 +148,7 @@ class LiveRun:
         self._rec_frames: list[LiveFrame] = []
         self._rec_start = 0             # stream sample where the recording's audio starts
         self._rec_first = 0             # stream frame of the take's frame 0
+        self._booked_end = 0            # stream sample where the audio taken in so far ends
         self._ready_at: dict[int, float] = {}
         self.error: str | None = None
         self.threads = threads
@@ -200,16 +206,34 @@ class LiveRun:
             self._rec_audio = [b[max(0, start - s):] for s, b in self._recent if s + b.size > start]
             self._rec_frames = []
 
-    def stop_recording(self) -> LiveTake:
-        """End the recording: the take (MemoryTalkerError if it has no frame yet)."""
+    def stop_recording(self, timeout: float = 10.0) -> LiveTake:
+        """End the recording: the take of all the audio captured until now (read by the
+        worker or still waiting in the source; MemoryTalkerError if it has no frame). A stream
+        behind (a loaded machine) has not computed the frames of the last audio yet: they
+        are waited for, up to ``timeout``
+        seconds (the worker goes on meanwhile); what is still missing then is cut off, with
+        a warning, and counted in :attr:`LiveTake.missing`."""
         with self._lock:
             if self._rec_audio is None:
                 raise MemoryTalkerError("not recording")
+            end = max(self._booked_end, getattr(self.source, "captured", None) or 0)
+        want = max(0, int(round((end - self._rec_start) * self.fps / SAMPLE_RATE)))
+        deadline = time.monotonic() + max(0.0, float(timeout))
+        while self.running and time.monotonic() < deadline:
+            with self._lock:
+                if len(self._rec_frames) >= want:
+                    break
+            time.sleep(0.005)
+        with self._lock:
             audio = np.concatenate(self._rec_audio) if self._rec_audio else np.zeros(0, np.float32)
-            frames = self._rec_frames
+            frames = self._rec_frames[:want]
             self._rec_audio, self._rec_frames = None, []
         if not frames:
             raise MemoryTalkerError("the take is empty: record for at least one frame")
+        missing = want - len(frames)
+        if missing:
+            log.warning("the take lost its last %d frames (%.2f s): the stream was %.1f s behind "
+                        "the audio when it ended", missing, missing / self.fps, timeout)
         n = len(frames)
         length = int(round(n * SAMPLE_RATE / self.fps))
         wav = np.zeros(length, np.float32)
@@ -217,7 +241,7 @@ class LiveRun:
         from dataclasses import replace
 
         frames = [replace(f, index=f.index - self._rec_first) for f in frames]
-        return LiveTake(wav, frames, self.fps, self.config)
+        return LiveTake(wav, frames, self.fps, self.config, missing=missing)
 
     def recent_audio(self, start: int, end: int) -> np.ndarray:
         """Stream samples [start, end) of the last ``history`` frames' span (zeros where
@@ -286,6 +310,7 @@ class LiveRun:
     def _take_in(self, block) -> None:
         """Book a block (under the lock): its capture time, the recent audio, a recording."""
         self._blocks.append((block.start, block.end, block.t_end))
+        self._booked_end = max(self._booked_end, block.end)
         self._recent.append((block.start, block.samples))
         while self._recent and self._recent[0][0] + self._recent[0][1].size < block.end - self._keep_samples:
             self._recent.popleft()
@@ -303,6 +328,18 @@ class LiveRun:
                     self._rec_frames.append(f)
             if self.on_frame is not None:
                 self.on_frame(f)
+
+
+def take_command(path: Path, session) -> str:
+    """The ``memorytalker export`` command that decodes a saved take's audio offline with the
+    session's checkpoint, template and overrides (the live frames came from the stream)."""
+    from memorytalker.media.export import ExportPlan, export_command, shell_join
+    from memorytalker.model.decode_options import DecodeOptions
+
+    engine = session.engine
+    options = DecodeOptions(getattr(engine, "checkpoint_path", None), session.template_path,
+                            session.overrides)
+    return shell_join(export_command(ExportPlan(npz=Path(path).with_suffix(".npz")), path, options))
 
 
 class LiveMode(Observable):
@@ -407,10 +444,38 @@ class LiveMode(Observable):
         self.emit("recording", False)
         self.stop()
         self.takes += 1
-        name = f"live take {self.takes}"
+        take.path = self._save_take(take)
+        name = str(take.path) if take.path is not None else f"live take {self.takes}"
         self.session.open_take(take.wav, take.result(self.session.engine, self.session.template), name)
         self.emit("take", take)
         return take
+
+    def _save_take(self, take: LiveTake) -> Path | None:
+        """Write the take's audio as ``takes_dir()/take-DATE-TIME.wav`` (16 kHz PCM16; atomic)
+        and log it with the command that decodes the same audio offline; None (and the
+        session's ``error`` event) when it cannot be written."""
+        import soundfile as sf
+
+        from memorytalker.paths import takes_dir
+        from memorytalker.utils.files import atomic_output
+
+        folder = takes_dir()
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        path = folder / f"take-{stamp}.wav"
+        k = 1
+        while path.exists():
+            k += 1
+            path = folder / f"take-{stamp}-{k}.wav"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with atomic_output(path) as tmp:
+                sf.write(str(tmp), np.clip(take.wav, -1.0, 1.0), SAMPLE_RATE, subtype="PCM_16", format="WAV")
+        except (OSError, MemoryTalkerError) as err:
+            self.session.report(MemoryTalkerError(f"the take could not be saved in {folder}: "
+                                                  f"{getattr(err, 'strerror', None) or err}"), "recording")
+            return None
+        log.info("take saved as %s; the same audio decoded offline: %s", path, take_command(path, self.session))
+        return path
 
     def toggle_recording(self) -> None:
         self.stop_recording() if self.recording else self.start_recording()
