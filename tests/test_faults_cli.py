@@ -217,7 +217,60 @@ def fx(tmp_path_factory):
     for name, obj in configs.items():
         (d / f"cfg_{name}.json").write_text(json.dumps(obj))
     (d / "cfg_syntax.json").write_text('{"stage1": {"epochs": 3,}}')
+    _round3_inputs(d, f, tensors, meta, write_ckpt)
     return f
+
+
+def _round3_inputs(d: Path, f: dict, tensors: dict, meta: dict, write_ckpt) -> None:
+    """The inputs of round 3 (issue 21): special files, odd dtypes, a release import, bad
+    HuBERT configs and metadata."""
+    import torch
+
+    from memorytalker.model.release_import import import_release
+    from memorytalker.testing import tiny_checkpoint, uv_sphere
+
+    # --- special files as inputs (named like the real thing)
+    for name in ("fifo.safetensors", "fifo.npy", "fifo.json", "fifo.pth", "fifo.obj", "fifo.pkl"):
+        os.mkfifo(d / name)
+    fifo_meta = d / "fifo_meta_corpus"
+    fifo_meta.mkdir()
+    os.mkfifo(fifo_meta / "metadata.json")
+    # --- checkpoint dtypes
+    for dtype in ("float16", "bfloat16", "float64", "int32"):
+        write_ckpt(f"{dtype}.safetensors", {k: (v.to(getattr(torch, dtype)) if k.startswith("model.")
+                                               and v.is_floating_point() else v) for k, v in tensors.items()})
+    # --- a release checkpoint: imported (100 vertices), and one with a NaN weight
+    rel = Path(__file__).parent / "data" / "release_tiny"
+    f["hub"] = rel / "hubert_config.json"
+    f["release_pth"] = rel / "vocaset" / "state_dict.pth"
+    f["release_ckpt"] = d / "release.safetensors"
+    import_release(f["release_pth"], f["release_ckpt"], dataset="vocaset",
+                   template=np.load(rel / "template.npy"), hubert_config=f["hub"])
+    state = torch.load(f["release_pth"], map_location="cpu", weights_only=True)
+    state["output_proj.weight"] = state["output_proj.weight"].clone()
+    state["output_proj.weight"].view(-1)[5] = float("nan")
+    torch.save(state, d / "nan_release.pth")
+    state["output_proj.weight"] = state["output_proj.weight"].to(torch.int32)
+    torch.save(state, d / "int_release.pth")
+    base = json.loads(f["hub"].read_text())
+    for name, cfg in {"hidden_str": {**base, "hidden_size": "big"}, "layers_float": {**base, "num_hidden_layers": 2.5},
+                      "conv_short": {**base, "conv_dim": [4]}, "act": {**base, "hidden_act": "nope"},
+                      "heads": {**base, "num_attention_heads": 7}, "vocab0": {**base, "vocab_size": 0}}.items():
+        (d / f"hub_{name}.json").write_text(json.dumps(cfg))
+    (d / "hub_folder.json").mkdir()
+    # --- a mesh without the ARKit basis (a sphere)
+    sv, sfaces = uv_sphere()
+    f["sphere"] = tiny_checkpoint(d / "sphere", sv, sfaces, name="sphere", output_scale=0.0005)
+    # --- synthetic-corpus metadata of the wrong types
+    for name, fps in (("fps_text", "thirty"), ("fps_zero", 0), ("fps_bool", True)):
+        root = d / f"meta_{name}"
+        root.mkdir()
+        (root / "metadata.json").write_text(json.dumps({"format": "memorytalker-synth", "fps": fps,
+                                                        "speakers": {}, "utterances": []}))
+    root = d / "meta_utts"
+    root.mkdir()
+    (root / "metadata.json").write_text(json.dumps({"format": "memorytalker-synth", "fps": 30,
+                                                    "speakers": {}, "utterances": 7}))
 
 
 def _fill(argv, f, out):
@@ -547,8 +600,113 @@ CONFIG_FAULTS = [
                           "--set", "data.lip_indices=\"{corpus}/lips.npy\""], r"none\.safetensors: no such checkpoint file"),
 ]
 
+# --- round 3 (issue 21) ---------------------------------------------------------------------
+LONG = "a" * 252         # + ".npz": 256 bytes, one more than a file name can have
+FIFO = r"not a regular file \(a named pipe \(FIFO\)\)"
+TOO_LONG = r"the name is 256 bytes long, file names can have at most 255 bytes"
+
+
+def _synth(*extra):
+    return ["data", "synth", "--out", "{out}/corpus", "--preset", "smoke", "--no-progress", *extra]
+
+
+def _init(ckpt, *extra):
+    return ["train", "--stage", "2", "--data", "{corpus}", "--out", "{out}/run", "--init", ckpt,
+            "--no-progress", "--set", "data.lip_indices=\"{corpus}/lips.npy\"", *extra]
+
+
+ROUND3_FAULTS = [
+    # 2: special files as inputs are refused before they are opened (a FIFO blocked for ever)
+    ("r3-fifo-checkpoint", _infer(ckpt="{in}/fifo.safetensors"), rf"fifo\.safetensors: {FIFO}; give the checkpoint"),
+    ("r3-device-checkpoint", _infer(ckpt="/dev/null"), r"/dev/null: not a regular file \(a device\)"),
+    ("r3-fifo-template-npy", _infer("{in}/good.wav", "--template", "{in}/fifo.npy"), rf"fifo\.npy: {FIFO}; give the template"),
+    ("r3-fifo-template-obj", _infer("{in}/good.wav", "--template", "{in}/fifo.obj"), rf"fifo\.obj: {FIFO}"),
+    ("r3-fifo-template-pkl", _infer("{in}/good.wav", "--template", "{in}/fifo.pkl:S"), rf"fifo\.pkl: {FIFO}"),
+    ("r3-device-template", _infer("{in}/good.wav", "--template", "/dev/null"), r"/dev/null: not a regular file \(a device\)"),
+    ("r3-fifo-export-checkpoint", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --checkpoint {in}/fifo.safetensors"),
+     rf"fifo\.safetensors: {FIFO}"),
+    ("r3-fifo-config", ["train", "--stage", "1", "--config", "{in}/fifo.json", "--out", "{out}/run"], rf"fifo\.json: {FIFO}; give the config"),
+    ("r3-folder-config", ["train", "--stage", "1", "--config", "{in}/folder.wav", "--out", "{out}/run"], r"folder\.wav: is a folder; give the config"),
+    ("r3-fifo-init", _init("{in}/fifo.safetensors"), rf"fifo\.safetensors: {FIFO}"),
+    ("r3-fifo-eval-checkpoint", ["eval", "--checkpoint", "{in}/fifo.safetensors", "--data", "{corpus}"], rf"fifo\.safetensors: {FIFO}"),
+    ("r3-fifo-lip-indices", ["eval", "--checkpoint", "{ckpt}", "--data", "{corpus}", "--lip-indices", "{in}/fifo.npy"],
+     rf"fifo\.npy: {FIFO}; give the lips index file"),
+    ("r3-fifo-metadata", ["eval", "--checkpoint", "{ckpt}", "--data", "{in}/fifo_meta_corpus", "--kind", "synthetic"],
+     rf"metadata\.json: {FIFO}; give the metadata"),
+    ("r3-fifo-release", _release("{in}/fifo.pth"), rf"fifo\.pth: {FIFO}; give the release checkpoint"),
+    ("r3-fifo-hubert-config", _release("{release_pth}", "--hubert-config", "{in}/fifo.json"), rf"fifo\.json: {FIFO}; give the HuBERT config"),
+    ("r3-fifo-release-template", ["import-release", "{release_pth}", "-o", "{out}/r.safetensors", "--dataset", "vocaset",
+                                  "--template", "{in}/fifo.npy"], rf"fifo\.npy: {FIFO}"),
+    ("r3-long-input-name", _infer("{in}/" + "b" * 300 + ".wav"), r"no such file \(the name is 304 bytes long"),
+    ("r3-long-checkpoint-name", _infer(ckpt="{in}/" + "c" * 300 + ".safetensors"), r"no such file \(the name is 312 bytes long"),
+    # 4: integer weights refused by name (float16/bfloat16/float64 load: test_checkpoint_dtypes_load)
+    ("r3-ckpt-int-weights", _infer(ckpt="{in}/int32.safetensors"),
+     r"int32\.safetensors: integer weights where the model has real numbers: content_head\.bias \(int32\)"),
+    ("r3-release-int-weights", _release("{in}/int_release.pth", "--hubert-config", "{hub}"),
+     r"integer weights where the model has real numbers: output_proj\.weight \(int32\)"),
+    # 6: one line before the slow work
+    ("r3-train-init-vertex-count", _init("{release_ckpt}"),
+     r"release\.safetensors: the checkpoint animates 100 vertices, but the vocaset dataset at .* has 24"),
+    ("r3-eval-vertex-count", ["eval", "--checkpoint", "{release_ckpt}", "--data", "{corpus}", "--lip-indices", "{corpus}/lips.npy"],
+     r"release\.safetensors: the model animates 100 vertices, but the vocaset dataset at .* has 24"),
+    ("r3-meta-fps-text-eval", ["eval", "--checkpoint", "{ckpt}", "--data", "{in}/meta_fps_text"],
+     r"metadata\.json: 'fps' = \"thirty\": expected a frame rate, a number > 0"),
+    ("r3-meta-fps-text-train", ["train", "--stage", "1", "--data", "{in}/meta_fps_text", "--out", "{out}/run", "--no-progress"],
+     r"metadata\.json: 'fps' = \"thirty\": expected a frame rate"),
+    ("r3-meta-fps-zero", ["eval", "--checkpoint", "{ckpt}", "--data", "{in}/meta_fps_zero"], r"'fps' = 0: expected a frame rate"),
+    ("r3-meta-fps-bool", ["eval", "--checkpoint", "{ckpt}", "--data", "{in}/meta_fps_bool"], r"'fps' = true: expected a frame rate"),
+    ("r3-meta-utterances-int", ["eval", "--checkpoint", "{ckpt}", "--data", "{in}/meta_utts"], r"'utterances' is a int, expected a list"),
+    ("r3-hubert-hidden-str", _release("{release_pth}", "--hubert-config", "{in}/hub_hidden_str.json"),
+     r"HuBERT config .*hub_hidden_str\.json: not a usable HuBERT config \(.*'hidden_size'"),
+    ("r3-hubert-layers-float", _release("{release_pth}", "--hubert-config", "{in}/hub_layers_float.json"),
+     r"not a usable HuBERT config \(.*'num_hidden_layers' expected int, got float"),
+    ("r3-hubert-conv-short", _release("{release_pth}", "--hubert-config", "{in}/hub_conv_short.json"),
+     r"hub_conv_short\.json: not a usable HuBERT config \(.*convolutional layers"),
+    ("r3-hubert-activation", _release("{release_pth}", "--hubert-config", "{in}/hub_act.json"),
+     r"state_dict\.pth: the HuBERT config does not build \(KeyError: 'nope'\)"),
+    ("r3-hubert-heads", _release("{release_pth}", "--hubert-config", "{in}/hub_heads.json"),
+     r"the HuBERT config does not build \(ValueError: embed_dim must be divisible by num_heads"),
+    ("r3-hubert-vocab0", _release("{release_pth}", "--hubert-config", "{in}/hub_vocab0.json"), r"vocab_size = 0: expected an integer >= 1"),
+    ("r3-hubert-folder", _release("{release_pth}", "--hubert-config", "{in}/hub_folder.json"), r"hub_folder\.json: is a folder; give its config\.json"),
+    ("r3-hubert-missing", _release("{release_pth}", "--hubert-config", "{in}/none.json"), r"HuBERT config .*none\.json: no such file"),
+    ("r3-synth-seed-negative", _synth("--seed", "-1"), r"--seed -1: the seed must be a whole number from 0 to 2\^63-1"),
+    ("r3-synth-seed-huge", _synth("--seed", "99999999999999999999999"), r"--seed 99999999999999999999999: the seed must be"),
+    ("r3-synth-sentences-backwards", _synth("--sentences", "5-2"), r"--sentences '5-2': the range 5-2 runs backwards \(write 2-5\)"),
+    ("r3-infer-long-name", _infer(out="{out}/" + LONG + ".npz"), TOO_LONG),
+    ("r3-export-long-npy", _export("--npy", "{out}/" + LONG + ".npy"), TOO_LONG),
+    ("r3-export-long-video", _export("-o", "{out}/" + LONG + ".mp4"), TOO_LONG),
+    ("r3-export-long-run-json", _export("--npy", "{out}/" + "a" * 248 + ".npy"),
+     r"\.run\.json: the name is 257 bytes long.*\(the run\.json beside .*; give --run-json\)"),
+    ("r3-eval-long-json", ["eval", "--checkpoint", "{ckpt}", "--data", "{corpus}", "--json", "{out}/" + LONG[:-1] + ".json"], TOO_LONG),
+    ("r3-release-long-output", _release("{release_pth}", "--hubert-config", "{hub}", out="{out}/" + "a" * 244 + ".safetensors"), TOO_LONG),
+    ("r3-train-long-out", ["train", "--stage", "1", "--data", "{corpus}", "--out", "{out}/" + "a" * 256, "--no-progress"], TOO_LONG),
+    # 8: --generic cannot be scaled or weighted
+    ("r3-generic-slot", _infer("{in}/good.wav", "--generic", "--slot", "3=1"),
+     r"--generic decodes with the unstylised \(stage-1\) memory, which --slot cannot change: give --generic or --slot, not both"),
+    ("r3-generic-scale", _infer("{in}/good.wav", "--generic", "--style-scale", "2"), r"which --style-scale cannot change"),
+    ("r3-generic-both-export", _export("-o", "{out}/o.mp4", "--generic", "--slot", "1=2", "--style-scale", "1.5"),
+     r"which --style-scale and --slot cannot change"),
+    ("r3-generic-pane", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --generic --style-scale 3"),
+     r"--pane '.*good\.wav --generic --style-scale 3': --generic decodes"),
+    # 9: a NaN weight is refused at import, not by every later command
+    ("r3-release-nan-weight", _release("{in}/nan_release.pth", "--hubert-config", "{hub}"),
+     r"nan_release\.pth: NaN/inf weights in output_proj\.weight \(1 of \d+\)"),
+    # 10: every output checked before anything is written (the npz would have come first)
+    ("r3-export-arkit-no-basis", ["export", "{in}/good.wav", "--checkpoint", "{sphere}", "--npz", "{out}/o.npz",
+                                  "--arkit", "{out}/a.csv"], r"a\.csv: the mesh has \d+ vertices and no ARKit basis"),
+    ("r3-export-glb-arkit-no-basis", ["export", "{in}/good.wav", "--checkpoint", "{sphere}", "--npy", "{out}/a.npy",
+                                      "--glb", "{out}/x.glb", "--glb-basis", "arkit"], r"x\.glb: the mesh \(\d+ vertices\) has no ARKit basis"),
+    ("r3-export-frames-no-triangles", ["export", "{in}/good.wav", "--checkpoint", "{release_ckpt}", "--npz", "{out}/o.npz",
+                                       "--obj-dir", "{out}/meshes"], r"OBJ meshes need\(s\) the mesh triangles"),
+    # 11: run folders
+    ("r3-train-resume-and-overwrite", ["train", "--stage", "1", "--data", "{corpus}", "--out", "{out}/run", "--resume",
+                                       "--overwrite", "--no-progress"], r"give one of them"),
+    ("r3-train-resume-nothing", ["train", "--stage", "1", "--data", "{corpus}", "--out", "{out}/run", "--resume",
+                                 "--no-progress"], r"--resume: no training state at .*state\.pt: nothing to continue"),
+]
+
 ALL_FAULTS = (AUDIO_FAULTS + CHECKPOINT_FAULTS + TEMPLATE_FAULTS + OVERRIDE_FAULTS + OUTPUT_FAULTS
-              + RELEASE_AND_NEW_EXPORT_FAULTS + CONFIG_FAULTS)
+              + RELEASE_AND_NEW_EXPORT_FAULTS + CONFIG_FAULTS + ROUND3_FAULTS)
 
 
 @pytest.mark.parametrize("argv,pattern", [pytest.param(a, p, id=i) for i, a, p in ALL_FAULTS])
@@ -564,7 +722,7 @@ def test_fault_gives_one_clear_line_and_loses_nothing(fx, tmp_path, argv, patter
 def test_case_count():
     """The suite covers every fault the issue names and more (the note quotes this count)."""
     ids = [i for i, _, _ in ALL_FAULTS]
-    assert len(ids) == len(set(ids)) and len(ids) >= 185
+    assert len(ids) == len(set(ids)) and len(ids) >= 250
 
 
 # --------------------------------------------------------------------------------------------

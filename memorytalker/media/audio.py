@@ -178,7 +178,9 @@ def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
     Raises AudioError. :func:`load_audio` runs it first; the studio runs it before it starts
     a job, so a broken file is refused at once.
     """
-    p = Path(path)
+    from memorytalker.utils.files import check_input_file
+
+    p = check_input_file(path, AudioError, "audio")      # a name too long for any file, a pipe
     if not p.exists():
         raise AudioError(f"{p}: no such file")
     if p.is_dir():

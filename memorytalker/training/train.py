@@ -454,6 +454,10 @@ def check_run_folder(out: Path, *, resume: bool, overwrite: bool) -> None:
         raise MemoryTalkerError("--resume continues the run in the folder, --overwrite starts it "
                                 "again: give one of them")
     earlier = [n for n in RUN_FILES if (out / n).exists()]
+    if resume and not _state_path(out).is_file():
+        raise MemoryTalkerError(f"--resume: no training state at {_state_path(out)}"
+                                + (f" (the folder holds {', '.join(earlier)}: give --overwrite to start "
+                                   "again)" if earlier else ": nothing to continue"))
     if earlier and not (resume or overwrite):
         raise MemoryTalkerError(f"{out} holds an earlier run ({', '.join(earlier)}): continue it "
                                 "with --resume, start it again with --overwrite, or give another --out")

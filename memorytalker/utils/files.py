@@ -131,9 +131,10 @@ def _output_target(p: Path) -> Path:
 
 
 def _name_max(directory: Path) -> int:
+    """The longest name ``directory``'s file system takes (NAME_MAX when it cannot tell)."""
     try:
         return int(os.pathconf(directory, "PC_NAME_MAX"))
-    except (OSError, ValueError):
+    except (OSError, ValueError):    # a missing folder, or a name too long itself
         return NAME_MAX
 
 
@@ -151,7 +152,7 @@ def _short(name: str) -> str:
 
 
 def _check_name_length(p: Path, directory: Path) -> None:
-    limit = _name_max(directory) if directory.is_dir() else NAME_MAX
+    limit = _name_max(directory)
     long = _long_part(p, limit)
     if long is not None:
         raise ExportError(f"cannot write {_short(long[0])}: the name is {long[1]} bytes long, "
@@ -235,7 +236,10 @@ def check_not_an_input(outputs: Iterable[str | os.PathLike | None],
     def key(p: str | os.PathLike) -> Path | None:
         q = Path(str(p).split(".pkl:", 1)[0] + ".pkl") if ".pkl:" in str(p) else Path(p)
         q = q.expanduser()
-        return q.resolve() if q.is_file() else None
+        try:
+            return q.resolve() if q.is_file() else None
+        except OSError:              # a name too long for the file system: no such file
+            return None
 
     taken = {key(p): what for what, paths in inputs.items() for p in paths if p is not None}
     taken.pop(None, None)

@@ -226,11 +226,19 @@ def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, mo
     tmp_path.mkdir()
     out = tmp_path / "cmp.mp4"
     out.write_bytes(b"the user's older comparison")
-    asked = []
+    asked, replace = [], []
     answer = [QMessageBox.StandardButton.No]
-    monkeypatch.setattr("app.window.QMessageBox.question",
-                        lambda *a, **k: asked.append(a[2]) or answer[0])
+
+    def question(*a, **k):
+        if "Replace them?" in a[2]:           # the export replaces the older file: yes
+            replace.append(a[2])
+            return QMessageBox.StandardButton.Yes
+        asked.append(a[2])
+        return answer[0]
+
+    monkeypatch.setattr("app.window.QMessageBox.question", question)
     _, dlg = _start_comparison_export(window, qtbot, more, out)
+    assert len(replace) == 1 and "cmp.mp4" in replace[0]
     window.close()                                  # Ctrl+Q: asked, "No" keeps everything
     assert asked and "cmp.mp4" in asked[0] and window.isVisible() and dlg.running
     answer[0] = QMessageBox.StandardButton.Yes
