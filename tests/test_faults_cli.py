@@ -935,3 +935,335 @@ def test_full_disk_during_export(fx, small_disk):
                           "-o", str(small_disk / "o.mp4")])
     assert_clean_error(rc, err, r"disk full while writing .*o\.mp4")
     assert snapshot(small_disk) == before
+
+
+# --------------------------------------------------------------------------------------------
+# round 3 (issue 21): special files as outputs, symbolic links, leftovers, dtypes, caches,
+# interruptions, outputs as a set, run folders, frame folders, WAV headers
+# --------------------------------------------------------------------------------------------
+def _run(fx, argv, out: Path = Path("/nonexistent")):
+    """:func:`run_cli` of ``argv`` with the suite's inputs filled in."""
+    return run_cli(_fill(argv, fx, out))
+
+
+SPECIAL_OUTPUTS = [
+    ("infer", lambda d: _infer(out=d), ".npz"),
+    ("export-npy", lambda d: _export("--npy", d), ".npy"),
+    ("export-npz", lambda d: _export("--npz", d), ".npz"),
+    ("export-run-json", lambda d: _export("--npy", "{out}/o.npy", "--run-json", d), ".json"),
+    ("export-video", lambda d: _export("-o", d), ".mp4"),
+    ("export-arkit", lambda d: _export("--arkit", d), ".csv"),
+    ("export-glb", lambda d: _export("--glb", d), ".glb"),
+    ("eval-json", lambda d: ["eval", "--checkpoint", "{ckpt}", "--data", "{corpus}", "--json", d], ".json"),
+    ("eval-markdown", lambda d: ["eval", "--checkpoint", "{ckpt}", "--data", "{corpus}", "--markdown", d], ".md"),
+    ("import-release", lambda d: _release("{release_pth}", "--hubert-config", "{hub}", out=d), ".safetensors"),
+]
+
+
+def _make_special(kind: str, path: Path):
+    """A named pipe, a socket, a character device (/dev/full's numbers, made here: the real
+    one is never risked) or a link to a pipe at ``path``; returns what must be closed."""
+    import socket
+    import stat as st
+
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "socket":
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        sock.bind(str(path))
+        return sock
+    elif kind == "device":
+        try:
+            os.mknod(path, st.S_IFCHR | 0o666, os.makedev(1, 7))
+        except PermissionError:
+            pytest.skip("making a device node needs root (CI runs as root)")
+    else:                                   # a symbolic link to a named pipe
+        os.mkfifo(path.with_name("pipe"))
+        path.symlink_to(path.with_name("pipe"))
+    return None
+
+
+@pytest.mark.parametrize("kind", ["fifo", "socket", "device", "link-to-fifo"])
+@pytest.mark.parametrize("command,suffix", [pytest.param(c, s, id=i) for i, c, s in SPECIAL_OUTPUTS])
+def test_a_special_file_as_output_is_refused_and_kept(fx, tmp_path, kind, command, suffix):
+    """``--npy /dev/full`` turned the device into a regular file (the writer renamed onto it);
+    a FIFO or a link was replaced too. Now: one line naming the kind; the file stays what it
+    was and nothing else appears beside it."""
+    dest = tmp_path / f"special{suffix}"
+    keep = _make_special(kind, dest)
+    try:
+        mode = os.lstat(dest).st_mode
+        before = sorted(os.listdir(tmp_path))
+        rc, _, err = run_cli(_fill(command(str(dest)), fx, tmp_path))
+        name = {"fifo": r"a named pipe \(FIFO\)", "socket": "a socket", "device": "a device",
+                "link-to-fifo": r"a named pipe \(FIFO\)"}[kind]
+        assert_clean_error(rc, err, rf"cannot write .*special{re.escape(suffix)}: it is {name}, not a regular file")
+        assert os.lstat(dest).st_mode == mode and sorted(os.listdir(tmp_path)) == before
+    finally:
+        if keep is not None:
+            keep.close()
+
+
+def test_outputs_through_symbolic_links_are_written_at_their_targets(fx, tmp_path):
+    """A link is followed: the target is replaced atomically (its temporary beside it), the
+    link stays a link; a dangling link's target is created."""
+    real, links = tmp_path / "real", tmp_path / "links"
+    real.mkdir()
+    links.mkdir()
+    (real / "target.npz").write_bytes(PRECIOUS)
+    (links / "o.npz").symlink_to(real / "target.npz")
+    (links / "v.npy").symlink_to(Path("..") / "real" / "new.npy")          # relative, dangling
+    rc, _, err = _run(fx, _infer(str(fx["in"] / "good.wav"), out=str(links / "o.npz"), ckpt=str(fx["ckpt"])))
+    assert rc == 0, err
+    rc, _, err = _run(fx, _export("--npy", str(links / "v.npy"), "--run-json", str(links / "v.json")))
+    assert rc == 0, err
+    assert (links / "o.npz").is_symlink() and (links / "v.npy").is_symlink()
+    with np.load(real / "target.npz") as z:
+        assert z["vertices"].shape == (18, 4706, 3)
+    assert np.load(real / "new.npy").shape == (18, 4706 * 3)
+    assert sorted(os.listdir(real)) == ["new.npy", "target.npz"]            # no temporary left
+    assert sorted(os.listdir(links)) == ["o.npz", "v.json", "v.npy"]
+
+
+def test_leftovers_of_killed_runs_are_removed_and_live_ones_kept(fx, tmp_path, caplog):
+    """SIGKILL leaves ``.NAME.video-PID-*.mp4`` / ``.NAME.tmp-PID-*`` / ``.NAME.frames-PID-*``
+    behind; the next export of that destination removes those of dead processes (with a log
+    line) and keeps those of a live one (another export writing now)."""
+    from memorytalker.media import render
+
+    dead, alive = 2147480000, 1               # no process has the first; init is alive
+    out = tmp_path / "out"
+    out.mkdir()
+    stale = [out / f".o.tmp-{dead}-0123abcd.npz", out / f".o.tmp-{dead}-4567abcd.npy"]
+    live = [out / f".o.tmp-{alive}-89abcdef.npz"]
+    video = render.offscreen_available()
+    if video:
+        stale.append(out / f".o.video-{dead}-0123abcd.mp4")
+        stale.append(out / f".frames.frames-{dead}-0123abcd")
+    for p in stale + live:
+        p.mkdir() if p.suffix == "" else p.write_bytes(b"left behind")
+    extra = ["-o", str(out / "o.mp4"), "--png-dir", str(out / "frames"), "--width", "64", "--height", "64"] if video else []
+    rc, _, err = _run(fx, _export("--npz", str(out / "o.npz"), "--npy", str(out / "o.npy"), *extra))
+    assert rc == 0, err
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in live)
+    said = [r.getMessage() for r in caplog.records]
+    assert all(any(f"removed {p}, left by an earlier run that was killed (process {dead})" in m for m in said)
+               for p in stale)
+
+
+@pytest.mark.parametrize("dtype", ["float16", "bfloat16", "float64"])
+def test_checkpoint_dtypes_load_as_float32(fx, tmp_path, caplog, dtype):
+    """float16/bfloat16/float64 weights: converted to float32 with a log line (they crashed at
+    the first matmul); the animation is the float32 checkpoint's within the rounding."""
+    import logging
+
+    caplog.set_level(logging.INFO, logger="memorytalker.model.checkpoint")
+    rc, _, err = _run(fx, _infer(ckpt=str(fx["in"] / f"{dtype}.safetensors"), out=str(tmp_path / "a.npz")))
+    assert rc == 0, err
+    assert any(f"{dtype} weight tensors converted to float32" in r.getMessage() for r in caplog.records)
+    rc, _, err = _run(fx, _infer(out=str(tmp_path / "b.npz"), ckpt=str(fx["ckpt"])))
+    assert rc == 0, err
+    with np.load(tmp_path / "a.npz") as a, np.load(tmp_path / "b.npz") as b:
+        tol = {"float16": 2e-4, "bfloat16": 2e-3, "float64": 1e-6}[dtype]      # metres
+        np.testing.assert_allclose(a["vertices"], b["vertices"], atol=tol)
+
+
+def test_eval_writes_no_cache_into_the_dataset(fx, tmp_path, monkeypatch):
+    """The feature cache goes to the user cache folder (here a fresh one), never into the
+    dataset: a read-only dataset evaluates, its folder unchanged."""
+    corpus = tmp_path / "corpus"
+    shutil.copytree(fx["corpus"], corpus)
+    monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
+    before = snapshot(corpus)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    mounted = os.geteuid() == 0 and shutil.which("mount") is not None and subprocess.run(
+        ["mount", "--bind", "-o", "ro", str(corpus), str(ro)], capture_output=True).returncode == 0
+    if mounted:   # a remount makes the bind read-only on older kernels
+        subprocess.run(["mount", "-o", "remount,bind,ro", str(ro)], capture_output=True)
+    data = ro if mounted else corpus
+    try:
+        rc, _, err = run_cli(["eval", "--checkpoint", str(fx["release_ckpt"]), "--data", str(data),
+                              "--lip-indices", str(data / "lips.npy"), "--no-progress"])
+        assert_clean_error(rc, err, r"animates 100 vertices")       # refused before the features
+        ck = fx["in"] / "v24.safetensors"
+        if not ck.exists():
+            import pickle as pk
+
+            from memorytalker.testing import tiny_checkpoint
+
+            with open(corpus / "templates.pkl", "rb") as fh:
+                tpl = next(iter(pk.load(fh, encoding="latin1").values()))
+            shutil.copy(tiny_checkpoint(tmp_path / "m", np.asarray(tpl, np.float32), name="v24"), ck)
+        rc, out, err = run_cli(["eval", "--checkpoint", str(ck), "--data", str(data), "--lip-indices",
+                                str(data / "lips.npy"), "--json", str(tmp_path / "e.json"), "--no-progress"])
+        assert rc == 0, err
+        assert json.loads((tmp_path / "e.json").read_text())["rows"]["v24"]["n_sequences"] == 2
+        assert list((tmp_path / "cache" / "features").glob("*/features-test-*.safetensors"))
+    finally:
+        if mounted:
+            subprocess.run(["umount", "-l", str(ro)], capture_output=True)
+    assert snapshot(corpus) == before
+
+
+@pytest.fixture(scope="module")
+def tiny_synth(tmp_path_factory):
+    """A synthetic corpus of 4 utterances (1 test utterance: the amplitude r is undefined)."""
+    if shutil.which("espeak-ng") is None:
+        pytest.skip("the synthetic corpus needs espeak-ng")
+    out = tmp_path_factory.mktemp("synth") / "corpus"
+    rc, _, err = run_cli(["data", "synth", "--out", str(out), "--preset", "smoke", "--sentences", "1,61",
+                          "--no-progress"])
+    assert rc == 0, err
+    return out
+
+
+def test_eval_json_writes_null_for_nan_and_says_why(fx, tiny_synth, tmp_path, caplog):
+    """A split with one test utterance has no Pearson r: ``NaN`` made the file invalid JSON."""
+    rc, _, err = run_cli(["eval", "--checkpoint", str(fx["ckpt"]), "--data", str(tiny_synth), "--json",
+                          str(tmp_path / "e.json"), "--no-progress"])
+    assert rc == 0, err
+
+    def no_nan(text):
+        raise AssertionError(f"{text} in the JSON")
+
+    doc = json.loads((tmp_path / "e.json").read_text(), parse_constant=no_nan)   # strict JSON
+    row = doc["rows"]["tiny"]
+    assert row["mouth_amplitude_r"] is None
+    assert "needs 3 or more utterances" in doc["nulls"]["rows/tiny/mouth_amplitude_r"]
+    assert any("rows/tiny/mouth_amplitude_r is not a number on this split, written as null" in r.getMessage()
+               for r in caplog.records)
+    assert np.isfinite(row["lve"]) and row["n_sequences"] == 1
+
+
+def _mapped(pid: int, name: str) -> bool:
+    try:
+        return name in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc to see the imports")
+@pytest.mark.parametrize("library", ["_multiarray_umath", "libtorch_cpu"], ids=["numpy-imported", "torch-imported"])
+def test_ctrl_c_during_the_imports_is_a_clean_interruption(fx, tmp_path, library):
+    """Ctrl-C in the first second (while the command imports numpy, then torch) printed a
+    KeyboardInterrupt traceback: the interruption is handled from the start."""
+    proc = _start(["infer", str(fx["in"] / "good.wav"), "-o", str(tmp_path / "o.npz"), "--checkpoint",
+                   str(fx["ckpt"])], tmp_path)
+    t0 = time.monotonic()
+    while not _mapped(proc.pid, library) and proc.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.002)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert re.search(r"memorytalker: interrupted by SIGINT; (before it started; nothing was written|partial "
+                     "output was removed)", err), err
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_a_late_failure_writes_none_of_the_outputs(fx, tmp_path, monkeypatch):
+    """Every output of one export is put in place together: a failure at the last writer
+    (here the glTF) leaves the npz, npy and CSV, already finished in their temporaries, unwritten."""
+    from memorytalker.errors import ExportError
+    from memorytalker.media import gltf
+
+    out = _out_folder(tmp_path)
+    before = snapshot(out)
+
+    def fail(*a, **k):
+        raise ExportError("the glTF writer failed (a test)")
+
+    monkeypatch.setattr(gltf, "export_glb", fail)
+    rc, _, err = _run(fx, _export("--npz", str(out / "o.npz"), "--npy", str(out / "a.npy"),
+                                 "--arkit", str(out / "c.csv"), "--glb", str(out / "x.glb")))
+    assert_clean_error(rc, err, r"the glTF writer failed")
+    assert snapshot(out) == before
+
+
+def _train_args(fx, run: Path, *extra):
+    return ["train", "--stage", "1", "--data", str(fx["corpus"]), "--out", str(run), "--no-progress",
+            "--set", "model.head=\"motion\"", "--set", f"data.lip_indices=\"{fx['corpus']}/lips.npy\"",
+            "--set", "model.channels=16", "--set", "model.heads=2", "--set", "model.ffn=32",
+            "--set", "model.n_slots=8", "--set", "model.dropout=0.1",
+            "--set", f"model.backbone={{\"name\": \"hubert\", \"path\": \"{fx['ckpt'].parent / 'hubert'}\"}}",
+            "--set", "stage1.batch_size=2", "--set", "stage1.num_threads=1", *extra]
+
+
+@pytest.mark.slow
+def test_sigterm_during_training_keeps_a_resumable_run(fx, tmp_path):
+    """SIGTERM after the first epoch: best.safetensors stays with state.pt (weights,
+    optimizer, random states) and the message says how to continue; a rerun without
+    --resume is refused; --resume ends where an uninterrupted run ends (within rounding);
+    --overwrite starts again."""
+    from safetensors.torch import load_file
+
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    rc, _, err = run_cli(_train_args(fx, whole, "--epochs", "3"))
+    assert rc == 0, err
+    proc = _start(_train_args(fx, cut, "--epochs", "3"), tmp_path)
+    err = _signal_when(proc, cut / "stage1", "state.pt", signal.SIGTERM)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and re.search(r"stage1 keeps the finished epochs \(best\.safetensors, .*state\.pt.*\): "
+                                                r"continue with --resume", err), err
+    assert not list((cut / "stage1").glob(".*"))                  # no temporary left
+    rc, _, err = run_cli(_train_args(fx, cut, "--epochs", "3"))
+    assert_clean_error(rc, err, r"stage1 holds an earlier run \(best\.safetensors.*\): continue it with --resume, "
+                                r"start it again with --overwrite")
+    rc, _, err = run_cli(_train_args(fx, cut, "--epochs", "3", "--resume"))
+    assert rc == 0, err
+    epochs = [json.loads(x)["epoch"] for x in (cut / "stage1" / "log.jsonl").read_text().splitlines()]
+    assert epochs == [0, 1, 2]
+    a, b = load_file(str(whole / "stage1" / "last.safetensors")), load_file(str(cut / "stage1" / "last.safetensors"))
+    assert a.keys() == b.keys()
+    for k in a:
+        # exactly resumed: float round-off only (~2e-5; without the random states: ~2e-3)
+        np.testing.assert_allclose(a[k].float().numpy(), b[k].float().numpy(), atol=2e-4, err_msg=k)
+    rc, _, err = run_cli(_train_args(fx, cut, "--epochs", "1", "--overwrite"))
+    assert rc == 0, err
+    assert [json.loads(x)["epoch"] for x in (cut / "stage1" / "log.jsonl").read_text().splitlines()] == [0]
+
+
+def test_a_shorter_png_export_leaves_only_its_frames(fx, tmp_path):
+    """Re-exporting a shorter clip into a folder of PNG frames: exactly the new frames (the
+    older, longer export's and one of more digits are gone; other files stay)."""
+    from memorytalker.media import render
+
+    if not render.offscreen_available():
+        pytest.skip("no off-screen OpenGL (EGL) on this machine: PNG export cannot run")
+    frames = tmp_path / "frames"
+    short = tmp_path / "short.wav"
+    sf.write(short, tone(0.3), SR)
+    base = ["--width", "64", "--height", "64", "--run-json", str(tmp_path / "r.json")]
+    rc, _, err = _run(fx, _export("--png-dir", str(frames), *base))
+    assert rc == 0, err
+    assert len(list(frames.glob("frame_*.png"))) == 18
+    (frames / "frame_0000031.png").write_bytes(b"an even older export's frame")
+    (frames / "notes.txt").write_text("the user's own file")
+    rc, _, err = _run(fx, _export("--png-dir", str(frames), *base, audio=str(short)))
+    assert rc == 0, err
+    assert sorted(p.name for p in frames.iterdir()) == [f"frame_{i:05d}.png" for i in range(9)] + ["notes.txt"]
+
+
+def test_a_wav_header_claiming_less_than_the_file_warns(fx, tmp_path, caplog):
+    """A header that declares half the data: read as declared, with a warning (it read half
+    the audio silently); a WAV with a chunk after its data reads without one."""
+    import struct
+
+    raw = bytearray((fx["in"] / "good.wav").read_bytes())
+    i = raw.index(b"data")
+    size = struct.unpack("<I", raw[i + 4:i + 8])[0]
+    raw[i + 4:i + 8] = struct.pack("<I", size // 2)
+    (tmp_path / "half.wav").write_bytes(raw)
+    rc, _, err = _run(fx, _infer(str(tmp_path / "half.wav"), out=str(tmp_path / "o.npz"), ckpt=str(fx["ckpt"])))
+    assert rc == 0, err
+    assert any("header declares 0.30 s of audio but the file is long enough for 0.60 s" in r.getMessage()
+               for r in caplog.records)
+    with np.load(tmp_path / "o.npz") as z:
+        assert z["vertices"].shape[0] == 9
+    caplog.clear()
+    tail = b"LIST" + struct.pack("<I", 10) + b"INFOabcdef"
+    (tmp_path / "meta.wav").write_bytes((fx["in"] / "good.wav").read_bytes() + tail)
+    rc, _, err = _run(fx, _infer(str(tmp_path / "meta.wav"), out=str(tmp_path / "m.npz"), ckpt=str(fx["ckpt"])))
+    assert rc == 0, err
+    assert not any("header declares" in r.getMessage() for r in caplog.records)
