@@ -219,3 +219,150 @@ def test_comparison_panes_without_a_command_say_why(session, assets):
     cmp.remove(3)
     cmp.panes[1].audio_path = None                 # e.g. a live take never saved
     assert cmp.export_panes()[1] == f"pane 2 ({cmp.panes[1].name}) has no audio file"
+
+
+# --------------------------------------------------------------------------------------------
+# round 3 (issue 21)
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def odd_checkpoints(assets, tmp_path_factory):
+    """The tiny checkpoint with float16 and with integer weights."""
+    import torch
+    from safetensors import safe_open
+    from safetensors.torch import load_file, save_file
+
+    d = tmp_path_factory.mktemp("odd")
+    tensors = load_file(str(assets["ckpt"]))
+    with safe_open(str(assets["ckpt"]), "pt") as fh:
+        meta = fh.metadata()
+    out = {}
+    for dtype in ("float16", "int32"):
+        out[dtype] = d / f"{dtype}.safetensors"
+        save_file({k: v.to(getattr(torch, dtype)) if k.startswith("model.") and v.is_floating_point() else v
+                   for k, v in tensors.items()}, str(out[dtype]), metadata=meta)
+    return out
+
+
+def test_odd_checkpoint_dtypes_in_the_studio(assets, odd_checkpoints):
+    """float16 weights open (converted); integer weights are a clear error, never the
+    "internal error: TypeError" the studio showed."""
+    s = Session(SyncRunner(), TimerClock())
+    errors = []
+    s.subscribe("error", errors.append)
+    s.open_checkpoint(odd_checkpoints["float16"])
+    s.open_audio(assets["a"])
+    assert errors == [] and s.result is not None and np.all(np.isfinite(s.result.vertices))
+    s.open_checkpoint(odd_checkpoints["int32"])
+    assert len(errors) == 1 and "internal error" not in errors[0]
+    assert "integer weights where the model has real numbers: content_head.bias (int32)" in errors[0]
+    assert s.engine.checkpoint_path == odd_checkpoints["float16"]       # the good one is kept
+
+
+def test_generic_records_only_what_was_applied(session, tmp_path):
+    """With the generic memory the slot weights and the scale are not applied (the output is
+    the same): the npz and run.json record only "generic"."""
+    import json
+
+    from memorytalker.media.export import ExportPlan, write_exports
+
+    s = session
+    s.set_slot_weight(2, 3.0)
+    s.set_style_scale(1.7)
+    s.set_generic(True)
+    assert s.result.overrides.generic and s.result.overrides.slot_weights == ((2, 3.0),)
+    written = write_exports(ExportPlan(npz=tmp_path / "g.npz"), [s.result], engine=s.engine,
+                            audio_paths=[s.audio_path], audio=None, overrides=s.result.overrides)
+    with np.load(written[0]) as z:
+        recorded = json.loads(str(z["overrides"]))
+    run = json.loads(written[-1].read_text())
+    assert recorded == run["overrides"] == {"style_scale": None, "slot_weights": {}, "generic": True}
+
+
+def _slow_stream(monkeypatch, factor: float) -> None:
+    """Every push takes ``factor`` times its audio's duration: a machine too slow for the stream."""
+    import time
+
+    from memorytalker.model.streaming import StreamingEngine
+
+    push = StreamingEngine.push
+
+    def slow(self, samples):
+        time.sleep(factor * np.asarray(samples).size / 16000)
+        return push(self, samples)
+
+    monkeypatch.setattr(StreamingEngine, "push", slow)
+
+
+def test_a_take_recorded_under_load_keeps_all_its_audio(assets, monkeypatch, tmp_path):
+    """Record Take on a loaded machine kept 1.23 s of 2.5 s (the frames computed so far) and
+    wrote nothing: it now waits for the stream's last frames, keeps the whole take and saves
+    it as a WAV (the clip's path)."""
+    import time
+
+    import soundfile as sf
+
+    from memorytalker.media.audio_input import FileSource
+    from memorytalker.model.inference import Engine
+    from memorytalker.model.streaming import StreamConfig
+    from memorytalker.studio.live import LiveMode
+
+    monkeypatch.setenv("MEMORYTALKER_DATA", str(tmp_path / "data"))
+    engine = Engine.from_checkpoint(assets["ckpt"])
+    s = Session(SyncRunner(), TimerClock(), engine=engine)
+    errors = []
+    s.subscribe("error", errors.append)
+    wav = write_tone(tmp_path / "long.wav", 20.0)
+    mode = LiveMode(s, window_s=1.0, panel_interval_s=0.0)
+    _slow_stream(monkeypatch, 1.6)
+    assert mode.start(FileSource(wav, realtime=True), StreamConfig(), threads=1)
+    time.sleep(0.3)
+    mode.start_recording()
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 2.5:
+        mode.poll()
+        time.sleep(0.01)
+    computed = len(mode.run._rec_frames)            # what the old take would have kept
+    take = mode.stop_recording()
+    seconds = take.n_frames / take.fps
+    assert computed / take.fps < 0.8 * seconds, "the stream was not behind: nothing tested"
+    assert take.missing == 0 and seconds >= 2.4 and errors == []
+    assert s.audio_path == take.path and take.path.parent == tmp_path / "data" / "takes"
+    saved, sr = sf.read(str(take.path), dtype="float32")
+    assert sr == 16000 and saved.size == take.wav.size == round(take.n_frames * 16000 / take.fps)
+    assert s.result.n_frames == take.n_frames
+
+
+def test_live_from_file_takes_files_over_the_offline_limit(assets, tmp_path):
+    """Live from File refused files over 600 s, the limit of an offline clip: a stream
+    takes an hour (an offline load still refuses)."""
+    import soundfile as sf
+
+    from memorytalker.errors import AudioError
+    from memorytalker.media.audio import load_audio
+    from memorytalker.media.audio_input import LIVE_FILE_MAX_SECONDS, FileSource
+
+    path = tmp_path / "eleven_minutes.wav"
+    sf.write(path, np.zeros(660 * 8000, np.int16), 8000, subtype="PCM_U8")
+    src = FileSource(path, realtime=False)
+    assert src.wav.size == 660 * 16000 and LIVE_FILE_MAX_SECONDS >= 3600
+    with pytest.raises(AudioError, match="660.0 s of audio is longer than the limit of 600 s"):
+        load_audio(path)
+
+
+def test_release_import_errors_name_no_command_line_flags(tmp_path, monkeypatch):
+    """The studio's import dialog showed "pass --hubert-config" and "check --dataset": the
+    messages now name what to give, as the dialog's fields do."""
+    from pathlib import Path
+
+    monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
+    data = Path(__file__).parent / "data" / "release_tiny"
+    s = Session(SyncRunner(), TimerClock())
+    errors = []
+    s.subscribe("error", errors.append)
+    s.import_release(data / "vocaset" / "state_dict.pth", dataset="vocaset", template=str(data / "template.npy"))
+    s.import_release(data / "vocaset" / "state_dict.pth", dataset="biwi", template=str(data / "template.npy"),
+                     hubert_config=str(data / "hubert_config.json"))
+    assert len(errors) == 2
+    assert "give its HuBERT config (config.json)" in errors[0]
+    assert "check the dataset it was trained on" in errors[1]
+    assert not any(" --" in e for e in errors), errors

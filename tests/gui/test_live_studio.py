@@ -67,7 +67,8 @@ def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
     qtbot.waitUntil(lambda: len(run._rec_frames) >= 30, timeout=60000)
     window.actions["live.record"].trigger()              # stop: the take becomes the clip
     assert window.live.run is None and not window.actions["live.record"].isChecked()
-    assert s.audio_path.name == "live take 1"
+    assert s.audio_path.is_file() and s.audio_path.name.startswith("take-")   # saved as a WAV
+    assert str(s.audio_path) in window.statusBar().currentMessage()
     n = s.result.n_frames
     assert n >= 30 and s.audio.size == round(n * 16000 / 30)
     wait_idle(qtbot, window)
@@ -91,7 +92,9 @@ def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
     assert gltf.accessors[gltf.animations[0].samplers[0].input].count == n
     assert dlg.output_path.with_suffix(".wav").exists()
     doc = json.loads(dlg.output_path.with_suffix(".run.json").read_text())
-    assert doc["extra"]["glb"]["targets"] == 52 and doc["audio_sha256"] is None   # no file
+    from memorytalker.utils.files import sha256_file
+
+    assert doc["extra"]["glb"]["targets"] == 52 and doc["audio_sha256"] == sha256_file(s.audio_path)
 
 
 def test_stop_live_keeps_the_window(window, qtbot, gui_assets):
