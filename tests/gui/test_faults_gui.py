@@ -535,3 +535,198 @@ def test_export_dialog_empty_path_pending_decode_and_same_file(window, qtbot, tm
     assert two.error is not None and "being written by another export" in two.error
     qtbot.waitUntil(lambda: one.output_path is not None or one.error is not None, timeout=90000)
     assert one.error is None and (tmp_path / "same.mp4").stat().st_size > 1000
+
+
+# --------------------------------------------------------------------------------------------
+# round 3 (issue 21)
+# --------------------------------------------------------------------------------------------
+RELEASE = Path(__file__).resolve().parents[1] / "data" / "release_tiny"
+
+
+@pytest.fixture(scope="module")
+def point_cloud(tmp_path_factory):
+    """An imported release checkpoint whose template has no faces (the points are drawn)."""
+    from memorytalker.model.release_import import import_release
+
+    out = tmp_path_factory.mktemp("points") / "points.safetensors"
+    import_release(RELEASE / "vocaset" / "state_dict.pth", out, dataset="vocaset",
+                   template=np.load(RELEASE / "template.npy"), hubert_config=RELEASE / "hubert_config.json")
+    return out
+
+
+def test_a_checkpoint_without_faces_plays_as_points(window, qtbot, point_cloud, errors):
+    """'_PointScene' object has no attribute 'scalars_enabled' on every frame: the points
+    play, and the colouring modes leave them alone."""
+    from app.view3d import _PointScene
+
+    s = window.session
+    s.open_checkpoint(point_cloud)
+    qtbot.waitUntil(lambda: s.engine is not None and s.engine.config.n_vertices == 100 and window.runner.idle
+                    and s.result is not None and s.result.vertices.shape[1] == 100, timeout=120000)
+    assert isinstance(window.view.scene, _PointScene)
+    rendered = window.view.frames_rendered
+    for frame in (3, 9, 14):
+        s.seek(frame)
+        np.testing.assert_allclose(window.view.points(), s.result.vertices[frame], atol=1e-6)
+    window.set_displacement(True)
+    window.set_difference(True)
+    s.seek(5)
+    assert window.view.frames_rendered > rendered and errors == []
+
+
+def test_style_boxes_take_negative_values(window, qtbot):
+    """The boxes clamped at 0: a release model's -4.976 showed as 0.00 and one click made it
+    +0.05. It shows as -4.98, the session keeps -4.976, a click steps to -4.93."""
+    s, panel = window.session, window.style_panel
+    s.set_style_scale(-4.976)
+    qtbot.waitUntil(lambda: not s.decode_pending and s.result.style_scale == pytest.approx(-4.976), timeout=30000)
+    assert panel.scale_value.value() == pytest.approx(-4.98)
+    assert s.overrides.style_scale == pytest.approx(-4.976)            # kept, not rounded
+    panel.scale_value.stepUp()
+    qtbot.waitUntil(lambda: not s.decode_pending, timeout=30000)
+    assert s.overrides.style_scale == pytest.approx(-4.93)
+    panel.slot_combo.setCurrentIndex(1)
+    panel.slot_weight.setValue(-2.5)
+    qtbot.waitUntil(lambda: not s.decode_pending, timeout=30000)
+    assert s.overrides.slot_weights == ((1, -2.5),) and panel.slot_weight.value() == -2.5
+    panel.slot_weight.setValue(-1000.0)                                # the overrides' limit
+    assert panel.slot_weight.value() == -100.0
+
+
+def test_export_dialog_asks_before_replacing_and_resolves_names(window, qtbot, tmp_path, monkeypatch):
+    """It replaced an existing file without asking, wrote <folder>.npy beside a folder typed
+    as output and took relative names in the process's folder."""
+    from app.export_dialog import ExportDialog
+
+    s = window.session
+    folder = tmp_path / "exports"
+    folder.mkdir()
+    (folder / "take.npy").write_bytes(b"the user's older vertices")
+    asked = []
+    answer = [QMessageBox.StandardButton.No]
+    monkeypatch.setattr("app.window.QMessageBox.question", lambda *a, **k: asked.append(a[2]) or answer[0])
+    dlg = ExportDialog(s, window, folder=str(folder), file_name="take.mp4")
+    qtbot.addWidget(dlg)
+    dlg.set_format("npy")
+    assert dlg.plan().npy == folder / "take.npy"
+    dlg.start()                                       # "No": nothing replaced
+    assert len(asked) == 1 and "take.npy" in asked[0] and not dlg.running
+    assert (folder / "take.npy").read_bytes() == b"the user's older vertices"
+    assert "existing files were kept" in dlg.status.text()
+    dlg.path_edit.setText("sub.npy")                  # relative: in the export folder
+    assert dlg.plan().npy == folder / "sub.npy" and str(folder) in dlg.folder_label.text()
+    (folder / "inner").mkdir()
+    dlg.path_edit.setText(str(folder / "inner"))      # a folder: the outputs go inside it
+    assert dlg.plan().npy == folder / "inner" / "take.npy"
+    assert dlg.plan().run_json == folder / "inner" / "take.run.json"
+    dlg.path_edit.setText(str(folder / "take.mp4"))
+    answer[0] = QMessageBox.StandardButton.Yes
+    dlg.start()                                       # "Yes": replaced
+    qtbot.waitUntil(lambda: not dlg.running, timeout=60000)
+    assert dlg.error is None, dlg.error
+    assert np.load(folder / "take.npy").shape[1] == 3 * s.engine.config.n_vertices
+    assert sorted(p.name for p in folder.iterdir()) == ["inner", "take.npy", "take.run.json"]
+
+
+def test_settings_that_cannot_be_saved_are_reported(qtbot, tmp_path, caplog):
+    from app.window import MainWindow
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.jobs import SyncRunner
+    from memorytalker.studio.session import Session
+
+    ini = tmp_path / "studio.ini"
+    ini.mkdir()                                        # a folder where the file goes
+    win = MainWindow(Session(SyncRunner(), TimerClock()), settings=QSettings(str(ini), QSettings.Format.IniFormat))
+    qtbot.addWidget(win)
+    assert "settings cannot be saved to" in win.statusBar().currentMessage()
+    assert "a folder is in its place" in win.statusBar().currentMessage()
+    caplog.clear()
+    win.close()
+    assert any("settings cannot be saved to" in r.getMessage() for r in caplog.records)
+
+
+def test_status_messages_outlive_the_load(window, qtbot, more, gui_assets, tmp_path):
+    """"ignored 2 files" vanished when loading finished: the end of a job clears only its
+    own "...ing" text."""
+    s = window.session
+    other = tmp_path / "other.wav"
+    other.write_bytes(more["b"].read_bytes())
+    window.open_paths([more["b"], gui_assets["clip"], other])
+    assert "ignored" in window.statusBar().currentMessage()
+    qtbot.waitUntil(lambda: s.audio_path == more["b"] and window.runner.idle, timeout=60000)
+    qtbot.wait(50)
+    assert "ignored clip.wav, other.wav" in window.statusBar().currentMessage()
+
+
+def test_a_dropped_folder_is_called_a_folder(window, qtbot, tmp_path, errors):
+    from PySide6.QtCore import QMimeData, QPointF, QUrl
+    from PySide6.QtGui import QDropEvent
+
+    folder = tmp_path / "takes"
+    folder.mkdir()
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(folder))])
+    window.dropEvent(QDropEvent(QPointF(5, 5), Qt.DropAction.CopyAction, mime,
+                                Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier))
+    assert len(errors) == 1 and "cannot open takes: it is a folder" in errors[0]
+    assert "not an audio file" not in errors[0]
+
+
+def test_live_from_a_long_file_and_its_take(window, qtbot, tmp_path, errors, monkeypatch):
+    """Live from File refused files over 600 s; a take is saved with its path shown."""
+    import soundfile as sf
+
+    monkeypatch.setenv("MEMORYTALKER_DATA", str(tmp_path / "data"))
+    path = tmp_path / "eleven_minutes.wav"
+    t = np.arange(660 * 8000) / 8000
+    sf.write(path, (0.3 * np.sin(2 * np.pi * 180 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 3 * t))).astype(np.float32),
+             8000, subtype="PCM_16")
+    assert window.live.start_file(path, loop=False)
+    run = window.live.run
+    qtbot.waitUntil(lambda: run.stats.frames >= 10, timeout=60000)
+    window.actions["live.record"].trigger()
+    qtbot.waitUntil(lambda: len(run._rec_frames) >= 15, timeout=60000)
+    window.actions["live.record"].trigger()
+    s = window.session
+    assert errors == [] and s.audio_path.parent == tmp_path / "data" / "takes" and s.audio_path.is_file()
+    assert f"saved as {s.audio_path}" in window.statusBar().currentMessage()
+
+
+@pytest.mark.slow
+def test_real_binary_screenshot_onto_an_existing_file(gui_assets, tmp_path):
+    """``--screenshot x.png`` onto an existing file failed: "x.png is a file, not a folder"."""
+    shot = tmp_path / "shot.png"
+    shot.write_bytes(b"an older screenshot")
+    proc = _studio([gui_assets["clip"], "--checkpoint", gui_assets["ckpt"], "--screenshot", shot,
+                    "--size", "800x600"], {"XDG_CONFIG_HOME": str(tmp_path / "xdg")})
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err[-3000:]
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 10000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["shot.png", "xdg"]      # no temporary
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("when", ["loading", "encoding"])
+def test_real_binary_quits_cleanly_during_a_load_or_a_long_encode(gui_assets, tmp_path, when):
+    """Quitting while a worker loads the checkpoint or encodes a long clip printed torch's
+    "INTERNAL ASSERT FAILED" and Qt's "Signal source has been deleted" (exit 0)."""
+    from memorytalker.testing import write_tone
+
+    clip = write_tone(tmp_path / "long.wav", 300.0)
+    proc = _studio([clip, "--checkpoint", gui_assets["ckpt"], "--screenshot", tmp_path / "never.png",
+                    "--play-frames", "100000", "--size", "800x600"], {"XDG_CONFIG_HOME": str(tmp_path / "xdg")})
+    marker = "playback is silent" if when == "loading" else "first frame"
+    lines, t0 = [], time.monotonic()
+    while time.monotonic() - t0 < 240:
+        line = proc.stderr.readline()
+        lines.append(line)
+        if marker in line or not line:
+            break
+    if when == "loading" and not any(marker in ln for ln in lines):   # a machine with an audio device
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    text = "".join(lines) + err
+    assert proc.returncode == 128 + signal.SIGTERM, text[-3000:]
+    for bad in ("Traceback", "INTERNAL ASSERT", "Signal source has been deleted", "Error calling Python override"):
+        assert bad not in text, text[-3000:]
