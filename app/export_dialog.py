@@ -463,7 +463,7 @@ class ExportDialog(QDialog):
         typed = Path(self.path_edit.text().strip()).expanduser()
         self.folder_label.setText(f"written in {plan.run_json.parent}"
                                   + ("" if typed.is_absolute() or not self.path_edit.text().strip()
-                                     else " (a relative name is taken in the export folder)"))
+                                     else f" (a relative name is taken in {self.folder})"))
         self.render_box.setEnabled(plan.renders)
         self.fit_box.setEnabled(plan.arkit is not None or plan.glb is not None)
         text = self.command_text()
