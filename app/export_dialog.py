@@ -515,6 +515,8 @@ class ExportDialog(QDialog):
         try:
             if not self.path_edit.text().strip():
                 raise MemoryTalkerError("no output path given")
+            if not any(cb.isChecked() for cb in self.format_boxes.values()):
+                raise MemoryTalkerError("nothing to export: tick at least one format")
             plan = self.plan()
             plan.check()                # every destination, before the export waits or starts
             check_not_an_input([getattr(plan, k) for k in plan.FILES],

@@ -187,7 +187,7 @@ def test_auto_detect_biwi_by_vertex_count(tmp_path):
 def test_auto_detect_unsure_and_unknown(tmp_path):
     root = tmp_path / "x"
     make_faceformer(root, {"someone": [1]})
-    with pytest.raises(DatasetError, match="kind='vocaset' or kind='biwi'"):
+    with pytest.raises(DatasetError, match="give the dataset kind, vocaset or biwi"):
         open_dataset(root, "all")
     assert len(open_dataset(root, "all", kind="vocaset")) == 1
     empty = tmp_path / "empty"

@@ -332,9 +332,9 @@ class TalkingFaceDataset:
         """The lip vertex indices, or a DatasetError telling the user how to supply them."""
         if self.lip_indices is None:
             raise DatasetError(
-                f"the {self.kind} dataset at {self.root} has no lip vertex indices; pass "
-                "lip_indices= (a .npy/.txt of vertex indices, or FLAME_masks.pkl for VOCASET, "
-                "whose 'lips' region is used)")
+                f"the {self.kind} dataset at {self.root} has no lip vertex indices; give its lip "
+                "indices (a .npy/.txt of vertex indices, or FLAME_masks.pkl for VOCASET, whose "
+                "'lips' region is used; eval --lip-indices, the run config's data.lip_indices)")
         return self.lip_indices
 
     def require_upper_face_indices(self) -> np.ndarray:
@@ -342,7 +342,7 @@ class TalkingFaceDataset:
         if self.upper_face_indices is None:
             raise DatasetError(
                 f"the {self.kind} dataset at {self.root} has no upper-face vertex indices; "
-                "pass upper_face_indices= (a .npy/.txt of vertex indices, or FLAME_masks.pkl "
+                "give its upper-face indices (a .npy/.txt of vertex indices, or FLAME_masks.pkl "
                 "for VOCASET, whose 'forehead' + 'eye_region' regions are used)")
         return self.upper_face_indices
 
@@ -483,8 +483,8 @@ def _detect_kind(root: Path) -> str:
     raise DatasetError(
         f"cannot tell whether {root} is VOCASET or BIWI: templates.pkl has vertex count(s) "
         f"{counts} (VOCASET/FLAME {VOCASET_N_VERTICES}, BIWI {BIWI_N_VERTICES}) and subjects "
-        f"{names[:4]}{'...' if len(names) > 4 else ''}; pass kind='vocaset' or kind='biwi' "
-        "(and subjects=... for non-standard subject names)")
+        f"{names[:4]}{'...' if len(names) > 4 else ''}; give the dataset kind, vocaset or biwi "
+        "(and its subjects, for non-standard subject names)")
 
 
 def _select(split: str, split_table: Mapping[str, tuple[tuple[str, ...], range]] | None,
