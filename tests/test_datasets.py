@@ -275,7 +275,7 @@ def test_lip_and_upper_face_indices(tmp_path, voca):
     assert ds.lip_indices is None and ds.upper_face_indices is None
     with pytest.raises(DatasetError, match="lip_indices"):
         ds.require_lip_indices()
-    with pytest.raises(DatasetError, match="upper_face_indices"):
+    with pytest.raises(DatasetError, match="no upper-face vertex indices; give its upper-face indices"):
         ds.require_upper_face_indices()
 
     txt = tmp_path / "lve.txt"
