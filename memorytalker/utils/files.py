@@ -50,7 +50,7 @@ log = logging.getLogger(__name__)
 __all__ = ["sha256_file", "check_output_path", "atomic_output", "claim_output", "temp_sibling",
            "remove_path", "output_error", "output_path_arg", "removing_new_empty_dirs",
            "check_not_an_input", "remove_stale_siblings", "check_input_file", "output_set",
-           "special_file_kind", "NAME_MAX", "commit_output", "replace_output"]
+           "special_file_kind", "NAME_MAX", "commit_output"]
 
 #: The longest file name (bytes) the usual file systems take (ext4, xfs, btrfs, tmpfs, NTFS).
 NAME_MAX = 255
@@ -440,7 +440,7 @@ def commit_output(dest: str | os.PathLike, commit: Callable[[], None],
         raise
 
 
-def replace_output(tmp: Path, target: Path, shown: str | os.PathLike | None = None) -> None:
+def _replace_output(tmp: Path, target: Path, shown: str | os.PathLike | None = None) -> None:
     """``os.replace(tmp, target)``, refusing (ExportError) when ``target`` has become a device,
     a pipe or a socket since it was checked: nothing is renamed over a special file."""
     _refuse_special(target, Path(shown) if shown is not None else None)
@@ -467,7 +467,7 @@ def atomic_output(dest: str | os.PathLike) -> Iterator[Path]:
         except BaseException:
             remove_path(tmp)
             raise
-        commit_output(dest, lambda: replace_output(tmp, target, dest), lambda: remove_path(tmp))
+        commit_output(dest, lambda: _replace_output(tmp, target, dest), lambda: remove_path(tmp))
 
 
 @contextlib.contextmanager
