@@ -28,6 +28,7 @@ def _obj_template(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.numerics
 def test_import_then_infer_and_export(tmp_path, capsys):
     from memorytalker.model.checkpoint import load_checkpoint
 

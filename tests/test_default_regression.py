@@ -12,10 +12,13 @@ threads moves), so any change to the default's arithmetic shows up here.
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from memorytalker.media.audio import load_audio
 from memorytalker.model.inference import Engine
 from memorytalker.paths import sample_audio
+
+pytestmark = pytest.mark.numerics   # against the default's outputs stored in tests/data
 
 REF = Path(__file__).parent / "data" / "default_regression.npz"
 

@@ -22,6 +22,8 @@ from memorytalker.errors import CheckpointError, TemplateError
 from memorytalker.model.release_import import import_release, infer_hubert_config, read_release_state_dict
 from memorytalker.model.release_reference import check_case
 
+pytestmark = pytest.mark.numerics   # against tensors the release code computed and stored
+
 DATA = Path(__file__).parent / "data" / "release_tiny"
 HUBERT_CONFIG = DATA / "hubert_config.json"
 

@@ -13,6 +13,7 @@ from memorytalker.media.audio import load_audio
 DATA = Path(__file__).parent / "data" / "release_tiny"
 
 
+@pytest.mark.numerics
 def test_session_imports_a_release_pth_once(tmp_path, monkeypatch):
     from memorytalker.studio.session import Session
 
@@ -57,6 +58,7 @@ def test_recognised_phones_line_up_in_time():
     assert sum(counts.values()) > 0 and set(counts) <= set(PHONES)
 
 
+@pytest.mark.numerics
 def test_comparison_pane_of_a_release_pth(tmp_path, monkeypatch):
     """The comparison opens a release .pth beside the main clip (converted like the session's)."""
     from memorytalker.studio.compare import Comparison
