@@ -68,6 +68,7 @@ def test_recovers_the_synthetic_corpus_curves(tmp_path, face, solver):
         assert fit.lip_error_mm["max"] < 0.005
 
 
+@pytest.mark.slow
 def test_smoothness_trades_fit_for_smooth_curves(face):
     rng = np.random.default_rng(2)
     t = np.arange(90) / 30.0

@@ -155,6 +155,7 @@ def test_log_mel_frames_and_values():
 
 
 # ----------------------------------------------------------------------------- encoder
+@pytest.mark.slow
 def test_encoder_matches_ctranslate2(bb):
     ct2 = pytest.importorskip("ctranslate2")
     wav = speech("The quick brown fox jumps over the lazy dog near the river bank.")
@@ -206,6 +207,7 @@ def test_bad_config_errors(tmp_path):
         WhisperTinyBackbone(layer=9)
 
 
+@pytest.mark.slow
 def test_hidden_states_shapes_and_describe(bb):
     cfg = BackboneConfig(name="whisper-tiny", hidden_dim=1)
     load_backbone(cfg)
@@ -227,6 +229,7 @@ def test_hidden_states_shapes_and_describe(bb):
         bb.hidden_states(np.array([0.0, np.nan], np.float32))
 
 
+@pytest.mark.slow
 def test_layer_selection_and_finetune():
     wav = harmonic_speech(2.0)
     l3 = WhisperTinyBackbone(layer=3)
@@ -273,12 +276,14 @@ def test_run_chunked_stitching_is_exact_for_context_free_encoder():
     assert steps.max() < 0.05 * out[-1, 0]
 
 
+@pytest.mark.slow
 def test_long_audio_70s(bb):
     wav = np.tile(harmonic_speech(14.0), 5)  # 70 s (tiled: cheap to make)
     h = bb.hidden_states(wav)
     assert h.shape == (3500, 384) and torch.isfinite(h).all()
 
 
+@pytest.mark.slow
 def test_chunked_matches_single_pass_in_interior():
     """20 s in windows of 8 s (3 s overlap) vs one 20 s pass.
 

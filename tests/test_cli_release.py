@@ -29,6 +29,7 @@ def _obj_template(tmp_path: Path) -> Path:
 
 
 @pytest.mark.numerics
+@pytest.mark.slow
 def test_import_then_infer_and_export(tmp_path, capsys):
     from memorytalker.model.checkpoint import load_checkpoint
 
@@ -83,6 +84,7 @@ def test_device_cuda_without_gpu_is_a_clear_error(tmp_path, capsys):
     assert not (tmp_path / "o.npz").exists() and not (tmp_path / "o.mp4").exists()
 
 
+@pytest.mark.slow
 def test_eval_opens_an_imported_release_checkpoint(tmp_path):
     from memorytalker.testing import tiny_faceformer_corpus
 

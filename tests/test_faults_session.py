@@ -113,6 +113,7 @@ def test_loop_out_before_in_says_so(session):
     assert "loop out moved to the last frame" in _last(s.events, "status")
 
 
+@pytest.mark.slow
 def test_slot_overrides_the_new_checkpoint_lacks_are_dropped(session, assets):
     s = session
     s.set_slot_weight(6, 2.0)
@@ -125,6 +126,7 @@ def test_slot_overrides_the_new_checkpoint_lacks_are_dropped(session, assets):
     assert "slot override(s) 6 dropped" in _last(s.events, "status")
 
 
+@pytest.mark.slow
 def test_custom_template_survives_a_checkpoint_of_the_same_mesh(session, assets):
     s = session
     s.open_template(assets["tpl"])
@@ -151,6 +153,7 @@ def test_broken_file_does_not_replace_a_pending_good_one(assets):
     assert s.audio_path == assets["b"] and s.result is not None and s.n_frames == 15
 
 
+@pytest.mark.slow
 def test_comparison_follows_a_new_checkpoint(session, assets):
     s = session
     cmp = Comparison(s)
@@ -181,6 +184,7 @@ def test_comparison_follows_a_new_checkpoint(session, assets):
     cmp.close()
 
 
+@pytest.mark.slow
 def test_speaker_map_skips_a_bad_clip_and_reports_it(session, assets, tmp_path):
     from memorytalker.studio.speaker_map import build_speaker_map, collect_clip_features
 

@@ -198,6 +198,7 @@ def clip(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_cli_export_glb_and_arkit_csv(tmp_path, tiny_ckpt, clip, caplog):
     import csv
     import logging
@@ -223,6 +224,7 @@ def test_cli_export_glb_and_arkit_csv(tmp_path, tiny_ckpt, clip, caplog):
     assert doc["extra"]["arkit"]["lip_error_mm"]["max"] >= 0 and doc["extra"]["glb"]["targets"] == 52
 
 
+@pytest.mark.slow
 def test_cli_export_arkit_json_and_pca_glb(tmp_path, tiny_ckpt, clip):
     from memorytalker.cli import main
 

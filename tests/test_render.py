@@ -303,6 +303,7 @@ def test_per_vertex_lighting_matches_vtks_own_per_pixel_lighting(gl, lighting):
         p.close()
 
 
+@pytest.mark.slow
 def test_an_interrupt_while_lighting_reaches_the_caller_of_render(gl, tmp_path):
     """A Ctrl-C (KeyboardInterrupt) that lands in the lighting observer, inside VTK's
     Render(), reaches the Python code that rendered, so export cleanup runs; VTK itself would

@@ -30,6 +30,7 @@ def _check_timings(utt: S.Utterance, tol: float = 1e-6) -> None:
     assert np.all(np.isfinite(utt.wav)) and np.abs(utt.wav).max() <= 1.0
 
 
+@pytest.mark.slow
 def test_espeak_symbols_of_all_sentences_are_mapped():
     """Every symbol espeak emits for the 80 sentences (all eight accents) is in the map."""
     from memorytalker.data.voices import ESPEAK_ACCENTS
@@ -45,6 +46,7 @@ def test_espeak_symbols_of_all_sentences_are_mapped():
     assert {"p", "b", "m", "u:", "A:"} <= seen
 
 
+@pytest.mark.slow
 def test_flite_and_festival_symbols_are_mapped():
     seen: set[str] = set()
     for n in range(1, 81, 8):              # 10 sentences, one voice: ~1 s

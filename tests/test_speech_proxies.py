@@ -82,6 +82,7 @@ def test_lip_figures_pass_on_ground_truth_and_fail_on_a_gaping_mouth():
 
 
 @needs_speech
+@pytest.mark.slow
 def test_pocketsphinx_alignment_and_the_script(tmp_path):
     pytest.importorskip("pocketsphinx")
     import soundfile as sf

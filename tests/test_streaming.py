@@ -80,6 +80,7 @@ def test_windows_covering_the_clip_reproduce_offline(tiny, speech):
     np.testing.assert_allclose(frames[-1].style_weights, ref.style_weights, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_frames_do_not_depend_on_the_chunking(tiny, speech):
     a = stack(stream_wav(tiny, speech, block=533))
     for block in (1, 160, 4000, len(speech)):
@@ -102,6 +103,7 @@ def test_push_emits_frames_when_their_lookahead_arrived(tiny, speech):
         s.push(speech[:10])
 
 
+@pytest.mark.slow
 def test_memory_is_bounded(tiny, speech):
     cfg = StreamConfig(lookback_s=0.5, style_window_s=0.5, decoder_frames=10)
     s = StreamingEngine(tiny, cfg)
@@ -149,6 +151,7 @@ def test_take_as_result(tiny, speech):
         result_from_frames([], tiny)
 
 
+@pytest.mark.slow
 def test_default_model_close_to_offline(default):
     """The figures of the module docstring, with margin."""
     face = load_face_asset()
@@ -168,6 +171,7 @@ def test_default_model_close_to_offline(default):
     assert dn.max() < 0.013 and dn[:, face.lip_indices].mean() < 0.0011
 
 
+@pytest.mark.slow
 def test_no_start_of_clip_artefact(default):
     """Offline, frame 0 sits at backbone position 0, where a model can open the mouth (the
     sample starts in silence; an early default opened it +2.6 mm over frames 1-3, the

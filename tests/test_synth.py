@@ -163,6 +163,7 @@ def mini(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_corpus_layout_and_metadata(mini, face):
     meta = json.loads((mini / "metadata.json").read_text())
     for key in ("format", "version", "fps", "sample_rate", "seed", "face_asset_sha256",
@@ -218,6 +219,7 @@ def test_corpus_layout_and_metadata(mini, face):
         np.testing.assert_allclose(verts, expect, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_corpus_deterministic_across_workers_and_seeds(mini, tmp_path):
     again = synth.generate_corpus(tmp_path / "again", n_speakers=4, seed=3, workers=2,
                                   progress=False, sentences=[1, 2, 61])
@@ -275,6 +277,7 @@ def test_output_folder_cli_and_safe_regeneration(tmp_path, capsys, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cli", "junk"]
 
 
+@pytest.mark.slow
 def test_sigterm_leaves_the_old_corpus(tmp_path, mini):
     """SIGTERM to `memorytalker data synth` while it rebuilds: exit 130, old corpus intact."""
     import os
@@ -337,6 +340,7 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.slow
 def test_a_killed_worker_ends_data_synth_within_seconds(tmp_path):
     """A synthesis worker that dies (here SIGKILL, as the OOM killer does; a segfault is the
     same to the parent) ends `data synth` at once: exit 2, one line naming the speaker and the
@@ -390,6 +394,7 @@ def test_stale_build_folders_of_killed_runs_are_removed(tmp_path, caplog):
     assert sorted(p.name for p in tmp_path.iterdir()) == [live.name, "c"]
 
 
+@pytest.mark.slow
 def test_synthesis_needs_no_jit_compiler(tmp_path):
     """The corpus's pitch measure is numpy YIN: `data synth` never imports numba, so a numba
     cache that concurrent compiles corrupted (librosa's, inside the environment) cannot crash

@@ -36,6 +36,7 @@ def tiny_setup(tmp_path_factory):
     return base, tiny_faceformer_corpus(base / "corpus"), tiny_hubert_dir(base / "hubert")
 
 
+@pytest.mark.slow
 def test_two_stages_train_and_evaluate(tiny_setup, tmp_path):
     from memorytalker.model.checkpoint import load_checkpoint
     from memorytalker.cli import main
@@ -132,6 +133,7 @@ def test_run_config_refuses_unknown_keys(tmp_path, key):
 
 @pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("festival") is None,
                     reason="needs espeak-ng and festival")
+@pytest.mark.slow
 def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(tmp_path):
     """The default's path on the smallest working corpus: basis vertex terms in mm, closure and gap,
     scale augmentation, text dropout, the memory skip and log scale gain, style statistics;

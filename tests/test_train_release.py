@@ -36,6 +36,7 @@ def setup(tmp_path_factory):
             tiny_hubert_dir(base / "hubert"))
 
 
+@pytest.mark.slow
 def test_release_config_trains_both_stages(setup, tmp_path):
     from safetensors.torch import load_file
 

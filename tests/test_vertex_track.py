@@ -48,6 +48,7 @@ def test_track_indexes_like_the_array_it_stands_for():
     np.testing.assert_array_equal(tr[0], full[0])
 
 
+@pytest.mark.slow
 def test_cache_is_bounded_and_shared(monkeypatch):
     data = np.random.default_rng(1).normal(size=(40, 7, 3)).astype(np.float32)
     monkeypatch.setattr(vt.chunk_cache, "max_bytes", 3 * 4 * 7 * 3 * 4)   # three chunks of 4 frames

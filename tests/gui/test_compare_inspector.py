@@ -75,6 +75,7 @@ def _compare(qtbot, main):
     return cw
 
 
+@pytest.mark.slow
 def test_two_clips_share_one_clock(qtbot, main, clips, dialogs):
     cw = _compare(qtbot, main)
     try:
@@ -163,6 +164,7 @@ def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
         cw.shutdown()
 
 
+@pytest.mark.slow
 def test_inspector_slot(qtbot, main, clips, dialogs):
     from app.inspector import SlotInspector
 
@@ -265,6 +267,7 @@ def test_speaker_map_on_four_clips(qtbot, main, tmp_path, dialogs):
     assert w.progress_dialog is None and dialogs == []
 
 
+@pytest.mark.slow
 def test_window_actions_open_the_tools(qtbot, window, clips):
     """Tools menu actions (registry ids, default keys that clash with nothing)."""
     from collections import Counter
@@ -316,6 +319,7 @@ def test_dataset_sequence_prediction_vs_ground_truth(qtbot, main, tmp_path, dial
         cw.shutdown()
 
 
+@pytest.mark.slow
 def test_export_comparison(qtbot, main, clips, dialogs, tmp_path):
     pytest.importorskip("imageio_ffmpeg")
     cw = _compare(qtbot, main)

@@ -273,6 +273,7 @@ def test_status_bar_names_the_files_own_format(window, qtbot, tmp_path):
     assert window.status_label.geometry().right() <= window.statusBar().width()
 
 
+@pytest.mark.slow
 def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_path):
     import soundfile as sf
 

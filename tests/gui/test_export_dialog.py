@@ -54,6 +54,7 @@ def overridden(window, qtbot, gui_assets, tmp_path):
     return window
 
 
+@pytest.mark.slow
 def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tmp_path):
     from app.export_dialog import ExportDialog
 
@@ -90,6 +91,7 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     dlg.message_box.close()
 
 
+@pytest.mark.slow
 def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
     from app.export_dialog import ExportDialog
     from memorytalker.cli import main as cli
@@ -126,6 +128,7 @@ def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
     assert doc["overrides"] == json.loads((gui / "take.run.json").read_text())["overrides"]
 
 
+@pytest.mark.slow
 def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_path):
     import soundfile as sf
 
@@ -203,6 +206,7 @@ def test_dialog_fits_a_laptop_screen(window, qtbot, monkeypatch):
     dlg.close()
 
 
+@pytest.mark.slow
 def test_comparison_export_shows_its_command_and_records_every_pane(overridden, qtbot, gui_assets, tmp_path):
     """The comparison's export dialog shows the ``memorytalker export`` command of every pane
     (the main clip with its template and overrides, another clip, other overrides, another

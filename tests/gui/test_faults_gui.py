@@ -221,6 +221,7 @@ def _start_comparison_export(window, qtbot, more, out: Path):
     return cw, dlg
 
 
+@pytest.mark.slow
 def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, monkeypatch):
     tmp_path = tmp_path / "exports"
     tmp_path.mkdir()
@@ -240,6 +241,7 @@ def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, mo
     assert out.read_bytes() == b"the user's older comparison"
 
 
+@pytest.mark.slow
 def test_sigterm_during_an_export_cancels_it_cleanly(window, qtbot, more, tmp_path, monkeypatch):
     exits = []
     monkeypatch.setattr(QApplication, "exit", staticmethod(lambda code=0: exits.append(code)))
@@ -257,6 +259,7 @@ def test_sigterm_during_an_export_cancels_it_cleanly(window, qtbot, more, tmp_pa
 # --------------------------------------------------------------------------------------------
 # 19 and "overrides across checkpoints": nothing stale, nothing silently lost
 # --------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_compare_panes_follow_the_main_window(window, qtbot, gui_assets, more, errors):
     s = window.session
     cw = _compare(window, qtbot)
@@ -294,6 +297,7 @@ def test_slot_overrides_dropped_when_a_checkpoint_lacks_them(window, qtbot, more
     assert window.style_panel.slot_combo.count() == 4
 
 
+@pytest.mark.slow
 def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path, errors):
     s = window.session
     window.open_path(more["tpl"])
@@ -340,6 +344,7 @@ def test_export_dialog_refuses_to_overwrite_the_template(window, qtbot, tmp_path
 # --------------------------------------------------------------------------------------------
 # 20, 21, 22: the style box, good + broken files, dragging on a long clip
 # --------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_slot_box_shows_the_requested_weight_during_a_decode(window, qtbot):
     s = window.session
     panel = window.style_panel
@@ -375,6 +380,7 @@ def test_dropping_a_good_and_a_broken_file(window, qtbot, more, gui_assets, erro
     assert len(errors) == 2 and "notes.wav" in errors[1]
 
 
+@pytest.mark.slow
 def test_dragging_the_style_slider_on_a_long_clip_shows_decodes(window, qtbot, more):
     s = window.session
     s.open_audio(more["long"])
@@ -395,6 +401,7 @@ def test_dragging_the_style_slider_on_a_long_clip_shows_decodes(window, qtbot, m
 # --------------------------------------------------------------------------------------------
 # 23 and the smaller list
 # --------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_removing_a_pane_left_of_the_selection_keeps_it(window, qtbot, more):
     cw = _compare(window, qtbot)
     cw.add_audio(more["b"])
@@ -407,6 +414,7 @@ def test_removing_a_pane_left_of_the_selection_keeps_it(window, qtbot, more):
     assert cw.panes[cw.selected] is chosen and cw.widgets[cw.selected].radio.isChecked()
 
 
+@pytest.mark.slow
 def test_adding_a_pane_keeps_an_orbited_camera_and_keys_work(window, qtbot, more):
     s = window.session
     cw = _compare(window, qtbot)
@@ -430,6 +438,7 @@ def test_adding_a_pane_keeps_an_orbited_camera_and_keys_work(window, qtbot, more
     assert not s.playing
 
 
+@pytest.mark.slow
 def test_closed_compare_windows_are_freed(window, qtbot):
     import gc
 
@@ -491,6 +500,7 @@ def test_closing_during_a_long_encode_hides_at_once(window, qtbot, more, monkeyp
     assert seen == [False]                           # hidden before any wait: no frozen window
 
 
+@pytest.mark.slow
 def test_export_dialog_empty_path_pending_decode_and_same_file(window, qtbot, tmp_path):
     from app.export_dialog import ExportDialog
 

@@ -97,6 +97,7 @@ def shots(tmp_path_factory):
 
 
 @pytest.mark.parametrize("size", SIZES, ids=[f"{w}x{h}" for w, h in SIZES])
+@pytest.mark.slow
 def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, errors, shots,
                                                    tmp_path, size):
     from PySide6.QtWidgets import QApplication
@@ -189,6 +190,7 @@ def test_a_saved_layout_too_tall_for_the_window_falls_back_to_the_default(qtbot,
         win.close()
 
 
+@pytest.mark.slow
 def test_a_layout_saved_at_another_size_is_sized_afresh(qtbot, gui_assets, settings, errors):
     """Docks keep their saved pixel sizes: a layout saved at 1280x800 and reopened at
     1600x1000 (``--size``) gave the waveform 640 px and the key addresses 280. The studio

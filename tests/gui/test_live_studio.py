@@ -29,6 +29,7 @@ def test_no_input_device_menu_says_so(window, qtbot, errors):
     assert window.live.run is None and window.session.result is not None   # nothing lost
 
 
+@pytest.mark.slow
 def test_live_file_streams_through_the_window(window, qtbot, gui_assets):
     s = window.session
     view = window.view
@@ -59,6 +60,7 @@ def test_live_ends_with_the_file(window, qtbot, gui_assets):
     assert not window.view.live and window.session.audio_path.name == "live"
 
 
+@pytest.mark.slow
 def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
     s = window.session
     run = _live(window, qtbot, gui_assets, loop=True)
@@ -94,6 +96,7 @@ def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
     assert doc["extra"]["glb"]["targets"] == 52 and doc["audio_sha256"] is None   # no file
 
 
+@pytest.mark.slow
 def test_stop_live_keeps_the_window(window, qtbot, gui_assets):
     _live(window, qtbot, gui_assets, loop=True)
     window.actions["live.stop"].trigger()
@@ -139,6 +142,7 @@ def test_export_dialog_arkit_csv(window, qtbot, tmp_path):
     assert doc["extra"]["arkit"]["lip_error_mm"]["max"] >= 0
 
 
+@pytest.mark.slow
 def test_arkit_dock_follows_the_stream(window, qtbot, gui_assets):
     window.docks["arkit"].raise_()
     panel = window.arkit_panel

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.gui.conftest import wait_idle
 
@@ -23,6 +24,7 @@ def _obj(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_open_release_pth_in_the_studio(qtbot, window, tmp_path, monkeypatch, errors):
     from app.import_dialog import ImportReleaseDialog
     from app.inspector import SlotInspector

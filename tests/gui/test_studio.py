@@ -91,6 +91,7 @@ def test_style_slider_updates_mesh_while_playing(window, qtbot):
     np.testing.assert_allclose(window.style_panel.used_bars.values, s.result.style_weights)
 
 
+@pytest.mark.slow
 def test_generic_toggle_and_slot_override_change_mesh(window, qtbot):
     s = window.session
     s.seek(10)
@@ -184,6 +185,7 @@ def test_settings_persist(window, qtbot, settings):
     again.close()
 
 
+@pytest.mark.slow
 def test_export_dialog_writes_video(window, qtbot, tmp_path):
     if not window.actions["file.export"].isEnabled():
         pytest.skip("memorytalker.media.export not available")

@@ -33,6 +33,7 @@ def _x_range(plot):
     return plot.getViewBox().viewRange()[0]
 
 
+@pytest.mark.slow
 def test_time_panels_show_a_window_that_pages_with_the_playhead(long_window, qtbot):
     w = long_window
     s, nav = w.session, w.time_navigator
@@ -70,6 +71,7 @@ def test_time_panels_show_a_window_that_pages_with_the_playhead(long_window, qtb
     assert all(":" in t for t in texts)
 
 
+@pytest.mark.slow
 def test_wheel_zooms_drag_pans_and_follow_comes_back_on_play(long_window, qtbot):
     w = long_window
     s, nav = w.session, w.time_navigator
