@@ -1,14 +1,17 @@
-"""The comparison window: 2-4 panes on ONE clock with linked cameras.
+"""The comparison window: 2-4 panes, each on its own mesh, on the comparison's own clock.
 
 It draws a :class:`memorytalker.studio.compare.Comparison` (the Qt-free model: which panes
-exist, what each shows, the jobs that compute new ones, the length policy, the topology
-check): one :class:`PaneView` per :class:`~memorytalker.studio.compare.ComparisonPane`, the
-internals panel of the selected pane, and the style weights of all panes. The main session's
-``frame`` event moves every pane (a shorter source holds its last frame). All panes share one
-VTK camera object; an interaction in one pane re-renders the others. Errors (a mesh of another
-topology, a full view, a failed job) become dialogs and change nothing. "Export comparison"
-renders ``Comparison.export_items()`` side by side with
-:func:`memorytalker.media.export.export_video` in a worker thread (progress + cancel).
+exist, what each shows, the jobs that compute new ones, the length policy, the clock and its
+commands): one :class:`PaneView` per :class:`~memorytalker.studio.compare.ComparisonPane`, the
+transport and the timeline of :mod:`app.compare_timeline` (as long as the longest pane; a
+ground-truth pane's error curves), the internals panel of the selected pane, and the style
+weights of all panes. The comparison's ``frame`` event moves every pane (a shorter one holds
+its last frame, marked "ended"); the main window's playhead is its own. Each pane frames its
+own mesh with the camera preset; orbiting one turns the others to the same view direction
+(:meth:`memorytalker.media.render.FaceScene.set_view_pose`). Errors (a full view, a failed
+job) become dialogs and change nothing. "Export comparison" renders
+``Comparison.export_items()`` side by side, each pane on its own mesh, with the sound pane's
+audio, through :func:`memorytalker.media.export.write_exports` in a worker thread.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBox,
                                QFileDialog, QFormLayout, QFrame, QHBoxLayout,
                                QInputDialog, QLabel, QLineEdit, QMenu, QMessageBox,
@@ -27,6 +30,8 @@ from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBo
                                QToolButton, QVBoxLayout, QWidget)
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
+from app.actions import ActionRegistry
+from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, PaneTimeline
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
 from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title,
                         slot_name, unsubscribe_all)
@@ -66,6 +71,13 @@ class PaneView(FaceView):
         errors = self.session.errors          # the pane's: re-computed for a new main model
         return None if errors is None else errors.at(frame)[0]
 
+    def _on_frame(self, frame: int) -> None:
+        scene, ended = self.scene, self.session.ended
+        if scene is not None and getattr(scene, "ended", ended) != ended:
+            scene.set_ended(ended)            # the "ended" note, as the export draws it
+            self._shown = None
+        super()._on_frame(frame)
+
 
 class _PaneWidget(QFrame):
     """Header (select radio, read-out, remove) over the pane's 3D view."""
@@ -89,13 +101,14 @@ class _PaneWidget(QFrame):
         self.remove_btn.setText("\u2715")
         self.remove_btn.setToolTip("remove this pane")
         self.remove_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-        self.remove_btn.setVisible(model.kind != "main")
         head.addWidget(self.remove_btn)
         lay.addLayout(head)
         self.readout = FrameReadout("frame 0000 / 0000   err mean 0.00 max 0.00 mm", self, lines=2)
         self.readout.setStyleSheet("font-family: monospace; font-size: 11px;")
-        self.readout.setToolTip("frame index / frame count; the pane's predicted and used "
-                                "style scale and its mean style weight over the slots")
+        self.readout.setToolTip("frame index / frame count (\"ended\": the comparison runs past "
+                                "this pane's end, which it holds); its mesh; the lip gap (mm, on "
+                                "the midline) where the mesh's lip pairs are known; the pane's "
+                                "predicted and used style scale and its mean style weight")
         lay.addWidget(self.readout)
         self.view = PaneView(model, self, camera=owner.camera)
         lay.addWidget(self.view, 1)
@@ -126,8 +139,15 @@ class _PaneWidget(QFrame):
 
     def update_readout(self) -> None:
         m = self.model
-        held = " (held)" if m.held else ""
-        text = f"{frame_text(m.frame, m.n_frames)}{held}{self.style_text}"
+        nb = NBSP
+        if m.ended:
+            where = f"ended{nb}at{nb}{m.duration_s:.2f}{nb}s"
+        else:
+            where = f"{m.frame / m.fps:.2f}{nb}s"
+        gap = m.lip_gap_at(m.frame)
+        lip = f"lip{nb}gap{nb}{gap:.1f}{nb}mm" if gap is not None else f"lip{nb}gap{nb}n/a"
+        text = (f"{frame_text(m.frame, m.n_frames)} {where}   {m.n_vertices}{nb}vertices   "
+                f"{lip}{self.style_text}")
         if m.stale:
             text += "   updating for the main window's new clip/model..."
         if m.errors is not None:
@@ -146,13 +166,17 @@ class _PaneWidget(QFrame):
 
 class StyleOverlay(QWidget):
     """Grouped bars: the used style weight of every slot for each pane (one colour each),
-    slots named by their labels (the phones they stand for); or, with ``difference`` on,
-    each other pane's weights minus the first pane's. Hover for the values.
+    slots named by their labels (the phones they stand for); panes of models whose slots are
+    labelled differently (a release model's "slot k") get their own groups, so bars stand
+    side by side only where the labels agree. With ``difference`` on: each other pane's
+    weights minus the first pane's, for the panes with the first pane's slots. Hover for the
+    values.
 
     Signals:
         readout(str): the hover read-out line.
     Attributes:
-        values: {pane name: (n,) weights}; shown: {pane name: (n,) bars drawn}.
+        values: {pane name: (n,) weights}; shown: {pane name: (n,) bars drawn};
+        labels: the slot label of every group on the x axis.
     """
 
     readout = Signal(str)
@@ -187,7 +211,7 @@ class StyleOverlay(QWidget):
         self.items: list[pg.BarGraphItem] = []
         self.values: dict[str, np.ndarray] = {}
         self.shown: dict[str, np.ndarray] = {}
-        self._panes: list[tuple[str, np.ndarray, str]] = []
+        self._panes: list[tuple[str, np.ndarray, str, list[str]]] = []
         self.labels: list[str] = []
 
     @property
@@ -197,13 +221,20 @@ class StyleOverlay(QWidget):
     def set_difference(self, on: bool) -> None:
         (self.diff_btn if on else self.weights_btn).setChecked(True)
 
-    def set_panes(self, panes: list[ComparisonPane], colors: list[str],
-                  labels: list[str] | None = None) -> None:
-        self._panes = [(p.name, np.asarray(p.result.style_weights, dtype=np.float64), c)
-                       for p, c in zip(panes, colors) if hasattr(p.result, "style_weights")]
-        self.values = {name: w for name, w, _c in self._panes}
-        n = max((w.size for _n, w, _c in self._panes), default=0)
-        self.labels = list(labels) if labels is not None and len(labels) == n else [str(i) for i in range(n)]
+    def set_panes(self, panes: list[ComparisonPane], colors: list[str]) -> None:
+        """Show the weights of ``panes`` (those with internals) in ``colors``, by their
+        engines' slot labels."""
+        self._panes = []
+        for p, c in zip(panes, colors):
+            if hasattr(p.result, "style_weights"):
+                w = np.asarray(p.result.style_weights, dtype=np.float64)
+                own = list(getattr(p.engine, "slot_labels", None) or [])
+                names = own if len(own) == w.size else [f"slot {i}" for i in range(w.size)]
+                self._panes.append((p.name, w, c, names))
+        self.values = {name: w for name, w, _c, _l in self._panes}
+        self.labels = []
+        for *_x, names in self._panes:               # the union, in order of first use
+            self.labels += [n for n in names if n not in self.labels]
         label_every_slot(self.plot.getAxis("bottom"), self.plot.getAxis("top"), self.labels)
         self._draw()
 
@@ -214,21 +245,21 @@ class StyleOverlay(QWidget):
         self.legend.clear()
         self.shown = {}
         panes = self._panes
-        base = panes[0][1] if panes else None
+        at = {name: i for i, name in enumerate(self.labels)}
         if self.difference:
-            set_title(self.plot, "Style weights of each pane minus the first pane's",
-                      "w_s(pane) \u2212 w_s(pane 1)")
-            panes = [(n, w - base if w.shape == base.shape else np.zeros_like(w), c)
-                     for n, w, c in panes[1:]]
+            base = panes[0] if panes else None
+            set_title(self.plot, "Style weights of each pane minus the first pane's"
+                      + ("" if all(p[3] == base[3] for p in panes) else
+                         " (panes with the first pane's slots)"), "w_s(pane) \u2212 w_s(pane 1)")
+            panes = [(n, w - base[1], c, names) for n, w, c, names in panes[1:] if names == base[3]]
         else:
             set_title(self.plot, "Style weights per slot, one colour per pane", "w_s")
         k = max(1, len(panes))
         width = 0.8 / k
-        lo, hi, n = 0.0, 1e-3, 0
-        for j, (name, w, c) in enumerate(panes):
-            n = max(n, w.size)
+        lo, hi = 0.0, 1e-3
+        for j, (name, w, c, names) in enumerate(panes):
             self.shown[name] = w
-            x = np.arange(w.size) - 0.4 + width * (j + 0.5)
+            x = np.array([at[n] for n in names], dtype=np.float64) - 0.4 + width * (j + 0.5)
             item = pg.BarGraphItem(x=x, height=w, width=width * 0.95, brush=c, pen=None)
             self.plot.addItem(item)
             self.legend.addItem(item, name)
@@ -236,17 +267,21 @@ class StyleOverlay(QWidget):
             hi = max(hi, float(w.max(initial=0.0)))
             lo = min(lo, float(w.min(initial=0.0)))
         self.plot.setLabel("left", "difference" if self.difference else "weight")
-        self.plot.setXRange(-0.6, max(1, n) - 0.4, padding=0)
+        self.plot.setXRange(-0.6, max(1, len(self.labels)) - 0.4, padding=0)
         span = max(hi - lo, 1e-3)
         self.plot.setYRange(lo - 0.05 * span, hi + 0.35 * span, padding=0)   # legend room
 
     def _hover(self, x: float, _y: float) -> str | None:
-        slot = int(round(x))
-        if not self._panes or not 0 <= slot < len(self.labels):
+        g = int(round(x))
+        if not self._panes or not 0 <= g < len(self.labels):
             return None
-        parts = [f"{name} {w[slot]:+.3f}" if self.difference else f"{name} {w[slot]:.3f}"
-                 for name, w in self.shown.items() if slot < w.size]
-        return f"slot {slot_name(self.labels, slot)}:  " + "   ".join(parts)
+        label = self.labels[g]
+        parts = []
+        for name, w, _c, names in self._panes:
+            if name in self.shown and label in names:
+                v = self.shown[name][names.index(label)]
+                parts.append(f"{name} {v:+.3f}" if self.difference else f"{name} {v:.3f}")
+        return f"slot {label}:  " + "   ".join(parts) if parts else None
 
 
 class _DatasetPicker(QDialog):
@@ -305,13 +340,19 @@ class CompareWindow(QWidget):
     """The comparison window (a top-level tool window of the studio).
 
     Args:
-        session: the main Session; its playhead drives every pane.
+        session: the main Session: its result is the main pane, its model and clip are what
+            new panes start from.
         parent: the main window (optional).
         runner: where encode/decode jobs run (default ``session.runner``).
+        clock: the comparison's playback clock (default: see
+            :class:`~memorytalker.studio.compare.Comparison`).
     Attributes:
         model: the :class:`~memorytalker.studio.compare.Comparison` it draws (``panes``,
             ``add_audio``, ``add_overrides``, ``add_checkpoint``, ``add_dataset_sequence``,
-            ``add_source``, ...; the window's methods of those names forward to it).
+            ``add_source``, ``play``, ``seek``, ``set_sound``, ...; the window's methods of those
+            names forward to it).
+        actions: the window's ``compare.*`` actions (its transport and their keys).
+        transport, timeline: the :mod:`app.compare_timeline` widgets.
         errors: every error message shown.
     Signals:
         paneSelected(int): the selected pane changed (the internals follow it).
@@ -320,10 +361,9 @@ class CompareWindow(QWidget):
 
     paneSelected = Signal(int)
     panesChanged = Signal()
-    studio_keys = True          # Space and the transport keys drive the main clock here too
 
     def __init__(self, session: Any, parent: QWidget | None = None, *, runner: Any = None,
-                 camera: str = "front") -> None:
+                 camera: str = "front", clock: Any = None) -> None:
         super().__init__(parent, Qt.WindowType.Window)
         self.setWindowTitle("MemoryTalker Studio - Compare")
         self.session = session
@@ -336,6 +376,7 @@ class CompareWindow(QWidget):
         self.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)   # closed windows are freed
         self._last_dir = str(Path.cwd())
         self._internals = None
+        self.model = Comparison(session, runner, clock=clock)
 
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
@@ -348,8 +389,11 @@ class CompareWindow(QWidget):
         menu.addAction("Same clip, style scale...", self._add_scale_dialog)
         menu.addAction("Same clip, generic (stage-1) memory",
                        lambda: self.add_overrides(Overrides(generic=True), "generic memory"))
-        menu.addAction("Another checkpoint...", self._add_checkpoint_dialog)
+        menu.addAction("Another checkpoint (any mesh, or a release .pth)...", self._add_checkpoint_dialog)
         menu.addAction("Dataset sequence: prediction vs ground truth...", self._add_dataset_dialog)
+        menu.addAction("Dataset sequence: ground truth only...",
+                       lambda: self._add_dataset_dialog(ground_truth_only=True))
+        menu.addAction("The main window's clip", self.model.add_main)
         self.add_btn.setMenu(menu)
         bar.addWidget(self.add_btn)
         self.camera_combo = QComboBox(self)
@@ -358,8 +402,15 @@ class CompareWindow(QWidget):
         self.camera_combo.setCurrentIndex(max(0, self.camera_combo.findData(camera)))
         self.camera_combo.currentIndexChanged.connect(
             lambda i: self.set_camera(self.camera_combo.itemData(i)))
-        bar.addWidget(QLabel("camera (linked):", self))
+        self.camera_combo.setToolTip("each pane frames its own mesh; orbiting one turns the "
+                                     "others to the same view direction")
+        bar.addWidget(QLabel("camera (linked view):", self))
         bar.addWidget(self.camera_combo)
+        self.sound_combo = QComboBox(self)
+        self.sound_combo.setToolTip("the pane whose audio plays (and is the export's sound track)")
+        self.sound_combo.currentIndexChanged.connect(self._sound_chosen)
+        bar.addWidget(QLabel("sound:", self))
+        bar.addWidget(self.sound_combo)
         self.export_btn = QPushButton("Export comparison...", self)
         self.export_btn.clicked.connect(self.export_dialog)
         bar.addWidget(self.export_btn)
@@ -372,11 +423,33 @@ class CompareWindow(QWidget):
         install_help(self, "compare")
         lay.addLayout(bar)
 
+        self.actions = ActionRegistry(self)
+        m = self.model
+        commands = {"compare.home": m.home, "compare.back": lambda: m.step(-1),
+                    "compare.play": m.toggle_play, "compare.forward": lambda: m.step(1),
+                    "compare.end": m.end, "compare.loop": m.set_loop}
+        for aid, _text, title, keys, tip in TRANSPORT_ACTIONS:
+            shown = ", ".join(keys)
+            self.actions.add(aid, title, commands[aid], keys=keys, checkable=aid == "compare.loop",
+                             tip=f"{title} ({shown})" + (f": {tip}" if tip else ""))
+        self.actions.add("compare.back10", "Back 10 Frames", lambda: m.step(-10), keys="Shift+Left")
+        self.actions.add("compare.forward10", "Forward 10 Frames", lambda: m.step(10), keys="Shift+Right")
+        self.space_action = self.actions["compare.play"]      # app.window._SpaceFilter: Space here
+
         self.splitter = QSplitter(Qt.Orientation.Vertical, self)
-        self.grid_host = QWidget(self.splitter)
+        self.top = QWidget(self.splitter)
+        top = QVBoxLayout(self.top)
+        top.setContentsMargins(0, 0, 0, 0)
+        top.setSpacing(2)
+        self.grid_host = QWidget(self.top)
         self.grid = QHBoxLayout(self.grid_host)
         self.grid.setContentsMargins(0, 0, 0, 0)
         self.grid.setSpacing(4)
+        top.addWidget(self.grid_host, 1)
+        self.transport = CompareTransport(m, self.actions, self.top)
+        top.addWidget(self.transport)
+        self.timeline = PaneTimeline(m, lambda i: PANE_COLORS[i % len(PANE_COLORS)], self.top)
+        top.addWidget(self.timeline)
         self.bottom = QSplitter(Qt.Orientation.Horizontal, self.splitter)
         self.internals_host = QWidget(self.bottom)
         self.internals_lay = QVBoxLayout(self.internals_host)
@@ -391,19 +464,55 @@ class CompareWindow(QWidget):
         lay.addWidget(self.splitter, 1)
         self.buttons = QButtonGroup(self)
         self.buttons.setExclusive(True)
+        self.timer = QTimer(self)               # drives the comparison's clock while it plays
+        self.timer.setInterval(10)
+        self.timer.timeout.connect(m.tick)
 
-        self.model = Comparison(session, runner)
         self._unsub: list[Callable[[], None]] = [
-            self.model.subscribe("added", self._on_added),
-            self.model.subscribe("removed", self._on_removed),
-            self.model.subscribe("changed", lambda _: self._on_changed()),
-            self.model.subscribe("busy", self._on_busy),
-            self.model.subscribe("error", self._error),
-            self.model.subscribe("notice", self._notice)]
-        for pane in self.model.panes:
+            m.subscribe("added", self._on_added),
+            m.subscribe("removed", self._on_removed),
+            m.subscribe("changed", lambda _: self._on_changed()),
+            m.subscribe("busy", self._on_busy),
+            m.subscribe("error", self._error),
+            m.subscribe("notice", self._notice),
+            m.subscribe("sound", lambda _i: self._refresh_sound()),
+            m.subscribe("playing", self._on_playing),
+            m.subscribe("loop", self._on_loop),
+            m.subscribe("status", self._notice)]
+        for pane in m.panes:
             self._on_added(pane)
+        self._refresh_sound()
         self._sized = False
         self.resize(1500, 900)
+
+    # -- transport -------------------------------------------------------------------------
+    def _on_playing(self, playing: bool) -> None:
+        self.actions["compare.play"].setText("Pause" if playing else "Play/Pause")
+        self.transport.buttons["compare.play"].setText("\u275a\u275a" if playing else "\u25b6")
+        self.timer.start() if playing else self.timer.stop()
+
+    def _on_loop(self, state) -> None:
+        act = self.actions["compare.loop"]
+        if act.isChecked() != bool(state[0]):
+            act.blockSignals(True)
+            act.setChecked(bool(state[0]))
+            act.blockSignals(False)
+
+    def _refresh_sound(self) -> None:
+        """The sound choices (every pane with audio, "no sound") and the current one."""
+        c = self.sound_combo
+        c.blockSignals(True)
+        c.clear()
+        for i, p in enumerate(self.panes):
+            if p.audio is not None or p.audio_path is not None:
+                c.addItem(f"pane {i + 1}: {p.name}", i)
+        c.addItem("no sound", None)
+        c.setCurrentIndex(max(0, c.findData(self.model.sound)))
+        c.blockSignals(False)
+
+    def _sound_chosen(self, i: int) -> None:
+        if i >= 0:
+            self.model.set_sound(self.sound_combo.itemData(i))
 
     # -- the model's commands and state (one place: memorytalker.studio.compare) -------------
     @property
@@ -427,11 +536,14 @@ class CompareWindow(QWidget):
         self.model.add_checkpoint(path, release)
 
     def add_dataset_sequence(self, root: str | Path, split: str, sequence_id: str, *,
-                             kind: str = "auto", dataset: Any = None) -> None:
-        self.model.add_dataset_sequence(root, split, sequence_id, kind=kind, dataset=dataset)
+                             kind: str = "auto", dataset: Any = None,
+                             ground_truth_only: bool = False) -> None:
+        self.model.add_dataset_sequence(root, split, sequence_id, kind=kind, dataset=dataset,
+                                        ground_truth_only=ground_truth_only)
 
     def remove_pane(self, index: int) -> None:
-        """Remove pane ``index`` (the main pane 0 stays)."""
+        """Remove pane ``index`` (the main pane too: "Add pane > The main window's clip"
+        brings it back)."""
         self.model.remove(index)
 
     def results(self) -> dict[str, Any]:
@@ -490,12 +602,15 @@ class CompareWindow(QWidget):
             return
         self.add_checkpoint(path)
 
-    def _add_dataset_dialog(self) -> None:
+    def _add_dataset_dialog(self, ground_truth_only: bool = False) -> None:
         dlg = _DatasetPicker(self, self._last_dir)
+        if ground_truth_only:
+            dlg.setWindowTitle("Ground truth of a dataset sequence")
         if dlg.exec() and dlg.dataset is not None and dlg.seq_combo.currentText():
             self._last_dir = dlg.root_edit.text()
             self.add_dataset_sequence(dlg.root_edit.text(), dlg.split_combo.currentText(),
-                                      dlg.seq_combo.currentText(), dataset=dlg.dataset)
+                                      dlg.seq_combo.currentText(), dataset=dlg.dataset,
+                                      ground_truth_only=ground_truth_only)
 
     def audio_choices(self) -> list[tuple[str, Any, Any]]:
         """The sound tracks an export can use: ``(label, path, samples)`` per pane with audio."""
@@ -519,12 +634,17 @@ class CompareWindow(QWidget):
         if len(self.panes) < 1:
             self._error("nothing to export")
             return None
+        choices = self.audio_choices()
         dlg = ExportDialog(self.session, self, items=self.model.export_items,
                            folder=self.export_folder(), file_name="comparison.mp4",
                            camera=self.camera, pane_size=(480, 480), side_by_side=True,
-                           triangles=self.model.triangles, audio_choices=self.audio_choices(),
+                           triangles=self.model.triangles, audio_choices=choices,
                            title="Export comparison", comparison=self.model,
                            pending=lambda: not self.model.idle or any(p.stale for p in self.panes))
+        sound = self.model.sound                # the sound the window plays, as it plays it
+        labels = [c[0] for c in choices]
+        want = f"pane {sound + 1}: {self.panes[sound].name}" if sound is not None else None
+        dlg.audio_combo.setCurrentIndex(labels.index(want) if want in labels else len(labels))
         dlg.accepted.connect(lambda: self._remember_export(dlg))
         dlg.show()
         self._export = dlg
@@ -537,22 +657,23 @@ class CompareWindow(QWidget):
 
     # -- pane widgets ----------------------------------------------------------------------
     def _on_added(self, model: ComparisonPane) -> None:
-        i = len(self.widgets)
+        i = self.panes.index(model)               # the main pane comes back at the front
+        selected = self.widgets[self.selected].model if self.widgets else None
         w = _PaneWidget(model, i, self)
-        self.widgets.append(w)
-        self.buttons.addButton(w.radio, i)
+        self.widgets.insert(i, w)
+        self.buttons.addButton(w.radio)
         w.radio.toggled.connect(lambda on, m=model: on and self.select_pane(self.panes.index(m)))
         w.remove_btn.clicked.connect(lambda _c=False, m=model: self.remove_pane(self.panes.index(m)))
-        self.grid.addWidget(w, 1)
-        if i > 0:   # one camera object for all panes (an orbited camera stays as it is)
-            w.view.plotter.renderer.camera = self.widgets[0].view.plotter.renderer.camera
+        self.grid.insertWidget(i, w, 1)
+        for j, o in enumerate(self.widgets):
+            o.set_color(PANE_COLORS[j % len(PANE_COLORS)])
+        first = self.widgets[0].view.scene
+        if self.widgets[0] is not w and hasattr(first, "view_pose") and hasattr(w.view.scene, "set_view_pose"):
+            w.view.scene.set_view_pose(first.view_pose())   # its own mesh, the others' view
         self._observe_interaction(w)
-        if i == 0 or self.selected >= len(self.panes):
-            self.select_pane(0)
-        else:
-            self.widgets[self.selected].set_selected(True)
-            w.set_selected(False)
+        self.select_pane(0 if selected is None else self.panes.index(selected))
         self._refresh_overlay()
+        self._refresh_sound()
         self.render_all()
         self.panesChanged.emit()
 
@@ -566,27 +687,40 @@ class CompareWindow(QWidget):
             o.set_color(PANE_COLORS[j % len(PANE_COLORS)])
         # the same pane stays selected: one to the left moves it down by one
         selected = 0 if self.selected == index else self.selected - (index < self.selected)
-        self.select_pane(min(selected, len(self.panes) - 1))
+        if self.panes:
+            self.select_pane(min(selected, len(self.panes) - 1))
+        else:
+            self._clear_internals()
+            self.internals_title.setText("no panes: Add pane > ...")
         self._refresh_overlay()
+        self._refresh_sound()
         self.panesChanged.emit()
 
     def _on_changed(self) -> None:
-        if self.widgets and self.panes:
-            self.widgets[0].radio.setText(self.panes[0].name)
+        for w, p in zip(self.widgets, self.panes):
+            w.radio.setText(p.name)
         self._refresh_overlay()
+        self._refresh_sound()
         self.panesChanged.emit()
 
-    def _observe_interaction(self, w: _PaneWidget) -> None:
-        def others(*_a) -> None:
-            for o in self.widgets:
-                if o is not w:
-                    o.view.plotter.renderer.ResetCameraClippingRange()
-                    o.view.plotter.render()
+    def follow_view(self, w: _PaneWidget) -> None:
+        """Turn every other pane to pane ``w``'s view direction (zoom and pan relative to
+        each one's own framing of its own mesh)."""
+        scene = w.view.scene
+        if scene is None or not hasattr(scene, "view_pose"):
+            return
+        pose = scene.view_pose()
+        for o in self.widgets:
+            if o is not w and hasattr(o.view.scene, "set_view_pose"):
+                o.view.scene.set_view_pose(pose)
+                o.view.plotter.render()
 
+    def _observe_interaction(self, w: _PaneWidget) -> None:
+        """Orbiting, zooming or panning one pane turns the others (:meth:`follow_view`)."""
         iren = w.view.plotter.iren
         if iren is not None:
             for ev in ("InteractionEvent", "EndInteractionEvent"):
-                iren.add_observer(ev, others)
+                iren.add_observer(ev, lambda *_a, w=w: self.follow_view(w))
 
     def select_pane(self, index: int) -> None:
         """Select pane ``index``: the key-address panel below follows it."""
@@ -598,14 +732,17 @@ class CompareWindow(QWidget):
         self._rebind_internals()
         self.paneSelected.emit(index)
 
-    def _rebind_internals(self) -> None:
-        from app.panels import KeyAddressPanel
-
+    def _clear_internals(self) -> None:
         if self._internals is not None:
             self._internals.detach()
             self._internals.setParent(None)
             self._internals.deleteLater()
             self._internals = None
+
+    def _rebind_internals(self) -> None:
+        from app.panels import KeyAddressPanel
+
+        self._clear_internals()
         model = self.panes[self.selected]
         if model.has_internals:
             self._internals = KeyAddressPanel(model, self.internals_host, own_readout=True,
@@ -616,9 +753,7 @@ class CompareWindow(QWidget):
             self.internals_title.setText(f"{model.name}: ground truth has no internals")
 
     def _refresh_overlay(self) -> None:
-        engine = getattr(self.session, "engine", None)
-        self.overlay.set_panes(self.panes, [w.color for w in self.widgets],
-                               list(getattr(engine, "slot_labels", []) or []))
+        self.overlay.set_panes(self.panes, [w.color for w in self.widgets])
 
     def _inspect_slot(self, slot: int) -> None:
         """A click on a key-address row: open that slot in the main window's inspector."""
@@ -627,10 +762,10 @@ class CompareWindow(QWidget):
             owner.inspect_slot(slot)
 
     def set_camera(self, preset: str) -> None:
-        """Camera preset for all panes (one shared camera)."""
+        """Camera preset for all panes, each framed on its own mesh."""
         self.camera = preset
-        if self.widgets:
-            self.widgets[0].view.set_camera(preset)
+        for w in self.widgets:
+            w.view.set_camera(preset)
         self.render_all()
 
     def render_all(self) -> None:
@@ -655,7 +790,10 @@ class CompareWindow(QWidget):
         if self._closed:
             return
         self._closed = True
+        self.timer.stop()
         unsubscribe_all(self._unsub)
+        self.transport.detach()
+        self.timeline.detach()
         self.model.close()
         if self._internals is not None:
             self._internals.detach()
@@ -673,9 +811,6 @@ def show_for(window: Any) -> CompareWindow:
                            or window.session.runner, camera=getattr(view, "camera", "front"))
         fit_tool_window(cw, window, (1500, 900))
         window.compare_window = cw
-        actions = getattr(window, "actions", None)
-        if actions is not None:      # Space, arrows, Home/End... work in this window too
-            cw.addActions([actions[a] for a in actions if a.startswith("transport.")])
         insp = getattr(window, "inspector", None)
         if insp is not None:
             cw.panesChanged.connect(insp.refresh)

@@ -87,8 +87,8 @@ class ExportDialog(QDialog):
         side_by_side: several panes with their names drawn above them (size limited to
             1920 x 1080 per pane; video or PNG frames); ``None``: true when ``items`` is a
             list of more than one item.
-        triangles: a callable returning the (F, 3) triangles to render with (default: the
-            session engine's).
+        triangles: a callable returning the (F, 3) triangles to render with, or a list of
+            them, one per item (each pane on its own mesh); default: the session engine's.
         audio_choices: the sound tracks a comparison can use, ``[(label, path, samples)]``
             (the first is the default; a "no sound" choice is added).
         title: the window title.
@@ -491,6 +491,10 @@ class ExportDialog(QDialog):
         names = [name for name, _ in items]
         results = [result for _, result in items]
         tri = self._triangles() if self._triangles is not None else getattr(engine, "triangles", None)
+        if isinstance(tri, (list, tuple)):       # a comparison: each pane on its own mesh
+            tri = None if any(t is None for t in tri) else [np.asarray(t) for t in tri]
+        elif tri is not None:
+            tri = np.asarray(tri)
         plan = self.plan()
         audio_path, wav = self._sound()
         template_path = getattr(s, "template_path", None)
@@ -524,7 +528,7 @@ class ExportDialog(QDialog):
                     plan, results, engine=engine, audio_paths=audio_paths, audio=wav,
                     overrides=overrides, template_path=template_path, labels=names,
                     command="studio export", progress_factory=lambda: progress,
-                    triangles=None if tri is None else np.asarray(tri), **extra)
+                    triangles=tri, **extra)
                 signals.finished.emit(written, "wrote " + ", ".join(str(w) for w in written))
             except MemoryTalkerError as err:
                 signals.finished.emit(None, str(err))

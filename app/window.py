@@ -72,8 +72,9 @@ class _ElidedLabel(QLabel):
 
 
 class _SpaceFilter(QObject):
-    """Space always toggles playback, even when a spin box or button has focus (in the main
-    window and in tool windows that follow its clock: ``studio_keys = True``)."""
+    """Space always toggles playback, even when a spin box or button has focus: the main
+    window's, and in a tool window with a clock of its own (the comparison) that window's
+    ``space_action``."""
 
     def __init__(self, window: "MainWindow") -> None:
         super().__init__(window)
@@ -83,10 +84,12 @@ class _SpaceFilter(QObject):
         if ev.type() in (QEvent.Type.ShortcutOverride, QEvent.Type.KeyPress):
             if ev.key() == Qt.Key.Key_Space and ev.modifiers() == Qt.KeyboardModifier.NoModifier:
                 w = obj if isinstance(obj, QWidget) else None
-                if w is not None and (w.window() is self.window
-                                      or getattr(w.window(), "studio_keys", False)):
+                top = w.window() if w is not None else None
+                act = (self.window.actions["transport.play"] if top is self.window
+                       else getattr(top, "space_action", None))
+                if act is not None:
                     if ev.type() == QEvent.Type.KeyPress and not ev.isAutoRepeat():
-                        self.window.actions["transport.play"].trigger()
+                        act.trigger()
                     ev.accept()
                     return True
         return False

@@ -187,8 +187,10 @@ def test_topology_mismatch_raises_before_rendering(tmp_path, monkeypatch):
         raise AssertionError("rendered before checking the topology")
 
     monkeypatch.setattr(render, "make_offscreen_plotter", no_render)
-    with pytest.raises(ExportError, match="share one mesh topology"):
+    with pytest.raises(ExportError, match="give one triangle array per clip"):
         export.export_video([a, b], tmp_path / "x.mp4", f)
+    with pytest.raises(ExportError, match="clip 2: triangles index"):
+        export.export_video([a, b], tmp_path / "x.mp4", [f, f])
     assert listing(tmp_path) == []
 
 
@@ -602,6 +604,20 @@ def test_cli_panes_with_their_own_checkpoints_and_overrides(gl, tmp_path):
     assert [p["name"] for p in panes] == ["speech", "two", "speech  generic"]
     assert panes[1]["overrides"]["slot_weights"] == {"1": 0.5} and panes[2]["overrides"]["generic"]
     assert doc["extra"]["sound"] == str(wav2) and doc["checkpoint_sha256"] == sha256_file(ck1)
+    # a pane of another mesh (a model of another topology) is rendered on its own faces
+    v3, f3 = uv_sphere(nu=10, nv=6)
+    ck3 = tiny_checkpoint(tmp_path / "ckpt", template=v3 * 0.5, triangles=f3, seed=2, name="small")
+    mixed = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+        [str(wav), "--png-dir", str(tmp_path / "mixed"), "--checkpoint", str(ck1), "--width", "48",
+         "--height", "48", "--pane", f"{wav} --checkpoint {ck3}"])
+    assert export.run_export(mixed, factory) == 0
+    from PIL import Image
+
+    first = np.asarray(Image.open(sorted((tmp_path / "mixed").glob("*.png"))[0]))
+    assert first.shape == (48, 96, 3)
+    bg = first[0, 0].astype(int)
+    for half in (first[:, :48], first[:, 48:]):      # each pane draws its own face
+        assert (np.abs(half.astype(int) - bg).sum(axis=2) > 30).sum() > 100
     bad = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
         [str(wav), "--png-dir", str(tmp_path / "png2"), "--pane", str(wav2), "--sound", "3"])
     with pytest.raises(ExportError, match=r"--sound 3: give a pane from 1 to 2 \(0: no sound\)"):

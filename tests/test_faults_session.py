@@ -170,14 +170,16 @@ def test_comparison_follows_a_new_checkpoint(session, assets):
     assert cmp.panes[2].result.overrides == Overrides() and "slot override(s) 6 dropped" in notices[-1]
     assert cmp.panes[1].engine is s.engine and cmp.panes[1].result is not old_audio
     assert not any(p.stale for p in cmp.panes)
-    # another mesh: every pane of the old mesh goes, with a notice naming them
+    # another mesh in the main window: every pane keeps its own mesh; the panes of the main
+    # model move to the sphere, the other checkpoint's pane stays on the face (issue 22)
     s.open_checkpoint(assets["sphere"])
-    assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides"]
-    assert "removed 'four'" in notices[-1] and "4706 vertices" in notices[-1]
+    assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides", "checkpoint"]
     n_v = s.engine.config.n_vertices
-    assert {p.result.vertices.shape[1] for p in cmp.panes} == {n_v}
-    for _, result in cmp.export_items():     # the export renders one mesh
-        assert result.vertices.shape[1] == n_v
+    assert [p.n_vertices for p in cmp.panes] == [n_v, n_v, n_v, 4706]
+    assert [len(t) for t in cmp.triangles()] == [len(s.engine.triangles)] * 3 + [len(cmp.panes[3].engine.triangles)]
+    assert not cmp.same_mesh(cmp.panes[0], cmp.panes[3]) and cmp.same_mesh(cmp.panes[0], cmp.panes[2])
+    for (_, result), pane in zip(cmp.export_items(), cmp.panes):     # the export renders each mesh
+        assert result.vertices.shape[1] == pane.n_vertices
     cmp.close()
 
 

@@ -88,8 +88,14 @@ def test_check_topology_rejects_mismatches():
     assert render.check_topology([a, a], f).shape == f.shape
     with pytest.raises(ExportError, match="clip 2 has .* vertices"):
         render.check_topology([a, b], f)
-    with pytest.raises(ExportError, match="different mesh topology"):
-        render.check_topology([a, a], [f, f[::-1]])
+    # one face array per clip: each clip on its own mesh (issue 22)
+    few = np.array([[0, 1, 2], [0, 2, 3]])
+    sphere, quad = render.check_topology([a, make_result(verts[:, :4], v[:4])], [f, few])
+    assert sphere.shape == f.shape and quad.tolist() == few.tolist()
+    with pytest.raises(ExportError, match="clip 2: triangles index"):
+        render.check_topology([a, b], [f, f])
+    with pytest.raises(ExportError, match="clip 2: no mesh triangles"):
+        render.check_topology([a, b], [f, None])
     bad = f.copy()
     bad[0, 0] = v.shape[0]
     with pytest.raises(ExportError, match="triangles index"):
@@ -173,9 +179,13 @@ def test_side_by_side_width_clock_and_strip(gl):
                                        internals_strip=True, strip_height=20))
     assert len(frames) == 5
     assert frames[0].shape == (48 + 20, 2 * 64, 3)
-    # the short clip holds its last frame: its pane stops changing after frame 1
+    # the short clip holds its last frame: its pane stops changing after frame 1 but for
+    # the "ended" note, top right, from frame 2 on
     right = [fr[:48, 64:] for fr in frames]
-    assert np.array_equal(right[1], right[4])
+    assert np.array_equal(right[2], right[4])
+    note = np.any(right[1] != right[2], axis=2)
+    rows, cols = np.nonzero(note)
+    assert note.sum() > 10 and rows.max() < 20 and cols.max() > 48, (rows, cols)
     assert not np.array_equal(frames[1][:48, :64], frames[4][:48, :64])
     with pytest.raises(ExportError, match="at most 4"):
         next(iter(render.render_frames([long_r] * 5, f, 32, 32)))

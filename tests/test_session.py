@@ -413,12 +413,14 @@ def test_latest_job_wins_and_coalesces():
 
 
 def test_comparison_model_without_qt(loaded, assets):
-    """The comparison model is Qt-free: panes follow the main clock and the main clip."""
+    """The comparison model is Qt-free: panes play on the comparison's own clock (as long as
+    the longest pane, the shorter ones ended), follow the main clip, and may use any mesh."""
     from memorytalker.model.inference import Overrides
     from memorytalker.studio.compare import Comparison, GroundTruthClip
 
     s, _ = loaded
-    cmp = Comparison(s)
+    now = FakeTime()
+    cmp = Comparison(s, clock=TimerClock(now))
     events = []
     for ev in Comparison.EVENT_NAMES:
         cmp.subscribe(ev, lambda arg, ev=ev: events.append((ev, arg)))
@@ -426,14 +428,29 @@ def test_comparison_model_without_qt(loaded, assets):
     cmp.add_audio(assets["b"])                     # 0.5 s: 15 frames
     cmp.add_overrides(Overrides(style_scale=2.0))
     assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides"] and cmp.idle
-    s.seek(20)
-    assert cmp.frames() == [20, 14, 20] and cmp.panes[1].held and not cmp.panes[2].held
+    assert cmp.n_frames == 30 and cmp.sound == 0 and cmp.audio is s.audio
+    cmp.seek(20)
+    assert cmp.frames() == [20, 14, 20] and cmp.panes[1].ended and not cmp.panes[2].ended
+    s.seek(3)                                      # the main window's playhead is not the clock
+    assert cmp.frame == 20 and cmp.frames() == [20, 14, 20]
     assert cmp.panes[2].result.style_scale == pytest.approx(2.0)
     assert [n for n, _ in cmp.export_items()] == [p.name for p in cmp.panes]
-    # a mesh of another topology is refused with an error; nothing changes
+    # its own transport: play on its clock to its end, the sound of the chosen pane
+    cmp.set_sound(1)
+    assert cmp.audio is cmp.panes[1].audio and ("sound", 1) in events
+    cmp.seek(0)
+    cmp.play()
+    now.t += 0.4
+    assert cmp.tick() == 12 and cmp.frames() == [12, 12, 12] and not cmp.panes[1].ended
+    now.t += 5.0
+    assert cmp.tick() == 29 and not cmp.playing    # stopped at the longest pane's end
+    cmp.step(-1)
+    assert cmp.frame == 28
+    # a mesh of another topology is a pane on its own mesh
     small = GroundTruthClip(np.zeros((5, 12, 3), np.float32), np.zeros((12, 3), np.float32), 30.0)
-    assert cmp.add_source("small", small, kind="ground_truth") is False
-    assert len(cmp.panes) == 3 and events[-1][0] == "error" and "vertices" in events[-1][1]
+    assert cmp.add_source("small", small, kind="ground_truth") is True
+    assert cmp.panes[3].n_vertices == 12 and cmp.panes[3].triangles is None and cmp.panes[3].ended
+    cmp.remove(3)
     cmp.add_audio(assets["a"])
     assert len(cmp.panes) == 4
     cmp.add_audio(assets["a"])                     # full: at most four panes
@@ -442,13 +459,16 @@ def test_comparison_model_without_qt(loaded, assets):
     s.open_audio(assets["b"])
     assert cmp.panes[0].result is s.result and cmp.panes[2].features is s.features
     assert cmp.panes[2].n_frames == s.n_frames == 15
-    cmp.remove(0)                                  # the main pane stays
     cmp.remove(3)
     assert len(cmp.panes) == 3 and ("removed", 3) in events
+    # the main pane may go (and come back): the other panes stay on the clock
+    cmp.remove(0)
+    assert [p.kind for p in cmp.panes] == ["audio", "overrides"] and cmp.main_removed
+    s.open_audio(assets["a"])                      # not re-added; the same-clip pane follows
+    assert [p.kind for p in cmp.panes] == ["audio", "overrides"] and cmp.panes[1].n_frames == 30
+    assert cmp.add_main() and [p.kind for p in cmp.panes] == ["main", "audio", "overrides"]
+    assert cmp.add_main() is False and "shown already" in events[-1][1]
     cmp.close()
-    before = cmp.frames()
-    s.seek(before[0] + 2)
-    assert s.frame == before[0] + 2 and cmp.frames() == before   # no longer follows
 
 
 def test_reference_is_the_prediction_decoded_once_per_clip(loaded, assets, engine):

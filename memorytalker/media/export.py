@@ -1090,7 +1090,8 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     other than video/PNG take the first): the one writer of ``memorytalker export`` and the
     studio's export dialogs. ``audio`` ((N,) float32 16 kHz) is the sound track; ``labels``
     the pane labels (when ``plan.labels``); ``triangles`` (F, 3) default to the engine's (or
-    the bundled face's); ``panes``: a :func:`pane_record` per clip of a side-by-side export.
+    the bundled face's), or a list with one per clip (side by side, each clip on its own
+    mesh); ``panes``: a :func:`pane_record` per clip of a side-by-side export.
     Returns the written paths, the run.json last (its ``extra`` gets ``command``, the plan's
     render options, ``panes`` and ``extra``)."""
     make_progress = progress_factory or NullProgress
@@ -1099,23 +1100,25 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     n_v = int(vertex_frames(first).shape[1])
     if triangles is None:
         triangles = _engine_triangles(engine, n_v)
+    per_clip = isinstance(triangles, (list, tuple))
+    first_tri = triangles[0] if per_clip else triangles      # the files that take the first clip
     opts = plan.render_options()
     if plan.internals:
         opts["slot_labels"] = getattr(engine, "slot_labels", None)
     shown = list(labels) if plan.labels and labels else None
     written: list[Path] = []
 
-    def need_triangles(what: str) -> np.ndarray:
-        if triangles is None:
+    def need_triangles(what: str, tri: Any = first_tri) -> Any:
+        if tri is None or (isinstance(tri, (list, tuple)) and any(t is None for t in tri)):
             raise ExportError(f"{what} needs the mesh triangles, but the checkpoint has none "
                               "and the bundled face asset does not match its vertex count")
-        return triangles
+        return tri
 
     if plan.video is not None:
-        written.append(export_video(list(results), plan.video, need_triangles("video export"),
+        written.append(export_video(list(results), plan.video, need_triangles("video export", triangles),
                                     audio=audio, labels=shown, progress=make_progress(), **opts))
     if plan.png_dir is not None:
-        written.append(export_png_sequence(list(results), plan.png_dir, need_triangles("PNG export"),
+        written.append(export_png_sequence(list(results), plan.png_dir, need_triangles("PNG export", triangles),
                                            labels=shown, progress=make_progress(), **opts))
     if plan.npy is not None:
         written.append(export_vertices_npy(first, plan.npy))
@@ -1211,12 +1214,7 @@ def run_export(args: argparse.Namespace,
         engine.check_overrides(pane.options.overrides)
         return engine
 
-    used = [engine_for(p) for p in panes]
-    for i, (pane, engine) in enumerate(zip(panes, used)):
-        n, first = int(engine.config.n_vertices), int(used[0].config.n_vertices)
-        if n != first:
-            raise ExportError(f"pane {i + 1} ({pane.audio}, checkpoint {pane.options.checkpoint}) animates "
-                              f"{n} vertices, pane 1 {first}: side by side needs one face mesh")
+    used = [engine_for(p) for p in panes]     # each pane on its own model's mesh
     templates = [p.options.load_template(e) for p, e in zip(panes, used)]
     waves: dict[Path, np.ndarray] = {}
     results = []
@@ -1234,7 +1232,9 @@ def run_export(args: argparse.Namespace,
     records = [pane_record(name=p.label, kind="decoded", engine=e, audio_path=p.audio,
                            overrides=p.options.overrides, template_path=p.options.template)
                for p, e in zip(panes, used)] if len(panes) > 1 else None
+    meshes = [_engine_triangles(e, int(e.config.n_vertices)) for e in used]
     write_exports(plan, results, engine=used[0], audio_paths=[p.audio for p in panes],
+                  triangles=meshes if len(panes) > 1 else meshes[0],
                   audio=None if sound is None else waves[sound.audio], overrides=options.overrides,
                   template_path=options.template, labels=[p.label for p in panes], command="export",
                   progress_factory=progress_factory or (lambda: TqdmProgress()), panes=records,

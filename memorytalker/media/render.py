@@ -52,7 +52,7 @@ __all__ = [
     "vertex_lighting", "raise_observer_error", "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
     "check_topology", "render_frames", "InternalsStrip", "DEFAULT_COLOR", "DEFAULT_BACKGROUND",
     "grab_frame", "apply_lighting", "setup_scene", "LIGHTING_STYLES", "DEFAULT_LIGHTING",
-    "PANE_COLORS",
+    "PANE_COLORS", "ViewPose",
 ]
 
 DEFAULT_COLOR = "#e0bfa8"      # skin-ish, lit by pyvista's light kit
@@ -62,6 +62,7 @@ LIT_ARRAY = "lit_rgb"          # per-vertex lit colours (FaceScene, smooth shadi
 MAX_PANES = 4
 PANE_COLORS = ("#3b6ea5", "#d62728", "#2ca02c", "#9467bd")
 """The colour of comparison pane 1..4: its frame in the studio, its band in the strip."""
+ENDED_COLOR = "#b03030"        # the "ended" note of a pane past its last frame
 
 # --------------------------------------------------------------------------------------------
 # Camera presets
@@ -260,51 +261,68 @@ def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, pr
     return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
-def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.ndarray],
-                   ) -> np.ndarray:
-    """Check that all clips share one mesh topology; returns the (F, 3) int64 triangles.
+def _check_mesh(i: int, result: Any, triangles: Any) -> np.ndarray:
+    """(F, 3) int64 faces of clip ``i`` (0-based), checked against its vertices."""
+    verts = vertex_frames(result)
+    if len(verts.shape) != 3 or verts.shape[2] != 3 or verts.shape[0] == 0:
+        raise ExportError(f"clip {i + 1}: vertices must be (T, V, 3) with T >= 1, got "
+                          f"{verts.shape}")
+    if triangles is None:
+        raise ExportError(f"clip {i + 1}: no mesh triangles to render its {verts.shape[1]} vertices with")
+    tri = np.asarray(triangles)
+    if tri.ndim != 2 or tri.shape[1] != 3 or tri.shape[0] == 0:
+        raise ExportError(f"triangles must be an (F, 3) integer array, got shape {tri.shape}")
+    if not np.issubdtype(tri.dtype, np.integer):
+        raise ExportError(f"triangles must be integers, got {tri.dtype}")
+    n_v = verts.shape[1]
+    if tri.min() < 0 or tri.max() >= n_v:
+        raise ExportError(f"clip {i + 1}: triangles index vertices 0..{int(tri.max())} but the mesh has "
+                          f"{n_v} vertices")
+    return tri.astype(np.int64, copy=False)
 
-    ``triangles`` is one (F, 3) array, or one per result (they must then be equal). Raises
-    :class:`ExportError` naming the offending clip before anything is rendered.
+
+def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.ndarray | None],
+                   ) -> np.ndarray | list[np.ndarray]:
+    """Check the clips' meshes before anything is rendered; returns their (F, 3) int64 faces.
+
+    ``triangles`` is one (F, 3) array shared by all clips (they must then have the same
+    vertex count; returns that array), or a list with one array per clip: each clip on its own
+    mesh, e.g. a model of another topology side by side (returns the list). Raises
+    :class:`ExportError` naming the offending clip.
     """
     if len(results) == 0:
         raise ExportError("nothing to render: no inference results given")
     if isinstance(triangles, (list, tuple)):
         if len(triangles) != len(results):
             raise ExportError(f"got {len(triangles)} triangle arrays for {len(results)} clips")
-        tris = [np.asarray(t) for t in triangles]
-        for i, t in enumerate(tris[1:], start=1):
-            if t.shape != tris[0].shape or not np.array_equal(t, tris[0]):
-                raise ExportError(f"clip {i + 1} has a different mesh topology (triangles "
-                                  f"{t.shape} vs {tris[0].shape}): cannot compare them")
-        tri = tris[0]
-    else:
-        tri = np.asarray(triangles)
-    if tri.ndim != 2 or tri.shape[1] != 3 or tri.shape[0] == 0:
-        raise ExportError(f"triangles must be an (F, 3) integer array, got shape {tri.shape}")
-    if not np.issubdtype(tri.dtype, np.integer):
-        raise ExportError(f"triangles must be integers, got {tri.dtype}")
+        return [_check_mesh(i, r, t) for i, (r, t) in enumerate(zip(results, triangles))]
     n_v = None
     for i, r in enumerate(results):
-        verts = vertex_frames(r)
-        if len(verts.shape) != 3 or verts.shape[2] != 3 or verts.shape[0] == 0:
-            raise ExportError(f"clip {i + 1}: vertices must be (T, V, 3) with T >= 1, got "
-                              f"{verts.shape}")
-        if n_v is None:
-            n_v = verts.shape[1]
-        elif verts.shape[1] != n_v:
-            raise ExportError(f"clip {i + 1} has {verts.shape[1]} vertices but clip 1 has "
-                              f"{n_v}: side-by-side clips must share one mesh topology")
-    assert n_v is not None
-    if tri.min() < 0 or tri.max() >= n_v:
-        raise ExportError(f"triangles index vertices 0..{int(tri.max())} but the mesh has "
-                          f"{n_v} vertices")
-    return tri.astype(np.int64, copy=False)
+        shape = vertex_frames(r).shape
+        if len(shape) == 3 and n_v is not None and shape[1] != n_v:
+            raise ExportError(f"clip {i + 1} has {shape[1]} vertices but clip 1 has "
+                              f"{n_v}: give one triangle array per clip for clips on different meshes")
+        n_v = shape[1] if len(shape) == 3 else n_v
+    return [_check_mesh(i, r, triangles) for i, r in enumerate(results)][0]
 
 
 # --------------------------------------------------------------------------------------------
 # FaceScene
 # --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ViewPose:
+    """A camera relative to a scene's preset framing, portable between meshes:
+    ``direction`` (unit vector from the focal point to the camera), ``up`` (view up),
+    ``zoom`` (distance / the preset's distance), ``pan`` (focal point offset from the
+    preset's, in head sizes: the template's bounding-box diagonal)."""
+
+    direction: tuple[float, float, float]
+    up: tuple[float, float, float]
+    zoom: float
+    pan: tuple[float, float, float]
+
 
 
 class FaceScene:
@@ -395,6 +413,8 @@ class FaceScene:
             self.label_actor = plotter.add_text(str(label), position="upper_left",
                                                 font_size=font_size, color=label_color)
         self.bounds = tuple(float(x) for x in mesh.bounds)
+        self.ended = False
+        self._ended_actor = None
         self.set_camera(camera)
 
     # -- lighting --------------------------------------------------------------------------
@@ -515,21 +535,66 @@ class FaceScene:
             self.label_actor = self.plotter.add_text(str(text), position="upper_left",
                                                      font_size=11, color="black")
 
-    def set_camera(self, preset: str | CameraPreset = "front") -> None:
-        """Place this pane's camera by preset (see :data:`CAMERA_PRESETS`)."""
+    def preset_pose(self, preset: str | CameraPreset):
+        """``(position, focal_point, view_up)`` of a camera preset framed on this scene's
+        own template (:func:`camera_position`, at the pane's aspect)."""
         ren = self.renderer
         w, h = ren.GetSize() if ren.GetSize()[1] > 0 else (1, 1)
-        aspect = (w / h) if h else 1.0
+        return camera_position(preset, self.bounds, aspect=(w / h) if h else 1.0,
+                               view_angle=ren.GetActiveCamera().GetViewAngle(),
+                               mouth_center=self.mouth_center)
+
+    def _place_camera(self, pos, focal, up) -> None:
+        ren = self.renderer
         cam = ren.GetActiveCamera()
-        pos, focal, up = camera_position(preset, self.bounds, aspect=aspect,
-                                         view_angle=cam.GetViewAngle(),
-                                         mouth_center=self.mouth_center)
         cam.SetFocalPoint(*focal)
         cam.SetPosition(*pos)
         cam.SetViewUp(*up)
         ren.ResetCameraClippingRange()
         ren.camera_set = True  # else pyvista resets the camera on the first render
+
+    def set_camera(self, preset: str | CameraPreset = "front") -> None:
+        """Place this pane's camera by preset (see :data:`CAMERA_PRESETS`), framed on this
+        scene's own template."""
+        self._place_camera(*self.preset_pose(preset))
         self.camera = _preset(preset).name
+
+    def view_pose(self) -> "ViewPose":
+        """The camera relative to this scene's preset framing (:class:`ViewPose`): what
+        another pane on another mesh takes to look from the same direction
+        (:meth:`set_view_pose`)."""
+        pos0, focal0, _up = (np.asarray(x, float) for x in self.preset_pose(self.camera))
+        cam = self.renderer.GetActiveCamera()
+        pos, focal = np.asarray(cam.GetPosition(), float), np.asarray(cam.GetFocalPoint(), float)
+        dist = max(float(np.linalg.norm(pos - focal)), 1e-12)
+        return ViewPose(tuple((pos - focal) / dist), tuple(cam.GetViewUp()),
+                        dist / max(float(np.linalg.norm(pos0 - focal0)), 1e-12),
+                        tuple((focal - focal0) / self._size()))
+
+    def set_view_pose(self, pose: "ViewPose") -> None:
+        """Look from ``pose``'s direction (with its zoom and pan relative to the preset's
+        framing) at this scene's own mesh: panes of different meshes linked by view."""
+        pos0, focal0, _up = (np.asarray(x, float) for x in self.preset_pose(self.camera))
+        focal = focal0 + np.asarray(pose.pan) * self._size()
+        dist = float(np.linalg.norm(pos0 - focal0)) * float(pose.zoom)
+        self._place_camera(tuple(focal + np.asarray(pose.direction) * dist), tuple(focal), pose.up)
+
+    def _size(self) -> float:
+        b = self.bounds
+        return max(float(np.linalg.norm([b[1] - b[0], b[3] - b[2], b[5] - b[4]])), 1e-9)
+
+    def set_ended(self, ended: bool) -> None:
+        """Mark the pane as ended (the clock is past its last frame, which it holds): an
+        "ended" note in its upper-right corner; the GUI pane and the export draw the same."""
+        ended = bool(ended)
+        if ended == self.ended:
+            return
+        self.ended = ended
+        if self._ended_actor is None:
+            self._select()
+            self._ended_actor = self.plotter.add_text("ended", position="upper_right", font_size=12,
+                                                      color=ENDED_COLOR, name=f"ended-{id(self)}")
+        self._ended_actor.SetVisibility(ended)
 
 
 # --------------------------------------------------------------------------------------------
@@ -899,10 +964,13 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     """Yield frames (H, W, 3) uint8 of one clip, or 2-4 clips side by side.
 
     ``results``: InferenceResult-like objects (``vertices`` (T, V, 3) m, ``template``,
-    ``fps``; ``key_address`` and ``style_weights`` for the strip). ``width`` x ``height`` is
-    one pane; frames are ``(height + strip, width * len(results))``. All panes share the
-    camera and the frame clock of :mod:`memorytalker.utils.timeline`: the iterator renders
-    the longest clip's frames and a shorter clip holds its last frame; ``progress.check()`` is called before each (it may raise
+    ``fps``; ``key_address`` and ``style_weights`` for the strip). ``triangles``: one (F, 3)
+    array for all, or one per clip (each on its own mesh). ``width`` x ``height`` is
+    one pane; frames are ``(height + strip, width * len(results))``. Each pane is framed by
+    the camera preset on its own template (panes of one template look identical) and all
+    share the frame clock of :mod:`memorytalker.utils.timeline`: the iterator renders
+    the longest clip's frames and a shorter clip holds its last frame, marked "ended"
+    (:meth:`FaceScene.set_ended`, as the studio's comparison pane shows it); ``progress.check()`` is called before each (it may raise
     :class:`~memorytalker.utils.progress.Cancelled`). ``timings`` (optional dict) accumulates
     seconds under "setup" (plotter and scenes, incl. pyvista's first import), "render" (VTK
     render + pixel read; the first frame compiles the shaders) and "strip".
@@ -915,6 +983,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     if len(results) > MAX_PANES:
         raise ExportError(f"at most {MAX_PANES} clips side by side, got {len(results)}")
     tri = check_topology(results, triangles)
+    tris = tri if isinstance(tri, list) else [tri] * len(results)
     if labels is not None and len(labels) not in (0, len(results)):
         raise ExportError(f"{len(labels)} labels for {len(results)} clips")
     width, height = int(width), int(height)
@@ -948,14 +1017,10 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
             template = getattr(r, "template", None)  # camera + displacement origin
             if template is None or np.shape(template) != tuple(verts[i].shape[1:]):
                 template = verts[i][0]
-            scenes.append(FaceScene(plotter, template, tri, subplot=(0, i), shading=shading,
+            scenes.append(FaceScene(plotter, template, tris[i], subplot=(0, i), shading=shading,
                                     wireframe=wireframe, scalars=scalars, clim=clim,
                                     color=color, label=(labels[i] if labels else None),
                                     mouth_center=mouth_center, camera=camera))
-        if k > 1:
-            plotter.link_views()  # one shared camera
-            for sc in scenes:
-                sc.set_camera(camera)
         grab = _PixelReader(plotter)
         t_acc["setup"] += time.perf_counter() - t_setup
         for t in range(n_frames):
@@ -963,8 +1028,10 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                 progress.check()
             t0 = time.perf_counter()
             for i, sc in enumerate(scenes):
-                sc.set_vertices(np.asarray(verts[i][timeline.held_frame(t, verts[i].shape[0])],
-                                           dtype=np.float32))
+                n_i = verts[i].shape[0]
+                sc.set_vertices(np.asarray(verts[i][timeline.held_frame(t, n_i)], dtype=np.float32))
+                if k > 1:
+                    sc.set_ended(t > n_i - 1)
             img = grab()
             out = np.empty((img.shape[0] + s_h, img.shape[1], 3), dtype=np.uint8)
             out[:img.shape[0]] = img

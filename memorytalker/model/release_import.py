@@ -80,9 +80,10 @@ def _fmt_keys(keys, limit: int = 8) -> str:
     return ", ".join(keys[:limit]) + more
 
 
-def read_release_state_dict(path: str | Path) -> dict[str, Any]:
+def read_release_state_dict(path: str | Path, *, mmap: bool = False) -> dict[str, Any]:
     """The state dict of a release ``.pth`` (bare, or in a ``state_dict`` / ``model`` /
-    ``model_state_dict`` wrapper, DataParallel's ``module.`` prefix removed), on the CPU."""
+    ``model_state_dict`` wrapper, DataParallel's ``module.`` prefix removed), on the CPU.
+    ``mmap``: map the tensors instead of reading them (shapes at once, for a check)."""
     import pickle
 
     import torch
@@ -91,7 +92,7 @@ def read_release_state_dict(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise CheckpointError(f"{path}: no such file")
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
+        obj = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except pickle.UnpicklingError as err:
         # torch words it "Unsupported global: GLOBAL x.y" or "unsupported GLOBAL x.y whose
         # module x is blocked", after advice to load the file unsafely: never passed on
@@ -122,6 +123,19 @@ def read_release_state_dict(path: str | Path) -> dict[str, Any]:
             raise CheckpointError(f"{path}: entry {k!r} is a {type(v).__name__}, not a tensor")
         state[k[len("module."):] if k.startswith("module.") else k] = v
     return state
+
+
+def release_vertex_count(path: str | Path) -> int | None:
+    """Vertices the release checkpoint ``path`` animates (``output_proj.weight`` rows / 3),
+    read from the mapped file without loading the weights; None when it cannot tell (the
+    conversion then says why)."""
+    try:
+        state = read_release_state_dict(path, mmap=True)
+    except (CheckpointError, RuntimeError) as err:   # e.g. the legacy format cannot be mapped
+        log.debug("%s: no early vertex count (%s)", path, err)
+        return None
+    w = state.get("output_proj.weight")
+    return None if w is None or w.ndim != 2 or w.shape[0] % 3 else int(w.shape[0]) // 3
 
 
 def _count(state: Mapping[str, Any], pattern: str) -> int:
@@ -429,6 +443,12 @@ def import_release_cached(src: str | Path, *, dataset: str, template: str | Path
     if not src.is_file():
         raise CheckpointError(f"{src}: no such file")
     vertices, triangles = load_template_mesh(template)
+    n_v = release_vertex_count(src)          # before any slow step: a template that cannot fit
+    if n_v is not None and vertices.shape[0] != n_v:
+        from memorytalker.errors import TemplateError
+
+        raise TemplateError(f"{template}: template has {vertices.shape[0]} vertices, but {src.name} "
+                            f"animates {n_v}; give the template of the mesh it was trained on")
     h = hashlib.sha256()
     h.update(sha256_file(src).encode())
     h.update(f"|{dataset}|{stage}|".encode())

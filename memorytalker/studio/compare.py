@@ -1,18 +1,27 @@
-"""The comparison model (Qt-free): 2-4 panes on the main session's clock.
+"""The comparison model (Qt-free): 2-4 panes on the comparison's own clock.
 
 A *source* is anything with vertices ``(T, V, 3)`` in metres at the model's fps: an
 :class:`~memorytalker.model.inference.InferenceResult`, a :class:`GroundTruthClip`, a
 :class:`ComparisonSource` (a prediction, or a dataset sequence's ground truth) or a plain
 array. :class:`Comparison` holds the panes (:class:`ComparisonPane`, observed like a session
-by the 3D views and the internals panels), computes new ones off the GUI thread, refuses a mesh
-of another topology and re-decodes same-clip panes when the main clip changes; the comparison
-window only draws it, and its export renders ``Comparison.export_items()`` side by side.
+by the 3D views and the internals panels), computes new ones off the GUI thread and re-decodes
+same-clip panes when the main clip changes; the comparison window only draws it, and its export
+renders ``Comparison.export_items()`` side by side.
 
-Length policy (:mod:`memorytalker.utils.timeline`, shared with the side-by-side export): the
-common clock runs for the *longest* source; a shorter source holds its last frame after it
-ends (:func:`frame_of`), so no pane ever goes blank and no source is cut short. Error metrics
-between two sources of different length use their common prefix only (:class:`ErrorTrack`,
-:func:`live_errors`).
+Every pane carries its own mesh (its result's ``template`` and :attr:`ComparisonPane.triangles`):
+a model of another topology (a release checkpoint on VOCASET's FLAME mesh beside the default
+face) is a pane like any other. What compares across meshes is shown for every pane (the lip
+gap in mm where the mesh's lip pairs are known, key addresses, style weights, read-outs);
+per-vertex errors only between panes that share a topology (:func:`same_mesh`).
+
+The comparison is a :class:`~memorytalker.studio.transport.Transport` of its own (play, step,
+seek, loop; the sound is one chosen pane's audio, :meth:`Comparison.set_sound`), independent of
+the main window's playhead. Length policy (:mod:`memorytalker.utils.timeline`, shared with the
+side-by-side export): the clock runs for the *longest* pane; a shorter pane has *ended* past
+its last frame (:attr:`ComparisonPane.ended`) and holds that frame (:func:`frame_of`), so no
+pane goes blank and none is cut short. Error metrics between two sources of different length
+use their common prefix only (:class:`ErrorTrack`, :func:`live_errors`,
+:meth:`Comparison.error_curves`).
 """
 
 from __future__ import annotations
@@ -28,6 +37,8 @@ import numpy as np
 from memorytalker.errors import DatasetError, MemoryTalkerError, TemplateError
 from memorytalker.model.inference import Overrides
 from memorytalker.model.vertex_track import vertex_frames
+from memorytalker.studio.clock import Clock, TimerClock
+from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
 from memorytalker.utils import timeline
 from memorytalker.utils.events import Observable
 
@@ -38,6 +49,7 @@ __all__ = [
     "ComparisonSource",
     "GroundTruthClip",
     "ErrorTrack",
+    "ErrorCurve",
     "ComparisonPane",
     "Comparison",
     "lip_indices_for",
@@ -48,6 +60,7 @@ __all__ = [
     "per_vertex_error_mm",
     "live_errors",
     "check_same_topology",
+    "same_mesh",
     "ground_truth_result",
 ]
 
@@ -233,6 +246,17 @@ class ErrorTrack:
         return self.per_vertex_mm[i], float(self.lve[i]), float(self.fve[i])
 
 
+@dataclass(frozen=True, eq=False)
+class ErrorCurve:
+    """Per-frame error of one pane against the ground-truth pane over their common frames:
+    ``values`` (T,) float64 mm at the ground truth's fps; ``what`` names it ("max lip-vertex
+    error", "mean vertex error" on a shared mesh; "lip-gap difference" across meshes)."""
+
+    pane: Any
+    values: np.ndarray
+    what: str
+
+
 def lip_indices_for(n_vertices: int, dataset: Any = None) -> np.ndarray | None:
     """Lip vertex indices for the LVE of a mesh of ``n_vertices``: the dataset's lip set,
     else the bundled face's when it is this mesh, else None (LVE is then n/a)."""
@@ -288,6 +312,17 @@ def check_same_topology(sources: Any) -> None:
                     f"{'' if tri.shape != ref_tri.shape else ', different connectivity'})")
 
 
+def same_mesh(a: Any, b: Any) -> bool:
+    """True when two sources (or ``(V or vertices, triangles or None)`` pairs, as for
+    :func:`check_same_topology`) share one topology: per-vertex errors between them mean
+    something. Unknown triangles (None) are taken to match."""
+    try:
+        check_same_topology([a, b])
+    except TemplateError:
+        return False
+    return True
+
+
 def ground_truth_result(sequence: Any, engine: Any, overrides: Any = None, *,
                         name: str | None = None) -> ComparisonSource:
     """Predict a dataset sequence from its audio and keep its ground truth beside it.
@@ -330,11 +365,11 @@ class ComparisonPane(Observable):
     """What one pane shows; observed like a Session (``result``, ``frame``, ``engine``) by
     the 3D view and the internals panels.
 
-    ``frame`` is the main session's frame held to this pane's length (past its end it holds
-    its last frame). ``seek`` forwards to the main session: there is one clock.
+    ``frame`` is the comparison's playhead in this pane's frames, held at its last frame past
+    its end (:attr:`ended`). ``seek`` seeks the comparison: one clock for every pane.
 
     Args:
-        main: the main Session (the clock).
+        clock: the :class:`Comparison` (the clock the pane follows).
         name: pane title.
         result: an InferenceResult or a :class:`GroundTruthClip`.
         engine: the engine that made it (its ``triangles``/``slot_labels`` are used).
@@ -342,18 +377,20 @@ class ComparisonPane(Observable):
         errors: an :class:`ErrorTrack` for a prediction pane with ground truth.
         features: the ClipFeatures the result was decoded from (for re-decoding).
         overrides: the overrides the pane was asked for (same-clip panes keep them).
+        triangles: (F, 3) faces of the pane's mesh when the engine has none (a ground truth).
     """
 
     EVENT_NAMES = PANE_EVENTS
 
-    def __init__(self, main: Any, name: str, result: Any, engine: Any, *, kind: str,
+    def __init__(self, clock: Any, name: str, result: Any, engine: Any, *, kind: str,
                  errors: ErrorTrack | None = None, features: Any = None,
                  overrides: Any = None, audio_path: Path | None = None,
-                 audio: np.ndarray | None = None, sequence: Any = None) -> None:
+                 audio: np.ndarray | None = None, sequence: Any = None,
+                 triangles: np.ndarray | None = None) -> None:
         super().__init__()
         if kind not in PANE_KINDS:
             raise ValueError(f"unknown pane kind {kind!r}; one of {', '.join(PANE_KINDS)}")
-        self.main = main
+        self.clock = clock
         self.name = name
         self.kind = kind
         self.result = result
@@ -363,11 +400,13 @@ class ComparisonPane(Observable):
         self.spec_overrides = overrides
         self.audio_path = audio_path
         self.audio = audio
-        self.sequence = sequence            # prediction panes: the dataset Sequence
+        self.sequence = sequence            # prediction panes: (the dataset Sequence, dataset)
+        self._triangles = None if triangles is None else np.asarray(triangles)
         self.stale = False                  # being recomputed for a new main clip/checkpoint
         self.job: object | None = None      # the latest recompute request
+        self._gap: tuple[Any, np.ndarray | None] | None = None   # (result, lip gap) cache
         self.frame = 0
-        self.sync(getattr(main, "frame", 0), emit=False)
+        self.sync(getattr(clock, "frame", 0), emit=False)
 
     @property
     def n_frames(self) -> int:
@@ -376,6 +415,11 @@ class ComparisonPane(Observable):
     @property
     def fps(self) -> float:
         return float(getattr(self.result, "fps", 30.0))
+
+    @property
+    def duration_s(self) -> float:
+        """Seconds the pane's frames cover: ``n_frames / fps``."""
+        return self.n_frames / self.fps
 
     @property
     def overrides(self) -> Any:
@@ -394,17 +438,67 @@ class ComparisonPane(Observable):
         return hasattr(self.result, "key_address")
 
     @property
-    def held(self) -> bool:
-        """The main playhead is past this pane's end: it holds its last frame."""
-        return int(getattr(self.main, "frame", 0)) > self.frame
+    def n_vertices(self) -> int:
+        return int(vertices_of(self.result).shape[1])
+
+    @property
+    def template(self) -> np.ndarray:
+        """(V, 3) metres: the neutral face of the pane's mesh (its camera framing)."""
+        return np.asarray(self.result.template, dtype=np.float32)
+
+    @property
+    def triangles(self) -> np.ndarray | None:
+        """(F, 3) faces of the pane's mesh: the ones given, else the engine's when it animates
+        this mesh, else the bundled face's when it has this vertex count; None: points."""
+        tri = self._triangles
+        n_v = self.n_vertices
+        if tri is None and getattr(self.engine, "triangles", None) is not None \
+                and int(getattr(getattr(self.engine, "config", None), "n_vertices", n_v)) == n_v:
+            tri = self.engine.triangles
+        if tri is None:
+            from memorytalker.media.face import bundled_face_for
+
+            face = bundled_face_for(self.n_vertices)
+            tri = None if face is None else face.triangles
+        return None if tri is None else np.asarray(tri)
+
+    @property
+    def ended(self) -> bool:
+        """The comparison's playhead is past this pane's last frame (it holds that frame)."""
+        clock = self.clock
+        raw = timeline.frame_at_time(int(getattr(clock, "frame", 0)) / float(getattr(clock, "fps", self.fps)),
+                                     self.fps)
+        return raw > self.n_frames - 1
+
+    held = ended    # the earlier name
+
+    def lip_gap_at(self, frame: int) -> float | None:
+        """Lip opening (mm) at pane frame ``frame`` (:func:`gap_mm` with the mesh's
+        :meth:`Comparison.lip_pairs`), or None when the mesh's lip pairs are unknown."""
+        pairs = self.clock.lip_pairs(self)
+        if pairs is None:
+            return None
+        v = vertices_of(self.result)
+        return float(gap_mm(v[timeline.held_frame(frame, v.shape[0])], pairs)[0])
+
+    def lip_gap_mm(self) -> np.ndarray | None:
+        """(T,) float64 lip opening in mm of every frame (whole clip: for the error curves of
+        dataset-length clips), or None when the mesh's lip pairs are unknown."""
+        if self._gap is not None and self._gap[0] is self.result:
+            return self._gap[1]
+        pairs = self.clock.lip_pairs(self)
+        gap = None if pairs is None else gap_mm(np.asarray(vertices_of(self.result)), pairs)
+        self._gap = (self.result, gap)
+        return gap
 
     def seek(self, frame: int) -> None:
-        """One clock: seeking a pane seeks the main session."""
-        self.main.seek(int(frame))
+        """One clock: seeking a pane seeks the comparison (``frame`` in the pane's frames)."""
+        self.clock.seek_time(int(frame) / self.fps)
 
-    def sync(self, main_frame: int, emit: bool = True) -> int:
-        """Follow the main playhead; returns this pane's (held) frame."""
-        self.frame = timeline.held_frame(main_frame, self.n_frames)
+    def sync(self, clock_frame: int, emit: bool = True) -> int:
+        """Follow the comparison's playhead; returns this pane's (held) frame."""
+        fps = float(getattr(self.clock, "fps", self.fps) or self.fps)
+        self.frame = timeline.frame_at_time(int(clock_frame) / fps, self.fps, self.n_frames)
         if emit:
             self.emit("frame", self.frame)
         return self.frame
@@ -415,8 +509,28 @@ class ComparisonPane(Observable):
             self.emit("engine", engine)
         self.result = result
         self.stale = False
-        self.sync(getattr(self.main, "frame", 0), emit=False)
+        self.sync(getattr(self.clock, "frame", 0), emit=False)
         self.emit("result", result)
+
+
+def _same_file(a: Any, b: Any) -> bool:
+    """Both paths given and naming one file."""
+    if a is None or b is None:
+        return False
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def gap_mm(vertices: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(T,) float64 lip opening in mm of ``vertices`` (T, V, 3) or (V, 3) metres: the mean over
+    ``pairs`` (P, 2) (upper-lip, lower-lip) of ``y[upper] - y[lower]``, as
+    :meth:`memorytalker.media.face.FaceAsset.lip_gap` measures it."""
+    v = np.asarray(vertices)
+    v = v[None] if v.ndim == 2 else v
+    p = np.asarray(pairs, dtype=np.int64)
+    return (v[:, p[:, 0], 1].astype(np.float64) - v[:, p[:, 1], 1].astype(np.float64)).mean(axis=1) * 1000.0
 
 
 def _encode_decode(engine: Any, wav: np.ndarray, overrides: Any, template: Any) -> tuple[Any, Any]:
@@ -433,11 +547,6 @@ def _predict_sequence(seq: Any, engine: Any, dataset: Any) -> tuple[ComparisonSo
     return src, track
 
 
-def _topology(engine: Any, result: Any) -> tuple[int, np.ndarray | None]:
-    tri = getattr(engine, "triangles", None) if engine is not None else None
-    return int(vertices_of(result).shape[1]), None if tri is None else np.asarray(tri)
-
-
 def describe_overrides(ov: Any) -> str:
     """A short pane title for overrides: "generic memory", "scale 1.50, 2 slot overrides"."""
     if getattr(ov, "generic", False):
@@ -450,43 +559,151 @@ def describe_overrides(ov: Any) -> str:
     return ", ".join(parts) or "predicted style"
 
 
-class Comparison(Observable):
-    """The panes of a comparison on the clock of the ``main`` session (Qt-free).
+COMPARISON_EVENTS = TRANSPORT_EVENTS + ("added", "removed", "changed", "busy", "error", "notice",
+                                        "sound")
 
-    Pane 0 always shows the main session's current result (it follows override changes and
-    new clips); the others come from :meth:`add_audio` (another clip, main engine),
+
+class Comparison(Transport):
+    """The panes of a comparison on a clock of their own (Qt-free).
+
+    The main pane (kind "main") shows the ``main`` session's current result (it follows
+    override changes and new clips) until it is removed (:meth:`remove`; :meth:`add_main`
+    brings it back); the others come from :meth:`add_audio` (another clip, main engine),
     :meth:`add_overrides` (the main clip with other overrides; follows the main clip),
-    :meth:`add_checkpoint` (the main clip through another checkpoint),
+    :meth:`add_checkpoint` (the main clip through another checkpoint, of any mesh),
     :meth:`add_dataset_sequence` (a prediction with its :class:`ErrorTrack` beside its ground
-    truth) or :meth:`add_source` (an already computed result). Jobs run on ``runner``
-    (default the session's); a mesh of another topology, a full view or a failed job emits
-    ``error`` and changes nothing.
+    truth, or the ground truth alone) or :meth:`add_source` (an already computed result). Jobs
+    run on ``runner`` (default the session's); a full view or a failed job emits ``error`` and
+    changes nothing.
 
-    Events: ``added`` (the new :class:`ComparisonPane`), ``removed`` (its former index),
-    ``changed`` (None: a pane's result or name changed), ``busy`` (the label of the job that
-    started, "" when one ended), ``error`` (the user-facing message), ``notice`` (what changed
-    when the main window opened another clip or checkpoint: panes removed or re-run, slot
-    overrides dropped).
+    The transport (:class:`~memorytalker.studio.transport.Transport`: ``play``, ``pause``,
+    ``step``, ``seek``, ``seek_time``, ``set_loop``, ...) is the comparison's own: ``n_frames``
+    is the longest pane's length at ``fps`` (the first pane's frame rate), ``audio`` the
+    sound pane's (:meth:`set_sound`; silent past its end). ``clock``: default a silent
+    :class:`~memorytalker.studio.clock.TimerClock` when the main session plays silently, else
+    the audio device.
+
+    Events, besides the transport's (``frame``, ``playing``, ``loop``, ...): ``added`` (the
+    new :class:`ComparisonPane`), ``removed`` (its former index), ``changed`` (None: a pane's
+    result or name changed, or the length), ``busy`` (the label of the job that started, ""
+    when one ended), ``error`` (the user-facing message), ``notice`` (what changed when the
+    main window opened another clip or checkpoint: panes re-run, slot overrides dropped),
+    ``sound`` (the index of the pane whose audio plays, or None).
     """
 
-    EVENT_NAMES = ("added", "removed", "changed", "busy", "error", "notice")
+    EVENT_NAMES = COMPARISON_EVENTS
 
-    def __init__(self, main: Any, runner: Any = None) -> None:
-        super().__init__()
+    def __init__(self, main: Any, runner: Any = None, clock: Clock | None = None) -> None:
+        if clock is None and not getattr(main, "audible", False):
+            clock = TimerClock()
+        super().__init__(clock)
         self.main = main
         self.runner = runner if runner is not None else main.runner
         self.panes: list[ComparisonPane] = []
+        self.sound_pane: ComparisonPane | None = None
+        self._silent = False                # "no sound" was chosen
         self.pending = 0                    # jobs not finished yet
         self.closed = False
-        self._unsub = [main.subscribe("frame", self._on_main_frame),
-                       main.subscribe("result", self._on_main_result)]
+        self.main_removed = False           # the user removed the main pane
+        self._main_state: tuple[Any, Any] = (None, None)   # (features, engine) last followed
+        self._lip_sets: dict[int, np.ndarray] = {}          # vertex count -> lip indices
+        self._lip_pairs: dict[int, np.ndarray] = {}         # vertex count -> (P, 2) gap pairs
+        self._curves: tuple[tuple, tuple[list[ErrorCurve], list[str]]] | None = None
+        self._unsub = [main.subscribe("result", self._on_main_result)]
+        self.subscribe("frame", self._on_frame)
         if main.result is not None:
             self._on_main_result(main.result)
+
+    # -- the clock ---------------------------------------------------------------------------
+    @property
+    def fps(self) -> float:
+        """Frame rate of the clock: the first pane's (the main session's without panes)."""
+        if self.panes:
+            return self.panes[0].fps
+        return float(getattr(self.main, "fps", 30.0) or 30.0)
+
+    @property
+    def n_frames(self) -> int:
+        """Frames of the clock: the longest pane's length (0 without panes)."""
+        if not self.panes:
+            return 0
+        fps = self.fps
+        return timeline.common_length(int(np.ceil(p.duration_s * fps - 1e-6)) for p in self.panes)
+
+    @property
+    def duration_s(self) -> float:
+        return self.n_frames / self.fps
+
+    @property
+    def audio(self) -> np.ndarray | None:
+        """(N,) float32 16 kHz: the sound pane's audio (None: silent)."""
+        p = self.sound_pane
+        if p is None:
+            return None
+        if p.audio is None and p.audio_path is not None and Path(p.audio_path).is_file():
+            from memorytalker.media.audio import load_audio
+
+            try:
+                p.audio = load_audio(p.audio_path)
+            except MemoryTalkerError as err:
+                self._error(f"cannot play the sound of {p.name!r}: {err}")
+                self.sound_pane = None
+                self.emit("sound", None)
+        return p.audio
+
+    @property
+    def sound(self) -> int | None:
+        """Index of the pane whose audio plays (None: silent)."""
+        return None if self.sound_pane is None else self.panes.index(self.sound_pane)
+
+    def set_sound(self, index: int | None) -> None:
+        """Play the audio of pane ``index`` (None: silent); playback continues from the
+        playhead with it. An index that is no pane, or a pane without audio, is refused
+        (``error``) and changes nothing."""
+        if index is not None:
+            if not 0 <= int(index) < len(self.panes):
+                self._error(f"no pane {index} to take the sound from")
+                return
+            pane = self.panes[int(index)]
+            if pane.audio is None and (pane.audio_path is None or not Path(pane.audio_path).is_file()):
+                self._error(f"pane {int(index) + 1} ({pane.name}) has no audio")
+                return
+        else:
+            pane = None
+        self._silent = pane is None
+        if pane is self.sound_pane:
+            return
+        playing = self.playing
+        self.pause()
+        self.sound_pane = pane
+        self.emit("sound", self.sound)
+        if playing:
+            self.play()
+
+    def _on_frame(self, frame: int) -> None:
+        for p in self.panes:
+            p.sync(frame)
+
+    def _length_changed(self) -> None:
+        """After panes came, went or changed: the playhead stays inside the clock."""
+        if self.n_frames and self.frame > self.n_frames - 1:
+            self._set_frame(self.n_frames - 1)
+        if self.playing and not self.n_frames:
+            self.pause()
 
     # -- queries ---------------------------------------------------------------------------
     @property
     def idle(self) -> bool:
         return self.pending == 0
+
+    @property
+    def main_pane(self) -> ComparisonPane | None:
+        return next((p for p in self.panes if p.kind == "main"), None)
+
+    @property
+    def ground_truth_pane(self) -> ComparisonPane | None:
+        """The first ground-truth pane (the reference of :meth:`error_curves`), or None."""
+        return next((p for p in self.panes if p.kind == "ground_truth"), None)
 
     def frames(self) -> list[int]:
         """The frame index each pane shows now."""
@@ -499,6 +716,28 @@ class Comparison(Observable):
     def export_items(self) -> list[tuple[str, Any]]:
         """``[(pane name, result), ...]`` in pane order: what the export renders side by side."""
         return [(p.name, p.result) for p in self.panes]
+
+    def same_mesh(self, a: ComparisonPane, b: ComparisonPane) -> bool:
+        """True when panes ``a`` and ``b`` share one topology (:func:`same_mesh`)."""
+        return same_mesh((a.n_vertices, a.triangles), (b.n_vertices, b.triangles))
+
+    def lip_indices(self, pane: ComparisonPane) -> np.ndarray | None:
+        """(L,) lip vertex indices of the pane's mesh: those of a dataset of this vertex count
+        opened in the comparison, else the bundled face's when it is this mesh, else None."""
+        n = pane.n_vertices
+        return self._lip_sets.get(n, lip_indices_for(n))
+
+    def lip_pairs(self, pane: ComparisonPane) -> np.ndarray | None:
+        """(P, 2) (upper, lower) lip vertex pairs of the pane's mesh for the lip gap: the
+        bundled face's (:attr:`~memorytalker.media.face.FaceAsset.lip_gap_pairs`) or a dataset's
+        of this vertex count; None when they are unknown (the lip gap is then n/a)."""
+        n = pane.n_vertices
+        if n in self._lip_pairs:
+            return self._lip_pairs[n]
+        from memorytalker.media.face import bundled_face_for
+
+        face = bundled_face_for(n)
+        return None if face is None or not len(face.lip_gap_pairs) else np.asarray(face.lip_gap_pairs)
 
     def _template_path(self, pane: ComparisonPane) -> Any:
         """The template file a pane was decoded on: the main session's for the panes of the
@@ -537,33 +776,89 @@ class Comparison(Observable):
                             audio_path=p.audio_path, overrides=getattr(p.result, "overrides", None),
                             template_path=self._template_path(p)) for p in self.panes]
 
-    def triangles(self) -> np.ndarray | None:
-        """(F, 3) triangles of the compared mesh (the main pane's engine), or None."""
-        eng = self.panes[0].engine if self.panes else self.main.engine
-        tri = getattr(eng, "triangles", None)
-        return None if tri is None else np.asarray(tri)
+    def triangles(self) -> list[np.ndarray | None]:
+        """(F, 3) triangles of every pane's mesh, in pane order (None: unknown)."""
+        return [p.triangles for p in self.panes]
+
+    def export_sound(self) -> tuple[Path | None, np.ndarray | None]:
+        """(audio path, (N,) samples) of the sound pane: the export's sound track, as played."""
+        p = self.sound_pane
+        return (None, None) if p is None else (p.audio_path, self.audio)
+
+    def error_curves(self) -> tuple[list[ErrorCurve], list[str]]:
+        """Per-frame error of every other pane against the ground-truth pane, for the
+        error-over-time plot; and a note for each pane that has none (and why).
+
+        A pane on the same audio file and the same mesh gets its max lip-vertex error per
+        frame (mm: the square root of the frame's LVE term), or the mean vertex error
+        where the mesh has no lip set; on the same audio but another mesh, the difference
+        of the lip gaps (mm) where both meshes' lip pairs are known. Common frames only.
+        Cached until a pane or result changes."""
+        gt = self.ground_truth_pane
+        key = tuple((id(p), id(p.result)) for p in self.panes)
+        if self._curves is not None and self._curves[0] == key:
+            return self._curves[1]
+        curves: list[ErrorCurve] = []
+        notes: list[str] = []
+        if gt is not None:
+            g = np.asarray(vertices_of(gt.result), dtype=np.float64)
+            for i, p in enumerate(self.panes, start=1):
+                if p is gt or p.kind == "ground_truth":
+                    continue
+                why = None
+                if not _same_file(p.audio_path, gt.audio_path):
+                    why = "another clip than the ground truth's"
+                elif abs(p.fps - gt.fps) > 1e-6:
+                    why = f"runs at {p.fps:g} fps, the ground truth at {gt.fps:g}"
+                elif self.same_mesh(p, gt):
+                    if p.errors is not None:
+                        per_vertex = p.errors.per_vertex_mm.astype(np.float64)
+                    else:
+                        v = np.asarray(vertices_of(p.result), dtype=np.float64)
+                        t = min(v.shape[0], g.shape[0])
+                        per_vertex = np.linalg.norm(v[:t] - g[:t], axis=-1) * 1000.0
+                    lips = self.lip_indices(gt)
+                    if lips is not None and len(lips):
+                        curves.append(ErrorCurve(p, per_vertex[:, np.asarray(lips)].max(axis=1),
+                                                 "max lip-vertex error"))
+                    else:
+                        curves.append(ErrorCurve(p, per_vertex.mean(axis=1), "mean vertex error"))
+                else:
+                    a, b = p.lip_gap_mm(), gt.lip_gap_mm()
+                    if a is None or b is None:
+                        why = (f"another mesh ({p.n_vertices} vs {gt.n_vertices} vertices) and no "
+                               f"lip pairs known for the {(p if a is None else gt).n_vertices}-vertex mesh")
+                    else:
+                        t = min(a.size, b.size)
+                        curves.append(ErrorCurve(p, np.abs(a[:t] - b[:t]), "lip-gap difference"))
+                if why:
+                    notes.append(f"pane {i} ({p.name}): no error curve: {why}")
+        self._curves = (key, (curves, notes))
+        return curves, notes
 
     # -- adding and removing ---------------------------------------------------------------
     def add_source(self, name: str, result: Any, engine: Any = None, *, kind: str = "audio",
                    errors: ErrorTrack | None = None, features: Any = None, overrides: Any = None,
                    audio_path: Path | None = None, audio: np.ndarray | None = None,
-                   sequence: Any = None) -> bool:
+                   sequence: Any = None, triangles: np.ndarray | None = None) -> bool:
         """Add a pane for an already computed ``result`` (InferenceResult or
-        :class:`GroundTruthClip`). Returns False (after ``error``) when the mesh topology
-        differs from the main pane's or the view is full; nothing changes then."""
+        :class:`GroundTruthClip`) on its own mesh. Returns False (after ``error``) when the
+        view is full or the faces do not fit the vertices; nothing changes then."""
         if not self._free():
             return False
         engine = engine if engine is not None else self.main.engine
-        ref = self.panes[0]
-        try:
-            check_same_topology({ref.name: _topology(ref.engine, ref.result),
-                                 name: _topology(engine, result)})
-        except TemplateError as err:
-            self._error(str(err))
-            return False
-        self._add(ComparisonPane(self.main, self._unique(name), result, engine, kind=kind,
-                                 errors=errors, features=features, overrides=overrides,
-                                 audio_path=audio_path, audio=audio, sequence=sequence))
+        n_v = int(vertices_of(result).shape[1])
+        if triangles is not None:
+            tri = np.asarray(triangles)
+            if tri.ndim != 2 or tri.shape[1] != 3 or tri.size == 0 or tri.min() < 0 or tri.max() >= n_v:
+                self._error(f"cannot show {name!r}: its faces (shape {tri.shape}) do not index its "
+                            f"{n_v} vertices")
+                return False
+        pane = ComparisonPane(self, self._unique(name), result, engine, kind=kind,
+                              errors=errors, features=features, overrides=overrides,
+                              audio_path=audio_path, audio=audio, sequence=sequence,
+                              triangles=triangles)
+        self._add(pane)
         return True
 
     def add_audio(self, path: str | Path, overrides: Any = None) -> None:
@@ -571,7 +866,7 @@ class Comparison(Observable):
         in the runner. ``overrides`` default: none (the clip's own predicted style)."""
         from memorytalker.media.audio import load_audio
 
-        if not self._free():
+        if not self._free() or not self._need_main(audio=False):
             return
         path = Path(path)
         engine, template = self.main.engine, self.main.template
@@ -645,47 +940,98 @@ class Comparison(Observable):
         self._submit(f"loading {path.name}", job, done)
 
     def add_dataset_sequence(self, root: str | Path, split: str, sequence_id: str, *,
-                             kind: str = "auto", dataset: Any = None) -> None:
+                             kind: str = "auto", dataset: Any = None,
+                             ground_truth_only: bool = False) -> None:
         """Prediction (with its :class:`ErrorTrack`: per-vertex error, running LVE/FVE) and
         ground-truth panes of one dataset sequence (FaceFormer layout or synthetic corpus),
-        computed in the runner."""
+        computed in the runner; ``ground_truth_only``: the ground truth alone, on its own mesh
+        (no model needed). The dataset's lip set (and lip-gap pairs) serve every pane of its
+        mesh (:meth:`lip_indices`, :meth:`lip_pairs`)."""
         from memorytalker.data.datasets import open_dataset
 
-        if not self._free(2):
+        needed = 1 if ground_truth_only else 2
+        if not self._free(needed) or (not ground_truth_only and not self._need_main(audio=False)):
             return
         engine = self.main.engine
 
         def job():
             ds = dataset if dataset is not None else open_dataset(root, split, kind)
             seq = ds[ds.index_of(sequence_id)]
+            if ground_truth_only:
+                verts = np.asarray(seq.vertices, dtype=np.float32)
+                return None, None, GroundTruthClip(verts, np.asarray(seq.template, np.float32),
+                                                   float(seq.fps)), (seq, ds)
             src, track = _predict_sequence(seq, engine, ds)
             gt = GroundTruthClip(src.gt_vertices, np.asarray(seq.template, np.float32), float(seq.fps))
             return src, track, gt, (seq, ds)
 
         def done(value) -> None:
-            src, track, gt, seq = value
-            if not self._free(2):
+            src, track, gt, (seq, ds) = value
+            if not self._free(needed):
                 return
-            if self.add_source(f"{src.name} prediction", src.result, engine, kind="prediction",
-                               errors=track, audio_path=src.audio_path, sequence=seq):
-                self.add_source(f"{src.name} ground truth", gt, engine, kind="ground_truth",
-                                audio_path=src.audio_path)
+            n = int(gt.vertices.shape[1])
+            lips = getattr(ds, "lip_indices", None)
+            if lips is not None:
+                self._lip_sets[n] = np.asarray(lips)
+            pairs = getattr(ds, "lip_gap_pairs", None)
+            if pairs is not None:
+                self._lip_pairs[n] = np.asarray(pairs)
+            self._curves = None
+            name = str(getattr(seq, "id", sequence_id))
+            if src is not None and not self.add_source(f"{name} prediction", src.result, engine,
+                                                       kind="prediction", errors=track,
+                                                       audio_path=src.audio_path, sequence=(seq, ds)):
+                return
+            # a mesh of the ground truth's vertex count: the faces of a pane's engine that has it
+            gt_engine = next((q.engine for q in self.panes if q.engine is not None
+                              and int(q.engine.config.n_vertices) == n), engine)
+            self.add_source(f"{name} ground truth", gt, gt_engine, kind="ground_truth",
+                            audio_path=Path(seq.wav_path) if getattr(seq, "wav_path", None) else None)
 
-        self._submit(f"predicting {sequence_id}", job, done)
+        self._submit(f"{'opening' if ground_truth_only else 'predicting'} {sequence_id}", job, done)
+
+    def add_main(self) -> bool:
+        """Show the main window's clip again as the first pane (after :meth:`remove` took it
+        away); False (after ``error``) when it is shown already, the view is full or the main
+        window has no clip."""
+        if self.main_pane is not None:
+            self._error("the main window's clip is shown already")
+            return False
+        if self.main.result is None:
+            self._error("open a checkpoint and an audio clip in the main window first")
+            return False
+        if not self._free():
+            return False
+        self.main_removed = False
+        self._insert_main(self.main.result)
+        return True
 
     def remove(self, index: int) -> None:
-        """Remove pane ``index`` (the main pane 0 stays)."""
-        if index <= 0 or index >= len(self.panes):
+        """Remove pane ``index``. The main pane may go too (a ground truth compared without
+        the main window's unrelated clip); :meth:`add_main` brings it back. The sound moves
+        to the first pane when its pane goes."""
+        if not 0 <= index < len(self.panes):
             return
-        self.panes.pop(index)
+        pane = self.panes.pop(index)
+        if pane.kind == "main":
+            self.main_removed = True
+        if pane is self.sound_pane:
+            self.sound_pane = next((p for p in self.panes if p.audio is not None or p.audio_path is not None), None)
+            if self.playing:
+                self.pause()
+            self.emit("sound", self.sound)
+        self._curves = None
+        self._length_changed()
         self.emit("removed", index)
 
     def close(self) -> None:
-        """Stop following the main session; results of jobs still running are dropped."""
+        """Stop playback and following the main session; results of jobs still running are
+        dropped."""
         self.closed = True
         for u in self._unsub:
             u()
         self._unsub = []
+        super().close()
 
     # -- internals -------------------------------------------------------------------------
     def _main_name(self) -> str:
@@ -703,14 +1049,31 @@ class Comparison(Observable):
         if len(self.panes) + needed > MAX_SOURCES:
             self._error(f"the comparison shows at most {MAX_SOURCES} panes; remove one first")
             return False
-        if not self.panes:
+        return True
+
+    def _need_main(self, audio: bool = True) -> bool:
+        """The main window has a model (and a clip): the jobs that use them can run."""
+        s = self.main
+        if s.engine is None or (audio and s.audio is None):
             self._error("open a checkpoint and an audio clip in the main window first")
             return False
         return True
 
-    def _add(self, pane: ComparisonPane) -> None:
-        self.panes.append(pane)
+    def _add(self, pane: ComparisonPane, index: int | None = None) -> None:
+        self.panes.insert(len(self.panes) if index is None else index, pane)
+        if self.sound_pane is None and not self._silent and (pane.audio is not None or pane.audio_path is not None):
+            self.sound_pane = pane          # the first pane with audio plays until another is chosen
+            self.emit("sound", self.sound)
+        self._curves = None
+        pane.sync(self.frame, emit=False)
+        self._length_changed()
         self.emit("added", pane)
+
+    def _insert_main(self, result: Any) -> None:
+        s = self.main
+        self._main_state = (s.features, s.engine)
+        self._add(ComparisonPane(self, self._main_name(), result, s.engine, kind="main",
+                                 features=s.features, audio_path=s.audio_path, audio=s.audio), 0)
 
     def _error(self, msg: str) -> None:
         log.warning("compare: %s", msg)
@@ -746,50 +1109,39 @@ class Comparison(Observable):
 
         self.runner.submit(job, ok, failed, label)
 
-    def _on_main_frame(self, frame: int) -> None:
-        for p in self.panes:
-            p.sync(frame)
-
     def _on_main_result(self, result) -> None:
         s = self.main
-        if not self.panes:
-            self._add(ComparisonPane(s, self._main_name(), result, s.engine, kind="main",
-                                     features=s.features, audio_path=s.audio_path, audio=s.audio))
-            return
-        main = self.panes[0]
-        new_clip = s.features is not main.features
-        new_engine = s.engine is not main.engine
-        main.features, main.audio_path, main.audio = s.features, s.audio_path, s.audio
-        main.set_result(result, s.engine)
-        main.name = self._main_name()
-        if (new_clip or new_engine) and s.engine is not None and s.features is not None:
+        main = self.main_pane
+        features, engine = self._main_state
+        new_clip, new_engine = s.features is not features, s.engine is not engine
+        self._main_state = (s.features, s.engine)
+        if main is None:
+            if not self.main_removed and self._free():
+                self._insert_main(result)
+        else:
+            main.features, main.audio_path, main.audio = s.features, s.audio_path, s.audio
+            main.set_result(result, s.engine)
+            main.name = self._main_name()
+        if (new_clip or new_engine) and s.engine is not None and s.features is not None \
+                and features is not None:
             self._follow_main(new_clip, new_engine)
+        self._curves = None
+        self._length_changed()
         self.emit("changed")
 
     def _follow_main(self, new_clip: bool, new_engine: bool) -> None:
         """The main window opened another clip or checkpoint: no pane keeps showing what no
         longer fits. Panes of the main model follow it: same-clip panes are re-decoded on the
         new clip (slot overrides the model lacks dropped), other-clip and prediction panes
-        re-run through a new model; other-checkpoint panes run the new clip. Panes that
-        cannot follow and show another mesh than the main pane (another checkpoint, ground
-        truth) are removed. Until its job ends a pane is ``stale``; a ``notice`` says what
-        changed."""
-        s, main = self.main, self.panes[0]
+        re-run through a new model; other-checkpoint panes run the new clip (each on its own
+        mesh). Ground-truth panes stay. Until its job ends a pane is ``stale``; a ``notice``
+        says what changed."""
+        s = self.main
         n_slots = s.engine.config.n_slots
-        removed, notes = [], []
-        for i in range(len(self.panes) - 1, 0, -1):
-            p = self.panes[i]
-            if p.kind in ("checkpoint", "ground_truth"):
-                try:
-                    check_same_topology({main.name: _topology(main.engine, main.result),
-                                         p.name: _topology(p.engine, p.result)})
-                except TemplateError:
-                    removed.append(f"{p.name!r} ({p.result.vertices.shape[1]} vertices)")
-                    self.remove(i)
-        if removed:
-            notes.append(f"removed {', '.join(reversed(removed))}: the main model animates "
-                         f"{main.result.vertices.shape[1]} vertices")
-        for p in self.panes[1:]:
+        notes = []
+        for p in list(self.panes):
+            if p.kind == "main":
+                continue
             ov, dropped = (p.spec_overrides or Overrides()).fitted(n_slots)
             if dropped and p.kind in ("overrides", "audio"):
                 notes.append(f"{p.name!r}: slot override(s) {', '.join(map(str, dropped))} dropped "
@@ -797,7 +1149,7 @@ class Comparison(Observable):
                 p.spec_overrides = ov
             if p.kind == "overrides":
                 self._recompute(p, s.engine, lambda e=s.engine, f=s.features, o=ov, t=s.template:
-                                (e.decode(f, o, template=t), f))
+                                (e.decode(f, o, template=t), f), audio=(s.audio_path, s.audio))
             elif p.kind == "audio" and new_engine and p.audio is not None:
                 self._recompute(p, s.engine, lambda e=s.engine, w=p.audio, o=ov, t=s.template:
                                 _encode_decode(e, w, o, t))
@@ -836,6 +1188,8 @@ class Comparison(Observable):
             if audio is not None:
                 pane.audio_path, pane.audio = audio
             pane.set_result(result, engine)
+            self._curves = None
+            self._length_changed()
             self.emit("changed")
 
         self._submit(f"updating {pane.name}", job, done, failed)

@@ -83,20 +83,30 @@ def test_two_clips_share_one_clock(qtbot, main, clips, dialogs):
         a, b = cw.panes
         assert a.result is main.result and a.kind == "main"
         assert b.n_frames == 30 and a.n_frames == 45          # 1.0 s and 1.5 s at 30 fps
-        # one camera object for both panes
-        assert cw.widgets[1].view.plotter.renderer.camera is cw.widgets[0].view.plotter.renderer.camera
+        # each pane its own camera, linked by view direction: orbit pane 1, pane 2 turns too
+        cams = [w.view.plotter.renderer.GetActiveCamera() for w in cw.widgets]
+        assert cams[0] is not cams[1]
+        cams[0].Azimuth(40.0)
+        cw.follow_view(cw.widgets[0])
+        poses = [w.view.scene.view_pose() for w in cw.widgets]
+        np.testing.assert_allclose(poses[1].direction, poses[0].direction, atol=1e-6)
+        assert abs(poses[0].direction[0]) > 0.5               # turned, not the front view
+        cw.set_camera("front")
         before = [w.view.points() for w in cw.widgets]
-        main.seek(20)
-        assert cw.pane_frames() == [20, 20]
+        cw.model.seek(20)
+        assert cw.pane_frames() == [20, 20] and main.frame == 0   # its own clock, not the main one
         after = [w.view.points() for w in cw.widgets]
         for i, (p0, p1) in enumerate(zip(before, after)):
             assert not np.allclose(p0, p1), f"pane {i} did not move"
             np.testing.assert_allclose(p1, cw.panes[i].result.vertices[20], atol=1e-6)
-        # past the end of the shorter clip it holds its last frame
-        main.seek(40)
+        main.seek(5)                                           # the main window's playhead
+        assert cw.pane_frames() == [20, 20]
+        # past the end of the shorter clip it holds its last frame, marked "ended"
+        cw.model.seek(40)
         assert cw.pane_frames() == [40, 29]
         np.testing.assert_allclose(cw.widgets[1].view.points(), b.result.vertices[29], atol=1e-6)
-        assert "(held)" in cw.widgets[1].readout.text()
+        assert "ended at 1.00 s" in cw.widgets[1].readout.text().replace("\u00a0", " ")
+        assert cw.widgets[1].view.scene.ended and not cw.widgets[0].view.scene.ended
         # the style overlay holds both panes' weights; selecting a pane rebinds the internals
         assert set(cw.overlay.values) == {a.name, b.name}
         cw.select_pane(1)
@@ -107,10 +117,67 @@ def test_two_clips_share_one_clock(qtbot, main, clips, dialogs):
         cw.shutdown()
 
 
-def test_topology_mismatch_shows_dialog_and_changes_nothing(qtbot, main, clips, dialogs, tmp_path):
-    from memorytalker.testing import tiny_checkpoint
+def test_compare_window_transport_keys_timeline_and_sound(qtbot, main, clips, dialogs):
+    """The window plays by itself: buttons and keys drive the comparison's clock, the slider
+    and the timeline span the longest pane, a click on the timeline seeks, the sound is the
+    chosen pane's."""
+    from PySide6.QtCore import QPointF, Qt
 
-    from memorytalker.studio.compare import GroundTruthClip
+    cw = _compare(qtbot, main)
+    try:
+        cw.add_audio(clips["b"])
+        qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+        m = cw.model
+        cw.model.remove(0)                                    # the longer pane leaves ...
+        assert m.n_frames == 30 and cw.transport.slider.maximum() == 29
+        assert m.add_main() and m.n_frames == 45              # ... and comes back in front
+        assert cw.transport.slider.maximum() == 44 and [w.model for w in cw.widgets] == m.panes
+        assert "Space" in cw.transport.keys.text() and "Home/End" in cw.transport.keys.text()
+        assert cw.actions["compare.play"].toolTip().startswith("Play/Pause (Space)")
+        cw.activateWindow()
+        qtbot.waitUntil(cw.isActiveWindow, timeout=5000)
+        qtbot.keyClick(cw, Qt.Key.Key_End)
+        assert m.frame == 44 and main.frame == 0
+        qtbot.keyClick(cw, Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier)
+        assert m.frame == 34
+        qtbot.keyClick(cw, Qt.Key.Key_Right)
+        assert m.frame == 35
+        cw.transport.buttons["compare.home"].click()
+        assert m.frame == 0
+        cw.transport.slider.setValue(12)                      # scrub
+        assert m.frame == 12 and cw.pane_frames() == [12, 12]
+        qtbot.keyClick(cw, Qt.Key.Key_L)
+        assert m.loop and cw.actions["compare.loop"].isChecked()
+        qtbot.keyClick(cw, Qt.Key.Key_Space)
+        assert m.playing and cw.timer.isActive()
+        qtbot.waitUntil(lambda: m.frame > 14, timeout=10000)  # the window's timer ticks its clock
+        qtbot.keyClick(cw, Qt.Key.Key_Space)
+        assert not m.playing and not cw.timer.isActive()
+        # the timeline: a lane per pane as long as it is, a click seeks there
+        tl = cw.timeline
+        assert tl.lanes.viewRange()[0][1] == pytest.approx(1.5, abs=1e-6)
+        vb = tl.lanes.getViewBox()
+        pos = vb.mapViewToScene(QPointF(1.2, 0.0))
+        qtbot.mouseClick(tl.viewport(), Qt.MouseButton.LeftButton, pos=tl.mapFromScene(pos))
+        assert m.frame == 36 and cw.widgets[1].model.ended
+        # the sound: it moved to clip B with the main pane's removal and stays there; any
+        # pane's when chosen, or none
+        assert m.sound == 1 and [cw.sound_combo.itemText(i) for i in range(cw.sound_combo.count())] == [
+            f"pane 1: {m.panes[0].name}", f"pane 2: {m.panes[1].name}", "no sound"]
+        assert cw.sound_combo.currentIndex() == 1 and m.audio is m.panes[1].audio
+        cw.sound_combo.setCurrentIndex(0)
+        assert m.sound == 0 and m.audio is main.audio
+        cw.sound_combo.setCurrentIndex(2)
+        assert m.sound is None and m.audio is None
+        assert dialogs == []
+    finally:
+        cw.shutdown()
+
+
+def test_a_model_of_another_mesh_is_a_pane_on_its_own_mesh(qtbot, main, clips, dialogs, tmp_path):
+    """A checkpoint of another topology (12 vertices) plays beside the default-like model:
+    each pane draws its own mesh and frames it; what compares across meshes is shown."""
+    from memorytalker.testing import tiny_checkpoint
 
     small = np.random.default_rng(0).normal(size=(12, 3)).astype(np.float32) * 0.05
     tri = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6]], np.int32)
@@ -118,16 +185,32 @@ def test_topology_mismatch_shows_dialog_and_changes_nothing(qtbot, main, clips, 
     cw = _compare(qtbot, main)
     try:
         cw.add_checkpoint(other)
-        qtbot.waitUntil(lambda: cw.idle, timeout=60000)
-        assert len(dialogs) == 1 and "vertices" in dialogs[0]
-        assert len(cw.panes) == 1
-        # a ground-truth array with another vertex count is refused the same way
+        qtbot.waitUntil(lambda: cw.idle and len(cw.panes) == 2, timeout=60000)
+        assert dialogs == []
+        a, b = cw.panes
+        assert (a.n_vertices, b.n_vertices) == (main.result.vertices.shape[1], 12)
+        assert not cw.model.same_mesh(a, b) and b.triangles.tolist() == tri.tolist()
+        cw.model.seek(7)
+        for w, p in zip(cw.widgets, cw.panes):
+            np.testing.assert_allclose(w.view.points(), p.result.vertices[7], atol=1e-6)
+        # each framed by the preset on its own template (two different cameras)
+        poses = []
+        for w in cw.widgets:
+            cam = w.view.plotter.renderer.GetActiveCamera()
+            pos, focal, _up = w.view.scene.preset_pose(cw.camera)
+            np.testing.assert_allclose(cam.GetPosition(), pos, atol=1e-9)
+            np.testing.assert_allclose(cam.GetFocalPoint(), focal, atol=1e-9)
+            poses.append(pos)
+        assert not np.allclose(poses[0], poses[1])
+        text = cw.widgets[1].readout.text().replace("\u00a0", " ")
+        assert "12 vertices" in text and "lip gap n/a" in text
+        assert "lip gap n/a" not in cw.widgets[0].readout.text().replace("\u00a0", " ")
+        # faces that do not fit the vertices are refused, nothing changes
+        from memorytalker.studio.compare import GroundTruthClip
+
         gt = GroundTruthClip(np.zeros((5, 12, 3), np.float32), small, 30.0)
-        assert cw.add_source("bad gt", gt, kind="ground_truth") is False
-        assert len(dialogs) == 2 and len(cw.panes) == 1
-        main.seek(7)                                       # still works
-        assert cw.pane_frames() == [7]
-        np.testing.assert_allclose(cw.widgets[0].view.points(), main.result.vertices[7], atol=1e-6)
+        assert cw.add_source("bad gt", gt, kind="ground_truth", triangles=np.array([[0, 1, 12]])) is False
+        assert len(dialogs) == 1 and "do not index" in dialogs[0] and len(cw.panes) == 2
     finally:
         cw.shutdown()
 
@@ -149,9 +232,10 @@ def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
         assert track.fve[t] == pytest.approx(ref["fve"], rel=1e-6)
     cw = _compare(qtbot, main)
     try:
-        assert cw.add_source("pred", r, errors=track, kind="prediction")
-        assert cw.add_source("gt", GroundTruthClip(gt_v, r.template, r.fps), kind="ground_truth")
-        main.seek(9)
+        assert cw.add_source("pred", r, errors=track, kind="prediction", audio_path=main.audio_path)
+        assert cw.add_source("gt", GroundTruthClip(gt_v, r.template, r.fps), kind="ground_truth",
+                             audio_path=main.audio_path)
+        cw.model.seek(9)
         pv = cw.widgets[1].view
         scalars = np.asarray(pv.scene.mesh.point_data["displacement_mm"])
         np.testing.assert_allclose(scalars, track.per_vertex_mm[9], rtol=1e-5, atol=1e-4)
@@ -159,6 +243,21 @@ def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
         np.testing.assert_allclose(cw.widgets[2].view.points(), gt_v[9], atol=1e-6)
         cw.select_pane(2)                                  # ground truth: no internals, no crash
         assert cw._internals is None
+        # the error over time against the ground truth: per frame, the largest lip-vertex
+        # distance (mm) of each pane on the same clip; a click on the curve seeks there
+        from memorytalker.media.face import load_face_asset
+
+        face_lips = load_face_asset().lip_indices
+        tl = cw.timeline
+        assert tl.errors.isVisible() and set(tl.curves) == {cw.panes[0].name, "pred"}
+        want = np.linalg.norm(np.asarray(r.vertices) - gt_v, axis=-1)[:, face_lips].max(axis=1) * 1000
+        np.testing.assert_allclose(tl.curves["pred"], want, rtol=1e-4)
+        np.testing.assert_allclose(tl.curves[cw.panes[0].name], want, rtol=1e-4)   # the same result
+        tl.seek_to(20 / r.fps + 0.01)
+        assert cw.model.frame == 20
+        cw.model.remove(0)                                 # ground truth without the main clip
+        assert [p.kind for p in cw.panes] == ["prediction", "ground_truth"]
+        assert set(tl.curves) == {"pred"} and len(cw.widgets) == 2
     finally:
         cw.shutdown()
 
@@ -291,7 +390,7 @@ def test_window_actions_open_the_tools(qtbot, window, clips):
     assert len(insp.weights) == 2                          # the comparison pane joined
     a.trigger("tools.speaker_map")
     assert window.speaker_map.isVisible()
-    window.session.seek(5)
+    cw.model.seek(5)
     assert cw.pane_frames() == [5, 5]
 
 
@@ -308,7 +407,7 @@ def test_dataset_sequence_prediction_vs_ground_truth(qtbot, main, tmp_path, dial
         assert kinds == ["main", "prediction", "ground_truth"]
         pred, gt = cw.panes[1], cw.panes[2]
         assert pred.n_frames == gt.n_frames == 30            # 1 s at 60 fps -> 30 fps
-        main.seek(10)
+        cw.model.seek(10)
         err = np.linalg.norm(pred.result.vertices[10] - gt.result.vertices[10], axis=-1) * 1000
         np.testing.assert_allclose(pred.errors.at(10)[0], err, rtol=1e-4, atol=1e-3)
         assert "LVE" in cw.widgets[1].readout.text()
