@@ -74,3 +74,71 @@ def test_comparison_pane_of_a_release_pth(tmp_path, monkeypatch):
     assert pane.result.n_frames == s.result.n_frames == 59
     ref = np.load(DATA / "vocaset_stage1" / "ref_2s.npz")
     np.testing.assert_allclose(np.asarray(pane.result.vertices).reshape(59, -1), ref["vertices"], atol=5e-6)
+
+
+def _obj(tmp_path: Path) -> Path:
+    """The release template as an OBJ with faces (its convex hull), as a researcher would give
+    the FLAME head."""
+    from scipy.spatial import ConvexHull
+
+    v = np.load(DATA / "template.npy")
+    path = tmp_path / "head.obj"
+    path.write_text("".join(f"v {x:.7f} {y:.7f} {z:.7f}\n" for x, y, z in v) +
+                    "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in ConvexHull(v).simplices))
+    return path
+
+
+def test_release_pane_of_another_mesh_beside_the_default(tmp_path, monkeypatch):
+    """Issue 22: a release VOCASET-topology checkpoint (here 100 vertices) plays as a pane
+    beside a default-like model (the 4706-vertex face): each pane on its own mesh, one clock,
+    the lip gap where the mesh's lip pairs are known; a template that cannot fit the .pth is
+    refused before any conversion."""
+    from memorytalker.errors import TemplateError
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.compare import Comparison
+    from memorytalker.studio.session import Session
+    from memorytalker.testing import FakeTime, tiny_checkpoint
+
+    monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
+    s = Session(clock=TimerClock())
+    s.open_checkpoint(tiny_checkpoint(tmp_path / "default"))
+    s.open_audio(DATA / "clip_2s.wav")
+    assert s.result.vertices.shape[1] == 4706
+    now = FakeTime()
+    cmp = Comparison(s, clock=TimerClock(now))
+    errors = []
+    cmp.subscribe("error", errors.append)
+    opts = {"dataset": "vocaset", "template": _obj(tmp_path), "hubert_config": DATA / "hubert_config.json"}
+    cmp.add_checkpoint(DATA / "vocaset" / "state_dict.pth", opts)
+    assert not errors, errors
+    main, rel = cmp.panes
+    assert rel.kind == "checkpoint" and rel.engine.config.variant == "release"
+    assert (main.n_vertices, rel.n_vertices) == (4706, 100) and not cmp.same_mesh(main, rel)
+    assert rel.triangles is not None and rel.triangles.max() < 100 and len(main.triangles) > len(rel.triangles)
+    assert [t.shape[1] for t in cmp.triangles()] == [3, 3]
+    ref = np.load(DATA / "vocaset" / "ref_2s.npz")
+    np.testing.assert_allclose(np.asarray(rel.result.vertices).reshape(59, -1), ref["vertices"], atol=5e-6)
+    # one clock over both meshes; the read-outs that compare across meshes
+    assert cmp.n_frames == max(main.n_frames, rel.n_frames) == 60
+    cmp.play()
+    now.t += 1.0
+    assert cmp.tick() == 30 and cmp.frames() == [30, 30]
+    now.t += 0.97
+    cmp.tick()
+    assert cmp.frame == 59 and rel.ended and not main.ended and cmp.frames() == [59, 58]
+    assert main.lip_gap_at(0) is not None and rel.lip_gap_at(0) is None    # no lip pairs known
+    assert rel.has_internals and np.asarray(rel.result.key_address).shape[0] == 59
+    # the template is checked against the .pth's vertex count before any (slow) conversion
+    import memorytalker.model.release_import as ri
+
+    def no_conversion(*a, **k):  # pragma: no cover - must not be reached
+        raise AssertionError("converted before checking the template")
+
+    monkeypatch.setattr(ri, "import_release", no_conversion)
+    small = tmp_path / "small.npy"
+    np.save(small, np.zeros((12, 3), np.float32))
+    with pytest.raises(TemplateError, match="template has 12 vertices, but state_dict.pth animates 100"):
+        ri.import_release_cached(DATA / "vocaset" / "state_dict.pth", dataset="vocaset", template=small)
+    cmp.add_checkpoint(DATA / "vocaset_stage1" / "state_dict.pth", {**opts, "template": small})
+    assert len(cmp.panes) == 2 and "animates 100" in errors[-1]
+    cmp.close()

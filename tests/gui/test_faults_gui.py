@@ -274,10 +274,13 @@ def test_compare_panes_follow_the_main_window(window, qtbot, gui_assets, more, e
     qtbot.waitUntil(lambda: s.engine.config.n_vertices != 4706 and cw.idle and window.runner.idle
                     and not any(p.stale for p in cw.panes), timeout=60000)
     n_v = s.engine.config.n_vertices
-    assert sorted(p.kind for p in cw.panes) == ["audio", "main", "overrides"]
-    assert {p.result.vertices.shape[1] for p in cw.panes} == {n_v}
-    assert "removed 'four_slots'" in cw.status.text() and cw.notices
-    assert {w.view.points().shape[0] for w in cw.widgets} == {n_v}
+    # each pane on its own mesh (issue 22): the main model's panes move to the sphere, the
+    # other checkpoint's stays on the face, every view draws its pane's mesh
+    want = {"main": n_v, "audio": n_v, "overrides": n_v, "checkpoint": 4706}
+    assert sorted(p.kind for p in cw.panes) == sorted(want)
+    assert [p.result.vertices.shape[1] for p in cw.panes] == [want[p.kind] for p in cw.panes]
+    assert not any("removed" in n for n in cw.notices)
+    assert [w.view.points().shape[0] for w in cw.widgets] == [want[p.kind] for p in cw.panes]
     assert errors == []
 
 
@@ -416,18 +419,21 @@ def test_adding_a_pane_keeps_an_orbited_camera_and_keys_work(window, qtbot, more
     before = cam.GetPosition()
     cw.add_audio(more["b"])
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    # the new pane (the same mesh) looks from the orbited direction; the first stays as it was
     assert np.allclose(cw.widgets[1].view.plotter.renderer.GetActiveCamera().GetPosition(), before)
+    assert np.allclose(cam.GetPosition(), before)
     cw.activateWindow()
     qtbot.waitUntil(lambda: QApplication.activeWindow() is cw, timeout=5000)
-    s.seek(3)
+    m = cw.model                               # the window's keys drive its own clock
+    m.seek(3)
     qtbot.keyClick(cw, Qt.Key.Key_Right)
-    assert s.frame == 4
+    assert m.frame == 4 and s.frame == 0
     qtbot.keyClick(cw, Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier)
-    assert s.frame == 0
-    qtbot.keyClick(cw.widgets[0].radio, Qt.Key.Key_Space)
-    assert s.playing
+    assert m.frame == 0
+    qtbot.keyClick(cw.widgets[0].radio, Qt.Key.Key_Space)   # the app's Space filter: this window's
+    assert m.playing and not s.playing
     qtbot.keyClick(cw, Qt.Key.Key_Space)
-    assert not s.playing
+    assert not m.playing
 
 
 def test_closed_compare_windows_are_freed(window, qtbot):

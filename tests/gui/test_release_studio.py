@@ -65,3 +65,71 @@ def test_open_release_pth_in_the_studio(qtbot, window, tmp_path, monkeypatch, er
         insp.grab().save(str(out / "release_inspector.png"))
     finally:
         insp.shutdown()
+
+
+def test_release_pane_plays_and_exports_beside_the_default(qtbot, window, tmp_path, monkeypatch, errors):
+    """Issue 22: the comparison window plays a release checkpoint of another mesh (100
+    vertices) beside the default-like model (4706), each pane on its own mesh; its export is
+    what the window shows (each mesh, the chosen pane's sound), and the command it shows
+    writes the same frames."""
+    import argparse
+    import shlex
+
+    from PIL import Image
+
+    from memorytalker.media import export
+
+    monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
+    window.settings.setValue("folders/export", str(tmp_path))
+    window.actions.trigger("tools.compare")
+    cw = window.compare_window
+    cw.add_checkpoint(DATA / "vocaset" / "state_dict.pth",
+                      {"dataset": "vocaset", "template": str(_obj(tmp_path)),
+                       "hubert_config": str(DATA / "hubert_config.json")})
+    qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=120000)
+    assert not cw.errors and not errors, (cw.errors, errors)
+    main, rel = cw.panes
+    assert (main.n_vertices, rel.n_vertices) == (4706, 100)
+    cw.model.seek(10)
+    for w, p in zip(cw.widgets, cw.panes):                     # each pane draws its own mesh
+        assert w.view.points().shape == (p.n_vertices, 3)
+        np.testing.assert_allclose(w.view.points(), p.result.vertices[10], atol=1e-6)
+    assert len(cw.widgets[1].view.scene.triangles) == len(rel.triangles)
+    assert "100 vertices" in cw.widgets[1].readout.text().replace("\u00a0", " ")
+    cw.model.end()
+    assert cw.model.frame == cw.model.n_frames - 1 == max(main.n_frames, rel.n_frames) - 1
+    out = os.environ.get("MEMORYTALKER_SHOTS")
+    if out:
+        cw.grab().save(str(Path(out) / "release_compare.png"))
+
+    dlg = cw.export_dialog()
+    qtbot.waitExposed(dlg)
+    dlg.set_format("png_dir")
+    dlg.path_edit.setText(str(tmp_path / "gui" / "cmp.mp4"))
+    (tmp_path / "gui").mkdir()
+    dlg.width_spin.setValue(64)
+    dlg.height_spin.setValue(64)
+    assert dlg.audio_combo.currentIndex() == 0                # the window's sound: pane 1
+    shown = dlg.command_edit.toPlainText()
+    assert shown.count("--pane ") == 1 and ".safetensors" in shown.split("--pane ", 1)[1]
+    dlg.start()
+    qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=180000)
+    assert dlg.error is None, dlg.error
+    dlg.message_box.close()
+    gui_frames = sorted((tmp_path / "gui" / "cmp_png").glob("*.png"))
+    assert len(gui_frames) == cw.model.n_frames
+    # the command the dialog shows, run as the CLI would: the same frames
+    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(shlex.split(shown)[2:])
+    cli_dir = tmp_path / "cli"
+    cli_dir.mkdir()
+    args = argparse.Namespace(**{**vars(args), "png_dir": cli_dir / "png", "run_json": cli_dir / "run.json"})
+    assert export.run_export(args) == 0
+    cli_frames = sorted((cli_dir / "png").glob("*.png"))
+    assert len(cli_frames) == len(gui_frames)
+    for k in (0, len(gui_frames) // 2, len(gui_frames) - 1):
+        a = np.asarray(Image.open(gui_frames[k])).astype(int)
+        b = np.asarray(Image.open(cli_frames[k])).astype(int)
+        assert a.shape == (64, 128, 3) and np.abs(a - b).mean() < 1.0, k
+        bg = a[0, 0]
+        for half in (a[:, :64], a[:, 64:]):                   # a face in each pane
+            assert (np.abs(half - bg).sum(axis=2) > 30).sum() > 50
