@@ -26,15 +26,15 @@ from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBox,
                                QFileDialog, QFormLayout, QFrame, QHBoxLayout,
                                QInputDialog, QLabel, QLineEdit, QMenu, QMessageBox,
-                               QPushButton, QRadioButton, QSplitter,
+                               QPushButton, QRadioButton, QSplitter, QTabWidget,
                                QToolButton, QVBoxLayout, QWidget)
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.actions import ActionRegistry
-from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, PaneTimeline
+from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
 from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title,
-                        slot_name, unsubscribe_all)
+                        unsubscribe_all)
 from app.layout import fit_tool_window
 from app.readout import FrameReadout
 from app.view3d import FaceView
@@ -66,6 +66,7 @@ class PaneView(FaceView):
             kw.update(scalars=True, clim=(0.0, top), scalar_title="error (mm)",
                       scalar_bar_args=ERROR_BAR)
         super().__init__(pane, parent, **kw)
+        self.setMinimumSize(240, 180)      # 4 panes, the timeline and the internals fit 1280x800
 
     def frame_scalars(self, frame: int) -> np.ndarray | None:
         errors = self.session.errors          # the pane's: re-computed for a new main model
@@ -235,7 +236,9 @@ class StyleOverlay(QWidget):
         self.labels = []
         for *_x, names in self._panes:               # the union, in order of first use
             self.labels += [n for n in names if n not in self.labels]
-        label_every_slot(self.plot.getAxis("bottom"), self.plot.getAxis("top"), self.labels)
+        # index-labelled slots (a release model's "slot 7") as "#7": 70 groups fit the axis
+        label_every_slot(self.plot.getAxis("bottom"), self.plot.getAxis("top"),
+                         [f"#{n[5:]}" if n.startswith("slot ") else n for n in self.labels])
         self._draw()
 
     def _draw(self) -> None:
@@ -456,7 +459,11 @@ class CompareWindow(QWidget):
         self.internals_lay.setContentsMargins(0, 0, 0, 0)
         self.internals_title = QLabel("", self.internals_host)
         self.internals_lay.addWidget(self.internals_title)
-        self.overlay = StyleOverlay(self.bottom)
+        self.tabs = QTabWidget(self.bottom)          # style weights | error over time
+        self.overlay = StyleOverlay(self.tabs)
+        self.tabs.addTab(self.overlay, "style weights")
+        self.error_plot = ErrorTimeline(m, lambda i: PANE_COLORS[i % len(PANE_COLORS)], self.tabs)
+        self.tabs.addTab(self.error_plot, "error vs ground truth")
         self.bottom.setStretchFactor(0, 3)
         self.bottom.setStretchFactor(1, 2)
         self.splitter.setStretchFactor(0, 3)
@@ -674,6 +681,8 @@ class CompareWindow(QWidget):
         self.select_pane(0 if selected is None else self.panes.index(selected))
         self._refresh_overlay()
         self._refresh_sound()
+        if model.kind == "ground_truth":
+            self.tabs.setCurrentWidget(self.error_plot)   # the error over time against it
         self.render_all()
         self.panesChanged.emit()
 
@@ -792,8 +801,8 @@ class CompareWindow(QWidget):
         self._closed = True
         self.timer.stop()
         unsubscribe_all(self._unsub)
-        self.transport.detach()
-        self.timeline.detach()
+        for w in (self.transport, self.timeline, self.error_plot):
+            w.detach()
         self.model.close()
         if self._internals is not None:
             self._internals.detach()

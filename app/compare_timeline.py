@@ -4,9 +4,9 @@
 :class:`CompareTransport` is the play / step / loop buttons (bound to the window's actions, so
 a button, its key and a test do the same), the scrub slider, the time read-out and the keys
 written out. :class:`PaneTimeline` draws the whole comparison on one time axis as long as the
-longest pane: one lane per pane in its colour up to where the pane ends, the playhead, and,
-with a ground-truth pane, the error of each pane against it over time
-(:meth:`Comparison.error_curves`); a click anywhere seeks there.
+longest pane: one lane per pane in its colour up to where the pane ends, and the playhead;
+:class:`ErrorTimeline` the error of each pane against a ground-truth pane over the same time
+(:meth:`Comparison.error_curves`). A click on either seeks there.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QSlider, QToolButton, QVBoxLayout, QWidget
 
-from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, unsubscribe_all
+from app.panels import MIN_PLOT_HEIGHT, MIN_VIEW_HEIGHT, _plain_plot, hover, set_title, unsubscribe_all
 from app.readout import FrameReadout
 from app.time_axis import ClockAxis, Playhead
 from memorytalker.utils.timeline import frame_text
@@ -35,7 +35,7 @@ TRANSPORT_ACTIONS = (
 )
 KEYS_HINT = ("Space play/pause \u00b7 \u2190/\u2192 step (Shift: 10) \u00b7 Home/End \u00b7 L loop "
              "\u00b7 click the timeline to seek")
-LANE_PX = 15
+LANES_HEIGHT = MIN_VIEW_HEIGHT + 30     # the lanes' data area readable like every plot's, + axis
 
 
 class CompareTransport(QWidget):
@@ -103,120 +103,155 @@ class CompareTransport(QWidget):
         unsubscribe_all(self._unsub)
 
 
-class PaneTimeline(pg.GraphicsLayoutWidget):
-    """One lane per pane over the comparison's time axis (seconds, as long as the longest
-    pane): a bar in the pane's colour up to its end, "ended" after it; the playhead; with a
-    ground-truth pane, a plot of each pane's error against it per frame. Click to seek.
-
-    Attributes:
-        lanes: the lanes plot; errors: the error plot (hidden without a ground-truth pane);
-        curves: {pane name: the error values drawn (mm)}; notes: why a pane has no curve.
-    """
+class _ClockPlot(pg.PlotWidget):
+    """A plot over the comparison's time axis (seconds, clock labels) with its playhead;
+    a click seeks there. Redrawn (:meth:`refresh`) when panes come, go or change."""
 
     def __init__(self, model: Any, colors: Any, parent: QWidget | None = None) -> None:
-        super().__init__(parent)
+        super().__init__(parent, background="w")
         self.model = model
         self.colors = colors                       # callable: pane index -> colour
-        self.ci.layout.setContentsMargins(2, 2, 2, 2)
-        self.ci.layout.setVerticalSpacing(2)
-        axis = ClockAxis("bottom")
-        self.lanes = _plain_plot(self.addPlot(row=0, col=0, axisItems={"bottom": axis}))
-        self.lanes.hideAxis("left")
-        self.lanes.getViewBox().setDefaultPadding(0.0)
-        self.errors = _plain_plot(self.addPlot(row=1, col=0, axisItems={"bottom": ClockAxis("bottom")}))
-        self.errors.setLabel("left", "mm")
-        self.errors.setXLink(self.lanes)
-        self.errors.getAxis("left").setWidth(36)
-        self.lanes.getAxis("left").setWidth(36)
-        self.lanes.showAxis("left")
-        self.lanes.getAxis("left").setStyle(showValues=False, tickLength=0)
-        self.readout_text = ""
-        hover(self.errors, self._hover, self._set_readout)
-        self.playheads = [Playhead(), Playhead()]
-        self.lanes.addItem(self.playheads[0], ignoreBounds=True)
-        self.errors.addItem(self.playheads[1], ignoreBounds=True)
+        self.plot = _plain_plot(self.getPlotItem())
+        self.plot.setAxisItems({"bottom": ClockAxis("bottom")})
+        self.plot.getViewBox().setDefaultPadding(0.0)
+        self.plot.getAxis("left").setWidth(36)
+        self.playhead = Playhead()
+        self.plot.addItem(self.playhead, ignoreBounds=True)
         self._items: list[Any] = []
-        self._curve_items: list[Any] = []
-        self.curves: dict[str, np.ndarray] = {}
-        self.notes: list[str] = []
-        self.scene().sigMouseClicked.connect(self._clicked)
+        self.plot.scene().sigMouseClicked.connect(self._clicked)
         self._unsub = [model.subscribe("frame", self._on_frame)]
         for ev in ("added", "removed", "changed"):
             self._unsub.append(model.subscribe(ev, lambda _a: self.refresh()))
+
+    def _clear(self) -> None:
+        for it in self._items:
+            self.plot.removeItem(it)
+        self._items = []
+
+    def _add(self, *items: Any) -> None:
+        for it in items:
+            self.plot.addItem(it)
+            self._items.append(it)
+
+    def _x_range(self, dur: float) -> None:
+        vb = self.plot.getViewBox()
+        vb.setLimits(xMin=0.0, xMax=dur)            # the limits first: the range is clamped to them
+        self.plot.setXRange(0.0, dur, padding=0)
+
+    def refresh(self) -> None:
+        raise NotImplementedError
+
+    def _on_frame(self, frame: int) -> None:
+        self.playhead.setValue(int(frame) / self.model.fps)
+
+    def _clicked(self, ev) -> None:
+        vb = self.plot.getViewBox()
+        if ev.button() == Qt.MouseButton.LeftButton and vb.sceneBoundingRect().contains(ev.scenePos()):
+            self.seek_to(float(vb.mapSceneToView(ev.scenePos()).x()))
+            ev.accept()
+
+    def seek_to(self, seconds: float) -> None:
+        """Seek the comparison to ``seconds`` (a click on the plot)."""
+        self.model.seek_time(max(0.0, float(seconds)))
+
+    def detach(self) -> None:
+        unsubscribe_all(self._unsub)
+
+
+class PaneTimeline(_ClockPlot):
+    """One lane per pane over the comparison's time axis (as long as the longest pane): a bar
+    in the pane's colour up to its end, a pale "ended" lane after it; the playhead. Click to
+    seek."""
+
+    def __init__(self, model: Any, colors: Any, parent: QWidget | None = None) -> None:
+        super().__init__(model, colors, parent)
+        self.plot.getAxis("left").setStyle(showValues=False, tickLength=0)
+        self.setFixedHeight(LANES_HEIGHT)
+        self.setToolTip("the panes on the comparison's clock: each lane ends where its pane "
+                        "ends (it then holds its last frame); click to seek")
         self.refresh()
 
-    # -- drawing -------------------------------------------------------------------------
     def refresh(self) -> None:
-        """Redraw the lanes and the error curves (panes came, went or changed)."""
+        """Redraw the lanes (panes came, went or changed)."""
         m = self.model
-        for it in self._items:
-            self.lanes.removeItem(it)
-        self._items = []
+        self._clear()
         k = len(m.panes)
         dur = max(m.duration_s, 1e-3)
         for i, p in enumerate(m.panes):
             y = k - 1 - i                               # pane 1 on top
             color = self.colors(i)
-            bar = pg.BarGraphItem(x0=[0.0], x1=[p.duration_s], y=[y], height=0.7, brush=color, pen=None)
-            self.lanes.addItem(bar)
-            self._items.append(bar)
             ended = p.duration_s < dur - 1e-6
-            text = pg.TextItem(f"{i + 1} {p.name}" + (f"  (ends {p.duration_s:.2f} s)" if ended else ""),
-                               color="k", fill=pg.mkBrush(255, 255, 255, 190), anchor=(0, 0.5))
-            text.setPos(0.0, y)
-            self.lanes.addItem(text)
-            self._items.append(text)
-            if ended:                                   # after its end: a hatched "ended" lane
-                rest = pg.BarGraphItem(x0=[p.duration_s], x1=[dur], y=[y], height=0.7,
-                                       brush=pg.mkBrush(color, style=Qt.BrushStyle.BDiagPattern),
-                                       pen=pg.mkPen(color))
-                self.lanes.addItem(rest)
-                self._items.append(rest)
-        self.lanes.setYRange(-0.5, max(1, k) - 0.5, padding=0)
-        self.lanes.getViewBox().setLimits(xMin=0.0, xMax=dur)
-        self.lanes.setXRange(0.0, dur, padding=0)
-        self.playheads[0].set_span(-0.5, max(1, k) - 0.5)
-        self.lanes.setFixedHeight(LANE_PX * max(1, k) + 24)
-        self._draw_errors()
+            label = pg.TextItem(f"{i + 1} {p.name}" + (f"  (ends {p.duration_s:.2f} s)" if ended else ""),
+                                color="k", fill=pg.mkBrush(255, 255, 255, 190), anchor=(0, 0.5))
+            label.setPos(0.0, y)
+            self._add(pg.BarGraphItem(x0=[0.0], x1=[p.duration_s], y=[y], height=0.7, brush=color,
+                                      pen=None), label)
+            if ended:                                   # after its end: a pale "ended" lane
+                pale = pg.mkColor(color)
+                pale.setAlpha(45)
+                self._add(pg.BarGraphItem(x0=[p.duration_s], x1=[dur], y=[y], height=0.7,
+                                          brush=pg.mkBrush(pale),
+                                          pen=pg.mkPen(color, style=Qt.PenStyle.DotLine)))
+                if dur - p.duration_s > 0.2 * dur:      # room for the words
+                    note = pg.TextItem("ended (holds its last frame)", color=color, anchor=(0, 0.5))
+                    note.setPos(p.duration_s, y)
+                    self._add(note)
+        self.plot.setYRange(-0.5, max(1, k) - 0.5, padding=0)
+        self._x_range(dur)
+        self.playhead.set_span(-0.5, max(1, k) - 0.5)
         self._on_frame(m.frame)
 
-    def _draw_errors(self) -> None:
+
+class ErrorTimeline(_ClockPlot):
+    """The error of every pane against the comparison's ground-truth pane per frame
+    (:meth:`~memorytalker.studio.compare.Comparison.error_curves`, mm), over the comparison's
+    time axis, with the playhead; click to seek, hover for the values.
+
+    Attributes:
+        curves: {pane name: the error values drawn (mm)}; notes: why a pane has none.
+    """
+
+    def __init__(self, model: Any, colors: Any, parent: QWidget | None = None) -> None:
+        super().__init__(model, colors, parent)
+        self.plot.setLabel("left", "error", units=None)
+        self.plot.setLabel("bottom", "time")
+        self.setMinimumHeight(MIN_PLOT_HEIGHT)
+        self.legend = self.plot.addLegend(offset=(-5, 5), brush=pg.mkBrush(255, 255, 255, 200),
+                                          labelTextColor="k")
+        self.readout_text = ""
+        self.curves: dict[str, np.ndarray] = {}
+        self.notes: list[str] = []
+        hover(self.plot, self._hover, self._set_readout)
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Redraw the curves (panes came, went or changed)."""
         m = self.model
-        for it in self._curve_items:
-            self.errors.removeItem(it)
-        self._curve_items = []
+        self._clear()
+        self.legend.clear()
         self.curves = {}
         gt = m.ground_truth_pane
         curves, self.notes = m.error_curves() if gt is not None else ([], [])
-        self.errors.setVisible(bool(curves) or gt is not None)
-        if gt is None:
-            self.setFixedHeight(self.lanes.height() + 8)
-            return
         top = 1e-3
-        fps = gt.fps
         for c in curves:
             i = m.panes.index(c.pane)
-            x = np.arange(c.values.size) / fps
-            item = self.errors.plot(x, c.values, pen=pg.mkPen(self.colors(i), width=2),
-                                    name=c.pane.name)
-            self._curve_items.append(item)
+            item = pg.PlotDataItem(np.arange(c.values.size) / gt.fps, c.values,
+                                   pen=pg.mkPen(self.colors(i), width=2))
+            self._add(item)
+            self.legend.addItem(item, c.pane.name)
             self.curves[c.pane.name] = c.values
             top = max(top, float(np.nanmax(c.values)) if c.values.size else 0.0)
         whats = sorted({c.what for c in curves})
-        set_title(self.errors, f"error against the ground truth ({gt.name}) per frame: "
-                  + (", ".join(whats) if whats else "no pane to compare"), "mm")
-        self.errors.setToolTip("\n".join(self.notes) if self.notes else
-                               "click to seek; max lip-vertex error: the largest distance of a lip "
-                               "vertex from the ground truth in that frame (LVE's term, in mm)")
-        self.errors.setYRange(0.0, top * 1.1, padding=0)
-        self.playheads[1].set_span(0.0, top * 1.1)
-        self.errors.setMinimumHeight(MIN_PLOT_HEIGHT)
-        self.setFixedHeight(self.lanes.height() + MIN_PLOT_HEIGHT + 12)
-
-    def _on_frame(self, frame: int) -> None:
-        t = int(frame) / self.model.fps
-        for ph in self.playheads:
-            ph.setValue(t)
+        if gt is None:
+            set_title(self.plot, "error over time: add a dataset sequence's ground truth (Add pane)")
+        else:
+            set_title(self.plot, f"per frame against {gt.name}: "
+                      + (", ".join(whats) if whats else "no pane on its clip to compare"), "mm")
+        self._set_readout("")
+        self._x_range(max(m.duration_s, 1e-3))
+        self.plot.setYRange(0.0, top * 1.15, padding=0)
+        self.playhead.set_span(0.0, top * 1.15)
+        self._on_frame(m.frame)
 
     def _hover(self, x: float, _y: float) -> str | None:
         gt = self.model.ground_truth_pane
@@ -228,21 +263,7 @@ class PaneTimeline(pg.GraphicsLayoutWidget):
 
     def _set_readout(self, text: str) -> None:
         self.readout_text = text
-        self.errors.setToolTip(text or ("\n".join(self.notes) if self.notes else ""))
-
-    def _clicked(self, ev) -> None:
-        if ev.button() != Qt.MouseButton.LeftButton:
-            return
-        for plot in (self.lanes, self.errors):
-            vb = plot.getViewBox()
-            if plot.isVisible() and vb.sceneBoundingRect().contains(ev.scenePos()):
-                self.seek_to(float(vb.mapSceneToView(ev.scenePos()).x()))
-                ev.accept()
-                return
-
-    def seek_to(self, seconds: float) -> None:
-        """Seek the comparison to ``seconds`` (a click on the timeline or an error curve)."""
-        self.model.seek_time(max(0.0, float(seconds)))
-
-    def detach(self) -> None:
-        unsubscribe_all(self._unsub)
+        self.setToolTip(text or "\n".join(self.notes) or
+                        "click to seek. Max lip-vertex error: the largest distance of a lip vertex "
+                        "from the ground truth in that frame (the term LVE averages, as mm); "
+                        "lip-gap difference: |lip gap - the ground truth's| for a pane on another mesh")

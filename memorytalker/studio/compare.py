@@ -934,7 +934,8 @@ class Comparison(Transport):
 
         def done(value) -> None:
             engine, feats, result = value
-            self.add_source(path.stem, result, engine, kind="checkpoint", features=feats,
+            name = path.stem if release is None else f"{path.stem} (release, {release.get('dataset')})"
+            self.add_source(name, result, engine, kind="checkpoint", features=feats,
                             overrides=ov, audio_path=self.main.audio_path, audio=wav)
 
         self._submit(f"loading {path.name}", job, done)

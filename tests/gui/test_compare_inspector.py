@@ -155,9 +155,9 @@ def test_compare_window_transport_keys_timeline_and_sound(qtbot, main, clips, di
         assert not m.playing and not cw.timer.isActive()
         # the timeline: a lane per pane as long as it is, a click seeks there
         tl = cw.timeline
-        assert tl.lanes.viewRange()[0][1] == pytest.approx(1.5, abs=1e-6)
-        vb = tl.lanes.getViewBox()
-        pos = vb.mapViewToScene(QPointF(1.2, 0.0))
+        assert tl.plot.viewRange()[0][1] == pytest.approx(1.5, abs=1e-6)
+        vb = tl.plot.getViewBox()
+        pos = vb.mapViewToScene(QPointF(1.215, 0.0))
         qtbot.mouseClick(tl.viewport(), Qt.MouseButton.LeftButton, pos=tl.mapFromScene(pos))
         assert m.frame == 36 and cw.widgets[1].model.ended
         # the sound: it moved to clip B with the main pane's removal and stays there; any
@@ -248,12 +248,17 @@ def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
         from memorytalker.media.face import load_face_asset
 
         face_lips = load_face_asset().lip_indices
-        tl = cw.timeline
-        assert tl.errors.isVisible() and set(tl.curves) == {cw.panes[0].name, "pred"}
+        tl = cw.error_plot
+        assert cw.tabs.currentWidget() is tl and tl.isVisible()
+        assert set(tl.curves) == {cw.panes[0].name, "pred"}
         want = np.linalg.norm(np.asarray(r.vertices) - gt_v, axis=-1)[:, face_lips].max(axis=1) * 1000
         np.testing.assert_allclose(tl.curves["pred"], want, rtol=1e-4)
         np.testing.assert_allclose(tl.curves[cw.panes[0].name], want, rtol=1e-4)   # the same result
-        tl.seek_to(20 / r.fps + 0.01)
+        from PySide6.QtCore import QPointF, Qt
+
+        vb = tl.plot.getViewBox()
+        pos = tl.mapFromScene(vb.mapViewToScene(QPointF(20.5 / r.fps, 1.0)))
+        qtbot.mouseClick(tl.viewport(), Qt.MouseButton.LeftButton, pos=pos)
         assert cw.model.frame == 20
         cw.model.remove(0)                                 # ground truth without the main clip
         assert [p.kind for p in cw.panes] == ["prediction", "ground_truth"]
