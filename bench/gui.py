@@ -177,14 +177,15 @@ def main(argv=None) -> int:
     print(f"launch -> first frame: {t_first:.2f} s (imports, checkpoint, backbone, encode, decode)")
     settle()
 
-    def every_frame_stepping(n: int, what: str, views) -> None:
+    def every_frame_stepping(n: int, what: str, views, clock=None) -> None:
+        clock = clock if clock is not None else session     # what is stepped: a playhead
         for f in range(5):   # warm
-            session.seek(f)
+            clock.seek(f)
             app.processEvents()
         r0 = [v.frames_rendered for v in views]
         with _Cpu() as c:
             for f in range(n):
-                session.seek(f)
+                clock.seek(f)
                 app.processEvents()
         drawn = min(v.frames_rendered - r for v, r in zip(views, r0))
         print(f"every-frame stepping, {what}: {n / c.wall:.1f} fps ({drawn} of {n} frames drawn "
@@ -267,7 +268,8 @@ def slider_latency(what, session, win, spin, trials, *, seek_to=None) -> None:
 
 
 def compare_case(app, session, win, spin, settle, args, every_frame_stepping) -> None:
-    """4 panes (main + generic + two style scales) in real time and every frame."""
+    """4 panes (main + generic + two style scales) in real time and every frame, on the
+    comparison window's own clock (the main window's stays where it is)."""
     from memorytalker.model.inference import Overrides
 
     from app.compare import show_for
@@ -283,14 +285,15 @@ def compare_case(app, session, win, spin, settle, args, every_frame_stepping) ->
     views = [w.view for w in cw.widgets]
     print(f"compare window {cw.width()}x{cw.height()}: {len(views)} panes of "
           f"{views[0].plotter.width()}x{views[0].plotter.height()} px, main window open behind it")
-    session.set_loop(True)
-    session.seek(0)
+    m = cw.model
+    m.set_loop(True)
+    m.seek(0)
     r0 = [v.frames_rendered for v in views]
-    session.play()
+    m.play()
     with _Cpu() as c:
         t0 = time.perf_counter()
         spin(lambda: time.perf_counter() - t0 >= args.seconds)
-    session.pause()
+    m.pause()
     fps = [(v.frames_rendered - r) / c.wall for v, r in zip(views, r0)]
     frames = sum(v.frames_rendered - r for v, r in zip(views, r0)) / len(views)
     print(f"compare, real time, 4 panes: {min(fps):.1f} fps in the slowest pane "
@@ -302,8 +305,8 @@ def compare_case(app, session, win, spin, settle, args, every_frame_stepping) ->
               "style": win.style_panel, "retrieved": win.retrieved, "arkit": win.arkit_panel}
     panels = {k: p for k, p in panels.items() if hasattr(p, "frame_gate")}   # (older trees)
     panel_skipped = {k: p.frame_gate.skipped for k, p in panels.items()}
-    n = min(session.n_frames, 90)
-    every_frame_stepping(n, "compare window (4 panes) + main window", views)
+    n = min(m.n_frames, 90)
+    every_frame_stepping(n, "compare window (4 panes) + main window", views, m)
     print(f"  the main window's 3D view behind it: {win.view.frames_rendered - main_drawn} "
           f"frames drawn, {win.view.frames_skipped - main_skipped} skipped (covered by the "
           f"compare window)")

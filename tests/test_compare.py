@@ -138,3 +138,59 @@ def test_ground_truth_result_rejects_misfits(engine, corpus):
                            wav_path=seq.wav_path, load_audio=seq.load_audio)
     with pytest.raises(DatasetError, match="25 fps"):
         cmp.ground_truth_result(slow, engine)
+
+
+def test_ground_truth_alone_with_errors_over_time_across_meshes(engine, corpus, tmp_path):
+    """A dataset sequence's ground truth compared without the main window's clip: a model of
+    another mesh on the same clip gets the lip-gap difference once both meshes' lip pairs are
+    known; a model of the ground truth's mesh its max lip-vertex error per frame."""
+    from memorytalker.media.face import load_face_asset
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.jobs import SyncRunner
+    from memorytalker.studio.session import Session
+    from memorytalker.testing import tiny_checkpoint
+
+    seq = corpus[0]
+    s = Session(SyncRunner(), TimerClock(), engine=engine)
+    s.open_audio(seq.wav_path)
+    c = cmp.Comparison(s)
+    errors = []
+    c.subscribe("error", errors.append)
+    c.add_checkpoint(tiny_checkpoint(tmp_path / "face"))       # the bundled face: 4706 vertices
+    c.remove(0)                                                # without the main clip
+    c.add_dataset_sequence(None, "train", seq.id, dataset=corpus, ground_truth_only=True)
+    assert not errors, errors
+    face, gt = c.panes
+    assert (face.kind, gt.kind) == ("checkpoint", "ground_truth") and c.ground_truth_pane is gt
+    assert (face.n_vertices, gt.n_vertices) == (4706, 24) and not c.same_mesh(face, gt)
+    np.testing.assert_array_equal(np.asarray(gt.result.vertices), seq.vertices)
+    np.testing.assert_array_equal(c.lip_indices(gt), corpus.lip_indices)   # the dataset's lip set
+    curves, notes = c.error_curves()
+    assert curves == [] and "no lip pairs known for the 24-vertex mesh" in notes[0]
+    assert gt.lip_gap_at(0) is None and face.lip_gap_at(0) is not None
+    # lip pairs for the 24-vertex mesh: the lip-gap difference, frame by frame
+    pairs = np.array([[corpus.lip_indices[0], corpus.lip_indices[1]]])
+    c.set_lip_set(24, lip_pairs=pairs)
+    (curve,), notes = c.error_curves()
+    assert curve.pane is face and curve.what == "lip-gap difference" and notes == []
+    g = np.asarray(seq.vertices, np.float64)
+    gt_gap = (g[:, pairs[0, 0], 1] - g[:, pairs[0, 1], 1]) * 1000
+    face_gap = load_face_asset().lip_gap(np.asarray(face.result.vertices)) * 1000
+    t = min(gt_gap.size, face_gap.size)
+    np.testing.assert_allclose(curve.values, np.abs(face_gap[:t] - gt_gap[:t]), atol=1e-6)
+    c.set_lip_set(24, lip_pairs=[[0, 99]])                     # not on this mesh: refused
+    assert "do not fit a mesh of 24 vertices" in errors[-1]
+    # the main clip's model is on the ground truth's mesh: its max lip-vertex error per frame
+    assert c.add_main()
+    main = c.panes[0]
+    curves, _ = c.error_curves()
+    mine = next(k for k in curves if k.pane is main)
+    v = np.asarray(main.result.vertices, np.float64)
+    t = min(v.shape[0], g.shape[0])
+    want = (np.linalg.norm(v[:t] - g[:t], axis=-1) * 1000)[:, corpus.lip_indices].max(axis=1)
+    assert mine.what == "max lip-vertex error"
+    np.testing.assert_allclose(mine.values, want, rtol=1e-6)
+    # LVE is the mean of that error squared (m^2)
+    assert float(np.mean((mine.values / 1000) ** 2)) == pytest.approx(
+        cmp.live_errors(v[:t], g[:t], corpus.lip_indices)["lve"], rel=1e-6)
+    c.close()

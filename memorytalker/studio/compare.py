@@ -739,6 +739,25 @@ class Comparison(Transport):
         face = bundled_face_for(n)
         return None if face is None or not len(face.lip_gap_pairs) else np.asarray(face.lip_gap_pairs)
 
+    def set_lip_set(self, n_vertices: int, lip_indices: Any = None, lip_pairs: Any = None) -> None:
+        """Use ``lip_indices`` (L,) (the lip-vertex error, LVE) and ``lip_pairs`` (P, 2)
+        (upper, lower) vertex pairs (the lip gap) for every pane of a mesh of ``n_vertices``
+        (a dataset's; None keeps what is known). An index outside the mesh is refused
+        (``error``)."""
+        n = int(n_vertices)
+        for what, arr in (("lip indices", lip_indices), ("lip pairs", lip_pairs)):
+            a = None if arr is None else np.asarray(arr, dtype=np.int64)
+            if a is None:
+                continue
+            if a.size == 0 or a.min() < 0 or a.max() >= n or (what == "lip pairs" and (a.ndim != 2 or a.shape[1] != 2)):
+                self._error(f"{what} of shape {a.shape} do not fit a mesh of {n} vertices")
+                return
+            (self._lip_sets if what == "lip indices" else self._lip_pairs)[n] = a
+        for p in self.panes:
+            p._gap = None
+        self._curves = None
+        self.emit("changed")
+
     def _template_path(self, pane: ComparisonPane) -> Any:
         """The template file a pane was decoded on: the main session's for the panes of the
         main model (main, another clip, other overrides), the checkpoint's own (None) for
@@ -971,13 +990,7 @@ class Comparison(Transport):
             if not self._free(needed):
                 return
             n = int(gt.vertices.shape[1])
-            lips = getattr(ds, "lip_indices", None)
-            if lips is not None:
-                self._lip_sets[n] = np.asarray(lips)
-            pairs = getattr(ds, "lip_gap_pairs", None)
-            if pairs is not None:
-                self._lip_pairs[n] = np.asarray(pairs)
-            self._curves = None
+            self.set_lip_set(n, getattr(ds, "lip_indices", None), getattr(ds, "lip_gap_pairs", None))
             name = str(getattr(seq, "id", sequence_id))
             if src is not None and not self.add_source(f"{name} prediction", src.result, engine,
                                                        kind="prediction", errors=track,
