@@ -93,16 +93,28 @@ way the vertices move (lengthened to be visible); the grey outline is the neutra
 The regions it moves most are named below.</p>
 <p>Its slot selector and the Style panel's are one selection.</p>"""),
     "compare": ("Compare", """
-<p>2&ndash;4 panes on one clock with one camera: another clip, the same clip with another
-style, another checkpoint, generic vs stylised, or a dataset sequence's prediction against
-its ground truth (coloured by error in mm, with live LVE/FVE). Each pane's header gives its
-frame, predicted and used style scale and mean style weight.</p>
-<p>Below: the key addresses of the selected pane, and the style weights of every pane (one
-colour per pane, slots named by their phones) or their difference to the first pane.</p>
-<p>Export comparison renders the panes side by side, optionally with a labelled internals
-strip per pane, with the sound of the pane you choose; it shows the memorytalker export
-command (one --pane per pane) that writes the same video, and its run.json records every
-pane's audio, checkpoint (with their sha256), template and overrides.</p>"""),
+<p>2&ndash;4 panes on a clock of their own: another clip, the same clip with another style,
+another checkpoint (of any mesh: a release .pth trained on VOCASET's FLAME head plays beside
+the default face), generic vs stylised, or a dataset sequence's prediction and ground truth.
+Each pane draws its own mesh, framed by the camera preset; orbiting one turns the others to
+the same view direction. Each header gives its frame and time ("ended at 3.00 s" once the
+comparison runs past its end: it holds its last frame), its vertex count, the lip gap in mm
+where the mesh's lip vertices are known, and its predicted and used style scale.</p>
+<p>Transport: Space play/pause (the sound of the pane chosen under "sound"), &larr;/&rarr; step
+(Shift: 10 frames), Home/End, L loop; the slider and the lanes below it span the longest pane
+(a pale lane: that pane has ended); click the lanes to seek. The remove button takes any pane
+away, the main one too (Add pane &gt; The main window's clip brings it back).</p>
+<p>Below: the key addresses of the selected pane; the style weights of every pane (one colour
+per pane, slots named by their phones; a model with other slots gets groups of its own) or
+their difference to the first pane; and, with a ground-truth pane, the error over time of
+every pane on its clip: the largest lip-vertex distance per frame in mm on its mesh (LVE
+averages its square), or the lip-gap difference for a pane on another mesh. Per-vertex error
+colours only on the ground truth's own mesh. Click the curve to seek.</p>
+<p>Export comparison renders what the window shows: the panes side by side, each on its mesh,
+"ended" where it has ended, optionally with a labelled internals strip, with the sound you
+choose; it shows the memorytalker export command (one --pane per pane) that writes the same
+frames, and its run.json records every pane's audio, checkpoint (with their sha256), template
+and overrides.</p>"""),
     "speaker_map": ("Speaker map", """
 <p>Do per-utterance style features cluster by speaker? Each point is one clip: its style
 features f<sub>s</sub> (<i>n</i>,) (left) and its mean retrieved memory (<i>c</i>,) (right),

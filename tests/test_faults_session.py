@@ -221,3 +221,37 @@ def test_comparison_panes_without_a_command_say_why(session, assets):
     cmp.remove(3)
     cmp.panes[1].audio_path = None                 # e.g. a live take never saved
     assert cmp.export_panes()[1] == f"pane 2 ({cmp.panes[1].name}) has no audio file"
+
+
+def test_comparison_transport_refuses_bad_values_and_keeps_its_state(session, assets):
+    """The comparison's own clock: a sound pane that is none or has no audio, a seek to a
+    non-number, lip indices off the mesh, a pane index that is none: each is refused (an
+    error or a log line) and changes nothing."""
+    from memorytalker.studio.compare import GroundTruthClip
+
+    s = session
+    cmp = Comparison(s)
+    errors = []
+    cmp.subscribe("error", errors.append)
+    r = s.result
+    cmp.add_source("capture", GroundTruthClip(np.asarray(r.vertices), r.template, r.fps), kind="ground_truth")
+    cmp.seek(5)
+    cmp.set_sound(7)
+    assert "no pane 7" in errors[-1] and cmp.sound == 0
+    cmp.set_sound(1)                              # the capture has no audio
+    assert "pane 2 (capture) has no audio" in errors[-1] and cmp.sound == 0
+    for bad in (float("nan"), float("inf"), "x"):
+        cmp.seek(bad)
+    assert cmp.frame == 5 and cmp.frames() == [5, 5]
+    cmp.set_lip_set(r.vertices.shape[1], lip_indices=[0, 10 ** 6])
+    assert "do not fit a mesh of 4706 vertices" in errors[-1]
+    cmp.remove(9)
+    assert len(cmp.panes) == 2
+    cmp.set_sound(None)                           # silent: allowed
+    assert cmp.sound is None and cmp.audio is None
+    cmp.play()
+    assert cmp.playing
+    cmp.remove(0)
+    cmp.remove(0)                                 # no panes: the clock stops, nothing breaks
+    assert cmp.panes == [] and not cmp.playing and cmp.n_frames == 0 and cmp.tick() == cmp.frame
+    cmp.close()

@@ -191,6 +191,25 @@ def test_side_by_side_width_clock_and_strip(gl):
         next(iter(render.render_frames([long_r] * 5, f, 32, 32)))
 
 
+def test_panes_on_their_own_meshes_and_a_ground_truth_strip(gl):
+    """Side by side on two meshes (a sphere and a coarser one, each framed on its own
+    template), a ground truth (no internals: an empty strip) beside a prediction's strip."""
+    from memorytalker.studio.compare import GroundTruthClip
+
+    verts, v, f = moving_sphere(t=3)
+    v2, f2 = uv_sphere(nu=8, nv=5, r=0.05)
+    coarse = GroundTruthClip(np.repeat(v2[None], 3, 0).astype(np.float32), v2, 30.0)
+    frames = list(render.render_frames([make_result(verts, v), coarse], [f, f2], 64, 48,
+                                       internals_strip=True, strip_height=20))
+    assert len(frames) == 3 and frames[0].shape == (48 + 20, 128, 3)
+    bg = frames[0][0, 0].astype(int)
+    for half in (frames[0][:48, :64], frames[0][:48, 64:]):
+        drawn = np.abs(half.astype(int) - bg).sum(axis=2) > 30
+        assert 0.15 < drawn.mean() < 0.9            # each head fills its pane alike
+    assert np.all(frames[0][48:, 64:] == 250)       # the ground truth's strip is empty
+    assert frames[0][48:, :64].std() > 5            # the prediction's is drawn
+
+
 def test_displacement_scalars_colour_the_moving_part(gl):
     verts, v, f = moving_sphere(t=2, amp=0.01)
     frames = list(render.render_frames([make_result(verts, v)], f, 96, 96, scalars=True,

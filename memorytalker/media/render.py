@@ -997,8 +997,10 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     s_h = 0
     if internals_strip:
         s_h = _even(strip_height if strip_height else max(48, height // 5))
+        # a ground truth has no internals: its strip stays empty
         strips = [InternalsStrip(r, width, s_h, labelled=strip_labels, slot_labels=slot_labels,
                                  color=pane_colors[i % len(pane_colors)])
+                  if getattr(r, "key_address", None) is not None else None
                   for i, r in enumerate(results)]
     t_acc = timings if timings is not None else {}
     t_acc.setdefault("render", 0.0)
@@ -1039,7 +1041,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
             t_acc["render"] += t1 - t0
             if strips is not None:
                 for i, st in enumerate(strips):
-                    out[img.shape[0]:, i * width:(i + 1) * width] = st.frame(t)
+                    out[img.shape[0]:, i * width:(i + 1) * width] = st.frame(t) if st is not None else 250
                 t_acc["strip"] += time.perf_counter() - t1
             yield out
             if progress is not None:
