@@ -678,7 +678,12 @@ class CompareWindow(QWidget):
         if self.widgets[0] is not w and hasattr(first, "view_pose") and hasattr(w.view.scene, "set_view_pose"):
             w.view.scene.set_view_pose(first.view_pose())   # its own mesh, the others' view
         self._observe_interaction(w)
-        self.select_pane(0 if selected is None else self.panes.index(selected))
+        if selected is None:
+            self.select_pane(0)
+        else:                                  # the same pane stays selected (and bound)
+            self.selected = self.panes.index(selected)
+            for j, o in enumerate(self.widgets):
+                o.set_selected(j == self.selected)
         self._refresh_overlay()
         self._refresh_sound()
         if model.kind == "ground_truth":

@@ -8,7 +8,7 @@ by the 3D views and the internals panels), computes new ones off the GUI thread 
 same-clip panes when the main clip changes; the comparison window only draws it, and its export
 renders ``Comparison.export_items()`` side by side.
 
-Every pane carries its own mesh (its result's ``template`` and :attr:`ComparisonPane.triangles`):
+Every pane carries its own mesh (its result's ``template``, :attr:`ComparisonPane.triangles`):
 a model of another topology (a release checkpoint on VOCASET's FLAME mesh beside the default
 face) is a pane like any other. What compares across meshes is shown for every pane (the lip
 gap in mm where the mesh's lip pairs are known, key addresses, style weights, read-outs);
@@ -301,7 +301,7 @@ def check_same_topology(sources: Any) -> None:
         if v != ref_v:
             raise TemplateError(
                 f"cannot compare {name!r} with {ref_name!r}: {name!r} has {v} vertices, "
-                f"{ref_name!r} has {ref_v}; all panes must use the same face mesh")
+                f"{ref_name!r} has {ref_v}: not the same face mesh")
         if tri is not None:
             if ref_tri is None:
                 ref_tri, tri_owner = tri, name
@@ -406,7 +406,7 @@ class ComparisonPane(Observable):
         self.job: object | None = None      # the latest recompute request
         self._gap: tuple[Any, np.ndarray | None] | None = None   # (result, lip gap) cache
         self.frame = 0
-        self.sync(getattr(clock, "frame", 0), emit=False)
+        self.sync(clock.frame, emit=False)
 
     @property
     def n_frames(self) -> int:
@@ -442,11 +442,6 @@ class ComparisonPane(Observable):
         return int(vertices_of(self.result).shape[1])
 
     @property
-    def template(self) -> np.ndarray:
-        """(V, 3) metres: the neutral face of the pane's mesh (its camera framing)."""
-        return np.asarray(self.result.template, dtype=np.float32)
-
-    @property
     def triangles(self) -> np.ndarray | None:
         """(F, 3) faces of the pane's mesh: the ones given, else the engine's when it animates
         this mesh, else the bundled face's when it has this vertex count; None: points."""
@@ -465,12 +460,7 @@ class ComparisonPane(Observable):
     @property
     def ended(self) -> bool:
         """The comparison's playhead is past this pane's last frame (it holds that frame)."""
-        clock = self.clock
-        raw = timeline.frame_at_time(int(getattr(clock, "frame", 0)) / float(getattr(clock, "fps", self.fps)),
-                                     self.fps)
-        return raw > self.n_frames - 1
-
-    held = ended    # the earlier name
+        return timeline.frame_at_time(self.clock.frame / self.clock.fps, self.fps) > self.n_frames - 1
 
     def lip_gap_at(self, frame: int) -> float | None:
         """Lip opening (mm) at pane frame ``frame`` (:func:`gap_mm` with the mesh's
@@ -497,8 +487,7 @@ class ComparisonPane(Observable):
 
     def sync(self, clock_frame: int, emit: bool = True) -> int:
         """Follow the comparison's playhead; returns this pane's (held) frame."""
-        fps = float(getattr(self.clock, "fps", self.fps) or self.fps)
-        self.frame = timeline.frame_at_time(int(clock_frame) / fps, self.fps, self.n_frames)
+        self.frame = timeline.frame_at_time(int(clock_frame) / self.clock.fps, self.fps, self.n_frames)
         if emit:
             self.emit("frame", self.frame)
         return self.frame
@@ -509,7 +498,7 @@ class ComparisonPane(Observable):
             self.emit("engine", engine)
         self.result = result
         self.stale = False
-        self.sync(getattr(self.clock, "frame", 0), emit=False)
+        self.sync(self.clock.frame, emit=False)
         self.emit("result", result)
 
 
@@ -798,11 +787,6 @@ class Comparison(Transport):
     def triangles(self) -> list[np.ndarray | None]:
         """(F, 3) triangles of every pane's mesh, in pane order (None: unknown)."""
         return [p.triangles for p in self.panes]
-
-    def export_sound(self) -> tuple[Path | None, np.ndarray | None]:
-        """(audio path, (N,) samples) of the sound pane: the export's sound track, as played."""
-        p = self.sound_pane
-        return (None, None) if p is None else (p.audio_path, self.audio)
 
     def error_curves(self) -> tuple[list[ErrorCurve], list[str]]:
         """Per-frame error of every other pane against the ground-truth pane, for the
