@@ -173,14 +173,16 @@ def test_comparison_follows_a_new_checkpoint(session, assets):
     assert cmp.panes[2].result.overrides == Overrides() and "slot override(s) 6 dropped" in notices[-1]
     assert cmp.panes[1].engine is s.engine and cmp.panes[1].result is not old_audio
     assert not any(p.stale for p in cmp.panes)
-    # another mesh: every pane of the old mesh goes, with a notice naming them
+    # another mesh in the main window: every pane keeps its own mesh; the panes of the main
+    # model move to the sphere, the other checkpoint's pane stays on the face (issue 22)
     s.open_checkpoint(assets["sphere"])
-    assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides"]
-    assert "removed 'four'" in notices[-1] and "4706 vertices" in notices[-1]
+    assert [p.kind for p in cmp.panes] == ["main", "audio", "overrides", "checkpoint"]
     n_v = s.engine.config.n_vertices
-    assert {p.result.vertices.shape[1] for p in cmp.panes} == {n_v}
-    for _, result in cmp.export_items():     # the export renders one mesh
-        assert result.vertices.shape[1] == n_v
+    assert [p.n_vertices for p in cmp.panes] == [n_v, n_v, n_v, 4706]
+    assert [len(t) for t in cmp.triangles()] == [len(s.engine.triangles)] * 3 + [len(cmp.panes[3].engine.triangles)]
+    assert not cmp.same_mesh(cmp.panes[0], cmp.panes[3]) and cmp.same_mesh(cmp.panes[0], cmp.panes[2])
+    for (_, result), pane in zip(cmp.export_items(), cmp.panes):     # the export renders each mesh
+        assert result.vertices.shape[1] == pane.n_vertices
     cmp.close()
 
 
@@ -223,3 +225,37 @@ def test_comparison_panes_without_a_command_say_why(session, assets):
     cmp.remove(3)
     cmp.panes[1].audio_path = None                 # e.g. a live take never saved
     assert cmp.export_panes()[1] == f"pane 2 ({cmp.panes[1].name}) has no audio file"
+
+
+def test_comparison_transport_refuses_bad_values_and_keeps_its_state(session, assets):
+    """The comparison's own clock: a sound pane that is none or has no audio, a seek to a
+    non-number, lip indices off the mesh, a pane index that is none: each is refused (an
+    error or a log line) and changes nothing."""
+    from memorytalker.studio.compare import GroundTruthClip
+
+    s = session
+    cmp = Comparison(s)
+    errors = []
+    cmp.subscribe("error", errors.append)
+    r = s.result
+    cmp.add_source("capture", GroundTruthClip(np.asarray(r.vertices), r.template, r.fps), kind="ground_truth")
+    cmp.seek(5)
+    cmp.set_sound(7)
+    assert "no pane 7" in errors[-1] and cmp.sound == 0
+    cmp.set_sound(1)                              # the capture has no audio
+    assert "pane 2 (capture) has no audio" in errors[-1] and cmp.sound == 0
+    for bad in (float("nan"), float("inf"), "x"):
+        cmp.seek(bad)
+    assert cmp.frame == 5 and cmp.frames() == [5, 5]
+    cmp.set_lip_set(r.vertices.shape[1], lip_indices=[0, 10 ** 6])
+    assert "do not fit a mesh of 4706 vertices" in errors[-1]
+    cmp.remove(9)
+    assert len(cmp.panes) == 2
+    cmp.set_sound(None)                           # silent: allowed
+    assert cmp.sound is None and cmp.audio is None
+    cmp.play()
+    assert cmp.playing
+    cmp.remove(0)
+    cmp.remove(0)                                 # no panes: the clock stops, nothing breaks
+    assert cmp.panes == [] and not cmp.playing and cmp.n_frames == 0 and cmp.tick() == cmp.frame
+    cmp.close()
