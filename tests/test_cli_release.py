@@ -28,6 +28,8 @@ def _obj_template(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.numerics
+@pytest.mark.slow
 def test_import_then_infer_and_export(tmp_path, capsys):
     from memorytalker.model.checkpoint import load_checkpoint
 
@@ -82,6 +84,7 @@ def test_device_cuda_without_gpu_is_a_clear_error(tmp_path, capsys):
     assert not (tmp_path / "o.npz").exists() and not (tmp_path / "o.mp4").exists()
 
 
+@pytest.mark.slow
 def test_eval_opens_an_imported_release_checkpoint(tmp_path):
     from memorytalker.testing import tiny_faceformer_corpus
 

@@ -88,8 +88,14 @@ def test_check_topology_rejects_mismatches():
     assert render.check_topology([a, a], f).shape == f.shape
     with pytest.raises(ExportError, match="clip 2 has .* vertices"):
         render.check_topology([a, b], f)
-    with pytest.raises(ExportError, match="different mesh topology"):
-        render.check_topology([a, a], [f, f[::-1]])
+    # one face array per clip: each clip on its own mesh (issue 22)
+    few = np.array([[0, 1, 2], [0, 2, 3]])
+    sphere, quad = render.check_topology([a, make_result(verts[:, :4], v[:4])], [f, few])
+    assert sphere.shape == f.shape and quad.tolist() == few.tolist()
+    with pytest.raises(ExportError, match="clip 2: triangles index"):
+        render.check_topology([a, b], [f, f])
+    with pytest.raises(ExportError, match="clip 2: no mesh triangles"):
+        render.check_topology([a, b], [f, None])
     bad = f.copy()
     bad[0, 0] = v.shape[0]
     with pytest.raises(ExportError, match="triangles index"):
@@ -173,12 +179,35 @@ def test_side_by_side_width_clock_and_strip(gl):
                                        internals_strip=True, strip_height=20))
     assert len(frames) == 5
     assert frames[0].shape == (48 + 20, 2 * 64, 3)
-    # the short clip holds its last frame: its pane stops changing after frame 1
+    # the short clip holds its last frame: its pane stops changing after frame 1 but for
+    # the "ended" note, top right, from frame 2 on
     right = [fr[:48, 64:] for fr in frames]
-    assert np.array_equal(right[1], right[4])
+    assert np.array_equal(right[2], right[4])
+    note = np.any(right[1] != right[2], axis=2)
+    rows, cols = np.nonzero(note)
+    assert note.sum() > 10 and rows.max() < 20 and cols.max() > 48, (rows, cols)
     assert not np.array_equal(frames[1][:48, :64], frames[4][:48, :64])
     with pytest.raises(ExportError, match="at most 4"):
         next(iter(render.render_frames([long_r] * 5, f, 32, 32)))
+
+
+def test_panes_on_their_own_meshes_and_a_ground_truth_strip(gl):
+    """Side by side on two meshes (a sphere and a coarser one, each framed on its own
+    template), a ground truth (no internals: an empty strip) beside a prediction's strip."""
+    from memorytalker.studio.compare import GroundTruthClip
+
+    verts, v, f = moving_sphere(t=3)
+    v2, f2 = uv_sphere(nu=8, nv=5, r=0.05)
+    coarse = GroundTruthClip(np.repeat(v2[None], 3, 0).astype(np.float32), v2, 30.0)
+    frames = list(render.render_frames([make_result(verts, v), coarse], [f, f2], 64, 48,
+                                       internals_strip=True, strip_height=20))
+    assert len(frames) == 3 and frames[0].shape == (48 + 20, 128, 3)
+    bg = frames[0][0, 0].astype(int)
+    for half in (frames[0][:48, :64], frames[0][:48, 64:]):
+        drawn = np.abs(half.astype(int) - bg).sum(axis=2) > 30
+        assert 0.15 < drawn.mean() < 0.9            # each head fills its pane alike
+    assert np.all(frames[0][48:, 64:] == 250)       # the ground truth's strip is empty
+    assert frames[0][48:, :64].std() > 5            # the prediction's is drawn
 
 
 def test_displacement_scalars_colour_the_moving_part(gl):
@@ -303,6 +332,7 @@ def test_per_vertex_lighting_matches_vtks_own_per_pixel_lighting(gl, lighting):
         p.close()
 
 
+@pytest.mark.slow
 def test_an_interrupt_while_lighting_reaches_the_caller_of_render(gl, tmp_path):
     """A Ctrl-C (KeyboardInterrupt) that lands in the lighting observer, inside VTK's
     Render(), reaches the Python code that rendered, so export cleanup runs; VTK itself would

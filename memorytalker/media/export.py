@@ -1127,63 +1127,89 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     other than video/PNG take the first): the one writer of ``memorytalker export`` and the
     studio's export dialogs. ``audio`` ((N,) float32 16 kHz) is the sound track; ``labels``
     the pane labels (when ``plan.labels``); ``triangles`` (F, 3) default to the engine's (or
-    the bundled face's); ``panes``: a :func:`pane_record` per clip of a side-by-side export.
+    the bundled face's), or a list with one per clip (side by side, each clip on its own
+    mesh); ``panes``: a :func:`pane_record` per clip of a side-by-side export.
     Returns the written paths, the run.json last (its ``extra`` gets ``command``, the plan's
-    render options, ``panes`` and ``extra``)."""
+    render options, ``panes`` and ``extra``). The outputs are written as one set
+    (:func:`~memorytalker.utils.files.output_set`): all of them, or (an error) none; what the
+    mesh must allow for each (:meth:`ExportPlan.check_mesh`) is checked before any is made."""
+    with output_set():
+        return _write_exports(plan, results, engine=engine, audio_paths=audio_paths, audio=audio,
+                              overrides=overrides, template_path=template_path, labels=labels,
+                              command=command, progress_factory=progress_factory,
+                              triangles=triangles, panes=panes, **extra)
+
+
+def _write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
+                   audio_paths: Sequence[str | os.PathLike | None], audio: np.ndarray | None,
+                   overrides: Any, template_path: str | os.PathLike | None = None,
+                   labels: Sequence[str] | None = None, command: str = "export",
+                   progress_factory: Callable[[], Progress] | None = None,
+                   triangles: np.ndarray | None = None,
+                   panes: Sequence[Mapping[str, Any]] | None = None, **extra: Any) -> list[Path]:
     make_progress = progress_factory or NullProgress
     plan.check()
     first = results[0]
     n_v = int(vertex_frames(first).shape[1])
     if triangles is None:
         triangles = _engine_triangles(engine, n_v)
-    plan.check_mesh(n_v, triangles)          # every output feasible before any is written
+    per_clip = isinstance(triangles, (list, tuple))
+    first_tri = triangles[0] if per_clip else triangles      # the files that take the first clip
+    plan.check_mesh(n_v, first_tri)          # every output feasible before any is written
     opts = plan.render_options()
     if plan.internals:
         opts["slot_labels"] = getattr(engine, "slot_labels", None)
     shown = list(labels) if plan.labels and labels else None
     written: list[Path] = []
-    with output_set():                       # all the outputs, or (an error) none
-        if plan.video is not None:
-            written.append(export_video(list(results), plan.video, triangles, audio=audio,
-                                        labels=shown, progress=make_progress(), **opts))
-        if plan.png_dir is not None:
-            written.append(export_png_sequence(list(results), plan.png_dir, triangles,
-                                               labels=shown, progress=make_progress(), **opts))
-        if plan.npy is not None:
-            written.append(export_vertices_npy(first, plan.npy))
-        if plan.npz is not None:
-            written.append(export_internals_npz(first, plan.npz,
-                                                slot_labels=getattr(engine, "slot_labels", None)))
-        for folder, fmt in ((plan.obj_dir, "obj"), (plan.ply_dir, "ply")):
-            if folder is not None:
-                written.append(export_meshes(first, folder, fmt, triangles, progress=make_progress()))
-        fits: dict[str, Any] = {}
-        fit = None
-        if plan.arkit is not None:
-            from memorytalker.media.arkit import export_arkit
 
-            fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness)
-            fits["arkit"] = {"path": str(plan.arkit), **fit.report()}
-            written.append(Path(plan.arkit))
-        if plan.glb is not None:
-            from memorytalker.media.gltf import export_glb
+    def need_triangles(what: str, tri: Any = first_tri) -> Any:
+        if tri is None or (isinstance(tri, (list, tuple)) and any(t is None for t in tri)):
+            raise ExportError(f"{what} needs the mesh triangles, but the checkpoint has none "
+                              "and the bundled face asset does not match its vertex count")
+        return tri
 
-            first_audio = audio_paths[0] if audio_paths else None
-            report = export_glb(first, plan.glb, triangles, audio=audio,
-                                basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
-                                extras={"audio": None if first_audio is None else str(first_audio),
-                                        "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
-            fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
-                           "targets": report.n_targets, "keyframes": report.n_keyframes,
-                           "error_mm": dict(report.error_mm)}
-            written.append(Path(report.path))
-        run_json = plan.run_json_path(written)
-        written.append(write_run_json(run_json, **run_record(
-            engine=engine, audio_paths=list(audio_paths), overrides=overrides, fps=float(first.fps),
-            command=command, outputs=written, template_path=template_path, camera=plan.camera,
-            width=plan.width, height=plan.height, labels=plan.labels, internals=plan.internals,
-            displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **fits,
-            **({"panes": [dict(p) for p in panes]} if panes else {}), **extra)))
+    if plan.video is not None:
+        written.append(export_video(list(results), plan.video, need_triangles("video export", triangles),
+                                    audio=audio, labels=shown, progress=make_progress(), **opts))
+    if plan.png_dir is not None:
+        written.append(export_png_sequence(list(results), plan.png_dir, need_triangles("PNG export", triangles),
+                                           labels=shown, progress=make_progress(), **opts))
+    if plan.npy is not None:
+        written.append(export_vertices_npy(first, plan.npy))
+    if plan.npz is not None:
+        written.append(export_internals_npz(first, plan.npz,
+                                            slot_labels=getattr(engine, "slot_labels", None)))
+    for folder, fmt in ((plan.obj_dir, "obj"), (plan.ply_dir, "ply")):
+        if folder is not None:
+            written.append(export_meshes(first, folder, fmt, need_triangles(f"{fmt.upper()} export"),
+                                         progress=make_progress()))
+    fits: dict[str, Any] = {}
+    fit = None
+    if plan.arkit is not None:
+        from memorytalker.media.arkit import export_arkit
+
+        fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness)
+        fits["arkit"] = {"path": str(plan.arkit), **fit.report()}
+        written.append(Path(plan.arkit))
+    if plan.glb is not None:
+        from memorytalker.media.gltf import export_glb
+
+        first_audio = audio_paths[0] if audio_paths else None
+        report = export_glb(first, plan.glb, need_triangles("glTF export"), audio=audio,
+                            basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
+                            extras={"audio": None if first_audio is None else str(first_audio),
+                                    "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
+        fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
+                       "targets": report.n_targets, "keyframes": report.n_keyframes,
+                       "error_mm": dict(report.error_mm)}
+        written.append(Path(report.path))
+    run_json = plan.run_json_path(written)
+    written.append(write_run_json(run_json, **run_record(
+        engine=engine, audio_paths=list(audio_paths), overrides=overrides, fps=float(first.fps),
+        command=command, outputs=written, template_path=template_path, camera=plan.camera,
+        width=plan.width, height=plan.height, labels=plan.labels, internals=plan.internals,
+        displacement=plan.displacement, n_frames=[int(r.n_frames) for r in results], **fits,
+        **({"panes": [dict(p) for p in panes]} if panes else {}), **extra)))
     log.info("exported %s", ", ".join(str(w) for w in written))
     return written
 
@@ -1242,12 +1268,7 @@ def run_export(args: argparse.Namespace,
         engine.check_overrides(pane.options.overrides)
         return engine
 
-    used = [engine_for(p) for p in panes]
-    for i, (pane, engine) in enumerate(zip(panes, used)):
-        n, first = int(engine.config.n_vertices), int(used[0].config.n_vertices)
-        if n != first:
-            raise ExportError(f"pane {i + 1} ({pane.audio}, checkpoint {pane.options.checkpoint}) animates "
-                              f"{n} vertices, pane 1 {first}: side by side needs one face mesh")
+    used = [engine_for(p) for p in panes]     # each pane on its own model's mesh
     n_v = int(used[0].config.n_vertices)
     plan.check_mesh(n_v, _engine_triangles(used[0], n_v))   # before the (slow) inference
     templates = [p.options.load_template(e) for p, e in zip(panes, used)]
@@ -1267,7 +1288,9 @@ def run_export(args: argparse.Namespace,
     records = [pane_record(name=p.label, kind="decoded", engine=e, audio_path=p.audio,
                            overrides=p.options.overrides, template_path=p.options.template)
                for p, e in zip(panes, used)] if len(panes) > 1 else None
+    meshes = [_engine_triangles(e, int(e.config.n_vertices)) for e in used]
     write_exports(plan, results, engine=used[0], audio_paths=[p.audio for p in panes],
+                  triangles=meshes if len(panes) > 1 else meshes[0],
                   audio=None if sound is None else waves[sound.audio], overrides=options.overrides,
                   template_path=options.template, labels=[p.label for p in panes], command="export",
                   progress_factory=progress_factory or (lambda: TqdmProgress()), panes=records,

@@ -221,6 +221,7 @@ def _start_comparison_export(window, qtbot, more, out: Path):
     return cw, dlg
 
 
+@pytest.mark.slow
 def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, monkeypatch):
     tmp_path = tmp_path / "exports"
     tmp_path.mkdir()
@@ -248,6 +249,7 @@ def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, mo
     assert out.read_bytes() == b"the user's older comparison"
 
 
+@pytest.mark.slow
 def test_sigterm_during_an_export_cancels_it_cleanly(window, qtbot, more, tmp_path, monkeypatch):
     exits = []
     monkeypatch.setattr(QApplication, "exit", staticmethod(lambda code=0: exits.append(code)))
@@ -265,6 +267,7 @@ def test_sigterm_during_an_export_cancels_it_cleanly(window, qtbot, more, tmp_pa
 # --------------------------------------------------------------------------------------------
 # 19 and "overrides across checkpoints": nothing stale, nothing silently lost
 # --------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_compare_panes_follow_the_main_window(window, qtbot, gui_assets, more, errors):
     s = window.session
     cw = _compare(window, qtbot)
@@ -282,10 +285,13 @@ def test_compare_panes_follow_the_main_window(window, qtbot, gui_assets, more, e
     qtbot.waitUntil(lambda: s.engine.config.n_vertices != 4706 and cw.idle and window.runner.idle
                     and not any(p.stale for p in cw.panes), timeout=60000)
     n_v = s.engine.config.n_vertices
-    assert sorted(p.kind for p in cw.panes) == ["audio", "main", "overrides"]
-    assert {p.result.vertices.shape[1] for p in cw.panes} == {n_v}
-    assert "removed 'four_slots'" in cw.status.text() and cw.notices
-    assert {w.view.points().shape[0] for w in cw.widgets} == {n_v}
+    # each pane on its own mesh (issue 22): the main model's panes move to the sphere, the
+    # other checkpoint's stays on the face, every view draws its pane's mesh
+    want = {"main": n_v, "audio": n_v, "overrides": n_v, "checkpoint": 4706}
+    assert sorted(p.kind for p in cw.panes) == sorted(want)
+    assert [p.result.vertices.shape[1] for p in cw.panes] == [want[p.kind] for p in cw.panes]
+    assert not any("removed" in n for n in cw.notices)
+    assert [w.view.points().shape[0] for w in cw.widgets] == [want[p.kind] for p in cw.panes]
     assert errors == []
 
 
@@ -302,6 +308,7 @@ def test_slot_overrides_dropped_when_a_checkpoint_lacks_them(window, qtbot, more
     assert window.style_panel.slot_combo.count() == 4
 
 
+@pytest.mark.slow
 def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path, errors):
     s = window.session
     window.open_path(more["tpl"])
@@ -348,6 +355,7 @@ def test_export_dialog_refuses_to_overwrite_the_template(window, qtbot, tmp_path
 # --------------------------------------------------------------------------------------------
 # 20, 21, 22: the style box, good + broken files, dragging on a long clip
 # --------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_slot_box_shows_the_requested_weight_during_a_decode(window, qtbot):
     s = window.session
     panel = window.style_panel
@@ -383,6 +391,7 @@ def test_dropping_a_good_and_a_broken_file(window, qtbot, more, gui_assets, erro
     assert len(errors) == 2 and "notes.wav" in errors[1]
 
 
+@pytest.mark.slow
 def test_dragging_the_style_slider_on_a_long_clip_shows_decodes(window, qtbot, more):
     s = window.session
     s.open_audio(more["long"])
@@ -403,6 +412,7 @@ def test_dragging_the_style_slider_on_a_long_clip_shows_decodes(window, qtbot, m
 # --------------------------------------------------------------------------------------------
 # 23 and the smaller list
 # --------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_removing_a_pane_left_of_the_selection_keeps_it(window, qtbot, more):
     cw = _compare(window, qtbot)
     cw.add_audio(more["b"])
@@ -415,6 +425,7 @@ def test_removing_a_pane_left_of_the_selection_keeps_it(window, qtbot, more):
     assert cw.panes[cw.selected] is chosen and cw.widgets[cw.selected].radio.isChecked()
 
 
+@pytest.mark.slow
 def test_adding_a_pane_keeps_an_orbited_camera_and_keys_work(window, qtbot, more):
     s = window.session
     cw = _compare(window, qtbot)
@@ -424,20 +435,24 @@ def test_adding_a_pane_keeps_an_orbited_camera_and_keys_work(window, qtbot, more
     before = cam.GetPosition()
     cw.add_audio(more["b"])
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
+    # the new pane (the same mesh) looks from the orbited direction; the first stays as it was
     assert np.allclose(cw.widgets[1].view.plotter.renderer.GetActiveCamera().GetPosition(), before)
+    assert np.allclose(cam.GetPosition(), before)
     cw.activateWindow()
     qtbot.waitUntil(lambda: QApplication.activeWindow() is cw, timeout=5000)
-    s.seek(3)
+    m = cw.model                               # the window's keys drive its own clock
+    m.seek(3)
     qtbot.keyClick(cw, Qt.Key.Key_Right)
-    assert s.frame == 4
+    assert m.frame == 4 and s.frame == 0
     qtbot.keyClick(cw, Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier)
-    assert s.frame == 0
-    qtbot.keyClick(cw.widgets[0].radio, Qt.Key.Key_Space)
-    assert s.playing
+    assert m.frame == 0
+    qtbot.keyClick(cw.widgets[0].radio, Qt.Key.Key_Space)   # the app's Space filter: this window's
+    assert m.playing and not s.playing
     qtbot.keyClick(cw, Qt.Key.Key_Space)
-    assert not s.playing
+    assert not m.playing
 
 
+@pytest.mark.slow
 def test_closed_compare_windows_are_freed(window, qtbot):
     import gc
 
@@ -499,6 +514,7 @@ def test_closing_during_a_long_encode_hides_at_once(window, qtbot, more, monkeyp
     assert seen == [False]                           # hidden before any wait: no frozen window
 
 
+@pytest.mark.slow
 def test_export_dialog_empty_path_pending_decode_and_same_file(window, qtbot, tmp_path):
     from app.export_dialog import ExportDialog
 
