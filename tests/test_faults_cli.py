@@ -1068,6 +1068,7 @@ def test_checkpoint_dtypes_load_as_float32(fx, tmp_path, caplog, dtype):
         np.testing.assert_allclose(a["vertices"], b["vertices"], atol=tol)
 
 
+@pytest.mark.slow
 def test_eval_writes_no_cache_into_the_dataset(fx, tmp_path, monkeypatch):
     """The feature cache goes to the user cache folder (here a fresh one), never into the
     dataset: a read-only dataset evaluates, its folder unchanged."""
@@ -1118,6 +1119,7 @@ def tiny_synth(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_eval_json_writes_null_for_nan_and_says_why(fx, tiny_synth, tmp_path, caplog):
     """A split with one test utterance has no Pearson r: ``NaN`` made the file invalid JSON."""
     rc, _, err = run_cli(["eval", "--checkpoint", str(fx["ckpt"]), "--data", str(tiny_synth), "--json",

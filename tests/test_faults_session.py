@@ -333,6 +333,7 @@ def _slow_stream(monkeypatch, factor: float) -> None:
     monkeypatch.setattr(StreamingEngine, "push", slow)
 
 
+@pytest.mark.slow
 def test_a_take_recorded_under_load_keeps_all_its_audio(assets, monkeypatch, tmp_path):
     """Record Take on a loaded machine kept 1.23 s of 2.5 s (the frames computed so far) and
     wrote nothing: it now waits for the stream's last frames, keeps the whole take and saves

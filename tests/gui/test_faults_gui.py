@@ -570,6 +570,7 @@ def point_cloud(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_a_checkpoint_without_faces_plays_as_points(window, qtbot, point_cloud, errors):
     """'_PointScene' object has no attribute 'scalars_enabled' on every frame: the points
     play, and the colouring modes leave them alone."""
@@ -609,6 +610,7 @@ def test_style_boxes_take_negative_values(window, qtbot):
     assert panel.slot_weight.value() == -100.0
 
 
+@pytest.mark.slow
 def test_export_dialog_asks_before_replacing_and_resolves_names(window, qtbot, tmp_path, monkeypatch):
     """It replaced an existing file without asking, wrote <folder>.npy beside a folder typed
     as output and took relative names in the process's folder."""
@@ -688,6 +690,7 @@ def test_a_dropped_folder_is_called_a_folder(window, qtbot, tmp_path, errors):
     assert "not an audio file" not in errors[0]
 
 
+@pytest.mark.slow
 def test_live_from_a_long_file_and_its_take(window, qtbot, tmp_path, errors, monkeypatch):
     """Live from File refused files over 600 s; a take is saved with its path shown."""
     import soundfile as sf
