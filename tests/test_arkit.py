@@ -1,18 +1,22 @@
-"""ARKit curves: bounded least squares recovers known weights; Live Link Face CSV and JSON."""
+"""ARKit curves: bounded least squares recovers known weights; Live Link Face CSV (read back by
+a port of Epic's importer), NVIDIA Audio2Face JSON (read back by a reader written from the
+schema) and the project's JSON."""
 
 from __future__ import annotations
 
-import csv
 import json
 import pickle
+import re
 
 import numpy as np
 import pytest
 
 from memorytalker.data.synth import generate_corpus
 from memorytalker.errors import ExportError, TemplateError
-from memorytalker.media.arkit import (ARKIT_NAMES, LIVE_LINK_COLUMNS, ArkitSolver, arkit_face_for,
-                                      read_live_link_csv, timecode, write_arkit_json,
+from memorytalker.media.arkit import (A2F_NAMES, ARKIT_NAMES, LIVE_LINK_COLUMNS, ArkitSolver,
+                                      arkit_face_for, arkit_format, parse_timecode,
+                                      read_live_link_csv, timecode, timecode_rate,
+                                      write_arkit_json, write_audio2face_json,
                                       write_live_link_csv)
 from memorytalker.media.face import load_face_asset
 
@@ -121,22 +125,121 @@ def test_timecode():
     assert timecode(29, 30) == "00:00:00:29.000"
     assert timecode(30, 30) == "00:00:01:00.000"
     assert timecode(30 * 3661 + 7, 30) == "01:01:01:07.000"
-    assert timecode(26, 25) == "00:00:01:01.000"
+    # 25 fps is stamped at 30 fps with fractional frames (what Epic's importer reads)
+    assert timecode_rate(25) == 30 and timecode_rate(30) == 30 and timecode_rate(60) == 60
+    assert timecode(1, 25) == "00:00:00:01.200" and timecode(26, 25) == "00:00:01:01.200"
+    assert timecode(3, 60) == "00:00:00:03.000" and timecode(59, 60) == "00:00:00:59.000"
+    start = parse_timecode("12:27:47:23", 30)
+    assert start == ((12 * 60 + 27) * 60 + 47) * 30 + 23
+    assert timecode(0, 30, start) == "12:27:47:23.000" and timecode(7, 30, start) == "12:27:48:00.000"
+    assert timecode(1, 30, parse_timecode("23:59:59:29", 30)) == "00:00:00:00.000"   # a time of day
 
 
-def test_live_link_csv(tmp_path, face, solver):
+@pytest.mark.parametrize("text, rate, message", [
+    ("12:27:47", 30, "HH:MM:SS:FF"), ("12:27:47:23.5", 30, "HH:MM:SS:FF"), ("noon", 30, "HH:MM:SS:FF"),
+    ("24:00:00:00", 30, "out of range"), ("12:60:00:00", 30, "out of range"),
+    ("12:00:00:30", 30, "frames 0-29"), ("12:00:00:60", 60, "frames 0-59"),
+])
+def test_bad_timecodes_are_refused(text, rate, message):
+    with pytest.raises(ExportError, match=message):
+        parse_timecode(text, rate)
+
+
+def epic_import(text: str) -> tuple[list[str], int, np.ndarray, np.ndarray]:
+    """What Epic's Live Link Face importer (UE 5 LiveLinkFaceImporterFactory.cpp, ported step
+    by step) takes from a CSV: keys, the inferred frame rate, sample times (s) and values."""
+    lines = [ln for ln in text.replace("\r\n", "\n").split("\n") if ln]   # ParseIntoArrayLines
+    keys = [k for k in lines[0].split(",") if k]                             # ParseIntoArray(",")
+    assert len(lines) > 1 and len(keys) >= 3
+    assert keys[0] == "Timecode" and keys[1] == "BlendShapeCount"
+    rows = [[v for v in ln.split(",") if v] for ln in lines[1:]]
+
+    def parse(code: str) -> tuple[int, int, int, float]:
+        parts = [p for p in code.split(":") if p]
+        assert len(parts) == 4, code
+        return int(parts[0]), int(parts[1]), int(parts[2]), float(parts[3])
+
+    rate = 60 if any(parse(r[0])[3] > 30.0 for r in rows) else 30           # InferFrameRate
+    times, values = [], []
+    for r in rows:
+        assert len(r) == len(keys)                                           # else the import stops
+        h, m, s, f = parse(r[0])
+        times.append(h * 3600 + m * 60 + s + f / rate)
+        values.append([float(v) for v in r[2:]])
+    return keys, rate, np.array(times), np.array(values)
+
+
+@pytest.mark.parametrize("fps, start", [(30.0, None), (25.0, "09:15:00:12"), (60.0, "23:59:59:58")])
+def test_live_link_csv(tmp_path, face, solver, fps, start):
+    """Live Link Face's layout (as in recordings the app wrote: see media/arkit.py) and the
+    times Epic's importer reads from it."""
     rng = np.random.default_rng(3)
     w = np.clip(rng.uniform(0, 1, (45, 52)), 0, 1).astype(np.float32)
     fit = solver.fit(face.blend(w, face.neutral), face.neutral)
-    path = write_live_link_csv(tmp_path / "take.csv", fit.weights, 30.0)
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
-    assert tuple(rows[0]) == LIVE_LINK_COLUMNS and len(rows) == 46
-    assert rows[1][:2] == ["00:00:00:00.000", "61"] and rows[31][0] == "00:00:01:00.000"
-    assert all(float(x) == 0.0 for r in rows[1:] for x in r[-9:])      # head/eyes do not move
+    path = write_live_link_csv(tmp_path / "take.csv", fit.weights, fps, timecode_start=start)
+    raw = path.read_bytes()
+    assert b"\r" not in raw and raw.endswith(b"\n") and not raw.endswith(b"\n\n")
+    lines = raw.decode("ascii").split("\n")[:-1]
+    assert lines[0] == ",".join(LIVE_LINK_COLUMNS) and len(lines) == 46
+    row = re.compile(r"\d\d:\d\d:\d\d:\d\d\.\d{3},61" + r",\d\.\d{10}" * 61)
+    assert all(row.fullmatch(ln) for ln in lines[1:]), lines[1]
+    assert all(ln.endswith(",0.0000000000" * 9) for ln in lines[1:])      # head/eyes do not move
+    rate = timecode_rate(fps)
+    t0 = 0 if start is None else parse_timecode(start, rate) / rate
+    keys, inferred, times, values = epic_import(raw.decode("ascii"))
+    assert keys == list(LIVE_LINK_COLUMNS) and inferred == rate
+    expected = (t0 + np.arange(45) / fps) % 86400.0
+    np.testing.assert_allclose(times, expected, atol=0.5e-3 / rate)
+    np.testing.assert_allclose(values[:, :52], fit.weights, atol=5e-11 + 1e-7)
     codes, back = read_live_link_csv(path)
-    assert len(codes) == 45
-    np.testing.assert_allclose(back, fit.weights, atol=1e-6)
+    assert len(codes) == 45 and codes[0] == lines[1].split(",")[0]
+    np.testing.assert_allclose(back, fit.weights, atol=1e-7)
+
+
+def read_audio2face(path) -> dict:
+    """An Audio2Face blendshape JSON as its readers take it, written from the schema
+    ({exportFps, trackPath, numPoses, numFrames, facsNames, weightMat, joints, rotations,
+    translations}: weightMat[frame][pose], rotations[frame][joint] quaternions (4),
+    translations[frame][joint] vectors (3)) and checking every rule of it; returns
+    {"fps", "track", "curves": {name: (numFrames,) array}}."""
+    doc = json.loads(path.read_text())
+    assert set(doc) == {"exportFps", "trackPath", "numPoses", "numFrames", "facsNames",
+                        "weightMat", "joints", "rotations", "translations"}
+    assert isinstance(doc["exportFps"], float) and doc["exportFps"] > 0
+    assert isinstance(doc["trackPath"], str)
+    n_poses, n_frames = doc["numPoses"], doc["numFrames"]
+    assert isinstance(n_poses, int) and isinstance(n_frames, int) and n_frames > 0
+    names = doc["facsNames"]
+    assert len(names) == n_poses == len(set(names)) and all(isinstance(n, str) for n in names)
+    mat = doc["weightMat"]
+    assert len(mat) == n_frames and all(len(r) == n_poses for r in mat)
+    weights = np.array(mat, dtype=np.float64)
+    assert np.isfinite(weights).all() and weights.min() >= 0 and weights.max() <= 1
+    joints = doc["joints"]
+    for key, width in (("rotations", 4), ("translations", 3)):
+        assert len(doc[key]) == n_frames
+        assert all(len(frame) == len(joints) and all(len(j) == width for j in frame) for frame in doc[key])
+    return {"fps": doc["exportFps"], "track": doc["trackPath"],
+            "curves": {n: weights[:, i] for i, n in enumerate(names)}}
+
+
+def test_audio2face_json(tmp_path, face, solver):
+    rng = np.random.default_rng(4)
+    w = np.clip(rng.uniform(-0.3, 1, (20, 52)), 0, 1).astype(np.float32)
+    fit = solver.fit(face.blend(w, face.neutral), face.neutral, fps=30.0)
+    wav = tmp_path / "speech.wav"
+    path = write_audio2face_json(tmp_path / "take.a2f.json", fit.weights, 30.0, track_path=wav)
+    got = read_audio2face(path)
+    assert got["fps"] == 30.0 and got["track"] == str(wav)
+    assert list(got["curves"]) == list(A2F_NAMES) and set(A2F_NAMES) == set(ARKIT_NAMES)
+    # Audio2Face's order: jawLeft before jawRight, mouthLeft before mouthRight
+    assert A2F_NAMES[14:18] == ("jawForward", "jawLeft", "jawRight", "jawOpen")
+    assert A2F_NAMES[21:23] == ("mouthLeft", "mouthRight")
+    for i, name in enumerate(ARKIT_NAMES):                 # matched by name, as importers do
+        np.testing.assert_allclose(got["curves"][name], fit.weights[:, i], atol=5e-8)
+    assert arkit_format(path) == "a2f" and arkit_format("x.JSON") == "json" and arkit_format("x.csv") == "csv"
+    with pytest.raises(ExportError, match="a2f.json"):
+        arkit_format("x.txt")
 
 
 def test_arkit_json(tmp_path, face, solver):

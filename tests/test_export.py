@@ -148,6 +148,79 @@ def test_odd_size_made_even_and_audio_file_and_side_by_side(gl, tmp_path):
     assert abs(probe(out)["audio"]["duration"] - 12 / 30) <= 2 / 30
 
 
+def _lag(a: np.ndarray, b: np.ndarray) -> int:
+    """The shift (samples) of ``a`` against ``b`` with the largest cross-correlation."""
+    n = len(a) + len(b)
+    xc = np.fft.irfft(np.fft.rfft(a, n) * np.conj(np.fft.rfft(b, n)), n)
+    k = int(np.argmax(xc))
+    return k if k <= len(a) else k - n
+
+
+@pytest.mark.parametrize("container", ["wav", "m4a"])
+def test_mp4_carries_the_source_audio(gl, tmp_path, container):
+    """The mp4's sound is the file's own (48 kHz stereo, channels kept apart), in sync: the
+    cross-correlation of each channel with the source peaks at lag 0; the model still reads
+    the 16 kHz mono clip. A .wav, and an .m4a (AAC) that only ffmpeg reads."""
+    import soundfile as sf
+
+    from memorytalker.media.audio import load_audio
+    from memorytalker.media.ffmpeg import decode_audio
+
+    rng = np.random.default_rng(11)
+    n = 24000                                                     # 0.5 s = 15 frames at 30 fps
+    env = np.repeat(rng.uniform(0, 1, 50) > 0.5, n // 50)[:, None]
+    src_wave = (0.25 * env * rng.standard_normal((n, 2))).astype(np.float32)   # L, R independent
+    src = tmp_path / "take48k.wav"
+    sf.write(src, src_wave, 48000, subtype="PCM_16")
+    if container == "m4a":
+        subprocess.run([export.ffmpeg_exe(), "-loglevel", "error", "-i", str(src), "-c:a", "aac",
+                        "-b:a", "256k", str(tmp_path / "take48k.m4a")], check=True)
+        src = tmp_path / "take48k.m4a"
+    res, f = make_result(t=15)
+    plan = export.ExportPlan(video=tmp_path / "take.mp4", width=48, height=48)
+    wave16 = load_audio(src)
+    export.write_exports(plan, [res], engine=None, audio_paths=[src], audio=wave16, overrides=None,
+                         triangles=f, sound_path=src)
+    back, sr = decode_audio(tmp_path / "take.mp4", 10.0)
+    assert sr == 48000 and back.shape[1] == 2
+    assert abs(len(back) - n) <= 1024                              # cut/padded at 15 frames
+    ref = decode_audio(src, 10.0)[0]
+    m = min(len(back), len(ref), n)
+    for c in (0, 1):
+        assert _lag(back[:m, c], ref[:m, c]) == 0
+        assert np.corrcoef(back[:m, c], ref[:m, c])[0, 1] > 0.8    # the same channel (AAC of noise)
+        assert abs(np.corrcoef(back[:m, c], ref[:m, 1 - c])[0, 1]) < 0.2  # not the other
+    assert wave16.ndim == 1 and len(wave16) == n // 3                # the model's input
+
+
+def test_mp4_sound_falls_back_to_the_clip(gl, tmp_path, caplog):
+    """No file for the clip (a recording), or a file that is another clip: the 16 kHz clip."""
+    import logging
+
+    from memorytalker.media.ffmpeg import decode_audio
+
+    res, f = make_result(t=15)
+    other = write_wav(tmp_path / "other.wav", tone(2.0))
+    for name, path in (("take.mp4", tmp_path / "live take"), ("other.mp4", other)):
+        plan = export.ExportPlan(video=tmp_path / name, width=48, height=48)
+        with caplog.at_level(logging.WARNING):
+            export.write_exports(plan, [res], engine=None, audio_paths=[path], audio=tone(0.5),
+                                 overrides=None, triangles=f, sound_path=path)
+        back, sr = decode_audio(tmp_path / name, 10.0)
+        assert sr == SR and back.shape[1] == 1 and abs(len(back) - SR // 2) <= 1024
+    assert "other.wav holds 2.000 s of audio, the clip 0.500 s" in caplog.text
+
+
+@pytest.mark.parametrize("rate, channels, expected", [
+    (48000, 2, ["-c:a", "aac", "-b:a", "192k"]), (44100, 1, ["-c:a", "aac", "-b:a", "88k"]),
+    (16000, 1, ["-c:a", "aac", "-b:a", "48k"]),
+    (192000, 2, ["-c:a", "aac", "-b:a", "192k", "-ar", "96000"]),
+    (48000, 12, ["-c:a", "aac", "-b:a", "192k", "-ac", "2"]),
+])
+def test_aac_keeps_the_source_rate_and_channels(rate, channels, expected):
+    assert export.aac_arguments(rate, channels) == expected
+
+
 def test_video_without_audio(gl, tmp_path):
     res, f = make_result(t=5)
     info = probe(export.export_video(res, tmp_path / "silent.mp4", f, width=48, height=48))

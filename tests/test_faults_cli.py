@@ -468,6 +468,14 @@ RELEASE_AND_NEW_EXPORT_FAULTS = [
     ("export-glb-missing-folder", _export("--glb", "{out}/nodir/x.glb"), r"nodir does not exist"),
     ("export-two-glb", _export("-o", "{out}/a.glb", "--glb", "{out}/b.glb"), r"two \.glb outputs"),
     ("export-arkit-is-folder", _export("--arkit", "{out}/dir.mp4"), r"ARKit curves are written as \.csv"),
+    ("export-arkit-timecode-format", _export("--arkit", "{out}/a.csv", "--arkit-timecode-start", "10:00:00"),
+     r"timecode '10:00:00' is not HH:MM:SS:FF"),
+    ("export-arkit-timecode-hours", _export("--arkit", "{out}/a.csv", "--arkit-timecode-start", "24:00:00:00"),
+     r"timecode '24:00:00:00' is out of range"),
+    ("export-arkit-timecode-frames", _export("--arkit", "{out}/a.csv", "--arkit-timecode-start", "10:00:00:45"),
+     r"timecode '10:00:00:45' is out of range: .* frames 0-29 \(at 30 fps\)"),     # the clip's rate
+    ("export-arkit-timecode-no-csv", _export("--arkit", "{out}/a.a2f.json", "--arkit-timecode-start",
+                                             "10:00:00:00"), r"timecode of a Live Link Face \.csv"),
     ("export-pane-slot-twice", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --slot 3=1 --slot 3=2"),
      r"--pane '.*good\.wav --slot 3=1 --slot 3=2': --slot '3=2': slot 3 is already given"),
     ("export-pane-unknown-option", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --nope"),
@@ -589,6 +597,26 @@ def test_valid_audio_variants_work(fx, tmp_path, name, seconds):
             assert abs(v.shape[0] - 30) <= 2
         assert int(z["n_frames"]) == v.shape[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o.npz"]   # no temporary left
+
+
+SOUND_VARIANTS = [("ch16.wav", 16000, 2), ("ch6.wav", 48000, 6), ("pcm24.wav", 44100, 1),
+                  ("8khz.wav", 8000, 1), ("96khz.flac", 96000, 1), ("clip.mp3", 44100, 1)]
+
+
+@pytest.mark.parametrize("name,rate,channels", SOUND_VARIANTS, ids=[n for n, _, _ in SOUND_VARIANTS])
+def test_valid_audio_variants_export_their_own_sound(fx, tmp_path, name, rate, channels):
+    """The mp4 carries each recording's own rate and channels (AAC's limits: more than 8
+    channels are mixed to stereo); the .wav beside a .glb keeps them all."""
+    from memorytalker.media.ffmpeg import decode_audio
+
+    src = fx["in"] / name
+    rc, _, err = run_cli(["export", str(src), "--checkpoint", str(fx["ckpt"]), "-o", str(tmp_path / "o.mp4"),
+                          "--width", "32", "--height", "32", "--glb", str(tmp_path / "o.glb")])
+    assert rc == 0, err
+    back, sr = decode_audio(tmp_path / "o.mp4", 10.0)
+    assert (sr, back.shape[1]) == (rate, channels)
+    info = sf.info(str(tmp_path / "o.wav"))
+    assert (info.samplerate, info.channels) == (rate, sf.info(str(src)).channels)
 
 
 def test_m4a_works_through_the_fallback(fx, tmp_path):

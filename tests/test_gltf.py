@@ -1,9 +1,14 @@
-"""glTF 2.0 export, read back with a real glTF reader (pygltflib) and checked against the spec."""
+"""glTF 2.0 export, read back with real glTF readers (pygltflib, VTK; the Khronos validator
+where it is installed) and checked against the spec."""
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import struct
+import subprocess
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -62,6 +67,16 @@ def check_spec(path):
         view = gltf.bufferViews[acc.bufferView]
         size = np.dtype(_DTYPES[acc.componentType]).itemsize * _WIDTH[acc.type]
         assert acc.count * size <= view.byteLength
+    n_v = gltf.accessors[prim.attributes.POSITION].count
+    for target in prim.targets:                                 # a normal delta per target
+        assert set(target) == {"POSITION", "NORMAL"}
+        acc = gltf.accessors[target["NORMAL"]]
+        assert (acc.count, acc.type, acc.componentType) == (n_v, "VEC3", 5126)
+        assert np.isfinite(read_accessor(gltf, blob, target["NORMAL"])).all()
+    material = gltf.materials[prim.material]                    # not an untextured white mesh
+    colour = material.pbrMetallicRoughness.baseColorFactor
+    assert len(colour) == 4 and colour[3] == 1.0 and max(colour[:3]) - min(colour[:3]) > 0.2
+    assert material.pbrMetallicRoughness.metallicFactor == 0.0
     return gltf, blob
 
 
@@ -103,6 +118,112 @@ def test_arkit_glb(tmp_path, face):
     np.testing.assert_allclose(verts, result.vertices, atol=2e-6)
     wav, sr = sf.read(tmp_path / "clip.wav", dtype="float32")
     assert sr == 16000 and wav.shape == audio.shape and np.abs(wav - audio).max() < 1e-4
+
+
+def test_normal_deltas_follow_the_surface(tmp_path, face):
+    """A viewer's blended normals, normalize(N + sum w dN), against the true normals of each
+    animated frame: far closer than the template's normals alone."""
+    from memorytalker.media.gltf import vertex_normals
+
+    rng = np.random.default_rng(1)
+    w = np.zeros((30, 52), np.float32)
+    for name, top in (("jawOpen", 1.0), ("mouthSmileLeft", 0.6), ("mouthFunnel", 0.5),
+                      ("mouthPucker", 0.4), ("eyeBlinkLeft", 1.0)):
+        w[:, face.blendshape_index(name)] = rng.uniform(0, top, 30)
+    verts = face.blend(w, face.neutral)
+    export_glb(SimpleNamespace(vertices=verts, template=face.neutral, fps=30.0), tmp_path / "n.glb",
+               face.triangles)
+    gltf, blob = check_spec(tmp_path / "n.glb")
+    prim = gltf.meshes[0].primitives[0]
+    base = read_accessor(gltf, blob, prim.attributes.NORMAL)
+    deltas = np.stack([read_accessor(gltf, blob, t["NORMAL"]) for t in prim.targets])
+    _, weights, _ = animated_vertices(gltf, blob)
+
+    def angle(a, b):
+        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+        b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+        return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1, 1)))
+
+    blended = np.stack([angle(base + np.einsum("k,kvc->vc", weights[t], deltas),
+                              vertex_normals(verts[t], face.triangles)) for t in range(30)])
+    static = np.stack([angle(base, vertex_normals(verts[t], face.triangles)) for t in range(30)])
+    # measured: mean 0.70 deg, 99th percentile 9.1 deg with the deltas; 4.5 / 42 deg without
+    assert blended.mean() < 1.0 and blended.mean() < static.mean() / 4
+    assert np.percentile(blended, 99) < np.percentile(static, 99) / 3
+
+
+def _validator_dir():
+    """A folder whose node_modules holds the Khronos glTF validator (npm gltf-validator):
+    $GLTF_VALIDATOR_DIR, else None."""
+    folder = os.environ.get("GLTF_VALIDATOR_DIR")
+    if folder and (Path(folder) / "node_modules" / "gltf-validator").is_dir() and shutil.which("node"):
+        return Path(folder)
+    return None
+
+
+def test_khronos_validator_finds_nothing(tmp_path, face):
+    """The Khronos glTF validator: 0 errors, 0 warnings, 0 infos on both bases (runs where it
+    is installed: ``npm install --prefix DIR gltf-validator``, ``GLTF_VALIDATOR_DIR=DIR``)."""
+    folder = _validator_dir()
+    if folder is None:
+        pytest.skip("the Khronos glTF validator is not installed (set GLTF_VALIDATOR_DIR)")
+    w = np.clip(np.random.default_rng(0).uniform(-0.5, 1.0, (12, 52)), 0, 1)
+    export_glb(SimpleNamespace(vertices=face.blend(w, face.neutral), template=face.neutral, fps=30.0),
+               tmp_path / "a.glb", face.triangles)
+    v, tri = uv_sphere()
+    motion = 0.01 * np.sin(np.arange(20)[:, None, None] / 3.0) * v[None]
+    export_glb(SimpleNamespace(vertices=(v[None] + motion).astype(np.float32), template=v, fps=25.0),
+               tmp_path / "p.glb", tri)
+    script = ("const fs=require('fs'),v=require('gltf-validator');"
+              "v.validateBytes(new Uint8Array(fs.readFileSync(process.argv[1])))"
+              ".then(r=>console.log(JSON.stringify(r.issues)))")
+    for name in ("a.glb", "p.glb"):
+        out = subprocess.run(["node", "-e", script, str(tmp_path / name)], cwd=folder,
+                             capture_output=True, text=True, timeout=120, check=True)
+        issues = json.loads(out.stdout)
+        assert (issues["numErrors"], issues["numWarnings"], issues["numInfos"]) == (0, 0, 0), issues
+
+
+def test_a_lazy_track_exports_the_same_file(tmp_path, face):
+    """Vertices read chunk by chunk (a VertexTrack, as a long clip's) give the same glb."""
+    from memorytalker.model.vertex_track import VertexTrack
+
+    w = np.clip(np.random.default_rng(5).uniform(-0.5, 1.0, (23, 52)), 0, 1) * 0.7
+    verts = face.blend(w, face.neutral)
+    off = verts - face.neutral[None]
+    track = VertexTrack(face.neutral, len(verts), lambda a, b: off[a:b], fps=30.0, chunk_frames=5)
+    for kind in ("arkit", "pca"):
+        a = export_glb(SimpleNamespace(vertices=verts, template=face.neutral, fps=30.0),
+                       tmp_path / f"{kind}_array.glb", face.triangles, basis=kind)
+        b = export_glb(SimpleNamespace(vertices=track, template=face.neutral, fps=30.0),
+                       tmp_path / f"{kind}_track.glb", face.triangles, basis=kind)
+        assert a.n_targets == b.n_targets
+        _, wa, va = animated_vertices(*check_spec(a.path))
+        _, wb, vb = animated_vertices(*check_spec(b.path))
+        np.testing.assert_allclose(vb, va, atol=1e-6)
+        assert b.error_mm["max"] == pytest.approx(a.error_mm["max"], abs=1e-4)
+
+
+def test_wav_beside_is_the_source_audio(tmp_path, face):
+    """With the audio file, the .wav beside the .glb is the file's own sound: 48 kHz stereo
+    samples as they are, not the model's 16 kHz mono."""
+    rng = np.random.default_rng(7)
+    src = tmp_path / "take48k.wav"
+    stereo = (0.2 * rng.standard_normal((48000, 2))).astype(np.float32)
+    sf.write(src, stereo, 48000, subtype="PCM_24")
+    w = np.zeros((30, 52), np.float32)
+    report = export_glb(SimpleNamespace(vertices=face.blend(w, face.neutral), template=face.neutral, fps=30.0),
+                        tmp_path / "take.glb", face.triangles, audio_path=src)
+    back, sr = sf.read(report.audio_path, dtype="float32")
+    assert sr == 48000 and back.shape == (48000, 2) and sf.info(report.audio_path).subtype == "PCM_24"
+    np.testing.assert_allclose(back, sf.read(src, dtype="float32")[0], atol=1e-6)
+    with pytest.raises(ExportError, match="not both"):
+        export_glb(SimpleNamespace(vertices=face.blend(w, face.neutral), template=face.neutral, fps=30.0),
+                   tmp_path / "x.glb", face.triangles, audio_path=src, audio=np.zeros(10, np.float32))
+    with pytest.raises(ExportError, match="does not exist"):
+        export_glb(SimpleNamespace(vertices=face.blend(w, face.neutral), template=face.neutral, fps=30.0),
+                   tmp_path / "x.glb", face.triangles, audio_path=tmp_path / "none.wav")
+    assert not (tmp_path / "x.glb").exists() and not (tmp_path / "x.wav").exists()
 
 
 def test_pca_glb_for_another_mesh(tmp_path):
@@ -235,7 +356,7 @@ def test_cli_export_arkit_json_and_pca_glb(tmp_path, tiny_ckpt, clip):
 
 
 @pytest.mark.parametrize("extra, message", [
-    (["--arkit", "x.txt"], ".csv (Live Link Face) or .json"),
+    (["--arkit", "x.txt"], ".a2f.json (NVIDIA Audio2Face) or .json"),
     (["--glb", "x.gltf"], "must end in .glb"),
     (["--arkit", "missing/x.csv"], "does not exist"),
     (["-o", "x.glb", "--arkit-smoothness", "-1"], "--arkit-smoothness"),
@@ -261,3 +382,42 @@ def test_cli_export_arkit_needs_the_basis(tmp_path, clip):
     assert main(["export", str(clip), "--checkpoint", str(ckpt), "-o", str(tmp_path / "s.glb")]) == 0
     gltf, _ = check_spec(tmp_path / "s.glb")
     assert gltf.meshes[0].extras["targetNames"][0] == "pca00"
+
+
+def test_cli_export_audio2face_timecode_and_source_sound(tmp_path, tiny_ckpt):
+    """`--arkit OUT.a2f.json` (trackPath: the clip), `--arkit-timecode-start` on the CSV, and
+    the .wav beside the .glb at the recording's own 48 kHz stereo."""
+    from memorytalker.cli import main
+
+    t = np.arange(48000) / 48000
+    stereo = np.stack([0.3 * np.sin(2 * np.pi * 170 * t), 0.2 * np.sin(2 * np.pi * 230 * t)], 1)
+    clip = tmp_path / "take48k.wav"
+    sf.write(clip, stereo.astype(np.float32), 48000)
+    ck = ["--checkpoint", str(tiny_ckpt)]
+    assert main(["export", str(clip), *ck, "-o", str(tmp_path / "t.glb"),
+                 "--arkit", str(tmp_path / "t.a2f.json")]) == 0
+    doc = json.loads((tmp_path / "t.a2f.json").read_text())
+    assert doc["trackPath"] == str(clip.resolve()) and doc["numFrames"] == 30
+    assert doc["exportFps"] == 30.0 and len(doc["facsNames"]) == 52
+    wav, sr = sf.read(tmp_path / "t.wav", dtype="float32")
+    assert sr == 48000 and wav.shape == (48000, 2)
+    np.testing.assert_allclose(wav, stereo, atol=1e-4)
+    assert main(["export", str(clip), *ck, "--arkit", str(tmp_path / "t.csv"),
+                 "--arkit-timecode-start", "14:03:27:10"]) == 0
+    rows = (tmp_path / "t.csv").read_text().split("\n")
+    assert rows[1].startswith("14:03:27:10.000,61,") and rows[30].startswith("14:03:28:09.000,61,")
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--arkit", "x.csv", "--arkit-timecode-start", "25:00:00:00"], "out of range"),
+    (["--arkit", "x.csv", "--arkit-timecode-start", "10:00"], "HH:MM:SS:FF"),
+    (["--arkit", "x.a2f.json", "--arkit-timecode-start", "10:00:00:00"], "give --arkit OUT.csv"),
+])
+def test_cli_export_bad_timecodes(tmp_path, tiny_ckpt, clip, capsys, monkeypatch, extra, message):
+    from memorytalker.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["export", str(clip), "--checkpoint", str(tiny_ckpt), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []                 # checked before the inference

@@ -17,9 +17,23 @@ is what every ARKit consumer (and a glTF viewer) computes; the asset's own
 
 Curves are written in ARKit's (Live Link Face's) order, :data:`ARKIT_NAMES`:
 
-* :func:`write_live_link_csv`: Live Link Face's CSV: ``Timecode`` (``HH:MM:SS:FF.mmm`` at the
-  clip's fps), ``BlendShapeCount`` (61, as the app writes), the 52 curves, then head and eye
-  rotations (all zero: the model does not move the head or the eyes).
+* :func:`write_live_link_csv`: Live Link Face's CSV, in the app's own layout byte for byte
+  (compared with recordings the app wrote, published in
+  github.com/alexdjulin/LiveLinkFace-CSV-Retarget-For-Motionbuilder: ``anim/S07-001.csv``,
+  ``anim/alex_rom_3.csv``, ``csv/facial.csv``): the header ``Timecode,BlendShapeCount,
+  EyeBlinkLeft,...,RightEyeRoll`` (:data:`LIVE_LINK_COLUMNS`), one row per frame, LF line
+  endings and a final LF, no quoting; ``Timecode`` ``HH:MM:SS:FF.fff`` (a time of day, ``FF``
+  the frame within the second at 30 fps, or 60 for clips above 30 fps, ``.fff`` the fraction
+  of a frame, three digits), ``BlendShapeCount`` 61, the 52 curves, then the head and eye
+  rotations (zero: the model moves neither), every number with 10 decimals
+  (``0.0000000000``). The timecode follows Epic's importer (``LiveLinkFaceImporterFactory.cpp``,
+  UE 5): it reads ``FF.fff`` as fractional frames and infers 60 fps when a frame number is
+  above 30, else 30, so a 25 fps clip is stamped at 30 fps with fractional frames
+  (``00:00:00:01.200`` is its frame 1).
+* :func:`write_audio2face_json`: NVIDIA Audio2Face's blendshape-weights JSON
+  (``{exportFps, trackPath, numPoses, numFrames, facsNames, weightMat, joints, rotations,
+  translations}``, what A2F's exporter writes and Audio2Face-pipeline importers read), the
+  names in Audio2Face's order (:data:`A2F_NAMES`).
 * :func:`write_arkit_json`: the same curves with the fit report.
 """
 
@@ -39,9 +53,13 @@ from memorytalker.errors import ExportError, TemplateError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ARKIT_NAMES", "LIVE_LINK_COLUMNS", "ArkitSolver", "ArkitFit", "arkit_face_for",
-           "export_arkit", "write_live_link_csv", "write_arkit_json", "read_live_link_csv",
-           "timecode", "ARKIT_SUFFIXES"]
+#: Frames per block when the solver reads vertices (an array's; a VertexTrack's own chunks).
+_BLOCK = 256
+
+__all__ = ["ARKIT_NAMES", "A2F_NAMES", "LIVE_LINK_COLUMNS", "ArkitSolver", "ArkitFit",
+           "arkit_face_for", "export_arkit", "write_live_link_csv", "write_arkit_json",
+           "write_audio2face_json", "read_live_link_csv", "timecode", "timecode_rate",
+           "parse_timecode", "arkit_format", "ARKIT_SUFFIXES", "A2F_SUFFIX"]
 
 #: The 52 ARKit blendshapes in ARKit's / Live Link Face's order (camelCase, as in ARKit).
 ARKIT_NAMES: tuple[str, ...] = (
@@ -65,8 +83,31 @@ LIVE_LINK_COLUMNS: tuple[str, ...] = (("Timecode", "BlendShapeCount")
                                       + tuple(n[0].upper() + n[1:] for n in ARKIT_NAMES) + ROTATIONS)
 #: ``BlendShapeCount`` as Live Link Face writes it (52 curves + 9 rotations).
 LIVE_LINK_COUNT = len(ARKIT_NAMES) + len(ROTATIONS)
-#: Output suffixes of :func:`export_arkit`: Live Link Face CSV, JSON.
+#: The 52 ARKit names as NVIDIA Audio2Face writes them in an export's ``facsNames``:
+#: camelCase, in Audio2Face's order, which differs from ARKit's in two pairs (jawLeft before
+#: jawRight, mouthLeft before mouthRight): the order of the blendshape parameters of NVIDIA's
+#: Audio2Face-3D samples (github.com/NVIDIA/Audio2Face-3D-Samples,
+#: ``configs/mark_stylization_config.yaml``).
+A2F_NAMES: tuple[str, ...] = tuple(
+    ARKIT_NAMES[:15] + ("jawLeft", "jawRight") + ARKIT_NAMES[17:21] + ("mouthLeft", "mouthRight")
+    + ARKIT_NAMES[23:])
+#: Output suffixes of :func:`export_arkit`: Live Link Face CSV, JSON (``.a2f.json``:
+#: Audio2Face's layout, any other ``.json``: the curves with the fit report).
 ARKIT_SUFFIXES = (".csv", ".json")
+A2F_SUFFIX = ".a2f.json"
+
+
+def arkit_format(path: str | Path) -> str:
+    """The format :func:`export_arkit` writes to ``path``, from its name: "csv" (Live Link
+    Face), "a2f" (``*.a2f.json``, NVIDIA Audio2Face) or "json"; ExportError for another suffix."""
+    name = Path(path).name.lower()
+    if name.endswith(A2F_SUFFIX):
+        return "a2f"
+    sfx = Path(name).suffix
+    if sfx not in ARKIT_SUFFIXES:
+        raise ExportError(f"{path}: ARKit curves are written as .csv (Live Link Face), "
+                          f"{A2F_SUFFIX} (NVIDIA Audio2Face) or .json (with the fit error)")
+    return sfx[1:]
 
 
 def arkit_face_for(n_vertices: int):
@@ -155,17 +196,28 @@ class ArkitSolver:
 
         ``fast``: ADMM for every frame at once to a weight tolerance of ~1e-3 (about 20x
         faster than the exact per-frame BVLS; for views, not for exports)."""
-        from scipy.linalg import solve_triangular
-        from scipy.optimize import lsq_linear
-
-        d = np.asarray(offsets, dtype=np.float64)
+        d = np.asarray(offsets)
         n_v = self.basis.shape[1]
         if d.ndim != 3 or d.shape[1:] != (n_v, 3):
             raise TemplateError(f"vertex offsets must be (T, {n_v}, 3), got shape {d.shape}")
-        if not np.isfinite(d).all():
-            raise TemplateError("vertex offsets contain NaN or inf")
-        t = d.shape[0]
-        rhs = d.reshape(t, -1) @ self._b.T                            # (T, 52) = B d
+        return self._solve_rhs(self._rhs(d[a:a + _BLOCK] for a in range(0, len(d), _BLOCK)), fast)
+
+    def _rhs(self, blocks) -> np.ndarray:
+        """``B d`` (T, 52) float64 of (n, V, 3) offset blocks in frame order (a long clip's
+        offsets never exist in float64 at once)."""
+        out = []
+        for block in blocks:
+            d = np.asarray(block, dtype=np.float64)
+            if not np.isfinite(d).all():
+                raise TemplateError("vertex offsets contain NaN or inf")
+            out.append(d.reshape(d.shape[0], -1) @ self._b.T)
+        return np.concatenate(out) if out else np.zeros((0, self._b.shape[0]))
+
+    def _solve_rhs(self, rhs: np.ndarray, fast: bool) -> np.ndarray:
+        from scipy.linalg import solve_triangular
+        from scipy.optimize import lsq_linear
+
+        t = rhs.shape[0]
         if fast:
             return self._solve_smooth(rhs, np.zeros_like(rhs), tol=1e-6).astype(np.float32)
         c = solve_triangular(self._r, rhs.T, trans="T", lower=False).T   # R^-T B d
@@ -215,34 +267,71 @@ class ArkitSolver:
 
     def fit(self, vertices: np.ndarray, template: np.ndarray, fps: float = 30.0, *,
             fast: bool = False) -> ArkitFit:
-        """Solve the curves of (T, V, 3) vertices around ``template`` (V, 3); with the errors
-        (``fast``: see :meth:`solve`)."""
-        v = np.asarray(vertices, dtype=np.float32)
+        """Solve the curves of (T, V, 3) vertices (an array or a lazy
+        :class:`~memorytalker.model.vertex_track.VertexTrack`) around ``template`` (V, 3);
+        with the errors (``fast``: see :meth:`solve`). The vertices are read block by block,
+        twice (solve, then errors): a 10-minute clip's (T, V, 3) never exists in memory."""
+        from memorytalker.model.vertex_track import vertex_frames
+
+        v = vertex_frames(vertices)
         tpl = np.asarray(template, dtype=np.float32)
-        if tpl.shape != v.shape[1:]:
-            raise TemplateError(f"template has shape {tpl.shape}, the vertices {v.shape[1:]}")
-        weights = self.solve(v - tpl[None], fast=fast)
-        err = np.linalg.norm(self.blend(weights, tpl) - v, axis=-1) * 1000.0     # (T, V) mm
-        lip = err[:, self.lip_indices]
+        if tuple(tpl.shape) != tuple(v.shape[1:]):
+            raise TemplateError(f"template has shape {tpl.shape}, the vertices {tuple(v.shape[1:])}")
+        step = int(getattr(v, "chunk_frames", _BLOCK))
+        spans = [(a, min(a + step, v.shape[0])) for a in range(0, v.shape[0], step)]
 
-        def stats(e):
-            return {"mean": float(e.mean()), "max": float(e.max())}
+        def blocks():
+            for a, b in spans:
+                yield a, b, np.asarray(v[a:b], dtype=np.float32)
 
-        return ArkitFit(weights, float(fps), self.smoothness, stats(lip), stats(err))
+        weights = self._solve_rhs(self._rhs(blk - tpl[None] for _, _, blk in blocks()), fast)
+        lip_sum = all_sum = 0.0
+        lip_max = all_max = 0.0
+        for a, b, blk in blocks():
+            err = np.linalg.norm(self.blend(weights[a:b], tpl) - blk, axis=-1) * 1000.0
+            lip = err[:, self.lip_indices]
+            all_sum, all_max = all_sum + float(err.sum(dtype=np.float64)), max(all_max, float(err.max()))
+            lip_sum, lip_max = lip_sum + float(lip.sum(dtype=np.float64)), max(lip_max, float(lip.max()))
+        n = max(1, v.shape[0])
+        return ArkitFit(weights, float(fps), self.smoothness,
+                        {"mean": lip_sum / (n * max(1, len(self.lip_indices))), "max": lip_max},
+                        {"mean": all_sum / (n * v.shape[1]), "max": all_max})
 
 
 # -- writers -------------------------------------------------------------------------------------
-def timecode(frame: int, fps: float) -> str:
-    """Live Link Face timecode of ``frame`` at ``fps``: ``HH:MM:SS:FF.mmm`` (FF the frame within
-    the second, .mmm the sub-frame fraction, 0 for whole frames)."""
-    fps_i = max(1, int(round(fps)))
-    t = frame / float(fps)
-    secs = int(math.floor(t + 1e-9))
-    ff = frame - int(round(secs * fps))
-    ff = min(max(ff, 0), fps_i - 1)
-    h, rem = divmod(secs, 3600)
-    m, s = divmod(rem, 60)
-    return f"{h:02d}:{m:02d}:{s:02d}:{ff:02d}.000"
+def timecode_rate(fps: float) -> int:
+    """The frame rate of a clip's Live Link Face timecode: 60 above 30 fps, else 30 (the two
+    rates the app records at, and all Epic's importer tells apart)."""
+    return 60 if float(fps) > 30.0 + 1e-6 else 30
+
+
+def parse_timecode(text: str, rate: int) -> int:
+    """``HH:MM:SS:FF`` (a time of day, ``FF`` frames at ``rate``) -> frames since midnight at
+    ``rate``. Raises ExportError naming the problem."""
+    import re
+
+    m = re.fullmatch(r"\s*(\d{1,2}):(\d{2}):(\d{2}):(\d{2})\s*", str(text))
+    if m is None:
+        raise ExportError(f"timecode {text!r} is not HH:MM:SS:FF (e.g. 14:03:27:00)")
+    h, mi, sec, ff = (int(x) for x in m.groups())
+    if h > 23 or mi > 59 or sec > 59 or ff >= rate:
+        raise ExportError(f"timecode {text!r} is out of range: hours 0-23, minutes and seconds "
+                          f"0-59, frames 0-{rate - 1} (at {rate} fps)")
+    return ((h * 60 + mi) * 60 + sec) * rate + ff
+
+
+def timecode(frame: int, fps: float, start: int = 0) -> str:
+    """Live Link Face timecode of ``frame`` of a clip at ``fps``: ``HH:MM:SS:FF.fff`` at the
+    clip's :func:`timecode_rate` R (``FF`` the frame within the second at R, ``.fff`` the
+    fraction of a frame; ``.000`` when the clip runs at R), starting ``start`` frames (at R)
+    after midnight; the hours wrap at 24, as a time of day does."""
+    rate = timecode_rate(fps)
+    milli = int(start) * 1000 + int(round(int(frame) * rate * 1000 / float(fps)))
+    whole, frac = divmod(milli, 1000)
+    secs, ff = divmod(whole, rate)
+    mins, s = divmod(secs, 60)
+    h, m = divmod(mins, 60)
+    return f"{h % 24:02d}:{m:02d}:{s:02d}:{ff:02d}.{frac:03d}"
 
 
 def _check_weights(weights: np.ndarray) -> np.ndarray:
@@ -256,19 +345,23 @@ def _check_weights(weights: np.ndarray) -> np.ndarray:
     return w
 
 
-def write_live_link_csv(path: str | Path, weights: np.ndarray, fps: float) -> Path:
-    """Write (T, 52) curves (ARKit order) as a Live Link Face CSV; atomic (no partial file)."""
+def write_live_link_csv(path: str | Path, weights: np.ndarray, fps: float, *,
+                        timecode_start: str | None = None) -> Path:
+    """Write (T, 52) curves (ARKit order) at ``fps`` as a Live Link Face CSV in the app's layout
+    (module doc); atomic (no partial file). ``timecode_start``: the first frame's
+    ``HH:MM:SS:FF`` (frames at the clip's :func:`timecode_rate`; default midnight)."""
     from memorytalker.utils.files import atomic_output
 
-    w = _check_weights(weights)
-    zeros = ["0"] * len(ROTATIONS)
+    w = _check_weights(weights) + 0.0           # + 0.0: no "-0.0000000000"
+    start = 0 if timecode_start is None else parse_timecode(timecode_start, timecode_rate(fps))
+    rotations = ",0.0000000000" * len(ROTATIONS)
     dest = Path(path)
     with atomic_output(dest) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            out = csv.writer(fh)
-            out.writerow(LIVE_LINK_COLUMNS)
+        with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+            fh.write(",".join(LIVE_LINK_COLUMNS) + "\n")
             for i, row in enumerate(w):
-                out.writerow([timecode(i, fps), LIVE_LINK_COUNT, *(f"{x:.6f}" for x in row), *zeros])
+                fh.write(f"{timecode(i, fps, start)},{LIVE_LINK_COUNT},"
+                         + ",".join(f"{x:.10f}" for x in row) + rotations + "\n")
     return dest
 
 
@@ -305,31 +398,63 @@ def write_arkit_json(path: str | Path, fit: ArkitFit, *, extra: Mapping[str, Any
     return dest
 
 
-def export_arkit(result, path: str | Path, *, smoothness: float = 0.0,
-                 extra: Mapping[str, Any] | None = None) -> ArkitFit:
-    """Solve the ARKit curves of ``result`` (an InferenceResult: vertices (T, V, 3), template,
-    fps) and write them to ``path``: ``.csv`` Live Link Face, ``.json`` with the fit report.
+def write_audio2face_json(path: str | Path, weights: np.ndarray, fps: float, *,
+                          track_path: str | Path | None = None) -> Path:
+    """Write (T, 52) curves (ARKit order) at ``fps`` as NVIDIA Audio2Face's blendshape-weights
+    JSON; atomic. The layout of Audio2Face's exporter, as its readers take it (the Blender
+    "A2F Import Weights" add-on, Babylon.js and Unreal importers index ``weightMat[frame]
+    [pose]`` and match ``facsNames`` to shape names): ``exportFps`` (float), ``trackPath``
+    (the audio file, "" without one), ``numPoses`` 52, ``numFrames`` T, ``facsNames``
+    (:data:`A2F_NAMES`), ``weightMat`` (T x 52, 7 decimals), ``joints`` [] and ``rotations`` /
+    ``translations`` one empty list per frame (the model moves no jaw or eye joint: its jaw
+    motion is in the blendshapes)."""
+    from memorytalker.utils.files import atomic_output
 
-    Raises ExportError for another suffix, a mesh without the ARKit basis, or bad vertices;
-    the destination is checked before the (seconds-long) solve.
+    w = _check_weights(weights)
+    order = [ARKIT_NAMES.index(n) for n in A2F_NAMES]
+    rows = np.round(w[:, order], 7)
+    doc = {"exportFps": float(fps), "trackPath": "" if track_path is None else str(track_path),
+           "numPoses": len(A2F_NAMES), "numFrames": int(w.shape[0]), "facsNames": list(A2F_NAMES),
+           "weightMat": rows.tolist(), "joints": [],
+           "rotations": [[] for _ in range(w.shape[0])],
+           "translations": [[] for _ in range(w.shape[0])]}
+    dest = Path(path)
+    with atomic_output(dest) as tmp:
+        tmp.write_text(json.dumps(doc, indent=4))
+    return dest
+
+
+def export_arkit(result, path: str | Path, *, smoothness: float = 0.0,
+                 extra: Mapping[str, Any] | None = None, timecode_start: str | None = None,
+                 track_path: str | Path | None = None) -> ArkitFit:
+    """Solve the ARKit curves of ``result`` (an InferenceResult: vertices (T, V, 3), template,
+    fps) and write them to ``path`` (:func:`arkit_format`): ``.csv`` Live Link Face (its
+    first timecode ``timecode_start``), ``.a2f.json`` NVIDIA Audio2Face (``trackPath``
+    ``track_path``), ``.json`` with the fit report (and ``extra``).
+
+    Raises ExportError for another suffix, a bad timecode, a mesh without the ARKit basis, or
+    bad vertices; the destination is checked before the (seconds-long) solve.
     """
     from memorytalker.utils.files import check_output_path
 
     dest = check_output_path(path)
-    sfx = dest.suffix.lower()
-    if sfx not in ARKIT_SUFFIXES:
-        raise ExportError(f"{dest}: ARKit curves are written as .csv (Live Link Face) or .json")
+    kind = arkit_format(dest)
+    fps = float(result.fps)
+    if kind == "csv" and timecode_start is not None:
+        parse_timecode(timecode_start, timecode_rate(fps))       # before the solve
     template = np.asarray(result.template)
     face = arkit_face_for(template.shape[0])
     if face is None:
         raise ExportError(f"the mesh has {template.shape[0]} vertices and no ARKit basis (only "
                           "meshes with the bundled head's topology do): export a .glb instead")
     try:
-        fit = ArkitSolver(face, smoothness=smoothness).fit(result.vertices, template, float(result.fps))
+        fit = ArkitSolver(face, smoothness=smoothness).fit(result.vertices, template, fps)
     except (TemplateError, ValueError) as err:
         raise ExportError(f"cannot solve ARKit curves: {err}") from err
-    if sfx == ".csv":
-        write_live_link_csv(dest, fit.weights, fit.fps)
+    if kind == "csv":
+        write_live_link_csv(dest, fit.weights, fit.fps, timecode_start=timecode_start)
+    elif kind == "a2f":
+        write_audio2face_json(dest, fit.weights, fit.fps, track_path=track_path)
     else:
         write_arkit_json(dest, fit, extra=extra)
     log.info("%s -> %s", fit.summary(), dest)

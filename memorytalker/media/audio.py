@@ -218,6 +218,47 @@ def audio_file_info(path: str | Path) -> AudioFileInfo | None:
         return None
 
 
+def source_format(path: str | Path) -> AudioFileInfo | None:
+    """The file's own sample rate, channels and length, from libsndfile's header or, for the
+    containers only ffmpeg reads (m4a, ...), from ffmpeg (``format`` "ffmpeg", the length to
+    10 ms); None when neither reads it."""
+    info = audio_file_info(path)
+    if info is not None:
+        return info
+    from memorytalker.media.ffmpeg import probe_audio_stream
+
+    probed = probe_audio_stream(path)
+    if probed is None:
+        return None
+    rate, channels, seconds = probed
+    return AudioFileInfo(rate, channels, seconds, "ffmpeg", "",
+                         int(round(seconds * rate)) if np.isfinite(seconds) else 0)
+
+
+#: How far (seconds) a file's length may be from the 16 kHz clip's for the file to count as
+#: that clip's source (a container's length is given to 10 ms; resampling adds < 1 sample).
+SOURCE_TOLERANCE_S = 0.05
+
+
+def source_audio(path: str | Path | None, wave: np.ndarray | None = None):
+    """The file whose own sound an export carries (its rate and channels, not the model's
+    16 kHz mono input): ``(path, AudioFileInfo)`` when ``path`` is an audio file that holds
+    the clip ``wave`` ((N,) float32 at 16 kHz; its length within ``SOURCE_TOLERANCE_S``),
+    else None: no path, a name that is no file (a recording, a clip made in memory), a file
+    nothing reads, or one of another length (logged), for which exports use ``wave``."""
+    if path is None or not Path(path).is_file():
+        return None
+    info = source_format(path)
+    if info is None or info.sample_rate <= 0 or info.channels <= 0:
+        log.warning("%s: no audio stream read; the export's sound is the 16 kHz clip", path)
+        return None
+    if wave is not None and not abs(info.seconds - len(wave) / SAMPLE_RATE) <= SOURCE_TOLERANCE_S:
+        log.warning("%s holds %.3f s of audio, the clip %.3f s: the export's sound is the 16 kHz "
+                    "clip", path, info.seconds, len(wave) / SAMPLE_RATE)
+        return None
+    return Path(path), info
+
+
 def _file_info(info) -> AudioFileInfo:
     """:class:`AudioFileInfo` of a ``soundfile.info`` result."""
     rate = int(info.samplerate)

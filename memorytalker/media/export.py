@@ -202,12 +202,17 @@ def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
     cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-i", str(video)]
     stdin_bytes = None
     if audio_path is not None:
+        from memorytalker.media.audio import source_format
+
         cmd += ["-i", str(audio_path)]
+        info = source_format(audio_path)
+        rate, channels = (info.sample_rate, info.channels) if info else (48000, 2)
     else:
         assert audio is not None
         cmd += ["-f", "f32le", "-ar", str(SAMPLE_RATE), "-ac", "1", "-i", "pipe:0"]
         stdin_bytes = np.ascontiguousarray(audio, dtype="<f4").tobytes()
-    cmd += ["-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "128k",
+        rate, channels = SAMPLE_RATE, 1
+    cmd += ["-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", *aac_arguments(rate, channels),
             # pad with silence, cut at the video's length: measured with ffmpeg 9, plain
             # `-shortest` with a copied video stream drops the last video frame
             "-af", "apad", "-t", f"{duration_s:.6f}", "-movflags", "+faststart",
@@ -224,6 +229,26 @@ def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
             raise ExportError(f"disk full while writing {shown}: free some space")
         src = audio_path if audio_path is not None else "the audio"
         raise ExportError(f"ffmpeg could not add {src} to the video: {tail}")
+
+
+#: AAC's highest sample rate (Hz).
+AAC_MAX_RATE = 96000
+
+
+def aac_arguments(rate: int, channels: int) -> list[str]:
+    """ffmpeg's AAC options for a source of ``rate`` Hz and ``channels``: its own rate and
+    channels (rates above 96 kHz resampled to 96 kHz, more than 8 channels mixed to stereo:
+    AAC's limits) at 2 bits per sample and channel, within 48-96 kb/s per channel (48 kHz
+    stereo: 192 kb/s; 44.1 kHz mono: 88 kb/s; the model's 16 kHz mono: 48 kb/s)."""
+    out_rate = min(int(rate), AAC_MAX_RATE)
+    out_channels = int(channels) if 1 <= int(channels) <= 8 else 2
+    kbps = out_channels * min(96, max(48, 2 * out_rate // 1000))
+    args = ["-c:a", "aac", "-b:a", f"{kbps}k"]
+    if out_rate != int(rate):
+        args += ["-ar", str(out_rate)]
+    if out_channels != int(channels):
+        args += ["-ac", str(out_channels)]
+    return args
 
 
 # --------------------------------------------------------------------------------------------
@@ -303,8 +328,9 @@ def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarra
     """Render ``results`` (one InferenceResult or a list of 2-4 for side by side) to an mp4.
 
     ``width`` x ``height``: pixels per pane (odd values are reduced to even). ``audio_path``
-    (any format ffmpeg reads) or ``audio`` ((N,) float32 at 16 kHz) becomes the AAC track;
-    with several clips the audio of the first is used. The video keeps the longest clip's
+    (any format ffmpeg reads; AAC at the file's own rate and channels, :func:`aac_arguments`)
+    or ``audio`` ((N,) float32 at 16 kHz) becomes the AAC track, starting with the first
+    frame, padded with silence or cut at the video's length. The video keeps the longest clip's
     frames (:mod:`memorytalker.utils.timeline`) at exactly ``results[0].fps``. ``render_options`` go to
     :func:`memorytalker.media.render.render_frames` (shading, wireframe, scalars, clim, ...).
     ``timings`` (optional dict) receives seconds for "setup" (plotter, scenes), "render",
@@ -812,7 +838,10 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("--flat", action="store_true", help="flat shading")
     parser.add_argument("--png-dir", type=output_path_arg, default=None, help="also write PNG frames here")
     parser.add_argument("--npy", type=output_path_arg, default=None,
-                        help="also write vertices (T, 3V) float32 .npy (first clip)")
+                        help="also write vertices (T, 3V) float32 .npy (first clip), "
+                             "FaceFormer's layout: pass its render.py --vertice_dim 3V "
+                             "(14118 for the bundled 4,706-vertex head) and the mesh's PLY as "
+                             "the template (README: 'FaceFormer .npy')")
     parser.add_argument("--obj-dir", type=output_path_arg, default=None,
                         help="also write per-frame OBJ meshes here (first clip)")
     parser.add_argument("--ply-dir", type=output_path_arg, default=None,
@@ -822,7 +851,12 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("--arkit", type=output_path_arg, default=None, metavar="OUT.csv",
                         help="also write the 52 ARKit blendshape curves (first clip; meshes "
                              "with the bundled head's ARKit basis): .csv in Live Link Face's "
-                             "layout, or .json with the fit error")
+                             "layout, .a2f.json in NVIDIA Audio2Face's blendshape JSON, or "
+                             ".json with the fit error")
+    parser.add_argument("--arkit-timecode-start", default=None, metavar="HH:MM:SS:FF",
+                        help="the first frame's timecode in the Live Link Face .csv (a time of "
+                             "day; FF: frames at 30 fps, 60 for clips above 30 fps; default "
+                             "00:00:00:00)")
     parser.add_argument("--arkit-smoothness", type=float, default=0.0, metavar="S",
                         help="temporal smoothness of the ARKit solve (0: each frame exact)")
     parser.add_argument("--glb", type=output_path_arg, default=None,
@@ -868,6 +902,7 @@ class ExportPlan:
     flat: bool = False
     arkit_smoothness: float = 0.0
     glb_basis: str = "auto"
+    arkit_timecode_start: str | None = None
 
     FILES = ("video", "npy", "npz", "arkit", "glb", "run_json")
     FOLDERS = ("png_dir", "obj_dir", "ply_dir")
@@ -898,7 +933,8 @@ class ExportPlan:
         return cls(**kw, width=int(args.width), height=int(args.height), camera=args.camera,
                    labels=bool(args.labels), internals=bool(args.internals),
                    displacement=bool(args.displacement), flat=bool(args.flat),
-                   arkit_smoothness=float(args.arkit_smoothness), glb_basis=str(args.glb_basis))
+                   arkit_smoothness=float(args.arkit_smoothness), glb_basis=str(args.glb_basis),
+                   arkit_timecode_start=getattr(args, "arkit_timecode_start", None))
 
     @property
     def renders(self) -> bool:
@@ -917,8 +953,17 @@ class ExportPlan:
                               f"{', '.join(VIDEO_SUFFIXES)}")
         if self.glb is not None and Path(self.glb).suffix.lower() != ".glb":
             raise ExportError(f"{self.glb}: a glTF binary must end in .glb")
-        if self.arkit is not None and Path(self.arkit).suffix.lower() not in (".csv", ".json"):
-            raise ExportError(f"{self.arkit}: ARKit curves are written as .csv (Live Link Face) or .json")
+        if self.arkit is not None:
+            from memorytalker.media.arkit import arkit_format
+
+            arkit_format(self.arkit)
+        if self.arkit_timecode_start is not None:
+            from memorytalker.media.arkit import arkit_format, parse_timecode
+
+            if self.arkit is None or arkit_format(self.arkit) != "csv":
+                raise ExportError("--arkit-timecode-start sets the timecode of a Live Link Face "
+                                  ".csv: give --arkit OUT.csv")
+            parse_timecode(self.arkit_timecode_start, 60)    # the clip's rate: write_exports
         if not (np.isfinite(self.arkit_smoothness) and self.arkit_smoothness >= 0):
             raise ExportError(f"--arkit-smoothness must be a number >= 0, got {self.arkit_smoothness}")
         if self.renders:
@@ -1035,6 +1080,8 @@ def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
         cmd += ["--sound", str(int(sound))]
     if (plan.arkit is not None or plan.glb is not None) and plan.arkit_smoothness:
         cmd += ["--arkit-smoothness", repr(float(plan.arkit_smoothness))]
+    if plan.arkit_timecode_start is not None:
+        cmd += ["--arkit-timecode-start", plan.arkit_timecode_start]
     if plan.glb is not None and plan.glb_basis != "auto":
         cmd += ["--glb-basis", plan.glb_basis]
     if plan.renders:
@@ -1085,17 +1132,30 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                   labels: Sequence[str] | None = None, command: str = "export",
                   progress_factory: Callable[[], Progress] | None = None,
                   triangles: np.ndarray | None = None,
-                  panes: Sequence[Mapping[str, Any]] | None = None, **extra: Any) -> list[Path]:
+                  panes: Sequence[Mapping[str, Any]] | None = None,
+                  sound_path: str | os.PathLike | None = None, **extra: Any) -> list[Path]:
     """Write everything ``plan`` asks for from already decoded ``results`` (1-4 clips; files
     other than video/PNG take the first): the one writer of ``memorytalker export`` and the
-    studio's export dialogs. ``audio`` ((N,) float32 16 kHz) is the sound track; ``labels``
+    studio's export dialogs. ``audio`` ((N,) float32 16 kHz) is the sound track the model
+    heard; ``sound_path`` the file it came from, whose own sound (rate, channels) the video
+    and the .wav beside a .glb carry when it holds that clip
+    (:func:`~memorytalker.media.audio.source_audio`; else ``audio`` is used); ``labels``
     the pane labels (when ``plan.labels``); ``triangles`` (F, 3) default to the engine's (or
     the bundled face's); ``panes``: a :func:`pane_record` per clip of a side-by-side export.
     Returns the written paths, the run.json last (its ``extra`` gets ``command``, the plan's
     render options, ``panes`` and ``extra``)."""
+    from memorytalker.media.audio import source_audio
+
     make_progress = progress_factory or NullProgress
     plan.check()
     first = results[0]
+    if plan.arkit_timecode_start is not None:         # its frames at the clip's rate
+        from memorytalker.media.arkit import parse_timecode, timecode_rate
+
+        parse_timecode(plan.arkit_timecode_start, timecode_rate(float(first.fps)))
+    source = source_audio(sound_path, audio) if (plan.video is not None or plan.glb is not None) \
+        else None
+    sound = {"audio_path": source[0]} if source else {"audio": audio}
     n_v = int(vertex_frames(first).shape[1])
     if triangles is None:
         triangles = _engine_triangles(engine, n_v)
@@ -1113,7 +1173,7 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
 
     if plan.video is not None:
         written.append(export_video(list(results), plan.video, need_triangles("video export"),
-                                    audio=audio, labels=shown, progress=make_progress(), **opts))
+                                    **sound, labels=shown, progress=make_progress(), **opts))
     if plan.png_dir is not None:
         written.append(export_png_sequence(list(results), plan.png_dir, need_triangles("PNG export"),
                                            labels=shown, progress=make_progress(), **opts))
@@ -1131,14 +1191,18 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     if plan.arkit is not None:
         from memorytalker.media.arkit import export_arkit
 
-        fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness)
+        track = audio_paths[0] if audio_paths and audio_paths[0] is not None else None
+        fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness,
+                           timecode_start=plan.arkit_timecode_start,
+                           track_path=None if track is None or not Path(track).is_file()
+                           else Path(track).resolve())
         fits["arkit"] = {"path": str(plan.arkit), **fit.report()}
         written.append(Path(plan.arkit))
     if plan.glb is not None:
         from memorytalker.media.gltf import export_glb
 
         first_audio = audio_paths[0] if audio_paths else None
-        report = export_glb(first, plan.glb, need_triangles("glTF export"), audio=audio,
+        report = export_glb(first, plan.glb, need_triangles("glTF export"), **sound,
                             basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
                             extras={"audio": None if first_audio is None else str(first_audio),
                                     "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
@@ -1238,5 +1302,6 @@ def run_export(args: argparse.Namespace,
                   audio=None if sound is None else waves[sound.audio], overrides=options.overrides,
                   template_path=options.template, labels=[p.label for p in panes], command="export",
                   progress_factory=progress_factory or (lambda: TqdmProgress()), panes=records,
+                  sound_path=None if sound is None else sound.audio,
                   sound=None if sound is None else str(sound.audio))
     return 0

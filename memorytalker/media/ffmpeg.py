@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from memorytalker.errors import AudioError, MemoryTalkerError
+from memorytalker.errors import AudioError, ExportError, MemoryTalkerError
 
-__all__ = ["ffmpeg_exe", "decode_audio"]
+__all__ = ["ffmpeg_exe", "decode_audio", "probe_audio_stream", "write_wav"]
 
 #: Seconds a decode may take before it is given up (a 10-minute m4a takes about one).
 DECODE_TIMEOUT_S = 300.0
@@ -59,3 +59,48 @@ def decode_audio(path: str | Path, max_seconds: float) -> tuple[np.ndarray, int]
         except Exception as err:  # noqa: BLE001 - what ffmpeg wrote is unreadable
             raise AudioError(f"{p}: not a readable audio file ({err})") from None
     return data, int(sr)
+
+
+def probe_audio_stream(path: str | Path) -> tuple[int, int, float] | None:
+    """(sample rate Hz, channels, seconds) of the first audio stream of ``path`` as ffmpeg
+    reads it (any container: m4a, mp3, ...), or None when it has none or ffmpeg cannot read
+    it; seconds is the container's duration (10 ms steps; NaN when it does not say). Decodes
+    a fifth of a second into a temporary WAV whose header gives rate and channels."""
+    import re
+
+    import soundfile as sf
+
+    with tempfile.TemporaryDirectory(prefix="memorytalker-probe-") as tmp:
+        wav = Path(tmp) / "head.wav"
+        cmd = [ffmpeg_exe(), "-nostdin", "-hide_banner", "-i", str(path), "-map", "0:a:0",
+               "-t", "0.2", "-c:a", "pcm_s16le", "-f", "wav", str(wav)]
+        try:
+            done = subprocess.run(cmd, capture_output=True, timeout=60)
+        except subprocess.TimeoutExpired:
+            return None
+        if done.returncode != 0 or not wav.is_file():
+            return None
+        try:
+            info = sf.info(str(wav))
+        except Exception:  # noqa: BLE001 - what ffmpeg wrote is unreadable
+            return None
+    m = re.search(r"Duration: (\d+):(\d+):(\d+(?:\.\d+)?)", done.stderr.decode("utf-8", "replace"))
+    seconds = (int(m.group(1)) * 3600 + int(m.group(2)) * 60 + float(m.group(3))) if m else float("nan")
+    return int(info.samplerate), int(info.channels), seconds
+
+
+def write_wav(src: str | Path, dest: str | Path, *, codec: str = "pcm_s16le") -> None:
+    """The first audio stream of ``src`` as a WAV file ``dest`` at its own rate and channels
+    (``codec``: pcm_s16le, pcm_s24le or pcm_f32le), streamed by ffmpeg (a long clip is never
+    in memory here). Raises ExportError when ffmpeg fails (its last lines)."""
+    cmd = [ffmpeg_exe(), "-nostdin", "-y", "-hide_banner", "-loglevel", "error", "-i", str(src),
+           "-map", "0:a:0", "-vn", "-c:a", codec, "-f", "wav", str(dest)]
+    try:
+        done = subprocess.run(cmd, capture_output=True, timeout=DECODE_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        raise ExportError(f"ffmpeg took more than {DECODE_TIMEOUT_S:.0f} s to write {dest}") from None
+    if done.returncode != 0:
+        tail = " | ".join(done.stderr.decode("utf-8", "replace").strip().splitlines()[-4:])
+        if "No space left" in tail:
+            raise ExportError(f"disk full while writing {dest}: free some space")
+        raise ExportError(f"ffmpeg could not write {dest} from {src}: {tail}")

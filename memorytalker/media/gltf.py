@@ -88,25 +88,70 @@ class GlbReport:
                 f"{e['max']:.3f} mm{lips}")
 
 
-def _errors(recon: np.ndarray, vertices: np.ndarray, lips: np.ndarray | None) -> dict[str, float]:
-    err = np.linalg.norm(recon.astype(np.float64) - vertices, axis=-1) * 1000.0
-    out = {"mean": float(err.mean()), "max": float(err.max())}
-    if lips is not None and len(lips):
-        out.update(lip_mean=float(err[:, lips].mean()), lip_max=float(err[:, lips].max()))
-    return out
+def _spans(v: Any, step: int = 256) -> list[tuple[int, int]]:
+    """Frame ranges to read ``v`` ((T, V, 3) array or VertexTrack: its own chunks) block by block."""
+    step = int(getattr(v, "chunk_frames", step))
+    return [(a, min(a + step, v.shape[0])) for a in range(0, v.shape[0], step)]
+
+
+def _offset_blocks(v: Any, template: np.ndarray):
+    """``(a, b, (b - a, 3V) float64 offsets)`` of ``v`` block by block; ExportError for a
+    non-finite vertex (a long clip's offsets never exist in float64 at once)."""
+    tpl = np.asarray(template, np.float64).reshape(1, -1)
+    for a, b in _spans(v):
+        x = np.asarray(v[a:b], np.float64).reshape(b - a, -1) - tpl
+        if not np.isfinite(x).all():
+            raise ExportError("the animation has NaN or infinite vertices: nothing was written")
+        yield a, b, x
+
+
+class _ErrorStats:
+    """Mean and max of per-vertex distances (mm) accumulated block by block (all vertices
+    and, with ``lips``, the lip vertices)."""
+
+    def __init__(self, lips: np.ndarray | None) -> None:
+        self.lips = None if lips is None or not len(lips) else np.asarray(lips)
+        self.sum = self.lip_sum = 0.0
+        self.max = self.lip_max = 0.0
+        self.n = self.lip_n = 0
+
+    def add(self, err_mm: np.ndarray) -> None:
+        self.sum += float(err_mm.sum(dtype=np.float64))
+        self.max = max(self.max, float(err_mm.max()))
+        self.n += err_mm.size
+        if self.lips is not None:
+            lip = err_mm[:, self.lips]
+            self.lip_sum += float(lip.sum(dtype=np.float64))
+            self.lip_max = max(self.lip_max, float(lip.max()))
+            self.lip_n += lip.size
+
+    def result(self) -> dict[str, float]:
+        out = {"mean": self.sum / max(1, self.n), "max": self.max}
+        if self.lips is not None:
+            out.update(lip_mean=self.lip_sum / max(1, self.lip_n), lip_max=self.lip_max)
+        return out
 
 
 def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness: float = 0.0,
                 fps: float = 30.0, fit=None) -> tuple[MorphBasis, Any]:
     """The 52 ARKit deltas of ``face`` with the solved curves (or those of ``fit``, an ArkitFit
-    of these vertices); returns (basis, ArkitFit)."""
+    of these vertices); returns (basis, ArkitFit). ``vertices``: (T, V, 3) array or
+    VertexTrack, read block by block. The error is the fit's: ``template + w @ B`` is what
+    a glTF viewer shows."""
     from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
+    from memorytalker.errors import TemplateError
+    from memorytalker.model.vertex_track import vertex_frames
 
     solver = ArkitSolver(face, smoothness=smoothness)
-    if fit is None or fit.weights.shape[0] != len(vertices):
-        fit = solver.fit(vertices, template, fps)
-    basis = MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", {})
-    err = _errors(basis.reconstruct(template), np.asarray(vertices, np.float64), solver.lip_indices)
+    v = vertex_frames(vertices)
+    if fit is None or fit.weights.shape[0] != v.shape[0]:
+        try:
+            fit = solver.fit(v, template, fps)
+        except TemplateError as err:
+            if "NaN" in str(err):
+                raise ExportError("the animation has NaN or infinite vertices: nothing was written") from None
+            raise ExportError(f"cannot solve ARKit curves: {err}") from err
+    err = {**fit.error_mm, "lip_mean": fit.lip_error_mm["mean"], "lip_max": fit.lip_error_mm["max"]}
     return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", err), fit
 
 
@@ -116,30 +161,72 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
     """A compact per-clip basis: principal directions of the offsets (no centring).
 
     Picks the fewest components (1..``max_targets``) whose largest per-vertex reconstruction
-    error over the clip is at most ``tol_mm``; the directions come from at most
-    ``max_fit_frames`` evenly spaced frames, the weights project every frame.
+    error over the clip is at most ``tol_mm`` (a bisection: the error falls as components
+    are added; all ``max_targets`` when none is enough); the directions come from at most
+    ``max_fit_frames`` evenly spaced frames (eigenvectors of their Gram matrix, float64),
+    the weights project every frame. ``vertices``: (T, V, 3) array or VertexTrack, read block
+    by block (a 10-minute clip's offsets never exist at once; the sampled frames are kept in
+    float32). Raises ExportError for a non-finite vertex.
     """
-    v = np.asarray(vertices, dtype=np.float64)
+    from memorytalker.model.vertex_track import vertex_frames
+
+    v = vertex_frames(vertices)
     tpl = np.asarray(template, dtype=np.float64)
-    t, n_v = v.shape[:2]
-    x = (v - tpl[None]).reshape(t, -1)
-    rows = x if t <= max_fit_frames else x[np.linspace(0, t - 1, max_fit_frames).round().astype(int)]
-    _, s, vt = np.linalg.svd(rows, full_matrices=False)
-    limit = int(max(1, min(max_targets, (s > s[0] * 1e-7).sum() if s.size and s[0] > 0 else 1)))
-    coeffs_all = x @ vt[:limit].T                      # (T, limit)
+    t, n_v = int(v.shape[0]), int(v.shape[1])
+    picks = np.arange(t) if t <= max_fit_frames else np.linspace(0, t - 1, max_fit_frames).round().astype(int)
+    rows = np.empty((len(picks), 3 * n_v), np.float32)
+    for a, b, x in _offset_blocks(v, tpl):                        # every frame checked
+        sel = (picks >= a) & (picks < b)
+        rows[sel] = x[picks[sel] - a]
+    step = 256
+    spans = [(a, min(a + step, len(rows))) for a in range(0, len(rows), step)]
+    gram = np.empty((len(rows), len(rows)))
+    for i, (a, b) in enumerate(spans):
+        xi = rows[a:b].astype(np.float64)
+        for c, d in spans[:i + 1]:
+            gram[a:b, c:d] = xi @ rows[c:d].astype(np.float64).T
+            gram[c:d, a:b] = gram[a:b, c:d].T
+    lam, u = np.linalg.eigh(gram)
+    del gram
+    lam, u = lam[::-1], u[:, ::-1]
+    s = np.sqrt(np.maximum(lam, 0.0))
+    limit = int(max(1, min(max_targets, (s > s[0] * 1e-6).sum() if s.size and s[0] > 0 else 1)))
+    vt = np.zeros((limit, 3 * n_v))
+    for a, b in spans:
+        vt += u[a:b, :limit].T @ rows[a:b].astype(np.float64)
+    del rows
+    q, r = np.linalg.qr(vt.T)                           # orthonormal, nested spans kept
+    vt = (q * np.where(np.diag(r) < 0, -1.0, 1.0)).T
+    coeffs = np.empty((t, limit))
+    for a, b, x in _offset_blocks(v, tpl):
+        coeffs[a:b] = x @ vt.T
+
+    def worst(k: int) -> float:
+        out = 0.0
+        for a, b, x in _offset_blocks(v, tpl):
+            res = (x - coeffs[a:b, :k] @ vt[:k]).reshape(b - a, n_v, 3)
+            out = max(out, float(np.sqrt((res ** 2).sum(-1)).max()) * 1000.0)
+        return out
+
     chosen = limit
-    for k in range(1, limit + 1):
-        recon = coeffs_all[:, :k] @ vt[:k]
-        worst = np.sqrt(((recon - x).reshape(t, n_v, 3) ** 2).sum(-1)).max() * 1000.0
-        if worst <= tol_mm:
-            chosen = k
-            break
+    if worst(limit) <= tol_mm:
+        lo, hi = 1, limit                                # worst(hi) <= tol
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if worst(mid) <= tol_mm:
+                hi = mid
+            else:
+                lo = mid + 1
+        chosen = lo
     targets = vt[:chosen].reshape(chosen, n_v, 3).astype(np.float32)
-    weights = coeffs_all[:, :chosen].astype(np.float32)
-    basis = MorphBasis(targets, weights, tuple(f"pca{i:02d}" for i in range(chosen)), "pca", {})
-    err = _errors(basis.reconstruct(tpl), v, lip_indices)
-    return MorphBasis(targets, weights, basis.names, "pca", err,
-                      {"tol_mm": float(tol_mm), "max_targets": int(max_targets)})
+    weights = coeffs[:, :chosen].astype(np.float32)
+    stats = _ErrorStats(lip_indices)                     # of what is written: float32
+    flat = targets.reshape(chosen, -1).astype(np.float64)
+    for a, b, x in _offset_blocks(v, tpl):
+        res = (weights[a:b].astype(np.float64) @ flat - x).reshape(b - a, n_v, 3)
+        stats.add(np.sqrt((res ** 2).sum(-1)) * 1000.0)
+    return MorphBasis(targets, weights, tuple(f"pca{i:02d}" for i in range(chosen)), "pca",
+                      stats.result(), {"tol_mm": float(tol_mm), "max_targets": int(max_targets)})
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -153,6 +240,36 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     length = np.linalg.norm(out, axis=1, keepdims=True)
     out = np.where(length > 1e-20, out / np.maximum(length, 1e-20), np.array([0.0, 0.0, 1.0]))
     return out.astype(np.float32)
+
+
+def normal_deltas(template: np.ndarray, triangles: np.ndarray, basis: MorphBasis) -> np.ndarray:
+    """(K, V, 3) float32 NORMAL deltas of the morph targets, so that a viewer's
+    ``normalize(N + sum_k w_k dN_k)`` follows the moving surface: the normals of the target
+    at the largest weight the clip gives it (1 for an ARKit shape: exact for one shape at full
+    weight; the clip's max |w| for a PCA direction) minus the template's, per unit weight."""
+    tpl = np.asarray(template, np.float64)
+    base = vertex_normals(tpl, triangles).astype(np.float64)
+    out = np.empty(basis.targets.shape, np.float32)
+    for k, target in enumerate(basis.targets):
+        if basis.kind == "arkit":
+            scale = 1.0
+        else:
+            peak = float(np.abs(basis.weights[:, k]).max()) if basis.weights.size else 0.0
+            scale = peak if peak > 0 else 1.0
+        moved = vertex_normals(tpl + scale * np.asarray(target, np.float64), triangles)
+        out[k] = (moved - base) / scale
+    return out
+
+
+#: The head's material (glTF PBR metallic-roughness): an untextured skin tone, the studio's
+#: face colour (``render.DEFAULT_COLOR`` #e0bfa8, linear RGB), non-metallic, fairly rough,
+#: both sides shaded (the head is an open mesh): a viewer shows a face, not white plastic.
+SKIN_MATERIAL: dict = {
+    "name": "skin",
+    "pbrMetallicRoughness": {"baseColorFactor": [0.7454, 0.521, 0.3916, 1.0],
+                             "metallicFactor": 0.0, "roughnessFactor": 0.65},
+    "doubleSided": True,
+}
 
 
 class _Bin:
@@ -205,8 +322,9 @@ def _document(template: np.ndarray, triangles: np.ndarray, basis: MorphBasis, fp
     nrm = b.accessor(vertex_normals(tpl, tri), "VEC3", _FLOAT, target=_ARRAY_BUFFER)
     idx = b.accessor(tri.astype(index_dtype).reshape(-1), "SCALAR", index_type,
                      target=_ELEMENT_ARRAY_BUFFER, bounds=True)
-    targets = [{"POSITION": b.accessor(t, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True)}
-               for t in basis.targets.astype(np.float32)]
+    targets = [{"POSITION": b.accessor(t, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True),
+                "NORMAL": b.accessor(n, "VEC3", _FLOAT, target=_ARRAY_BUFFER)}
+               for t, n in zip(basis.targets.astype(np.float32), normal_deltas(tpl, tri, basis))]
     n_t = basis.weights.shape[0]
     times = (np.arange(n_t, dtype=np.float64) / fps).astype(np.float32)
     t_in = b.accessor(times, "SCALAR", _FLOAT, bounds=True)
@@ -219,10 +337,11 @@ def _document(template: np.ndarray, triangles: np.ndarray, basis: MorphBasis, fp
         "meshes": [{
             "name": name,
             "primitives": [{"attributes": {"POSITION": pos, "NORMAL": nrm}, "indices": idx,
-                            "mode": 4, "targets": targets}],
+                            "material": 0, "mode": 4, "targets": targets}],
             "weights": [0.0] * len(targets),
             "extras": {"targetNames": list(basis.names)},
         }],
+        "materials": [SKIN_MATERIAL],
         "animations": [{
             "name": f"{name} ({basis.kind})",
             "samplers": [{"input": t_in, "output": t_out, "interpolation": "LINEAR"}],
@@ -248,35 +367,41 @@ def _glb_bytes(doc: dict, blob: bytes) -> bytes:
 
 
 def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.ndarray | None = None,
-               basis: str = "auto", smoothness: float = 0.0, tol_mm: float = 0.5,
-               max_targets: int = 64, fit=None, extras: Mapping[str, Any] | None = None) -> GlbReport:
-    """Write ``result`` (an InferenceResult: vertices (T, V, 3), template, fps) as ``path``.
+               audio_path: str | Path | None = None, basis: str = "auto", smoothness: float = 0.0,
+               tol_mm: float = 0.5, max_targets: int = 64, fit=None,
+               extras: Mapping[str, Any] | None = None) -> GlbReport:
+    """Write ``result`` (an InferenceResult: vertices (T, V, 3) array or VertexTrack,
+    template, fps) as ``path``; the vertices are read block by block.
 
     Args:
         triangles: (F, 3) faces of the mesh.
-        audio: (N,) float32 16 kHz: written beside as ``path`` with the suffix ``.wav``.
+        audio: (N,) float32 16 kHz, or ``audio_path``: an audio file, whose own sound (rate,
+            channels; 16-bit PCM, 24-bit or float for such sources) is written beside as
+            ``path`` with the suffix ``.wav`` (give one of them, or neither).
         basis: "arkit" (needs a mesh with the bundled ARKit basis), "pca", or "auto" (ARKit
             when the mesh has it, else PCA).
         smoothness: ARKit solver smoothness; tol_mm / max_targets: the PCA basis.
         fit: an ArkitFit of these vertices already solved (e.g. for a CSV export beside).
         extras: JSON-able provenance stored in the document's ``extras``.
-    Raises ExportError (bad path, no basis, non-finite vertices); nothing is left behind.
+    Raises ExportError (bad path, no basis, non-finite vertices, unreadable audio); nothing
+    is left behind.
     """
     import soundfile as sf
 
     from memorytalker.media.arkit import arkit_face_for
+    from memorytalker.model.vertex_track import vertex_frames
     from memorytalker.utils.files import atomic_output, check_output_path
 
     dest = check_output_path(path)
     if dest.suffix.lower() != ".glb":
         raise ExportError(f"{dest}: a glTF binary must end in .glb")
-    vertices = np.asarray(result.vertices, dtype=np.float32)
+    if audio is not None and audio_path is not None:
+        raise ExportError("give either audio or audio_path for the .wav beside the .glb, not both")
+    vertices = vertex_frames(result)
     template = np.asarray(result.template, dtype=np.float32)
     tri = np.asarray(triangles)
-    if vertices.ndim != 3 or vertices.shape[1:] != template.shape or vertices.shape[0] < 1:
-        raise ExportError(f"cannot export vertices of shape {vertices.shape} on a template {template.shape}")
-    if not np.isfinite(vertices).all():
-        raise ExportError("the animation has NaN or infinite vertices: nothing was written")
+    if len(vertices.shape) != 3 or tuple(vertices.shape[1:]) != template.shape or vertices.shape[0] < 1:
+        raise ExportError(f"cannot export vertices of shape {tuple(vertices.shape)} on a template {template.shape}")
     if tri.ndim != 2 or tri.shape[1] != 3 or tri.size == 0 or tri.min() < 0 or tri.max() >= template.shape[0]:
         raise ExportError(f"triangles of shape {tri.shape} do not index the {template.shape[0]} vertices")
     face = arkit_face_for(template.shape[0])
@@ -284,6 +409,13 @@ def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.nda
         raise ExportError(f"unknown morph basis {basis!r}: choose auto, arkit or pca")
     if basis == "arkit" and face is None:
         raise ExportError(f"the mesh ({template.shape[0]} vertices) has no ARKit basis; use the PCA basis")
+    wav_path = dest.with_suffix(".wav") if audio is not None or audio_path is not None else None
+    if audio is not None:
+        wav = np.asarray(audio, dtype=np.float32).reshape(-1)
+        if wav.size == 0 or not np.isfinite(wav).all():
+            raise ExportError("the sidecar audio is empty or not finite: nothing was written")
+    if audio_path is not None and not Path(audio_path).is_file():
+        raise ExportError(f"audio file {audio_path} does not exist")
     fps = float(result.fps)
     if basis == "pca" or (basis == "auto" and face is None):
         lips = face.lip_indices if face is not None else None
@@ -294,17 +426,32 @@ def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.nda
                           {"memorytalker": {**dict(extras or {}), "basis": morph.kind,
                                             "error_mm": dict(morph.error_mm), "fps": fps}})
     data = _glb_bytes(doc, blob)
-    wav_path = dest.with_suffix(".wav") if audio is not None else None
-    if wav_path is not None:
-        wav = np.asarray(audio, dtype=np.float32).reshape(-1)
-        if wav.size == 0 or not np.isfinite(wav).all():
-            raise ExportError("the sidecar audio is empty or not finite: nothing was written")
+    del blob
     with atomic_output(dest) as tmp:
         tmp.write_bytes(data)
         if wav_path is not None:
             with atomic_output(wav_path) as wtmp:
-                sf.write(str(wtmp), np.clip(wav, -1.0, 1.0), 16000, subtype="PCM_16", format="WAV")
+                if audio_path is not None:
+                    from memorytalker.media.ffmpeg import write_wav
+
+                    write_wav(audio_path, wtmp, codec=_wav_codec(audio_path))
+                else:
+                    sf.write(str(wtmp), np.clip(wav, -1.0, 1.0), 16000, subtype="PCM_16", format="WAV")
     report = GlbReport(dest, wav_path, morph.kind, len(morph.names), int(vertices.shape[0]), fps,
                        dict(morph.error_mm), len(data))
     log.info("%s (%d bytes)", report.summary(), len(data))
     return report
+
+
+def _wav_codec(path: str | Path) -> str:
+    """The WAV sample format that keeps ``path``'s precision: 24-bit for 24/32-bit integer
+    sources, float for float ones, else 16-bit (lossy containers decode to 16 bits' worth)."""
+    from memorytalker.media.audio import audio_file_info
+
+    info = audio_file_info(path)
+    sub = info.subtype if info is not None else ""
+    if sub in ("PCM_24", "PCM_32"):
+        return "pcm_s24le"
+    if sub in ("FLOAT", "DOUBLE"):
+        return "pcm_f32le"
+    return "pcm_s16le"
