@@ -4,8 +4,9 @@
 result, with the overrides and template in effect) and the comparison window's "Export
 comparison" (the panes side by side). Its options form one
 :class:`memorytalker.media.export.ExportPlan` (mp4 with sound, PNG frames, FaceFormer .npy,
-per-frame OBJ/PLY, internals .npz, ARKit curves as Live Link Face CSV or JSON, glTF 2.0 .glb
-with a .wav beside it, and always a run.json sidecar), written by
+per-frame OBJ/PLY, internals .npz, ARKit curves as Live Link Face CSV (with its first
+timecode), NVIDIA Audio2Face JSON or JSON, glTF 2.0 .glb with a .wav beside it, and always a
+run.json sidecar; the sound is the recording's own, rate and channels), written by
 :func:`memorytalker.media.export.write_exports`, the writer of ``memorytalker export``, in
 a worker thread with a :class:`~memorytalker.utils.progress.CallbackProgress`; the progress
 bar follows it and Cancel sets its cancel event (an output being written is then removed).
@@ -57,11 +58,12 @@ FORMATS: tuple[tuple[str, str, str, str], ...] = (
     ("ply_dir", "ply_dir", "PLY meshes (a folder, one per frame)", "{stem}_ply"),
     ("npz", "npz", "internals (.npz: key address, style weights, memory, ...)", "{stem}.npz"),
     ("arkit_csv", "arkit", "ARKit curves: Live Link Face CSV (52 blendshape weights)", "{stem}.csv"),
+    ("arkit_a2f", "arkit", "ARKit curves: NVIDIA Audio2Face blendshape JSON", "{stem}.a2f.json"),
     ("arkit_json", "arkit", "ARKit curves: JSON with the fit error", "{stem}.json"),
     ("glb", "glb", "glTF 2.0 binary (.glb morph targets + animation, .wav beside it)", "{stem}.glb"),
 )
 COMPARISON_FORMATS = ("video", "png_dir")
-_ONE_OF = ("arkit_csv", "arkit_json")     # one ARKit file per export
+_ONE_OF = ("arkit_csv", "arkit_a2f", "arkit_json")     # one ARKit file per export
 
 class _Signals(QObject):
     progress = Signal(int, int, str)
@@ -233,6 +235,12 @@ class ExportDialog(QDialog):
                           ("arkit", "the 52 ARKit shapes"), ("pca", "a per-clip PCA basis")):
             self.basis_combo.addItem(text, key)
         fform.addRow("glTF morph targets", self.basis_combo)
+        self.timecode_edit = QLineEdit(self)
+        self.timecode_edit.setPlaceholderText("00:00:00:00")
+        self.timecode_edit.setToolTip("the first frame's timecode in the Live Link Face CSV, "
+                                      "HH:MM:SS:FF (a time of day; FF: frames at 30 fps, 60 for "
+                                      "clips above 30 fps); empty: midnight")
+        fform.addRow("CSV timecode start", self.timecode_edit)
         self.fit_box.setVisible(not self.side_by_side)
         lay.addWidget(self.fit_box)
 
@@ -270,6 +278,7 @@ class ExportDialog(QDialog):
         self.camera_combo.currentIndexChanged.connect(lambda _i: self._update())
         self.smooth_spin.valueChanged.connect(lambda _v: self._update())
         self.basis_combo.currentIndexChanged.connect(lambda _i: self._update())
+        self.timecode_edit.textChanged.connect(lambda _t: self._update())
         for cb in (self.strip_box, self.labels_box, self.disp_box):
             cb.toggled.connect(lambda _on: self._update())
         if self.audio_combo is not None:
@@ -320,7 +329,7 @@ class ExportDialog(QDialog):
     # -- the plan --------------------------------------------------------------------------
     def set_format(self, *keys: str) -> None:
         """Tick exactly the formats ``keys`` (``FORMATS`` keys: video, png_dir, npy, obj_dir,
-        ply_dir, npz, arkit_csv, arkit_json, glb)."""
+        ply_dir, npz, arkit_csv, arkit_a2f, arkit_json, glb)."""
         unknown = set(keys) - set(self.format_boxes)
         if unknown:
             raise ValueError(f"unknown export formats {sorted(unknown)}; one of {list(self.format_boxes)}")
@@ -353,7 +362,10 @@ class ExportDialog(QDialog):
             cb = self.format_boxes.get(key)
             if cb is not None and cb.isChecked():
                 paths[field] = folder / pattern.format(stem=stem)
+        csv = self.format_boxes.get("arkit_csv")
+        start = self.timecode_edit.text().strip() if csv is not None and csv.isChecked() else ""
         return ExportPlan(**paths, run_json=folder / f"{stem}.run.json",
+                          arkit_timecode_start=start or None,
                           width=self.width_spin.value(), height=self.height_spin.value(),
                           camera=self.camera_combo.currentData(), labels=self.labels_box.isChecked(),
                           internals=self.strip_box.isChecked(), displacement=self.disp_box.isChecked(),
@@ -420,6 +432,8 @@ class ExportDialog(QDialog):
         self.run_json_label.setText(str(plan.run_json))
         self.render_box.setEnabled(plan.renders)
         self.fit_box.setEnabled(plan.arkit is not None or plan.glb is not None)
+        self.timecode_edit.setEnabled(self.format_boxes.get("arkit_csv") is not None
+                                      and self.format_boxes["arkit_csv"].isChecked())
         text = self.command_text()
         self.command_edit.setPlainText(text or f"(no command: {self._no_command})")
 
@@ -522,6 +536,7 @@ class ExportDialog(QDialog):
                     raise MemoryTalkerError("the checkpoint has no mesh triangles to render")
                 written = export.write_exports(
                     plan, results, engine=engine, audio_paths=audio_paths, audio=wav,
+                    sound_path=audio_path,
                     overrides=overrides, template_path=template_path, labels=names,
                     command="studio export", progress_factory=lambda: progress,
                     triangles=None if tri is None else np.asarray(tri), **extra)

@@ -62,7 +62,7 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     (tmp_path / "out").mkdir()
     qtbot.addWidget(dlg)
     assert set(dlg.format_boxes) == {"video", "png_dir", "npy", "obj_dir", "ply_dir", "npz",
-                                     "arkit_csv", "arkit_json", "glb"}
+                                     "arkit_csv", "arkit_a2f", "arkit_json", "glb"}
     dlg.set_format("video", "png_dir", "npy", "obj_dir", "ply_dir", "npz", "arkit_json", "glb")
     dlg.width_spin.setValue(96)
     dlg.height_spin.setValue(80)
@@ -102,11 +102,13 @@ def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
     qtbot.addWidget(dlg)
     dlg.set_format("npy", "npz", "obj_dir", "arkit_csv")
     dlg.smooth_spin.setValue(0.25)
+    dlg.timecode_edit.setText("10:20:30:15")
     shown = dlg.command_edit.toPlainText()
     assert shown == dlg.command_text() and shown.startswith("memorytalker export ")
     for part in ("--style-scale 0.75", "--slot 2=0.3", f"--template {s.template_path}",
                  f"--checkpoint {s.engine.checkpoint_path}", f"--npy {gui / 'take.npy'}",
-                 f"--arkit {gui / 'take.csv'}", "--arkit-smoothness 0.25"):
+                 f"--arkit {gui / 'take.csv'}", "--arkit-smoothness 0.25",
+                 "--arkit-timecode-start 10:20:30:15"):
         assert part in shown, part
     dlg.start()
     qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=60000)
@@ -121,9 +123,50 @@ def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
         np.testing.assert_allclose(b[key], a[key], atol=2e-5, err_msg=key)
     np.testing.assert_allclose(_obj_vertices(cmd_dir / "take_obj" / "frame_00005.obj"),
                                _obj_vertices(gui / "take_obj" / "frame_00005.obj"), atol=2e-6)
-    assert (cmd_dir / "take.csv").read_text().splitlines()[0] == (gui / "take.csv").read_text().splitlines()[0]
+    rows = [(d / "take.csv").read_text().splitlines() for d in (cmd_dir, gui)]
+    assert rows[0][0] == rows[1][0] and rows[0][1].startswith("10:20:30:15.000,61,")
+    assert [r.split(",")[0] for r in rows[0]] == [r.split(",")[0] for r in rows[1]]
     doc = json.loads((cmd_dir / "take.run.json").read_text())
     assert doc["overrides"] == json.loads((gui / "take.run.json").read_text())["overrides"]
+
+
+def test_gui_export_carries_the_recordings_own_sound(window, qtbot, tmp_path):
+    """A 48 kHz stereo recording: the mp4's sound is 48 kHz stereo, the Audio2Face JSON
+    names it as its track; a timecode that is no timecode is refused before any work."""
+    import soundfile as sf
+
+    from app.export_dialog import ExportDialog
+    from conftest import wait_idle
+    from memorytalker.media.ffmpeg import decode_audio
+
+    t = np.arange(48000) / 48000
+    clip = tmp_path / "take48k.wav"
+    sf.write(clip, np.stack([0.3 * np.sin(2 * np.pi * 180 * t), 0.2 * np.sin(2 * np.pi * 260 * t)], 1)
+             .astype(np.float32), 48000)
+    s = window.session
+    s.open_audio(clip)
+    wait_idle(qtbot, window)
+    (tmp_path / "out").mkdir()
+    dlg = ExportDialog(s, window, folder=str(tmp_path / "out"), file_name="take.mp4")
+    qtbot.addWidget(dlg)
+    dlg.set_format("video", "arkit_a2f")
+    assert not dlg.timecode_edit.isEnabled()                 # the CSV's alone
+    dlg.width_spin.setValue(64)
+    dlg.height_spin.setValue(64)
+    dlg.start()
+    qtbot.waitUntil(lambda: bool(dlg.written) or dlg.error is not None, timeout=120000)
+    assert dlg.error is None, dlg.error
+    dlg.message_box.close()
+    back, sr = decode_audio(tmp_path / "out" / "take.mp4", 10.0)
+    assert sr == 48000 and back.shape[1] == 2
+    doc = json.loads((tmp_path / "out" / "take.a2f.json").read_text())
+    assert doc["trackPath"] == str(clip.resolve()) and doc["numFrames"] == s.result.n_frames
+    dlg2 = ExportDialog(s, window, folder=str(tmp_path / "out"), file_name="bad.mp4")
+    qtbot.addWidget(dlg2)
+    dlg2.set_format("arkit_csv")
+    dlg2.timecode_edit.setText("25:00:00:00")
+    dlg2.start()
+    assert "out of range" in dlg2.error and not (tmp_path / "out" / "bad.csv").exists()
 
 
 def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_path):
