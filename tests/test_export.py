@@ -366,6 +366,36 @@ def test_obj_and_ply_round_trips(tmp_path):
         export.export_meshes(res, tmp_path / "x", "stl", f)
 
 
+@pytest.mark.parametrize("n_vertices", [5023, 23370], ids=["vocaset-flame", "biwi"])
+def test_faceformer_npy_keeps_the_checkpoints_topology(tmp_path, n_vertices):
+    """A model on VOCASET's (FLAME, 5,023) or BIWI's (23,370) topology writes exactly that:
+    (T, 3V) = (T, 15069) or (T, 70110), which FaceFormer's render.py reshapes with its own
+    defaults (``--vertice_dim``), and the PLY of the same mesh gives it the faces."""
+    import soundfile as sf
+
+    from memorytalker.cli import main
+    from memorytalker.testing import tiny_checkpoint
+
+    rng = np.random.default_rng(0)
+    template = (0.05 * rng.standard_normal((n_vertices, 3))).astype(np.float32)
+    tri = rng.integers(0, n_vertices, (2 * n_vertices, 3))
+    ckpt = tiny_checkpoint(tmp_path / "m", template=template, triangles=tri)
+    wav = tmp_path / "clip.wav"
+    sf.write(wav, tone(0.4), SR)
+    assert main(["export", str(wav), "--checkpoint", str(ckpt), "--npy", str(tmp_path / "o.npy"),
+                 "--ply-dir", str(tmp_path / "ply")]) == 0
+    pred = np.load(tmp_path / "o.npy")
+    assert pred.shape == (12, 3 * n_vertices) and pred.dtype == np.float32
+    v, faces = read_ply(tmp_path / "ply" / "frame_00000.ply")       # render.py takes its faces
+    assert v.shape == (n_vertices, 3) and np.array_equal(faces, tri)
+    # FaceFormer render.py: np.reshape(predicted_vertices, (-1, args.vertice_dim // 3, 3))
+    frames = np.reshape(pred, (-1, (3 * n_vertices) // 3, 3))
+    assert frames.shape == (12, n_vertices, 3)
+    assert main(["infer", str(wav), "--checkpoint", str(ckpt), "-o", str(tmp_path / "i.npz")]) == 0
+    with np.load(tmp_path / "i.npz") as z:
+        np.testing.assert_allclose(frames, z["vertices"], atol=1e-6)
+
+
 def test_internals_npz_keys(tmp_path):
     res, _ = make_result(t=5, value_address=True)
     p = export.export_internals_npz(res, tmp_path / "i.npz")
