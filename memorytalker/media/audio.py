@@ -240,12 +240,12 @@ def source_format(path: str | Path) -> AudioFileInfo | None:
 SOURCE_TOLERANCE_S = 0.05
 
 
-def source_audio(path: str | Path | None, wave: np.ndarray | None = None):
+def source_audio(path: str | Path | None, wave: np.ndarray | None = None) -> Path | None:
     """The file whose own sound an export carries (its rate and channels, not the model's
-    16 kHz mono input): ``(path, AudioFileInfo)`` when ``path`` is an audio file that holds
-    the clip ``wave`` ((N,) float32 at 16 kHz; its length within ``SOURCE_TOLERANCE_S``),
-    else None: no path, a name that is no file (a recording, a clip made in memory), a file
-    nothing reads, or one of another length (logged), for which exports use ``wave``."""
+    16 kHz mono input): ``path`` when it is an audio file that holds the clip ``wave`` ((N,)
+    float32 at 16 kHz; its length within ``SOURCE_TOLERANCE_S``), else None: no path, a name
+    that is no file (a recording, a clip made in memory), a file nothing reads, or one of
+    another length (logged), for which exports use ``wave``."""
     if path is None or not Path(path).is_file():
         return None
     info = source_format(path)
@@ -256,7 +256,7 @@ def source_audio(path: str | Path | None, wave: np.ndarray | None = None):
         log.warning("%s holds %.3f s of audio, the clip %.3f s: the export's sound is the 16 kHz "
                     "clip", path, info.seconds, len(wave) / SAMPLE_RATE)
         return None
-    return Path(path), info
+    return Path(path)
 
 
 def _file_info(info) -> AudioFileInfo:

@@ -206,7 +206,9 @@ def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
 
         cmd += ["-i", str(audio_path)]
         info = source_format(audio_path)
-        rate, channels = (info.sample_rate, info.channels) if info else (48000, 2)
+        if info is None:
+            raise ExportError(f"{audio_path}: no audio stream to add to the video {shown}")
+        rate, channels = info.sample_rate, info.channels
     else:
         assert audio is not None
         cmd += ["-f", "f32le", "-ar", str(SAMPLE_RATE), "-ac", "1", "-i", "pipe:0"]
@@ -1155,7 +1157,7 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
         parse_timecode(plan.arkit_timecode_start, timecode_rate(float(first.fps)))
     source = source_audio(sound_path, audio) if (plan.video is not None or plan.glb is not None) \
         else None
-    sound = {"audio_path": source[0]} if source else {"audio": audio}
+    track_audio = {"audio_path": source} if source is not None else {"audio": audio}
     n_v = int(vertex_frames(first).shape[1])
     if triangles is None:
         triangles = _engine_triangles(engine, n_v)
@@ -1173,7 +1175,7 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
 
     if plan.video is not None:
         written.append(export_video(list(results), plan.video, need_triangles("video export"),
-                                    **sound, labels=shown, progress=make_progress(), **opts))
+                                    **track_audio, labels=shown, progress=make_progress(), **opts))
     if plan.png_dir is not None:
         written.append(export_png_sequence(list(results), plan.png_dir, need_triangles("PNG export"),
                                            labels=shown, progress=make_progress(), **opts))
@@ -1202,7 +1204,7 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
         from memorytalker.media.gltf import export_glb
 
         first_audio = audio_paths[0] if audio_paths else None
-        report = export_glb(first, plan.glb, need_triangles("glTF export"), **sound,
+        report = export_glb(first, plan.glb, need_triangles("glTF export"), **track_audio,
                             basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
                             extras={"audio": None if first_audio is None else str(first_audio),
                                     "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
