@@ -23,4 +23,10 @@ PY="${PYTHON:-python3}"
 # torch is pinned: an unpinned torch pulls a multi-GB CUDA build.
 .venv/bin/python -m pip install -q torch==2.13.0
 .venv/bin/python -m pip install -q -e ".[dev]"
+# The Khronos glTF validator (npm gltf-validator, plain JavaScript), run by tests/test_gltf.py;
+# where npm is missing or the registry cannot be reached, that one test is skipped.
+if command -v npm >/dev/null 2>&1; then
+  npm install --silent --no-audit --no-fund --prefix .venv/gltf-validator gltf-validator@2.0.0-dev.3.10 \
+    >/dev/null 2>&1 || echo "note: the glTF validator (npm gltf-validator) did not install; its test is skipped"
+fi
 echo "installed: $(.venv/bin/memorytalker --version)"

@@ -154,19 +154,20 @@ def test_normal_deltas_follow_the_surface(tmp_path, face):
 
 def _validator_dir():
     """A folder whose node_modules holds the Khronos glTF validator (npm gltf-validator):
-    $GLTF_VALIDATOR_DIR, else None."""
-    folder = os.environ.get("GLTF_VALIDATOR_DIR")
-    if folder and (Path(folder) / "node_modules" / "gltf-validator").is_dir() and shutil.which("node"):
-        return Path(folder)
+    $GLTF_VALIDATOR_DIR, else .venv/gltf-validator (where scripts/install.sh puts it), else None."""
+    root = Path(__file__).resolve().parents[1]
+    folder = Path(os.environ.get("GLTF_VALIDATOR_DIR") or root / ".venv" / "gltf-validator")
+    if (folder / "node_modules" / "gltf-validator").is_dir() and shutil.which("node"):
+        return folder
     return None
 
 
 def test_khronos_validator_finds_nothing(tmp_path, face):
-    """The Khronos glTF validator: 0 errors, 0 warnings, 0 infos on both bases (runs where it
-    is installed: ``npm install --prefix DIR gltf-validator``, ``GLTF_VALIDATOR_DIR=DIR``)."""
+    """The Khronos glTF validator: 0 errors, 0 warnings, 0 infos on both bases (where it is
+    installed: scripts/install.sh does it when npm is there)."""
     folder = _validator_dir()
     if folder is None:
-        pytest.skip("the Khronos glTF validator is not installed (set GLTF_VALIDATOR_DIR)")
+        pytest.skip("the Khronos glTF validator is not installed (scripts/install.sh, with npm)")
     w = np.clip(np.random.default_rng(0).uniform(-0.5, 1.0, (12, 52)), 0, 1)
     export_glb(SimpleNamespace(vertices=face.blend(w, face.neutral), template=face.neutral, fps=30.0),
                tmp_path / "a.glb", face.triangles)
