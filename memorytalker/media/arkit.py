@@ -412,15 +412,26 @@ def write_audio2face_json(path: str | Path, weights: np.ndarray, fps: float, *,
 
     w = _check_weights(weights)
     order = [ARKIT_NAMES.index(n) for n in A2F_NAMES]
-    rows = np.round(w[:, order], 7)
-    doc = {"exportFps": float(fps), "trackPath": "" if track_path is None else str(track_path),
-           "numPoses": len(A2F_NAMES), "numFrames": int(w.shape[0]), "facsNames": list(A2F_NAMES),
-           "weightMat": rows.tolist(), "joints": [],
-           "rotations": [[] for _ in range(w.shape[0])],
-           "translations": [[] for _ in range(w.shape[0])]}
+    rows = np.round(w[:, order], 7) + 0.0
+    t = int(w.shape[0])
+    head = {"exportFps": float(fps), "trackPath": "" if track_path is None else str(track_path),
+            "numPoses": len(A2F_NAMES), "numFrames": t}
+    empty = "[" + ", ".join(["[]"] * t) + "]"
     dest = Path(path)
     with atomic_output(dest) as tmp:
-        tmp.write_text(json.dumps(doc, indent=4))
+        # written row by row (json.dumps of a 10-minute clip's nested lists, indented, held
+        # ~160 MB of small strings): the same JSON, one frame's weights per line
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write("{\n")
+            for key, value in head.items():
+                fh.write(f"    {json.dumps(key)}: {json.dumps(value)},\n")
+            fh.write('    "facsNames": [\n' + ",\n".join(f"        {json.dumps(n)}" for n in A2F_NAMES)
+                     + "\n    ],\n")
+            fh.write('    "weightMat": [\n')
+            for i, row in enumerate(rows):
+                fh.write("        " + json.dumps(row.tolist()) + (",\n" if i < t - 1 else "\n"))
+            fh.write("    ],\n")
+            fh.write(f'    "joints": [],\n    "rotations": {empty},\n    "translations": {empty}\n}}\n')
     return dest
 
 
