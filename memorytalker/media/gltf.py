@@ -163,7 +163,7 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
     Picks the fewest components (1..``max_targets``) whose largest per-vertex reconstruction
     error over the clip is at most ``tol_mm`` (a bisection: the error falls as components
     are added; all ``max_targets`` when none is enough); the directions come from at most
-    ``max_fit_frames`` evenly spaced frames (eigenvectors of their Gram matrix, float64),
+    ``max_fit_frames`` evenly spaced frames (the top eigenvectors of their Gram matrix, float64),
     the weights project every frame. ``vertices``: (T, V, 3) array or VertexTrack, read block
     by block (a 10-minute clip's offsets never exist at once; the sampled frames are kept in
     float32). Raises ExportError for a non-finite vertex.
@@ -186,7 +186,12 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
         for c, d in spans[:i + 1]:
             gram[a:b, c:d] = xi @ rows[c:d].astype(np.float64).T
             gram[c:d, a:b] = gram[a:b, c:d].T
-    lam, u = np.linalg.eigh(gram)
+    from scipy.linalg import eigh
+
+    n = len(rows)
+    top = min(int(max_targets), n)          # the largest eigenpairs only (a 3000 x 3000 U: 72 MB)
+    lam, u = eigh(gram, subset_by_index=[n - top, n - 1], driver="evr", overwrite_a=True,
+                  check_finite=False)
     del gram
     lam, u = lam[::-1], u[:, ::-1]
     s = np.sqrt(np.maximum(lam, 0.0))
