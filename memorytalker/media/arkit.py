@@ -53,13 +53,13 @@ from memorytalker.errors import ExportError, TemplateError
 
 log = logging.getLogger(__name__)
 
-#: Frames per block when the solver reads vertices (an array's; a VertexTrack's own chunks).
+#: Frames per block when the solver reads an array of offsets.
 _BLOCK = 256
 
 __all__ = ["ARKIT_NAMES", "A2F_NAMES", "LIVE_LINK_COLUMNS", "ArkitSolver", "ArkitFit",
            "arkit_face_for", "export_arkit", "write_live_link_csv", "write_arkit_json",
            "write_audio2face_json", "read_live_link_csv", "timecode", "timecode_rate",
-           "parse_timecode", "arkit_format", "ARKIT_SUFFIXES", "A2F_SUFFIX"]
+           "parse_timecode", "arkit_format", "ErrorStats", "ARKIT_SUFFIXES", "A2F_SUFFIX"]
 
 #: The 52 ARKit blendshapes in ARKit's / Live Link Face's order (camelCase, as in ARKit).
 ARKIT_NAMES: tuple[str, ...] = (
@@ -271,31 +271,48 @@ class ArkitSolver:
         :class:`~memorytalker.model.vertex_track.VertexTrack`) around ``template`` (V, 3);
         with the errors (``fast``: see :meth:`solve`). The vertices are read block by block,
         twice (solve, then errors): a 10-minute clip's (T, V, 3) never exists in memory."""
-        from memorytalker.model.vertex_track import vertex_frames
+        from memorytalker.model.vertex_track import frame_blocks, vertex_frames
 
         v = vertex_frames(vertices)
         tpl = np.asarray(template, dtype=np.float32)
         if tuple(tpl.shape) != tuple(v.shape[1:]):
             raise TemplateError(f"template has shape {tpl.shape}, the vertices {tuple(v.shape[1:])}")
-        step = int(getattr(v, "chunk_frames", _BLOCK))
-        spans = [(a, min(a + step, v.shape[0])) for a in range(0, v.shape[0], step)]
-
-        def blocks():
-            for a, b in spans:
-                yield a, b, np.asarray(v[a:b], dtype=np.float32)
-
-        weights = self._solve_rhs(self._rhs(blk - tpl[None] for _, _, blk in blocks()), fast)
-        lip_sum = all_sum = 0.0
-        lip_max = all_max = 0.0
-        for a, b, blk in blocks():
-            err = np.linalg.norm(self.blend(weights[a:b], tpl) - blk, axis=-1) * 1000.0
-            lip = err[:, self.lip_indices]
-            all_sum, all_max = all_sum + float(err.sum(dtype=np.float64)), max(all_max, float(err.max()))
-            lip_sum, lip_max = lip_sum + float(lip.sum(dtype=np.float64)), max(lip_max, float(lip.max()))
-        n = max(1, v.shape[0])
+        weights = self._solve_rhs(self._rhs(blk - tpl[None] for _, _, blk in frame_blocks(v)), fast)
+        stats = ErrorStats(self.lip_indices)
+        for a, b, blk in frame_blocks(v):
+            stats.add(np.linalg.norm(self.blend(weights[a:b], tpl) - blk, axis=-1) * 1000.0)
+        err = stats.result()
         return ArkitFit(weights, float(fps), self.smoothness,
-                        {"mean": lip_sum / (n * max(1, len(self.lip_indices))), "max": lip_max},
-                        {"mean": all_sum / (n * v.shape[1]), "max": all_max})
+                        {"mean": err["lip_mean"], "max": err["lip_max"]},
+                        {"mean": err["mean"], "max": err["max"]})
+
+
+class ErrorStats:
+    """Mean and max of (n, V) per-vertex distances (mm) added block by block, over all
+    vertices and over the ``lips`` indices: ``result()`` {"mean", "max", "lip_mean",
+    "lip_max"} (the lip keys only with lips)."""
+
+    def __init__(self, lips: np.ndarray | None) -> None:
+        self.lips = None if lips is None or not len(lips) else np.asarray(lips)
+        self.sum = self.lip_sum = 0.0
+        self.max = self.lip_max = 0.0
+        self.n = self.lip_n = 0
+
+    def add(self, err_mm: np.ndarray) -> None:
+        self.sum += float(err_mm.sum(dtype=np.float64))
+        self.max = max(self.max, float(err_mm.max()))
+        self.n += err_mm.size
+        if self.lips is not None:
+            lip = err_mm[:, self.lips]
+            self.lip_sum += float(lip.sum(dtype=np.float64))
+            self.lip_max = max(self.lip_max, float(lip.max()))
+            self.lip_n += lip.size
+
+    def result(self) -> dict[str, float]:
+        out = {"mean": self.sum / max(1, self.n), "max": self.max}
+        if self.lips is not None:
+            out.update(lip_mean=self.lip_sum / max(1, self.lip_n), lip_max=self.lip_max)
+        return out
 
 
 # -- writers -------------------------------------------------------------------------------------

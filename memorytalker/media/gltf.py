@@ -88,48 +88,17 @@ class GlbReport:
                 f"{e['max']:.3f} mm{lips}")
 
 
-def _spans(v: Any, step: int = 256) -> list[tuple[int, int]]:
-    """Frame ranges to read ``v`` ((T, V, 3) array or VertexTrack: its own chunks) block by block."""
-    step = int(getattr(v, "chunk_frames", step))
-    return [(a, min(a + step, v.shape[0])) for a in range(0, v.shape[0], step)]
-
-
 def _offset_blocks(v: Any, template: np.ndarray):
     """``(a, b, (b - a, 3V) float64 offsets)`` of ``v`` block by block; ExportError for a
     non-finite vertex (a long clip's offsets never exist in float64 at once)."""
+    from memorytalker.model.vertex_track import frame_blocks
+
     tpl = np.asarray(template, np.float64).reshape(1, -1)
-    for a, b in _spans(v):
-        x = np.asarray(v[a:b], np.float64).reshape(b - a, -1) - tpl
+    for a, b, blk in frame_blocks(v):
+        x = blk.astype(np.float64).reshape(b - a, -1) - tpl
         if not np.isfinite(x).all():
             raise ExportError("the animation has NaN or infinite vertices: nothing was written")
         yield a, b, x
-
-
-class _ErrorStats:
-    """Mean and max of per-vertex distances (mm) accumulated block by block (all vertices
-    and, with ``lips``, the lip vertices)."""
-
-    def __init__(self, lips: np.ndarray | None) -> None:
-        self.lips = None if lips is None or not len(lips) else np.asarray(lips)
-        self.sum = self.lip_sum = 0.0
-        self.max = self.lip_max = 0.0
-        self.n = self.lip_n = 0
-
-    def add(self, err_mm: np.ndarray) -> None:
-        self.sum += float(err_mm.sum(dtype=np.float64))
-        self.max = max(self.max, float(err_mm.max()))
-        self.n += err_mm.size
-        if self.lips is not None:
-            lip = err_mm[:, self.lips]
-            self.lip_sum += float(lip.sum(dtype=np.float64))
-            self.lip_max = max(self.lip_max, float(lip.max()))
-            self.lip_n += lip.size
-
-    def result(self) -> dict[str, float]:
-        out = {"mean": self.sum / max(1, self.n), "max": self.max}
-        if self.lips is not None:
-            out.update(lip_mean=self.lip_sum / max(1, self.lip_n), lip_max=self.lip_max)
-        return out
 
 
 def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness: float = 0.0,
@@ -148,8 +117,6 @@ def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness:
         try:
             fit = solver.fit(v, template, fps)
         except TemplateError as err:
-            if "NaN" in str(err):
-                raise ExportError("the animation has NaN or infinite vertices: nothing was written") from None
             raise ExportError(f"cannot solve ARKit curves: {err}") from err
     err = {**fit.error_mm, "lip_mean": fit.lip_error_mm["mean"], "lip_max": fit.lip_error_mm["max"]}
     return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", err), fit
@@ -168,6 +135,7 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
     by block (a 10-minute clip's offsets never exist at once; the sampled frames are kept in
     float32). Raises ExportError for a non-finite vertex.
     """
+    from memorytalker.media.arkit import ErrorStats
     from memorytalker.model.vertex_track import vertex_frames
 
     v = vertex_frames(vertices)
@@ -225,7 +193,7 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
         chosen = lo
     targets = vt[:chosen].reshape(chosen, n_v, 3).astype(np.float32)
     weights = coeffs[:, :chosen].astype(np.float32)
-    stats = _ErrorStats(lip_indices)                     # of what is written: float32
+    stats = ErrorStats(lip_indices)                      # of what is written: float32
     flat = targets.reshape(chosen, -1).astype(np.float64)
     for a, b, x in _offset_blocks(v, tpl):
         res = (weights[a:b].astype(np.float64) @ flat - x).reshape(b - a, n_v, 3)

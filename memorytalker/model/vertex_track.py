@@ -24,7 +24,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 __all__ = ["VertexTrack", "CHUNK_SECONDS", "CACHE_BYTES", "float16_error_mm", "chunk_cache",
-           "vertex_frames", "iter_vertex_chunks"]
+           "vertex_frames", "iter_vertex_chunks", "frame_blocks"]
 
 #: Frames per chunk, in seconds of clip (60 frames at 30 fps: 3.4 MB of float32 offsets for
 #: the 4,706-vertex face; a seek to a frame not cached costs one chunk).
@@ -298,3 +298,16 @@ def iter_vertex_chunks(source: Any, *, offsets: bool = False) -> Iterator[np.nda
     else:
         arr = np.asarray(v, dtype=np.float32)
         yield arr - np.asarray(source.template, np.float32)[None] if offsets else arr
+
+
+def frame_blocks(source: Any, step: int = 256) -> Iterator[tuple[int, int, np.ndarray]]:
+    """``(a, b, vertices)`` of frames ``a..b-1`` of ``source`` (anything :func:`vertex_frames`
+    takes) in frame order, (b - a, V, 3) float32 blocks: a VertexTrack's own chunks, an
+    array's ``step`` frames. For readers that pass over a long clip more than once (each
+    pass computes the chunks the cache no longer holds)."""
+    v = vertex_frames(source)
+    n = int(v.shape[0])
+    size = int(getattr(v, "chunk_frames", step))
+    for a in range(0, n, size):
+        b = min(a + size, n)
+        yield a, b, np.asarray(v[a:b], dtype=np.float32)
