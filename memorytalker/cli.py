@@ -1,4 +1,4 @@
-"""memorytalker: speech-driven 3D facial animation (infer, export, import-release, train, eval, data synth).
+"""memorytalker: speech-driven 3D facial animation (infer, export, lipsync, import-release, train, eval, data synth).
 
 Thin: each subcommand's arguments and implementation live beside the code they drive
 (``--checkpoint --template --style-scale --slot --generic`` in
@@ -55,7 +55,7 @@ def cmd_infer(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from memorytalker.data import synth
-    from memorytalker.evaluation import evaluate
+    from memorytalker.evaluation import evaluate, lipsync
     from memorytalker.media import export
     from memorytalker.model import release_import
     from memorytalker.model.decode_options import add_decode_arguments
@@ -79,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="render a clip (or a comparison) to mp4 and files")
     export.add_export_arguments(p)
     p.set_defaults(func=export.run_export)
+
+    p = sub.add_parser("lipsync", help="check a clip's lip sync: bilabials that do not close, "
+                                       "open vowels that do not open")
+    lipsync.add_lipsync_arguments(p)
+    p.set_defaults(func=lipsync.run_lipsync)
 
     p = sub.add_parser("import-release", help="convert a checkpoint of the authors' release code (.pth)")
     release_import.add_import_arguments(p)

@@ -12,8 +12,9 @@ gap (target <= 2.5 mm each), the open vowels' mean widest gap (>= 8 mm), the lea
 Alignment: ``--align`` reads a TextGrid / label / JSON file (default: an alignment
 beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
 to the audio with **pocketsphinx** (``pip install pocketsphinx==5.1.1``: its US English model
-ships in the wheel; forced alignment of words, then phones, 10 ms resolution). pocketsphinx is
-a tool of this script only, not a run-time dependency of the package.
+ships in the wheel; forced alignment of words, then phones, 10 ms resolution; words missing
+from its dictionary are pronounced by flite), the same aligner as ``memorytalker lipsync
+--transcript``. pocketsphinx is a development dependency, not a run-time one of the package.
 
 ``--proxy-set``: no real recordings can be had here, so the stand-ins are (1) the corpus's
 held-out test voices (families no training speaker uses) saying test sentences, each passed
@@ -28,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -44,47 +44,12 @@ FESTIVAL = ("kal_diphone", "ked_diphone", "cmu_us_slt_arctic_hts")
 
 # ------------------------------------------------------------------------------ alignment
 def forced_align(wav: np.ndarray, text: str, sr: int = 16000) -> list[tuple[str, float, float]]:
-    """Inventory phones of ``text`` aligned to ``wav`` (16 kHz) by pocketsphinx."""
-    try:
-        import pocketsphinx
-    except ImportError:
-        raise MemoryTalkerError("--text needs pocketsphinx: pip install pocketsphinx==5.1.1") from None
-    from memorytalker.data.alignment import normalise_phone
+    """Inventory phones ``[(phone, start_s, end_s)]`` of ``text`` aligned to ``wav`` (16 kHz)
+    by pocketsphinx (:func:`memorytalker.evaluation.lipsync.align_transcript`, which the
+    ``memorytalker lipsync`` command and the studio use too)."""
+    from memorytalker.evaluation.lipsync import align_transcript
 
-    words = re.sub(r"[^a-z' ]+", " ", text.lower().replace("-", " ")).split()
-    if not words:
-        raise MemoryTalkerError("the transcript has no words")
-    dec = pocketsphinx.Decoder(samprate=sr, loglevel="FATAL")
-    unknown = [w for w in words if dec.lookup_word(w) is None]
-    if unknown:
-        raise MemoryTalkerError(f"words not in pocketsphinx's dictionary: {', '.join(sorted(set(unknown)))}")
-    pcm = (np.clip(wav, -1.0, 1.0) * 32767).astype("<i2").tobytes()
-    try:
-        dec.set_align_text(" ".join(words))
-        for second_pass in (False, True):
-            if second_pass:
-                dec.set_alignment()
-            dec.start_utt()
-            dec.process_raw(pcm, full_utt=True)
-            dec.end_utt()
-        al = dec.get_alignment()
-    except RuntimeError as err:
-        raise MemoryTalkerError(f"pocketsphinx could not align the transcript: {err}") from None
-    if al is None:
-        raise MemoryTalkerError("pocketsphinx found no alignment of the transcript")
-    return [(normalise_phone(p.name), p.start / 100.0, (p.start + p.duration) / 100.0) for p in al.phones()]
-
-
-def write_textgrid(path: Path, phones, duration: float) -> None:
-    """A long-format Praat TextGrid with one tier ``phones``."""
-    lines = ['File type = "ooTextFile"', 'Object class = "TextGrid"', "", "xmin = 0",
-             f"xmax = {duration:.6f}", "tiers? <exists>", "size = 1", "item []:", "    item [1]:",
-             '        class = "IntervalTier"', '        name = "phones"', "        xmin = 0",
-             f"        xmax = {duration:.6f}", f"        intervals: size = {len(phones)}"]
-    for i, (p, s, e) in enumerate(phones, 1):
-        lines += [f"        intervals [{i}]:", f"            xmin = {s:.6f}", f"            xmax = {e:.6f}",
-                  f'            text = "{p}"']
-    path.write_text("\n".join(lines) + "\n")
+    return align_transcript(wav, text, sr).triples()
 
 
 # ------------------------------------------------------------------------------ figures
@@ -220,9 +185,14 @@ def _run(args) -> int:
         if args.align is not None:
             phones = read_alignment(args.align)
         else:
-            phones = forced_align(wav, args.text)
+            from memorytalker.data.alignment import write_textgrid
+            from memorytalker.evaluation.lipsync import align_transcript
+
+            aligned = align_transcript(wav, args.text)
+            phones = aligned.triples()
             if args.save_alignment:
-                write_textgrid(args.save_alignment, phones, len(wav) / 16000)
+                write_textgrid(args.save_alignment, [(p.phone, p.start_s, p.end_s, p.word)
+                                                     for p in aligned.phones], len(wav) / 16000)
         fig, _ = clip_figures(engine, face, wav, phones)
         results[str(args.audio)] = fig
         rows = {args.audio.name: summarise([fig])}

@@ -6,15 +6,20 @@ the default model is judged by four figures of its lip gap (:meth:`FaceAsset.lip
 
 1. **bilabial closure**: for every /m b p/, the tightest frame (the smallest gap over the
    frames whose centre lies in the phone, or the frame nearest its centre): each should be
-   <= 2.5 mm (a seal is ~1 mm on the bundled face);
+   <= 2.5 mm (:data:`BILABIAL_CLOSED_MM`; a seal is ~1 mm on the bundled face); the share
+   that is, and the median and worst tightest gap;
 2. **open vowels**: for every open vowel (/aa ae ao aw ay/; /ah/ is left out because
-   aligners give schwa the same label), the widest frame; their mean should be >= 8 mm;
+   aligners give schwa the same label), the widest frame; their mean should be >= 8 mm, and
+   hardly any should peak under 4 mm (:data:`OPEN_VOWEL_OPEN_MM`);
 3. **leading silence**: the widest frame of the silence before the first phone, up to
    ``LEAD_GUARD_S`` (100 ms) before it (natural anticipation): <= 2.5 mm;
 4. **envelope following**: Pearson r between the lip gap and the speech envelope (RMS in
    dB over 50 ms windows centred on the frames, floored 50 dB below the loudest), over all
    frames: the mouth should open when the speech is loud.
 
+:func:`phone_extremes` finds each bilabial's tightest and each open vowel's widest frame:
+the one place both the figures and the per-phone lip-sync check
+(:mod:`memorytalker.evaluation.lipsync`, ``memorytalker lipsync``, the studio) take them from.
 Alignment files are read by :func:`memorytalker.data.alignment.read_alignment` (TextGrid,
 label, JSON). ``scripts/real_speech_proxies.py`` runs a checkpoint on a wav, aligns a
 transcript with pocketsphinx when no alignment file is given, and prints the figures.
@@ -33,8 +38,13 @@ from memorytalker.errors import MemoryTalkerError
 
 OPEN_VOWELS = frozenset({"aa", "ae", "ao", "aw", "ay"})
 LEAD_GUARD_S = 0.1
+BILABIAL_CLOSED_MM = 2.5
+"""A bilabial is closed when its tightest frame's lip gap is at most this (mm)."""
+OPEN_VOWEL_OPEN_MM = 4.0
+"""An open vowel has opened when its widest frame's lip gap is at least this (mm; issue 25:
+no more than 5% of them may peak under it)."""
 TARGETS: dict[str, tuple[str, float]] = {
-    "bilabial_worst_mm": ("<=", 2.5),
+    "bilabial_worst_mm": ("<=", BILABIAL_CLOSED_MM),
     "open_vowel_mean_mm": (">=", 8.0),
     "leading_silence_max_mm": ("<=", 2.5),
 }
@@ -62,6 +72,31 @@ def _frames_in(t: np.ndarray, s: float, e: float) -> np.ndarray:
     return idx
 
 
+def phone_extremes(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], fps: float = 30.0
+                   ) -> list[tuple[int, str, int, float]]:
+    """Each bilabial's tightest and each open vowel's widest frame.
+
+    Args:
+        gap_mm: (T,) lip gap in mm at ``fps``.
+        phones: inventory phones ``[(phone, start_s, end_s)]`` (only the first three fields
+            of each entry are read).
+    Returns:
+        ``[(index into phones, "bilabial" | "open vowel", frame, gap_mm at that frame)]`` in
+        the order of ``phones``; a phone covers the frames whose centre lies in it (or, when
+        none does, the frame nearest its middle).
+    """
+    gap = np.asarray(gap_mm, np.float64).reshape(-1)
+    t = frame_times(len(gap), fps)
+    out = []
+    for i, entry in enumerate(phones):
+        p, s, e = entry[0], float(entry[1]), float(entry[2])
+        if p in BILABIALS or p in OPEN_VOWELS:
+            idx = _frames_in(t, s, e)
+            k = int(idx[np.argmin(gap[idx])] if p in BILABIALS else idx[np.argmax(gap[idx])])
+            out.append((i, "bilabial" if p in BILABIALS else "open vowel", k, float(gap[k])))
+    return out
+
+
 def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], wav: np.ndarray,
                 fps: float = 30.0, sr: int = 16000) -> dict[str, Any]:
     """The four figures of the module docstring for one clip.
@@ -72,10 +107,10 @@ def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], 
         wav: (N,) the clip's audio at ``sr`` (for the envelope).
     Returns:
         ``bilabial_mm`` (tightest frame of each /m b p/), ``bilabial_worst_mm``,
-        ``bilabial_mean_mm``, ``bilabials_ok`` (share <= 2.5 mm), ``open_vowel_mm`` (widest
-        frame of each open vowel), ``open_vowel_mean_mm``, ``leading_silence_max_mm``
-        (None without 100 ms of leading silence), ``leading_silence_mean_mm``,
-        ``envelope_r``, ``n_frames``.
+        ``bilabial_median_mm``, ``bilabial_mean_mm``, ``bilabials_ok`` (share <= 2.5 mm),
+        ``open_vowel_mm`` (widest frame of each open vowel), ``open_vowel_mean_mm``,
+        ``open_vowels_low`` (share under 4 mm), ``leading_silence_max_mm`` (None without
+        100 ms of leading silence), ``leading_silence_mean_mm``, ``envelope_r``, ``n_frames``.
     """
     gap = np.asarray(gap_mm, np.float64).reshape(-1)
     n = len(gap)
@@ -83,8 +118,9 @@ def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], 
         raise MemoryTalkerError("lip_figures: need at least 2 finite lip-gap frames")
     t = frame_times(n, fps)
     ph = fill_silence(phones, n / fps)
-    bil = [float(gap[_frames_in(t, s, e)].min()) for p, s, e in ph if p in BILABIALS]
-    opn = [float(gap[_frames_in(t, s, e)].max()) for p, s, e in ph if p in OPEN_VOWELS]
+    ext = phone_extremes(gap, ph, fps)
+    bil = [g for _, kind, _, g in ext if kind == "bilabial"]
+    opn = [g for _, kind, _, g in ext if kind == "open vowel"]
     first = next((s for p, s, _ in ph if p != "sil"), None)
     lead = gap[t < first - LEAD_GUARD_S] if first is not None else gap[:0]
     env = envelope_db(wav, n, fps, sr)
@@ -92,10 +128,12 @@ def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], 
     return {
         "bilabial_mm": [round(b, 3) for b in bil],
         "bilabial_worst_mm": max(bil) if bil else None,
+        "bilabial_median_mm": float(np.median(bil)) if bil else None,
         "bilabial_mean_mm": float(np.mean(bil)) if bil else None,
-        "bilabials_ok": float(np.mean(np.array(bil) <= TARGETS["bilabial_worst_mm"][1])) if bil else None,
+        "bilabials_ok": float(np.mean(np.array(bil) <= BILABIAL_CLOSED_MM)) if bil else None,
         "open_vowel_mm": [round(o, 3) for o in opn],
         "open_vowel_mean_mm": float(np.mean(opn)) if opn else None,
+        "open_vowels_low": float(np.mean(np.array(opn) < OPEN_VOWEL_OPEN_MM)) if opn else None,
         "leading_silence_max_mm": float(lead.max()) if lead.size else None,
         "leading_silence_mean_mm": float(lead.mean()) if lead.size else None,
         "envelope_r": r,
