@@ -3,13 +3,15 @@ place each), and the path field with its "..." browse button."""
 
 from __future__ import annotations
 
+from memorytalker.data.alignment import SIDECAR_SUFFIXES
 from memorytalker.media.audio import AUDIO_SUFFIXES
 from memorytalker.media.export import VIDEO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
 from memorytalker.model.release_import import RELEASE_SUFFIX
 
-__all__ = ["AUDIO_FILTER", "CHECKPOINT_FILTER", "TEMPLATE_FILTER", "VIDEO_FILTER", "path_row"]
+__all__ = ["AUDIO_FILTER", "CHECKPOINT_FILTER", "TEMPLATE_FILTER", "VIDEO_FILTER", "ALIGNMENT_FILTER",
+           "path_row"]
 
 
 def _filter(title: str, suffixes: tuple[str, ...], *, any_file: bool = True) -> str:
@@ -21,6 +23,8 @@ AUDIO_FILTER = _filter("Audio", AUDIO_SUFFIXES)
 CHECKPOINT_FILTER = _filter("Checkpoints (project, or the release code's .pth)", (CHECKPOINT_SUFFIX, RELEASE_SUFFIX))
 TEMPLATE_FILTER = _filter("Templates", TEMPLATE_SUFFIXES)
 VIDEO_FILTER = _filter("Video", VIDEO_SUFFIXES, any_file=False)
+ALIGNMENT_FILTER = _filter("Phone alignments (phones.json, TextGrid, label files)",
+                           SIDECAR_SUFFIXES + (".json", ".txt"))
 
 
 def path_row(edit, on_browse, *extra):

@@ -40,7 +40,21 @@ A/V offset: positive delays the face against the sound.</p>"""),
 file's own format is in the status bar). <b>Waveform</b>: the min/max envelope, amplitude in
 full scale (&plusmn;1). <b>Mel spectrogram</b> (M): the style encoder's input, log-mel power,
 shape (<i>F</i> frames at 100 per second &times; 80 mel bands), in dB (the colour bar).</p>
-<p>The red line is the playhead: click or drag to seek. Yellow: the loop range.</p>"""),
+<p>The red line is the playhead: click or drag to seek. Yellow: the loop range.</p>
+<p><b>Phone strip</b> (under the waveform, on the same time axis): the clip's phones with
+their times, words above phones. They come from an alignment beside the clip
+(CLIP.phones.json, CLIP.TextGrid, CLIP.lab) or opened with File &gt; Open Alignment, from a
+transcript aligned by pocketsphinx (Tools &gt; Align Transcript), else from the content head
+(the model's own phone per frame, arg-max of its logits; no words). The Lip sync panel says
+which. <span style='color:#d9480f'><b>Orange</b></span>: bilabials (m b p), where the lips
+must meet; <span style='color:#2b8a3e'><b>green</b></span>: open vowels (aa ae ao aw ay);
+<span style='color:#d62728'><b>red outline</b></span>: a bilabial that did not close or an
+open vowel that did not open. Click a phone to go to its tightest (or widest) frame.</p>
+<p><b>Lip gap</b>: upper to lower lip on the midline of the predicted mesh, mm, one step per
+frame (shape (<i>T</i>,) at 30 fps; about 1 mm with the lips sealed). A bilabial closes
+when its tightest frame is &le; 2.5 mm (the dashed line); an open vowel opens when its widest
+frame is &ge; 4 mm. Red &times;: the extreme frame of each failure. Hover for the gap at a
+frame and the phone there.</p>"""),
     "keys": ("Key addresses", """
 <p><b>Key address</b> <i>K</i> = softmax(&kappa; &middot; content logits): which memory slot
 each frame reads. Shape <i>T</i> frames &times; <i>n</i> slots; every frame's column sums to
@@ -77,6 +91,20 @@ frame's mesh solved for the weights (shape <i>T</i> frames &times; 52, each 0&nd
 bundled head's ARKit basis (off the GUI thread). Drawn: the curves that move most over the
 clip, named, against the frame, with the playhead; the title gives the fit error over the lip
 vertices. A mesh without the ARKit basis has no curves.</p>"""),
+    "lipsync": ("Lip sync", """
+<p>The lip-sync check of the clip: for every bilabial (m b p) the tightest frame inside the
+phone, for every open vowel (aa ae ao aw ay) the widest, from the predicted lip gap (mm, the
+curve under the waveform). A bilabial <b>did not close</b> when its tightest frame stays above
+2.5 mm; an open vowel <b>did not open</b> when its widest frame stays under 4 mm.</p>
+<p>First line: where the phones come from (an alignment file, a transcript aligned by
+pocketsphinx, or the content head's own phone per frame) and the buttons to change it.
+Then the four figures: bilabials closed (%), the median and worst tightest gap, the open
+vowels' mean widest gap (target &ge; 8 mm), the leading silence's widest gap (&le; 2.5 mm),
+and the correlation of the lip gap with the speech envelope. The table lists the failures
+(<i>show all</i>: every bilabial and open vowel) with time, frame, word, phone, gap and
+target: click a row to go to that frame. It is checked again after every decode, so a style
+override's effect on closure shows at once. <tt>memorytalker lipsync AUDIO</tt> prints the same
+report.</p>"""),
     "log": ("Log", """<p>Messages of the studio and the model (warnings also appear in the
 status bar). Run with -v for more detail in the terminal.</p>"""),
     "inspector": ("Slot inspector", """

@@ -70,15 +70,15 @@ def apply_default_layout(win: QMainWindow) -> None:
     docks = win.docks
     w, h = win.width(), win.height()
     right = int(min(680, max(440, 0.36 * w)))
-    keys_h = min_height(docks["keys"])
-    bottom = int(min(max(keys_h, 0.36 * h), 420))
+    need = max(min_height(docks["keys"]), min_height(docks["waveform"]))
+    bottom = int(min(max(need, 0.40 * h), max(460, need)))
     win.resizeDocks([docks["style"]], [right], Qt.Orientation.Horizontal)
     col = column_height(win)
     style_h = max(min_height(docks["style"]), int(0.42 * col))
     win.resizeDocks([docks["style"], docks["retrieved"]], [style_h, col - style_h],
                     Qt.Orientation.Vertical)
     centre = w - right
-    win.resizeDocks([docks["waveform"], docks["keys"]], [int(0.38 * centre), int(0.62 * centre)],
+    win.resizeDocks([docks["waveform"], docks["keys"]], [int(0.45 * centre), int(0.55 * centre)],
                     Qt.Orientation.Horizontal)
     win.resizeDocks([docks["waveform"]], [bottom], Qt.Orientation.Vertical)
 

@@ -157,6 +157,7 @@ class LiveController(QObject):
         a = self.window.actions
         self.window.view.live = bool(running)
         self.window.arkit_panel.set_live(self.mode if running else None)
+        self.window.lipsync.set_live(running)
         a["live.stop"].setEnabled(running)
         a["live.record"].setEnabled(running)
         a["live.file"].setEnabled(not running)

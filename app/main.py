@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --screenshot: give up after this many seconds")
     p.add_argument("--size", type=window_size, default=None, metavar="WxH",
                    help="window size, e.g. 1600x1000")
+    p.add_argument("--panel", action="append", default=[], metavar="NAME",
+                   help="bring panel NAME to the front (a tab behind another): lipsync, "
+                        "retrieved, log, arkit; repeatable")
     p.add_argument("--live", action="store_true",
                    help="start in live mode on the default audio input (see --input-device)")
     p.add_argument("--input-device", type=int, default=None, metavar="N",
@@ -119,7 +122,14 @@ def main(argv: list[str] | None = None) -> int:
             win.set_camera(args.camera)
         except ValueError as err:
             log.warning("%s", err)
+    bad = [name for name in args.panel if name not in win.docks]
+    if bad:
+        print(f"memorytalker-studio: error: --panel {bad[0]}: no such panel (one of "
+              f"{', '.join(win.docks)})", file=sys.stderr)
+        return 2
     win.show()
+    for name in args.panel:     # after the layout is applied (a timer of the first show)
+        QTimer.singleShot(0, lambda d=win.docks[name]: (d.show(), d.raise_()))
     s = win.session
     s.set_overrides(options.overrides)
     s.device = options.device

@@ -479,10 +479,12 @@ class WaveformPanel(_Panel):
     """The clip's waveform (min/max envelope) or log-mel spectrogram, with the playhead and
     the loop range, over the :class:`~app.time_axis.OverviewStrip` of the whole clip; click
     to seek; wheel to zoom, drag to pan (its ``navigator``, shared with the other time
-    panels; "follow" pages with the playhead)."""
+    panels; "follow" pages with the playhead). With ``lipsync`` (a
+    :class:`memorytalker.studio.lipsync.LipSync`) the phone strip and the lip-gap curve
+    (:class:`app.lipsync.LipTrackRows`, ``tracks``) run under the waveform on its time axis."""
 
     def __init__(self, session: Any, parent: QWidget | None = None, *,
-                 navigator: Any = None) -> None:
+                 navigator: Any = None, lipsync: Any = None) -> None:
         from app.time_axis import OverviewStrip, Playhead, TimeNavigator
 
         super().__init__(session, parent)
@@ -514,9 +516,9 @@ class WaveformPanel(_Panel):
         nav.addWidget(self.follow_box)
         nav.addWidget(self.all_btn)
         lay.addLayout(nav)
-        self.widget = pg.PlotWidget(self)
+        self.widget = pg.GraphicsLayoutWidget(self)
         self.widget.setMinimumHeight(MIN_PLOT_HEIGHT)
-        self.plot = _plain_plot(self.widget.getPlotItem())
+        self.plot = _plain_plot(self.widget.addPlot(row=0, col=0))
         self.plot.setLabel("bottom", "time", units="s")
         self.plot.setLabel("left", "amplitude")
         self.curve = pg.PlotDataItem(pen=pg.mkPen("#3b6ea5"))
@@ -543,6 +545,17 @@ class WaveformPanel(_Panel):
         hover(self.plot, self._hover_text, self.readout.emit)
         self._mel_cache: tuple[int, np.ndarray] | None = None
         self._ylim = (-1.0, 1.0)
+        self.tracks = None
+        if lipsync is not None:
+            from app.lipsync import LipTrackRows
+
+            self.plot.hideAxis("bottom")            # the lip-gap plot's time axis is below
+            self.tracks = LipTrackRows(self.widget, self.plot, session, lipsync, self.navigator,
+                                       self.readout.emit)
+            self.plot.setMinimumHeight(MIN_VIEW_HEIGHT + 6)
+            self.tracks.plot.setMinimumHeight(MIN_PLOT_HEIGHT)
+            need = self.widget.ci.effectiveSizeHint(Qt.SizeHint.MinimumSize).height()
+            self.widget.setMinimumHeight(int(np.ceil(need)) + 4)     # the three rows, no less
         self.on("audio", lambda p: self._on_audio())
         self.on_frame(self._on_frame)
         self.on("loop", self._on_loop)
@@ -558,6 +571,8 @@ class WaveformPanel(_Panel):
     def detach(self) -> None:
         super().detach()
         self.overview.detach()
+        if self.tracks is not None:
+            self.tracks.detach()
         if self.navigator.parent() is self:
             self.navigator.detach()
 
@@ -653,6 +668,8 @@ class WaveformPanel(_Panel):
 
     def _on_frame(self, frame: int) -> None:
         self.playhead.setValue(frame / self.session.fps)
+        if self.tracks is not None:
+            self.tracks.move(frame)
 
     def _on_loop(self, state) -> None:
         loop, lo, hi = state

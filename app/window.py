@@ -27,7 +27,8 @@ from app.arkit_dock import ArkitPanel
 from app.live import LiveController
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
                         WaveformPanel)
-from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
+from app.file_types import ALIGNMENT_FILTER, AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
+from app.lipsync import LipSyncPanel
 from app.settings import folder_setting, read_setting
 from app.view3d import FaceView
 from memorytalker.media.audio import AUDIO_SUFFIXES, FALLBACK_AUDIO_SUFFIXES
@@ -132,6 +133,9 @@ class MainWindow(QMainWindow):
         self.measured_fps = 0.0
         self._first_frame_t: float | None = None
 
+        from memorytalker.studio.lipsync import LipSync
+
+        self.lipsync = LipSync(session)          # the clip's phones and lip-sync check
         self._build_actions()
         self.view = FaceView(session, self, camera=self._setting("view/camera"),
                              lighting="light_kit" if self._setting("view/lightkit")
@@ -147,7 +151,7 @@ class MainWindow(QMainWindow):
         self.addToolBar(Qt.ToolBarArea.BottomToolBarArea, bar)
         self.transport_bar = bar
 
-        self.waveform = WaveformPanel(session, self)
+        self.waveform = WaveformPanel(session, self, lipsync=self.lipsync)
         self.time_navigator = self.waveform.navigator     # one time range for the time panels
         self.keys = KeyAddressPanel(session, self, on_slot=self.inspect_slot,
                                     navigator=self.time_navigator)
@@ -158,6 +162,7 @@ class MainWindow(QMainWindow):
         install_help(self.log_panel, "log")
         self.arkit_panel = ArkitPanel(session, self)
         install_help(self.arkit_panel, "arkit")
+        self.lipsync_panel = LipSyncPanel(session, self.lipsync, self.actions, self)
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
@@ -165,8 +170,10 @@ class MainWindow(QMainWindow):
         self._add_dock("retrieved", "Retrieved memory", self.retrieved, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("log", "Log", self.log_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self._add_dock("arkit", "ARKit curves", self.arkit_panel, Qt.DockWidgetArea.RightDockWidgetArea)
+        self._add_dock("lipsync", "Lip sync", self.lipsync_panel, Qt.DockWidgetArea.RightDockWidgetArea)
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["log"])
         self.tabifyDockWidget(self.docks["retrieved"], self.docks["arkit"])
+        self.tabifyDockWidget(self.docks["retrieved"], self.docks["lipsync"])
         self.docks["retrieved"].raise_()
         self.docks["arkit"].visibilityChanged.connect(self.arkit_panel.set_shown)
         self.live = LiveController(self)
@@ -239,6 +246,16 @@ class MainWindow(QMainWindow):
         a.add("file.open_checkpoint", "Open &Checkpoint...", self.open_checkpoint_dialog,
               keys="Ctrl+Shift+O")
         a.add("file.open_template", "Open &Template...", self.open_template_dialog, keys="Ctrl+T")
+        a.add("lipsync.open_alignment", "Open &Alignment...", self.open_alignment_dialog,
+              tip="the clip's phone alignment (CLIP.phones.json, TextGrid, .lab) for the phone "
+              "strip and the lip-sync check; one beside the clip opens with it")
+        a.add("lipsync.align_transcript", "Align &Transcript...", self.align_transcript_dialog,
+              tip="type what the clip says: pocketsphinx aligns it into phones with times")
+        a.add("lipsync.content_head", "Phones from the &Content Head", self.lipsync.use_content_head,
+              tip="forget the alignment or transcript: the model's own phone per frame")
+        a["lipsync.open_alignment"].setIconText("alignment...")
+        a["lipsync.align_transcript"].setIconText("transcript...")
+        a["lipsync.content_head"].setIconText("content head")
         a.add("file.export", "&Export...", self.export_dialog, keys="Ctrl+E",
               tip="write the clip as shown: mp4, PNG frames, FaceFormer .npy, OBJ/PLY, "
               "internals .npz, ARKit curves (Live Link Face CSV, JSON), glTF .glb, run.json")
@@ -312,7 +329,8 @@ class MainWindow(QMainWindow):
         a = self.actions
         mb = self.menuBar()
         m = mb.addMenu("&File")
-        for aid in ("file.open_audio", "file.open_checkpoint", "file.open_template"):
+        for aid in ("file.open_audio", "file.open_checkpoint", "file.open_template",
+                    "lipsync.open_alignment"):
             m.addAction(a[aid])
         self.recent_menu = m.addMenu("Open &Recent")
         m.addSeparator()
@@ -350,6 +368,9 @@ class MainWindow(QMainWindow):
         m.addAction(a["view.reset_layout"])
         m = mb.addMenu("&Tools")
         for aid in ("tools.compare", "tools.inspector", "tools.speaker_map"):
+            m.addAction(a[aid])
+        m.addSeparator()
+        for aid in ("lipsync.align_transcript", "lipsync.content_head"):
             m.addAction(a[aid])
         m = mb.addMenu("&Help")
         for aid in ("help.guide", "help.whats_this", "help.checkpoint", "help.shortcuts"):
@@ -547,6 +568,28 @@ class MainWindow(QMainWindow):
             return False
         self.session.import_release(path, **dlg.values())
         return True
+
+    def open_alignment_dialog(self) -> None:
+        """File > Open Alignment: the phones of the open clip from an aligner's file."""
+        if self.session.audio is None:
+            self._on_error("open an audio clip before its alignment")
+            return
+        path, _ = QFileDialog.getOpenFileName(self, "Open phone alignment", self._last_dir("audio"),
+                                              ALIGNMENT_FILTER)
+        if path:
+            self.lipsync.open_alignment(path)
+
+    def align_transcript_dialog(self) -> None:
+        """Tools > Align Transcript: what the clip says, aligned into phones by pocketsphinx."""
+        from PySide6.QtWidgets import QInputDialog
+
+        if self.session.audio is None:
+            self._on_error("open an audio clip before aligning its transcript")
+            return
+        text, ok = QInputDialog.getMultiLineText(self, "Align transcript",
+                                                 "What the clip says (words; numbers as words):")
+        if ok and text.strip():
+            self.lipsync.align_transcript(text)
 
     def open_template_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open template", self._last_dir("template"),
@@ -796,6 +839,7 @@ class MainWindow(QMainWindow):
         self.timer.stop()
         self.live.shutdown()
         self.arkit_panel.detach()
+        self.lipsync.detach()
         self.save_settings()
         self.session.close()
         QApplication.instance().removeEventFilter(self._space)

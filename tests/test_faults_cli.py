@@ -217,6 +217,13 @@ def fx(tmp_path_factory):
     for name, obj in configs.items():
         (d / f"cfg_{name}.json").write_text(json.dumps(obj))
     (d / "cfg_syntax.json").write_text('{"stage1": {"epochs": 3,}}')
+    # --- phone alignments (lipsync)
+    (d / "al_broken.phones.json").write_text('[["in", "IH", 0.0,')
+    (d / "al_unknown.phones.json").write_text(json.dumps([["x", "QQ", 0.0, 0.2]]))
+    (d / "al_times.phones.json").write_text(json.dumps([["x", "M", 0.3, 0.1]]))
+    (d / "al_silence.phones.json").write_text(json.dumps([["sil", 0.0, 0.5]]))
+    (d / "al_other_clip.phones.json").write_text(json.dumps([["x", "M", 0.0, 0.1], ["x", "AA", 40.0, 41.0]]))
+    (d / "al_rows.phones.json").write_text(json.dumps({"phones": "M 0 1"}))
     return f
 
 
@@ -484,6 +491,39 @@ RELEASE_AND_NEW_EXPORT_FAULTS = [
      r"ch6\.wav: it is an audio clip of this command"),
 ]
 
+def _lipsync(*extra, audio="{in}/good.wav"):
+    return ["lipsync", audio, "--checkpoint", "{ckpt}", *extra]
+
+
+LIPSYNC_FAULTS = [
+    ("lipsync-audio-missing", _lipsync(audio="{in}/missing.wav"), r"missing\.wav: no such file"),
+    ("lipsync-audio-nan", _lipsync(audio="{in}/nan.wav"), r"nan\.wav: 1 of 8000 samples are NaN or infinite"),
+    ("lipsync-alignment-missing", _lipsync("--alignment", "{in}/none.phones.json"), r"none\.phones\.json: no such alignment file"),
+    ("lipsync-alignment-folder", _lipsync("--alignment", "{in}/folder.wav"), r"folder\.wav: cannot read the alignment"),
+    ("lipsync-alignment-broken", _lipsync("--alignment", "{in}/al_broken.phones.json"), r"al_broken\.phones\.json: not a TextGrid, label or JSON"),
+    ("lipsync-alignment-unknown-phone", _lipsync("--alignment", "{in}/al_unknown.phones.json"), r"unknown phone label 'QQ': neither ARPAbet"),
+    ("lipsync-alignment-bad-times", _lipsync("--alignment", "{in}/al_times.phones.json"), r"entry 0 \('M', 0\.3, 0\.1\): bad times"),
+    ("lipsync-alignment-only-silence", _lipsync("--alignment", "{in}/al_silence.phones.json"), r"the alignment holds no phone"),
+    ("lipsync-alignment-other-clip", _lipsync("--alignment", "{in}/al_other_clip.phones.json"),
+     r"its phones run to 41\.00 s but the clip is 0\.60 s long: is it this clip's alignment\?"),
+    ("lipsync-alignment-not-rows", _lipsync("--alignment", "{in}/al_rows.phones.json"), r"expected a list of \[phone, start_s, end_s\]"),
+    ("lipsync-alignment-audio", _lipsync("--alignment", "{in}/good.wav"), r"good\.wav: cannot read the alignment"),
+    ("lipsync-alignment-and-transcript", _lipsync("--alignment", "{in}/al_silence.phones.json", "--transcript", "hello"),
+     r"argument --transcript: not allowed with argument --alignment"),
+    ("lipsync-transcript-digits", _lipsync("--transcript", "in 1455"), r"the transcript has digits \(1455\): write numbers as words"),
+    ("lipsync-transcript-empty", _lipsync("--transcript", " ... "), r"the transcript has no words"),
+    ("lipsync-json-missing-folder", _lipsync("--json", "{out}/nodir/r.json"), r"nodir does not exist"),
+    ("lipsync-json-is-folder", _lipsync("--json", "{out}/dir.mp4"), r"dir\.mp4: it is a folder"),
+    ("lipsync-json-empty", _lipsync("--json", ""), r"argument --json: no output path given"),
+    ("lipsync-json-is-the-audio", _lipsync("--json", "{in}/good.wav"), r"good\.wav: it is the audio of this command"),
+    ("lipsync-json-is-the-alignment", _lipsync("--alignment", "{in}/al_silence.phones.json", "--json", "{in}/al_silence.phones.json"),
+     r"al_silence\.phones\.json: it is the alignment of this command"),
+    ("lipsync-bad-checkpoint", ["lipsync", "{in}/good.wav", "--checkpoint", "{in}/text.safetensors"],
+     r"text\.safetensors: not a safetensors checkpoint"),
+    ("lipsync-bad-slot", _lipsync("--slot", "40=1"), r"slot 40 out of range"),
+    ("lipsync-bad-template", _lipsync("--template", "{in}/tpl_small.npy"), r"template has shape \(12, 3\), but the model animates \(4706, 3\)"),
+]
+
 CONFIG_FAULTS = [
     ("cfg-missing", ["train", "--stage", "1", "--config", "{in}/none.json", "--out", "{out}/run"], r"none\.json: no such config file"),
     ("cfg-syntax", _train("syntax"), r"cfg_syntax\.json: not valid JSON"),
@@ -548,7 +588,7 @@ CONFIG_FAULTS = [
 ]
 
 ALL_FAULTS = (AUDIO_FAULTS + CHECKPOINT_FAULTS + TEMPLATE_FAULTS + OVERRIDE_FAULTS + OUTPUT_FAULTS
-              + RELEASE_AND_NEW_EXPORT_FAULTS + CONFIG_FAULTS)
+              + RELEASE_AND_NEW_EXPORT_FAULTS + CONFIG_FAULTS + LIPSYNC_FAULTS)
 
 
 @pytest.mark.parametrize("argv,pattern", [pytest.param(a, p, id=i) for i, a, p in ALL_FAULTS])

@@ -115,7 +115,7 @@ def test_pocketsphinx_alignment_and_the_script(tmp_path):
     assert mod.main([str(wav), "--align", str(grid), "--checkpoint", str(ckpt)]) == 0
     # bad input: one clear line, exit 2
     assert mod.main([str(wav), "--align", str(grid), "--text", text]) == 2
-    assert mod.main([str(wav), "--text", "zzqx blorp", "--checkpoint", str(ckpt)]) == 2
+    assert mod.main([str(wav), "--text", "in 1455", "--checkpoint", str(ckpt)]) == 2
     assert mod.main([str(wav), "--text", text, "--json", str(tmp_path / "no" / "f.json")]) == 2
     assert mod.main([]) == 2
 

@@ -132,7 +132,7 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
         for tool in (cw, sm):
             assert tool.width() <= w and tool.height() <= h
         # every dock, each tab raised in turn: readable plots, a screenshot
-        groups = [["waveform"], ["keys"], ["style"], ["retrieved", "log", "arkit", "inspector"]]
+        groups = [["waveform"], ["keys"], ["style"], ["retrieved", "log", "arkit", "lipsync", "inspector"]]
         assert {d for g in groups for d in g} == set(win.docks)
         for name in groups[-1]:
             win.docks[name].raise_()
