@@ -238,6 +238,13 @@ class LipTrackRows:
         on_click(self.strip, lambda x, y: self._seek_phone(x))
         on_click(self.plot, lambda x, y: session.seek_time(max(0.0, x)))
         self.plots = (self.strip, self.plot)
+        self._spacers = []
+        for p in self.plots:                 # room for the waveform's mel colour bar (col 5)
+            spacer = pg.GraphicsWidget()
+            spacer.setVisible(False)
+            p.layout.addItem(spacer, 2, 5)
+            p.layout.setColumnFixedWidth(4, 5)
+            self._spacers.append(spacer)
         self._unsub = [lipsync.subscribe("phones", lambda p: self.show()),
                        lipsync.subscribe("report", lambda r: self.show())]
         self.show()
@@ -246,6 +253,14 @@ class LipTrackRows:
         for u in self._unsub:
             u()
         self._unsub = []
+
+    def match_right(self, bar: Any = None) -> None:
+        """Keep the data areas' right edges under the waveform's: as wide a gap as its mel
+        colour bar ``bar`` (None: no bar shown)."""
+        width = 0.0 if bar is None else float(bar.effectiveSizeHint(Qt.SizeHint.PreferredSize).width())
+        for spacer in self._spacers:
+            spacer.setFixedWidth(width)
+            spacer.setVisible(bar is not None)
 
     # -- static content (per phones / report) ----------------------------------------------
     def show(self) -> None:
@@ -415,7 +430,7 @@ class LipSyncPanel(_Panel):
             for c, text in enumerate(cells):
                 item = QTableWidgetItem(text)
                 if c in (0, 1, 5, 6):
-                    item.setTextAlignment(int(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter))
+                    item.setTextAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
                 if not e.ok:
                     item.setForeground(QBrush(QColor(FAIL)))
                 item.setToolTip(f"{e.describe()}; click to go to frame {e.frame}")

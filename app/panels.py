@@ -660,6 +660,8 @@ class WaveformPanel(_Panel):
         self.plot.setLabel("left", "mel band (low to high)" if on else "amplitude")
         self.plot.getAxis("left").setStyle(showValues=not on)
         self.playhead.setPen(pg.mkPen("#00e5ff", width=2) if on else PLAYHEAD_PEN)  # visible on magma
+        if self.tracks is not None:
+            self.tracks.match_right(self.mel_bar if on else None)
         if on:
             self._show_mel()
         elif self.session.audio is not None:
