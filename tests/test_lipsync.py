@@ -90,7 +90,7 @@ def test_a_transcript_aligns_into_the_real_speech_alignment():
     got = [p for p in cp.phones if p.phone != "sil"]
     assert [(p.phone, p.word) for p in got] == [(r[0], r[3]) for r in want]
     assert np.max(np.abs([p.start_s - r[1] for p, r in zip(got, want)])) <= 0.02
-    assert cp.source == "transcript" and cp.detail == "pocketsphinx"
+    assert cp.source == "transcript" and cp.describe() == "transcript, aligned by pocketsphinx"
 
 
 @needs_flite
@@ -102,7 +102,7 @@ def test_a_word_missing_from_the_dictionary_is_pronounced_by_flite():
     word = "komparativelix"
     assert pocketsphinx.Decoder(loglevel="FATAL").lookup_word(word) is None
     cp = LS.align_transcript(wav, f"in being {word} modern")
-    assert cp.detail == f"pocketsphinx; flite pronounced {word}"
+    assert cp.detail == f"aligned by pocketsphinx (flite pronounced {word})"
     mine = [p for p in cp.phones if p.word == word]
     assert len(mine) >= 8 and "m" in [p.phone for p in mine]
     assert mine[0].start_s == pytest.approx(0.41, abs=0.06)      # where "comparatively" is said
@@ -269,7 +269,7 @@ def test_lipsync_command_on_synthetic_speech_with_a_transcript(tmp_path, capsys)
     out = tmp_path / "pie.json"
     rc, printed, err = _cli(["lipsync", wav, "--transcript", text, "--checkpoint", ckpt, "--json", out], capsys)
     assert rc == 0, err
-    assert "phones from the transcript pocketsphinx" in printed
+    assert "phones from the transcript, aligned by pocketsphinx: " in printed
     js = json.loads(out.read_text())
     assert [e["phone"] for e in js["events"] if e["kind"] == "bilabial"] == ["p", "p", "m", "m", "p", "p"]
     assert js["phones"]["source"] == "transcript"

@@ -86,8 +86,11 @@ class ClipPhones:
         return [(p.phone, p.start_s, p.end_s) for p in self.phones]
 
     def describe(self) -> str:
-        """"alignment LJ001-0013.phones.json", "content head (arg-max per frame ...)", ..."""
-        return f"{self.source} ({self.detail})" if self.source == "content head" else f"{self.source} {self.detail}"
+        """"alignment LJ001-0013.phones.json", "transcript, aligned by pocketsphinx",
+        "content head (arg-max per frame ...)"."""
+        if self.source == "content head":
+            return f"{self.source} ({self.detail})"
+        return f"{self.source}, {self.detail}" if self.source == "transcript" else f"{self.source} {self.detail}"
 
     def at(self, t: float) -> Phone | None:
         """The phone whose interval holds time ``t`` (seconds), or None."""
@@ -384,9 +387,9 @@ def align_transcript(wav: np.ndarray, text: str, sr: int = 16000) -> ClipPhones:
                                 word if ph != "sil" else None))
     if not any(p.phone != "sil" for p in phones):
         raise MemoryTalkerError("pocketsphinx aligned no phone of the transcript")
-    detail = "pocketsphinx"
+    detail = "aligned by pocketsphinx"
     if unknown:
-        detail += f"; flite pronounced {', '.join(unknown)}"
+        detail += f" (flite pronounced {', '.join(unknown)})"
     return ClipPhones(tuple(phones), "transcript", detail)
 
 
