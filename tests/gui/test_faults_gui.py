@@ -527,3 +527,59 @@ def test_export_dialog_empty_path_pending_decode_and_same_file(window, qtbot, tm
     assert two.error is not None and "being written by another export" in two.error
     qtbot.waitUntil(lambda: one.output_path is not None or one.error is not None, timeout=90000)
     assert one.error is None and (tmp_path / "same.mp4").stat().st_size > 1000
+
+
+# --------------------------------------------------------------------------------------------
+# lip sync (issue 25): bad alignments and transcripts, a sidecar of another clip, another mesh
+# --------------------------------------------------------------------------------------------
+REAL_SPEECH = Path(__file__).resolve().parents[1] / "data" / "real_speech"
+
+
+def test_bad_alignments_and_transcripts_are_one_dialog_each(window, qtbot, errors, tmp_path, monkeypatch):
+    import shutil
+
+    shutil.copy(REAL_SPEECH / "LJ001-0002.wav", tmp_path / "clip.wav")
+    clip = tmp_path / "clip.wav"
+    window.session.open_audio(clip)
+    ls = window.lipsync
+    qtbot.waitUntil(lambda: window.session.audio_path == clip and ls.report is not None, timeout=60000)
+    assert ls.phones.source == "content head"
+    cases = {"unknown.phones.json": ('[["x", "QQ", 0, 1]]', "unknown phone label 'QQ'"),
+             "broken.phones.json": ('[["x", "M", 0,', "not a TextGrid, label or JSON"),
+             "other.phones.json": ('[["x", "M", 30, 31]]', "is it this clip's alignment"),
+             "folder.TextGrid": (None, "cannot read the alignment")}
+    for k, (name, (body, message)) in enumerate(cases.items(), 1):
+        path = tmp_path / name
+        path.mkdir() if body is None else path.write_text(body)
+        monkeypatch.setattr("app.window.QFileDialog.getOpenFileName", lambda *a, p=path, **k: (str(p), ""))
+        window.actions.trigger("lipsync.open_alignment")
+        assert len(errors) == k and message in errors[-1], errors
+        assert ls.phones.source == "content head" and ls.report is not None      # nothing changed
+    n = len(errors)
+    monkeypatch.setattr("PySide6.QtWidgets.QInputDialog.getMultiLineText", lambda *a, **k: ("in 1455", True))
+    window.actions.trigger("lipsync.align_transcript")
+    qtbot.waitUntil(lambda: len(errors) == n + 1, timeout=30000)
+    assert "has digits (1455)" in errors[-1] and ls.phones.source == "content head"
+
+
+def test_a_broken_sidecar_is_a_warning_and_the_content_head_takes_over(window, qtbot, tmp_path, errors, caplog):
+    import shutil
+
+    shutil.copy(REAL_SPEECH / "LJ001-0002.wav", tmp_path / "clip.wav")
+    (tmp_path / "clip.phones.json").write_text(json.dumps([["x", "M", 30.0, 31.0]]))   # another clip's
+    clip = tmp_path / "clip.wav"
+    window.session.open_audio(clip)
+    qtbot.waitUntil(lambda: window.session.audio_path == clip and window.lipsync.report is not None,
+                    timeout=60000)
+    assert window.lipsync.phones.source == "content head" and not errors
+    assert any("is it this clip's alignment" in r.getMessage() for r in caplog.records)
+
+
+def test_another_mesh_has_no_lip_gap_and_says_so(window, qtbot, more, errors):
+    window.session.open_checkpoint(more["sphere"])
+    qtbot.waitUntil(lambda: window.session.engine.config.n_vertices != 4706
+                    and window.lipsync.problem != "", timeout=60000)
+    assert window.lipsync.report is None and "lip vertex pairs" in window.lipsync.problem
+    assert "lip vertex pairs" in window.lipsync_panel.summary.text()
+    assert window.lipsync_panel.table.rowCount() == 0 and not errors
+    assert window.waveform.tracks.item.phones                       # the phones still show

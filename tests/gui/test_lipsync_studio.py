@@ -4,7 +4,6 @@ a dev clip, help and read-outs, and bad alignments."""
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
@@ -133,58 +132,23 @@ def test_a_style_override_is_checked_again(dev_window, qtbot):
     assert np.allclose(y, w.lipsync.report.gap_mm) and not np.allclose(y, before.gap_mm)
 
 
-def test_sources_from_the_menus_and_bad_alignments(dev_window, qtbot, errors, tmp_path, monkeypatch):
+def test_sources_from_the_menus(dev_window, qtbot, errors, tmp_path, monkeypatch):
     w = dev_window
     ls = w.lipsync
     w.actions.trigger("lipsync.content_head")
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "content head", timeout=60000)
     assert "content head" in w.lipsync_panel.source.text() and w.waveform.tracks.item.words == []
-    bad = tmp_path / "bad.phones.json"
-    bad.write_text('[["x", "QQ", 0, 1]]')
-    monkeypatch.setattr("app.window.QFileDialog.getOpenFileName", lambda *a, **k: (str(bad), ""))
-    w.actions.trigger("lipsync.open_alignment")
-    assert len(errors) == 1 and "unknown phone label 'QQ'" in errors[0]
-    assert ls.phones.source == "content head"                      # nothing changed
     good = tmp_path / "LJ001-0002.phones.json"
     monkeypatch.setattr("app.window.QFileDialog.getOpenFileName", lambda *a, **k: (str(good), ""))
     w.actions.trigger("lipsync.open_alignment")
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "alignment", timeout=30000)
-    assert len(errors) == 1
     pytest.importorskip("pocketsphinx")
     monkeypatch.setattr("PySide6.QtWidgets.QInputDialog.getMultiLineText",
                         lambda *a, **k: ("in being comparatively modern", True))
     w.actions.trigger("lipsync.align_transcript")
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "transcript", timeout=60000)
     assert [p.word for p in ls.phones.phones if p.phone == "p"] == ["comparatively"]
-    monkeypatch.setattr("PySide6.QtWidgets.QInputDialog.getMultiLineText", lambda *a, **k: ("in 1455", True))
-    w.actions.trigger("lipsync.align_transcript")
-    qtbot.waitUntil(lambda: len(errors) == 2, timeout=30000)
-    assert "has digits (1455)" in errors[1] and ls.phones.source == "transcript"
-
-
-def test_a_broken_sidecar_is_a_warning_and_the_content_head_takes_over(window, qtbot, tmp_path, errors, caplog):
-    shutil.copy(DATA / "LJ001-0002.wav", tmp_path / "clip.wav")
-    (tmp_path / "clip.phones.json").write_text(json.dumps([["x", "M", 30.0, 31.0]]))   # another clip's
-    window.session.open_audio(tmp_path / "clip.wav")
-    qtbot.waitUntil(lambda: window.lipsync.report is not None, timeout=60000)
-    wait_idle(qtbot, window)
-    assert window.lipsync.phones.source == "content head" and not errors
-    assert any("is it this clip's alignment" in r.getMessage() for r in caplog.records)
-
-
-def test_another_mesh_has_no_lip_gap_and_says_so(window, qtbot, errors, tmp_path):
-    from memorytalker.testing import tiny_checkpoint, uv_sphere
-
-    sv, sf_ = uv_sphere()
-    window.session.open_checkpoint(tiny_checkpoint(tmp_path, sv, sf_, seed=2, name="sphere",
-                                                   output_scale=0.0003))
-    qtbot.waitUntil(lambda: window.session.engine.config.n_vertices == len(sv)
-                    and window.lipsync.problem != "", timeout=60000)
-    wait_idle(qtbot, window)
-    assert window.lipsync.report is None and "lip vertex pairs" in window.lipsync.problem
-    assert "lip vertex pairs" in window.lipsync_panel.summary.text()
-    assert window.lipsync_panel.table.rowCount() == 0 and not errors
-    assert window.waveform.tracks.item.phones                       # the phones still show
+    assert "transcript, aligned by pocketsphinx" in w.lipsync_panel.source.text() and not errors
 
 
 def test_help_for_the_strip_the_curve_and_the_check(window):
