@@ -38,7 +38,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -239,12 +239,14 @@ def _where(e: LipEvent) -> str:
 # --------------------------------------------------------------------------------------------
 # the check
 # --------------------------------------------------------------------------------------------
-def lip_gap_mm(result: Any, face: Any = None) -> np.ndarray:
+def lip_gap_mm(result: Any, face: Any = None, cancelled: Callable[[], bool] | None = None
+               ) -> np.ndarray | None:
     """(T,) float64 lip gap in mm of every frame of ``result`` (an InferenceResult, or
     vertices (T, V, 3) metres), chunk by chunk (a long clip is never whole in memory).
 
     ``face``: the :class:`~memorytalker.media.face.FaceAsset` whose ``lip_gap_pairs`` apply
-    (default: the bundled face when it has the mesh's vertex count). Raises
+    (default: the bundled face when it has the mesh's vertex count); ``cancelled``: asked
+    before each chunk, None is returned once it says True (a newer result came). Raises
     MemoryTalkerError for a mesh the bundled face's lip pairs do not fit."""
     from memorytalker.media.face import bundled_face_for
     from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
@@ -255,7 +257,11 @@ def lip_gap_mm(result: Any, face: Any = None) -> np.ndarray:
     if face is None or face.n_vertices != n_vertices or not len(face.lip_gap_pairs):
         raise MemoryTalkerError(f"the lip gap needs the bundled face's lip vertex pairs; this mesh has "
                                 f"{n_vertices} vertices, the bundled face another count")
-    parts = [1e3 * face.lip_gap(block) for block in iter_vertex_chunks(result)]
+    parts = []
+    for block in iter_vertex_chunks(result):
+        if cancelled is not None and cancelled():
+            return None
+        parts.append(1e3 * face.lip_gap(block))
     gap = np.concatenate(parts) if parts else np.zeros(0)
     if not np.all(np.isfinite(gap)):
         raise MemoryTalkerError("the lip gap is not finite: the model produced NaN or infinite vertices")

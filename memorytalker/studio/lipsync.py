@@ -10,7 +10,9 @@ from an alignment found beside the opened clip
 model, as the content logits do not change with style overrides). Every new result (a clip,
 a model, an override decode) is checked again in a worker
 (:func:`memorytalker.evaluation.lipsync.check_lipsync`; coalesced: a slider drag checks the
-latest decode when the previous check is done). Live mode pauses it (:meth:`set_live`).
+latest decode when the previous check is done; a check stops as soon as a newer result
+comes, and a clip longer than :data:`LONG_CLIP_S` waits :data:`SETTLE_S` for its decodes to
+settle). Live mode pauses it (:meth:`set_live`).
 
 Events (``subscribe(name, callback)``):
 
@@ -24,6 +26,7 @@ Events (``subscribe(name, callback)``):
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +37,13 @@ from memorytalker.utils.events import Observable
 
 log = logging.getLogger(__name__)
 
-__all__ = ["LipSync"]
+__all__ = ["LipSync", "SETTLE_S", "LONG_CLIP_S"]
+
+LONG_CLIP_S = 60.0
+"""Clips longer than this (seconds) are checked only once their decodes settle."""
+SETTLE_S = 0.5
+"""How long (seconds) a long clip's result must stay the current one before its check starts
+(a style-slider drag decodes many; checking a 10-minute clip costs seconds of CPU)."""
 
 
 class LipSync(Observable):
@@ -174,16 +183,27 @@ class LipSync(Observable):
         head = cached[1] if cached is not None and all(a is b for a, b in zip(cached[0][:2], key)) \
             and cached[0][2] == key[2] else None
 
+        def stale() -> bool:
+            return s.result is not result or s.audio is not wav
+
         def job():
+            if result.n_frames / result.fps > LONG_CLIP_S:
+                time.sleep(SETTLE_S)
+            if stale():
+                return None
             phones = given if given is not None else (
                 head if head is not None else content_head_phones(result, engine, wav))
             try:
-                gap = lip_gap_mm(result)
+                gap = lip_gap_mm(result, cancelled=stale)
             except MemoryTalkerError as err:
                 return phones, None, str(err)
+            if gap is None:
+                return None
             return phones, check_lipsync(gap, phones, wav, result.fps, SAMPLE_RATE), ""
 
         def done(value) -> None:
+            if value is None:
+                return                       # a newer result came: its own check follows
             phones, report, problem = value
             if s.audio is not wav or self.live:
                 return                       # another clip meanwhile: its own check follows
