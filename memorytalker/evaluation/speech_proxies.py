@@ -27,7 +27,6 @@ transcript with pocketsphinx when no alignment file is given, and prints the fig
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -57,11 +56,13 @@ def envelope_db(wav: np.ndarray, n_frames: int, fps: float = 30.0, sr: int = 160
     floored ``floor_db`` below the loudest frame."""
     x = np.asarray(wav, np.float64)
     half = int(round(window_s * sr / 2))
-    centres = np.round(frame_times(n_frames, fps) * sr).astype(int)
-    out = np.empty(n_frames)
-    for k, c in enumerate(centres):
-        seg = x[max(0, c - half): c + half]
-        out[k] = 10 * math.log10(float(np.mean(seg ** 2)) + 1e-12) if seg.size else -120.0
+    centres = np.round(frame_times(n_frames, fps) * sr).astype(np.int64)
+    energy = np.concatenate([[0.0], np.cumsum(x * x)])        # window sums by differences
+    lo = np.clip(centres - half, 0, x.size)
+    hi = np.clip(centres + half, 0, x.size)
+    n = hi - lo
+    mean = (energy[hi] - energy[lo]) / np.maximum(n, 1)
+    out = np.where(n > 0, 10 * np.log10(np.maximum(mean, 0.0) + 1e-12), -120.0)
     return np.maximum(out, out.max() - floor_db)
 
 

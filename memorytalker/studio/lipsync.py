@@ -11,8 +11,9 @@ model, as the content logits do not change with style overrides). Every new resu
 a model, an override decode) is checked again in a worker
 (:func:`memorytalker.evaluation.lipsync.check_lipsync`; coalesced: a slider drag checks the
 latest decode when the previous check is done; a check stops as soon as a newer result
-comes, and a clip longer than :data:`LONG_CLIP_S` waits :data:`SETTLE_S` for its decodes to
-settle). Live mode pauses it (:meth:`set_live`).
+comes, a long clip's first frames shown while it still encodes are not checked, and a clip
+longer than :data:`LONG_CLIP_S` waits :data:`SETTLE_S` for its decodes to settle). Live mode
+pauses it (:meth:`set_live`).
 
 Events (``subscribe(name, callback)``):
 
@@ -176,6 +177,11 @@ class LipSync(Observable):
         s = self.session
         result, wav, engine = s.result, s.audio, s.engine
         if result is None or wav is None or self.live:
+            return
+        if s.features is not None and not getattr(s.features, "complete", True):
+            wait = "the lip sync is checked once the whole clip is encoded"
+            if self.report is not None or self.problem != wait:     # its first frames
+                self._set_report(None, wait)
             return
         given = self.given
         key = (engine, wav, result.n_frames)     # content logits do not change with overrides
