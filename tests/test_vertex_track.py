@@ -48,6 +48,18 @@ def test_track_indexes_like_the_array_it_stands_for():
     np.testing.assert_array_equal(tr[0], full[0])
 
 
+def test_a_scan_that_does_not_keep_leaves_the_cache_as_it_was():
+    data = np.random.default_rng(1).normal(size=(11, 5, 3)).astype(np.float32)
+    tr, calls = _track(data)
+    tr[5]                                               # the playhead's chunk (frames 4-7)
+    blocks = [off for _, _, off in tr.iter_chunks(keep=False)]
+    np.testing.assert_allclose(np.concatenate(blocks) + tr.template, data, atol=1e-6)
+    assert calls == [(4, 8), (0, 4), (8, 11)]           # the cached chunk was not recomputed
+    assert tr.is_cached(5) and not tr.is_cached(0) and not tr.is_cached(10)
+    list(tr.iter_chunks())
+    assert tr.is_cached(0) and tr.is_cached(10) and len(calls) == 5
+
+
 def test_cache_is_bounded_and_shared(monkeypatch):
     data = np.random.default_rng(1).normal(size=(40, 7, 3)).astype(np.float32)
     monkeypatch.setattr(vt.chunk_cache, "max_bytes", 3 * 4 * 7 * 3 * 4)   # three chunks of 4 frames

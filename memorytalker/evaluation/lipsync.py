@@ -246,8 +246,10 @@ def lip_gap_mm(result: Any, face: Any = None, cancelled: Callable[[], bool] | No
 
     ``face``: the :class:`~memorytalker.media.face.FaceAsset` whose ``lip_gap_pairs`` apply
     (default: the bundled face when it has the mesh's vertex count); ``cancelled``: asked
-    before each chunk, None is returned once it says True (a newer result came). Raises
-    MemoryTalkerError for a mesh the bundled face's lip pairs do not fit."""
+    before each chunk, None is returned once it says True (a newer result came). Chunks of a
+    lazy vertex track that are not cached are computed without entering the cache (the
+    frames near the playhead stay there). Raises MemoryTalkerError for a mesh the bundled
+    face's lip pairs do not fit."""
     from memorytalker.media.face import bundled_face_for
     from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 
@@ -258,7 +260,7 @@ def lip_gap_mm(result: Any, face: Any = None, cancelled: Callable[[], bool] | No
         raise MemoryTalkerError(f"the lip gap needs the bundled face's lip vertex pairs; this mesh has "
                                 f"{n_vertices} vertices, the bundled face another count")
     parts = []
-    for block in iter_vertex_chunks(result):
+    for block in iter_vertex_chunks(result, keep=False):
         if cancelled is not None and cancelled():
             return None
         parts.append(1e3 * face.lip_gap(block))

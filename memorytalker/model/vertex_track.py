@@ -203,8 +203,9 @@ class VertexTrack:
         """True when ``frame`` can be read without computing."""
         return chunk_cache.holds((self._id, self.chunk_of(frame)))
 
-    def _offsets(self, chunk: int) -> np.ndarray:
-        """(n, V, 3) stored offsets of one chunk (computed once while cached)."""
+    def _offsets(self, chunk: int, keep: bool = True) -> np.ndarray:
+        """(n, V, 3) stored offsets of one chunk (computed once while cached; ``keep`` False:
+        a chunk not cached is computed and not stored)."""
         key = (self._id, chunk)
         arr = chunk_cache.get(key)
         if arr is not None:
@@ -219,7 +220,8 @@ class VertexTrack:
                 if self.storage == "float16":
                     arr = arr.astype(np.float16)
                 arr.setflags(write=False)
-                chunk_cache.put(key, arr)
+                if keep:
+                    chunk_cache.put(key, arr)
             return arr
 
     def frame(self, t: int) -> np.ndarray:
@@ -248,15 +250,18 @@ class VertexTrack:
         out.setflags(write=False)
         return out
 
-    def iter_chunks(self, a: int = 0, b: int | None = None) -> Iterator[tuple[int, int, np.ndarray]]:
+    def iter_chunks(self, a: int = 0, b: int | None = None, *, keep: bool = True
+                    ) -> Iterator[tuple[int, int, np.ndarray]]:
         """``(start, end, offsets)`` of frames ``a..b-1`` chunk by chunk, offsets (end - start,
-        V, 3) in the storage dtype: the way to stream a long clip (writers, metrics)."""
+        V, 3) in the storage dtype: the way to stream a long clip (writers, metrics).
+        ``keep`` False: chunks not cached yet are computed without entering the cache (a scan
+        of a long clip does not push out the frames near the playhead)."""
         b = self.n_frames if b is None else min(int(b), self.n_frames)
         t = max(0, int(a))
         while t < b:
             c = t // self.chunk_frames
             c0, c1 = self.chunk_bounds(c)
-            off = self._offsets(c)
+            off = self._offsets(c, keep=keep)
             e = min(c1, b)
             yield t, e, off[t - c0:e - c0]
             t = e
@@ -287,13 +292,14 @@ def vertex_frames(source: Any) -> Any:
     return np.asarray(v)
 
 
-def iter_vertex_chunks(source: Any, *, offsets: bool = False) -> Iterator[np.ndarray]:
+def iter_vertex_chunks(source: Any, *, offsets: bool = False, keep: bool = True) -> Iterator[np.ndarray]:
     """(n, V, 3) float32 blocks of ``source``'s vertices in frame order (each block one chunk
     of a :class:`VertexTrack`, or the whole array): for writers of long clips. ``offsets``:
-    the offsets from ``source.template`` instead (a track's stored offsets, as they are)."""
+    the offsets from ``source.template`` instead (a track's stored offsets, as they are);
+    ``keep``: as for :meth:`VertexTrack.iter_chunks`."""
     v = vertex_frames(source)
     if isinstance(v, VertexTrack):
-        for _, _, off in v.iter_chunks():
+        for _, _, off in v.iter_chunks(keep=keep):
             yield off if offsets else v.template[None] + off
     else:
         arr = np.asarray(v, dtype=np.float32)

@@ -42,7 +42,7 @@ __all__ = ["LipSync", "SETTLE_S", "LONG_CLIP_S"]
 
 LONG_CLIP_S = 60.0
 """Clips longer than this (seconds) are checked only once their decodes settle."""
-SETTLE_S = 0.5
+SETTLE_S = 1.5
 """How long (seconds) a long clip's result must stay the current one before its check starts
 (a style-slider drag decodes many; checking a 10-minute clip costs seconds of CPU)."""
 
