@@ -321,3 +321,49 @@ def test_the_studio_checks_every_new_result_and_finds_the_alignment_beside_the_c
     finally:
         ls.detach()
         s.close()
+
+
+def test_a_long_clip_is_checked_once_its_decodes_settle(tmp_path, monkeypatch):
+    """Over LONG_CLIP_S, each result waits SETTLE_S on a timer (off the worker pool); only the
+    result still current when its timer fires is checked: two quick overrides, one check, of
+    the second. (The timers are fired by hand: no wall clock.)"""
+    from memorytalker.studio import lipsync as studio_lipsync
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.jobs import SyncRunner
+    from memorytalker.studio.session import Session
+    from memorytalker.testing import tiny_checkpoint
+
+    timers = []
+
+    class HandTimer:
+        def __init__(self, interval, fn):
+            self.interval, self.fn, self.daemon = interval, fn, False
+
+        def start(self):
+            timers.append(self)
+
+    monkeypatch.setattr(studio_lipsync, "LONG_CLIP_S", 1.0)      # the 1.9 s clip counts as long
+    monkeypatch.setattr(studio_lipsync.threading, "Timer", HandTimer)
+    s = Session(SyncRunner(), TimerClock())
+    ls = studio_lipsync.LipSync(s)
+    reports = []
+    ls.subscribe("report", reports.append)
+    try:
+        s.open_checkpoint(tiny_checkpoint(tmp_path / "m", output_scale=0.001))
+        s.open_audio(CLIP)
+        assert ls.report is None and len(timers) == 1 and timers[0].interval == studio_lipsync.SETTLE_S
+        timers.pop().fn()
+        assert ls.report is not None and ls.report.n_frames == s.n_frames
+        n = len(reports)
+        s.set_style_scale(2.0)
+        s.set_style_scale(3.0)
+        assert len(timers) == 2 and reports[n:] == []                 # nothing checked yet
+        for t in timers:
+            t.fn()
+        checked = [r for r in reports[n:] if r is not None]
+        assert len(checked) == 1                                      # one check, of 3.0
+        np.testing.assert_allclose(checked[0].gap_mm, LS.lip_gap_mm(s.result), atol=1e-9)
+        assert s.result.overrides.style_scale == 3.0 and ls.report is checked[0]
+    finally:
+        ls.detach()
+        s.close()

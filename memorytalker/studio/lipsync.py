@@ -27,7 +27,7 @@ Events (``subscribe(name, callback)``):
 from __future__ import annotations
 
 import logging
-import time
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +68,7 @@ class LipSync(Observable):
         self.problem = ""
         self.live = False
         self._head: tuple[tuple, Any] | None = None      # ((engine, audio, frames), its content-head phones)
+        self._settle_token: object | None = None         # the long clip's check that waits
         self._job = LatestJob(session.runner, coalesce=True)
         self._align_job = LatestJob(session.runner)
         self._unsub = [session.subscribe("audio", self._on_audio),
@@ -80,6 +81,7 @@ class LipSync(Observable):
         for u in self._unsub:
             u()
         self._unsub = []
+        self._settle_token = None
         self._job.drop()
         self._align_job.drop()
 
@@ -159,6 +161,7 @@ class LipSync(Observable):
 
         self._job.drop()
         self._align_job.drop()
+        self._settle_token = None
         self.given, self._head = None, None
         self._set_report(None, "")
         beside = alignment_beside(path) if path is not None else None
@@ -171,11 +174,10 @@ class LipSync(Observable):
         self._set_phones(self.given)
 
     def recheck(self) -> None:
-        """Check the session's current result again (in a worker, coalesced)."""
-        from memorytalker.evaluation.lipsync import check_lipsync, content_head_phones, lip_gap_mm
-
+        """Check the session's current result again (in a worker, coalesced; a long clip's
+        once it has stayed the current result for :data:`SETTLE_S`)."""
         s = self.session
-        result, wav, engine = s.result, s.audio, s.engine
+        result, wav = s.result, s.audio
         if result is None or wav is None or self.live:
             return
         if s.features is not None and not getattr(s.features, "complete", True):
@@ -183,6 +185,32 @@ class LipSync(Observable):
             if self.report is not None or self.problem != wait:     # its first frames
                 self._set_report(None, wait)
             return
+        if result.n_frames / result.fps <= LONG_CLIP_S:
+            self._check(result)
+            return
+        # a long clip: wait off the worker pool (a drag decodes many results), then check
+        # the result if it is still the current one
+        self._settle_token = token = object()
+
+        def settled() -> None:
+            if self._settle_token is token and s.result is result and not self.live:
+                self._check(result)
+
+        def fire() -> None:                  # the timer's thread: hand over to the session's
+            try:
+                s.runner.post(settled)
+            except RuntimeError:             # the window (and its runner) went meanwhile
+                pass
+
+        timer = threading.Timer(SETTLE_S, fire)
+        timer.daemon = True
+        timer.start()
+
+    def _check(self, result) -> None:
+        from memorytalker.evaluation.lipsync import check_lipsync, content_head_phones, lip_gap_mm
+
+        s = self.session
+        wav, engine = s.audio, s.engine
         given = self.given
         key = (engine, wav, result.n_frames)     # content logits do not change with overrides
         cached = self._head
@@ -193,8 +221,6 @@ class LipSync(Observable):
             return s.result is not result or s.audio is not wav
 
         def job():
-            if result.n_frames / result.fps > LONG_CLIP_S:
-                time.sleep(SETTLE_S)
             if stale():
                 return None
             phones = given if given is not None else (
