@@ -35,8 +35,8 @@ from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QGraphicsItem, QHBo
                                QVBoxLayout, QWidget)
 
 from app.panels import MIN_VIEW_HEIGHT, _Panel, _plain_plot, hover, on_click, set_title
-from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM, OPEN_VOWELS
-from memorytalker.data.phones import BILABIALS
+from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM
+from memorytalker.evaluation.speech_proxies import phone_kind as speech_phone_kind
 from memorytalker.utils.timeline import frame_text
 
 log = logging.getLogger(__name__)
@@ -56,12 +56,9 @@ WORD_FILLS = ("#f7f7f7", "#e6e6e6")
 
 
 def phone_kind(phone: str) -> str:
-    """"bilabial", "open vowel", "silence" or "other"."""
-    if phone in BILABIALS:
-        return "bilabial"
-    if phone in OPEN_VOWELS:
-        return "open vowel"
-    return "silence" if phone == "sil" else "other"
+    """"bilabial", "open vowel" (:func:`memorytalker.evaluation.speech_proxies.phone_kind`),
+    "silence" or "other"."""
+    return speech_phone_kind(phone) or ("silence" if phone == "sil" else "other")
 
 
 def _font(size: int, bold: bool = False) -> QFont:
@@ -297,9 +294,7 @@ class LipTrackRows:
     # -- hover and clicks --------------------------------------------------------------------
     def _event_of(self, phone):
         rep = self.lipsync.report
-        if rep is None or phone is None:
-            return None
-        return next((e for e in rep.events if e.phone is phone), None)
+        return rep.event_of(phone) if rep is not None else None
 
     def _hover_strip(self, x: float, y: float) -> str | None:
         p = self.item.phone_at(x)
@@ -312,7 +307,7 @@ class LipTrackRows:
                 f"   {p.start_s:.3f}-{p.end_s:.3f} s (frames {a}-{min(b, max(n - 1, 0))})")
         e = self._event_of(p)
         if e is not None:
-            text += f"   {e.kind}: {e.describe().split(': ', 1)[1]}"
+            text += f"   {e.kind}: {e.verdict()}"
         src = self.lipsync.phones
         return text + (f"   [{src.source}]" if src is not None else "")
 
@@ -423,9 +418,7 @@ class LipSyncPanel(_Panel):
         self.rows = list(rep.events if self.show_all.isChecked() else rep.failures)
         self.table.setRowCount(len(self.rows))
         for r, e in enumerate(self.rows):
-            problem = ("closed" if e.ok else "not closed") if e.kind == "bilabial" else (
-                "opened" if e.ok else "not opened")
-            cells = (f"{e.time_s:.3f}", str(e.frame), e.phone.word or "-", e.phone.phone, problem,
+            cells = (f"{e.time_s:.3f}", str(e.frame), e.phone.word or "-", e.phone.phone, e.result,
                      f"{e.gap_mm:.2f}", ("\u2264 " if e.kind == "bilabial" else "\u2265 ") + f"{e.limit_mm:g}")
             for c, text in enumerate(cells):
                 item = QTableWidgetItem(text)

@@ -139,7 +139,7 @@ def test_the_check_lists_bilabials_that_stay_open_and_vowels_that_stay_shut():
     assert table[0].split() == ["time", "frame", "word", "phone", "kind", "gap", "target"]
     assert table[1].split()[:5] == ["1.000", "s", "30", "pa", "p"] and "not closed" in table[1]
     assert "not opened" in table[2] and table[2].split()[3] == "-"          # no word known
-    assert rep.event_at(31) is rep.failures[0] and rep.event_at(20) is None
+    assert rep.event_of(phones.at(1.05)) is rep.failures[0] and rep.event_of(phones.at(0.7)) is None
     js = json.loads(json.dumps(rep.to_json(), default=float))
     assert js["failures"] == 2 and js["events"][1]["frame"] == 30 and js["phones"]["source"] == "alignment"
 

@@ -134,15 +134,24 @@ class LipEvent:
         """Closed (<= 2.5 mm) for a bilabial, opened (>= 4 mm) for an open vowel."""
         return self.gap_mm <= self.limit_mm if self.kind == "bilabial" else self.gap_mm >= self.limit_mm
 
+    @property
+    def result(self) -> str:
+        """"closed", "not closed" (bilabials), "opened", "not opened" (open vowels)."""
+        if self.kind == "bilabial":
+            return "closed" if self.ok else "not closed"
+        return "opened" if self.ok else "not opened"
+
+    def verdict(self) -> str:
+        """"tightest 13.52 mm at frame 25 (0.833 s), not closed (<= 2.5 mm)"."""
+        what = "tightest" if self.kind == "bilabial" else "widest"
+        sign = "<=" if self.kind == "bilabial" else ">="
+        return (f"{what} {self.gap_mm:.2f} mm at frame {self.frame} ({self.time_s:.3f} s), "
+                f"{self.result} ({sign} {self.limit_mm:g} mm)")
+
     def describe(self) -> str:
         """"'p' of "operations": tightest 13.52 mm at frame 25 (0.833 s), not closed (<= 2.5 mm)"."""
         word = f' of "{self.phone.word}"' if self.phone.word else ""
-        what = "tightest" if self.kind == "bilabial" else "widest"
-        verdict = ("closed" if self.ok else "not closed") if self.kind == "bilabial" else (
-            "opened" if self.ok else "not opened")
-        sign = "<=" if self.kind == "bilabial" else ">="
-        return (f"'{self.phone.phone}'{word}: {what} {self.gap_mm:.2f} mm at frame {self.frame} "
-                f"({self.time_s:.3f} s), {verdict} ({sign} {self.limit_mm:g} mm)")
+        return f"'{self.phone.phone}'{word}: {self.verdict()}"
 
 
 @dataclass(frozen=True)
@@ -167,14 +176,13 @@ class LipSyncReport:
         """The bilabials that did not close and the open vowels that did not open, in time order."""
         return tuple(e for e in self.events if not e.ok)
 
-    def event_at(self, frame: int) -> LipEvent | None:
-        """The bilabial or open vowel whose phone holds frame ``frame``'s centre, or None."""
-        p = self.phones.at((int(frame) + 0.5) / self.fps)
-        return next((e for e in self.events if e.phone is p), None) if p is not None else None
+    def event_of(self, phone: Phone | None) -> LipEvent | None:
+        """The event of ``phone`` (one of ``phones.phones``), None for another phone."""
+        return next((e for e in self.events if e.phone is phone), None) if phone is not None else None
 
     def summary_lines(self) -> list[str]:
         """The four figures (and the envelope correlation), one line each."""
-        from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM, OPEN_VOWEL_OPEN_MM
+        from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM, OPEN_VOWEL_OPEN_MM, TARGETS
 
         f = self.figures
         bil = [e for e in self.events if e.kind == "bilabial"]
@@ -185,19 +193,21 @@ class LipSyncReport:
             worst = max(bil, key=lambda e: e.gap_mm)
             lines.append(f"bilabials closed (<= {BILABIAL_CLOSED_MM:g} mm): {closed} of {len(bil)} "
                          f"({100.0 * closed / len(bil):.0f}%)")
-            lines.append(f"tightest gap at the bilabials: median {f['bilabial_median_mm']:.2f} mm, worst "
-                         f"{worst.gap_mm:.2f} mm ({_where(worst)})")
+            lines.append(f"tightest gap at the bilabials: median {np.median([e.gap_mm for e in bil]):.2f} mm, "
+                         f"worst {worst.gap_mm:.2f} mm ({_where(worst)})")
         else:
             lines += ["bilabials closed: none in this clip", "tightest gap at the bilabials: -"]
         if opn:
             low = sum(not e.ok for e in opn)
-            lines.append(f"open vowels, widest gap: mean {f['open_vowel_mean_mm']:.2f} mm over {len(opn)} "
-                         f"(target >= 8 mm); {low} under {OPEN_VOWEL_OPEN_MM:g} mm")
+            lines.append(f"open vowels, widest gap: mean {np.mean([e.gap_mm for e in opn]):.2f} mm over "
+                         f"{len(opn)} (target >= {TARGETS['open_vowel_mean_mm'][1]:g} mm); {low} under "
+                         f"{OPEN_VOWEL_OPEN_MM:g} mm")
         else:
             lines.append("open vowels: none in this clip")
         lead = f["leading_silence_max_mm"]
         lines.append("leading silence: none (speech starts within 100 ms)" if lead is None else
-                     f"leading silence, widest gap: {lead:.2f} mm (target <= {BILABIAL_CLOSED_MM:g} mm)")
+                     f"leading silence, widest gap: {lead:.2f} mm (target <= "
+                     f"{TARGETS['leading_silence_max_mm'][1]:g} mm)")
         r = f["envelope_r"]
         lines.append(f"lip gap vs speech envelope: Pearson r = {r:.2f}" if math.isfinite(r)
                      else "lip gap vs speech envelope: - (constant)")
@@ -211,7 +221,7 @@ class LipSyncReport:
         rows = [("time", "frame", "word", "phone", "kind", "gap", "target")]
         for e in bad:
             rows.append((f"{e.time_s:.3f} s", str(e.frame), e.phone.word or "-", e.phone.phone,
-                         "not closed" if e.kind == "bilabial" else "not opened", f"{e.gap_mm:.2f} mm",
+                         e.result, f"{e.gap_mm:.2f} mm",
                          f"{'<=' if e.kind == 'bilabial' else '>='} {e.limit_mm:g} mm"))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         return ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
@@ -276,7 +286,8 @@ def check_lipsync(gap_mm: np.ndarray, phones: ClipPhones, wav: np.ndarray, fps: 
 
     Args:
         gap_mm: (T,) lip gap in mm at ``fps`` (:func:`lip_gap_mm`).
-        phones: the clip's phones (:func:`clip_phones`).
+        phones: the clip's phones (:func:`clip_phones`; in time order, not overlapping, as
+            aligners and the content head give them).
         wav: (N,) the clip's audio at ``sr`` (for the envelope correlation).
     """
     from memorytalker.evaluation.speech_proxies import lip_figures, phone_extremes

@@ -73,6 +73,11 @@ def _frames_in(t: np.ndarray, s: float, e: float) -> np.ndarray:
     return idx
 
 
+def phone_kind(phone: str) -> str | None:
+    """"bilabial" (/m b p/), "open vowel" (:data:`OPEN_VOWELS`) or None for an inventory phone."""
+    return "bilabial" if phone in BILABIALS else ("open vowel" if phone in OPEN_VOWELS else None)
+
+
 def phone_extremes(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], fps: float = 30.0
                    ) -> list[tuple[int, str, int, float]]:
     """Each bilabial's tightest and each open vowel's widest frame.
@@ -90,11 +95,11 @@ def phone_extremes(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]
     t = frame_times(len(gap), fps)
     out = []
     for i, entry in enumerate(phones):
-        p, s, e = entry[0], float(entry[1]), float(entry[2])
-        if p in BILABIALS or p in OPEN_VOWELS:
-            idx = _frames_in(t, s, e)
-            k = int(idx[np.argmin(gap[idx])] if p in BILABIALS else idx[np.argmax(gap[idx])])
-            out.append((i, "bilabial" if p in BILABIALS else "open vowel", k, float(gap[k])))
+        kind = phone_kind(entry[0])
+        if kind is not None:
+            idx = _frames_in(t, float(entry[1]), float(entry[2]))
+            k = int(idx[np.argmin(gap[idx])] if kind == "bilabial" else idx[np.argmax(gap[idx])])
+            out.append((i, kind, k, float(gap[k])))
     return out
 
 
