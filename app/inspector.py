@@ -15,6 +15,12 @@ bar; :meth:`SlotInspector.show_slot` from code):
   and the list of top-slot time segments;
 * its style weight ``w_s[k]`` (predicted / used) across the loaded clips: the main clip plus
   whatever ``results_provider`` returns (the comparison panes);
+* every slot's effect on the lips (mm, signed: opens or closes, and the memory row's part)
+  and the face region it moves most, in a table ranked by a choice of
+  :data:`memorytalker.studio.inspection.RANKINGS` or by a face region ("which slot closes
+  the lips?"; :func:`memorytalker.studio.inspection.slot_effects`, in a worker, once per clip
+  and overrides); the selected slot's effect also in the clip itself, at its top frames with
+  its weight as used and 0 (:func:`memorytalker.studio.inspection.clip_lip_effect`);
 * what it moves: the mesh the decoder makes from that slot alone
   (:func:`memorytalker.studio.inspection.slot_alone_mesh`, computed off the GUI thread and
   cached per slot, clip and overrides), in a small 3D view (front, side or three-quarter)
@@ -34,14 +40,15 @@ from typing import Any, Callable
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout, QLabel,
-                               QPlainTextEdit, QSplitter, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QDoubleSpinBox,
+                               QHBoxLayout, QHeaderView, QLabel, QPlainTextEdit, QSplitter,
+                               QTableWidget, QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget)
 
 import app.panels  # noqa: F401,E402  (pyqtgraph colours: white background, black text)
 from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name,  # noqa: E402
                         unsubscribe_all)
 from app.covered import gate_frames  # noqa: E402
-from memorytalker.studio.inspection import phones_for_audio
+from memorytalker.studio.inspection import RANKINGS, phones_for_audio
 from memorytalker.utils.timeline import frame_text
 
 log = logging.getLogger(__name__)
@@ -108,6 +115,10 @@ class SlotInspector(QWidget):
         self._closed = False
         self._regions: list[pg.LinearRegionItem] = []
         self.weights: dict[str, tuple[float, float]] = {}
+        self.effect = None                # SlotEffect of the inspected slot (None while computing)
+        self.clip_effect = None           # its ClipLipEffect in this clip (None: no lip pairs)
+        self.effects: list | None = None  # every slot's SlotEffect, the table's rows
+        self._effects_key: tuple | None = None
 
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 2, 4, 2)
@@ -115,7 +126,8 @@ class SlotInspector(QWidget):
         top = QHBoxLayout()
         top.addWidget(QLabel("slot", self))
         self.slot_combo = QComboBox(self)
-        self.slot_combo.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        self.slot_combo.setFocusPolicy(Qt.FocusPolicy.TabFocus)
+        self.slot_combo.setAccessibleName("inspected slot")
         self.slot_combo.setToolTip("the selected slot (the Style panel shows the same one)")
         self.slot_combo.currentIndexChanged.connect(self._combo_changed)
         top.addWidget(self.slot_combo)
@@ -152,12 +164,17 @@ class SlotInspector(QWidget):
         hover(self.act_plot, self._hover_activation, self.readout.emit)
         hover(self.w_plot, self._hover_weight, self.readout.emit)
         ll.addWidget(self.glw, 3)
-        self.text = QPlainTextEdit(left)
+        self.tabs = QTabWidget(left)
+        self.tabs.setMinimumHeight(90)
+        self.text = QPlainTextEdit(self.tabs)
         self.text.setReadOnly(True)
         self.text.setMaximumBlockCount(400)
-        self.text.setMinimumHeight(60)
         self.text.setStyleSheet("font-family: monospace; font-size: 11px;")
-        ll.addWidget(self.text, 1)
+        self.text.setAccessibleName("this slot's phones and segments")
+        self.tabs.addTab(self.text, "this slot")
+        self.tabs.addTab(self._build_table(self.tabs), "all slots: lips, regions")
+        self.tabs.currentChanged.connect(lambda _i: self._request_effects())
+        ll.addWidget(self.tabs, 1)
 
         right = QWidget(split)
         rl = QVBoxLayout(right)
@@ -166,6 +183,7 @@ class SlotInspector(QWidget):
         rl.addWidget(QLabel("<b>What this slot moves</b> (the decoder, this slot alone)", right))
         opts = QHBoxLayout()
         self.view_combo = QComboBox(right)
+        self.view_combo.setAccessibleName("camera of the slot-alone view")
         self.view_combo.setMaximumWidth(120)
         for key, title in VIEWS:
             self.view_combo.addItem(title, key)
@@ -265,6 +283,144 @@ class SlotInspector(QWidget):
     def idle(self) -> bool:
         return self.pending == 0
 
+    def rank_by(self, by: str) -> None:
+        """Order the slot table by one of :data:`RANKINGS` or a face region's name."""
+        i = self.rank_combo.findData(by)
+        if i < 0:
+            raise ValueError(f"cannot rank slots by {by!r}")
+        self.rank_combo.setCurrentIndex(i)       # -> _fill_table
+
+    def table_slots(self) -> list[int]:
+        """The slots of the table's rows, top to bottom."""
+        return [int(self.table.item(r, 0).data(Qt.ItemDataRole.UserRole))
+                for r in range(self.table.rowCount())]
+
+    # -- the slot table --------------------------------------------------------------------
+    def _build_table(self, parent: QWidget) -> QWidget:
+        box = QWidget(parent)
+        lay = QVBoxLayout(box)
+        lay.setContentsMargins(2, 2, 2, 2)
+        lay.setSpacing(2)
+        row = QHBoxLayout()
+        row.addWidget(QLabel("rank by", box))
+        self.rank_combo = QComboBox(box)
+        self.rank_combo.setAccessibleName("rank slots by")
+        self.rank_combo.setToolTip("order the slots by their effect on the lips (mm, each slot "
+                                   "decoded alone) or by how far they move a face region")
+        for name in RANKINGS:
+            self.rank_combo.addItem(name, name)
+        self.rank_combo.currentIndexChanged.connect(lambda _i: self._fill_table())
+        row.addWidget(self.rank_combo, 1)
+        lay.addLayout(row)
+        self.table = QTableWidget(0, 5, box)
+        self.table.setAccessibleName("every slot's effect on the lips and the face")
+        self.table.setHorizontalHeaderLabels(["slot", "lips mm", "memory", "moves most", "max mm"])
+        self.table.horizontalHeaderItem(1).setToolTip(
+            "the lip gap of the face this slot makes alone minus the neutral face's "
+            "(+ opens, - closes)")
+        self.table.horizontalHeaderItem(2).setToolTip(
+            "the part of it that the slot's memory row adds (the same decode with w_s = 0 "
+            "as baseline)")
+        self.table.verticalHeader().setVisible(False)
+        self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 2)
+        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.setStyleSheet("font-size: 11px;")
+        self.table.cellClicked.connect(lambda r, _c: self.show_slot(self.table_slots()[r]))
+        lay.addWidget(self.table, 1)
+        self.table_note = QLabel("", box)
+        self.table_note.setWordWrap(True)
+        lay.addWidget(self.table_note)
+        return box
+
+    def _effects_wanted(self) -> tuple | None:
+        s = self.session
+        if s.engine is None or s.features is None or s.result is None:
+            return None
+        return (id(s.engine), id(s.features), s.result.overrides, id(s.result.template))
+
+    def _request_effects(self) -> None:
+        """Every slot's effect (a worker job, once per clip, overrides and template) while the
+        table's tab is shown."""
+        from memorytalker.studio.inspection import slot_effects
+
+        key = self._effects_wanted()
+        if key is None or key == self._effects_key or self._closed:
+            return
+        if self.tabs.currentIndex() != 1 or not self.isVisible():
+            return
+        self._effects_key = key
+        s = self.session
+        engine, feats, overrides, template = s.engine, s.features, s.result.overrides, s.result.template
+        self.effects = None
+        self.table.setRowCount(0)
+        self.table_note.setText(f"decoding each of the {engine.config.n_slots} slots alone...")
+        self.pending += 1
+
+        def done(effects) -> None:
+            self.pending -= 1
+            if self._closed or key != self._effects_key:
+                return
+            self.effects = effects
+            self._fill_table()
+
+        def failed(err) -> None:
+            self.pending -= 1
+            self._effects_key = None
+            log.warning("slot effects failed: %s", err)
+            self.table_note.setText(f"failed: {err}")
+
+        self.runner.submit(lambda: slot_effects(engine, feats, overrides=overrides, template=template),
+                           done, failed, "slot effects")
+
+    def _fill_table(self) -> None:
+        from memorytalker.studio.inspection import rank_slots
+
+        effects = self.effects
+        if not effects:
+            return
+        names = [n for n in effects[0].regions]
+        for name in names:                       # the region orders, once per mesh
+            if self.rank_combo.findData(name) < 0:
+                self.rank_combo.addItem(f"moves the {name} most", name)
+        by = self.rank_combo.currentData()
+        region = by if by in names else None
+        self.table.setColumnCount(6 if region else 5)
+        if region:
+            self.table.setHorizontalHeaderItem(5, QTableWidgetItem(f"{region} mm"))
+        rows = rank_slots(effects, by)
+        self.table.setRowCount(len(rows))
+
+        def cell(text: str, slot: int | None = None) -> QTableWidgetItem:
+            item = QTableWidgetItem(text)
+            if slot is not None:
+                item.setData(Qt.ItemDataRole.UserRole, slot)
+            return item
+
+        for r, e in enumerate(rows):
+            lip = "n/a" if e.lip_gap_mm is None else f"{e.lip_gap_mm:+.2f}"
+            mem = "n/a" if e.memory_lip_gap_mm is None else f"{e.memory_lip_gap_mm:+.2f}"
+            values = [slot_name(self._labels(), e.slot), lip, mem, e.top_region, f"{e.max_mm:.2f}"]
+            if region:
+                values.append(f"{e.regions[region]:.2f}")
+            for c, text in enumerate(values):
+                item = cell(text, e.slot if c == 0 else None)
+                if c in (1, 2, 4, 5):
+                    item.setTextAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
+                self.table.setItem(r, c, item)
+            if e.slot == self.slot:
+                self.table.selectRow(r)
+        if effects[0].lip_gap_mm is None:
+            note = "lip gap n/a: this mesh has no lip pairs of the bundled face"
+        else:
+            first = rows[0]
+            note = (f"each slot decoded alone; lip gap vs the neutral face (+ opens, - closes) "
+                    f"and the memory row's part, mm. First: slot {slot_name(self._labels(), first.slot)}")
+        self.table_note.setText(note)
+
     # -- events ----------------------------------------------------------------------------
     def _on_engine(self) -> None:
         e = self.session.engine
@@ -278,8 +434,11 @@ class SlotInspector(QWidget):
             self.slot_combo.setCurrentIndex(self.slot)
         self.slot_combo.blockSignals(False)
         self._cache.clear()
-        self._scene, self._scene_key = None, None
-        self.plotter.clear()
+        self._clear_scene()
+        self.effects, self._effects_key = None, None
+        self.table.setRowCount(0)
+        for i in range(self.rank_combo.count() - 1, len(RANKINGS) - 1, -1):
+            self.rank_combo.removeItem(i)          # another mesh: other regions
 
     def _on_audio(self) -> None:
         if not self._phones_given:
@@ -374,6 +533,9 @@ class SlotInspector(QWidget):
         self._draw_weights(slot)
         self._write_text(r, slot, segs)
         self._request_alone(slot)
+        self._request_effects()
+        if self.effects is not None and slot in self.table_slots():
+            self.table.selectRow(self.table_slots().index(slot))
 
     def _draw_weights(self, slot: int) -> None:
         from memorytalker.studio import inspection as inspect
@@ -482,7 +644,7 @@ class SlotInspector(QWidget):
         return (int(slot), id(s.engine), id(s.features), s.result.overrides, id(s.template))
 
     def _request_alone(self, slot: int) -> None:
-        from memorytalker.studio.inspection import slot_alone_mesh
+        from memorytalker.studio.inspection import clip_lip_effect, slot_alone_mesh, slot_effects
 
         key = self._alone_key(slot)
         self._wanted = key
@@ -492,21 +654,21 @@ class SlotInspector(QWidget):
             self._show_alone(self._cache[key])
             return
         s = self.session
-        engine, feats, overrides = s.engine, s.features, s.result.overrides
+        engine, feats, result, overrides = s.engine, s.features, s.result, s.result.overrides
         template = s.result.template             # the neutral face the session decodes onto
-        self.alone = None
+        self.alone = self.effect = self.clip_effect = None
         self.alone_label.setText(f"computing slot {slot} alone...")
         self.pending += 1
 
-        def done(motion) -> None:
+        def done(computed) -> None:
             self.pending -= 1
             if self._closed:
                 return
             if len(self._cache) > 256:
                 self._cache.clear()
-            self._cache[key] = motion
+            self._cache[key] = computed
             if key == self._wanted:
-                self._show_alone(motion)
+                self._show_alone(computed)
 
         def failed(err) -> None:
             self.pending -= 1
@@ -515,18 +677,32 @@ class SlotInspector(QWidget):
             log.warning("slot-alone mesh of slot %d failed: %s", slot, err)
             self.alone_label.setText(f"slot {slot} alone: failed ({err})")
 
-        self.runner.submit(lambda: slot_alone_mesh(engine, feats, slot, overrides=overrides,
-                                                   template=template),
-                           done, failed, "slot alone")
+        def job():
+            return (slot_alone_mesh(engine, feats, slot, overrides=overrides, template=template),
+                    slot_effects(engine, feats, overrides=overrides, template=template, slots=[slot])[0],
+                    clip_lip_effect(engine, feats, result, slot))
+
+        self.runner.submit(job, done, failed, "slot alone")
+
+    def _clear_scene(self) -> None:
+        """Remove the face, colour bar and outline; the scene's lights again (a plotter's
+        ``clear()`` removes them too: the face was drawn unlit-dark, 0 mm near black)."""
+        from memorytalker.media.render import setup_scene
+
+        self._scene, self._scene_key = None, None
+        self.plotter.clear()
+        setup_scene(self.plotter)
 
     def _redraw_alone(self) -> None:
         if self.alone is not None:
-            self._show_alone(self.alone)
+            self._show_alone((self.alone, self.effect, self.clip_effect))
 
-    def _show_alone(self, motion: Any) -> None:
+    def _show_alone(self, computed: tuple) -> None:
+        """Show ``(SlotMotion, SlotEffect, ClipLipEffect | None)`` of one slot."""
         from memorytalker.media.render import FaceScene
-        from memorytalker.studio.inspection import motion_arrows, region_motion
+        from memorytalker.studio.inspection import region_motion
 
+        motion, self.effect, self.clip_effect = computed
         self.alone = motion
         engine = self.session.engine
         tri = getattr(engine, "triangles", None)
@@ -540,7 +716,7 @@ class SlotInspector(QWidget):
             if self._scene is None or self._scene_key != key:
                 import pyvista as pv
 
-                self.plotter.clear()
+                self._clear_scene()
                 self._scene = FaceScene(self.plotter, template, np.asarray(tri), scalars=True,
                                         clim=(0.0, vmax), cmap="YlOrRd",
                                         camera=view, show_scalar_bar=False)
@@ -572,9 +748,20 @@ class SlotInspector(QWidget):
             moves = "moves nothing visibly (< 0.05 mm)"
         self.alone_label.setText(
             f"slot {slot_name(self._labels(), motion.slot)} alone (w = {motion.weight:.3f}) "
-            f"{moves}; face mean {float(np.mean(motion.displacement_mm)):.2f} mm. Colour 0-"
-            f"{vmax:.1f} mm" + ("" if finite else "  (non-finite!)"))
+            f"{moves}; face mean {float(np.mean(motion.displacement_mm)):.2f} mm"
+            + self._lip_text() + f". Colour 0-{vmax:.1f} mm" + ("" if finite else "  (non-finite!)"))
         self.aloneReady.emit(int(motion.slot))
+
+    def _lip_text(self) -> str:
+        """The inspected slot's lip-gap effect, alone and in this clip ("" without lip pairs)."""
+        e, c = self.effect, self.clip_effect
+        if e is None or not e.effect():
+            return ""
+        text = f"; it {e.effect()}"
+        if c is not None and c.frames.size:
+            text += (f"; in this clip, at its {c.frames.size} top frames, lip gap "
+                     f"{c.gap_mm:.2f} mm, {c.without_mm:.2f} mm with w_s = 0 ({c.change_mm:+.2f})")
+        return text
 
     def _draw_arrows(self, motion: Any, template: np.ndarray) -> None:
         """Arrows from the neutral vertices along the slot's offsets, the longest ``ARROW_MM``
@@ -603,7 +790,9 @@ class SlotInspector(QWidget):
         pts = pv.PolyData(np.asarray(template, np.float64)[idx])
         pts["offset"] = off.astype(np.float64) * ((ARROW_MM / 1000.0) / max(longest, 1e-9))
         arrows = pts.glyph(orient="offset", scale="offset", factor=1.0, geom=pv.Arrow())
-        self.arrows_actor = pv.Actor(mapper=pv.DataSetMapper(arrows))
+        mapper = pv.DataSetMapper(arrows)
+        mapper.scalar_visibility = False      # one colour (the glyphs carry their scale arrays)
+        self.arrows_actor = pv.Actor(mapper=mapper)
         self.arrows_actor.prop.color = "#1f4e99"
         self._overlay.AddActor(self.arrows_actor)
 

@@ -258,3 +258,91 @@ def test_region_motion_and_arrows_name_what_a_slot_moves(engine, clip):
     np.testing.assert_allclose(off, m.offsets[idx])
     assert m.displacement_mm[idx].min() >= 0.25 * m.max_mm - 1e-6
     assert int(np.argmax(m.displacement_mm)) in idx          # the largest motion has an arrow
+
+
+# -- every slot's effect on the lips: "which slot closes the lips?" ---------------------------
+
+
+def test_slot_effects_are_the_slot_alone_meshes_lip_gaps(engine, clip):
+    """Each row is the slot-alone mesh's lip gap minus the neutral face's (signed, mm), its
+    memory row's share is the same decode minus the one with w_s[slot] = 0, and its regions
+    are the alone mesh's displacement maxima: computed in batches, equal to one at a time."""
+    from memorytalker.media.face import bundled_face_for, face_regions
+
+    face = bundled_face_for(engine.template.shape[0])
+    effects = ins.slot_effects(engine, clip, chunk=3)
+    assert [e.slot for e in effects] == list(range(engine.config.n_slots))
+    regions = face_regions(engine.template)
+    for e in effects:
+        alone = ins.slot_alone_mesh(engine, clip, e.slot)
+        mem = ins.slot_alone_mesh(engine, clip, e.slot, baseline="no_memory")
+        gap = 1000.0 * (face.lip_gap(alone.vertices)[0] - face.lip_gap(engine.template)[0])
+        own = 1000.0 * (face.lip_gap(mem.vertices)[0] - face.lip_gap(mem.vertices - mem.offsets)[0])
+        assert e.lip_gap_mm == pytest.approx(gap, abs=1e-4)
+        assert e.memory_lip_gap_mm == pytest.approx(own, abs=1e-4)
+        assert e.weight == pytest.approx(alone.weight, rel=1e-6) and e.label == alone.label
+        assert e.max_mm == pytest.approx(alone.max_mm, rel=1e-4)
+        region = e.regions[e.top_region]
+        assert region == pytest.approx(e.max_mm, rel=1e-6)
+        i = regions.names.index("lower lip")
+        assert e.regions["lower lip"] == pytest.approx(
+            float(alone.displacement_mm[regions.labels == i].max()), rel=1e-4)
+    # a slot whose weight is 0 adds nothing through its memory row
+    zero = ins.slot_effects(engine, clip, overrides=Overrides().with_slot(2, 0.0), slots=[2])[0]
+    assert zero.memory_lip_gap_mm == pytest.approx(0.0, abs=1e-6) and zero.weight == 0.0
+    with pytest.raises(ins.SlotError):
+        ins.slot_effects(engine, clip, slots=[engine.config.n_slots])
+
+
+def _effect(slot, lip, mem, regions):
+    return ins.SlotEffect(slot=slot, label=str(slot), weight=1.0, lip_gap_mm=lip,
+                          memory_lip_gap_mm=mem, regions=regions,
+                          top_region=max(regions, key=regions.get), max_mm=max(regions.values()))
+
+
+def test_rank_slots_by_lips_and_by_region():
+    rows = [_effect(0, 5.0, 4.0, {"chin": 1.0, "lower lip": 3.0}),
+            _effect(1, -0.5, -0.1, {"chin": 6.0, "lower lip": 0.5}),
+            _effect(2, 0.2, -0.9, {"chin": 2.0, "lower lip": 9.0}),
+            _effect(3, 0.2, 0.3, {"chin": 2.0, "lower lip": 1.0})]
+    order = lambda by: [e.slot for e in ins.rank_slots(rows, by)]  # noqa: E731
+    assert order("closes the lips most") == [1, 2, 3, 0]          # ties in slot order
+    assert order("opens the lips most") == [0, 2, 3, 1]
+    assert order("memory row closes most") == [2, 1, 3, 0]
+    assert order("memory row opens most") == [0, 3, 1, 2]
+    assert order("moves the face most") == [2, 1, 0, 3]
+    assert order("chin") == [1, 2, 3, 0]
+    assert order("lower lip") == [2, 0, 3, 1]
+    assert order("slot order") == [0, 1, 2, 3]
+    # another mesh (no lip pairs): those slots go last in a lip ranking
+    rows.append(_effect(4, None, None, {"chin": 0.0, "lower lip": 0.0}))
+    assert order("closes the lips most")[-1] == 4 and order("opens the lips most")[-1] == 4
+    assert rows[4].effect() == "" and rows[1].effect().startswith("closes the lips: lip gap -0.50 mm")
+    with pytest.raises(ins.SlotError, match="cannot rank"):
+        ins.rank_slots(rows, "ears")
+
+
+def test_clip_lip_effect_at_the_slots_top_frames(engine, clip, result):
+    from memorytalker.media.face import bundled_face_for
+
+    face = bundled_face_for(engine.template.shape[0])
+    slot = int(np.argmax(result.key_address, axis=1)[0])
+    c = ins.clip_lip_effect(engine, clip, result, slot)
+    np.testing.assert_array_equal(c.frames, ins.top_slot_frames(result, slot))
+    assert c.gap_mm == pytest.approx(1000.0 * face.lip_gap(result.vertices[c.frames]).mean(), abs=1e-4)
+    without = engine.decode(clip, Overrides().with_slot(slot, 0.0))
+    assert c.without_mm == pytest.approx(1000.0 * face.lip_gap(without.vertices[c.frames]).mean(), abs=1e-4)
+    assert c.change_mm == pytest.approx(c.gap_mm - c.without_mm)
+    # its weight already 0: setting it to 0 changes nothing
+    r0 = engine.decode(clip, Overrides().with_slot(slot, 0.0))
+    assert ins.clip_lip_effect(engine, clip, r0, slot).change_mm == pytest.approx(0.0, abs=1e-6)
+    # the generic memory (weights 1): the slot set to 0 on top of ones
+    rg = engine.decode(clip, Overrides(generic=True))
+    g = ins.clip_lip_effect(engine, clip, rg, slot)
+    ones = Overrides(slot_weights=tuple((k, 1.0) for k in range(engine.config.n_slots)))
+    np.testing.assert_allclose(engine.decode(clip, ones).vertices, rg.vertices, atol=1e-6)
+    assert np.isfinite(g.change_mm)
+    never = [k for k in range(engine.config.n_slots) if ins.top_slot_frames(result, k).size == 0]
+    if never:
+        e = ins.clip_lip_effect(engine, clip, result, never[0])
+        assert e.frames.size == 0 and np.isnan(e.gap_mm)

@@ -303,6 +303,39 @@ def test_per_vertex_lighting_matches_vtks_own_per_pixel_lighting(gl, lighting):
         p.close()
 
 
+def test_a_scene_without_lights_shows_its_colour_maps_colours(gl):
+    """With no light on (``plotter.clear()`` removes them) VTK does not light at all: the
+    colour-mapped face shows its colour bar's colours. The per-vertex lighting did ambient
+    only, and the slot inspector's face came out near black at 0 mm (pale yellow)."""
+    from memorytalker.media.face import load_face_asset
+
+    asset = load_face_asset()
+    v = np.asarray(asset.neutral, np.float32)
+    tri = np.asarray(asset.triangles)
+    p = render.make_offscreen_plotter(320, 240)
+    vtk_lit = render.make_offscreen_plotter(320, 240)
+    try:
+        p.clear()
+        vtk_lit.clear()
+        assert p.renderer.GetLights().GetNumberOfItems() == 0
+        scene = render.FaceScene(p, v, tri, scalars=True, clim=(0.0, 5.0), cmap="YlOrRd")
+        ref = render.FaceScene(vtk_lit, v, tri, scalars=True, clim=(0.0, 5.0), cmap="YlOrRd",
+                               shading="flat")
+        scene.set_scalars(np.zeros(len(v)))
+        ref.set_scalars(np.zeros(len(v)))
+        ours, theirs = render.grab_frame(p), render.grab_frame(vtk_lit)
+        face = (theirs != theirs[0, 0]).any(axis=2)
+        assert face.mean() > 0.1
+        rgb = [0.0, 0.0, 0.0]
+        scene.actor.mapper.lookup_table.GetColor(0.0, rgb)          # the colour bar at 0 mm
+        want = np.round(np.asarray(rgb) * 255)
+        assert np.abs(ours[face].astype(float) - want).max() <= 2
+        assert np.abs(ours.astype(int) - theirs.astype(int))[face].max() <= 2
+    finally:
+        p.close()
+        vtk_lit.close()
+
+
 def test_an_interrupt_while_lighting_reaches_the_caller_of_render(gl, tmp_path):
     """A Ctrl-C (KeyboardInterrupt) that lands in the lighting observer, inside VTK's
     Render(), reaches the Python code that rendered, so export cleanup runs; VTK itself would

@@ -211,7 +211,9 @@ def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, pr
     is on (headlight, camera or scene light; colour x intensity), with the property's
     ambient / diffuse / specular weights and colours, and two-sided lighting (a normal facing
     away from the eye is flipped) when the renderer has it. ``base_rgb`` (V, 3) in 0..1
-    replaces the ambient and diffuse colours (colour-mapped scalars, as VTK does).
+    replaces the ambient and diffuse colours (colour-mapped scalars, as VTK does). With no
+    light on, VTK's shader does not light at all (ambient + diffuse colour): so here too, and
+    a colour-mapped face shows its colour bar's colours (``plotter.clear()`` removes the lights).
 
     Args:
         vertices: (V, 3) world coordinates (metres).
@@ -237,6 +239,12 @@ def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, pr
     lights.InitTraversal()
     on = [lt for lt in (lights.GetNextItem() for _ in range(lights.GetNumberOfItems()))
           if lt.GetSwitch()]
+    base_a = np.asarray(prop.GetAmbientColor(), np.float32) if base_rgb is None else base_rgb
+    base_d = np.asarray(prop.GetDiffuseColor(), np.float32) if base_rgb is None else base_rgb
+    if not on:    # VTK's "light complexity 0": the material's colours, unlit
+        rgb = prop.GetAmbient() * base_a + prop.GetDiffuse() * base_d
+        rgb = np.broadcast_to(rgb, (n.shape[0], 3))
+        return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     headlight_only = len(on) == 1 and on[0].LightTypeIsHeadlight()
     for light in on:
         colour = np.asarray(light.GetDiffuseColor(), np.float32) * light.GetIntensity()
@@ -253,8 +261,6 @@ def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, pr
         re = df if headlight_only else (e @ d) - 2.0 * nd * ne
         sf = np.where(df > 0, np.power(np.maximum(0.0, re), power), 0.0).astype(np.float32)
         specular += sf[:, None] * colour
-    base_a = np.asarray(prop.GetAmbientColor(), np.float32) if base_rgb is None else base_rgb
-    base_d = np.asarray(prop.GetDiffuseColor(), np.float32) if base_rgb is None else base_rgb
     rgb = (prop.GetAmbient() * base_a + prop.GetDiffuse() * diffuse * base_d
            + prop.GetSpecular() * specular * np.asarray(prop.GetSpecularColor(), np.float32))
     return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)

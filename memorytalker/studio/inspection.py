@@ -14,7 +14,13 @@ Terms (shapes per clip; ``T`` mesh frames, ``n`` slots, ``c`` channels, ``V`` ve
   clip, the phones the bundled phone recogniser hears in it: :func:`recognised_phones`);
 * style weight: ``w_s[k]`` as predicted from the clip's audio and as used (after overrides);
 * slot-alone mesh: what the decoder makes when every frame reads slot ``k`` only, see
-  :func:`slot_alone_mesh`.
+  :func:`slot_alone_mesh`;
+* lip-gap effect of a slot (mm, signed: + opens, - closes): the slot-alone mesh's lip gap
+  minus the neutral face's, and the part of it that the memory row adds (the same decode
+  with ``w_s[k] = 0`` as baseline); every slot's, with the face regions it moves, in
+  :func:`slot_effects`, ranked by :func:`rank_slots` ("which slot closes the lips?"); in
+  the clip itself, :func:`clip_lip_effect`: the lip gap at the slot's top frames with its
+  weight as used and with ``w_s[k] = 0``.
 
 Slot labels come from :attr:`Engine.slot_labels`: with the default ``"phone"`` content head
 slot ``k`` stands for phone ``PHONES[k]``; with a motion-trained head the labels are the
@@ -56,6 +62,12 @@ __all__ = [
     "recognised_phones",
     "slot_style_weights",
     "slot_alone_mesh",
+    "SlotEffect",
+    "slot_effects",
+    "rank_slots",
+    "RANKINGS",
+    "ClipLipEffect",
+    "clip_lip_effect",
     "slot_summary",
 ]
 
@@ -314,15 +326,28 @@ def _neutral_logits(clip, slot: int, n_slots: int):
     return row
 
 
-def _decode_slot(engine, logits, key, weights):
-    """Run the model's own text projection + recall + fuse + PPE + decoder; (N, V, 3) offsets
-    and the recalled features (N, c). ``logits``/``key`` are (1, S, n)."""
+def _decode_slots(engine, clip, slots, weights, rows: int, text: str):
+    """One batched pass of the model's own text projection + recall + fuse + PPE + decoder
+    for entry ``b``: every one of ``rows`` content rows reads slot ``slots[b]`` alone (a
+    one-hot key address) with style weights ``weights[b]`` ((n,) tensor; ones: the generic
+    memory, which the decoder then reads unchanged); text features from the slot's
+    :func:`_neutral_logits` (``text="neutral"``) or the clip's own logits (``"clip"``).
+    Returns offsets (B, N, V, 3) m and the recalled features (B, N, c)."""
+    import torch
+
     from memorytalker.model.memorytalker import ContentOutput
 
+    n = int(engine.config.n_slots)
+    if text == "neutral":
+        logits = torch.stack([_neutral_logits(clip, k, n).expand(rows, n) for k in slots])
+    else:
+        logits = clip.content.logits[:, :rows].float().expand(len(slots), rows, n)
+    key = torch.zeros(len(slots), rows, n)
+    key[torch.arange(len(slots)), :, torch.as_tensor(list(slots))] = 1.0
     model = engine.model
-    content = ContentOutput(logits, key, model.text_proj(logits))
-    out = model.decode(content, None if weights is None else weights.unsqueeze(0))
-    return out.offsets[0], out.retrieved[0]
+    content = ContentOutput(logits.contiguous(), key, model.text_proj(logits.contiguous()))
+    out = model.decode(content, torch.stack(list(weights)))
+    return out.offsets, out.retrieved
 
 
 def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
@@ -384,26 +409,18 @@ def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
 
     with torch.inference_mode():
         weights, _ = engine.style_weights(clip, overrides)   # the rule Engine.decode uses
-        weights = weights.clone()
-        if weight is not None:           # generic memory: ones, then this slot's weight
+        weights = weights.clone()        # (generic memory: ones, read unchanged)
+        if weight is not None:
             weights[slot] = float(weight)
-        elif overrides is not None and overrides.generic:
-            weights = None               # the decoder reads the unstylised memory
-        used = 1.0 if weights is None else float(weights[slot])
-        rows = n_frames * k
-        if text == "neutral":
-            logits = _neutral_logits(clip, slot, n).expand(1, rows, n).contiguous()
-        else:
-            logits = clip.content.logits[:, :rows].float()
-        key = torch.zeros(1, rows, n)
-        key[..., slot] = 1.0
-        offsets, recalled = _decode_slot(engine, logits, key, weights)
+        used = float(weights[slot])
+        batch = [weights]
         if baseline == "no_memory":
-            w0 = torch.ones(n) if weights is None else weights.clone()
+            w0 = weights.clone()
             w0[slot] = 0.0
-            base, _ = _decode_slot(engine, logits, key, w0)
-        else:
-            base = torch.zeros_like(offsets)
+            batch.append(w0)
+        offsets, recalled = _decode_slots(engine, clip, [slot] * len(batch), batch, n_frames * k, text)
+        base = offsets[1] if baseline == "no_memory" else torch.zeros_like(offsets[0])
+        offsets, recalled = offsets[0], recalled[0]
         frames = torch.tensor(neutral)[None] + offsets              # (N, V, 3)
         mean_frame = frames.mean(dim=0)
         rel = (offsets - base).mean(dim=0)
@@ -452,6 +469,174 @@ def motion_arrows(motion: SlotMotion, *, count: int = 60, min_fraction: float = 
     step = max(1, int(np.ceil(moving.size / max(1, count))))
     idx = moving[::step][:count]
     return idx.astype(np.int64), np.asarray(motion.offsets, np.float32)[idx]
+
+
+# --------------------------------------------------------------------------------------------
+# every slot's effect on the lips and the face regions: "which slot closes the lips?"
+
+
+@dataclass(frozen=True)
+class SlotEffect:
+    """What slot ``slot`` does to the face, decoded alone (:func:`slot_alone_mesh`, text
+    ``"neutral"``, the mean frame).
+
+    ``lip_gap_mm``: the slot-alone mesh's lip gap minus the neutral face's (mm on the
+    midline, :meth:`memorytalker.media.face.FaceAsset.lip_gap`; + opens, - closes);
+    ``memory_lip_gap_mm``: the part of it the memory row adds (the same decode minus the
+    decode with ``w_s[slot] = 0``); both None for a mesh without the bundled face's lip
+    pairs. ``regions``: ``{region: max displacement mm}`` from the neutral face, every face
+    region (:func:`memorytalker.media.face.face_regions`); ``max_mm`` the largest, in
+    ``top_region``; ``weight`` the style weight used.
+    """
+
+    slot: int
+    label: str
+    weight: float
+    lip_gap_mm: float | None
+    memory_lip_gap_mm: float | None
+    regions: Mapping[str, float]
+    top_region: str
+    max_mm: float
+
+    def effect(self) -> str:
+        """The lip-gap effect in words ("" without lip pairs), e.g. "closes the lips: lip gap
+        -0.03 mm from the neutral face's, -0.38 mm of it from the memory row"."""
+        if self.lip_gap_mm is None:
+            return ""
+        verb = "opens" if self.lip_gap_mm >= 0 else "closes"
+        return (f"{verb} the lips: lip gap {self.lip_gap_mm:+.2f} mm from the neutral face's, "
+                f"{self.memory_lip_gap_mm:+.2f} mm of it from the memory row")
+
+
+def slot_effects(engine, clip, *, overrides=None, template: np.ndarray | None = None,
+                 slots: Iterable[int] | None = None, chunk: int = 8) -> list[SlotEffect]:
+    """:class:`SlotEffect` of every slot (or of ``slots``), in slot order.
+
+    Each slot is decoded alone as :func:`slot_alone_mesh` does it (``text="neutral"``, one
+    positional period, the style weights of ``overrides`` as :meth:`Engine.decode` uses
+    them) and again with its weight 0 (the memory row's share), ``chunk`` slots x 2 per
+    batched decoder pass. ``template`` (V, 3): the neutral face (default the engine's).
+    """
+    import torch
+
+    from memorytalker.media.face import bundled_face_for, face_regions
+
+    cfg = engine.config
+    n = int(cfg.n_slots)
+    todo = list(range(n)) if slots is None else [_check_slot(k, n) for k in slots]
+    neutral = np.asarray(engine.template if template is None else engine.check_template(template),
+                         np.float32)
+    face = bundled_face_for(neutral.shape[0])
+    gap = face.lip_gap if face is not None and len(face.lip_gap_pairs) else None
+    regions = face_regions(neutral)
+    masks = [(name, regions.labels == i) for i, name in enumerate(regions.names)]
+    masks = [(name, m) for name, m in masks if m.any()]
+    labels = list(getattr(engine, "slot_labels", []) or [])
+    rows = int(cfg.period) * int(getattr(cfg, "frames_per_content", 1) or 1)
+    out: list[SlotEffect] = []
+    with torch.inference_mode():
+        weights, _ = engine.style_weights(clip, overrides)
+        for i in range(0, len(todo), max(1, int(chunk))):
+            part = todo[i:i + max(1, int(chunk))]
+            batch = []
+            for k in part:
+                w0 = weights.clone()
+                w0[k] = 0.0
+                batch += [weights, w0]
+            offsets, _ = _decode_slots(engine, clip, [k for k in part for _ in (0, 1)], batch, rows, "neutral")
+            mean = offsets.mean(dim=1).numpy().astype(np.float64)      # (2B, V, 3)
+            for j, k in enumerate(part):
+                full, base = neutral + mean[2 * j], neutral + mean[2 * j + 1]
+                disp = np.linalg.norm(mean[2 * j], axis=-1) * 1000.0
+                per_region = {name: float(disp[m].max()) for name, m in masks}
+                top = max(per_region, key=per_region.get) if per_region else ""
+                lip = mem = None
+                if gap is not None:
+                    g_full = float(gap(full)[0])
+                    lip = 1000.0 * (g_full - float(gap(neutral)[0]))
+                    mem = 1000.0 * (g_full - float(gap(base)[0]))
+                out.append(SlotEffect(
+                    slot=k, label=labels[k] if k < len(labels) else f"slot {k}",
+                    weight=float(weights[k]), lip_gap_mm=lip, memory_lip_gap_mm=mem,
+                    regions=per_region, top_region=top, max_mm=float(disp.max()) if disp.size else 0.0))
+    bad = [e.slot for e in out if not np.isfinite(e.max_mm)]
+    if bad:
+        log.warning("slots %s: the decoder produced non-finite offsets", bad)
+    return out
+
+
+RANKINGS = ("closes the lips most", "opens the lips most", "memory row closes most",
+            "memory row opens most", "moves the face most", "slot order")
+"""The orders :func:`rank_slots` knows, besides a face region's name ("moves REGION most")."""
+
+
+def rank_slots(effects: Iterable[SlotEffect], by: str) -> list[SlotEffect]:
+    """``effects`` ordered by one of :data:`RANKINGS` or by a face region name (largest
+    displacement there first). Lip rankings put slots without a lip gap (another mesh) last;
+    ties keep slot order. Unknown ``by``: SlotError."""
+    effects = list(effects)
+
+    def lip(e: SlotEffect, attr: str, sign: float) -> tuple:
+        v = getattr(e, attr)
+        return (v is None, 0.0 if v is None else sign * v, e.slot)
+
+    keys = {
+        "closes the lips most": lambda e: lip(e, "lip_gap_mm", 1.0),
+        "opens the lips most": lambda e: lip(e, "lip_gap_mm", -1.0),
+        "memory row closes most": lambda e: lip(e, "memory_lip_gap_mm", 1.0),
+        "memory row opens most": lambda e: lip(e, "memory_lip_gap_mm", -1.0),
+        "moves the face most": lambda e: (-e.max_mm, e.slot),
+        "slot order": lambda e: (e.slot,),
+    }
+    if by in keys:
+        return sorted(effects, key=keys[by])
+    if effects and all(by in e.regions for e in effects):
+        return sorted(effects, key=lambda e: (-e.regions[by], e.slot))
+    raise SlotError(f"cannot rank slots by {by!r}: use one of {', '.join(RANKINGS)} or a face "
+                    "region of this mesh")
+
+
+@dataclass(frozen=True)
+class ClipLipEffect:
+    """Slot ``slot``'s weight and the lips in the clip itself, at its ``frames`` (the frames
+    where it is the top slot): mean lip gap (mm) with the weights as used (``gap_mm``) and
+    with ``w_s[slot] = 0`` (``without_mm``); ``change_mm = gap_mm - without_mm`` (negative:
+    the slot's memory row closes the lips there). Gaps are NaN when ``frames`` is empty."""
+
+    slot: int
+    frames: np.ndarray
+    gap_mm: float
+    without_mm: float
+
+    @property
+    def change_mm(self) -> float:
+        return self.gap_mm - self.without_mm
+
+
+def clip_lip_effect(engine, clip, result, slot: int) -> ClipLipEffect | None:
+    """:class:`ClipLipEffect` of ``slot`` in the clip of ``result`` (its overrides and
+    template): one more decode of the clip with the slot's weight 0. None when the mesh has
+    no lip pairs of the bundled face."""
+    from memorytalker.media.face import bundled_face_for
+    from memorytalker.model.vertex_track import vertex_frames
+
+    slot = _check_slot(slot, int(engine.config.n_slots))
+    face = bundled_face_for(int(np.asarray(result.template).shape[0]))
+    if face is None or not len(face.lip_gap_pairs):
+        return None
+    frames = top_slot_frames(result, slot)
+    if frames.size == 0:
+        return ClipLipEffect(slot, frames, float("nan"), float("nan"))
+    overrides = result.overrides
+    if overrides.generic:     # slot weights do not apply to the generic memory: its weights
+        from memorytalker.model.inference import Overrides   # are ones, given one by one
+
+        overrides = Overrides(slot_weights=tuple((k, 1.0) for k in range(int(engine.config.n_slots))))
+    without = engine.decode(clip, overrides.with_slot(slot, 0.0), template=result.template)
+    used = np.asarray(vertex_frames(result))[frames]
+    off = np.asarray(vertex_frames(without))[frames]
+    return ClipLipEffect(slot, frames, 1000.0 * float(face.lip_gap(used).mean()),
+                         1000.0 * float(face.lip_gap(off).mean()))
 
 
 # --------------------------------------------------------------------------------------------

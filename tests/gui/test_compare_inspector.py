@@ -246,6 +246,85 @@ def _colour_bar_clear_of_the_mouth(qtbot, insp, template) -> None:
     assert mouth.sum() > 0 and under == 0, f"{under} mouth/chin vertices under the colour bar"
 
 
+def _forehead_pixels(insp, template) -> tuple[np.ndarray, np.ndarray]:
+    """The inspector's pixels under the forehead vertices that face the camera, (N, 3)
+    uint8, and the colour bar's colour of each vertex's displacement, (N, 3) 0-255."""
+    import vtk
+
+    from memorytalker.media.face import face_regions
+
+    insp.plotter.render()
+    img = insp.plotter.screenshot(return_img=True)
+    regions = face_regions(template)
+    idx = np.flatnonzero(regions.labels == regions.names.index("forehead"))
+    normals = np.asarray(insp._scene.mesh.point_data["Normals"])[idx]
+    idx = idx[normals[:, 2] > 0.8]
+    lut = insp._scene.actor.mapper.lookup_table
+    disp = np.asarray(insp._scene.mesh.point_data["displacement_mm"])
+    ren = insp.plotter.renderer
+    coord = vtk.vtkCoordinate()
+    coord.SetCoordinateSystemToWorld()
+    h, w = img.shape[:2]
+    got, want = [], []
+    for i in idx:
+        coord.SetValue(*np.asarray(insp._scene.mesh.points[i], np.float64))
+        x, y = coord.GetComputedDisplayValue(ren)
+        if 0 <= x < w and 0 <= y < h:
+            rgb = [0.0, 0.0, 0.0]
+            lut.GetColor(float(disp[i]), rgb)
+            got.append(img[h - 1 - y, x, :3])
+            want.append(np.asarray(rgb) * 255.0)
+    return np.asarray(got), np.asarray(want)
+
+
+def test_inspector_face_has_its_colour_bars_colours_and_every_slot_ranks(qtbot, main, dialogs):
+    """The slot-alone face is coloured as its colour bar says (it was drawn near black: the
+    plotter's clear() took the lights and the face was lit by nothing), and the table of every
+    slot's lip-gap effect ranks them by the lips and by face region; a click inspects a slot."""
+    from app.inspector import SlotInspector
+
+    insp = SlotInspector(main)
+    qtbot.addWidget(insp)
+    insp.resize(900, 600)
+    insp.show()
+    qtbot.waitExposed(insp)
+    try:
+        r = main.result
+        slot = int(np.argmax(np.asarray(r.key_address).sum(axis=0)))
+        with qtbot.waitSignal(insp.aloneReady, timeout=60000):
+            insp.show_slot(slot)
+        assert insp.plotter.renderer.GetLights().GetNumberOfItems() > 0
+        got, want = _forehead_pixels(insp, r.template)
+        assert len(got) > 20
+        assert np.median(got.sum(axis=1)) > 0.8 * np.median(want.sum(axis=1))   # not near black
+        assert np.median(np.abs(got.astype(float) - want), axis=0).max() < 40      # its colours
+        assert "the lips: lip gap" in insp.alone_label.text()
+        assert insp.effect is not None and insp.effect.slot == slot
+        if insp.clip_effect.frames.size:
+            assert "in this clip, at its" in insp.alone_label.text()
+
+        insp.tabs.setCurrentIndex(1)                         # every slot: computed when shown
+        qtbot.waitUntil(lambda: insp.idle and insp.effects is not None, timeout=120000)
+        n = main.engine.config.n_slots
+        assert insp.table.rowCount() == n
+        insp.rank_by("closes the lips most")
+        gaps = {e.slot: e.lip_gap_mm for e in insp.effects}
+        order = insp.table_slots()
+        assert [gaps[k] for k in order] == sorted(gaps.values())
+        assert float(insp.table.item(0, 1).text()) == pytest.approx(min(gaps.values()), abs=0.006)
+        insp.rank_by("lower lip")
+        assert insp.table.horizontalHeaderItem(5).text() == "lower lip mm"
+        lower = [float(insp.table.item(i, 5).text()) for i in range(n)]
+        assert lower == sorted(lower, reverse=True)
+        other = insp.table_slots()[1]
+        insp.table.cellClicked.emit(1, 0)
+        assert insp.slot == other and main.slot == other
+        with pytest.raises(ValueError):
+            insp.rank_by("ears")
+    finally:
+        insp.shutdown()
+
+
 def test_speaker_map_on_four_clips(qtbot, main, tmp_path, dialogs):
     from app.speaker_map_view import SpeakerMapWindow
 
