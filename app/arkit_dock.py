@@ -70,10 +70,23 @@ class ArkitPanel(_Panel):
         self._last_live = 0.0
         self.live = None           # the LiveMode while live: solve its new frames only
         self._live_cache: dict[int, tuple] = {}     # stream frame -> (weights, lip mean, lip max)
+        self._clear()
         self.on("result", self._on_result)
+        self.on("engine", lambda _e: self._clear())     # another model: nothing of the last one
         self.on_frame(self._on_frame, when_hidden=True)   # mostly a tab behind another
         if session.result is not None:
             self._on_result(session.result)
+
+    def _clear(self, note: str = "") -> None:
+        """No curves, no fit error: a new model, or a mesh without the ARKit basis."""
+        self.fit = None
+        self.top = []
+        self._shown_result = None
+        for c in self.curves:
+            c.setData([], [])
+        self.legend.setVisible(False)           # the last model's curve names
+        set_title(self.plot, "ARKit curves", "the 52 blendshape weights solved from the vertices")
+        self.note.setText(note)
 
     def _solver_for(self, n_vertices: int):
         """The solver for this mesh (built in the job: scipy loads there), or None when the
@@ -113,10 +126,7 @@ class ArkitPanel(_Panel):
         self._pending = result
         factory = self._solver_for(int(np.asarray(result.template).shape[0]))
         if factory is None:
-            self.fit = None
-            self.note.setText("this mesh has no ARKit basis (only the bundled head's topology has one)")
-            for c in self.curves:
-                c.setData([], [])
+            self._clear("this mesh has no ARKit basis (only the bundled head's topology has one)")
             return
         if self.live is not None:
             self._on_live_window(result, factory)
@@ -183,6 +193,7 @@ class ArkitPanel(_Panel):
         for (_, label), curve, i in zip(self.legend.items, self.curves, self.top):
             curve.setData(x, fit.weights[:, i], connect="finite")
             label.setText(ARKIT_NAMES[i])          # the legend rows stay; their names change
+        self.legend.setVisible(True)
         self.plot.setXRange(0, max(1, fit.n_frames - 1), padding=0.01)
         e = fit.lip_error_mm
         set_title(self.plot, f"ARKit curves, lip fit error mean {e['mean']:.2f} / max "

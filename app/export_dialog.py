@@ -599,10 +599,9 @@ class ExportDialog(QDialog):
             log.warning("%s: %s", self._tag, message)
 
     def _tell(self, written: Sequence[Path]) -> None:
-        """A (non-blocking) message listing the written paths."""
+        """A (non-blocking) message: every written path and the fit errors (:func:`finished_text`)."""
         owner = self.parent() if self.parent() is not None else None
-        box = QMessageBox(QMessageBox.Icon.Information, self._title,
-                          "Export finished. Written:\n" + "\n".join(str(p) for p in written),
+        box = QMessageBox(QMessageBox.Icon.Information, self._title, finished_text(written),
                           QMessageBox.StandardButton.Ok, owner)
         box.setModal(False)
         box.show()
@@ -612,3 +611,29 @@ class ExportDialog(QDialog):
         self._waiting = False
         self.cancel_and_wait()
         super().reject()
+
+
+def finished_text(written: Sequence[Path]) -> str:
+    """"Export finished" and every written path (a .glb's .wav included), then what the
+    run.json among them (the last) records of the ARKit and glTF fits: their errors in mm."""
+    import json
+
+    lines = ["Export finished. Written:"] + [f"  {p}" for p in written]
+    run_json = next((Path(p) for p in reversed(written) if str(p).endswith(".run.json")), None)
+    try:
+        extra = json.loads(run_json.read_text())["extra"] if run_json is not None else {}
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        log.warning("%s: cannot read the fit errors (%s)", run_json, err)
+        extra = {}
+    arkit = extra.get("arkit")
+    if isinstance(arkit, dict) and "lip_error_mm" in arkit:
+        lip, every = arkit["lip_error_mm"], arkit.get("error_mm", {})
+        lines.append(f"ARKit fit ({Path(arkit['path']).name}): lip error mean {lip['mean']:.3f} mm, "
+                     f"max {lip['max']:.3f} mm" + (f"; all vertices mean {every['mean']:.3f} mm, "
+                                                   f"max {every['max']:.3f} mm" if every else ""))
+    glb = extra.get("glb")
+    if isinstance(glb, dict) and glb.get("error_mm"):
+        err = glb["error_mm"]
+        lines.append(f"glTF morph targets ({glb.get('basis')}, {glb.get('targets')}): fit error mean "
+                     f"{err.get('mean', float('nan')):.3f} mm, max {err.get('max', float('nan')):.3f} mm")
+    return "\n".join(lines)

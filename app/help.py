@@ -133,7 +133,8 @@ def help_button(key: str, parent: QWidget) -> QToolButton:
     btn.setText("?")
     btn.setObjectName(f"help.{key}")
     btn.setToolTip(f"What is this? ({PANEL_HELP[key][0]})")
-    btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+    btn.setFocusPolicy(Qt.FocusPolicy.TabFocus)          # Tab, not a click, gives it focus
+    btn.setAccessibleName(f"what is this? ({PANEL_HELP[key][0]})")
     btn.setAutoRaise(True)
     btn.clicked.connect(lambda: QWhatsThis.showText(
         btn.mapToGlobal(btn.rect().bottomLeft()), help_html(key), btn))
@@ -166,7 +167,8 @@ class DockTitleBar(QWidget):
             b.setText(text)
             b.setToolTip(tip)
             b.setAutoRaise(True)
-            b.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+            b.setFocusPolicy(Qt.FocusPolicy.TabFocus)
+            b.setAccessibleName(f"{tip.split(' (')[0]}: {dock.windowTitle()}")
             b.clicked.connect(fn)
             row.addWidget(b)
 

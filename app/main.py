@@ -62,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=300.0,
                    help="with --screenshot: give up after this many seconds")
     p.add_argument("--size", type=window_size, default=None, metavar="WxH",
-                   help="window size, e.g. 1600x1000")
+                   help="window size, e.g. 1600x1000, even larger than the screen (default: "
+                        "1600x1000 or the screen's free area, whichever is smaller)")
     p.add_argument("--live", action="store_true",
                    help="start in live mode on the default audio input (see --input-device)")
     p.add_argument("--input-device", type=int, default=None, metavar="N",
@@ -113,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     win = MainWindow()
     win.dialogs_enabled = args.screenshot is None
     if args.size:
+        win.fit_screen = False          # as asked, even larger than the screen (a screenshot)
         win.resize(*args.size)
     if args.camera:
         try:
@@ -221,7 +223,14 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             except OSError:
                 saved = False
             if saved:
-                report.warning("saved %s (%.0f fps while playing)", args.screenshot, win.measured_fps)
+                from app.layout import off_screen_controls
+
+                free = win.screen().availableGeometry()
+                report.warning("saved %s (%.0f fps while playing); window %dx%d on a %dx%d screen",
+                               args.screenshot, win.measured_fps, win.width(), win.height(),
+                               free.width(), free.height())
+                for control in off_screen_controls(win):
+                    report.warning("off screen: %s", control)
             else:
                 win.errors.append(f"{args.screenshot}: cannot save the screenshot (is the "
                                   "folder writable and the suffix an image format such as .png?)")

@@ -382,23 +382,40 @@ class _HeatmapPanel(_Panel):
 # --------------------------------------------------------------------------------------------
 # Transport
 # --------------------------------------------------------------------------------------------
+def keyboard_reachable(widget: QWidget, name: str) -> None:
+    """Tab reaches ``widget`` (a click does not move the focus there, so the studio's
+    shortcuts keep working after a click) and screen readers call it ``name``."""
+    widget.setFocusPolicy(Qt.FocusPolicy.TabFocus)
+    widget.setAccessibleName(name)
+
+
 class TransportBar(_Panel):
     """Buttons (bound to the window's actions), scrub slider, time/frame readout, speed,
-    A/V offset."""
+    A/V offset. Too narrow for a usable slider in the row (a 1024 px screen, 200 %
+    scaling), the slider gets a row of its own above the buttons."""
+
+    SLIDER_MIN = 160
+    """Pixels below which the slider moves to its own row."""
 
     def __init__(self, session: Any, actions: Any, parent: QWidget | None = None) -> None:
         super().__init__(session, parent)
-        row = QHBoxLayout(self)
-        row.setContentsMargins(6, 2, 6, 2)
+        rows = QVBoxLayout(self)
+        rows.setContentsMargins(6, 2, 6, 2)
+        rows.setSpacing(0)
+        self._slider_row = QHBoxLayout()
+        rows.addLayout(self._slider_row)
+        row = QHBoxLayout()
+        rows.addLayout(row)
+        self._row = row
         for aid in ("transport.home", "transport.back", "transport.play", "transport.stop",
                     "transport.forward", "transport.end", "transport.loop", "transport.every_frame"):
             b = QToolButton(self)
             b.setDefaultAction(actions[aid])
-            b.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+            keyboard_reachable(b, actions[aid].text())
             b.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextOnly)
             row.addWidget(b)
         self.slider = QSlider(Qt.Orientation.Horizontal, self)
-        self.slider.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.slider, "playhead (frame)")
         self.slider.setRange(0, 0)
         self.slider.valueChanged.connect(self._slider_moved)
         row.addWidget(self.slider, 1)
@@ -410,7 +427,7 @@ class TransportBar(_Panel):
         row.addWidget(self.readout)
         row.addWidget(QLabel("speed", self))
         self.speed = QComboBox(self)
-        self.speed.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.speed, "playback speed")
         from memorytalker.studio.transport import AV_OFFSET_LIMIT_MS, SPEEDS
 
         for s in SPEEDS:
@@ -425,6 +442,7 @@ class TransportBar(_Panel):
         self.offset.setSingleStep(10)
         self.offset.setSuffix(" ms")
         self.offset.setToolTip("positive: the face lags the audio")
+        self.offset.setAccessibleName("A/V offset (ms)")
         self.offset.valueChanged.connect(lambda v: session.set_av_offset(v))
         row.addWidget(self.offset)
         from app.help import help_button, install_help
@@ -436,6 +454,25 @@ class TransportBar(_Panel):
         self.on("speed", self._on_speed)
         self.on("offset", lambda ms: self._set_quiet(self.offset, int(round(ms))))
         self._on_result()
+
+    @property
+    def slider_own_row(self) -> bool:
+        """True while the slider has a row of its own (the bar is narrow)."""
+        return self._slider_row.indexOf(self.slider) >= 0
+
+    def resizeEvent(self, ev) -> None:  # noqa: N802
+        super().resizeEvent(ev)
+        # the row's minimum without the slider, + the slider's room
+        others = sum(self._row.itemAt(i).widget().sizeHint().width() + self._row.spacing()
+                     for i in range(self._row.count())
+                     if self._row.itemAt(i).widget() not in (None, self.slider))
+        narrow = self.width() - 12 < others + self.SLIDER_MIN
+        if narrow != self.slider_own_row:
+            (self._row if narrow else self._slider_row).removeWidget(self.slider)
+            if narrow:
+                self._slider_row.addWidget(self.slider)
+            else:
+                self._row.insertWidget(8, self.slider, 1)
 
     @staticmethod
     def _set_quiet(w, value) -> None:
@@ -490,7 +527,7 @@ class WaveformPanel(_Panel):
         lay.setContentsMargins(2, 2, 2, 2)
         top = QHBoxLayout()
         self.mel_box = QCheckBox("mel spectrogram (the style encoder's input)", self)
-        self.mel_box.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.mel_box, "show the mel spectrogram")
         self.mel_box.toggled.connect(self.set_mel)
         top.addWidget(self.mel_box)
         top.addStretch(1)
@@ -498,7 +535,7 @@ class WaveformPanel(_Panel):
         nav = QHBoxLayout()                 # the whole clip: overview strip, follow, all
         self.navigator = navigator if navigator is not None else TimeNavigator(session, self)
         self.follow_box = QCheckBox("follow", self)
-        self.follow_box.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.follow_box, "time panels follow the playhead")
         self.follow_box.setChecked(True)
         self.follow_box.setToolTip("the time panels page with the playhead; a zoom or pan "
                                    "(wheel, drag) stops that until playback starts")
@@ -506,7 +543,7 @@ class WaveformPanel(_Panel):
         self.navigator.changed.connect(lambda lo, hi: self._sync_follow())
         self.all_btn = QToolButton(self)
         self.all_btn.setText("all")
-        self.all_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.all_btn, "show the whole clip")
         self.all_btn.setToolTip("show the whole clip in the time panels")
         self.all_btn.clicked.connect(self.navigator.show_all)
         self.overview = OverviewStrip(session, self.navigator, self)
@@ -942,7 +979,7 @@ class StylePanel(_Panel):
         self.scale_slider = MarkedSlider(self)
         self.scale_max = SCALE_MAX
         self.scale_slider.setRange(0, SCALE_STEPS)
-        self.scale_slider.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.scale_slider, "style scale")
         self.scale_slider.setToolTip(f"override the predicted style scale (0-{SCALE_MAX:g} in "
                                      f"steps of {SCALE_STEP:g}; type larger values in the box)")
         self.scale_slider.valueChanged.connect(self._slider_changed)
@@ -952,7 +989,7 @@ class StylePanel(_Panel):
         grid.addWidget(self.scale_value, 1, 3)
         self.predicted_btn = QPushButton("predicted", self)
         self.predicted_btn.setToolTip("use the predicted style scale again")
-        self.predicted_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.predicted_btn, "use the predicted style scale")
         self.predicted_btn.clicked.connect(lambda: session.set_style_scale(None))
         grid.addWidget(self.predicted_btn, 1, 4)
         grid.addWidget(QLabel("lip opening", self), 2, 0)
@@ -964,7 +1001,7 @@ class StylePanel(_Panel):
 
         grid.addWidget(QLabel("slot", self), 3, 0)
         self.slot_combo = QComboBox(self)
-        self.slot_combo.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.slot_combo, "selected slot")
         self.slot_combo.setToolTip("the selected slot (the slot inspector shows the same one)")
         self.slot_combo.currentIndexChanged.connect(self._slot_selected)
         grid.addWidget(self.slot_combo, 3, 1)
@@ -973,7 +1010,7 @@ class StylePanel(_Panel):
         grid.addWidget(self.slot_weight, 3, 2)
         self.clear_slot_btn = QPushButton("clear", self)
         self.clear_slot_btn.setToolTip("remove this slot's override")
-        self.clear_slot_btn.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        keyboard_reachable(self.clear_slot_btn, "clear this slot's override")
         self.clear_slot_btn.clicked.connect(
             lambda: session.set_slot_weight(self.slot_combo.currentIndex(), None))
         grid.addWidget(self.clear_slot_btn, 3, 3)
@@ -982,7 +1019,7 @@ class StylePanel(_Panel):
             if aid in actions:
                 b = QToolButton(self)
                 b.setDefaultAction(actions[aid])
-                b.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+                keyboard_reachable(b, actions[aid].text())
                 buttons.addWidget(b)
         self.generic_btn = buttons.itemAt(0).widget()
         self.reset_btn = buttons.itemAt(1).widget()
@@ -1017,6 +1054,7 @@ class StylePanel(_Panel):
         spin.setSingleStep(0.05)
         spin.setKeyboardTracking(False)
         spin.setToolTip(tip)
+        spin.setAccessibleName(tip)
         spin.valueChanged.connect(changed)
         return spin
 

@@ -16,13 +16,16 @@ from typing import Any
 import shiboken6
 from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QActionGroup, QKeySequence
-from PySide6.QtWidgets import (QApplication, QDialog, QDockWidget, QFileDialog, QLabel,
-                               QMainWindow, QMessageBox, QTableWidget, QTableWidgetItem,
+from PySide6.QtWidgets import (QAbstractButton, QApplication, QComboBox, QDialog, QDockWidget,
+                               QFileDialog, QLabel,
+                               QMainWindow, QMessageBox, QProgressBar, QTableWidget,
+                               QTableWidgetItem,
                                QToolBar, QVBoxLayout, QWhatsThis, QWidget)
 
 from app.actions import ActionRegistry
 from app.help import DockTitleBar, PanelGuide, install_help
-from app.layout import apply_default_layout, place_tool_dock
+from app.layout import (apply_default_layout, fit_docks, fit_to_screen, initial_size,
+                        keep_on_screen, place_tool_dock, unelide_tabs)
 from app.arkit_dock import ArkitPanel
 from app.live import LiveController
 from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
@@ -72,8 +75,9 @@ class _ElidedLabel(QLabel):
 
 
 class _SpaceFilter(QObject):
-    """Space always toggles playback, even when a spin box or button has focus (in the main
-    window and in tool windows that follow its clock: ``studio_keys = True``)."""
+    """Space toggles playback, even when a spin box or the 3D view has focus (in the main
+    window and in tool windows that follow its clock: ``studio_keys = True``); a button, check
+    box or combo box that Tab gave the focus (a click never does) takes Space as a press."""
 
     def __init__(self, window: "MainWindow") -> None:
         super().__init__(window)
@@ -83,6 +87,11 @@ class _SpaceFilter(QObject):
         if ev.type() in (QEvent.Type.ShortcutOverride, QEvent.Type.KeyPress):
             if ev.key() == Qt.Key.Key_Space and ev.modifiers() == Qt.KeyboardModifier.NoModifier:
                 w = obj if isinstance(obj, QWidget) else None
+                if isinstance(w, (QAbstractButton, QComboBox)) and w.hasFocus():
+                    if ev.type() == QEvent.Type.ShortcutOverride:
+                        ev.accept()          # the focused control's key, not the shortcut's
+                        return True
+                    return False
                 if w is not None and (w.window() is self.window
                                       or getattr(w.window(), "studio_keys", False)):
                     if ev.type() == QEvent.Type.KeyPress and not ev.isAutoRepeat():
@@ -127,6 +136,9 @@ class MainWindow(QMainWindow):
         self.exit_status: int | None = None    # set by request_quit (128 + signal number)
         self._quitting = False                 # request_quit: close without asking
         self.dialogs_enabled = True            # False: errors only logged (scripted screenshots)
+        self.fit_screen = True                 # False: keep a size larger than the screen (--size)
+        self._shown_once = False
+        self._fit_pending = False
         self._fps_frames = 0
         self._fps_t0 = time.perf_counter()
         self.measured_fps = 0.0
@@ -176,6 +188,14 @@ class MainWindow(QMainWindow):
             lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
         self.status_label = _ElidedLabel("", self)
         self.fps_label = QLabel("", self)
+        self.load_bar = QProgressBar(self)        # a clip loading: how much is encoded
+        self.load_bar.setFixedWidth(170)
+        self.load_bar.setMaximumHeight(16)
+        self.load_bar.setTextVisible(True)
+        self.load_bar.setVisible(False)
+        self._busy_label = ""
+        self.statusBar().addPermanentWidget(self.load_bar)
+        self.statusBar().messageChanged.connect(lambda _m: self._fit_status())
         self.statusBar().addPermanentWidget(self.live.label)
         self.motion_label = QLabel("", self)      # the implausible-motion warning stays shown
         self.motion_label.setStyleSheet("color: #b00000; font-weight: bold;")
@@ -192,13 +212,14 @@ class MainWindow(QMainWindow):
         QApplication.instance().installEventFilter(self._space)
 
         for ev, fn in (("error", self._on_error), ("status", self._on_status),
-                       ("playing", self._on_playing), ("engine", lambda e: self._refresh_status()),
-                       ("result", lambda r: self._refresh_status()), ("loop", self._on_loop),
+                       ("playing", self._on_playing), ("engine", self._on_engine),
+                       ("result", self._on_result), ("loop", self._on_loop),
                        ("busy", self._on_busy), ("frame", self._on_frame),
                        ("audio", lambda p: self._refresh_status()),
                        ("overrides", lambda o: self._refresh_status())):
             session.subscribe(ev, fn)
         self._restore_settings()
+        fit_docks(self)          # before the first show: the docks' minimums fit this size
         self._refresh_status()
         if session.clock_status:
             self.statusBar().showMessage(session.clock_status, 10000)
@@ -367,7 +388,11 @@ class MainWindow(QMainWindow):
         if geo is None or not self.restoreGeometry(geo):
             if geo is not None:
                 log.warning("settings: window/geometry cannot be restored; using the default size")
-            self.resize(1600, 1000)
+            screen = self.screen() or QApplication.primaryScreen()
+            free = screen.availableGeometry() if screen is not None else None
+            self.resize(initial_size(free))           # the screen's size on a small screen
+            if free is not None:
+                self.move(free.topLeft())
         else:
             self._saved_size = self.size()
         # dock sizes are applied once the window has its real size (after show): restoring
@@ -426,8 +451,34 @@ class MainWindow(QMainWindow):
         super().showEvent(ev)
         if self._default_layout_pending:
             self._default_layout_pending = False
+            if self.fit_screen:
+                keep_on_screen(self)          # e.g. a geometry saved on a larger screen
             self._apply_layout()
-            QTimer.singleShot(0, self._apply_layout)   # again at the final size
+            QTimer.singleShot(0, self._on_first_shown)
+
+    def _on_first_shown(self) -> None:
+        """After the first show, with the frame a window manager adds: inside the screen, and
+        the layout again at the final size."""
+        if self.fit_screen:
+            keep_on_screen(self)
+        self._apply_layout()
+        self._shown_once = True
+
+    def event(self, ev) -> bool:  # noqa: D401
+        """A layout change (a model with more slot names, a tool dock) may raise the docks'
+        minimums past the screen: fit the window again (:func:`app.layout.fit_to_screen`)."""
+        done = super().event(ev)
+        if ev.type() == QEvent.Type.LayoutRequest and self._shown_once and not self._fit_pending:
+            self._fit_pending = True
+            QTimer.singleShot(0, self._fit_screen)
+        return done
+
+    def _fit_screen(self) -> None:
+        self._fit_pending = False
+        if shiboken6.isValid(self) and self.isVisible():
+            unelide_tabs(self)
+            if self.fit_screen:
+                fit_to_screen(self)
 
     def _apply_layout(self) -> None:
         state = self._pending_state
@@ -714,10 +765,64 @@ class MainWindow(QMainWindow):
     def _on_busy(self, state) -> None:
         busy, label = state
         if busy and label:
+            self._busy_label = label
             self.statusBar().showMessage(label + "...")
         elif not busy:
+            self._busy_label = ""
             self.statusBar().clearMessage()
             self._refresh_status()
+        self._show_load_progress()
+
+    def _on_engine(self, _engine) -> None:
+        """Another model: no panel keeps a read-out of the last one in its title bar."""
+        for dock in self.docks.values():
+            bar = dock.titleBarWidget()
+            if hasattr(bar, "set_readout"):
+                bar.set_readout("")
+        self._refresh_status()
+
+    def _on_result(self, _result) -> None:
+        self._refresh_status()
+        self._show_load_progress()
+
+    def _show_load_progress(self) -> None:
+        """While a job runs, a bar in the status bar: how much of a long clip is encoded
+        (its first frames play while the rest loads), else a busy bar."""
+        s = self.session
+        feats = s.features
+        if not self._busy_label:
+            self.load_bar.setVisible(False)
+            self._fit_status()
+            return
+        if feats is not None and not feats.complete and feats.total_frames:
+            fps = float(s.fps)
+            self.load_bar.setRange(0, int(feats.total_frames))
+            self.load_bar.setValue(int(feats.n_frames))
+            self.load_bar.setFormat(f"{feats.n_frames / fps:.0f} of {feats.total_frames / fps:.0f} s encoded")
+            self.load_bar.setToolTip(f"{self._busy_label}: the first {feats.n_frames / fps:.0f} s "
+                                     "play while the rest encodes")
+        else:
+            self.load_bar.setRange(0, 0)                     # busy, no fraction known
+            self.load_bar.setToolTip(self._busy_label)
+        self.load_bar.setVisible(True)
+        self._fit_status()
+
+    def _fit_status(self) -> None:
+        """The status bar's message is never cut ("loadi"): the model/clip facts beside it
+        (elided, whole in their tooltip) give way to it."""
+        bar = self.statusBar()
+        msg = bar.currentMessage()
+        if not msg:
+            self.status_label.setMaximumWidth(16777215)
+            return
+        others = sum(w.width() + 6 for w in (self.load_bar, self.live.label, self.motion_label,
+                                              self.fps_label) if w.isVisible())
+        room = bar.width() - bar.fontMetrics().horizontalAdvance(msg) - others - 40
+        self.status_label.setMaximumWidth(max(self.status_label.minimumSizeHint().width(), room))
+
+    def resizeEvent(self, ev) -> None:  # noqa: N802
+        super().resizeEvent(ev)
+        self._fit_status()
 
     def _on_status(self, msg: str) -> None:
         self.statusBar().showMessage(str(msg), 8000)

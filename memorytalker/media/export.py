@@ -1146,6 +1146,8 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                        "targets": report.n_targets, "keyframes": report.n_keyframes,
                        "error_mm": dict(report.error_mm)}
         written.append(Path(report.path))
+        if report.audio_path is not None:          # its sound, beside it
+            written.append(Path(report.audio_path))
     run_json = plan.run_json_path(written)
     written.append(write_run_json(run_json, **run_record(
         engine=engine, audio_paths=list(audio_paths), overrides=overrides, fps=float(first.fps),

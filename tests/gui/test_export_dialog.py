@@ -72,7 +72,7 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     out, n = tmp_path / "out", s.result.n_frames
     assert [p.name for p in dlg.written] == ["take.mp4", "take_png", "take.npy", "take.npz",
                                              "take_obj", "take_ply", "take.json", "take.glb",
-                                             "take.run.json"]
+                                             "take.wav", "take.run.json"]
     assert (out / "take.wav").exists()                             # the .glb's sound beside it
     assert len(list((out / "take_png").glob("frame_*.png"))) == n
     np.testing.assert_array_equal(np.load(out / "take.npy"), s.result.vertices.reshape(n, -1))
@@ -86,7 +86,13 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
     assert doc["overrides"]["style_scale"] == 0.75 and doc["overrides"]["slot_weights"] == {"2": 0.3}
     assert doc["extra"]["template"] == str(s.template_path)
     assert doc["extra"]["equivalent_command"] == dlg.command_text()
-    assert dlg.message_box.isVisible() and str(out / "take.npy") in dlg.message_box.text()
+    text = dlg.message_box.text()
+    assert dlg.message_box.isVisible() and all(str(p) in text for p in dlg.written)
+    assert str(out / "take.wav") in doc["extra"]["outputs"]
+    lip = doc["extra"]["arkit"]["lip_error_mm"]
+    assert f"ARKit fit (take.json): lip error mean {lip['mean']:.3f} mm, max {lip['max']:.3f} mm" in text
+    glb_err = doc["extra"]["glb"]["error_mm"]
+    assert f"fit error mean {glb_err['mean']:.3f} mm" in text
     dlg.message_box.close()
 
 

@@ -231,3 +231,190 @@ def test_a_layout_saved_at_another_size_is_sized_afresh(qtbot, gui_assets, setti
         assert abs(win.docks["waveform"].width() - wave) <= 8
     finally:
         win.close()
+
+
+SCREENS = [(1024, 600), (1280, 800), (1920, 1080)]
+
+
+@pytest.mark.parametrize("screen", SCREENS, ids=[f"{w}x{h}" for w, h in SCREENS])
+def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors, shots,
+                                            monkeypatch, screen):
+    """No size asked for: the window opens at 1600x1000 or the screen's free area, whichever
+    is smaller (it opened at 1600x1000 on a 1024x600 screen: transport, panels and status bar
+    off it); every control lies on the screen and is not cut, every plot stays readable, and
+    the 3D view keeps 320x240 (the docks tab into the right column when they do not fit)."""
+    import pyvista as pv
+    from PySide6.QtCore import QRect
+    from PySide6.QtGui import QScreen
+
+    from app.layout import off_screen_controls
+    from app.runner import QtRunner
+    from conftest import wait_idle
+    from app.window import MainWindow
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.session import Session
+
+    w, h = screen
+    monkeypatch.setattr(QScreen, "availableGeometry", lambda self: QRect(0, 0, w, h))
+    pv.global_theme.multi_samples = 0
+    runner = QtRunner()
+    win = MainWindow(Session(runner, TimerClock()), settings=settings)
+    win.runner = runner
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    try:
+        win.session.open_checkpoint(gui_assets["ckpt"])
+        win.session.open_audio(gui_assets["clip"])
+        qtbot.waitUntil(lambda: win.session.result is not None, timeout=60000)
+        wait_idle(qtbot, win)
+        qtbot.wait(300)
+        assert (win.width(), win.height()) == (min(1600, w), min(1000, h))
+        assert QRect(0, 0, w, h).contains(win.frameGeometry())
+        need = win.minimumSizeHint()
+        assert need.width() <= w and need.height() <= h, need
+        assert win.view.width() >= 320 and win.view.height() >= 240
+        for name, dock in win.docks.items():               # each tab raised in turn
+            dock.raise_()
+            qtbot.wait(100)
+            assert off_screen_controls(win) == [], name
+            assert check_readable(win, f"{w}x{h} screen, {name} raised") >= (name != "log")
+            win.grab().save(str(shots / f"screen_{w}x{h}_{name}.png"))
+        tabbed = win.docks["style"] in win.tabifiedDockWidgets(win.docks["retrieved"])
+        assert tabbed == (h < 800)                        # only where the column has no room
+        assert win.transport.slider.width() >= win.transport.SLIDER_MIN
+    finally:
+        win.close()
+
+
+def test_a_window_saved_on_a_larger_screen_is_kept_on_this_one(qtbot, gui_assets, settings,
+                                                               errors, monkeypatch):
+    from PySide6.QtCore import QRect
+    from PySide6.QtGui import QScreen
+
+    from conftest import open_window
+
+    win = open_window(qtbot, gui_assets, settings, (1600, 1000))
+    win.save_settings()
+    win.close()
+    monkeypatch.setattr(QScreen, "availableGeometry", lambda self: QRect(0, 0, 1280, 800))
+    from app.window import MainWindow
+
+    win = MainWindow(settings=settings)
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    try:
+        qtbot.wait(300)
+        assert win.width() <= 1280 and win.height() <= 800
+        assert QRect(0, 0, 1280, 800).contains(win.frameGeometry())
+    finally:
+        win.close()
+
+
+def test_a_long_message_is_not_cut_and_loading_shows_progress(qtbot, gui_assets, settings,
+                                                              errors, tmp_path):
+    """The status bar's facts give way to a message ("loadi" was all of "loading ...");
+    while a clip loads a bar shows how much of it is encoded."""
+    from PySide6.QtWidgets import QStatusBar
+
+    from conftest import open_window
+
+    win = open_window(qtbot, gui_assets, settings, (1024, 600))
+    try:
+        bar: QStatusBar = win.statusBar()
+        msg = "loading a_clip_with_a_long_name_of_a_researchers_folder_0123456789.wav..."
+        win._on_busy((True, msg[:-3]))
+        qtbot.wait(100)
+        assert bar.currentMessage() == msg and win.load_bar.isVisible()
+        room = bar.width() - sum(w.width() for w in (win.load_bar, win.status_label, win.fps_label,
+                                                     win.live.label, win.motion_label) if w.isVisible())
+        assert room >= bar.fontMetrics().horizontalAdvance(msg)
+        win._on_busy((False, ""))
+        qtbot.wait(50)
+        assert not win.load_bar.isVisible()
+        assert win.status_label.maximumWidth() > 10000            # the whole width again
+    finally:
+        win.close()
+
+
+def _tab_stops(qtbot, win, limit: int = 400) -> list:
+    """The widgets Tab visits from the 3D view, one cycle."""
+    from PySide6.QtCore import Qt
+    from PySide6.QtWidgets import QApplication
+
+    win.activateWindow()
+    win.view.setFocus(Qt.FocusReason.TabFocusReason)
+    qtbot.waitUntil(lambda: QApplication.focusWidget() is not None, timeout=5000)
+    first = QApplication.focusWidget()
+    seen = []
+    for _ in range(limit):
+        qtbot.keyClick(QApplication.focusWidget(), Qt.Key.Key_Tab)
+        w = QApplication.focusWidget()
+        if w is first or w in seen:
+            break
+        seen.append(w)
+    return seen
+
+
+def test_tab_reaches_every_control_with_a_name(qtbot, window):
+    """Tab cycled 12 stops and never reached a button or a combo box; now it reaches the
+    transport buttons, slider, speed, the Style panel's slot selector and Generic / Reset
+    buttons, the waveform's boxes and every panel's help, each with an accessible name;
+    a click still leaves the focus where it was (the shortcuts keep working) and Space on a
+    button that Tab reached presses it."""
+    from PySide6.QtCore import Qt
+    from PySide6.QtWidgets import QAbstractButton, QApplication, QComboBox
+
+    stops = _tab_stops(qtbot, window)
+    t, st, wf = window.transport, window.style_panel, window.waveform
+    wanted = [b for b in t.findChildren(QAbstractButton)] + [t.slider, t.speed, st.slot_combo,
+              st.generic_btn, st.reset_btn, st.predicted_btn, st.clear_slot_btn, st.scale_slider,
+              wf.mel_box, wf.follow_box, wf.all_btn]
+    missing = [f"{type(w).__name__} {w.accessibleName()!r}" for w in wanted if w not in stops]
+    assert not missing, missing
+    assert len(stops) > 40
+    unnamed = [type(w).__name__ for w in stops
+               if isinstance(w, (QAbstractButton, QComboBox)) and not (w.accessibleName() or w.text()
+                                                                      if hasattr(w, "text") else w.accessibleName())]
+    assert not unnamed, unnamed
+    loop = next(b for b in t.findChildren(QAbstractButton) if b.defaultAction() is window.actions["transport.loop"])
+    before = window.actions["transport.loop"].isChecked()
+    qtbot.mouseClick(loop, Qt.MouseButton.LeftButton)                 # a click: no focus taken
+    assert QApplication.focusWidget() is not loop
+    assert window.actions["transport.loop"].isChecked() != before
+    loop.setFocus(Qt.FocusReason.TabFocusReason)
+    playing = window.session.playing
+    qtbot.keyClick(loop, Qt.Key.Key_Space)                            # pressed, not play/pause
+    assert window.actions["transport.loop"].isChecked() == before
+    assert window.session.playing == playing
+    window.view.setFocus()
+    qtbot.keyClick(window.view, Qt.Key.Key_Space)                     # elsewhere: play/pause
+    assert window.session.playing != playing
+    window.session.pause()
+
+
+@pytest.mark.slow
+def test_the_real_studio_at_200_percent_scaling_fits_the_screen(gui_assets, tmp_path):
+    """QT_SCALE_FACTOR=2 on the 1920x1080 test screen is a 960x540 screen to Qt: the real
+    binary opens inside it (transport, panels and status bar were off screen) and names no
+    control off screen in its --screenshot report."""
+    import re
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    shot = tmp_path / "scaled.png"
+    env = {**os.environ, "QT_QPA_PLATFORM": "xcb", "QT_SCALE_FACTOR": "2",
+           "XDG_CONFIG_HOME": str(tmp_path / "xdg")}
+    proc = subprocess.run([sys.executable, "-m", "app.main", str(gui_assets["clip"]), "--checkpoint",
+                           str(gui_assets["ckpt"]), "--screenshot", str(shot)], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    m = re.search(r"window (\d+)x(\d+) on a (\d+)x(\d+) screen", proc.stderr)
+    assert m, proc.stderr[-2000:]
+    w, h, sw, sh = map(int, m.groups())
+    assert (sw, sh) == (960, 540) and (w, h) == (960, 540)
+    assert "off screen:" not in proc.stderr, proc.stderr[-3000:]
+    assert Image.open(shot).size == (1920, 1080)                 # device pixels

@@ -238,3 +238,31 @@ def test_drop_audio_file_opens_it(window, qtbot, gui_assets, tmp_path):
     window.dropEvent(ev)
     qtbot.waitUntil(lambda: s.audio_path == other and window.runner.idle, timeout=30000)
     assert s.result is not None and s.frame == 0
+
+
+def test_another_checkpoint_leaves_nothing_of_the_last_one(window, qtbot, tmp_path):
+    """After another checkpoint opened, the ARKit dock kept the last model's curves, their
+    names and its fit error, and the Style dock's title bar the last model's read-out."""
+    from memorytalker.testing import tiny_checkpoint, uv_sphere
+
+    from conftest import wait_idle
+
+    arkit = window.arkit_panel
+    window.docks["arkit"].raise_()
+    qtbot.waitUntil(lambda: arkit.fit is not None, timeout=60000)
+    assert "lip fit error" in arkit.plot._mt_title[0] and arkit.legend.isVisible()
+    bar = window.docks["style"].titleBarWidget()
+    window.style_panel.readout.emit("slot 3   predicted w_s = 0.500")   # a hover read-out
+    assert bar.readout.text()
+    v, f = uv_sphere()
+    other = tiny_checkpoint(tmp_path / "sphere", template=v, triangles=f, output_scale=0.0003)
+    window.session.open_checkpoint(other)
+    qtbot.waitUntil(lambda: window.session.engine.checkpoint_path == other
+                    and window.session.result is not None
+                    and window.session.result.template.shape[0] == len(v), timeout=60000)
+    wait_idle(qtbot, window)
+    assert bar.readout.text() == ""
+    assert arkit.fit is None and "fit error" not in arkit.plot._mt_title[0]
+    assert not arkit.legend.isVisible() and all(c.getData()[0] is None or len(c.getData()[0]) == 0
+                                               for c in arkit.curves)
+    assert "no ARKit basis" in arkit.note.text()
