@@ -90,7 +90,13 @@ clip's phone timings (a synthetic-corpus clip, or a CLIP.phones.json sidecar of
 <i>k</i> alone (key address one-hot on <i>k</i>), coloured by displacement from the neutral
 face in mm (per slot, or one fixed scale for every slot to compare them). Arrows show which
 way the vertices move (lengthened to be visible); the grey outline is the neutral face.
-The regions it moves most are named below.</p>
+The regions it moves most are named below, with its effect on the <b>lip gap</b> (mm on the
+midline, + opens, &minus; closes: that mesh's gap minus the neutral face's, and the part its
+memory row adds, i.e. the same decode with w<sub>s</sub>[k] = 0 as baseline) and, in this clip,
+the lip gap at its top frames with its weight as used and set to 0.</p>
+<p><b>All slots</b> (the tab beside the phones): every slot's lip-gap effect and the region it
+moves most, ranked by "closes the lips most" and the other orders, or by how far a chosen face
+region moves; click a row to inspect that slot.</p>
 <p>Its slot selector and the Style panel's are one selection.</p>"""),
     "compare": ("Compare", """
 <p>2&ndash;4 panes on one clock with one camera: another clip, the same clip with another

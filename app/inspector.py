@@ -327,7 +327,7 @@ class SlotInspector(QWidget):
         self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
         self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
-        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.horizontalHeader().setSectionResizeMode(3, QHeaderView.ResizeMode.Stretch)
         self.table.setStyleSheet("font-size: 11px;")
         self.table.cellClicked.connect(lambda r, _c: self.show_slot(self.table_slots()[r]))
         lay.addWidget(self.table, 1)

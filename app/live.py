@@ -26,7 +26,7 @@ from app.file_types import AUDIO_FILTER
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio_input import FileSource, MicrophoneSource, input_devices
 from memorytalker.model.streaming import StreamConfig
-from memorytalker.studio.live import LiveMode
+from memorytalker.studio.live import BEHIND_S, LiveMode
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +55,8 @@ class LiveController(QObject):
               tip="stream a wav through the live path, paced like a microphone")
         a.add("live.record", "&Record Take", self.toggle_recording, keys="Ctrl+R", checkable=True,
               tip="keep the audio and frames from now on; stopping opens the take as a clip")
-        a.add("live.stop", "Stop &Live", self.stop, keys="Ctrl+Shift+L")
+        a.add("live.stop", "Stop &Live", self.stop, keys="Ctrl+Shift+L",
+              tip="end live mode: the whole run's audio opens as a clip, decoded offline")
         self._unsub = [self.mode.subscribe("frame", self._on_frame),
                        self.mode.subscribe("running", self._on_running),
                        self.mode.subscribe("recording", self._on_recording),
@@ -149,9 +150,14 @@ class LiveController(QObject):
             if now - self._label_t >= 0.5 and s.shown:
                 self._label_t = now
                 lat = sorted(s.shown)[len(s.shown) // 2] * 1000
-                self.label.setText(f"live {frame.index / run.fps:5.1f} s | audio -> screen "
-                                   f"{lat:.0f} ms (median) | compute {frame.compute_s * 1000:.0f} ms"
-                                   + (" | REC" if run.recording else ""))
+                behind = run.behind_s >= BEHIND_S
+                self.label.setStyleSheet("color: #b00000; font-weight: bold;" if behind else "")
+                self.label.setText(
+                    f"live {frame.index / run.fps:5.1f} s | audio -> screen {lat:.0f} ms (median) "
+                    f"| compute {frame.compute_s * 1000:.0f} ms"
+                    + (f" | BEHIND {run.behind_s:.1f} s" if behind else "")
+                    + (f" | {s.dropped} frames dropped to keep up" if s.dropped else "")
+                    + (" | REC" if run.recording else ""))
 
     def _on_running(self, running: bool) -> None:
         a = self.window.actions
@@ -173,8 +179,11 @@ class LiveController(QObject):
         self._set_checked("live.record", on)
 
     def _on_take(self, take) -> None:
+        held = (f" ({take.dropped} frames were dropped live to keep up: each holds the frame "
+                "before it; a style change decodes the take offline)") if take.dropped else ""
         self.window.statusBar().showMessage(
-            f"take of {take.n_frames / take.fps:.1f} s opened as a clip: play, compare or export it", 10000)
+            f"take of {take.n_frames / take.fps:.1f} s opened as a clip: play, compare or export it"
+            + held, 15000)
 
     def _set_checked(self, aid: str, on: bool) -> None:
         act = self.window.actions[aid]

@@ -158,9 +158,13 @@ def test_live_run_streams_a_file(engine, speech):
 
 def test_live_run_catches_up_when_behind(engine, speech):
     """A source that delivers faster than real time (here: at once) is a stream that fell
-    behind: the live config makes several frames per backbone pass instead of drifting."""
+    behind: catch_up_frames makes several frames per backbone pass instead of drifting (the
+    live config also drops the late ones: next test; here every frame is made)."""
+    from memorytalker.studio.live import LIVE_CONFIG
+
     got = []
-    run = LiveRun(engine, FileSource(speech, realtime=False), on_frame=got.append, threads=1)
+    config = StreamConfig(catch_up_frames=LIVE_CONFIG.catch_up_frames)
+    run = LiveRun(engine, FileSource(speech, realtime=False), config, on_frame=got.append, threads=1)
     assert run.config.catch_up_frames > 1
     run.start()
     assert run.wait(60)
@@ -168,6 +172,68 @@ def test_live_run_catches_up_when_behind(engine, speech):
     assert max(f.timings["frames"] for f in got) > 1
     passes = len({id(f.timings) for f in got})
     assert passes < 0.5 * len(got)
+
+
+def test_a_stream_that_falls_behind_drops_the_late_frames(engine, speech):
+    """StreamingEngine with drop_behind_s: 1.5 s of audio at once (the frames fell 1.5 s
+    behind) makes only the newest catch_up_frames and names the rest dropped; audio in
+    20 ms blocks (real time) drops nothing. Amounts of audio, no clock."""
+    from memorytalker.model.streaming import StreamingEngine
+
+    s = StreamingEngine(engine, StreamConfig(catch_up_frames=4, drop_behind_s=0.5))
+    made = [f.index for f in s.push(speech)]
+    last = made[-1]
+    assert s.window_end(last) <= speech.size < s.window_end(last + 1)   # the newest ready
+    assert made == list(range(last - 3, last + 1)) and last > 30
+    assert s.dropped == [(0, last - 3)] and s.n_dropped == last - 3
+    assert s.ready_frames() == 0
+    before = s.n_dropped
+    for _ in range(25):                                    # then in real time: none dropped
+        frames = s.push(np.zeros(320, np.float32))
+        assert len(frames) <= 1
+    assert s.n_dropped == before and s.next_frame > last + 1
+    with pytest.raises(Exception, match="drop_behind_s"):
+        StreamConfig(drop_behind_s=0.0)
+
+
+@pytest.mark.parametrize("stall_s", [0.0, 0.8])
+def test_a_stalled_consumer_drops_frames_and_the_take_keeps_every_frame(engine, speech, stall_s):
+    """A paced source on a fake clock; at frame 15 the consumer stalls ``stall_s`` (the clock
+    jumps, as on a loaded machine): the blocks due meanwhile come in at once and the live
+    config drops the frames that fell behind instead of drifting; the run says how far behind
+    it was, the take still has every frame (a dropped one holds the frame before it) and the
+    whole run's audio is kept. Without a stall nothing is dropped."""
+    from memorytalker.studio.live import LIVE_CONFIG
+
+    clock = FakeClock()
+    got = []
+
+    def on_frame(f):
+        got.append(f)
+        if f.index == 15 and stall_s:
+            clock.now += stall_s
+
+    run = LiveRun(engine, FileSource(speech, realtime=True, clock=clock, sleep=clock.sleep),
+                  on_frame=on_frame, threads=1)
+    assert run.config.drop_behind_s == LIVE_CONFIG.drop_behind_s < stall_s or not stall_s
+    run.start_recording()
+    run.start()
+    assert run.wait(60)
+    total = n_frames_for(speech.size)
+    made = [f.index for f in got]
+    assert made == sorted(set(made)) and made[-1] == total - 1
+    assert len(made) + run.stats.dropped == total
+    np.testing.assert_array_equal(run.audio(), speech)
+    take = run.stop_recording()
+    assert [f.index for f in take.frames] == list(range(total)) and take.dropped == run.stats.dropped
+    if not stall_s:
+        assert run.stats.dropped == 0 and run.stats.max_behind_s < 0.1
+        return
+    assert run.stats.dropped > 0 and run.stats.max_behind_s >= stall_s - 0.05
+    first_gap = next(i for i, (a, b) in enumerate(zip(made, made[1:])) if b > a + 1)
+    held = made[first_gap]
+    np.testing.assert_array_equal(take.frames[held + 1].vertices, take.frames[held].vertices)
+    assert run.stream.dropped[0][0] == held + 1 > 15
 
 
 def test_live_run_paced_latency_and_take(engine, speech):

@@ -256,3 +256,15 @@ def test_eval_help_names_the_definitions(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "squared motion norm" in text and "x1e-6" in text
     assert "LDTW" in text and "this project's definitions" in text
+
+
+def test_eval_explains_nan_and_warns_on_a_handful_of_utterances():
+    from memorytalker.evaluation import evaluate as ev
+
+    assert ev.few_utterances_warning(ev.FEW_UTTERANCES) == []
+    (w,) = ev.few_utterances_warning(2)
+    assert "rest on 2 utterance(s)" in w and "too narrow" in w
+    assert ev._value(float("nan"), ev.nan_reason("mouth_amplitude_r", 2)).startswith(
+        "nan (a correlation over 2 utterance(s) needs at least 3")
+    assert ev._value(0.12345) == "0.123" and ev._value(-0.5, "why", 2) == "-0.50"
+    assert ev.nan_reason("unknown", 5) == "nan: undefined on this split"

@@ -1,6 +1,7 @@
 """Two-stage training end to end on a tiny VOCASET-layout corpus with a tiny random HuBERT."""
 
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -132,7 +133,7 @@ def test_run_config_refuses_unknown_keys(tmp_path, key):
 
 @pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("festival") is None,
                     reason="needs espeak-ng and festival")
-def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(tmp_path):
+def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(tmp_path, capsys, caplog):
     """The default's path on the smallest working corpus: basis vertex terms in mm, closure and gap,
     scale augmentation, text dropout, the memory skip and log scale gain, style statistics;
     eval's intervals, order, silhouette, LVE ratios and the style-scale sweep."""
@@ -156,8 +157,14 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     }
     path = tmp_path / "config.json"
     path.write_text(json.dumps(cfg))
-    for stage in ("1", "2"):
-        assert main(["train", "--stage", stage, "--config", str(path), "--no-progress"]) == 0
+    with caplog.at_level(logging.INFO, logger="memorytalker.training.report"):
+        for stage in ("1", "2"):
+            assert main(["train", "--stage", stage, "--config", str(path), "--no-progress"]) == 0
+    lines = [r.getMessage() for r in caplog.records if r.name == "memorytalker.training.report"]
+    assert [ln.split(":")[0] for ln in lines] == ["stage 1 epoch 1/2", "stage 1 epoch 2/2",
+                                                  "stage 2 epoch 1/1"]
+    assert all(" mse " in ln and "val_mse" in ln and " s/epoch, ETA " in ln for ln in lines)
+    assert "closure" in lines[0] and "style" in lines[2] and lines[-1].endswith("ETA 0 s")
     from memorytalker.model.checkpoint import load_checkpoint
 
     ck2 = load_checkpoint(tmp_path / "run" / "stage2" / "best.safetensors")
@@ -177,6 +184,7 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
                  "--checkpoint", str(run / "stage2" / "best.safetensors"), "--name", "s2",
                  "--oracle", "--sweep", "0,1,3", "--json", str(out)]) == 0
     res = json.loads(out.read_text())
+    printed = capsys.readouterr().out
     rows = res["rows"]
     for row in rows.values():
         lo, hi = row["lve_ci"]
@@ -184,9 +192,17 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     # one test speaker: no silhouette (undefined); the train split's speakers give one,
     # for stylised rows only
     assert all("style_silhouette" not in r for r in rows.values())
-    assert set(res["lve_ratios"]) == {"s2 / s1", "oracle style (ceiling) / s2"}
+    assert set(res["lve_ratios"]) == {"s2 / s1", "oracle style of s2 (ceiling) / s2"}
+    assert rows["oracle style of s2 (ceiling)"]["checkpoint"] == str(run / "stage2" / "best.safetensors")
     sweep = res["sweep"]
     assert sweep["scales"] == [0.0, 1.0, 3.0] and len(sweep["amplitude_mm"]) == 3
+    assert sweep["name"] == "s2" and sweep["checkpoint"] == rows["s2"]["checkpoint"]
+    n_test = rows["s1"]["n_sequences"]
+    assert (res["warnings"] != []) == (n_test < 10)            # the smoke corpus: a handful
+    assert (f"warning: the 95% intervals rest on {n_test} utterance(s) only" in printed) == (n_test < 10)
+    assert "style-scale sweep of s2 (" in printed and "| oracle style of s2 (ceiling) |" in printed
+    if np.isnan(rows["s2"]["mouth_amplitude_r"]):
+        assert "= nan (a correlation over" in printed
     assert isinstance(sweep["spans"], bool) and len(sweep["speaker_gt_mm"]) == 1
     train_out = tmp_path / "train_table.json"
     assert main(["eval", "--data", str(corpus), "--split", "train", "--no-progress",

@@ -183,6 +183,9 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
 
 BOOTSTRAP = 2000
 """Resamples of the bootstrap 95 % intervals (utterances drawn with replacement, seed 0)."""
+FEW_UTTERANCES = 10
+"""Below this many utterances ``eval`` warns that its bootstrap intervals are too narrow to
+trust (resampling 2 utterances gives at most 3 distinct corpus means)."""
 
 
 def _resamples(n: int, seed: int = 0) -> np.ndarray:
@@ -282,6 +285,38 @@ METRICS_HELP = (
     "this project's definitions: the paper names them but gives no formula or code.")
 
 
+_NAN_REASONS = {
+    "mouth_amplitude_r": "a correlation over {n} utterance(s) needs at least 3, with amplitudes "
+                         "that differ (nan: undefined)",
+    "mouth_amplitude_r_ci": "nan: too many resamples of so few utterances have no spread",
+    "speaker_order_spearman": "nan: one speaker, or the speakers' amplitudes tie",
+    "style_silhouette": "nan: needs at least 2 speakers with 2 utterances or more each",
+}
+
+
+def nan_reason(key: str, n_sequences: int) -> str:
+    """Why the figure ``key`` of ``eval`` is nan on a split of ``n_sequences`` utterances."""
+    return _NAN_REASONS.get(key, "nan: undefined on this split").format(n=n_sequences)
+
+
+def _value(v: float, reason: str = "", digits: int = 3) -> str:
+    """``v`` with ``digits`` decimals, or "nan (why)"."""
+    v = float(v)
+    if np.isnan(v):
+        return f"nan ({reason})" if reason else "nan"
+    return f"{v:.{digits}f}"
+
+
+def few_utterances_warning(n_sequences: int) -> list[str]:
+    """The warning ``eval`` prints (and writes to ``--json``) when its intervals rest on fewer
+    than :data:`FEW_UTTERANCES` utterances; none otherwise."""
+    if n_sequences >= FEW_UTTERANCES:
+        return []
+    return [f"the 95% intervals rest on {n_sequences} utterance(s) only: a bootstrap over so few "
+            f"(fewer than {FEW_UTTERANCES}) draws the same few utterances again and again, so the "
+            "intervals come out far too narrow to trust; evaluate a split with more utterances"]
+
+
 def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     from memorytalker.utils.device import add_device_argument
 
@@ -335,36 +370,53 @@ def run_eval(args) -> int:
                            upper_face_indices=args.upper_face_indices)
     rows: dict[str, dict] = {}
     engine = None
+    name = ""
     for i, ckpt in enumerate(args.checkpoint):
         engine = Engine.from_checkpoint(ckpt, device=args.device)
         name = names[i] if i < len(names) else ckpt.stem
         rows[name] = evaluate_checkpoint(engine, dataset, generic=True if args.generic else None,
                                          progress=not args.no_progress)
-    if args.oracle and engine is not None:
-        rows["oracle style (ceiling)"] = evaluate_checkpoint(engine, dataset, oracle=True,
-                                                             progress=not args.no_progress)
+        rows[name]["checkpoint"] = str(ckpt)
+    if args.oracle and engine is not None:     # of the last checkpoint, named so
+        rows[f"oracle style of {name} (ceiling)"] = dict(
+            evaluate_checkpoint(engine, dataset, oracle=True, progress=not args.no_progress),
+            checkpoint=str(args.checkpoint[-1]))
     sweep = None
     if scales is not None and engine is not None:
         sweep = style_scale_sweep(engine, dataset, scales, progress=not args.no_progress)
+        sweep.update(name=name, checkpoint=str(args.checkpoint[-1]))
     kind = "synthetic" if dataset.kind == "synthetic" else dataset.kind
     table = format_table({name: {k: v for k, v in r.items() if k in METRIC_INFO}
                           for name, r in rows.items()}, dataset=kind)
-    extra = ["", f"split: {args.split} ({len(dataset)} sequences, {len(dataset.subjects)} speakers)"]
+    n_seq = len(dataset)
+    extra = ["", f"split: {args.split} ({n_seq} sequences, {len(dataset.subjects)} speakers)"]
+    warnings = few_utterances_warning(n_seq)
+    for w in warnings:
+        log.warning("%s", w)
+    extra += [f"warning: {w}" for w in warnings]
+    for row_name, r in rows.items():
+        if any(isinstance(v, float) and np.isnan(v) for k, v in r.items() if k in METRIC_INFO):
+            extra.append(f"{row_name}: nan in the table: that metric is undefined on this split "
+                         "(no frames or vertices it is computed over)")
     for name, r in rows.items():
         if "phone_frame_accuracy" in r:
             extra.append(f"{name}: content-head phone frame accuracy = {r['phone_frame_accuracy']:.3f}")
         if "mouth_amplitude_r" in r:
             ci = r.get("mouth_amplitude_r_ci")
             extra.append(f"{name}: Pearson r (mouth-opening amplitude, pred vs GT, per utterance) = "
-                         f"{r['mouth_amplitude_r']:.3f}" + (f" [95% CI {ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+                         f"{_value(r['mouth_amplitude_r'], nan_reason('mouth_amplitude_r', n_seq))}"
+                         + (f" [95% CI {_value(ci[0])}, {_value(ci[1])}]" if ci else "")
+                         + (f" ({nan_reason('mouth_amplitude_r_ci', n_seq)})"
+                            if ci and not np.isnan(r["mouth_amplitude_r"]) and np.isnan(ci).any() else "")
                          + f"; mode {r['mode']}")
         extra.append(f"{name}: LVE {r['lve'] * 1e5:.3f} [95% CI {r['lve_ci'][0] * 1e5:.3f}, "
                      f"{r['lve_ci'][1] * 1e5:.3f}] x1e-5 m^2")
         if "speaker_order_spearman" in r:
             extra.append(f"{name}: per-speaker amplitude order {'right' if r['speaker_order_ok'] else 'WRONG'} "
-                         f"(Spearman {r['speaker_order_spearman']:.2f})")
+                         f"(Spearman {_value(r['speaker_order_spearman'], nan_reason('speaker_order_spearman', n_seq), 2)})")
         if "style_silhouette" in r:
-            extra.append(f"{name}: speaker silhouette of the style features f_s = {r['style_silhouette']:.3f}")
+            extra.append(f"{name}: speaker silhouette of the style features f_s = "
+                         f"{_value(r['style_silhouette'], nan_reason('style_silhouette', n_seq))}")
     names_list = list(rows)
     ratios = {}
     for prev, cur in zip(names_list[:-1], names_list[1:]):
@@ -374,7 +426,7 @@ def run_eval(args) -> int:
                      "(paired bootstrap over utterances)")
     if sweep is not None:
         pts = ", ".join(f"{s:g}: {a:.1f}" for s, a in zip(sweep["scales"], sweep["amplitude_mm"]))
-        extra.append(f"style-scale sweep (scale: mean mouth-opening amplitude mm) {pts}; the speakers' "
+        extra.append(f"style-scale sweep of {sweep['name']} (scale: mean mouth-opening amplitude mm) {pts}; the speakers' "
                      f"true amplitudes span {sweep['gt_range_mm'][0]:.1f}-{sweep['gt_range_mm'][1]:.1f} mm: "
                      f"{'spanned' if sweep['spans'] else 'NOT spanned'}")
     for name, r in rows.items():
@@ -394,5 +446,6 @@ def run_eval(args) -> int:
     if args.json:
         with atomic_output(args.json) as tmp:
             tmp.write_text(json.dumps({"split": args.split, "data": str(args.data), "rows": rows,
-                                       "lve_ratios": ratios, "sweep": sweep}, indent=2, default=float))
+                                       "lve_ratios": ratios, "sweep": sweep, "warnings": warnings},
+                                      indent=2, default=float))
     return 0

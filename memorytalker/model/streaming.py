@@ -78,6 +78,11 @@ class StreamConfig:
     catch_up_frames: at most this many frames that are ready at once (a stream that fell
         behind) are made from one backbone window, the newest one; 1: every frame from its
         own window, so the frames do not depend on how the audio arrived.
+    drop_behind_s: None: every frame is made, however late. A number: when more than this
+        many seconds of frames are ready at once (the audio came in faster than the frames
+        were made: a loaded machine), the older ones are dropped (not made; their ranges in
+        :attr:`StreamingEngine.dropped`) and the newest ``catch_up_frames`` are made, so a live
+        stream stays in real time instead of falling ever further behind.
     """
 
     lookback_s: float = 1.5
@@ -88,6 +93,7 @@ class StreamConfig:
     style_every: int = 10
     preroll_s: float = 0.5
     catch_up_frames: int = 1
+    drop_behind_s: float | None = None
 
     def __post_init__(self) -> None:
         checks = {
@@ -99,6 +105,7 @@ class StreamConfig:
             "style_every": self.style_every >= 1,
             "preroll_s": 0.0 <= self.preroll_s <= 10.0,
             "catch_up_frames": 1 <= self.catch_up_frames <= 60,
+            "drop_behind_s": self.drop_behind_s is None or 0.0 < self.drop_behind_s <= 60.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -189,6 +196,7 @@ class StreamingEngine:
         self._style_frame = -10**9
         self._finished = False
         self._last_frame = 10**12       # known at flush: the clip's last frame
+        self.dropped: list[tuple[int, int]] = []   # [start, end) frame ranges not made
 
     def pin_style(self, style) -> None:
         """Use this StyleOutput (batch 1) instead of re-estimating (None: estimate again)."""
@@ -220,6 +228,7 @@ class StreamingEngine:
         self.n_samples += x.size
         out: list[LiveFrame] = []
         while self._window_end(self.next_frame) <= self.n_samples:
+            self._drop_late_frames()
             g1 = self.next_frame + 1                 # frames ready now: catch up in one pass
             while g1 - self.next_frame < self.config.catch_up_frames and \
                     self._window_end(g1) <= self.n_samples:
@@ -227,6 +236,43 @@ class StreamingEngine:
             out += self._steps(self.next_frame, g1, self._window_end(g1 - 1))
         self._trim()
         return out
+
+    def ready_frames(self) -> int:
+        """Frames whose audio is in but that are not made yet (0 when in real time)."""
+        g = max(self.next_frame, int(math.floor(
+            (self.n_samples / SAMPLE_RATE - self.config.margin_s) * self.fps)) - self.config.lookahead_frames)
+        while g >= self.next_frame and self._window_end(g) > self.n_samples:
+            g -= 1
+        while self._window_end(g + 1) <= self.n_samples:
+            g += 1
+        return max(0, g + 1 - self.next_frame)
+
+    @property
+    def n_dropped(self) -> int:
+        """Frames dropped so far (``config.drop_behind_s``)."""
+        return sum(e - s for s, e in self.dropped)
+
+    def _drop_late_frames(self) -> None:
+        """``config.drop_behind_s``: skip to the newest ``catch_up_frames`` ready frames when
+        more than that many seconds of frames are ready. The decoder's past-frame cache starts
+        again after the gap (as at the stream's start); the style estimate goes on."""
+        limit = self.config.drop_behind_s
+        if limit is None:
+            return
+        ready = self.ready_frames()
+        if ready / self.fps <= limit:
+            return
+        start, end = self.next_frame, self.next_frame + ready - self.config.catch_up_frames
+        if end <= start:
+            return
+        if self.dropped and self.dropped[-1][1] == start:
+            self.dropped[-1] = (self.dropped[-1][0], end)
+        else:
+            self.dropped.append((start, end))
+        self.next_frame = end
+        self._cache = []
+        self._cache_lo = end
+        log.debug("stream behind by %d frames: dropped frames %d-%d", ready, start, end - 1)
 
     def flush(self) -> list[LiveFrame]:
         """End of input: the remaining frames up to ``n_frames_for(n_samples)``, each from

@@ -16,6 +16,14 @@ scrolling panels, measures latency, and records takes:
   the audio and the frames in between as a :class:`LiveTake` (frames re-numbered from 0,
   the wav cut to the same span), which becomes a clip like any other
   (:meth:`LiveTake.result`).
+* **under load** (a machine too busy to make frames in real time) the live config drops the
+  frames that fell more than ``LIVE_CONFIG.drop_behind_s`` behind and makes the newest
+  (:class:`~memorytalker.model.streaming.StreamConfig`), so the face stays in real time
+  instead of drifting seconds behind; every block waiting is taken in at once. The run says
+  so (:attr:`LiveStats.dropped`, :attr:`LiveRun.behind_s`); a take keeps every frame (a
+  dropped one holds the frame shown before it, :attr:`LiveTake.dropped` counts them) and all
+  of its audio, and the whole run's audio stays (:meth:`LiveRun.audio`, up to
+  :data:`KEEP_RUN_S`): :meth:`LiveMode.stop` opens it as a clip, decoded offline.
 """
 
 from __future__ import annotations
@@ -39,11 +47,17 @@ log = logging.getLogger(__name__)
 
 __all__ = ["LiveMode", "LiveRun", "LiveStats", "LiveTake", "LIVE_CONFIG", "percentiles"]
 
-#: The live run's windows: the defaults, and a stream that fell behind (compute slower than
-#: real time for a while) catches up with up to 8 frames per backbone pass.
-LIVE_CONFIG = StreamConfig(catch_up_frames=8)
-#: At most this many waiting blocks (20 ms each) go into one push.
+#: The live run's windows: the defaults; a stream that fell behind (compute slower than
+#: real time for a while) catches up with up to 8 frames per backbone pass, and one more than
+#: 0.5 s behind drops the older frames (stays in real time).
+LIVE_CONFIG = StreamConfig(catch_up_frames=8, drop_behind_s=0.5)
+#: At most this many waiting blocks (20 ms each) go into one push (a stream that drops late
+#: frames takes every waiting block: they would only wait).
 MAX_BLOCKS_PER_PUSH = 25
+#: Seconds of a live run's audio kept for :meth:`LiveRun.audio` (16 kHz float32: 3.8 MB a minute).
+KEEP_RUN_S = 1800.0
+#: A run this far behind (seconds of audio in, frames not made yet) says so.
+BEHIND_S = 0.25
 
 
 def percentiles(values, qs=(50, 95, 100)) -> dict[str, float]:
@@ -64,6 +78,8 @@ class LiveStats:
     shown: deque = field(default_factory=deque)       # audio captured -> frame on screen
     compute: deque = field(default_factory=deque)     # StreamingEngine work per frame
     frames: int = 0
+    dropped: int = 0                                  # frames not made (too late)
+    max_behind_s: float = 0.0                         # the most it fell behind
 
     def add(self, latency: float | None, compute: float) -> None:
         self.frames += 1
@@ -79,8 +95,9 @@ class LiveStats:
             self.shown.popleft()
 
     def summary(self) -> dict:
-        return {"frames": self.frames, "latency_s": percentiles(self.latency),
-                "shown_s": percentiles(self.shown), "compute_s": percentiles(self.compute)}
+        return {"frames": self.frames, "dropped": self.dropped, "max_behind_s": self.max_behind_s,
+                "latency_s": percentiles(self.latency), "shown_s": percentiles(self.shown),
+                "compute_s": percentiles(self.compute)}
 
 
 @dataclass
@@ -92,6 +109,7 @@ class LiveTake:
     frames: list[LiveFrame]
     fps: float
     config: StreamConfig
+    dropped: int = 0          # frames the stream dropped: each holds the frame before it
 
     @property
     def n_frames(self) -> int:
@@ -144,6 +162,9 @@ class LiveRun:
         self._rec_start = 0             # stream sample where the recording's audio starts
         self._rec_first = 0             # stream frame of the take's frame 0
         self._ready_at: dict[int, float] = {}
+        self._run_audio: deque = deque()        # every block's samples (KEEP_RUN_S of them)
+        self._run_samples = 0
+        self.behind_s = 0.0                     # audio in that no frame was made of yet (s)
         self.error: str | None = None
         self.threads = threads
 
@@ -210,14 +231,31 @@ class LiveRun:
             self._rec_audio, self._rec_frames = None, []
         if not frames:
             raise MemoryTalkerError("the take is empty: record for at least one frame")
-        n = len(frames)
+        from dataclasses import replace
+
+        # every frame from the first to the last made; a dropped one holds the one before it
+        by_index = {f.index: f for f in frames}
+        first, last = frames[0].index, frames[-1].index
+        held, shown = 0, frames[0]
+        full = []
+        for g in range(first, last + 1):
+            if g in by_index:
+                shown = by_index[g]
+            else:
+                held += 1
+            full.append(replace(shown, index=g - self._rec_first))
+        n = len(full)
         length = int(round(n * SAMPLE_RATE / self.fps))
         wav = np.zeros(length, np.float32)
         wav[:min(length, audio.size)] = audio[:length]
-        from dataclasses import replace
+        return LiveTake(wav, full, self.fps, self.config, dropped=held)
 
-        frames = [replace(f, index=f.index - self._rec_first) for f in frames]
-        return LiveTake(wav, frames, self.fps, self.config)
+    def audio(self) -> np.ndarray:
+        """The whole run's audio so far, (N,) float32 16 kHz from its first sample (the last
+        :data:`KEEP_RUN_S` seconds of a longer run)."""
+        with self._lock:
+            blocks = list(self._run_audio)
+        return np.concatenate(blocks) if blocks else np.zeros(0, np.float32)
 
     def recent_audio(self, start: int, end: int) -> np.ndarray:
         """Stream samples [start, end) of the last ``history`` frames' span (zeros where
@@ -266,12 +304,21 @@ class LiveRun:
                         break
                     continue
                 blocks = [block]     # take every block already waiting (a stream behind)
-                while len(blocks) < MAX_BLOCKS_PER_PUSH and (more := self.source.read(timeout=0)) is not None:
+                limit = MAX_BLOCKS_PER_PUSH if self.config.drop_behind_s is None else 1 << 30
+                while len(blocks) < limit and (more := self.source.read(timeout=0)) is not None:
                     blocks.append(more)
                 with self._lock:
                     for b in blocks:
                         self._take_in(b)
-                self._emit(self.stream.push(np.concatenate([b.samples for b in blocks])))
+                samples = np.concatenate([b.samples for b in blocks])
+                self._note_behind(samples.size)
+                dropped = self.stream.n_dropped
+                made = self.stream.push(samples)
+                if self.stream.n_dropped > dropped:
+                    self.stats.dropped = self.stream.n_dropped
+                    log.info("live: %d frame(s) too late, dropped (%d in all)",
+                             self.stream.n_dropped - dropped, self.stream.n_dropped)
+                self._emit(made)
         except MemoryTalkerError as err:
             reason = str(err)
         except Exception as err:  # noqa: BLE001 - a bug or device failure: end the run, say why
@@ -283,8 +330,20 @@ class LiveRun:
             if self.on_end is not None:
                 self.on_end(reason)
 
+    def _note_behind(self, incoming: int) -> None:
+        """How far the frames lag the audio (s) as ``incoming`` more samples arrive: the audio
+        in beyond what the next frame waits for (about one block when in real time)."""
+        ahead = self.stream.n_samples + int(incoming) - self.stream.window_end(self.stream.next_frame)
+        self.behind_s = max(0.0, ahead / SAMPLE_RATE)
+        self.stats.max_behind_s = max(self.stats.max_behind_s, self.behind_s)
+
     def _take_in(self, block) -> None:
-        """Book a block (under the lock): its capture time, the recent audio, a recording."""
+        """Book a block (under the lock): its capture time, the recent audio, the run's audio,
+        a recording."""
+        self._run_audio.append(block.samples)
+        self._run_samples += block.samples.size
+        while self._run_samples > KEEP_RUN_S * SAMPLE_RATE and len(self._run_audio) > 1:
+            self._run_samples -= self._run_audio.popleft().size
         self._blocks.append((block.start, block.end, block.t_end))
         self._recent.append((block.start, block.samples))
         while self._recent and self._recent[0][0] + self._recent[0][1].size < block.end - self._keep_samples:
@@ -315,7 +374,9 @@ class LiveMode(Observable):
     last ``window_s`` seconds in the session (:meth:`Session.show_window`), so every internals
     panel (waveform, key addresses, style, retrieved memory) scrolls with the stream.
     :meth:`stop_recording` opens the take as the session's clip (:meth:`Session.open_take`)
-    and ends live mode: it then replays, compares and exports like any clip.
+    and ends live mode: it then replays, compares and exports like any clip. :meth:`stop` (and
+    the end of the source) opens the whole run's audio as the clip, decoded offline (only
+    the last ``window_s`` were shown in the session while live).
 
     Events: ``running`` (bool), ``frame`` (the newest LiveFrame), ``recording`` (bool),
     ``take`` (the LiveTake), ``ended`` (None, or why the stream stopped).
@@ -330,6 +391,7 @@ class LiveMode(Observable):
         self.panel_interval_s = float(panel_interval_s)
         self.run: LiveRun | None = None
         self.takes = 0
+        self.runs = 0
         self._new: deque = deque()
         self._ended: deque = deque()
         self._last_panels = 0.0
@@ -350,7 +412,7 @@ class LiveMode(Observable):
         ``error`` event) if there is no model or the source cannot start."""
         s = self.session
         if self.run is not None:
-            self.stop()
+            self.stop(keep_audio=False)
         if s.engine is None:
             s.report(MemoryTalkerError("open a checkpoint before starting live mode"), "live mode")
             return False
@@ -373,8 +435,10 @@ class LiveMode(Observable):
                          f"(latency {run.stream.latency_s * 1000:.0f} ms + compute)")
         return True
 
-    def stop(self) -> None:
-        """End the stream (the session keeps its last window; a recording is dropped)."""
+    def stop(self, keep_audio: bool = True) -> None:
+        """End the stream; a recording is dropped. ``keep_audio``: the whole run's audio (not
+        only the last window that was shown) becomes the session's clip "live run N", decoded
+        offline; False: the session keeps its last window."""
         run, self.run = self.run, None
         if run is None:
             return
@@ -382,9 +446,13 @@ class LiveMode(Observable):
         if run.recording:
             self.emit("recording", False)
         self.emit("running", False)
+        wav = run.audio() if keep_audio else None
+        if wav is not None and wav.size >= SAMPLE_RATE / run.fps:
+            self.runs += 1
+            self.session.load_wav(wav, f"live run {self.runs}")
 
     def close(self) -> None:
-        self.stop()
+        self.stop(keep_audio=False)
         self._unsub()
 
     def start_recording(self) -> None:
@@ -405,7 +473,7 @@ class LiveMode(Observable):
             self.session.report(err, "recording")
             return None
         self.emit("recording", False)
-        self.stop()
+        self.stop(keep_audio=False)
         self.takes += 1
         name = f"live take {self.takes}"
         self.session.open_take(take.wav, take.result(self.session.engine, self.session.template), name)

@@ -428,6 +428,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     import torch
 
     from memorytalker.backbones import load_backbone
+    from memorytalker.training.report import EpochReport
     from memorytalker.utils.progress import terminal_progress
     from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
     from memorytalker.data.phones import PHONES
@@ -583,6 +584,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     log_path = out / "log.jsonl"
     bar = terminal_progress(progress and dist_info.main, unit="epoch")
     bar.start(tc.epochs - start_epoch, f"stage {stage}")
+    report = EpochReport(stage, tc.epochs, first_epoch=start_epoch, progress=bar)
     for epoch in range(start_epoch, tc.epochs):
         t_epoch = time.perf_counter()
         for group in optimizer.param_groups:
@@ -636,8 +638,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
                 _save_state(out, optimizer, epoch, best, model)
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
-            bar.note(f"loss={record.get('total', 0):.2e}, val={record['val_mse']:.2e}")
-            log.info("stage %d epoch %d: %s", stage, epoch, record)
+            report.epoch(epoch, record, improved=improved)
+            log.debug("stage %d epoch %d: %s", stage, epoch, record)
         dist_info.barrier()
         bar.advance()
     bar.close()

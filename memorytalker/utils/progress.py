@@ -48,6 +48,11 @@ class Progress:
     def note(self, text: str) -> None:
         """A short status of the current stage (e.g. the last loss), shown beside the bar."""
 
+    def write(self, text: str) -> bool:
+        """Print ``text`` as a line above a bar on the terminal; False when there is no bar
+        shown (the caller logs the line instead)."""
+        return False
+
     def close(self) -> None:
         """End reporting (closes a tqdm bar); safe to call twice."""
 
@@ -106,6 +111,14 @@ class TqdmProgress(Progress):
     def note(self, text: str) -> None:
         if self._bar is not None:
             self._bar.set_postfix_str(str(text))
+
+    def write(self, text: str) -> bool:
+        if self._bar is None or self._bar.disable:    # no bar (not a terminal: tqdm's default)
+            return False
+        import sys
+
+        self._bar.write(str(text), file=self._file or sys.stderr)   # stdout stays the result's
+        return True
 
     def close(self) -> None:
         if self._bar is not None:

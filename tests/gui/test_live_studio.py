@@ -54,9 +54,19 @@ def test_live_file_streams_through_the_window(window, qtbot, gui_assets):
 
 
 def test_live_ends_with_the_file(window, qtbot, gui_assets):
+    """The run ends with its file and all of its audio becomes the clip, decoded offline (only
+    its last 5 s were left)."""
+    from memorytalker.media.audio import load_audio, n_frames_for
+
     assert window.live.start_file(gui_assets["clip"], realtime=False)
     qtbot.waitUntil(lambda: window.live.run is None, timeout=60000)
-    assert not window.view.live and window.session.audio_path.name == "live"
+    s = window.session
+    assert not window.view.live and s.audio_path.name == "live run 1"
+    wav = load_audio(gui_assets["clip"])
+    np.testing.assert_array_equal(s.audio, wav)
+    wait_idle(qtbot, window)
+    qtbot.waitUntil(lambda: s.features is not None and s.result.n_frames == n_frames_for(wav.size),
+                    timeout=60000)
 
 
 def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
@@ -94,11 +104,15 @@ def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
     assert doc["extra"]["glb"]["targets"] == 52 and doc["audio_sha256"] is None   # no file
 
 
-def test_stop_live_keeps_the_window(window, qtbot, gui_assets):
-    _live(window, qtbot, gui_assets, loop=True)
+def test_stop_live_keeps_the_whole_run(window, qtbot, gui_assets):
+    run = _live(window, qtbot, gui_assets, loop=True)
     window.actions["live.stop"].trigger()
     assert window.live.run is None and not window.view.live
-    assert window.session.result is not None
+    s = window.session
+    assert s.audio_path.name == "live run 1" and s.audio.size == run.audio().size
+    assert s.audio.size >= run.stats.frames * 16000 / 30 - 1000     # every frame's audio
+    wait_idle(qtbot, window)
+    qtbot.waitUntil(lambda: s.features is not None and s.result is not None, timeout=60000)
 
 
 def test_arkit_dock_shows_curves_and_playhead(window, qtbot):
