@@ -31,7 +31,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["RIGHT_DOCKS", "BOTTOM_DOCKS", "PREFERRED_SIZE", "apply_default_layout",
            "place_tool_dock", "fit_tool_window", "min_height", "column_height", "initial_size",
-           "keep_on_screen", "screen_room", "fit_to_screen", "fit_docks", "unelide_tabs", "off_screen_controls"]
+           "keep_on_screen", "screen_room", "fit_to_screen", "fit_docks", "unelide_tabs",
+           "off_screen_controls"]
 
 RIGHT_DOCKS = ("style", "retrieved", "log")      # column order; retrieved + log are tabs
 BOTTOM_DOCKS = ("waveform", "keys")              # left to right
@@ -151,11 +152,11 @@ def unelide_tabs(win: QMainWindow) -> None:
 
 
 def off_screen_controls(win: QWidget) -> list[str]:
-    """Every shown control of ``win`` (buttons, combo and spin boxes, sliders, line edits,
-    tab bars) that is not wholly inside its screen's available geometry or is cut by a
-    parent: ``["QToolButton 'loop' at 1540,960 20x22", ...]`` (empty when all are on screen)."""
-    from PySide6.QtWidgets import (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox,
-                                   QLineEdit, QTabBar)
+    """Every shown control of ``win`` (buttons, combo and spin boxes, sliders, tab bars)
+    that is not wholly inside its screen's available geometry or is cut by a parent:
+    ``["QToolButton 'loop' at 1540,960 20x22", ...]`` (empty when all are on screen; a
+    control in a dock tab behind another is not shown, not off screen)."""
+    from PySide6.QtWidgets import QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox, QTabBar
 
     screen = win.screen()
     free = screen.availableGeometry() if screen is not None else None
@@ -163,7 +164,7 @@ def off_screen_controls(win: QWidget) -> list[str]:
     out = []
     for w in win.findChildren(QWidget):
         if not isinstance(w, kinds) or isinstance(w.parentWidget(), QAbstractSpinBox) \
-                or not w.isVisibleTo(win) or not w.isVisible() or isinstance(w, QLineEdit):
+                or not w.isVisible():
             continue
         if w.window() is not win:          # a popup, a floating dock
             continue

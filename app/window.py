@@ -17,10 +17,9 @@ import shiboken6
 from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QActionGroup, QKeySequence
 from PySide6.QtWidgets import (QAbstractButton, QApplication, QComboBox, QDialog, QDockWidget,
-                               QFileDialog, QLabel,
-                               QMainWindow, QMessageBox, QProgressBar, QTableWidget,
-                               QTableWidgetItem,
-                               QToolBar, QVBoxLayout, QWhatsThis, QWidget)
+                               QFileDialog, QLabel, QMainWindow, QMessageBox, QProgressBar,
+                               QTableWidget, QTableWidgetItem, QToolBar, QVBoxLayout, QWhatsThis,
+                               QWidget)
 
 from app.actions import ActionRegistry
 from app.help import DockTitleBar, PanelGuide, install_help
@@ -464,7 +463,7 @@ class MainWindow(QMainWindow):
         self._apply_layout()
         self._shown_once = True
 
-    def event(self, ev) -> bool:  # noqa: D401
+    def event(self, ev) -> bool:
         """A layout change (a model with more slot names, a tool dock) may raise the docks'
         minimums past the screen: fit the window again (:func:`app.layout.fit_to_screen`)."""
         done = super().event(ev)
