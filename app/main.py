@@ -62,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=300.0,
                    help="with --screenshot: give up after this many seconds")
     p.add_argument("--size", type=window_size, default=None, metavar="WxH",
-                   help="window size, e.g. 1600x1000")
+                   help="window size, e.g. 1600x1000, even larger than the screen (default: "
+                        "1600x1000 or the screen's free area, whichever is smaller)")
     p.add_argument("--panel", action="append", default=[], metavar="NAME",
                    help="bring panel NAME to the front (a tab behind another): lipsync, "
                         "retrieved, log, arkit; repeatable")
@@ -126,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     restore = on_signals(lambda signum: QTimer.singleShot(0, lambda: win.request_quit(signum)))
     win.dialogs_enabled = args.screenshot is None
     if args.size:
+        win.fit_screen = False          # as asked, even larger than the screen (a screenshot)
         win.resize(*args.size)
     if args.camera:
         try:
@@ -256,7 +258,14 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             except (OSError, MemoryTalkerError):
                 saved = False
             if saved:
-                report.warning("saved %s (%.0f fps while playing)", args.screenshot, win.measured_fps)
+                from app.layout import off_screen_controls
+
+                free = win.screen().availableGeometry()
+                report.warning("saved %s (%.0f fps while playing); window %dx%d on a %dx%d screen",
+                               args.screenshot, win.measured_fps, win.width(), win.height(),
+                               free.width(), free.height())
+                for control in off_screen_controls(win):
+                    report.warning("off screen: %s", control)
             else:
                 win.errors.append(f"{args.screenshot}: cannot save the screenshot (is the "
                                   "folder writable and the suffix an image format such as .png?)")

@@ -488,6 +488,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     import torch
 
     from memorytalker.backbones import load_backbone
+    from memorytalker.training.report import EpochReport
     from memorytalker.utils.progress import terminal_progress
     from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
     from memorytalker.data.phones import PHONES
@@ -660,6 +661,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     lengths = [c.n_frames for c in train_clips]
     bar = terminal_progress(progress and dist_info.main, unit="epoch")
     bar.start(tc.epochs - start_epoch, f"stage {stage}")
+    report = EpochReport(stage, tc.epochs, first_epoch=start_epoch, progress=bar)
     for epoch in range(start_epoch, tc.epochs):
         t_epoch = time.perf_counter()
         for group in optimizer.param_groups:
@@ -713,8 +715,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
             with open(log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
             _save_state(out, optimizer, epoch, best, model, rng)   # every epoch: resumable
-            bar.note(f"loss={record.get('total', 0):.2e}, val={record['val_mse']:.2e}")
-            log.info("stage %d epoch %d: %s", stage, epoch, record)
+            report.epoch(epoch, record, improved=improved)
+            log.debug("stage %d epoch %d: %s", stage, epoch, record)
         dist_info.barrier()
         bar.advance()
     bar.close()
