@@ -128,8 +128,9 @@ def _read_json(text: str) -> list[tuple[str, float, float]]:
     out = []
     for i, row in enumerate(items):
         try:
-            ph, a, b = row
+            ph, a, b = row[-3:] if isinstance(row, list) and len(row) == 4 else row  # [word, phone, s, e]
             out.append((str(ph), float(a), float(b)))
         except (TypeError, ValueError):
-            raise AlignmentError(f"entry {i} {row!r} is not [phone, start_s, end_s]") from None
+            raise AlignmentError(f"entry {i} {row!r} is not [phone, start_s, end_s] "
+                                 "(or [word, phone, start_s, end_s])") from None
     return out

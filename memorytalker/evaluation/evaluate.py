@@ -91,20 +91,24 @@ def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 6
 
 
 def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle: bool = False,
-                        cache_dir: Path | None = None, progress: bool = True) -> dict[str, Any]:
-    """Metrics of one checkpoint on one split, plus per-speaker style figures."""
+                        closure: str = "auto", cache_dir: Path | None = None,
+                        progress: bool = True) -> dict[str, Any]:
+    """Metrics of one checkpoint on one split, plus per-speaker style figures; ``closure``
+    the bilabial closure mode of the decode (:class:`~memorytalker.model.inference.Overrides`)."""
     import torch
 
     from memorytalker.media.face import load_face_asset
     from memorytalker.model.inference import Overrides
     from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r
+    from memorytalker.evaluation.speech_proxies import bilabial_tightest
 
     stage = engine.checkpoint.info.get("stage")
     if generic is None:
         generic = stage != 2
-    lip_gap_pairs = None
+    lip_gap_pairs = face = None
     if dataset.kind == "synthetic":
-        lip_gap_pairs = load_face_asset().lip_gap_pairs
+        face = load_face_asset()
+        lip_gap_pairs = face.lip_gap_pairs
     acc = MetricAccumulator(dataset.require_lip_indices(), dataset.upper_face_indices,
                             lip_gap_pairs=lip_gap_pairs)
     cache_dir = cache_dir or Path(dataset.root) / "cache"
@@ -112,9 +116,11 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     clips = _clips_for(engine, dataset, cache_dir, progress)
     per_speaker: dict[str, dict[str, list]] = {}
     seqs = [dataset[i] for i in range(len(dataset))]
+    dataset_index = {q.id: i for i, q in enumerate(seqs)}
     oracle_w: dict[str, np.ndarray] = {}
     style_features: list[np.ndarray] = []
     phone_hits = phone_total = 0
+    tightest: dict[str, list[float]] = {"pred": [], "gt": []}     # mm, per bilabial
     if oracle:
         from memorytalker.training.motion_space import MotionSpace
 
@@ -128,9 +134,9 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         torch.set_grad_enabled(False)
     for seq in seqs:
         clip = clips[seq.id]
-        ov = Overrides(generic=generic)
+        ov = Overrides(generic=generic, closure=closure)
         if oracle:
-            ov = Overrides(slot_weights=tuple(enumerate(map(float, oracle_w[seq.subject]))))
+            ov = Overrides(slot_weights=tuple(enumerate(map(float, oracle_w[seq.subject]))), closure=closure)
         res = engine.decode(clip, ov, template=seq.template)
         t = min(res.n_frames, seq.n_frames)
         acc.add(res.vertices[:t], seq.vertices[:t], seq.template, seq_id=seq.id)
@@ -145,6 +151,10 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         if lip_gap_pairs is not None:
             rec["amp_pred"].append(mouth_opening_amplitude(res.vertices[:t], lip_gap_pairs))
             rec["amp_gt"].append(mouth_opening_amplitude(seq.vertices[:t], lip_gap_pairs))
+        phones = getattr(dataset.info(dataset_index[seq.id]), "phones", None) if face is not None else None
+        if phones:
+            for key, verts in (("pred", res.vertices[:t]), ("gt", seq.vertices[:t])):
+                tightest[key] += bilabial_tightest(1e3 * face.lip_gap(verts), phones, dataset.fps)
     torch.set_grad_enabled(True)
     results = dict(acc.results())
     speakers = {}
@@ -164,6 +174,8 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         results["mouth_amplitude_r"] = pearson_r(amp_p, amp_g) if len(amp_p) > 2 else float("nan")
     if phone_total:
         results["phone_frame_accuracy"] = phone_hits / phone_total
+    if tightest["pred"]:
+        results.update(closure_figures(tightest["pred"], tightest["gt"]))
     results["per_sequence"] = [{k: r[k] for k in ("id", "n_frames", "lve", "amp_pred", "amp_gt") if k in r}
                                for r in acc.per_sequence]
     for r, seq in zip(results["per_sequence"], seqs):
@@ -176,9 +188,25 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
 
         results["style_silhouette"] = silhouette(np.stack(style_features), [q.subject for q in seqs])
     results["mode"] = "oracle" if oracle else ("generic" if generic else "stylised")
+    results["closure"] = closure if engine.closure(closure) is not None else "off"
     results["checkpoint_sha256"] = engine.checkpoint_sha256
     results["n_sequences"] = len(seqs)
     return results
+
+
+def closure_figures(pred_mm: list[float], gt_mm: list[float]) -> dict[str, Any]:
+    """Bilabial closure of a split from the tightest lip gap (mm) of every /m b p/ in the
+    prediction and the ground truth (:func:`~memorytalker.evaluation.speech_proxies.bilabial_tightest`
+    of :meth:`~memorytalker.media.face.FaceAsset.lip_gap`): the share closed (tightest frame
+    <= ``CLOSED_MM``, 2.5 mm) and the median tightest gap, in metres like the other metrics."""
+    from memorytalker.evaluation.speech_proxies import CLOSED_MM
+
+    p, g = np.asarray(pred_mm, np.float64), np.asarray(gt_mm, np.float64)
+    return {"bilabials_closed": float(np.mean(p <= CLOSED_MM)),
+            "bilabial_median_gap": 1e-3 * float(np.median(p)),
+            "gt_bilabials_closed": float(np.mean(g <= CLOSED_MM)),
+            "gt_bilabial_median_gap": 1e-3 * float(np.median(g)),
+            "n_bilabials": int(p.size)}
 
 
 BOOTSTRAP = 2000
@@ -242,7 +270,7 @@ def _speaker_order(speakers: dict[str, dict]) -> dict[str, Any]:
 
 
 def style_scale_sweep(engine, dataset, scales, cache_dir: Path | None = None,
-                      progress: bool = True) -> dict[str, Any]:
+                      progress: bool = True, closure: str = "auto") -> dict[str, Any]:
     """Mean mouth-opening amplitude (mm) of the split with the style scale overridden to each
     of ``scales``, against the range of the speakers' true (ground-truth) amplitudes: the sweep
     *spans* that range when its lowest value is at most the quietest speaker's and its highest
@@ -263,7 +291,7 @@ def style_scale_sweep(engine, dataset, scales, cache_dir: Path | None = None,
             gt.setdefault(seq.subject, []).append(mouth_opening_amplitude(seq.vertices, pairs))
         amp = []
         for s in scales:
-            vals = [mouth_opening_amplitude(engine.decode(clips[q.id], Overrides(style_scale=float(s)),
+            vals = [mouth_opening_amplitude(engine.decode(clips[q.id], Overrides(style_scale=float(s), closure=closure),
                                                           template=q.template).vertices, pairs) for q in seqs]
             amp.append(1e3 * float(np.mean(vals)))
     spk = {k: 1e3 * float(np.mean(v)) for k, v in gt.items()}
@@ -296,6 +324,9 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--upper-face-indices", help="upper-face vertex indices")
     p.add_argument("--oracle", action="store_true", help="add the oracle-style row for the last checkpoint")
     p.add_argument("--generic", action="store_true", help="evaluate every checkpoint with the generic memory")
+    p.add_argument("--closure-row", action="store_true",
+                   help="evaluate every checkpoint (and the oracle and sweep) with the bilabial closure "
+                        "off, and add a row for the last checkpoint with it (--closure auto)")
     p.add_argument("--sweep", default=None, metavar="S1,S2,...",
                    help="style-scale sweep of the last checkpoint, e.g. 0,0.5,1,1.5,2,2.5,3: mean "
                         "mouth-opening amplitude per scale against the speakers' true range")
@@ -335,17 +366,29 @@ def run_eval(args) -> int:
                            upper_face_indices=args.upper_face_indices)
     rows: dict[str, dict] = {}
     engine = None
+    base = "off" if args.closure_row else "auto"
     for i, ckpt in enumerate(args.checkpoint):
         engine = Engine.from_checkpoint(ckpt, device=args.device)
+        if args.closure_row and i == len(args.checkpoint) - 1 and engine.closure("auto") is None:
+            raise MemoryTalkerError(f"--closure-row: {ckpt} has no bilabial closure (no closure "
+                                    "detector, or a mesh other than the bundled face)")
         name = names[i] if i < len(names) else ckpt.stem
         rows[name] = evaluate_checkpoint(engine, dataset, generic=True if args.generic else None,
-                                         progress=not args.no_progress)
+                                         closure=base, progress=not args.no_progress)
+    last = list(rows)[-1]
+    pairs = list(zip(list(rows)[:-1], list(rows)[1:]))
     if args.oracle and engine is not None:
-        rows["oracle style (ceiling)"] = evaluate_checkpoint(engine, dataset, oracle=True,
+        rows["oracle style (ceiling)"] = evaluate_checkpoint(engine, dataset, oracle=True, closure=base,
                                                              progress=not args.no_progress)
+        pairs.append((last, "oracle style (ceiling)"))
+    if args.closure_row and engine is not None:
+        name = f"{last} + bilabial closure"
+        rows[name] = evaluate_checkpoint(engine, dataset, generic=True if args.generic else None,
+                                         closure="auto", progress=not args.no_progress)
+        pairs.append((last, name))
     sweep = None
     if scales is not None and engine is not None:
-        sweep = style_scale_sweep(engine, dataset, scales, progress=not args.no_progress)
+        sweep = style_scale_sweep(engine, dataset, scales, progress=not args.no_progress, closure=base)
     kind = "synthetic" if dataset.kind == "synthetic" else dataset.kind
     table = format_table({name: {k: v for k, v in r.items() if k in METRIC_INFO}
                           for name, r in rows.items()}, dataset=kind)
@@ -353,6 +396,11 @@ def run_eval(args) -> int:
     for name, r in rows.items():
         if "phone_frame_accuracy" in r:
             extra.append(f"{name}: content-head phone frame accuracy = {r['phone_frame_accuracy']:.3f}")
+        if "bilabials_closed" in r:
+            extra.append(f"{name}: bilabial closure (tightest lip gap <= 2.5 mm) {100 * r['bilabials_closed']:.1f}% "
+                         f"of {r['n_bilabials']} (ground truth {100 * r['gt_bilabials_closed']:.1f}%), median "
+                         f"tightest {1e3 * r['bilabial_median_gap']:.2f} mm (ground truth "
+                         f"{1e3 * r['gt_bilabial_median_gap']:.2f} mm)")
         if "mouth_amplitude_r" in r:
             ci = r.get("mouth_amplitude_r_ci")
             extra.append(f"{name}: Pearson r (mouth-opening amplitude, pred vs GT, per utterance) = "
@@ -365,9 +413,8 @@ def run_eval(args) -> int:
                          f"(Spearman {r['speaker_order_spearman']:.2f})")
         if "style_silhouette" in r:
             extra.append(f"{name}: speaker silhouette of the style features f_s = {r['style_silhouette']:.3f}")
-    names_list = list(rows)
     ratios = {}
-    for prev, cur in zip(names_list[:-1], names_list[1:]):
+    for prev, cur in pairs:
         ratios[f"{cur} / {prev}"] = paired_lve_ratio(rows[cur]["per_sequence"], rows[prev]["per_sequence"])
     for key, v in ratios.items():
         extra.append(f"LVE ratio {key} = {v['ratio']:.3f} [95% CI {v['ci'][0]:.3f}, {v['ci'][1]:.3f}] "

@@ -451,7 +451,8 @@ class MetricAccumulator:
 #: (shown in mm for metre data); the paper's scales are LVE x1e-5 (VOCASET) / x1e-4 (BIWI),
 #: FVE x1e-6 (VOCASET) and FDD x1e-7 (VOCASET) / x1e-5 (BIWI), FDD in squared units.
 SCALES: dict[str, dict[str, float]] = {
-    "vocaset": {"lve": 1e-5, "fve": 1e-6, "fdd": 1e-7, "lip_max_l2": 1e-3, "mean_lip_error": 1e-3, "ldtw": 1e-3},
+    "vocaset": {"lve": 1e-5, "fve": 1e-6, "fdd": 1e-7, "lip_max_l2": 1e-3, "mean_lip_error": 1e-3, "ldtw": 1e-3,
+                "bilabial_median_gap": 1e-3},
     "biwi": {"lve": 1e-4, "fve": 1e-4, "fdd": 1e-5, "lip_max_l2": 1.0, "mean_lip_error": 1.0, "ldtw": 1.0},
 }
 SCALES["synthetic"] = dict(SCALES["vocaset"])
@@ -466,6 +467,8 @@ METRIC_INFO: dict[str, tuple[str, str, str]] = {
     "fdd": ("FDD", "sq", ""),  # signed GT - pred (squared motion norms): closer to 0 is better
     "ldtw": ("LDTW", "len", "↓"),
     "mouth_amplitude_r": ("Amplitude r", "none", "↑"),
+    "bilabials_closed": ("Bilabials closed", "none", "↑"),   # share <= 2.5 mm (evaluate.closure_figures)
+    "bilabial_median_gap": ("Bilabial gap", "len", "↓"),     # median tightest lip gap
     "n_sequences": ("Sequences", "count", ""),
     "n_frames": ("Frames", "count", ""),
 }

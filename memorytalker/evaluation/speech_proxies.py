@@ -33,8 +33,10 @@ from memorytalker.errors import MemoryTalkerError
 
 OPEN_VOWELS = frozenset({"aa", "ae", "ao", "aw", "ay"})
 LEAD_GUARD_S = 0.1
+CLOSED_MM = 2.5
+"""A bilabial counts as closed when its tightest frame is at most this (mm)."""
 TARGETS: dict[str, tuple[str, float]] = {
-    "bilabial_worst_mm": ("<=", 2.5),
+    "bilabial_worst_mm": ("<=", CLOSED_MM),
     "open_vowel_mean_mm": (">=", 8.0),
     "leading_silence_max_mm": ("<=", 2.5),
 }
@@ -62,6 +64,17 @@ def _frames_in(t: np.ndarray, s: float, e: float) -> np.ndarray:
     return idx
 
 
+def bilabial_tightest(gap: np.ndarray, phones: Sequence[tuple[str, float, float]],
+                      fps: float = 30.0) -> list[float]:
+    """The tightest lip gap (in ``gap``'s unit) of every /m b p/ of ``phones``
+    ``[(phone, start_s, end_s)]``: the smallest of ``gap`` (T,) over the frames whose centre
+    lies in the phone, or the frame nearest its centre (figure 1 of the module docstring;
+    :mod:`memorytalker.evaluation.evaluate` uses it on the synthetic corpus's ground truth too)."""
+    g = np.asarray(gap, np.float64).reshape(-1)
+    t = frame_times(len(g), fps)
+    return [float(g[_frames_in(t, s, e)].min()) for p, s, e in phones if p in BILABIALS]
+
+
 def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], wav: np.ndarray,
                 fps: float = 30.0, sr: int = 16000) -> dict[str, Any]:
     """The four figures of the module docstring for one clip.
@@ -83,7 +96,7 @@ def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], 
         raise MemoryTalkerError("lip_figures: need at least 2 finite lip-gap frames")
     t = frame_times(n, fps)
     ph = fill_silence(phones, n / fps)
-    bil = [float(gap[_frames_in(t, s, e)].min()) for p, s, e in ph if p in BILABIALS]
+    bil = bilabial_tightest(gap, ph, fps)
     opn = [float(gap[_frames_in(t, s, e)].max()) for p, s, e in ph if p in OPEN_VOWELS]
     first = next((s for p, s, _ in ph if p != "sil"), None)
     lead = gap[t < first - LEAD_GUARD_S] if first is not None else gap[:0]
@@ -93,7 +106,7 @@ def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], 
         "bilabial_mm": [round(b, 3) for b in bil],
         "bilabial_worst_mm": max(bil) if bil else None,
         "bilabial_mean_mm": float(np.mean(bil)) if bil else None,
-        "bilabials_ok": float(np.mean(np.array(bil) <= TARGETS["bilabial_worst_mm"][1])) if bil else None,
+        "bilabials_ok": float(np.mean(np.array(bil) <= CLOSED_MM)) if bil else None,
         "open_vowel_mm": [round(o, 3) for o in opn],
         "open_vowel_mean_mm": float(np.mean(opn)) if opn else None,
         "leading_silence_max_mm": float(lead.max()) if lead.size else None,

@@ -2,7 +2,8 @@
 export``, ``memorytalker-studio``): which checkpoint, which neutral template, which overrides.
 
 One argparse group (:func:`add_decode_arguments`) and one reader of it (:func:`decode_options`),
-so ``--checkpoint --template --style-scale --slot K=W --generic --device`` mean the same everywhere.
+so ``--checkpoint --template --style-scale --slot K=W --generic --closure --device`` mean the same
+everywhere.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.config import parse_assignments
+from memorytalker.model.closure import CLOSURE_MODES
 from memorytalker.model.inference import Overrides
 
 __all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "decode_argv", "parse_slot_weights"]
@@ -52,8 +54,8 @@ class DecodeOptions:
 
 
 def add_decode_arguments(parser: argparse.ArgumentParser, device: bool = True) -> argparse.ArgumentParser:
-    """Add ``--checkpoint --template --style-scale --slot K=W --generic`` (and, with
-    ``device``, ``--device``) to ``parser``."""
+    """Add ``--checkpoint --template --style-scale --slot K=W --generic --closure`` (and,
+    with ``device``, ``--device``) to ``parser``."""
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="model checkpoint (.safetensors); default: the bundled one")
     parser.add_argument("--template", type=Path, default=None,
@@ -65,6 +67,9 @@ def add_decode_arguments(parser: argparse.ArgumentParser, device: bool = True) -
                         help="replace the style weight of memory slot K by W (repeatable)")
     parser.add_argument("--generic", action="store_true",
                         help="generic (stage-1) motion memory, no stylisation")
+    parser.add_argument("--closure", choices=CLOSURE_MODES, default="auto",
+                        help="bilabial closure: seal the lips where the model hears m/b/p "
+                             "(auto: where the checkpoint has it; off: the decoder's output as it is)")
     if device:
         from memorytalker.utils.device import add_device_argument
 
@@ -74,8 +79,8 @@ def add_decode_arguments(parser: argparse.ArgumentParser, device: bool = True) -
 
 def decode_argv(options: DecodeOptions) -> list[str]:
     """The arguments that :func:`decode_options` reads back as ``options`` (the device
-    aside): ``--checkpoint C --template T --style-scale S --slot K=W ... --generic``, each
-    only when set; numbers as ``repr`` so that they survive exactly (1/3 stays 1/3)."""
+    aside): ``--checkpoint C --template T --style-scale S --slot K=W ... --generic
+    --closure off``, each only when set (not the default); numbers as ``repr`` so that they survive exactly (1/3 stays 1/3)."""
     argv: list[str] = []
     if options.checkpoint is not None:
         argv += ["--checkpoint", str(options.checkpoint)]
@@ -88,6 +93,8 @@ def decode_argv(options: DecodeOptions) -> list[str]:
         argv += ["--slot", f"{int(slot)}={float(weight)!r}"]
     if ov.generic:
         argv.append("--generic")
+    if ov.closure != "auto":
+        argv += ["--closure", ov.closure]
     return argv
 
 
@@ -106,7 +113,8 @@ def decode_options(args: argparse.Namespace) -> DecodeOptions:
     """The :class:`DecodeOptions` of parsed arguments (see :func:`add_decode_arguments`)."""
     overrides = Overrides(style_scale=getattr(args, "style_scale", None),       # OverrideError
                           slot_weights=parse_slot_weights(getattr(args, "slot", []) or []),
-                          generic=bool(getattr(args, "generic", False)))
+                          generic=bool(getattr(args, "generic", False)),
+                          closure=getattr(args, "closure", None) or "auto")
     device = getattr(args, "device", None)
     if device is not None:
         from memorytalker.utils.device import resolve_device

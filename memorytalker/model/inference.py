@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Iterator, Mapping
@@ -45,15 +45,20 @@ def _override_value(value: object, what: str) -> float:
 @dataclass(frozen=True)
 class Overrides:
     """User overrides applied at decode time. Validated on construction (OverrideError for a
-    non-finite or out-of-range value, a negative slot, a duplicated slot): no NaN ever
-    reaches the decoder. Slot indices above the model's count are refused at decode time
-    (SlotError) or dropped by :meth:`fitted` when a checkpoint with fewer slots is opened."""
+    non-finite or out-of-range value, a negative slot, a duplicated slot, an unknown closure
+    mode): no NaN ever reaches the decoder. Slot indices above the model's count are refused
+    at decode time (SlotError) or dropped by :meth:`fitted` when a checkpoint with fewer
+    slots is opened. ``closure``: the bilabial closure step (:mod:`memorytalker.model.closure`),
+    "auto" (on where the checkpoint has it) or "off"."""
 
     style_scale: float | None = None                    # replaces the predicted scalar
     slot_weights: tuple[tuple[int, float], ...] = ()    # (slot, weight) replaces w_s[slot]
     generic: bool = False                               # stage-1 memory, no stylisation
+    closure: str = "auto"                               # "auto" | "off"
 
     def __post_init__(self) -> None:
+        from memorytalker.model.closure import CLOSURE_MODES
+
         if self.style_scale is not None:
             object.__setattr__(self, "style_scale", _override_value(self.style_scale, "style scale"))
         pairs = []
@@ -69,25 +74,27 @@ class Overrides:
             raise OverrideError(f"slot overrides {pairs}: a slot is given twice")
         object.__setattr__(self, "slot_weights", tuple(sorted(pairs)))
         object.__setattr__(self, "generic", bool(self.generic))
+        if self.closure not in CLOSURE_MODES:
+            raise OverrideError(f"closure {self.closure!r}: expected one of {', '.join(CLOSURE_MODES)}")
 
     def fitted(self, n_slots: int) -> tuple["Overrides", tuple[int, ...]]:
         """``(overrides, dropped)``: these overrides without the slot overrides a model of
         ``n_slots`` slots does not have, and the slots that were dropped."""
         kept = tuple((s, w) for s, w in self.slot_weights if s < n_slots)
         dropped = tuple(s for s, _ in self.slot_weights if s >= n_slots)
-        return (self if not dropped else Overrides(self.style_scale, kept, self.generic)), dropped
+        return (self if not dropped else replace(self, slot_weights=kept)), dropped
 
     def with_slot(self, slot: int, weight: float | None) -> "Overrides":
         """A copy with slot ``slot`` set to ``weight`` (None removes that override)."""
         kept = tuple((s, w) for s, w in self.slot_weights if s != slot)
         if weight is not None:
             kept = kept + ((slot, weight),)       # checked (and sorted) by __post_init__
-        return Overrides(self.style_scale, kept, self.generic)
+        return replace(self, slot_weights=kept)
 
     def to_dict(self) -> dict:
         return {"style_scale": self.style_scale,
                 "slot_weights": {str(s): w for s, w in self.slot_weights},
-                "generic": self.generic}
+                "generic": self.generic, "closure": self.closure}
 
 
 @dataclass(frozen=True)
@@ -148,6 +155,7 @@ class InferenceResult:
     value_address: np.ndarray | None   # (T, n) when ground truth was given
     overrides: Overrides
     timings: Mapping[str, float]
+    closure: np.ndarray | None = None  # (T,) bilabial closure weights in [0, 1] (None: step off)
 
     @property
     def n_frames(self) -> int:
@@ -365,6 +373,26 @@ class Engine:
                 weights[int(slot)] = float(w)
         return weights, float(scale)
 
+    # -- bilabial closure ------------------------------------------------------------------
+    def closure(self, mode: str = "auto"):
+        """The :class:`~memorytalker.model.closure.Closure` step for ``mode`` ("auto" | "off"),
+        or None where it does not apply (off, no closure detector in the checkpoint, a mesh
+        other than the bundled face's)."""
+        from memorytalker.model.closure import Closure
+
+        return Closure.for_engine(self, mode)
+
+    def seal_probability(self, hidden) -> np.ndarray:
+        """(T,) float32 probability, per mesh frame, that the lips are sealed (the checkpoint's
+        closure detector on backbone features ``hidden`` (T*k, d) at k x fps)."""
+        import torch
+
+        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
+
+        with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
+            logits = self.model.seal_logits(hidden.float().unsqueeze(0).to(self.device))[0]
+            return torch.sigmoid(logits).float().cpu().numpy()
+
     # -- inference -------------------------------------------------------------------------
     def encode(self, wav: np.ndarray, sr: int = SAMPLE_RATE, *, n_frames: int | None = None) -> ClipFeatures:
         """Backbone + content head + style encoder for one clip (the cached part).
@@ -463,6 +491,9 @@ class Engine:
         hands over a result whose playhead frame is ready. ``storage`` "float16" keeps cached
         chunks as float16 offsets (half the memory, see ``vertex_track``). Its small ops (and
         the chunks') run with one intra-op thread (``SMALL_OP_THREADS``).
+
+        The bilabial closure (:mod:`memorytalker.model.closure`, ``overrides.closure``) seals
+        each chunk's lips after the vertex head; ``closure`` holds its per-frame weights.
         """
         import torch
 
@@ -471,6 +502,8 @@ class Engine:
 
         model = self.model
         t0 = time.perf_counter()
+        closure = self.closure(overrides.closure)
+        seal = None if closure is None else closure.weights(clip.hidden)[:clip.n_frames]
         with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
             predicted = model.style_weights(clip.style)[0]
             pred_scale = float(clip.style.scale[0])
@@ -496,6 +529,8 @@ class Engine:
                 y = model.decoder.head(model.head_input(model.decoder_states(inputs, frames=(a, b), cache=states),
                                                         inputs, slice(a, b)))
             y = y[0].reshape(b - a, -1, 3).cpu().numpy()
+            if seal is not None:
+                y = closure.apply(y, seal[a:b])
             if not np.isfinite(y.sum()):              # a sum: no (n, V, 3) bool copy
                 raise InferenceError(
                     f"the model produced {int((~np.isfinite(y)).sum())} NaN/inf vertex coordinates "
@@ -517,7 +552,8 @@ class Engine:
             stylised_memory=_ro(stylised), generic_memory=_ro(memory, copy=True),
             retrieved=_ro(inputs.recalled[0]), generic_retrieved=_ro(generic_retrieved),
             value_address=None if value is None else _ro(value),
-            overrides=overrides, timings=MappingProxyType(timings))
+            overrides=overrides, timings=MappingProxyType(timings),
+            closure=None if seal is None else _ro(seal))
 
     def infer(self, wav: np.ndarray, overrides: Overrides = Overrides(), sr: int = SAMPLE_RATE,
               *, template: np.ndarray | None = None,

@@ -115,7 +115,9 @@ class LiveFrame:
     index: frame number from the stream's first sample (time ``index / fps`` s).
     vertices (V, 3) metres; content_logits, key_address (n,); retrieved,
     generic_retrieved (c,); style_weights (n,) used, predicted_style_weights (n,),
-    style_features (n,) f_s of the current style estimate; audio_end: stream samples the
+    style_features (n,) f_s of the current style estimate; closure: the frame's bilabial
+    closure weight (:mod:`memorytalker.model.closure`, the same step as offline; its detector
+    reads one frame ahead, which the default look-ahead has); audio_end: stream samples the
     frame waited for; compute_s: seconds spent making it (backbone + decoder + style; a
     pass that made several frames shares its time among them); timings: the pass's
     backbone / style / decode seconds, its frame count and ``cpu``, the CPU seconds of this
@@ -137,6 +139,7 @@ class LiveFrame:
     audio_end: int
     compute_s: float
     timings: Mapping[str, float] = field(default_factory=dict)
+    closure: float | None = None     # the bilabial closure weight of this frame (None: step off)
 
 
 class StreamingEngine:
@@ -312,7 +315,13 @@ class StreamingEngine:
                                first_frame=first, rows=slice(r0, r0 + n))
             frame_content = model.mesh_rate(content)
             keys = frame_content.key_address[0, r0:r0 + n]
-            vertices = self._template[None] + out.offsets[0]
+            closure = self.engine.closure(overrides.closure)
+            seal = None
+            offsets = out.offsets[0]
+            if closure is not None:
+                seal = closure.weights(hidden)[r0:r0 + n]
+                offsets = torch.from_numpy(closure.apply(offsets.cpu().numpy(), seal)).to(offsets.device)
+            vertices = self._template[None] + offsets
             generic = keys @ model.memory.memory
             # keep the new frames' content features as they are now (they are shown with them)
             for j in range(n):
@@ -332,7 +341,8 @@ class StreamingEngine:
                           content_logits=_ro(frame_content.logits[0, r0 + j], copy=True),
                           key_address=_ro(keys[j], copy=True),
                           retrieved=_ro(out.retrieved[0, r0 + j], copy=True),
-                          generic_retrieved=_ro(generic[j], copy=True), **shared)
+                          generic_retrieved=_ro(generic[j], copy=True),
+                          closure=None if seal is None else float(seal[j]), **shared)
                 for j in range(n)]
 
 
@@ -380,4 +390,6 @@ def result_from_frames(frames: Iterable[LiveFrame], engine, *, template: np.ndar
         style_scale=float(last.style_scale), stylised_memory=_ro(memory * weights[:, None]),
         generic_memory=_ro(memory, copy=True), retrieved=stack("retrieved"),
         generic_retrieved=stack("generic_retrieved"), value_address=None, overrides=last.overrides,
-        timings=MappingProxyType(dict(timings or {"live compute": float(np.median([f.compute_s for f in frames]))})))
+        timings=MappingProxyType(dict(timings or {"live compute": float(np.median([f.compute_s for f in frames]))})),
+        closure=None if any(f.closure is None for f in frames)
+        else _ro(np.array([f.closure for f in frames], np.float32)))
