@@ -1,13 +1,17 @@
 """The real-speech lip figures of a checkpoint, for any wav + phone alignment (or transcript).
 
     .venv/bin/python scripts/real_speech_proxies.py CLIP.wav --align CLIP.TextGrid
+    .venv/bin/python scripts/real_speech_proxies.py ../shared/real-speech/*.wav [--closure off]
     .venv/bin/python scripts/real_speech_proxies.py CLIP.wav --text "what was said" [--save-alignment A.TextGrid]
     .venv/bin/python scripts/real_speech_proxies.py --proxy-set [--data data/synth] [--markdown T.md]
 
-Runs the checkpoint (``--checkpoint``, default the bundled one) on the audio and reports the
-four figures of :mod:`memorytalker.evaluation.speech_proxies`: every bilabial's tightest lip
-gap (target <= 2.5 mm each), the open vowels' mean widest gap (>= 8 mm), the leading silence
-(<= 2.5 mm) and the correlation of lip opening with the speech envelope.
+Runs the checkpoint (``--checkpoint``, default the bundled one; ``--closure`` as for
+``memorytalker infer``) on the audio and reports the four figures of
+:mod:`memorytalker.evaluation.speech_proxies`: every bilabial's tightest lip gap (target
+<= 2.5 mm each; their share closed and median), the open vowels' mean widest gap (>= 8 mm;
+the share of them under 4 mm), the leading silence (<= 2.5 mm) and the correlation of lip
+opening with the speech envelope. Several clips (each with its alignment beside it) are
+summarised as one set, e.g. the real-speech development set.
 
 Alignment: ``--align`` reads a TextGrid / label / JSON file (default: an alignment
 beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
@@ -88,17 +92,19 @@ def write_textgrid(path: Path, phones, duration: float) -> None:
 
 
 # ------------------------------------------------------------------------------ figures
-def clip_figures(engine, face, wav: np.ndarray, phones) -> tuple[dict, np.ndarray]:
+def clip_figures(engine, face, wav: np.ndarray, phones, closure: str = "auto") -> tuple[dict, np.ndarray]:
     from memorytalker.evaluation.speech_proxies import lip_figures
+    from memorytalker.model.inference import Overrides
 
-    res = engine.infer(wav)
+    res = engine.infer(wav, Overrides(closure=closure))
     gap = 1e3 * face.lip_gap(res.vertices)
     return lip_figures(gap, phones, wav, res.fps), gap
 
 
 def summarise(figs: list[dict]) -> dict:
-    """Corpus-level figures of several clips: worst / share of bilabials, mean of open vowels,
-    worst leading silence, mean envelope r."""
+    """Corpus-level figures of several clips: worst / mean / median / share closed of the
+    bilabials, mean and share under 4 mm of the open vowels, worst leading silence, mean
+    envelope r."""
     bil = [b for f in figs for b in f["bilabial_mm"]]
     opn = [o for f in figs for o in f["open_vowel_mm"]]
     lead = [f["leading_silence_max_mm"] for f in figs if f["leading_silence_max_mm"] is not None]
@@ -106,8 +112,10 @@ def summarise(figs: list[dict]) -> dict:
         "clips": len(figs), "bilabials": len(bil),
         "bilabial_worst_mm": max(bil) if bil else None,
         "bilabial_mean_mm": float(np.mean(bil)) if bil else None,
+        "bilabial_median_mm": float(np.median(bil)) if bil else None,
         "bilabials_ok": float(np.mean(np.array(bil) <= 2.5)) if bil else None,
         "open_vowels": len(opn), "open_vowel_mean_mm": float(np.mean(opn)) if opn else None,
+        "open_vowels_under_4mm": float(np.mean(np.array(opn) < 4.0)) if opn else None,
         "leading_silence_max_mm": max(lead) if lead else None,
         "leading_silence_mean_mm": float(np.mean(lead)) if lead else None,
         "envelope_r": float(np.nanmean([f["envelope_r"] for f in figs])),
@@ -123,13 +131,15 @@ def table(rows: dict[str, dict]) -> str:
         mark = "" if ok is None else (" ✓" if ok else " ✗")
         return f"{v:.2f}{mark}"
 
-    out = ["| clips | bilabial tightest: worst / mean mm (<= 2.5), share ok | open vowels mean mm (>= 8) "
-           "| leading silence max mm (<= 2.5) | envelope r |", "|---|---|---:|---:|---:|"]
+    out = ["| clips | bilabial tightest: worst / mean / median mm (<= 2.5), share ok | open vowels mean mm "
+           "(>= 8), share < 4 mm | leading silence max mm (<= 2.5) | envelope r |", "|---|---|---:|---:|---:|"]
     for name, s in rows.items():
         ok = meets(s)
         out.append(f"| {name} ({s['clips']} clips, {s['bilabials']} bilabials) | "
-                   f"{cell(s['bilabial_worst_mm'], ok['bilabial_worst_mm'])} / {cell(s['bilabial_mean_mm'])}, "
-                   f"{100 * (s['bilabials_ok'] or 0):.0f}% | {cell(s['open_vowel_mean_mm'], ok['open_vowel_mean_mm'])} | "
+                   f"{cell(s['bilabial_worst_mm'], ok['bilabial_worst_mm'])} / {cell(s['bilabial_mean_mm'])} / "
+                   f"{cell(s['bilabial_median_mm'])}, {100 * (s['bilabials_ok'] or 0):.0f}% | "
+                   f"{cell(s['open_vowel_mean_mm'], ok['open_vowel_mean_mm'])}, "
+                   f"{100 * (s['open_vowels_under_4mm'] or 0):.0f}% | "
                    f"{cell(s['leading_silence_max_mm'], ok['leading_silence_max_mm'])} | {s['envelope_r']:.2f} |")
     return "\n".join(out)
 
@@ -169,7 +179,8 @@ def proxy_clips(data: Path, seed: int = 0, split: str = "test"):
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("audio", nargs="?", type=Path, help="a wav (any rate; mixed to mono, 16 kHz)")
+    ap.add_argument("audio", nargs="*", type=Path, help="wav file(s) (any rate; mixed to mono, 16 kHz); "
+                                                       "several: one summary of them all")
     ap.add_argument("--align", type=Path, help="phone alignment: TextGrid, label file or JSON "
                                                "(default: CLIP.phones.json beside the clip)")
     ap.add_argument("--text", help="transcript to align with pocketsphinx (instead of --align)")
@@ -180,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", choices=("test", "val"), default="test",
                     help="--proxy-set: the corpus voices to use (val: for screening, test: the report)")
     ap.add_argument("--checkpoint", type=Path, help="checkpoint (default: the bundled one)")
+    ap.add_argument("--closure", choices=("auto", "off"), default="auto",
+                    help="the bilabial closure step of the decode (as memorytalker infer --closure)")
     ap.add_argument("--json", type=Path, help="write every figure as JSON")
     ap.add_argument("--markdown", type=Path, help="write the table as Markdown")
     args = ap.parse_args(argv)
@@ -197,15 +210,23 @@ def _run(args) -> int:
     from memorytalker.media.face import load_face_asset
     from memorytalker.model.inference import Engine
 
-    if args.proxy_set == (args.audio is not None):
-        raise MemoryTalkerError("give an audio file or --proxy-set")
-    if args.audio is not None and args.align is None and args.text is None:
-        from memorytalker.data.alignment import alignment_beside
+    if args.proxy_set == bool(args.audio):
+        raise MemoryTalkerError("give audio file(s) or --proxy-set")
+    if len(args.audio) > 1 and (args.align is not None or args.text is not None or args.save_alignment):
+        raise MemoryTalkerError("--align, --text and --save-alignment take one clip; several clips "
+                                "need their alignments beside them (CLIP.phones.json / CLIP.TextGrid)")
+    aligns = {}
+    for clip in args.audio:
+        aligns[clip] = args.align
+        if args.align is None and args.text is None:
+            from memorytalker.data.alignment import alignment_beside
 
-        args.align = alignment_beside(args.audio)   # e.g. the bundled assets/audio/sample.wav
-    if args.audio is not None and (args.align is None) == (args.text is None):
-        raise MemoryTalkerError("give exactly one of --align and --text (or put CLIP.phones.json "
-                                "or CLIP.TextGrid beside the clip)")
+            aligns[clip] = alignment_beside(clip)   # e.g. the bundled assets/audio/sample.wav
+            if aligns[clip] is None:
+                raise MemoryTalkerError(f"{clip}: no alignment: give --align or --text (or put "
+                                        "CLIP.phones.json or CLIP.TextGrid beside the clip)")
+    if args.align is not None and args.text is not None:
+        raise MemoryTalkerError("give only one of --align and --text")
     for out in (args.json, args.markdown, args.save_alignment):
         if out is not None and not out.parent.is_dir():
             raise MemoryTalkerError(f"{out}: the folder {out.parent} does not exist")
@@ -215,25 +236,28 @@ def _run(args) -> int:
         raise MemoryTalkerError("the lip gap needs a checkpoint on the bundled face "
                                 f"({face.n_vertices} vertices), not {engine.config.n_vertices}")
     results: dict = {}
-    if args.audio is not None:
-        wav = load_audio(args.audio)
-        if args.align is not None:
-            phones = read_alignment(args.align)
-        else:
-            phones = forced_align(wav, args.text)
-            if args.save_alignment:
-                write_textgrid(args.save_alignment, phones, len(wav) / 16000)
-        fig, _ = clip_figures(engine, face, wav, phones)
-        results[str(args.audio)] = fig
-        rows = {args.audio.name: summarise([fig])}
-        print(f"bilabials (tightest frame, mm): {fig['bilabial_mm']}")
-        print(f"open vowels (widest frame, mm): {fig['open_vowel_mm']}")
+    if args.audio:
+        figs = []
+        for clip in args.audio:
+            wav = load_audio(clip)
+            if aligns[clip] is not None:
+                phones = read_alignment(aligns[clip])
+            else:
+                phones = forced_align(wav, args.text)
+                if args.save_alignment:
+                    write_textgrid(args.save_alignment, phones, len(wav) / 16000)
+            fig, _ = clip_figures(engine, face, wav, phones, args.closure)
+            results[str(clip)] = fig
+            figs.append(fig)
+            print(f"{clip.name}: bilabials (tightest frame, mm) {fig['bilabial_mm']}; open vowels "
+                  f"(widest frame, mm) {fig['open_vowel_mm']}")
+        rows = {args.audio[0].name if len(figs) == 1 else f"{len(figs)} clips": summarise(figs)}
     else:
         groups: dict[str, list] = {}
         for group, name, wav, phones, text in proxy_clips(args.data, split=args.split):
             if args.forced_align:
                 phones = forced_align(wav, text)
-            fig, _ = clip_figures(engine, face, wav, phones)
+            fig, _ = clip_figures(engine, face, wav, phones, args.closure)
             groups.setdefault(group, []).append(fig)
             results[name] = {"group": group, **fig}
         rows = {g: summarise(f) for g, f in groups.items()}
