@@ -103,6 +103,14 @@ def phone_extremes(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]
     return out
 
 
+def bilabial_tightest(gap: np.ndarray, phones: Sequence[tuple[str, float, float]],
+                      fps: float = 30.0) -> list[float]:
+    """The tightest lip gap (in ``gap``'s unit) of every /m b p/ of ``phones`` (figure 1 of
+    the module docstring, :func:`phone_extremes`; :mod:`memorytalker.evaluation.evaluate`
+    uses it on the synthetic corpus's ground truth too)."""
+    return [g for _, kind, _, g in phone_extremes(gap, phones, fps) if kind == "bilabial"]
+
+
 def lip_figures(gap_mm: np.ndarray, phones: Sequence[tuple[str, float, float]], wav: np.ndarray,
                 fps: float = 30.0, sr: int = 16000) -> dict[str, Any]:
     """The four figures of the module docstring for one clip.
