@@ -527,13 +527,11 @@ class WaveformPanel(_Panel):
         super().__init__(session, parent)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(2, 2, 2, 2)
-        top = QHBoxLayout()
-        self.mel_box = QCheckBox("mel spectrogram (the style encoder's input)", self)
+        self.mel_box = QCheckBox("mel", self)    # in the navigator's row: no row of its own
+        self.mel_box.setToolTip("show the mel spectrogram (the style encoder's input) instead "
+                                "of the waveform")
         keyboard_reachable(self.mel_box, "show the mel spectrogram")
         self.mel_box.toggled.connect(self.set_mel)
-        top.addWidget(self.mel_box)
-        top.addStretch(1)
-        lay.addLayout(top)
         nav = QHBoxLayout()                 # the whole clip: overview strip, follow, all
         self.navigator = navigator if navigator is not None else TimeNavigator(session, self)
         self.follow_box = QCheckBox("follow", self)
@@ -550,6 +548,7 @@ class WaveformPanel(_Panel):
         self.all_btn.clicked.connect(self.navigator.show_all)
         self.overview = OverviewStrip(session, self.navigator, self)
         nav.addWidget(self.overview, 1)
+        nav.addWidget(self.mel_box)
         nav.addWidget(self.follow_box)
         nav.addWidget(self.all_btn)
         lay.addLayout(nav)

@@ -137,8 +137,6 @@ class ModelConfig:
     scale_gain: str = "linear"       # scale(f_s): "linear" (the paper's Linear(n -> 1)) | "log"
                                      # (exp of a log-gain bounded to +-log 4: centred on 1, cannot
                                      # run away; MemoryTalker.scale_of)
-    closure_head: int = 0            # compact only: channels of the bilabial closure detector
-                                     # (MemoryTalker.closure_head, model.closure); 0 = none
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     style: StyleEncoderConfig = field(default_factory=StyleEncoderConfig)
     slot_labels: list[str] | None = None
@@ -156,7 +154,7 @@ class ModelConfig:
             "n_vertices": ">=1", "n_slots": ">=1", "channels": ">=1", "kappa": ">0",
             "key_kappa": ">0", "heads": ">=1", "layers": ">=1", "ffn": ">=1", "dropout": "[0,1)",
             "fps": ">0", "period": ">=1", "max_frames": ">=1", "frames_per_content": ">=1",
-            "text_dropout": "[0,1)", "ppe_dropout": "[0,1)", "closure_head": ">=0"})
+            "text_dropout": "[0,1)", "ppe_dropout": "[0,1)"})
         if self.channels % self.heads:
             raise MemoryTalkerError(f"model.channels = {self.channels} must be a multiple of "
                                     f"model.heads = {self.heads}")
@@ -164,10 +162,9 @@ class ModelConfig:
             raise MemoryTalkerError(f"model.head {self.head!r} is not one of phone, motion")
         if self.scale_gain not in ("linear", "log"):
             raise MemoryTalkerError(f"model.scale_gain {self.scale_gain!r} is not one of linear, log")
-        if self.variant == "release" and (self.memory_skip or self.scale_gain != "linear" or self.closure_head):
-            raise MemoryTalkerError("model.memory_skip, model.scale_gain 'log' and model.closure_head are "
-                                    "compact-variant options; the release variant keeps the authors' "
-                                    "decoder and scale")
+        if self.variant == "release" and (self.memory_skip or self.scale_gain != "linear"):
+            raise MemoryTalkerError("model.memory_skip and model.scale_gain 'log' are compact-variant "
+                                    "options; the release variant keeps the authors' decoder and scale")
 
 
 @dataclass

@@ -430,7 +430,7 @@ def test_run_json_fields(tmp_path):
 
     assert doc["memorytalker_version"] == __version__
     assert doc["checkpoint_sha256"] == "ab" * 32 and doc["audio_sha256"] == sha
-    assert doc["overrides"] == {"style_scale": 1.5, "slot_weights": {}, "generic": False}
+    assert doc["overrides"] == {"style_scale": 1.5, "slot_weights": {}, "generic": False, "closure": "auto"}
     assert doc["fps"] == 30.0 and doc["extra"]["camera"] == "front"
     assert doc["extra"]["out"] == str(tmp_path / "x.mp4")
     assert "git_revision" in doc and re.match(r"\d{4}-\d\d-\d\dT", doc["created"])

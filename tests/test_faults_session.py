@@ -315,7 +315,7 @@ def test_generic_records_only_what_was_applied(session, tmp_path):
     with np.load(written[0]) as z:
         recorded = json.loads(str(z["overrides"]))
     run = json.loads(written[-1].read_text())
-    assert recorded == run["overrides"] == {"style_scale": None, "slot_weights": {}, "generic": True}
+    assert recorded == run["overrides"] == {"style_scale": None, "slot_weights": {}, "generic": True, "closure": "auto"}
 
 
 def _slow_stream(monkeypatch, factor: float) -> None:

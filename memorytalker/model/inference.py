@@ -381,22 +381,11 @@ class Engine:
     # -- bilabial closure ------------------------------------------------------------------
     def closure(self, mode: str = "auto"):
         """The :class:`~memorytalker.model.closure.Closure` step for ``mode`` ("auto" | "off"),
-        or None where it does not apply (off, no closure detector in the checkpoint, a mesh
-        other than the bundled face's)."""
+        or None where it does not apply (off, a content head that is not a phone recogniser,
+        a mesh other than the bundled face's)."""
         from memorytalker.model.closure import Closure
 
         return Closure.for_engine(self, mode)
-
-    def seal_probability(self, hidden) -> np.ndarray:
-        """(T,) float32 probability, per mesh frame, that the lips are sealed (the checkpoint's
-        closure detector on backbone features ``hidden`` (T*k, d) at k x fps)."""
-        import torch
-
-        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
-
-        with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
-            logits = self.model.seal_logits(hidden.float().unsqueeze(0).to(self.device))[0]
-            return torch.sigmoid(logits).float().cpu().numpy()
 
     # -- inference -------------------------------------------------------------------------
     def encode(self, wav: np.ndarray, sr: int = SAMPLE_RATE, *, n_frames: int | None = None) -> ClipFeatures:
@@ -508,7 +497,6 @@ class Engine:
         model = self.model
         t0 = time.perf_counter()
         closure = self.closure(overrides.closure)
-        seal = None if closure is None else closure.weights(clip.hidden)[:clip.n_frames]
         with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
             predicted = model.style_weights(clip.style)[0]
             pred_scale = float(clip.style.scale[0])
@@ -520,6 +508,7 @@ class Engine:
             key = frames.key_address[0]
             generic_retrieved = key @ memory
             neutral = self.template if template is None else self.check_template(template)
+            seal = None if closure is None else closure.weights(clip.content)[:clip.n_frames]
             value = None
             if gt_vertices is not None:
                 tpl = torch.tensor(neutral, device=self.device)
@@ -535,7 +524,7 @@ class Engine:
                                                         inputs, slice(a, b)))
             y = y[0].reshape(b - a, -1, 3).cpu().numpy()
             if seal is not None:
-                y = closure.apply(y, seal[a:b])
+                y = closure.apply(y, seal[a:b], neutral)
             if not np.isfinite(y.sum()):              # a sum: no (n, V, 3) bool copy
                 raise InferenceError(
                     f"the model produced {int((~np.isfinite(y)).sum())} NaN/inf vertex coordinates "

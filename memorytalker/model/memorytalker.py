@@ -35,29 +35,6 @@ from memorytalker.model.memory import MotionMemory
 
 
 LOG_GAIN_BOUND = math.log(4.0)  # scale_gain "log": the predicted scale stays within [1/4, 4]
-CLOSURE_CONTEXT = (3, 1)
-"""Content frames before and after a frame that the closure detector reads (the live stream's
-default look-ahead is one frame: with the same right context it sees what offline sees)."""
-
-
-class ClosureHead(nn.Module):
-    """The bilabial closure detector (``cfg.closure_head`` channels): backbone features
-    (B, S, d) -> (B, S) logits that the lips are sealed at each content frame.
-
-    Conv1d(d -> h) over ``CLOSURE_CONTEXT`` frames (replicate padding at the clip's ends), ReLU,
-    Conv1d(h -> 1). Trained after the phone head on the corpus's seal timing
-    (``memorytalker.training.objectives.ClosureHeadObjective``); read only by the closure step
-    (``memorytalker.model.closure``), never by the decoder."""
-
-    def __init__(self, d_in: int, channels: int) -> None:
-        super().__init__()
-        left, right = CLOSURE_CONTEXT
-        self.conv = nn.Conv1d(d_in, channels, left + right + 1)
-        self.out = nn.Conv1d(channels, 1, 1)
-
-    def forward(self, hidden: torch.Tensor) -> torch.Tensor:
-        x = nn.functional.pad(hidden.transpose(1, 2), CLOSURE_CONTEXT, mode="replicate")
-        return self.out(torch.relu(self.conv(x)))[:, 0]
 
 
 @dataclass
@@ -133,12 +110,6 @@ class MemoryTalker(nn.Module):
         self.decoder = MotionDecoder(c, cfg.heads, cfg.ffn, cfg.layers, cfg.dropout, cfg.n_vertices)
         # cfg.memory_skip: the recalled memory, projected, added to the states the head reads
         self.memory_skip = nn.Linear(c, c, bias=False) if cfg.memory_skip else None
-        # cfg.closure_head: the bilabial closure detector, initialised from a forked random
-        # state (training draws the same random numbers as without it)
-        self.closure_head = None
-        if cfg.closure_head:
-            with torch.random.fork_rng(devices=[]):
-                self.closure_head = ClosureHead(cfg.backbone.hidden_dim, cfg.closure_head)
         if release:  # the release's initialisation (only matters when training from scratch)
             nn.init.xavier_normal_(self.memory.memory)
             nn.init.xavier_uniform_(self.motion_encoder.proj.weight)
@@ -170,15 +141,6 @@ class MemoryTalker(nn.Module):
                 return ContentOutput(logits, self.memory.key_address(logits), self.text_proj(logits))
         logits = self.content_head(hidden)
         return ContentOutput(logits, self.memory.key_address(logits), self.text_proj(logits))
-
-    def seal_logits(self, hidden: torch.Tensor) -> torch.Tensor:
-        """(B, T) closure-detector logits at the mesh rate (each group of k content frames
-        averaged) of backbone features ``hidden`` (B, T*k, d); needs ``cfg.closure_head``."""
-        if self.closure_head is None:
-            raise ValueError("this model has no closure detector (model.closure_head = 0)")
-        logits = self.closure_head(hidden)
-        k = self.cfg.frames_per_content
-        return logits if k == 1 else logits.reshape(logits.shape[0], -1, k).mean(2)
 
     def mesh_rate(self, content: ContentOutput) -> ContentOutput:
         """The content at the mesh frame rate, (B, T, ...) from (B, T*k, ...).
@@ -374,8 +336,7 @@ class MemoryTalker(nn.Module):
         """Parameters per component (for the benchmark and the model card)."""
         parts = {
             **({"hubert": [self.hubert]} if self.hubert is not None else {}),
-            "content_head": [self.content_head, self.text_proj]
-            + ([self.closure_head] if self.closure_head is not None else []),
+            "content_head": [self.content_head, self.text_proj],
             "memory": [self.memory],
             "motion_encoder": [self.motion_encoder],
             "style_encoder": [self.style_encoder, self.scale_head, self.style_projection],

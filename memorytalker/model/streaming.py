@@ -123,8 +123,8 @@ class LiveFrame:
     vertices (V, 3) metres; content_logits, key_address (n,); retrieved,
     generic_retrieved (c,); style_weights (n,) used, predicted_style_weights (n,),
     style_features (n,) f_s of the current style estimate; closure: the frame's bilabial
-    closure weight (:mod:`memorytalker.model.closure`, the same step as offline; its detector
-    reads one frame ahead, which the default look-ahead has); audio_end: stream samples the
+    closure weight (:mod:`memorytalker.model.closure`, the same step as offline; it reads
+    the content head one frame ahead, which the default look-ahead has); audio_end: stream samples the
     frame waited for; compute_s: seconds spent making it (backbone + decoder + style; a
     pass that made several frames shares its time among them); timings: the pass's
     backbone / style / decode seconds, its frame count and ``cpu``, the CPU seconds of this
@@ -365,8 +365,8 @@ class StreamingEngine:
             seal = None
             offsets = out.offsets[0]
             if closure is not None:
-                seal = closure.weights(hidden)[r0:r0 + n]
-                offsets = torch.from_numpy(closure.apply(offsets.cpu().numpy(), seal)).to(offsets.device)
+                seal = closure.weights(content)[r0:r0 + n]
+                offsets = torch.from_numpy(closure.apply(offsets.cpu().numpy(), seal, self.template)).to(offsets.device)
             vertices = self._template[None] + offsets
             generic = keys @ model.memory.memory
             # keep the new frames' content features as they are now (they are shown with them)

@@ -32,9 +32,7 @@ def content_padding(batch: Batch, k: int) -> torch.Tensor | None:
 
 
 class PhoneHeadObjective(nn.Module):
-    """Step 0: frame cross-entropy of the content head on phone labels; with a closure
-    detector (``model.closure_head``) and seal targets in the batch, plus its binary
-    cross-entropy on them (the two heads share no parameter: each learns only from its term)."""
+    """Step 0: frame cross-entropy of the content head on phone labels."""
 
     def __init__(self, model):
         super().__init__()
@@ -48,13 +46,7 @@ class PhoneHeadObjective(nn.Module):
         loss = torch.nn.functional.cross_entropy(logits.transpose(1, 2), batch.phones, ignore_index=-100)
         valid = batch.phones != -100
         acc = ((logits.argmax(-1) == batch.phones) & valid).sum().float() / valid.sum().clamp(min=1)
-        parts = {"phone_ce": float(loss.detach()), "phone_acc": float(acc)}
-        if self.model.closure_head is not None and getattr(batch, "seal", None) is not None:
-            z = self.model.seal_logits(batch.hidden)[:, : batch.mask.shape[1]]
-            seal = torch.nn.functional.binary_cross_entropy_with_logits(z[batch.mask], batch.seal[batch.mask])
-            loss = loss + seal
-            parts["seal_bce"] = float(seal.detach())
-        return loss, parts
+        return loss, {"phone_ce": float(loss.detach()), "phone_acc": float(acc)}
 
 
 def _weights(tc: TrainConfig) -> dict[str, float]:

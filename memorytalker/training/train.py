@@ -203,7 +203,6 @@ class Clip:
     coeffs: Any | None   # (T, K) float32 coefficients in the dataset's motion basis, or None
     phones: Any | None   # (T,) int64
     style: dict | None
-    seal: Any | None = None  # (T,) float32 1 = the ground truth's lips sealed (closure detector target)
 
     @property
     def n_frames(self) -> int:
@@ -223,22 +222,16 @@ def load_clips(dataset, backbone, cache_dir: Path, cfg: ModelConfig, progress: b
     for i in range(len(dataset)):
         info = dataset.info(i)
         hidden, mel = feats[info.id]
-        seal = None
         if basis:
             coeffs = torch.from_numpy(dataset.motion_coefficients(i))
             phone_labels, style = dataset.phone_labels(i), dataset.style_of(i)
             offsets = None
-            if cfg.closure_head and info.phones is not None:
-                from memorytalker.model.closure import seal_targets
-
-                seal = torch.from_numpy(seal_targets(info.phones, coeffs.shape[0], dataset.fps,
-                                                     float((style or {}).get("lead_s", 0.0))))
         else:
             seq = dataset[i]
             offsets = torch.from_numpy(np.ascontiguousarray(seq.vertices - seq.template[None], dtype=np.float32))
             coeffs, phone_labels, style = None, seq.phone_labels, seq.style
         phones = None if phone_labels is None else torch.from_numpy(np.array(phone_labels))
-        clips.append(Clip(info.id, info.subject, hidden, mel, offsets, coeffs, phones, style, seal))
+        clips.append(Clip(info.id, info.subject, hidden, mel, offsets, coeffs, phones, style))
     return clips
 
 
@@ -253,7 +246,6 @@ class Batch:
     mask: Any        # (B, T) bool
     phones: Any      # (B, T) int64, -100 = ignore
     coeffs: Any = None  # (B, T, K) motion-basis coefficients (padded frames 0 = the template)
-    seal: Any = None    # (B, T) float32 closure-detector targets (padded frames 0; see mask), or None
 
 
 def collate(clips: list[Clip], k: int, device) -> Batch:
@@ -272,8 +264,6 @@ def collate(clips: list[Clip], k: int, device) -> Batch:
         gt = torch.zeros(b, t, clips[0].offsets.shape[1], 3)  # padded frames stay at the template
     mask = torch.zeros(b, t, dtype=torch.bool)
     phones = torch.full((b, t), -100, dtype=torch.long)
-    sealed = all(c.seal is not None for c in clips)
-    seal = torch.zeros(b, t) if sealed else None
     for i, c in enumerate(clips):
         n = c.n_frames
         hidden[i, : c.hidden.shape[0]] = c.hidden
@@ -282,13 +272,10 @@ def collate(clips: list[Clip], k: int, device) -> Batch:
         mask[i, :n] = True
         if c.phones is not None:
             phones[i, :n] = c.phones[:n]
-        if sealed:
-            seal[i, :n] = c.seal[:n]
     lengths = torch.tensor([c.mel.shape[0] for c in clips])
     gt = gt.to(device)
     return Batch(hidden.to(device), mel.to(device), lengths.to(device), None if basis else gt,
-                 mask.to(device), phones.to(device), gt if basis else None,
-                 None if seal is None else seal.to(device))
+                 mask.to(device), phones.to(device), gt if basis else None)
 
 
 def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffle: bool = True,
@@ -364,28 +351,6 @@ def phone_accuracy(model, clips: list[Clip], k: int, device) -> float:
             correct += int((pred == c.phones[: pred.shape[0]]).sum())
             total += int(pred.shape[0])
     return correct / max(total, 1)
-
-
-def seal_precision(model, clips: list[Clip], device) -> float:
-    """Frame-level average precision of the closure detector's seal probability against the
-    clips' seal targets (what the model card reports of the detector)."""
-    import numpy as np
-    import torch
-
-    scores, labels = [], []
-    with torch.no_grad():
-        for c in clips:
-            if c.seal is None:
-                continue
-            z = model.seal_logits(c.hidden.to(device)[None])[0, : c.seal.shape[0]].cpu()
-            scores.append(z.numpy())
-            labels.append(c.seal[: z.shape[0]].numpy())
-    if not scores:
-        return float("nan")
-    s, y = np.concatenate(scores), np.concatenate(labels)
-    y = y[np.argsort(-s, kind="stable")]
-    hits = np.cumsum(y)
-    return float((hits / np.arange(1, len(y) + 1) * y).sum() / max(y.sum(), 1.0))
 
 
 def label_slots(model, clips: list[Clip], k: int, device, top: int = 2) -> list[str] | None:
@@ -565,9 +530,6 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
             bb_cfg.hubert = clean_hubert_config(backbone.encoder.config.to_dict())
         first = train_ds[0]
         head = mcfg.get("head", "phone")
-        if mcfg.get("closure_head") and (head != "phone" or train_ds.kind != "synthetic"):
-            raise MemoryTalkerError("model.closure_head is trained with the phone head (head='phone') "
-                                    "on the synthetic corpus's seal timing; set it to 0 here")
         if head == "phone":
             if first.phone_labels is None:
                 raise MemoryTalkerError(
@@ -623,11 +585,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         t0 = time.perf_counter()
         for p in model.parameters():
             p.requires_grad_(False)
-        heads = [model.content_head] + ([model.closure_head] if model.closure_head is not None else [])
-        for h in heads:
-            h.requires_grad_(True)
+        model.content_head.requires_grad_(True)
         obj = _wrap(PhoneHeadObjective(model), dist_info)
-        opt = torch.optim.Adam([p for h in heads for p in h.parameters()], lr=run.head_lr)
+        opt = torch.optim.Adam(model.content_head.parameters(), lr=run.head_lr)
         rng = random.Random(tc.seed)
         with terminal_progress(progress and dist_info.main, unit="epoch") as bar:
             bar.start(run.head_epochs, "phone head")
@@ -642,8 +602,6 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         info["phone_head"] = {"epochs": run.head_epochs, "seconds": time.perf_counter() - t0,
                               "train_frame_accuracy": phone_accuracy(model, train_clips, k, device),
                               "val_frame_accuracy": phone_accuracy(model, val_clips, k, device)}
-        if model.closure_head is not None:
-            info["phone_head"]["closure_val_average_precision"] = seal_precision(model, val_clips, device)
         log.info("phone head: %s", info["phone_head"])
 
     # -- trainable parameters --------------------------------------------------------------

@@ -169,7 +169,7 @@ def test_a_saved_layout_too_tall_for_the_window_falls_back_to_the_default(qtbot,
     win = open_window(qtbot, gui_assets, settings, (1600, 1050))
     try:
         win.setCorner(Qt.Corner.BottomRightCorner, Qt.DockWidgetArea.BottomDockWidgetArea)
-        for name in ("log", "arkit"):
+        for name in ("log", "arkit", "lipsync"):
             win.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, win.docks[name])
             win.docks[name].show()
         qtbot.wait(100)
@@ -280,7 +280,7 @@ def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors,
             dock.raise_()
             qtbot.wait(100)
             assert off_screen_controls(win) == [], name
-            assert check_readable(win, f"{w}x{h} screen, {name} raised") >= (name != "log")
+            assert check_readable(win, f"{w}x{h} screen, {name} raised") >= (name not in ("log", "lipsync"))   # no plots in these
             win.grab().save(str(shots / f"screen_{w}x{h}_{name}.png"))
         tabbed = win.docks["style"] in win.tabifiedDockWidgets(win.docks["retrieved"])
         assert tabbed == (h < 800)                        # only where the column has no room
@@ -326,6 +326,7 @@ def test_a_long_message_is_not_cut_and_loading_shows_progress(qtbot, gui_assets,
     try:
         bar: QStatusBar = win.statusBar()
         msg = "loading a_clip_with_a_long_name_of_a_researchers_folder_0123456789.wav..."
+        bar.clearMessage()               # another message is not covered by a job's label
         win._on_busy((True, msg[:-3]))
         qtbot.wait(100)
         assert bar.currentMessage() == msg and win.load_bar.isVisible()
