@@ -205,9 +205,14 @@ class LipTrackRows:
 
         self.plot = _plain_plot(layout.addPlot(row=row + 1, col=0))
         set_title(self.plot, "Lip gap: upper to lower lip on the midline",
-                  f"a bilabial closes at <= {BILABIAL_CLOSED_MM:g} mm (dashed)")
+                  f"a bilabial closes at <= {BILABIAL_CLOSED_MM:g} mm (dashed); shaded: sealed by "
+                  "the bilabial closure step")
         self.plot.setLabel("left", "lip gap (mm)")
         self.plot.setLabel("bottom", "time", units="s")
+        # where the decode's bilabial closure step sealed (its weight, 1 = the plot's height)
+        self.sealed = pg.PlotCurveItem(np.zeros(1), np.zeros(0), pen=None, stepMode="center",
+                                       fillLevel=0.0, brush=pg.mkBrush(217, 72, 15, 45))
+        self.plot.addItem(self.sealed)
         self.curve = pg.PlotCurveItem(np.zeros(1), np.zeros(0), pen=pg.mkPen("#333333", width=1.5),
                                       stepMode="center")
         self.plot.addItem(self.curve)
@@ -269,6 +274,7 @@ class LipTrackRows:
         self.item.set(ls.phones, failing, duration)
         if rep is None:
             self.curve.setData(np.zeros(1), np.zeros(0))
+            self.sealed.setData(np.zeros(1), np.zeros(0))
             self.marks.setData([], [])
             self.note.setText(ls.problem or ("" if s.result is None else "checking the lip sync..."))
             self.note.setPos(0.0, 10.0)
@@ -282,7 +288,19 @@ class LipTrackRows:
         self.marks.setData([(e.frame + 0.5) / fps for e in bad], [e.gap_mm for e in bad])
         lo, hi = min(0.0, float(gap.min())), max(10.0, float(gap.max()))
         self.plot.setYRange(lo, hi * 1.08, padding=0)
+        w = self._closure(gap.size)
+        if w is None:
+            self.sealed.setData(np.zeros(1), np.zeros(0))
+        else:
+            self.sealed.setData(np.arange(gap.size + 1) / fps, w * hi * 1.08)
         self.playhead.set_span(lo - 100.0, hi * 2 + 100.0)
+
+    def _closure(self, n: int) -> np.ndarray | None:
+        """(n,) the bilabial closure step's weights of the shown result (None: step off or
+        another clip's)."""
+        r = self.session.result
+        w = None if r is None else getattr(r, "closure", None)
+        return None if w is None or len(w) != n else np.asarray(w, np.float64)
 
     # -- per frame ---------------------------------------------------------------------------
     def move(self, frame: int) -> None:
@@ -317,6 +335,9 @@ class LipTrackRows:
             return None
         f = int(x * rep.fps)
         text = f"{f / rep.fps:.3f} s   {frame_text(f, rep.n_frames)}   lip gap {rep.gap_mm[f]:.2f} mm"
+        w = self._closure(rep.n_frames)
+        if w is not None and w[f] > 0:
+            text += f"   sealed by the closure step (weight {w[f]:.2f})"
         p = rep.phones.at((f + 0.5) / rep.fps)
         if p is not None and p.phone != "sil":
             text += f"   in '{p.phone}'" + (f' of "{p.word}"' if p.word else "")

@@ -1033,7 +1033,7 @@ class StylePanel(_Panel):
             lambda: session.set_slot_weight(self.slot_combo.currentIndex(), None))
         grid.addWidget(self.clear_slot_btn, 3, 3)
         buttons = QHBoxLayout()
-        for aid in ("style.generic", "style.reset", "view.difference"):
+        for aid in ("style.generic", "style.reset", "view.difference", "style.closure"):
             if aid in actions:
                 b = QToolButton(self)
                 b.setDefaultAction(actions[aid])

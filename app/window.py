@@ -309,6 +309,10 @@ class MainWindow(QMainWindow):
         a.add("transport.loop_out", "Set Loop Out", lambda: s.set_loop_out(), keys="]")
         a.add("style.generic", "Generic Memory", s.set_generic, keys="G", checkable=True,
               tip="stage-1 generic memory, no stylisation")
+        a.add("style.closure", "Bilabial Closure", s.set_closure, keys="C", checkable=True,
+              tip="seal the lips where the content head hears /m b p/ (the decode's closure step; "
+              "off: the decoder's output as it is)")
+        a["style.closure"].setChecked(True)
         a.add("style.reset", "Reset Overrides", s.reset_overrides, keys="R")
         group = QActionGroup(self)
         for i, (preset, title) in enumerate(((k, p.title) for k, p in CAMERA_PRESETS.items()), start=1):
@@ -381,6 +385,7 @@ class MainWindow(QMainWindow):
             m.addAction(a[aid])
         m = mb.addMenu("&Style")
         m.addAction(a["style.generic"])
+        m.addAction(a["style.closure"])
         m.addAction(a["style.reset"])
         m = mb.addMenu("&View")
         for aid in a:
@@ -922,6 +927,13 @@ class MainWindow(QMainWindow):
             g.blockSignals(True)
             g.setChecked(ov.generic)
             g.blockSignals(False)
+        c = self.actions["style.closure"]
+        if c.isChecked() != (ov.closure == "auto"):
+            c.blockSignals(True)
+            c.setChecked(ov.closure == "auto")
+            c.blockSignals(False)
+        engine = self.session.engine
+        c.setEnabled(engine is None or engine.closure("auto") is not None)
         self.status_label.setText(self.session.status_text())
         warning = getattr(self.session, "motion_warning", None)
         # its first clause, less the bracket (the whole line is the tooltip and in Help >

@@ -553,6 +553,11 @@ class Session(Transport):
         """Use the generic (stage-1) memory without stylisation, or go back."""
         self.set_overrides(replace(self.overrides, generic=bool(generic)))
 
+    def set_closure(self, on: bool) -> None:
+        """Switch the decode's bilabial closure step (:mod:`memorytalker.model.closure`) on
+        ("auto": where the checkpoint has it) or off."""
+        self.set_overrides(replace(self.overrides, closure="auto" if on else "off"))
+
     def reset_overrides(self) -> None:
         self.set_overrides(Overrides())
 

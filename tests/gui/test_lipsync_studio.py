@@ -161,3 +161,31 @@ def test_help_for_the_strip_the_curve_and_the_check(window):
     bar = window.docks["lipsync"].titleBarWidget()
     assert bar.help.objectName() == "help.lipsync"
     assert "lip-sync check" in window.lipsync_panel.whatsThis()
+
+
+def test_the_closure_step_is_a_switch_and_the_curve_shades_where_it_sealed(window, qtbot, tmp_path):
+    """Style > Bilabial Closure (C) switches the decode's closure step; the lip-gap curve is
+    shaded by its weights; a checkpoint it does not apply to leaves the switch disabled."""
+    from memorytalker.data.phones import PHONES
+    from memorytalker.testing import tiny_checkpoint
+
+    s, act = window.session, window.actions["style.closure"]
+    wait_idle(qtbot, window)
+    assert not act.isEnabled() and s.result.closure is None          # 8 slots: not a phone head
+    s.open_checkpoint(tiny_checkpoint(tmp_path / "phones", output_scale=0.0003, n_slots=len(PHONES)))
+    qtbot.waitUntil(lambda: s.engine is not None and s.engine.config.n_slots == len(PHONES)
+                    and s.result is not None and s.result.closure is not None
+                    and window.lipsync.report is not None, timeout=60000)
+    wait_idle(qtbot, window)
+    assert act.isEnabled() and act.isChecked()
+    tracks = window.waveform.tracks
+    qtbot.waitUntil(lambda: len(tracks.sealed.getData()[1]) == s.result.n_frames, timeout=30000)
+    top = tracks.plot.getViewBox().viewRange()[1][1]
+    np.testing.assert_allclose(tracks.sealed.getData()[1], np.asarray(s.result.closure) * top, rtol=1e-5)
+    act.trigger()
+    qtbot.waitUntil(lambda: not s.decode_pending and s.result.closure is None, timeout=30000)
+    assert s.overrides.closure == "off" and not act.isChecked()
+    qtbot.waitUntil(lambda: len(tracks.sealed.getData()[1]) == 0, timeout=30000)
+    s.reset_overrides()
+    qtbot.waitUntil(lambda: not s.decode_pending and s.result.closure is not None, timeout=30000)
+    assert act.isChecked()
