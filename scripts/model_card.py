@@ -52,6 +52,7 @@ def main() -> None:
     cfg.pop("slot_labels", None)
     corpus, n_test, test_sent = _corpus(root / "data" / "synth" / "metadata.json")
     proxies = _optional(root / "runs" / "proxies.md")
+    real = {mode: _optional(root / "runs" / f"real_speech_{mode}.md") for mode in ("auto", "off")}
     timing = _timing(root / "runs" / "timing.json")
     print(f"""# Model card: `default.safetensors`
 
@@ -82,15 +83,33 @@ Rows: *no memory* = decoder on text features only (stage-1 training without the 
 through the motion losses; *+ stage 1 (phone head)* = the memorizing stage with the generic
 memory; *+ stage 2* = the default (audio-guided stylisation); *oracle* = per test speaker,
 style weights fitted to that speaker's ground truth (a ceiling for stylising the memory).
+These rows decode without the bilabial closure step (`--closure off`); *+ bilabial closure*
+is the default as it is shipped: the same checkpoint with the step on
+(`memorytalker.model.closure`). "Bilabials closed" = the share of the test split's bilabials
+whose tightest frame is <= 2.5 mm (the ground truth: 100%), "Bilabial gap" their median
+tightest gap.
 
 ## Real-speech proxies
 
-What `scripts/real_speech_proxies.py --proxy-set` printed for this checkpoint (the lip
+What `scripts/real_speech_proxies.py --proxy-set` printed for this checkpoint, with the
+bilabial closure step as shipped (the lip
 figures the default is judged by on real recordings, here on held-out voices with the
 recording realism and on Festival's voices; targets: tightest bilabial frame <= 2.5 mm,
 open vowels >= 8 mm, leading silence <= 2.5 mm, lip opening following the envelope):
 
 {proxies}
+
+## Real human recordings (development set)
+
+What `scripts/real_speech_proxies.py ../shared/real-speech/*.wav` printed (13 LJSpeech clips
+with forced phone alignments, one reader; no 3D ground truth: the physical checks above),
+with the decode's bilabial closure step (`--closure auto`, the default):
+
+{real["auto"]}
+
+and without it (`--closure off`: the decoder's output as it is):
+
+{real["off"]}
 
 ## Reproduction time
 

@@ -221,7 +221,9 @@ def _run(args) -> int:
             figs.append(fig)
             print(f"{clip.name}: bilabials (tightest frame, mm) {fig['bilabial_mm']}; open vowels "
                   f"(widest frame, mm) {fig['open_vowel_mm']}")
-        rows = {args.audio[0].name if len(figs) == 1 else f"{len(figs)} clips": summarise(figs)}
+        folders = {clip.resolve().parent.name for clip in args.audio}
+        name = args.audio[0].name if len(figs) == 1 else (folders.pop() if len(folders) == 1 else "clips")
+        rows = {name: summarise(figs)}
     else:
         groups: dict[str, list] = {}
         for group, name, wav, phones, text in proxy_clips(args.data, split=args.split):

@@ -4,7 +4,7 @@
 # real-speech proxies and the model card.
 #   bash scripts/train_default.sh            # about 45 min on a quiet 2-core machine
 # Writes data/synth (the corpus; the feature cache goes to ~/.cache/memorytalker/features), runs/ (checkpoints, logs, runs/table.{md,json},
-# runs/proxies.{md,json}, runs/timing.json); copies the default to
+# runs/proxies.{md,json}, runs/real_speech_{auto,off}.{md,json} when ../shared/real-speech is there, runs/timing.json); copies the default to
 # assets/checkpoints/default.safetensors and rewrites assets/checkpoints/MODEL_CARD.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -36,9 +36,16 @@ step eval $MT eval --data data/synth --split test --no-progress \
   --checkpoint runs/motion_head_release/stage1/best.safetensors --name "+ stage 1 (motion-trained head, release L_align)" \
   --checkpoint runs/default/stage1/best.safetensors --name "+ stage 1 (phone head)" \
   --checkpoint runs/default/stage2/best.safetensors --name "+ stage 2 (default)" \
-  --oracle --sweep 0,0.5,1,1.5,2,2.5,3 --markdown runs/table.md --json runs/table.json
+  --oracle --sweep 0,0.5,1,1.5,2,2.5,3 --closure-row --markdown runs/table.md --json runs/table.json
 step proxies $PY scripts/real_speech_proxies.py --proxy-set --checkpoint runs/default/stage2/best.safetensors \
   --markdown runs/proxies.md --json runs/proxies.json
+# the real human recordings of the development set, with and without the closure step
+if compgen -G "../shared/real-speech/*.wav" > /dev/null; then
+  for mode in auto off; do
+    step "real_speech_$mode" $PY scripts/real_speech_proxies.py ../shared/real-speech/*.wav --closure $mode \
+      --checkpoint runs/default/stage2/best.safetensors --markdown runs/real_speech_$mode.md --json runs/real_speech_$mode.json
+  done
+fi
 mkdir -p assets/checkpoints
 cp runs/default/stage2/best.safetensors assets/checkpoints/default.safetensors
 $PY - "$start" "$load_start" <<'EOF'
