@@ -53,6 +53,18 @@ log = logging.getLogger(__name__)
 __all__ = ["RasterPlotter"]
 
 
+def _gl_locked(method: Callable[..., Any]) -> Callable[..., Any]:
+    """Run ``method`` holding :data:`memorytalker.media.render.GL_LOCK` (an export renders in
+    a worker thread meanwhile)."""
+    @functools.wraps(method)
+    def locked(*args: Any, **kwargs: Any) -> Any:
+        from memorytalker.media.render import GL_LOCK
+
+        with GL_LOCK:
+            return method(*args, **kwargs)
+    return locked
+
+
 @contextlib.contextmanager
 def _no_base_plotter_init():
     """PySide continues the cooperative ``__init__`` chain past ``QWidget`` into
@@ -165,6 +177,7 @@ class RasterPlotter(QWidget, BasePlotter):
         self._first_time = False       # BasePlotter: render() may draw now
 
     # -- rendering -------------------------------------------------------------------------
+    @_gl_locked
     def render(self) -> None:
         """Render now (GUI thread) and repaint the widget with the new frame."""
         if self._closed:
@@ -187,6 +200,7 @@ class RasterPlotter(QWidget, BasePlotter):
         self._read_pixels()
         return self._frame_image
 
+    @_gl_locked
     def _read_pixels(self) -> None:
         """Read the last render's pixels into :attr:`frame_image` (once per render; waits for
         the rasteriser to finish it)."""
@@ -231,8 +245,12 @@ class RasterPlotter(QWidget, BasePlotter):
             f.SetInputBufferTypeToRGBA()
         else:
             f.SetInputBufferTypeToRGB()
-        return run_image_filter(f)
+        from memorytalker.media.render import GL_LOCK
 
+        with GL_LOCK:
+            return run_image_filter(f)
+
+    @_gl_locked
     def paintEvent(self, ev) -> None:  # noqa: N802
         rw = self.render_window
         if not self._closed and rw is not None and (
@@ -246,6 +264,7 @@ class RasterPlotter(QWidget, BasePlotter):
             painter.fillRect(self.rect(), QColor(*[int(255 * c) for c in self.background_color]))
         painter.end()
 
+    @_gl_locked
     def resizeEvent(self, ev) -> None:  # noqa: N802
         super().resizeEvent(ev)
         if self._closed:
@@ -277,6 +296,7 @@ class RasterPlotter(QWidget, BasePlotter):
             int(bool(mods & Qt.KeyboardModifier.ControlModifier)),
             int(bool(mods & Qt.KeyboardModifier.ShiftModifier)), "\0", repeat, None)
 
+    @_gl_locked
     def mousePressEvent(self, ev) -> None:  # noqa: N802
         names = _BUTTONS.get(ev.button())
         if names is None or self._closed:
@@ -285,6 +305,7 @@ class RasterPlotter(QWidget, BasePlotter):
         getattr(self._iren, names[0])()
         ev.accept()
 
+    @_gl_locked
     def mouseReleaseEvent(self, ev) -> None:  # noqa: N802
         names = _BUTTONS.get(ev.button())
         if names is None or self._closed:
@@ -293,6 +314,7 @@ class RasterPlotter(QWidget, BasePlotter):
         getattr(self._iren, names[1])()
         ev.accept()
 
+    @_gl_locked
     def mouseMoveEvent(self, ev) -> None:  # noqa: N802
         if self._closed:
             return
@@ -300,6 +322,7 @@ class RasterPlotter(QWidget, BasePlotter):
         self._iren.MouseMoveEvent()
         ev.accept()
 
+    @_gl_locked
     def wheelEvent(self, ev) -> None:  # noqa: N802
         if self._closed:
             return
@@ -316,6 +339,7 @@ class RasterPlotter(QWidget, BasePlotter):
         self.close()
         ev.accept()
 
+    @_gl_locked
     def close(self) -> None:  # noqa: D401 - pyvista's close, not QWidget.close
         """Release the VTK window and its GL context (idempotent)."""
         if getattr(self, "_closed", True):

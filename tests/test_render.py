@@ -398,3 +398,17 @@ def test_an_interrupt_while_lighting_reaches_the_caller_of_render(gl, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "caught: interrupted by SIGINT" in proc.stdout
     assert "next frame ok" in proc.stdout
+
+
+def test_an_export_render_holds_the_gl_lock(gl):
+    """Every off-screen render of an export holds ``GL_LOCK`` (the studio's views render on
+    the GUI thread meanwhile; without it a render in each thread at once crashed)."""
+    p = render.make_offscreen_plotter(64, 48)
+    owned = []
+    p.ren_win.AddObserver("StartEvent", lambda *a: owned.append(render.GL_LOCK._is_owned()))
+    try:
+        render.grab_frame(p)
+        render.grab_frame(p)
+    finally:
+        p.close()
+    assert owned == [True, True] and not render.GL_LOCK._is_owned()

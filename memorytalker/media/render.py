@@ -626,6 +626,12 @@ print("MT_RENDER_OK", win.GetClassName())
 win.Finalize()
 """
 
+GL_LOCK = threading.RLock()
+"""Held around every VTK render, pixel read and window release of this process: the studio's
+views (GUI thread) and an export's off-screen window (a worker thread) each have their own GL
+context, but VTK's OpenGL layer shares state between windows (a render in each thread at once
+crashed the studio in an export while it played)."""
+
 _probe_lock = threading.Lock()
 _probe_result: ExportError | bool | None = None  # True ok, an error, or None (not probed)
 
@@ -778,10 +784,11 @@ class _PixelReader:
         from vtkmodules.util.numpy_support import vtk_to_numpy
 
         rw = self.plotter.ren_win
-        rw.Render()
+        with GL_LOCK:
+            rw.Render()
+            w, h = rw.GetSize()
+            rw.GetPixelData(0, 0, w - 1, h - 1, 0, self._arr, 0)  # back buffer, like screenshot
         raise_observer_error()
-        w, h = rw.GetSize()
-        rw.GetPixelData(0, 0, w - 1, h - 1, 0, self._arr, 0)  # back buffer, like screenshot
         return vtk_to_numpy(self._arr).reshape(h, w, 3)[::-1]
 
 
@@ -1053,4 +1060,5 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
             if progress is not None:
                 progress.advance(1)
     finally:
-        plotter.close()
+        with GL_LOCK:
+            plotter.close()

@@ -188,3 +188,22 @@ def test_renders_are_read_late_and_every_reader_sees_the_last_one(view, qtbot):
     view.scene.set_vertices(r.vertices[0])
     view.plotter.render()
     assert np.array_equal(view.plotter.frame_image, first), "the same vertices, the same pixels"
+
+
+def test_the_views_renders_hold_the_gl_lock(view, qtbot):
+    """The view's renders (ours, a paint, a mouse orbit) hold ``GL_LOCK``, which an export's
+    off-screen renders in a worker thread hold too."""
+    from memorytalker.media.render import GL_LOCK
+
+    owned = []
+    view.plotter.render_window.AddObserver("StartEvent", lambda *a: owned.append(GL_LOCK._is_owned()))
+    view.plotter.render()
+    view.plotter.resize(view.plotter.width() + 10, view.plotter.height())
+    view.plotter.repaint()
+    w = view.plotter
+    c = QPointF(w.width() / 2, w.height() / 2)
+    for kind, pos in ((QMouseEvent.Type.MouseButtonPress, c), (QMouseEvent.Type.MouseMove, c + QPointF(20, 5)),
+                      (QMouseEvent.Type.MouseButtonRelease, c + QPointF(20, 5))):
+        QApplication.sendEvent(w, QMouseEvent(kind, pos, pos, Qt.MouseButton.LeftButton,
+                                              Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier))
+    assert len(owned) >= 3 and all(owned), owned
