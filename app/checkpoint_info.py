@@ -9,8 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from PySide6.QtWidgets import (QDialog, QDialogButtonBox, QLabel, QTableWidget,
-                               QTableWidgetItem, QVBoxLayout)
+from PySide6.QtWidgets import QDialog, QDialogButtonBox, QLabel, QTableWidget, QTableWidgetItem, QVBoxLayout
 
 
 class CheckpointInfoDialog(QDialog):
@@ -21,8 +20,7 @@ class CheckpointInfoDialog(QDialog):
     """
 
     def __init__(self, session: Any, parent: Any = None) -> None:
-        from memorytalker.model.inference import (PLAUSIBLE_MOTION_MM, PLAUSIBLE_SKULL_MM,
-                                                  max_displacement_mm)
+        from memorytalker.model.inference import PLAUSIBLE_MOTION_MM, PLAUSIBLE_SKULL_MM, max_displacement_mm
 
         super().__init__(parent)
         self.setWindowTitle("Checkpoint info")

@@ -17,33 +17,50 @@ audio, through :func:`memorytalker.media.export.write_exports` in a worker threa
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBox,
-                               QFileDialog, QFormLayout, QFrame, QHBoxLayout,
-                               QInputDialog, QLabel, QLineEdit, QMenu, QMessageBox,
-                               QPushButton, QRadioButton, QSplitter, QTabWidget,
-                               QToolButton, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QButtonGroup,
+    QComboBox,
+    QDialog,
+    QDialogButtonBox,
+    QFileDialog,
+    QFormLayout,
+    QFrame,
+    QHBoxLayout,
+    QInputDialog,
+    QLabel,
+    QLineEdit,
+    QMenu,
+    QMessageBox,
+    QPushButton,
+    QRadioButton,
+    QSplitter,
+    QTabWidget,
+    QToolButton,
+    QVBoxLayout,
+    QWidget,
+)
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.actions import ActionRegistry
 from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
-from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title,
-                        unsubscribe_all)
 from app.layout import fit_tool_window
+from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title, unsubscribe_all
 from app.readout import FrameReadout
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS
-from memorytalker.utils.timeline import frame_text
 from memorytalker.model.inference import Overrides
 from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.compare import Comparison, ComparisonPane
+from memorytalker.utils.timeline import frame_text
 
 if TYPE_CHECKING:
     from app.export_dialog import ExportDialog
@@ -83,7 +100,7 @@ class PaneView(FaceView):
 class _PaneWidget(QFrame):
     """Header (select radio, read-out, remove) over the pane's 3D view."""
 
-    def __init__(self, model: ComparisonPane, index: int, owner: "CompareWindow") -> None:
+    def __init__(self, model: ComparisonPane, index: int, owner: CompareWindow) -> None:
         super().__init__(owner)
         self.model = model
         self.setObjectName("pane")

@@ -26,15 +26,35 @@ import dataclasses
 import logging
 import os
 import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence, Union
+from typing import Any, Union
 
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
-from PySide6.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialog, QDialogButtonBox,
-                               QDoubleSpinBox, QFileDialog, QFormLayout, QGridLayout, QGroupBox, QHBoxLayout,
-                               QLabel, QLineEdit, QMessageBox, QPlainTextEdit, QProgressBar,
-                               QPushButton, QScrollArea, QSpinBox, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QApplication,
+    QCheckBox,
+    QComboBox,
+    QDialog,
+    QDialogButtonBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QFormLayout,
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QMessageBox,
+    QPlainTextEdit,
+    QProgressBar,
+    QPushButton,
+    QScrollArea,
+    QSpinBox,
+    QVBoxLayout,
+    QWidget,
+)
 
 from app.file_types import path_row
 from memorytalker.errors import MemoryTalkerError
@@ -601,7 +621,7 @@ class ExportDialog(QDialog):
                 signals.finished.emit(written, "wrote " + ", ".join(str(w) for w in written))
             except MemoryTalkerError as err:
                 signals.finished.emit(None, str(err))
-            except Exception as err:  # noqa: BLE001 - shown, never crashes the app
+            except Exception as err:  # shown, never crashes the app
                 log.exception("%s failed", tag)
                 signals.finished.emit(None, f"export failed: {type(err).__name__}: {err}")
 

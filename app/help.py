@@ -11,8 +11,17 @@ from __future__ import annotations
 from typing import Any
 
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QDialog, QDockWidget, QHBoxLayout, QLabel, QTextBrowser,
-                               QToolButton, QVBoxLayout, QWhatsThis, QWidget)
+from PySide6.QtWidgets import (
+    QDialog,
+    QDockWidget,
+    QHBoxLayout,
+    QLabel,
+    QTextBrowser,
+    QToolButton,
+    QVBoxLayout,
+    QWhatsThis,
+    QWidget,
+)
 
 __all__ = ["PANEL_HELP", "help_html", "help_button", "install_help", "DockTitleBar",
            "PanelGuide"]

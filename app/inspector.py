@@ -34,20 +34,33 @@ All analysis lives in :mod:`memorytalker.studio.inspection`; this module only dr
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QDoubleSpinBox,
-                               QHBoxLayout, QHeaderView, QLabel, QPlainTextEdit, QSplitter,
-                               QTableWidget, QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QCheckBox,
+    QComboBox,
+    QDoubleSpinBox,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QPlainTextEdit,
+    QSplitter,
+    QTableWidget,
+    QTableWidgetItem,
+    QTabWidget,
+    QVBoxLayout,
+    QWidget,
+)
 
-import app.panels  # noqa: F401,E402  (pyqtgraph colours: white background, black text)
-from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name,  # noqa: E402
-                        unsubscribe_all)
-from app.covered import gate_frames  # noqa: E402
+import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
+from app.covered import gate_frames
+from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name, unsubscribe_all
 from memorytalker.studio.inspection import RANKINGS, phones_for_audio
 from memorytalker.utils.timeline import frame_text
 
@@ -548,7 +561,7 @@ class SlotInspector(QWidget):
                 for name, res in (self.results_provider() or {}).items():
                     if res is not self.session.result:
                         results[name] = res
-            except Exception:  # noqa: BLE001 - a closed comparison: main only
+            except Exception:  # a closed comparison: main only
                 log.debug("results provider failed", exc_info=True)
         try:
             weights = inspect.slot_style_weights(results, slot)
@@ -805,7 +818,7 @@ class SlotInspector(QWidget):
         unsubscribe_all(self._unsub)
         try:
             self.plotter.close()
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.debug("closing the inspector plotter failed", exc_info=True)
 
     def showEvent(self, ev) -> None:  # noqa: N802

@@ -24,15 +24,26 @@ from __future__ import annotations
 import bisect
 import html
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QRectF, Qt
 from PySide6.QtGui import QBrush, QColor, QFont, QFontMetrics, QPen
-from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QGraphicsItem, QHBoxLayout,
-                               QHeaderView, QLabel, QTableWidget, QTableWidgetItem, QToolButton,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QCheckBox,
+    QGraphicsItem,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QTableWidget,
+    QTableWidgetItem,
+    QToolButton,
+    QVBoxLayout,
+    QWidget,
+)
 
 from app.panels import MIN_VIEW_HEIGHT, _Panel, _plain_plot, hover, on_click, set_title
 from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM
@@ -117,7 +128,7 @@ class PhoneStripItem(pg.GraphicsObject):
         j = bisect.bisect_right(starts, b)
         return range(i, min(j, len(items)))
 
-    def paint(self, painter, option, widget=None) -> None:  # noqa: D401 - Qt
+    def paint(self, painter, option, widget=None) -> None:  # QGraphicsItem.paint
         exposed = option.exposedRect if option.exposedRect.isValid() else self.boundingRect()
         a, b = exposed.left(), exposed.right()
         to_px = painter.transform()

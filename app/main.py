@@ -109,9 +109,8 @@ def main(argv: list[str] | None = None) -> int:
             from PySide6.QtCore import QTimer
             from PySide6.QtWidgets import QApplication
 
-            from memorytalker.paths import default_checkpoint, sample_audio
-
             from app.window import MainWindow
+            from memorytalker.paths import default_checkpoint, sample_audio
 
             pv.global_theme.multi_samples = 0
             app = QApplication.instance() or QApplication(sys.argv[:1])

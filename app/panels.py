@@ -21,21 +21,35 @@ Each panel has a help text (:mod:`app.help`). Plots keep a readable minimum heig
 from __future__ import annotations
 
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QObject, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QFont, QPainter, QPainterPath, QPen, QPolygonF
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QGraphicsPathItem,
-                               QGridLayout, QHBoxLayout, QLabel, QPlainTextEdit, QPushButton,
-                               QSizePolicy, QSlider, QSpinBox, QStyle, QStyleOptionSlider,
-                               QToolButton, QVBoxLayout, QWidget)
-
-from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.utils.timeline import frame_text
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QComboBox,
+    QDoubleSpinBox,
+    QGraphicsPathItem,
+    QGridLayout,
+    QHBoxLayout,
+    QLabel,
+    QPlainTextEdit,
+    QPushButton,
+    QSlider,
+    QSpinBox,
+    QStyle,
+    QStyleOptionSlider,
+    QToolButton,
+    QVBoxLayout,
+    QWidget,
+)
 
 from app.readout import FrameReadout
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.timeline import frame_text
 
 log = logging.getLogger(__name__)
 
@@ -346,7 +360,7 @@ class _HeatmapPanel(_Panel):
         self.navigator.changed.connect(self._on_range)
         self._on_range(*self.navigator.visible())
 
-    def heatmaps(self) -> list["_Heatmap"]:
+    def heatmaps(self) -> list[_Heatmap]:
         return [self.heat]
 
     def detach(self) -> None:
@@ -1277,7 +1291,7 @@ class RetrievedPanel(_HeatmapPanel):
         install_help(self, "retrieved")
         self._follow_session()
 
-    def heatmaps(self) -> list["_Heatmap"]:
+    def heatmaps(self) -> list[_Heatmap]:
         return [self.heat, self.diff]
 
     def _hover_heat(self, heat: _Heatmap, x: float, y: float) -> str | None:

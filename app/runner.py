@@ -9,7 +9,8 @@ touched from the GUI thread (rendering included). The workers and the GUI thread
 from __future__ import annotations
 
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal, Slot
 
@@ -33,7 +34,7 @@ class _Bridge(QObject):
 
 
 class _Job(QRunnable):
-    def __init__(self, fn, on_done, on_error, bridge: _Bridge, runner: "QtRunner") -> None:
+    def __init__(self, fn, on_done, on_error, bridge: _Bridge, runner: QtRunner) -> None:
         super().__init__()
         self.fn, self.on_done, self.on_error = fn, on_done, on_error
         self.bridge, self.runner = bridge, runner

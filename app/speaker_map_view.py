@@ -19,8 +19,17 @@ from typing import Any
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QObject, Qt, Signal
-from PySide6.QtWidgets import (QComboBox, QFileDialog, QHBoxLayout, QLabel, QMessageBox,
-                               QProgressDialog, QPushButton, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QComboBox,
+    QFileDialog,
+    QHBoxLayout,
+    QLabel,
+    QMessageBox,
+    QProgressDialog,
+    QPushButton,
+    QVBoxLayout,
+    QWidget,
+)
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from memorytalker.errors import MemoryTalkerError
@@ -135,8 +144,8 @@ class SpeakerMapWindow(QWidget):
     def compute(self, source: str | Path, split: str | None = None, *, kind: str = "auto") -> bool:
         """Collect + project ``source`` (a folder of wavs; with ``split``: a dataset root)
         off the GUI thread; returns False (after a dialog) when it cannot start."""
-        from memorytalker.utils.progress import Cancelled
         from memorytalker.studio.speaker_map import build_speaker_map, collect_clip_features
+        from memorytalker.utils.progress import Cancelled
 
         if self.running:
             return False

@@ -20,8 +20,7 @@ from typing import Any
 import numpy as np
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-from memorytalker.media.render import (CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING,
-                                       LIGHTING_STYLES, setup_scene)
+from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING, LIGHTING_STYLES, setup_scene
 
 log = logging.getLogger(__name__)
 
@@ -320,7 +319,7 @@ class FaceView(QWidget):
         self._gate.cancel()
         try:
             self.plotter.close()
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.debug("closing the plotter failed", exc_info=True)
 
 

@@ -36,15 +36,16 @@ import contextlib
 import ctypes
 import functools
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pyvista
-from pyvista.plotting import BasePlotter
-from pyvista.plotting.render_window_interactor import RenderWindowInteractor
 from PySide6.QtCore import QSize, Qt, QTimer
 from PySide6.QtGui import QColor, QImage, QPainter
 from PySide6.QtWidgets import QSizePolicy, QWidget
+from pyvista.plotting import BasePlotter
+from pyvista.plotting.render_window_interactor import RenderWindowInteractor
 
 from memorytalker.media.render import raise_observer_error
 
@@ -316,7 +317,7 @@ class RasterPlotter(QWidget, BasePlotter):
         self.close()
         ev.accept()
 
-    def close(self) -> None:  # noqa: D401 - pyvista's close, not QWidget.close
+    def close(self) -> None:  # pyvista's close, not QWidget.close
         """Release the VTK window and its GL context (idempotent)."""
         if getattr(self, "_closed", True):
             return

@@ -16,21 +16,41 @@ from typing import Any
 import shiboken6
 from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QActionGroup, QKeySequence
-from PySide6.QtWidgets import (QAbstractButton, QApplication, QComboBox, QDialog, QDockWidget,
-                               QFileDialog, QLabel, QMainWindow, QMessageBox, QProgressBar,
-                               QTableWidget, QTableWidgetItem, QToolBar, QVBoxLayout, QWhatsThis,
-                               QWidget)
+from PySide6.QtWidgets import (
+    QAbstractButton,
+    QApplication,
+    QComboBox,
+    QDialog,
+    QDockWidget,
+    QFileDialog,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QProgressBar,
+    QTableWidget,
+    QTableWidgetItem,
+    QToolBar,
+    QVBoxLayout,
+    QWhatsThis,
+    QWidget,
+)
 
 from app.actions import ActionRegistry
-from app.help import DockTitleBar, PanelGuide, install_help
-from app.layout import (apply_default_layout, fit_docks, fit_to_screen, initial_size,
-                        keep_on_screen, place_tool_dock, unelide_tabs)
 from app.arkit_dock import ArkitPanel
-from app.live import LiveController
-from app.panels import (KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar,
-                        WaveformPanel)
 from app.file_types import ALIGNMENT_FILTER, AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
+from app.help import DockTitleBar, PanelGuide, install_help
+from app.layout import (
+    apply_default_layout,
+    fit_docks,
+    fit_to_screen,
+    initial_size,
+    keep_on_screen,
+    place_tool_dock,
+    unelide_tabs,
+)
 from app.lipsync import LipSyncPanel
+from app.live import LiveController
+from app.panels import KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar, WaveformPanel
 from app.settings import folder_setting, read_setting
 from app.view3d import FaceView
 from memorytalker.media.audio import AUDIO_SUFFIXES, FALLBACK_AUDIO_SUFFIXES
@@ -81,7 +101,7 @@ class _SpaceFilter(QObject):
     button, check box or combo box that Tab gave the focus (a click never does) takes Space
     as a press."""
 
-    def __init__(self, window: "MainWindow") -> None:
+    def __init__(self, window: MainWindow) -> None:
         super().__init__(window)
         self.window = window
 
@@ -117,10 +137,9 @@ class MainWindow(QMainWindow):
 
     def __init__(self, session: Any = None, settings: QSettings | None = None) -> None:
         super().__init__()
+        from app.runner import QtRunner
         from memorytalker.studio.clock import make_clock
         from memorytalker.studio.session import Session
-
-        from app.runner import QtRunner
 
         self.setWindowTitle("MemoryTalker Studio")
         self.setAcceptDrops(True)

@@ -50,9 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    from memorytalker.media import export
-
-    from memorytalker.media import render
+    from memorytalker.media import export, render
     from memorytalker.media.face import load_face_asset
 
     asset = load_face_asset()

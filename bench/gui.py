@@ -107,18 +107,16 @@ def main(argv=None) -> int:
     from memorytalker.utils.heap import return_large_frees_to_os
 
     return_large_frees_to_os()            # as the studio does at launch (app.main)
-    import numpy as np
     import pyvista as pv
     import soundfile as sf
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
+    from app.runner import QtRunner
+    from app.window import MainWindow
     from memorytalker.paths import default_checkpoint, sample_audio
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
-
-    from app.runner import QtRunner
-    from app.window import MainWindow
 
     tmp = Path(tempfile.mkdtemp(prefix="studio-bench-"))
     ckpt = args.checkpoint or default_checkpoint()
@@ -270,9 +268,8 @@ def slider_latency(what, session, win, spin, trials, *, seek_to=None) -> None:
 def compare_case(app, session, win, spin, settle, args, every_frame_stepping) -> None:
     """4 panes (main + generic + two style scales) in real time and every frame, on the
     comparison window's own clock (the main window's stays where it is)."""
-    from memorytalker.model.inference import Overrides
-
     from app.compare import show_for
+    from memorytalker.model.inference import Overrides
 
     cw = show_for(win)
     cw.resize(*(int(x) for x in args.compare_size.split("x")))

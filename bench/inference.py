@@ -66,12 +66,11 @@ def make_engine(checkpoint: str | None, tmp: Path):
     path = checkpoint or (default_checkpoint() if default_checkpoint().exists() else None)
     if path:
         return Engine.from_checkpoint(path), str(path)
-    from memorytalker.model.checkpoint import save_checkpoint
-    from memorytalker.config import model_config_from_dict
-    from memorytalker.config import load_json
+    from memorytalker.config import load_json, model_config_from_dict
     from memorytalker.data.phones import PHONES
     from memorytalker.media.face import load_face_asset
     from memorytalker.model import MemoryTalker
+    from memorytalker.model.checkpoint import save_checkpoint
 
     asset = load_face_asset()
     mcfg = load_json(Path(__file__).resolve().parents[1] / "configs" / "default.json")["model"]
@@ -139,7 +138,6 @@ def baseline_run(folder: str, seconds: list[float], threads: int, repeats: int, 
     import json
 
     import torch
-
     from release_baseline import ReleaseForward
 
     torch.set_num_threads(threads)
@@ -173,9 +171,9 @@ def paired_run(folder: str, checkpoint: str, precision: str, seconds: float, thr
     import json
 
     import torch
+    from release_baseline import ReleaseForward
 
     from memorytalker.model.inference import Engine
-    from release_baseline import ReleaseForward
 
     torch.set_num_threads(threads)
     d = Path(folder)

@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from gui import _speech_like  # noqa: E402  (the same synthetic speech as the studio bench)
+from gui import _speech_like  # the same synthetic speech as the studio bench
 
 TARGET_MB = 1536
 

@@ -24,11 +24,11 @@ log = logging.getLogger("memorytalker")
 
 def cmd_infer(args) -> int:
     """``memorytalker infer AUDIO -o OUT.npz``: vertices, template and every internal."""
+    from memorytalker.errors import ExportError
     from memorytalker.media.audio import load_audio
     from memorytalker.media.export import export_internals_npz
     from memorytalker.model.decode_options import decode_options
     from memorytalker.model.inference import implausible_motion
-    from memorytalker.errors import ExportError
     from memorytalker.utils.files import check_not_an_input, check_output_path
 
     check_output_path(args.output)        # before any work: a bad path fails at once

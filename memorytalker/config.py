@@ -20,7 +20,6 @@ from typing import Any
 from memorytalker.errors import MemoryTalkerError
 
 
-
 @dataclass
 class BackboneConfig:
     """Which content backbone makes the hidden states (T50, d) the content head reads."""

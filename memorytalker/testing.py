@@ -61,8 +61,8 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
 
     import torch
 
-    from memorytalker.model.checkpoint import save_checkpoint
     from memorytalker.model import MemoryTalker
+    from memorytalker.model.checkpoint import save_checkpoint
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

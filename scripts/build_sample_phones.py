@@ -27,8 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memorytalker.data.speech import VoiceSpec  # noqa: E402
-from memorytalker.errors import MemoryTalkerError  # noqa: E402
+from memorytalker.data.speech import VoiceSpec
+from memorytalker.errors import MemoryTalkerError
 
 TEXT = "Memory helps me move my mouth. Open wide, then press the lips for a big map."
 LEAD_S = 0.25                                   # silence before and after the speech

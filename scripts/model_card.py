@@ -20,10 +20,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> None:
-    from memorytalker.model.checkpoint import load_checkpoint
-    from memorytalker.config import to_dict
-
     import argparse
+
+    from memorytalker.config import to_dict
+    from memorytalker.model.checkpoint import load_checkpoint
 
     ap = argparse.ArgumentParser()
     ap.add_argument("table", type=Path)

@@ -40,7 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memorytalker.errors import MemoryTalkerError  # noqa: E402
+from memorytalker.errors import MemoryTalkerError
 
 SENTENCES_PER_VOICE = 4
 FESTIVAL = ("kal_diphone", "ked_diphone", "cmu_us_slt_arctic_hts")

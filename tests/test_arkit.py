@@ -13,11 +13,21 @@ import pytest
 
 from memorytalker.data.synth import generate_corpus
 from memorytalker.errors import ExportError, TemplateError
-from memorytalker.media.arkit import (A2F_NAMES, ARKIT_NAMES, LIVE_LINK_COLUMNS, ArkitSolver,
-                                      arkit_face_for, arkit_format, parse_timecode,
-                                      read_live_link_csv, timecode, timecode_rate,
-                                      write_arkit_json, write_audio2face_json,
-                                      write_live_link_csv)
+from memorytalker.media.arkit import (
+    A2F_NAMES,
+    ARKIT_NAMES,
+    LIVE_LINK_COLUMNS,
+    ArkitSolver,
+    arkit_face_for,
+    arkit_format,
+    parse_timecode,
+    read_live_link_csv,
+    timecode,
+    timecode_rate,
+    write_arkit_json,
+    write_audio2face_json,
+    write_live_link_csv,
+)
 from memorytalker.media.face import load_face_asset
 
 

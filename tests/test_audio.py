@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from memorytalker.media.audio import SAMPLE_RATE, load_audio, log_mel, mel_filterbank, n_frames_for, validate_waveform
 from memorytalker.errors import AudioError
+from memorytalker.media.audio import SAMPLE_RATE, load_audio, log_mel, mel_filterbank, n_frames_for, validate_waveform
 
 
 def _tone(sr, seconds=0.5, f=440.0, channels=1):

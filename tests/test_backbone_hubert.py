@@ -15,10 +15,10 @@ import torch
 transformers = pytest.importorskip("transformers")
 
 from memorytalker.backbones import load_backbone
-from memorytalker.utils.files import sha256_file
 from memorytalker.backbones.hubert import HubertBackbone
 from memorytalker.config import BackboneConfig
 from memorytalker.errors import BackboneError
+from memorytalker.utils.files import sha256_file
 
 SR = 16000
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from memorytalker.data.phones import PHONES
 from memorytalker.errors import OverrideError
 from memorytalker.media.face import load_face_asset
-from memorytalker.data.phones import PHONES
 from memorytalker.model.closure import SEAL_GAP_M, LipRig, bilabial_probability, closure_weights
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.testing import tiny_checkpoint
@@ -89,8 +89,7 @@ def test_overrides_closure_mode():
 def test_decode_argv_round_trip():
     import argparse
 
-    from memorytalker.model.decode_options import (DecodeOptions, add_decode_arguments, decode_argv,
-                                                   decode_options)
+    from memorytalker.model.decode_options import DecodeOptions, add_decode_arguments, decode_argv, decode_options
 
     parser = add_decode_arguments(argparse.ArgumentParser(), device=False)
     opts = DecodeOptions(overrides=Overrides(style_scale=1.5, closure="off"))

@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from memorytalker.studio import compare as cmp
 from memorytalker.errors import DatasetError, TemplateError
 from memorytalker.evaluation.metrics import MetricInputError
+from memorytalker.studio import compare as cmp
 
 
 def seq_of(t, v=4, start=0.0):

@@ -14,14 +14,12 @@ import wave
 from pathlib import Path
 
 import numpy as np
-from memorytalker.testing import uv_sphere as _uv_sphere
 import pytest
 
-from memorytalker.media import export
-
-from memorytalker.media import render
 from memorytalker.errors import ExportError
+from memorytalker.media import export, render
 from memorytalker.model.inference import InferenceResult, Overrides
+from memorytalker.testing import uv_sphere as _uv_sphere
 from memorytalker.utils.files import sha256_file
 from memorytalker.utils.progress import CallbackProgress
 

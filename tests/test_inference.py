@@ -5,8 +5,8 @@ import pytest
 import soundfile as sf
 import torch
 
-from memorytalker.model.checkpoint import load_checkpoint, save_checkpoint
 from memorytalker.errors import CheckpointError, TemplateError
+from memorytalker.model.checkpoint import load_checkpoint, save_checkpoint
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.testing import tiny_checkpoint
 
@@ -219,8 +219,7 @@ def test_bad_decode_arguments_exit_2_and_write_nothing(ckpt, tmp_path, speech, c
 def test_implausible_motion_is_named(engine, speech):
     from dataclasses import replace
 
-    from memorytalker.model.inference import (PLAUSIBLE_MOTION_MM, implausible_motion,
-                                              max_displacement_mm)
+    from memorytalker.model.inference import PLAUSIBLE_MOTION_MM, implausible_motion, max_displacement_mm
 
     r = engine.infer(speech)
     top = max_displacement_mm(r.vertices, r.template)

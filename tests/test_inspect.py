@@ -8,8 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from memorytalker.studio import inspection as ins
 from memorytalker.model.inference import Engine, Overrides
+from memorytalker.studio import inspection as ins
 from memorytalker.testing import textgrid_text
 
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from memorytalker.evaluation import metrics as M
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.evaluation import metrics as M
 
 SQRT2 = 1.4142135623730951
 

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from memorytalker.config import ModelConfig, StyleEncoderConfig, BackboneConfig
+from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig
 from memorytalker.model import MemoryTalker
 from memorytalker.model.decoder import PeriodicPositionalEncoding, alignment_mask
 from memorytalker.model.memory import MotionMemory

@@ -122,8 +122,8 @@ def test_gap_is_two_sided_over_all_frames_with_sealed_frames_weighted():
 def test_stage1_objective_matches_the_reference_total():
     """Dense, unit m, no augmentation: the objective's total is losses.total_stage1_loss."""
     from memorytalker.media.face import load_face_asset
-    from memorytalker.testing import tiny_model_config
     from memorytalker.model import MemoryTalker
+    from memorytalker.testing import tiny_model_config
     from memorytalker.training.objectives import Stage1Objective
 
     face = load_face_asset()

@@ -5,15 +5,13 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-from memorytalker.testing import uv_sphere
 import pytest
 
-from memorytalker.media import render
 from memorytalker.errors import ExportError
+from memorytalker.media import render
 from memorytalker.model.inference import InferenceResult, Overrides
+from memorytalker.testing import uv_sphere
 from memorytalker.utils.progress import CallbackProgress, Cancelled
-
-
 
 
 def make_result(verts: np.ndarray, template: np.ndarray, n_slots: int = 6, fps: float = 30.0,

@@ -7,7 +7,6 @@ import pytest
 
 from memorytalker.studio import speaker_map as sm
 
-
 # -- pure numpy -------------------------------------------------------------------------------
 
 

@@ -19,7 +19,7 @@ from memorytalker.data.sentences import sentence
 from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.data.visemes import ARKIT_NAMES, SpeakingStyle, arkit_weights, seal_mask
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.media.face import load_face_asset, default_face_asset
+from memorytalker.media.face import default_face_asset, load_face_asset
 
 pytestmark = [
     pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("flite") is None

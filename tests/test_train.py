@@ -39,8 +39,8 @@ def tiny_setup(tmp_path_factory):
 
 @pytest.mark.slow
 def test_two_stages_train_and_evaluate(tiny_setup, tmp_path):
-    from memorytalker.model.checkpoint import load_checkpoint
     from memorytalker.cli import main
+    from memorytalker.model.checkpoint import load_checkpoint
 
     _, corpus, hub = tiny_setup
     cfg = _config(tmp_path, corpus, hub)

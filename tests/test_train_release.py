@@ -72,9 +72,8 @@ def test_release_config_trains_both_stages(setup, tmp_path):
 
 
 def test_finetune_gradient_reaches_the_transformer_not_the_cnn(setup):
-    from memorytalker.config import BackboneConfig, model_config_from_dict
     from memorytalker.backbones import load_backbone
-    from memorytalker.config import TrainConfig
+    from memorytalker.config import BackboneConfig, TrainConfig, model_config_from_dict
     from memorytalker.model import MemoryTalker
     from memorytalker.model.speech import clean_hubert_config, frame_rule
     from memorytalker.training.motion_space import MotionSpace

@@ -101,8 +101,7 @@ def long_engine(tmp_path_factory):
     so a 20 s clip has many of both."""
     import dataclasses
 
-    from memorytalker.model.checkpoint import load_checkpoint
-    from memorytalker.model.checkpoint import build_model
+    from memorytalker.model.checkpoint import build_model, load_checkpoint
 
     path = tiny_checkpoint(tmp_path_factory.mktemp("long"))
     ckpt = load_checkpoint(path)

@@ -15,7 +15,8 @@ from __future__ import annotations
 import logging
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, Any, Callable, Iterator
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,8 +48,8 @@ def as_waveform(wav: Any) -> np.ndarray:
     return arr
 
 
-def to_frames(hidden: "torch.Tensor", n_frames: int, *, t_in: int | None = None,
-              limit: int | None = None) -> "torch.Tensor":
+def to_frames(hidden: torch.Tensor, n_frames: int, *, t_in: int | None = None,
+              limit: int | None = None) -> torch.Tensor:
     """Resample hidden states in time by linear interpolation (differentiable).
 
     ``hidden`` (T50, d) or (B, T50, d) -> (n_frames, d) or (B, n_frames, d). The first and
@@ -61,7 +62,6 @@ def to_frames(hidden: "torch.Tensor", n_frames: int, *, t_in: int | None = None,
     T50) and ``limit`` output frames are wanted (:func:`frames_ready` says how many it allows);
     they are the same numbers as frames ``0..limit-1`` of the whole clip's resampling.
     """
-    import torch
 
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
@@ -76,7 +76,7 @@ def to_frames(hidden: "torch.Tensor", n_frames: int, *, t_in: int | None = None,
     return resample_at(hidden, pos if limit is None else pos[:int(limit)])
 
 
-def resample_at(hidden: "torch.Tensor", positions: "torch.Tensor | np.ndarray") -> "torch.Tensor":
+def resample_at(hidden: torch.Tensor, positions: torch.Tensor | np.ndarray) -> torch.Tensor:
     """Hidden states at fractional frame ``positions`` (m,) by linear interpolation.
 
     ``hidden`` (T, d) or (B, T, d) -> (m, d) or (B, m, d); positions outside [0, T - 1]
@@ -98,7 +98,7 @@ def resample_at(hidden: "torch.Tensor", positions: "torch.Tensor | np.ndarray") 
     return a + (b - a) * w
 
 
-def _positions(n_frames: int, t_in: int, device=None) -> "torch.Tensor":
+def _positions(n_frames: int, t_in: int, device=None) -> torch.Tensor:
     """Input position (float64) of each of ``n_frames`` output frames of :func:`to_frames`."""
     import torch
 
@@ -164,8 +164,8 @@ def run_chunked(
     total: int,
     max_len: int,
     overlap: int,
-    encode: Callable[[int, int], "torch.Tensor"],
-) -> "torch.Tensor":
+    encode: Callable[[int, int], torch.Tensor],
+) -> torch.Tensor:
     """Encode ``total`` output frames window by window and cross-fade the overlaps.
 
     ``encode(start, end)`` must return the (end - start, d) hidden states of output frames
@@ -181,8 +181,8 @@ def run_chunked_progressive(
     total: int,
     max_len: int,
     overlap: int,
-    encode: Callable[[int, int], "torch.Tensor"],
-) -> Iterator[tuple[int, "torch.Tensor"]]:
+    encode: Callable[[int, int], torch.Tensor],
+) -> Iterator[tuple[int, torch.Tensor]]:
     """:func:`run_chunked` one window at a time: yields ``(ready, hidden)`` after each window,
     ``hidden`` (ready, d) the first ``ready`` frames, final (no later window reaches them);
     the last yield is ``(total, run_chunked(...))``. ``encode`` runs between the yields."""
@@ -230,10 +230,10 @@ class ContentBackbone(ABC):
     module: Any
 
     @abstractmethod
-    def _hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+    def _hidden_states(self, wav: np.ndarray) -> torch.Tensor:
         """(N,) float32 checked waveform -> (T50, d); runs with or without grad."""
 
-    def hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+    def hidden_states(self, wav: np.ndarray) -> torch.Tensor:
         """Hidden states (T50, d) float32 of a (N,) float32 16 kHz waveform of any length.
 
         Frozen backbones run under ``torch.inference_mode()`` (the result cannot be used in
@@ -247,7 +247,7 @@ class ContentBackbone(ABC):
         with torch.inference_mode():
             return self._hidden_states(arr)
 
-    def hidden_states_progressive(self, wav: np.ndarray) -> Iterator[tuple[int, int, "torch.Tensor"]]:
+    def hidden_states_progressive(self, wav: np.ndarray) -> Iterator[tuple[int, int, torch.Tensor]]:
         """:meth:`hidden_states` in steps, for a long clip's first frames early: yields
         ``(ready, total, hidden)`` with ``hidden`` (ready, d) the first rows of the whole
         clip's (total, d) hidden states, final; the last yield is the whole of
@@ -255,7 +255,7 @@ class ContentBackbone(ABC):
         h = self.hidden_states(wav)
         yield int(h.shape[0]), int(h.shape[0]), h
 
-    def stream_window(self, wav: np.ndarray, state: dict) -> "torch.Tensor":
+    def stream_window(self, wav: np.ndarray, state: dict) -> torch.Tensor:
         """Hidden states (T50, d) of one look-back window of a live stream.
 
         ``wav`` (N,) float32 16 kHz is the window's audio, starting on a multiple of

@@ -24,10 +24,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from memorytalker.backbones.base import ContentBackbone, run_chunked
-from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.utils.files import sha256_file
 from memorytalker.errors import BackboneError
-from memorytalker.media.audio import normalise_waveform
+from memorytalker.media.audio import SAMPLE_RATE, normalise_waveform
+from memorytalker.utils.files import sha256_file
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
@@ -76,7 +75,7 @@ def cnn_frames(kernels, strides, num_samples: int) -> int:
     return n
 
 
-def group_norm_stats(conv: Any, norm: Any, x: "torch.Tensor", block: int) -> tuple["torch.Tensor", "torch.Tensor"]:
+def group_norm_stats(conv: Any, norm: Any, x: torch.Tensor, block: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Whole-clip mean and variance (C,) of ``norm`` (a GroupNorm) over the output of ``conv``
     (the CNN's first layer) on the waveform ``x`` (N,), in float64.
 
@@ -105,7 +104,7 @@ def group_norm_stats(conv: Any, norm: Any, x: "torch.Tensor", block: int) -> tup
     return mean.repeat_interleave(rep).float(), var.repeat_interleave(rep).float()
 
 
-def _fixed_group_norm(norm: Any, mean: "torch.Tensor", var: "torch.Tensor") -> Any:
+def _fixed_group_norm(norm: Any, mean: torch.Tensor, var: torch.Tensor) -> Any:
     """A stand-in for ``norm`` (nn.GroupNorm over (B, C, T)) using given per-channel stats."""
     from torch import nn
 
@@ -234,7 +233,7 @@ class HubertBackbone(ContentBackbone):
             wav = np.pad(wav, (0, self.receptive - wav.shape[0]))
         return wav.astype(np.float32, copy=False)
 
-    def _run(self, x: "torch.Tensor", layer: int | None, logits: bool) -> "torch.Tensor":
+    def _run(self, x: torch.Tensor, layer: int | None, logits: bool) -> torch.Tensor:
         """(B, n) -> (B, T, d) hidden states (or (B, T, V) CTC logits)."""
         want_all = layer is not None and not logits
         out = self.encoder(x, output_hidden_states=want_all, return_dict=True)
@@ -243,7 +242,7 @@ class HubertBackbone(ContentBackbone):
             h = self.module.lm_head(self.module.dropout(h))
         return h
 
-    def _chunked(self, wav: np.ndarray, *, logits: bool) -> "torch.Tensor":
+    def _chunked(self, wav: np.ndarray, *, logits: bool) -> torch.Tensor:
         torch = self._torch
         wav = self._prepare(wav)
         x = torch.from_numpy(wav)
@@ -273,10 +272,10 @@ class HubertBackbone(ContentBackbone):
             layer0.layer_norm = norm
 
     # ------------------------------------------------------------------ API
-    def _hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+    def _hidden_states(self, wav: np.ndarray) -> torch.Tensor:
         return self._chunked(wav, logits=False)
 
-    def ctc_logits(self, wav: np.ndarray) -> "torch.Tensor":
+    def ctc_logits(self, wav: np.ndarray) -> torch.Tensor:
         """CTC logits (T50, V) over ``ctc_vocab`` (only for a folder with a CTC head)."""
         import torch
 
@@ -290,7 +289,7 @@ class HubertBackbone(ContentBackbone):
         with torch.inference_mode():
             return self._chunked(arr, logits=True)
 
-    def forward_train(self, wav_batch: "torch.Tensor", attention_mask: "torch.Tensor | None" = None) -> "torch.Tensor":
+    def forward_train(self, wav_batch: torch.Tensor, attention_mask: torch.Tensor | None = None) -> torch.Tensor:
         """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).
 
         Items are zero-padded to N by the caller; ``attention_mask`` (B, N) is passed on only

@@ -43,10 +43,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from memorytalker.backbones.base import ContentBackbone, as_waveform, run_chunked, run_chunked_progressive
-from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.utils.files import sha256_file
 from memorytalker.backbones.ct2_reader import CT2Model, read_ct2_model
 from memorytalker.errors import BackboneError
+from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.utils.files import sha256_file
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
@@ -99,8 +99,8 @@ def mel_filters(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_MELS)
     return mel_filterbank(sr, n_fft, n_mels)
 
 
-def whisper_log_mel(wav: "torch.Tensor | np.ndarray", *, pad_to: int | None = None,
-                    ceiling: float | None = None) -> "torch.Tensor":
+def whisper_log_mel(wav: torch.Tensor | np.ndarray, *, pad_to: int | None = None,
+                    ceiling: float | None = None) -> torch.Tensor:
     """Whisper's normalised log-mel features.
 
     ``wav`` (N,) or (B, N) float32 16 kHz -> (80, F) or (B, 80, F) float32 with
@@ -135,11 +135,11 @@ def whisper_log_mel(wav: "torch.Tensor | np.ndarray", *, pad_to: int | None = No
 
 
 # ----------------------------------------------------------------------------- encoder
-def _build_encoder(ct2: CT2Model) -> "torch.nn.Module":
+def _build_encoder(ct2: CT2Model) -> torch.nn.Module:
     """The torch encoder module sized from and loaded with the ``encoder/*`` variables."""
     import torch
-    from torch import nn
     import torch.nn.functional as F
+    from torch import nn
 
     class Block(nn.Module):
         def __init__(self, d: int, heads: int, ffn: int) -> None:
@@ -305,7 +305,7 @@ class WhisperTinyBackbone(ContentBackbone):
         """T50 = ceil((N // 160) / 2), at least 1."""
         return max(1, math.ceil(max(int(num_samples), 2 * HOP) // HOP / 2))
 
-    def _encode_mel(self, mel: "torch.Tensor", clip_max: "torch.Tensor | None" = None) -> "torch.Tensor":
+    def _encode_mel(self, mel: torch.Tensor, clip_max: torch.Tensor | None = None) -> torch.Tensor:
         """(B, 80, F) -> (B, ceil(F/2), d), padding the mel to 30 s first in pad mode.
 
         ``clip_max`` (B, 1, 1): the maximum of the whole clip's features (default: of ``mel``),
@@ -322,7 +322,7 @@ class WhisperTinyBackbone(ContentBackbone):
             mel = torch.cat([mel, pad], dim=-1)
         return self.module(mel, self.layer)[:, :t_out]
 
-    def _hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+    def _hidden_states(self, wav: np.ndarray) -> torch.Tensor:
         total, encode = self._windows(wav)
         return run_chunked(total, self.chunk_frames, self.overlap_frames, encode)
 
@@ -358,7 +358,7 @@ class WhisperTinyBackbone(ContentBackbone):
                                                      encode_frozen):
             yield ready, total, hidden
 
-    def stream_window(self, wav: np.ndarray, state: dict) -> "torch.Tensor":
+    def stream_window(self, wav: np.ndarray, state: dict) -> torch.Tensor:
         """One window of a live stream (see :meth:`ContentBackbone.stream_window`).
 
         Offline, the log-mel floor is ``max - 8`` over the whole clip; live it is the
@@ -375,7 +375,7 @@ class WhisperTinyBackbone(ContentBackbone):
             state["ceiling"] = float(mel.amax()) * 4.0 - 4.0
             return self._encode_mel(mel[None])[0]
 
-    def forward_train(self, wav_batch: "torch.Tensor") -> "torch.Tensor":
+    def forward_train(self, wav_batch: torch.Tensor) -> torch.Tensor:
         """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).
 
         Every item is zero-padded to the same N by the caller; N <= 30 s (no chunking).

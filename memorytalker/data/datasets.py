@@ -36,10 +36,11 @@ from __future__ import annotations
 import json
 import logging
 import math
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -181,7 +182,7 @@ def _wav_header(path: Path) -> tuple[int, int]:
 
     try:
         info = sf.info(str(path))
-    except Exception as exc:  # noqa: BLE001 - libsndfile raises several types
+    except Exception as exc:  # libsndfile raises several types
         raise DatasetError(f"cannot read audio file {path}: {exc}") from exc
     if info.frames <= 0 or info.samplerate <= 0:
         raise DatasetError(f"audio file {path} has no samples")
@@ -365,7 +366,7 @@ class TalkingFaceDataset:
         path = info.data_path
         try:
             raw = np.load(path, allow_pickle=False)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise DatasetError(f"cannot read vertex file {path}: {exc}") from exc
         v = template.shape[0]
         if raw.ndim == 3 and raw.shape[1:] == (v, 3):
@@ -420,7 +421,7 @@ class TalkingFaceDataset:
         path = info.data_path
         try:
             weights = np.load(path, allow_pickle=False)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise DatasetError(f"cannot read ARKit weight file {path}: {exc}") from exc
         n_shapes = len(self._asset.blendshape_names)
         if weights.shape != (info.n_frames, n_shapes):

@@ -16,9 +16,10 @@ from __future__ import annotations
 import logging
 import pickle
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -78,7 +79,7 @@ def read_pickle_latin1(path: Path, what: str) -> Any:
     try:
         with path.open("rb") as f:
             return _ArrayUnpickler(f, encoding="latin-1").load()
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
+    except Exception as exc:  # any unpickling failure is a bad file
         raise DatasetError(f"cannot read {what} {path}: {type(exc).__name__}: {exc}") from exc
 
 
@@ -144,7 +145,7 @@ def read_npy_header(path: Path) -> NpyHeader:
             offset = f.tell()
     except FileNotFoundError as exc:
         raise DatasetError(f"vertex file not found: {path}") from exc
-    except Exception as exc:  # noqa: BLE001 - header parse errors come in many types
+    except Exception as exc:  # header parse errors come in many types
         raise DatasetError(f"cannot read {path}: not a valid .npy file ({exc})") from exc
     if dtype.hasobject:
         raise DatasetError(f"{path} holds Python objects (dtype {dtype}); "
@@ -215,7 +216,7 @@ def load_vertex_indices(spec: Any, role: str, n_vertices: int | None = None) -> 
         if suffix == ".npy":
             try:
                 arr = np.load(path, allow_pickle=False)
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 raise DatasetError(f"cannot read {role} index file {path}: {exc}") from exc
             return _indices_from_array(arr, str(path), n_vertices)
         try:

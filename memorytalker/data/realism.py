@@ -28,8 +28,9 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
-from .phones import fill_silence
 from memorytalker.media.audio import SAMPLE_RATE
+
+from .phones import fill_silence
 from .speech import active_rms
 
 NOISE_KINDS = ("white", "pink", "brown", "hum", "babble")

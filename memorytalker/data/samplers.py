@@ -15,7 +15,8 @@ Each triplet is a 3-tuple of ints, so the sampler can serve as a DataLoader ``ba
 from __future__ import annotations
 
 import logging
-from typing import Any, Hashable, Iterator, Sequence
+from collections.abc import Hashable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -87,7 +88,7 @@ class TripletSampler:
         self._triplets: list[Triplet] = self._build(0)
 
     # -- epochs ------------------------------------------------------------------------------
-    def epoch(self, n: int) -> "TripletSampler":
+    def epoch(self, n: int) -> TripletSampler:
         """Switch to epoch ``n`` (re-draws order, positives and negatives); returns self."""
         self.current_epoch = int(n)
         self._triplets = self._build(self.current_epoch)

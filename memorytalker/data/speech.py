@@ -51,6 +51,7 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+
 from .phones import fill_silence, map_phones
 
 log = logging.getLogger(__name__)
@@ -209,7 +210,7 @@ _SEED = 12345
 class _Espeak:
     """Per-process handle on the espeak-ng helper process (requests are serialised)."""
 
-    _instance: "_Espeak | None" = None
+    _instance: _Espeak | None = None
     _instance_pid = -1
     _lock = threading.Lock()
 
@@ -246,7 +247,7 @@ class _Espeak:
                 self.proc.kill()
 
     @classmethod
-    def get(cls) -> "_Espeak":
+    def get(cls) -> _Espeak:
         with cls._lock:
             if (cls._instance is None or cls._instance_pid != os.getpid()
                     or cls._instance.proc.poll() is not None):

@@ -65,11 +65,12 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+
 from .phones import PHONES
 from .sentences import EVAL_SENTENCES, SENTENCES, TRAIN_SENTENCES
 from .speech import VoiceSpec, synthesize_many
 from .visemes import STYLE_PARAMETERS, SpeakingStyle, arkit_weights
-from .voices import speaker_voices, split_counts
+from .voices import speaker_voices
 
 log = logging.getLogger(__name__)
 
@@ -289,7 +290,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         yield
         return
 
-    def handler(signum, frame):  # noqa: ARG001
+    def handler(signum, frame):
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGTERM, handler)

@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+
 from .phones import BILABIALS, PHONES, frame_times
 
 ARKIT_NAMES: tuple[str, ...] = (
@@ -156,7 +157,7 @@ class SpeakingStyle:
         return {k: float(v) for k, v in asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, float]) -> "SpeakingStyle":
+    def from_dict(cls, d: Mapping[str, float]) -> SpeakingStyle:
         return cls(**{f.name: float(d[f.name]) for f in fields(cls) if f.name in d})
 
 

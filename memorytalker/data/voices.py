@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+
 from .speech import VoiceSpec
 
 ESPEAK_ACCENTS: tuple[str, ...] = (

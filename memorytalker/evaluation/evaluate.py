@@ -26,8 +26,7 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.training.features import default_cache_dir
-from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
-                                      output_path_arg)
+from memorytalker.utils.files import atomic_output, check_not_an_input, check_output_path, output_path_arg
 
 log = logging.getLogger(__name__)
 
@@ -98,10 +97,10 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     the bilabial closure mode of the decode (:class:`~memorytalker.model.inference.Overrides`)."""
     import torch
 
-    from memorytalker.media.face import load_face_asset
-    from memorytalker.model.inference import Overrides
     from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r
     from memorytalker.evaluation.speech_proxies import bilabial_tightest
+    from memorytalker.media.face import load_face_asset
+    from memorytalker.model.inference import Overrides
 
     n_model, n_data = int(engine.config.n_vertices), int(dataset.n_vertices)
     if n_model != n_data:                # before the (slow) features
@@ -379,9 +378,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_eval(args) -> int:
     from memorytalker.data.datasets import open_dataset
-    from memorytalker.model.inference import Engine
     from memorytalker.evaluation.metrics import METRIC_INFO, format_table
-
+    from memorytalker.model.inference import Engine
     from memorytalker.utils.device import resolve_device
 
     resolve_device(args.device)  # a clear error before the dataset is read

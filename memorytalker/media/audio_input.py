@@ -27,9 +27,9 @@ import logging
 import queue
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -133,7 +133,7 @@ class AudioSource(ABC):
         fell behind has not seen them all); None when the source cannot tell."""
         return None
 
-    def __enter__(self) -> "AudioSource":
+    def __enter__(self) -> AudioSource:
         self.start()
         return self
 
@@ -332,5 +332,5 @@ class MicrophoneSource(AudioSource):
             try:
                 stream.stop()
                 stream.close()
-            except Exception:  # noqa: BLE001 - device vanished; capture is over anyway
+            except Exception:  # device vanished; capture is over anyway
                 log.debug("closing the input stream failed", exc_info=True)

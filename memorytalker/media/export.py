@@ -31,8 +31,9 @@ import subprocess
 import tempfile
 import time
 import zipfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -41,10 +42,20 @@ from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.media.ffmpeg import ffmpeg_exe
 from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
-from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
-                                      claim_output, commit_output, output_error, output_path_arg,
-                                      output_set, remove_path, remove_stale_siblings, sha256_file,
-                                      temp_sibling)
+from memorytalker.utils.files import (
+    atomic_output,
+    check_not_an_input,
+    check_output_path,
+    claim_output,
+    commit_output,
+    output_error,
+    output_path_arg,
+    output_set,
+    remove_path,
+    remove_stale_siblings,
+    sha256_file,
+    temp_sibling,
+)
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 from memorytalker.utils.signals import signals_deferred
 
@@ -107,7 +118,7 @@ class _FfmpegWriter:
             self._err.close()
             raise ExportError(f"cannot start ffmpeg ({cmd[0]}): {err}") from err
         self.n_frames = 0
-        self._queue: "queue.Queue[np.ndarray | None]" = queue.Queue(maxsize=max(1, queue_frames))
+        self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=max(1, queue_frames))
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._pump, name="ffmpeg-writer", daemon=True)
         self._thread.start()
@@ -773,7 +784,7 @@ def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
         "format_version": 1,
         "memorytalker_version": __version__,
         "git_revision": git_revision(),
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "checkpoint_sha256": checkpoint_sha256,
         "audio_sha256": (list(audio_sha256) if isinstance(audio_sha256, (list, tuple))
                          else audio_sha256),
@@ -918,7 +929,7 @@ class ExportPlan:
     WRITE_ORDER = ("video", "png_dir", "npy", "npz", "obj_dir", "ply_dir", "arkit", "glb")
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> "ExportPlan":
+    def from_args(cls, args: argparse.Namespace) -> ExportPlan:
         """The plan of parsed ``export`` arguments (``-o`` picks its format by suffix)."""
         out: Path | None = args.output
         kw: dict[str, Any] = {k: getattr(args, k) for k in ("png_dir", "npy", "obj_dir", "ply_dir",
@@ -1065,7 +1076,7 @@ class Pane:
 class _PaneArgumentParser(argparse.ArgumentParser):
     """The parser of one ``--pane`` value: an error is an ExportError, not an exit."""
 
-    def error(self, message: str):  # noqa: D102 - argparse's documented hook
+    def error(self, message: str):  # argparse's documented hook
         raise ExportError(message)
 
 

@@ -24,9 +24,10 @@ from __future__ import annotations
 import json
 import logging
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -107,8 +108,8 @@ def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness:
     of these vertices); returns (basis, ArkitFit). ``vertices``: (T, V, 3) array or
     VertexTrack, read block by block. The error is the fit's: ``template + w @ B`` is what
     a glTF viewer shows."""
-    from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
     from memorytalker.errors import TemplateError
+    from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
     from memorytalker.model.vertex_track import vertex_frames
 
     solver = ArkitSolver(face, smoothness=smoothness)

@@ -31,8 +31,9 @@ import re
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -353,7 +354,7 @@ class FaceScene:
         mouth_center`), else an estimate from the bounds.
     """
 
-    def __init__(self, plotter: "pv.Plotter", template: np.ndarray, triangles: np.ndarray, *,
+    def __init__(self, plotter: pv.Plotter, template: np.ndarray, triangles: np.ndarray, *,
                  subplot: tuple[int, int] | None = None, shading: str = "smooth",
                  wireframe: bool = False, scalars: bool = False,
                  clim: tuple[float, float] = (0.0, 5.0), cmap: str = "viridis",
@@ -565,7 +566,7 @@ class FaceScene:
         self._place_camera(*self.preset_pose(preset))
         self.camera = _preset(preset).name
 
-    def view_pose(self) -> "ViewPose":
+    def view_pose(self) -> ViewPose:
         """The camera relative to this scene's preset framing (:class:`ViewPose`): what
         another pane on another mesh takes to look from the same direction
         (:meth:`set_view_pose`)."""
@@ -577,7 +578,7 @@ class FaceScene:
                         dist / max(float(np.linalg.norm(pos0 - focal0)), 1e-12),
                         tuple((focal - focal0) / self._size()))
 
-    def set_view_pose(self, pose: "ViewPose") -> None:
+    def set_view_pose(self, pose: ViewPose) -> None:
         """Look from ``pose``'s direction (with its zoom and pan relative to the preset's
         framing) at this scene's own mesh: panes of different meshes linked by view."""
         pos0, focal0, _up = (np.asarray(x, float) for x in self.preset_pose(self.camera))
@@ -695,7 +696,7 @@ LIGHTING_STYLES = ("studio", "light_kit", "headlight")
 DEFAULT_LIGHTING = "studio"
 
 
-def setup_scene(plotter: "pv.Plotter", *, lighting: str = DEFAULT_LIGHTING,
+def setup_scene(plotter: pv.Plotter, *, lighting: str = DEFAULT_LIGHTING,
                 background: str = DEFAULT_BACKGROUND) -> None:
     """Background and lights of every pane of ``plotter``: the one scene setup of the GUI's
     3D view and of the off-screen export."""
@@ -707,7 +708,7 @@ def setup_scene(plotter: "pv.Plotter", *, lighting: str = DEFAULT_LIGHTING,
         ren.GetCullers().RemoveAllItems()
 
 
-def apply_lighting(plotter: "pv.Plotter", style: str = DEFAULT_LIGHTING) -> None:
+def apply_lighting(plotter: pv.Plotter, style: str = DEFAULT_LIGHTING) -> None:
     """Light every pane of ``plotter`` (see :func:`setup_scene`).
 
     "studio": a headlight plus a key light from the upper left (2 lights; ~2x cheaper than
@@ -733,7 +734,7 @@ def apply_lighting(plotter: "pv.Plotter", style: str = DEFAULT_LIGHTING) -> None
 
 def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1, 1), *,
                            background: str = DEFAULT_BACKGROUND, probe: bool = True,
-                           lighting: str = DEFAULT_LIGHTING) -> "pv.Plotter":
+                           lighting: str = DEFAULT_LIGHTING) -> pv.Plotter:
     """An off-screen ``pyvista.Plotter``; ``width`` x ``height`` pixels PER PANE.
 
     The window is ``(width * cols, height * rows)``; anti-aliasing is off (it costs ~3x in
@@ -767,7 +768,7 @@ class _PixelReader:
     window's ``Render()`` ourselves.
     """
 
-    def __init__(self, plotter: "pv.Plotter") -> None:
+    def __init__(self, plotter: pv.Plotter) -> None:
         from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
 
         self.plotter = plotter
@@ -785,7 +786,7 @@ class _PixelReader:
         return vtk_to_numpy(self._arr).reshape(h, w, 3)[::-1]
 
 
-def grab_frame(plotter: "pv.Plotter") -> np.ndarray:
+def grab_frame(plotter: pv.Plotter) -> np.ndarray:
     """Render ``plotter`` now and return its pixels (H, W, 3) uint8 (a new array)."""
     return np.array(_PixelReader(plotter)(), copy=True)
 
@@ -965,7 +966,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                   slot_labels: Sequence[str] | None = None,
                   pane_colors: Sequence[str] = PANE_COLORS,
                   mouth_center: Sequence[float] | None = None,
-                  lighting: str = DEFAULT_LIGHTING, progress: "Progress | None" = None,
+                  lighting: str = DEFAULT_LIGHTING, progress: Progress | None = None,
                   timings: dict[str, float] | None = None) -> Iterator[np.ndarray]:
     """Yield frames (H, W, 3) uint8 of one clip, or 2-4 clips side by side.
 

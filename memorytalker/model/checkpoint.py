@@ -48,8 +48,8 @@ class Checkpoint:
 def save_checkpoint(path: str | Path, model, template: np.ndarray,
                     triangles: np.ndarray | None = None, info: dict | None = None) -> Path:
     """Write ``model`` (a MemoryTalker) with its config and template; atomic replace."""
-    from safetensors.torch import save_file
     import torch
+    from safetensors.torch import save_file
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -15,8 +15,9 @@ cache, so that training and inference always see the same inputs:
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 

@@ -12,16 +12,16 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
+from memorytalker.errors import CheckpointError, InferenceError, OverrideError, SlotError, TemplateError
 from memorytalker.media.audio import SAMPLE_RATE, validate_waveform
-from memorytalker.errors import (CheckpointError, InferenceError, OverrideError, SlotError,
-                                 TemplateError)
 
 log = logging.getLogger(__name__)
 
@@ -77,21 +77,21 @@ class Overrides:
         if self.closure not in CLOSURE_MODES:
             raise OverrideError(f"closure {self.closure!r}: expected one of {', '.join(CLOSURE_MODES)}")
 
-    def fitted(self, n_slots: int) -> tuple["Overrides", tuple[int, ...]]:
+    def fitted(self, n_slots: int) -> tuple[Overrides, tuple[int, ...]]:
         """``(overrides, dropped)``: these overrides without the slot overrides a model of
         ``n_slots`` slots does not have, and the slots that were dropped."""
         kept = tuple((s, w) for s, w in self.slot_weights if s < n_slots)
         dropped = tuple(s for s, _ in self.slot_weights if s >= n_slots)
         return (self if not dropped else replace(self, slot_weights=kept)), dropped
 
-    def with_slot(self, slot: int, weight: float | None) -> "Overrides":
+    def with_slot(self, slot: int, weight: float | None) -> Overrides:
         """A copy with slot ``slot`` set to ``weight`` (None removes that override)."""
         kept = tuple((s, w) for s, w in self.slot_weights if s != slot)
         if weight is not None:
             kept = kept + ((slot, weight),)       # checked (and sorted) by __post_init__
         return replace(self, slot_weights=kept)
 
-    def applied(self) -> "Overrides":
+    def applied(self) -> Overrides:
         """The overrides a decode applies: with ``generic`` only that (the unstylised memory
         has no style scale or slot weights to replace); what outputs record."""
         return Overrides(generic=True) if self.generic else self
@@ -276,7 +276,7 @@ class Engine:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None, *, backbone=None, device: str | None = None,
-                        precision: str = "float32") -> "Engine":
+                        precision: str = "float32") -> Engine:
         """Load a checkpoint (None: the bundled default) onto ``device`` ("cpu", the default, or
         "cuda"; an external content backbone stays on the CPU and its features are moved).
 

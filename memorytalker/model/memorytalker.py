@@ -28,11 +28,15 @@ import torch
 from torch import nn
 
 from memorytalker.config import ModelConfig
-from memorytalker.model.decoder import (MotionDecoder, PeriodicPositionalEncoding, alignment_mask,
-                                        window_plan, window_weights)
+from memorytalker.model.decoder import (
+    MotionDecoder,
+    PeriodicPositionalEncoding,
+    alignment_mask,
+    window_plan,
+    window_weights,
+)
 from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder
 from memorytalker.model.memory import MotionMemory
-
 
 LOG_GAIN_BOUND = math.log(4.0)  # scale_gain "log": the predicted scale stays within [1/4, 4]
 
@@ -43,7 +47,7 @@ class ContentOutput:
     key_address: torch.Tensor   # (B, T*k, n)
     text_features: torch.Tensor  # (B, T*k, c) f_txt = Linear(n -> c)(logits)
 
-    def at_mesh_rate(self, k: int) -> "ContentOutput":
+    def at_mesh_rate(self, k: int) -> ContentOutput:
         """Average each group of ``k`` content frames into one mesh frame, (B, T, ...)."""
         if k == 1:
             return self
@@ -223,7 +227,7 @@ class MemoryTalker(nn.Module):
         out = self.decoder.head(states)
         return DecodeOutput(out.reshape(b, out.shape[1], -1, 3), inputs.recalled)
 
-    def head_input(self, states: torch.Tensor, inputs: "DecoderInputs", frames: slice) -> torch.Tensor:
+    def head_input(self, states: torch.Tensor, inputs: DecoderInputs, frames: slice) -> torch.Tensor:
         """What the linear vertex head reads for the decoder ``states`` (B, F, c) of the clip
         frames ``frames`` (a slice of F frames), (B, F, c): the states themselves, or with
         ``cfg.memory_skip`` states + P recalled (P = ``memory_skip``, Linear(c -> c)): the
@@ -238,7 +242,7 @@ class MemoryTalker(nn.Module):
     def decoder_inputs(self, content: ContentOutput, weights: torch.Tensor | None = None,
                        recalled: torch.Tensor | None = None,
                        text_keep: torch.Tensor | None = None,
-                       first_frame: int = 0) -> "DecoderInputs":
+                       first_frame: int = 0) -> DecoderInputs:
         """Everything before the transformer (per frame, cheap): stylise + recall; the fusion
         with the text features and the PPE run per decoder window (:meth:`queries`). See
         :meth:`decode` for the arguments."""
@@ -257,13 +261,13 @@ class MemoryTalker(nn.Module):
             text_full = text_full * text_keep[:, None, None]
         return DecoderInputs(text, text_full, recalled, int(first_frame))
 
-    def queries(self, inputs: "DecoderInputs", start: int, end: int) -> torch.Tensor:
+    def queries(self, inputs: DecoderInputs, start: int, end: int) -> torch.Tensor:
         """The decoder's queries (B, end - start, c) of frames ``start..end-1``: text + recalled
         memory, fused, plus the PPE of their clip frames."""
         x = torch.cat([inputs.frame_text[:, start:end], inputs.recalled[:, start:end]], dim=-1)
         return self.ppe(self.fuse(x), inputs.first_frame + start)
 
-    def decoder_states(self, inputs: "DecoderInputs", padding_mask: torch.Tensor | None = None,
+    def decoder_states(self, inputs: DecoderInputs, padding_mask: torch.Tensor | None = None,
                        frames: tuple[int, int] | None = None,
                        cache: dict | None = None) -> torch.Tensor:
         """Decoder states (B, b - a, c) of frames ``frames = (a, b)`` (default: all T).

@@ -20,9 +20,10 @@ from __future__ import annotations
 import json
 import logging
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -242,8 +243,7 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     state dict (built on the meta device and assigned the tensors: no random initialisation)."""
     import torch
 
-    from memorytalker.config import (BackboneConfig, ModelConfig, StyleEncoderConfig,
-                                     timing_for)
+    from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig, timing_for
     from memorytalker.model import MemoryTalker
     from memorytalker.model.speech import clean_hubert_config
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -138,7 +138,7 @@ class AudioClock(Clock):
             try:
                 stream.stop()
                 stream.close()
-            except Exception:  # noqa: BLE001 - device vanished; the clock is stopped anyway
+            except Exception:  # device vanished; the clock is stopped anyway
                 log.debug("closing the audio stream failed", exc_info=True)
 
     def position_of(self, stream) -> float:

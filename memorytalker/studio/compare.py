@@ -101,7 +101,7 @@ class ComparisonSource:
     def n_vertices(self) -> int:
         return int(self.vertices.shape[1])
 
-    def ground_truth(self) -> "ComparisonSource":
+    def ground_truth(self) -> ComparisonSource:
         """A pane showing this source's ground truth (ValueError if it has none)."""
         if self.gt_vertices is None:
             raise ValueError(f"comparison source {self.name!r} has no ground truth")
@@ -226,7 +226,7 @@ class ErrorTrack:
     fve: np.ndarray
 
     @classmethod
-    def compute(cls, pred: np.ndarray, gt: np.ndarray, lip_indices: Any | None) -> "ErrorTrack":
+    def compute(cls, pred: np.ndarray, gt: np.ndarray, lip_indices: Any | None) -> ErrorTrack:
         p = np.asarray(pred, dtype=np.float64)
         g = np.asarray(gt, dtype=np.float64)
         t = min(p.shape[0], g.shape[0])

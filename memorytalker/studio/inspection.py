@@ -629,7 +629,7 @@ def clip_lip_effect(engine, clip, result, slot: int) -> ClipLipEffect | None:
         return ClipLipEffect(slot, frames, float("nan"), float("nan"))
     overrides = result.overrides
     if overrides.generic:     # slot weights do not apply to the generic memory: its weights
-        from memorytalker.model.inference import Overrides   # are ones, given one by one
+        from memorytalker.model.inference import Overrides  # are ones, given one by one
 
         overrides = Overrides(slot_weights=tuple((k, 1.0) for k in range(int(engine.config.n_slots))))
     without = engine.decode(clip, overrides.with_slot(slot, 0.0), template=result.template)

@@ -23,7 +23,8 @@ returns False once the request is superseded, so the job can stop early.
 from __future__ import annotations
 
 import threading
-from typing import Any, Callable, Protocol
+from collections.abc import Callable
+from typing import Any, Protocol
 
 __all__ = ["Runner", "SyncRunner", "ThreadRunner", "LatestJob"]
 

@@ -32,17 +32,17 @@ import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.utils.events import Observable
 from memorytalker.model.inference import Overrides
 from memorytalker.model.streaming import LiveFrame, StreamConfig, StreamingEngine, result_from_frames
+from memorytalker.utils.events import Observable
 
 log = logging.getLogger(__name__)
 
@@ -346,7 +346,7 @@ class LiveRun:
                 self._emit(made)
         except MemoryTalkerError as err:
             reason = str(err)
-        except Exception as err:  # noqa: BLE001 - a bug or device failure: end the run, say why
+        except Exception as err:  # a bug or device failure: end the run, say why
             log.exception("live stream failed")
             reason = f"the live stream failed: {err}"
         finally:

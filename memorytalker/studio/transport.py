@@ -291,5 +291,5 @@ class Transport(Observable):
         for c in {id(c): c for c in (self._audio_clock, self._silent_clock, self.clock) if c}.values():
             try:
                 c.close()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.debug("closing clock failed", exc_info=True)

@@ -29,18 +29,27 @@ import math
 import os
 import random
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from memorytalker.config import (ModelConfig, TrainConfig, backbone_config_from_dict, check_type,
-                                 load_json, model_config_from_dict, parse_assignments,
-                                 train_config_from_dict, to_dict, with_dataset_timing)
+from memorytalker.config import (
+    ModelConfig,
+    TrainConfig,
+    backbone_config_from_dict,
+    check_type,
+    load_json,
+    model_config_from_dict,
+    parse_assignments,
+    to_dict,
+    train_config_from_dict,
+    with_dataset_timing,
+)
+from memorytalker.errors import MemoryTalkerError
 from memorytalker.utils.device import add_device_argument, resolve_device
 from memorytalker.utils.files import atomic_output, check_output_path, removing_new_empty_dirs
-from memorytalker.errors import MemoryTalkerError
 
 log = logging.getLogger(__name__)
 
@@ -488,11 +497,11 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     import torch
 
     from memorytalker.backbones import load_backbone
-    from memorytalker.training.report import EpochReport
-    from memorytalker.utils.progress import terminal_progress
-    from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
     from memorytalker.data.phones import PHONES
     from memorytalker.model import MemoryTalker
+    from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
+    from memorytalker.training.report import EpochReport
+    from memorytalker.utils.progress import terminal_progress
 
     dist_info = init_distributed(device)
     tc = run.stage1 if stage == 1 else run.stage2

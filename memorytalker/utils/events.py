@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 log = logging.getLogger(__name__)
 
@@ -34,5 +35,5 @@ class Observable:
         for cb in list(self._listeners.get(event, ())):
             try:
                 cb(arg)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.exception("%s listener for %r failed", type(self).__name__, event)

@@ -40,8 +40,8 @@ import stat
 import tempfile
 import threading
 import uuid
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Mapping
 
 from memorytalker.errors import ExportError, MemoryTalkerError
 

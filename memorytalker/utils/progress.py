@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 __all__ = ["Cancelled", "Progress", "NullProgress", "TqdmProgress", "CallbackProgress",
            "terminal_progress"]
@@ -67,7 +67,7 @@ class Progress:
         if self.cancelled:
             raise Cancelled(f"{self.label or 'job'} cancelled")
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -23,7 +23,7 @@ import contextlib
 import logging
 import signal
 import threading
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 log = logging.getLogger(__name__)
 

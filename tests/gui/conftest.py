@@ -104,11 +104,10 @@ def open_window(qtbot, gui_assets, settings, size=(1400, 900)):
     thread-pool runner (the caller closes it)."""
     import pyvista as pv
 
-    from memorytalker.studio.clock import TimerClock
-    from memorytalker.studio.session import Session
-
     from app.runner import QtRunner
     from app.window import MainWindow
+    from memorytalker.studio.clock import TimerClock
+    from memorytalker.studio.session import Session
 
     pv.global_theme.multi_samples = 0
     runner = QtRunner()

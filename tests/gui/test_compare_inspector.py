@@ -33,10 +33,9 @@ def main(qtbot, gui_assets, clips, settings):
     """A main Session on the tiny model with clip A, through the Qt thread-pool runner."""
     import pyvista as pv
 
+    from app.runner import QtRunner
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
-
-    from app.runner import QtRunner
 
     pv.global_theme.multi_samples = 0
     runner = QtRunner()
@@ -218,9 +217,7 @@ def test_a_model_of_another_mesh_is_a_pane_on_its_own_mesh(qtbot, main, clips, d
 
 def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
     """A prediction pane coloured by error against a ground-truth pane; live LVE/FVE."""
-    from memorytalker.studio.compare import live_errors
-
-    from memorytalker.studio.compare import ErrorTrack, GroundTruthClip
+    from memorytalker.studio.compare import ErrorTrack, GroundTruthClip, live_errors
 
     r = main.result
     rng = np.random.default_rng(3)
@@ -527,8 +524,8 @@ def test_inspector_shows_the_bundled_samples_phones(qtbot, main, dialogs):
     inspector takes its phones (not the recogniser's, which the phone-head model does not
     get at all) and counts them under the slot's top frames."""
     from app.inspector import SlotInspector
-    from memorytalker.paths import sample_audio
     from memorytalker.data.alignment import read_alignment
+    from memorytalker.paths import sample_audio
 
     main.open_audio(sample_audio())
     qtbot.waitUntil(lambda: main.result is not None and main.audio_path == sample_audio()

@@ -30,9 +30,9 @@ def _shown_frames(win) -> dict[str, float]:
 
 
 def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_after(window, qtbot):
-    from app.compare import show_for
-
     from conftest import wait_idle
+
+    from app.compare import show_for
 
     s = window.session
     wait_idle(qtbot, window)                          # the ARKit solve has drawn its curves

@@ -17,8 +17,8 @@ def _hover(plot, x: float, y: float) -> None:
 
 
 def _click(plot, x: float, y: float) -> None:
-    from PySide6.QtCore import Qt
     from pyqtgraph.GraphicsScene.mouseEvents import MouseClickEvent
+    from PySide6.QtCore import Qt
 
     class _Press:   # the minimal QGraphicsSceneMouseEvent pyqtgraph reads
         def __init__(self, pos):
@@ -156,8 +156,9 @@ def test_clicks_open_the_slot_in_the_inspector_and_selectors_stay_in_sync(window
 
 
 def test_style_scale_entry_marks_and_lip_read_out(window, qtbot):
-    from app.panels import SCALE_MAX, SCALE_STEP
     from conftest import wait_idle
+
+    from app.panels import SCALE_MAX, SCALE_STEP
     from memorytalker.media.face import bundled_face_for
 
     s, st = window.session, window.style_panel
@@ -229,6 +230,7 @@ def test_inspector_shows_what_a_slot_moves(window, qtbot):
 
 def test_checkpoint_info_and_implausible_motion(window, qtbot, tmp_path, gui_assets):
     from conftest import wait_idle
+
     from memorytalker.testing import tiny_checkpoint
 
     window.actions.trigger("help.checkpoint")
@@ -276,7 +278,6 @@ def test_status_bar_names_the_files_own_format(window, qtbot, tmp_path):
 @pytest.mark.slow
 def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_path):
     import soundfile as sf
-
     from conftest import wait_idle
 
     t = np.arange(int(0.8 * 16000)) / 16000

@@ -143,9 +143,9 @@ def test_gui_export_carries_the_recordings_own_sound(window, qtbot, tmp_path):
     """A 48 kHz stereo recording: the mp4's sound is 48 kHz stereo, the Audio2Face JSON
     names it as its track; a timecode that is no timecode is refused before any work."""
     import soundfile as sf
+    from conftest import wait_idle
 
     from app.export_dialog import ExportDialog
-    from conftest import wait_idle
     from memorytalker.media.ffmpeg import decode_audio
 
     t = np.arange(48000) / 48000

@@ -317,7 +317,7 @@ def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path,
     qtbot.waitUntil(lambda: s.engine.config.n_slots == 4 and window.runner.idle, timeout=60000)
     assert s.template_path == more["tpl"] and errors == []
     np.testing.assert_allclose(s.result.template, np.load(more["tpl"]), atol=1e-6)
-    from app.export_dialog import ExportDialog                 # run.json names the template
+    from app.export_dialog import ExportDialog  # run.json names the template
 
     dlg = ExportDialog(s, window, folder=str(tmp_path))
     qtbot.addWidget(dlg)

@@ -100,9 +100,8 @@ def shots(tmp_path_factory):
 @pytest.mark.slow
 def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, errors, shots,
                                                    tmp_path, size):
-    from PySide6.QtWidgets import QApplication
-
     from conftest import open_window
+    from PySide6.QtWidgets import QApplication
 
     win = open_window(qtbot, gui_assets, settings, size)
     s, runner = win.session, win.runner
@@ -162,9 +161,8 @@ def test_a_saved_layout_too_tall_for_the_window_falls_back_to_the_default(qtbot,
     bottom-right corner, with the log and ARKit docks stacked in the right column: reopened
     at 1280x800 it would need ~1070 px and grow the window past a laptop's screen. The
     studio keeps the window's size and lays the docks out as on a first start."""
-    from PySide6.QtCore import Qt
-
     from conftest import open_window
+    from PySide6.QtCore import Qt
 
     win = open_window(qtbot, gui_assets, settings, (1600, 1050))
     try:
@@ -195,9 +193,8 @@ def test_a_layout_saved_at_another_size_is_sized_afresh(qtbot, gui_assets, setti
     """Docks keep their saved pixel sizes: a layout saved at 1280x800 and reopened at
     1600x1000 (``--size``) gave the waveform 640 px and the key addresses 280. The studio
     keeps the saved arrangement but sizes the docks for the new window."""
-    from PySide6.QtCore import Qt
-
     from conftest import open_window
+    from PySide6.QtCore import Qt
 
     win = open_window(qtbot, gui_assets, settings, (1280, 800))
     try:
@@ -246,12 +243,12 @@ def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors,
     off it); every control lies on the screen and is not cut, every plot stays readable, and
     the 3D view keeps 320x240 (the docks tab into the right column when they do not fit)."""
     import pyvista as pv
+    from conftest import wait_idle
     from PySide6.QtCore import QRect
     from PySide6.QtGui import QScreen
 
     from app.layout import off_screen_controls
     from app.runner import QtRunner
-    from conftest import wait_idle
     from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
@@ -291,10 +288,9 @@ def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors,
 
 def test_a_window_saved_on_a_larger_screen_is_kept_on_this_one(qtbot, gui_assets, settings,
                                                                errors, monkeypatch):
+    from conftest import open_window
     from PySide6.QtCore import QRect
     from PySide6.QtGui import QScreen
-
-    from conftest import open_window
 
     win = open_window(qtbot, gui_assets, settings, (1600, 1000))
     win.save_settings()
@@ -318,9 +314,8 @@ def test_a_long_message_is_not_cut_and_loading_shows_progress(qtbot, gui_assets,
                                                               errors, tmp_path):
     """The status bar's facts give way to a message ("loadi" was all of "loading ...");
     while a clip loads a bar shows how much of it is encoded."""
-    from PySide6.QtWidgets import QStatusBar
-
     from conftest import open_window
+    from PySide6.QtWidgets import QStatusBar
 
     win = open_window(qtbot, gui_assets, settings, (1024, 600))
     try:

@@ -9,9 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QPointF
-
 from conftest import wait_idle
+from PySide6.QtCore import QPointF
 
 pytestmark = pytest.mark.gui
 

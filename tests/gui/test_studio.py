@@ -245,9 +245,9 @@ def test_drop_audio_file_opens_it(window, qtbot, gui_assets, tmp_path):
 def test_another_checkpoint_leaves_nothing_of_the_last_one(window, qtbot, tmp_path):
     """After another checkpoint opened, the ARKit dock kept the last model's curves, their
     names and its fit error, and the Style dock's title bar the last model's read-out."""
-    from memorytalker.testing import tiny_checkpoint, uv_sphere
-
     from conftest import wait_idle
+
+    from memorytalker.testing import tiny_checkpoint, uv_sphere
 
     arkit = window.arkit_panel
     window.docks["arkit"].raise_()
