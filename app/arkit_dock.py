@@ -190,7 +190,7 @@ class ArkitPanel(_Panel):
         self._shown_result = result
         self.top = fit.top_moving(TOP)
         x = np.arange(fit.n_frames)
-        for (_, label), curve, i in zip(self.legend.items, self.curves, self.top):
+        for (_, label), curve, i in zip(self.legend.items, self.curves, self.top, strict=False):
             curve.setData(x, fit.weights[:, i], connect="finite")
             label.setText(ARKIT_NAMES[i])          # the legend rows stay; their names change
         self.legend.setVisible(True)

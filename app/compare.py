@@ -243,7 +243,7 @@ class StyleOverlay(QWidget):
         """Show the weights of ``panes`` (those with internals) in ``colors``, by their
         engines' slot labels."""
         self._panes = []
-        for p, c in zip(panes, colors):
+        for p, c in zip(panes, colors, strict=False):
             if hasattr(p.result, "style_weights"):
                 w = np.asarray(p.result.style_weights, dtype=np.float64)
                 own = list(getattr(p.engine, "slot_labels", None) or [])
@@ -728,7 +728,7 @@ class CompareWindow(QWidget):
         self.panesChanged.emit()
 
     def _on_changed(self) -> None:
-        for w, p in zip(self.widgets, self.panes):
+        for w, p in zip(self.widgets, self.panes, strict=False):
             w.radio.setText(p.name)
         self._refresh_overlay()
         self._refresh_sound()

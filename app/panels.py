@@ -938,7 +938,7 @@ class MarkedSlider(QSlider):
         xs = [self.mark_x(value) for value, _, _ in self.marks]
         widths = [p.fontMetrics().horizontalAdvance(label) + 2.0 for _, label, _ in self.marks]
         lefts = spread_labels(xs, widths, float(self.width()))
-        for x, left, w, (_, label, color) in zip(xs, lefts, widths, self.marks):
+        for x, left, w, (_, label, color) in zip(xs, lefts, widths, self.marks, strict=True):
             p.setPen(QPen(QColor(color)))
             p.setBrush(QBrush(QColor(color)))
             p.drawPolygon(QPolygonF([QPointF(x, h - 17), QPointF(x - 4, h - 11), QPointF(x + 4, h - 11)]))

@@ -185,7 +185,7 @@ def main(argv=None) -> int:
             for f in range(n):
                 clock.seek(f)
                 app.processEvents()
-        drawn = min(v.frames_rendered - r for v, r in zip(views, r0))
+        drawn = min(v.frames_rendered - r for v, r in zip(views, r0, strict=True))
         print(f"every-frame stepping, {what}: {n / c.wall:.1f} fps ({drawn} of {n} frames drawn "
               f"in every 3D view); {c.per_frame(n)}")
 
@@ -291,8 +291,8 @@ def compare_case(app, session, win, spin, settle, args, every_frame_stepping) ->
         t0 = time.perf_counter()
         spin(lambda: time.perf_counter() - t0 >= args.seconds)
     m.pause()
-    fps = [(v.frames_rendered - r) / c.wall for v, r in zip(views, r0)]
-    frames = sum(v.frames_rendered - r for v, r in zip(views, r0)) / len(views)
+    fps = [(v.frames_rendered - r) / c.wall for v, r in zip(views, r0, strict=True)]
+    frames = sum(v.frames_rendered - r for v, r in zip(views, r0, strict=True)) / len(views)
     print(f"compare, real time, 4 panes: {min(fps):.1f} fps in the slowest pane "
           f"(mean {statistics.mean(fps):.1f}; clip is {session.fps:.0f} fps); "
           f"{c.per_frame(max(1.0, frames))}")

@@ -255,9 +255,9 @@ def identity_deltas(src: Source, n: int) -> np.ndarray:
         0.5 * (t(f"macrodetails/{r}-female-old.target.gz") + t(f"macrodetails/{r}-male-old.target.gz"))
         for r in RACES
     ]
-    young = [0.5 * (f + m) for f, m in zip(female, male)]
-    gender = np.mean([0.5 * (m - f) for f, m in zip(female, male)], axis=0)
-    age = 0.5 * np.mean([o - y for o, y in zip(old, young)], axis=0)
+    young = [0.5 * (f + m) for f, m in zip(female, male, strict=True)]
+    gender = np.mean([0.5 * (m - f) for f, m in zip(female, male, strict=True)], axis=0)
+    age = 0.5 * np.mean([o - y for o, y in zip(old, young, strict=True)], axis=0)
     out = {
         "gender": gender,
         "age": age,

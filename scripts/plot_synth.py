@@ -52,7 +52,7 @@ def plot_lip_opening(corpus: Path, out: Path, speakers: list[str], sentence: int
         speakers = [who[0], who[len(who) // 2], who[-1]] if len(who) >= 3 else who
     fig, axes = plt.subplots(len(speakers), 1, figsize=(10, 2.3 * len(speakers)), sharex=True,
                              sharey=True)
-    for ax, spk in zip(axes, speakers):
+    for ax, spk in zip(axes, speakers, strict=True):
         u = utt(meta, f"{spk}_sentence{sentence:02d}")
         w = np.load(corpus / "arkit" / f"{u['id']}.npy")
         gap = face.lip_gap(face.blend(w, templates[spk])) * 1000
@@ -123,7 +123,7 @@ def render_strip(corpus: Path, out: Path, uid: str, t0: float, t1: float, n_max:
         images.append(pl.screenshot(return_img=True))
     pl.close()
     fig, axes = plt.subplots(1, len(images), figsize=(1.25 * len(images), 1.75))
-    for ax, img, k, g in zip(axes, images, frames, gaps):
+    for ax, img, k, g in zip(axes, images, frames, gaps, strict=False):
         ax.imshow(img)
         ax.set_axis_off()
         tag = " seal" if sealed[k] else ""

@@ -133,7 +133,7 @@ def proxy_clips(data: Path, seed: int = 0, split: str = "test"):
         voices.append(("Festival voices, clean", v, VoiceSpec("festival", v), False))
         voices.append(("Festival voices + realism", v, VoiceSpec("festival", v), True))
     for k, (group, label, spec, realism) in enumerate(voices):
-        for j, (n, utt) in enumerate(zip(nums, synthesize_many(texts, spec))):
+        for j, (n, utt) in enumerate(zip(nums, synthesize_many(texts, spec), strict=False)):
             wav, phones = utt.wav, list(utt.phones)
             if realism:
                 rng = np.random.default_rng([seed, 31, k, j])

@@ -46,7 +46,7 @@ def main() -> None:
     fig, axes = plt.subplots(len(CASES), 1, figsize=(11, 2.3 * len(CASES)), sharey=True)
     print("| voice | speech mm | silence mm | bilabial mm |")
     print("|---|---:|---:|---:|")
-    for ax, (name, spec) in zip(axes, CASES):
+    for ax, (name, spec) in zip(axes, CASES, strict=True):
         utt = synthesize(TEXT, VoiceSpec(**spec))
         pad = np.zeros(8000, np.float32)  # 0.5 s of silence on both sides
         wav = np.concatenate([pad, utt.wav, pad])

@@ -197,4 +197,4 @@ def test_the_default_closes_the_bundled_samples_bilabials():
     gaps = {mode: bilabial_tightest(1e3 * face.lip_gap(np.asarray(engine.decode(clip, Overrides(closure=mode)).vertices)),
                                     phones) for mode in ("off", "auto")}
     assert len(gaps["auto"]) >= 3 and max(gaps["auto"]) <= 2.5, gaps
-    assert all(a <= o + 1e-6 for a, o in zip(gaps["auto"], gaps["off"]))
+    assert all(a <= o + 1e-6 for a, o in zip(gaps["auto"], gaps["off"], strict=True))

@@ -181,7 +181,7 @@ def test_comparison_follows_a_new_checkpoint(session, assets):
     assert [p.n_vertices for p in cmp.panes] == [n_v, n_v, n_v, 4706]
     assert [len(t) for t in cmp.triangles()] == [len(s.engine.triangles)] * 3 + [len(cmp.panes[3].engine.triangles)]
     assert not cmp.same_mesh(cmp.panes[0], cmp.panes[3]) and cmp.same_mesh(cmp.panes[0], cmp.panes[2])
-    for (_, result), pane in zip(cmp.export_items(), cmp.panes):     # the export renders each mesh
+    for (_, result), pane in zip(cmp.export_items(), cmp.panes, strict=True):     # the export renders each mesh
         assert result.vertices.shape[1] == pane.n_vertices
     cmp.close()
 

@@ -89,7 +89,7 @@ def test_a_transcript_aligns_into_the_real_speech_alignment():
     want = [r for r in AL.read_alignment_words(ALIGNMENT) if r[0] != "sil"]
     got = [p for p in cp.phones if p.phone != "sil"]
     assert [(p.phone, p.word) for p in got] == [(r[0], r[3]) for r in want]
-    assert np.max(np.abs([p.start_s - r[1] for p, r in zip(got, want)])) <= 0.02
+    assert np.max(np.abs([p.start_s - r[1] for p, r in zip(got, want, strict=True)])) <= 0.02
     assert cp.source == "transcript" and cp.describe() == "transcript, aligned by pocketsphinx"
 
 
@@ -201,7 +201,7 @@ def test_the_content_head_gives_phones_when_nothing_else_does(default_run, tmp_p
     assert cp.source == "content head" and "content logits" in cp.detail and cp.n_words == 0
     # contiguous runs of the arg-max, covering every frame
     assert cp.phones[0].start_s == 0.0 and cp.phones[-1].end_s == pytest.approx(res.n_frames / res.fps)
-    assert all(a.end_s == b.start_s and a.phone != b.phone for a, b in zip(cp.phones, cp.phones[1:]))
+    assert all(a.end_s == b.start_s and a.phone != b.phone for a, b in zip(cp.phones, cp.phones[1:], strict=False))
     top = np.asarray(res.content_logits).argmax(-1)
     for p in cp.phones:
         k = int(round(p.start_s * res.fps))

@@ -128,7 +128,7 @@ def test_microphone_on_alsa_null_device(tmp_path):
     assert len(got["sizes"]) == 5 and set(got["sizes"]) == {320}, got
     starts = got["starts"]
     assert all(s % 320 == 0 for s in starts), got
-    steps = [b - a for a, b in zip(starts, starts[1:])]
+    steps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
     assert all(st >= 320 for st in steps), got              # in order, none read twice
     assert sum(st // 320 - 1 for st in steps) <= got["dropped"], got   # gaps = dropped blocks
     assert got["finished"] and got["devices"] >= 1, got
@@ -230,7 +230,7 @@ def test_a_stalled_consumer_drops_frames_and_the_take_keeps_every_frame(engine, 
         assert run.stats.dropped == 0 and run.stats.max_behind_s < 0.1
         return
     assert run.stats.dropped > 0 and run.stats.max_behind_s >= stall_s - 0.05
-    first_gap = next(i for i, (a, b) in enumerate(zip(made, made[1:])) if b > a + 1)
+    first_gap = next(i for i, (a, b) in enumerate(zip(made, made[1:], strict=False)) if b > a + 1)
     held = made[first_gap]
     np.testing.assert_array_equal(take.frames[held + 1].vertices, take.frames[held].vertices)
     assert run.stream.dropped[0][0] == held + 1 > 15

@@ -54,7 +54,7 @@ def test_basis_terms_equal_dense_terms_and_gradients(unit):
             assert float(tb[k].detach()) == pytest.approx(float(td[k].detach()), rel=2e-4, abs=1e-12), k
         gb = torch.autograd.grad(sum(tb.values()), [y, head.weight, head.bias])
         gd = torch.autograd.grad(sum(td.values()), [y, head.weight, head.bias])
-        for a, b in zip(gb, gd):
+        for a, b in zip(gb, gd, strict=True):
             torch.testing.assert_close(a, b, rtol=2e-3, atol=1e-9 * (1e6 if unit == "mm" else 1))
     # against the paper's definitions on dense tensors
     pred = head(y).reshape(B, T, V, 3)

@@ -25,7 +25,7 @@ def test_pad_silence_shifts_phones_and_keeps_them_covering(utt):
     assert len(wav) == len(utt.wav) + 8000 + 4800
     assert rec["lead_silence_s"] == 0.5 and rec["trail_silence_s"] == 0.3
     assert phones[0][0] == "sil" and phones[0][1] == 0.0 and phones[-1][2] == pytest.approx(len(wav) / 16000)
-    assert all(a[2] == pytest.approx(b[1]) for a, b in zip(phones[:-1], phones[1:]))  # no holes
+    assert all(a[2] == pytest.approx(b[1]) for a, b in zip(phones[:-1], phones[1:], strict=False))  # no holes
     speech = [p for p in phones if p[0] != "sil"]
     orig = [p for p in utt.phones if p[0] != "sil"]
     assert [p for p, _, _ in speech] == [p for p, _, _ in orig]

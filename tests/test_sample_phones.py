@@ -38,7 +38,7 @@ def test_the_samples_have_phone_timings_the_studio_reads(clip):
     duration = sf.info(str(wav)).frames / 16000
     assert phones[0][0] == "sil" and phones[-1][0] == "sil" and phones[0][1] == 0.0
     assert phones[-1][2] == pytest.approx(duration, abs=1e-5)
-    assert all(a[2] == b[1] for a, b in zip(phones, phones[1:]))          # no holes
+    assert all(a[2] == b[1] for a, b in zip(phones, phones[1:], strict=False))          # no holes
     spoken = [p for p, _, _ in phones if p != "sil"]
     assert spoken[:3] == ["m", "eh", "m"] and {"p", "b", "m", "ae", "ay"} <= set(spoken)
     assert 0.25 <= phones[1][1] < 0.6                                     # speech after the lead

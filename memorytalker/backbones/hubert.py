@@ -70,7 +70,7 @@ def cnn_receptive_field(kernels, strides) -> int:
 def cnn_frames(kernels, strides, num_samples: int) -> int:
     """Output frames of the conv stack for ``num_samples`` samples: ``n -> (n - k) // s + 1`` per layer."""
     n = int(num_samples)
-    for k, s in zip(kernels, strides):
+    for k, s in zip(kernels, strides, strict=False):
         n = (n - int(k)) // int(s) + 1
     return n
 

@@ -480,7 +480,7 @@ def synthesize_many(texts: Sequence[str], voice: VoiceSpec = VoiceSpec()) -> lis
     else:
         fn = _synth_espeak if voice.engine == "espeak" else _synth_flite
         made = [fn(text, voice, stretch) for text in texts]
-    return [_finish(text, voice, wav, sr, raw, speedup) for text, (wav, sr, raw) in zip(texts, made)]
+    return [_finish(text, voice, wav, sr, raw, speedup) for text, (wav, sr, raw) in zip(texts, made, strict=True)]
 
 
 def synthesize(text: str, voice: VoiceSpec = VoiceSpec()) -> Utterance:

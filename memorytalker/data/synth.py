@@ -216,7 +216,7 @@ def _run_speaker(job: _Job) -> tuple[dict[str, Any], np.ndarray, list[dict[str, 
     face = _face(job.face_path)
     voice = replace(spec.voice, effort_tilt=effort_tilt(spec.voice.amplitude))
     nums = list(CALIBRATION_SENTENCES) + [s for s in spec.sentences if s not in CALIBRATION_SENTENCES]
-    made = dict(zip(nums, synthesize_many([SENTENCES[s - 1] for s in nums], voice)))
+    made = dict(zip(nums, synthesize_many([SENTENCES[s - 1] for s in nums], voice), strict=True))
     f0, rate = _measure([made[s] for s in CALIBRATION_SENTENCES])
     rng = np.random.default_rng([seed, 7, spec.number])
     style = style_from_measurements(voice.amplitude, f0, rate, rng)
@@ -406,8 +406,8 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
                          None if face_path is None else str(face_path)) for spec in specs]
             done = _pool_map(_run_speaker, jobs, workers, progress, "speakers",
                              describe=lambda job: f"speaker {job.spec.name}")
-            speakers = {spec.name: rec for spec, (rec, _, _) in zip(specs, done)}
-            templates = {spec.name: tpl for spec, (_, tpl, _) in zip(specs, done)}
+            speakers = {spec.name: rec for spec, (rec, _, _) in zip(specs, done, strict=True)}
+            templates = {spec.name: tpl for spec, (_, tpl, _) in zip(specs, done, strict=True)}
             utts = [u for _, _, us in done for u in us]
             with open(build / "templates.pkl", "wb") as fh:
                 pickler = pickle.Pickler(fh, protocol=2)

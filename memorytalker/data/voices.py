@@ -169,7 +169,7 @@ def _knobs(u: np.ndarray) -> list[tuple[float, float, float, float]]:
     amp = _scale(u[:, 2], *AMPLITUDE_RANGE, log=True)
     formant = _scale(u[:, 3], *FORMANT_KNOB_RANGE)
     return [(round(float(p), 2), round(float(s), 1), round(float(a), 2), round(float(f), 4))
-            for p, s, a, f in zip(pitch, speed, amp, formant)]
+            for p, s, a, f in zip(pitch, speed, amp, formant, strict=True)]
 
 
 def _stratified(k: int, rng: np.random.Generator) -> np.ndarray:
@@ -195,7 +195,7 @@ def speaker_voices(n_speakers: int, seed: int = 0) -> list[tuple[str, VoiceSpec]
     for split, voices, u in (("train", train, u_train),
                              ("val", VAL_VOICES[:n_va], _stratified(n_va, rng)),
                              ("test", TEST_VOICES[:n_te], _stratified(n_te, rng))):
-        for voice, (p, s, a, f) in zip(voices, _knobs(u)):
+        for voice, (p, s, a, f) in zip(voices, _knobs(u), strict=False):
             out.append((split, VoiceSpec(voice.engine, voice.name, pitch=p, speed=s, amplitude=a,
                                          formant=f)))
     return out

@@ -57,7 +57,7 @@ def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 6
     start = torch.stack([model.style_weights(c.style)[0] for c in clips]).mean(0)
     w = torch.nn.Parameter(start.clone())
     opt = torch.optim.Adam([w], lr=lr)
-    lens = [min(c.n_frames, len(t)) for c, t in zip(clips, targets)]
+    lens = [min(c.n_frames, len(t)) for c, t in zip(clips, targets, strict=False)]
     t_max, b = max(lens), len(clips)
 
     def pad(x: torch.Tensor, t: int) -> torch.Tensor:  # (1, T', d) -> (t, d)
@@ -74,7 +74,7 @@ def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 6
     mask = torch.zeros(b, t_max, dtype=torch.bool)
     shape = np.asarray(targets[0]).shape[1:]
     tgt = torch.zeros((b, t_max) + shape)
-    for i, (t, target) in enumerate(zip(lens, targets)):
+    for i, (t, target) in enumerate(zip(lens, targets, strict=False)):
         mask[i, :t] = True
         tgt[i, :t] = torch.as_tensor(np.asarray(target[:t], dtype=np.float32))
     basis = space.basis is not None
@@ -183,7 +183,7 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         results.update(closure_figures(tightest["pred"], tightest["gt"]))
     results["per_sequence"] = [{k: r[k] for k in ("id", "n_frames", "lve", "amp_pred", "amp_gt") if k in r}
                                for r in acc.per_sequence]
-    for r, seq in zip(results["per_sequence"], seqs):
+    for r, seq in zip(results["per_sequence"], seqs, strict=False):
         r["speaker"] = seq.subject
     results.update(_intervals(results["per_sequence"]))
     if lip_gap_pairs is not None and len(speakers) >= 2:
@@ -417,7 +417,7 @@ def run_eval(args) -> int:
                                          closure=base, progress=not args.no_progress)
         rows[name]["checkpoint"] = str(ckpt)
     last = name
-    pairs = list(zip(list(rows)[:-1], list(rows)[1:]))
+    pairs = list(zip(list(rows)[:-1], list(rows)[1:], strict=False))
     if args.oracle and engine is not None:     # of the last checkpoint, named so
         oracle = f"oracle style of {last} (ceiling)"
         rows[oracle] = dict(evaluate_checkpoint(engine, dataset, oracle=True, closure=base,
@@ -478,7 +478,7 @@ def run_eval(args) -> int:
         extra.append(f"LVE ratio {key} = {v['ratio']:.3f} [95% CI {v['ci'][0]:.3f}, {v['ci'][1]:.3f}] "
                      "(paired bootstrap over utterances)")
     if sweep is not None:
-        pts = ", ".join(f"{s:g}: {a:.1f}" for s, a in zip(sweep["scales"], sweep["amplitude_mm"]))
+        pts = ", ".join(f"{s:g}: {a:.1f}" for s, a in zip(sweep["scales"], sweep["amplitude_mm"], strict=False))
         extra.append(f"style-scale sweep of {sweep['name']} (scale: mean mouth-opening amplitude mm) {pts}; the speakers' "
                      f"true amplitudes span {sweep['gt_range_mm'][0]:.1f}-{sweep['gt_range_mm'][1]:.1f} mm: "
                      f"{'spanned' if sweep['spans'] else 'NOT spanned'}")

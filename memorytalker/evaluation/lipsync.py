@@ -225,7 +225,7 @@ class LipSyncReport:
                          e.result, f"{e.gap_mm:.2f} mm",
                          f"{'<=' if e.kind == 'bilabial' else '>='} {e.limit_mm:g} mm"))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-        return ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+        return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
 
     def to_json(self) -> dict[str, Any]:
         """Everything as JSON-ready values: the figures, the phone source, every event."""
@@ -438,7 +438,7 @@ def content_head_phones(result: Any, engine: Any = None, wav: np.ndarray | None 
     edges = np.flatnonzero(np.diff(labels)) + 1
     starts = np.concatenate([[0], edges])
     ends = np.concatenate([edges, [labels.size]])
-    phones = tuple(Phone(PHONES[int(labels[a])], a / fps, b / fps) for a, b in zip(starts, ends))
+    phones = tuple(Phone(PHONES[int(labels[a])], a / fps, b / fps) for a, b in zip(starts, ends, strict=True))
     return ClipPhones(phones, "content head", detail)
 
 

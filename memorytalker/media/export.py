@@ -1351,10 +1351,10 @@ def run_export(args: argparse.Namespace,
     used = [engine_for(p) for p in panes]     # each pane on its own model's mesh
     n_v = int(used[0].config.n_vertices)
     plan.check_mesh(n_v, _engine_triangles(used[0], n_v))   # before the (slow) inference
-    templates = [p.options.load_template(e) for p, e in zip(panes, used)]
+    templates = [p.options.load_template(e) for p, e in zip(panes, used, strict=True)]
     waves: dict[Path, np.ndarray] = {}
     results = []
-    for pane, engine, template in zip(panes, used, templates):
+    for pane, engine, template in zip(panes, used, templates, strict=False):
         if pane.audio not in waves:
             waves[pane.audio] = load_audio(pane.audio)
         log.info("inferring %s", pane.audio)
@@ -1367,7 +1367,7 @@ def run_export(args: argparse.Namespace,
     sound = panes[args.sound - 1] if args.sound else None
     records = [pane_record(name=p.label, kind="decoded", engine=e, audio_path=p.audio,
                            overrides=p.options.overrides, template_path=p.options.template)
-               for p, e in zip(panes, used)] if len(panes) > 1 else None
+               for p, e in zip(panes, used, strict=True)] if len(panes) > 1 else None
     meshes = [_engine_triangles(e, int(e.config.n_vertices)) for e in used]
     write_exports(plan, results, engine=used[0], audio_paths=[p.audio for p in panes],
                   triangles=meshes if len(panes) > 1 else meshes[0],

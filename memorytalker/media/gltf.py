@@ -298,7 +298,7 @@ def _document(template: np.ndarray, triangles: np.ndarray, basis: MorphBasis, fp
                      target=_ELEMENT_ARRAY_BUFFER, bounds=True)
     targets = [{"POSITION": b.accessor(t, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True),
                 "NORMAL": b.accessor(n, "VEC3", _FLOAT, target=_ARRAY_BUFFER)}
-               for t, n in zip(basis.targets.astype(np.float32), normal_deltas(tpl, tri, basis))]
+               for t, n in zip(basis.targets.astype(np.float32), normal_deltas(tpl, tri, basis), strict=True)]
     n_t = basis.weights.shape[0]
     times = (np.arange(n_t, dtype=np.float64) / fps).astype(np.float32)
     t_in = b.accessor(times, "SCALAR", _FLOAT, bounds=True)

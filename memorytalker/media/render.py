@@ -302,7 +302,7 @@ def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.n
     if isinstance(triangles, (list, tuple)):
         if len(triangles) != len(results):
             raise ExportError(f"got {len(triangles)} triangle arrays for {len(results)} clips")
-        return [_check_mesh(i, r, t) for i, (r, t) in enumerate(zip(results, triangles))]
+        return [_check_mesh(i, r, t) for i, (r, t) in enumerate(zip(results, triangles, strict=True))]
     n_v = None
     for i, r in enumerate(results):
         shape = vertex_frames(r).shape

@@ -86,7 +86,7 @@ def closure_weights(prob: np.ndarray, low: float = PROB_LOW, high: float = PROB_
     on = np.r_[False, w > 0, False]
     starts = np.flatnonzero(on[1:] & ~on[:-1])
     ends = np.flatnonzero(~on[1:] & on[:-1])            # runs [start, end) of weight > 0
-    for a, b in zip(starts, ends):
+    for a, b in zip(starts, ends, strict=True):
         if p[a:b].max() < peak:
             w[a:b] = 0.0
         elif b - a >= 3:

@@ -211,7 +211,7 @@ class SpeakerEncoder(nn.Module):
         x = mel.transpose(1, 2)  # (B, n_mels, F)
         out = torch.cat([F.relu(_same_pad(x, conv)) for conv in self.conv_bank] + [x], dim=1)
         out = F.relu(_same_pad(out, self.in_conv_layer))
-        for conv1, conv2, stride in zip(self.first_conv_layers, self.second_conv_layers, self.strides):
+        for conv1, conv2, stride in zip(self.first_conv_layers, self.second_conv_layers, self.strides, strict=True):
             y = self.dropout(F.relu(_same_pad(out, conv1)))
             y = self.dropout(F.relu(_same_pad(y, conv2)))
             if stride > 1:
@@ -224,6 +224,6 @@ class SpeakerEncoder(nn.Module):
             valid = torch.clamp(torch.ceil(lengths.float() / scale), min=1)
             mask = torch.arange(out.shape[-1], device=out.device)[None, :] < valid[:, None]
             pooled = (out * mask[:, None, :]).sum(-1) / valid[:, None]
-        for fc1, fc2 in zip(self.first_dense_layers, self.second_dense_layers):
+        for fc1, fc2 in zip(self.first_dense_layers, self.second_dense_layers, strict=True):
             pooled = pooled + self.dropout(F.relu(fc2(self.dropout(F.relu(fc1(pooled))))))
         return self.to_slots(self.output_layer(pooled))

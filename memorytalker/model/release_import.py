@@ -359,7 +359,7 @@ def release_state_dict(model) -> dict[str, Any]:
         raise MemoryTalkerError("release_state_dict: the model is not of variant 'release'")
     rows = model.cfg.period * (600 // model.cfg.period + 1)
     out = OrderedDict()
-    for k, v in zip(_release_names(list(model.state_dict())), model.state_dict().values()):
+    for k, v in zip(_release_names(list(model.state_dict())), model.state_dict().values(), strict=True):
         out[k] = v.detach().clone()
     out["PPE.pe"] = model.ppe.table(rows)[None].clone()
     return out

@@ -139,7 +139,7 @@ def align_lengths(results: Any) -> int:
         raise ValueError("align_lengths: no sources to compare")
     lengths = [vertices_of(s).shape[0] for _, s in items]
     if len(set(lengths)) > 1:
-        log.debug("comparison lengths differ: %s", dict(zip((n for n, _ in items), lengths)))
+        log.debug("comparison lengths differ: %s", dict(zip((n for n, _ in items), lengths, strict=True)))
     return timeline.common_length(lengths)
 
 

@@ -138,7 +138,7 @@ def segments_from_mask(mask: Iterable[bool]) -> list[tuple[int, int]]:
     d = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
     starts = np.flatnonzero(d == 1)
     ends = np.flatnonzero(d == -1)
-    return [(int(s), int(e)) for s, e in zip(starts, ends)]
+    return [(int(s), int(e)) for s, e in zip(starts, ends, strict=True)]
 
 
 def top_slot_segments(result, slot: int) -> list[tuple[int, int]]:

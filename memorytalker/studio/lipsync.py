@@ -214,7 +214,7 @@ class LipSync(Observable):
         given = self.given
         key = (engine, wav, result.n_frames)     # content logits do not change with overrides
         cached = self._head
-        head = cached[1] if cached is not None and all(a is b for a, b in zip(cached[0][:2], key)) \
+        head = cached[1] if cached is not None and all(a is b for a, b in zip(cached[0][:2], key, strict=False)) \
             and cached[0][2] == key[2] else None
 
         def stale() -> bool:

@@ -476,7 +476,7 @@ class Session(Transport):
         if msg is False:
             msg = implausible_motion(result, at_frame=min(self.frame, result.n_frames - 1))
         key = (self.engine, self.features)
-        same = all(a is b for a, b in zip(key, self._motion_key))
+        same = all(a is b for a, b in zip(key, self._motion_key, strict=False))
         if msg is not None and (self.motion_warning is None or not same):
             log.warning("%s", msg)
         self.motion_warning, self._motion_key = msg, key
@@ -489,7 +489,7 @@ class Session(Transport):
             return
         key = (self.features, self.template)
         if self.reference is not None and self._reference_key is not None \
-                and all(a is b for a, b in zip(self._reference_key, key)):
+                and all(a is b for a, b in zip(self._reference_key, key, strict=False)):
             return                                   # still the prediction of this clip
         engine, feats, template = self.engine, self.features, self.template
         if engine is None or feats is None:

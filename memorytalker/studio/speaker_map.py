@@ -122,7 +122,7 @@ def _items_from(sources: Any, speakers: Any) -> list[tuple[str, str, Any, Path |
         labels = [str(s) for s in speakers]
         if len(labels) != len(items):
             raise SpeakerMapError(f"{len(labels)} speaker labels for {len(items)} clips")
-    return [(name, spk, src, path) for (name, src, path), spk in zip(items, labels)]
+    return [(name, spk, src, path) for (name, src, path), spk in zip(items, labels, strict=True)]
 
 
 def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,

@@ -96,7 +96,7 @@ def test_two_clips_share_one_clock(qtbot, main, clips, dialogs):
         cw.model.seek(20)
         assert cw.pane_frames() == [20, 20] and main.frame == 0   # its own clock, not the main one
         after = [w.view.points() for w in cw.widgets]
-        for i, (p0, p1) in enumerate(zip(before, after)):
+        for i, (p0, p1) in enumerate(zip(before, after, strict=True)):
             assert not np.allclose(p0, p1), f"pane {i} did not move"
             np.testing.assert_allclose(p1, cw.panes[i].result.vertices[20], atol=1e-6)
         main.seek(5)                                           # the main window's playhead
@@ -191,7 +191,7 @@ def test_a_model_of_another_mesh_is_a_pane_on_its_own_mesh(qtbot, main, clips, d
         assert (a.n_vertices, b.n_vertices) == (main.result.vertices.shape[1], 12)
         assert not cw.model.same_mesh(a, b) and b.triangles.tolist() == tri.tolist()
         cw.model.seek(7)
-        for w, p in zip(cw.widgets, cw.panes):
+        for w, p in zip(cw.widgets, cw.panes, strict=True):
             np.testing.assert_allclose(w.view.points(), p.result.vertices[7], atol=1e-6)
         # each framed by the preset on its own template (two different cameras)
         poses = []

@@ -55,7 +55,7 @@ def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_a
     assert _shown_frames(window) == before            # nothing drawn behind the compare window
     assert window.style_panel.lip_label.text() == lip_before
     now = [w.frame_gate.skipped if w is not window.view else w.frames_skipped for w in gated]
-    assert [n - k for n, k in zip(now, skipped)] == [5] * len(gated)
+    assert [n - k for n, k in zip(now, skipped, strict=True)] == [5] * len(gated)
     cw.model.seek(7)                                  # the compare panes play on their own clock
     np.testing.assert_allclose(cw.widgets[0].view.points(), s.result.vertices[7], atol=1e-6)
 

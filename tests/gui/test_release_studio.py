@@ -93,7 +93,7 @@ def test_release_pane_plays_and_exports_beside_the_default(qtbot, window, tmp_pa
     main, rel = cw.panes
     assert (main.n_vertices, rel.n_vertices) == (4706, 100)
     cw.model.seek(10)
-    for w, p in zip(cw.widgets, cw.panes):                     # each pane draws its own mesh
+    for w, p in zip(cw.widgets, cw.panes, strict=True):                     # each pane draws its own mesh
         assert w.view.points().shape == (p.n_vertices, 3)
         np.testing.assert_allclose(w.view.points(), p.result.vertices[10], atol=1e-6)
     assert len(cw.widgets[1].view.scene.triangles) == len(rel.triangles)
