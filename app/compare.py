@@ -297,7 +297,7 @@ class StyleOverlay(QWidget):
             return None
         label = self.labels[g]
         parts = []
-        for name, w, _c, names in self._panes:
+        for name, _w, _c, names in self._panes:
             if name in self.shown and label in names:
                 v = self.shown[name][names.index(label)]
                 parts.append(f"{name} {v:+.3f}" if self.difference else f"{name} {v:.3f}")

@@ -28,7 +28,7 @@ import os
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
@@ -65,7 +65,7 @@ log = logging.getLogger(__name__)
 ExportItem = tuple[str, Any]
 """``(name, result)``: the pane label and an InferenceResult (or any result with
 ``vertices`` (T, V, 3) m, ``template`` (V, 3) m and ``fps``)."""
-ExportItems = Union[Sequence[ExportItem], Callable[[], Sequence[ExportItem]]]
+ExportItems = Sequence[ExportItem] | Callable[[], Sequence[ExportItem]]
 AudioChoice = tuple[str, Any, Any]
 """``(label, path or None, (N,) float32 16 kHz samples or None)``: a sound track to use."""
 

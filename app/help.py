@@ -103,8 +103,8 @@ vertices. A mesh without the ARKit basis has no curves.</p>"""),
     "lipsync": ("Lip sync", """
 <p>The lip-sync check of the clip: for every bilabial (m b p) the tightest frame inside the
 phone, for every open vowel (aa ae ao aw ay) the widest, from the predicted lip gap (shape
-(<i>T</i>,), mm at 30 fps: the curve under the waveform). A bilabial <b>did not close</b> when its tightest frame stays above
-2.5 mm; an open vowel <b>did not open</b> when its widest frame stays under 4 mm.</p>
+(<i>T</i>,), mm at 30 fps: the curve under the waveform). A bilabial <b>did not close</b> when its tightest frame stays
+above 2.5 mm; an open vowel <b>did not open</b> when its widest frame stays under 4 mm.</p>
 <p>First line: where the phones come from (an alignment file, a transcript aligned by
 pocketsphinx, or the content head's own phone per frame) and the buttons to change it.
 Then the four figures: bilabials closed (%), the median and worst tightest gap, the open

@@ -260,7 +260,7 @@ class RasterPlotter(QWidget, BasePlotter):
         self._iren.ConfigureEvent()
         self.update()                     # paintEvent renders at the new size
 
-    def sizeHint(self) -> QSize:
+    def sizeHint(self) -> QSize:  # noqa: N802 - the QWidget name
         return QSize(400, 400)
 
     def _check_has_ren_win(self) -> None:

@@ -255,8 +255,8 @@ def slider_latency(what, session, win, spin, trials, *, seek_to=None) -> None:
         t0 = time.perf_counter()
         win.style_panel.set_slider_scale(scale)
         target = win.style_panel.slider_scale()
-        spin(lambda: session.result is not None and session.result.overrides.style_scale == target
-             and win.view.frames_rendered > before)
+        spin(lambda target=target, before=before: session.result is not None
+             and session.result.overrides.style_scale == target and win.view.frames_rendered > before)
         lat.append(time.perf_counter() - t0)
         spin(lambda: not session.decode_pending, timeout=120)
     dec = session.timings.get("decode", float("nan"))
@@ -346,7 +346,7 @@ def long_case(app, session, win, spin, settle, args, tmp, runner) -> None:
         before = win.view.frames_rendered
         t1 = time.perf_counter()
         win.transport.slider.setValue(int(f))
-        spin(lambda: win.view.frames_rendered > before or session.frame == int(f) and
+        spin(lambda f=f, before=before: win.view.frames_rendered > before or session.frame == int(f) and
              win.view._shown is not None and win.view._shown[1] == int(f))
         lat.append(time.perf_counter() - t1)
     print(f"scrub (transport slider) -> mesh at that frame: median {statistics.median(lat) * 1000:.0f} ms, "

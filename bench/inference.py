@@ -258,7 +258,8 @@ def release_main(args, tmp: Path) -> None:
     files = tmp / "release_files"
     subprocess.run([sys.executable, __file__, "--export-release", ckpt, "--save", str(files)], check=True)
     print()
-    print("| run | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF | override s | peak RSS MB |")
+    print("| run | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF "
+          "| override s | peak RSS MB |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     common = ["--threads", str(args.threads), "--repeats", str(args.repeats), "--lengths", *map(str, args.lengths)]
     outs = {}
@@ -273,7 +274,8 @@ def release_main(args, tmp: Path) -> None:
     for prec in args.precision:
         paired = tmp / f"paired_{prec}.json"
         subprocess.run([sys.executable, __file__, "--paired-run", str(files), "--checkpoint", ckpt, "--precision", prec,
-                        "--threads", str(args.threads), "--repeats", str(args.repeats), "--times", str(paired)], check=True)
+                        "--threads", str(args.threads), "--repeats", str(args.repeats), "--times", str(paired)],
+                       check=True)
         r = json.loads(paired.read_text())
         print(f"  {prec}: wall {r['wall']:.2f} (pairs {', '.join(f'{x:.2f}' for x in r['walls'])}), "
               f"CPU {r['cpu']:.2f} (pairs {', '.join(f'{x:.2f}' for x in r['cpus'])})", flush=True)

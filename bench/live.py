@@ -117,7 +117,7 @@ def main() -> None:
     args.audio = args.audio or str(sample_audio())
     wav = load_audio(args.audio)
     engine = Engine.from_checkpoint(args.checkpoint)
-    engine.backbone  # load outside the timing
+    _ = engine.backbone  # load outside the timing
     print(f"audio {args.audio} ({len(wav) / 16000:.2f} s); checkpoint {engine.checkpoint_path}")
     print(f"cores {os.cpu_count()}, load average {os.getloadavg()[0]:.2f}; live worker threads {args.threads}; "
           f"block {args.block} samples ({args.block / 16:.1f} ms); look-ahead {args.lookahead} frames")

@@ -1,4 +1,5 @@
-"""The release's forward pass as the release code computes it: the same-run baseline of ``bench/inference.py --release``.
+"""The release's forward pass as the release code computes it: the same-run baseline
+of ``bench/inference.py --release``.
 
 Written from ``../shared/design/release.md`` (not from this project's model code): a plain
 transformers ``HubertModel`` (the release's ``E_aud.hubert``) and the release's other
@@ -81,7 +82,8 @@ class ReleaseForward:
             out = y + out
         out = out.mean(dim=2)
         for i in range(6):
-            out = out + F.relu(self._lin(f"{p}second_dense_layers.{i}", F.relu(self._lin(f"{p}first_dense_layers.{i}", out))))
+            hidden = F.relu(self._lin(f"{p}first_dense_layers.{i}", out))
+            out = out + F.relu(self._lin(f"{p}second_dense_layers.{i}", hidden))
         return self._lin("style_encoder.to_style_emb", self._lin(f"{p}output_layer", out))
 
     @torch.no_grad()

@@ -14,7 +14,8 @@ opening with the speech envelope. Several clips (each with its alignment beside 
 summarised as one set, e.g. the real-speech development set.
 
 Alignment: ``--align`` reads a TextGrid / label / JSON file (default: an alignment
-beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
+beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``);
+``--text`` aligns the transcript
 to the audio with **pocketsphinx** (``pip install pocketsphinx==5.1.1``: its US English model
 ships in the wheel; forced alignment of words, then phones, 10 ms resolution; words missing
 from its dictionary are pronounced by flite), the same aligner as ``memorytalker lipsync

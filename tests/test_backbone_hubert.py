@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 import torch
 
-transformers = pytest.importorskip("transformers")
-
-from memorytalker.backbones import load_backbone
+from memorytalker.backbones import load_backbone  # transformers is imported lazily, after the skip
 from memorytalker.backbones.hubert import HubertBackbone
 from memorytalker.config import BackboneConfig
 from memorytalker.errors import BackboneError
 from memorytalker.utils.files import sha256_file
+
+transformers = pytest.importorskip("transformers")
 
 SR = 16000
 

@@ -69,7 +69,7 @@ def test_closure_weights_from_the_phone_posterior():
     w = closure_weights(np.array([0.0, 0.05, 0.15, 0.25, 1.0]), edge=1.0)
     assert w[0] == 0 and w[1] == 0 and w[3] == 1 and w[4] == 1 and 0.4 < w[2] < 0.6
     blip = closure_weights(np.array([0.0, 0.12, 0.15, 0.0, 0.1, 0.6, 0.9, 0.6, 0.0]))
-    np.testing.assert_allclose(blip, [0, 0, 0, 0, 0.15625 * 0.7, 1.0, 1.0, 0.7, 0], atol=1e-6)   # peak < 0.2: not sealed
+    np.testing.assert_allclose(blip, [0, 0, 0, 0, 0.15625 * 0.7, 1.0, 1.0, 0.7, 0], atol=1e-6)  # peak < 0.2: not sealed
     assert list(closure_weights(np.array([0.0, 0.9, 0.9, 0.0]))) == [0.0, 1.0, 1.0, 0.0]  # no edges in 2 frames
     logits = np.full((3, len(PHONES)), -10.0)
     logits[0, PHONES.index("m")] = 10.0
@@ -149,7 +149,8 @@ def test_engine_decode_applies_the_closure(engine, speech, face):
     clip = engine.encode(speech)
     none = engine.decode(clip)
     assert np.all(none.closure == 0.0)
-    np.testing.assert_array_equal(np.asarray(none.vertices), np.asarray(engine.decode(clip, Overrides(closure="off")).vertices))
+    off = engine.decode(clip, Overrides(closure="off"))
+    np.testing.assert_array_equal(np.asarray(none.vertices), np.asarray(off.vertices))
 
 
 def test_no_closure_without_a_phone_head_or_the_bundled_face(tmp_path, speech):
@@ -194,7 +195,8 @@ def test_the_default_closes_the_bundled_samples_bilabials():
     phones = read_alignment(alignment_beside(sample_audio()))
     clip = engine.encode(wav)
     face = load_face_asset()
-    gaps = {mode: bilabial_tightest(1e3 * face.lip_gap(np.asarray(engine.decode(clip, Overrides(closure=mode)).vertices)),
-                                    phones) for mode in ("off", "auto")}
+    gaps = {mode: bilabial_tightest(
+                1e3 * face.lip_gap(np.asarray(engine.decode(clip, Overrides(closure=mode)).vertices)), phones)
+            for mode in ("off", "auto")}
     assert len(gaps["auto"]) >= 3 and max(gaps["auto"]) <= 2.5, gaps
     assert all(a <= o + 1e-6 for a, o in zip(gaps["auto"], gaps["off"], strict=True))

@@ -61,8 +61,9 @@ def test_basis_terms_equal_dense_terms_and_gradients(unit):
     f = 1e6 if unit == "mm" else 1.0
     tb = space.terms(head, y, b_basis)
     assert float(tb["mse"].detach()) == pytest.approx(f * float(L.mse_loss(pred, offsets, mask).detach()), rel=2e-4)
-    assert float(tb["vel"].detach()) == pytest.approx(f * float(L.velocity_loss(pred, offsets, mask).detach()), rel=2e-4)
-    assert float(tb["lip"].detach()) == pytest.approx(f * float(L.lip_loss(pred, offsets, lips, mask).detach()), rel=2e-4)
+    vel, lip = L.velocity_loss(pred, offsets, mask), L.lip_loss(pred, offsets, lips, mask)
+    assert float(tb["vel"].detach()) == pytest.approx(f * float(vel.detach()), rel=2e-4)
+    assert float(tb["lip"].detach()) == pytest.approx(f * float(lip.detach()), rel=2e-4)
     # validation errors: summed squared error per frame and per lip vertex
     sq_b, lip_b = space.errors(head, y[:1], _batches(coeffs[:1], offsets[:1], mask[:1])[0])
     err = ((pred[:1] - offsets[:1]) ** 2).sum(-1)[0]

@@ -53,7 +53,7 @@ def test_noise_snr_room_band_and_determinism(utt):
     c = R.record(x, np.random.default_rng(6))
     assert a[0].tobytes() == b[0].tobytes() and a[1] == b[1]
     assert a[0].tobytes() != c[0].tobytes()
-    for wav, rec in (a, b, c):
+    for wav, _rec in (a, b, c):
         assert wav.dtype == np.float32 and len(wav) == len(x) and np.abs(wav).max() <= 1.0
     # every step shows up across seeds, with values in the documented ranges
     seen: dict = {}

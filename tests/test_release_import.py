@@ -125,7 +125,8 @@ def test_wrappers_prefixes_and_old_weight_norm_names_are_accepted(tmp_path):
     sd = torch.load(DATA / "vocaset_stage1" / "state_dict.pth", weights_only=True)
     old = OrderedDict()
     for k, v in sd.items():
-        k = k.replace("parametrizations.weight.original0", "weight_g").replace("parametrizations.weight.original1", "weight_v")
+        k = k.replace("parametrizations.weight.original0", "weight_g")
+        k = k.replace("parametrizations.weight.original1", "weight_v")
         old["module." + k] = v
     for i, obj in enumerate([{"state_dict": old}, {"model": sd, "epoch": 3}, old]):
         p = tmp_path / f"w{i}.pth"
@@ -174,9 +175,11 @@ def test_errors_name_the_problem_and_write_nothing(tmp_path):
         torch.save(d, p)
         return p
 
-    msg = _expect_error(tmp_path, "missing E_aud.lm_head.bias", variant("nobias", lambda d: d.pop("E_aud.lm_head.bias")))
+    msg = _expect_error(tmp_path, "missing E_aud.lm_head.bias",
+                        variant("nobias", lambda d: d.pop("E_aud.lm_head.bias")))
     assert "stage-1" in msg
-    _expect_error(tmp_path, "unexpected extra.thing", variant("extra", lambda d: d.__setitem__("extra.thing", torch.zeros(1))))
+    _expect_error(tmp_path, "unexpected extra.thing",
+                  variant("extra", lambda d: d.__setitem__("extra.thing", torch.zeros(1))))
     _expect_error(tmp_path, r"shape mismatch txt_proj.weight: checkpoint \(96, 31\) vs model \(96, 32\)",
                   variant("shape", lambda d: d.__setitem__("txt_proj.weight", torch.zeros(96, 31))))
     _expect_error(tmp_path, "older naming.*a2t_model.*not supported",

@@ -77,7 +77,7 @@ def test_festival_phone_starts_match_energy_onsets(voice):
         _check_timings(utt)
         assert utt.sample_rate == 16000
         assert utt.phones[0][1] == 0.0 and utt.phones[-1][2] == pytest.approx(utt.duration_s)
-        for (p, s, e), nxt in zip(utt.phones[:-1], utt.phones[1:], strict=False):
+        for (p, s, _e), nxt in zip(utt.phones[:-1], utt.phones[1:], strict=False):
             if p == "sil" and nxt[0] not in ("sil", "p", "t", "k", "b", "d", "g"):
                 onset = _onset_after(utt.wav, s, nxt[1] + 0.03)
                 assert abs(onset - nxt[1]) < 0.04, (voice, nxt, onset)
@@ -145,7 +145,7 @@ def test_espeak_phone_starts_match_energy_onsets(voice):
     _check_timings(utt)
     ph = [("sil", 0.0, utt.phones[0][1])] + utt.phones if utt.phones[0][1] > 0 else utt.phones
     checked = 0
-    for (p, s, e), nxt in zip(ph[:-1], ph[1:], strict=False):
+    for (p, s, _e), nxt in zip(ph[:-1], ph[1:], strict=False):
         if p == "sil" and nxt[0] != "sil":
             onset = _onset_after(utt.wav, s, nxt[1] + 0.02)
             assert abs(onset - nxt[1]) < 0.03, (nxt, onset)

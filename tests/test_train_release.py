@@ -66,7 +66,8 @@ def test_release_config_trains_both_stages(setup, tmp_path):
     assert ck2.info["stage"] == 2
     for key in ("hubert." + q, "memory.memory", "decoder.head.weight", "content_head.weight"):
         assert torch.equal(ck1.state_dict[key], ck2.state_dict[key]), key
-    assert not torch.equal(ck1.state_dict["style_encoder.to_slots.weight"], ck2.state_dict["style_encoder.to_slots.weight"])
+    key = "style_encoder.to_slots.weight"
+    assert not torch.equal(ck1.state_dict[key], ck2.state_dict[key])
     log = [json.loads(x) for x in (tmp_path / "run" / "stage1" / "log.jsonl").read_text().splitlines()]
     assert len(log) == 1 and np.isfinite(log[0]["align"]) and log[0]["align"] >= 0
 

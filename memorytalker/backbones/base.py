@@ -172,8 +172,8 @@ def run_chunked(
     ``start..end-1`` computed from that window's input alone. Returns (total, d).
     """
     out = None
-    for _, out in run_chunked_progressive(total, max_len, overlap, encode):
-        pass
+    for _, last in run_chunked_progressive(total, max_len, overlap, encode):
+        out = last
     return out
 
 

@@ -364,7 +364,8 @@ class WhisperTinyBackbone(ContentBackbone):
         Offline, the log-mel floor is ``max - 8`` over the whole clip; live it is the
         largest log10 mel power heard so far (``state["ceiling"]``, at least
         :data:`STREAM_CEILING`), so a pause does not lower it and a stream that starts in
-        digital silence is floored like a clip that has speech later. The window is encoded on its own positions 0.. (no chunking: it is short).
+        digital silence is floored like a clip that has speech later. The window is encoded on its own positions 0.. (no
+        chunking: it is short).
         """
         torch = self._torch
         wav = as_waveform(wav)

@@ -8,8 +8,8 @@ ARPAbet (with stress digits) and this project's inventory
 (:data:`memorytalker.data.phones.PHONES`) are understood, silence labels (``""``, ``sil``,
 ``sp``, ``spn``, ``<eps>``, ``+noise+``, ...) become ``sil``. :func:`read_alignment_words`
 also gives each phone its word (a JSON row's, or the TextGrid word tier's interval around
-the phone; None for label files and silences; pocketsphinx's ``the(2)`` read as ``the``); :func:`write_textgrid` writes both tiers.
-Used by the real-speech proxies (``memorytalker.evaluation.speech_proxies``), the lip-sync
+the phone; None for label files and silences; pocketsphinx's ``the(2)`` read as ``the``); :func:`write_textgrid` writes
+both tiers. Used by the real-speech proxies (``memorytalker.evaluation.speech_proxies``), the lip-sync
 check (``memorytalker.evaluation.lipsync``) and the studio.
 """
 
@@ -188,7 +188,7 @@ def write_textgrid(path: str | Path, phones, duration_s: float) -> None:
 
     rows = [(str(r[0]), float(r[1]), float(r[2]), r[3] if len(r) > 3 else None) for r in phones]
     words: list[list] = []
-    for ph, s, e, w in rows:
+    for _ph, s, e, w in rows:
         if w and words and words[-1][0] == w and abs(words[-1][2] - s) < 1e-6:
             words[-1][2] = e
         elif w:

@@ -9,7 +9,8 @@ its predicted style. Every row gets bootstrap 95 % intervals (utterances resampl
 and of the per-utterance mouth-opening amplitude r, the per-speaker amplitude order and, for
 stylised rows, the speaker silhouette of the style features; consecutive rows get a paired
 bootstrap interval of their LVE ratio; ``--sweep`` overrides the last checkpoint's style scale
-(0 -> 3) and compares the resulting mouth-opening amplitudes with the speakers' true range. ``--oracle`` adds a ceiling row for the last checkpoint: per test speaker
+(0 -> 3) and compares the resulting mouth-opening amplitudes with the speakers' true range. ``--oracle`` adds a ceiling
+row for the last checkpoint: per test speaker
 the style weights are fitted to that speaker's ground truth (the best that stylising the
 memory can do; it is given the true style, by the data, not by the audio).
 """
@@ -466,8 +467,9 @@ def run_eval(args) -> int:
         extra.append(f"{name}: LVE {r['lve'] * 1e5:.3f} [95% CI {r['lve_ci'][0] * 1e5:.3f}, "
                      f"{r['lve_ci'][1] * 1e5:.3f}] x1e-5 m^2")
         if "speaker_order_spearman" in r:
+            rho = _value(r['speaker_order_spearman'], nan_reason('speaker_order_spearman', n_seq), 2)
             extra.append(f"{name}: per-speaker amplitude order {'right' if r['speaker_order_ok'] else 'WRONG'} "
-                         f"(Spearman {_value(r['speaker_order_spearman'], nan_reason('speaker_order_spearman', n_seq), 2)})")
+                         f"(Spearman {rho})")
         if "style_silhouette" in r:
             extra.append(f"{name}: speaker silhouette of the style features f_s = "
                          f"{_value(r['style_silhouette'], nan_reason('style_silhouette', n_seq))}")
@@ -479,7 +481,8 @@ def run_eval(args) -> int:
                      "(paired bootstrap over utterances)")
     if sweep is not None:
         pts = ", ".join(f"{s:g}: {a:.1f}" for s, a in zip(sweep["scales"], sweep["amplitude_mm"], strict=False))
-        extra.append(f"style-scale sweep of {sweep['name']} (scale: mean mouth-opening amplitude mm) {pts}; the speakers' "
+        extra.append(f"style-scale sweep of {sweep['name']} (scale: mean mouth-opening amplitude mm) {pts}; "
+                     "the speakers' "
                      f"true amplitudes span {sweep['gt_range_mm'][0]:.1f}-{sweep['gt_range_mm'][1]:.1f} mm: "
                      f"{'spanned' if sweep['spans'] else 'NOT spanned'}")
     for name, r in rows.items():

@@ -10,8 +10,8 @@ coordinates), optionally with a temporal smoothness term::
 (``d_t`` = vertices - template, ``g`` = the mean eigenvalue of ``B B^T``, so ``smoothness``
 is unitless). Without smoothness each frame is an exact bounded least-squares problem
 (BVLS on the 52 x 52 Cholesky factor); with it the frames are solved together (ADMM, its
-linear step diagonal in a DCT-over-time x eigenvectors-of-``B B^T`` basis). :class:`ArkitFit` holds the weights and the fit error (mm, mean
-and max over the lip vertices and over all vertices) of the blend ``template + w @ B``, which
+linear step diagonal in a DCT-over-time x eigenvectors-of-``B B^T`` basis). :class:`ArkitFit` holds the weights and the
+fit error (mm, mean and max over the lip vertices and over all vertices) of the blend ``template + w @ B``, which
 is what every ARKit consumer (and a glTF viewer) computes; the asset's own
 ``mouthClose <= jawOpen`` clamp is not applied on top.
 
@@ -248,7 +248,7 @@ class ArkitSolver:
         denom = eig[None, :] + lap[:, None] * lam + rho                         # (T, m)
         z = np.clip(start, 0.0, 1.0)
         u = np.zeros_like(z)
-        for it in range(max_iter):
+        for _ in range(max_iter):
             y = rhs + rho * (z - u)
             x = idct(dct(y @ vec, type=2, norm="ortho", axis=0) / denom, type=2, norm="ortho", axis=0) @ vec.T
             z_old = z

@@ -250,7 +250,8 @@ class MicrophoneSource(AudioSource):
         self.device_name = str(info.get("name", "default"))
         self.name = f"microphone {self.device_name}"
         self.block = int(block)
-        self._queue: queue.Queue[AudioBlock | None] = queue.Queue(maxsize=max(4, int(max_queue_s * SAMPLE_RATE / self.block)))
+        self._queue: queue.Queue[AudioBlock | None] = queue.Queue(
+            maxsize=max(4, int(max_queue_s * SAMPLE_RATE / self.block)))
         self._stream = None
         self._resampler = None
         self._pending = np.zeros(0, np.float32)

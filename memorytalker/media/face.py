@@ -432,7 +432,8 @@ def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]
                 subject = next(iter(templates))
             if subject not in templates:
                 raise TemplateError(
-                    f"template file {p}: " + (f"no subject {subject!r}" if subject else "name a subject as FILE.pkl:SUBJECT")
+                    f"template file {p}: "
+                    + (f"no subject {subject!r}" if subject else "name a subject as FILE.pkl:SUBJECT")
                     + f"; it holds {', '.join(sorted(templates)[:10])}{' ...' if len(templates) > 10 else ''}")
             v = templates[subject]
         elif suffix == ".npy":
@@ -442,7 +443,8 @@ def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]
         elif suffix == ".ply":
             v, faces = _read_ply(p)
         else:
-            raise TemplateError(f"template file {p}: unsupported type {suffix!r} (use .npy, .obj, .ply or .pkl:SUBJECT)")
+            raise TemplateError(f"template file {p}: unsupported type {suffix!r} "
+                                "(use .npy, .obj, .ply or .pkl:SUBJECT)")
     except TemplateError:
         raise
     except Exception as exc:

@@ -3,8 +3,8 @@
 * :func:`setup_scene` (background and lights) and :class:`FaceScene` (one animated face, its
   material and camera, the mouth centre of the "mouth" preset) are the one scene setup of the
   GUI view and the export: the GUI passes its ``app.vtk_widget.RasterPlotter`` (a pyvista
-  ``BasePlotter`` rendering off screen), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame looks
-  the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
+  ``BasePlotter`` rendering off screen), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame
+  looks the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
   updated in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.
   With smooth shading the face is lit per vertex (:func:`vertex_lighting`: VTK's own lighting
   terms, evaluated at the vertices before each render that needs it) and VTK only interpolates
@@ -50,7 +50,8 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CameraPreset", "CAMERA_PRESETS", "camera_position", "FaceScene", "vertex_normals",
-    "vertex_lighting", "raise_observer_error", "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
+    "vertex_lighting", "raise_observer_error", "make_offscreen_plotter", "ensure_offscreen_rendering",
+    "offscreen_available",
     "check_topology", "render_frames", "InternalsStrip", "DEFAULT_COLOR", "DEFAULT_BACKGROUND",
     "grab_frame", "apply_lighting", "setup_scene", "LIGHTING_STYLES", "DEFAULT_LIGHTING",
     "PANE_COLORS", "ViewPose",
@@ -977,7 +978,8 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     the camera preset on its own template (panes of one template look identical) and all
     share the frame clock of :mod:`memorytalker.utils.timeline`: the iterator renders
     the longest clip's frames and a shorter clip holds its last frame, marked "ended"
-    (:meth:`FaceScene.set_ended`, as the studio's comparison pane shows it); ``progress.check()`` is called before each (it may raise
+    (:meth:`FaceScene.set_ended`, as the studio's comparison pane shows it); ``progress.check()`` is called before each
+    (it may raise
     :class:`~memorytalker.utils.progress.Cancelled`). ``timings`` (optional dict) accumulates
     seconds under "setup" (plotter and scenes, incl. pyvista's first import), "render" (VTK
     render + pixel read; the first frame compiles the shaders) and "strip".

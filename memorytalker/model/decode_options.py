@@ -81,7 +81,8 @@ def add_decode_arguments(parser: argparse.ArgumentParser, device: bool = True) -
 def decode_argv(options: DecodeOptions) -> list[str]:
     """The arguments that :func:`decode_options` reads back as ``options`` (the device
     aside): ``--checkpoint C --template T --style-scale S --slot K=W ... --generic
-    --closure off``, each only when set (not the default); numbers as ``repr`` so that they survive exactly (1/3 stays 1/3)."""
+    --closure off``, each only when set (not the default); numbers as ``repr`` so that they
+    survive exactly (1/3 stays 1/3)."""
     argv: list[str] = []
     if options.checkpoint is not None:
         argv += ["--checkpoint", str(options.checkpoint)]

@@ -513,7 +513,8 @@ def guess_dataset(src: str | Path) -> str | None:
     except Exception:  # noqa: BLE001 - an unreadable file: the import will say why
         return None
     if isinstance(state, Mapping) and "PPE.pe" not in state:
-        state = next((state[k] for k in ("state_dict", "model", "model_state_dict") if isinstance(state.get(k), Mapping)), state)
+        state = next((state[k] for k in ("state_dict", "model", "model_state_dict")
+                      if isinstance(state.get(k), Mapping)), state)
     pe = state.get("PPE.pe") if isinstance(state, Mapping) else None
     if pe is None:
         return None

@@ -172,5 +172,5 @@ def make_clock() -> tuple[Clock, str | None]:
     :class:`TimerClock`; the second value is a status message explaining a fallback."""
     try:
         return AudioClock(), None
-    except Exception as err:  # OSError, PortAudioError, ValueError: no library or no device
+    except Exception as err:  # noqa: BLE001 - OSError, PortAudioError, ValueError: no library or no device
         return TimerClock(), f"no audio device ({err}); playback is silent"

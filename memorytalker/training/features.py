@@ -76,7 +76,7 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
     if path.exists():
         try:
             stored = load_file(str(path))
-        except Exception as err:  # a broken cache is recomputed, never trusted
+        except Exception as err:  # noqa: BLE001 - a broken cache is recomputed, never trusted
             log.warning("feature cache %s unreadable (%s); recomputing", path, err)
     out, fresh = {}, {}
     todo = []

@@ -600,7 +600,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
         rng = random.Random(tc.seed)
         with terminal_progress(progress and dist_info.main, unit="epoch") as bar:
             bar.start(run.head_epochs, "phone head")
-            for epoch in range(run.head_epochs):
+            for _epoch in range(run.head_epochs):
                 for idx in batches(len(train_clips), max(tc.batch_size, 16), rng, dist_info):
                     loss, parts = obj(collate([train_clips[i] for i in idx], k, device))
                     opt.zero_grad()

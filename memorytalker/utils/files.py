@@ -377,7 +377,7 @@ class _OutputSet:
         from memorytalker.utils.signals import signals_deferred
 
         with signals_deferred():          # all of them, or (a signal) none
-            for i, (dest, commit, discard) in enumerate(self.pending):
+            for i, (dest, commit, _discard) in enumerate(self.pending):
                 try:
                     commit()
                 except BaseException as err:

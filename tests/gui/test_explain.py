@@ -24,10 +24,10 @@ def _click(plot, x: float, y: float) -> None:
         def __init__(self, pos):
             self._pos = pos
 
-        def scenePos(self):
+        def scenePos(self):  # noqa: N802 - the Qt name
             return self._pos
 
-        def screenPos(self):
+        def screenPos(self):  # noqa: N802 - the Qt name
             return self._pos
 
         def button(self):

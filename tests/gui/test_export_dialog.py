@@ -242,7 +242,7 @@ def test_dialog_fits_a_laptop_screen(window, qtbot, monkeypatch):
     assert dlg.height() > 760
 
     class Laptop:
-        def availableGeometry(self):
+        def availableGeometry(self):  # noqa: N802 - the QScreen name
             return QRect(0, 0, 1280, 800)
 
     monkeypatch.setattr(dlg, "screen", lambda: Laptop())

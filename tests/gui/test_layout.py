@@ -104,7 +104,7 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
     from PySide6.QtWidgets import QApplication
 
     win = open_window(qtbot, gui_assets, settings, size)
-    s, runner = win.session, win.runner
+    s = win.session
     w, h = size
     tag = f"{w}x{h}"
     try:
@@ -277,7 +277,8 @@ def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors,
             dock.raise_()
             qtbot.wait(100)
             assert off_screen_controls(win) == [], name
-            assert check_readable(win, f"{w}x{h} screen, {name} raised") >= (name not in ("log", "lipsync"))   # no plots in these
+            # no plots in the log and lip-sync docks
+            assert check_readable(win, f"{w}x{h} screen, {name} raised") >= (name not in ("log", "lipsync"))
             win.grab().save(str(shots / f"screen_{w}x{h}_{name}.png"))
         tabbed = win.docks["style"] in win.tabifiedDockWidgets(win.docks["retrieved"])
         assert tabbed == (h < 800)                        # only where the column has no room

@@ -2,8 +2,8 @@
 
 One scene setup (``memorytalker.media.render.setup_scene`` + ``FaceScene``: lights, material,
 camera, mouth centre) serves both paths; here the same frame of a real (tiny) model's result is
-rendered through the GUI's 3D view (``app.vtk_widget.RasterPlotter``) under Xvfb and through ``render_frames`` off screen,
-and the pixels are compared. A negative control (other lights) shows the comparison can fail.
+rendered through the GUI's 3D view (``app.vtk_widget.RasterPlotter``) under Xvfb and through ``render_frames`` off
+screen, and the pixels are compared. A negative control (other lights) shows the comparison can fail.
 """
 
 from __future__ import annotations
