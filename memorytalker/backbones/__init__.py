@@ -36,7 +36,7 @@ def load_backbone(cfg: Any, **options: Any) -> ContentBackbone:
     name, missing files/packages or a hash mismatch.
     """
     name = getattr(cfg, "name", None)
-    common = dict(
+    common: dict[str, Any] = dict(
         sha256=getattr(cfg, "sha256", None),
         layer=getattr(cfg, "layer", None),
         finetune=bool(getattr(cfg, "finetune", False)),

@@ -171,9 +171,10 @@ def run_chunked(
     ``encode(start, end)`` must return the (end - start, d) hidden states of output frames
     ``start..end-1`` computed from that window's input alone. Returns (total, d).
     """
-    out = None
+    out: torch.Tensor | None = None
     for _, last in run_chunked_progressive(total, max_len, overlap, encode):
         out = last
+    assert out is not None  # the generator yields at least once
     return out
 
 
@@ -201,7 +202,7 @@ def run_chunked_progressive(
         if h.shape[0] != e - s:
             raise RuntimeError(f"chunk encoder returned {h.shape[0]} frames for window [{s}, {e})")
         w = torch.from_numpy(crossfade_weights(plan, i)).unsqueeze(1)
-        if out is None:
+        if out is None or final is None:
             out = torch.zeros(total, h.shape[1], dtype=h.dtype, device=h.device)
             final = torch.empty_like(out)
         out[s:e] += h * w.to(h.dtype).to(h.device)

@@ -30,6 +30,8 @@ from memorytalker.utils.files import sha256_file
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
+    from torch import Tensor
+    from transformers import HubertModel
 
 log = logging.getLogger(__name__)
 
@@ -175,7 +177,7 @@ class HubertBackbone(ContentBackbone):
         except Exception as err:  # noqa: BLE001
             raise BackboneError(f"{folder}: cannot load {cls.__name__} weights ({err})") from None
         self.module = model
-        self.encoder = model.hubert if self.has_ctc else model
+        self.encoder: HubertModel = model.hubert if isinstance(model, HubertForCTC) else model
         self.path = folder
         self.sha256 = measured
         self.hidden_dim = int(config.hidden_size)
@@ -248,7 +250,7 @@ class HubertBackbone(ContentBackbone):
         x = torch.from_numpy(wav)
         total = self.num_frames(wav.shape[0])
 
-        def encode(s: int, e: int) -> torch.Tensor:
+        def encode(s: int, e: int) -> Tensor:
             a = s * self.stride
             # the last window takes every remaining sample, so a single window is exactly
             # one plain transformers call

@@ -50,6 +50,7 @@ from memorytalker.utils.files import sha256_file
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
+    from torch import Tensor
 
 log = logging.getLogger(__name__)
 
@@ -163,6 +164,8 @@ def _build_encoder(ct2: CT2Model) -> torch.nn.Module:
     class WhisperEncoder(nn.Module):
         """(B, n_mels, F) normalised log-mel -> (B, ceil(F/2), d); F <= 2 * n_ctx."""
 
+        positions: torch.Tensor  # (n_ctx, d), a buffer
+
         def __init__(self, n_mels: int, d: int, heads: int, n_layers: int, ffn: int, n_ctx: int) -> None:
             super().__init__()
             self.conv1 = nn.Conv1d(n_mels, d, 3, padding=1)
@@ -257,7 +260,7 @@ class WhisperTinyBackbone(ContentBackbone):
 
         if path is None:
             file = packaged_model_path()
-            expected = sha256 or WHISPER_TINY_SHA256
+            expected: str | None = sha256 or WHISPER_TINY_SHA256
         else:
             file = Path(path)
             if file.is_dir():
@@ -336,7 +339,7 @@ class WhisperTinyBackbone(ContentBackbone):
         total = (mel.shape[-1] + 1) // 2
         clip_max = mel.amax().reshape(1, 1, 1)
 
-        def encode(s: int, e: int) -> torch.Tensor:
+        def encode(s: int, e: int) -> Tensor:
             return self._encode_mel(mel[None, :, 2 * s : 2 * e], clip_max)[0]
 
         return total, encode
@@ -350,7 +353,7 @@ class WhisperTinyBackbone(ContentBackbone):
         with torch.inference_mode():
             total, encode = self._windows(as_waveform(wav))
 
-        def encode_frozen(s: int, e: int) -> torch.Tensor:
+        def encode_frozen(s: int, e: int) -> Tensor:
             with torch.inference_mode():
                 return encode(s, e)
 

@@ -666,6 +666,7 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
     from memorytalker.media import face as face_mod
     from memorytalker.paths import default_face_asset
 
+    asset_path: Path | None
     if face_asset is None or isinstance(face_asset, (str, Path)):
         asset_path = Path(face_asset) if face_asset is not None else default_face_asset()
         asset = face_mod.load_face_asset(asset_path)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -190,7 +191,7 @@ def frame_times(n_frames: int, fps: float = 30.0) -> np.ndarray:
     return (np.arange(int(n_frames), dtype=np.float64) + 0.5) / float(fps)
 
 
-def frame_phone_labels(phones: Iterable[tuple[str | int, float, float]], n_frames: int,
+def frame_phone_labels(phones: Iterable[Sequence[Any]], n_frames: int,
                        fps: float = 30.0) -> np.ndarray:
     """The phone at each frame centre, (T,) int64 indices into :data:`PHONES`.
 

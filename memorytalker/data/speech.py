@@ -46,6 +46,7 @@ import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
+from typing import IO, cast
 
 import numpy as np
 
@@ -228,7 +229,10 @@ class _Espeak:
         self._err = tempfile.TemporaryFile()
         self.proc = subprocess.Popen([sys.executable, "-S", "-c", _ZYGOTE], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=self._err)
-        ready = self.proc.stdout.readline().decode().split()
+        # the two pipes (Popen types them Optional; with PIPE they are always there)
+        self._stdin: IO[bytes] = cast(IO[bytes], self.proc.stdin)
+        self._stdout: IO[bytes] = cast(IO[bytes], self.proc.stdout)
+        ready = self._stdout.readline().decode().split()
         if ready != ["READY", str(ESPEAK_RATE)]:
             raise MemoryTalkerError(f"espeak-ng initialisation failed ({ready!r}: "
                                     f"{self._stderr()})")
@@ -241,7 +245,7 @@ class _Espeak:
     def close(self) -> None:
         if self.proc.poll() is None:
             try:
-                self.proc.stdin.close()
+                self._stdin.close()
                 self.proc.wait(timeout=5)
             except Exception:  # noqa: BLE001 - best effort at exit
                 self.proc.kill()
@@ -262,10 +266,10 @@ class _Espeak:
                           "pitch": int(round(pitch)), "seed": _SEED})
         with self._lock:
             try:
-                self.proc.stdin.write(req.encode() + b"\n")
-                self.proc.stdin.flush()
-                hdr = json.loads(self.proc.stdout.readline())
-                audio = self.proc.stdout.read(hdr["nbytes"]) if hdr["nbytes"] else b""
+                self._stdin.write(req.encode() + b"\n")
+                self._stdin.flush()
+                hdr = json.loads(self._stdout.readline())
+                audio = self._stdout.read(hdr["nbytes"]) if hdr["nbytes"] else b""
             except (OSError, ValueError) as err:
                 raise MemoryTalkerError(f"the espeak-ng helper process failed: {err} "
                                         f"{self._stderr()}") from err

@@ -235,7 +235,8 @@ def _run_speaker(job: _Job) -> tuple[dict[str, Any], np.ndarray, list[dict[str, 
     for s in spec.sentences:
         utt = made[s]
         urng = np.random.default_rng([seed, 2, spec.number, s])
-        wav, phones, rec = utt.wav, list(utt.phones), {}
+        wav, phones = utt.wav, list(utt.phones)
+        rec: dict[str, Any] = {}
         if spec.split == "train":
             wav, phones, rec = pad_silence(wav, phones, urng)
             if urng.uniform() < P_RECORDING:

@@ -158,11 +158,11 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
             rec["amp_pred"].append(mouth_opening_amplitude(res.vertices[:t], lip_gap_pairs))
             rec["amp_gt"].append(mouth_opening_amplitude(seq.vertices[:t], lip_gap_pairs))
         phones = getattr(dataset.info(dataset_index[seq.id]), "phones", None) if face is not None else None
-        if phones:
+        if phones and face is not None:
             for key, verts in (("pred", res.vertices[:t]), ("gt", seq.vertices[:t])):
                 tightest[key] += bilabial_tightest(1e3 * face.lip_gap(verts), phones, dataset.fps)
     torch.set_grad_enabled(True)
-    results = dict(acc.results())
+    results: dict[str, Any] = dict(acc.results())
     speakers = {}
     for subj, rec in per_speaker.items():
         true_style = dataset.speaker(subj) or {}

@@ -509,7 +509,9 @@ def run_lipsync(args: argparse.Namespace) -> int:
     result = engine.infer(wav, options.overrides, template=options.load_template(engine))
     if phones is None:
         phones = clip_phones(args.audio, wav, result=result, engine=engine)
-    report = check_lipsync(lip_gap_mm(result), phones, wav, result.fps, SAMPLE_RATE)
+    gap = lip_gap_mm(result)
+    assert gap is not None   # None only when a ``cancelled`` says so
+    report = check_lipsync(gap, phones, wav, result.fps, SAMPLE_RATE)
     n_words = phones.n_words
     print(f"{args.audio.name}: {result.duration_s:.2f} s, {result.n_frames} frames at {result.fps:g} fps; "
           f"phones from the {phones.describe()}: {len(phones.phones)} phones"

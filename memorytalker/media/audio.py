@@ -235,7 +235,7 @@ def _channels_text(n: int) -> str:
     return {1: "mono", 2: "stereo"}.get(int(n), f"{int(n)} channels" if n > 0 else "? channels")
 
 
-def audio_file_info(path: str | Path) -> AudioFileInfo | None:
+def audio_file_info(path: str | os.PathLike[str]) -> AudioFileInfo | None:
     """The file's own sample rate, channels and length (libsndfile header), or None when
     libsndfile cannot read the header (formats :func:`load_audio` hands to ffmpeg)."""
     import soundfile as sf
@@ -247,7 +247,7 @@ def audio_file_info(path: str | Path) -> AudioFileInfo | None:
         return None
 
 
-def source_format(path: str | Path) -> AudioFileInfo | None:
+def source_format(path: str | os.PathLike[str]) -> AudioFileInfo | None:
     """The file's own sample rate, channels and length, from libsndfile's header or, for the
     containers only ffmpeg reads (m4a, ...), from ffmpeg (``format`` "ffmpeg", the length to
     10 ms); None when neither reads it."""
@@ -269,7 +269,7 @@ def source_format(path: str | Path) -> AudioFileInfo | None:
 SOURCE_TOLERANCE_S = 0.05
 
 
-def source_audio(path: str | Path | None, wave: np.ndarray | None = None) -> Path | None:
+def source_audio(path: str | os.PathLike[str] | None, wave: np.ndarray | None = None) -> Path | None:
     """The file whose own sound an export carries (its rate and channels, not the model's
     16 kHz mono input): ``path`` when it is an audio file that holds the clip ``wave`` ((N,)
     float32 at 16 kHz; its length within ``SOURCE_TOLERANCE_S``), else None: no path, a name

@@ -33,7 +33,7 @@ import time
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, cast
 
 import numpy as np
 
@@ -114,6 +114,7 @@ class _FfmpegWriter:
         try:
             self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                           stderr=self._err)
+            self._stdin = cast(IO[bytes], self._proc.stdin)   # stdin=PIPE: always there
         except OSError as err:
             self._err.close()
             raise ExportError(f"cannot start ffmpeg ({cmd[0]}): {err}") from err
@@ -124,7 +125,7 @@ class _FfmpegWriter:
         self._thread.start()
 
     def _pump(self) -> None:
-        stdin = self._proc.stdin
+        stdin = self._stdin
         while True:
             frame = self._queue.get()
             if frame is None:
@@ -132,7 +133,7 @@ class _FfmpegWriter:
             if self._error is not None:
                 continue  # drain after a failure
             try:
-                stdin.write(memoryview(frame).cast("B"))
+                stdin.write(frame.data.cast("B"))
             except (OSError, ValueError) as err:
                 self._error = err
 
@@ -171,7 +172,7 @@ class _FfmpegWriter:
             self._stop_thread()
             self._raise_if_failed()
             try:
-                self._proc.stdin.close()
+                self._stdin.close()
             except BrokenPipeError:
                 pass
             rc = self._proc.wait()
@@ -188,7 +189,7 @@ class _FfmpegWriter:
         with contextlib.suppress(Exception):
             self._stop_thread()
         with contextlib.suppress(Exception):
-            self._proc.stdin.close()
+            self._stdin.close()
         with contextlib.suppress(Exception):
             self._proc.wait(timeout=10)
         with contextlib.suppress(Exception):
@@ -599,7 +600,7 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
         raise ExportError(f"mesh format must be 'obj' or 'ply', got {fmt!r}")
     if triangles is None:
         raise ExportError("mesh export needs the triangles of the face mesh")
-    tri = render.check_topology([result], triangles)
+    tri = cast(np.ndarray, render.check_topology([result], triangles))   # one clip: one (F, 3) array
     verts = vertex_frames(result)
     n = int(verts.shape[0])
     progress = progress or NullProgress()
@@ -609,6 +610,8 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
         with _atomic_dir(dest, prefix, suffix) as tmp:
             progress.start(n, f"Writing {fmt.upper()} frames")
             # the face block is the same for every frame: format it once
+            write: Callable[..., None]
+            faces: dict[str, Any]
             if fmt == "obj":
                 write, faces = write_obj, {"_faces_text": _obj_faces(tri)}
             else:
@@ -635,7 +638,7 @@ def _overrides_dict(overrides: Any) -> Any:
         overrides = overrides.applied()
     if hasattr(overrides, "to_dict"):
         return overrides.to_dict()
-    if dataclasses.is_dataclass(overrides):
+    if dataclasses.is_dataclass(overrides) and not isinstance(overrides, type):
         return dataclasses.asdict(overrides)
     if isinstance(overrides, Mapping):
         return dict(overrides)
@@ -675,7 +678,7 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     the size; error <= half a float16 step, ~0.008 mm for offsets under 32 mm); with
     ``slot_labels`` slot_labels (n,) str.
     """
-    data: dict[str, np.ndarray] = {}
+    data: dict[str, np.ndarray | np.generic] = {}
     frames = vertex_frames(result) if vertices else None
     if vertices:
         data["template"] = np.asarray(result.template, dtype=np.float32)
@@ -1181,7 +1184,7 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                   overrides: Any, template_path: str | os.PathLike | None = None,
                   labels: Sequence[str] | None = None, command: str = "export",
                   progress_factory: Callable[[], Progress] | None = None,
-                  triangles: np.ndarray | None = None,
+                  triangles: np.ndarray | list[np.ndarray | None] | None = None,
                   panes: Sequence[Mapping[str, Any]] | None = None,
                   sound_path: str | os.PathLike | None = None, **extra: Any) -> list[Path]:
     """Write everything ``plan`` asks for from already decoded ``results`` (1-4 clips; files
@@ -1209,7 +1212,7 @@ def _write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                    overrides: Any, template_path: str | os.PathLike | None = None,
                    labels: Sequence[str] | None = None, command: str = "export",
                    progress_factory: Callable[[], Progress] | None = None,
-                   triangles: np.ndarray | None = None,
+                   triangles: np.ndarray | list[np.ndarray | None] | None = None,
                    panes: Sequence[Mapping[str, Any]] | None = None,
                    sound_path: str | os.PathLike | None = None, **extra: Any) -> list[Path]:
     from memorytalker.media.audio import source_audio
@@ -1227,8 +1230,8 @@ def _write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     n_v = int(vertex_frames(first).shape[1])
     if triangles is None:
         triangles = _engine_triangles(engine, n_v)
-    per_clip = isinstance(triangles, (list, tuple))
-    first_tri = triangles[0] if per_clip else triangles      # the files that take the first clip
+    # the files that take the first clip
+    first_tri = triangles[0] if isinstance(triangles, (list, tuple)) else triangles
     plan.check_mesh(n_v, first_tri)          # every output feasible before any is written
     opts = plan.render_options()
     if plan.internals:

@@ -18,6 +18,7 @@ import hashlib
 import io
 import json
 import logging
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -318,7 +319,7 @@ def face_regions(template: np.ndarray) -> FaceRegions:
     return FaceRegions(_ro(labels), REGION_NAMES)
 
 
-def load_face_asset(path: str | Path | None = None) -> FaceAsset:
+def load_face_asset(path: str | os.PathLike[str] | None = None) -> FaceAsset:
     """Read a head asset npz (default: ``memorytalker.paths.default_face_asset()``).
 
     f16 deltas become float32; every array is read-only.
@@ -509,7 +510,9 @@ def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
     with p.open("rb") as fh:
         if fh.readline().strip() != b"ply":
             raise bad("not a PLY file (no 'ply' magic line)")
-        fmt, elements = None, []          # [name, count, [(dtype, name) | ("list", n, item, name)]]
+        fmt: str | None = None
+        # (name, count, [(dtype, name) | ("list", n, item, name)])
+        elements: list[tuple[str, int, list[tuple[Any, ...]]]] = []
         while True:
             line = fh.readline()
             if not line:
@@ -522,7 +525,7 @@ def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
             if words[0] == "format" and len(words) >= 2:
                 fmt = words[1]
             elif words[0] == "element" and len(words) == 3:
-                elements.append([words[1], int(words[2]), []])
+                elements.append((words[1], int(words[2]), []))
             elif words[0] == "property" and elements and len(words) >= 3:
                 if words[1] == "list" and len(words) == 5:
                     elements[-1][2].append(("list", _PLY_TYPES.get(words[2]), _PLY_TYPES.get(words[3]), words[4]))
@@ -554,8 +557,8 @@ def _read_ply(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
                     if len(raw) < dtype.itemsize * count:
                         raise bad(f"the PLY header declares {count} vertices; the file is cut off "
                                   f"after {len(raw) // dtype.itemsize}")
-                    table = np.frombuffer(raw, dtype=dtype)
-                    vertices = np.stack([table[c].astype(np.float64) for c in "xyz"], axis=1)
+                    records = np.frombuffer(raw, dtype=dtype)
+                    vertices = np.stack([records[c].astype(np.float64) for c in "xyz"], axis=1)
             elif name == "face" and len(props) == 1 and props[0][0] == "list" and vertices is not None:
                 faces = _read_ply_faces(fh, count, props[0], fmt, end, bad)
             elif vertices is not None:

@@ -7,6 +7,7 @@ corpus, video export.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import tempfile
 from pathlib import Path
@@ -61,7 +62,7 @@ def decode_audio(path: str | Path, max_seconds: float) -> tuple[np.ndarray, int]
     return data, int(sr)
 
 
-def probe_audio_stream(path: str | Path) -> tuple[int, int, float] | None:
+def probe_audio_stream(path: str | os.PathLike[str]) -> tuple[int, int, float] | None:
     """(sample rate Hz, channels, seconds) of the first audio stream of ``path`` as ffmpeg
     reads it (any container: m4a, mp3, ...), or None when it has none or ffmpeg cannot read
     it; seconds is the container's duration (10 ms steps; NaN when it does not say). Decodes

@@ -119,8 +119,8 @@ def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness:
             fit = solver.fit(v, template, fps)
         except TemplateError as err:
             raise ExportError(f"cannot solve ARKit curves: {err}") from err
-    err = {**fit.error_mm, "lip_mean": fit.lip_error_mm["mean"], "lip_max": fit.lip_error_mm["max"]}
-    return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", err), fit
+    error_mm = {**fit.error_mm, "lip_mean": fit.lip_error_mm["mean"], "lip_max": fit.lip_error_mm["max"]}
+    return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", error_mm), fit
 
 
 def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5,
@@ -303,7 +303,7 @@ def _document(template: np.ndarray, triangles: np.ndarray, basis: MorphBasis, fp
     times = (np.arange(n_t, dtype=np.float64) / fps).astype(np.float32)
     t_in = b.accessor(times, "SCALAR", _FLOAT, bounds=True)
     t_out = b.accessor(basis.weights.astype(np.float32).reshape(-1), "SCALAR", _FLOAT)
-    doc = {
+    doc: dict[str, Any] = {
         "asset": {"version": "2.0", "generator": "MemoryTalker Studio"},
         "scene": 0,
         "scenes": [{"name": name, "nodes": [0]}],

@@ -31,7 +31,7 @@ import re
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -116,7 +116,7 @@ def _preset(preset: str | CameraPreset) -> CameraPreset:
 
 def camera_position(preset: str | CameraPreset, bounds: Sequence[float], *,
                     aspect: float = 1.0, view_angle: float = 30.0,
-                    mouth_center: Sequence[float] | None = None,
+                    mouth_center: Sequence[float] | np.ndarray | None = None,
                     ) -> tuple[tuple[float, float, float], tuple[float, float, float],
                                tuple[float, float, float]]:
     """Camera ``(position, focal_point, view_up)`` in metres for a preset.
@@ -145,7 +145,8 @@ def camera_position(preset: str | CameraPreset, bounds: Sequence[float], *,
     if not p.mouth:  # the focal point is the head's centre: add the depth to its front
         dist += (abs(np.cos(az)) * size[2] + abs(np.sin(az)) * size[0]) / 2.0
     position = focal + dist * direction
-    return tuple(position.tolist()), tuple(focal.tolist()), (0.0, 1.0, 0.0)
+    (px, py, pz), (fx, fy, fz) = position.tolist(), focal.tolist()
+    return (px, py, pz), (fx, fy, fz), (0.0, 1.0, 0.0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -379,11 +380,12 @@ class FaceScene:
         self.shading = shading
         self.scalars_enabled = bool(scalars)
         self.clim = (float(clim[0]), float(clim[1]))
-        if mouth_center is None:
+        center: Sequence[float] | np.ndarray | None = mouth_center
+        if center is None:
             from memorytalker.media.face import mouth_center as lip_centroid
 
-            mouth_center = lip_centroid(self.template)
-        self.mouth_center = None if mouth_center is None else np.asarray(mouth_center, float)
+            center = lip_centroid(self.template)
+        self.mouth_center = None if center is None else np.asarray(center, float)
         self._incidence = _incidence(self.triangles, n_v) if shading == "smooth" else None
 
         faces = np.empty((self.triangles.shape[0], 4), dtype=np.int64)
@@ -395,7 +397,8 @@ class FaceScene:
                                                      self._incidence), "Normals")
             mesh.point_data.active_normals_name = "Normals"
         if self.scalars_enabled:
-            mesh.point_data.set_array(np.zeros(n_v, dtype=np.float32), DISPLACEMENT_ARRAY)
+            mesh.point_data.set_array(np.zeros(n_v, dtype=np.float32),  # type: ignore[arg-type]  # pyvista: float64 only
+                                  DISPLACEMENT_ARRAY)
         self.mesh = mesh
         self._select()
         kwargs: dict[str, Any] = dict(
@@ -422,7 +425,7 @@ class FaceScene:
                                                 font_size=font_size, color=label_color)
         self.bounds = tuple(float(x) for x in mesh.bounds)
         self.ended = False
-        self._ended_actor = None
+        self._ended_actor: Any = None          # the "ended" text actor, made when first shown
         self.set_camera(camera)
 
     # -- lighting --------------------------------------------------------------------------
@@ -485,7 +488,7 @@ class FaceScene:
             base = vtk_to_numpy(rgba)[:, :3].astype(np.float32) / 255.0
         lit = vertex_lighting(self.mesh.points, self.mesh.point_data["Normals"], renderer,
                               self.material, base)
-        self.mesh.point_data[LIT_ARRAY][:] = lit
+        self.mesh.point_data[LIT_ARRAY][:] = lit  # type: ignore[index]  # pyvista_ndarray takes slices
         self.mesh.Modified()
         self._lit_key = key
 
@@ -513,13 +516,13 @@ class FaceScene:
         if v.shape != self.template.shape:
             raise ExportError(f"vertices {v.shape} do not match the scene's template "
                               f"{self.template.shape}")
-        self.mesh.points[:] = v
+        self.mesh.points[:] = v  # type: ignore[index]  # pyvista_ndarray takes slices
         if self._incidence is not None:
-            self.mesh.point_data["Normals"][:] = vertex_normals(v, self.triangles,
+            self.mesh.point_data["Normals"][:] = vertex_normals(v, self.triangles,  # type: ignore[index]  # pyvista_ndarray takes slices
                                                                 self._incidence)
         if self.scalars_enabled and update_scalars:
             disp = np.linalg.norm(v - self.template, axis=1) * 1000.0
-            self.mesh.point_data[DISPLACEMENT_ARRAY][:] = disp
+            self.mesh.point_data[DISPLACEMENT_ARRAY][:] = disp  # type: ignore[index]  # pyvista_ndarray takes slices
         self._version += 1
         self.mesh.Modified()
 
@@ -530,7 +533,7 @@ class FaceScene:
         vals = np.asarray(values, dtype=np.float32).reshape(-1)
         if vals.shape[0] != self.template.shape[0]:
             raise ExportError(f"{vals.shape[0]} scalars for {self.template.shape[0]} vertices")
-        self.mesh.point_data[DISPLACEMENT_ARRAY][:] = vals
+        self.mesh.point_data[DISPLACEMENT_ARRAY][:] = vals  # type: ignore[index]  # pyvista_ndarray takes slices
         self._version += 1
         self.mesh.Modified()
 
@@ -755,7 +758,7 @@ def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1,
     theme.multi_samples = 0
     theme.anti_aliasing = None
     theme.background = background
-    plotter = pv.Plotter(off_screen=True, window_size=(int(width) * cols, int(height) * rows),
+    plotter = pv.Plotter(off_screen=True, window_size=[int(width) * cols, int(height) * rows],
                          shape=(rows, cols), border=False, theme=theme, lighting="none")
     setup_scene(plotter, lighting=lighting, background=background)
     return plotter
@@ -780,6 +783,7 @@ class _PixelReader:
         from vtkmodules.util.numpy_support import vtk_to_numpy
 
         rw = self.plotter.ren_win
+        assert rw is not None   # a plotter that renders has its window
         rw.Render()
         raise_observer_error()
         w, h = rw.GetSize()
@@ -968,7 +972,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                   pane_colors: Sequence[str] = PANE_COLORS,
                   mouth_center: Sequence[float] | None = None,
                   lighting: str = DEFAULT_LIGHTING, progress: Progress | None = None,
-                  timings: dict[str, float] | None = None) -> Iterator[np.ndarray]:
+                  timings: dict[str, float] | None = None) -> Generator[np.ndarray, None, None]:
     """Yield frames (H, W, 3) uint8 of one clip, or 2-4 clips side by side.
 
     ``results``: InferenceResult-like objects (``vertices`` (T, V, 3) m, ``template``,
@@ -1002,7 +1006,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     k = len(results)
     verts = [vertex_frames(r) for r in results]      # frame by frame: never the whole clip
     n_frames = timeline.common_length(v.shape[0] for v in verts)
-    strips: list[InternalsStrip] | None = None
+    strips: list[InternalsStrip | None] | None = None
     s_h = 0
     if internals_strip:
         s_h = _even(strip_height if strip_height else max(48, height // 5))

@@ -135,7 +135,8 @@ def checked_weights(state: dict[str, Any], expected: dict[str, Any], path: Any,
     import torch
 
     names = names or {}
-    out, converted, wrong, broken = {}, {}, [], []
+    out, wrong, broken = {}, [], []
+    converted: dict[str, list[str]] = {}   # dtype -> the keys converted from it
     for k, v in state.items():
         want = getattr(expected.get(k), "dtype", None)
         shown = names.get(k, k)
@@ -201,11 +202,11 @@ def checkpoint_facts(ckpt: Checkpoint) -> list[tuple[str, str]]:
     checkpoint does not record read "not recorded"."""
     cfg, info = ckpt.config, dict(ckpt.info or {})
     missing = "not recorded"
-    val = info.get("val") if isinstance(info.get("val"), dict) else {}
-    tc = info.get("train_config") if isinstance(info.get("train_config"), dict) else {}
+    val: dict[str, Any] = info["val"] if isinstance(info.get("val"), dict) else {}
+    tc: dict[str, Any] = info["train_config"] if isinstance(info.get("train_config"), dict) else {}
     stage = info.get("stage")
-    stage_text = {1: "1 (memorizing: motion memory + decoder)",
-                  2: "2 (animating: style encoder)"}.get(stage, missing if stage is None else str(stage))
+    stages: dict[object, str] = {1: "1 (memorizing: motion memory + decoder)", 2: "2 (animating: style encoder)"}
+    stage_text = stages.get(stage, missing if stage is None else str(stage))
     epoch, epochs = info.get("epoch"), tc.get("epochs")
     if epoch is not None:
         epoch_text = f"saved after epoch {int(epoch) + 1}" + (f" of {int(epochs)}" if epochs else "")

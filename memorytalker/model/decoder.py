@@ -18,6 +18,8 @@ class PeriodicPositionalEncoding(nn.Module):
     rows does beyond it).
     """
 
+    pe: torch.Tensor  # (period, channels), a buffer
+
     def __init__(self, channels: int, period: int, dropout: float = 0.0) -> None:
         super().__init__()
         cpu = torch.device("cpu")  # computed, never loaded: real values even when the module is built on "meta"

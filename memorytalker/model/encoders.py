@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -209,9 +211,12 @@ class SpeakerEncoder(nn.Module):
     def forward(self, mel: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
         """mel (B, F, n_mels) dB, lengths (B,) valid mel frames (None: all) -> f_s (B, n)."""
         x = mel.transpose(1, 2)  # (B, n_mels, F)
-        out = torch.cat([F.relu(_same_pad(x, conv)) for conv in self.conv_bank] + [x], dim=1)
+        convs = cast("list[nn.Conv1d]", self.conv_bank)   # nn.ModuleList iterates as nn.Module
+        firsts = cast("list[nn.Conv1d]", self.first_conv_layers)
+        seconds = cast("list[nn.Conv1d]", self.second_conv_layers)
+        out = torch.cat([F.relu(_same_pad(x, conv)) for conv in convs] + [x], dim=1)
         out = F.relu(_same_pad(out, self.in_conv_layer))
-        for conv1, conv2, stride in zip(self.first_conv_layers, self.second_conv_layers, self.strides, strict=True):
+        for conv1, conv2, stride in zip(firsts, seconds, self.strides, strict=True):
             y = self.dropout(F.relu(_same_pad(out, conv1)))
             y = self.dropout(F.relu(_same_pad(y, conv2)))
             if stride > 1:

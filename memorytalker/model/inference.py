@@ -16,12 +16,15 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from memorytalker.errors import CheckpointError, InferenceError, OverrideError, SlotError, TemplateError
 from memorytalker.media.audio import SAMPLE_RATE, validate_waveform
+
+if TYPE_CHECKING:
+    from memorytalker.model.closure import LipRig
 
 log = logging.getLogger(__name__)
 
@@ -254,6 +257,8 @@ def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
 
 class Engine:
     """A loaded model + backbone + template, ready to animate audio."""
+
+    _lip_rig: LipRig | None   # made on first use by memorytalker.model.closure.Closure
 
     def __init__(self, model, checkpoint, backbone=None, device=None, precision: str = "float32") -> None:
         from memorytalker.model.frontend import autocast

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
@@ -37,6 +38,9 @@ from memorytalker.model.decoder import (
 )
 from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder
 from memorytalker.model.memory import MotionMemory
+
+if TYPE_CHECKING:
+    from transformers import HubertModel
 
 LOG_GAIN_BOUND = math.log(4.0)  # scale_gain "log": the predicted scale stays within [1/4, 4]
 
@@ -90,8 +94,9 @@ class MemoryTalker(nn.Module):
         self.cfg = cfg
         n, c = cfg.n_slots, cfg.channels
         release = cfg.variant == "release"
-        self.hubert = None
-        self.content_dropout = None
+        self.hubert: HubertModel | None = None
+        self.content_dropout: nn.Dropout | None = None
+        hidden_dim = cfg.backbone.hidden_dim
         if release:
             from memorytalker.model.speech import build_hubert
 
@@ -99,9 +104,11 @@ class MemoryTalker(nn.Module):
                 from memorytalker.errors import CheckpointError
 
                 raise CheckpointError("model.variant 'release' needs backbone.hubert (the HuBERT config)")
-            self.hubert = build_hubert(cfg.backbone.hubert)
-            self.content_dropout = nn.Dropout(self.hubert.config.final_dropout)
-        self.content_head = nn.Linear(self.hubert.config.hidden_size if release else cfg.backbone.hidden_dim, n)
+            hubert = build_hubert(cfg.backbone.hubert)
+            self.hubert = hubert
+            self.content_dropout = nn.Dropout(hubert.config.final_dropout)
+            hidden_dim = hubert.config.hidden_size
+        self.content_head = nn.Linear(hidden_dim, n)
         self.text_proj = nn.Linear(n, c)
         self.memory = MotionMemory(n, c, cfg.kappa, cfg.key_kappa)
         self.motion_encoder = MotionEncoder(cfg.n_vertices, c, bias=cfg.motion_bias)
@@ -134,7 +141,7 @@ class MemoryTalker(nn.Module):
         (B, T*k, C); the HuBERT transformer and the CTC head run here (so that fine-tuning
         trains them). ``padding_mask`` (B, T*k) True = padding, for HuBERT's attention.
         """
-        if self.hubert is not None:
+        if self.hubert is not None and self.content_dropout is not None:   # the release variant has both
             from memorytalker.model.speech import WINDOW_SECONDS, transformer
 
             rate = self.cfg.fps * self.cfg.frames_per_content
@@ -291,7 +298,8 @@ class MemoryTalker(nn.Module):
         plan, overlap = window_plan(t, self.cfg.max_frames, self.cfg.period)
         if padding_mask is not None:
             plan = [(0, t)]
-        out = norm = None
+        out: torch.Tensor | None = None
+        norm: torch.Tensor | None = None
         for i, (s, e) in enumerate(plan):
             if e <= a or s >= b:
                 continue
@@ -305,13 +313,14 @@ class MemoryTalker(nn.Module):
                     cache[i] = y
             if len(plan) == 1:
                 return y if (a, b) == (0, t) else y[:, a:b]
-            if out is None:
+            if out is None or norm is None:
                 out = torch.zeros(y.shape[0], b - a, y.shape[-1], device=device, dtype=y.dtype)
                 norm = torch.zeros(b - a, device=device)
             w = window_weights(plan, i, overlap, t, device=device)
             lo, hi = max(s, a), min(e, b)
             out[:, lo - a:hi - a] += y[:, lo - s:hi - s] * w[lo - s:hi - s, None]
             norm[lo - a:hi - a] += w[lo - s:hi - s]
+        assert out is not None and norm is not None  # the plan's windows cover frames a..b
         return out / norm[None, :, None]
 
     def set_identity_style(self) -> None:
@@ -330,7 +339,7 @@ class MemoryTalker(nn.Module):
         for part in (self.style_encoder, self.scale_head, self.style_projection):
             for module in part.modules():
                 if hasattr(module, "reset_parameters"):
-                    module.reset_parameters()
+                    module.reset_parameters()  # type: ignore[operator]  # nn.Module.__getattr__ types it Tensor
 
     def encode_motion(self, offsets: torch.Tensor) -> torch.Tensor:
         """E_m: (B, T, V, 3) ground-truth offsets -> (B, T, c)."""
@@ -338,7 +347,7 @@ class MemoryTalker(nn.Module):
 
     def parameter_counts(self) -> dict[str, int]:
         """Parameters per component (for the benchmark and the model card)."""
-        parts = {
+        parts: dict[str, list[nn.Module]] = {
             **({"hubert": [self.hubert]} if self.hubert is not None else {}),
             "content_head": [self.content_head, self.text_proj],
             "memory": [self.memory],

@@ -126,7 +126,7 @@ def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES
             continue
         h = layer0.conv(x[:, None])
         h = (h - fixed[0]) * fixed[1]
-        if norm.affine:
+        if norm is not None and norm.affine:   # fixed is only set for a GroupNorm
             h = h * norm.weight.view(1, -1, 1) + norm.bias.view(1, -1, 1)
         h = layer0.activation(h)
         for layer in fe.conv_layers[1:]:

@@ -50,7 +50,7 @@ import threading
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from memorytalker.errors import AudioError, MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE, n_frames_for
 from memorytalker.model.frontend import require_compact, stream_window_hidden, style_mel
 from memorytalker.model.inference import InferenceResult, Overrides, _ro
+
+if TYPE_CHECKING:
+    from memorytalker.model.memorytalker import StyleOutput
 
 log = logging.getLogger(__name__)
 
@@ -182,7 +185,7 @@ class StreamingEngine:
         self._preroll = int(math.ceil(c.preroll_s * SAMPLE_RATE / self.hop)) * self.hop
         self._style_len = int(round(c.style_window_s * SAMPLE_RATE))
         self._keep = max(self._lookback, self._style_len) + 4 * self.hop
-        self._pinned = None
+        self._pinned: StyleOutput | None = None
         self._lock = threading.Lock()
         self.reset()
 
@@ -196,13 +199,13 @@ class StreamingEngine:
         self._bb_state: dict[str, Any] = {}
         self._cache: list[Any] = []      # content hidden (k, d) of frames [cache_lo, next_frame)
         self._cache_lo = 0
-        self._style = None
+        self._style: StyleOutput | None = None
         self._style_frame = -10**9
         self._finished = False
         self._last_frame = 10**12       # known at flush: the clip's last frame
         self.dropped: list[tuple[int, int]] = []   # [start, end) frame ranges not made
 
-    def pin_style(self, style) -> None:
+    def pin_style(self, style: StyleOutput | None) -> None:
         """Use this StyleOutput (batch 1) instead of re-estimating (None: estimate again)."""
         self._pinned = style
         self._style_frame = -10**9
@@ -305,7 +308,7 @@ class StreamingEngine:
         return np.concatenate([np.zeros(-a, np.float32), self._buf[:max(0, b)]])
 
     # -- one frame --------------------------------------------------------------------------
-    def _estimate_style(self, end: int):
+    def _estimate_style(self, end: int) -> StyleOutput:
         start = max(0, end - self._style_len)
         wav = self._audio(start, end) if end > start else np.zeros(self.hop, np.float32)
         return self.engine.style_of(style_mel(self.engine.config, wav))
@@ -377,7 +380,7 @@ class StreamingEngine:
             self._cache_lo = g1 - len(self._cache)
             t3 = time.perf_counter()
         self.next_frame = g1
-        shared = dict(style_features=_ro(style.features[0], copy=True),
+        shared: dict[str, Any] = dict(style_features=_ro(style.features[0], copy=True),
                       predicted_style_weights=_ro(predicted, copy=True),
                       style_weights=_ro(weights, copy=True), predicted_style_scale=pred_scale,
                       style_scale=float(scale), overrides=overrides, audio_end=int(end),

@@ -531,6 +531,7 @@ def _encode_decode(engine: Any, wav: np.ndarray, overrides: Any, template: Any) 
 def _predict_sequence(seq: Any, engine: Any, dataset: Any) -> tuple[ComparisonSource, ErrorTrack]:
     """A dataset sequence's prediction (with its ground truth) and its error track."""
     src = ground_truth_result(seq, engine)
+    assert src.gt_vertices is not None   # a dataset sequence has its ground truth
     track = ErrorTrack.compute(src.result.vertices, src.gt_vertices,
                                lip_indices_for(src.n_vertices, dataset))
     return src, track
@@ -624,7 +625,7 @@ class Comparison(Transport):
         return self.n_frames / self.fps
 
     @property
-    def audio(self) -> np.ndarray | None:
+    def audio(self) -> np.ndarray | None:  # type: ignore[override]  # read-only here: the sound pane's
         """(N,) float32 16 kHz: the sound pane's audio (None: silent)."""
         p = self.sound_pane
         if p is None:
@@ -966,6 +967,7 @@ class Comparison(Transport):
                 return None, None, GroundTruthClip(verts, np.asarray(seq.template, np.float32),
                                                    float(seq.fps)), (seq, ds)
             src, track = _predict_sequence(seq, engine, ds)
+            assert src.gt_vertices is not None   # a dataset sequence has its ground truth
             gt = GroundTruthClip(src.gt_vertices, np.asarray(seq.template, np.float32), float(seq.fps))
             return src, track, gt, (seq, ds)
 

@@ -549,7 +549,7 @@ def slot_effects(engine, clip, *, overrides=None, template: np.ndarray | None = 
                 full, base = neutral + mean[2 * j], neutral + mean[2 * j + 1]
                 disp = np.linalg.norm(mean[2 * j], axis=-1) * 1000.0
                 per_region = {name: float(disp[m].max()) for name, m in masks}
-                top = max(per_region, key=per_region.get) if per_region else ""
+                top = max(per_region, key=lambda name: per_region[name]) if per_region else ""
                 lip = mem = None
                 if gap is not None:
                     g_full = float(gap(full)[0])

@@ -36,7 +36,7 @@ class Runner(Protocol):
     def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
                on_error: Callable[[BaseException], None], label: str = "") -> None: ...
 
-    def post(self, callback: Callable[[], None]) -> None: ...
+    def post(self, callback: Callable[[], object]) -> None: ...
 
 
 class SyncRunner:
@@ -51,7 +51,7 @@ class SyncRunner:
             return
         on_done(value)
 
-    def post(self, callback: Callable[[], None]) -> None:
+    def post(self, callback: Callable[[], object]) -> None:
         callback()
 
 
@@ -59,7 +59,7 @@ class ThreadRunner:
     """Runs jobs in daemon threads and hands the callbacks to ``deliver`` (default: call them
     in the worker thread). A GUI toolkit passes its "call on the main thread" as ``deliver``."""
 
-    def __init__(self, deliver: Callable[[Callable[[], None]], None] | None = None) -> None:
+    def __init__(self, deliver: Callable[[Callable[[], object]], None] | None = None) -> None:
         self._deliver = deliver or (lambda f: f())
 
     def submit(self, fn: Callable[[], Any], on_done: Callable[[Any], None],
@@ -68,13 +68,16 @@ class ThreadRunner:
             try:
                 value = fn()
             except BaseException as err:  # noqa: BLE001
-                self._deliver(lambda e=err: on_error(e))
+                def deliver(e: BaseException = err) -> None:
+                    on_error(e)
+
+                self._deliver(deliver)
                 return
             self._deliver(lambda: on_done(value))
 
         threading.Thread(target=work, name=f"session-{label or 'job'}", daemon=True).start()
 
-    def post(self, callback: Callable[[], None]) -> None:
+    def post(self, callback: Callable[[], object]) -> None:
         self._deliver(callback)
 
 

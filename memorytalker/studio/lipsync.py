@@ -29,12 +29,15 @@ from __future__ import annotations
 import logging
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.studio.jobs import LatestJob
 from memorytalker.utils.events import Observable
+
+if TYPE_CHECKING:
+    from memorytalker.evaluation.lipsync import ClipPhones
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +66,7 @@ class LipSync(Observable):
         super().__init__()
         self.session = session
         self.phones = None
-        self.given = None
+        self.given: ClipPhones | None = None
         self.report = None
         self.problem = ""
         self.live = False

@@ -154,11 +154,12 @@ class LiveRun:
         self.fps = self.stream.fps
         self.on_frame = on_frame
         self.on_end = on_end
-        self.history: deque[LiveFrame] = deque(maxlen=max(1, int(history)))
+        keep = max(1, int(history))
+        self.history: deque[LiveFrame] = deque(maxlen=keep)
         self.stats = LiveStats()
         self._blocks: deque = deque(maxlen=4096)   # (start, end, t_end) of recent blocks
         self._recent: deque = deque()              # (start, samples): the last history's audio
-        self._keep_samples = int(round((self.history.maxlen + 8) * SAMPLE_RATE / self.fps))
+        self._keep_samples = int(round((keep + 8) * SAMPLE_RATE / self.fps))
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None

@@ -42,7 +42,7 @@ import traceback
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -137,7 +137,7 @@ class Session(Transport):
         """Keep the vertices at and ahead of the playhead computed, in a worker: a result's
         vertices are made chunk by chunk when first read (``model.vertex_track``), and the
         3D view should not have to wait for them."""
-        track = getattr(self.result, "vertices", None)
+        track: Any = getattr(self.result, "vertices", None)   # a VertexTrack, or frames made already
         if not hasattr(track, "prefetch"):
             return
         frame = self.frame
@@ -469,7 +469,7 @@ class Session(Transport):
         frame = min(self.frame, result.n_frames - 1) if keep_frame else 0
         self._set_frame(frame, force=True)
 
-    def _check_motion(self, result, msg: str | None | bool = False) -> None:
+    def _check_motion(self, result, msg: str | None | Literal[False] = False) -> None:
         """Warn once per clip and checkpoint when the model's motion is implausible (``msg``:
         :func:`~memorytalker.model.inference.implausible_motion` of ``result`` when a worker
         has computed it already; False: compute it here)."""

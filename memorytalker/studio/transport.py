@@ -61,7 +61,7 @@ class Transport(Observable):
             device or silent timer; ``clock_status`` then says why it is silent).
     """
 
-    EVENT_NAMES = TRANSPORT_EVENTS
+    EVENT_NAMES: tuple[str, ...] = TRANSPORT_EVENTS
     audio: np.ndarray | None = None                   # what the audio clock plays
 
     def __init__(self, clock: Clock | None = None) -> None:

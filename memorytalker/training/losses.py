@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
+from typing import cast
 
 import torch
 
@@ -344,13 +345,13 @@ def weighted_total(terms: Mapping[str, torch.Tensor], weights: Mapping[str, floa
     weight 0 still shows in the parts. Returns ``(total, parts)``: the tensor to back-propagate
     and the unweighted terms plus ``total`` as floats.
     """
-    total = None
+    total: torch.Tensor | None = None
     for name, value in terms.items():
         w = float(weights[name[:-3] if name.endswith("_tf") else name])
         if w:
             total = w * value if total is None else total + w * value
     if total is None:
-        total = sum(v * 0.0 for v in terms.values())
+        total = cast(torch.Tensor, sum(v * 0.0 for v in terms.values()))   # terms are tensors
     parts = {k: float(v.detach()) for k, v in terms.items()}
     parts["total"] = float(total.detach())
     return total, parts

@@ -78,14 +78,15 @@ class MotionSpace:
         lips = np.asarray(lip_indices, dtype=np.int64)
         self.lip_vertices = torch.tensor(lips, device=device)
         self.lip_cols = torch.tensor((3 * lips[:, None] + np.arange(3)[None]).reshape(-1), device=device)
-        self.gap = None
+        self.gap: torch.Tensor | None = None
         if gap_pairs is not None:
             pairs = np.asarray(gap_pairs, dtype=np.int64)
             g = np.zeros(self.n_coords, dtype=np.float64)
             np.add.at(g, 3 * pairs[:, 0] + 1, 1.0 / len(pairs))
             np.add.at(g, 3 * pairs[:, 1] + 1, -1.0 / len(pairs))
             self.gap = torch.tensor(g, dtype=torch.float32, device=device)
-        self.basis = None
+        self.basis: torch.Tensor | None = None
+        self.d_gap: torch.Tensor | None = None
         if basis is not None:
             d = torch.tensor(np.asarray(basis, dtype=np.float32).reshape(len(basis), -1), device=device)
             if d.shape[1] != self.n_coords:
@@ -107,11 +108,13 @@ class MotionSpace:
     def grams(self, head: nn.Linear) -> Grams:
         a = self.head_matrix(head)
         a_lip = a[:, self.lip_cols]
+        assert self.basis is not None   # the Gram terms are of a space with a basis
         return Grams(aa=a @ a.T, ad=a @ self.basis.T, aa_lip=a_lip @ a_lip.T, ad_lip=a_lip @ self.d_lip.T,
                      a_gap=a @ self.gap if self.gap is not None else None)
 
     def motion_features(self, encoder: nn.Linear, coeffs: torch.Tensor) -> torch.Tensor:
         """E_m(gt) for gt = coeffs @ D without building gt: (B, T, K) -> (B, T, c)."""
+        assert self.basis is not None   # coefficients are of a space with a basis
         out = coeffs @ (self.basis @ encoder.weight.T)
         return out + encoder.bias if encoder.bias is not None else out
 
@@ -148,6 +151,7 @@ class MotionSpace:
             sq = self._quad(yh, w, g.aa_lip, g.ad_lip, self.dd_lip).clamp(min=0.0)
             out["lip"] = self.scale * losses.masked_frame_mean(sq, mask) / len(self.lip_cols)
         if self.gap is not None and ("closure" in want or "gap" in want):
+            assert g.a_gap is not None and self.d_gap is not None   # both made with the gap
             out.update(self._gap_terms(yh @ g.a_gap, w @ self.d_gap, mask, want))
         return out
 

@@ -31,7 +31,7 @@ import random
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from memorytalker.config import (
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.utils.device import add_device_argument, resolve_device
 from memorytalker.utils.files import atomic_output, check_output_path, removing_new_empty_dirs
+
+if TYPE_CHECKING:
+    from memorytalker.backbones.hubert import HubertBackbone
 
 log = logging.getLogger(__name__)
 
@@ -84,7 +87,7 @@ def _check_keys(section: Any, where: str, known: set[str] | None = None) -> dict
     if not isinstance(section, dict):
         raise MemoryTalkerError(f"{where}: expected a JSON object, got {type(section).__name__}")
     unknown = sorted(set(section) - known) if known is not None else []
-    if unknown:
+    if unknown and known is not None:
         raise MemoryTalkerError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
     return section
 
@@ -208,8 +211,8 @@ class Clip:
     subject: str
     hidden: Any          # (T*k, d) float32
     mel: Any             # (F, 80) float32
-    offsets: Any | None  # (T, V, 3) float32 (gt - template); None when ``coeffs`` hold the motion
-    coeffs: Any | None   # (T, K) float32 coefficients in the dataset's motion basis, or None
+    offsets: Any         # (T, V, 3) float32 (gt - template); None when ``coeffs`` hold the motion
+    coeffs: Any          # (T, K) float32 coefficients in the dataset's motion basis, or None
     phones: Any | None   # (T,) int64
     style: dict | None
 
@@ -339,7 +342,8 @@ def gradient_shares(terms: dict, params: list) -> dict[str, float]:
         if not value.requires_grad:
             continue
         grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
-        norms[name] = float(torch.sqrt(sum((g.double() ** 2).sum() for g in grads if g is not None)))
+        square = cast(torch.Tensor, sum((g.double() ** 2).sum() for g in grads if g is not None))
+        norms[name] = float(torch.sqrt(square))
     total = sum(norms.values()) or 1.0
     return {name: round(v / total, 6) for name, v in norms.items()}
 
@@ -536,7 +540,8 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
 
             if bb_cfg.name != "hubert":
                 raise MemoryTalkerError("model.variant 'release' needs backbone.name = 'hubert'")
-            bb_cfg.hubert = clean_hubert_config(backbone.encoder.config.to_dict())
+            hubert = cast("HubertBackbone", backbone)      # name "hubert": load_backbone made one
+            bb_cfg.hubert = clean_hubert_config(hubert.encoder.config.to_dict())
         first = train_ds[0]
         head = mcfg.get("head", "phone")
         if head == "phone":
@@ -624,7 +629,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
             trainable.append(model.content_head)
         if model.hubert is not None and cfg.backbone.finetune:
             trainable.append(model.hubert)  # the transformer; the CNN is frozen below
-        objective = Stage1Objective(model, tc, space)
+        objective: Stage1Objective | Stage2Objective = Stage1Objective(model, tc, space)
     else:
         trainable = [model.style_encoder, model.scale_head, model.style_projection]
         if not resume:
@@ -681,6 +686,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
             plan = [[train_clips[i] for i in idx] for idx in batches(len(train_clips), tc.batch_size, rng, dist_info,
                                                                       lengths=lengths)]
         else:
+            assert sampler is not None   # made for stage 2
             triplets = list(sampler.epoch(epoch))
             per = max(1, tc.batch_size // 3)
             n_steps = len(triplets) // per
@@ -702,7 +708,7 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
             for kk, vv in parts.items():
                 sums[kk] = sums.get(kk, 0.0) + float(vv)
             steps += 1
-        record = {"epoch": epoch, **{kk: dist_info.mean(vv / max(steps, 1)) for kk, vv in sums.items()},
+        record: dict[str, Any] = {"epoch": epoch, **{kk: dist_info.mean(vv / max(steps, 1)) for kk, vv in sums.items()},
                   "seconds": time.perf_counter() - t_epoch}
         if dist_info.main and steps:
             record["grad_share"] = shares

@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 from memorytalker.errors import MemoryTalkerError
+
+if TYPE_CHECKING:
+    import torch
 
 DEVICES = ("cpu", "cuda")
 
 
-def resolve_device(name: str | None = None):
+def resolve_device(name: str | None = None) -> torch.device:
     """``"cpu"`` | ``"cuda"`` | None (a CUDA GPU when there is one, else the CPU) -> torch.device.
 
     Raises MemoryTalkerError for an unknown name or ``cuda`` without a usable GPU.
@@ -48,7 +53,7 @@ SMALL_OP_THREADS = 1
 
 
 @contextlib.contextmanager
-def torch_threads(n: int):
+def torch_threads(n: int) -> Iterator[None]:
     """Run the block with at most ``n`` intra-op torch threads (the calling thread's setting),
     restoring the previous count after it."""
     import torch

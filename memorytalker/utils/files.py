@@ -291,7 +291,7 @@ def remove_stale_siblings(dest: str | os.PathLike, tag: str) -> list[Path]:
     A live process's temporaries (another run writing the same output now) are kept."""
     d = Path(dest)
     pattern = re.compile(rf"^\.(.+)(\.{re.escape(tag)}-(\d+)-[0-9a-f]{{8}}.*)$")
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(d.parent.iterdir())
     except OSError:

@@ -116,9 +116,9 @@ def process_map(fn: Callable[[T], R], items: Sequence[T], workers: int, *,
         pool = [_Worker(ctx, fn) for _ in range(min(workers, len(items)))]
         todo = iter(range(len(items)))
         for w in pool:
-            i = next(todo, None)
-            if i is not None:
-                w.give(i, items[i])
+            first = next(todo, None)
+            if first is not None:
+                w.give(first, items[first])
         remaining = len(items)
         while remaining:
             busy = [w for w in pool if w.index is not None]
@@ -136,9 +136,9 @@ def process_map(fn: Callable[[T], R], items: Sequence[T], workers: int, *,
                     if on_result is not None:
                         on_result(index, value)
                     w.index = None
-                    i = next(todo, None)
-                    if i is not None:
-                        w.give(i, items[i])
+                    nxt = next(todo, None)
+                    if nxt is not None:
+                        w.give(nxt, items[nxt])
                 elif w.process.sentinel in ready:
                     _raise_died(w, items, describe)
         return out

@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from typing import TextIO
 
 __all__ = ["Cancelled", "Progress", "NullProgress", "TqdmProgress", "CallbackProgress",
            "terminal_progress"]
@@ -84,7 +85,7 @@ class TqdmProgress(Progress):
     ``cancel_event`` (optional) lets a signal handler or another thread cancel the job.
     """
 
-    def __init__(self, *, leave: bool = True, disable: bool | None = None, file=None,
+    def __init__(self, *, leave: bool = True, disable: bool | None = None, file: TextIO | None = None,
                  unit: str = "frame", cancel_event: threading.Event | None = None) -> None:
         super().__init__()
         self._leave = leave

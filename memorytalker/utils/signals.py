@@ -85,7 +85,7 @@ def on_signals(callback: Callable[[int], None],
 def signals_as_exceptions(signums: tuple[int, ...] = TERMINATION_SIGNALS) -> Iterator[None]:
     """While inside, the first of ``signums`` raises :class:`Terminated`; later ones are
     ignored (the cleanup runs to its end). The previous handlers come back on exit."""
-    raised = []
+    raised: list[int] = []
 
     def handler(signum: int) -> None:
         if raised:
