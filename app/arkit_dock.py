@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyqtgraph as pg
@@ -22,6 +23,10 @@ from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
 from app.panels import PLAYHEAD_PEN, _click_to_seek, _Panel, _small_font, set_title
 from memorytalker.studio.jobs import LatestJob
+
+if TYPE_CHECKING:
+    from memorytalker.media.arkit import ArkitSolver
+    from memorytalker.studio.live import LiveMode
 
 log = logging.getLogger(__name__)
 
@@ -60,15 +65,15 @@ class ArkitPanel(_Panel):
         lay.addWidget(self.widget, 1)
         self.fit = None            # ArkitFit of the result shown
         self.top: list[int] = []
-        self._factory = None
+        self._factory: Callable[[], ArkitSolver] | None = None
         self._factory_n: int | None = None
-        self._built = None          # (factory, ArkitSolver), made in the first job
+        self._built: tuple[Any, ArkitSolver] | None = None   # (factory, ArkitSolver), made in the first job
         self._job = LatestJob(session.runner, coalesce=True)
         self._shown_result = None
         self._pending = None
         self.shown = True          # the window tells it when its dock is tabbed away (set_shown)
         self._last_live = 0.0
-        self.live = None           # the LiveMode while live: solve its new frames only
+        self.live: LiveMode | None = None   # the LiveMode while live: solve its new frames only
         self._live_cache: dict[int, tuple] = {}     # stream frame -> (weights, lip mean, lip max)
         self._clear()
         self.on("result", self._on_result)
@@ -140,6 +145,7 @@ class ArkitPanel(_Panel):
 
     # -- live windows: only the frames not solved before, at most once a second -------------
     def _on_live_window(self, result, factory) -> None:
+        assert self.live is not None   # live windows come only while live
         stream_index = np.arange(result.n_frames) + int(self.live.window_start)
         self._draw_live(result, stream_index)
         now = time.monotonic()

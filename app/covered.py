@@ -24,8 +24,8 @@ def covered_by_tool_window(widget: QWidget) -> bool:
     parent) and covers the whole of ``widget``, so nothing of a new frame would be seen."""
     me = widget.window()
     tool = QApplication.activeWindow()
-    if me is widget or tool is None or tool is me or tool.parentWidget() is None \
-            or tool.parentWidget().window() is not me:
+    owner = tool.parentWidget() if tool is not None else None
+    if me is widget or tool is None or tool is me or owner is None or owner.window() is not me:
         return False
     return tool.frameGeometry().contains(QRect(widget.mapToGlobal(QPoint(0, 0)), widget.size()))
 
@@ -111,7 +111,7 @@ def gate_frames(widget: QWidget, session, show: Callable[[int], None], *,
     it skips ``show`` while ``widget`` cannot be seen (see :class:`FrameGate`, kept as
     ``widget.frame_gate``) and then calls ``show(session.frame)`` once it can."""
     gate = FrameGate(widget, lambda: show(int(session.frame)), when_hidden=when_hidden)
-    widget.frame_gate = gate
+    widget.frame_gate = gate  # type: ignore[attr-defined]  # kept on the widget (its documented place)
 
     def on_frame(frame: int) -> None:
         if not gate.skip():

@@ -22,6 +22,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 log = logging.getLogger("app")
 report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not the log dock
@@ -208,7 +209,7 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
     from PySide6.QtCore import QTimer
 
     s = win.session
-    state = {"phase": "wait", "start_frame": 0, "t0": time.perf_counter()}
+    state: dict[str, Any] = {"phase": "wait", "start_frame": 0, "t0": time.perf_counter()}
 
     def poll() -> None:
         now = time.perf_counter()

@@ -46,7 +46,11 @@ class _Job(QRunnable):
             value = self.fn()
         except BaseException as err:  # noqa: BLE001 - handed to the session
             on_error = self.on_error
-            self._deliver(lambda e=err: self.runner._finish(on_error, e))
+
+            def deliver(e: BaseException = err) -> None:
+                self.runner._finish(on_error, e)
+
+            self._deliver(deliver)
             return
         on_done = self.on_done
         self._deliver(lambda: self.runner._finish(on_done, value))
@@ -79,7 +83,7 @@ class QtRunner:
         self.pending += 1
         self.pool.start(_Job(fn, on_done, on_error, self._bridge, self))
 
-    def post(self, callback: Callable[[], None]) -> None:
+    def post(self, callback: Callable[[], object]) -> None:
         """Run ``callback`` on the GUI thread (from any thread; nothing once shut down)."""
         if self.closed:
             return
