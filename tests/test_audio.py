@@ -91,7 +91,7 @@ def test_validate_int_pcm_and_hot_float():
 
 def test_n_frames_for():
     assert n_frames_for(16000, 30) == 30
-    assert n_frames_for(8000, 25) == 12 or n_frames_for(8000, 25) == 13  # 12.5 rounds to even
+    assert n_frames_for(8000, 25) == 12  # 12.5 frames: round() takes the even neighbour
     assert n_frames_for(1, 30) == 1
 
 

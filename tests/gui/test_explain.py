@@ -3,6 +3,8 @@ changes you can see, checkpoint facts, the file's own format, one frame count.""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from PySide6.QtCore import QPointF
@@ -56,9 +58,12 @@ def test_every_panel_says_what_it_is(window):
         assert "shape" in PANEL_HELP[helps[0].objectName()[5:]][1].lower() or name == "log"
         assert dock.widget().whatsThis(), name
     assert window.view.whatsThis() and window.transport.whatsThis()
-    for key in ("keys", "style", "retrieved", "waveform", "inspector", "compare", "view"):
+    for key in ("keys", "style", "retrieved", "waveform", "inspector", "view"):
         title, text = PANEL_HELP[key]
-        assert len(text) > 200 and ("T" in text or "n" in text), key
+        # each names the dimensions of what it draws in the docs' italic letters (T frames, n slots, ...)
+        assert len(text) > 200 and re.search(r"<i>[TnNVFKMk]</i>", text), key
+    compare = PANEL_HELP["compare"][1]          # no arrays of its own: it gives its numbers' units
+    assert len(compare) > 200 and "lip gap in mm" in compare and "LVE" in compare
     menu = [a.text() for a in window.menuBar().actions()[-1].menu().actions()]
     assert menu == ["Panel &Guide", "What's &This?", "&Checkpoint Info", "Keyboard Shortcuts"]
     window.actions.trigger("help.guide")
