@@ -17,33 +17,50 @@ audio, through :func:`memorytalker.media.export.write_exports` in a worker threa
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtWidgets import (QButtonGroup, QComboBox, QDialog, QDialogButtonBox,
-                               QFileDialog, QFormLayout, QFrame, QHBoxLayout,
-                               QInputDialog, QLabel, QLineEdit, QMenu, QMessageBox,
-                               QPushButton, QRadioButton, QSplitter, QTabWidget,
-                               QToolButton, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QButtonGroup,
+    QComboBox,
+    QDialog,
+    QDialogButtonBox,
+    QFileDialog,
+    QFormLayout,
+    QFrame,
+    QHBoxLayout,
+    QInputDialog,
+    QLabel,
+    QLineEdit,
+    QMenu,
+    QMessageBox,
+    QPushButton,
+    QRadioButton,
+    QSplitter,
+    QTabWidget,
+    QToolButton,
+    QVBoxLayout,
+    QWidget,
+)
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.actions import ActionRegistry
 from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
-from app.panels import (MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title,
-                        unsubscribe_all)
 from app.layout import fit_tool_window
+from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title, unsubscribe_all
 from app.readout import FrameReadout
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS
-from memorytalker.utils.timeline import frame_text
 from memorytalker.model.inference import Overrides
 from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.compare import Comparison, ComparisonPane
+from memorytalker.utils.timeline import frame_text
 
 if TYPE_CHECKING:
     from app.export_dialog import ExportDialog
@@ -83,7 +100,7 @@ class PaneView(FaceView):
 class _PaneWidget(QFrame):
     """Header (select radio, read-out, remove) over the pane's 3D view."""
 
-    def __init__(self, model: ComparisonPane, index: int, owner: "CompareWindow") -> None:
+    def __init__(self, model: ComparisonPane, index: int, owner: CompareWindow) -> None:
         super().__init__(owner)
         self.model = model
         self.setObjectName("pane")
@@ -226,7 +243,7 @@ class StyleOverlay(QWidget):
         """Show the weights of ``panes`` (those with internals) in ``colors``, by their
         engines' slot labels."""
         self._panes = []
-        for p, c in zip(panes, colors):
+        for p, c in zip(panes, colors, strict=False):
             if hasattr(p.result, "style_weights"):
                 w = np.asarray(p.result.style_weights, dtype=np.float64)
                 own = list(getattr(p.engine, "slot_labels", None) or [])
@@ -280,7 +297,7 @@ class StyleOverlay(QWidget):
             return None
         label = self.labels[g]
         parts = []
-        for name, w, _c, names in self._panes:
+        for name, _w, _c, names in self._panes:
             if name in self.shown and label in names:
                 v = self.shown[name][names.index(label)]
                 parts.append(f"{name} {v:+.3f}" if self.difference else f"{name} {v:.3f}")
@@ -711,7 +728,7 @@ class CompareWindow(QWidget):
         self.panesChanged.emit()
 
     def _on_changed(self) -> None:
-        for w, p in zip(self.widgets, self.panes):
+        for w, p in zip(self.widgets, self.panes, strict=False):
             w.radio.setText(p.name)
         self._refresh_overlay()
         self._refresh_sound()

@@ -9,7 +9,8 @@ touched from the GUI thread (rendering included). The workers and the GUI thread
 from __future__ import annotations
 
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal, Slot
 
@@ -33,7 +34,7 @@ class _Bridge(QObject):
 
 
 class _Job(QRunnable):
-    def __init__(self, fn, on_done, on_error, bridge: _Bridge, runner: "QtRunner") -> None:
+    def __init__(self, fn, on_done, on_error, bridge: _Bridge, runner: QtRunner) -> None:
         super().__init__()
         self.fn, self.on_done, self.on_error = fn, on_done, on_error
         self.bridge, self.runner = bridge, runner
@@ -45,7 +46,11 @@ class _Job(QRunnable):
             value = self.fn()
         except BaseException as err:  # noqa: BLE001 - handed to the session
             on_error = self.on_error
-            self._deliver(lambda e=err: self.runner._finish(on_error, e))
+
+            def deliver(e: BaseException = err) -> None:
+                self.runner._finish(on_error, e)
+
+            self._deliver(deliver)
             return
         on_done = self.on_done
         self._deliver(lambda: self.runner._finish(on_done, value))
@@ -78,7 +83,7 @@ class QtRunner:
         self.pending += 1
         self.pool.start(_Job(fn, on_done, on_error, self._bridge, self))
 
-    def post(self, callback: Callable[[], None]) -> None:
+    def post(self, callback: Callable[[], object]) -> None:
         """Run ``callback`` on the GUI thread (from any thread; nothing once shut down)."""
         if self.closed:
             return

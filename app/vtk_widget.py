@@ -36,15 +36,16 @@ import contextlib
 import ctypes
 import functools
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pyvista
-from pyvista.plotting import BasePlotter
-from pyvista.plotting.render_window_interactor import RenderWindowInteractor
 from PySide6.QtCore import QSize, Qt, QTimer
 from PySide6.QtGui import QColor, QImage, QPainter
 from PySide6.QtWidgets import QSizePolicy, QWidget
+from pyvista.plotting import BasePlotter
+from pyvista.plotting.render_window_interactor import RenderWindowInteractor
 
 from memorytalker.media.render import raise_observer_error
 
@@ -278,7 +279,7 @@ class RasterPlotter(QWidget, BasePlotter):
         self._iren.ConfigureEvent()
         self.update()                     # paintEvent renders at the new size
 
-    def sizeHint(self) -> QSize:
+    def sizeHint(self) -> QSize:  # noqa: N802 - the QWidget name
         return QSize(400, 400)
 
     def _check_has_ren_win(self) -> None:
@@ -340,7 +341,7 @@ class RasterPlotter(QWidget, BasePlotter):
         ev.accept()
 
     @_gl_locked
-    def close(self) -> None:  # noqa: D401 - pyvista's close, not QWidget.close
+    def close(self) -> None:  # pyvista's close, not QWidget.close
         """Release the VTK window and its GL context (idempotent)."""
         if getattr(self, "_closed", True):
             return

@@ -107,18 +107,16 @@ def main(argv=None) -> int:
     from memorytalker.utils.heap import return_large_frees_to_os
 
     return_large_frees_to_os()            # as the studio does at launch (app.main)
-    import numpy as np
     import pyvista as pv
     import soundfile as sf
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
+    from app.runner import QtRunner
+    from app.window import MainWindow
     from memorytalker.paths import default_checkpoint, sample_audio
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
-
-    from app.runner import QtRunner
-    from app.window import MainWindow
 
     tmp = Path(tempfile.mkdtemp(prefix="studio-bench-"))
     ckpt = args.checkpoint or default_checkpoint()
@@ -187,7 +185,7 @@ def main(argv=None) -> int:
             for f in range(n):
                 clock.seek(f)
                 app.processEvents()
-        drawn = min(v.frames_rendered - r for v, r in zip(views, r0))
+        drawn = min(v.frames_rendered - r for v, r in zip(views, r0, strict=True))
         print(f"every-frame stepping, {what}: {n / c.wall:.1f} fps ({drawn} of {n} frames drawn "
               f"in every 3D view); {c.per_frame(n)}")
 
@@ -257,8 +255,8 @@ def slider_latency(what, session, win, spin, trials, *, seek_to=None) -> None:
         t0 = time.perf_counter()
         win.style_panel.set_slider_scale(scale)
         target = win.style_panel.slider_scale()
-        spin(lambda: session.result is not None and session.result.overrides.style_scale == target
-             and win.view.frames_rendered > before)
+        spin(lambda target=target, before=before: session.result is not None
+             and session.result.overrides.style_scale == target and win.view.frames_rendered > before)
         lat.append(time.perf_counter() - t0)
         spin(lambda: not session.decode_pending, timeout=120)
     dec = session.timings.get("decode", float("nan"))
@@ -270,9 +268,8 @@ def slider_latency(what, session, win, spin, trials, *, seek_to=None) -> None:
 def compare_case(app, session, win, spin, settle, args, every_frame_stepping) -> None:
     """4 panes (main + generic + two style scales) in real time and every frame, on the
     comparison window's own clock (the main window's stays where it is)."""
-    from memorytalker.model.inference import Overrides
-
     from app.compare import show_for
+    from memorytalker.model.inference import Overrides
 
     cw = show_for(win)
     cw.resize(*(int(x) for x in args.compare_size.split("x")))
@@ -294,8 +291,8 @@ def compare_case(app, session, win, spin, settle, args, every_frame_stepping) ->
         t0 = time.perf_counter()
         spin(lambda: time.perf_counter() - t0 >= args.seconds)
     m.pause()
-    fps = [(v.frames_rendered - r) / c.wall for v, r in zip(views, r0)]
-    frames = sum(v.frames_rendered - r for v, r in zip(views, r0)) / len(views)
+    fps = [(v.frames_rendered - r) / c.wall for v, r in zip(views, r0, strict=True)]
+    frames = sum(v.frames_rendered - r for v, r in zip(views, r0, strict=True)) / len(views)
     print(f"compare, real time, 4 panes: {min(fps):.1f} fps in the slowest pane "
           f"(mean {statistics.mean(fps):.1f}; clip is {session.fps:.0f} fps); "
           f"{c.per_frame(max(1.0, frames))}")
@@ -349,7 +346,7 @@ def long_case(app, session, win, spin, settle, args, tmp, runner) -> None:
         before = win.view.frames_rendered
         t1 = time.perf_counter()
         win.transport.slider.setValue(int(f))
-        spin(lambda: win.view.frames_rendered > before or session.frame == int(f) and
+        spin(lambda f=f, before=before: win.view.frames_rendered > before or session.frame == int(f) and
              win.view._shown is not None and win.view._shown[1] == int(f))
         lat.append(time.perf_counter() - t1)
     print(f"scrub (transport slider) -> mesh at that frame: median {statistics.median(lat) * 1000:.0f} ms, "

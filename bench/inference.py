@@ -66,12 +66,11 @@ def make_engine(checkpoint: str | None, tmp: Path):
     path = checkpoint or (default_checkpoint() if default_checkpoint().exists() else None)
     if path:
         return Engine.from_checkpoint(path), str(path)
-    from memorytalker.model.checkpoint import save_checkpoint
-    from memorytalker.config import model_config_from_dict
-    from memorytalker.config import load_json
+    from memorytalker.config import load_json, model_config_from_dict
     from memorytalker.data.phones import PHONES
     from memorytalker.media.face import load_face_asset
     from memorytalker.model import MemoryTalker
+    from memorytalker.model.checkpoint import save_checkpoint
 
     asset = load_face_asset()
     mcfg = load_json(Path(__file__).resolve().parents[1] / "configs" / "default.json")["model"]
@@ -139,7 +138,6 @@ def baseline_run(folder: str, seconds: list[float], threads: int, repeats: int, 
     import json
 
     import torch
-
     from release_baseline import ReleaseForward
 
     torch.set_num_threads(threads)
@@ -173,9 +171,9 @@ def paired_run(folder: str, checkpoint: str, precision: str, seconds: float, thr
     import json
 
     import torch
+    from release_baseline import ReleaseForward
 
     from memorytalker.model.inference import Engine
-    from release_baseline import ReleaseForward
 
     torch.set_num_threads(threads)
     d = Path(folder)
@@ -260,7 +258,8 @@ def release_main(args, tmp: Path) -> None:
     files = tmp / "release_files"
     subprocess.run([sys.executable, __file__, "--export-release", ckpt, "--save", str(files)], check=True)
     print()
-    print("| run | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF | override s | peak RSS MB |")
+    print("| run | audio | load s | CNN s | transformer+head s | style s | decode s | total s | CPU s (min) | RTF "
+          "| override s | peak RSS MB |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     common = ["--threads", str(args.threads), "--repeats", str(args.repeats), "--lengths", *map(str, args.lengths)]
     outs = {}
@@ -275,7 +274,8 @@ def release_main(args, tmp: Path) -> None:
     for prec in args.precision:
         paired = tmp / f"paired_{prec}.json"
         subprocess.run([sys.executable, __file__, "--paired-run", str(files), "--checkpoint", ckpt, "--precision", prec,
-                        "--threads", str(args.threads), "--repeats", str(args.repeats), "--times", str(paired)], check=True)
+                        "--threads", str(args.threads), "--repeats", str(args.repeats), "--times", str(paired)],
+                       check=True)
         r = json.loads(paired.read_text())
         print(f"  {prec}: wall {r['wall']:.2f} (pairs {', '.join(f'{x:.2f}' for x in r['walls'])}), "
               f"CPU {r['cpu']:.2f} (pairs {', '.join(f'{x:.2f}' for x in r['cpus'])})", flush=True)

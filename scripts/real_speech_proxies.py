@@ -14,7 +14,8 @@ opening with the speech envelope. Several clips (each with its alignment beside 
 summarised as one set, e.g. the real-speech development set.
 
 Alignment: ``--align`` reads a TextGrid / label / JSON file (default: an alignment
-beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``); ``--text`` aligns the transcript
+beside the clip, ``CLIP.phones.json`` / ``CLIP.TextGrid`` / ``CLIP.lab``, as for ``assets/audio/sample.wav``);
+``--text`` aligns the transcript
 to the audio with **pocketsphinx** (``pip install pocketsphinx==5.1.1``: its US English model
 ships in the wheel; forced alignment of words, then phones, 10 ms resolution; words missing
 from its dictionary are pronounced by flite), the same aligner as ``memorytalker lipsync
@@ -40,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memorytalker.errors import MemoryTalkerError  # noqa: E402
+from memorytalker.errors import MemoryTalkerError
 
 SENTENCES_PER_VOICE = 4
 FESTIVAL = ("kal_diphone", "ked_diphone", "cmu_us_slt_arctic_hts")
@@ -133,7 +134,7 @@ def proxy_clips(data: Path, seed: int = 0, split: str = "test"):
         voices.append(("Festival voices, clean", v, VoiceSpec("festival", v), False))
         voices.append(("Festival voices + realism", v, VoiceSpec("festival", v), True))
     for k, (group, label, spec, realism) in enumerate(voices):
-        for j, (n, utt) in enumerate(zip(nums, synthesize_many(texts, spec))):
+        for j, (n, utt) in enumerate(zip(nums, synthesize_many(texts, spec), strict=False)):
             wav, phones = utt.wav, list(utt.phones)
             if realism:
                 rng = np.random.default_rng([seed, 31, k, j])

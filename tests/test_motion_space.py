@@ -54,15 +54,16 @@ def test_basis_terms_equal_dense_terms_and_gradients(unit):
             assert float(tb[k].detach()) == pytest.approx(float(td[k].detach()), rel=2e-4, abs=1e-12), k
         gb = torch.autograd.grad(sum(tb.values()), [y, head.weight, head.bias])
         gd = torch.autograd.grad(sum(td.values()), [y, head.weight, head.bias])
-        for a, b in zip(gb, gd):
+        for a, b in zip(gb, gd, strict=True):
             torch.testing.assert_close(a, b, rtol=2e-3, atol=1e-9 * (1e6 if unit == "mm" else 1))
     # against the paper's definitions on dense tensors
     pred = head(y).reshape(B, T, V, 3)
     f = 1e6 if unit == "mm" else 1.0
     tb = space.terms(head, y, b_basis)
     assert float(tb["mse"].detach()) == pytest.approx(f * float(L.mse_loss(pred, offsets, mask).detach()), rel=2e-4)
-    assert float(tb["vel"].detach()) == pytest.approx(f * float(L.velocity_loss(pred, offsets, mask).detach()), rel=2e-4)
-    assert float(tb["lip"].detach()) == pytest.approx(f * float(L.lip_loss(pred, offsets, lips, mask).detach()), rel=2e-4)
+    vel, lip = L.velocity_loss(pred, offsets, mask), L.lip_loss(pred, offsets, lips, mask)
+    assert float(tb["vel"].detach()) == pytest.approx(f * float(vel.detach()), rel=2e-4)
+    assert float(tb["lip"].detach()) == pytest.approx(f * float(lip.detach()), rel=2e-4)
     # validation errors: summed squared error per frame and per lip vertex
     sq_b, lip_b = space.errors(head, y[:1], _batches(coeffs[:1], offsets[:1], mask[:1])[0])
     err = ((pred[:1] - offsets[:1]) ** 2).sum(-1)[0]
@@ -122,8 +123,8 @@ def test_gap_is_two_sided_over_all_frames_with_sealed_frames_weighted():
 def test_stage1_objective_matches_the_reference_total():
     """Dense, unit m, no augmentation: the objective's total is losses.total_stage1_loss."""
     from memorytalker.media.face import load_face_asset
-    from memorytalker.testing import tiny_model_config
     from memorytalker.model import MemoryTalker
+    from memorytalker.testing import tiny_model_config
     from memorytalker.training.objectives import Stage1Objective
 
     face = load_face_asset()

@@ -24,13 +24,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from memorytalker.backbones.base import ContentBackbone, run_chunked
-from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.utils.files import sha256_file
 from memorytalker.errors import BackboneError
-from memorytalker.media.audio import normalise_waveform
+from memorytalker.media.audio import SAMPLE_RATE, normalise_waveform
+from memorytalker.utils.files import sha256_file
 
 if TYPE_CHECKING:  # pragma: no cover
     import torch
+    from torch import Tensor
+    from transformers import HubertModel
 
 log = logging.getLogger(__name__)
 
@@ -71,12 +72,12 @@ def cnn_receptive_field(kernels, strides) -> int:
 def cnn_frames(kernels, strides, num_samples: int) -> int:
     """Output frames of the conv stack for ``num_samples`` samples: ``n -> (n - k) // s + 1`` per layer."""
     n = int(num_samples)
-    for k, s in zip(kernels, strides):
+    for k, s in zip(kernels, strides, strict=False):
         n = (n - int(k)) // int(s) + 1
     return n
 
 
-def group_norm_stats(conv: Any, norm: Any, x: "torch.Tensor", block: int) -> tuple["torch.Tensor", "torch.Tensor"]:
+def group_norm_stats(conv: Any, norm: Any, x: torch.Tensor, block: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Whole-clip mean and variance (C,) of ``norm`` (a GroupNorm) over the output of ``conv``
     (the CNN's first layer) on the waveform ``x`` (N,), in float64.
 
@@ -105,7 +106,7 @@ def group_norm_stats(conv: Any, norm: Any, x: "torch.Tensor", block: int) -> tup
     return mean.repeat_interleave(rep).float(), var.repeat_interleave(rep).float()
 
 
-def _fixed_group_norm(norm: Any, mean: "torch.Tensor", var: "torch.Tensor") -> Any:
+def _fixed_group_norm(norm: Any, mean: torch.Tensor, var: torch.Tensor) -> Any:
     """A stand-in for ``norm`` (nn.GroupNorm over (B, C, T)) using given per-channel stats."""
     from torch import nn
 
@@ -176,7 +177,7 @@ class HubertBackbone(ContentBackbone):
         except Exception as err:  # noqa: BLE001
             raise BackboneError(f"{folder}: cannot load {cls.__name__} weights ({err})") from None
         self.module = model
-        self.encoder = model.hubert if self.has_ctc else model
+        self.encoder: HubertModel = model.hubert if isinstance(model, HubertForCTC) else model
         self.path = folder
         self.sha256 = measured
         self.hidden_dim = int(config.hidden_size)
@@ -234,7 +235,7 @@ class HubertBackbone(ContentBackbone):
             wav = np.pad(wav, (0, self.receptive - wav.shape[0]))
         return wav.astype(np.float32, copy=False)
 
-    def _run(self, x: "torch.Tensor", layer: int | None, logits: bool) -> "torch.Tensor":
+    def _run(self, x: torch.Tensor, layer: int | None, logits: bool) -> torch.Tensor:
         """(B, n) -> (B, T, d) hidden states (or (B, T, V) CTC logits)."""
         want_all = layer is not None and not logits
         out = self.encoder(x, output_hidden_states=want_all, return_dict=True)
@@ -243,13 +244,13 @@ class HubertBackbone(ContentBackbone):
             h = self.module.lm_head(self.module.dropout(h))
         return h
 
-    def _chunked(self, wav: np.ndarray, *, logits: bool) -> "torch.Tensor":
+    def _chunked(self, wav: np.ndarray, *, logits: bool) -> torch.Tensor:
         torch = self._torch
         wav = self._prepare(wav)
         x = torch.from_numpy(wav)
         total = self.num_frames(wav.shape[0])
 
-        def encode(s: int, e: int) -> torch.Tensor:
+        def encode(s: int, e: int) -> Tensor:
             a = s * self.stride
             # the last window takes every remaining sample, so a single window is exactly
             # one plain transformers call
@@ -273,10 +274,10 @@ class HubertBackbone(ContentBackbone):
             layer0.layer_norm = norm
 
     # ------------------------------------------------------------------ API
-    def _hidden_states(self, wav: np.ndarray) -> "torch.Tensor":
+    def _hidden_states(self, wav: np.ndarray) -> torch.Tensor:
         return self._chunked(wav, logits=False)
 
-    def ctc_logits(self, wav: np.ndarray) -> "torch.Tensor":
+    def ctc_logits(self, wav: np.ndarray) -> torch.Tensor:
         """CTC logits (T50, V) over ``ctc_vocab`` (only for a folder with a CTC head)."""
         import torch
 
@@ -290,7 +291,7 @@ class HubertBackbone(ContentBackbone):
         with torch.inference_mode():
             return self._chunked(arr, logits=True)
 
-    def forward_train(self, wav_batch: "torch.Tensor", attention_mask: "torch.Tensor | None" = None) -> "torch.Tensor":
+    def forward_train(self, wav_batch: torch.Tensor, attention_mask: torch.Tensor | None = None) -> torch.Tensor:
         """Batched, differentiable pass for fine-tuning: (B, N) float32 16 kHz -> (B, T50, d).
 
         Items are zero-padded to N by the caller; ``attention_mask`` (B, N) is passed on only

@@ -46,11 +46,13 @@ import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
+from typing import IO, cast
 
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+
 from .phones import fill_silence, map_phones
 
 log = logging.getLogger(__name__)
@@ -209,7 +211,7 @@ _SEED = 12345
 class _Espeak:
     """Per-process handle on the espeak-ng helper process (requests are serialised)."""
 
-    _instance: "_Espeak | None" = None
+    _instance: _Espeak | None = None
     _instance_pid = -1
     _lock = threading.Lock()
 
@@ -227,7 +229,10 @@ class _Espeak:
         self._err = tempfile.TemporaryFile()
         self.proc = subprocess.Popen([sys.executable, "-S", "-c", _ZYGOTE], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=self._err)
-        ready = self.proc.stdout.readline().decode().split()
+        # the two pipes (Popen types them Optional; with PIPE they are always there)
+        self._stdin: IO[bytes] = cast(IO[bytes], self.proc.stdin)
+        self._stdout: IO[bytes] = cast(IO[bytes], self.proc.stdout)
+        ready = self._stdout.readline().decode().split()
         if ready != ["READY", str(ESPEAK_RATE)]:
             raise MemoryTalkerError(f"espeak-ng initialisation failed ({ready!r}: "
                                     f"{self._stderr()})")
@@ -240,13 +245,13 @@ class _Espeak:
     def close(self) -> None:
         if self.proc.poll() is None:
             try:
-                self.proc.stdin.close()
+                self._stdin.close()
                 self.proc.wait(timeout=5)
             except Exception:  # noqa: BLE001 - best effort at exit
                 self.proc.kill()
 
     @classmethod
-    def get(cls) -> "_Espeak":
+    def get(cls) -> _Espeak:
         with cls._lock:
             if (cls._instance is None or cls._instance_pid != os.getpid()
                     or cls._instance.proc.poll() is not None):
@@ -261,10 +266,10 @@ class _Espeak:
                           "pitch": int(round(pitch)), "seed": _SEED})
         with self._lock:
             try:
-                self.proc.stdin.write(req.encode() + b"\n")
-                self.proc.stdin.flush()
-                hdr = json.loads(self.proc.stdout.readline())
-                audio = self.proc.stdout.read(hdr["nbytes"]) if hdr["nbytes"] else b""
+                self._stdin.write(req.encode() + b"\n")
+                self._stdin.flush()
+                hdr = json.loads(self._stdout.readline())
+                audio = self._stdout.read(hdr["nbytes"]) if hdr["nbytes"] else b""
             except (OSError, ValueError) as err:
                 raise MemoryTalkerError(f"the espeak-ng helper process failed: {err} "
                                         f"{self._stderr()}") from err
@@ -479,7 +484,7 @@ def synthesize_many(texts: Sequence[str], voice: VoiceSpec = VoiceSpec()) -> lis
     else:
         fn = _synth_espeak if voice.engine == "espeak" else _synth_flite
         made = [fn(text, voice, stretch) for text in texts]
-    return [_finish(text, voice, wav, sr, raw, speedup) for text, (wav, sr, raw) in zip(texts, made)]
+    return [_finish(text, voice, wav, sr, raw, speedup) for text, (wav, sr, raw) in zip(texts, made, strict=True)]
 
 
 def synthesize(text: str, voice: VoiceSpec = VoiceSpec()) -> Utterance:

@@ -9,7 +9,8 @@ its predicted style. Every row gets bootstrap 95 % intervals (utterances resampl
 and of the per-utterance mouth-opening amplitude r, the per-speaker amplitude order and, for
 stylised rows, the speaker silhouette of the style features; consecutive rows get a paired
 bootstrap interval of their LVE ratio; ``--sweep`` overrides the last checkpoint's style scale
-(0 -> 3) and compares the resulting mouth-opening amplitudes with the speakers' true range. ``--oracle`` adds a ceiling row for the last checkpoint: per test speaker
+(0 -> 3) and compares the resulting mouth-opening amplitudes with the speakers' true range. ``--oracle`` adds a ceiling
+row for the last checkpoint: per test speaker
 the style weights are fitted to that speaker's ground truth (the best that stylising the
 memory can do; it is given the true style, by the data, not by the audio).
 """
@@ -26,8 +27,7 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.training.features import default_cache_dir
-from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
-                                      output_path_arg)
+from memorytalker.utils.files import atomic_output, check_not_an_input, check_output_path, output_path_arg
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +58,7 @@ def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 6
     start = torch.stack([model.style_weights(c.style)[0] for c in clips]).mean(0)
     w = torch.nn.Parameter(start.clone())
     opt = torch.optim.Adam([w], lr=lr)
-    lens = [min(c.n_frames, len(t)) for c, t in zip(clips, targets)]
+    lens = [min(c.n_frames, len(t)) for c, t in zip(clips, targets, strict=False)]
     t_max, b = max(lens), len(clips)
 
     def pad(x: torch.Tensor, t: int) -> torch.Tensor:  # (1, T', d) -> (t, d)
@@ -75,7 +75,7 @@ def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 6
     mask = torch.zeros(b, t_max, dtype=torch.bool)
     shape = np.asarray(targets[0]).shape[1:]
     tgt = torch.zeros((b, t_max) + shape)
-    for i, (t, target) in enumerate(zip(lens, targets)):
+    for i, (t, target) in enumerate(zip(lens, targets, strict=False)):
         mask[i, :t] = True
         tgt[i, :t] = torch.as_tensor(np.asarray(target[:t], dtype=np.float32))
     basis = space.basis is not None
@@ -98,10 +98,10 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     the bilabial closure mode of the decode (:class:`~memorytalker.model.inference.Overrides`)."""
     import torch
 
-    from memorytalker.media.face import load_face_asset
-    from memorytalker.model.inference import Overrides
     from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r
     from memorytalker.evaluation.speech_proxies import bilabial_tightest
+    from memorytalker.media.face import load_face_asset
+    from memorytalker.model.inference import Overrides
 
     n_model, n_data = int(engine.config.n_vertices), int(dataset.n_vertices)
     if n_model != n_data:                # before the (slow) features
@@ -158,11 +158,11 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
             rec["amp_pred"].append(mouth_opening_amplitude(res.vertices[:t], lip_gap_pairs))
             rec["amp_gt"].append(mouth_opening_amplitude(seq.vertices[:t], lip_gap_pairs))
         phones = getattr(dataset.info(dataset_index[seq.id]), "phones", None) if face is not None else None
-        if phones:
+        if phones and face is not None:
             for key, verts in (("pred", res.vertices[:t]), ("gt", seq.vertices[:t])):
                 tightest[key] += bilabial_tightest(1e3 * face.lip_gap(verts), phones, dataset.fps)
     torch.set_grad_enabled(True)
-    results = dict(acc.results())
+    results: dict[str, Any] = dict(acc.results())
     speakers = {}
     for subj, rec in per_speaker.items():
         true_style = dataset.speaker(subj) or {}
@@ -184,7 +184,7 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
         results.update(closure_figures(tightest["pred"], tightest["gt"]))
     results["per_sequence"] = [{k: r[k] for k in ("id", "n_frames", "lve", "amp_pred", "amp_gt") if k in r}
                                for r in acc.per_sequence]
-    for r, seq in zip(results["per_sequence"], seqs):
+    for r, seq in zip(results["per_sequence"], seqs, strict=False):
         r["speaker"] = seq.subject
     results.update(_intervals(results["per_sequence"]))
     if lip_gap_pairs is not None and len(speakers) >= 2:
@@ -379,9 +379,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_eval(args) -> int:
     from memorytalker.data.datasets import open_dataset
-    from memorytalker.model.inference import Engine
     from memorytalker.evaluation.metrics import METRIC_INFO, format_table
-
+    from memorytalker.model.inference import Engine
     from memorytalker.utils.device import resolve_device
 
     resolve_device(args.device)  # a clear error before the dataset is read
@@ -419,7 +418,7 @@ def run_eval(args) -> int:
                                          closure=base, progress=not args.no_progress)
         rows[name]["checkpoint"] = str(ckpt)
     last = name
-    pairs = list(zip(list(rows)[:-1], list(rows)[1:]))
+    pairs = list(zip(list(rows)[:-1], list(rows)[1:], strict=False))
     if args.oracle and engine is not None:     # of the last checkpoint, named so
         oracle = f"oracle style of {last} (ceiling)"
         rows[oracle] = dict(evaluate_checkpoint(engine, dataset, oracle=True, closure=base,
@@ -468,8 +467,9 @@ def run_eval(args) -> int:
         extra.append(f"{name}: LVE {r['lve'] * 1e5:.3f} [95% CI {r['lve_ci'][0] * 1e5:.3f}, "
                      f"{r['lve_ci'][1] * 1e5:.3f}] x1e-5 m^2")
         if "speaker_order_spearman" in r:
+            rho = _value(r['speaker_order_spearman'], nan_reason('speaker_order_spearman', n_seq), 2)
             extra.append(f"{name}: per-speaker amplitude order {'right' if r['speaker_order_ok'] else 'WRONG'} "
-                         f"(Spearman {_value(r['speaker_order_spearman'], nan_reason('speaker_order_spearman', n_seq), 2)})")
+                         f"(Spearman {rho})")
         if "style_silhouette" in r:
             extra.append(f"{name}: speaker silhouette of the style features f_s = "
                          f"{_value(r['style_silhouette'], nan_reason('style_silhouette', n_seq))}")
@@ -480,8 +480,9 @@ def run_eval(args) -> int:
         extra.append(f"LVE ratio {key} = {v['ratio']:.3f} [95% CI {v['ci'][0]:.3f}, {v['ci'][1]:.3f}] "
                      "(paired bootstrap over utterances)")
     if sweep is not None:
-        pts = ", ".join(f"{s:g}: {a:.1f}" for s, a in zip(sweep["scales"], sweep["amplitude_mm"]))
-        extra.append(f"style-scale sweep of {sweep['name']} (scale: mean mouth-opening amplitude mm) {pts}; the speakers' "
+        pts = ", ".join(f"{s:g}: {a:.1f}" for s, a in zip(sweep["scales"], sweep["amplitude_mm"], strict=False))
+        extra.append(f"style-scale sweep of {sweep['name']} (scale: mean mouth-opening amplitude mm) {pts}; "
+                     "the speakers' "
                      f"true amplitudes span {sweep['gt_range_mm'][0]:.1f}-{sweep['gt_range_mm'][1]:.1f} mm: "
                      f"{'spanned' if sweep['spans'] else 'NOT spanned'}")
     for name, r in rows.items():

@@ -36,9 +36,10 @@ import json
 import logging
 import math
 import re
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -224,7 +225,7 @@ class LipSyncReport:
                          e.result, f"{e.gap_mm:.2f} mm",
                          f"{'<=' if e.kind == 'bilabial' else '>='} {e.limit_mm:g} mm"))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-        return ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+        return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
 
     def to_json(self) -> dict[str, Any]:
         """Everything as JSON-ready values: the figures, the phone source, every event."""
@@ -437,7 +438,7 @@ def content_head_phones(result: Any, engine: Any = None, wav: np.ndarray | None 
     edges = np.flatnonzero(np.diff(labels)) + 1
     starts = np.concatenate([[0], edges])
     ends = np.concatenate([edges, [labels.size]])
-    phones = tuple(Phone(PHONES[int(labels[a])], a / fps, b / fps) for a, b in zip(starts, ends))
+    phones = tuple(Phone(PHONES[int(labels[a])], a / fps, b / fps) for a, b in zip(starts, ends, strict=True))
     return ClipPhones(phones, "content head", detail)
 
 
@@ -508,7 +509,9 @@ def run_lipsync(args: argparse.Namespace) -> int:
     result = engine.infer(wav, options.overrides, template=options.load_template(engine))
     if phones is None:
         phones = clip_phones(args.audio, wav, result=result, engine=engine)
-    report = check_lipsync(lip_gap_mm(result), phones, wav, result.fps, SAMPLE_RATE)
+    gap = lip_gap_mm(result)
+    assert gap is not None   # None only when a ``cancelled`` says so
+    report = check_lipsync(gap, phones, wav, result.fps, SAMPLE_RATE)
     n_words = phones.n_words
     print(f"{args.audio.name}: {result.duration_s:.2f} s, {result.n_frames} frames at {result.fps:g} fps; "
           f"phones from the {phones.describe()}: {len(phones.phones)} phones"

@@ -27,9 +27,9 @@ import logging
 import queue
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -133,7 +133,7 @@ class AudioSource(ABC):
         fell behind has not seen them all); None when the source cannot tell."""
         return None
 
-    def __enter__(self) -> "AudioSource":
+    def __enter__(self) -> AudioSource:
         self.start()
         return self
 
@@ -250,7 +250,8 @@ class MicrophoneSource(AudioSource):
         self.device_name = str(info.get("name", "default"))
         self.name = f"microphone {self.device_name}"
         self.block = int(block)
-        self._queue: queue.Queue[AudioBlock | None] = queue.Queue(maxsize=max(4, int(max_queue_s * SAMPLE_RATE / self.block)))
+        self._queue: queue.Queue[AudioBlock | None] = queue.Queue(
+            maxsize=max(4, int(max_queue_s * SAMPLE_RATE / self.block)))
         self._stream = None
         self._resampler = None
         self._pending = np.zeros(0, np.float32)
@@ -332,5 +333,5 @@ class MicrophoneSource(AudioSource):
             try:
                 stream.stop()
                 stream.close()
-            except Exception:  # noqa: BLE001 - device vanished; capture is over anyway
+            except Exception:  # device vanished; capture is over anyway
                 log.debug("closing the input stream failed", exc_info=True)

@@ -31,8 +31,9 @@ import subprocess
 import tempfile
 import time
 import zipfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import IO, Any, cast
 
 import numpy as np
 
@@ -41,10 +42,20 @@ from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.media.ffmpeg import ffmpeg_exe
 from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
 from memorytalker.utils import timeline
-from memorytalker.utils.files import (atomic_output, check_not_an_input, check_output_path,
-                                      claim_output, commit_output, output_error, output_path_arg,
-                                      output_set, remove_path, remove_stale_siblings, sha256_file,
-                                      temp_sibling)
+from memorytalker.utils.files import (
+    atomic_output,
+    check_not_an_input,
+    check_output_path,
+    claim_output,
+    commit_output,
+    output_error,
+    output_path_arg,
+    output_set,
+    remove_path,
+    remove_stale_siblings,
+    sha256_file,
+    temp_sibling,
+)
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 from memorytalker.utils.signals import signals_deferred
 
@@ -103,17 +114,18 @@ class _FfmpegWriter:
         try:
             self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                           stderr=self._err)
+            self._stdin = cast(IO[bytes], self._proc.stdin)   # stdin=PIPE: always there
         except OSError as err:
             self._err.close()
             raise ExportError(f"cannot start ffmpeg ({cmd[0]}): {err}") from err
         self.n_frames = 0
-        self._queue: "queue.Queue[np.ndarray | None]" = queue.Queue(maxsize=max(1, queue_frames))
+        self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=max(1, queue_frames))
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._pump, name="ffmpeg-writer", daemon=True)
         self._thread.start()
 
     def _pump(self) -> None:
-        stdin = self._proc.stdin
+        stdin = self._stdin
         while True:
             frame = self._queue.get()
             if frame is None:
@@ -121,7 +133,7 @@ class _FfmpegWriter:
             if self._error is not None:
                 continue  # drain after a failure
             try:
-                stdin.write(memoryview(frame).cast("B"))
+                stdin.write(frame.data.cast("B"))
             except (OSError, ValueError) as err:
                 self._error = err
 
@@ -160,7 +172,7 @@ class _FfmpegWriter:
             self._stop_thread()
             self._raise_if_failed()
             try:
-                self._proc.stdin.close()
+                self._stdin.close()
             except BrokenPipeError:
                 pass
             rc = self._proc.wait()
@@ -177,7 +189,7 @@ class _FfmpegWriter:
         with contextlib.suppress(Exception):
             self._stop_thread()
         with contextlib.suppress(Exception):
-            self._proc.stdin.close()
+            self._stdin.close()
         with contextlib.suppress(Exception):
             self._proc.wait(timeout=10)
         with contextlib.suppress(Exception):
@@ -588,7 +600,7 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
         raise ExportError(f"mesh format must be 'obj' or 'ply', got {fmt!r}")
     if triangles is None:
         raise ExportError("mesh export needs the triangles of the face mesh")
-    tri = render.check_topology([result], triangles)
+    tri = cast(np.ndarray, render.check_topology([result], triangles))   # one clip: one (F, 3) array
     verts = vertex_frames(result)
     n = int(verts.shape[0])
     progress = progress or NullProgress()
@@ -598,6 +610,8 @@ def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
         with _atomic_dir(dest, prefix, suffix) as tmp:
             progress.start(n, f"Writing {fmt.upper()} frames")
             # the face block is the same for every frame: format it once
+            write: Callable[..., None]
+            faces: dict[str, Any]
             if fmt == "obj":
                 write, faces = write_obj, {"_faces_text": _obj_faces(tri)}
             else:
@@ -624,7 +638,7 @@ def _overrides_dict(overrides: Any) -> Any:
         overrides = overrides.applied()
     if hasattr(overrides, "to_dict"):
         return overrides.to_dict()
-    if dataclasses.is_dataclass(overrides):
+    if dataclasses.is_dataclass(overrides) and not isinstance(overrides, type):
         return dataclasses.asdict(overrides)
     if isinstance(overrides, Mapping):
         return dict(overrides)
@@ -664,7 +678,7 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
     the size; error <= half a float16 step, ~0.008 mm for offsets under 32 mm); with
     ``slot_labels`` slot_labels (n,) str.
     """
-    data: dict[str, np.ndarray] = {}
+    data: dict[str, np.ndarray | np.generic] = {}
     frames = vertex_frames(result) if vertices else None
     if vertices:
         data["template"] = np.asarray(result.template, dtype=np.float32)
@@ -773,7 +787,7 @@ def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
         "format_version": 1,
         "memorytalker_version": __version__,
         "git_revision": git_revision(),
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "checkpoint_sha256": checkpoint_sha256,
         "audio_sha256": (list(audio_sha256) if isinstance(audio_sha256, (list, tuple))
                          else audio_sha256),
@@ -918,7 +932,7 @@ class ExportPlan:
     WRITE_ORDER = ("video", "png_dir", "npy", "npz", "obj_dir", "ply_dir", "arkit", "glb")
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> "ExportPlan":
+    def from_args(cls, args: argparse.Namespace) -> ExportPlan:
         """The plan of parsed ``export`` arguments (``-o`` picks its format by suffix)."""
         out: Path | None = args.output
         kw: dict[str, Any] = {k: getattr(args, k) for k in ("png_dir", "npy", "obj_dir", "ply_dir",
@@ -1065,7 +1079,7 @@ class Pane:
 class _PaneArgumentParser(argparse.ArgumentParser):
     """The parser of one ``--pane`` value: an error is an ExportError, not an exit."""
 
-    def error(self, message: str):  # noqa: D102 - argparse's documented hook
+    def error(self, message: str):  # argparse's documented hook
         raise ExportError(message)
 
 
@@ -1170,7 +1184,7 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                   overrides: Any, template_path: str | os.PathLike | None = None,
                   labels: Sequence[str] | None = None, command: str = "export",
                   progress_factory: Callable[[], Progress] | None = None,
-                  triangles: np.ndarray | None = None,
+                  triangles: np.ndarray | list[np.ndarray | None] | None = None,
                   panes: Sequence[Mapping[str, Any]] | None = None,
                   sound_path: str | os.PathLike | None = None, **extra: Any) -> list[Path]:
     """Write everything ``plan`` asks for from already decoded ``results`` (1-4 clips; files
@@ -1198,7 +1212,7 @@ def _write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                    overrides: Any, template_path: str | os.PathLike | None = None,
                    labels: Sequence[str] | None = None, command: str = "export",
                    progress_factory: Callable[[], Progress] | None = None,
-                   triangles: np.ndarray | None = None,
+                   triangles: np.ndarray | list[np.ndarray | None] | None = None,
                    panes: Sequence[Mapping[str, Any]] | None = None,
                    sound_path: str | os.PathLike | None = None, **extra: Any) -> list[Path]:
     from memorytalker.media.audio import source_audio
@@ -1216,8 +1230,8 @@ def _write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     n_v = int(vertex_frames(first).shape[1])
     if triangles is None:
         triangles = _engine_triangles(engine, n_v)
-    per_clip = isinstance(triangles, (list, tuple))
-    first_tri = triangles[0] if per_clip else triangles      # the files that take the first clip
+    # the files that take the first clip
+    first_tri = triangles[0] if isinstance(triangles, (list, tuple)) else triangles
     plan.check_mesh(n_v, first_tri)          # every output feasible before any is written
     opts = plan.render_options()
     if plan.internals:
@@ -1340,10 +1354,10 @@ def run_export(args: argparse.Namespace,
     used = [engine_for(p) for p in panes]     # each pane on its own model's mesh
     n_v = int(used[0].config.n_vertices)
     plan.check_mesh(n_v, _engine_triangles(used[0], n_v))   # before the (slow) inference
-    templates = [p.options.load_template(e) for p, e in zip(panes, used)]
+    templates = [p.options.load_template(e) for p, e in zip(panes, used, strict=True)]
     waves: dict[Path, np.ndarray] = {}
     results = []
-    for pane, engine, template in zip(panes, used, templates):
+    for pane, engine, template in zip(panes, used, templates, strict=False):
         if pane.audio not in waves:
             waves[pane.audio] = load_audio(pane.audio)
         log.info("inferring %s", pane.audio)
@@ -1356,7 +1370,7 @@ def run_export(args: argparse.Namespace,
     sound = panes[args.sound - 1] if args.sound else None
     records = [pane_record(name=p.label, kind="decoded", engine=e, audio_path=p.audio,
                            overrides=p.options.overrides, template_path=p.options.template)
-               for p, e in zip(panes, used)] if len(panes) > 1 else None
+               for p, e in zip(panes, used, strict=True)] if len(panes) > 1 else None
     meshes = [_engine_triangles(e, int(e.config.n_vertices)) for e in used]
     write_exports(plan, results, engine=used[0], audio_paths=[p.audio for p in panes],
                   triangles=meshes if len(panes) > 1 else meshes[0],

@@ -24,9 +24,10 @@ from __future__ import annotations
 import json
 import logging
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -107,8 +108,8 @@ def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness:
     of these vertices); returns (basis, ArkitFit). ``vertices``: (T, V, 3) array or
     VertexTrack, read block by block. The error is the fit's: ``template + w @ B`` is what
     a glTF viewer shows."""
-    from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
     from memorytalker.errors import TemplateError
+    from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
     from memorytalker.model.vertex_track import vertex_frames
 
     solver = ArkitSolver(face, smoothness=smoothness)
@@ -118,8 +119,8 @@ def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness:
             fit = solver.fit(v, template, fps)
         except TemplateError as err:
             raise ExportError(f"cannot solve ARKit curves: {err}") from err
-    err = {**fit.error_mm, "lip_mean": fit.lip_error_mm["mean"], "lip_max": fit.lip_error_mm["max"]}
-    return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", err), fit
+    error_mm = {**fit.error_mm, "lip_mean": fit.lip_error_mm["mean"], "lip_max": fit.lip_error_mm["max"]}
+    return MorphBasis(solver.basis, fit.weights, ARKIT_NAMES, "arkit", error_mm), fit
 
 
 def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5,
@@ -297,12 +298,12 @@ def _document(template: np.ndarray, triangles: np.ndarray, basis: MorphBasis, fp
                      target=_ELEMENT_ARRAY_BUFFER, bounds=True)
     targets = [{"POSITION": b.accessor(t, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True),
                 "NORMAL": b.accessor(n, "VEC3", _FLOAT, target=_ARRAY_BUFFER)}
-               for t, n in zip(basis.targets.astype(np.float32), normal_deltas(tpl, tri, basis))]
+               for t, n in zip(basis.targets.astype(np.float32), normal_deltas(tpl, tri, basis), strict=True)]
     n_t = basis.weights.shape[0]
     times = (np.arange(n_t, dtype=np.float64) / fps).astype(np.float32)
     t_in = b.accessor(times, "SCALAR", _FLOAT, bounds=True)
     t_out = b.accessor(basis.weights.astype(np.float32).reshape(-1), "SCALAR", _FLOAT)
-    doc = {
+    doc: dict[str, Any] = {
         "asset": {"version": "2.0", "generator": "MemoryTalker Studio"},
         "scene": 0,
         "scenes": [{"name": name, "nodes": [0]}],

@@ -3,8 +3,8 @@
 * :func:`setup_scene` (background and lights) and :class:`FaceScene` (one animated face, its
   material and camera, the mouth centre of the "mouth" preset) are the one scene setup of the
   GUI view and the export: the GUI passes its ``app.vtk_widget.RasterPlotter`` (a pyvista
-  ``BasePlotter`` rendering off screen), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame looks
-  the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
+  ``BasePlotter`` rendering off screen), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame
+  looks the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
   updated in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.
   With smooth shading the face is lit per vertex (:func:`vertex_lighting`: VTK's own lighting
   terms, evaluated at the vertices before each render that needs it) and VTK only interpolates
@@ -31,8 +31,9 @@ import re
 import subprocess
 import sys
 import threading
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -49,7 +50,8 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CameraPreset", "CAMERA_PRESETS", "camera_position", "FaceScene", "vertex_normals",
-    "vertex_lighting", "raise_observer_error", "make_offscreen_plotter", "ensure_offscreen_rendering", "offscreen_available",
+    "vertex_lighting", "raise_observer_error", "make_offscreen_plotter", "ensure_offscreen_rendering",
+    "offscreen_available",
     "check_topology", "render_frames", "InternalsStrip", "DEFAULT_COLOR", "DEFAULT_BACKGROUND",
     "grab_frame", "apply_lighting", "setup_scene", "LIGHTING_STYLES", "DEFAULT_LIGHTING",
     "PANE_COLORS", "ViewPose",
@@ -114,7 +116,7 @@ def _preset(preset: str | CameraPreset) -> CameraPreset:
 
 def camera_position(preset: str | CameraPreset, bounds: Sequence[float], *,
                     aspect: float = 1.0, view_angle: float = 30.0,
-                    mouth_center: Sequence[float] | None = None,
+                    mouth_center: Sequence[float] | np.ndarray | None = None,
                     ) -> tuple[tuple[float, float, float], tuple[float, float, float],
                                tuple[float, float, float]]:
     """Camera ``(position, focal_point, view_up)`` in metres for a preset.
@@ -143,7 +145,8 @@ def camera_position(preset: str | CameraPreset, bounds: Sequence[float], *,
     if not p.mouth:  # the focal point is the head's centre: add the depth to its front
         dist += (abs(np.cos(az)) * size[2] + abs(np.sin(az)) * size[0]) / 2.0
     position = focal + dist * direction
-    return tuple(position.tolist()), tuple(focal.tolist()), (0.0, 1.0, 0.0)
+    (px, py, pz), (fx, fy, fz) = position.tolist(), focal.tolist()
+    return (px, py, pz), (fx, fy, fz), (0.0, 1.0, 0.0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -301,7 +304,7 @@ def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.n
     if isinstance(triangles, (list, tuple)):
         if len(triangles) != len(results):
             raise ExportError(f"got {len(triangles)} triangle arrays for {len(results)} clips")
-        return [_check_mesh(i, r, t) for i, (r, t) in enumerate(zip(results, triangles))]
+        return [_check_mesh(i, r, t) for i, (r, t) in enumerate(zip(results, triangles, strict=True))]
     n_v = None
     for i, r in enumerate(results):
         shape = vertex_frames(r).shape
@@ -353,7 +356,7 @@ class FaceScene:
         mouth_center`), else an estimate from the bounds.
     """
 
-    def __init__(self, plotter: "pv.Plotter", template: np.ndarray, triangles: np.ndarray, *,
+    def __init__(self, plotter: pv.Plotter, template: np.ndarray, triangles: np.ndarray, *,
                  subplot: tuple[int, int] | None = None, shading: str = "smooth",
                  wireframe: bool = False, scalars: bool = False,
                  clim: tuple[float, float] = (0.0, 5.0), cmap: str = "viridis",
@@ -377,11 +380,12 @@ class FaceScene:
         self.shading = shading
         self.scalars_enabled = bool(scalars)
         self.clim = (float(clim[0]), float(clim[1]))
-        if mouth_center is None:
+        center: Sequence[float] | np.ndarray | None = mouth_center
+        if center is None:
             from memorytalker.media.face import mouth_center as lip_centroid
 
-            mouth_center = lip_centroid(self.template)
-        self.mouth_center = None if mouth_center is None else np.asarray(mouth_center, float)
+            center = lip_centroid(self.template)
+        self.mouth_center = None if center is None else np.asarray(center, float)
         self._incidence = _incidence(self.triangles, n_v) if shading == "smooth" else None
 
         faces = np.empty((self.triangles.shape[0], 4), dtype=np.int64)
@@ -393,7 +397,8 @@ class FaceScene:
                                                      self._incidence), "Normals")
             mesh.point_data.active_normals_name = "Normals"
         if self.scalars_enabled:
-            mesh.point_data.set_array(np.zeros(n_v, dtype=np.float32), DISPLACEMENT_ARRAY)
+            mesh.point_data.set_array(np.zeros(n_v, dtype=np.float32),  # type: ignore[arg-type]  # pyvista: float64 only
+                                  DISPLACEMENT_ARRAY)
         self.mesh = mesh
         self._select()
         kwargs: dict[str, Any] = dict(
@@ -420,7 +425,7 @@ class FaceScene:
                                                 font_size=font_size, color=label_color)
         self.bounds = tuple(float(x) for x in mesh.bounds)
         self.ended = False
-        self._ended_actor = None
+        self._ended_actor: Any = None          # the "ended" text actor, made when first shown
         self.set_camera(camera)
 
     # -- lighting --------------------------------------------------------------------------
@@ -483,7 +488,7 @@ class FaceScene:
             base = vtk_to_numpy(rgba)[:, :3].astype(np.float32) / 255.0
         lit = vertex_lighting(self.mesh.points, self.mesh.point_data["Normals"], renderer,
                               self.material, base)
-        self.mesh.point_data[LIT_ARRAY][:] = lit
+        self.mesh.point_data[LIT_ARRAY][:] = lit  # type: ignore[index]  # pyvista_ndarray takes slices
         self.mesh.Modified()
         self._lit_key = key
 
@@ -511,13 +516,13 @@ class FaceScene:
         if v.shape != self.template.shape:
             raise ExportError(f"vertices {v.shape} do not match the scene's template "
                               f"{self.template.shape}")
-        self.mesh.points[:] = v
+        self.mesh.points[:] = v  # type: ignore[index]  # pyvista_ndarray takes slices
         if self._incidence is not None:
-            self.mesh.point_data["Normals"][:] = vertex_normals(v, self.triangles,
+            self.mesh.point_data["Normals"][:] = vertex_normals(v, self.triangles,  # type: ignore[index]  # pyvista_ndarray takes slices
                                                                 self._incidence)
         if self.scalars_enabled and update_scalars:
             disp = np.linalg.norm(v - self.template, axis=1) * 1000.0
-            self.mesh.point_data[DISPLACEMENT_ARRAY][:] = disp
+            self.mesh.point_data[DISPLACEMENT_ARRAY][:] = disp  # type: ignore[index]  # pyvista_ndarray takes slices
         self._version += 1
         self.mesh.Modified()
 
@@ -528,7 +533,7 @@ class FaceScene:
         vals = np.asarray(values, dtype=np.float32).reshape(-1)
         if vals.shape[0] != self.template.shape[0]:
             raise ExportError(f"{vals.shape[0]} scalars for {self.template.shape[0]} vertices")
-        self.mesh.point_data[DISPLACEMENT_ARRAY][:] = vals
+        self.mesh.point_data[DISPLACEMENT_ARRAY][:] = vals  # type: ignore[index]  # pyvista_ndarray takes slices
         self._version += 1
         self.mesh.Modified()
 
@@ -565,7 +570,7 @@ class FaceScene:
         self._place_camera(*self.preset_pose(preset))
         self.camera = _preset(preset).name
 
-    def view_pose(self) -> "ViewPose":
+    def view_pose(self) -> ViewPose:
         """The camera relative to this scene's preset framing (:class:`ViewPose`): what
         another pane on another mesh takes to look from the same direction
         (:meth:`set_view_pose`)."""
@@ -577,7 +582,7 @@ class FaceScene:
                         dist / max(float(np.linalg.norm(pos0 - focal0)), 1e-12),
                         tuple((focal - focal0) / self._size()))
 
-    def set_view_pose(self, pose: "ViewPose") -> None:
+    def set_view_pose(self, pose: ViewPose) -> None:
         """Look from ``pose``'s direction (with its zoom and pan relative to the preset's
         framing) at this scene's own mesh: panes of different meshes linked by view."""
         pos0, focal0, _up = (np.asarray(x, float) for x in self.preset_pose(self.camera))
@@ -701,7 +706,7 @@ LIGHTING_STYLES = ("studio", "light_kit", "headlight")
 DEFAULT_LIGHTING = "studio"
 
 
-def setup_scene(plotter: "pv.Plotter", *, lighting: str = DEFAULT_LIGHTING,
+def setup_scene(plotter: pv.Plotter, *, lighting: str = DEFAULT_LIGHTING,
                 background: str = DEFAULT_BACKGROUND) -> None:
     """Background and lights of every pane of ``plotter``: the one scene setup of the GUI's
     3D view and of the off-screen export."""
@@ -713,7 +718,7 @@ def setup_scene(plotter: "pv.Plotter", *, lighting: str = DEFAULT_LIGHTING,
         ren.GetCullers().RemoveAllItems()
 
 
-def apply_lighting(plotter: "pv.Plotter", style: str = DEFAULT_LIGHTING) -> None:
+def apply_lighting(plotter: pv.Plotter, style: str = DEFAULT_LIGHTING) -> None:
     """Light every pane of ``plotter`` (see :func:`setup_scene`).
 
     "studio": a headlight plus a key light from the upper left (2 lights; ~2x cheaper than
@@ -739,7 +744,7 @@ def apply_lighting(plotter: "pv.Plotter", style: str = DEFAULT_LIGHTING) -> None
 
 def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1, 1), *,
                            background: str = DEFAULT_BACKGROUND, probe: bool = True,
-                           lighting: str = DEFAULT_LIGHTING) -> "pv.Plotter":
+                           lighting: str = DEFAULT_LIGHTING) -> pv.Plotter:
     """An off-screen ``pyvista.Plotter``; ``width`` x ``height`` pixels PER PANE.
 
     The window is ``(width * cols, height * rows)``; anti-aliasing is off (it costs ~3x in
@@ -759,7 +764,7 @@ def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1,
     theme.multi_samples = 0
     theme.anti_aliasing = None
     theme.background = background
-    plotter = pv.Plotter(off_screen=True, window_size=(int(width) * cols, int(height) * rows),
+    plotter = pv.Plotter(off_screen=True, window_size=[int(width) * cols, int(height) * rows],
                          shape=(rows, cols), border=False, theme=theme, lighting="none")
     setup_scene(plotter, lighting=lighting, background=background)
     return plotter
@@ -773,7 +778,7 @@ class _PixelReader:
     window's ``Render()`` ourselves.
     """
 
-    def __init__(self, plotter: "pv.Plotter") -> None:
+    def __init__(self, plotter: pv.Plotter) -> None:
         from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
 
         self.plotter = plotter
@@ -784,6 +789,7 @@ class _PixelReader:
         from vtkmodules.util.numpy_support import vtk_to_numpy
 
         rw = self.plotter.ren_win
+        assert rw is not None   # a plotter that renders has its window
         with GL_LOCK:
             rw.Render()
             w, h = rw.GetSize()
@@ -792,7 +798,7 @@ class _PixelReader:
         return vtk_to_numpy(self._arr).reshape(h, w, 3)[::-1]
 
 
-def grab_frame(plotter: "pv.Plotter") -> np.ndarray:
+def grab_frame(plotter: pv.Plotter) -> np.ndarray:
     """Render ``plotter`` now and return its pixels (H, W, 3) uint8 (a new array)."""
     return np.array(_PixelReader(plotter)(), copy=True)
 
@@ -972,8 +978,8 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
                   slot_labels: Sequence[str] | None = None,
                   pane_colors: Sequence[str] = PANE_COLORS,
                   mouth_center: Sequence[float] | None = None,
-                  lighting: str = DEFAULT_LIGHTING, progress: "Progress | None" = None,
-                  timings: dict[str, float] | None = None) -> Iterator[np.ndarray]:
+                  lighting: str = DEFAULT_LIGHTING, progress: Progress | None = None,
+                  timings: dict[str, float] | None = None) -> Generator[np.ndarray, None, None]:
     """Yield frames (H, W, 3) uint8 of one clip, or 2-4 clips side by side.
 
     ``results``: InferenceResult-like objects (``vertices`` (T, V, 3) m, ``template``,
@@ -983,7 +989,8 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     the camera preset on its own template (panes of one template look identical) and all
     share the frame clock of :mod:`memorytalker.utils.timeline`: the iterator renders
     the longest clip's frames and a shorter clip holds its last frame, marked "ended"
-    (:meth:`FaceScene.set_ended`, as the studio's comparison pane shows it); ``progress.check()`` is called before each (it may raise
+    (:meth:`FaceScene.set_ended`, as the studio's comparison pane shows it); ``progress.check()`` is called before each
+    (it may raise
     :class:`~memorytalker.utils.progress.Cancelled`). ``timings`` (optional dict) accumulates
     seconds under "setup" (plotter and scenes, incl. pyvista's first import), "render" (VTK
     render + pixel read; the first frame compiles the shaders) and "strip".
@@ -1006,7 +1013,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     k = len(results)
     verts = [vertex_frames(r) for r in results]      # frame by frame: never the whole clip
     n_frames = timeline.common_length(v.shape[0] for v in verts)
-    strips: list[InternalsStrip] | None = None
+    strips: list[InternalsStrip | None] | None = None
     s_h = 0
     if internals_strip:
         s_h = _even(strip_height if strip_height else max(48, height // 5))

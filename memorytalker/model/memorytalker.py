@@ -23,16 +23,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
 from memorytalker.config import ModelConfig
-from memorytalker.model.decoder import (MotionDecoder, PeriodicPositionalEncoding, alignment_mask,
-                                        window_plan, window_weights)
+from memorytalker.model.decoder import (
+    MotionDecoder,
+    PeriodicPositionalEncoding,
+    alignment_mask,
+    window_plan,
+    window_weights,
+)
 from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder
 from memorytalker.model.memory import MotionMemory
 
+if TYPE_CHECKING:
+    from transformers import HubertModel
 
 LOG_GAIN_BOUND = math.log(4.0)  # scale_gain "log": the predicted scale stays within [1/4, 4]
 
@@ -43,7 +51,7 @@ class ContentOutput:
     key_address: torch.Tensor   # (B, T*k, n)
     text_features: torch.Tensor  # (B, T*k, c) f_txt = Linear(n -> c)(logits)
 
-    def at_mesh_rate(self, k: int) -> "ContentOutput":
+    def at_mesh_rate(self, k: int) -> ContentOutput:
         """Average each group of ``k`` content frames into one mesh frame, (B, T, ...)."""
         if k == 1:
             return self
@@ -86,8 +94,9 @@ class MemoryTalker(nn.Module):
         self.cfg = cfg
         n, c = cfg.n_slots, cfg.channels
         release = cfg.variant == "release"
-        self.hubert = None
-        self.content_dropout = None
+        self.hubert: HubertModel | None = None
+        self.content_dropout: nn.Dropout | None = None
+        hidden_dim = cfg.backbone.hidden_dim
         if release:
             from memorytalker.model.speech import build_hubert
 
@@ -95,9 +104,11 @@ class MemoryTalker(nn.Module):
                 from memorytalker.errors import CheckpointError
 
                 raise CheckpointError("model.variant 'release' needs backbone.hubert (the HuBERT config)")
-            self.hubert = build_hubert(cfg.backbone.hubert)
-            self.content_dropout = nn.Dropout(self.hubert.config.final_dropout)
-        self.content_head = nn.Linear(self.hubert.config.hidden_size if release else cfg.backbone.hidden_dim, n)
+            hubert = build_hubert(cfg.backbone.hubert)
+            self.hubert = hubert
+            self.content_dropout = nn.Dropout(hubert.config.final_dropout)
+            hidden_dim = hubert.config.hidden_size
+        self.content_head = nn.Linear(hidden_dim, n)
         self.text_proj = nn.Linear(n, c)
         self.memory = MotionMemory(n, c, cfg.kappa, cfg.key_kappa)
         self.motion_encoder = MotionEncoder(cfg.n_vertices, c, bias=cfg.motion_bias)
@@ -130,7 +141,7 @@ class MemoryTalker(nn.Module):
         (B, T*k, C); the HuBERT transformer and the CTC head run here (so that fine-tuning
         trains them). ``padding_mask`` (B, T*k) True = padding, for HuBERT's attention.
         """
-        if self.hubert is not None:
+        if self.hubert is not None and self.content_dropout is not None:   # the release variant has both
             from memorytalker.model.speech import WINDOW_SECONDS, transformer
 
             rate = self.cfg.fps * self.cfg.frames_per_content
@@ -223,7 +234,7 @@ class MemoryTalker(nn.Module):
         out = self.decoder.head(states)
         return DecodeOutput(out.reshape(b, out.shape[1], -1, 3), inputs.recalled)
 
-    def head_input(self, states: torch.Tensor, inputs: "DecoderInputs", frames: slice) -> torch.Tensor:
+    def head_input(self, states: torch.Tensor, inputs: DecoderInputs, frames: slice) -> torch.Tensor:
         """What the linear vertex head reads for the decoder ``states`` (B, F, c) of the clip
         frames ``frames`` (a slice of F frames), (B, F, c): the states themselves, or with
         ``cfg.memory_skip`` states + P recalled (P = ``memory_skip``, Linear(c -> c)): the
@@ -238,7 +249,7 @@ class MemoryTalker(nn.Module):
     def decoder_inputs(self, content: ContentOutput, weights: torch.Tensor | None = None,
                        recalled: torch.Tensor | None = None,
                        text_keep: torch.Tensor | None = None,
-                       first_frame: int = 0) -> "DecoderInputs":
+                       first_frame: int = 0) -> DecoderInputs:
         """Everything before the transformer (per frame, cheap): stylise + recall; the fusion
         with the text features and the PPE run per decoder window (:meth:`queries`). See
         :meth:`decode` for the arguments."""
@@ -257,13 +268,13 @@ class MemoryTalker(nn.Module):
             text_full = text_full * text_keep[:, None, None]
         return DecoderInputs(text, text_full, recalled, int(first_frame))
 
-    def queries(self, inputs: "DecoderInputs", start: int, end: int) -> torch.Tensor:
+    def queries(self, inputs: DecoderInputs, start: int, end: int) -> torch.Tensor:
         """The decoder's queries (B, end - start, c) of frames ``start..end-1``: text + recalled
         memory, fused, plus the PPE of their clip frames."""
         x = torch.cat([inputs.frame_text[:, start:end], inputs.recalled[:, start:end]], dim=-1)
         return self.ppe(self.fuse(x), inputs.first_frame + start)
 
-    def decoder_states(self, inputs: "DecoderInputs", padding_mask: torch.Tensor | None = None,
+    def decoder_states(self, inputs: DecoderInputs, padding_mask: torch.Tensor | None = None,
                        frames: tuple[int, int] | None = None,
                        cache: dict | None = None) -> torch.Tensor:
         """Decoder states (B, b - a, c) of frames ``frames = (a, b)`` (default: all T).
@@ -287,7 +298,8 @@ class MemoryTalker(nn.Module):
         plan, overlap = window_plan(t, self.cfg.max_frames, self.cfg.period)
         if padding_mask is not None:
             plan = [(0, t)]
-        out = norm = None
+        out: torch.Tensor | None = None
+        norm: torch.Tensor | None = None
         for i, (s, e) in enumerate(plan):
             if e <= a or s >= b:
                 continue
@@ -301,13 +313,14 @@ class MemoryTalker(nn.Module):
                     cache[i] = y
             if len(plan) == 1:
                 return y if (a, b) == (0, t) else y[:, a:b]
-            if out is None:
+            if out is None or norm is None:
                 out = torch.zeros(y.shape[0], b - a, y.shape[-1], device=device, dtype=y.dtype)
                 norm = torch.zeros(b - a, device=device)
             w = window_weights(plan, i, overlap, t, device=device)
             lo, hi = max(s, a), min(e, b)
             out[:, lo - a:hi - a] += y[:, lo - s:hi - s] * w[lo - s:hi - s, None]
             norm[lo - a:hi - a] += w[lo - s:hi - s]
+        assert out is not None and norm is not None  # the plan's windows cover frames a..b
         return out / norm[None, :, None]
 
     def set_identity_style(self) -> None:
@@ -326,7 +339,7 @@ class MemoryTalker(nn.Module):
         for part in (self.style_encoder, self.scale_head, self.style_projection):
             for module in part.modules():
                 if hasattr(module, "reset_parameters"):
-                    module.reset_parameters()
+                    module.reset_parameters()  # type: ignore[operator]  # nn.Module.__getattr__ types it Tensor
 
     def encode_motion(self, offsets: torch.Tensor) -> torch.Tensor:
         """E_m: (B, T, V, 3) ground-truth offsets -> (B, T, c)."""
@@ -334,7 +347,7 @@ class MemoryTalker(nn.Module):
 
     def parameter_counts(self) -> dict[str, int]:
         """Parameters per component (for the benchmark and the model card)."""
-        parts = {
+        parts: dict[str, list[nn.Module]] = {
             **({"hubert": [self.hubert]} if self.hubert is not None else {}),
             "content_head": [self.content_head, self.text_proj],
             "memory": [self.memory],

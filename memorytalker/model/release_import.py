@@ -20,9 +20,10 @@ from __future__ import annotations
 import json
 import logging
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -242,8 +243,7 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     state dict (built on the meta device and assigned the tensors: no random initialisation)."""
     import torch
 
-    from memorytalker.config import (BackboneConfig, ModelConfig, StyleEncoderConfig,
-                                     timing_for)
+    from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig, timing_for
     from memorytalker.model import MemoryTalker
     from memorytalker.model.speech import clean_hubert_config
 
@@ -359,7 +359,7 @@ def release_state_dict(model) -> dict[str, Any]:
         raise MemoryTalkerError("release_state_dict: the model is not of variant 'release'")
     rows = model.cfg.period * (600 // model.cfg.period + 1)
     out = OrderedDict()
-    for k, v in zip(_release_names(list(model.state_dict())), model.state_dict().values()):
+    for k, v in zip(_release_names(list(model.state_dict())), model.state_dict().values(), strict=True):
         out[k] = v.detach().clone()
     out["PPE.pe"] = model.ppe.table(rows)[None].clone()
     return out
@@ -513,7 +513,8 @@ def guess_dataset(src: str | Path) -> str | None:
     except Exception:  # noqa: BLE001 - an unreadable file: the import will say why
         return None
     if isinstance(state, Mapping) and "PPE.pe" not in state:
-        state = next((state[k] for k in ("state_dict", "model", "model_state_dict") if isinstance(state.get(k), Mapping)), state)
+        state = next((state[k] for k in ("state_dict", "model", "model_state_dict")
+                      if isinstance(state.get(k), Mapping)), state)
     pe = state.get("PPE.pe") if isinstance(state, Mapping) else None
     if pe is None:
         return None

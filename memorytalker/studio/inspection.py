@@ -138,7 +138,7 @@ def segments_from_mask(mask: Iterable[bool]) -> list[tuple[int, int]]:
     d = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
     starts = np.flatnonzero(d == 1)
     ends = np.flatnonzero(d == -1)
-    return [(int(s), int(e)) for s, e in zip(starts, ends)]
+    return [(int(s), int(e)) for s, e in zip(starts, ends, strict=True)]
 
 
 def top_slot_segments(result, slot: int) -> list[tuple[int, int]]:
@@ -549,7 +549,7 @@ def slot_effects(engine, clip, *, overrides=None, template: np.ndarray | None = 
                 full, base = neutral + mean[2 * j], neutral + mean[2 * j + 1]
                 disp = np.linalg.norm(mean[2 * j], axis=-1) * 1000.0
                 per_region = {name: float(disp[m].max()) for name, m in masks}
-                top = max(per_region, key=per_region.get) if per_region else ""
+                top = max(per_region, key=lambda name: per_region[name]) if per_region else ""
                 lip = mem = None
                 if gap is not None:
                     g_full = float(gap(full)[0])
@@ -629,7 +629,7 @@ def clip_lip_effect(engine, clip, result, slot: int) -> ClipLipEffect | None:
         return ClipLipEffect(slot, frames, float("nan"), float("nan"))
     overrides = result.overrides
     if overrides.generic:     # slot weights do not apply to the generic memory: its weights
-        from memorytalker.model.inference import Overrides   # are ones, given one by one
+        from memorytalker.model.inference import Overrides  # are ones, given one by one
 
         overrides = Overrides(slot_weights=tuple((k, 1.0) for k in range(int(engine.config.n_slots))))
     without = engine.decode(clip, overrides.with_slot(slot, 0.0), template=result.template)

@@ -32,17 +32,17 @@ import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.utils.events import Observable
 from memorytalker.model.inference import Overrides
 from memorytalker.model.streaming import LiveFrame, StreamConfig, StreamingEngine, result_from_frames
+from memorytalker.utils.events import Observable
 
 log = logging.getLogger(__name__)
 
@@ -154,11 +154,12 @@ class LiveRun:
         self.fps = self.stream.fps
         self.on_frame = on_frame
         self.on_end = on_end
-        self.history: deque[LiveFrame] = deque(maxlen=max(1, int(history)))
+        keep = max(1, int(history))
+        self.history: deque[LiveFrame] = deque(maxlen=keep)
         self.stats = LiveStats()
         self._blocks: deque = deque(maxlen=4096)   # (start, end, t_end) of recent blocks
         self._recent: deque = deque()              # (start, samples): the last history's audio
-        self._keep_samples = int(round((self.history.maxlen + 8) * SAMPLE_RATE / self.fps))
+        self._keep_samples = int(round((keep + 8) * SAMPLE_RATE / self.fps))
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -346,7 +347,7 @@ class LiveRun:
                 self._emit(made)
         except MemoryTalkerError as err:
             reason = str(err)
-        except Exception as err:  # noqa: BLE001 - a bug or device failure: end the run, say why
+        except Exception as err:  # a bug or device failure: end the run, say why
             log.exception("live stream failed")
             reason = f"the live stream failed: {err}"
         finally:

@@ -39,9 +39,10 @@ from __future__ import annotations
 import logging
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Literal
 
 import numpy as np
 
@@ -136,7 +137,7 @@ class Session(Transport):
         """Keep the vertices at and ahead of the playhead computed, in a worker: a result's
         vertices are made chunk by chunk when first read (``model.vertex_track``), and the
         3D view should not have to wait for them."""
-        track = getattr(self.result, "vertices", None)
+        track: Any = getattr(self.result, "vertices", None)   # a VertexTrack, or frames made already
         if not hasattr(track, "prefetch"):
             return
         frame = self.frame
@@ -468,14 +469,14 @@ class Session(Transport):
         frame = min(self.frame, result.n_frames - 1) if keep_frame else 0
         self._set_frame(frame, force=True)
 
-    def _check_motion(self, result, msg: str | None | bool = False) -> None:
+    def _check_motion(self, result, msg: str | None | Literal[False] = False) -> None:
         """Warn once per clip and checkpoint when the model's motion is implausible (``msg``:
         :func:`~memorytalker.model.inference.implausible_motion` of ``result`` when a worker
         has computed it already; False: compute it here)."""
         if msg is False:
             msg = implausible_motion(result, at_frame=min(self.frame, result.n_frames - 1))
         key = (self.engine, self.features)
-        same = all(a is b for a, b in zip(key, self._motion_key))
+        same = all(a is b for a, b in zip(key, self._motion_key, strict=False))
         if msg is not None and (self.motion_warning is None or not same):
             log.warning("%s", msg)
         self.motion_warning, self._motion_key = msg, key
@@ -488,7 +489,7 @@ class Session(Transport):
             return
         key = (self.features, self.template)
         if self.reference is not None and self._reference_key is not None \
-                and all(a is b for a, b in zip(self._reference_key, key)):
+                and all(a is b for a, b in zip(self._reference_key, key, strict=False)):
             return                                   # still the prediction of this clip
         engine, feats, template = self.engine, self.features, self.template
         if engine is None or feats is None:

@@ -61,7 +61,7 @@ class Transport(Observable):
             device or silent timer; ``clock_status`` then says why it is silent).
     """
 
-    EVENT_NAMES = TRANSPORT_EVENTS
+    EVENT_NAMES: tuple[str, ...] = TRANSPORT_EVENTS
     audio: np.ndarray | None = None                   # what the audio clock plays
 
     def __init__(self, clock: Clock | None = None) -> None:
@@ -291,5 +291,5 @@ class Transport(Observable):
         for c in {id(c): c for c in (self._audio_clock, self._silent_clock, self.clock) if c}.values():
             try:
                 c.close()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.debug("closing clock failed", exc_info=True)

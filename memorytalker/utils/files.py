@@ -40,8 +40,8 @@ import stat
 import tempfile
 import threading
 import uuid
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Mapping
 
 from memorytalker.errors import ExportError, MemoryTalkerError
 
@@ -291,7 +291,7 @@ def remove_stale_siblings(dest: str | os.PathLike, tag: str) -> list[Path]:
     A live process's temporaries (another run writing the same output now) are kept."""
     d = Path(dest)
     pattern = re.compile(rf"^\.(.+)(\.{re.escape(tag)}-(\d+)-[0-9a-f]{{8}}.*)$")
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(d.parent.iterdir())
     except OSError:
@@ -377,7 +377,7 @@ class _OutputSet:
         from memorytalker.utils.signals import signals_deferred
 
         with signals_deferred():          # all of them, or (a signal) none
-            for i, (dest, commit, discard) in enumerate(self.pending):
+            for i, (dest, commit, _discard) in enumerate(self.pending):
                 try:
                     commit()
                 except BaseException as err:

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
+from typing import TextIO
 
 __all__ = ["Cancelled", "Progress", "NullProgress", "TqdmProgress", "CallbackProgress",
            "terminal_progress"]
@@ -67,7 +68,7 @@ class Progress:
         if self.cancelled:
             raise Cancelled(f"{self.label or 'job'} cancelled")
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -84,7 +85,7 @@ class TqdmProgress(Progress):
     ``cancel_event`` (optional) lets a signal handler or another thread cancel the job.
     """
 
-    def __init__(self, *, leave: bool = True, disable: bool | None = None, file=None,
+    def __init__(self, *, leave: bool = True, disable: bool | None = None, file: TextIO | None = None,
                  unit: str = "frame", cancel_event: threading.Event | None = None) -> None:
         super().__init__()
         self._leave = leave

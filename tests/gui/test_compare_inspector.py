@@ -33,10 +33,9 @@ def main(qtbot, gui_assets, clips, settings):
     """A main Session on the tiny model with clip A, through the Qt thread-pool runner."""
     import pyvista as pv
 
+    from app.runner import QtRunner
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
-
-    from app.runner import QtRunner
 
     pv.global_theme.multi_samples = 0
     runner = QtRunner()
@@ -97,7 +96,7 @@ def test_two_clips_share_one_clock(qtbot, main, clips, dialogs):
         cw.model.seek(20)
         assert cw.pane_frames() == [20, 20] and main.frame == 0   # its own clock, not the main one
         after = [w.view.points() for w in cw.widgets]
-        for i, (p0, p1) in enumerate(zip(before, after)):
+        for i, (p0, p1) in enumerate(zip(before, after, strict=True)):
             assert not np.allclose(p0, p1), f"pane {i} did not move"
             np.testing.assert_allclose(p1, cw.panes[i].result.vertices[20], atol=1e-6)
         main.seek(5)                                           # the main window's playhead
@@ -192,7 +191,7 @@ def test_a_model_of_another_mesh_is_a_pane_on_its_own_mesh(qtbot, main, clips, d
         assert (a.n_vertices, b.n_vertices) == (main.result.vertices.shape[1], 12)
         assert not cw.model.same_mesh(a, b) and b.triangles.tolist() == tri.tolist()
         cw.model.seek(7)
-        for w, p in zip(cw.widgets, cw.panes):
+        for w, p in zip(cw.widgets, cw.panes, strict=True):
             np.testing.assert_allclose(w.view.points(), p.result.vertices[7], atol=1e-6)
         # each framed by the preset on its own template (two different cameras)
         poses = []
@@ -218,9 +217,7 @@ def test_a_model_of_another_mesh_is_a_pane_on_its_own_mesh(qtbot, main, clips, d
 
 def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
     """A prediction pane coloured by error against a ground-truth pane; live LVE/FVE."""
-    from memorytalker.studio.compare import live_errors
-
-    from memorytalker.studio.compare import ErrorTrack, GroundTruthClip
+    from memorytalker.studio.compare import ErrorTrack, GroundTruthClip, live_errors
 
     r = main.result
     rng = np.random.default_rng(3)
@@ -527,8 +524,8 @@ def test_inspector_shows_the_bundled_samples_phones(qtbot, main, dialogs):
     inspector takes its phones (not the recogniser's, which the phone-head model does not
     get at all) and counts them under the slot's top frames."""
     from app.inspector import SlotInspector
-    from memorytalker.paths import sample_audio
     from memorytalker.data.alignment import read_alignment
+    from memorytalker.paths import sample_audio
 
     main.open_audio(sample_audio())
     qtbot.waitUntil(lambda: main.result is not None and main.audio_path == sample_audio()

@@ -30,9 +30,9 @@ def _shown_frames(win) -> dict[str, float]:
 
 
 def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_after(window, qtbot):
-    from app.compare import show_for
-
     from conftest import wait_idle
+
+    from app.compare import show_for
 
     s = window.session
     wait_idle(qtbot, window)                          # the ARKit solve has drawn its curves
@@ -55,7 +55,7 @@ def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_a
     assert _shown_frames(window) == before            # nothing drawn behind the compare window
     assert window.style_panel.lip_label.text() == lip_before
     now = [w.frame_gate.skipped if w is not window.view else w.frames_skipped for w in gated]
-    assert [n - k for n, k in zip(now, skipped)] == [5] * len(gated)
+    assert [n - k for n, k in zip(now, skipped, strict=True)] == [5] * len(gated)
     cw.model.seek(7)                                  # the compare panes play on their own clock
     np.testing.assert_allclose(cw.widgets[0].view.points(), s.result.vertices[7], atol=1e-6)
 

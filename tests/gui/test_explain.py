@@ -3,6 +3,8 @@ changes you can see, checkpoint facts, the file's own format, one frame count.""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from PySide6.QtCore import QPointF
@@ -17,17 +19,17 @@ def _hover(plot, x: float, y: float) -> None:
 
 
 def _click(plot, x: float, y: float) -> None:
-    from PySide6.QtCore import Qt
     from pyqtgraph.GraphicsScene.mouseEvents import MouseClickEvent
+    from PySide6.QtCore import Qt
 
     class _Press:   # the minimal QGraphicsSceneMouseEvent pyqtgraph reads
         def __init__(self, pos):
             self._pos = pos
 
-        def scenePos(self):
+        def scenePos(self):  # noqa: N802 - the Qt name
             return self._pos
 
-        def screenPos(self):
+        def screenPos(self):  # noqa: N802 - the Qt name
             return self._pos
 
         def button(self):
@@ -56,9 +58,12 @@ def test_every_panel_says_what_it_is(window):
         assert "shape" in PANEL_HELP[helps[0].objectName()[5:]][1].lower() or name == "log"
         assert dock.widget().whatsThis(), name
     assert window.view.whatsThis() and window.transport.whatsThis()
-    for key in ("keys", "style", "retrieved", "waveform", "inspector", "compare", "view"):
+    for key in ("keys", "style", "retrieved", "waveform", "inspector", "view"):
         title, text = PANEL_HELP[key]
-        assert len(text) > 200 and ("T" in text or "n" in text), key
+        # each names the dimensions of what it draws in the docs' italic letters (T frames, n slots, ...)
+        assert len(text) > 200 and re.search(r"<i>[TnNVFKMk]</i>", text), key
+    compare = PANEL_HELP["compare"][1]          # no arrays of its own: it gives its numbers' units
+    assert len(compare) > 200 and "lip gap in mm" in compare and "LVE" in compare
     menu = [a.text() for a in window.menuBar().actions()[-1].menu().actions()]
     assert menu == ["Panel &Guide", "What's &This?", "&Checkpoint Info", "Keyboard Shortcuts"]
     window.actions.trigger("help.guide")
@@ -156,8 +161,9 @@ def test_clicks_open_the_slot_in_the_inspector_and_selectors_stay_in_sync(window
 
 
 def test_style_scale_entry_marks_and_lip_read_out(window, qtbot):
-    from app.panels import SCALE_MAX, SCALE_STEP
     from conftest import wait_idle
+
+    from app.panels import SCALE_MAX, SCALE_STEP
     from memorytalker.media.face import bundled_face_for
 
     s, st = window.session, window.style_panel
@@ -229,6 +235,7 @@ def test_inspector_shows_what_a_slot_moves(window, qtbot):
 
 def test_checkpoint_info_and_implausible_motion(window, qtbot, tmp_path, gui_assets):
     from conftest import wait_idle
+
     from memorytalker.testing import tiny_checkpoint
 
     window.actions.trigger("help.checkpoint")
@@ -276,7 +283,6 @@ def test_status_bar_names_the_files_own_format(window, qtbot, tmp_path):
 @pytest.mark.slow
 def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_path):
     import soundfile as sf
-
     from conftest import wait_idle
 
     t = np.arange(int(0.8 * 16000)) / 16000
