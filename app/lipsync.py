@@ -79,6 +79,7 @@ class PhoneStripItem(pg.GraphicsObject):
     def __init__(self) -> None:
         super().__init__()
         self.setFlag(QGraphicsItem.GraphicsItemFlag.ItemUsesExtendedStyleOption, True)
+        self.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)   # as cache_static
         self.phones: list[Any] = []
         self.starts: list[float] = []
         self.words: list[tuple[float, float, str]] = []

@@ -215,6 +215,8 @@ def label_every_slot(first: pg.AxisItem, second: pg.AxisItem, labels: list[str])
 
 
 def _plain_plot(plot: pg.PlotItem) -> pg.PlotItem:
+    from app.time_axis import cache_static
+
     plot.setMenuEnabled(False)
     plot.hideButtons()
     plot.setMouseEnabled(x=False, y=False)
@@ -222,6 +224,7 @@ def _plain_plot(plot: pg.PlotItem) -> pg.PlotItem:
         ax = plot.getAxis(name)
         ax.setStyle(tickFont=_small_font())
         ax.enableAutoSIPrefix(False)       # values as they are, not "(x0.001)"
+    cache_static(plot)                     # a playhead moves over pixmaps
     return plot
 
 

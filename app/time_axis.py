@@ -12,7 +12,8 @@ over a clock-time axis, with the visible range (drag it to pan) and the playhead
 seek there).
 :class:`Playhead` is the cheap vertical line all of them move per frame (a plain
 ``QGraphicsLineItem``: moving it is one C++ call, where pyqtgraph's ``InfiniteLine``
-recomputes its bounds in Python).
+recomputes its bounds in Python); :func:`cache_static` keeps the curves it passes over in
+pixmaps, so a move repaints a strip a few pixels wide from memory.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ from typing import Any
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QObject, QPointF, Qt, Signal
-from PySide6.QtGui import QFont, QPen
-from PySide6.QtWidgets import QGraphicsLineItem
+from PySide6.QtCore import QObject, QPointF, QRectF, Qt, Signal
+from PySide6.QtGui import QFont, QPen, QPixmapCache
+from PySide6.QtWidgets import QGraphicsItem, QGraphicsLineItem
 
 from app.covered import gate_frames
 from memorytalker.media.audio import SAMPLE_RATE
@@ -42,6 +43,8 @@ class Playhead(QGraphicsLineItem):
 
     def __init__(self, color: str = PLAYHEAD_COLOR, width: float = 2.0, z: float = 10.0) -> None:
         super().__init__()
+        self._pad = 1.0
+        self._rect = QRectF()
         self.setPen(pg.mkPen(color, width=width))
         self.setZValue(z)
         self._x = 0.0
@@ -50,10 +53,24 @@ class Playhead(QGraphicsLineItem):
     def setPen(self, pen) -> None:  # noqa: N802 - Qt name
         pen = QPen(pen)
         pen.setCosmetic(True)
+        self.prepareGeometryChange()
+        self._pad = pen.widthF() / 2.0 + 1.0       # pixels either side of the line
         super().setPen(pen)
 
     def set_span(self, y0: float, y1: float) -> None:
         self.setLine(0.0, float(y0), 0.0, float(y1))
+        self._rect = QRectF(0.0, min(y0, y1), 0.0, abs(float(y1) - float(y0)))
+
+    def boundingRect(self) -> QRectF:  # noqa: N802 - Qt name
+        """The line padded by its pen in pixels: Qt's pads by the pen width in data units,
+        which for a cosmetic pen of 2 px on a waveform in seconds is 2 s, so each move
+        repainted a strip ~100 px wide. The padding follows the scale, which changes only
+        with the transforms of the plot (Qt asks for the rect again then); pyqtgraph's scene
+        units are the view's pixels."""
+        t = self.sceneTransform()
+        px = self._pad / max(abs(t.m11()), 1e-12)
+        py = self._pad / max(abs(t.m22()), 1e-12)
+        return self._rect.adjusted(-px, -py, px, py)
 
     def setValue(self, x: float) -> None:  # noqa: N802 - the InfiniteLine name
         x = float(x)
@@ -63,6 +80,50 @@ class Playhead(QGraphicsLineItem):
 
     def value(self) -> float:
         return self._x
+
+
+CACHED_ITEMS = (pg.PlotCurveItem, pg.LinearRegionItem, pg.InfiniteLine)
+"""The pyqtgraph items :func:`cache_static` draws once into pixmaps: a curve strokes its
+whole path for every strip a playhead exposes. Not axes and images (drawn clipped to the
+strip, cheap; the cache would cut the last pixel of an axis line and round an image's
+column edges differently), nor ScatterPlotItem / TextItem (they paint in the view's
+pixels, not in their own coordinates)."""
+PIXMAP_CACHE_KB = 64 * 1024
+"""Qt's pixmap cache, which holds the item caches: its default 10 MB could evict them and
+then draw an item twice per frame (the main window's cached items take ~2 MB)."""
+
+
+class _CacheChildren:
+    """pyqtgraph's view-box child group calls :meth:`itemsChanged` when an item is added."""
+
+    def __init__(self, group: QGraphicsItem) -> None:
+        self.group = group
+
+    def itemsChanged(self) -> None:  # noqa: N802 - pyqtgraph's name
+        todo = list(self.group.childItems())
+        while todo:
+            item = todo.pop()
+            todo.extend(item.childItems())           # a PlotDataItem's curve, a region's lines
+            if isinstance(item, CACHED_ITEMS) and item.cacheMode() == QGraphicsItem.CacheMode.NoCache:
+                item.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
+
+
+def cache_static(plot: pg.PlotItem) -> None:
+    """Draw the :data:`CACHED_ITEMS` in ``plot``'s view box (now and added later) once into
+    pixmaps (Qt's device-coordinate cache): a :class:`Playhead` moving over a curve then
+    repaints its strip from the pixmap instead of stroking the curve again. Qt draws an item
+    again when it calls ``update()`` (new data, pen) or its transform to the screen changes
+    (a new range, a resize); playheads, bars and other per-frame items are plain Qt items
+    and stay uncached."""
+    if QPixmapCache.cacheLimit() < PIXMAP_CACHE_KB:
+        QPixmapCache.setCacheLimit(PIXMAP_CACHE_KB)
+    group = plot.getViewBox().childGroup
+    listeners = getattr(group, "itemsChangedListeners", None)
+    if listeners is not None and not any(isinstance(x, _CacheChildren) for x in listeners):
+        listener = _CacheChildren(group)
+        plot.static_cache = listener               # the listeners list holds weak references
+        listeners.append(listener)
+        listener.itemsChanged()
 
 
 class TimeNavigator(QObject):
@@ -263,6 +324,7 @@ class OverviewStrip(pg.PlotWidget):
         self.axis.setStyle(tickFont=font, tickLength=-4, tickTextOffset=2)
         self.axis.setHeight(self.AXIS_HEIGHT)
         self.plot.showAxis("bottom")
+        cache_static(self.plot)
         self.plot.getViewBox().setDefaultPadding(0.0)
         self.setToolTip("the whole clip: the shaded range is what the time panels show (drag it); "
                         "click to seek")

@@ -132,3 +132,75 @@ def test_clock_text():
     assert clock_text(599.96, 0.05, True) == "9:59.96"
     assert clock_text(12.0, 2.0, False) == "12 s"
     assert clock_text(2.5, 0.5, False) == "2.5 s"
+
+
+def _pixels(img):
+    from PySide6.QtGui import QImage
+
+    img = img.convertToFormat(QImage.Format.Format_RGB32)
+    rows = np.frombuffer(img.constBits(), np.uint8).reshape(img.height(), img.bytesPerLine())
+    return rows[:, :4 * img.width()].reshape(img.height(), img.width(), 4)[..., :3].copy()
+
+
+def _on_screen_and_uncached(win, view):
+    """(what the X server shows of ``view``'s viewport after the incremental repaints, a
+    full repaint of it with every item cache off): a stale cache differs."""
+    from PySide6.QtCore import QPoint
+    from PySide6.QtWidgets import QApplication, QGraphicsItem
+
+    vp = view.viewport()
+    for _ in range(5):
+        QApplication.processEvents()
+    at = vp.mapTo(win, QPoint(0, 0))
+    shown = win.screen().grabWindow(win.winId(), at.x(), at.y(), vp.width(), vp.height()).toImage()
+    cached = [it for it in view.scene().items() if it.cacheMode() != QGraphicsItem.CacheMode.NoCache]
+    for it in cached:
+        it.setCacheMode(QGraphicsItem.CacheMode.NoCache)
+    fresh = vp.grab().toImage()
+    for it in cached:
+        it.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
+    return _pixels(shown), _pixels(fresh)
+
+
+def test_time_panels_cache_curves_and_repaint_a_narrow_playhead_strip(window, qtbot):
+    """Curves are drawn from pixmaps (app.time_axis.cache_static), the playhead repaints a
+    strip a few pixels wide; what is on screen equals an uncached repaint after frames,
+    a zoom, a new result and a switch to the mel view (no stale pixmap, no trail)."""
+    from PySide6.QtWidgets import QApplication, QGraphicsItem
+
+    w = window
+    s, wf = w.session, w.waveform
+    dc = QGraphicsItem.CacheMode.DeviceCoordinateCache
+    assert wf.curve.curve.cacheMode() == dc and wf.overview.curve.cacheMode() == dc
+    assert wf.tracks.curve.cacheMode() == dc and wf.tracks.item.cacheMode() == dc
+    assert wf.playhead.cacheMode() == QGraphicsItem.CacheMode.NoCache
+    for view, head in ((wf.widget, wf.playhead), (wf.overview, wf.overview.playhead),
+                       (w.keys.glw, w.keys.heat.playhead)):
+        assert view.mapFromScene(head.sceneBoundingRect()).boundingRect().width() <= 10
+
+    def step(frames):
+        for f in frames:
+            s.seek(f)
+            QApplication.processEvents()
+
+    def same():
+        for view in (wf.widget, wf.overview):
+            shown, fresh = _on_screen_and_uncached(w, view)
+            assert shown.shape == fresh.shape and (shown != fresh).any(axis=2).sum() == 0
+
+    step(range(0, 25))
+    same()
+    w.time_navigator.set_range(0.2, 1.0, manual=True)      # a zoom: a new range
+    step(range(10, 20))
+    same()
+    before = wf.tracks.curve.getData()[1].copy()
+    w.style_panel.set_slider_scale(3.0)                    # a new result: a new lip-gap curve
+    qtbot.waitUntil(lambda: s.result is not None and s.result.overrides.style_scale == 3.0
+                    and not s.decode_pending, timeout=30000)
+    wait_idle(qtbot, w)
+    assert not np.array_equal(before, wf.tracks.curve.getData()[1])
+    step(range(20, 28))
+    same()
+    wf.set_mel(True)                                       # the curve hidden, the playhead's pen
+    step(range(28, 34))
+    same()
