@@ -95,6 +95,19 @@ def closure_weights(prob: np.ndarray, low: float = PROB_LOW, high: float = PROB_
     return w.astype(np.float32)
 
 
+def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` (float32) on one thread (``SMALL_OP_THREADS``): numpy's OpenBLAS splits the
+    seal's (n, 3V) x (3V, K) products over every core and on shared cores waits for the
+    descheduled ones (measured on 2 cores at load 6, 16 frames of the bundled head: 580 ms,
+    on one thread 1.8 ms; the studio's comparison panes seal each chunk at the playhead)."""
+    import torch
+
+    from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
+
+    with torch_threads(SMALL_OP_THREADS):
+        return (torch.from_numpy(np.ascontiguousarray(a)) @ torch.from_numpy(b)).numpy()
+
+
 class LipRig:
     """The seal of :mod:`memorytalker.model.closure` (step 2) on the ARKit blendshapes of a face.
 
@@ -139,11 +152,11 @@ class LipRig:
         if live.size == 0:
             return offsets
         wl = w[live]
-        c = off[live].reshape(live.size, -1) @ self.project.T        # (n, K)
+        c = _product(off[live].reshape(live.size, -1), self.project.T)   # (n, K)
         dc = np.zeros_like(c)
         for k in self.parting:
             dc[:, k] = -wl * np.maximum(c[:, k], 0.0)
-        moved = off[live] + (dc @ self.basis).reshape(live.size, self.n_vertices, 3)
+        moved = off[live] + _product(dc, self.basis).reshape(live.size, self.n_vertices, 3)
         g = self.gap(moved) + rest
         target = g - wl * np.maximum(g - SEAL_GAP_M, 0.0)
         alpha = np.maximum((target - g) / self.close_gap, 0.0).astype(np.float32)   # units of mouthClose
