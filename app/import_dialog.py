@@ -73,8 +73,8 @@ class ImportReleaseDialog(QDialog):
         p = Path(text.rsplit(":", 1)[0] if ".pkl:" in text else text)
         is_pkl = p.suffix.lower() == ".pkl" and p.is_file()
         if is_pkl:
-            from memorytalker.data.faceformer import read_templates
             from memorytalker.errors import MemoryTalkerError
+            from memorytalker.media.face import read_templates
 
             try:
                 self.subject.addItems(sorted(read_templates(p)))

@@ -11,7 +11,7 @@ bar; :meth:`SlotInspector.show_slot` from code):
   ``CLIP.phones.json`` sidecar (or phones given with :meth:`SlotInspector.set_phones`);
   else, for a model whose slots are not phones (a motion-trained head, a release model),
   the phones the bundled phone recogniser hears in the same clip
-  (:func:`memorytalker.studio.inspection.recognised_phones`, in a worker);
+  (:func:`memorytalker.model.recogniser.recognised_phones`, in a worker);
   and the list of top-slot time segments;
 * its style weight ``w_s[k]`` (predicted / used) across the loaded clips: the main clip plus
   whatever ``results_provider`` returns (the comparison panes);
@@ -482,7 +482,7 @@ class SlotInspector(QWidget):
 
     def _phone_label(self, slot: int) -> str | None:
         """The phone slot ``slot`` stands for (a phone content head with phone labels), or None."""
-        from memorytalker.data.phones import PHONES
+        from memorytalker.phonetics.phones import PHONES
 
         e = self.session.engine
         labels = self._labels()
@@ -596,7 +596,7 @@ class SlotInspector(QWidget):
         if key not in self._recognised_pending:
             self._recognised_pending.add(key)
             self.pending += 1
-            from memorytalker.studio.inspection import recognised_phones
+            from memorytalker.model.recogniser import recognised_phones
 
             wav = s.audio
 

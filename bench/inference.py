@@ -67,10 +67,10 @@ def make_engine(checkpoint: str | None, tmp: Path):
     if path:
         return Engine.from_checkpoint(path), str(path)
     from memorytalker.config import load_json, model_config_from_dict
-    from memorytalker.data.phones import PHONES
     from memorytalker.media.face import load_face_asset
     from memorytalker.model import MemoryTalker
     from memorytalker.model.checkpoint import save_checkpoint
+    from memorytalker.phonetics.phones import PHONES
 
     asset = load_face_asset()
     mcfg = load_json(Path(__file__).resolve().parents[1] / "configs" / "default.json")["model"]

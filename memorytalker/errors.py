@@ -52,3 +52,8 @@ class AudioInputError(MemoryTalkerError):
 
 class WorkerError(MemoryTalkerError):
     """A worker process died (a signal, the OOM killer) before it finished its item."""
+
+
+class SpeakerMapError(MemoryTalkerError, ValueError):
+    """Inputs of the speaker map that do not fit (no clips, mismatched labels...), and points
+    and labels that do not match in :func:`memorytalker.evaluation.metrics.silhouette`."""

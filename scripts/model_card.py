@@ -65,7 +65,7 @@ MemoryTalker trained by this project on its synthetic multi-speaker corpus.
   (the final layer carries an absolute-position signal), frozen.
 - **Content head**: trained first as a frame-level phone recogniser (cross-entropy on the
   corpus's exact phone labels, {head.get('epochs')} epochs, {head.get('seconds', 0):.0f} s): slot k stands for phone k of
-  `memorytalker.data.phones.PHONES` ({ck.config.n_slots} slots). Frame accuracy: train
+  `memorytalker.phonetics.phones.PHONES` ({ck.config.n_slots} slots). Frame accuracy: train
   {head.get('train_frame_accuracy', float('nan')):.3f}, val {head.get('val_frame_accuracy', float('nan')):.3f}; on the unseen test speakers see the table notes below.
 - **Data**: `memorytalker data synth --out data/synth --seed 0` ({corpus}). Face: the bundled
   CC0 head (4,706 vertices).

@@ -22,9 +22,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from memorytalker.data.phones import BILABIALS, PHONES, frame_phone_labels
-from memorytalker.data.visemes import seal_mask
 from memorytalker.media.face import load_face_asset
+from memorytalker.phonetics.phones import BILABIALS, PHONES, frame_phone_labels
+from memorytalker.phonetics.visemes import seal_mask
 
 
 def load(corpus: Path):

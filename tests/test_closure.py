@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
-from memorytalker.data.phones import PHONES
 from memorytalker.errors import OverrideError
 from memorytalker.media.face import load_face_asset
 from memorytalker.model.closure import SEAL_GAP_M, LipRig, bilabial_probability, closure_weights
 from memorytalker.model.inference import Engine, Overrides
+from memorytalker.phonetics.phones import PHONES
 from memorytalker.testing import tiny_checkpoint
 
 

@@ -353,7 +353,7 @@ def make_synthetic(root: Path, asset, asset_path: Path, frames: int = 9) -> dict
 
 def test_synthetic_corpus(tmp_path):
     asset, asset_path = _face_asset()
-    from memorytalker.data.phones import frame_phone_labels
+    from memorytalker.phonetics.phones import frame_phone_labels
 
     root = tmp_path / "synth"
     made = make_synthetic(root, asset, asset_path)
@@ -420,7 +420,7 @@ def test_templates_pickles_are_read_without_running_code(tmp_path, protocol):
     file is a Python-2 pickle) are read; anything that names a callable is refused."""
     import pickle
 
-    from memorytalker.data.faceformer import read_templates
+    from memorytalker.media.face import read_templates
 
     tpl = {"A": np.arange(12, dtype=np.float32).reshape(4, 3), "B": np.ones((4, 3), np.float64)}
     path = tmp_path / "templates.pkl"

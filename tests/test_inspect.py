@@ -102,7 +102,7 @@ def test_bad_slot_raises(result):
 
 
 def test_phones_for_slot_from_intervals_and_labels():
-    from memorytalker.data.phones import PHONE_INDEX
+    from memorytalker.phonetics.phones import PHONE_INDEX
 
     r = hand_result([0, 0, 1, 1, 1, 0, 2, 2])      # 30 fps: frame k centre (k + .5)/30
     phones = [("aa", 0.0, 2 / 30), ("m", 2 / 30, 4 / 30), ("p", 4 / 30, 6 / 30), ("sil", 6 / 30, 1.0)]

@@ -149,7 +149,7 @@ def test_ground_truth_of_synthetic_speech_passes_and_an_open_mouth_fails():
     """The synthesiser's exact phones and the lip gap of its ground-truth motion: every
     bilabial closes; the same motion 6 mm more open fails at every bilabial, by name."""
     from memorytalker.data.speech import VoiceSpec, synthesize
-    from memorytalker.data.visemes import SpeakingStyle, arkit_weights
+    from memorytalker.phonetics.visemes import SpeakingStyle, arkit_weights
 
     face = load_face_asset()
     utt = synthesize("Bob bought a big blue balloon for mum.", VoiceSpec("festival", "kal_diphone"))
@@ -191,7 +191,7 @@ def default_run():
 
 
 def test_the_content_head_gives_phones_when_nothing_else_does(default_run, tmp_path):
-    from memorytalker.data.phones import PHONES
+    from memorytalker.phonetics.phones import PHONES
 
     engine, res = default_run
     wav = load_audio(CLIP)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from memorytalker.data import phones as P
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.phonetics import phones as P
 
 
 def test_inventory_is_stable():

@@ -40,9 +40,10 @@ def test_session_imports_a_release_pth_once(tmp_path, monkeypatch):
 
 
 def test_recognised_phones_line_up_in_time():
-    from memorytalker.data.phones import PHONES
+    from memorytalker.model.recogniser import phone_recogniser, recognised_phones
     from memorytalker.paths import sample_audio
-    from memorytalker.studio.inspection import phone_recogniser, phones_for_slot, recognised_phones
+    from memorytalker.phonetics.phones import PHONES
+    from memorytalker.studio.inspection import phones_for_slot
 
     wav = load_audio(sample_audio())[:48000]
     rec = phone_recogniser()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from memorytalker.evaluation.metrics import silhouette
 from memorytalker.studio import speaker_map as sm
 
 # -- pure numpy -------------------------------------------------------------------------------
@@ -56,35 +57,35 @@ def test_pca_separates_three_clusters():
     spread = max(Y[labels == k].std(0).max() for k in "abc")
     gaps = [np.linalg.norm(means[i] - means[j]) for i in range(3) for j in range(i + 1, 3)]
     assert min(gaps) > 20 * spread
-    assert sm.silhouette(Y, labels) > 0.9
+    assert silhouette(Y, labels) > 0.9
     # PC1 is the axis-0 direction (sign: largest loading positive -> cluster b on the right)
     assert means[1, 0] > means[0, 0]
 
 
 def test_silhouette_hand_case():
     X = np.array([[0.0], [1.0], [10.0], [11.0]])
-    s = sm.silhouette(X, ["a", "a", "b", "b"])
+    s = silhouette(X, ["a", "a", "b", "b"])
     expected = np.mean([9.5 / 10.5, 8.5 / 9.5, 8.5 / 9.5, 9.5 / 10.5])
     assert s == pytest.approx(expected, rel=1e-12)
     # singleton cluster contributes 0: point 3 alone
-    s2 = sm.silhouette(X, ["a", "a", "a", "b"])
+    s2 = silhouette(X, ["a", "a", "a", "b"])
     a0, b0 = (1 + 10) / 2, 11
     a1, b1 = (1 + 9) / 2, 10
     a2, b2 = (10 + 9) / 2, 1
     exp2 = np.mean([(b0 - a0) / max(a0, b0), (b1 - a1) / max(a1, b1), (b2 - a2) / max(a2, b2), 0.0])
     assert s2 == pytest.approx(exp2, rel=1e-12)
-    assert np.isnan(sm.silhouette(X, ["a"] * 4))
-    assert np.isnan(sm.silhouette(X, ["a", "b", "c", "d"]))
+    assert np.isnan(silhouette(X, ["a"] * 4))
+    assert np.isnan(silhouette(X, ["a", "b", "c", "d"]))
     with pytest.raises(sm.SpeakerMapError):
-        sm.silhouette(X, ["a", "b"])
+        silhouette(X, ["a", "b"])
 
 
 def test_silhouette_separated_vs_shuffled():
     rng = np.random.default_rng(1)
     X, labels = three_clusters(rng, per=30)
-    assert sm.silhouette(X, labels) > 0.8
+    assert silhouette(X, labels) > 0.8
     shuffled = rng.permutation(labels)
-    assert abs(sm.silhouette(X, shuffled)) < 0.1
+    assert abs(silhouette(X, shuffled)) < 0.1
 
 
 # -- collection with a real (tiny) model ---------------------------------------------------------
@@ -142,7 +143,7 @@ def test_collect_from_folder(engine, wav_folder):
     assert -1.0 <= summary["style_silhouette"] <= 1.0
     assert summary["style_ratio_pc1"] >= summary["style_ratio_pc2"]
     assert m.silhouette(["x", "y", "x", "y"]) == pytest.approx(
-        sm.silhouette(m.features("style"), ["x", "y", "x", "y"]))
+        silhouette(m.features("style"), ["x", "y", "x", "y"]))
 
 
 def test_collect_waves_labels_and_cancel(engine):

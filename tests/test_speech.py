@@ -7,10 +7,10 @@ import shutil
 import numpy as np
 import pytest
 
-from memorytalker.data import phones as P
 from memorytalker.data import speech as S
 from memorytalker.data.sentences import SENTENCES, sentence
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.phonetics import phones as P
 
 pytestmark = pytest.mark.skipif(
     shutil.which("espeak-ng") is None or shutil.which("flite") is None or shutil.which("festival") is None,

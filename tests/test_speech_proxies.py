@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from memorytalker.data import alignment as AL
-from memorytalker.data.phones import frame_phone_labels
 from memorytalker.data.speech import VoiceSpec, synthesize
-from memorytalker.data.visemes import SpeakingStyle, arkit_weights
 from memorytalker.evaluation import speech_proxies as SP
 from memorytalker.media.face import load_face_asset
+from memorytalker.phonetics.phones import frame_phone_labels
+from memorytalker.phonetics.visemes import SpeakingStyle, arkit_weights
 from memorytalker.testing import textgrid_text
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,12 +14,12 @@ import pytest
 import soundfile as sf
 
 from memorytalker.data import synth
-from memorytalker.data.phones import PHONES, frame_phone_labels
 from memorytalker.data.sentences import sentence
 from memorytalker.data.speech import VoiceSpec, synthesize
-from memorytalker.data.visemes import ARKIT_NAMES, SpeakingStyle, arkit_weights, seal_mask
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.face import default_face_asset, load_face_asset
+from memorytalker.phonetics.phones import PHONES, frame_phone_labels
+from memorytalker.phonetics.visemes import ARKIT_NAMES, SpeakingStyle, arkit_weights, seal_mask
 
 pytestmark = [
     pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("flite") is None

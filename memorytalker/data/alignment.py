@@ -5,7 +5,7 @@ phone`` per line, seconds; HTK ``.lab`` in 100 ns units) and JSON (``[[phone, st
 ...]``, ``[[word, phone, start, end], ...]`` as in ``../shared/real-speech``, or
 ``{"phones": ...}``: the ``CLIP.phones.json`` sidecar the studio reads beside a clip);
 ARPAbet (with stress digits) and this project's inventory
-(:data:`memorytalker.data.phones.PHONES`) are understood, silence labels (``""``, ``sil``,
+(:data:`memorytalker.phonetics.phones.PHONES`) are understood, silence labels (``""``, ``sil``,
 ``sp``, ``spn``, ``<eps>``, ``+noise+``, ...) become ``sil``. :func:`read_alignment_words`
 also gives each phone its word (a JSON row's, or the TextGrid word tier's interval around
 the phone; None for label files and silences; pocketsphinx's ``the(2)`` read as ``the``); :func:`write_textgrid` writes
@@ -21,8 +21,8 @@ import math
 import re
 from pathlib import Path
 
-from memorytalker.data.phones import PHONES, map_symbol
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.phonetics.phones import PHONES, map_symbol
 from memorytalker.utils.files import check_input_file
 
 __all__ = ["AlignmentError", "normalise_phone", "spoken_word", "read_alignment", "read_alignment_words",

@@ -49,9 +49,9 @@ from memorytalker.data.faceformer import (
     load_vertex_indices,
     parse_sequence_name,
     read_npy_header,
-    read_templates,
 )
 from memorytalker.errors import DatasetError
+from memorytalker.media.face import read_templates
 from memorytalker.utils.files import check_input_file, sha256_file
 
 log = logging.getLogger(__name__)
@@ -134,7 +134,7 @@ class SequenceInfo:
 class Sequence:
     """One utterance: audio path, vertices (T, V, 3) float32 in metres at ``fps``, template.
 
-    ``phone_labels`` (T,) int64 indexes :data:`memorytalker.data.phones.PHONES` (synthetic
+    ``phone_labels`` (T,) int64 indexes :data:`memorytalker.phonetics.phones.PHONES` (synthetic
     corpus only, else ``None``); ``style`` holds the speaker's true style parameters (synthetic
     only). Audio is not kept in memory: :meth:`load_audio` reads it (16 kHz mono float32).
     """
@@ -439,7 +439,7 @@ class TalkingFaceDataset:
     def _phone_labels(self, info: SequenceInfo) -> np.ndarray | None:
         if info.phones is None:
             return None
-        from memorytalker.data.phones import frame_phone_labels
+        from memorytalker.phonetics.phones import frame_phone_labels
 
         labels = frame_phone_labels([list(p) for p in info.phones], info.n_frames, fps=self.fps)
         return np.asarray(labels, dtype=np.int64)

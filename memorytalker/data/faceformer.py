@@ -8,13 +8,14 @@ The layout (FaceFormer's preprocessing, also written by ``memorytalker data synt
     ROOT/templates.pkl                          pickle {subject: (V, 3)}, latin-1 encoded
 
 Everything here reads headers or small files only; vertex arrays are read by the dataset when
-an item is accessed.
+an item is accessed. ``templates.pkl`` is read by
+:func:`memorytalker.media.face.read_templates` (templates are faces: the template loaders
+read it too).
 """
 
 from __future__ import annotations
 
 import logging
-import pickle
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import DatasetError
-from memorytalker.utils.files import check_input_file
+from memorytalker.utils.files import check_input_file, read_pickle_latin1
 
 log = logging.getLogger(__name__)
 
@@ -44,75 +45,6 @@ def parse_sequence_name(stem: str) -> tuple[str, int]:
     if m is None:
         raise ValueError(f"{stem!r} is not <subject>_<sentenceNN>")
     return m.group("subject"), int(m.group("num"))
-
-
-#: The only globals a dataset pickle may name: numpy arrays, dtypes and scalars, and plain
-#: containers. Anything else (a class, a function to call) is refused before it runs.
-_SAFE_PICKLE_GLOBALS = frozenset({
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
-    ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
-    ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy", "array"), ("collections", "OrderedDict"),
-    ("builtins", "bytearray"), ("_codecs", "encode"),  # protocol-2 pickles carry array bytes as text
-})
-
-
-class _ArrayUnpickler(pickle.Unpickler):
-    """An unpickler that builds numpy arrays and containers and nothing else."""
-
-    def find_class(self, module: str, name: str):
-        if (module, name) in _SAFE_PICKLE_GLOBALS:
-            return super().find_class(module, name)
-        raise pickle.UnpicklingError(f"refused {module}.{name}: only numpy arrays and plain containers are read")
-
-
-def read_pickle_latin1(path: Path, what: str) -> Any:
-    """Unpickle ``path`` with ``encoding="latin-1"`` (Python-2 pickles of numpy arrays).
-
-    A restricted unpickler: only numpy arrays, dtypes, scalars and plain containers are built,
-    so a pickle that would run code is refused without running it. Raises
-    :class:`DatasetError` naming ``path`` when it is missing, unreadable or refused.
-    """
-    path = check_input_file(path, DatasetError, what)
-    if not path.is_file():
-        raise DatasetError(f"{what} not found: {path}")
-    try:
-        with path.open("rb") as f:
-            return _ArrayUnpickler(f, encoding="latin-1").load()
-    except Exception as exc:  # any unpickling failure is a bad file
-        raise DatasetError(f"cannot read {what} {path}: {type(exc).__name__}: {exc}") from exc
-
-
-def read_templates(path: Path) -> dict[str, np.ndarray]:
-    """Read ``templates.pkl``: ``{subject: (V, 3) float32}``.
-
-    Values given flat as ``(3V,)`` are reshaped. Raises :class:`DatasetError` naming the file
-    and the subject for anything that is not a finite (V, 3) array.
-    """
-    path = Path(path)
-    raw = read_pickle_latin1(path, "templates file")
-    if not isinstance(raw, Mapping):
-        raise DatasetError(f"templates file {path} holds a {type(raw).__name__}, "
-                           "expected a dict {subject: (V, 3) array}")
-    out: dict[str, np.ndarray] = {}
-    for key, value in raw.items():
-        subject = key.decode("latin-1") if isinstance(key, bytes) else str(key)
-        try:
-            arr = np.asarray(value, dtype=np.float32)
-        except (TypeError, ValueError) as exc:
-            raise DatasetError(f"template of subject {subject!r} in {path} is not numeric: "
-                               f"{exc}") from exc
-        if arr.ndim == 1 and arr.size % 3 == 0:
-            arr = arr.reshape(-1, 3)
-        if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] == 0:
-            raise DatasetError(f"template of subject {subject!r} in {path} has shape "
-                               f"{tuple(np.shape(value))}, expected (V, 3)")
-        if not np.all(np.isfinite(arr)):
-            raise DatasetError(f"template of subject {subject!r} in {path} has NaN/inf values")
-        out[subject] = np.ascontiguousarray(arr)
-    if not out:
-        raise DatasetError(f"templates file {path} is empty")
-    return out
 
 
 @dataclass(frozen=True)
@@ -201,7 +133,7 @@ def load_vertex_indices(spec: Any, role: str, n_vertices: int | None = None) -> 
             raise DatasetError(f"{role} index file not found: {path}")
         suffix = path.suffix.lower()
         if suffix == ".pkl":
-            masks = read_pickle_latin1(path, f"{role} mask file")
+            masks = read_pickle_latin1(path, f"{role} mask file", DatasetError)
             if not isinstance(masks, Mapping):
                 raise DatasetError(f"{path} holds a {type(masks).__name__}, expected a dict "
                                    "{region: vertex indices} like FLAME_masks.pkl")

@@ -29,8 +29,8 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.phonetics.phones import fill_silence
 
-from .phones import fill_silence
 from .speech import active_rms
 
 NOISE_KINDS = ("white", "pink", "brown", "hum", "babble")

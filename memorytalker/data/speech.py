@@ -52,8 +52,7 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
-
-from .phones import fill_silence, map_phones
+from memorytalker.phonetics.phones import fill_silence, map_phones
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +122,7 @@ class Utterance:
 
     wav: (N,) float32 at 16 kHz in [-1, 1].
     raw_phones: ``[(engine_symbol, start_s, end_s)]`` as the engine reported them.
-    phones: ``[(inventory_phone, start_s, end_s)]`` (see :mod:`memorytalker.data.phones`),
+    phones: ``[(inventory_phone, start_s, end_s)]`` (see :mod:`memorytalker.phonetics.phones`),
         covering ``0 .. duration`` without holes (``sil`` where the engine reported nothing).
     """
 

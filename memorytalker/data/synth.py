@@ -12,7 +12,7 @@ training speaker uses. **Sentences**: each training speaker says ``per_speaker``
 sentences 1-60 (a rotating window, so every sentence is said by many speakers), val and test
 speakers say all of 61-80, which no training speaker says (:mod:`memorytalker.data.sentences`).
 
-**Hidden style** (:class:`~memorytalker.data.visemes.SpeakingStyle`), audible so that an
+**Hidden style** (:class:`~memorytalker.phonetics.visemes.SpeakingStyle`), audible so that an
 audio-only style encoder can infer it for unseen speakers, plus a part that is not:
 
 - ``amplitude`` (mouth-opening scale, 0.6..1.4) rises with **loudness**: linear in dB of the
@@ -65,11 +65,11 @@ import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.phonetics.phones import PHONES
+from memorytalker.phonetics.visemes import STYLE_PARAMETERS, SpeakingStyle, arkit_weights
 
-from .phones import PHONES
 from .sentences import EVAL_SENTENCES, SENTENCES, TRAIN_SENTENCES
 from .speech import VoiceSpec, synthesize_many
-from .visemes import STYLE_PARAMETERS, SpeakingStyle, arkit_weights
 from .voices import speaker_voices
 
 log = logging.getLogger(__name__)

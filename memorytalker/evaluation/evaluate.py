@@ -98,7 +98,7 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     the bilabial closure mode of the decode (:class:`~memorytalker.model.inference.Overrides`)."""
     import torch
 
-    from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r
+    from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r, silhouette
     from memorytalker.evaluation.speech_proxies import bilabial_tightest
     from memorytalker.media.face import load_face_asset
     from memorytalker.model.inference import Overrides
@@ -190,8 +190,6 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     if lip_gap_pairs is not None and len(speakers) >= 2:
         results.update(_speaker_order(speakers))
     if not generic and len(speakers) >= 2:
-        from memorytalker.studio.speaker_map import silhouette
-
         results["style_silhouette"] = silhouette(np.stack(style_features), [q.subject for q in seqs])
     results["mode"] = "oracle" if oracle else ("generic" if generic else "stylised")
     results["closure"] = closure if engine.closure(closure) is not None else "off"

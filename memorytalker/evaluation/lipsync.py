@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.model.recogniser import recognised_phones
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +58,7 @@ another clip (forced aligners stay within the audio)."""
 
 @dataclass(frozen=True)
 class Phone:
-    """One phone of a clip: an inventory phone (:data:`memorytalker.data.phones.PHONES`), its
+    """One phone of a clip: an inventory phone (:data:`memorytalker.phonetics.phones.PHONES`), its
     interval in seconds and the word it belongs to (None: unknown or silence)."""
 
     phone: str
@@ -416,10 +417,10 @@ def align_transcript(wav: np.ndarray, text: str, sr: int = 16000) -> ClipPhones:
 def content_head_phones(result: Any, engine: Any = None, wav: np.ndarray | None = None) -> ClipPhones:
     """The model's own phones of ``result`` (source "content head"): the arg-max of its
     content logits per frame when ``engine``'s slots are the phones
-    (:data:`memorytalker.data.phones.PHONES`), else of the bundled phone recogniser on
-    ``wav`` (:func:`memorytalker.studio.inspection.recognised_phones`). Runs of one phone
+    (:data:`memorytalker.phonetics.phones.PHONES`), else of the bundled phone recogniser on
+    ``wav`` (:func:`memorytalker.model.recogniser.recognised_phones`). Runs of one phone
     become one phone, frame ``k`` covering ``[k, k + 1) / fps``."""
-    from memorytalker.data.phones import PHONES
+    from memorytalker.phonetics.phones import PHONES
 
     n, fps = int(result.n_frames), float(result.fps)
     labels_ok = engine is not None and list(getattr(engine, "slot_labels", []) or []) == list(PHONES)
@@ -430,8 +431,6 @@ def content_head_phones(result: Any, engine: Any = None, wav: np.ndarray | None 
         if wav is None:
             raise MemoryTalkerError("this checkpoint's slots are not phones: the phone recogniser "
                                     "needs the clip's audio")
-        from memorytalker.studio.inspection import recognised_phones
-
         labels = recognised_phones(wav, n, fps)
         detail = "arg-max per frame of the bundled phone recogniser (this checkpoint's slots are not phones)"
     labels = np.asarray(labels, np.int64)

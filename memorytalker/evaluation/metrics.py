@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.errors import MemoryTalkerError
+from memorytalker.errors import MemoryTalkerError, SpeakerMapError
 
 logger = logging.getLogger(__name__)
 
@@ -54,6 +54,7 @@ __all__ = [
     "dtw",
     "mouth_opening_amplitude",
     "pearson_r",
+    "silhouette",
     "MetricAccumulator",
     "format_table",
 ]
@@ -341,6 +342,42 @@ def pearson_r(x: Any, y: Any) -> float:
 
 # --------------------------------------------------------------------------------------------
 # corpus level
+
+
+def silhouette(X: Any, labels: Sequence[Any]) -> float:
+    """Mean silhouette coefficient of ``labels`` on points ``X`` (N, D), Euclidean, in [-1, 1].
+
+    For point i: ``a`` = mean distance to the other members of its cluster, ``b`` = the
+    smallest mean distance to the members of another cluster, ``s = (b - a) / max(a, b)``
+    (0 for a point alone in its cluster, and 0 when a = b = 0). Near 1: tight separated
+    clusters; near 0: no structure; negative: points sit closer to another cluster.
+    Returns NaN when there are fewer than 2 clusters or as many clusters as points.
+    """
+    A = np.asarray(X, dtype=np.float64)
+    if A.ndim == 1:
+        A = A[:, None]
+    lab = np.asarray([str(x) for x in labels])
+    if A.ndim != 2 or A.shape[0] != lab.shape[0]:
+        raise SpeakerMapError(f"silhouette: {lab.shape[0]} labels for points of shape {A.shape}")
+    uniq, inv = np.unique(lab, return_inverse=True)
+    n = A.shape[0]
+    if len(uniq) < 2 or len(uniq) >= n:
+        return float("nan")
+    sq = np.sum(A * A, axis=1)
+    d = np.sqrt(np.maximum(sq[:, None] + sq[None, :] - 2.0 * A @ A.T, 0.0))
+    np.fill_diagonal(d, 0.0)
+    onehot = np.zeros((n, len(uniq)))
+    onehot[np.arange(n), inv] = 1.0
+    sizes = onehot.sum(axis=0)                       # (K,)
+    sums = d @ onehot                                # (N, K) total distance to each cluster
+    own = sizes[inv] - 1.0
+    a = np.where(own > 0, sums[np.arange(n), inv] / np.maximum(own, 1.0), 0.0)
+    mean_other = sums / sizes[None, :]
+    mean_other[np.arange(n), inv] = np.inf
+    b = mean_other.min(axis=1)
+    denom = np.maximum(a, b)
+    s = np.where((own > 0) & (denom > 0), (b - a) / np.where(denom > 0, denom, 1.0), 0.0)
+    return float(np.mean(s))
 
 
 @dataclass

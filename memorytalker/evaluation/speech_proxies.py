@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.data.phones import BILABIALS, fill_silence, frame_times
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.phonetics.phones import BILABIALS, fill_silence, frame_times
 
 OPEN_VOWELS = frozenset({"aa", "ae", "ao", "aw", "ay"})
 LEAD_GUARD_S = 0.1

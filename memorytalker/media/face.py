@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.errors import TemplateError
+from memorytalker.errors import DatasetError, TemplateError
 from memorytalker.paths import default_face_asset
-from memorytalker.utils.files import check_input_file
+from memorytalker.utils.files import check_input_file, read_pickle_latin1
 
 log = logging.getLogger(__name__)
 
@@ -388,13 +388,47 @@ def load_face_asset(path: str | os.PathLike[str] | None = None) -> FaceAsset:
     return face
 
 
+def read_templates(path: Path) -> dict[str, np.ndarray]:
+    """Read a FaceFormer ``templates.pkl`` (VOCASET, BIWI, the synthetic corpus):
+    ``{subject: (V, 3) float32}``, with the restricted unpickler of
+    :func:`memorytalker.utils.files.read_pickle_latin1`.
+
+    Values given flat as ``(3V,)`` are reshaped. Raises :class:`DatasetError` naming the file
+    and the subject for anything that is not a finite (V, 3) array.
+    """
+    path = Path(path)
+    raw = read_pickle_latin1(path, "templates file", DatasetError)
+    if not isinstance(raw, Mapping):
+        raise DatasetError(f"templates file {path} holds a {type(raw).__name__}, "
+                           "expected a dict {subject: (V, 3) array}")
+    out: dict[str, np.ndarray] = {}
+    for key, value in raw.items():
+        subject = key.decode("latin-1") if isinstance(key, bytes) else str(key)
+        try:
+            arr = np.asarray(value, dtype=np.float32)
+        except (TypeError, ValueError) as exc:
+            raise DatasetError(f"template of subject {subject!r} in {path} is not numeric: "
+                               f"{exc}") from exc
+        if arr.ndim == 1 and arr.size % 3 == 0:
+            arr = arr.reshape(-1, 3)
+        if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] == 0:
+            raise DatasetError(f"template of subject {subject!r} in {path} has shape "
+                               f"{tuple(np.shape(value))}, expected (V, 3)")
+        if not np.all(np.isfinite(arr)):
+            raise DatasetError(f"template of subject {subject!r} in {path} has NaN/inf values")
+        out[subject] = np.ascontiguousarray(arr)
+    if not out:
+        raise DatasetError(f"templates file {path} is empty")
+    return out
+
+
 TEMPLATE_SUFFIXES = (".npy", ".obj", ".ply", ".pkl")
 
 
 def load_template_file(path: str | Path) -> np.ndarray:
     """A user's neutral template, vertices only: .npy (V,3) or (3V,), .obj, .ply, or a
     FaceFormer ``templates.pkl`` as ``templates.pkl:SUBJECT`` (``templates.pkl`` alone when it
-    holds one subject; read with the restricted unpickler of ``memorytalker.data.faceformer``).
+    holds one subject; read by :func:`read_templates`).
 
     Returns:
         (V,3) float32, in the file's units (metres expected).
@@ -426,8 +460,6 @@ def load_template_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]
     suffix = p.suffix.lower()
     try:
         if suffix == ".pkl":
-            from memorytalker.data.faceformer import read_templates
-
             templates = read_templates(p)
             if subject is None and len(templates) == 1:
                 subject = next(iter(templates))

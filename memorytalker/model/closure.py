@@ -67,8 +67,8 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 
 def bilabial_probability(logits: np.ndarray) -> np.ndarray:
     """(T,) float64 probability of /m b p/ per frame of phone-head ``logits`` (T, P) over
-    :data:`memorytalker.data.phones.PHONES`."""
-    from memorytalker.data.phones import BILABIALS, PHONES
+    :data:`memorytalker.phonetics.phones.PHONES`."""
+    from memorytalker.phonetics.phones import BILABIALS, PHONES
 
     z = np.asarray(logits, np.float64)
     z = z - z.max(axis=1, keepdims=True)
@@ -102,7 +102,7 @@ class LipRig:
     ``lip_pairs`` (L, 2) the (upper, lower) vertex pairs of the lip gap."""
 
     def __init__(self, basis: np.ndarray, names: Any, lip_pairs: np.ndarray) -> None:
-        from memorytalker.data.visemes import PARTING_CHANNELS
+        from memorytalker.phonetics.visemes import PARTING_CHANNELS
 
         b = np.asarray(basis, np.float64)
         self.n_vertices = int(b.shape[1])
@@ -166,8 +166,8 @@ class Closure:
         checkpoint's content head is not a phone recogniser (the release variant, a
         motion-trained head) or when the bundled face (whose blendshapes are the rig) does
         not fit its mesh."""
-        from memorytalker.data.phones import PHONES
         from memorytalker.media.face import bundled_face_for
+        from memorytalker.phonetics.phones import PHONES
 
         cfg = engine.config
         if mode == "off" or cfg.variant != "compact" or cfg.head != "phone" or cfg.n_slots != len(PHONES):

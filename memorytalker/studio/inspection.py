@@ -11,7 +11,8 @@ Terms (shapes per clip; ``T`` mesh frames, ``n`` slots, ``c`` channels, ``V`` ve
   half-open ``[start, end)`` frame ranges (seconds: ``start / fps`` .. ``end / fps``);
 * phones of a slot: the phones under its top frames (from a synthetic-corpus
   ``Sequence.phone_labels`` or an utterance's ``[(phone, start_s, end_s)]``, or, for any
-  clip, the phones the bundled phone recogniser hears in it: :func:`recognised_phones`);
+  clip, the phones the bundled phone recogniser hears in it:
+  :func:`memorytalker.model.recogniser.recognised_phones`);
 * style weight: ``w_s[k]`` as predicted from the clip's audio and as used (after overrides);
 * slot-alone mesh: what the decoder makes when every frame reads slot ``k`` only, see
   :func:`slot_alone_mesh`;
@@ -35,7 +36,6 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -58,8 +58,6 @@ __all__ = [
     "phones_for_audio",
     "region_motion",
     "motion_arrows",
-    "phone_recogniser",
-    "recognised_phones",
     "slot_style_weights",
     "slot_alone_mesh",
     "SlotEffect",
@@ -155,7 +153,7 @@ def top_slot_segments(result, slot: int) -> list[tuple[int, int]]:
 
 def _frame_phones(phones: Any, n_frames: int, fps: float) -> np.ndarray:
     """(T,) int64 phone index per frame from intervals or per-frame labels."""
-    from memorytalker.data.phones import frame_phone_labels
+    from memorytalker.phonetics.phones import frame_phone_labels
 
     if isinstance(phones, np.ndarray) and phones.ndim == 1 and np.issubdtype(phones.dtype, np.integer):
         labels = phones.astype(np.int64)
@@ -180,7 +178,7 @@ def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
         ``{phone: count}`` ordered by count (descending), then phone inventory order; the
         counts sum to ``len(top_slot_frames(result, slot))``.
     """
-    from memorytalker.data.phones import PHONES
+    from memorytalker.phonetics.phones import PHONES
 
     frames = top_slot_frames(result, slot)
     if phones is None:
@@ -189,37 +187,6 @@ def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
     counts = np.bincount(labels[frames], minlength=len(PHONES)) if frames.size else np.zeros(len(PHONES), int)
     order = sorted((i for i in range(counts.size) if counts[i] > 0), key=lambda i: (-counts[i], i))
     return {(PHONES[i] if i < len(PHONES) else f"#{i}"): int(counts[i]) for i in order}
-
-
-@lru_cache(maxsize=1)
-def phone_recogniser():
-    """The bundled default checkpoint's Engine, whose content head is a frame-level phone
-    recogniser (slot k = phone k of :data:`memorytalker.data.phones.PHONES`). CheckpointError
-    when the bundled checkpoint is missing or its head is not a phone head."""
-    from memorytalker.data.phones import PHONES
-    from memorytalker.errors import CheckpointError
-    from memorytalker.model.inference import Engine
-
-    engine = Engine.from_checkpoint(None)
-    if engine.config.head != "phone" or list(engine.config.slot_labels or []) != list(PHONES):
-        raise CheckpointError("the bundled checkpoint's content head is not the phone recogniser")
-    return engine
-
-
-def recognised_phones(wav: np.ndarray, n_frames: int, fps: float, recogniser: Any = None) -> np.ndarray:
-    """(T,) int64 phone index per mesh frame of a clip, recognised by the bundled phone
-    recogniser (:func:`phone_recogniser`: the default checkpoint's content head, arg-max per
-    frame) on the same audio. Frame ``t`` takes the recogniser's frame under its centre
-    ``(t + 0.5) / fps``, so models at another frame rate (BIWI's 25 fps) line up in time.
-
-    These are recognised phones, not ground truth; they let :func:`phones_for_slot` say which
-    phones a slot fires on for models whose slots have no phone meaning (the release's).
-    """
-    engine = recogniser if recogniser is not None else phone_recogniser()
-    clip = engine.encode(np.asarray(wav, dtype=np.float32))
-    labels = clip.content.logits[0].argmax(-1).cpu().numpy().astype(np.int64)
-    idx = np.floor((np.arange(int(n_frames)) + 0.5) / float(fps) * float(engine.config.fps)).astype(np.int64)
-    return labels[np.clip(idx, 0, labels.size - 1)]
 
 
 def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:

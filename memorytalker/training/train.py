@@ -374,7 +374,7 @@ def label_slots(model, clips: list[Clip], k: int, device, top: int = 2) -> list[
     """
     import torch
 
-    from memorytalker.data.phones import PHONES
+    from memorytalker.phonetics.phones import PHONES
 
     n = model.cfg.n_slots
     sums = torch.zeros(len(PHONES), n)
@@ -501,9 +501,9 @@ def train_stage(run: RunConfig, stage: int, *, init: str | Path | None = None, r
     import torch
 
     from memorytalker.backbones import load_backbone
-    from memorytalker.data.phones import PHONES
     from memorytalker.model import MemoryTalker
     from memorytalker.model.checkpoint import build_model, load_checkpoint, save_checkpoint
+    from memorytalker.phonetics.phones import PHONES
     from memorytalker.training.report import EpochReport
     from memorytalker.utils.progress import terminal_progress
 

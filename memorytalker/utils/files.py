@@ -34,6 +34,7 @@ import errno
 import hashlib
 import logging
 import os
+import pickle
 import re
 import shutil
 import stat
@@ -42,6 +43,7 @@ import threading
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 from memorytalker.errors import ExportError, MemoryTalkerError
 
@@ -50,7 +52,7 @@ log = logging.getLogger(__name__)
 __all__ = ["sha256_file", "check_output_path", "atomic_output", "claim_output", "temp_sibling",
            "remove_path", "output_error", "output_path_arg", "removing_new_empty_dirs",
            "check_not_an_input", "remove_stale_siblings", "check_input_file", "output_set",
-           "special_file_kind", "NAME_MAX", "commit_output"]
+           "special_file_kind", "NAME_MAX", "commit_output", "read_pickle_latin1"]
 
 #: The longest file name (bytes) the usual file systems take (ext4, xfs, btrfs, tmpfs, NTFS).
 NAME_MAX = 255
@@ -114,6 +116,45 @@ def check_input_file(path: str | os.PathLike, error: type[MemoryTalkerError] = M
     if kind is not None:
         raise error(f"{p}: not a regular file ({kind}); give the {what} as an ordinary file")
     return p
+
+
+#: The only globals a pickle read by :func:`read_pickle_latin1` may name: numpy arrays, dtypes and scalars, and plain
+#: containers. Anything else (a class, a function to call) is refused before it runs.
+_SAFE_PICKLE_GLOBALS = frozenset({
+    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
+    ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy", "array"), ("collections", "OrderedDict"),
+    ("builtins", "bytearray"), ("_codecs", "encode"),  # protocol-2 pickles carry array bytes as text
+})
+
+
+class _ArrayUnpickler(pickle.Unpickler):
+    """An unpickler that builds numpy arrays and containers and nothing else."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in _SAFE_PICKLE_GLOBALS:
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"refused {module}.{name}: only numpy arrays and plain containers are read")
+
+
+def read_pickle_latin1(path: str | os.PathLike, what: str,
+                       error: type[MemoryTalkerError] = MemoryTalkerError) -> Any:
+    """Unpickle ``path`` with ``encoding="latin-1"`` (Python-2 pickles of numpy arrays).
+
+    A restricted unpickler: only numpy arrays, dtypes, scalars and plain containers are built,
+    so a pickle that would run code is refused without running it (FaceFormer's
+    ``templates.pkl``, FLAME's ``FLAME_masks.pkl``). Raises ``error`` naming ``path`` when it
+    is missing, unreadable or refused.
+    """
+    path = check_input_file(path, error, what)
+    if not path.is_file():
+        raise error(f"{what} not found: {path}")
+    try:
+        with path.open("rb") as f:
+            return _ArrayUnpickler(f, encoding="latin-1").load()
+    except Exception as exc:  # any unpickling failure is a bad file
+        raise error(f"cannot read {what} {path}: {type(exc).__name__}: {exc}") from exc
 
 
 def _output_target(p: Path) -> Path:

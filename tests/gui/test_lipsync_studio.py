@@ -165,7 +165,7 @@ def test_help_for_the_strip_the_curve_and_the_check(window):
 def test_the_closure_step_is_a_switch_and_the_curve_shades_where_it_sealed(window, qtbot, tmp_path):
     """Style > Bilabial Closure (C) switches the decode's closure step; the lip-gap curve is
     shaded by its weights; a checkpoint it does not apply to leaves the switch disabled."""
-    from memorytalker.data.phones import PHONES
+    from memorytalker.phonetics.phones import PHONES
     from memorytalker.testing import tiny_checkpoint
 
     s, act = window.session, window.actions["style.closure"]

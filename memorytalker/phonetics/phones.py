@@ -117,7 +117,7 @@ def map_symbol(symbol: str, engine: str) -> tuple[str, ...]:
     except KeyError:
         raise MemoryTalkerError(
             f"phone symbol {symbol!r} of engine {engine!r} is not in the phone map "
-            f"(memorytalker/data/phones.py)") from None
+            f"(memorytalker/phonetics/phones.py)") from None
 
 
 def map_phones(raw: Sequence[tuple[str, float, float]], engine: str
