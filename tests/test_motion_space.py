@@ -9,8 +9,8 @@ import torch
 
 from memorytalker.config import TrainConfig
 from memorytalker.training import losses as L
+from memorytalker.training.batch import Batch
 from memorytalker.training.motion_space import MotionSpace
-from memorytalker.training.train import Batch
 
 V, K, C, B, T = 40, 6, 8, 3, 11
 

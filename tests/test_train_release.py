@@ -77,9 +77,9 @@ def test_finetune_gradient_reaches_the_transformer_not_the_cnn(setup):
     from memorytalker.config import BackboneConfig, TrainConfig, model_config_from_dict
     from memorytalker.model import MemoryTalker
     from memorytalker.model.speech import clean_hubert_config, frame_rule
+    from memorytalker.training.batch import Clip, collate
     from memorytalker.training.motion_space import MotionSpace
     from memorytalker.training.objectives import Stage1Objective
-    from memorytalker.training.train import Clip, collate
 
     _, _, hub = setup
     bb = load_backbone(BackboneConfig(name="hubert", path=str(hub)))

@@ -51,7 +51,7 @@ def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 6
     """
     import torch
 
-    from memorytalker.training.train import Batch
+    from memorytalker.training.batch import Batch
 
     model = engine.model
     head = model.decoder.head

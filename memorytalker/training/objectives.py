@@ -1,7 +1,7 @@
 """The training objectives as ``torch.nn.Module``s, so that DistributedDataParallel wraps one
 forward: step 0 (phone head), stage 1 (memorizing) and stage 2 (animating).
 
-Each ``forward(batch)`` takes a :class:`memorytalker.training.train.Batch` and returns
+Each ``forward(batch)`` takes a :class:`memorytalker.training.batch.Batch` and returns
 ``(loss, {name: float})``. Vertex terms come from a
 :class:`~memorytalker.training.motion_space.MotionSpace` (dense, or in the corpus's motion
 basis), weighted by :func:`memorytalker.training.losses.weighted_total`.
@@ -9,17 +9,13 @@ basis), weighted by :func:`memorytalker.training.losses.weighted_total`.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 from torch import nn
 
 from memorytalker.config import TrainConfig
 from memorytalker.training import losses
+from memorytalker.training.batch import Batch
 from memorytalker.training.motion_space import MotionSpace
-
-if TYPE_CHECKING:  # pragma: no cover
-    from memorytalker.training.train import Batch
 
 __all__ = ["PhoneHeadObjective", "Stage1Objective", "Stage2Objective"]
 

@@ -48,6 +48,7 @@ from memorytalker.config import (
     with_dataset_timing,
 )
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.training.batch import Clip, collate
 from memorytalker.utils.device import add_device_argument, resolve_device
 from memorytalker.utils.files import atomic_output, check_output_path, removing_new_empty_dirs
 
@@ -205,22 +206,6 @@ def seed_everything(seed: int) -> None:
 
 # ----------------------------------------------------------------------------------------
 # data in memory
-@dataclass
-class Clip:
-    id: str
-    subject: str
-    hidden: Any          # (T*k, d) float32
-    mel: Any             # (F, 80) float32
-    offsets: Any         # (T, V, 3) float32 (gt - template); None when ``coeffs`` hold the motion
-    coeffs: Any          # (T, K) float32 coefficients in the dataset's motion basis, or None
-    phones: Any | None   # (T,) int64
-    style: dict | None
-
-    @property
-    def n_frames(self) -> int:
-        return int((self.coeffs if self.coeffs is not None else self.offsets).shape[0])
-
-
 def load_clips(dataset, backbone, cache_dir: Path, cfg: ModelConfig, progress: bool) -> list[Clip]:
     """Every sequence with its cached features; the motion as basis coefficients when the
     dataset has a motion basis (the synthetic corpus: (T, 52) instead of (T, V, 3) per clip)."""
@@ -245,49 +230,6 @@ def load_clips(dataset, backbone, cache_dir: Path, cfg: ModelConfig, progress: b
         phones = None if phone_labels is None else torch.from_numpy(np.array(phone_labels))
         clips.append(Clip(info.id, info.subject, hidden, mel, offsets, coeffs, phones, style))
     return clips
-
-
-@dataclass
-class Batch:
-    hidden: Any      # (B, T*k, d)
-    mel: Any         # (B, F, 80)
-    mel_lengths: Any  # (B,)
-    offsets: Any     # (B, T, V, 3) ground-truth offsets from the template (losses live here:
-                     # template + a - (template + b) = a - b, without two big copies); None
-                     # when ``coeffs`` hold the motion
-    mask: Any        # (B, T) bool
-    phones: Any      # (B, T) int64, -100 = ignore
-    coeffs: Any = None  # (B, T, K) motion-basis coefficients (padded frames 0 = the template)
-
-
-def collate(clips: list[Clip], k: int, device) -> Batch:
-    import torch
-
-    b = len(clips)
-    t = max(c.n_frames for c in clips)
-    f = max(c.mel.shape[0] for c in clips)
-    d = clips[0].hidden.shape[1]
-    hidden = torch.zeros(b, t * k, d)
-    mel = torch.full((b, f, clips[0].mel.shape[1]), -100.0)
-    basis = clips[0].coeffs is not None
-    if basis:
-        gt = torch.zeros(b, t, clips[0].coeffs.shape[1])
-    else:
-        gt = torch.zeros(b, t, clips[0].offsets.shape[1], 3)  # padded frames stay at the template
-    mask = torch.zeros(b, t, dtype=torch.bool)
-    phones = torch.full((b, t), -100, dtype=torch.long)
-    for i, c in enumerate(clips):
-        n = c.n_frames
-        hidden[i, : c.hidden.shape[0]] = c.hidden
-        mel[i, : c.mel.shape[0]] = c.mel
-        gt[i, :n] = c.coeffs if basis else c.offsets
-        mask[i, :n] = True
-        if c.phones is not None:
-            phones[i, :n] = c.phones[:n]
-    lengths = torch.tensor([c.mel.shape[0] for c in clips])
-    gt = gt.to(device)
-    return Batch(hidden.to(device), mel.to(device), lengths.to(device), None if basis else gt,
-                 mask.to(device), phones.to(device), gt if basis else None)
 
 
 def batches(n: int, batch_size: int, rng: random.Random, dist_info: Dist, shuffle: bool = True,
