@@ -27,6 +27,7 @@ from memorytalker.studio.jobs import LatestJob
 if TYPE_CHECKING:
     from memorytalker.media.arkit import ArkitSolver
     from memorytalker.studio.live import LiveMode
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +41,7 @@ COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e3
 class ArkitPanel(_Panel):
     """Top-moving ARKit curves of the current result (see the module docstring)."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
+    def __init__(self, session: Session, parent: QWidget | None = None) -> None:
         super().__init__(session, parent)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(2, 2, 2, 2)

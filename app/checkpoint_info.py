@@ -7,9 +7,12 @@ epochs, validation LVE, training data, ...); the motion check from
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from PySide6.QtWidgets import QDialog, QDialogButtonBox, QLabel, QTableWidget, QTableWidgetItem, QVBoxLayout
+
+if TYPE_CHECKING:
+    from memorytalker.studio.session import Session
 
 
 class CheckpointInfoDialog(QDialog):
@@ -19,12 +22,14 @@ class CheckpointInfoDialog(QDialog):
         rows: the ``(fact, value)`` rows shown; motion: the motion line's text.
     """
 
-    def __init__(self, session: Any, parent: Any = None) -> None:
+    def __init__(self, session: Session, parent: Any = None) -> None:
         from memorytalker.model.inference import PLAUSIBLE_MOTION_MM, PLAUSIBLE_SKULL_MM, max_displacement_mm
 
         super().__init__(parent)
         self.setWindowTitle("Checkpoint info")
         engine = session.engine
+        if engine is None:                   # the window opens it with a checkpoint loaded
+            raise ValueError("the checkpoint info needs a loaded checkpoint")
         self.rows = engine.describe()
         lay = QVBoxLayout(self)
         table = QTableWidget(len(self.rows), 2, self)

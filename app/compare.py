@@ -64,6 +64,7 @@ from memorytalker.utils.timeline import frame_text
 
 if TYPE_CHECKING:
     from app.export_dialog import ExportDialog
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -382,7 +383,7 @@ class CompareWindow(QWidget):
     paneSelected = Signal(int)
     panesChanged = Signal()
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *, runner: Any = None,
+    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Any = None,
                  camera: str = "front", clock: Any = None) -> None:
         super().__init__(parent, Qt.WindowType.Window)
         self.setWindowTitle("MemoryTalker Studio - Compare")
@@ -550,10 +551,10 @@ class CompareWindow(QWidget):
     def add_source(self, *args, **kw) -> bool:
         return self.model.add_source(*args, **kw)
 
-    def add_audio(self, path: str | Path, overrides: Any = None) -> None:
+    def add_audio(self, path: str | Path, overrides: Overrides | None = None) -> None:
         self.model.add_audio(path, overrides)
 
-    def add_overrides(self, overrides: Any, name: str | None = None) -> None:
+    def add_overrides(self, overrides: Overrides, name: str | None = None) -> None:
         self.model.add_overrides(overrides, name)
 
     def add_checkpoint(self, path: str | Path, release: dict | None = None) -> None:

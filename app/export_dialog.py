@@ -28,7 +28,7 @@ import os
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
@@ -59,6 +59,9 @@ from PySide6.QtWidgets import (
 from app.file_types import path_row
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.utils.files import check_not_an_input
+
+if TYPE_CHECKING:
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +126,7 @@ class ExportDialog(QDialog):
         error: the last error message (None: none).
     """
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *,
+    def __init__(self, session: Session, parent: QWidget | None = None, *,
                  items: ExportItems | None = None, folder: str = ".",
                  file_name: str | None = None, camera: str = "front",
                  pane_size: tuple[int, int] = (720, 640), side_by_side: bool | None = None,

@@ -36,7 +36,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyqtgraph as pg
@@ -63,6 +63,9 @@ from app.covered import gate_frames
 from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name, unsubscribe_all
 from memorytalker.studio.inspection import RANKINGS, phones_for_audio
 from memorytalker.utils.timeline import frame_text
+
+if TYPE_CHECKING:
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -101,7 +104,7 @@ class SlotInspector(QWidget):
     aloneReady = Signal(int)
     readout = Signal(str)
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *, runner: Any = None,
+    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Any = None,
                  results_provider: Callable[[], dict[str, Any]] | None = None) -> None:
         super().__init__(parent)
         from app.help import help_button, install_help

@@ -25,7 +25,7 @@ import bisect
 import html
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyqtgraph as pg
@@ -49,6 +49,10 @@ from app.panels import MIN_VIEW_HEIGHT, _Panel, _plain_plot, hover, on_click, se
 from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM
 from memorytalker.evaluation.speech_proxies import phone_kind as speech_phone_kind
 from memorytalker.utils.timeline import frame_text
+
+if TYPE_CHECKING:
+    from memorytalker.studio.lipsync import LipSync
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -195,7 +199,7 @@ class LipTrackRows:
         sink: where hover read-outs go (the panel's ``readout.emit``).
     """
 
-    def __init__(self, layout: pg.GraphicsLayoutWidget, above: pg.PlotItem, session: Any, lipsync: Any,
+    def __init__(self, layout: pg.GraphicsLayoutWidget, above: pg.PlotItem, session: Session, lipsync: LipSync,
                  navigator: Any, sink: Callable[[str], None], row: int = 1) -> None:
         from app.time_axis import Playhead
 
@@ -281,7 +285,7 @@ class LipTrackRows:
         rep = ls.report
         wav = s.audio
         duration = wav.size / 16000.0 if wav is not None else (rep.n_frames / rep.fps if rep else 1.0)
-        failing = {id(e.phone) for e in rep.failures} if rep is not None else set()
+        failing: set[int] = {id(e.phone) for e in rep.failures} if rep is not None else set()
         self.item.set(ls.phones, failing, duration)
         if rep is None:
             self.curve.setData(np.zeros(1), np.zeros(0))
@@ -371,7 +375,8 @@ class LipSyncPanel(_Panel):
 
     COLUMNS = ("time (s)", "frame", "word", "phone", "result", "gap (mm)", "target")
 
-    def __init__(self, session: Any, lipsync: Any, actions: Any = None, parent: QWidget | None = None) -> None:
+    def __init__(self, session: Session, lipsync: LipSync, actions: Any = None,
+                 parent: QWidget | None = None) -> None:
         super().__init__(session, parent)
         self.lipsync = lipsync
         lay = QVBoxLayout(self)

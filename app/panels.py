@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyqtgraph as pg
@@ -50,6 +50,11 @@ from PySide6.QtWidgets import (
 from app.readout import FrameReadout
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.timeline import frame_text
+
+if TYPE_CHECKING:
+    from memorytalker.model.inference import InferenceResult
+    from memorytalker.studio.compare import ComparisonPane
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -248,7 +253,7 @@ class _Panel(QWidget):
 
     readout = Signal(str)
 
-    def __init__(self, session: Any, parent: QWidget | None = None) -> None:
+    def __init__(self, session: Session | ComparisonPane, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.session = session
         self._unsub: list[Callable[[], None]] = []
@@ -334,7 +339,7 @@ class _HeatmapPanel(_Panel):
     implements ``_on_result(result)`` and ``_show_frame(result, frame)``, and then calls
     :meth:`_follow_session`."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *,
+    def __init__(self, session: Session | ComparisonPane, parent: QWidget | None = None, *,
                  own_readout: bool = False, navigator: Any = None) -> None:
         from app.time_axis import TimeNavigator
 
@@ -373,7 +378,7 @@ class _HeatmapPanel(_Panel):
         for heat in self.heatmaps():
             heat.show(int(np.floor(lo_s * fps)) - 1, int(np.ceil(hi_s * fps)) + 1)
 
-    def _on_result(self, result: Any) -> None:
+    def _on_result(self, result: InferenceResult) -> None:
         raise NotImplementedError
 
     def _on_frame(self, frame: int) -> None:
@@ -385,7 +390,7 @@ class _HeatmapPanel(_Panel):
             heat.move(frame)
         self._show_frame(r, frame)
 
-    def _show_frame(self, result: Any, frame: int) -> None:
+    def _show_frame(self, result: InferenceResult, frame: int) -> None:
         """Update the per-frame views for ``frame`` (already clamped, heatmap moved)."""
         raise NotImplementedError
 
@@ -411,7 +416,7 @@ class TransportBar(_Panel):
     SLIDER_MIN = 160
     """Pixels below which the slider moves to its own row."""
 
-    def __init__(self, session: Any, actions: Any, parent: QWidget | None = None) -> None:
+    def __init__(self, session: Session, actions: Any, parent: QWidget | None = None) -> None:
         super().__init__(session, parent)
         rows = QVBoxLayout(self)
         rows.setContentsMargins(6, 2, 6, 2)
@@ -534,7 +539,7 @@ class WaveformPanel(_Panel):
     :class:`memorytalker.studio.lipsync.LipSync`) the phone strip and the lip-gap curve
     (:class:`app.lipsync.LipTrackRows`, ``tracks``) run under the waveform on its time axis."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *,
+    def __init__(self, session: Session, parent: QWidget | None = None, *,
                  navigator: Any = None, lipsync: Any = None) -> None:
         from app.time_axis import OverviewStrip, Playhead, TimeNavigator
 
@@ -737,7 +742,7 @@ class _Heatmap:
     """An ImageItem (rows x frames) in a PlotItem with a playhead line, a colour bar with
     its unit, named axes and click-to-seek."""
 
-    def __init__(self, layout: pg.GraphicsLayoutWidget, session: Any, title: tuple[str, str],
+    def __init__(self, layout: pg.GraphicsLayoutWidget, session: Session | ComparisonPane, title: tuple[str, str],
                  cmap: str = HEAT_CMAP, row: int = 0, col: int = 0, *, units: str = "",
                  rows_name: str = "slot") -> None:
         from app.time_axis import Playhead
@@ -808,7 +813,7 @@ class KeyAddressPanel(_HeatmapPanel):
         own_readout: show the hover read-out in a line under the plots.
     """
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *,
+    def __init__(self, session: Session | ComparisonPane, parent: QWidget | None = None, *,
                  on_slot: Callable[[int], None] | None = None, own_readout: bool = False,
                  navigator: Any = None) -> None:
         super().__init__(session, parent, own_readout=own_readout, navigator=navigator)
@@ -977,7 +982,7 @@ class StylePanel(_Panel):
         on_slot: called with the slot of a clicked bar (the main window opens the inspector).
     """
 
-    def __init__(self, session: Any, actions: Any, parent: QWidget | None = None, *,
+    def __init__(self, session: Session, actions: Any, parent: QWidget | None = None, *,
                  on_slot: Callable[[int], None] | None = None) -> None:
         super().__init__(session, parent)
         self.on_slot = on_slot
@@ -1263,7 +1268,7 @@ class RetrievedPanel(_HeatmapPanel):
     """Retrieved memory features over time (channels x frames), the stylised minus generic
     retrieval, and the current frame's vectors."""
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *, navigator: Any = None) -> None:
+    def __init__(self, session: Session, parent: QWidget | None = None, *, navigator: Any = None) -> None:
         super().__init__(session, parent, navigator=navigator)
         self.heat = _Heatmap(self.glw, session, (
             "Retrieved memory: what the decoder reads", "K \u00b7 diag(w_s) \u00b7 M"),

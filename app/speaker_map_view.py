@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyqtgraph as pg
@@ -33,6 +33,9 @@ from PySide6.QtWidgets import (
 
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from memorytalker.errors import MemoryTalkerError
+
+if TYPE_CHECKING:
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +64,7 @@ class SpeakerMapWindow(QWidget):
 
     finished = Signal(object)
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *, runner: Any = None) -> None:
+    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Any = None) -> None:
         super().__init__(parent, Qt.WindowType.Window)
         self.setWindowTitle("MemoryTalker Studio - Speaker map")
         self.session = session

@@ -17,7 +17,7 @@ recomputes its bounds in Python).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyqtgraph as pg
@@ -28,6 +28,10 @@ from PySide6.QtWidgets import QGraphicsLineItem
 from app.covered import gate_frames
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.timeline import follow_window
+
+if TYPE_CHECKING:
+    from memorytalker.studio.compare import ComparisonPane
+    from memorytalker.studio.session import Session
 
 DEFAULT_SPAN_S = 10.0     # what a time panel shows: 10 s, the playhead a page at a time
 MIN_SPAN_S = 0.25
@@ -80,7 +84,7 @@ class TimeNavigator(QObject):
 
     changed = Signal(float, float)
 
-    def __init__(self, session: Any, parent: QObject | None = None, *,
+    def __init__(self, session: Session | ComparisonPane, parent: QObject | None = None, *,
                  span_s: float = DEFAULT_SPAN_S) -> None:
         super().__init__(parent)
         self.session = session
@@ -246,7 +250,7 @@ class OverviewStrip(pg.PlotWidget):
     AXIS_HEIGHT = 18
     HEIGHT = 64 + AXIS_HEIGHT   # a data area of 60 px: readable like every plot (tests/gui/test_layout.py)
 
-    def __init__(self, session: Any, navigator: TimeNavigator, parent=None) -> None:
+    def __init__(self, session: Session, navigator: TimeNavigator, parent=None) -> None:
         super().__init__(parent)
         self.session = session
         self.navigator = navigator

@@ -15,12 +15,16 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING, LIGHTING_STYLES, setup_scene
+
+if TYPE_CHECKING:
+    from memorytalker.studio.compare import ComparisonPane
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +48,8 @@ class FaceView(QWidget):
         frames_skipped: frames not rendered because a tool window covered the view.
     """
 
-    def __init__(self, session: Any, parent: QWidget | None = None, *, camera: str = "front",
+    def __init__(self, session: Session | ComparisonPane, parent: QWidget | None = None, *,
+                 camera: str = "front",
                  label: str | None = None, lighting: str = DEFAULT_LIGHTING,
                  scalars: bool = False, clim: tuple[float, float] = (0.0, 5.0),
                  scalar_title: str = "displacement (mm)",

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import shiboken6
 from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
@@ -58,6 +58,9 @@ from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_LIGHTING
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
 from memorytalker.model.release_import import RELEASE_SUFFIX
+
+if TYPE_CHECKING:
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -135,7 +138,7 @@ class MainWindow(QMainWindow):
         settings: where to persist layout and options (tests pass a temporary file).
     """
 
-    def __init__(self, session: Any = None, settings: QSettings | None = None) -> None:
+    def __init__(self, session: Session | None = None, settings: QSettings | None = None) -> None:
         super().__init__()
         from app.runner import QtRunner
         from memorytalker.studio.clock import make_clock

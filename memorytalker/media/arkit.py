@@ -46,11 +46,15 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from memorytalker.errors import ExportError, TemplateError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.model.clip import MotionClip
+    from memorytalker.model.vertex_track import VertexTrack
 
 log = logging.getLogger(__name__)
 
@@ -266,7 +270,7 @@ class ArkitSolver:
         flat = w @ self.basis.reshape(self.basis.shape[0], -1)
         return (np.asarray(template, dtype=np.float32)[None] + flat.reshape(len(w), -1, 3)).astype(np.float32)
 
-    def fit(self, vertices: np.ndarray, template: np.ndarray, fps: float = 30.0, *,
+    def fit(self, vertices: np.ndarray | VertexTrack, template: np.ndarray, fps: float = 30.0, *,
             fast: bool = False) -> ArkitFit:
         """Solve the curves of (T, V, 3) vertices (an array or a lazy
         :class:`~memorytalker.model.vertex_track.VertexTrack`) around ``template`` (V, 3);
@@ -453,7 +457,7 @@ def write_audio2face_json(path: str | Path, weights: np.ndarray, fps: float, *,
     return dest
 
 
-def export_arkit(result, path: str | Path, *, smoothness: float = 0.0,
+def export_arkit(result: MotionClip, path: str | Path, *, smoothness: float = 0.0,
                  extra: Mapping[str, Any] | None = None, timecode_start: str | None = None,
                  track_path: str | Path | None = None) -> ArkitFit:
     """Solve the ARKit curves of ``result`` (an InferenceResult: vertices (T, V, 3), template,

@@ -33,7 +33,7 @@ import time
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import IO, Any, cast
+from typing import IO, TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -58,6 +58,14 @@ from memorytalker.utils.files import (
 )
 from memorytalker.utils.progress import Cancelled, NullProgress, Progress
 from memorytalker.utils.signals import signals_deferred
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.model.clip import MotionClip
+    from memorytalker.model.inference import Engine, InferenceResult, Overrides
+
+    #: What run.json records as the overrides: an Overrides (what its decode applied), a
+    #: mapping of them, or None (none known: a ground truth).
+    OverridesLike = Overrides | Mapping[str, Any] | None
 
 log = logging.getLogger(__name__)
 
@@ -271,10 +279,10 @@ def aac_arguments(rate: int, channels: int) -> list[str]:
 # --------------------------------------------------------------------------------------------
 
 
-def _as_list(results: Any) -> list:
+def _as_list(results: MotionClip | Sequence[MotionClip]) -> list[MotionClip]:
     if isinstance(results, (list, tuple)):
         return list(results)
-    return [results]
+    return [cast("MotionClip", results)]
 
 
 #: Pixels per pane side (``--width``/``--height``): 4 panes of 4096 make a 16384-pixel frame,
@@ -300,11 +308,11 @@ def _even_down(x: int, what: str) -> int:
     return x
 
 
-def _frame_count(results: Sequence[Any]) -> int:
+def _frame_count(results: Sequence[MotionClip]) -> int:
     return timeline.common_length(vertex_frames(r).shape[0] for r in results)
 
 
-def _common_fps(results: Sequence[Any]) -> float:
+def _common_fps(results: Sequence[MotionClip]) -> float:
     fps = float(results[0].fps)
     if not np.isfinite(fps) or fps <= 0:
         raise ExportError(f"invalid frame rate {fps}")
@@ -334,7 +342,8 @@ def _check_audio(audio_path: str | os.PathLike | None, audio: np.ndarray | None,
     return None, None
 
 
-def export_video(results: Any, out_path: str | os.PathLike, triangles: np.ndarray, *,
+def export_video(results: MotionClip | Sequence[MotionClip], out_path: str | os.PathLike,
+                 triangles: np.ndarray | Sequence[np.ndarray], *,
                  audio_path: str | os.PathLike | None = None, audio: np.ndarray | None = None,
                  width: int = 720, height: int = 640, camera: str = "front",
                  labels: Sequence[str] | None = None, internals_strip: bool = False,
@@ -471,7 +480,8 @@ def _move_frames(tmp: Path, dest: Path, prefix: str, suffix: str) -> None:
     tmp.rmdir()
 
 
-def export_png_sequence(results: Any, out_dir: str | os.PathLike, triangles: np.ndarray, *,
+def export_png_sequence(results: MotionClip | Sequence[MotionClip], out_dir: str | os.PathLike,
+                        triangles: np.ndarray | Sequence[np.ndarray], *,
                         width: int = 720, height: int = 640, camera: str = "front",
                         labels: Sequence[str] | None = None, internals_strip: bool = False,
                         progress: Progress | None = None, prefix: str = "frame_",
@@ -528,7 +538,7 @@ def _write_npy_blocks(fh, shape: tuple[int, ...], dtype: Any, blocks: Iterator[n
         raise ExportError(f"wrote {rows} of {shape[0]} frames")
 
 
-def export_vertices_npy(result: Any, path: str | os.PathLike) -> Path:
+def export_vertices_npy(result: MotionClip, path: str | os.PathLike) -> Path:
     """Write the vertices as FaceFormer's ``(T, 3V)`` float32 ``.npy`` (x, y, z per vertex),
     chunk by chunk."""
     verts = vertex_frames(result)
@@ -589,7 +599,7 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarr
         fh.write(faces)
 
 
-def export_meshes(result: Any, out_dir: str | os.PathLike, fmt: str = "obj",
+def export_meshes(result: MotionClip, out_dir: str | os.PathLike, fmt: str = "obj",
                   triangles: np.ndarray | None = None, *, progress: Progress | None = None,
                   prefix: str = "frame_") -> Path:
     """One mesh file per frame, ``out_dir/frame_00000.obj`` (or ``.ply``); returns the folder."""
@@ -631,7 +641,8 @@ _INTERNAL_ARRAYS = ("key_address", "content_logits", "style_features", "style_we
                     "retrieved", "generic_retrieved")
 
 
-def _overrides_dict(overrides: Any) -> Any:
+def _overrides_dict(overrides: object) -> dict[str, Any] | None:
+    """``overrides`` (an Overrides, another dataclass, a mapping or None) as JSON-ready data."""
     if overrides is None:
         return None
     if hasattr(overrides, "applied"):      # recorded: what the decode applied
@@ -664,7 +675,7 @@ def _npz_member(zf: zipfile.ZipFile, name: str) -> Iterator[Any]:
                 fh.close()
 
 
-def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool = False,
+def export_internals_npz(result: InferenceResult, path: str | os.PathLike, *, vertices: bool = False,
                          slot_labels: Sequence[str] | None = None, float16: bool = False) -> Path:
     """Write the model internals of one clip to an ``.npz`` (no pickles): the one npz layout
     of ``memorytalker infer`` and ``memorytalker export --npz``.
@@ -689,14 +700,14 @@ def export_internals_npz(result: Any, path: str | os.PathLike, *, vertices: bool
         if val is None:
             raise ExportError(f"the result has no {key!r}: cannot export internals")
         data[key] = np.asarray(val)
-    va = getattr(result, "value_address", None)
+    va = result.value_address
     if va is not None:
         data["value_address"] = np.asarray(va)
     data["style_scale"] = np.float32(result.style_scale)
     data["predicted_style_scale"] = np.float32(result.predicted_style_scale)
     data["fps"] = np.float32(result.fps)
     data["n_frames"] = np.int64(vertex_frames(result).shape[0])
-    data["overrides"] = np.array(json.dumps(_overrides_dict(getattr(result, "overrides", None))))
+    data["overrides"] = np.array(json.dumps(_overrides_dict(result.overrides)))
     dest = Path(path)
     with atomic_output(dest) as tmp:
         # np.savez_compressed's layout (one deflated .npy per key), with the (T, V, 3) array
@@ -727,8 +738,8 @@ def git_revision(directory: str | os.PathLike | None = None) -> str | None:
     return rev
 
 
-def run_record(*, engine: Any, audio_paths: Sequence[str | os.PathLike | None], overrides: Any,
-               fps: float, command: str, outputs: Sequence[str | os.PathLike],
+def run_record(*, engine: Engine | None, audio_paths: Sequence[str | os.PathLike | None],
+               overrides: OverridesLike, fps: float, command: str, outputs: Sequence[str | os.PathLike],
                template_path: str | os.PathLike | None = None, **extra: Any) -> dict[str, Any]:
     """The keyword arguments of :func:`write_run_json` for one run: the one provenance builder
     of the CLI and the studio.
@@ -755,8 +766,8 @@ def _audio_sha256(path: str | os.PathLike | None) -> str | None:
     return sha256_file(path) if path is not None and Path(path).is_file() else None
 
 
-def pane_record(*, name: str, kind: str, engine: Any, audio_path: str | os.PathLike | None,
-                overrides: Any, template_path: str | os.PathLike | None = None) -> dict[str, Any]:
+def pane_record(*, name: str, kind: str, engine: Engine | None, audio_path: str | os.PathLike | None,
+                overrides: OverridesLike, template_path: str | os.PathLike | None = None) -> dict[str, Any]:
     """What ``run.json`` says of one pane of a side-by-side export (``extra["panes"]``; the
     CLI and the studio's comparison export both build it here, beside :func:`run_record`):
     name, kind, audio path and ``audio_sha256`` (of the file's bytes, None without a file),
@@ -773,7 +784,7 @@ def pane_record(*, name: str, kind: str, engine: Any, audio_path: str | os.PathL
 
 
 def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
-                   audio_sha256: str | Sequence[str] | None, overrides: Any, fps: float,
+                   audio_sha256: str | Sequence[str] | None, overrides: OverridesLike, fps: float,
                    extra: Mapping[str, Any] | None = None) -> Path:
     """Write the ``run.json`` sidecar that lets a figure be re-made.
 
@@ -1159,17 +1170,17 @@ def shell_join(argv: Sequence[str]) -> str:
     return " ".join(out)
 
 
-def clip_label(audio: str | os.PathLike, overrides: Any) -> str:
+def clip_label(audio: str | os.PathLike, overrides: Overrides | None) -> str:
     """The label of a clip's pane: the audio's stem, plus "generic" or "style xS"."""
     parts = [Path(audio).stem]
-    if getattr(overrides, "generic", False):
+    if overrides is not None and overrides.generic:
         parts.append("generic")
-    elif getattr(overrides, "style_scale", None) is not None:
+    elif overrides is not None and overrides.style_scale is not None:
         parts.append(f"style x{overrides.style_scale:g}")
     return "  ".join(parts)
 
 
-def _engine_triangles(engine: Any, n_vertices: int) -> np.ndarray | None:
+def _engine_triangles(engine: Engine | None, n_vertices: int) -> np.ndarray | None:
     from memorytalker.media.face import bundled_face_for
 
     tri = getattr(engine, "triangles", None)
@@ -1179,9 +1190,9 @@ def _engine_triangles(engine: Any, n_vertices: int) -> np.ndarray | None:
     return None if asset is None else np.asarray(asset.triangles)
 
 
-def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
+def write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: Engine | None,
                   audio_paths: Sequence[str | os.PathLike | None], audio: np.ndarray | None,
-                  overrides: Any, template_path: str | os.PathLike | None = None,
+                  overrides: OverridesLike, template_path: str | os.PathLike | None = None,
                   labels: Sequence[str] | None = None, command: str = "export",
                   progress_factory: Callable[[], Progress] | None = None,
                   triangles: np.ndarray | list[np.ndarray | None] | None = None,
@@ -1207,9 +1218,9 @@ def write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
                               triangles=triangles, panes=panes, sound_path=sound_path, **extra)
 
 
-def _write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
+def _write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: Engine | None,
                    audio_paths: Sequence[str | os.PathLike | None], audio: np.ndarray | None,
-                   overrides: Any, template_path: str | os.PathLike | None = None,
+                   overrides: OverridesLike, template_path: str | os.PathLike | None = None,
                    labels: Sequence[str] | None = None, command: str = "export",
                    progress_factory: Callable[[], Progress] | None = None,
                    triangles: np.ndarray | list[np.ndarray | None] | None = None,
@@ -1254,7 +1265,8 @@ def _write_exports(plan: ExportPlan, results: Sequence[Any], *, engine: Any,
     if plan.npy is not None:
         written.append(export_vertices_npy(first, plan.npy))
     if plan.npz is not None:
-        written.append(export_internals_npz(first, plan.npz,
+        # a clip without internals (a ground truth) is refused there
+        written.append(export_internals_npz(cast("InferenceResult", first), plan.npz,
                                             slot_labels=getattr(engine, "slot_labels", None)))
     for folder, fmt in ((plan.obj_dir, "obj"), (plan.ply_dir, "ply")):
         if folder is not None:

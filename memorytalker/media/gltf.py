@@ -27,11 +27,14 @@ import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from memorytalker.errors import ExportError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.model.clip import MotionClip
 
 log = logging.getLogger(__name__)
 
@@ -340,7 +343,7 @@ def _glb_bytes(doc: dict, blob: bytes) -> bytes:
                      struct.pack("<II", len(blob), _BIN_CHUNK), blob])
 
 
-def export_glb(result, path: str | Path, triangles: np.ndarray, *, audio: np.ndarray | None = None,
+def export_glb(result: MotionClip, path: str | Path, triangles: np.ndarray, *, audio: np.ndarray | None = None,
                audio_path: str | Path | None = None, basis: str = "auto", smoothness: float = 0.0,
                tol_mm: float = 0.5, max_targets: int = 64, fit=None,
                extras: Mapping[str, Any] | None = None) -> GlbReport:

@@ -33,7 +33,7 @@ import sys
 import threading
 from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -44,6 +44,8 @@ from memorytalker.utils import timeline
 if TYPE_CHECKING:  # pragma: no cover
     import pyvista as pv
 
+    from memorytalker.model.clip import MotionClip
+    from memorytalker.model.inference import InferenceResult
     from memorytalker.utils.progress import Progress
 
 log = logging.getLogger(__name__)
@@ -270,7 +272,7 @@ def vertex_lighting(vertices: np.ndarray, normals: np.ndarray, renderer: Any, pr
     return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
-def _check_mesh(i: int, result: Any, triangles: Any) -> np.ndarray:
+def _check_mesh(i: int, result: MotionClip, triangles: Any) -> np.ndarray:
     """(F, 3) int64 faces of clip ``i`` (0-based), checked against its vertices."""
     verts = vertex_frames(result)
     if len(verts.shape) != 3 or verts.shape[2] != 3 or verts.shape[0] == 0:
@@ -290,7 +292,7 @@ def _check_mesh(i: int, result: Any, triangles: Any) -> np.ndarray:
     return tri.astype(np.int64, copy=False)
 
 
-def check_topology(results: Sequence[Any], triangles: np.ndarray | Sequence[np.ndarray | None],
+def check_topology(results: Sequence[MotionClip], triangles: np.ndarray | Sequence[np.ndarray | None],
                    ) -> np.ndarray | list[np.ndarray]:
     """Check the clips' meshes before anything is rendered; returns their (F, 3) int64 faces.
 
@@ -851,7 +853,7 @@ class InternalsStrip:
     window's time axis (seconds from the current frame) and the current time under it.
     """
 
-    def __init__(self, result: Any, width: int, height: int, *, window_s: float = 4.0,
+    def __init__(self, result: InferenceResult, width: int, height: int, *, window_s: float = 4.0,
                  background: tuple[int, int, int] = (250, 250, 250), labelled: bool = False,
                  slot_labels: Sequence[str] | None = None, color: str = PANE_COLORS[0]) -> None:
         self.width, self.height = int(width), int(height)
@@ -859,7 +861,7 @@ class InternalsStrip:
         if ka.ndim != 2 or ka.shape[0] == 0:
             raise ExportError(f"key_address must be (T, n), got {ka.shape}")
         t_len, n = ka.shape
-        fps = float(getattr(result, "fps", 30.0))
+        fps = float(result.fps)
         self.fps = fps
         self.half = max(1, int(round(window_s * fps / 2)))
         self.labelled = bool(labelled) and self.width >= STRIP_LABEL_MIN[0] \
@@ -891,8 +893,8 @@ class InternalsStrip:
 
         base = np.empty((self.height, self.width, 3), dtype=np.uint8)
         base[:] = np.asarray(background, dtype=np.uint8)
-        w_used = np.asarray(getattr(result, "style_weights", np.ones(n)), dtype=np.float64)
-        w_pred = getattr(result, "predicted_style_weights", None)
+        w_used = np.asarray(result.style_weights, dtype=np.float64)
+        w_pred = result.predicted_style_weights
         top_w = max(1.0, float(np.max(w_used)) if w_used.size else 1.0)
         if w_pred is not None and np.size(w_pred):
             top_w = max(top_w, float(np.max(w_pred)))
@@ -968,7 +970,7 @@ def _even(x: int) -> int:
     return x if x % 2 == 0 else x + 1
 
 
-def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.ndarray],
+def render_frames(results: Sequence[MotionClip], triangles: np.ndarray | Sequence[np.ndarray],
                   width: int = 720, height: int = 640, camera: str = "front",
                   labels: Sequence[str] | None = None, *, shading: str = "smooth",
                   wireframe: bool = False, scalars: bool = False,
@@ -1017,9 +1019,9 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     s_h = 0
     if internals_strip:
         s_h = _even(strip_height if strip_height else max(48, height // 5))
-        # a ground truth has no internals: its strip stays empty
-        strips = [InternalsStrip(r, width, s_h, labelled=strip_labels, slot_labels=slot_labels,
-                                 color=pane_colors[i % len(pane_colors)])
+        # a ground truth has no internals (no key address): its strip stays empty
+        strips = [InternalsStrip(cast("InferenceResult", r), width, s_h, labelled=strip_labels,
+                                 slot_labels=slot_labels, color=pane_colors[i % len(pane_colors)])
                   if getattr(r, "key_address", None) is not None else None
                   for i, r in enumerate(results)]
     t_acc = timings if timings is not None else {}
@@ -1036,7 +1038,7 @@ def render_frames(results: Sequence[Any], triangles: np.ndarray | Sequence[np.nd
     try:
         scenes = []
         for i, r in enumerate(results):
-            template = getattr(r, "template", None)  # camera + displacement origin
+            template = r.template  # camera + displacement origin
             if template is None or np.shape(template) != tuple(verts[i].shape[1:]):
                 template = verts[i][0]
             scenes.append(FaceScene(plotter, template, tris[i], subplot=(0, i), shading=shading,

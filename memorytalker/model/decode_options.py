@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from memorytalker.config import parse_assignments
 from memorytalker.errors import OverrideError
 from memorytalker.model.closure import CLOSURE_MODES
 from memorytalker.model.inference import Overrides
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.model.inference import Engine
 
 __all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "decode_argv", "parse_slot_weights"]
 
@@ -33,7 +36,7 @@ class DecodeOptions:
     overrides: Overrides = field(default_factory=Overrides)
     device: str | None = None        # "cpu" (None) | "cuda"
 
-    def load_engine(self) -> Any:
+    def load_engine(self) -> Engine:
         """The :class:`~memorytalker.model.inference.Engine` of ``checkpoint`` on ``device``
         (CheckpointError; MemoryTalkerError for an unusable device), checked against the
         overrides (SlotError for a slot it does not have)."""
@@ -43,7 +46,7 @@ class DecodeOptions:
         engine.check_overrides(self.overrides)
         return engine
 
-    def load_template(self, engine: Any) -> np.ndarray | None:
+    def load_template(self, engine: Engine) -> np.ndarray | None:
         """The ``--template`` file checked against ``engine`` ((V, 3) float32), or None.
 
         Raises TemplateError (unreadable file, wrong vertex count, NaN)."""

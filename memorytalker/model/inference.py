@@ -223,7 +223,7 @@ def max_displacement_mm(vertices: Any, template: np.ndarray, *, max_frames: int 
     return _top_mm(d if where is None else d[:, where])
 
 
-def implausible_motion(result: Any, limit_mm: float = PLAUSIBLE_MOTION_MM,
+def implausible_motion(result: InferenceResult, limit_mm: float = PLAUSIBLE_MOTION_MM,
                        skull_limit_mm: float = PLAUSIBLE_SKULL_MM, *, at_frame: int = 0) -> str | None:
     """A one-line warning when ``result`` moves some vertex more than ``limit_mm`` from its
     template, moves the forehead or the sides and back of the head more than

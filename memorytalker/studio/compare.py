@@ -30,7 +30,7 @@ import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -41,6 +41,12 @@ from memorytalker.studio.clock import Clock, TimerClock
 from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
 from memorytalker.utils import timeline
 from memorytalker.utils.events import Observable
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.data.datasets import Sequence as DatasetSequence
+    from memorytalker.model.clip import MotionClip
+    from memorytalker.model.inference import ClipFeatures, Engine, InferenceResult
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -73,16 +79,19 @@ class ComparisonSource:
     """One pane of the comparison.
 
     ``result``: the prediction (None for a ground-truth-only pane); ``gt_vertices`` (T, V, 3)
-    the ground truth when known; ``audio_path`` the wav the pane plays; ``triangles`` (F, 3)
-    when known (for :func:`check_same_topology`). :attr:`vertices` is what the pane shows:
-    the prediction, else the ground truth.
+    the ground truth when known, at ``gt_fps``; ``audio_path`` the wav the pane plays;
+    ``triangles`` (F, 3) when known (for :func:`check_same_topology`). :attr:`vertices` is what
+    the pane shows: the prediction, else the ground truth. A
+    :class:`~memorytalker.model.clip.MotionClip` (its ``template`` and ``fps`` are the
+    prediction's, else None and ``gt_fps``).
     """
 
     name: str
-    result: Any = None
+    result: InferenceResult | None = None
     gt_vertices: np.ndarray | None = None
     audio_path: Path | None = None
     triangles: np.ndarray | None = None
+    gt_fps: float = 30.0
 
     def __post_init__(self) -> None:
         if self.result is None and self.gt_vertices is None:
@@ -92,6 +101,16 @@ class ComparisonSource:
     def vertices(self) -> Any:
         """(T, V, 3) metres shown in the pane (array-like, see :func:`vertices_of`)."""
         return vertices_of(self.result if self.result is not None else self.gt_vertices)
+
+    @property
+    def template(self) -> np.ndarray | None:
+        """(V, 3) the prediction's template; None for a ground truth alone (not known here)."""
+        return None if self.result is None else self.result.template
+
+    @property
+    def fps(self) -> float:
+        """Frame rate of :attr:`vertices`: the prediction's, else ``gt_fps``."""
+        return float(self.result.fps) if self.result is not None else float(self.gt_fps)
 
     @property
     def n_frames(self) -> int:
@@ -106,7 +125,7 @@ class ComparisonSource:
         if self.gt_vertices is None:
             raise ValueError(f"comparison source {self.name!r} has no ground truth")
         return ComparisonSource(f"{self.name} (ground truth)", None, self.gt_vertices,
-                                self.audio_path, self.triangles)
+                                self.audio_path, self.triangles, self.gt_fps)
 
 
 def vertices_of(source: Any) -> Any:
@@ -143,7 +162,7 @@ def align_lengths(results: Any) -> int:
     return timeline.common_length(lengths)
 
 
-def frame_of(result: Any, frame: int) -> np.ndarray:
+def frame_of(result: MotionClip | np.ndarray, frame: int) -> np.ndarray:
     """(V, 3) vertices of ``result`` at shared-clock frame ``frame``.
 
     The index is clamped to ``[0, T-1]``: past its end a source holds its last frame.
@@ -200,7 +219,8 @@ def live_errors(pred: Any, gt: Any, lip_indices: Any, upto_frame: int | None = N
 @dataclass(frozen=True, eq=False)
 class GroundTruthClip:
     """A ground-truth sequence shown like a result: ``vertices`` (T, V, 3) m,
-    ``template`` (V, 3) m, ``fps``. Has no internals (no key address)."""
+    ``template`` (V, 3) m, ``fps``. Has no internals (no key address). A
+    :class:`~memorytalker.model.clip.MotionClip`."""
 
     vertices: np.ndarray
     template: np.ndarray
@@ -323,7 +343,7 @@ def same_mesh(a: Any, b: Any) -> bool:
     return True
 
 
-def ground_truth_result(sequence: Any, engine: Any, overrides: Any = None, *,
+def ground_truth_result(sequence: DatasetSequence, engine: Engine, overrides: Overrides | None = None, *,
                         name: str | None = None) -> ComparisonSource:
     """Predict a dataset sequence from its audio and keep its ground truth beside it.
 
@@ -351,7 +371,8 @@ def ground_truth_result(sequence: Any, engine: Any, overrides: Any = None, *,
     gt = np.array(verts, copy=True)
     gt.setflags(write=False)
     return ComparisonSource(name=name or str(sequence.id), result=result, gt_vertices=gt,
-                            audio_path=Path(sequence.wav_path), triangles=getattr(engine, "triangles", None))
+                            audio_path=Path(sequence.wav_path), triangles=getattr(engine, "triangles", None),
+                            gt_fps=fps)
 
 
 # --------------------------------------------------------------------------------------------
@@ -371,7 +392,8 @@ class ComparisonPane(Observable):
     Args:
         clock: the :class:`Comparison` (the clock the pane follows).
         name: pane title.
-        result: an InferenceResult or a :class:`GroundTruthClip`.
+        result: an InferenceResult or a :class:`GroundTruthClip` (any
+            :class:`~memorytalker.model.clip.MotionClip`).
         engine: the engine that made it (its ``triangles``/``slot_labels`` are used).
         kind: one of :data:`PANE_KINDS`.
         errors: an :class:`ErrorTrack` for a prediction pane with ground truth.
@@ -382,9 +404,9 @@ class ComparisonPane(Observable):
 
     EVENT_NAMES = PANE_EVENTS
 
-    def __init__(self, clock: Any, name: str, result: Any, engine: Any, *, kind: str,
-                 errors: ErrorTrack | None = None, features: Any = None,
-                 overrides: Any = None, audio_path: Path | None = None,
+    def __init__(self, clock: Comparison, name: str, result: MotionClip | None, engine: Engine | None, *,
+                 kind: str, errors: ErrorTrack | None = None, features: Any = None,
+                 overrides: Overrides | None = None, audio_path: Path | None = None,
                  audio: np.ndarray | None = None, sequence: Any = None,
                  triangles: np.ndarray | None = None) -> None:
         super().__init__()
@@ -414,7 +436,7 @@ class ComparisonPane(Observable):
 
     @property
     def fps(self) -> float:
-        return float(getattr(self.result, "fps", 30.0))
+        return float(self.result.fps) if self.result is not None else 30.0
 
     @property
     def duration_s(self) -> float:
@@ -447,9 +469,10 @@ class ComparisonPane(Observable):
         this mesh, else the bundled face's when it has this vertex count; None: points."""
         tri = self._triangles
         n_v = self.n_vertices
-        if tri is None and getattr(self.engine, "triangles", None) is not None \
+        engine_tri = getattr(self.engine, "triangles", None)
+        if tri is None and engine_tri is not None \
                 and int(getattr(getattr(self.engine, "config", None), "n_vertices", n_v)) == n_v:
-            tri = self.engine.triangles
+            tri = engine_tri
         if tri is None:
             from memorytalker.media.face import bundled_face_for
 
@@ -492,7 +515,7 @@ class ComparisonPane(Observable):
             self.emit("frame", self.frame)
         return self.frame
 
-    def set_result(self, result: Any, engine: Any = None) -> None:
+    def set_result(self, result: MotionClip | None, engine: Engine | None = None) -> None:
         if engine is not None and engine is not self.engine:
             self.engine = engine
             self.emit("engine", engine)
@@ -522,16 +545,18 @@ def gap_mm(vertices: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     return (v[:, p[:, 0], 1].astype(np.float64) - v[:, p[:, 1], 1].astype(np.float64)).mean(axis=1) * 1000.0
 
 
-def _encode_decode(engine: Any, wav: np.ndarray, overrides: Any, template: Any) -> tuple[Any, Any]:
+def _encode_decode(engine: Engine, wav: np.ndarray, overrides: Overrides,
+                   template: np.ndarray | None) -> tuple[InferenceResult, ClipFeatures]:
     """``(result, features)`` of a clip through ``engine`` (a pane's job)."""
     feats = engine.encode(wav)
     return engine.decode(feats, overrides, template=template), feats
 
 
-def _predict_sequence(seq: Any, engine: Any, dataset: Any) -> tuple[ComparisonSource, ErrorTrack]:
+def _predict_sequence(seq: DatasetSequence, engine: Engine, dataset: Any) -> tuple[ComparisonSource, ErrorTrack]:
     """A dataset sequence's prediction (with its ground truth) and its error track."""
     src = ground_truth_result(seq, engine)
-    assert src.gt_vertices is not None   # a dataset sequence has its ground truth
+    # a prediction with the dataset sequence's ground truth
+    assert src.result is not None and src.gt_vertices is not None
     track = ErrorTrack.compute(src.result.vertices, src.gt_vertices,
                                lip_indices_for(src.n_vertices, dataset))
     return src, track
@@ -583,7 +608,7 @@ class Comparison(Transport):
 
     EVENT_NAMES = COMPARISON_EVENTS
 
-    def __init__(self, main: Any, runner: Any = None, clock: Clock | None = None) -> None:
+    def __init__(self, main: Session, runner: Any = None, clock: Clock | None = None) -> None:
         if clock is None and not getattr(main, "audible", False):
             clock = TimerClock()
         super().__init__(clock)
@@ -699,11 +724,11 @@ class Comparison(Transport):
         """The frame index each pane shows now."""
         return [p.frame for p in self.panes]
 
-    def results(self) -> dict[str, Any]:
+    def results(self) -> dict[str, InferenceResult]:
         """``{pane name: InferenceResult}`` of the panes that have internals."""
-        return {p.name: p.result for p in self.panes if p.has_internals}
+        return {p.name: cast("InferenceResult", p.result) for p in self.panes if p.has_internals}
 
-    def export_items(self) -> list[tuple[str, Any]]:
+    def export_items(self) -> list[tuple[str, MotionClip | None]]:
         """``[(pane name, result), ...]`` in pane order: what the export renders side by side."""
         return [(p.name, p.result) for p in self.panes]
 
@@ -841,8 +866,8 @@ class Comparison(Transport):
         return curves, notes
 
     # -- adding and removing ---------------------------------------------------------------
-    def add_source(self, name: str, result: Any, engine: Any = None, *, kind: str = "audio",
-                   errors: ErrorTrack | None = None, features: Any = None, overrides: Any = None,
+    def add_source(self, name: str, result: MotionClip, engine: Engine | None = None, *, kind: str = "audio",
+                   errors: ErrorTrack | None = None, features: Any = None, overrides: Overrides | None = None,
                    audio_path: Path | None = None, audio: np.ndarray | None = None,
                    sequence: Any = None, triangles: np.ndarray | None = None) -> bool:
         """Add a pane for an already computed ``result`` (InferenceResult or
@@ -865,7 +890,7 @@ class Comparison(Transport):
         self._add(pane)
         return True
 
-    def add_audio(self, path: str | Path, overrides: Any = None) -> None:
+    def add_audio(self, path: str | Path, overrides: Overrides | None = None) -> None:
         """Another clip (speaker A vs B) with the main engine and template; encode + decode
         in the runner. ``overrides`` default: none (the clip's own predicted style)."""
         from memorytalker.media.audio import load_audio
@@ -874,6 +899,7 @@ class Comparison(Transport):
             return
         path = Path(path)
         engine, template = self.main.engine, self.main.template
+        assert engine is not None            # _need_main
         ov = overrides if overrides is not None else Overrides()
 
         def job():
@@ -888,7 +914,7 @@ class Comparison(Transport):
 
         self._submit(f"encoding {path.name}", job, done)
 
-    def add_overrides(self, overrides: Any, name: str | None = None) -> None:
+    def add_overrides(self, overrides: Overrides, name: str | None = None) -> None:
         """The main clip decoded with other ``overrides`` (decode only, in the runner);
         follows the main clip when it changes."""
         if not self._free():
@@ -966,6 +992,7 @@ class Comparison(Transport):
                 verts = np.asarray(seq.vertices, dtype=np.float32)
                 return None, None, GroundTruthClip(verts, np.asarray(seq.template, np.float32),
                                                    float(seq.fps)), (seq, ds)
+            assert engine is not None        # _need_main
             src, track = _predict_sequence(seq, engine, ds)
             assert src.gt_vertices is not None   # a dataset sequence has its ground truth
             gt = GroundTruthClip(src.gt_vertices, np.asarray(seq.template, np.float32), float(seq.fps))
@@ -1069,7 +1096,7 @@ class Comparison(Transport):
         self._length_changed()
         self.emit("added", pane)
 
-    def _insert_main(self, result: Any) -> None:
+    def _insert_main(self, result: InferenceResult) -> None:
         s = self.main
         self._main_state = (s.features, s.engine)
         self._add(ComparisonPane(self, self._main_name(), result, s.engine, kind="main",
@@ -1137,7 +1164,9 @@ class Comparison(Transport):
         mesh). Ground-truth panes stay. Until its job ends a pane is ``stale``; a ``notice``
         says what changed."""
         s = self.main
-        n_slots = s.engine.config.n_slots
+        engine = s.engine
+        assert engine is not None            # called when the main window has a model
+        n_slots = engine.config.n_slots
         notes = []
         for p in list(self.panes):
             if p.kind == "main":
@@ -1148,23 +1177,23 @@ class Comparison(Transport):
                              f"(the model has {n_slots} slots)")
                 p.spec_overrides = ov
             if p.kind == "overrides":
-                self._recompute(p, s.engine, lambda e=s.engine, f=s.features, o=ov, t=s.template:
+                self._recompute(p, engine, lambda e=engine, f=s.features, o=ov, t=s.template:
                                 (e.decode(f, o, template=t), f), audio=(s.audio_path, s.audio))
             elif p.kind == "audio" and new_engine and p.audio is not None:
-                self._recompute(p, s.engine, lambda e=s.engine, w=p.audio, o=ov, t=s.template:
+                self._recompute(p, engine, lambda e=engine, w=p.audio, o=ov, t=s.template:
                                 _encode_decode(e, w, o, t))
             elif p.kind == "checkpoint" and new_clip and s.audio is not None:
-                self._recompute(p, p.engine, lambda e=p.engine, w=s.audio, o=p.spec_overrides:
+                self._recompute(p, p.engine, lambda e=p.engine, w=s.audio, o=p.spec_overrides or Overrides():
                                 _encode_decode(e, w, o, None), audio=(s.audio_path, s.audio))
             elif p.kind == "prediction" and new_engine and p.sequence is not None:
                 seq, ds = p.sequence
-                self._recompute(p, s.engine, lambda e=s.engine, q=seq, d=ds: _predict_sequence(q, e, d))
+                self._recompute(p, engine, lambda e=engine, q=seq, d=ds: _predict_sequence(q, e, d))
         if notes:
             msg = "; ".join(notes)
             log.warning("compare: %s", msg)
             self.emit("notice", msg)
 
-    def _recompute(self, pane: ComparisonPane, engine: Any, job: Any, audio: Any = None) -> None:
+    def _recompute(self, pane: ComparisonPane, engine: Engine | None, job: Any, audio: Any = None) -> None:
         """Run ``job()`` -> ``(result, features)`` (a prediction: ``(source, error track)``)
         in the runner and show it in ``pane``; the pane is ``stale`` meanwhile. A pane whose
         job fails (e.g. a dataset of another mesh) is removed, with the reason as ``notice``."""

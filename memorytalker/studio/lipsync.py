@@ -37,7 +37,8 @@ from memorytalker.studio.jobs import LatestJob
 from memorytalker.utils.events import Observable
 
 if TYPE_CHECKING:
-    from memorytalker.evaluation.lipsync import ClipPhones
+    from memorytalker.evaluation.lipsync import ClipPhones, LipSyncReport
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -62,12 +63,12 @@ class LipSync(Observable):
 
     EVENT_NAMES = ("phones", "report")
 
-    def __init__(self, session: Any) -> None:
+    def __init__(self, session: Session) -> None:
         super().__init__()
         self.session = session
-        self.phones = None
+        self.phones: ClipPhones | None = None
         self.given: ClipPhones | None = None
-        self.report = None
+        self.report: LipSyncReport | None = None
         self.problem = ""
         self.live = False
         self._head: tuple[tuple, Any] | None = None      # ((engine, audio, frames), its content-head phones)
@@ -214,6 +215,8 @@ class LipSync(Observable):
 
         s = self.session
         wav, engine = s.audio, s.engine
+        if wav is None:                      # the clip was closed meanwhile (a long clip's check waits)
+            return
         given = self.given
         key = (engine, wav, result.n_frames)     # content logits do not change with overrides
         cached = self._head

@@ -42,7 +42,7 @@ import traceback
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -52,6 +52,9 @@ from memorytalker.model.inference import Overrides, implausible_motion
 from memorytalker.studio.clock import Clock
 from memorytalker.studio.jobs import LatestJob, Runner, SyncRunner
 from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.model.inference import Engine
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +78,7 @@ class Session(Transport):
     EVENT_NAMES = EVENTS
 
     def __init__(self, runner: Runner | None = None, clock: Clock | None = None,
-                 engine: Any = None) -> None:
+                 engine: Engine | None = None) -> None:
         super().__init__(clock)
         self.runner: Runner = runner or SyncRunner()
         self.engine = engine
