@@ -1222,3 +1222,10 @@ class Comparison(Transport):
             self.emit("changed")
 
         self._submit(f"updating {pane.name}", job, done, failed)
+
+
+if TYPE_CHECKING:  # pragma: no cover
+    def _clip_types(a: InferenceResult, b: GroundTruthClip, c: ComparisonSource,
+                    d: DatasetSequence) -> list[MotionClip]:
+        """Never called: mypy checks here that every clip class is a MotionClip."""
+        return [a, b, c, d]
