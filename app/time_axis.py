@@ -18,7 +18,7 @@ pixmaps, so a move repaints a strip a few pixels wide from memory.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyqtgraph as pg
@@ -29,6 +29,10 @@ from PySide6.QtWidgets import QGraphicsItem, QGraphicsLineItem
 from app.covered import gate_frames
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.timeline import follow_window
+
+if TYPE_CHECKING:
+    from memorytalker.studio.compare import ComparisonPane
+    from memorytalker.studio.session import Session
 
 DEFAULT_SPAN_S = 10.0     # what a time panel shows: 10 s, the playhead a page at a time
 MIN_SPAN_S = 0.25
@@ -141,7 +145,7 @@ class TimeNavigator(QObject):
 
     changed = Signal(float, float)
 
-    def __init__(self, session: Any, parent: QObject | None = None, *,
+    def __init__(self, session: Session | ComparisonPane, parent: QObject | None = None, *,
                  span_s: float = DEFAULT_SPAN_S) -> None:
         super().__init__(parent)
         self.session = session
@@ -307,7 +311,7 @@ class OverviewStrip(pg.PlotWidget):
     AXIS_HEIGHT = 18
     HEIGHT = 64 + AXIS_HEIGHT   # a data area of 60 px: readable like every plot (tests/gui/test_layout.py)
 
-    def __init__(self, session: Any, navigator: TimeNavigator, parent=None) -> None:
+    def __init__(self, session: Session, navigator: TimeNavigator, parent=None) -> None:
         super().__init__(parent)
         self.session = session
         self.navigator = navigator
