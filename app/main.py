@@ -102,29 +102,40 @@ def main(argv: list[str] | None = None) -> int:
     from memorytalker.utils.heap import return_large_frees_to_os
 
     return_large_frees_to_os()        # a long clip's transient buffers leave the process
-    from memorytalker.utils.signals import exit_status, on_signals, signals_as_exceptions
+    from memorytalker.utils.signals import Terminated, exit_status, on_signals
 
+    raised: list[int] = []
+
+    def quit_now(signum: int) -> None:    # Ctrl+C / SIGTERM before the window exists
+        if not raised:
+            raised.append(signum)
+            raise Terminated(signum)
+
+    restore = on_signals(quit_now)
     try:
-        with signals_as_exceptions():     # Ctrl+C / SIGTERM before the window exists: quit now
-            import pyvista as pv
-            from PySide6.QtCore import QTimer
-            from PySide6.QtWidgets import QApplication
+        import pyvista as pv
+        from PySide6.QtCore import QTimer
+        from PySide6.QtWidgets import QApplication
 
-            from app.window import MainWindow
-            from memorytalker.paths import default_checkpoint, sample_audio
+        from app.window import MainWindow
+        from memorytalker.paths import default_checkpoint, sample_audio
 
-            pv.global_theme.multi_samples = 0
-            app = QApplication.instance() or QApplication(sys.argv[:1])
-            app.setApplicationName("MemoryTalker Studio")
-            app.setOrganizationName("MemoryTalker")
-            win = MainWindow()
+        pv.global_theme.multi_samples = 0
+        app = QApplication.instance() or QApplication(sys.argv[:1])
+        app.setApplicationName("MemoryTalker Studio")
+        app.setOrganizationName("MemoryTalker")
+        win = MainWindow()
     except KeyboardInterrupt as err:
+        restore()
         print(f"memorytalker-studio: {str(err) or 'interrupted'}: quitting", file=sys.stderr)
         return exit_status(err)
     # from here Ctrl+C in the terminal and SIGTERM quit through the window (exports cancelled,
     # partial files removed, settings saved); a timer hands control to Python now and then so
-    # that the handlers run
-    restore = on_signals(lambda signum: QTimer.singleShot(0, lambda: win.request_quit(signum)))
+    # that the handlers run. The window's handler replaces the early one in one step: there is
+    # no moment with the default action (a SIGTERM then ended the process at once).
+    on_signals(lambda signum: QTimer.singleShot(0, lambda: win.request_quit(signum)))
+    if raised:                            # swallowed by Qt inside the window's construction
+        QTimer.singleShot(0, lambda: win.request_quit(raised[0]))
     win.dialogs_enabled = args.screenshot is None
     if args.size:
         win.fit_screen = False          # as asked, even larger than the screen (a screenshot)

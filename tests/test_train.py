@@ -203,8 +203,9 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     assert (res["warnings"] != []) == (n_test < 10)            # the smoke corpus: a handful
     assert (f"warning: the 95% intervals rest on {n_test} utterance(s) only" in printed) == (n_test < 10)
     assert "style-scale sweep of s2 (" in printed and "| oracle style of s2 (ceiling) |" in printed
-    if np.isnan(rows["s2"]["mouth_amplitude_r"]):
+    if rows["s2"]["mouth_amplitude_r"] is None:                 # NaN is null in strict JSON
         assert "= nan (a correlation over" in printed
+        assert "rows/s2/mouth_amplitude_r" in res["nulls"]
     assert isinstance(sweep["spans"], bool) and len(sweep["speaker_gt_mm"]) == 1
     train_out = tmp_path / "train_table.json"
     assert main(["eval", "--data", str(corpus), "--split", "train", "--no-progress",
