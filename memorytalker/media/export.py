@@ -1190,6 +1190,7 @@ def _engine_triangles(engine: Engine | None, n_vertices: int) -> np.ndarray | No
     return None if asset is None else np.asarray(asset.triangles)
 
 
+@output_set()        # each call: its outputs as one set
 def write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: Engine | None,
                   audio_paths: Sequence[str | os.PathLike | None], audio: np.ndarray | None,
                   overrides: OverridesLike, template_path: str | os.PathLike | None = None,
@@ -1211,21 +1212,6 @@ def write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: En
     render options, ``panes`` and ``extra``). The outputs are written as one set
     (:func:`~memorytalker.utils.files.output_set`): all of them, or (an error) none; what the
     mesh must allow for each (:meth:`ExportPlan.check_mesh`) is checked before any is made."""
-    with output_set():
-        return _write_exports(plan, results, engine=engine, audio_paths=audio_paths, audio=audio,
-                              overrides=overrides, template_path=template_path, labels=labels,
-                              command=command, progress_factory=progress_factory,
-                              triangles=triangles, panes=panes, sound_path=sound_path, **extra)
-
-
-def _write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: Engine | None,
-                   audio_paths: Sequence[str | os.PathLike | None], audio: np.ndarray | None,
-                   overrides: OverridesLike, template_path: str | os.PathLike | None = None,
-                   labels: Sequence[str] | None = None, command: str = "export",
-                   progress_factory: Callable[[], Progress] | None = None,
-                   triangles: np.ndarray | list[np.ndarray | None] | None = None,
-                   panes: Sequence[Mapping[str, Any]] | None = None,
-                   sound_path: str | os.PathLike | None = None, **extra: Any) -> list[Path]:
     from memorytalker.media.audio import source_audio
 
     make_progress = progress_factory or NullProgress
