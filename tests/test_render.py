@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -410,3 +411,36 @@ def test_an_export_render_holds_the_gl_lock(gl):
     finally:
         p.close()
     assert owned == [True, True] and not render.GL_LOCK._is_owned()
+
+
+def _reference_frame(jaw: float) -> np.ndarray:
+    """The bundled face with its jaw open by ``jaw`` and a left smile, as the export renders
+    it (160x200, default camera, lighting and smooth shading)."""
+    from memorytalker.media.face import load_face_asset
+
+    face = load_face_asset()
+    w = np.zeros(face.n_blendshapes, np.float32)
+    w[face.blendshape_index("jawOpen")] = jaw
+    w[face.blendshape_index("mouthSmileLeft")] = 0.3
+    clip = make_result(face.blend(w[None]), face.neutral)
+    return next(iter(render.render_frames([clip], face.triangles, 160, 200))).astype(int)
+
+
+def test_the_render_path_matches_its_reference_image(gl):
+    """The export's (and, by test_render_parity, the studio's) render of a fixed frame against
+    tests/data/render_reference.png, within a tolerance (another machine's rasteriser may move
+    a few edge pixels): mean difference <= 0.35 grey levels, <= 0.25% of the pixels off by more
+    than 24. The same frame with the jaw 0.05 less open is outside it (0.56, 0.38% when the
+    reference was made), so the test sees a change of that size."""
+    from PIL import Image
+
+    ref = np.asarray(Image.open(Path(__file__).parent / "data" / "render_reference.png")).astype(int)
+
+    def off(img: np.ndarray) -> tuple[float, float]:
+        d = np.abs(img - ref).max(axis=2)
+        return float(d.mean()), float((d > 24).mean())
+
+    mean, share = off(_reference_frame(0.35))
+    assert mean <= 0.35 and share <= 0.0025, (mean, share)
+    mean, share = off(_reference_frame(0.30))
+    assert mean > 0.35 and share > 0.0025, (mean, share)
