@@ -17,12 +17,13 @@ one decode path of offline and live inference
    synthetic voices, is often unsure on real ones; the peak keeps the blips out. Measured
    on the synthetic validation voices (with ground truth): spreading the weight to the
    frames beside a run sealed more bilabials but raised the LVE by a third (the ground
-   truth opens there); without the peak test the LVE rose by 4%, with it by 1%.
+   truth opens there); without the peak test the LVE rose by 3%, with it by 1%.
 2. **how** (:meth:`LipRig.seal`): on the face's ARKit blendshapes, as a face seals: the
    lip-parting shapes (``PARTING_CHANNELS``: funnel, lower lip down, upper lip up, upper-lip
-   shrug) are scaled by ``1 - w``; then ``mouthClose`` brings the lips together until the lip gap (the face asset's
-   midline measure, linear in the vertices) is ``g - w * (g - SEAL_GAP_M)``: exactly the sealed
-   lips' gap at ``w = 1``, part way in between, never more open than before. The jaw and
+   shrug) are scaled by ``1 - w``; then ``mouthClose`` brings the lips together until the
+   lip gap (the face asset's midline measure, linear in the vertices) is
+   ``g - w * (g - SEAL_GAP_M)``: exactly the sealed lips' gap at ``w = 1``, part way in
+   between, never more open than before. The jaw and
    everything else are kept; a frame with ``w = 0``, or whose lips are already together
    (gap <= ``SEAL_GAP_M``), is untouched.
 
