@@ -63,7 +63,8 @@ open vowel that did not open. Click a phone to go to its tightest (or widest) fr
 frame (shape (<i>T</i>,) at 30 fps; about 1 mm with the lips sealed). A bilabial closes
 when its tightest frame is &le; 2.5 mm (the dashed line); an open vowel opens when its widest
 frame is &ge; 4 mm. Red &times;: the extreme frame of each failure. Hover for the gap at a
-frame and the phone there.</p>"""),
+frame and the phone there. <span style='color:#d9480f'><b>Shaded</b></span>: frames the
+bilabial closure step sealed (its weight, full height = 1; Style &gt; Bilabial Closure).</p>"""),
     "keys": ("Key addresses", """
 <p><b>Key address</b> <i>K</i> = softmax(&kappa; &middot; content logits): which memory slot
 each frame reads. Shape <i>T</i> frames &times; <i>n</i> slots; every frame's column sums to
@@ -85,6 +86,8 @@ box; 1.00 is exact). Ticks under the slider mark the prediction and 1.0.
 overrides and as predicted: the mouth change you would otherwise have to spot by eye.
 <b>Slot</b>: override one slot's weight. <b>Generic memory</b> (G): the stage-1 memory with
 every weight 1. <b>Difference on face</b>: colour the face by its distance to the prediction.
+<b>Bilabial closure</b> (C): after the decoder, seal the lips to 1.2 mm where the content head
+hears /m b p/ (off: the decoder's output as it is; only for phone-head models on the bundled face).
 A change re-decodes only the decoder, in the background; playback goes on.</p>"""),
     "retrieved": ("Retrieved memory", """
 <p>What the decoder gets from the motion memory each frame:
