@@ -557,6 +557,8 @@ def _lipsync(*extra, audio="{in}/good.wav"):
 
 
 LIPSYNC_FAULTS = [
+    # --closure in a pane (the command's own --closure: test_closure_takes_only_auto_or_off)
+    ("closure-unknown-pane", _export("-o", "{out}/o.mp4", "--pane", "{in}/good.wav --closure 1"), r"--closure: invalid choice: '1'"),
     ("lipsync-audio-missing", _lipsync(audio="{in}/missing.wav"), r"missing\.wav: no such file"),
     ("lipsync-audio-nan", _lipsync(audio="{in}/nan.wav"), r"nan\.wav: 1 of 8000 samples are NaN or infinite"),
     ("lipsync-alignment-missing", _lipsync("--alignment", "{in}/none.phones.json"), r"none\.phones\.json: no such alignment file"),
@@ -1337,3 +1339,20 @@ def test_a_wav_header_claiming_less_than_the_file_warns(fx, tmp_path, caplog):
     rc, _, err = _run(fx, _infer(str(tmp_path / "meta.wav"), out=str(tmp_path / "m.npz"), ckpt=str(fx["ckpt"])))
     assert rc == 0, err
     assert not any("header declares" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize("argv", [["infer", "A", "-o", "O.npz", "--closure", "sometimes"],
+                                  ["export", "A", "-o", "O.mp4", "--closure", "on"],
+                                  ["lipsync", "A", "--closure", "yes"]], ids=["infer", "export", "lipsync"])
+def test_closure_takes_only_auto_or_off(fx, tmp_path, argv):
+    """argparse's choice check: exit 2, one error line naming the value and the choices, no
+    traceback, nothing written."""
+    argv = [{"A": str(fx["in"] / "good.wav"), "O.npz": str(tmp_path / "o.npz"), "O.mp4": str(tmp_path / "o.mp4")}.get(a, a)
+            for a in argv]
+    proc = subprocess.run([sys.executable, "-m", "memorytalker.cli", *argv], capture_output=True,
+                          text=True, timeout=120)
+    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert len(errors) == 1 and "--closure: invalid choice" in errors[0] and "'auto', 'off'" in errors[0]
+    assert list(tmp_path.iterdir()) == []
+
