@@ -3,7 +3,9 @@
 ``ModelConfig`` fixes every shape of the network; ``TrainConfig`` the optimisation of one
 stage. Both round-trip through :func:`to_dict` / ``from_dict``, which validate everything
 before anything is built: unknown keys (a typo), values of the wrong JSON type and numbers out
-of range are a :class:`~memorytalker.errors.MemoryTalkerError` naming the key.
+of range are a :class:`~memorytalker.errors.MemoryTalkerError` naming the key. ``RunConfig`` is
+a whole training run (data, model section, both stages, output folder), read and checked the
+same way by :func:`load_run_config` from one JSON file.
 """
 
 from __future__ import annotations
@@ -337,6 +339,89 @@ def load_json(path: str | Path) -> dict:
         raise MemoryTalkerError(f"{p}: no such config file") from None
     except json.JSONDecodeError as err:
         raise MemoryTalkerError(f"{p}: not valid JSON ({err})") from err
+
+
+@dataclass
+class RunConfig:
+    """One JSON file: {"data": {...}, "model": {...}, "stage1": {...}, "stage2": {...}, "out": ...}."""
+
+    data_root: str
+    data_kind: str
+    lip_indices: str | None
+    upper_face_indices: str | None
+    model: dict
+    stage1: TrainConfig
+    stage2: TrainConfig
+    head_epochs: int
+    head_lr: float
+    out: str
+    cache_dir: str | None
+
+
+_RUN_KEYS = {"": {"data", "out", "model", "phone_head", "stage1", "stage2"},
+             "data": {"root", "kind", "lip_indices", "upper_face_indices", "cache_dir"},
+             "phone_head": {"epochs", "lr"}}
+
+
+def _check_keys(section: Any, where: str, known: set[str] | None = None) -> dict:
+    """``section`` as a dict; MemoryTalkerError for a non-object or an unknown key (a typo;
+    ``known`` None: any key)."""
+    if not isinstance(section, dict):
+        raise MemoryTalkerError(f"{where}: expected a JSON object, got {type(section).__name__}")
+    unknown = sorted(set(section) - known) if known is not None else []
+    if unknown and known is not None:
+        raise MemoryTalkerError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    return section
+
+
+def load_run_config(path: str | Path | None, overrides: dict | None = None) -> RunConfig:
+    """The run configuration from a JSON file plus dotted ``overrides`` ({"stage1.epochs": 3}).
+
+    Everything is validated here, before any data is read: unknown keys (a typo), values of
+    the wrong type and numbers out of range are a MemoryTalkerError naming the file and the
+    key, for the model section too (checked as a ModelConfig; its vertex count comes from the
+    data later).
+    """
+    raw = load_json(path) if path else {}
+    where = str(path) if path else "run config"
+    _check_keys(raw, where, _RUN_KEYS[""])
+    for k, v in (overrides or {}).items():  # dotted keys: "stage1.epochs": 3
+        node = raw
+        *parents, leaf = k.split(".")
+        for i, p in enumerate(parents):
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise MemoryTalkerError(f"{where}: {'.'.join(parents[:i + 1])} is not a JSON object; "
+                                        f"cannot set {k}")
+        node[leaf] = v
+    _check_keys(raw, where, _RUN_KEYS[""])
+    data = _check_keys(raw.get("data", {}), f"{where}: data", _RUN_KEYS["data"])
+    head = _check_keys(raw.get("phone_head", {}), f"{where}: phone_head", _RUN_KEYS["phone_head"])
+    for key, tp in (("root", str), ("kind", str), ("lip_indices", str | None),
+                    ("upper_face_indices", str | None), ("cache_dir", str | None)):
+        if key in data:
+            check_type(data[key], tp, f"{where}: data.{key}")
+    kinds = ("auto", "synthetic", "vocaset", "biwi")
+    if data.get("kind", "auto") not in kinds:
+        raise MemoryTalkerError(f"{where}: data.kind {data['kind']!r} is not one of {', '.join(kinds)}")
+    out = check_type(raw.get("out", "runs/default"), str, f"{where}: out")
+    if not out.strip():
+        raise MemoryTalkerError(f"{where}: out is empty; name the run's output folder")
+    head_epochs = check_type(head.get("epochs", 20), int, f"{where}: phone_head.epochs")
+    head_lr = check_type(head.get("lr", 3e-3), float, f"{where}: phone_head.lr")
+    if head_epochs < 0 or not (math.isfinite(head_lr) and head_lr > 0):
+        raise MemoryTalkerError(f"{where}: phone_head needs epochs >= 0 and lr > 0 "
+                                f"(got {head_epochs}, {head_lr})")
+    model = _check_keys(raw.get("model", {}), f"{where}: model")
+    model_config_from_dict({"n_vertices": 1, **model}, f"{where}: model")  # V comes from the data
+    stages = {n: train_config_from_dict({"stage": n, **_check_keys(raw.get(f"stage{n}", {}),
+                                                                   f"{where}: stage{n}")},
+                                        f"{where}: stage{n}") for n in (1, 2)}
+    return RunConfig(
+        data_root=data.get("root", "data/synth"), data_kind=data.get("kind", "auto"),
+        lip_indices=data.get("lip_indices"), upper_face_indices=data.get("upper_face_indices"),
+        model=model, stage1=stages[1], stage2=stages[2], head_epochs=head_epochs,
+        head_lr=float(head_lr), out=out, cache_dir=data.get("cache_dir"))
 
 
 def parse_assignments(items: typing.Iterable[str], option: str, example: str, *,

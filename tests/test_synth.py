@@ -314,7 +314,7 @@ def test_empty_splits_warn(tmp_path, caplog):
 def test_smoke_preset_is_the_smallest_working_corpus():
     from pathlib import Path
 
-    from memorytalker.training.train import load_run_config
+    from memorytalker.config import load_run_config
 
     preset = synth.PRESETS["smoke"]
     specs = synth.speaker_specs(preset["speakers"], sentences=synth._parse_ranges(preset["sentences"]))

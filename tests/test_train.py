@@ -75,15 +75,32 @@ def test_two_stages_train_and_evaluate(tiny_setup, tmp_path):
     assert rows["stage 1"]["lve"] > 0 and rows["stage 1"]["fve"] > 0
 
 
-def test_resume_continues_from_saved_epoch(tiny_setup, tmp_path):
-    from memorytalker.cli import main
+def _train(argv: list[str]) -> int:
+    """``memorytalker train ARGV`` through its command module, as cli.py runs it."""
+    import argparse
 
+    from memorytalker.commands import train as command
+
+    parser = argparse.ArgumentParser(prog="memorytalker train")
+    command.add_arguments(parser)
+    return command.run(parser.parse_args(argv))
+
+
+def test_the_train_command_module_is_light():
+    """Its options come without torch or the trainer: they are imported when the command runs."""
+    code = ("import argparse, sys\n"
+            "from memorytalker.commands import train\n"
+            "train.add_arguments(argparse.ArgumentParser())\n"
+            "print([m for m in ('torch', 'memorytalker.training.train') if m in sys.modules])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]"
+
+
+def test_resume_continues_from_saved_epoch(tiny_setup, tmp_path):
     _, corpus, hub = tiny_setup
     cfg = _config(tmp_path, corpus, hub, epochs=2)
-    assert main(["train", "--stage", "1", "--config", str(cfg), "--no-progress",
-                 "--set", "stage1.checkpoint_every=1"]) == 0
-    assert main(["train", "--stage", "1", "--config", str(cfg), "--no-progress", "--resume",
-                 "--epochs", "3"]) == 0
+    assert _train(["--stage", "1", "--config", str(cfg), "--no-progress", "--set", "stage1.checkpoint_every=1"]) == 0
+    assert _train(["--stage", "1", "--config", str(cfg), "--no-progress", "--resume", "--epochs", "3"]) == 0
     epochs = [json.loads(line)["epoch"] for line in
               (tmp_path / "run" / "stage1" / "log.jsonl").read_text().splitlines()]
     assert epochs == [0, 1, 2]
@@ -119,8 +136,8 @@ def test_torchrun_two_processes(tiny_setup, tmp_path):
 @pytest.mark.parametrize("key", ["epochz", "data.rooot", "phone_head.epoch"])
 def test_run_config_refuses_unknown_keys(tmp_path, key):
     """A typo in the run config is an error naming the key, not a silently ignored setting."""
+    from memorytalker.config import load_run_config
     from memorytalker.errors import MemoryTalkerError
-    from memorytalker.training.train import load_run_config
 
     cfg = tmp_path / "run.json"
     cfg.write_text(json.dumps({"data": {"root": "x"}, "phone_head": {"epochs": 1}}))
@@ -130,6 +147,8 @@ def test_run_config_refuses_unknown_keys(tmp_path, key):
     assert subprocess.run([sys.executable, "-m", "memorytalker.cli", "train", "--stage", "1",
                            "--config", str(cfg), "--set", f"{key}=3"],
                           capture_output=True, text=True).returncode == 2
+    with pytest.raises(MemoryTalkerError, match=key.split(".")[-1]):
+        _train(["--stage", "1", "--config", str(cfg), "--set", f"{key}=3"])
 
 
 @pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("festival") is None,
@@ -216,3 +235,37 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     assert -1.0 <= train_rows["s2"]["style_silhouette"] <= 1.0 and "style_silhouette" not in train_rows["s1"]
     assert main(["eval", "--data", str(corpus), "--checkpoint", str(run / "stage2" / "best.safetensors"),
                  "--sweep", "0,x"]) == 2
+
+
+def _clips(subjects: list[str], frames: list[int]):
+    import torch
+
+    from memorytalker.training.batch import Clip
+
+    return [Clip(f"c{i}", sub, torch.zeros(n, 4), torch.zeros(n * 2, 80), None, torch.zeros(n, 3), None, None)
+            for i, (sub, n) in enumerate(zip(subjects, frames, strict=True))]
+
+
+def test_epoch_plans():
+    """Stage 1's plan: every clip once per epoch in batches; stage 2's: batch_size // 3 triplets
+    per batch, anchors then positives then negatives (``Batch.n_triplets``), of one speaker, one
+    speaker, another speaker."""
+    import random
+
+    from memorytalker.training.distributed import Dist
+    from memorytalker.training.plans import LengthBatches, TripletBatches
+
+    clips = _clips(["a", "a", "b", "b", "a", "b", "a"], [3, 5, 4, 6, 2, 7, 3])
+    plan = LengthBatches(clips, 3, 1, "cpu", Dist(), random.Random(0))
+    for epoch in range(2):
+        got = list(plan.epoch(epoch))
+        assert sorted(int(b.mask.sum(1)[i]) for b in got for i in range(b.mask.shape[0])) == sorted(
+            c.n_frames for c in clips)
+        assert all(b.n_triplets == 0 and b.coeffs.shape[0] <= 3 for b in got)
+    plan2 = TripletBatches(clips, 7, 1, "cpu", Dist(), random.Random(0), seed=0)
+    got = list(plan2.epoch(0))
+    assert got and all(b.n_triplets == 2 and b.mask.shape[0] == 6 for b in got)
+    by_len = {c.n_frames: c.subject for c in clips}            # the lengths tell the clips apart
+    for b in got:
+        who = [by_len[int(n)] for n in b.mask.sum(1)]
+        assert who[0:2] == who[2:4] and all(n != a for a, n in zip(who[0:2], who[4:6], strict=True))

@@ -1,8 +1,8 @@
 """What training reads, in memory: one clip's cached features and motion (:class:`Clip`) and a
 padded batch of clips (:class:`Batch`, built by :func:`collate`).
 
-:mod:`memorytalker.training.train` loads the clips and runs the stages;
-:mod:`memorytalker.training.objectives` computes the losses of a batch;
+:mod:`memorytalker.training.train` loads the clips; :mod:`memorytalker.training.plans` makes
+the batches of each epoch; :mod:`memorytalker.training.objectives` computes the losses of a batch;
 :mod:`memorytalker.evaluation.evaluate` builds batches to fit oracle style weights.
 """
 
@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
+
+import torch
 
 __all__ = ["Clip", "Batch", "collate"]
 
@@ -41,13 +43,14 @@ class Batch:
     mask: Any        # (B, T) bool
     phones: Any      # (B, T) int64, -100 = ignore
     coeffs: Any = None  # (B, T, K) motion-basis coefficients (padded frames 0 = the template)
+    n_triplets: int = 0  # stage 2: rows [0, n) anchors, [n, 2n) positives, [2n, 3n) negatives
+                         # of the style triplet loss (0: no triplets)
 
 
-def collate(clips: list[Clip], k: int, device) -> Batch:
+def collate(clips: list[Clip], k: int, device, n_triplets: int = 0) -> Batch:
     """``clips`` padded to the longest and stacked on ``device``: hidden states to ``T*k``
-    rows, mel frames with -100, motion with zeros (the template), phones with -100 (ignored)."""
-    import torch  # here, not at the top: the CLI's argument parser imports the trainer
-
+    rows, mel frames with -100, motion with zeros (the template), phones with -100 (ignored);
+    ``n_triplets``: the first ``3 * n_triplets`` clips are style triplets (``Batch.n_triplets``)."""
     b = len(clips)
     t = max(c.n_frames for c in clips)
     f = max(c.mel.shape[0] for c in clips)
@@ -72,4 +75,4 @@ def collate(clips: list[Clip], k: int, device) -> Batch:
     lengths = torch.tensor([c.mel.shape[0] for c in clips])
     gt = gt.to(device)
     return Batch(hidden.to(device), mel.to(device), lengths.to(device), None if basis else gt,
-                 mask.to(device), phones.to(device), gt if basis else None)
+                 mask.to(device), phones.to(device), gt if basis else None, n_triplets)

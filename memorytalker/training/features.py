@@ -16,16 +16,22 @@ import logging
 import os
 from pathlib import Path
 
+from safetensors.torch import load_file, save_file
+
+from memorytalker import paths
+from memorytalker.errors import MemoryTalkerError
+from memorytalker.model.frontend import clip_inputs
+from memorytalker.utils.files import atomic_output
+from memorytalker.utils.progress import terminal_progress
+
 log = logging.getLogger(__name__)
 
 
 def default_cache_dir(data_root: str | Path) -> Path:
     """The feature cache of the dataset at ``data_root`` when the run names none:
     ``memorytalker.paths.cache_dir()/features/NAME-HASH`` (HASH of its absolute path)."""
-    from memorytalker.paths import cache_dir
-
     root = Path(data_root).expanduser().resolve()
-    return cache_dir() / "features" / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:12]}"
+    return paths.cache_dir() / "features" / f"{root.name}-{hashlib.sha256(str(root).encode()).hexdigest()[:12]}"
 
 
 def _audio_stamp(dataset) -> str:
@@ -50,8 +56,6 @@ def cache_key(backbone_info: dict, fps_factor: int) -> str:
 def compute_features(seq, backbone, cfg):
     """(hidden (T*k, d) float32 tensor, mel (F, 80) float32 tensor) for one Sequence, with the
     inputs of model config ``cfg`` (``memorytalker.model.frontend.clip_inputs``)."""
-    from memorytalker.model.frontend import clip_inputs
-
     inputs = clip_inputs(cfg, backbone, seq.load_audio(), seq.n_frames)
     return inputs.hidden.float(), inputs.mel.float()
 
@@ -63,10 +67,6 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
     The release variant's cache holds float32 (its frozen HuBERT CNN features feed a
     transformer that is trained), the compact one's float16.
     """
-    from safetensors.torch import load_file, save_file
-
-    from memorytalker.utils.progress import terminal_progress
-
     info = backbone.describe()
     k = cfg.frames_per_content
     store = (lambda t: t.contiguous()) if cfg.variant == "release" else (lambda t: t.half().contiguous())
@@ -96,9 +96,6 @@ def load_or_compute(dataset, backbone, cache_dir: str | Path, cfg, progress: boo
             fresh[f"{seq.id}/mel"] = store(mel)
             bar.advance()
     if fresh:
-        from memorytalker.errors import MemoryTalkerError
-        from memorytalker.utils.files import atomic_output
-
         merged = {**stored, **fresh}
         try:
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,8 @@
 forward: step 0 (phone head), stage 1 (memorizing) and stage 2 (animating).
 
 Each ``forward(batch)`` takes a :class:`memorytalker.training.batch.Batch` and returns
-``(loss, {name: float})``. Vertex terms come from a
+``(loss, {name: float})``: one call signature, so that the training loop
+(:func:`memorytalker.training.fit.fit`) runs either stage's the same way. Vertex terms come from a
 :class:`~memorytalker.training.motion_space.MotionSpace` (dense, or in the corpus's motion
 basis), weighted by :func:`memorytalker.training.losses.weighted_total`.
 """
@@ -126,7 +127,8 @@ class Stage1Objective(nn.Module):
 
 class Stage2Objective(nn.Module):
     """Stage 2: only the style encoder trains; vertex terms of the stylised decode plus the
-    triplet style loss. ``last_terms`` as in :class:`Stage1Objective`."""
+    triplet style loss over the batch's ``n_triplets`` (anchor, positive, negative) rows.
+    ``last_terms`` as in :class:`Stage1Objective`."""
 
     def __init__(self, model, tc: TrainConfig, space: MotionSpace):
         super().__init__()
@@ -135,8 +137,8 @@ class Stage2Objective(nn.Module):
         self.space = space
         self.last_terms: dict[str, torch.Tensor] = {}
 
-    def forward(self, batch: Batch, n_triplets: int):
-        m, tc = self.model, self.tc
+    def forward(self, batch: Batch):
+        m, tc, n_triplets = self.model, self.tc, batch.n_triplets
         with torch.no_grad():
             content = m.content(batch.hidden, content_padding(batch, m.cfg.frames_per_content))
         style = m.style(batch.mel, batch.mel_lengths, content, batch.mask)
