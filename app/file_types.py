@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from memorytalker.data.alignment import SIDECAR_SUFFIXES
 from memorytalker.media.audio import AUDIO_SUFFIXES
-from memorytalker.media.export import VIDEO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
+from memorytalker.media.video import VIDEO_SUFFIXES
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
 from memorytalker.model.release_import import RELEASE_SUFFIX
 

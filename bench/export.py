@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    from memorytalker.media import export, render
+    from memorytalker.media import render, video
     from memorytalker.media.face import load_face_asset
 
     asset = load_face_asset()
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     tim: dict = {}
     cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     self0 = resource.getrusage(resource.RUSAGE_SELF)
-    export.export_video(results, out, asset.triangles, audio=audio, width=args.width,
+    video.export_video(results, out, asset.triangles, audio=audio, width=args.width,
                         height=args.height, internals_strip=args.internals, timings=tim,
                         preset=args.preset)
     cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)

@@ -16,8 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from memorytalker.commands import export as export_cmd
 from memorytalker.errors import ExportError
-from memorytalker.media import export, render
+from memorytalker.media import export, provenance, render, video, writers
+from memorytalker.media.ffmpeg import ffmpeg_exe
 from memorytalker.model.inference import InferenceResult, Overrides
 from memorytalker.testing import uv_sphere as _uv_sphere
 from memorytalker.utils.files import sha256_file
@@ -88,7 +90,7 @@ def probe(path: Path) -> dict:
                 info["audio"] = {"codec": s["codec_name"], "duration": float(s["duration"])}
         return info
     # fallback: the bundled ffmpeg decodes the file and reports what it saw
-    out = subprocess.run([export.ffmpeg_exe(), "-hide_banner", "-i", str(path), "-f", "null",
+    out = subprocess.run([ffmpeg_exe(), "-hide_banner", "-i", str(path), "-f", "null",
                           "-"], capture_output=True, text=True)
     err = out.stderr
     v = re.search(r"Video: (\w+).*?(yuv\w+).*?(\d+)x(\d+).*?([\d.]+) fps", err)
@@ -120,7 +122,7 @@ def gl():
 def test_mp4_with_audio_reads_back(gl, tmp_path):
     res, f = make_result(t=15)
     tim: dict = {}
-    out = export.export_video(res, tmp_path / "clip.mp4", f, audio=tone(0.5), width=96,
+    out = video.export_video(res, tmp_path / "clip.mp4", f, audio=tone(0.5), width=96,
                               height=80, timings=tim)
     assert out == tmp_path / "clip.mp4" and listing(tmp_path) == ["clip.mp4"]
     info = probe(out)
@@ -136,7 +138,7 @@ def test_odd_size_made_even_and_audio_file_and_side_by_side(gl, tmp_path):
     a, f = make_result(t=12)
     b, _ = make_result(t=7, seed=3)
     wav = write_wav(tmp_path / "speech.wav", tone(12 / 30, 220.0))
-    out = export.export_video([a, b], tmp_path / "cmp.mp4", f, audio_path=wav, width=65,
+    out = video.export_video([a, b], tmp_path / "cmp.mp4", f, audio_path=wav, width=65,
                               height=51, labels=["one", "two"], internals_strip=True)
     v = probe(out)["video"]
     assert v["width"] % 2 == 0 and v["height"] % 2 == 0
@@ -171,7 +173,7 @@ def test_mp4_carries_the_source_audio(gl, tmp_path, container):
     src = tmp_path / "take48k.wav"
     sf.write(src, src_wave, 48000, subtype="PCM_16")
     if container == "m4a":
-        subprocess.run([export.ffmpeg_exe(), "-loglevel", "error", "-i", str(src), "-c:a", "aac",
+        subprocess.run([ffmpeg_exe(), "-loglevel", "error", "-i", str(src), "-c:a", "aac",
                         "-b:a", "256k", str(tmp_path / "take48k.m4a")], check=True)
         src = tmp_path / "take48k.m4a"
     res, f = make_result(t=15)
@@ -216,36 +218,36 @@ def test_mp4_sound_falls_back_to_the_clip(gl, tmp_path, caplog):
     (48000, 12, ["-c:a", "aac", "-b:a", "192k", "-ac", "2"]),
 ])
 def test_aac_keeps_the_source_rate_and_channels(rate, channels, expected):
-    assert export.aac_arguments(rate, channels) == expected
+    assert video.aac_arguments(rate, channels) == expected
 
 
 def test_video_without_audio(gl, tmp_path):
     res, f = make_result(t=5)
-    info = probe(export.export_video(res, tmp_path / "silent.mp4", f, width=48, height=48))
+    info = probe(video.export_video(res, tmp_path / "silent.mp4", f, width=48, height=48))
     assert info["video"]["frames"] == 5 and info["audio"] is None
 
 
 def test_fractional_fps_is_kept(gl, tmp_path):
     res, f = make_result(t=6, fps=25.0)
-    info = probe(export.export_video(res, tmp_path / "pal.mp4", f, width=48, height=48))
+    info = probe(video.export_video(res, tmp_path / "pal.mp4", f, width=48, height=48))
     assert abs(info["video"]["fps"] - 25.0) < 1e-6 and info["video"]["frames"] == 6
-    assert export._fps_arg(30000 / 1001) == "30000/1001"
+    assert video._fps_arg(30000 / 1001) == "30000/1001"
 
 
 def test_bad_destinations_raise_and_leave_nothing(gl, tmp_path):
     res, f = make_result(t=3)
     with pytest.raises(ExportError, match="does not exist"):
-        export.export_video(res, tmp_path / "missing" / "x.mp4", f, width=32, height=32)
+        video.export_video(res, tmp_path / "missing" / "x.mp4", f, width=32, height=32)
     blocker = tmp_path / "afile"
     blocker.write_text("x")
     with pytest.raises(ExportError, match="not a folder"):
-        export.export_video(res, blocker / "x.mp4", f, width=32, height=32)
+        video.export_video(res, blocker / "x.mp4", f, width=32, height=32)
     with pytest.raises(ExportError, match="must end in"):
-        export.export_video(res, tmp_path / "x.gif", f)
+        video.export_video(res, tmp_path / "x.gif", f)
     with pytest.raises(ExportError, match="is a folder"):
-        export.export_video(res, tmp_path, f)
+        video.export_video(res, tmp_path, f)
     with pytest.raises(ExportError, match="does not exist"):
-        export.export_vertices_npy(res, tmp_path / "nope" / "v.npy")
+        writers.export_vertices_npy(res, tmp_path / "nope" / "v.npy")
     assert listing(tmp_path) == ["afile"]
 
 
@@ -259,9 +261,9 @@ def test_topology_mismatch_raises_before_rendering(tmp_path, monkeypatch):
 
     monkeypatch.setattr(render, "make_offscreen_plotter", no_render)
     with pytest.raises(ExportError, match="give one triangle array per clip"):
-        export.export_video([a, b], tmp_path / "x.mp4", f)
+        video.export_video([a, b], tmp_path / "x.mp4", f)
     with pytest.raises(ExportError, match="clip 2: triangles index"):
-        export.export_video([a, b], tmp_path / "x.mp4", [f, f])
+        video.export_video([a, b], tmp_path / "x.mp4", [f, f])
     assert listing(tmp_path) == []
 
 
@@ -275,8 +277,8 @@ def test_cancel_keeps_the_previous_file(gl, tmp_path):
         if done >= 5:
             ev.set()
 
-    with pytest.raises(export.ExportCancelled, match="cancelled"):
-        export.export_video(res, dest, f, audio=tone(0.5), width=48, height=48,
+    with pytest.raises(writers.ExportCancelled, match="cancelled"):
+        video.export_video(res, dest, f, audio=tone(0.5), width=48, height=48,
                             progress=CallbackProgress(cb, ev))
     assert dest.read_bytes() == b"previous export"
     assert listing(tmp_path) == ["keep.mp4"]  # temp files removed
@@ -286,16 +288,16 @@ def test_full_disk_is_a_clear_error(gl, tmp_path, monkeypatch):
     res, f = make_result(t=8)
     dest = tmp_path / "full.mp4"
     dest.write_bytes(b"old")
-    real_write = export._FfmpegWriter.write
+    real_write = video._FfmpegWriter.write
 
     def write(self, frame):
         if self.n_frames == 3:
             raise OSError(errno.ENOSPC, "No space left on device")
         real_write(self, frame)
 
-    monkeypatch.setattr(export._FfmpegWriter, "write", write)
+    monkeypatch.setattr(video._FfmpegWriter, "write", write)
     with pytest.raises(ExportError, match="disk full"):
-        export.export_video(res, dest, f, width=48, height=48)
+        video.export_video(res, dest, f, width=48, height=48)
     assert dest.read_bytes() == b"old" and listing(tmp_path) == ["full.mp4"]
 
 
@@ -305,7 +307,7 @@ def test_png_sequence(gl, tmp_path):
     d.mkdir()
     (d / "frame_00009.png").write_bytes(b"stale")
     (d / "notes.txt").write_text("mine")
-    export.export_png_sequence(res, d, f, width=40, height=30)
+    video.export_png_sequence(res, d, f, width=40, height=30)
     assert listing(d) == ["frame_00000.png", "frame_00001.png", "frame_00002.png",
                           "frame_00003.png", "notes.txt"]
     from PIL import Image
@@ -319,7 +321,7 @@ def test_png_sequence(gl, tmp_path):
 
 def test_npy_round_trip_is_exact(tmp_path):
     res, _ = make_result(t=7)
-    p = export.export_vertices_npy(res, tmp_path / "v.npy")
+    p = writers.export_vertices_npy(res, tmp_path / "v.npy")
     arr = np.load(p)
     assert arr.shape == (7, 3 * res.vertices.shape[1]) and arr.dtype == np.float32
     assert np.array_equal(arr.reshape(7, -1, 3), res.vertices)
@@ -352,18 +354,18 @@ def read_ply(path: Path):
 
 def test_obj_and_ply_round_trips(tmp_path):
     res, f = make_result(t=3)
-    d = export.export_meshes(res, tmp_path / "obj", "obj", f)
+    d = writers.export_meshes(res, tmp_path / "obj", "obj", f)
     assert listing(d) == ["frame_00000.obj", "frame_00001.obj", "frame_00002.obj"]
     for t in range(3):
         v, faces = read_obj(d / f"frame_{t:05d}.obj")
         np.testing.assert_allclose(v, res.vertices[t], atol=5e-7 + 1e-9)
         assert np.array_equal(faces, f)
-    d = export.export_meshes(res, tmp_path / "ply", "ply", f)
+    d = writers.export_meshes(res, tmp_path / "ply", "ply", f)
     for t in range(3):
         v, faces = read_ply(d / f"frame_{t:05d}.ply")
         assert np.array_equal(v, res.vertices[t]) and np.array_equal(faces, f)
     with pytest.raises(ExportError, match="'obj' or 'ply'"):
-        export.export_meshes(res, tmp_path / "x", "stl", f)
+        writers.export_meshes(res, tmp_path / "x", "stl", f)
 
 
 @pytest.mark.parametrize("n_vertices", [5023, 23370], ids=["vocaset-flame", "biwi"])
@@ -398,7 +400,7 @@ def test_faceformer_npy_keeps_the_checkpoints_topology(tmp_path, n_vertices):
 
 def test_internals_npz_keys(tmp_path):
     res, _ = make_result(t=5, value_address=True)
-    p = export.export_internals_npz(res, tmp_path / "i.npz")
+    p = writers.export_internals_npz(res, tmp_path / "i.npz")
     with np.load(p, allow_pickle=False) as z:
         keys = set(z.files)
         assert keys == {"key_address", "content_logits", "style_features", "style_weights",
@@ -410,7 +412,7 @@ def test_internals_npz_keys(tmp_path):
         assert float(z["fps"]) == 30.0 and int(z["n_frames"]) == 5
         assert json.loads(str(z["overrides"]))["style_scale"] == 1.0
     res2, _ = make_result(t=5)
-    with np.load(export.export_internals_npz(res2, tmp_path / "j.npz")) as z:
+    with np.load(writers.export_internals_npz(res2, tmp_path / "j.npz")) as z:
         assert "value_address" not in z.files
 
 
@@ -420,7 +422,7 @@ def test_run_json_fields(tmp_path):
     import hashlib
 
     assert sha == hashlib.sha256(audio.read_bytes()).hexdigest()
-    p = export.write_run_json(tmp_path / "run.json", checkpoint_sha256="ab" * 32,
+    p = provenance.write_run_json(tmp_path / "run.json", checkpoint_sha256="ab" * 32,
                               audio_sha256=sha, overrides=Overrides(style_scale=1.5),
                               fps=30, extra={"camera": "front", "out": tmp_path / "x.mp4"})
     doc = json.loads(p.read_text())
@@ -441,20 +443,20 @@ def test_run_record_is_the_one_provenance(tmp_path):
 
     audio = write_wav(tmp_path / "a.wav", tone(0.1))
     engine = SimpleNamespace(checkpoint_sha256="cd" * 32, checkpoint_path=tmp_path / "m.safetensors")
-    rec = export.run_record(engine=engine, audio_paths=[audio], overrides=Overrides(), fps=30,
+    rec = provenance.run_record(engine=engine, audio_paths=[audio], overrides=Overrides(), fps=30,
                             command="studio export", outputs=[tmp_path / "x.mp4"], camera="front")
     assert rec["audio_sha256"] == sha256_file(audio) and rec["checkpoint_sha256"] == "cd" * 32
     assert rec["extra"]["audio"] == str(audio) and rec["extra"]["camera"] == "front"
     assert rec["extra"]["outputs"] == [str(tmp_path / "x.mp4")] and rec["extra"]["template"] is None
-    two = export.run_record(engine=engine, audio_paths=[audio, Path("in-memory")], overrides=None,
+    two = provenance.run_record(engine=engine, audio_paths=[audio, Path("in-memory")], overrides=None,
                             fps=30, command="export", outputs=[])
     assert two["audio_sha256"] == [sha256_file(audio), None]
-    doc = json.loads(export.write_run_json(tmp_path / "r.json", **two).read_text())
+    doc = json.loads(provenance.write_run_json(tmp_path / "r.json", **two).read_text())
     assert doc["audio_sha256"] == [sha256_file(audio), None] and doc["extra"]["command"] == "export"
 
 
 def test_cli_arguments_parse():
-    parser = export.add_export_arguments(argparse.ArgumentParser())
+    parser = export_cmd.add_arguments(argparse.ArgumentParser())
     args = parser.parse_args(["a.wav", "-o", "o.mp4", "--compare", "b.wav", "c.wav",
                               "--style-scale", "1.5", "--camera", "side", "--labels",
                               "--internals", "--npz", "i.npz"])
@@ -465,7 +467,7 @@ def test_cli_arguments_parse():
 
 
 def test_cli_rejects_unknown_suffix_before_inference(tmp_path):
-    parser = export.add_export_arguments(argparse.ArgumentParser())
+    parser = export_cmd.add_arguments(argparse.ArgumentParser())
     args = parser.parse_args([str(tmp_path / "a.wav"), "-o", str(tmp_path / "o.gif")])
 
     def factory(ckpt):  # pragma: no cover - must not be reached
@@ -477,7 +479,7 @@ def test_cli_rejects_unknown_suffix_before_inference(tmp_path):
 
 def test_probe_fallback_parses_the_bundled_ffmpeg(gl, tmp_path, monkeypatch):
     res, f = make_result(t=9)
-    out = export.export_video(res, tmp_path / "c.mp4", f, audio=tone(0.3), width=48,
+    out = video.export_video(res, tmp_path / "c.mp4", f, audio=tone(0.3), width=48,
                               height=40)
     monkeypatch.setattr(shutil, "which", lambda name: None)
     info = probe(out)
@@ -496,7 +498,7 @@ def test_cli_end_to_end_with_a_tiny_real_model(gl, tmp_path):
     ckpt = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f)
     wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0))
     wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0))
-    parser = export.add_export_arguments(argparse.ArgumentParser())
+    parser = export_cmd.add_arguments(argparse.ArgumentParser())
     args = parser.parse_args([str(wav), "-o", str(tmp_path / "out.mp4"), "--checkpoint",
                               str(ckpt), "--compare", str(wav2), "--width", "64", "--height",
                               "48", "--labels", "--internals", "--npy", str(tmp_path / "v.npy"),
@@ -539,7 +541,7 @@ def test_export_command_parses_back_to_the_same_plan(tmp_path):
                                       generic=False))
     cmd = export.export_command(plan, tmp_path / "clip.wav", options)
     assert cmd[:3] == ["memorytalker", "export", str(tmp_path / "clip.wav")]
-    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+    args = export_cmd.add_arguments(argparse.ArgumentParser()).parse_args(
         shlex.split(shlex.join(cmd))[2:])                    # through the shell's quoting
     assert export.ExportPlan.from_args(args) == plan
     assert decode_options(args) == options                  # 1/3 survives exactly
@@ -595,7 +597,7 @@ def test_internals_npz_interrupted_inside_a_member_close_raises_the_interruption
 
     monkeypatch.setattr(zipfile._ZipWriteFile, "close", close)
     with pytest.raises(KeyboardInterrupt) as caught, signals_as_exceptions():
-        export.export_internals_npz(res, tmp_path / "i.npz", vertices=True)
+        writers.export_internals_npz(res, tmp_path / "i.npz", vertices=True)
     assert isinstance(caught.value, Terminated) and caught.value.signum == signal.SIGTERM
     assert len(calls) == 3                   # held back until that close was done, then raised
     monkeypatch.undo()
@@ -641,7 +643,7 @@ def test_comparison_command_parses_back_to_every_pane(tmp_path):
                          "it's \"B\""),
              export.Pane(tmp_path / "a.wav", DecodeOptions(None, None, Overrides(generic=True)), None)]
     cmd = export.export_command(plan, first.audio, first.options, panes=panes, sound=2, name=first.name)
-    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+    args = export_cmd.add_arguments(argparse.ArgumentParser()).parse_args(
         shlex.split(shlex.join(cmd))[2:])
     assert export.ExportPlan.from_args(args) == plan
     assert decode_options(args) == first.options and args.name == first.name
@@ -685,7 +687,7 @@ def test_cli_panes_with_their_own_checkpoints_and_overrides(gl, tmp_path):
     ck2 = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f, seed=1, name="two")
     wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0))
     wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0))
-    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+    args = export_cmd.add_arguments(argparse.ArgumentParser()).parse_args(
         [str(wav), "--png-dir", str(tmp_path / "png"), "--checkpoint", str(ck1), "--width", "48",
          "--height", "48", "--pane", f"{wav2} --checkpoint {ck2} --slot 1=0.5 --name two",
          "--pane", f"{wav} --checkpoint {ck1} --generic", "--sound", "2"])
@@ -708,7 +710,7 @@ def test_cli_panes_with_their_own_checkpoints_and_overrides(gl, tmp_path):
     # a pane of another mesh (a model of another topology) is rendered on its own faces
     v3, f3 = uv_sphere(nu=10, nv=6)
     ck3 = tiny_checkpoint(tmp_path / "ckpt", template=v3 * 0.5, triangles=f3, seed=2, name="small")
-    mixed = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+    mixed = export_cmd.add_arguments(argparse.ArgumentParser()).parse_args(
         [str(wav), "--png-dir", str(tmp_path / "mixed"), "--checkpoint", str(ck1), "--width", "48",
          "--height", "48", "--pane", f"{wav} --checkpoint {ck3}"])
     assert export.run_export(mixed, factory) == 0
@@ -719,7 +721,7 @@ def test_cli_panes_with_their_own_checkpoints_and_overrides(gl, tmp_path):
     bg = first[0, 0].astype(int)
     for half in (first[:, :48], first[:, 48:]):      # each pane draws its own face
         assert (np.abs(half.astype(int) - bg).sum(axis=2) > 30).sum() > 100
-    bad = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
+    bad = export_cmd.add_arguments(argparse.ArgumentParser()).parse_args(
         [str(wav), "--png-dir", str(tmp_path / "png2"), "--pane", str(wav2), "--sound", "3"])
     with pytest.raises(ExportError, match=r"--sound 3: give a pane from 1 to 2 \(0: no sound\)"):
         export.run_export(bad, factory)

@@ -820,7 +820,7 @@ def test_valid_audio_variants_export_their_own_sound(fx, tmp_path, name, rate, c
 
 
 def test_m4a_works_through_the_fallback(fx, tmp_path):
-    from memorytalker.media.export import ffmpeg_exe
+    from memorytalker.media.ffmpeg import ffmpeg_exe
 
     m4a = tmp_path / "clip.m4a"
     subprocess.run([ffmpeg_exe(), "-loglevel", "error", "-i", str(fx["in"] / "pcm24.wav"), "-c:a", "aac",

@@ -137,7 +137,7 @@ def test_windowed_decoding_around_any_frame_equals_the_full_decode(long_engine, 
 
 
 def test_infer_float16_and_streamed_npz(long_engine, long_speech, tmp_path, monkeypatch):
-    from memorytalker.media.export import export_internals_npz, export_vertices_npy
+    from memorytalker.media.writers import export_internals_npz, export_vertices_npy
 
     monkeypatch.setattr(vt, "CHUNK_SECONDS", 40 / 30)
     r = long_engine.infer(long_speech[:16000 * 5])

@@ -1,905 +1,57 @@
-"""Export an animation: mp4 (H.264 + AAC), PNG frames, FaceFormer ``.npy``, per-frame
-OBJ/PLY, internals ``.npz`` and a ``run.json`` sidecar; plus the ``memorytalker export`` CLI.
+"""The export plan: what one export writes (:class:`ExportPlan`), the one writer of all of it
+(:func:`write_exports`, shared by ``memorytalker export`` and the studio's export dialogs, the
+comparison's too), the command line that does the same (:func:`export_command`, its panes
+:class:`Pane` / :func:`parse_pane`) and the command's implementation (:func:`run_export`).
 
-Every writer goes through a temporary file (or folder) in the destination's own directory
-and ``os.replace`` (:mod:`memorytalker.utils.files`): a failed, cancelled or interrupted
-(Ctrl-C, SIGTERM) export removes its partial output and leaves whatever was at the
-destination before untouched; every destination is checked before the work starts, and one
-export at a time may write a destination. Bad input, an unwritable destination, a full disk
-and a cancelled export raise :class:`~memorytalker.errors.ExportError` (a cancellation raises
-its subclass :class:`ExportCancelled`).
-
-Video: frames from :func:`memorytalker.media.render.render_frames` are piped as raw RGB into the
-ffmpeg binary bundled with imageio-ffmpeg (libx264, yuv420p, exact fps; its exit status and
-stderr are checked, which ``imageio_ffmpeg.write_frames`` does not do), then the audio is
-muxed in a second, copy-only pass (``-c:v copy -c:a aac``, padded with silence and cut with
-``-t`` at the video's duration: plain ``-shortest`` drops the last copied video frame).
+The outputs are the writers' of :mod:`memorytalker.media.video` (mp4, PNG frames),
+:mod:`memorytalker.media.writers` (``.npy``, OBJ/PLY, ``.npz``), :mod:`memorytalker.media.arkit`
+(ARKit curves), :mod:`memorytalker.media.gltf` (``.glb``) and the ``run.json`` of
+:mod:`memorytalker.media.provenance`; every destination and what the mesh must allow for each
+are checked before any work, and one export's outputs are written as one set (all of them, or
+none). The command's arguments are :mod:`memorytalker.commands.export`'s.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
-import datetime as _dt
-import errno
-import json
 import logging
 import os
 import shlex
-import subprocess
-import tempfile
-import time
-import zipfile
-from collections.abc import Callable, Iterator, Mapping, Sequence
+import threading
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from memorytalker.errors import ExportError
-from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.media.ffmpeg import ffmpeg_exe
-from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
-from memorytalker.utils import timeline
-from memorytalker.utils.files import (
-    atomic_output,
-    check_not_an_input,
-    check_output_path,
-    claim_output,
-    commit_output,
-    output_error,
-    output_path_arg,
-    output_set,
-    remove_path,
-    remove_stale_siblings,
-    sha256_file,
-    temp_sibling,
-)
-from memorytalker.utils.progress import Cancelled, NullProgress, Progress
-from memorytalker.utils.signals import signals_deferred
+# TEMPORARY (issue 20): memorytalker/cli.py still builds the export parser from this module
+# (export.add_export_arguments); wiring it to memorytalker.commands.export deletes this line and
+# its ignore_imports entry in pyproject.toml (an upward import: commands is the layer above).
+from memorytalker.commands.export import add_arguments as add_export_arguments
+from memorytalker.errors import ExportError, MemoryTalkerError
+from memorytalker.media import gltf, render
+from memorytalker.media.arkit import arkit_face_for, arkit_format, export_arkit, parse_timecode, timecode_rate
+from memorytalker.media.audio import load_audio, source_audio
+from memorytalker.media.face import bundled_face_for
+from memorytalker.media.provenance import pane_record, run_record, write_run_json
+from memorytalker.media.video import VIDEO_SUFFIXES, check_pane_side, export_png_sequence, export_video
+from memorytalker.media.writers import export_internals_npz, export_meshes, export_vertices_npy
+from memorytalker.model.decode_options import add_decode_arguments, decode_argv, decode_options
+from memorytalker.model.inference import implausible_motion
+from memorytalker.model.vertex_track import vertex_frames
+from memorytalker.utils.files import check_not_an_input, check_output_path, output_set
+from memorytalker.utils.progress import NullProgress, Progress, TqdmProgress
 
 if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.media.provenance import OverridesLike
     from memorytalker.model.clip import MotionClip
     from memorytalker.model.inference import Engine, InferenceResult, Overrides
 
-    #: What run.json records as the overrides: an Overrides (what its decode applied), a
-    #: mapping of them, or None (none known: a ground truth).
-    OverridesLike = Overrides | Mapping[str, Any] | None
-
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "ExportCancelled", "VIDEO_SUFFIXES", "export_video", "export_png_sequence",
-    "export_vertices_npy", "export_meshes", "write_obj", "write_ply", "export_internals_npz",
-    "write_run_json", "run_record", "git_revision", "add_export_arguments", "run_export",
-    "ExportPlan", "export_command", "write_exports", "clip_label", "Pane", "parse_pane",
-    "pane_record", "shell_join",
-]
-
-VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
-
-
-class ExportCancelled(ExportError):
-    """The user cancelled the export; the partial output was removed."""
-
-
-# --------------------------------------------------------------------------------------------
-# ffmpeg
-# --------------------------------------------------------------------------------------------
-
-
-def _stderr_tail(fh, n: int = 6) -> str:
-    try:
-        fh.seek(0)
-        lines = fh.read().decode("utf-8", "replace").strip().splitlines()
-    except (OSError, ValueError):
-        return ""
-    return " | ".join(lines[-n:])
-
-
-class _FfmpegWriter:
-    """Raw RGB frames -> H.264 yuv420p file through a pipe into ffmpeg (exit code checked).
-
-    A writer thread feeds the pipe (bounded queue of ``queue_frames`` frames), so rendering
-    the next frame overlaps with ffmpeg draining the last one.
-    """
-
-    def __init__(self, path: Path, width: int, height: int, fps: float, *, crf: int = 20,
-                 preset: str = "veryfast", queue_frames: int = 6, dest: Path | None = None) -> None:
-        import queue
-        import threading
-
-        self.path = dest or path      # the user's destination, for messages (``path``: the temp)
-        self.size = (int(width), int(height))
-        self._err = tempfile.TemporaryFile()
-        cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error",
-               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
-               "-framerate", _fps_arg(fps), "-i", "pipe:0", "-an",
-               "-c:v", "libx264", "-preset", preset, "-crf", str(int(crf)),
-               "-pix_fmt", "yuv420p", "-r", _fps_arg(fps), "-movflags", "+faststart",
-               "-f", "mp4", str(path)]
-        try:
-            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                          stderr=self._err)
-            self._stdin = cast(IO[bytes], self._proc.stdin)   # stdin=PIPE: always there
-        except OSError as err:
-            self._err.close()
-            raise ExportError(f"cannot start ffmpeg ({cmd[0]}): {err}") from err
-        self.n_frames = 0
-        self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=max(1, queue_frames))
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._pump, name="ffmpeg-writer", daemon=True)
-        self._thread.start()
-
-    def _pump(self) -> None:
-        stdin = self._stdin
-        while True:
-            frame = self._queue.get()
-            if frame is None:
-                break
-            if self._error is not None:
-                continue  # drain after a failure
-            try:
-                stdin.write(frame.data.cast("B"))
-            except (OSError, ValueError) as err:
-                self._error = err
-
-    def _raise_if_failed(self) -> None:
-        if self._error is not None:
-            err = self._error
-            if isinstance(err, OSError) and err.errno == errno.ENOSPC:
-                raise output_error(err, self.path) from err
-            self._proc.wait()
-            raise self._failure() from err
-
-    def write(self, frame: np.ndarray) -> None:
-        """Queue one (H, W, 3) uint8 frame (the array must not be modified afterwards)."""
-        if frame.shape != (self.size[1], self.size[0], 3) or frame.dtype != np.uint8:
-            raise ExportError(f"frame {frame.shape} {frame.dtype} does not match the video "
-                              f"size {self.size[0]}x{self.size[1]} uint8")
-        self._raise_if_failed()
-        self._queue.put(np.ascontiguousarray(frame))
-        self.n_frames += 1
-
-    def _failure(self) -> ExportError:
-        tail = _stderr_tail(self._err)
-        if "No space left" in tail:
-            return ExportError(f"disk full while writing {self.path}: free some space")
-        return ExportError(f"ffmpeg failed while encoding {self.path}"
-                           + (f": {tail}" if tail else f" (exit {self._proc.returncode})"))
-
-    def _stop_thread(self) -> None:
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
-
-    def close(self) -> None:
-        """Flush, finish the file; raises ExportError if writing or ffmpeg failed."""
-        try:
-            self._stop_thread()
-            self._raise_if_failed()
-            try:
-                self._stdin.close()
-            except BrokenPipeError:
-                pass
-            rc = self._proc.wait()
-            if rc != 0:
-                raise self._failure()
-        finally:
-            self._err.close()
-
-    def abort(self) -> None:
-        """Stop the thread and kill ffmpeg (the caller removes the partial file)."""
-        with contextlib.suppress(Exception):
-            self._proc.kill()
-        self._error = self._error or ExportError("aborted")
-        with contextlib.suppress(Exception):
-            self._stop_thread()
-        with contextlib.suppress(Exception):
-            self._stdin.close()
-        with contextlib.suppress(Exception):
-            self._proc.wait(timeout=10)
-        with contextlib.suppress(Exception):
-            self._err.close()
-
-
-def _fps_arg(fps: float) -> str:
-    """ffmpeg rate string: integral fps exactly ("30"), NTSC-like rates as fractions."""
-    f = float(fps)
-    if abs(f - round(f)) < 1e-9:
-        return str(int(round(f)))
-    for base in (24, 30, 60):
-        if abs(f - base * 1000 / 1001) < 1e-3:
-            return f"{base * 1000}/1001"
-    return repr(f)
-
-
-def _mux_audio(video: Path, out: Path, *, audio_path: Path | None,
-               audio: np.ndarray | None, duration_s: float, dest: Path | None = None) -> None:
-    """Copy ``video``'s stream and add AAC audio into ``out`` (padded/cut to the video);
-    messages name ``dest`` (the user's destination) rather than the temporary ``out``."""
-    shown = dest or out
-    cmd = [ffmpeg_exe(), "-y", "-hide_banner", "-loglevel", "error", "-i", str(video)]
-    stdin_bytes = None
-    if audio_path is not None:
-        from memorytalker.media.audio import source_format
-
-        cmd += ["-i", str(audio_path)]
-        info = source_format(audio_path)
-        if info is None:
-            raise ExportError(f"{audio_path}: no audio stream to add to the video {shown}")
-        rate, channels = info.sample_rate, info.channels
-    else:
-        assert audio is not None
-        cmd += ["-f", "f32le", "-ar", str(SAMPLE_RATE), "-ac", "1", "-i", "pipe:0"]
-        stdin_bytes = np.ascontiguousarray(audio, dtype="<f4").tobytes()
-        rate, channels = SAMPLE_RATE, 1
-    cmd += ["-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", *aac_arguments(rate, channels),
-            # pad with silence, cut at the video's length: measured with ffmpeg 9, plain
-            # `-shortest` with a copied video stream drops the last video frame
-            "-af", "apad", "-t", f"{duration_s:.6f}", "-movflags", "+faststart",
-            "-f", "mp4", str(out)]
-    try:
-        proc = subprocess.run(cmd, input=stdin_bytes, capture_output=True, timeout=600)
-    except OSError as err:
-        raise ExportError(f"cannot start ffmpeg to add the audio: {err}") from err
-    except subprocess.TimeoutExpired as err:
-        raise ExportError(f"ffmpeg timed out adding the audio to {shown}") from err
-    if proc.returncode != 0:
-        tail = " | ".join(proc.stderr.decode("utf-8", "replace").strip().splitlines()[-6:])
-        if "No space left" in tail:
-            raise ExportError(f"disk full while writing {shown}: free some space")
-        src = audio_path if audio_path is not None else "the audio"
-        raise ExportError(f"ffmpeg could not add {src} to the video: {tail}")
-
-
-#: AAC's highest sample rate (Hz).
-AAC_MAX_RATE = 96000
-
-
-def aac_arguments(rate: int, channels: int) -> list[str]:
-    """ffmpeg's AAC options for a source of ``rate`` Hz and ``channels``: its own rate and
-    channels (rates above 96 kHz resampled to 96 kHz, more than 8 channels mixed to stereo:
-    AAC's limits) at 2 bits per sample and channel, within 48-96 kb/s per channel (48 kHz
-    stereo: 192 kb/s; 44.1 kHz mono: 88 kb/s; the model's 16 kHz mono: 48 kb/s)."""
-    out_rate = min(int(rate), AAC_MAX_RATE)
-    out_channels = int(channels) if 1 <= int(channels) <= 8 else 2
-    kbps = out_channels * min(96, max(48, 2 * out_rate // 1000))
-    args = ["-c:a", "aac", "-b:a", f"{kbps}k"]
-    if out_rate != int(rate):
-        args += ["-ar", str(out_rate)]
-    if out_channels != int(channels):
-        args += ["-ac", str(out_channels)]
-    return args
-
-
-# --------------------------------------------------------------------------------------------
-# Video and PNG
-# --------------------------------------------------------------------------------------------
-
-
-def _as_list(results: MotionClip | Sequence[MotionClip]) -> list[MotionClip]:
-    if isinstance(results, (list, tuple)):
-        return list(results)
-    return [cast("MotionClip", results)]
-
-
-#: Pixels per pane side (``--width``/``--height``): 4 panes of 4096 make a 16384-pixel frame,
-#: libx264's largest.
-MIN_PANE_PIXELS, MAX_PANE_PIXELS = 16, 4096
-
-
-def _check_pane_side(x: int, what: str) -> int:
-    """``x`` as an int; ExportError unless ``MIN_PANE_PIXELS <= x <= MAX_PANE_PIXELS``."""
-    x = int(x)
-    if x < MIN_PANE_PIXELS:
-        raise ExportError(f"{what} {x} too small ({MIN_PANE_PIXELS} pixels at least)")
-    if x > MAX_PANE_PIXELS:
-        raise ExportError(f"{what} {x} too large ({MAX_PANE_PIXELS} pixels per pane at most)")
-    return x
-
-
-def _even_down(x: int, what: str) -> int:
-    x = _check_pane_side(x, what)
-    if x % 2:
-        log.warning("%s %d is odd; using %d (H.264 yuv420p needs even sizes)", what, x, x - 1)
-        x -= 1
-    return x
-
-
-def _frame_count(results: Sequence[MotionClip]) -> int:
-    return timeline.common_length(vertex_frames(r).shape[0] for r in results)
-
-
-def _common_fps(results: Sequence[MotionClip]) -> float:
-    fps = float(results[0].fps)
-    if not np.isfinite(fps) or fps <= 0:
-        raise ExportError(f"invalid frame rate {fps}")
-    for i, r in enumerate(results[1:], start=2):
-        if abs(float(r.fps) - fps) > 1e-6:
-            raise ExportError(f"clip {i} runs at {r.fps} fps but clip 1 at {fps} fps: "
-                              "side-by-side clips must share one frame rate")
-    return fps
-
-
-def _check_audio(audio_path: str | os.PathLike | None, audio: np.ndarray | None,
-                 ) -> tuple[Path | None, np.ndarray | None]:
-    if audio_path is not None and audio is not None:
-        raise ExportError("give either audio_path or audio, not both")
-    if audio_path is not None:
-        p = Path(audio_path)
-        if not p.is_file():
-            raise ExportError(f"audio file {p} does not exist")
-        return p, None
-    if audio is not None:
-        a = np.asarray(audio, dtype=np.float32)
-        if a.ndim != 1 or a.size == 0:
-            raise ExportError(f"audio must be a non-empty (N,) 16 kHz waveform, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ExportError("audio contains NaN or infinite samples")
-        return None, a
-    return None, None
-
-
-def export_video(results: MotionClip | Sequence[MotionClip], out_path: str | os.PathLike,
-                 triangles: np.ndarray | Sequence[np.ndarray], *,
-                 audio_path: str | os.PathLike | None = None, audio: np.ndarray | None = None,
-                 width: int = 720, height: int = 640, camera: str = "front",
-                 labels: Sequence[str] | None = None, internals_strip: bool = False,
-                 progress: Progress | None = None, crf: int = 20, preset: str = "veryfast",
-                 timings: dict[str, float] | None = None, **render_options: Any) -> Path:
-    """Render ``results`` (one InferenceResult or a list of 2-4 for side by side) to an mp4.
-
-    ``width`` x ``height``: pixels per pane (odd values are reduced to even). ``audio_path``
-    (any format ffmpeg reads; AAC at the file's own rate and channels, :func:`aac_arguments`)
-    or ``audio`` ((N,) float32 at 16 kHz) becomes the AAC track, starting with the first
-    frame, padded with silence or cut at the video's length. The video keeps the longest clip's
-    frames (:mod:`memorytalker.utils.timeline`) at exactly ``results[0].fps``. ``render_options`` go to
-    :func:`memorytalker.media.render.render_frames` (shading, wireframe, scalars, clim, ...).
-    ``timings`` (optional dict) receives seconds for "setup" (plotter, scenes), "render",
-    "strip", "encode" (time blocked writing to or closing ffmpeg), "mux" and "total".
-
-    Raises ExportError (bad input, unwritable destination, full disk, ffmpeg failure) or
-    ExportCancelled; the destination is then left exactly as it was.
-    """
-    from memorytalker.media import render
-
-    t_start = time.perf_counter()
-    progress = progress or NullProgress()
-    results = _as_list(results)
-    dest = check_output_path(out_path)
-    if dest.suffix.lower() not in VIDEO_SUFFIXES:
-        raise ExportError(f"video output {dest} must end in one of {', '.join(VIDEO_SUFFIXES)}")
-    tri = render.check_topology(results, triangles)
-    fps = _common_fps(results)
-    a_path, a_wave = _check_audio(audio_path, audio)
-    width, height = _even_down(width, "width"), _even_down(height, "height")
-    render.ensure_offscreen_rendering()
-
-    n_frames = _frame_count(results)
-    tim = timings if timings is not None else {}
-    for key in ("setup", "render", "strip", "encode", "mux"):
-        tim[key] = 0.0
-    remove_stale_siblings(dest, "video")   # left by a killed export of this destination
-    tmp_video = temp_sibling(dest, "video", ".mp4")
-    writer: _FfmpegWriter | None = None
-    frames = None
-    ok = False
-    try:
-        with atomic_output(dest) as tmp_out:  # one export per destination at a time
-            progress.start(n_frames, "Rendering video")
-            frames = render.render_frames(results, tri, width, height, camera, labels,
-                                          internals_strip=internals_strip, progress=progress,
-                                          timings=tim, **render_options)
-            for frame in frames:
-                if writer is None:
-                    writer = _FfmpegWriter(tmp_video, frame.shape[1], frame.shape[0], fps,
-                                           crf=crf, preset=preset, dest=dest)
-                t0 = time.perf_counter()
-                writer.write(frame)
-                tim["encode"] += time.perf_counter() - t0
-            frames.close()
-            progress.check()
-            t0 = time.perf_counter()
-            assert writer is not None
-            writer.close()
-            tim["encode"] += time.perf_counter() - t0
-            t0 = time.perf_counter()
-            if a_path is not None or a_wave is not None:
-                _mux_audio(tmp_video, tmp_out, audio_path=a_path, audio=a_wave,
-                           duration_s=n_frames / fps, dest=dest)
-            else:
-                os.replace(tmp_video, tmp_out)
-            tim["mux"] = time.perf_counter() - t0
-            ok = True
-    except Cancelled as err:
-        raise ExportCancelled(f"export of {dest} cancelled; nothing was written") from err
-    finally:
-        if frames is not None:
-            frames.close()
-        if not ok and writer is not None:
-            writer.abort()
-        remove_path(tmp_video)
-        progress.close()
-    tim["total"] = time.perf_counter() - t_start
-    log.info("wrote %s (%d frames at %s fps, %.1f s)", dest, n_frames, fps, tim["total"])
-    return dest
-
-
-_FRAME_DIGITS = 5
-
-
-def _frame_name(prefix: str, t: int, n: int, suffix: str) -> str:
-    return f"{prefix}{t:0{max(_FRAME_DIGITS, len(str(n - 1)))}d}{suffix}"
-
-
-@contextlib.contextmanager
-def _atomic_dir(dest: Path, prefix: str, suffix: str) -> Iterator[Path]:
-    """Yield a temp folder beside ``dest``; on success its files replace those in ``dest``.
-
-    A new ``dest`` is created by renaming the folder; an existing one gets each file by
-    ``os.replace`` and loses older ``prefix*suffix`` frames this export did not write.
-    """
-    dest = check_output_path(dest, is_dir=True)
-    with claim_output(dest):
-        remove_stale_siblings(dest, "frames")    # left by a killed export of this folder
-        yield from _replace_dir(dest, temp_sibling(dest, "frames", ""), prefix, suffix)
-
-
-def _replace_dir(dest: Path, tmp: Path, prefix: str, suffix: str) -> Iterator[Path]:
-    try:
-        tmp.mkdir()
-        yield tmp
-    except OSError as err:
-        remove_path(tmp)
-        raise output_error(err, dest) from err
-    except Cancelled as err:
-        remove_path(tmp)
-        raise ExportCancelled(f"export to {dest} cancelled; nothing was written") from err
-    except BaseException:
-        remove_path(tmp)
-        raise
-    commit_output(dest, lambda: _move_frames(tmp, dest, prefix, suffix), lambda: remove_path(tmp))
-
-
-def _move_frames(tmp: Path, dest: Path, prefix: str, suffix: str) -> None:
-    """Put the frames of ``tmp`` in ``dest``: rename the folder when ``dest`` is new, else
-    replace file by file and remove the older ``prefix<digits>suffix`` frames not written."""
-    if not dest.exists():
-        os.replace(tmp, dest)
-        return
-    written = set()
-    for f in sorted(tmp.iterdir()):
-        os.replace(f, dest / f.name)
-        written.add(f.name)
-    for old in dest.glob(f"{prefix}*{suffix}"):
-        stem = old.name[len(prefix):len(old.name) - len(suffix)]
-        if stem.isdigit() and old.name not in written:
-            old.unlink()
-    tmp.rmdir()
-
-
-def export_png_sequence(results: MotionClip | Sequence[MotionClip], out_dir: str | os.PathLike,
-                        triangles: np.ndarray | Sequence[np.ndarray], *,
-                        width: int = 720, height: int = 640, camera: str = "front",
-                        labels: Sequence[str] | None = None, internals_strip: bool = False,
-                        progress: Progress | None = None, prefix: str = "frame_",
-                        compress_level: int = 3, **render_options: Any) -> Path:
-    """Render to ``out_dir/frame_00000.png`` ... (RGB, one file per frame); returns the folder.
-
-    The folder may exist (its old ``frame_*.png`` are replaced) and its parent must exist.
-    """
-    from PIL import Image
-
-    from memorytalker.media import render
-
-    progress = progress or NullProgress()
-    results = _as_list(results)
-    dest = check_output_path(out_dir, is_dir=True)
-    tri = render.check_topology(results, triangles)
-    render.ensure_offscreen_rendering()
-    n = _frame_count(results)
-    try:
-        with _atomic_dir(dest, prefix, ".png") as tmp:
-            progress.start(n, "Rendering frames")
-            frames = render.render_frames(results, tri, width, height, camera, labels,
-                                          internals_strip=internals_strip, progress=progress,
-                                          **render_options)
-            try:
-                for t, frame in enumerate(frames):
-                    Image.fromarray(frame).save(tmp / _frame_name(prefix, t, n, ".png"),
-                                                compress_level=compress_level)
-            finally:
-                frames.close()
-    finally:
-        progress.close()
-    return dest
-
-
-# --------------------------------------------------------------------------------------------
-# Geometry and internals
-# --------------------------------------------------------------------------------------------
-
-
-def _write_npy_blocks(fh, shape: tuple[int, ...], dtype: Any, blocks: Iterator[np.ndarray]) -> None:
-    """Write one ``.npy`` of ``shape``/``dtype`` to the open binary ``fh`` from C-ordered
-    ``blocks`` along the first axis (a long clip never exists as one array)."""
-    dtype = np.dtype(dtype)
-    header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
-              "shape": tuple(int(x) for x in shape)}
-    np.lib.format.write_array_header_1_0(fh, header)
-    rows = 0
-    for block in blocks:
-        block = np.ascontiguousarray(block, dtype=dtype)
-        rows += block.shape[0]
-        fh.write(block.tobytes())
-    if rows != shape[0]:
-        raise ExportError(f"wrote {rows} of {shape[0]} frames")
-
-
-def export_vertices_npy(result: MotionClip, path: str | os.PathLike) -> Path:
-    """Write the vertices as FaceFormer's ``(T, 3V)`` float32 ``.npy`` (x, y, z per vertex),
-    chunk by chunk."""
-    verts = vertex_frames(result)
-    if len(verts.shape) != 3 or verts.shape[2] != 3:
-        raise ExportError(f"vertices must be (T, V, 3), got {verts.shape}")
-    t, v = int(verts.shape[0]), int(verts.shape[1])
-    dest = Path(path)
-    with atomic_output(dest) as tmp:
-        with open(tmp, "wb") as fh:
-            _write_npy_blocks(fh, (t, 3 * v), np.float32,
-                              (b.reshape(b.shape[0], -1) for b in iter_vertex_chunks(result)))
-    return dest
-
-
-def _obj_faces(triangles: np.ndarray) -> str:
-    tri = np.asarray(triangles, dtype=np.int64) + 1
-    return ("f %d %d %d\n" * tri.shape[0]) % tuple(tri.ravel().tolist())
-
-
-def write_obj(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarray, *,
-              _faces_text: str | None = None, comment: str | None = None) -> None:
-    """Write one Wavefront OBJ (text; 6 decimals; 1-based faces) directly to ``path``."""
-    v = np.asarray(vertices, dtype=np.float64)
-    head = f"# {comment}\n" if comment else ""
-    body = ("v %.6f %.6f %.6f\n" * v.shape[0]) % tuple(v.ravel().tolist())
-    faces = _faces_text if _faces_text is not None else _obj_faces(triangles)
-    with open(path, "w", encoding="ascii", newline="\n") as fh:
-        fh.write(head)
-        fh.write(body)
-        fh.write(faces)
-
-
-_PLY_FACE = np.dtype([("n", "u1"), ("v", "<i4", (3,))])
-
-
-def _ply_faces(triangles: np.ndarray) -> bytes:
-    tri = np.asarray(triangles)
-    rec = np.empty(tri.shape[0], dtype=_PLY_FACE)
-    rec["n"] = 3
-    rec["v"] = tri
-    return rec.tobytes()
-
-
-def write_ply(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarray, *,
-              _faces_bytes: bytes | None = None, comment: str | None = None) -> None:
-    """Write one binary little-endian PLY (float32 x y z; uchar-count int32 faces)."""
-    v = np.ascontiguousarray(vertices, dtype="<f4")
-    n_f = np.asarray(triangles).shape[0]
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              + (f"comment {comment}\n" if comment else "")
-              + f"element vertex {v.shape[0]}\nproperty float x\nproperty float y\n"
-              f"property float z\nelement face {n_f}\n"
-              "property list uchar int vertex_indices\nend_header\n")
-    faces = _faces_bytes if _faces_bytes is not None else _ply_faces(triangles)
-    with open(path, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(v.tobytes())
-        fh.write(faces)
-
-
-def export_meshes(result: MotionClip, out_dir: str | os.PathLike, fmt: str = "obj",
-                  triangles: np.ndarray | None = None, *, progress: Progress | None = None,
-                  prefix: str = "frame_") -> Path:
-    """One mesh file per frame, ``out_dir/frame_00000.obj`` (or ``.ply``); returns the folder."""
-    from memorytalker.media import render
-
-    fmt = fmt.lower().lstrip(".")
-    if fmt not in ("obj", "ply"):
-        raise ExportError(f"mesh format must be 'obj' or 'ply', got {fmt!r}")
-    if triangles is None:
-        raise ExportError("mesh export needs the triangles of the face mesh")
-    tri = cast(np.ndarray, render.check_topology([result], triangles))   # one clip: one (F, 3) array
-    verts = vertex_frames(result)
-    n = int(verts.shape[0])
-    progress = progress or NullProgress()
-    dest = check_output_path(out_dir, is_dir=True)
-    suffix = "." + fmt
-    try:
-        with _atomic_dir(dest, prefix, suffix) as tmp:
-            progress.start(n, f"Writing {fmt.upper()} frames")
-            # the face block is the same for every frame: format it once
-            write: Callable[..., None]
-            faces: dict[str, Any]
-            if fmt == "obj":
-                write, faces = write_obj, {"_faces_text": _obj_faces(tri)}
-            else:
-                write, faces = write_ply, {"_faces_bytes": _ply_faces(tri)}
-            for t in range(n):
-                progress.check()
-                write(tmp / _frame_name(prefix, t, n, suffix), verts[t], tri, **faces,
-                      comment=f"MemoryTalker frame {t}")
-                progress.advance()
-    finally:
-        progress.close()
-    return dest
-
-
-_INTERNAL_ARRAYS = ("key_address", "content_logits", "style_features", "style_weights",
-                    "predicted_style_weights", "stylised_memory", "generic_memory",
-                    "retrieved", "generic_retrieved")
-
-
-def _overrides_dict(overrides: object) -> dict[str, Any] | None:
-    """``overrides`` (an Overrides, another dataclass, a mapping or None) as JSON-ready data."""
-    if overrides is None:
-        return None
-    if hasattr(overrides, "applied"):      # recorded: what the decode applied
-        overrides = overrides.applied()
-    if hasattr(overrides, "to_dict"):
-        return overrides.to_dict()
-    if dataclasses.is_dataclass(overrides) and not isinstance(overrides, type):
-        return dataclasses.asdict(overrides)
-    if isinstance(overrides, Mapping):
-        return dict(overrides)
-    raise ExportError(f"overrides must be an Overrides or a mapping, got {type(overrides)}")
-
-
-@contextlib.contextmanager
-def _npz_member(zf: zipfile.ZipFile, name: str) -> Iterator[Any]:
-    """A writable member ``name`` of ``zf`` (zip64, so any size fits). Its close (which
-    zipfile needs finished before the archive can close) runs with the termination signals
-    held back (:func:`~memorytalker.utils.signals.signals_deferred`): a signal landing there
-    comes out right after it, as the interruption, instead of zipfile's "open writing
-    handle" ValueError (a traceback, exit status 1) when the archive closes. The open is
-    held back too, so that an opened member is always closed."""
-    fh = None
-    try:
-        with signals_deferred():         # opened means closed, wherever a signal lands
-            fh = zf.open(name, "w", force_zip64=True)
-        yield fh
-    finally:
-        if fh is not None:
-            with signals_deferred():
-                fh.close()
-
-
-def export_internals_npz(result: InferenceResult, path: str | os.PathLike, *, vertices: bool = False,
-                         slot_labels: Sequence[str] | None = None, float16: bool = False) -> Path:
-    """Write the model internals of one clip to an ``.npz`` (no pickles): the one npz layout
-    of ``memorytalker infer`` and ``memorytalker export --npz``.
-
-    Arrays: key_address (T,n), content_logits (T,n), style_features (n,), style_weights (n,),
-    predicted_style_weights (n,), stylised_memory (n,c), generic_memory (n,c), retrieved
-    (T,c), generic_retrieved (T,c), value_address (T,n) if present; scalars style_scale,
-    predicted_style_scale, fps, n_frames; ``overrides`` as a JSON string. With ``vertices``
-    also vertices (T,V,3) float32 and template (V,3) in metres, written chunk by chunk; with
-    ``float16`` instead of vertices ``offsets`` (T,V,3) float16 = vertices - template (half
-    the size; error <= half a float16 step, ~0.008 mm for offsets under 32 mm); with
-    ``slot_labels`` slot_labels (n,) str.
-    """
-    data: dict[str, np.ndarray | np.generic] = {}
-    frames = vertex_frames(result) if vertices else None
-    if vertices:
-        data["template"] = np.asarray(result.template, dtype=np.float32)
-    if slot_labels is not None:
-        data["slot_labels"] = np.array([str(s) for s in slot_labels])
-    for key in _INTERNAL_ARRAYS:
-        val = getattr(result, key, None)
-        if val is None:
-            raise ExportError(f"the result has no {key!r}: cannot export internals")
-        data[key] = np.asarray(val)
-    va = result.value_address
-    if va is not None:
-        data["value_address"] = np.asarray(va)
-    data["style_scale"] = np.float32(result.style_scale)
-    data["predicted_style_scale"] = np.float32(result.predicted_style_scale)
-    data["fps"] = np.float32(result.fps)
-    data["n_frames"] = np.int64(vertex_frames(result).shape[0])
-    data["overrides"] = np.array(json.dumps(_overrides_dict(result.overrides)))
-    dest = Path(path)
-    with atomic_output(dest) as tmp:
-        # np.savez_compressed's layout (one deflated .npy per key), with the (T, V, 3) array
-        # streamed chunk by chunk into its member
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
-            for key, val in data.items():
-                with _npz_member(zf, f"{key}.npy") as fh:
-                    np.lib.format.write_array(fh, np.asanyarray(val), allow_pickle=False)
-            if frames is not None:
-                name, dtype = ("offsets", np.float16) if float16 else ("vertices", np.float32)
-                blocks = iter_vertex_chunks(result, offsets=float16)
-                with _npz_member(zf, f"{name}.npy") as fh:
-                    _write_npy_blocks(fh, tuple(frames.shape), dtype, blocks)
-    return dest
-
-
-def git_revision(directory: str | os.PathLike | None = None) -> str | None:
-    """``git rev-parse HEAD`` of the source tree (None when not a git checkout / no git)."""
-    cwd = Path(directory) if directory else Path(__file__).resolve().parent
-    try:
-        proc = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
-                              text=True, timeout=5)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    rev = proc.stdout.strip()
-    if proc.returncode != 0 or len(rev) < 7:
-        return None
-    return rev
-
-
-def run_record(*, engine: Engine | None, audio_paths: Sequence[str | os.PathLike | None],
-               overrides: OverridesLike, fps: float, command: str, outputs: Sequence[str | os.PathLike],
-               template_path: str | os.PathLike | None = None, **extra: Any) -> dict[str, Any]:
-    """The keyword arguments of :func:`write_run_json` for one run: the one provenance builder
-    of the CLI and the studio.
-
-    ``audio_sha256`` is the SHA-256 of each audio *file's bytes* (what ``sha256sum`` prints),
-    None for audio that has no file (in-memory samples); one clip gives a string, several a
-    list (as ``extra["audio"]``). ``extra`` also gets the command, the checkpoint and template
-    paths, the outputs and every keyword of ``extra``.
-    """
-    hashes = [_audio_sha256(p) for p in audio_paths]
-    names = [None if p is None else str(p) for p in audio_paths]
-    ckpt = getattr(engine, "checkpoint_path", None)
-    return {"checkpoint_sha256": getattr(engine, "checkpoint_sha256", None),
-            "audio_sha256": hashes[0] if len(hashes) == 1 else hashes,
-            "overrides": overrides, "fps": float(fps),
-            "extra": {"command": command, "audio": names[0] if len(names) == 1 else names,
-                      "checkpoint": None if ckpt is None else str(ckpt),
-                      "template": None if template_path is None else str(template_path),
-                      "outputs": [str(o) for o in outputs], **extra}}
-
-
-def _audio_sha256(path: str | os.PathLike | None) -> str | None:
-    """SHA-256 of an audio file's bytes; None for audio that has no file."""
-    return sha256_file(path) if path is not None and Path(path).is_file() else None
-
-
-def pane_record(*, name: str, kind: str, engine: Engine | None, audio_path: str | os.PathLike | None,
-                overrides: OverridesLike, template_path: str | os.PathLike | None = None) -> dict[str, Any]:
-    """What ``run.json`` says of one pane of a side-by-side export (``extra["panes"]``; the
-    CLI and the studio's comparison export both build it here, beside :func:`run_record`):
-    name, kind, audio path and ``audio_sha256`` (of the file's bytes, None without a file),
-    the checkpoint path and ``checkpoint_sha256`` of the ``engine`` that made it (None for
-    ground truth), the template path and the overrides."""
-    ckpt = getattr(engine, "checkpoint_path", None)
-    return {"name": str(name), "kind": str(kind),
-            "audio": None if audio_path is None else str(audio_path),
-            "audio_sha256": _audio_sha256(audio_path),
-            "checkpoint": None if ckpt is None else str(ckpt),
-            "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None),
-            "template": None if template_path is None else str(template_path),
-            "overrides": _overrides_dict(overrides)}
-
-
-def write_run_json(path: str | os.PathLike, *, checkpoint_sha256: str | None,
-                   audio_sha256: str | Sequence[str] | None, overrides: OverridesLike, fps: float,
-                   extra: Mapping[str, Any] | None = None) -> Path:
-    """Write the ``run.json`` sidecar that lets a figure be re-made.
-
-    Fields: format, memorytalker_version, git_revision (or null), created (UTC ISO 8601),
-    checkpoint_sha256, audio_sha256, overrides, fps, extra (free-form mapping).
-    """
-    from memorytalker import __version__
-
-    doc = {
-        "format": "memorytalker-run",
-        "format_version": 1,
-        "memorytalker_version": __version__,
-        "git_revision": git_revision(),
-        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "checkpoint_sha256": checkpoint_sha256,
-        "audio_sha256": (list(audio_sha256) if isinstance(audio_sha256, (list, tuple))
-                         else audio_sha256),
-        "overrides": _overrides_dict(overrides),
-        "fps": float(fps),
-        "extra": dict(extra or {}),
-    }
-    try:
-        text = json.dumps(doc, indent=2, sort_keys=False, default=_json_default)
-    except TypeError as err:
-        raise ExportError(f"run.json: a value cannot be written as JSON ({err})") from err
-    dest = Path(path)
-    with atomic_output(dest) as tmp:
-        tmp.write_text(text + "\n", encoding="utf-8")
-    return dest
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, Path):
-        return str(obj)
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if dataclasses.is_dataclass(obj):
-        return _overrides_dict(obj)
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
-# --------------------------------------------------------------------------------------------
-# CLI: memorytalker export AUDIO -o OUT.mp4 ...
-# --------------------------------------------------------------------------------------------
-
-
-def add_export_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the ``export`` subcommand's arguments to ``parser``; returns it."""
-    from memorytalker.media.render import CAMERA_PRESETS
-    from memorytalker.model.decode_options import add_decode_arguments
-
-    parser.add_argument("audio", type=Path, help="speech audio file (any rate; mixed to mono)")
-    parser.add_argument("-o", "--output", type=output_path_arg, default=None,
-                        help="output; the suffix picks the format: .mp4/.mov/.mkv video, "
-                             ".npy FaceFormer vertices (T, 3V), .npz internals, .glb glTF 2.0 "
-                             "(morph targets + animation, audio as .wav beside it), or a "
-                             "folder (no suffix) for PNG frames")
-    add_decode_arguments(parser)
-    parser.add_argument("--compare", type=Path, nargs="+", default=[], metavar="AUDIO2",
-                        help="more audio files rendered side by side (2-4 panes in all), "
-                             "decoded with the same options as the first")
-    parser.add_argument("--pane", action="append", default=[], metavar="'AUDIO [OPTIONS]'",
-                        help="one more pane side by side with its own decode options, quoted "
-                             "as one argument: 'AUDIO [--checkpoint C] [--template T] "
-                             "[--style-scale S] [--slot K=W ...] [--generic] [--name LABEL]' "
-                             "(repeatable; after the --compare panes)")
-    parser.add_argument("--name", default=None, metavar="LABEL",
-                        help="the first pane's label (with --labels; default: the audio's "
-                             "name and style)")
-    parser.add_argument("--sound", type=int, default=1, metavar="K",
-                        help="the pane whose audio is the video's sound track (1: the first; "
-                             "0: no sound)")
-    parser.add_argument("--width", type=int, default=720, help="pane width in pixels")
-    parser.add_argument("--height", type=int, default=640, help="pane height in pixels")
-    parser.add_argument("--camera", default="front", choices=sorted(CAMERA_PRESETS),
-                        help="camera preset")
-    parser.add_argument("--labels", action="store_true", help="label each pane")
-    parser.add_argument("--internals", action="store_true",
-                        help="draw the key-address / style-weight strip under each pane")
-    parser.add_argument("--displacement", action="store_true",
-                        help="colour by per-vertex displacement (mm, fixed 0-5 mm scale)")
-    parser.add_argument("--flat", action="store_true", help="flat shading")
-    parser.add_argument("--png-dir", type=output_path_arg, default=None, help="also write PNG frames here")
-    parser.add_argument("--npy", type=output_path_arg, default=None,
-                        help="also write vertices (T, 3V) float32 .npy (first clip), "
-                             "FaceFormer's layout: pass its render.py --vertice_dim 3V "
-                             "(14118 for the bundled 4,706-vertex head) and the mesh's PLY as "
-                             "the template (README: 'FaceFormer .npy')")
-    parser.add_argument("--obj-dir", type=output_path_arg, default=None,
-                        help="also write per-frame OBJ meshes here (first clip)")
-    parser.add_argument("--ply-dir", type=output_path_arg, default=None,
-                        help="also write per-frame binary PLY meshes here (first clip)")
-    parser.add_argument("--npz", type=output_path_arg, default=None,
-                        help="also write the internals .npz (first clip)")
-    parser.add_argument("--arkit", type=output_path_arg, default=None, metavar="OUT.csv",
-                        help="also write the 52 ARKit blendshape curves (first clip; meshes "
-                             "with the bundled head's ARKit basis): .csv in Live Link Face's "
-                             "layout, .a2f.json in NVIDIA Audio2Face's blendshape JSON, or "
-                             ".json with the fit error")
-    parser.add_argument("--arkit-timecode-start", default=None, metavar="HH:MM:SS:FF",
-                        help="the first frame's timecode in the Live Link Face .csv (a time of "
-                             "day; FF: frames at 30 fps, 60 for clips above 30 fps; default "
-                             "00:00:00:00)")
-    parser.add_argument("--arkit-smoothness", type=float, default=0.0, metavar="S",
-                        help="temporal smoothness of the ARKit solve (0: each frame exact)")
-    parser.add_argument("--glb", type=output_path_arg, default=None,
-                        help="also write a glTF 2.0 .glb (first clip)")
-    parser.add_argument("--glb-basis", default="auto", choices=("auto", "arkit", "pca"),
-                        help="morph targets of the .glb: the 52 ARKit shapes (auto: when the "
-                             "mesh has them) or a per-clip PCA basis")
-    parser.add_argument("--run-json", type=output_path_arg, default=None,
-                        help="run.json sidecar path (default: beside the first output)")
-    return parser
+__all__ = ["ExportPlan", "Pane", "parse_pane", "export_command", "shell_join", "clip_label",
+           "write_exports", "run_export", "add_export_arguments"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -989,12 +141,8 @@ class ExportPlan:
         if self.glb is not None and Path(self.glb).suffix.lower() != ".glb":
             raise ExportError(f"{self.glb}: a glTF binary must end in .glb")
         if self.arkit is not None:
-            from memorytalker.media.arkit import arkit_format
-
             arkit_format(self.arkit)
         if self.arkit_timecode_start is not None:
-            from memorytalker.media.arkit import arkit_format, parse_timecode
-
             if self.arkit is None or arkit_format(self.arkit) != "csv":
                 raise ExportError("--arkit-timecode-start sets the timecode of a Live Link Face "
                                   ".csv: give --arkit OUT.csv")
@@ -1002,8 +150,8 @@ class ExportPlan:
         if not (np.isfinite(self.arkit_smoothness) and self.arkit_smoothness >= 0):
             raise ExportError(f"--arkit-smoothness must be a number >= 0, got {self.arkit_smoothness}")
         if self.renders:
-            _check_pane_side(self.width, "width")
-            _check_pane_side(self.height, "height")
+            check_pane_side(self.width, "width")
+            check_pane_side(self.height, "height")
         if self.glb_basis not in ("auto", "arkit", "pca"):
             raise ExportError(f"--glb-basis must be auto, arkit or pca, got {self.glb_basis!r}")
         files: set[Path] = set()
@@ -1029,8 +177,6 @@ class ExportPlan:
         ``triangles`` (F, 3), or None) cannot give one of the outputs: frames, meshes and
         glTF need the triangles, ARKit curves (and a glTF of the ARKit basis) the bundled
         head's ARKit basis."""
-        from memorytalker.media.arkit import arkit_face_for
-
         needs = [flag for key, flag in (("video", "video"), ("png_dir", "PNG frames"),
                                         ("obj_dir", "OBJ meshes"), ("ply_dir", "PLY meshes"),
                                         ("glb", "glTF")) if getattr(self, key) is not None]
@@ -1078,8 +224,6 @@ class Pane:
 
     def argv(self) -> list[str]:
         """``AUDIO [decode options] [--name LABEL]``: what ``--pane`` takes (quoted as one)."""
-        from memorytalker.model.decode_options import decode_argv
-
         return [str(self.audio), *decode_argv(self.options)] + (["--name", self.name] if self.name else [])
 
     @property
@@ -1099,9 +243,6 @@ def parse_pane(spec: str) -> Pane:
     the options of :func:`~memorytalker.model.decode_options.add_decode_arguments` without
     ``--device``, and ``--name``). Raises a MemoryTalkerError naming the value and the problem
     (no audio, an unknown option, a bad or repeated slot override)."""
-    from memorytalker.errors import MemoryTalkerError
-    from memorytalker.model.decode_options import add_decode_arguments, decode_options
-
     parser = _PaneArgumentParser(prog="--pane", add_help=False)
     parser.add_argument("audio", type=Path)
     add_decode_arguments(parser, device=False)
@@ -1125,8 +266,6 @@ def export_command(plan: ExportPlan, audio: str | os.PathLike, options: Any,
     template, overrides); ``sound``: the pane (1-based, 0: none) whose audio is the sound
     track; ``name``: the first pane's label. :func:`shell_join` it to show it; parsing it
     back gives the same plan, options and panes."""
-    from memorytalker.model.decode_options import decode_argv
-
     cmd = ["memorytalker", "export", str(audio)]
     if plan.video is not None:
         cmd += ["-o", str(plan.video)]
@@ -1181,8 +320,6 @@ def clip_label(audio: str | os.PathLike, overrides: Overrides | None) -> str:
 
 
 def _engine_triangles(engine: Engine | None, n_vertices: int) -> np.ndarray | None:
-    from memorytalker.media.face import bundled_face_for
-
     tri = getattr(engine, "triangles", None)
     if tri is not None:
         return np.asarray(tri)
@@ -1212,14 +349,10 @@ def write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: En
     render options, ``panes`` and ``extra``). The outputs are written as one set
     (:func:`~memorytalker.utils.files.output_set`): all of them, or (an error) none; what the
     mesh must allow for each (:meth:`ExportPlan.check_mesh`) is checked before any is made."""
-    from memorytalker.media.audio import source_audio
-
     make_progress = progress_factory or NullProgress
     plan.check()
     first = results[0]
     if plan.arkit_timecode_start is not None:         # its frames at the clip's rate
-        from memorytalker.media.arkit import parse_timecode, timecode_rate
-
         parse_timecode(plan.arkit_timecode_start, timecode_rate(float(first.fps)))
     source = source_audio(sound_path, audio) if (plan.video is not None or plan.glb is not None) \
         else None
@@ -1261,8 +394,6 @@ def write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: En
     fits: dict[str, Any] = {}
     fit = None
     if plan.arkit is not None:
-        from memorytalker.media.arkit import export_arkit
-
         track = audio_paths[0] if audio_paths and audio_paths[0] is not None else None
         fit = export_arkit(first, plan.arkit, smoothness=plan.arkit_smoothness,
                            timecode_start=plan.arkit_timecode_start,
@@ -1271,13 +402,11 @@ def write_exports(plan: ExportPlan, results: Sequence[MotionClip], *, engine: En
         fits["arkit"] = {"path": str(plan.arkit), **fit.report()}
         written.append(Path(plan.arkit))
     if plan.glb is not None:
-        from memorytalker.media.gltf import export_glb
-
         first_audio = audio_paths[0] if audio_paths else None
-        report = export_glb(first, plan.glb, need_triangles("glTF export"), **track_audio,
-                            basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
-                            extras={"audio": None if first_audio is None else str(first_audio),
-                                    "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
+        report = gltf.export_glb(first, plan.glb, need_triangles("glTF export"), **track_audio,
+                                 basis=plan.glb_basis, smoothness=plan.arkit_smoothness, fit=fit,
+                                 extras={"audio": None if first_audio is None else str(first_audio),
+                                         "checkpoint_sha256": getattr(engine, "checkpoint_sha256", None)})
         fits["glb"] = {"path": str(report.path), "audio": str(report.audio_path), "basis": report.kind,
                        "targets": report.n_targets, "keyframes": report.n_keyframes,
                        "error_mm": dict(report.error_mm)}
@@ -1306,11 +435,6 @@ def run_export(args: argparse.Namespace,
     ``--compare`` clips, each ``--pane`` has its own; every output path is checked before the
     model runs. Raises MemoryTalkerError subclasses for bad input (the CLI prints them, exit 2).
     """
-    from memorytalker.media.audio import load_audio
-    from memorytalker.model.decode_options import decode_options
-    from memorytalker.model.inference import implausible_motion
-    from memorytalker.utils.progress import TqdmProgress
-
     plan = ExportPlan.from_args(args)
     options = decode_options(args)
     panes = ([Pane(Path(args.audio), options, args.name)] + [Pane(Path(a), options) for a in args.compare]
@@ -1326,10 +450,6 @@ def run_export(args: argparse.Namespace,
                         "the template": [p.options.template for p in panes]})
     if plan.renders:
         # probe off-screen GL (a subprocess, ~1 s) and import pyvista while the model runs
-        import threading
-
-        from memorytalker.media import render
-
         def warm_up() -> None:
             if render.offscreen_available():
                 import pyvista.plotting  # noqa: F401  (~1 s of imports, off the critical path)

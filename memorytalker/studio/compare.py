@@ -802,9 +802,9 @@ class Comparison(Transport):
 
     def pane_records(self) -> list[dict]:
         """What ``run.json`` records of every pane
-        (:func:`memorytalker.media.export.pane_record`: audio and checkpoint with their
+        (:func:`memorytalker.media.provenance.pane_record`: audio and checkpoint with their
         sha256, template, overrides; a ground-truth pane has no checkpoint)."""
-        from memorytalker.media.export import pane_record
+        from memorytalker.media.provenance import pane_record
 
         return [pane_record(name=p.name, kind=p.kind, engine=None if p.kind == "ground_truth" else p.engine,
                             audio_path=p.audio_path, overrides=getattr(p.result, "overrides", None),

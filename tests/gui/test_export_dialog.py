@@ -21,7 +21,7 @@ def _obj_vertices(path: Path) -> np.ndarray:
 
 
 def _decode_audio(mp4: Path) -> np.ndarray:
-    from memorytalker.media.export import ffmpeg_exe
+    from memorytalker.media.ffmpeg import ffmpeg_exe
 
     out = subprocess.run([ffmpeg_exe(), "-v", "error", "-i", str(mp4), "-f", "f32le", "-ac", "1",
                           "-ar", "16000", "pipe:1"], capture_output=True, check=True)
@@ -29,7 +29,7 @@ def _decode_audio(mp4: Path) -> np.ndarray:
 
 
 def _first_frame(mp4: Path, width: int, height: int) -> np.ndarray:
-    from memorytalker.media.export import ffmpeg_exe
+    from memorytalker.media.ffmpeg import ffmpeg_exe
 
     out = subprocess.run([ffmpeg_exe(), "-v", "error", "-i", str(mp4), "-frames:v", "1", "-f",
                           "rawvideo", "-pix_fmt", "rgb24", "pipe:1"], capture_output=True, check=True)
@@ -267,6 +267,7 @@ def test_comparison_export_shows_its_command_and_records_every_pane(overridden, 
 
     import soundfile as sf
 
+    from memorytalker.commands import export as export_cmd
     from memorytalker.media import export
     from memorytalker.model.decode_options import DecodeOptions, decode_options
     from memorytalker.model.inference import Overrides
@@ -295,7 +296,7 @@ def test_comparison_export_shows_its_command_and_records_every_pane(overridden, 
     assert shown == dlg.command_text() and shown.startswith("memorytalker export ")
     assert shown.count("--pane ") == 3 and "--sound 2" in shown
     # the command's own parser reads back the plan and every pane
-    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(shlex.split(shown)[2:])
+    args = export_cmd.add_arguments(argparse.ArgumentParser()).parse_args(shlex.split(shown)[2:])
     assert export.ExportPlan.from_args(args) == dlg.plan()
     main = cw.panes[0]
     assert Path(args.audio) == Path(s.audio_path) and args.name == main.name and args.sound == 2

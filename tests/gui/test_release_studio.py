@@ -79,6 +79,7 @@ def test_release_pane_plays_and_exports_beside_the_default(qtbot, window, tmp_pa
 
     from PIL import Image
 
+    from memorytalker.commands import export as export_cmd
     from memorytalker.media import export
 
     monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
@@ -121,7 +122,7 @@ def test_release_pane_plays_and_exports_beside_the_default(qtbot, window, tmp_pa
     gui_frames = sorted((tmp_path / "gui" / "cmp_png").glob("*.png"))
     assert len(gui_frames) == cw.model.n_frames
     # the command the dialog shows, run as the CLI would: the same frames
-    args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(shlex.split(shown)[2:])
+    args = export_cmd.add_arguments(argparse.ArgumentParser()).parse_args(shlex.split(shown)[2:])
     cli_dir = tmp_path / "cli"
     cli_dir.mkdir()
     args = argparse.Namespace(**{**vars(args), "png_dir": cli_dir / "png", "run_json": cli_dir / "run.json"})
