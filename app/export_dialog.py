@@ -23,6 +23,7 @@ listed in a message (and the status bar).
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import os
 import threading
@@ -57,10 +58,18 @@ from PySide6.QtWidgets import (
 )
 
 from app.file_types import path_row
+from app.help import help_button
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.media import export
+from memorytalker.media.audio import load_audio
+from memorytalker.media.export import ExportPlan, export_command, shell_join
+from memorytalker.media.render import CAMERA_PRESETS
+from memorytalker.model.decode_options import DecodeOptions
 from memorytalker.utils.files import check_not_an_input
+from memorytalker.utils.progress import CallbackProgress
 
 if TYPE_CHECKING:
+    from memorytalker.studio.compare import Comparison
     from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
@@ -133,10 +142,8 @@ class ExportDialog(QDialog):
                  triangles: Callable[[], np.ndarray | None] | None = None,
                  audio_choices: Sequence[AudioChoice] | None = None,
                  title: str = "Export", pending: Callable[[], bool] | None = None,
-                 comparison: Any = None) -> None:
+                 comparison: Comparison | None = None) -> None:
         super().__init__(parent)
-        from app.help import help_button
-
         self.setWindowTitle(title)
         self.session = session
         self.items = items
@@ -150,7 +157,7 @@ class ExportDialog(QDialog):
         self.error: str | None = None
         self._thread: threading.Thread | None = None
         self._busy = False
-        self._progress = None
+        self._progress: CallbackProgress | None = None
         self._waiting = False                 # start() waits for a pending decode
         self._confirmed: set[Path] = set()    # existing outputs the user agreed to replace
         self.pending = pending
@@ -166,13 +173,13 @@ class ExportDialog(QDialog):
         max_w, max_h = (1920, 1080) if self.side_by_side else (3840, 2160)
         # the options scroll when the screen is shorter than the dialog (about 830 px tall
         # with every format: more than a 1280x800 laptop); progress and buttons stay shown
-        outer = QVBoxLayout(self)
+        outer = self._outer = QVBoxLayout(self)
         self.body = QWidget(self)
         lay = QVBoxLayout(self.body)
         lay.setContentsMargins(0, 0, 0, 0)
-        self.scroll = QScrollArea(self)
-        self.scroll.setWidgetResizable(True)
-        self.scroll.setFrameShape(QScrollArea.Shape.NoFrame)
+        self.scroll_area = QScrollArea(self)
+        self.scroll_area.setWidgetResizable(True)
+        self.scroll_area.setFrameShape(QScrollArea.Shape.NoFrame)
         form = QFormLayout()
         # relative names are written in the dialog's folder (the last export's), never in
         # whatever folder the studio was started from
@@ -226,8 +233,6 @@ class ExportDialog(QDialog):
         size.addStretch(1)
         rform.addRow("pane size (px)" if self.side_by_side else "size (px)", size)
         self.camera_combo = QComboBox(self)
-        from memorytalker.media.render import CAMERA_PRESETS
-
         for name, preset in CAMERA_PRESETS.items():
             self.camera_combo.addItem(preset.title, name)
         self.camera_combo.setCurrentIndex(max(0, self.camera_combo.findData(camera)))
@@ -299,15 +304,14 @@ class ExportDialog(QDialog):
         self.cancel_btn = self.buttons.addButton(QDialogButtonBox.StandardButton.Cancel)
         self.export_btn.clicked.connect(self.start)
         self.cancel_btn.clicked.connect(self.cancel)
-        self.scroll.setWidget(self.body)
-        outer.addWidget(self.scroll, 1)
+        self.scroll_area.setWidget(self.body)
+        outer.addWidget(self.scroll_area, 1)
         outer.addWidget(self.bar)
         outer.addWidget(self.status)
         outer.addWidget(self.buttons)
-        for w in (self.path_edit,):
-            w.textChanged.connect(lambda _t: self._update())
-        for w in (self.width_spin, self.height_spin):
-            w.valueChanged.connect(lambda _v: self._update())
+        self.path_edit.textChanged.connect(lambda _t: self._update())
+        for spin in (self.width_spin, self.height_spin):
+            spin.valueChanged.connect(lambda _v: self._update())
         self.camera_combo.currentIndexChanged.connect(lambda _i: self._update())
         self.smooth_spin.valueChanged.connect(lambda _v: self._update())
         self.basis_combo.currentIndexChanged.connect(lambda _i: self._update())
@@ -325,9 +329,9 @@ class ExportDialog(QDialog):
     def fit_screen(self) -> None:
         """All options shown where the screen has room, else as tall as the screen's free
         area (the options then scroll)."""
-        bar = self.scroll.verticalScrollBar().sizeHint().width()
-        m = self.layout().contentsMargins()
-        rest = sum(w.sizeHint().height() + self.layout().spacing()
+        bar = self.scroll_area.verticalScrollBar().sizeHint().width()
+        m = self._outer.contentsMargins()
+        rest = sum(w.sizeHint().height() + self._outer.spacing()
                    for w in (self.bar, self.status, self.buttons) if not w.isHidden())
         want_w = self.body.sizeHint().width() + bar + m.left() + m.right()
         want_h = self.body.sizeHint().height() + rest + m.top() + m.bottom()
@@ -393,7 +397,7 @@ class ExportDialog(QDialog):
             return p, self._stem
         return p.parent, p.stem or self._stem
 
-    def existing_outputs(self, plan: Any) -> list[Path]:
+    def existing_outputs(self, plan: ExportPlan) -> list[Path]:
         """The outputs of ``plan`` already on disk: files it would replace and frame folders
         holding frames it would replace."""
         found = []
@@ -417,19 +421,19 @@ class ExportDialog(QDialog):
             QMessageBox.StandardButton.No)
         return answer == QMessageBox.StandardButton.Yes
 
-    def plan(self) -> Any:
+    def plan(self) -> ExportPlan:
         """The :class:`~memorytalker.media.export.ExportPlan` of the dialog's options."""
-        from memorytalker.media.export import ExportPlan
-
         folder, stem = self._base()
-        paths: dict[str, Path] = {}
+        paths: dict[str, Path] = {}          # plan field -> path, for the ticked formats
         for key, field, _text, pattern in FORMATS:
             cb = self.format_boxes.get(key)
             if cb is not None and cb.isChecked():
                 paths[field] = folder / pattern.format(stem=stem)
         csv = self.format_boxes.get("arkit_csv")
         start = self.timecode_edit.text().strip() if csv is not None and csv.isChecked() else ""
-        return ExportPlan(**paths, run_json=folder / f"{stem}.run.json",
+        return ExportPlan(video=paths.get("video"), png_dir=paths.get("png_dir"), npy=paths.get("npy"),
+                          obj_dir=paths.get("obj_dir"), ply_dir=paths.get("ply_dir"), npz=paths.get("npz"),
+                          arkit=paths.get("arkit"), glb=paths.get("glb"), run_json=folder / f"{stem}.run.json",
                           arkit_timecode_start=start or None,
                           width=self.width_spin.value(), height=self.height_spin.value(),
                           camera=self.camera_combo.currentData(), labels=self.labels_box.isChecked(),
@@ -441,9 +445,6 @@ class ExportDialog(QDialog):
         """The ``memorytalker export`` argv that writes the same files (None: audio that is
         not a file, or a comparison pane the command cannot make; :attr:`_no_command` says
         which)."""
-        from memorytalker.media.export import export_command
-        from memorytalker.model.decode_options import DecodeOptions
-
         if self.side_by_side:
             return self._comparison_command()
         s = self.session
@@ -461,8 +462,6 @@ class ExportDialog(QDialog):
         """The command of a side-by-side export: the first pane as the command's audio and
         options, the others as ``--pane`` (names only when the panes are labelled), the
         chosen sound track as ``--sound K``."""
-        from memorytalker.media.export import export_command
-
         if self.comparison is None:
             self._no_command = "no comparison"
             return None
@@ -483,8 +482,6 @@ class ExportDialog(QDialog):
                               name=first.name)
 
     def command_text(self) -> str:
-        from memorytalker.media.export import shell_join
-
         cmd = self.command()
         return shell_join(cmd) if cmd else ""
 
@@ -494,6 +491,7 @@ class ExportDialog(QDialog):
         for key, label in self.format_paths.items():
             p = getattr(plan, fields[key]) if self.format_boxes[key].isChecked() else None
             label.setText("" if p is None else str(p) + ("/" if key.endswith("_dir") else ""))
+        assert plan.run_json is not None       # plan() always names it
         self.run_json_label.setText(str(plan.run_json))
         typed = Path(self.path_edit.text().strip()).expanduser()
         self.folder_label.setText(f"written in {plan.run_json.parent}"
@@ -546,8 +544,6 @@ class ExportDialog(QDialog):
         are being updated) the export waits for it, so it renders what the user set."""
         if self.running or self._waiting:
             return
-        from memorytalker.utils.progress import CallbackProgress
-
         s = self.session
         try:
             if not self.path_edit.text().strip():
@@ -589,29 +585,26 @@ class ExportDialog(QDialog):
         plan = self.plan()
         audio_path, wav = self._sound()
         template_path = getattr(s, "template_path", None)
+        records: list[dict[str, Any]] | None = None
+        extra: dict[str, str | None]         # the run.json's "extra" entries
         if self.side_by_side:
             records = self.comparison.pane_records() if self.comparison is not None else None
             audio_paths = [rec["audio"] for rec in records] if records else [audio_path]
             overrides = getattr(results[0], "overrides", None)
-            extra = {"panes": records, "sound": audio_path and str(audio_path),
-                     "equivalent_command": self.command_text() or None}
+            extra = {"sound": audio_path and str(audio_path), "equivalent_command": self.command_text() or None}
         else:
             audio_paths = [audio_path]
             overrides = results[0].overrides
             extra = {"equivalent_command": self.command_text() or None}
         # no X render window off the GUI thread: the export renders through EGL
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-        self._progress = CallbackProgress(self._signals.progress.emit, min_interval=0.1)
-        progress, signals, tag = self._progress, self._signals, self._tag
+        progress = self._progress = CallbackProgress(self._signals.progress.emit, min_interval=0.1)
+        signals, tag = self._signals, self._tag
 
         def work() -> None:
-            from memorytalker.media import export
-
             nonlocal wav
             try:
                 if wav is None and audio_path is not None and plan.renders:
-                    from memorytalker.media.audio import load_audio
-
                     wav = load_audio(audio_path)          # a pane known by its file only
                 if tri is None and plan.renders:
                     raise MemoryTalkerError("the checkpoint has no mesh triangles to render")
@@ -620,7 +613,7 @@ class ExportDialog(QDialog):
                     sound_path=audio_path,
                     overrides=overrides, template_path=template_path, labels=names,
                     command="studio export", progress_factory=lambda: progress,
-                    triangles=tri, **extra)
+                    triangles=tri, panes=records, **extra)
                 signals.finished.emit(written, "wrote " + ", ".join(str(w) for w in written))
             except MemoryTalkerError as err:
                 signals.finished.emit(None, str(err))
@@ -628,6 +621,7 @@ class ExportDialog(QDialog):
                 log.exception("%s failed", tag)
                 signals.finished.emit(None, f"export failed: {type(err).__name__}: {err}")
 
+        assert plan.run_json is not None       # plan() always names it
         log.info("exporting %d clip(s) (%s) to %s, sound of %s", len(results), ", ".join(names),
                  plan.run_json.parent, audio_path)
         self.export_btn.setEnabled(False)
@@ -697,7 +691,7 @@ class ExportDialog(QDialog):
 
     def _tell(self, written: Sequence[Path]) -> None:
         """A (non-blocking) message: every written path and the fit errors (:func:`finished_text`)."""
-        owner = self.parent() if self.parent() is not None else None
+        owner = self.parentWidget()
         box = QMessageBox(QMessageBox.Icon.Information, self._title, finished_text(written),
                           QMessageBox.StandardButton.Ok, owner)
         box.setModal(False)
@@ -713,8 +707,6 @@ class ExportDialog(QDialog):
 def finished_text(written: Sequence[Path]) -> str:
     """"Export finished" and every written path (a .glb's .wav included), then what the
     run.json among them (the last) records of the ARKit and glTF fits: their errors in mm."""
-    import json
-
     lines = ["Export finished. Written:"] + [f"  {p}" for p in written]
     run_json = next((Path(p) for p in reversed(written) if str(p).endswith(".run.json")), None)
     try:
@@ -730,7 +722,7 @@ def finished_text(written: Sequence[Path]) -> str:
                                                    f"max {every['max']:.3f} mm" if every else ""))
     glb = extra.get("glb")
     if isinstance(glb, dict) and glb.get("error_mm"):
-        err = glb["error_mm"]
+        fit = glb["error_mm"]
         lines.append(f"glTF morph targets ({glb.get('basis')}, {glb.get('targets')}): fit error mean "
-                     f"{err.get('mean', float('nan')):.3f} mm, max {err.get('max', float('nan')):.3f} mm")
+                     f"{fit.get('mean', float('nan')):.3f} mm, max {fit.get('max', float('nan')):.3f} mm")
     return "\n".join(lines)

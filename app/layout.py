@@ -22,14 +22,25 @@ view its own (View > Reset Layout does it again for the window's size).
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from PySide6.QtCore import QRect, QSize, Qt
-from PySide6.QtWidgets import QDockWidget, QMainWindow, QWidget
+from PySide6.QtWidgets import (
+    QAbstractButton,
+    QAbstractSlider,
+    QAbstractSpinBox,
+    QComboBox,
+    QDockWidget,
+    QMainWindow,
+    QStackedWidget,
+    QTabBar,
+    QToolBar,
+    QWidget,
+)
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RIGHT_DOCKS", "BOTTOM_DOCKS", "PREFERRED_SIZE", "apply_default_layout",
+__all__ = ["RIGHT_DOCKS", "BOTTOM_DOCKS", "PREFERRED_SIZE", "NamedDocks", "apply_default_layout",
            "place_tool_dock", "fit_tool_window", "min_height", "column_height", "initial_size",
            "keep_on_screen", "screen_room", "fit_to_screen", "fit_docks", "unelide_tabs",
            "off_screen_controls"]
@@ -38,6 +49,21 @@ RIGHT_DOCKS = ("style", "retrieved", "log")      # column order; retrieved + log
 BOTTOM_DOCKS = ("waveform", "keys")              # left to right
 PREFERRED_SIZE = (1600, 1000)
 """The main window's first size on a screen that has room for it (pixels)."""
+
+
+@runtime_checkable
+class NamedDocks(Protocol):
+    """What this module reads of the studio's main window besides ``QMainWindow``'s API: its
+    dock widgets by name (``"style"``, ``"retrieved"``, ``"waveform"``, ...)."""
+
+    docks: dict[str, QDockWidget]
+
+
+def _docks(win: QMainWindow) -> dict[str, QDockWidget]:
+    """``win.docks``: the main window's dock widgets by name (:class:`NamedDocks`)."""
+    if not isinstance(win, NamedDocks):
+        raise TypeError(f"{type(win).__name__} names no docks (no 'docks' attribute)")
+    return win.docks
 
 
 def initial_size(screen_area: QRect | None) -> QSize:
@@ -97,8 +123,10 @@ def fit_to_screen(win: QMainWindow) -> bool:
         return False
     target = win.size().boundedTo(room)
     moved = fit_docks(win, target)
-    win.layout().invalidate()
-    win.layout().activate()
+    layout = win.layout()
+    if layout is not None:
+        layout.invalidate()
+        layout.activate()
     keep_on_screen(win)
     return bool(moved) or win.size() != target
 
@@ -106,7 +134,9 @@ def fit_to_screen(win: QMainWindow) -> bool:
 def _fits(win: QMainWindow, size: QSize) -> bool:
     """The window's layout (every dock's minimum, the 3D view's) fits in
     ``size``: Qt's own minimum of the main window, also before it is first shown."""
-    win.layout().invalidate()
+    layout = win.layout()
+    if layout is not None:
+        layout.invalidate()
     need = win.minimumSizeHint()
     return need.width() <= size.width() and need.height() <= size.height()
 
@@ -119,22 +149,23 @@ def fit_docks(win: QMainWindow, size: QSize | None = None, anchor: str = "retrie
     is shown, so that the docks' minimums never grow it past the screen."""
     size = win.size() if size is None else size
     moved: list[str] = []
-    base = win.docks.get(anchor)
+    docks = _docks(win)
+    base = docks.get(anchor)
     if base is None or base.isFloating():
         return moved
     bottom = [d for g in _groups(win, Qt.DockWidgetArea.BottomDockWidgetArea) for d in g]
-    order = [name for name, d in win.docks.items() if d in bottom]
+    order = [name for name, d in docks.items() if d in bottom]
     order.sort(key=lambda n: -BOTTOM_DOCKS.index(n) if n in BOTTOM_DOCKS else -len(BOTTOM_DOCKS))
     for name in ["style"] + order:
         if _fits(win, size):
             break
-        dock = win.docks.get(name)
+        dock = docks.get(name)
         if dock is None or dock in win.tabifiedDockWidgets(base) or dock.isHidden():
             continue
         win.tabifyDockWidget(base, dock)
         moved.append(name)
     if moved:
-        win.docks.get("style", base).raise_()       # the Style panel is the tab on top
+        docks.get("style", base).raise_()       # the Style panel is the tab on top
         log.info("window %dx%d: %s tabbed into the right column", size.width(), size.height(),
                  ", ".join(moved))
     return moved
@@ -143,8 +174,6 @@ def fit_docks(win: QMainWindow, size: QSize | None = None, anchor: str = "retrie
 def unelide_tabs(win: QMainWindow) -> None:
     """Dock tab groups show whole titles and scroll (their arrows) when they do not fit,
     instead of eliding every title ("St...", "Retrieved ...")."""
-    from PySide6.QtWidgets import QTabBar
-
     for bar in win.findChildren(QTabBar):
         if bar.parentWidget() is win and bar.elideMode() != Qt.TextElideMode.ElideNone:
             bar.setElideMode(Qt.TextElideMode.ElideNone)
@@ -156,8 +185,6 @@ def off_screen_controls(win: QWidget) -> list[str]:
     that is not wholly inside its screen's available geometry or is cut by a parent:
     ``["QToolButton 'loop' at 1540,960 20x22", ...]`` (empty when all are on screen; a
     control in a dock tab behind another is not shown, not off screen)."""
-    from PySide6.QtWidgets import QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox, QTabBar
-
     screen = win.screen()
     free = screen.availableGeometry() if screen is not None else None
     kinds = (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox, QTabBar)
@@ -181,15 +208,14 @@ def off_screen_controls(win: QWidget) -> list[str]:
 
 def _behind_a_tab(w: QWidget) -> bool:
     """True when ``w`` lies in a dock that is a tab behind another (not shown, not lost)."""
-    from PySide6.QtWidgets import QStackedWidget
-
     p = w.parentWidget()
     while p is not None:
         if isinstance(p, QDockWidget) and p.visibleRegion().isEmpty():
             return True
-        if isinstance(p.parentWidget(), QStackedWidget) and p.parentWidget().currentWidget() is not p:
+        parent = p.parentWidget()
+        if isinstance(parent, QStackedWidget) and parent.currentWidget() is not p:
             return True
-        p = p.parentWidget()
+        p = parent
     return False
 
 
@@ -204,8 +230,6 @@ def min_height(dock: QDockWidget) -> int:
 def column_height(win: QMainWindow, height: int | None = None) -> int:
     """The height of the right dock column: the window (or ``height``) less menu, tool and
     status bars."""
-    from PySide6.QtWidgets import QToolBar
-
     h = (win.height() if height is None else int(height)) - win.menuBar().sizeHint().height() \
         - win.statusBar().sizeHint().height()
     for bar in win.findChildren(QToolBar):
@@ -214,7 +238,7 @@ def column_height(win: QMainWindow, height: int | None = None) -> int:
     return h
 
 
-def _groups(win: QMainWindow, area) -> list[list[QDockWidget]]:
+def _groups(win: QMainWindow, area: Qt.DockWidgetArea) -> list[list[QDockWidget]]:
     """The open, docked docks of ``area`` grouped by tab group (a lone dock is a group);
     also before the window is first shown."""
     out: list[list[QDockWidget]] = []
@@ -237,7 +261,7 @@ def apply_default_layout(win: QMainWindow) -> list[str]:
     """Dock sizes for a first start or View > Reset Layout (needs the real window size),
     after :func:`fit_docks` (returns the docks it tabbed into the right column)."""
     moved = fit_docks(win)
-    docks = win.docks
+    docks = _docks(win)
     w, h = win.width(), win.height()
     right = int(min(680, max(440, 0.36 * w)))
     win.resizeDocks([docks["retrieved"]], [right], Qt.Orientation.Horizontal)
@@ -253,7 +277,8 @@ def apply_default_layout(win: QMainWindow) -> list[str]:
                         Qt.Orientation.Horizontal)
     if below:
         need = max(min_height(docks[n]) for n in below)
-        view_h = win.centralWidget().minimumSize().height() if win.centralWidget() else 0
+        central = win.centralWidget()
+        view_h = central.minimumSize().height() if central else 0
         bottom = int(min(max(need, 0.36 * h), 420, max(need, col - view_h - 6)))
         win.resizeDocks([docks[below[0]]], [bottom], Qt.Orientation.Vertical)
     return moved
@@ -268,7 +293,7 @@ def place_tool_dock(win: QMainWindow, dock: QDockWidget, *, tab_with: str = "ret
     have = column_height(win)
     need = sum(_group_height(g) for g in groups) + min_height(dock) + 6 * (len(groups) + 1)
     log.info("tool dock %s: the right column needs %d of %d px", dock.objectName(), need, have)
-    anchor = win.docks.get(tab_with)
+    anchor = _docks(win).get(tab_with)
     if anchor is not None and anchor.isVisible() and not anchor.isFloating() and need > have:
         win.tabifyDockWidget(anchor, dock)
         how = "tabbed"

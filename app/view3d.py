@@ -18,9 +18,22 @@ import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import pyvista as pv
 from PySide6.QtWidgets import QVBoxLayout, QWidget
+from pyvista.plotting import BasePlotter
 
-from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_BACKGROUND, DEFAULT_LIGHTING, LIGHTING_STYLES, setup_scene
+from app.covered import FrameGate
+from app.vtk_widget import RasterPlotter
+from memorytalker.media.face import load_face_asset
+from memorytalker.media.render import (
+    CAMERA_PRESETS,
+    DEFAULT_BACKGROUND,
+    DEFAULT_LIGHTING,
+    LIGHTING_STYLES,
+    FaceScene,
+    camera_position,
+    setup_scene,
+)
 
 if TYPE_CHECKING:
     from memorytalker.studio.compare import ComparisonPane
@@ -55,8 +68,6 @@ class FaceView(QWidget):
                  scalar_title: str = "displacement (mm)",
                  scalar_bar_args: dict[str, Any] | None = None) -> None:
         super().__init__(parent)
-        from app.vtk_widget import RasterPlotter
-
         self.session = session
         self.camera = camera if camera in CAMERA_PRESETS else "front"
         self.label = label
@@ -68,12 +79,10 @@ class FaceView(QWidget):
         self.clim = clim
         self.scalar_title = scalar_title
         self.scalar_bar_args = scalar_bar_args
-        self.scene = None
+        self.scene: FaceScene | _PointScene | None = None
         self._template: np.ndarray | None = None
         self._triangles: np.ndarray | None = None
         self.frames_rendered = 0
-        from app.covered import FrameGate
-
         self._gate = FrameGate(self, self._catch_up)   # skips renders while a tool window covers it
         self.last_render_s = 0.0
         self._camera_applied_size: tuple[int, int] | None = None
@@ -100,8 +109,6 @@ class FaceView(QWidget):
     def _show_neutral_face(self) -> None:
         """Before any result: the bundled face at rest, so the view is never blank."""
         try:
-            from memorytalker.media.face import load_face_asset
-
             asset = load_face_asset()
         except Exception as err:  # noqa: BLE001 - no asset: an empty view is fine
             log.debug("no face asset for the empty view: %s", err)
@@ -217,13 +224,12 @@ class FaceView(QWidget):
         if self._triangles is None or len(self._triangles) == 0:
             self.scene = _PointScene(self.plotter, self._template)
         else:
-            from memorytalker.media.render import FaceScene
-
             scalars = self.displacement or self.difference
             clim, title = self.clim, self.scalar_title
             if self.difference:
                 clim, title = (0.0, self.difference_range_mm()), "|override - predicted| (mm)"
-            self.scene = FaceScene(self.plotter, self._template, self._triangles,
+            # FaceScene is annotated pv.Plotter but drives any BasePlotter (its docstring)
+            self.scene = FaceScene(self.plotter, self._template, self._triangles,  # type: ignore[arg-type]
                                    shading="flat" if self.flat else "smooth",
                                    wireframe=self.wireframe, scalars=scalars,
                                    clim=clim, camera=self.camera, label=self.label,
@@ -271,7 +277,8 @@ class FaceView(QWidget):
             raise ValueError(f"unknown lighting {lighting!r}; one of {', '.join(LIGHTING_STYLES)}")
         if lighting == self.lighting:
             return
-        setup_scene(self.plotter, lighting=lighting, background=DEFAULT_BACKGROUND)
+        # setup_scene is annotated pv.Plotter but drives any BasePlotter (as FaceScene does)
+        setup_scene(self.plotter, lighting=lighting, background=DEFAULT_BACKGROUND)  # type: ignore[arg-type]
         self.lighting = lighting
         self.plotter.render()
 
@@ -334,9 +341,7 @@ class _PointScene:
 
     scalars_enabled = False
 
-    def __init__(self, plotter, template: np.ndarray) -> None:
-        import pyvista as pv
-
+    def __init__(self, plotter: BasePlotter, template: np.ndarray) -> None:
         self.plotter = plotter
         self.template = np.array(template, dtype=np.float32)
         self.mesh = pv.PolyData(self.template.copy())
@@ -345,15 +350,13 @@ class _PointScene:
         self.bounds = tuple(float(x) for x in self.mesh.bounds)
 
     def set_vertices(self, v: np.ndarray, update_scalars: bool = True) -> None:
-        self.mesh.points[:] = v
+        self.mesh.points[:] = v  # type: ignore[index]  # pyvista_ndarray takes slices
         self.mesh.Modified()
 
     def set_scalars(self, values: np.ndarray) -> None:
         """Points have no colour scale: nothing to do."""
 
     def set_camera(self, preset: str) -> None:
-        from memorytalker.media.render import camera_position
-
         ren = self.plotter.renderer
         w, h = ren.GetSize()
         pos, focal, up = camera_position(preset, self.bounds, aspect=(w / h) if h else 1.0)

@@ -32,50 +32,55 @@ shortcuts stay the only keys. File drops are not accepted here: they reach the m
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import functools
+import inspect
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 import pyvista
 from PySide6.QtCore import QSize, Qt, QTimer
-from PySide6.QtGui import QColor, QImage, QPainter
+from PySide6.QtGui import QCloseEvent, QColor, QImage, QMouseEvent, QPainter, QPaintEvent, QResizeEvent, QWheelEvent
 from PySide6.QtWidgets import QSizePolicy, QWidget
 from pyvista.plotting import BasePlotter
 from pyvista.plotting.render_window_interactor import RenderWindowInteractor
+from pyvista.plotting.utilities.regression import run_image_filter
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkCommonCore import vtkCommand, vtkUnsignedCharArray
+from vtkmodules.vtkRenderingCore import vtkRenderWindow, vtkWindowToImageFilter
+from vtkmodules.vtkRenderingUI import vtkGenericRenderWindowInteractor
 
-from memorytalker.media.render import raise_observer_error
+from memorytalker.media.render import GL_LOCK, raise_observer_error
 
 log = logging.getLogger(__name__)
 
 __all__ = ["RasterPlotter"]
 
 
-def _gl_locked(method: Callable[..., Any]) -> Callable[..., Any]:
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+def _gl_locked(method: Callable[_P, _R]) -> Callable[_P, _R]:
     """Run ``method`` holding :data:`memorytalker.media.render.GL_LOCK` (an export renders in
     a worker thread meanwhile)."""
     @functools.wraps(method)
-    def locked(*args: Any, **kwargs: Any) -> Any:
-        from memorytalker.media.render import GL_LOCK
-
+    def locked(*args: _P.args, **kwargs: _P.kwargs) -> _R:
         with GL_LOCK:
             return method(*args, **kwargs)
     return locked
 
 
-@contextlib.contextmanager
-def _no_base_plotter_init():
-    """PySide continues the cooperative ``__init__`` chain past ``QWidget`` into
-    ``BasePlotter.__init__`` with no arguments; skip that call (pyvistaqt does the same)."""
-    init = BasePlotter.__init__
-    BasePlotter.__init__ = lambda *a, **k: None
-    try:
-        yield
-    finally:
-        BasePlotter.__init__ = init
+class _EndOfQtInit:
+    """Where PySide's cooperative ``__init__`` chain stops: ``QWidget.__init__`` goes on to
+    the next class of the MRO with no arguments, which would be ``BasePlotter.__init__``;
+    this no-op comes first (:class:`RasterPlotter` then runs ``BasePlotter.__init__`` itself,
+    with its options)."""
+
+    def __init__(self, *_args: object, **_kwargs: object) -> None:
+        pass
 
 
 @functools.cache
@@ -99,13 +104,13 @@ def _egl_available() -> bool:
     return True
 
 
-def _offscreen_window():
+def _offscreen_window() -> vtkRenderWindow:
     """A new off-screen VTK render window: EGL (no X connection of its own, so nothing is
     left open on the X server and llvmpipe renders without X round trips), else the
     platform's default window (GLX under X) rendering off screen."""
-    from vtkmodules.vtkRenderingCore import vtkRenderWindow
-
+    rw: vtkRenderWindow
     if _egl_available():
+        # imported here: not every VTK build has this class (the module loads without it)
         from vtkmodules.vtkRenderingOpenGL2 import vtkEGLRenderWindow
 
         rw = vtkEGLRenderWindow()
@@ -116,12 +121,15 @@ def _offscreen_window():
     return rw
 
 
-_BUTTONS = {Qt.MouseButton.LeftButton: ("LeftButtonPressEvent", "LeftButtonReleaseEvent"),
-            Qt.MouseButton.RightButton: ("RightButtonPressEvent", "RightButtonReleaseEvent"),
-            Qt.MouseButton.MiddleButton: ("MiddleButtonPressEvent", "MiddleButtonReleaseEvent")}
+_BUTTONS: dict[Qt.MouseButton, tuple[str, str]] = {
+    Qt.MouseButton.LeftButton: ("LeftButtonPressEvent", "LeftButtonReleaseEvent"),
+    Qt.MouseButton.RightButton: ("RightButtonPressEvent", "RightButtonReleaseEvent"),
+    Qt.MouseButton.MiddleButton: ("MiddleButtonPressEvent", "MiddleButtonReleaseEvent")}
 
 
-class RasterPlotter(QWidget, BasePlotter):
+# QWidget.update (schedule a paint) and BasePlotter.update (pyvista's interactive update loop)
+# clash; QWidget's comes first in the MRO and is the one this widget means.
+class RasterPlotter(QWidget, _EndOfQtInit, BasePlotter):  # type: ignore[misc]
     """A pyvista ``BasePlotter`` drawn by a plain (raster-painted) Qt widget.
 
     Args:
@@ -137,19 +145,16 @@ class RasterPlotter(QWidget, BasePlotter):
 
     def __init__(self, parent: QWidget | None = None, *, multi_samples: int = 0,
                  **kwargs: Any) -> None:
-        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
-        from vtkmodules.vtkRenderingUI import vtkGenericRenderWindowInteractor
-
         self._closed = True            # until BasePlotter.__init__ has run
-        with _no_base_plotter_init():
-            QWidget.__init__(self, parent)
+        QWidget.__init__(self, parent)
         BasePlotter.__init__(self, **kwargs)
         self.interactor = self
         rw = _offscreen_window()
         rw.SetMultiSamples(int(multi_samples))
         rw.SetSize(max(1, self.width()), max(1, self.height()))
-        if BasePlotter.render_window.fset is not None:     # pyvista >= 0.50
-            self.render_window = rw
+        render_window = inspect.getattr_static(BasePlotter, "render_window")   # the property
+        if render_window.fset is not None:                    # pyvista >= 0.50
+            render_window.fset(self, rw)
         else:
             self.ren_win = rw
         for renderer in self.renderers:
@@ -163,13 +168,13 @@ class RasterPlotter(QWidget, BasePlotter):
         self.enable_trackball_style()
         self._timer = QTimer(self)
         self._timer.timeout.connect(self._iren.TimerEvent)
-        self._iren.AddObserver("CreateTimerEvent", lambda *_a: self._timer.start(10))
-        self._iren.AddObserver("DestroyTimerEvent", lambda *_a: self._timer.stop())
+        self._iren.AddObserver(vtkCommand.CreateTimerEvent, lambda *_a: self._timer.start(10))
+        self._iren.AddObserver(vtkCommand.DestroyTimerEvent, lambda *_a: self._timer.stop())
         self._pixels = vtkUnsignedCharArray()
         self._frame_image: np.ndarray | None = None
         self._unread = False           # a render whose pixels are not read yet
         self._qimage: QImage | None = None
-        rw.AddObserver("EndEvent", self._on_rendered)     # every render: ours and VTK's
+        rw.AddObserver(vtkCommand.EndEvent, self._on_rendered)     # every render: ours and VTK's
         self.setAttribute(Qt.WidgetAttribute.WA_OpaquePaintEvent)
         self.setMouseTracking(False)
         self.setFocusPolicy(Qt.FocusPolicy.WheelFocus)
@@ -178,15 +183,16 @@ class RasterPlotter(QWidget, BasePlotter):
         self._first_time = False       # BasePlotter: render() may draw now
 
     # -- rendering -------------------------------------------------------------------------
+    # pyvista's render(), not QWidget.render(target): the plotter API is what this class keeps
     @_gl_locked
-    def render(self) -> None:
+    def render(self) -> None:  # type: ignore[override]
         """Render now (GUI thread) and repaint the widget with the new frame."""
         if self._closed:
             return
         BasePlotter.render(self)
         raise_observer_error()      # what a scene's observer raised inside the render
 
-    def _on_rendered(self, *_args) -> None:
+    def _on_rendered(self, *_args: object) -> None:
         """After any render of the VTK window (ours and VTK's): start rasterising it now and
         schedule a paint, which reads the pixels."""
         if self.render_window is None or self._closed:
@@ -205,8 +211,6 @@ class RasterPlotter(QWidget, BasePlotter):
     def _read_pixels(self) -> None:
         """Read the last render's pixels into :attr:`frame_image` (once per render; waits for
         the rasteriser to finish it)."""
-        from vtkmodules.util.numpy_support import vtk_to_numpy
-
         rw = self.render_window
         if not self._unread or rw is None or self._closed:
             return
@@ -224,16 +228,15 @@ class RasterPlotter(QWidget, BasePlotter):
             self._qimage.setDevicePixelRatio(self.devicePixelRatioF())
         np.copyto(self._frame_image, rgba)
 
+    # pyvista annotates BasePlotter.image as a pyvista_ndarray; its own read returns the plain
+    # ndarray of run_image_filter (np.ascontiguousarray), as this one does.
     @property
-    def image(self):
+    def image(self) -> np.ndarray:  # type: ignore[override]
         """The window's image as pyvista's ``image`` / ``screenshot`` give it, read from the
         back buffer: this window does not swap, so pyvista's front-buffer read would be stale."""
-        from pyvista.plotting.utilities.regression import run_image_filter
-        from vtkmodules.vtkRenderingCore import vtkWindowToImageFilter
-
         rw = self.render_window
         if rw is None:
-            return BasePlotter.image.fget(self)
+            return super().image
         self._check_rendered()
         self._check_has_ren_win()
         f = vtkWindowToImageFilter()
@@ -246,13 +249,11 @@ class RasterPlotter(QWidget, BasePlotter):
             f.SetInputBufferTypeToRGBA()
         else:
             f.SetInputBufferTypeToRGB()
-        from memorytalker.media.render import GL_LOCK
-
         with GL_LOCK:
             return run_image_filter(f)
 
     @_gl_locked
-    def paintEvent(self, ev) -> None:  # noqa: N802
+    def paintEvent(self, ev: QPaintEvent) -> None:  # noqa: N802
         rw = self.render_window
         if not self._closed and rw is not None and (
                 self.frame_image is None or self.frame_image.shape[1::-1] != tuple(rw.GetSize())):
@@ -266,15 +267,16 @@ class RasterPlotter(QWidget, BasePlotter):
         painter.end()
 
     @_gl_locked
-    def resizeEvent(self, ev) -> None:  # noqa: N802
+    def resizeEvent(self, ev: QResizeEvent) -> None:  # noqa: N802
         super().resizeEvent(ev)
-        if self._closed:
+        rw = self.render_window
+        if self._closed or rw is None:
             return
         dpr = self.devicePixelRatioF()
         w, h = max(1, round(self.width() * dpr)), max(1, round(self.height() * dpr))
-        if (w, h) != tuple(self.render_window.GetSize()):
+        if (w, h) != tuple(rw.GetSize()):
             self._unread = False          # that render's pixels went with the old size
-        self.render_window.SetSize(w, h)
+        rw.SetSize(w, h)
         self._iren.SetSize(w, h)
         self._iren.ConfigureEvent()
         self.update()                     # paintEvent renders at the new size
@@ -283,22 +285,24 @@ class RasterPlotter(QWidget, BasePlotter):
         return QSize(400, 400)
 
     def _check_has_ren_win(self) -> None:
-        if self.render_window is not None:
-            self.render_window.MakeCurrent()
+        rw = self.render_window
+        if rw is not None:
+            rw.MakeCurrent()
         BasePlotter._check_has_ren_win(self)
 
     # -- mouse -> VTK's trackball camera ------------------------------------------------------
-    def _event_info(self, ev, repeat: int = 0) -> None:
+    def _event_info(self, ev: QMouseEvent | QWheelEvent, repeat: int = 0) -> None:
         dpr = self.devicePixelRatioF()
-        pos = ev.position() if hasattr(ev, "position") else ev.posF()
+        pos = ev.position()
         mods = ev.modifiers()
-        self._iren.SetEventInformation(
+        # keysym None: VTK's wrapping passes NULL for a char* (no key); the stub says str only
+        self._iren.SetEventInformation(  # type: ignore[call-overload]
             int(round(pos.x() * dpr)), int(round((self.height() - pos.y() - 1) * dpr)),
             int(bool(mods & Qt.KeyboardModifier.ControlModifier)),
             int(bool(mods & Qt.KeyboardModifier.ShiftModifier)), "\0", repeat, None)
 
     @_gl_locked
-    def mousePressEvent(self, ev) -> None:  # noqa: N802
+    def mousePressEvent(self, ev: QMouseEvent) -> None:  # noqa: N802
         names = _BUTTONS.get(ev.button())
         if names is None or self._closed:
             return
@@ -307,7 +311,7 @@ class RasterPlotter(QWidget, BasePlotter):
         ev.accept()
 
     @_gl_locked
-    def mouseReleaseEvent(self, ev) -> None:  # noqa: N802
+    def mouseReleaseEvent(self, ev: QMouseEvent) -> None:  # noqa: N802
         names = _BUTTONS.get(ev.button())
         if names is None or self._closed:
             return
@@ -316,7 +320,7 @@ class RasterPlotter(QWidget, BasePlotter):
         ev.accept()
 
     @_gl_locked
-    def mouseMoveEvent(self, ev) -> None:  # noqa: N802
+    def mouseMoveEvent(self, ev: QMouseEvent) -> None:  # noqa: N802
         if self._closed:
             return
         self._event_info(ev)
@@ -324,7 +328,7 @@ class RasterPlotter(QWidget, BasePlotter):
         ev.accept()
 
     @_gl_locked
-    def wheelEvent(self, ev) -> None:  # noqa: N802
+    def wheelEvent(self, ev: QWheelEvent) -> None:  # noqa: N802
         if self._closed:
             return
         self._event_info(ev)
@@ -336,12 +340,13 @@ class RasterPlotter(QWidget, BasePlotter):
         ev.accept()
 
     # -- shutdown ----------------------------------------------------------------------------
-    def closeEvent(self, ev) -> None:  # noqa: N802
+    def closeEvent(self, ev: QCloseEvent) -> None:  # noqa: N802
         self.close()
         ev.accept()
 
+    # pyvista's close() (-> None), not QWidget.close() (-> bool): closeEvent calls it
     @_gl_locked
-    def close(self) -> None:  # pyvista's close, not QWidget.close
+    def close(self) -> None:  # type: ignore[override]
         """Release the VTK window and its GL context (idempotent)."""
         if getattr(self, "_closed", True):
             return

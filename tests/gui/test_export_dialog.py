@@ -238,7 +238,7 @@ def test_dialog_fits_a_laptop_screen(window, qtbot, monkeypatch):
     dlg.show()
     qtbot.waitExposed(dlg)
     qtbot.wait(100)
-    assert dlg.scroll.verticalScrollBar().maximum() == 0          # nothing hidden here
+    assert dlg.scroll_area.verticalScrollBar().maximum() == 0          # nothing hidden here
     assert dlg.height() > 760
 
     class Laptop:
@@ -250,7 +250,7 @@ def test_dialog_fits_a_laptop_screen(window, qtbot, monkeypatch):
     qtbot.wait(100)
     assert dlg.height() <= 760 and 0 <= dlg.y() and dlg.y() + dlg.height() + 40 <= 800
     assert dlg.x() >= 0 and dlg.x() + dlg.width() <= 1280
-    assert dlg.scroll.verticalScrollBar().maximum() > 0           # the options scroll
+    assert dlg.scroll_area.verticalScrollBar().maximum() > 0           # the options scroll
     bottom = dlg.export_btn.mapTo(dlg, dlg.export_btn.rect().bottomLeft()).y()
     assert dlg.export_btn.isVisible() and bottom <= dlg.height()
     dlg.close()
