@@ -34,7 +34,7 @@ class ActionRegistry:
         self._actions: dict[str, QAction] = {}
         self._specs: dict[str, ActionSpec] = {}
 
-    def add(self, id: str, title: str, callback: Callable[..., None] | None = None, *,
+    def add(self, id: str, title: str, callback: Callable[..., object] | None = None, *,
             keys: tuple[str, ...] | str = (), checkable: bool = False, tip: str = "",
             enabled: bool = True) -> QAction:
         """Register ``id``; ``callback`` gets ``checked`` for checkable actions."""

@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyqtgraph as pg
@@ -51,19 +51,22 @@ import app.panels  # noqa: F401  (pyqtgraph colours: white background, black tex
 from app.actions import ActionRegistry
 from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
-from app.layout import fit_tool_window
 from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title, unsubscribe_all
 from app.readout import FrameReadout
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS
-from memorytalker.model.inference import Overrides
+from memorytalker.model.inference import InferenceResult, Overrides
 from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.compare import Comparison, ComparisonPane
 from memorytalker.utils.timeline import frame_text
 
 if TYPE_CHECKING:
-    from app.export_dialog import ExportDialog
+    from app.export_dialog import AudioChoice, ExportDialog
+    from app.panels import KeyAddressPanel
+    from memorytalker.data.datasets import TalkingFaceDataset
+    from memorytalker.studio.clock import Clock
+    from memorytalker.studio.jobs import Runner
     from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
@@ -83,15 +86,18 @@ class PaneView(FaceView):
             top = max(1.0, float(np.percentile(pane.errors.per_vertex_mm, 99)))
             kw.update(scalars=True, clim=(0.0, top), scalar_title="error (mm)",
                       scalar_bar_args=ERROR_BAR)
+        # the view's session, typed as the pane it is; set first: FaceView's __init__ draws
+        # the first frame (frame_scalars, _on_frame)
+        self.pane = pane
         super().__init__(pane, parent, **kw)
         self.setMinimumSize(240, 180)      # 4 panes, the timeline and the internals fit 1280x800
 
     def frame_scalars(self, frame: int) -> np.ndarray | None:
-        errors = self.session.errors          # the pane's: re-computed for a new main model
+        errors = self.pane.errors             # the pane's: re-computed for a new main model
         return None if errors is None else errors.at(frame)[0]
 
     def _on_frame(self, frame: int) -> None:
-        scene, ended = self.scene, self.session.ended
+        scene, ended = self.scene, self.pane.ended
         if scene is not None and getattr(scene, "ended", ended) != ended:
             scene.set_ended(ended)            # the "ended" note, as the export draws it
             self._shown = None
@@ -147,7 +153,7 @@ class _PaneWidget(QFrame):
     def _on_result(self) -> None:
         """The pane's style numbers (they change with its result, not per frame)."""
         r = self.model.result
-        if hasattr(r, "style_weights"):
+        if isinstance(r, InferenceResult):
             w = np.asarray(r.style_weights, dtype=np.float64)
             nb = NBSP
             self.style_text = (f"   scale{nb}pred{nb}{r.predicted_style_scale:.2f} used{nb}"
@@ -245,7 +251,7 @@ class StyleOverlay(QWidget):
         engines' slot labels."""
         self._panes = []
         for p, c in zip(panes, colors, strict=False):
-            if hasattr(p.result, "style_weights"):
+            if isinstance(p.result, InferenceResult):
                 w = np.asarray(p.result.style_weights, dtype=np.float64)
                 own = list(getattr(p.engine, "slot_labels", None) or [])
                 names = own if len(own) == w.size else [f"slot {i}" for i in range(w.size)]
@@ -270,9 +276,10 @@ class StyleOverlay(QWidget):
         if self.difference:
             base = panes[0] if panes else None
             set_title(self.plot, "Style weights of each pane minus the first pane's"
-                      + ("" if all(p[3] == base[3] for p in panes) else
+                      + ("" if base is None or all(p[3] == base[3] for p in panes) else
                          " (panes with the first pane's slots)"), "w_s(pane) \u2212 w_s(pane 1)")
-            panes = [(n, w - base[1], c, names) for n, w, c, names in panes[1:] if names == base[3]]
+            panes = [] if base is None else [(n, w - base[1], c, names) for n, w, c, names in panes[1:]
+                                             if names == base[3]]
         else:
             set_title(self.plot, "Style weights per slot, one colour per pane", "w_s")
         k = max(1, len(panes))
@@ -311,7 +318,7 @@ class _DatasetPicker(QDialog):
     def __init__(self, parent: QWidget, folder: str) -> None:
         super().__init__(parent)
         self.setWindowTitle("Prediction vs ground truth")
-        self.dataset = None
+        self.dataset: TalkingFaceDataset | None = None
         form = QFormLayout(self)
         self.root_edit = QLineEdit(folder, self)
         form.addRow("dataset folder", path_row(self.root_edit, self._browse))
@@ -372,7 +379,7 @@ class CompareWindow(QWidget):
             ``add_audio``, ``add_overrides``, ``add_checkpoint``, ``add_dataset_sequence``,
             ``add_source``, ``play``, ``seek``, ``set_sound``, ...; the window's methods of those
             names forward to it).
-        actions: the window's ``compare.*`` actions (its transport and their keys).
+        commands: the window's ``compare.*`` actions (its transport and their keys).
         transport, timeline: the :mod:`app.compare_timeline` widgets.
         errors: every error message shown.
     Signals:
@@ -383,8 +390,8 @@ class CompareWindow(QWidget):
     paneSelected = Signal(int)
     panesChanged = Signal()
 
-    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Any = None,
-                 camera: str = "front", clock: Any = None) -> None:
+    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Runner | None = None,
+                 camera: str = "front", clock: Clock | None = None) -> None:
         super().__init__(parent, Qt.WindowType.Window)
         self.setWindowTitle("MemoryTalker Studio - Compare")
         self.session = session
@@ -396,7 +403,7 @@ class CompareWindow(QWidget):
         self._closed = False
         self.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)   # closed windows are freed
         self._last_dir = str(Path.cwd())
-        self._internals = None
+        self._internals: KeyAddressPanel | None = None     # the selected pane's key addresses
         self.model = Comparison(session, runner, clock=clock)
 
         lay = QVBoxLayout(self)
@@ -444,18 +451,18 @@ class CompareWindow(QWidget):
         install_help(self, "compare")
         lay.addLayout(bar)
 
-        self.actions = ActionRegistry(self)
+        self.commands = ActionRegistry(self)
         m = self.model
-        commands = {"compare.home": m.home, "compare.back": lambda: m.step(-1),
+        commands: dict[str, Callable[..., object]] = {"compare.home": m.home, "compare.back": lambda: m.step(-1),
                     "compare.play": m.toggle_play, "compare.forward": lambda: m.step(1),
                     "compare.end": m.end, "compare.loop": m.set_loop}
         for aid, _text, title, keys, tip in TRANSPORT_ACTIONS:
             shown = ", ".join(keys)
-            self.actions.add(aid, title, commands[aid], keys=keys, checkable=aid == "compare.loop",
+            self.commands.add(aid, title, commands[aid], keys=keys, checkable=aid == "compare.loop",
                              tip=f"{title} ({shown})" + (f": {tip}" if tip else ""))
-        self.actions.add("compare.back10", "Back 10 Frames", lambda: m.step(-10), keys="Shift+Left")
-        self.actions.add("compare.forward10", "Forward 10 Frames", lambda: m.step(10), keys="Shift+Right")
-        self.space_action = self.actions["compare.play"]      # app.window._SpaceFilter: Space here
+        self.commands.add("compare.back10", "Back 10 Frames", lambda: m.step(-10), keys="Shift+Left")
+        self.commands.add("compare.forward10", "Forward 10 Frames", lambda: m.step(10), keys="Shift+Right")
+        self.space_action = self.commands["compare.play"]      # app.window._SpaceFilter: Space here
 
         self.splitter = QSplitter(Qt.Orientation.Vertical, self)
         self.top = QWidget(self.splitter)
@@ -467,7 +474,7 @@ class CompareWindow(QWidget):
         self.grid.setContentsMargins(0, 0, 0, 0)
         self.grid.setSpacing(4)
         top.addWidget(self.grid_host, 1)
-        self.transport = CompareTransport(m, self.actions, self.top)
+        self.transport = CompareTransport(m, self.commands, self.top)
         top.addWidget(self.transport)
         self.timeline = PaneTimeline(m, lambda i: PANE_COLORS[i % len(PANE_COLORS)], self.top)
         top.addWidget(self.timeline)
@@ -512,12 +519,12 @@ class CompareWindow(QWidget):
 
     # -- transport -------------------------------------------------------------------------
     def _on_playing(self, playing: bool) -> None:
-        self.actions["compare.play"].setText("Pause" if playing else "Play/Pause")
+        self.commands["compare.play"].setText("Pause" if playing else "Play/Pause")
         self.transport.buttons["compare.play"].setText("\u275a\u275a" if playing else "\u25b6")
         self.timer.start() if playing else self.timer.stop()
 
     def _on_loop(self, state) -> None:
-        act = self.actions["compare.loop"]
+        act = self.commands["compare.loop"]
         if act.isChecked() != bool(state[0]):
             act.blockSignals(True)
             act.setChecked(bool(state[0]))
@@ -548,6 +555,12 @@ class CompareWindow(QWidget):
     def idle(self) -> bool:
         return self.model.idle
 
+    @property
+    def closed(self) -> bool:
+        """Shut down (closed by the user or with the main window): Tools > Compare makes a
+        new one."""
+        return self._closed
+
     def add_source(self, *args, **kw) -> bool:
         return self.model.add_source(*args, **kw)
 
@@ -561,7 +574,7 @@ class CompareWindow(QWidget):
         self.model.add_checkpoint(path, release)
 
     def add_dataset_sequence(self, root: str | Path, split: str, sequence_id: str, *,
-                             kind: str = "auto", dataset: Any = None,
+                             kind: str = "auto", dataset: TalkingFaceDataset | None = None,
                              ground_truth_only: bool = False) -> None:
         self.model.add_dataset_sequence(root, split, sequence_id, kind=kind, dataset=dataset,
                                         ground_truth_only=ground_truth_only)
@@ -571,7 +584,7 @@ class CompareWindow(QWidget):
         brings it back)."""
         self.model.remove(index)
 
-    def results(self) -> dict[str, Any]:
+    def results(self) -> dict[str, InferenceResult]:
         """``{pane name: InferenceResult}`` of the panes that have internals."""
         return self.model.results()
 
@@ -637,7 +650,7 @@ class CompareWindow(QWidget):
                                       dlg.seq_combo.currentText(), dataset=dlg.dataset,
                                       ground_truth_only=ground_truth_only)
 
-    def audio_choices(self) -> list[tuple[str, Any, Any]]:
+    def audio_choices(self) -> list[AudioChoice]:
         """The sound tracks an export can use: ``(label, path, samples)`` per pane with audio."""
         out = []
         for i, p in enumerate(self.panes, start=1):
@@ -669,13 +682,14 @@ class CompareWindow(QWidget):
         sound = self.model.sound                # the sound the window plays, as it plays it
         labels = [c[0] for c in choices]
         want = f"pane {sound + 1}: {self.panes[sound].name}" if sound is not None else None
-        dlg.audio_combo.setCurrentIndex(labels.index(want) if want in labels else len(labels))
+        if dlg.audio_combo is not None:                # a side-by-side export: it has one
+            dlg.audio_combo.setCurrentIndex(labels.index(want) if want in labels else len(labels))
         dlg.accepted.connect(lambda: self._remember_export(dlg))
         dlg.show()
         self._export = dlg
         return dlg
 
-    def _remember_export(self, dlg: Any) -> None:
+    def _remember_export(self, dlg: ExportDialog) -> None:
         owner = self.parent()
         if dlg.output_path is not None and owner is not None and hasattr(owner, "settings"):
             owner.settings.setValue("folders/export", str(Path(dlg.output_path).parent))
@@ -687,14 +701,14 @@ class CompareWindow(QWidget):
         w = _PaneWidget(model, i, self)
         self.widgets.insert(i, w)
         self.buttons.addButton(w.radio)
-        w.radio.toggled.connect(lambda on, m=model: on and self.select_pane(self.panes.index(m)))
+        w.radio.toggled.connect(lambda on, m=model: self._radio_toggled(on, m))
         w.remove_btn.clicked.connect(lambda _c=False, m=model: self.remove_pane(self.panes.index(m)))
         self.grid.insertWidget(i, w, 1)
         for j, o in enumerate(self.widgets):
             o.set_color(PANE_COLORS[j % len(PANE_COLORS)])
-        first = self.widgets[0].view.scene
-        if self.widgets[0] is not w and hasattr(first, "view_pose") and hasattr(w.view.scene, "set_view_pose"):
-            w.view.scene.set_view_pose(first.view_pose())   # its own mesh, the others' view
+        first, scene = self.widgets[0].view.scene, w.view.scene
+        if self.widgets[0] is not w and first is not None and scene is not None:
+            scene.set_view_pose(first.view_pose())   # its own mesh, the others' view
         self._observe_interaction(w)
         if selected is None:
             self.select_pane(0)
@@ -708,6 +722,10 @@ class CompareWindow(QWidget):
             self.tabs.setCurrentWidget(self.error_plot)   # the error over time against it
         self.render_all()
         self.panesChanged.emit()
+
+    def _radio_toggled(self, on: bool, model: ComparisonPane) -> None:
+        if on:
+            self.select_pane(self.panes.index(model))
 
     def _on_removed(self, index: int) -> None:
         w = self.widgets.pop(index)
@@ -739,12 +757,13 @@ class CompareWindow(QWidget):
         """Turn every other pane to pane ``w``'s view direction (zoom and pan relative to
         each one's own framing of its own mesh)."""
         scene = w.view.scene
-        if scene is None or not hasattr(scene, "view_pose"):
+        if scene is None:
             return
         pose = scene.view_pose()
         for o in self.widgets:
-            if o is not w and hasattr(o.view.scene, "set_view_pose"):
-                o.view.scene.set_view_pose(pose)
+            other = o.view.scene
+            if o is not w and other is not None:
+                other.set_view_pose(pose)
                 o.view.plotter.render()
 
     def _observe_interaction(self, w: _PaneWidget) -> None:
@@ -777,9 +796,10 @@ class CompareWindow(QWidget):
         self._clear_internals()
         model = self.panes[self.selected]
         if model.has_internals:
-            self._internals = KeyAddressPanel(model, self.internals_host, own_readout=True,
-                                              on_slot=self._inspect_slot)
-            self.internals_lay.addWidget(self._internals, 1)
+            internals = KeyAddressPanel(model, self.internals_host, own_readout=True,
+                                        on_slot=self._inspect_slot)
+            self._internals = internals
+            self.internals_lay.addWidget(internals, 1)
             self.internals_title.setText(f"internals of {model.name}")
         else:
             self.internals_title.setText(f"{model.name}: ground truth has no internals")
@@ -824,29 +844,11 @@ class CompareWindow(QWidget):
         self._closed = True
         self.timer.stop()
         unsubscribe_all(self._unsub)
-        for w in (self.transport, self.timeline, self.error_plot):
-            w.detach()
+        for part in (self.transport, self.timeline, self.error_plot):
+            part.detach()
         self.model.close()
         if self._internals is not None:
             self._internals.detach()
-        for w in self.widgets:
-            w.close_pane()
+        for pane in self.widgets:
+            pane.close_pane()
 
-
-def show_for(window: Any) -> CompareWindow:
-    """Open (or raise) the comparison window of a studio ``MainWindow``; it is kept as
-    ``window.compare_window`` and fed to the slot inspector's style-weight chart."""
-    cw = getattr(window, "compare_window", None)
-    if cw is None or cw._closed:
-        view = getattr(window, "view", None)
-        cw = CompareWindow(window.session, window, runner=getattr(window, "runner", None)
-                           or window.session.runner, camera=getattr(view, "camera", "front"))
-        fit_tool_window(cw, window, (1500, 900))
-        window.compare_window = cw
-        insp = getattr(window, "inspector", None)
-        if insp is not None:
-            cw.panesChanged.connect(insp.refresh)
-    cw.show()
-    cw.raise_()
-    cw.activateWindow()
-    return cw

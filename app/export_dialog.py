@@ -130,7 +130,7 @@ class ExportDialog(QDialog):
                  items: ExportItems | None = None, folder: str = ".",
                  file_name: str | None = None, camera: str = "front",
                  pane_size: tuple[int, int] = (720, 640), side_by_side: bool | None = None,
-                 triangles: Callable[[], np.ndarray | None] | None = None,
+                 triangles: Callable[[], np.ndarray | list[np.ndarray | None] | None] | None = None,
                  audio_choices: Sequence[AudioChoice] | None = None,
                  title: str = "Export", pending: Callable[[], bool] | None = None,
                  comparison: Any = None) -> None:

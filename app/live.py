@@ -48,7 +48,7 @@ class LiveController(QObject):
         self.label = QLabel("", window)
         self._label_t = 0.0
         self.devices = input_devices()
-        a = window.actions
+        a = window.commands
         a.add("live.microphone", "Live &Microphone", self.start_microphone, keys="Ctrl+L",
               tip="animate the face from the default audio input in real time")
         a.add("live.file", "Live from Audio &File...", self.start_file_dialog,
@@ -75,7 +75,7 @@ class LiveController(QObject):
     def refresh_devices(self) -> None:
         """Re-read the capture devices; the menu entry says when there is none."""
         self.devices = input_devices()
-        act = self.window.actions["live.microphone"]
+        act = self.window.commands["live.microphone"]
         if self.devices:
             act.setText("Live &Microphone")
             act.setToolTip(f"animate the face from {self.devices[0].name} in real time")
@@ -160,7 +160,7 @@ class LiveController(QObject):
                     + (" | REC" if run.recording else ""))
 
     def _on_running(self, running: bool) -> None:
-        a = self.window.actions
+        a = self.window.commands
         self.window.view.live = bool(running)
         self.window.arkit_panel.set_live(self.mode if running else None)
         self.window.lipsync.set_live(running)
@@ -189,7 +189,7 @@ class LiveController(QObject):
             "compare or export it (the log has the command that decodes it offline)", 15000)
 
     def _set_checked(self, aid: str, on: bool) -> None:
-        act = self.window.actions[aid]
+        act = self.window.commands[aid]
         if act.isChecked() != on:
             act.blockSignals(True)
             act.setChecked(on)

@@ -1,7 +1,9 @@
 """The main window of MemoryTalker Studio: 3D view + transport in the centre, dockable panels.
 
-All commands are registered in an :class:`~app.actions.ActionRegistry` (menus, shortcuts and
-tests use the same QActions). The window observes a :class:`memorytalker.studio.session.Session`;
+All commands are registered in an :class:`~app.actions.ActionRegistry`, ``window.commands``
+(menus, shortcuts and tests use the same QActions); the tool windows (compare, slot
+inspector, speaker map) are made and kept by the :class:`~app.tools.ToolRegistry`
+``window.tools``. The window observes a :class:`memorytalker.studio.session.Session`;
 errors become dialogs (nothing loaded before is lost), warnings the status bar. Layout,
 last folders, loop, camera preset and a few view options persist in ``QSettings``.
 """
@@ -14,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import shiboken6
-from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
+from PySide6.QtCore import QCoreApplication, QEvent, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
     QAbstractButton,
@@ -51,21 +53,34 @@ from app.layout import (
 from app.lipsync import LipSyncPanel
 from app.live import LiveController
 from app.panels import KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar, WaveformPanel
+from app.runner import QtRunner
 from app.settings import folder_setting, read_setting
+from app.tools import INSPECTOR, TOOLS, ToolRegistry
 from app.view3d import FaceView
 from memorytalker.media.audio import AUDIO_SUFFIXES, FALLBACK_AUDIO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_LIGHTING
 from memorytalker.model.checkpoint import CHECKPOINT_SUFFIX
 from memorytalker.model.release_import import RELEASE_SUFFIX
+from memorytalker.studio.clock import make_clock
+from memorytalker.studio.lipsync import LipSync
+from memorytalker.studio.session import Session
 
 if TYPE_CHECKING:
-    from memorytalker.studio.session import Session
+    from memorytalker.studio.jobs import Runner
 
 log = logging.getLogger(__name__)
 
 MAX_RECENT = 8
 TICK_MS = 8     # the playback timer; frames change at the clip's fps, renders only then
+
+
+def _application() -> QCoreApplication:
+    """The running application (a window exists only inside one)."""
+    app = QApplication.instance()
+    if app is None:
+        raise RuntimeError("the studio window needs a running QApplication")
+    return app
 
 
 def default_settings() -> QSettings:
@@ -118,7 +133,7 @@ class _SpaceFilter(QObject):
                         return True
                     return False
                 top = w.window() if w is not None else None
-                act = (self.window.actions["transport.play"]
+                act = (self.window.commands["transport.play"]
                        if top is self.window or getattr(top, "studio_keys", False)
                        else getattr(top, "space_action", None))
                 if act is not None:
@@ -140,10 +155,6 @@ class MainWindow(QMainWindow):
 
     def __init__(self, session: Session | None = None, settings: QSettings | None = None) -> None:
         super().__init__()
-        from app.runner import QtRunner
-        from memorytalker.studio.clock import make_clock
-        from memorytalker.studio.session import Session
-
         self.setWindowTitle("MemoryTalker Studio")
         self.setAcceptDrops(True)
         self.setDockOptions(QMainWindow.DockOption.AllowTabbedDocks
@@ -151,14 +162,13 @@ class MainWindow(QMainWindow):
         self._set_corners()
         self.settings = settings if settings is not None else default_settings()
         if session is None:
-            self.runner = QtRunner()
             clock, note = make_clock()
-            session = Session(self.runner, clock)
+            session = Session(QtRunner(), clock)
             session.clock_status = note
-        else:
-            self.runner = getattr(session, "runner", None)
+        self.runner: Runner = session.runner        # where the window's tools run their jobs
         self.session = session
-        self.actions = ActionRegistry(self)
+        self.commands = ActionRegistry(self)
+        self.tools = ToolRegistry(self)        # the tool windows, made on first use
         self.errors: list[str] = []            # every error shown (tests, log)
         self.exit_status: int | None = None    # set by request_quit (128 + signal number)
         self._quitting = False                 # request_quit: close without asking
@@ -172,14 +182,12 @@ class MainWindow(QMainWindow):
         self.measured_fps = 0.0
         self._first_frame_t: float | None = None
 
-        from memorytalker.studio.lipsync import LipSync
-
         self.lipsync = LipSync(session)          # the clip's phones and lip-sync check
         self._build_actions()
         self.view = FaceView(session, self, camera=self._setting("view/camera"),
                              lighting="light_kit" if self._setting("view/lightkit")
                              else DEFAULT_LIGHTING)
-        self.transport = TransportBar(session, self.actions, self)
+        self.transport = TransportBar(session, self.commands, self)
         install_help(self.view, "view")
         self.setCentralWidget(self.view)
         bar = QToolBar("Transport", self)
@@ -194,14 +202,14 @@ class MainWindow(QMainWindow):
         self.time_navigator = self.waveform.navigator     # one time range for the time panels
         self.keys = KeyAddressPanel(session, self, on_slot=self.inspect_slot,
                                     navigator=self.time_navigator)
-        self.style_panel = StylePanel(session, self.actions, self, on_slot=self.inspect_slot)
+        self.style_panel = StylePanel(session, self.commands, self, on_slot=self.inspect_slot)
         self.retrieved = RetrievedPanel(session, self, navigator=self.time_navigator)
         self.log_panel = LogPanel(self)
         install_help(self.waveform, "waveform")
         install_help(self.log_panel, "log")
         self.arkit_panel = ArkitPanel(session, self)
         install_help(self.arkit_panel, "arkit")
-        self.lipsync_panel = LipSyncPanel(session, self.lipsync, self.actions, self)
+        self.lipsync_panel = LipSyncPanel(session, self.lipsync, self.commands, self)
         self.docks: dict[str, QDockWidget] = {}
         self._add_dock("waveform", "Waveform", self.waveform, Qt.DockWidgetArea.BottomDockWidgetArea)
         self._add_dock("keys", "Key addresses", self.keys, Qt.DockWidgetArea.BottomDockWidgetArea)
@@ -243,7 +251,7 @@ class MainWindow(QMainWindow):
         self.timer.setInterval(TICK_MS)
         self.timer.timeout.connect(self._tick)
         self._space = _SpaceFilter(self)
-        QApplication.instance().installEventFilter(self._space)
+        _application().installEventFilter(self._space)
 
         for ev, fn in (("error", self._on_error), ("status", self._on_status),
                        ("playing", self._on_playing), ("engine", self._on_engine),
@@ -286,14 +294,22 @@ class MainWindow(QMainWindow):
         """Select memory slot ``slot`` and open it in the slot inspector (clicks on a
         key-address row or a style bar)."""
         self.session.select_slot(int(slot))
-        self._open_tool("app.inspector")
+        self.tools.open(INSPECTOR)
 
     def place_tool_dock(self, dock: QDockWidget) -> str:
         """Dock a tool in the right column, split or tabbed as room allows."""
         return place_tool_dock(self, dock)
 
+    def add_tool_dock(self, name: str, title: str, widget: QWidget) -> QDockWidget:
+        """A tool's widget in dock ``name`` (title bar, help entry ``name``, an entry in
+        View > Panels), placed by :meth:`place_tool_dock` (the :mod:`app.tools` registry
+        docks its dock tools here, as napari's ``add_dock_widget``)."""
+        dock = self._add_dock(name, title, widget, help_key=name)
+        self.place_tool_dock(dock)
+        return dock
+
     def _build_actions(self) -> None:
-        a, s = self.actions, self.session
+        a, s = self.commands, self.session
         a.add("file.open_audio", "Open &Audio...", self.open_audio_dialog, keys="Ctrl+O")
         a.add("file.open_checkpoint", "Open &Checkpoint...", self.open_checkpoint_dialog,
               keys="Ctrl+Shift+O")
@@ -359,12 +375,9 @@ class MainWindow(QMainWindow):
               "two-light studio setup, faster in software GL")
         a.add("view.mel", "Mel Spectrogram", lambda on: self.waveform.set_mel(on), keys="M",
               checkable=True)
-        a.add("tools.compare", "&Compare...", lambda: self._open_tool("app.compare"), keys="Ctrl+K",
-              tip="2-4 panes side by side on this clip's clock (other clip, style, checkpoint, ground truth)")
-        a.add("tools.inspector", "Slot &Inspector", lambda: self._open_tool("app.inspector"), keys="I",
-              tip="what one memory slot means: activation, phones, style weight, the mesh it makes alone")
-        a.add("tools.speaker_map", "Speaker &Map...", lambda: self._open_tool("app.speaker_map_view"),
-              keys="Ctrl+Shift+M", tip="2-D map of style features per utterance, coloured by speaker")
+        for tool in TOOLS:                   # Tools > Compare, Slot Inspector, Speaker Map
+            a.add(tool.action_id, tool.title, lambda t=tool: self.tools.open(t), keys=tool.keys,
+                  tip=tool.tip)
         a.add("help.shortcuts", "Keyboard Shortcuts", self.show_shortcuts, keys=("?", "F1"))
         a.add("help.guide", "Panel &Guide", self.show_guide,
               tip="what every panel shows: the quantity in the model, its shape, how to read it")
@@ -382,7 +395,7 @@ class MainWindow(QMainWindow):
             act.setToolTip(f"{act.text()} ({keys})" if keys else act.text())
 
     def _build_menus(self) -> None:
-        a = self.actions
+        a = self.commands
         mb = self.menuBar()
         m = mb.addMenu("&File")
         for aid in ("file.open_audio", "file.open_checkpoint", "file.open_template",
@@ -424,8 +437,8 @@ class MainWindow(QMainWindow):
         self.panels_menu = panels
         m.addAction(a["view.reset_layout"])
         m = mb.addMenu("&Tools")
-        for aid in ("tools.compare", "tools.inspector", "tools.speaker_map"):
-            m.addAction(a[aid])
+        for tool in TOOLS:
+            m.addAction(a[tool.action_id])
         m.addSeparator()
         for aid in ("lipsync.align_transcript", "lipsync.content_head"):
             m.addAction(a[aid])
@@ -458,17 +471,17 @@ class MainWindow(QMainWindow):
         self._default_layout_pending = True
 
         loop = self._setting("transport/loop")
-        self.actions["transport.loop"].setChecked(loop)
+        self.commands["transport.loop"].setChecked(loop)
         self.session.set_loop(loop)
-        self.actions[f"view.camera.{self._setting('view/camera')}"].setChecked(True)
+        self.commands[f"view.camera.{self._setting('view/camera')}"].setChecked(True)
         if self._setting("view/mel"):
-            self.actions["view.mel"].setChecked(True)
+            self.commands["view.mel"].setChecked(True)
         if self._setting("view/displacement"):
-            self.actions["view.displacement"].setChecked(True)
+            self.commands["view.displacement"].setChecked(True)
         if self.view.lighting == "light_kit":
-            self.actions["view.lightkit"].setChecked(True)
+            self.commands["view.lightkit"].setChecked(True)
         if self._setting("transport/every_frame"):
-            self.actions["transport.every_frame"].setChecked(True)
+            self.commands["transport.every_frame"].setChecked(True)
         off = self._setting("transport/av_offset_ms")
         if off:
             self.session.set_av_offset(off)
@@ -555,7 +568,9 @@ class MainWindow(QMainWindow):
                         size.width(), size.height())
             self._pending_state = None
             self.reset_layout()
-            self.layout().activate()
+            lay = self.layout()
+            if lay is not None:
+                lay.activate()
             self.resize(size)
             return
         if state is not None:
@@ -572,8 +587,8 @@ class MainWindow(QMainWindow):
         s.setValue("transport/av_offset_ms", float(self.session.av_offset_ms))
         s.setValue("transport/every_frame", bool(self.session.every_frame))
         s.setValue("view/camera", self.view.camera)
-        s.setValue("view/mel", self.actions["view.mel"].isChecked())
-        s.setValue("view/displacement", self.actions["view.displacement"].isChecked())
+        s.setValue("view/mel", self.commands["view.mel"].isChecked())
+        s.setValue("view/displacement", self.commands["view.displacement"].isChecked())
         s.setValue("view/lightkit", self.view.lighting == "light_kit")
         s.sync()
         if s.status() != QSettings.Status.NoError or not s.isWritable():
@@ -711,7 +726,8 @@ class MainWindow(QMainWindow):
         template and audio clip, in that order. A file of no known kind is refused by name (it never replaces
         the good ones), extra files of a kind are named in the status bar."""
         kinds: dict[str, list[Path]] = {"model": [], "template": [], "audio": []}
-        unknown, folders = [], []
+        unknown: list[Path] = []
+        folders: list[Path] = []
         for p in map(Path, paths):
             if p.is_dir():
                 folders.append(p)
@@ -739,7 +755,7 @@ class MainWindow(QMainWindow):
     # -- view commands ---------------------------------------------------------------------
     def set_camera(self, preset: str) -> None:
         self.view.set_camera(preset)
-        self.actions[f"view.camera.{preset}"].setChecked(True)
+        self.commands[f"view.camera.{preset}"].setChecked(True)
         self.settings.setValue("view/camera", preset)
 
     def set_displacement(self, on: bool) -> None:
@@ -754,7 +770,7 @@ class MainWindow(QMainWindow):
         self.view.set_difference(on)
 
     def _uncheck(self, aid: str) -> None:
-        act = self.actions[aid]
+        act = self.commands[aid]
         if act.isChecked():
             act.blockSignals(True)
             act.setChecked(False)
@@ -814,7 +830,7 @@ class MainWindow(QMainWindow):
     def show_shortcuts(self) -> None:
         dlg = QDialog(self)
         dlg.setWindowTitle("Keyboard shortcuts")
-        rows = [r for r in self.actions.shortcut_table() if r[2]]
+        rows = [r for r in self.commands.shortcut_table() if r[2]]
         table = QTableWidget(len(rows), 2, dlg)
         table.setHorizontalHeaderLabels(["command", "keys"])
         for i, (_id, title, keys) in enumerate(rows):
@@ -845,7 +861,7 @@ class MainWindow(QMainWindow):
                 self._fps_frames, self._fps_t0 = 0, now
 
     def _on_playing(self, playing: bool) -> None:
-        self.actions["transport.play"].setIconText("\u275a\u275a" if playing else "\u25b6")
+        self.commands["transport.play"].setIconText("\u275a\u275a" if playing else "\u25b6")
         if playing:
             self._fps_frames, self._fps_t0 = 0, time.perf_counter()
             self.timer.start()
@@ -855,7 +871,7 @@ class MainWindow(QMainWindow):
 
     def _on_loop(self, state) -> None:
         loop = bool(state[0])
-        act = self.actions["transport.loop"]
+        act = self.commands["transport.loop"]
         if act.isChecked() != loop:
             act.blockSignals(True)
             act.setChecked(loop)
@@ -944,12 +960,12 @@ class MainWindow(QMainWindow):
 
     def _refresh_status(self) -> None:
         ov = self.session.overrides
-        g = self.actions["style.generic"]
+        g = self.commands["style.generic"]
         if g.isChecked() != ov.generic:
             g.blockSignals(True)
             g.setChecked(ov.generic)
             g.blockSignals(False)
-        c = self.actions["style.closure"]
+        c = self.commands["style.closure"]
         if c.isChecked() != (ov.closure == "auto"):
             c.blockSignals(True)
             c.setChecked(ov.closure == "auto")
@@ -963,12 +979,6 @@ class MainWindow(QMainWindow):
         self.motion_label.setText(warning.split(";")[0].split(" (")[0] if warning else "")
         self.motion_label.setToolTip((warning + "  (Help > Checkpoint Info)") if warning else "")
         self.motion_label.setVisible(bool(warning))
-
-    def _open_tool(self, module: str) -> Any:
-        """Compare / slot inspector / speaker map: ``show_for(window)`` of that app module."""
-        import importlib
-
-        return importlib.import_module(module).show_for(self)
 
     # -- shutdown --------------------------------------------------------------------------
     def running_exports(self) -> list:
@@ -1006,21 +1016,16 @@ class MainWindow(QMainWindow):
         self.hide()                          # gone at once; the waits below are not a freeze
         for dlg in exports:
             dlg.cancel_and_wait()
-        for tool in ("compare_window", "inspector", "speaker_map"):
-            w = getattr(self, tool, None)
-            if w is not None and shiboken6.isValid(w):   # a closed compare window is deleted
-                w.shutdown()
-                if tool != "inspector":
-                    w.close()                  # a tool window must not paint closed views
+        self.tools.shutdown()                # a tool window must not paint closed views
         self.timer.stop()
         self.live.shutdown()
         self.arkit_panel.detach()
         self.lipsync.detach()
         self.save_settings()
         self.session.close()
-        QApplication.instance().removeEventFilter(self._space)
+        _application().removeEventFilter(self._space)
         self.log_panel.detach()
         self.view.close_view()
-        if self.runner is not None and hasattr(self.runner, "shutdown"):
+        if hasattr(self.runner, "shutdown"):     # QtRunner: its threads end before the window
             self.runner.shutdown(2000)
         super().closeEvent(ev)

@@ -55,8 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
-    from app.compare import show_for
     from app.runner import QtRunner
+    from app.tools import COMPARE
     from app.window import MainWindow
     from memorytalker.media.audio import load_audio
     from memorytalker.paths import default_checkpoint, sample_audio
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.01)
 
     spin(lambda: session.result is not None and runner.idle)
-    cw = show_for(win)
+    cw = win.tools.open(COMPARE)
     short = tmp / "quiet_3s.wav"
     sf.write(str(short), load_audio(sample_audio().with_name("sample_quiet.wav"))[:48000], 16000)
     cw.add_checkpoint(RELEASE / "vocaset" / "state_dict.pth",

@@ -358,7 +358,7 @@ class FaceScene:
         mouth_center`), else an estimate from the bounds.
     """
 
-    def __init__(self, plotter: pv.Plotter, template: np.ndarray, triangles: np.ndarray, *,
+    def __init__(self, plotter: pv.BasePlotter, template: np.ndarray, triangles: np.ndarray, *,
                  subplot: tuple[int, int] | None = None, shading: str = "smooth",
                  wireframe: bool = False, scalars: bool = False,
                  clim: tuple[float, float] = (0.0, 5.0), cmap: str = "viridis",
@@ -708,7 +708,7 @@ LIGHTING_STYLES = ("studio", "light_kit", "headlight")
 DEFAULT_LIGHTING = "studio"
 
 
-def setup_scene(plotter: pv.Plotter, *, lighting: str = DEFAULT_LIGHTING,
+def setup_scene(plotter: pv.BasePlotter, *, lighting: str = DEFAULT_LIGHTING,
                 background: str = DEFAULT_BACKGROUND) -> None:
     """Background and lights of every pane of ``plotter``: the one scene setup of the GUI's
     3D view and of the off-screen export."""
@@ -720,7 +720,7 @@ def setup_scene(plotter: pv.Plotter, *, lighting: str = DEFAULT_LIGHTING,
         ren.GetCullers().RemoveAllItems()
 
 
-def apply_lighting(plotter: pv.Plotter, style: str = DEFAULT_LIGHTING) -> None:
+def apply_lighting(plotter: pv.BasePlotter, style: str = DEFAULT_LIGHTING) -> None:
     """Light every pane of ``plotter`` (see :func:`setup_scene`).
 
     "studio": a headlight plus a key light from the upper left (2 lights; ~2x cheaper than

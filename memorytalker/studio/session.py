@@ -54,7 +54,7 @@ from memorytalker.studio.jobs import LatestJob, Runner, SyncRunner
 from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
 
 if TYPE_CHECKING:  # pragma: no cover
-    from memorytalker.model.inference import Engine
+    from memorytalker.model.inference import ClipFeatures, Engine, InferenceResult
 
 log = logging.getLogger(__name__)
 
@@ -87,10 +87,10 @@ class Session(Transport):
         self.audio_info = None                        # AudioFileInfo of the file (None: unknown)
         self.template: np.ndarray | None = None       # (V, 3) decoded onto; None: the engine's
         self.template_path: Path | None = None
-        self.features = None                          # ClipFeatures of the current clip
+        self.features: ClipFeatures | None = None     # of the current clip
         self.overrides = Overrides()
-        self.result = None                            # InferenceResult
-        self.reference = None                         # the same clip with no overrides
+        self.result: InferenceResult | None = None
+        self.reference: InferenceResult | None = None  # the same clip with no overrides
         self._reference_key: tuple | None = None      # (features, template) it was decoded from
         self.slot = 0                                 # the selected memory slot
         self.motion_warning: str | None = None        # implausible_motion() of the result

@@ -58,7 +58,7 @@ def dialogs(monkeypatch):
         shown.append(text)
         return QMessageBox.StandardButton.Ok
 
-    for mod in ("app.compare", "app.speaker_map_view"):
+    for mod in ("app.compare", "app.speaker_map"):
         monkeypatch.setattr(f"{mod}.QMessageBox.critical", critical)
     return shown
 
@@ -133,7 +133,7 @@ def test_compare_window_transport_keys_timeline_and_sound(qtbot, main, clips, di
         assert m.add_main() and m.n_frames == 45              # ... and comes back in front
         assert cw.transport.slider.maximum() == 44 and [w.model for w in cw.widgets] == m.panes
         assert "Space" in cw.transport.keys.text() and "Home/End" in cw.transport.keys.text()
-        assert cw.actions["compare.play"].toolTip().startswith("Play/Pause (Space)")
+        assert cw.commands["compare.play"].toolTip().startswith("Play/Pause (Space)")
         cw.activateWindow()
         qtbot.waitUntil(cw.isActiveWindow, timeout=5000)
         qtbot.keyClick(cw, Qt.Key.Key_End)
@@ -147,7 +147,7 @@ def test_compare_window_transport_keys_timeline_and_sound(qtbot, main, clips, di
         cw.transport.slider.setValue(12)                      # scrub
         assert m.frame == 12 and cw.pane_frames() == [12, 12]
         qtbot.keyClick(cw, Qt.Key.Key_L)
-        assert m.loop and cw.actions["compare.loop"].isChecked()
+        assert m.loop and cw.commands["compare.loop"].isChecked()
         qtbot.keyClick(cw, Qt.Key.Key_Space)
         assert m.playing and cw.timer.isActive()
         qtbot.waitUntil(lambda: m.frame > 14, timeout=10000)  # the window's timer ticks its clock
@@ -267,7 +267,7 @@ def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
 
 @pytest.mark.slow
 def test_inspector_slot(qtbot, main, clips, dialogs):
-    from app.inspector import SlotInspector
+    from app.inspection import SlotInspector
 
     cw = _compare(qtbot, main)
     insp = SlotInspector(main, results_provider=cw.results)
@@ -384,7 +384,7 @@ def test_inspector_face_has_its_colour_bars_colours_and_every_slot_ranks(qtbot, 
     """The slot-alone face is coloured as its colour bar says (it was drawn near black: the
     plotter's clear() took the lights and the face was lit by nothing), and the table of every
     slot's lip-gap effect ranks them by the lips and by face region; a click inspects a slot."""
-    from app.inspector import SlotInspector
+    from app.inspection import SlotInspector
 
     insp = SlotInspector(main)
     qtbot.addWidget(insp)
@@ -429,7 +429,7 @@ def test_inspector_face_has_its_colour_bars_colours_and_every_slot_ranks(qtbot, 
 
 
 def test_speaker_map_on_four_clips(qtbot, main, tmp_path, dialogs):
-    from app.speaker_map_view import SpeakerMapWindow
+    from app.speaker_map import SpeakerMapWindow
 
     folder = tmp_path / "clips"
     folder.mkdir()
@@ -452,17 +452,19 @@ def test_window_actions_open_the_tools(qtbot, window, clips):
     """Tools menu actions (registry ids, default keys that clash with nothing)."""
     from collections import Counter
 
-    a = window.actions
+    from app.tools import COMPARE, INSPECTOR, SPEAKER_MAP
+
+    a = window.commands
     keys = Counter(k for _id, _t, ks in a.shortcut_table() for k in ks.split(", ") if k)
     assert not [k for k, n in keys.items() if n > 1], keys
     for aid, key in (("tools.compare", "Ctrl+K"), ("tools.inspector", "I"),
                      ("tools.speaker_map", "Ctrl+Shift+M")):
         assert key in a.spec(aid).keys
     a.trigger("tools.compare")
-    cw = window.compare_window
+    cw = window.tools[COMPARE]
     assert cw.isVisible() and len(cw.panes) == 1 and cw.panes[0].result is window.session.result
     a.trigger("tools.inspector")
-    insp = window.inspector
+    insp = window.tools[INSPECTOR]
     assert "inspector" in window.docks
     qtbot.waitUntil(lambda: insp.idle, timeout=60000)
     window.style_panel.slot_combo.setCurrentIndex(3)      # any panel can pick the slot
@@ -473,7 +475,7 @@ def test_window_actions_open_the_tools(qtbot, window, clips):
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
     assert len(insp.weights) == 2                          # the comparison pane joined
     a.trigger("tools.speaker_map")
-    assert window.speaker_map.isVisible()
+    assert window.tools[SPEAKER_MAP].isVisible()
     cw.model.seek(5)
     assert cw.pane_frames() == [5, 5]
 
@@ -523,7 +525,7 @@ def test_inspector_shows_the_bundled_samples_phones(qtbot, main, dialogs):
     """The bundled sample.wav has a phones.json sidecar: opened in the studio, the slot
     inspector takes its phones (not the recogniser's, which the phone-head model does not
     get at all) and counts them under the slot's top frames."""
-    from app.inspector import SlotInspector
+    from app.inspection import SlotInspector
     from memorytalker.data.alignment import read_alignment
     from memorytalker.paths import sample_audio
 

@@ -32,7 +32,7 @@ def _shown_frames(win) -> dict[str, float]:
 def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_after(window, qtbot):
     from conftest import wait_idle
 
-    from app.compare import show_for
+    from app.tools import COMPARE
 
     s = window.session
     wait_idle(qtbot, window)                          # the ARKit solve has drawn its curves
@@ -42,7 +42,7 @@ def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_a
     assert all(v == pytest.approx(2) for v in before.values()), before
     lip_before = window.style_panel.lip_label.text()
 
-    cw = show_for(window)
+    cw = window.tools.open(COMPARE)
     cw.setGeometry(window.frameGeometry().adjusted(-20, -20, 20, 20))   # covers all of it
     cw.activateWindow()
     qtbot.waitExposed(cw)

@@ -66,7 +66,7 @@ def test_every_panel_says_what_it_is(window):
     assert len(compare) > 200 and "lip gap in mm" in compare and "LVE" in compare
     menu = [a.text() for a in window.menuBar().actions()[-1].menu().actions()]
     assert menu == ["Panel &Guide", "What's &This?", "&Checkpoint Info", "Keyboard Shortcuts"]
-    window.actions.trigger("help.guide")
+    window.commands.trigger("help.guide")
     html = window._guide_dialog.text.toPlainText()
     assert all(PANEL_HELP[k][0] in html for k in PANEL_HELP)
     window._guide_dialog.close()
@@ -131,21 +131,25 @@ def test_hover_reads_out_slot_frame_time_value(window, qtbot):
 
 
 def test_one_frame_count_everywhere(window, qtbot):
+    from app.tools import INSPECTOR
+
     s = window.session
     n = s.n_frames
     s.seek(n - 1)
     assert window.transport.readout.text().endswith(f"frame {n - 1} / {n}")
-    window.actions.trigger("tools.inspector")
-    insp = window.inspector
+    window.commands.trigger("tools.inspector")
+    insp = window.tools[INSPECTOR]
     qtbot.waitUntil(lambda: insp.idle, timeout=60000)
     assert f"of {n} frames" in insp.summary.text()
 
 
 def test_clicks_open_the_slot_in_the_inspector_and_selectors_stay_in_sync(window, qtbot):
+    from app.tools import INSPECTOR
+
     s = window.session
-    assert getattr(window, "inspector", None) is None
+    assert INSPECTOR not in window.tools
     _click(window.keys.heat.plot, 12.5, 3)                     # a key-address row
-    insp = window.inspector
+    insp = window.tools[INSPECTOR]
     assert s.frame == 12 and s.slot == 3 and insp.slot == 3
     assert window.docks["inspector"].isVisible()
     assert window.style_panel.slot_combo.currentIndex() == 3
@@ -184,7 +188,7 @@ def test_style_scale_entry_marks_and_lip_read_out(window, qtbot):
     ref = face.lip_gap(s.reference.vertices[7])[0] * 1000
     assert st.lip_label.text() == f"{now:.2f} mm at this frame   predicted {ref:.2f} mm ({now - ref:+.2f})"
     # the same clip, a different clip length: the slider's range does not move
-    window.actions.trigger("style.reset")
+    window.commands.trigger("style.reset")
     wait_idle(qtbot, window)
     assert st.scale_slider.maximum() == 500 and "(= predicted)" in st.lip_label.text()
 
@@ -196,21 +200,23 @@ def test_difference_to_predicted_colours_the_face(window, qtbot):
     s.set_style_scale(3.0 * max(0.2, s.result.predicted_style_scale))
     wait_idle(qtbot, window)
     qtbot.waitUntil(lambda: s.reference is not s.result, timeout=20000)
-    window.actions.trigger("view.difference")
-    assert window.view.difference and not window.actions["view.displacement"].isChecked()
+    window.commands.trigger("view.difference")
+    assert window.view.difference and not window.commands["view.displacement"].isChecked()
     s.seek(9)
     want = np.linalg.norm(s.result.vertices[9] - s.reference.vertices[9], axis=1) * 1000
     shown = np.asarray(window.view.scene.mesh.point_data["displacement_mm"])
     np.testing.assert_allclose(shown, want, rtol=1e-4, atol=1e-6)
     lo, hi = window.view.scene.actor.mapper.scalar_range
     assert lo == 0 and hi == pytest.approx(window.view.difference_range_mm())
-    window.actions.trigger("view.displacement")                # the two colourings exclude
-    assert not window.actions["view.difference"].isChecked() and not window.view.difference
+    window.commands.trigger("view.displacement")                # the two colourings exclude
+    assert not window.commands["view.difference"].isChecked() and not window.view.difference
 
 
 def test_inspector_shows_what_a_slot_moves(window, qtbot):
-    window.actions.trigger("tools.inspector")
-    insp = window.inspector
+    from app.tools import INSPECTOR
+
+    window.commands.trigger("tools.inspector")
+    insp = window.tools[INSPECTOR]
     qtbot.waitUntil(lambda: insp.idle and insp.alone is not None, timeout=60000)
     m = insp.alone
     top = insp.regions[0]
@@ -238,7 +244,7 @@ def test_checkpoint_info_and_implausible_motion(window, qtbot, tmp_path, gui_ass
 
     from memorytalker.testing import tiny_checkpoint
 
-    window.actions.trigger("help.checkpoint")
+    window.commands.trigger("help.checkpoint")
     dlg = window._checkpoint_dialog
     facts = dict(dlg.rows)
     for key in ("variant", "stage", "epochs", "validation LVE", "training data"):
@@ -255,7 +261,7 @@ def test_checkpoint_info_and_implausible_motion(window, qtbot, tmp_path, gui_ass
     # short (the whole line is its tooltip): the status bar keeps room for its own facts
     assert "(" not in window.motion_label.text() and ";" not in window.motion_label.text()
     assert window.session.motion_warning in window.motion_label.toolTip()
-    window.actions.trigger("help.checkpoint")
+    window.commands.trigger("help.checkpoint")
     assert "implausible motion" in window._checkpoint_dialog.motion
     window._checkpoint_dialog.close()
 
@@ -285,10 +291,12 @@ def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_pat
     import soundfile as sf
     from conftest import wait_idle
 
+    from app.tools import COMPARE, INSPECTOR
+
     t = np.arange(int(0.8 * 16000)) / 16000
     sf.write(tmp_path / "other.wav", (0.2 * np.sin(2 * np.pi * 300 * t)).astype(np.float32), 16000)
-    window.actions.trigger("tools.compare")
-    cw = window.compare_window
+    window.commands.trigger("tools.compare")
+    cw = window.tools[COMPARE]
     cw.add_audio(tmp_path / "other.wav")
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
     for w in cw.widgets:
@@ -307,7 +315,7 @@ def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_pat
     assert "minus" in ov.plot._mt_title[0]
     # a key-address row of the comparison opens the main inspector
     _click(cw._internals.heat.plot, 3.5, 2)
-    assert window.inspector.slot == 2 and window.session.slot == 2
+    assert window.tools[INSPECTOR].slot == 2 and window.session.slot == 2
     wait_idle(qtbot, window)
 
 

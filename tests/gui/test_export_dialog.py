@@ -182,14 +182,15 @@ def test_gui_export_carries_the_recordings_own_sound(window, qtbot, tmp_path):
 def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_path):
     import soundfile as sf
 
+    from app.tools import COMPARE
     from memorytalker.media.render import PANE_COLORS
 
     t = np.arange(int(1.2 * 16000)) / 16000
     other = (0.3 * np.sin(2 * np.pi * 660 * t)).astype(np.float32)
     sf.write(tmp_path / "B_sentence01.wav", other, 16000)
     window.settings.setValue("folders/export", str(tmp_path))
-    window.actions.trigger("tools.compare")
-    cw = window.compare_window
+    window.commands.trigger("tools.compare")
+    cw = window.tools[COMPARE]
     cw.add_audio(tmp_path / "B_sentence01.wav")
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
     dlg = cw.export_dialog()
@@ -267,6 +268,7 @@ def test_comparison_export_shows_its_command_and_records_every_pane(overridden, 
 
     import soundfile as sf
 
+    from app.tools import COMPARE
     from memorytalker.media import export
     from memorytalker.model.decode_options import DecodeOptions, decode_options
     from memorytalker.model.inference import Overrides
@@ -278,8 +280,8 @@ def test_comparison_export_shows_its_command_and_records_every_pane(overridden, 
     sf.write(other, (0.3 * np.sin(2 * np.pi * 300 * np.arange(16000) / 16000)).astype(np.float32), 16000)
     ck2 = tiny_checkpoint(tmp_path / "second", seed=3, output_scale=0.0003, name="second")
     overridden.settings.setValue("folders/export", str(tmp_path))
-    overridden.actions.trigger("tools.compare")
-    cw = overridden.compare_window
+    overridden.commands.trigger("tools.compare")
+    cw = overridden.tools[COMPARE]
     cw.add_audio(other)
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
     cw.model.add_overrides(Overrides(style_scale=2.0, slot_weights=((1, 0.5),)))

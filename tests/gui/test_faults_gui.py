@@ -49,9 +49,9 @@ def no_blocking_question(monkeypatch):
 
 
 def _compare(window, qtbot):
-    from app.compare import show_for
+    from app.tools import COMPARE
 
-    cw = show_for(window)
+    cw = window.tools.open(COMPARE)
     qtbot.waitExposed(cw)
     return cw
 
@@ -367,7 +367,7 @@ def test_slot_box_shows_the_requested_weight_during_a_decode(window, qtbot):
     panel.slot_weight.stepUp()                       # one click: 3.05, never 2.825
     qtbot.waitUntil(lambda: not s.decode_pending, timeout=20000)
     assert s.overrides.slot_weights == ((2, pytest.approx(3.05)),)
-    window.actions.trigger("style.generic")          # slot overrides do not apply: say so
+    window.commands.trigger("style.generic")          # slot overrides do not apply: say so
     qtbot.waitUntil(lambda: s.result.overrides.generic and not s.decode_pending, timeout=20000)
     assert "ignored with the generic memory" in panel.scale_label.text()
     assert not panel.slot_weight.isEnabled()
@@ -478,17 +478,19 @@ def test_closed_compare_windows_are_freed(window, qtbot):
 def test_loop_out_before_loop_in_says_so(window, qtbot):
     s = window.session
     s.seek(20)
-    window.actions.trigger("transport.loop_in")
+    window.commands.trigger("transport.loop_in")
     s.seek(5)
-    window.actions.trigger("transport.loop_out")
+    window.commands.trigger("transport.loop_out")
     assert s.loop_range == (0, 5)
     assert "loop in moved to the first frame" in window.statusBar().currentMessage()
 
 
 def test_hidden_inspector_computes_nothing(window, qtbot):
-    a = window.actions
+    from app.tools import INSPECTOR
+
+    a = window.commands
     a.trigger("tools.inspector")
-    insp = window.inspector
+    insp = window.tools[INSPECTOR]
     qtbot.waitUntil(lambda: insp.idle, timeout=60000)
     dock = window.docks["inspector"]
     dock.hide()
@@ -703,9 +705,9 @@ def test_live_from_a_long_file_and_its_take(window, qtbot, tmp_path, errors, mon
     assert window.live.start_file(path, loop=False)
     run = window.live.run
     qtbot.waitUntil(lambda: run.stats.frames >= 10, timeout=60000)
-    window.actions["live.record"].trigger()
+    window.commands["live.record"].trigger()
     qtbot.waitUntil(lambda: len(run._rec_frames) >= 15, timeout=60000)
-    window.actions["live.record"].trigger()
+    window.commands["live.record"].trigger()
     s = window.session
     assert errors == [] and s.audio_path.parent == tmp_path / "data" / "takes" and s.audio_path.is_file()
     assert f"saved as {s.audio_path}" in window.statusBar().currentMessage()
@@ -774,12 +776,12 @@ def test_bad_alignments_and_transcripts_are_one_dialog_each(window, qtbot, error
         path = tmp_path / name
         path.mkdir() if body is None else path.write_text(body)
         monkeypatch.setattr("app.window.QFileDialog.getOpenFileName", lambda *a, p=path, **k: (str(p), ""))
-        window.actions.trigger("lipsync.open_alignment")
+        window.commands.trigger("lipsync.open_alignment")
         assert len(errors) == k and message in errors[-1], errors
         assert ls.phones.source == "content head" and ls.report is not None      # nothing changed
     n = len(errors)
     monkeypatch.setattr("PySide6.QtWidgets.QInputDialog.getMultiLineText", lambda *a, **k: ("in 1455", True))
-    window.actions.trigger("lipsync.align_transcript")
+    window.commands.trigger("lipsync.align_transcript")
     qtbot.waitUntil(lambda: len(errors) == n + 1, timeout=30000)
     assert "has digits (1455)" in errors[-1] and ls.phones.source == "content head"
 

@@ -103,20 +103,22 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
     from conftest import open_window
     from PySide6.QtWidgets import QApplication
 
+    from app.tools import COMPARE, INSPECTOR, SPEAKER_MAP
+
     win = open_window(qtbot, gui_assets, settings, size)
     s = win.session
     w, h = size
     tag = f"{w}x{h}"
     try:
         s.seek(min(20, s.n_frames - 1))
-        win.actions.trigger("tools.inspector")
-        qtbot.waitUntil(lambda: win.inspector.idle and win.inspector.alone is not None, timeout=60000)
-        win.actions.trigger("tools.compare")
-        cw = win.compare_window
+        win.commands.trigger("tools.inspector")
+        qtbot.waitUntil(lambda: win.tools[INSPECTOR].idle and win.tools[INSPECTOR].alone is not None, timeout=60000)
+        win.commands.trigger("tools.compare")
+        cw = win.tools[COMPARE]
         cw.add_audio(_tone(tmp_path / "B_sentence01.wav", 1.2, 230.0, 2))
         qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
-        win.actions.trigger("tools.speaker_map")
-        sm = win.speaker_map
+        win.commands.trigger("tools.speaker_map")
+        sm = win.tools[SPEAKER_MAP]
         clips = tmp_path / "clips"
         clips.mkdir()
         for i, name in enumerate(("A_sentence01", "A_sentence02", "B_sentence01", "B_sentence02")):
@@ -377,15 +379,15 @@ def test_tab_reaches_every_control_with_a_name(qtbot, window):
                if isinstance(w, (QAbstractButton, QComboBox)) and not (w.accessibleName() or w.text()
                                                                       if hasattr(w, "text") else w.accessibleName())]
     assert not unnamed, unnamed
-    loop = next(b for b in t.findChildren(QAbstractButton) if b.defaultAction() is window.actions["transport.loop"])
-    before = window.actions["transport.loop"].isChecked()
+    loop = next(b for b in t.findChildren(QAbstractButton) if b.defaultAction() is window.commands["transport.loop"])
+    before = window.commands["transport.loop"].isChecked()
     qtbot.mouseClick(loop, Qt.MouseButton.LeftButton)                 # a click: no focus taken
     assert QApplication.focusWidget() is not loop
-    assert window.actions["transport.loop"].isChecked() != before
+    assert window.commands["transport.loop"].isChecked() != before
     loop.setFocus(Qt.FocusReason.TabFocusReason)
     playing = window.session.playing
     qtbot.keyClick(loop, Qt.Key.Key_Space)                            # pressed, not play/pause
-    assert window.actions["transport.loop"].isChecked() == before
+    assert window.commands["transport.loop"].isChecked() == before
     assert window.session.playing == playing
     window.view.setFocus()
     qtbot.keyClick(window.view, Qt.Key.Key_Space)                     # elsewhere: play/pause

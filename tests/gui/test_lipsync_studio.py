@@ -134,17 +134,17 @@ def test_a_style_override_is_checked_again(dev_window, qtbot):
 def test_sources_from_the_menus(dev_window, qtbot, errors, tmp_path, monkeypatch):
     w = dev_window
     ls = w.lipsync
-    w.actions.trigger("lipsync.content_head")
+    w.commands.trigger("lipsync.content_head")
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "content head", timeout=60000)
     assert "content head" in w.lipsync_panel.source.text() and w.waveform.tracks.item.words == []
     good = tmp_path / "LJ001-0002.phones.json"
     monkeypatch.setattr("app.window.QFileDialog.getOpenFileName", lambda *a, **k: (str(good), ""))
-    w.actions.trigger("lipsync.open_alignment")
+    w.commands.trigger("lipsync.open_alignment")
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "alignment", timeout=30000)
     pytest.importorskip("pocketsphinx")
     monkeypatch.setattr("PySide6.QtWidgets.QInputDialog.getMultiLineText",
                         lambda *a, **k: ("in being comparatively modern", True))
-    w.actions.trigger("lipsync.align_transcript")
+    w.commands.trigger("lipsync.align_transcript")
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "transcript", timeout=60000)
     assert [p.word for p in ls.phones.phones if p.phone == "p"] == ["comparatively"]
     assert "transcript, aligned by pocketsphinx" in w.lipsync_panel.source.text() and not errors
@@ -168,7 +168,7 @@ def test_the_closure_step_is_a_switch_and_the_curve_shades_where_it_sealed(windo
     from memorytalker.phonetics.phones import PHONES
     from memorytalker.testing import tiny_checkpoint
 
-    s, act = window.session, window.actions["style.closure"]
+    s, act = window.session, window.commands["style.closure"]
     wait_idle(qtbot, window)
     assert not act.isEnabled() and s.result.closure is None          # 8 slots: not a phone head
     s.open_checkpoint(tiny_checkpoint(tmp_path / "phones", output_scale=0.0003, n_slots=len(PHONES)))

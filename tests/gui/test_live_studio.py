@@ -20,7 +20,7 @@ def _live(window, qtbot, gui_assets, **kw):
 
 
 def test_no_input_device_menu_says_so(window, qtbot, errors):
-    act = window.actions["live.microphone"]
+    act = window.commands["live.microphone"]
     if window.live.devices:
         pytest.skip("this machine has an audio input device")
     assert "no input device" in act.text() and not act.isEnabled()
@@ -36,7 +36,7 @@ def test_live_file_streams_through_the_window(window, qtbot, gui_assets):
     rendered = view.frames_rendered
     run = _live(window, qtbot, gui_assets, loop=True)
     assert view.live and view.frames_rendered > rendered
-    assert not window.actions["transport.play"].isEnabled()
+    assert not window.commands["transport.play"].isEnabled()
     # the panels follow the stream: the session shows its last seconds, playhead at the end
     qtbot.waitUntil(lambda: s.audio_path is not None and s.audio_path.name == "live", timeout=20000)
     assert s.features is None and s.frame == s.result.n_frames - 1
@@ -51,7 +51,7 @@ def test_live_file_streams_through_the_window(window, qtbot, gui_assets):
     qtbot.waitUntil(lambda: run.history[-1].style_scale == pytest.approx(0.4), timeout=20000)
     assert run.stats.summary()["shown_s"]["p50"] > 0
     window.live.stop()
-    assert not view.live and window.actions["transport.play"].isEnabled()
+    assert not view.live and window.commands["transport.play"].isEnabled()
 
 
 def test_live_ends_with_the_file(window, qtbot, gui_assets):
@@ -74,11 +74,11 @@ def test_live_ends_with_the_file(window, qtbot, gui_assets):
 def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
     s = window.session
     run = _live(window, qtbot, gui_assets, loop=True)
-    window.actions["live.record"].trigger()
-    assert run.recording and window.actions["live.record"].isChecked()
+    window.commands["live.record"].trigger()
+    assert run.recording and window.commands["live.record"].isChecked()
     qtbot.waitUntil(lambda: len(run._rec_frames) >= 30, timeout=60000)
-    window.actions["live.record"].trigger()              # stop: the take becomes the clip
-    assert window.live.run is None and not window.actions["live.record"].isChecked()
+    window.commands["live.record"].trigger()              # stop: the take becomes the clip
+    assert window.live.run is None and not window.commands["live.record"].isChecked()
     assert s.audio_path.is_file() and s.audio_path.name.startswith("take-")   # saved as a WAV
     assert str(s.audio_path) in window.statusBar().currentMessage()
     n = s.result.n_frames
@@ -112,7 +112,7 @@ def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
 @pytest.mark.slow
 def test_stop_live_keeps_the_whole_run(window, qtbot, gui_assets):
     run = _live(window, qtbot, gui_assets, loop=True)
-    window.actions["live.stop"].trigger()
+    window.commands["live.stop"].trigger()
     assert window.live.run is None and not window.view.live
     s = window.session
     assert s.audio_path.name == "live run 1" and s.audio.size == run.audio().size

@@ -27,7 +27,7 @@ def _obj(tmp_path: Path) -> Path:
 @pytest.mark.slow
 def test_open_release_pth_in_the_studio(qtbot, window, tmp_path, monkeypatch, errors):
     from app.import_dialog import ImportReleaseDialog
-    from app.inspector import SlotInspector
+    from app.inspection import SlotInspector
 
     monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
     pth = DATA / "vocaset" / "state_dict.pth"
@@ -79,12 +79,13 @@ def test_release_pane_plays_and_exports_beside_the_default(qtbot, window, tmp_pa
 
     from PIL import Image
 
+    from app.tools import COMPARE
     from memorytalker.media import export
 
     monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
     window.settings.setValue("folders/export", str(tmp_path))
-    window.actions.trigger("tools.compare")
-    cw = window.compare_window
+    window.commands.trigger("tools.compare")
+    cw = window.tools[COMPARE]
     cw.add_checkpoint(DATA / "vocaset" / "state_dict.pth",
                       {"dataset": "vocaset", "template": str(_obj(tmp_path)),
                        "hubert_config": str(DATA / "hubert_config.json")})

@@ -17,7 +17,7 @@ def test_window_shows_clip_and_plays(window, qtbot):
     s.play()
     qtbot.waitUntil(lambda: s.frame >= 5, timeout=10000)
     assert window.timer.isActive()
-    window.actions.trigger("transport.play")        # toggles: pause
+    window.commands.trigger("transport.play")        # toggles: pause
     assert not s.playing and not window.timer.isActive()
     f = s.frame
     qtbot.wait(150)
@@ -48,8 +48,8 @@ def test_frame_steps_by_keys_and_actions(window, qtbot):
     assert s.frame == s.n_frames - 1
     qtbot.keyClick(window, Qt.Key.Key_Home)
     assert s.frame == 0
-    window.actions.trigger("transport.forward10")
-    window.actions.trigger("transport.back")
+    window.commands.trigger("transport.forward10")
+    window.commands.trigger("transport.back")
     assert s.frame == 9
     np.testing.assert_allclose(window.view.points(), s.result.vertices[9], atol=1e-6)
     # Space toggles playback even while a spin box has the focus
@@ -65,7 +65,7 @@ def test_frame_steps_by_keys_and_actions(window, qtbot):
     qtbot.keyClick(window, Qt.Key.Key_BracketRight)
     qtbot.keyClick(window, Qt.Key.Key_L)
     assert s.loop and s.loop_range == (5, 15)
-    assert window.actions["transport.loop"].isChecked()
+    assert window.commands["transport.loop"].isChecked()
     qtbot.keyClick(window, "?")
     assert window._shortcut_dialog.isVisible()
     window._shortcut_dialog.close()
@@ -96,14 +96,14 @@ def test_generic_toggle_and_slot_override_change_mesh(window, qtbot):
     s = window.session
     s.seek(10)
     before = window.view.points()
-    window.actions.trigger("style.generic")
+    window.commands.trigger("style.generic")
     qtbot.waitUntil(lambda: s.result.overrides.generic and not s.decode_pending, timeout=20000)
     after = window.view.points()
     assert np.abs(after - before).max() > 1e-6
     np.testing.assert_allclose(after, s.result.vertices[10], atol=1e-6)
-    window.actions.trigger("style.reset")
+    window.commands.trigger("style.reset")
     qtbot.waitUntil(lambda: not s.result.overrides.generic and not s.decode_pending, timeout=20000)
-    assert not window.actions["style.generic"].isChecked()
+    assert not window.commands["style.generic"].isChecked()
     np.testing.assert_allclose(window.view.points(), before, atol=1e-5)
     window.style_panel.slot_combo.setCurrentIndex(2)
     window.style_panel.slot_weight.setValue(3.0)
@@ -139,39 +139,39 @@ def test_view_options_and_panels(window, qtbot, tmp_path):
     s = window.session
     s.seek(8)
     for preset in ("three_quarter", "side", "mouth", "front"):
-        window.actions.trigger(f"view.camera.{preset}")
+        window.commands.trigger(f"view.camera.{preset}")
         assert window.view.camera == preset
-    window.actions.trigger("view.displacement")
+    window.commands.trigger("view.displacement")
     assert window.view.scene.scalars_enabled
     np.testing.assert_allclose(window.view.points(), s.result.vertices[8], atol=1e-6)
-    window.actions.trigger("view.wireframe")
+    window.commands.trigger("view.wireframe")
     assert window.view.scene.actor.prop.style.lower().startswith("wire")
-    window.actions.trigger("view.lightkit")
+    window.commands.trigger("view.lightkit")
     assert window.view.lighting == "light_kit"
     assert window.view.plotter.renderer.GetLights().GetNumberOfItems() >= 3
-    window.actions.trigger("view.lightkit")
+    window.commands.trigger("view.lightkit")
     assert window.view.lighting == "studio"     # the export's lights (the one scene setup)
-    window.actions.trigger("view.mel")
+    window.commands.trigger("view.mel")
     assert window.waveform.mel.isVisible() and window.waveform.mel.image.shape[0] == 80
     shot = window.save_screenshot(tmp_path / "view.png")
     assert shot.exists() and shot.stat().st_size > 1000
     whole = window.save_screenshot(tmp_path / "win.png", window=True)
     img = window.grab().toImage()
     assert whole.exists() and img.width() > 800
-    window.actions.trigger("help.shortcuts")
+    window.commands.trigger("help.shortcuts")
     table = window._shortcut_dialog.findChild(__import__("PySide6.QtWidgets").QtWidgets.QTableWidget)
     assert table.rowCount() > 15
     qtbot.wait(50)
     assert table.columnWidth(0) + table.columnWidth(1) >= table.viewport().width() - 2  # filled
     window._shortcut_dialog.close()
-    ids = set(window.actions)
+    ids = set(window.commands)
     assert {"transport.play", "transport.loop_in", "file.screenshot", "file.export"} <= ids
-    assert all(window.actions[i].text() for i in ids)
+    assert all(window.commands[i].text() for i in ids)
 
 
 def test_settings_persist(window, qtbot, settings):
     window.set_camera("side")
-    window.actions["transport.loop"].setChecked(True)
+    window.commands["transport.loop"].setChecked(True)
     window.close()
     from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
@@ -181,13 +181,13 @@ def test_settings_persist(window, qtbot, settings):
     again = MainWindow(Session(SyncRunner(), TimerClock()), settings=settings)
     qtbot.addWidget(again)
     assert again.view.camera == "side" and again.session.loop
-    assert again.actions["transport.loop"].isChecked()
+    assert again.commands["transport.loop"].isChecked()
     again.close()
 
 
 @pytest.mark.slow
 def test_export_dialog_writes_video(window, qtbot, tmp_path):
-    if not window.actions["file.export"].isEnabled():
+    if not window.commands["file.export"].isEnabled():
         pytest.skip("memorytalker.media.export not available")
     from app.export_dialog import ExportDialog
 

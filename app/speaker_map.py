@@ -35,7 +35,9 @@ import app.panels  # noqa: F401  (pyqtgraph colours: white background, black tex
 from memorytalker.errors import MemoryTalkerError
 
 if TYPE_CHECKING:
+    from memorytalker.studio.jobs import Runner
     from memorytalker.studio.session import Session
+    from memorytalker.studio.speaker_map import SpeakerMap
 
 log = logging.getLogger(__name__)
 
@@ -64,12 +66,12 @@ class SpeakerMapWindow(QWidget):
 
     finished = Signal(object)
 
-    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Any = None) -> None:
+    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Runner | None = None) -> None:
         super().__init__(parent, Qt.WindowType.Window)
         self.setWindowTitle("MemoryTalker Studio - Speaker map")
         self.session = session
         self.runner = runner if runner is not None else session.runner
-        self.map = None
+        self.map: SpeakerMap | None = None
         self.errors: list[str] = []
         self.skipped: list[str] = []        # clips the last map left out, with the reason
         self.running = False
@@ -236,7 +238,7 @@ class SpeakerMapWindow(QWidget):
             self.progress_dialog = None
 
     # -- drawing ---------------------------------------------------------------------------
-    def show_map(self, smap: Any) -> None:
+    def show_map(self, smap: SpeakerMap) -> None:
         """Draw a SpeakerMap: one scatter item per speaker in each projection."""
         self.map = smap
         speakers = list(smap.speakers)
@@ -280,6 +282,12 @@ class SpeakerMapWindow(QWidget):
         """How many points the ``which`` scatter shows."""
         return int(sum(len(it.data) for it in self.scatter[which]))
 
+    @property
+    def closed(self) -> bool:
+        """Never: closing the window only hides it (and cancels a running collection), and
+        Tools > Speaker Map shows it again with its map."""
+        return False
+
     def shutdown(self) -> None:
         """Cancel a running collection (it stops before its next clip)."""
         if self.running:
@@ -289,19 +297,3 @@ class SpeakerMapWindow(QWidget):
         self.shutdown()
         super().closeEvent(ev)
 
-
-def show_for(window: Any) -> SpeakerMapWindow:
-    """Open (or raise) the speaker-map window of a studio ``MainWindow``
-    (kept as ``window.speaker_map``)."""
-    w = getattr(window, "speaker_map", None)
-    if w is None:
-        w = SpeakerMapWindow(window.session, window, runner=getattr(window, "runner", None)
-                             or window.session.runner)
-        from app.layout import fit_tool_window
-
-        fit_tool_window(w, window, (1100, 600))
-        window.speaker_map = w
-    w.show()
-    w.raise_()
-    w.activateWindow()
-    return w

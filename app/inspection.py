@@ -36,7 +36,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyqtgraph as pg
@@ -61,11 +61,22 @@ from PySide6.QtWidgets import (
 import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.covered import gate_frames
 from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name, unsubscribe_all
-from memorytalker.studio.inspection import RANKINGS, phones_for_audio
+from memorytalker.studio.inspection import RANKINGS, ClipLipEffect, SlotEffect, SlotMotion, phones_for_audio
 from memorytalker.utils.timeline import frame_text
 
 if TYPE_CHECKING:
+    import pyvista as pv
+    from vtkmodules.vtkRenderingCore import vtkRenderer
+
+    from memorytalker.media.render import FaceScene
+    from memorytalker.model.inference import InferenceResult
+    from memorytalker.studio.jobs import Runner
     from memorytalker.studio.session import Session
+
+Phones = list[tuple[str, float, float]] | np.ndarray
+"""A clip's phones: ``[(phone, start_s, end_s)]`` timings or a (T,) phone index per frame."""
+AloneComputed = tuple[SlotMotion, SlotEffect, ClipLipEffect | None]
+"""One slot alone: its mesh, its effect on the lips, its lip effect in this clip."""
 
 log = logging.getLogger(__name__)
 
@@ -104,8 +115,8 @@ class SlotInspector(QWidget):
     aloneReady = Signal(int)
     readout = Signal(str)
 
-    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Any = None,
-                 results_provider: Callable[[], dict[str, Any]] | None = None) -> None:
+    def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Runner | None = None,
+                 results_provider: Callable[[], dict[str, InferenceResult]] | None = None) -> None:
         super().__init__(parent)
         from app.help import help_button, install_help
 
@@ -114,26 +125,26 @@ class SlotInspector(QWidget):
         self.results_provider = results_provider
         self.slot = int(getattr(session, "slot", 0))
         self.activation = np.zeros(0, np.float32)
-        self.alone = None
+        self.alone: SlotMotion | None = None
         self.regions: list[tuple[str, float, float]] = []
         self.clim = (0.0, 1.0)
-        self.phones: Any = None
+        self.phones: Phones | None = None
         self._phones_given = False
         self._recognised: dict[tuple, np.ndarray] = {}     # (audio id, T, fps) -> (T,) labels
         self._recognised_pending: set[tuple] = set()
-        self._cache: dict[tuple, Any] = {}
+        self._cache: dict[tuple, AloneComputed] = {}     # the slot-alone results by _alone_key
         self._wanted: tuple | None = None
         self.pending = 0
-        self._scene = None
+        self._scene: FaceScene | None = None
         self._scene_key: tuple | None = None
-        self._overlay = None              # the VTK layer the arrows are drawn in
-        self.arrows_actor = None
+        self._overlay: vtkRenderer | None = None    # the VTK layer the arrows are drawn in
+        self.arrows_actor: pv.Actor | None = None
         self._closed = False
         self._regions: list[pg.LinearRegionItem] = []
         self.weights: dict[str, tuple[float, float]] = {}
-        self.effect = None                # SlotEffect of the inspected slot (None while computing)
-        self.clip_effect = None           # its ClipLipEffect in this clip (None: no lip pairs)
-        self.effects: list | None = None  # every slot's SlotEffect, the table's rows
+        self.effect: SlotEffect | None = None            # of the inspected slot (None while computing)
+        self.clip_effect: ClipLipEffect | None = None    # its effect in this clip (None: no lip pairs)
+        self.effects: list[SlotEffect] | None = None     # every slot's, the table's rows
         self._effects_key: tuple | None = None
 
         lay = QVBoxLayout(self)
@@ -231,7 +242,7 @@ class SlotInspector(QWidget):
         self.fixed_spin.setValue(DEFAULT_FIXED_MM)
         self.fixed_spin.setSuffix(" mm")
         self.fixed_spin.setKeyboardTracking(False)
-        self.fixed_spin.valueChanged.connect(lambda _v: self.fixed_box.isChecked() and self._redraw_alone())
+        self.fixed_spin.valueChanged.connect(self._fixed_scale_changed)
         scale.addWidget(self.fixed_spin)
         scale.addStretch(1)
         rl.addLayout(scale)
@@ -274,14 +285,14 @@ class SlotInspector(QWidget):
             self.slot = slot
             self.refresh()
 
-    def set_phones(self, phones: Any) -> None:
+    def set_phones(self, phones: Phones | None) -> None:
         """Phone timings of the clip: ``[(phone, start_s, end_s)]`` or a (T,) label array
         (None: look them up from the audio path again)."""
         self._phones_given = phones is not None
         self.phones = phones if phones is not None else phones_for_audio(self.session.audio_path)
         self.refresh()
 
-    def set_results_provider(self, fn: Callable[[], dict[str, Any]] | None) -> None:
+    def set_results_provider(self, fn: Callable[[], dict[str, InferenceResult]] | None) -> None:
         self.results_provider = fn
         self.refresh()
 
@@ -299,6 +310,11 @@ class SlotInspector(QWidget):
     def idle(self) -> bool:
         return self.pending == 0
 
+    @property
+    def closed(self) -> bool:
+        """Shut down (closed, or with the main window): Tools > Slot Inspector makes a new one."""
+        return self._closed
+
     def rank_by(self, by: str) -> None:
         """Order the slot table by one of :data:`RANKINGS` or a face region's name."""
         i = self.rank_combo.findData(by)
@@ -308,8 +324,8 @@ class SlotInspector(QWidget):
 
     def table_slots(self) -> list[int]:
         """The slots of the table's rows, top to bottom."""
-        return [int(self.table.item(r, 0).data(Qt.ItemDataRole.UserRole))
-                for r in range(self.table.rowCount())]
+        return [int(item.data(Qt.ItemDataRole.UserRole)) for r in range(self.table.rowCount())
+                if (item := self.table.item(r, 0)) is not None]
 
     # -- the slot table --------------------------------------------------------------------
     def _build_table(self, parent: QWidget) -> QWidget:
@@ -331,12 +347,13 @@ class SlotInspector(QWidget):
         self.table = QTableWidget(0, 5, box)
         self.table.setAccessibleName("every slot's effect on the lips and the face")
         self.table.setHorizontalHeaderLabels(["slot", "lips mm", "memory", "moves most", "max mm"])
-        self.table.horizontalHeaderItem(1).setToolTip(
-            "the lip gap of the face this slot makes alone minus the neutral face's "
-            "(+ opens, - closes)")
-        self.table.horizontalHeaderItem(2).setToolTip(
-            "the part of it that the slot's memory row adds (the same decode with w_s = 0 "
-            "as baseline)")
+        for col, tip in ((1, "the lip gap of the face this slot makes alone minus the neutral "
+                             "face's (+ opens, - closes)"),
+                         (2, "the part of it that the slot's memory row adds (the same decode "
+                             "with w_s = 0 as baseline)")):
+            head = self.table.horizontalHeaderItem(col)     # made by the header labels above
+            if head is not None:
+                head.setToolTip(tip)
         self.table.verticalHeader().setVisible(False)
         self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 2)
         self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
@@ -368,9 +385,12 @@ class SlotInspector(QWidget):
             return
         if self.tabs.currentIndex() != 1 or not self.isVisible():
             return
-        self._effects_key = key
         s = self.session
-        engine, feats, overrides, template = s.engine, s.features, s.result.overrides, s.result.template
+        engine, feats, result = s.engine, s.features, s.result
+        if engine is None or feats is None or result is None:     # as _effects_wanted checked
+            return
+        self._effects_key = key
+        overrides, template = result.overrides, result.template
         self.effects = None
         self.table.setRowCount(0)
         self.table_note.setText(f"decoding each of the {engine.config.n_slots} slots alone...")
@@ -498,6 +518,8 @@ class SlotInspector(QWidget):
         if not 0 <= f < self.activation.size:
             return None
         r = self.session.result
+        if r is None:
+            return None
         return (f"slot {slot_name(self._labels(), self.slot)}   {frame_text(f, self.activation.size)}"
                 f" ({f / float(r.fps):.3f} s)   K = {self.activation[f]:.3f}")
 
@@ -584,7 +606,7 @@ class SlotInspector(QWidget):
         self.w_plot.setYRange(bottom * 1.1, top * 1.1, padding=0)
         self.weights = weights
 
-    def _clip_phones(self, r: Any) -> tuple[Any, str]:
+    def _clip_phones(self, r: InferenceResult) -> tuple[Phones | None, str]:
         """The phone track for ``r`` and where it comes from: the clip's timings, or the bundled
         recogniser's phones (computed once per clip in the worker; None until they arrive)."""
         if self.phones is not None:
@@ -616,7 +638,7 @@ class SlotInspector(QWidget):
             self.runner.submit(lambda: recognised_phones(wav, key[1], key[2]), done, failed, "phones")
         return None, ""
 
-    def _write_text(self, r: Any, slot: int, segs: list[tuple[int, int]]) -> None:
+    def _write_text(self, r: InferenceResult, slot: int, segs: list[tuple[int, int]]) -> None:
         from memorytalker.studio import inspection as inspect
 
         fps = float(r.fps)
@@ -670,8 +692,11 @@ class SlotInspector(QWidget):
             self._show_alone(self._cache[key])
             return
         s = self.session
-        engine, feats, result, overrides = s.engine, s.features, s.result, s.result.overrides
-        template = s.result.template             # the neutral face the session decodes onto
+        engine, feats, result = s.engine, s.features, s.result
+        if engine is None or feats is None or result is None:     # as _alone_key checked
+            return
+        overrides = result.overrides
+        template = result.template               # the neutral face the session decodes onto
         self.alone = self.effect = self.clip_effect = None
         self.alone_label.setText(f"computing slot {slot} alone...")
         self.pending += 1
@@ -709,20 +734,27 @@ class SlotInspector(QWidget):
         self.plotter.clear()
         setup_scene(self.plotter)
 
+    def _fixed_scale_changed(self, _mm: float) -> None:
+        if self.fixed_box.isChecked():
+            self._redraw_alone()
+
     def _redraw_alone(self) -> None:
-        if self.alone is not None:
+        if self.alone is not None and self.effect is not None:     # computed together
             self._show_alone((self.alone, self.effect, self.clip_effect))
 
-    def _show_alone(self, computed: tuple) -> None:
+    def _show_alone(self, computed: AloneComputed) -> None:
         """Show ``(SlotMotion, SlotEffect, ClipLipEffect | None)`` of one slot."""
         from memorytalker.media.render import FaceScene
         from memorytalker.studio.inspection import region_motion
 
+        result = self.session.result
+        if result is None:                 # the clip was closed while it was computed
+            return
         motion, self.effect, self.clip_effect = computed
         self.alone = motion
         engine = self.session.engine
         tri = getattr(engine, "triangles", None)
-        template = np.asarray(self.session.result.template, dtype=np.float32)
+        template = np.asarray(result.template, dtype=np.float32)
         vmax = float(self.fixed_spin.value()) if self.fixed_box.isChecked() \
             else float(max(1e-3, motion.max_mm))
         self.clim = (0.0, vmax)
@@ -779,7 +811,7 @@ class SlotInspector(QWidget):
                      f"{c.gap_mm:.2f} mm, {c.without_mm:.2f} mm with w_s = 0 ({c.change_mm:+.2f})")
         return text
 
-    def _draw_arrows(self, motion: Any, template: np.ndarray) -> None:
+    def _draw_arrows(self, motion: SlotMotion, template: np.ndarray) -> None:
         """Arrows from the neutral vertices along the slot's offsets, the longest ``ARROW_MM``
         long, in an overlay layer over the face (a jaw moves down and back, into the head:
         arrows under the surface would be hidden)."""
@@ -788,16 +820,20 @@ class SlotInspector(QWidget):
 
         from memorytalker.studio.inspection import motion_arrows
 
-        if self._overlay is None:
-            self._overlay = vtkRenderer()
-            self._overlay.SetLayer(1)
-            self._overlay.InteractiveOff()
+        overlay = self._overlay
+        if overlay is None:
             rw = self.plotter.ren_win
+            if rw is None:                 # the view is closed
+                return
+            overlay = vtkRenderer()
+            overlay.SetLayer(1)
+            overlay.InteractiveOff()
             rw.SetNumberOfLayers(2)
-            rw.AddRenderer(self._overlay)
-        self._overlay.SetActiveCamera(self.plotter.renderer.GetActiveCamera())
+            rw.AddRenderer(overlay)
+            self._overlay = overlay
+        overlay.SetActiveCamera(self.plotter.renderer.GetActiveCamera())
         if self.arrows_actor is not None:
-            self._overlay.RemoveActor(self.arrows_actor)
+            overlay.RemoveActor(self.arrows_actor)
             self.arrows_actor = None
         idx, off = motion_arrows(motion)
         if not self.arrows_box.isChecked() or idx.size == 0:
@@ -808,9 +844,10 @@ class SlotInspector(QWidget):
         arrows = pts.glyph(orient="offset", scale="offset", factor=1.0, geom=pv.Arrow())
         mapper = pv.DataSetMapper(arrows)
         mapper.scalar_visibility = False      # one colour (the glyphs carry their scale arrays)
-        self.arrows_actor = pv.Actor(mapper=mapper)
-        self.arrows_actor.prop.color = "#1f4e99"
-        self._overlay.AddActor(self.arrows_actor)
+        actor = pv.Actor(mapper=mapper)
+        actor.prop.color = "#1f4e99"
+        overlay.AddActor(actor)
+        self.arrows_actor = actor
 
     # -- shutdown --------------------------------------------------------------------------
     def shutdown(self) -> None:
@@ -833,39 +870,3 @@ class SlotInspector(QWidget):
         self.shutdown()
         super().closeEvent(ev)
 
-
-def show_for(window: Any) -> SlotInspector:
-    """Show (creating on first use) the inspector dock of a studio ``MainWindow``.
-
-    Kept as ``window.inspector`` in ``window.docks["inspector"]``, placed by
-    ``window.place_tool_dock`` (split in the right column when it has room, else tabbed);
-    it shows the session's selected slot (the Style panel's); the comparison window's panes
-    join the style-weight chart."""
-    insp = getattr(window, "inspector", None)
-    if insp is None or insp._closed:
-        def others() -> dict[str, Any]:
-            cw = getattr(window, "compare_window", None)
-            return cw.results() if cw is not None and not cw._closed else {}
-
-        insp = SlotInspector(window.session, window, runner=getattr(window, "runner", None)
-                             or window.session.runner, results_provider=others)
-        window.inspector = insp
-        if hasattr(window, "_add_dock"):
-            dock = window._add_dock("inspector", "Slot inspector", insp, help_key="inspector")
-            window.place_tool_dock(dock)
-        else:
-            from PySide6.QtWidgets import QDockWidget
-
-            dock = QDockWidget("Slot inspector", window)
-            dock.setObjectName("dock.inspector")
-            dock.setWidget(insp)
-            window.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
-        insp.show_slot(getattr(window.session, "slot", 0))
-        cw = getattr(window, "compare_window", None)
-        if cw is not None and not cw._closed:
-            cw.panesChanged.connect(insp.refresh)
-    dock = window.docks.get("inspector") if hasattr(window, "docks") else insp.parentWidget()
-    if dock is not None:
-        dock.show()
-        dock.raise_()
-    return insp
