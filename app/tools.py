@@ -13,7 +13,7 @@ addresses, Style) and the tests all call :meth:`ToolRegistry.open`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
@@ -155,10 +155,6 @@ class ToolRegistry:
 
     def __contains__(self, tool: Tool[Any]) -> bool:
         return self.get(tool) is not None
-
-    def __iter__(self) -> Iterator[ToolWidget]:
-        """The open tools' widgets."""
-        return iter([w for t in TOOLS if (w := self.get(t)) is not None])
 
     def open(self, tool: Tool[W]) -> W:
         """Show ``tool`` (made on first use, or again after it was shut down) and bring it to
