@@ -55,7 +55,7 @@ from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, se
 from app.readout import FrameReadout
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS
+from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS, FaceScene
 from memorytalker.model.inference import InferenceResult, Overrides
 from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.compare import Comparison, ComparisonPane
@@ -98,7 +98,7 @@ class PaneView(FaceView):
 
     def _on_frame(self, frame: int) -> None:
         scene, ended = self.scene, self.pane.ended
-        if scene is not None and getattr(scene, "ended", ended) != ended:
+        if isinstance(scene, FaceScene) and scene.ended != ended:
             scene.set_ended(ended)            # the "ended" note, as the export draws it
             self._shown = None
         super()._on_frame(frame)
@@ -707,7 +707,7 @@ class CompareWindow(QWidget):
         for j, o in enumerate(self.widgets):
             o.set_color(PANE_COLORS[j % len(PANE_COLORS)])
         first, scene = self.widgets[0].view.scene, w.view.scene
-        if self.widgets[0] is not w and first is not None and scene is not None:
+        if self.widgets[0] is not w and isinstance(first, FaceScene) and isinstance(scene, FaceScene):
             scene.set_view_pose(first.view_pose())   # its own mesh, the others' view
         self._observe_interaction(w)
         if selected is None:
@@ -757,12 +757,12 @@ class CompareWindow(QWidget):
         """Turn every other pane to pane ``w``'s view direction (zoom and pan relative to
         each one's own framing of its own mesh)."""
         scene = w.view.scene
-        if scene is None:
+        if not isinstance(scene, FaceScene):       # a point cloud has no view pose to follow
             return
         pose = scene.view_pose()
         for o in self.widgets:
             other = o.view.scene
-            if o is not w and other is not None:
+            if o is not w and isinstance(other, FaceScene):
                 other.set_view_pose(pose)
                 o.view.plotter.render()
 

@@ -228,8 +228,7 @@ class FaceView(QWidget):
             clim, title = self.clim, self.scalar_title
             if self.difference:
                 clim, title = (0.0, self.difference_range_mm()), "|override - predicted| (mm)"
-            # FaceScene is annotated pv.Plotter but drives any BasePlotter (its docstring)
-            self.scene = FaceScene(self.plotter, self._template, self._triangles,  # type: ignore[arg-type]
+            self.scene = FaceScene(self.plotter, self._template, self._triangles,
                                    shading="flat" if self.flat else "smooth",
                                    wireframe=self.wireframe, scalars=scalars,
                                    clim=clim, camera=self.camera, label=self.label,
@@ -277,8 +276,7 @@ class FaceView(QWidget):
             raise ValueError(f"unknown lighting {lighting!r}; one of {', '.join(LIGHTING_STYLES)}")
         if lighting == self.lighting:
             return
-        # setup_scene is annotated pv.Plotter but drives any BasePlotter (as FaceScene does)
-        setup_scene(self.plotter, lighting=lighting, background=DEFAULT_BACKGROUND)  # type: ignore[arg-type]
+        setup_scene(self.plotter, lighting=lighting, background=DEFAULT_BACKGROUND)
         self.lighting = lighting
         self.plotter.render()
 
