@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from memorytalker.data import synth
+from memorytalker.commands import synth as synth_command
+from memorytalker.data import synth, synth_presets
 from memorytalker.data.sentences import sentence
 from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.errors import MemoryTalkerError
@@ -119,7 +120,7 @@ def test_split_counts_and_speakers():
     assert V.split_counts(4) == (2, 1, 1)
     assert V.split_counts(3) == (1, 1, 1) and V.split_counts(2) == (1, 0, 1)
     specs = synth.speaker_specs()
-    assert len(specs) == synth.DEFAULT_SPEAKERS == 105
+    assert len(specs) == synth_presets.DEFAULT_SPEAKERS == 105
     assert [s.name for s in specs[:2]] == ["S001", "S002"]
     by = {sp: [s for s in specs if s.split == sp] for sp in ("train", "val", "test")}
     assert [len(v) for v in by.values()] == [93, 6, 6]
@@ -248,7 +249,7 @@ def test_output_folder_cli_and_safe_regeneration(tmp_path, capsys, monkeypatch):
         synth.generate_corpus(junk, n_speakers=1, workers=1, progress=False, sentences=[1])
     assert (junk / "notes.txt").read_text() == "mine"
     parser = argparse.ArgumentParser()
-    synth.add_synth_arguments(parser)
+    synth_command.add_arguments(parser)
     out = tmp_path / "cli"
     args = parser.parse_args(["--out", str(out), "--speakers", "1", "--workers", "1",
                               "--sentences", "1-2", "--no-progress"])
@@ -316,7 +317,7 @@ def test_smoke_preset_is_the_smallest_working_corpus():
 
     from memorytalker.training.train import load_run_config
 
-    preset = synth.PRESETS["smoke"]
+    preset = synth_presets.PRESETS["smoke"]
     specs = synth.speaker_specs(preset["speakers"], sentences=synth._parse_ranges(preset["sentences"]))
     n = {sp: sum(len(s.sentences) for s in specs if s.split == sp) for sp in ("train", "val", "test")}
     assert n == {"train": 6, "val": 2, "test": 2}

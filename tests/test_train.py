@@ -140,7 +140,8 @@ def test_synthetic_corpus_trains_in_the_motion_basis_and_eval_reports_intervals(
     scale augmentation, text dropout, the memory skip and log scale gain, style statistics;
     eval's intervals, order, silhouette, LVE ratios and the style-scale sweep."""
     from memorytalker.cli import main
-    from memorytalker.data.synth import PRESETS, _parse_ranges, generate_corpus
+    from memorytalker.data.synth import _parse_ranges, generate_corpus
+    from memorytalker.data.synth_presets import PRESETS
 
     corpus = generate_corpus(tmp_path / "smoke", n_speakers=PRESETS["smoke"]["speakers"], workers=1,
                              progress=False, sentences=_parse_ranges(PRESETS["smoke"]["sentences"]))

@@ -18,6 +18,9 @@ from typing import Any
 from memorytalker.backbones.base import ContentBackbone, chunk_plan, resample_at, run_chunked, to_frames
 from memorytalker.errors import BackboneError
 
+# Each backbone module is imported when load_backbone picks it: both import torch (and the
+# HuBERT, transformers) at their top, and memorytalker.model.inference imports this package.
+
 log = logging.getLogger(__name__)
 
 __all__ = ["BACKBONES", "ContentBackbone", "load_backbone", "to_frames", "resample_at", "chunk_plan", "run_chunked"]

@@ -25,6 +25,9 @@ from memorytalker.errors import AudioError
 if TYPE_CHECKING:  # pragma: no cover
     import torch
 
+# torch is imported in the functions that use it: this module (chunk plans, frame rules) is
+# imported by memorytalker.model.inference, which stays torch-free.
+
 log = logging.getLogger(__name__)
 
 HIDDEN_RATE = 50.0

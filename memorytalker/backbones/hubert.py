@@ -16,22 +16,26 @@ differs.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import torch
+from torch import Tensor, nn
 
-from memorytalker.backbones.base import ContentBackbone, run_chunked
+from memorytalker.backbones.base import ContentBackbone, as_waveform, run_chunked
 from memorytalker.errors import BackboneError
 from memorytalker.media.audio import SAMPLE_RATE, normalise_waveform
 from memorytalker.utils.files import sha256_file
 
 if TYPE_CHECKING:  # pragma: no cover
-    import torch
-    from torch import Tensor
     from transformers import HubertModel
+
+# transformers is imported in HubertBackbone.__init__ only: memorytalker.model.speech imports
+# this module for the CNN's frame rules, and a whisper-backbone model never loads transformers.
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +55,6 @@ def _weights_sha256(folder: Path) -> str:
                 shards = sorted(set(json.loads(idx.read_text())["weight_map"].values()))
             except (ValueError, KeyError) as err:
                 raise BackboneError(f"{idx}: unreadable weights index ({err})") from None
-            import hashlib
 
             h = hashlib.sha256()
             for s in shards:
@@ -84,8 +87,6 @@ def group_norm_stats(conv: Any, norm: Any, x: torch.Tensor, block: int) -> tuple
     The conv runs ``block`` output frames at a time (its output frames are exact for blocks
     aligned to its stride), so memory stays bounded for 10-minute clips.
     """
-    import torch
-
     k, st = conv.kernel_size[0], conv.stride[0]
     n_out = (x.shape[0] - k) // st + 1
     c = conv.out_channels
@@ -108,8 +109,6 @@ def group_norm_stats(conv: Any, norm: Any, x: torch.Tensor, block: int) -> tuple
 
 def _fixed_group_norm(norm: Any, mean: torch.Tensor, var: torch.Tensor) -> Any:
     """A stand-in for ``norm`` (nn.GroupNorm over (B, C, T)) using given per-channel stats."""
-    from torch import nn
-
     class FixedGroupNorm(nn.Module):
         def __init__(self) -> None:
             super().__init__()
@@ -145,8 +144,6 @@ class HubertBackbone(ContentBackbone):
         chunk_seconds: float = 20.0,
         overlap_seconds: float = 4.0,
     ) -> None:
-        import torch
-
         folder = Path(path).expanduser()
         if not folder.is_dir():
             raise BackboneError(f"HuBERT backbone folder not found: {folder}")
@@ -279,10 +276,6 @@ class HubertBackbone(ContentBackbone):
 
     def ctc_logits(self, wav: np.ndarray) -> torch.Tensor:
         """CTC logits (T50, V) over ``ctc_vocab`` (only for a folder with a CTC head)."""
-        import torch
-
-        from memorytalker.backbones.base import as_waveform
-
         if not self.has_ctc:
             raise BackboneError(f"{self.path}: this HuBERT has no CTC head (config.architectures)")
         arr = as_waveform(wav)

@@ -38,19 +38,18 @@ import importlib.util
 import logging
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
 
 from memorytalker.backbones.base import ContentBackbone, as_waveform, run_chunked, run_chunked_progressive
 from memorytalker.backbones.ct2_reader import CT2Model, read_ct2_model
 from memorytalker.errors import BackboneError
-from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.media.audio import SAMPLE_RATE, mel_filterbank
 from memorytalker.utils.files import sha256_file
-
-if TYPE_CHECKING:  # pragma: no cover
-    import torch
-    from torch import Tensor
 
 log = logging.getLogger(__name__)
 
@@ -95,8 +94,6 @@ def mel_filters(sr: int = SAMPLE_RATE, n_fft: int = N_FFT, n_mels: int = N_MELS)
     Whisper's own filters equal ``librosa.filters.mel(sr, n_fft, n_mels)``; the project's
     :func:`memorytalker.media.audio.mel_filterbank` builds exactly that.
     """
-    from memorytalker.media.audio import mel_filterbank
-
     return mel_filterbank(sr, n_fft, n_mels)
 
 
@@ -111,8 +108,6 @@ def whisper_log_mel(wav: torch.Tensor | np.ndarray, *, pad_to: int | None = None
     the item's largest log10 mel power, or ``ceiling`` if that is larger (a live stream
     passes the largest value heard so far); the output's maximum is ``(top + 4) / 4``.
     """
-    import torch
-
     x = torch.as_tensor(wav, dtype=torch.float32)
     squeeze = x.ndim == 1
     if squeeze:
@@ -138,10 +133,6 @@ def whisper_log_mel(wav: torch.Tensor | np.ndarray, *, pad_to: int | None = None
 # ----------------------------------------------------------------------------- encoder
 def _build_encoder(ct2: CT2Model) -> torch.nn.Module:
     """The torch encoder module sized from and loaded with the ``encoder/*`` variables."""
-    import torch
-    import torch.nn.functional as F
-    from torch import nn
-
     class Block(nn.Module):
         def __init__(self, d: int, heads: int, ffn: int) -> None:
             super().__init__()
@@ -256,8 +247,6 @@ class WhisperTinyBackbone(ContentBackbone):
         chunk_seconds: float = 30.0,
         overlap_seconds: float = 5.0,
     ) -> None:
-        import torch
-
         if path is None:
             file = packaged_model_path()
             expected: str | None = sha256 or WHISPER_TINY_SHA256

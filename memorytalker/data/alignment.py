@@ -23,7 +23,7 @@ from pathlib import Path
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.phonetics.phones import PHONES, map_symbol
-from memorytalker.utils.files import check_input_file
+from memorytalker.utils.files import atomic_output, check_input_file
 
 __all__ = ["AlignmentError", "normalise_phone", "spoken_word", "read_alignment", "read_alignment_words",
            "write_textgrid", "SIDECAR_SUFFIXES", "alignment_beside"]
@@ -184,8 +184,6 @@ def write_textgrid(path: str | Path, phones, duration_s: float) -> None:
     (``[(phone, start_s, end_s)]`` or ``[(phone, start_s, end_s, word)]``) and, when words
     are given, a tier ``words`` (consecutive phones of one word joined) that
     :func:`read_alignment_words` reads back."""
-    from memorytalker.utils.files import atomic_output
-
     rows = [(str(r[0]), float(r[1]), float(r[2]), r[3] if len(r) > 3 else None) for r in phones]
     words: list[list] = []
     for _ph, s, e, w in rows:

@@ -43,6 +43,7 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+import soundfile as sf
 
 from memorytalker.data.faceformer import (
     NpyHeader,
@@ -51,7 +52,11 @@ from memorytalker.data.faceformer import (
     read_npy_header,
 )
 from memorytalker.errors import DatasetError
+from memorytalker.media import face as face_mod
+from memorytalker.media.audio import load_audio
 from memorytalker.media.face import read_templates
+from memorytalker.paths import default_face_asset
+from memorytalker.phonetics.phones import frame_phone_labels
 from memorytalker.utils.files import check_input_file, sha256_file
 
 log = logging.getLogger(__name__)
@@ -171,15 +176,11 @@ class Sequence:
 
     def load_audio(self) -> np.ndarray:
         """(N,) float32 mono at 16 kHz via :func:`memorytalker.media.audio.load_audio` (AudioError)."""
-        from memorytalker.media.audio import load_audio
-
         return load_audio(self.wav_path)
 
 
 def _wav_header(path: Path) -> tuple[int, int]:
     """(frames, samplerate) of an audio file from its header; DatasetError naming the file."""
-    import soundfile as sf
-
     try:
         info = sf.info(str(path))
     except Exception as exc:  # libsndfile raises several types
@@ -439,7 +440,6 @@ class TalkingFaceDataset:
     def _phone_labels(self, info: SequenceInfo) -> np.ndarray | None:
         if info.phones is None:
             return None
-        from memorytalker.phonetics.phones import frame_phone_labels
 
         labels = frame_phone_labels([list(p) for p in info.phones], info.n_frames, fps=self.fps)
         return np.asarray(labels, dtype=np.int64)
@@ -663,8 +663,6 @@ def _open_synthetic(root: Path, split: str, *, lip_indices: Any, upper_face_indi
         raise DatasetError(f"{meta_path} field 'speakers' is not a mapping")
 
     # face asset + hash check
-    from memorytalker.media import face as face_mod
-    from memorytalker.paths import default_face_asset
 
     asset_path: Path | None
     if face_asset is None or isinstance(face_asset, (str, Path)):

@@ -26,9 +26,11 @@ import subprocess
 from typing import Any
 
 import numpy as np
+from scipy.signal import butter, fftconvolve, sosfilt
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.media.ffmpeg import ffmpeg_exe
 from memorytalker.phonetics.phones import fill_silence
 
 from .speech import active_rms
@@ -51,8 +53,6 @@ P_ROOM, P_NOISE, P_BAND, P_LEVEL, P_CODEC = 0.5, 0.6, 0.4, 0.7, 0.25
 def breath(n: int, rng: np.random.Generator, sr: int = SAMPLE_RATE) -> np.ndarray:
     """An inhalation, (n,) float64 with unit RMS: band-passed noise (300-3500 Hz, a soft
     resonance at 1-2 kHz) under a raised-cosine envelope with a faster attack than decay."""
-    from scipy.signal import butter, sosfilt
-
     x = rng.standard_normal(n + 512)
     x = sosfilt(butter(2, [300, 3500], btype="bandpass", fs=sr, output="sos"), x)
     f = rng.uniform(1000, 2000)
@@ -143,8 +143,6 @@ def noise(kind: str, n: int, rng: np.random.Generator, sr: int = SAMPLE_RATE) ->
 def codec_roundtrip(wav: np.ndarray, codec: str, sr: int = SAMPLE_RATE) -> np.ndarray:
     """Encode ``wav`` with ``codec`` (:data:`CODECS`) through ffmpeg and decode it back to
     ``sr``; the result is realigned to the input (codec delay removed) and has its length."""
-    from memorytalker.media.ffmpeg import ffmpeg_exe
-
     args, fmt, rate = CODECS[codec]
     pcm = (np.clip(wav, -1.0, 1.0) * 32767.0).astype("<i2").tobytes()
     exe = ffmpeg_exe()
@@ -183,8 +181,6 @@ def _realign(y: np.ndarray, ref: np.ndarray, max_lag: int = 4000) -> np.ndarray:
 
 
 def _butter(x: np.ndarray, kind: str, freq: float, sr: int) -> np.ndarray:
-    from scipy.signal import butter, sosfilt
-
     return sosfilt(butter(4, freq, btype=kind, fs=sr, output="sos"), x)
 
 
@@ -211,8 +207,6 @@ def record(wav: np.ndarray, rng: np.random.Generator, sr: int = SAMPLE_RATE,
     gain, drift, drift_hz = float(rng.uniform(-6, 6)), float(rng.uniform(-3, 3)), float(rng.uniform(0.05, 0.4))
     codec = str(list(CODECS)[int(rng.integers(len(CODECS)))])
     if u[0] < P_ROOM:
-        from scipy.signal import fftconvolve
-
         x = fftconvolve(x, room_ir(np.random.default_rng(room_seed), rt60, sr))[:n]
         x *= speech_rms / (active_rms(x, sr) + 1e-12)
         rec["room_rt60_s"] = round(rt60, 4)

@@ -34,6 +34,7 @@ Knobs shared by every engine (:class:`VoiceSpec`):
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import json
 import logging
@@ -41,6 +42,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Sequence
@@ -49,6 +51,8 @@ from fractions import Fraction
 from typing import IO, cast
 
 import numpy as np
+import soundfile as sf
+from scipy.signal import resample_poly
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
@@ -215,10 +219,6 @@ class _Espeak:
     _lock = threading.Lock()
 
     def __init__(self) -> None:
-        import atexit
-        import subprocess
-        import sys
-
         try:
             ctypes.CDLL("libespeak-ng.so.1")
         except OSError as err:
@@ -314,8 +314,6 @@ def _check_voice(table: dict, engine: str, voice: str) -> None:
 
 def _synth_flite(text: str, spec: VoiceSpec, stretch: float
                  ) -> tuple[np.ndarray, int, list[tuple[str, float, float]]]:
-    import soundfile as sf
-
     _check_voice(FLITE_VOICES, "flite", spec.voice)
     f0 = FLITE_VOICES[spec.voice]
     cmd = [_binary("flite", "flite"), "-voice", spec.voice,
@@ -346,8 +344,6 @@ def _scheme_string(text: str) -> str:
 def _synth_festival_many(texts: Sequence[str], spec: VoiceSpec, stretch: float
                          ) -> list[tuple[np.ndarray, int, list[tuple[str, float, float]]]]:
     """One ``festival --batch`` process for all ``texts``; (wav, sr, raw phones) each."""
-    import soundfile as sf
-
     _check_voice(FESTIVAL_VOICES, "festival", spec.voice)
     exe = _binary("festival", "festival")
     f0 = FESTIVAL_VOICES[spec.voice]
@@ -429,8 +425,6 @@ def apply_tilt(wav: np.ndarray, tilt_db: float, sr: int = SAMPLE_RATE) -> np.nda
 def _finish(text: str, voice: VoiceSpec, wav: np.ndarray, sr: int,
             raw: list[tuple[str, float, float]], speedup: Fraction) -> Utterance:
     """Engine output -> 16 kHz, played ``speedup`` times faster, tilted, loudness-normalised."""
-    from scipy.signal import resample_poly
-
     ratio = Fraction(SAMPLE_RATE, int(sr)) / speedup       # output samples per input sample
     if ratio != 1:
         wav = resample_poly(np.asarray(wav, np.float64), ratio.numerator, ratio.denominator)

@@ -62,35 +62,33 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import soundfile as sf
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.media.face import load_face_asset
+from memorytalker.media.pitch import yin
 from memorytalker.phonetics.phones import PHONES
 from memorytalker.phonetics.visemes import STYLE_PARAMETERS, SpeakingStyle, arkit_weights
+from memorytalker.utils.files import remove_stale_siblings, temp_sibling
+from memorytalker.utils.processes import process_map
+from memorytalker.utils.progress import terminal_progress
 
+from .realism import pad_silence, record
 from .sentences import EVAL_SENTENCES, SENTENCES, TRAIN_SENTENCES
 from .speech import VoiceSpec, synthesize_many
-from .voices import speaker_voices
+from .synth_presets import DEFAULT_SPEAKERS, PRESETS, SENTENCES_PER_TRAIN_SPEAKER
+from .voices import Voice, speaker_voices
 
 log = logging.getLogger(__name__)
 
 FORMAT = "memorytalker-synth"
 VERSION = 2
 FPS = 30
-DEFAULT_SPEAKERS = 105
-SENTENCES_PER_TRAIN_SPEAKER = 9
 AMP_LO, AMP_HI = 55.0, 175.0
 CALIBRATION_SENTENCES = (1, 2, 3)
 P_RECORDING = 0.8
 """Share of training utterances passed through the recording chain (all get silences)."""
-
-PRESETS: dict[str, dict[str, Any]] = {
-    "default": {"speakers": DEFAULT_SPEAKERS, "sentences": None},
-    "smoke": {"speakers": 4, "sentences": "1-3,61-62"},
-}
-"""``data synth --preset``: ``smoke`` is the smallest corpus both training stages run on
-(2 train speakers x 3 sentences, 1 val and 1 test speaker x 2 sentences; see
-``scripts/smoke_train.sh``)."""
 
 STYLE_AUDIBLE = {"amplitude": "loudness (active level and effort tilt)", "protrusion": "pitch",
                  "smoothness": "speaking rate", "lead_s": "speaking rate (plus noise)"}
@@ -173,8 +171,6 @@ def identity_coeffs(names: Sequence[str], f0_hz: float, rng: np.random.Generator
 # ----------------------------------------------------------------------------- workers
 def _measure(utts) -> tuple[float, float]:
     """(median f0 in Hz, non-silent phones per second) of clean utterances."""
-    from memorytalker.media.pitch import yin
-
     n_ph, dur = 0, 0.0
     for u in utts:
         speech = [p for p in u.phones if p[0] != "sil"]
@@ -189,8 +185,6 @@ _FACE: dict[str | None, Any] = {}
 
 def _face(path: str | None):
     if path not in _FACE:
-        from memorytalker.media.face import load_face_asset
-
         _FACE[path] = load_face_asset(path)
     return _FACE[path]
 
@@ -208,10 +202,6 @@ def _run_speaker(job: _Job) -> tuple[dict[str, Any], np.ndarray, list[dict[str, 
     """Calibrate one speaker, derive its style and write its utterances.
 
     Returns (speaker record, template (V,3) float32, utterance records)."""
-    import soundfile as sf
-
-    from .realism import pad_silence, record
-
     spec, seed = job.spec, job.seed
     face = _face(job.face_path)
     voice = replace(spec.voice, effort_tilt=effort_tilt(spec.voice.amplitude))
@@ -263,8 +253,6 @@ def _run_speaker(job: _Job) -> tuple[dict[str, Any], np.ndarray, list[dict[str, 
 
 
 def _family(voice: VoiceSpec) -> str:
-    from .voices import Voice
-
     return Voice(voice.engine, voice.voice).family
 
 
@@ -305,9 +293,6 @@ def _pool_map(fn, items: list, workers: int, progress: bool, desc: str,
               describe=repr) -> list:
     """``[fn(it) for it in items]`` in ``workers`` processes, with a progress bar; a worker
     that dies ends it at once (:func:`memorytalker.utils.processes.process_map`)."""
-    from memorytalker.utils.processes import process_map
-    from memorytalker.utils.progress import terminal_progress
-
     bar = terminal_progress(progress, unit="speaker", leave=False)
     bar.start(len(items), desc)
     try:
@@ -376,9 +361,6 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
         face_path: face asset npz (default: the bundled ``assets/face/head.npz``).
         per_speaker: sentences per training speaker (a rotating window over 1-60).
     """
-    from memorytalker.media.face import load_face_asset
-    from memorytalker.utils.files import remove_stale_siblings, temp_sibling
-
     t0 = time.perf_counter()
     out = Path(out_dir)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2 ** 63:
@@ -438,26 +420,6 @@ def generate_corpus(out_dir: str | os.PathLike, n_speakers: int = DEFAULT_SPEAKE
 
 
 # ----------------------------------------------------------------------------- CLI
-def add_synth_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``memorytalker data synth``."""
-    parser.add_argument("--out", required=True, help="output folder (new, empty or an earlier corpus)")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                        help="'smoke': the smallest corpus both training stages run on (4 speakers); "
-                             "explicit --speakers/--sentences win")
-    parser.add_argument("--speakers", type=int, default=None,
-                        help=f"number of speakers (default {DEFAULT_SPEAKERS})")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--faceformer", action="store_true",
-                        help="also write vertices_npy/ (T, 3V) float32, FaceFormer layout")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--sentences", type=str, default=None,
-                        help="restrict to sentence numbers, e.g. '1-5,61' (train speakers say "
-                             "1-60, val/test 61-80)")
-    parser.add_argument("--per-speaker", type=int, default=SENTENCES_PER_TRAIN_SPEAKER,
-                        help=f"sentences per training speaker (default {SENTENCES_PER_TRAIN_SPEAKER})")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
 def _parse_ranges(text: str) -> list[int]:
     out: list[int] = []
     try:
@@ -493,16 +455,3 @@ def run_synth(args: argparse.Namespace) -> int:
           f"to {out} in {time.perf_counter() - t0:.1f} s")
     return 0
 
-
-def main_synth(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point (``python -m memorytalker.data.synth --out DIR``)."""
-    parser = argparse.ArgumentParser(prog="memorytalker data synth", description=__doc__.split("\n")[0])
-    add_synth_arguments(parser)
-    try:
-        return run_synth(parser.parse_args(argv))
-    except MemoryTalkerError as err:
-        parser.exit(2, f"memorytalker: error: {err}\n")
-
-
-if __name__ == "__main__":
-    raise SystemExit(main_synth())

@@ -36,6 +36,7 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import qmc
 
 from memorytalker.errors import MemoryTalkerError
 
@@ -182,8 +183,6 @@ def _stratified(k: int, rng: np.random.Generator) -> np.ndarray:
 
 def speaker_voices(n_speakers: int, seed: int = 0) -> list[tuple[str, VoiceSpec]]:
     """``[(split, VoiceSpec)]`` for speakers ``S001``.. in the order train, val, test."""
-    from scipy.stats import qmc
-
     n_tr, n_va, n_te = split_counts(n_speakers)
     train = [TRAIN_VOICES[i % len(TRAIN_VOICES)] for i in range(n_tr)]
     if n_va > len(VAL_VOICES) or n_te > len(TEST_VOICES):

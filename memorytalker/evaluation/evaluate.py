@@ -17,25 +17,38 @@ memory can do; it is given the true style, by the data, not by the audio).
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
+from memorytalker.data.datasets import open_dataset
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.training.features import default_cache_dir
-from memorytalker.utils.files import atomic_output, check_not_an_input, check_output_path, output_path_arg
+from memorytalker.evaluation.metrics import (
+    METRIC_INFO,
+    MetricAccumulator,
+    format_table,
+    mouth_opening_amplitude,
+    pearson_r,
+    silhouette,
+)
+from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM, bilabial_tightest
+from memorytalker.media.face import load_face_asset
+from memorytalker.model.inference import Engine, Overrides
+from memorytalker.training.batch import Batch
+from memorytalker.training.features import default_cache_dir, load_or_compute
+from memorytalker.training.motion_space import MotionSpace
+from memorytalker.utils.device import resolve_device
+from memorytalker.utils.files import atomic_output, check_not_an_input, check_output_path
 
 log = logging.getLogger(__name__)
 
 
 def _clips_for(engine, dataset, cache_dir: Path, progress: bool):
     """ClipFeatures per sequence (backbone features read from / written to the cache)."""
-    from memorytalker.training.features import load_or_compute
-
     feats = load_or_compute(dataset, engine.backbone, cache_dir, engine.config, progress)
     return {sid: engine.features_from(h, m, m.shape[0] / 100.0) for sid, (h, m) in feats.items()}
 
@@ -49,10 +62,6 @@ def fit_oracle_weights(engine, clips: list, targets: list, space, steps: int = 6
     template; ``space`` a :class:`memorytalker.training.motion_space.MotionSpace`. All the
     speaker's clips go through the decoder as one padded batch per Adam step.
     """
-    import torch
-
-    from memorytalker.training.batch import Batch
-
     model = engine.model
     head = model.decoder.head
     start = torch.stack([model.style_weights(c.style)[0] for c in clips]).mean(0)
@@ -96,13 +105,6 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
                         progress: bool = True) -> dict[str, Any]:
     """Metrics of one checkpoint on one split, plus per-speaker style figures; ``closure``
     the bilabial closure mode of the decode (:class:`~memorytalker.model.inference.Overrides`)."""
-    import torch
-
-    from memorytalker.evaluation.metrics import MetricAccumulator, mouth_opening_amplitude, pearson_r, silhouette
-    from memorytalker.evaluation.speech_proxies import bilabial_tightest
-    from memorytalker.media.face import load_face_asset
-    from memorytalker.model.inference import Overrides
-
     n_model, n_data = int(engine.config.n_vertices), int(dataset.n_vertices)
     if n_model != n_data:                # before the (slow) features
         raise MemoryTalkerError(f"{engine.checkpoint_path}: the model animates {n_model} vertices, but "
@@ -128,8 +130,6 @@ def evaluate_checkpoint(engine, dataset, *, generic: bool | None = None, oracle:
     phone_hits = phone_total = 0
     tightest: dict[str, list[float]] = {"pred": [], "gt": []}     # mm, per bilabial
     if oracle:
-        from memorytalker.training.motion_space import MotionSpace
-
         space = MotionSpace(engine.config.n_vertices, dataset.require_lip_indices(),
                             basis=dataset.motion_basis, unit="mm")
         torch.set_grad_enabled(True)
@@ -203,8 +203,6 @@ def closure_figures(pred_mm: list[float], gt_mm: list[float]) -> dict[str, Any]:
     prediction and the ground truth (:func:`~memorytalker.evaluation.speech_proxies.bilabial_tightest`
     of :meth:`~memorytalker.media.face.FaceAsset.lip_gap`): the share closed (tightest frame
     <= ``BILABIAL_CLOSED_MM``, 2.5 mm) and the median tightest gap, in metres like the other metrics."""
-    from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM
-
     p, g = np.asarray(pred_mm, np.float64), np.asarray(gt_mm, np.float64)
     return {"bilabials_closed": float(np.mean(p <= BILABIAL_CLOSED_MM)),
             "bilabial_median_gap": 1e-3 * float(np.median(p)),
@@ -282,11 +280,6 @@ def style_scale_sweep(engine, dataset, scales, cache_dir: Path | None = None,
     of ``scales``, against the range of the speakers' true (ground-truth) amplitudes: the sweep
     *spans* that range when its lowest value is at most the quietest speaker's and its highest
     at least the loudest speaker's."""
-    import torch
-
-    from memorytalker.evaluation.metrics import mouth_opening_amplitude
-    from memorytalker.model.inference import Overrides
-
     pairs = dataset.lip_gap_pairs
     if pairs is None:
         raise MemoryTalkerError("the style-scale sweep needs lip-gap pairs (the synthetic corpus)")
@@ -305,16 +298,6 @@ def style_scale_sweep(engine, dataset, scales, cache_dir: Path | None = None,
     lo, hi = min(spk.values()), max(spk.values())
     return {"scales": [float(s) for s in scales], "amplitude_mm": amp, "speaker_gt_mm": spk,
             "gt_range_mm": [lo, hi], "spans": bool(min(amp) <= lo and max(amp) >= hi)}
-
-
-METRICS_HELP = (
-    "Metrics: LVE = mean over frames of the largest squared lip-vertex error; FVE = mean squared "
-    "error over all vertices (VOCASET tables print it x1e-6); FDD = CodeTalker's upper-face "
-    "dynamics deviation: per upper-face vertex the temporal std of the squared motion norm "
-    "||v_t - template||^2, mean over vertices, GT minus prediction, averaged over sequences "
-    "(squared units; VOCASET x1e-7). Lip max L2 (mean over frames of the largest lip-vertex L2 "
-    "error) and LDTW (DTW between the lip trajectories, divided by the warping-path length) are "
-    "this project's definitions: the paper names them but gives no formula or code.")
 
 
 _NAN_REASONS = {
@@ -349,38 +332,7 @@ def few_utterances_warning(n_sequences: int) -> list[str]:
             "intervals come out far too narrow to trust; evaluate a split with more utterances"]
 
 
-def add_eval_arguments(p: argparse.ArgumentParser) -> None:
-    from memorytalker.utils.device import add_device_argument
-
-    p.epilog = METRICS_HELP
-    p.add_argument("--checkpoint", type=Path, action="append", required=True,
-                   help="checkpoint(s); one table row each")
-    p.add_argument("--name", action="append", help="row name for each --checkpoint")
-    p.add_argument("--data", type=Path, required=True, help="dataset root")
-    p.add_argument("--kind", default="auto", help="synthetic | vocaset | biwi | auto")
-    p.add_argument("--split", default="test")
-    p.add_argument("--lip-indices", help="lip vertex indices (.npy/.txt or FLAME_masks.pkl)")
-    p.add_argument("--upper-face-indices", help="upper-face vertex indices")
-    p.add_argument("--oracle", action="store_true", help="add the oracle-style row for the last checkpoint")
-    p.add_argument("--generic", action="store_true", help="evaluate every checkpoint with the generic memory")
-    p.add_argument("--closure-row", action="store_true",
-                   help="evaluate every checkpoint (and the oracle and sweep) with the bilabial closure "
-                        "off, and add a row for the last checkpoint with it (--closure auto)")
-    p.add_argument("--sweep", default=None, metavar="S1,S2,...",
-                   help="style-scale sweep of the last checkpoint, e.g. 0,0.5,1,1.5,2,2.5,3: mean "
-                        "mouth-opening amplitude per scale against the speakers' true range")
-    p.add_argument("--json", type=output_path_arg, help="write the results as JSON")
-    p.add_argument("--markdown", type=output_path_arg, help="write the table as Markdown")
-    p.add_argument("--no-progress", action="store_true")
-    add_device_argument(p, "cpu")
-
-
 def run_eval(args) -> int:
-    from memorytalker.data.datasets import open_dataset
-    from memorytalker.evaluation.metrics import METRIC_INFO, format_table
-    from memorytalker.model.inference import Engine
-    from memorytalker.utils.device import resolve_device
-
     resolve_device(args.device)  # a clear error before the dataset is read
     names = args.name or []
     if len(names) > len(args.checkpoint):

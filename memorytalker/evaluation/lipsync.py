@@ -43,14 +43,37 @@ from typing import Any
 
 import numpy as np
 
+from memorytalker.data.alignment import (
+    AlignmentError,
+    alignment_beside,
+    normalise_phone,
+    read_alignment_words,
+    spoken_word,
+)
+from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.evaluation.speech_proxies import (
+    BILABIAL_CLOSED_MM,
+    OPEN_VOWEL_OPEN_MM,
+    TARGETS,
+    lip_figures,
+    phone_extremes,
+)
+from memorytalker.media.audio import SAMPLE_RATE, load_audio
+from memorytalker.media.face import bundled_face_for
+from memorytalker.model.decode_options import decode_options
 from memorytalker.model.recogniser import recognised_phones
+from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
+from memorytalker.phonetics.phones import PHONES
+from memorytalker.utils.files import atomic_output, check_not_an_input, check_output_path
+
+# pocketsphinx (an optional dependency, for --transcript) is imported in align_transcript only.
 
 log = logging.getLogger(__name__)
 
 __all__ = ["Phone", "ClipPhones", "LipEvent", "LipSyncReport", "lip_gap_mm", "check_lipsync",
            "read_phones", "align_transcript", "content_head_phones", "clip_phones",
-           "transcript_words", "add_lipsync_arguments", "run_lipsync", "ALIGNMENT_SLACK_S"]
+           "transcript_words", "run_lipsync", "ALIGNMENT_SLACK_S"]
 
 ALIGNMENT_SLACK_S = 0.5
 """An alignment whose phones run this much (seconds) past the end of the clip belongs to
@@ -127,8 +150,6 @@ class LipEvent:
 
     @property
     def limit_mm(self) -> float:
-        from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM, OPEN_VOWEL_OPEN_MM
-
         return BILABIAL_CLOSED_MM if self.kind == "bilabial" else OPEN_VOWEL_OPEN_MM
 
     @property
@@ -184,8 +205,6 @@ class LipSyncReport:
 
     def summary_lines(self) -> list[str]:
         """The four figures (and the envelope correlation), one line each."""
-        from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM, OPEN_VOWEL_OPEN_MM, TARGETS
-
         f = self.figures
         bil = [e for e in self.events if e.kind == "bilabial"]
         opn = [e for e in self.events if e.kind == "open vowel"]
@@ -262,9 +281,6 @@ def lip_gap_mm(result: Any, face: Any = None, cancelled: Callable[[], bool] | No
     lazy vertex track that are not cached are computed without entering the cache (the
     frames near the playhead stay there). Raises MemoryTalkerError for a mesh the bundled
     face's lip pairs do not fit."""
-    from memorytalker.media.face import bundled_face_for
-    from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
-
     verts = vertex_frames(result)
     n_vertices = int(verts.shape[1])
     face = face if face is not None else bundled_face_for(n_vertices)
@@ -292,8 +308,6 @@ def check_lipsync(gap_mm: np.ndarray, phones: ClipPhones, wav: np.ndarray, fps: 
             aligners and the content head give them).
         wav: (N,) the clip's audio at ``sr`` (for the envelope correlation).
     """
-    from memorytalker.evaluation.speech_proxies import lip_figures, phone_extremes
-
     gap = np.asarray(gap_mm, np.float64).reshape(-1)
     figures = lip_figures(gap, phones.triples(), wav, fps, sr)
     events = tuple(LipEvent(kind, phones.phones[i], frame, frame / float(fps), g)
@@ -317,8 +331,6 @@ def read_phones(path: str | Path, duration_s: float | None = None) -> ClipPhones
     """The phones of an alignment file, with their words where it has them (source
     "alignment"). ``duration_s``: the clip's length; an alignment that runs more than
     :data:`ALIGNMENT_SLACK_S` past it is refused (another clip's). Raises AlignmentError."""
-    from memorytalker.data.alignment import AlignmentError, read_alignment_words
-
     p = Path(path)
     phones = tuple(Phone(ph, s, e, w) for ph, s, e, w in read_alignment_words(p))
     try:
@@ -346,8 +358,6 @@ def transcript_words(text: str) -> list[str]:
 
 def _flite_pronunciation(word: str) -> str:
     """ARPAbet phones (pocketsphinx's phone set) of ``word`` by flite's letter-to-sound rules."""
-    from memorytalker.data.speech import VoiceSpec, synthesize
-
     utt = synthesize(word, VoiceSpec("flite", "slt"))
     phones = [p.upper() for p, _, _ in utt.phones if p != "sil"]
     if not phones:
@@ -369,7 +379,6 @@ def align_transcript(wav: np.ndarray, text: str, sr: int = 16000) -> ClipPhones:
     except ImportError:
         raise MemoryTalkerError("aligning a transcript needs pocketsphinx: pip install "
                                 "pocketsphinx==5.1.1 (or give an alignment file)") from None
-    from memorytalker.data.alignment import normalise_phone, spoken_word
 
     if int(sr) != 16000:
         raise MemoryTalkerError(f"align_transcript: audio must be 16 kHz, got {sr} Hz")
@@ -420,8 +429,6 @@ def content_head_phones(result: Any, engine: Any = None, wav: np.ndarray | None 
     (:data:`memorytalker.phonetics.phones.PHONES`), else of the bundled phone recogniser on
     ``wav`` (:func:`memorytalker.model.recogniser.recognised_phones`). Runs of one phone
     become one phone, frame ``k`` covering ``[k, k + 1) / fps``."""
-    from memorytalker.phonetics.phones import PHONES
-
     n, fps = int(result.n_frames), float(result.fps)
     labels_ok = engine is not None and list(getattr(engine, "slot_labels", []) or []) == list(PHONES)
     if labels_ok and np.asarray(result.content_logits).shape[-1] == len(PHONES):
@@ -447,8 +454,6 @@ def clip_phones(audio_path: str | Path | None, wav: np.ndarray, *, alignment: st
     """The phones of a clip from the first source that has them (see the module docstring):
     ``alignment`` (a file) or ``transcript`` (text; not both), an alignment beside
     ``audio_path``, else the content head of ``result`` (which must then be given)."""
-    from memorytalker.data.alignment import alignment_beside
-
     if alignment is not None and transcript is not None:
         raise MemoryTalkerError("give an alignment file or a transcript, not both")
     duration = len(wav) / float(sr)
@@ -467,30 +472,8 @@ def clip_phones(audio_path: str | Path | None, wav: np.ndarray, *, alignment: st
 # --------------------------------------------------------------------------------------------
 # memorytalker lipsync
 # --------------------------------------------------------------------------------------------
-def add_lipsync_arguments(p: argparse.ArgumentParser) -> None:
-    from memorytalker.model.decode_options import add_decode_arguments
-    from memorytalker.utils.files import output_path_arg
-
-    p.add_argument("audio", type=Path, help="the clip (wav/flac/mp3/ogg)")
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--alignment", type=Path, metavar="FILE",
-                     help="phone alignment: CLIP.phones.json ([phone, start_s, end_s] or [word, "
-                          "PHONE, start_s, end_s] rows), a TextGrid or a .lab (default: one beside "
-                          "the clip, else --transcript, else the content head's phones)")
-    src.add_argument("--transcript", metavar="TEXT",
-                     help="what is said, force-aligned to the audio by pocketsphinx")
-    p.add_argument("--json", type=output_path_arg, metavar="OUT",
-                   help="write the figures and every bilabial and open vowel as JSON")
-    add_decode_arguments(p)
-
-
 def run_lipsync(args: argparse.Namespace) -> int:
     """``memorytalker lipsync AUDIO``: print the four figures and the failing phones."""
-    from memorytalker.media.audio import SAMPLE_RATE, load_audio
-    from memorytalker.media.face import bundled_face_for
-    from memorytalker.model.decode_options import decode_options
-    from memorytalker.utils.files import atomic_output, check_not_an_input, check_output_path
-
     if args.json is not None:                 # before any work: a bad path fails at once
         check_output_path(args.json)
     options = decode_options(args)

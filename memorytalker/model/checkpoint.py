@@ -19,10 +19,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from safetensors import safe_open
 
 from memorytalker.config import ModelConfig, model_config_from_dict, to_dict
 from memorytalker.errors import CheckpointError, MemoryTalkerError
 from memorytalker.utils.files import atomic_output, check_input_file, sha256_file
+
+# torch, safetensors.torch and the MemoryTalker module are imported in the functions that use
+# them: this module's reader and constants sit on torch-free paths (the engine's data types in
+# memorytalker.model.inference, hence the CLI parser; the GUI's file dialogs).
 
 CHECKPOINT_SUFFIX = ".safetensors"
 
@@ -70,8 +75,6 @@ def save_checkpoint(path: str | Path, model, template: np.ndarray,
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """Read a checkpoint; raise CheckpointError naming what is wrong."""
-    from safetensors import safe_open
-
     path = check_input_file(path, CheckpointError, "checkpoint")   # a FIFO would block for ever
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint file")

@@ -39,9 +39,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from memorytalker.media.face import FaceAsset, bundled_face_for
+from memorytalker.phonetics.phones import BILABIALS, PHONES
+from memorytalker.phonetics.visemes import PARTING_CHANNELS
+from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
+
 if TYPE_CHECKING:
-    from memorytalker.media.face import FaceAsset
     from memorytalker.model.inference import Engine
+
+# torch is imported in _product only: memorytalker.model.inference (Overrides, hence the CLI
+# parser and the studio) imports this module at its top and must not load torch.
 
 CLOSURE_MODES = ("auto", "off")
 PROB_LOW = 0.05
@@ -69,8 +76,6 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 def bilabial_probability(logits: np.ndarray) -> np.ndarray:
     """(T,) float64 probability of /m b p/ per frame of phone-head ``logits`` (T, P) over
     :data:`memorytalker.phonetics.phones.PHONES`."""
-    from memorytalker.phonetics.phones import BILABIALS, PHONES
-
     z = np.asarray(logits, np.float64)
     z = z - z.max(axis=1, keepdims=True)
     p = np.exp(z)
@@ -103,8 +108,6 @@ def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     on one thread 1.8 ms; the studio's comparison panes seal each chunk at the playhead)."""
     import torch
 
-    from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
-
     with torch_threads(SMALL_OP_THREADS):
         return (torch.from_numpy(np.ascontiguousarray(a)) @ torch.from_numpy(b)).numpy()
 
@@ -116,8 +119,6 @@ class LipRig:
     ``lip_pairs`` (L, 2) the (upper, lower) vertex pairs of the lip gap."""
 
     def __init__(self, basis: np.ndarray, names: Any, lip_pairs: np.ndarray) -> None:
-        from memorytalker.phonetics.visemes import PARTING_CHANNELS
-
         b = np.asarray(basis, np.float64)
         self.n_vertices = int(b.shape[1])
         flat = b.reshape(len(b), -1)
@@ -180,9 +181,6 @@ class Closure:
         checkpoint's content head is not a phone recogniser (the release variant, a
         motion-trained head) or when the bundled face (whose blendshapes are the rig) does
         not fit its mesh."""
-        from memorytalker.media.face import bundled_face_for
-        from memorytalker.phonetics.phones import PHONES
-
         cfg = engine.config
         if mode == "off" or cfg.variant != "compact" or cfg.head != "phone" or cfg.n_slots != len(PHONES):
             return None

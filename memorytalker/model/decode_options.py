@@ -11,17 +11,15 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from memorytalker.config import parse_assignments
 from memorytalker.errors import OverrideError
+from memorytalker.media.face import load_template_file
 from memorytalker.model.closure import CLOSURE_MODES
-from memorytalker.model.inference import Overrides
-
-if TYPE_CHECKING:  # pragma: no cover
-    from memorytalker.model.inference import Engine
+from memorytalker.model.inference import Engine, Overrides
+from memorytalker.utils.device import add_device_argument, resolve_device
 
 __all__ = ["DecodeOptions", "add_decode_arguments", "decode_options", "decode_argv", "parse_slot_weights"]
 
@@ -40,8 +38,6 @@ class DecodeOptions:
         """The :class:`~memorytalker.model.inference.Engine` of ``checkpoint`` on ``device``
         (CheckpointError; MemoryTalkerError for an unusable device), checked against the
         overrides (SlotError for a slot it does not have)."""
-        from memorytalker.model.inference import Engine
-
         engine = Engine.from_checkpoint(self.checkpoint, device=self.device)
         engine.check_overrides(self.overrides)
         return engine
@@ -52,7 +48,6 @@ class DecodeOptions:
         Raises TemplateError (unreadable file, wrong vertex count, NaN)."""
         if self.template is None:
             return None
-        from memorytalker.media.face import load_template_file
 
         return engine.check_template(load_template_file(self.template), name=str(self.template))
 
@@ -75,8 +70,6 @@ def add_decode_arguments(parser: argparse.ArgumentParser, device: bool = True) -
                         help="bilabial closure: seal the lips where the model hears m/b/p "
                              "(auto: where the checkpoint has it; off: the decoder's output as it is)")
     if device:
-        from memorytalker.utils.device import add_device_argument
-
         add_device_argument(parser, "cpu")
     return parser
 
@@ -132,7 +125,5 @@ def decode_options(args: argparse.Namespace) -> DecodeOptions:
                           closure=getattr(args, "closure", None) or "auto")
     device = getattr(args, "device", None)
     if device is not None:
-        from memorytalker.utils.device import resolve_device
-
         resolve_device(device)  # a clear error before anything loads
     return DecodeOptions(getattr(args, "checkpoint", None), getattr(args, "template", None), overrides, device)

@@ -15,13 +15,19 @@ cache, so that training and inference always see the same inputs:
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from memorytalker.backbones.base import frames_ready, to_frames
 from memorytalker.errors import AudioError, MemoryTalkerError
+from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for, normalise_waveform, release_log_mel
+
+# torch and memorytalker.model.speech (torch, HuBERT) are imported in the functions that use
+# them: memorytalker.model.inference imports this module at its top and stays torch-free.
 
 
 @dataclass(frozen=True)
@@ -47,7 +53,6 @@ def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None,
 
     k = cfg.frames_per_content
     if cfg.variant == "release":
-        from memorytalker.media.audio import normalise_waveform, release_log_mel
         from memorytalker.model.speech import frame_rule, release_frame_count
 
         x = normalise_waveform(wav)
@@ -62,9 +67,6 @@ def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None,
             hidden = frame_rule(cnn[None], n_frames, k)[0]
             mel = release_log_mel(torch.from_numpy(x))
         return ClipInputs(hidden, mel, int(n_frames))
-
-    from memorytalker.backbones import to_frames
-    from memorytalker.media.audio import log_mel, n_frames_for
 
     if n_frames is None:
         n_frames = n_frames_for(wav.size, cfg.fps)
@@ -83,8 +85,6 @@ def backbone_device(backbone) -> str:
 
 def autocast(device_type: str, precision: str):
     """``torch.autocast`` to bfloat16 for ``precision="bfloat16"``, else a no-op context."""
-    import contextlib
-
     import torch
 
     if precision == "float32":
@@ -112,8 +112,6 @@ def style_mel(cfg, wav: np.ndarray):
     """The style encoder's input (F, 80) torch float32 for a stretch of a live stream."""
     import torch
 
-    from memorytalker.media.audio import log_mel
-
     require_compact(cfg, "live streaming")
     return torch.from_numpy(log_mel(wav))
 
@@ -133,8 +131,6 @@ def clip_inputs_progressive(cfg, backbone, wav: np.ndarray, n_frames: int | None
     if cfg.variant == "release" or n_frames is not None:
         yield clip_inputs(cfg, backbone, wav, n_frames, precision)
         return
-    from memorytalker.backbones.base import frames_ready, to_frames
-    from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for
 
     k = cfg.frames_per_content
     n = n_frames_for(wav.size, cfg.fps)

@@ -16,15 +16,25 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from memorytalker.backbones import load_backbone
 from memorytalker.errors import CheckpointError, InferenceError, OverrideError, SlotError, TemplateError
 from memorytalker.media.audio import SAMPLE_RATE, validate_waveform
+from memorytalker.media.face import face_regions
+from memorytalker.model.checkpoint import build_model, checkpoint_facts, load_checkpoint
+from memorytalker.model.closure import CLOSURE_MODES, Closure, LipRig
+from memorytalker.model.frontend import autocast, clip_inputs, clip_inputs_progressive
+from memorytalker.model.vertex_track import VertexTrack
+from memorytalker.paths import default_checkpoint
+from memorytalker.utils.device import SMALL_OP_THREADS, resolve_device, torch_threads
 
-if TYPE_CHECKING:
-    from memorytalker.model.closure import LipRig
+# torch and memorytalker.model.speech (torch, HuBERT) are imported in the Engine methods that
+# run the model: Overrides, InferenceResult and implausible_motion are imported at the top by
+# the CLI parser (memorytalker.model.decode_options), the studio and the exporters, which
+# need no torch until a checkpoint is loaded.
 
 log = logging.getLogger(__name__)
 
@@ -60,8 +70,6 @@ class Overrides:
     closure: str = "auto"                               # "auto" | "off"
 
     def __post_init__(self) -> None:
-        from memorytalker.model.closure import CLOSURE_MODES
-
         if self.style_scale is not None:
             object.__setattr__(self, "style_scale", _override_value(self.style_scale, "style scale"))
         pairs = []
@@ -231,8 +239,6 @@ def implausible_motion(result: InferenceResult, limit_mm: float = PLAUSIBLE_MOTI
     non-finite vertices; else None (checked where :func:`max_displacement_mm` looks, around
     ``at_frame``: the distances are computed once for both limits). The studio shows it in
     the status bar and the checkpoint info; ``infer`` and ``export`` log it."""
-    from memorytalker.media.face import face_regions
-
     vertices = result.vertices
     if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
         return None
@@ -261,9 +267,6 @@ class Engine:
     _lip_rig: LipRig | None   # made on first use by memorytalker.model.closure.Closure
 
     def __init__(self, model, checkpoint, backbone=None, device=None, precision: str = "float32") -> None:
-        from memorytalker.model.frontend import autocast
-        from memorytalker.utils.device import resolve_device
-
         self.device = resolve_device("cpu" if device is None else device)
         autocast(self.device.type, precision)  # checks the name
         self.precision = precision
@@ -291,9 +294,6 @@ class Engine:
         deviation (0.29 mm max on a random full-size release model, above the 0.1 mm target:
         float32 is the default).
         Raises CheckpointError (MemoryTalkerError for an unusable device or precision)."""
-        from memorytalker.model.checkpoint import build_model, load_checkpoint
-        from memorytalker.paths import default_checkpoint
-
         if path is None:
             path = default_checkpoint()
             if not Path(path).exists():
@@ -315,8 +315,6 @@ class Engine:
 
                 self._backbone = HubertFrontEnd(self.model.hubert)
             else:
-                from memorytalker.backbones import load_backbone
-
                 self._backbone = load_backbone(self.config.backbone)
         bb = self._backbone
         expected = self.model.input_dim
@@ -330,8 +328,6 @@ class Engine:
     def describe(self) -> list[tuple[str, str]]:
         """``[(fact, value)]`` about the loaded checkpoint (variant, stage, epochs, validation
         LVE, training data, ...): :func:`memorytalker.model.checkpoint.checkpoint_facts`."""
-        from memorytalker.model.checkpoint import checkpoint_facts
-
         return checkpoint_facts(self.checkpoint)
 
     def check_template(self, template: np.ndarray, name: str = "template") -> np.ndarray:
@@ -388,8 +384,6 @@ class Engine:
         """The :class:`~memorytalker.model.closure.Closure` step for ``mode`` ("auto" | "off"),
         or None where it does not apply (off, a content head that is not a phone recogniser,
         a mesh other than the bundled face's)."""
-        from memorytalker.model.closure import Closure
-
         return Closure.for_engine(self, mode)
 
     # -- inference -------------------------------------------------------------------------
@@ -399,8 +393,6 @@ class Engine:
         ``n_frames`` forces the mesh frame count (e.g. a ground-truth sequence's length);
         by default it follows the variant's rule (``memorytalker.model.frontend``).
         """
-        from memorytalker.model.frontend import clip_inputs
-
         wav = validate_waveform(wav, sr)
         t0 = time.perf_counter()
         inputs = clip_inputs(self.config, self.backbone, wav, n_frames, self.precision)
@@ -411,8 +403,6 @@ class Engine:
         """ContentOutput (batch 1, float32, on the engine's device) of content features
         (T*k, d), run at the engine's precision."""
         import torch
-
-        from memorytalker.model.frontend import autocast
 
         with torch.inference_mode():
             with autocast(self.device.type, self.precision):
@@ -425,8 +415,6 @@ class Engine:
         ``content`` (this clip's ContentOutput) gives a statistics style encoder the clip's
         phone rate (else a typical rate)."""
         import torch
-
-        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
 
         with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
             return self.model.style(mel.float().unsqueeze(0).to(self.device), content=content)
@@ -455,8 +443,6 @@ class Engine:
         frames with the whole clip's style, last exactly ``encode(wav)``'s. Every step's
         content features are those of the whole clip's first frames. Variants or backbones
         that cannot split the work yield only the last one."""
-        from memorytalker.model.frontend import clip_inputs_progressive
-
         wav = validate_waveform(wav, sr)
         duration = wav.size / SAMPLE_RATE
         t0 = time.perf_counter()
@@ -495,9 +481,6 @@ class Engine:
         each chunk's lips after the vertex head; ``closure`` holds its per-frame weights.
         """
         import torch
-
-        from memorytalker.model.vertex_track import VertexTrack
-        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
 
         model = self.model
         t0 = time.perf_counter()

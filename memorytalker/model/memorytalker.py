@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from memorytalker.config import ModelConfig
+from memorytalker.errors import CheckpointError
 from memorytalker.model.decoder import (
     MotionDecoder,
     PeriodicPositionalEncoding,
@@ -36,8 +37,9 @@ from memorytalker.model.decoder import (
     window_plan,
     window_weights,
 )
-from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder
+from memorytalker.model.encoders import MotionEncoder, SpeakerEncoder, StyleEncoder, phone_rate
 from memorytalker.model.memory import MotionMemory
+from memorytalker.model.speech import WINDOW_SECONDS, build_hubert, transformer
 
 if TYPE_CHECKING:
     from transformers import HubertModel
@@ -98,11 +100,7 @@ class MemoryTalker(nn.Module):
         self.content_dropout: nn.Dropout | None = None
         hidden_dim = cfg.backbone.hidden_dim
         if release:
-            from memorytalker.model.speech import build_hubert
-
             if not cfg.backbone.hubert:
-                from memorytalker.errors import CheckpointError
-
                 raise CheckpointError("model.variant 'release' needs backbone.hubert (the HuBERT config)")
             hubert = build_hubert(cfg.backbone.hubert)
             self.hubert = hubert
@@ -142,7 +140,6 @@ class MemoryTalker(nn.Module):
         trains them). ``padding_mask`` (B, T*k) True = padding, for HuBERT's attention.
         """
         if self.hubert is not None and self.content_dropout is not None:   # the release variant has both
-            from memorytalker.model.speech import WINDOW_SECONDS, transformer
 
             rate = self.cfg.fps * self.cfg.frames_per_content
             hidden = transformer(self.hubert, hidden, padding_mask, window=int(WINDOW_SECONDS * rate))
@@ -182,8 +179,6 @@ class MemoryTalker(nn.Module):
         ``cfg.style.statistics`` the clip's ``content`` (and its (B, T) valid-frame mask)
         gives the style encoder the phone rate."""
         if getattr(self.cfg.style, "statistics", False) and self.cfg.variant != "release":
-            from memorytalker.model.encoders import phone_rate
-
             rate = None if content is None else phone_rate(self.mesh_rate(content).logits, frame_mask, self.cfg.fps)
             f_s = self.style_encoder(mel, lengths, rate)
         else:

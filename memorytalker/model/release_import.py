@@ -17,9 +17,12 @@ missing / unexpected keys and the shapes.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+import pickle
 import re
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,8 +30,16 @@ from typing import Any
 
 import numpy as np
 
-from memorytalker.errors import CheckpointError, MemoryTalkerError
-from memorytalker.utils.files import check_input_file, special_file_kind
+from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig, timing_for
+from memorytalker.errors import CheckpointError, MemoryTalkerError, TemplateError
+from memorytalker.media.face import load_template_mesh
+from memorytalker.model.checkpoint import checked_weights, save_checkpoint
+from memorytalker.paths import imported_checkpoint
+from memorytalker.utils.files import check_input_file, check_output_path, sha256_file, special_file_kind
+
+# torch, transformers and the torch modules (decoder, MemoryTalker, speech) are imported in the
+# functions that convert: RELEASE_DATASETS and RELEASE_SUFFIX are read at the top by the CLI
+# parser (memorytalker.commands.import_release) and the GUI's file dialogs.
 
 log = logging.getLogger(__name__)
 
@@ -86,8 +97,6 @@ def read_release_state_dict(path: str | Path, *, mmap: bool = False) -> dict[str
     """The state dict of a release ``.pth`` (bare, or in a ``state_dict`` / ``model`` /
     ``model_state_dict`` wrapper, DataParallel's ``module.`` prefix removed), on the CPU.
     ``mmap``: map the tensors instead of reading them (shapes at once, for a check)."""
-    import pickle
-
     import torch
 
     path = check_input_file(path, CheckpointError, "release checkpoint")
@@ -243,7 +252,6 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     state dict (built on the meta device and assigned the tensors: no random initialisation)."""
     import torch
 
-    from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig, timing_for
     from memorytalker.model import MemoryTalker
     from memorytalker.model.speech import clean_hubert_config
 
@@ -339,7 +347,6 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
         problems.append("shape mismatch " + "; ".join(wrong[:6]))
     if problems:
         raise CheckpointError(f"{path}: does not fit a release {dataset} stage-{found} model: " + "; ".join(problems))
-    from memorytalker.model.checkpoint import checked_weights
 
     mapped = checked_weights(mapped, expected, path, names=back)   # NaN, integer weights refused
     with torch.no_grad():
@@ -353,8 +360,6 @@ def release_state_dict(model) -> dict[str, Any]:
     """The state dict of a release-variant model under the release's names (the inverse of
     the import, ``PPE.pe`` included), as ``torch.save(model.state_dict())`` of the release
     would hold it. Used by the benchmark to make a full-size release checkpoint."""
-    from collections import OrderedDict
-
     if model.cfg.variant != "release":
         raise MemoryTalkerError("release_state_dict: the model is not of variant 'release'")
     rows = model.cfg.period * (600 // model.cfg.period + 1)
@@ -413,8 +418,6 @@ def import_release(src: str | Path, out: str | Path, *, dataset: str, template: 
     Returns:
         an :class:`ImportReport`. ``out`` is written atomically; nothing is written on error.
     """
-    from memorytalker.model.checkpoint import save_checkpoint, sha256_file
-
     src = Path(src)
     hub_cfg, hub_label = None, "inferred from shapes"
     if isinstance(hubert_config, (str, Path)):
@@ -438,13 +441,9 @@ def import_release(src: str | Path, out: str | Path, *, dataset: str, template: 
     model, stage_found = release_model(state, dataset, stage=stage, hubert_config=hub_cfg, path=src)
     tpl = np.asarray(template, dtype=np.float32)
     if tpl.shape != (model.cfg.n_vertices, 3):
-        from memorytalker.errors import TemplateError
-
         raise TemplateError(f"{template_name}: template has shape {tpl.shape}, but the checkpoint animates "
                             f"({model.cfg.n_vertices}, 3) vertices")
     if not np.all(np.isfinite(tpl)):
-        from memorytalker.errors import TemplateError
-
         raise TemplateError(f"{template_name}: template has NaN or infinite coordinates")
     report = ImportReport(Path(out), stage_found, dataset, model.cfg.n_vertices, hub_label, len(state),
                           int(sum(v.numel() for v in state.values())))
@@ -465,20 +464,12 @@ def import_release_cached(src: str | Path, *, dataset: str, template: str | Path
     stage and the HuBERT config; an earlier conversion with the same key is reused.
     ``template`` is a template file spec (``T.npy``, ``templates.pkl:SUBJECT``, ``.obj``/``.ply``).
     Returns the checkpoint path."""
-    import hashlib
-
-    from memorytalker.media.face import load_template_mesh
-    from memorytalker.model.checkpoint import sha256_file
-    from memorytalker.paths import imported_checkpoint
-
     src = check_input_file(src, CheckpointError, "release checkpoint")
     if not src.is_file():
         raise CheckpointError(f"{src}: no such file")
     vertices, triangles = load_template_mesh(template)
     n_v = release_vertex_count(src)          # before any slow step: a template that cannot fit
     if n_v is not None and vertices.shape[0] != n_v:
-        from memorytalker.errors import TemplateError
-
         raise TemplateError(f"{template}: template has {vertices.shape[0]} vertices, but {src.name} "
                             f"animates {n_v}; give the template of the mesh it was trained on")
     h = hashlib.sha256()
@@ -504,8 +495,6 @@ def guess_dataset(src: str | Path) -> str | None:
     Memory-maps the file (``weights_only``), so only that buffer is read."""
     import torch
 
-    from memorytalker.config import timing_for
-
     if special_file_kind(src) is not None:
         return None
     try:
@@ -526,30 +515,7 @@ def guess_dataset(src: str | Path) -> str | None:
     return None
 
 
-def add_import_arguments(p) -> None:
-    """``memorytalker import-release`` arguments (see the module docstring)."""
-    from pathlib import Path as _P
-
-    from memorytalker.utils.files import output_path_arg
-
-    p.add_argument("checkpoint", type=_P, help="a .pth the release's training scripts saved (state dict)")
-    p.add_argument("-o", "--output", type=output_path_arg, required=True,
-                   help="the project checkpoint to write (.safetensors)")
-    p.add_argument("--dataset", required=True, choices=RELEASE_DATASETS,
-                   help="the dataset mode it was trained in (frame rule, fps, PPE period)")
-    p.add_argument("--template", required=True, metavar="T.npy|templates.pkl:SUBJECT",
-                   help="the subject's neutral face (.npy (V,3), templates.pkl:SUBJECT, or .obj/.ply, "
-                        "whose faces are kept for rendering)")
-    p.add_argument("--stage", default="auto", choices=("auto", "1", "2"),
-                   help="stage-1 (memorizing) or stage-2 (with style encoder) model; auto: from the keys")
-    p.add_argument("--hubert-config", type=_P, metavar="CONFIG.json",
-                   help="the HuBERT's transformers config; default: inferred from the tensor shapes")
-
-
 def run_import(args) -> int:
-    from memorytalker.media.face import load_template_mesh
-    from memorytalker.utils.files import check_output_path
-
     if not str(args.output).endswith(".safetensors"):
         raise MemoryTalkerError(f"-o {args.output}: the output must be a .safetensors checkpoint")
     check_output_path(args.output)       # before the conversion: a bad path fails at once

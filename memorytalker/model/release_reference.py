@@ -26,6 +26,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+
+from memorytalker.media.audio import load_audio, normalise_waveform
+from memorytalker.model.inference import Engine
+from memorytalker.model.release_import import import_release
 
 #: array -> (atol, rtol); the criterion is max|a - ref| <= atol + rtol * max|ref|.
 TOLERANCE: dict[str, tuple[float, float]] = {"mel": (1e-2, 0.0)}
@@ -54,8 +59,6 @@ def run_with_intermediates(engine, model_input: np.ndarray) -> dict[str, np.ndar
     ``style_scale``, ``w_s``, ``M_m_tilde`` / ``M_m``, ``K_txt``, ``f_m_key``, ``fusion``,
     ``decoded``, ``vertices``), time-major as there (``mel`` (80, F), ``vertices`` (T, 3V)).
     """
-    import torch
-
     model = engine.model
     seen: dict[str, torch.Tensor] = {}
 
@@ -112,9 +115,6 @@ def compare(ours: dict[str, np.ndarray], ref, skip=("model_input", "template")) 
 def check_case(case_dir: Path, dataset: str, *, hubert_config=None, template=None, clips=None,
                work: Path | None = None) -> dict[str, list[ArrayCheck]]:
     """Import ``case_dir/state_dict.pth`` and check every ``ref_*.npz`` there: {clip: checks}."""
-    from memorytalker.model.inference import Engine
-    from memorytalker.model.release_import import import_release
-
     refs = sorted(case_dir.glob("ref_*.npz"))
     if clips:
         refs = [r for r in refs if r.stem[4:] in clips]
@@ -135,8 +135,6 @@ def check_case(case_dir: Path, dataset: str, *, hubert_config=None, template=Non
 def raw_clip(case_dir: Path, clip: str, model_input: np.ndarray) -> np.ndarray:
     """The clip's samples (``clip_<name>.wav`` beside the cases) when present and consistent with
     the reference's normalised ``model_input``; else ``model_input`` itself."""
-    from memorytalker.media.audio import load_audio, normalise_waveform
-
     wav_path = case_dir.parent / f"clip_{clip}.wav"
     if wav_path.is_file():
         wav = load_audio(wav_path)

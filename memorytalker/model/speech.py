@@ -29,6 +29,8 @@ from memorytalker.backbones.base import ContentBackbone, run_chunked
 from memorytalker.backbones.hubert import cnn_frames, cnn_receptive_field, group_norm_stats
 from memorytalker.errors import AudioError
 
+# transformers is imported in build_hubert only: a whisper-backbone model never loads it.
+
 #: Keys of a HubertConfig dict that say nothing about the network (dropped when stored).
 _NOISE_KEYS = ("_name_or_path", "transformers_version", "architectures", "id2label", "label2id",
                "dtype", "torch_dtype", "_attn_implementation_autoset")

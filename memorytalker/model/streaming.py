@@ -50,10 +50,12 @@ import threading
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from memorytalker.backbones import resample_at
 from memorytalker.errors import AudioError, MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE, n_frames_for
 from memorytalker.model.frontend import require_compact, stream_window_hidden, style_mel
@@ -61,6 +63,8 @@ from memorytalker.model.inference import InferenceResult, Overrides, _ro
 
 if TYPE_CHECKING:
     from memorytalker.model.memorytalker import StyleOutput
+
+# torch is imported where the stream starts: StreamConfig is read at the top by the studio.
 
 log = logging.getLogger(__name__)
 
@@ -316,7 +320,6 @@ class StreamingEngine:
     def _steps(self, g0: int, g1: int, end: int) -> list[LiveFrame]:
         """Frames g0 .. g1 - 1 from one backbone window ending at stream sample ``end``."""
         torch = self._torch
-        from memorytalker.backbones import resample_at
 
         t0 = time.perf_counter()
         cpu0 = time.thread_time()
@@ -418,8 +421,6 @@ def result_from_frames(frames: Iterable[LiveFrame], engine, *, template: np.ndar
     Per-frame arrays are stacked; the per-clip style fields are those of the last frame (the
     stream re-estimates them as it goes; a take's per-frame weights are its frames').
     """
-    from types import MappingProxyType
-
     frames = list(frames)
     if not frames:
         raise MemoryTalkerError("the live take has no frames yet")
