@@ -60,10 +60,12 @@ from memorytalker.evaluation.speech_proxies import (
     phone_extremes,
 )
 from memorytalker.media.audio import SAMPLE_RATE, load_audio
-from memorytalker.media.face import bundled_face_for
+from memorytalker.media.face import FaceAsset, bundled_face_for
+from memorytalker.model.clip import MotionClip
 from memorytalker.model.decode_options import decode_options
+from memorytalker.model.inference import Engine, InferenceResult
 from memorytalker.model.recogniser import recognised_phones
-from memorytalker.model.vertex_track import iter_vertex_chunks, vertex_frames
+from memorytalker.model.vertex_track import VertexTrack, iter_vertex_chunks, vertex_frames
 from memorytalker.phonetics.phones import PHONES
 from memorytalker.utils.files import atomic_output, check_not_an_input, check_output_path
 
@@ -270,8 +272,8 @@ def _where(e: LipEvent) -> str:
 # --------------------------------------------------------------------------------------------
 # the check
 # --------------------------------------------------------------------------------------------
-def lip_gap_mm(result: Any, face: Any = None, cancelled: Callable[[], bool] | None = None
-               ) -> np.ndarray | None:
+def lip_gap_mm(result: MotionClip | np.ndarray | VertexTrack, face: FaceAsset | None = None,
+               cancelled: Callable[[], bool] | None = None) -> np.ndarray | None:
     """(T,) float64 lip gap in mm of every frame of ``result`` (an InferenceResult, or
     vertices (T, V, 3) metres), chunk by chunk (a long clip is never whole in memory).
 
@@ -423,7 +425,8 @@ def align_transcript(wav: np.ndarray, text: str, sr: int = 16000) -> ClipPhones:
     return ClipPhones(tuple(phones), "transcript", detail)
 
 
-def content_head_phones(result: Any, engine: Any = None, wav: np.ndarray | None = None) -> ClipPhones:
+def content_head_phones(result: InferenceResult, engine: Engine | None = None,
+                        wav: np.ndarray | None = None) -> ClipPhones:
     """The model's own phones of ``result`` (source "content head"): the arg-max of its
     content logits per frame when ``engine``'s slots are the phones
     (:data:`memorytalker.phonetics.phones.PHONES`), else of the bundled phone recogniser on
@@ -449,7 +452,8 @@ def content_head_phones(result: Any, engine: Any = None, wav: np.ndarray | None 
 
 
 def clip_phones(audio_path: str | Path | None, wav: np.ndarray, *, alignment: str | Path | None = None,
-                transcript: str | None = None, result: Any = None, engine: Any = None,
+                transcript: str | None = None, result: InferenceResult | None = None,
+                engine: Engine | None = None,
                 sr: int = 16000) -> ClipPhones:
     """The phones of a clip from the first source that has them (see the module docstring):
     ``alignment`` (a file) or ``transcript`` (text; not both), an alignment beside
