@@ -5,10 +5,15 @@ safetensors checkpoints; ``inference`` turns audio into an :class:`InferenceResu
 modules are imported lazily so that importing the engine's data types stays cheap.
 """
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.model.memorytalker import ContentOutput, MemoryTalker, StyleOutput
+
 __all__ = ["MemoryTalker", "ContentOutput", "StyleOutput"]
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> type:
     if name in __all__:
         from memorytalker.model import memorytalker as _m
 

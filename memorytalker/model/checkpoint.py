@@ -16,7 +16,7 @@ import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from safetensors import safe_open
@@ -24,6 +24,9 @@ from safetensors import safe_open
 from memorytalker.config import ModelConfig, model_config_from_dict, to_dict
 from memorytalker.errors import CheckpointError, MemoryTalkerError
 from memorytalker.utils.files import atomic_output, check_input_file, sha256_file
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.model.memorytalker import MemoryTalker
 
 # torch, safetensors.torch and the MemoryTalker module are imported in the functions that use
 # them: this module's reader and constants sit on torch-free paths (the engine's data types in
@@ -45,13 +48,13 @@ class Checkpoint:
     state_dict: dict[str, Any]          # name -> torch.Tensor
     template: np.ndarray                # (V, 3) float32
     triangles: np.ndarray | None        # (F, 3) int32
-    info: dict = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
     sha256: str | None = None
 
 
-def save_checkpoint(path: str | Path, model, template: np.ndarray,
-                    triangles: np.ndarray | None = None, info: dict | None = None) -> Path:
+def save_checkpoint(path: str | Path, model: MemoryTalker, template: np.ndarray,
+                    triangles: np.ndarray | None = None, info: dict[str, Any] | None = None) -> Path:
     """Write ``model`` (a MemoryTalker) with its config and template; atomic replace."""
     import torch
     from safetensors.torch import save_file
@@ -164,7 +167,7 @@ def checked_weights(state: dict[str, Any], expected: dict[str, Any], path: Any,
     return out
 
 
-def build_model(ckpt: Checkpoint):
+def build_model(ckpt: Checkpoint) -> MemoryTalker:
     """A MemoryTalker in eval mode with the checkpoint's weights; shape mismatches named.
 
     The module is built on the meta device and takes the checkpoint's tensors as its

@@ -18,13 +18,17 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from memorytalker.backbones.base import frames_ready, to_frames
+from memorytalker.backbones.base import ContentBackbone, frames_ready, to_frames
+from memorytalker.config import ModelConfig
 from memorytalker.errors import AudioError, MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE, log_mel, n_frames_for, normalise_waveform, release_log_mel
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
 
 # torch and memorytalker.model.speech (torch, HuBERT) are imported in the functions that use
 # them: memorytalker.model.inference imports this module at its top and stays torch-free.
@@ -39,7 +43,7 @@ class ClipInputs:
     mel_complete: bool = True         # False: ``mel`` is that of the first frames' audio
 
 
-def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None,
+def clip_inputs(cfg: ModelConfig, backbone: ContentBackbone, wav: np.ndarray, n_frames: int | None = None,
                 precision: str = "float32") -> ClipInputs:
     """Content features and mel of one checked 16 kHz waveform (N,) float32 for model ``cfg``.
 
@@ -75,7 +79,7 @@ def clip_inputs(cfg, backbone, wav: np.ndarray, n_frames: int | None = None,
     return ClipInputs(hidden, torch.from_numpy(log_mel(wav)), int(n_frames))
 
 
-def backbone_device(backbone) -> str:
+def backbone_device(backbone: ContentBackbone) -> str:
     """"cpu" or "cuda": where a backbone's module runs."""
     try:
         return next(backbone.module.parameters()).device.type
@@ -83,7 +87,7 @@ def backbone_device(backbone) -> str:
         return "cpu"
 
 
-def autocast(device_type: str, precision: str):
+def autocast(device_type: str, precision: str) -> contextlib.AbstractContextManager[object]:
     """``torch.autocast`` to bfloat16 for ``precision="bfloat16"``, else a no-op context."""
     import torch
 
@@ -94,21 +98,22 @@ def autocast(device_type: str, precision: str):
     return torch.autocast(device_type, dtype=torch.bfloat16)
 
 
-def require_compact(cfg, what: str) -> None:
+def require_compact(cfg: ModelConfig, what: str) -> None:
     """MemoryTalkerError unless ``cfg`` is a compact-variant model."""
     if cfg.variant == "release":
         raise MemoryTalkerError(f"{what} needs a compact-variant checkpoint; this one is the "
                                 "release variant (its waveform is normalised over the whole clip)")
 
 
-def stream_window_hidden(cfg, backbone, wav: np.ndarray, state: dict):
+def stream_window_hidden(cfg: ModelConfig, backbone: ContentBackbone, wav: np.ndarray,
+                         state: dict[str, Any]) -> torch.Tensor:
     """Backbone states (T50, d) of one look-back window of a live stream (compact variant:
     :meth:`ContentBackbone.stream_window`; ``state`` is one dict per stream)."""
     require_compact(cfg, "live streaming")
     return backbone.stream_window(wav, state)
 
 
-def style_mel(cfg, wav: np.ndarray):
+def style_mel(cfg: ModelConfig, wav: np.ndarray) -> torch.Tensor:
     """The style encoder's input (F, 80) torch float32 for a stretch of a live stream."""
     import torch
 
@@ -116,7 +121,7 @@ def style_mel(cfg, wav: np.ndarray):
     return torch.from_numpy(log_mel(wav))
 
 
-def clip_inputs_progressive(cfg, backbone, wav: np.ndarray, n_frames: int | None = None,
+def clip_inputs_progressive(cfg: ModelConfig, backbone: ContentBackbone, wav: np.ndarray, n_frames: int | None = None,
                             precision: str = "float32") -> Iterator[ClipInputs]:
     """:func:`clip_inputs` in steps, so that a long clip's first frames are there early.
 

@@ -16,7 +16,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -30,6 +30,13 @@ from memorytalker.model.frontend import autocast, clip_inputs, clip_inputs_progr
 from memorytalker.model.vertex_track import VertexTrack
 from memorytalker.paths import default_checkpoint
 from memorytalker.utils.device import SMALL_OP_THREADS, resolve_device, torch_threads
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
+
+    from memorytalker.backbones.base import ContentBackbone
+    from memorytalker.model.checkpoint import Checkpoint
+    from memorytalker.model.memorytalker import ContentOutput, MemoryTalker, StyleOutput
 
 # torch and memorytalker.model.speech (torch, HuBERT) are imported in the Engine methods that
 # run the model: Overrides, InferenceResult and implausible_motion are imported at the top by
@@ -107,7 +114,7 @@ class Overrides:
         has no style scale or slot weights to replace); what outputs record."""
         return Overrides(generic=True) if self.generic else self
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {"style_scale": self.style_scale,
                 "slot_weights": {str(s): w for s, w in self.slot_weights},
                 "generic": self.generic, "closure": self.closure}
@@ -137,7 +144,7 @@ class ClipFeatures:
         return self.total_frames is None or self.total_frames == self.n_frames
 
 
-def _ro(a, copy: bool = False) -> np.ndarray:
+def _ro(a: torch.Tensor | np.ndarray, copy: bool = False) -> np.ndarray:
     """A read-only float32 array; fresh tensors are wrapped without a copy."""
     if hasattr(a, "detach"):
         a = a.detach().cpu().numpy()
@@ -266,7 +273,8 @@ class Engine:
 
     _lip_rig: LipRig | None   # made on first use by memorytalker.model.closure.Closure
 
-    def __init__(self, model, checkpoint, backbone=None, device=None, precision: str = "float32") -> None:
+    def __init__(self, model: MemoryTalker, checkpoint: Checkpoint, backbone: ContentBackbone | None = None,
+                 device: str | None = None, precision: str = "float32") -> None:
         self.device = resolve_device("cpu" if device is None else device)
         autocast(self.device.type, precision)  # checks the name
         self.precision = precision
@@ -283,7 +291,8 @@ class Engine:
         self._backbone = backbone
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path | None = None, *, backbone=None, device: str | None = None,
+    def from_checkpoint(cls, path: str | Path | None = None, *, backbone: ContentBackbone | None = None,
+                        device: str | None = None,
                         precision: str = "float32") -> Engine:
         """Load a checkpoint (None: the bundled default) onto ``device`` ("cpu", the default, or
         "cuda"; an external content backbone stays on the CPU and its features are moved).
@@ -304,7 +313,7 @@ class Engine:
 
     # -- backbone --------------------------------------------------------------------------
     @property
-    def backbone(self):
+    def backbone(self) -> ContentBackbone:
         """The content backbone, loaded on first use and checked against the checkpoint.
 
         Release variant: the model's own HuBERT CNN (:class:`~memorytalker.model.speech.HubertFrontEnd`).
@@ -353,7 +362,8 @@ class Engine:
                 raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
         return overrides
 
-    def style_weights(self, clip, overrides: Overrides | None = None):
+    def style_weights(self, clip: ClipFeatures | StyleOutput,
+                      overrides: Overrides | None = None) -> tuple[torch.Tensor, float]:
         """The style-weight rule: ``(weights, scale)`` that :meth:`decode` uses.
 
         ``clip``: ClipFeatures, or the StyleOutput (batch 1) itself (a live stream's).
@@ -367,7 +377,7 @@ class Engine:
         import torch
 
         overrides = Overrides() if overrides is None else overrides
-        style = getattr(clip, "style", clip)
+        style = cast("StyleOutput", getattr(clip, "style", clip))
         n = self.config.n_slots
         with torch.inference_mode():
             if overrides.generic:
@@ -380,7 +390,7 @@ class Engine:
         return weights, float(scale)
 
     # -- bilabial closure ------------------------------------------------------------------
-    def closure(self, mode: str = "auto"):
+    def closure(self, mode: str = "auto") -> Closure | None:
         """The :class:`~memorytalker.model.closure.Closure` step for ``mode`` ("auto" | "off"),
         or None where it does not apply (off, a content head that is not a phone recogniser,
         a mesh other than the bundled face's)."""
@@ -399,7 +409,7 @@ class Engine:
         return self.features_from(inputs.hidden, inputs.mel, wav.size / SAMPLE_RATE,
                                   {"backbone": time.perf_counter() - t0})
 
-    def content_of(self, hidden):
+    def content_of(self, hidden: torch.Tensor) -> ContentOutput:
         """ContentOutput (batch 1, float32, on the engine's device) of content features
         (T*k, d), run at the engine's precision."""
         import torch
@@ -410,7 +420,7 @@ class Engine:
             return type(content)(*(x.float() for x in (content.logits, content.key_address,
                                                        content.text_features)))
 
-    def style_of(self, mel, content=None):
+    def style_of(self, mel: torch.Tensor, content: ContentOutput | None = None) -> StyleOutput:
         """StyleOutput (batch 1) of a log-mel (F, 80) (small ops: one intra-op thread);
         ``content`` (this clip's ContentOutput) gives a statistics style encoder the clip's
         phone rate (else a typical rate)."""
@@ -419,8 +429,9 @@ class Engine:
         with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
             return self.model.style(mel.float().unsqueeze(0).to(self.device), content=content)
 
-    def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None,
-                      *, style=None, total_frames: int | None = None,
+    def features_from(self, hidden: torch.Tensor, mel: torch.Tensor, duration_s: float,
+                      timings: Mapping[str, float] | None = None, *, style: StyleOutput | None = None,
+                      total_frames: int | None = None,
                       style_preview: bool = False) -> ClipFeatures:
         """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80); ``style``
         (a StyleOutput of this mel) skips the style encoder."""
@@ -504,14 +515,14 @@ class Engine:
                 t = min(gt.shape[0], clip.n_frames)
                 motion = model.encode_motion((gt[:t] - tpl[None]).unsqueeze(0))
                 value = model.memory.value_address(motion)[0]
-        states: dict = {}
+        states: dict[int, torch.Tensor] = {}   # decoder states per window (decoder_states)
 
         def offsets(a: int, b: int) -> np.ndarray:
             with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
                 y = model.decoder.head(model.head_input(model.decoder_states(inputs, frames=(a, b), cache=states),
                                                         inputs, slice(a, b)))
             y = y[0].reshape(b - a, -1, 3).cpu().numpy()
-            if seal is not None:
+            if closure is not None and seal is not None:      # seal: closure's weights
                 y = closure.apply(y, seal[a:b], neutral)
             if not np.isfinite(y.sum()):              # a sum: no (n, V, 3) bool copy
                 raise InferenceError(

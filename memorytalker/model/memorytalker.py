@@ -271,7 +271,7 @@ class MemoryTalker(nn.Module):
 
     def decoder_states(self, inputs: DecoderInputs, padding_mask: torch.Tensor | None = None,
                        frames: tuple[int, int] | None = None,
-                       cache: dict | None = None) -> torch.Tensor:
+                       cache: dict[int, torch.Tensor] | None = None) -> torch.Tensor:
         """Decoder states (B, b - a, c) of frames ``frames = (a, b)`` (default: all T).
 
         Up to ``cfg.max_frames`` frames (or with a padding mask) the clip is one pass. Longer

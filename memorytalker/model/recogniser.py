@@ -22,7 +22,7 @@ __all__ = ["phone_recogniser", "recognised_phones"]
 
 
 @lru_cache(maxsize=1)
-def phone_recogniser():
+def phone_recogniser() -> Engine:
     """The bundled default checkpoint's Engine, whose content head is a frame-level phone
     recogniser (slot k = phone k of :data:`memorytalker.phonetics.phones.PHONES`). CheckpointError
     when the bundled checkpoint is missing or its head is not a phone head."""

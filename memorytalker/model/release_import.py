@@ -17,16 +17,17 @@ missing / unexpected keys and the shapes.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import logging
 import pickle
 import re
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +37,11 @@ from memorytalker.media.face import load_template_mesh
 from memorytalker.model.checkpoint import checked_weights, save_checkpoint
 from memorytalker.paths import imported_checkpoint
 from memorytalker.utils.files import check_input_file, check_output_path, sha256_file, special_file_kind
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
+
+    from memorytalker.model.memorytalker import MemoryTalker
 
 # torch, transformers and the torch modules (decoder, MemoryTalker, speech) are imported in the
 # functions that convert: RELEASE_DATASETS and RELEASE_SUFFIX are read at the top by the CLI
@@ -87,7 +93,7 @@ class ImportReport:
     n_values: int
 
 
-def _fmt_keys(keys, limit: int = 8) -> str:
+def _fmt_keys(keys: Iterable[str], limit: int = 8) -> str:
     keys = sorted(keys)
     more = f" ... (+{len(keys) - limit} more)" if len(keys) > limit else ""
     return ", ".join(keys[:limit]) + more
@@ -157,7 +163,7 @@ def _count(state: Mapping[str, Any], pattern: str) -> int:
     return len(idx)
 
 
-def infer_hubert_config(state: Mapping[str, Any]) -> dict:
+def infer_hubert_config(state: Mapping[str, Any]) -> dict[str, Any]:
     """A transformers HubertConfig dict for the ``E_aud.hubert.*`` tensors of ``state``.
 
     Read from the shapes: CNN channels and kernels, conv bias, GroupNorm (first layer only:
@@ -225,7 +231,7 @@ def _rename(key: str) -> str | None:
     return None
 
 
-def _period_of(pe, channels: int, expected: int, path: Path) -> int:
+def _period_of(pe: torch.Tensor, channels: int, expected: int, path: Path) -> int:
     """Check ``PPE.pe`` (1, rows, c) against this build's periodic code; returns the period."""
     import torch
 
@@ -247,7 +253,7 @@ def _period_of(pe, channels: int, expected: int, path: Path) -> int:
 
 
 def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = "auto",
-                  hubert_config: dict | None = None, path: Path | None = None):
+                  hubert_config: dict[str, Any] | None = None, path: Path | None = None) -> tuple[MemoryTalker, int]:
     """``(model, stage)``: a MemoryTalker of variant "release" holding the weights of a release
     state dict (built on the meta device and assigned the tensors: no random initialisation)."""
     import torch
@@ -356,7 +362,7 @@ def release_model(state: Mapping[str, Any], dataset: str, *, stage: str | int = 
     return model.eval(), found
 
 
-def release_state_dict(model) -> dict[str, Any]:
+def release_state_dict(model: MemoryTalker) -> dict[str, Any]:
     """The state dict of a release-variant model under the release's names (the inverse of
     the import, ``PPE.pe`` included), as ``torch.save(model.state_dict())`` of the release
     would hold it. Used by the benchmark to make a full-size release checkpoint."""
@@ -383,7 +389,7 @@ def _release_names(keys: list[str]) -> list[str]:
     return out
 
 
-def _checked_hubert_config(cfg: dict, name: str) -> dict:
+def _checked_hubert_config(cfg: dict[str, Any], name: str) -> dict[str, Any]:
     """``cfg`` completed with transformers' defaults (``HubertConfig(**cfg).to_dict()``);
     CheckpointError naming ``name`` for a value of the wrong type or out of range."""
     from transformers import HubertConfig
@@ -408,7 +414,8 @@ def _checked_hubert_config(cfg: dict, name: str) -> dict:
 
 def import_release(src: str | Path, out: str | Path, *, dataset: str, template: np.ndarray,
                    triangles: np.ndarray | None = None, stage: str | int = "auto",
-                   hubert_config: str | Path | dict | None = None, template_name: str = "template") -> ImportReport:
+                   hubert_config: str | Path | dict[str, Any] | None = None,
+                   template_name: str = "template") -> ImportReport:
     """Convert the release checkpoint ``src`` into the project checkpoint ``out``.
 
     Args:
@@ -515,7 +522,7 @@ def guess_dataset(src: str | Path) -> str | None:
     return None
 
 
-def run_import(args) -> int:
+def run_import(args: argparse.Namespace) -> int:
     if not str(args.output).endswith(".safetensors"):
         raise MemoryTalkerError(f"-o {args.output}: the output must be a .safetensors checkpoint")
     check_output_path(args.output)       # before the conversion: a bad path fails at once

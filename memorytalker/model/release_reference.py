@@ -22,13 +22,17 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
+from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import load_audio, normalise_waveform
+from memorytalker.model.encoders import SpeakerEncoder
 from memorytalker.model.inference import Engine
 from memorytalker.model.release_import import import_release
 
@@ -49,7 +53,7 @@ class ArrayCheck:
         return self.max_abs_err <= self.bound
 
 
-def run_with_intermediates(engine, model_input: np.ndarray) -> dict[str, np.ndarray]:
+def run_with_intermediates(engine: Engine, model_input: np.ndarray) -> dict[str, np.ndarray]:
     """Run ``engine.infer`` on a waveform and return the release's arrays from that very pass.
 
     ``model_input`` is the release's normalised waveform; the engine normalises again, which
@@ -60,16 +64,19 @@ def run_with_intermediates(engine, model_input: np.ndarray) -> dict[str, np.ndar
     ``decoded``, ``vertices``), time-major as there (``mel`` (80, F), ``vertices`` (T, 3V)).
     """
     model = engine.model
+    hubert = model.hubert
+    if hubert is None or not isinstance(model.style_encoder, SpeakerEncoder):
+        raise MemoryTalkerError("the release's intermediate arrays need a release-variant engine")
     seen: dict[str, torch.Tensor] = {}
 
-    def keep(name, pick=lambda o: o):
-        def hook(_module, _inputs, output):
+    def keep(name: str, pick: Callable[[Any], torch.Tensor] = lambda o: o) -> Callable[..., None]:
+        def hook(_module: torch.nn.Module, _inputs: object, output: Any) -> None:
             seen[name] = pick(output).detach().clone()
         return hook
 
     handles = [
-        model.hubert.feature_extractor.register_forward_hook(keep("hubert_conv", lambda o: o.transpose(1, 2)[0])),
-        model.hubert.encoder.register_forward_hook(keep("hubert_hidden", lambda o: o.last_hidden_state[0])),
+        hubert.feature_extractor.register_forward_hook(keep("hubert_conv", lambda o: o.transpose(1, 2)[0])),
+        hubert.encoder.register_forward_hook(keep("hubert_hidden", lambda o: o.last_hidden_state[0])),
         model.style_encoder.output_layer.register_forward_hook(keep("style_emb256", lambda o: o[0])),
         model.fuse.register_forward_hook(keep("fusion", lambda o: o[0])),
         model.decoder.decoder.register_forward_hook(keep("decoded", lambda o: o[0])),
@@ -94,7 +101,8 @@ def run_with_intermediates(engine, model_input: np.ndarray) -> dict[str, np.ndar
     return out
 
 
-def compare(ours: dict[str, np.ndarray], ref, skip=("model_input", "template")) -> list[ArrayCheck]:
+def compare(ours: dict[str, np.ndarray], ref: Mapping[str, np.ndarray] | np.lib.npyio.NpzFile,
+            skip: Collection[str] = ("model_input", "template")) -> list[ArrayCheck]:
     """One :class:`ArrayCheck` per reference array (a missing or misshapen one fails)."""
     checks = []
     for name in ref.files if hasattr(ref, "files") else ref:
@@ -112,7 +120,8 @@ def compare(ours: dict[str, np.ndarray], ref, skip=("model_input", "template")) 
     return checks
 
 
-def check_case(case_dir: Path, dataset: str, *, hubert_config=None, template=None, clips=None,
+def check_case(case_dir: Path, dataset: str, *, hubert_config: str | Path | dict[str, Any] | None = None,
+               template: np.ndarray | None = None, clips: Collection[str] | None = None,
                work: Path | None = None) -> dict[str, list[ArrayCheck]]:
     """Import ``case_dir/state_dict.pth`` and check every ``ref_*.npz`` there: {clip: checks}."""
     refs = sorted(case_dir.glob("ref_*.npz"))

@@ -19,7 +19,7 @@ engine and the feature cache the model's own CNN as a content backbone.
 from __future__ import annotations
 
 import hashlib
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import torch
@@ -28,6 +28,10 @@ import torch.nn.functional as F
 from memorytalker.backbones.base import ContentBackbone, run_chunked
 from memorytalker.backbones.hubert import cnn_frames, cnn_receptive_field, group_norm_stats
 from memorytalker.errors import AudioError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from transformers import HubertModel
+    from transformers.models.hubert.modeling_hubert import HubertFeatureEncoder
 
 # transformers is imported in build_hubert only: a whisper-backbone model never loads it.
 
@@ -43,24 +47,24 @@ OVERLAP_SECONDS = 4.0
 CNN_BLOCK_FRAMES = 1500
 
 
-def clean_hubert_config(cfg: dict) -> dict:
+def clean_hubert_config(cfg: dict[str, Any]) -> dict[str, Any]:
     """A HubertConfig dict without the bookkeeping keys (what a checkpoint stores)."""
     return {k: v for k, v in cfg.items() if k not in _NOISE_KEYS}
 
 
-def build_hubert(cfg: dict):
+def build_hubert(cfg: dict[str, Any]) -> HubertModel:
     """A randomly initialised transformers ``HubertModel`` of the config dict ``cfg``."""
     from transformers import HubertConfig, HubertModel
 
     return HubertModel(HubertConfig(**cfg))
 
 
-def receptive_field(hubert) -> int:
+def receptive_field(hubert: HubertModel) -> int:
     """Samples one CNN frame sees (400 for HuBERT's 50 Hz CNN)."""
     return cnn_receptive_field(hubert.config.conv_kernel, hubert.config.conv_stride)
 
 
-def conv_frames(hubert, num_samples: int) -> int:
+def conv_frames(hubert: HubertModel, num_samples: int) -> int:
     """T50: CNN output frames for ``num_samples`` samples (``n -> (n - k) // s + 1`` per layer)."""
     return cnn_frames(hubert.config.conv_kernel, hubert.config.conv_stride, num_samples)
 
@@ -95,7 +99,7 @@ def frame_rule(cnn: torch.Tensor, n_frames: int, frames_per_content: int) -> tor
     return cnn[:, :want]
 
 
-def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES) -> torch.Tensor:
+def cnn_features(hubert: HubertModel, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES) -> torch.Tensor:
     """(N,) waveform (already normalised) -> (T50, C) CNN features of the whole clip.
 
     One plain call of transformers' feature encoder when the clip fits ``block_frames``
@@ -104,7 +108,7 @@ def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES
     first layer's GroupNorm (which normalises over the whole clip in time) gets the whole
     clip's statistics: they are computed first, block by block, in float64.
     """
-    fe = hubert.feature_extractor
+    fe: Any = hubert.feature_extractor   # its layers' submodules: torch types them Tensor | Module
     total = conv_frames(hubert, wav.shape[-1])
     if torch.is_autocast_enabled(wav.device.type) and _gemm_ok(fe):
         return cnn_gemm(hubert, wav, block_frames, torch.get_autocast_dtype(wav.device.type))
@@ -137,14 +141,14 @@ def cnn_features(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES
     return torch.cat(out, 0)
 
 
-def _gemm_ok(fe) -> bool:
+def _gemm_ok(fe: HubertFeatureEncoder) -> bool:
     """The GEMM form knows HuBERT's layouts: per-channel GroupNorm on layer 0, or LayerNorm."""
     norm = getattr(fe.conv_layers[0], "layer_norm", None)
     return norm is None or isinstance(norm, torch.nn.LayerNorm) or (
         isinstance(norm, torch.nn.GroupNorm) and norm.num_groups == norm.num_channels)
 
 
-def cnn_gemm(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES,
+def cnn_gemm(hubert: HubertModel, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES,
              dtype: torch.dtype = torch.bfloat16) -> torch.Tensor:
     """The CNN as time-major matrix products in ``dtype``, (N,) -> (T50, C) float32; what
     :func:`cnn_features` runs under ``torch.autocast`` (reduced precision).
@@ -154,7 +158,7 @@ def cnn_gemm(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES,
     float32, the GEMMs ~4x). Numbers differ from the float32 path by bfloat16 rounding only;
     the first layer's GroupNorm statistics are the whole clip's (float32), as in one pass.
     """
-    fe = hubert.feature_extractor
+    fe: Any = hubert.feature_extractor   # its layers' submodules: torch types them Tensor | Module
     stride = int(np.prod(hubert.config.conv_stride))
     receptive = receptive_field(hubert)
     total = conv_frames(hubert, wav.shape[-1])
@@ -194,7 +198,7 @@ def cnn_gemm(hubert, wav: torch.Tensor, block_frames: int = CNN_BLOCK_FRAMES,
     return torch.cat(out, 0)
 
 
-def transformer(hubert, feats: torch.Tensor, padding_mask: torch.Tensor | None = None,
+def transformer(hubert: HubertModel, feats: torch.Tensor, padding_mask: torch.Tensor | None = None,
                 window: int | None = None) -> torch.Tensor:
     """(B, Th, C) frame-ruled CNN features -> (B, Th, d) HuBERT encoder output.
 
@@ -204,7 +208,7 @@ def transformer(hubert, feats: torch.Tensor, padding_mask: torch.Tensor | None =
     (batch 1, no padding) runs overlapping windows cross-faded over the overlaps (the
     release would crash on such a clip); up to ``window`` it is one pass.
     """
-    attention = None if padding_mask is None else (~padding_mask).long()
+    attention = None if padding_mask is None else cast("torch.LongTensor", (~padding_mask).long())
     hidden = hubert.feature_projection(feats)
     if hidden.shape[1] >= hubert.config.mask_time_length:  # transformers refuses shorter clips
         hidden = hubert._mask_hidden_states(hidden, attention_mask=attention)
@@ -226,7 +230,7 @@ class HubertFrontEnd(ContentBackbone):
     name = "hubert-cnn"
     rate = 50.0
 
-    def __init__(self, hubert) -> None:
+    def __init__(self, hubert: HubertModel) -> None:
         self.module = hubert.feature_extractor
         self.hubert = hubert
         self.hidden_dim = int(hubert.config.conv_dim[-1])

@@ -59,7 +59,7 @@ from memorytalker.backbones import resample_at
 from memorytalker.errors import AudioError, MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE, n_frames_for
 from memorytalker.model.frontend import require_compact, stream_window_hidden, style_mel
-from memorytalker.model.inference import InferenceResult, Overrides, _ro
+from memorytalker.model.inference import Engine, InferenceResult, Overrides, _ro
 
 if TYPE_CHECKING:
     from memorytalker.model.memorytalker import StyleOutput
@@ -119,7 +119,7 @@ class StreamConfig:
             if not ok:
                 raise MemoryTalkerError(f"stream setting {name}={getattr(self, name)!r} is out of range")
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
@@ -166,7 +166,7 @@ class StreamingEngine:
     next frame uses them. Not thread-safe otherwise: one thread pushes.
     """
 
-    def __init__(self, engine, config: StreamConfig | None = None,
+    def __init__(self, engine: Engine, config: StreamConfig | None = None,
                  overrides: Overrides | None = None, *, template: np.ndarray | None = None) -> None:
         import torch
 
@@ -370,6 +370,7 @@ class StreamingEngine:
             keys = frame_content.key_address[0, r0:r0 + n]
             closure = self.engine.closure(overrides.closure)
             seal = None
+            assert out.offsets is not None    # decode's head (the default) makes them
             offsets = out.offsets[0]
             if closure is not None:
                 seal = closure.weights(content)[r0:r0 + n]
@@ -399,8 +400,8 @@ class StreamingEngine:
                 for j in range(n)]
 
 
-def stream_wav(engine, wav: np.ndarray, config: StreamConfig | None = None, *,
-               block: int = 320, overrides: Overrides | None = None, style=None
+def stream_wav(engine: Engine, wav: np.ndarray, config: StreamConfig | None = None, *,
+               block: int = 320, overrides: Overrides | None = None, style: StyleOutput | None = None
                ) -> list[LiveFrame]:
     """Feed a whole (N,) 16 kHz waveform through a StreamingEngine in blocks of ``block``
     samples (as fast as possible) and flush: the frames a live stream of it would show.
@@ -414,7 +415,7 @@ def stream_wav(engine, wav: np.ndarray, config: StreamConfig | None = None, *,
     return frames + stream.flush()
 
 
-def result_from_frames(frames: Iterable[LiveFrame], engine, *, template: np.ndarray | None = None,
+def result_from_frames(frames: Iterable[LiveFrame], engine: Engine, *, template: np.ndarray | None = None,
                        timings: Mapping[str, float] | None = None) -> InferenceResult:
     """An InferenceResult of a streamed take, so it replays, compares and exports like a clip.
 
@@ -428,7 +429,7 @@ def result_from_frames(frames: Iterable[LiveFrame], engine, *, template: np.ndar
     memory = engine.model.memory.memory.detach().cpu().numpy()
     weights = np.asarray(last.style_weights, dtype=np.float32)
 
-    def stack(name):
+    def stack(name: str) -> np.ndarray:
         return _ro(np.stack([getattr(f, name) for f in frames]))
 
     return InferenceResult(

@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 __all__ = ["VertexTrack", "CHUNK_SECONDS", "CACHE_BYTES", "float16_error_mm", "chunk_cache",
            "vertex_frames", "iter_vertex_chunks", "frame_blocks"]
@@ -36,6 +37,10 @@ CACHE_BYTES = 128 * 1024 * 1024
 
 _READONLY = np.zeros(0, np.float32)
 _READONLY.setflags(write=False)
+
+#: What indexes a track's frames: a frame, a slice, frame indices or a mask (an array or a
+#: list), or a tuple whose first item is one of those (or ``...``) and the rest index (V, 3).
+FrameKey = int | np.integer | slice | np.ndarray | list[int] | list[bool] | tuple[Any, ...]
 
 
 class _ChunkCache:
@@ -137,17 +142,17 @@ class VertexTrack:
         return self.size * 4
 
     @property
-    def flags(self):
+    def flags(self) -> Any:            # numpy's flagsobj (not a public name)
         return _READONLY.flags
 
     def __len__(self) -> int:
         return self.n_frames
 
-    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+    def __array__(self, dtype: DTypeLike | None = None, copy: bool | None = None) -> np.ndarray:
         out = self.frames(0, self.n_frames)
         return out if dtype is None else out.astype(dtype, copy=False)
 
-    def __getitem__(self, key):
+    def __getitem__(self, key: FrameKey) -> np.ndarray:
         if isinstance(key, tuple):
             if not key:
                 return np.asarray(self)
@@ -181,7 +186,7 @@ class VertexTrack:
         out.setflags(write=True)
         return out
 
-    def reshape(self, *shape) -> np.ndarray:
+    def reshape(self, *shape: int) -> np.ndarray:
         return np.asarray(self).reshape(*shape)
 
     def __repr__(self) -> str:
