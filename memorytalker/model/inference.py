@@ -16,15 +16,32 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from memorytalker.backbones import load_backbone
 from memorytalker.errors import CheckpointError, InferenceError, OverrideError, SlotError, TemplateError
 from memorytalker.media.audio import SAMPLE_RATE, validate_waveform
+from memorytalker.media.face import face_regions
+from memorytalker.model.checkpoint import build_model, checkpoint_facts, load_checkpoint
+from memorytalker.model.closure import CLOSURE_MODES, Closure, LipRig
+from memorytalker.model.frontend import autocast, clip_inputs, clip_inputs_progressive
+from memorytalker.model.vertex_track import VertexTrack
+from memorytalker.paths import default_checkpoint
+from memorytalker.utils.device import SMALL_OP_THREADS, resolve_device, torch_threads
 
-if TYPE_CHECKING:
-    from memorytalker.model.closure import LipRig
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
+
+    from memorytalker.backbones.base import ContentBackbone
+    from memorytalker.model.checkpoint import Checkpoint
+    from memorytalker.model.memorytalker import ContentOutput, MemoryTalker, StyleOutput
+
+# torch and memorytalker.model.speech (torch, HuBERT) are imported in the Engine methods that
+# run the model: Overrides, InferenceResult and implausible_motion are imported at the top by
+# the CLI parser (memorytalker.model.decode_options), the studio and the exporters, which
+# need no torch until a checkpoint is loaded.
 
 log = logging.getLogger(__name__)
 
@@ -60,8 +77,6 @@ class Overrides:
     closure: str = "auto"                               # "auto" | "off"
 
     def __post_init__(self) -> None:
-        from memorytalker.model.closure import CLOSURE_MODES
-
         if self.style_scale is not None:
             object.__setattr__(self, "style_scale", _override_value(self.style_scale, "style scale"))
         pairs = []
@@ -99,7 +114,7 @@ class Overrides:
         has no style scale or slot weights to replace); what outputs record."""
         return Overrides(generic=True) if self.generic else self
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {"style_scale": self.style_scale,
                 "slot_weights": {str(s): w for s, w in self.slot_weights},
                 "generic": self.generic, "closure": self.closure}
@@ -129,7 +144,7 @@ class ClipFeatures:
         return self.total_frames is None or self.total_frames == self.n_frames
 
 
-def _ro(a, copy: bool = False) -> np.ndarray:
+def _ro(a: torch.Tensor | np.ndarray, copy: bool = False) -> np.ndarray:
     """A read-only float32 array; fresh tensors are wrapped without a copy."""
     if hasattr(a, "detach"):
         a = a.detach().cpu().numpy()
@@ -231,8 +246,6 @@ def implausible_motion(result: InferenceResult, limit_mm: float = PLAUSIBLE_MOTI
     non-finite vertices; else None (checked where :func:`max_displacement_mm` looks, around
     ``at_frame``: the distances are computed once for both limits). The studio shows it in
     the status bar and the checkpoint info; ``infer`` and ``export`` log it."""
-    from memorytalker.media.face import face_regions
-
     vertices = result.vertices
     if len(getattr(vertices, "shape", ())) != 3 or vertices.shape[0] == 0:
         return None
@@ -260,10 +273,8 @@ class Engine:
 
     _lip_rig: LipRig | None   # made on first use by memorytalker.model.closure.Closure
 
-    def __init__(self, model, checkpoint, backbone=None, device=None, precision: str = "float32") -> None:
-        from memorytalker.model.frontend import autocast
-        from memorytalker.utils.device import resolve_device
-
+    def __init__(self, model: MemoryTalker, checkpoint: Checkpoint, backbone: ContentBackbone | None = None,
+                 device: str | None = None, precision: str = "float32") -> None:
         self.device = resolve_device("cpu" if device is None else device)
         autocast(self.device.type, precision)  # checks the name
         self.precision = precision
@@ -280,7 +291,8 @@ class Engine:
         self._backbone = backbone
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path | None = None, *, backbone=None, device: str | None = None,
+    def from_checkpoint(cls, path: str | Path | None = None, *, backbone: ContentBackbone | None = None,
+                        device: str | None = None,
                         precision: str = "float32") -> Engine:
         """Load a checkpoint (None: the bundled default) onto ``device`` ("cpu", the default, or
         "cuda"; an external content backbone stays on the CPU and its features are moved).
@@ -291,9 +303,6 @@ class Engine:
         deviation (0.29 mm max on a random full-size release model, above the 0.1 mm target:
         float32 is the default).
         Raises CheckpointError (MemoryTalkerError for an unusable device or precision)."""
-        from memorytalker.model.checkpoint import build_model, load_checkpoint
-        from memorytalker.paths import default_checkpoint
-
         if path is None:
             path = default_checkpoint()
             if not Path(path).exists():
@@ -304,7 +313,7 @@ class Engine:
 
     # -- backbone --------------------------------------------------------------------------
     @property
-    def backbone(self):
+    def backbone(self) -> ContentBackbone:
         """The content backbone, loaded on first use and checked against the checkpoint.
 
         Release variant: the model's own HuBERT CNN (:class:`~memorytalker.model.speech.HubertFrontEnd`).
@@ -315,8 +324,6 @@ class Engine:
 
                 self._backbone = HubertFrontEnd(self.model.hubert)
             else:
-                from memorytalker.backbones import load_backbone
-
                 self._backbone = load_backbone(self.config.backbone)
         bb = self._backbone
         expected = self.model.input_dim
@@ -330,8 +337,6 @@ class Engine:
     def describe(self) -> list[tuple[str, str]]:
         """``[(fact, value)]`` about the loaded checkpoint (variant, stage, epochs, validation
         LVE, training data, ...): :func:`memorytalker.model.checkpoint.checkpoint_facts`."""
-        from memorytalker.model.checkpoint import checkpoint_facts
-
         return checkpoint_facts(self.checkpoint)
 
     def check_template(self, template: np.ndarray, name: str = "template") -> np.ndarray:
@@ -357,7 +362,8 @@ class Engine:
                 raise SlotError(f"slot {slot} out of range: the model has slots 0..{n - 1}")
         return overrides
 
-    def style_weights(self, clip, overrides: Overrides | None = None):
+    def style_weights(self, clip: ClipFeatures | StyleOutput,
+                      overrides: Overrides | None = None) -> tuple[torch.Tensor, float]:
         """The style-weight rule: ``(weights, scale)`` that :meth:`decode` uses.
 
         ``clip``: ClipFeatures, or the StyleOutput (batch 1) itself (a live stream's).
@@ -371,7 +377,7 @@ class Engine:
         import torch
 
         overrides = Overrides() if overrides is None else overrides
-        style = getattr(clip, "style", clip)
+        style = cast("StyleOutput", getattr(clip, "style", clip))
         n = self.config.n_slots
         with torch.inference_mode():
             if overrides.generic:
@@ -384,12 +390,10 @@ class Engine:
         return weights, float(scale)
 
     # -- bilabial closure ------------------------------------------------------------------
-    def closure(self, mode: str = "auto"):
+    def closure(self, mode: str = "auto") -> Closure | None:
         """The :class:`~memorytalker.model.closure.Closure` step for ``mode`` ("auto" | "off"),
         or None where it does not apply (off, a content head that is not a phone recogniser,
         a mesh other than the bundled face's)."""
-        from memorytalker.model.closure import Closure
-
         return Closure.for_engine(self, mode)
 
     # -- inference -------------------------------------------------------------------------
@@ -399,20 +403,16 @@ class Engine:
         ``n_frames`` forces the mesh frame count (e.g. a ground-truth sequence's length);
         by default it follows the variant's rule (``memorytalker.model.frontend``).
         """
-        from memorytalker.model.frontend import clip_inputs
-
         wav = validate_waveform(wav, sr)
         t0 = time.perf_counter()
         inputs = clip_inputs(self.config, self.backbone, wav, n_frames, self.precision)
         return self.features_from(inputs.hidden, inputs.mel, wav.size / SAMPLE_RATE,
                                   {"backbone": time.perf_counter() - t0})
 
-    def content_of(self, hidden):
+    def content_of(self, hidden: torch.Tensor) -> ContentOutput:
         """ContentOutput (batch 1, float32, on the engine's device) of content features
         (T*k, d), run at the engine's precision."""
         import torch
-
-        from memorytalker.model.frontend import autocast
 
         with torch.inference_mode():
             with autocast(self.device.type, self.precision):
@@ -420,19 +420,18 @@ class Engine:
             return type(content)(*(x.float() for x in (content.logits, content.key_address,
                                                        content.text_features)))
 
-    def style_of(self, mel, content=None):
+    def style_of(self, mel: torch.Tensor, content: ContentOutput | None = None) -> StyleOutput:
         """StyleOutput (batch 1) of a log-mel (F, 80) (small ops: one intra-op thread);
         ``content`` (this clip's ContentOutput) gives a statistics style encoder the clip's
         phone rate (else a typical rate)."""
         import torch
 
-        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
-
         with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
             return self.model.style(mel.float().unsqueeze(0).to(self.device), content=content)
 
-    def features_from(self, hidden, mel, duration_s: float, timings: Mapping[str, float] | None = None,
-                      *, style=None, total_frames: int | None = None,
+    def features_from(self, hidden: torch.Tensor, mel: torch.Tensor, duration_s: float,
+                      timings: Mapping[str, float] | None = None, *, style: StyleOutput | None = None,
+                      total_frames: int | None = None,
                       style_preview: bool = False) -> ClipFeatures:
         """ClipFeatures from backbone features (T*k, d) at fps and a log-mel (F, 80); ``style``
         (a StyleOutput of this mel) skips the style encoder."""
@@ -455,8 +454,6 @@ class Engine:
         frames with the whole clip's style, last exactly ``encode(wav)``'s. Every step's
         content features are those of the whole clip's first frames. Variants or backbones
         that cannot split the work yield only the last one."""
-        from memorytalker.model.frontend import clip_inputs_progressive
-
         wav = validate_waveform(wav, sr)
         duration = wav.size / SAMPLE_RATE
         t0 = time.perf_counter()
@@ -496,9 +493,6 @@ class Engine:
         """
         import torch
 
-        from memorytalker.model.vertex_track import VertexTrack
-        from memorytalker.utils.device import SMALL_OP_THREADS, torch_threads
-
         model = self.model
         t0 = time.perf_counter()
         closure = self.closure(overrides.closure)
@@ -521,14 +515,14 @@ class Engine:
                 t = min(gt.shape[0], clip.n_frames)
                 motion = model.encode_motion((gt[:t] - tpl[None]).unsqueeze(0))
                 value = model.memory.value_address(motion)[0]
-        states: dict = {}
+        states: dict[int, torch.Tensor] = {}   # decoder states per window (decoder_states)
 
         def offsets(a: int, b: int) -> np.ndarray:
             with torch.inference_mode(), torch_threads(SMALL_OP_THREADS):
                 y = model.decoder.head(model.head_input(model.decoder_states(inputs, frames=(a, b), cache=states),
                                                         inputs, slice(a, b)))
             y = y[0].reshape(b - a, -1, 3).cpu().numpy()
-            if seal is not None:
+            if closure is not None and seal is not None:      # seal: closure's weights
                 y = closure.apply(y, seal[a:b], neutral)
             if not np.isfinite(y.sum()):              # a sum: no (n, V, 3) bool copy
                 raise InferenceError(
