@@ -28,19 +28,16 @@ def commands() -> tuple[tuple[Command, ...], tuple[Command, ...]]:
     # Imported here, not at the top: main() builds the parser inside its signal handling, so
     # that Ctrl-C while they load numpy is a clean interruption (tests/test_faults_cli.py).
     from memorytalker.commands import eval as evaluate  # `eval` alone would shadow the builtin
-    from memorytalker.commands import import_release, infer, lipsync, synth
-    from memorytalker.media import export  # -> memorytalker.commands.export (issue 20 merge)
-    from memorytalker.training import train  # -> memorytalker.commands.train (issue 20 merge)
+    from memorytalker.commands import export, import_release, infer, lipsync, synth, train
 
     top: tuple[Command, ...] = (
         ("infer", "animate an audio clip; write vertices and internals (.npz)", infer.add_arguments, infer.run),
-        ("export", "render a clip (or a comparison) to mp4 and files", export.add_export_arguments,
-         export.run_export),
+        ("export", "render a clip (or a comparison) to mp4 and files", export.add_arguments, export.run),
         ("lipsync", "check a clip's lip sync: bilabials that do not close, open vowels that do not open",
          lipsync.add_arguments, lipsync.run),
         ("import-release", "convert a checkpoint of the authors' release code (.pth)",
          import_release.add_arguments, import_release.run),
-        ("train", "train stage 1 (memorizing) or 2 (animating)", train.add_train_arguments, train.run_train),
+        ("train", "train stage 1 (memorizing) or 2 (animating)", train.add_arguments, train.run),
         ("eval", "evaluate checkpoints on a dataset split (paper metrics)", evaluate.add_arguments, evaluate.run),
     )
     data: tuple[Command, ...] = (

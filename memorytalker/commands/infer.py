@@ -1,5 +1,5 @@
 """``memorytalker infer AUDIO -o OUT.npz``: animate an audio clip; write its vertices, template and
-every internal of the model to one ``.npz`` archive (:func:`memorytalker.media.export.export_internals_npz`).
+every internal of the model to one ``.npz`` archive (:func:`memorytalker.media.writers.export_internals_npz`).
 
 The decode options (``--checkpoint --template --style-scale --slot --generic --closure --device``)
 are :func:`memorytalker.model.decode_options.add_decode_arguments`.
@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Decode ``args.audio`` and write ``args.output`` (.npz); returns the exit code (0)."""
     from memorytalker.media.audio import load_audio
-    from memorytalker.media.export import export_internals_npz
+    from memorytalker.media.writers import export_internals_npz
     from memorytalker.model.inference import implausible_motion
 
     check_output_path(args.output)        # before any work: a bad path fails at once

@@ -25,10 +25,6 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-# TEMPORARY (issue 20): memorytalker/cli.py still builds the export parser from this module
-# (export.add_export_arguments); wiring it to memorytalker.commands.export deletes this line and
-# its ignore_imports entry in pyproject.toml (an upward import: commands is the layer above).
-from memorytalker.commands.export import add_arguments as add_export_arguments
 from memorytalker.errors import ExportError, MemoryTalkerError
 from memorytalker.media import gltf, render
 from memorytalker.media.arkit import arkit_face_for, arkit_format, export_arkit, parse_timecode, timecode_rate
@@ -51,7 +47,7 @@ if TYPE_CHECKING:  # pragma: no cover
 log = logging.getLogger(__name__)
 
 __all__ = ["ExportPlan", "Pane", "parse_pane", "export_command", "shell_join", "clip_label",
-           "write_exports", "run_export", "add_export_arguments"]
+           "write_exports", "run_export"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, cast
 
 import torch
@@ -40,7 +40,7 @@ def learning_rate(tc: TrainConfig, epoch: int) -> float:
     return tc.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * epoch / max(tc.epochs, 1))))
 
 
-def gradient_shares(terms: dict[str, torch.Tensor], params: list[torch.Tensor]) -> dict[str, float]:
+def gradient_shares(terms: dict[str, torch.Tensor], params: Sequence[torch.Tensor]) -> dict[str, float]:
     """Each weighted loss term's share of the gradient: ``||grad term|| / sum_k ||grad term_k||``
     over the trainable parameters (the graph is kept for the step's own backward)."""
     norms = {}
@@ -55,7 +55,7 @@ def gradient_shares(terms: dict[str, torch.Tensor], params: list[torch.Tensor]) 
 
 
 def fit(objective: nn.Module, plan: EpochPlan, optimizer: torch.optim.Optimizer, *, tc: TrainConfig,
-        params: list[torch.Tensor], first_epoch: int, best: float,
+        params: Sequence[torch.Tensor], first_epoch: int, best: float,
         validate: Callable[[], dict[str, float]], folder: StageFolder, dist_info: Dist,
         report: EpochReport, progress: Progress, on_improved: Callable[[], None] | None = None) -> float:
     """Epochs ``first_epoch .. tc.epochs - 1`` of one stage; returns the best validation MSE.

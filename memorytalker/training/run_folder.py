@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.model import MemoryTalker
 from memorytalker.model.checkpoint import save_checkpoint
 from memorytalker.utils.files import atomic_output
 
@@ -121,7 +122,7 @@ class StageFolder:
     the stage's start), the log lines and the training state."""
 
     path: Path
-    model: nn.Module
+    model: MemoryTalker
     template: np.ndarray
     triangles: np.ndarray | None
     info: dict[str, Any]

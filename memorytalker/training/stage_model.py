@@ -36,6 +36,8 @@ from memorytalker.model.speech import HubertFrontEnd, clean_hubert_config
 from memorytalker.phonetics.phones import PHONES
 
 if TYPE_CHECKING:
+    from transformers import HubertModel
+
     from memorytalker.backbones.hubert import HubertBackbone
 
 __all__ = ["StageModel", "build_stage1_model", "load_stage2_model", "set_trainable", "start_style",
@@ -86,8 +88,7 @@ def build_stage1_model(run: RunConfig, train_ds: Any) -> StageModel:
                                   "backbone": to_dict(bb_cfg)}, "model")
     model = MemoryTalker(cfg)
     if release:
-        _load_pretrained_hubert(model, hubert)
-        backbone = HubertFrontEnd(model.hubert)
+        backbone = HubertFrontEnd(_load_pretrained_hubert(model, hubert))
         model.set_identity_style()  # the release's stage 1 has no style: w_s = 1 exactly
     else:
         _init_style_near_identity(model)  # a stage-1 checkpoint then decodes with w_s ~= 1
@@ -162,16 +163,17 @@ def _init_style_near_identity(model: MemoryTalker) -> None:
             model.scale_head.weight.fill_(1.0 / (n * 2.0 * s2))
 
 
-def _load_pretrained_hubert(model: MemoryTalker, backbone: HubertBackbone) -> None:
+def _load_pretrained_hubert(model: MemoryTalker, backbone: HubertBackbone) -> HubertModel:
     """Copy the pretrained HuBERT (a loaded HubertBackbone) into a release-variant model; its
     CTC head too when it has one of the model's slot count (``hubert-base-ls960`` has none:
-    the head then starts random, as in the release)."""
+    the head then starts random, as in the release); returns the model's HuBERT."""
     assert model.hubert is not None   # the release variant holds one
     model.hubert.load_state_dict(backbone.encoder.state_dict())
     head = getattr(backbone.module, "lm_head", None)
     if head is not None and tuple(head.weight.shape) == tuple(model.content_head.weight.shape):
         with torch.no_grad():
             model.content_head.load_state_dict(head.state_dict())
+    return model.hubert
 
 
 def _asset_for(dataset: Any, first: Any) -> tuple[np.ndarray, np.ndarray | None]:

@@ -30,7 +30,6 @@ finished epochs stay, resumable.
 
 from __future__ import annotations
 
-import importlib
 import json
 import logging
 import math
@@ -76,12 +75,6 @@ from memorytalker.utils.files import check_output_path, removing_new_empty_dirs
 from memorytalker.utils.progress import terminal_progress
 
 log = logging.getLogger(__name__)
-
-# TEMPORARY (issue 20): the name memorytalker/cli.py calls until it is wired to
-# memorytalker.commands.train (add_arguments, run); delete this line then (imported by name,
-# not by an import statement, as it points up a layer).
-add_train_arguments = importlib.import_module("memorytalker.commands.train").add_arguments
-
 
 def seed_everything(seed: int) -> None:
     random.seed(seed)
