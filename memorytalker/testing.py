@@ -7,15 +7,27 @@ small MemoryTalker checkpoint on the bundled face asset (or a given template) to
 
 from __future__ import annotations
 
+import dataclasses
+import multiprocessing
+import os
+import pickle
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 
+from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig
 from memorytalker.media.audio import SAMPLE_RATE
+from memorytalker.media.face import load_face_asset
+from memorytalker.studio.jobs import SyncRunner
 
 
 def tiny_hubert_dir(path: str | Path, hidden: int = 32) -> Path:
     """Save a tiny random ``HubertModel`` (50 Hz, ``hidden``-d) to ``path``; returns it."""
+    # torch and transformers (~4 s) load when a model is made: process-pool workers import
+    # this module by name (worker_task), and tests import it for its small helpers
     import torch
     from transformers import HubertConfig, HubertModel
 
@@ -34,8 +46,6 @@ def tiny_hubert_dir(path: str | Path, hidden: int = 32) -> Path:
 
 def tiny_model_config(n_vertices: int, hubert_dir: str | Path, hidden: int = 32, n_slots: int = 8,
                       slot_labels: list[str] | None = None):
-    from memorytalker.config import BackboneConfig, ModelConfig, StyleEncoderConfig
-
     return ModelConfig(
         n_vertices=n_vertices, n_slots=n_slots, channels=16, kappa=4.0, heads=2, ffn=32, dropout=0.0,
         backbone=BackboneConfig(name="hubert", path=str(hubert_dir), hidden_dim=hidden),
@@ -57,9 +67,7 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
         n_slots: memory slots (checkpoints of other slot counts: overrides across models).
         model_options: other ``ModelConfig`` fields (e.g. ``{"memory_skip": True}``).
     """
-    import dataclasses
-
-    import torch
+    import torch  # lazy, as in tiny_hubert_dir (the model modules import torch too)
 
     from memorytalker.model import MemoryTalker
     from memorytalker.model.checkpoint import save_checkpoint
@@ -67,8 +75,6 @@ def tiny_checkpoint(directory: str | Path, template: np.ndarray | None = None,
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     if template is None:
-        from memorytalker.media.face import load_face_asset
-
         asset = load_face_asset()
         template, triangles = asset.neutral, asset.triangles
     hub = tiny_hubert_dir(directory / "hubert")
@@ -114,10 +120,6 @@ def tiny_faceformer_corpus(root: str | Path, n_vertices: int = 24, seconds: floa
     train subjects have sentences 1-3, val/test subjects sentences 21-22; BIWI (``F2_e01``
     names): train sentences 1-3, val 33, test 37-38 of the same subjects.
     """
-    import pickle
-
-    import soundfile as sf
-
     root = Path(root)
     (root / "wav").mkdir(parents=True, exist_ok=True)
     (root / "vertices_npy").mkdir(exist_ok=True)
@@ -159,8 +161,6 @@ def tone(seconds: float, sr: int = SAMPLE_RATE, f0: float = 190.0, channels: int
 
 def write_tone(path: str | Path, seconds: float, f0: float = 190.0, sr: int = SAMPLE_RATE) -> Path:
     """Write :func:`tone` as a float WAV file at ``sr`` Hz; returns the path."""
-    import soundfile as sf
-
     sf.write(str(path), tone(seconds, sr, f0), sr)
     return Path(path)
 
@@ -194,8 +194,6 @@ class ManualRunner:
         callback()
 
     def run(self, index: int = 0) -> None:
-        from memorytalker.studio.jobs import SyncRunner
-
         fn, on_done, on_error, _ = self.jobs.pop(index)
         SyncRunner().submit(fn, on_done, on_error)
 
@@ -208,8 +206,6 @@ def alsa_null_env(directory: str | Path) -> dict | None:
     """Environment for a subprocess whose ALSA default device is the null device (PortAudio
     then opens streams without a sound card; they are not paced in real time), or None when
     this machine has no ALSA configuration."""
-    import os
-
     if not os.path.exists("/usr/share/alsa/alsa.conf"):
         return None
     conf = Path(directory) / "asound.conf"
@@ -238,11 +234,6 @@ def worker_task(item: tuple[str, float]) -> str:
     it by name). ``(what, seconds)``: sleep, then ``"ok"`` returns the name of the worker
     process, ``"raise"`` raises ValueError, a signal name (``"SIGSEGV"``, ``"SIGKILL"``) makes
     the worker kill itself with that signal, ``"exit"`` leaves with status 3."""
-    import multiprocessing
-    import os
-    import signal
-    import time
-
     what, seconds = item
     time.sleep(seconds)
     if what == "raise":

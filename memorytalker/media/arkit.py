@@ -43,14 +43,21 @@ import csv
 import json
 import logging
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.fft import dct, idct
+from scipy.linalg import cholesky, solve_triangular
+from scipy.optimize import lsq_linear
 
 from memorytalker.errors import ExportError, TemplateError
+from memorytalker.media.face import bundled_face_for
+from memorytalker.model.vertex_track import frame_blocks, vertex_frames
+from memorytalker.utils.files import atomic_output, check_output_path
 
 if TYPE_CHECKING:  # pragma: no cover
     from memorytalker.model.clip import MotionClip
@@ -118,8 +125,6 @@ def arkit_format(path: str | Path) -> str:
 def arkit_face_for(n_vertices: int):
     """The bundled face asset when a model's mesh has its topology (``n_vertices``) and hence
     its ARKit basis, else None (another mesh: use a per-clip basis, ``memorytalker.media.gltf``)."""
-    from memorytalker.media.face import bundled_face_for
-
     face = bundled_face_for(n_vertices)
     if face is None or not set(ARKIT_NAMES) <= set(face.blendshape_names):
         return None
@@ -175,8 +180,6 @@ class ArkitSolver:
     """
 
     def __init__(self, face, *, smoothness: float = 0.0) -> None:
-        from scipy.linalg import cholesky
-
         missing = [n for n in ARKIT_NAMES if n not in face.blendshape_names]
         if missing:
             raise TemplateError(f"the face asset has no ARKit shape(s) {', '.join(missing)}")
@@ -219,9 +222,6 @@ class ArkitSolver:
         return np.concatenate(out) if out else np.zeros((0, self._b.shape[0]))
 
     def _solve_rhs(self, rhs: np.ndarray, fast: bool) -> np.ndarray:
-        from scipy.linalg import solve_triangular
-        from scipy.optimize import lsq_linear
-
         t = rhs.shape[0]
         if fast:
             return self._solve_smooth(rhs, np.zeros_like(rhs), tol=1e-6).astype(np.float32)
@@ -242,8 +242,6 @@ class ArkitSolver:
         (eigenvectors of G), so an iteration costs two (T, 52) x (52, 52) products and two
         DCTs. Stops when the primal and dual residuals are below ``tol`` (weight units).
         """
-        from scipy.fft import dct, idct
-
         t, m = rhs.shape
         lam = self.smoothness * self._g if t > 1 else 0.0
         eig, vec = self._eig
@@ -276,8 +274,6 @@ class ArkitSolver:
         :class:`~memorytalker.model.vertex_track.VertexTrack`) around ``template`` (V, 3);
         with the errors (``fast``: see :meth:`solve`). The vertices are read block by block,
         twice (solve, then errors): a 10-minute clip's (T, V, 3) never exists in memory."""
-        from memorytalker.model.vertex_track import frame_blocks, vertex_frames
-
         v = vertex_frames(vertices)
         tpl = np.asarray(template, dtype=np.float32)
         if tuple(tpl.shape) != tuple(v.shape[1:]):
@@ -330,8 +326,6 @@ def timecode_rate(fps: float) -> int:
 def parse_timecode(text: str, rate: int) -> int:
     """``HH:MM:SS:FF`` (a time of day, ``FF`` frames at ``rate``) -> frames since midnight at
     ``rate``. Raises ExportError naming the problem."""
-    import re
-
     m = re.fullmatch(r"\s*(\d{1,2}):(\d{2}):(\d{2}):(\d{2})\s*", str(text))
     if m is None:
         raise ExportError(f"timecode {text!r} is not HH:MM:SS:FF (e.g. 14:03:27:00)")
@@ -372,8 +366,6 @@ def write_live_link_csv(path: str | Path, weights: np.ndarray, fps: float, *,
     """Write (T, 52) curves (ARKit order) at ``fps`` as a Live Link Face CSV in the app's layout
     (module doc); atomic (no partial file). ``timecode_start``: the first frame's
     ``HH:MM:SS:FF`` (frames at the clip's :func:`timecode_rate`; default midnight)."""
-    from memorytalker.utils.files import atomic_output
-
     w = _check_weights(weights) + 0.0           # + 0.0: no "-0.0000000000"
     start = 0 if timecode_start is None else parse_timecode(timecode_start, timecode_rate(fps))
     rotations = ",0.0000000000" * len(ROTATIONS)
@@ -408,8 +400,6 @@ def write_arkit_json(path: str | Path, fit: ArkitFit, *, extra: Mapping[str, Any
     ``{"format": "memorytalker-arkit", "version": 1, "fps", "names" [52], "n_frames",
     "weights" [[52] x T], "fit" {...}, ...extra}``.
     """
-    from memorytalker.utils.files import atomic_output
-
     w = _check_weights(fit.weights)
     doc = {"format": "memorytalker-arkit", "version": 1, "fps": fit.fps, "names": list(fit.names),
            "n_frames": int(w.shape[0]), "weights": np.round(w, 6).tolist(), "fit": fit.report()}
@@ -430,8 +420,6 @@ def write_audio2face_json(path: str | Path, weights: np.ndarray, fps: float, *,
     (:data:`A2F_NAMES`), ``weightMat`` (T x 52, 7 decimals), ``joints`` [] and ``rotations`` /
     ``translations`` one empty list per frame (the model moves no jaw or eye joint: its jaw
     motion is in the blendshapes)."""
-    from memorytalker.utils.files import atomic_output
-
     w = _check_weights(weights)
     order = [ARKIT_NAMES.index(n) for n in A2F_NAMES]
     rows = np.round(w[:, order], 7) + 0.0
@@ -468,8 +456,6 @@ def export_arkit(result: MotionClip, path: str | Path, *, smoothness: float = 0.
     Raises ExportError for another suffix, a bad timecode, a mesh without the ARKit basis, or
     bad vertices; the destination is checked before the (seconds-long) solve.
     """
-    from memorytalker.utils.files import check_output_path
-
     dest = check_output_path(path)
     kind = arkit_format(dest)
     fps = float(result.fps)

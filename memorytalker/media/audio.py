@@ -9,14 +9,19 @@ that concurrent processes can corrupt).
 from __future__ import annotations
 
 import logging
+import math
 import os
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 
 from memorytalker.errors import AudioError
+from memorytalker.media.ffmpeg import decode_audio, probe_audio_stream
+from memorytalker.utils.files import check_input_file
 
 log = logging.getLogger(__name__)
 
@@ -44,11 +49,11 @@ def n_frames_for(num_samples: int, fps: float = 30.0, sr: int = SAMPLE_RATE) -> 
 def _resample(wav: np.ndarray, sr: int, target: int) -> np.ndarray:
     if sr == target:
         return wav
-    from math import gcd
-
+    # scipy.signal takes 1-2 s to import; the CLI's parser and the studio's window import this
+    # module (through model.inference), and resampling is the rare path
     from scipy.signal import resample_poly
 
-    g = gcd(int(sr), int(target))
+    g = math.gcd(int(sr), int(target))
     return resample_poly(wav, target // g, int(sr) // g).astype(np.float32)
 
 
@@ -124,8 +129,6 @@ def _wav_layout(path: Path) -> tuple[int, int] | None:
     chunk, and the frames the bytes from there to the end of the file would hold when they are
     not further chunks (a header that claims less than the file holds); ``room == declared``
     for a consistent file. None: not a plain WAV, or a streamed one whose header holds no size."""
-    import struct
-
     def chunks_to_end(fh, pos: int, end: int) -> bool:
         """True when the bytes from ``pos`` to ``end`` are well-formed RIFF chunks."""
         while pos + 8 <= end:
@@ -178,8 +181,6 @@ def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
     Raises AudioError. :func:`load_audio` runs it first; the studio runs it before it starts
     a job, so a broken file is refused at once.
     """
-    from memorytalker.utils.files import check_input_file
-
     p = check_input_file(path, AudioError, "audio")      # a name too long for any file, a pipe
     if not p.exists():
         raise AudioError(f"{p}: no such file")
@@ -189,8 +190,6 @@ def probe_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS):
         raise AudioError(f"{p}: not a regular file (a device or a pipe?)")
     if p.stat().st_size == 0:
         raise AudioError(f"{p}: the file is empty (0 bytes)")
-    import soundfile as sf
-
     try:
         info = _file_info(sf.info(str(p)))
     except Exception as err:
@@ -238,8 +237,6 @@ def _channels_text(n: int) -> str:
 def audio_file_info(path: str | os.PathLike[str]) -> AudioFileInfo | None:
     """The file's own sample rate, channels and length (libsndfile header), or None when
     libsndfile cannot read the header (formats :func:`load_audio` hands to ffmpeg)."""
-    import soundfile as sf
-
     try:
         return _file_info(sf.info(str(path)))
     except Exception as err:  # noqa: BLE001 - not a libsndfile format / not audio
@@ -254,8 +251,6 @@ def source_format(path: str | os.PathLike[str]) -> AudioFileInfo | None:
     info = audio_file_info(path)
     if info is not None:
         return info
-    from memorytalker.media.ffmpeg import probe_audio_stream
-
     probed = probe_audio_stream(path)
     if probed is None:
         return None
@@ -310,13 +305,9 @@ def load_audio(path: str | Path, *, max_seconds: float = MAX_SECONDS) -> np.ndar
     p = Path(path)
     info = probe_audio(p, max_seconds=max_seconds)
     if info is None:
-        from memorytalker.media.ffmpeg import decode_audio
-
         data, sr = decode_audio(p, max_seconds)
         channels = data.shape[1]
     else:
-        import soundfile as sf
-
         try:
             data, sr = sf.read(str(p), dtype="float32", always_2d=True)   # (N, C), C from the header
         except Exception as err:
@@ -427,9 +418,7 @@ def htk_mel_filterbank(n_mels: int = N_MELS, sr: int = SAMPLE_RATE, n_fft: int =
     torchaudio's ``melscale_fbanks(mel_scale="htk", norm=None)`` for 0 Hz .. sr/2, computed
     with the same float32 torch operations (so the release's mel is matched bit for bit).
     """
-    import math
-
-    import torch
+    import torch  # loaded with a model: the CLI's parser and the studio's window import this module
 
     all_freqs = torch.linspace(0, sr // 2, n_fft // 2 + 1)
     m_max = 2595.0 * math.log10(1.0 + (sr // 2) / 700.0)
@@ -450,7 +439,7 @@ def release_log_mel(wav):
     normalisation. F = 1 + N // 160 frames at 100 Hz. Feed it the *normalised* waveform
     (:func:`normalise_waveform`), as the release does. Torch in, torch out (float32).
     """
-    import torch
+    import torch  # loaded with a model: the CLI's parser and the studio's window import this module
 
     x = torch.as_tensor(wav, dtype=torch.float32)
     single = x.dim() == 1

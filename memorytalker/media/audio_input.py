@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import soxr
 
 from memorytalker.errors import AudioInputError
 from memorytalker.media.audio import SAMPLE_RATE, load_audio, validate_waveform
@@ -76,7 +77,7 @@ class InputDevice:
 def _sounddevice():
     """The sounddevice module; AudioInputError when PortAudio is missing."""
     try:
-        import sounddevice as sd
+        import sounddevice as sd  # here: OSError without PortAudio (a module import would fail)
     except OSError as err:  # PortAudio library not found
         raise AudioInputError(f"no audio input: PortAudio is not available ({err})") from None
     return sd
@@ -273,8 +274,6 @@ class MicrophoneSource(AudioSource):
             try:
                 stream = self._open(SAMPLE_RATE)
             except Exception:  # noqa: BLE001 - the device cannot do 16 kHz: resample
-                import soxr
-
                 stream = self._open(self._device_rate)
                 self._resampler = soxr.ResampleStream(self._device_rate, SAMPLE_RATE, 1, dtype="float32")
             stream.start()

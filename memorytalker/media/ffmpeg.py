@@ -8,11 +8,13 @@ corpus, video export.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 
 from memorytalker.errors import AudioError, ExportError, MemoryTalkerError
 
@@ -25,7 +27,7 @@ DECODE_TIMEOUT_S = 300.0
 def ffmpeg_exe() -> str:
     """Path of the ffmpeg binary bundled with imageio-ffmpeg."""
     try:
-        import imageio_ffmpeg
+        import imageio_ffmpeg  # here: a missing package is this message, not an ImportError
     except ImportError as err:  # pragma: no cover - a declared dependency
         raise MemoryTalkerError("ffmpeg is needed: install the imageio-ffmpeg package "
                                 "(pip install imageio-ffmpeg)") from err
@@ -41,8 +43,6 @@ def decode_audio(path: str | Path, max_seconds: float) -> tuple[np.ndarray, int]
     to be longer). Decoded by ffmpeg into a temporary float WAV that soundfile reads.
 
     Raises AudioError when ffmpeg cannot decode it."""
-    import soundfile as sf
-
     p = Path(path)
     with tempfile.TemporaryDirectory(prefix="memorytalker-decode-") as tmp:
         wav = Path(tmp) / "decoded.wav"
@@ -67,10 +67,6 @@ def probe_audio_stream(path: str | os.PathLike[str]) -> tuple[int, int, float] |
     reads it (any container: m4a, mp3, ...), or None when it has none or ffmpeg cannot read
     it; seconds is the container's duration (10 ms steps; NaN when it does not say). Decodes
     a fifth of a second into a temporary WAV whose header gives rate and channels."""
-    import re
-
-    import soundfile as sf
-
     with tempfile.TemporaryDirectory(prefix="memorytalker-probe-") as tmp:
         wav = Path(tmp) / "head.wav"
         cmd = [ffmpeg_exe(), "-nostdin", "-hide_banner", "-i", str(path), "-map", "0:a:0",

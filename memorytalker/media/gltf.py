@@ -30,8 +30,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import soundfile as sf
+from scipy.linalg import eigh
 
-from memorytalker.errors import ExportError
+from memorytalker.errors import ExportError, TemplateError
+from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver, ErrorStats, arkit_face_for
+from memorytalker.media.audio import audio_file_info
+from memorytalker.media.ffmpeg import write_wav
+from memorytalker.model.vertex_track import frame_blocks, vertex_frames
+from memorytalker.utils.files import atomic_output, check_output_path
 
 if TYPE_CHECKING:  # pragma: no cover
     from memorytalker.model.clip import MotionClip
@@ -95,8 +102,6 @@ class GlbReport:
 def _offset_blocks(v: Any, template: np.ndarray):
     """``(a, b, (b - a, 3V) float64 offsets)`` of ``v`` block by block; ExportError for a
     non-finite vertex (a long clip's offsets never exist in float64 at once)."""
-    from memorytalker.model.vertex_track import frame_blocks
-
     tpl = np.asarray(template, np.float64).reshape(1, -1)
     for a, b, blk in frame_blocks(v):
         x = blk.astype(np.float64).reshape(b - a, -1) - tpl
@@ -111,10 +116,6 @@ def arkit_basis(vertices: np.ndarray, template: np.ndarray, face, *, smoothness:
     of these vertices); returns (basis, ArkitFit). ``vertices``: (T, V, 3) array or
     VertexTrack, read block by block. The error is the fit's: ``template + w @ B`` is what
     a glTF viewer shows."""
-    from memorytalker.errors import TemplateError
-    from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver
-    from memorytalker.model.vertex_track import vertex_frames
-
     solver = ArkitSolver(face, smoothness=smoothness)
     v = vertex_frames(vertices)
     if fit is None or fit.weights.shape[0] != v.shape[0]:
@@ -139,9 +140,6 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
     by block (a 10-minute clip's offsets never exist at once; the sampled frames are kept in
     float32). Raises ExportError for a non-finite vertex.
     """
-    from memorytalker.media.arkit import ErrorStats
-    from memorytalker.model.vertex_track import vertex_frames
-
     v = vertex_frames(vertices)
     tpl = np.asarray(template, dtype=np.float64)
     t, n_v = int(v.shape[0]), int(v.shape[1])
@@ -158,8 +156,6 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
         for c, d in spans[:i + 1]:
             gram[a:b, c:d] = xi @ rows[c:d].astype(np.float64).T
             gram[c:d, a:b] = gram[a:b, c:d].T
-    from scipy.linalg import eigh
-
     n = len(rows)
     top = min(int(max_targets), n)          # the largest eigenpairs only (a 3000 x 3000 U: 72 MB)
     lam, u = eigh(gram, subset_by_index=[n - top, n - 1], driver="evr", overwrite_a=True,
@@ -363,12 +359,6 @@ def export_glb(result: MotionClip, path: str | Path, triangles: np.ndarray, *, a
     Raises ExportError (bad path, no basis, non-finite vertices, unreadable audio); nothing
     is left behind.
     """
-    import soundfile as sf
-
-    from memorytalker.media.arkit import arkit_face_for
-    from memorytalker.model.vertex_track import vertex_frames
-    from memorytalker.utils.files import atomic_output, check_output_path
-
     dest = check_output_path(path)
     if dest.suffix.lower() != ".glb":
         raise ExportError(f"{dest}: a glTF binary must end in .glb")
@@ -409,8 +399,6 @@ def export_glb(result: MotionClip, path: str | Path, triangles: np.ndarray, *, a
         if wav_path is not None:
             with atomic_output(wav_path) as wtmp:
                 if audio_path is not None:
-                    from memorytalker.media.ffmpeg import write_wav
-
                     write_wav(audio_path, wtmp, codec=_wav_codec(audio_path))
                 else:
                     sf.write(str(wtmp), np.clip(wav, -1.0, 1.0), 16000, subtype="PCM_16", format="WAV")
@@ -423,8 +411,6 @@ def export_glb(result: MotionClip, path: str | Path, triangles: np.ndarray, *, a
 def _wav_codec(path: str | Path) -> str:
     """The WAV sample format that keeps ``path``'s precision: 24-bit for 24/32-bit integer
     sources, float for float ones, else 16-bit (lossy containers decode to 16 bits' worth)."""
-    from memorytalker.media.audio import audio_file_info
-
     info = audio_file_info(path)
     sub = info.subtype if info is not None else ""
     if sub in ("PCM_24", "PCM_32"):

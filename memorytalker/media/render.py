@@ -1,5 +1,8 @@
 """One render path for the GUI and for headless export (PyVista/VTK, imported lazily).
 
+PyVista/VTK (about a second) and scipy.sparse are imported inside the functions that draw:
+the studio's window and the exports that draw nothing (npz, ARKit, glTF) import this module.
+
 * :func:`setup_scene` (background and lights) and :class:`FaceScene` (one animated face, its
   material and camera, the mouth centre of the "mouth" preset) are the one scene setup of the
   GUI view and the export: the GUI passes its ``app.vtk_widget.RasterPlotter`` (a pyvista
@@ -31,13 +34,16 @@ import re
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
 
 from memorytalker.errors import ExportError
+from memorytalker.media.face import mouth_center as lip_centroid
 from memorytalker.model.vertex_track import vertex_frames
 from memorytalker.utils import timeline
 
@@ -158,7 +164,7 @@ def camera_position(preset: str | CameraPreset, bounds: Sequence[float], *,
 
 def _incidence(triangles: np.ndarray, n_vertices: int):
     """Sparse (V, F) vertex-face incidence matrix (scipy CSR), for vertex normals."""
-    from scipy import sparse
+    from scipy import sparse  # lazy: see the module docstring
 
     f = triangles.shape[0]
     rows = triangles.reshape(-1)
@@ -366,7 +372,7 @@ class FaceScene:
                  mouth_center: Sequence[float] | None = None, camera: str = "front",
                  show_scalar_bar: bool = False, scalar_title: str = "displacement (mm)",
                  scalar_bar_args: Mapping[str, Any] | None = None) -> None:
-        import pyvista as pv
+        import pyvista as pv  # lazy: see the module docstring
 
         if shading not in ("smooth", "flat"):
             raise ExportError(f"shading must be 'smooth' or 'flat', got {shading!r}")
@@ -384,8 +390,6 @@ class FaceScene:
         self.clim = (float(clim[0]), float(clim[1]))
         center: Sequence[float] | np.ndarray | None = mouth_center
         if center is None:
-            from memorytalker.media.face import mouth_center as lip_centroid
-
             center = lip_centroid(self.template)
         self.mouth_center = None if center is None else np.asarray(center, float)
         self._incidence = _incidence(self.triangles, n_v) if shading == "smooth" else None
@@ -445,7 +449,7 @@ class FaceScene:
         mapper.SelectColorArray(LIT_ARRAY)
         mapper.SetColorModeToDirectScalars()
         mapper.ScalarVisibilityOn()
-        from vtkmodules.vtkRenderingCore import vtkProperty
+        from vtkmodules.vtkRenderingCore import vtkProperty  # lazy: see the module docstring
 
         prop = self.actor.GetProperty()
         self.material = vtkProperty()              # the face's material, lit by us
@@ -484,7 +488,7 @@ class FaceScene:
             return
         base = None
         if self.scalars_enabled:
-            from vtkmodules.util.numpy_support import vtk_to_numpy
+            from vtkmodules.util.numpy_support import vtk_to_numpy  # lazy: see the module docstring
 
             rgba = lut.MapScalars(self.mesh.GetPointData().GetArray(DISPLACEMENT_ARRAY), 1, -1)
             base = vtk_to_numpy(rgba)[:, :3].astype(np.float32) / 255.0
@@ -726,7 +730,7 @@ def apply_lighting(plotter: pv.Plotter, style: str = DEFAULT_LIGHTING) -> None:
     "studio": a headlight plus a key light from the upper left (2 lights; ~2x cheaper than
     "light_kit"'s 5 lights in software GL); "light_kit": pyvista's default; "headlight".
     """
-    import pyvista as pv
+    import pyvista as pv  # lazy: see the module docstring
 
     if style not in LIGHTING_STYLES:
         raise ExportError(f"lighting must be one of {', '.join(LIGHTING_STYLES)}, got {style!r}")
@@ -757,7 +761,7 @@ def make_offscreen_plotter(width: int, height: int, shape: tuple[int, int] = (1,
         ensure_offscreen_rendering()
     else:
         _configure_gl_env()
-    import pyvista as pv
+    import pyvista as pv  # lazy: see the module docstring
 
     rows, cols = int(shape[0]), int(shape[1])
     if rows < 1 or cols < 1 or rows * cols > MAX_PANES:
@@ -781,14 +785,14 @@ class _PixelReader:
     """
 
     def __init__(self, plotter: pv.Plotter) -> None:
-        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray  # lazy: see the module docstring
 
         self.plotter = plotter
         self._arr = vtkUnsignedCharArray()
 
     def __call__(self) -> np.ndarray:
         """(H, W, 3) uint8 view, top row first (valid until the next call)."""
-        from vtkmodules.util.numpy_support import vtk_to_numpy
+        from vtkmodules.util.numpy_support import vtk_to_numpy  # lazy: see the module docstring
 
         rw = self.plotter.ren_win
         assert rw is not None   # a plotter that renders has its window
@@ -832,8 +836,6 @@ def _hex_rgb(color: str) -> tuple[int, int, int]:
 
 
 def _strip_font(size: int):
-    from PIL import ImageFont
-
     try:
         return ImageFont.load_default(size=size)
     except (TypeError, OSError):  # Pillow without FreeType: the bitmap font
@@ -918,8 +920,6 @@ class InternalsStrip:
     def _draw_labels(self, base: np.ndarray, n: int, slot_labels: Sequence[str] | None,
                      color: str, bars_x0: int, bars_w: int, top_w: float) -> np.ndarray:
         """The static labels: colour band, titles, slot names, time-axis ends."""
-        from PIL import Image, ImageDraw
-
         img = Image.fromarray(base)
         d = ImageDraw.Draw(img)
         font = _strip_font(10)
@@ -950,8 +950,6 @@ class InternalsStrip:
         img[y0:y0 + self._inner_h, x0:x0 + self.heat_w] = self._heat[:, t + self._cols]
         img[y0:y0 + self._inner_h, x0 + self._playhead] = (220, 40, 40)
         if self.labelled:   # the current time under the playhead
-            from PIL import Image, ImageDraw
-
             y = y0 + self._inner_h + 1
             band = Image.fromarray(img[y:, x0:x0 + self.heat_w])
             ImageDraw.Draw(band).text((self._playhead, 0), f"{t / self.fps:.2f} s",
@@ -999,8 +997,6 @@ def render_frames(results: Sequence[MotionClip], triangles: np.ndarray | Sequenc
     ``strip_labels``: label the strip (titles, ``slot_labels``, time axis, a band in the
     pane's colour from ``pane_colors``) when it has room (see :class:`InternalsStrip`).
     """
-    import time
-
     results = list(results)
     if len(results) > MAX_PANES:
         raise ExportError(f"at most {MAX_PANES} clips side by side, got {len(results)}")

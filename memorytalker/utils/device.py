@@ -1,4 +1,8 @@
-"""The compute device every command takes (``--device cpu|cuda``), checked once, in one place."""
+"""The compute device every command takes (``--device cpu|cuda``), checked once, in one place.
+
+torch is imported inside the functions that use it: :func:`add_device_argument` serves the
+CLI's parser (through :mod:`memorytalker.model.decode_options`), which must not load torch.
+"""
 
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ def resolve_device(name: str | None = None) -> torch.device:
 
     Raises MemoryTalkerError for an unknown name or ``cuda`` without a usable GPU.
     """
-    import torch
+    import torch  # lazy: see the module docstring
 
     if name is None:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -56,7 +60,7 @@ SMALL_OP_THREADS = 1
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with at most ``n`` intra-op torch threads (the calling thread's setting),
     restoring the previous count after it."""
-    import torch
+    import torch  # lazy: see the module docstring
 
     before = torch.get_num_threads()
     if before <= n:
@@ -72,7 +76,7 @@ def torch_threads(n: int) -> Iterator[None]:
 def limit_torch_threads(n: int = STUDIO_TORCH_THREADS) -> None:
     """Run torch ops issued from the calling thread with ``n`` intra-op threads (an OpenMP
     setting of that thread only; other threads keep theirs)."""
-    import torch
+    import torch  # lazy: see the module docstring
 
     if torch.get_num_threads() != int(n):
         torch.set_num_threads(int(n))

@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from memorytalker.errors import ExportError, MemoryTalkerError
+from memorytalker.utils.signals import signals_deferred
 
 log = logging.getLogger(__name__)
 
@@ -415,8 +416,6 @@ class _OutputSet:
             discard()
 
     def commit(self) -> None:
-        from memorytalker.utils.signals import signals_deferred
-
         with signals_deferred():          # all of them, or (a signal) none
             for i, (dest, commit, _discard) in enumerate(self.pending):
                 try:

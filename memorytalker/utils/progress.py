@@ -11,10 +11,13 @@ caller turns :class:`Cancelled` into whatever its layer needs (export: ``ExportC
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable
 from typing import TextIO
+
+from tqdm.auto import tqdm
 
 __all__ = ["Cancelled", "Progress", "NullProgress", "TqdmProgress", "CallbackProgress",
            "terminal_progress"]
@@ -96,8 +99,6 @@ class TqdmProgress(Progress):
         self._cancel = cancel_event
 
     def start(self, total: int, label: str = "") -> None:
-        from tqdm.auto import tqdm
-
         super().start(total, label)
         self.close()
         self._bar = tqdm(total=self.total, desc=self.label or None, unit=self._unit,
@@ -116,8 +117,6 @@ class TqdmProgress(Progress):
     def write(self, text: str) -> bool:
         if self._bar is None or self._bar.disable:    # no bar (not a terminal: tqdm's default)
             return False
-        import sys
-
         self._bar.write(str(text), file=self._file or sys.stderr)   # stdout stays the result's
         return True
 
