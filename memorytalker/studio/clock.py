@@ -12,8 +12,10 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from memorytalker.media.audio import SAMPLE_RATE
 
@@ -30,7 +32,7 @@ class Clock:
     name = "clock"
     audible = False
 
-    def start(self, wav: np.ndarray | None, sr: int, at_s: float, speed: float = 1.0) -> None:
+    def start(self, wav: npt.NDArray[np.float32] | None, sr: int, at_s: float, speed: float = 1.0) -> None:
         raise NotImplementedError
 
     def stop(self) -> None:
@@ -55,7 +57,7 @@ class TimerClock(Clock):
         self._speed = 1.0
         self._running = False
 
-    def start(self, wav: np.ndarray | None, sr: int, at_s: float, speed: float = 1.0) -> None:
+    def start(self, wav: npt.NDArray[np.float32] | None, sr: int, at_s: float, speed: float = 1.0) -> None:
         self._t0 = self._now()
         self._at = float(at_s)
         self._speed = float(speed)
@@ -86,7 +88,7 @@ class AudioClock(Clock):
     MAX_DRIFT_S = 0.5   # beyond this the device time is not trusted (e.g. an unpaced null sink)
 
     def __init__(self) -> None:
-        import sounddevice as sd  # OSError when PortAudio is missing
+        import sounddevice as sd  # here: OSError when PortAudio is missing (the TimerClock fallback)
 
         self._sd = sd
         dev = sd.query_devices(kind="output")  # PortAudioError / ValueError without a device
@@ -94,7 +96,7 @@ class AudioClock(Clock):
             raise OSError("no audio output device")
         self.device_name = str(dev.get("name", "default")) if isinstance(dev, dict) else "default"
         self._stream = None
-        self._wav: np.ndarray | None = None
+        self._wav: npt.NDArray[np.float32] | None = None
         self._sr = SAMPLE_RATE
         self._next = 0              # next sample to hand to the device
         self._mark = (0, 0.0)       # (sample index, DAC time) of the last buffer start
@@ -103,7 +105,8 @@ class AudioClock(Clock):
         self._fallback_t0 = 0.0
         self._warned = False
 
-    def _callback(self, outdata, frames, time_info, status) -> None:  # audio thread
+    def _callback(self, outdata: npt.NDArray[np.float32], frames: int, time_info: Any,
+                  status: Any) -> None:  # audio thread: (frames, 1) out; sounddevice's cffi structs
         wav = self._wav
         start = self._next                 # negative: silence until the clip's sample 0
         lead = min(frames, max(0, -start))
@@ -117,7 +120,7 @@ class AudioClock(Clock):
         with self._lock:
             self._mark = (start, dac)
 
-    def start(self, wav: np.ndarray | None, sr: int, at_s: float, speed: float = 1.0) -> None:
+    def start(self, wav: npt.NDArray[np.float32] | None, sr: int, at_s: float, speed: float = 1.0) -> None:
         self.stop()
         sd = self._sd
         self._wav = np.ascontiguousarray(wav if wav is not None else np.zeros(1, np.float32),
@@ -141,7 +144,7 @@ class AudioClock(Clock):
             except Exception:  # device vanished; the clock is stopped anyway
                 log.debug("closing the audio stream failed", exc_info=True)
 
-    def position_of(self, stream) -> float:
+    def position_of(self, stream: Any) -> float:   # a sounddevice.OutputStream (untyped)
         with self._lock:
             sample, dac = self._mark
         try:

@@ -27,28 +27,45 @@ use their common prefix only (:class:`ErrorTrack`, :func:`live_errors`,
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+import os
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
+from memorytalker.data.datasets import Sequence as DatasetSequence
+from memorytalker.data.datasets import TalkingFaceDataset, open_dataset
 from memorytalker.errors import DatasetError, MemoryTalkerError, TemplateError
-from memorytalker.model.inference import Overrides
+from memorytalker.evaluation.metrics import MetricInputError, fve, lve
+from memorytalker.media.audio import load_audio
+from memorytalker.media.export import Pane, pane_record
+from memorytalker.media.face import bundled_face_for
+from memorytalker.model.decode_options import DecodeOptions
+from memorytalker.model.inference import ClipFeatures, Engine, InferenceResult, Overrides
+from memorytalker.model.release_import import import_release_cached
 from memorytalker.model.vertex_track import vertex_frames
 from memorytalker.studio.clock import Clock, TimerClock
+from memorytalker.studio.jobs import Runner
 from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
 from memorytalker.utils import timeline
 from memorytalker.utils.events import Observable
 
 if TYPE_CHECKING:  # pragma: no cover
-    from memorytalker.data.datasets import Sequence as DatasetSequence
     from memorytalker.model.clip import MotionClip
-    from memorytalker.model.inference import ClipFeatures, Engine, InferenceResult
+    from memorytalker.model.vertex_track import VertexTrack
     from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
+
+#: A prediction pane's dataset sequence and the dataset it came from (to predict it again).
+_DatasetItem = tuple[DatasetSequence, TalkingFaceDataset]
+#: What a pane's recompute job returns: ``(result, features)``, or for a prediction pane
+#: ``(source, error track)``.
+_Recomputed = tuple["InferenceResult", "ClipFeatures"] | tuple["ComparisonSource", "ErrorTrack"]
 
 __all__ = [
     "MAX_SOURCES",
@@ -88,9 +105,9 @@ class ComparisonSource:
 
     name: str
     result: InferenceResult | None = None
-    gt_vertices: np.ndarray | None = None
+    gt_vertices: npt.NDArray[np.float32] | None = None
     audio_path: Path | None = None
-    triangles: np.ndarray | None = None
+    triangles: npt.NDArray[np.integer[Any]] | None = None
     gt_fps: float = 30.0
 
     def __post_init__(self) -> None:
@@ -98,12 +115,12 @@ class ComparisonSource:
             raise ValueError(f"comparison source {self.name!r} has neither a result nor ground truth")
 
     @property
-    def vertices(self) -> Any:
+    def vertices(self) -> np.ndarray | VertexTrack:
         """(T, V, 3) metres shown in the pane (array-like, see :func:`vertices_of`)."""
         return vertices_of(self.result if self.result is not None else self.gt_vertices)
 
     @property
-    def template(self) -> np.ndarray | None:
+    def template(self) -> npt.NDArray[np.float32] | None:
         """(V, 3) the prediction's template; None for a ground truth alone (not known here)."""
         return None if self.result is None else self.result.template
 
@@ -128,11 +145,12 @@ class ComparisonSource:
                                 self.audio_path, self.triangles, self.gt_fps)
 
 
-def vertices_of(source: Any) -> Any:
+def vertices_of(source: MotionClip | npt.ArrayLike | None) -> np.ndarray | VertexTrack:
     """(T, V, 3) vertices of a source (InferenceResult, ComparisonSource, Sequence or array):
     a numpy array, or a result's lazy :class:`~memorytalker.model.vertex_track.VertexTrack`
-    (index it by frame; ``np.asarray`` makes the whole array)."""
-    a = vertex_frames(source)
+    (index it by frame; ``np.asarray`` makes the whole array). TemplateError for anything
+    that is not (T, V, 3) with T >= 1 (None included)."""
+    a: np.ndarray | VertexTrack = vertex_frames(source)
     if len(a.shape) != 3 or a.shape[-1] != 3 or a.shape[0] == 0:
         raise TemplateError(f"a comparison source needs vertices of shape (T, V, 3) with T >= 1, got {a.shape}")
     return a
@@ -162,13 +180,13 @@ def align_lengths(results: Any) -> int:
     return timeline.common_length(lengths)
 
 
-def frame_of(result: MotionClip | np.ndarray, frame: int) -> np.ndarray:
+def frame_of(result: MotionClip | npt.ArrayLike, frame: int) -> np.ndarray:
     """(V, 3) vertices of ``result`` at shared-clock frame ``frame``.
 
     The index is clamped to ``[0, T-1]``: past its end a source holds its last frame.
     """
     v = vertices_of(result)
-    return v[timeline.held_frame(frame, v.shape[0])]
+    return np.asarray(v[timeline.held_frame(frame, v.shape[0])])
 
 
 def frame_at_time(time_s: float, fps: float, n_frames: int) -> int:
@@ -177,22 +195,21 @@ def frame_at_time(time_s: float, fps: float, n_frames: int) -> int:
     return timeline.frame_at_time(time_s, fps, n_frames)
 
 
-def per_vertex_error_mm(pred: Any, gt: Any) -> np.ndarray:
+def per_vertex_error_mm(pred: npt.ArrayLike, gt: npt.ArrayLike) -> npt.NDArray[np.float32]:
     """(V,) float32 Euclidean error per vertex in millimetres (inputs (V, 3) metres).
 
     For the error colour map: ``1000 * ||pred[v] - gt[v]||``.
     """
-    from memorytalker.evaluation.metrics import MetricInputError
-
     p = np.asarray(pred, dtype=np.float64)
     g = np.asarray(gt, dtype=np.float64)
     if p.ndim != 2 or p.shape[-1] != 3 or p.shape != g.shape:
         raise MetricInputError(f"per_vertex_error_mm: expected two (V, 3) arrays of equal shape, "
                                f"got {p.shape} and {g.shape}")
-    return (np.linalg.norm(p - g, axis=-1) * 1000.0).astype(np.float32)
+    return np.asarray(np.linalg.norm(p - g, axis=-1) * 1000.0, dtype=np.float32)
 
 
-def live_errors(pred: Any, gt: Any, lip_indices: Any, upto_frame: int | None = None) -> dict[str, float]:
+def live_errors(pred: MotionClip | npt.ArrayLike, gt: MotionClip | npt.ArrayLike, lip_indices: npt.ArrayLike,
+                upto_frame: int | None = None) -> dict[str, float]:
     """Running LVE and FVE over frames ``0 .. upto_frame`` (inclusive), via
     :mod:`memorytalker.evaluation.metrics`.
 
@@ -205,8 +222,6 @@ def live_errors(pred: Any, gt: Any, lip_indices: Any, upto_frame: int | None = N
     Returns:
         ``{"lve": m^2, "fve": m^2, "frames": number of frames used}``.
     """
-    from memorytalker.evaluation.metrics import MetricInputError, fve, lve
-
     p = vertices_of(pred)
     g = vertices_of(gt)
     if p.shape[1:] != g.shape[1:]:
@@ -222,8 +237,8 @@ class GroundTruthClip:
     ``template`` (V, 3) m, ``fps``. Has no internals (no key address). A
     :class:`~memorytalker.model.clip.MotionClip`."""
 
-    vertices: np.ndarray
-    template: np.ndarray
+    vertices: npt.NDArray[np.float32]
+    template: npt.NDArray[np.float32]
     fps: float
 
     @property
@@ -241,12 +256,13 @@ class ErrorTrack:
     :mod:`memorytalker.evaluation.metrics`; ``lve`` is NaN without lip indices).
     """
 
-    per_vertex_mm: np.ndarray
-    lve: np.ndarray
-    fve: np.ndarray
+    per_vertex_mm: npt.NDArray[np.float32]
+    lve: npt.NDArray[np.float64]
+    fve: npt.NDArray[np.float64]
 
     @classmethod
-    def compute(cls, pred: np.ndarray, gt: np.ndarray, lip_indices: Any | None) -> ErrorTrack:
+    def compute(cls, pred: npt.ArrayLike, gt: npt.ArrayLike,
+                lip_indices: npt.NDArray[np.integer[Any]] | Sequence[int] | None) -> ErrorTrack:
         p = np.asarray(pred, dtype=np.float64)
         g = np.asarray(gt, dtype=np.float64)
         t = min(p.shape[0], g.shape[0])
@@ -260,7 +276,7 @@ class ErrorTrack:
             lve = np.full(t, np.nan)
         return cls(np.sqrt(sq).astype(np.float32) * 1000.0, lve, fve)
 
-    def at(self, frame: int) -> tuple[np.ndarray, float, float]:
+    def at(self, frame: int) -> tuple[npt.NDArray[np.float32], float, float]:
         """(per-vertex mm (V,), running LVE, running FVE) at ``frame`` (clamped)."""
         i = timeline.held_frame(frame, self.per_vertex_mm.shape[0])
         return self.per_vertex_mm[i], float(self.lve[i]), float(self.fve[i])
@@ -272,12 +288,12 @@ class ErrorCurve:
     ``values`` (T,) float64 mm at the ground truth's fps; ``what`` names it ("max lip-vertex
     error", "mean vertex error" on a shared mesh; "lip-gap difference" across meshes)."""
 
-    pane: Any
-    values: np.ndarray
+    pane: ComparisonPane
+    values: npt.NDArray[np.float64]
     what: str
 
 
-def lip_indices_for(n_vertices: int, dataset: Any = None) -> np.ndarray | None:
+def lip_indices_for(n_vertices: int, dataset: TalkingFaceDataset | None = None) -> npt.NDArray[np.integer[Any]] | None:
     """Lip vertex indices for the LVE of a mesh of ``n_vertices``: the dataset's lip set,
     else the bundled face's when it is this mesh, else None (LVE is then n/a)."""
     if dataset is not None:
@@ -285,13 +301,11 @@ def lip_indices_for(n_vertices: int, dataset: Any = None) -> np.ndarray | None:
             return np.asarray(dataset.require_lip_indices())
         except MemoryTalkerError as err:
             log.debug("no lip set in the dataset: %s", err)
-    from memorytalker.media.face import bundled_face_for
-
     face = bundled_face_for(n_vertices)
     return None if face is None else np.asarray(face.lip_indices)
 
 
-def _topology_of(item: Any) -> tuple[int, np.ndarray | None]:
+def _topology_of(item: Any) -> tuple[int, npt.NDArray[np.integer[Any]] | None]:
     """(vertex count, triangles or None) of a source or a ``(V or vertices, triangles)`` pair."""
     if isinstance(item, tuple) and len(item) == 2:
         v, tri = item
@@ -382,6 +396,11 @@ PANE_EVENTS = ("engine", "result", "frame")
 PANE_KINDS = ("main", "audio", "overrides", "checkpoint", "prediction", "ground_truth")
 
 
+#: A dataset sequence's panes: (its prediction and error track, or None for a ground truth
+#: alone), its ground truth, and the sequence with its dataset.
+_SequencePanes = tuple["ComparisonSource | None", "ErrorTrack | None", "GroundTruthClip", _DatasetItem]
+
+
 class ComparisonPane(Observable):
     """What one pane shows; observed like a Session (``result``, ``frame``, ``engine``) by
     the 3D view and the internals panels.
@@ -405,10 +424,10 @@ class ComparisonPane(Observable):
     EVENT_NAMES = PANE_EVENTS
 
     def __init__(self, clock: Comparison, name: str, result: MotionClip | None, engine: Engine | None, *,
-                 kind: str, errors: ErrorTrack | None = None, features: Any = None,
+                 kind: str, errors: ErrorTrack | None = None, features: ClipFeatures | None = None,
                  overrides: Overrides | None = None, audio_path: Path | None = None,
-                 audio: np.ndarray | None = None, sequence: Any = None,
-                 triangles: np.ndarray | None = None) -> None:
+                 audio: npt.NDArray[np.float32] | None = None, sequence: _DatasetItem | None = None,
+                 triangles: npt.ArrayLike | None = None) -> None:
         super().__init__()
         if kind not in PANE_KINDS:
             raise ValueError(f"unknown pane kind {kind!r}; one of {', '.join(PANE_KINDS)}")
@@ -426,7 +445,7 @@ class ComparisonPane(Observable):
         self._triangles = None if triangles is None else np.asarray(triangles)
         self.stale = False                  # being recomputed for a new main clip/checkpoint
         self.job: object | None = None      # the latest recompute request
-        self._gap: tuple[Any, np.ndarray | None] | None = None   # (result, lip gap) cache
+        self._gap: tuple[MotionClip | None, npt.NDArray[np.float64] | None] | None = None   # (result, lip gap) cache
         self.frame = 0
         self.sync(clock.frame, emit=False)
 
@@ -444,8 +463,9 @@ class ComparisonPane(Observable):
         return self.n_frames / self.fps
 
     @property
-    def overrides(self) -> Any:
-        return getattr(self.result, "overrides", None)
+    def overrides(self) -> Overrides | None:
+        """The overrides the pane's result was decoded with (None: a ground truth)."""
+        return cast("Overrides | None", getattr(self.result, "overrides", None))
 
     @property
     def decode_pending(self) -> bool:
@@ -464,7 +484,7 @@ class ComparisonPane(Observable):
         return int(vertices_of(self.result).shape[1])
 
     @property
-    def triangles(self) -> np.ndarray | None:
+    def triangles(self) -> npt.NDArray[np.integer[Any]] | None:
         """(F, 3) faces of the pane's mesh: the ones given, else the engine's when it animates
         this mesh, else the bundled face's when it has this vertex count; None: points."""
         tri = self._triangles
@@ -474,8 +494,6 @@ class ComparisonPane(Observable):
                 and int(getattr(getattr(self.engine, "config", None), "n_vertices", n_v)) == n_v:
             tri = engine_tri
         if tri is None:
-            from memorytalker.media.face import bundled_face_for
-
             face = bundled_face_for(self.n_vertices)
             tri = None if face is None else face.triangles
         return None if tri is None else np.asarray(tri)
@@ -494,7 +512,7 @@ class ComparisonPane(Observable):
         v = vertices_of(self.result)
         return float(gap_mm(v[timeline.held_frame(frame, v.shape[0])], pairs)[0])
 
-    def lip_gap_mm(self) -> np.ndarray | None:
+    def lip_gap_mm(self) -> npt.NDArray[np.float64] | None:
         """(T,) float64 lip opening in mm of every frame (whole clip: for the error curves of
         dataset-length clips), or None when the mesh's lip pairs are unknown."""
         if self._gap is not None and self._gap[0] is self.result:
@@ -525,7 +543,7 @@ class ComparisonPane(Observable):
         self.emit("result", result)
 
 
-def _same_file(a: Any, b: Any) -> bool:
+def _same_file(a: str | os.PathLike[str] | None, b: str | os.PathLike[str] | None) -> bool:
     """Both paths given and naming one file."""
     if a is None or b is None:
         return False
@@ -535,24 +553,32 @@ def _same_file(a: Any, b: Any) -> bool:
         return False
 
 
-def gap_mm(vertices: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+def gap_mm(vertices: npt.ArrayLike, pairs: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """(T,) float64 lip opening in mm of ``vertices`` (T, V, 3) or (V, 3) metres: the mean over
     ``pairs`` (P, 2) (upper-lip, lower-lip) of ``y[upper] - y[lower]``, as
     :meth:`memorytalker.media.face.FaceAsset.lip_gap` measures it."""
     v = np.asarray(vertices)
     v = v[None] if v.ndim == 2 else v
     p = np.asarray(pairs, dtype=np.int64)
-    return (v[:, p[:, 0], 1].astype(np.float64) - v[:, p[:, 1], 1].astype(np.float64)).mean(axis=1) * 1000.0
+    gap = (v[:, p[:, 0], 1].astype(np.float64) - v[:, p[:, 1], 1].astype(np.float64)).mean(axis=1) * 1000.0
+    return np.asarray(gap, dtype=np.float64)
 
 
-def _encode_decode(engine: Engine, wav: np.ndarray, overrides: Overrides,
-                   template: np.ndarray | None) -> tuple[InferenceResult, ClipFeatures]:
+def _encode_decode(engine: Engine, wav: npt.NDArray[np.float32], overrides: Overrides,
+                   template: npt.NDArray[np.float32] | None) -> tuple[InferenceResult, ClipFeatures]:
     """``(result, features)`` of a clip through ``engine`` (a pane's job)."""
     feats = engine.encode(wav)
     return engine.decode(feats, overrides, template=template), feats
 
 
-def _predict_sequence(seq: DatasetSequence, engine: Engine, dataset: Any) -> tuple[ComparisonSource, ErrorTrack]:
+def _decode_again(engine: Engine, feats: ClipFeatures, overrides: Overrides,
+                  template: npt.NDArray[np.float32] | None) -> tuple[InferenceResult, ClipFeatures]:
+    """``(result, features)`` of a clip already encoded, decoded again (a pane's job)."""
+    return engine.decode(feats, overrides, template=template), feats
+
+
+def _predict_sequence(seq: DatasetSequence, engine: Engine,
+                      dataset: TalkingFaceDataset | None) -> tuple[ComparisonSource, ErrorTrack]:
     """A dataset sequence's prediction (with its ground truth) and its error track."""
     src = ground_truth_result(seq, engine)
     # a prediction with the dataset sequence's ground truth
@@ -562,7 +588,7 @@ def _predict_sequence(seq: DatasetSequence, engine: Engine, dataset: Any) -> tup
     return src, track
 
 
-def describe_overrides(ov: Any) -> str:
+def describe_overrides(ov: Overrides) -> str:
     """A short pane title for overrides: "generic memory", "scale 1.50, 2 slot overrides"."""
     if getattr(ov, "generic", False):
         return "generic memory"
@@ -608,7 +634,7 @@ class Comparison(Transport):
 
     EVENT_NAMES = COMPARISON_EVENTS
 
-    def __init__(self, main: Session, runner: Any = None, clock: Clock | None = None) -> None:
+    def __init__(self, main: Session, runner: Runner | None = None, clock: Clock | None = None) -> None:
         if clock is None and not getattr(main, "audible", False):
             clock = TimerClock()
         super().__init__(clock)
@@ -620,10 +646,12 @@ class Comparison(Transport):
         self.pending = 0                    # jobs not finished yet
         self.closed = False
         self.main_removed = False           # the user removed the main pane
-        self._main_state: tuple[Any, Any] = (None, None)   # (features, engine) last followed
-        self._lip_sets: dict[int, np.ndarray] = {}          # vertex count -> lip indices
-        self._lip_pairs: dict[int, np.ndarray] = {}         # vertex count -> (P, 2) gap pairs
-        self._curves: tuple[tuple, tuple[list[ErrorCurve], list[str]]] | None = None
+        # (features, engine) last followed
+        self._main_state: tuple[ClipFeatures | None, Engine | None] = (None, None)
+        self._lip_sets: dict[int, npt.NDArray[np.integer[Any]]] = {}      # vertex count -> lip indices
+        self._lip_pairs: dict[int, npt.NDArray[np.integer[Any]]] = {}     # vertex count -> (P, 2) gap pairs
+        # (panes and results they were computed for, (curves, notes))
+        self._curves: tuple[tuple[tuple[int, int], ...], tuple[list[ErrorCurve], list[str]]] | None = None
         self._unsub = [main.subscribe("result", self._on_main_result)]
         self.subscribe("frame", self._on_frame)
         if main.result is not None:
@@ -650,14 +678,12 @@ class Comparison(Transport):
         return self.n_frames / self.fps
 
     @property
-    def audio(self) -> np.ndarray | None:  # type: ignore[override]  # read-only here: the sound pane's
+    def audio(self) -> npt.NDArray[np.float32] | None:  # type: ignore[override]  # read-only here: the sound pane's
         """(N,) float32 16 kHz: the sound pane's audio (None: silent)."""
         p = self.sound_pane
         if p is None:
             return None
         if p.audio is None and p.audio_path is not None and Path(p.audio_path).is_file():
-            from memorytalker.media.audio import load_audio
-
             try:
                 p.audio = load_audio(p.audio_path)
             except MemoryTalkerError as err:
@@ -736,25 +762,24 @@ class Comparison(Transport):
         """True when panes ``a`` and ``b`` share one topology (:func:`same_mesh`)."""
         return same_mesh((a.n_vertices, a.triangles), (b.n_vertices, b.triangles))
 
-    def lip_indices(self, pane: ComparisonPane) -> np.ndarray | None:
+    def lip_indices(self, pane: ComparisonPane) -> npt.NDArray[np.integer[Any]] | None:
         """(L,) lip vertex indices of the pane's mesh: those of a dataset of this vertex count
         opened in the comparison, else the bundled face's when it is this mesh, else None."""
         n = pane.n_vertices
         return self._lip_sets.get(n, lip_indices_for(n))
 
-    def lip_pairs(self, pane: ComparisonPane) -> np.ndarray | None:
+    def lip_pairs(self, pane: ComparisonPane) -> npt.NDArray[np.integer[Any]] | None:
         """(P, 2) (upper, lower) lip vertex pairs of the pane's mesh for the lip gap: the
         bundled face's (:attr:`~memorytalker.media.face.FaceAsset.lip_gap_pairs`) or a dataset's
         of this vertex count; None when they are unknown (the lip gap is then n/a)."""
         n = pane.n_vertices
         if n in self._lip_pairs:
             return self._lip_pairs[n]
-        from memorytalker.media.face import bundled_face_for
-
         face = bundled_face_for(n)
         return None if face is None or not len(face.lip_gap_pairs) else np.asarray(face.lip_gap_pairs)
 
-    def set_lip_set(self, n_vertices: int, lip_indices: Any = None, lip_pairs: Any = None) -> None:
+    def set_lip_set(self, n_vertices: int, lip_indices: npt.ArrayLike | None = None,
+                    lip_pairs: npt.ArrayLike | None = None) -> None:
         """Use ``lip_indices`` (L,) (the lip-vertex error, LVE) and ``lip_pairs`` (P, 2)
         (upper, lower) vertex pairs (the lip gap) for every pane of a mesh of ``n_vertices``
         (a dataset's; None keeps what is known). An index outside the mesh is refused
@@ -773,20 +798,17 @@ class Comparison(Transport):
         self._curves = None
         self.emit("changed")
 
-    def _template_path(self, pane: ComparisonPane) -> Any:
+    def _template_path(self, pane: ComparisonPane) -> Path | None:
         """The template file a pane was decoded on: the main session's for the panes of the
         main model (main, another clip, other overrides), the checkpoint's own (None) for
         another checkpoint; a dataset pane's comes from its dataset (None here)."""
-        return getattr(self.main, "template_path", None) if pane.kind in ("main", "audio", "overrides") else None
+        return self.main.template_path if pane.kind in ("main", "audio", "overrides") else None
 
-    def export_panes(self) -> tuple[list[Any], str | None]:
+    def export_panes(self) -> tuple[list[Pane], str | None]:
         """The panes as :class:`~memorytalker.media.export.Pane` (audio file, checkpoint,
         template, overrides, name) for the equivalent ``memorytalker export`` command, and
         None; or ``([], why there is none)``: a pane of a dataset sequence (prediction or
         ground truth, which the command cannot make) or a pane whose audio is not a file."""
-        from memorytalker.media.export import Pane
-        from memorytalker.model.decode_options import DecodeOptions
-
         out = []
         for i, p in enumerate(self.panes, start=1):
             if p.kind in ("prediction", "ground_truth"):
@@ -800,17 +822,15 @@ class Comparison(Transport):
             out.append(Pane(Path(p.audio_path), options, p.name))
         return out, None
 
-    def pane_records(self) -> list[dict]:
+    def pane_records(self) -> list[dict[str, Any]]:
         """What ``run.json`` records of every pane
         (:func:`memorytalker.media.export.pane_record`: audio and checkpoint with their
         sha256, template, overrides; a ground-truth pane has no checkpoint)."""
-        from memorytalker.media.export import pane_record
-
         return [pane_record(name=p.name, kind=p.kind, engine=None if p.kind == "ground_truth" else p.engine,
                             audio_path=p.audio_path, overrides=getattr(p.result, "overrides", None),
                             template_path=self._template_path(p)) for p in self.panes]
 
-    def triangles(self) -> list[np.ndarray | None]:
+    def triangles(self) -> list[npt.NDArray[np.integer[Any]] | None]:
         """(F, 3) triangles of every pane's mesh, in pane order (None: unknown)."""
         return [p.triangles for p in self.panes]
 
@@ -867,9 +887,10 @@ class Comparison(Transport):
 
     # -- adding and removing ---------------------------------------------------------------
     def add_source(self, name: str, result: MotionClip, engine: Engine | None = None, *, kind: str = "audio",
-                   errors: ErrorTrack | None = None, features: Any = None, overrides: Overrides | None = None,
-                   audio_path: Path | None = None, audio: np.ndarray | None = None,
-                   sequence: Any = None, triangles: np.ndarray | None = None) -> bool:
+                   errors: ErrorTrack | None = None, features: ClipFeatures | None = None,
+                   overrides: Overrides | None = None, audio_path: Path | None = None,
+                   audio: npt.NDArray[np.float32] | None = None, sequence: _DatasetItem | None = None,
+                   triangles: npt.ArrayLike | None = None) -> bool:
         """Add a pane for an already computed ``result`` (InferenceResult or
         :class:`GroundTruthClip`) on its own mesh. Returns False (after ``error``) when the
         view is full or the faces do not fit the vertices; nothing changes then."""
@@ -893,8 +914,6 @@ class Comparison(Transport):
     def add_audio(self, path: str | Path, overrides: Overrides | None = None) -> None:
         """Another clip (speaker A vs B) with the main engine and template; encode + decode
         in the runner. ``overrides`` default: none (the clip's own predicted style)."""
-        from memorytalker.media.audio import load_audio
-
         if not self._free() or not self._need_main(audio=False):
             return
         path = Path(path)
@@ -902,12 +921,12 @@ class Comparison(Transport):
         assert engine is not None            # _need_main
         ov = overrides if overrides is not None else Overrides()
 
-        def job():
+        def job() -> tuple[npt.NDArray[np.float32], ClipFeatures, InferenceResult]:
             wav = load_audio(path)
             feats = engine.encode(wav)
             return wav, feats, engine.decode(feats, ov, template=template)
 
-        def done(value) -> None:
+        def done(value: tuple[npt.NDArray[np.float32], ClipFeatures, InferenceResult]) -> None:
             wav, feats, result = value
             self.add_source(path.name, result, engine, kind="audio", features=feats,
                             overrides=ov, audio_path=path, audio=wav)
@@ -931,22 +950,19 @@ class Comparison(Transport):
             return
         name = name or describe_overrides(overrides)
 
-        def done(result) -> None:
+        def done(result: InferenceResult) -> None:
             self.add_source(name, result, engine, kind="overrides", features=feats,
                             overrides=overrides, audio_path=s.audio_path, audio=s.audio)
 
         self._submit(f"decoding {name}", lambda: engine.decode(feats, overrides, template=template),
                      done)
 
-    def add_checkpoint(self, path: str | Path, release: dict | None = None) -> None:
+    def add_checkpoint(self, path: str | Path, release: dict[str, Any] | None = None) -> None:
         """The main clip through another checkpoint (loaded + encoded in the runner).
 
         ``release``: ``path`` is a release ``.pth``, converted first with these keyword
         arguments of :func:`memorytalker.model.release_import.import_release_cached`
         (dataset, template, stage, hubert_config), as ``Session.import_release`` does."""
-        from memorytalker.model.inference import Engine
-        from memorytalker.model.release_import import import_release_cached
-
         if not self._free():
             return
         path = Path(path)
@@ -956,13 +972,13 @@ class Comparison(Transport):
             return
         ov = Overrides()
 
-        def job():
+        def job() -> tuple[Engine, ClipFeatures, InferenceResult]:
             ckpt = path if release is None else import_release_cached(path, **release)
             engine = Engine.from_checkpoint(ckpt, device=getattr(self.main, "device", None))
             feats = engine.encode(wav)
             return engine, feats, engine.decode(feats, ov)
 
-        def done(value) -> None:
+        def done(value: tuple[Engine, ClipFeatures, InferenceResult]) -> None:
             engine, feats, result = value
             name = path.stem if release is None else f"{path.stem} (release, {release.get('dataset')})"
             self.add_source(name, result, engine, kind="checkpoint", features=feats,
@@ -971,21 +987,19 @@ class Comparison(Transport):
         self._submit(f"loading {path.name}", job, done)
 
     def add_dataset_sequence(self, root: str | Path, split: str, sequence_id: str, *,
-                             kind: str = "auto", dataset: Any = None,
+                             kind: str = "auto", dataset: TalkingFaceDataset | None = None,
                              ground_truth_only: bool = False) -> None:
         """Prediction (with its :class:`ErrorTrack`: per-vertex error, running LVE/FVE) and
         ground-truth panes of one dataset sequence (FaceFormer layout or synthetic corpus),
         computed in the runner; ``ground_truth_only``: the ground truth alone, on its own mesh
         (no model needed). The dataset's lip set (and lip-gap pairs) serve every pane of its
         mesh (:meth:`lip_indices`, :meth:`lip_pairs`)."""
-        from memorytalker.data.datasets import open_dataset
-
         needed = 1 if ground_truth_only else 2
         if not self._free(needed) or (not ground_truth_only and not self._need_main(audio=False)):
             return
         engine = self.main.engine
 
-        def job():
+        def job() -> _SequencePanes:
             ds = dataset if dataset is not None else open_dataset(root, split, kind)
             seq = ds[ds.index_of(sequence_id)]
             if ground_truth_only:
@@ -998,17 +1012,18 @@ class Comparison(Transport):
             gt = GroundTruthClip(src.gt_vertices, np.asarray(seq.template, np.float32), float(seq.fps))
             return src, track, gt, (seq, ds)
 
-        def done(value) -> None:
+        def done(value: _SequencePanes) -> None:
             src, track, gt, (seq, ds) = value
             if not self._free(needed):
                 return
             n = int(gt.vertices.shape[1])
             self.set_lip_set(n, getattr(ds, "lip_indices", None), getattr(ds, "lip_gap_pairs", None))
             name = str(getattr(seq, "id", sequence_id))
-            if src is not None and not self.add_source(f"{name} prediction", src.result, engine,
-                                                       kind="prediction", errors=track,
-                                                       audio_path=src.audio_path, sequence=(seq, ds)):
-                return
+            if src is not None:
+                assert src.result is not None        # ground_truth_result predicts
+                if not self.add_source(f"{name} prediction", src.result, engine, kind="prediction",
+                                       errors=track, audio_path=src.audio_path, sequence=(seq, ds)):
+                    return
             # a mesh of the ground truth's vertex count: the faces of a pane's engine that has it
             gt_engine = next((q.engine for q in self.panes if q.engine is not None
                               and int(q.engine.config.n_vertices) == n), engine)
@@ -1106,14 +1121,15 @@ class Comparison(Transport):
         log.warning("compare: %s", msg)
         self.emit("error", str(msg))
 
-    def _submit(self, label: str, job: Any, done: Any, on_error: Any = None) -> None:
+    def _submit(self, label: str, job: Callable[[], Any], done: Callable[[Any], None],
+                on_error: Callable[[str], None] | None = None) -> None:
         """Run ``job`` in the runner, then ``done(value)``; a failure becomes ``error`` (or
         ``on_error(message)`` when given)."""
         self.pending += 1
         self.emit("busy", label)
         report = on_error or self._error
 
-        def ok(value) -> None:
+        def ok(value: Any) -> None:
             self.pending -= 1
             if self.closed:
                 return
@@ -1123,7 +1139,7 @@ class Comparison(Transport):
             except MemoryTalkerError as err:
                 report(str(err))
 
-        def failed(err) -> None:
+        def failed(err: BaseException) -> None:
             self.pending -= 1
             if self.closed:
                 return
@@ -1136,7 +1152,7 @@ class Comparison(Transport):
 
         self.runner.submit(job, ok, failed, label)
 
-    def _on_main_result(self, result) -> None:
+    def _on_main_result(self, result: InferenceResult) -> None:
         s = self.main
         main = self.main_pane
         features, engine = self._main_state
@@ -1164,8 +1180,8 @@ class Comparison(Transport):
         mesh). Ground-truth panes stay. Until its job ends a pane is ``stale``; a ``notice``
         says what changed."""
         s = self.main
-        engine = s.engine
-        assert engine is not None            # called when the main window has a model
+        engine, feats = s.engine, s.features
+        assert engine is not None and feats is not None   # called when the main window has a clip
         n_slots = engine.config.n_slots
         notes = []
         for p in list(self.panes):
@@ -1176,24 +1192,26 @@ class Comparison(Transport):
                 notes.append(f"{p.name!r}: slot override(s) {', '.join(map(str, dropped))} dropped "
                              f"(the model has {n_slots} slots)")
                 p.spec_overrides = ov
+            # each job binds this pane's values now (functools.partial), not the loop's last
             if p.kind == "overrides":
-                self._recompute(p, engine, lambda e=engine, f=s.features, o=ov, t=s.template:
-                                (e.decode(f, o, template=t), f), audio=(s.audio_path, s.audio))
+                self._recompute(p, engine, partial(_decode_again, engine, feats, ov, s.template),
+                                audio=(s.audio_path, s.audio))
             elif p.kind == "audio" and new_engine and p.audio is not None:
-                self._recompute(p, engine, lambda e=engine, w=p.audio, o=ov, t=s.template:
-                                _encode_decode(e, w, o, t))
-            elif p.kind == "checkpoint" and new_clip and s.audio is not None:
-                self._recompute(p, p.engine, lambda e=p.engine, w=s.audio, o=p.spec_overrides or Overrides():
-                                _encode_decode(e, w, o, None), audio=(s.audio_path, s.audio))
+                self._recompute(p, engine, partial(_encode_decode, engine, p.audio, ov, s.template))
+            elif p.kind == "checkpoint" and new_clip and s.audio is not None and p.engine is not None:
+                self._recompute(p, p.engine, partial(_encode_decode, p.engine, s.audio,
+                                                     p.spec_overrides or Overrides(), None),
+                                audio=(s.audio_path, s.audio))
             elif p.kind == "prediction" and new_engine and p.sequence is not None:
                 seq, ds = p.sequence
-                self._recompute(p, engine, lambda e=engine, q=seq, d=ds: _predict_sequence(q, e, d))
+                self._recompute(p, engine, partial(_predict_sequence, seq, engine, ds))
         if notes:
             msg = "; ".join(notes)
             log.warning("compare: %s", msg)
             self.emit("notice", msg)
 
-    def _recompute(self, pane: ComparisonPane, engine: Engine | None, job: Any, audio: Any = None) -> None:
+    def _recompute(self, pane: ComparisonPane, engine: Engine | None, job: Callable[[], _Recomputed],
+                   audio: tuple[Path | None, npt.NDArray[np.float32] | None] | None = None) -> None:
         """Run ``job()`` -> ``(result, features)`` (a prediction: ``(source, error track)``)
         in the runner and show it in ``pane``; the pane is ``stale`` meanwhile. A pane whose
         job fails (e.g. a dataset of another mesh) is removed, with the reason as ``notice``."""
@@ -1205,15 +1223,16 @@ class Comparison(Transport):
                 self.remove(self.panes.index(pane))
                 self.emit("notice", f"removed {pane.name!r}: {msg}")
 
-        def done(value) -> None:
+        def done(value: _Recomputed) -> None:
             if pane not in self.panes or pane.job is not token:
                 return
             first, second = value
+            result: MotionClip | None
             if isinstance(first, ComparisonSource):       # a prediction and its error track
-                pane.errors = second
+                pane.errors = cast("ErrorTrack", second)
                 result = first.result
             else:
-                result, pane.features = first, second
+                result, pane.features = first, cast("ClipFeatures", second)
             if audio is not None:
                 pane.audio_path, pane.audio = audio
             pane.set_result(result, engine)

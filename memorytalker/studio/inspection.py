@@ -34,13 +34,24 @@ A slot out of range raises :class:`SlotError` (a ``ValueError`` and a ``MemoryTa
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable, Mapping
+import os
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+import torch
 
-from memorytalker.errors import SlotError
+from memorytalker.data.alignment import alignment_beside, read_alignment
+from memorytalker.data.datasets import open_dataset
+from memorytalker.errors import MemoryTalkerError, SlotError
+from memorytalker.media.face import bundled_face_for, face_regions
+from memorytalker.model.inference import ClipFeatures, Engine, InferenceResult, Overrides
+from memorytalker.model.memorytalker import ContentOutput
+from memorytalker.model.vertex_track import vertex_frames
+from memorytalker.phonetics.phones import PHONES, frame_phone_labels
 
 log = logging.getLogger(__name__)
 
@@ -70,8 +81,8 @@ __all__ = [
 ]
 
 
-def _ro(a: Any, dtype=np.float32) -> np.ndarray:
-    arr = np.array(a, dtype=dtype, copy=True)
+def _ro(a: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    arr = np.array(a, dtype=np.float32, copy=True)
     arr.setflags(write=False)
     return arr
 
@@ -88,7 +99,7 @@ def _check_slot(slot: int, n_slots: int) -> int:
 # activations
 
 
-def frame_key_address(result) -> np.ndarray:
+def frame_key_address(result: InferenceResult) -> npt.NDArray[np.float32]:
     """The key address per *mesh* frame, (T, n) float32.
 
     Normally ``result.key_address`` itself. When the content stream is ``k`` times denser
@@ -101,23 +112,23 @@ def frame_key_address(result) -> np.ndarray:
     if rows == t or t <= 0:
         return key
     if rows % t == 0:
-        return key.reshape(t, rows // t, key.shape[1]).mean(axis=1)
+        return np.asarray(key.reshape(t, rows // t, key.shape[1]).mean(axis=1), dtype=np.float32)
     raise SlotError(f"key address has {rows} rows, which does not divide into {t} mesh frames")
 
 
-def top_slots(result) -> np.ndarray:
+def top_slots(result: InferenceResult) -> npt.NDArray[np.int64]:
     """(T,) int64 arg-max slot of the key address at every mesh frame (first on ties)."""
-    return np.argmax(frame_key_address(result), axis=1).astype(np.int64)
+    return np.asarray(np.argmax(frame_key_address(result), axis=1), dtype=np.int64)
 
 
-def slot_activation(result, slot: int) -> np.ndarray:
+def slot_activation(result: InferenceResult, slot: int) -> npt.NDArray[np.float32]:
     """(T,) float32 key address of ``slot`` over mesh frames (in [0, 1]; read-only)."""
     key = frame_key_address(result)
     slot = _check_slot(slot, key.shape[1])
     return _ro(key[:, slot])
 
 
-def top_slot_frames(result, slot: int) -> np.ndarray:
+def top_slot_frames(result: InferenceResult, slot: int) -> npt.NDArray[np.int64]:
     """(F,) int64 sorted frame indices whose arg-max slot is ``slot`` (F may be 0)."""
     key = frame_key_address(result)
     slot = _check_slot(slot, key.shape[1])
@@ -139,7 +150,7 @@ def segments_from_mask(mask: Iterable[bool]) -> list[tuple[int, int]]:
     return [(int(s), int(e)) for s, e in zip(starts, ends, strict=True)]
 
 
-def top_slot_segments(result, slot: int) -> list[tuple[int, int]]:
+def top_slot_segments(result: InferenceResult, slot: int) -> list[tuple[int, int]]:
     """Runs of frames where ``slot`` is the arg-max slot: ``[(start_frame, end_frame)]``,
     half-open (``end_frame`` is the first frame after the run), in time order."""
     key = frame_key_address(result)
@@ -151,10 +162,8 @@ def top_slot_segments(result, slot: int) -> list[tuple[int, int]]:
 # phones
 
 
-def _frame_phones(phones: Any, n_frames: int, fps: float) -> np.ndarray:
+def _frame_phones(phones: Any, n_frames: int, fps: float) -> npt.NDArray[np.int64]:
     """(T,) int64 phone index per frame from intervals or per-frame labels."""
-    from memorytalker.phonetics.phones import frame_phone_labels
-
     if isinstance(phones, np.ndarray) and phones.ndim == 1 and np.issubdtype(phones.dtype, np.integer):
         labels = phones.astype(np.int64)
         if labels.size < n_frames:  # shorter label track: the tail is unknown -> silence
@@ -163,7 +172,7 @@ def _frame_phones(phones: Any, n_frames: int, fps: float) -> np.ndarray:
     return frame_phone_labels([(p, float(s), float(e)) for p, s, e in phones], n_frames, fps)
 
 
-def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
+def phones_for_slot(result: InferenceResult, slot: int, phones: Any = None) -> dict[str, int]:
     """Phone -> number of top frames of ``slot`` labelled with that phone.
 
     Args:
@@ -178,8 +187,6 @@ def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
         ``{phone: count}`` ordered by count (descending), then phone inventory order; the
         counts sum to ``len(top_slot_frames(result, slot))``.
     """
-    from memorytalker.phonetics.phones import PHONES
-
     frames = top_slot_frames(result, slot)
     if phones is None:
         return {}
@@ -189,7 +196,7 @@ def phones_for_slot(result, slot: int, phones: Any = None) -> dict[str, int]:
     return {(PHONES[i] if i < len(PHONES) else f"#{i}"): int(counts[i]) for i in order}
 
 
-def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
+def phones_for_audio(path: str | os.PathLike[str] | None) -> list[tuple[str, float, float]] | None:
     """Phone timings ``[(phone, start_s, end_s)]`` of a clip, else None.
 
     From an alignment file beside the clip (:func:`memorytalker.data.alignment.alignment_beside`), or,
@@ -197,12 +204,6 @@ def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
     the corpus (read by :func:`memorytalker.data.datasets.open_dataset`); any other clip, or
     a file that cannot be read, gives None (logged).
     """
-    from pathlib import Path
-
-    from memorytalker.data.alignment import alignment_beside, read_alignment
-    from memorytalker.data.datasets import open_dataset
-    from memorytalker.errors import MemoryTalkerError
-
     if path is None:
         return None
     p = Path(path)
@@ -231,7 +232,7 @@ def phones_for_audio(path: Any) -> list[tuple[str, float, float]] | None:
 # style weights
 
 
-def slot_style_weights(results: Mapping[str, Any], slot: int) -> dict[str, tuple[float, float]]:
+def slot_style_weights(results: Mapping[str, InferenceResult], slot: int) -> dict[str, tuple[float, float]]:
     """``{clip name: (predicted w_s[slot], used w_s[slot])}`` across loaded clips.
 
     "Predicted" is ``sigmoid(f_s[slot]) * predicted scale`` from that clip's audio; "used" is
@@ -264,24 +265,22 @@ class SlotMotion:
     slot: int
     label: str
     weight: float
-    vertices: np.ndarray
-    offsets: np.ndarray
-    displacement_mm: np.ndarray
+    vertices: npt.NDArray[np.float32]
+    offsets: npt.NDArray[np.float32]
+    displacement_mm: npt.NDArray[np.float32]
     max_mm: float
-    frames: np.ndarray
-    retrieved: np.ndarray
+    frames: npt.NDArray[np.float32]
+    retrieved: npt.NDArray[np.float32]
     text: str
     baseline: str
 
 
-def _neutral_logits(clip, slot: int, n_slots: int):
+def _neutral_logits(clip: ClipFeatures, slot: int, n_slots: int) -> torch.Tensor:
     """(n,) logits vector of a typical frame where ``slot`` wins.
 
     ``slot`` gets the clip's mean top logit, every other slot the clip's mean non-top logit,
     so the text features have the clip's scale but carry only the identity of ``slot``.
     """
-    import torch
-
     logits = clip.content.logits[0].float()          # (S, n)
     top = logits.max(dim=-1).values                  # (S,)
     hi = float(top.mean())
@@ -293,17 +292,14 @@ def _neutral_logits(clip, slot: int, n_slots: int):
     return row
 
 
-def _decode_slots(engine, clip, slots, weights, rows: int, text: str):
+def _decode_slots(engine: Engine, clip: ClipFeatures, slots: Sequence[int], weights: Sequence[torch.Tensor],
+                  rows: int, text: str) -> tuple[torch.Tensor, torch.Tensor]:
     """One batched pass of the model's own text projection + recall + fuse + PPE + decoder
     for entry ``b``: every one of ``rows`` content rows reads slot ``slots[b]`` alone (a
     one-hot key address) with style weights ``weights[b]`` ((n,) tensor; ones: the generic
     memory, which the decoder then reads unchanged); text features from the slot's
     :func:`_neutral_logits` (``text="neutral"``) or the clip's own logits (``"clip"``).
     Returns offsets (B, N, V, 3) m and the recalled features (B, N, c)."""
-    import torch
-
-    from memorytalker.model.memorytalker import ContentOutput
-
     n = int(engine.config.n_slots)
     if text == "neutral":
         logits = torch.stack([_neutral_logits(clip, k, n).expand(rows, n) for k in slots])
@@ -317,8 +313,8 @@ def _decode_slots(engine, clip, slots, weights, rows: int, text: str):
     return out.offsets, out.retrieved
 
 
-def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
-                    n_frames: int | None = None, overrides=None, text: str = "neutral",
+def slot_alone_mesh(engine: Engine, clip: ClipFeatures, slot: int, *, weight: float | None = None,
+                    n_frames: int | None = None, overrides: Overrides | None = None, text: str = "neutral",
                     baseline: str = "template", template: np.ndarray | None = None) -> SlotMotion:
     """The mesh that the decoder makes from memory slot ``slot`` alone.
 
@@ -354,8 +350,6 @@ def slot_alone_mesh(engine, clip, slot: int, *, weight: float | None = None,
     Returns:
         :class:`SlotMotion` (metres; ``displacement_mm`` in millimetres).
     """
-    import torch
-
     cfg = engine.config
     n = int(cfg.n_slots)
     slot = _check_slot(slot, n)
@@ -408,8 +402,6 @@ def region_motion(motion: SlotMotion, template: np.ndarray, *, top: int = 4,
     """Where a slot moves the face, in words: ``[(region, max_mm, mean_mm)]`` of the
     ``top`` face regions (:func:`memorytalker.media.face.face_regions`) with the largest
     displacement in ``motion`` (regions under ``min_mm`` left out), largest first."""
-    from memorytalker.media.face import face_regions
-
     regions = face_regions(template)
     disp = np.asarray(motion.displacement_mm, dtype=np.float64)
     rows = []
@@ -424,7 +416,7 @@ def region_motion(motion: SlotMotion, template: np.ndarray, *, top: int = 4,
 
 
 def motion_arrows(motion: SlotMotion, *, count: int = 60, min_fraction: float = 0.25
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float32]]:
     """Which way a slot moves the face: ``(vertex indices (K,), offsets (K, 3) m)`` of up to
     ``count`` vertices spread over the part that moves at least ``min_fraction`` of the
     maximum (every ``step``-th of them by displacement, so arrows do not pile up)."""
@@ -475,7 +467,8 @@ class SlotEffect:
                 f"{self.memory_lip_gap_mm:+.2f} mm of it from the memory row")
 
 
-def slot_effects(engine, clip, *, overrides=None, template: np.ndarray | None = None,
+def slot_effects(engine: Engine, clip: ClipFeatures, *, overrides: Overrides | None = None,
+                 template: np.ndarray | None = None,
                  slots: Iterable[int] | None = None, chunk: int = 8) -> list[SlotEffect]:
     """:class:`SlotEffect` of every slot (or of ``slots``), in slot order.
 
@@ -484,10 +477,6 @@ def slot_effects(engine, clip, *, overrides=None, template: np.ndarray | None = 
     them) and again with its weight 0 (the memory row's share), ``chunk`` slots x 2 per
     batched decoder pass. ``template`` (V, 3): the neutral face (default the engine's).
     """
-    import torch
-
-    from memorytalker.media.face import bundled_face_for, face_regions
-
     cfg = engine.config
     n = int(cfg.n_slots)
     todo = list(range(n)) if slots is None else [_check_slot(k, n) for k in slots]
@@ -543,7 +532,7 @@ def rank_slots(effects: Iterable[SlotEffect], by: str) -> list[SlotEffect]:
     ties keep slot order. Unknown ``by``: SlotError."""
     effects = list(effects)
 
-    def lip(e: SlotEffect, attr: str, sign: float) -> tuple:
+    def lip(e: SlotEffect, attr: str, sign: float) -> tuple[bool, float, int]:
         v = getattr(e, attr)
         return (v is None, 0.0 if v is None else sign * v, e.slot)
 
@@ -571,7 +560,7 @@ class ClipLipEffect:
     the slot's memory row closes the lips there). Gaps are NaN when ``frames`` is empty."""
 
     slot: int
-    frames: np.ndarray
+    frames: npt.NDArray[np.int64]
     gap_mm: float
     without_mm: float
 
@@ -580,13 +569,10 @@ class ClipLipEffect:
         return self.gap_mm - self.without_mm
 
 
-def clip_lip_effect(engine, clip, result, slot: int) -> ClipLipEffect | None:
+def clip_lip_effect(engine: Engine, clip: ClipFeatures, result: InferenceResult, slot: int) -> ClipLipEffect | None:
     """:class:`ClipLipEffect` of ``slot`` in the clip of ``result`` (its overrides and
     template): one more decode of the clip with the slot's weight 0. None when the mesh has
     no lip pairs of the bundled face."""
-    from memorytalker.media.face import bundled_face_for
-    from memorytalker.model.vertex_track import vertex_frames
-
     slot = _check_slot(slot, int(engine.config.n_slots))
     face = bundled_face_for(int(np.asarray(result.template).shape[0]))
     if face is None or not len(face.lip_gap_pairs):
@@ -596,8 +582,7 @@ def clip_lip_effect(engine, clip, result, slot: int) -> ClipLipEffect | None:
         return ClipLipEffect(slot, frames, float("nan"), float("nan"))
     overrides = result.overrides
     if overrides.generic:     # slot weights do not apply to the generic memory: its weights
-        from memorytalker.model.inference import Overrides  # are ones, given one by one
-
+        # are ones, given one by one
         overrides = Overrides(slot_weights=tuple((k, 1.0) for k in range(int(engine.config.n_slots))))
     without = engine.decode(clip, overrides.with_slot(slot, 0.0), template=result.template)
     used = np.asarray(vertex_frames(result))[frames]
@@ -622,9 +607,9 @@ class SlotSummary:
 
     slot: int
     label: str
-    activation: np.ndarray
+    activation: npt.NDArray[np.float32]
     mean_activation: float
-    top_frames: np.ndarray
+    top_frames: npt.NDArray[np.int64]
     top_fraction: float
     segments: list[tuple[int, int]]
     phones: dict[str, int]
@@ -639,7 +624,8 @@ class SlotSummary:
         return [(s / self.fps, e / self.fps) for s, e in self.segments]
 
 
-def slot_summary(engine, clip, result, slot: int, phones: Any = None, **alone_kwargs) -> SlotSummary:
+def slot_summary(engine: Engine, clip: ClipFeatures, result: InferenceResult, slot: int, phones: Any = None,
+                 **alone_kwargs: Any) -> SlotSummary:
     """Bundle label, activation, top frames/segments, phones, style weights and the
     slot-alone mesh (``alone_kwargs`` go to :func:`slot_alone_mesh`; its ``overrides``
     default to ``result.overrides`` so the mesh matches the current view)."""

@@ -84,7 +84,9 @@ class ThreadRunner:
 class _Request:
     __slots__ = ("fn", "on_done", "on_error", "on_settled", "label", "epoch", "on_progress")
 
-    def __init__(self, fn, on_done, on_error, on_settled, label, epoch, on_progress=None) -> None:
+    def __init__(self, fn: Callable[..., Any], on_done: Callable[[Any], None],
+                 on_error: Callable[[BaseException], None], on_settled: Callable[[], None] | None,
+                 label: str, epoch: int, on_progress: Callable[[Any], None] | None = None) -> None:
         self.fn, self.on_done, self.on_error = fn, on_done, on_error
         self.on_settled, self.label, self.epoch = on_settled, label, epoch
         self.on_progress = on_progress
@@ -133,11 +135,12 @@ class LatestJob:
     def _start(self, req: _Request) -> None:
         self._running += 1
         fn = req.fn
-        if req.on_progress is not None:
+        progress = req.on_progress
+        if progress is not None:
             def report(value: Any) -> bool:
                 if req is not self._latest:   # a racy read is fine: the post re-checks
                     return False
-                self.runner.post(lambda: req is self._latest and req.on_progress(value))
+                self.runner.post(lambda: req is self._latest and progress(value))
                 return True
 
             fn = lambda: req.fn(report)  # noqa: E731

@@ -29,18 +29,35 @@ from __future__ import annotations
 import logging
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from memorytalker.data.alignment import alignment_beside
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.evaluation.lipsync import (
+    align_transcript,
+    check_lipsync,
+    content_head_phones,
+    lip_gap_mm,
+    read_phones,
+)
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.studio.jobs import LatestJob
 from memorytalker.utils.events import Observable
 
 if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
+
     from memorytalker.evaluation.lipsync import ClipPhones, LipSyncReport
+    from memorytalker.model.inference import Engine, InferenceResult
     from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
+
+#: What a clip's content-head phones depend on: (engine, audio (N,) float32, frames).
+_HeadKey = tuple["Engine | None", "npt.NDArray[np.float32]", int]
+#: A check's outcome: (phones, report or None, the problem in words or "").
+_Checked = tuple["ClipPhones", "LipSyncReport | None", str]
 
 __all__ = ["LipSync", "SETTLE_S", "LONG_CLIP_S"]
 
@@ -71,7 +88,8 @@ class LipSync(Observable):
         self.report: LipSyncReport | None = None
         self.problem = ""
         self.live = False
-        self._head: tuple[tuple, Any] | None = None      # ((engine, audio, frames), its content-head phones)
+        # ((engine, audio, frames), its content-head phones)
+        self._head: tuple[_HeadKey, ClipPhones] | None = None
         self._settle_token: object | None = None         # the long clip's check that waits
         self._job = LatestJob(session.runner, coalesce=True)
         self._align_job = LatestJob(session.runner)
@@ -94,8 +112,6 @@ class LipSync(Observable):
         """Use the phones of an alignment file (phones.json, TextGrid, .lab) for this clip.
         A file that cannot be read, or that runs past the clip (another clip's), emits the
         session's ``error`` and changes nothing; returns whether it was taken."""
-        from memorytalker.evaluation.lipsync import read_phones
-
         wav = self.session.audio
         if wav is None:
             self.session.report(MemoryTalkerError("open an audio clip before its alignment"),
@@ -112,15 +128,13 @@ class LipSync(Observable):
     def align_transcript(self, text: str) -> None:
         """Align ``text`` (what the clip says) to the clip with pocketsphinx, in a worker, and
         use its phones; a transcript that cannot be aligned emits ``error``."""
-        from memorytalker.evaluation.lipsync import align_transcript
-
         wav = self.session.audio
         if wav is None:
             self.session.report(MemoryTalkerError("open an audio clip before aligning a transcript"),
                                 "aligning the transcript")
             return
 
-        def done(phones) -> None:
+        def done(phones: ClipPhones) -> None:
             if self.session.audio is wav:
                 self._use(phones)
 
@@ -142,27 +156,24 @@ class LipSync(Observable):
             self.recheck()
 
     # -- internals ---------------------------------------------------------------------------
-    def _use(self, phones) -> None:
+    def _use(self, phones: ClipPhones | None) -> None:
         self.given = phones
         if phones is not None:
             self._set_phones(phones)
         self.recheck()
 
-    def _set_phones(self, phones) -> None:
+    def _set_phones(self, phones: ClipPhones | None) -> None:
         if phones is not self.phones:
             self.phones = phones
             self.emit("phones", phones)
 
-    def _set_report(self, report, problem: str) -> None:
+    def _set_report(self, report: LipSyncReport | None, problem: str) -> None:
         self.report, self.problem = report, problem
         self.emit("report", report)
 
-    def _on_audio(self, path) -> None:
+    def _on_audio(self, path: Path | None) -> None:
         """A new clip: its alignment when one lies beside it, else (with the result) the
         content head's phones. A sidecar that cannot be read is a warning, not an error."""
-        from memorytalker.data.alignment import alignment_beside
-        from memorytalker.evaluation.lipsync import read_phones
-
         self._job.drop()
         self._align_job.drop()
         self._settle_token = None
@@ -210,9 +221,7 @@ class LipSync(Observable):
         timer.daemon = True
         timer.start()
 
-    def _check(self, result) -> None:
-        from memorytalker.evaluation.lipsync import check_lipsync, content_head_phones, lip_gap_mm
-
+    def _check(self, result: InferenceResult) -> None:
         s = self.session
         wav, engine = s.audio, s.engine
         if wav is None:                      # the clip was closed meanwhile (a long clip's check waits)
@@ -226,7 +235,7 @@ class LipSync(Observable):
         def stale() -> bool:
             return s.result is not result or s.audio is not wav
 
-        def job():
+        def job() -> _Checked | None:
             if stale():
                 return None
             phones = given if given is not None else (
@@ -239,7 +248,7 @@ class LipSync(Observable):
                 return None
             return phones, check_lipsync(gap, phones, wav, result.fps, SAMPLE_RATE), ""
 
-        def done(value) -> None:
+        def done(value: _Checked | None) -> None:
             if value is None:
                 return                       # a newer result came: its own check follows
             phones, report, problem = value

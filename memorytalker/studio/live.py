@@ -32,17 +32,29 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
+import soundfile as sf
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.model.inference import Overrides
+from memorytalker.media.audio_input import AudioBlock, AudioSource
+from memorytalker.media.export import ExportPlan, export_command, shell_join
+from memorytalker.model.decode_options import DecodeOptions
+from memorytalker.model.inference import Engine, InferenceResult, Overrides
 from memorytalker.model.streaming import LiveFrame, StreamConfig, StreamingEngine, result_from_frames
+from memorytalker.paths import takes_dir
+from memorytalker.utils.device import limit_torch_threads
 from memorytalker.utils.events import Observable
+from memorytalker.utils.files import atomic_output
+
+if TYPE_CHECKING:  # pragma: no cover
+    from memorytalker.studio.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +73,7 @@ KEEP_RUN_S = 1800.0
 BEHIND_S = 0.25
 
 
-def percentiles(values, qs=(50, 95, 100)) -> dict[str, float]:
+def percentiles(values: Iterable[float], qs: Sequence[int] = (50, 95, 100)) -> dict[str, float]:
     """{"p50": .., "p95": .., "max": ..} of ``values`` (NaN when empty)."""
     arr = np.asarray(list(values), dtype=np.float64)
     names = {100: "max"}
@@ -75,9 +87,9 @@ class LiveStats:
     """Per-frame figures of a live run (seconds), bounded to the last ``keep`` frames."""
 
     keep: int = 100_000
-    latency: deque = field(default_factory=deque)     # audio captured -> frame ready
-    shown: deque = field(default_factory=deque)       # audio captured -> frame on screen
-    compute: deque = field(default_factory=deque)     # StreamingEngine work per frame
+    latency: deque[float] = field(default_factory=deque)     # audio captured -> frame ready
+    shown: deque[float] = field(default_factory=deque)       # audio captured -> frame on screen
+    compute: deque[float] = field(default_factory=deque)     # StreamingEngine work per frame
     frames: int = 0
     dropped: int = 0                                  # frames not made (too late)
     max_behind_s: float = 0.0                         # the most it fell behind
@@ -95,7 +107,7 @@ class LiveStats:
         if len(self.shown) > self.keep:
             self.shown.popleft()
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, float | dict[str, float]]:
         return {"frames": self.frames, "dropped": self.dropped, "max_behind_s": self.max_behind_s,
                 "latency_s": percentiles(self.latency), "shown_s": percentiles(self.shown),
                 "compute_s": percentiles(self.compute)}
@@ -108,7 +120,7 @@ class LiveTake:
     saved as (None: not saved); ``missing``: frames the stream had not computed when the
     take ended (0 for a whole take)."""
 
-    wav: np.ndarray
+    wav: npt.NDArray[np.float32]
     frames: list[LiveFrame]
     fps: float
     config: StreamConfig
@@ -120,7 +132,7 @@ class LiveTake:
     def n_frames(self) -> int:
         return len(self.frames)
 
-    def result(self, engine, template: np.ndarray | None = None):
+    def result(self, engine: Engine | None, template: npt.NDArray[np.float32] | None = None) -> InferenceResult:
         """The take as an InferenceResult (what was shown, frame by frame)."""
         return result_from_frames(self.frames, engine, template=template)
 
@@ -141,12 +153,12 @@ class LiveRun:
             the other core to the renderer.
     """
 
-    def __init__(self, engine, source, config: StreamConfig | None = None,
+    def __init__(self, engine: Engine, source: AudioSource, config: StreamConfig | None = None,
                  overrides: Overrides | None = None, *,
                  on_frame: Callable[[LiveFrame], None] | None = None,
                  on_end: Callable[[str | None], None] | None = None,
                  history: int = 300, threads: int | None = None,
-                 template: np.ndarray | None = None) -> None:
+                 template: npt.NDArray[np.float32] | None = None) -> None:
         self.engine = engine
         self.source = source
         self.stream = StreamingEngine(engine, config or LIVE_CONFIG, overrides, template=template)
@@ -157,19 +169,21 @@ class LiveRun:
         keep = max(1, int(history))
         self.history: deque[LiveFrame] = deque(maxlen=keep)
         self.stats = LiveStats()
-        self._blocks: deque = deque(maxlen=4096)   # (start, end, t_end) of recent blocks
-        self._recent: deque = deque()              # (start, samples): the last history's audio
+        # (start, end, t_end) of recent blocks
+        self._blocks: deque[tuple[int, int, float]] = deque(maxlen=4096)
+        # (start, samples): the last history's audio
+        self._recent: deque[tuple[int, npt.NDArray[np.float32]]] = deque()
         self._keep_samples = int(round((keep + 8) * SAMPLE_RATE / self.fps))
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._rec_audio: list[np.ndarray] | None = None
+        self._rec_audio: list[npt.NDArray[np.float32]] | None = None
         self._rec_frames: list[LiveFrame] = []
         self._rec_start = 0             # stream sample where the recording's audio starts
         self._rec_first = 0             # stream frame of the take's frame 0
         self._booked_end = 0            # stream sample where the audio taken in so far ends
         self._ready_at: dict[int, float] = {}
-        self._run_audio: deque = deque()        # every block's samples (KEEP_RUN_S of them)
+        self._run_audio: deque[npt.NDArray[np.float32]] = deque()   # every block's samples (KEEP_RUN_S of them)
         self._run_samples = 0
         self.behind_s = 0.0                     # audio in that no frame was made of yet (s)
         self.error: str | None = None
@@ -253,8 +267,6 @@ class LiveRun:
             self._rec_audio, self._rec_frames = None, []
         if not frames:
             raise MemoryTalkerError("the take is empty: record for at least one frame")
-        from dataclasses import replace
-
         # every frame from the first to the last made; a dropped one holds the one before it
         by_index = {f.index: f for f in frames}
         first, last = frames[0].index, frames[-1].index
@@ -276,14 +288,14 @@ class LiveRun:
         wav[:min(length, audio.size)] = audio[:length]
         return LiveTake(wav, full, self.fps, self.config, missing=missing, dropped=held)
 
-    def audio(self) -> np.ndarray:
+    def audio(self) -> npt.NDArray[np.float32]:
         """The whole run's audio so far, (N,) float32 16 kHz from its first sample (the last
         :data:`KEEP_RUN_S` seconds of a longer run)."""
         with self._lock:
             blocks = list(self._run_audio)
         return np.concatenate(blocks) if blocks else np.zeros(0, np.float32)
 
-    def recent_audio(self, start: int, end: int) -> np.ndarray:
+    def recent_audio(self, start: int, end: int) -> npt.NDArray[np.float32]:
         """Stream samples [start, end) of the last ``history`` frames' span (zeros where
         none came in or they are no longer kept)."""
         out = np.zeros(max(0, end - start), np.float32)
@@ -316,9 +328,7 @@ class LiveRun:
     def _work(self) -> None:
         reason = None
         if self.threads:
-            import torch
-
-            torch.set_num_threads(int(self.threads))      # this thread's pool only
+            limit_torch_threads(int(self.threads))      # this thread's pool only
         try:
             while not self._stop.is_set():
                 block = self.source.read(timeout=0.1)
@@ -363,7 +373,7 @@ class LiveRun:
         self.behind_s = max(0.0, ahead / SAMPLE_RATE)
         self.stats.max_behind_s = max(self.stats.max_behind_s, self.behind_s)
 
-    def _take_in(self, block) -> None:
+    def _take_in(self, block: AudioBlock) -> None:
         """Book a block (under the lock): its capture time, the recent audio, the run's audio,
         a recording."""
         self._run_audio.append(block.samples)
@@ -391,12 +401,9 @@ class LiveRun:
                 self.on_frame(f)
 
 
-def take_command(path: Path, session) -> str:
+def take_command(path: Path, session: Session) -> str:
     """The ``memorytalker export`` command that decodes a saved take's audio offline with the
     session's checkpoint, template and overrides (the live frames came from the stream)."""
-    from memorytalker.media.export import ExportPlan, export_command, shell_join
-    from memorytalker.model.decode_options import DecodeOptions
-
     engine = session.engine
     options = DecodeOptions(getattr(engine, "checkpoint_path", None), session.template_path,
                             session.overrides)
@@ -423,7 +430,7 @@ class LiveMode(Observable):
 
     EVENT_NAMES = ("running", "frame", "recording", "take", "ended")
 
-    def __init__(self, session, *, window_s: float = 5.0, panel_interval_s: float = 0.25) -> None:
+    def __init__(self, session: Session, *, window_s: float = 5.0, panel_interval_s: float = 0.25) -> None:
         super().__init__()
         self.session = session
         self.window_frames = max(2, int(round(window_s * session.fps)))
@@ -431,8 +438,8 @@ class LiveMode(Observable):
         self.run: LiveRun | None = None
         self.takes = 0
         self.runs = 0
-        self._new: deque = deque()
-        self._ended: deque = deque()
+        self._new: deque[LiveFrame] = deque()
+        self._ended: deque[str | None] = deque()
         self._last_panels = 0.0
         self._shown_index = -1
         self.window_start = 0            # stream frame of row 0 of the window the session shows
@@ -446,7 +453,7 @@ class LiveMode(Observable):
     def recording(self) -> bool:
         return self.run is not None and self.run.recording
 
-    def start(self, source, config: StreamConfig | None = None, *, threads: int | None = 1) -> bool:
+    def start(self, source: AudioSource, config: StreamConfig | None = None, *, threads: int | None = 1) -> bool:
         """Start streaming from ``source`` (an AudioSource); False (and the session's
         ``error`` event) if there is no model or the source cannot start."""
         s = self.session
@@ -524,11 +531,6 @@ class LiveMode(Observable):
         """Write the take's audio as ``takes_dir()/take-DATE-TIME.wav`` (16 kHz PCM16; atomic)
         and log it with the command that decodes the same audio offline; None (and the
         session's ``error`` event) when it cannot be written."""
-        import soundfile as sf
-
-        from memorytalker.paths import takes_dir
-        from memorytalker.utils.files import atomic_output
-
         folder = takes_dir()
         stamp = time.strftime("%Y%m%d-%H%M%S")
         path = folder / f"take-{stamp}.wav"
@@ -588,6 +590,6 @@ class LiveMode(Observable):
         result = result_from_frames(frames, self.session.engine, template=self.session.template)
         self.session.show_window(run.recent_audio(a, b), result, "live")
 
-    def _on_overrides(self, overrides) -> None:
+    def _on_overrides(self, overrides: Overrides) -> None:
         if self.run is not None:
             self.run.set_overrides(overrides)

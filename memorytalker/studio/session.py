@@ -42,25 +42,36 @@ import traceback
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from memorytalker.errors import MemoryTalkerError, TemplateError
-from memorytalker.media.audio import SAMPLE_RATE
-from memorytalker.model.inference import Overrides, implausible_motion
+from memorytalker.media.audio import SAMPLE_RATE, AudioFileInfo, load_audio, probe_audio, validate_waveform
+from memorytalker.media.face import load_template_file
+from memorytalker.model.inference import ClipFeatures, Engine, InferenceResult, Overrides, implausible_motion
+from memorytalker.model.release_import import import_release_cached
 from memorytalker.studio.clock import Clock
 from memorytalker.studio.jobs import LatestJob, Runner, SyncRunner
 from memorytalker.studio.transport import TRANSPORT_EVENTS, Transport
-
-if TYPE_CHECKING:  # pragma: no cover
-    from memorytalker.model.inference import Engine
 
 log = logging.getLogger(__name__)
 
 __all__ = ["Session", "EVENTS"]
 
 PREFETCH_CHUNKS = 3      # chunks computed ahead of the playhead (6 s at 2 s per chunk)
+
+#: (N,) float32 audio at 16 kHz, a (V, 3) float32 template in metres.
+Audio = npt.NDArray[np.float32]
+Template = npt.NDArray[np.float32]
+#: One step of a clip's encoding: its features so far and their decode.
+Step = tuple[ClipFeatures, InferenceResult]
+#: What opening a checkpoint reports and returns: (engine, features, result, template) of the
+#: clip (features and result None without a clip).
+_Opened = tuple[Engine, ClipFeatures | None, InferenceResult | None, Template | None]
+#: What opening an audio file reports and returns: (audio, features, result).
+_Loaded = tuple[Audio, ClipFeatures | None, InferenceResult | None]
 
 EVENTS = ("engine", "template", "audio", "result", "overrides", "reference", "slot", "busy",
           "error") + TRANSPORT_EVENTS
@@ -81,20 +92,22 @@ class Session(Transport):
                  engine: Engine | None = None) -> None:
         super().__init__(clock)
         self.runner: Runner = runner or SyncRunner()
-        self.engine = engine
-        self.audio: np.ndarray | None = None          # (N,) float32 at 16 kHz
+        self.engine: Engine | None = engine
+        self.audio: Audio | None = None               # (N,) float32 at 16 kHz
         self.audio_path: Path | None = None
-        self.audio_info = None                        # AudioFileInfo of the file (None: unknown)
-        self.template: np.ndarray | None = None       # (V, 3) decoded onto; None: the engine's
+        self.audio_info: AudioFileInfo | None = None  # of the file (None: unknown)
+        self.template: Template | None = None         # (V, 3) decoded onto; None: the engine's
         self.template_path: Path | None = None
-        self.features = None                          # ClipFeatures of the current clip
+        self.features: ClipFeatures | None = None     # of the current clip
         self.overrides = Overrides()
-        self.result = None                            # InferenceResult
-        self.reference = None                         # the same clip with no overrides
-        self._reference_key: tuple | None = None      # (features, template) it was decoded from
+        self.result: InferenceResult | None = None
+        self.reference: InferenceResult | None = None   # the same clip with no overrides
+        # (features, template) the reference was decoded from
+        self._reference_key: tuple[ClipFeatures | None, Template | None] | None = None
         self.slot = 0                                 # the selected memory slot
         self.motion_warning: str | None = None        # implausible_motion() of the result
-        self._motion_key: tuple = (None, None)        # (engine, features) it was checked on
+        # (engine, features) the motion was checked on
+        self._motion_key: tuple[Engine | None, ClipFeatures | None] = (None, None)
         self.last_error: str | None = None
         self.device: str | None = None                 # where engines load: "cpu" (None) | "cuda"
         self.timings: dict[str, float] = {}
@@ -183,8 +196,8 @@ class Session(Transport):
                    on_settled=lambda: self._set_busy(-1), on_progress=done if progressive else None)
 
     @staticmethod
-    def _encode_steps(engine, wav, template, overrides, report: Callable[[Any], bool],
-                      at_frame: int = 0):
+    def _encode_steps(engine: Engine, wav: Audio, template: Template | None, overrides: Overrides,
+                      report: Callable[[Step], bool], at_frame: int = 0) -> Step | None:
         """Worker side of every clip load: ``Engine.encode_progressive`` + ``decode`` of each
         step (the chunk of ``at_frame`` computed). Reports ``(feats, result)`` of the first
         frames while the rest encodes; returns the whole clip's, or None when superseded."""
@@ -222,8 +235,6 @@ class Session(Transport):
         the checkpoint's is used); slot overrides the new model does not have are dropped.
         Both say so in a ``status`` message. On failure emits ``error`` and keeps the previous
         engine."""
-        from memorytalker.model.inference import Engine
-
         self._open_engine(lambda: Engine.from_checkpoint(path, device=self.device),
                           f"loading checkpoint {path or 'default'}")
 
@@ -234,22 +245,19 @@ class Session(Transport):
         (:func:`memorytalker.paths.imported_checkpoint`, reused when the same file, dataset,
         template and options come again), then opened like any checkpoint. Errors (a
         misfitting file, template or dataset) are emitted as ``error``; nothing changes."""
-        from memorytalker.model.inference import Engine
-        from memorytalker.model.release_import import import_release_cached
-
-        def make():
+        def make() -> Engine:
             out = import_release_cached(path, dataset=dataset, template=template, stage=stage,
                                         hubert_config=hubert_config)
             return Engine.from_checkpoint(out, device=self.device)
 
         self._open_engine(make, f"importing release checkpoint {Path(path).name}")
 
-    def _open_engine(self, make, what: str) -> None:
+    def _open_engine(self, make: Callable[[], Engine], what: str) -> None:
         """Run ``make() -> Engine`` in the worker, then swap it in (see :meth:`open_checkpoint`)."""
         wav, overrides, frame = self.audio, self.overrides, self.frame
         template, template_path = self.template, self.template_path
 
-        def job(report):
+        def job(report: Callable[[_Opened], bool]) -> _Opened | None:
             engine = make()
             _ = engine.backbone          # load + check the backbone now, not at first play
             tpl = template               # a custom template stays when the mesh fits
@@ -259,10 +267,10 @@ class Session(Transport):
                 return engine, None, None, tpl
             fitted = overrides.fitted(engine.config.n_slots)[0]
             steps = self._encode_steps(engine, wav, tpl, fitted,
-                                       lambda step: report((engine,) + step + (tpl,)), frame)
-            return None if steps is None else (engine,) + steps + (tpl,)
+                                       lambda step: report((engine, *step, tpl)), frame)
+            return None if steps is None else (engine, *steps, tpl)
 
-        def done(value) -> None:
+        def done(value: _Opened) -> None:
             engine, feats, result, tpl = value
             first = engine is not self.engine      # later steps of a long clip: same engine
             notes = []
@@ -303,8 +311,6 @@ class Session(Transport):
         """Load an audio file (any rate/format load_audio reads), encode and decode it.
 
         On failure emits ``error`` and keeps the previous clip and result."""
-        from memorytalker.media.audio import load_audio, probe_audio
-
         path = Path(path)
         try:            # the header checks (ms) first: a broken file never replaces a pending one
             info = probe_audio(path)          # the file's own format (None: read by librosa)
@@ -313,15 +319,15 @@ class Session(Transport):
             return
         engine, template, overrides = self.engine, self.template, self.overrides
 
-        def job(report):
+        def job(report: Callable[[_Loaded], bool]) -> _Loaded | None:
             wav = load_audio(path)
             if engine is None:
                 return wav, None, None
             steps = self._encode_steps(engine, wav, template, overrides,
-                                       lambda step: report((wav,) + step))
-            return None if steps is None else (wav,) + steps
+                                       lambda step: report((wav, *step)))
+            return None if steps is None else (wav, *steps)
 
-        def done(value) -> None:
+        def done(value: _Loaded) -> None:
             wav, feats, result = value
             if wav is self.audio:              # a later step of this clip's encoding
                 if engine is self.engine and template is self.template:
@@ -349,8 +355,6 @@ class Session(Transport):
     def open_template(self, path: str | Path) -> None:
         """Decode onto another neutral template (.npy/.obj/.ply) from now on; re-decodes the
         clip. On failure (unreadable, wrong vertex count) emits ``error`` and keeps the old one."""
-        from memorytalker.media.face import load_template_file
-
         path = Path(path)
         engine = self.engine
         if engine is None:
@@ -358,12 +362,12 @@ class Session(Transport):
             return
         feats, overrides, frame = self.features, self.overrides, self.frame
 
-        def job():
+        def job() -> tuple[Template, InferenceResult | None]:
             tpl = engine.check_template(load_template_file(path), name=str(path))
             return tpl, (engine.decode(feats, overrides, template=tpl, at_frame=min(frame, feats.n_frames - 1))
                          if feats is not None else None)
 
-        def done(value) -> None:
+        def done(value: tuple[Template, InferenceResult | None]) -> None:
             tpl, result = value
             if engine is not self.engine:
                 return
@@ -383,8 +387,6 @@ class Session(Transport):
 
     def load_wav(self, wav: np.ndarray, name: str = "audio", sr: int = SAMPLE_RATE) -> None:
         """Use in-memory audio (validated like a file) as the clip."""
-        from memorytalker.media.audio import validate_waveform
-
         try:
             wav = validate_waveform(wav, sr, name=name)
         except MemoryTalkerError as err:
@@ -395,7 +397,7 @@ class Session(Transport):
         self.emit("audio", self.audio_path)
         self._reencode()
 
-    def show_window(self, wav: np.ndarray, result, name: str = "live") -> None:
+    def show_window(self, wav: Audio, result: InferenceResult, name: str = "live") -> None:
         """Show a clip made elsewhere, e.g. the last seconds of a live stream (``wav`` (N,)
         float32 16 kHz and its ``result``), with the playhead on its last frame. There are no
         cached features: override decodes do nothing (a live stream applies them itself)."""
@@ -411,7 +413,7 @@ class Session(Transport):
         self.emit("result", result)
         self._set_frame(result.n_frames - 1, force=True)
 
-    def open_take(self, wav: np.ndarray, result, name: str = "live take") -> None:
+    def open_take(self, wav: Audio, result: InferenceResult, name: str = "live take") -> None:
         """Make a recorded take the current clip: its audio and the frames that were shown.
         Its features are encoded in the background, so overrides (which then decode the take
         offline), comparisons and the slot inspector work on it as on any clip."""
@@ -421,7 +423,7 @@ class Session(Transport):
         if engine is None:
             return
 
-        def done(feats) -> None:
+        def done(feats: ClipFeatures) -> None:
             if engine is self.engine and self.audio is wav:
                 self.features = feats
 
@@ -435,7 +437,7 @@ class Session(Transport):
 
         first = [True]
 
-        def done(value) -> None:
+        def done(value: Step) -> None:
             if engine is not self.engine:
                 return
             feats, result = value
@@ -447,7 +449,8 @@ class Session(Transport):
                      lambda report: self._encode_steps(engine, wav, template, overrides, report),
                      done, "encoding the audio", progressive=True)
 
-    def _apply_clip(self, wav, path, feats, result, keep_frame: bool, template=None) -> None:
+    def _apply_clip(self, wav: Audio | None, path: Path | None, feats: ClipFeatures | None,
+                    result: InferenceResult | None, keep_frame: bool, template: Template | None = None) -> None:
         """Make ``feats``/``result`` (decoded onto ``template``) the current clip."""
         new_audio = wav is not self.audio
         self.audio, self.audio_path = wav, path
@@ -462,7 +465,7 @@ class Session(Transport):
             self._request_decode()   # the overrides or the template changed while loading
         self.last_error = None
 
-    def _set_result(self, result, keep_frame: bool = True) -> None:
+    def _set_result(self, result: InferenceResult, keep_frame: bool = True) -> None:
         self.result = result
         self.timings = {k: float(v) for k, v in result.timings.items()}
         self._check_motion(result)
@@ -472,7 +475,7 @@ class Session(Transport):
         frame = min(self.frame, result.n_frames - 1) if keep_frame else 0
         self._set_frame(frame, force=True)
 
-    def _check_motion(self, result, msg: str | None | Literal[False] = False) -> None:
+    def _check_motion(self, result: InferenceResult, msg: str | None | Literal[False] = False) -> None:
         """Warn once per clip and checkpoint when the model's motion is implausible (``msg``:
         :func:`~memorytalker.model.inference.implausible_motion` of ``result`` when a worker
         has computed it already; False: compute it here)."""
@@ -484,7 +487,7 @@ class Session(Transport):
             log.warning("%s", msg)
         self.motion_warning, self._motion_key = msg, key
 
-    def _update_reference(self, result) -> None:
+    def _update_reference(self, result: InferenceResult) -> None:
         """Keep :attr:`reference` (this clip and template, no overrides) in step with ``result``."""
         if result.overrides == Overrides():
             self._reference_job.drop()
@@ -498,7 +501,7 @@ class Session(Transport):
         if engine is None or feats is None:
             return
 
-        def done(ref_result) -> None:
+        def done(ref_result: InferenceResult) -> None:
             if feats is self.features and template is self.template and engine is self.engine:
                 self._set_reference(ref_result, (feats, template))
 
@@ -506,7 +509,7 @@ class Session(Transport):
                                    done, lambda err: self._fail(err, "decoding the prediction"),
                                    label="reference")
 
-    def _set_reference(self, result, key) -> None:
+    def _set_reference(self, result: InferenceResult, key: tuple[ClipFeatures | None, Template | None]) -> None:
         self._reference_key = key
         self.reference = result
         self.emit("reference", result)
@@ -523,7 +526,7 @@ class Session(Transport):
             self.emit("slot", slot)
 
     # -- decoding with the overrides ---------------------------------------------------------
-    def set_overrides(self, overrides) -> None:
+    def set_overrides(self, overrides: Overrides) -> None:
         """Replace all overrides and re-decode (only ``Engine.decode``) in the runner."""
         if overrides == self.overrides:
             return
@@ -572,11 +575,11 @@ class Session(Transport):
         engine, feats, overrides, template = self.engine, self.features, self.overrides, self.template
         t0 = time.perf_counter()
 
-        def decode():   # worker: the playhead's chunk and the motion check there
+        def decode() -> tuple[InferenceResult, str | None]:   # worker: the playhead's chunk and the motion check
             result = engine.decode(feats, overrides, template=template, at_frame=frame)
             return result, implausible_motion(result, at_frame=frame)
 
-        def done(decoded) -> None:
+        def done(decoded: tuple[InferenceResult, str | None]) -> None:
             result, motion = decoded
             self.timings = {k: float(v) for k, v in result.timings.items()}
             self.timings["override"] = time.perf_counter() - t0

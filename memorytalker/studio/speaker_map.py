@@ -21,9 +21,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from memorytalker.errors import MemoryTalkerError, SpeakerMapError
 from memorytalker.evaluation.metrics import silhouette
+from memorytalker.media.audio import load_audio
+from memorytalker.model.inference import Engine, Overrides
+from memorytalker.utils.progress import Cancelled
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +55,8 @@ class ClipPoint:
 
     name: str
     speaker: str
-    style_features: np.ndarray
-    retrieved_mean: np.ndarray
+    style_features: npt.NDArray[np.float32]
+    retrieved_mean: npt.NDArray[np.float32]
     style_scale: float
     n_frames: int
     path: Path | None = None
@@ -121,8 +125,8 @@ def _items_from(sources: Any, speakers: Any) -> list[tuple[str, str, Any, Path |
     return [(name, spk, src, path) for (name, src, path), spk in zip(items, labels, strict=True)]
 
 
-def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
-                          overrides=None,
+def collect_clip_features(engine: Engine, paths_or_waves: Any, speakers: Any = None, *,
+                          overrides: Overrides | None = None,
                           progress: Callable[[int, int], None] | None = None,
                           cancelled: Callable[[], bool] | None = None,
                           on_skip: Callable[[str, str], None] | None = None) -> list[ClipPoint]:
@@ -148,10 +152,6 @@ def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
         One :class:`ClipPoint` per usable clip, in input order. SpeakerMapError when no clip
         is usable.
     """
-    from memorytalker.media.audio import load_audio
-    from memorytalker.model.inference import Overrides
-    from memorytalker.utils.progress import Cancelled
-
     items = _items_from(paths_or_waves, speakers)
     ov = Overrides() if overrides is None else overrides
     total = len(items)
@@ -186,7 +186,7 @@ def collect_clip_features(engine, paths_or_waves: Any, speakers: Any = None, *,
 # numpy analysis
 
 
-def pca_2d(X: Any) -> tuple[np.ndarray, np.ndarray]:
+def pca_2d(X: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Principal-component projection to 2-D (numpy SVD).
 
     Centres the rows, takes the SVD ``Xc = U S V^T`` and projects onto the first two right
@@ -236,16 +236,16 @@ class SpeakerMap:
     points: tuple[ClipPoint, ...]
     labels: tuple[str, ...]
     names: tuple[str, ...]
-    style_xy: np.ndarray
-    retrieved_xy: np.ndarray
-    style_ratio: np.ndarray
-    retrieved_ratio: np.ndarray
+    style_xy: npt.NDArray[np.float64]
+    retrieved_xy: npt.NDArray[np.float64]
+    style_ratio: npt.NDArray[np.float64]
+    retrieved_ratio: npt.NDArray[np.float64]
 
     @property
     def speakers(self) -> tuple[str, ...]:
         return tuple(sorted(set(self.labels)))
 
-    def features(self, which: str = "style") -> np.ndarray:
+    def features(self, which: str = "style") -> npt.NDArray[np.float32]:
         """(N, n) style features or (N, c) mean recalled features."""
         if which == "style":
             return np.stack([p.style_features for p in self.points])
@@ -258,6 +258,7 @@ class SpeakerMap:
         """Silhouette of ``labels`` (default: the speakers) on the full features
         (``projected=False``) or on the 2-D map; NaN if undefined (see :func:`silhouette`)."""
         labels = self.labels if labels is None else labels
+        X: npt.NDArray[np.floating[Any]]
         if projected:
             if which not in ("style", "retrieved"):
                 raise SpeakerMapError(f"which must be 'style' or 'retrieved', got {which!r}")

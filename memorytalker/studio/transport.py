@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import numpy.typing as npt
 
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.studio.clock import Clock, TimerClock, make_clock
@@ -62,7 +63,7 @@ class Transport(Observable):
     """
 
     EVENT_NAMES: tuple[str, ...] = TRANSPORT_EVENTS
-    audio: np.ndarray | None = None                   # what the audio clock plays
+    audio: npt.NDArray[np.float32] | None = None                   # what the audio clock plays
 
     def __init__(self, clock: Clock | None = None) -> None:
         super().__init__()
