@@ -568,23 +568,25 @@ class SlotInspector(QWidget):
         t = max(1, int(act.size))
         self.summary.setText(f"mean activation {float(act.mean()):.3f};  top slot in "
                              f"{frames.size} of {t} frames ({100.0 * frames.size / t:.0f}%, shaded)")
-        self._draw_weights(slot)
+        self._draw_weights(r, slot)
         self._write_text(r, slot, segs)
         self._request_alone(slot)
         self._request_effects()
         if self.effects is not None and slot in self.table_slots():
             self.table.selectRow(self.table_slots().index(slot))
 
-    def _draw_weights(self, slot: int) -> None:
+    def _draw_weights(self, main: InferenceResult, slot: int) -> None:
+        """The bars of slot ``slot``'s weight in ``main`` (the session's clip) and in the other
+        loaded clips."""
         from memorytalker.studio import inspection as inspect
 
         ap = self.session.audio_path
         main_name = f"main: {Path(ap).name}" if ap else "main"
-        results = {main_name: self.session.result}
+        results = {main_name: main}
         if self.results_provider is not None:
             try:
                 for name, res in (self.results_provider() or {}).items():
-                    if res is not self.session.result:
+                    if res is not main:
                         results[name] = res
             except Exception:  # a closed comparison: main only
                 log.debug("results provider failed", exc_info=True)
@@ -592,7 +594,7 @@ class SlotInspector(QWidget):
             weights = inspect.slot_style_weights(results, slot)
         except Exception as err:  # noqa: BLE001 - a clip of another model (other slot count)
             log.debug("style weights: %s", err)
-            weights = inspect.slot_style_weights({main_name: self.session.result}, slot)
+            weights = inspect.slot_style_weights({main_name: main}, slot)
         names = list(weights)
         x = np.arange(len(names), dtype=np.float64)
         pred = np.array([weights[k][0] for k in names])
