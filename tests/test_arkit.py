@@ -28,12 +28,6 @@ from memorytalker.media.arkit import (
     write_audio2face_json,
     write_live_link_csv,
 )
-from memorytalker.media.face import load_face_asset
-
-
-@pytest.fixture(scope="module")
-def face():
-    return load_face_asset()
 
 
 @pytest.fixture(scope="module")

@@ -6,18 +6,13 @@ import soundfile as sf
 
 from memorytalker.errors import AudioError
 from memorytalker.media.audio import SAMPLE_RATE, load_audio, log_mel, mel_filterbank, n_frames_for, validate_waveform
-
-
-def _tone(sr, seconds=0.5, f=440.0, channels=1):
-    t = np.arange(int(sr * seconds)) / sr
-    x = 0.5 * np.sin(2 * np.pi * f * t).astype(np.float32)
-    return np.stack([x] * channels, axis=1) if channels > 1 else x
+from tests.helpers import tone
 
 
 @pytest.mark.parametrize("sr", [8000, 16000, 22050, 44100, 48000])
 def test_any_sample_rate_is_resampled_to_16k(tmp_path, sr):
     p = tmp_path / "a.wav"
-    sf.write(p, _tone(sr), sr)
+    sf.write(p, tone(0.5, 440.0, sr=sr, amp=0.5, envelope=None), sr)
     wav = load_audio(p)
     assert wav.dtype == np.float32 and wav.ndim == 1
     assert abs(wav.size - SAMPLE_RATE // 2) <= 2
@@ -28,7 +23,7 @@ def test_any_sample_rate_is_resampled_to_16k(tmp_path, sr):
 
 def test_stereo_is_mixed_down(tmp_path):
     p = tmp_path / "s.wav"
-    left = _tone(16000)
+    left = tone(0.5, 440.0, amp=0.5, envelope=None)
     sf.write(p, np.stack([left, np.zeros_like(left)], axis=1), 16000)
     wav = load_audio(p)
     np.testing.assert_allclose(wav, left / 2, atol=1e-4)
@@ -67,7 +62,7 @@ def test_wav_with_zero_frames(tmp_path):
 
 def test_nan_samples_rejected(tmp_path):
     p = tmp_path / "nan.wav"
-    x = _tone(16000)
+    x = tone(0.5, 440.0, amp=0.5, envelope=None)
     x[100:110] = np.nan
     sf.write(p, x, 16000, subtype="FLOAT")
     with pytest.raises(AudioError, match="10 of 8000 samples are NaN"):
@@ -102,7 +97,7 @@ def test_mel_filterbank_matches_librosa():
 
 
 def test_log_mel_shape_and_tone_band():
-    wav = _tone(16000, seconds=1.0, f=1000.0)
+    wav = tone(1.0, 1000.0, amp=0.5, envelope=None)
     mel = log_mel(wav)
     assert mel.shape == (101, 80) and mel.dtype == np.float32
     # the 1 kHz tone's energy lands in the mel band whose centre is nearest 1 kHz
@@ -130,13 +125,13 @@ def test_audio_file_info_names_the_files_own_format(tmp_path):
     from memorytalker.media.audio import audio_file_info, load_audio
 
     path = tmp_path / "st48.wav"
-    sf.write(path, _tone(48000, seconds=0.25, channels=2), 48000, subtype="PCM_24")
+    sf.write(path, tone(0.25, 440.0, sr=48000, amp=0.5, envelope=None, channels=2), 48000, subtype="PCM_24")
     info = audio_file_info(path)
     assert (info.sample_rate, info.channels, info.subtype) == (48000, 2, "PCM_24")
     assert info.seconds == pytest.approx(0.25)
     assert info.describe() == "48 kHz stereo -> 16 kHz mono"
     assert load_audio(path).ndim == 1                      # what the model hears: mono 16 kHz
-    sf.write(tmp_path / "m.wav", _tone(22050), 22050)
+    sf.write(tmp_path / "m.wav", tone(0.5, 440.0, sr=22050, amp=0.5, envelope=None), 22050)
     assert audio_file_info(tmp_path / "m.wav").describe() == "22.05 kHz mono -> 16 kHz mono"
     (tmp_path / "junk.wav").write_text("not audio")
     assert audio_file_info(tmp_path / "junk.wav") is None

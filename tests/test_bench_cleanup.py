@@ -11,15 +11,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _children(pid: int) -> list[int]:
-    try:
-        tasks = Path(f"/proc/{pid}/task").iterdir()
-        return [int(c) for t in tasks for c in (t / "children").read_text().split()]
-    except OSError:
-        return []
+from tests.helpers import ROOT, child_pids
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs /proc")
@@ -38,7 +30,7 @@ def test_a_signal_mid_release_bench_removes_its_temporary_folder(tmp_path, sig):
         deadline = time.monotonic() + 120
         child = []
         while time.monotonic() < deadline and proc.poll() is None:
-            child = _children(proc.pid)
+            child = child_pids(proc.pid)
             if child and any(tmp.iterdir()):
                 break
             time.sleep(0.05)

@@ -10,11 +10,7 @@ from memorytalker.model.closure import SEAL_GAP_M, LipRig, bilabial_probability,
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.phonetics.phones import PHONES
 from memorytalker.testing import tiny_checkpoint
-
-
-@pytest.fixture(scope="module")
-def face():
-    return load_face_asset()
+from tests.helpers import tone
 
 
 @pytest.fixture(scope="module")
@@ -106,10 +102,7 @@ def engine(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def speech():
-    rng = np.random.default_rng(1)
-    t = np.arange(32000) / 16000
-    env = 0.5 * (1 + np.sin(2 * np.pi * 3 * t))
-    return (0.3 * env * np.sin(2 * np.pi * 180 * t) + 0.01 * rng.standard_normal(t.size)).astype(np.float32)
+    return tone(2.0, 180.0, noise=0.01, seed=1)
 
 
 def _content_head_hears(engine, phone: str):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import pickle
@@ -10,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import soundfile as sf
 
 from memorytalker.data.datasets import (
     BIWI_N_VERTICES,
@@ -20,18 +18,13 @@ from memorytalker.data.datasets import (
 )
 from memorytalker.data.faceformer import load_vertex_indices, parse_sequence_name
 from memorytalker.errors import DatasetError
+from tests.helpers import face_asset_or_skip, make_synthetic, write_noise
 
 SR = 16000
 TRAIN = "FaceTalk_170728_03272_TA"
 VAL = "FaceTalk_170811_03275_TA"
 TEST = "FaceTalk_170809_00138_TA"
 V = 10
-
-
-def _write_wav(path: Path, seconds: float, seed: int = 0) -> None:
-    n = max(1, int(round(seconds * SR)))
-    rng = np.random.default_rng(seed)
-    sf.write(str(path), (0.1 * rng.standard_normal(n)).astype(np.float32), SR, subtype="PCM_16")
 
 
 def make_faceformer(root: Path, seqs: dict[str, list[int]], *, v: int = V, src_fps: float = 60.0,
@@ -51,7 +44,7 @@ def make_faceformer(root: Path, seqs: dict[str, list[int]], *, v: int = V, src_f
             stem = name.format(s=subj, n=n)
             arr = rng.standard_normal((frames, 3 * v)).astype(np.float32)
             np.save(root / "vertices_npy" / f"{stem}.npy", arr)
-            _write_wav(root / "wav" / f"{stem}.wav", frames / src_fps, seed=k * 100 + n)
+            write_noise(root / "wav" / f"{stem}.wav", frames / src_fps, seed=k * 100 + n)
             raw[stem] = arr
     return raw
 
@@ -141,7 +134,7 @@ def test_vertices_are_loaded_lazily(voca):
 def test_audio_mismatch_warns(tmp_path, caplog):
     root = tmp_path / "v"
     make_faceformer(root, {TRAIN: [1, 2]}, frames=60)  # 1 s
-    _write_wav(root / "wav" / f"{TRAIN}_sentence02.wav", 1.5)  # 45 frames vs 30
+    write_noise(root / "wav" / f"{TRAIN}_sentence02.wav", 1.5)  # 45 frames vs 30
     with caplog.at_level(logging.WARNING):
         ds = open_dataset(root, "train")
     assert f"{TRAIN}_sentence02" in caplog.text
@@ -310,49 +303,8 @@ def test_lip_and_upper_face_indices(tmp_path, voca):
 # ------------------------------------------------------------------------------ synthetic
 
 
-def _face_asset():
-    face = pytest.importorskip("memorytalker.media.face")
-    from memorytalker.paths import default_face_asset
-
-    if not default_face_asset().is_file():
-        pytest.skip("assets/face/head.npz not built")
-    return face.load_face_asset(), default_face_asset()
-
-
-def make_synthetic(root: Path, asset, asset_path: Path, frames: int = 9) -> dict:
-    rng = np.random.default_rng(3)
-    for d in ("wav", "arkit"):
-        (root / d).mkdir(parents=True, exist_ok=True)
-    sha = getattr(asset, "sha256", None) or hashlib.sha256(asset_path.read_bytes()).hexdigest()
-    speakers = {
-        "S01": {"split": "train", "style": {"amplitude": 1.2, "lead": 0.01}},
-        "S02": {"split": "train", "style": {"amplitude": 0.8, "lead": -0.01}},
-        "S03": {"split": "val", "style": {"amplitude": 1.0, "lead": 0.0}},
-    }
-    utts, weights, templates = [], {}, {}
-    for spk in speakers:
-        templates[spk] = (np.asarray(asset.neutral)
-                          + 0.001 * rng.standard_normal(asset.neutral.shape)).astype(np.float32)
-        for n in ((1, 2) if speakers[spk]["split"] == "train" else (21,)):
-            uid = f"{spk}_sentence{n:02d}"
-            w = rng.uniform(0, 1, (frames, len(asset.blendshape_names))).astype(np.float32)
-            np.save(root / "arkit" / f"{uid}.npy", w)
-            _write_wav(root / "wav" / f"{uid}.wav", frames / 30)
-            weights[uid] = w
-            utts.append({"id": uid, "speaker": spk, "sentence": n, "text": "a test",
-                         "n_frames": frames, "n_samples": round(frames / 30 * SR),
-                         "phones": [["sil", 0.0, 0.05], ["m", 0.05, 0.15], ["aa", 0.15, 0.3]]})
-    meta = {"format": "memorytalker-synth", "version": 1, "fps": 30, "sample_rate": SR,
-            "seed": 0, "face_asset_sha256": sha, "blendshape_names": list(asset.blendshape_names),
-            "speakers": speakers, "utterances": utts}
-    (root / "metadata.json").write_text(json.dumps(meta))
-    with (root / "templates.pkl").open("wb") as f:
-        pickle.dump(templates, f)
-    return {"weights": weights, "templates": templates, "meta": meta}
-
-
 def test_synthetic_corpus(tmp_path):
-    asset, asset_path = _face_asset()
+    asset, asset_path = face_asset_or_skip()
     from memorytalker.phonetics.phones import frame_phone_labels
 
     root = tmp_path / "synth"
@@ -384,7 +336,7 @@ def test_synthetic_corpus(tmp_path):
 
 
 def test_synthetic_missing_arkit(tmp_path):
-    asset, asset_path = _face_asset()
+    asset, asset_path = face_asset_or_skip()
     root = tmp_path / "synth"
     make_synthetic(root, asset, asset_path)
     (root / "arkit" / "S01_sentence02.npy").unlink()
@@ -395,7 +347,7 @@ def test_synthetic_missing_arkit(tmp_path):
 
 def test_synthetic_missing_wav_is_skipped_and_reported(tmp_path, caplog):
     """One lost clip does not make the corpus unusable (compare picker, speaker map)."""
-    asset, asset_path = _face_asset()
+    asset, asset_path = face_asset_or_skip()
     root = tmp_path / "synth"
     make_synthetic(root, asset, asset_path)
     (root / "wav" / "S01_sentence02.wav").unlink()

@@ -22,6 +22,7 @@ from memorytalker.model.inference import InferenceResult, Overrides
 from memorytalker.testing import uv_sphere as _uv_sphere
 from memorytalker.utils.files import sha256_file
 from memorytalker.utils.progress import CallbackProgress
+from tests.helpers import tone
 
 SR = 16000
 
@@ -52,11 +53,6 @@ def make_result(t: int = 15, fps: float = 30.0, n_slots: int = 6, seed: int = 0,
         value_address=ka[::-1].copy() if value_address else None,
         overrides=Overrides(style_scale=1.0), timings={"decode": 0.01})
     return res, f
-
-
-def tone(seconds: float = 0.5, hz: float = 440.0) -> np.ndarray:
-    n = int(round(seconds * SR))
-    return (0.3 * np.sin(2 * np.pi * hz * np.arange(n) / SR)).astype(np.float32)
 
 
 def write_wav(path: Path, wav: np.ndarray) -> Path:
@@ -107,20 +103,12 @@ def listing(d: Path) -> list[str]:
     return sorted(p.name for p in d.iterdir())
 
 
-@pytest.fixture(scope="module")
-def gl():
-    try:
-        render.ensure_offscreen_rendering()
-    except ExportError as err:
-        pytest.skip(f"offscreen rendering unavailable here: {err}")
-
-
 # -- video -------------------------------------------------------------------------------------
 
 def test_mp4_with_audio_reads_back(gl, tmp_path):
     res, f = make_result(t=15)
     tim: dict = {}
-    out = export.export_video(res, tmp_path / "clip.mp4", f, audio=tone(0.5), width=96,
+    out = export.export_video(res, tmp_path / "clip.mp4", f, audio=tone(0.5, 440.0, envelope=None), width=96,
                               height=80, timings=tim)
     assert out == tmp_path / "clip.mp4" and listing(tmp_path) == ["clip.mp4"]
     info = probe(out)
@@ -135,7 +123,7 @@ def test_mp4_with_audio_reads_back(gl, tmp_path):
 def test_odd_size_made_even_and_audio_file_and_side_by_side(gl, tmp_path):
     a, f = make_result(t=12)
     b, _ = make_result(t=7, seed=3)
-    wav = write_wav(tmp_path / "speech.wav", tone(12 / 30, 220.0))
+    wav = write_wav(tmp_path / "speech.wav", tone(12 / 30, 220.0, envelope=None))
     out = export.export_video([a, b], tmp_path / "cmp.mp4", f, audio_path=wav, width=65,
                               height=51, labels=["one", "two"], internals_strip=True)
     v = probe(out)["video"]
@@ -198,11 +186,11 @@ def test_mp4_sound_falls_back_to_the_clip(gl, tmp_path, caplog):
     from memorytalker.media.ffmpeg import decode_audio
 
     res, f = make_result(t=15)
-    other = write_wav(tmp_path / "other.wav", tone(2.0))
+    other = write_wav(tmp_path / "other.wav", tone(2.0, 440.0, envelope=None))
     for name, path in (("take.mp4", tmp_path / "live take"), ("other.mp4", other)):
         plan = export.ExportPlan(video=tmp_path / name, width=48, height=48)
         with caplog.at_level(logging.WARNING):
-            export.write_exports(plan, [res], engine=None, audio_paths=[path], audio=tone(0.5),
+            export.write_exports(plan, [res], engine=None, audio_paths=[path], audio=tone(0.5, 440.0, envelope=None),
                                  overrides=None, triangles=f, sound_path=path)
         back, sr = decode_audio(tmp_path / name, 10.0)
         assert sr == SR and back.shape[1] == 1 and abs(len(back) - SR // 2) <= 1024
@@ -276,7 +264,7 @@ def test_cancel_keeps_the_previous_file(gl, tmp_path):
             ev.set()
 
     with pytest.raises(export.ExportCancelled, match="cancelled"):
-        export.export_video(res, dest, f, audio=tone(0.5), width=48, height=48,
+        export.export_video(res, dest, f, audio=tone(0.5, 440.0, envelope=None), width=48, height=48,
                             progress=CallbackProgress(cb, ev))
     assert dest.read_bytes() == b"previous export"
     assert listing(tmp_path) == ["keep.mp4"]  # temp files removed
@@ -381,7 +369,7 @@ def test_faceformer_npy_keeps_the_checkpoints_topology(tmp_path, n_vertices):
     tri = rng.integers(0, n_vertices, (2 * n_vertices, 3))
     ckpt = tiny_checkpoint(tmp_path / "m", template=template, triangles=tri)
     wav = tmp_path / "clip.wav"
-    sf.write(wav, tone(0.4), SR)
+    sf.write(wav, tone(0.4, 440.0, envelope=None), SR)
     assert main(["export", str(wav), "--checkpoint", str(ckpt), "--npy", str(tmp_path / "o.npy"),
                  "--ply-dir", str(tmp_path / "ply")]) == 0
     pred = np.load(tmp_path / "o.npy")
@@ -415,7 +403,7 @@ def test_internals_npz_keys(tmp_path):
 
 
 def test_run_json_fields(tmp_path):
-    audio = write_wav(tmp_path / "a.wav", tone(0.1))
+    audio = write_wav(tmp_path / "a.wav", tone(0.1, 440.0, envelope=None))
     sha = sha256_file(audio)
     import hashlib
 
@@ -439,7 +427,7 @@ def test_run_record_is_the_one_provenance(tmp_path):
     """audio_sha256 is the file's sha256 for every caller; in-memory audio has none."""
     from types import SimpleNamespace
 
-    audio = write_wav(tmp_path / "a.wav", tone(0.1))
+    audio = write_wav(tmp_path / "a.wav", tone(0.1, 440.0, envelope=None))
     engine = SimpleNamespace(checkpoint_sha256="cd" * 32, checkpoint_path=tmp_path / "m.safetensors")
     rec = export.run_record(engine=engine, audio_paths=[audio], overrides=Overrides(), fps=30,
                             command="studio export", outputs=[tmp_path / "x.mp4"], camera="front")
@@ -477,7 +465,7 @@ def test_cli_rejects_unknown_suffix_before_inference(tmp_path):
 
 def test_probe_fallback_parses_the_bundled_ffmpeg(gl, tmp_path, monkeypatch):
     res, f = make_result(t=9)
-    out = export.export_video(res, tmp_path / "c.mp4", f, audio=tone(0.3), width=48,
+    out = export.export_video(res, tmp_path / "c.mp4", f, audio=tone(0.3, 440.0, envelope=None), width=48,
                               height=40)
     monkeypatch.setattr(shutil, "which", lambda name: None)
     info = probe(out)
@@ -494,8 +482,8 @@ def test_cli_end_to_end_with_a_tiny_real_model(gl, tmp_path):
 
     v, f = uv_sphere()
     ckpt = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f)
-    wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0))
-    wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0))
+    wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0, envelope=None))
+    wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0, envelope=None))
     parser = export.add_export_arguments(argparse.ArgumentParser())
     args = parser.parse_args([str(wav), "-o", str(tmp_path / "out.mp4"), "--checkpoint",
                               str(ckpt), "--compare", str(wav2), "--width", "64", "--height",
@@ -559,7 +547,7 @@ def test_write_exports_is_the_one_writer(tmp_path):
     res, f = make_result(t=6)
     engine = SimpleNamespace(triangles=f, slot_labels=[f"s{i}" for i in range(6)],
                              checkpoint_path=None, checkpoint_sha256="ab" * 32)
-    audio = write_wav(tmp_path / "a.wav", tone(0.2))
+    audio = write_wav(tmp_path / "a.wav", tone(0.2, 440.0, envelope=None))
     plan = export.ExportPlan(npy=tmp_path / "v.npy", npz=tmp_path / "i.npz", ply_dir=tmp_path / "ply")
     written = export.write_exports(plan, [res], engine=engine, audio_paths=[audio], audio=None,
                                    overrides=res.overrides, command="studio export",
@@ -683,8 +671,8 @@ def test_cli_panes_with_their_own_checkpoints_and_overrides(gl, tmp_path):
     v, f = uv_sphere()
     ck1 = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f, name="one")
     ck2 = tiny_checkpoint(tmp_path / "ckpt", template=v, triangles=f, seed=1, name="two")
-    wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0))
-    wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0))
+    wav = write_wav(tmp_path / "speech.wav", tone(0.4, 180.0, envelope=None))
+    wav2 = write_wav(tmp_path / "other.wav", tone(0.3, 300.0, envelope=None))
     args = export.add_export_arguments(argparse.ArgumentParser()).parse_args(
         [str(wav), "--png-dir", str(tmp_path / "png"), "--checkpoint", str(ck1), "--width", "48",
          "--height", "48", "--pane", f"{wav2} --checkpoint {ck2} --slot 1=0.5 --name two",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -12,13 +11,9 @@ import pytest
 from memorytalker.errors import TemplateError
 from memorytalker.media.face import FaceAsset, lip_gap, load_face_asset, load_template_file
 from memorytalker.paths import default_face_asset
+from tests.helpers import load_script
 
 MM = 1e-3
-
-
-@pytest.fixture(scope="module")
-def face() -> FaceAsset:
-    return load_face_asset()
 
 
 def weights(face: FaceAsset, **named: float) -> np.ndarray:
@@ -242,10 +237,7 @@ ANNY_WHEEL = Path("/tmp/anny/anny-0.6.2-py3-none-any.whl")
 @pytest.mark.slow
 @pytest.mark.skipif(not ANNY_WHEEL.is_file(), reason="anny wheel not downloaded")
 def test_build_is_deterministic(tmp_path) -> None:
-    script = Path(__file__).resolve().parent.parent / "scripts" / "build_face_asset.py"
-    spec = importlib.util.spec_from_file_location("build_face_asset", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("build_face_asset")
     out = tmp_path / "head.npz"
     assert mod.main(["--wheel", str(ANNY_WHEEL), "--out", str(out)]) == 0
     assert out.read_bytes() == default_face_asset().read_bytes()

@@ -18,17 +18,12 @@ import soundfile as sf
 
 from memorytalker.errors import ExportError
 from memorytalker.media.arkit import ARKIT_NAMES
-from memorytalker.media.face import load_face_asset
 from memorytalker.media.gltf import GLB_MAGIC, export_glb
 from memorytalker.testing import uv_sphere
+from tests.helpers import write_tone
 
 _DTYPES = {5126: np.float32, 5125: np.uint32, 5123: np.uint16}
 _WIDTH = {"SCALAR": 1, "VEC3": 3}
-
-
-@pytest.fixture(scope="module")
-def face():
-    return load_face_asset()
 
 
 def read_accessor(gltf, blob, index):
@@ -306,18 +301,8 @@ def test_vtk_gltf_reader_plays_the_animation(tmp_path, face):
 
 # -- the export command ---------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def tiny_ckpt(tmp_path_factory):
-    from memorytalker.testing import tiny_checkpoint
-
-    return tiny_checkpoint(tmp_path_factory.mktemp("tiny"))
-
-
-@pytest.fixture(scope="module")
 def clip(tmp_path_factory):
-    path = tmp_path_factory.mktemp("clip") / "speech.wav"
-    t = np.arange(16000) / 16000
-    sf.write(path, (0.3 * np.sin(2 * np.pi * 170 * t) * (0.5 + 0.5 * np.sin(6 * np.pi * t))).astype(np.float32), 16000)
-    return path
+    return write_tone(tmp_path_factory.mktemp("clip") / "speech.wav", 1.0, 170.0)
 
 
 @pytest.mark.slow

@@ -9,24 +9,17 @@ from memorytalker.errors import CheckpointError, TemplateError
 from memorytalker.model.checkpoint import load_checkpoint, save_checkpoint
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.testing import tiny_checkpoint
+from tests.helpers import tone
 
 
 @pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    return tiny_checkpoint(tmp_path_factory.mktemp("tiny"))
-
-
-@pytest.fixture(scope="module")
-def engine(ckpt):
-    return Engine.from_checkpoint(ckpt)
+def engine(tiny_ckpt):
+    return Engine.from_checkpoint(tiny_ckpt)
 
 
 @pytest.fixture(scope="module")
 def speech():
-    rng = np.random.default_rng(0)
-    t = np.arange(16000) / 16000
-    env = 0.5 * (1 + np.sin(2 * np.pi * 3 * t))
-    return (0.3 * env * np.sin(2 * np.pi * 180 * t) + 0.01 * rng.standard_normal(t.size)).astype(np.float32)
+    return tone(1.0, 180.0, noise=0.01, seed=0)
 
 
 def test_result_fields_and_trace_consistency(engine, speech):
@@ -86,10 +79,10 @@ def test_template_checks(engine):
         engine.check_template(bad)
 
 
-def test_checkpoint_mismatches_are_named(ckpt, tmp_path):
+def test_checkpoint_mismatches_are_named(tiny_ckpt, tmp_path):
     from memorytalker.model.checkpoint import build_model
 
-    c = load_checkpoint(ckpt)
+    c = load_checkpoint(tiny_ckpt)
     model = build_model(c)
     # wrong vertex count between config and template
     with pytest.raises(CheckpointError, match="template has shape"):
@@ -121,24 +114,24 @@ def test_checkpoint_version_and_foreign_file(tmp_path):
         load_checkpoint(p)
 
 
-def test_backbone_mismatch_is_named(ckpt, tmp_path):
+def test_backbone_mismatch_is_named(tiny_ckpt, tmp_path):
     from memorytalker.backbones import load_backbone
     from memorytalker.config import BackboneConfig
     from memorytalker.testing import tiny_hubert_dir
 
     other = load_backbone(BackboneConfig(name="hubert", path=str(tiny_hubert_dir(tmp_path / "h", hidden=64))))
-    engine = Engine.from_checkpoint(ckpt, backbone=other)
+    engine = Engine.from_checkpoint(tiny_ckpt, backbone=other)
     with pytest.raises(CheckpointError, match="expects 32-d features from backbone .*gives 64-d"):
         engine.encode(np.zeros(1600, np.float32))
 
 
-def test_cli_infer_writes_every_trace_field(ckpt, tmp_path, speech):
+def test_cli_infer_writes_every_trace_field(tiny_ckpt, tmp_path, speech):
     from memorytalker.cli import main
 
     wav = tmp_path / "a.wav"
     sf.write(wav, speech, 16000)
     out = tmp_path / "out.npz"
-    assert main(["infer", str(wav), "--checkpoint", str(ckpt), "--style-scale", "2.5", "-o", str(out)]) == 0
+    assert main(["infer", str(wav), "--checkpoint", str(tiny_ckpt), "--style-scale", "2.5", "-o", str(out)]) == 0
     z = np.load(out)
     for key in ("vertices", "template", "fps", "content_logits", "key_address", "style_features",
                 "style_weights", "style_scale", "stylised_memory", "retrieved"):
@@ -147,7 +140,7 @@ def test_cli_infer_writes_every_trace_field(ckpt, tmp_path, speech):
     # bad input: a clear message and exit code 2, no traceback
     bad = tmp_path / "bad.wav"
     bad.write_text("nope")
-    assert main(["infer", str(bad), "--checkpoint", str(ckpt), "-o", str(tmp_path / "x.npz")]) == 2
+    assert main(["infer", str(bad), "--checkpoint", str(tiny_ckpt), "-o", str(tmp_path / "x.npz")]) == 2
 
 
 def test_style_weight_rule_is_the_engines(engine, speech):
@@ -177,13 +170,13 @@ def _cli_npz(tmp_path, name, *extra):
 
 
 @pytest.mark.parametrize("command", ["infer", "export"])
-def test_decode_arguments_mean_the_same_for_infer_and_export(ckpt, engine, tmp_path, speech, command):
+def test_decode_arguments_mean_the_same_for_infer_and_export(tiny_ckpt, engine, tmp_path, speech, command):
     """--template and --slot are applied by every command that decodes; one npz layout."""
     wav = tmp_path / "a.wav"
     sf.write(wav, speech, 16000)
     tpl = tmp_path / "shifted.npy"
     np.save(tpl, engine.template + np.float32(0.02))
-    rc, out = _cli_npz(tmp_path, command, command, str(wav), "--checkpoint", str(ckpt),
+    rc, out = _cli_npz(tmp_path, command, command, str(wav), "--checkpoint", str(tiny_ckpt),
                        "--template", str(tpl), "--slot", "2=0.5", "--slot", "0=1.5")
     assert rc == 0
     from memorytalker.media.audio import load_audio
@@ -204,12 +197,12 @@ def test_decode_arguments_mean_the_same_for_infer_and_export(ckpt, engine, tmp_p
 @pytest.mark.parametrize("bad", [["--slot", "x=1"], ["--slot", "3"], ["--slot", "1=nan"],
                                  ["--slot", "999=1"], ["--style-scale", "inf"],
                                  ["--template", "missing.npy"]])
-def test_bad_decode_arguments_exit_2_and_write_nothing(ckpt, tmp_path, speech, command, bad, capsys):
+def test_bad_decode_arguments_exit_2_and_write_nothing(tiny_ckpt, tmp_path, speech, command, bad, capsys):
     wav = tmp_path / "a.wav"
     sf.write(wav, speech, 16000)
     if bad[0] == "--template":
         bad = ["--template", str(tmp_path / bad[1])]
-    rc, out = _cli_npz(tmp_path, command, command, str(wav), "--checkpoint", str(ckpt), *bad)
+    rc, out = _cli_npz(tmp_path, command, command, str(wav), "--checkpoint", str(tiny_ckpt), *bad)
     err = capsys.readouterr().err
     assert rc == 2 and not out.exists() and "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith("memorytalker: error:")   # one line (after
@@ -250,9 +243,9 @@ def test_implausible_motion_is_named(engine, speech):
     assert max_displacement_mm(far[:0], r.template) == 0.0
 
 
-def test_checkpoint_facts_for_people(engine, ckpt):
+def test_checkpoint_facts_for_people(engine, tiny_ckpt):
     facts = dict(engine.describe())
-    assert facts["file"] == str(ckpt) and facts["sha256"] == engine.checkpoint_sha256
+    assert facts["file"] == str(tiny_ckpt) and facts["sha256"] == engine.checkpoint_sha256
     assert facts["variant"].startswith(engine.config.variant)
     assert facts["memory"] == f"{engine.config.n_slots} slots x {engine.config.channels} channels"
     assert facts["validation LVE"] == "not recorded"        # the tiny model was never trained
@@ -302,7 +295,7 @@ def test_memory_skip_checkpoint_decodes_like_the_model(tmp_path, speech):
         assert r.predicted_style_scale == pytest.approx(float(engine.model.scale_of(clip.style.features)[0]))
 
 
-def test_a_checkpoint_written_before_the_decoder_options_decodes_as_before(tmp_path, ckpt, engine, speech):
+def test_a_checkpoint_written_before_the_decoder_options_decodes_as_before(tmp_path, tiny_ckpt, engine, speech):
     """Checkpoints from before model.memory_skip / model.scale_gain have neither key in their
     config: they load as the plain head and the linear scale, vertex for vertex."""
     import json as _json
@@ -310,7 +303,7 @@ def test_a_checkpoint_written_before_the_decoder_options_decodes_as_before(tmp_p
     from safetensors import safe_open
     from safetensors.torch import save_file
 
-    with safe_open(str(ckpt), "pt") as fh:
+    with safe_open(str(tiny_ckpt), "pt") as fh:
         meta = dict(fh.metadata())
         tensors = {k: fh.get_tensor(k) for k in fh.keys()}
     cfg = _json.loads(meta["model_config"])

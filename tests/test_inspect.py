@@ -11,6 +11,7 @@ import pytest
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.studio import inspection as ins
 from memorytalker.testing import textgrid_text
+from tests.helpers import face_asset_or_skip, make_synthetic, tone
 
 
 @pytest.fixture(scope="module")
@@ -25,10 +26,7 @@ def engine(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def clip(engine):
-    sr = 16000
-    t = np.arange(int(0.7 * sr)) / sr
-    wav = (0.3 * np.sin(2 * np.pi * 220 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 3 * t))).astype(np.float32)
-    return engine.encode(wav)
+    return engine.encode(tone(0.7, 220.0))
 
 
 @pytest.fixture(scope="module")
@@ -193,9 +191,7 @@ def test_result_is_frozen_dataclass(result):
 
 def test_phones_for_audio_reads_the_corpus(tmp_path):
     """The inspector's phone timings come from the corpus reader, not a second parser."""
-    from test_datasets import _face_asset, make_synthetic
-
-    asset, asset_path = _face_asset()
+    asset, asset_path = face_asset_or_skip()
     made = make_synthetic(tmp_path / "synth", asset, asset_path)
     utt = made["meta"]["utterances"][0]
     phones = ins.phones_for_audio(tmp_path / "synth" / "wav" / f"{utt['id']}.wav")

@@ -18,20 +18,18 @@ from memorytalker.media.audio_input import BLOCK, FileSource, MicrophoneSource, 
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.model.streaming import StreamConfig, stream_wav
 from memorytalker.studio.live import LiveRun
-from memorytalker.testing import alsa_null_env, tiny_checkpoint
+from memorytalker.testing import alsa_null_env
+from tests.helpers import tone
 
 
 @pytest.fixture(scope="module")
-def engine(tmp_path_factory):
-    return Engine.from_checkpoint(tiny_checkpoint(tmp_path_factory.mktemp("tiny")))
+def engine(tiny_ckpt):
+    return Engine.from_checkpoint(tiny_ckpt)
 
 
 @pytest.fixture(scope="module")
 def speech():
-    rng = np.random.default_rng(4)
-    t = np.arange(24000) / 16000
-    return (0.3 * np.sin(2 * np.pi * 160 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 2 * t))
-            + 0.01 * rng.standard_normal(t.size)).astype(np.float32)
+    return tone(1.5, 160.0, env_hz=2.0, noise=0.01, seed=4)
 
 
 class FakeClock:

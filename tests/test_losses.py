@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from memorytalker.training import losses as L
+from tests.helpers import approx
 
 LN2 = 0.6931471805599453
 LN4_3 = 0.28768207245178085  # ln(4/3)
@@ -15,10 +16,6 @@ LN4_3 = 0.28768207245178085  # ln(4/3)
 
 def t(x) -> torch.Tensor:
     return torch.tensor(x, dtype=torch.float64)
-
-
-def approx(x, rel=1e-9, abs=1e-12):
-    return pytest.approx(x, rel=rel, abs=abs)
 
 
 # ------------------------------------------------------------------------------ mse / velocity

@@ -9,12 +9,9 @@ import pytest
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.evaluation import metrics as M
+from tests.helpers import approx
 
 SQRT2 = 1.4142135623730951
-
-
-def approx(x, rel=1e-9, abs=1e-12):
-    return pytest.approx(x, rel=rel, abs=abs)
 
 
 def tiny_pred() -> np.ndarray:

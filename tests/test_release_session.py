@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from memorytalker.media.audio import load_audio
+from tests.helpers import release_template_obj
 
 DATA = Path(__file__).parent / "data" / "release_tiny"
 
@@ -79,18 +80,6 @@ def test_comparison_pane_of_a_release_pth(tmp_path, monkeypatch):
     np.testing.assert_allclose(np.asarray(pane.result.vertices).reshape(59, -1), ref["vertices"], atol=5e-6)
 
 
-def _obj(tmp_path: Path) -> Path:
-    """The release template as an OBJ with faces (its convex hull), as a researcher would give
-    the FLAME head."""
-    from scipy.spatial import ConvexHull
-
-    v = np.load(DATA / "template.npy")
-    path = tmp_path / "head.obj"
-    path.write_text("".join(f"v {x:.7f} {y:.7f} {z:.7f}\n" for x, y, z in v) +
-                    "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in ConvexHull(v).simplices))
-    return path
-
-
 def test_release_pane_of_another_mesh_beside_the_default(tmp_path, monkeypatch):
     """Issue 22: a release VOCASET-topology checkpoint (here 100 vertices) plays as a pane
     beside a default-like model (the 4706-vertex face): each pane on its own mesh, one clock,
@@ -111,7 +100,8 @@ def test_release_pane_of_another_mesh_beside_the_default(tmp_path, monkeypatch):
     cmp = Comparison(s, clock=TimerClock(now))
     errors = []
     cmp.subscribe("error", errors.append)
-    opts = {"dataset": "vocaset", "template": _obj(tmp_path), "hubert_config": DATA / "hubert_config.json"}
+    opts = {"dataset": "vocaset", "template": release_template_obj(tmp_path),
+            "hubert_config": DATA / "hubert_config.json"}
     cmp.add_checkpoint(DATA / "vocaset" / "state_dict.pth", opts)
     assert not errors, errors
     main, rel = cmp.panes

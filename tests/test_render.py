@@ -133,16 +133,6 @@ def test_probe_turns_a_gl_crash_into_an_export_error(monkeypatch):
 # -- real rendering ----------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def gl():
-    if not render.offscreen_available():
-        try:
-            render.ensure_offscreen_rendering()
-        except ExportError as err:
-            pytest.skip(f"offscreen rendering unavailable here: {err}")
-    return True
-
-
 def test_frames_follow_the_vertices(gl):
     verts, v, f = moving_sphere(t=4)
     verts = np.concatenate([verts, verts[-1:]])  # last frame repeated

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,15 +12,7 @@ from memorytalker.data.alignment import read_alignment
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.paths import assets_dir, sample_audio
 from memorytalker.studio import inspection as ins
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from tests.helpers import load_script
 
 
 @pytest.mark.parametrize("clip", ["sample.wav", "sample_quiet.wav"])
@@ -53,7 +43,7 @@ def test_the_sidecars_are_what_the_synthesiser_gives(tmp_path):
     phone times; a clip that is another synthesis is refused."""
     import soundfile as sf
 
-    build = _script("build_sample_phones")
+    build = load_script("build_sample_phones")
     assert build.main(["--check"]) == 0
     doc = json.loads((assets_dir() / "audio" / "sample.phones.json").read_text())
     assert doc["text"] == build.TEXT and doc["voice"]["voice"] == "en-us+m2"
@@ -67,7 +57,7 @@ def test_the_sidecars_are_what_the_synthesiser_gives(tmp_path):
 def test_real_speech_proxies_run_on_the_sample_with_its_sidecar(tmp_path, capsys):
     """The proxies script takes the sidecar when no --align/--text is given."""
     out = tmp_path / "fig.json"
-    assert _script("real_speech_proxies").main([str(sample_audio()), "--json", str(out)]) == 0
+    assert load_script("real_speech_proxies").main([str(sample_audio()), "--json", str(out)]) == 0
     fig = json.loads(out.read_text())["clips"][str(sample_audio())]
     assert fig["bilabial_mm"] and all(np.isfinite(v) for v in fig["bilabial_mm"])
     assert "bilabials (tightest frame, mm)" in capsys.readouterr().out

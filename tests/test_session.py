@@ -10,17 +10,9 @@ from memorytalker.studio.clock import Clock, TimerClock
 from memorytalker.studio.jobs import SyncRunner, ThreadRunner
 from memorytalker.studio.session import EVENTS, Session
 from memorytalker.testing import FakeTime, ManualRunner
+from tests.helpers import write_tone
 
 SR = 16000
-
-
-def _tone_wav(path, seconds=1.0, sr=SR):
-    import soundfile as sf
-
-    t = np.arange(int(seconds * sr)) / sr
-    wav = 0.3 * np.sin(2 * np.pi * 220 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 3 * t))
-    sf.write(str(path), wav.astype(np.float32), sr)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +21,8 @@ def assets(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("session")
     ckpt = tiny_checkpoint(d / "model")
-    a = _tone_wav(d / "a.wav", 1.0)
-    b = _tone_wav(d / "b.wav", 0.5)
+    a = write_tone(d / "a.wav", 1.0, 220.0)
+    b = write_tone(d / "b.wav", 0.5, 220.0)
     empty = d / "empty.wav"
     empty.write_bytes(b"")
     text = d / "text.wav"

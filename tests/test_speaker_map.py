@@ -7,6 +7,7 @@ import pytest
 
 from memorytalker.evaluation.metrics import silhouette
 from memorytalker.studio import speaker_map as sm
+from tests.helpers import tone, write_tone
 
 # -- pure numpy -------------------------------------------------------------------------------
 
@@ -102,19 +103,15 @@ def engine(tmp_path_factory):
     return Engine.from_checkpoint(tiny_checkpoint(tmp_path_factory.mktemp("tiny")))
 
 
-def tone(freq, seconds=0.5, sr=16000):
-    t = np.arange(int(seconds * sr)) / sr
-    return (0.3 * np.sin(2 * np.pi * freq * t) * (0.6 + 0.4 * np.sin(2 * np.pi * 4 * t))).astype(np.float32)
+VOICE = {"envelope": (0.6, 0.4), "env_hz": 4.0}   # tests.helpers.tone's syllables here
 
 
 @pytest.fixture(scope="module")
 def wav_folder(tmp_path_factory):
-    import soundfile as sf
-
     d = tmp_path_factory.mktemp("wavs")
     for spk, f0 in (("A", 120.0), ("B", 260.0)):
         for sent in (1, 2):
-            sf.write(d / f"{spk}_sentence{sent:02d}.wav", tone(f0 + 10 * sent), 16000)
+            write_tone(d / f"{spk}_sentence{sent:02d}.wav", 0.5, f0 + 10 * sent, **VOICE)
     (d / "notes.txt").write_text("not audio")
     return d
 
@@ -149,7 +146,7 @@ def test_collect_from_folder(engine, wav_folder):
 def test_collect_waves_labels_and_cancel(engine):
     from memorytalker.utils.progress import Cancelled
 
-    waves = [tone(150), tone(300), tone(160)]
+    waves = [tone(0.5, 150, **VOICE), tone(0.5, 300, **VOICE), tone(0.5, 160, **VOICE)]
     pts = sm.collect_clip_features(engine, waves, ["p", "q", "p"])
     assert [p.speaker for p in pts] == ["p", "q", "p"] and pts[0].path is None
     with pytest.raises(sm.SpeakerMapError, match="2 speaker labels for 3 clips"):

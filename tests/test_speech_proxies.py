@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,16 +15,9 @@ from memorytalker.media.face import load_face_asset
 from memorytalker.phonetics.phones import frame_phone_labels
 from memorytalker.phonetics.visemes import SpeakingStyle, arkit_weights
 from memorytalker.testing import textgrid_text
+from tests.helpers import load_script
 
-ROOT = Path(__file__).resolve().parents[1]
 needs_speech = pytest.mark.skipif(shutil.which("festival") is None, reason="needs festival")
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("real_speech_proxies", ROOT / "scripts" / "real_speech_proxies.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 MFA_TEXTGRID = textgrid_text({
@@ -88,7 +79,7 @@ def test_pocketsphinx_alignment_and_the_script(tmp_path):
 
     from memorytalker.testing import tiny_checkpoint
 
-    mod = _script()
+    mod = load_script("real_speech_proxies")
     text = "Please pass me the warm apple pie."
     utt = synthesize(text, VoiceSpec("festival", "ked_diphone"))
     phones = mod.forced_align(utt.wav, text)
@@ -123,7 +114,7 @@ def test_pocketsphinx_alignment_and_the_script(tmp_path):
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="needs espeak-ng")
 def test_proxy_set_takes_the_voices_of_the_split_it_is_given(tmp_path):
     """--split val screens on the validation voices, the default (test) on the held-out ones."""
-    mod = _script()
+    mod = load_script("real_speech_proxies")
     voice = {"engine": "espeak", "pitch": 50, "speed": 175, "amplitude": 100, "formant": 1.0}
     meta = {"speakers": {"S001": {"split": "val", "voice": "en-us+m3", **voice},
                          "S002": {"split": "test", "voice": "en-gb-x-rp", **voice}}}

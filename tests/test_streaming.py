@@ -32,12 +32,12 @@ from memorytalker.media.face import load_face_asset
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.model.streaming import StreamConfig, StreamingEngine, result_from_frames, stream_wav
 from memorytalker.paths import sample_audio
-from memorytalker.testing import tiny_checkpoint
+from tests.helpers import tone
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return Engine.from_checkpoint(tiny_checkpoint(tmp_path_factory.mktemp("tiny")))
+def tiny(tiny_ckpt):
+    return Engine.from_checkpoint(tiny_ckpt)
 
 
 @pytest.fixture(scope="module")
@@ -47,10 +47,7 @@ def default():
 
 @pytest.fixture(scope="module")
 def speech():
-    rng = np.random.default_rng(1)
-    t = np.arange(16000) / 16000
-    env = 0.5 * (1 + np.sin(2 * np.pi * 3 * t))
-    return (0.3 * env * np.sin(2 * np.pi * 180 * t) + 0.01 * rng.standard_normal(t.size)).astype(np.float32)
+    return tone(1.0, 180.0, noise=0.01, seed=1)
 
 
 def natural_offline(engine, wav, overrides=Overrides()):

@@ -17,9 +17,10 @@ from memorytalker.data import synth
 from memorytalker.data.sentences import sentence
 from memorytalker.data.speech import VoiceSpec, synthesize
 from memorytalker.errors import MemoryTalkerError
-from memorytalker.media.face import default_face_asset, load_face_asset
+from memorytalker.media.face import default_face_asset
 from memorytalker.phonetics.phones import PHONES, frame_phone_labels
 from memorytalker.phonetics.visemes import ARKIT_NAMES, SpeakingStyle, arkit_weights, seal_mask
+from tests.helpers import child_pids
 
 pytestmark = [
     pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("flite") is None
@@ -27,11 +28,6 @@ pytestmark = [
                        reason="needs the Debian packages espeak-ng, flite and festival"),
     pytest.mark.skipif(not default_face_asset().is_file(), reason="needs assets/face/head.npz"),
 ]
-
-
-@pytest.fixture(scope="module")
-def face():
-    return load_face_asset()
 
 
 @pytest.fixture(scope="module")
@@ -325,20 +321,6 @@ def test_smoke_preset_is_the_smallest_working_corpus():
     assert run.data_root == "data/smoke" and run.stage1.epochs <= 3 and run.stage2.epochs <= 2
 
 
-def _children(pid: int) -> list[int]:
-    """The pids whose parent is ``pid`` (from /proc)."""
-    kids = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = open(f"/proc/{d}/stat").read()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                kids.append(int(d))
-    return kids
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.slow
 def test_a_killed_worker_ends_data_synth_within_seconds(tmp_path):
@@ -359,7 +341,7 @@ def test_a_killed_worker_ends_data_synth_within_seconds(tmp_path):
         while time.time() < deadline and not list(tmp_path.glob(".corpus.building-*/wav/*.wav")):
             time.sleep(0.1)
         # pool workers run multiprocessing's spawn_main (the resource tracker is a child too)
-        pool = [k for k in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
+        pool = [k for k in child_pids(proc.pid) if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
         assert pool, "no worker process found"
         os.kill(pool[0], signal.SIGKILL)
         t0 = time.monotonic()

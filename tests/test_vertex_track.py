@@ -9,6 +9,7 @@ from memorytalker.model import vertex_track as vt
 from memorytalker.model.inference import Engine, Overrides
 from memorytalker.model.vertex_track import VertexTrack, float16_error_mm
 from memorytalker.testing import tiny_checkpoint
+from tests.helpers import tone
 
 
 def _template(n_vertices):
@@ -111,9 +112,7 @@ def long_engine(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def long_speech():
-    t = np.arange(16000 * 20) / 16000
-    env = 0.5 * (1 + np.sin(2 * np.pi * 3 * t))
-    return (0.3 * env * np.sin(2 * np.pi * 180 * t)).astype(np.float32)
+    return tone(20.0, 180.0)
 
 
 def test_windowed_decoding_around_any_frame_equals_the_full_decode(long_engine, long_speech, monkeypatch):

@@ -16,7 +16,8 @@ import subprocess
 import numpy as np
 import pytest
 
-SR = 16000
+from tests.gui.helpers import open_window, record_errors
+from tests.helpers import write_tone
 
 
 def pytest_collection_modifyitems(config, items):
@@ -32,8 +33,6 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def gui_assets(tmp_path_factory):
     """A tiny real checkpoint, a short speech (espeak-ng) or tone clip, broken inputs."""
-    import soundfile as sf
-
     from memorytalker.testing import tiny_checkpoint
 
     d = tmp_path_factory.mktemp("studio")
@@ -45,9 +44,7 @@ def gui_assets(tmp_path_factory):
         ok = subprocess.run([espeak, "-w", str(clip), "-s", "170", "Hello, the studio plays this."],
                             capture_output=True).returncode == 0
     if not ok:
-        t = np.arange(int(2.0 * SR)) / SR
-        wav = 0.3 * np.sin(2 * np.pi * 180 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 4 * t))
-        sf.write(str(clip), wav.astype(np.float32), SR)
+        write_tone(clip, 2.0, 180.0, env_hz=4.0)
     empty = d / "empty.wav"
     empty.write_bytes(b"")
     text = d / "notes.wav"
@@ -68,15 +65,7 @@ def settings(tmp_path):
 @pytest.fixture
 def errors(monkeypatch):
     """Replaces the error dialog: records messages instead of blocking."""
-    shown: list[str] = []
-    from PySide6.QtWidgets import QMessageBox
-
-    def critical(parent, title, text, *a, **k):
-        shown.append(text)
-        return QMessageBox.StandardButton.Ok
-
-    monkeypatch.setattr("app.window.QMessageBox.critical", critical)
-    return shown
+    return record_errors(monkeypatch, "app.window")
 
 
 @pytest.fixture
@@ -92,37 +81,6 @@ def sync_session(gui_assets):
     assert s.result is not None and s.last_error is None
     yield s
     s.close()
-
-
-def wait_idle(qtbot, win, timeout=30000):
-    """Wait until no session job runs and no override decode is pending."""
-    qtbot.waitUntil(lambda: win.runner.idle and not win.session.decode_pending, timeout=timeout)
-
-
-def open_window(qtbot, gui_assets, settings, size=(1400, 900)):
-    """The studio window at ``size`` on the tiny model + clip, loaded through the Qt
-    thread-pool runner (the caller closes it)."""
-    import pyvista as pv
-
-    from app.runner import QtRunner
-    from app.window import MainWindow
-    from memorytalker.studio.clock import TimerClock
-    from memorytalker.studio.session import Session
-
-    pv.global_theme.multi_samples = 0
-    runner = QtRunner()
-    session = Session(runner, TimerClock())
-    win = MainWindow(session, settings=settings)
-    win.runner = runner
-    qtbot.addWidget(win)
-    win.resize(*size)
-    win.show()
-    qtbot.waitExposed(win)
-    session.open_checkpoint(gui_assets["ckpt"])
-    session.open_audio(gui_assets["clip"])
-    qtbot.waitUntil(lambda: session.result is not None, timeout=60000)
-    wait_idle(qtbot, win)
-    return win
 
 
 @pytest.fixture

@@ -5,26 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-SR = 16000
+from tests.gui.helpers import record_errors
+from tests.helpers import write_tone
 
-
-def _tone(path, seconds: float, f0: float, seed: int = 0) -> None:
-    """A voiced-ish test clip: an amplitude-modulated harmonic tone plus a little noise."""
-    import soundfile as sf
-
-    rng = np.random.default_rng(seed)
-    t = np.arange(int(seconds * SR)) / SR
-    wav = sum(np.sin(2 * np.pi * f0 * h * t) / h for h in (1, 2, 3))
-    wav = 0.25 * wav * (0.55 + 0.45 * np.sin(2 * np.pi * 3.0 * t)) + 0.01 * rng.standard_normal(t.size)
-    sf.write(str(path), wav.astype(np.float32), SR)
+# tests.helpers.tone's voice here: an amplitude-modulated harmonic tone plus a little noise
+VOICE = {"amp": 0.25, "envelope": (0.55, 0.45), "harmonics": 3, "noise": 0.01}
 
 
 @pytest.fixture(scope="module")
 def clips(tmp_path_factory):
     d = tmp_path_factory.mktemp("compare")
     a, b = d / "A_sentence01.wav", d / "B_sentence01.wav"
-    _tone(a, 1.5, 140.0, 1)
-    _tone(b, 1.0, 230.0, 2)
+    write_tone(a, 1.5, 140.0, seed=1, **VOICE)
+    write_tone(b, 1.0, 230.0, seed=2, **VOICE)
     return {"a": a, "b": b, "dir": d}
 
 
@@ -51,16 +44,7 @@ def main(qtbot, gui_assets, clips, settings):
 
 @pytest.fixture
 def dialogs(monkeypatch):
-    shown: list[str] = []
-    from PySide6.QtWidgets import QMessageBox
-
-    def critical(parent, title, text, *a, **k):
-        shown.append(text)
-        return QMessageBox.StandardButton.Ok
-
-    for mod in ("app.compare", "app.speaker_map_view"):
-        monkeypatch.setattr(f"{mod}.QMessageBox.critical", critical)
-    return shown
+    return record_errors(monkeypatch, "app.compare", "app.speaker_map_view")
 
 
 def _compare(qtbot, main):
@@ -434,7 +418,7 @@ def test_speaker_map_on_four_clips(qtbot, main, tmp_path, dialogs):
     folder = tmp_path / "clips"
     folder.mkdir()
     for i, name in enumerate(("A_sentence01", "A_sentence02", "B_sentence01", "B_sentence02")):
-        _tone(folder / f"{name}.wav", 0.6, 120.0 if name[0] == "A" else 260.0, seed=i)
+        write_tone(folder / f"{name}.wav", 0.6, 120.0 if name[0] == "A" else 260.0, seed=i, **VOICE)
     w = SpeakerMapWindow(main)
     qtbot.addWidget(w)
     w.show()

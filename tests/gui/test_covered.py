@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.gui.helpers import wait_idle
+
 
 def _shown_frames(win) -> dict[str, float]:
     """The frame each per-frame widget of the main window shows now."""
@@ -30,8 +32,6 @@ def _shown_frames(win) -> dict[str, float]:
 
 
 def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_after(window, qtbot):
-    from conftest import wait_idle
-
     from app.compare import show_for
 
     s = window.session

@@ -9,13 +9,9 @@ import numpy as np
 import pytest
 from PySide6.QtCore import QPointF
 
+from tests.gui.helpers import hover, wait_idle
+
 pytestmark = pytest.mark.gui
-
-
-def _hover(plot, x: float, y: float) -> None:
-    """Move the mouse to data point (x, y) of ``plot`` (what the scene reports)."""
-    vb = plot.getViewBox()
-    plot.scene().sigMouseMoved.emit(vb.mapViewToScene(QPointF(x, y)))
 
 
 def _click(plot, x: float, y: float) -> None:
@@ -106,27 +102,27 @@ def test_hover_reads_out_slot_frame_time_value(window, qtbot):
     bar = window.docks["keys"].titleBarWidget()
     window.keys.readout.connect(shown.append)
     slot, frame = 2, 10
-    _hover(window.keys.heat.plot, frame + 0.5, slot)
+    hover(window.keys.heat.plot, frame + 0.5, slot)
     label = s.engine.slot_labels[slot]
     value = float(r.key_address[frame, slot])
     assert shown[-1] == (f"slot {slot} '{label}'   frame {frame} / {r.n_frames} "
                          f"({frame / s.fps:.3f} s)   K = {value:.3f}")
     assert bar.readout.text() == shown[-1]                    # in the dock's title bar
-    _hover(window.keys.heat.plot, -50.0, slot)                # outside: cleared
+    hover(window.keys.heat.plot, -50.0, slot)                # outside: cleared
     assert shown[-1] == ""
     got = []
     window.style_panel.readout.connect(got.append)
     (_x0, _x1), (y0, y1) = window.style_panel.plot.viewRange()
-    _hover(window.style_panel.plot, 3, 0.5 * (y0 + y1))
+    hover(window.style_panel.plot, 3, 0.5 * (y0 + y1))
     assert f"slot 3 '{s.engine.slot_labels[3]}'" in got[-1]
     assert f"{r.predicted_style_weights[3]:.3f}" in got[-1]
     got = []
     window.retrieved.readout.connect(got.append)
-    _hover(window.retrieved.heat.plot, 5.5, 4)
+    hover(window.retrieved.heat.plot, 5.5, 4)
     assert got[-1].startswith("channel 4   frame 5 /") and f"{r.retrieved[5, 4]:+.4f}" in got[-1]
     got = []
     window.waveform.readout.connect(got.append)
-    _hover(window.waveform.plot, 0.5, 0.0)
+    hover(window.waveform.plot, 0.5, 0.0)
     assert got[-1].startswith("0.500 s   frame 15 /") and "amplitude" in got[-1]
 
 
@@ -161,8 +157,6 @@ def test_clicks_open_the_slot_in_the_inspector_and_selectors_stay_in_sync(window
 
 
 def test_style_scale_entry_marks_and_lip_read_out(window, qtbot):
-    from conftest import wait_idle
-
     from app.panels import SCALE_MAX, SCALE_STEP
     from memorytalker.media.face import bundled_face_for
 
@@ -190,8 +184,6 @@ def test_style_scale_entry_marks_and_lip_read_out(window, qtbot):
 
 
 def test_difference_to_predicted_colours_the_face(window, qtbot):
-    from conftest import wait_idle
-
     s = window.session
     s.set_style_scale(3.0 * max(0.2, s.result.predicted_style_scale))
     wait_idle(qtbot, window)
@@ -234,8 +226,6 @@ def test_inspector_shows_what_a_slot_moves(window, qtbot):
 
 
 def test_checkpoint_info_and_implausible_motion(window, qtbot, tmp_path, gui_assets):
-    from conftest import wait_idle
-
     from memorytalker.testing import tiny_checkpoint
 
     window.actions.trigger("help.checkpoint")
@@ -283,8 +273,6 @@ def test_status_bar_names_the_files_own_format(window, qtbot, tmp_path):
 @pytest.mark.slow
 def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_path):
     import soundfile as sf
-    from conftest import wait_idle
-
     t = np.arange(int(0.8 * 16000)) / 16000
     sf.write(tmp_path / "other.wav", (0.2 * np.sin(2 * np.pi * 300 * t)).astype(np.float32), 16000)
     window.actions.trigger("tools.compare")

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.gui.helpers import wait_idle
+
 pytestmark = pytest.mark.gui
 
 
@@ -39,8 +41,6 @@ def _first_frame(mp4: Path, width: int, height: int) -> np.ndarray:
 @pytest.fixture
 def overridden(window, qtbot, gui_assets, tmp_path):
     """The window with a style scale, a slot override and another template."""
-    from conftest import wait_idle
-
     s = window.session
     tpl = tmp_path / "template.npy"
     np.save(tpl, (s.engine.template * np.float32(1.02)).astype(np.float32))
@@ -143,7 +143,6 @@ def test_gui_export_carries_the_recordings_own_sound(window, qtbot, tmp_path):
     """A 48 kHz stereo recording: the mp4's sound is 48 kHz stereo, the Audio2Face JSON
     names it as its track; a timecode that is no timecode is refused before any work."""
     import soundfile as sf
-    from conftest import wait_idle
 
     from app.export_dialog import ExportDialog
     from memorytalker.media.ffmpeg import decode_audio

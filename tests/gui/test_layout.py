@@ -8,22 +8,17 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
+
+from tests.gui.helpers import open_window, wait_idle
+from tests.helpers import write_tone
 
 pytestmark = pytest.mark.gui
 
 SIZES = [(1280, 800), (1600, 1000), (1920, 1080)]
 
 
-def _tone(path, seconds, f0, seed):
-    import soundfile as sf
-
-    rng = np.random.default_rng(seed)
-    t = np.arange(int(seconds * 16000)) / 16000
-    wav = 0.25 * np.sin(2 * np.pi * f0 * t) * (0.55 + 0.45 * np.sin(2 * np.pi * 3 * t))
-    sf.write(str(path), (wav + 0.01 * rng.standard_normal(t.size)).astype(np.float32), 16000)
-    return path
+VOICE = {"amp": 0.25, "envelope": (0.55, 0.45), "noise": 0.01}   # tests.helpers.tone's voice here
 
 
 def plots_of(widget):
@@ -100,7 +95,6 @@ def shots(tmp_path_factory):
 @pytest.mark.slow
 def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, errors, shots,
                                                    tmp_path, size):
-    from conftest import open_window
     from PySide6.QtWidgets import QApplication
 
     win = open_window(qtbot, gui_assets, settings, size)
@@ -113,14 +107,14 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
         qtbot.waitUntil(lambda: win.inspector.idle and win.inspector.alone is not None, timeout=60000)
         win.actions.trigger("tools.compare")
         cw = win.compare_window
-        cw.add_audio(_tone(tmp_path / "B_sentence01.wav", 1.2, 230.0, 2))
+        cw.add_audio(write_tone(tmp_path / "B_sentence01.wav", 1.2, 230.0, seed=2, **VOICE))
         qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=60000)
         win.actions.trigger("tools.speaker_map")
         sm = win.speaker_map
         clips = tmp_path / "clips"
         clips.mkdir()
         for i, name in enumerate(("A_sentence01", "A_sentence02", "B_sentence01", "B_sentence02")):
-            _tone(clips / f"{name}.wav", 0.6, 120.0 if name[0] == "A" else 260.0, i)
+            write_tone(clips / f"{name}.wav", 0.6, 120.0 if name[0] == "A" else 260.0, seed=i, **VOICE)
         with qtbot.waitSignal(sm.finished, timeout=60000):
             sm.compute(clips)
         qtbot.wait(300)
@@ -161,7 +155,6 @@ def test_a_saved_layout_too_tall_for_the_window_falls_back_to_the_default(qtbot,
     bottom-right corner, with the log and ARKit docks stacked in the right column: reopened
     at 1280x800 it would need ~1070 px and grow the window past a laptop's screen. The
     studio keeps the window's size and lays the docks out as on a first start."""
-    from conftest import open_window
     from PySide6.QtCore import Qt
 
     win = open_window(qtbot, gui_assets, settings, (1600, 1050))
@@ -193,7 +186,6 @@ def test_a_layout_saved_at_another_size_is_sized_afresh(qtbot, gui_assets, setti
     """Docks keep their saved pixel sizes: a layout saved at 1280x800 and reopened at
     1600x1000 (``--size``) gave the waveform 640 px and the key addresses 280. The studio
     keeps the saved arrangement but sizes the docks for the new window."""
-    from conftest import open_window
     from PySide6.QtCore import Qt
 
     win = open_window(qtbot, gui_assets, settings, (1280, 800))
@@ -243,7 +235,6 @@ def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors,
     off it); every control lies on the screen and is not cut, every plot stays readable, and
     the 3D view keeps 320x240 (the docks tab into the right column when they do not fit)."""
     import pyvista as pv
-    from conftest import wait_idle
     from PySide6.QtCore import QRect
     from PySide6.QtGui import QScreen
 
@@ -289,7 +280,6 @@ def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors,
 
 def test_a_window_saved_on_a_larger_screen_is_kept_on_this_one(qtbot, gui_assets, settings,
                                                                errors, monkeypatch):
-    from conftest import open_window
     from PySide6.QtCore import QRect
     from PySide6.QtGui import QScreen
 
@@ -315,7 +305,6 @@ def test_a_long_message_is_not_cut_and_loading_shows_progress(qtbot, gui_assets,
                                                               errors, tmp_path):
     """The status bar's facts give way to a message ("loadi" was all of "loading ...");
     while a clip loads a bar shows how much of it is encoded."""
-    from conftest import open_window
     from PySide6.QtWidgets import QStatusBar
 
     win = open_window(qtbot, gui_assets, settings, (1024, 600))

@@ -9,17 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import wait_idle
-from PySide6.QtCore import QPointF
+
+from tests.gui.helpers import hover, wait_idle
 
 pytestmark = pytest.mark.gui
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "real_speech"
-
-
-def _hover(plot, x: float, y: float) -> None:
-    vb = plot.getViewBox()
-    plot.scene().sigMouseMoved.emit(vb.mapViewToScene(QPointF(x, y)))
 
 
 @pytest.fixture
@@ -85,12 +80,12 @@ def test_hover_reads_out_phone_word_and_gap(dev_window):
     tracks = w.waveform.tracks
     got = []
     w.waveform.readout.connect(got.append)
-    _hover(tracks.strip, 0.53, 0.5)                      # the /m/ of "comparatively"
+    hover(tracks.strip, 0.53, 0.5)                       # the /m/ of "comparatively"
     rep = w.lipsync.report
     m = next(e for e in rep.events if e.phone.phone == "m" and e.phone.word == "comparatively")
     assert got[-1].startswith("'m' of \"comparatively\"   0.500-0.560 s") and "bilabial: tightest" in got[-1]
     assert f"{m.gap_mm:.2f} mm at frame {m.frame}" in got[-1] and got[-1].endswith("[alignment]")
-    _hover(tracks.plot, (m.frame + 0.5) / rep.fps, 3.0)
+    hover(tracks.plot, (m.frame + 0.5) / rep.fps, 3.0)
     assert got[-1].startswith(f"{m.frame / rep.fps:.3f} s   frame {m.frame} / {rep.n_frames}")
     assert f"lip gap {rep.gap_mm[m.frame]:.2f} mm" in got[-1] and "in 'm' of \"comparatively\"" in got[-1]
     assert w.docks["waveform"].titleBarWidget().readout.text() == got[-1]

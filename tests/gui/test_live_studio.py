@@ -9,7 +9,7 @@ import numpy as np
 import pygltflib
 import pytest
 
-from tests.gui.conftest import wait_idle
+from tests.gui.helpers import wait_idle
 
 
 def _live(window, qtbot, gui_assets, **kw):

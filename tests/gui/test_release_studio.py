@@ -9,19 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.gui.conftest import wait_idle
+from tests.gui.helpers import wait_idle
+from tests.helpers import release_template_obj
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "release_tiny"
-
-
-def _obj(tmp_path: Path) -> Path:
-    from scipy.spatial import ConvexHull
-
-    v = np.load(DATA / "template.npy")
-    path = tmp_path / "head.obj"
-    path.write_text("".join(f"v {x:.7f} {y:.7f} {z:.7f}\n" for x, y, z in v) +
-                    "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in ConvexHull(v).simplices))
-    return path
 
 
 @pytest.mark.slow
@@ -41,7 +32,7 @@ def test_open_release_pth_in_the_studio(qtbot, window, tmp_path, monkeypatch, er
 
     window.dialogs_enabled = False           # the dialog's values as given, no modal loop
     monkeypatch.setattr("app.import_dialog.ImportReleaseDialog.values", lambda self: {
-        "dataset": "vocaset", "template": str(_obj(tmp_path)), "stage": "auto",
+        "dataset": "vocaset", "template": str(release_template_obj(tmp_path)), "stage": "auto",
         "hubert_config": str(DATA / "hubert_config.json")})
     window.open_path(pth)
     s = window.session
@@ -86,7 +77,7 @@ def test_release_pane_plays_and_exports_beside_the_default(qtbot, window, tmp_pa
     window.actions.trigger("tools.compare")
     cw = window.compare_window
     cw.add_checkpoint(DATA / "vocaset" / "state_dict.pth",
-                      {"dataset": "vocaset", "template": str(_obj(tmp_path)),
+                      {"dataset": "vocaset", "template": str(release_template_obj(tmp_path)),
                        "hubert_config": str(DATA / "hubert_config.json")})
     qtbot.waitUntil(lambda: len(cw.panes) == 2 and cw.idle, timeout=120000)
     assert not cw.errors and not errors, (cw.errors, errors)

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from PySide6.QtCore import Qt
 
+from tests.gui.helpers import wait_idle
+
 pytestmark = pytest.mark.gui
 
 
@@ -245,8 +247,6 @@ def test_drop_audio_file_opens_it(window, qtbot, gui_assets, tmp_path):
 def test_another_checkpoint_leaves_nothing_of_the_last_one(window, qtbot, tmp_path):
     """After another checkpoint opened, the ARKit dock kept the last model's curves, their
     names and its fit error, and the Style dock's title bar the last model's read-out."""
-    from conftest import wait_idle
-
     from memorytalker.testing import tiny_checkpoint, uv_sphere
 
     arkit = window.arkit_panel

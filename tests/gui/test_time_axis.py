@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PySide6.QtCore import QPoint, QPointF, Qt
 
-from tests.gui.conftest import wait_idle
+from tests.gui.helpers import wait_idle
 
 pytestmark = pytest.mark.gui
 
