@@ -21,7 +21,8 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
-from app.panels import PLAYHEAD_PEN, _click_to_seek, _Panel, _small_font, set_title
+from app.panels.base import Panel
+from app.plotkit import PLAYHEAD_PEN, click_to_seek, set_title, small_font
 from memorytalker.studio.jobs import LatestJob
 
 if TYPE_CHECKING:
@@ -38,7 +39,7 @@ LIVE_KEEP = 600            # solved live frames kept
 COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
 
-class ArkitPanel(_Panel):
+class ArkitPanel(Panel):
     """Top-moving ARKit curves of the current result (see the module docstring)."""
 
     def __init__(self, session: Session, parent: QWidget | None = None) -> None:
@@ -55,14 +56,14 @@ class ArkitPanel(_Panel):
         self.plot.setLabel("bottom", "frame")
         self.plot.setLabel("left", "weight")
         self.plot.setYRange(0.0, 1.0, padding=0.02)
-        self.plot.getAxis("bottom").setStyle(tickFont=_small_font())
-        self.plot.getAxis("left").setStyle(tickFont=_small_font())
+        self.plot.getAxis("bottom").setStyle(tickFont=small_font())
+        self.plot.getAxis("left").setStyle(tickFont=small_font())
         self.legend = self.plot.addLegend(offset=(-4, 4), labelTextSize="8pt", colCount=2)
         self.curves = [self.plot.plot(pen=pg.mkPen(c, width=2), name=" ") for c in COLORS[:TOP]]
         self.playhead = pg.InfiniteLine(0.0, angle=90, pen=PLAYHEAD_PEN, movable=False)
         self.playhead.setZValue(10)
         self.plot.addItem(self.playhead)
-        _click_to_seek(self.plot, lambda x: session.seek(int(np.floor(max(0.0, x)))))
+        click_to_seek(self.plot, lambda x: session.seek(int(np.floor(max(0.0, x)))))
         lay.addWidget(self.widget, 1)
         self.fit = None            # ArkitFit of the result shown
         self.top: list[int] = []

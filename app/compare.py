@@ -47,12 +47,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.actions import ActionRegistry
 from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
 from app.layout import fit_tool_window
-from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title, unsubscribe_all
+from app.plotkit import MIN_PLOT_HEIGHT, hover, label_every_slot, plain_plot, set_title, unsubscribe_all
 from app.readout import FrameReadout
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
@@ -216,7 +215,7 @@ class StyleOverlay(QWidget):
         lay.addLayout(row)
         self.widget = pg.PlotWidget(self, background="w")
         self.widget.setMinimumHeight(MIN_PLOT_HEIGHT + 20)
-        self.plot = _plain_plot(self.widget.getPlotItem())
+        self.plot = plain_plot(self.widget.getPlotItem())
         self.plot.showAxis("top")
         self.plot.setLabel("bottom", "slot")
         self.legend = self.plot.addLegend(offset=(-5, 5), colCount=2, brush=pg.mkBrush(255, 255, 255, 200),
@@ -772,7 +771,7 @@ class CompareWindow(QWidget):
             self._internals = None
 
     def _rebind_internals(self) -> None:
-        from app.panels import KeyAddressPanel
+        from app.panels.heatmaps import KeyAddressPanel
 
         self._clear_internals()
         model = self.panes[self.selected]

@@ -19,7 +19,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QSlider, QToolButton, QVBoxLayout, QWidget
 
-from app.panels import MIN_PLOT_HEIGHT, MIN_VIEW_HEIGHT, _plain_plot, hover, set_title, unsubscribe_all
+from app.plotkit import MIN_PLOT_HEIGHT, MIN_VIEW_HEIGHT, hover, plain_plot, set_title, unsubscribe_all
 from app.readout import FrameReadout
 from app.time_axis import ClockAxis, Playhead
 from memorytalker.utils.timeline import frame_text
@@ -111,7 +111,7 @@ class _ClockPlot(pg.PlotWidget):
         super().__init__(parent, background="w")
         self.model = model
         self.colors = colors                       # callable: pane index -> colour
-        self.plot = _plain_plot(self.getPlotItem())
+        self.plot = plain_plot(self.getPlotItem())
         self.plot.setAxisItems({"bottom": ClockAxis("bottom")})
         self.plot.getViewBox().setDefaultPadding(0.0)
         self.plot.getAxis("left").setWidth(36)

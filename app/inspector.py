@@ -58,9 +58,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.covered import gate_frames
-from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, set_title, slot_name, unsubscribe_all
+from app.plotkit import MIN_PLOT_HEIGHT, hover, plain_plot, set_title, slot_name, unsubscribe_all
 from memorytalker.studio.inspection import RANKINGS, phones_for_audio
 from memorytalker.utils.timeline import frame_text
 
@@ -161,7 +160,7 @@ class SlotInspector(QWidget):
         self.glw = pg.GraphicsLayoutWidget(left)
         self.glw.setMinimumHeight(2 * MIN_PLOT_HEIGHT)
         self.glw.setMinimumWidth(200)
-        self.act_plot = _plain_plot(self.glw.addPlot(row=0, col=0))
+        self.act_plot = plain_plot(self.glw.addPlot(row=0, col=0))
         self.act_plot.setLabel("bottom", "frame")
         self.act_plot.setLabel("left", "K")
         self.curve = self.act_plot.plot(pen=pg.mkPen("#3b6ea5", width=1.5))
@@ -169,7 +168,7 @@ class SlotInspector(QWidget):
         self.playhead.setZValue(10)
         self.act_plot.addItem(self.playhead)
         self.act_plot.scene().sigMouseClicked.connect(self._clicked)
-        self.w_plot = _plain_plot(self.glw.addPlot(row=1, col=0))
+        self.w_plot = plain_plot(self.glw.addPlot(row=1, col=0))
         self.w_plot.setLabel("left", "w_s")
         self.pred_bars = pg.BarGraphItem(x=[], height=[], width=0.8, brush="#c8c8c8", pen="#888888")
         self.used_bars = pg.BarGraphItem(x=[], height=[], width=0.45, brush="#3b6ea5", pen=None)

@@ -45,7 +45,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.panels import MIN_VIEW_HEIGHT, _Panel, _plain_plot, hover, on_click, set_title
+from app.panels.base import Panel
+from app.plotkit import MIN_VIEW_HEIGHT, hover, on_click, plain_plot, set_title
 from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM
 from memorytalker.evaluation.speech_proxies import phone_kind as speech_phone_kind
 from memorytalker.utils.timeline import frame_text
@@ -205,7 +206,7 @@ class LipTrackRows:
         from app.time_axis import Playhead
 
         self.session, self.lipsync = session, lipsync
-        self.strip = _plain_plot(layout.addPlot(row=row, col=0))
+        self.strip = plain_plot(layout.addPlot(row=row, col=0))
         self.strip.hideAxis("bottom")
         self.strip.setLabel("left", "phones")
         self.strip.getAxis("left").setTicks([[(0.5, "phone"), (1.5, "word")], []])
@@ -219,7 +220,7 @@ class LipTrackRows:
         self.strip_playhead.set_span(0.0, 2.0)
         self.strip.addItem(self.strip_playhead, ignoreBounds=True)
 
-        self.plot = _plain_plot(layout.addPlot(row=row + 1, col=0))
+        self.plot = plain_plot(layout.addPlot(row=row + 1, col=0))
         set_title(self.plot, "Lip gap: upper to lower lip on the midline",
                   f"a bilabial closes at <= {BILABIAL_CLOSED_MM:g} mm (dashed); shaded: sealed by "
                   "the bilabial closure step")
@@ -369,7 +370,7 @@ class LipTrackRows:
             self.session.seek_time(max(0.0, x))
 
 
-class LipSyncPanel(_Panel):
+class LipSyncPanel(Panel):
     """The lip-sync check of the clip: the phone source, the four figures, and the table of
     failures (see the module docstring). ``actions``: the window's registry (the buttons are
     its ``lipsync.*`` actions)."""

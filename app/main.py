@@ -117,10 +117,12 @@ def main(argv: list[str] | None = None) -> int:
         from PySide6.QtCore import QTimer
         from PySide6.QtWidgets import QApplication
 
+        from app.plotkit import configure_pyqtgraph
         from app.window import MainWindow
         from memorytalker.paths import default_checkpoint, sample_audio
 
         pv.global_theme.multi_samples = 0
+        configure_pyqtgraph()
         app = QApplication.instance() or QApplication(sys.argv[:1])
         app.setApplicationName("MemoryTalker Studio")
         app.setOrganizationName("MemoryTalker")

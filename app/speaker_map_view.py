@@ -31,7 +31,6 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from memorytalker.errors import MemoryTalkerError
 
 if TYPE_CHECKING:

@@ -50,7 +50,11 @@ from app.layout import (
 )
 from app.lipsync import LipSyncPanel
 from app.live import LiveController
-from app.panels import KeyAddressPanel, LogPanel, RetrievedPanel, StylePanel, TransportBar, WaveformPanel
+from app.panels.heatmaps import KeyAddressPanel, RetrievedPanel
+from app.panels.log import LogPanel
+from app.panels.style import StylePanel
+from app.panels.transport import TransportBar
+from app.panels.waveform import WaveformPanel
 from app.settings import folder_setting, read_setting
 from app.view3d import FaceView
 from memorytalker.media.audio import AUDIO_SUFFIXES, FALLBACK_AUDIO_SUFFIXES

@@ -112,6 +112,7 @@ def main(argv=None) -> int:
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
+    from app.plotkit import configure_pyqtgraph
     from app.runner import QtRunner
     from app.window import MainWindow
     from memorytalker.paths import default_checkpoint, sample_audio
@@ -133,6 +134,7 @@ def main(argv=None) -> int:
     sf.write(str(ten), _speech_like(10.0), 16000)
 
     pv.global_theme.multi_samples = 0
+    configure_pyqtgraph()
     app = QApplication.instance() or QApplication([])
     runner = QtRunner()
     session = Session(runner, TimerClock())

@@ -56,9 +56,11 @@ def run_gui(args):
     import pyvista as pv
     from PySide6.QtWidgets import QApplication
 
+    from app.plotkit import configure_pyqtgraph
     from app.window import MainWindow
 
     pv.global_theme.multi_samples = 0
+    configure_pyqtgraph()
     app = QApplication.instance() or QApplication(sys.argv[:1])
     win = MainWindow()
     win.dialogs_enabled = False

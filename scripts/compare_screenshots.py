@@ -56,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     from PySide6.QtWidgets import QApplication
 
     from app.compare import show_for
+    from app.plotkit import configure_pyqtgraph
     from app.runner import QtRunner
     from app.window import MainWindow
     from memorytalker.media.audio import load_audio
@@ -66,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="compare-shots-"))
     os.environ["MEMORYTALKER_CACHE"] = str(tmp / "cache")
     pv.global_theme.multi_samples = 0
+    configure_pyqtgraph()
     app = QApplication.instance() or QApplication([])
     runner = QtRunner()
     session = Session(runner, TimerClock())

@@ -19,6 +19,14 @@ import pytest
 SR = 16000
 
 
+@pytest.fixture(scope="session", autouse=True)
+def pyqtgraph_options():
+    """pyqtgraph's options as the studio sets them at start, before any test makes a plot."""
+    from app.plotkit import configure_pyqtgraph
+
+    configure_pyqtgraph()
+
+
 def pytest_collection_modifyitems(config, items):
     no_x = None if os.environ.get("DISPLAY") else pytest.mark.skip(
         reason="no X server: install xvfb (pytest-xvfb starts it) to run the GUI tests")

@@ -163,7 +163,7 @@ def test_clicks_open_the_slot_in_the_inspector_and_selectors_stay_in_sync(window
 def test_style_scale_entry_marks_and_lip_read_out(window, qtbot):
     from conftest import wait_idle
 
-    from app.panels import SCALE_MAX, SCALE_STEP
+    from app.panels.style import SCALE_MAX, SCALE_STEP
     from memorytalker.media.face import bundled_face_for
 
     s, st = window.session, window.style_panel
@@ -312,7 +312,7 @@ def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_pat
 
 
 def test_slider_mark_labels_never_overlap():
-    from app.panels import spread_labels
+    from app.panels.style import spread_labels
 
     # the prediction 0.09 and the 1.0 mark 8 px apart: side by side, not on top of each other
     lefts = spread_labels([30.0, 38.0], [40.0, 20.0], 200.0)

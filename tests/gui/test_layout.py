@@ -70,7 +70,7 @@ def check_readable(widget, where: str) -> int:
     """Every plot's data area at least MIN_VIEW_HEIGHT x 60 px, every plot layout inside its
     view (nothing clipped), no tick label printed over another; returns the number of plots
     checked."""
-    from app.panels import MIN_VIEW_HEIGHT
+    from app.plotkit import MIN_VIEW_HEIGHT
 
     found = plots_of(widget)
     for name, plot, view in found:
