@@ -47,11 +47,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-import app.panels  # noqa: F401  (pyqtgraph colours: white background, black text)
 from app.actions import ActionRegistry
 from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
 from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
-from app.panels import MIN_PLOT_HEIGHT, _plain_plot, hover, label_every_slot, set_title, unsubscribe_all
+from app.plotkit import MIN_PLOT_HEIGHT, hover, label_every_slot, plain_plot, set_title, unsubscribe_all
 from app.readout import FrameReadout
 from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
@@ -63,7 +62,7 @@ from memorytalker.utils.timeline import frame_text
 
 if TYPE_CHECKING:
     from app.export_dialog import AudioChoice, ExportDialog
-    from app.panels import KeyAddressPanel
+    from app.panels.heatmaps import KeyAddressPanel
     from memorytalker.data.datasets import TalkingFaceDataset
     from memorytalker.studio.clock import Clock
     from memorytalker.studio.jobs import Runner
@@ -222,7 +221,7 @@ class StyleOverlay(QWidget):
         lay.addLayout(row)
         self.widget = pg.PlotWidget(self, background="w")
         self.widget.setMinimumHeight(MIN_PLOT_HEIGHT + 20)
-        self.plot = _plain_plot(self.widget.getPlotItem())
+        self.plot = plain_plot(self.widget.getPlotItem())
         self.plot.showAxis("top")
         self.plot.setLabel("bottom", "slot")
         self.legend = self.plot.addLegend(offset=(-5, 5), colCount=2, brush=pg.mkBrush(255, 255, 255, 200),
@@ -791,7 +790,7 @@ class CompareWindow(QWidget):
             self._internals = None
 
     def _rebind_internals(self) -> None:
-        from app.panels import KeyAddressPanel
+        from app.panels.heatmaps import KeyAddressPanel
 
         self._clear_internals()
         model = self.panes[self.selected]

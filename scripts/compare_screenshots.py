@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
+    from app.plotkit import configure_pyqtgraph
     from app.runner import QtRunner
     from app.tools import COMPARE
     from app.window import MainWindow
@@ -66,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="compare-shots-"))
     os.environ["MEMORYTALKER_CACHE"] = str(tmp / "cache")
     pv.global_theme.multi_samples = 0
+    configure_pyqtgraph()
     app = QApplication.instance() or QApplication([])
     runner = QtRunner()
     session = Session(runner, TimerClock())

@@ -20,6 +20,14 @@ from tests.gui.helpers import open_window, record_errors
 from tests.helpers import write_tone
 
 
+@pytest.fixture(scope="session", autouse=True)
+def pyqtgraph_options():
+    """pyqtgraph's options as the studio sets them at start, before any test makes a plot."""
+    from app.plotkit import configure_pyqtgraph
+
+    configure_pyqtgraph()
+
+
 def pytest_collection_modifyitems(config, items):
     no_x = None if os.environ.get("DISPLAY") else pytest.mark.skip(
         reason="no X server: install xvfb (pytest-xvfb starts it) to run the GUI tests")
