@@ -270,10 +270,10 @@ def slider_latency(what, session, win, spin, trials, *, seek_to=None) -> None:
 def compare_case(app, session, win, spin, settle, args, every_frame_stepping) -> None:
     """4 panes (main + generic + two style scales) in real time and every frame, on the
     comparison window's own clock (the main window's stays where it is)."""
-    from app.compare import show_for
+    from app.tools import COMPARE
     from memorytalker.model.inference import Overrides
 
-    cw = show_for(win)
+    cw = win.tools.open(COMPARE)
     cw.resize(*(int(x) for x in args.compare_size.split("x")))
     cw.move(win.pos())
     for ov, name in ((Overrides(generic=True), "generic"), (Overrides(style_scale=0.5), "x0.5"),
