@@ -106,18 +106,18 @@ def main(argv=None) -> int:
 
     from memorytalker.utils.heap import return_large_frees_to_os
 
-    return_large_frees_to_os()            # as the studio does at launch (app.main)
+    return_large_frees_to_os()            # as the studio does at launch (memorytalker_studio.main)
     import pyvista as pv
     import soundfile as sf
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
-    from app.plotkit import configure_pyqtgraph
-    from app.runner import QtRunner
-    from app.window import MainWindow
     from memorytalker.paths import default_checkpoint, sample_audio
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
+    from memorytalker_studio.plotkit import configure_pyqtgraph
+    from memorytalker_studio.runner import QtRunner
+    from memorytalker_studio.window import MainWindow
 
     tmp = Path(tempfile.mkdtemp(prefix="studio-bench-"))
     ckpt = args.checkpoint or default_checkpoint()
@@ -270,8 +270,8 @@ def slider_latency(what, session, win, spin, trials, *, seek_to=None) -> None:
 def compare_case(app, session, win, spin, settle, args, every_frame_stepping) -> None:
     """4 panes (main + generic + two style scales) in real time and every frame, on the
     comparison window's own clock (the main window's stays where it is)."""
-    from app.tools import COMPARE
     from memorytalker.model.inference import Overrides
+    from memorytalker_studio.tools import COMPARE
 
     cw = win.tools.open(COMPARE)
     cw.resize(*(int(x) for x in args.compare_size.split("x")))

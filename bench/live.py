@@ -56,8 +56,8 @@ def run_gui(args):
     import pyvista as pv
     from PySide6.QtWidgets import QApplication
 
-    from app.plotkit import configure_pyqtgraph
-    from app.window import MainWindow
+    from memorytalker_studio.plotkit import configure_pyqtgraph
+    from memorytalker_studio.window import MainWindow
 
     pv.global_theme.multi_samples = 0
     configure_pyqtgraph()

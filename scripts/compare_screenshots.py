@@ -55,14 +55,14 @@ def main(argv: list[str] | None = None) -> int:
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
-    from app.plotkit import configure_pyqtgraph
-    from app.runner import QtRunner
-    from app.tools import COMPARE
-    from app.window import MainWindow
     from memorytalker.media.audio import load_audio
     from memorytalker.paths import default_checkpoint, sample_audio
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
+    from memorytalker_studio.plotkit import configure_pyqtgraph
+    from memorytalker_studio.runner import QtRunner
+    from memorytalker_studio.tools import COMPARE
+    from memorytalker_studio.window import MainWindow
 
     tmp = Path(tempfile.mkdtemp(prefix="compare-shots-"))
     os.environ["MEMORYTALKER_CACHE"] = str(tmp / "cache")

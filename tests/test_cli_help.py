@@ -19,8 +19,8 @@ def _parsers(parser: argparse.ArgumentParser, name: str):
 
 
 def _all():
-    from app.main import build_parser as studio
     from memorytalker.cli import build_parser as cli
+    from memorytalker_studio.main import build_parser as studio
 
     return list(_parsers(cli(), "memorytalker")) + list(_parsers(studio(), "memorytalker-studio"))
 

@@ -265,9 +265,9 @@ def test_checkpoint_facts_for_people(engine, tiny_ckpt):
 def test_a_slot_given_twice_is_refused_by_every_command(capsys):
     """``--slot 3=1 --slot 3=2`` used to decode with 3=2 without a word: the one parser of
     slot overrides (infer, export, the studio) refuses it, naming the slot and both items."""
-    from app.main import main as studio_main
     from memorytalker.errors import MemoryTalkerError
     from memorytalker.model.decode_options import parse_slot_weights
+    from memorytalker_studio.main import main as studio_main
 
     assert parse_slot_weights(["7=2", "3=0.5"]) == ((3, 0.5), (7, 2.0))
     for items, again in ((["3=1", "3=2"], "'3=2'"), (["3=1", "4=1", " 3=1"], "' 3=1'")):

@@ -5,7 +5,7 @@ the studio's window and the exports that draw nothing (npz, ARKit, glTF) import 
 
 * :func:`setup_scene` (background and lights) and :class:`FaceScene` (one animated face, its
   material and camera, the mouth centre of the "mouth" preset) are the one scene setup of the
-  GUI view and the export: the GUI passes its ``app.vtk_widget.RasterPlotter`` (a pyvista
+  GUI view and the export: the GUI passes its ``memorytalker_studio.vtk_widget.RasterPlotter`` (a pyvista
   ``BasePlotter`` rendering off screen), export the off-screen plotter of :func:`make_offscreen_plotter`, so a frame
   looks the same in both (``tests/gui/test_render_parity.py`` compares their pixels). Frames are
   updated in place (``mesh.points[:] = verts`` and our own vertex normals): no actor is re-added.

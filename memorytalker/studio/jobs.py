@@ -2,7 +2,7 @@
 
 A *runner* runs ``fn()`` somewhere and calls ``on_done(value)`` / ``on_error(exc)`` on the
 thread that owns the session: :class:`SyncRunner` at once (tests, scripts, benchmarks),
-:class:`ThreadRunner` in daemon threads, the GUI's ``app.runner.QtRunner`` on a thread pool
+:class:`ThreadRunner` in daemon threads, the GUI's ``memorytalker_studio.runner.QtRunner`` on a thread pool
 with the callbacks delivered on the GUI thread.
 
 A :class:`LatestJob` is one kind of job (open a clip, decode with the overrides, ...) on a

@@ -23,7 +23,7 @@ from tests.helpers import write_tone
 @pytest.fixture(scope="session", autouse=True)
 def pyqtgraph_options():
     """pyqtgraph's options as the studio sets them at start, before any test makes a plot."""
-    from app.plotkit import configure_pyqtgraph
+    from memorytalker_studio.plotkit import configure_pyqtgraph
 
     configure_pyqtgraph()
 
@@ -73,7 +73,7 @@ def settings(tmp_path):
 @pytest.fixture
 def errors(monkeypatch):
     """Replaces the error dialog: records messages instead of blocking."""
-    return record_errors(monkeypatch, "app.window")
+    return record_errors(monkeypatch, "memorytalker_studio.window")
 
 
 @pytest.fixture

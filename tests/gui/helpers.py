@@ -18,10 +18,10 @@ def open_window(qtbot, gui_assets, settings, size=(1400, 900)):
     the Qt thread-pool runner (the caller closes it)."""
     import pyvista as pv
 
-    from app.runner import QtRunner
-    from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
+    from memorytalker_studio.runner import QtRunner
+    from memorytalker_studio.window import MainWindow
 
     pv.global_theme.multi_samples = 0
     runner = QtRunner()
@@ -40,7 +40,7 @@ def open_window(qtbot, gui_assets, settings, size=(1400, 900)):
 
 
 def record_errors(monkeypatch, *modules: str) -> list[str]:
-    """Replace ``QMessageBox.critical`` as each of ``modules`` (e.g. ``"app.window"``) calls it:
+    """Replace ``QMessageBox.critical`` as each of ``modules`` (e.g. ``"memorytalker_studio.window"``) calls it:
     the messages are recorded in the returned list instead of blocking the test."""
     from PySide6.QtWidgets import QMessageBox
 

@@ -26,9 +26,9 @@ def main(qtbot, gui_assets, clips, settings):
     """A main Session on the tiny model with clip A, through the Qt thread-pool runner."""
     import pyvista as pv
 
-    from app.runner import QtRunner
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
+    from memorytalker_studio.runner import QtRunner
 
     pv.global_theme.multi_samples = 0
     runner = QtRunner()
@@ -44,11 +44,11 @@ def main(qtbot, gui_assets, clips, settings):
 
 @pytest.fixture
 def dialogs(monkeypatch):
-    return record_errors(monkeypatch, "app.compare", "app.speaker_map")
+    return record_errors(monkeypatch, "memorytalker_studio.compare", "memorytalker_studio.speaker_map")
 
 
 def _compare(qtbot, main):
-    from app.compare import CompareWindow
+    from memorytalker_studio.compare import CompareWindow
 
     cw = CompareWindow(main)
     qtbot.addWidget(cw)
@@ -251,7 +251,7 @@ def test_prediction_vs_ground_truth_errors(qtbot, main, dialogs):
 
 @pytest.mark.slow
 def test_inspector_slot(qtbot, main, clips, dialogs):
-    from app.inspection import SlotInspector
+    from memorytalker_studio.inspection import SlotInspector
 
     cw = _compare(qtbot, main)
     insp = SlotInspector(main, results_provider=cw.results)
@@ -368,7 +368,7 @@ def test_inspector_face_has_its_colour_bars_colours_and_every_slot_ranks(qtbot, 
     """The slot-alone face is coloured as its colour bar says (it was drawn near black: the
     plotter's clear() took the lights and the face was lit by nothing), and the table of every
     slot's lip-gap effect ranks them by the lips and by face region; a click inspects a slot."""
-    from app.inspection import SlotInspector
+    from memorytalker_studio.inspection import SlotInspector
 
     insp = SlotInspector(main)
     qtbot.addWidget(insp)
@@ -413,7 +413,7 @@ def test_inspector_face_has_its_colour_bars_colours_and_every_slot_ranks(qtbot, 
 
 
 def test_speaker_map_on_four_clips(qtbot, main, tmp_path, dialogs):
-    from app.speaker_map import SpeakerMapWindow
+    from memorytalker_studio.speaker_map import SpeakerMapWindow
 
     folder = tmp_path / "clips"
     folder.mkdir()
@@ -436,7 +436,7 @@ def test_window_actions_open_the_tools(qtbot, window, clips):
     """Tools menu actions (registry ids, default keys that clash with nothing)."""
     from collections import Counter
 
-    from app.tools import COMPARE, INSPECTOR, SPEAKER_MAP
+    from memorytalker_studio.tools import COMPARE, INSPECTOR, SPEAKER_MAP
 
     a = window.commands
     keys = Counter(k for _id, _t, ks in a.shortcut_table() for k in ks.split(", ") if k)
@@ -509,9 +509,9 @@ def test_inspector_shows_the_bundled_samples_phones(qtbot, main, dialogs):
     """The bundled sample.wav has a phones.json sidecar: opened in the studio, the slot
     inspector takes its phones (not the recogniser's, which the phone-head model does not
     get at all) and counts them under the slot's top frames."""
-    from app.inspection import SlotInspector
     from memorytalker.data.alignment import read_alignment
     from memorytalker.paths import sample_audio
+    from memorytalker_studio.inspection import SlotInspector
 
     main.open_audio(sample_audio())
     qtbot.waitUntil(lambda: main.result is not None and main.audio_path == sample_audio()

@@ -1,6 +1,6 @@
 """The main window's per-frame widgets (3D view, time panels, transport) skip their updates
 while the comparison window covers them and show the current frame once it closes
-(``app.covered``)."""
+(``memorytalker_studio.covered``)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def _shown_frames(win) -> dict[str, float]:
 
 
 def test_panels_behind_the_compare_window_skip_frames_and_show_the_current_one_after(window, qtbot):
-    from app.tools import COMPARE
+    from memorytalker_studio.tools import COMPARE
 
     s = window.session
     wait_idle(qtbot, window)                          # the ARKit solve has drawn its curves

@@ -44,7 +44,7 @@ def _click(plot, x: float, y: float) -> None:
 def test_every_panel_says_what_it_is(window):
     from PySide6.QtWidgets import QToolButton
 
-    from app.help import PANEL_HELP, DockTitleBar
+    from memorytalker_studio.help import PANEL_HELP, DockTitleBar
 
     for name, dock in window.docks.items():
         bar = dock.titleBarWidget()
@@ -127,7 +127,7 @@ def test_hover_reads_out_slot_frame_time_value(window, qtbot):
 
 
 def test_one_frame_count_everywhere(window, qtbot):
-    from app.tools import INSPECTOR
+    from memorytalker_studio.tools import INSPECTOR
 
     s = window.session
     n = s.n_frames
@@ -140,7 +140,7 @@ def test_one_frame_count_everywhere(window, qtbot):
 
 
 def test_clicks_open_the_slot_in_the_inspector_and_selectors_stay_in_sync(window, qtbot):
-    from app.tools import INSPECTOR
+    from memorytalker_studio.tools import INSPECTOR
 
     s = window.session
     assert INSPECTOR not in window.tools
@@ -161,8 +161,8 @@ def test_clicks_open_the_slot_in_the_inspector_and_selectors_stay_in_sync(window
 
 
 def test_style_scale_entry_marks_and_lip_read_out(window, qtbot):
-    from app.panels.style import SCALE_MAX, SCALE_STEP
     from memorytalker.media.face import bundled_face_for
+    from memorytalker_studio.panels.style import SCALE_MAX, SCALE_STEP
 
     s, st = window.session, window.style_panel
     assert st.scale_slider.maximum() * SCALE_STEP == pytest.approx(SCALE_MAX)   # fixed range
@@ -205,7 +205,7 @@ def test_difference_to_predicted_colours_the_face(window, qtbot):
 
 
 def test_inspector_shows_what_a_slot_moves(window, qtbot):
-    from app.tools import INSPECTOR
+    from memorytalker_studio.tools import INSPECTOR
 
     window.commands.trigger("tools.inspector")
     insp = window.tools[INSPECTOR]
@@ -280,7 +280,7 @@ def test_status_bar_names_the_files_own_format(window, qtbot, tmp_path):
 def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_path):
     import soundfile as sf
 
-    from app.tools import COMPARE, INSPECTOR
+    from memorytalker_studio.tools import COMPARE, INSPECTOR
 
     t = np.arange(int(0.8 * 16000)) / 16000
     sf.write(tmp_path / "other.wav", (0.2 * np.sin(2 * np.pi * 300 * t)).astype(np.float32), 16000)
@@ -309,7 +309,7 @@ def test_compare_panes_show_their_numbers_and_differences(window, qtbot, tmp_pat
 
 
 def test_slider_mark_labels_never_overlap():
-    from app.panels.style import spread_labels
+    from memorytalker_studio.panels.style import spread_labels
 
     # the prediction 0.09 and the 1.0 mark 8 px apart: side by side, not on top of each other
     lefts = spread_labels([30.0, 38.0], [40.0, 20.0], 200.0)

@@ -56,7 +56,7 @@ def overridden(window, qtbot, gui_assets, tmp_path):
 
 @pytest.mark.slow
 def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tmp_path):
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     s = overridden.session
     dlg = ExportDialog(s, overridden, folder=str(tmp_path / "out"), file_name="take.mp4")
@@ -99,8 +99,8 @@ def test_gui_export_writes_every_format_with_the_overrides(overridden, qtbot, tm
 
 @pytest.mark.slow
 def test_the_shown_command_writes_the_same_files(overridden, qtbot, tmp_path):
-    from app.export_dialog import ExportDialog
     from memorytalker.cli import main as cli
+    from memorytalker_studio.export_dialog import ExportDialog
 
     s = overridden.session
     gui, cmd_dir = tmp_path / "gui", tmp_path / "cli"
@@ -144,8 +144,8 @@ def test_gui_export_carries_the_recordings_own_sound(window, qtbot, tmp_path):
     names it as its track; a timecode that is no timecode is refused before any work."""
     import soundfile as sf
 
-    from app.export_dialog import ExportDialog
     from memorytalker.media.ffmpeg import decode_audio
+    from memorytalker_studio.export_dialog import ExportDialog
 
     t = np.arange(48000) / 48000
     clip = tmp_path / "take48k.wav"
@@ -181,8 +181,8 @@ def test_gui_export_carries_the_recordings_own_sound(window, qtbot, tmp_path):
 def test_comparison_export_sound_strip_folder_and_message(window, qtbot, tmp_path):
     import soundfile as sf
 
-    from app.tools import COMPARE
     from memorytalker.media.render import PANE_COLORS
+    from memorytalker_studio.tools import COMPARE
 
     t = np.arange(int(1.2 * 16000)) / 16000
     other = (0.3 * np.sin(2 * np.pi * 660 * t)).astype(np.float32)
@@ -231,7 +231,7 @@ def test_dialog_fits_a_laptop_screen(window, qtbot, monkeypatch):
     1920x1080 screen it shows every option."""
     from PySide6.QtCore import QRect
 
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     dlg = ExportDialog(window.session, window, folder=".", file_name="take.mp4")
     qtbot.addWidget(dlg)
@@ -267,13 +267,13 @@ def test_comparison_export_shows_its_command_and_records_every_pane(overridden, 
 
     import soundfile as sf
 
-    from app.tools import COMPARE
     from memorytalker.commands import export as export_cmd
     from memorytalker.media import export
     from memorytalker.model.decode_options import DecodeOptions, decode_options
     from memorytalker.model.inference import Overrides
     from memorytalker.testing import tiny_checkpoint
     from memorytalker.utils.files import sha256_file
+    from memorytalker_studio.tools import COMPARE
 
     s = overridden.session
     other = tmp_path / "B speaker.wav"

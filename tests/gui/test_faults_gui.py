@@ -44,12 +44,12 @@ def more(tmp_path_factory):
 def no_blocking_question(monkeypatch):
     """A question dialog left open would block the suite: answer it (tests that check the
     question patch it themselves)."""
-    monkeypatch.setattr("app.window.QMessageBox.question",
+    monkeypatch.setattr("memorytalker_studio.window.QMessageBox.question",
                         lambda *a, **k: QMessageBox.StandardButton.Yes)
 
 
 def _compare(window, qtbot):
-    from app.tools import COMPARE
+    from memorytalker_studio.tools import COMPARE
 
     cw = window.tools.open(COMPARE)
     qtbot.waitExposed(cw)
@@ -78,11 +78,11 @@ def _garbage_ini(path: Path, values: dict[str, str]) -> Path:
 
 @pytest.mark.parametrize("key", sorted(GARBAGE))
 def test_garbage_setting_falls_back_with_a_log_line(qtbot, tmp_path, key, caplog):
-    from app.settings import SETTINGS
-    from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.jobs import SyncRunner
     from memorytalker.studio.session import Session
+    from memorytalker_studio.settings import SETTINGS
+    from memorytalker_studio.window import MainWindow
 
     ini = _garbage_ini(tmp_path / "studio.ini", {key: GARBAGE[key]})
     settings = QSettings(str(ini), QSettings.Format.IniFormat)
@@ -107,10 +107,10 @@ def test_garbage_setting_falls_back_with_a_log_line(qtbot, tmp_path, key, caplog
 
 
 def test_huge_av_offset_in_the_settings_file(qtbot, tmp_path):
-    from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.jobs import SyncRunner
     from memorytalker.studio.session import Session
+    from memorytalker_studio.window import MainWindow
 
     ini = _garbage_ini(tmp_path / "s.ini", {"transport/av_offset_ms": "1e9"})
     win = MainWindow(Session(SyncRunner(), TimerClock()),
@@ -124,7 +124,7 @@ def test_huge_av_offset_in_the_settings_file(qtbot, tmp_path):
 
 def _studio(args, env_extra=None, **kw):
     env = {**os.environ, "QT_QPA_PLATFORM": "xcb", **(env_extra or {})}
-    return subprocess.Popen([sys.executable, "-m", "app.main", *map(str, args)], env=env,
+    return subprocess.Popen([sys.executable, "-m", "memorytalker_studio.main", *map(str, args)], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
@@ -237,7 +237,7 @@ def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, mo
         asked.append(a[2])
         return answer[0]
 
-    monkeypatch.setattr("app.window.QMessageBox.question", question)
+    monkeypatch.setattr("memorytalker_studio.window.QMessageBox.question", question)
     _, dlg = _start_comparison_export(window, qtbot, more, out)
     assert len(replace) == 1 and "cmp.mp4" in replace[0]
     window.close()                                  # Ctrl+Q: asked, "No" keeps everything
@@ -253,7 +253,7 @@ def test_close_during_a_comparison_export_asks(window, qtbot, more, tmp_path, mo
 def test_sigterm_during_an_export_cancels_it_cleanly(window, qtbot, more, tmp_path, monkeypatch):
     exits = []
     monkeypatch.setattr(QApplication, "exit", staticmethod(lambda code=0: exits.append(code)))
-    monkeypatch.setattr("app.window.QMessageBox.question",
+    monkeypatch.setattr("memorytalker_studio.window.QMessageBox.question",
                         lambda *a, **k: pytest.fail("a signal must not ask"))
     tmp_path = tmp_path / "exports"
     tmp_path.mkdir()
@@ -317,7 +317,7 @@ def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path,
     qtbot.waitUntil(lambda: s.engine.config.n_slots == 4 and window.runner.idle, timeout=60000)
     assert s.template_path == more["tpl"] and errors == []
     np.testing.assert_allclose(s.result.template, np.load(more["tpl"]), atol=1e-6)
-    from app.export_dialog import ExportDialog  # run.json names the template
+    from memorytalker_studio.export_dialog import ExportDialog  # run.json names the template
 
     dlg = ExportDialog(s, window, folder=str(tmp_path))
     qtbot.addWidget(dlg)
@@ -333,7 +333,7 @@ def test_custom_template_kept_across_a_checkpoint(window, qtbot, more, tmp_path,
 def test_export_dialog_refuses_to_overwrite_the_template(window, qtbot, tmp_path, errors):
     """An output named like the open template (``take.npy`` beside ``take.npy``) is refused:
     the export would have replaced the user's template by the animation."""
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     s = window.session
     tmp_path = tmp_path / "takes"
@@ -458,7 +458,7 @@ def test_closed_compare_windows_are_freed(window, qtbot):
 
     import shiboken6
 
-    from app.compare import CompareWindow
+    from memorytalker_studio.compare import CompareWindow
 
     made = []
     for _ in range(7):
@@ -486,7 +486,7 @@ def test_loop_out_before_loop_in_says_so(window, qtbot):
 
 
 def test_hidden_inspector_computes_nothing(window, qtbot):
-    from app.tools import INSPECTOR
+    from memorytalker_studio.tools import INSPECTOR
 
     a = window.commands
     a.trigger("tools.inspector")
@@ -518,7 +518,7 @@ def test_closing_during_a_long_encode_hides_at_once(window, qtbot, more, monkeyp
 
 @pytest.mark.slow
 def test_export_dialog_empty_path_pending_decode_and_same_file(window, qtbot, tmp_path):
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     s = window.session
     empty = ExportDialog(s, window, folder=str(tmp_path))
@@ -576,7 +576,7 @@ def point_cloud(tmp_path_factory):
 def test_a_checkpoint_without_faces_plays_as_points(window, qtbot, point_cloud, errors):
     """'_PointScene' object has no attribute 'scalars_enabled' on every frame: the points
     play, and the colouring modes leave them alone."""
-    from app.view3d import _PointScene
+    from memorytalker_studio.view3d import _PointScene
 
     s = window.session
     s.open_checkpoint(point_cloud)
@@ -616,7 +616,7 @@ def test_style_boxes_take_negative_values(window, qtbot):
 def test_export_dialog_asks_before_replacing_and_resolves_names(window, qtbot, tmp_path, monkeypatch):
     """It replaced an existing file without asking, wrote <folder>.npy beside a folder typed
     as output and took relative names in the process's folder."""
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     s = window.session
     folder = tmp_path / "exports"
@@ -624,7 +624,8 @@ def test_export_dialog_asks_before_replacing_and_resolves_names(window, qtbot, t
     (folder / "take.npy").write_bytes(b"the user's older vertices")
     asked = []
     answer = [QMessageBox.StandardButton.No]
-    monkeypatch.setattr("app.window.QMessageBox.question", lambda *a, **k: asked.append(a[2]) or answer[0])
+    monkeypatch.setattr("memorytalker_studio.window.QMessageBox.question",
+                        lambda *a, **k: asked.append(a[2]) or answer[0])
     dlg = ExportDialog(s, window, folder=str(folder), file_name="take.mp4")
     qtbot.addWidget(dlg)
     dlg.set_format("npy")
@@ -649,10 +650,10 @@ def test_export_dialog_asks_before_replacing_and_resolves_names(window, qtbot, t
 
 
 def test_settings_that_cannot_be_saved_are_reported(qtbot, tmp_path, caplog):
-    from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.jobs import SyncRunner
     from memorytalker.studio.session import Session
+    from memorytalker_studio.window import MainWindow
 
     ini = tmp_path / "studio.ini"
     ini.mkdir()                                        # a folder where the file goes
@@ -775,7 +776,8 @@ def test_bad_alignments_and_transcripts_are_one_dialog_each(window, qtbot, error
     for k, (name, (body, message)) in enumerate(cases.items(), 1):
         path = tmp_path / name
         path.mkdir() if body is None else path.write_text(body)
-        monkeypatch.setattr("app.window.QFileDialog.getOpenFileName", lambda *a, p=path, **k: (str(p), ""))
+        monkeypatch.setattr("memorytalker_studio.window.QFileDialog.getOpenFileName",
+                            lambda *a, p=path, **k: (str(p), ""))
         window.commands.trigger("lipsync.open_alignment")
         assert len(errors) == k and message in errors[-1], errors
         assert ls.phones.source == "content head" and ls.report is not None      # nothing changed

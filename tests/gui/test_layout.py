@@ -65,7 +65,7 @@ def check_readable(widget, where: str) -> int:
     """Every plot's data area at least MIN_VIEW_HEIGHT x 60 px, every plot layout inside its
     view (nothing clipped), no tick label printed over another; returns the number of plots
     checked."""
-    from app.plotkit import MIN_VIEW_HEIGHT
+    from memorytalker_studio.plotkit import MIN_VIEW_HEIGHT
 
     found = plots_of(widget)
     for name, plot, view in found:
@@ -97,7 +97,7 @@ def test_every_panel_readable_with_every_tool_open(qtbot, gui_assets, settings, 
                                                    tmp_path, size):
     from PySide6.QtWidgets import QApplication
 
-    from app.tools import COMPARE, INSPECTOR, SPEAKER_MAP
+    from memorytalker_studio.tools import COMPARE, INSPECTOR, SPEAKER_MAP
 
     win = open_window(qtbot, gui_assets, settings, size)
     s = win.session
@@ -240,11 +240,11 @@ def test_the_window_opens_inside_the_screen(qtbot, gui_assets, settings, errors,
     from PySide6.QtCore import QRect
     from PySide6.QtGui import QScreen
 
-    from app.layout import off_screen_controls
-    from app.runner import QtRunner
-    from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.session import Session
+    from memorytalker_studio.layout import off_screen_controls
+    from memorytalker_studio.runner import QtRunner
+    from memorytalker_studio.window import MainWindow
 
     w, h = screen
     monkeypatch.setattr(QScreen, "availableGeometry", lambda self: QRect(0, 0, w, h))
@@ -289,7 +289,7 @@ def test_a_window_saved_on_a_larger_screen_is_kept_on_this_one(qtbot, gui_assets
     win.save_settings()
     win.close()
     monkeypatch.setattr(QScreen, "availableGeometry", lambda self: QRect(0, 0, 1280, 800))
-    from app.window import MainWindow
+    from memorytalker_studio.window import MainWindow
 
     win = MainWindow(settings=settings)
     qtbot.addWidget(win)
@@ -398,7 +398,7 @@ def test_the_real_studio_at_200_percent_scaling_fits_the_screen(gui_assets, tmp_
     shot = tmp_path / "scaled.png"
     env = {**os.environ, "QT_QPA_PLATFORM": "xcb", "QT_SCALE_FACTOR": "2",
            "XDG_CONFIG_HOME": str(tmp_path / "xdg")}
-    proc = subprocess.run([sys.executable, "-m", "app.main", str(gui_assets["clip"]), "--checkpoint",
+    proc = subprocess.run([sys.executable, "-m", "memorytalker_studio.main", str(gui_assets["clip"]), "--checkpoint",
                            str(gui_assets["ckpt"]), "--screenshot", str(shot)], env=env,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]

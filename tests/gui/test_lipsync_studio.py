@@ -133,7 +133,7 @@ def test_sources_from_the_menus(dev_window, qtbot, errors, tmp_path, monkeypatch
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "content head", timeout=60000)
     assert "content head" in w.lipsync_panel.source.text() and w.waveform.tracks.item.words == []
     good = tmp_path / "LJ001-0002.phones.json"
-    monkeypatch.setattr("app.window.QFileDialog.getOpenFileName", lambda *a, **k: (str(good), ""))
+    monkeypatch.setattr("memorytalker_studio.window.QFileDialog.getOpenFileName", lambda *a, **k: (str(good), ""))
     w.commands.trigger("lipsync.open_alignment")
     qtbot.waitUntil(lambda: ls.report is not None and ls.report.phones.source == "alignment", timeout=30000)
     pytest.importorskip("pocketsphinx")
@@ -146,7 +146,7 @@ def test_sources_from_the_menus(dev_window, qtbot, errors, tmp_path, monkeypatch
 
 
 def test_help_for_the_strip_the_curve_and_the_check(window):
-    from app.help import PANEL_HELP
+    from memorytalker_studio.help import PANEL_HELP
 
     title, text = PANEL_HELP["lipsync"]
     assert title == "Lip sync" and "did not close" in text and "2.5 mm" in text

@@ -90,7 +90,7 @@ def test_record_a_take_and_export_it(window, qtbot, gui_assets, tmp_path):
     s.set_generic(True)
     qtbot.waitUntil(lambda: s.result.overrides.generic, timeout=30000)   # decoded offline
 
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     dlg = ExportDialog(s, window, folder=str(tmp_path))
     qtbot.addWidget(dlg)
@@ -145,7 +145,7 @@ def test_arkit_dock_shows_curves_and_playhead(window, qtbot):
 
 
 def test_export_dialog_arkit_csv(window, qtbot, tmp_path):
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     dlg = ExportDialog(window.session, window, folder=str(tmp_path))
     qtbot.addWidget(dlg)

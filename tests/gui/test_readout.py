@@ -1,10 +1,10 @@
-"""Per-frame read-outs repaint without re-laying out their window (app.readout.FrameReadout)."""
+"""Per-frame read-outs repaint without re-laying out their window (memorytalker_studio.readout.FrameReadout)."""
 
 from __future__ import annotations
 
 from PySide6.QtCore import QEvent, QObject
 
-from app.readout import FrameReadout
+from memorytalker_studio.readout import FrameReadout
 
 
 class _LayoutRequests(QObject):

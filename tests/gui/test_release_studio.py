@@ -17,8 +17,8 @@ DATA = Path(__file__).resolve().parents[1] / "data" / "release_tiny"
 
 @pytest.mark.slow
 def test_open_release_pth_in_the_studio(qtbot, window, tmp_path, monkeypatch, errors):
-    from app.import_dialog import ImportReleaseDialog
-    from app.inspection import SlotInspector
+    from memorytalker_studio.import_dialog import ImportReleaseDialog
+    from memorytalker_studio.inspection import SlotInspector
 
     monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
     pth = DATA / "vocaset" / "state_dict.pth"
@@ -31,7 +31,7 @@ def test_open_release_pth_in_the_studio(qtbot, window, tmp_path, monkeypatch, er
     dlg.hubert.setText(str(DATA / "hubert_config.json"))
 
     window.dialogs_enabled = False           # the dialog's values as given, no modal loop
-    monkeypatch.setattr("app.import_dialog.ImportReleaseDialog.values", lambda self: {
+    monkeypatch.setattr("memorytalker_studio.import_dialog.ImportReleaseDialog.values", lambda self: {
         "dataset": "vocaset", "template": str(release_template_obj(tmp_path)), "stage": "auto",
         "hubert_config": str(DATA / "hubert_config.json")})
     window.open_path(pth)
@@ -70,9 +70,9 @@ def test_release_pane_plays_and_exports_beside_the_default(qtbot, window, tmp_pa
 
     from PIL import Image
 
-    from app.tools import COMPARE
     from memorytalker.commands import export as export_cmd
     from memorytalker.media import export
+    from memorytalker_studio.tools import COMPARE
 
     monkeypatch.setenv("MEMORYTALKER_CACHE", str(tmp_path / "cache"))
     window.settings.setValue("folders/export", str(tmp_path))

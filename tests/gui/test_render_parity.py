@@ -2,8 +2,9 @@
 
 One scene setup (``memorytalker.media.render.setup_scene`` + ``FaceScene``: lights, material,
 camera, mouth centre) serves both paths; here the same frame of a real (tiny) model's result is
-rendered through the GUI's 3D view (``app.vtk_widget.RasterPlotter``) under Xvfb and through ``render_frames`` off
-screen, and the pixels are compared. A negative control (other lights) shows the comparison can fail.
+rendered through the GUI's 3D view (``memorytalker_studio.vtk_widget.RasterPlotter``) under Xvfb
+and through ``render_frames`` off screen, and the pixels are compared. A negative control (other
+lights) shows the comparison can fail.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def _offscreen(result, triangles, size, camera, **kw) -> np.ndarray:
 def test_gui_view_and_export_render_the_same_frame(qtbot, session, camera):
     import pyvista as pv
 
-    from app.view3d import FaceView
+    from memorytalker_studio.view3d import FaceView
 
     pv.global_theme.multi_samples = 0
     view = FaceView(session, camera=camera)

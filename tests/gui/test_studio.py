@@ -175,10 +175,10 @@ def test_settings_persist(window, qtbot, settings):
     window.set_camera("side")
     window.commands["transport.loop"].setChecked(True)
     window.close()
-    from app.window import MainWindow
     from memorytalker.studio.clock import TimerClock
     from memorytalker.studio.jobs import SyncRunner
     from memorytalker.studio.session import Session
+    from memorytalker_studio.window import MainWindow
 
     again = MainWindow(Session(SyncRunner(), TimerClock()), settings=settings)
     qtbot.addWidget(again)
@@ -191,7 +191,7 @@ def test_settings_persist(window, qtbot, settings):
 def test_export_dialog_writes_video(window, qtbot, tmp_path):
     if not window.commands["file.export"].isEnabled():
         pytest.skip("memorytalker.media.export not available")
-    from app.export_dialog import ExportDialog
+    from memorytalker_studio.export_dialog import ExportDialog
 
     dlg = ExportDialog(window.session, window, folder=str(tmp_path))
     qtbot.addWidget(dlg)

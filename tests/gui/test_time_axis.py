@@ -124,7 +124,7 @@ def test_overview_click_seeks_and_region_drag_pans(long_window, qtbot):
 
 
 def test_clock_text():
-    from app.time_axis import clock_text
+    from memorytalker_studio.time_axis import clock_text
 
     assert clock_text(90.0, 10.0, True) == "1:30"
     assert clock_text(0.0, 30.0, True) == "0:00"
@@ -163,7 +163,7 @@ def _on_screen_and_uncached(win, view):
 
 
 def test_time_panels_cache_curves_and_repaint_a_narrow_playhead_strip(window, qtbot):
-    """Curves are drawn from pixmaps (app.time_axis.cache_static), the playhead repaints a
+    """Curves are drawn from pixmaps (memorytalker_studio.time_axis.cache_static), the playhead repaints a
     strip a few pixels wide; what is on screen equals an uncached repaint after frames,
     a zoom, a new result and a switch to the mel view (no stale pixmap, no trail)."""
     from PySide6.QtWidgets import QApplication, QGraphicsItem

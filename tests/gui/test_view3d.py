@@ -1,7 +1,7 @@
-"""The studio's 3D view (``app.vtk_widget.RasterPlotter`` in ``app.view3d.FaceView``): VTK renders
-off screen and the widget paints the frame. Mouse orbit and zoom reach VTK's camera, a resize
-re-renders at the new size, a window grab contains the face, file drops are left to the main
-window, and closing a view leaves VTK silent."""
+"""The studio's 3D view (``memorytalker_studio.vtk_widget.RasterPlotter`` in
+``memorytalker_studio.view3d.FaceView``): VTK renders off screen and the widget paints the frame.
+Mouse orbit and zoom reach VTK's camera, a resize re-renders at the new size, a window grab
+contains the face, file drops are left to the main window, and closing a view leaves VTK silent."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def vtk_messages():
 def view(qtbot, session):
     import pyvista as pv
 
-    from app.view3d import FaceView
+    from memorytalker_studio.view3d import FaceView
 
     pv.global_theme.multi_samples = 0
     v = FaceView(session, camera="front")
@@ -123,7 +123,7 @@ def test_file_drops_are_left_to_the_main_window(window):
 
 
 def test_closing_views_leaves_vtk_silent(qtbot, session, vtk_messages):
-    from app.view3d import FaceView
+    from memorytalker_studio.view3d import FaceView
 
     views = [FaceView(session, camera=c) for c in ("front", "side")]
     for v in views:

@@ -1,7 +1,7 @@
 """The studio's plotting toolkit: what every pyqtgraph plot of the GUI shares.
 
 :func:`configure_pyqtgraph` sets pyqtgraph's global options (white background, black text,
-images indexed like numpy arrays); the studio calls it once at start (``app.main``), the GUI
+images indexed like numpy arrays); the studio calls it once at start (``memorytalker_studio.main``), the GUI
 tests once per session (``tests/gui/conftest.py``), before any plot exists. The rest:
 
 * sizes: :data:`MIN_VIEW_HEIGHT`, :data:`PLOT_CHROME`, :data:`MIN_PLOT_HEIGHT` (pixels; the
@@ -28,7 +28,7 @@ from PySide6.QtCore import QPointF, Qt
 from PySide6.QtGui import QBrush, QColor, QFont, QFontMetrics, QPainterPath, QPen
 from PySide6.QtWidgets import QGraphicsPathItem
 
-from app.time_axis import cache_static
+from memorytalker_studio.time_axis import cache_static
 
 PLAYHEAD_PEN = pg.mkPen("#d62728", width=2)
 SELECTED_PEN = pg.mkPen("#ff7f0e", width=1, style=Qt.PenStyle.DashLine)
@@ -213,7 +213,7 @@ def label_every_slot(first: pg.AxisItem, second: pg.AxisItem, labels: list[str])
 def plain_plot(plot: pg.PlotItem) -> pg.PlotItem:
     """``plot`` made a studio plot and returned: no context menu, no auto-range button, no
     mouse pan/zoom (the time navigator owns those), small tick labels without SI prefixes,
-    and its static items cached (:func:`app.time_axis.cache_static`: a playhead moves over
+    and its static items cached (:func:`memorytalker_studio.time_axis.cache_static`: a playhead moves over
     pixmaps)."""
     plot.setMenuEnabled(False)
     plot.hideButtons()

@@ -9,15 +9,15 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont, QResizeEvent
 from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QSlider, QSpinBox, QToolButton, QVBoxLayout, QWidget
 
-from app.help import help_button, install_help
-from app.panels.base import SessionWidget, keyboard_reachable
-from app.readout import FrameReadout
 from memorytalker.studio.transport import AV_OFFSET_LIMIT_MS, SPEEDS
 from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.help import help_button, install_help
+from memorytalker_studio.panels.base import SessionWidget, keyboard_reachable
+from memorytalker_studio.readout import FrameReadout
 
 if TYPE_CHECKING:
-    from app.actions import ActionRegistry
     from memorytalker.studio.session import Session
+    from memorytalker_studio.actions import ActionRegistry
 
 
 class TransportBar(SessionWidget):

@@ -1,7 +1,7 @@
 """The waveform panel: the clip's waveform (a min/max envelope, amplitude in [-1, 1]) or its
 log-mel spectrogram ((80 bands, F frames at 100 Hz), dB), on a time axis in seconds, with the
 playhead, the loop range and the overview strip of the whole clip; with a lip-sync model the
-phone strip and the lip-gap curve (mm) run under it (:class:`app.lipsync.LipTrackRows`)."""
+phone strip and the lip-gap curve (mm) run under it (:class:`memorytalker_studio.lipsync.LipTrackRows`)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,11 @@ import pyqtgraph as pg
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QCheckBox, QHBoxLayout, QToolButton, QVBoxLayout, QWidget
 
-from app.lipsync import LipTrackRows
-from app.panels.base import Panel, keyboard_reachable
-from app.plotkit import (
+from memorytalker.media.audio import SAMPLE_RATE, log_mel
+from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.lipsync import LipTrackRows
+from memorytalker_studio.panels.base import Panel, keyboard_reachable
+from memorytalker_studio.plotkit import (
     HEAT_CMAP,
     MIN_PLOT_HEIGHT,
     MIN_VIEW_HEIGHT,
@@ -24,9 +26,7 @@ from app.plotkit import (
     hover,
     plain_plot,
 )
-from app.time_axis import OverviewStrip, Playhead, TimeNavigator
-from memorytalker.media.audio import SAMPLE_RATE, log_mel
-from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.time_axis import OverviewStrip, Playhead, TimeNavigator
 
 if TYPE_CHECKING:
     from memorytalker.studio.lipsync import LipSync
@@ -38,11 +38,11 @@ ENVELOPE_BINS_PER_S = 400
 
 class WaveformPanel(Panel):
     """The clip's waveform (min/max envelope) or log-mel spectrogram, with the playhead and
-    the loop range, over the :class:`~app.time_axis.OverviewStrip` of the whole clip; click
+    the loop range, over the :class:`~memorytalker_studio.time_axis.OverviewStrip` of the whole clip; click
     to seek; wheel to zoom, drag to pan (its ``navigator``, shared with the other time
     panels; "follow" pages with the playhead). With ``lipsync`` (a
     :class:`memorytalker.studio.lipsync.LipSync`) the phone strip and the lip-gap curve
-    (:class:`app.lipsync.LipTrackRows`, ``tracks``) run under the waveform on its time axis."""
+    (:class:`memorytalker_studio.lipsync.LipTrackRows`, ``tracks``) run under the waveform on its time axis."""
 
     session: Session
 

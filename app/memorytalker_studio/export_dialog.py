@@ -57,8 +57,6 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.file_types import path_row
-from app.help import help_button
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media import export
 from memorytalker.media.audio import load_audio
@@ -67,6 +65,8 @@ from memorytalker.media.render import CAMERA_PRESETS
 from memorytalker.model.decode_options import DecodeOptions
 from memorytalker.utils.files import check_not_an_input
 from memorytalker.utils.progress import CallbackProgress
+from memorytalker_studio.file_types import path_row
+from memorytalker_studio.help import help_button
 
 if TYPE_CHECKING:
     from memorytalker.studio.compare import Comparison

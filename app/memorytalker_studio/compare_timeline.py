@@ -19,10 +19,10 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QSlider, QToolButton, QVBoxLayout, QWidget
 
-from app.plotkit import MIN_PLOT_HEIGHT, MIN_VIEW_HEIGHT, hover, plain_plot, set_title, unsubscribe_all
-from app.readout import FrameReadout
-from app.time_axis import ClockAxis, Playhead
 from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.plotkit import MIN_PLOT_HEIGHT, MIN_VIEW_HEIGHT, hover, plain_plot, set_title, unsubscribe_all
+from memorytalker_studio.readout import FrameReadout
+from memorytalker_studio.time_axis import ClockAxis, Playhead
 
 #: (action id, button text, title, keys, tip) of the comparison's transport, in button order.
 TRANSPORT_ACTIONS = (

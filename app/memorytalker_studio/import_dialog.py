@@ -12,8 +12,8 @@ from pathlib import Path
 
 from PySide6.QtWidgets import QComboBox, QDialog, QDialogButtonBox, QFileDialog, QFormLayout, QLabel, QLineEdit, QWidget
 
-from app.file_types import TEMPLATE_FILTER, path_row
 from memorytalker.model.release_import import RELEASE_DATASETS, guess_dataset
+from memorytalker_studio.file_types import TEMPLATE_FILTER, path_row
 
 
 class ImportReleaseDialog(QDialog):

@@ -98,7 +98,7 @@ def read_setting(settings: QSettings, key: str, default: Any = None) -> Any:
     table_default, check = SETTINGS.get(key, (None, _folder if key.startswith("folders/") else None))
     fallback = table_default if default is None else default
     if check is None:
-        raise KeyError(f"{key!r} is not a studio setting (add it to app.settings.SETTINGS)")
+        raise KeyError(f"{key!r} is not a studio setting (add it to memorytalker_studio.settings.SETTINGS)")
     if not settings.contains(key):
         return fallback
     try:

@@ -58,10 +58,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.covered import gate_frames
-from app.plotkit import MIN_PLOT_HEIGHT, hover, plain_plot, set_title, slot_name, unsubscribe_all
 from memorytalker.studio.inspection import RANKINGS, ClipLipEffect, SlotEffect, SlotMotion, phones_for_audio
 from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.covered import gate_frames
+from memorytalker_studio.plotkit import MIN_PLOT_HEIGHT, hover, plain_plot, set_title, slot_name, unsubscribe_all
 
 if TYPE_CHECKING:
     import pyvista as pv
@@ -117,7 +117,7 @@ class SlotInspector(QWidget):
     def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Runner | None = None,
                  results_provider: Callable[[], dict[str, InferenceResult]] | None = None) -> None:
         super().__init__(parent)
-        from app.help import help_button, install_help
+        from memorytalker_studio.help import help_button, install_help
 
         self.session = session
         self.runner = runner if runner is not None else session.runner
@@ -245,8 +245,8 @@ class SlotInspector(QWidget):
         scale.addWidget(self.fixed_spin)
         scale.addStretch(1)
         rl.addLayout(scale)
-        from app.vtk_widget import RasterPlotter
         from memorytalker.media.render import setup_scene
+        from memorytalker_studio.vtk_widget import RasterPlotter
 
         self.plotter = RasterPlotter(right, multi_samples=0, lighting="none")
         setup_scene(self.plotter)

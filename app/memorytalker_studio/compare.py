@@ -3,7 +3,7 @@
 It draws a :class:`memorytalker.studio.compare.Comparison` (the Qt-free model: which panes
 exist, what each shows, the jobs that compute new ones, the length policy, the clock and its
 commands): one :class:`PaneView` per :class:`~memorytalker.studio.compare.ComparisonPane`, the
-transport and the timeline of :mod:`app.compare_timeline` (as long as the longest pane; a
+transport and the timeline of :mod:`memorytalker_studio.compare_timeline` (as long as the longest pane; a
 ground-truth pane's error curves), the internals panel of the selected pane, and the style
 weights of all panes. The comparison's ``frame`` event moves every pane (a shorter one holds
 its last frame, marked "ended"); the main window's playhead is its own. Each pane frames its
@@ -47,26 +47,26 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.actions import ActionRegistry
-from app.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
-from app.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
-from app.plotkit import MIN_PLOT_HEIGHT, hover, label_every_slot, plain_plot, set_title, unsubscribe_all
-from app.readout import FrameReadout
-from app.view3d import FaceView
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS, FaceScene
 from memorytalker.model.inference import InferenceResult, Overrides
 from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.compare import Comparison, ComparisonPane
 from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.actions import ActionRegistry
+from memorytalker_studio.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
+from memorytalker_studio.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
+from memorytalker_studio.plotkit import MIN_PLOT_HEIGHT, hover, label_every_slot, plain_plot, set_title, unsubscribe_all
+from memorytalker_studio.readout import FrameReadout
+from memorytalker_studio.view3d import FaceView
 
 if TYPE_CHECKING:
-    from app.export_dialog import AudioChoice, ExportDialog
-    from app.panels.heatmaps import KeyAddressPanel
     from memorytalker.data.datasets import TalkingFaceDataset
     from memorytalker.studio.clock import Clock
     from memorytalker.studio.jobs import Runner
     from memorytalker.studio.session import Session
+    from memorytalker_studio.export_dialog import AudioChoice, ExportDialog
+    from memorytalker_studio.panels.heatmaps import KeyAddressPanel
 
 log = logging.getLogger(__name__)
 
@@ -379,7 +379,7 @@ class CompareWindow(QWidget):
             ``add_source``, ``play``, ``seek``, ``set_sound``, ...; the window's methods of those
             names forward to it).
         commands: the window's ``compare.*`` actions (its transport and their keys).
-        transport, timeline: the :mod:`app.compare_timeline` widgets.
+        transport, timeline: the :mod:`memorytalker_studio.compare_timeline` widgets.
         errors: every error message shown.
     Signals:
         paneSelected(int): the selected pane changed (the internals follow it).
@@ -444,7 +444,7 @@ class CompareWindow(QWidget):
         bar.addStretch(1)
         self.status = QLabel("", self)
         bar.addWidget(self.status)
-        from app.help import help_button, install_help
+        from memorytalker_studio.help import help_button, install_help
 
         bar.addWidget(help_button("compare", self))
         install_help(self, "compare")
@@ -461,7 +461,7 @@ class CompareWindow(QWidget):
                              tip=f"{title} ({shown})" + (f": {tip}" if tip else ""))
         self.commands.add("compare.back10", "Back 10 Frames", lambda: m.step(-10), keys="Shift+Left")
         self.commands.add("compare.forward10", "Forward 10 Frames", lambda: m.step(10), keys="Shift+Right")
-        self.space_action = self.commands["compare.play"]      # app.window._SpaceFilter: Space here
+        self.space_action = self.commands["compare.play"]      # memorytalker_studio.window._SpaceFilter: Space here
 
         self.splitter = QSplitter(Qt.Orientation.Vertical, self)
         self.top = QWidget(self.splitter)
@@ -631,7 +631,7 @@ class CompareWindow(QWidget):
             return
         self._last_dir = str(Path(path).parent)
         if Path(path).suffix.lower() == RELEASE_SUFFIX:  # a release .pth: ask for dataset and template
-            from app.import_dialog import ImportReleaseDialog
+            from memorytalker_studio.import_dialog import ImportReleaseDialog
 
             dlg = ImportReleaseDialog(path, self, start_dir=self._last_dir)
             if dlg.exec() == dlg.DialogCode.Accepted:
@@ -666,7 +666,7 @@ class CompareWindow(QWidget):
 
     def export_dialog(self) -> ExportDialog | None:
         """Open the (non-modal) export dialog for the panes side by side, pane order."""
-        from app.export_dialog import ExportDialog
+        from memorytalker_studio.export_dialog import ExportDialog
 
         if len(self.panes) < 1:
             self._error("nothing to export")
@@ -790,7 +790,7 @@ class CompareWindow(QWidget):
             self._internals = None
 
     def _rebind_internals(self) -> None:
-        from app.panels.heatmaps import KeyAddressPanel
+        from memorytalker_studio.panels.heatmaps import KeyAddressPanel
 
         self._clear_internals()
         model = self.panes[self.selected]

@@ -2,7 +2,7 @@
 playhead and colour bars in their units. :class:`KeyAddressPanel` shows the key address K
 (slots x frames, weights that sum to 1 per frame) and this frame's K[t, :] as bars;
 :class:`RetrievedPanel` the retrieved memory features (channels x frames), the stylised minus
-generic retrieval and this frame's vectors. Both keep to a :class:`app.time_axis.TimeNavigator`'s
+generic retrieval and this frame's vectors. Both keep to a :class:`memorytalker_studio.time_axis.TimeNavigator`'s
 range and draw only its frames."""
 
 from __future__ import annotations
@@ -15,9 +15,11 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-from app.help import install_help
-from app.panels.base import Panel
-from app.plotkit import (
+from memorytalker.model.inference import InferenceResult
+from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.help import install_help
+from memorytalker_studio.panels.base import Panel
+from memorytalker_studio.plotkit import (
     DIFF_CMAP,
     HEAT_CMAP,
     MIN_PLOT_HEIGHT,
@@ -35,9 +37,7 @@ from app.plotkit import (
     set_title,
     slot_name,
 )
-from app.time_axis import Playhead, TimeNavigator
-from memorytalker.model.inference import InferenceResult
-from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.time_axis import Playhead, TimeNavigator
 
 if TYPE_CHECKING:
     from memorytalker.studio.compare import ComparisonPane

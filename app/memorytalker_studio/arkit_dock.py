@@ -21,9 +21,9 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
-from app.panels.base import Panel
-from app.plotkit import PLAYHEAD_PEN, click_to_seek, set_title, small_font
 from memorytalker.studio.jobs import LatestJob
+from memorytalker_studio.panels.base import Panel
+from memorytalker_studio.plotkit import PLAYHEAD_PEN, click_to_seek, set_title, small_font
 
 if TYPE_CHECKING:
     from memorytalker.media.arkit import ArkitSolver

@@ -20,14 +20,14 @@ from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 import shiboken6
 from PySide6.QtWidgets import QWidget
 
-from app.compare import CompareWindow
-from app.inspection import SlotInspector
-from app.layout import fit_tool_window
-from app.speaker_map import SpeakerMapWindow
+from memorytalker_studio.compare import CompareWindow
+from memorytalker_studio.inspection import SlotInspector
+from memorytalker_studio.layout import fit_tool_window
+from memorytalker_studio.speaker_map import SpeakerMapWindow
 
 if TYPE_CHECKING:
-    from app.window import MainWindow
     from memorytalker.model.inference import InferenceResult
+    from memorytalker_studio.window import MainWindow
 
 
 class ToolWidget(Protocol):
@@ -59,14 +59,14 @@ class Tool(Generic[W]):
 
     Attributes:
         name: its key; ``tools.NAME`` is its action, ``dock.NAME`` its dock (a saved layout
-            names it) and ``NAME`` its help entry (:mod:`app.help`).
+            names it) and ``NAME`` its help entry (:mod:`memorytalker_studio.help`).
         title: the menu text (``&`` marks the mnemonic).
         keys: its shortcuts (the first one shown in the menu).
         tip: the menu's tooltip and status-bar tip.
         widget: the widget class it makes.
         create: makes the widget for a main window (it wires it to the other open tools).
         dock_title: a dock of the main window with this title (placed by
-            :func:`app.layout.place_tool_dock`); None: a window of its own.
+            :func:`memorytalker_studio.layout.place_tool_dock`); None: a window of its own.
         size: a window of its own: the size it asks for (px), at most the main window's.
     """
 

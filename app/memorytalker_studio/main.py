@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-log = logging.getLogger("app")
+log = logging.getLogger("memorytalker_studio")
 report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not the log dock
 
 
@@ -117,9 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         from PySide6.QtCore import QTimer
         from PySide6.QtWidgets import QApplication
 
-        from app.plotkit import configure_pyqtgraph
-        from app.window import MainWindow
         from memorytalker.paths import default_checkpoint, sample_audio
+        from memorytalker_studio.plotkit import configure_pyqtgraph
+        from memorytalker_studio.window import MainWindow
 
         pv.global_theme.multi_samples = 0
         configure_pyqtgraph()
@@ -271,7 +271,7 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             except (OSError, MemoryTalkerError):
                 saved = False
             if saved:
-                from app.layout import off_screen_controls
+                from memorytalker_studio.layout import off_screen_controls
 
                 free = win.screen().availableGeometry()
                 report.warning("saved %s (%.0f fps while playing); window %dx%d on a %dx%d screen",

@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING, Any
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
-from app.covered import gate_frames
-from app.plotkit import unsubscribe_all
+from memorytalker_studio.covered import gate_frames
+from memorytalker_studio.plotkit import unsubscribe_all
 
 if TYPE_CHECKING:
     from memorytalker.studio.compare import ComparisonPane
@@ -39,7 +39,7 @@ class SessionWidget(QWidget):
 
     def on_frame(self, show: Callable[[int], None], *, when_hidden: bool = False) -> None:
         """Call ``show(frame)`` on the session's frame events, skipped while this panel cannot
-        be seen and caught up after (:func:`app.covered.gate_frames`)."""
+        be seen and caught up after (:func:`memorytalker_studio.covered.gate_frames`)."""
         self.on("frame", gate_frames(self, self.session, show, when_hidden=when_hidden))
 
     def detach(self) -> None:

@@ -28,9 +28,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.help import install_help
-from app.panels.base import Panel, keyboard_reachable
-from app.plotkit import (
+from memorytalker.media.face import bundled_face_for
+from memorytalker.model.inference import OVERRIDE_LIMIT
+from memorytalker_studio.help import install_help
+from memorytalker_studio.panels.base import Panel, keyboard_reachable
+from memorytalker_studio.plotkit import (
     MIN_PLOT_HEIGHT,
     SELECTED_PEN,
     Bars,
@@ -41,14 +43,12 @@ from app.plotkit import (
     set_title,
     slot_name,
 )
-from app.readout import FrameReadout
-from memorytalker.media.face import bundled_face_for
-from memorytalker.model.inference import OVERRIDE_LIMIT
+from memorytalker_studio.readout import FrameReadout
 
 if TYPE_CHECKING:
-    from app.actions import ActionRegistry
     from memorytalker.model.inference import InferenceResult
     from memorytalker.studio.session import Session
+    from memorytalker_studio.actions import ActionRegistry
 
 SCALE_MAX = 5.0
 SCALE_STEP = 0.01

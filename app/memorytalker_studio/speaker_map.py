@@ -97,7 +97,7 @@ class SpeakerMapWindow(QWidget):
         bar.addStretch(1)
         self.status = QLabel("choose a folder of clips (SPEAKER_sentenceNN.wav) or a dataset", self)
         bar.addWidget(self.status)
-        from app.help import help_button, install_help
+        from memorytalker_studio.help import help_button, install_help
 
         bar.addWidget(help_button("speaker_map", self))
         install_help(self, "speaker_map")

@@ -4,7 +4,7 @@ The main window's layout: the 3D view in the centre with the waveform and key ad
 under it; the right dock column runs the full window height (the right dock area owns the
 bottom-right corner) with the Style panel on top and a tab group below it (retrieved
 memory, log, and the tools that open there: the slot inspector). Every panel asks for a
-minimum readable size (plots at least ``app.plotkit.MIN_PLOT_HEIGHT``), and a tool dock
+minimum readable size (plots at least ``memorytalker_studio.plotkit.MIN_PLOT_HEIGHT``), and a tool dock
 opens split below the column only when every dock of the column keeps its minimum
 height; otherwise it opens as a tab of the column's tab group. Tool windows (compare,
 speaker map) open no larger than the main window, on its screen.

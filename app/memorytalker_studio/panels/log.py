@@ -44,7 +44,7 @@ class LogPanel(QPlainTextEdit):
         self.setMaximumBlockCount(2000)
         self.setFont(QFont("DejaVu Sans Mono", 8))
         self.handler = QtLogHandler(self)
-        self._loggers = [logging.getLogger("memorytalker"), logging.getLogger("app")]
+        self._loggers = [logging.getLogger("memorytalker"), logging.getLogger("memorytalker_studio")]
         for lg in self._loggers:
             lg.addHandler(self.handler)
             if lg.level == logging.NOTSET or lg.level > logging.INFO:

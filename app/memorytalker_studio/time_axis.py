@@ -26,9 +26,9 @@ from PySide6.QtCore import QObject, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QFont, QPen, QPixmapCache
 from PySide6.QtWidgets import QGraphicsItem, QGraphicsLineItem
 
-from app.covered import gate_frames
 from memorytalker.media.audio import SAMPLE_RATE
 from memorytalker.utils.timeline import follow_window
+from memorytalker_studio.covered import gate_frames
 
 if TYPE_CHECKING:
     from memorytalker.studio.compare import ComparisonPane

@@ -1,8 +1,8 @@
 """The main window of MemoryTalker Studio: 3D view + transport in the centre, dockable panels.
 
-All commands are registered in an :class:`~app.actions.ActionRegistry`, ``window.commands``
+All commands are registered in an :class:`~memorytalker_studio.actions.ActionRegistry`, ``window.commands``
 (menus, shortcuts and tests use the same QActions); the tool windows (compare, slot
-inspector, speaker map) are made and kept by the :class:`~app.tools.ToolRegistry`
+inspector, speaker map) are made and kept by the :class:`~memorytalker_studio.tools.ToolRegistry`
 ``window.tools``. The window observes a :class:`memorytalker.studio.session.Session`;
 errors become dialogs (nothing loaded before is lost), warnings the status bar. Layout,
 last folders, loop, camera preset and a few view options persist in ``QSettings``.
@@ -37,30 +37,6 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.actions import ActionRegistry
-from app.arkit_dock import ArkitPanel
-from app.file_types import ALIGNMENT_FILTER, AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
-from app.help import DockTitleBar, PanelGuide, install_help
-from app.layout import (
-    apply_default_layout,
-    fit_docks,
-    fit_to_screen,
-    initial_size,
-    keep_on_screen,
-    place_tool_dock,
-    unelide_tabs,
-)
-from app.lipsync import LipSyncPanel
-from app.live import LiveController
-from app.panels.heatmaps import KeyAddressPanel, RetrievedPanel
-from app.panels.log import LogPanel
-from app.panels.style import StylePanel
-from app.panels.transport import TransportBar
-from app.panels.waveform import WaveformPanel
-from app.runner import QtRunner
-from app.settings import folder_setting, read_setting
-from app.tools import INSPECTOR, TOOLS, ToolRegistry
-from app.view3d import FaceView
 from memorytalker.media.audio import AUDIO_SUFFIXES, FALLBACK_AUDIO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
 from memorytalker.media.render import CAMERA_PRESETS, DEFAULT_LIGHTING
@@ -69,6 +45,30 @@ from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.clock import make_clock
 from memorytalker.studio.lipsync import LipSync
 from memorytalker.studio.session import Session
+from memorytalker_studio.actions import ActionRegistry
+from memorytalker_studio.arkit_dock import ArkitPanel
+from memorytalker_studio.file_types import ALIGNMENT_FILTER, AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
+from memorytalker_studio.help import DockTitleBar, PanelGuide, install_help
+from memorytalker_studio.layout import (
+    apply_default_layout,
+    fit_docks,
+    fit_to_screen,
+    initial_size,
+    keep_on_screen,
+    place_tool_dock,
+    unelide_tabs,
+)
+from memorytalker_studio.lipsync import LipSyncPanel
+from memorytalker_studio.live import LiveController
+from memorytalker_studio.panels.heatmaps import KeyAddressPanel, RetrievedPanel
+from memorytalker_studio.panels.log import LogPanel
+from memorytalker_studio.panels.style import StylePanel
+from memorytalker_studio.panels.transport import TransportBar
+from memorytalker_studio.panels.waveform import WaveformPanel
+from memorytalker_studio.runner import QtRunner
+from memorytalker_studio.settings import folder_setting, read_setting
+from memorytalker_studio.tools import INSPECTOR, TOOLS, ToolRegistry
+from memorytalker_studio.view3d import FaceView
 
 if TYPE_CHECKING:
     from memorytalker.studio.jobs import Runner
@@ -279,7 +279,7 @@ class MainWindow(QMainWindow):
     def _add_dock(self, name: str, title: str, widget: QWidget, area=None, *,
                   help_key: str | None = None) -> QDockWidget:
         """Wrap ``widget`` in dock ``name`` with a title bar ("?" help, hover read-out);
-        ``area`` None: the caller places it (:func:`app.layout.place_tool_dock`)."""
+        ``area`` None: the caller places it (:func:`memorytalker_studio.layout.place_tool_dock`)."""
         dock = QDockWidget(title, self)
         dock.setObjectName(f"dock.{name}")
         dock.setWidget(widget)
@@ -306,7 +306,7 @@ class MainWindow(QMainWindow):
 
     def add_tool_dock(self, name: str, title: str, widget: QWidget) -> QDockWidget:
         """A tool's widget in dock ``name`` (title bar, help entry ``name``, an entry in
-        View > Panels), placed by :meth:`place_tool_dock` (the :mod:`app.tools` registry
+        View > Panels), placed by :meth:`place_tool_dock` (the :mod:`memorytalker_studio.tools` registry
         docks its dock tools here, as napari's ``add_dock_widget``)."""
         dock = self._add_dock(name, title, widget, help_key=name)
         self.place_tool_dock(dock)
@@ -453,7 +453,7 @@ class MainWindow(QMainWindow):
 
     # -- settings --------------------------------------------------------------------------
     def _setting(self, key: str, default: Any = None) -> Any:
-        """A persisted setting, checked (:mod:`app.settings`: a bad value -> default + log)."""
+        """A persisted setting, checked (:mod:`memorytalker_studio.settings`: a bad value -> default + log)."""
         return read_setting(self.settings, key, default)
 
     def _restore_settings(self) -> None:
@@ -540,7 +540,7 @@ class MainWindow(QMainWindow):
 
     def event(self, ev) -> bool:
         """A layout change (a model with more slot names, a tool dock) may raise the docks'
-        minimums past the screen: fit the window again (:func:`app.layout.fit_to_screen`)."""
+        minimums past the screen: fit the window again (:func:`memorytalker_studio.layout.fit_to_screen`)."""
         done = super().event(ev)
         if ev.type() == QEvent.Type.LayoutRequest and self._shown_once and not self._fit_pending:
             self._fit_pending = True
@@ -679,7 +679,7 @@ class MainWindow(QMainWindow):
     def open_release_checkpoint(self, path: str | Path, template: str | Path | None = None) -> bool:
         """Ask for the dataset and template of a release ``.pth`` (:class:`ImportReleaseDialog`),
         then convert and open it in the worker. Returns False when the dialog was cancelled."""
-        from app.import_dialog import ImportReleaseDialog
+        from memorytalker_studio.import_dialog import ImportReleaseDialog
 
         dlg = ImportReleaseDialog(path, self, template=template, start_dir=self._last_dir("template"))
         self.import_dialog = dlg                 # tests drive it
@@ -803,7 +803,7 @@ class MainWindow(QMainWindow):
         return path
 
     def export_dialog(self) -> None:
-        from app.export_dialog import ExportDialog
+        from memorytalker_studio.export_dialog import ExportDialog
 
         if self.session.result is None:
             self._on_error("nothing to export: open a checkpoint and an audio clip first")
@@ -822,7 +822,7 @@ class MainWindow(QMainWindow):
 
     def show_checkpoint_info(self) -> None:
         """Help > Checkpoint Info: the loaded checkpoint's facts and this clip's motion check."""
-        from app.checkpoint_info import CheckpointInfoDialog
+        from memorytalker_studio.checkpoint_info import CheckpointInfoDialog
 
         if self.session.engine is None:
             self._on_error("no checkpoint loaded: use File > Open Checkpoint")
@@ -987,7 +987,7 @@ class MainWindow(QMainWindow):
     # -- shutdown --------------------------------------------------------------------------
     def running_exports(self) -> list:
         """The export dialogs (main window's and comparison's) whose export is still running."""
-        from app.export_dialog import ExportDialog
+        from memorytalker_studio.export_dialog import ExportDialog
 
         return [d for d in self.findChildren(ExportDialog) if d.running]
 

@@ -1,5 +1,5 @@
 """The 3D view: the animated head of a :class:`Session` in a
-:class:`app.vtk_widget.RasterPlotter` (VTK renders off screen, the widget paints the frame).
+:class:`memorytalker_studio.vtk_widget.RasterPlotter` (VTK renders off screen, the widget paints the frame).
 
 :class:`FaceView` is a reusable widget: it observes one session (its ``result`` and ``frame``
 events) and draws through :func:`memorytalker.media.render.setup_scene` and
@@ -22,8 +22,6 @@ import pyvista as pv
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 from pyvista.plotting import BasePlotter
 
-from app.covered import FrameGate
-from app.vtk_widget import RasterPlotter
 from memorytalker.media.face import load_face_asset
 from memorytalker.media.render import (
     CAMERA_PRESETS,
@@ -34,6 +32,8 @@ from memorytalker.media.render import (
     camera_position,
     setup_scene,
 )
+from memorytalker_studio.covered import FrameGate
+from memorytalker_studio.vtk_widget import RasterPlotter
 
 if TYPE_CHECKING:
     from memorytalker.studio.compare import ComparisonPane
@@ -55,7 +55,7 @@ class FaceView(QWidget):
         clim: colour limits of the scalars; scalar_title, scalar_bar_args: the colour bar's
             title and pyvista options.
     Attributes:
-        plotter: the :class:`app.vtk_widget.RasterPlotter` (a pyvista ``BasePlotter``).
+        plotter: the :class:`memorytalker_studio.vtk_widget.RasterPlotter` (a pyvista ``BasePlotter``).
         scene: the current ``FaceScene`` (None until a result exists).
         frames_rendered: count of frame renders (benchmarks, tests).
         frames_skipped: frames not rendered because a tool window covered the view.
@@ -161,7 +161,7 @@ class FaceView(QWidget):
     # -- hidden behind a tool window --------------------------------------------------------
     @property
     def frames_skipped(self) -> int:
-        """Frames not rendered because a tool window covered the view (:mod:`app.covered`)."""
+        """Frames not rendered because a tool window covered the view (:mod:`memorytalker_studio.covered`)."""
         return self._gate.skipped
 
     def _catch_up(self) -> None:

@@ -2,7 +2,7 @@
 
 :class:`LiveController` drives a Qt-free :class:`memorytalker.studio.live.LiveMode` over the
 window's session: a precise timer polls it on the GUI thread; the newest frame goes straight
-to the 3D view (:meth:`app.view3d.FaceView.show_vertices`, then ``mark_shown`` for the
+to the 3D view (:meth:`memorytalker_studio.view3d.FaceView.show_vertices`, then ``mark_shown`` for the
 on-screen latency) and every few frames the session shows the stream's last seconds, so the
 waveform, key-address, style, retrieved-memory and ARKit panels scroll with it. Style
 overrides reach the stream through the session's commands as for any clip.
@@ -22,11 +22,11 @@ from typing import Any
 from PySide6.QtCore import QObject, Qt, QTimer
 from PySide6.QtWidgets import QFileDialog, QLabel
 
-from app.file_types import AUDIO_FILTER
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio_input import FileSource, MicrophoneSource, input_devices
 from memorytalker.model.streaming import StreamConfig
 from memorytalker.studio.live import BEHIND_S, LiveMode
+from memorytalker_studio.file_types import AUDIO_FILTER
 
 log = logging.getLogger(__name__)
 
