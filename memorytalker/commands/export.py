@@ -56,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="also write vertices (T, 3V) float32 .npy (first clip), "
                              "FaceFormer's layout: pass its render.py --vertice_dim 3V "
                              "(14118 for the bundled 4,706-vertex head) and the mesh's PLY as "
-                             "the template (README: 'FaceFormer .npy')")
+                             "the template (docs/cli.md: 'FaceFormer .npy')")
     parser.add_argument("--obj-dir", type=output_path_arg, default=None,
                         help="also write per-frame OBJ meshes here (first clip)")
     parser.add_argument("--ply-dir", type=output_path_arg, default=None,

@@ -1,7 +1,7 @@
 """What a clip of face motion is, for everything that shows, compares or writes one.
 
 :class:`MotionClip` is the one clip type of the renderer (:mod:`memorytalker.media.render`),
-the exporters (:mod:`memorytalker.media.export`, ``arkit``, ``gltf``) and the comparison
+the exporters (:mod:`memorytalker.media.video`, ``writers``, ``arkit``, ``gltf``) and the comparison
 (:mod:`memorytalker.studio.compare`): a structural :class:`typing.Protocol`, so the classes
 that are clips need not inherit anything. They are
 :class:`~memorytalker.model.inference.InferenceResult` (a decode, with its internals),

@@ -15,7 +15,7 @@ CNN features, see ``memorytalker.model.speech``), the content head is the releas
 rate instead of averaged, and the style encoder is the release's AdaIN-VC speaker encoder.
 Everything else is the same code for both, the remaining differences are config values.
 
-Training losses are computed in ``memorytalker.training.train`` from these parts; inference uses them
+Training losses are computed in ``memorytalker.training.objectives`` from these parts; inference uses them
 through ``memorytalker.model.inference.Engine``.
 """
 

@@ -166,7 +166,7 @@ def _as_list(sources: Any) -> list[tuple[str, Any]]:
     return out
 
 
-def align_lengths(results: Any) -> int:
+def align_lengths(results: Sequence[MotionClip | np.ndarray] | Mapping[str, MotionClip | np.ndarray]) -> int:
     """The common frame count of the comparison: the longest source's (>= 1).
 
     Shorter sources hold their last frame (see :func:`frame_of`). ``results``: a sequence

@@ -6,7 +6,7 @@ not one ``finally`` block runs and temporary output stays behind. Two entry poin
 
 * :func:`signals_as_exceptions` (the ``memorytalker`` CLI): while inside, SIGINT, SIGTERM and
   SIGHUP raise :class:`Terminated` (a ``KeyboardInterrupt``) in the main thread, so the
-  writers of :mod:`memorytalker.utils.files` and :mod:`memorytalker.media.export` remove their
+  writers of :mod:`memorytalker.utils.files`, :mod:`memorytalker.media.video` and ``writers`` remove their
   temporaries and the CLI exits with ``128 + signal number`` (130 for Ctrl-C, 143 for SIGTERM).
   Only the first signal raises: a second one while the cleanup runs is ignored, so the
   cleanup itself cannot be cut short.
