@@ -128,10 +128,10 @@ class ClipFeatures:
     encoded: ``n_frames`` < ``total_frames``; ``style_preview`` True while the style comes
     from the audio so far rather than the whole clip."""
 
-    hidden: Any            # (T, d) backbone features at fps
-    mel: Any               # (F, 80) log-mel
-    content: Any           # ContentOutput with (1, T, ...) tensors
-    style: Any             # StyleOutput with (1, ...) tensors
+    hidden: torch.Tensor    # (T, d) backbone features at fps
+    mel: torch.Tensor       # (F, 80) log-mel
+    content: ContentOutput  # with (1, T, ...) tensors
+    style: StyleOutput      # with (1, ...) tensors
     n_frames: int
     duration_s: float
     timings: Mapping[str, float] = field(default_factory=dict)
