@@ -21,12 +21,12 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
+from memorytalker.media.arkit import ARKIT_NAMES, ArkitFit, ArkitSolver, arkit_face_for
 from memorytalker.studio.jobs import LatestJob
 from memorytalker_studio.panels.base import Panel
 from memorytalker_studio.plotkit import PLAYHEAD_PEN, click_to_seek, set_title, small_font
 
 if TYPE_CHECKING:
-    from memorytalker.media.arkit import ArkitSolver
     from memorytalker.studio.live import LiveMode
     from memorytalker.studio.session import Session
 
@@ -96,10 +96,8 @@ class ArkitPanel(Panel):
         self.note.setText(note)
 
     def _solver_for(self, n_vertices: int):
-        """The solver for this mesh (built in the job: scipy loads there), or None when the
+        """The solver for this mesh (built in the job, off the GUI thread), or None when the
         mesh has no ARKit basis."""
-        from memorytalker.media.arkit import ArkitSolver, arkit_face_for
-
         face = arkit_face_for(n_vertices)
         if face is None:
             return None
@@ -178,8 +176,6 @@ class ArkitPanel(Panel):
                          label="arkit live")
 
     def _draw_live(self, result, stream_index: np.ndarray) -> None:
-        from memorytalker.media.arkit import ARKIT_NAMES, ArkitFit
-
         rows = [self._live_cache.get(int(g)) for g in stream_index]
         solved = [r for r in rows if r is not None]
         if not solved:
@@ -192,8 +188,6 @@ class ArkitPanel(Panel):
 
     def _show(self, result, fit) -> None:
         """Draw ``fit``'s top-moving curves against the frames of ``result``."""
-        from memorytalker.media.arkit import ARKIT_NAMES
-
         self.fit = fit
         self._shown_result = result
         self.top = fit.top_moving(TOP)

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 from PySide6.QtWidgets import QDialog, QDialogButtonBox, QLabel, QTableWidget, QTableWidgetItem, QVBoxLayout
 
+from memorytalker.model.inference import PLAUSIBLE_MOTION_MM, PLAUSIBLE_SKULL_MM, max_displacement_mm
+
 if TYPE_CHECKING:
     from memorytalker.studio.session import Session
 
@@ -23,8 +25,6 @@ class CheckpointInfoDialog(QDialog):
     """
 
     def __init__(self, session: Session, parent: Any = None) -> None:
-        from memorytalker.model.inference import PLAUSIBLE_MOTION_MM, PLAUSIBLE_SKULL_MM, max_displacement_mm
-
         super().__init__(parent)
         self.setWindowTitle("Checkpoint info")
         engine = session.engine

@@ -47,6 +47,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from memorytalker.data.datasets import open_dataset
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.render import CAMERA_PRESETS, PANE_COLORS, FaceScene
 from memorytalker.model.inference import InferenceResult, Overrides
@@ -55,7 +56,11 @@ from memorytalker.studio.compare import Comparison, ComparisonPane
 from memorytalker.utils.timeline import frame_text
 from memorytalker_studio.actions import ActionRegistry
 from memorytalker_studio.compare_timeline import TRANSPORT_ACTIONS, CompareTransport, ErrorTimeline, PaneTimeline
+from memorytalker_studio.export_dialog import AudioChoice, ExportDialog
 from memorytalker_studio.file_types import AUDIO_FILTER, CHECKPOINT_FILTER, path_row
+from memorytalker_studio.help import help_button, install_help
+from memorytalker_studio.import_dialog import ImportReleaseDialog
+from memorytalker_studio.panels.heatmaps import KeyAddressPanel
 from memorytalker_studio.plotkit import MIN_PLOT_HEIGHT, hover, label_every_slot, plain_plot, set_title, unsubscribe_all
 from memorytalker_studio.readout import FrameReadout
 from memorytalker_studio.view3d import FaceView
@@ -65,8 +70,6 @@ if TYPE_CHECKING:
     from memorytalker.studio.clock import Clock
     from memorytalker.studio.jobs import Runner
     from memorytalker.studio.session import Session
-    from memorytalker_studio.export_dialog import AudioChoice, ExportDialog
-    from memorytalker_studio.panels.heatmaps import KeyAddressPanel
 
 log = logging.getLogger(__name__)
 
@@ -343,8 +346,6 @@ class _DatasetPicker(QDialog):
             self._scan()
 
     def _scan(self) -> None:
-        from memorytalker.data.datasets import open_dataset
-
         try:
             ds = open_dataset(self.root_edit.text(), self.split_combo.currentText(), check_audio=False)
         except MemoryTalkerError as err:
@@ -444,8 +445,6 @@ class CompareWindow(QWidget):
         bar.addStretch(1)
         self.status = QLabel("", self)
         bar.addWidget(self.status)
-        from memorytalker_studio.help import help_button, install_help
-
         bar.addWidget(help_button("compare", self))
         install_help(self, "compare")
         lay.addLayout(bar)
@@ -631,8 +630,6 @@ class CompareWindow(QWidget):
             return
         self._last_dir = str(Path(path).parent)
         if Path(path).suffix.lower() == RELEASE_SUFFIX:  # a release .pth: ask for dataset and template
-            from memorytalker_studio.import_dialog import ImportReleaseDialog
-
             dlg = ImportReleaseDialog(path, self, start_dir=self._last_dir)
             if dlg.exec() == dlg.DialogCode.Accepted:
                 self.add_checkpoint(path, dlg.values())
@@ -666,8 +663,6 @@ class CompareWindow(QWidget):
 
     def export_dialog(self) -> ExportDialog | None:
         """Open the (non-modal) export dialog for the panes side by side, pane order."""
-        from memorytalker_studio.export_dialog import ExportDialog
-
         if len(self.panes) < 1:
             self._error("nothing to export")
             return None
@@ -790,8 +785,6 @@ class CompareWindow(QWidget):
             self._internals = None
 
     def _rebind_internals(self) -> None:
-        from memorytalker_studio.panels.heatmaps import KeyAddressPanel
-
         self._clear_internals()
         model = self.panes[self.selected]
         if model.has_internals:

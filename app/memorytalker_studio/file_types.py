@@ -3,6 +3,8 @@ place each), and the path field with its "..." browse button."""
 
 from __future__ import annotations
 
+from PySide6.QtWidgets import QHBoxLayout, QPushButton
+
 from memorytalker.data.alignment import SIDECAR_SUFFIXES
 from memorytalker.media.audio import AUDIO_SUFFIXES
 from memorytalker.media.face import TEMPLATE_SUFFIXES
@@ -30,8 +32,6 @@ ALIGNMENT_FILTER = _filter("Phone alignments (phones.json, TextGrid, label files
 def path_row(edit, on_browse, *extra):
     """A row (``QHBoxLayout``) of the path field ``edit`` (stretching), a "..." button that
     calls ``on_browse`` and the widgets ``extra`` after them."""
-    from PySide6.QtWidgets import QHBoxLayout, QPushButton
-
     row = QHBoxLayout()
     browse = QPushButton("...", edit.parentWidget())
     browse.clicked.connect(on_browse)

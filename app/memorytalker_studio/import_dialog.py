@@ -12,6 +12,8 @@ from pathlib import Path
 
 from PySide6.QtWidgets import QComboBox, QDialog, QDialogButtonBox, QFileDialog, QFormLayout, QLabel, QLineEdit, QWidget
 
+from memorytalker.errors import MemoryTalkerError
+from memorytalker.media.face import read_templates
 from memorytalker.model.release_import import RELEASE_DATASETS, guess_dataset
 from memorytalker_studio.file_types import TEMPLATE_FILTER, path_row
 
@@ -73,9 +75,6 @@ class ImportReleaseDialog(QDialog):
         p = Path(text.rsplit(":", 1)[0] if ".pkl:" in text else text)
         is_pkl = p.suffix.lower() == ".pkl" and p.is_file()
         if is_pkl:
-            from memorytalker.errors import MemoryTalkerError
-            from memorytalker.media.face import read_templates
-
             try:
                 self.subject.addItems(sorted(read_templates(p)))
             except MemoryTalkerError as err:

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pyqtgraph as pg
+import pyvista as pv
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
     QAbstractItemView,
@@ -57,17 +58,36 @@ from PySide6.QtWidgets import (
     QVBoxLayout,
     QWidget,
 )
+from vtkmodules.vtkRenderingCore import vtkRenderer
 
-from memorytalker.studio.inspection import RANKINGS, ClipLipEffect, SlotEffect, SlotMotion, phones_for_audio
+from memorytalker.media.render import FaceScene, setup_scene
+from memorytalker.model.recogniser import recognised_phones
+from memorytalker.phonetics.phones import PHONES
+from memorytalker.studio.inspection import (
+    RANKINGS,
+    ClipLipEffect,
+    SlotEffect,
+    SlotMotion,
+    clip_lip_effect,
+    motion_arrows,
+    phones_for_audio,
+    phones_for_slot,
+    rank_slots,
+    region_motion,
+    slot_activation,
+    slot_alone_mesh,
+    slot_effects,
+    slot_style_weights,
+    top_slot_frames,
+    top_slot_segments,
+)
 from memorytalker.utils.timeline import frame_text
 from memorytalker_studio.covered import gate_frames
+from memorytalker_studio.help import help_button, install_help
 from memorytalker_studio.plotkit import MIN_PLOT_HEIGHT, hover, plain_plot, set_title, slot_name, unsubscribe_all
+from memorytalker_studio.vtk_widget import RasterPlotter
 
 if TYPE_CHECKING:
-    import pyvista as pv
-    from vtkmodules.vtkRenderingCore import vtkRenderer
-
-    from memorytalker.media.render import FaceScene
     from memorytalker.model.inference import InferenceResult
     from memorytalker.studio.jobs import Runner
     from memorytalker.studio.session import Session
@@ -117,8 +137,6 @@ class SlotInspector(QWidget):
     def __init__(self, session: Session, parent: QWidget | None = None, *, runner: Runner | None = None,
                  results_provider: Callable[[], dict[str, InferenceResult]] | None = None) -> None:
         super().__init__(parent)
-        from memorytalker_studio.help import help_button, install_help
-
         self.session = session
         self.runner = runner if runner is not None else session.runner
         self.results_provider = results_provider
@@ -245,9 +263,6 @@ class SlotInspector(QWidget):
         scale.addWidget(self.fixed_spin)
         scale.addStretch(1)
         rl.addLayout(scale)
-        from memorytalker.media.render import setup_scene
-        from memorytalker_studio.vtk_widget import RasterPlotter
-
         self.plotter = RasterPlotter(right, multi_samples=0, lighting="none")
         setup_scene(self.plotter)
         self.plotter.setMinimumSize(200, 170)
@@ -377,8 +392,6 @@ class SlotInspector(QWidget):
     def _request_effects(self) -> None:
         """Every slot's effect (a worker job, once per clip, overrides and template) while the
         table's tab is shown."""
-        from memorytalker.studio.inspection import slot_effects
-
         key = self._effects_wanted()
         if key is None or key == self._effects_key or self._closed:
             return
@@ -412,8 +425,6 @@ class SlotInspector(QWidget):
                            done, failed, "slot effects")
 
     def _fill_table(self) -> None:
-        from memorytalker.studio.inspection import rank_slots
-
         effects = self.effects
         if not effects:
             return
@@ -504,8 +515,6 @@ class SlotInspector(QWidget):
 
     def _phone_label(self, slot: int) -> str | None:
         """The phone slot ``slot`` stands for (a phone content head with phone labels), or None."""
-        from memorytalker.phonetics.phones import PHONES
-
         e = self.session.engine
         labels = self._labels()
         if e is None or e.config.head != "phone" or slot >= len(labels) or labels[slot] not in PHONES:
@@ -533,8 +542,6 @@ class SlotInspector(QWidget):
     # -- drawing ---------------------------------------------------------------------------
     def refresh(self) -> None:
         """Redraw everything for the current slot and result; request the alone mesh."""
-        from memorytalker.studio import inspection as inspect
-
         r = self.session.result
         if r is None or self._closed:
             return
@@ -545,7 +552,7 @@ class SlotInspector(QWidget):
         n = int(np.asarray(r.key_address).shape[1])
         slot = min(self.slot, n - 1)
         name = slot_name(self._labels(), slot)
-        act = inspect.slot_activation(r, slot)
+        act = slot_activation(r, slot)
         self.activation = act
         self.curve.setData(np.arange(act.size, dtype=np.float64), act.astype(np.float64))
         self.act_plot.setXRange(0, max(1, act.size - 1), padding=0.01)
@@ -556,14 +563,14 @@ class SlotInspector(QWidget):
         for reg in self._regions:
             self.act_plot.removeItem(reg)
         self._regions = []
-        segs = inspect.top_slot_segments(r, slot)
+        segs = top_slot_segments(r, slot)
         for s, e in segs[:MAX_SEGMENTS_DRAWN]:
             reg = pg.LinearRegionItem((s - 0.5, e - 0.5), movable=False,
                                       brush=pg.mkBrush(255, 160, 0, 60), pen=pg.mkPen(None))
             reg.setZValue(-10)
             self.act_plot.addItem(reg)
             self._regions.append(reg)
-        frames = inspect.top_slot_frames(r, slot)
+        frames = top_slot_frames(r, slot)
         t = max(1, int(act.size))
         self.summary.setText(f"mean activation {float(act.mean()):.3f};  top slot in "
                              f"{frames.size} of {t} frames ({100.0 * frames.size / t:.0f}%, shaded)")
@@ -577,8 +584,6 @@ class SlotInspector(QWidget):
     def _draw_weights(self, main: InferenceResult, slot: int) -> None:
         """The bars of slot ``slot``'s weight in ``main`` (the session's clip) and in the other
         loaded clips."""
-        from memorytalker.studio import inspection as inspect
-
         ap = self.session.audio_path
         main_name = f"main: {Path(ap).name}" if ap else "main"
         results = {main_name: main}
@@ -590,10 +595,10 @@ class SlotInspector(QWidget):
             except Exception:  # a closed comparison: main only
                 log.debug("results provider failed", exc_info=True)
         try:
-            weights = inspect.slot_style_weights(results, slot)
+            weights = slot_style_weights(results, slot)
         except Exception as err:  # noqa: BLE001 - a clip of another model (other slot count)
             log.debug("style weights: %s", err)
-            weights = inspect.slot_style_weights({main_name: main}, slot)
+            weights = slot_style_weights({main_name: main}, slot)
         names = list(weights)
         x = np.arange(len(names), dtype=np.float64)
         pred = np.array([weights[k][0] for k in names])
@@ -622,8 +627,6 @@ class SlotInspector(QWidget):
         if key not in self._recognised_pending:
             self._recognised_pending.add(key)
             self.pending += 1
-            from memorytalker.model.recogniser import recognised_phones
-
             wav = s.audio
 
             def done(labels) -> None:
@@ -640,13 +643,11 @@ class SlotInspector(QWidget):
         return None, ""
 
     def _write_text(self, r: InferenceResult, slot: int, segs: list[tuple[int, int]]) -> None:
-        from memorytalker.studio import inspection as inspect
-
         fps = float(r.fps)
         lines = []
         phones, source = self._clip_phones(r)
         if phones is not None:
-            counts = inspect.phones_for_slot(r, slot, phones)
+            counts = phones_for_slot(r, slot, phones)
             total = sum(counts.values())
             lines.append(f"phones under the {total} top frames: what slot {slot} fires on ({source}):")
             lines += [f"  {ph:>5s} {c:4d}  ({100.0 * c / max(1, total):.0f}%)"
@@ -683,8 +684,6 @@ class SlotInspector(QWidget):
         return (int(slot), id(s.engine), id(s.features), s.result.overrides, id(s.template))
 
     def _request_alone(self, slot: int) -> None:
-        from memorytalker.studio.inspection import clip_lip_effect, slot_alone_mesh, slot_effects
-
         key = self._alone_key(slot)
         self._wanted = key
         if key is None:
@@ -729,8 +728,6 @@ class SlotInspector(QWidget):
     def _clear_scene(self) -> None:
         """Remove the face, colour bar and outline; the scene's lights again (a plotter's
         ``clear()`` removes them too: the face was drawn unlit-dark, 0 mm near black)."""
-        from memorytalker.media.render import setup_scene
-
         self._scene, self._scene_key = None, None
         self.plotter.clear()
         setup_scene(self.plotter)
@@ -745,9 +742,6 @@ class SlotInspector(QWidget):
 
     def _show_alone(self, computed: AloneComputed) -> None:
         """Show ``(SlotMotion, SlotEffect, ClipLipEffect | None)`` of one slot."""
-        from memorytalker.media.render import FaceScene
-        from memorytalker.studio.inspection import region_motion
-
         result = self.session.result
         if result is None:                 # the clip was closed while it was computed
             return
@@ -763,8 +757,6 @@ class SlotInspector(QWidget):
             key = (id(engine), template.shape, float(template.sum()))
             view = self.view_combo.currentData()
             if self._scene is None or self._scene_key != key:
-                import pyvista as pv
-
                 self._clear_scene()
                 self._scene = FaceScene(self.plotter, template, np.asarray(tri), scalars=True,
                                         clim=(0.0, vmax), cmap="YlOrRd",
@@ -816,11 +808,6 @@ class SlotInspector(QWidget):
         """Arrows from the neutral vertices along the slot's offsets, the longest ``ARROW_MM``
         long, in an overlay layer over the face (a jaw moves down and back, into the head:
         arrows under the surface would be hidden)."""
-        import pyvista as pv
-        from vtkmodules.vtkRenderingCore import vtkRenderer
-
-        from memorytalker.studio.inspection import motion_arrows
-
         overlay = self._overlay
         if overlay is None:
             rw = self.plotter.ren_win

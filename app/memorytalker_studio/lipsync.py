@@ -48,8 +48,10 @@ from PySide6.QtWidgets import (
 from memorytalker.evaluation.speech_proxies import BILABIAL_CLOSED_MM
 from memorytalker.evaluation.speech_proxies import phone_kind as speech_phone_kind
 from memorytalker.utils.timeline import frame_text
+from memorytalker_studio.help import install_help
 from memorytalker_studio.panels.base import Panel
 from memorytalker_studio.plotkit import MIN_VIEW_HEIGHT, hover, on_click, plain_plot, set_title
+from memorytalker_studio.time_axis import Playhead
 
 if TYPE_CHECKING:
     from memorytalker.studio.lipsync import LipSync
@@ -203,8 +205,6 @@ class LipTrackRows:
 
     def __init__(self, layout: pg.GraphicsLayoutWidget, above: pg.PlotItem, session: Session, lipsync: LipSync,
                  navigator: Any, sink: Callable[[str], None], row: int = 1) -> None:
-        from memorytalker_studio.time_axis import Playhead
-
         self.session, self.lipsync = session, lipsync
         self.strip = plain_plot(layout.addPlot(row=row, col=0))
         self.strip.hideAxis("bottom")
@@ -421,8 +421,6 @@ class LipSyncPanel(Panel):
         self.table.cellEntered.connect(lambda r, _c: self._hover_row(r))
         self.table.setMinimumHeight(120)
         lay.addWidget(self.table, 1)
-        from memorytalker_studio.help import install_help
-
         install_help(self, "lipsync")
         self.rows: list[Any] = []              # the LipEvent of each table row
         self._unsub.extend([lipsync.subscribe("phones", lambda p: self._show_source()),

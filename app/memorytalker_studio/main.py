@@ -12,6 +12,10 @@ grabs the whole window once the clip is shown (after ``--play-frames N`` played 
 exits: with status 0, or 2 (each error on stderr) when loading failed. Ctrl+C in the terminal
 and SIGTERM quit cleanly (running exports are cancelled, their partial files removed; exit
 status 128 + the signal number).
+
+The module imports only the Qt-free core at its top. Qt, VTK and the window (and with them
+torch: seconds) load in :func:`main` once the arguments are parsed, so that ``--help``,
+``--version`` and a bad argument answer at once, and under the early Ctrl+C handler.
 """
 
 from __future__ import annotations
@@ -23,6 +27,14 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from memorytalker import __version__
+from memorytalker.errors import MemoryTalkerError
+from memorytalker.model.decode_options import add_decode_arguments, decode_options
+from memorytalker.paths import default_checkpoint, sample_audio
+from memorytalker.utils.files import atomic_output, check_output_path, output_path_arg
+from memorytalker.utils.heap import return_large_frees_to_os
+from memorytalker.utils.signals import Terminated, exit_status, on_signals
 
 log = logging.getLogger("memorytalker_studio")
 report = logging.getLogger("studio.cli")   # scripted-run figures: stderr, not the log dock
@@ -42,9 +54,6 @@ def window_size(text: str) -> tuple[int, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from memorytalker.model.decode_options import add_decode_arguments
-    from memorytalker.utils.files import output_path_arg
-
     p = argparse.ArgumentParser(
         prog="memorytalker-studio",
         description="MemoryTalker Studio, the visual debugger: plays the animated face in sync "
@@ -75,17 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--live-file", type=Path, default=None, metavar="WAV",
                    help="start in live mode on this audio file, streamed like a microphone")
     p.add_argument("-v", "--verbose", action="count", default=0)
-    from memorytalker import __version__
-
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    from memorytalker.errors import MemoryTalkerError
-    from memorytalker.model.decode_options import decode_options
-    from memorytalker.utils.files import check_output_path
-
     args = build_parser().parse_args(argv)
     try:
         options = decode_options(args)
@@ -99,11 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     for h in logging.getLogger().handlers:   # the log dock lowers some loggers to INFO:
         h.setLevel(level)                    # the terminal keeps the -v level
     t_launch = time.perf_counter()
-    from memorytalker.utils.heap import return_large_frees_to_os
-
     return_large_frees_to_os()        # a long clip's transient buffers leave the process
-    from memorytalker.utils.signals import Terminated, exit_status, on_signals
-
     raised: list[int] = []
 
     def quit_now(signum: int) -> None:    # Ctrl+C / SIGTERM before the window exists
@@ -113,13 +112,12 @@ def main(argv: list[str] | None = None) -> int:
 
     restore = on_signals(quit_now)
     try:
-        import pyvista as pv
-        from PySide6.QtCore import QTimer
-        from PySide6.QtWidgets import QApplication
+        import pyvista as pv  # lazy: see the module docstring
+        from PySide6.QtCore import QTimer  # lazy: see the module docstring
+        from PySide6.QtWidgets import QApplication  # lazy: see the module docstring
 
-        from memorytalker.paths import default_checkpoint, sample_audio
-        from memorytalker_studio.plotkit import configure_pyqtgraph
-        from memorytalker_studio.window import MainWindow
+        from memorytalker_studio.plotkit import configure_pyqtgraph  # lazy: see the module docstring
+        from memorytalker_studio.window import MainWindow  # lazy: see the module docstring
 
         pv.global_theme.multi_samples = 0
         configure_pyqtgraph()
@@ -219,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _schedule_screenshot(app, win, args, t_launch: float) -> None:
-    from PySide6.QtCore import QTimer
+    from PySide6.QtCore import QTimer  # lazy: Qt (module docstring)
 
     s = win.session
     state: dict[str, Any] = {"phase": "wait", "start_frame": 0, "t0": time.perf_counter()}
@@ -258,9 +256,6 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             state["phase"] = "done"
             app.processEvents()
             win.view.plotter.render()
-            from memorytalker.errors import MemoryTalkerError
-            from memorytalker.utils.files import atomic_output
-
             image = win.grab()
             try:
                 args.screenshot.parent.mkdir(parents=True, exist_ok=True)
@@ -271,7 +266,7 @@ def _schedule_screenshot(app, win, args, t_launch: float) -> None:
             except (OSError, MemoryTalkerError):
                 saved = False
             if saved:
-                from memorytalker_studio.layout import off_screen_controls
+                from memorytalker_studio.layout import off_screen_controls  # lazy: Qt (module docstring)
 
                 free = win.screen().availableGeometry()
                 report.warning("saved %s (%.0f fps while playing); window %dx%d on a %dx%d screen",

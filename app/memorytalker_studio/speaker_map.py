@@ -31,7 +31,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from memorytalker.data.datasets import open_dataset
 from memorytalker.errors import MemoryTalkerError
+from memorytalker.studio.speaker_map import build_speaker_map, collect_clip_features
+from memorytalker.utils.progress import Cancelled
+from memorytalker_studio.help import help_button, install_help
 
 if TYPE_CHECKING:
     from memorytalker.studio.jobs import Runner
@@ -97,8 +101,6 @@ class SpeakerMapWindow(QWidget):
         bar.addStretch(1)
         self.status = QLabel("choose a folder of clips (SPEAKER_sentenceNN.wav) or a dataset", self)
         bar.addWidget(self.status)
-        from memorytalker_studio.help import help_button, install_help
-
         bar.addWidget(help_button("speaker_map", self))
         install_help(self, "speaker_map")
         lay.addLayout(bar)
@@ -148,9 +150,6 @@ class SpeakerMapWindow(QWidget):
     def compute(self, source: str | Path, split: str | None = None, *, kind: str = "auto") -> bool:
         """Collect + project ``source`` (a folder of wavs; with ``split``: a dataset root)
         off the GUI thread; returns False (after a dialog) when it cannot start."""
-        from memorytalker.studio.speaker_map import build_speaker_map, collect_clip_features
-        from memorytalker.utils.progress import Cancelled
-
         if self.running:
             return False
         engine = self.session.engine
@@ -167,8 +166,6 @@ class SpeakerMapWindow(QWidget):
         def job():
             data: Any = src
             if split is not None:
-                from memorytalker.data.datasets import open_dataset
-
                 data = open_dataset(src, split, kind, check_audio=False)
                 skipped.extend(data.skipped)
             try:

@@ -110,8 +110,7 @@ def _offscreen_window() -> vtkRenderWindow:
     platform's default window (GLX under X) rendering off screen."""
     rw: vtkRenderWindow
     if _egl_available():
-        # imported here: not every VTK build has this class (the module loads without it)
-        from vtkmodules.vtkRenderingOpenGL2 import vtkEGLRenderWindow
+        from vtkmodules.vtkRenderingOpenGL2 import vtkEGLRenderWindow  # here: not in every VTK build
 
         rw = vtkEGLRenderWindow()
     else:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import shiboken6
 from PySide6.QtCore import QCoreApplication, QEvent, QObject, QSettings, Qt, QTimer
-from PySide6.QtGui import QActionGroup, QKeySequence
+from PySide6.QtGui import QActionGroup, QKeySequence, QPainter
 from PySide6.QtWidgets import (
     QAbstractButton,
     QApplication,
@@ -25,6 +25,7 @@ from PySide6.QtWidgets import (
     QDialog,
     QDockWidget,
     QFileDialog,
+    QInputDialog,
     QLabel,
     QMainWindow,
     QMessageBox,
@@ -45,10 +46,14 @@ from memorytalker.model.release_import import RELEASE_SUFFIX
 from memorytalker.studio.clock import make_clock
 from memorytalker.studio.lipsync import LipSync
 from memorytalker.studio.session import Session
+from memorytalker.utils.signals import signal_name
 from memorytalker_studio.actions import ActionRegistry
 from memorytalker_studio.arkit_dock import ArkitPanel
+from memorytalker_studio.checkpoint_info import CheckpointInfoDialog
+from memorytalker_studio.export_dialog import ExportDialog
 from memorytalker_studio.file_types import ALIGNMENT_FILTER, AUDIO_FILTER, CHECKPOINT_FILTER, TEMPLATE_FILTER
 from memorytalker_studio.help import DockTitleBar, PanelGuide, install_help
+from memorytalker_studio.import_dialog import ImportReleaseDialog
 from memorytalker_studio.layout import (
     apply_default_layout,
     fit_docks,
@@ -107,8 +112,6 @@ class _ElidedLabel(QLabel):
         self.setToolTip(text)
 
     def paintEvent(self, ev) -> None:  # noqa: N802
-        from PySide6.QtGui import QPainter
-
         painter = QPainter(self)
         fm = self.fontMetrics()
         text = fm.elidedText(self.text(), Qt.TextElideMode.ElideRight, self.width())
@@ -679,8 +682,6 @@ class MainWindow(QMainWindow):
     def open_release_checkpoint(self, path: str | Path, template: str | Path | None = None) -> bool:
         """Ask for the dataset and template of a release ``.pth`` (:class:`ImportReleaseDialog`),
         then convert and open it in the worker. Returns False when the dialog was cancelled."""
-        from memorytalker_studio.import_dialog import ImportReleaseDialog
-
         dlg = ImportReleaseDialog(path, self, template=template, start_dir=self._last_dir("template"))
         self.import_dialog = dlg                 # tests drive it
         if self.dialogs_enabled and dlg.exec() != QDialog.DialogCode.Accepted:
@@ -700,8 +701,6 @@ class MainWindow(QMainWindow):
 
     def align_transcript_dialog(self) -> None:
         """Tools > Align Transcript: what the clip says, aligned into phones by pocketsphinx."""
-        from PySide6.QtWidgets import QInputDialog
-
         if self.session.audio is None:
             self._on_error("open an audio clip before aligning its transcript")
             return
@@ -803,8 +802,6 @@ class MainWindow(QMainWindow):
         return path
 
     def export_dialog(self) -> None:
-        from memorytalker_studio.export_dialog import ExportDialog
-
         if self.session.result is None:
             self._on_error("nothing to export: open a checkpoint and an audio clip first")
             return
@@ -822,8 +819,6 @@ class MainWindow(QMainWindow):
 
     def show_checkpoint_info(self) -> None:
         """Help > Checkpoint Info: the loaded checkpoint's facts and this clip's motion check."""
-        from memorytalker_studio.checkpoint_info import CheckpointInfoDialog
-
         if self.session.engine is None:
             self._on_error("no checkpoint loaded: use File > Open Checkpoint")
             return
@@ -987,16 +982,12 @@ class MainWindow(QMainWindow):
     # -- shutdown --------------------------------------------------------------------------
     def running_exports(self) -> list:
         """The export dialogs (main window's and comparison's) whose export is still running."""
-        from memorytalker_studio.export_dialog import ExportDialog
-
         return [d for d in self.findChildren(ExportDialog) if d.running]
 
     def request_quit(self, signum: int | None = None) -> None:
         """Quit without asking (SIGTERM, Ctrl+C in the terminal): running exports are
         cancelled and their partial output removed, settings are saved; the process exits
         with 128 + the signal number."""
-        from memorytalker.utils.signals import signal_name
-
         self._quitting = True
         self.exit_status = 128 + int(signum) if signum else 0
         log.warning("%s: quitting", signal_name(signum) if signum else "quit requested")
