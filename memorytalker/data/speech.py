@@ -52,7 +52,6 @@ from typing import IO, cast
 
 import numpy as np
 import soundfile as sf
-from scipy.signal import resample_poly
 
 from memorytalker.errors import MemoryTalkerError
 from memorytalker.media.audio import SAMPLE_RATE
@@ -427,6 +426,10 @@ def _finish(text: str, voice: VoiceSpec, wav: np.ndarray, sr: int,
     """Engine output -> 16 kHz, played ``speedup`` times faster, tilted, loudness-normalised."""
     ratio = Fraction(SAMPLE_RATE, int(sr)) / speedup       # output samples per input sample
     if ratio != 1:
+        # here, not at the top: scipy.signal takes ~1 s to import, and the studio imports this
+        # module (the lip-sync check) at start-up
+        from scipy.signal import resample_poly
+
         wav = resample_poly(np.asarray(wav, np.float64), ratio.numerator, ratio.denominator)
     time_scale = 1.0 / float(speedup)
     dur = len(wav) / SAMPLE_RATE

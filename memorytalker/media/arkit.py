@@ -50,9 +50,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.fft import dct, idct
-from scipy.linalg import cholesky, solve_triangular
-from scipy.optimize import lsq_linear
 
 from memorytalker.errors import ExportError, TemplateError
 from memorytalker.media.face import bundled_face_for
@@ -193,6 +190,8 @@ class ArkitSolver:
         b = self.basis.reshape(len(order), -1).astype(np.float64)
         self._b = b
         gram = b @ b.T
+        from scipy.linalg import cholesky  # here: scipy stays off the studio's start-up (~0.4 s)
+
         self._r = cholesky(gram, lower=False)          # gram = R^T R
         self._g = float(np.trace(gram) / gram.shape[0])
         self._eig = np.linalg.eigh(gram)
@@ -225,6 +224,9 @@ class ArkitSolver:
         t = rhs.shape[0]
         if fast:
             return self._solve_smooth(rhs, np.zeros_like(rhs), tol=1e-6).astype(np.float32)
+        from scipy.linalg import solve_triangular  # here: scipy stays off the studio's start-up (~0.4 s)
+        from scipy.optimize import lsq_linear  # here: scipy stays off the studio's start-up (~0.4 s)
+
         c = solve_triangular(self._r, rhs.T, trans="T", lower=False).T   # R^-T B d
         out = np.empty((t, self._r.shape[0]), np.float64)
         for i in range(t):
@@ -242,6 +244,8 @@ class ArkitSolver:
         (eigenvectors of G), so an iteration costs two (T, 52) x (52, 52) products and two
         DCTs. Stops when the primal and dual residuals are below ``tol`` (weight units).
         """
+        from scipy.fft import dct, idct  # here: scipy stays off the studio's start-up (~0.4 s)
+
         t, m = rhs.shape
         lam = self.smoothness * self._g if t > 1 else 0.0
         eig, vec = self._eig

@@ -31,7 +31,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import soundfile as sf
-from scipy.linalg import eigh
 
 from memorytalker.errors import ExportError, TemplateError
 from memorytalker.media.arkit import ARKIT_NAMES, ArkitSolver, ErrorStats, arkit_face_for
@@ -158,6 +157,8 @@ def pca_basis(vertices: np.ndarray, template: np.ndarray, *, tol_mm: float = 0.5
             gram[c:d, a:b] = gram[a:b, c:d].T
     n = len(rows)
     top = min(int(max_targets), n)          # the largest eigenpairs only (a 3000 x 3000 U: 72 MB)
+    from scipy.linalg import eigh  # here: scipy stays off the studio's start-up (~0.4 s)
+
     lam, u = eigh(gram, subset_by_index=[n - top, n - 1], driver="evr", overwrite_a=True,
                   check_finite=False)
     del gram

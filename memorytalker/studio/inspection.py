@@ -38,20 +38,21 @@ import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
-import torch
 
 from memorytalker.data.alignment import alignment_beside, read_alignment
 from memorytalker.data.datasets import open_dataset
 from memorytalker.errors import MemoryTalkerError, SlotError
 from memorytalker.media.face import bundled_face_for, face_regions
 from memorytalker.model.inference import ClipFeatures, Engine, InferenceResult, Overrides
-from memorytalker.model.memorytalker import ContentOutput
 from memorytalker.model.vertex_track import vertex_frames
 from memorytalker.phonetics.phones import PHONES, frame_phone_labels
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
 
 log = logging.getLogger(__name__)
 
@@ -281,6 +282,8 @@ def _neutral_logits(clip: ClipFeatures, slot: int, n_slots: int) -> torch.Tensor
     ``slot`` gets the clip's mean top logit, every other slot the clip's mean non-top logit,
     so the text features have the clip's scale but carry only the identity of ``slot``.
     """
+    import torch  # here: the studio's window imports this module; torch loads with the first model
+
     logits = clip.content.logits[0].float()          # (S, n)
     top = logits.max(dim=-1).values                  # (S,)
     hi = float(top.mean())
@@ -300,6 +303,10 @@ def _decode_slots(engine: Engine, clip: ClipFeatures, slots: Sequence[int], weig
     memory, which the decoder then reads unchanged); text features from the slot's
     :func:`_neutral_logits` (``text="neutral"``) or the clip's own logits (``"clip"``).
     Returns offsets (B, N, V, 3) m and the recalled features (B, N, c)."""
+    import torch  # here: the studio's window imports this module; torch loads with the first model
+
+    from memorytalker.model.memorytalker import ContentOutput  # imports torch too
+
     n = int(engine.config.n_slots)
     if text == "neutral":
         logits = torch.stack([_neutral_logits(clip, k, n).expand(rows, n) for k in slots])
@@ -351,6 +358,8 @@ def slot_alone_mesh(engine: Engine, clip: ClipFeatures, slot: int, *, weight: fl
     Returns:
         :class:`SlotMotion` (metres; ``displacement_mm`` in millimetres).
     """
+    import torch  # here: the studio's window imports this module; torch loads with the first model
+
     cfg = engine.config
     n = int(cfg.n_slots)
     slot = _check_slot(slot, n)
@@ -478,6 +487,8 @@ def slot_effects(engine: Engine, clip: ClipFeatures, *, overrides: Overrides | N
     them) and again with its weight 0 (the memory row's share), ``chunk`` slots x 2 per
     batched decoder pass. ``template`` (V, 3): the neutral face (default the engine's).
     """
+    import torch  # here: the studio's window imports this module; torch loads with the first model
+
     cfg = engine.config
     n = int(cfg.n_slots)
     todo = list(range(n)) if slots is None else [_check_slot(k, n) for k in slots]
