@@ -233,7 +233,7 @@ class MainWindow(QMainWindow):
         self.live = LiveController(self)
         self._build_menus()
 
-        self.log_panel.handler._signal.warning.connect(
+        self.log_panel.handler.signals.warning.connect(
             lambda m: self.statusBar().showMessage(f"warning: {m}", 8000))   # warnings -> status bar
         self.status_label = _ElidedLabel("", self)
         self.fps_label = QLabel("", self)

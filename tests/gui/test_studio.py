@@ -268,3 +268,15 @@ def test_another_checkpoint_leaves_nothing_of_the_last_one(window, qtbot, tmp_pa
     assert not arkit.legend.isVisible() and all(c.getData()[0] is None or len(c.getData()[0]) == 0
                                                for c in arkit.curves)
     assert "no ARKit basis" in arkit.note.text()
+
+
+def test_log_records_reach_the_log_dock_and_warnings_the_status_bar(window, qtbot):
+    """The core's and the GUI's loggers feed the log dock; a warning also shows in the status
+    bar (through the handler's public ``signals``), an info record does not."""
+    import logging
+
+    logging.getLogger("memorytalker.studio").info("an info record for the dock")
+    logging.getLogger("memorytalker_studio.window").warning("a warning for the status bar")
+    qtbot.waitUntil(lambda: "a warning for the status bar" in window.log_panel.toPlainText(), timeout=5000)
+    assert "an info record for the dock" in window.log_panel.toPlainText()
+    assert window.statusBar().currentMessage() == "warning: a warning for the status bar"
